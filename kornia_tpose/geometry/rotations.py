@@ -1,0 +1,155 @@
+"""Rotation representations: axis-angle, rotation matrices and the 6D representation.
+
+Convention:
+    Rotation matrices act on column vectors (``x' = R @ x``) and are stored
+    ``(..., 3, 3)``. Axis-angle vectors are ``(..., 3)``: the unit axis times the
+    angle in radians. The 6D representation (Zhou et al., CVPR 2019) holds the first
+    two **columns** of ``R`` in one of two layouts, named by ``layout``:
+
+    * ``"interleaved"`` (default, SPIN / TexturePose checkpoints):
+      ``(R00, R01, R10, R11, R20, R21)`` = ``R[..., :, :2]`` flattened row-major;
+    * ``"columns"`` (4D-Humans): ``(R00, R10, R20, R01, R11, R21)``.
+
+Every function supports any number of leading batch dimensions and is
+differentiable everywhere, including at the identity (zero axis-angle), where the
+gradient is finite (the first-order expansion is used below 1e-4 rad, with the
+division guarded so that no NaN reaches the backward pass).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import kornia.geometry.conversions as kgc
+import torch
+
+from kornia_tpose.core.check import check_choice, check_floating, check_shape
+
+__all__ = [
+    "Rot6dLayout",
+    "axis_angle_to_rotmat",
+    "rotmat_to_axis_angle",
+    "rot6d_to_rotmat",
+    "rotmat_to_rot6d",
+    "convert_rot6d_layout",
+]
+
+Rot6dLayout = Literal["interleaved", "columns"]
+_LAYOUTS = ("interleaved", "columns")
+_SMALL_ANGLE = 1e-4
+
+
+def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
+    """Rodrigues' formula: axis-angle ``(..., 3)`` to rotation matrices ``(..., 3, 3)``.
+
+    Finite gradients at the zero rotation: below 1e-4 rad the second-order Taylor
+    expansion ``I + K + K^2 / 2`` is used, and the exact branch never divides by a
+    zero angle (kornia's ``axis_angle_to_rotation_matrix`` gives NaN gradients there).
+
+    Example:
+        >>> import torch
+        >>> axis_angle_to_rotmat(torch.zeros(2, 3)).shape
+        torch.Size([2, 3, 3])
+    """
+    check_floating(axis_angle, "axis_angle")
+    check_shape(axis_angle, ["*", 3], "axis_angle")
+    theta2 = (axis_angle * axis_angle).sum(-1, keepdim=True)
+    small = theta2 < _SMALL_ANGLE**2
+    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
+    theta = theta2_safe.sqrt()
+    # sin(theta)/theta and (1 - cos(theta))/theta^2, with their Taylor limits.
+    a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2_safe)
+    x, y, z = axis_angle.unbind(-1)
+    zero = torch.zeros_like(x)
+    k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1)
+    k = k.reshape(*axis_angle.shape[:-1], 3, 3)
+    eye = torch.eye(3, dtype=axis_angle.dtype, device=axis_angle.device)
+    return eye + a[..., None] * k + b[..., None] * (k @ k)
+
+
+def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices ``(..., 3, 3)`` to axis-angle ``(..., 3)`` (angle in ``[0, pi]``).
+
+    Goes through kornia's quaternion conversion, which is robust near ``pi``.
+    """
+    check_floating(rotmat, "rotmat")
+    check_shape(rotmat, ["*", 3, 3], "rotmat")
+    lead = rotmat.shape[:-2]
+    flat = rotmat.reshape(-1, 3, 3)
+    quat = kgc.rotation_matrix_to_quaternion(flat.contiguous())
+    # A unit quaternion and its negative are the same rotation; pick w >= 0 so the
+    # angle lies in [0, pi].
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    aa = kgc.quaternion_to_axis_angle(quat)
+    return aa.reshape(*lead, 3)
+
+
+def _check_layout(layout: str) -> None:
+    check_choice(layout, _LAYOUTS, "layout")
+
+
+def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") -> torch.Tensor:
+    """6D representation ``(..., 6)`` to rotation matrices ``(..., 3, 3)`` by Gram-Schmidt.
+
+    Convention:
+        ``layout="interleaved"``: ``rot6d = (R00, R01, R10, R11, R20, R21)``;
+        ``layout="columns"``: ``rot6d = (R00, R10, R20, R01, R11, R21)``. The first
+        column of the result is ``a1 / |a1|``, the second is ``a2`` made orthogonal
+        to it and normalised, the third is their cross product.
+
+    Example:
+        >>> import torch
+        >>> r = rot6d_to_rotmat(torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
+        >>> torch.allclose(r, torch.eye(3))
+        True
+    """
+    _check_layout(layout)
+    check_floating(rot6d, "rot6d")
+    check_shape(rot6d, ["*", 6], "rot6d")
+    if layout == "interleaved":
+        pairs = rot6d.reshape(*rot6d.shape[:-1], 3, 2)
+        a1, a2 = pairs[..., 0], pairs[..., 1]
+    else:
+        a1, a2 = rot6d[..., :3], rot6d[..., 3:]
+    eps = torch.finfo(rot6d.dtype).eps
+    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(eps)
+    a2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    b2 = a2 / a2.norm(dim=-1, keepdim=True).clamp_min(eps)
+    b3 = torch.cross(b1, b2, dim=-1)
+    return torch.stack([b1, b2, b3], dim=-1)
+
+
+def rotmat_to_rot6d(rotmat: torch.Tensor, layout: Rot6dLayout = "interleaved") -> torch.Tensor:
+    """Rotation matrices ``(..., 3, 3)`` to the 6D representation ``(..., 6)``.
+
+    The inverse of :func:`rot6d_to_rotmat` for the same ``layout`` (see there).
+    """
+    _check_layout(layout)
+    check_floating(rotmat, "rotmat")
+    check_shape(rotmat, ["*", 3, 3], "rotmat")
+    two = rotmat[..., :, :2]
+    if layout == "interleaved":
+        return two.reshape(*rotmat.shape[:-2], 6)
+    return two.transpose(-1, -2).reshape(*rotmat.shape[:-2], 6)
+
+
+def convert_rot6d_layout(
+    rot6d: torch.Tensor, source: Rot6dLayout, target: Rot6dLayout
+) -> torch.Tensor:
+    """Reorder 6D rotations ``(..., 6)`` from layout ``source`` to layout ``target``.
+
+    A pure permutation (no orthogonalisation), so that stored predictions convert
+    exactly, for example 4D-Humans outputs into the SPIN layout.
+    """
+    check_choice(source, _LAYOUTS, "source")
+    check_choice(target, _LAYOUTS, "target")
+    check_shape(rot6d, ["*", 6], "rot6d")
+    if source == target:
+        return rot6d
+    # interleaved index i = 2*row + col; columns index j = 3*col + row.
+    if source == "interleaved":
+        perm = [0, 2, 4, 1, 3, 5]
+    else:
+        perm = [0, 3, 1, 4, 2, 5]
+    return rot6d[..., perm]
