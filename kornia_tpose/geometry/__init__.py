@@ -1,5 +1,12 @@
 """Rotations, the weak-perspective camera and rigid transforms."""
 
+from kornia_tpose.geometry.camera import (
+    WeakPerspectiveCamera,
+    check_image_size,
+    normalized_to_pixels,
+    pixels_to_normalized,
+    weak_perspective_project,
+)
 from kornia_tpose.geometry.rotations import (
     Rot6dLayout,
     axis_angle_to_rotmat,
@@ -8,12 +15,27 @@ from kornia_tpose.geometry.rotations import (
     rotmat_to_axis_angle,
     rotmat_to_rot6d,
 )
+from kornia_tpose.geometry.transforms import (
+    invert_extrinsics,
+    relative_extrinsics,
+    to_view,
+    transform_points,
+)
 
 __all__ = [
     "Rot6dLayout",
+    "WeakPerspectiveCamera",
     "axis_angle_to_rotmat",
+    "check_image_size",
     "convert_rot6d_layout",
+    "invert_extrinsics",
+    "normalized_to_pixels",
+    "pixels_to_normalized",
+    "relative_extrinsics",
     "rot6d_to_rotmat",
     "rotmat_to_axis_angle",
     "rotmat_to_rot6d",
+    "to_view",
+    "transform_points",
+    "weak_perspective_project",
 ]

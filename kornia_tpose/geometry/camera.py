@@ -1,0 +1,402 @@
+"""The weak-perspective camera of TexturePose (paper, Eq. 1) and image coordinates.
+
+Convention:
+    Points are in the camera frame of OpenCV (x right, y down, z forward, metres)
+    once the optional camera rotation ``R`` is applied. The weak-perspective camera
+    maps a point ``X`` to **normalised** image coordinates ``x = s * Π(R X) + t``,
+    with ``Π(X, Y, Z) = (X, Y)``; ``-1`` is the left (top) image edge and ``+1`` the
+    right (bottom) edge. Pixels follow OpenCV: the centre of the top-left pixel is
+    ``(u, v) = (0, 0)``, so ``u = (x + 1) * W / 2 - 0.5`` and
+    ``v = (y + 1) * H / 2 - 0.5`` (``grid_sample(..., align_corners=False)``).
+    SPIN and HMR write ``s * (Π(X) + t)``; their ``t`` is ours divided by ``s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from kornia.geometry.camera import PinholeCamera
+
+from kornia_tpose.core.check import (
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
+
+__all__ = [
+    "WeakPerspectiveCamera",
+    "weak_perspective_project",
+    "pixels_to_normalized",
+    "normalized_to_pixels",
+    "check_image_size",
+]
+
+
+def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tuple[int, int]:
+    """Validate an image size ``(H, W)`` of two positive ints and return it as a tuple.
+
+    Raises:
+        ValueError: when ``image_size`` is not two positive integers.
+
+    Example:
+        >>> check_image_size((224, 320))
+        (224, 320)
+    """
+    if isinstance(image_size, torch.Tensor) or not isinstance(image_size, Sequence):
+        raise ValueError(f"{name}: expected a pair of ints (H, W), got {image_size!r}")
+    size = tuple(image_size)
+    if len(size) != 2 or not all(
+        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size
+    ):
+        raise ValueError(f"{name}: expected a pair of positive ints (H, W), got {image_size!r}")
+    return size[0], size[1]
+
+
+def _image_scale(
+    image_size: Sequence[int], like: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    height, width = check_image_size(image_size)
+    wh = torch.tensor([width, height], dtype=like.dtype, device=like.device)
+    return wh, wh / 2
+
+
+def normalized_to_pixels(xy: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+    """Normalised image coordinates ``(..., 2)`` to pixel coordinates ``(..., 2)``.
+
+    Convention:
+        ``u = (x + 1) * W / 2 - 0.5``, ``v = (y + 1) * H / 2 - 0.5``: ``x = -1`` is the
+        left edge of the image (``u = -0.5``), the centre of the top-left pixel is
+        ``(0, 0)`` (OpenCV). This is the convention of
+        ``grid_sample(..., align_corners=False)``; kornia's
+        ``denormalize_pixel_coordinates`` uses ``align_corners=True``
+        (``u = (x + 1) * (W - 1) / 2``, ``-1`` at the first pixel's centre) instead.
+
+    Args:
+        xy: normalised coordinates ``(..., 2)`` ordered ``(x, y)``.
+        image_size: ``(H, W)`` in pixels.
+
+    Returns:
+        Pixel coordinates ``(..., 2)`` ordered ``(u, v)``.
+
+    Example:
+        >>> import torch
+        >>> normalized_to_pixels(torch.tensor([[-1.0, -1.0], [1.0, 1.0]]), (4, 8))
+        tensor([[-0.5000, -0.5000],
+                [ 7.5000,  3.5000]])
+    """
+    check_floating(xy, "xy")
+    check_shape(xy, ["*", 2], "xy")
+    _, half = _image_scale(image_size, xy)
+    return (xy + 1) * half - 0.5
+
+
+def pixels_to_normalized(uv: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+    """Pixel coordinates ``(..., 2)`` to normalised image coordinates ``(..., 2)``.
+
+    The inverse of :func:`normalized_to_pixels`.
+
+    Convention:
+        ``x = (u + 0.5) * 2 / W - 1``, ``y = (v + 0.5) * 2 / H - 1``: the centre of the
+        top-left pixel ``(0, 0)`` maps to ``(-1 + 1 / W, -1 + 1 / H)``.
+
+    Args:
+        uv: pixel coordinates ``(..., 2)`` ordered ``(u, v)`` (OpenCV).
+        image_size: ``(H, W)`` in pixels.
+
+    Returns:
+        Normalised coordinates ``(..., 2)`` ordered ``(x, y)``.
+
+    Example:
+        >>> import torch
+        >>> pixels_to_normalized(torch.tensor([[0.0, 0.0]]), (2, 4))
+        tensor([[-0.7500, -0.5000]])
+    """
+    check_floating(uv, "uv")
+    check_shape(uv, ["*", 2], "uv")
+    _, half = _image_scale(image_size, uv)
+    return (uv + 0.5) / half - 1
+
+
+def _check_camera_args(
+    scale: torch.Tensor,
+    translation: torch.Tensor,
+    rotation: torch.Tensor | None,
+    dims: dict[str, int] | None = None,
+) -> dict[str, int]:
+    dims = {} if dims is None else dims
+    check_floating(scale, "scale")
+    check_shape(scale, ["B"], "scale", dims)
+    check_floating(translation, "translation", scale.dtype)
+    check_shape(translation, ["B", 2], "translation", dims)
+    if rotation is not None:
+        check_floating(rotation, "rotation", scale.dtype)
+        check_shape(rotation, ["B", 3, 3], "rotation", dims)
+    check_same_device({"scale": scale, "translation": translation, "rotation": rotation})
+    return dims
+
+
+def _camera_frame(points: torch.Tensor, rotation: torch.Tensor | None) -> torch.Tensor:
+    if rotation is None:
+        return points
+    return points @ rotation.transpose(-1, -2)
+
+
+def weak_perspective_project(
+    points: torch.Tensor,
+    scale: torch.Tensor,
+    translation: torch.Tensor,
+    rotation: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Project points with a weak-perspective camera: ``x = s * Π(R X) + t``.
+
+    Convention:
+        The result is in normalised image coordinates (``-1``/``+1`` the image
+        edges); ``Π`` drops the camera-frame z (OpenCV frame: x right, y down).
+        ``t`` is added after scaling (the paper's Eq. 1); SPIN's ``t`` is ours
+        divided by ``s``.
+
+    Args:
+        points: 3D points ``(B, N, 3)``.
+        scale: ``s``, ``(B,)``.
+        translation: ``t``, ``(B, 2)``, in normalised coordinates.
+        rotation: optional ``R``, ``(B, 3, 3)``; the identity when ``None``.
+
+    Returns:
+        Normalised image coordinates ``(B, N, 2)``.
+
+    Example:
+        >>> import torch
+        >>> x = weak_perspective_project(
+        ...     torch.tensor([[[0.5, -0.5, 3.0]]]), torch.tensor([2.0]), torch.tensor([[0.1, 0.0]])
+        ... )
+        >>> x
+        tensor([[[ 1.1000, -1.0000]]])
+    """
+    dims = _check_camera_args(scale, translation, rotation)
+    check_floating(points, "points", scale.dtype)
+    check_shape(points, ["B", "N", 3], "points", dims)
+    check_same_device({"scale": scale, "points": points})
+    camera_points = _camera_frame(points, rotation)
+    return scale[:, None, None] * camera_points[..., :2] + translation[:, None, :]
+
+
+@dataclass
+class WeakPerspectiveCamera:
+    """A batch of weak-perspective cameras ``x = s * Π(R X) + t`` (TexturePose, Eq. 1).
+
+    The functional form is :func:`weak_perspective_project`; see its ``Convention``.
+
+    Attributes:
+        scale: ``s``, ``(B,)``.
+        translation: ``t``, ``(B, 2)``, in normalised image coordinates.
+        rotation: ``R``, ``(B, 3, 3)``, or ``None`` for the identity.
+
+    Example:
+        >>> import torch
+        >>> cam = WeakPerspectiveCamera.from_vector(torch.tensor([[0.9, 0.0, 0.1]]))
+        >>> cam.project_pixels(torch.zeros(1, 1, 3), image_size=(224, 224))
+        tensor([[[111.5000, 122.7000]]])
+    """
+
+    scale: torch.Tensor
+    translation: torch.Tensor
+    rotation: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        _check_camera_args(self.scale, self.translation, self.rotation)
+
+    @property
+    def batch_size(self) -> int:
+        """The number of cameras ``B``."""
+        return self.scale.shape[0]
+
+    def __len__(self) -> int:
+        return self.batch_size
+
+    @property
+    def device(self) -> torch.device:
+        """The device of the parameters."""
+        return self.scale.device
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of the parameters."""
+        return self.scale.dtype
+
+    def __getitem__(self, index: int | slice | torch.Tensor) -> WeakPerspectiveCamera:
+        """Select cameras along the batch; an ``int`` keeps the batch dimension (B = 1)."""
+        if isinstance(index, int):
+            if not -self.batch_size <= index < self.batch_size:
+                raise IndexError(
+                    f"index: {index} out of range for a batch of {self.batch_size} cameras"
+                )
+            index = slice(index % self.batch_size, index % self.batch_size + 1)
+        rotation = None if self.rotation is None else self.rotation[index]
+        return WeakPerspectiveCamera(self.scale[index], self.translation[index], rotation)
+
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> WeakPerspectiveCamera:
+        """Return the cameras on ``device`` and/or with floating ``dtype``."""
+        if dtype is not None and not dtype.is_floating_point:
+            raise TypeError(f"dtype: expected a floating-point dtype, got {dtype}")
+
+        def move(x: torch.Tensor | None) -> torch.Tensor | None:
+            return None if x is None else x.to(device=device, dtype=dtype)
+
+        return WeakPerspectiveCamera(move(self.scale), move(self.translation), move(self.rotation))
+
+    @classmethod
+    def from_vector(
+        cls, cam: torch.Tensor, rotation: torch.Tensor | None = None
+    ) -> WeakPerspectiveCamera:
+        """Build cameras from the network's camera vector ``(B, 3) = [s, tx, ty]``.
+
+        Convention:
+            ``tx, ty`` are our (paper's) ``t``, added after scaling. A SPIN / HMR
+            vector ``[s, tx', ty']`` converts with ``t = s * t'``.
+        """
+        check_floating(cam, "cam")
+        check_shape(cam, ["B", 3], "cam")
+        return cls(cam[:, 0], cam[:, 1:], rotation)
+
+    def to_vector(self) -> torch.Tensor:
+        """The camera vector ``(B, 3) = [s, tx, ty]`` (the inverse of :meth:`from_vector`)."""
+        return torch.cat([self.scale[:, None], self.translation], dim=-1)
+
+    def _check_points(self, points: torch.Tensor) -> None:
+        check_floating(points, "points", self.dtype)
+        check_shape(points, ["B", "N", 3], "points", {"B": self.batch_size})
+        check_same_device({"camera": self.scale, "points": points})
+
+    def project(self, points: torch.Tensor) -> torch.Tensor:
+        """Project ``points (B, N, 3)`` to normalised image coordinates ``(B, N, 2)``."""
+        return weak_perspective_project(points, self.scale, self.translation, self.rotation)
+
+    def project_pixels(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+        """Project ``points (B, N, 3)`` to pixel coordinates ``(B, N, 2)`` (OpenCV centres).
+
+        ``image_size`` is ``(H, W)``; see :func:`normalized_to_pixels`.
+        """
+        check_image_size(image_size)
+        return normalized_to_pixels(self.project(points), image_size)
+
+    def to_screen(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+        """Screen-space vertices for the rasterizer: ``(B, N, 3)`` = ``(u, v, depth)``.
+
+        Convention:
+            ``(u, v)`` are OpenCV pixels (as :meth:`project_pixels`); depth is the
+            camera-frame z of ``R X`` in the units of ``points`` (metres): larger is
+            farther, the camera looks down ``+z``.
+        """
+        check_image_size(image_size)
+        self._check_points(points)
+        depth = _camera_frame(points, self.rotation)[..., 2:]
+        return torch.cat([self.project_pixels(points, image_size), depth], dim=-1)
+
+    def to_pinhole(
+        self, focal_length: float | torch.Tensor, image_size: Sequence[int]
+    ) -> PinholeCamera:
+        """The perspective camera that this weak-perspective camera approximates.
+
+        Convention:
+            For a focal length ``f`` (pixels, horizontal) and an image ``(H, W)``, the
+            pinhole camera has ``fx = f``, ``fy = f * H / W`` (``fy = f`` for square
+            images), its principal point at the image centre in OpenCV pixels
+            (``cx = W / 2 - 0.5``, ``cy = H / 2 - 0.5``), the rotation ``R`` and the
+            translation ``T = (tx / s, ty / s, 2 f / (s W))``. A point ``X`` whose
+            camera-frame depth ``(R X)_z`` is small against ``T_z`` projects to the
+            same pixel under both cameras; they agree exactly on the plane
+            ``(R X)_z = 0``. (SPIN's ``t`` is ours divided by ``s``, so its
+            translation reads ``(tx', ty', 2 f / (s S))``.)
+
+        Args:
+            focal_length: ``f`` in pixels, a float or a ``(B,)`` tensor.
+            image_size: ``(H, W)`` in pixels.
+
+        Returns:
+            A kornia ``PinholeCamera`` with world-to-camera extrinsics ``[R | T]``.
+        """
+        height, width = check_image_size(image_size)
+        if isinstance(focal_length, torch.Tensor):
+            check_floating(focal_length, "focal_length")
+            check_shape(focal_length, ["B"], "focal_length", {"B": self.batch_size})
+            check_same_device({"camera": self.scale, "focal_length": focal_length})
+            f = focal_length.to(self.dtype)
+        else:
+            if not isinstance(focal_length, (int, float)) or isinstance(focal_length, bool):
+                raise TypeError(
+                    f"focal_length: expected a float or a (B,) tensor, got {focal_length!r}"
+                )
+            f = torch.full_like(self.scale, float(focal_length))
+        if bool((f <= 0).any()):
+            raise ValueError(f"focal_length: expected positive values, got {focal_length}")
+        if bool((self.scale <= 0).any()):
+            raise ValueError("scale: to_pinhole needs positive scales (a camera in front)")
+        batch, kw = self.batch_size, {"dtype": self.dtype, "device": self.device}
+        intrinsics = torch.eye(4, **kw).repeat(batch, 1, 1)
+        intrinsics[:, 0, 0] = f
+        intrinsics[:, 1, 1] = f * height / width
+        intrinsics[:, 0, 2] = width / 2 - 0.5
+        intrinsics[:, 1, 2] = height / 2 - 0.5
+        extrinsics = torch.eye(4, **kw).repeat(batch, 1, 1)
+        if self.rotation is not None:
+            extrinsics[:, :3, :3] = self.rotation
+        extrinsics[:, :2, 3] = self.translation / self.scale[:, None]
+        extrinsics[:, 2, 3] = 2 * f / (self.scale * width)
+        size = torch.ones(batch, **kw)
+        return PinholeCamera(intrinsics, extrinsics, size * height, size * width)
+
+    @classmethod
+    def from_pinhole(
+        cls, pinhole: PinholeCamera, depth: torch.Tensor | None = None
+    ) -> WeakPerspectiveCamera:
+        """The weak-perspective approximation of a perspective camera at a depth.
+
+        A point ``X`` with camera-frame coordinates ``P = R X + T`` projects to
+        ``u = fx * P_x / P_z + cx``; replacing ``P_z`` by a fixed ``depth`` (the
+        body's depth) makes the projection affine, which is the weak-perspective
+        camera with ``s = 2 fx / (W * depth)``, ``t_x = s T_x + 2 (cx + 0.5) / W - 1``,
+        ``t_y = s T_y + 2 (cy + 0.5) / H - 1`` and rotation ``R``. The inverse of
+        :meth:`to_pinhole` (with ``depth = T_z``).
+
+        Args:
+            pinhole: a kornia ``PinholeCamera`` with ``fy / fx = H / W`` (isotropic in
+                normalised coordinates, which every square-pixel square image is).
+            depth: ``(B,)`` camera-frame depth at which the two cameras agree; by
+                default ``T_z``, the depth of the world origin (the body's root for a
+                body centred at the origin).
+
+        Raises:
+            ValueError: when ``fy / fx != H / W`` or a depth is not positive.
+        """
+        intrinsics = check_tensor(pinhole.intrinsics, "pinhole.intrinsics")
+        check_floating(intrinsics, "pinhole.intrinsics")
+        batch = pinhole.batch_size
+        fx, fy, cx, cy = pinhole.fx, pinhole.fy, pinhole.cx, pinhole.cy
+        height, width = pinhole.height.to(fx.dtype), pinhole.width.to(fx.dtype)
+        tol = 1e3 * torch.finfo(fx.dtype).eps
+        if not torch.allclose(fy * width, fx * height, rtol=tol, atol=0):
+            raise ValueError(
+                "pinhole: expected fy / fx == H / W (isotropic in normalised coordinates), "
+                f"got fx={fx.tolist()}, fy={fy.tolist()}, H={height.tolist()}, W={width.tolist()}"
+            )
+        translation = pinhole.translation_vector[..., 0]
+        if depth is None:
+            depth = translation[:, 2]
+            name = "pinhole.tz"
+        else:
+            check_floating(depth, "depth")
+            check_shape(depth, ["B"], "depth", {"B": batch})
+            check_same_device({"pinhole": fx, "depth": depth})
+            depth = depth.to(fx.dtype)
+            name = "depth"
+        if bool((depth <= 0).any()):
+            raise ValueError(f"{name}: expected positive depths, got {depth.tolist()}")
+        scale = 2 * fx / (width * depth)
+        offset = torch.stack([2 * (cx + 0.5) / width - 1, 2 * (cy + 0.5) / height - 1], -1)
+        shift = scale[:, None] * translation[:, :2] + offset
+        return cls(scale, shift, pinhole.rotation_matrix.clone())
