@@ -1,0 +1,15 @@
+"""Regression networks and the adversarial discriminator."""
+
+from kornia_tpose.models.backbone import SmallConvBackbone, resnet50_backbone
+from kornia_tpose.models.discriminator import PoseShapeDiscriminator
+from kornia_tpose.models.regressor import IEFHead, MeanParameters, PoseRegressor, RegressorOutput
+
+__all__ = [
+    "IEFHead",
+    "MeanParameters",
+    "PoseRegressor",
+    "PoseShapeDiscriminator",
+    "RegressorOutput",
+    "SmallConvBackbone",
+    "resnet50_backbone",
+]

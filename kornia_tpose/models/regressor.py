@@ -1,0 +1,240 @@
+"""HMR-style regression head with iterative error feedback (Kanazawa et al. 2018).
+
+The head maps an image feature vector to body-model parameters: one 6D rotation per
+joint (global orientation first), shape coefficients and a weak-perspective camera
+``(s, tx, ty)``. It starts from mean parameters and refines them ``iterations``
+times with one shared MLP that sees the feature and the current estimate, as in HMR;
+TexturePose (paper §3.2) uses the same architecture with 6D rotations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.geometry.rotations import rot6d_to_rotmat, rotmat_to_rot6d
+
+__all__ = ["MeanParameters", "RegressorOutput", "IEFHead", "PoseRegressor"]
+
+
+@dataclass
+class MeanParameters:
+    """The parameters the iterative error feedback starts from.
+
+    Attributes:
+        rotmats: ``(J, 3, 3)`` per-joint rotations, global orientation first.
+        betas: ``(K,)`` shape coefficients.
+        camera: ``(3,)`` weak-perspective camera ``(s, tx, ty)``.
+    """
+
+    rotmats: torch.Tensor
+    betas: torch.Tensor
+    camera: torch.Tensor
+
+    @classmethod
+    def default(
+        cls, num_joints: int = 24, num_betas: int = 10, scale: float = 0.9
+    ) -> MeanParameters:
+        """The rest pose standing upright in front of the camera, mean shape, centred.
+
+        Convention:
+            The global orientation is a rotation of pi about x, which turns the body
+            frame (y up) into the OpenCV camera frame (y down) with the body facing
+            the camera (see the conventions page); every other joint is the identity,
+            the betas are zero and the camera is ``(scale, 0, 0)``.
+
+        Example:
+            >>> MeanParameters.default().rotmats[0]
+            tensor([[ 1.,  0.,  0.],
+                    [ 0., -1.,  0.],
+                    [ 0.,  0., -1.]])
+        """
+        rotmats = torch.eye(3).repeat(num_joints, 1, 1)
+        rotmats[0] = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+        return cls(rotmats, torch.zeros(num_betas), torch.tensor([scale, 0.0, 0.0]))
+
+
+@dataclass
+class RegressorOutput:
+    """What :class:`IEFHead` and :class:`PoseRegressor` return.
+
+    Attributes:
+        rot6d: ``(B, J, 6)`` per-joint 6D rotations, ``"interleaved"`` layout, global
+            orientation first. Feed to a body model with ``pose_type="rot6d"``.
+        rotmats: ``(B, J, 3, 3)`` the same rotations as matrices (Gram-Schmidt).
+        betas: ``(B, K)`` shape coefficients.
+        camera: ``(B, 3)`` weak-perspective camera ``(s, tx, ty)``
+            (``WeakPerspectiveCamera.from_vector``).
+        iterations: the flat parameter vector ``(B, 6J + K + 3)`` after each
+            refinement iteration, last one last (for deep supervision or inspection).
+    """
+
+    rot6d: torch.Tensor
+    rotmats: torch.Tensor
+    betas: torch.Tensor
+    camera: torch.Tensor
+    iterations: list[torch.Tensor]
+
+
+class IEFHead(nn.Module):
+    """Iterative error feedback: ``theta_{t+1} = theta_t + MLP([feature, theta_t])``.
+
+    Args:
+        feature_dim: the length of the feature vector the backbone returns.
+        num_joints: the number of rotations regressed (24 for SMPL).
+        num_betas: the number of shape coefficients.
+        iterations: refinement steps with shared weights (3 in HMR and TexturePose).
+        hidden: width of the two hidden layers (1024 in HMR).
+        dropout: dropout after each hidden layer (0.5 in HMR).
+        mean: the starting parameters; :meth:`MeanParameters.default` when ``None``.
+        init_gain: Xavier gain of the three output layers (0.01 as in HMR); with
+            ``0`` the head outputs exactly the mean parameters at initialisation.
+
+    Convention:
+        The parameter vector is ``[rot6d (J*6, interleaved), betas (K), camera (3)]``
+        and the 6D layout is ``"interleaved"``, i.e. ``R[:, :2]`` flattened row-major.
+    """
+
+    def __init__(
+        self,
+        feature_dim: int,
+        num_joints: int = 24,
+        num_betas: int = 10,
+        iterations: int = 3,
+        hidden: int = 1024,
+        dropout: float = 0.5,
+        mean: MeanParameters | None = None,
+        init_gain: float = 0.01,
+    ) -> None:
+        super().__init__()
+        if feature_dim < 1 or iterations < 1 or num_joints < 1 or num_betas < 0:
+            raise ValueError(
+                "IEFHead: feature_dim, num_joints and iterations must be >= 1 and "
+                f"num_betas >= 0, got {feature_dim}, {num_joints}, {iterations}, {num_betas}"
+            )
+        mean = MeanParameters.default(num_joints, num_betas) if mean is None else mean
+        check_shape(mean.rotmats, [num_joints, 3, 3], "mean.rotmats")
+        check_shape(mean.betas, [num_betas], "mean.betas")
+        check_shape(mean.camera, [3], "mean.camera")
+        self.num_joints = num_joints
+        self.num_betas = num_betas
+        self.iterations = iterations
+        self.param_dim = num_joints * 6 + num_betas + 3
+        init = torch.cat(
+            [
+                rotmat_to_rot6d(mean.rotmats.float()).reshape(-1),
+                mean.betas.float().reshape(-1),
+                mean.camera.float().reshape(-1),
+            ]
+        )
+        self.register_buffer("init_params", init)
+        self.fc = nn.Sequential(
+            nn.Linear(feature_dim + self.param_dim, hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+        )
+        self.dec_pose = nn.Linear(hidden, num_joints * 6)
+        self.dec_betas = nn.Linear(hidden, num_betas)
+        self.dec_camera = nn.Linear(hidden, 3)
+        for layer in (self.dec_pose, self.dec_betas, self.dec_camera):
+            if init_gain == 0:
+                nn.init.zeros_(layer.weight)
+            else:
+                nn.init.xavier_uniform_(layer.weight, gain=init_gain)
+            nn.init.zeros_(layer.bias)
+
+    def forward(self, features: torch.Tensor) -> RegressorOutput:
+        """Regress parameters from ``features`` ``(B, feature_dim)``."""
+        check_floating(features, "features")
+        check_shape(features, ["B", self.fc[0].in_features - self.param_dim], "features")
+        params = self.init_params.to(features.dtype).expand(features.shape[0], -1)
+        history = []
+        for _ in range(self.iterations):
+            hidden = self.fc(torch.cat([features, params], dim=1))
+            delta = torch.cat(
+                [self.dec_pose(hidden), self.dec_betas(hidden), self.dec_camera(hidden)], dim=1
+            )
+            params = params + delta
+            history.append(params)
+        j6 = self.num_joints * 6
+        rot6d = params[:, :j6].reshape(-1, self.num_joints, 6)
+        return RegressorOutput(
+            rot6d=rot6d,
+            rotmats=rot6d_to_rotmat(rot6d),
+            betas=params[:, j6 : j6 + self.num_betas],
+            camera=params[:, j6 + self.num_betas :],
+            iterations=history,
+        )
+
+
+class PoseRegressor(nn.Module):
+    """A backbone followed by an :class:`IEFHead`: images to body parameters.
+
+    Args:
+        backbone: any module mapping images ``(B, C, H, W)`` to features ``(B, D)``.
+        feature_dim: ``D``; read from ``backbone.feature_dim`` when ``None``.
+        **head options**: ``num_joints``, ``num_betas``, ``iterations``, ``hidden``,
+            ``dropout``, ``mean`` and ``init_gain`` as in :class:`IEFHead`.
+
+    Example:
+        >>> from kornia_tpose.models import SmallConvBackbone
+        >>> model = PoseRegressor(SmallConvBackbone(feature_dim=64), hidden=128)
+        >>> out = model(torch.rand(2, 3, 64, 64))
+        >>> out.rot6d.shape, out.betas.shape, out.camera.shape
+        (torch.Size([2, 24, 6]), torch.Size([2, 10]), torch.Size([2, 3]))
+    """
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        feature_dim: int | None = None,
+        *,
+        num_joints: int = 24,
+        num_betas: int = 10,
+        iterations: int = 3,
+        hidden: int = 1024,
+        dropout: float = 0.5,
+        mean: MeanParameters | None = None,
+        init_gain: float = 0.01,
+    ) -> None:
+        super().__init__()
+        if feature_dim is None:
+            feature_dim = getattr(backbone, "feature_dim", None)
+            if feature_dim is None:
+                raise ValueError(
+                    "feature_dim: the backbone has no `feature_dim` attribute; pass it"
+                )
+        self.backbone = backbone
+        self.feature_dim = int(feature_dim)
+        self.head = IEFHead(
+            self.feature_dim,
+            num_joints=num_joints,
+            num_betas=num_betas,
+            iterations=iterations,
+            hidden=hidden,
+            dropout=dropout,
+            mean=mean,
+            init_gain=init_gain,
+        )
+
+    def forward(self, images: torch.Tensor) -> RegressorOutput:
+        """Regress body parameters from ``images`` ``(B, C, H, W)``."""
+        check_floating(images, "images")
+        check_shape(images, ["B", "C", "H", "W"], "images")
+        features = self.backbone(images)
+        if not isinstance(features, torch.Tensor) or features.dim() != 2:
+            got = tuple(features.shape) if isinstance(features, torch.Tensor) else type(features)
+            raise ValueError(f"backbone: expected features of shape (B, D), got {got}")
+        if features.shape[1] != self.feature_dim:
+            raise ValueError(
+                f"backbone: expected features of shape (B, {self.feature_dim}), "
+                f"got {tuple(features.shape)}"
+            )
+        return self.head(features)
+
