@@ -1,0 +1,228 @@
+"""The dataset protocol of TexturePose training: one :class:`PoseSample` per image.
+
+A user's data plugs in as any map-style dataset whose items are :class:`PoseSample`
+(``torch.utils.data.Dataset`` or a plain sequence); :func:`collate_samples` stacks
+them into a :class:`PoseBatch` with a presence mask for every optional label, so that
+the losses skip what a sample lacks instead of seeing a made-up value.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import torch
+
+from kornia_tpose.core.check import check_floating, check_shape
+
+__all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset"]
+
+_OPTIONAL = (
+    "keypoints",
+    "pose",
+    "betas",
+    "joints3d",
+    "vertices",
+    "extrinsics",
+    "mask",
+)
+
+
+@dataclass
+class PoseSample:
+    """One image of a person with whatever labels it has.
+
+    Attributes:
+        image: ``(C, H, W)`` float image, values in ``[0, 1]``.
+        group: id of the person-group the image belongs to: the clip for monocular
+            video, the instant for multi-view. Texture and shape consistency compare
+            images of the same group only.
+        frame: position inside the group (frame number of a clip, camera index of a
+            multi-view instant); the sampler keeps consecutive frames together.
+        keypoints: ``(K, 2)`` 2D keypoints in normalised image coordinates
+            (``[-1, 1]``, see the conventions page), or ``None``.
+        keypoint_confidence: ``(K,)`` confidence per keypoint, 0 for a missing one;
+            required when ``keypoints`` is given.
+        pose: ``(J, 3, 3)`` ground-truth rotation matrices, global orientation first.
+        betas: ``(K_b,)`` ground-truth shape coefficients.
+        joints3d: ``(J3, 3)`` ground-truth 3D joints (metres, camera frame).
+        vertices: ``(N, 3)`` ground-truth vertices (metres, camera frame).
+        extrinsics: ``(4, 4)`` camera-from-world transform of the view, for
+            multi-view mesh consistency with known calibration.
+        mask: ``(H, W)`` person mask, 1 on the person.
+
+    Convention:
+        Keypoints are normalised by each image axis: ``u = (x + 1) * W / 2 - 0.5``
+        (OpenCV pixel centres, ``grid_sample(align_corners=False)``). ``extrinsics``
+        maps world points to the camera frame of the image (x right, y down, z
+        forward), ``X_cam = E[:3, :3] @ X_world + E[:3, 3]``.
+    """
+
+    image: torch.Tensor
+    group: int
+    frame: int = 0
+    keypoints: torch.Tensor | None = None
+    keypoint_confidence: torch.Tensor | None = None
+    pose: torch.Tensor | None = None
+    betas: torch.Tensor | None = None
+    joints3d: torch.Tensor | None = None
+    vertices: torch.Tensor | None = None
+    extrinsics: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        check_floating(self.image, "image")
+        dims = check_shape(self.image, ["C", "H", "W"], "image")
+        if (self.keypoints is None) != (self.keypoint_confidence is None):
+            raise ValueError(
+                "keypoint_confidence: expected it exactly when keypoints are given, got "
+                f"keypoints={'set' if self.keypoints is not None else None}, "
+                f"keypoint_confidence="
+                f"{'set' if self.keypoint_confidence is not None else None}"
+            )
+        if self.keypoints is not None:
+            check_floating(self.keypoints, "keypoints")
+            check_shape(self.keypoints, ["K", 2], "keypoints", dims)
+            check_shape(self.keypoint_confidence, ["K"], "keypoint_confidence", dims)
+        specs = {
+            "pose": ["J", 3, 3],
+            "betas": ["Kb"],
+            "joints3d": ["J3", 3],
+            "vertices": ["N", 3],
+            "extrinsics": [4, 4],
+            "mask": ["H", "W"],
+        }
+        for name, spec in specs.items():
+            value = getattr(self, name)
+            if value is not None:
+                check_floating(value, name)
+                check_shape(value, spec, name, dims)
+
+
+@dataclass
+class PoseBatch:
+    """A batch of :class:`PoseSample`, stacked; see :func:`collate_samples`.
+
+    Attributes:
+        images: ``(B, C, H, W)``.
+        group: ``(B,)`` int64 group ids.
+        frame: ``(B,)`` int64 positions inside the groups.
+        keypoints, keypoint_confidence: ``(B, K, 2)`` and ``(B, K)``; samples without
+            keypoints have confidence 0 everywhere (so every keypoint loss skips them).
+        pose, betas, joints3d, vertices, extrinsics, mask: stacked labels, ``None``
+            when no sample of the batch has the label.
+        has_pose, has_betas, has_joints3d, has_vertices, has_extrinsics, has_mask:
+            ``(B,)`` bool, which samples carry the label; the others hold the identity
+            (``pose``, ``extrinsics``) or zeros, never to be used as a label.
+    """
+
+    images: torch.Tensor
+    group: torch.Tensor
+    frame: torch.Tensor
+    keypoints: torch.Tensor | None = None
+    keypoint_confidence: torch.Tensor | None = None
+    pose: torch.Tensor | None = None
+    betas: torch.Tensor | None = None
+    joints3d: torch.Tensor | None = None
+    vertices: torch.Tensor | None = None
+    extrinsics: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+    has_pose: torch.Tensor | None = None
+    has_betas: torch.Tensor | None = None
+    has_joints3d: torch.Tensor | None = None
+    has_vertices: torch.Tensor | None = None
+    has_extrinsics: torch.Tensor | None = None
+    has_mask: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return self.images.shape[0]
+
+    def to(self, device: torch.device | str) -> PoseBatch:
+        """Move every tensor to ``device``."""
+        moved = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            moved[f.name] = value.to(device) if value is not None else None
+        return PoseBatch(**moved)
+
+
+def _stack_optional(
+    samples: Sequence[PoseSample], name: str
+) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, None]:
+    present = [getattr(s, name) is not None for s in samples]
+    if not any(present):
+        return None, None
+    ref = next(getattr(s, name) for s in samples if getattr(s, name) is not None)
+    fill = torch.eye(ref.shape[-1], dtype=ref.dtype).expand_as(ref) if name in (
+        "pose",
+        "extrinsics",
+    ) else torch.zeros_like(ref)
+    rows = []
+    for i, s in enumerate(samples):
+        value = getattr(s, name)
+        if value is None:
+            value = fill
+        elif value.shape != ref.shape:
+            raise ValueError(
+                f"samples[{i}].{name}: expected shape {tuple(ref.shape)} like the other "
+                f"samples of the batch, got {tuple(value.shape)}"
+            )
+        rows.append(value.to(ref.dtype))
+    return torch.stack(rows), torch.tensor(present)
+
+
+def collate_samples(samples: Sequence[PoseSample]) -> PoseBatch:
+    """Stack samples into a :class:`PoseBatch` (use as a ``DataLoader``'s ``collate_fn``).
+
+    Example:
+        >>> import torch
+        >>> a = PoseSample(torch.rand(3, 8, 8), group=0, betas=torch.ones(10))
+        >>> b = PoseSample(torch.rand(3, 8, 8), group=0, frame=1)
+        >>> batch = collate_samples([a, b])
+        >>> batch.betas.shape, batch.has_betas.tolist(), batch.pose is None
+        (torch.Size([2, 10]), [True, False], True)
+    """
+    if len(samples) == 0:
+        raise ValueError("samples: expected at least one PoseSample, got an empty sequence")
+    for i, s in enumerate(samples):
+        if not isinstance(s, PoseSample):
+            raise TypeError(f"samples[{i}]: expected a PoseSample, got {type(s).__name__}")
+    shapes = {tuple(s.image.shape) for s in samples}
+    if len(shapes) != 1:
+        raise ValueError(f"samples: expected images of one shape, got {sorted(shapes)}")
+    out: dict[str, torch.Tensor | None] = {
+        "images": torch.stack([s.image for s in samples]),
+        "group": torch.tensor([s.group for s in samples], dtype=torch.int64),
+        "frame": torch.tensor([s.frame for s in samples], dtype=torch.int64),
+    }
+    keypoints, has_kp = _stack_optional(samples, "keypoints")
+    if keypoints is not None:
+        conf, _ = _stack_optional(samples, "keypoint_confidence")
+        out["keypoints"] = keypoints
+        out["keypoint_confidence"] = conf * has_kp[:, None].to(conf.dtype)
+    for name in _OPTIONAL[1:]:
+        value, present = _stack_optional(samples, name)
+        out[name] = value
+        out[f"has_{name}"] = present
+    return PoseBatch(**out)
+
+
+class SampleListDataset(torch.utils.data.Dataset):
+    """A map-style dataset over a list of :class:`PoseSample` (kept in memory).
+
+    Attributes:
+        groups: ``group`` of every sample, in order (what :class:`GroupBatchSampler`
+            needs without loading images).
+        frames: ``frame`` of every sample.
+    """
+
+    def __init__(self, samples: Sequence[PoseSample]) -> None:
+        self.samples = list(samples)
+        self.groups = [s.group for s in self.samples]
+        self.frames = [s.frame for s in self.samples]
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, index: int) -> PoseSample:
+        return self.samples[index]
