@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import torch
+from kornia.geometry.camera import PinholeCamera
+from kornia.geometry.linalg import transform_points
 
 from kornia_tpose.core.check import check_floating, check_shape, check_tensor
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.render.fragments import Fragments
 
-__all__ = ["rasterize", "check_raster_inputs"]
+__all__ = ["rasterize", "rasterize_mesh", "screen_vertices_for", "check_raster_inputs"]
 
 # Columns of the per-face table that candidates gather from.
 _X0, _Y0, _X1, _Y1, _X2, _Y2, _Z0, _Z1, _Z2, _AREA = range(10)
@@ -269,3 +272,88 @@ def _rasterize(
         bary=bary.view(batch, height, width, 3),
         zbuf=zbuf.view(batch, height, width),
     )
+
+
+def screen_vertices_for(
+    vertices: torch.Tensor,
+    camera: WeakPerspectiveCamera | PinholeCamera,
+    image_size: tuple[int, int],
+) -> tuple[torch.Tensor, bool]:
+    """Screen-space vertices ``(u, v, depth)`` of a mesh seen by a camera.
+
+    Convention:
+        A :class:`~kornia_tpose.geometry.WeakPerspectiveCamera` gives
+        :meth:`~kornia_tpose.geometry.WeakPerspectiveCamera.to_screen` (OpenCV pixels,
+        depth ``(R X)_z``) and orthographic rasterization. A kornia ``PinholeCamera``
+        gives ``(u, v) = pinhole.project(X)`` read as OpenCV pixels (the principal
+        point ``(cx, cy)`` in the same convention) and depth the camera-frame z of
+        ``extrinsics @ X``; rasterization is then perspective.
+
+    Args:
+        vertices: ``(B, N, 3)`` world (body-frame) vertices, one mesh per camera.
+        camera: ``B`` weak-perspective cameras or a kornia ``PinholeCamera`` of batch ``B``.
+        image_size: ``(H, W)``.
+
+    Returns:
+        ``(screen_vertices (B, N, 3), perspective)``.
+    """
+    check_floating(vertices, "vertices")
+    check_shape(vertices, ["B", "N", 3], "vertices")
+    if isinstance(camera, WeakPerspectiveCamera):
+        return camera.to_screen(vertices, image_size), False
+    if isinstance(camera, PinholeCamera):
+        if camera.batch_size != vertices.shape[0]:
+            raise ValueError(
+                f"camera: expected a PinholeCamera of batch {vertices.shape[0]} (one per mesh "
+                f"of vertices), got batch {camera.batch_size}"
+            )
+        if camera.intrinsics.device != vertices.device or camera.intrinsics.dtype != vertices.dtype:
+            raise ValueError(
+                f"camera: expected intrinsics on {vertices.device} with dtype {vertices.dtype} "
+                f"(those of vertices), got {camera.intrinsics.device}, {camera.intrinsics.dtype}"
+            )
+        depth = transform_points(camera.extrinsics, vertices)[..., 2:]
+        return torch.cat([camera.project(vertices), depth], dim=-1), True
+    raise TypeError(
+        "camera: expected a kornia_tpose.geometry.WeakPerspectiveCamera or a kornia "
+        f"PinholeCamera, got {type(camera).__name__}"
+    )
+
+
+def rasterize_mesh(
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: WeakPerspectiveCamera | PinholeCamera,
+    image_size: tuple[int, int],
+    cull_backfaces: bool = False,
+) -> Fragments:
+    """Rasterize meshes seen by cameras: :func:`screen_vertices_for` then :func:`rasterize`.
+
+    Convention:
+        See :func:`screen_vertices_for` (which projection, which depth) and
+        :func:`rasterize` (pixel centres, ties, windings). Weak-perspective cameras give
+        screen-space barycentrics and ``zbuf = (R X)_z``; pinhole cameras give
+        perspective-correct barycentrics and ``zbuf`` = camera-frame z.
+
+    Args:
+        vertices: ``(B, N, 3)`` vertices, one mesh per camera.
+        faces: ``(F, 3)`` ``int64``.
+        camera: a batch of ``B`` weak-perspective cameras or a kornia ``PinholeCamera``.
+        image_size: ``(H, W)``.
+        cull_backfaces: skip faces turned away from the camera.
+
+    Returns:
+        :class:`~kornia_tpose.render.fragments.Fragments`.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.geometry import WeakPerspectiveCamera
+        >>> verts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]]])
+        >>> cam = WeakPerspectiveCamera(torch.tensor([1.0]), torch.zeros(1, 2))
+        >>> rasterize_mesh(verts, torch.tensor([[0, 1, 2]]), cam, (2, 2)).pix_to_face[0]
+        tensor([[ 0,  0],
+                [ 0, -1]])
+    """
+    screen, perspective = screen_vertices_for(vertices, camera, image_size)
+    return rasterize(screen, faces, image_size, perspective=perspective,
+                     cull_backfaces=cull_backfaces)
