@@ -1,0 +1,147 @@
+"""Loading a mesh's UV layout from a Wavefront ``.obj`` file.
+
+A UV layout pairs each triangle of a mesh with three texture coordinates. Where
+the surface is cut open to lie flat (the *seams*) one mesh vertex has several
+texture coordinates, so an OBJ file indexes positions (``v``) and texture
+coordinates (``vt``) separately: ``f 12/40 13/41 7/39``.
+
+trimesh's loader cannot give both at once: by default it merges and reorders
+vertices, and with ``process=False, maintain_order=True`` it keeps the vertex order
+but stores one texture coordinate per vertex, losing the seams. The body model's
+own vertex order is what every other part of the library indexes, so the ``f``
+records are parsed here directly from the text (``v``, ``vt`` and ``f`` only;
+normals, groups and materials are ignored).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["UVLayout", "layout_digest", "load_uv_obj"]
+
+
+@dataclass(frozen=True)
+class UVLayout:
+    """A triangle mesh's UV layout, in the mesh's own vertex indexing.
+
+    Attributes:
+        uv: ``(T, 2)`` float64 texture coordinates ``(u, v)`` in ``[0, 1]``, origin at
+            the bottom-left of the texture image, ``v`` up (the OBJ convention).
+        uv_faces: ``(F, 3)`` int64: corner ``k`` of face ``f`` has texture coordinate
+            ``uv[uv_faces[f, k]]``.
+        faces: ``(F, 3)`` int64: corner ``k`` of face ``f`` is vertex ``faces[f, k]``
+            of the mesh (0-based, in the file's ``v`` order).
+        vertices: ``(N, 3)`` float64 vertex positions as stored in the file (the rest
+            pose, usually).
+    """
+
+    uv: np.ndarray
+    uv_faces: np.ndarray
+    faces: np.ndarray
+    vertices: np.ndarray
+
+    def digest(self) -> str:
+        """A hash of ``uv``, ``uv_faces`` and ``faces`` (what an atlas depends on)."""
+        return layout_digest(self.uv, self.uv_faces, self.faces)
+
+
+def layout_digest(uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray | None) -> str:
+    """SHA-1 of a UV layout's arrays (float64 / int64 bytes), used as a cache key."""
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(uv, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(uv_faces, dtype=np.int64).tobytes())
+    if faces is not None:
+        h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+def _index(token: str, count: int, kind: str, path: Path, lineno: int) -> int:
+    """Turn a 1-based (or negative, relative) OBJ index into a 0-based one."""
+    i = int(token)
+    j = i - 1 if i > 0 else count + i
+    if i == 0 or not 0 <= j < count:
+        raise ValueError(
+            f"path: {path}:{lineno}: {kind} index {i} out of range (only {count} defined so far)"
+        )
+    return j
+
+
+def load_uv_obj(path: str | Path) -> UVLayout:
+    r"""Read the vertices, texture coordinates and faces of an ``.obj`` file.
+
+    Polygons with more than three corners are split into a triangle fan
+    ``(0, k, k + 1)``, the usual reading of OBJ polygons.
+
+    Args:
+        path: the ``.obj`` file. Every face corner must have a texture coordinate
+            (``v/vt`` or ``v/vt/vn``).
+
+    Returns:
+        The :class:`UVLayout`, indices 0-based, in the file's vertex order.
+
+    Raises:
+        ValueError: when the file has no faces, a corner has no texture coordinate,
+            or an index is out of range.
+
+    Convention:
+        ``uv`` is returned as written in the file: origin at the bottom-left of the
+        texture image, ``v`` up. Face corners keep the file's order, so the winding
+        (counter-clockwise seen from outside for SMPL) is preserved.
+
+    Example:
+        >>> import tempfile, os
+        >>> text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n"
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     p = os.path.join(d, "tri.obj")
+        ...     _ = open(p, "w").write(text)
+        ...     layout = load_uv_obj(p)
+        >>> layout.faces.tolist(), layout.uv_faces.tolist()
+        ([[0, 1, 2]], [[0, 1, 2]])
+    """
+    path = Path(path)
+    vertices: list[list[float]] = []
+    uv: list[list[float]] = []
+    faces: list[list[int]] = []
+    uv_faces: list[list[int]] = []
+    with open(path, encoding="utf-8", errors="replace") as handle:
+        for lineno, line in enumerate(handle, start=1):
+            parts = line.split("#", 1)[0].split()
+            if not parts:
+                continue
+            key = parts[0]
+            if key == "v":
+                vertices.append([float(x) for x in parts[1:4]])
+            elif key == "vt":
+                coords = [float(x) for x in parts[1:3]]
+                if len(coords) < 2:
+                    raise ValueError(f"path: {path}:{lineno}: 'vt' needs two coordinates")
+                uv.append(coords)
+            elif key == "f":
+                corners = parts[1:]
+                if len(corners) < 3:
+                    raise ValueError(f"path: {path}:{lineno}: a face needs at least 3 corners")
+                vi, ti = [], []
+                for corner in corners:
+                    fields = corner.split("/")
+                    if len(fields) < 2 or fields[1] == "":
+                        raise ValueError(
+                            f"path: {path}:{lineno}: face corner {corner!r} has no texture "
+                            "coordinate (expected v/vt or v/vt/vn)"
+                        )
+                    vi.append(_index(fields[0], len(vertices), "vertex", path, lineno))
+                    ti.append(_index(fields[1], len(uv), "texture coordinate", path, lineno))
+                for k in range(1, len(corners) - 1):
+                    faces.append([vi[0], vi[k], vi[k + 1]])
+                    uv_faces.append([ti[0], ti[k], ti[k + 1]])
+    if not faces:
+        raise ValueError(f"path: {path}: expected at least one face ('f' record), found none")
+    return UVLayout(
+        uv=np.asarray(uv, dtype=np.float64).reshape(-1, 2),
+        uv_faces=np.asarray(uv_faces, dtype=np.int64),
+        faces=np.asarray(faces, dtype=np.int64),
+        vertices=np.asarray(vertices, dtype=np.float64).reshape(-1, 3),
+    )
