@@ -1,0 +1,42 @@
+"""Shared fixtures: devices, dtypes and a seeded random generator.
+
+Use the ``device`` and ``dtype`` fixtures (every test that takes them runs on the CPU
+and, when present, on CUDA; in float32 and float64), or the ``DEVICES`` / ``DTYPES``
+lists with ``pytest.mark.parametrize`` directly.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+DEVICES = [
+    pytest.param("cpu", id="cpu"),
+    pytest.param(
+        "cuda",
+        id="cuda",
+        marks=[
+            pytest.mark.cuda,
+            pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device"),
+        ],
+    ),
+]
+DTYPES = [pytest.param(torch.float32, id="float32"), pytest.param(torch.float64, id="float64")]
+
+
+@pytest.fixture(params=DEVICES)
+def device(request: pytest.FixtureRequest) -> torch.device:
+    """The device under test: ``cpu``, plus ``cuda`` when available."""
+    return torch.device(request.param)
+
+
+@pytest.fixture(params=DTYPES)
+def dtype(request: pytest.FixtureRequest) -> torch.dtype:
+    """The floating dtype under test: float32 and float64."""
+    return request.param
+
+
+@pytest.fixture
+def generator() -> torch.Generator:
+    """A CPU ``torch.Generator`` seeded with 0 (draw on the CPU, then move)."""
+    return torch.Generator().manual_seed(0)
