@@ -1,0 +1,96 @@
+import re
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_tpose.core import (
+    ShapeError,
+    check_choice,
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
+
+
+def test_check_shape_binds_named_sizes():
+    dims = check_shape(torch.zeros(2, 5, 3), ["B", "N", 3], "vertices")
+    assert dims == {"B": 2, "N": 5}
+    # The bound sizes carry over to the next check.
+    check_shape(torch.zeros(2, 7), ["B", "K"], "betas", dims)
+    assert dims == {"B": 2, "N": 5, "K": 7}
+
+
+def test_check_shape_repeated_name_must_match():
+    check_shape(torch.zeros(4, 4), ["N", "N"], "square")
+    with pytest.raises(ShapeError, match=re.escape("square: expected shape (N, N), got (4, 3)")):
+        check_shape(torch.zeros(4, 3), ["N", "N"], "square")
+
+
+def test_check_shape_mismatch_with_bound_size_names_expected_value():
+    dims = {"B": 2}
+    with pytest.raises(ShapeError, match=re.escape("betas: expected shape (B=2, 10), got (3, 10)")):
+        check_shape(torch.zeros(3, 10), ["B", 10], "betas", dims)
+    # A failed check binds nothing new.
+    with pytest.raises(ShapeError):
+        check_shape(torch.zeros(2, 3, 9), ["B", "N", 3], "vertices", dims)
+    assert dims == {"B": 2}
+
+
+def test_check_shape_fixed_sizes_and_rank():
+    with pytest.raises(ShapeError, match=re.escape("x: expected shape (B, 3), got (2, 4)")):
+        check_shape(torch.zeros(2, 4), ["B", 3], "x")
+    with pytest.raises(ShapeError, match=re.escape("x: expected shape (B, 3), got (2, 3, 1)")):
+        check_shape(torch.zeros(2, 3, 1), ["B", 3], "x")
+    with pytest.raises(ShapeError, match=re.escape("x: expected shape (), got (1,)")):
+        check_shape(torch.zeros(1), [], "x")
+    assert check_shape(torch.tensor(1.0), [], "x") == {}
+
+
+def test_check_shape_leading_star():
+    assert check_shape(torch.zeros(3), ["*", 3], "aa") == {}
+    assert check_shape(torch.zeros(2, 4, 5, 3), ["*", 3], "aa") == {}
+    assert check_shape(torch.zeros(2, 4, 3, 3), ["*", "J", 3, 3], "rotmats") == {"J": 4}
+    with pytest.raises(ShapeError, match=re.escape("aa: expected shape (*, 3), got (2, 4)")):
+        check_shape(torch.zeros(2, 4), ["*", 3], "aa")
+    with pytest.raises(ShapeError, match=re.escape("r: expected shape (*, 3, 3), got (3,)")):
+        check_shape(torch.zeros(3), ["*", 3, 3], "r")
+
+
+def test_shape_error_is_value_error():
+    assert issubclass(ShapeError, ValueError)
+
+
+def test_check_tensor():
+    x = torch.zeros(1)
+    assert check_tensor(x, "x") is x
+    with pytest.raises(TypeError, match="x: expected a torch.Tensor, got ndarray"):
+        check_tensor(np.zeros(1), "x")
+    with pytest.raises(TypeError, match="vertices: expected a torch.Tensor, got list"):
+        check_shape([1, 2, 3], [3], "vertices")
+
+
+def test_check_floating():
+    check_floating(torch.zeros(1), "x")
+    check_floating(torch.zeros(1, dtype=torch.float64), "x", torch.float64)
+    with pytest.raises(TypeError, match="x: expected a floating-point tensor, got torch.int64"):
+        check_floating(torch.zeros(1, dtype=torch.int64), "x")
+    with pytest.raises(TypeError, match="x: expected dtype torch.float64, got torch.float32"):
+        check_floating(torch.zeros(1), "x", torch.float64)
+
+
+def test_check_same_device():
+    check_same_device({"a": torch.zeros(1), "b": None, "c": torch.zeros(2)})
+    check_same_device({})
+    check_same_device({"a": None})
+    meta = torch.zeros(1, device="meta")
+    with pytest.raises(ValueError, match="b: expected a tensor on cpu \\(the device of a\\)"):
+        check_same_device({"a": torch.zeros(1), "b": meta})
+
+
+def test_check_choice():
+    check_choice("rot6d", ["axis_angle", "rot6d"], "pose_type")
+    message = "pose_type: expected one of ['a', 'b'], got 'c'"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_choice("c", ["a", "b"], "pose_type")
