@@ -1,0 +1,371 @@
+"""Linear blend skinning: the pure functions behind :class:`~kornia_tpose.body.smpl.SMPL`.
+
+The SMPL forward pass (Loper et al. 2015) is, for shape ``beta`` and per-joint
+rotations ``R``:
+
+1. shaped rest vertices ``v_shaped = T + S beta`` (:func:`blend_shapes`);
+2. rest joints ``J = W_J v_shaped`` (:func:`regress_joints`; because it is linear,
+   ``J = W_J T + (W_J S) beta``, which :func:`shaped_joints` evaluates without
+   touching the vertices);
+3. pose-corrected vertices ``v_posed = v_shaped + P (R_1..23 - I)``
+   (:func:`pose_features`, :func:`blend_shapes`);
+4. the kinematic chain: world rotation and position of every joint
+   (:func:`kinematic_chain`), turned into transforms relative to the rest pose
+   (:func:`relative_transforms`);
+5. skinning ``v = sum_j w_j A_j v_posed`` (:func:`skin_vertices`).
+
+:func:`lbs` chains them. Every function is batched over a leading ``B``, works in
+float32 and float64 on any device and is differentiable.
+
+Convention:
+    Rotation matrices act on column vectors. ``parents[j]`` is the parent of joint
+    ``j`` and ``parents[0] = -1`` (the root). The pose-feature vector is the
+    row-major flattening of ``R_j - I`` for joints ``1..J-1`` in joint order (the
+    layout of SMPL's ``posedirs``). Transforms are ``(B, J, 3, 4)`` ``[R | t]``
+    mapping rest-pose points to posed points.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+__all__ = [
+    "LBSOutput",
+    "blend_shapes",
+    "regress_joints",
+    "shaped_joints",
+    "pose_features",
+    "tree_levels",
+    "kinematic_chain",
+    "relative_transforms",
+    "skin_vertices",
+    "lbs",
+]
+
+
+def blend_shapes(
+    coefficients: torch.Tensor, directions: torch.Tensor, base: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Linear blend shapes ``(B, 3, N)``: ``base + sum_k coefficients[:, k] * directions[k]``.
+
+    Args:
+        coefficients: ``(B, K)`` shape coefficients (betas) or pose features.
+        directions: ``(K, 3 * N)`` the blend directions, coordinate-major (see the module
+            convention): SMPL's ``shapedirs`` ``(N, 3, K)`` is
+            ``shapedirs.permute(2, 1, 0).reshape(K, 3 * N)``.
+        base: ``(3, N)`` or ``(3 * N,)`` offsets added to every result (the template).
+
+    Returns:
+        ``(B, 3, N)`` the blended point fields, coordinate-major.
+
+    Example:
+        >>> import torch
+        >>> blend_shapes(torch.ones(2, 4), torch.ones(4, 3 * 5)).shape
+        torch.Size([2, 3, 5])
+    """
+    b = coefficients.shape[0]
+    if base is None:
+        flat = coefficients @ directions
+    else:
+        flat = torch.addmm(base.reshape(1, -1), coefficients, directions)
+    return flat.reshape(b, 3, -1)
+
+
+def regress_joints(regressor: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
+    """Joint locations ``(B, J, 3)`` as fixed linear combinations of vertices.
+
+    Args:
+        regressor: ``(J, N)`` the regression matrix (rows usually sum to one).
+        vertices: ``(B, N, 3)``.
+    """
+    return torch.matmul(regressor, vertices)
+
+
+def shaped_joints(
+    betas: torch.Tensor, joint_template: torch.Tensor, joint_shapedirs: torch.Tensor
+) -> torch.Tensor:
+    """Rest joints ``(B, J, 3)`` of the shaped body without regressing all vertices.
+
+    Equal to ``regress_joints(W_J, v_template + blend_shapes(betas, shapedirs))``
+    because joint regression is linear.
+
+    Args:
+        betas: ``(B, K)``.
+        joint_template: ``(J, 3)`` = ``W_J @ v_template``.
+        joint_shapedirs: ``(K, J * 3)`` = ``W_J`` applied to every shape direction.
+    """
+    offsets = (betas @ joint_shapedirs).reshape(betas.shape[0], -1, 3)
+    return joint_template + offsets
+
+
+def pose_features(rotmats: torch.Tensor) -> torch.Tensor:
+    """The pose-blend-shape input ``(B, (J - 1) * 9)``: ``R_j - I`` for the non-root joints.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` per-joint rotations relative to the parent.
+    """
+    eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device)
+    return (rotmats[:, 1:] - eye).reshape(rotmats.shape[0], -1)
+
+
+@dataclass(frozen=True)
+class _Level:
+    """Joints at one depth of the tree and where their parents sit in the level above."""
+
+    joints: slice | tuple[int, ...]
+    parent_positions: slice | tuple[int, ...]
+
+
+def _as_index(values: Sequence[int]) -> slice | tuple[int, ...]:
+    values = tuple(values)
+    if values == tuple(range(values[0], values[0] + len(values))):
+        return slice(values[0], values[0] + len(values))
+    return values
+
+
+@functools.lru_cache(maxsize=64)
+def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[_Level, ...], tuple[int, ...] | None]:
+    """Group the joints of a kinematic tree by depth.
+
+    Args:
+        parents: ``parents[j]`` is the parent of joint ``j``; ``parents[0] = -1`` and every
+            parent index is smaller than its child's.
+
+    Returns:
+        The levels below the root (each with its joints and their parents' positions in
+        the previous level) and the permutation from level order back to joint order
+        (``None`` when the joints are already sorted by depth, as in SMPL).
+    """
+    if not parents or parents[0] != -1:
+        raise ValueError(f"parents: expected parents[0] == -1, got {list(parents)[:1]}")
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        if not 0 <= parents[j] < j:
+            raise ValueError(
+                f"parents: expected 0 <= parents[{j}] < {j} (topological order), "
+                f"got {parents[j]}"
+            )
+        depth[j] = depth[parents[j]] + 1
+    by_level: list[list[int]] = [[] for _ in range(max(depth) + 1)]
+    for j, d in enumerate(depth):
+        by_level[d].append(j)
+    levels = []
+    for d in range(1, len(by_level)):
+        previous = {joint: k for k, joint in enumerate(by_level[d - 1])}
+        positions = [previous[parents[j]] for j in by_level[d]]
+        levels.append(_Level(_as_index(by_level[d]), _as_index(positions)))
+    order = [j for level in by_level for j in level]
+    inverse = [0] * len(order)
+    for k, j in enumerate(order):
+        inverse[j] = k
+    return tuple(levels), (None if order == list(range(len(order))) else tuple(inverse))
+
+
+def _parents_tuple(parents: torch.Tensor | Sequence[int]) -> tuple[int, ...]:
+    if isinstance(parents, torch.Tensor):
+        return tuple(int(p) for p in parents.tolist())
+    return tuple(int(p) for p in parents)
+
+
+def kinematic_chain(
+    rotmats: torch.Tensor,
+    rest_joints: torch.Tensor,
+    parents: torch.Tensor | Sequence[int],
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """World rotations and positions of every joint (forward kinematics).
+
+    The chain is evaluated one tree depth at a time (9 steps for SMPL's 24 joints),
+    so its cost does not grow with the number of joints at a level.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).
+        rest_joints: ``(B, J, 3)`` joint locations in the rest pose.
+        parents: ``(J,)`` parent indices, ``parents[0] = -1``, parents before children.
+
+    Returns:
+        ``(world_rotmats (B, J, 3, 3), world_joints (B, J, 3))``. The root stays at its
+        rest location: ``world_joints[:, 0] = rest_joints[:, 0]``.
+
+    Convention:
+        ``world_R[j] = world_R[parent] @ R[j]`` and
+        ``world_J[j] = world_J[parent] + world_R[parent] @ (J[j] - J[parent])``.
+    """
+    levels, inverse = tree_levels(_parents_tuple(parents))
+    if inverse is not None:
+        # Level order differs from joint order: work on the permuted rest joints.
+        order = sorted(range(len(inverse)), key=inverse.__getitem__)
+        rotmats, rest_joints = rotmats[:, order], rest_joints[:, order]
+    world_r = [rotmats[:, :1]]
+    world_t = [rest_joints[:, :1]]
+    level_joints = rest_joints[:, :1]
+    for level in levels:
+        parent_r = world_r[-1][:, level.parent_positions]
+        parent_t = world_t[-1][:, level.parent_positions]
+        joints = rest_joints[:, level.joints]
+        offset = joints - level_joints[:, level.parent_positions]
+        world_r.append(parent_r @ rotmats[:, level.joints])
+        world_t.append(parent_t + (parent_r @ offset.unsqueeze(-1)).squeeze(-1))
+        level_joints = joints
+    rot = torch.cat(world_r, dim=1)
+    pos = torch.cat(world_t, dim=1)
+    if inverse is not None:
+        rot, pos = rot[:, list(inverse)], pos[:, list(inverse)]
+    return rot, pos
+
+
+def relative_transforms(
+    world_rotmats: torch.Tensor, world_joints: torch.Tensor, rest_joints: torch.Tensor
+) -> torch.Tensor:
+    """Per-joint transforms ``(B, J, 3, 4)`` from rest-pose points to posed points.
+
+    ``A_j x = world_R_j (x - rest_J_j) + world_J_j``: a point attached rigidly to joint
+    ``j`` is moved from the rest pose into the posed frame.
+    """
+    shift = world_joints - (world_rotmats @ rest_joints.unsqueeze(-1)).squeeze(-1)
+    return torch.cat([world_rotmats, shift.unsqueeze(-1)], dim=-1)
+
+
+class _ApplyBlended(torch.autograd.Function):
+    """``out[b, i, n] = T[b, i, 3, n] + sum_k T[b, i, k, n] v[b, k, n]`` with a fused backward.
+
+    Autograd's generic backward for this per-vertex product would materialise several
+    zero-filled copies of ``T`` (one per slice); this one writes each gradient once.
+    The backward is made of differentiable operations, so double backward works.
+    """
+
+    @staticmethod
+    def forward(ctx, blended: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        ctx.save_for_backward(blended, vertices)
+        out = blended[:, :, 3].clone()
+        for k in range(3):
+            out.addcmul_(blended[:, :, k], vertices[:, None, k])
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:  # noqa: D102
+        blended, vertices = ctx.saved_tensors
+        grad_blended = grad_vertices = None
+        if ctx.needs_input_grad[0]:
+            ones = torch.ones_like(vertices[:, :1])
+            homogeneous = torch.cat([vertices, ones], dim=1)
+            grad_blended = grad[:, :, None] * homogeneous[:, None]
+        if ctx.needs_input_grad[1]:
+            grad_vertices = grad[:, 0, None] * blended[:, 0, :3]
+            for i in range(1, 3):
+                grad_vertices = grad_vertices + grad[:, i, None] * blended[:, i, :3]
+        return grad_blended, grad_vertices
+
+
+def skin_vertices(
+    vertices: torch.Tensor, weights: torch.Tensor, transforms: torch.Tensor
+) -> torch.Tensor:
+    """Linear blend skinning ``v'_n = sum_j weights[n, j] A_j v_n``.
+
+    The per-vertex blended transforms come from one matrix product
+    ``(B * 12, J) x (J, N)``; they are then applied to every vertex.
+
+    Args:
+        vertices: ``(B, 3, N)`` rest-pose (pose-corrected) vertices, coordinate-major.
+        weights: ``(N, J)`` skinning weights.
+        transforms: ``(B, J, 3, 4)`` from :func:`relative_transforms`.
+
+    Returns:
+        ``(B, 3, N)`` skinned vertices, coordinate-major.
+    """
+    b, j = transforms.shape[:2]
+    flat = transforms.permute(0, 2, 3, 1).reshape(b * 12, j)
+    blended = (flat @ weights.t()).reshape(b, 3, 4, -1)
+    return _ApplyBlended.apply(blended, vertices)
+
+
+@dataclass
+class LBSOutput:
+    """What :func:`lbs` returns (all in the model's canonical body frame).
+
+    Attributes:
+        vertices: ``(B, N, 3)`` posed vertices, global orientation applied.
+        joints: ``(B, J, 3)`` posed joints, global orientation applied.
+        canonical_vertices: ``(B, N, 3)`` posed vertices with the root rotation replaced by
+            the identity.
+        canonical_joints: ``(B, J, 3)`` the joints likewise.
+    """
+
+    vertices: torch.Tensor
+    joints: torch.Tensor
+    canonical_vertices: torch.Tensor
+    canonical_joints: torch.Tensor
+
+
+def lbs(
+    rotmats: torch.Tensor,
+    betas: torch.Tensor,
+    v_template: torch.Tensor,
+    shapedirs: torch.Tensor,
+    posedirs: torch.Tensor,
+    joint_template: torch.Tensor,
+    joint_shapedirs: torch.Tensor,
+    parents: torch.Tensor | Sequence[int],
+    lbs_weights: torch.Tensor,
+    weight_sums: torch.Tensor | None = None,
+) -> LBSOutput:
+    """The full SMPL-style forward pass (without translation).
+
+    The kinematic chain runs once, with the root rotation replaced by the identity
+    (the canonical body); the global rotation ``R0`` is then applied rigidly about the
+    root joint ``J0``: since skinning is linear in the transforms,
+    ``v = R0 v_canonical + s (J0 - R0 J0)`` with ``s = sum_j w_j`` (1 for SMPL),
+    which equals skinning with the rotated chain exactly.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` per-joint rotations (index 0: global orientation).
+        betas: ``(B, K)`` shape coefficients.
+        v_template: ``(N, 3)`` template vertices.
+        shapedirs: ``(K, 3 * N)`` shape directions, coordinate-major
+            (see :func:`blend_shapes`).
+        posedirs: ``((J - 1) * 9, 3 * N)`` pose directions, coordinate-major.
+        joint_template: ``(J, 3)`` regressed template joints.
+        joint_shapedirs: ``(K, J * 3)`` regressed shape directions (joint-major).
+        parents: ``(J,)`` parent indices.
+        lbs_weights: ``(N, J)`` skinning weights.
+        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.body.synthetic import synthetic_smpl
+        >>> m = synthetic_smpl()
+        >>> out = lbs(torch.eye(3).expand(1, 24, 3, 3), torch.zeros(1, 10), m.v_template,
+        ...           m.shapedirs, m.posedirs, m.joint_template, m.joint_shapedirs,
+        ...           m.parents, m.lbs_weights)
+        >>> torch.allclose(out.vertices[0], m.v_template, atol=1e-6)
+        True
+    """
+    b = rotmats.shape[0]
+    rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
+    v_shaped = blend_shapes(betas, shapedirs, v_template.t())
+    v_posed = torch.addmm(
+        v_shaped.reshape(b, -1), pose_features(rotmats), posedirs
+    ).reshape(b, 3, -1)
+
+    eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device).expand(b, 1, 3, 3)
+    canonical_rotmats = torch.cat([eye, rotmats[:, 1:]], dim=1)
+    world_r, world_j = kinematic_chain(canonical_rotmats, rest_joints, parents)
+    transforms = relative_transforms(world_r, world_j, rest_joints)
+    canonical = skin_vertices(v_posed, lbs_weights, transforms)
+
+    root_r = rotmats[:, 0]
+    root_j = rest_joints[:, 0]
+    shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
+    if weight_sums is None:
+        weight_sums = lbs_weights.sum(-1)
+    posed = torch.baddbmm(shift[:, :, None] * weight_sums, root_r, canonical)
+    joints = world_j @ root_r.transpose(-1, -2) + shift[:, None]
+    return LBSOutput(
+        vertices=posed.transpose(1, 2).contiguous(),
+        joints=joints,
+        canonical_vertices=canonical.transpose(1, 2).contiguous(),
+        canonical_joints=world_j,
+    )

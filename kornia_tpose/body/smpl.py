@@ -1,0 +1,316 @@
+"""The SMPL body layer: model arrays as buffers, explicit keyword-only inputs."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from os import PathLike
+
+import numpy as np
+import torch
+from torch import nn
+
+from kornia_tpose.body.lbs import lbs, regress_joints, tree_levels
+from kornia_tpose.body.output import BodyOutput
+from kornia_tpose.body.pose import PoseType, pose_to_rotmat
+from kornia_tpose.core.check import ShapeError, check_floating, check_shape
+from kornia_tpose.geometry.rotations import Rot6dLayout
+
+__all__ = ["SMPL", "SMPL_JOINT_NAMES"]
+
+#: The 24 joints of SMPL's kinematic tree, in model order.
+SMPL_JOINT_NAMES = (
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck",
+    "left_collar", "right_collar", "head", "left_shoulder", "right_shoulder",
+    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand",
+)  # fmt: skip
+
+
+def _tensor(value: object, dtype: torch.dtype) -> torch.Tensor:
+    array = value.toarray() if hasattr(value, "toarray") else np.asarray(value)
+    return torch.as_tensor(np.ascontiguousarray(array)).to(dtype).contiguous()
+
+
+class SMPL(nn.Module):
+    """The SMPL body model (Loper et al. 2015) as a stateless layer.
+
+    The forward pass is :func:`kornia_tpose.body.lbs.lbs`; this module holds the model
+    arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. Load an
+    official model file with :meth:`from_file` or the synthetic stand-in with
+    :func:`kornia_tpose.body.synthetic.synthetic_smpl`.
+
+    Args:
+        v_template: ``(N, 3)`` template vertices (T-pose, metres).
+        shapedirs: ``(N, 3, K)`` shape blend shapes.
+        posedirs: ``(N, 3, (J - 1) * 9)`` pose blend shapes.
+        j_regressor: ``(J, N)`` joint regressor (dense or scipy sparse).
+        lbs_weights: ``(N, J)`` skinning weights.
+        faces: ``(F, 3)`` vertex indices, counter-clockwise seen from outside.
+        parents: ``(J,)`` parent of each joint (``parents[0] = -1``).
+        num_betas: keep only the first ``num_betas`` shape components (all by default).
+        joint_names: names of the ``J`` joints (SMPL's when ``J = 24``).
+        dtype: floating dtype of the buffers.
+
+    Convention:
+        Body frame: metres, y up, x towards the body's left, z to the front; the rest
+        pose is the T-pose. ``pose`` holds all ``J`` joints, the global orientation
+        first. Output joints are the ``J`` kinematic-tree joints, in model order.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.body.synthetic import synthetic_smpl
+        >>> smpl = synthetic_smpl()
+        >>> out = smpl(pose=torch.zeros(2, 24, 3), betas=torch.zeros(2, 10))
+        >>> out.vertices.shape == (2, smpl.num_vertices, 3), out.joints.shape
+        (True, torch.Size([2, 24, 3]))
+    """
+
+    def __init__(
+        self,
+        *,
+        v_template: object,
+        shapedirs: object,
+        posedirs: object,
+        j_regressor: object,
+        lbs_weights: object,
+        faces: object,
+        parents: object,
+        num_betas: int | None = None,
+        joint_names: Sequence[str] | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        super().__init__()
+        v_template = _tensor(v_template, torch.float64)
+        shapedirs = _tensor(shapedirs, torch.float64)
+        posedirs = _tensor(posedirs, torch.float64)
+        j_regressor = _tensor(j_regressor, torch.float64)
+        weights = _tensor(lbs_weights, torch.float64)
+        parents = torch.as_tensor(np.asarray(parents).astype(np.int64))
+        n, j = v_template.shape[0], parents.shape[0]
+        dims = {"N": n, "J": j}
+        check_shape(v_template, ["N", 3], "v_template", dims)
+        check_shape(shapedirs, ["N", 3, "K"], "shapedirs", dims)
+        check_shape(posedirs, ["N", 3, (j - 1) * 9], "posedirs", dims)
+        check_shape(j_regressor, ["J", "N"], "j_regressor", dims)
+        check_shape(weights, ["N", "J"], "lbs_weights", dims)
+        total = shapedirs.shape[-1]
+        if num_betas is None:
+            num_betas = total
+        if not 0 < num_betas <= total:
+            raise ValueError(f"num_betas: expected 1..{total} (the model's), got {num_betas}")
+        parents = parents.clone()
+        parents[0] = -1
+        self._parent_list = tuple(int(p) for p in parents.tolist())
+        tree_levels(self._parent_list)  # validates the tree
+        names = list(joint_names) if joint_names is not None else None
+        if names is None:
+            names = list(SMPL_JOINT_NAMES) if j == len(SMPL_JOINT_NAMES) else [
+                f"joint_{i}" for i in range(j)
+            ]
+        if len(names) != j:
+            raise ValueError(f"joint_names: expected {j} names, got {len(names)}")
+        self.joint_names = names
+        self.num_betas = int(num_betas)
+        self.num_joints = int(j)
+        self.num_vertices = int(n)
+
+        shapedirs = shapedirs[:, :, :num_betas]
+        # Joint regression is linear: regress the template and the shape directions once.
+        joint_template = j_regressor @ v_template
+        joint_shapedirs = torch.einsum("jn,nck->kjc", j_regressor, shapedirs)
+        faces_np = np.asarray(faces).astype(np.int64)
+        check_shape(torch.as_tensor(faces_np), ["F", 3], "faces")
+        if faces_np.min() < 0 or faces_np.max() >= n:
+            raise ValueError(f"faces: expected indices in [0, {n}), got [{faces_np.min()}, "
+                             f"{faces_np.max()}]")
+
+        def buffer(name: str, value: torch.Tensor) -> None:
+            self.register_buffer(name, value.to(dtype).contiguous())
+
+        buffer("v_template", v_template)
+        # Coordinate-major blend directions (see kornia_tpose.body.lbs).
+        buffer("shapedirs", shapedirs.permute(2, 1, 0).reshape(num_betas, 3 * n))
+        buffer("posedirs", posedirs.permute(2, 1, 0).reshape(-1, 3 * n))
+        buffer("j_regressor", j_regressor)
+        buffer("joint_template", joint_template)
+        buffer("joint_shapedirs", joint_shapedirs.reshape(num_betas, j * 3))
+        buffer("lbs_weights", weights)
+        buffer("weight_sums", weights.sum(-1))
+        self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
+        self.register_buffer("parents", parents)
+        self._regressor_names: list[str] = []
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_file(
+        cls,
+        path: str | PathLike[str],
+        *,
+        num_betas: int | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> SMPL:
+        """Load an official SMPL model file (``.pkl`` or ``.npz``).
+
+        See :func:`kornia_tpose.body.io.load_smpl_arrays` for the formats and the
+        safety of the ``.pkl`` loader.
+
+        Args:
+            path: the model file (any gender, any number of shape components).
+            num_betas: keep only the first ``num_betas`` shape components.
+            dtype: floating dtype of the buffers.
+        """
+        from kornia_tpose.body.io import load_smpl_arrays
+
+        return cls.from_arrays(load_smpl_arrays(path), num_betas=num_betas, dtype=dtype)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        arrays: Mapping[str, object],
+        *,
+        num_betas: int | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> SMPL:
+        """Build from arrays named as in the official files.
+
+        Args:
+            arrays: ``v_template``, ``shapedirs``, ``posedirs``, ``J_regressor``,
+                ``weights``, ``f`` and ``kintree_table``.
+            num_betas: keep only the first ``num_betas`` shape components.
+            dtype: floating dtype of the buffers.
+        """
+        kintree = np.asarray(arrays["kintree_table"]).astype(np.int64)
+        return cls(
+            v_template=arrays["v_template"],
+            shapedirs=arrays["shapedirs"],
+            posedirs=arrays["posedirs"],
+            j_regressor=arrays["J_regressor"],
+            lbs_weights=arrays["weights"],
+            faces=arrays["f"],
+            parents=kintree[0],
+            num_betas=num_betas,
+            dtype=dtype,
+        )
+
+    # ------------------------------------------------------------ extra joints
+    def add_joint_regressor(self, name: str, regressor: object) -> None:
+        """Register an extra joint regressor ``(K, N)`` (for instance H36M's 17 joints).
+
+        Args:
+            name: the name to use with :meth:`regress_joints` (a Python identifier).
+            regressor: ``(K, N)`` array, tensor or scipy sparse matrix.
+        """
+        if not name.isidentifier():
+            raise ValueError(f"name: expected a Python identifier, got {name!r}")
+        matrix = _tensor(regressor, self.v_template.dtype).to(self.v_template.device)
+        check_shape(matrix, ["K", self.num_vertices], f"regressor {name!r}")
+        self.register_buffer(f"regressor_{name}", matrix)
+        if name not in self._regressor_names:
+            self._regressor_names.append(name)
+
+    @property
+    def joint_regressor_names(self) -> list[str]:
+        """The names of the extra regressors registered with :meth:`add_joint_regressor`."""
+        return list(self._regressor_names)
+
+    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
+        """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a registered regressor."""
+        if regressor_name not in self._regressor_names:
+            raise KeyError(
+                f"regressor_name: no joint regressor named {regressor_name!r}; registered: "
+                f"{self._regressor_names} (add one with add_joint_regressor)"
+            )
+        check_floating(vertices, "vertices")
+        check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
+        matrix = getattr(self, f"regressor_{regressor_name}")
+        return regress_joints(matrix.to(vertices.dtype), vertices)
+
+    # ----------------------------------------------------------------- forward
+    def _check_input(self, x: torch.Tensor, name: str) -> None:
+        check_floating(x, name)
+        ref = self.v_template
+        if x.dtype != ref.dtype:
+            raise TypeError(
+                f"{name}: expected dtype {ref.dtype} (the model's; convert the model with "
+                f".to(dtype) or the input), got {x.dtype}"
+            )
+        if x.device != ref.device:
+            raise ValueError(f"{name}: expected a tensor on {ref.device} (the model's), "
+                             f"got one on {x.device}")
+
+    def forward(
+        self,
+        *,
+        pose: torch.Tensor,
+        betas: torch.Tensor | None = None,
+        transl: torch.Tensor | None = None,
+        pose_type: PoseType = "axis_angle",
+        rot6d_layout: Rot6dLayout = "interleaved",
+    ) -> BodyOutput:
+        """Pose and shape the body.
+
+        Args:
+            pose: all ``J`` joint rotations, the global orientation first:
+                ``(B, J, 3)`` axis-angle, ``(B, J, 3, 3)`` rotation matrices or
+                ``(B, J, 6)`` 6D, as named by ``pose_type``.
+            betas: ``(B, K)`` shape coefficients, ``K <= num_betas`` (missing ones are
+                zero); zeros when ``None``.
+            transl: ``(B, 3)`` translation added to the posed vertices and joints.
+            pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
+            rot6d_layout: ``"interleaved"`` or ``"columns"`` (for ``pose_type="rot6d"``).
+
+        Returns:
+            :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
+            neither the global orientation nor the translation.
+        """
+        self._check_input(pose, "pose")
+        rotmats = pose_to_rotmat(pose, pose_type, self.num_joints, "pose", rot6d_layout)
+        b = rotmats.shape[0]
+        dims = {"B": b}
+        if betas is None:
+            betas = rotmats.new_zeros(b, self.num_betas)
+        else:
+            self._check_input(betas, "betas")
+            check_shape(betas, ["B", "K"], "betas", dims)
+            if dims["K"] > self.num_betas:
+                raise ShapeError(
+                    f"betas: expected shape (B={b}, K<={self.num_betas}), got "
+                    f"{tuple(betas.shape)}"
+                )
+        k = betas.shape[1]
+        if transl is not None:
+            self._check_input(transl, "transl")
+            check_shape(transl, ["B", 3], "transl", dims)
+        out = lbs(
+            rotmats,
+            betas,
+            self.v_template,
+            self.shapedirs[:k],
+            self.posedirs,
+            self.joint_template,
+            self.joint_shapedirs[:k],
+            self._parent_list,
+            self.lbs_weights,
+            self.weight_sums,
+        )
+        vertices, joints = out.vertices, out.joints
+        if transl is not None:
+            vertices = vertices + transl[:, None]
+            joints = joints + transl[:, None]
+        if k < self.num_betas:
+            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - k)], dim=1)
+        return BodyOutput(
+            vertices=vertices,
+            joints=joints,
+            canonical_vertices=out.canonical_vertices,
+            canonical_joints=out.canonical_joints,
+            rotmats=rotmats,
+            betas=betas,
+        )
+
+    def extra_repr(self) -> str:
+        """Sizes shown by ``print(model)``."""
+        return (
+            f"num_vertices={self.num_vertices}, num_joints={self.num_joints}, "
+            f"num_betas={self.num_betas}, faces={tuple(self.faces.shape)}"
+        )
