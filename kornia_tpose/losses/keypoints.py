@@ -1,0 +1,136 @@
+"""The 2D keypoint reprojection loss ``||x - x_gt||`` (paper §3.4, Eq. 5)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.losses.penalties import Penalty, apply_penalty
+
+__all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
+
+
+def split_keypoints(
+    keypoints: torch.Tensor, confidence: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Separate 2D keypoints from their confidences.
+
+    Accepts keypoints ``(B, K, 2)`` with ``confidence`` ``(B, K)`` (or ``None``: every
+    keypoint has confidence 1), or SPIN-style keypoints ``(B, K, 3)`` whose last
+    column is the confidence (then ``confidence`` must be ``None``).
+
+    Returns:
+        ``(xy (B, K, 2), confidence (B, K))``.
+
+    Example:
+        >>> import torch
+        >>> xy, conf = split_keypoints(torch.tensor([[[0.1, 0.2, 0.0]]]))
+        >>> xy, conf
+        (tensor([[[0.1000, 0.2000]]]), tensor([[0.]]))
+    """
+    check_floating(keypoints, "keypoints")
+    if keypoints.dim() != 3 or keypoints.shape[-1] not in (2, 3):
+        raise ValueError(
+            "keypoints: expected shape (B, K, 2), or (B, K, 3) with the confidence as the "
+            f"last column, got {tuple(keypoints.shape)}"
+        )
+    dims = check_shape(keypoints, ["B", "K", keypoints.shape[-1]], "keypoints")
+    if keypoints.shape[-1] == 3:
+        if confidence is not None:
+            raise ValueError(
+                "confidence: keypoints of shape (B, K, 3) already hold the confidence in "
+                "their last column; pass confidence=None or keypoints of shape (B, K, 2)"
+            )
+        return keypoints[..., :2], keypoints[..., 2]
+    if confidence is None:
+        return keypoints, keypoints.new_ones(keypoints.shape[:2])
+    check_floating(confidence, "confidence", keypoints.dtype)
+    check_shape(confidence, ["B", "K"], "confidence", dims)
+    check_same_device({"keypoints": keypoints, "confidence": confidence})
+    return keypoints, confidence
+
+
+def keypoint_loss(
+    points: torch.Tensor,
+    keypoints: torch.Tensor,
+    confidence: torch.Tensor | None = None,
+    *,
+    camera: WeakPerspectiveCamera | None = None,
+    penalty: Penalty = "l2",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    r"""Reprojection loss of 3D joints against 2D keypoints with confidences.
+
+    With a ``camera``, ``points`` are 3D joints ``(B, K, 3)`` projected by
+    :meth:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera.project`
+    (``x = s Π(R X) + t``); without one, ``points`` are already projected ``(B, K, 2)``.
+
+    .. math::
+
+        L = \frac{\sum_{b,k} c_{bk} \sum_{d \in \{x, y\}} \rho(x_{bkd} - x^{gt}_{bkd})}
+                 {\sum_{b,k} c_{bk}},
+
+    the confidence-weighted mean, over the keypoints, of the penalty summed over the
+    two coordinates. A confidence of 0 marks a missing keypoint; with no confidence
+    at all the loss is ``0`` with a zero gradient.
+
+    Convention:
+        Keypoints are in normalised image coordinates (``-1``/``+1`` the image
+        edges, see :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`).
+
+    Args:
+        points: ``(B, K, 3)`` joints (with ``camera``) or ``(B, K, 2)`` projections.
+        keypoints: ``(B, K, 2)``, or ``(B, K, 3)`` with the confidence as the last
+            column (see :func:`split_keypoints`).
+        confidence: ``(B, K)`` non-negative confidences, or ``None``.
+        camera: the weak-perspective cameras of the frames, or ``None``.
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width (normalised units).
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> pred = torch.zeros(1, 2, 2)
+        >>> gt = torch.tensor([[[0.1, 0.0, 1.0], [0.5, 0.5, 0.0]]])  # the 2nd is missing
+        >>> keypoint_loss(pred, gt, penalty="l1")
+        tensor(0.1000)
+    """
+    xy, conf = split_keypoints(keypoints, confidence)
+    check_floating(points, "points", xy.dtype)
+    dims = {"B": xy.shape[0], "K": xy.shape[1]}
+    if camera is not None:
+        check_shape(points, ["B", "K", 3], "points (3D joints, with a camera)", dims)
+        projected = camera.project(points)
+    else:
+        check_shape(points, ["B", "K", 2], "points (2D projections, without a camera)", dims)
+        projected = points
+    check_same_device({"points": points, "keypoints": keypoints})
+    conf = conf.detach()
+    per_keypoint = apply_penalty(projected - xy, penalty, eps).sum(-1)
+    total = conf.sum()
+    return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+class KeypointLoss(nn.Module):
+    """Module form of :func:`keypoint_loss`; stores only its options."""
+
+    def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-3) -> None:
+        super().__init__()
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(
+        self,
+        points: torch.Tensor,
+        keypoints: torch.Tensor,
+        confidence: torch.Tensor | None = None,
+        camera: WeakPerspectiveCamera | None = None,
+    ) -> torch.Tensor:
+        """See :func:`keypoint_loss`."""
+        return keypoint_loss(
+            points, keypoints, confidence, camera=camera, penalty=self.penalty, eps=self.eps
+        )

@@ -1,0 +1,150 @@
+"""The multi-view mesh-consistency loss ``||M_i - M_j||`` (paper §3.4, Eq. 6)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.geometry.transforms import to_view
+from kornia_tpose.losses.pairs import PairMode, check_group, first_in_group, pairwise_penalty
+from kornia_tpose.losses.penalties import Penalty
+
+__all__ = ["MeshConsistencyLoss", "mesh_consistency_loss", "meshes_in_first_view"]
+
+
+def meshes_in_first_view(
+    vertices: torch.Tensor,
+    group: torch.Tensor,
+    rotation: torch.Tensor,
+    translation: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Move each posed mesh into the camera frame of the first view of its group.
+
+    Convention:
+        Extrinsics are world-to-camera, ``X_cam = R X_world + t`` (see
+        :mod:`kornia_tpose.geometry.transforms`). ``vertices[b]`` are in camera
+        ``b``'s frame; the result holds them in the frame of camera ``f``, the first
+        batch element of ``b``'s group (``X_f = R_f R_b^T (X_b - t_b) + t_f``, with
+        :func:`~kornia_tpose.geometry.transforms.to_view`). ``translation=None``
+        means zero translations (rotation-only extrinsics).
+
+    Args:
+        vertices: ``(B, N, 3)`` posed vertices, each in its own camera frame.
+        group: ``(B,)`` integer group ids (the views of one instant).
+        rotation: ``(B, 3, 3)`` world-to-camera rotations of the views.
+        translation: ``(B, 3)`` world-to-camera translations, or ``None``.
+
+    Returns:
+        ``(B, N, 3)`` vertices in the first view's frame of each group.
+    """
+    check_floating(vertices, "vertices")
+    dims = check_shape(vertices, ["B", "N", 3], "vertices")
+    check_group(group, dims["B"])
+    check_floating(rotation, "rotation", vertices.dtype)
+    check_shape(rotation, ["B", 3, 3], "rotation", dims)
+    if translation is None:
+        translation = vertices.new_zeros(dims["B"], 3)
+    check_floating(translation, "translation", vertices.dtype)
+    check_shape(translation, ["B", 3], "translation", dims)
+    check_same_device({"vertices": vertices, "group": group, "rotation": rotation})
+    first = first_in_group(group)
+    return to_view(vertices, rotation, translation, rotation[first], translation[first])
+
+
+def mesh_consistency_loss(
+    vertices: torch.Tensor,
+    group: torch.Tensor,
+    *,
+    rotation: torch.Tensor | None = None,
+    translation: torch.Tensor | None = None,
+    center: bool = False,
+    pairs: PairMode = "all",
+    penalty: Penalty = "l1",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """Mesh consistency: the mean per-vertex penalty ``rho(M_i - M_j)`` within each group.
+
+    Without extrinsics, ``vertices`` are the **canonical** meshes
+    (``BodyOutput.canonical_vertices``: no global orientation), which agree across
+    the views of one instant and are compared directly. With known extrinsics
+    (``rotation``, and optionally ``translation``), ``vertices`` are the **posed**
+    meshes, each in its own camera frame; they are first moved into the frame of the
+    first view of their group (:func:`meshes_in_first_view`). ``center=True``
+    subtracts each mesh's centroid before comparing (after the change of frame), for
+    predictions whose translation is unknown (a weak-perspective camera gives no
+    depth).
+
+    ``L = sum_(i,j) sum_(n,d) rho(M_ind - M_jnd) / (3 N P)``: the mean over the ``P``
+    pairs of :func:`~kornia_tpose.losses.pairs.group_pairs`, the ``N`` vertices and
+    the 3 coordinates. No pair gives ``0`` with a zero gradient.
+
+    Args:
+        vertices: ``(B, N, 3)`` canonical meshes, or posed meshes with extrinsics.
+        group: ``(B,)`` integer group ids.
+        rotation: optional ``(B, 3, 3)`` world-to-camera rotations of the views.
+        translation: optional ``(B, 3)`` world-to-camera translations (needs
+            ``rotation``).
+        center: subtract the per-mesh centroid before comparing.
+        pairs: ``"all"`` or ``"consecutive"``.
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> meshes = torch.zeros(3, 4, 3)
+        >>> meshes[1] += 0.3
+        >>> mesh_consistency_loss(meshes, torch.tensor([0, 0, 1]))
+        tensor(0.3000)
+    """
+    check_floating(vertices, "vertices")
+    dims = check_shape(vertices, ["B", "N", 3], "vertices")
+    check_group(group, dims["B"])
+    check_same_device({"vertices": vertices, "group": group})
+    if rotation is not None:
+        vertices = meshes_in_first_view(vertices, group, rotation, translation)
+    elif translation is not None:
+        raise ValueError("translation: given without rotation; pass both extrinsics")
+    if center:
+        vertices = vertices - vertices.mean(dim=1, keepdim=True)
+    return pairwise_penalty(vertices, group, pairs=pairs, penalty=penalty, eps=eps)
+
+
+class MeshConsistencyLoss(nn.Module):
+    """Module form of :func:`mesh_consistency_loss`; stores only its options."""
+
+    def __init__(
+        self,
+        *,
+        center: bool = False,
+        pairs: PairMode = "all",
+        penalty: Penalty = "l1",
+        eps: float = 1e-3,
+    ) -> None:
+        super().__init__()
+        self.center = center
+        self.pairs = pairs
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(
+        self,
+        vertices: torch.Tensor,
+        group: torch.Tensor,
+        rotation: torch.Tensor | None = None,
+        translation: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """See :func:`mesh_consistency_loss`."""
+        return mesh_consistency_loss(
+            vertices,
+            group,
+            rotation=rotation,
+            translation=translation,
+            center=self.center,
+            pairs=self.pairs,
+            penalty=self.penalty,
+            eps=self.eps,
+        )

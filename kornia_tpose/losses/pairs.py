@@ -1,0 +1,139 @@
+"""Pairs of frames of the same group (same clip, or same instant in multi-view)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+
+from kornia_tpose.core.check import check_choice, check_shape, check_tensor
+from kornia_tpose.losses.penalties import Penalty, apply_penalty
+
+__all__ = [
+    "PairMode",
+    "PAIR_MODES",
+    "check_group",
+    "first_in_group",
+    "group_pairs",
+    "group_pairs_naive",
+    "pairwise_penalty",
+]
+
+PairMode = Literal["all", "consecutive"]
+PAIR_MODES = ("all", "consecutive")
+
+
+def check_group(group: torch.Tensor, batch_size: int | None = None, name: str = "group") -> None:
+    """Check that ``group`` is a 1D integer tensor (of length ``batch_size`` when given).
+
+    Raises:
+        TypeError: when ``group`` is not an integer tensor.
+        ShapeError: when its shape is not ``(batch_size,)``.
+    """
+    check_tensor(group, name)
+    if group.is_floating_point() or group.is_complex() or group.dtype == torch.bool:
+        raise TypeError(f"{name}: expected an integer tensor of group ids, got {group.dtype}")
+    check_shape(group, ["B"], name, None if batch_size is None else {"B": batch_size})
+
+
+def group_pairs(
+    group: torch.Tensor, mode: PairMode = "all"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The index pairs ``(i, j)`` of batch elements that share a group id.
+
+    Convention:
+        Every returned pair has ``i < j`` (``i`` comes first in the batch) and
+        ``group[i] == group[j]``; elements of different groups are never paired and
+        an element is never paired with itself. ``"all"`` gives every such pair,
+        ordered by ``i`` then ``j``; ``"consecutive"`` pairs each element with the
+        next element of the same group in batch order (a group of ``n`` frames gives
+        ``n - 1`` pairs), ordered by group id then batch order. A group with a single
+        element gives no pair.
+
+    Args:
+        group: ``(B,)`` integer group ids (the same clip, or the same instant seen
+            from several cameras); the ids need not be sorted nor contiguous.
+        mode: ``"all"`` or ``"consecutive"``.
+
+    Returns:
+        ``(i, j)``, two ``(P,)`` ``int64`` tensors on ``group``'s device.
+
+    Example:
+        >>> import torch
+        >>> i, j = group_pairs(torch.tensor([0, 0, 1, 0, 1]))
+        >>> torch.stack([i, j]).tolist()
+        [[0, 0, 1, 2], [1, 3, 3, 4]]
+        >>> i, j = group_pairs(torch.tensor([0, 0, 1, 0, 1]), mode="consecutive")
+        >>> torch.stack([i, j]).tolist()
+        [[0, 1, 2], [1, 3, 4]]
+    """
+    check_group(group)
+    check_choice(mode, PAIR_MODES, "mode")
+    if mode == "all":
+        same = group[:, None] == group[None, :]
+        i, j = torch.triu(same, diagonal=1).nonzero(as_tuple=True)
+        return i, j
+    sorted_group, order = torch.sort(group, stable=True)
+    link = (sorted_group[1:] == sorted_group[:-1]).nonzero(as_tuple=True)[0]
+    return order[link], order[link + 1]
+
+
+def group_pairs_naive(group: torch.Tensor, mode: PairMode = "all") -> list[tuple[int, int]]:
+    """Slow, obviously correct reference for :func:`group_pairs` (a Python double loop).
+
+    Returns the pairs as a list of ``(i, j)`` tuples in the same order.
+    """
+    check_choice(mode, PAIR_MODES, "mode")
+    ids = [int(g) for g in group.tolist()]
+    pairs = []
+    if mode == "all":
+        for i in range(len(ids)):
+            for j in range(i + 1, len(ids)):
+                if ids[i] == ids[j]:
+                    pairs.append((i, j))
+        return pairs
+    for gid in sorted(set(ids)):
+        members = [k for k, g in enumerate(ids) if g == gid]
+        pairs.extend(zip(members[:-1], members[1:]))
+    return pairs
+
+
+def first_in_group(group: torch.Tensor) -> torch.Tensor:
+    """For each element, the batch index of the first element of its group.
+
+    Example:
+        >>> import torch
+        >>> first_in_group(torch.tensor([3, 1, 3, 1, 5])).tolist()
+        [0, 1, 0, 1, 4]
+    """
+    check_group(group)
+    same = group[:, None] == group[None, :]
+    return same.to(torch.uint8).argmax(dim=1)
+
+
+def pairwise_penalty(
+    values: torch.Tensor,
+    group: torch.Tensor,
+    *,
+    pairs: PairMode = "all",
+    penalty: Penalty = "l2",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """Mean penalty between the values of paired frames: ``mean rho(x_i - x_j)``.
+
+    The mean runs over the pairs of :func:`group_pairs` and every element of
+    ``values[b]``. Without any pair the result is exactly ``0`` with a zero gradient.
+
+    Args:
+        values: ``(B, ...)`` per-frame values (betas, vertices).
+        group: ``(B,)`` integer group ids.
+        pairs: ``"all"`` or ``"consecutive"``.
+        penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width.
+
+    Returns:
+        A scalar tensor.
+    """
+    i, j = group_pairs(group, pairs)
+    residual = apply_penalty(values[i] - values[j], penalty, eps)
+    return residual.sum() / max(residual.numel(), 1)

@@ -1,0 +1,66 @@
+"""The shape-consistency loss ``||beta_i - beta_j||`` (paper §3.4, Eq. 3)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.losses.pairs import PairMode, check_group, pairwise_penalty
+from kornia_tpose.losses.penalties import Penalty
+
+__all__ = ["ShapeConsistencyLoss", "shape_consistency_loss"]
+
+
+def shape_consistency_loss(
+    betas: torch.Tensor,
+    group: torch.Tensor,
+    *,
+    pairs: PairMode = "all",
+    penalty: Penalty = "l2",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """Shape consistency: the mean penalty ``rho(beta_i - beta_j)`` over the pairs of each group.
+
+    ``L = sum_(i,j) sum_k rho(beta_ik - beta_jk) / (P K)``: the mean over the ``P``
+    pairs of :func:`~kornia_tpose.losses.pairs.group_pairs` and the ``K``
+    coefficients. Frames of different groups are never compared; no pair gives ``0``
+    with a zero gradient.
+
+    Args:
+        betas: ``(B, K)`` predicted shape coefficients.
+        group: ``(B,)`` integer group ids (one person per group).
+        pairs: ``"all"`` or ``"consecutive"``.
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width.
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> betas = torch.tensor([[0.0, 0.0], [1.0, 0.0], [5.0, 5.0]])
+        >>> shape_consistency_loss(betas, torch.tensor([0, 0, 1]))
+        tensor(0.5000)
+    """
+    check_floating(betas, "betas")
+    dims = check_shape(betas, ["B", "K"], "betas")
+    check_group(group, dims["B"])
+    check_same_device({"betas": betas, "group": group})
+    return pairwise_penalty(betas, group, pairs=pairs, penalty=penalty, eps=eps)
+
+
+class ShapeConsistencyLoss(nn.Module):
+    """Module form of :func:`shape_consistency_loss`; stores only its options."""
+
+    def __init__(self, *, pairs: PairMode = "all", penalty: Penalty = "l2", eps: float = 1e-3):
+        super().__init__()
+        self.pairs = pairs
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(self, betas: torch.Tensor, group: torch.Tensor) -> torch.Tensor:
+        """See :func:`shape_consistency_loss`."""
+        return shape_consistency_loss(
+            betas, group, pairs=self.pairs, penalty=self.penalty, eps=self.eps
+        )

@@ -1,0 +1,221 @@
+"""The texture-consistency loss of TexturePose (paper §3.3, Eq. 2)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_choice, check_floating, check_same_device, check_shape
+from kornia_tpose.losses.pairs import PairMode, check_group, group_pairs, group_pairs_naive
+from kornia_tpose.losses.penalties import Penalty, apply_penalty
+from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
+
+__all__ = [
+    "TextureConsistencyLoss",
+    "texture_consistency_loss",
+    "texture_consistency_loss_naive",
+]
+
+Reduction = Literal["mean", "none"]
+
+
+def _pair_weights(
+    texture: torch.Tensor,
+    visibility: torch.Tensor,
+    group: torch.Tensor,
+    texel_weight: torch.Tensor | None,
+) -> torch.Tensor:
+    """Check the arguments; return the detached per-image texel weights ``(B, 1, H, W)``."""
+    check_floating(texture, "texture")
+    dims = check_shape(texture, ["B", "C", "H", "W"], "texture")
+    check_shape(visibility, ["B", 1, "H", "W"], "visibility", dims)
+    if not (visibility.is_floating_point() or visibility.dtype == torch.bool):
+        raise TypeError(f"visibility: expected a float or bool tensor, got {visibility.dtype}")
+    check_group(group, dims["B"])
+    check_same_device({"texture": texture, "visibility": visibility, "group": group})
+    weight = visibility.detach().to(texture.dtype)
+    if texel_weight is not None:
+        check_floating(texel_weight, "texel_weight")
+        check_shape(texel_weight, ["B", 1, "H", "W"], "texel_weight", dims)
+        check_same_device({"texture": texture, "texel_weight": texel_weight})
+        weight = weight * texel_weight.detach().to(texture.dtype)
+    return weight
+
+
+def texture_consistency_loss(
+    texture: torch.Tensor,
+    visibility: torch.Tensor,
+    group: torch.Tensor,
+    *,
+    pairs: PairMode = "all",
+    penalty: Penalty = "l1",
+    eps: float = 1e-3,
+    photometric: bool = False,
+    photometric_eps: float = 1e-4,
+    texel_weight: torch.Tensor | None = None,
+    reduction: Reduction = "mean",
+) -> torch.Tensor:
+    r"""Texture consistency ``||V_ij ⊙ (A_i - A_j)||`` over the pairs of each group.
+
+    The pairs ``(i, j)``, ``i < j``, of frames of the same group come from
+    :func:`~kornia_tpose.losses.pairs.group_pairs`; frames of different groups are
+    never compared. With the per-image texel weights ``w_i = V_i`` (times
+    ``texel_weight`` when given) and ``m_ij = w_i ⊙ w_j`` (the co-visibility),
+
+    .. math::
+
+        L = \frac{\sum_{(i,j)} \sum_{c,t} m_{ij,t}\, \rho(A_{i,c,t} - A_{j,c,t})}
+                 {C \sum_{(i,j)} \sum_t m_{ij,t}},
+
+    the mean penalty per co-visible texel and channel, pooled over all pairs of the
+    batch (a pair counts in proportion to its co-visible area). The scale therefore
+    does not depend on how much of the body is visible. With no co-visible texel
+    (no pair, single-frame groups, zero visibility) the loss is exactly ``0`` with a
+    zero gradient.
+
+    The visibility and the texel weights are detached (they only select texels, as
+    in the paper). The gradient reaches the poses through the texture values.
+
+    With ``photometric=True``, for each pair and channel a gain ``g`` and bias ``b``
+    are fitted on the co-visible texels (closed-form weighted least squares,
+    :func:`~kornia_tpose.losses.photometric.fit_gain_bias`) so that
+    ``g A_i + b ~ A_j``, and the penalty compares ``g A_i + b`` with ``A_j``: a
+    global change of illumination between the frames costs nothing. The fit is
+    **not differentiated** (computed without gradient, then held constant, like the
+    visibility), so the network cannot lower the loss by degrading the fit.
+
+    Args:
+        texture: ``(B, C, R, R)`` texture maps ``A`` (``(B, C, H, W)`` in general).
+        visibility: ``(B, 1, R, R)`` per-texel visibility ``V``, float (``{0, 1}`` or
+            soft weights in ``[0, 1]``) or bool.
+        group: ``(B,)`` integer group ids.
+        pairs: ``"all"`` pairs within a group or ``"consecutive"`` ones (batch order).
+        penalty: ``"l1"`` (the paper's), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (texture units); used only by ``"charbonnier"``.
+        photometric: fit a gain and bias per pair and channel (see above).
+        photometric_eps: ridge of the gain towards 1 in the photometric fit.
+        texel_weight: optional ``(B, 1, R, R)`` non-negative weights per image (a
+            blur or confidence map), multiplied into the visibility; detached.
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: the ``(P,)`` loss of
+            each pair of :func:`group_pairs` (its own normalisation; ``0`` for a pair
+            without co-visible texels).
+
+    Returns:
+        A scalar, or ``(P,)`` with ``reduction="none"``.
+
+    Example:
+        >>> import torch
+        >>> texture = torch.zeros(3, 3, 4, 4)
+        >>> texture[1] = 0.5  # frames 0 and 1 disagree by 0.5; frame 2 is another person
+        >>> loss = texture_consistency_loss(
+        ...     texture, torch.ones(3, 1, 4, 4), torch.tensor([0, 0, 1])
+        ... )
+        >>> loss
+        tensor(0.5000)
+    """
+    check_choice(reduction, ("mean", "none"), "reduction")
+    weight = _pair_weights(texture, visibility, group, texel_weight)
+    i, j = group_pairs(group, pairs)
+    mask = weight[i] * weight[j]
+    source = texture[i]
+    target = texture[j]
+    if photometric:
+        with torch.no_grad():
+            gain, bias = fit_gain_bias(source, target, mask, photometric_eps)
+        source = gain[..., None, None] * source + bias[..., None, None]
+    residual = apply_penalty(source - target, penalty, eps)
+    numerator = (mask * residual).sum(dim=(1, 2, 3))
+    denominator = mask.sum(dim=(1, 2, 3)) * texture.shape[1]
+    if reduction == "none":
+        seen = denominator > 0
+        return torch.where(seen, numerator / torch.where(seen, denominator, 1.0), 0.0)
+    total = denominator.sum()
+    return numerator.sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def texture_consistency_loss_naive(
+    texture: torch.Tensor,
+    visibility: torch.Tensor,
+    group: torch.Tensor,
+    *,
+    pairs: PairMode = "all",
+    penalty: Penalty = "l1",
+    eps: float = 1e-3,
+    photometric: bool = False,
+    photometric_eps: float = 1e-4,
+    texel_weight: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Slow reference for :func:`texture_consistency_loss` (``reduction="mean"``).
+
+    A Python loop over the pairs of :func:`group_pairs_naive`, one pair at a time,
+    with the photometric fit by :func:`fit_gain_bias_naive`.
+    """
+    weight = _pair_weights(texture, visibility, group, texel_weight)
+    numerator = texture.new_zeros(())
+    denominator = 0.0
+    for i, j in group_pairs_naive(group, pairs):
+        mask = weight[i] * weight[j]
+        source = texture[i]
+        if photometric:
+            gain, bias = fit_gain_bias_naive(
+                texture[i][None].detach(), texture[j][None].detach(), mask[None], photometric_eps
+            )
+            gain = gain[0, :, None, None].to(texture.dtype)
+            source = gain * source + bias[0, :, None, None].to(texture.dtype)
+        numerator = numerator + (mask * apply_penalty(source - texture[j], penalty, eps)).sum()
+        denominator += float(mask.sum()) * texture.shape[1]
+    if denominator == 0:
+        return numerator * 0.0
+    return numerator / denominator
+
+
+class TextureConsistencyLoss(nn.Module):
+    """Module form of :func:`texture_consistency_loss`; stores only its options.
+
+    Example:
+        >>> import torch
+        >>> loss = TextureConsistencyLoss(penalty="charbonnier", photometric=True)
+        >>> loss(torch.rand(4, 3, 8, 8), torch.ones(4, 1, 8, 8), torch.tensor([0, 0, 1, 1])).shape
+        torch.Size([])
+    """
+
+    def __init__(
+        self,
+        *,
+        pairs: PairMode = "all",
+        penalty: Penalty = "l1",
+        eps: float = 1e-3,
+        photometric: bool = False,
+        photometric_eps: float = 1e-4,
+        reduction: Reduction = "mean",
+    ) -> None:
+        super().__init__()
+        self.pairs = pairs
+        self.penalty = penalty
+        self.eps = eps
+        self.photometric = photometric
+        self.photometric_eps = photometric_eps
+        self.reduction = reduction
+
+    def forward(
+        self,
+        texture: torch.Tensor,
+        visibility: torch.Tensor,
+        group: torch.Tensor,
+        texel_weight: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """See :func:`texture_consistency_loss`."""
+        return texture_consistency_loss(
+            texture,
+            visibility,
+            group,
+            pairs=self.pairs,
+            penalty=self.penalty,
+            eps=self.eps,
+            photometric=self.photometric,
+            photometric_eps=self.photometric_eps,
+            texel_weight=texel_weight,
+            reduction=self.reduction,
+        )

@@ -1,0 +1,243 @@
+"""Mean per-joint position errors: MPJPE, PA-MPJPE and N-MPJPE, in millimetres."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+
+from kornia_tpose.core.check import check_choice, check_floating, check_same_device, check_shape
+from kornia_tpose.metrics.procrustes import procrustes_align, scale_align
+
+__all__ = [
+    "JointError",
+    "MPJPE",
+    "NMPJPE",
+    "PAMPJPE",
+    "center_on_root",
+    "mpjpe",
+    "n_mpjpe",
+    "pa_mpjpe",
+]
+
+Root = int | Sequence[int] | None
+Reduction = Literal["mean", "none"]
+Alignment = Literal["none", "procrustes", "scale"]
+
+
+def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
+    """Subtract the root joint (or the mean of several joints) from every joint.
+
+    Convention:
+        ``root`` is a joint index (``0``, the pelvis of the Human3.6M-17 order), a
+        sequence of indices whose mean is the root (``(2, 3)``, the hips of the
+        LSP-14 order: the mid-hip pelvis of SPIN's evaluation), or ``None`` (no
+        centring).
+
+    Args:
+        points: ``(B, J, 3)`` joints.
+        root: see above.
+
+    Returns:
+        ``(B, J, 3)`` joints relative to the root.
+
+    Example:
+        >>> import torch
+        >>> center_on_root(torch.tensor([[[1.0, 0, 0], [3.0, 0, 0]]]), (0, 1))
+        tensor([[[-1.,  0.,  0.],
+                 [ 1.,  0.,  0.]]])
+    """
+    if root is None:
+        return points
+    index = [root] if isinstance(root, int) else [int(r) for r in root]
+    joints = points.shape[-2]
+    if not index or any(not -joints <= r < joints for r in index):
+        raise ValueError(f"root: expected joint indices in [0, {joints}), got {root!r}")
+    return points - points[..., index, :].mean(dim=-2, keepdim=True)
+
+
+def _prepare(
+    pred: torch.Tensor, target: torch.Tensor, root: Root, joints: Sequence[int] | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    check_floating(pred, "pred")
+    dims = check_shape(pred, ["B", "J", 3], "pred")
+    check_floating(target, "target", pred.dtype)
+    check_shape(target, ["B", "J", 3], "target", dims)
+    check_same_device({"pred": pred, "target": target})
+    pred = center_on_root(pred, root)
+    target = center_on_root(target, root)
+    if joints is not None:
+        index = torch.as_tensor(joints, dtype=torch.long, device=pred.device)
+        pred, target = pred[:, index], target[:, index]
+    return pred, target
+
+
+def _joint_error(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    alignment: Alignment,
+    root: Root,
+    joints: Sequence[int] | None,
+    reduction: Reduction,
+) -> torch.Tensor:
+    check_choice(reduction, ("mean", "none"), "reduction")
+    pred, target = _prepare(pred, target, root, joints)
+    if alignment == "procrustes":
+        pred = procrustes_align(pred, target).aligned
+    elif alignment == "scale":
+        pred = scale_align(pred, target)
+    per_sample = 1000.0 * torch.linalg.vector_norm(pred - target, dim=-1).mean(dim=-1)
+    return per_sample.mean() if reduction == "mean" else per_sample
+
+
+def mpjpe(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    root: Root = None,
+    joints: Sequence[int] | None = None,
+    reduction: Reduction = "mean",
+) -> torch.Tensor:
+    """Mean per-joint position error, in millimetres.
+
+    ``1000 * mean_j ||pred_j - target_j||`` per sample (inputs in metres), after
+    centring both on their ``root`` (see :func:`center_on_root`) and then keeping the
+    ``joints`` subset (the 14 evaluation joints of the paper:
+    ``joints=H36M_TO_LSP14``, an index list of :mod:`kornia_tpose.body.joints`).
+
+    Args:
+        pred: ``(B, J, 3)`` predicted joints, metres.
+        target: ``(B, J, 3)`` ground-truth joints, metres.
+        root: the root joint(s) to centre on, or ``None``.
+        joints: the joint subset to evaluate, or ``None`` for all.
+        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+
+    Example:
+        >>> import torch
+        >>> mpjpe(torch.zeros(1, 2, 3), torch.tensor([[[0.0, 0.0, 0.01], [0.0, 0.03, 0.0]]]))
+        tensor(20.)
+    """
+    return _joint_error(pred, target, "none", root, joints, reduction)
+
+
+def pa_mpjpe(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    root: Root = None,
+    joints: Sequence[int] | None = None,
+    reduction: Reduction = "mean",
+) -> torch.Tensor:
+    """Reconstruction error (PA-MPJPE), in millimetres.
+
+    :func:`mpjpe` after aligning each predicted pose to its target with the optimal
+    similarity transform (scale, rotation, translation;
+    :func:`~kornia_tpose.metrics.procrustes.procrustes_align`). Root centring does
+    not change it (the alignment has a translation) but is accepted for symmetry.
+
+    Example:
+        >>> import torch
+        >>> target = torch.randn(2, 14, 3, dtype=torch.float64)
+        >>> float(pa_mpjpe(3.0 * target + 1.0, target)) < 1e-9
+        True
+    """
+    return _joint_error(pred, target, "procrustes", root, joints, reduction)
+
+
+def n_mpjpe(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    root: Root = None,
+    joints: Sequence[int] | None = None,
+    reduction: Reduction = "mean",
+) -> torch.Tensor:
+    """Scale-normalised MPJPE (N-MPJPE, Rhodin et al. 2018), in millimetres.
+
+    :func:`mpjpe` after scaling each (root-centred) prediction by its optimal
+    least-squares scale ``s = <pred, target> / <pred, pred>``
+    (:func:`~kornia_tpose.metrics.procrustes.scale_align`); no rotation nor
+    translation.
+
+    Example:
+        >>> import torch
+        >>> target = torch.randn(2, 14, 3, dtype=torch.float64)
+        >>> float(n_mpjpe(0.5 * target, target)) < 1e-9
+        True
+    """
+    return _joint_error(pred, target, "scale", root, joints, reduction)
+
+
+class JointError:
+    """Accumulating joint-error metric (torchmetrics style: update / compute / reset).
+
+    Accumulates the per-sample errors of :func:`mpjpe` (``alignment="none"``),
+    :func:`pa_mpjpe` (``"procrustes"``) or :func:`n_mpjpe` (``"scale"``) over
+    batches, without gradient, and returns their mean in millimetres.
+
+    Args:
+        alignment: ``"none"``, ``"procrustes"`` or ``"scale"``.
+        root: the root joint(s), see :func:`center_on_root`.
+        joints: the joint subset, or ``None``.
+
+    Example:
+        >>> import torch
+        >>> metric = MPJPE()
+        >>> metric.update(torch.zeros(2, 3, 3), torch.full((2, 3, 3), 0.01))
+        >>> metric.update(torch.zeros(1, 3, 3), torch.zeros(1, 3, 3))
+        >>> round(float(metric.compute()), 4)
+        11.547
+    """
+
+    def __init__(
+        self,
+        alignment: Alignment = "none",
+        *,
+        root: Root = None,
+        joints: Sequence[int] | None = None,
+    ) -> None:
+        check_choice(alignment, ("none", "procrustes", "scale"), "alignment")
+        self.alignment = alignment
+        self.root = root
+        self.joints = None if joints is None else list(joints)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every accumulated sample."""
+        self.total = torch.zeros((), dtype=torch.float64)
+        self.count = 0
+
+    @torch.no_grad()
+    def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
+        """Add a batch of ``(B, J, 3)`` predictions and targets (metres)."""
+        errors = _joint_error(pred, target, self.alignment, self.root, self.joints, "none")
+        self.total = self.total + errors.double().sum().cpu()
+        self.count += errors.shape[0]
+
+    def compute(self) -> torch.Tensor:
+        """The mean error over every sample seen, in millimetres (NaN before any update)."""
+        if self.count == 0:
+            return torch.tensor(float("nan"), dtype=torch.float64)
+        return self.total / self.count
+
+
+class MPJPE(JointError):
+    """Accumulating :func:`mpjpe`; see :class:`JointError`."""
+
+    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
+        super().__init__("none", root=root, joints=joints)
+
+
+class PAMPJPE(JointError):
+    """Accumulating :func:`pa_mpjpe` (reconstruction error); see :class:`JointError`."""
+
+    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
+        super().__init__("procrustes", root=root, joints=joints)
+
+
+class NMPJPE(JointError):
+    """Accumulating :func:`n_mpjpe`; see :class:`JointError`."""
+
+    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
+        super().__init__("scale", root=root, joints=joints)

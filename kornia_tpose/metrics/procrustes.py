@@ -1,0 +1,153 @@
+"""Similarity (Procrustes) and scale-only alignment of point sets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+
+__all__ = ["ProcrustesResult", "procrustes_align", "procrustes_align_naive", "scale_align"]
+
+
+@dataclass
+class ProcrustesResult:
+    """The similarity transform aligning ``source`` to ``target`` and its result.
+
+    Attributes:
+        aligned: ``(B, N, 3)`` the transformed source,
+            ``aligned[b, n] = scale[b] * rotation[b] @ source[b, n] + translation[b]``.
+        scale: ``(B,)`` the scale ``s >= 0``.
+        rotation: ``(B, 3, 3)`` a proper rotation (``det = +1``).
+        translation: ``(B, 3)``.
+    """
+
+    aligned: torch.Tensor
+    scale: torch.Tensor
+    rotation: torch.Tensor
+    translation: torch.Tensor
+
+
+def _check_pair(source: torch.Tensor, target: torch.Tensor) -> None:
+    check_floating(source, "source")
+    dims = check_shape(source, ["B", "N", 3], "source")
+    check_floating(target, "target", source.dtype)
+    check_shape(target, ["B", "N", 3], "target", dims)
+    check_same_device({"source": source, "target": target})
+
+
+def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
+    """Per-sample similarity Procrustes: the ``s, R, t`` minimising ``sum ||s R x + t - y||^2``.
+
+    Umeyama's closed form (1991): with the centred sets ``X, Y``, the SVD
+    ``Y^T X / N = U D V^T`` and ``S = diag(1, 1, sign det(U V^T))`` (the reflection
+    fix: ``R`` is always a proper rotation), ``R = U S V^T``,
+    ``s = tr(D S) / var(X)`` and ``t = mean(y) - s R mean(x)``.
+
+    Degenerate sets give finite results: a source whose points all coincide gets
+    ``s = 0`` (every point lands on the target's centroid, with a finite gradient);
+    collinear or coplanar sets get one of their optimal rotations. The function is
+    differentiable (through ``torch.linalg.svd``); its gradient is exact for
+    distinct singular values of ``Y^T X`` and can be ill-conditioned when two of
+    them coincide, as for any SVD-based alignment.
+
+    Args:
+        source: ``(B, N, 3)`` points to align (the prediction).
+        target: ``(B, N, 3)`` points to align to (the ground truth).
+
+    Returns:
+        A :class:`ProcrustesResult`.
+
+    Example:
+        >>> import torch
+        >>> x = torch.randn(1, 6, 3, dtype=torch.float64)
+        >>> rot = torch.tensor([[[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]], dtype=x.dtype)
+        >>> y = 2.0 * x @ rot.transpose(1, 2) + 0.5
+        >>> result = procrustes_align(x, y)
+        >>> bool(torch.allclose(result.aligned, y)), round(float(result.scale), 6)
+        (True, 2.0)
+    """
+    _check_pair(source, target)
+    mean_s = source.mean(dim=1, keepdim=True)
+    mean_t = target.mean(dim=1, keepdim=True)
+    x = source - mean_s
+    y = target - mean_t
+    count = source.shape[1]
+    variance = (x * x).sum(dim=(1, 2)) / count
+    positive = variance > 0
+    # A source collapsed to one point has a zero covariance, whose SVD has no stable
+    # gradient; its rotation is irrelevant (s = 0), so a fixed well-conditioned
+    # matrix stands in and the gradient through it is zero.
+    stand_in = torch.diag(torch.tensor([3.0, 2.0, 1.0], dtype=source.dtype, device=source.device))
+    covariance = torch.where(positive[:, None, None], y.transpose(1, 2) @ x / count, stand_in)
+    u, d, vh = torch.linalg.svd(covariance)
+    sign = torch.where(torch.linalg.det(u @ vh) < 0, -1.0, 1.0).to(source.dtype)
+    fix = torch.cat([torch.ones_like(d[:, :2]), sign[:, None]], dim=1)
+    rotation = u @ (fix[:, :, None] * vh)
+    scale = torch.where(
+        positive, (d * fix).sum(dim=1) / torch.where(positive, variance, 1.0), 0.0
+    )
+    translation = mean_t[:, 0] - scale[:, None] * (rotation @ mean_s[:, 0, :, None])[..., 0]
+    aligned = scale[:, None, None] * source @ rotation.transpose(1, 2) + translation[:, None]
+    return ProcrustesResult(aligned, scale, rotation, translation)
+
+
+def procrustes_align_naive(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
+    """Slow reference for :func:`procrustes_align`: one sample at a time, in float64.
+
+    Follows the textbook steps (Umeyama 1991, Eqs. 38-42) per sample with explicit
+    sums over the points.
+    """
+    _check_pair(source, target)
+    results = []
+    for b in range(source.shape[0]):
+        xs = source[b].double()
+        ys = target[b].double()
+        n = xs.shape[0]
+        mx = sum(xs[k] for k in range(n)) / n
+        my = sum(ys[k] for k in range(n)) / n
+        cov = sum(torch.outer(ys[k] - my, xs[k] - mx) for k in range(n)) / n
+        var = sum(float((xs[k] - mx) @ (xs[k] - mx)) for k in range(n)) / n
+        u, d, vh = torch.linalg.svd(cov)
+        s_fix = torch.eye(3, dtype=torch.float64)
+        if float(torch.linalg.det(u) * torch.linalg.det(vh)) < 0:
+            s_fix[2, 2] = -1.0
+        rot = u @ s_fix @ vh
+        scale = float(torch.trace(torch.diag(d) @ s_fix)) / var if var > 0 else 0.0
+        trans = my - scale * rot @ mx
+        aligned = torch.stack([scale * rot @ xs[k] + trans for k in range(n)])
+        results.append((aligned, scale, rot, trans))
+    dtype = source.dtype
+    return ProcrustesResult(
+        torch.stack([r[0] for r in results]).to(dtype),
+        torch.tensor([r[1] for r in results], dtype=dtype),
+        torch.stack([r[2] for r in results]).to(dtype),
+        torch.stack([r[3] for r in results]).to(dtype),
+    )
+
+
+def scale_align(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Scale each source set by its optimal least-squares scale ``<x, y> / <x, x>``.
+
+    The scale-only alignment of N-MPJPE (Rhodin et al. 2018); no centring is done
+    here (centre both sets on their root first). A source of zeros stays zero.
+
+    Args:
+        source: ``(B, N, 3)``.
+        target: ``(B, N, 3)``.
+
+    Returns:
+        ``(B, N, 3)`` the scaled source.
+
+    Example:
+        >>> import torch
+        >>> scale_align(torch.ones(1, 2, 3), torch.full((1, 2, 3), 3.0))[0, 0]
+        tensor([3., 3., 3.])
+    """
+    _check_pair(source, target)
+    dot = (source * target).sum(dim=(1, 2))
+    norm = (source * source).sum(dim=(1, 2))
+    positive = norm > 0
+    scale = torch.where(positive, dot / torch.where(positive, norm, 1.0), 0.0)
+    return scale[:, None, None] * source
