@@ -1,0 +1,295 @@
+"""Full-supervision terms for labelled samples: SMPL parameters, 3D joints, vertices."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape, check_tensor
+from kornia_tpose.losses.penalties import Penalty, apply_penalty
+from kornia_tpose.metrics.mpjpe import Root, center_on_root
+
+__all__ = [
+    "Joints3dLoss",
+    "SMPLParameterLoss",
+    "VertexLoss",
+    "joints3d_loss",
+    "smpl_parameter_loss",
+    "vertex_loss",
+]
+
+
+def _labelled(mask: torch.Tensor | None, batch_size: int, like: torch.Tensor) -> torch.Tensor:
+    """The ``(B,)`` bool mask of labelled samples (all when ``mask`` is ``None``)."""
+    if mask is None:
+        return torch.ones(batch_size, dtype=torch.bool, device=like.device)
+    check_tensor(mask, "mask")
+    check_shape(mask, ["B"], "mask", {"B": batch_size})
+    check_same_device({"mask": mask, "prediction": like})
+    return mask if mask.dtype == torch.bool else mask != 0
+
+
+def _masked_mean(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    labelled: torch.Tensor,
+    penalty: Penalty,
+    eps: float,
+    weight: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Mean penalty over the elements of the labelled samples (0 when there is none).
+
+    Unlabelled samples never enter the computation: their target is replaced by the
+    detached prediction (a zero residual), so that whatever stands in their target
+    (zeros, NaN) has no effect on the value or the gradient. ``weight`` (broadcast to
+    the residual) weighs the elements, e.g. per-joint confidences.
+    """
+    shape = (-1,) + (1,) * (pred.dim() - 1)
+    keep = labelled.reshape(shape)
+    target = torch.where(keep, target, pred.detach())
+    residual = apply_penalty(pred - target, penalty, eps)
+    weights = keep.to(pred.dtype).expand_as(residual)
+    if weight is not None:
+        weights = weights * torch.where(keep, weight, 0.0).expand_as(residual)
+    total = weights.sum()
+    return (weights * residual).sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def smpl_parameter_loss(
+    pred_rotmats: torch.Tensor,
+    gt_rotmats: torch.Tensor,
+    pred_betas: torch.Tensor,
+    gt_betas: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    *,
+    betas_weight: float = 1.0,
+    penalty: Penalty = "l2",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """SMPL parameter loss on rotation matrices and betas, over labelled samples only.
+
+    ``L = mean rho(R_pred - R_gt) + betas_weight * mean rho(beta_pred - beta_gt)``,
+    each mean running over the elements (``J * 9`` and ``K``) of the labelled samples.
+    Ground-truth poses in another representation convert with
+    :func:`kornia_tpose.body.pose.pose_to_rotmat`.
+
+    Args:
+        pred_rotmats: ``(B, J, 3, 3)`` predicted rotations (the root included or not,
+            as long as ``gt_rotmats`` matches).
+        gt_rotmats: ``(B, J, 3, 3)`` ground-truth rotations.
+        pred_betas: ``(B, K)`` predicted betas.
+        gt_betas: ``(B, K)`` ground-truth betas.
+        mask: ``(B,)`` bool (or 0/1) labelled samples; ``None`` means all. Unlabelled
+            samples contribute nothing (their targets may hold anything); no labelled
+            sample gives ``0`` with a zero gradient.
+        betas_weight: the weight of the betas term.
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width.
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> rot = torch.eye(3).repeat(2, 24, 1, 1)
+        >>> gt_betas = torch.tensor([[1.0] * 10, [float("nan")] * 10])  # sample 1 unlabelled
+        >>> smpl_parameter_loss(rot, rot, torch.zeros(2, 10), gt_betas, torch.tensor([1, 0]))
+        tensor(1.)
+    """
+    check_floating(pred_rotmats, "pred_rotmats")
+    dims = check_shape(pred_rotmats, ["B", "J", 3, 3], "pred_rotmats")
+    check_floating(gt_rotmats, "gt_rotmats", pred_rotmats.dtype)
+    check_shape(gt_rotmats, ["B", "J", 3, 3], "gt_rotmats", dims)
+    check_floating(pred_betas, "pred_betas", pred_rotmats.dtype)
+    check_shape(pred_betas, ["B", "K"], "pred_betas", dims)
+    check_floating(gt_betas, "gt_betas", pred_rotmats.dtype)
+    check_shape(gt_betas, ["B", "K"], "gt_betas", dims)
+    check_same_device(
+        {"pred_rotmats": pred_rotmats, "gt_rotmats": gt_rotmats, "pred_betas": pred_betas}
+    )
+    labelled = _labelled(mask, dims["B"], pred_rotmats)
+    pose = _masked_mean(pred_rotmats, gt_rotmats, labelled, penalty, eps)
+    betas = _masked_mean(pred_betas, gt_betas, labelled, penalty, eps)
+    return pose + betas_weight * betas
+
+
+def joints3d_loss(
+    pred_joints: torch.Tensor,
+    gt_joints: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    confidence: torch.Tensor | None = None,
+    *,
+    root: Root = (2, 3),
+    penalty: Penalty = "l1",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """3D joint loss after pelvis alignment, over labelled samples only.
+
+    Both joint sets are centred on their own root (:func:`kornia_tpose.metrics.center_on_root`;
+    the default ``(2, 3)`` is the mid-hip pelvis of the LSP-14 joint order, SPIN's
+    convention; pass ``0`` for the Human3.6M-17 pelvis, ``None`` for no alignment),
+    then ``L = sum c_bj rho(X_pred - X_gt)_bjd / (3 sum c_bj)`` over the labelled
+    samples ``b``, joints ``j`` and coordinates ``d``, with per-joint confidences
+    ``c`` (1 when not given; 0 marks a missing joint).
+
+    Args:
+        pred_joints: ``(B, J, 3)`` predicted joints (metres).
+        gt_joints: ``(B, J, 3)`` ground truth, or ``(B, J, 4)`` with the confidence as
+            the last column (SPIN style; then ``confidence`` must be ``None``).
+        mask: ``(B,)`` labelled samples, ``None`` for all.
+        confidence: ``(B, J)`` per-joint confidences, or ``None``.
+        root: the root joint(s) to centre on (see above).
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> gt = torch.zeros(1, 4, 3)
+        >>> pred = gt.clone()
+        >>> pred[0, 0, 0] = 0.3  # one coordinate of one joint off by 0.3
+        >>> joints3d_loss(pred, gt, root=None)
+        tensor(0.0250)
+    """
+    check_floating(pred_joints, "pred_joints")
+    dims = check_shape(pred_joints, ["B", "J", 3], "pred_joints")
+    check_floating(gt_joints, "gt_joints", pred_joints.dtype)
+    if gt_joints.dim() == 3 and gt_joints.shape[-1] == 4:
+        if confidence is not None:
+            raise ValueError(
+                "confidence: gt_joints of shape (B, J, 4) already hold the confidence in "
+                "their last column; pass confidence=None or gt_joints of shape (B, J, 3)"
+            )
+        check_shape(gt_joints, ["B", "J", 4], "gt_joints", dims)
+        gt_joints, confidence = gt_joints[..., :3], gt_joints[..., 3]
+    check_shape(gt_joints, ["B", "J", 3], "gt_joints (or (B, J, 4) with confidence)", dims)
+    if confidence is not None:
+        check_floating(confidence, "confidence", pred_joints.dtype)
+        check_shape(confidence, ["B", "J"], "confidence", dims)
+        confidence = confidence.detach()[..., None]
+    check_same_device({"pred_joints": pred_joints, "gt_joints": gt_joints})
+    labelled = _labelled(mask, dims["B"], pred_joints)
+    pred = center_on_root(pred_joints, root)
+    gt = center_on_root(gt_joints, root)
+    return _masked_mean(pred, gt, labelled, penalty, eps, confidence)
+
+
+def vertex_loss(
+    pred_vertices: torch.Tensor,
+    gt_vertices: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    *,
+    penalty: Penalty = "l1",
+    eps: float = 1e-3,
+) -> torch.Tensor:
+    """Per-vertex loss ``mean rho(V_pred - V_gt)`` over labelled samples only.
+
+    The mean runs over the labelled samples, the vertices and the coordinates; no
+    labelled sample gives ``0`` with a zero gradient. No alignment is applied: pass
+    both meshes in the same frame (e.g. canonical vertices, or both root-centred).
+
+    Args:
+        pred_vertices: ``(B, N, 3)`` predicted vertices (metres).
+        gt_vertices: ``(B, N, 3)`` ground-truth vertices.
+        mask: ``(B,)`` labelled samples, ``None`` for all.
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+
+    Returns:
+        A scalar tensor.
+
+    Example:
+        >>> import torch
+        >>> labelled = torch.tensor([True, False])
+        >>> vertex_loss(torch.zeros(2, 5, 3), torch.full((2, 5, 3), 0.1), labelled)
+        tensor(0.1000)
+    """
+    check_floating(pred_vertices, "pred_vertices")
+    dims = check_shape(pred_vertices, ["B", "N", 3], "pred_vertices")
+    check_floating(gt_vertices, "gt_vertices", pred_vertices.dtype)
+    check_shape(gt_vertices, ["B", "N", 3], "gt_vertices", dims)
+    check_same_device({"pred_vertices": pred_vertices, "gt_vertices": gt_vertices})
+    labelled = _labelled(mask, dims["B"], pred_vertices)
+    return _masked_mean(pred_vertices, gt_vertices, labelled, penalty, eps)
+
+
+class SMPLParameterLoss(nn.Module):
+    """Module form of :func:`smpl_parameter_loss`; stores only its options."""
+
+    def __init__(
+        self, *, betas_weight: float = 1.0, penalty: Penalty = "l2", eps: float = 1e-3
+    ) -> None:
+        super().__init__()
+        self.betas_weight = betas_weight
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(
+        self,
+        pred_rotmats: torch.Tensor,
+        gt_rotmats: torch.Tensor,
+        pred_betas: torch.Tensor,
+        gt_betas: torch.Tensor,
+        mask: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """See :func:`smpl_parameter_loss`."""
+        return smpl_parameter_loss(
+            pred_rotmats,
+            gt_rotmats,
+            pred_betas,
+            gt_betas,
+            mask,
+            betas_weight=self.betas_weight,
+            penalty=self.penalty,
+            eps=self.eps,
+        )
+
+
+class Joints3dLoss(nn.Module):
+    """Module form of :func:`joints3d_loss`; stores only its options."""
+
+    def __init__(self, *, root: Root = (2, 3), penalty: Penalty = "l1", eps: float = 1e-3):
+        super().__init__()
+        self.root = root
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(
+        self,
+        pred_joints: torch.Tensor,
+        gt_joints: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        confidence: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """See :func:`joints3d_loss`."""
+        return joints3d_loss(
+            pred_joints,
+            gt_joints,
+            mask,
+            confidence,
+            root=self.root,
+            penalty=self.penalty,
+            eps=self.eps,
+        )
+
+
+class VertexLoss(nn.Module):
+    """Module form of :func:`vertex_loss`; stores only its options."""
+
+    def __init__(self, *, penalty: Penalty = "l1", eps: float = 1e-3) -> None:
+        super().__init__()
+        self.penalty = penalty
+        self.eps = eps
+
+    def forward(
+        self,
+        pred_vertices: torch.Tensor,
+        gt_vertices: torch.Tensor,
+        mask: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """See :func:`vertex_loss`."""
+        return vertex_loss(
+            pred_vertices, gt_vertices, mask, penalty=self.penalty, eps=self.eps
+        )
