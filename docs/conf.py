@@ -1,0 +1,42 @@
+"""Sphinx configuration for kornia-tpose (built with ``-W``: warnings are errors)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(".."))
+
+import kornia_tpose  # noqa: E402
+
+project = "kornia-tpose"
+author = "kornia-tpose developers"
+copyright = "2026, kornia-tpose developers"
+release = kornia_tpose.__version__
+version = release
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.viewcode",
+    "sphinx.ext.mathjax",
+]
+
+# No network: no intersphinx; references to torch / kornia objects stay plain text.
+nitpicky = False
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
+templates_path: list[str] = []
+
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"members": True, "show-inheritance": True}
+# open3d needs the system library libusb-1.0-0 to import; the API pages do not.
+autodoc_mock_imports = ["open3d"]
+
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+# Dataclass fields are documented in "Attributes:" sections; render them as
+# :ivar: fields so that they do not clash with the attributes autodoc finds.
+napoleon_use_ivar = True
+napoleon_custom_sections = [("Convention", "notes_style")]
+
+html_theme = "furo"
+html_title = f"kornia-tpose {release}"
