@@ -1,0 +1,418 @@
+"""Reading and writing SMPL model files: ``.pkl`` (official) and ``.npz`` (converted).
+
+The official ``.pkl`` files (SMPL, SMPLify downloads) are Python-2 pickles, read with
+``encoding="latin1"``, whose arrays may be ``chumpy.ch.Ch`` objects and whose
+``J_regressor`` is a ``scipy.sparse`` matrix. A pickle can run arbitrary code when
+loaded, so :func:`load_smpl_arrays` uses a **restricted unpickler**: it admits only
+numpy array and dtype reconstruction, scipy's CSC/CSR matrices, ``chumpy.ch.Ch``
+(replaced by a stand-in that yields the array it holds, so chumpy need not be
+installed) and the few builtins those need (``set``, ``object``, ``copy_reg``'s
+reconstructor). Any other class or function raises :class:`UnsafePickleError`,
+naming it, before anything is called.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copyreg
+import importlib
+import io
+import pickle
+import struct
+from collections.abc import Mapping
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+from scipy import sparse
+
+__all__ = [
+    "SMPLFileError",
+    "UnsafePickleError",
+    "REQUIRED_KEYS",
+    "load_smpl_arrays",
+    "validate_smpl_arrays",
+    "convert_pkl_to_npz",
+    "run_convert_smpl",
+    "write_official_pkl",
+]
+
+#: The arrays an SMPL model file must hold.
+REQUIRED_KEYS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "f",
+                 "kintree_table")
+
+
+class SMPLFileError(ValueError):
+    """A file is not a readable SMPL model (wrong format, missing or misshapen arrays)."""
+
+
+class UnsafePickleError(pickle.UnpicklingError):
+    """A pickle references a class or function that an SMPL model file never needs."""
+
+
+class _ChumpyArray:
+    """Stand-in for ``chumpy.ch.Ch``: keeps the pickled state, yields its array ``x``."""
+
+    def __setstate__(self, state: object) -> None:
+        self.state = state
+
+    def array(self) -> np.ndarray:
+        state = self.state if isinstance(self.state, dict) else {}
+        if "x" not in state:
+            raise SMPLFileError("a chumpy object in the file holds no array ('x' missing)")
+        return _plain(state["x"])
+
+
+def _numpy_reconstruct() -> object:
+    for module in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            return importlib.import_module(module)._reconstruct
+        except (ImportError, AttributeError):
+            continue
+    raise ImportError("numpy: cannot find multiarray._reconstruct")
+
+
+def _numpy_scalar() -> object:
+    for module in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            return importlib.import_module(module).scalar
+        except (ImportError, AttributeError):
+            continue
+    raise ImportError("numpy: cannot find multiarray.scalar")
+
+
+def _allowed() -> dict[tuple[str, str], object]:
+    table: dict[tuple[str, str], object] = {
+        ("numpy", "ndarray"): np.ndarray,
+        ("numpy", "dtype"): np.dtype,
+        ("chumpy.ch", "Ch"): _ChumpyArray,
+        ("_codecs", "encode"): __import__("codecs").encode,
+    }
+    for module in ("numpy.core.multiarray", "numpy._core.multiarray"):
+        table[(module, "_reconstruct")] = _numpy_reconstruct()
+        table[(module, "scalar")] = _numpy_scalar()
+    for module in ("scipy.sparse.csc", "scipy.sparse._csc", "scipy.sparse"):
+        table[(module, "csc_matrix")] = sparse.csc_matrix
+    for module in ("scipy.sparse.csr", "scipy.sparse._csr", "scipy.sparse"):
+        table[(module, "csr_matrix")] = sparse.csr_matrix
+    for module in ("__builtin__", "builtins"):
+        table[(module, "set")] = set
+        table[(module, "frozenset")] = frozenset
+        table[(module, "object")] = object
+    for module in ("copy_reg", "copyreg"):
+        table[(module, "_reconstructor")] = copyreg._reconstructor
+    return table
+
+
+class _RestrictedUnpickler(pickle.Unpickler):
+    """Resolves only the globals an SMPL file needs; refuses everything else."""
+
+    _table: dict[tuple[str, str], object] | None = None
+
+    def find_class(self, module: str, name: str) -> object:  # noqa: D102
+        if _RestrictedUnpickler._table is None:
+            _RestrictedUnpickler._table = _allowed()
+        try:
+            return _RestrictedUnpickler._table[(module, name)]
+        except KeyError:
+            raise UnsafePickleError(
+                f"refusing to load {module}.{name}: an SMPL model file holds only numpy "
+                "arrays, scipy sparse matrices and chumpy arrays; this pickle references "
+                "another class or function and was not run"
+            ) from None
+
+
+def _plain(value: object) -> object:
+    """Replace chumpy stand-ins by their arrays, recursively."""
+    if isinstance(value, _ChumpyArray):
+        return value.array()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def _load_pkl(path: Path) -> dict[str, object]:
+    with open(path, "rb") as handle:
+        try:
+            data = _RestrictedUnpickler(handle, encoding="latin1").load()
+        except UnsafePickleError as err:
+            raise UnsafePickleError(f"path: {path}: {err}") from None
+        except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError) as err:
+            raise SMPLFileError(f"path: {path} is not a readable pickle ({err})") from None
+    if not isinstance(data, dict):
+        raise SMPLFileError(
+            f"path: {path} is not an SMPL model: expected a dict of arrays, got "
+            f"{type(data).__name__}"
+        )
+    return {str(k): v for k, v in _plain(data).items()}
+
+
+def _load_npz(path: Path) -> dict[str, object]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except ValueError as err:
+        raise SMPLFileError(
+            f"path: {path} holds pickled objects, which are not loaded ({err}); convert the "
+            "original .pkl with kornia_tpose.body.io.convert_pkl_to_npz"
+        ) from None
+    except (OSError, EOFError) as err:
+        raise SMPLFileError(f"path: {path} is not a readable .npz file ({err})") from None
+
+
+def _shape(value: object) -> tuple[int, ...]:
+    return tuple(getattr(value, "shape", np.shape(value)))
+
+
+def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -> None:
+    """Raise :class:`SMPLFileError` unless ``arrays`` hold a consistent SMPL model.
+
+    Checks that every key of :data:`REQUIRED_KEYS` is present and that the shapes
+    agree: ``v_template (N, 3)``, ``shapedirs (N, 3, K)``, ``posedirs (N, 3, (J-1)*9)``,
+    ``J_regressor (J, N)``, ``weights (N, J)``, ``f (F, 3)`` with indices below ``N``,
+    ``kintree_table (2, J)``.
+    """
+    missing = [k for k in REQUIRED_KEYS if k not in arrays]
+    if missing:
+        raise SMPLFileError(
+            f"{source} is not an SMPL model: missing {missing} (found {sorted(arrays)})"
+        )
+    shapes = {k: _shape(arrays[k]) for k in REQUIRED_KEYS}
+    vt = shapes["v_template"]
+    kt = shapes["kintree_table"]
+    bad = []
+    if len(vt) != 2 or vt[1] != 3:
+        bad.append(f"v_template: expected (N, 3), got {vt}")
+    if len(kt) != 2 or kt[0] != 2:
+        bad.append(f"kintree_table: expected (2, J), got {kt}")
+    if not bad:
+        n, j = vt[0], kt[1]
+        expected = {
+            "shapedirs": (n, 3, "K"),
+            "posedirs": (n, 3, (j - 1) * 9),
+            "J_regressor": (j, n),
+            "weights": (n, j),
+            "f": ("F", 3),
+        }
+        for key, want in expected.items():
+            got = shapes[key]
+            if len(got) != len(want) or any(
+                isinstance(w, int) and w != g for w, g in zip(want, got)
+            ):
+                bad.append(f"{key}: expected {want} (N={n}, J={j}), got {got}")
+    if not bad:
+        faces = np.asarray(arrays["f"])
+        if faces.size and (faces.min() < 0 or faces.max() >= vt[0]):
+            bad.append(f"f: expected vertex indices in [0, {vt[0]}), got "
+                       f"[{faces.min()}, {faces.max()}]")
+    if bad:
+        raise SMPLFileError(f"{source} is not a consistent SMPL model: " + "; ".join(bad))
+
+
+def load_smpl_arrays(path: str | PathLike[str]) -> dict[str, object]:
+    """Read an SMPL model file into a dict of arrays (``J_regressor`` may stay sparse).
+
+    Args:
+        path: an official ``.pkl`` (neutral, male or female; any number of shape
+            components) or an ``.npz`` holding the same keys.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        SMPLFileError: unknown extension, unreadable file, missing or misshapen arrays.
+        UnsafePickleError: the pickle references anything but model arrays.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"path: SMPL model file {path} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".pkl":
+        arrays = _load_pkl(path)
+    elif suffix == ".npz":
+        arrays = _load_npz(path)
+    else:
+        raise SMPLFileError(
+            f"path: unknown SMPL model format {suffix!r} for {path} (expected .pkl or .npz)"
+        )
+    validate_smpl_arrays(arrays, str(path))
+    out = {}
+    for key, value in arrays.items():
+        out[key] = value if sparse.issparse(value) else np.asarray(value)
+    return out
+
+
+def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Path:
+    """Convert an official ``.pkl`` into a clean ``.npz`` (plain arrays, dense regressor).
+
+    Keeps the required arrays (:data:`REQUIRED_KEYS`) and every other numeric array
+    of the file (``J``, ``weights_prior``, ...); drops strings and nested objects.
+
+    Returns:
+        The path written (``dst``).
+    """
+    arrays = load_smpl_arrays(src)
+    clean = {}
+    for key, value in arrays.items():
+        if sparse.issparse(value):
+            value = value.toarray()
+        value = np.asarray(value)
+        if key in REQUIRED_KEYS or value.dtype.kind in "biuf":
+            clean[key] = value
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with open(dst, "wb") as handle:  # np.savez would append ".npz" to other suffixes
+        np.savez(handle, **clean)
+    return dst
+
+
+def run_convert_smpl(args: argparse.Namespace) -> int:
+    """CLI entry ``kornia-tpose convert-smpl SRC DST``: ``args.src`` and ``args.dst``."""
+    out = convert_pkl_to_npz(args.src, args.dst)
+    print(f"wrote {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------- writing
+class _Py2Pickler:
+    """Writes a protocol-2 pickle the way Python 2's cPickle wrote the SMPL files."""
+
+    def __init__(self) -> None:
+        self.out = io.BytesIO()
+
+    def raw(self, data: bytes) -> None:
+        self.out.write(data)
+
+    def glob(self, module: str, name: str) -> None:
+        self.raw(b"c" + f"{module}\n{name}\n".encode("ascii"))
+
+    def string(self, data: bytes) -> None:  # a Python 2 ``str``
+        if len(data) < 256:
+            self.raw(b"U" + bytes([len(data)]) + data)
+        else:
+            self.raw(b"T" + struct.pack("<i", len(data)) + data)
+
+    def integer(self, value: int) -> None:
+        if 0 <= value < 256:
+            self.raw(b"K" + bytes([value]))
+        elif 0 <= value < 65536:
+            self.raw(b"M" + struct.pack("<H", value))
+        else:
+            self.raw(b"J" + struct.pack("<i", value))
+
+    def tuple(self, items: tuple) -> None:
+        if len(items) > 3:
+            self.raw(b"(")
+        for item in items:
+            self.value(item)
+        self.raw({0: b")", 1: b"\x85", 2: b"\x86", 3: b"\x87"}.get(len(items), b"t"))
+
+    def dict(self, items: Mapping) -> None:
+        self.raw(b"}")
+        if items:
+            self.raw(b"(")
+            for key, value in items.items():
+                self.value(key)
+                self.value(value)
+            self.raw(b"u")
+
+    def dtype(self, dtype: np.dtype) -> None:
+        self.glob("numpy", "dtype")
+        self.tuple((dtype.str[1:], 0, 1))
+        self.raw(b"R")
+        order = "|" if dtype.itemsize == 1 else "<"
+        self.tuple((3, order, None, None, None, -1, -1, 0))
+        self.raw(b"b")
+
+    def array(self, array: np.ndarray) -> None:
+        array = np.ascontiguousarray(array)
+        array = array.astype(array.dtype.newbyteorder("<"))
+        self.glob("numpy.core.multiarray", "_reconstruct")
+        self.glob("numpy", "ndarray")
+        self.tuple((0,))
+        self.string(b"b")
+        self.raw(b"\x87R(")
+        self.integer(1)
+        self.tuple(tuple(int(s) for s in array.shape))
+        self.dtype(array.dtype)
+        self.raw(b"\x89")
+        self.string(array.tobytes())
+        self.raw(b"tb")
+
+    def new_object(self, module: str, name: str, state: Mapping) -> None:
+        self.glob(module, name)
+        self.raw(b")\x81")
+        self.dict(state)
+        self.raw(b"b")
+
+    def value(self, value: object) -> None:
+        if value is None:
+            self.raw(b"N")
+        elif isinstance(value, bool):
+            self.raw(b"\x88" if value else b"\x89")
+        elif isinstance(value, int):
+            self.integer(value)
+        elif isinstance(value, float):
+            self.raw(b"G" + struct.pack(">d", value))
+        elif isinstance(value, str):
+            self.string(value.encode("latin-1"))
+        elif isinstance(value, tuple):
+            self.tuple(value)
+        elif isinstance(value, dict):
+            self.dict(value)
+        elif isinstance(value, set):
+            self.glob("__builtin__", "set")
+            self.raw(b"]" + (b"(" if value else b""))
+            for item in value:
+                self.value(item)
+            self.raw((b"e" if value else b"") + b"\x85R")
+        elif isinstance(value, _ChValue):
+            state = {"x": value.array, "_dirty_vars": set(), "_itr": None,
+                     "_depends_on_deps": {}, "_make_dense": False, "_make_sparse": False}
+            self.new_object("chumpy.ch", "Ch", state)
+        elif sparse.issparse(value):
+            m = sparse.csc_matrix(value)
+            state = {"_shape": tuple(int(s) for s in m.shape), "maxprint": 50,
+                     "indptr": m.indptr.astype(np.int32), "indices": m.indices.astype(np.int32),
+                     "data": m.data}
+            self.new_object("scipy.sparse.csc", "csc_matrix", state)
+        elif isinstance(value, np.ndarray):
+            self.array(value)
+        else:
+            raise TypeError(f"value: cannot write {type(value).__name__} to an SMPL pickle")
+
+
+class _ChValue:
+    """Marks an array to be written as a ``chumpy.ch.Ch`` object."""
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array = np.asarray(array, dtype=np.float64)
+
+
+#: The arrays stored as chumpy objects by :func:`write_official_pkl`.
+_CHUMPY_KEYS = ("v_template", "shapedirs", "weights")
+
+
+def write_official_pkl(path: str | PathLike[str], arrays: Mapping[str, object]) -> Path:
+    """Write arrays as an official-style SMPL ``.pkl`` (Python-2 protocol-2 pickle).
+
+    ``v_template``, ``shapedirs`` and ``weights`` are stored as ``chumpy.ch.Ch``
+    objects (their state holds the array as ``x``), ``J_regressor`` as a
+    ``scipy.sparse.csc.csc_matrix``, the rest as numpy arrays, with the ``bs_style``
+    and ``bs_type`` strings of the official files. Neither chumpy nor Python 2 is
+    needed to write or to read it (see :func:`load_smpl_arrays`).
+    """
+    validate_smpl_arrays(arrays)
+    content: dict[str, object] = {"bs_style": "lbs", "bs_type": "lrotmin"}
+    for key, value in arrays.items():
+        if key in _CHUMPY_KEYS:
+            content[key] = _ChValue(np.asarray(value))
+        elif sparse.issparse(value):
+            content[key] = value
+        else:
+            content[key] = np.asarray(value)
+    writer = _Py2Pickler()
+    writer.raw(b"\x80\x02")
+    writer.dict(content)
+    writer.raw(b".")
+    path = Path(path)
+    path.write_bytes(writer.out.getvalue())
+    return path
