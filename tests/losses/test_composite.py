@@ -1,0 +1,108 @@
+import pytest
+import torch
+from torch import nn
+
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.losses import (
+    TERM_NAMES,
+    LossInputs,
+    TextureConsistencyLoss,
+    TexturePoseLoss,
+    joints3d_loss,
+    keypoint_loss,
+    lsgan_generator_loss,
+    mesh_consistency_loss,
+    shape_consistency_loss,
+    smpl_parameter_loss,
+    texture_consistency_loss,
+    vertex_loss,
+)
+
+
+def _full_inputs(dtype=torch.float64):
+    g = torch.Generator().manual_seed(0)
+
+    def r(*s):
+        return torch.randn(*s, generator=g, dtype=dtype)
+
+    return LossInputs(
+        group=torch.tensor([0, 0, 1, 1]),
+        texture=r(4, 3, 6, 6),
+        visibility=(r(4, 1, 6, 6) > 0).to(dtype),
+        betas=r(4, 10),
+        mesh_vertices=r(4, 7, 3),
+        joints=r(4, 5, 3),
+        camera=WeakPerspectiveCamera.from_vector(r(4, 3)),
+        keypoints=r(4, 5, 2),
+        keypoint_confidence=r(4, 5).abs(),
+        fake_scores=r(4, 25),
+        pred_rotmats=r(4, 24, 3, 3),
+        gt_rotmats=r(4, 24, 3, 3),
+        gt_betas=r(4, 10),
+        smpl_mask=torch.tensor([True, False, True, False]),
+        pred_joints3d=r(4, 14, 3),
+        gt_joints3d=r(4, 14, 3),
+        pred_vertices=r(4, 7, 3),
+        gt_vertices=r(4, 7, 3),
+        vertices_mask=torch.tensor([False, True, True, True]),
+    )
+
+
+def test_every_term_equals_its_function_and_total_is_weighted_sum():
+    x = _full_inputs()
+    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5]))
+    out = TexturePoseLoss(weights)(x)
+    expected = {
+        "texture": texture_consistency_loss(x.texture, x.visibility, x.group),
+        "shape": shape_consistency_loss(x.betas, x.group),
+        "mesh": mesh_consistency_loss(x.mesh_vertices, x.group),
+        "keypoints": keypoint_loss(x.joints, x.keypoints, x.keypoint_confidence, camera=x.camera),
+        "adversarial": lsgan_generator_loss(x.fake_scores),
+        "smpl": smpl_parameter_loss(x.pred_rotmats, x.gt_rotmats, x.betas, x.gt_betas,
+                                    x.smpl_mask),
+        "joints3d": joints3d_loss(x.pred_joints3d, x.gt_joints3d),
+        "vertices": vertex_loss(x.pred_vertices, x.gt_vertices, x.vertices_mask),
+    }
+    assert set(out.terms) == set(expected)
+    for name, value in expected.items():
+        torch.testing.assert_close(out.terms[name], value)
+    total = sum(weights[k] * v for k, v in expected.items())
+    torch.testing.assert_close(out.total, total)
+    logs = out.to_dict()
+    assert set(logs) == {"loss", *(f"loss/{k}" for k in expected)}
+
+
+def test_absent_inputs_and_zero_weights_are_skipped():
+    x = _full_inputs()
+    x.gt_joints3d = None
+    out = TexturePoseLoss({"texture": 1.0, "joints3d": 1.0, "shape": 0.0})(x)
+    assert set(out.terms) == {"texture"}
+    torch.testing.assert_close(out.total, out.terms["texture"])
+    empty = TexturePoseLoss({"texture": 1.0})(LossInputs())
+    assert float(empty.total) == 0.0 and empty.terms == {}
+
+
+def test_custom_module_and_unknown_names():
+    x = _full_inputs()
+    custom = TextureConsistencyLoss(penalty="charbonnier", photometric=True)
+    out = TexturePoseLoss({"texture": 2.0}, modules={"texture": custom})(x)
+    torch.testing.assert_close(
+        out.terms["texture"],
+        texture_consistency_loss(x.texture, x.visibility, x.group, penalty="charbonnier",
+                                 photometric=True),
+    )
+    with pytest.raises(ValueError, match="weights.*textur"):
+        TexturePoseLoss({"textur": 1.0})
+    with pytest.raises(ValueError, match="modules"):
+        TexturePoseLoss({"texture": 1.0}, modules={"prior": nn.Identity()})
+    with pytest.raises(TypeError, match="inputs"):
+        TexturePoseLoss({"texture": 1.0})({"texture": x.texture})
+
+
+def test_backward_through_the_total():
+    x = _full_inputs()
+    x.texture.requires_grad_()
+    x.betas.requires_grad_()
+    out = TexturePoseLoss({"texture": 1.0, "shape": 1.0, "smpl": 1.0})(x)
+    out.total.backward()
+    assert x.texture.grad is not None and bool(torch.isfinite(x.betas.grad).all())

@@ -1,0 +1,132 @@
+import pytest
+import torch
+
+from kornia_tpose.core.check import ShapeError
+from kornia_tpose.losses import (
+    Joints3dLoss,
+    SMPLParameterLoss,
+    VertexLoss,
+    apply_penalty,
+    joints3d_loss,
+    smpl_parameter_loss,
+    vertex_loss,
+)
+
+
+def _rand(*shape, seed=0, dtype=torch.float64):
+    return torch.randn(*shape, generator=torch.Generator().manual_seed(seed), dtype=dtype)
+
+
+@pytest.mark.parametrize("penalty", ["l1", "l2", "charbonnier"])
+def test_smpl_parameter_loss_matches_loop_over_labelled(penalty, dtype, device):
+    pr, gr = _rand(4, 24, 3, 3, seed=1), _rand(4, 24, 3, 3, seed=2)
+    pb, gb = _rand(4, 10, seed=3), _rand(4, 10, seed=4)
+    mask = torch.tensor([True, False, True, False])
+    gr[1] = float("nan")  # unlabelled samples may hold anything
+    gb[3] = float("inf")
+    args = [x.to(dtype=dtype, device=device) for x in (pr, gr, pb, gb)]
+    loss = smpl_parameter_loss(*args, mask.to(device), betas_weight=0.5, penalty=penalty, eps=0.1)
+    pose = torch.stack([apply_penalty(pr[b] - gr[b], penalty, 0.1).mean() for b in (0, 2)])
+    betas = torch.stack([apply_penalty(pb[b] - gb[b], penalty, 0.1).mean() for b in (0, 2)])
+    expected = pose.mean() + 0.5 * betas.mean()
+    torch.testing.assert_close(loss.cpu().double(), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_unlabelled_targets_never_reach_value_or_gradient():
+    pred = _rand(3, 6, 3, seed=5).requires_grad_()
+    gt = _rand(3, 6, 3, seed=6)
+    gt[1] = float("nan")
+    mask = torch.tensor([1, 0, 1])
+    loss = vertex_loss(pred, gt, mask)
+    loss.backward()
+    assert torch.isfinite(loss) and bool(torch.isfinite(pred.grad).all())
+    assert bool((pred.grad[1] == 0).all())
+    torch.testing.assert_close(loss, (pred[[0, 2]] - gt[[0, 2]]).abs().mean())
+
+
+@pytest.mark.parametrize("fn", ["smpl", "joints3d", "vertices"])
+def test_no_labelled_sample_is_zero_with_zero_gradient(fn):
+    pred = _rand(2, 24, 3, 3, seed=7).requires_grad_()
+    mask = torch.tensor([False, False])
+    if fn == "smpl":
+        betas = _rand(2, 10, seed=8).requires_grad_()
+        loss = smpl_parameter_loss(pred, pred.detach() + 1, betas, betas.detach() + 1, mask)
+    elif fn == "joints3d":
+        loss = joints3d_loss(pred[:, :, 0], pred[:, :, 0].detach() + 1, mask)
+    else:
+        loss = vertex_loss(pred[:, :, 0], pred[:, :, 0].detach() + 1, mask)
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and bool((pred.grad == 0).all())
+
+
+def test_convention_joints3d_pelvis_alignment():
+    gt = _rand(2, 14, 3, seed=9)
+    shifted = gt + torch.tensor([0.3, -0.2, 5.0], dtype=torch.float64)
+    # default root (2, 3): the mid-hip pelvis of the LSP-14 order
+    assert float(joints3d_loss(shifted, gt)) < 1e-12
+    assert float(joints3d_loss(shifted, gt, root=0)) < 1e-12
+    assert float(joints3d_loss(shifted, gt, root=None)) > 0.1
+    # aligned on the mid-hip: moving one hip moves the pelvis by half of it
+    moved = gt.clone()
+    moved[:, 2, 0] += 0.2
+    expected = (13 * 0.1 + 0.1) / (14 * 3)  # x of 13 joints off by 0.1, hip 2 by +0.1
+    torch.testing.assert_close(float(joints3d_loss(moved, gt)), expected)
+
+
+def test_joints3d_confidence_and_spin_layout():
+    pred, gt = _rand(3, 5, 3, seed=10), _rand(3, 5, 3, seed=11)
+    conf = torch.rand(3, 5, dtype=torch.float64)
+    mask = torch.tensor([True, True, False])
+    loss = joints3d_loss(pred, gt, mask, conf, root=None, penalty="l2")
+    num = sum(float(conf[b, j]) * float(((pred[b, j] - gt[b, j]) ** 2).sum())
+              for b in (0, 1) for j in range(5))
+    den = 3 * sum(float(conf[b, j]) for b in (0, 1) for j in range(5))
+    torch.testing.assert_close(float(loss), num / den)
+    stacked = torch.cat([gt, conf[..., None]], dim=-1)
+    torch.testing.assert_close(joints3d_loss(pred, stacked, mask, root=None, penalty="l2"), loss)
+    with pytest.raises(ValueError, match="confidence"):
+        joints3d_loss(pred, stacked, mask, conf)
+
+
+def test_gradcheck():
+    pr = _rand(3, 4, 3, 3, seed=12).requires_grad_()
+    pb = _rand(3, 5, seed=13).requires_grad_()
+    gr, gb = _rand(3, 4, 3, 3, seed=14), _rand(3, 5, seed=15)
+    mask = torch.tensor([True, False, True])
+    assert torch.autograd.gradcheck(
+        lambda r, b: smpl_parameter_loss(r, gr, b, gb, mask, penalty="charbonnier", eps=0.1),
+        (pr, pb),
+    )
+    pj = _rand(3, 6, 3, seed=16).requires_grad_()
+    gj = _rand(3, 6, 3, seed=17)
+    conf = torch.rand(3, 6, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda j: joints3d_loss(j, gj, mask, conf), (pj,))
+    assert torch.autograd.gradcheck(lambda v: vertex_loss(v, gj, mask, penalty="l2"), (pj,))
+
+
+def test_modules_forward_options():
+    pj, gj = _rand(2, 6, 3, seed=18), _rand(2, 6, 3, seed=19)
+    torch.testing.assert_close(Joints3dLoss(root=0, penalty="l2")(pj, gj),
+                               joints3d_loss(pj, gj, root=0, penalty="l2"))
+    torch.testing.assert_close(VertexLoss(penalty="l2")(pj, gj), vertex_loss(pj, gj, penalty="l2"))
+    pr, gr = _rand(2, 3, 3, 3, seed=20), _rand(2, 3, 3, 3, seed=21)
+    pb, gb = _rand(2, 4, seed=22), _rand(2, 4, seed=23)
+    torch.testing.assert_close(SMPLParameterLoss(betas_weight=0.1)(pr, gr, pb, gb),
+                               smpl_parameter_loss(pr, gr, pb, gb, betas_weight=0.1))
+
+
+def test_bad_input():
+    pj = torch.randn(2, 6, 3)
+    with pytest.raises(ShapeError, match="gt_joints"):
+        joints3d_loss(pj, torch.randn(2, 5, 3))
+    with pytest.raises(ShapeError, match="mask"):
+        joints3d_loss(pj, pj, torch.ones(3, dtype=torch.bool))
+    with pytest.raises(ShapeError, match="confidence"):
+        joints3d_loss(pj, pj, None, torch.ones(2, 5))
+    with pytest.raises(ValueError, match="root"):
+        joints3d_loss(pj, pj, root=(2, 30))
+    with pytest.raises(ShapeError, match="gt_betas"):
+        smpl_parameter_loss(torch.randn(2, 3, 3, 3), torch.randn(2, 3, 3, 3),
+                            torch.randn(2, 10), torch.randn(2, 9))
+    with pytest.raises(ShapeError, match="gt_vertices"):
+        vertex_loss(pj, torch.randn(2, 7, 3))
