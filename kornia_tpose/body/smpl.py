@@ -198,10 +198,16 @@ class SMPL(nn.Module):
 
         Args:
             name: the name to use with :meth:`regress_joints` (a Python identifier).
-            regressor: ``(K, N)`` array, tensor or scipy sparse matrix.
+            regressor: ``(K, N)`` array, tensor or scipy sparse matrix, or the path of a
+                ``.npy`` file holding one (see
+                :func:`kornia_tpose.body.joints.load_joint_regressor`).
         """
         if not name.isidentifier():
             raise ValueError(f"name: expected a Python identifier, got {name!r}")
+        if isinstance(regressor, (str, PathLike)):
+            from kornia_tpose.body.joints import load_joint_regressor
+
+            regressor = load_joint_regressor(regressor, self.num_vertices)
         matrix = _tensor(regressor, self.v_template.dtype).to(self.v_template.device)
         check_shape(matrix, ["K", self.num_vertices], f"regressor {name!r}")
         self.register_buffer(f"regressor_{name}", matrix)

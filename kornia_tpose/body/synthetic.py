@@ -30,6 +30,7 @@ from scipy import sparse
 from scipy.interpolate import PchipInterpolator
 
 from kornia_tpose.body.io import write_official_pkl
+from kornia_tpose.body.joints import h36m_regressor_from_smpl
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
 
 __all__ = [
@@ -60,11 +61,14 @@ class SyntheticModelPaths:
         pkl: the official-style pickle (``chumpy`` objects, sparse ``J_regressor``).
         npz: the same arrays as a plain ``.npz`` (dense ``J_regressor``).
         obj: the template mesh with UV coordinates (``v``, ``vt``, ``f v/vt``).
+        h36m_regressor: an approximate 17-joint Human3.6M regressor ``(17, N)`` ``.npy``
+            (see :func:`kornia_tpose.body.joints.h36m_regressor_from_smpl`).
     """
 
     pkl: Path
     npz: Path
     obj: Path
+    h36m_regressor: Path
 
 
 @dataclass
@@ -375,9 +379,10 @@ def write_synthetic_model(
 ) -> SyntheticModelPaths:
     """Write the synthetic body as ``.pkl`` (official layout), ``.npz`` and UV ``.obj``.
 
-    Files: ``SYNTHETIC_SMPL_<GENDER>.pkl`` / ``.npz`` / ``.obj`` in ``folder`` (created
-    when missing). The ``.obj`` lists the template vertices in model order, so its
-    vertex ``i`` is the model's vertex ``i``.
+    Files: ``SYNTHETIC_SMPL_<GENDER>.pkl`` / ``.npz`` / ``.obj`` and
+    ``SYNTHETIC_SMPL_<GENDER>_J_regressor_h36m.npy`` in ``folder`` (created when missing).
+    The ``.obj`` lists the template vertices in model order, so its vertex ``i`` is
+    the model's vertex ``i``.
 
     Example:
         >>> import tempfile
@@ -393,7 +398,8 @@ def write_synthetic_model(
     arrays = synthetic_smpl_arrays(gender, num_betas, seed)
     uv, uv_faces = synthetic_uv(gender, seed)
     paths = SyntheticModelPaths(folder / f"{stem}.pkl", folder / f"{stem}.npz",
-                                folder / f"{stem}.obj")
+                                folder / f"{stem}.obj", folder / f"{stem}_J_regressor_h36m.npy")
+    np.save(paths.h36m_regressor, h36m_regressor_from_smpl(arrays["J_regressor"].toarray()))
     write_official_pkl(paths.pkl, arrays)
     dense = dict(arrays)
     dense["J_regressor"] = arrays["J_regressor"].toarray()
