@@ -1,0 +1,253 @@
+"""The Anny body layer: the free MakeHuman-based body behind SMPL's interface."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from kornia_tpose.body.anny.convert import (
+    PHENOTYPE_LABELS,
+    convert_anny,
+    find_converted,
+    load_converted,
+)
+from kornia_tpose.body.anny.joints import joint_set_regressors
+from kornia_tpose.body.anny.lbs import anny_lbs
+from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
+from kornia_tpose.body.lbs import regress_joints
+from kornia_tpose.body.output import BodyOutput
+from kornia_tpose.body.pose import PoseType, pose_to_rotmat
+from kornia_tpose.core.check import ShapeError, check_floating, check_shape
+from kornia_tpose.geometry.rotations import Rot6dLayout
+
+__all__ = ["AnnyBody", "anny_body"]
+
+_ARRAYS = (
+    "v_template", "shapedirs", "joint_template", "joint_shapedirs", "lbs_weights", "faces",
+    "uv", "uv_faces", "smpl24_regressor", "keypoint_regressor",
+)  # fmt: skip
+
+
+class AnnyBody(nn.Module):
+    """The Anny body (NAVER LABS, MakeHuman assets, CC0) with SMPL's interface.
+
+    The forward pass is :func:`kornia_tpose.body.anny.lbs.anny_lbs`; this module holds
+    the converted arrays as buffers and checks the inputs. Build it with
+    :func:`anny_body` (converting Anny once when needed) or :meth:`from_file`.
+
+    Attributes:
+        faces: ``(F, 3)`` int64 triangles, counter-clockwise seen from outside.
+        parents: ``(24,)`` int64, SMPL's tree.
+        lbs_weights: ``(N, 24)`` skinning weights (Anny's 104 bones folded onto 24
+            joints, see :mod:`kornia_tpose.body.anny.tree`).
+        uv: ``(T, 2)`` texture coordinates; ``uv_faces`` ``(F, 3)`` their indices per
+            face (the layout has seams: ``T > N``). See :meth:`uv_atlas`.
+        joint_names: SMPL's 24 joint names.
+
+    Convention:
+        Body frame: metres, y up, x towards the body's left, z to the front. ``pose``
+        holds 24 rotations, the global orientation first, relative to a **T-pose**
+        (:func:`~kornia_tpose.body.anny.lbs.tpose_rotations`): Anny's own rest pose is
+        an A-pose, which the T-pose straightens (arm segments along x). The shape
+        coefficients are Anny's six phenotypes linearised about their mean,
+        ``beta = 2 (phenotype - 0.5)`` (:mod:`kornia_tpose.body.anny.convert`).
+    """
+
+    def __init__(self, arrays: Mapping[str, np.ndarray], *, dtype: torch.dtype = torch.float32):
+        super().__init__()
+        missing = [k for k in _ARRAYS if k not in arrays]
+        if missing:
+            raise ValueError(f"arrays: missing the converted arrays {missing}")
+        v_template = torch.as_tensor(np.asarray(arrays["v_template"], dtype=np.float64))
+        n = v_template.shape[0]
+        shapedirs = torch.as_tensor(np.asarray(arrays["shapedirs"], dtype=np.float64))
+        joint_shapedirs = torch.as_tensor(np.asarray(arrays["joint_shapedirs"], np.float64))
+        k = shapedirs.shape[0]
+        dims = {"N": n, "K": k, "J": len(ANNY_JOINT_NAMES)}
+        check_shape(v_template, ["N", 3], "v_template", dims)
+        check_shape(shapedirs, ["K", "N", 3], "shapedirs", dims)
+        check_shape(joint_shapedirs, ["K", "J", 3], "joint_shapedirs", dims)
+
+        def buffer(name: str, value: object) -> None:
+            tensor = torch.as_tensor(np.asarray(value, dtype=np.float64))
+            self.register_buffer(name, tensor.to(dtype).contiguous())
+
+        buffer("v_template", v_template)
+        buffer("shapedirs", shapedirs.permute(0, 2, 1).reshape(k, 3 * n))
+        buffer("joint_template", arrays["joint_template"])
+        buffer("joint_shapedirs", joint_shapedirs.reshape(k, -1))
+        buffer("lbs_weights", arrays["lbs_weights"])
+        buffer("uv", arrays["uv"])
+        check_shape(self.lbs_weights, ["N", "J"], "lbs_weights", dims)
+        faces = torch.as_tensor(np.asarray(arrays["faces"], dtype=np.int64))
+        uv_faces = torch.as_tensor(np.asarray(arrays["uv_faces"], dtype=np.int64))
+        check_shape(faces, ["F", 3], "faces", dims)
+        check_shape(uv_faces, ["F", 3], "uv_faces", dims)
+        self.register_buffer("faces", faces.contiguous())
+        self.register_buffer("uv_faces", uv_faces.contiguous())
+        self.register_buffer("parents", torch.tensor(ANNY_PARENTS, dtype=torch.int64))
+        self._regressor_names = []
+        for name, matrix in joint_set_regressors(arrays).items():
+            buffer(f"regressor_{name}", matrix)
+            self._regressor_names.append(name)
+        self.joint_names = list(ANNY_JOINT_NAMES)
+        self.phenotype_labels = list(PHENOTYPE_LABELS)
+        self.num_joints = len(ANNY_JOINT_NAMES)
+        self.num_betas = int(k)
+        self.num_vertices = int(n)
+        self.anny_version = str(arrays.get("anny_version", "unknown"))
+
+    @classmethod
+    def from_file(
+        cls, path: str | os.PathLike[str], *, dtype: torch.dtype = torch.float32
+    ) -> AnnyBody:
+        """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`."""
+        return cls(load_converted(path), dtype=dtype)
+
+    @property
+    def joint_regressor_names(self) -> list[str]:
+        """The joint sets :meth:`regress_joints` knows (see :mod:`~.joints`)."""
+        return list(self._regressor_names)
+
+    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
+        """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a named regressor.
+
+        Names: ``"smpl24"``, ``"coco17"``, ``"coco23"``, ``"lsp14"``, ``"h36m17"``.
+        """
+        if regressor_name not in self._regressor_names:
+            raise KeyError(
+                f"regressor_name: no joint regressor named {regressor_name!r}; known: "
+                f"{self._regressor_names}"
+            )
+        check_floating(vertices, "vertices")
+        check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
+        matrix = getattr(self, f"regressor_{regressor_name}")
+        return regress_joints(matrix.to(vertices.dtype), vertices)
+
+    def uv_atlas(self, resolution: int):  # noqa: ANN201 - avoid importing texture eagerly
+        """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout."""
+        from kornia_tpose.texture.atlas import UVAtlas
+
+        return UVAtlas.from_arrays(
+            self.uv.detach().cpu().double().numpy(),
+            self.uv_faces.cpu().numpy(),
+            resolution,
+            faces=self.faces.cpu().numpy(),
+        )
+
+    def _check_input(self, x: torch.Tensor, name: str) -> None:
+        check_floating(x, name)
+        ref = self.v_template
+        if x.dtype != ref.dtype:
+            raise TypeError(
+                f"{name}: expected dtype {ref.dtype} (the model's; convert the model with "
+                f".to(dtype) or the input), got {x.dtype}"
+            )
+        if x.device != ref.device:
+            raise ValueError(
+                f"{name}: expected a tensor on {ref.device} (the model's), got one on "
+                f"{x.device}"
+            )
+
+    def forward(
+        self,
+        *,
+        pose: torch.Tensor,
+        betas: torch.Tensor | None = None,
+        transl: torch.Tensor | None = None,
+        pose_type: PoseType = "axis_angle",
+        rot6d_layout: Rot6dLayout = "interleaved",
+    ) -> BodyOutput:
+        """Pose and shape the body.
+
+        Args:
+            pose: the 24 joint rotations relative to the T-pose, the global orientation
+                first: ``(B, 24, 3)`` axis-angle, ``(B, 24, 3, 3)`` rotation matrices or
+                ``(B, 24, 6)`` 6D, as named by ``pose_type``.
+            betas: ``(B, K)`` shape coefficients, ``K <= 6`` (missing ones are zero,
+                the mean phenotype); zeros when ``None``.
+            transl: ``(B, 3)`` translation added to the posed vertices and joints.
+            pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
+            rot6d_layout: ``"interleaved"`` or ``"columns"`` (for ``pose_type="rot6d"``).
+
+        Returns:
+            :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
+            neither the global orientation nor the translation.
+        """
+        self._check_input(pose, "pose")
+        rotmats = pose_to_rotmat(pose, pose_type, self.num_joints, "pose", rot6d_layout)
+        b = rotmats.shape[0]
+        dims = {"B": b}
+        if betas is None:
+            betas = rotmats.new_zeros(b, self.num_betas)
+        else:
+            self._check_input(betas, "betas")
+            check_shape(betas, ["B", "K"], "betas", dims)
+            if dims["K"] > self.num_betas:
+                raise ShapeError(
+                    f"betas: expected shape (B={b}, K<={self.num_betas}), got "
+                    f"{tuple(betas.shape)}"
+                )
+        k = betas.shape[1]
+        if transl is not None:
+            self._check_input(transl, "transl")
+            check_shape(transl, ["B", 3], "transl", dims)
+        out = anny_lbs(
+            rotmats,
+            betas,
+            self.v_template,
+            self.shapedirs[:k],
+            self.joint_template,
+            self.joint_shapedirs[:k],
+            self.lbs_weights,
+        )
+        vertices, joints = out.vertices, out.joints
+        if transl is not None:
+            vertices = vertices + transl[:, None]
+            joints = joints + transl[:, None]
+        if k < self.num_betas:
+            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - k)], dim=1)
+        return BodyOutput(
+            vertices=vertices,
+            joints=joints,
+            canonical_vertices=out.canonical_vertices,
+            canonical_joints=out.canonical_joints,
+            rotmats=rotmats,
+            betas=betas,
+        )
+
+    def extra_repr(self) -> str:
+        """Sizes shown by ``print(model)``."""
+        return (
+            f"num_vertices={self.num_vertices}, num_joints={self.num_joints}, "
+            f"num_betas={self.num_betas}, faces={tuple(self.faces.shape)}, "
+            f"anny={self.anny_version}"
+        )
+
+
+def anny_body(
+    *,
+    dtype: torch.dtype = torch.float32,
+    folder: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> AnnyBody:
+    """The Anny body, converting the ``anny`` package's model on first use.
+
+    Args:
+        dtype: floating dtype of the buffers.
+        folder: where converted files live; :func:`~.convert.cache_dir` when ``None``
+            (``$KORNIA_TPOSE_CACHE`` or ``~/.cache/kornia_tpose``).
+        progress: announce a first-run conversion and show its progress.
+
+    Raises:
+        ImportError: when no converted file exists and ``anny`` is not installed (the
+            message names ``pip install kornia-tpose[anny]``).
+    """
+    path = find_converted(folder)
+    if path is None:
+        path = convert_anny(folder, progress=progress)
+    return AnnyBody.from_file(path, dtype=dtype)
