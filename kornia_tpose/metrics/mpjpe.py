@@ -103,8 +103,10 @@ def mpjpe(
 
     ``1000 * mean_j ||pred_j - target_j||`` per sample (inputs in metres), after
     centring both on their ``root`` (see :func:`center_on_root`) and then keeping the
-    ``joints`` subset (the 14 evaluation joints of the paper:
-    ``joints=H36M_TO_LSP14``, an index list of :mod:`kornia_tpose.body.joints`).
+    ``joints`` subset. The paper's evaluation on the 14 LSP joints of 17 Human3.6M
+    joints is the one-liner
+    ``pa_mpjpe(pred, gt, joints=kornia_tpose.body.joints.H36M_TO_LSP14)`` (or
+    ``mpjpe(pred, gt, root=0, joints=H36M_TO_LSP14)``, centred on the H36M pelvis).
 
     Args:
         pred: ``(B, J, 3)`` predicted joints, metres.

@@ -57,6 +57,21 @@ def test_convention_root_then_subset():
     )
 
 
+def test_convention_lsp14_evaluation_subset_one_liner():
+    from kornia_tpose.body.joints import H36M_TO_LSP14, h36m_to_lsp14
+
+    pred, gt = _pair(5)  # 17 Human3.6M joints
+    # Protocol 2 style: the reconstruction error on the 14 LSP joints
+    torch.testing.assert_close(
+        pa_mpjpe(pred, gt, joints=H36M_TO_LSP14), pa_mpjpe(h36m_to_lsp14(pred), h36m_to_lsp14(gt))
+    )
+    # MPJPE on the 14 joints after centring on the H36M pelvis (joint 0)
+    torch.testing.assert_close(
+        mpjpe(pred, gt, root=0, joints=H36M_TO_LSP14),
+        mpjpe(h36m_to_lsp14(pred - pred[:, :1]), h36m_to_lsp14(gt - gt[:, :1])),
+    )
+
+
 def test_pa_mpjpe_invariances_and_bounds():
     pred, gt = _pair(2)
     rot = torch.from_numpy(Rotation.random(4, random_state=0).as_matrix())
