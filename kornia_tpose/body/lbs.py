@@ -72,7 +72,7 @@ def blend_shapes(
         flat = coefficients @ directions
     else:
         flat = torch.addmm(base.reshape(1, -1), coefficients, directions)
-    return flat.reshape(b, 3, -1)
+    return flat.reshape(b, 3, directions.shape[1] // 3)
 
 
 def regress_joints(regressor: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
@@ -98,7 +98,7 @@ def shaped_joints(
         joint_template: ``(J, 3)`` = ``W_J @ v_template``.
         joint_shapedirs: ``(K, J * 3)`` = ``W_J`` applied to every shape direction.
     """
-    offsets = (betas @ joint_shapedirs).reshape(betas.shape[0], -1, 3)
+    offsets = (betas @ joint_shapedirs).reshape(betas.shape[0], joint_template.shape[0], 3)
     return joint_template + offsets
 
 
@@ -109,7 +109,7 @@ def pose_features(rotmats: torch.Tensor) -> torch.Tensor:
         rotmats: ``(B, J, 3, 3)`` per-joint rotations relative to the parent.
     """
     eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device)
-    return (rotmats[:, 1:] - eye).reshape(rotmats.shape[0], -1)
+    return (rotmats[:, 1:] - eye).reshape(rotmats.shape[0], (rotmats.shape[1] - 1) * 9)
 
 
 @dataclass(frozen=True)
@@ -278,7 +278,7 @@ def skin_vertices(
     """
     b, j = transforms.shape[:2]
     flat = transforms.permute(0, 2, 3, 1).reshape(b * 12, j)
-    blended = (flat @ weights.t()).reshape(b, 3, 4, -1)
+    blended = (flat @ weights.t()).reshape(b, 3, 4, weights.shape[0])
     return _ApplyBlended.apply(blended, vertices)
 
 
@@ -346,9 +346,10 @@ def lbs(
     b = rotmats.shape[0]
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
+    n = v_template.shape[0]
     v_posed = torch.addmm(
-        v_shaped.reshape(b, -1), pose_features(rotmats), posedirs
-    ).reshape(b, 3, -1)
+        v_shaped.reshape(b, 3 * n), pose_features(rotmats), posedirs
+    ).reshape(b, 3, n)
 
     eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device).expand(b, 1, 3, 3)
     canonical_rotmats = torch.cat([eye, rotmats[:, 1:]], dim=1)

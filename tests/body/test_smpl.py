@@ -1,0 +1,275 @@
+"""The SMPL layer against the smplx package, on the synthetic model's files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
+from kornia_tpose.body.synthetic import synthetic_smpl
+from kornia_tpose.core.check import ShapeError
+
+smplx = pytest.importorskip("smplx")
+TOL = {torch.float32: 1e-5, torch.float64: 1e-9}
+
+
+# smplx appends joints at SMPL's vertex ids (which the synthetic mesh lacks); only its
+# first 24 joints (the kinematic tree's) are compared.
+_EXTRA = {"vertex_ids": dict.fromkeys(["nose", "reye", "leye", "rear", "lear"], 0),
+          "use_hands": False, "use_feet_keypoints": False}
+
+
+def _smplx_model(fmt, files, dtype):
+    if fmt == "pkl":  # smplx's own pickle.load (needs the fake_chumpy fixture)
+        return smplx.SMPL(model_path=str(files.pkl), dtype=dtype, **_EXTRA)
+    from smplx.utils import Struct
+
+    data = dict(np.load(files.npz))
+    return smplx.SMPL(model_path=str(files.npz), data_struct=Struct(**data), dtype=dtype,
+                      **_EXTRA)
+
+
+def _random_case(seed, batch, dtype, num_betas=10, scale=1.0):
+    rng = np.random.default_rng(seed)
+    axis_angle = rng.normal(size=(batch, 24, 3)) * 0.6 * scale
+    rotmats = Rotation.from_rotvec(axis_angle.reshape(-1, 3)).as_matrix().reshape(batch, 24, 3, 3)
+    betas = rng.normal(size=(batch, num_betas)) * 1.5
+    transl = rng.normal(size=(batch, 3))
+    as_t = lambda x: torch.as_tensor(x, dtype=dtype)  # noqa: E731
+    return as_t(axis_angle), as_t(rotmats), as_t(betas), as_t(transl)
+
+
+def _our_pose(pose_type, axis_angle, rotmats):
+    """The pose in each input form, built by hand (not with the library's converters)."""
+    if pose_type == "axis_angle":
+        return axis_angle, {}
+    if pose_type == "rotmat":
+        return rotmats, {}
+    a, b = rotmats[..., :, 0], rotmats[..., :, 1]
+    if pose_type == "rot6d_interleaved":
+        six = torch.stack([a, b], dim=-1).reshape(*rotmats.shape[:-2], 6)
+        return six, {"pose_type": "rot6d", "rot6d_layout": "interleaved"}
+    six = torch.cat([a, b], dim=-1)
+    return six, {"pose_type": "rot6d", "rot6d_layout": "columns"}
+
+
+POSE_TYPES = ["axis_angle", "rotmat", "rot6d_interleaved", "rot6d_columns"]
+
+
+@pytest.mark.parametrize("fmt", ["pkl", "npz"])
+@pytest.mark.parametrize("pose_type", POSE_TYPES)
+def test_matches_smplx(fmt, pose_type, dtype, model_files, fake_chumpy):
+    ours = SMPL.from_file(getattr(model_files, fmt), dtype=dtype)
+    ref = _smplx_model(fmt, model_files, dtype)
+    axis_angle, rotmats, betas, transl = _random_case(7, 5, dtype)
+    pose, kwargs = _our_pose(pose_type, axis_angle, rotmats)
+    if pose_type in ("rotmat", "rot6d_interleaved", "rot6d_columns"):
+        kwargs.setdefault("pose_type", "rotmat")
+    out = ours(pose=pose, betas=betas, transl=transl, **kwargs)
+    exp = ref(global_orient=rotmats[:, :1], body_pose=rotmats[:, 1:], betas=betas,
+              transl=transl, pose2rot=False)
+    assert (out.vertices - exp.vertices).abs().max().item() <= TOL[dtype]
+    assert (out.joints - exp.joints[:, :24]).abs().max().item() <= TOL[dtype]
+    assert torch.allclose(out.rotmats, rotmats, atol=10 * TOL[dtype])
+
+
+def test_canonical_matches_smplx_without_global_orientation(dtype, model_files):
+    ours = SMPL.from_file(model_files.npz, dtype=dtype)
+    ref = _smplx_model("npz", model_files, dtype)
+    _, rotmats, betas, transl = _random_case(3, 4, dtype)
+    out = ours(pose=rotmats, betas=betas, transl=transl, pose_type="rotmat")
+    eye = torch.eye(3, dtype=dtype).expand(4, 1, 3, 3)
+    exp = ref(global_orient=eye, body_pose=rotmats[:, 1:], betas=betas, pose2rot=False)
+    assert (out.canonical_vertices - exp.vertices).abs().max().item() <= TOL[dtype]
+    assert (out.canonical_joints - exp.joints[:, :24]).abs().max().item() <= TOL[dtype]
+
+
+@pytest.mark.parametrize("num_betas", [1, 4, 10])
+def test_fewer_betas_are_zero_padded(num_betas, device, model_files):
+    ours = SMPL.from_file(model_files.npz, dtype=torch.float64).to(device)
+    ref = _smplx_model("npz", model_files, torch.float64)
+    _, rotmats, betas, _ = _random_case(11, 3, torch.float64)
+    betas = betas.clone()
+    betas[:, num_betas:] = 0
+    out = ours(pose=rotmats.to(device), betas=betas[:, :num_betas].to(device), pose_type="rotmat")
+    exp = ref(global_orient=rotmats[:, :1], body_pose=rotmats[:, 1:], betas=betas,
+              pose2rot=False)
+    assert (out.vertices.cpu() - exp.vertices).abs().max().item() <= 1e-9
+    assert out.betas.shape == (3, 10) and torch.equal(out.betas.cpu(), betas)
+
+
+def test_num_betas_truncates_the_shape_space(tmp_path):
+    from kornia_tpose.body.synthetic import write_synthetic_model
+
+    files = write_synthetic_model(tmp_path, gender="female", num_betas=16)
+    full = SMPL.from_file(files.npz, dtype=torch.float64)
+    four = SMPL.from_file(files.pkl, num_betas=4, dtype=torch.float64)
+    assert full.num_betas == 16 and four.num_betas == 4
+    betas = torch.randn(2, 16, dtype=torch.float64)
+    betas[:, 4:] = 0
+    pose = torch.randn(2, 24, 3, dtype=torch.float64) * 0.3
+    a = full(pose=pose, betas=betas).vertices
+    b = four(pose=pose, betas=betas[:, :4]).vertices
+    assert torch.allclose(a, b, atol=1e-12)
+
+
+@pytest.mark.parametrize("batch", [0, 1, 3])
+def test_batch_sizes_dtypes_devices(batch, device, dtype):
+    model = synthetic_smpl(dtype=dtype, device=device)
+    pose = torch.randn(batch, 24, 3, dtype=dtype, device=device) * 0.5
+    out = model(pose=pose, betas=torch.randn(batch, 10, dtype=dtype, device=device))
+    n = model.num_vertices
+    assert out.vertices.shape == (batch, n, 3) and out.joints.shape == (batch, 24, 3)
+    assert out.canonical_vertices.shape == (batch, n, 3)
+    assert out.rotmats.shape == (batch, 24, 3, 3) and out.betas.shape == (batch, 10)
+    assert out.vertices.dtype == dtype and out.vertices.device.type == torch.device(device).type
+    assert torch.isfinite(out.vertices).all()
+
+
+@pytest.mark.parametrize("pose_type", ["axis_angle", "rotmat", "rot6d"])
+def test_finite_gradients_at_rest_pose(pose_type, dtype):
+    model = synthetic_smpl(dtype=dtype)
+    rest = {
+        "axis_angle": torch.zeros(2, 24, 3, dtype=dtype),
+        "rotmat": torch.eye(3, dtype=dtype).repeat(2, 24, 1, 1),
+        "rot6d": torch.tensor([1.0, 0, 0, 1, 0, 0], dtype=dtype).repeat(2, 24, 1),
+    }[pose_type]
+    pose = rest.clone().requires_grad_(True)
+    betas = torch.zeros(2, 10, dtype=dtype, requires_grad=True)
+    transl = torch.zeros(2, 3, dtype=dtype, requires_grad=True)
+    out = model(pose=pose, betas=betas, transl=transl, pose_type=pose_type)
+    weights = torch.randn_like(out.vertices)
+    loss = (out.vertices * weights).sum() + out.joints.square().sum()
+    loss = loss + out.canonical_vertices.sum()
+    loss.backward()
+    for grad in (pose.grad, betas.grad, transl.grad):
+        assert grad is not None and torch.isfinite(grad).all()
+    assert pose.grad.abs().sum() > 0
+
+
+def test_gradcheck_through_the_layer():
+    # A small model in float64: 40 vertices, 4 joints (chain 0-1-2 and 0-3), 3 betas.
+    rng = np.random.default_rng(0)
+    n, j = 40, 4
+    w = rng.random((n, j)) ** 3
+    model = SMPL(
+        v_template=rng.normal(size=(n, 3)), shapedirs=rng.normal(size=(n, 3, 3)) * 0.1,
+        posedirs=rng.normal(size=(n, 3, (j - 1) * 9)) * 0.1,
+        j_regressor=rng.random((j, n)) / n, lbs_weights=w / w.sum(1, keepdims=True),
+        faces=[[0, 1, 2]], parents=[-1, 0, 1, 0], dtype=torch.float64,
+    )
+    pose = torch.randn(2, j, 3, dtype=torch.float64, requires_grad=True)
+    betas = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
+    transl = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
+
+    def f(pose, betas, transl):
+        out = model(pose=pose, betas=betas, transl=transl)
+        return out.vertices, out.joints, out.canonical_vertices
+
+    assert torch.autograd.gradcheck(f, (pose, betas, transl))
+    rot6d = torch.randn(2, j, 6, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(
+        lambda r: model(pose=r, pose_type="rot6d", rot6d_layout="columns").vertices, (rot6d,)
+    )
+
+
+def test_regress_joints_with_registered_regressor(device, tmp_path):
+    model = synthetic_smpl(device=device)
+    matrix = np.random.default_rng(1).random((17, model.num_vertices))
+    matrix /= matrix.sum(1, keepdims=True)
+    np.save(tmp_path / "h36m.npy", matrix)
+    model.add_joint_regressor("h36m17", tmp_path / "h36m.npy")
+    model.add_joint_regressor("copy", torch.as_tensor(matrix))
+    assert model.joint_regressor_names == ["h36m17", "copy"]
+    out = model(pose=torch.randn(2, 24, 3, device=device) * 0.4)
+    got = model.regress_joints(out.vertices, "h36m17")
+    expected = np.einsum("kn,bnc->bkc", matrix, out.vertices.cpu().double().numpy())
+    assert got.shape == (2, 17, 3)
+    assert np.abs(got.cpu().double().numpy() - expected).max() < 1e-5
+    with pytest.raises(KeyError, match="regressor_name"):
+        model.regress_joints(out.vertices, "lsp")
+    with pytest.raises(ShapeError, match="regressor 'bad'"):
+        model.add_joint_regressor("bad", np.zeros((17, 5)))
+    with pytest.raises(ShapeError, match="vertices"):
+        model.regress_joints(out.vertices[:, :10], "h36m17")
+
+
+def test_bad_inputs_name_the_argument():
+    model = synthetic_smpl()
+    pose = torch.zeros(2, 24, 3)
+    with pytest.raises(ShapeError, match=r"pose.*\(B, 24, 3\).*\(2, 23, 3\)"):
+        model(pose=torch.zeros(2, 23, 3))
+    with pytest.raises(ShapeError, match=r"pose \(pose_type='rotmat'\)"):
+        model(pose=pose, pose_type="rotmat")
+    with pytest.raises(ShapeError, match=r"betas.*K<=10.*\(2, 11\)"):
+        model(pose=pose, betas=torch.zeros(2, 11))
+    with pytest.raises(ShapeError, match=r"betas.*B=2"):
+        model(pose=pose, betas=torch.zeros(3, 10))
+    with pytest.raises(ShapeError, match=r"transl.*\(B=2, 3\)"):
+        model(pose=pose, transl=torch.zeros(2, 2))
+    with pytest.raises(TypeError, match=r"pose: expected dtype torch.float32"):
+        model(pose=pose.double())
+    with pytest.raises(TypeError, match=r"betas: expected a floating-point tensor"):
+        model(pose=pose, betas=torch.zeros(2, 10, dtype=torch.int64))
+    with pytest.raises(TypeError, match=r"pose: expected a torch.Tensor"):
+        model(pose=np.zeros((2, 24, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match=r"pose_type: expected one of"):
+        model(pose=pose, pose_type="quaternion")
+    with pytest.raises(ValueError, match=r"transl: expected a tensor on cpu"):
+        model(pose=pose, transl=torch.zeros(2, 3, device="meta"))
+    with pytest.raises(TypeError):
+        model(pose)  # keyword-only
+    with pytest.raises(TypeError):
+        model(pose=pose, bettas=torch.zeros(2, 10))  # a typo raises
+
+
+def test_convention_canonical_is_posed_without_root_and_translation():
+    model = synthetic_smpl(dtype=torch.float64)
+    _, rotmats, betas, transl = _random_case(5, 3, torch.float64)
+    out = model(pose=rotmats, betas=betas, transl=transl, pose_type="rotmat")
+    no_root = rotmats.clone()
+    no_root[:, 0] = torch.eye(3, dtype=torch.float64)
+    plain = model(pose=no_root, betas=betas, pose_type="rotmat")
+    assert torch.allclose(out.canonical_vertices, plain.vertices, atol=1e-12)
+    assert torch.allclose(out.canonical_joints, plain.joints, atol=1e-12)
+    # posed = R0 (canonical - J0) + J0 + t, J0 the (unmoved) root joint.
+    root = plain.joints[:, :1]
+    expected = (plain.vertices - root) @ rotmats[:, 0].transpose(1, 2) + root + transl[:, None]
+    # (exact up to the rounding of the weights, whose rows sum to 1 within 1e-7)
+    assert torch.allclose(out.vertices, expected, atol=1e-6)
+    assert torch.allclose(out.canonical_joints[:, 0], model.joint_template[0].expand(3, 3)
+                          + (betas @ model.joint_shapedirs)[:, :3], atol=1e-12)
+
+
+def test_convention_joint_order_and_body_frame():
+    model = synthetic_smpl()
+    assert model.joint_names == list(SMPL_JOINT_NAMES) and len(model.joint_names) == 24
+    assert model.parents.tolist()[:4] == [-1, 0, 0, 0] and model.parents.dtype == torch.int64
+    j = {name: p for name, p in zip(SMPL_JOINT_NAMES, model(pose=torch.zeros(1, 24, 3)).joints[0])}
+    # y up: head above neck above pelvis above knees above ankles.
+    ys = [j[n][1] for n in ("head", "neck", "pelvis", "left_knee", "left_ankle")]
+    assert all(a > b for a, b in zip(ys, ys[1:]))
+    # left side at +x; T-pose: the arms are horizontal, wrists far out.
+    assert j["left_hip"][0] > 0 > j["right_hip"][0] and j["left_wrist"][0] > 0.5
+    assert abs(j["left_wrist"][1] - j["left_shoulder"][1]) < 0.02
+    # the body faces +z: the toes and the nose point to +z.
+    assert j["left_foot"][2] > j["left_ankle"][2] + 0.05
+    v = model.v_template
+    head = v[v[:, 1] > j["neck"][1] + 0.05]
+    assert head[:, 2].max() > -head[:, 2].min() + 0.01
+    # a positive rotation about x at the left knee moves the left ankle backwards (-z)
+    pose = torch.zeros(1, 24, 3)
+    pose[0, 4, 0] = 1.0
+    bent = model(pose=pose).joints[0]
+    assert bent[7][2] < j["left_ankle"][2] - 0.2
+
+
+def test_convention_faces_counter_clockwise_outward():
+    trimesh = pytest.importorskip("trimesh")
+    model = synthetic_smpl()
+    assert model.faces.dtype == torch.int64 and model.faces.shape[1] == 3
+    mesh = trimesh.Trimesh(model.v_template.numpy(), model.faces.numpy(), process=False)
+    assert mesh.is_winding_consistent
+    assert mesh.volume > 0.03  # outward normals give a positive volume (a ~60 litre body)
