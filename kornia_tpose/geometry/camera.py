@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from numbers import Integral
 
 import torch
 from kornia.geometry.camera import PinholeCamera
@@ -49,10 +50,10 @@ def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tup
         raise ValueError(f"{name}: expected a pair of ints (H, W), got {image_size!r}")
     size = tuple(image_size)
     if len(size) != 2 or not all(
-        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size
+        isinstance(v, Integral) and not isinstance(v, bool) and v > 0 for v in size
     ):
         raise ValueError(f"{name}: expected a pair of positive ints (H, W), got {image_size!r}")
-    return size[0], size[1]
+    return int(size[0]), int(size[1])
 
 
 def _image_scale(

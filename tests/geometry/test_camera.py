@@ -158,6 +158,15 @@ def test_pixels_to_normalized_matches_cv2_remap(generator):
     assert np.abs(got.numpy() - expected).mean() < 5e-3
 
 
+def test_image_size_accepts_integer_types():
+    xy = torch.zeros(1, 2)
+    expected = normalized_to_pixels(xy, (4, 6))
+    torch.testing.assert_close(normalized_to_pixels(xy, torch.Size([4, 6])), expected)
+    torch.testing.assert_close(normalized_to_pixels(xy, (np.int64(4), np.int64(6))), expected)
+    with pytest.raises(ValueError, match="image_size: expected a pair of positive ints"):
+        normalized_to_pixels(xy, (True, 6))
+
+
 def test_pixel_round_trip(generator, device, dtype):
     uv = (torch.rand(4, 10, 2, generator=generator) * 100).to(device, dtype)
     back = normalized_to_pixels(pixels_to_normalized(uv, (80, 120)), (80, 120))
