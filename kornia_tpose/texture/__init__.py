@@ -1,0 +1,35 @@
+"""UV layouts, the texel atlas, texel visibility and texture maps sampled from images."""
+
+from kornia_tpose.texture.atlas import UVAtlas, clear_atlas_cache, uv_to_texel
+from kornia_tpose.texture.mapper import (
+    TextureMapper,
+    TextureMaps,
+    extract_texture_maps,
+    texel_points,
+)
+from kornia_tpose.texture.obj import UVLayout, layout_digest, load_uv_obj
+from kornia_tpose.texture.visibility import (
+    PLANE_MARGIN,
+    front_facing,
+    inside_image,
+    texel_occlusion,
+    texel_occlusion_naive,
+)
+
+__all__ = [
+    "PLANE_MARGIN",
+    "TextureMapper",
+    "TextureMaps",
+    "UVAtlas",
+    "UVLayout",
+    "clear_atlas_cache",
+    "extract_texture_maps",
+    "front_facing",
+    "inside_image",
+    "layout_digest",
+    "load_uv_obj",
+    "texel_occlusion",
+    "texel_occlusion_naive",
+    "texel_points",
+    "uv_to_texel",
+]

@@ -1,0 +1,405 @@
+"""Texture maps: an image's colours sampled at the projected texels of a posed mesh.
+
+TexturePose (paper, §3.3) compares, across views of one person, the texture map
+``A`` (the image bilinearly sampled where each texel of the UV atlas projects) on
+the texels that are visible (``V``) in both. ``A`` depends on the pose and camera
+only through the sampling positions, which is the gradient path that supervises
+the pose; ``V`` is a hard, non-differentiable mask.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import kornia.morphology
+import torch
+import torch.nn.functional as F
+from kornia.geometry.camera import PinholeCamera
+from torch import nn
+
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera, pixels_to_normalized
+from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.obj import load_uv_obj
+from kornia_tpose.texture.visibility import front_facing, inside_image, texel_occlusion
+
+__all__ = ["TextureMaps", "TextureMapper", "extract_texture_maps", "texel_points"]
+
+Camera = WeakPerspectiveCamera | PinholeCamera
+
+
+@dataclass
+class TextureMaps:
+    """Texture maps and their visibility, one per image.
+
+    Attributes:
+        texture: ``(B, C, R, R)`` the image colour at each texel's projection
+            (``A``); zero on texels outside the atlas. Not masked by ``visibility``.
+            Differentiable w.r.t. the images, vertices and camera.
+        visibility: ``(B, 1, R, R)`` float in ``{0, 1}`` (``V``): 1 where the texel is
+            seen in the image. Detached.
+
+    Convention:
+        Row 0 of the maps is the top of the texture (``v`` near 1), see
+        :func:`kornia_tpose.texture.atlas.uv_to_texel`.
+    """
+
+    texture: torch.Tensor
+    visibility: torch.Tensor
+
+
+def texel_points(
+    vertices: torch.Tensor, faces: torch.Tensor, texel_faces: torch.Tensor, texel_bary: torch.Tensor
+) -> torch.Tensor:
+    """3D points of texels: ``P = sum_k bary[k] * vertices[faces[f, k]]``.
+
+    Args:
+        vertices: ``(B, N, 3)`` posed vertices.
+        faces: ``(F, 3)`` int64 faces.
+        texel_faces: ``(M,)`` the face of each texel.
+        texel_bary: ``(M, 3)`` the texel's barycentric coordinates on it.
+
+    Returns:
+        ``(B, M, 3)``, differentiable w.r.t. ``vertices``.
+
+    Example:
+        >>> v = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]])
+        >>> texel_points(v, torch.tensor([[0, 1, 2]]), torch.tensor([0]),
+        ...              torch.tensor([[0.5, 0.25, 0.25]]))
+        tensor([[[0.2500, 0.2500, 0.0000]]])
+    """
+    batch, count = vertices.shape[0], texel_faces.shape[0]
+    corners = faces[texel_faces].reshape(-1)
+    tri = vertices[:, corners].reshape(batch, count, 3, 3)
+    return (texel_bary[None, :, :, None] * tri).sum(-2)
+
+
+def _camera_frame(camera: Camera, points: torch.Tensor) -> torch.Tensor:
+    if isinstance(camera, WeakPerspectiveCamera):
+        if camera.rotation is None:
+            return points
+        return points @ camera.rotation.transpose(-1, -2)
+    extrinsics = camera.extrinsics
+    return points @ extrinsics[:, :3, :3].transpose(-1, -2) + extrinsics[:, None, :3, 3]
+
+
+def _to_screen(camera: Camera, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+    """``(u, v, depth)`` of points: OpenCV pixels and camera-frame z."""
+    return screen_vertices_for(points, camera, tuple(image_size))[0]
+
+
+def _check_camera(camera: object, batch: int, image_size: tuple[int, int], dtype) -> None:
+    if isinstance(camera, WeakPerspectiveCamera):
+        size, cam_dtype = camera.batch_size, camera.dtype
+    elif isinstance(camera, PinholeCamera):
+        size, cam_dtype = camera.batch_size, camera.intrinsics.dtype
+        heights, widths = camera.height.tolist(), camera.width.tolist()
+        if any(h != image_size[0] for h in heights) or any(w != image_size[1] for w in widths):
+            raise ShapeError(
+                f"camera: expected a PinholeCamera of height {image_size[0]} and width "
+                f"{image_size[1]} (the images'), got heights {heights} and widths {widths}"
+            )
+    else:
+        raise TypeError(
+            "camera: expected a WeakPerspectiveCamera or a kornia PinholeCamera, "
+            f"got {type(camera).__name__}"
+        )
+    if size != batch:
+        raise ShapeError(f"camera: expected a batch of {batch} cameras, got {size}")
+    if cam_dtype != dtype:
+        raise TypeError(f"camera: expected dtype {dtype} (the vertices'), got {cam_dtype}")
+
+
+def _facing_cosine(
+    camera: Camera, cam_vertices: torch.Tensor, faces: torch.Tensor, texel_faces: torch.Tensor,
+    cam_texels: torch.Tensor,
+) -> torch.Tensor:
+    """Cosine between each texel's outward face normal and the direction to the camera."""
+    tri = cam_vertices[:, faces[texel_faces].reshape(-1)].reshape(*cam_texels.shape[:2], 3, 3)
+    normal = torch.linalg.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
+    normal = F.normalize(normal, dim=-1)
+    if isinstance(camera, WeakPerspectiveCamera):
+        return -normal[..., 2]
+    return -(normal * F.normalize(cam_texels, dim=-1)).sum(-1)
+
+
+def _sample(images: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples ``(B, C, M)`` of ``images`` at pixel positions ``(B, M, 2)``."""
+    grid = pixels_to_normalized(pixels, images.shape[-2:])
+    out = F.grid_sample(
+        images, grid[:, None], mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    return out[:, :, 0]
+
+
+def _nearest(mask: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+    """Values of ``mask (B, H, W)`` at the nearest pixel of each position ``(B, M, 2)``."""
+    height, width = mask.shape[-2:]
+    x = torch.floor(pixels[..., 0] + 0.5).long().clamp(0, width - 1)
+    y = torch.floor(pixels[..., 1] + 0.5).long().clamp(0, height - 1)
+    return torch.gather(mask.reshape(mask.shape[0], -1), 1, y * width + x)
+
+
+def _extract(
+    images: torch.Tensor,
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: Camera,
+    flat: torch.Tensor,
+    texel_faces: torch.Tensor,
+    texel_bary: torch.Tensor,
+    resolution: int,
+    depth_tolerance: float,
+    min_cos_angle: float | None,
+    erode: int,
+    person_mask: torch.Tensor | None,
+) -> TextureMaps:
+    batch, channels, height, width = images.shape
+    image_size = (height, width)
+    points = texel_points(vertices, faces, texel_faces, texel_bary)
+    screen = _to_screen(camera, points, image_size)
+    colours = _sample(images, screen[..., :2])
+    texture = images.new_zeros(batch, channels, resolution * resolution)
+    texture = texture.index_copy(2, flat, colours)
+    with torch.no_grad():
+        perspective = isinstance(camera, PinholeCamera)
+        texel_screen = screen.detach()
+        mesh_screen = _to_screen(camera, vertices.detach(), image_size)
+        fragments = rasterize(mesh_screen, faces, image_size, perspective=perspective)
+        extent = vertices.detach().amax(1) - vertices.detach().amin(1)
+        tolerance = depth_tolerance * extent.norm(dim=-1)
+        visible = inside_image(texel_screen, image_size)
+        if perspective:
+            visible &= texel_screen[..., 2] > 0
+        visible &= front_facing(mesh_screen, faces)[:, texel_faces]
+        visible &= ~texel_occlusion(
+            texel_screen, texel_faces, mesh_screen, faces, fragments.pix_to_face,
+            fragments.zbuf, tolerance, perspective,
+        )
+        if min_cos_angle is not None:
+            cam_vertices = _camera_frame(camera, vertices.detach())
+            cam_texels = _camera_frame(camera, points.detach())
+            cosine = _facing_cosine(camera, cam_vertices, faces, texel_faces, cam_texels)
+            visible &= cosine >= min_cos_angle
+        if erode > 0:
+            mask = fragments.mask[:, None].to(images.dtype)
+            kernel = torch.ones(2 * erode + 1, 2 * erode + 1, dtype=images.dtype,
+                                device=images.device)
+            core = kornia.morphology.erosion(mask, kernel)[:, 0]
+            visible &= _nearest(core, texel_screen) > 0.5
+        if person_mask is not None:
+            visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5
+        visibility = images.new_zeros(batch, 1, resolution * resolution)
+        visibility[:, 0, flat] = visible.to(images.dtype)
+    size = (resolution, resolution)
+    return TextureMaps(
+        texture.reshape(batch, channels, *size), visibility.reshape(batch, 1, *size)
+    )
+
+
+def _check_options(depth_tolerance: float, min_cos_angle: float | None, erode: int) -> None:
+    if not isinstance(depth_tolerance, (int, float)) or not depth_tolerance >= 0:
+        raise ValueError(f"depth_tolerance: expected a float >= 0, got {depth_tolerance!r}")
+    if min_cos_angle is not None and not -1.0 <= min_cos_angle <= 1.0:
+        raise ValueError(
+            f"min_cos_angle: expected None or a float in [-1, 1], got {min_cos_angle!r}"
+        )
+    if not isinstance(erode, int) or isinstance(erode, bool) or erode < 0:
+        raise ValueError(f"erode: expected an int >= 0 (pixels), got {erode!r}")
+
+
+def _check_inputs(
+    images: torch.Tensor,
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: object,
+    person_mask: torch.Tensor | None,
+) -> None:
+    check_tensor(images, "images")
+    if images.ndim != 4:
+        raise ShapeError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
+    check_floating(images, "images")
+    dims = check_shape(images, ["B", "C", "H", "W"], "images")
+    check_floating(vertices, "vertices", images.dtype)
+    check_shape(vertices, ["B", "N", 3], "vertices", dims)
+    check_shape(faces, ["F", 3], "faces")
+    if faces.dtype != torch.int64:
+        raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
+    if faces.numel() and (faces.min() < 0 or faces.max() >= dims["N"]):
+        raise ValueError(
+            f"faces: expected vertex indices in [0, {dims['N']}), got "
+            f"[{int(faces.min())}, {int(faces.max())}]"
+        )
+    if person_mask is not None:
+        check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
+    _check_camera(camera, dims["B"], (dims["H"], dims["W"]), images.dtype)
+    params = camera.scale if isinstance(camera, WeakPerspectiveCamera) else camera.intrinsics
+    check_same_device(
+        {"images": images, "vertices": vertices, "faces": faces, "camera": params,
+         "person_mask": person_mask}
+    )
+
+
+def extract_texture_maps(
+    images: torch.Tensor,
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: Camera,
+    atlas: UVAtlas,
+    *,
+    depth_tolerance: float = 0.01,
+    min_cos_angle: float | None = None,
+    erode: int = 0,
+    person_mask: torch.Tensor | None = None,
+) -> TextureMaps:
+    """Sample each image at the projections of the texels of a posed mesh.
+
+    For every valid texel of ``atlas`` the 3D point is the barycentric
+    interpolation of the posed ``vertices``; the camera projects it to pixels, where
+    the image is sampled bilinearly (``A``). A texel is visible (``V = 1``) when all
+    of these hold:
+
+    * it projects inside the image (``0 <= u <= W - 1``, ``0 <= v <= H - 1``, so that
+      no bilinear tap falls in the zero padding) and, for a perspective camera, in
+      front of it;
+    * no surface is nearer than its depth by more than
+      ``depth_tolerance * d`` at its projected position, ``d`` the diagonal of the
+      posed mesh's bounding box (see :mod:`kornia_tpose.texture.visibility`);
+    * ``min_cos_angle`` (optional): the cosine between its face's outward normal and
+      the direction to the camera is at least this (grazing texels sample the
+      background);
+    * ``erode`` (optional): its nearest pixel is at least ``erode`` pixels inside the
+      mesh's rasterized silhouette (mask eroded with a ``(2 erode + 1)^2`` square);
+    * ``person_mask`` (optional): its nearest pixel is inside the mask (``> 0.5``), so
+      that texels hidden by other people or objects (paper §3.6) are dropped.
+
+    Args:
+        images: ``(B, C, H, W)`` floating point.
+        vertices: ``(B, N, 3)`` posed vertices, same dtype.
+        faces: ``(F, 3)`` int64, counter-clockwise seen from outside.
+        camera: a :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera` or a
+            kornia ``PinholeCamera`` of the images' size, ``B`` cameras.
+        atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of the mesh's UV layout.
+        depth_tolerance: depth slack as a fraction of the mesh's bounding-box diagonal.
+        min_cos_angle: reject texels facing the camera less than this; ``None`` keeps all.
+        erode: silhouette erosion in pixels; ``0`` for none.
+        person_mask: optional ``(B, 1, H, W)`` mask of the person.
+
+    Returns:
+        :class:`TextureMaps` with ``texture (B, C, R, R)`` and ``visibility (B, 1, R, R)``.
+
+    Raises:
+        ShapeError: on mismatched shapes (batch, atlas vs faces, ...).
+        TypeError: on wrong dtypes or camera types.
+
+    Convention:
+        Sampling uses ``grid_sample(..., mode="bilinear", padding_mode="zeros",
+        align_corners=False)`` on normalised coordinates ``x = (u + 0.5) * 2 / W - 1``:
+        pixel centres are at integer OpenCV coordinates ``(u, v)``, so the result
+        equals ``cv2.remap(image, u, v, INTER_LINEAR, BORDER_CONSTANT, 0)``. For the
+        weak-perspective camera the view direction is ``+z`` of the camera frame;
+        face normals are outward for counter-clockwise faces.
+
+    Example:
+        >>> import numpy as np
+        >>> uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+        >>> atlas = UVAtlas.from_arrays(uv, np.array([[0, 1, 2]]), 8)
+        >>> verts = torch.tensor([[[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, -0.5, 0.0]]])
+        >>> cam = WeakPerspectiveCamera.from_vector(torch.tensor([[1.0, 0.0, 0.0]]))
+        >>> maps = extract_texture_maps(torch.rand(1, 3, 32, 32), verts,
+        ...                             torch.tensor([[0, 2, 1]]), cam, atlas)
+        >>> maps.texture.shape, int(maps.visibility.sum())
+        (torch.Size([1, 3, 8, 8]), 36)
+    """
+    _check_inputs(images, vertices, faces, camera, person_mask)
+    _check_options(depth_tolerance, min_cos_angle, erode)
+    if not isinstance(atlas, UVAtlas):
+        raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
+    atlas.check_faces(faces)
+    flat, texel_faces, texel_bary = atlas.texels()
+    device = images.device
+    return _extract(
+        images, vertices, faces, camera, flat.to(device), texel_faces.to(device),
+        texel_bary.to(device=device, dtype=images.dtype), atlas.resolution,
+        float(depth_tolerance), min_cos_angle, erode, person_mask,
+    )
+
+
+class TextureMapper(nn.Module):
+    """Texture-map extraction for one mesh topology; see :func:`extract_texture_maps`.
+
+    Holds the faces, the atlas's valid texels (as buffers, so ``.to(device)`` moves
+    them) and the visibility options.
+
+    Args:
+        faces: ``(F, 3)`` int64 faces of the mesh.
+        atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of its UV layout.
+        depth_tolerance: see :func:`extract_texture_maps`.
+        min_cos_angle: see :func:`extract_texture_maps`.
+        erode: see :func:`extract_texture_maps`.
+    """
+
+    def __init__(
+        self,
+        faces: torch.Tensor,
+        atlas: UVAtlas,
+        *,
+        depth_tolerance: float = 0.01,
+        min_cos_angle: float | None = None,
+        erode: int = 0,
+    ) -> None:
+        super().__init__()
+        faces = torch.as_tensor(faces)
+        atlas.check_faces(faces)
+        _check_options(depth_tolerance, min_cos_angle, erode)
+        flat, texel_faces, texel_bary = atlas.texels()
+        self.register_buffer("faces", faces.to(torch.int64), persistent=False)
+        self.register_buffer("texel_index", flat, persistent=False)
+        self.register_buffer("texel_faces", texel_faces, persistent=False)
+        self.register_buffer("texel_bary", texel_bary, persistent=False)
+        self.resolution = atlas.resolution
+        self.depth_tolerance = float(depth_tolerance)
+        self.min_cos_angle = min_cos_angle
+        self.erode = erode
+
+    @classmethod
+    def from_obj(
+        cls,
+        path: str | Path,
+        resolution: int,
+        *,
+        depth_tolerance: float = 0.01,
+        min_cos_angle: float | None = None,
+        erode: int = 0,
+    ) -> TextureMapper:
+        """A mapper for the mesh and UV layout of an ``.obj`` file (faces from the file)."""
+        layout = load_uv_obj(path)
+        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
+        return cls(
+            torch.from_numpy(layout.faces), atlas, depth_tolerance=depth_tolerance,
+            min_cos_angle=min_cos_angle, erode=erode,
+        )
+
+    def forward(
+        self,
+        images: torch.Tensor,
+        vertices: torch.Tensor,
+        camera: Camera,
+        person_mask: torch.Tensor | None = None,
+    ) -> TextureMaps:
+        """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``."""
+        _check_inputs(images, vertices, self.faces, camera, person_mask)
+        return _extract(
+            images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
+            self.texel_bary.to(images.dtype), self.resolution, self.depth_tolerance,
+            self.min_cos_angle, self.erode, person_mask,
+        )
