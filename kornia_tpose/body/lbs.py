@@ -195,10 +195,6 @@ def kinematic_chain(
         ``world_J[j] = world_J[parent] + world_R[parent] @ (J[j] - J[parent])``.
     """
     levels, inverse = tree_levels(_parents_tuple(parents))
-    if inverse is not None:
-        # Level order differs from joint order: work on the permuted rest joints.
-        order = sorted(range(len(inverse)), key=inverse.__getitem__)
-        rotmats, rest_joints = rotmats[:, order], rest_joints[:, order]
     world_r = [rotmats[:, :1]]
     world_t = [rest_joints[:, :1]]
     level_joints = rest_joints[:, :1]
@@ -212,7 +208,7 @@ def kinematic_chain(
         level_joints = joints
     rot = torch.cat(world_r, dim=1)
     pos = torch.cat(world_t, dim=1)
-    if inverse is not None:
+    if inverse is not None:  # back from level order to joint order
         rot, pos = rot[:, list(inverse)], pos[:, list(inverse)]
     return rot, pos
 

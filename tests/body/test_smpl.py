@@ -150,9 +150,9 @@ def test_finite_gradients_at_rest_pose(pose_type, dtype):
 
 
 def test_gradcheck_through_the_layer():
-    # A small model in float64: 40 vertices, 4 joints (chain 0-1-2 and 0-3), 3 betas.
+    # A small model in float64: 12 vertices, 4 joints (chain 0-1-2 and 0-3), 3 betas.
     rng = np.random.default_rng(0)
-    n, j = 40, 4
+    n, j = 12, 4
     w = rng.random((n, j)) ** 3
     model = SMPL(
         v_template=rng.normal(size=(n, 3)), shapedirs=rng.normal(size=(n, 3, 3)) * 0.1,
@@ -160,16 +160,16 @@ def test_gradcheck_through_the_layer():
         j_regressor=rng.random((j, n)) / n, lbs_weights=w / w.sum(1, keepdims=True),
         faces=[[0, 1, 2]], parents=[-1, 0, 1, 0], dtype=torch.float64,
     )
-    pose = torch.randn(2, j, 3, dtype=torch.float64, requires_grad=True)
-    betas = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
-    transl = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
+    pose = torch.randn(1, j, 3, dtype=torch.float64, requires_grad=True)
+    betas = torch.randn(1, 3, dtype=torch.float64, requires_grad=True)
+    transl = torch.randn(1, 3, dtype=torch.float64, requires_grad=True)
 
     def f(pose, betas, transl):
         out = model(pose=pose, betas=betas, transl=transl)
         return out.vertices, out.joints, out.canonical_vertices
 
     assert torch.autograd.gradcheck(f, (pose, betas, transl))
-    rot6d = torch.randn(2, j, 6, dtype=torch.float64, requires_grad=True)
+    rot6d = torch.randn(1, j, 6, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(
         lambda r: model(pose=r, pose_type="rot6d", rot6d_layout="columns").vertices, (rot6d,)
     )

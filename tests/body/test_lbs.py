@@ -1,0 +1,135 @@
+"""The LBS functions against slow, obviously-correct loop implementations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_tpose.body.lbs import (
+    blend_shapes,
+    kinematic_chain,
+    lbs,
+    pose_features,
+    regress_joints,
+    relative_transforms,
+    shaped_joints,
+    skin_vertices,
+    tree_levels,
+)
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+
+
+def naive_chain(rotmats, joints, parents):
+    """Forward kinematics one joint at a time with 4x4 homogeneous matrices."""
+    b, j = rotmats.shape[:2]
+    world = [None] * j
+    for i in range(j):
+        local = torch.eye(4, dtype=rotmats.dtype).repeat(b, 1, 1)
+        local[:, :3, :3] = rotmats[:, i]
+        offset = joints[:, i] - (joints[:, parents[i]] if parents[i] >= 0 else 0)
+        local[:, :3, 3] = offset
+        world[i] = local if parents[i] < 0 else world[parents[i]] @ local
+    world = torch.stack(world, dim=1)
+    return world[..., :3, :3], world[..., :3, 3]
+
+
+def naive_skin(vertices, weights, transforms):
+    """``v'_n = sum_j w_nj (R_j v_n + t_j)``, looping over vertices and joints. (B, N, 3)."""
+    b, n = vertices.shape[:2]
+    out = torch.zeros_like(vertices)
+    for vi in range(n):
+        for ji in range(weights.shape[1]):
+            a = transforms[:, ji]
+            out[:, vi] += weights[vi, ji] * (a[:, :, :3] @ vertices[:, vi, :, None])[..., 0]
+            out[:, vi] += weights[vi, ji] * a[:, :, 3]
+    return out
+
+
+def random_tree(rng, j):
+    return [-1] + [int(rng.integers(0, i)) for i in range(1, j)]
+
+
+@pytest.mark.parametrize("parents", [
+    [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21],
+    [-1, 0, 1, 0, 2, 3, 1, 4],  # not sorted by depth: exercises the reordering
+    "random",
+])
+def test_kinematic_chain_matches_loop(parents, dtype):
+    rng = np.random.default_rng(0)
+    if parents == "random":
+        parents = random_tree(rng, 15)
+    j = len(parents)
+    rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(3, j, 3)), dtype=dtype))
+    joints = torch.as_tensor(rng.normal(size=(3, j, 3)), dtype=dtype)
+    got_r, got_t = kinematic_chain(rot, joints, parents)
+    exp_r, exp_t = naive_chain(rot, joints, parents)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    assert torch.allclose(got_r, exp_r, atol=tol) and torch.allclose(got_t, exp_t, atol=tol)
+
+
+def test_tree_levels_rejects_bad_trees():
+    with pytest.raises(ValueError, match="parents"):
+        tree_levels((0, 0))
+    with pytest.raises(ValueError, match=r"parents\[2\] < 2"):
+        tree_levels((-1, 0, 3, 0))
+
+
+def test_skin_vertices_matches_loop(dtype):
+    rng = np.random.default_rng(1)
+    b, n, j = 2, 9, 5
+    v = torch.as_tensor(rng.normal(size=(b, n, 3)), dtype=dtype)
+    w = torch.as_tensor(rng.random((n, j)), dtype=dtype)
+    a = torch.as_tensor(rng.normal(size=(b, j, 3, 4)), dtype=dtype)
+    got = skin_vertices(v.transpose(1, 2).contiguous(), w, a).transpose(1, 2)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    assert torch.allclose(got, naive_skin(v, w, a), atol=tol)
+
+
+def test_skin_vertices_gradcheck_and_gradgradcheck():
+    rng = np.random.default_rng(2)
+    v = torch.as_tensor(rng.normal(size=(2, 3, 6)), dtype=torch.float64).requires_grad_()
+    w = torch.as_tensor(rng.random((6, 4)), dtype=torch.float64)
+    a = torch.as_tensor(rng.normal(size=(2, 4, 3, 4)), dtype=torch.float64).requires_grad_()
+    f = lambda v, a: skin_vertices(v, w, a)  # noqa: E731
+    assert torch.autograd.gradcheck(f, (v, a))
+    assert torch.autograd.gradgradcheck(f, (v, a))
+
+
+def test_lbs_matches_loop_reference():
+    """The whole chain, float64, against loops following the SMPL paper's equations."""
+    rng = np.random.default_rng(3)
+    n, j, k, b = 20, 6, 4, 2
+    parents = [-1, 0, 1, 1, 0, 4]
+    template = torch.as_tensor(rng.normal(size=(n, 3)))
+    shapedirs = torch.as_tensor(rng.normal(size=(n, 3, k)) * 0.1)
+    posedirs = torch.as_tensor(rng.normal(size=(n, 3, (j - 1) * 9)) * 0.1)
+    regressor = torch.as_tensor(rng.random((j, n)))
+    regressor /= regressor.sum(1, keepdim=True)
+    weights = torch.as_tensor(rng.random((n, j)))
+    weights /= weights.sum(1, keepdim=True)
+    rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(b, j, 3))))
+    betas = torch.as_tensor(rng.normal(size=(b, k)))
+    # The loop reference: shape, joints, pose correction, chain, skinning (SMPL Eq. 1-4).
+    v_shaped = template + torch.einsum("nck,bk->bnc", shapedirs, betas)
+    rest = torch.einsum("jn,bnc->bjc", regressor, v_shaped)
+    feat = (rot[:, 1:] - torch.eye(3, dtype=torch.float64)).reshape(b, -1)
+    v_posed = v_shaped + torch.einsum("ncp,bp->bnc", posedirs, feat)
+    world_r, world_t = naive_chain(rot, rest, parents)
+    trans = torch.cat([world_r, (world_t - (world_r @ rest[..., None])[..., 0])[..., None]], -1)
+    expected = naive_skin(v_posed, weights, trans)
+
+    cm = lambda d: d.permute(2, 1, 0).reshape(d.shape[2], -1)  # noqa: E731 coordinate-major
+    out = lbs(rot, betas, template, cm(shapedirs), cm(posedirs), regressor @ template,
+              torch.einsum("jn,nck->kjc", regressor, shapedirs).reshape(k, -1), parents, weights)
+    assert torch.allclose(out.vertices, expected, atol=1e-12)
+    assert torch.allclose(out.joints, world_t, atol=1e-12)
+    # the building blocks
+    assert torch.allclose(shaped_joints(betas, regressor @ template,
+                                        torch.einsum("jn,nck->kjc", regressor,
+                                                     shapedirs).reshape(k, -1)), rest)
+    assert torch.allclose(regress_joints(regressor, v_shaped), rest)
+    assert torch.allclose(blend_shapes(betas, cm(shapedirs), template.t()).transpose(1, 2),
+                          v_shaped)
+    assert torch.allclose(pose_features(rot), feat)
+    assert torch.allclose(relative_transforms(world_r, world_t, rest), trans)
