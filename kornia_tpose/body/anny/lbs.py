@@ -140,8 +140,8 @@ def anny_lbs(
 
     Convention:
         Body frame, metres. The pose is relative to the T-pose of
-        :func:`tpose_rotations`: identity rotations give the T-pose, the rotations
-        ``T_j^T`` (for each joint, relative to its parent's) give the A-pose rest mesh.
+        :func:`tpose_rotations`: identity rotations give the T-pose; the rotations
+        ``T_parent(j) T_j^T`` (root: the identity) give back the A-pose rest mesh.
     """
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())

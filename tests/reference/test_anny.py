@@ -1,0 +1,45 @@
+"""The Anny reference checks on a fixed seed (see kornia_tpose/reference/anny.py)."""
+
+import pytest
+
+from kornia_tpose.reference.anny import (
+    FORWARD_TOLERANCE,
+    check_anny_shape_linearisation,
+    check_anny_vs_anny_forward,
+)
+from kornia_tpose.reference.registry import registered_checks
+
+
+@pytest.fixture(scope="session")
+def anny_cache(tmp_path_factory):
+    """Convert anny once per session into the folder tests/body/test_anny_body.py uses."""
+    pytest.importorskip("anny")
+    from kornia_tpose.body.anny import convert_anny, find_converted
+
+    folder = tmp_path_factory.getbasetemp() / "kornia_tpose_cache"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("KORNIA_TPOSE_CACHE", str(folder))
+        if find_converted(folder) is None:
+            convert_anny(folder, progress=True)
+        yield folder
+
+
+@pytest.mark.anny
+@pytest.mark.parametrize(
+    ("check", "cases"),
+    [(check_anny_vs_anny_forward, 6), (check_anny_shape_linearisation, 16)],
+)
+def test_anny_reference_check_passes(anny_cache, check, cases):
+    result = check(seed=0, cases=cases)
+    print(f"{result.name}: {result.agreement:.3g} ({result.metric}), {result.tolerance}; "
+          f"{result.detail}")
+    assert result.cases == cases
+    assert result.passed, result
+
+
+def test_anny_checks_are_registered():
+    registry = registered_checks()
+    assert registry["anny_vs_anny_forward"].func is check_anny_vs_anny_forward
+    assert registry["anny_vs_anny_forward"].requires == ("anny",)
+    assert registry["anny_shape_linearisation"].func is check_anny_shape_linearisation
+    assert FORWARD_TOLERANCE <= 1e-9
