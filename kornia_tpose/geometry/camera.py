@@ -184,7 +184,7 @@ def weak_perspective_project(
     return scale[:, None, None] * camera_points[..., :2] + translation[:, None, :]
 
 
-@dataclass
+@dataclass(eq=False)
 class WeakPerspectiveCamera:
     """A batch of weak-perspective cameras ``x = s * Π(R X) + t`` (TexturePose, Eq. 1).
 
