@@ -1,0 +1,172 @@
+import numpy as np
+import pytest
+import torch
+from kornia.geometry.camera import PinholeCamera
+from scenes import camera, two_spheres
+from texture_meshes import write_obj
+
+from kornia_tpose.core.check import ShapeError
+from kornia_tpose.texture import TextureMapper, UVAtlas, extract_texture_maps, texel_points
+
+
+def smooth_images(batch, size, dtype, device):
+    y, x = torch.meshgrid(torch.linspace(0, 1, size[0]), torch.linspace(0, 1, size[1]),
+                          indexing="ij")
+    img = torch.stack([torch.sin(3 * x + 1), torch.cos(2 * y), x * y])
+    return (0.5 + 0.4 * img)[None].repeat(batch, 1, 1, 1).to(dtype=dtype, device=device)
+
+
+@pytest.fixture(scope="module")
+def spheres():
+    verts, faces, uv, uv_faces = two_spheres(8, 12)
+    atlas = UVAtlas.from_arrays(uv, uv_faces, 32, faces=faces)
+    return torch.from_numpy(verts), torch.from_numpy(faces), atlas, (uv, uv_faces)
+
+
+def test_convention_align_corners_samples_pixel_centres(spheres, device, dtype):
+    # an image whose value is the pixel's own column u (and row v): bilinear sampling of a
+    # linear ramp returns the projected pixel coordinates exactly (align_corners=False:
+    # pixel centres at integer OpenCV coordinates)
+    verts, faces, atlas, _ = spheres
+    size = (48, 64)
+    v = verts.to(device, dtype)[None]
+    cam = camera(0).to(device=device, dtype=dtype)
+    rows, cols = torch.meshgrid(torch.arange(size[0]), torch.arange(size[1]), indexing="ij")
+    img = torch.stack([cols, rows]).to(device, dtype)[None]
+    maps = extract_texture_maps(img, v, faces.to(device), cam, atlas)
+    flat, texel_faces, bary = atlas.texels()
+    pix = cam.to_screen(texel_points(v, faces.to(device), texel_faces.to(device),
+                                     bary.to(device, dtype)), size)[0, :, :2]
+    inside = (pix[:, 0] >= 0) & (pix[:, 0] <= size[1] - 1) & (pix[:, 1] >= 0)
+    inside &= pix[:, 1] <= size[0] - 1
+    got = maps.texture[0].reshape(2, -1)[:, flat.to(device)].T
+    assert inside.sum() > 100
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    torch.testing.assert_close(got[inside], pix[inside], rtol=0, atol=tol)
+    assert maps.texture.dtype == dtype and maps.visibility.dtype == dtype
+    assert set(maps.visibility.unique().tolist()) <= {0.0, 1.0}
+
+
+def test_texture_maps_shapes_and_invalid_texels_zero(spheres):
+    verts, faces, atlas, _ = spheres
+    imgs = smooth_images(3, (40, 40), torch.float64, "cpu")
+    v = verts[None].repeat(3, 1, 1)
+    maps = extract_texture_maps(imgs, v, faces, camera(1, batch=3), atlas)
+    assert maps.texture.shape == (3, 3, 32, 32) and maps.visibility.shape == (3, 1, 32, 32)
+    assert torch.all(maps.texture[:, :, ~atlas.valid] == 0)
+    assert torch.all(maps.visibility[:, :, ~atlas.valid] == 0)
+    assert maps.visibility.sum() > 0
+
+
+def test_gradients_flow_to_vertices_and_camera_not_visibility(spheres):
+    verts, faces, atlas, _ = spheres
+    imgs = smooth_images(2, (40, 40), torch.float64, "cpu")
+    v = verts[None].repeat(2, 1, 1).clone().requires_grad_(True)
+    cam = camera(2, batch=2)
+    scale = cam.scale.clone().requires_grad_(True)
+    shift = cam.translation.clone().requires_grad_(True)
+    cam = type(cam)(scale, shift, cam.rotation)
+    maps = extract_texture_maps(imgs, v, faces, cam, atlas)
+    assert not maps.visibility.requires_grad
+    (maps.texture * maps.visibility).square().sum().backward()
+    for g in (v.grad, scale.grad, shift.grad):
+        assert torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+def test_gradcheck_texture_wrt_vertices_and_camera():
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    uv_faces = np.array([[0, 1, 2], [0, 2, 3]])
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    atlas = UVAtlas.from_arrays(uv, uv_faces, 6, faces=faces.numpy(), cache=False)
+    verts = torch.tensor([[[-0.43, 0.41, 0.0], [0.47, 0.39, 0.1], [0.44, -0.46, 0.0],
+                           [-0.41, -0.43, -0.1]]], dtype=torch.float64, requires_grad=True)
+    imgs = smooth_images(1, (16, 16), torch.float64, "cpu")
+    cam = camera(0)
+
+    def texture(vertices, scale, shift):
+        c = type(cam)(scale, shift, None)
+        return extract_texture_maps(imgs, vertices, faces, c, atlas).texture
+
+    scale = torch.tensor([0.93], dtype=torch.float64, requires_grad=True)
+    shift = torch.tensor([[0.013, -0.021]], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(texture, (verts, scale, shift), eps=1e-7, atol=1e-6)
+
+
+def test_options_cosine_erosion_and_person_mask(spheres):
+    verts, faces, atlas, _ = spheres
+    size = (64, 64)
+    imgs = smooth_images(1, size, torch.float64, "cpu")
+    v, cam = verts[None], camera(4)
+    base = extract_texture_maps(imgs, v, faces, cam, atlas).visibility
+    grazing = extract_texture_maps(imgs, v, faces, cam, atlas, min_cos_angle=0.5).visibility
+    eroded = extract_texture_maps(imgs, v, faces, cam, atlas, erode=2).visibility
+    assert 0 < grazing.sum() < base.sum() and 0 < eroded.sum() < base.sum()
+    assert torch.all(grazing <= base) and torch.all(eroded <= base)
+    full = torch.ones(1, 1, *size)
+    none = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=0 * full).visibility
+    same = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=full).visibility
+    assert none.sum() == 0
+    torch.testing.assert_close(same, base)
+    # a mask of the left half keeps exactly the texels whose nearest pixel is there
+    half = full.clone()
+    half[..., size[1] // 2:] = 0
+    left = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=half).visibility
+    flat, texel_faces, bary = atlas.texels()
+    u = cam.to_screen(texel_points(v, faces, texel_faces, bary), size)[0, :, 0]
+    keep = torch.floor(u + 0.5) < size[1] // 2
+    torch.testing.assert_close(left.reshape(-1)[flat], base.reshape(-1)[flat] * keep)
+
+
+def test_pinhole_camera_close_to_weak_perspective_at_long_focal(spheres):
+    verts, faces, atlas, _ = spheres
+    size = (48, 48)
+    imgs = smooth_images(1, size, torch.float64, "cpu")
+    cam = camera(5)
+    pinhole = cam.to_pinhole(1e5, size)
+    assert isinstance(pinhole, PinholeCamera)
+    a = extract_texture_maps(imgs, verts[None], faces, cam, atlas)
+    b = extract_texture_maps(imgs, verts[None], faces, pinhole, atlas)
+    torch.testing.assert_close(b.texture, a.texture, rtol=0, atol=1e-3)
+    assert (a.visibility != b.visibility).float().mean() < 0.01
+
+
+def test_mapper_module_equals_function_and_from_obj(spheres, tmp_path):
+    verts, faces, atlas, (uv, uv_faces) = spheres
+    imgs = smooth_images(2, (40, 40), torch.float64, "cpu")
+    v, cam = verts[None].repeat(2, 1, 1), camera(6, batch=2)
+    want = extract_texture_maps(imgs, v, faces, cam, atlas, min_cos_angle=0.1, erode=1)
+    mapper = TextureMapper(faces, atlas, min_cos_angle=0.1, erode=1)
+    got = mapper(imgs, v, cam)
+    torch.testing.assert_close(got.texture, want.texture)
+    torch.testing.assert_close(got.visibility, want.visibility)
+    path = write_obj(tmp_path / "s.obj", verts.numpy(), uv, faces.numpy(), uv_faces)
+    from_obj = TextureMapper.from_obj(path, 32, min_cos_angle=0.1, erode=1)(imgs, v, cam)
+    torch.testing.assert_close(from_obj.texture, want.texture)
+
+
+def test_bad_inputs(spheres):
+    verts, faces, atlas, _ = spheres
+    imgs = smooth_images(2, (40, 40), torch.float64, "cpu")
+    v, cam = verts[None].repeat(2, 1, 1), camera(6, batch=2)
+    with pytest.raises(ShapeError, match="images"):
+        extract_texture_maps(imgs[0], v, faces, cam, atlas)
+    with pytest.raises(ShapeError, match="vertices"):
+        extract_texture_maps(imgs, v[:1], faces, cam, atlas)
+    with pytest.raises(ShapeError, match="camera"):
+        extract_texture_maps(imgs, v, faces, camera(6, batch=3), atlas)
+    with pytest.raises(ShapeError, match="faces: expected"):
+        extract_texture_maps(imgs, v, faces[:-1], cam, atlas)
+    with pytest.raises(TypeError, match="vertices"):
+        extract_texture_maps(imgs, v.float(), faces, cam, atlas)
+    with pytest.raises(TypeError, match="camera"):
+        extract_texture_maps(imgs, v, faces, cam.to_vector(), atlas)
+    with pytest.raises(TypeError, match="atlas"):
+        extract_texture_maps(imgs, v, faces, cam, None)
+    with pytest.raises(ShapeError, match="person_mask"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=torch.ones(2, 1, 4, 4))
+    with pytest.raises(ValueError, match="erode"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, erode=-1)
+    with pytest.raises(ValueError, match="min_cos_angle"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, min_cos_angle=2.0)
+    with pytest.raises(ValueError, match="faces: expected vertex indices"):
+        extract_texture_maps(imgs, v, faces + 1000, cam, atlas)
