@@ -17,7 +17,7 @@ def model_files(tmp_path_factory):
     return write_synthetic_model(tmp_path_factory.mktemp("synthetic_smpl"))
 
 
-class _TestCh:
+class Ch:
     """The test's own minimal ``chumpy.ch.Ch``: lets plain ``pickle`` (and smplx) read
     the official-style file without chumpy (independent of the library's stand-in)."""
 
@@ -35,12 +35,15 @@ class _TestCh:
         return np.shape(self.x)
 
 
+Ch.__module__ = "chumpy.ch"  # so that tests can also write pickles referencing chumpy.ch.Ch
+
+
 @pytest.fixture
 def fake_chumpy(monkeypatch):
     """Install a stand-in ``chumpy`` package in ``sys.modules`` for this test only."""
     package = types.ModuleType("chumpy")
     module = types.ModuleType("chumpy.ch")
-    module.Ch = _TestCh
+    module.Ch = Ch
     package.ch = module
     monkeypatch.setitem(sys.modules, "chumpy", package)
     monkeypatch.setitem(sys.modules, "chumpy.ch", module)
