@@ -1,0 +1,300 @@
+"""Optimisation-based fitting: per-frame body parameters from images and 2D keypoints.
+
+Each frame gets its own pose (6D per joint), betas and weak-perspective camera,
+optimised with Adam against a weighted sum of the TexturePose terms: 2D keypoint
+reprojection, the adversarial prior (a :class:`PoseShapeDiscriminator` trained
+alongside on real poses, as in HMR), texture consistency and shape consistency
+within groups, mesh consistency for multi-view groups, and optionally 3D joints
+(the fully supervised reference). It is the demo's experiment and
+``kornia-tpose fit``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import kornia
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.losses.keypoints import keypoint_loss
+from kornia_tpose.losses.mesh_consistency import mesh_consistency_loss
+from kornia_tpose.losses.shape_consistency import shape_consistency_loss
+from kornia_tpose.losses.supervised import joints3d_loss
+from kornia_tpose.losses.texture_consistency import texture_consistency_loss
+from kornia_tpose.models.discriminator import PoseShapeDiscriminator
+from kornia_tpose.training.adversarial import discriminator_step, generator_term
+
+__all__ = ["FitWeights", "FitConfig", "FitResult", "fit_frames", "initial_parameters"]
+
+
+@dataclass
+class FitWeights:
+    """Weight of each term (0 switches it off).
+
+    Attributes:
+        keypoints: 2D reprojection (squared error, normalised coordinates).
+        adversarial: the generator term ``sum_k (D_k - 1)^2`` of the adversarial prior.
+        texture: texture consistency within groups (L1 over co-visible texels).
+        shape: shape consistency within groups.
+        mesh: mesh consistency within groups (canonical meshes; multi-view).
+        joints3d: pelvis-aligned 3D joint error against ``targets`` (full supervision).
+        betas_norm: ``||beta||^2``, keeping the shape near the mean.
+    """
+
+    keypoints: float = 1.0
+    adversarial: float = 0.0
+    texture: float = 0.0
+    shape: float = 0.0
+    mesh: float = 0.0
+    joints3d: float = 0.0
+    betas_norm: float = 1e-3
+
+
+@dataclass
+class FitConfig:
+    """Settings of :func:`fit_frames`.
+
+    Attributes:
+        steps: Adam steps.
+        lr: learning rate of the body parameters.
+        weights: the loss weights.
+        texture_blur: Gaussian blur (sigma, pixels) of the images before texture
+            sampling, which widens the basin of the texture term; 0 for none.
+        texture_penalty: ``"l1"``, ``"l2"`` or ``"charbonnier"``.
+        photometric: fit a gain and bias per pair (illumination changes).
+        discriminator_lr: Adam learning rate of the discriminator.
+        discriminator_warmup: discriminator steps on real poses vs. the initial
+            estimate before fitting starts.
+        real_batch: real samples per discriminator step.
+    """
+
+    steps: int = 150
+    lr: float = 0.03
+    weights: FitWeights = field(default_factory=FitWeights)
+    texture_blur: float = 1.0
+    texture_penalty: str = "l1"
+    photometric: bool = False
+    discriminator_lr: float = 1e-3
+    discriminator_warmup: int = 50
+    real_batch: int = 64
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_frames` returns.
+
+    Attributes:
+        rot6d: ``(B, J, 6)`` fitted rotations (interleaved 6D, root first).
+        betas: ``(B, K)`` fitted shapes.
+        camera: ``(B, 3)`` fitted weak-perspective cameras ``(s, tx, ty)``.
+        history: every logged term per step (``"total"`` included).
+    """
+
+    rot6d: torch.Tensor
+    betas: torch.Tensor
+    camera: torch.Tensor
+    history: dict[str, list[float]]
+
+
+def _yaw_rotation(yaw: torch.Tensor) -> torch.Tensor:
+    zero = torch.zeros_like(yaw)
+    flip = axis_angle_to_rotmat(torch.tensor([math.pi, 0.0, 0.0], dtype=yaw.dtype))
+    return flip @ axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))
+
+
+def _fit_scale_translation(
+    points: torch.Tensor, keypoints: torch.Tensor, confidence: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Closed-form ``s, t`` minimising ``sum c ||s p + t - x||^2``; returns s, t, cost."""
+    w = confidence[..., None]
+    total = w.sum(-2).clamp_min(1e-8)
+    p_mean = (w * points).sum(-2) / total
+    x_mean = (w * keypoints).sum(-2) / total
+    p0, x0 = points - p_mean[..., None, :], keypoints - x_mean[..., None, :]
+    scale = (w * p0 * x0).sum((-1, -2)) / (w * p0 * p0).sum((-1, -2)).clamp_min(1e-8)
+    scale = scale.clamp_min(1e-3)
+    trans = x_mean - scale[..., None] * p_mean
+    residual = scale[..., None, None] * points + trans[..., None, :] - keypoints
+    cost = (w * residual.square()).sum((-1, -2))
+    return scale, trans, cost
+
+
+def initial_parameters(
+    body: nn.Module,
+    keypoints: torch.Tensor,
+    confidence: torch.Tensor,
+    keypoint_joints: Sequence[int],
+    mean_rotmats: torch.Tensor | None = None,
+    yaw_hypotheses: int = 8,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Initial ``rot6d (B, J, 6)``, ``betas (B, K)``, ``camera (B, 3)`` from keypoints.
+
+    The body pose is ``mean_rotmats`` (the rest pose when ``None``); the global
+    orientation is the upright yaw, among ``yaw_hypotheses`` evenly spaced ones, whose
+    projected joints fit the keypoints best after the closed-form scale and
+    translation, which give the camera.
+
+    Convention:
+        Upright means ``R_x(pi) @ R_y(yaw)`` (conventions page: the body frame's y up
+        maps to the camera's y down). Keypoints are normalised image coordinates.
+    """
+    dims = check_shape(keypoints, ["B", "K", 2], "keypoints")
+    check_shape(confidence, ["B", "K"], "confidence", dims)
+    if len(keypoint_joints) != dims["K"]:
+        raise ValueError(
+            f"keypoint_joints: expected {dims['K']} joint indices (one per keypoint), "
+            f"got {len(keypoint_joints)}"
+        )
+    batch, dtype = dims["B"], keypoints.dtype
+    joints_count = body.num_joints
+    if mean_rotmats is None:
+        mean_rotmats = torch.eye(3, dtype=dtype).repeat(joints_count, 1, 1)
+    check_shape(mean_rotmats, [joints_count, 3, 3], "mean_rotmats")
+    yaws = torch.arange(yaw_hypotheses, dtype=dtype) * (2 * math.pi / yaw_hypotheses)
+    pose = mean_rotmats.to(dtype).expand(yaw_hypotheses, -1, -1, -1).clone()
+    pose[:, 0] = _yaw_rotation(yaws)
+    with torch.no_grad():
+        joints = body(pose=pose, pose_type="rotmat").joints[:, list(keypoint_joints), :2]
+        scale, trans, cost = _fit_scale_translation(
+            joints[None], keypoints[:, None], confidence[:, None].to(dtype)
+        )
+    best = cost.argmin(1)
+    rotmats = pose[best]
+    index = torch.arange(batch)
+    camera = torch.cat([scale[index, best, None], trans[index, best]], -1)
+    betas = torch.zeros(batch, body.num_betas, dtype=dtype)
+    return rotmat_to_rot6d(rotmats), betas, camera
+
+
+def fit_frames(
+    body: nn.Module,
+    images: torch.Tensor,
+    keypoints: torch.Tensor,
+    confidence: torch.Tensor,
+    group: torch.Tensor,
+    keypoint_joints: Sequence[int],
+    *,
+    config: FitConfig | None = None,
+    mapper: nn.Module | None = None,
+    real: RealPoseSampler | None = None,
+    target_joints: torch.Tensor | None = None,
+    init: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+    generator: torch.Generator | None = None,
+    progress: Callable[[int, dict[str, float]], None] | None = None,
+) -> FitResult:
+    """Fit per-frame body parameters to images and keypoints.
+
+    Args:
+        body: a body model (SMPL-layout: ``num_joints``, ``num_betas``, ``forward``).
+        images: ``(B, 3, H, W)`` images in ``[0, 1]`` (used by the texture term).
+        keypoints: ``(B, K, 2)`` normalised 2D keypoints.
+        confidence: ``(B, K)`` keypoint confidences (0 = missing).
+        group: ``(B,)`` group ids (frames of a clip, views of an instant).
+        keypoint_joints: index of the body joint of each keypoint.
+        config: settings; :class:`FitConfig` defaults when ``None``.
+        mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
+            required when the texture weight is positive.
+        real: the pool of real poses (and shapes) of the adversarial prior; required
+            when the adversarial weight is positive.
+        target_joints: ``(B, J, 3)`` ground-truth joints for the 3D term.
+        init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
+            (with the mean of ``real``'s poses as the body pose) when ``None``.
+        generator: random source of the discriminator's real batches.
+        progress: called as ``progress(step, terms)`` after every step.
+
+    Returns:
+        The fitted parameters and the loss history.
+    """
+    config = FitConfig() if config is None else config
+    w = config.weights
+    check_floating(images, "images")
+    dims = check_shape(images, ["B", 3, "H", "W"], "images")
+    check_shape(keypoints, ["B", "K", 2], "keypoints", dims)
+    check_shape(confidence, ["B", "K"], "confidence", dims)
+    check_shape(group, ["B"], "group", dims)
+    if w.texture > 0 and mapper is None:
+        raise ValueError("mapper: required when config.weights.texture > 0, got None")
+    if w.adversarial > 0 and real is None:
+        raise ValueError("real: required when config.weights.adversarial > 0, got None")
+    if w.joints3d > 0 and target_joints is None:
+        raise ValueError("target_joints: required when config.weights.joints3d > 0, got None")
+    generator = torch.Generator().manual_seed(0) if generator is None else generator
+    dtype = images.dtype
+    if init is None:
+        mean = None
+        if real is not None:
+            mean = _mean_rotation(real.sample(512, generator=generator, dtype=dtype).rotmats)
+            mean = torch.cat([torch.eye(3, dtype=dtype)[None], mean])
+        init = initial_parameters(body, keypoints, confidence, keypoint_joints, mean)
+    rot6d = nn.Parameter(init[0].clone().to(dtype))
+    betas = nn.Parameter(init[1].clone().to(dtype))
+    camera = nn.Parameter(init[2].clone().to(dtype))
+    optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
+    disc = disc_opt = None
+    if w.adversarial > 0:
+        disc = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas, pose_hidden=256)
+        disc = disc.to(dtype)
+        disc_opt = torch.optim.Adam(disc.parameters(), lr=config.discriminator_lr)
+        with torch.no_grad():
+            fake = body(pose=rot6d, betas=betas, pose_type="rot6d")
+        for _ in range(config.discriminator_warmup):
+            discriminator_step(disc, disc_opt, real, fake.rotmats[:, 1:], fake.betas,
+                               generator, config.real_batch)
+    blurred = images
+    if w.texture > 0 and config.texture_blur > 0:
+        sigma = float(config.texture_blur)
+        size = 2 * math.ceil(2 * sigma) + 1
+        blurred = kornia.filters.gaussian_blur2d(images, (size, size), (sigma, sigma))
+    history: dict[str, list[float]] = {}
+    for step in range(config.steps):
+        out = body(pose=rot6d, betas=betas, pose_type="rot6d")
+        cam = WeakPerspectiveCamera.from_vector(camera)
+        terms: dict[str, torch.Tensor] = {}
+        terms["keypoints"] = keypoint_loss(
+            out.joints[:, list(keypoint_joints)], keypoints, confidence, camera=cam
+        )
+        terms["betas_norm"] = betas.square().sum(-1).mean()
+        if disc is not None:
+            terms["adversarial"] = generator_term(disc, out.rotmats[:, 1:], out.betas)
+        if w.texture > 0:
+            maps = mapper(blurred, out.vertices, cam)
+            terms["texture"] = texture_consistency_loss(
+                maps.texture, maps.visibility, group, penalty=config.texture_penalty,
+                photometric=config.photometric,
+            )
+        if w.shape > 0:
+            terms["shape"] = shape_consistency_loss(betas, group)
+        if w.mesh > 0:
+            terms["mesh"] = mesh_consistency_loss(out.canonical_vertices, group)
+        if w.joints3d > 0:
+            terms["joints3d"] = joints3d_loss(out.joints, target_joints, root=0)
+        total = sum(getattr(w, name) * value for name, value in terms.items())
+        optimiser.zero_grad(set_to_none=True)
+        total.backward()
+        optimiser.step()
+        if disc is not None:
+            discriminator_step(disc, disc_opt, real, out.rotmats[:, 1:], out.betas,
+                               generator, config.real_batch)
+        logged = {name: float(value) for name, value in terms.items()}
+        logged["total"] = float(total)
+        for name, value in logged.items():
+            history.setdefault(name, []).append(value)
+        if progress is not None:
+            progress(step, logged)
+    return FitResult(rot6d.detach(), betas.detach(), camera.detach(), history)
+
+
+def _mean_rotation(rotmats: torch.Tensor) -> torch.Tensor:
+    """Chordal mean ``(J, 3, 3)`` of rotations ``(M, J, 3, 3)`` (SVD projection)."""
+    u, _, vh = torch.linalg.svd(rotmats.mean(0))
+    det = torch.linalg.det(u @ vh)
+    fix = torch.ones_like(u[..., 0])
+    fix[..., -1] = det
+    return u @ torch.diag_embed(fix) @ vh

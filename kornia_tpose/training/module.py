@@ -1,0 +1,227 @@
+"""A Lightning module that trains any pose regressor with the TexturePose losses.
+
+Per batch of :class:`~kornia_tpose.training.dataset.PoseBatch` (built with the
+group-aware sampler so that the frames of a clip or the views of an instant share
+the batch): regressor forward, body model, weak-perspective camera, then the terms
+whose inputs the batch has (paper §3.3-3.5): keypoints, texture / shape / mesh
+consistency within groups, the adversarial prior with its own discriminator step
+(as in HMR: two optimisers, manual optimisation), and the fully supervised terms on
+the samples that carry 3D labels. Every term is logged; validation logs MPJPE and
+PA-MPJPE (millimetres).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import pytorch_lightning as pl
+import torch
+from torch import nn
+
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.losses.composite import LossInputs, LossOutput, TexturePoseLoss
+from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
+from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
+from kornia_tpose.losses.supervised import Joints3dLoss
+from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
+from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.training.adversarial import discriminator_step
+from kornia_tpose.training.dataset import PoseBatch
+
+__all__ = ["TexturePoseConfig", "TexturePoseModule"]
+
+_TERMS = ("keypoints", "texture", "shape", "mesh", "adversarial", "smpl", "joints3d", "vertices")
+
+
+@dataclass
+class TexturePoseConfig:
+    """Loss weights and optimiser settings of :class:`TexturePoseModule`.
+
+    A weight of 0 switches its term off; a term whose labels the batch lacks is
+    skipped (and not logged) whatever its weight.
+
+    Attributes:
+        keypoints: 2D keypoint reprojection.
+        texture: texture consistency within groups.
+        shape: shape consistency within groups.
+        mesh: mesh consistency of canonical meshes within groups (multi-view).
+        adversarial: generator term of the adversarial prior (needs a discriminator).
+        smpl: SMPL parameter loss on samples with pose and betas labels.
+        joints3d: pelvis-aligned 3D joint loss on samples with 3D joints.
+        vertices: per-vertex loss on samples with vertices.
+        lr: Adam learning rate of the regressor.
+        discriminator_lr: Adam learning rate of the discriminator.
+        texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
+        photometric: per-pair gain and bias in the texture term (illumination).
+        pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
+        keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
+            the body's joints in order.
+        joints_root: root joint(s) the 3D joint loss and MPJPE centre on.
+    """
+
+    keypoints: float = 1.0
+    texture: float = 1.0
+    shape: float = 0.1
+    mesh: float = 0.0
+    adversarial: float = 0.01
+    smpl: float = 1.0
+    joints3d: float = 1.0
+    vertices: float = 0.0
+    lr: float = 1e-4
+    discriminator_lr: float = 1e-4
+    texture_penalty: str = "l1"
+    photometric: bool = False
+    pairs: str = "all"
+    keypoint_joints: Sequence[int] | None = None
+    joints_root: int | Sequence[int] = 0
+
+
+class TexturePoseModule(pl.LightningModule):
+    """Train ``regressor`` with the TexturePose losses.
+
+    Args:
+        regressor: maps images ``(B, C, H, W)`` to a
+            :class:`~kornia_tpose.models.RegressorOutput` (e.g.
+            :class:`~kornia_tpose.models.PoseRegressor`).
+        body: the body model (``forward(pose=..., betas=..., pose_type="rot6d")``).
+        mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
+            required when ``config.texture > 0``.
+        discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
+            ``None`` for no adversarial prior.
+        real_poses: the pool of real poses the discriminator learns from; required
+            with a discriminator.
+        config: loss weights and optimiser settings.
+    """
+
+    def __init__(
+        self,
+        regressor: nn.Module,
+        body: nn.Module,
+        *,
+        mapper: nn.Module | None = None,
+        discriminator: nn.Module | None = None,
+        real_poses: RealPoseSampler | None = None,
+        config: TexturePoseConfig | None = None,
+    ) -> None:
+        super().__init__()
+        self.config = TexturePoseConfig() if config is None else config
+        if self.config.texture > 0 and mapper is None:
+            raise ValueError("mapper: required when config.texture > 0, got None")
+        if discriminator is not None and real_poses is None:
+            raise ValueError("real_poses: required with a discriminator, got None")
+        self.regressor = regressor
+        self.body = body
+        self.mapper = mapper
+        self.discriminator = discriminator
+        self.real_poses = real_poses
+        self.automatic_optimization = False
+        self._generator = torch.Generator().manual_seed(0)
+        cfg = self.config
+        weights = {name: getattr(cfg, name) for name in _TERMS}
+        self.criterion = TexturePoseLoss(
+            weights,
+            modules={
+                "texture": TextureConsistencyLoss(
+                    pairs=cfg.pairs, penalty=cfg.texture_penalty, photometric=cfg.photometric
+                ),
+                "shape": ShapeConsistencyLoss(pairs=cfg.pairs),
+                "mesh": MeshConsistencyLoss(pairs=cfg.pairs),
+                "joints3d": Joints3dLoss(root=cfg.joints_root),
+            },
+        )
+        self.save_hyperparameters({"config": asdict(cfg)})
+
+    def forward(self, images: torch.Tensor):
+        """Run the regressor on ``images``."""
+        return self.regressor(images)
+
+    def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
+        """The composite loss of ``batch`` (every applicable term) and the body output."""
+        cfg = self.config
+        pred = self.regressor(batch.images)
+        out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
+        camera = WeakPerspectiveCamera.from_vector(pred.camera)
+        inputs = LossInputs(group=batch.group, betas=pred.betas,
+                            mesh_vertices=out.canonical_vertices)
+        if batch.keypoints is not None:
+            joints = out.joints
+            if cfg.keypoint_joints is not None:
+                joints = joints[:, list(cfg.keypoint_joints)]
+            inputs.joints, inputs.camera = joints, camera
+            inputs.keypoints = batch.keypoints
+            inputs.keypoint_confidence = batch.keypoint_confidence
+        if cfg.texture > 0:
+            mask = None
+            if batch.mask is not None:
+                present = batch.has_mask[:, None, None].to(batch.mask.dtype)
+                mask = (batch.mask * present + (1 - present))[:, None]
+            maps = self.mapper(batch.images, out.vertices, camera, person_mask=mask)
+            inputs.texture, inputs.visibility = maps.texture, maps.visibility
+        if self.discriminator is not None:
+            inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)
+        if batch.pose is not None and batch.betas is not None:
+            inputs.pred_rotmats, inputs.gt_rotmats = out.rotmats, batch.pose
+            inputs.gt_betas = batch.betas
+            inputs.smpl_mask = batch.has_pose & batch.has_betas
+        if batch.joints3d is not None:
+            inputs.pred_joints3d, inputs.gt_joints3d = out.joints, batch.joints3d
+            inputs.joints3d_mask = batch.has_joints3d
+        if batch.vertices is not None:
+            inputs.pred_vertices, inputs.gt_vertices = out.vertices, batch.vertices
+            inputs.vertices_mask = batch.has_vertices
+        return self.criterion(inputs), out
+
+    def training_step(self, batch: PoseBatch, batch_idx: int) -> torch.Tensor:
+        """One generator step (and one discriminator step when there is one)."""
+        optimisers = self.optimizers()
+        opt_g = optimisers[0] if isinstance(optimisers, list) else optimisers
+        result, out = self.loss(batch)
+        if not result.terms:
+            raise ValueError(
+                "batch: no loss term applies (no keypoints, no 3D labels and every "
+                "consistency weight 0); check the dataset and the config"
+            )
+        opt_g.zero_grad()
+        self.manual_backward(result.total)
+        opt_g.step()
+        size = len(batch)
+        for name, value in result.terms.items():
+            self.log(f"train/{name}", value.detach(), batch_size=size)
+        self.log("train/total", result.total.detach(), prog_bar=True, batch_size=size)
+        if self.discriminator is not None:
+            opt_d = optimisers[1]
+            d_loss = discriminator_step(
+                self.discriminator, opt_d, self.real_poses, out.rotmats[:, 1:], out.betas,
+                self._generator,
+            )
+            self.log("train/discriminator", d_loss, batch_size=size)
+        return result.total.detach()
+
+    def validation_step(self, batch: PoseBatch, batch_idx: int) -> None:
+        """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints."""
+        if batch.joints3d is None or not bool(batch.has_joints3d.any()):
+            return
+        pred = self.regressor(batch.images)
+        out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
+        keep = batch.has_joints3d
+        gt = batch.joints3d[keep]
+        joints = out.joints[keep]
+        if joints.shape[1] != gt.shape[1]:
+            raise ValueError(
+                f"batch.joints3d: expected the body's {joints.shape[1]} joints, "
+                f"got {gt.shape[1]}"
+            )
+        size = int(keep.sum())
+        self.log("val/mpjpe", mpjpe(joints, gt, root=self.config.joints_root), batch_size=size)
+        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt), batch_size=size)
+
+    def configure_optimizers(self):
+        """Adam for the regressor, and a second Adam for the discriminator."""
+        opt_g = torch.optim.Adam(self.regressor.parameters(), lr=self.config.lr)
+        if self.discriminator is None:
+            return opt_g
+        opt_d = torch.optim.Adam(self.discriminator.parameters(),
+                                 lr=self.config.discriminator_lr)
+        return [opt_g, opt_d]
