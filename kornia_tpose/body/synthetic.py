@@ -215,12 +215,18 @@ def _build_tube(part: _Tube) -> dict[str, np.ndarray]:
             "centre": ring_centre, "ring_centres": centres, "rings": m, "segments": n}
 
 
-def _smooth_field(rng: np.random.Generator, points: np.ndarray, features: int = 4) -> np.ndarray:
-    """A random smooth scalar field on ``points`` (random Fourier features), values ~ [-1, 1]."""
-    freq = rng.normal(0.0, 4.0, size=(features, 3))
-    phase = rng.uniform(0, 2 * np.pi, size=features)
-    amp = rng.normal(size=features) / np.sqrt(features)
-    return np.sin(points @ freq.T + phase) @ amp
+def _smooth_field(
+    rng: np.random.Generator, points: np.ndarray, fields: int = 1, features: int = 4
+) -> np.ndarray:
+    """``fields`` random smooth scalar fields on ``points`` ``(N, fields)``, values ~ [-1, 1].
+
+    Each is a sum of ``features`` random Fourier features (wavelengths around 1.5 m).
+    """
+    freq = rng.normal(0.0, 4.0, size=(3, fields * features))
+    phase = rng.uniform(0, 2 * np.pi, size=fields * features)
+    amp = rng.normal(size=(fields, features)) / np.sqrt(features)
+    waves = np.sin(points @ freq + phase).reshape(len(points), fields, features)
+    return np.einsum("nfk,fk->nf", waves, amp)
 
 
 def _f32(x: np.ndarray) -> np.ndarray:
@@ -316,18 +322,20 @@ def _build(gender: str, num_betas: int, seed: int) -> dict[str, object]:
             field = 0.015 * radial
         else:
             scale = 0.012 / np.sqrt(k - 1)
-            field = scale * _smooth_field(rng, v)[:, None] * radial
-            field += 0.2 * scale * np.stack([_smooth_field(rng, v) for _ in range(3)], axis=1)
+            scalar, vector = np.split(_smooth_field(rng, v, 4), [1], axis=1)
+            field = scale * (scalar * radial + 0.2 * vector)
         shapedirs[:, :, k] = field
     # Pose blend shapes: smooth fields localised around the joint that rotates.
     posedirs = np.zeros((n, 3, 207))
     rng = np.random.default_rng(base_seed + [2000])
     for j in range(1, 24):
         local = np.exp(-((v - joints[j]) ** 2).sum(1) / (2 * 0.09**2))
-        for e in range(9):
-            field = _smooth_field(rng, v)[:, None] * radial
-            field += 0.3 * np.stack([_smooth_field(rng, v) for _ in range(3)], axis=1)
-            posedirs[:, :, 9 * (j - 1) + e] = 0.012 * local[:, None] * field
+        near = local > 1e-12  # elsewhere the field rounds to zero anyway
+        fields = _smooth_field(rng, v[near], 36).reshape(-1, 9, 4)
+        field = fields[:, :, :1] * radial[near, None] + 0.3 * fields[:, :, 1:]
+        posedirs[near, :, 9 * (j - 1):9 * j] = (
+            0.012 * local[near, None, None] * field
+        ).transpose(0, 2, 1)
     kintree = np.stack([np.asarray(SMPL_PARENTS), np.arange(24)]).astype(np.int64)
     kintree[0, 0] = 4294967295
     return {
