@@ -183,7 +183,7 @@ def _extract(
         visible &= front_facing(mesh_screen, faces)[:, texel_faces]
         visible &= ~texel_occlusion(
             texel_screen, texel_faces, mesh_screen, faces, fragments.pix_to_face,
-            fragments.zbuf, tolerance, perspective,
+            fragments.zbuf, tolerance, perspective, active=visible,
         )
         if min_cos_angle is not None:
             cam_vertices = _camera_frame(camera, vertices.detach())
@@ -316,7 +316,7 @@ def extract_texture_maps(
         >>> verts = torch.tensor([[[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, -0.5, 0.0]]])
         >>> cam = WeakPerspectiveCamera.from_vector(torch.tensor([[1.0, 0.0, 0.0]]))
         >>> maps = extract_texture_maps(torch.rand(1, 3, 32, 32), verts,
-        ...                             torch.tensor([[0, 2, 1]]), cam, atlas)
+        ...                             torch.tensor([[0, 1, 2]]), cam, atlas)
         >>> maps.texture.shape, int(maps.visibility.sum())
         (torch.Size([1, 3, 8, 8]), 36)
     """

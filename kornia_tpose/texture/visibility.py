@@ -39,6 +39,7 @@ from kornia_tpose.core.check import check_floating, check_same_device, check_sha
 
 __all__ = [
     "PLANE_MARGIN",
+    "face_planes",
     "front_facing",
     "inside_image",
     "texel_occlusion",
@@ -93,7 +94,7 @@ def front_facing(screen_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Te
     Example:
         >>> screen = torch.tensor([[[0.0, 0.0], [0.0, 1.0], [1.0, 0.0]]])
         >>> front_facing(screen, torch.tensor([[0, 1, 2], [0, 2, 1]]))
-        tensor([[False,  True]])
+        tensor([[ True, False]])
     """
     check_shape(faces, ["F", 3], "faces")
     tri = screen_vertices[:, faces.reshape(-1), :2].reshape(screen_vertices.shape[0], -1, 3, 2)
@@ -101,35 +102,42 @@ def front_facing(screen_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Te
     return d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0] < 0
 
 
-def _plane_depth(
-    tri: torch.Tensor, p: torch.Tensor, perspective: bool
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Depth of the planes of screen triangles ``tri (..., 3, 3)`` at ``p (..., 2)``.
+def face_planes(
+    screen_vertices: torch.Tensor, faces: torch.Tensor, perspective: bool = False
+) -> torch.Tensor:
+    """Affine screen-space functions of every face: two barycentrics and the depth.
 
-    Returns the depth and the smallest barycentric coordinate of ``p``; ``-inf`` as
-    the latter for degenerate (zero screen area) triangles.
+    Args:
+        screen_vertices: ``(B, N, 3)`` ``(u, v, depth)``.
+        faces: ``(F, 3)`` int64.
+        perspective: interpolate ``1 / depth`` (perspective) instead of ``depth``.
+
+    Returns:
+        ``(B, F, 3, 3)``: row ``r`` holds ``(a, b, c)`` with value ``a u + b v + c``;
+        rows are the barycentric weight of corner 0, of corner 1 (corner 2's is one
+        minus both) and the interpolated ``depth`` (or ``1 / depth``). Degenerate faces
+        (zero screen area) get ``-inf`` weights and ``nan`` depths.
     """
-    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
-
-    def cross(o: torch.Tensor, q: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-        return (q[..., 0] - o[..., 0]) * (r[..., 1] - o[..., 1]) - (q[..., 1] - o[..., 1]) * (
-            r[..., 0] - o[..., 0]
-        )
-
-    area = cross(a, b, c)
+    tri = screen_vertices[:, faces.reshape(-1)].reshape(screen_vertices.shape[0], -1, 3, 3)
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (tri[:, :, k].unbind(-1) for k in range(3))
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     degenerate = area.abs() <= 1e-12
-    safe = torch.where(degenerate, torch.ones_like(area), area)
-    wa = cross(p, b, c) / safe
-    wb = cross(p, c, a) / safe
-    wc = 1.0 - wa - wb
-    weights = torch.stack([wa, wb, wc], dim=-1)
-    z = tri[..., 2]
+    inv = 1.0 / torch.where(degenerate, torch.ones_like(area), area)
+    wa = torch.stack([(by - cy) * inv, (cx - bx) * inv, (bx * cy - by * cx) * inv], -1)
+    wb = torch.stack([(cy - ay) * inv, (ax - cx) * inv, (cx * ay - cy * ax) * inv], -1)
     if perspective:
-        depth = 1.0 / (weights / z).sum(-1)
-    else:
-        depth = (weights * z).sum(-1)
-    least = torch.where(degenerate, torch.full_like(area, -torch.inf), weights.amin(-1))
-    return depth, least
+        az, bz, cz = 1.0 / az, 1.0 / bz, 1.0 / cz
+    depth = (az - cz)[..., None] * wa + (bz - cz)[..., None] * wb
+    depth[..., 2] += cz
+    weights = torch.stack([wa, wb], dim=-2)
+    dead = torch.tensor([0.0, 0.0, -torch.inf], dtype=area.dtype, device=area.device)
+    weights = torch.where(degenerate[..., None, None], dead, weights)
+    depth = torch.where(degenerate[..., None], torch.nan, depth)
+    return torch.cat([weights, depth[..., None, :]], dim=-2)
+
+
+def _evaluate(planes: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return planes[..., 0] * x[..., None] + planes[..., 1] * y[..., None] + planes[..., 2]
 
 
 def _check_inputs(
@@ -174,6 +182,7 @@ def texel_occlusion(
     zbuf: torch.Tensor,
     tolerance: torch.Tensor,
     perspective: bool = False,
+    active: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Whether another surface lies in front of each texel (see the module text).
 
@@ -189,6 +198,8 @@ def texel_occlusion(
             by more than this.
         perspective: whether the depth is a perspective camera's z (interpolate
             ``1 / z``) or a weak-perspective depth (interpolate ``z``).
+        active: optional ``(B, M)`` bool; texels where it is ``False`` (already known
+            to be hidden) are skipped and reported as not occluded.
 
     Returns:
         ``(B, M)`` bool, ``True`` where a candidate face at the texel's position is
@@ -209,25 +220,31 @@ def texel_occlusion(
     offsets = torch.tensor([0, 1], device=u.device)
     xs = (x0[..., None, None] + offsets[None, None, None, :]).clamp(0, width - 1)
     ys = (y0[..., None, None] + offsets[None, None, :, None]).clamp(0, height - 1)
-    xs, ys = torch.broadcast_tensors(xs, ys)
+    xs, ys = (t.reshape(batch, count, 4) for t in torch.broadcast_tensors(xs, ys))
     flat = (ys * width + xs).reshape(batch, count * 4)
     cand = torch.gather(pix_to_face.reshape(batch, -1), 1, flat).reshape(batch, count, 4)
-    depth_q = torch.gather(zbuf.reshape(batch, -1), 1, flat).reshape(batch, count, 4)
-    real = (cand >= 0) & (cand != texel_faces[None, :, None])
-
-    def triangles(face_ids: torch.Tensor) -> torch.Tensor:
-        corners = faces[face_ids].reshape(batch, -1, 1).expand(-1, -1, 3)
-        return torch.gather(screen_vertices, 1, corners).reshape(*face_ids.shape, 3, 3)
-
-    depth_p, least = _plane_depth(triangles(cand.clamp_min(0)), texel_screen[..., None, :2],
-                                  perspective)
-    own = triangles(texel_faces[None].expand(batch, -1))[:, :, None].expand(-1, -1, 4, -1, -1)
-    q = torch.stack([xs, ys], dim=-1).reshape(batch, count, 4, 2)
-    own_q, _ = _plane_depth(own, q.to(texel_screen.dtype), perspective)
-    limit = (z - tolerance[:, None])[..., None]
-    near_p = (least >= -PLANE_MARGIN) & (depth_p < limit)
-    near_q = depth_q < own_q - tolerance[:, None, None]
-    return (real & near_p & near_q).any(-1)
+    pairs = (cand >= 0) & (cand != texel_faces[None, :, None])
+    if active is not None:
+        check_shape(active, [batch, count], "active")
+        pairs &= active[..., None]
+    b, m, k = torch.nonzero(pairs, as_tuple=True)
+    planes = face_planes(screen_vertices, faces, perspective)
+    other = planes[b, cand[b, m, k]]
+    own = planes[b, texel_faces[m], 2]
+    weights = _evaluate(other, u[b, m], v[b, m])
+    least = torch.minimum(torch.minimum(weights[:, 0], weights[:, 1]),
+                          1.0 - weights[:, 0] - weights[:, 1])
+    depth_p = weights[:, 2]
+    qx, qy = xs[b, m, k].to(u.dtype), ys[b, m, k].to(u.dtype)
+    own_q = own[:, 0] * qx + own[:, 1] * qy + own[:, 2]
+    if perspective:
+        depth_p, own_q = 1.0 / depth_p, 1.0 / own_q
+    tol = tolerance[b]
+    near = (least >= -PLANE_MARGIN) & (depth_p < z[b, m] - tol)
+    near &= zbuf.reshape(batch, -1)[b, flat.reshape(batch, count, 4)[b, m, k]] < own_q - tol
+    out = torch.zeros(batch, count, dtype=torch.bool, device=u.device)
+    out[b[near], m[near]] = True
+    return out
 
 
 def texel_occlusion_naive(
