@@ -40,3 +40,8 @@ def dtype(request: pytest.FixtureRequest) -> torch.dtype:
 def generator() -> torch.Generator:
     """A CPU ``torch.Generator`` seeded with 0 (draw on the CPU, then move)."""
     return torch.Generator().manual_seed(0)
+
+
+# ``--doctest-modules`` would import every conftest.py as a plain module named
+# ``conftest`` and trip over the several of them; pytest loads them as conftests anyway.
+collect_ignore_glob = ["conftest.py", "*/conftest.py"]
