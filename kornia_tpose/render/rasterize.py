@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.linalg import transform_points
@@ -11,10 +13,6 @@ from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.render.fragments import Fragments
 
 __all__ = ["rasterize", "rasterize_mesh", "screen_vertices_for", "check_raster_inputs"]
-
-# Columns of the per-face table that candidates gather from.
-_X0, _Y0, _X1, _Y1, _X2, _Y2, _Z0, _Z1, _Z2, _AREA = range(10)
-
 
 def check_raster_inputs(
     screen_vertices: torch.Tensor, faces: torch.Tensor, image_size: tuple[int, int]
@@ -52,85 +50,190 @@ def check_raster_inputs(
     return int(image_size[0]), int(image_size[1])
 
 
-def _face_table(
-    screen_vertices: torch.Tensor,
+# Rows of _FaceSetup.coef: edge function i is w_i = (B_i dy + C_i) + A_i dx in box-local
+# pixel coordinates (dx, dy), signed so that w_i >= 0 inside; the z-buffer key is
+# (NB dy + NC) + NA dx; IZ_i are the inverse corner depths (perspective only).
+_A, _B, _C, _NEAR, _IZ = 0, 3, 6, 9, 12
+# Faces set up at once: this many divided by F views per chunk.
+_FACES_PER_CHUNK = 1 << 15
+
+
+@dataclass
+class _FaceSetup:
+    """Per-face data of the ``K`` faces whose box holds a pixel centre, one column each.
+
+    Coordinates are local to each face's box origin (its first pixel centre), which
+    keeps the edge functions accurate far from the image origin.
+
+    Attributes:
+        ids: ``(K,)`` global ids ``b * F + f``, increasing.
+        coef: ``(12, K)`` or ``(15, K)``, the rows named by ``_A, _B, _C, _NEAR, _IZ``.
+        box: ``(4, K)`` ``int64``: first column, first row, width and height of the
+            pixel-centre box; the height is zero for faces that are not rasterized.
+        pixel0: ``(K,)`` ``int64`` flat index ``b * H * W + row * W + col`` of the origin.
+    """
+
+    ids: torch.Tensor
+    coef: torch.Tensor
+    box: torch.Tensor
+    pixel0: torch.Tensor
+
+
+def _min3(a: torch.Tensor) -> torch.Tensor:
+    return torch.minimum(torch.minimum(a[0], a[1]), a[2])
+
+
+def _max3(a: torch.Tensor) -> torch.Tensor:
+    return torch.maximum(torch.maximum(a[0], a[1]), a[2])
+
+
+def _setup_faces(
+    screen: torch.Tensor,
     faces: torch.Tensor,
     image_size: tuple[int, int],
     perspective: bool,
     cull_backfaces: bool,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-face data of the faces that can cover a pixel centre.
+) -> _FaceSetup:
+    height, width = image_size
+    batch, num_verts = screen.shape[:2]
+    num_faces = faces.shape[0]
+    # corner[k, c] is coordinate k (u, v, depth) of corner c of every face, (B * F,).
+    index = faces.t()[:, None, :] + num_verts * torch.arange(batch, device=faces.device)[:, None]
+    corner = screen.reshape(-1, 3).t().index_select(1, index.reshape(-1)).view(3, 3, -1)
+    x, y, z = corner
+    # Pixel centres are the integer points; clamp in floating point before any cast.
+    col0 = _min3(x).clamp(-1.0, width).ceil().clamp(min=0)
+    col1 = _max3(x).clamp(-1.0, width).floor().clamp(max=width - 1)
+    row0 = _min3(y).clamp(-1.0, height).ceil().clamp(min=0)
+    row1 = _max3(y).clamp(-1.0, height).floor().clamp(max=height - 1)
+    keep = (col0 <= col1) & (row0 <= row1) & torch.isfinite(corner).all(1).all(0)
+    if perspective:
+        keep &= _min3(z) > 0
+    sel = keep.nonzero().squeeze(1)
+    picked = torch.cat([corner.view(9, -1), torch.stack([col0, row0, col1, row1])])
+    picked = picked.index_select(1, sel)
+    x, y, z = picked[0:3], picked[3:6], picked[6:9]
+    col0, row0, col1, row1 = picked[9:13]
+    x, y = x - col0, y - row0
+    # Edge i runs from corner a = i + 1 to corner b = i + 2: w_i(p) = (b - a) x (p - a).
+    ax, ay, bx, by = x.roll(-1, 0), y.roll(-1, 0), x.roll(-2, 0), y.roll(-2, 0)
+    coef_a = ay - by
+    coef_b = bx - ax
+    coef_c = -coef_a * ax - coef_b * ay
+    area = coef_c.sum(0)  # twice the signed area: the edge functions sum to it everywhere
+    valid = area != 0
+    if cull_backfaces:
+        valid &= area < 0
+    sign = area.sign()
+    weight = 1.0 / z if perspective else z
+    rows = [coef_a * sign + 0.0, coef_b * sign, coef_c * sign]  # + 0.0: no -0 slopes
+    near = [(c * weight).sum(0) / area.abs() for c in rows]
+    rows.append(-torch.stack(near) if perspective else torch.stack(near))
+    if perspective:
+        rows.append(weight)
+    box = torch.stack([col0, row0, col1 - col0 + 1, (row1 - row0 + 1) * valid]).long()
+    view = torch.div(sel, max(num_faces, 1), rounding_mode="floor")
+    return _FaceSetup(
+        ids=sel,
+        coef=torch.cat(rows),
+        box=box,
+        pixel0=view * (height * width) + box[1] * width + box[0],
+    )
 
-    Returns:
-        ``table (K, 10)`` (vertex x, y for the three corners, depths, signed area),
-        ``face_ids (K,)`` global ids ``b * F + f``, and ``boxes (K, 4)`` ``int64``
-        (first column, first row, width, height of the pixel-centre bounding box).
+
+def _covered_pairs(
+    setup: _FaceSetup, first: int, last: int, width: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Every covered (face, pixel) pair of faces ``first:last`` of ``setup``.
+
+    Each face's box is cut into pixel rows; on a row the edge functions are affine in
+    the column, so the covered pixel centres form one span, from the largest column
+    where a rising edge function turns non-negative to the smallest where a falling
+    one is still non-negative. Only the covered pairs are enumerated.
+
+    Returns the flat pixel index (``b * H * W + y * W + x``), the z-buffer key and the
+    column of ``setup`` of every pair.
+    """
+    device, dtype = setup.coef.device, setup.coef.dtype
+    box = setup.box[:, first:last]
+    heights = box[3]
+    local = torch.repeat_interleave(torch.arange(last - first, device=device), heights)
+    row_start = (torch.cumsum(heights, 0) - heights).index_select(0, local)
+    dy = torch.arange(local.shape[0], device=device) - row_start
+    dy_f = dy.to(dtype)
+    coef = setup.coef[:_IZ, first:last].index_select(1, local)  # (12, R)
+    low = torch.zeros_like(dy_f)
+    high = (box[2].index_select(0, local) - 1).to(dtype)
+    for i in range(3):
+        slope = coef[_A + i]
+        # w_i = offset + slope * dx >= 0; a flat edge (slope +0) gives cross = -inf when
+        # offset > 0 (no bound), +inf when offset < 0 (empty), NaN when 0 (no bound:
+        # fmax / fmin ignore NaN).
+        cross = -(coef[_B + i] * dy_f + coef[_C + i]) / slope
+        low = torch.fmax(low, torch.where(slope >= 0, cross.ceil(), -torch.inf))
+        high = torch.fmin(high, torch.where(slope < 0, cross.floor(), torch.inf))
+    count = (high - low + 1).clamp(min=0.0)
+    low = torch.where(count > 0, low, 0.0).long()
+    count = count.long()
+    span = torch.repeat_interleave(torch.arange(local.shape[0], device=device), count)
+    pair = torch.arange(span.shape[0], device=device)
+    shift = low - (torch.cumsum(count, 0) - count)  # dx = pair + shift[span]
+    ints = torch.stack(
+        [shift, setup.pixel0[first:last].index_select(0, local) + dy * width + shift,
+         local + first]
+    ).index_select(1, span)
+    floats = torch.stack([coef[_NEAR + 1] * dy_f + coef[_NEAR + 2], coef[_NEAR]])
+    floats = floats.index_select(1, span)
+    key = floats[0] + floats[1] * (pair + ints[0]).to(dtype)
+    return pair + ints[1], key, ints[2]
+
+
+def _order_key(key: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """Pack a float32 key and a column index into one int64 ordered as (key, column)."""
+    bits = (key + 0.0).view(torch.int32)  # + 0.0 turns -0.0 into +0.0
+    bits = bits ^ ((bits >> 31) & 0x7FFFFFFF)  # negative floats: reverse their order
+    return bits.long() * (1 << 32) + rows
+
+
+def _winners(
+    setup: _FaceSetup,
+    image_size: tuple[int, int],
+    batch: int,
+    max_candidates: int,
+) -> torch.Tensor:
+    """For every pixel, the column of ``setup`` of its nearest face, or ``-1``.
+
+    float32 keys are packed with the face into one int64 and reduced once; other
+    dtypes take two reductions (nearest key, then lowest face among the nearest).
     """
     height, width = image_size
-    tri = screen_vertices[:, faces].reshape(-1, 3, 3)  # (B*F, corner, xyz)
-    x, y, z = tri[..., 0], tri[..., 1], tri[..., 2]
-    area = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
-    keep = torch.isfinite(tri).flatten(1).all(1) & (area != 0)
-    if perspective:
-        keep &= (z > 0).all(1)
-    if cull_backfaces:
-        keep &= area < 0
-    # Pixel centres are the integer points; clamp in floating point before the cast.
-    col0 = x.amin(1).clamp(-1.0, width).ceil()
-    col1 = x.amax(1).clamp(-1.0, width).floor().clamp(max=width - 1)
-    row0 = y.amin(1).clamp(-1.0, height).ceil()
-    row1 = y.amax(1).clamp(-1.0, height).floor().clamp(max=height - 1)
-    col0 = col0.clamp(min=0)
-    row0 = row0.clamp(min=0)
-    keep &= (col0 <= col1) & (row0 <= row1)
-    ids = keep.nonzero().squeeze(1)
-    table = torch.cat([tri[ids, :, :2].reshape(-1, 6), z[ids], area[ids, None]], dim=1)
-    boxes = torch.stack([col0[ids], row0[ids], col1[ids] - col0[ids] + 1,
-                         row1[ids] - row0[ids] + 1], dim=1).long()
-    return table, ids, boxes
-
-
-def _edge_weights(
-    table: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Edge functions of the point (px, py) opposite each corner (unnormalised bary)."""
-    x0, y0 = table[:, _X0], table[:, _Y0]
-    x1, y1 = table[:, _X1], table[:, _Y1]
-    x2, y2 = table[:, _X2], table[:, _Y2]
-    w0 = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1)
-    w1 = (x0 - x2) * (py - y2) - (y0 - y2) * (px - x2)
-    w2 = (x1 - x0) * (py - y0) - (y1 - y0) * (px - x0)
-    return w0, w1, w2
-
-
-def _depth(table: torch.Tensor, w0, w1, w2, perspective: bool) -> torch.Tensor:
-    """Interpolated depth from unnormalised weights (perspective: harmonic in camera z)."""
-    area = table[:, _AREA]
-    z0, z1, z2 = table[:, _Z0], table[:, _Z1], table[:, _Z2]
-    if perspective:
-        return area / (w0 / z0 + w1 / z1 + w2 / z2)
-    return (w0 * z0 + w1 * z1 + w2 * z2) / area
-
-
-def _candidates(
-    table: torch.Tensor, boxes: torch.Tensor, first: int, last: int, width: int
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Every (face, pixel) pair of the bounding boxes of faces ``first:last``.
-
-    Returns the row of ``table`` of each candidate and its column, row as floats and
-    its flat pixel index within the view (``row * width + col``).
-    """
-    box = boxes[first:last]
-    counts = box[:, 2] * box[:, 3]
-    local_face = torch.repeat_interleave(
-        torch.arange(first, last, device=table.device), counts
-    )
-    starts = torch.cumsum(counts, 0) - counts
-    offset = torch.arange(local_face.shape[0], device=table.device) - starts[local_face - first]
-    rows_box = box[local_face - first]
-    col = rows_box[:, 0] + offset % rows_box[:, 2]
-    row = rows_box[:, 1] + offset // rows_box[:, 2]
-    return local_face, col, row, row * width + col
+    device = setup.coef.device
+    num_pixels = batch * height * width
+    packed = setup.coef.dtype == torch.float32
+    empty = torch.iinfo(torch.int64).max
+    best = torch.full((num_pixels,), empty, dtype=torch.int64, device=device)
+    if not packed:
+        zmin = torch.full((num_pixels,), torch.inf, dtype=setup.coef.dtype, device=device)
+        found = []
+    # Groups of faces whose boxes hold at most max_candidates pixels (one face at least).
+    ends = torch.cumsum(setup.box[2] * setup.box[3], 0)
+    first = 0
+    while first < ends.shape[0]:
+        before = int(ends[first - 1]) if first > 0 else 0
+        last = max(first + 1, int(torch.searchsorted(ends, before + max_candidates, right=True)))
+        pixel, key, rows = _covered_pairs(setup, first, last, width)
+        if packed:
+            best.scatter_reduce_(0, pixel, _order_key(key, rows), "amin")
+        else:
+            zmin.scatter_reduce_(0, pixel, key, "amin")
+            found.append((pixel, key, rows))
+        first = last
+    if packed:
+        return torch.where(best == empty, -1, best & 0xFFFFFFFF)
+    for pixel, key, rows in found:
+        nearest = key == zmin[pixel]
+        best.scatter_reduce_(0, pixel[nearest], rows[nearest], "amin")
+    return torch.where(best == empty, -1, best)
 
 
 def rasterize(
@@ -215,63 +318,52 @@ def _rasterize(
     max_candidates: int,
 ) -> Fragments:
     height, width = image_size
-    batch, device, dtype = screen_vertices.shape[0], screen_vertices.device, screen_vertices.dtype
-    num_faces = faces.shape[0]
-    num_pixels = height * width
-    table, face_ids, boxes = _face_table(
-        screen_vertices, faces, image_size, perspective, cull_backfaces
+    batch, dtype, device = screen_vertices.shape[0], screen_vertices.dtype, faces.device
+    work = torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
+    pix_to_face = torch.full((batch, height, width), -1, dtype=torch.int64, device=device)
+    bary = torch.zeros(batch, height, width, 3, dtype=dtype, device=device)
+    zbuf = torch.full((batch, height, width), torch.inf, dtype=dtype, device=device)
+    # A few views at a time keep the per-face temporaries small (cache-sized on CPUs).
+    step = max(1, _FACES_PER_CHUNK // max(faces.shape[0], 1))
+    for first in range(0, batch, step):
+        views = slice(first, min(first + step, batch))
+        setup = _setup_faces(screen_vertices[views].to(work), faces, image_size, perspective,
+                             cull_backfaces)
+        winner = _winners(setup, image_size, views.stop - first, max_candidates)
+        _fill(setup, winner, image_size, perspective, faces.shape[0],
+              (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
+    return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf)
+
+
+def _fill(
+    setup: _FaceSetup,
+    winner: torch.Tensor,
+    image_size: tuple[int, int],
+    perspective: bool,
+    num_faces: int,
+    out: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+) -> None:
+    """Write face index, barycentrics and depth of the winners into flat outputs."""
+    height, width = image_size
+    pix_to_face, bary, zbuf = out
+    covered = (winner >= 0).nonzero().squeeze(1)
+    cols = winner.index_select(0, covered)
+    within = covered % (height * width)
+    origin = setup.box[:2].index_select(1, cols)
+    dtype = setup.coef.dtype
+    dy = (torch.div(within, width, rounding_mode="floor") - origin[1]).to(dtype)
+    dx = (within % width - origin[0]).to(dtype)
+    coef = setup.coef.index_select(1, cols)
+    weights = torch.stack(
+        [(coef[_B + i] * dy + coef[_C + i]) + coef[_A + i] * dx for i in range(3)], 1
     )
-    view = torch.div(face_ids, max(num_faces, 1), rounding_mode="floor")
-
-    # Split the faces into groups of at most max_candidates (face, pixel) pairs.
-    counts = boxes[:, 2] * boxes[:, 3]
-    ends = torch.cumsum(counts, 0)
-    bounds = [0]
-    while bounds[-1] < table.shape[0]:
-        start = bounds[-1]
-        before = int(ends[start - 1]) if start > 0 else 0
-        stop = int(torch.searchsorted(ends, before + max_candidates, right=True))
-        bounds.append(max(stop, start + 1))
-
-    # Pass 1: nearest depth per pixel. Pass 2: lowest face index among the nearest.
-    zmin = torch.full((batch * num_pixels,), float("inf"), dtype=dtype, device=device)
-    inside = []
-    for first, last in zip(bounds[:-1], bounds[1:]):
-        local, col, row, pix = _candidates(table, boxes, first, last, width)
-        rows = table[local]
-        w0, w1, w2 = _edge_weights(rows, col.to(dtype), row.to(dtype))
-        sign = rows[:, _AREA].sign()
-        hit = ((w0 * sign) >= 0) & ((w1 * sign) >= 0) & ((w2 * sign) >= 0)
-        local, pix = local[hit], pix[hit] + view[local[hit]] * num_pixels
-        depth = _depth(rows[hit], w0[hit], w1[hit], w2[hit], perspective) + 0.0
-        zmin.scatter_reduce_(0, pix, depth, "amin")
-        inside.append((local, pix, depth))
-    best = torch.full((batch * num_pixels,), table.shape[0], dtype=torch.int64, device=device)
-    for local, pix, depth in inside:
-        nearest = depth == zmin[pix]
-        best.scatter_reduce_(0, pix[nearest], local[nearest], "amin")
-
-    # Barycentrics and depth of the winners, recomputed per pixel.
-    covered = (best < table.shape[0]).nonzero().squeeze(1)
-    winner = best[covered]
-    rows = table[winner]
-    within = covered % num_pixels
-    w0, w1, w2 = _edge_weights(rows, (within % width).to(dtype), (within // width).to(dtype))
-    weights = torch.stack([w0, w1, w2], dim=1)
+    key = (coef[_NEAR + 1] * dy + coef[_NEAR + 2]) + coef[_NEAR] * dx
     if perspective:
-        weights = weights / rows[:, _Z0:_Z2 + 1]
-    bary_hit = weights / weights.sum(1, keepdim=True)
-
-    pix_to_face = torch.full((batch * num_pixels,), -1, dtype=torch.int64, device=device)
-    pix_to_face[covered] = face_ids[winner] - view[winner] * num_faces
-    bary = torch.zeros(batch * num_pixels, 3, dtype=dtype, device=device)
-    bary[covered] = bary_hit
-    zbuf = zmin
-    return Fragments(
-        pix_to_face=pix_to_face.view(batch, height, width),
-        bary=bary.view(batch, height, width, 3),
-        zbuf=zbuf.view(batch, height, width),
-    )
+        weights = weights * coef[_IZ:].t()
+        key = -1.0 / key
+    pix_to_face[covered] = setup.ids.index_select(0, cols) % max(num_faces, 1)
+    bary[covered] = (weights / weights.sum(1, keepdim=True)).to(bary.dtype)
+    zbuf[covered] = key.to(zbuf.dtype)
 
 
 def screen_vertices_for(

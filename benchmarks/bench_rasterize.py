@@ -1,0 +1,152 @@
+"""Benchmark: rasterize 64 views of an SMPL-size mesh at 224x224 vs open3d ray casting.
+
+Ours: ``kornia_tpose.render.rasterize`` on the whole batch of views (weak-perspective
+screen vertices). Peer: open3d ``RaycastingScene``, built and cast for each view
+(orthographic rays along +z from every pixel centre), which gives the same face-index
+image. Both run in the same process, alternating, median and spread over repeats.
+
+Run: ``python benchmarks/bench_rasterize.py [--views 64] [--size 224] [--repeats 7]``.
+Writes ``benchmarks/results/bench_rasterize.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from kornia_tpose.geometry import WeakPerspectiveCamera, axis_angle_to_rotmat
+from kornia_tpose.render import rasterize
+
+
+def humanoid_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A T-posed capsule humanoid of SMPL size (about 6.9k vertices, 13.8k faces), y up."""
+    parts = [trimesh.creation.icosphere(subdivisions=3, radius=0.12)]
+    parts[0].apply_translation([0.0, 0.62, 0.0])
+
+    def capsule(length: float, radius: float, start, direction) -> trimesh.Trimesh:
+        mesh = trimesh.creation.capsule(height=length, radius=radius, count=[32, 39])
+        axis = np.asarray(direction, dtype=float)
+        mesh.apply_transform(trimesh.geometry.align_vectors([0, 0, 1], axis))
+        mesh.apply_translation(np.asarray(start) + axis * length / 2)
+        return mesh
+
+    parts.append(capsule(0.55, 0.16, [0.0, -0.05, 0.0], [0, 1, 0]))
+    for side in (-1.0, 1.0):
+        parts.append(capsule(0.6, 0.05, [side * 0.2, 0.38, 0.0], [side, 0, 0]))
+        parts.append(capsule(0.8, 0.07, [side * 0.09, -0.15, 0.0], [0, -1, 0]))
+    mesh = trimesh.util.concatenate(parts)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def make_views(vertices: np.ndarray, views: int, size: int, seed: int) -> torch.Tensor:
+    """Screen vertices (views, N, 3) of the humanoid under random weak-perspective cameras."""
+    gen = torch.Generator().manual_seed(seed)
+    verts = torch.as_tensor(vertices, dtype=torch.float32)[None].expand(views, -1, -1)
+    upright = torch.tensor([torch.pi, 0.0, 0.0]).expand(views, 3)
+    spin = torch.zeros(views, 3)
+    spin[:, 1] = torch.rand(views, generator=gen) * 2 * torch.pi
+    spin[:, 0] = (torch.rand(views, generator=gen) - 0.5) * 0.6
+    rotation = axis_angle_to_rotmat(upright) @ axis_angle_to_rotmat(spin)
+    scale = 0.85 + 0.1 * torch.rand(views, generator=gen)
+    translation = (torch.rand(views, 2, generator=gen) - 0.5) * 0.2
+    camera = WeakPerspectiveCamera(scale, translation, rotation)
+    screen = camera.to_screen(verts.contiguous(), (size, size))
+    screen = torch.where(screen.abs() < 1e-9, torch.zeros_like(screen), screen)
+    return screen.contiguous()
+
+
+def ours(screen: torch.Tensor, faces: torch.Tensor, size: int) -> None:
+    rasterize(screen, faces, (size, size))
+
+
+def open3d_views(screen: np.ndarray, faces: np.ndarray, size: int) -> None:
+    import open3d as o3d
+
+    ys, xs = np.meshgrid(np.arange(size, dtype=np.float32), np.arange(size, dtype=np.float32),
+                         indexing="ij")
+    tri = faces.astype(np.uint32)
+    for view in screen:
+        z0 = float(view[:, 2].min()) - 1.0
+        rays = np.stack([xs, ys, np.full_like(xs, z0), np.zeros_like(xs), np.zeros_like(xs),
+                         np.ones_like(xs)], axis=-1)
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(view), o3d.core.Tensor(tri))
+        scene.cast_rays(o3d.core.Tensor(rays))
+
+
+def timed(fn, *args) -> float:
+    start = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--views", type=int, default=64)
+    parser.add_argument("--size", type=int, default=224)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+    import open3d as o3d
+
+    vertices, faces_np = humanoid_mesh()
+    screen = make_views(vertices, args.views, args.size, args.seed)
+    screen_np = screen.numpy().astype(np.float32)
+    faces = torch.as_tensor(faces_np, dtype=torch.int64)
+    screen_dev, faces_dev = screen.to(args.device), faces.to(args.device)
+    sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
+
+    def run_ours() -> None:
+        ours(screen_dev, faces_dev, args.size)
+        sync()
+
+    frags = rasterize(screen_dev, faces_dev, (args.size, args.size))
+    coverage = float(frags.mask.float().mean())
+    run_ours()
+    open3d_views(screen_np[:2], faces_np, args.size)
+    t_ours, t_o3d = [], []
+    for _ in range(args.repeats):
+        t_ours.append(timed(run_ours))
+        t_o3d.append(timed(open3d_views, screen_np, faces_np, args.size))
+    med_ours, med_o3d = statistics.median(t_ours), statistics.median(t_o3d)
+    result = {
+        "benchmark": "rasterize",
+        "views": args.views,
+        "image_size": args.size,
+        "vertices": int(vertices.shape[0]),
+        "faces": int(faces_np.shape[0]),
+        "coverage": coverage,
+        "device": args.device,
+        "ours_ms_per_view": 1e3 * med_ours / args.views,
+        "ours_spread_ms": [1e3 * min(t_ours) / args.views, 1e3 * max(t_ours) / args.views],
+        "open3d_ms_per_view": 1e3 * med_o3d / args.views,
+        "open3d_spread_ms": [1e3 * min(t_o3d) / args.views, 1e3 * max(t_o3d) / args.views],
+        "ratio_ours_over_open3d": med_ours / med_o3d,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "torch": torch.__version__,
+        "open3d": o3d.__version__,
+        "threads": torch.get_num_threads(),
+        "machine": platform.platform(),
+        "processor": platform.processor(),
+    }
+    if args.device.startswith("cuda"):
+        result["cuda_peak_mib"] = torch.cuda.max_memory_allocated() / 2**20
+        result["gpu"] = torch.cuda.get_device_name()
+    print(json.dumps(result, indent=2))
+    out = Path(__file__).parent / "results" / "bench_rasterize.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
