@@ -189,6 +189,8 @@ class WeakPerspectiveCamera:
     """A batch of weak-perspective cameras ``x = s * Π(R X) + t`` (TexturePose, Eq. 1).
 
     The functional form is :func:`weak_perspective_project`; see its ``Convention``.
+    ``camera[i]``, ``camera[a:b]`` and ``camera[mask]`` select cameras along the batch
+    (an ``int`` keeps the batch dimension); :meth:`to` moves or casts them.
 
     Attributes:
         scale: ``s``, ``(B,)``.
