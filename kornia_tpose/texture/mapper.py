@@ -256,7 +256,7 @@ def extract_texture_maps(
     camera: Camera,
     atlas: UVAtlas,
     *,
-    depth_tolerance: float = 0.01,
+    depth_tolerance: float = 0.002,
     min_cos_angle: float | None = None,
     erode: int = 0,
     person_mask: torch.Tensor | None = None,
@@ -353,7 +353,7 @@ class TextureMapper(nn.Module):
         faces: torch.Tensor,
         atlas: UVAtlas,
         *,
-        depth_tolerance: float = 0.01,
+        depth_tolerance: float = 0.002,
         min_cos_angle: float | None = None,
         erode: int = 0,
     ) -> None:
@@ -377,7 +377,7 @@ class TextureMapper(nn.Module):
         path: str | Path,
         resolution: int,
         *,
-        depth_tolerance: float = 0.01,
+        depth_tolerance: float = 0.002,
         min_cos_angle: float | None = None,
         erode: int = 0,
     ) -> TextureMapper:
