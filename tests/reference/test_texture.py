@@ -16,8 +16,9 @@ def test_texture_sampling_vs_cv2_remap():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 95-99.2% agreement per case on the synthetic body (>= 99% required): "
-    "texels within a pixel of silhouettes and of the overlaps of its tubes disagree",
+    reason="measured 96.5-99.2% agreement per case on the synthetic body (>= 99% required): "
+    "texels within a pixel of the silhouettes of its feet and hands and of the overlaps "
+    "of its tubes disagree",
 )
 def test_texel_visibility_vs_open3d():
     pytest.importorskip("open3d")
