@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import kornia
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from kornia_tpose.core.check import check_floating, check_shape
@@ -29,9 +30,12 @@ from kornia_tpose.losses.shape_consistency import shape_consistency_loss
 from kornia_tpose.losses.supervised import joints3d_loss
 from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
+from kornia_tpose.texture.mapper import texel_points
 from kornia_tpose.training.adversarial import discriminator_step, generator_term
 
-__all__ = ["FitWeights", "FitConfig", "FitResult", "fit_frames", "initial_parameters"]
+__all__ = [
+    "FitWeights", "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",
+]
 
 
 @dataclass
@@ -67,6 +71,9 @@ class FitConfig:
         weights: the loss weights.
         texture_blur: Gaussian blur (sigma, pixels) of the images before texture
             sampling, which widens the basin of the texture term; 0 for none.
+        visibility_every: recompute the texel visibility (a rasterization per image)
+            every this many steps and reuse it in between; the visibility is a
+            non-differentiated mask (paper §3.3), so only its freshness changes.
         texture_penalty: ``"l1"``, ``"l2"`` or ``"charbonnier"``.
         photometric: fit a gain and bias per pair (illumination changes).
         discriminator_lr: Adam learning rate of the discriminator.
@@ -81,6 +88,7 @@ class FitConfig:
     texture_blur: float = 1.0
     texture_penalty: str = "l1"
     photometric: bool = False
+    visibility_every: int = 5
     discriminator_lr: float = 1e-3
     discriminator_warmup: int = 50
     real_batch: int = 64
@@ -152,14 +160,15 @@ def initial_parameters(
             f"keypoint_joints: expected {dims['K']} joint indices (one per keypoint), "
             f"got {len(keypoint_joints)}"
         )
-    batch, dtype = dims["B"], keypoints.dtype
+    batch, dtype, device = dims["B"], keypoints.dtype, keypoints.device
     joints_count = body.num_joints
     if mean_rotmats is None:
         mean_rotmats = torch.eye(3, dtype=dtype).repeat(joints_count, 1, 1)
     check_shape(mean_rotmats, [joints_count, 3, 3], "mean_rotmats")
     yaws = torch.arange(yaw_hypotheses, dtype=dtype) * (2 * math.pi / yaw_hypotheses)
-    pose = mean_rotmats.to(dtype).expand(yaw_hypotheses, -1, -1, -1).clone()
+    pose = mean_rotmats.to(dtype).cpu().expand(yaw_hypotheses, -1, -1, -1).clone()
     pose[:, 0] = _yaw_rotation(yaws)
+    pose = pose.to(device)
     with torch.no_grad():
         joints = body(pose=pose, pose_type="rotmat").joints[:, list(keypoint_joints), :2]
         scale, trans, cost = _fit_scale_translation(
@@ -167,9 +176,9 @@ def initial_parameters(
         )
     best = cost.argmin(1)
     rotmats = pose[best]
-    index = torch.arange(batch)
+    index = torch.arange(batch, device=device)
     camera = torch.cat([scale[index, best, None], trans[index, best]], -1)
-    betas = torch.zeros(batch, body.num_betas, dtype=dtype)
+    betas = torch.zeros(batch, body.num_betas, dtype=dtype, device=device)
     return rotmat_to_rot6d(rotmats), betas, camera
 
 
@@ -230,7 +239,8 @@ def fit_frames(
     if init is None:
         mean = None
         if real is not None:
-            mean = _mean_rotation(real.sample(512, generator=generator, dtype=dtype).rotmats)
+            mean = _mean_rotation(real.sample(512, generator=generator, dtype=dtype,
+                                              device="cpu").rotmats)
             mean = torch.cat([torch.eye(3, dtype=dtype)[None], mean])
         init = initial_parameters(body, keypoints, confidence, keypoint_joints, mean)
     rot6d = nn.Parameter(init[0].clone().to(dtype))
@@ -240,7 +250,7 @@ def fit_frames(
     disc = disc_opt = None
     if w.adversarial > 0:
         disc = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas, pose_hidden=256)
-        disc = disc.to(dtype)
+        disc = disc.to(images.device, dtype)
         disc_opt = torch.optim.Adam(disc.parameters(), lr=config.discriminator_lr)
         with torch.no_grad():
             fake = body(pose=rot6d, betas=betas, pose_type="rot6d")
@@ -264,9 +274,13 @@ def fit_frames(
         if disc is not None:
             terms["adversarial"] = generator_term(disc, out.rotmats[:, 1:], out.betas)
         if w.texture > 0:
-            maps = mapper(blurred, out.vertices, cam)
+            if step % max(config.visibility_every, 1) == 0:
+                maps = mapper(blurred, out.vertices, cam)
+                texture, visibility = maps.texture, maps.visibility
+            else:
+                texture = sample_texture(mapper, blurred, out.vertices, cam)
             terms["texture"] = texture_consistency_loss(
-                maps.texture, maps.visibility, group, penalty=config.texture_penalty,
+                texture, visibility, group, penalty=config.texture_penalty,
                 photometric=config.photometric,
             )
         if w.shape > 0:
@@ -282,13 +296,35 @@ def fit_frames(
         if disc is not None:
             discriminator_step(disc, disc_opt, real, out.rotmats[:, 1:], out.betas,
                                generator, config.real_batch)
-        logged = {name: float(value) for name, value in terms.items()}
-        logged["total"] = float(total)
+        logged = {name: float(value.detach()) for name, value in terms.items()}
+        logged["total"] = float(total.detach())
         for name, value in logged.items():
             history.setdefault(name, []).append(value)
         if progress is not None:
             progress(step, logged)
     return FitResult(rot6d.detach(), betas.detach(), camera.detach(), history)
+
+
+def sample_texture(
+    mapper: nn.Module, images: torch.Tensor, vertices: torch.Tensor,
+    camera: WeakPerspectiveCamera,
+) -> torch.Tensor:
+    """Texture maps ``(B, C, R, R)`` like a ``TextureMapper``'s, without the visibility.
+
+    No rasterization: the same sampling as :func:`~kornia_tpose.texture.extract_texture_maps`: texel
+    points by barycentric interpolation, weak-perspective projection to normalised
+    coordinates, bilinear ``grid_sample(align_corners=False)``, zero off the atlas.
+    """
+    points = texel_points(vertices, mapper.faces, mapper.texel_faces,
+                          mapper.texel_bary.to(vertices.dtype))
+    grid = camera.project(points)[:, None]
+    colours = F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros",
+                            align_corners=False)[:, :, 0]
+    batch, channels = images.shape[:2]
+    res = mapper.resolution
+    texture = images.new_zeros(batch, channels, res * res)
+    texture = texture.index_copy(2, mapper.texel_index, colours)
+    return texture.reshape(batch, channels, res, res)
 
 
 def _mean_rotation(rotmats: torch.Tensor) -> torch.Tensor:

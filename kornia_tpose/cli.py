@@ -1,0 +1,112 @@
+"""The ``kornia-tpose`` command: ``demo``, ``fit``, ``check`` and ``convert-smpl``.
+
+Each subcommand imports what it needs when it runs, so ``kornia-tpose --help`` is
+fast and a missing optional package only affects the subcommand that needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+__all__ = ["build_parser", "main"]
+
+
+def _add_body_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--body", choices=("auto", "anny", "synthetic", "smpl"), default="auto",
+        help="body model: 'smpl' needs --smpl-path and --uv-obj; 'auto' uses Anny when "
+        "it is installed, else the synthetic SMPL-layout body (default: auto)",
+    )
+    parser.add_argument("--smpl-path", help="an SMPL model file (.pkl or .npz)")
+    parser.add_argument("--uv-obj", help="the UV layout (.obj with vt) of --smpl-path")
+    parser.add_argument("--device", default=None,
+                        help="torch device (default: cuda when available, else cpu)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="CPU threads for torch (default: 1, the fastest on a shared "
+                        "machine)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``kornia-tpose`` command."""
+    parser = argparse.ArgumentParser(
+        prog="kornia-tpose", description="TexturePose supervision for human mesh estimation."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser(
+        "demo", help="the Table 1 ablation of the paper on the synthetic benchmark",
+        description="Fit held-out synthetic clips three ways: (a) 2D keypoints + "
+        "adversarial prior, (b) + texture and shape consistency, (c) 3D supervision; "
+        "print MPJPE / PA-MPJPE and write results, textures, overlays and loss curves.",
+    )
+    demo.add_argument("--out", default="kornia_tpose_demo", help="output folder")
+    demo.add_argument("--steps", type=int, default=None, help="fitting steps per run")
+    demo.add_argument("--seeds", type=int, default=3, help="number of seeds (default: 3)")
+    demo.add_argument("--data", default=None,
+                      help="a data folder (see docs/demo.rst) instead of the synthetic one")
+    demo.add_argument("--quick", action="store_true",
+                      help="a tiny configuration (smoke test, about a minute)")
+    _add_body_options(demo)
+
+    fit = sub.add_parser("fit", help="fit body parameters to a folder of images + keypoints")
+    fit.add_argument("data", help="data folder (see docs/demo.rst for the layout)")
+    fit.add_argument("--out", default="kornia_tpose_fit", help="output folder")
+    fit.add_argument("--steps", type=int, default=150, help="Adam steps")
+    fit.add_argument("--size", type=int, default=64, help="image side the images are resized to")
+    fit.add_argument("--texture-weight", type=float, default=None,
+                     help="texture consistency weight (default: the demo's)")
+    _add_body_options(fit)
+
+    check = sub.add_parser("check", help="run the reference-correctness checks")
+    check.add_argument("--seed", type=int, default=0)
+    check.add_argument("--cases", type=int, default=None, help="cases per check")
+    check.add_argument("--json", default=None, help="also write the results as JSON here")
+    check.add_argument("--only", nargs="*", default=None, help="names of checks to run")
+
+    convert = sub.add_parser("convert-smpl", help="convert an SMPL .pkl into a clean .npz")
+    convert.add_argument("src", help="the .pkl model file")
+    convert.add_argument("dst", help="the .npz to write")
+    return parser
+
+
+def _run_check(args: argparse.Namespace) -> int:
+    from kornia_tpose.reference import registry
+
+    results = registry.run_checks(
+        args.only, seed=args.seed, cases=args.cases,
+        progress=lambda name: print(f"running {name} ...", file=sys.stderr),
+    )
+    print(registry.format_table(results))
+    if args.json:
+        with open(args.json, "w") as handle:
+            handle.write(registry.results_to_json(results, args.seed))
+    failed = [r for r in results if not r.passed and not r.detail.startswith("skipped")]
+    return 1 if failed else 0
+
+
+def _run_convert(args: argparse.Namespace) -> int:
+    from kornia_tpose.body.io import convert_pkl_to_npz
+
+    convert_pkl_to_npz(args.src, args.dst)
+    print(f"wrote {args.dst}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``kornia-tpose``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    if args.command == "check":
+        return _run_check(args)
+    if args.command == "convert-smpl":
+        return _run_convert(args)
+    from kornia_tpose.training import demo
+
+    if args.command == "demo":
+        return demo.run_demo(args)
+    return demo.run_fit(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,341 @@
+"""``kornia-tpose demo`` and ``kornia-tpose fit``: the paper's Table 1 ablation, offline.
+
+The demo renders held-out synthetic subjects performing short clips (monocular
+video, the person turning; :mod:`~kornia_tpose.training.synthetic_data`) and fits
+per-frame body parameters (:func:`~kornia_tpose.training.fit.fit_frames`) three
+ways, with the same body model, data, initialisation and step budget:
+
+* (a) 2D keypoints + adversarial prior (a discriminator learning from an
+  independent pool of procedurally generated poses);
+* (b) the same + texture consistency and shape consistency within each clip;
+* (c) full 3D supervision (3D joints), the reference.
+
+It reports MPJPE and PA-MPJPE (reconstruction error) in millimetres over the 24 body
+joints, pelvis-centred, as mean and spread over seeds (each seed draws new subjects,
+clips and real poses), and writes ``results.json``, loss curves, mesh overlays and
+texture maps to the output folder. See ``docs/demo.rst``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import platform
+import statistics
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.render.rasterize import rasterize
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.texture.obj import UVLayout, load_uv_obj
+from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, save_image, to_bgr8
+from kornia_tpose.training.fit import FitConfig, FitWeights, fit_frames
+from kornia_tpose.training.folder import load_folder
+from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.synthetic_data import (
+    SyntheticConfig,
+    default_cache_dir,
+    make_synthetic_benchmark,
+)
+
+__all__ = ["RUNS", "DemoConfig", "load_body", "run_ablation", "run_demo", "run_fit"]
+
+#: The three rows of the ablation: label and loss weights.
+RUNS: dict[str, tuple[str, FitWeights]] = {
+    "a": ("2D keypoints + GAN prior", FitWeights(adversarial=0.01)),
+    "b": ("2D keypoints + GAN prior + texture (+ shape) consistency",
+          FitWeights(adversarial=0.01, texture=1.0, shape=0.1)),
+    "c": ("3D ground truth", FitWeights(adversarial=0.01, joints3d=10.0)),
+}
+
+
+@dataclass
+class DemoConfig:
+    """Settings of :func:`run_ablation` (the defaults are the demo's).
+
+    Attributes:
+        data: the held-out benchmark (its ``seed`` is offset per demo seed).
+        fit: the fitting settings shared by the runs (weights come from :data:`RUNS`).
+        seeds: the number of seeds.
+        texture_resolution: resolution of the texture maps of the texture term.
+        real_poses: size of the pool of real poses of the adversarial prior.
+        runs: which rows of :data:`RUNS` to run.
+    """
+
+    data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
+        train_subjects=0, test_subjects=2, clips_per_subject=2, frames_per_clip=5,
+        image_size=64, texture_resolution=128))
+    fit: FitConfig = field(default_factory=lambda: FitConfig(steps=100))
+    seeds: int = 3
+    texture_resolution: int = 64
+    real_poses: int = 2000
+    runs: tuple[str, ...] = ("a", "b", "c")
+
+
+def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
+              cache: Path | None = None):
+    """The demo's body model, its UV layout and its name.
+
+    ``"auto"`` takes the Anny body when ``kornia_tpose.body.anny`` and the ``anny``
+    package are importable (or a converted Anny file exists), else the synthetic
+    SMPL-layout body; ``"smpl"`` loads ``smpl_path`` with the UV map ``uv_obj``.
+    """
+    from kornia_tpose.body.smpl import SMPL
+    from kornia_tpose.body.synthetic import synthetic_smpl, write_synthetic_model
+
+    if kind == "smpl":
+        if not smpl_path or not uv_obj:
+            raise ValueError("--body smpl: needs --smpl-path and --uv-obj")
+        return SMPL.from_file(smpl_path), load_uv_obj(uv_obj), f"SMPL ({Path(smpl_path).name})"
+    if kind in ("auto", "anny"):
+        anny = _try_anny(required=kind == "anny")
+        if anny is not None:
+            return anny
+    folder = (cache or default_cache_dir().parent) / "synthetic_model"
+    paths = write_synthetic_model(folder)
+    return synthetic_smpl(), load_uv_obj(paths.obj), "synthetic SMPL-layout body"
+
+
+def _try_anny(required: bool):
+    if importlib.util.find_spec("kornia_tpose.body.anny") is None:
+        if required:
+            raise ImportError("--body anny: kornia_tpose.body.anny is not available")
+        return None
+    from kornia_tpose.body import anny as anny_module
+
+    if anny_module.find_converted() is None and importlib.util.find_spec("anny") is None:
+        if required:
+            raise ImportError("--body anny: needs `pip install kornia-tpose[anny]`")
+        return None
+    body = anny_module.anny_body()
+    layout = UVLayout(uv=body.uv.double().numpy(), uv_faces=body.uv_faces.numpy(),
+                      faces=body.faces.numpy(), vertices=body.v_template.double().numpy())
+    return body, layout, "Anny"
+
+
+def _mapper(body, layout: UVLayout, resolution: int) -> TextureMapper:
+    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
+    return TextureMapper(body.faces, atlas)
+
+
+def _real_pool(body, count: int, seed: int, beta_std: float) -> RealPoseSampler:
+    g = torch.Generator().manual_seed(10_000 + seed)
+    poses = random_poses(count, g)
+    betas = beta_std * torch.randn(count, body.num_betas, generator=g)
+    return RealPoseSampler(poses, betas)
+
+
+def _evaluate(body, result, target) -> dict[str, float]:
+    with torch.no_grad():
+        joints = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").joints
+    return {"mpjpe": float(mpjpe(joints, target, root=0)),
+            "pa_mpjpe": float(pa_mpjpe(joints, target))}
+
+
+def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = None,
+                 progress: bool = True, device: str | torch.device = "cpu") -> dict:
+    """Run the ablation of :data:`RUNS` over ``config.seeds`` seeds; returns the results.
+
+    Returns:
+        ``{"runs": {run: {"label", "mpjpe": [per seed], "pa_mpjpe": [...],
+        "seconds": [...]}}, "histories": {seed: {run: {term: [per step]}}}}``.
+    """
+    mapper = _mapper(body, layout, config.texture_resolution).to(device)
+    body = body.to(device)
+    results = {run: {"label": RUNS[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
+               for run in config.runs}
+    histories: dict[int, dict] = {}
+    pictures = {}
+    for seed in range(config.seeds):
+        data_cfg = replace(config.data, seed=config.data.seed + 1000 * seed)
+        t0 = time.perf_counter()
+        data = make_synthetic_benchmark(data_cfg, body, layout)
+        if progress:
+            tqdm.write(f"seed {seed}: {len(data)} images ready ({time.perf_counter() - t0:.1f} s)")
+        test = data.indices("test")
+        images, joints = data.images[test].to(device), data.joints3d[test].to(device)
+        kp, conf = data.keypoints[test].to(device), data.confidence[test].to(device)
+        group = data.groups("clip")[test].to(device)
+        real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
+        histories[seed] = {}
+        for run in config.runs:
+            cfg = replace(config.fit, weights=RUNS[run][1])
+            bar = tqdm(total=cfg.steps, desc=f"seed {seed} run ({run})", disable=not progress,
+                       leave=False)
+
+            def tick(step, terms, bar=bar):
+                bar.update(1)
+                bar.set_postfix(total=f"{terms['total']:.4f}", refresh=False)
+
+            start = time.perf_counter()
+            fitted = fit_frames(body, images, kp, conf, group, list(range(body.num_joints)),
+                                config=cfg, mapper=mapper, real=real, target_joints=joints,
+                                generator=torch.Generator().manual_seed(seed), progress=tick)
+            bar.close()
+            scores = _evaluate(body, fitted, joints)
+            results[run]["mpjpe"].append(scores["mpjpe"])
+            results[run]["pa_mpjpe"].append(scores["pa_mpjpe"])
+            results[run]["seconds"].append(time.perf_counter() - start)
+            histories[seed][run] = fitted.history
+            if progress:
+                tqdm.write(f"seed {seed} run ({run}): MPJPE {scores['mpjpe']:.1f} mm, "
+                           f"PA-MPJPE {scores['pa_mpjpe']:.1f} mm")
+            if seed == 0:
+                pictures[run] = fitted
+        if seed == 0 and out is not None:
+            cpu = {run: replace(f, rot6d=f.rot6d.cpu(), betas=f.betas.cpu(),
+                                camera=f.camera.cpu()) for run, f in pictures.items()}
+            _write_pictures(out, body.cpu(), mapper.cpu(), images.cpu(), group.cpu(), cpu,
+                            data, test)
+            body, mapper = body.to(device), mapper.to(device)
+    return {"runs": results, "histories": histories}
+
+
+def _write_pictures(out: Path, body, mapper, images, group, fitted, data, test) -> None:
+    """Overlays of the fitted meshes, texture maps of the first clip, GT textures."""
+    size = images.shape[-2:]
+    masks = {}
+    with torch.no_grad():
+        for run, result in fitted.items():
+            verts = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").vertices
+            cam = WeakPerspectiveCamera.from_vector(result.camera)
+            frags = rasterize(cam.to_screen(verts, tuple(size)), body.faces, tuple(size))
+            masks[run] = (frags.pix_to_face >= 0).numpy()
+        first = torch.nonzero(group == group[0]).flatten()
+        rows = [overlay_masks(to_bgr8(images[i]), [masks[r][i] for r in fitted],
+                              [f"({r})" for r in fitted]) for i in first.tolist()]
+        save_image(out / "overlays.png", np.concatenate(rows, 0), scale=3)
+        for run in [r for r in ("a", "b") if r in fitted]:
+            result = fitted[run]
+            verts = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").vertices
+            cam = WeakPerspectiveCamera.from_vector(result.camera)
+            maps = mapper(images[first], verts[first], cam[first])
+            tiles = [to_bgr8(t * v) for t, v in zip(maps.texture, maps.visibility)]
+            save_image(out / f"texture_maps_{run}.png", np.concatenate(tiles, 1), scale=2)
+        subject = int(data.subject[test][0])
+        save_image(out / "texture_ground_truth.png", to_bgr8(data.textures[subject]), scale=1)
+
+
+def _summary(values: list[float]) -> tuple[float, float]:
+    mean = statistics.fmean(values)
+    spread = statistics.stdev(values) if len(values) > 1 else 0.0
+    return mean, spread
+
+
+def format_results(results: dict) -> str:
+    """The results table, like the paper's Table 1 (mean ± std over seeds, mm)."""
+    rows = [("", "MPJPE", "PA-MPJPE", "per seed (PA-MPJPE)")]
+    for run, r in results["runs"].items():
+        m, ms = _summary(r["mpjpe"])
+        p, ps = _summary(r["pa_mpjpe"])
+        rows.append((f"({run}) {r['label']}", f"{m:.1f} ± {ms:.1f}", f"{p:.1f} ± {ps:.1f}",
+                     " ".join(f"{v:.1f}" for v in r["pa_mpjpe"])))
+    widths = [max(len(row[k]) for row in rows) for k in range(4)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(lines)
+
+
+def _device(name: str | None) -> torch.device:
+    if name:
+        return torch.device(name)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def run_demo(args) -> int:
+    """The ``demo`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
+    torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
+    device = _device(args.device)
+    start = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    config = DemoConfig(seeds=args.seeds)
+    if getattr(args, "quick", False):
+        config = DemoConfig(
+            data=SyntheticConfig(train_subjects=0, test_subjects=1, clips_per_subject=1,
+                                 frames_per_clip=3, image_size=32, texture_resolution=32),
+            fit=FitConfig(steps=5, discriminator_warmup=2, real_batch=16),
+            seeds=args.seeds, texture_resolution=16, real_poses=64,
+        )
+    if args.steps is not None:
+        config.fit = replace(config.fit, steps=args.steps)
+    tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
+               f"{config.fit.steps} steps each")
+    if args.data:
+        results = _ablation_on_folder(body, layout, config, Path(args.data), out)
+    else:
+        results = run_ablation(body, layout, config, out, device=device)
+    elapsed = time.perf_counter() - start
+    table = format_results(results)
+    print(table)
+    print(f"total time {elapsed:.0f} s")
+    curves = draw_loss_curves(results["histories"][0])
+    save_image(out / "loss_curves.png", curves)
+    payload = {
+        "body": body_name, "seconds": elapsed, "table": table,
+        "config": json.loads(json.dumps(asdict(config), default=str)),
+        "runs": results["runs"], "histories": results["histories"],
+        "machine": {"python": platform.python_version(), "torch": torch.__version__,
+                    "platform": platform.platform(), "threads": torch.get_num_threads()},
+    }
+    (out / "results.json").write_text(json.dumps(payload, indent=1))
+    return 0
+
+
+def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Path) -> dict:
+    data = load_folder(folder, config.data.image_size)
+    mapper = _mapper(body, layout, config.texture_resolution)
+    real = _real_pool(body, config.real_poses, 0, config.data.beta_std)
+    runs = [r for r in config.runs if r != "c" or data.joints3d is not None]
+    results = {"runs": {}, "histories": {0: {}}}
+    for run in runs:
+        fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
+                            list(range(body.num_joints)),
+                            config=replace(config.fit, weights=RUNS[run][1]), mapper=mapper,
+                            real=real, target_joints=data.joints3d)
+        scores = _evaluate(body, fitted, data.joints3d) if data.joints3d is not None else {
+            "mpjpe": float("nan"), "pa_mpjpe": float("nan")}
+        results["runs"][run] = {"label": RUNS[run][0], "mpjpe": [scores["mpjpe"]],
+                                "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
+        results["histories"][0][run] = fitted.history
+    return results
+
+
+def run_fit(args) -> int:
+    """The ``fit`` subcommand: fit every image of a data folder, write the parameters."""
+    torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    data = load_folder(args.data, args.size)
+    weights = RUNS["b"][1]
+    if args.texture_weight is not None:
+        weights = replace(weights, texture=args.texture_weight)
+    mapper = _mapper(body, layout, 64)
+    real = _real_pool(body, 2000, 0, 0.8)
+    bar = tqdm(total=args.steps, desc="fit")
+    fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
+                        list(range(body.num_joints)),
+                        config=FitConfig(steps=args.steps, weights=weights), mapper=mapper,
+                        real=real, progress=lambda step, terms: bar.update(1))
+    bar.close()
+    np.savez(out / "parameters.npz", rot6d=fitted.rot6d.numpy(), betas=fitted.betas.numpy(),
+             camera=fitted.camera.numpy(), images=np.asarray(data.names))
+    summary = {"body": body_name, "images": len(data.names),
+               "final": {k: v[-1] for k, v in fitted.history.items()}}
+    if data.joints3d is not None:
+        summary.update(_evaluate(body, fitted, data.joints3d))
+    (out / "fit.json").write_text(json.dumps(summary, indent=1))
+    save_image(out / "loss_curves.png", draw_loss_curves({"fit": fitted.history}))
+    print(json.dumps(summary, indent=1))
+    return 0

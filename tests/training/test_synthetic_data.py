@@ -1,0 +1,112 @@
+import math
+
+import pytest
+import torch
+
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.training.dataset import PoseSample
+from kornia_tpose.training.synthetic_data import (
+    SyntheticConfig,
+    make_synthetic_benchmark,
+    render_textured,
+)
+
+
+def test_shapes_and_splits(tiny_benchmark, tiny_config):
+    d = tiny_benchmark
+    n = tiny_config.num_images
+    assert n == 2 * 1 * 3 * 2 and len(d) == n
+    assert d.images.shape == (n, 3, 32, 32) and d.masks.shape == (n, 32, 32)
+    assert d.keypoints.shape == (n, 24, 2) and d.confidence.shape == (n, 24)
+    assert d.pose.shape == (n, 24, 3) and d.betas.shape == (n, 10)
+    assert d.textures.shape == (2, 3, 32, 32)
+    assert d.images.min() >= 0 and d.images.max() <= 1
+    assert d.indices("test").tolist() == torch.nonzero(d.subject == 1).flatten().tolist()
+    assert len(d.indices("train")) + len(d.indices("test")) == n
+    # a subject keeps one shape
+    assert torch.equal(d.betas[d.subject == 0], d.betas[d.subject == 0][:1].expand(6, -1))
+
+
+def test_cache_roundtrip_and_determinism(
+    tiny_benchmark, tiny_config, synthetic_body_and_layout, tmp_path
+):
+    body, layout = synthetic_body_and_layout
+    again = make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("*.pt"))) == 1
+    loaded = make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    for name in ("images", "keypoints", "pose", "joints3d", "masks"):
+        assert torch.equal(getattr(again, name), getattr(tiny_benchmark, name)), name
+        assert torch.equal(getattr(loaded, name), getattr(again, name)), name
+
+
+def test_ground_truth_is_consistent(tiny_benchmark, synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    out = body(pose=d.pose, betas=d.betas)
+    torch.testing.assert_close(out.joints, d.joints3d, atol=1e-5, rtol=0)
+    cam = WeakPerspectiveCamera.from_vector(d.camera)
+    # keypoint_noise = 0: keypoints are the projected joints
+    visible = d.confidence > 0
+    torch.testing.assert_close(cam.project(d.joints3d)[visible], d.keypoints[visible])
+    # the pelvis projects inside the person mask
+    px = cam.project_pixels(d.joints3d[:, :1], (32, 32))[:, 0].round().long()
+    assert all(d.masks[i, px[i, 1], px[i, 0]] == 1 for i in range(len(d)))
+
+
+def test_convention_views_and_extrinsics(tiny_benchmark):
+    d = tiny_benchmark
+    # X_cam(view k) = E_k[:3, :3] @ X_cam(view 0), about the pelvis
+    assert torch.equal(d.extrinsics[:, :3, 3], torch.zeros(len(d), 3))
+    assert torch.equal(d.extrinsics[:, 3], torch.tensor([0.0, 0, 0, 1]).expand(len(d), 4))
+    v0, v1 = d.view == 0, d.view == 1
+    rel0 = d.joints3d[v0] - d.joints3d[v0][:, :1]
+    rel1 = d.joints3d[v1] - d.joints3d[v1][:, :1]
+    rot = d.extrinsics[v1][:, :3, :3]
+    torch.testing.assert_close(rel1, rel0 @ rot.transpose(1, 2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(rot[0], axis_angle_to_rotmat(torch.tensor([0.0, math.pi, 0.0])),
+                               atol=1e-6, rtol=0)
+
+
+def test_groups_and_samples(tiny_benchmark):
+    d = tiny_benchmark
+    clip = d.groups("clip")
+    instant = d.groups("instant")
+    # clip groups: one subject, clip and view, 3 frames each
+    for g in clip.unique():
+        sel = clip == g
+        assert sel.sum() == 3 and d.view[sel].unique().numel() == 1
+    # instant groups: the 2 views of one frame
+    for g in instant.unique():
+        sel = instant == g
+        assert sel.sum() == 2 and d.frame[sel].unique().numel() == 1
+    samples = d.samples(d.indices("test"), grouping="instant", labels="3d")
+    assert all(isinstance(s, PoseSample) for s in samples) and len(samples) == 6
+    assert samples[0].pose.shape == (24, 3, 3) and samples[0].mask.shape == (32, 32)
+    assert d.samples(labels="none")[0].keypoints is None
+    with pytest.raises(ValueError, match="grouping"):
+        d.groups("person")
+
+
+def test_convention_render_textured_uv_origin():
+    # a square facing the camera covering the image, UV = identity map
+    verts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0],
+                           [-1.0, 1.0, 0.0]]])
+    # camera frame y is down: vertex 0 (y = -1) is at the top of the image
+    faces = torch.tensor([[0, 3, 1], [1, 3, 2]])
+    uv = torch.tensor([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
+    texture = torch.zeros(1, 3, 8, 8)
+    texture[:, 0, :4] = 1.0  # top half of the texture image (v > 0.5) is red
+    cam = WeakPerspectiveCamera.from_vector(torch.tensor([[1.0, 0.0, 0.0]]))
+    light = torch.tensor([[0.0, 0.0, -1.0]])
+    image, mask = render_textured(verts, faces, uv, faces, texture, cam, 16, light)
+    assert mask.all()
+    assert (image[0, 0, :7] > 0.99).all() and (image[0, 0, 9:] < 0.01).all()
+    assert (image[0, 1:] < 0.01).all()
+
+
+def test_bad_config(synthetic_body_and_layout):
+    body, layout = synthetic_body_and_layout
+    with pytest.raises(ValueError, match="config.background"):
+        make_synthetic_benchmark(SyntheticConfig(background="sky"), body, layout,
+                                 use_cache=False)
