@@ -21,6 +21,7 @@ from kornia_tpose.body.anny.convert import (
 )
 from kornia_tpose.body.anny.joints import H36M17_NAMES, LSP14_NAMES
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS, JOINT_BONES
+from kornia_tpose.body.joints import h36m_to_lsp14
 from kornia_tpose.body.smpl import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
 
@@ -243,9 +244,16 @@ def test_uv_atlas_and_part_labels(body64):
     assert 0.3 < covered < 0.95
     used = atlas.face_index[atlas.valid]
     assert used.min() >= 0 and used.max() < body64.faces.shape[0]
-    parts = pytest.importorskip("kornia_tpose.body.parts")
-    labels = parts.part_labels_from_weights(body64.lbs_weights)
-    assert labels.shape[0] == body64.num_vertices
+    from kornia_tpose.body.parts import PART_NAMES, part_labels_from_weights
+
+    labels = part_labels_from_weights(body64.lbs_weights)
+    assert labels.shape == (body64.num_vertices,)
+    assert set(labels.tolist()) == set(range(1, len(PART_NAMES)))  # every part, no background
+    out = body64(pose=torch.zeros(1, 24, 3, dtype=torch.float64))
+    head = labels == PART_NAMES.index("head")
+    left_arm = labels == PART_NAMES.index("left_arm")
+    assert out.vertices[0, head, 1].min() > out.vertices[0, ~head, 1].median()
+    assert (out.vertices[0, left_arm, 0] > 0.1).float().mean() > 0.95
 
 
 def test_keypoints_match_anny_regressor(anny_model, body64):
@@ -283,6 +291,10 @@ def test_joint_sets(body64):
         torch.testing.assert_close(lsp[:, k], smpl24[:, index[name]])
     top = int(np.argmax(body64.v_template[:, 1].numpy()))
     torch.testing.assert_close(lsp[:, -1], out.vertices[:, top])
-    torch.testing.assert_close(h36m[:, H36M17_NAMES.index("head_top")], out.vertices[:, top])
+    torch.testing.assert_close(h36m[:, H36M17_NAMES.index("head")], out.vertices[:, top])
     hips = 0.5 * (smpl24[:, index["left_hip"]] + smpl24[:, index["right_hip"]])
-    torch.testing.assert_close(h36m[:, 0], hips)
+    torch.testing.assert_close(h36m[:, H36M17_NAMES.index("pelvis")], hips)
+    for k, name in enumerate(H36M17_NAMES):
+        if name in index and name != "head":  # H36M's head is the top of the head
+            torch.testing.assert_close(h36m[:, k], smpl24[:, index[name]])
+    torch.testing.assert_close(h36m_to_lsp14(h36m), lsp)

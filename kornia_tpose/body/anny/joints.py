@@ -7,10 +7,13 @@
   conversion (:func:`fit_vertex_regressor`) like SMPL's ``J_regressor``, so that
   evaluation code that regresses joints from (possibly predicted) vertices works.
 * ``"lsp14"`` and ``"h36m17"``: the 14 LSP joints and a Human3.6M-like 17-joint
-  skeleton built from ``smpl24`` rows, Anny's COCO nose and the top of the head (the
-  vertex highest in the rest pose). They follow the joint definitions of those data
-  sets approximately (H36M's pelvis is the mid-hip point, its spine the midpoint of
-  pelvis and neck); they are not the regressors fitted to the data sets' markers.
+  skeleton, in the orders of :mod:`kornia_tpose.body.joints` (so that
+  ``h36m_to_lsp14`` of the ``h36m17`` joints gives the ``lsp14`` ones), built from
+  ``smpl24`` rows, Anny's COCO nose (H36M's ``neck_nose``) and the top of the head
+  (the vertex highest in the rest pose; H36M's ``head``). They follow the joint
+  definitions of those data sets approximately (H36M's pelvis is the mid-hip point,
+  its thorax SMPL's neck joint, its spine the midpoint of pelvis and thorax); they are
+  not the regressors fitted to the data sets' markers.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 import torch
 
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
+from kornia_tpose.body.joints import H36M17_JOINT_NAMES, LSP14_JOINT_NAMES
 
 __all__ = [
     "COCO17_NAMES",
@@ -36,17 +40,12 @@ COCO17_NAMES = (
     "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
 )  # fmt: skip
 
-LSP14_NAMES = (
-    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle",
-    "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow",
-    "left_wrist", "neck", "head_top",
-)  # fmt: skip
+#: The LSP-14 order (SPIN's), as for SMPL.
+LSP14_NAMES = LSP14_JOINT_NAMES
 
-H36M17_NAMES = (
-    "pelvis", "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee",
-    "left_ankle", "spine", "thorax", "nose", "head_top", "left_shoulder", "left_elbow",
-    "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
-)  # fmt: skip
+#: The Human3.6M 17-joint order of ``J_regressor_h36m.npy``, as for SMPL: its
+#: ``neck_nose`` is Anny's COCO nose and its ``head`` the top of the head here.
+H36M17_NAMES = H36M17_JOINT_NAMES
 
 _CANDIDATES = 256
 _MIN_WEIGHT = 0.05
@@ -123,7 +122,8 @@ def joint_set_regressors(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarr
     row["nose"] = keypoints[0]
     lsp = [row[name] for name in LSP14_NAMES]
     pelvis = 0.5 * (row["left_hip"] + row["right_hip"])
-    h36m_rows = dict(row, pelvis=pelvis, thorax=row["neck"], spine=0.5 * (pelvis + row["neck"]))
+    h36m_rows = dict(row, pelvis=pelvis, thorax=row["neck"], spine=0.5 * (pelvis + row["neck"]),
+                     neck_nose=row["nose"], head=row["head_top"])
     h36m = [h36m_rows[name] for name in H36M17_NAMES]
     return {
         "smpl24": smpl,

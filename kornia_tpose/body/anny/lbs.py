@@ -146,11 +146,19 @@ def anny_lbs(
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
     transforms, world_j = canonical_transforms(rotmats, rest_joints)
-    canonical = skin_vertices(v_shaped, lbs_weights, transforms)
     root_r = rotmats[:, 0]
     root_j = rest_joints[:, 0]
     shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
-    posed = torch.baddbmm(shift[:, :, None], root_r, canonical)
+    # The global rotation about the root joint, composed with every joint's transform:
+    # skinning twice (posed and canonical) is cheaper, forward + backward, than one
+    # skinning followed by a batched rotation of all vertices.
+    world = torch.cat(
+        [root_r[:, None] @ transforms[..., :3],
+         root_r[:, None] @ transforms[..., 3:] + shift[:, None, :, None]],
+        dim=-1,
+    )
+    posed = skin_vertices(v_shaped, lbs_weights, world)
+    canonical = skin_vertices(v_shaped, lbs_weights, transforms)
     joints = world_j @ root_r.transpose(-1, -2) + shift[:, None]
     return LBSOutput(
         vertices=posed.transpose(1, 2).contiguous(),
