@@ -295,6 +295,6 @@ def test_joint_sets(body64):
     hips = 0.5 * (smpl24[:, index["left_hip"]] + smpl24[:, index["right_hip"]])
     torch.testing.assert_close(h36m[:, H36M17_NAMES.index("pelvis")], hips)
     for k, name in enumerate(H36M17_NAMES):
-        if name in index and name != "head":  # H36M's head is the top of the head
+        if name in index and name not in ("pelvis", "head"):  # H36M: mid-hip, head top
             torch.testing.assert_close(h36m[:, k], smpl24[:, index[name]])
     torch.testing.assert_close(h36m_to_lsp14(h36m), lsp)
