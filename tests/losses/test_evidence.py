@@ -153,8 +153,8 @@ def test_mesh_consistency_minimal_at_truth_and_descent_reduces_joint_error():
         root.requires_grad_(extrinsic)
         start = errors(root, pose)
         assert float(loss(root, pose).detach()) > at_truth + 1e-3
-        optimizer = torch.optim.Adam([pose, root] if extrinsic else [pose], lr=0.02)
-        for _ in range(60):
+        optimizer = torch.optim.Adam([pose, root] if extrinsic else [pose], lr=0.03)
+        for _ in range(40):
             optimizer.zero_grad()
             loss(root, pose).backward()
             optimizer.step()

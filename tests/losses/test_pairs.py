@@ -56,4 +56,4 @@ def test_pairwise_penalty_no_pair_is_zero_with_zero_gradient():
     x = torch.randn(3, 4, dtype=torch.float64, requires_grad=True)
     loss = pairwise_penalty(x, torch.arange(3))
     loss.backward()
-    assert float(loss) == 0.0 and bool((x.grad == 0).all())
+    assert float(loss.detach()) == 0.0 and bool((x.grad == 0).all())
