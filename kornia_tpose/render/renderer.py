@@ -1,0 +1,324 @@
+"""Render meshes to images: colour (texture map, vertex or face colours), mask, depth, parts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from kornia.geometry.camera import PinholeCamera
+from kornia.geometry.linalg import transform_points
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape, check_tensor
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.render.fragments import Fragments
+from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
+
+__all__ = ["Lighting", "RenderOutput", "render_mesh", "interpolate_face_attributes",
+           "MeshRenderer"]
+
+
+@dataclass
+class Lighting:
+    """Lambertian shading: ``ambient + diffuse * max(0, n . l)``, multiplying the colour.
+
+    Convention:
+        ``direction`` points from the surface **towards** the light, in the camera frame
+        (OpenCV: x right, y down, z forward); the default ``(0, 0, -1)`` is a light at
+        the camera. ``n`` is the unit outward normal (faces counter-clockwise seen from
+        outside), interpolated from area-weighted vertex normals; surfaces turned away
+        from the light get the ambient term only.
+
+    Attributes:
+        ambient: the ambient term.
+        diffuse: the weight of the directional term.
+        direction: ``(3,)`` direction to the light (normalised internally).
+    """
+
+    ambient: float = 0.35
+    diffuse: float = 0.65
+    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+
+
+@dataclass
+class RenderOutput:
+    """What :func:`render_mesh` produces.
+
+    Attributes:
+        image: ``(B, C, H, W)`` colours; the background (zeros or the given image) where
+            no face covers the pixel.
+        mask: ``(B, 1, H, W)`` float, ``1`` where a face covers the pixel centre
+            (``fragments.pix_to_face >= 0``), else ``0``.
+        depth: ``(B, 1, H, W)`` the rasterizer's depth (camera z, or ``(R X)_z`` for a
+            weak-perspective camera) on covered pixels, **0** on the background.
+        part_labels: ``(B, H, W)`` int64 part id of the nearest vertex (largest
+            barycentric coordinate) of the face at each pixel, ``0`` on the background;
+            ``None`` when no vertex labels were given.
+        fragments: the rasterizer's output.
+    """
+
+    image: torch.Tensor
+    mask: torch.Tensor
+    depth: torch.Tensor
+    part_labels: torch.Tensor | None
+    fragments: Fragments
+
+
+def interpolate_face_attributes(
+    fragments: Fragments, face_attributes: torch.Tensor
+) -> torch.Tensor:
+    """Barycentric interpolation of per-corner attributes at every pixel.
+
+    Args:
+        fragments: a rasterization of ``F`` faces.
+        face_attributes: ``(B or 1, F, 3, C)`` the attribute at each corner of each face,
+            in the faces' vertex order.
+
+    Returns:
+        ``(B, H, W, C)``, zero on the background; differentiable w.r.t. the attributes.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.render import rasterize
+        >>> verts = torch.tensor([[[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [0.0, 4.0, 1.0]]])
+        >>> frags = rasterize(verts, torch.tensor([[0, 1, 2]]), (3, 3))
+        >>> colour = torch.eye(3).view(1, 1, 3, 3)  # red, green, blue corners
+        >>> interpolate_face_attributes(frags, colour)[0, 0, 2]
+        tensor([0.5000, 0.5000, 0.0000])
+    """
+    check_tensor(face_attributes, "face_attributes")
+    batch, height, width = fragments.pix_to_face.shape
+    dims = check_shape(face_attributes, ["A", "F", 3, "C"], "face_attributes")
+    if dims["A"] not in (1, batch):
+        raise ValueError(
+            f"face_attributes: expected a leading size 1 or {batch} (the fragments' batch), "
+            f"got {dims['A']}"
+        )
+    p2f = fragments.pix_to_face.reshape(batch, -1)
+    covered = p2f >= 0
+    index = p2f.clamp(min=0)
+    attrs = face_attributes.expand(batch, -1, -1, -1)
+    corners = torch.gather(attrs, 1, index[..., None, None].expand(-1, -1, 3, dims["C"]))
+    bary = fragments.bary.reshape(batch, -1, 3).to(face_attributes.dtype)
+    values = (bary[..., None] * corners).sum(2) * covered[..., None]
+    return values.view(batch, height, width, dims["C"])
+
+
+def _camera_points(camera: WeakPerspectiveCamera | PinholeCamera, vertices: torch.Tensor):
+    if isinstance(camera, PinholeCamera):
+        return transform_points(camera.extrinsics, vertices)
+    return vertices if camera.rotation is None else vertices @ camera.rotation.transpose(1, 2)
+
+
+def _shading(
+    vertices: torch.Tensor, faces: torch.Tensor, camera, lighting: Lighting, fragments
+) -> torch.Tensor:
+    points = _camera_points(camera, vertices)
+    tri = points[:, faces]  # (B, F, 3, 3)
+    face_normals = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    vertex_normals = torch.zeros_like(points).index_add_(
+        1, faces.reshape(-1), face_normals.repeat_interleave(3, dim=1)
+    )
+    corner_normals = vertex_normals[:, faces]
+    normals = F.normalize(interpolate_face_attributes(fragments, corner_normals), dim=-1)
+    light = F.normalize(torch.tensor(lighting.direction, dtype=points.dtype,
+                                     device=points.device), dim=0)
+    cosine = (normals * light).sum(-1).clamp(min=0.0)
+    return (lighting.ambient + lighting.diffuse * cosine)[:, None]
+
+
+def _check_colours(
+    batch: int,
+    num_verts: int,
+    num_faces: int,
+    texture: torch.Tensor | None,
+    uv: torch.Tensor | None,
+    uv_faces: torch.Tensor | None,
+    vertex_colors: torch.Tensor | None,
+    face_colors: torch.Tensor | None,
+) -> None:
+    given = [n for n, v in (("texture", texture), ("vertex_colors", vertex_colors),
+                            ("face_colors", face_colors)) if v is not None]
+    if len(given) != 1:
+        raise ValueError(
+            "texture, vertex_colors, face_colors: expected exactly one colour source, "
+            f"got {given or 'none'}"
+        )
+    if texture is not None:
+        check_floating(texture, "texture")
+        dims = check_shape(texture, ["T", "C", "R", "S"], "texture")
+        if dims["T"] not in (1, batch):
+            raise ValueError(f"texture: expected a batch of 1 or {batch}, got {dims['T']}")
+        if uv is None or uv_faces is None:
+            raise ValueError("uv, uv_faces: a texture needs both UV coordinates and UV faces")
+        check_floating(uv, "uv")
+        check_shape(uv, ["U", 2], "uv")
+        check_shape(uv_faces, [num_faces, 3], "uv_faces")
+        if uv_faces.dtype != torch.int64:
+            raise TypeError(f"uv_faces: expected dtype torch.int64, got {uv_faces.dtype}")
+    if vertex_colors is not None:
+        check_floating(vertex_colors, "vertex_colors")
+        check_shape(vertex_colors, [batch, num_verts, "C"], "vertex_colors")
+    if face_colors is not None:
+        check_floating(face_colors, "face_colors")
+        check_shape(face_colors, [num_faces, "C"], "face_colors")
+
+
+def render_mesh(
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: WeakPerspectiveCamera | PinholeCamera,
+    image_size: tuple[int, int],
+    *,
+    texture: torch.Tensor | None = None,
+    uv: torch.Tensor | None = None,
+    uv_faces: torch.Tensor | None = None,
+    vertex_colors: torch.Tensor | None = None,
+    face_colors: torch.Tensor | None = None,
+    vertex_parts: torch.Tensor | None = None,
+    lighting: Lighting | None = None,
+    background: torch.Tensor | None = None,
+) -> RenderOutput:
+    """Render meshes seen by cameras: colour image, mask, depth and part labels.
+
+    Rasterizes with :func:`~kornia_tpose.render.rasterize_mesh`'s conventions, then
+    colours every covered pixel from exactly one source: a texture map sampled at the
+    interpolated UV, per-vertex colours interpolated barycentrically, or flat per-face
+    colours. The image is differentiable w.r.t. the colours (texture, vertex or face
+    colours), not w.r.t. the vertices.
+
+    Convention:
+        UV ``(u, v) in [0, 1]^2`` has its origin at the bottom-left of the texture, ``v``
+        up; the texture tensor's row 0 is the top, so the UV point ``(u, v)`` is sampled
+        with ``grid_sample(texture, (2u - 1, 1 - 2v), mode="bilinear",
+        padding_mode="border", align_corners=False)``: texel (row ``r``, column ``c``)
+        has its centre at ``u = (c + 0.5) / R``, ``v = 1 - (r + 0.5) / R``. Depth is 0
+        on the background (see :class:`RenderOutput`).
+
+    Args:
+        vertices: ``(B, N, 3)`` world vertices, one mesh per camera.
+        faces: ``(F, 3)`` ``int64``.
+        camera: ``B`` weak-perspective cameras or a kornia ``PinholeCamera`` of batch ``B``.
+        image_size: ``(H, W)``.
+        texture: ``(B or 1, C, R, R')`` texture maps (needs ``uv`` and ``uv_faces``).
+        uv: ``(T, 2)`` UV coordinates.
+        uv_faces: ``(F, 3)`` ``int64`` rows of ``uv`` for each face corner.
+        vertex_colors: ``(B, N, C)`` per-vertex colours.
+        face_colors: ``(F, C)`` per-face colours.
+        vertex_parts: ``(N,)`` int64 part id per vertex (e.g.
+            :func:`kornia_tpose.body.parts.part_labels_from_weights`); gives
+            ``part_labels``.
+        lighting: Lambertian shading; ``None`` (default) renders unshaded colours.
+        background: ``(B or 1, C, H, W)`` image behind the mesh; zeros when ``None``.
+
+    Returns:
+        :class:`RenderOutput`.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.geometry import WeakPerspectiveCamera
+        >>> verts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]]])
+        >>> cam = WeakPerspectiveCamera(torch.tensor([1.0]), torch.zeros(1, 2))
+        >>> out = render_mesh(verts, torch.tensor([[0, 1, 2]]), cam, (2, 2),
+        ...                   face_colors=torch.tensor([[1.0, 0.5, 0.0]]))
+        >>> out.image[0, :, 0, 0], out.mask[0, 0]
+        (tensor([1.0000, 0.5000, 0.0000]), tensor([[1., 1.],
+                [1., 0.]]))
+    """
+    check_floating(vertices, "vertices")
+    dims = check_shape(vertices, ["B", "N", 3], "vertices")
+    check_shape(faces, ["F", 3], "faces")
+    batch, num_verts, num_faces = dims["B"], dims["N"], faces.shape[0]
+    _check_colours(batch, num_verts, num_faces, texture, uv, uv_faces, vertex_colors,
+                   face_colors)
+    check_same_device({"vertices": vertices, "faces": faces, "texture": texture, "uv": uv,
+                       "uv_faces": uv_faces, "vertex_colors": vertex_colors,
+                       "face_colors": face_colors, "vertex_parts": vertex_parts,
+                       "background": background})
+    screen, perspective = screen_vertices_for(vertices, camera, image_size)
+    frags = rasterize(screen, faces, image_size, perspective=perspective)
+    height, width = image_size
+    covered = (frags.pix_to_face >= 0)[:, None]
+
+    if texture is not None:
+        corner_uv = uv[uv_faces][None].to(texture.dtype)  # (1, F, 3, 2)
+        pixel_uv = interpolate_face_attributes(frags, corner_uv)
+        grid = torch.stack([2 * pixel_uv[..., 0] - 1, 1 - 2 * pixel_uv[..., 1]], -1)
+        maps = texture.expand(batch, -1, -1, -1)
+        colour = F.grid_sample(maps, grid, mode="bilinear", padding_mode="border",
+                               align_corners=False)
+    elif vertex_colors is not None:
+        colour = interpolate_face_attributes(frags, vertex_colors[:, faces]).permute(0, 3, 1, 2)
+    else:
+        index = frags.pix_to_face.clamp(min=0)
+        colour = face_colors[index].permute(0, 3, 1, 2)
+    if lighting is not None:
+        colour = colour * _shading(vertices, faces, camera, lighting, frags).to(colour.dtype)
+    if background is None:
+        background = torch.zeros(1, colour.shape[1], height, width, dtype=colour.dtype,
+                                 device=colour.device)
+    else:
+        check_floating(background, "background")
+        bdims = check_shape(background, ["A", colour.shape[1], height, width], "background")
+        if bdims["A"] not in (1, batch):
+            raise ValueError(f"background: expected a batch of 1 or {batch}, got {bdims['A']}")
+    image = torch.where(covered, colour, background.to(colour.dtype))
+
+    labels = None
+    if vertex_parts is not None:
+        check_shape(vertex_parts, [num_verts], "vertex_parts")
+        if vertex_parts.is_floating_point():
+            raise TypeError(f"vertex_parts: expected integer part ids, got {vertex_parts.dtype}")
+        nearest = frags.bary.argmax(-1, keepdim=True)  # (B, H, W, 1)
+        corner_vertex = faces[frags.pix_to_face.clamp(min=0)]  # (B, H, W, 3)
+        vertex = torch.gather(corner_vertex, -1, nearest)[..., 0]
+        labels = torch.where(covered[:, 0], vertex_parts.long()[vertex], 0)
+    depth = torch.where(covered, frags.zbuf[:, None], 0.0)
+    return RenderOutput(image=image, mask=covered.to(vertices.dtype), depth=depth,
+                        part_labels=labels, fragments=frags)
+
+
+class MeshRenderer(nn.Module):
+    """Module form of :func:`render_mesh`; holds only the image size and the lighting.
+
+    Args:
+        image_size: ``(H, W)``.
+        lighting: Lambertian shading, or ``None`` for unshaded colours.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.geometry import WeakPerspectiveCamera
+        >>> renderer = MeshRenderer((2, 2))
+        >>> verts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]]])
+        >>> cam = WeakPerspectiveCamera(torch.tensor([1.0]), torch.zeros(1, 2))
+        >>> renderer(verts, torch.tensor([[0, 1, 2]]), cam,
+        ...          face_colors=torch.ones(1, 3)).mask.sum().item()
+        3.0
+    """
+
+    def __init__(self, image_size: tuple[int, int], lighting: Lighting | None = None) -> None:
+        super().__init__()
+        self.image_size = tuple(image_size)
+        self.lighting = lighting
+
+    def forward(
+        self,
+        vertices: torch.Tensor,
+        faces: torch.Tensor,
+        camera: WeakPerspectiveCamera | PinholeCamera,
+        *,
+        texture: torch.Tensor | None = None,
+        uv: torch.Tensor | None = None,
+        uv_faces: torch.Tensor | None = None,
+        vertex_colors: torch.Tensor | None = None,
+        face_colors: torch.Tensor | None = None,
+        vertex_parts: torch.Tensor | None = None,
+        background: torch.Tensor | None = None,
+    ) -> RenderOutput:
+        """Render; see :func:`render_mesh` for the arguments."""
+        return render_mesh(
+            vertices, faces, camera, self.image_size, texture=texture, uv=uv,
+            uv_faces=uv_faces, vertex_colors=vertex_colors, face_colors=face_colors,
+            vertex_parts=vertex_parts, lighting=self.lighting, background=background,
+        )
