@@ -11,6 +11,13 @@ Writes ``benchmarks/results/bench_rasterize.json``.
 
 from __future__ import annotations
 
+import os
+
+# torch and open3d each bring an OpenMP runtime; with the default (active) wait policy
+# the idle threads of one spin against the other's workers and both slow down by
+# several times on a small machine. Passive waiting is fair to both.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import json
 import platform
@@ -29,8 +36,8 @@ from kornia_tpose.render import rasterize
 
 def humanoid_mesh() -> tuple[np.ndarray, np.ndarray]:
     """A T-posed capsule humanoid of SMPL size (about 6.9k vertices, 13.8k faces), y up."""
-    parts = [trimesh.creation.icosphere(subdivisions=3, radius=0.12)]
-    parts[0].apply_translation([0.0, 0.62, 0.0])
+    parts = [trimesh.creation.icosphere(subdivisions=3, radius=0.14)]
+    parts[0].apply_translation([0.0, 0.66, 0.0])
 
     def capsule(length: float, radius: float, start, direction) -> trimesh.Trimesh:
         mesh = trimesh.creation.capsule(height=length, radius=radius, count=[32, 39])
@@ -39,12 +46,14 @@ def humanoid_mesh() -> tuple[np.ndarray, np.ndarray]:
         mesh.apply_translation(np.asarray(start) + axis * length / 2)
         return mesh
 
-    parts.append(capsule(0.55, 0.16, [0.0, -0.05, 0.0], [0, 1, 0]))
+    parts.append(capsule(0.5, 0.2, [0.0, -0.05, 0.0], [0, 1, 0]))
     for side in (-1.0, 1.0):
-        parts.append(capsule(0.6, 0.05, [side * 0.2, 0.38, 0.0], [side, 0, 0]))
-        parts.append(capsule(0.8, 0.07, [side * 0.09, -0.15, 0.0], [0, -1, 0]))
+        parts.append(capsule(0.55, 0.07, [side * 0.25, 0.38, 0.0], [side, 0, 0]))
+        parts.append(capsule(0.75, 0.1, [side * 0.1, -0.15, 0.0], [0, -1, 0]))
     mesh = trimesh.util.concatenate(parts)
-    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    vertices = np.asarray(mesh.vertices)
+    vertices = vertices - (vertices.max(0) + vertices.min(0)) / 2
+    return vertices, np.asarray(mesh.faces)
 
 
 def make_views(vertices: np.ndarray, views: int, size: int, seed: int) -> torch.Tensor:
@@ -56,7 +65,7 @@ def make_views(vertices: np.ndarray, views: int, size: int, seed: int) -> torch.
     spin[:, 1] = torch.rand(views, generator=gen) * 2 * torch.pi
     spin[:, 0] = (torch.rand(views, generator=gen) - 0.5) * 0.6
     rotation = axis_angle_to_rotmat(upright) @ axis_angle_to_rotmat(spin)
-    scale = 0.85 + 0.1 * torch.rand(views, generator=gen)
+    scale = 1.0 + 0.1 * torch.rand(views, generator=gen)
     translation = (torch.rand(views, 2, generator=gen) - 0.5) * 0.2
     camera = WeakPerspectiveCamera(scale, translation, rotation)
     screen = camera.to_screen(verts.contiguous(), (size, size))
@@ -136,6 +145,7 @@ def main() -> None:
         "torch": torch.__version__,
         "open3d": o3d.__version__,
         "threads": torch.get_num_threads(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "machine": platform.platform(),
         "processor": platform.processor(),
     }
