@@ -135,5 +135,5 @@ def pairwise_penalty(
         A scalar tensor.
     """
     i, j = group_pairs(group, pairs)
-    residual = apply_penalty(values[i] - values[j], penalty, eps)
+    residual = apply_penalty(values.index_select(0, i) - values.index_select(0, j), penalty, eps)
     return residual.sum() / max(residual.numel(), 1)

@@ -118,9 +118,10 @@ def texture_consistency_loss(
     check_choice(reduction, ("mean", "none"), "reduction")
     weight = _pair_weights(texture, visibility, group, texel_weight)
     i, j = group_pairs(group, pairs)
-    mask = weight[i] * weight[j]
-    source = texture[i]
-    target = texture[j]
+    # index_select: its backward (index_add) is much faster than advanced indexing's
+    mask = weight.index_select(0, i) * weight.index_select(0, j)
+    source = texture.index_select(0, i)
+    target = texture.index_select(0, j)
     if photometric:
         with torch.no_grad():
             gain, bias = fit_gain_bias(source, target, mask, photometric_eps)
