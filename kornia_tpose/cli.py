@@ -97,15 +97,19 @@ def _run_convert(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``kornia-tpose``; returns the exit status."""
     args = build_parser().parse_args(argv)
-    if args.command == "check":
-        return _run_check(args)
-    if args.command == "convert-smpl":
-        return _run_convert(args)
-    from kornia_tpose.training import demo
+    try:
+        if args.command == "check":
+            return _run_check(args)
+        if args.command == "convert-smpl":
+            return _run_convert(args)
+        from kornia_tpose.training import demo
 
-    if args.command == "demo":
-        return demo.run_demo(args)
-    return demo.run_fit(args)
+        if args.command == "demo":
+            return demo.run_demo(args)
+        return demo.run_fit(args)
+    except (ValueError, FileNotFoundError, ImportError) as error:
+        print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

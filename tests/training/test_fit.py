@@ -1,0 +1,114 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.metrics import mpjpe
+from kornia_tpose.texture import TextureMapper
+from kornia_tpose.training.fit import (
+    FitConfig,
+    FitWeights,
+    _fit_scale_translation,
+    fit_frames,
+    initial_parameters,
+    sample_texture,
+)
+from kornia_tpose.training.motion import random_poses
+
+
+def test_fit_scale_translation_matches_lstsq():
+    g = torch.Generator().manual_seed(0)
+    p = torch.randn(3, 7, 2, generator=g, dtype=torch.float64)
+    x = 0.7 * p + torch.tensor([0.1, -0.2], dtype=torch.float64)
+    x = x + 0.01 * torch.randn(x.shape, generator=g, dtype=torch.float64)
+    c = torch.rand(3, 7, generator=g, dtype=torch.float64)
+    s, t, cost = _fit_scale_translation(p, x, c)
+    for b in range(3):
+        # unknowns (s, tx, ty): rows [px, 1, 0] and [py, 0, 1], weighted by sqrt(c)
+        a = np.zeros((14, 3))
+        a[:7, 0], a[:7, 1] = p[b, :, 0], 1
+        a[7:, 0], a[7:, 2] = p[b, :, 1], 1
+        rhs = np.concatenate([x[b, :, 0], x[b, :, 1]])
+        w = np.sqrt(np.concatenate([c[b], c[b]]))
+        sol, *_ = np.linalg.lstsq(a * w[:, None], rhs * w, rcond=None)
+        np.testing.assert_allclose([s[b], t[b, 0], t[b, 1]], sol, atol=1e-10)
+        res = (a @ sol - rhs) * w
+        np.testing.assert_allclose(cost[b], (res**2).sum(), atol=1e-10)
+
+
+def test_initial_parameters_recover_camera_and_facing(synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    flip = axis_angle_to_rotmat(torch.tensor([math.pi, 0.0, 0.0]))
+    pose = torch.eye(3).repeat(2, 24, 1, 1)
+    pose[0, 0] = flip  # facing the camera
+    pose[1, 0] = flip @ axis_angle_to_rotmat(torch.tensor([0.0, math.pi, 0.0]))  # its back
+    joints = body(pose=pose, pose_type="rotmat").joints
+    cam = WeakPerspectiveCamera.from_vector(torch.tensor([[0.8, 0.1, -0.05], [1.1, 0.0, 0.2]]))
+    kp = cam.project(joints)
+    rot6d, betas, camera = initial_parameters(body, kp, torch.ones(2, 24), list(range(24)))
+    torch.testing.assert_close(camera, cam.to_vector(), atol=1e-5, rtol=0)
+    out = body(pose=rot6d, pose_type="rot6d")
+    torch.testing.assert_close(out.rotmats[:, 0], pose[:, 0], atol=1e-5, rtol=0)
+    assert torch.equal(betas, torch.zeros(2, 10))
+
+
+def test_sample_texture_matches_the_mapper(synthetic_body_and_layout, synthetic_paths):
+    body, _ = synthetic_body_and_layout
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 24)
+    pose = torch.zeros(2, 24, 3)
+    pose[:, 0, 0] = math.pi
+    pose[1, 0, 1] = 0.5
+    verts = body(pose=pose).vertices
+    cam = WeakPerspectiveCamera.from_vector(torch.tensor([[0.9, 0.0, 0.0], [0.8, 0.1, 0.0]]))
+    images = torch.rand(2, 3, 20, 20, generator=torch.Generator().manual_seed(0))
+    expected = mapper(images, verts, cam).texture
+    torch.testing.assert_close(sample_texture(mapper, images, verts, cam), expected)
+
+
+def test_fit_reduces_errors(tiny_benchmark, synthetic_body_and_layout, synthetic_paths):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
+    real = RealPoseSampler(random_poses(64, torch.Generator().manual_seed(1)))
+    config = FitConfig(steps=8, weights=FitWeights(adversarial=0.01, texture=0.5, shape=0.1),
+                       discriminator_warmup=2, real_batch=8)
+    kp, conf = d.keypoints[idx], d.confidence[idx]
+    group = d.groups("clip")[idx]
+    result = fit_frames(body, d.images[idx], kp, conf, group, list(range(24)), config=config,
+                        mapper=mapper, real=real)
+    assert set(result.history) == {"keypoints", "betas_norm", "adversarial", "texture", "shape",
+                                   "total"}
+    assert all(len(v) == 8 for v in result.history.values())
+    assert result.history["keypoints"][-1] < result.history["keypoints"][0]
+    # 3D supervision moves the joints towards the truth
+    init = initial_parameters(body, kp, conf, list(range(24)))
+    before = mpjpe(body(pose=init[0], pose_type="rot6d").joints, d.joints3d[idx], root=0)
+    sup = fit_frames(body, d.images[idx], kp, conf, group, list(range(24)), init=init,
+                     config=FitConfig(steps=10, weights=FitWeights(joints3d=10.0)),
+                     target_joints=d.joints3d[idx])
+    after = mpjpe(body(pose=sup.rot6d, betas=sup.betas, pose_type="rot6d").joints,
+                  d.joints3d[idx], root=0)
+    assert after < before
+
+
+def test_bad_arguments(tiny_benchmark, synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    args = (body, d.images[:2], d.keypoints[:2], d.confidence[:2], d.groups()[:2],
+            list(range(24)))
+    with pytest.raises(ValueError, match="mapper"):
+        fit_frames(*args, config=FitConfig(weights=FitWeights(texture=1.0)))
+    with pytest.raises(ValueError, match="real"):
+        fit_frames(*args, config=FitConfig(weights=FitWeights(adversarial=1.0)))
+    with pytest.raises(ValueError, match="target_joints"):
+        fit_frames(*args, config=FitConfig(weights=FitWeights(joints3d=1.0)))
+    with pytest.raises(ValueError, match="keypoint_joints"):
+        initial_parameters(body, d.keypoints[:2], d.confidence[:2], [0, 1])
+    with pytest.raises(ValueError, match="confidence"):
+        fit_frames(body, d.images[:2], d.keypoints[:2], d.confidence[:1], d.groups()[:2],
+                   list(range(24)))

@@ -1,0 +1,113 @@
+import pytest
+import torch
+
+pl = pytest.importorskip("pytorch_lightning")
+
+from kornia_tpose.losses.adversarial import RealPoseSampler  # noqa: E402
+from kornia_tpose.models import PoseRegressor, PoseShapeDiscriminator, SmallConvBackbone  # noqa: E402
+from kornia_tpose.texture import TextureMapper  # noqa: E402
+from kornia_tpose.training.dataset import SampleListDataset, collate_samples  # noqa: E402
+from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
+from kornia_tpose.training.motion import random_poses  # noqa: E402
+from kornia_tpose.training.sampler import GroupBatchSampler  # noqa: E402
+
+
+def _module(body, obj, seed=0, **config):
+    torch.manual_seed(seed)
+    regressor = PoseRegressor(SmallConvBackbone(width=4, depth=2, feature_dim=16), hidden=32)
+    disc = PoseShapeDiscriminator(pose_hidden=16)
+    real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(0)))
+    return TexturePoseModule(
+        regressor, body, mapper=TextureMapper.from_obj(obj, 16), discriminator=disc,
+        real_poses=real, config=TexturePoseConfig(lr=1e-3, **config),
+    )
+
+
+def _loaders(data, labels="keypoints"):
+    train = SampleListDataset(data.samples(data.indices("train"), labels=labels))
+    val = SampleListDataset(data.samples(data.indices("test"), labels="3d"))
+    sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=3, shuffle=True)
+    return (
+        torch.utils.data.DataLoader(train, batch_sampler=sampler, collate_fn=collate_samples),
+        torch.utils.data.DataLoader(val, batch_size=6, collate_fn=collate_samples),
+    )
+
+
+def _trainer(root, steps):
+    return pl.Trainer(
+        max_steps=steps, default_root_dir=root, accelerator="cpu", logger=False,
+        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=1,
+        num_sanity_val_steps=0, val_check_interval=1, check_val_every_n_epoch=None,
+    )
+
+
+class _Recorder(pl.Callback):
+    def __init__(self):
+        self.logged = set()
+        self.batches = 0
+
+    def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
+        self.logged |= set(trainer.callback_metrics)
+        self.batches += 1
+
+    def on_validation_end(self, trainer, module):
+        self.logged |= set(trainer.callback_metrics)
+
+
+def test_training_steps_log_every_term_and_resume(
+    tiny_benchmark, synthetic_body_and_layout, synthetic_paths, tmp_path
+):
+    body, _ = synthetic_body_and_layout
+    train, val = _loaders(tiny_benchmark)
+    module = _module(body, synthetic_paths.obj)
+    before = {k: v.clone() for k, v in module.regressor.state_dict().items()}
+    # manual optimisation: global_step counts the steps of both optimisers
+    trainer = _trainer(tmp_path, 4)
+    recorder = _Recorder()
+    trainer.callbacks.append(recorder)
+    trainer.fit(module, train, val)
+    assert recorder.batches == 2 and trainer.global_step == 4
+    for name in ("train/keypoints", "train/texture", "train/shape", "train/adversarial",
+                 "train/discriminator", "train/total", "val/mpjpe", "val/pa_mpjpe"):
+        assert name in recorder.logged, name
+    after = module.regressor.state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    ckpt = tmp_path / "model.ckpt"
+    trainer.save_checkpoint(ckpt)
+    # resume: a fresh module picks up the weights and optimiser state, and continues
+    fresh = _module(body, synthetic_paths.obj, seed=1)
+    resumed = _trainer(tmp_path, 6)
+    counter = _Recorder()
+    resumed.callbacks.append(counter)
+    resumed.fit(fresh, train, val, ckpt_path=ckpt)
+    assert counter.batches == 1 and resumed.global_step == 6
+    loaded = _module(body, synthetic_paths.obj, seed=2)
+    state = torch.load(ckpt, weights_only=False)["state_dict"]
+    loaded.load_state_dict(state)
+    for k, v in loaded.regressor.state_dict().items():
+        assert torch.equal(v, after[k]), k
+
+
+def test_full_supervision_terms_and_no_term_error(
+    tiny_benchmark, synthetic_body_and_layout, synthetic_paths
+):
+    body, _ = synthetic_body_and_layout
+    module = _module(body, synthetic_paths.obj, texture=0.0)
+    batch = collate_samples(tiny_benchmark.samples(torch.arange(3), labels="3d"))
+    result, _ = module.loss(batch)
+    assert {"keypoints", "smpl", "joints3d", "shape", "adversarial"} <= set(result.terms)
+    assert "texture" not in result.terms
+    bare = _module(body, synthetic_paths.obj, texture=0.0, shape=0.0, adversarial=0.0)
+    empty = collate_samples(tiny_benchmark.samples(torch.arange(3), labels="none"))
+    out, _ = bare.loss(empty)
+    assert out.terms == {}
+
+
+def test_bad_construction(synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    reg = PoseRegressor(SmallConvBackbone(width=4, depth=2, feature_dim=8), hidden=8)
+    with pytest.raises(ValueError, match="mapper"):
+        TexturePoseModule(reg, body)
+    with pytest.raises(ValueError, match="real_poses"):
+        TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
+                          config=TexturePoseConfig(texture=0.0))
