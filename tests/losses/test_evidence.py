@@ -9,6 +9,7 @@ and held fixed (a labelled or reference view), the others start perturbed.
 
 from __future__ import annotations
 
+import pytest
 import torch
 from textured_views import TexturedBody, smooth_colours, yaw_cameras
 
@@ -16,6 +17,8 @@ from kornia_tpose.geometry import axis_angle_to_rotmat
 from kornia_tpose.losses import mesh_consistency_loss, texture_consistency_loss
 from kornia_tpose.metrics import mpjpe
 from kornia_tpose.texture import TextureMapper, UVAtlas
+
+pytestmark = pytest.mark.slow
 
 # body-pose rows (SMPL joint - 1) of the hips, knees, shoulders and elbows
 LIMBS = [0, 1, 3, 4, 15, 16, 17, 18]
