@@ -174,7 +174,9 @@ def _extract(
         perspective = isinstance(camera, PinholeCamera)
         texel_screen = screen.detach()
         mesh_screen = _to_screen(camera, vertices.detach(), image_size)
-        fragments = rasterize(mesh_screen, faces, image_size, perspective=perspective)
+        fragments = rasterize(
+            mesh_screen, faces, image_size, perspective=perspective, cull_backfaces=True
+        )
         extent = vertices.detach().amax(1) - vertices.detach().amin(1)
         tolerance = depth_tolerance * extent.norm(dim=-1)
         visible = inside_image(texel_screen, image_size)
@@ -271,9 +273,12 @@ def extract_texture_maps(
     * it projects inside the image (``0 <= u <= W - 1``, ``0 <= v <= H - 1``, so that
       no bilinear tap falls in the zero padding) and, for a perspective camera, in
       front of it;
-    * no surface is nearer than its depth by more than
-      ``depth_tolerance * d`` at its projected position, ``d`` the diagonal of the
-      posed mesh's bounding box (see :mod:`kornia_tpose.texture.visibility`);
+    * its face is turned towards the camera and no surface is nearer than its depth
+      by more than ``depth_tolerance * d`` at its projected position, ``d`` the
+      diagonal of the posed mesh's bounding box (see
+      :mod:`kornia_tpose.texture.visibility`). The mesh is taken to be closed (as
+      body models are): the z-buffer holds front faces only (back-face culling), the
+      nearest surface of a closed mesh being always a front face;
     * ``min_cos_angle`` (optional): the cosine between its face's outward normal and
       the direction to the camera is at least this (grazing texels sample the
       background);
