@@ -143,19 +143,22 @@ def test_convention_grid_sample_align_corners_false_samples_pixel_centres(genera
 
 def test_pixels_to_normalized_matches_cv2_remap(generator):
     # Bilinear sampling at sub-pixel positions: OpenCV remap (pixel coordinates) equals
-    # grid_sample at our normalised coordinates.
+    # grid_sample at our normalised coordinates. OpenCV quantises the sub-pixel offset
+    # to 1/32 pixel (INTER_BITS = 5), so the positions are drawn on that grid.
     h, w = 9, 13
     image = torch.rand(h, w, generator=generator, dtype=torch.float64).float()
-    uv = torch.rand(200, 2, generator=generator, dtype=torch.float64)
-    uv = (uv * torch.tensor([w - 1.0, h - 1.0], dtype=torch.float64)).float()
+    steps = torch.tensor([(w - 1) * 32, (h - 1) * 32])
+    uv = (torch.rand(200, 2, generator=generator) * steps).floor() / 32
     map_x = uv[:, 0].numpy()[None]
     map_y = uv[:, 1].numpy()[None]
     expected = cv2.remap(image.numpy(), map_x, map_y, cv2.INTER_LINEAR)[0]
     grid = pixels_to_normalized(uv, (h, w))[None, None]
     got = F.grid_sample(image[None, None], grid, mode="bilinear", align_corners=False)[0, 0, 0]
-    # OpenCV's bilinear weights are quantised to 1/32 (INTER_BITS = 5).
-    np.testing.assert_allclose(got.numpy(), expected, atol=2e-2)
-    assert np.abs(got.numpy() - expected).mean() < 5e-3
+    np.testing.assert_allclose(got.numpy(), expected, atol=1e-6)
+    # The align_corners=True reading of the same pixels samples elsewhere.
+    kornia_grid = normalize_pixel_coordinates(uv, h, w)[None, None]
+    other = F.grid_sample(image[None, None], kornia_grid, mode="bilinear", align_corners=False)
+    assert np.abs(other[0, 0, 0].numpy() - expected).max() > 1e-2
 
 
 def test_image_size_accepts_integer_types():
