@@ -255,7 +255,7 @@ def run_demo(args) -> int:
     """The ``demo`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
     torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
     device = _device(args.device)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
@@ -276,13 +276,14 @@ def run_demo(args) -> int:
     else:
         results = run_ablation(body, layout, config, out, device=device)
     elapsed = time.perf_counter() - start
+    cpu = time.process_time() - cpu_start
     table = format_results(results)
     print(table)
-    print(f"total time {elapsed:.0f} s")
+    print(f"total time {elapsed:.0f} s (CPU time of this process {cpu:.0f} s)")
     curves = draw_loss_curves(results["histories"][0])
     save_image(out / "loss_curves.png", curves)
     payload = {
-        "body": body_name, "seconds": elapsed, "table": table,
+        "body": body_name, "seconds": elapsed, "cpu_seconds": cpu, "table": table,
         "config": json.loads(json.dumps(asdict(config), default=str)),
         "runs": results["runs"], "histories": results["histories"],
         "machine": {"python": platform.python_version(), "torch": torch.__version__,

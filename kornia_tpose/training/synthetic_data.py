@@ -59,6 +59,8 @@ class SyntheticConfig:
         texture_resolution: side of each subject's texture map.
         background: ``"plain"`` (one colour per clip) or ``"clutter"`` (coloured
             rectangles on a gradient).
+        ambient: the ambient share of the Lambert shading (1 is flat, constant
+            appearance; lower makes a surface point's shade change as the person turns).
         lighting_change: largest relative change of the light's intensity between
             frames (0 keeps it constant within a clip).
         occluders: probability that an image gets an occluding rectangle (removed
@@ -78,6 +80,7 @@ class SyntheticConfig:
     image_size: int = 64
     texture_resolution: int = 128
     background: str = "plain"
+    ambient: float = 0.75
     lighting_change: float = 0.0
     occluders: float = 0.0
     keypoint_noise: float = 1.0
@@ -363,7 +366,7 @@ def _generate(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> dic
                 gain = 1 + c.lighting_change * (2 * torch.rand(t, generator=g) - 1)
                 image, mask = render_textured(
                     verts, faces, uv, uv_faces, texture.expand(t, -1, -1, -1), cam,
-                    size * supersample, light.expand(t, 3),
+                    size * supersample, light.expand(t, 3), ambient=c.ambient,
                 )
                 image = image * gain[:, None, None, None]
                 image = image + (1 - mask[:, None]) * background
