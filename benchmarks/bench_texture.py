@@ -115,7 +115,10 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     vertices, faces, uv, uv_faces = smpl_size_mesh(args.views, args.seed)
     atlas = UVAtlas.from_arrays(uv, uv_faces, args.resolution, faces=faces.numpy())

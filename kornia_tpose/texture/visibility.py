@@ -119,26 +119,24 @@ def face_planes(
         minus both) and the interpolated ``depth`` (or ``1 / depth``). Degenerate faces
         (zero screen area) get ``-inf`` weights and ``nan`` depths.
     """
-    tri = screen_vertices[:, faces.reshape(-1)].reshape(screen_vertices.shape[0], -1, 3, 3)
-    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (tri[:, :, k].unbind(-1) for k in range(3))
+    batch = screen_vertices.shape[0]
+    corners = screen_vertices[:, faces.reshape(-1)].reshape(batch, -1, 3, 3)
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = corners.permute(2, 3, 0, 1).contiguous()
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     degenerate = area.abs() <= 1e-12
     inv = 1.0 / torch.where(degenerate, torch.ones_like(area), area)
-    wa = torch.stack([(by - cy) * inv, (cx - bx) * inv, (bx * cy - by * cx) * inv], -1)
-    wb = torch.stack([(cy - ay) * inv, (ax - cx) * inv, (cx * ay - cy * ax) * inv], -1)
     if perspective:
         az, bz, cz = 1.0 / az, 1.0 / bz, 1.0 / cz
-    depth = (az - cz)[..., None] * wa + (bz - cz)[..., None] * wb
-    depth[..., 2] += cz
-    weights = torch.stack([wa, wb], dim=-2)
-    dead = torch.tensor([0.0, 0.0, -torch.inf], dtype=area.dtype, device=area.device)
-    weights = torch.where(degenerate[..., None, None], dead, weights)
-    depth = torch.where(degenerate[..., None], torch.nan, depth)
-    return torch.cat([weights, depth[..., None, :]], dim=-2)
-
-
-def _evaluate(planes: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    return planes[..., 0] * x[..., None] + planes[..., 1] * y[..., None] + planes[..., 2]
+    wa = ((by - cy) * inv, (cx - bx) * inv, (bx * cy - by * cx) * inv)
+    wb = ((cy - ay) * inv, (ax - cx) * inv, (cx * ay - cy * ax) * inv)
+    da, db = az - cz, bz - cz
+    depth = (da * wa[0] + db * wb[0], da * wa[1] + db * wb[1], da * wa[2] + db * wb[2] + cz)
+    planes = torch.stack([*wa, *wb, *depth], dim=-1).reshape(batch, -1, 3, 3)
+    dead = torch.tensor(
+        [[0.0, 0.0, -torch.inf], [0.0, 0.0, -torch.inf], [torch.nan] * 3],
+        dtype=area.dtype, device=area.device,
+    )
+    return torch.where(degenerate[..., None, None], dead, planes)
 
 
 def _check_inputs(
@@ -228,24 +226,29 @@ def texel_occlusion(
     if active is not None:
         check_shape(active, [batch, count], "active")
         pairs &= active[..., None]
-    b, m, k = torch.nonzero(pairs, as_tuple=True)
-    planes = face_planes(screen_vertices, faces, perspective)
-    other = planes[b, cand[b, m, k]]
-    own = planes[b, texel_faces[m], 2]
-    weights = _evaluate(other, u[b, m], v[b, m])
-    least = torch.minimum(torch.minimum(weights[:, 0], weights[:, 1]),
-                          1.0 - weights[:, 0] - weights[:, 1])
-    depth_p = weights[:, 2]
-    qx, qy = xs[b, m, k].to(u.dtype), ys[b, m, k].to(u.dtype)
-    own_q = own[:, 0] * qx + own[:, 1] * qy + own[:, 2]
+    index = torch.nonzero(pairs.reshape(-1)).squeeze(1)  # flat (b, m, k)
+    texel = index // 4  # flat (b, m)
+    b = texel // count
+    planes = face_planes(screen_vertices, faces, perspective).reshape(-1, 9)
+    num_faces = faces.shape[0]
+    other = planes.index_select(0, b * num_faces + cand.reshape(-1).take(index)).T  # (9, P)
+    own_face = b * num_faces + texel_faces.take(texel % count)
+    own = planes.index_select(0, own_face)[:, 6:].T  # (3, P)
+    pu, pv, pz = u.reshape(-1).take(texel), v.reshape(-1).take(texel), z.reshape(-1).take(texel)
+    wa = other[0] * pu + other[1] * pv + other[2]
+    wb = other[3] * pu + other[4] * pv + other[5]
+    depth_p = other[6] * pu + other[7] * pv + other[8]
+    least = torch.minimum(torch.minimum(wa, wb), 1.0 - wa - wb)
+    pixel = flat.reshape(-1).take(index)
+    own_q = own[0] * (pixel % width).to(u.dtype) + own[1] * (pixel // width).to(u.dtype) + own[2]
     if perspective:
         depth_p, own_q = 1.0 / depth_p, 1.0 / own_q
-    tol = tolerance[b]
-    near = (least >= -PLANE_MARGIN) & (depth_p < z[b, m] - tol)
-    near &= zbuf.reshape(batch, -1)[b, flat.reshape(batch, count, 4)[b, m, k]] < own_q - tol
-    out = torch.zeros(batch, count, dtype=torch.bool, device=u.device)
-    out[b[near], m[near]] = True
-    return out
+    tol = tolerance.take(b)
+    near = (least >= -PLANE_MARGIN) & (depth_p < pz - tol)
+    near &= zbuf.reshape(-1).take(b * (height * width) + pixel) < own_q - tol
+    out = torch.zeros(batch * count, dtype=torch.bool, device=u.device)
+    out[texel[near]] = True
+    return out.reshape(batch, count)
 
 
 def texel_occlusion_naive(
