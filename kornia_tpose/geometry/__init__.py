@@ -1,6 +1,7 @@
 """Rotations, the weak-perspective camera and rigid transforms."""
 
 from kornia_tpose.geometry.camera import (
+    VectorConvention,
     WeakPerspectiveCamera,
     check_image_size,
     normalized_to_pixels,
@@ -24,6 +25,7 @@ from kornia_tpose.geometry.transforms import (
 
 __all__ = [
     "Rot6dLayout",
+    "VectorConvention",
     "WeakPerspectiveCamera",
     "axis_angle_to_rotmat",
     "check_image_size",

@@ -16,11 +16,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral
+from typing import Literal
 
 import torch
 from kornia.geometry.camera import PinholeCamera
 
 from kornia_tpose.core.check import (
+    check_choice,
     check_floating,
     check_same_device,
     check_shape,
@@ -28,12 +30,17 @@ from kornia_tpose.core.check import (
 )
 
 __all__ = [
+    "VectorConvention",
     "WeakPerspectiveCamera",
     "weak_perspective_project",
     "pixels_to_normalized",
     "normalized_to_pixels",
     "check_image_size",
 ]
+
+#: How a camera vector ``[s, tx, ty]`` reads: ``"paper"`` ``s * X + t``, ``"spin"`` ``s * (X + t)``.
+VectorConvention = Literal["paper", "spin"]
+_VECTOR_CONVENTIONS = ("paper", "spin")
 
 
 def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tuple[int, int]:
@@ -254,21 +261,49 @@ class WeakPerspectiveCamera:
 
     @classmethod
     def from_vector(
-        cls, cam: torch.Tensor, rotation: torch.Tensor | None = None
+        cls,
+        cam: torch.Tensor,
+        rotation: torch.Tensor | None = None,
+        *,
+        convention: VectorConvention = "paper",
     ) -> WeakPerspectiveCamera:
-        """Build cameras from the network's camera vector ``(B, 3) = [s, tx, ty]``.
+        """Build cameras from a camera vector ``(B, 3) = [s, tx, ty]``.
 
         Convention:
-            ``tx, ty`` are our (paper's) ``t``, added after scaling. A SPIN / HMR
-            vector ``[s, tx', ty']`` converts with ``t = s * t'``.
+            ``convention="paper"`` (default, what :mod:`kornia_tpose.models` predicts):
+            ``tx, ty`` are the paper's ``t``, added after scaling, ``x = s * Π(R X) + t``.
+            ``convention="spin"``: the vector of SPIN and HMR checkpoints,
+            ``x = s * (Π(R X) + t')``; it converts with ``t = s * t'``.
+
+        Example:
+            >>> import torch
+            >>> cam = WeakPerspectiveCamera.from_vector(
+            ...     torch.tensor([[0.5, 0.2, -0.4]]), convention="spin"
+            ... )
+            >>> cam.translation
+            tensor([[ 0.1000, -0.2000]])
         """
+        check_choice(convention, _VECTOR_CONVENTIONS, "convention")
         check_floating(cam, "cam")
         check_shape(cam, ["B", 3], "cam")
-        return cls(cam[:, 0], cam[:, 1:], rotation)
+        scale, translation = cam[:, 0], cam[:, 1:]
+        if convention == "spin":
+            translation = scale[:, None] * translation
+        return cls(scale, translation, rotation)
 
-    def to_vector(self) -> torch.Tensor:
-        """The camera vector ``(B, 3) = [s, tx, ty]`` (the inverse of :meth:`from_vector`)."""
-        return torch.cat([self.scale[:, None], self.translation], dim=-1)
+    def to_vector(self, convention: VectorConvention = "paper") -> torch.Tensor:
+        """The camera vector ``(B, 3) = [s, tx, ty]``, the inverse of :meth:`from_vector`.
+
+        With ``convention="spin"`` the translation is divided by the scale, which must
+        then be non-zero.
+        """
+        check_choice(convention, _VECTOR_CONVENTIONS, "convention")
+        translation = self.translation
+        if convention == "spin":
+            if bool((self.scale == 0).any()):
+                raise ValueError("scale: the SPIN camera vector needs non-zero scales")
+            translation = translation / self.scale[:, None]
+        return torch.cat([self.scale[:, None], translation], dim=-1)
 
     def _check_points(self, points: torch.Tensor) -> None:
         check_floating(points, "points", self.dtype)

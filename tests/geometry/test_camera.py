@@ -101,6 +101,17 @@ def test_convention_translation_added_after_scale_vs_spin():
     ours = WeakPerspectiveCamera.from_vector(torch.cat([s[:, None], s[:, None] * t_spin], -1))
     torch.testing.assert_close(ours.project(points), spin)
     torch.testing.assert_close(ours.project(points), torch.tensor([[[0.8 * 0.4, 0.8 * -0.6]]]))
+    # The SPIN vector read with convention="spin" is the same camera.
+    spin_vector = torch.cat([s[:, None], t_spin], -1)
+    from_spin = WeakPerspectiveCamera.from_vector(spin_vector, convention="spin")
+    torch.testing.assert_close(from_spin.project(points), spin)
+    torch.testing.assert_close(from_spin.to_vector(convention="spin"), spin_vector)
+    torch.testing.assert_close(from_spin.to_vector(), ours.to_vector())
+    with pytest.raises(ValueError, match="convention: expected one of"):
+        WeakPerspectiveCamera.from_vector(spin_vector, convention="hmr")
+    zero = WeakPerspectiveCamera(torch.zeros(1), torch.zeros(1, 2))
+    with pytest.raises(ValueError, match="scale: the SPIN camera vector needs non-zero"):
+        zero.to_vector(convention="spin")
 
 
 def test_convention_normalised_minus_one_is_left_edge():
