@@ -15,8 +15,9 @@ extraction (upstream gradient on the texture), the losses themselves (on detache
 texture maps, betas, joints and scores: pairing, masking, normalisation,
 reductions), the discriminator network, and the peer: the naive per-pair loop
 reference ``texture_consistency_loss_naive`` against the vectorised texture loss.
-The figure of merit is ``losses / extraction`` (target <= 0.10). Runs alternate
-within each repeat; median and spread (min, max) over repeats. Peak memory: on CUDA
+The figure of merit is ``losses / extraction`` (target <= 0.10), from the medians
+and, as a check on a shared machine, from the minima. Runs alternate within each
+repeat; median and spread (min, max) over repeats. Peak memory: on CUDA
 ``torch.cuda.max_memory_allocated`` per part; on the CPU the process's peak RSS
 after each part (parts run from the smallest to the largest, so the figures grow).
 
@@ -94,6 +95,8 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=128)
     parser.add_argument("--size", type=int, default=224)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--peer-repeats", type=int, default=2,
+                        help="repeats of the slow naive-loop peer (it takes seconds per call)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="benchmarks/results/bench_loss_step.json")
     args = parser.parse_args()
@@ -186,8 +189,10 @@ def main() -> None:
             memory[name] = torch.cuda.max_memory_allocated() / 2**20
         else:
             memory[name] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    for _ in range(args.repeats):
+    for repeat in range(args.repeats):
         for name, fn in parts.items():
+            if name == "texture_loss_naive_peer" and repeat >= args.peer_repeats:
+                continue
             times[name].append(timed(fn, device))
 
     def summary(values: list[float]) -> dict[str, float]:
@@ -210,8 +215,10 @@ def main() -> None:
         else "process peak RSS after each part (cumulative)",
     }
     med = {k: v["median_s"] for k, v in result["parts"].items()}
+    best = {k: v["min_s"] for k, v in result["parts"].items()}
     result["ratios"] = {
         "losses_over_extraction": med["losses"] / med["extraction"],
+        "losses_over_extraction_of_minima": best["losses"] / best["extraction"],
         "texture_loss_over_extraction": med["texture_loss"] / med["extraction"],
         "naive_peer_over_vectorised_texture_loss":
             med["texture_loss_naive_peer"] / med["texture_loss"],
