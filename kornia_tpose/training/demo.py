@@ -69,6 +69,8 @@ class DemoConfig:
         texture_resolution: resolution of the texture maps of the texture term.
         real_poses: size of the pool of real poses of the adversarial prior.
         runs: which rows of :data:`RUNS` to run.
+        grouping: ``"clip"`` (monocular video: the frames of a clip are compared) or
+            ``"instant"`` (multi-view: the views of a frame; needs ``data.views > 1``).
     """
 
     data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
@@ -79,6 +81,7 @@ class DemoConfig:
     texture_resolution: int = 64
     real_poses: int = 2000
     runs: tuple[str, ...] = ("a", "b", "c")
+    grouping: str = "clip"
 
 
 def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
@@ -164,7 +167,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         test = data.indices("test")
         images, joints = data.images[test].to(device), data.joints3d[test].to(device)
         kp, conf = data.keypoints[test].to(device), data.confidence[test].to(device)
-        group = data.groups("clip")[test].to(device)
+        group = data.groups(config.grouping)[test].to(device)
         real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:

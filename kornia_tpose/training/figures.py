@@ -45,8 +45,12 @@ def draw_loss_curves(
         left, right, top, bottom = 50, width - 10, 30, height - 30
         cv2.rectangle(panel, (left, top), (right, bottom), (0, 0, 0), 1)
         cv2.putText(panel, f"run {run}", (left, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
-        logs = {k: np.log10(np.maximum(np.asarray(v, np.float64), 1e-8)) for k, v in terms.items()
-                if len(v) > 1}
+        logs = {}
+        for name, values in terms.items():
+            values = np.asarray(values, np.float64)
+            positive = values[values > 0]
+            if len(values) > 1 and positive.size:
+                logs[name] = np.log10(np.maximum(values, positive.min()))
         if logs:
             low = min(float(v.min()) for v in logs.values())
             high = max(float(v.max()) for v in logs.values())
