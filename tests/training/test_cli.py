@@ -45,6 +45,19 @@ def test_fit_on_a_data_folder(tiny_benchmark, tmp_path):
     assert (out / "parameters.npz").exists()
 
 
+def test_demo_on_a_data_folder(tiny_benchmark, tmp_path, capsys):
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    folder = write_folder(tmp_path / "data", d.images[idx], d.keypoints[idx], d.confidence[idx],
+                          d.groups()[idx], d.frame[idx], d.joints3d[idx])
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--quick", "--steps", "2", "--seeds", "1", "--body", "synthetic",
+                     "--data", str(folder), "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["runs"]) == {"a", "b", "c"}
+    assert "(c) 3D ground truth" in capsys.readouterr().out
+
+
 def test_check_subcommand(tmp_path, capsys):
     target = tmp_path / "checks.json"
     status = cli.main(["check", "--only", "rotations_vs_scipy", "--cases", "2", "--json",
