@@ -162,18 +162,20 @@ def _covered_pairs(
     dy = torch.arange(local.shape[0], device=device) - row_start
     dy_f = dy.to(dtype)
     coef = setup.coef[:_IZ, first:last].index_select(1, local)  # (12, R)
-    low = torch.zeros_like(dy_f)
-    high = (box[2].index_select(0, local) - 1).to(dtype)
-    for i in range(3):
-        slope = coef[_A + i]
-        # w_i = offset + slope * dx >= 0; a flat edge (slope +0) gives cross = -inf when
-        # offset > 0 (no bound), +inf when offset < 0 (empty), NaN when 0 (no bound:
-        # fmax / fmin ignore NaN).
-        cross = -(coef[_B + i] * dy_f + coef[_C + i]) / slope
-        low = torch.fmax(low, torch.where(slope >= 0, cross.ceil(), -torch.inf))
-        high = torch.fmin(high, torch.where(slope < 0, cross.floor(), torch.inf))
-    count = (high - low + 1).clamp(min=0.0)
-    low = torch.where(count > 0, low, 0.0).long()
+    # w_i = offset_i + slope_i * dx >= 0 bounds dx from below where slope_i >= 0 and from
+    # above where slope_i < 0, at cross_i = -offset_i / slope_i. A flat edge (slope +0)
+    # gives cross = -inf when offset > 0 (no bound), +inf when offset < 0 (empty row)
+    # and NaN when offset = 0 (no bound: fmax / fmin ignore NaN).
+    slope = coef[_A:_A + 3]
+    cross = (coef[_B:_B + 3] * dy_f + coef[_C:_C + 3]).neg_().div_(slope)  # (3, R)
+    rising = slope >= 0
+    low = cross.ceil().masked_fill_(~rising, -torch.inf)
+    high = cross.floor_().masked_fill_(rising, torch.inf)
+    low = torch.fmax(torch.fmax(low[0], low[1]), low[2]).clamp_(min=0.0)
+    last_col = (box[2].index_select(0, local) - 1).to(dtype)
+    high = torch.fmin(torch.fmin(high[0], high[1]), torch.fmin(high[2], last_col))
+    count = (high - low).add_(1.0).clamp_(min=0.0)
+    low = low.masked_fill_(count == 0, 0.0).long()
     count = count.long()
     span = torch.repeat_interleave(torch.arange(local.shape[0], device=device), count)
     pair = torch.arange(span.shape[0], device=device)
