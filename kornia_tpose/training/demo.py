@@ -149,8 +149,9 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     """Run the ablation of :data:`RUNS` over ``config.seeds`` seeds; returns the results.
 
     Returns:
-        ``{"runs": {run: {"label", "mpjpe": [per seed], "pa_mpjpe": [...],
-        "seconds": [...]}}, "histories": {seed: {run: {term: [per step]}}}}``.
+        A dict with ``"runs"`` (per run: its ``"label"`` and lists, one value per
+        seed, of ``"mpjpe"``, ``"pa_mpjpe"`` and ``"seconds"``) and ``"histories"``
+        (per seed, per run, per term: the value at every step).
     """
     mapper = _mapper(body, layout, config.texture_resolution).to(device)
     body = body.to(device)
