@@ -119,7 +119,14 @@ def _try_anny(required: bool):
         if required:
             raise ImportError("--body anny: needs `pip install kornia-tpose[anny]`")
         return None
-    body = anny_module.anny_body()
+    try:
+        body = anny_module.anny_body()
+    except (ImportError, OSError, RuntimeError, ValueError) as error:
+        if required:
+            raise
+        tqdm.write(f"note: the Anny body is not usable here ({error}); using the synthetic "
+                   "body")
+        return None
     layout = UVLayout(uv=body.uv.double().numpy(), uv_faces=body.uv_faces.numpy(),
                       faces=body.faces.numpy(), vertices=body.v_template.double().numpy())
     return body, layout, "Anny"
