@@ -100,20 +100,16 @@ def _setup_faces(
     # corner[k, c] is coordinate k (u, v, depth) of corner c of every face, (B * F,).
     index = faces.t()[:, None, :] + num_verts * torch.arange(batch, device=faces.device)[:, None]
     corner = screen.reshape(-1, 3).t().index_select(1, index.reshape(-1)).view(3, 3, -1)
-    x, y, z = corner
-    # Pixel centres are the integer points; clamp in floating point before any cast.
-    col0 = _min3(x).clamp(-1.0, width).ceil().clamp(min=0)
-    col1 = _max3(x).clamp(-1.0, width).floor().clamp(max=width - 1)
-    row0 = _min3(y).clamp(-1.0, height).ceil().clamp(min=0)
-    row1 = _max3(y).clamp(-1.0, height).floor().clamp(max=height - 1)
-    keep = (col0 <= col1) & (row0 <= row1) & torch.isfinite(corner).all(1).all(0)
-    if perspective:
-        keep &= _min3(z) > 0
-    sel = keep.nonzero().squeeze(1)
-    picked = torch.cat([corner.view(9, -1), torch.stack([col0, row0, col1, row1])])
-    picked = picked.index_select(1, sel)
+    x, y = corner[0], corner[1]
+    # Pixel centres are the integer points; NaN bounds fail the comparisons below.
+    col0 = _min3(x).ceil_().clamp_(0, width)
+    col1 = _max3(x).floor_().clamp_(-1, width - 1)
+    row0 = _min3(y).ceil_().clamp_(0, height)
+    row1 = _max3(y).floor_().clamp_(-1, height - 1)
+    sel = ((col0 <= col1) & (row0 <= row1)).nonzero().squeeze(1)
+    picked = corner.view(9, -1).index_select(1, sel)
     x, y, z = picked[0:3], picked[3:6], picked[6:9]
-    col0, row0, col1, row1 = picked[9:13]
+    col0, row0, col1, row1 = (b.index_select(0, sel) for b in (col0, row0, col1, row1))
     x, y = x - col0, y - row0
     # Edge i runs from corner a = i + 1 to corner b = i + 2: w_i(p) = (b - a) x (p - a).
     ax, ay, bx, by = x.roll(-1, 0), y.roll(-1, 0), x.roll(-2, 0), y.roll(-2, 0)
@@ -121,7 +117,9 @@ def _setup_faces(
     coef_b = bx - ax
     coef_c = -coef_a * ax - coef_b * ay
     area = coef_c.sum(0)  # twice the signed area: the edge functions sum to it everywhere
-    valid = area != 0
+    valid = (area != 0) & torch.isfinite(picked).all(0)
+    if perspective:
+        valid &= _min3(z) > 0
     if cull_backfaces:
         valid &= area < 0
     sign = area.sign()
