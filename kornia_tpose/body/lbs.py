@@ -43,6 +43,7 @@ __all__ = [
     "kinematic_chain",
     "relative_transforms",
     "skin_vertices",
+    "articulate",
     "lbs",
 ]
 
@@ -225,35 +226,91 @@ def relative_transforms(
     return torch.cat([world_rotmats, shift.unsqueeze(-1)], dim=-1)
 
 
-class _ApplyBlended(torch.autograd.Function):
-    """``out[b, i, n] = T[b, i, 3, n] + sum_k T[b, i, k, n] v[b, k, n]`` with a fused backward.
+def _swap_last(x: torch.Tensor) -> torch.Tensor:
+    """``x.transpose(1, 2)`` made contiguous, ``(B, P, Q) -> (B, Q, P)``, by a matrix product.
 
-    Autograd's generic backward for this per-vertex product would materialise several
-    zero-filled copies of ``T`` (one per slice); this one writes each gradient once.
-    The backward is made of differentiable operations, so double backward works.
+    Multiplying by the identity lets BLAS do the transposition, which is several times
+    faster on the CPU than the strided copy of ``.contiguous()`` for these thin
+    ``(B, 3, N)`` shapes. Exact for finite values (an infinite coordinate would spread
+    NaN to the others of its vertex, as any product does).
+    """
+    small = min(x.shape[1], x.shape[2])
+    eye = torch.eye(small, dtype=x.dtype, device=x.device).expand(x.shape[0], -1, -1)
+    if x.shape[1] == small:
+        return torch.bmm(x.transpose(1, 2), eye)
+    return torch.bmm(eye, x.transpose(1, 2))
+
+
+def _chunks(batch: int, n: int) -> list[slice]:
+    """Vertex ranges whose blended transforms (``12 * batch`` floats each) stay in cache."""
+    size = max(128, min(n, (1 << 20) // max(12 * batch, 1)))
+    return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def _apply(blended: torch.Tensor, vertices: torch.Tensor, out: torch.Tensor) -> None:
+    """``out[b, i, n] = T[b, 3, i, n] + sum_k T[b, k, i, n] v[b, k, n]``, ``T`` (B, 4, 3, n)."""
+    torch.addcmul(blended[:, 3], blended[:, 0], vertices[:, None, 0], out=out)
+    out.addcmul_(blended[:, 1], vertices[:, None, 1])
+    out.addcmul_(blended[:, 2], vertices[:, None, 2])
+
+
+class _BlendAndSkin(torch.autograd.Function):
+    """Blend the per-joint transforms per vertex and apply them, a block of vertices at a time.
+
+    Inputs: ``flat`` ``(B * 12, J)`` the transforms (column-major ``(B, 4, 3)`` blocks),
+    ``weights`` ``(N, J)``, ``vertices`` ``(B, 3, N)`` and ``extra`` ``(E, N)`` constant
+    rows appended to every output (``E = 0`` for none); output ``(B, 3 + E, N)``. The blended
+    transforms ``(B, 4, 3, N)`` (the largest intermediate of skinning) are never stored
+    whole: each block is made, used and dropped while it is in cache, and the backward
+    recomputes them block by block. The backward is made of differentiable
+    operations, so double backward works.
     """
 
     @staticmethod
-    def forward(ctx, blended: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:  # noqa: D102
-        ctx.save_for_backward(blended, vertices)
-        out = blended[:, :, 3].clone()
-        for k in range(3):
-            out.addcmul_(blended[:, :, k], vertices[:, None, k])
+    def forward(ctx, flat, weights, vertices, extra):  # noqa: ANN001, ANN205, D102
+        b, n = vertices.shape[0], vertices.shape[2]
+        # BLAS is much slower on a transposed view; no copy when ``weights`` is the
+        # transpose of a contiguous (J, N) tensor (as SMPL stores it).
+        weights_t = weights.t().contiguous()
+        out = vertices.new_empty(b, 3 + extra.shape[0], n)
+        out[:, 3:] = extra
+        for part in _chunks(b, n):
+            blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)
+            _apply(blended, vertices[:, :, part], out[:, :3, part])
+        ctx.save_for_backward(flat, weights, vertices)
         return out
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:  # noqa: D102
-        blended, vertices = ctx.saved_tensors
-        grad_blended = grad_vertices = None
-        if ctx.needs_input_grad[0]:
-            ones = torch.ones_like(vertices[:, :1])
-            homogeneous = torch.cat([vertices, ones], dim=1)
-            grad_blended = grad[:, :, None] * homogeneous[:, None]
-        if ctx.needs_input_grad[1]:
-            grad_vertices = grad[:, 0, None] * blended[:, 0, :3]
-            for i in range(1, 3):
-                grad_vertices = grad_vertices + grad[:, i, None] * blended[:, i, :3]
-        return grad_blended, grad_vertices
+    def backward(ctx, grad: torch.Tensor):  # noqa: ANN205, D102
+        flat, weights, vertices = ctx.saved_tensors
+        need_flat, need_weights, need_vertices = ctx.needs_input_grad[:3]
+        b, n = vertices.shape[0], vertices.shape[2]
+        if not grad.is_contiguous():  # it arrives transposed from the (B, N, 3) outputs
+            grad = _swap_last(grad.transpose(1, 2))
+        grad = grad[:, :3]
+        weights_t = weights.t().contiguous()
+        grad_flat = torch.zeros_like(flat) if need_flat else None
+        parts_weights, parts_vertices = [], []  # (no out= or in-place: double backward)
+        for part in _chunks(b, n):
+            g = grad[:, :, part]
+            if need_vertices:
+                blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)
+                parts_vertices.append(
+                    blended[:, :3, 0] * g[:, None, 0]
+                    + blended[:, :3, 1] * g[:, None, 1]
+                    + blended[:, :3, 2] * g[:, None, 2]
+                )
+            if need_flat or need_weights:
+                v = vertices[:, :, part]
+                homogeneous = torch.cat([v, torch.ones_like(v[:, :1])], dim=1)
+                grad_blended = (g[:, None] * homogeneous[:, :, None]).reshape(b * 12, v.shape[2])
+                if need_flat:
+                    grad_flat = torch.addmm(grad_flat, grad_blended, weights[part])
+                if need_weights:
+                    parts_weights.append(grad_blended.t() @ flat)
+        grad_weights = torch.cat(parts_weights) if need_weights else None
+        grad_vertices = torch.cat(parts_vertices, dim=2) if need_vertices else None
+        return grad_flat, grad_weights, grad_vertices, None
 
 
 def skin_vertices(
@@ -261,8 +318,9 @@ def skin_vertices(
 ) -> torch.Tensor:
     """Linear blend skinning ``v'_n = sum_j weights[n, j] A_j v_n``.
 
-    The per-vertex blended transforms come from one matrix product
-    ``(B * 12, J) x (J, N)``; they are then applied to every vertex.
+    The per-vertex blended transforms come from the matrix product
+    ``(B * 12, J) x (J, N)``, evaluated a block of vertices at a time and applied to
+    the block's vertices at once (so they never occupy memory whole).
 
     Args:
         vertices: ``(B, 3, N)`` rest-pose (pose-corrected) vertices, coordinate-major.
@@ -273,9 +331,8 @@ def skin_vertices(
         ``(B, 3, N)`` skinned vertices, coordinate-major.
     """
     b, j = transforms.shape[:2]
-    flat = transforms.permute(0, 2, 3, 1).reshape(b * 12, j)
-    blended = (flat @ weights.t()).reshape(b, 3, 4, weights.shape[0])
-    return _ApplyBlended.apply(blended, vertices)
+    flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, j)  # (B, column, row, J)
+    return _BlendAndSkin.apply(flat, weights, vertices, vertices.new_zeros(0, vertices.shape[2]))
 
 
 @dataclass
@@ -296,6 +353,62 @@ class LBSOutput:
     canonical_joints: torch.Tensor
 
 
+def articulate(
+    rotmats: torch.Tensor,
+    v_posed: torch.Tensor,
+    rest_joints: torch.Tensor,
+    parents: torch.Tensor | Sequence[int],
+    lbs_weights: torch.Tensor,
+    weight_sums: torch.Tensor | None = None,
+    transl: torch.Tensor | None = None,
+) -> LBSOutput:
+    """Steps 4-5 of :func:`lbs`: the kinematic chain and skinning of pose-corrected vertices.
+
+    The chain runs once, with the root rotation replaced by the identity (the
+    canonical body); the global rotation ``R0`` is then applied rigidly about the root
+    joint ``J0``: since skinning is linear in the transforms,
+    ``v = R0 v_canonical + s (J0 - R0 J0)`` with ``s = sum_j w_j`` (1 for SMPL), which
+    equals skinning with the rotated chain exactly.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` per-joint rotations (index 0: global orientation).
+        v_posed: ``(B, 3, N)`` shaped and pose-corrected rest vertices, coordinate-major.
+        rest_joints: ``(B, J, 3)`` shaped rest joints.
+        parents: ``(J,)`` parent indices.
+        lbs_weights: ``(N, J)`` skinning weights.
+        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
+        transl: ``(B, 3)`` translation added to the posed vertices and joints (not to the
+            canonical ones).
+    """
+    b = rotmats.shape[0]
+    eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device)
+    canonical_rotmats = torch.cat([eye.expand(b, 1, 3, 3), rotmats[:, 1:]], dim=1)
+    world_r, world_j = kinematic_chain(canonical_rotmats, rest_joints, parents)
+    transforms = relative_transforms(world_r, world_j, rest_joints)
+    root_r = rotmats[:, 0]
+    root_j = rest_joints[:, 0]
+    shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
+    offset = shift if transl is None else shift + transl
+    if weight_sums is None:
+        weight_sums = lbs_weights.sum(-1)
+    # Skin into (B, 5, N) rows (canonical x, y, z, weight sum, 1); both outputs are then
+    # one product per body, straight into the (B, N, 3) layout (BLAS transposes far
+    # faster than a strided copy): canonical = rows[:3]^T I, posed = rows^T
+    # [R0^T; shift; transl] (R0 about the root joint). Exact for finite values.
+    extra = torch.stack([weight_sums, torch.ones_like(weight_sums)])
+    flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
+    rows = _BlendAndSkin.apply(flat, lbs_weights, v_posed, extra).transpose(1, 2)
+    moved = torch.zeros_like(shift) if transl is None else transl
+    to_posed = torch.cat([root_r.transpose(1, 2), shift[:, None], moved[:, None]], 1)
+    joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
+    return LBSOutput(
+        vertices=torch.bmm(rows, to_posed),
+        joints=joints,
+        canonical_vertices=torch.bmm(rows[:, :, :3], eye.expand(b, 3, 3)),
+        canonical_joints=world_j,
+    )
+
+
 def lbs(
     rotmats: torch.Tensor,
     betas: torch.Tensor,
@@ -310,11 +423,9 @@ def lbs(
 ) -> LBSOutput:
     """The full SMPL-style forward pass (without translation).
 
-    The kinematic chain runs once, with the root rotation replaced by the identity
-    (the canonical body); the global rotation ``R0`` is then applied rigidly about the
-    root joint ``J0``: since skinning is linear in the transforms,
-    ``v = R0 v_canonical + s (J0 - R0 J0)`` with ``s = sum_j w_j`` (1 for SMPL),
-    which equals skinning with the rotated chain exactly.
+    Blend shapes and joint regression (steps 1-3 of the module docstring), then
+    :func:`articulate` (the chain and skinning; see there for how the global
+    orientation is applied).
 
     Args:
         rotmats: ``(B, J, 3, 3)`` per-joint rotations (index 0: global orientation).
@@ -339,30 +450,10 @@ def lbs(
         >>> torch.allclose(out.vertices[0], m.v_template, atol=1e-6)
         True
     """
-    b = rotmats.shape[0]
+    b, n = rotmats.shape[0], v_template.shape[0]
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
-    n = v_template.shape[0]
     v_posed = torch.addmm(
         v_shaped.reshape(b, 3 * n), pose_features(rotmats), posedirs
     ).reshape(b, 3, n)
-
-    eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device).expand(b, 1, 3, 3)
-    canonical_rotmats = torch.cat([eye, rotmats[:, 1:]], dim=1)
-    world_r, world_j = kinematic_chain(canonical_rotmats, rest_joints, parents)
-    transforms = relative_transforms(world_r, world_j, rest_joints)
-    canonical = skin_vertices(v_posed, lbs_weights, transforms)
-
-    root_r = rotmats[:, 0]
-    root_j = rest_joints[:, 0]
-    shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
-    if weight_sums is None:
-        weight_sums = lbs_weights.sum(-1)
-    posed = torch.baddbmm(shift[:, :, None] * weight_sums, root_r, canonical)
-    joints = world_j @ root_r.transpose(-1, -2) + shift[:, None]
-    return LBSOutput(
-        vertices=posed.transpose(1, 2).contiguous(),
-        joints=joints,
-        canonical_vertices=canonical.transpose(1, 2).contiguous(),
-        canonical_joints=world_j,
-    )
+    return articulate(rotmats, v_posed, rest_joints, parents, lbs_weights, weight_sums)

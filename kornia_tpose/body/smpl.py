@@ -9,7 +9,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from kornia_tpose.body.lbs import lbs, regress_joints, tree_levels
+from kornia_tpose.body.lbs import (
+    articulate,
+    pose_features,
+    regress_joints,
+    shaped_joints,
+    tree_levels,
+)
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pose_to_rotmat
 from kornia_tpose.core.check import ShapeError, check_floating, check_shape
@@ -34,7 +40,8 @@ def _tensor(value: object, dtype: torch.dtype) -> torch.Tensor:
 class SMPL(nn.Module):
     """The SMPL body model (Loper et al. 2015) as a stateless layer.
 
-    The forward pass is :func:`kornia_tpose.body.lbs.lbs`; this module holds the model
+    The forward pass is :func:`kornia_tpose.body.lbs.lbs` (with its blend-shape products
+    fused into one); this module holds the model
     arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. Load an
     official model file with :meth:`from_file` or the synthetic stand-in with
     :func:`kornia_tpose.body.synthetic.synthetic_smpl`.
@@ -127,18 +134,43 @@ class SMPL(nn.Module):
         def buffer(name: str, value: torch.Tensor) -> None:
             self.register_buffer(name, value.to(dtype).contiguous())
 
-        buffer("v_template", v_template)
-        # Coordinate-major blend directions (see kornia_tpose.body.lbs).
-        buffer("shapedirs", shapedirs.permute(2, 1, 0).reshape(num_betas, 3 * n))
-        buffer("posedirs", posedirs.permute(2, 1, 0).reshape(-1, 3 * n))
+        # One coordinate-major matrix (see kornia_tpose.body.lbs): row 0 the template,
+        # then the shape and the pose directions, so that the shaped and pose-corrected
+        # vertices are one matrix product.
+        buffer("blend_dirs", torch.cat([
+            v_template.t().reshape(1, 3 * n),
+            shapedirs.permute(2, 1, 0).reshape(num_betas, 3 * n),
+            posedirs.permute(2, 1, 0).reshape(-1, 3 * n),
+        ]))
         buffer("j_regressor", j_regressor)
         buffer("joint_template", joint_template)
         buffer("joint_shapedirs", joint_shapedirs.reshape(num_betas, j * 3))
-        buffer("lbs_weights", weights)
+        # Stored (J, N): the skinning product wants this operand contiguous.
+        buffer("lbs_weights_t", weights.t())
         buffer("weight_sums", weights.sum(-1))
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
         self._regressor_names: list[str] = []
+
+    @property
+    def v_template(self) -> torch.Tensor:
+        """``(N, 3)`` the template vertices (a view into ``blend_dirs``)."""
+        return self.blend_dirs[0].view(3, self.num_vertices).t()
+
+    @property
+    def lbs_weights(self) -> torch.Tensor:
+        """``(N, J)`` the skinning weights (a view of the ``(J, N)`` buffer ``lbs_weights_t``)."""
+        return self.lbs_weights_t.t()
+
+    @property
+    def shapedirs(self) -> torch.Tensor:
+        """``(K, 3 * N)`` the shape directions, coordinate-major (a view into ``blend_dirs``)."""
+        return self.blend_dirs[1:1 + self.num_betas]
+
+    @property
+    def posedirs(self) -> torch.Tensor:
+        """``((J - 1) * 9, 3 * N)`` the pose directions, coordinate-major (a view)."""
+        return self.blend_dirs[1 + self.num_betas:]
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -283,31 +315,20 @@ class SMPL(nn.Module):
                     f"betas: expected shape (B={b}, K<={self.num_betas}), got "
                     f"{tuple(betas.shape)}"
                 )
-        k = betas.shape[1]
         if transl is not None:
             self._check_input(transl, "transl")
             check_shape(transl, ["B", 3], "transl", dims)
-        out = lbs(
-            rotmats,
-            betas,
-            self.v_template,
-            self.shapedirs[:k],
-            self.posedirs,
-            self.joint_template,
-            self.joint_shapedirs[:k],
-            self._parent_list,
-            self.lbs_weights,
-            self.weight_sums,
-        )
-        vertices, joints = out.vertices, out.joints
-        if transl is not None:
-            vertices = vertices + transl[:, None]
-            joints = joints + transl[:, None]
-        if k < self.num_betas:
-            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - k)], dim=1)
+        if betas.shape[1] < self.num_betas:
+            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - betas.shape[1])], 1)
+        # lbs() with its three blend-shape products fused into one (see blend_dirs).
+        coefficients = torch.cat([betas.new_ones(b, 1), betas, pose_features(rotmats)], dim=1)
+        v_posed = (coefficients @ self.blend_dirs).reshape(b, 3, self.num_vertices)
+        rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
+        out = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
+                         self.weight_sums, transl)
         return BodyOutput(
-            vertices=vertices,
-            joints=joints,
+            vertices=out.vertices,
+            joints=out.joints,
             canonical_vertices=out.canonical_vertices,
             canonical_joints=out.canonical_joints,
             rotmats=rotmats,

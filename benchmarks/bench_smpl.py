@@ -1,0 +1,228 @@
+"""Benchmark: SMPL forward and forward+backward on the CPU, kornia-tpose vs smplx.
+
+Model: random arrays of SMPL's real sizes (6890 vertices, 13776 faces, 24 joints,
+10 betas, 207 pose blend shapes, 4 skinning joints per vertex, no float32 denormals),
+loaded into both ``kornia_tpose.body.SMPL`` and ``smplx.SMPL`` (via ``data_struct``),
+float32. Input: axis-angle pose (B, 24, 3), betas (B, 10), translation (B, 3).
+
+* forward: under ``torch.no_grad()``.
+* forward+backward: pose and betas require grad; ``(vertices * g).sum() +
+  joints.sum()`` is back-propagated (``g`` fixed random).
+
+Timing: both implementations in the same process, alternating (the order flips every
+repeat), each repeat timing ``--iters`` calls; median and interquartile range of the
+per-call time; ratio = ours / smplx (below 1 is faster).
+
+Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
+model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),
+runs one call and reads ``VmHWM`` minus the RSS before the call. glibc's mmap
+threshold is pinned (``MALLOC_MMAP_THRESHOLD_``) so that freed tensors go back to the
+kernel and RSS follows the live bytes. The median of ``--memory-runs`` runs is kept.
+tracemalloc cannot see torch's CPU allocations, hence this process-level measure.
+
+Run: ``python benchmarks/bench_smpl.py [--batches 1 64 512] [--repeats 15]``.
+Writes ``benchmarks/results/bench_smpl.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+N_VERTICES, N_FACES, N_JOINTS, N_BETAS = 6890, 13776, 24, 10
+PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]
+
+
+def smpl_size_arrays(seed: int = 0) -> dict[str, np.ndarray]:
+    """Random model arrays of SMPL's sizes (float32-representable, no denormals)."""
+    rng = np.random.default_rng(seed)
+
+    def f32(x: np.ndarray) -> np.ndarray:
+        x = x.astype(np.float32).astype(np.float64)
+        x[np.abs(x) < 1e-9] = 0.0
+        return x
+
+    weights = np.zeros((N_VERTICES, N_JOINTS))
+    for n in range(N_VERTICES):
+        joints = rng.choice(N_JOINTS, size=4, replace=False)
+        weights[n, joints] = rng.dirichlet(np.ones(4))
+    regressor = np.zeros((N_JOINTS, N_VERTICES))
+    for j in range(N_JOINTS):
+        regressor[j, rng.choice(N_VERTICES, size=20, replace=False)] = 1 / 20
+    kintree = np.stack([np.array(PARENTS), np.arange(N_JOINTS)]).astype(np.int64)
+    kintree[0, 0] = 4294967295
+    return {
+        "v_template": f32(rng.normal(size=(N_VERTICES, 3)) * 0.3),
+        "shapedirs": f32(rng.normal(size=(N_VERTICES, 3, N_BETAS)) * 0.01),
+        "posedirs": f32(rng.normal(size=(N_VERTICES, 3, 207)) * 0.002),
+        "J_regressor": f32(regressor),
+        "weights": f32(weights),
+        "f": rng.integers(0, N_VERTICES, size=(N_FACES, 3)).astype(np.uint32),
+        "kintree_table": kintree,
+    }
+
+
+def build(impl: str, arrays: dict[str, np.ndarray]) -> torch.nn.Module:
+    if impl == "ours":
+        from kornia_tpose.body import SMPL
+
+        return SMPL.from_arrays(arrays)
+    import smplx
+    from smplx.utils import Struct
+
+    return smplx.SMPL(model_path="", data_struct=Struct(**arrays), dtype=torch.float32)
+
+
+def make_call(impl: str, model: torch.nn.Module, batch: int, mode: str, seed: int = 0):
+    gen = torch.Generator().manual_seed(seed)
+    pose = torch.randn(batch, N_JOINTS, 3, generator=gen) * 0.5
+    betas = torch.randn(batch, N_BETAS, generator=gen)
+    transl = torch.randn(batch, 3, generator=gen)
+    g = torch.randn(batch, N_VERTICES, 3, generator=gen)
+    backward = mode == "forward_backward"
+    if backward:
+        pose.requires_grad_(True)
+        betas.requires_grad_(True)
+
+    def forward():
+        if impl == "ours":
+            out = model(pose=pose, betas=betas, transl=transl)
+            return out.vertices, out.joints
+        out = model(global_orient=pose[:, 0], body_pose=pose[:, 1:].reshape(batch, -1),
+                    betas=betas, transl=transl)
+        return out.vertices, out.joints
+
+    def call():
+        if backward:
+            vertices, joints = forward()
+            ((vertices * g).sum() + joints.sum()).backward()
+            pose.grad = betas.grad = None
+        else:
+            with torch.no_grad():
+                forward()
+
+    return call
+
+
+def memory_child(impl: str, batch: int, mode: str) -> None:
+    model = build(impl, smpl_size_arrays())
+    call = make_call(impl, model, batch, mode)
+
+    def status(key: str) -> int:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) * 1024
+        raise KeyError(key)
+
+    Path("/proc/self/clear_refs").write_text("5")
+    before = status("VmRSS")
+    call()
+    print(json.dumps({"peak_bytes": status("VmHWM") - before}))
+
+
+def measure_memory(impl: str, batch: int, mode: str, runs: int) -> float | None:
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
+    peaks = []
+    for _ in range(runs):
+        proc = subprocess.run(
+            [sys.executable, __file__, "--memory-child", impl, str(batch), mode],
+            capture_output=True, text=True, env=env, check=False,
+        )
+        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+        if proc.returncode != 0 or not lines:
+            print(f"memory run failed for {impl} {batch} {mode}: {proc.stderr[-500:]}")
+            return None
+        peaks.append(json.loads(lines[-1])["peak_bytes"])
+    return float(statistics.median(peaks))
+
+
+def quartiles(values: list[float]) -> tuple[float, float, float]:
+    q = statistics.quantiles(values, n=4) if len(values) > 1 else [values[0]] * 3
+    return q[0], statistics.median(values), q[2]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--iters", type=int, default=0,
+                        help="calls per repeat (default: about 0.1 s of work)")
+    parser.add_argument("--memory-runs", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    parser.add_argument("--memory-child", nargs=3, metavar=("IMPL", "BATCH", "MODE"))
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.memory_child:
+        impl, batch, mode = args.memory_child
+        memory_child(impl, int(batch), mode)
+        return
+    import smplx
+
+    arrays = smpl_size_arrays()
+    models = {impl: build(impl, arrays) for impl in ("ours", "smplx")}
+    results = []
+    for batch in args.batches:
+        for mode in ("forward", "forward_backward"):
+            calls = {impl: make_call(impl, m, batch, mode) for impl, m in models.items()}
+            for call in calls.values():  # warm-up
+                call()
+                call()
+            start = time.perf_counter()
+            calls["smplx"]()
+            iters = args.iters or max(1, int(0.1 / max(time.perf_counter() - start, 1e-4)))
+            times: dict[str, list[float]] = {"ours": [], "smplx": []}
+            for r in range(args.repeats):
+                order = ("ours", "smplx") if r % 2 == 0 else ("smplx", "ours")
+                for impl in order:
+                    start = time.perf_counter()
+                    for _ in range(iters):
+                        calls[impl]()
+                    times[impl].append((time.perf_counter() - start) / iters)
+            row = {"batch": batch, "mode": mode, "iters": iters, "repeats": args.repeats}
+            for impl, values in times.items():
+                q1, med, q3 = quartiles(values)
+                row[impl] = {"median_ms": med * 1e3, "q1_ms": q1 * 1e3, "q3_ms": q3 * 1e3}
+            row["ratio"] = row["ours"]["median_ms"] / row["smplx"]["median_ms"]
+            for impl in ("ours", "smplx"):
+                row[impl]["peak_mib"] = None
+                peak = measure_memory(impl, batch, mode, args.memory_runs)
+                if peak is not None:
+                    row[impl]["peak_mib"] = peak / 2**20
+            results.append(row)
+            o, s = row["ours"], row["smplx"]
+            mem = (f"peak {o['peak_mib']:.1f} vs {s['peak_mib']:.1f} MiB"
+                   if o["peak_mib"] is not None and s["peak_mib"] is not None else "")
+            print(f"B={batch:4d} {mode:16s} ours {o['median_ms']:8.2f} ms "
+                  f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}]  smplx {s['median_ms']:8.2f} ms "
+                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}]  ratio {row['ratio']:.3f}  {mem}",
+                  flush=True)
+    report = {
+        "benchmark": "bench_smpl",
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                    "load_average": os.getloadavg()},
+        "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                     "numpy": np.__version__, "smplx": getattr(smplx, "__version__", "?")},
+        "model": {"vertices": N_VERTICES, "faces": N_FACES, "betas": N_BETAS,
+                  "posedirs": 207, "dtype": "float32", "device": "cpu"},
+        "results": results,
+    }
+    out = Path(__file__).resolve().parent / "results" / "bench_smpl.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
