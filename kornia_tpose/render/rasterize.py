@@ -200,8 +200,8 @@ def _winners(
     image_size: tuple[int, int],
     batch: int,
     max_candidates: int,
-) -> torch.Tensor:
-    """For every pixel, the column of ``setup`` of its nearest face, or ``-1``.
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The covered pixels (flat indices) and the column of ``setup`` of their nearest face.
 
     float32 keys are packed with the face into one int64 and reduced once; other
     dtypes take two reductions (nearest key, then lowest face among the nearest).
@@ -228,12 +228,13 @@ def _winners(
             zmin.scatter_reduce_(0, pixel, key, "amin")
             found.append((pixel, key, rows))
         first = last
-    if packed:
-        return torch.where(best == empty, -1, best & 0xFFFFFFFF)
-    for pixel, key, rows in found:
-        nearest = key == zmin[pixel]
-        best.scatter_reduce_(0, pixel[nearest], rows[nearest], "amin")
-    return torch.where(best == empty, -1, best)
+    if not packed:
+        for pixel, key, rows in found:
+            nearest = key == zmin[pixel]
+            best.scatter_reduce_(0, pixel[nearest], rows[nearest], "amin")
+    covered = (best != empty).nonzero().squeeze(1)
+    cols = best.index_select(0, covered)
+    return covered, cols & 0xFFFFFFFF if packed else cols
 
 
 def rasterize(
@@ -329,25 +330,27 @@ def _rasterize(
         views = slice(first, min(first + step, batch))
         setup = _setup_faces(screen_vertices[views].to(work), faces, image_size, perspective,
                              cull_backfaces)
-        winner = _winners(setup, image_size, views.stop - first, max_candidates)
-        _fill(setup, winner, image_size, perspective, faces.shape[0],
+        covered, cols = _winners(setup, image_size, views.stop - first, max_candidates)
+        _fill(setup, covered, cols, image_size, perspective, faces.shape[0],
               (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
     return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf)
 
 
 def _fill(
     setup: _FaceSetup,
-    winner: torch.Tensor,
+    covered: torch.Tensor,
+    cols: torch.Tensor,
     image_size: tuple[int, int],
     perspective: bool,
     num_faces: int,
     out: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
 ) -> None:
-    """Write face index, barycentrics and depth of the winners into flat outputs."""
+    """Write face index, barycentrics and depth of the winners into flat outputs.
+
+    ``cols`` are the columns of ``setup`` of the faces nearest at flat pixels ``covered``.
+    """
     height, width = image_size
     pix_to_face, bary, zbuf = out
-    covered = (winner >= 0).nonzero().squeeze(1)
-    cols = winner.index_select(0, covered)
     within = covered % (height * width)
     origin = setup.box[:2].index_select(1, cols)
     dtype = setup.coef.dtype
