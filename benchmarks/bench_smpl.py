@@ -11,7 +11,9 @@ float32. Input: axis-angle pose (B, 24, 3), betas (B, 10), translation (B, 3).
 
 Timing: both implementations in the same process, alternating (the order flips every
 repeat), each repeat timing ``--iters`` calls; median and interquartile range of the
-per-call time; ratio = ours / smplx (below 1 is faster).
+per-call time; ratio = ours / smplx (below 1 is faster). Both wall-clock time and the
+process's CPU time (``time.process_time``, all threads) are recorded: on a shared,
+overloaded machine the CPU time is the steadier measure of the work done.
 
 Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
 model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),
@@ -159,6 +161,8 @@ def main() -> None:
                         help="calls per repeat (default: about 0.1 s of work)")
     parser.add_argument("--memory-runs", type=int, default=3)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    parser.add_argument("--output", default="bench_smpl.json",
+                        help="file name under benchmarks/results/")
     parser.add_argument("--memory-child", nargs=3, metavar=("IMPL", "BATCH", "MODE"))
     args = parser.parse_args()
     if args.threads:
@@ -182,18 +186,24 @@ def main() -> None:
             calls["smplx"]()
             iters = args.iters or max(1, int(0.1 / max(time.perf_counter() - start, 1e-4)))
             times: dict[str, list[float]] = {"ours": [], "smplx": []}
+            cpu: dict[str, list[float]] = {"ours": [], "smplx": []}
             for r in range(args.repeats):
                 order = ("ours", "smplx") if r % 2 == 0 else ("smplx", "ours")
                 for impl in order:
-                    start = time.perf_counter()
+                    start, start_cpu = time.perf_counter(), time.process_time()
                     for _ in range(iters):
                         calls[impl]()
                     times[impl].append((time.perf_counter() - start) / iters)
+                    cpu[impl].append((time.process_time() - start_cpu) / iters)
             row = {"batch": batch, "mode": mode, "iters": iters, "repeats": args.repeats}
             for impl, values in times.items():
                 q1, med, q3 = quartiles(values)
-                row[impl] = {"median_ms": med * 1e3, "q1_ms": q1 * 1e3, "q3_ms": q3 * 1e3}
+                c1, cmed, c3 = quartiles(cpu[impl])
+                row[impl] = {"median_ms": med * 1e3, "q1_ms": q1 * 1e3, "q3_ms": q3 * 1e3,
+                             "cpu_median_ms": cmed * 1e3, "cpu_q1_ms": c1 * 1e3,
+                             "cpu_q3_ms": c3 * 1e3}
             row["ratio"] = row["ours"]["median_ms"] / row["smplx"]["median_ms"]
+            row["cpu_ratio"] = row["ours"]["cpu_median_ms"] / row["smplx"]["cpu_median_ms"]
             for impl in ("ours", "smplx"):
                 row[impl]["peak_mib"] = None
                 peak = measure_memory(impl, batch, mode, args.memory_runs)
@@ -203,10 +213,11 @@ def main() -> None:
             o, s = row["ours"], row["smplx"]
             mem = (f"peak {o['peak_mib']:.1f} vs {s['peak_mib']:.1f} MiB"
                    if o["peak_mib"] is not None and s["peak_mib"] is not None else "")
-            print(f"B={batch:4d} {mode:16s} ours {o['median_ms']:8.2f} ms "
-                  f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}]  smplx {s['median_ms']:8.2f} ms "
-                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}]  ratio {row['ratio']:.3f}  {mem}",
-                  flush=True)
+            print(f"B={batch:4d} {mode:16s} wall: ours {o['median_ms']:8.2f} ms "
+                  f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}] smplx {s['median_ms']:8.2f} ms "
+                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} | cpu: "
+                  f"ours {o['cpu_median_ms']:.2f} smplx {s['cpu_median_ms']:.2f} ratio "
+                  f"{row['cpu_ratio']:.3f} | {mem}", flush=True)
     report = {
         "benchmark": "bench_smpl",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
@@ -218,7 +229,7 @@ def main() -> None:
                   "posedirs": 207, "dtype": "float32", "device": "cpu"},
         "results": results,
     }
-    out = Path(__file__).resolve().parent / "results" / "bench_smpl.json"
+    out = Path(__file__).resolve().parent / "results" / args.output
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
     print(f"wrote {out}")

@@ -241,9 +241,15 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
     return torch.bmm(eye, x.transpose(1, 2))
 
 
+#: Skinning works on blocks of about this many blended-transform floats (4 MiB in float32),
+#: and of at least ``_MIN_BLOCK`` vertices.
+_BLOCK_FLOATS = 1 << 20
+_MIN_BLOCK = 128
+
+
 def _chunks(batch: int, n: int) -> list[slice]:
     """Vertex ranges whose blended transforms (``12 * batch`` floats each) stay in cache."""
-    size = max(128, min(n, (1 << 20) // max(12 * batch, 1)))
+    size = max(_MIN_BLOCK, min(n, _BLOCK_FLOATS // max(12 * batch, 1)))
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 

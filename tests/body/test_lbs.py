@@ -75,7 +75,18 @@ def test_tree_levels_rejects_bad_trees():
         tree_levels((-1, 0, 3, 0))
 
 
-def test_skin_vertices_matches_loop(dtype):
+@pytest.fixture(params=["one block", "blocks of 4 vertices"])
+def blocks(request, monkeypatch):
+    """Skinning in one block, or in many small ones (as for SMPL-size meshes)."""
+    import kornia_tpose.body.lbs as module
+
+    if request.param != "one block":
+        monkeypatch.setattr(module, "_MIN_BLOCK", 1)
+        monkeypatch.setattr(module, "_BLOCK_FLOATS", 12 * 2 * 4)
+    return request.param
+
+
+def test_skin_vertices_matches_loop(dtype, blocks):
     rng = np.random.default_rng(1)
     b, n, j = 2, 9, 5
     v = torch.as_tensor(rng.normal(size=(b, n, 3)), dtype=dtype)
@@ -86,17 +97,16 @@ def test_skin_vertices_matches_loop(dtype):
     assert torch.allclose(got, naive_skin(v, w, a), atol=tol)
 
 
-def test_skin_vertices_gradcheck_and_gradgradcheck():
+def test_skin_vertices_gradcheck_and_gradgradcheck(blocks):
     rng = np.random.default_rng(2)
     v = torch.as_tensor(rng.normal(size=(2, 3, 6)), dtype=torch.float64).requires_grad_()
-    w = torch.as_tensor(rng.random((6, 4)), dtype=torch.float64)
+    w = torch.as_tensor(rng.random((6, 4)), dtype=torch.float64).requires_grad_()
     a = torch.as_tensor(rng.normal(size=(2, 4, 3, 4)), dtype=torch.float64).requires_grad_()
-    f = lambda v, a: skin_vertices(v, w, a)  # noqa: E731
-    assert torch.autograd.gradcheck(f, (v, a))
-    assert torch.autograd.gradgradcheck(f, (v, a))
+    assert torch.autograd.gradcheck(skin_vertices, (v, w, a))
+    assert torch.autograd.gradgradcheck(skin_vertices, (v, w, a))
 
 
-def test_lbs_matches_loop_reference():
+def test_lbs_matches_loop_reference(blocks):
     """The whole chain, float64, against loops following the SMPL paper's equations."""
     rng = np.random.default_rng(3)
     n, j, k, b = 20, 6, 4, 2
