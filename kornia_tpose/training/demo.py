@@ -71,6 +71,8 @@ class DemoConfig:
         runs: which rows of :data:`RUNS` to run.
         grouping: ``"clip"`` (monocular video: the frames of a clip are compared) or
             ``"instant"`` (multi-view: the views of a frame; needs ``data.views > 1``).
+        person_masks: give the texture term the person masks, so that texels seen
+            outside the person are not visible (paper §3.6).
     """
 
     data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
@@ -82,6 +84,7 @@ class DemoConfig:
     real_poses: int = 2000
     runs: tuple[str, ...] = ("a", "b", "c")
     grouping: str = "clip"
+    person_masks: bool = True
 
 
 def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
@@ -176,6 +179,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         images, joints = data.images[test].to(device), data.joints3d[test].to(device)
         kp, conf = data.keypoints[test].to(device), data.confidence[test].to(device)
         group = data.groups(config.grouping)[test].to(device)
+        masks = data.masks[test][:, None].to(device) if config.person_masks else None
         real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
@@ -190,6 +194,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
             start = time.perf_counter()
             fitted = fit_frames(body, images, kp, conf, group, list(range(body.num_joints)),
                                 config=cfg, mapper=mapper, real=real, target_joints=joints,
+                                person_mask=masks,
                                 generator=torch.Generator().manual_seed(seed), progress=tick)
             bar.close()
             scores = _evaluate(body, fitted, joints)

@@ -194,6 +194,7 @@ def fit_frames(
     mapper: nn.Module | None = None,
     real: RealPoseSampler | None = None,
     target_joints: torch.Tensor | None = None,
+    person_mask: torch.Tensor | None = None,
     init: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
     generator: torch.Generator | None = None,
     progress: Callable[[int, dict[str, float]], None] | None = None,
@@ -213,6 +214,9 @@ def fit_frames(
         real: the pool of real poses (and shapes) of the adversarial prior; required
             when the adversarial weight is positive.
         target_joints: ``(B, J, 3)`` ground-truth joints for the 3D term.
+        person_mask: optional ``(B, 1, H, W)`` person masks: texels whose projection
+            falls outside are not visible (paper §3.6), so the texture term cannot
+            be lowered by sampling the background.
         init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
             (with the mean of ``real``'s poses as the body pose) when ``None``.
         generator: random source of the discriminator's real batches.
@@ -275,7 +279,7 @@ def fit_frames(
             terms["adversarial"] = generator_term(disc, out.rotmats[:, 1:], out.betas)
         if w.texture > 0:
             if step % max(config.visibility_every, 1) == 0:
-                maps = mapper(blurred, out.vertices, cam)
+                maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
                 texture, visibility = maps.texture, maps.visibility
             else:
                 texture = sample_texture(mapper, blurred, out.vertices, cam)

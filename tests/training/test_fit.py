@@ -112,3 +112,20 @@ def test_bad_arguments(tiny_benchmark, synthetic_body_and_layout):
     with pytest.raises(ValueError, match="confidence"):
         fit_frames(body, d.images[:2], d.keypoints[:2], d.confidence[:1], d.groups()[:2],
                    list(range(24)))
+
+
+def test_person_mask_reaches_the_texture_term(tiny_benchmark, synthetic_body_and_layout,
+                                              synthetic_paths):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
+    config = FitConfig(steps=1, weights=FitWeights(texture=1.0))
+    args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx], d.groups("clip")[idx],
+            list(range(24)))
+    seen = fit_frames(*args, config=config, mapper=mapper,
+                      person_mask=d.masks[idx][:, None])
+    hidden = fit_frames(*args, config=config, mapper=mapper,
+                        person_mask=torch.zeros(3, 1, 32, 32))
+    assert seen.history["texture"][0] > 0
+    assert hidden.history["texture"][0] == 0.0  # no texel inside an empty mask
