@@ -279,13 +279,14 @@ def rasterize(
             camera z of the surface point. When ``False`` (weak-perspective /
             orthographic), screen-space barycentrics and linearly interpolated depth.
         cull_backfaces: skip back-facing faces (see the convention).
-        max_candidates: how many (face, pixel) pairs are tested at once; bounds the
-            memory (about 100 bytes per pair) without changing the result.
+        max_candidates: at most this many bounding-box pixels are processed at once
+            (one face at least); bounds the memory without changing the result.
 
     Returns:
         :class:`~kornia_tpose.render.fragments.Fragments`: ``pix_to_face (B, H, W)`` int64
         (``-1`` background), ``bary (B, H, W, 3)`` and ``zbuf (B, H, W)`` (``+inf``
-        background), in the dtype of ``screen_vertices``.
+        background), in the dtype of ``screen_vertices`` (float16 and bfloat16 inputs
+        are rasterized in float32).
 
     Example:
         >>> import torch

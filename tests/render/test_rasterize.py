@@ -283,3 +283,14 @@ def test_rasterize_mesh_pinhole_projects_with_intrinsics_and_extrinsics(device):
     ref = rasterize_naive(screen, faces, (16, 20), perspective=True)
     assert_same_fragments(frags, ref, 1e-9)
     assert frags.mask.any()
+
+
+def test_half_precision_is_rasterized_in_float32():
+    gen = torch.Generator().manual_seed(7)
+    verts, faces = random_mesh(gen, 1, 20, 20, (12, 12), torch.float32, "cpu")
+    verts = verts.half()
+    half = rasterize(verts, faces, (12, 12))
+    full = rasterize(verts.float(), faces, (12, 12))
+    assert half.bary.dtype == torch.float16 and half.zbuf.dtype == torch.float16
+    assert torch.equal(half.pix_to_face, full.pix_to_face)
+    torch.testing.assert_close(half.bary, full.bary.half())
