@@ -1,9 +1,8 @@
 """Rendered views of the textured synthetic body, for the evidence tests of the losses.
 
-A minimal textured renderer built here from the rasterizer's public output: each
-pixel's UV is the barycentric interpolation of its face's corner UVs, and the colour
-is the texture image sampled there (bilinear); background pixels show a per-view
-background image.
+The synthetic body with a smooth random texture, rendered by
+:func:`kornia_tpose.render.renderer.render_mesh` (texture sampled at the interpolated
+UV, unshaded) over a per-view background image.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ import torch.nn.functional as F
 
 from kornia_tpose.body.synthetic import synthetic_smpl, synthetic_uv
 from kornia_tpose.geometry import WeakPerspectiveCamera, axis_angle_to_rotmat
-from kornia_tpose.render import rasterize_mesh
+from kornia_tpose.render.renderer import render_mesh
 
 
 def smooth_colours(generator: torch.Generator, batch: int, control: int, size: int):
@@ -47,16 +46,10 @@ class TexturedBody:
     ) -> torch.Tensor:
         """Images ``(B, 3, H, W)`` of the posed ``vertices`` over ``background (B, 3, H, W)``."""
         size = tuple(background.shape[-2:])
-        frags = rasterize_mesh(vertices, self.faces, camera, size)
-        face = frags.pix_to_face.clamp_min(0)
-        pixel_uv = (frags.bary[..., None] * self._uv[self._uv_faces[face]]).sum(-2)
-        # UV origin bottom-left, texture row 0 at the top (docs/conventions.rst)
-        grid = torch.stack([2 * pixel_uv[..., 0] - 1, 1 - 2 * pixel_uv[..., 1]], dim=-1)
-        colour = F.grid_sample(
-            self.texture.expand(vertices.shape[0], -1, -1, -1), grid, mode="bilinear",
-            align_corners=False,
-        )
-        return torch.where(frags.mask[:, None], colour, background)
+        return render_mesh(
+            vertices, self.faces, camera, size, texture=self.texture, uv=self._uv,
+            uv_faces=self._uv_faces, background=background,
+        ).image
 
 
 def yaw_cameras(yaws: list[float], scale: float = 0.9) -> WeakPerspectiveCamera:
