@@ -77,19 +77,21 @@ def ours(screen: torch.Tensor, faces: torch.Tensor, size: int) -> None:
     rasterize(screen, faces, (size, size))
 
 
-def open3d_views(screen: np.ndarray, faces: np.ndarray, size: int) -> None:
+def open3d_views(screen: np.ndarray, faces: np.ndarray, size: int) -> list[np.ndarray]:
     import open3d as o3d
 
     ys, xs = np.meshgrid(np.arange(size, dtype=np.float32), np.arange(size, dtype=np.float32),
                          indexing="ij")
     tri = faces.astype(np.uint32)
+    ids = []
     for view in screen:
         z0 = float(view[:, 2].min()) - 1.0
         rays = np.stack([xs, ys, np.full_like(xs, z0), np.zeros_like(xs), np.zeros_like(xs),
                          np.ones_like(xs)], axis=-1)
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(view), o3d.core.Tensor(tri))
-        scene.cast_rays(o3d.core.Tensor(rays))
+        ids.append(scene.cast_rays(o3d.core.Tensor(rays))["primitive_ids"].numpy())
+    return ids
 
 
 def timed(fn, *args) -> float:
@@ -121,6 +123,12 @@ def main() -> None:
 
     frags = rasterize(screen_dev, faces_dev, (args.size, args.size))
     coverage = float(frags.mask.float().mean())
+    # Untimed: the face images agree with open3d's (misses are INVALID_ID = 2**32 - 1).
+    ref = np.stack(open3d_views(screen_np, faces_np, args.size)).astype(np.int64)
+    ref[ref == 2**32 - 1] = -1
+    ours_ids = frags.pix_to_face.cpu().numpy()
+    either = (ours_ids >= 0) | (ref >= 0)
+    agreement = float(((ours_ids == ref) & either).sum() / either.sum())
     run_ours()
     open3d_views(screen_np[:2], faces_np, args.size)
     t_ours, t_o3d = [], []
@@ -135,6 +143,7 @@ def main() -> None:
         "vertices": int(vertices.shape[0]),
         "faces": int(faces_np.shape[0]),
         "coverage": coverage,
+        "agreement_with_open3d": agreement,
         "device": args.device,
         "ours_ms_per_view": 1e3 * med_ours / args.views,
         "ours_spread_ms": [1e3 * min(t_ours) / args.views, 1e3 * max(t_ours) / args.views],
