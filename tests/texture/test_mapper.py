@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 from kornia.geometry.camera import PinholeCamera
-from scenes import camera, two_spheres
 from texture_meshes import write_obj
+from texture_scenes import camera, two_spheres
 
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.texture import TextureMapper, UVAtlas, extract_texture_maps, texel_points

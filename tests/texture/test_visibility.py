@@ -2,7 +2,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 import torch
-from scenes import camera, two_spheres
+from texture_scenes import camera, two_spheres
 
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture import (
