@@ -3,8 +3,10 @@
 Texture consistency: three cameras see one instant of the textured synthetic body
 (a multi-view group with known cameras, each over its own textured background); the
 body pose of that instant is the unknown, perturbed on the hips, knees, shoulders and
-elbows. Mesh consistency: each view has its own pose estimate; the first one is right
-and held fixed (a labelled or reference view), the others start perturbed.
+elbows; with a per-view illumination change, the photometric option keeps the loss
+minimal at the true pose. Mesh consistency: each view has its own pose estimate; the
+first one is right and held fixed (a labelled or reference view), the others start
+perturbed.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ LIMBS = [0, 1, 3, 4, 15, 16, 17, 18]
 VIEWS = 3
 
 
-def _scene(size: int = 96, resolution: int = 32):
+def _scene(size: int = 96, resolution: int = 32, lighting=None, photometric: bool = False):
     body = TexturedBody(seed=0)
     gen = body.generator
     true_pose = 0.2 * torch.randn(1, 23, 3, generator=gen)
@@ -39,13 +41,18 @@ def _scene(size: int = 96, resolution: int = 32):
     with torch.no_grad():
         truth = forward(true_pose)
         images = body.render(truth.vertices, camera, background)
+        if lighting is not None:  # per-view gain and bias: an illumination change
+            gain, bias = lighting
+            images = gain[:, None, None, None] * images + bias[:, None, None, None]
     atlas = UVAtlas.from_arrays(body.uv, body.uv_faces, resolution, faces=body.faces)
     mapper = TextureMapper(body.faces, atlas, erode=1)
     group = torch.zeros(VIEWS, dtype=torch.long)
 
     def loss(body_pose):
         maps = mapper(images, forward(body_pose).vertices, camera)
-        return texture_consistency_loss(maps.texture, maps.visibility, group)
+        return texture_consistency_loss(
+            maps.texture, maps.visibility, group, photometric=photometric
+        )
 
     def joint_error(body_pose):
         with torch.no_grad():
@@ -70,6 +77,21 @@ def test_texture_consistency_is_minimal_at_the_true_pose():
                 noise = scale * torch.randn(1, len(LIMBS), 3, generator=gen)
                 perturbed = float(loss(_with_limbs(true_pose, true_pose[:, LIMBS] + noise)))
                 assert at_truth < perturbed, (scale, at_truth, perturbed)
+
+
+def test_photometric_texture_consistency_minimal_at_truth_under_illumination_change():
+    lighting = (torch.tensor([1.0, 1.4, 0.6]), torch.tensor([0.0, -0.1, 0.15]))
+    true_pose, loss, _ = _scene(lighting=lighting, photometric=True)
+    _, plain, _ = _scene(lighting=lighting)
+    with torch.no_grad():
+        at_truth = float(loss(true_pose))
+        # without the gain/bias fit the illumination change dominates the loss
+        assert float(plain(true_pose)) > 3 * at_truth
+        gen = torch.Generator().manual_seed(2)
+        for scale in (0.05, 0.1, 0.2):
+            noise = scale * torch.randn(1, len(LIMBS), 3, generator=gen)
+            perturbed = float(loss(_with_limbs(true_pose, true_pose[:, LIMBS] + noise)))
+            assert at_truth < perturbed, (scale, at_truth, perturbed)
 
 
 def test_descent_on_texture_consistency_alone_reduces_joint_error():
