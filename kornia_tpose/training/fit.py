@@ -219,7 +219,8 @@ def fit_frames(
             be lowered by sampling the background.
         init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
             (with the mean of ``real``'s poses as the body pose) when ``None``.
-        generator: random source of the discriminator's real batches.
+        generator: random source of the discriminator's initialisation and real batches
+            (the fit is deterministic given it).
         progress: called as ``progress(step, terms)`` after every step.
 
     Returns:
@@ -253,7 +254,9 @@ def fit_frames(
     optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
     disc = disc_opt = None
     if w.adversarial > 0:
-        disc = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas, pose_hidden=256)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=generator)))
+            disc = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas, pose_hidden=256)
         disc = disc.to(images.device, dtype)
         disc_opt = torch.optim.Adam(disc.parameters(), lr=config.discriminator_lr)
         with torch.no_grad():

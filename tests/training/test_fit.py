@@ -129,3 +129,21 @@ def test_person_mask_reaches_the_texture_term(tiny_benchmark, synthetic_body_and
                         person_mask=torch.zeros(3, 1, 32, 32))
     assert seen.history["texture"][0] > 0
     assert hidden.history["texture"][0] == 0.0  # no texel inside an empty mask
+
+
+def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)))
+    config = FitConfig(steps=2, weights=FitWeights(adversarial=0.1), discriminator_warmup=1,
+                       real_batch=4)
+    args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx], d.groups("clip")[idx],
+            list(range(24)))
+    runs = []
+    for _ in range(2):
+        torch.rand(7)  # the global random state differs between the calls
+        runs.append(fit_frames(*args, config=config, real=real,
+                               generator=torch.Generator().manual_seed(3)))
+    assert torch.equal(runs[0].rot6d, runs[1].rot6d)
+    assert runs[0].history == runs[1].history
