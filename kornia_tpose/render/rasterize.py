@@ -365,9 +365,9 @@ def _fill(
     if perspective:
         weights = weights * coef[_IZ:].t()
         key = -1.0 / key
-    pix_to_face[covered] = setup.ids.index_select(0, cols) % max(num_faces, 1)
-    bary[covered] = (weights / weights.sum(1, keepdim=True)).to(bary.dtype)
-    zbuf[covered] = key.to(zbuf.dtype)
+    pix_to_face.index_copy_(0, covered, setup.ids.index_select(0, cols) % max(num_faces, 1))
+    bary.index_copy_(0, covered, (weights / weights.sum(1, keepdim=True)).to(bary.dtype))
+    zbuf.index_copy_(0, covered, key.to(zbuf.dtype))
 
 
 def screen_vertices_for(
