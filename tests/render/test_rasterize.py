@@ -142,9 +142,10 @@ def test_matches_naive_on_random_meshes(dtype, device, perspective, cull):
         assert_same_fragments(fast, slow, atol)
 
 
-def test_chunking_does_not_change_the_result(device):
+def test_chunking_does_not_change_the_result(dtype, device):
+    # float32 reduces one packed key per chunk, float64 keeps two reductions over chunks.
     gen = torch.Generator().manual_seed(2)
-    verts, faces = random_mesh(gen, 3, 30, 40, (24, 31), torch.float32, device)
+    verts, faces = random_mesh(gen, 3, 30, 40, (24, 31), dtype, device)
     whole = rasterize(verts, faces, (24, 31))
     small = rasterize(verts, faces, (24, 31), max_candidates=7)
     assert torch.equal(whole.pix_to_face, small.pix_to_face)
