@@ -96,8 +96,11 @@ def test_convention_nearest_wins_then_lower_index(dtype, device):
     assert (frags.zbuf[frags.pix_to_face >= 0] == 1.0).all()
     # Equal depths: the lower face index wins, whatever the order of the corners.
     verts = torch.cat([near, near.flip(0)])[None]
-    frags = rasterize(verts, faces, (4, 4))
-    assert (frags.pix_to_face[frags.pix_to_face >= 0] == 0).all()
+    for chunk in (1 << 22, 1):  # one group, or one face per group
+        frags = rasterize(verts, faces, (4, 4), max_candidates=chunk)
+        assert (frags.pix_to_face[frags.pix_to_face >= 0] == 0).all()
+    swapped = rasterize(verts, faces.flip(0), (4, 4), max_candidates=1)
+    assert (swapped.pix_to_face[swapped.pix_to_face >= 0] == 0).all()
 
 
 def test_convention_cull_backfaces_keeps_camera_facing(device):
