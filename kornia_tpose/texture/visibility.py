@@ -23,7 +23,7 @@ silhouette, where many texels crowd together) exceeds any sensible tolerance. Th
 two-sided test removes it: on the texel's own, convex surface a neighbouring face's
 plane can overshoot at ``p`` but the z-buffer at ``q`` lies behind ``o``'s plane;
 a real occluder is nearer in both. This agrees with open3d ray casting on about
-99.9% of the texels of overlapping spheres and on 96.5-99.2% of those of the
+99.9% of the texels of overlapping spheres and on about 95-99.2% of those of the
 synthetic body (:mod:`kornia_tpose.reference.texture`); the rest are within a
 pixel of a silhouette, of an occlusion boundary or of a curve where two closed
 parts of the mesh intersect.
