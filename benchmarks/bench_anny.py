@@ -10,7 +10,9 @@ Forward and forward + backward at batch 64 on the CPU:
 
 The loss is the sum of the vertices plus the sum of the joints (ours) or of the bone
 poses (anny). Runs alternate within each repeat; median and spread (min, max) over
-repeats. Figure of merit: ``ours float64 fwd+bwd / anny fwd+bwd`` (target <= 0.5).
+repeats, of the wall-clock time and of the process CPU time (all threads; less
+sensitive to other processes on a shared machine). Figure of merit:
+``ours float64 fwd+bwd / anny fwd+bwd`` (target <= 0.5), from both clocks.
 Also timed: anny's (warm-cache) construction, the conversion from a warm anny cache,
 and loading the converted file (in-process, and a fresh interpreter including
 imports). Peak memory: the process's peak RSS after each part.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -44,6 +47,12 @@ def timed(fn: Callable[[], None]) -> float:
     start = time.perf_counter()
     fn()
     return time.perf_counter() - start
+
+
+def timed_both(fn: Callable[[], None]) -> tuple[float, float]:
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def summary(values: list[float]) -> dict[str, float]:
@@ -120,17 +129,19 @@ def main() -> None:
         fn()
         memory[name] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     times: dict[str, list[float]] = {k: [] for k in parts}
+    cpu_times: dict[str, list[float]] = {k: [] for k in parts}
     for _ in range(args.repeats):
         for name, fn in parts.items():
-            times[name].append(timed(fn))
+            wall, cpu = timed_both(fn)
+            times[name].append(wall)
+            cpu_times[name].append(cpu)
 
-    med = {k: statistics.median(v) for k, v in times.items()}
-    ratios = {
-        "f64_fwd_bwd_vs_anny": med["ours_f64_fwd_bwd"] / med["anny_fwd_bwd"],
-        "f64_forward_vs_anny": med["ours_f64_forward"] / med["anny_forward"],
-        "f32_fwd_bwd_vs_anny": med["ours_f32_fwd_bwd"] / med["anny_fwd_bwd"],
-        "f32_forward_vs_anny": med["ours_f32_forward"] / med["anny_forward"],
-    }
+    ratios = {}
+    for clock, values in (("wall", times), ("cpu", cpu_times)):
+        med = {k: statistics.median(v) for k, v in values.items()}
+        for ours, peer in (("f64_fwd_bwd", "fwd_bwd"), ("f64_forward", "forward"),
+                           ("f32_fwd_bwd", "fwd_bwd"), ("f32_forward", "forward")):
+            ratios[f"{clock}_{ours}_vs_anny"] = med[f"ours_{ours}"] / med[f"anny_{peer}"]
     result = {
         "benchmark": "bench_anny",
         "config": {k: v for k, v in vars(args).items() if k != "out"},
@@ -144,15 +155,18 @@ def main() -> None:
         },
         "construction": construction,
         "times": {k: summary(v) for k, v in times.items()},
+        "cpu_times": {k: summary(v) for k, v in cpu_times.items()},
         "peak_rss_mib_after": memory,
         "ratios": ratios,
         "target": "f64_fwd_bwd_vs_anny <= 0.5",
+        "load_average": list(os.getloadavg()),
     }
     for name, values in times.items():
-        s = summary(values)
-        print(f"{name:18s} median {1000 * s['median_s']:8.1f} ms  "
-              f"[{1000 * s['min_s']:.1f}, {1000 * s['max_s']:.1f}]  peak RSS "
-              f"{memory[name]:.0f} MiB")
+        s, c = summary(values), summary(cpu_times[name])
+        print(f"{name:18s} wall median {1000 * s['median_s']:8.1f} ms "
+              f"[{1000 * s['min_s']:.1f}, {1000 * s['max_s']:.1f}]  cpu median "
+              f"{1000 * c['median_s']:8.1f} ms [{1000 * c['min_s']:.1f}, "
+              f"{1000 * c['max_s']:.1f}]  peak RSS {memory[name]:.0f} MiB")
     for name, value in ratios.items():
         print(f"ratio {name}: {value:.3f}")
     for name, value in construction.items():

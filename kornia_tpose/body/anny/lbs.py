@@ -6,8 +6,9 @@ for each joint ``j``, a fixed rotation ``T_j`` (:func:`tpose_rotations`) that ta
 the joint's segment from the A-pose to the T-pose: the skinning transform of joint
 ``j`` is ``x -> G_j T_j (x - J_j) + j_j`` with ``G_j = R_0 R_1 ... R_j`` the chained
 pose rotations and ``J_j`` the rest (A-pose) joints. This equals SMPL-style LBS of
-the A-pose mesh with the per-joint rotations ``T_parent^T R_j T_j``, which is how it
-is computed (with :mod:`kornia_tpose.body.lbs`).
+the A-pose mesh with the per-joint rotations ``T_parent^T R_j T_j``
+(:func:`local_rotations`), which is how it is computed (with
+:func:`kornia_tpose.body.lbs.articulate`).
 """
 
 from __future__ import annotations
@@ -17,14 +18,20 @@ import torch
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, TPOSE_FOLLOW, TPOSE_SEGMENTS
 from kornia_tpose.body.lbs import (
     LBSOutput,
+    articulate,
     blend_shapes,
     kinematic_chain,
     relative_transforms,
     shaped_joints,
-    skin_vertices,
 )
 
-__all__ = ["align_rotation", "tpose_rotations", "canonical_transforms", "anny_lbs"]
+__all__ = [
+    "align_rotation",
+    "tpose_rotations",
+    "local_rotations",
+    "canonical_transforms",
+    "anny_lbs",
+]
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:
@@ -89,6 +96,23 @@ def tpose_rotations(rest_joints: torch.Tensor) -> torch.Tensor:
     return torch.stack(slots, dim=1)
 
 
+def local_rotations(rotmats: torch.Tensor, rest_joints: torch.Tensor) -> torch.Tensor:
+    """The rotations ``(B, 24, 3, 3)`` of SMPL-style LBS of the A-pose rest mesh.
+
+    ``T_parent(j)^T R_j T_j`` for every joint but the root, whose rotation ``R_0`` is
+    kept (``T_0`` is the identity): the chain of these is ``G_j T_j``.
+
+    Args:
+        rotmats: ``(B, 24, 3, 3)`` rotations relative to the parent in the T-pose
+            convention (index 0: global orientation).
+        rest_joints: ``(B, 24, 3)`` rest (A-pose) joints.
+    """
+    offsets = tpose_rotations(rest_joints)
+    parent_offsets = offsets[:, list(ANNY_PARENTS[1:])]
+    local = parent_offsets.transpose(-1, -2) @ rotmats[:, 1:] @ offsets[:, 1:]
+    return torch.cat([rotmats[:, :1], local], dim=1)
+
+
 def canonical_transforms(
     rotmats: torch.Tensor, rest_joints: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -104,10 +128,9 @@ def canonical_transforms(
         rest-pose point rigidly attached to joint ``j`` to its posed place,
         ``x -> G_j T_j (x - J_j) + j_j``, and ``joints`` are the posed joints ``j_j``.
     """
-    offsets = tpose_rotations(rest_joints)
-    parent_offsets = offsets[:, list(ANNY_PARENTS[1:])]
-    local = parent_offsets.transpose(-1, -2) @ rotmats[:, 1:] @ offsets[:, 1:]
-    chain = torch.cat([offsets[:, :1], local], dim=1)
+    chain = local_rotations(rotmats, rest_joints)
+    eye = torch.eye(3, dtype=chain.dtype, device=chain.device).expand(chain.shape[0], 1, 3, 3)
+    chain = torch.cat([eye, chain[:, 1:]], dim=1)
     world_r, world_j = kinematic_chain(chain, rest_joints, ANNY_PARENTS)
     return relative_transforms(world_r, world_j, rest_joints), world_j
 
@@ -120,8 +143,13 @@ def anny_lbs(
     joint_template: torch.Tensor,
     joint_shapedirs: torch.Tensor,
     lbs_weights: torch.Tensor,
+    weight_sums: torch.Tensor | None = None,
+    transl: torch.Tensor | None = None,
 ) -> LBSOutput:
-    """The Anny body's forward pass (without translation).
+    """The Anny body's forward pass.
+
+    Shape blend shapes and joints, :func:`local_rotations`, then
+    :func:`kornia_tpose.body.lbs.articulate` (the kinematic chain and skinning).
 
     Args:
         rotmats: ``(B, 24, 3, 3)`` rotations relative to the parent, in the T-pose
@@ -133,10 +161,12 @@ def anny_lbs(
         joint_template: ``(24, 3)`` mean-shape rest joints.
         joint_shapedirs: ``(K, 24 * 3)`` joint shape directions.
         lbs_weights: ``(N, 24)`` skinning weights (rows sum to one).
+        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
+        transl: ``(B, 3)`` translation of the posed vertices and joints.
 
     Returns:
         :class:`~kornia_tpose.body.lbs.LBSOutput`; the canonical fields have the root
-        rotation replaced by the identity.
+        rotation replaced by the identity and no translation.
 
     Convention:
         Body frame, metres. The pose is relative to the T-pose of
@@ -145,24 +175,6 @@ def anny_lbs(
     """
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
-    transforms, world_j = canonical_transforms(rotmats, rest_joints)
-    root_r = rotmats[:, 0]
-    root_j = rest_joints[:, 0]
-    shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
-    # The global rotation about the root joint, composed with every joint's transform:
-    # skinning twice (posed and canonical) is cheaper, forward + backward, than one
-    # skinning followed by a batched rotation of all vertices.
-    world = torch.cat(
-        [root_r[:, None] @ transforms[..., :3],
-         root_r[:, None] @ transforms[..., 3:] + shift[:, None, :, None]],
-        dim=-1,
-    )
-    posed = skin_vertices(v_shaped, lbs_weights, world)
-    canonical = skin_vertices(v_shaped, lbs_weights, transforms)
-    joints = world_j @ root_r.transpose(-1, -2) + shift[:, None]
-    return LBSOutput(
-        vertices=posed.transpose(1, 2).contiguous(),
-        joints=joints,
-        canonical_vertices=canonical.transpose(1, 2).contiguous(),
-        canonical_joints=world_j,
-    )
+    chain = local_rotations(rotmats, rest_joints)
+    return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights, weight_sums,
+                      transl)

@@ -81,6 +81,7 @@ class AnnyBody(nn.Module):
         buffer("joint_template", arrays["joint_template"])
         buffer("joint_shapedirs", joint_shapedirs.reshape(k, -1))
         buffer("lbs_weights", arrays["lbs_weights"])
+        buffer("weight_sums", np.asarray(arrays["lbs_weights"]).sum(-1))
         buffer("uv", arrays["uv"])
         check_shape(self.lbs_weights, ["N", "J"], "lbs_weights", dims)
         faces = torch.as_tensor(np.asarray(arrays["faces"], dtype=np.int64))
@@ -204,16 +205,14 @@ class AnnyBody(nn.Module):
             self.joint_template,
             self.joint_shapedirs[:k],
             self.lbs_weights,
+            self.weight_sums,
+            transl,
         )
-        vertices, joints = out.vertices, out.joints
-        if transl is not None:
-            vertices = vertices + transl[:, None]
-            joints = joints + transl[:, None]
         if k < self.num_betas:
             betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - k)], dim=1)
         return BodyOutput(
-            vertices=vertices,
-            joints=joints,
+            vertices=out.vertices,
+            joints=out.joints,
             canonical_vertices=out.canonical_vertices,
             canonical_joints=out.canonical_joints,
             rotmats=rotmats,
