@@ -111,7 +111,7 @@ class AnnyBody(nn.Module):
 
     @property
     def joint_regressor_names(self) -> list[str]:
-        """The joint sets :meth:`regress_joints` knows (see :mod:`~.joints`)."""
+        """The joint sets of :meth:`regress_joints` (:mod:`kornia_tpose.body.anny.joints`)."""
         return list(self._regressor_names)
 
     def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
