@@ -241,9 +241,9 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
     return torch.bmm(eye, x.transpose(1, 2))
 
 
-#: Skinning works on blocks of about this many blended-transform floats (4 MiB in float32),
+#: Skinning works on blocks of about this many blended-transform floats (16 MiB in float32),
 #: and of at least ``_MIN_BLOCK`` vertices.
-_BLOCK_FLOATS = 1 << 20
+_BLOCK_FLOATS = 1 << 22
 _MIN_BLOCK = 128
 
 
