@@ -6,10 +6,17 @@ from typing import Literal
 
 import torch
 
-from kornia_tpose.core.check import check_choice, check_floating, check_shape
+from kornia_tpose.core.check import ShapeError, check_choice, check_floating, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout, axis_angle_to_rotmat, rot6d_to_rotmat
 
-__all__ = ["PoseType", "POSE_TYPES", "pose_to_rotmat"]
+__all__ = [
+    "PoseType",
+    "POSE_TYPES",
+    "check_model_input",
+    "pad_betas",
+    "pose_to_rotmat",
+    "prepare_body_inputs",
+]
 
 PoseType = Literal["axis_angle", "rotmat", "rot6d"]
 POSE_TYPES = ("axis_angle", "rotmat", "rot6d")
@@ -46,3 +53,76 @@ def pose_to_rotmat(
     if pose_type == "rot6d":
         return rot6d_to_rotmat(pose, layout=rot6d_layout)
     return pose
+
+
+def check_model_input(x: torch.Tensor, name: str, reference: torch.Tensor) -> None:
+    """Raise unless ``x`` is floating point with ``reference``'s dtype and device.
+
+    Body models take inputs in their own dtype and on their own device (no silent
+    casts); ``reference`` is one of the model's buffers.
+    """
+    check_floating(x, name)
+    if x.dtype != reference.dtype:
+        raise TypeError(
+            f"{name}: expected dtype {reference.dtype} (the model's; convert the model with "
+            f".to(dtype) or the input), got {x.dtype}"
+        )
+    if x.device != reference.device:
+        raise ValueError(
+            f"{name}: expected a tensor on {reference.device} (the model's), got one on "
+            f"{x.device}"
+        )
+
+
+def prepare_body_inputs(
+    reference: torch.Tensor,
+    *,
+    pose: torch.Tensor,
+    betas: torch.Tensor | None,
+    transl: torch.Tensor | None,
+    pose_type: PoseType,
+    rot6d_layout: Rot6dLayout,
+    num_joints: int,
+    num_betas: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Check a body model's forward inputs and bring them to one form.
+
+    Args:
+        reference: a buffer of the model (its dtype and device are the inputs').
+        pose: the pose in the form named by ``pose_type`` (see :func:`pose_to_rotmat`).
+        betas: ``(B, K)`` with ``K <= num_betas``, or ``None`` for the mean shape.
+        transl: ``(B, 3)`` or ``None``.
+        pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
+        rot6d_layout: the 6D layout for ``pose_type="rot6d"``.
+        num_joints: the model's number of joints ``J``.
+        num_betas: the model's number of shape coefficients.
+
+    Returns:
+        ``rotmats (B, J, 3, 3)``, ``betas (B, K)`` (``K = num_betas`` zeros when
+        ``betas`` is ``None``; not padded otherwise) and ``transl``.
+    """
+    check_model_input(pose, "pose", reference)
+    rotmats = pose_to_rotmat(pose, pose_type, num_joints, "pose", rot6d_layout)
+    batch = rotmats.shape[0]
+    dims = {"B": batch}
+    if betas is None:
+        betas = rotmats.new_zeros(batch, num_betas)
+    else:
+        check_model_input(betas, "betas", reference)
+        check_shape(betas, ["B", "K"], "betas", dims)
+        if dims["K"] > num_betas:
+            raise ShapeError(
+                f"betas: expected shape (B={batch}, K<={num_betas}), got {tuple(betas.shape)}"
+            )
+    if transl is not None:
+        check_model_input(transl, "transl", reference)
+        check_shape(transl, ["B", 3], "transl", dims)
+    return rotmats, betas, transl
+
+
+def pad_betas(betas: torch.Tensor, num_betas: int) -> torch.Tensor:
+    """Zero-pad ``(B, K)`` shape coefficients to ``(B, num_betas)``."""
+    missing = num_betas - betas.shape[1]
+    if missing <= 0:
+        return betas
+    return torch.cat([betas, betas.new_zeros(betas.shape[0], missing)], dim=1)

@@ -17,8 +17,8 @@ from kornia_tpose.body.lbs import (
     tree_levels,
 )
 from kornia_tpose.body.output import BodyOutput
-from kornia_tpose.body.pose import PoseType, pose_to_rotmat
-from kornia_tpose.core.check import ShapeError, check_floating, check_shape
+from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
+from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = ["SMPL", "SMPL_JOINT_NAMES"]
@@ -264,18 +264,6 @@ class SMPL(nn.Module):
         return regress_joints(matrix.to(vertices.dtype), vertices)
 
     # ----------------------------------------------------------------- forward
-    def _check_input(self, x: torch.Tensor, name: str) -> None:
-        check_floating(x, name)
-        ref = self.v_template
-        if x.dtype != ref.dtype:
-            raise TypeError(
-                f"{name}: expected dtype {ref.dtype} (the model's; convert the model with "
-                f".to(dtype) or the input), got {x.dtype}"
-            )
-        if x.device != ref.device:
-            raise ValueError(f"{name}: expected a tensor on {ref.device} (the model's), "
-                             f"got one on {x.device}")
-
     def forward(
         self,
         *,
@@ -301,25 +289,12 @@ class SMPL(nn.Module):
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
         """
-        self._check_input(pose, "pose")
-        rotmats = pose_to_rotmat(pose, pose_type, self.num_joints, "pose", rot6d_layout)
+        rotmats, betas, transl = prepare_body_inputs(
+            self.blend_dirs, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
+            rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
+        )
         b = rotmats.shape[0]
-        dims = {"B": b}
-        if betas is None:
-            betas = rotmats.new_zeros(b, self.num_betas)
-        else:
-            self._check_input(betas, "betas")
-            check_shape(betas, ["B", "K"], "betas", dims)
-            if dims["K"] > self.num_betas:
-                raise ShapeError(
-                    f"betas: expected shape (B={b}, K<={self.num_betas}), got "
-                    f"{tuple(betas.shape)}"
-                )
-        if transl is not None:
-            self._check_input(transl, "transl")
-            check_shape(transl, ["B", 3], "transl", dims)
-        if betas.shape[1] < self.num_betas:
-            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - betas.shape[1])], 1)
+        betas = pad_betas(betas, self.num_betas)
         # lbs() with its three blend-shape products fused into one (see blend_dirs).
         coefficients = torch.cat([betas.new_ones(b, 1), betas, pose_features(rotmats)], dim=1)
         v_posed = (coefficients @ self.blend_dirs).reshape(b, 3, self.num_vertices)

@@ -20,8 +20,8 @@ from kornia_tpose.body.anny.lbs import anny_lbs
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
 from kornia_tpose.body.lbs import regress_joints
 from kornia_tpose.body.output import BodyOutput
-from kornia_tpose.body.pose import PoseType, pose_to_rotmat
-from kornia_tpose.core.check import ShapeError, check_floating, check_shape
+from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
+from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = ["AnnyBody", "anny_body"]
@@ -140,20 +140,6 @@ class AnnyBody(nn.Module):
             faces=self.faces.cpu().numpy(),
         )
 
-    def _check_input(self, x: torch.Tensor, name: str) -> None:
-        check_floating(x, name)
-        ref = self.v_template
-        if x.dtype != ref.dtype:
-            raise TypeError(
-                f"{name}: expected dtype {ref.dtype} (the model's; convert the model with "
-                f".to(dtype) or the input), got {x.dtype}"
-            )
-        if x.device != ref.device:
-            raise ValueError(
-                f"{name}: expected a tensor on {ref.device} (the model's), got one on "
-                f"{x.device}"
-            )
-
     def forward(
         self,
         *,
@@ -179,24 +165,11 @@ class AnnyBody(nn.Module):
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
         """
-        self._check_input(pose, "pose")
-        rotmats = pose_to_rotmat(pose, pose_type, self.num_joints, "pose", rot6d_layout)
-        b = rotmats.shape[0]
-        dims = {"B": b}
-        if betas is None:
-            betas = rotmats.new_zeros(b, self.num_betas)
-        else:
-            self._check_input(betas, "betas")
-            check_shape(betas, ["B", "K"], "betas", dims)
-            if dims["K"] > self.num_betas:
-                raise ShapeError(
-                    f"betas: expected shape (B={b}, K<={self.num_betas}), got "
-                    f"{tuple(betas.shape)}"
-                )
+        rotmats, betas, transl = prepare_body_inputs(
+            self.v_template, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
+            rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
+        )
         k = betas.shape[1]
-        if transl is not None:
-            self._check_input(transl, "transl")
-            check_shape(transl, ["B", 3], "transl", dims)
         out = anny_lbs(
             rotmats,
             betas,
@@ -208,8 +181,7 @@ class AnnyBody(nn.Module):
             self.weight_sums,
             transl,
         )
-        if k < self.num_betas:
-            betas = torch.cat([betas, betas.new_zeros(b, self.num_betas - k)], dim=1)
+        betas = pad_betas(betas, self.num_betas)
         return BodyOutput(
             vertices=out.vertices,
             joints=out.joints,
