@@ -23,9 +23,15 @@ Writes ``benchmarks/results/bench_anny.json``.
 
 from __future__ import annotations
 
+import os
+
+# torch and anny (through warp) each bring an OpenMP runtime; with the default (active) wait
+# policy the idle threads of one spin against the other's workers and both slow down
+# by several times on a small machine. Passive waiting is fair to both.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import json
-import os
 import platform
 import resource
 import statistics

@@ -18,6 +18,13 @@ Writes ``benchmarks/results/bench_texture.json``.
 
 from __future__ import annotations
 
+import os
+
+# torch and open3d each bring an OpenMP runtime; with the default (active) wait
+# policy the idle threads of one spin against the other's workers and both slow down
+# by several times on a small machine. Passive waiting is fair to both.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import json
 import math
