@@ -241,16 +241,31 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
     return torch.bmm(eye, x.transpose(1, 2))
 
 
-#: Skinning works on blocks of about this many blended-transform floats (16 MiB in float32),
-#: and of at least ``_MIN_BLOCK`` vertices.
-_BLOCK_FLOATS = 1 << 22
+#: Skinning works on blocks of vertices whose blended transforms take about this many bytes
+#: (they stay in cache, and a block's buffer is reused rather than allocated anew: large
+#: fresh allocations cost page faults on every call), and of at least ``_MIN_BLOCK``
+#: vertices.
+_BLOCK_BYTES = 1 << 22
 _MIN_BLOCK = 128
 
 
-def _chunks(batch: int, n: int) -> list[slice]:
-    """Vertex ranges whose blended transforms (``12 * batch`` floats each) stay in cache."""
-    size = max(_MIN_BLOCK, min(n, _BLOCK_FLOATS // max(12 * batch, 1)))
+def _chunks(batch: int, n: int, dtype: torch.dtype) -> list[slice]:
+    """Vertex ranges whose blended transforms (``12 * batch`` values each) stay in cache."""
+    itemsize = torch.empty((), dtype=dtype).element_size()
+    size = max(_MIN_BLOCK, min(n, _BLOCK_BYTES // max(12 * batch * itemsize, 1)))
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def _block_buffer(like: torch.Tensor, batch: int, parts: list[slice]) -> torch.Tensor:
+    """One flat buffer for the ``(B * 12, n)`` values of the largest block."""
+    return like.new_empty(12 * batch * (parts[0].stop - parts[0].start))
+
+
+def _blend(flat: torch.Tensor, weights_t: torch.Tensor, part: slice, buffer: torch.Tensor):
+    """The blended transforms ``(B, 4, 3, n)`` of the block ``part``, written into ``buffer``."""
+    n = part.stop - part.start
+    out = buffer[: flat.shape[0] * n].view(flat.shape[0], n)
+    return torch.mm(flat, weights_t[:, part], out=out).view(-1, 4, 3, n)
 
 
 def _apply(blended: torch.Tensor, vertices: torch.Tensor, out: torch.Tensor) -> None:
@@ -264,59 +279,98 @@ class _BlendAndSkin(torch.autograd.Function):
     """Blend the per-joint transforms per vertex and apply them, a block of vertices at a time.
 
     Inputs: ``flat`` ``(B * 12, J)`` the transforms (column-major ``(B, 4, 3)`` blocks),
-    ``weights`` ``(N, J)``, ``vertices`` ``(B, 3, N)`` and ``extra`` ``(E, N)`` constant
-    rows appended to every output (``E = 0`` for none); output ``(B, 3 + E, N)``. The blended
-    transforms ``(B, 4, 3, N)`` (the largest intermediate of skinning) are never stored
-    whole: each block is made, used and dropped while it is in cache, and the backward
-    recomputes them block by block. The backward is made of differentiable
-    operations, so double backward works.
+    ``weights`` ``(N, J)`` and ``vertices`` ``(B, 3, N)``; output the skinned vertices
+    ``(B, 3, N)`` (all coordinate-major). The
+    blended transforms ``(B, 4, 3, N)`` (the largest intermediate of skinning) are never
+    stored whole: each block is made in a reused buffer, applied and overwritten while
+    it is in cache, and the backward recomputes them block by block. With
+    ``create_graph=True`` the backward is made of differentiable operations (so double
+    backward works); otherwise it writes into reused buffers.
     """
 
     @staticmethod
-    def forward(ctx, flat, weights, vertices, extra):  # noqa: ANN001, ANN205, D102
+    def forward(ctx, flat, weights, vertices):  # noqa: ANN001, ANN205, D102
         b, n = vertices.shape[0], vertices.shape[2]
         # BLAS is much slower on a transposed view; no copy when ``weights`` is the
-        # transpose of a contiguous (J, N) tensor (as SMPL stores it).
+        # transpose of a contiguous (J, N) tensor (as the body models store it).
         weights_t = weights.t().contiguous()
-        out = vertices.new_empty(b, 3 + extra.shape[0], n)
-        out[:, 3:] = extra
-        for part in _chunks(b, n):
-            blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)
-            _apply(blended, vertices[:, :, part], out[:, :3, part])
+        parts = _chunks(b, n, vertices.dtype)
+        buffer = _block_buffer(vertices, b, parts)
+        out = vertices.new_empty(b, 3, n)
+        for part in parts:
+            _apply(_blend(flat, weights_t, part, buffer), vertices[:, :, part], out[:, :, part])
         ctx.save_for_backward(flat, weights, vertices)
         return out
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):  # noqa: ANN205, D102
         flat, weights, vertices = ctx.saved_tensors
-        need_flat, need_weights, need_vertices = ctx.needs_input_grad[:3]
-        b, n = vertices.shape[0], vertices.shape[2]
+        needs = ctx.needs_input_grad[:3]
         if not grad.is_contiguous():  # it arrives transposed from the (B, N, 3) outputs
             grad = _swap_last(grad.transpose(1, 2))
-        grad = grad[:, :3]
-        weights_t = weights.t().contiguous()
-        grad_flat = torch.zeros_like(flat) if need_flat else None
-        parts_weights, parts_vertices = [], []  # (no out= or in-place: double backward)
-        for part in _chunks(b, n):
-            g = grad[:, :, part]
-            if need_vertices:
-                blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)
-                parts_vertices.append(
-                    blended[:, :3, 0] * g[:, None, 0]
-                    + blended[:, :3, 1] * g[:, None, 1]
-                    + blended[:, :3, 2] * g[:, None, 2]
-                )
-            if need_flat or need_weights:
-                v = vertices[:, :, part]
-                homogeneous = torch.cat([v, torch.ones_like(v[:, :1])], dim=1)
-                grad_blended = (g[:, None] * homogeneous[:, :, None]).reshape(b * 12, v.shape[2])
-                if need_flat:
-                    grad_flat = torch.addmm(grad_flat, grad_blended, weights[part])
-                if need_weights:
-                    parts_weights.append(grad_blended.t() @ flat)
-        grad_weights = torch.cat(parts_weights) if need_weights else None
-        grad_vertices = torch.cat(parts_vertices, dim=2) if need_vertices else None
-        return grad_flat, grad_weights, grad_vertices, None
+        if torch.is_grad_enabled():
+            return _skin_backward_differentiable(flat, weights, vertices, grad, needs)
+        return _skin_backward(flat, weights, vertices, grad, needs)
+
+
+def _skin_backward(flat, weights, vertices, grad, needs):  # noqa: ANN001, ANN202
+    """The backward of :class:`_BlendAndSkin` into reused block buffers (no double backward)."""
+    need_flat, need_weights, need_vertices = needs
+    b, n = vertices.shape[0], vertices.shape[2]
+    weights_t = weights.t().contiguous()
+    parts = _chunks(b, n, vertices.dtype)
+    buffer = _block_buffer(vertices, b, parts)
+    grad_flat = torch.zeros_like(flat) if need_flat else None
+    grad_weights = weights.new_empty(weights.shape) if need_weights else None
+    grad_vertices = torch.empty_like(vertices) if need_vertices else None
+    for part in parts:
+        g = grad[:, :, part]
+        if need_vertices:  # grad_v[b, k, n] = sum_i T[b, k, i, n] g[b, i, n]
+            blended = _blend(flat, weights_t, part, buffer)
+            out = grad_vertices[:, :, part]
+            torch.mul(blended[:, :3, 0], g[:, None, 0], out=out)
+            out.addcmul_(blended[:, :3, 1], g[:, None, 1])
+            out.addcmul_(blended[:, :3, 2], g[:, None, 2])
+        if need_flat or need_weights:  # grad_T[b, k, i, n] = vh[b, k, n] g[b, i, n]
+            size = part.stop - part.start
+            grad_blended = buffer[: 12 * b * size].view(b, 4, 3, size)
+            torch.mul(g[:, None], vertices[:, :, None, part], out=grad_blended[:, :3])
+            grad_blended[:, 3] = g
+            grad_blended = grad_blended.view(12 * b, size)
+            if need_flat:
+                grad_flat.addmm_(grad_blended, weights[part])
+            if need_weights:
+                torch.mm(grad_blended.t(), flat, out=grad_weights[part])
+    return grad_flat, grad_weights, grad_vertices
+
+
+def _skin_backward_differentiable(flat, weights, vertices, grad, needs):  # noqa: ANN001, ANN202
+    """The backward of :class:`_BlendAndSkin` as differentiable operations (double backward)."""
+    need_flat, need_weights, need_vertices = needs
+    b, n = vertices.shape[0], vertices.shape[2]
+    weights_t = weights.t()
+    grad_flat = torch.zeros_like(flat) if need_flat else None
+    parts_weights, parts_vertices = [], []
+    for part in _chunks(b, n, vertices.dtype):
+        g = grad[:, :, part]
+        if need_vertices:
+            blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)
+            parts_vertices.append(
+                blended[:, :3, 0] * g[:, None, 0]
+                + blended[:, :3, 1] * g[:, None, 1]
+                + blended[:, :3, 2] * g[:, None, 2]
+            )
+        if need_flat or need_weights:
+            v = vertices[:, :, part]
+            homogeneous = torch.cat([v, torch.ones_like(v[:, :1])], dim=1)
+            grad_blended = (g[:, None] * homogeneous[:, :, None]).reshape(b * 12, v.shape[2])
+            if need_flat:
+                grad_flat = torch.addmm(grad_flat, grad_blended, weights[part])
+            if need_weights:
+                parts_weights.append(grad_blended.t() @ flat)
+    grad_weights = torch.cat(parts_weights) if need_weights else None
+    grad_vertices = torch.cat(parts_vertices, dim=2) if need_vertices else None
+    return grad_flat, grad_weights, grad_vertices
 
 
 def skin_vertices(
@@ -338,7 +392,7 @@ def skin_vertices(
     """
     b, j = transforms.shape[:2]
     flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, j)  # (B, column, row, J)
-    return _BlendAndSkin.apply(flat, weights, vertices, vertices.new_zeros(0, vertices.shape[2]))
+    return _BlendAndSkin.apply(flat, weights, vertices)
 
 
 @dataclass
@@ -397,20 +451,21 @@ def articulate(
     offset = shift if transl is None else shift + transl
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
-    # Skin into (B, 5, N) rows (canonical x, y, z, weight sum, 1); both outputs are then
-    # one product per body, straight into the (B, N, 3) layout (BLAS transposes far
-    # faster than a strided copy): canonical = rows[:3]^T I, posed = rows^T
-    # [R0^T; shift; transl] (R0 about the root joint). Exact for finite values.
-    extra = torch.stack([weight_sums, torch.ones_like(weight_sums)])
     flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
-    rows = _BlendAndSkin.apply(flat, lbs_weights, v_posed, extra).transpose(1, 2)
-    moved = torch.zeros_like(shift) if transl is None else transl
-    to_posed = torch.cat([root_r.transpose(1, 2), shift[:, None], moved[:, None]], 1)
+    canonical = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
+    # posed = R0 (canonical + s R0^T shift + R0^T transl): the offsets are added in the
+    # coordinate-major layout (where they broadcast along contiguous rows), and one
+    # product rotates and transposes (BLAS transposes far faster than a strided copy).
+    inverse_r = root_r.transpose(1, 2)
+    shifted = torch.addcmul(canonical, inverse_r @ shift.unsqueeze(-1), weight_sums)
+    if transl is not None:
+        shifted = shifted + inverse_r @ transl.unsqueeze(-1)
+    vertices = torch.bmm(shifted.transpose(1, 2), inverse_r)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
-        vertices=torch.bmm(rows, to_posed),
+        vertices=vertices,
         joints=joints,
-        canonical_vertices=torch.bmm(rows[:, :, :3], eye.expand(b, 3, 3)),
+        canonical_vertices=_swap_last(canonical),
         canonical_joints=world_j,
     )
 

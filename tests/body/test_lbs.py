@@ -82,7 +82,7 @@ def blocks(request, monkeypatch):
 
     if request.param != "one block":
         monkeypatch.setattr(module, "_MIN_BLOCK", 1)
-        monkeypatch.setattr(module, "_BLOCK_FLOATS", 12 * 2 * 4)
+        monkeypatch.setattr(module, "_BLOCK_BYTES", 12 * 2 * 4 * 8)
     return request.param
 
 
