@@ -413,6 +413,19 @@ class LBSOutput:
     canonical_joints: torch.Tensor
 
 
+def _offset_basis(weight_sums: torch.Tensor, count: int) -> torch.Tensor:
+    """The ``(3 * count, 3 * N)`` basis of the per-vertex offsets ``s c_0 + c_1``.
+
+    Row ``3 k + i`` puts ``s`` (``k = 0``) or ones (``k = 1``) on coordinate ``i`` of every
+    vertex, so that ``[c_0, c_1] @ basis`` is ``s c_0 + c_1`` in the ``(N, 3)`` layout.
+    """
+    n = weight_sums.shape[0]
+    eye = torch.eye(3, dtype=weight_sums.dtype, device=weight_sums.device)
+    scales = weight_sums[None] if count == 1 else torch.stack([weight_sums,
+                                                                torch.ones_like(weight_sums)])
+    return (scales[:, None, :, None] * eye[None, :, None, :]).reshape(3 * count, 3 * n)
+
+
 def articulate(
     rotmats: torch.Tensor,
     v_posed: torch.Tensor,
@@ -453,14 +466,13 @@ def articulate(
         weight_sums = lbs_weights.sum(-1)
     flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
     canonical = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
-    # posed = R0 (canonical + s R0^T shift + R0^T transl): the offsets are added in the
-    # coordinate-major layout (where they broadcast along contiguous rows), and one
-    # product rotates and transposes (BLAS transposes far faster than a strided copy).
-    inverse_r = root_r.transpose(1, 2)
-    shifted = torch.addcmul(canonical, inverse_r @ shift.unsqueeze(-1), weight_sums)
-    if transl is not None:
-        shifted = shifted + inverse_r @ transl.unsqueeze(-1)
-    vertices = torch.bmm(shifted.transpose(1, 2), inverse_r)
+    # posed = R0 canonical + s shift (+ transl): one product rotates and transposes into
+    # the (B, N, 3) layout (BLAS transposes far faster than a strided copy), a second adds
+    # the offsets as (B, 6) x (6, 3N) (exact: the basis holds s, ones and zeros).
+    vertices = torch.bmm(canonical.transpose(1, 2), root_r.transpose(1, 2))
+    coefficients = shift if transl is None else torch.cat([shift, transl], dim=1)
+    basis = _offset_basis(weight_sums, coefficients.shape[1] // 3)
+    vertices = vertices.view(b, -1).addmm_(coefficients, basis).view(vertices.shape)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from kornia_tpose.body.lbs import (
+    articulate,
     blend_shapes,
     kinematic_chain,
     lbs,
@@ -143,3 +144,64 @@ def test_lbs_matches_loop_reference(blocks):
                           v_shaped)
     assert torch.allclose(pose_features(rot), feat)
     assert torch.allclose(relative_transforms(world_r, world_t, rest), trans)
+
+
+def naive_articulate(rotmats, v_posed, rest, parents, weights, transl):
+    """Posed and canonical vertices ``(B, N, 3)`` by loops: the full chain, and the chain
+    with the root rotation replaced by the identity (SMPL Eq. 2-4, plus translation)."""
+
+    def skinned(rot):
+        world_r, world_t = naive_chain(rot, rest, parents)
+        shift = world_t - (world_r @ rest[..., None])[..., 0]
+        return naive_skin(v_posed, weights, torch.cat([world_r, shift[..., None]], -1))
+
+    canonical_rot = rotmats.clone()
+    canonical_rot[:, 0] = torch.eye(3, dtype=rotmats.dtype)
+    return skinned(rotmats) + transl[:, None], skinned(canonical_rot)
+
+
+@pytest.mark.parametrize("case", ["random", "rest pose", "batch 1, one joint per vertex"])
+def test_articulate_matches_loop_values_and_gradients(dtype, blocks, case):
+    """Unnormalised weights (rows need not sum to one), global orientation and translation;
+    values and the gradients of every input against autograd through the loops."""
+    rng = np.random.default_rng(4)
+    b, n, j = (1, 7, 5) if case.startswith("batch 1") else (3, 11, 5)
+    parents = [-1, 0, 1, 0, 3]
+    weights = torch.as_tensor(rng.random((n, j)) * 1.5, dtype=dtype)
+    if case.startswith("batch 1"):  # a single non-zero weight per vertex, not 1
+        weights = torch.zeros(n, j, dtype=dtype)
+        weights[torch.arange(n), torch.as_tensor(rng.integers(0, j, n))] = 0.7
+    scale = 0.0 if case == "rest pose" else 1.0
+    rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(b, j, 3)) * scale, dtype=dtype))
+    v = torch.as_tensor(rng.normal(size=(b, n, 3)), dtype=dtype)
+    rest = torch.as_tensor(rng.normal(size=(b, j, 3)), dtype=dtype)
+    transl = torch.as_tensor(rng.normal(size=(b, 3)), dtype=dtype)
+    inputs = [x.clone().requires_grad_() for x in (rot, v, rest, weights, transl)]
+    references = [x.clone().requires_grad_() for x in (rot, v, rest, weights, transl)]
+    out = articulate(inputs[0], inputs[1].transpose(1, 2).contiguous(), inputs[2], parents,
+                     inputs[3], transl=inputs[4])
+    posed, canonical = naive_articulate(*references[:3], parents, *references[3:])
+    tol = {"atol": 1e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-11, "rtol": 0}
+    torch.testing.assert_close(out.vertices, posed, **tol)
+    torch.testing.assert_close(out.canonical_vertices, canonical, **tol)
+    g_posed, g_canonical = torch.randn_like(posed), torch.randn_like(canonical)
+    got = torch.autograd.grad((out.vertices * g_posed).sum()
+                              + (out.canonical_vertices * g_canonical).sum(), inputs)
+    expected = torch.autograd.grad((posed * g_posed).sum() + (canonical * g_canonical).sum(),
+                                   references)
+    for a, e in zip(got, expected, strict=True):
+        torch.testing.assert_close(a, e, **tol)
+
+
+def test_skin_vertices_backward_paths_agree(dtype, blocks):
+    """The buffered backward and the differentiable one (``create_graph=True``) agree."""
+    rng = np.random.default_rng(5)
+    v = torch.as_tensor(rng.normal(size=(3, 3, 10)), dtype=dtype).requires_grad_()
+    w = torch.as_tensor(rng.random((10, 4)), dtype=dtype).requires_grad_()
+    a = torch.as_tensor(rng.normal(size=(3, 4, 3, 4)), dtype=dtype).requires_grad_()
+    g = torch.as_tensor(rng.normal(size=(3, 3, 10)), dtype=dtype)
+    fast = torch.autograd.grad((skin_vertices(v, w, a) * g).sum(), (v, w, a))
+    graph = torch.autograd.grad((skin_vertices(v, w, a) * g).sum(), (v, w, a), create_graph=True)
+    tol = {"atol": 1e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-12, "rtol": 0}
+    for x, y in zip(fast, graph, strict=True):
+        torch.testing.assert_close(x, y.detach(), **tol)
