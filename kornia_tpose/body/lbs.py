@@ -472,7 +472,7 @@ def articulate(
     vertices = torch.bmm(canonical.transpose(1, 2), root_r.transpose(1, 2))
     coefficients = shift if transl is None else torch.cat([shift, transl], dim=1)
     basis = _offset_basis(weight_sums, coefficients.shape[1] // 3)
-    vertices = vertices.view(b, -1).addmm_(coefficients, basis).view(vertices.shape)
+    vertices = vertices.view(b, basis.shape[1]).addmm_(coefficients, basis).view(vertices.shape)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,
