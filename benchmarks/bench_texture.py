@@ -46,7 +46,7 @@ from kornia_tpose.geometry import (
     pixels_to_normalized,
     rotmat_to_axis_angle,
 )
-from kornia_tpose.texture import UVAtlas, extract_texture_maps, texel_points
+from kornia_tpose.texture import UVAtlas, extract_texture_maps, inside_image, texel_points
 
 
 def smpl_size_mesh(views: int, seed: int):
@@ -104,6 +104,7 @@ def peer(images, vertices, faces, camera, atlas, size):
         rays = np.concatenate([origin, direction], axis=1)
         hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
         visible[b] = torch.from_numpy(~np.isfinite(hit))
+    visible &= inside_image(pixels.detach(), (size, size))
     v = visible.to(colours.dtype)[:, None]
     (colours * v).square().mean().backward()
     return visible

@@ -19,7 +19,6 @@ from kornia_tpose.reference.registry import CheckResult, reference_check
 
 __all__ = [
     "random_texture_case",
-    "buried_texels",
     "ray_cast_visibility",
     "check_texel_visibility_vs_open3d",
     "check_texture_sampling_vs_cv2_remap",
@@ -117,40 +116,16 @@ def ray_cast_visibility(case: dict, texel_world: np.ndarray, offset: float) -> n
     return ~(hit < limit)
 
 
-def buried_texels(
-    case: dict, texel_faces: torch.Tensor, points: torch.Tensor, offset: float
-) -> np.ndarray:
-    """Texels inside another closed part of the mesh (open3d occupancy).
-
-    The synthetic body is a union of overlapping closed tubes (torso, head, limbs,
-    feet): where they overlap, texels of one tube lie inside another, a few
-    millimetres under its surface, and are no surface point a camera could see. A
-    texel is buried when its point moved ``offset`` along its face's outward normal
-    is still inside the mesh.
-    """
-    import open3d as o3d
-
-    vertices, faces = case["vertices"][0], case["faces"]
-    tri = vertices[faces[texel_faces]]
-    normal = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-30)
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(vertices.numpy().astype(np.float32)),
-        o3d.core.Tensor(faces.numpy().astype(np.uint32)),
-    )
-    query = (points + offset * normal).numpy().astype(np.float32)
-    return scene.compute_occupancy(o3d.core.Tensor(query)).numpy() > 0.5
-
-
 @reference_check("texel_visibility_vs_open3d", cases=6, requires=("open3d",))
 def check_texel_visibility_vs_open3d(seed: int, cases: int) -> CheckResult:
     """Texel visibility equals open3d ray casting on >= 99% of valid texels per case.
 
     Every other case uses a pinhole camera. Both sides also require the texel to
     project inside the image (``0 <= u <= W - 1``, ``0 <= v <= H - 1``); no normal
-    threshold, erosion or person mask; the default depth tolerance. Texels buried
-    inside another part of the synthetic body (:func:`buried_texels`) are left out.
+    threshold, erosion or person mask; the default depth tolerance (``1e-4`` of the
+    mesh's diagonal), which is also the distance the rays start from their texel. All
+    valid texels count, including those the posed synthetic body buries inside
+    another of its parts (where its tubes overlap), which both sides must find hidden.
     """
     from kornia_tpose.texture import extract_texture_maps, texel_points
     from kornia_tpose.texture.visibility import inside_image
@@ -172,13 +147,11 @@ def check_texel_visibility_vs_open3d(seed: int, cases: int) -> CheckResult:
         diagonal = float((points.amax(1) - points.amin(1)).norm())
         ref = ray_cast_visibility(case, points[0].numpy(), 1e-4 * diagonal)
         ref &= inside_image(screen[0], (height, width)).numpy()
-        surface = ~buried_texels(case, texel_faces, points[0], 1e-3 * diagonal)
-        agreement = float((ours == ref)[surface].mean())
+        agreement = float((ours == ref).mean())
         worst = min(worst, agreement)
         details.append(
             f"{'pinhole' if k % 2 else 'weak'} {height}px R={atlas.resolution}: "
-            f"{agreement:.4f} ({int(ref.sum())} visible of {len(ref)}, "
-            f"{int((~surface).sum())} buried left out)"
+            f"{agreement:.5f} ({int(ref.sum())} visible of {len(ref)})"
         )
     return CheckResult(
         "texel_visibility_vs_open3d", cases, worst, ">= 0.99", worst >= 0.99,

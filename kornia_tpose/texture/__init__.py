@@ -9,7 +9,6 @@ from kornia_tpose.texture.mapper import (
 )
 from kornia_tpose.texture.obj import UVLayout, layout_digest, load_uv_obj
 from kornia_tpose.texture.visibility import (
-    PLANE_MARGIN,
     front_facing,
     inside_image,
     texel_occlusion,
@@ -17,7 +16,6 @@ from kornia_tpose.texture.visibility import (
 )
 
 __all__ = [
-    "PLANE_MARGIN",
     "TextureMapper",
     "TextureMaps",
     "UVAtlas",

@@ -30,7 +30,7 @@ from kornia_tpose.geometry.camera import WeakPerspectiveCamera, pixels_to_normal
 from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import load_uv_obj
-from kornia_tpose.texture.visibility import front_facing, inside_image, texel_occlusion
+from kornia_tpose.texture.visibility import inside_image, texel_occlusion
 
 __all__ = ["TextureMaps", "TextureMapper", "extract_texture_maps", "texel_points"]
 
@@ -77,10 +77,20 @@ def texel_points(
         ...              torch.tensor([[0.5, 0.25, 0.25]]))
         tensor([[[0.2500, 0.2500, 0.0000]]])
     """
-    batch, count = vertices.shape[0], texel_faces.shape[0]
-    corners = faces[texel_faces].reshape(-1)
-    tri = vertices[:, corners].reshape(batch, count, 3, 3)
-    return (texel_bary[None, :, :, None] * tri).sum(-2)
+    batch, num_verts = vertices.shape[0], vertices.shape[1]
+    count = texel_faces.shape[0]
+    # One sparse product for the whole batch, P = S V with S (M, N) holding each texel's
+    # three barycentric weights: much faster than gathering corners, forward and backward.
+    rows = torch.arange(count, device=vertices.device).repeat_interleave(3)
+    weights = torch.sparse_coo_tensor(
+        torch.stack([rows, faces[texel_faces].reshape(-1)]),
+        texel_bary.reshape(-1).to(vertices.dtype),
+        (count, num_verts),
+        check_invariants=False,
+    ).coalesce()
+    stacked = vertices.permute(1, 0, 2).reshape(num_verts, batch * 3)
+    points = torch.sparse.mm(weights, stacked)
+    return points.view(count, batch, 3).permute(1, 0, 2).contiguous()
 
 
 def _camera_frame(camera: Camera, points: torch.Tensor) -> torch.Tensor:
@@ -174,18 +184,13 @@ def _extract(
         perspective = isinstance(camera, PinholeCamera)
         texel_screen = screen.detach()
         mesh_screen = _to_screen(camera, vertices.detach(), image_size)
-        fragments = rasterize(
-            mesh_screen, faces, image_size, perspective=perspective, cull_backfaces=True
-        )
         extent = vertices.detach().amax(1) - vertices.detach().amin(1)
         tolerance = depth_tolerance * extent.norm(dim=-1)
         visible = inside_image(texel_screen, image_size)
         if perspective:
             visible &= texel_screen[..., 2] > 0
-        visible &= front_facing(mesh_screen, faces)[:, texel_faces]
         visible &= ~texel_occlusion(
-            texel_screen, texel_faces, mesh_screen, faces, fragments.pix_to_face,
-            fragments.zbuf, tolerance, perspective, active=visible,
+            texel_screen, mesh_screen, faces, tolerance, image_size, perspective, active=visible
         )
         if min_cos_angle is not None:
             cam_vertices = _camera_frame(camera, vertices.detach())
@@ -193,10 +198,10 @@ def _extract(
             cosine = _facing_cosine(camera, cam_vertices, faces, texel_faces, cam_texels)
             visible &= cosine >= min_cos_angle
         if erode > 0:
-            mask = fragments.mask[:, None].to(images.dtype)
+            silhouette = rasterize(mesh_screen, faces, image_size, perspective=perspective).mask
             kernel = torch.ones(2 * erode + 1, 2 * erode + 1, dtype=images.dtype,
                                 device=images.device)
-            core = kornia.morphology.erosion(mask, kernel)[:, 0]
+            core = kornia.morphology.erosion(silhouette[:, None].to(images.dtype), kernel)[:, 0]
             visible &= _nearest(core, texel_screen) > 0.5
         if person_mask is not None:
             visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5
@@ -258,7 +263,7 @@ def extract_texture_maps(
     camera: Camera,
     atlas: UVAtlas,
     *,
-    depth_tolerance: float = 0.002,
+    depth_tolerance: float = 1e-4,
     min_cos_angle: float | None = None,
     erode: int = 0,
     person_mask: torch.Tensor | None = None,
@@ -273,12 +278,15 @@ def extract_texture_maps(
     * it projects inside the image (``0 <= u <= W - 1``, ``0 <= v <= H - 1``, so that
       no bilinear tap falls in the zero padding) and, for a perspective camera, in
       front of it;
-    * its face is turned towards the camera and no surface is nearer than its depth
-      by more than ``depth_tolerance * d`` at its projected position, ``d`` the
-      diagonal of the posed mesh's bounding box (see
-      :mod:`kornia_tpose.texture.visibility`). The mesh is taken to be closed (as
-      body models are): the z-buffer holds front faces only (back-face culling), the
-      nearest surface of a closed mesh being always a front face;
+    * its line of sight is free: no face of the mesh covers its projected position
+      at a depth nearer than its own by more than ``depth_tolerance * d``, ``d`` the
+      diagonal of the posed mesh's bounding box. This is ray casting, evaluated
+      exactly at the texel's position (not at pixel centres; see
+      :mod:`kornia_tpose.texture.visibility`), so it does not depend on the image
+      resolution. On a closed mesh (SMPL, the synthetic body) it hides the texels of
+      faces turned away from the camera, whose line of sight crosses the body; for a
+      mesh with holes pass ``min_cos_angle=0.0`` so that the inside of the surface,
+      seen through a hole, does not count;
     * ``min_cos_angle`` (optional): the cosine between its face's outward normal and
       the direction to the camera is at least this (grazing texels sample the
       background);
@@ -294,7 +302,9 @@ def extract_texture_maps(
         camera: a :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera` or a
             kornia ``PinholeCamera`` of the images' size, ``B`` cameras.
         atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of the mesh's UV layout.
-        depth_tolerance: depth slack as a fraction of the mesh's bounding-box diagonal.
+        depth_tolerance: depth slack as a fraction of the mesh's bounding-box diagonal
+            (the default, 1e-4, is 0.2 mm on a person: it only absorbs rounding, since
+            the test is exact at the texel's position).
         min_cos_angle: reject texels facing the camera less than this; ``None`` keeps all.
         erode: silhouette erosion in pixels; ``0`` for none.
         person_mask: optional ``(B, 1, H, W)`` mask of the person.
@@ -358,7 +368,7 @@ class TextureMapper(nn.Module):
         faces: torch.Tensor,
         atlas: UVAtlas,
         *,
-        depth_tolerance: float = 0.002,
+        depth_tolerance: float = 1e-4,
         min_cos_angle: float | None = None,
         erode: int = 0,
     ) -> None:
@@ -382,7 +392,7 @@ class TextureMapper(nn.Module):
         path: str | Path,
         resolution: int,
         *,
-        depth_tolerance: float = 0.002,
+        depth_tolerance: float = 1e-4,
         min_cos_angle: float | None = None,
         erode: int = 0,
     ) -> TextureMapper:

@@ -1,37 +1,33 @@
-"""Per-texel visibility: is a surface point the one the camera sees at its pixel?
+"""Per-texel visibility: does the line of sight from a surface point meet the mesh?
 
 A texel's 3D point ``P`` projects to the continuous screen position ``p = (u, v)``
-with depth ``z``. It is visible when no other surface lies in front of it along its
-line of sight. Two rules decide, both exact for closed, consistently oriented
-meshes (SMPL, the synthetic body) away from silhouettes:
+with depth ``z``. It is **occluded** when some face of the mesh covers ``p`` (the
+screen triangle contains it, edges included) and is nearer than ``z - tolerance``
+there. That is ray casting done in screen space: the line of sight of ``p`` is the
+set of points that project to ``p``, so a face crosses it exactly when its screen
+triangle contains ``p``, and the face's depth there is its plane evaluated at ``p``
+(``depth`` is affine in ``(u, v)`` for the weak-perspective camera, ``1 / depth``
+for a perspective one). No z-buffer is involved, so the answer does not depend on
+the image resolution: faces smaller than a pixel, slivers in folds and the curves
+where two closed parts of a mesh intersect are all found, and the result equals
+open3d ray casting (``RaycastingScene``, rays from the texel towards the camera) on
+all but a few texels in ten thousand (:mod:`kornia_tpose.reference.texture`).
 
-* **Facing.** A texel on a face turned away from the camera is hidden: the line
-  of sight from it enters the body and has to leave it through a nearer face.
-* **Occlusion.** The rasterizer knows the nearest face at pixel centres only, so
-  the surface in front of ``p`` is reconstructed from the faces seen at the four
-  pixel centres ``q`` around ``p`` (``floor(u) + {0, 1}``, ``floor(v) + {0, 1}``).
-  A candidate face ``c`` (not the texel's own face ``o``) occludes the texel when
-  it is nearer by more than the tolerance both *at p* (``c``'s plane evaluated at
-  ``p``, trusted only when ``p`` is inside ``c`` or close to it: every barycentric
-  coordinate ``>= -PLANE_MARGIN``) and *at q* (the z-buffer at ``q`` against ``o``'s
-  plane evaluated at ``q``). Planes are linear in screen space for the
-  weak-perspective camera (``1 / z`` linear for a perspective one).
-
-Reading the z-buffer at the nearest pixel centre instead would make an error of
-half a pixel times the surface's depth slope, which on grazing surfaces (near the
-silhouette, where many texels crowd together) exceeds any sensible tolerance. The
-two-sided test removes it: on the texel's own, convex surface a neighbouring face's
-plane can overshoot at ``p`` but the z-buffer at ``q`` lies behind ``o``'s plane;
-a real occluder is nearer in both. This agrees with open3d ray casting on about
-99.9% of the texels of overlapping spheres and on about 95-99.2% of those of the
-synthetic body (:mod:`kornia_tpose.reference.texture`); the rest are within a
-pixel of a silhouette, of an occlusion boundary or of a curve where two closed
-parts of the mesh intersect.
+Finding the faces that cover each point, without a loop over either: the points
+are sorted into cells of ``1 / ROW_CELLS`` pixel rows by ``1 / COLUMN_CELLS`` pixel
+columns; every face is cut into the cell rows it spans; on each row the part of
+the triangle inside the row spans a range of columns, hence one contiguous run of
+the sorted points. The face is tested against that run (a ``WINDOW`` of points at a
+time, so that the face's coefficients broadcast instead of being gathered): first
+its depth plane (most pairs are a point in front of the face, or on it), then, for
+the pairs where the face is nearer, the barycentric coordinates. Work is done a
+few views and a bounded number of pairs at a time, so that the temporaries stay in
+the CPU caches (this machine-independent blocking matters more than the operation
+count on memory-bound CPUs).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
@@ -39,17 +35,24 @@ import torch
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
 
 __all__ = [
-    "PLANE_MARGIN",
-    "face_planes",
+    "COLUMN_CELLS",
+    "ROW_CELLS",
+    "WINDOW",
     "front_facing",
     "inside_image",
     "texel_occlusion",
     "texel_occlusion_naive",
 ]
 
-#: How far outside a candidate face's screen triangle (in barycentric units) its
-#: plane is still trusted to give the surface depth at a texel's position.
-PLANE_MARGIN = 0.5
+#: Point cells per pixel along a row and per pixel along a column.
+COLUMN_CELLS = 4
+ROW_CELLS = 1
+#: Points tested against one face at once (a run shorter than this is padded with the
+#: points after it, which are tested too: every tested pair is a true test).
+WINDOW = 4
+# Views whose points are sorted together, and (face, point window) pairs per block.
+_POINTS_PER_CHUNK = 1 << 17
+_WINDOWS_PER_BLOCK = 1 << 15
 
 
 def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -103,205 +106,309 @@ def front_facing(screen_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Te
     return d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0] < 0
 
 
-def face_planes(
-    screen_vertices: torch.Tensor, faces: torch.Tensor, perspective: bool = False
-) -> torch.Tensor:
-    """Affine screen-space functions of every face: two barycentrics and the depth.
-
-    Args:
-        screen_vertices: ``(B, N, 3)`` ``(u, v, depth)``.
-        faces: ``(F, 3)`` int64.
-        perspective: interpolate ``1 / depth`` (perspective) instead of ``depth``.
-
-    Returns:
-        ``(B, F, 3, 3)``: row ``r`` holds ``(a, b, c)`` with value ``a u + b v + c``;
-        rows are the barycentric weight of corner 0, of corner 1 (corner 2's is one
-        minus both) and the interpolated ``depth`` (or ``1 / depth``). Degenerate faces
-        (zero screen area) get ``-inf`` weights and ``nan`` depths.
-    """
-    batch = screen_vertices.shape[0]
-    corners = screen_vertices[:, faces.reshape(-1)].reshape(batch, -1, 3, 3)
-    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = corners.permute(2, 3, 0, 1).contiguous()
-    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    degenerate = area.abs() <= 1e-12
-    inv = 1.0 / torch.where(degenerate, torch.ones_like(area), area)
-    if perspective:
-        az, bz, cz = 1.0 / az, 1.0 / bz, 1.0 / cz
-    wa = ((by - cy) * inv, (cx - bx) * inv, (bx * cy - by * cx) * inv)
-    wb = ((cy - ay) * inv, (ax - cx) * inv, (cx * ay - cy * ax) * inv)
-    da, db = az - cz, bz - cz
-    depth = (da * wa[0] + db * wb[0], da * wa[1] + db * wb[1], da * wa[2] + db * wb[2] + cz)
-    planes = torch.stack([*wa, *wb, *depth], dim=-1).reshape(batch, -1, 3, 3)
-    dead = torch.tensor(
-        [[0.0, 0.0, -torch.inf], [0.0, 0.0, -torch.inf], [torch.nan] * 3],
-        dtype=area.dtype, device=area.device,
-    )
-    return torch.where(degenerate[..., None, None], dead, planes)
-
-
 def _check_inputs(
     texel_screen: torch.Tensor,
-    texel_faces: torch.Tensor,
     screen_vertices: torch.Tensor,
     faces: torch.Tensor,
-    pix_to_face: torch.Tensor,
-    zbuf: torch.Tensor,
     tolerance: torch.Tensor,
-) -> dict[str, int]:
+    image_size: Sequence[int],
+    active: torch.Tensor | None,
+) -> tuple[int, int]:
     check_floating(texel_screen, "texel_screen")
     dims = check_shape(texel_screen, ["B", "M", 3], "texel_screen")
-    check_shape(texel_faces, ["M"], "texel_faces", dims)
     check_floating(screen_vertices, "screen_vertices", texel_screen.dtype)
     check_shape(screen_vertices, ["B", "N", 3], "screen_vertices", dims)
     check_shape(faces, ["F", 3], "faces", dims)
-    check_shape(pix_to_face, ["B", "H", "W"], "pix_to_face", dims)
-    check_shape(zbuf, ["B", "H", "W"], "zbuf", dims)
+    if faces.dtype != torch.int64:
+        raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
+    check_floating(tolerance, "tolerance", texel_screen.dtype)
     check_shape(tolerance, ["B"], "tolerance", dims)
+    if active is not None:
+        check_shape(active, ["B", "M"], "active", dims)
+        if active.dtype != torch.bool:
+            raise TypeError(f"active: expected dtype torch.bool, got {active.dtype}")
     check_same_device(
-        {
-            "texel_screen": texel_screen,
-            "texel_faces": texel_faces,
-            "screen_vertices": screen_vertices,
-            "faces": faces,
-            "pix_to_face": pix_to_face,
-            "zbuf": zbuf,
-            "tolerance": tolerance,
-        }
+        {"texel_screen": texel_screen, "screen_vertices": screen_vertices, "faces": faces,
+         "tolerance": tolerance, "active": active}
     )
-    return dims
+    if (
+        not isinstance(image_size, (tuple, list))
+        or len(image_size) != 2
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in image_size)
+    ):
+        raise ValueError(f"image_size: expected (H, W) with two positive ints, got {image_size!r}")
+    return int(image_size[0]), int(image_size[1])
 
 
 @torch.no_grad()
 def texel_occlusion(
     texel_screen: torch.Tensor,
-    texel_faces: torch.Tensor,
     screen_vertices: torch.Tensor,
     faces: torch.Tensor,
-    pix_to_face: torch.Tensor,
-    zbuf: torch.Tensor,
     tolerance: torch.Tensor,
+    image_size: Sequence[int],
     perspective: bool = False,
     active: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Whether another surface lies in front of each texel (see the module text).
+    """Whether a face of the mesh lies in front of each texel (see the module text).
 
     Args:
         texel_screen: ``(B, M, 3)`` texel ``(u, v, depth)`` (pixels, camera depth).
-        texel_faces: ``(M,)`` the face each texel lies on.
-        screen_vertices: ``(B, N, 3)`` the mesh's ``(u, v, depth)``.
-        faces: ``(F, 3)`` the mesh's faces.
-        pix_to_face: ``(B, H, W)`` the rasterizer's nearest face per pixel (``-1``
-            background), rasterized from ``screen_vertices`` and ``faces``.
-        zbuf: ``(B, H, W)`` the rasterizer's depth per pixel.
-        tolerance: ``(B,)`` depth slack: a face occludes a texel only when it is nearer
-            by more than this.
-        perspective: whether the depth is a perspective camera's z (interpolate
-            ``1 / z``) or a weak-perspective depth (interpolate ``z``).
-        active: optional ``(B, M)`` bool; texels where it is ``False`` (already known
-            to be hidden) are skipped and reported as not occluded.
+        screen_vertices: ``(B, N, 3)`` the mesh's ``(u, v, depth)``, one mesh per view.
+        faces: ``(F, 3)`` int64, the mesh's faces (either winding; all faces occlude).
+        tolerance: ``(B,)`` depth slack: a face occludes a texel only where it is nearer
+            than the texel's depth by more than this (in depth units), so that the
+            texel's own face and its neighbours never do.
+        image_size: ``(H, W)``; texels are looked up only where they project inside the
+            image (see :func:`inside_image`) and reported as not occluded elsewhere.
+        perspective: whether the depth is a perspective camera's z (``1 / z`` is then
+            the affine screen-space quantity; faces with a corner at ``z <= 0`` are
+            skipped, as the rasterizer does) or a weak-perspective depth.
+        active: optional ``(B, M)`` bool; texels where it is ``False`` (already known to
+            be hidden) are skipped and reported as not occluded.
 
     Returns:
-        ``(B, M)`` bool, ``True`` where a candidate face at the texel's position is
-        nearer than its depth by more than ``tolerance``. Not differentiable.
+        ``(B, M)`` bool, ``True`` where a face covers the texel's screen position and is
+        nearer there than its depth minus ``tolerance``. Not differentiable.
 
     Convention:
-        Pixel ``(row y, col x)`` is the rasterizer's sample at ``(u, v) = (x, y)``;
-        the four candidates are the pixels ``(floor(v) + i, floor(u) + j)``,
-        ``i, j in {0, 1}``, clamped to the image.
+        Screen positions are OpenCV pixels (``u`` right, ``v`` down, pixel centres at
+        integers) and depth grows away from the camera. A point on a face's edge or
+        corner is covered by it. Faces of zero screen area cover nothing.
+
+    Example:
+        >>> screen = torch.tensor([[[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [0.0, 4.0, 1.0]]])
+        >>> texels = torch.tensor([[[1.0, 1.0, 2.0], [1.0, 1.0, 1.0], [3.5, 3.5, 2.0]]])
+        >>> texel_occlusion(texels, screen, torch.tensor([[0, 1, 2]]),
+        ...                 torch.tensor([0.01]), (5, 5))
+        tensor([[ True, False, False]])
     """
-    _check_inputs(
-        texel_screen, texel_faces, screen_vertices, faces, pix_to_face, zbuf, tolerance
-    )
+    height, width = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
+                                  active)
     batch, count = texel_screen.shape[:2]
-    height, width = pix_to_face.shape[1:]
-    u, v, z = texel_screen.unbind(-1)
-    x0, y0 = torch.floor(u).long(), torch.floor(v).long()
-    offsets = torch.tensor([0, 1], device=u.device)
-    xs = (x0[..., None, None] + offsets[None, None, None, :]).clamp(0, width - 1)
-    ys = (y0[..., None, None] + offsets[None, None, :, None]).clamp(0, height - 1)
-    xs, ys = (t.reshape(batch, count, 4) for t in torch.broadcast_tensors(xs, ys))
-    flat = (ys * width + xs).reshape(batch, count * 4)
-    cand = torch.gather(pix_to_face.reshape(batch, -1), 1, flat).reshape(batch, count, 4)
-    pairs = (cand >= 0) & (cand != texel_faces[None, :, None])
+    query = inside_image(texel_screen, (height, width))
     if active is not None:
-        check_shape(active, [batch, count], "active")
-        pairs &= active[..., None]
-    index = torch.nonzero(pairs.reshape(-1)).squeeze(1)  # flat (b, m, k)
-    texel = index // 4  # flat (b, m)
-    b = texel // count
-    planes = face_planes(screen_vertices, faces, perspective).reshape(-1, 9)
-    num_faces = faces.shape[0]
-    other = planes.index_select(0, b * num_faces + cand.reshape(-1).take(index)).T  # (9, P)
-    own_face = b * num_faces + texel_faces.take(texel % count)
-    own = planes.index_select(0, own_face)[:, 6:].T  # (3, P)
-    pu, pv, pz = u.reshape(-1).take(texel), v.reshape(-1).take(texel), z.reshape(-1).take(texel)
-    wa = other[0] * pu + other[1] * pv + other[2]
-    wb = other[3] * pu + other[4] * pv + other[5]
-    depth_p = other[6] * pu + other[7] * pv + other[8]
-    least = torch.minimum(torch.minimum(wa, wb), 1.0 - wa - wb)
-    pixel = flat.reshape(-1).take(index)
-    own_q = own[0] * (pixel % width).to(u.dtype) + own[1] * (pixel // width).to(u.dtype) + own[2]
-    if perspective:
-        depth_p, own_q = 1.0 / depth_p, 1.0 / own_q
-    tol = tolerance.take(b)
-    near = (least >= -PLANE_MARGIN) & (depth_p < pz - tol)
-    near &= zbuf.reshape(-1).take(b * (height * width) + pixel) < own_q - tol
-    out = torch.zeros(batch * count, dtype=torch.bool, device=u.device)
-    out[texel[near]] = True
-    return out.reshape(batch, count)
+        query &= active
+    out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
+    step = max(1, _POINTS_PER_CHUNK // max(count, 1))
+    for first in range(0, batch, step):
+        views = slice(first, min(first + step, batch))
+        out[views] = _occlusion_chunk(
+            texel_screen[views], screen_vertices[views], faces, tolerance[views],
+            (height, width), perspective, query[views],
+        )
+    return out
 
 
 def texel_occlusion_naive(
     texel_screen: torch.Tensor,
-    texel_faces: torch.Tensor,
     screen_vertices: torch.Tensor,
     faces: torch.Tensor,
-    pix_to_face: torch.Tensor,
-    zbuf: torch.Tensor,
     tolerance: torch.Tensor,
+    image_size: Sequence[int],
     perspective: bool = False,
+    active: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Loop reference of :func:`texel_occlusion` (same contract; slow, for tests)."""
-    _check_inputs(
-        texel_screen, texel_faces, screen_vertices, faces, pix_to_face, zbuf, tolerance
-    )
+    """Loop reference of :func:`texel_occlusion` (same contract; slow, for tests).
+
+    Every queried texel is tested against every face, in float64, with barycentric
+    coordinates from signed areas.
+    """
+    height, width = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
+                                  active)
     batch, count = texel_screen.shape[:2]
-    height, width = pix_to_face.shape[1:]
-
-    def plane(face: int, b: int, x: float, y: float) -> tuple[float, float]:
-        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (
-            [float(t) for t in screen_vertices[b, int(i)]] for i in faces[face]
-        )
-        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        if abs(area) <= 1e-12:
-            return float("nan"), -float("inf")
-        wa = ((bx - x) * (cy - y) - (by - y) * (cx - x)) / area
-        wb = ((cx - x) * (ay - y) - (cy - y) * (ax - x)) / area
-        wc = 1.0 - wa - wb
-        if perspective:
-            depth = 1.0 / (wa / az + wb / bz + wc / cz)
-        else:
-            depth = wa * az + wb * bz + wc * cz
-        return depth, min(wa, wb, wc)
-
+    query = inside_image(texel_screen, (height, width))
+    if active is not None:
+        query &= active
     out = torch.zeros(batch, count, dtype=torch.bool)
     for b in range(batch):
-        tol = float(tolerance[b])
+        tri = screen_vertices[b].double().cpu()[faces.cpu()]  # (F, 3 corners, 3)
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (tri[:, k].T for k in range(3))
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        usable = area != 0
+        if perspective:
+            usable &= (az > 0) & (bz > 0) & (cz > 0)
         for m in range(count):
+            if not query[b, m]:
+                continue
             u, v, z = (float(t) for t in texel_screen[b, m])
-            own = int(texel_faces[m])
-            x0, y0 = math.floor(u), math.floor(v)
-            for y in (min(max(y0, 0), height - 1), min(max(y0 + 1, 0), height - 1)):
-                for x in (min(max(x0, 0), width - 1), min(max(x0 + 1, 0), width - 1)):
-                    face = int(pix_to_face[b, y, x])
-                    if face < 0 or face == own:
-                        continue
-                    depth_p, least = plane(face, b, u, v)
-                    own_q, _ = plane(own, b, float(x), float(y))
-                    if (
-                        least >= -PLANE_MARGIN
-                        and depth_p < z - tol
-                        and float(zbuf[b, y, x]) < own_q - tol
-                    ):
-                        out[b, m] = True
+            wa = ((bx - u) * (cy - v) - (by - v) * (cx - u)) / area
+            wb = ((cx - u) * (ay - v) - (cy - v) * (ax - u)) / area
+            wc = ((ax - u) * (by - v) - (ay - v) * (bx - u)) / area
+            inside = (wa >= 0) & (wb >= 0) & (wc >= 0)
+            if perspective:
+                depth = 1.0 / (wa / az + wb / bz + wc / cz)
+            else:
+                depth = wa * az + wb * bz + wc * cz
+            nearer = depth < z - float(tolerance[b])
+            out[b, m] = bool((usable & inside & nearer).any())
     return out.to(texel_screen.device)
+
+
+def _sorted_points(
+    texel_screen: torch.Tensor,
+    tolerance: torch.Tensor,
+    grid: tuple[int, int],
+    perspective: bool,
+    query: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The queried points sorted by cell.
+
+    Returns their flat ids ``b * M + m`` ``(P,)``, their data ``(3, P + WINDOW)``
+    (``u``, ``v`` and the depth limit, ``z - tolerance``, or its inverse for a
+    perspective camera; NaN padding at the end) and the end of every cell's run
+    ``(B * rows * cols,)``.
+    """
+    batch, count = texel_screen.shape[:2]
+    rows, cols = grid
+    ids = query.reshape(-1).nonzero().squeeze(1)
+    points = texel_screen.reshape(-1, 3).index_select(0, ids)
+    view = torch.div(ids, count, rounding_mode="floor")
+    col = (points[:, 0] * COLUMN_CELLS).long().clamp_(0, cols - 1)
+    row = (points[:, 1] * ROW_CELLS).long().clamp_(0, rows - 1)
+    cell, order = torch.sort((view * rows + row) * cols + col)
+    ends = torch.bincount(cell, minlength=batch * rows * cols).cumsum_(0)
+    points = points.index_select(0, order)
+    limit = points[:, 2] - tolerance.index_select(0, view.index_select(0, order))
+    if perspective:  # compare inverse depths; nothing is nearer than a depth <= 0
+        limit = torch.where(limit > 0, limit.reciprocal(), torch.inf)
+    data = torch.stack([points[:, 0], points[:, 1], limit])
+    data = torch.cat([data, data.new_full((3, WINDOW), torch.nan)], dim=1)
+    return ids.index_select(0, order), data, ends
+
+
+def _face_coefficients(corner: torch.Tensor, perspective: bool) -> torch.Tensor:
+    """Per-face coefficients ``(9, K)`` from corners ``(coordinate, corner, K)``.
+
+    Rows: corner 2's ``(u, v)``; the ``(du, dv)`` slopes of the barycentric weights of
+    corners 0 and 1; the depth plane (value at corner 2 and its two slopes; inverse
+    depth when ``perspective``); ``du, dv`` are offsets from corner 2.
+    """
+    x, y, z = corner[0], corner[1], corner[2]
+    ax, ay, bx, by = x[0] - x[2], y[0] - y[2], x[1] - x[2], y[1] - y[2]
+    inv = (ax * by - ay * bx).reciprocal_()
+    wa_u, wa_v, wb_u, wb_v = by * inv, -bx * inv, -ay * inv, ax * inv
+    depth = z.reciprocal() if perspective else z
+    da, db = depth[0] - depth[2], depth[1] - depth[2]
+    return torch.stack(
+        [x[2], y[2], wa_u, wa_v, wb_u, wb_v, depth[2], da * wa_u + db * wb_u,
+         da * wa_v + db * wb_v]
+    )
+
+
+def _row_columns(
+    x: torch.Tensor, y: torch.Tensor, top: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Extent in ``x`` of triangles ``(x, y)`` ``(3, R)`` within the bands ``[top, top + 1]``.
+
+    The triangle's part inside a band is bounded by its edges clipped to the band:
+    the extreme ``x`` over the clipped segments of the edges that cross it. Each edge
+    is clipped by clamping ``y`` to its own range (a flat edge gives its first corner;
+    its second is the next edge's first).
+    """
+    nx, ny = x.roll(-1, 0), y.roll(-1, 0)
+    dy = ny - y
+    flat = dy == 0
+    step = (nx - x) / torch.where(flat, torch.ones_like(dy), dy)
+    low_y, high_y = torch.minimum(y, ny), torch.maximum(y, ny)
+    bottom = top + 1
+    at_top = torch.addcmul(x, torch.minimum(torch.maximum(top, low_y), high_y) - y, step)
+    at_bottom = torch.addcmul(x, torch.minimum(torch.maximum(bottom, low_y), high_y) - y, step)
+    at_top = torch.where(flat, x, at_top)
+    at_bottom = torch.where(flat, x, at_bottom)
+    away = (low_y > bottom) | (high_y < top)
+    low = torch.minimum(at_top, at_bottom).masked_fill_(away, torch.inf).amin(0)
+    high = torch.maximum(at_top, at_bottom).masked_fill_(away, -torch.inf).amax(0)
+    return low, high
+
+
+def _occlusion_chunk(
+    texel_screen: torch.Tensor,
+    screen_vertices: torch.Tensor,
+    faces: torch.Tensor,
+    tolerance: torch.Tensor,
+    image_size: tuple[int, int],
+    perspective: bool,
+    query: torch.Tensor,
+) -> torch.Tensor:
+    batch, count = texel_screen.shape[:2]
+    rows, cols = image_size[0] * ROW_CELLS, image_size[1] * COLUMN_CELLS
+    device = texel_screen.device
+    ids, data, ends = _sorted_points(texel_screen, tolerance, (rows, cols), perspective, query)
+    out = torch.zeros(batch * count, dtype=torch.bool, device=device)
+    if ids.numel() == 0 or faces.numel() == 0:
+        return out.view(batch, count)
+    num_faces, num_verts = faces.shape[0], screen_vertices.shape[1]
+    index = faces.t()[:, None, :] + num_verts * torch.arange(batch, device=device)[:, None]
+    corner = screen_vertices.reshape(-1, 3).t().index_select(1, index.reshape(-1))
+    corner = corner.view(3, 3, batch * num_faces)  # (coordinate, corner, b * F + f)
+    gx, gy = corner[0] * COLUMN_CELLS, corner[1] * ROW_CELLS
+    row0 = gy.amin(0).floor_().clamp_(min=0)
+    row1 = gy.amax(0).floor_().clamp_(max=rows - 1)
+    x, y = corner[0], corner[1]
+    area = (x[0] - x[2]) * (y[1] - y[2]) - (y[0] - y[2]) * (x[1] - x[2])
+    keep = (row0 <= row1) & (gx.amax(0) >= 0) & (gx.amin(0) < cols) & (area != 0)
+    if perspective:
+        keep &= corner[2].amin(0) > 0
+    sel = keep.nonzero().squeeze(1)
+    if sel.numel() == 0:
+        return out.view(batch, count)
+    coef = _face_coefficients(corner.index_select(2, sel), perspective)
+    # Every face cut into the cell rows it spans, and the run of points each row covers.
+    row0 = row0.index_select(0, sel).long()
+    heights = row1.index_select(0, sel).long() - row0 + 1
+    face = torch.repeat_interleave(heights)
+    start = (heights.cumsum(0) - heights).index_select(0, face)
+    row = row0.index_select(0, face) + torch.arange(face.shape[0], device=device) - start
+    picked = sel.index_select(0, face)
+    low, high = _row_columns(
+        gx.index_select(1, picked), gy.index_select(1, picked), row.to(gx.dtype)
+    )
+    col0 = (low - 1e-3).floor_().clamp_(min=0).long()
+    col1 = (high + 1e-3).floor_().clamp_(max=cols - 1).long()
+    base = (torch.div(picked, num_faces, rounding_mode="floor") * rows + row) * cols
+    first = base + col0
+    lo = torch.where(first > 0, ends.index_select(0, (first - 1).clamp_(min=0)), 0)
+    hi = ends.index_select(0, (base + col1).clamp_(min=0))
+    runs = torch.where(col0 <= col1, hi - lo, 0)
+    # Windows of WINDOW points, each tested against one face.
+    windows = torch.div(runs + (WINDOW - 1), WINDOW, rounding_mode="floor")
+    owner = torch.repeat_interleave(windows)
+    offset = torch.arange(owner.shape[0], device=device)
+    offset -= (windows.cumsum(0) - windows).index_select(0, owner)
+    window_start = lo.index_select(0, owner) + WINDOW * offset
+    window_face = face.index_select(0, owner)
+    hit = torch.zeros(data.shape[1], dtype=torch.bool, device=device)
+    for block in range(0, owner.shape[0], _WINDOWS_PER_BLOCK):
+        part = slice(block, block + _WINDOWS_PER_BLOCK)
+        _test_windows(coef, window_face[part], window_start[part], data, perspective, hit)
+    out[ids[hit[: ids.shape[0]]]] = True
+    return out.view(batch, count)
+
+
+def _test_windows(
+    coef: torch.Tensor,
+    face: torch.Tensor,
+    start: torch.Tensor,
+    data: torch.Tensor,
+    perspective: bool,
+    hit: torch.Tensor,
+) -> None:
+    """Mark in ``hit`` the points of windows ``start`` covered by, and behind, ``face``."""
+    index = start[None, :] + torch.arange(WINDOW, device=start.device)[:, None]  # (WINDOW, n)
+    c = coef.index_select(1, face)
+    du = data[0].take(index) - c[0]
+    dv = data[1].take(index) - c[1]
+    depth = torch.addcmul(torch.addcmul(c[6], c[7], du), c[8], dv)
+    limit = data[2].take(index)
+    nearer = depth > limit if perspective else depth < limit
+    pick = nearer.view(-1).nonzero().squeeze(1)
+    if pick.numel() == 0:
+        return
+    column = pick % face.shape[0]
+    du, dv = du.view(-1).index_select(0, pick), dv.view(-1).index_select(0, pick)
+    w = c[2:6].index_select(1, column)
+    wa = torch.addcmul(w[0] * du, w[1], dv)
+    wb = torch.addcmul(w[2] * du, w[3], dv)
+    inside = (wa >= 0) & (wb >= 0) & (wa + wb <= 1)
+    hit[index.view(-1).index_select(0, pick[inside])] = True

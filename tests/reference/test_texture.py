@@ -14,12 +14,6 @@ def test_texture_sampling_vs_cv2_remap():
     assert result.passed, result
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 96.5-99.2% agreement per case on the synthetic body (>= 99% required): "
-    "texels within a pixel of the silhouettes of its feet and hands and of the overlaps "
-    "of its tubes disagree",
-)
 def test_texel_visibility_vs_open3d():
     pytest.importorskip("open3d")
     result = check_texel_visibility_vs_open3d(seed=0, cases=4)

@@ -170,3 +170,21 @@ def test_bad_inputs(spheres):
         extract_texture_maps(imgs, v, faces, cam, atlas, min_cos_angle=2.0)
     with pytest.raises(ValueError, match="faces: expected vertex indices"):
         extract_texture_maps(imgs, v, faces + 1000, cam, atlas)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_texel_points_equal_barycentric_loop(dtype):
+    rng = np.random.default_rng(0)
+    verts = rng.normal(size=(2, 7, 3))
+    faces = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6], [6, 0, 3]])
+    texel_faces = rng.integers(0, 4, size=11)
+    bary = rng.dirichlet(np.ones(3), size=11)
+    expected = np.zeros((2, 11, 3))
+    for b in range(2):
+        for m in range(11):
+            for k in range(3):
+                expected[b, m] += bary[m, k] * verts[b, faces[texel_faces[m], k]]
+    out = texel_points(torch.from_numpy(verts).to(dtype), torch.from_numpy(faces),
+                       torch.from_numpy(texel_faces), torch.from_numpy(bary).to(dtype))
+    assert out.dtype == dtype and out.shape == (2, 11, 3)
+    torch.testing.assert_close(out, torch.from_numpy(expected).to(dtype))

@@ -4,7 +4,7 @@ import pytest
 import torch
 from texture_scenes import camera, two_spheres
 
-from kornia_tpose.render.rasterize import rasterize
+from kornia_tpose.render.rasterize import screen_vertices_for
 from kornia_tpose.texture import (
     UVAtlas,
     extract_texture_maps,
@@ -16,23 +16,81 @@ from kornia_tpose.texture import (
 )
 
 
-def test_texel_occlusion_matches_naive_loop():
+def _sphere_scene(batch, dtype=torch.float64, perspective=False):
     verts, faces, uv, uv_faces = two_spheres(6, 8)
     atlas = UVAtlas.from_arrays(uv, uv_faces, 24, faces=faces)
     _, texel_faces, bary = atlas.texels()
-    v = torch.from_numpy(verts)[None].expand(2, -1, -1)
+    v = torch.from_numpy(verts).to(dtype)[None].expand(batch, -1, -1)
     f = torch.from_numpy(faces)
-    cam = camera(3, batch=2)
-    size = (40, 40)
-    screen = cam.to_screen(v, size)
-    texels = cam.to_screen(texel_points(v, f, texel_faces, bary), size)
-    frags = rasterize(screen, f, size)
-    tol = torch.tensor([0.01, 0.03], dtype=torch.float64)
-    fast = texel_occlusion(texels, texel_faces, screen, f, frags.pix_to_face, frags.zbuf, tol)
-    slow = texel_occlusion_naive(texels, texel_faces, screen, f, frags.pix_to_face, frags.zbuf,
-                                 tol)
+    cam = camera(3, batch=batch, dtype=dtype)
+    size = (40, 36)
+    if perspective:
+        cam = cam.to_pinhole(80.0, size)
+    screen, _ = screen_vertices_for(v, cam, size)
+    texels, _ = screen_vertices_for(texel_points(v, f, texel_faces, bary.to(dtype)), cam, size)
+    return texels, screen, f, size
+
+
+@pytest.mark.parametrize("perspective", [False, True])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_texel_occlusion_matches_naive_loop(dtype, perspective):
+    texels, screen, f, size = _sphere_scene(2, dtype, perspective)
+    tol = torch.tensor([1e-4, 0.03], dtype=dtype)
+    active = torch.rand(texels.shape[:2], generator=torch.Generator().manual_seed(0)) > 0.2
+    fast = texel_occlusion(texels, screen, f, tol, size, perspective, active=active)
+    slow = texel_occlusion_naive(texels, screen, f, tol, size, perspective, active=active)
     assert slow.any() and not slow.all()
+    assert not (fast & ~active).any()
     torch.testing.assert_close(fast, slow)
+
+
+def test_texel_occlusion_finds_sub_pixel_occluders():
+    # a triangle far smaller than a pixel, between pixel centres, in front of a big one
+    screen = torch.tensor([[[0.0, 0.0, 2.0], [9.0, 0.0, 2.0], [0.0, 9.0, 2.0],
+                            [3.3, 3.3, 1.0], [3.5, 3.3, 1.0], [3.3, 3.5, 1.0]]])
+    faces = torch.tensor([[0, 1, 2], [3, 4, 5]])
+    texels = torch.tensor([[[3.35, 3.35, 2.0], [3.6, 3.6, 2.0], [3.35, 3.35, 0.5]]])
+    out = texel_occlusion(texels, screen, faces, torch.tensor([1e-3]), (10, 10))
+    assert out.tolist() == [[True, False, False]]
+
+
+def test_texel_occlusion_edges_are_covered_and_tolerance_is_strict():
+    screen = torch.tensor([[[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [0.0, 4.0, 1.0]]],
+                          dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2]])
+    # on the hypotenuse, on a corner, just outside (all 1.0 behind the face); inside,
+    # exactly the tolerance behind it
+    texels = torch.tensor([[[2.0, 2.0, 2.0], [0.0, 0.0, 2.0], [2.01, 2.0, 2.0],
+                            [1.0, 1.0, 1.5]]], dtype=torch.float64)
+    out = texel_occlusion(texels, screen, faces, torch.tensor([0.5], dtype=torch.float64),
+                          (5, 5))
+    assert out.tolist() == [[True, True, False, False]]  # nearer by exactly 0.5: not hidden
+
+
+def test_texel_occlusion_ignores_points_outside_the_image_and_degenerate_faces():
+    screen = torch.tensor([[[0.0, 0.0, 1.0], [8.0, 0.0, 1.0], [0.0, 8.0, 1.0],
+                            [1.0, 1.0, 0.5], [2.0, 2.0, 0.5], [3.0, 3.0, 0.5]]])
+    faces = torch.tensor([[0, 1, 2], [3, 4, 5]])  # the second has zero area
+    texels = torch.tensor([[[2.0, 2.0, 3.0], [-0.5, 2.0, 3.0], [2.0, 2.0, 0.9]]])
+    out = texel_occlusion(texels, screen, faces, torch.tensor([0.0]), (9, 9))
+    assert out.tolist() == [[True, False, False]]
+
+
+def test_texel_occlusion_bad_input():
+    texels, screen, f, size = _sphere_scene(1)
+    tol = torch.tensor([0.01], dtype=torch.float64)
+    with pytest.raises(ValueError, match="texel_screen"):
+        texel_occlusion(texels[..., :2], screen, f, tol, size)
+    with pytest.raises(TypeError, match="screen_vertices"):
+        texel_occlusion(texels, screen.float(), f, tol, size)
+    with pytest.raises(TypeError, match="faces"):
+        texel_occlusion(texels, screen, f.int(), tol, size)
+    with pytest.raises(ValueError, match="tolerance"):
+        texel_occlusion(texels, screen, f, tol.expand(2), size)
+    with pytest.raises(ValueError, match="image_size"):
+        texel_occlusion(texels, screen, f, tol, (0, 10))
+    with pytest.raises(TypeError, match="active"):
+        texel_occlusion(texels, screen, f, tol, size, active=torch.ones(texels.shape[:2]))
 
 
 def test_convention_front_facing_ccw_outward_faces_camera():
