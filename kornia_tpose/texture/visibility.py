@@ -51,7 +51,7 @@ ROW_CELLS = 1
 #: points after it, which are tested too: every tested pair is a true test).
 WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
-_POINTS_PER_CHUNK = 1 << 17
+_POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
 
 
@@ -357,7 +357,7 @@ def _occlusion_chunk(
     # Every face cut into the cell rows it spans, and the run of points each row covers.
     row0 = row0.index_select(0, sel).long()
     heights = row1.index_select(0, sel).long() - row0 + 1
-    face = torch.repeat_interleave(heights)
+    face = _repeat(heights)
     start = (heights.cumsum(0) - heights).index_select(0, face)
     row = row0.index_select(0, face) + torch.arange(face.shape[0], device=device) - start
     picked = sel.index_select(0, face)
@@ -373,7 +373,7 @@ def _occlusion_chunk(
     runs = torch.where(col0 <= col1, hi - lo, 0)
     # Windows of WINDOW points, each tested against one face.
     windows = torch.div(runs + (WINDOW - 1), WINDOW, rounding_mode="floor")
-    owner = torch.repeat_interleave(windows)
+    owner = _repeat(windows)
     offset = torch.arange(owner.shape[0], device=device)
     offset -= (windows.cumsum(0) - windows).index_select(0, owner)
     window_start = lo.index_select(0, owner) + WINDOW * offset
@@ -386,6 +386,11 @@ def _occlusion_chunk(
     return out.view(batch, count)
 
 
+def _repeat(counts: torch.Tensor) -> torch.Tensor:
+    """``repeat_interleave(arange(n), counts)``, told its size (several times faster)."""
+    return torch.repeat_interleave(counts, output_size=int(counts.sum()))
+
+
 def _test_windows(
     coef: torch.Tensor,
     face: torch.Tensor,
@@ -396,11 +401,12 @@ def _test_windows(
 ) -> None:
     """Mark in ``hit`` the points of windows ``start`` covered by, and behind, ``face``."""
     index = start[None, :] + torch.arange(WINDOW, device=start.device)[:, None]  # (WINDOW, n)
+    flat = index.view(-1)
     c = coef.index_select(1, face)
-    du = data[0].take(index) - c[0]
-    dv = data[1].take(index) - c[1]
+    du = data[0].index_select(0, flat).view(index.shape) - c[0]
+    dv = data[1].index_select(0, flat).view(index.shape) - c[1]
     depth = torch.addcmul(torch.addcmul(c[6], c[7], du), c[8], dv)
-    limit = data[2].take(index)
+    limit = data[2].index_select(0, flat).view(index.shape)
     nearer = depth > limit if perspective else depth < limit
     pick = nearer.view(-1).nonzero().squeeze(1)
     if pick.numel() == 0:
@@ -411,4 +417,4 @@ def _test_windows(
     wa = torch.addcmul(w[0] * du, w[1], dv)
     wb = torch.addcmul(w[2] * du, w[3], dv)
     inside = (wa >= 0) & (wb >= 0) & (wa + wb <= 1)
-    hit[index.view(-1).index_select(0, pick[inside])] = True
+    hit[flat.index_select(0, pick[inside])] = True
