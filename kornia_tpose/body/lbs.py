@@ -426,6 +426,54 @@ def _offset_basis(weight_sums: torch.Tensor, count: int) -> torch.Tensor:
     return (scales[:, None, :, None] * eye[None, :, None, :]).reshape(3 * count, 3 * n)
 
 
+class _PlaceBody(torch.autograd.Function):
+    """The two body outputs ``(B, N, 3)`` from the skinned canonical vertices ``(B, 3, N)``.
+
+    ``vertices = R0 canonical + s shift (+ transl)`` and ``canonical``: each is one
+    product that also transposes into the ``(B, N, 3)`` layout (BLAS transposes far
+    faster than a strided copy), the offsets one more, ``(B, 3k) x (3k, 3N)`` with the
+    :func:`_offset_basis` (exact: it holds ``s``, ones and zeros). The backward gathers
+    both gradients into the coordinate-major layout with two products. It is made of
+    differentiable operations, so double backward works.
+    """
+
+    @staticmethod
+    def forward(ctx, skinned, rotation, coefficients, basis):  # noqa: ANN001, ANN205, D102
+        b = skinned.shape[0]
+        eye = torch.eye(3, dtype=skinned.dtype, device=skinned.device).expand(b, 3, 3)
+        vertices = torch.bmm(skinned.transpose(1, 2), rotation.transpose(1, 2))
+        vertices.view(b, basis.shape[1]).addmm_(coefficients, basis)
+        ctx.save_for_backward(skinned, rotation, coefficients, basis)
+        ctx.set_materialize_grads(False)  # an unused output's gradient stays None
+        return vertices, torch.bmm(skinned.transpose(1, 2), eye)
+
+    @staticmethod
+    def backward(ctx, grad_vertices, grad_canonical):  # noqa: ANN001, ANN205, D102
+        skinned, rotation, coefficients, basis = ctx.saved_tensors
+        b = skinned.shape[0]
+        eye = torch.eye(3, dtype=skinned.dtype, device=skinned.device).expand(b, 3, 3)
+        grads = [None] * 4
+        if grad_vertices is None:
+            if ctx.needs_input_grad[0] and grad_canonical is not None:
+                grads[0] = torch.bmm(eye, grad_canonical.transpose(1, 2))
+            return tuple(grads)
+        if ctx.needs_input_grad[0]:  # (BLAS is slow here unless R^T is a contiguous operand)
+            inverse = rotation.transpose(1, 2).contiguous()
+            grad_skinned = torch.bmm(inverse, grad_vertices.transpose(1, 2))
+            if grad_canonical is not None:  # in place unless double backward needs the graph
+                add = torch.baddbmm if torch.is_grad_enabled() else torch.Tensor.baddbmm_
+                grad_skinned = add(grad_skinned, eye, grad_canonical.transpose(1, 2))
+            grads[0] = grad_skinned
+        if ctx.needs_input_grad[1]:
+            grads[1] = torch.bmm(skinned, grad_vertices).transpose(1, 2)
+        flat_grad = grad_vertices.reshape(b, basis.shape[1])
+        if ctx.needs_input_grad[2]:
+            grads[2] = flat_grad @ basis.t()
+        if ctx.needs_input_grad[3]:
+            grads[3] = coefficients.t() @ flat_grad
+        return tuple(grads)
+
+
 def articulate(
     rotmats: torch.Tensor,
     v_posed: torch.Tensor,
@@ -465,19 +513,15 @@ def articulate(
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
     flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
-    canonical = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
-    # posed = R0 canonical + s shift (+ transl): one product rotates and transposes into
-    # the (B, N, 3) layout (BLAS transposes far faster than a strided copy), a second adds
-    # the offsets as (B, 6) x (6, 3N) (exact: the basis holds s, ones and zeros).
-    vertices = torch.bmm(canonical.transpose(1, 2), root_r.transpose(1, 2))
+    skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
     coefficients = shift if transl is None else torch.cat([shift, transl], dim=1)
     basis = _offset_basis(weight_sums, coefficients.shape[1] // 3)
-    vertices = vertices.view(b, basis.shape[1]).addmm_(coefficients, basis).view(vertices.shape)
+    vertices, canonical = _PlaceBody.apply(skinned, root_r, coefficients, basis)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,
         joints=joints,
-        canonical_vertices=_swap_last(canonical),
+        canonical_vertices=canonical,
         canonical_joints=world_j,
     )
 

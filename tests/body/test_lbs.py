@@ -205,3 +205,20 @@ def test_skin_vertices_backward_paths_agree(dtype, blocks):
     tol = {"atol": 1e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-12, "rtol": 0}
     for x, y in zip(fast, graph, strict=True):
         torch.testing.assert_close(x, y.detach(), **tol)
+
+
+def test_articulate_gradgradcheck(blocks):
+    rng = np.random.default_rng(6)
+    parents = [-1, 0, 1]
+    rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(2, 3, 3)))).requires_grad_()
+    v = torch.as_tensor(rng.normal(size=(2, 3, 5))).requires_grad_()
+    rest = torch.as_tensor(rng.normal(size=(2, 3, 3))).requires_grad_()
+    w = torch.as_tensor(rng.random((5, 3))).requires_grad_()
+    transl = torch.as_tensor(rng.normal(size=(2, 3))).requires_grad_()
+
+    def f(rot, v, rest, w, transl):
+        out = articulate(rot, v, rest, parents, w, transl=transl)
+        return out.vertices, out.canonical_vertices
+
+    assert torch.autograd.gradcheck(f, (rot, v, rest, w, transl))
+    assert torch.autograd.gradgradcheck(f, (rot, v, rest, w, transl))
