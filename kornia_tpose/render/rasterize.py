@@ -9,7 +9,7 @@ from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.linalg import transform_points
 
 from kornia_tpose.core.check import check_floating, check_shape, check_tensor
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_image_size
 from kornia_tpose.render.fragments import Fragments
 
 __all__ = ["rasterize", "rasterize_mesh", "screen_vertices_for", "check_raster_inputs"]
@@ -41,13 +41,7 @@ def check_raster_inputs(
                 f"faces: expected vertex indices in [0, {n - 1}] (screen_vertices has {n} "
                 f"vertices), got values in [{low}, {high}]"
             )
-    if (
-        not isinstance(image_size, (tuple, list))
-        or len(image_size) != 2
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in image_size)
-    ):
-        raise ValueError(f"image_size: expected (H, W) with two positive ints, got {image_size!r}")
-    return int(image_size[0]), int(image_size[1])
+    return check_image_size(image_size)
 
 
 # Rows of _FaceSetup.coef: edge function i is w_i = (B_i dy + C_i) + A_i dx in box-local

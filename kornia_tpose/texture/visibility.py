@@ -33,6 +33,7 @@ from collections.abc import Sequence
 import torch
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.geometry.camera import check_image_size
 
 __all__ = [
     "COLUMN_CELLS",
@@ -113,7 +114,8 @@ def _check_inputs(
     tolerance: torch.Tensor,
     image_size: Sequence[int],
     active: torch.Tensor | None,
-) -> tuple[int, int]:
+) -> tuple[tuple[int, int], torch.Tensor]:
+    """Check the arguments; return ``(H, W)`` and the texels to look up (``(B, M)`` bool)."""
     check_floating(texel_screen, "texel_screen")
     dims = check_shape(texel_screen, ["B", "M", 3], "texel_screen")
     check_floating(screen_vertices, "screen_vertices", texel_screen.dtype)
@@ -131,13 +133,11 @@ def _check_inputs(
         {"texel_screen": texel_screen, "screen_vertices": screen_vertices, "faces": faces,
          "tolerance": tolerance, "active": active}
     )
-    if (
-        not isinstance(image_size, (tuple, list))
-        or len(image_size) != 2
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in image_size)
-    ):
-        raise ValueError(f"image_size: expected (H, W) with two positive ints, got {image_size!r}")
-    return int(image_size[0]), int(image_size[1])
+    height, width = check_image_size(image_size)
+    query = inside_image(texel_screen, (height, width))
+    if active is not None:
+        query = query & active
+    return (height, width), query
 
 
 @torch.no_grad()
@@ -183,19 +183,16 @@ def texel_occlusion(
         ...                 torch.tensor([0.01]), (5, 5))
         tensor([[ True, False, False]])
     """
-    height, width = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
-                                  active)
+    size, query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
+                                active)
     batch, count = texel_screen.shape[:2]
-    query = inside_image(texel_screen, (height, width))
-    if active is not None:
-        query &= active
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
     step = max(1, _POINTS_PER_CHUNK // max(count, 1))
     for first in range(0, batch, step):
         views = slice(first, min(first + step, batch))
         out[views] = _occlusion_chunk(
-            texel_screen[views], screen_vertices[views], faces, tolerance[views],
-            (height, width), perspective, query[views],
+            texel_screen[views], screen_vertices[views], faces, tolerance[views], size,
+            perspective, query[views],
         )
     return out
 
@@ -214,12 +211,9 @@ def texel_occlusion_naive(
     Every queried texel is tested against every face, in float64, with barycentric
     coordinates from signed areas.
     """
-    height, width = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
-                                  active)
+    _, query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
+                             active)
     batch, count = texel_screen.shape[:2]
-    query = inside_image(texel_screen, (height, width))
-    if active is not None:
-        query &= active
     out = torch.zeros(batch, count, dtype=torch.bool)
     for b in range(batch):
         tri = screen_vertices[b].double().cpu()[faces.cpu()]  # (F, 3 corners, 3)
