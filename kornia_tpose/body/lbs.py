@@ -453,6 +453,8 @@ class _PlaceBody(torch.autograd.Function):
         b = skinned.shape[0]
         eye = torch.eye(3, dtype=skinned.dtype, device=skinned.device).expand(b, 3, 3)
         grads = [None] * 4
+        if grad_vertices is not None:  # e.g. the stride-0 gradient of a sum: copied once
+            grad_vertices = grad_vertices.contiguous()
         if grad_vertices is None:
             if ctx.needs_input_grad[0] and grad_canonical is not None:
                 grads[0] = torch.bmm(eye, grad_canonical.transpose(1, 2))
@@ -466,7 +468,7 @@ class _PlaceBody(torch.autograd.Function):
             grads[0] = grad_skinned
         if ctx.needs_input_grad[1]:
             grads[1] = torch.bmm(skinned, grad_vertices).transpose(1, 2)
-        flat_grad = grad_vertices.reshape(b, basis.shape[1])
+        flat_grad = grad_vertices.view(b, basis.shape[1])
         if ctx.needs_input_grad[2]:
             grads[2] = flat_grad @ basis.t()
         if ctx.needs_input_grad[3]:
