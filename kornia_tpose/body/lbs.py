@@ -245,7 +245,7 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
 #: (they stay in cache, and a block's buffer is reused rather than allocated anew: large
 #: fresh allocations cost page faults on every call), and of at least ``_MIN_BLOCK``
 #: vertices.
-_BLOCK_BYTES = 1 << 22
+_BLOCK_BYTES = 1 << 23
 _MIN_BLOCK = 128
 
 
