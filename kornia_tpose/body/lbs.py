@@ -44,6 +44,7 @@ __all__ = [
     "relative_transforms",
     "skin_vertices",
     "articulate",
+    "offset_basis",
     "lbs",
 ]
 
@@ -251,8 +252,7 @@ _MIN_BLOCK = 128
 
 def _chunks(batch: int, n: int, dtype: torch.dtype) -> list[slice]:
     """Vertex ranges whose blended transforms (``12 * batch`` values each) stay in cache."""
-    itemsize = torch.empty((), dtype=dtype).element_size()
-    size = max(_MIN_BLOCK, min(n, _BLOCK_BYTES // max(12 * batch * itemsize, 1)))
+    size = max(_MIN_BLOCK, min(n, _BLOCK_BYTES // max(12 * batch * dtype.itemsize, 1)))
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
@@ -280,10 +280,10 @@ class _BlendAndSkin(torch.autograd.Function):
 
     Inputs: ``flat`` ``(B * 12, J)`` the transforms (column-major ``(B, 4, 3)`` blocks),
     ``weights`` ``(N, J)`` and ``vertices`` ``(B, 3, N)``; output the skinned vertices
-    ``(B, 3, N)`` (all coordinate-major). The
-    blended transforms ``(B, 4, 3, N)`` (the largest intermediate of skinning) are never
-    stored whole: each block is made in a reused buffer, applied and overwritten while
-    it is in cache, and the backward recomputes them block by block. With
+    ``(B, 3, N)`` (all coordinate-major). The blended transforms ``(B, 4, 3, N)`` (the
+    largest intermediate of skinning) are never stored whole: each block is made in a
+    reused buffer, applied and overwritten while it is in cache, and the backward
+    recomputes them block by block. With
     ``create_graph=True`` the backward is made of differentiable operations (so double
     backward works); otherwise it writes into reused buffers.
     """
@@ -413,17 +413,30 @@ class LBSOutput:
     canonical_joints: torch.Tensor
 
 
-def _offset_basis(weight_sums: torch.Tensor, count: int) -> torch.Tensor:
-    """The ``(3 * count, 3 * N)`` basis of the per-vertex offsets ``s c_0 + c_1``.
+def offset_basis(weight_sums: torch.Tensor) -> torch.Tensor:
+    """The ``(6, 3 * N)`` basis of the per-vertex offsets ``s_n c_0 + c_1`` of :func:`articulate`.
 
-    Row ``3 k + i`` puts ``s`` (``k = 0``) or ones (``k = 1``) on coordinate ``i`` of every
-    vertex, so that ``[c_0, c_1] @ basis`` is ``s c_0 + c_1`` in the ``(N, 3)`` layout.
+    Args:
+        weight_sums: ``(N,)`` row sums ``s`` of the skinning weights.
+
+    Returns:
+        Row ``3 k + i`` holds ``s`` (``k = 0``) or ones (``k = 1``) at coordinate ``i`` of
+        every vertex and zeros elsewhere, so that ``[c_0, c_1] @ basis``, for
+        ``c_0, c_1`` ``(B, 3)``, is ``s_n c_0 + c_1`` for every vertex ``n`` in the
+        ``(N, 3)`` layout, flattened. Body models build it once, as a buffer.
+
+    Example:
+        >>> basis = offset_basis(torch.tensor([1.0, 0.5]))
+        >>> (torch.tensor([[1.0, 2.0, 3.0, 10.0, 20.0, 30.0]]) @ basis).view(2, 3)
+        tensor([[11.0000, 22.0000, 33.0000],
+                [10.5000, 21.0000, 31.5000]])
     """
     n = weight_sums.shape[0]
-    eye = torch.eye(3, dtype=weight_sums.dtype, device=weight_sums.device)
-    scales = weight_sums[None] if count == 1 else torch.stack([weight_sums,
-                                                                torch.ones_like(weight_sums)])
-    return (scales[:, None, :, None] * eye[None, :, None, :]).reshape(3 * count, 3 * n)
+    basis = weight_sums.new_zeros(2, 3, n, 3)
+    for i in range(3):
+        basis[0, i, :, i] = weight_sums
+        basis[1, i, :, i] = 1.0
+    return basis.view(6, 3 * n)
 
 
 class _PlaceBody(torch.autograd.Function):
@@ -432,7 +445,7 @@ class _PlaceBody(torch.autograd.Function):
     ``vertices = R0 canonical + s shift (+ transl)`` and ``canonical``: each is one
     product that also transposes into the ``(B, N, 3)`` layout (BLAS transposes far
     faster than a strided copy), the offsets one more, ``(B, 3k) x (3k, 3N)`` with the
-    :func:`_offset_basis` (exact: it holds ``s``, ones and zeros). The backward gathers
+    :func:`offset_basis` (exact: it holds ``s``, ones and zeros). The backward gathers
     both gradients into the coordinate-major layout with two products. It is made of
     differentiable operations, so double backward works.
     """
@@ -484,6 +497,7 @@ def articulate(
     lbs_weights: torch.Tensor,
     weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
+    basis: torch.Tensor | None = None,
 ) -> LBSOutput:
     """Steps 4-5 of :func:`lbs`: the kinematic chain and skinning of pose-corrected vertices.
 
@@ -502,6 +516,8 @@ def articulate(
         weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation added to the posed vertices and joints (not to the
             canonical ones).
+        basis: ``(6, 3 * N)`` the :func:`offset_basis` of ``weight_sums`` (built when
+            omitted).
     """
     b = rotmats.shape[0]
     eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device)
@@ -516,8 +532,10 @@ def articulate(
         weight_sums = lbs_weights.sum(-1)
     flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
     skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
-    coefficients = shift if transl is None else torch.cat([shift, transl], dim=1)
-    basis = _offset_basis(weight_sums, coefficients.shape[1] // 3)
+    if basis is None:
+        basis = offset_basis(weight_sums)
+    moved = torch.zeros_like(shift) if transl is None else transl
+    coefficients = torch.cat([shift, moved], dim=1)
     vertices, canonical = _PlaceBody.apply(skinned, root_r, coefficients, basis)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(

@@ -11,6 +11,7 @@ from torch import nn
 
 from kornia_tpose.body.lbs import (
     articulate,
+    offset_basis,
     pose_features,
     regress_joints,
     shaped_joints,
@@ -148,6 +149,7 @@ class SMPL(nn.Module):
         # Stored (J, N): the skinning product wants this operand contiguous.
         buffer("lbs_weights_t", weights.t())
         buffer("weight_sums", weights.sum(-1))
+        self.register_buffer("offset_basis", offset_basis(self.weight_sums), persistent=False)
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
         self._regressor_names: list[str] = []
@@ -300,7 +302,7 @@ class SMPL(nn.Module):
         v_posed = (coefficients @ self.blend_dirs).reshape(b, 3, self.num_vertices)
         rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
         out = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
-                         self.weight_sums, transl)
+                         self.weight_sums, transl, self.offset_basis)
         return BodyOutput(
             vertices=out.vertices,
             joints=out.joints,

@@ -11,6 +11,7 @@ from kornia_tpose.body.lbs import (
     blend_shapes,
     kinematic_chain,
     lbs,
+    offset_basis,
     pose_features,
     regress_joints,
     relative_transforms,
@@ -222,3 +223,14 @@ def test_articulate_gradgradcheck(blocks):
 
     assert torch.autograd.gradcheck(f, (rot, v, rest, w, transl))
     assert torch.autograd.gradgradcheck(f, (rot, v, rest, w, transl))
+
+
+def test_offset_basis_matches_loop(dtype):
+    s = torch.as_tensor(np.random.default_rng(7).random(5), dtype=dtype)
+    c = torch.as_tensor(np.random.default_rng(8).normal(size=(2, 6)), dtype=dtype)
+    got = (c @ offset_basis(s)).view(2, 5, 3)
+    expected = torch.zeros(2, 5, 3, dtype=dtype)
+    for b in range(2):
+        for n in range(5):
+            expected[b, n] = s[n] * c[b, :3] + c[b, 3:]
+    torch.testing.assert_close(got, expected)

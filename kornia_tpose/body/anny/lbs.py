@@ -145,6 +145,7 @@ def anny_lbs(
     lbs_weights: torch.Tensor,
     weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
+    basis: torch.Tensor | None = None,
 ) -> LBSOutput:
     """The Anny body's forward pass.
 
@@ -163,6 +164,8 @@ def anny_lbs(
         lbs_weights: ``(N, 24)`` skinning weights (rows sum to one).
         weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation of the posed vertices and joints.
+        basis: ``(6, 3 * N)`` :func:`kornia_tpose.body.lbs.offset_basis` of
+            ``weight_sums`` (built when omitted).
 
     Returns:
         :class:`~kornia_tpose.body.lbs.LBSOutput`; the canonical fields have the root
@@ -177,4 +180,4 @@ def anny_lbs(
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
     chain = local_rotations(rotmats, rest_joints)
     return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights, weight_sums,
-                      transl)
+                      transl, basis)

@@ -18,7 +18,7 @@ from kornia_tpose.body.anny.convert import (
 from kornia_tpose.body.anny.joints import joint_set_regressors
 from kornia_tpose.body.anny.lbs import anny_lbs
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
-from kornia_tpose.body.lbs import regress_joints
+from kornia_tpose.body.lbs import offset_basis, regress_joints
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_floating, check_shape
@@ -82,6 +82,7 @@ class AnnyBody(nn.Module):
         buffer("joint_shapedirs", joint_shapedirs.reshape(k, -1))
         buffer("lbs_weights", arrays["lbs_weights"])
         buffer("weight_sums", np.asarray(arrays["lbs_weights"]).sum(-1))
+        self.register_buffer("offset_basis", offset_basis(self.weight_sums), persistent=False)
         buffer("uv", arrays["uv"])
         check_shape(self.lbs_weights, ["N", "J"], "lbs_weights", dims)
         faces = torch.as_tensor(np.asarray(arrays["faces"], dtype=np.int64))
@@ -180,6 +181,7 @@ class AnnyBody(nn.Module):
             self.lbs_weights,
             self.weight_sums,
             transl,
+            self.offset_basis,
         )
         betas = pad_betas(betas, self.num_betas)
         return BodyOutput(
