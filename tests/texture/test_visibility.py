@@ -134,4 +134,4 @@ def test_visibility_agrees_with_open3d_ray_casting(seed):
     assert 0.3 < ref.mean() < 0.7
     agreement = (ours == ref).mean()
     print(f"visibility agreement with open3d: {agreement:.4%}")
-    assert agreement >= 0.99
+    assert agreement >= 0.999  # exact ray casting: only rounding at edges may differ
