@@ -290,30 +290,48 @@ def _face_coefficients(corner: torch.Tensor, perspective: bool) -> torch.Tensor:
     )
 
 
-def _row_columns(
-    x: torch.Tensor, y: torch.Tensor, top: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Extent in ``x`` of triangles ``(x, y)`` ``(3, R)`` within the bands ``[top, top + 1]``.
+def _edge_chains(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Triangles ``(x, y)`` ``(3, K)`` as their corners sorted by ``y`` and edge slopes.
 
-    The triangle's part inside a band is bounded by its edges clipped to the band:
-    the extreme ``x`` over the clipped segments of the edges that cross it. Each edge
-    is clipped by clamping ``y`` to its own range (a flat edge gives its first corner;
-    its second is the next edge's first).
+    Returns ``(8, K)``: ``x_a, y_a, x_b, y_b, y_c`` of the corners from the top (``a``)
+    to the bottom (``c``) and the slopes ``dx / dy`` of the edges ``ac``, ``ab`` and
+    ``bc`` (zero for a flat edge).
     """
-    nx, ny = x.roll(-1, 0), y.roll(-1, 0)
-    dy = ny - y
-    flat = dy == 0
-    step = (nx - x) / torch.where(flat, torch.ones_like(dy), dy)
-    low_y, high_y = torch.minimum(y, ny), torch.maximum(y, ny)
-    bottom = top + 1
-    at_top = torch.addcmul(x, torch.minimum(torch.maximum(top, low_y), high_y) - y, step)
-    at_bottom = torch.addcmul(x, torch.minimum(torch.maximum(bottom, low_y), high_y) - y, step)
-    at_top = torch.where(flat, x, at_top)
-    at_bottom = torch.where(flat, x, at_bottom)
-    away = (low_y > bottom) | (high_y < top)
-    low = torch.minimum(at_top, at_bottom).masked_fill_(away, torch.inf).amin(0)
-    high = torch.maximum(at_top, at_bottom).masked_fill_(away, -torch.inf).amax(0)
-    return low, high
+    ys, order = torch.sort(y, dim=0)
+    xs = torch.gather(x, 0, order)
+
+    def slope(i: int, j: int) -> torch.Tensor:
+        dy = ys[j] - ys[i]
+        return torch.where(dy > 0, (xs[j] - xs[i]) / torch.where(dy > 0, dy, 1.0), 0.0)
+
+    return torch.stack(
+        [xs[0], ys[0], xs[1], ys[1], ys[2], slope(0, 2), slope(0, 1), slope(1, 2)]
+    )
+
+
+def _row_columns(chains: torch.Tensor, top: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Extent in ``x`` of triangles (see :func:`_edge_chains`) within bands ``[top, top + 1]``.
+
+    The band meets the triangle between ``y0 = max(top, y_a)`` and
+    ``y1 = min(top + 1, y_c)``; there the triangle lies between its long edge ``ac``
+    and its two-edge chain ``ab``-``bc``, so the extremes are those edges at ``y0`` and
+    ``y1`` and the middle corner when it is inside the band.
+    """
+    x_a, y_a, x_b, y_b, y_c, s_ac, s_ab, s_bc = chains
+    y0 = torch.maximum(top, y_a)
+    y1 = torch.minimum(top + 1, y_c)
+    long0 = torch.addcmul(x_a, y0 - y_a, s_ac)
+    long1 = torch.addcmul(x_a, y1 - y_a, s_ac)
+    short0 = torch.where(y0 < y_b, torch.addcmul(x_a, y0 - y_a, s_ab),
+                         torch.addcmul(x_b, y0 - y_b, s_bc))
+    short1 = torch.where(y1 < y_b, torch.addcmul(x_a, y1 - y_a, s_ab),
+                         torch.addcmul(x_b, y1 - y_b, s_bc))
+    middle = (y_b > y0) & (y_b < y1)
+    low = torch.minimum(torch.minimum(long0, long1), torch.minimum(short0, short1))
+    high = torch.maximum(torch.maximum(long0, long1), torch.maximum(short0, short1))
+    return torch.where(middle, torch.minimum(low, x_b), low), torch.where(
+        middle, torch.maximum(high, x_b), high
+    )
 
 
 def _occlusion_chunk(
@@ -348,6 +366,7 @@ def _occlusion_chunk(
     if sel.numel() == 0:
         return out.view(batch, count)
     coef = _face_coefficients(corner.index_select(2, sel), perspective)
+    chains = _edge_chains(gx.index_select(1, sel), gy.index_select(1, sel))
     # Every face cut into the cell rows it spans, and the run of points each row covers.
     row0 = row0.index_select(0, sel).long()
     heights = row1.index_select(0, sel).long() - row0 + 1
@@ -355,9 +374,7 @@ def _occlusion_chunk(
     start = (heights.cumsum(0) - heights).index_select(0, face)
     row = row0.index_select(0, face) + torch.arange(face.shape[0], device=device) - start
     picked = sel.index_select(0, face)
-    low, high = _row_columns(
-        gx.index_select(1, picked), gy.index_select(1, picked), row.to(gx.dtype)
-    )
+    low, high = _row_columns(chains.index_select(1, face), row.to(gx.dtype))
     col0 = (low - 1e-3).floor_().clamp_(min=0).long()
     col1 = (high + 1e-3).floor_().clamp_(max=cols - 1).long()
     base = (torch.div(picked, num_faces, rounding_mode="floor") * rows + row) * cols
