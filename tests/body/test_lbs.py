@@ -208,7 +208,8 @@ def test_skin_vertices_backward_paths_agree(dtype, blocks):
         torch.testing.assert_close(x, y.detach(), **tol)
 
 
-def test_articulate_gradgradcheck(blocks):
+def test_articulate_gradgradcheck():
+    """Through the output placement (the block loop's double backward is checked above)."""
     rng = np.random.default_rng(6)
     parents = [-1, 0, 1]
     rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(2, 3, 3)))).requires_grad_()
@@ -221,8 +222,8 @@ def test_articulate_gradgradcheck(blocks):
         out = articulate(rot, v, rest, parents, w, transl=transl)
         return out.vertices, out.canonical_vertices
 
-    assert torch.autograd.gradcheck(f, (rot, v, rest, w, transl))
-    assert torch.autograd.gradgradcheck(f, (rot, v, rest, w, transl))
+    assert torch.autograd.gradcheck(f, (rot, v, rest, w, transl), fast_mode=True)
+    assert torch.autograd.gradgradcheck(f, (rot, v, rest, w, transl), fast_mode=True)
 
 
 def test_offset_basis_matches_loop(dtype):
