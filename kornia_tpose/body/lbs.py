@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import torch
 
+from kornia_tpose.core.check import check_floating, check_shape
+
 __all__ = [
     "LBSOutput",
     "blend_shapes",
@@ -431,6 +433,8 @@ def offset_basis(weight_sums: torch.Tensor) -> torch.Tensor:
         tensor([[11.0000, 22.0000, 33.0000],
                 [10.5000, 21.0000, 31.5000]])
     """
+    check_floating(weight_sums, "weight_sums")
+    check_shape(weight_sums, ["N"], "weight_sums")
     n = weight_sums.shape[0]
     basis = weight_sums.new_zeros(2, 3, n, 3)
     for i in range(3):

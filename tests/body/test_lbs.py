@@ -235,3 +235,7 @@ def test_offset_basis_matches_loop(dtype):
         for n in range(5):
             expected[b, n] = s[n] * c[b, :3] + c[b, 3:]
     torch.testing.assert_close(got, expected)
+    with pytest.raises(ValueError, match="weight_sums"):
+        offset_basis(torch.ones(5, 1, dtype=dtype))
+    with pytest.raises(TypeError, match="weight_sums"):
+        offset_basis(torch.ones(5, dtype=torch.int64))
