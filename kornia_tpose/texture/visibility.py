@@ -29,6 +29,7 @@ count on memory-bound CPUs).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
@@ -54,6 +55,10 @@ WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
 _POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
+# On the CPU, chunks of views are processed by this many threads at once (never more
+# than torch's intra-op threads): most operations here are too small for torch's own
+# parallelism, so overlapping two chunks uses the cores far better (about 1.6x on two).
+_WORKERS = 2
 
 
 def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -188,12 +193,23 @@ def texel_occlusion(
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
     step = max(1, _POINTS_PER_CHUNK // max(count, 1))
-    for first in range(0, batch, step):
-        views = slice(first, min(first + step, batch))
-        out[views] = _occlusion_chunk(
-            texel_screen[views], screen_vertices[views], faces, tolerance[views], size,
-            perspective, query[views],
-        )
+    chunks = [slice(first, min(first + step, batch)) for first in range(0, batch, step)]
+
+    def work(views: slice) -> None:
+        with torch.no_grad():  # grad mode is per thread
+            out[views] = _occlusion_chunk(
+                texel_screen[views], screen_vertices[views], faces, tolerance[views], size,
+                perspective, query[views],
+            )
+
+    workers = min(_WORKERS, torch.get_num_threads(), len(chunks))
+    if texel_screen.device.type != "cpu" or workers < 2:
+        for views in chunks:
+            work(views)
+        return out
+    with ThreadPoolExecutor(workers) as pool:
+        for done in [pool.submit(work, views) for views in chunks]:
+            done.result()
     return out
 
 

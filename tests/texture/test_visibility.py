@@ -135,3 +135,18 @@ def test_visibility_agrees_with_open3d_ray_casting(seed):
     agreement = (ours == ref).mean()
     print(f"visibility agreement with open3d: {agreement:.4%}")
     assert agreement >= 0.999  # exact ray casting: only rounding at edges may differ
+
+
+def test_texel_occlusion_chunks_and_threads_change_nothing(monkeypatch):
+    import kornia_tpose.texture.visibility as visibility
+
+    texels, screen, f, size = _sphere_scene(3)
+    tol = torch.tensor([1e-4, 0.01, 0.03], dtype=torch.float64)
+    whole = texel_occlusion(texels, screen, f, tol, size)
+    monkeypatch.setattr(visibility, "_POINTS_PER_CHUNK", 1)  # one view per chunk
+    chunked = texel_occlusion(texels, screen, f, tol, size)
+    monkeypatch.setattr(visibility, "_WINDOWS_PER_BLOCK", 7)  # and many small blocks
+    blocked = texel_occlusion(texels, screen, f, tol, size)
+    torch.testing.assert_close(chunked, whole)
+    torch.testing.assert_close(blocked, whole)
+    torch.testing.assert_close(whole, texel_occlusion_naive(texels, screen, f, tol, size))
