@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import torch
@@ -50,6 +51,9 @@ def check_raster_inputs(
 _A, _B, _C, _NEAR, _IZ = 0, 3, 6, 9, 12
 # Faces set up at once: this many divided by F views per chunk.
 _FACES_PER_CHUNK = 1 << 15
+# On the CPU, chunks are rasterized by this many threads at once (never more than torch's
+# intra-op threads): many operations are too small for torch's own parallelism.
+_WORKERS = 2
 
 
 @dataclass
@@ -315,19 +319,31 @@ def _rasterize(
 ) -> Fragments:
     height, width = image_size
     batch, dtype, device = screen_vertices.shape[0], screen_vertices.dtype, faces.device
-    work = torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
+    work_dtype = torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
     pix_to_face = torch.full((batch, height, width), -1, dtype=torch.int64, device=device)
     bary = torch.zeros(batch, height, width, 3, dtype=dtype, device=device)
     zbuf = torch.full((batch, height, width), torch.inf, dtype=dtype, device=device)
     # A few views at a time keep the per-face temporaries small (cache-sized on CPUs).
     step = max(1, _FACES_PER_CHUNK // max(faces.shape[0], 1))
-    for first in range(0, batch, step):
-        views = slice(first, min(first + step, batch))
-        setup = _setup_faces(screen_vertices[views].to(work), faces, image_size, perspective,
-                             cull_backfaces)
-        covered, cols = _winners(setup, image_size, views.stop - first, max_candidates)
-        _fill(setup, covered, cols, image_size, perspective, faces.shape[0],
-              (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
+    chunks = [slice(first, min(first + step, batch)) for first in range(0, batch, step)]
+
+    def work(views: slice) -> None:
+        with torch.no_grad():  # grad mode is per thread
+            setup = _setup_faces(screen_vertices[views].to(work_dtype), faces, image_size,
+                                 perspective, cull_backfaces)
+            covered, cols = _winners(setup, image_size, views.stop - views.start,
+                                     max_candidates)
+            _fill(setup, covered, cols, image_size, perspective, faces.shape[0],
+                  (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
+
+    workers = min(_WORKERS, torch.get_num_threads(), len(chunks))
+    if device.type != "cpu" or workers < 2:
+        for views in chunks:
+            work(views)
+    else:
+        with ThreadPoolExecutor(workers) as pool:
+            for done in [pool.submit(work, views) for views in chunks]:
+                done.result()
     return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf)
 
 

@@ -1,3 +1,4 @@
+import importlib
 import math
 
 import pytest
@@ -163,6 +164,19 @@ def test_batch_equals_views_one_by_one(device):
         one = rasterize(verts[b:b + 1], faces, (17, 23))
         assert torch.equal(whole.pix_to_face[b], one.pix_to_face[0])
         assert torch.equal(whole.bary[b], one.bary[0])
+
+
+def test_view_chunks_on_threads_equal_one_chunk(monkeypatch, dtype):
+    module = importlib.import_module("kornia_tpose.render.rasterize")  # not the function
+    gen = torch.Generator().manual_seed(5)
+    verts, faces = random_mesh(gen, 5, 30, 40, (17, 23), dtype, "cpu")
+    whole = rasterize(verts, faces, (17, 23))
+    monkeypatch.setattr(module, "_FACES_PER_CHUNK", 1)  # one view per chunk, two threads
+    chunked = rasterize(verts, faces, (17, 23))
+    assert torch.equal(whole.pix_to_face, chunked.pix_to_face)
+    assert torch.equal(whole.bary, chunked.bary) and torch.equal(whole.zbuf, chunked.zbuf)
+    assert_same_fragments(chunked, rasterize_naive(verts, faces, (17, 23)),
+                          1e-4 if dtype == torch.float32 else 1e-9)
 
 
 def test_perspective_barycentrics_match_ray_plane_intersection(dtype, device):
