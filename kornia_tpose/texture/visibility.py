@@ -22,8 +22,7 @@ time, so that the face's coefficients broadcast instead of being gathered): firs
 its depth plane (most pairs are a point in front of the face, or on it), then, for
 the pairs where the face is nearer, the barycentric coordinates. Work is done a
 few views and a bounded number of pairs at a time, so that the temporaries stay in
-the CPU caches (this machine-independent blocking matters more than the operation
-count on memory-bound CPUs).
+the CPU caches, and on the CPU two such chunks run at once on two threads.
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ __all__ = [
     "texel_occlusion_naive",
 ]
 
-#: Point cells per pixel along a row and per pixel along a column.
+#: Point cells per pixel: ``COLUMN_CELLS`` along ``u`` (a row), ``ROW_CELLS`` along ``v``.
 COLUMN_CELLS = 4
 ROW_CELLS = 1
 #: Points tested against one face at once (a run shorter than this is padded with the
@@ -262,12 +261,14 @@ def _sorted_points(
     perspective: bool,
     query: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The queried points sorted by cell.
+    """The queried points sorted by cell, each view's followed by ``WINDOW`` NaN slots.
 
-    Returns their flat ids ``b * M + m`` ``(P,)``, their data ``(3, P + WINDOW)``
-    (``u``, ``v`` and the depth limit, ``z - tolerance``, or its inverse for a
-    perspective camera; NaN padding at the end) and the end of every cell's run
-    ``(B * rows * cols,)``.
+    Returns the flat id ``b * M + m`` of the point in every slot ``(P + B * WINDOW,)``
+    (``-1`` for padding), the slots' data ``(3, P + B * WINDOW)`` (``u``, ``v`` and the
+    depth limit, ``z - tolerance``, or its inverse for a perspective camera) and the
+    end of every cell's run ``(B * rows * cols,)`` counted without the padding. The
+    padding makes a window that runs past a view's last point test NaN (which fails
+    every comparison), never a point of the next view.
     """
     batch, count = texel_screen.shape[:2]
     rows, cols = grid
@@ -282,9 +283,13 @@ def _sorted_points(
     limit = points[:, 2] - tolerance.index_select(0, view.index_select(0, order))
     if perspective:  # compare inverse depths; nothing is nearer than a depth <= 0
         limit = torch.where(limit > 0, limit.reciprocal(), torch.inf)
-    data = torch.stack([points[:, 0], points[:, 1], limit])
-    data = torch.cat([data, data.new_full((3, WINDOW), torch.nan)], dim=1)
-    return ids.index_select(0, order), data, ends
+    slot = torch.arange(ids.shape[0], device=ids.device)
+    slot += WINDOW * torch.div(cell, rows * cols, rounding_mode="floor")
+    data = points.new_full((3, ids.shape[0] + batch * WINDOW), torch.nan)
+    data[:, slot] = torch.stack([points[:, 0], points[:, 1], limit])
+    slot_ids = ids.new_full((data.shape[1],), -1)
+    slot_ids[slot] = ids.index_select(0, order)
+    return slot_ids, data, ends
 
 
 def _face_coefficients(corner: torch.Tensor, perspective: bool) -> torch.Tensor:
@@ -364,7 +369,7 @@ def _occlusion_chunk(
     device = texel_screen.device
     ids, data, ends = _sorted_points(texel_screen, tolerance, (rows, cols), perspective, query)
     out = torch.zeros(batch * count, dtype=torch.bool, device=device)
-    if ids.numel() == 0 or faces.numel() == 0:
+    if ids.shape[0] == batch * WINDOW or faces.numel() == 0:  # padding only
         return out.view(batch, count)
     num_faces, num_verts = faces.shape[0], screen_vertices.shape[1]
     index = faces.t()[:, None, :] + num_verts * torch.arange(batch, device=device)[:, None]
@@ -393,11 +398,13 @@ def _occlusion_chunk(
     low, high = _row_columns(chains.index_select(1, face), row.to(gx.dtype))
     col0 = (low - 1e-3).floor_().clamp_(min=0).long()
     col1 = (high + 1e-3).floor_().clamp_(max=cols - 1).long()
-    base = (torch.div(picked, num_faces, rounding_mode="floor") * rows + row) * cols
+    view = torch.div(picked, num_faces, rounding_mode="floor")
+    base = (view * rows + row) * cols
     first = base + col0
     lo = torch.where(first > 0, ends.index_select(0, (first - 1).clamp_(min=0)), 0)
     hi = ends.index_select(0, (base + col1).clamp_(min=0))
     runs = torch.where(col0 <= col1, hi - lo, 0)
+    lo += WINDOW * view  # slots: each view's points are followed by its padding
     # Windows of WINDOW points, each tested against one face.
     windows = torch.div(runs + (WINDOW - 1), WINDOW, rounding_mode="floor")
     owner = _repeat(windows)
@@ -409,7 +416,7 @@ def _occlusion_chunk(
     for block in range(0, owner.shape[0], _WINDOWS_PER_BLOCK):
         part = slice(block, block + _WINDOWS_PER_BLOCK)
         _test_windows(coef, window_face[part], window_start[part], data, perspective, hit)
-    out[ids[hit[: ids.shape[0]]]] = True
+    out[ids[hit & (ids >= 0)]] = True
     return out.view(batch, count)
 
 

@@ -150,3 +150,16 @@ def test_texel_occlusion_chunks_and_threads_change_nothing(monkeypatch):
     torch.testing.assert_close(chunked, whole)
     torch.testing.assert_close(blocked, whole)
     torch.testing.assert_close(whole, texel_occlusion_naive(texels, screen, f, tol, size))
+
+
+def test_texel_occlusion_never_mixes_views():
+    # view 0: a triangle over the whole image in front; view 1: the same face far behind.
+    # View 0's one texel (bottom right) comes last in view 0's sorted points, so a face of
+    # view 0 tested on a window of points past it would reach view 1's texels (top left).
+    screen = torch.tensor([[[-50.0, -50.0, 1.0], [100.0, -50.0, 1.0], [-50.0, 100.0, 1.0]],
+                           [[-50.0, -50.0, 3.0], [100.0, -50.0, 3.0], [-50.0, 100.0, 3.0]]])
+    faces = torch.tensor([[0, 1, 2]])
+    texels = torch.tensor([[[9.0, 9.0, 2.0], [9.0, 9.0, 2.0], [9.0, 9.0, 2.0]],
+                           [[0.0, 0.0, 2.0], [0.5, 0.0, 2.0], [1.0, 0.0, 2.0]]])
+    out = texel_occlusion(texels, screen, faces, torch.tensor([1e-3, 1e-3]), (10, 10))
+    assert out.tolist() == [[True, True, True], [False, False, False]]
