@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import torch
@@ -10,6 +9,7 @@ from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.linalg import transform_points
 
 from kornia_tpose.core.check import check_floating, check_shape, check_tensor
+from kornia_tpose.core.parallel import run_chunks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_image_size
 from kornia_tpose.render.fragments import Fragments
 
@@ -51,9 +51,6 @@ def check_raster_inputs(
 _A, _B, _C, _NEAR, _IZ = 0, 3, 6, 9, 12
 # Faces set up at once: this many divided by F views per chunk.
 _FACES_PER_CHUNK = 1 << 15
-# On the CPU, chunks are rasterized by this many threads at once (never more than torch's
-# intra-op threads): many operations are too small for torch's own parallelism.
-_WORKERS = 2
 
 
 @dataclass
@@ -323,7 +320,8 @@ def _rasterize(
     pix_to_face = torch.full((batch, height, width), -1, dtype=torch.int64, device=device)
     bary = torch.zeros(batch, height, width, 3, dtype=dtype, device=device)
     zbuf = torch.full((batch, height, width), torch.inf, dtype=dtype, device=device)
-    # A few views at a time keep the per-face temporaries small (cache-sized on CPUs).
+    # A few views at a time keep the per-face temporaries small (cache-sized on CPUs);
+    # on the CPU two chunks run at once (run_chunks).
     step = max(1, _FACES_PER_CHUNK // max(faces.shape[0], 1))
     chunks = [slice(first, min(first + step, batch)) for first in range(0, batch, step)]
 
@@ -336,14 +334,7 @@ def _rasterize(
             _fill(setup, covered, cols, image_size, perspective, faces.shape[0],
                   (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
 
-    workers = min(_WORKERS, torch.get_num_threads(), len(chunks))
-    if device.type != "cpu" or workers < 2:
-        for views in chunks:
-            work(views)
-    else:
-        with ThreadPoolExecutor(workers) as pool:
-            for done in [pool.submit(work, views) for views in chunks]:
-                done.result()
+    run_chunks(work, chunks, device)
     return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf)
 
 

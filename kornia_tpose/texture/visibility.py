@@ -22,17 +22,18 @@ time, so that the face's coefficients broadcast instead of being gathered): firs
 its depth plane (most pairs are a point in front of the face, or on it), then, for
 the pairs where the face is nearer, the barycentric coordinates. Work is done a
 few views and a bounded number of pairs at a time, so that the temporaries stay in
-the CPU caches, and on the CPU two such chunks run at once on two threads.
+the CPU caches, and on the CPU two such chunks run at once
+(:func:`~kornia_tpose.core.parallel.run_chunks`; about 1.6x on two cores).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.parallel import run_chunks
 from kornia_tpose.geometry.camera import check_image_size
 
 __all__ = [
@@ -54,10 +55,6 @@ WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
 _POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
-# On the CPU, chunks of views are processed by this many threads at once (never more
-# than torch's intra-op threads): most operations here are too small for torch's own
-# parallelism, so overlapping two chunks uses the cores far better (about 1.6x on two).
-_WORKERS = 2
 
 
 def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -201,14 +198,7 @@ def texel_occlusion(
                 perspective, query[views],
             )
 
-    workers = min(_WORKERS, torch.get_num_threads(), len(chunks))
-    if texel_screen.device.type != "cpu" or workers < 2:
-        for views in chunks:
-            work(views)
-        return out
-    with ThreadPoolExecutor(workers) as pool:
-        for done in [pool.submit(work, views) for views in chunks]:
-            done.result()
+    run_chunks(work, chunks, texel_screen.device)
     return out
 
 
@@ -292,8 +282,13 @@ def _sorted_points(
     return slot_ids, data, ends
 
 
-def _face_coefficients(corner: torch.Tensor, perspective: bool) -> torch.Tensor:
+def _face_coefficients(
+    corner: torch.Tensor, area: torch.Tensor, perspective: bool
+) -> torch.Tensor:
     """Per-face coefficients ``(9, K)`` from corners ``(coordinate, corner, K)``.
+
+    ``area`` ``(K,)`` is twice the signed screen area,
+    ``(u0 - u2) (v1 - v2) - (v0 - v2) (u1 - u2)``.
 
     Rows: corner 2's ``(u, v)``; the ``(du, dv)`` slopes of the barycentric weights of
     corners 0 and 1; the depth plane (value at corner 2 and its two slopes; inverse
@@ -301,7 +296,7 @@ def _face_coefficients(corner: torch.Tensor, perspective: bool) -> torch.Tensor:
     """
     x, y, z = corner[0], corner[1], corner[2]
     ax, ay, bx, by = x[0] - x[2], y[0] - y[2], x[1] - x[2], y[1] - y[2]
-    inv = (ax * by - ay * bx).reciprocal_()
+    inv = area.reciprocal()
     wa_u, wa_v, wb_u, wb_v = by * inv, -bx * inv, -ay * inv, ax * inv
     depth = z.reciprocal() if perspective else z
     da, db = depth[0] - depth[2], depth[1] - depth[2]
@@ -386,7 +381,8 @@ def _occlusion_chunk(
     sel = keep.nonzero().squeeze(1)
     if sel.numel() == 0:
         return out.view(batch, count)
-    coef = _face_coefficients(corner.index_select(2, sel), perspective)
+    coef = _face_coefficients(corner.index_select(2, sel), area.index_select(0, sel),
+                              perspective)
     chains = _edge_chains(gx.index_select(1, sel), gy.index_select(1, sel))
     # Every face cut into the cell rows it spans, and the run of points each row covers.
     row0 = row0.index_select(0, sel).long()
