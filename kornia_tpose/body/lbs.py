@@ -198,23 +198,24 @@ def kinematic_chain(
         ``world_R[j] = world_R[parent] @ R[j]`` and
         ``world_J[j] = world_J[parent] + world_R[parent] @ (J[j] - J[parent])``.
     """
-    levels, inverse = tree_levels(_parents_tuple(parents))
-    world_r = [rotmats[:, :1]]
-    world_t = [rest_joints[:, :1]]
-    level_joints = rest_joints[:, :1]
+    parent_list = _parents_tuple(parents)
+    levels, inverse = tree_levels(parent_list)
+    # Local transforms [R_j | J_j - J_parent] (the root's offset is its rest location),
+    # composed one level at a time: [Rp | tp] [R | o] = [Rp R | Rp o + tp].
+    parent_index = [max(p, 0) for p in parent_list]
+    offsets = rest_joints - rest_joints[:, parent_index]
+    offsets[:, 0] = rest_joints[:, 0]
+    local = torch.cat([rotmats, offsets.unsqueeze(-1)], dim=-1)
+    world = [local[:, :1]]
     for level in levels:
-        parent_r = world_r[-1][:, level.parent_positions]
-        parent_t = world_t[-1][:, level.parent_positions]
-        joints = rest_joints[:, level.joints]
-        offset = joints - level_joints[:, level.parent_positions]
-        world_r.append(parent_r @ rotmats[:, level.joints])
-        world_t.append(parent_t + (parent_r @ offset.unsqueeze(-1)).squeeze(-1))
-        level_joints = joints
-    rot = torch.cat(world_r, dim=1)
-    pos = torch.cat(world_t, dim=1)
+        parent = world[-1][:, level.parent_positions]
+        composed = parent[..., :3] @ local[:, level.joints]
+        composed[..., 3] += parent[..., 3]
+        world.append(composed)
+    world = torch.cat(world, dim=1)
     if inverse is not None:  # back from level order to joint order
-        rot, pos = rot[:, list(inverse)], pos[:, list(inverse)]
-    return rot, pos
+        world = world[:, list(inverse)]
+    return world[..., :3], world[..., 3]
 
 
 def relative_transforms(
@@ -405,7 +406,8 @@ class LBSOutput:
         vertices: ``(B, N, 3)`` posed vertices, global orientation applied.
         joints: ``(B, J, 3)`` posed joints, global orientation applied.
         canonical_vertices: ``(B, N, 3)`` posed vertices with the root rotation replaced by
-            the identity.
+            the identity: a transposed view of the coordinate-major skinning result (not
+            contiguous; ``.contiguous()`` copies it where a layout matters).
         canonical_joints: ``(B, J, 3)`` the joints likewise.
     """
 
@@ -444,45 +446,33 @@ def offset_basis(weight_sums: torch.Tensor) -> torch.Tensor:
 
 
 class _PlaceBody(torch.autograd.Function):
-    """The two body outputs ``(B, N, 3)`` from the skinned canonical vertices ``(B, 3, N)``.
+    """The posed vertices ``(B, N, 3)`` from the skinned canonical vertices ``(B, 3, N)``.
 
-    ``vertices = R0 canonical + s shift (+ transl)`` and ``canonical``: each is one
-    product that also transposes into the ``(B, N, 3)`` layout (BLAS transposes far
-    faster than a strided copy), the offsets one more, ``(B, 3k) x (3k, 3N)`` with the
-    :func:`offset_basis` (exact: it holds ``s``, ones and zeros). The backward gathers
-    both gradients into the coordinate-major layout with two products. It is made of
-    differentiable operations, so double backward works.
+    ``vertices = R0 canonical + s shift (+ transl)``: one product that also transposes
+    into the ``(B, N, 3)`` layout (BLAS transposes far faster than a strided copy), the
+    offsets one more, ``(B, 3k) x (3k, 3N)`` with the :func:`offset_basis` (exact: it
+    holds ``s``, ones and zeros). The backward gathers the gradient back into the
+    coordinate-major layout with one product. It is made of differentiable
+    operations, so double backward works.
     """
 
     @staticmethod
     def forward(ctx, skinned, rotation, coefficients, basis):  # noqa: ANN001, ANN205, D102
         b = skinned.shape[0]
-        eye = torch.eye(3, dtype=skinned.dtype, device=skinned.device).expand(b, 3, 3)
         vertices = torch.bmm(skinned.transpose(1, 2), rotation.transpose(1, 2))
         vertices.view(b, basis.shape[1]).addmm_(coefficients, basis)
         ctx.save_for_backward(skinned, rotation, coefficients, basis)
-        ctx.set_materialize_grads(False)  # an unused output's gradient stays None
-        return vertices, torch.bmm(skinned.transpose(1, 2), eye)
+        return vertices
 
     @staticmethod
-    def backward(ctx, grad_vertices, grad_canonical):  # noqa: ANN001, ANN205, D102
+    def backward(ctx, grad_vertices):  # noqa: ANN001, ANN205, D102
         skinned, rotation, coefficients, basis = ctx.saved_tensors
         b = skinned.shape[0]
-        eye = torch.eye(3, dtype=skinned.dtype, device=skinned.device).expand(b, 3, 3)
         grads = [None] * 4
-        if grad_vertices is not None:  # e.g. the stride-0 gradient of a sum: copied once
-            grad_vertices = grad_vertices.contiguous()
-        if grad_vertices is None:
-            if ctx.needs_input_grad[0] and grad_canonical is not None:
-                grads[0] = torch.bmm(eye, grad_canonical.transpose(1, 2))
-            return tuple(grads)
+        grad_vertices = grad_vertices.contiguous()  # e.g. the stride-0 gradient of a sum
         if ctx.needs_input_grad[0]:  # (BLAS is slow here unless R^T is a contiguous operand)
             inverse = rotation.transpose(1, 2).contiguous()
-            grad_skinned = torch.bmm(inverse, grad_vertices.transpose(1, 2))
-            if grad_canonical is not None:  # in place unless double backward needs the graph
-                add = torch.baddbmm if torch.is_grad_enabled() else torch.Tensor.baddbmm_
-                grad_skinned = add(grad_skinned, eye, grad_canonical.transpose(1, 2))
-            grads[0] = grad_skinned
+            grads[0] = torch.bmm(inverse, grad_vertices.transpose(1, 2))
         if ctx.needs_input_grad[1]:
             grads[1] = torch.bmm(skinned, grad_vertices).transpose(1, 2)
         flat_grad = grad_vertices.view(b, basis.shape[1])
@@ -540,12 +530,13 @@ def articulate(
         basis = offset_basis(weight_sums)
     moved = torch.zeros_like(shift) if transl is None else transl
     coefficients = torch.cat([shift, moved], dim=1)
-    vertices, canonical = _PlaceBody.apply(skinned, root_r, coefficients, basis)
+    vertices = _PlaceBody.apply(skinned, root_r, coefficients, basis)
     joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,
         joints=joints,
-        canonical_vertices=canonical,
+        # The skinning result itself, seen as (B, N, 3): no copy (strides (3N, 1, N)).
+        canonical_vertices=skinned.transpose(1, 2),
         canonical_joints=world_j,
     )
 
