@@ -15,14 +15,13 @@ all but a few texels in ten thousand (:mod:`kornia_tpose.reference.texture`).
 
 Finding the faces that cover each point, without a loop over either: the points
 are sorted into cells of ``1 / ROW_CELLS`` pixel rows by ``1 / COLUMN_CELLS`` pixel
-columns; every face is cut into the cell rows it spans; on each row the part of
-the triangle inside the row spans a range of columns, hence one contiguous run of
+columns (a grid over the points' range only); every face is cut into the cell rows
+its bounding box spans, and on each row the box's columns hold one contiguous run of
 the sorted points. The face is tested against that run (a ``WINDOW`` of points at a
-time, so that the face's coefficients broadcast instead of being gathered): first
-its depth plane (most pairs are a point in front of the face, or on it), then, for
-the pairs where the face is nearer, the barycentric coordinates. Work is done a
-few views and a bounded number of pairs at a time, so that the temporaries stay in
-the CPU caches, and on the CPU two such chunks run at once
+time, so that the face's coefficients broadcast instead of being gathered): its depth
+plane and its barycentric coordinates at every point. Work is done a few views and a
+bounded number of pairs at a time, so that the temporaries stay in the CPU caches,
+with int32 indices where they fit, and on the CPU two such chunks run at once
 (:func:`~kornia_tpose.core.parallel.run_chunks`; about 1.6x on two cores).
 """
 
@@ -247,106 +246,84 @@ def texel_occlusion_naive(
 def _sorted_points(
     texel_screen: torch.Tensor,
     tolerance: torch.Tensor,
-    grid: tuple[int, int],
     perspective: bool,
     query: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The queried points sorted by cell, each view's followed by ``WINDOW`` NaN slots.
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[int, int, int, int]]:
+    """The queried points sorted by cell, in windows of ``WINDOW`` consecutive slots.
 
-    Returns the flat id ``b * M + m`` of the point in every slot ``(P + B * WINDOW,)``
-    (``-1`` for padding), the slots' data ``(3, P + B * WINDOW)`` (``u``, ``v`` and the
-    depth limit, ``z - tolerance``, or its inverse for a perspective camera) and the
-    end of every cell's run ``(B * rows * cols,)`` counted without the padding. The
-    padding makes a window that runs past a view's last point test NaN (which fails
-    every comparison), never a point of the next view.
+    The cell grid covers the points' range only: cell rows ``row_lo ..`` and columns
+    ``col_lo ..`` (``rows x cols`` cells per view).
+
+    Returns:
+        * ``slot_ids`` ``(S,)``: the flat id ``b * M + m`` of the point in every slot
+          (``-1`` for padding);
+        * ``table`` ``(3 * WINDOW, S)``: for every slot (a column), the ``u`` of the
+          ``WINDOW`` slots from it on, then their ``v``, then their depth limits
+          (``z - tolerance``, its inverse for a perspective camera);
+        * ``starts`` ``(B * rows * cols + 1,)``: the first slot of every cell, counted
+          without the padding;
+        * ``(row_lo, col_lo, rows, cols)``.
+
+    Each view's points are followed by ``WINDOW`` NaN slots, so that a window that runs
+    past a view's last point tests NaN (which fails every comparison), never a point of
+    the next view.
     """
     batch, count = texel_screen.shape[:2]
-    rows, cols = grid
-    ids = query.reshape(-1).nonzero().squeeze(1)
-    points = texel_screen.reshape(-1, 3).index_select(0, ids)
+    device = texel_screen.device
+    flat = texel_screen.reshape(-1, 3)
+    # Queried points lie inside the image (u, v >= 0): truncation is the floor.
+    col = (flat[:, 0] * COLUMN_CELLS).to(torch.int64)
+    row = (flat[:, 1] * ROW_CELLS).to(torch.int64)
+    mask = query.reshape(-1)
+    low = torch.stack([row, col]).where(mask, 2**62).amin(1)
+    high = torch.stack([row, col]).where(mask, -1).amax(1)
+    (row_lo, col_lo), (row_hi, col_hi) = low.tolist(), high.tolist()
+    rows, cols = row_hi - row_lo + 1, col_hi - col_lo + 1
+    cells = batch * rows * cols
+    view = torch.arange(batch, device=device).repeat_interleave(count)
+    key = (view * rows + row - row_lo).mul_(cols).add_(col - col_lo)
+    key = torch.where(mask, key, cells)  # texels not queried sort last, then are dropped
+    cell, order = torch.sort(key.int() if cells < 2**31 - 1 else key)
+    total = int(mask.sum())
+    ids, cell = order[:total], cell[:total]
+    itype = torch.int32 if total < 2**31 else torch.int64
+    starts = torch.zeros(cells + 1, dtype=itype, device=device)
+    torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype, out=starts[1:])
+    points = flat.index_select(0, ids)
     view = torch.div(ids, count, rounding_mode="floor")
-    col = (points[:, 0] * COLUMN_CELLS).long().clamp_(0, cols - 1)
-    row = (points[:, 1] * ROW_CELLS).long().clamp_(0, rows - 1)
-    cell, order = torch.sort((view * rows + row) * cols + col)
-    ends = torch.bincount(cell, minlength=batch * rows * cols).cumsum_(0)
-    points = points.index_select(0, order)
-    limit = points[:, 2] - tolerance.index_select(0, view.index_select(0, order))
+    limit = points[:, 2].sub_(tolerance.index_select(0, view))  # points: (u, v, limit)
     if perspective:  # compare inverse depths; nothing is nearer than a depth <= 0
-        limit = torch.where(limit > 0, limit.reciprocal(), torch.inf)
-    slot = torch.arange(ids.shape[0], device=ids.device)
-    slot += WINDOW * torch.div(cell, rows * cols, rounding_mode="floor")
-    data = points.new_full((3, ids.shape[0] + batch * WINDOW), torch.nan)
-    data[:, slot] = torch.stack([points[:, 0], points[:, 1], limit])
-    slot_ids = ids.new_full((data.shape[1],), -1)
-    slot_ids[slot] = ids.index_select(0, order)
-    return slot_ids, data, ends
+        points[:, 2] = torch.where(limit > 0, limit.reciprocal(), torch.inf)
+    slot = torch.arange(total, device=device).add_(view, alpha=WINDOW)
+    data = points.new_full((total + batch * WINDOW, 3), torch.nan).index_copy_(0, slot, points)
+    slot_ids = ids.new_full((data.shape[0],), -1).index_copy_(0, slot, ids)
+    data = data.t().contiguous()
+    size = data.shape[1] - WINDOW + 1
+    table = torch.stack([data[c, k:k + size] for c in range(3) for k in range(WINDOW)])
+    return slot_ids, table, starts, (row_lo, col_lo, rows, cols)
 
 
 def _face_coefficients(
     corner: torch.Tensor, area: torch.Tensor, perspective: bool
 ) -> torch.Tensor:
-    """Per-face coefficients ``(9, K)`` from corners ``(coordinate, corner, K)``.
+    """Per-face coefficients ``(9, K)`` from corners ``(K, corner, coordinate)``.
 
     ``area`` ``(K,)`` is twice the signed screen area,
     ``(u0 - u2) (v1 - v2) - (v0 - v2) (u1 - u2)``.
 
-    Rows: corner 2's ``(u, v)``; the ``(du, dv)`` slopes of the barycentric weights of
-    corners 0 and 1; the depth plane (value at corner 2 and its two slopes; inverse
+    Rows: corner 2's ``(u, v)``; the ``(du, dv)`` slopes of the barycentric weights
+    of corners 0 and 1; the depth plane (value at corner 2 and its two slopes; inverse
     depth when ``perspective``); ``du, dv`` are offsets from corner 2.
     """
-    x, y, z = corner[0], corner[1], corner[2]
-    ax, ay, bx, by = x[0] - x[2], y[0] - y[2], x[1] - x[2], y[1] - y[2]
+    x, y, z = corner[..., 0], corner[..., 1], corner[..., 2]
+    ax, ay, bx, by = x[:, 0] - x[:, 2], y[:, 0] - y[:, 2], x[:, 1] - x[:, 2], y[:, 1] - y[:, 2]
     inv = area.reciprocal()
     wa_u, wa_v, wb_u, wb_v = by * inv, -bx * inv, -ay * inv, ax * inv
     depth = z.reciprocal() if perspective else z
-    da, db = depth[0] - depth[2], depth[1] - depth[2]
+    da, db = depth[:, 0] - depth[:, 2], depth[:, 1] - depth[:, 2]
     return torch.stack(
-        [x[2], y[2], wa_u, wa_v, wb_u, wb_v, depth[2], da * wa_u + db * wb_u,
+        [x[:, 2], y[:, 2], wa_u, wa_v, wb_u, wb_v, depth[:, 2], da * wa_u + db * wb_u,
          da * wa_v + db * wb_v]
-    )
-
-
-def _edge_chains(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Triangles ``(x, y)`` ``(3, K)`` as their corners sorted by ``y`` and edge slopes.
-
-    Returns ``(8, K)``: ``x_a, y_a, x_b, y_b, y_c`` of the corners from the top (``a``)
-    to the bottom (``c``) and the slopes ``dx / dy`` of the edges ``ac``, ``ab`` and
-    ``bc`` (zero for a flat edge).
-    """
-    ys, order = torch.sort(y, dim=0)
-    xs = torch.gather(x, 0, order)
-
-    def slope(i: int, j: int) -> torch.Tensor:
-        dy = ys[j] - ys[i]
-        return torch.where(dy > 0, (xs[j] - xs[i]) / torch.where(dy > 0, dy, 1.0), 0.0)
-
-    return torch.stack(
-        [xs[0], ys[0], xs[1], ys[1], ys[2], slope(0, 2), slope(0, 1), slope(1, 2)]
-    )
-
-
-def _row_columns(chains: torch.Tensor, top: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Extent in ``x`` of triangles (see :func:`_edge_chains`) within bands ``[top, top + 1]``.
-
-    The band meets the triangle between ``y0 = max(top, y_a)`` and
-    ``y1 = min(top + 1, y_c)``; there the triangle lies between its long edge ``ac``
-    and its two-edge chain ``ab``-``bc``, so the extremes are those edges at ``y0`` and
-    ``y1`` and the middle corner when it is inside the band.
-    """
-    x_a, y_a, x_b, y_b, y_c, s_ac, s_ab, s_bc = chains
-    y0 = torch.maximum(top, y_a)
-    y1 = torch.minimum(top + 1, y_c)
-    long0 = torch.addcmul(x_a, y0 - y_a, s_ac)
-    long1 = torch.addcmul(x_a, y1 - y_a, s_ac)
-    short0 = torch.where(y0 < y_b, torch.addcmul(x_a, y0 - y_a, s_ab),
-                         torch.addcmul(x_b, y0 - y_b, s_bc))
-    short1 = torch.where(y1 < y_b, torch.addcmul(x_a, y1 - y_a, s_ab),
-                         torch.addcmul(x_b, y1 - y_b, s_bc))
-    middle = (y_b > y0) & (y_b < y1)
-    low = torch.minimum(torch.minimum(long0, long1), torch.minimum(short0, short1))
-    high = torch.maximum(torch.maximum(long0, long1), torch.maximum(short0, short1))
-    return torch.where(middle, torch.minimum(low, x_b), low), torch.where(
-        middle, torch.maximum(high, x_b), high
     )
 
 
@@ -360,58 +337,62 @@ def _occlusion_chunk(
     query: torch.Tensor,
 ) -> torch.Tensor:
     batch, count = texel_screen.shape[:2]
-    rows, cols = image_size[0] * ROW_CELLS, image_size[1] * COLUMN_CELLS
     device = texel_screen.device
-    ids, data, ends = _sorted_points(texel_screen, tolerance, (rows, cols), perspective, query)
     out = torch.zeros(batch * count, dtype=torch.bool, device=device)
-    if ids.shape[0] == batch * WINDOW or faces.numel() == 0:  # padding only
+    if faces.numel() == 0 or not bool(query.any()):
         return out.view(batch, count)
+    ids, table, starts, (row_lo, col_lo, rows, cols) = _sorted_points(
+        texel_screen, tolerance, perspective, query
+    )
     num_faces, num_verts = faces.shape[0], screen_vertices.shape[1]
-    index = faces.t()[:, None, :] + num_verts * torch.arange(batch, device=device)[:, None]
-    corner = screen_vertices.reshape(-1, 3).t().index_select(1, index.reshape(-1))
-    corner = corner.view(3, 3, batch * num_faces)  # (coordinate, corner, b * F + f)
-    gx, gy = corner[0] * COLUMN_CELLS, corner[1] * ROW_CELLS
-    row0 = gy.amin(0).floor_().clamp_(min=0)
-    row1 = gy.amax(0).floor_().clamp_(max=rows - 1)
-    x, y = corner[0], corner[1]
-    area = (x[0] - x[2]) * (y[1] - y[2]) - (y[0] - y[2]) * (x[1] - x[2])
-    keep = (row0 <= row1) & (gx.amax(0) >= 0) & (gx.amin(0) < cols) & (area != 0)
+    index = faces + num_verts * torch.arange(batch, device=device)[:, None, None]
+    corner = screen_vertices.reshape(-1, 3).index_select(0, index.reshape(-1))
+    corner = corner.view(batch * num_faces, 3, 3)  # (b * F + f, corner, coordinate)
+    x, y = corner[..., 0], corner[..., 1]
+    area = (x[:, 0] - x[:, 2]) * (y[:, 1] - y[:, 2]) - (y[:, 0] - y[:, 2]) * (x[:, 1] - x[:, 2])
+    # Every face's cell rows and columns (its bounding box, in the points' grid).
+    gx = x * COLUMN_CELLS - col_lo
+    gy = y * ROW_CELLS - row_lo
+    gx_lo, gx_hi = gx.amin(1), gx.amax(1)
+    row0 = gy.amin(1).floor_().clamp_(min=0)
+    row1 = gy.amax(1).floor_().clamp_(max=rows - 1)
+    keep = (row0 <= row1) & (gx_hi >= 0) & (gx_lo < cols) & (area != 0)
     if perspective:
-        keep &= corner[2].amin(0) > 0
-    sel = keep.nonzero().squeeze(1)
-    if sel.numel() == 0:
-        return out.view(batch, count)
-    coef = _face_coefficients(corner.index_select(2, sel), area.index_select(0, sel),
-                              perspective)
-    chains = _edge_chains(gx.index_select(1, sel), gy.index_select(1, sel))
-    # Every face cut into the cell rows it spans, and the run of points each row covers.
-    row0 = row0.index_select(0, sel).long()
-    heights = row1.index_select(0, sel).long() - row0 + 1
+        keep &= corner[..., 2].amin(1) > 0
+    # Indices in int32 where they fit: the index pipeline is memory-bound.
+    small = max(batch * num_faces, starts.shape[0], table.shape[1]) < 2**31 - WINDOW * 4
+    itype = torch.int32 if small else torch.int64
+    heights = torch.where(keep, row1 - row0 + 1, 0).to(itype)
+    view = torch.arange(batch, dtype=itype, device=device).repeat_interleave(num_faces)
+    # The first and one-past-the-last cell of the face's columns on its first row.
+    first_cell = (view * rows + row0.to(itype)) * cols
+    cell_lo = first_cell + (gx_lo - 1e-3).floor_().clamp_(min=0).to(itype)
+    cell_hi = first_cell + (gx_hi + 1e-3).floor_().clamp_(max=cols - 1).to(itype) + 1
+    coef = _face_coefficients(corner, area, perspective)
+    # Every face cut into the cell rows it spans; on each, the run of points of the
+    # columns it spans.
     face = _repeat(heights)
-    start = (heights.cumsum(0) - heights).index_select(0, face)
-    row = row0.index_select(0, face) + torch.arange(face.shape[0], device=device) - start
-    picked = sel.index_select(0, face)
-    low, high = _row_columns(chains.index_select(1, face), row.to(gx.dtype))
-    col0 = (low - 1e-3).floor_().clamp_(min=0).long()
-    col1 = (high + 1e-3).floor_().clamp_(max=cols - 1).long()
-    view = torch.div(picked, num_faces, rounding_mode="floor")
-    base = (view * rows + row) * cols
-    first = base + col0
-    lo = torch.where(first > 0, ends.index_select(0, (first - 1).clamp_(min=0)), 0)
-    hi = ends.index_select(0, (base + col1).clamp_(min=0))
-    runs = torch.where(col0 <= col1, hi - lo, 0)
-    lo += WINDOW * view  # slots: each view's points are followed by its padding
+    if face.numel() == 0:
+        return out.view(batch, count)
+    step = torch.arange(face.shape[0], dtype=itype, device=device)
+    step -= (torch.cumsum(heights, 0, dtype=itype) - heights).index_select(0, face)
+    step *= cols  # the face-row's offset in cells from the face's first row
+    lo = starts.index_select(0, cell_lo.index_select(0, face).add_(step))
+    hi = starts.index_select(0, cell_hi.index_select(0, face).add_(step))
     # Windows of WINDOW points, each tested against one face.
-    windows = torch.div(runs + (WINDOW - 1), WINDOW, rounding_mode="floor")
+    windows = (hi - lo + (WINDOW - 1)).div_(WINDOW, rounding_mode="floor")
+    # Slots: each view's points are followed by its padding.
+    lo.add_(view.index_select(0, face), alpha=WINDOW)
     owner = _repeat(windows)
-    offset = torch.arange(owner.shape[0], device=device)
-    offset -= (windows.cumsum(0) - windows).index_select(0, owner)
-    window_start = lo.index_select(0, owner) + WINDOW * offset
+    offset = torch.arange(owner.shape[0], dtype=itype, device=device)
+    offset -= (torch.cumsum(windows, 0, dtype=itype) - windows).index_select(0, owner)
+    window_start = lo.index_select(0, owner).add_(offset, alpha=WINDOW)
     window_face = face.index_select(0, owner)
-    hit = torch.zeros(data.shape[1], dtype=torch.bool, device=device)
+    hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=device)
     for block in range(0, owner.shape[0], _WINDOWS_PER_BLOCK):
         part = slice(block, block + _WINDOWS_PER_BLOCK)
-        _test_windows(coef, window_face[part], window_start[part], data, perspective, hit)
+        _test_windows(coef, window_face[part], window_start[part], table, perspective, hit)
+    hit = hit[: ids.shape[0]]
     out[ids[hit & (ids >= 0)]] = True
     return out.view(batch, count)
 
@@ -425,26 +406,24 @@ def _test_windows(
     coef: torch.Tensor,
     face: torch.Tensor,
     start: torch.Tensor,
-    data: torch.Tensor,
+    table: torch.Tensor,
     perspective: bool,
     hit: torch.Tensor,
 ) -> None:
-    """Mark in ``hit`` the points of windows ``start`` covered by, and behind, ``face``."""
-    index = start[None, :] + torch.arange(WINDOW, device=start.device)[:, None]  # (WINDOW, n)
-    flat = index.view(-1)
-    c = coef.index_select(1, face)
-    du = data[0].index_select(0, flat).view(index.shape) - c[0]
-    dv = data[1].index_select(0, flat).view(index.shape) - c[1]
-    depth = torch.addcmul(torch.addcmul(c[6], c[7], du), c[8], dv)
-    limit = data[2].index_select(0, flat).view(index.shape)
-    nearer = depth > limit if perspective else depth < limit
-    pick = nearer.view(-1).nonzero().squeeze(1)
-    if pick.numel() == 0:
-        return
-    column = pick % face.shape[0]
-    du, dv = du.view(-1).index_select(0, pick), dv.view(-1).index_select(0, pick)
-    w = c[2:6].index_select(1, column)
-    wa = torch.addcmul(w[0] * du, w[1], dv)
-    wb = torch.addcmul(w[2] * du, w[3], dv)
-    inside = (wa >= 0) & (wb >= 0) & (wa + wb <= 1)
-    hit[flat.index_select(0, pick[inside])] = True
+    """Mark in ``hit`` the slots of windows ``start`` covered by, and behind, ``face``."""
+    rows = table.index_select(1, start)  # (3 * WINDOW, n): u, v, limit of each slot
+    c = coef.index_select(1, face)  # (9, n)
+    du = rows[:WINDOW] - c[0]
+    dv = rows[WINDOW:2 * WINDOW] - c[1]
+    depth = torch.addcmul(c[6], c[7], du).addcmul_(c[8], dv)
+    limit = rows[2 * WINDOW:]
+    covered = depth > limit if perspective else depth < limit
+    wa = torch.addcmul(c[2] * du, c[3], dv)
+    wb = torch.addcmul(c[4] * du, c[5], dv)
+    covered &= torch.minimum(wa, wb) >= 0
+    covered &= wa + wb <= 1
+    pair = covered.view(-1).nonzero().squeeze(1)  # k * n + window
+    if pair.numel():
+        n = start.shape[0]
+        slot = start.index_select(0, pair % n)
+        hit[slot + torch.div(pair, n, rounding_mode="floor")] = True
