@@ -24,6 +24,9 @@ def run_chunks(
     release the GIL) uses them far better. At most :data:`CHUNK_THREADS` threads and
     never more than ``torch.get_num_threads()``; one chunk at a time, in order, on
     other devices (their kernels are asynchronous already) or with one thread.
+    Each worker runs its operations on one intra-op thread (two workers that each
+    start OpenMP teams would oversubscribe the cores: about 10% slower); the caller's
+    thread count is left as it was.
 
     Args:
         work: writes its chunk's results (into disjoint outputs: chunks may run
@@ -42,11 +45,20 @@ def run_chunks(
         >>> out
         tensor([0., 0., 2., 2., 4., 4.])
     """
-    workers = min(CHUNK_THREADS, torch.get_num_threads(), len(chunks))
+    threads = torch.get_num_threads()
+    workers = min(CHUNK_THREADS, threads, len(chunks))
     if torch.device(device).type != "cpu" or workers < 2:
         for chunk in chunks:
             work(chunk)
         return
-    with ThreadPoolExecutor(workers) as pool:
-        for done in [pool.submit(work, chunk) for chunk in chunks]:
-            done.result()
+
+    def one_thread(chunk: slice) -> None:
+        torch.set_num_threads(1)  # this worker's own operations: the chunks are the parallelism
+        work(chunk)
+
+    try:
+        with ThreadPoolExecutor(workers) as pool:
+            for done in [pool.submit(one_thread, chunk) for chunk in chunks]:
+                done.result()
+    finally:
+        torch.set_num_threads(threads)  # threads started later get the caller's count again

@@ -44,3 +44,26 @@ def test_an_error_in_a_chunk_is_raised():
 
     with pytest.raises(ValueError, match="chunk 2 failed"):
         run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
+
+
+def test_workers_use_one_intra_op_thread_and_the_callers_count_is_kept():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        counts = []
+        lock = threading.Lock()
+
+        def work(part):
+            with lock:
+                counts.append(torch.get_num_threads())
+
+        run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
+        assert counts == [1, 1, 1, 1]
+        assert torch.get_num_threads() == 2
+        later = []
+        thread = threading.Thread(target=lambda: later.append(torch.get_num_threads()))
+        thread.start()
+        thread.join()
+        assert later == [2]  # threads started afterwards get the caller's count
+    finally:
+        torch.set_num_threads(previous)
