@@ -184,7 +184,9 @@ def _extract(
         perspective = isinstance(camera, PinholeCamera)
         texel_screen = screen.detach()
         mesh_screen = _to_screen(camera, vertices.detach(), image_size)
-        extent = vertices.detach().amax(1) - vertices.detach().amin(1)
+        # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
+        coords = vertices.detach().transpose(1, 2).contiguous()
+        extent = coords.amax(-1) - coords.amin(-1)
         tolerance = depth_tolerance * extent.norm(dim=-1)
         visible = inside_image(texel_screen, image_size)
         if perspective:
