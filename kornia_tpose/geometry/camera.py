@@ -330,10 +330,17 @@ class WeakPerspectiveCamera:
             camera-frame z of ``R X`` in the units of ``points`` (metres): larger is
             farther, the camera looks down ``+z``.
         """
-        check_image_size(image_size)
         self._check_points(points)
-        depth = _camera_frame(points, self.rotation)[..., 2:]
-        return torch.cat([self.project_pixels(points, image_size), depth], dim=-1)
+        # One affine map of X: u = (s x + t_x + 1) W / 2 - 0.5, v likewise, depth = z,
+        # with (x, y, z) = R X.
+        _, half = _image_scale(image_size, points)
+        ones = self.scale.new_ones(self.batch_size, 1)
+        gain = torch.cat([self.scale[:, None] * half, ones], dim=1)  # (B, 3)
+        offset = torch.cat([(self.translation + 1) * half - 0.5, ones - 1], dim=1)
+        if self.rotation is None:
+            return points * gain[:, None, :] + offset[:, None, :]
+        matrix = self.rotation.transpose(1, 2) * gain[:, None, :]  # R^T diag(gain)
+        return torch.bmm(points, matrix).add_(offset[:, None, :])
 
     def to_pinhole(
         self, focal_length: float | torch.Tensor, image_size: Sequence[int]

@@ -178,8 +178,10 @@ def _extract(
     points = texel_points(vertices, faces, texel_faces, texel_bary)
     screen = _to_screen(camera, points, image_size)
     colours = _sample(images, screen[..., :2])
-    texture = images.new_zeros(batch, channels, resolution * resolution)
-    texture = texture.index_copy(2, flat, colours)
+    # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
+    # last axis of a 2D tensor are several times faster than along that of a 3D one.
+    texture = images.new_zeros(batch * channels, resolution * resolution)
+    texture = texture.index_copy(1, flat, colours.reshape(batch * channels, -1))
     with torch.no_grad():
         perspective = isinstance(camera, PinholeCamera)
         texel_screen = screen.detach()
@@ -207,8 +209,8 @@ def _extract(
             visible &= _nearest(core, texel_screen) > 0.5
         if person_mask is not None:
             visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5
-        visibility = images.new_zeros(batch, 1, resolution * resolution)
-        visibility[:, 0, flat] = visible.to(images.dtype)
+        visibility = images.new_zeros(batch, resolution * resolution)
+        visibility.index_copy_(1, flat, visible.to(images.dtype))
     size = (resolution, resolution)
     return TextureMaps(
         texture.reshape(batch, channels, *size), visibility.reshape(batch, 1, *size)
