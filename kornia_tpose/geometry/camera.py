@@ -187,8 +187,11 @@ def weak_perspective_project(
     check_floating(points, "points", scale.dtype)
     check_shape(points, ["B", "N", 3], "points", dims)
     check_same_device({"scale": scale, "points": points})
-    camera_points = _camera_frame(points, rotation)
-    return scale[:, None, None] * camera_points[..., :2] + translation[:, None, :]
+    if rotation is None:
+        return scale[:, None, None] * points[..., :2] + translation[:, None, :]
+    # One product: s Π(R X) = X (s R^T)[:, :2 columns].
+    matrix = rotation.transpose(1, 2)[..., :2] * scale[:, None, None]
+    return torch.bmm(points, matrix).add_(translation[:, None, :])
 
 
 @dataclass(eq=False)

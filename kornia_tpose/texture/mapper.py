@@ -142,9 +142,19 @@ def _facing_cosine(
     return -(normal * F.normalize(cam_texels, dim=-1)).sum(-1)
 
 
-def _sample(images: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
-    """Bilinear samples ``(B, C, M)`` of ``images`` at pixel positions ``(B, M, 2)``."""
-    grid = pixels_to_normalized(pixels, images.shape[-2:])
+def _sampling_grid(camera: Camera, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+    """Normalised image coordinates ``(B, M, 2)`` of points (``grid_sample``'s convention).
+
+    A weak-perspective camera's projection already is in that convention; the pixels of
+    a perspective one are converted.
+    """
+    if isinstance(camera, WeakPerspectiveCamera):
+        return camera.project(points)
+    return pixels_to_normalized(_to_screen(camera, points, image_size)[..., :2], image_size)
+
+
+def _sample(images: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples ``(B, C, M)`` of ``images`` at normalised positions ``(B, M, 2)``."""
     out = F.grid_sample(
         images, grid[:, None], mode="bilinear", padding_mode="zeros", align_corners=False
     )
@@ -176,15 +186,14 @@ def _extract(
     batch, channels, height, width = images.shape
     image_size = (height, width)
     points = texel_points(vertices, faces, texel_faces, texel_bary)
-    screen = _to_screen(camera, points, image_size)
-    colours = _sample(images, screen[..., :2])
+    colours = _sample(images, _sampling_grid(camera, points, image_size))
     # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
     # last axis of a 2D tensor are several times faster than along that of a 3D one.
     texture = images.new_zeros(batch * channels, resolution * resolution)
     texture = texture.index_copy(1, flat, colours.reshape(batch * channels, -1))
     with torch.no_grad():
         perspective = isinstance(camera, PinholeCamera)
-        texel_screen = screen.detach()
+        texel_screen = _to_screen(camera, points.detach(), image_size)
         mesh_screen = _to_screen(camera, vertices.detach(), image_size)
         # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
         coords = vertices.detach().transpose(1, 2).contiguous()
