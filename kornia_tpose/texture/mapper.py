@@ -189,8 +189,12 @@ def _extract(
     colours = _sample(images, _sampling_grid(camera, points, image_size))
     # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
     # last axis of a 2D tensor are several times faster than along that of a 3D one.
-    texture = images.new_zeros(batch * channels, resolution * resolution)
-    texture = texture.index_copy(1, flat, colours.reshape(batch * channels, -1))
+    # Written in place into an empty map whose texels outside the atlas are zeroed.
+    outside = torch.ones(resolution * resolution, dtype=torch.bool, device=flat.device)
+    outside[flat] = False
+    texture = images.new_empty(batch * channels, resolution * resolution)
+    texture.index_fill_(1, outside.nonzero().squeeze(1), 0.0)
+    texture.index_copy_(1, flat, colours.reshape(batch * channels, -1))
     with torch.no_grad():
         perspective = isinstance(camera, PinholeCamera)
         texel_screen = _to_screen(camera, points.detach(), image_size)
