@@ -11,7 +11,9 @@ float32. Input: axis-angle pose (B, 24, 3), betas (B, 10), translation (B, 3).
 
 Timing: both implementations in the same process, alternating (the order flips every
 repeat), each repeat timing ``--iters`` calls; median and interquartile range of the
-per-call time; ratio = ours / smplx (below 1 is faster). Both wall-clock time and the
+per-call time; ratio = ours / smplx (below 1 is faster), as the ratio of the medians
+and as the median of each repeat's own ratio (the two timings of a repeat are adjacent
+in time, so that one is steadier when the machine's speed drifts). Both wall-clock time and the
 process's CPU time (``time.process_time``, all threads) are recorded: on a shared,
 overloaded machine the CPU time is the steadier measure of the work done.
 
@@ -203,6 +205,11 @@ def main() -> None:
                              "cpu_median_ms": cmed * 1e3, "cpu_q1_ms": c1 * 1e3,
                              "cpu_q3_ms": c3 * 1e3}
             row["ratio"] = row["ours"]["median_ms"] / row["smplx"]["median_ms"]
+            # Each repeat's two timings are adjacent in time: the median of their ratios
+            # is steadier than the ratio of medians when the machine's speed drifts.
+            row["paired_ratio"] = statistics.median(
+                o / s for o, s in zip(times["ours"], times["smplx"], strict=True)
+            )
             row["cpu_ratio"] = row["ours"]["cpu_median_ms"] / row["smplx"]["cpu_median_ms"]
             for impl in ("ours", "smplx"):
                 row[impl]["peak_mib"] = None
@@ -215,7 +222,8 @@ def main() -> None:
                    if o["peak_mib"] is not None and s["peak_mib"] is not None else "")
             print(f"B={batch:4d} {mode:16s} wall: ours {o['median_ms']:8.2f} ms "
                   f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}] smplx {s['median_ms']:8.2f} ms "
-                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} | cpu: "
+                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} "
+                  f"(paired {row['paired_ratio']:.3f}) | cpu: "
                   f"ours {o['cpu_median_ms']:.2f} smplx {s['cpu_median_ms']:.2f} ratio "
                   f"{row['cpu_ratio']:.3f} | {mem}", flush=True)
     report = {

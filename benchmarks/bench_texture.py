@@ -7,7 +7,8 @@ Peer: the same texel points and projection in torch and ``grid_sample`` for the
 colours (forward + backward), with the visibility from open3d ``RaycastingScene``:
 for every view a scene is built from the posed mesh and one ray per valid texel is
 cast towards the camera. Both run in the same process, alternating, median and
-spread over repeats.
+spread over repeats; the ratio is given as the ratio of the medians and as the median
+of each repeat's own ratio (steadier when the machine's speed drifts).
 
 The mesh is the synthetic SMPL-layout body with about 1.1k of its faces split in
 four (positions and UV alike) to reach SMPL's size.
@@ -154,12 +155,16 @@ def main() -> None:
     agreement = float((a[:, flat].bool() == b).float().mean())
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     med_o, med_p = statistics.median(t_ours), statistics.median(t_peer)
+    # A repeat's two timings are adjacent in time: the median of their ratios is steadier
+    # than the ratio of the medians when the machine's speed drifts.
+    paired = statistics.median(o / p for o, p in zip(t_ours, t_peer, strict=True))
     result = {
         "views": args.views, "size": args.size, "resolution": args.resolution,
         "vertices": int(vertices.shape[1]), "faces": int(faces.shape[0]),
         "ours_ms": {"median": 1e3 * med_o, "min": 1e3 * min(t_ours), "max": 1e3 * max(t_ours)},
         "peer_ms": {"median": 1e3 * med_p, "min": 1e3 * min(t_peer), "max": 1e3 * max(t_peer)},
         "ratio": med_o / med_p,
+        "paired_ratio": paired,
         "visibility_agreement": agreement,
         "peak_rss_mb": peak_mb,
         "machine": platform.platform(), "processor": platform.processor(),
@@ -167,7 +172,8 @@ def main() -> None:
     }
     print(f"ours  {1e3 * med_o:8.1f} ms  [{1e3 * min(t_ours):.1f}, {1e3 * max(t_ours):.1f}]")
     print(f"peer  {1e3 * med_p:8.1f} ms  [{1e3 * min(t_peer):.1f}, {1e3 * max(t_peer):.1f}]")
-    print(f"ratio {result['ratio']:.2f} (target <= 0.7); visibility agreement {agreement:.4f}; "
+    print(f"ratio {result['ratio']:.2f}, paired {paired:.2f} (target <= 0.7); "
+          f"visibility agreement {agreement:.4f}; "
           f"peak RSS {peak_mb:.0f} MB")
     out = Path(__file__).parent / "results" / "bench_texture.json"
     out.parent.mkdir(parents=True, exist_ok=True)
