@@ -19,15 +19,21 @@ columns (a grid over the points' range only); every face is cut into the cell ro
 its bounding box spans, and on each row the box's columns hold one contiguous run of
 the sorted points. The face is tested against that run (a ``WINDOW`` of points at a
 time, so that the face's coefficients broadcast instead of being gathered): its depth
-plane and its barycentric coordinates at every point. Work is done a few views and a
-bounded number of pairs at a time, so that the temporaries stay in the CPU caches,
-with int32 indices where they fit, and on the CPU two such chunks run at once
-(:func:`~kornia_tpose.core.parallel.run_chunks`; about 1.6x on two cores).
+plane and its barycentric coordinates at every point. The faces turned towards the
+camera go first and hide most hidden points; the others are then tested only against
+the points still seen, which mostly lie in front of them, so that most of their
+windows are skipped on a depth bound (the face's nearest corner against the window's
+farthest point). Both passes together test every face against every point that no
+face has hidden yet, so the result is exact whatever the mesh. Work is done a few
+views and a bounded number of pairs at a time, so that the temporaries stay in the
+CPU caches, with int32 indices where they fit, and on the CPU two such chunks run at
+once (:func:`~kornia_tpose.core.parallel.run_chunks`; about 1.8x on two cores).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 
@@ -249,24 +255,19 @@ def _sorted_points(
     perspective: bool,
     query: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[int, int, int, int]]:
-    """The queried points sorted by cell, in windows of ``WINDOW`` consecutive slots.
+    """The queried points sorted by cell.
 
     The cell grid covers the points' range only: cell rows ``row_lo ..`` and columns
-    ``col_lo ..`` (``rows x cols`` cells per view).
+    ``col_lo ..`` (``rows x cols`` cells per view, the views one after the other).
 
     Returns:
-        * ``slot_ids`` ``(S,)``: the flat id ``b * M + m`` of the point in every slot
-          (``-1`` for padding);
-        * ``table`` ``(3 * WINDOW, S)``: for every slot (a column), the ``u`` of the
-          ``WINDOW`` slots from it on, then their ``v``, then their depth limits
-          (``z - tolerance``, its inverse for a perspective camera);
-        * ``starts`` ``(B * rows * cols + 1,)``: the first slot of every cell, counted
-          without the padding;
-        * ``(row_lo, col_lo, rows, cols)``.
-
-    Each view's points are followed by ``WINDOW`` NaN slots, so that a window that runs
-    past a view's last point tests NaN (which fails every comparison), never a point of
-    the next view.
+        ``ids`` ``(P,)`` the flat ids ``b * M + m`` of the points in sorted order, their
+        ``cell`` ``(P,)``, their ``(u, v, key)`` ``(P, 3)`` and ``(row_lo, col_lo, rows,
+        cols)``. A face hides a point where its depth key is below the point's
+        ``key``: ``z - tolerance`` (weak perspective; the face's key is its depth) or
+        ``-1 / (z - tolerance)`` (perspective; the face's key is minus its inverse
+        depth, which is affine in screen space; ``-inf`` where ``z - tolerance <= 0``,
+        where nothing is nearer).
     """
     batch, count = texel_screen.shape[:2]
     device = texel_screen.device
@@ -286,44 +287,131 @@ def _sorted_points(
     cell, order = torch.sort(key.int() if cells < 2**31 - 1 else key)
     total = int(mask.sum())
     ids, cell = order[:total], cell[:total]
-    itype = torch.int32 if total < 2**31 else torch.int64
-    starts = torch.zeros(cells + 1, dtype=itype, device=device)
-    torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype, out=starts[1:])
     points = flat.index_select(0, ids)
     view = torch.div(ids, count, rounding_mode="floor")
-    limit = points[:, 2].sub_(tolerance.index_select(0, view))  # points: (u, v, limit)
-    if perspective:  # compare inverse depths; nothing is nearer than a depth <= 0
-        points[:, 2] = torch.where(limit > 0, limit.reciprocal(), torch.inf)
-    slot = torch.arange(total, device=device).add_(view, alpha=WINDOW)
-    data = points.new_full((total + batch * WINDOW, 3), torch.nan).index_copy_(0, slot, points)
-    slot_ids = ids.new_full((data.shape[0],), -1).index_copy_(0, slot, ids)
-    data = data.t().contiguous()
+    limit = points[:, 2].sub_(tolerance.index_select(0, view))
+    if perspective:
+        points[:, 2] = torch.where(limit > 0, -limit.reciprocal(), -torch.inf)
+    return ids, cell, points, (row_lo, col_lo, rows, cols)
+
+
+def _slots(
+    ids: torch.Tensor, cell: torch.Tensor, points: torch.Tensor, count: int, batch: int,
+    cells: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sorted points laid out in slots, read in windows of ``WINDOW`` consecutive slots.
+
+    Args:
+        ids: ``(P,)`` from :func:`_sorted_points` (or an order-keeping subset).
+        cell: ``(P,)`` their cells.
+        points: ``(P, 3)`` their ``(u, v, key)``.
+        count: points per view (``M``).
+        batch: views.
+        cells: cells of the grid.
+
+    Returns:
+        * ``slot`` ``(P,)``: the slot of every point;
+        * ``table`` ``(3 * WINDOW, S)``: for every slot (a column), the ``u`` of the
+          ``WINDOW`` slots from it on, then their ``v``, then their keys;
+        * ``far`` ``(S,)``: the largest key of those ``WINDOW`` slots: a face whose key
+          is nowhere below it hides none of them;
+        * ``starts`` ``(cells + 1,)``: the first point of every cell, counted without
+          the padding.
+
+    Each view's points are followed by ``WINDOW`` padding slots (NaN positions, key
+    ``-inf``), so that a window that runs past a view's last point tests padding (which
+    fails every comparison), never a point of the next view.
+    """
+    total = ids.shape[0]
+    itype = torch.int32 if total < 2**31 else torch.int64
+    starts = torch.zeros(cells + 1, dtype=itype, device=ids.device)
+    torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype, out=starts[1:])
+    view = torch.div(ids, count, rounding_mode="floor")
+    slot = torch.arange(total, device=ids.device).add_(view, alpha=WINDOW)
+    data = points.new_full((3, total + batch * WINDOW), torch.nan)
+    data[2] = -torch.inf  # padding: NaN positions and a key below every depth
+    data = data.t().index_copy_(0, slot, points).t().contiguous()
     size = data.shape[1] - WINDOW + 1
     table = torch.stack([data[c, k:k + size] for c in range(3) for k in range(WINDOW)])
-    return slot_ids, table, starts, (row_lo, col_lo, rows, cols)
+    return slot, table, table[2 * WINDOW:].amax(0), starts
 
 
 def _face_coefficients(
     corner: torch.Tensor, area: torch.Tensor, perspective: bool
 ) -> torch.Tensor:
-    """Per-face coefficients ``(9, K)`` from corners ``(K, corner, coordinate)``.
+    """Per-face coefficients ``(9, K)`` from corners ``(coordinate, corner, K)``.
 
     ``area`` ``(K,)`` is twice the signed screen area,
     ``(u0 - u2) (v1 - v2) - (v0 - v2) (u1 - u2)``.
 
     Rows: corner 2's ``(u, v)``; the ``(du, dv)`` slopes of the barycentric weights
-    of corners 0 and 1; the depth plane (value at corner 2 and its two slopes; inverse
-    depth when ``perspective``); ``du, dv`` are offsets from corner 2.
+    of corners 0 and 1; the depth key's plane (value at corner 2 and its two slopes;
+    see :func:`_sorted_points`); ``du, dv`` are offsets from corner 2.
     """
-    x, y, z = corner[..., 0], corner[..., 1], corner[..., 2]
-    ax, ay, bx, by = x[:, 0] - x[:, 2], y[:, 0] - y[:, 2], x[:, 1] - x[:, 2], y[:, 1] - y[:, 2]
+    x, y, z = corner
+    ax, ay, bx, by = x[0] - x[2], y[0] - y[2], x[1] - x[2], y[1] - y[2]
     inv = area.reciprocal()
     wa_u, wa_v, wb_u, wb_v = by * inv, -bx * inv, -ay * inv, ax * inv
-    depth = z.reciprocal() if perspective else z
-    da, db = depth[:, 0] - depth[:, 2], depth[:, 1] - depth[:, 2]
+    key = -z.reciprocal() if perspective else z
+    da, db = key[0] - key[2], key[1] - key[2]
     return torch.stack(
-        [x[:, 2], y[:, 2], wa_u, wa_v, wb_u, wb_v, depth[:, 2], da * wa_u + db * wb_u,
+        [x[2], y[2], wa_u, wa_v, wb_u, wb_v, key[2], da * wa_u + db * wb_u,
          da * wa_v + db * wb_v]
+    )
+
+
+@dataclass
+class _Faces:
+    """The faces of a chunk of views, ready to be cut into cell rows."""
+
+    heights: torch.Tensor  # (K,) cell rows spanned (0: the face is skipped)
+    cell_lo: torch.Tensor  # (K,) first cell of its columns on its first row
+    cell_hi: torch.Tensor  # (K,) one past the last cell of its columns on that row
+    view: torch.Tensor  # (K,) its view
+    coef: torch.Tensor  # (9, K) see _face_coefficients
+    near: torch.Tensor  # (K,) a lower bound of its depth key over the triangle
+    front: torch.Tensor  # (K,) bool, turned towards the camera
+
+
+def _prepare_faces(
+    screen_vertices: torch.Tensor,
+    faces: torch.Tensor,
+    perspective: bool,
+    grid: tuple[int, int, int, int],
+    itype: torch.dtype,
+) -> _Faces:
+    """Bounding boxes (in the points' grid) and coefficients of every face of every view."""
+    row_lo, col_lo, rows, cols = grid
+    batch, num_verts = screen_vertices.shape[:2]
+    num_faces, device = faces.shape[0], screen_vertices.device
+    index = faces + num_verts * torch.arange(batch, device=device)[:, None, None]
+    corner = screen_vertices.reshape(-1, 3).index_select(0, index.reshape(-1))
+    # (coordinate, corner, b * F + f): every coordinate of every corner contiguous.
+    corner = corner.view(batch * num_faces, 3, 3).permute(2, 1, 0).contiguous()
+    x, y, z = corner
+    area = (x[0] - x[2]) * (y[1] - y[2]) - (y[0] - y[2]) * (x[1] - x[2])
+    gx = x * COLUMN_CELLS - col_lo
+    gy = y * ROW_CELLS - row_lo
+    gx_lo, gx_hi = gx.amin(0), gx.amax(0)
+    row0 = gy.amin(0).floor_().clamp_(min=0)
+    row1 = gy.amax(0).floor_().clamp_(max=rows - 1)
+    keep = (row0 <= row1) & (gx_hi >= 0) & (gx_lo < cols) & (area != 0)
+    if perspective:
+        keep &= z.amin(0) > 0
+    view = torch.arange(batch, dtype=itype, device=device).repeat_interleave(num_faces)
+    first_cell = (view * rows + row0.to(itype)) * cols
+    # Inside the triangle the key plane is a convex combination of the corners' keys;
+    # the margin (far above float32 rounding) keeps the bound conservative.
+    keys = -z.reciprocal() if perspective else z
+    low, high = keys.amin(0), keys.amax(0)
+    return _Faces(
+        heights=torch.where(keep, row1 - row0 + 1, 0).to(itype),
+        cell_lo=first_cell + (gx_lo - 1e-3).floor_().clamp_(min=0).to(itype),
+        cell_hi=first_cell + (gx_hi + 1e-3).floor_().clamp_(max=cols - 1).to(itype) + 1,
+        view=view,
+        coef=_face_coefficients(corner, area, perspective),
+        near=low - 1e-3 * (low.abs() + high.abs()),
+        front=area < 0,  # the winding rule of front_facing()
     )
 
 
@@ -341,60 +429,70 @@ def _occlusion_chunk(
     out = torch.zeros(batch * count, dtype=torch.bool, device=device)
     if faces.numel() == 0 or not bool(query.any()):
         return out.view(batch, count)
-    ids, table, starts, (row_lo, col_lo, rows, cols) = _sorted_points(
-        texel_screen, tolerance, perspective, query
-    )
-    num_faces, num_verts = faces.shape[0], screen_vertices.shape[1]
-    index = faces + num_verts * torch.arange(batch, device=device)[:, None, None]
-    corner = screen_vertices.reshape(-1, 3).index_select(0, index.reshape(-1))
-    corner = corner.view(batch * num_faces, 3, 3)  # (b * F + f, corner, coordinate)
-    x, y = corner[..., 0], corner[..., 1]
-    area = (x[:, 0] - x[:, 2]) * (y[:, 1] - y[:, 2]) - (y[:, 0] - y[:, 2]) * (x[:, 1] - x[:, 2])
-    # Every face's cell rows and columns (its bounding box, in the points' grid).
-    gx = x * COLUMN_CELLS - col_lo
-    gy = y * ROW_CELLS - row_lo
-    gx_lo, gx_hi = gx.amin(1), gx.amax(1)
-    row0 = gy.amin(1).floor_().clamp_(min=0)
-    row1 = gy.amax(1).floor_().clamp_(max=rows - 1)
-    keep = (row0 <= row1) & (gx_hi >= 0) & (gx_lo < cols) & (area != 0)
-    if perspective:
-        keep &= corner[..., 2].amin(1) > 0
+    ids, cell, points, grid = _sorted_points(texel_screen, tolerance, perspective, query)
+    cells = batch * grid[2] * grid[3]
     # Indices in int32 where they fit: the index pipeline is memory-bound.
-    small = max(batch * num_faces, starts.shape[0], table.shape[1]) < 2**31 - WINDOW * 4
+    small = max(batch * faces.shape[0], cells + 1, ids.shape[0] + batch * WINDOW) < 2**31
     itype = torch.int32 if small else torch.int64
-    heights = torch.where(keep, row1 - row0 + 1, 0).to(itype)
-    view = torch.arange(batch, dtype=itype, device=device).repeat_interleave(num_faces)
-    # The first and one-past-the-last cell of the face's columns on its first row.
-    first_cell = (view * rows + row0.to(itype)) * cols
-    cell_lo = first_cell + (gx_lo - 1e-3).floor_().clamp_(min=0).to(itype)
-    cell_hi = first_cell + (gx_hi + 1e-3).floor_().clamp_(max=cols - 1).to(itype) + 1
-    coef = _face_coefficients(corner, area, perspective)
+    prepared = _prepare_faces(screen_vertices, faces, perspective, grid, itype)
+    # Two passes, exact either way: the faces turned towards the camera hide most of the
+    # hidden points; the others are then tested only against the points still seen
+    # (mostly in front of them: their windows are culled by depth).
+    for front in (True, False):
+        heights = torch.where(prepared.front == front, prepared.heights, 0)
+        slot, table, far, starts = _slots(ids, cell, points, count, batch, cells)
+        hidden = _find_covered(prepared, heights, starts, table, grid[3], None if front else far)
+        hidden = hidden.index_select(0, slot)
+        out[ids[hidden]] = True
+        seen = ~hidden
+        ids, cell, points = ids[seen], cell[seen], points[seen]
+        if ids.numel() == 0:
+            break
+    return out.view(batch, count)
+
+
+def _find_covered(
+    prepared: _Faces,
+    heights: torch.Tensor,
+    starts: torch.Tensor,
+    table: torch.Tensor,
+    cols: int,
+    far: torch.Tensor | None,
+) -> torch.Tensor:
+    """Which slots ``(S + WINDOW,)`` a face of those with ``heights > 0`` hides.
+
+    With ``far`` (see :func:`_slots`), windows that lie wholly in front of the face are
+    skipped first.
+    """
+    device, itype = heights.device, heights.dtype
+    hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=device)
     # Every face cut into the cell rows it spans; on each, the run of points of the
     # columns it spans.
     face = _repeat(heights)
     if face.numel() == 0:
-        return out.view(batch, count)
+        return hit
     step = torch.arange(face.shape[0], dtype=itype, device=device)
     step -= (torch.cumsum(heights, 0, dtype=itype) - heights).index_select(0, face)
     step *= cols  # the face-row's offset in cells from the face's first row
-    lo = starts.index_select(0, cell_lo.index_select(0, face).add_(step))
-    hi = starts.index_select(0, cell_hi.index_select(0, face).add_(step))
+    lo = starts.index_select(0, prepared.cell_lo.index_select(0, face).add_(step))
+    hi = starts.index_select(0, prepared.cell_hi.index_select(0, face).add_(step))
     # Windows of WINDOW points, each tested against one face.
     windows = (hi - lo + (WINDOW - 1)).div_(WINDOW, rounding_mode="floor")
     # Slots: each view's points are followed by its padding.
-    lo.add_(view.index_select(0, face), alpha=WINDOW)
+    lo.add_(prepared.view.index_select(0, face), alpha=WINDOW)
     owner = _repeat(windows)
     offset = torch.arange(owner.shape[0], dtype=itype, device=device)
     offset -= (torch.cumsum(windows, 0, dtype=itype) - windows).index_select(0, owner)
     window_start = lo.index_select(0, owner).add_(offset, alpha=WINDOW)
     window_face = face.index_select(0, owner)
-    hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=device)
-    for block in range(0, owner.shape[0], _WINDOWS_PER_BLOCK):
+    if far is not None:  # windows wholly in front of the face's nearest corner
+        deep = prepared.near.index_select(0, window_face) < far.index_select(0, window_start)
+        deep = deep.nonzero().squeeze(1)
+        window_start, window_face = window_start[deep], window_face[deep]
+    for block in range(0, window_face.shape[0], _WINDOWS_PER_BLOCK):
         part = slice(block, block + _WINDOWS_PER_BLOCK)
-        _test_windows(coef, window_face[part], window_start[part], table, perspective, hit)
-    hit = hit[: ids.shape[0]]
-    out[ids[hit & (ids >= 0)]] = True
-    return out.view(batch, count)
+        _test_windows(prepared.coef, window_face[part], window_start[part], table, hit)
+    return hit
 
 
 def _repeat(counts: torch.Tensor) -> torch.Tensor:
@@ -407,17 +505,15 @@ def _test_windows(
     face: torch.Tensor,
     start: torch.Tensor,
     table: torch.Tensor,
-    perspective: bool,
     hit: torch.Tensor,
 ) -> None:
     """Mark in ``hit`` the slots of windows ``start`` covered by, and behind, ``face``."""
-    rows = table.index_select(1, start)  # (3 * WINDOW, n): u, v, limit of each slot
+    rows = table.index_select(1, start)  # (3 * WINDOW, n): u, v, key of each slot
     c = coef.index_select(1, face)  # (9, n)
     du = rows[:WINDOW] - c[0]
     dv = rows[WINDOW:2 * WINDOW] - c[1]
     depth = torch.addcmul(c[6], c[7], du).addcmul_(c[8], dv)
-    limit = rows[2 * WINDOW:]
-    covered = depth > limit if perspective else depth < limit
+    covered = depth < rows[2 * WINDOW:]
     wa = torch.addcmul(c[2] * du, c[3], dv)
     wb = torch.addcmul(c[4] * du, c[5], dv)
     covered &= torch.minimum(wa, wb) >= 0

@@ -67,6 +67,23 @@ def test_texel_occlusion_edges_are_covered_and_tolerance_is_strict():
     assert out.tolist() == [[True, True, False, False]]  # nearer by exactly 0.5: not hidden
 
 
+def test_texel_occlusion_finds_back_facing_occluders():
+    # Faces are tested in two passes (front-facing, then back-facing against the points
+    # still seen, windows wholly in front of a face skipped): a back-facing face nearer
+    # by just more than the tolerance, a front-facing one, and a back-facing one behind.
+    screen = torch.tensor([[[0.0, 0.0, 1.998], [0.0, 8.0, 1.998], [8.0, 0.0, 1.998],
+                            [10.0, 0.0, 1.0], [18.0, 0.0, 1.0], [10.0, 8.0, 1.0],
+                            [20.0, 0.0, 2.5], [20.0, 8.0, 2.5], [28.0, 0.0, 2.5]]])
+    faces = torch.tensor([[0, 2, 1], [3, 5, 4], [6, 8, 7]])
+    assert front_facing(screen, faces).tolist() == [[False, True, False]]
+    texels = torch.tensor([[[2.0, 2.0, 2.0], [12.0, 2.0, 2.0], [22.0, 2.0, 2.0],
+                            [2.0, 2.0, 1.9985]]])
+    out = texel_occlusion(texels, screen, faces, torch.tensor([1e-3]), (10, 30))
+    assert out.tolist() == [[True, True, False, False]]
+    naive = texel_occlusion_naive(texels, screen, faces, torch.tensor([1e-3]), (10, 30))
+    assert naive.tolist() == out.tolist()
+
+
 def test_texel_occlusion_ignores_points_outside_the_image_and_degenerate_faces():
     screen = torch.tensor([[[0.0, 0.0, 1.0], [8.0, 0.0, 1.0], [0.0, 8.0, 1.0],
                             [1.0, 1.0, 0.5], [2.0, 2.0, 0.5], [3.0, 3.0, 0.5]]])
