@@ -60,6 +60,8 @@ WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
 _POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
+# Index tensors are int32 while every index stays below this (int64 beyond).
+_INT32_LIMIT = 2**31
 
 
 def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -284,7 +286,7 @@ def _sorted_points(
     view = torch.arange(batch, device=device).repeat_interleave(count)
     key = (view * rows + row - row_lo).mul_(cols).add_(col - col_lo)
     key = torch.where(mask, key, cells)  # texels not queried sort last, then are dropped
-    cell, order = torch.sort(key.int() if cells < 2**31 - 1 else key)
+    cell, order = torch.sort(key.int() if cells < _INT32_LIMIT - 1 else key)
     total = int(mask.sum())
     ids, cell = order[:total], cell[:total]
     points = flat.index_select(0, ids)
@@ -297,7 +299,7 @@ def _sorted_points(
 
 def _slots(
     ids: torch.Tensor, cell: torch.Tensor, points: torch.Tensor, count: int, batch: int,
-    cells: int,
+    cells: int, itype: torch.dtype,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sorted points laid out in slots, read in windows of ``WINDOW`` consecutive slots.
 
@@ -308,6 +310,7 @@ def _slots(
         count: points per view (``M``).
         batch: views.
         cells: cells of the grid.
+        itype: the integer dtype of ``starts`` (that of the chunk's index pipeline).
 
     Returns:
         * ``slot`` ``(P,)``: the slot of every point;
@@ -323,7 +326,6 @@ def _slots(
     fails every comparison), never a point of the next view.
     """
     total = ids.shape[0]
-    itype = torch.int32 if total < 2**31 else torch.int64
     starts = torch.zeros(cells + 1, dtype=itype, device=ids.device)
     torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype, out=starts[1:])
     view = torch.div(ids, count, rounding_mode="floor")
@@ -432,7 +434,7 @@ def _occlusion_chunk(
     ids, cell, points, grid = _sorted_points(texel_screen, tolerance, perspective, query)
     cells = batch * grid[2] * grid[3]
     # Indices in int32 where they fit: the index pipeline is memory-bound.
-    small = max(batch * faces.shape[0], cells + 1, ids.shape[0] + batch * WINDOW) < 2**31
+    small = max(batch * faces.shape[0], cells + 1, ids.shape[0] + batch * WINDOW) < _INT32_LIMIT
     itype = torch.int32 if small else torch.int64
     prepared = _prepare_faces(screen_vertices, faces, perspective, grid, itype)
     # Two passes, exact either way: the faces turned towards the camera hide most of the
@@ -440,7 +442,7 @@ def _occlusion_chunk(
     # (mostly in front of them: their windows are culled by depth).
     for front in (True, False):
         heights = torch.where(prepared.front == front, prepared.heights, 0)
-        slot, table, far, starts = _slots(ids, cell, points, count, batch, cells)
+        slot, table, far, starts = _slots(ids, cell, points, count, batch, cells, itype)
         hidden = _find_covered(prepared, heights, starts, table, grid[3], None if front else far)
         hidden = hidden.index_select(0, slot)
         out[ids[hidden]] = True

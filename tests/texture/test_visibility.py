@@ -154,7 +154,7 @@ def test_visibility_agrees_with_open3d_ray_casting(seed):
     assert agreement >= 0.999  # exact ray casting: only rounding at edges may differ
 
 
-def test_texel_occlusion_chunks_and_threads_change_nothing(monkeypatch):
+def test_texel_occlusion_chunks_threads_and_index_widths_change_nothing(monkeypatch):
     import kornia_tpose.texture.visibility as visibility
 
     texels, screen, f, size = _sphere_scene(3)
@@ -164,8 +164,11 @@ def test_texel_occlusion_chunks_and_threads_change_nothing(monkeypatch):
     chunked = texel_occlusion(texels, screen, f, tol, size)
     monkeypatch.setattr(visibility, "_WINDOWS_PER_BLOCK", 7)  # and many small blocks
     blocked = texel_occlusion(texels, screen, f, tol, size)
+    monkeypatch.setattr(visibility, "_INT32_LIMIT", 0)  # and int64 indices throughout
+    wide = texel_occlusion(texels, screen, f, tol, size)
     torch.testing.assert_close(chunked, whole)
     torch.testing.assert_close(blocked, whole)
+    torch.testing.assert_close(wide, whole)
     torch.testing.assert_close(whole, texel_occlusion_naive(texels, screen, f, tol, size))
 
 
