@@ -142,15 +142,22 @@ def _facing_cosine(
     return -(normal * F.normalize(cam_texels, dim=-1)).sum(-1)
 
 
-def _sampling_grid(camera: Camera, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
-    """Normalised image coordinates ``(B, M, 2)`` of points (``grid_sample``'s convention).
+def _sampling_grid(
+    camera: Camera, points: torch.Tensor, image_size: Sequence[int]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised image coordinates ``(B, M, 2)`` of points and their screen positions.
 
-    A weak-perspective camera's projection already is in that convention; the pixels of
-    a perspective one are converted.
+    Returns the ``grid_sample`` coordinates (differentiable) and the detached
+    ``(u, v, depth)`` of :func:`_to_screen`. A weak-perspective camera's projection
+    already is in ``grid_sample``'s convention; the pixels of a perspective one are
+    converted.
     """
     if isinstance(camera, WeakPerspectiveCamera):
-        return camera.project(points)
-    return pixels_to_normalized(_to_screen(camera, points, image_size)[..., :2], image_size)
+        with torch.no_grad():
+            screen = _to_screen(camera, points, image_size)
+        return camera.project(points), screen
+    screen = _to_screen(camera, points, image_size)
+    return pixels_to_normalized(screen[..., :2], image_size), screen.detach()
 
 
 def _sample(images: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -186,7 +193,8 @@ def _extract(
     batch, channels, height, width = images.shape
     image_size = (height, width)
     points = texel_points(vertices, faces, texel_faces, texel_bary)
-    colours = _sample(images, _sampling_grid(camera, points, image_size))
+    grid, texel_screen = _sampling_grid(camera, points, image_size)
+    colours = _sample(images, grid)
     # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
     # last axis of a 2D tensor are several times faster than along that of a 3D one.
     # Written in place into an empty map whose texels outside the atlas are zeroed.
@@ -197,7 +205,6 @@ def _extract(
     texture.index_copy_(1, flat, colours.reshape(batch * channels, -1))
     with torch.no_grad():
         perspective = isinstance(camera, PinholeCamera)
-        texel_screen = _to_screen(camera, points.detach(), image_size)
         mesh_screen = _to_screen(camera, vertices.detach(), image_size)
         # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
         coords = vertices.detach().transpose(1, 2).contiguous()

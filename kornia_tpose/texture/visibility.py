@@ -122,8 +122,8 @@ def _check_inputs(
     tolerance: torch.Tensor,
     image_size: Sequence[int],
     active: torch.Tensor | None,
-) -> tuple[tuple[int, int], torch.Tensor]:
-    """Check the arguments; return ``(H, W)`` and the texels to look up (``(B, M)`` bool)."""
+) -> torch.Tensor:
+    """Check the arguments; return the texels to look up (``(B, M)`` bool)."""
     check_floating(texel_screen, "texel_screen")
     dims = check_shape(texel_screen, ["B", "M", 3], "texel_screen")
     check_floating(screen_vertices, "screen_vertices", texel_screen.dtype)
@@ -141,11 +141,11 @@ def _check_inputs(
         {"texel_screen": texel_screen, "screen_vertices": screen_vertices, "faces": faces,
          "tolerance": tolerance, "active": active}
     )
-    height, width = check_image_size(image_size)
-    query = inside_image(texel_screen, (height, width))
+    image_size = check_image_size(image_size)
+    query = inside_image(texel_screen, image_size)
     if active is not None:
         query = query & active
-    return (height, width), query
+    return query
 
 
 @torch.no_grad()
@@ -191,8 +191,7 @@ def texel_occlusion(
         ...                 torch.tensor([0.01]), (5, 5))
         tensor([[ True, False, False]])
     """
-    size, query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
-                                active)
+    query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size, active)
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
     step = max(1, _POINTS_PER_CHUNK // max(count, 1))
@@ -201,7 +200,7 @@ def texel_occlusion(
     def work(views: slice) -> None:
         with torch.no_grad():  # grad mode is per thread
             out[views] = _occlusion_chunk(
-                texel_screen[views], screen_vertices[views], faces, tolerance[views], size,
+                texel_screen[views], screen_vertices[views], faces, tolerance[views],
                 perspective, query[views],
             )
 
@@ -223,8 +222,7 @@ def texel_occlusion_naive(
     Every queried texel is tested against every face, in float64, with barycentric
     coordinates from signed areas.
     """
-    _, query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size,
-                             active)
+    query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size, active)
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool)
     for b in range(batch):
@@ -422,7 +420,6 @@ def _occlusion_chunk(
     screen_vertices: torch.Tensor,
     faces: torch.Tensor,
     tolerance: torch.Tensor,
-    image_size: tuple[int, int],
     perspective: bool,
     query: torch.Tensor,
 ) -> torch.Tensor:
