@@ -12,8 +12,7 @@ Convention:
 
 Every function supports any number of leading batch dimensions and is
 differentiable everywhere, including at the identity (zero axis-angle), where the
-gradient is finite (the first-order expansion is used below 1e-4 rad, with the
-division guarded so that no NaN reaches the backward pass).
+gradient is finite and exact.
 """
 
 from __future__ import annotations
@@ -36,15 +35,20 @@ __all__ = [
 
 Rot6dLayout = Literal["interleaved", "columns"]
 _LAYOUTS = ("interleaved", "columns")
-_SMALL_ANGLE = 1e-4
 
 
 def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     """Rodrigues' formula: axis-angle ``(..., 3)`` to rotation matrices ``(..., 3, 3)``.
 
-    Finite gradients at the zero rotation: below 1e-4 rad the second-order Taylor
-    expansion ``I + K + K^2 / 2`` is used, and the exact branch never divides by a
-    zero angle (kornia's ``axis_angle_to_rotation_matrix`` gives NaN gradients there).
+    ``R = cos(t) I + sin(t) / t [r]_x + 2 q q^T`` for ``t = |r|`` and
+    ``q = sin(t / 2) / t r`` (``2 q q^T = (1 - cos t) / t^2 r r^T`` without the
+    cancellation of ``1 - cos t`` at small angles). The angle is taken as
+    ``sqrt(|r|^2 + tiny)`` (``tiny``: the dtype's smallest normal number, below the
+    rounding of any angle but zero), so that at the zero rotation every ratio is exact
+    and the gradient is finite and correct (kornia's
+    ``axis_angle_to_rotation_matrix`` gives NaN there). The entries are computed as
+    planes over all rotations at once: one vectorised operation per term rather than
+    many tiny ``3 x 3`` products.
 
     Example:
         >>> import torch
@@ -53,19 +57,18 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     """
     check_floating(axis_angle, "axis_angle")
     check_shape(axis_angle, ["*", 3], "axis_angle")
-    theta2 = (axis_angle * axis_angle).sum(-1, keepdim=True)
-    small = theta2 < _SMALL_ANGLE**2
-    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
-    theta = theta2_safe.sqrt()
-    # sin(theta)/theta and (1 - cos(theta))/theta^2, with their Taylor limits.
-    a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2_safe)
-    x, y, z = axis_angle.unbind(-1)
-    zero = torch.zeros_like(x)
-    k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1)
-    k = k.reshape(*axis_angle.shape[:-1], 3, 3)
-    eye = torch.eye(3, dtype=axis_angle.dtype, device=axis_angle.device)
-    return eye + a[..., None] * k + b[..., None] * (k @ k)
+    lead = axis_angle.shape[:-1]
+    r = axis_angle.reshape(-1, 3).t().contiguous()  # (3, M): the x, y and z planes
+    angle = (r * r).sum(0).add_(torch.finfo(r.dtype).tiny).sqrt()
+    q = torch.sin(0.5 * angle) / angle * r
+    outer = (2 * q)[:, None] * q[None]  # (3, 3, M)
+    cos = torch.cos(angle)
+    turn = torch.sin(angle) / angle * r
+    x, y, z = turn.unbind(0)
+    nx, ny, nz = (-turn).unbind(0)
+    linear = torch.stack([cos, nz, y, z, cos, nx, ny, x, cos])  # cos t I + sin t / t [r]_x
+    # (a transposed view would reshape into a strided (..., 3, 3) view: copy instead)
+    return (outer.view(9, -1) + linear).t().contiguous().view(*lead, 3, 3)
 
 
 def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:

@@ -34,10 +34,12 @@ def test_axis_angle_to_rotmat_matches_scipy(generator, device, dtype):
     got = axis_angle_to_rotmat(aa.to(device, dtype))
     assert got.dtype == dtype and got.device.type == device.type
     torch.testing.assert_close(got.cpu().double(), expected, atol=tol(dtype), rtol=0)
+    # a contiguous result, for any leading shape (downstream batched products need one)
+    assert got.is_contiguous() and axis_angle_to_rotmat(aa.view(8, 8, 3)).is_contiguous()
 
 
 def test_axis_angle_to_rotmat_small_angles_match_scipy(device, dtype):
-    # Both sides of the 1e-4 rad switch to the Taylor expansion.
+    # Down to 1e-8 rad, where sin(t) / t and (1 - cos t) / t^2 must not lose digits.
     aa = torch.tensor(
         [[1e-8, 0, 0], [0, -5e-5, 2e-5], [9.9e-5, 0, 0], [1.01e-4, 0, 0], [0, 0, 3e-4]],
         dtype=torch.float64,
