@@ -118,10 +118,32 @@ def pose_features(rotmats: torch.Tensor) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class _Level:
-    """Joints at one depth of the tree and where their parents sit in the level above."""
+    """One depth of the tree.
 
-    joints: slice | tuple[int, ...]
-    parent_positions: slice | tuple[int, ...]
+    Its joints' positions in level order (the joints sorted by depth), and their
+    parents' positions within the depth above.
+    """
+
+    joints: slice
+    parents: slice | tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class TreeLevels:
+    """A kinematic tree grouped by depth, for chains evaluated one depth at a time.
+
+    Attributes:
+        levels: the depths below the root, each with the level-order positions of its
+            joints (a contiguous range) and the positions of their parents within the
+            depth above.
+        order: ``order[p]`` is the joint at level-order position ``p`` (``None`` when the
+            joints are already sorted by depth, as in SMPL).
+        inverse: ``inverse[j]`` is the level-order position of joint ``j`` (``None`` likewise).
+    """
+
+    levels: tuple[_Level, ...]
+    order: tuple[int, ...] | None
+    inverse: tuple[int, ...] | None
 
 
 def _as_index(values: Sequence[int]) -> slice | tuple[int, ...]:
@@ -132,7 +154,7 @@ def _as_index(values: Sequence[int]) -> slice | tuple[int, ...]:
 
 
 @functools.lru_cache(maxsize=64)
-def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[_Level, ...], tuple[int, ...] | None]:
+def tree_levels(parents: tuple[int, ...]) -> TreeLevels:
     """Group the joints of a kinematic tree by depth.
 
     Args:
@@ -140,9 +162,7 @@ def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[_Level, ...], tuple[int
             parent index is smaller than its child's.
 
     Returns:
-        The levels below the root (each with its joints and their parents' positions in
-        the previous level) and the permutation from level order back to joint order
-        (``None`` when the joints are already sorted by depth, as in SMPL).
+        :class:`TreeLevels`. Raises ``ValueError`` for anything but such a tree.
     """
     if not parents or parents[0] != -1:
         raise ValueError(f"parents: expected parents[0] == -1, got {list(parents)[:1]}")
@@ -154,25 +174,94 @@ def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[_Level, ...], tuple[int
                 f"got {parents[j]}"
             )
         depth[j] = depth[parents[j]] + 1
-    by_level: list[list[int]] = [[] for _ in range(max(depth) + 1)]
-    for j, d in enumerate(depth):
-        by_level[d].append(j)
-    levels = []
-    for d in range(1, len(by_level)):
-        previous = {joint: k for k, joint in enumerate(by_level[d - 1])}
-        positions = [previous[parents[j]] for j in by_level[d]]
-        levels.append(_Level(_as_index(by_level[d]), _as_index(positions)))
-    order = [j for level in by_level for j in level]
+    order = sorted(range(len(parents)), key=lambda j: (depth[j], j))
     inverse = [0] * len(order)
-    for k, j in enumerate(order):
-        inverse[j] = k
-    return tuple(levels), (None if order == list(range(len(order))) else tuple(inverse))
+    for position, j in enumerate(order):
+        inverse[j] = position
+    levels, above, start = [], 0, 1
+    for d in range(1, max(depth) + 1):
+        joints = [j for j in order if depth[j] == d]
+        levels.append(_Level(slice(start, start + len(joints)),
+                             _as_index([inverse[parents[j]] - above for j in joints])))
+        above, start = start, start + len(joints)
+    sorted_already = order == list(range(len(order)))
+    return TreeLevels(tuple(levels), None if sorted_already else tuple(order),
+                      None if sorted_already else tuple(inverse))
 
 
 def _parents_tuple(parents: torch.Tensor | Sequence[int]) -> tuple[int, ...]:
     if isinstance(parents, torch.Tensor):
         return tuple(int(p) for p in parents.tolist())
     return tuple(int(p) for p in parents)
+
+
+@functools.lru_cache(maxsize=256)
+def _index_tensor(values: tuple[int, ...], device: torch.device) -> torch.Tensor:
+    return torch.tensor(values, dtype=torch.long, device=device)
+
+
+def _take(x: torch.Tensor, index: slice | tuple[int, ...] | None, dim: int) -> torch.Tensor:
+    """``x`` indexed along ``dim`` by a range (a view), positions (a gather) or ``None`` (all)."""
+    if index is None:
+        return x
+    if isinstance(index, slice):
+        return x.narrow(dim, index.start, index.stop - index.start)
+    return x.index_select(dim, _index_tensor(index, x.device))
+
+
+def _compose(parent: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+    """``[Rp | tp] [R | t] = [Rp R | Rp t + tp]`` on ``(n, 4, 3, B)`` columns (see below)."""
+    composed = (parent[:, None, :3] * local[:, :, :, None]).sum(2)
+    composed[:, 3] += parent[:, 3]
+    return composed
+
+
+def _chain_columns(
+    rotmats: torch.Tensor, rest_joints: torch.Tensor, parents: torch.Tensor | Sequence[int],
+    canonical: bool,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The skinning transforms and posed joints of a chain, in joint-major columns.
+
+    The transforms ``A_j`` of :func:`relative_transforms` compose directly:
+    ``A_j = A_parent [R_j | J_j - R_j J_j]`` with ``A_root = [R_0 | J_0 - R_0 J_0]``,
+    and the posed joints are ``A_j J_j``. They are evaluated one depth at a time on
+    *columns* ``(J, 4, 3, B)``: ``columns[j, k, i, b]`` is row ``i`` of column ``k`` of
+    ``[R | t]`` (``k = 3``: the translation) for joint ``j`` of batch element ``b``. With
+    the batch innermost every product is one vectorised operation over all ``B``,
+    instead of ``B * n`` tiny matrix products.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).
+        rest_joints: ``(B, J, 3)``.
+        parents: ``(J,)`` parent indices.
+        canonical: replace the root rotation by the identity (``rotmats[:, 0]`` unused).
+
+    Returns:
+        ``(columns (J, 4, 3, B), joints (J, 3, B))``, in joint order.
+    """
+    tree = tree_levels(_parents_tuple(parents))
+    rotmats = _take(rotmats, tree.order, 1)
+    rest_joints = _take(rest_joints, tree.order, 1)
+    b = rotmats.shape[0]
+    first = 1 if canonical else 0
+    joints = rest_joints.permute(1, 2, 0)  # (J, 3, B)
+    rotations = rotmats[:, first:].permute(1, 3, 2, 0)  # (J', column, row, B)
+    turned = (rotations * joints[first:, :, None]).sum(1)  # R_j J_j
+    local = torch.cat([rotations, (joints[first:] - turned)[:, None]], dim=1)
+    if canonical:  # the root is [I | 0], and its children's transforms are their locals
+        identity = torch.eye(4, 3, dtype=rotmats.dtype, device=rotmats.device)
+        blocks = [identity[None, :, :, None].expand(1, 4, 3, b)]
+    else:
+        blocks = [local[:1]]
+    for level in tree.levels:
+        part = local[level.joints.start - first:level.joints.stop - first]
+        if canonical and level is tree.levels[0]:
+            blocks.append(part)
+        else:
+            blocks.append(_compose(_take(blocks[-1], level.parents, 0), part))
+    columns = torch.cat(blocks, dim=0)
+    posed = (columns[:, :3] * joints[:, :, None]).sum(1) + columns[:, 3]
+    return _take(columns, tree.inverse, 0), _take(posed, tree.inverse, 0)
 
 
 def kinematic_chain(
@@ -182,8 +271,9 @@ def kinematic_chain(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """World rotations and positions of every joint (forward kinematics).
 
-    The chain is evaluated one tree depth at a time (9 steps for SMPL's 24 joints),
-    so its cost does not grow with the number of joints at a level.
+    The chain is evaluated one tree depth at a time (8 steps for SMPL's 24 joints), on
+    all batch elements at once, so its cost does not grow with the number of joints at
+    a level.
 
     Args:
         rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).
@@ -198,24 +288,8 @@ def kinematic_chain(
         ``world_R[j] = world_R[parent] @ R[j]`` and
         ``world_J[j] = world_J[parent] + world_R[parent] @ (J[j] - J[parent])``.
     """
-    parent_list = _parents_tuple(parents)
-    levels, inverse = tree_levels(parent_list)
-    # Local transforms [R_j | J_j - J_parent] (the root's offset is its rest location),
-    # composed one level at a time: [Rp | tp] [R | o] = [Rp R | Rp o + tp].
-    parent_index = [max(p, 0) for p in parent_list]
-    offsets = rest_joints - rest_joints[:, parent_index]
-    offsets[:, 0] = rest_joints[:, 0]
-    local = torch.cat([rotmats, offsets.unsqueeze(-1)], dim=-1)
-    world = [local[:, :1]]
-    for level in levels:
-        parent = world[-1][:, level.parent_positions]
-        composed = parent[..., :3] @ local[:, level.joints]
-        composed[..., 3] += parent[..., 3]
-        world.append(composed)
-    world = torch.cat(world, dim=1)
-    if inverse is not None:  # back from level order to joint order
-        world = world[:, list(inverse)]
-    return world[..., :3], world[..., 3]
+    columns, joints = _chain_columns(rotmats, rest_joints, parents, canonical=False)
+    return columns[:, :3].permute(3, 0, 2, 1).contiguous(), joints.permute(2, 0, 1).contiguous()
 
 
 def relative_transforms(
@@ -514,30 +588,28 @@ def articulate(
             omitted).
     """
     b = rotmats.shape[0]
-    eye = torch.eye(3, dtype=rotmats.dtype, device=rotmats.device)
-    canonical_rotmats = torch.cat([eye.expand(b, 1, 3, 3), rotmats[:, 1:]], dim=1)
-    world_r, world_j = kinematic_chain(canonical_rotmats, rest_joints, parents)
-    transforms = relative_transforms(world_r, world_j, rest_joints)
+    columns, canonical_joints = _chain_columns(rotmats, rest_joints, parents, canonical=True)
+    canonical_joints = canonical_joints.permute(2, 0, 1).contiguous()
     root_r = rotmats[:, 0]
     root_j = rest_joints[:, 0]
     shift = root_j - (root_r @ root_j.unsqueeze(-1)).squeeze(-1)
     offset = shift if transl is None else shift + transl
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
-    flat = transforms.permute(0, 3, 2, 1).reshape(b * 12, rotmats.shape[1])
+    flat = columns.permute(3, 1, 2, 0).reshape(b * 12, rotmats.shape[1])  # (B, column, row, J)
     skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
     if basis is None:
         basis = offset_basis(weight_sums)
     moved = torch.zeros_like(shift) if transl is None else transl
     coefficients = torch.cat([shift, moved], dim=1)
     vertices = _PlaceBody.apply(skinned, root_r, coefficients, basis)
-    joints = world_j @ root_r.transpose(-1, -2) + offset[:, None]
+    joints = canonical_joints @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,
         joints=joints,
         # The skinning result itself, seen as (B, N, 3): no copy (strides (3N, 1, N)).
         canonical_vertices=skinned.transpose(1, 2),
-        canonical_joints=world_j,
+        canonical_joints=canonical_joints,
     )
 
 
