@@ -20,6 +20,7 @@ from kornia_tpose.body.lbs import (
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.packed import PackedRightOperand
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = ["SMPL", "SMPL_JOINT_NAMES"]
@@ -153,6 +154,8 @@ class SMPL(nn.Module):
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
         self._regressor_names: list[str] = []
+        # MKL packs of blend_dirs for the batch sizes in use (float32 on the CPU).
+        self._blend_product = PackedRightOperand()
 
     @property
     def v_template(self) -> torch.Tensor:
@@ -299,7 +302,8 @@ class SMPL(nn.Module):
         betas = pad_betas(betas, self.num_betas)
         # lbs() with its three blend-shape products fused into one (see blend_dirs).
         coefficients = torch.cat([betas.new_ones(b, 1), betas, pose_features(rotmats)], dim=1)
-        v_posed = (coefficients @ self.blend_dirs).reshape(b, 3, self.num_vertices)
+        v_posed = self._blend_product(coefficients, self.blend_dirs).reshape(
+            b, 3, self.num_vertices)
         rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
         out = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
                          self.weight_sums, transl, self.offset_basis)

@@ -75,6 +75,29 @@ def test_matches_smplx(fmt, pose_type, dtype, model_files, fake_chumpy):
     assert torch.allclose(out.rotmats, rotmats, atol=10 * TOL[dtype])
 
 
+def test_repeated_calls_match_smplx(model_files):
+    """From the second call with a batch size on, float32 on the CPU, the blend-shape
+    product uses an MKL pack of the model matrix (where PyTorch has MKL): same values."""
+    from kornia_tpose.core.packed import mkl_packing_available
+
+    ours = SMPL.from_file(model_files.npz)
+    ref = _smplx_model("npz", model_files, torch.float32)
+    for seed in range(3):
+        axis_angle, rotmats, betas, transl = _random_case(seed, 8, torch.float32)
+        out = ours(pose=axis_angle, betas=betas, transl=transl)
+        exp = ref(global_orient=rotmats[:, :1], body_pose=rotmats[:, 1:], betas=betas,
+                  transl=transl, pose2rot=False)
+        assert (out.vertices - exp.vertices).abs().max().item() <= TOL[torch.float32]
+        assert (out.joints - exp.joints[:, :24]).abs().max().item() <= TOL[torch.float32]
+    assert list(ours._blend_product._packs) == ([8] if mkl_packing_available() else [])
+    import copy
+
+    clone = copy.deepcopy(ours)  # packs are not copied; the copy makes its own
+    for _ in range(2):
+        torch.testing.assert_close(clone(pose=axis_angle, betas=betas).vertices,
+                                   ours(pose=axis_angle, betas=betas).vertices, rtol=0, atol=0)
+
+
 def test_canonical_matches_smplx_without_global_orientation(dtype, model_files):
     ours = SMPL.from_file(model_files.npz, dtype=dtype)
     ref = _smplx_model("npz", model_files, dtype)
