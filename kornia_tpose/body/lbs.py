@@ -118,32 +118,10 @@ def pose_features(rotmats: torch.Tensor) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class _Level:
-    """One depth of the tree.
+    """Joints at one depth of the tree and where their parents sit in the level above."""
 
-    Its joints' positions in level order (the joints sorted by depth), and their
-    parents' positions within the depth above.
-    """
-
-    joints: slice
-    parents: slice | tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class TreeLevels:
-    """A kinematic tree grouped by depth, for chains evaluated one depth at a time.
-
-    Attributes:
-        levels: the depths below the root, each with the level-order positions of its
-            joints (a contiguous range) and the positions of their parents within the
-            depth above.
-        order: ``order[p]`` is the joint at level-order position ``p`` (``None`` when the
-            joints are already sorted by depth, as in SMPL).
-        inverse: ``inverse[j]`` is the level-order position of joint ``j`` (``None`` likewise).
-    """
-
-    levels: tuple[_Level, ...]
-    order: tuple[int, ...] | None
-    inverse: tuple[int, ...] | None
+    joints: slice | tuple[int, ...]
+    parent_positions: slice | tuple[int, ...]
 
 
 def _as_index(values: Sequence[int]) -> slice | tuple[int, ...]:
@@ -154,7 +132,7 @@ def _as_index(values: Sequence[int]) -> slice | tuple[int, ...]:
 
 
 @functools.lru_cache(maxsize=64)
-def tree_levels(parents: tuple[int, ...]) -> TreeLevels:
+def tree_levels(parents: tuple[int, ...]) -> tuple[tuple[_Level, ...], tuple[int, ...] | None]:
     """Group the joints of a kinematic tree by depth.
 
     Args:
@@ -162,7 +140,9 @@ def tree_levels(parents: tuple[int, ...]) -> TreeLevels:
             parent index is smaller than its child's.
 
     Returns:
-        :class:`TreeLevels`. Raises ``ValueError`` for anything but such a tree.
+        The levels below the root (each with its joints and their parents' positions in
+        the previous level) and the permutation from level order back to joint order
+        (``None`` when the joints are already sorted by depth, as in SMPL).
     """
     if not parents or parents[0] != -1:
         raise ValueError(f"parents: expected parents[0] == -1, got {list(parents)[:1]}")
@@ -174,19 +154,19 @@ def tree_levels(parents: tuple[int, ...]) -> TreeLevels:
                 f"got {parents[j]}"
             )
         depth[j] = depth[parents[j]] + 1
-    order = sorted(range(len(parents)), key=lambda j: (depth[j], j))
+    by_level: list[list[int]] = [[] for _ in range(max(depth) + 1)]
+    for j, d in enumerate(depth):
+        by_level[d].append(j)
+    levels = []
+    for d in range(1, len(by_level)):
+        previous = {joint: k for k, joint in enumerate(by_level[d - 1])}
+        positions = [previous[parents[j]] for j in by_level[d]]
+        levels.append(_Level(_as_index(by_level[d]), _as_index(positions)))
+    order = [j for level in by_level for j in level]
     inverse = [0] * len(order)
-    for position, j in enumerate(order):
-        inverse[j] = position
-    levels, above, start = [], 0, 1
-    for d in range(1, max(depth) + 1):
-        joints = [j for j in order if depth[j] == d]
-        levels.append(_Level(slice(start, start + len(joints)),
-                             _as_index([inverse[parents[j]] - above for j in joints])))
-        above, start = start, start + len(joints)
-    sorted_already = order == list(range(len(order)))
-    return TreeLevels(tuple(levels), None if sorted_already else tuple(order),
-                      None if sorted_already else tuple(inverse))
+    for k, j in enumerate(order):
+        inverse[j] = k
+    return tuple(levels), (None if order == list(range(len(order))) else tuple(inverse))
 
 
 def _parents_tuple(parents: torch.Tensor | Sequence[int]) -> tuple[int, ...]:
@@ -200,20 +180,32 @@ def _index_tensor(values: tuple[int, ...], device: torch.device) -> torch.Tensor
     return torch.tensor(values, dtype=torch.long, device=device)
 
 
-def _take(x: torch.Tensor, index: slice | tuple[int, ...] | None, dim: int) -> torch.Tensor:
-    """``x`` indexed along ``dim`` by a range (a view), positions (a gather) or ``None`` (all)."""
-    if index is None:
-        return x
-    if isinstance(index, slice):
-        return x.narrow(dim, index.start, index.stop - index.start)
-    return x.index_select(dim, _index_tensor(index, x.device))
-
-
 def _compose(parent: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
     """``[Rp | tp] [R | t] = [Rp R | Rp t + tp]`` on ``(n, 4, 3, B)`` columns (see below)."""
     composed = (parent[:, None, :3] * local[:, :, :, None]).sum(2)
     composed[:, 3] += parent[:, 3]
     return composed
+
+
+@functools.lru_cache(maxsize=64)
+def _ancestor_steps(parents: tuple[int, ...], canonical: bool) -> tuple[tuple[int, ...], ...]:
+    """The gathers of :func:`_chain_columns`' pointer jumping.
+
+    Each gathers ``J + 1`` positions: the ``J`` joints' and an identity at position ``J``.
+    Step ``s`` composes every joint's transform with the one ``2^s`` generations up
+    (the identity once past the root): ``ceil(log2(depth + 1))`` steps in all (3 for
+    SMPL's canonical chain, whose root is the identity). Validates the tree.
+    """
+    tree_levels(parents)
+    j = len(parents)
+    up = [j if p < 0 or (canonical and p == 0) else p for p in parents]
+    if canonical:
+        up[0] = j
+    steps = []
+    while any(a != j for a in up):
+        steps.append((*up, j))
+        up = [a if a == j else up[a] for a in up]
+    return tuple(steps)
 
 
 def _chain_columns(
@@ -224,11 +216,13 @@ def _chain_columns(
 
     The transforms ``A_j`` of :func:`relative_transforms` compose directly:
     ``A_j = A_parent [R_j | J_j - R_j J_j]`` with ``A_root = [R_0 | J_0 - R_0 J_0]``,
-    and the posed joints are ``A_j J_j``. They are evaluated one depth at a time on
-    *columns* ``(J, 4, 3, B)``: ``columns[j, k, i, b]`` is row ``i`` of column ``k`` of
-    ``[R | t]`` (``k = 3``: the translation) for joint ``j`` of batch element ``b``. With
-    the batch innermost every product is one vectorised operation over all ``B``,
-    instead of ``B * n`` tiny matrix products.
+    and the posed joints are ``A_j J_j``. They are evaluated on *columns*
+    ``(J, 4, 3, B)``: ``columns[j, k, i, b]`` is row ``i`` of column ``k`` of ``[R | t]``
+    (``k = 3``: the translation) for joint ``j`` of batch element ``b``; with the batch
+    innermost every product is one vectorised operation over all joints and batch
+    elements, instead of ``B * J`` tiny matrix products. The products along each
+    root-to-joint path are gathered by pointer jumping (every joint composed with its
+    ancestor ``1, 2, 4, ...`` generations up): 3 steps for SMPL rather than 8 depths.
 
     Args:
         rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).
@@ -237,31 +231,25 @@ def _chain_columns(
         canonical: replace the root rotation by the identity (``rotmats[:, 0]`` unused).
 
     Returns:
-        ``(columns (J, 4, 3, B), joints (J, 3, B))``, in joint order.
+        ``(columns (J, 4, 3, B), joints (J, 3, B))``.
     """
-    tree = tree_levels(_parents_tuple(parents))
-    rotmats = _take(rotmats, tree.order, 1)
-    rest_joints = _take(rest_joints, tree.order, 1)
-    b = rotmats.shape[0]
-    first = 1 if canonical else 0
+    steps = _ancestor_steps(_parents_tuple(parents), canonical)
+    b, j = rotmats.shape[:2]
     joints = rest_joints.permute(1, 2, 0)  # (J, 3, B)
-    rotations = rotmats[:, first:].permute(1, 3, 2, 0)  # (J', column, row, B)
-    turned = (rotations * joints[first:, :, None]).sum(1)  # R_j J_j
-    local = torch.cat([rotations, (joints[first:] - turned)[:, None]], dim=1)
-    if canonical:  # the root is [I | 0], and its children's transforms are their locals
-        identity = torch.eye(4, 3, dtype=rotmats.dtype, device=rotmats.device)
-        blocks = [identity[None, :, :, None].expand(1, 4, 3, b)]
-    else:
-        blocks = [local[:1]]
-    for level in tree.levels:
-        part = local[level.joints.start - first:level.joints.stop - first]
-        if canonical and level is tree.levels[0]:
-            blocks.append(part)
-        else:
-            blocks.append(_compose(_take(blocks[-1], level.parents, 0), part))
-    columns = torch.cat(blocks, dim=0)
+    rotations = rotmats.permute(1, 3, 2, 0)  # (J, column, row, B)
+    identity = torch.eye(4, 3, dtype=rotmats.dtype, device=rotmats.device)
+    identity = identity[None, :, :, None].expand(1, 4, 3, b)
+    if canonical:  # the root is [I | 0]
+        rotations = torch.cat([identity[:, :3], rotations[1:]])
+    turned = (rotations * joints[:, :, None]).sum(1)  # R_j J_j
+    columns = torch.cat([rotations, (joints - turned)[:, None]], dim=1)
+    columns = torch.cat([columns, identity])  # position J: the identity
+    for step in steps:
+        columns = _compose(columns.index_select(0, _index_tensor(step, columns.device)),
+                           columns)
+    columns = columns[:j]
     posed = (columns[:, :3] * joints[:, :, None]).sum(1) + columns[:, 3]
-    return _take(columns, tree.inverse, 0), _take(posed, tree.inverse, 0)
+    return columns, posed
 
 
 def kinematic_chain(
