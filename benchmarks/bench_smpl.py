@@ -17,9 +17,14 @@ in time, so that one is steadier when the machine's speed drifts). Both wall-clo
 process's CPU time (``time.process_time``, all threads) are recorded: on a shared,
 overloaded machine the CPU time is the steadier measure of the work done.
 
+After the two warm-up calls of each case, ours multiplies by an MKL pack of its
+blend-shape matrix (made from the second call with a batch size on: a per-model cache
+of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.core.packed``).
+
 Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
 model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),
-runs one call and reads ``VmHWM`` minus the RSS before the call. glibc's mmap
+runs one call and reads ``VmHWM`` minus the RSS before the call (the first call: no
+pack is made, so the pack's memory is not counted). glibc's mmap
 threshold is pinned (``MALLOC_MMAP_THRESHOLD_``) so that freed tensors go back to the
 kernel and RSS follows the live bytes. The median of ``--memory-runs`` runs is kept.
 tracemalloc cannot see torch's CPU allocations, hence this process-level measure.

@@ -259,9 +259,9 @@ def kinematic_chain(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """World rotations and positions of every joint (forward kinematics).
 
-    The chain is evaluated one tree depth at a time (8 steps for SMPL's 24 joints), on
-    all batch elements at once, so its cost does not grow with the number of joints at
-    a level.
+    All joints and batch elements are composed at once, ``ceil(log2(depth + 1))``
+    times (pointer jumping: 4 steps for SMPL's 24 joints), so the cost barely grows
+    with the size of the tree.
 
     Args:
         rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).

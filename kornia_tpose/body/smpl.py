@@ -44,7 +44,11 @@ class SMPL(nn.Module):
 
     The forward pass is :func:`kornia_tpose.body.lbs.lbs` (with its blend-shape products
     fused into one); this module holds the model
-    arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. Load an
+    arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. In
+    float32 on the CPU the blend-shape product uses MKL packs of the model matrix
+    (:class:`~kornia_tpose.core.packed.PackedRightOperand`: same values, made from the
+    second call with a batch size on, for the last two batch sizes; each takes about
+    the matrix's size, 17 MiB for SMPL). Load an
     official model file with :meth:`from_file` or the synthetic stand-in with
     :func:`kornia_tpose.body.synthetic.synthetic_smpl`.
 
