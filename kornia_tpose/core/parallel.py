@@ -24,9 +24,10 @@ def run_chunks(
     release the GIL) uses them far better. At most :data:`CHUNK_THREADS` threads and
     never more than ``torch.get_num_threads()``; one chunk at a time, in order, on
     other devices (their kernels are asynchronous already) or with one thread.
-    Each worker runs its operations on one intra-op thread (two workers that each
-    start OpenMP teams would oversubscribe the cores: about 10% slower); the caller's
-    thread count is left as it was.
+    Each worker runs its operations on ``torch.get_num_threads() // workers`` intra-op
+    threads: one on two cores (two workers that each start OpenMP teams of two would
+    oversubscribe them: about 10% slower), the machine's share on larger ones. The
+    caller's thread count is left as it was.
 
     Args:
         work: writes its chunk's results (into disjoint outputs: chunks may run
@@ -52,8 +53,12 @@ def run_chunks(
             work(chunk)
         return
 
+    intra = max(1, threads // workers)
+
     def one_thread(chunk: slice) -> None:
-        torch.set_num_threads(1)  # this worker's own operations: the chunks are the parallelism
+        # The chunks are the parallelism; each worker's own operations get its share of
+        # the threads (one on two cores, more on larger machines).
+        torch.set_num_threads(intra)
         work(chunk)
 
     try:

@@ -46,7 +46,7 @@ def test_an_error_in_a_chunk_is_raised():
         run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
 
 
-def test_workers_use_one_intra_op_thread_and_the_callers_count_is_kept():
+def test_on_two_threads_workers_use_one_and_the_callers_count_is_kept():
     previous = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
@@ -65,5 +65,24 @@ def test_workers_use_one_intra_op_thread_and_the_callers_count_is_kept():
         thread.start()
         thread.join()
         assert later == [2]  # threads started afterwards get the caller's count
+    finally:
+        torch.set_num_threads(previous)
+
+
+def test_workers_share_the_callers_threads():
+    """On larger machines each worker gets its share of the threads, not one."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(4)
+    try:
+        counts = []
+        lock = threading.Lock()
+
+        def work(part):
+            with lock:
+                counts.append(torch.get_num_threads())
+
+        run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
+        assert counts == [4 // min(CHUNK_THREADS, 4)] * 4
+        assert torch.get_num_threads() == 4
     finally:
         torch.set_num_threads(previous)
