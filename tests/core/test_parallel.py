@@ -46,9 +46,11 @@ def test_an_error_in_a_chunk_is_raised():
         run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
 
 
-def test_on_two_threads_workers_use_one_and_the_callers_count_is_kept():
+@pytest.mark.parametrize("threads", [2, 4])
+def test_workers_get_their_share_of_threads_and_the_callers_count_is_kept(threads):
+    """One intra-op thread per worker on two cores, more on larger machines."""
     previous = torch.get_num_threads()
-    torch.set_num_threads(2)
+    torch.set_num_threads(threads)
     try:
         counts = []
         lock = threading.Lock()
@@ -58,31 +60,13 @@ def test_on_two_threads_workers_use_one_and_the_callers_count_is_kept():
                 counts.append(torch.get_num_threads())
 
         run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
-        assert counts == [1, 1, 1, 1]
-        assert torch.get_num_threads() == 2
+        assert counts == [threads // min(CHUNK_THREADS, threads)] * 4
+        assert counts[0] == (1 if threads == 2 else 2)
+        assert torch.get_num_threads() == threads
         later = []
         thread = threading.Thread(target=lambda: later.append(torch.get_num_threads()))
         thread.start()
         thread.join()
-        assert later == [2]  # threads started afterwards get the caller's count
-    finally:
-        torch.set_num_threads(previous)
-
-
-def test_workers_share_the_callers_threads():
-    """On larger machines each worker gets its share of the threads, not one."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(4)
-    try:
-        counts = []
-        lock = threading.Lock()
-
-        def work(part):
-            with lock:
-                counts.append(torch.get_num_threads())
-
-        run_chunks(work, [slice(i, i + 1) for i in range(4)], torch.device("cpu"))
-        assert counts == [4 // min(CHUNK_THREADS, 4)] * 4
-        assert torch.get_num_threads() == 4
+        assert later == [threads]  # threads started afterwards get the caller's count
     finally:
         torch.set_num_threads(previous)
