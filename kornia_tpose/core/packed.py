@@ -11,11 +11,12 @@ gives the same values, bit for bit, 12-30% faster for 8 to 512 rows (measured on
 
 :class:`PackedRightOperand` keeps such packs for the batch sizes last used (MKL's
 packed layout is specific to the number of rows), made from the second call with a
-batch size on (a one-off call does not pay the packing, about two products' time),
+batch size on (a one-off call does not pay the packing: 27 ms, some eight products,
+at SMPL's size),
 and only where they apply: float32 on the CPU, a PyTorch built with MKL, outside
-``torch.compile`` and ``torch.func`` transforms, and a matrix that does not require a
-gradient. Anywhere else the product is the plain ``x @ matrix``. Each pack holds a
-copy of the matrix (about its size in memory).
+``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and a matrix
+that does not require a gradient. Anywhere else the product is the plain
+``x @ matrix``. Each pack holds a copy of the matrix (about its size in memory).
 """
 
 from __future__ import annotations
@@ -48,8 +49,12 @@ _AVAILABLE = mkl_packing_available()
 
 
 def _transforms_active() -> bool:
-    """Inside ``torch.compile`` tracing or a ``torch.func`` transform (vmap, grad...)."""
-    if torch.compiler.is_compiling():
+    """Whether an opaque MKL pack cannot be used here.
+
+    Inside ``torch.compile``, ``torch.jit`` tracing (and so ONNX export) or a
+    ``torch.func`` transform (vmap, grad...).
+    """
+    if torch.compiler.is_compiling() or torch.jit.is_tracing():
         return True
     try:
         return torch._C._functorch.peek_interpreter_stack() is not None
