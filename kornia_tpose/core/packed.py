@@ -11,11 +11,10 @@ gives the same values, bit for bit, 12-30% faster for 8 to 512 rows (measured on
 
 :class:`PackedRightOperand` keeps such packs for the batch sizes last used (MKL's
 packed layout is specific to the number of rows), made from the second call with a
-batch size on (a one-off call does not pay the packing: 27 ms, some eight products,
-at SMPL's size),
-and only where they apply: float32 on the CPU, a PyTorch built with MKL, outside
-``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and a matrix
-that does not require a gradient. Anywhere else the product is the plain
+batch size on (a one-off call does not pay the packing: 27 ms, some eight products, at
+SMPL's size), and only where they apply: float32 on the CPU, a PyTorch built with MKL,
+outside ``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and a
+matrix that does not require a gradient. Anywhere else the product is the plain
 ``x @ matrix``. Each pack holds a copy of the matrix (about its size in memory).
 """
 
