@@ -161,13 +161,16 @@ def naive_articulate(rotmats, v_posed, rest, parents, weights, transl):
     return skinned(rotmats) + transl[:, None], skinned(canonical_rot)
 
 
-@pytest.mark.parametrize("case", ["random", "rest pose", "batch 1, one joint per vertex"])
+@pytest.mark.parametrize("case", ["random", "rest pose", "batch 1, one joint per vertex",
+                                  "tree not sorted by depth"])
 def test_articulate_matches_loop_values_and_gradients(dtype, blocks, case):
     """Unnormalised weights (rows need not sum to one), global orientation and translation;
     values and the gradients of every input against autograd through the loops."""
     rng = np.random.default_rng(4)
     b, n, j = (1, 7, 5) if case.startswith("batch 1") else (3, 11, 5)
     parents = [-1, 0, 1, 0, 3]
+    if case == "tree not sorted by depth":
+        parents, j = [-1, 0, 1, 0, 2, 3, 1, 4], 8
     weights = torch.as_tensor(rng.random((n, j)) * 1.5, dtype=dtype)
     if case.startswith("batch 1"):  # a single non-zero weight per vertex, not 1
         weights = torch.zeros(n, j, dtype=dtype)
