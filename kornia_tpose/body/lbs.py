@@ -44,6 +44,7 @@ __all__ = [
     "tree_levels",
     "kinematic_chain",
     "relative_transforms",
+    "skinning_transforms",
     "skin_vertices",
     "articulate",
     "offset_basis",
@@ -239,11 +240,10 @@ def _chain_columns(
     rotations = rotmats.permute(1, 3, 2, 0)  # (J, column, row, B)
     identity = torch.eye(4, 3, dtype=rotmats.dtype, device=rotmats.device)
     identity = identity[None, :, :, None].expand(1, 4, 3, b)
-    if canonical:  # the root is [I | 0]
-        rotations = torch.cat([identity[:, :3], rotations[1:]])
     turned = (rotations * joints[:, :, None]).sum(1)  # R_j J_j
     columns = torch.cat([rotations, (joints - turned)[:, None]], dim=1)
-    columns = torch.cat([columns, identity])  # position J: the identity
+    # position J: the identity; a canonical root is [I | 0] too
+    columns = torch.cat([identity, columns[1:], identity] if canonical else [columns, identity])
     for step in steps:
         columns = _compose(columns.index_select(0, _index_tensor(step, columns.device)),
                            columns)
@@ -278,6 +278,32 @@ def kinematic_chain(
     """
     columns, joints = _chain_columns(rotmats, rest_joints, parents, canonical=False)
     return columns[:, :3].permute(3, 0, 2, 1).contiguous(), joints.permute(2, 0, 1).contiguous()
+
+
+def skinning_transforms(
+    rotmats: torch.Tensor,
+    rest_joints: torch.Tensor,
+    parents: torch.Tensor | Sequence[int],
+    *,
+    canonical: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The per-joint skinning transforms and the posed joints, in one pass of the chain.
+
+    Equal to :func:`relative_transforms` of :func:`kinematic_chain`'s result, without
+    going through the world rotations.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` rotations relative to the parent (index 0: global).
+        rest_joints: ``(B, J, 3)`` joint locations in the rest pose.
+        parents: ``(J,)`` parent indices, ``parents[0] = -1``, parents before children.
+        canonical: replace the root rotation by the identity (``rotmats[:, 0]`` unused).
+
+    Returns:
+        ``(transforms (B, J, 3, 4), joints (B, J, 3))``: ``transforms[:, j]`` maps a
+        rest-pose point rigidly attached to joint ``j`` to its posed place.
+    """
+    columns, joints = _chain_columns(rotmats, rest_joints, parents, canonical)
+    return columns.permute(3, 0, 2, 1).contiguous(), joints.permute(2, 0, 1).contiguous()
 
 
 def relative_transforms(

@@ -17,6 +17,7 @@ from kornia_tpose.body.lbs import (
     relative_transforms,
     shaped_joints,
     skin_vertices,
+    skinning_transforms,
     tree_levels,
 )
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
@@ -68,6 +69,26 @@ def test_kinematic_chain_matches_loop(parents, dtype):
     exp_r, exp_t = naive_chain(rot, joints, parents)
     tol = 1e-5 if dtype == torch.float32 else 1e-12
     assert torch.allclose(got_r, exp_r, atol=tol) and torch.allclose(got_t, exp_t, atol=tol)
+
+
+@pytest.mark.parametrize("canonical", [False, True])
+def test_skinning_transforms_match_loop(canonical, dtype):
+    """Against the 4x4 loop chain: [world_R | world_t - world_R J], the root replaced by
+    the identity when canonical."""
+    rng = np.random.default_rng(9)
+    parents = [-1, 0, 1, 0, 2, 3, 1, 4]  # not sorted by depth
+    rot = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(3, 8, 3)), dtype=dtype))
+    joints = torch.as_tensor(rng.normal(size=(3, 8, 3)), dtype=dtype)
+    reference_rot = rot.clone()
+    if canonical:
+        reference_rot[:, 0] = torch.eye(3, dtype=dtype)
+    world_r, world_t = naive_chain(reference_rot, joints, parents)
+    expected = torch.cat([world_r, (world_t - (world_r @ joints[..., None])[..., 0])[..., None]],
+                         -1)
+    got, got_joints = skinning_transforms(rot, joints, parents, canonical=canonical)
+    tol = {"atol": 1e-5, "rtol": 0} if dtype == torch.float32 else {"atol": 1e-12, "rtol": 0}
+    torch.testing.assert_close(got, expected, **tol)
+    torch.testing.assert_close(got_joints, world_t, **tol)
 
 
 def test_tree_levels_rejects_bad_trees():

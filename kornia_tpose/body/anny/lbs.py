@@ -20,9 +20,8 @@ from kornia_tpose.body.lbs import (
     LBSOutput,
     articulate,
     blend_shapes,
-    kinematic_chain,
-    relative_transforms,
     shaped_joints,
+    skinning_transforms,
 )
 
 __all__ = [
@@ -128,11 +127,8 @@ def canonical_transforms(
         rest-pose point rigidly attached to joint ``j`` to its posed place,
         ``x -> G_j T_j (x - J_j) + j_j``, and ``joints`` are the posed joints ``j_j``.
     """
-    chain = local_rotations(rotmats, rest_joints)
-    eye = torch.eye(3, dtype=chain.dtype, device=chain.device).expand(chain.shape[0], 1, 3, 3)
-    chain = torch.cat([eye, chain[:, 1:]], dim=1)
-    world_r, world_j = kinematic_chain(chain, rest_joints, ANNY_PARENTS)
-    return relative_transforms(world_r, world_j, rest_joints), world_j
+    return skinning_transforms(local_rotations(rotmats, rest_joints), rest_joints,
+                               ANNY_PARENTS, canonical=True)
 
 
 def anny_lbs(
