@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.workspace import scratch
 
 __all__ = [
     "LBSOutput",
@@ -334,8 +335,7 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
 
 
 #: Skinning works on blocks of vertices whose blended transforms take about this many bytes
-#: (they stay in cache, and a block's buffer is reused rather than allocated anew: large
-#: fresh allocations cost page faults on every call), and of at least ``_MIN_BLOCK``
+#: (they stay in cache, and one buffer serves every block), and of at least ``_MIN_BLOCK``
 #: vertices.
 _BLOCK_BYTES = 1 << 23
 _MIN_BLOCK = 128
@@ -348,8 +348,13 @@ def _chunks(batch: int, n: int, dtype: torch.dtype) -> list[slice]:
 
 
 def _block_buffer(like: torch.Tensor, batch: int, parts: list[slice]) -> torch.Tensor:
-    """One flat buffer for the ``(B * 12, n)`` values of the largest block."""
-    return like.new_empty(12 * batch * (parts[0].stop - parts[0].start))
+    """One flat buffer for the ``(B * 12, n)`` values of the largest block.
+
+    On the CPU it is the thread's kept :func:`~kornia_tpose.core.workspace.scratch`
+    buffer: fresh 8 MiB on every call would cost some 2000 page faults whenever the
+    allocator has given the memory back (after any other large workload).
+    """
+    return scratch(12 * batch * (parts[0].stop - parts[0].start), like)
 
 
 def _blend(flat: torch.Tensor, weights_t: torch.Tensor, part: slice, buffer: torch.Tensor):

@@ -26,6 +26,8 @@ from collections import OrderedDict
 
 import torch
 
+from kornia_tpose.core.capture import capture_active
+
 __all__ = ["PackedRightOperand", "mkl_packing_available"]
 
 #: Fewer rows than this gain nothing from a pack (measured: 1 and 2 rows).
@@ -45,20 +47,6 @@ def mkl_packing_available() -> bool:
 
 
 _AVAILABLE = mkl_packing_available()
-
-
-def _transforms_active() -> bool:
-    """Whether an opaque MKL pack cannot be used here.
-
-    Inside ``torch.compile``, ``torch.jit`` tracing (and so ONNX export) or a
-    ``torch.func`` transform (vmap, grad...).
-    """
-    if torch.compiler.is_compiling() or torch.jit.is_tracing():
-        return True
-    try:
-        return torch._C._functorch.peek_interpreter_stack() is not None
-    except AttributeError:  # pragma: no cover - older PyTorch
-        return False
 
 
 class _PackedProduct(torch.autograd.Function):
@@ -122,7 +110,7 @@ class PackedRightOperand:
             and x.device.type == matrix.device.type == "cpu"
             and x.layout == matrix.layout == torch.strided
             and not matrix.requires_grad
-            and not _transforms_active()
+            and not capture_active()
         ):
             return None
         rows = int(x.shape[0])

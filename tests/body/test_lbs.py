@@ -120,6 +120,33 @@ def test_skin_vertices_matches_loop(dtype, blocks):
     assert torch.allclose(got, naive_skin(v, w, a), atol=tol)
 
 
+def test_skin_vertices_on_threads_at_once_match_loop(blocks):
+    """Each thread skins in its own kept block buffer: concurrent calls do not mix."""
+    import threading
+
+    rng = np.random.default_rng(11)
+    cases = []
+    for b in (2, 3):  # two batch sizes: different block layouts in the two threads
+        v = torch.as_tensor(rng.normal(size=(b, 40, 3)), dtype=torch.float32)
+        w = torch.as_tensor(rng.random((40, 5)), dtype=torch.float32)
+        a = torch.as_tensor(rng.normal(size=(b, 5, 3, 4)), dtype=torch.float32)
+        cases.append((v, w, a, naive_skin(v, w, a)))
+    errors = []
+
+    def work(case):
+        v, w, a, expected = case
+        for _ in range(200):
+            got = skin_vertices(v.transpose(1, 2).contiguous(), w, a).transpose(1, 2)
+            errors.append(float((got - expected).abs().max()))
+
+    threads = [threading.Thread(target=work, args=(case,)) for case in cases]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(errors) == 400 and max(errors) < 1e-5
+
+
 def test_skin_vertices_gradcheck_and_gradgradcheck(blocks):
     rng = np.random.default_rng(2)
     v = torch.as_tensor(rng.normal(size=(2, 3, 6)), dtype=torch.float64).requires_grad_()

@@ -1,0 +1,29 @@
+"""Whether the code runs under graph capture or a function transform.
+
+Some CPU speed-ups hold hidden state between calls (MKL packs of a constant matrix,
+kept scratch buffers). That state has no place where PyTorch records or transforms
+the computation instead of just running it: ``torch.compile``, ``torch.jit`` tracing
+(and so ONNX export) and the ``torch.func`` transforms (vmap, grad, jacrev...). There
+the plain operations are used.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["capture_active"]
+
+
+def capture_active() -> bool:
+    """Whether ``torch.compile``, ``torch.jit`` tracing or a ``torch.func`` transform is active.
+
+    Example:
+        >>> capture_active()
+        False
+    """
+    if torch.compiler.is_compiling() or torch.jit.is_tracing():
+        return True
+    try:
+        return torch._C._functorch.peek_interpreter_stack() is not None
+    except AttributeError:  # pragma: no cover - older PyTorch
+        return False
