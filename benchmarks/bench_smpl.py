@@ -10,16 +10,25 @@ float32. Input: axis-angle pose (B, 24, 3), betas (B, 10), translation (B, 3).
   joints.sum()`` is back-propagated (``g`` fixed random).
 
 Timing: both implementations in the same process, alternating (the order flips every
-repeat), each repeat timing ``--iters`` calls; median and interquartile range of the
-per-call time; ratio = ours / smplx (below 1 is faster), as the ratio of the medians
-and as the median of each repeat's own ratio (the two timings of a repeat are adjacent
-in time, so that one is steadier when the machine's speed drifts). Both wall-clock time and the
-process's CPU time (``time.process_time``, all threads) are recorded: on a shared,
-overloaded machine the CPU time is the steadier measure of the work done.
+repeat). Each repeat runs one implementation for about 0.1 s: its number of calls is
+set from its own warm-up calls, as ``timeit``'s autorange and
+``torch.utils.benchmark`` do (``--iters`` fixes it for both instead). Median and
+interquartile range of the per-call time of the repeats; ratio = ours / smplx (below 1
+is faster), as the ratio of the medians and as the median of each repeat's own ratio
+(the two timings of a repeat are adjacent in time, so that one is steadier when the
+machine's speed drifts). The first call of each repeat, which follows the other
+implementation's calls, is also reported on its own: it is slower for both (the
+other's work has evicted the caches, and glibc has given freed memory back to the
+kernel, whose fresh pages then fault in on first touch: 1-3 us per 4 KiB page here).
+Both wall-clock time and the process's CPU time (``time.process_time``, all threads)
+are recorded: on a shared, overloaded machine the CPU time is the steadier measure of
+the work done.
 
 After the two warm-up calls of each case, ours multiplies by an MKL pack of its
 blend-shape matrix (made from the second call with a batch size on: a per-model cache
-of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.core.packed``).
+of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.core.packed``),
+and its skinning reuses the thread's kept block buffer (at most 8 MiB; see
+``kornia_tpose.core.workspace``).
 
 Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
 model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),
@@ -140,6 +149,8 @@ def memory_child(impl: str, batch: int, mode: str) -> None:
 
 
 def measure_memory(impl: str, batch: int, mode: str, runs: int) -> float | None:
+    if runs <= 0:  # --memory-runs 0: timings only
+        return None
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
     peaks = []
     for _ in range(runs):
@@ -166,7 +177,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--iters", type=int, default=0,
                         help="calls per repeat (default: about 0.1 s of work)")
-    parser.add_argument("--memory-runs", type=int, default=3)
+    parser.add_argument("--memory-runs", type=int, default=3,
+                        help="subprocess runs per peak-memory figure (0: no memory figures)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--output", default="bench_smpl.json",
                         help="file name under benchmarks/results/")
@@ -186,22 +198,30 @@ def main() -> None:
     for batch in args.batches:
         for mode in ("forward", "forward_backward"):
             calls = {impl: make_call(impl, m, batch, mode) for impl, m in models.items()}
-            for call in calls.values():  # warm-up
+            iters = {}
+            for impl, call in calls.items():  # warm-up, then calls per repeat (autorange)
                 call()
                 call()
-            start = time.perf_counter()
-            calls["smplx"]()
-            iters = args.iters or max(1, int(0.1 / max(time.perf_counter() - start, 1e-4)))
+                elapsed = []
+                for _ in range(3):
+                    start = time.perf_counter()
+                    call()
+                    elapsed.append(time.perf_counter() - start)
+                per_call = max(statistics.median(elapsed), 1e-4)
+                iters[impl] = args.iters or max(1, int(0.1 / per_call))
             times: dict[str, list[float]] = {"ours": [], "smplx": []}
             cpu: dict[str, list[float]] = {"ours": [], "smplx": []}
+            first: dict[str, list[float]] = {"ours": [], "smplx": []}
             for r in range(args.repeats):
                 order = ("ours", "smplx") if r % 2 == 0 else ("smplx", "ours")
                 for impl in order:
                     start, start_cpu = time.perf_counter(), time.process_time()
-                    for _ in range(iters):
+                    calls[impl]()
+                    first[impl].append(time.perf_counter() - start)
+                    for _ in range(iters[impl] - 1):
                         calls[impl]()
-                    times[impl].append((time.perf_counter() - start) / iters)
-                    cpu[impl].append((time.process_time() - start_cpu) / iters)
+                    times[impl].append((time.perf_counter() - start) / iters[impl])
+                    cpu[impl].append((time.process_time() - start_cpu) / iters[impl])
             row = {"batch": batch, "mode": mode, "iters": iters, "repeats": args.repeats}
             for impl, values in times.items():
                 q1, med, q3 = quartiles(values)
@@ -217,6 +237,10 @@ def main() -> None:
             )
             row["cpu_ratio"] = row["ours"]["cpu_median_ms"] / row["smplx"]["cpu_median_ms"]
             for impl in ("ours", "smplx"):
+                row[impl]["first_call_median_ms"] = statistics.median(first[impl]) * 1e3
+            row["first_call_ratio"] = (row["ours"]["first_call_median_ms"]
+                                       / row["smplx"]["first_call_median_ms"])
+            for impl in ("ours", "smplx"):
                 row[impl]["peak_mib"] = None
                 peak = measure_memory(impl, batch, mode, args.memory_runs)
                 if peak is not None:
@@ -230,7 +254,10 @@ def main() -> None:
                   f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} "
                   f"(paired {row['paired_ratio']:.3f}) | cpu: "
                   f"ours {o['cpu_median_ms']:.2f} smplx {s['cpu_median_ms']:.2f} ratio "
-                  f"{row['cpu_ratio']:.3f} | {mem}", flush=True)
+                  f"{row['cpu_ratio']:.3f} | first call of a repeat: ours "
+                  f"{o['first_call_median_ms']:.2f} smplx {s['first_call_median_ms']:.2f} ratio "
+                  f"{row['first_call_ratio']:.3f} | calls/repeat {iters['ours']}/{iters['smplx']}"
+                  f" | {mem}", flush=True)
     report = {
         "benchmark": "bench_smpl",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
