@@ -22,7 +22,9 @@ other's work has evicted the caches, and glibc has given freed memory back to th
 kernel, whose fresh pages then fault in on first touch: 1-3 us per 4 KiB page here).
 Both wall-clock time and the process's CPU time (``time.process_time``, all threads)
 are recorded: on a shared, overloaded machine the CPU time is the steadier measure of
-the work done.
+the work done. The share of CPU time the hypervisor gave to other guests during the
+timings ("steal" in ``/proc/stat``) is printed too: with more than a few percent, the
+2 threads do not both run and the figures are not the machine's.
 
 After the two warm-up calls of each case, ours multiplies by an MKL pack of its
 blend-shape matrix (made from the second call with a batch size on: a per-model cache
@@ -166,6 +168,23 @@ def measure_memory(impl: str, batch: int, mode: str, runs: int) -> float | None:
     return float(statistics.median(peaks))
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) ticks of all CPUs from ``/proc/stat`` (Linux), or None."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return None
+    ticks = [int(x) for x in fields[:8]]  # user nice system idle iowait irq softirq steal
+    return ticks[7], sum(ticks)
+
+
+def steal_fraction(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Share of the CPUs' time taken by the hypervisor for other guests in between."""
+    if before is None or after is None or after[1] == before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
 def quartiles(values: list[float]) -> tuple[float, float, float]:
     q = statistics.quantiles(values, n=4) if len(values) > 1 else [values[0]] * 3
     return q[0], statistics.median(values), q[2]
@@ -212,6 +231,7 @@ def main() -> None:
             times: dict[str, list[float]] = {"ours": [], "smplx": []}
             cpu: dict[str, list[float]] = {"ours": [], "smplx": []}
             first: dict[str, list[float]] = {"ours": [], "smplx": []}
+            ticks = cpu_ticks()
             for r in range(args.repeats):
                 order = ("ours", "smplx") if r % 2 == 0 else ("smplx", "ours")
                 for impl in order:
@@ -222,7 +242,8 @@ def main() -> None:
                         calls[impl]()
                     times[impl].append((time.perf_counter() - start) / iters[impl])
                     cpu[impl].append((time.process_time() - start_cpu) / iters[impl])
-            row = {"batch": batch, "mode": mode, "iters": iters, "repeats": args.repeats}
+            row = {"batch": batch, "mode": mode, "iters": iters, "repeats": args.repeats,
+                   "steal": steal_fraction(ticks, cpu_ticks())}
             for impl, values in times.items():
                 q1, med, q3 = quartiles(values)
                 c1, cmed, c3 = quartiles(cpu[impl])
@@ -247,17 +268,22 @@ def main() -> None:
                     row[impl]["peak_mib"] = peak / 2**20
             results.append(row)
             o, s = row["ours"], row["smplx"]
-            mem = (f"peak {o['peak_mib']:.1f} vs {s['peak_mib']:.1f} MiB"
-                   if o["peak_mib"] is not None and s["peak_mib"] is not None else "")
-            print(f"B={batch:4d} {mode:16s} wall: ours {o['median_ms']:8.2f} ms "
-                  f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}] smplx {s['median_ms']:8.2f} ms "
-                  f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} "
-                  f"(paired {row['paired_ratio']:.3f}) | cpu: "
-                  f"ours {o['cpu_median_ms']:.2f} smplx {s['cpu_median_ms']:.2f} ratio "
-                  f"{row['cpu_ratio']:.3f} | first call of a repeat: ours "
-                  f"{o['first_call_median_ms']:.2f} smplx {s['first_call_median_ms']:.2f} ratio "
-                  f"{row['first_call_ratio']:.3f} | calls/repeat {iters['ours']}/{iters['smplx']}"
-                  f" | {mem}", flush=True)
+            parts = [
+                f"B={batch:4d} {mode:16s} wall: ours {o['median_ms']:8.2f} ms "
+                f"[{o['q1_ms']:.2f}, {o['q3_ms']:.2f}] smplx {s['median_ms']:8.2f} ms "
+                f"[{s['q1_ms']:.2f}, {s['q3_ms']:.2f}] ratio {row['ratio']:.3f} "
+                f"(paired {row['paired_ratio']:.3f})",
+                f"cpu: ours {o['cpu_median_ms']:.2f} smplx {s['cpu_median_ms']:.2f} ratio "
+                f"{row['cpu_ratio']:.3f}",
+                f"first call of a repeat: ours {o['first_call_median_ms']:.2f} smplx "
+                f"{s['first_call_median_ms']:.2f} ratio {row['first_call_ratio']:.3f}",
+                f"calls/repeat {iters['ours']}/{iters['smplx']}",
+            ]
+            if o["peak_mib"] is not None and s["peak_mib"] is not None:
+                parts.append(f"peak {o['peak_mib']:.1f} vs {s['peak_mib']:.1f} MiB")
+            if row["steal"] is not None:
+                parts.append(f"CPU stolen {100 * row['steal']:.0f}%")
+            print(" | ".join(parts), flush=True)
     report = {
         "benchmark": "bench_smpl",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
