@@ -30,11 +30,15 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
 from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.core.workspace import scratch
+
+if TYPE_CHECKING:
+    from kornia_tpose.body.fused_skinning import FusedSkinning
 
 __all__ = [
     "LBSOutput",
@@ -585,6 +589,7 @@ def articulate(
     weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
     basis: torch.Tensor | None = None,
+    fused: FusedSkinning | None = None,
 ) -> LBSOutput:
     """Steps 4-5 of :func:`lbs`: the kinematic chain and skinning of pose-corrected vertices.
 
@@ -605,6 +610,9 @@ def articulate(
             canonical ones).
         basis: ``(6, 3 * N)`` the :func:`offset_basis` of ``weight_sums`` (built when
             omitted).
+        fused: a :class:`~kornia_tpose.body.fused_skinning.FusedSkinning` (a body
+            model's): skinning and placement by the native kernel where it applies (a
+            float32 CPU forward without gradients; see there), else the path below.
     """
     b = rotmats.shape[0]
     columns, canonical_joints = _chain_columns(rotmats, rest_joints, parents, canonical=True)
@@ -615,13 +623,19 @@ def articulate(
     offset = shift if transl is None else shift + transl
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
-    flat = columns.permute(3, 1, 2, 0).reshape(b * 12, rotmats.shape[1])  # (B, column, row, J)
-    skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
-    if basis is None:
-        basis = offset_basis(weight_sums)
-    moved = torch.zeros_like(shift) if transl is None else transl
-    coefficients = torch.cat([shift, moved], dim=1)
-    vertices = _PlaceBody.apply(skinned, root_r, coefficients, basis)
+    done = None
+    if fused is not None:
+        done = fused(columns, v_posed, lbs_weights, weight_sums, root_r, shift, transl)
+    if done is not None:
+        skinned, vertices = done
+    else:
+        flat = columns.permute(3, 1, 2, 0).reshape(b * 12, rotmats.shape[1])  # (B, col, row, J)
+        skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
+        if basis is None:
+            basis = offset_basis(weight_sums)
+        moved = torch.zeros_like(shift) if transl is None else transl
+        coefficients = torch.cat([shift, moved], dim=1)
+        vertices = _PlaceBody.apply(skinned, root_r, coefficients, basis)
     joints = canonical_joints @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.lbs import (
     articulate,
     offset_basis,
@@ -160,6 +161,8 @@ class SMPL(nn.Module):
         self._regressor_names: list[str] = []
         # MKL packs of blend_dirs for the batch sizes in use (float32 on the CPU).
         self._blend_product = PackedRightOperand()
+        # Sparse skinning by the native kernel where it applies (float32 CPU, no grad).
+        self._fused_skinning = FusedSkinning()
 
     @property
     def v_template(self) -> torch.Tensor:
@@ -310,7 +313,7 @@ class SMPL(nn.Module):
             b, 3, self.num_vertices)
         rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
         out = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
-                         self.weight_sums, transl, self.offset_basis)
+                         self.weight_sums, transl, self.offset_basis, self._fused_skinning)
         return BodyOutput(
             vertices=out.vertices,
             joints=out.joints,

@@ -1,0 +1,196 @@
+"""Sparse skinning fused with the placement of the posed vertices (native CPU kernel).
+
+Skinning weights are sparse: an SMPL vertex follows at most four joints. PyTorch's
+dense path (:func:`~kornia_tpose.body.lbs.articulate`) blends all ``J`` joint transforms
+per vertex with one matrix product, ``(B * 12, J) x (J, N)``, writes the ``12 * B * N``
+blended entries, reads them back to apply them, and then reads the canonical vertices
+once more to place the posed ones. :class:`FusedSkinning` does it in one pass over the
+vertices with only each vertex's nonzero weights: a small C kernel
+(``kornia_tpose.body._skinning``, built at install where a C compiler is found) for
+x86-64 CPUs with AVX-512F, which looks up the joints of 16 vertices at once with one
+permutation from a per-batch-element table of the transforms (so at most 32 joints).
+
+Where it applies: a forward that needs no gradient (``torch.no_grad``,
+``torch.inference_mode`` or inputs that do not require grad), float32 on the CPU, at
+most :data:`MAX_SLOTS` nonzero weights per vertex and 32 joints, outside
+``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
+built and supported by the CPU. Anywhere else :func:`~kornia_tpose.body.lbs.articulate`
+runs its PyTorch path. Results equal that path's up to float32 rounding (the sums run
+in another order; tested to 1e-5 against it and against the loop reference).
+
+``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import weakref
+
+import torch
+
+from kornia_tpose.core.capture import capture_active
+
+__all__ = ["MAX_SLOTS", "FusedSkinning", "SkinningSlots", "native_available", "skinning_slots"]
+
+try:
+    from kornia_tpose.body import _skinning as _native
+except ImportError:  # not built (no compiler at install, another architecture)
+    _native = None
+
+#: The most nonzero weights per vertex the kernel takes.
+MAX_SLOTS = 8
+#: The most joints the kernel's per-batch-element table holds.
+MAX_JOINTS = 32
+
+
+def native_available() -> bool:
+    """Whether the native kernel is built, runs on this CPU and is not turned off."""
+    if _native is None or os.environ.get("KORNIA_TPOSE_NATIVE", "1") == "0":
+        return False
+    return bool(_native.available())
+
+
+_AVAILABLE = native_available()
+
+
+class SkinningSlots:
+    """The nonzero skinning weights of every vertex, in ``K`` slots (zero-padded).
+
+    Attributes:
+        joints: ``(K, N)`` int32, the joint of slot ``q`` of vertex ``n``.
+        weights: ``(K, N)`` float32, its weight (0 in unused slots).
+        num_slots: ``K``, the most nonzero weights of any vertex.
+    """
+
+    def __init__(self, joints: torch.Tensor, weights: torch.Tensor) -> None:
+        self.joints = joints
+        self.weights = weights
+        self.num_slots = int(joints.shape[0])
+
+
+def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
+    """The :class:`SkinningSlots` of ``(N, J)`` weights (slot order: joint order).
+
+    Example:
+        >>> w = torch.tensor([[0.0, 0.25, 0.75], [1.0, 0.0, 0.0]])
+        >>> slots = skinning_slots(w)
+        >>> slots.num_slots, slots.joints.tolist(), slots.weights.tolist()
+        (2, [[1, 0], [2, 0]], [[0.25, 1.0], [0.75, 0.0]])
+    """
+    nonzero = lbs_weights != 0
+    k = max(int(nonzero.sum(1).max()) if lbs_weights.shape[0] else 0, 1)
+    # the nonzero joints first, in joint order (a stable sort of the zero flags)
+    order = torch.sort((~nonzero).to(torch.int8), dim=1, stable=True).indices[:, :k]
+    weights = torch.gather(lbs_weights, 1, order)
+    joints = torch.where(weights != 0, order, torch.zeros_like(order))
+    return SkinningSlots(
+        joints.t().to(torch.int32).contiguous(),
+        weights.t().to(torch.float32).contiguous(),
+    )
+
+
+class FusedSkinning:
+    """Runs the native kernel for a body model's skinning where it applies.
+
+    Holds the :class:`SkinningSlots` of the last weights tensor seen (remade when the
+    tensor is another object or was changed in place), so a body model keeps one of
+    these beside its buffers. Copies and pickles start empty.
+    """
+
+    def __init__(self) -> None:
+        self._entry: tuple[weakref.ref, tuple, SkinningSlots] | None = None
+        self._lock = threading.Lock()
+
+    def applies(self, *tensors: torch.Tensor) -> bool:
+        """Whether the kernel can take this call (see the module docstring)."""
+        if not _AVAILABLE or capture_active():
+            return False
+        needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+        return not needs_grad and all(
+            t.dtype == torch.float32 and t.device.type == "cpu" and t.layout == torch.strided
+            for t in tensors
+        )
+
+    def slots(self, lbs_weights: torch.Tensor) -> SkinningSlots:
+        """The slots of ``lbs_weights``, kept between calls.
+
+        Tied to the tensor that owns the memory (a model's buffer, of which
+        ``lbs_weights`` may be a new view on every call), its layout and its version
+        counter, which in-place changes bump.
+        """
+        owner = lbs_weights if lbs_weights._base is None else lbs_weights._base
+        key = (lbs_weights.data_ptr(), lbs_weights._version, tuple(lbs_weights.shape),
+               lbs_weights.stride())
+        with self._lock:
+            entry = self._entry
+            if entry is not None and entry[0]() is owner and entry[1] == key:
+                return entry[2]
+            slots = skinning_slots(lbs_weights.detach())
+            self._entry = (weakref.ref(owner), key, slots)
+            return slots
+
+    def __call__(
+        self,
+        columns: torch.Tensor,
+        v_posed: torch.Tensor,
+        lbs_weights: torch.Tensor,
+        weight_sums: torch.Tensor,
+        rotation: torch.Tensor,
+        shift: torch.Tensor,
+        transl: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Skin and place, or ``None`` where the kernel does not apply.
+
+        Args:
+            columns: ``(J, 4, 3, B)`` the canonical skinning transforms in the chain's
+                joint-major columns (``columns[j, k, i, b]``: row ``i`` of column ``k``).
+            v_posed: ``(B, 3, N)`` pose-corrected rest vertices, coordinate-major.
+            lbs_weights: ``(N, J)`` skinning weights.
+            weight_sums: ``(N,)`` their row sums ``s``.
+            rotation: ``(B, 3, 3)`` the root rotation ``R0``.
+            shift: ``(B, 3)`` ``c0`` in ``v = R0 v_canonical + s c0 + c1``.
+            transl: ``(B, 3)`` ``c1`` (zero when ``None``).
+
+        Returns:
+            ``(canonical (B, 3, N), vertices (B, N, 3))``, or ``None``.
+        """
+        tensors = [columns, v_posed, lbs_weights, weight_sums, rotation, shift]
+        if transl is not None:
+            tensors.append(transl)
+        if not self.applies(*tensors):
+            return None
+        j, b, n = columns.shape[0], v_posed.shape[0], v_posed.shape[2]
+        if j > MAX_JOINTS or b == 0 or n == 0:
+            return None
+        slots = self.slots(lbs_weights)
+        if slots.num_slots > MAX_SLOTS:
+            return None
+        table = columns.new_zeros(b, 12, MAX_JOINTS)
+        table[:, :, :j] = columns.reshape(j, 12, b).permute(2, 1, 0)
+        v_posed = v_posed.contiguous()
+        rotation = rotation.contiguous()
+        shift = shift.contiguous()
+        transl = torch.zeros_like(shift) if transl is None else transl.contiguous()
+        sums = weight_sums.contiguous()
+        canonical = v_posed.new_empty(b, 3, n)
+        vertices = v_posed.new_empty(b, n, 3)
+        _native.skin_place(
+            b, n, slots.num_slots, table.data_ptr(), slots.joints.data_ptr(),
+            slots.weights.data_ptr(), v_posed.data_ptr(), rotation.data_ptr(),
+            shift.data_ptr(), transl.data_ptr(), sums.data_ptr(), canonical.data_ptr(),
+            vertices.data_ptr(),
+        )
+        return canonical, vertices
+
+    def __deepcopy__(self, memo: dict) -> FusedSkinning:
+        return FusedSkinning()
+
+    def __getstate__(self) -> dict:
+        return {}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__()
+
+    def __repr__(self) -> str:
+        return f"FusedSkinning(native={_AVAILABLE})"

@@ -1,0 +1,218 @@
+"""The native fused skinning kernel against loops and against the PyTorch path."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+import kornia_tpose.body.fused_skinning as fs
+from kornia_tpose.body.fused_skinning import (
+    MAX_SLOTS,
+    FusedSkinning,
+    native_available,
+    skinning_slots,
+)
+from kornia_tpose.body.lbs import _chain_columns, articulate
+from kornia_tpose.body.synthetic import synthetic_smpl
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+
+needs_native = pytest.mark.skipif(
+    not native_available(), reason="the native kernel is not built or this CPU has no AVX-512F"
+)
+
+
+def sparse_weights(rng, n, j, max_nonzero):
+    """Rows with 1..max_nonzero nonzero weights on random joints, summing to about 1."""
+    w = np.zeros((n, j))
+    for i in range(n):
+        k = int(rng.integers(1, max_nonzero + 1))
+        w[i, rng.choice(j, size=k, replace=False)] = rng.dirichlet(np.ones(k)) * rng.uniform(
+            0.8, 1.2)  # sums other than 1 exercise the s_n c_0 offset
+    return w
+
+
+def random_tree(rng, j):
+    return [-1] + [int(rng.integers(0, i)) for i in range(1, j)]
+
+
+def loop_reference(rotmats, v_posed, rest_joints, parents, weights, transl):
+    """Posed and canonical vertices, float64, one joint and vertex at a time (4x4 chain)."""
+    b, j = rotmats.shape[:2]
+    out, canon = [], []
+    for case in range(b):
+        def chain(root_rotation, case=case):
+            world = [None] * j
+            for i in range(j):
+                local = torch.eye(4, dtype=torch.float64)
+                local[:3, :3] = root_rotation if i == 0 else rotmats[case, i]
+                local[:3, 3] = rest_joints[case, i] - (
+                    rest_joints[case, parents[i]] if parents[i] >= 0 else 0)
+                world[i] = local if parents[i] < 0 else world[parents[i]] @ local
+            relative = []
+            for i in range(j):
+                a = world[i].clone()
+                a[:3, 3] -= a[:3, :3] @ rest_joints[case, i]
+                relative.append(a)
+            return relative
+
+        def skin(transforms, case=case):
+            v = v_posed[case].t()  # (N, 3)
+            result = torch.zeros_like(v)
+            for n in range(v.shape[0]):
+                for i in range(j):
+                    a = transforms[i]
+                    result[n] += weights[n, i] * (a[:3, :3] @ v[n] + a[:3, 3])
+            return result
+
+        canon.append(skin(chain(torch.eye(3, dtype=torch.float64))))
+        posed = skin(chain(rotmats[case, 0]))
+        out.append(posed if transl is None else posed + transl[case])
+    return torch.stack(out), torch.stack(canon)
+
+
+def problem(seed, b, n, j, max_nonzero, with_transl):
+    rng = np.random.default_rng(seed)
+    parents = random_tree(rng, j)
+    rotmats = axis_angle_to_rotmat(torch.as_tensor(rng.normal(size=(b, j, 3)) * 0.6))
+    v_posed = torch.as_tensor(rng.normal(size=(b, 3, n)))
+    rest = torch.as_tensor(rng.normal(size=(b, j, 3)) * 0.3)
+    weights = torch.as_tensor(sparse_weights(rng, n, j, max_nonzero))
+    transl = torch.as_tensor(rng.normal(size=(b, 3))) if with_transl else None
+    return rotmats, v_posed, rest, parents, weights, transl
+
+
+def f32(x):
+    return None if x is None else x.to(torch.float32)
+
+
+def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
+    rng = np.random.default_rng(0)
+    w = torch.as_tensor(sparse_weights(rng, 50, 7, 4))
+    slots = skinning_slots(w)
+    assert slots.num_slots == int((w != 0).sum(1).max())
+    assert slots.joints.dtype == torch.int32 and slots.weights.dtype == torch.float32
+    dense = torch.zeros(50, 7, dtype=torch.float64)
+    for q in range(slots.num_slots):
+        dense[torch.arange(50), slots.joints[q].long()] += slots.weights[q].double()
+    torch.testing.assert_close(dense, w.float().double(), atol=0, rtol=0)
+    for n in range(50):  # used slots first, joints increasing; unused ones weigh 0
+        used = slots.weights[:, n] != 0
+        assert bool(used[: int(used.sum())].all())
+        joints = slots.joints[: int(used.sum()), n].tolist()
+        assert joints == sorted(joints) == torch.nonzero(w[n]).flatten().tolist()
+
+
+@needs_native
+@pytest.mark.parametrize(("b", "n", "j", "max_nonzero"), [
+    (1, 1, 2, 1),  # one vertex: a masked tail only
+    (3, 15, 5, 3),
+    (2, 16, 24, 4),  # exactly one full group of 16 vertices
+    (5, 37, 24, MAX_SLOTS),  # two groups and a tail; eight weights per vertex at most
+    (4, 33, 32, 6),  # the largest table (32 joints)
+])
+@pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
+def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl):
+    rotmats, v_posed, rest, parents, weights, transl = problem(
+        b * 1000 + n, b, n, j, max_nonzero, with_transl)
+    posed, canonical = loop_reference(rotmats, v_posed, rest, parents, weights, transl)
+    args = (f32(rotmats), f32(v_posed), f32(rest), parents, f32(weights))
+    with torch.no_grad():
+        fused = FusedSkinning()
+        got = articulate(*args, transl=f32(transl), fused=fused)
+        plain = articulate(*args, transl=f32(transl))
+    assert fused._entry is not None  # the kernel ran
+    for value, expected in ((got.vertices, posed), (got.canonical_vertices, canonical)):
+        torch.testing.assert_close(value.double(), expected, atol=2e-5, rtol=1e-5)
+    torch.testing.assert_close(got.vertices, plain.vertices, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(got.canonical_vertices, plain.canonical_vertices,
+                               atol=1e-5, rtol=1e-5)
+    assert torch.equal(got.joints, plain.joints)
+    assert got.vertices.shape == (b, n, 3) and got.vertices.is_contiguous()
+    assert got.canonical_vertices.shape == (b, n, 3)
+
+
+@needs_native
+def test_kernel_declines_where_it_does_not_apply(monkeypatch):
+    gen = torch.Generator().manual_seed(4)
+
+    def call_for(j, weights, dtype=torch.float32):
+        rot = axis_angle_to_rotmat(torch.randn(2, j, 3, generator=gen)).to(dtype)
+        rest = torch.randn(2, j, 3, generator=gen).to(dtype)
+        columns, _ = _chain_columns(rot, rest, [-1] + [0] * (j - 1), canonical=True)
+        v = torch.randn(2, 3, weights.shape[0], generator=gen).to(dtype)
+        w = weights.to(dtype)
+        shift = torch.randn(2, 3, generator=gen).to(dtype)
+        return (columns, v, w, w.sum(-1), rot[:, 0], shift, torch.zeros_like(shift))
+
+    few = torch.zeros(20, 6)
+    few[:, :4] = 0.25
+    ok = call_for(6, few)
+    many = torch.zeros(20, 12)
+    many[:, :9] = 1 / 9
+    wide = torch.zeros(20, 33)
+    wide[:, 31:] = 0.5
+    with torch.no_grad():
+        assert FusedSkinning()(*ok) is not None
+        assert FusedSkinning()(*call_for(6, few, torch.float64)) is None
+        assert FusedSkinning()(*call_for(12, many)) is None  # 9 > MAX_SLOTS weights
+        assert FusedSkinning()(*call_for(33, wide)) is None  # 33 > 32 joints
+        with_grad = (ok[0], ok[1].clone().requires_grad_(), *ok[2:])
+        assert FusedSkinning()(*with_grad) is not None  # no graph is recorded here
+    assert FusedSkinning()(*with_grad) is None  # a gradient is needed
+    assert FusedSkinning()(*ok) is not None  # grad mode, but nothing requires grad
+    monkeypatch.setattr(fs, "capture_active", lambda: True)
+    assert FusedSkinning()(*ok) is None
+    monkeypatch.setattr(fs, "capture_active", lambda: False)
+    monkeypatch.setattr(fs, "_AVAILABLE", False)
+    assert FusedSkinning()(*ok) is None
+
+
+def test_environment_variable_turns_the_kernel_off(monkeypatch):
+    monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
+    assert not native_available()
+
+
+@needs_native
+def test_the_native_call_refuses_bad_slot_counts():
+    with pytest.raises(ValueError, match="K <= 8"):
+        fs._native.skin_place(1, 1, 9, *([0] * 10))
+
+
+@needs_native
+def test_smpl_forward_without_grad_uses_the_kernel_and_agrees_with_the_graph_path():
+    model = synthetic_smpl()
+    gen = torch.Generator().manual_seed(3)
+    pose = torch.randn(5, 24, 3, generator=gen) * 0.5
+    betas = torch.randn(5, 10, generator=gen)
+    transl = torch.randn(5, 3, generator=gen)
+    with torch.no_grad():
+        fast = model(pose=pose, betas=betas, transl=transl)
+    slots = model._fused_skinning._entry[2]
+    graph = model(pose=pose.clone().requires_grad_(), betas=betas, transl=transl)
+    for a, b in ((fast.vertices, graph.vertices),
+                 (fast.canonical_vertices, graph.canonical_vertices)):
+        torch.testing.assert_close(a, b.detach(), atol=1e-5, rtol=1e-5)
+    with torch.inference_mode():
+        again = model(pose=pose, betas=betas, transl=transl)
+    assert model._fused_skinning._entry[2] is slots  # kept between calls
+    assert torch.equal(again.vertices, fast.vertices)
+    with torch.no_grad():
+        model.lbs_weights_t.mul_(1.0)  # an in-place change: the slots are made anew
+        model(pose=pose, betas=betas, transl=transl)
+    assert model._fused_skinning._entry[2] is not slots
+
+
+@needs_native
+def test_copies_and_pickles_start_without_slots():
+    model = synthetic_smpl()
+    pose = torch.zeros(2, 24, 3)
+    with torch.no_grad():
+        expected = model(pose=pose).vertices
+    for clone in (copy.deepcopy(model), pickle.loads(pickle.dumps(model))):
+        assert clone._fused_skinning._entry is None
+        with torch.no_grad():
+            torch.testing.assert_close(clone(pose=pose).vertices, expected)
