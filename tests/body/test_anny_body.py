@@ -21,6 +21,7 @@ from kornia_tpose.body.anny.convert import (
 )
 from kornia_tpose.body.anny.joints import H36M17_NAMES, LSP14_NAMES
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS, JOINT_BONES
+from kornia_tpose.body.fused_skinning import native_available
 from kornia_tpose.body.joints import h36m_to_lsp14
 from kornia_tpose.body.smpl import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
@@ -200,6 +201,23 @@ def test_dtypes_and_devices_agree(body64, device, dtype):
     out = body(pose=pose.to(device, dtype))
     ref = body64(pose=pose)
     torch.testing.assert_close(out.vertices.cpu().double(), ref.vertices, atol=1e-5, rtol=0)
+
+
+@pytest.mark.skipif(not native_available(), reason="the native skinning kernel is not built")
+def test_forward_without_grad_uses_the_native_kernel(body64):
+    """Anny (at most 7 weights per vertex) goes through the fused kernel in float32."""
+    body = copy.deepcopy(body64).to(torch.float32)
+    pose = 0.3 * torch.randn(3, 24, 3, dtype=torch.float64)
+    transl = torch.randn(3, 3, dtype=torch.float64)
+    with torch.no_grad():
+        fast = body(pose=pose.float(), transl=transl.float())
+    assert body._fused_skinning._entry is not None
+    graph = body(pose=pose.float().requires_grad_(), transl=transl.float())
+    ref = body64(pose=pose, transl=transl)
+    for a, b, c in ((fast.vertices, graph.vertices, ref.vertices),
+                    (fast.canonical_vertices, graph.canonical_vertices, ref.canonical_vertices)):
+        torch.testing.assert_close(a, b.detach(), atol=1e-5, rtol=0)
+        torch.testing.assert_close(a.double(), c, atol=1e-5, rtol=0)
 
 
 def test_bad_inputs_are_named(body64):

@@ -176,6 +176,20 @@ def test_environment_variable_turns_the_kernel_off(monkeypatch):
     assert not native_available()
 
 
+def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
+    """As where no compiler built it: SMPL's forward still runs, on the PyTorch path."""
+    monkeypatch.setattr(fs, "_native", None)
+    assert not native_available()
+    monkeypatch.setattr(fs, "_AVAILABLE", False)
+    model = synthetic_smpl()
+    pose = torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(5)) * 0.4
+    with torch.no_grad():
+        plain = model(pose=pose)
+    assert model._fused_skinning._entry is None  # the kernel did not run
+    graph = model(pose=pose.clone().requires_grad_())
+    assert torch.equal(plain.vertices, graph.vertices.detach())
+
+
 @needs_native
 def test_the_native_call_refuses_bad_slot_counts():
     with pytest.raises(ValueError, match="K <= 8"):

@@ -13,6 +13,8 @@ the A-pose mesh with the per-joint rotations ``T_parent^T R_j T_j``
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, TPOSE_FOLLOW, TPOSE_SEGMENTS
@@ -23,6 +25,9 @@ from kornia_tpose.body.lbs import (
     shaped_joints,
     skinning_transforms,
 )
+
+if TYPE_CHECKING:
+    from kornia_tpose.body.fused_skinning import FusedSkinning
 
 __all__ = [
     "align_rotation",
@@ -142,6 +147,7 @@ def anny_lbs(
     weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
     basis: torch.Tensor | None = None,
+    fused: FusedSkinning | None = None,
 ) -> LBSOutput:
     """The Anny body's forward pass.
 
@@ -162,6 +168,8 @@ def anny_lbs(
         transl: ``(B, 3)`` translation of the posed vertices and joints.
         basis: ``(6, 3 * N)`` :func:`kornia_tpose.body.lbs.offset_basis` of
             ``weight_sums`` (built when omitted).
+        fused: the model's :class:`~kornia_tpose.body.fused_skinning.FusedSkinning`
+            (the native kernel where it applies; Anny has at most 7 weights per vertex).
 
     Returns:
         :class:`~kornia_tpose.body.lbs.LBSOutput`; the canonical fields have the root
@@ -176,4 +184,4 @@ def anny_lbs(
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
     chain = local_rotations(rotmats, rest_joints)
     return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights, weight_sums,
-                      transl, basis)
+                      transl, basis, fused)

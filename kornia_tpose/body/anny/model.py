@@ -18,6 +18,7 @@ from kornia_tpose.body.anny.convert import (
 from kornia_tpose.body.anny.joints import joint_set_regressors
 from kornia_tpose.body.anny.lbs import anny_lbs
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
+from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.lbs import offset_basis, regress_joints
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
@@ -102,6 +103,8 @@ class AnnyBody(nn.Module):
         self.num_betas = int(k)
         self.num_vertices = int(n)
         self.anny_version = str(arrays.get("anny_version", "unknown"))
+        # Sparse skinning by the native kernel where it applies (float32 CPU, no grad).
+        self._fused_skinning = FusedSkinning()
 
     @classmethod
     def from_file(
@@ -182,6 +185,7 @@ class AnnyBody(nn.Module):
             self.weight_sums,
             transl,
             self.offset_basis,
+            self._fused_skinning,
         )
         betas = pad_betas(betas, self.num_betas)
         return BodyOutput(
