@@ -90,6 +90,33 @@ def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
     )
 
 
+def _consistent(
+    columns: torch.Tensor,
+    v_posed: torch.Tensor,
+    lbs_weights: torch.Tensor,
+    weight_sums: torch.Tensor,
+    rotation: torch.Tensor,
+    shift: torch.Tensor,
+    transl: torch.Tensor | None,
+) -> bool:
+    """Whether the shapes agree.
+
+    The kernel reads raw memory; on a mismatch the PyTorch path runs and raises its own
+    error.
+    """
+    if columns.dim() != 4 or columns.shape[1:3] != (4, 3) or v_posed.dim() != 3:
+        return False
+    j, b = columns.shape[0], columns.shape[3]
+    n = v_posed.shape[2]
+    expected = [
+        (v_posed, (b, 3, n)), (lbs_weights, (n, j)), (weight_sums, (n,)),
+        (rotation, (b, 3, 3)), (shift, (b, 3)),
+    ]
+    if transl is not None:
+        expected.append((transl, (b, 3)))
+    return all(tuple(t.shape) == shape for t, shape in expected)
+
+
 class FusedSkinning:
     """Runs the native kernel for a body model's skinning where it applies.
 
@@ -158,7 +185,8 @@ class FusedSkinning:
         tensors = [columns, v_posed, lbs_weights, weight_sums, rotation, shift]
         if transl is not None:
             tensors.append(transl)
-        if not self.applies(*tensors):
+        if not self.applies(*tensors) or not _consistent(columns, v_posed, lbs_weights,
+                                                          weight_sums, rotation, shift, transl):
             return None
         j, b, n = columns.shape[0], v_posed.shape[0], v_posed.shape[2]
         if j > MAX_JOINTS or b == 0 or n == 0:

@@ -164,6 +164,22 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         assert FusedSkinning()(*with_grad) is not None  # no graph is recorded here
     assert FusedSkinning()(*with_grad) is None  # a gradient is needed
     assert FusedSkinning()(*ok) is not None  # grad mode, but nothing requires grad
+    columns, v, w, sums, rotation, shift, transl = ok  # shapes that disagree: declined
+    for bad in (
+        (columns, v[:, :, :19], w, sums, rotation, shift, transl),  # 19 vertices, 20 weights
+        (columns, v, w[:, :5], sums, rotation, shift, transl),  # 5 joints' weights, 6 joints
+        (columns, v, w, sums[:19], rotation, shift, transl),
+        (columns, v[:1], w, sums, rotation, shift, transl),  # batch 1 vs 2
+        (columns, v, w, sums, rotation[:1], shift, transl),
+        (columns, v, w, sums, rotation, shift[:, :2], transl),
+        (columns, v, w, sums, rotation, shift, transl[:1]),
+        (columns[:, :3], v, w, sums, rotation, shift, transl),
+    ):
+        with torch.no_grad():
+            assert FusedSkinning()(*bad) is None
+    with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
+        articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
+                   torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
     monkeypatch.setattr(fs, "capture_active", lambda: True)
     assert FusedSkinning()(*ok) is None
     monkeypatch.setattr(fs, "capture_active", lambda: False)
