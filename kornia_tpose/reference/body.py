@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from kornia_tpose.body.fused_skinning import native_available
 from kornia_tpose.body.smpl import SMPL
 from kornia_tpose.body.synthetic import synthetic_smpl_arrays
 from kornia_tpose.reference.registry import CheckResult, reference_check
@@ -23,7 +24,9 @@ def check_smpl_vs_smplx(seed: int, cases: int) -> CheckResult:
     form (axis-angle, rotation matrices, 6D interleaved, 6D columns); smplx gets the
     same pose as rotation matrices computed by scipy (``Rotation.from_rotvec``). The
     figure is the worst absolute vertex or joint error (metres) over all cases, held to
-    1e-9 in float64 and 1e-5 in float32 (both dtypes run in every case).
+    1e-9 in float64 and 1e-5 in float32 (both dtypes run in every case). No input
+    requires a gradient, so float32 goes through the native skinning kernel where it is
+    built (:mod:`kornia_tpose.body.fused_skinning`; the detail says which).
     """
     import smplx
     from scipy.spatial.transform import Rotation
@@ -81,5 +84,6 @@ def check_smpl_vs_smplx(seed: int, cases: int) -> CheckResult:
         tolerance="<= 1e-9 (float64), <= 1e-5 (float32)",
         passed=passed,
         metric="max abs vertex/joint error, metres (float64)",
-        detail=f"float32 worst {worst[torch.float32]:.3g}; float64 worst at {worst_case}",
+        detail=(f"float32 worst {worst[torch.float32]:.3g} (native skinning kernel: "
+                f"{'yes' if native_available() else 'no'}); float64 worst at {worst_case}"),
     )
