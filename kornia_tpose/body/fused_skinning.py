@@ -10,13 +10,14 @@ vertices with only each vertex's nonzero weights: a small C kernel
 x86-64 CPUs with AVX-512F, which looks up the joints of 16 vertices at once with one
 permutation from a per-batch-element table of the transforms (so at most 32 joints).
 
-Where it applies: a forward that needs no gradient (``torch.no_grad``,
-``torch.inference_mode`` or inputs that do not require grad), float32 on the CPU, at
-most :data:`MAX_SLOTS` nonzero weights per vertex and 32 joints, outside
-``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
-built and supported by the CPU. Anywhere else :func:`~kornia_tpose.body.lbs.articulate`
-runs its PyTorch path. Results equal that path's up to float32 rounding (the sums run
-in another order; tested to 1e-5 against it and against the loop reference).
+Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
+vertex and 32 joints, outside ``torch.compile``, ``torch.jit`` tracing and
+``torch.func`` transforms, and the kernel built and supported by the CPU. It computes
+the forward values only: the backward (and double backward) is the PyTorch path's,
+from the same saved tensors, so gradients flow as there. Anywhere else
+:func:`~kornia_tpose.body.lbs.articulate` runs its PyTorch path. Results equal that
+path's up to float32 rounding (the sums run in another order; tested to 1e-5 against
+it, its gradients and the loop reference).
 
 ``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
 """
@@ -91,35 +92,33 @@ def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
 
 
 def _consistent(
-    columns: torch.Tensor,
+    flat: torch.Tensor,
     v_posed: torch.Tensor,
     lbs_weights: torch.Tensor,
     weight_sums: torch.Tensor,
     rotation: torch.Tensor,
-    shift: torch.Tensor,
-    transl: torch.Tensor | None,
+    coefficients: torch.Tensor,
 ) -> bool:
     """Whether the shapes agree.
 
     The kernel reads raw memory; on a mismatch the PyTorch path runs and raises its own
     error.
     """
-    if columns.dim() != 4 or columns.shape[1:3] != (4, 3) or v_posed.dim() != 3:
+    if flat.dim() != 2 or v_posed.dim() != 3 or flat.shape[0] != 12 * v_posed.shape[0]:
         return False
-    j, b = columns.shape[0], columns.shape[3]
-    n = v_posed.shape[2]
+    b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
     expected = [
         (v_posed, (b, 3, n)), (lbs_weights, (n, j)), (weight_sums, (n,)),
-        (rotation, (b, 3, 3)), (shift, (b, 3)),
+        (rotation, (b, 3, 3)), (coefficients, (b, 6)),
     ]
-    if transl is not None:
-        expected.append((transl, (b, 3)))
     return all(tuple(t.shape) == shape for t, shape in expected)
 
 
 class FusedSkinning:
-    """Runs the native kernel for a body model's skinning where it applies.
+    """The native kernel for a body model's skinning, where it applies.
 
+    :func:`~kornia_tpose.body.lbs.articulate` asks :meth:`accepts`, then runs
+    :meth:`run` inside its autograd function (whose backward is the PyTorch path's).
     Holds the :class:`SkinningSlots` of the last weights tensor seen (remade when the
     tensor is another object or was changed in place), so a body model keeps one of
     these beside its buffers. Copies and pickles start empty.
@@ -129,15 +128,27 @@ class FusedSkinning:
         self._entry: tuple[weakref.ref, tuple, SkinningSlots] | None = None
         self._lock = threading.Lock()
 
-    def applies(self, *tensors: torch.Tensor) -> bool:
-        """Whether the kernel can take this call (see the module docstring)."""
+    def accepts(
+        self,
+        flat: torch.Tensor,
+        v_posed: torch.Tensor,
+        lbs_weights: torch.Tensor,
+        weight_sums: torch.Tensor,
+        rotation: torch.Tensor,
+        coefficients: torch.Tensor,
+    ) -> bool:
+        """Whether :meth:`run` can take these arguments (see the module docstring)."""
+        tensors = (flat, v_posed, lbs_weights, weight_sums, rotation, coefficients)
         if not _AVAILABLE or capture_active():
             return False
-        needs_grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
-        return not needs_grad and all(
-            t.dtype == torch.float32 and t.device.type == "cpu" and t.layout == torch.strided
-            for t in tensors
-        )
+        if not all(t.dtype == torch.float32 and t.device.type == "cpu"
+                   and t.layout == torch.strided for t in tensors):
+            return False
+        if not _consistent(*tensors):
+            return False
+        if flat.shape[1] > MAX_JOINTS or v_posed.shape[0] == 0 or v_posed.shape[2] == 0:
+            return False
+        return self.slots(lbs_weights).num_slots <= MAX_SLOTS
 
     def slots(self, lbs_weights: torch.Tensor) -> SkinningSlots:
         """The slots of ``lbs_weights``, kept between calls.
@@ -157,49 +168,38 @@ class FusedSkinning:
             self._entry = (weakref.ref(owner), key, slots)
             return slots
 
-    def __call__(
+    def run(
         self,
-        columns: torch.Tensor,
+        flat: torch.Tensor,
         v_posed: torch.Tensor,
         lbs_weights: torch.Tensor,
         weight_sums: torch.Tensor,
         rotation: torch.Tensor,
-        shift: torch.Tensor,
-        transl: torch.Tensor | None,
-    ) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """Skin and place, or ``None`` where the kernel does not apply.
+        coefficients: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Skin and place by the kernel (no autograd; arguments :meth:`accepts` took).
 
         Args:
-            columns: ``(J, 4, 3, B)`` the canonical skinning transforms in the chain's
-                joint-major columns (``columns[j, k, i, b]``: row ``i`` of column ``k``).
+            flat: ``(B * 12, J)`` the canonical skinning transforms, ``(B, column, row)``
+                blocks of ``[R | t]`` per joint.
             v_posed: ``(B, 3, N)`` pose-corrected rest vertices, coordinate-major.
             lbs_weights: ``(N, J)`` skinning weights.
             weight_sums: ``(N,)`` their row sums ``s``.
             rotation: ``(B, 3, 3)`` the root rotation ``R0``.
-            shift: ``(B, 3)`` ``c0`` in ``v = R0 v_canonical + s c0 + c1``.
-            transl: ``(B, 3)`` ``c1`` (zero when ``None``).
+            coefficients: ``(B, 6)`` ``[c0, c1]`` in ``v = R0 v_canonical + s c0 + c1``.
 
         Returns:
-            ``(canonical (B, 3, N), vertices (B, N, 3))``, or ``None``.
+            ``(canonical (B, 3, N), vertices (B, N, 3))``.
         """
-        tensors = [columns, v_posed, lbs_weights, weight_sums, rotation, shift]
-        if transl is not None:
-            tensors.append(transl)
-        if not self.applies(*tensors) or not _consistent(columns, v_posed, lbs_weights,
-                                                          weight_sums, rotation, shift, transl):
-            return None
-        j, b, n = columns.shape[0], v_posed.shape[0], v_posed.shape[2]
-        if j > MAX_JOINTS or b == 0 or n == 0:
-            return None
+        b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
         slots = self.slots(lbs_weights)
-        if slots.num_slots > MAX_SLOTS:
-            return None
-        table = columns.new_zeros(b, 12, MAX_JOINTS)
-        table[:, :, :j] = columns.reshape(j, 12, b).permute(2, 1, 0)
+        flat, v_posed, weight_sums = flat.detach(), v_posed.detach(), weight_sums.detach()
+        table = flat.new_zeros(b, 12, MAX_JOINTS)
+        table[:, :, :j] = flat.view(b, 12, j)
         v_posed = v_posed.contiguous()
-        rotation = rotation.contiguous()
-        shift = shift.contiguous()
-        transl = torch.zeros_like(shift) if transl is None else transl.contiguous()
+        rotation = rotation.detach().contiguous()
+        shift = coefficients[:, :3].detach().contiguous()
+        transl = coefficients[:, 3:].detach().contiguous()
         sums = weight_sums.contiguous()
         canonical = v_posed.new_empty(b, 3, n)
         vertices = v_posed.new_empty(b, n, 3)

@@ -405,12 +405,20 @@ class _BlendAndSkin(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor):  # noqa: ANN205, D102
         flat, weights, vertices = ctx.saved_tensors
-        needs = ctx.needs_input_grad[:3]
-        if not grad.is_contiguous():  # it arrives transposed from the (B, N, 3) outputs
-            grad = _swap_last(grad.transpose(1, 2))
-        if torch.is_grad_enabled():
-            return _skin_backward_differentiable(flat, weights, vertices, grad, needs)
-        return _skin_backward(flat, weights, vertices, grad, needs)
+        return _skin_grads(flat, weights, vertices, grad, ctx.needs_input_grad[:3])
+
+
+def _skin_grads(flat, weights, vertices, grad, needs):  # noqa: ANN001, ANN201
+    """The gradients of :class:`_BlendAndSkin` for ``(flat, weights, vertices)``.
+
+    ``needs`` says which are wanted (the others are ``None``). With grad mode on (a
+    backward with ``create_graph=True``) they are made of differentiable operations.
+    """
+    if not grad.is_contiguous():  # it arrives transposed from the (B, N, 3) outputs
+        grad = _swap_last(grad.transpose(1, 2))
+    if torch.is_grad_enabled():
+        return _skin_backward_differentiable(flat, weights, vertices, grad, needs)
+    return _skin_backward(flat, weights, vertices, grad, needs)
 
 
 def _skin_backward(flat, weights, vertices, grad, needs):  # noqa: ANN001, ANN202
@@ -564,20 +572,67 @@ class _PlaceBody(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_vertices):  # noqa: ANN001, ANN205, D102
         skinned, rotation, coefficients, basis = ctx.saved_tensors
-        b = skinned.shape[0]
-        grads = [None] * 4
-        grad_vertices = grad_vertices.contiguous()  # e.g. the stride-0 gradient of a sum
-        if ctx.needs_input_grad[0]:  # (BLAS is slow here unless R^T is a contiguous operand)
-            inverse = rotation.transpose(1, 2).contiguous()
-            grads[0] = torch.bmm(inverse, grad_vertices.transpose(1, 2))
-        if ctx.needs_input_grad[1]:
-            grads[1] = torch.bmm(skinned, grad_vertices).transpose(1, 2)
-        flat_grad = grad_vertices.view(b, basis.shape[1])
-        if ctx.needs_input_grad[2]:
-            grads[2] = flat_grad @ basis.t()
-        if ctx.needs_input_grad[3]:
-            grads[3] = coefficients.t() @ flat_grad
-        return tuple(grads)
+        return _place_grads(skinned, rotation, coefficients, basis, grad_vertices,
+                           ctx.needs_input_grad[:4])
+
+
+def _place_grads(skinned, rotation, coefficients, basis, grad_vertices, needs):  # noqa: ANN001, ANN201
+    """The gradients of :class:`_PlaceBody` for ``(skinned, rotation, coefficients, basis)``.
+
+    Made of differentiable operations (so double backward works); ``needs`` says which
+    are wanted.
+    """
+    b = skinned.shape[0]
+    grads = [None] * 4
+    grad_vertices = grad_vertices.contiguous()  # e.g. the stride-0 gradient of a sum
+    if needs[0]:  # (BLAS is slow here unless R^T is a contiguous operand)
+        inverse = rotation.transpose(1, 2).contiguous()
+        grads[0] = torch.bmm(inverse, grad_vertices.transpose(1, 2))
+    if needs[1]:
+        grads[1] = torch.bmm(skinned, grad_vertices).transpose(1, 2)
+    flat_grad = grad_vertices.view(b, basis.shape[1])
+    if needs[2]:
+        grads[2] = flat_grad @ basis.t()
+    if needs[3]:
+        grads[3] = coefficients.t() @ flat_grad
+    return tuple(grads)
+
+
+class _FusedSkinAndPlace(torch.autograd.Function):
+    """:class:`_BlendAndSkin` then :class:`_PlaceBody`, the forward by the native kernel.
+
+    Inputs ``(flat, weights, vertices, rotation, coefficients, basis, weight_sums,
+    fused)``; outputs ``(skinned (B, 3, N), vertices (B, N, 3))``. The backward is the
+    two functions' (the same formulas on the same saved tensors), so the gradients,
+    double backward included, are the PyTorch path's; ``weight_sums`` (the kernel's
+    ``s``) gets its gradient through ``basis``, as there.
+    """
+
+    @staticmethod
+    def forward(ctx, flat, weights, vertices, rotation, coefficients, basis, weight_sums,  # noqa: ANN001, ANN205, D102
+                fused):
+        ctx.set_materialize_grads(False)
+        skinned, placed = fused.run(flat, vertices, weights, weight_sums, rotation,
+                                    coefficients)
+        ctx.save_for_backward(flat, weights, vertices, skinned, rotation, coefficients, basis)
+        return skinned, placed
+
+    @staticmethod
+    def backward(ctx, grad_skinned, grad_vertices):  # noqa: ANN001, ANN205, D102
+        flat, weights, vertices, skinned, rotation, coefficients, basis = ctx.saved_tensors
+        needs = ctx.needs_input_grad
+        skin_needed = any(needs[:3])
+        place = [None] * 4
+        if grad_vertices is not None:
+            place = _place_grads(skinned, rotation, coefficients, basis, grad_vertices,
+                                 (skin_needed, needs[3], needs[4], needs[5]))
+        grad = grad_skinned
+        if place[0] is not None:
+            grad = place[0] if grad is None else grad + place[0]
+        skin = [None] * 3
+        if skin_needed and grad is not None:
+            skin = _skin_grads(flat, weights, vertices, grad, needs[:3])
+        return (*skin, *place[1:], None, None)
 
 
 def articulate(
@@ -611,8 +666,8 @@ def articulate(
         basis: ``(6, 3 * N)`` the :func:`offset_basis` of ``weight_sums`` (built when
             omitted).
         fused: a :class:`~kornia_tpose.body.fused_skinning.FusedSkinning` (a body
-            model's): skinning and placement by the native kernel where it applies (a
-            float32 CPU forward without gradients; see there), else the path below.
+            model's): the forward values of skinning and placement by the native kernel
+            where it applies (float32 on the CPU; see there), the gradients as below.
     """
     b = rotmats.shape[0]
     columns, canonical_joints = _chain_columns(rotmats, rest_joints, parents, canonical=True)
@@ -623,18 +678,17 @@ def articulate(
     offset = shift if transl is None else shift + transl
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
-    done = None
-    if fused is not None:
-        done = fused(columns, v_posed, lbs_weights, weight_sums, root_r, shift, transl)
-    if done is not None:
-        skinned, vertices = done
+    flat = columns.permute(3, 1, 2, 0).reshape(b * 12, rotmats.shape[1])  # (B, column, row, J)
+    if basis is None:
+        basis = offset_basis(weight_sums)
+    moved = torch.zeros_like(shift) if transl is None else transl
+    coefficients = torch.cat([shift, moved], dim=1)
+    if fused is not None and fused.accepts(flat, v_posed, lbs_weights, weight_sums, root_r,
+                                           coefficients):
+        skinned, vertices = _FusedSkinAndPlace.apply(
+            flat, lbs_weights, v_posed, root_r, coefficients, basis, weight_sums, fused)
     else:
-        flat = columns.permute(3, 1, 2, 0).reshape(b * 12, rotmats.shape[1])  # (B, col, row, J)
         skinned = _BlendAndSkin.apply(flat, lbs_weights, v_posed)
-        if basis is None:
-            basis = offset_basis(weight_sums)
-        moved = torch.zeros_like(shift) if transl is None else transl
-        coefficients = torch.cat([shift, moved], dim=1)
         vertices = _PlaceBody.apply(skinned, root_r, coefficients, basis)
     joints = canonical_joints @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(

@@ -161,7 +161,7 @@ class SMPL(nn.Module):
         self._regressor_names: list[str] = []
         # MKL packs of blend_dirs for the batch sizes in use (float32 on the CPU).
         self._blend_product = PackedRightOperand()
-        # Sparse skinning by the native kernel where it applies (float32 CPU, no grad).
+        # Sparse skinning by the native kernel where it applies (float32 CPU).
         self._fused_skinning = FusedSkinning()
 
     @property

@@ -143,10 +143,11 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         rot = axis_angle_to_rotmat(torch.randn(2, j, 3, generator=gen)).to(dtype)
         rest = torch.randn(2, j, 3, generator=gen).to(dtype)
         columns, _ = _chain_columns(rot, rest, [-1] + [0] * (j - 1), canonical=True)
+        flat = columns.permute(3, 1, 2, 0).reshape(24, j)
         v = torch.randn(2, 3, weights.shape[0], generator=gen).to(dtype)
         w = weights.to(dtype)
-        shift = torch.randn(2, 3, generator=gen).to(dtype)
-        return (columns, v, w, w.sum(-1), rot[:, 0], shift, torch.zeros_like(shift))
+        coefficients = torch.randn(2, 6, generator=gen).to(dtype)
+        return (flat, v, w, w.sum(-1), rot[:, 0], coefficients)
 
     few = torch.zeros(20, 6)
     few[:, :4] = 0.25
@@ -155,36 +156,66 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
     many[:, :9] = 1 / 9
     wide = torch.zeros(20, 33)
     wide[:, 31:] = 0.5
-    with torch.no_grad():
-        assert FusedSkinning()(*ok) is not None
-        assert FusedSkinning()(*call_for(6, few, torch.float64)) is None
-        assert FusedSkinning()(*call_for(12, many)) is None  # 9 > MAX_SLOTS weights
-        assert FusedSkinning()(*call_for(33, wide)) is None  # 33 > 32 joints
-        with_grad = (ok[0], ok[1].clone().requires_grad_(), *ok[2:])
-        assert FusedSkinning()(*with_grad) is not None  # no graph is recorded here
-    assert FusedSkinning()(*with_grad) is None  # a gradient is needed
-    assert FusedSkinning()(*ok) is not None  # grad mode, but nothing requires grad
-    columns, v, w, sums, rotation, shift, transl = ok  # shapes that disagree: declined
+    assert FusedSkinning().accepts(*ok)
+    assert FusedSkinning().accepts(ok[0], ok[1].clone().requires_grad_(), *ok[2:])
+    assert not FusedSkinning().accepts(*call_for(6, few, torch.float64))
+    assert not FusedSkinning().accepts(*call_for(12, many))  # 9 > MAX_SLOTS weights
+    assert not FusedSkinning().accepts(*call_for(33, wide))  # 33 > 32 joints
+    flat, v, w, sums, rotation, coefficients = ok  # shapes that disagree: declined
     for bad in (
-        (columns, v[:, :, :19], w, sums, rotation, shift, transl),  # 19 vertices, 20 weights
-        (columns, v, w[:, :5], sums, rotation, shift, transl),  # 5 joints' weights, 6 joints
-        (columns, v, w, sums[:19], rotation, shift, transl),
-        (columns, v[:1], w, sums, rotation, shift, transl),  # batch 1 vs 2
-        (columns, v, w, sums, rotation[:1], shift, transl),
-        (columns, v, w, sums, rotation, shift[:, :2], transl),
-        (columns, v, w, sums, rotation, shift, transl[:1]),
-        (columns[:, :3], v, w, sums, rotation, shift, transl),
+        (flat, v[:, :, :19], w, sums, rotation, coefficients),  # 19 vertices, 20 weights
+        (flat, v, w[:, :5], sums, rotation, coefficients),  # 5 joints' weights, 6 joints
+        (flat, v, w, sums[:19], rotation, coefficients),
+        (flat, v[:1], w, sums, rotation, coefficients),  # batch 1 vs 2
+        (flat[:12], v, w, sums, rotation, coefficients),
+        (flat, v, w, sums, rotation[:1], coefficients),
+        (flat, v, w, sums, rotation, coefficients[:, :3]),
+        (flat.view(2, 12, 6), v, w, sums, rotation, coefficients),
     ):
-        with torch.no_grad():
-            assert FusedSkinning()(*bad) is None
+        assert not FusedSkinning().accepts(*bad)
     with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
                    torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
     monkeypatch.setattr(fs, "capture_active", lambda: True)
-    assert FusedSkinning()(*ok) is None
+    assert not FusedSkinning().accepts(*ok)
     monkeypatch.setattr(fs, "capture_active", lambda: False)
     monkeypatch.setattr(fs, "_AVAILABLE", False)
-    assert FusedSkinning()(*ok) is None
+    assert not FusedSkinning().accepts(*ok)
+
+
+@needs_native
+@pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
+def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
+    """First and second order, for every input of articulate (the weights too)."""
+    rotmats, v_posed, rest, parents, weights, transl = problem(7, 3, 37, 24, 4, with_transl)
+    inputs = [f32(rotmats), f32(v_posed), f32(rest), f32(weights)]
+    if with_transl:
+        inputs.append(f32(transl))
+    gen = torch.Generator().manual_seed(8)
+    g_posed = torch.randn(3, 37, 3, generator=gen)
+    g_canonical = torch.randn(3, 37, 3, generator=gen)
+
+    def grads(fused, second_order):
+        leaves = [x.clone().requires_grad_() for x in inputs]
+        tr = leaves[4] if with_transl else None
+        out = articulate(leaves[0], leaves[1], leaves[2], parents, leaves[3], transl=tr,
+                         fused=fused)
+        loss = (out.vertices * g_posed).sum() + (out.canonical_vertices * g_canonical).sum()
+        loss = loss + out.joints.square().sum()
+        first = torch.autograd.grad(loss, leaves, create_graph=second_order)
+        if not second_order:
+            return first
+        total = sum((g * g).sum() for g in first)
+        return first + torch.autograd.grad(total, leaves)
+
+    fused = FusedSkinning()
+    for second_order in (False, True):
+        got = grads(fused, second_order)
+        expected = grads(None, second_order)
+        assert fused._entry is not None
+        for a, e in zip(got, expected, strict=True):
+            scale = float(e.detach().abs().max()) + 1.0
+            torch.testing.assert_close(a / scale, e / scale, atol=2e-5, rtol=0)
 
 
 def test_environment_variable_turns_the_kernel_off(monkeypatch):
@@ -213,23 +244,33 @@ def test_the_native_call_refuses_bad_slot_counts():
 
 
 @needs_native
-def test_smpl_forward_without_grad_uses_the_kernel_and_agrees_with_the_graph_path():
+def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
     model = synthetic_smpl()
     gen = torch.Generator().manual_seed(3)
     pose = torch.randn(5, 24, 3, generator=gen) * 0.5
     betas = torch.randn(5, 10, generator=gen)
     transl = torch.randn(5, 3, generator=gen)
-    with torch.no_grad():
-        fast = model(pose=pose, betas=betas, transl=transl)
+
+    def run():
+        leaf = pose.clone().requires_grad_()
+        out = model(pose=leaf, betas=betas, transl=transl)
+        (grad,) = torch.autograd.grad(out.vertices.square().sum(), leaf)
+        with torch.no_grad():
+            fast = model(pose=pose, betas=betas, transl=transl)
+        return out.vertices.detach(), out.canonical_vertices.detach(), grad, fast.vertices
+
+    fused = run()
     slots = model._fused_skinning._entry[2]
-    graph = model(pose=pose.clone().requires_grad_(), betas=betas, transl=transl)
-    for a, b in ((fast.vertices, graph.vertices),
-                 (fast.canonical_vertices, graph.canonical_vertices)):
-        torch.testing.assert_close(a, b.detach(), atol=1e-5, rtol=1e-5)
     with torch.inference_mode():
         again = model(pose=pose, betas=betas, transl=transl)
     assert model._fused_skinning._entry[2] is slots  # kept between calls
-    assert torch.equal(again.vertices, fast.vertices)
+    assert torch.equal(again.vertices, fused[3])
+    monkeypatch.setattr(fs, "_AVAILABLE", False)
+    plain = run()
+    for a, b in zip(fused, plain, strict=True):  # float32 rounding, to the values' scale
+        scale = float(b.abs().max()) + 1.0
+        torch.testing.assert_close(a / scale, b / scale, atol=1e-5, rtol=0)
+    monkeypatch.setattr(fs, "_AVAILABLE", True)
     with torch.no_grad():
         model.lbs_weights_t.mul_(1.0)  # an in-place change: the slots are made anew
         model(pose=pose, betas=betas, transl=transl)

@@ -103,7 +103,7 @@ class AnnyBody(nn.Module):
         self.num_betas = int(k)
         self.num_vertices = int(n)
         self.anny_version = str(arrays.get("anny_version", "unknown"))
-        # Sparse skinning by the native kernel where it applies (float32 CPU, no grad).
+        # Sparse skinning by the native kernel where it applies (float32 CPU).
         self._fused_skinning = FusedSkinning()
 
     @classmethod
