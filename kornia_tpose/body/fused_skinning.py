@@ -190,12 +190,26 @@ class FusedSkinning:
 
         Returns:
             ``(canonical (B, 3, N), vertices (B, N, 3))``.
+
+        Raises:
+            ValueError: for arguments :meth:`accepts` refuses (the kernel reads raw
+                memory: it never sees them).
         """
+        if not self.accepts(flat, v_posed, lbs_weights, weight_sums, rotation, coefficients):
+            raise ValueError(
+                "FusedSkinning.run: expected float32 CPU tensors flat (B*12, J<=32), v_posed "
+                "(B, 3, N), lbs_weights (N, J) with at most 8 nonzero weights per vertex, "
+                "weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the kernel "
+                f"available; got shapes {tuple(flat.shape)}, {tuple(v_posed.shape)}, "
+                f"{tuple(lbs_weights.shape)}, {tuple(weight_sums.shape)}, "
+                f"{tuple(rotation.shape)}, {tuple(coefficients.shape)} "
+                f"(native kernel available: {_AVAILABLE})"
+            )
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
         slots = self.slots(lbs_weights)
         flat, v_posed, weight_sums = flat.detach(), v_posed.detach(), weight_sums.detach()
         table = flat.new_zeros(b, 12, MAX_JOINTS)
-        table[:, :, :j] = flat.view(b, 12, j)
+        table[:, :, :j] = flat.reshape(b, 12, j)
         v_posed = v_posed.contiguous()
         rotation = rotation.detach().contiguous()
         shift = coefficients[:, :3].detach().contiguous()

@@ -162,6 +162,8 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
     assert not FusedSkinning().accepts(*call_for(12, many))  # 9 > MAX_SLOTS weights
     assert not FusedSkinning().accepts(*call_for(33, wide))  # 33 > 32 joints
     flat, v, w, sums, rotation, coefficients = ok  # shapes that disagree: declined
+    with pytest.raises(ValueError, match=r"v_posed \(B, 3, N\).*\(2, 3, 19\)"):
+        FusedSkinning().run(flat, v[:, :, :19], w, sums, rotation, coefficients)
     for bad in (
         (flat, v[:, :, :19], w, sums, rotation, coefficients),  # 19 vertices, 20 weights
         (flat, v, w[:, :5], sums, rotation, coefficients),  # 5 joints' weights, 6 joints
@@ -176,6 +178,9 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
     with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
                    torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
+    strided = flat.t().contiguous().t()  # the same values, column-major
+    torch.testing.assert_close(FusedSkinning().run(strided, *ok[1:])[1],
+                               FusedSkinning().run(*ok)[1], atol=0, rtol=0)
     monkeypatch.setattr(fs, "capture_active", lambda: True)
     assert not FusedSkinning().accepts(*ok)
     monkeypatch.setattr(fs, "capture_active", lambda: False)
