@@ -24,9 +24,9 @@ def check_smpl_vs_smplx(seed: int, cases: int) -> CheckResult:
     form (axis-angle, rotation matrices, 6D interleaved, 6D columns); smplx gets the
     same pose as rotation matrices computed by scipy (``Rotation.from_rotvec``). The
     figure is the worst absolute vertex or joint error (metres) over all cases, held to
-    1e-9 in float64 and 1e-5 in float32 (both dtypes run in every case). No input
-    requires a gradient, so float32 goes through the native skinning kernel where it is
-    built (:mod:`kornia_tpose.body.fused_skinning`; the detail says which).
+    1e-9 in float64 and 1e-5 in float32 (both dtypes run in every case). float32 goes
+    through the native skinning kernel where it is built
+    (:mod:`kornia_tpose.body.fused_skinning`; the detail says which).
     """
     import smplx
     from scipy.spatial.transform import Rotation
