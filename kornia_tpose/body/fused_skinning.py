@@ -1,23 +1,26 @@
 """Sparse skinning fused with the placement of the posed vertices (native CPU kernel).
 
-Skinning weights are sparse: an SMPL vertex follows at most four joints. PyTorch's
-dense path (:func:`~kornia_tpose.body.lbs.articulate`) blends all ``J`` joint transforms
-per vertex with one matrix product, ``(B * 12, J) x (J, N)``, writes the ``12 * B * N``
-blended entries, reads them back to apply them, and then reads the canonical vertices
-once more to place the posed ones. :class:`FusedSkinning` does it in one pass over the
-vertices with only each vertex's nonzero weights: a small C kernel
-(``kornia_tpose.body._skinning``, built at install where a C compiler is found) for
-x86-64 CPUs with AVX-512F, which looks up the joints of 16 vertices at once with one
-permutation from a per-batch-element table of the transforms (so at most 32 joints).
+Skinning weights are sparse: a vertex follows a few joints (four in the SMPL-size
+arrays of ``benchmarks/bench_smpl.py``, at most three in the synthetic SMPL body, at
+most seven in Anny). PyTorch's dense path (:func:`~kornia_tpose.body.lbs.articulate`)
+blends all ``J`` joint transforms per vertex with one matrix product,
+``(B * 12, J) x (J, N)``, writes the ``12 * B * N`` blended entries, reads them back to
+apply them, and then reads the canonical vertices once more to place the posed ones.
+:class:`FusedSkinning` does it in one pass over the vertices with only each vertex's
+nonzero weights: a small C kernel (``kornia_tpose.body._skinning``, built at install
+where a C compiler is found) for x86-64 CPUs with AVX-512F, which looks up the joints
+of 16 vertices at once with one permutation from a per-batch-element table of the
+transforms (so at most 32 joints).
 
 Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
-vertex and 32 joints, outside ``torch.compile``, ``torch.jit`` tracing and
-``torch.func`` transforms, and the kernel built and supported by the CPU. It computes
-the forward values only: the backward (and double backward) is the PyTorch path's,
-from the same saved tensors, so gradients flow as there. Anywhere else
-:func:`~kornia_tpose.body.lbs.articulate` runs its PyTorch path. Results equal that
-path's up to float32 rounding (the sums run in another order; tested to 1e-5 against
-it, its gradients and the loop reference).
+vertex (beyond that the dense product is as fast: with eight the kernel takes about
+0.78x the PyTorch path's time at batch 64, with four 0.48x) and 32 joints, outside
+``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
+built and supported by the CPU. It computes the forward values only: the backward
+(and double backward) is the PyTorch path's, from the same saved tensors, so
+gradients flow as there. Anywhere else :func:`~kornia_tpose.body.lbs.articulate` runs
+its PyTorch path. Results equal that path's up to float32 rounding (the sums run in
+another order; tested to 1e-5 against it, its gradients and the loop reference).
 
 ``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
 """
@@ -27,10 +30,12 @@ from __future__ import annotations
 import os
 import threading
 import weakref
+from dataclasses import dataclass
 
 import torch
 
 from kornia_tpose.core.capture import capture_active
+from kornia_tpose.core.check import check_floating, check_shape
 
 __all__ = ["MAX_SLOTS", "FusedSkinning", "SkinningSlots", "native_available", "skinning_slots"]
 
@@ -39,9 +44,9 @@ try:
 except ImportError:  # not built (no compiler at install, another architecture)
     _native = None
 
-#: The most nonzero weights per vertex the kernel takes.
+#: The most nonzero weights per vertex the kernel takes (its ``MAX_SLOTS``).
 MAX_SLOTS = 8
-#: The most joints the kernel's per-batch-element table holds.
+#: The most joints the kernel's per-batch-element table holds (its ``TABLE_JOINTS``).
 MAX_JOINTS = 32
 
 
@@ -55,19 +60,23 @@ def native_available() -> bool:
 _AVAILABLE = native_available()
 
 
+@dataclass(frozen=True)
 class SkinningSlots:
     """The nonzero skinning weights of every vertex, in ``K`` slots (zero-padded).
 
     Attributes:
-        joints: ``(K, N)`` int32, the joint of slot ``q`` of vertex ``n``.
+        joints: ``(K, N)`` int32, the joint of slot ``q`` of vertex ``n`` (0 in unused
+            slots).
         weights: ``(K, N)`` float32, its weight (0 in unused slots).
-        num_slots: ``K``, the most nonzero weights of any vertex.
     """
 
-    def __init__(self, joints: torch.Tensor, weights: torch.Tensor) -> None:
-        self.joints = joints
-        self.weights = weights
-        self.num_slots = int(joints.shape[0])
+    joints: torch.Tensor
+    weights: torch.Tensor
+
+    @property
+    def num_slots(self) -> int:
+        """``K``, the most nonzero weights of any vertex."""
+        return int(self.joints.shape[0])
 
 
 def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
@@ -79,6 +88,8 @@ def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
         >>> slots.num_slots, slots.joints.tolist(), slots.weights.tolist()
         (2, [[1, 0], [2, 0]], [[0.25, 1.0], [0.75, 0.0]])
     """
+    check_floating(lbs_weights, "lbs_weights")
+    check_shape(lbs_weights, ["N", "J"], "lbs_weights")
     nonzero = lbs_weights != 0
     k = max(int(nonzero.sum(1).max()) if lbs_weights.shape[0] else 0, 1)
     # the nonzero joints first, in joint order (a stable sort of the zero flags)

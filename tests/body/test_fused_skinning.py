@@ -243,6 +243,19 @@ def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
 
 
 @needs_native
+def test_the_limits_are_the_kernels():
+    assert fs._native.MAX_SLOTS == MAX_SLOTS
+    assert fs._native.TABLE_JOINTS == fs.MAX_JOINTS
+
+
+def test_slots_of_bad_weights_are_refused_with_the_argument_named():
+    with pytest.raises(ValueError, match="lbs_weights"):
+        skinning_slots(torch.ones(2, 3, 4))
+    with pytest.raises(TypeError, match="lbs_weights"):
+        skinning_slots(torch.ones(2, 3, dtype=torch.int64))
+
+
+@needs_native
 def test_the_native_call_refuses_bad_slot_counts():
     with pytest.raises(ValueError, match="K <= 8"):
         fs._native.skin_place(1, 1, 9, *([0] * 10))
