@@ -37,7 +37,14 @@ import torch
 from kornia_tpose.core.capture import capture_active
 from kornia_tpose.core.check import check_floating, check_shape
 
-__all__ = ["MAX_SLOTS", "FusedSkinning", "SkinningSlots", "native_available", "skinning_slots"]
+__all__ = [
+    "MAX_SLOTS",
+    "FusedSkinning",
+    "SkinningInputs",
+    "SkinningSlots",
+    "native_available",
+    "skinning_slots",
+]
 
 try:
     from kornia_tpose.body import _skinning as _native
@@ -102,27 +109,49 @@ def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
     )
 
 
-def _consistent(
-    flat: torch.Tensor,
-    v_posed: torch.Tensor,
-    lbs_weights: torch.Tensor,
-    weight_sums: torch.Tensor,
-    rotation: torch.Tensor,
-    coefficients: torch.Tensor,
-) -> bool:
-    """Whether the shapes agree.
+@dataclass(frozen=True)
+class SkinningInputs:
+    """What the kernel skins and places (the arguments of :meth:`FusedSkinning.run`).
 
-    The kernel reads raw memory; on a mismatch the PyTorch path runs and raises its own
-    error.
+    Attributes:
+        flat: ``(B * 12, J)`` the canonical skinning transforms, ``(B, column, row)``
+            blocks of ``[R | t]`` per joint.
+        v_posed: ``(B, 3, N)`` pose-corrected rest vertices, coordinate-major.
+        lbs_weights: ``(N, J)`` skinning weights.
+        weight_sums: ``(N,)`` their row sums ``s``.
+        rotation: ``(B, 3, 3)`` the root rotation ``R0``.
+        coefficients: ``(B, 6)`` ``[c0, c1]`` in ``v = R0 v_canonical + s c0 + c1``.
     """
-    if flat.dim() != 2 or v_posed.dim() != 3 or flat.shape[0] != 12 * v_posed.shape[0]:
-        return False
-    b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
-    expected = [
-        (v_posed, (b, 3, n)), (lbs_weights, (n, j)), (weight_sums, (n,)),
-        (rotation, (b, 3, 3)), (coefficients, (b, 6)),
-    ]
-    return all(tuple(t.shape) == shape for t, shape in expected)
+
+    flat: torch.Tensor
+    v_posed: torch.Tensor
+    lbs_weights: torch.Tensor
+    weight_sums: torch.Tensor
+    rotation: torch.Tensor
+    coefficients: torch.Tensor
+
+    def tensors(self) -> tuple[torch.Tensor, ...]:
+        """The six tensors, in field order."""
+        return (self.flat, self.v_posed, self.lbs_weights, self.weight_sums, self.rotation,
+                self.coefficients)
+
+    def shapes_agree(self) -> bool:
+        """Whether the shapes agree (the kernel reads raw memory: it must see no other)."""
+        flat, v_posed = self.flat, self.v_posed
+        if flat.dim() != 2 or v_posed.dim() != 3 or flat.shape[0] != 12 * v_posed.shape[0]:
+            return False
+        b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
+        expected = [
+            (self.lbs_weights, (n, j)), (self.weight_sums, (n,)), (self.rotation, (b, 3, 3)),
+            (self.coefficients, (b, 6)),
+        ]
+        return all(tuple(t.shape) == shape for t, shape in expected)
+
+    def describe(self) -> str:
+        """The shapes, for error messages."""
+        return ", ".join(f"{name} {tuple(t.shape)}" for name, t in zip(
+            ("flat", "v_posed", "lbs_weights", "weight_sums", "rotation", "coefficients"),
+            self.tensors(), strict=True))
 
 
 class FusedSkinning:
@@ -139,27 +168,22 @@ class FusedSkinning:
         self._entry: tuple[weakref.ref, tuple, SkinningSlots] | None = None
         self._lock = threading.Lock()
 
-    def accepts(
-        self,
-        flat: torch.Tensor,
-        v_posed: torch.Tensor,
-        lbs_weights: torch.Tensor,
-        weight_sums: torch.Tensor,
-        rotation: torch.Tensor,
-        coefficients: torch.Tensor,
-    ) -> bool:
-        """Whether :meth:`run` can take these arguments (see the module docstring)."""
-        tensors = (flat, v_posed, lbs_weights, weight_sums, rotation, coefficients)
+    def accepts(self, inputs: SkinningInputs) -> bool:
+        """Whether :meth:`run` can take ``inputs`` (see the module docstring).
+
+        On a mismatch of shapes too: the PyTorch path then runs and raises its own error.
+        """
         if not _AVAILABLE or capture_active():
             return False
         if not all(t.dtype == torch.float32 and t.device.type == "cpu"
-                   and t.layout == torch.strided for t in tensors):
+                   and t.layout == torch.strided for t in inputs.tensors()):
             return False
-        if not _consistent(*tensors):
+        if not inputs.shapes_agree():
             return False
-        if flat.shape[1] > MAX_JOINTS or v_posed.shape[0] == 0 or v_posed.shape[2] == 0:
+        b, j, n = inputs.v_posed.shape[0], inputs.flat.shape[1], inputs.v_posed.shape[2]
+        if j > MAX_JOINTS or b == 0 or n == 0:
             return False
-        return self.slots(lbs_weights).num_slots <= MAX_SLOTS
+        return self.slots(inputs.lbs_weights).num_slots <= MAX_SLOTS
 
     def slots(self, lbs_weights: torch.Tensor) -> SkinningSlots:
         """The slots of ``lbs_weights``, kept between calls.
@@ -179,53 +203,32 @@ class FusedSkinning:
             self._entry = (weakref.ref(owner), key, slots)
             return slots
 
-    def run(
-        self,
-        flat: torch.Tensor,
-        v_posed: torch.Tensor,
-        lbs_weights: torch.Tensor,
-        weight_sums: torch.Tensor,
-        rotation: torch.Tensor,
-        coefficients: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Skin and place by the kernel (no autograd; arguments :meth:`accepts` took).
-
-        Args:
-            flat: ``(B * 12, J)`` the canonical skinning transforms, ``(B, column, row)``
-                blocks of ``[R | t]`` per joint.
-            v_posed: ``(B, 3, N)`` pose-corrected rest vertices, coordinate-major.
-            lbs_weights: ``(N, J)`` skinning weights.
-            weight_sums: ``(N,)`` their row sums ``s``.
-            rotation: ``(B, 3, 3)`` the root rotation ``R0``.
-            coefficients: ``(B, 6)`` ``[c0, c1]`` in ``v = R0 v_canonical + s c0 + c1``.
+    def run(self, inputs: SkinningInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        """Skin and place by the kernel (the values only: no autograd).
 
         Returns:
             ``(canonical (B, 3, N), vertices (B, N, 3))``.
 
         Raises:
-            ValueError: for arguments :meth:`accepts` refuses (the kernel reads raw
-                memory: it never sees them).
+            ValueError: for inputs :meth:`accepts` refuses (the kernel reads raw memory:
+                it never sees them).
         """
-        if not self.accepts(flat, v_posed, lbs_weights, weight_sums, rotation, coefficients):
+        if not self.accepts(inputs):
             raise ValueError(
-                "FusedSkinning.run: expected float32 CPU tensors flat (B*12, J<=32), v_posed "
-                "(B, 3, N), lbs_weights (N, J) with at most 8 nonzero weights per vertex, "
-                "weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the kernel "
-                f"available; got shapes {tuple(flat.shape)}, {tuple(v_posed.shape)}, "
-                f"{tuple(lbs_weights.shape)}, {tuple(weight_sums.shape)}, "
-                f"{tuple(rotation.shape)}, {tuple(coefficients.shape)} "
-                f"(native kernel available: {_AVAILABLE})"
+                "FusedSkinning.run: expected float32 CPU tensors flat (B*12, J<=32), "
+                "v_posed (B, 3, N), lbs_weights (N, J) with at most 8 nonzero weights per "
+                "vertex, weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the "
+                f"kernel available ({_AVAILABLE}); got {inputs.describe()}"
             )
+        flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
-        slots = self.slots(lbs_weights)
-        flat, v_posed, weight_sums = flat.detach(), v_posed.detach(), weight_sums.detach()
+        slots = self.slots(inputs.lbs_weights)
         table = flat.new_zeros(b, 12, MAX_JOINTS)
         table[:, :, :j] = flat.reshape(b, 12, j)
-        v_posed = v_posed.contiguous()
-        rotation = rotation.detach().contiguous()
-        shift = coefficients[:, :3].detach().contiguous()
-        transl = coefficients[:, 3:].detach().contiguous()
-        sums = weight_sums.contiguous()
+        rotation = inputs.rotation.detach().contiguous()
+        shift = inputs.coefficients[:, :3].detach().contiguous()
+        transl = inputs.coefficients[:, 3:].detach().contiguous()
+        sums = inputs.weight_sums.detach().contiguous()
         canonical = v_posed.new_empty(b, 3, n)
         vertices = v_posed.new_empty(b, n, 3)
         _native.skin_place(

@@ -30,15 +30,12 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import torch
 
+from kornia_tpose.body.fused_skinning import FusedSkinning, SkinningInputs
 from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.core.workspace import scratch
-
-if TYPE_CHECKING:
-    from kornia_tpose.body.fused_skinning import FusedSkinning
 
 __all__ = [
     "LBSOutput",
@@ -612,8 +609,8 @@ class _FusedSkinAndPlace(torch.autograd.Function):
     def forward(ctx, flat, weights, vertices, rotation, coefficients, basis, weight_sums,  # noqa: ANN001, ANN205, D102
                 fused):
         ctx.set_materialize_grads(False)
-        skinned, placed = fused.run(flat, vertices, weights, weight_sums, rotation,
-                                    coefficients)
+        skinned, placed = fused.run(
+            SkinningInputs(flat, vertices, weights, weight_sums, rotation, coefficients))
         ctx.save_for_backward(flat, weights, vertices, skinned, rotation, coefficients, basis)
         return skinned, placed
 
@@ -683,8 +680,9 @@ def articulate(
         basis = offset_basis(weight_sums)
     moved = torch.zeros_like(shift) if transl is None else transl
     coefficients = torch.cat([shift, moved], dim=1)
-    if fused is not None and fused.accepts(flat, v_posed, lbs_weights, weight_sums, root_r,
-                                           coefficients):
+    if fused is not None and fused.accepts(
+        SkinningInputs(flat, v_posed, lbs_weights, weight_sums, root_r, coefficients)
+    ):
         skinned, vertices = _FusedSkinAndPlace.apply(
             flat, lbs_weights, v_posed, root_r, coefficients, basis, weight_sums, fused)
     else:

@@ -13,6 +13,7 @@ import kornia_tpose.body.fused_skinning as fs
 from kornia_tpose.body.fused_skinning import (
     MAX_SLOTS,
     FusedSkinning,
+    SkinningInputs,
     native_available,
     skinning_slots,
 )
@@ -156,14 +157,15 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
     many[:, :9] = 1 / 9
     wide = torch.zeros(20, 33)
     wide[:, 31:] = 0.5
-    assert FusedSkinning().accepts(*ok)
-    assert FusedSkinning().accepts(ok[0], ok[1].clone().requires_grad_(), *ok[2:])
-    assert not FusedSkinning().accepts(*call_for(6, few, torch.float64))
-    assert not FusedSkinning().accepts(*call_for(12, many))  # 9 > MAX_SLOTS weights
-    assert not FusedSkinning().accepts(*call_for(33, wide))  # 33 > 32 joints
+    assert FusedSkinning().accepts(SkinningInputs(*ok))
+    assert FusedSkinning().accepts(
+        SkinningInputs(ok[0], ok[1].clone().requires_grad_(), *ok[2:]))
+    assert not FusedSkinning().accepts(SkinningInputs(*call_for(6, few, torch.float64)))
+    assert not FusedSkinning().accepts(SkinningInputs(*call_for(12, many)))  # 9 > MAX_SLOTS weights
+    assert not FusedSkinning().accepts(SkinningInputs(*call_for(33, wide)))  # 33 > 32 joints
     flat, v, w, sums, rotation, coefficients = ok  # shapes that disagree: declined
-    with pytest.raises(ValueError, match=r"v_posed \(B, 3, N\).*\(2, 3, 19\)"):
-        FusedSkinning().run(flat, v[:, :, :19], w, sums, rotation, coefficients)
+    with pytest.raises(ValueError, match=r"v_posed \(B, 3, N\).*v_posed \(2, 3, 19\)"):
+        FusedSkinning().run(SkinningInputs(flat, v[:, :, :19], w, sums, rotation, coefficients))
     for bad in (
         (flat, v[:, :, :19], w, sums, rotation, coefficients),  # 19 vertices, 20 weights
         (flat, v, w[:, :5], sums, rotation, coefficients),  # 5 joints' weights, 6 joints
@@ -174,18 +176,18 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         (flat, v, w, sums, rotation, coefficients[:, :3]),
         (flat.view(2, 12, 6), v, w, sums, rotation, coefficients),
     ):
-        assert not FusedSkinning().accepts(*bad)
+        assert not FusedSkinning().accepts(SkinningInputs(*bad))
     with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
                    torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
     strided = flat.t().contiguous().t()  # the same values, column-major
-    torch.testing.assert_close(FusedSkinning().run(strided, *ok[1:])[1],
-                               FusedSkinning().run(*ok)[1], atol=0, rtol=0)
+    torch.testing.assert_close(FusedSkinning().run(SkinningInputs(strided, *ok[1:]))[1],
+                               FusedSkinning().run(SkinningInputs(*ok))[1], atol=0, rtol=0)
     monkeypatch.setattr(fs, "capture_active", lambda: True)
-    assert not FusedSkinning().accepts(*ok)
+    assert not FusedSkinning().accepts(SkinningInputs(*ok))
     monkeypatch.setattr(fs, "capture_active", lambda: False)
     monkeypatch.setattr(fs, "_AVAILABLE", False)
-    assert not FusedSkinning().accepts(*ok)
+    assert not FusedSkinning().accepts(SkinningInputs(*ok))
 
 
 @needs_native
