@@ -220,6 +220,10 @@ class FusedSkinning:
                 "vertex, weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the "
                 f"kernel available ({_AVAILABLE}); got {inputs.describe()}"
             )
+        return self._launch(inputs)
+
+    def _launch(self, inputs: SkinningInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`run` for inputs :meth:`accepts` has already taken (no second check)."""
         flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
         slots = self.slots(inputs.lbs_weights)

@@ -609,7 +609,8 @@ class _FusedSkinAndPlace(torch.autograd.Function):
     def forward(ctx, flat, weights, vertices, rotation, coefficients, basis, weight_sums,  # noqa: ANN001, ANN205, D102
                 fused):
         ctx.set_materialize_grads(False)
-        skinned, placed = fused.run(
+        # articulate has asked fused.accepts for these very tensors
+        skinned, placed = fused._launch(
             SkinningInputs(flat, vertices, weights, weight_sums, rotation, coefficients))
         ctx.save_for_backward(flat, weights, vertices, skinned, rotation, coefficients, basis)
         return skinned, placed

@@ -13,11 +13,10 @@ the A-pose mesh with the per-joint rotations ``T_parent^T R_j T_j``
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, TPOSE_FOLLOW, TPOSE_SEGMENTS
+from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.lbs import (
     LBSOutput,
     articulate,
@@ -25,9 +24,6 @@ from kornia_tpose.body.lbs import (
     shaped_joints,
     skinning_transforms,
 )
-
-if TYPE_CHECKING:
-    from kornia_tpose.body.fused_skinning import FusedSkinning
 
 __all__ = [
     "align_rotation",
