@@ -151,13 +151,19 @@ def texture_consistency_loss_naive(
     """Slow reference for :func:`texture_consistency_loss` (``reduction="mean"``).
 
     A Python loop over the pairs of :func:`group_pairs_naive`, one pair at a time,
-    with the photometric fit by :func:`fit_gain_bias_naive`.
+    with the photometric fit by :func:`fit_gain_bias_naive`. It shares no code with
+    the fast path: the texel weights (visibility times ``texel_weight``, detached)
+    are recomputed per pair here, so a mistake in either is seen by comparing them.
     """
-    weight = _pair_weights(texture, visibility, group, texel_weight)
     numerator = texture.new_zeros(())
     denominator = 0.0
     for i, j in group_pairs_naive(group, pairs):
-        mask = weight[i] * weight[j]
+        weight_i = visibility[i].detach().to(texture.dtype)
+        weight_j = visibility[j].detach().to(texture.dtype)
+        if texel_weight is not None:
+            weight_i = weight_i * texel_weight[i].detach().to(texture.dtype)
+            weight_j = weight_j * texel_weight[j].detach().to(texture.dtype)
+        mask = weight_i * weight_j
         source = texture[i]
         if photometric:
             gain, bias = fit_gain_bias_naive(

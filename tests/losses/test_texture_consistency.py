@@ -218,3 +218,37 @@ def test_bad_input_names_the_argument():
         texture_consistency_loss(texture, visibility, group, penalty="huber")
     with pytest.raises(ValueError, match="reduction"):
         texture_consistency_loss(texture, visibility, group, reduction="sum")
+
+
+def _loop_l1(texture, visibility, group, texel_weight=None):
+    """Texel by texel: sum m |A_i - A_j| / (C sum m) over the pairs i < j of a group."""
+    num = den = 0.0
+    batch, channels, height, width = texture.shape
+    for i in range(batch):
+        for j in range(i + 1, batch):
+            if int(group[i]) != int(group[j]):
+                continue
+            for y in range(height):
+                for x in range(width):
+                    m = float(visibility[i, 0, y, x]) * float(visibility[j, 0, y, x])
+                    if texel_weight is not None:
+                        m *= float(texel_weight[i, 0, y, x]) * float(texel_weight[j, 0, y, x])
+                    for c in range(channels):
+                        num += m * abs(float(texture[i, c, y, x]) - float(texture[j, c, y, x]))
+                    den += m * channels
+    return num / den
+
+
+@pytest.mark.parametrize("fn", [texture_consistency_loss, texture_consistency_loss_naive])
+def test_zero_texel_weight_removes_exactly_that_region(fn):
+    texture, visibility, group, weight = _case(11, batch=5, res=5)
+    weight[:, :, :2] = 0.0  # the top two texel rows of every image count for nothing
+    got = fn(texture, visibility, group, texel_weight=weight)
+    assert abs(float(got) - _loop_l1(texture, visibility, group, weight)) < 1e-12
+    # ... which is the loss with those texels not visible (and weights 1 elsewhere)
+    ones = torch.ones_like(weight)
+    ones[:, :, :2] = 0.0
+    unweighted = fn(texture, visibility * ones, group)
+    assert abs(float(unweighted) - _loop_l1(texture, visibility * ones, group)) < 1e-12
+    # and the weights matter: without them the value differs
+    assert abs(float(fn(texture, visibility, group)) - float(got)) > 1e-3
