@@ -140,6 +140,11 @@ def _mapper(body, layout: UVLayout, resolution: int) -> TextureMapper:
     return TextureMapper(body.faces, atlas)
 
 
+def _face_uv(layout: UVLayout) -> torch.Tensor:
+    """``(F, 3, 2)`` the UV of every face corner of a layout."""
+    return torch.from_numpy(layout.uv[layout.uv_faces]).to(torch.float32)
+
+
 def _real_pool(body, count: int, seed: int, beta_std: float) -> RealPoseSampler:
     g = torch.Generator().manual_seed(10_000 + seed)
     poses = random_poses(count, g)
@@ -165,6 +170,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     """
     mapper = _mapper(body, layout, config.texture_resolution).to(device)
     body = body.to(device)
+    face_uv = _face_uv(layout).to(device)
     results = {run: {"label": RUNS[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
                for run in config.runs}
     histories: dict[int, dict] = {}
@@ -194,7 +200,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
             start = time.perf_counter()
             fitted = fit_frames(body, images, kp, conf, group, list(range(body.num_joints)),
                                 config=cfg, mapper=mapper, real=real, target_joints=joints,
-                                person_mask=masks,
+                                person_mask=masks, face_uv=face_uv,
                                 generator=torch.Generator().manual_seed(seed), progress=tick)
             bar.close()
             scores = _evaluate(body, fitted, joints)

@@ -22,7 +22,11 @@ from torch import nn
 
 from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
-from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+from kornia_tpose.geometry.rotations import (
+    axis_angle_to_rotmat,
+    rot6d_to_rotmat,
+    rotmat_to_rot6d,
+)
 from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.keypoints import keypoint_loss
 from kornia_tpose.losses.mesh_consistency import mesh_consistency_loss
@@ -32,6 +36,10 @@ from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
 from kornia_tpose.texture.mapper import texel_points
 from kornia_tpose.training.adversarial import discriminator_step, generator_term
+from kornia_tpose.training.depth_ambiguity import (
+    resolve_depth_ambiguities,
+    texture_reprojection_error,
+)
 
 __all__ = [
     "FitWeights", "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",
@@ -80,6 +88,14 @@ class FitConfig:
         discriminator_warmup: discriminator steps on real poses vs. the initial
             estimate before fitting starts.
         real_batch: real samples per discriminator step.
+        depth_search: at step ``depth_search_step``, search the depth flips of the
+            limbs (:func:`~kornia_tpose.training.depth_ambiguity.resolve_depth_ambiguities`)
+            that lower the run's own objective per frame: the weighted keypoint,
+            adversarial, 3D-joint and mesh terms and, for the texture weight, the
+            texture reprojection error (which needs ``face_uv``); the optimiser's
+            moments are then reset.
+        depth_search_step: the step of the search (``0`` searches from the start).
+        depth_search_rounds: passes over the limb bones.
     """
 
     steps: int = 150
@@ -92,6 +108,9 @@ class FitConfig:
     discriminator_lr: float = 1e-3
     discriminator_warmup: int = 50
     real_batch: int = 64
+    depth_search: bool = False
+    depth_search_step: int = 50
+    depth_search_rounds: int = 2
 
 
 @dataclass
@@ -196,6 +215,7 @@ def fit_frames(
     target_joints: torch.Tensor | None = None,
     person_mask: torch.Tensor | None = None,
     init: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+    face_uv: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
     progress: Callable[[int, dict[str, float]], None] | None = None,
 ) -> FitResult:
@@ -219,6 +239,8 @@ def fit_frames(
             be lowered by sampling the background.
         init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
             (with the mean of ``real``'s poses as the body pose) when ``None``.
+        face_uv: ``(F, 3, 2)`` the UV of each face corner of ``mapper``'s faces; the
+            texture score of the depth search renders the group's texture with it.
         generator: random source of the discriminator's initialisation and real batches
             (the fit is deterministic given it).
         progress: called as ``progress(step, terms)`` after every step.
@@ -239,6 +261,9 @@ def fit_frames(
         raise ValueError("real: required when config.weights.adversarial > 0, got None")
     if w.joints3d > 0 and target_joints is None:
         raise ValueError("target_joints: required when config.weights.joints3d > 0, got None")
+    if config.depth_search and w.texture > 0 and face_uv is None:
+        raise ValueError("face_uv: required by the depth search when config.weights.texture "
+                         "> 0, got None")
     generator = torch.Generator().manual_seed(0) if generator is None else generator
     dtype = images.dtype
     if init is None:
@@ -271,6 +296,16 @@ def fit_frames(
         blurred = kornia.filters.gaussian_blur2d(images, (size, size), (sigma, sigma))
     history: dict[str, list[float]] = {}
     for step in range(config.steps):
+        if config.depth_search and step == config.depth_search_step:
+            objective = _SearchObjective(body, config, keypoints, confidence, group,
+                                         keypoint_joints, disc, mapper, blurred, person_mask,
+                                         face_uv, target_joints, betas.detach(),
+                                         camera.detach())
+            found = _depth_search(body, rot6d.detach(), betas.detach(), objective,
+                                  config.depth_search_rounds)
+            with torch.no_grad():
+                rot6d.copy_(found)
+            optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
         out = body(pose=rot6d, betas=betas, pose_type="rot6d")
         cam = WeakPerspectiveCamera.from_vector(camera)
         terms: dict[str, torch.Tensor] = {}
@@ -310,6 +345,90 @@ def fit_frames(
         if progress is not None:
             progress(step, logged)
     return FitResult(rot6d.detach(), betas.detach(), camera.detach(), history)
+
+
+def _group_index(group: torch.Tensor) -> torch.Tensor:
+    return torch.unique(group, return_inverse=True)[1]
+
+
+class _SearchObjective:
+    """A run's objective per frame, for the depth search (no gradients).
+
+    ``(candidate, current) -> (B,)``: frame ``i`` posed by ``candidate``, compared
+    (texture, mesh) with the other frames of its group posed by ``current``.
+    """
+
+    def __init__(self, body, config, keypoints, confidence, group, keypoint_joints, disc,
+                 mapper, images, person_mask, face_uv, target_joints, betas, camera):
+        self.body, self.w, self.disc = body, config.weights, disc
+        self.keypoints, self.confidence = keypoints, confidence
+        self.joints_index = list(keypoint_joints)
+        self.group = _group_index(group)
+        self.mapper, self.images, self.face_uv = mapper, images, face_uv
+        self.mask = person_mask
+        if self.mask is None:
+            self.mask = images.new_ones(images.shape[0], 1, *images.shape[-2:])
+        self.target, self.betas = target_joints, betas
+        self.camera = WeakPerspectiveCamera.from_vector(camera)
+        self._cache: tuple[torch.Tensor, dict] | None = None
+
+    def pose(self, rotmats: torch.Tensor):
+        return self.body(pose=rotmats, betas=self.betas, pose_type="rotmat")
+
+    def _reference(self, current: torch.Tensor) -> dict:
+        if self._cache is not None and self._cache[0] is current:
+            return self._cache[1]
+        out = self.pose(current)
+        ref = {"canonical": out.canonical_vertices}
+        if self.w.texture > 0:
+            maps = self.mapper(self.images, out.vertices, self.camera, person_mask=self.mask)
+            weighted = maps.texture * maps.visibility
+            groups = int(self.group.max()) + 1
+            total = weighted.new_zeros(groups, *weighted.shape[1:]).index_add_(
+                0, self.group, weighted)
+            seen = maps.visibility.new_zeros(groups, *maps.visibility.shape[1:]).index_add_(
+                0, self.group, maps.visibility)
+            ref["texture_sum"] = total[self.group] - weighted
+            ref["texture_weight"] = seen[self.group] - maps.visibility
+        self._cache = (current, ref)
+        return ref
+
+    def __call__(self, candidate: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        w, out, ref = self.w, self.pose(candidate), self._reference(current)
+        projected = self.camera.project(out.joints[:, self.joints_index])
+        squared = (projected - self.keypoints).square().sum(-1)
+        score = w.keypoints * (self.confidence * squared).sum(-1) / (
+            self.confidence.sum(-1).clamp_min(1e-8))
+        if self.disc is not None and w.adversarial > 0:
+            scores = self.disc(out.rotmats[:, 1:], out.betas)
+            score = score + w.adversarial * (scores - 1).square().sum(-1)
+        if w.joints3d > 0:
+            pred = out.joints - out.joints[:, :1]
+            true = self.target - self.target[:, :1]
+            score = score + w.joints3d * (pred - true).abs().mean((1, 2))
+        if w.mesh > 0:
+            same = self.group[:, None] == self.group[None]
+            others = same & ~torch.eye(len(self.group), dtype=torch.bool, device=same.device)
+            diff = (out.canonical_vertices[:, None] - ref["canonical"][None]).abs().mean((2, 3))
+            count = others.sum(1).clamp_min(1)
+            score = score + w.mesh * (diff * others).sum(1) / count
+        if w.texture > 0:
+            score = score + w.texture * texture_reprojection_error(
+                self.images, self.mask, out.vertices, self.camera, self.mapper.faces,
+                self.face_uv, ref["texture_sum"], ref["texture_weight"])
+        return score
+
+
+def _depth_search(body, rot6d, betas, objective, rounds) -> torch.Tensor:
+    rotmats = rot6d_to_rotmat(rot6d)
+    parents = [int(p) for p in body.parents.tolist()]
+
+    def joints(rotmats: torch.Tensor) -> torch.Tensor:
+        return objective.pose(rotmats).joints
+
+    found, _ = resolve_depth_ambiguities(objective, rotmats, joints, parents,
+                                         rounds=rounds)
+    return rotmat_to_rot6d(found)
 
 
 def sample_texture(
