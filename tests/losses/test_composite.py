@@ -106,3 +106,30 @@ def test_backward_through_the_total():
     out = TexturePoseLoss({"texture": 1.0, "shape": 1.0, "smpl": 1.0})(x)
     out.total.backward()
     assert x.texture.grad is not None and bool(torch.isfinite(x.betas.grad).all())
+
+
+def test_optional_inputs_reach_their_terms():
+    """texel_weight and the extrinsics change the terms exactly as in the functions."""
+    from dataclasses import replace
+
+    from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+
+    x = _full_inputs()
+    g = torch.Generator().manual_seed(1)
+    weight = torch.rand(4, 1, 6, 6, generator=g, dtype=torch.float64)
+    weight[:, :, :3] = 0.0
+    rotation = axis_angle_to_rotmat(torch.randn(4, 3, generator=g, dtype=torch.float64))
+    translation = torch.randn(4, 3, generator=g, dtype=torch.float64)
+    y = replace(x, texel_weight=weight, extrinsics_rotation=rotation,
+                extrinsics_translation=translation)
+    loss = TexturePoseLoss({"texture": 1.0, "mesh": 1.0})
+    with_options, without = loss(y).terms, loss(x).terms
+    torch.testing.assert_close(
+        with_options["texture"],
+        texture_consistency_loss(x.texture, x.visibility, x.group, texel_weight=weight))
+    torch.testing.assert_close(
+        with_options["mesh"],
+        mesh_consistency_loss(x.mesh_vertices, x.group, rotation=rotation,
+                              translation=translation))
+    for name in ("texture", "mesh"):
+        assert abs(float(with_options[name]) - float(without[name])) > 1e-3, name
