@@ -124,3 +124,31 @@ def test_bad_input():
         mpjpe(torch.zeros(2, 17, 3), torch.zeros(2, 17, 3), root=20)
     with pytest.raises(ValueError, match="reduction"):
         mpjpe(torch.zeros(2, 17, 3), torch.zeros(2, 17, 3), reduction="sum")
+
+
+def _centre_loop(points, root):
+    """Centre every joint on the mean of the root joints, one sample at a time."""
+    out = points.clone()
+    for b in range(points.shape[0]):
+        centre = sum(points[b, r] for r in root) / len(root)
+        for j in range(points.shape[1]):
+            out[b, j] = points[b, j] - centre
+    return out
+
+
+@pytest.mark.parametrize("root", [(2, 3), (0, 5, 7)])
+def test_multi_joint_roots_centre_on_the_mean_of_all_of_them(root):
+    from kornia_tpose.losses import joints3d_loss
+    from kornia_tpose.metrics.mpjpe import center_on_root
+
+    g = torch.Generator().manual_seed(4)
+    pred = torch.randn(3, 14, 3, generator=g, dtype=torch.float64)
+    target = torch.randn(3, 14, 3, generator=g, dtype=torch.float64)
+    torch.testing.assert_close(center_on_root(pred, root), _centre_loop(pred, root))
+    p, t = _centre_loop(pred, root), _centre_loop(target, root)
+    expected = 1000 * (p - t).norm(dim=-1).mean()  # millimetres from metres
+    torch.testing.assert_close(mpjpe(pred, target, root=root), expected)
+    torch.testing.assert_close(joints3d_loss(pred, target, root=root), (p - t).abs().mean())
+    # centring on the first root joint alone gives another value
+    first = mpjpe(pred, target, root=root[0])
+    assert abs(float(first) - float(expected)) > 1e-3
