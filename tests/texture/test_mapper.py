@@ -188,3 +188,23 @@ def test_texel_points_equal_barycentric_loop(dtype):
                        torch.from_numpy(texel_faces), torch.from_numpy(bary).to(dtype))
     assert out.dtype == dtype and out.shape == (2, 11, 3)
     torch.testing.assert_close(out, torch.from_numpy(expected).to(dtype))
+
+
+@pytest.mark.parametrize("min_cos_angle", [0.3, 0.7])
+def test_min_cos_angle_agrees_between_camera_kinds(spheres, min_cos_angle):
+    # at a long focal length the pinhole's view directions are the weak-perspective's,
+    # so the grazing texels it leaves out must be the same ones (the facing cosine's
+    # sign and direction pinned for both kinds)
+    verts, faces, atlas, _ = spheres
+    size = (48, 48)
+    imgs = smooth_images(1, size, torch.float64, "cpu")
+    cam = camera(5)
+    pinhole = cam.to_pinhole(1e5, size)
+    kinds = {}
+    for name, c in (("weak", cam), ("pinhole", pinhole)):
+        base = extract_texture_maps(imgs, verts[None], faces, c, atlas).visibility
+        kept = extract_texture_maps(imgs, verts[None], faces, c, atlas,
+                                    min_cos_angle=min_cos_angle).visibility
+        assert 0.2 * base.sum() < kept.sum() < base.sum(), name
+        kinds[name] = kept
+    assert (kinds["weak"] != kinds["pinhole"]).float().mean() < 0.01
