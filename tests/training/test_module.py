@@ -111,3 +111,56 @@ def test_bad_construction(synthetic_body_and_layout):
     with pytest.raises(ValueError, match="real_poses"):
         TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
                           config=TexturePoseConfig(texture=0.0))
+
+
+class _Oracle(torch.nn.Module):
+    """A 'regressor' that answers the ground truth of one fixed batch (our camera)."""
+
+    def __init__(self, rot6d, betas, camera):
+        super().__init__()
+        self.rot6d, self.betas, self.camera = rot6d, betas, camera
+        self.dummy = torch.nn.Parameter(torch.zeros(()))
+
+    def forward(self, images):
+        from kornia_tpose.geometry.rotations import rot6d_to_rotmat
+        from kornia_tpose.models.regressor import RegressorOutput
+
+        rot6d = self.rot6d + 0 * self.dummy
+        return RegressorOutput(rot6d=rot6d, rotmats=rot6d_to_rotmat(rot6d), betas=self.betas,
+                               camera=self.camera, iterations=[])
+
+
+def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_layout,
+                                           synthetic_paths):
+    """Camera convention and mask polarity, end to end through TexturePoseModule.loss."""
+    from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+    from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+    from kornia_tpose.losses import keypoint_loss, texture_consistency_loss
+
+    body, _ = synthetic_body_and_layout
+    data = tiny_benchmark
+    index = data.indices("test")
+    batch = collate_samples(data.samples(index, labels="keypoints"))
+    rot6d = rotmat_to_rot6d(axis_angle_to_rotmat(data.pose[index]))
+    oracle = _Oracle(rot6d, data.betas[index], data.camera[index])
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
+    module = TexturePoseModule(oracle, body, mapper=mapper,
+                               config=TexturePoseConfig(texture=1.0, keypoints=1.0))
+    terms = module.loss(batch)[0].terms
+    # the keypoints were made by our camera from these parameters (no noise): ~0
+    assert float(terms["keypoints"]) < 1e-8
+    # the same parameters decoded as SPIN's camera would not fit at all
+    out = body(pose=rot6d, betas=data.betas[index], pose_type="rot6d")
+    s, t = data.camera[index, :1], data.camera[index, 1:]
+    spin_as_ours = WeakPerspectiveCamera.from_vector(torch.cat([s, t / (s * 2.0)], -1))
+    assert float(keypoint_loss(out.joints, batch.keypoints, batch.keypoint_confidence,
+                               camera=spin_as_ours)) > 1e-4
+    # the texture term samples the person: the mask keeps texels inside it
+    camera = WeakPerspectiveCamera.from_vector(data.camera[index])
+    maps = mapper(batch.images, out.vertices, camera, person_mask=batch.mask[:, None])
+    expected = texture_consistency_loss(maps.texture, maps.visibility, batch.group)
+    torch.testing.assert_close(terms["texture"], expected)
+    inverted = mapper(batch.images, out.vertices, camera, person_mask=1 - batch.mask[:, None])
+    assert not torch.equal(inverted.visibility, maps.visibility)
+    wrong = texture_consistency_loss(inverted.texture, inverted.visibility, batch.group)
+    assert abs(float(wrong) - float(expected)) > 1e-4
