@@ -12,7 +12,13 @@ from kornia_tpose.losses.adversarial import (
     lsgan_discriminator_loss,
     lsgan_generator_loss,
 )
-from kornia_tpose.losses.composite import TERM_NAMES, LossInputs, LossOutput, TexturePoseLoss
+from kornia_tpose.losses.composite import (
+    TERM_NAMES,
+    LossInputs,
+    LossOutput,
+    LossWeights,
+    TexturePoseLoss,
+)
 from kornia_tpose.losses.keypoints import KeypointLoss, keypoint_loss, split_keypoints
 from kornia_tpose.losses.mesh_consistency import (
     MeshConsistencyLoss,
@@ -30,6 +36,7 @@ from kornia_tpose.losses.pairs import (
 from kornia_tpose.losses.penalties import PENALTIES, Penalty, apply_penalty, charbonnier
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss, shape_consistency_loss
+from kornia_tpose.losses.shape_prior import ShapePriorLoss, shape_prior_loss
 from kornia_tpose.losses.supervised import (
     Joints3dLoss,
     SMPLParameterLoss,
@@ -51,6 +58,7 @@ __all__ = [
     "LSGANGeneratorLoss",
     "LossInputs",
     "LossOutput",
+    "LossWeights",
     "MeshConsistencyLoss",
     "PAIR_MODES",
     "PENALTIES",
@@ -60,6 +68,7 @@ __all__ = [
     "RealSamples",
     "SMPLParameterLoss",
     "ShapeConsistencyLoss",
+    "ShapePriorLoss",
     "TERM_NAMES",
     "TextureConsistencyLoss",
     "TexturePoseLoss",
@@ -79,6 +88,7 @@ __all__ = [
     "meshes_in_first_view",
     "pairwise_penalty",
     "shape_consistency_loss",
+    "shape_prior_loss",
     "smpl_parameter_loss",
     "split_keypoints",
     "texture_consistency_loss",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 
@@ -13,10 +14,11 @@ from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.keypoints import KeypointLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
+from kornia_tpose.losses.shape_prior import ShapePriorLoss
 from kornia_tpose.losses.supervised import Joints3dLoss, SMPLParameterLoss, VertexLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 
-__all__ = ["TERM_NAMES", "LossInputs", "LossOutput", "TexturePoseLoss"]
+__all__ = ["TERM_NAMES", "LossInputs", "LossOutput", "LossWeights", "TexturePoseLoss"]
 
 
 @dataclass
@@ -142,10 +144,64 @@ _TERMS: dict[str, _Term] = {
         VertexLoss,
         lambda m, x: m(x.pred_vertices, x.gt_vertices, x.vertices_mask),
     ),
+    "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas)),
 }
 
 #: The term names and the :class:`LossInputs` fields each one requires.
 TERM_NAMES: dict[str, tuple[str, ...]] = {name: term.required for name, term in _TERMS.items()}
+
+
+@dataclass
+class LossWeights:
+    """The weight of every term of :class:`TexturePoseLoss`, by its name (0: off).
+
+    One type for every consumer: :class:`~kornia_tpose.training.fit.FitConfig`
+    (per-frame fitting, the demo and ``kornia-tpose fit``) and
+    :class:`~kornia_tpose.training.module.TexturePoseConfig` (training) both hold one,
+    and :class:`TexturePoseLoss` takes one (or a plain mapping with the same names).
+    The defaults switch on only the keypoint term.
+
+    Attributes:
+        keypoints: 2D keypoint reprojection (:func:`~kornia_tpose.losses.keypoint_loss`).
+        texture: texture consistency within groups.
+        shape: shape consistency within groups.
+        mesh: mesh consistency within groups (canonical meshes, or posed ones with
+            extrinsics; multi-view).
+        adversarial: the generator term of the adversarial prior.
+        smpl: SMPL parameter loss against pose and betas labels.
+        joints3d: root-aligned 3D joint loss against 3D labels.
+        vertices: per-vertex loss against vertex labels.
+        betas_norm: the shape prior ``||beta||^2``
+            (:func:`~kornia_tpose.losses.shape_prior_loss`).
+
+    Example:
+        >>> LossWeights(texture=1.0).as_dict()["texture"]
+        1.0
+    """
+
+    keypoints: float = 1.0
+    texture: float = 0.0
+    shape: float = 0.0
+    mesh: float = 0.0
+    adversarial: float = 0.0
+    smpl: float = 0.0
+    joints3d: float = 0.0
+    vertices: float = 0.0
+    betas_norm: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"LossWeights.{f.name}: expected a number, got "
+                                f"{type(value).__name__}")
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"LossWeights.{f.name}: expected a finite weight >= 0, "
+                                 f"got {value}")
+
+    def as_dict(self) -> dict[str, float]:
+        """Term name -> weight, every term."""
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
 def _check_names(names: Mapping[str, object], argument: str) -> None:
@@ -164,13 +220,15 @@ class TexturePoseLoss(nn.Module):
     (:func:`~kornia_tpose.losses.keypoint_loss`), ``"adversarial"``
     (:func:`~kornia_tpose.losses.lsgan_generator_loss`), ``"smpl"``
     (:func:`~kornia_tpose.losses.smpl_parameter_loss`), ``"joints3d"``
-    (:func:`~kornia_tpose.losses.joints3d_loss`) and ``"vertices"``
-    (:func:`~kornia_tpose.losses.vertex_loss`). A term runs when its weight is
+    (:func:`~kornia_tpose.losses.joints3d_loss`), ``"vertices"``
+    (:func:`~kornia_tpose.losses.vertex_loss`) and ``"betas_norm"``
+    (:func:`~kornia_tpose.losses.shape_prior_loss`). A term runs when its weight is
     non-zero and every input it requires is set in the :class:`LossInputs`; the others
     are skipped (absent from :attr:`LossOutput.terms`).
 
     Args:
-        weights: term name -> weight; names left out have weight 0. Unknown names raise.
+        weights: a :class:`LossWeights`, or a mapping term name -> weight (names left
+            out have weight 0; unknown names raise).
         modules: optional configured modules replacing a term's default one (same
             ``forward`` signature), e.g.
             ``{"texture": TextureConsistencyLoss(penalty="charbonnier", photometric=True)}``.
@@ -191,10 +249,15 @@ class TexturePoseLoss(nn.Module):
 
     def __init__(
         self,
-        weights: Mapping[str, float],
+        weights: LossWeights | Mapping[str, float],
         modules: Mapping[str, nn.Module] | None = None,
     ) -> None:
         super().__init__()
+        if isinstance(weights, LossWeights):
+            weights = weights.as_dict()
+        elif not isinstance(weights, Mapping):
+            raise TypeError("weights: expected a LossWeights or a mapping of term names to "
+                            f"weights, got {type(weights).__name__}")
         _check_names(weights, "weights")
         modules = dict(modules or {})
         _check_names(modules, "modules")

@@ -7,7 +7,7 @@ TexturePoseModule``), so that the rest of this package works without it.
 """
 
 from kornia_tpose.training.dataset import PoseBatch, PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.fit import FitConfig, FitResult, FitWeights, fit_frames
+from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.motion import generate_clip, random_poses
 from kornia_tpose.training.sampler import GroupBatchSampler
 from kornia_tpose.training.synthetic_data import (
@@ -19,7 +19,6 @@ from kornia_tpose.training.synthetic_data import (
 __all__ = [
     "FitConfig",
     "FitResult",
-    "FitWeights",
     "GroupBatchSampler",
     "PoseBatch",
     "PoseSample",

@@ -32,13 +32,14 @@ from tqdm import tqdm
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
 from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, save_image, to_bgr8
-from kornia_tpose.training.fit import FitConfig, FitWeights, fit_frames
+from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.folder import load_folder
 from kornia_tpose.training.motion import random_poses
 from kornia_tpose.training.synthetic_data import (
@@ -50,11 +51,11 @@ from kornia_tpose.training.synthetic_data import (
 __all__ = ["RUNS", "DemoConfig", "load_body", "run_ablation", "run_demo", "run_fit"]
 
 #: The three rows of the ablation: label and loss weights.
-RUNS: dict[str, tuple[str, FitWeights]] = {
-    "a": ("2D keypoints + GAN prior", FitWeights(adversarial=0.01)),
+RUNS: dict[str, tuple[str, LossWeights]] = {
+    "a": ("2D keypoints + GAN prior", LossWeights(adversarial=0.01, betas_norm=1e-3)),
     "b": ("2D keypoints + GAN prior + texture (+ shape) consistency",
-          FitWeights(adversarial=0.01, texture=1.0, shape=0.1)),
-    "c": ("3D ground truth", FitWeights(adversarial=0.01, joints3d=10.0)),
+          LossWeights(adversarial=0.01, texture=1.0, shape=0.1, betas_norm=1e-3)),
+    "c": ("3D ground truth", LossWeights(adversarial=0.01, joints3d=10.0, betas_norm=1e-3)),
 }
 
 

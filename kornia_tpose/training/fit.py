@@ -28,45 +28,24 @@ from kornia_tpose.geometry.rotations import (
     rotmat_to_rot6d,
 )
 from kornia_tpose.losses.adversarial import RealPoseSampler
-from kornia_tpose.losses.keypoints import keypoint_loss
-from kornia_tpose.losses.mesh_consistency import mesh_consistency_loss
-from kornia_tpose.losses.shape_consistency import shape_consistency_loss
-from kornia_tpose.losses.supervised import joints3d_loss
-from kornia_tpose.losses.texture_consistency import texture_consistency_loss
+from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLoss
+from kornia_tpose.losses.supervised import Joints3dLoss
+from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
 from kornia_tpose.texture.mapper import texel_points
-from kornia_tpose.training.adversarial import discriminator_step, generator_term
+from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
 
 __all__ = [
-    "FitWeights", "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",
+    "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",
 ]
 
 
-@dataclass
-class FitWeights:
-    """Weight of each term (0 switches it off).
-
-    Attributes:
-        keypoints: 2D reprojection (squared error, normalised coordinates).
-        adversarial: the generator term ``sum_k (D_k - 1)^2`` of the adversarial prior.
-        texture: texture consistency within groups (L1 over co-visible texels).
-        shape: shape consistency within groups.
-        mesh: mesh consistency within groups (canonical meshes; multi-view).
-        joints3d: pelvis-aligned 3D joint error against ``targets`` (full supervision).
-        betas_norm: ``||beta||^2``, keeping the shape near the mean.
-    """
-
-    keypoints: float = 1.0
-    adversarial: float = 0.0
-    texture: float = 0.0
-    shape: float = 0.0
-    mesh: float = 0.0
-    joints3d: float = 0.0
-    betas_norm: float = 1e-3
+def _default_weights() -> LossWeights:
+    return LossWeights(keypoints=1.0, betas_norm=1e-3)
 
 
 @dataclass
@@ -76,7 +55,10 @@ class FitConfig:
     Attributes:
         steps: Adam steps.
         lr: learning rate of the body parameters.
-        weights: the loss weights.
+        weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
+            (the library's one weights type, shared with the training); by default
+            keypoints 1 and the shape prior ``betas_norm`` 1e-3. ``"smpl"`` and
+            ``"vertices"`` need labels the fitting does not take and must stay 0.
         texture_blur: Gaussian blur (sigma, pixels) of the images before texture
             sampling, which widens the basin of the texture term; 0 for none.
         visibility_every: recompute the texel visibility (a rasterization per image)
@@ -100,7 +82,7 @@ class FitConfig:
 
     steps: int = 150
     lr: float = 0.03
-    weights: FitWeights = field(default_factory=FitWeights)
+    weights: LossWeights = field(default_factory=_default_weights)
     texture_blur: float = 1.0
     texture_penalty: str = "l1"
     photometric: bool = False
@@ -250,6 +232,11 @@ def fit_frames(
     """
     config = FitConfig() if config is None else config
     w = config.weights
+    if not isinstance(w, LossWeights):
+        raise TypeError(f"config.weights: expected a LossWeights, got {type(w).__name__}")
+    if w.smpl > 0 or w.vertices > 0:
+        raise ValueError("config.weights: the fitting has no SMPL-parameter or vertex labels; "
+                         f"expected smpl = vertices = 0, got {w.smpl} and {w.vertices}")
     check_floating(images, "images")
     dims = check_shape(images, ["B", 3, "H", "W"], "images")
     check_shape(keypoints, ["B", "K", 2], "keypoints", dims)
@@ -264,6 +251,11 @@ def fit_frames(
     if config.depth_search and w.texture > 0 and face_uv is None:
         raise ValueError("face_uv: required by the depth search when config.weights.texture "
                          "> 0, got None")
+    criterion = TexturePoseLoss(w, modules={
+        "texture": TextureConsistencyLoss(penalty=config.texture_penalty,
+                                          photometric=config.photometric),
+        "joints3d": Joints3dLoss(root=0),
+    })
     generator = torch.Generator().manual_seed(0) if generator is None else generator
     dtype = images.dtype
     if init is None:
@@ -308,30 +300,23 @@ def fit_frames(
             optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
         out = body(pose=rot6d, betas=betas, pose_type="rot6d")
         cam = WeakPerspectiveCamera.from_vector(camera)
-        terms: dict[str, torch.Tensor] = {}
-        terms["keypoints"] = keypoint_loss(
-            out.joints[:, list(keypoint_joints)], keypoints, confidence, camera=cam
+        inputs = LossInputs(
+            group=group, betas=betas, mesh_vertices=out.canonical_vertices,
+            joints=out.joints[:, list(keypoint_joints)], camera=cam,
+            keypoints=keypoints, keypoint_confidence=confidence,
+            pred_joints3d=out.joints, gt_joints3d=target_joints,
         )
-        terms["betas_norm"] = betas.square().sum(-1).mean()
         if disc is not None:
-            terms["adversarial"] = generator_term(disc, out.rotmats[:, 1:], out.betas)
+            inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
         if w.texture > 0:
             if step % max(config.visibility_every, 1) == 0:
                 maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
                 texture, visibility = maps.texture, maps.visibility
             else:
                 texture = sample_texture(mapper, blurred, out.vertices, cam)
-            terms["texture"] = texture_consistency_loss(
-                texture, visibility, group, penalty=config.texture_penalty,
-                photometric=config.photometric,
-            )
-        if w.shape > 0:
-            terms["shape"] = shape_consistency_loss(betas, group)
-        if w.mesh > 0:
-            terms["mesh"] = mesh_consistency_loss(out.canonical_vertices, group)
-        if w.joints3d > 0:
-            terms["joints3d"] = joints3d_loss(out.joints, target_joints, root=0)
-        total = sum(getattr(w, name) * value for name, value in terms.items())
+            inputs.texture, inputs.visibility = texture, visibility
+        result = criterion(inputs)
+        terms, total = result.terms, result.total
         optimiser.zero_grad(set_to_none=True)
         total.backward()
         optimiser.step()

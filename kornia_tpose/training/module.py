@@ -13,7 +13,7 @@ PA-MPJPE (millimetres).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import pytorch_lightning as pl
 import torch
@@ -21,7 +21,7 @@ from torch import nn
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.adversarial import RealPoseSampler
-from kornia_tpose.losses.composite import LossInputs, LossOutput, TexturePoseLoss
+from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.supervised import Joints3dLoss
@@ -32,7 +32,9 @@ from kornia_tpose.training.dataset import PoseBatch
 
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 
-_TERMS = ("keypoints", "texture", "shape", "mesh", "adversarial", "smpl", "joints3d", "vertices")
+def _default_weights() -> LossWeights:
+    return LossWeights(keypoints=1.0, texture=1.0, shape=0.1, adversarial=0.01, smpl=1.0,
+                       joints3d=1.0)
 
 
 @dataclass
@@ -43,14 +45,10 @@ class TexturePoseConfig:
     skipped (and not logged) whatever its weight.
 
     Attributes:
-        keypoints: 2D keypoint reprojection.
-        texture: texture consistency within groups.
-        shape: shape consistency within groups.
-        mesh: mesh consistency of canonical meshes within groups (multi-view).
-        adversarial: generator term of the adversarial prior (needs a discriminator).
-        smpl: SMPL parameter loss on samples with pose and betas labels.
-        joints3d: pelvis-aligned 3D joint loss on samples with 3D joints.
-        vertices: per-vertex loss on samples with vertices.
+        weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
+            (the library's one weights type, shared with the fitting); by default
+            keypoints 1, texture 1, shape 0.1, adversarial 0.01, SMPL parameters 1
+            and 3D joints 1. ``"mesh"`` (multi-view groups) and ``"vertices"`` are off.
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
         texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
@@ -61,14 +59,7 @@ class TexturePoseConfig:
         joints_root: root joint(s) the 3D joint loss and MPJPE centre on.
     """
 
-    keypoints: float = 1.0
-    texture: float = 1.0
-    shape: float = 0.1
-    mesh: float = 0.0
-    adversarial: float = 0.01
-    smpl: float = 1.0
-    joints3d: float = 1.0
-    vertices: float = 0.0
+    weights: LossWeights = field(default_factory=_default_weights)
     lr: float = 1e-4
     discriminator_lr: float = 1e-4
     texture_penalty: str = "l1"
@@ -76,6 +67,11 @@ class TexturePoseConfig:
     pairs: str = "all"
     keypoint_joints: Sequence[int] | None = None
     joints_root: int | Sequence[int] = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.weights, LossWeights):
+            raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
+                            f"{type(self.weights).__name__}")
 
 
 class TexturePoseModule(pl.LightningModule):
@@ -87,7 +83,7 @@ class TexturePoseModule(pl.LightningModule):
             :class:`~kornia_tpose.models.PoseRegressor`).
         body: the body model (``forward(pose=..., betas=..., pose_type="rot6d")``).
         mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
-            required when ``config.texture > 0``.
+            required when ``config.weights.texture > 0``.
         discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
             ``None`` for no adversarial prior.
         real_poses: the pool of real poses the discriminator learns from; required
@@ -107,8 +103,8 @@ class TexturePoseModule(pl.LightningModule):
     ) -> None:
         super().__init__()
         self.config = TexturePoseConfig() if config is None else config
-        if self.config.texture > 0 and mapper is None:
-            raise ValueError("mapper: required when config.texture > 0, got None")
+        if self.config.weights.texture > 0 and mapper is None:
+            raise ValueError("mapper: required when config.weights.texture > 0, got None")
         if discriminator is not None and real_poses is None:
             raise ValueError("real_poses: required with a discriminator, got None")
         self.regressor = regressor
@@ -119,9 +115,8 @@ class TexturePoseModule(pl.LightningModule):
         self.automatic_optimization = False
         self._generator = torch.Generator().manual_seed(0)
         cfg = self.config
-        weights = {name: getattr(cfg, name) for name in _TERMS}
         self.criterion = TexturePoseLoss(
-            weights,
+            cfg.weights,
             modules={
                 "texture": TextureConsistencyLoss(
                     pairs=cfg.pairs, penalty=cfg.texture_penalty, photometric=cfg.photometric
@@ -152,7 +147,7 @@ class TexturePoseModule(pl.LightningModule):
             inputs.joints, inputs.camera = joints, camera
             inputs.keypoints = batch.keypoints
             inputs.keypoint_confidence = batch.keypoint_confidence
-        if cfg.texture > 0:
+        if cfg.weights.texture > 0:
             mask = None
             if batch.mask is not None:
                 present = batch.has_mask[:, None, None].to(batch.mask.dtype)

@@ -6,6 +6,7 @@ from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses import (
     TERM_NAMES,
     LossInputs,
+    LossWeights,
     TextureConsistencyLoss,
     TexturePoseLoss,
     joints3d_loss,
@@ -50,7 +51,7 @@ def _full_inputs(dtype=torch.float64):
 
 def test_every_term_equals_its_function_and_total_is_weighted_sum():
     x = _full_inputs()
-    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5]))
+    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5, 0.2], strict=True))
     out = TexturePoseLoss(weights)(x)
     expected = {
         "texture": texture_consistency_loss(x.texture, x.visibility, x.group),
@@ -62,14 +63,36 @@ def test_every_term_equals_its_function_and_total_is_weighted_sum():
                                     x.smpl_mask),
         "joints3d": joints3d_loss(x.pred_joints3d, x.gt_joints3d),
         "vertices": vertex_loss(x.pred_vertices, x.gt_vertices, x.vertices_mask),
+        # the shape prior by its definition, sum_k beta_k^2 averaged over the batch
+        "betas_norm": sum(float(b) ** 2 for b in x.betas.flatten()) / x.betas.shape[0],
     }
     assert set(out.terms) == set(expected)
     for name, value in expected.items():
-        torch.testing.assert_close(out.terms[name], value)
+        torch.testing.assert_close(out.terms[name], torch.as_tensor(value, dtype=out.total.dtype))
     total = sum(weights[k] * v for k, v in expected.items())
     torch.testing.assert_close(out.total, total)
     logs = out.to_dict()
     assert set(logs) == {"loss", *(f"loss/{k}" for k in expected)}
+
+
+def test_loss_weights_is_the_same_as_a_dict_of_its_names():
+    x = _full_inputs()
+    weights = LossWeights(keypoints=2.0, texture=1.0, shape=0.1, joints3d=5.0, betas_norm=0.3)
+    from_type = TexturePoseLoss(weights)(x)
+    from_dict = TexturePoseLoss({"keypoints": 2.0, "texture": 1.0, "shape": 0.1,
+                                 "joints3d": 5.0, "betas_norm": 0.3})(x)
+    assert set(from_type.terms) == {"keypoints", "texture", "shape", "joints3d", "betas_norm"}
+    torch.testing.assert_close(from_type.total, from_dict.total)
+    assert from_type.weights == from_dict.weights
+    assert set(LossWeights().as_dict()) == set(TERM_NAMES)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), "1", True])
+def test_loss_weights_refuse_bad_values(bad):
+    with pytest.raises((ValueError, TypeError), match="LossWeights.texture"):
+        LossWeights(texture=bad)
+    with pytest.raises(TypeError, match="weights: expected a LossWeights or a mapping"):
+        TexturePoseLoss([("texture", 1.0)])
 
 
 def test_absent_inputs_and_zero_weights_are_skipped():

@@ -5,6 +5,7 @@ import torch
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.training.depth_ambiguity import (
@@ -14,7 +15,7 @@ from kornia_tpose.training.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
-from kornia_tpose.training.fit import FitConfig, FitWeights, fit_frames
+from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.motion import random_poses
 from kornia_tpose.training.synthetic_data import render_textured
 
@@ -160,7 +161,7 @@ def test_fit_with_depth_search_needs_face_uv_and_runs(tiny_benchmark, synthetic_
     atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, 16, faces=layout.faces)
     mapper = TextureMapper(body.faces, atlas)
     config = FitConfig(steps=3, depth_search=True, depth_search_step=1,
-                       weights=FitWeights(texture=1.0))
+                       weights=LossWeights(texture=1.0))
     args = (body, data.images[test], data.keypoints[test], data.confidence[test],
             data.groups("clip")[test], list(range(24)))
     with pytest.raises(ValueError, match="face_uv"):

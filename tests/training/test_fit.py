@@ -7,11 +7,11 @@ import torch
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics import mpjpe
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.training.fit import (
     FitConfig,
-    FitWeights,
     _fit_scale_translation,
     fit_frames,
     initial_parameters,
@@ -75,7 +75,8 @@ def test_fit_reduces_errors(tiny_benchmark, synthetic_body_and_layout, synthetic
     idx = d.indices("test")[:3]
     mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
     real = RealPoseSampler(random_poses(64, torch.Generator().manual_seed(1)))
-    config = FitConfig(steps=8, weights=FitWeights(adversarial=0.01, texture=0.5, shape=0.1),
+    config = FitConfig(steps=8, weights=LossWeights(adversarial=0.01, texture=0.5, shape=0.1,
+                                                    betas_norm=1e-3),
                        discriminator_warmup=2, real_batch=8)
     kp, conf = d.keypoints[idx], d.confidence[idx]
     group = d.groups("clip")[idx]
@@ -89,7 +90,7 @@ def test_fit_reduces_errors(tiny_benchmark, synthetic_body_and_layout, synthetic
     init = initial_parameters(body, kp, conf, list(range(24)))
     before = mpjpe(body(pose=init[0], pose_type="rot6d").joints, d.joints3d[idx], root=0)
     sup = fit_frames(body, d.images[idx], kp, conf, group, list(range(24)), init=init,
-                     config=FitConfig(steps=10, weights=FitWeights(joints3d=10.0)),
+                     config=FitConfig(steps=10, weights=LossWeights(joints3d=10.0)),
                      target_joints=d.joints3d[idx])
     after = mpjpe(body(pose=sup.rot6d, betas=sup.betas, pose_type="rot6d").joints,
                   d.joints3d[idx], root=0)
@@ -102,11 +103,11 @@ def test_bad_arguments(tiny_benchmark, synthetic_body_and_layout):
     args = (body, d.images[:2], d.keypoints[:2], d.confidence[:2], d.groups()[:2],
             list(range(24)))
     with pytest.raises(ValueError, match="mapper"):
-        fit_frames(*args, config=FitConfig(weights=FitWeights(texture=1.0)))
+        fit_frames(*args, config=FitConfig(weights=LossWeights(texture=1.0)))
     with pytest.raises(ValueError, match="real"):
-        fit_frames(*args, config=FitConfig(weights=FitWeights(adversarial=1.0)))
+        fit_frames(*args, config=FitConfig(weights=LossWeights(adversarial=1.0)))
     with pytest.raises(ValueError, match="target_joints"):
-        fit_frames(*args, config=FitConfig(weights=FitWeights(joints3d=1.0)))
+        fit_frames(*args, config=FitConfig(weights=LossWeights(joints3d=1.0)))
     with pytest.raises(ValueError, match="keypoint_joints"):
         initial_parameters(body, d.keypoints[:2], d.confidence[:2], [0, 1])
     with pytest.raises(ValueError, match="confidence"):
@@ -120,7 +121,7 @@ def test_person_mask_reaches_the_texture_term(tiny_benchmark, synthetic_body_and
     d = tiny_benchmark
     idx = d.indices("test")[:3]
     mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
-    config = FitConfig(steps=1, weights=FitWeights(texture=1.0))
+    config = FitConfig(steps=1, weights=LossWeights(texture=1.0))
     args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx], d.groups("clip")[idx],
             list(range(24)))
     seen = fit_frames(*args, config=config, mapper=mapper,
@@ -136,7 +137,7 @@ def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body
     d = tiny_benchmark
     idx = d.indices("test")[:3]
     real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)))
-    config = FitConfig(steps=2, weights=FitWeights(adversarial=0.1), discriminator_warmup=1,
+    config = FitConfig(steps=2, weights=LossWeights(adversarial=0.1), discriminator_warmup=1,
                        real_batch=4)
     args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx], d.groups("clip")[idx],
             list(range(24)))

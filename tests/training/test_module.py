@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -12,6 +14,11 @@ from kornia_tpose.training.motion import random_poses  # noqa: E402
 from kornia_tpose.training.sampler import GroupBatchSampler  # noqa: E402
 
 
+def _config(lr=1e-4, **weights):
+    """The module's default config with some weights changed."""
+    return TexturePoseConfig(lr=lr, weights=replace(TexturePoseConfig().weights, **weights))
+
+
 def _module(body, obj, seed=0, **config):
     torch.manual_seed(seed)
     regressor = PoseRegressor(SmallConvBackbone(width=4, depth=2, feature_dim=16), hidden=32)
@@ -19,7 +26,7 @@ def _module(body, obj, seed=0, **config):
     real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(0)))
     return TexturePoseModule(
         regressor, body, mapper=TextureMapper.from_obj(obj, 16), discriminator=disc,
-        real_poses=real, config=TexturePoseConfig(lr=1e-3, **config),
+        real_poses=real, config=_config(lr=1e-3, **config),
     )
 
 
@@ -110,7 +117,7 @@ def test_bad_construction(synthetic_body_and_layout):
         TexturePoseModule(reg, body)
     with pytest.raises(ValueError, match="real_poses"):
         TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
-                          config=TexturePoseConfig(texture=0.0))
+                          config=_config(texture=0.0))
 
 
 class _Oracle(torch.nn.Module):
@@ -145,7 +152,7 @@ def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_la
     oracle = _Oracle(rot6d, data.betas[index], data.camera[index])
     mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
     module = TexturePoseModule(oracle, body, mapper=mapper,
-                               config=TexturePoseConfig(texture=1.0, keypoints=1.0))
+                               config=_config(texture=1.0, keypoints=1.0))
     terms = module.loss(batch)[0].terms
     # the keypoints were made by our camera from these parameters (no noise): ~0
     assert float(terms["keypoints"]) < 1e-8
