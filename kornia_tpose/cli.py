@@ -7,6 +7,7 @@ fast and a missing optional package only affects the subcommand that needs it.
 from __future__ import annotations
 
 import argparse
+import pickle
 import sys
 from collections.abc import Sequence
 
@@ -107,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "demo":
             return demo.run_demo(args)
         return demo.run_fit(args)
-    except (ValueError, FileNotFoundError, ImportError) as error:
+    except (ValueError, OSError, ImportError, pickle.UnpicklingError) as error:
         print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -13,12 +13,15 @@ naming it, before anything is called.
 
 from __future__ import annotations
 
-import argparse
 import copyreg
 import importlib
 import io
+import math
+import os
 import pickle
 import struct
+import tempfile
+import zipfile
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
@@ -33,7 +36,6 @@ __all__ = [
     "load_smpl_arrays",
     "validate_smpl_arrays",
     "convert_pkl_to_npz",
-    "run_convert_smpl",
     "write_official_pkl",
 ]
 
@@ -132,13 +134,17 @@ def _plain(value: object) -> object:
 
 
 def _load_pkl(path: Path) -> dict[str, object]:
-    with open(path, "rb") as handle:
-        try:
-            data = _RestrictedUnpickler(handle, encoding="latin1").load()
-        except UnsafePickleError as err:
-            raise UnsafePickleError(f"path: {path}: {err}") from None
-        except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError) as err:
-            raise SMPLFileError(f"path: {path} is not a readable pickle ({err})") from None
+    # Unpickled from memory: a declared length beyond the file's end then reads only
+    # what the file holds (a truncation error) instead of allocating the declared size.
+    handle = io.BytesIO(path.read_bytes())
+    try:
+        data = _RestrictedUnpickler(handle, encoding="latin1").load()
+    except UnsafePickleError as err:
+        raise UnsafePickleError(f"path: {path}: {err}") from None
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError,
+            AttributeError, MemoryError, OverflowError) as err:
+        raise SMPLFileError(f"path: {path} is not a readable pickle "
+                            f"({type(err).__name__}: {err})") from None
     if not isinstance(data, dict):
         raise SMPLFileError(
             f"path: {path} is not an SMPL model: expected a dict of arrays, got "
@@ -147,7 +153,52 @@ def _load_pkl(path: Path) -> dict[str, object]:
     return {str(k): v for k, v in _plain(data).items()}
 
 
+#: Deflate's largest compression ratio: no member of an ``.npz`` can expand beyond it.
+_DEFLATE_RATIO = 1032
+
+
+def _check_npz_sizes(path: Path) -> None:
+    """Refuse an ``.npz`` whose members declare more data than the archive can hold.
+
+    Each ``.npy`` header's shape and dtype give the bytes ``np.load`` would allocate;
+    they must fit in the member's stored size, which must itself be within deflate's
+    ratio of its compressed size.
+    """
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as err:
+        raise SMPLFileError(f"path: {path} is not a readable .npz file ({err})") from None
+    with archive:
+        for info in archive.infolist():
+            if info.file_size > _DEFLATE_RATIO * max(info.compress_size, 1) + 1024:
+                raise SMPLFileError(
+                    f"path: {path}: member {info.filename} declares {info.file_size} bytes "
+                    f"from {info.compress_size} compressed ones, more than any deflate "
+                    "stream can expand to"
+                )
+            if not info.filename.endswith(".npy"):
+                continue
+            try:
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(member)
+                    header = member.tell()
+            except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
+                raise SMPLFileError(f"path: {path}: member {info.filename} is not a readable "
+                                    f".npy array ({err})") from None
+            declared = math.prod(shape) * dtype.itemsize
+            if header + declared > info.file_size:
+                raise SMPLFileError(
+                    f"path: {path}: array {info.filename[:-4]!r} declares shape {shape} of "
+                    f"{dtype} ({declared} bytes), but its member holds only "
+                    f"{info.file_size - header} bytes of data"
+                )
+
+
 def _load_npz(path: Path) -> dict[str, object]:
+    _check_npz_sizes(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
@@ -156,7 +207,7 @@ def _load_npz(path: Path) -> dict[str, object]:
             f"path: {path} holds pickled objects, which are not loaded ({err}); convert the "
             "original .pkl with kornia_tpose.body.io.convert_pkl_to_npz"
         ) from None
-    except (OSError, EOFError) as err:
+    except (OSError, EOFError, zipfile.BadZipFile) as err:
         raise SMPLFileError(f"path: {path} is not a readable .npz file ({err})") from None
 
 
@@ -164,11 +215,40 @@ def _shape(value: object) -> tuple[int, ...]:
     return tuple(getattr(value, "shape", np.shape(value)))
 
 
+def _check_payload(value: object, name: str, integer: bool) -> None:
+    """A model array's own structure: numeric dtype, finite values, valid sparse layout."""
+    if sparse.issparse(value):
+        if value.format not in ("csc", "csr"):
+            raise SMPLFileError(f"{name}: expected a CSC or CSR matrix, got {value.format}")
+        try:
+            value.check_format(full_check=True)
+        except (ValueError, TypeError, AttributeError, IndexError) as err:
+            raise SMPLFileError(f"{name}: the sparse matrix's structure is invalid "
+                                f"({err})") from None
+        data = np.asarray(value.data)
+    else:
+        try:
+            data = np.asarray(value)
+        except (ValueError, TypeError) as err:
+            raise SMPLFileError(f"{name}: expected a numeric array, got "
+                                f"{type(value).__name__} ({err})") from None
+    kinds = "biu" if integer else "biuf"
+    if data.dtype.kind not in kinds:
+        expected = "an integer array" if integer else "a numeric array"
+        raise SMPLFileError(f"{name}: expected {expected}, got dtype {data.dtype}")
+    if data.dtype.kind == "f" and not np.isfinite(data).all():
+        raise SMPLFileError(f"{name}: expected finite values, got "
+                            f"{int((~np.isfinite(data)).sum())} NaN or infinite ones")
+
+
 def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -> None:
     """Raise :class:`SMPLFileError` unless ``arrays`` hold a consistent SMPL model.
 
-    Checks that every key of :data:`REQUIRED_KEYS` is present and that the shapes
-    agree: ``v_template (N, 3)``, ``shapedirs (N, 3, K)``, ``posedirs (N, 3, (J-1)*9)``,
+    Checks that every key of :data:`REQUIRED_KEYS` is present and holds a numeric
+    array (integer ``f`` and ``kintree_table``) of finite values, a sparse
+    ``J_regressor`` with a valid structure (indices in range, monotone index
+    pointers), and that the shapes agree: ``v_template (N, 3)``,
+    ``shapedirs (N, 3, K)``, ``posedirs (N, 3, (J-1)*9)``,
     ``J_regressor (J, N)``, ``weights (N, J)``, ``f (F, 3)`` with indices below ``N``,
     ``kintree_table (2, J)``.
     """
@@ -177,6 +257,8 @@ def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -
         raise SMPLFileError(
             f"{source} is not an SMPL model: missing {missing} (found {sorted(arrays)})"
         )
+    for key in REQUIRED_KEYS:
+        _check_payload(arrays[key], f"{source}: {key}", integer=key in ("f", "kintree_table"))
     shapes = {k: _shape(arrays[k]) for k in REQUIRED_KEYS}
     vt = shapes["v_template"]
     kt = shapes["kintree_table"]
@@ -246,9 +328,19 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Pa
     Keeps the required arrays (:data:`REQUIRED_KEYS`) and every other numeric array
     of the file (``J``, ``weights_prior``, ...); drops strings and nested objects.
 
+    The file is written through a temporary file in ``dst``'s folder and renamed, so
+    a failure leaves nothing half-written; ``dst`` must not be ``src``.
+
     Returns:
         The path written (``dst``).
+
+    Raises:
+        ValueError: ``dst`` is ``src`` (the same file, by any name).
     """
+    src, dst = Path(src), Path(dst)
+    if dst.resolve() == src.resolve() or (dst.exists() and src.exists()
+                                          and os.path.samefile(src, dst)):
+        raise ValueError(f"dst: {dst} is the source model file; choose another path")
     arrays = load_smpl_arrays(src)
     clean = {}
     for key, value in arrays.items():
@@ -257,18 +349,17 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Pa
         value = np.asarray(value)
         if key in REQUIRED_KEYS or value.dtype.kind in "biuf":
             clean[key] = value
-    dst = Path(dst)
+    validate_smpl_arrays(clean, str(dst))
     dst.parent.mkdir(parents=True, exist_ok=True)
-    with open(dst, "wb") as handle:  # np.savez would append ".npz" to other suffixes
-        np.savez(handle, **clean)
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:  # np.savez would append ".npz" to other names
+            np.savez(handle, **clean)
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return dst
-
-
-def run_convert_smpl(args: argparse.Namespace) -> int:
-    """CLI entry ``kornia-tpose convert-smpl SRC DST``: ``args.src`` and ``args.dst``."""
-    out = convert_pkl_to_npz(args.src, args.dst)
-    print(f"wrote {out}")
-    return 0
 
 
 # --------------------------------------------------------------------------- writing

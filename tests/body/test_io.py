@@ -17,10 +17,10 @@ from kornia_tpose.body.io import (
     UnsafePickleError,
     convert_pkl_to_npz,
     load_smpl_arrays,
-    run_convert_smpl,
 )
 from kornia_tpose.body.smpl import SMPL
 from kornia_tpose.body.synthetic import synthetic_smpl_arrays
+from kornia_tpose.cli import main
 
 
 def _dense(x):
@@ -162,10 +162,8 @@ def test_convert_pkl_to_npz(tmp_path, model_files):
     pose = torch.randn(2, 24, 3, dtype=torch.float64)
     assert torch.equal(a(pose=pose).vertices, b(pose=pose).vertices)
 
-    class Args:
-        src, dst = model_files.pkl, tmp_path / "cli.npz"
-
-    assert run_convert_smpl(Args) == 0 and (tmp_path / "cli.npz").is_file()
+    assert main(["convert-smpl", str(model_files.pkl), str(tmp_path / "cli.npz")]) == 0
+    assert (tmp_path / "cli.npz").is_file()
 
 
 def test_obj_has_uvs_with_seams(model_files):
