@@ -17,11 +17,28 @@ Layout::
 
 Images should be square crops around the person (they are resized to the size asked
 for; keypoints are rescaled with them).
+
+The folder is input from outside, so :func:`load_folder` checks all of it before
+returning anything, and every message names the file, the entry index and the field:
+
+* the file is UTF-8 JSON (a byte order mark is accepted): a non-empty list of objects;
+* ``image`` is a path inside the folder (no absolute paths, no ``..`` or symbolic
+  link leading out of it, checked on the resolved paths) to an image OpenCV decodes;
+* ``group`` and ``frame`` (optional, 0 when left out) are integers (``2.0`` is taken,
+  ``0.7`` and ``true`` are refused);
+* ``keypoints`` is a list of ``[u, v, c]`` rows of numbers, the same count in every
+  entry (the body's joint count when ``num_joints`` is given); ``u, v`` are finite,
+  ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning;
+* ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, given
+  for every entry or for none;
+* no field is ``null`` (leave an optional field out instead).
 """
 
 from __future__ import annotations
 
 import json
+import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +49,9 @@ import torch
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
 
 __all__ = ["FolderData", "load_folder", "write_folder"]
+
+_INT64 = 2**63
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass
@@ -57,51 +77,287 @@ class FolderData:
     names: list[str]
 
 
-def load_folder(path: str | Path, image_size: int = 64) -> FolderData:
+def _describe(value: object) -> str:
+    """A short description of a JSON value, for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        text = repr(value)
+        return text if len(text) <= 40 else text[:37] + "..."
+    if isinstance(value, str):
+        text = repr(value)
+        return f"the string {text if len(text) <= 40 else text[:37] + '...'}"
+    if isinstance(value, list):
+        return f"a list of {len(value)} item{'s' if len(value) != 1 else ''}"
+    if isinstance(value, dict):
+        return "an object"
+    return type(value).__name__
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _as_float(value: int | float) -> float:
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond the float range
+        return math.inf if value > 0 else -math.inf
+
+
+def _finite32(values: np.ndarray) -> np.ndarray:
+    """Where ``values`` are finite and within the float32 range (the tensors' dtype)."""
+    return np.isfinite(values) & (np.abs(values) <= _FLOAT32_MAX)
+
+
+def _integer(value: object, where: str) -> int:
+    """``value`` as an int: ints and integral floats; refuses bools, fractions, strings."""
+    if _is_number(value):
+        number = _as_float(value) if isinstance(value, float) else value
+        if isinstance(number, int) or (math.isfinite(number) and number.is_integer()):
+            number = int(number)
+            if -_INT64 <= number < _INT64:
+                return number
+    raise ValueError(f"{where}: expected an integer, got {_describe(value)}")
+
+
+def _rows(value: object, where: str, form: str, names: str, expected: int | None,
+          expected_why: str) -> np.ndarray:
+    """A list of rows of ``len(names)`` numbers as a ``(N, width)`` float64 array."""
+    width = len(names.split(", "))
+    if not isinstance(value, list):
+        raise ValueError(f"{where}: expected a list of {form}, got {_describe(value)}")
+    if not value:
+        raise ValueError(f"{where}: expected a list of {form} with at least one row, got an "
+                         "empty list")
+    out = np.empty((len(value), width), dtype=np.float64)
+    for j, row in enumerate(value):
+        if not isinstance(row, list) or len(row) != width:
+            got = (f"a row of {len(row)} number{'s' if len(row) != 1 else ''}"
+                   if isinstance(row, list) else _describe(row))
+            raise ValueError(f"{where}: row {j}: expected [{names}] ({width} numbers, "
+                             f"a row of {form}), got {got}")
+        for k, item in enumerate(row):
+            if not _is_number(item):
+                raise ValueError(f"{where}: row {j}: expected [{names}] as numbers, got "
+                                 f"{_describe(item)} for {names.split(', ')[k]}")
+            out[j, k] = _as_float(item)
+    if expected is not None and len(value) != expected:
+        raise ValueError(f"{where}: expected {expected} rows of {form} ({expected_why}), got "
+                         f"{len(value)} row{'s' if len(value) != 1 else ''}")
+    return out
+
+
+def _read_entries(index: Path) -> list:
+    raw = index.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{index}: expected UTF-8 text, got the byte "
+                         f"0x{raw[error.start]:02x} at offset {error.start} "
+                         f"({error.reason})") from None
+    try:
+        entries = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{index}: invalid JSON at line {error.lineno}, column "
+                         f"{error.colno}: {error.msg}") from None
+    except RecursionError:
+        raise ValueError(f"{index}: invalid annotations: JSON nested too deeply") from None
+    if not isinstance(entries, list) or not entries:
+        got = "an empty list" if entries == [] else _describe(entries)
+        raise ValueError(f"{index}: expected a non-empty JSON list of entries (objects), "
+                         f"got {got}")
+    return entries
+
+
+@dataclass
+class _Entry:
+    image: str
+    group: int
+    frame: int
+    keypoints: np.ndarray
+    joints3d: np.ndarray | None
+
+
+def _check_entry(entry: object, where: str, num_joints: int | None,
+                 counts: dict[str, tuple[int, int]], i: int) -> _Entry:
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where}: expected an object {{\"image\": ..., \"group\": ..., "
+                         f"\"keypoints\": ...}}, got {_describe(entry)}")
+    missing = [k for k in ("image", "group", "keypoints") if k not in entry]
+    if missing:
+        raise ValueError(f"{where}: lacks the field{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(repr(k) for k in missing)} (needs 'image', 'group' "
+                         "and 'keypoints')")
+    nulls = [k for k in ("image", "group", "frame", "keypoints", "joints3d")
+             if k in entry and entry[k] is None]
+    if nulls:
+        raise ValueError(f"{where}: field {nulls[0]!r}: expected a value, got null (leave "
+                         "an optional field out instead)")
+    image = entry["image"]
+    if not isinstance(image, str) or not image.strip():
+        raise ValueError(f"{where}: field 'image': expected a path relative to the folder, "
+                         f"got {_describe(image)}")
+    group = _integer(entry["group"], f"{where}: field 'group'")
+    frame = _integer(entry.get("frame", 0), f"{where}: field 'frame'")
+    if num_joints is not None:
+        expected, why = num_joints, f"one per joint of the body, which has {num_joints}"
+    elif "keypoints" in counts:
+        expected, why = counts["keypoints"][0], f"as many as entry {counts['keypoints'][1]}"
+    else:
+        expected, why = None, ""
+    kp = _rows(entry["keypoints"], f"{where}: field 'keypoints'", "keypoints "
+               "[[u, v, c], ...]", "u, v, c", expected, why)
+    counts.setdefault("keypoints", (len(kp), i))
+    bad = ~_finite32(kp[:, :2]).all(1)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{where}: field 'keypoints': row {j}: expected finite u, v (pixels, "
+                         "within float32; a missing keypoint has finite u, v and c = 0), got "
+                         f"[{float(kp[j, 0])!r}, {float(kp[j, 1])!r}]")
+    conf = kp[:, 2]
+    bad = ~(_finite32(conf) & (conf >= 0))
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{where}: field 'keypoints': row {j}: expected a confidence c that "
+                         f"is finite and >= 0 (0 for a missing keypoint), got "
+                         f"{float(conf[j])!r}")
+    joints3d = None
+    if "joints3d" in entry:
+        if "joints3d" in counts:
+            expected, why = counts["joints3d"][0], f"as many as entry {counts['joints3d'][1]}"
+        else:
+            expected, why = None, ""
+        joints3d = _rows(entry["joints3d"], f"{where}: field 'joints3d'", "3D joints "
+                         "[[x, y, z], ...]", "x, y, z", expected, why)
+        counts.setdefault("joints3d", (len(joints3d), i))
+        bad = ~_finite32(joints3d).all(1)
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{where}: field 'joints3d': row {j}: expected finite x, y, z "
+                             f"(metres, within float32), got {joints3d[j].tolist()}")
+    return _Entry(image, group, frame, kp, joints3d)
+
+
+def _image_file(root: Path, resolved_root: Path, name: str, where: str) -> Path:
+    """The file of an entry's image, refused unless it lies inside the folder."""
+    relative = Path(name)
+    if relative.is_absolute() or relative.drive or name.startswith(("/", "\\")):
+        raise ValueError(f"{where}: field 'image': expected a path relative to the folder "
+                         f"{root}, got the absolute path {name!r}")
+    file = root / relative
+    resolved = file.resolve()
+    if not resolved.is_relative_to(resolved_root):
+        raise ValueError(f"{where}: field 'image': expected a path inside the folder "
+                         f"{resolved_root}, got {name!r}, which leads to {resolved}")
+    if not resolved.exists():
+        raise FileNotFoundError(f"{where}: field 'image': cannot read the image {name!r}: "
+                                f"no such file ({file})")
+    if not resolved.is_file():
+        raise ValueError(f"{where}: field 'image': cannot read the image {name!r}: "
+                         f"{file} is not a file")
+    return resolved
+
+
+def _decode(file: Path, name: str, where: str) -> np.ndarray:
+    try:
+        raw = file.read_bytes()
+    except OSError as error:
+        raise OSError(f"{where}: field 'image': cannot read the image {name!r}: "
+                      f"{error.strerror or error}") from None
+    image = None
+    if raw:
+        logging = cv2.utils.logging
+        level = logging.getLogLevel()
+        logging.setLogLevel(logging.LOG_LEVEL_SILENT)  # our message replaces OpenCV's
+        try:
+            image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+        except cv2.error:
+            image = None
+        finally:
+            logging.setLogLevel(level)
+    if image is None or image.size == 0:
+        what = "an empty file" if not raw else "not an image OpenCV decodes (truncated?)"
+        raise ValueError(f"{where}: field 'image': cannot read the image {name!r}: {what}")
+    return image
+
+
+def load_folder(path: str | Path, image_size: int = 64,
+                num_joints: int | None = None) -> FolderData:
     """Read a data folder (see the module docstring), resizing images to ``image_size``.
+
+    Every entry is checked (fields, then image paths, then the images) before any
+    tensor is made; the checks are listed in the module docstring.
+
+    Args:
+        path: the folder.
+        image_size: the side the images are resized to.
+        num_joints: when given, every entry must have this many keypoints (the body's
+            joint count); otherwise every entry must have as many as the first.
 
     Raises:
         FileNotFoundError: when the folder, its ``annotations.json`` or an image is missing.
-        ValueError: on malformed entries (named by their index).
+        ValueError: on malformed entries or images (the message names the file, the
+            entry index and the field).
+
+    Warns:
+        UserWarning: for an entry whose keypoint confidences are all 0.
     """
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size < 1:
+        raise ValueError(f"image_size: expected a positive integer, got {image_size!r}")
+    if num_joints is not None and (isinstance(num_joints, bool)
+                                   or not isinstance(num_joints, int) or num_joints < 1):
+        raise ValueError(f"num_joints: expected a positive integer or None, got {num_joints!r}")
     root = Path(path)
+    if not root.is_dir():
+        state = "is not a folder" if root.exists() else "does not exist"
+        raise FileNotFoundError(f"data: expected a folder with an annotations.json, got "
+                                f"{root}, which {state}")
     index = root / "annotations.json"
     if not index.is_file():
         raise FileNotFoundError(f"data: expected {index} (see the layout in the docs)")
-    entries = json.loads(index.read_text())
-    if not isinstance(entries, list) or not entries:
-        raise ValueError(f"{index}: expected a non-empty list of entries")
-    images, kps, confs, groups, frames, joints, names = [], [], [], [], [], [], []
-    for i, entry in enumerate(entries):
-        missing = [k for k in ("image", "group", "keypoints") if k not in entry]
-        if missing:
-            raise ValueError(f"{index}: entry {i} lacks {missing}")
-        file = root / entry["image"]
-        image = cv2.imread(str(file), cv2.IMREAD_COLOR)
-        if image is None:
-            raise FileNotFoundError(f"{index}: entry {i}: cannot read the image {file}")
+    raw_entries = _read_entries(index)
+    counts: dict[str, tuple[int, int]] = {}
+    entries = [_check_entry(entry, f"{index}: entry {i}", num_joints, counts, i)
+               for i, entry in enumerate(raw_entries)]
+    lacking = [i for i, e in enumerate(entries) if e.joints3d is None]
+    if 0 < len(lacking) < len(entries):
+        shown = ", ".join(map(str, lacking[:10])) + (", ..." if len(lacking) > 10 else "")
+        raise ValueError(f"{index}: field 'joints3d': expected in every entry or in none, got "
+                         f"{len(entries) - len(lacking)} entries with it and {len(lacking)} "
+                         f"without (entries {shown})")
+    resolved_root = root.resolve()
+    files = [_image_file(root, resolved_root, e.image, f"{index}: entry {i}")
+             for i, e in enumerate(entries)]
+    for i, e in enumerate(entries):
+        if not (e.keypoints[:, 2] > 0).any():
+            warnings.warn(f"{index}: entry {i} ({e.image}): field 'keypoints': every "
+                          "confidence is 0, so the entry's keypoints constrain nothing",
+                          UserWarning, stacklevel=2)
+    images, kps, confs = [], [], []
+    for i, (e, file) in enumerate(zip(entries, files)):
+        where = f"{index}: entry {i}"
+        image = _decode(file, e.image, where)
         height, width = image.shape[:2]
         image = cv2.resize(image, (image_size, image_size), interpolation=cv2.INTER_AREA)
         images.append(torch.from_numpy(image[..., ::-1].copy()).permute(2, 0, 1).float() / 255)
-        kp = np.asarray(entry["keypoints"], dtype=np.float64)
-        if kp.ndim != 2 or kp.shape[1] != 3:
-            raise ValueError(f"{index}: entry {i}: keypoints must be [[u, v, c], ...], got "
-                             f"shape {kp.shape}")
-        xy = pixels_to_normalized(torch.from_numpy(kp[:, :2]), (height, width))
-        kps.append(xy.float())
-        confs.append(torch.from_numpy(kp[:, 2]).float())
-        groups.append(int(entry["group"]))
-        frames.append(int(entry.get("frame", 0)))
-        joints.append(entry.get("joints3d"))
-        names.append(entry["image"])
-    shapes = {k.shape for k in kps}
-    if len(shapes) != 1:
-        raise ValueError(f"{index}: every entry needs the same number of keypoints, got {shapes}")
+        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (height, width)).float()
+        conf = torch.from_numpy(e.keypoints[:, 2]).float()
+        if not (xy.isfinite().all() and conf.isfinite().all()):
+            raise ValueError(f"{where}: field 'keypoints': expected values within float32 "
+                             f"once normalised to the {width} x {height} image, got "
+                             f"{np.abs(e.keypoints).max():.3g} at most")
+        kps.append(xy)
+        confs.append(conf)
     joints3d = None
-    if all(j is not None for j in joints):
-        joints3d = torch.tensor(np.asarray(joints, dtype=np.float32))
+    if not lacking:
+        joints3d = torch.from_numpy(np.stack([e.joints3d for e in entries]).astype(np.float32))
     return FolderData(torch.stack(images), torch.stack(kps), torch.stack(confs),
-                      torch.tensor(groups), torch.tensor(frames), joints3d, names)
+                      torch.tensor([e.group for e in entries], dtype=torch.int64),
+                      torch.tensor([e.frame for e in entries], dtype=torch.int64),
+                      joints3d, [e.image for e in entries])
 
 
 def write_folder(
