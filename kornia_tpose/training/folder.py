@@ -29,8 +29,8 @@ returning anything, and every message names the file, the entry index and the fi
 * ``keypoints`` is a list of ``[u, v, c]`` rows of numbers, the same count in every
   entry (the body's joint count when ``num_joints`` is given); ``u, v`` are finite,
   ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning;
-* ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, given
-  for every entry or for none;
+* ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, one per
+  keypoint, given for every entry or for none;
 * no field is ``null`` (leave an optional field out instead).
 """
 
@@ -226,13 +226,9 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
                          f"{float(conf[j])!r}")
     joints3d = None
     if "joints3d" in entry:
-        if "joints3d" in counts:
-            expected, why = counts["joints3d"][0], f"as many as entry {counts['joints3d'][1]}"
-        else:
-            expected, why = None, ""
         joints3d = _rows(entry["joints3d"], f"{where}: field 'joints3d'", "3D joints "
-                         "[[x, y, z], ...]", "x, y, z", expected, why)
-        counts.setdefault("joints3d", (len(joints3d), i))
+                         "[[x, y, z], ...]", "x, y, z", len(kp),
+                         "one per keypoint of the entry")
         bad = ~_finite32(joints3d).all(1)
         if bad.any():
             j = int(np.flatnonzero(bad)[0])

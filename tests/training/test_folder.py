@@ -274,7 +274,8 @@ def test_all_zero_confidences_warn(tmp_path):
     ([[0.1, float("nan"), 3.0]] * 3, "row 0: expected finite x, y, z"),
     ([[0.1, 0.2, float("inf")]] * 3, "row 0: expected finite x, y, z"),
     ([[0.1, 0.2, 1e39]] * 3, "within float32"),
-    ([[0.1, 0.2, 3.0]] * 2, "expected 3 rows of 3D joints"),
+    ([[0.1, 0.2, 3.0]] * 2, "expected 3 rows of 3D joints [[x, y, z], ...] (one per keypoint"),
+    ([[0.1, 0.2, 3.0]] * 4, "got 4 rows"),
     ([], "got an empty list"),
     ("joints", "got the string"),
 ])
