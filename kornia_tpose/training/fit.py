@@ -327,6 +327,24 @@ def fit_frames(
         logged["total"] = float(total.detach())
         for name, value in logged.items():
             history.setdefault(name, []).append(value)
+        with torch.no_grad():  # stop at the first non-finite step, naming the frames
+            finite = torch.cat([rot6d.flatten(1), betas.flatten(1), camera.flatten(1)],
+                               1).isfinite().all(1)
+        bad_terms = [name for name, value in logged.items() if not math.isfinite(value)]
+        if bad_terms or not bool(finite.all()):
+            if bool(finite.all()):  # a non-finite loss alone: find the frames behind it
+                with torch.no_grad():
+                    residual = (cam.project(inputs.joints) - keypoints).square().sum(-1)
+                    finite = (confidence * residual).sum(-1).isfinite()
+                    finite &= out.vertices.flatten(1).isfinite().all(1)
+                    if inputs.texture is not None:
+                        finite &= inputs.texture.flatten(1).isfinite().all(1)
+            frames = torch.nonzero(~finite).flatten().tolist()
+            error = FloatingPointError(
+                f"fit_frames: the fit went non-finite at step {step}: parameters of frames "
+                f"{frames}, loss terms {bad_terms}")
+            error.frames, error.step, error.terms = frames, step, bad_terms
+            raise error
         if progress is not None:
             progress(step, logged)
     return FitResult(rot6d.detach(), betas.detach(), camera.detach(), history)
