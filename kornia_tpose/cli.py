@@ -7,11 +7,59 @@ fast and a missing optional package only affects the subcommand that needs it.
 from __future__ import annotations
 
 import argparse
+import math
 import pickle
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 __all__ = ["build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit status 2)."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type=``: an integer in ``[minimum, maximum]``."""
+    bounds = f">= {minimum}" if maximum is None else f"from {minimum} to {maximum}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer {bounds}, got {text!r}") \
+                from None
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"expected an integer {bounds}, got {text!r}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def _weight(text: str) -> float:
+    """An argparse ``type=``: a finite number ``>= 0``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _device(text: str) -> str:
+    """An argparse ``type=``: a torch device that exists here (kept as given)."""
+    from kornia_tpose.training.fit_command import parse_device
+
+    try:
+        parse_device(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--device: ")) from None
+    return text
 
 
 def _add_body_options(parser: argparse.ArgumentParser) -> None:
@@ -22,16 +70,16 @@ def _add_body_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--smpl-path", help="an SMPL model file (.pkl or .npz)")
     parser.add_argument("--uv-obj", help="the UV layout (.obj with vt) of --smpl-path")
-    parser.add_argument("--device", default=None,
+    parser.add_argument("--device", type=_device, default=None,
                         help="torch device (default: cuda when available, else cpu)")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=_integer(1), default=1,
                         help="CPU threads for torch (default: 1, the fastest on a shared "
                         "machine)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``kornia-tpose`` command."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="kornia-tpose", description="TexturePose supervision for human mesh estimation."
     )
     sub = parser.add_subparsers(dest="command", required=True)
@@ -53,11 +101,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     fit = sub.add_parser("fit", help="fit body parameters to a folder of images + keypoints")
     fit.add_argument("data", help="data folder (see docs/demo.rst for the layout)")
-    fit.add_argument("--out", default="kornia_tpose_fit", help="output folder")
-    fit.add_argument("--steps", type=int, default=150, help="Adam steps")
-    fit.add_argument("--size", type=int, default=64, help="image side the images are resized to")
-    fit.add_argument("--texture-weight", type=float, default=None,
-                     help="texture consistency weight (default: the demo's)")
+    fit.add_argument("--out", default="kornia_tpose_fit",
+                     help="output folder: written only when the fit succeeds, all at once "
+                     "(a new or empty folder unless --overwrite)")
+    fit.add_argument("--overwrite", action="store_true",
+                     help="replace an existing, non-empty --out (once the new outputs are "
+                     "complete)")
+    fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps (>= 1)")
+    fit.add_argument("--size", type=_integer(8, 4096), default=64,
+                     help="image side the images are resized to (8 to 4096)")
+    fit.add_argument("--texture-weight", type=_weight, default=None,
+                     help="texture consistency weight, finite and >= 0 (default: the demo's)")
     _add_body_options(fit)
 
     check = sub.add_parser("check", help="run the reference-correctness checks")
@@ -103,11 +157,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_check(args)
         if args.command == "convert-smpl":
             return _run_convert(args)
-        from kornia_tpose.training import demo
-
         if args.command == "demo":
+            from kornia_tpose.training import demo
+
             return demo.run_demo(args)
-        return demo.run_fit(args)
+        from kornia_tpose.training import fit_command
+
+        return fit_command.run_fit(args)
     except (ValueError, OSError, ImportError, pickle.UnpicklingError) as error:
         print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
         return 2

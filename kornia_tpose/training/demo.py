@@ -48,7 +48,7 @@ from kornia_tpose.training.synthetic_data import (
     make_synthetic_benchmark,
 )
 
-__all__ = ["RUNS", "DemoConfig", "load_body", "run_ablation", "run_demo", "run_fit"]
+__all__ = ["RUNS", "DemoConfig", "load_body", "run_ablation", "run_demo"]
 
 #: The three rows of the ablation: label and loss weights.
 RUNS: dict[str, tuple[str, LossWeights]] = {
@@ -333,33 +333,3 @@ def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Pat
                                 "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
         results["histories"][0][run] = fitted.history
     return results
-
-
-def run_fit(args) -> int:
-    """The ``fit`` subcommand: fit every image of a data folder, write the parameters."""
-    torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
-    data = load_folder(args.data, args.size)
-    weights = RUNS["b"][1]
-    if args.texture_weight is not None:
-        weights = replace(weights, texture=args.texture_weight)
-    mapper = _mapper(body, layout, 64)
-    real = _real_pool(body, 2000, 0, 0.8)
-    bar = tqdm(total=args.steps, desc="fit")
-    fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
-                        list(range(body.num_joints)),
-                        config=FitConfig(steps=args.steps, weights=weights), mapper=mapper,
-                        real=real, progress=lambda step, terms: bar.update(1))
-    bar.close()
-    np.savez(out / "parameters.npz", rot6d=fitted.rot6d.numpy(), betas=fitted.betas.numpy(),
-             camera=fitted.camera.numpy(), images=np.asarray(data.names))
-    summary = {"body": body_name, "images": len(data.names),
-               "final": {k: v[-1] for k, v in fitted.history.items()}}
-    if data.joints3d is not None:
-        summary.update(_evaluate(body, fitted, data.joints3d))
-    (out / "fit.json").write_text(json.dumps(summary, indent=1))
-    save_image(out / "loss_curves.png", draw_loss_curves({"fit": fitted.history}))
-    print(json.dumps(summary, indent=1))
-    return 0

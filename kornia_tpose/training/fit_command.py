@@ -1,0 +1,267 @@
+"""``kornia-tpose fit``: fit every image of a data folder, write the parameters.
+
+The fitting is the demo's run (b) (:data:`~kornia_tpose.training.demo.RUNS`) on a data
+folder (:mod:`~kornia_tpose.training.folder`). A failure loses nothing:
+
+* the options, the output folder and the whole data folder are checked before any
+  fitting;
+* an existing, non-empty output folder is replaced only with ``--overwrite``, and never
+  when it holds the data folder's files;
+* a fit that goes non-finite stops with an error naming the frames (their images);
+* the outputs (``parameters.npz``, ``fit.json``, ``loss_curves.png``) are written into
+  a temporary folder next to the output folder and renamed into place only once all
+  of them are complete; with ``--overwrite`` the old folder goes only then;
+* ``fit.json`` is strict JSON (no ``NaN`` literals).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import shutil
+import uuid
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.training.demo import RUNS, load_body
+from kornia_tpose.training.figures import draw_loss_curves
+from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
+from kornia_tpose.training.folder import FolderData, load_folder
+from kornia_tpose.training.motion import random_poses
+
+__all__ = ["parse_device", "run_fit", "write_outputs"]
+
+#: Resolution of the texture maps of the texture term, and the real-pose pool size.
+TEXTURE_RESOLUTION = 64
+REAL_POSES = 2000
+
+
+def parse_device(name: str | None) -> torch.device:
+    """The torch device ``name`` (``None``: cuda when available, else cpu).
+
+    Raises:
+        ValueError: when ``name`` is not a device, or not one available here.
+    """
+    if name is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"--device: expected a torch device such as cpu, cuda or cuda:0, "
+                         f"got {name!r}") from None
+    if device.type == "cpu":
+        return device
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device: expected an available device, got {name!r}, but "
+                             "CUDA is not available here (use --device cpu)")
+        count = torch.cuda.device_count()
+        if device.index is not None and device.index >= count:
+            raise ValueError(f"--device: expected an available device, got {name!r}, but "
+                             f"there {'is' if count == 1 else 'are'} {count} CUDA "
+                             f"device{'' if count == 1 else 's'} (cuda:0 to cuda:{count - 1})")
+        return device
+    if device.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise ValueError(f"--device: expected an available device, got {name!r}, but "
+                             "MPS is not available here (use --device cpu)")
+        return device
+    raise ValueError(f"--device: expected cpu, cuda, cuda:N or mps, got {name!r}")
+
+
+def _check_output(out: Path, overwrite: bool) -> None:
+    """Refuse an ``--out`` that is a file, or a non-empty folder without ``--overwrite``."""
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out: expected a folder, got {out}, which is "
+                         f"{'a broken link' if out.is_symlink() else 'a file'}")
+    if not overwrite and any(out.iterdir()):
+        raise ValueError(f"--out: expected a new or empty folder, got {out}, which holds "
+                         "files; pass --overwrite to replace it")
+
+
+def _check_output_spares_data(out: Path, folder: Path, data: FolderData) -> None:
+    """Refuse an ``--out`` whose replacement would delete files of the data folder."""
+    if not out.is_dir():
+        return
+    target = out.resolve()
+    inputs = [folder / "annotations.json"] + [folder / name for name in data.names]
+    for file in inputs:
+        if file.resolve().is_relative_to(target):
+            raise ValueError(f"--out: expected a folder that does not hold the data, got "
+                             f"{out}, which holds {file} of the data folder {folder}")
+
+
+def _frames(data: FolderData, frames: list[int], shown: int = 5) -> str:
+    named = [f"entry {i} ({data.names[i]})" for i in frames[:shown]]
+    more = f" and {len(frames) - shown} more" if len(frames) > shown else ""
+    return ", ".join(named) + more
+
+
+def _nonfinite(data: FolderData, step: int | None, frames: list[int],
+               terms: list[str]) -> ValueError:
+    at = f" at step {step}" if step is not None else ""
+    parts = []
+    if frames:
+        parts.append(f"the parameters of {len(frames)} frame{'s' if len(frames) > 1 else ''}: "
+                     f"{_frames(data, frames)}")
+    if terms:
+        parts.append(f"the loss term{'s' if len(terms) > 1 else ''} {', '.join(terms)}")
+    return ValueError(f"the fit went non-finite{at} ({'; '.join(parts)}); nothing was "
+                      "written: check those entries' keypoints, or lower --texture-weight")
+
+
+def _check_finite(fitted: FitResult, data: FolderData) -> None:
+    """Refuse parameters or a history with NaN or inf, naming the frames."""
+    params = torch.cat([fitted.rot6d.flatten(1), fitted.betas.flatten(1),
+                        fitted.camera.flatten(1)], 1)
+    frames = torch.nonzero(~params.isfinite().all(1)).flatten().tolist()
+    terms = [k for k, v in fitted.history.items() if not all(map(math.isfinite, v))]
+    if frames or terms:
+        raise _nonfinite(data, None, frames, terms)
+
+
+def _real_pool(body):
+    from kornia_tpose.losses.adversarial import RealPoseSampler
+
+    g = torch.Generator().manual_seed(10_000)
+    poses = random_poses(REAL_POSES, g)
+    betas = 0.8 * torch.randn(REAL_POSES, body.num_betas, generator=g)
+    return RealPoseSampler(poses, betas)
+
+
+def _mapper(body, layout) -> TextureMapper:
+    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, TEXTURE_RESOLUTION,
+                                faces=layout.faces)
+    return TextureMapper(body.faces, atlas)
+
+
+def _evaluate(body, fitted: FitResult, target: torch.Tensor, index: Path) -> dict[str, float]:
+    with torch.no_grad():
+        joints = body(pose=fitted.rot6d, betas=fitted.betas, pose_type="rot6d").joints
+        if target.shape[1] != joints.shape[1]:
+            raise ValueError(f"{index}: field 'joints3d': expected {joints.shape[1]} rows (the "
+                             f"body's joints), got {target.shape[1]}")
+        scores = {"mpjpe": float(mpjpe(joints, target, root=0)),
+                  "pa_mpjpe": float(pa_mpjpe(joints, target))}
+    bad = [k for k, v in scores.items() if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"{index}: field 'joints3d': the evaluation against it is not finite "
+                         f"({', '.join(f'{k} = {scores[k]}' for k in bad)}); expected joints "
+                         "in metres")
+    return scores
+
+
+def _png(image: np.ndarray) -> bytes:
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError("loss_curves.png: OpenCV could not encode the image")
+    return encoded.tobytes()
+
+
+def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, bytes]:
+    """The output files, as bytes, made before anything is written."""
+    buffer = io.BytesIO()
+    np.savez(buffer, rot6d=fitted.rot6d.numpy(), betas=fitted.betas.numpy(),
+             camera=fitted.camera.numpy(), images=np.asarray(data.names, dtype=np.str_))
+    return {
+        "parameters.npz": buffer.getvalue(),
+        "fit.json": (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode(),
+        "loss_curves.png": _png(draw_loss_curves({"fit": fitted.history})),
+    }
+
+
+def _remove(path: Path) -> None:
+    if path.is_symlink() or not path.is_dir():
+        path.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(path)
+
+
+def write_outputs(out: Path, files: dict[str, bytes]) -> None:
+    """Write ``files`` as the folder ``out``: into a temporary folder, then renamed.
+
+    An existing ``out`` is moved aside only once the new folder is complete, and
+    deleted once the new one is in place (put back if that rename fails).
+    """
+    out = Path(os.path.abspath(out))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging: Path | None = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.tmp"
+    staging.mkdir()  # the permissions of a new folder (the umask's), unlike mkdtemp
+    old = None
+    try:
+        for name, content in files.items():
+            with open(staging / name, "wb") as handle:
+                handle.write(content)
+                handle.flush()
+                os.fsync(handle.fileno())
+        if out.exists() or out.is_symlink():
+            old = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.old"
+            os.rename(out, old)
+            try:
+                os.rename(staging, out)
+            except BaseException:
+                os.rename(old, out)
+                old = None
+                raise
+        else:
+            os.rename(staging, out)
+        staging = None
+    finally:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+    if old is not None:
+        _remove(old)
+
+
+def run_fit(args) -> int:
+    """The ``fit`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
+    torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
+    device = parse_device(getattr(args, "device", None))
+    out, folder = Path(args.out), Path(args.data)
+    overwrite = bool(getattr(args, "overwrite", False))
+    _check_output(out, overwrite)
+    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    data = load_folder(folder, args.size, num_joints=body.num_joints)
+    _check_output_spares_data(out, folder, data)
+    weights = RUNS["b"][1]
+    if args.texture_weight is not None:
+        weights = replace(weights, texture=float(args.texture_weight))
+    mapper = _mapper(body, layout).to(device)
+    body = body.to(device)
+    bar = tqdm(total=args.steps, desc="fit", disable=None, leave=False)
+    try:
+        fitted = fit_frames(body, data.images.to(device), data.keypoints.to(device),
+                            data.confidence.to(device), data.group.to(device),
+                            list(range(body.num_joints)),
+                            config=FitConfig(steps=args.steps, weights=weights),
+                            mapper=mapper, real=_real_pool(body),
+                            progress=lambda step, terms: bar.update(1))
+    except FloatingPointError as error:
+        raise _nonfinite(data, getattr(error, "step", None), getattr(error, "frames", []),
+                         getattr(error, "terms", [])) from None
+    finally:
+        bar.close()
+    fitted = replace(fitted, rot6d=fitted.rot6d.cpu(), betas=fitted.betas.cpu(),
+                     camera=fitted.camera.cpu())
+    _check_finite(fitted, data)
+    summary = {"body": body_name, "images": len(data.names), "device": str(device),
+               "final": {k: v[-1] for k, v in fitted.history.items()}}
+    if data.joints3d is not None:
+        summary.update(_evaluate(body.cpu(), fitted, data.joints3d,
+                                 folder / "annotations.json"))
+    write_outputs(out, _outputs(fitted, data, summary))
+    print(json.dumps(summary, indent=1, allow_nan=False))
+    return 0
