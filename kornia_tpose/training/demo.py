@@ -187,6 +187,9 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         kp, conf = data.keypoints[test].to(device), data.confidence[test].to(device)
         group = data.groups(config.grouping)[test].to(device)
         masks = data.masks[test][:, None].to(device) if config.person_masks else None
+        extrinsics = None
+        if config.grouping == "instant":  # calibrated views: posed meshes compared
+            extrinsics = data.extrinsics[test][:, :3, :3].to(device)
         real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
@@ -201,7 +204,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
             start = time.perf_counter()
             fitted = fit_frames(body, images, kp, conf, group, list(range(body.num_joints)),
                                 config=cfg, mapper=mapper, real=real, target_joints=joints,
-                                person_mask=masks, face_uv=face_uv,
+                                person_mask=masks, face_uv=face_uv, extrinsics=extrinsics,
                                 generator=torch.Generator().manual_seed(seed), progress=tick)
             bar.close()
             scores = _evaluate(body, fitted, joints)

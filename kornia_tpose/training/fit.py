@@ -198,6 +198,7 @@ def fit_frames(
     person_mask: torch.Tensor | None = None,
     init: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
     face_uv: torch.Tensor | None = None,
+    extrinsics: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
     progress: Callable[[int, dict[str, float]], None] | None = None,
 ) -> FitResult:
@@ -223,6 +224,10 @@ def fit_frames(
             (with the mean of ``real``'s poses as the body pose) when ``None``.
         face_uv: ``(F, 3, 2)`` the UV of each face corner of ``mapper``'s faces; the
             texture score of the depth search renders the group's texture with it.
+        extrinsics: ``(B, 3, 3)`` world-to-camera rotations of calibrated views (the
+            views of an instant share a group). With them the mesh term compares the
+            **posed** meshes moved into the first view's frame (paper §3.4, Eq. 6);
+            without them, the canonical (unposed-root) meshes.
         generator: random source of the discriminator's initialisation and real batches
             (the fit is deterministic given it).
         progress: called as ``progress(step, terms)`` after every step.
@@ -242,6 +247,9 @@ def fit_frames(
     check_shape(keypoints, ["B", "K", 2], "keypoints", dims)
     check_shape(confidence, ["B", "K"], "confidence", dims)
     check_shape(group, ["B"], "group", dims)
+    if extrinsics is not None:
+        check_floating(extrinsics, "extrinsics", images.dtype)
+        check_shape(extrinsics, ["B", 3, 3], "extrinsics", dims)
     if w.texture > 0 and mapper is None:
         raise ValueError("mapper: required when config.weights.texture > 0, got None")
     if w.adversarial > 0 and real is None:
@@ -306,6 +314,11 @@ def fit_frames(
             keypoints=keypoints, keypoint_confidence=confidence,
             pred_joints3d=out.joints, gt_joints3d=target_joints,
         )
+        if extrinsics is not None:
+            # the posed meshes about their root joint, which the global rotation turns
+            # the body about
+            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
+            inputs.extrinsics_rotation = extrinsics
         if disc is not None:
             inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
         if w.texture > 0:

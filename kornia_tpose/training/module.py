@@ -8,12 +8,17 @@ consistency within groups, the adversarial prior with its own discriminator step
 (as in HMR: two optimisers, manual optimisation), and the fully supervised terms on
 the samples that carry 3D labels. Every term is logged; validation logs MPJPE and
 PA-MPJPE (millimetres).
+
+Mesh consistency compares the canonical meshes (no global rotation) of a group;
+when every sample of the batch carries its view's ``extrinsics`` (calibrated
+multi-view data), it compares the posed meshes moved into the first view's frame
+with the extrinsics' rotations instead (paper §3.4, Eq. 6).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import pytorch_lightning as pl
 import torch
@@ -57,6 +62,11 @@ class TexturePoseConfig:
         keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
             the body's joints in order.
         joints_root: root joint(s) the 3D joint loss and MPJPE centre on.
+        regressor_inputs: the :class:`~kornia_tpose.training.dataset.PoseBatch` fields
+            passed, in order, to the regressor: ``("images",)`` for an image
+            regressor (HMR, :class:`~kornia_tpose.models.PoseRegressor`),
+            ``("keypoints", "keypoint_confidence")`` for a keypoint lifter
+            (:class:`~kornia_tpose.models.KeypointRegressor`).
     """
 
     weights: LossWeights = field(default_factory=_default_weights)
@@ -67,11 +77,18 @@ class TexturePoseConfig:
     pairs: str = "all"
     keypoint_joints: Sequence[int] | None = None
     joints_root: int | Sequence[int] = 0
+    regressor_inputs: Sequence[str] = ("images",)
 
     def __post_init__(self) -> None:
         if not isinstance(self.weights, LossWeights):
             raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
                             f"{type(self.weights).__name__}")
+        known = [f.name for f in fields(PoseBatch) if not f.name.startswith("has_")]
+        names = list(self.regressor_inputs)
+        if not names or any(name not in known for name in names):
+            raise ValueError(f"TexturePoseConfig.regressor_inputs: expected PoseBatch fields "
+                             f"among {known}, got {names}")
+        self.regressor_inputs = tuple(names)
 
 
 class TexturePoseModule(pl.LightningModule):
@@ -128,18 +145,32 @@ class TexturePoseModule(pl.LightningModule):
         )
         self.save_hyperparameters({"config": asdict(cfg)})
 
-    def forward(self, images: torch.Tensor):
-        """Run the regressor on ``images``."""
-        return self.regressor(images)
+    def forward(self, *inputs: torch.Tensor):
+        """Run the regressor on its inputs (``config.regressor_inputs``, in order)."""
+        return self.regressor(*inputs)
+
+    def predict(self, batch: PoseBatch):
+        """The regressor's output on ``batch`` (its ``config.regressor_inputs`` fields)."""
+        inputs = [getattr(batch, name) for name in self.config.regressor_inputs]
+        missing = [n for n, x in zip(self.config.regressor_inputs, inputs) if x is None]
+        if missing:
+            raise ValueError(f"batch: the regressor needs {missing}, which this batch lacks")
+        return self.regressor(*inputs)
 
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
         """The composite loss of ``batch`` (every applicable term) and the body output."""
         cfg = self.config
-        pred = self.regressor(batch.images)
+        pred = self.predict(batch)
         out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
         camera = WeakPerspectiveCamera.from_vector(pred.camera)
         inputs = LossInputs(group=batch.group, betas=pred.betas,
                             mesh_vertices=out.canonical_vertices)
+        if batch.extrinsics is not None and bool(batch.has_extrinsics.all()):
+            # calibrated views: the posed meshes about their root joint (the global
+            # rotation turns the body about it), compared in the first view's frame; a
+            # weak-perspective mesh has no depth, so only the rotation is used
+            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
+            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3]
         if batch.keypoints is not None:
             joints = out.joints
             if cfg.keypoint_joints is not None:
@@ -198,7 +229,7 @@ class TexturePoseModule(pl.LightningModule):
         """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints."""
         if batch.joints3d is None or not bool(batch.has_joints3d.any()):
             return
-        pred = self.regressor(batch.images)
+        pred = self.predict(batch)
         out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
         keep = batch.has_joints3d
         gt = batch.joints3d[keep]

@@ -168,8 +168,10 @@ class SyntheticBenchmark:
         Args:
             indices: which images.
             grouping: ``"clip"`` or ``"instant"``, see :meth:`groups`.
-            labels: ``"keypoints"`` (2D keypoints and mask only), ``"3d"`` (plus pose,
-                betas, joints and extrinsics) or ``"none"`` (images only).
+            labels: ``"keypoints"`` (2D keypoints and mask, plus the views'
+                ``extrinsics`` when the data is multi-view: calibration, not a 3D label),
+                ``"3d"`` (plus pose, betas, joints and extrinsics) or ``"none"`` (images
+                only).
         """
         check_choice(labels, ("keypoints", "3d", "none"), "labels")
         indices = torch.arange(len(self)) if indices is None else indices
@@ -181,6 +183,8 @@ class SyntheticBenchmark:
             if labels != "none":
                 kw.update(keypoints=self.keypoints[i], keypoint_confidence=self.confidence[i],
                           mask=self.masks[i])
+                if self.config.views > 1:
+                    kw.update(extrinsics=self.extrinsics[i])
             if labels == "3d":
                 kw.update(pose=axis_angle_to_rotmat(self.pose[i]), betas=self.betas[i],
                           joints3d=self.joints3d[i], extrinsics=self.extrinsics[i])

@@ -171,3 +171,61 @@ def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_la
     assert not torch.equal(inverted.visibility, maps.visibility)
     wrong = texture_consistency_loss(inverted.texture, inverted.visibility, batch.group)
     assert abs(float(wrong) - float(expected)) > 1e-4
+
+
+def test_multiview_mesh_term_compares_posed_meshes_with_the_extrinsics(
+        tiny_benchmark, synthetic_body_and_layout):
+    """Calibrated views: at the truth the posed meshes agree in the first view's frame;
+    turning one view's root breaks that, which canonical meshes could not see."""
+    from dataclasses import replace as dc_replace
+
+    from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+
+    body, _ = synthetic_body_and_layout
+    data = tiny_benchmark
+    index = data.indices("test")
+    batch = collate_samples(data.samples(index, labels="keypoints", grouping="instant"))
+    assert batch.extrinsics is not None and bool(batch.has_extrinsics.all())
+    rotmats = axis_angle_to_rotmat(data.pose[index])
+    config = _config(texture=0.0, mesh=1.0, adversarial=0.0)
+
+    def mesh_term(rotmats, batch):
+        oracle = _Oracle(rotmat_to_rot6d(rotmats), data.betas[index], data.camera[index])
+        return float(TexturePoseModule(oracle, body, config=config).loss(batch)[0].terms["mesh"])
+
+    turned = rotmats.clone()
+    turned[0, 0] = axis_angle_to_rotmat(torch.tensor([0.0, 0.3, 0.0])) @ turned[0, 0]
+    assert mesh_term(rotmats, batch) < 1e-6
+    assert mesh_term(turned, batch) > 1e-3
+    # without extrinsics the canonical meshes ignore the root: the turn goes unseen
+    bare = dc_replace(batch, extrinsics=None, has_extrinsics=None)
+    assert mesh_term(turned, bare) < 1e-6
+
+
+def test_keypoint_regressor_through_the_module(tiny_benchmark, synthetic_body_and_layout):
+    from kornia_tpose.models import KeypointRegressor
+
+    body, _ = synthetic_body_and_layout
+    data = tiny_benchmark
+    batch = collate_samples(data.samples(data.indices("train"), labels="keypoints"))
+    torch.manual_seed(0)
+    net = KeypointRegressor(24, embed_dim=32, hidden=64)
+    config = TexturePoseConfig(lr=1e-3, weights=replace(_config().weights, texture=0.0,
+                                                        adversarial=0.0),
+                               regressor_inputs=("keypoints", "keypoint_confidence"))
+    module = TexturePoseModule(net, body, config=config)
+    net.eval()
+    direct = net(batch.keypoints, batch.keypoint_confidence)
+    torch.testing.assert_close(module.predict(batch).rot6d, direct.rot6d)
+    net.train()
+    optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
+    before = float(module.loss(batch)[0].terms["keypoints"])
+    for _ in range(30):
+        optimiser.zero_grad()
+        module.loss(batch)[0].total.backward()
+        optimiser.step()
+    assert float(module.loss(batch)[0].terms["keypoints"]) < 0.5 * before
+    with pytest.raises(ValueError, match="regressor_inputs"):
+        TexturePoseConfig(regressor_inputs=("pixels",))
+    with pytest.raises(ValueError, match="needs \\['keypoints', 'keypoint_confidence'\\]"):
+        module.predict(collate_samples(data.samples(data.indices("train"), labels="none")))
