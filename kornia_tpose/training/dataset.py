@@ -45,7 +45,8 @@ class PoseSample:
             required when ``keypoints`` is given.
         pose: ``(J, 3, 3)`` ground-truth rotation matrices, global orientation first.
         betas: ``(K_b,)`` ground-truth shape coefficients.
-        joints3d: ``(J3, 3)`` ground-truth 3D joints (metres, camera frame).
+        joints3d: ``(J3, 3)`` ground-truth 3D joints (metres, camera frame), or
+            ``(J3, 4)`` with a per-joint confidence as the last column (SPIN's ``S``).
         vertices: ``(N, 3)`` ground-truth vertices (metres, camera frame).
         extrinsics: ``(4, 4)`` camera-from-world transform of the view, for
             multi-view mesh consistency with known calibration.
@@ -92,6 +93,9 @@ class PoseSample:
             "extrinsics": [4, 4],
             "mask": ["H", "W"],
         }
+        if self.joints3d is not None and self.joints3d.dim() == 2 \
+                and self.joints3d.shape[-1] == 4:
+            specs["joints3d"] = ["J3", 4]
         for name, spec in specs.items():
             value = getattr(self, name)
             if value is not None:

@@ -149,6 +149,19 @@ class TexturePoseModule(pl.LightningModule):
         """Run the regressor on its inputs (``config.regressor_inputs``, in order)."""
         return self.regressor(*inputs)
 
+    @property
+    def regressor_updates(self) -> int:
+        """The regressor's optimiser steps so far (training batches)."""
+        return int(self.global_step) // (2 if self.discriminator is not None else 1)
+
+    def trainer_steps(self, regressor_updates: int) -> int:
+        """``Trainer(max_steps=...)`` for ``regressor_updates`` regressor updates.
+
+        Under manual optimisation Lightning's ``global_step`` counts every
+        optimiser's steps: with the discriminator's, two per training batch.
+        """
+        return int(regressor_updates) * (2 if self.discriminator is not None else 1)
+
     def predict(self, batch: PoseBatch):
         """The regressor's output on ``batch`` (its ``config.regressor_inputs`` fields)."""
         inputs = [getattr(batch, name) for name in self.config.regressor_inputs]
@@ -239,9 +252,16 @@ class TexturePoseModule(pl.LightningModule):
                 f"batch.joints3d: expected the body's {joints.shape[1]} joints, "
                 f"got {gt.shape[1]}"
             )
+        subset = None
+        if gt.shape[-1] == 4:  # per-joint confidences: the joints every sample has
+            subset = torch.nonzero((gt[..., 3] > 0).all(0)).flatten().tolist()
+            gt = gt[..., :3]
+            if not subset:
+                return
         size = int(keep.sum())
-        self.log("val/mpjpe", mpjpe(joints, gt, root=self.config.joints_root), batch_size=size)
-        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt), batch_size=size)
+        root = self.config.joints_root
+        self.log("val/mpjpe", mpjpe(joints, gt, root=root, joints=subset), batch_size=size)
+        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt, joints=subset), batch_size=size)
 
     def configure_optimizers(self):
         """Adam for the regressor, and a second Adam for the discriminator."""

@@ -1,0 +1,230 @@
+"""The paper's training protocol on the synthetic benchmark: (a), (b), (c) by training.
+
+TexturePose (paper Tables 1 and 5) trains one regressor three ways on the same data,
+model and budget and evaluates it on held-out people:
+
+* **(a)** 2D keypoints + the adversarial prior;
+* **(b)** the same + texture and shape consistency within groups (the frames of a
+  clip, or the calibrated views of an instant, which add mesh consistency with the
+  views' extrinsics);
+* **(c)** 3D supervision (every training sample's 3D joints), the reference.
+
+:func:`run_protocol` does that with
+:class:`~kornia_tpose.training.module.TexturePoseModule` and Lightning's ``Trainer``
+on :func:`~kornia_tpose.training.synthetic_data.make_synthetic_benchmark` data:
+training subjects for training, other subjects (other shapes, clothes and motions)
+for the evaluation. The regressor is a
+:class:`~kornia_tpose.models.KeypointRegressor` (a keypoint lifter on HMR's iterative
+head) by default, which trains on a CPU in minutes; an image regressor
+(``regressor="image"``: :class:`~kornia_tpose.models.PoseRegressor` on the small
+convolutional backbone) is the paper's architecture but needs far more steps than a
+CPU budget allows. ``python -m benchmarks.table1`` runs it and writes the tables.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+
+import pytorch_lightning as pl
+import torch
+
+from kornia_tpose.core.check import check_choice
+from kornia_tpose.losses.adversarial import RealPoseSampler
+from kornia_tpose.losses.composite import LossWeights
+from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.models import (
+    KeypointRegressor,
+    PoseRegressor,
+    PoseShapeDiscriminator,
+    SmallConvBackbone,
+)
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.texture.obj import UVLayout
+from kornia_tpose.training.dataset import SampleListDataset, collate_samples
+from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.sampler import GroupBatchSampler
+from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+
+__all__ = ["PROTOCOL_RUNS", "ProtocolConfig", "run_protocol", "gap_closed"]
+
+#: The labels of the three runs.
+PROTOCOL_RUNS = {
+    "a": "2D keypoints + GAN prior",
+    "b": "2D keypoints + GAN prior + texture (+ shape, + mesh for views) consistency",
+    "c": "3D supervision",
+}
+
+
+@dataclass
+class ProtocolConfig:
+    """Settings of :func:`run_protocol` (the defaults are the monocular protocol's).
+
+    Attributes:
+        data: the benchmark of each seed (its ``seed`` is offset by 1000 per seed);
+            ``views > 1`` with ``grouping="instant"`` is the multi-view protocol.
+        grouping: ``"clip"`` (the frames of a clip form a group) or ``"instant"``
+            (the views of a frame).
+        seeds: the number of seeds (data, initialisation and batches change).
+        steps: optimiser steps of every run.
+        groups_per_batch: whole groups per batch.
+        lr: Adam learning rate of the regressor (and of the discriminator).
+        regressor: ``"keypoints"`` (:class:`~kornia_tpose.models.KeypointRegressor`)
+            or ``"image"`` (:class:`~kornia_tpose.models.PoseRegressor` on
+            :class:`~kornia_tpose.models.SmallConvBackbone`).
+        texture_resolution: side of the texture maps of the texture term.
+        real_poses: size of the pool of real poses of the adversarial prior.
+        weights: the loss weights of each run; ``"b"`` gets mesh consistency only
+            with ``grouping="instant"`` (its ``mesh`` weight is ignored for clips).
+        runs: which of ``"a"``, ``"b"``, ``"c"`` to run.
+    """
+
+    data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
+        train_subjects=32, test_subjects=4, clips_per_subject=4, frames_per_clip=5,
+        image_size=64, texture_resolution=128))
+    grouping: str = "clip"
+    seeds: int = 3
+    steps: int = 1000
+    groups_per_batch: int = 4
+    lr: float = 1e-3
+    regressor: str = "keypoints"
+    texture_resolution: int = 64
+    real_poses: int = 2000
+    weights: dict[str, LossWeights] = field(default_factory=lambda: {
+        "a": LossWeights(adversarial=0.01, betas_norm=1e-3),
+        "b": LossWeights(adversarial=0.01, texture=1.0, shape=0.1, mesh=1.0, betas_norm=1e-3),
+        "c": LossWeights(adversarial=0.01, joints3d=10.0, betas_norm=1e-3),
+    })
+    runs: tuple[str, ...] = ("a", "b", "c")
+
+    def __post_init__(self) -> None:
+        check_choice(self.grouping, ("clip", "instant"), "grouping")
+        check_choice(self.regressor, ("keypoints", "image"), "regressor")
+        if self.grouping == "instant" and self.data.views < 2:
+            raise ValueError("data.views: the multi-view protocol (grouping='instant') needs "
+                             f">= 2 views, got {self.data.views}")
+        for name, value in (("seeds", self.seeds), ("steps", self.steps),
+                            ("groups_per_batch", self.groups_per_batch)):
+            if value < 1:
+                raise ValueError(f"{name}: expected >= 1, got {value}")
+        unknown = [r for r in self.runs if r not in PROTOCOL_RUNS]
+        if unknown or not self.runs:
+            raise ValueError(f"runs: expected some of {list(PROTOCOL_RUNS)}, got {self.runs}")
+
+
+def gap_closed(a: float, b: float, c: float) -> float:
+    """The share of the (a)-(c) gap that (b) closes: ``(a - b) / (a - c)``."""
+    return (a - b) / (a - c) if a != c else float("nan")
+
+
+def _regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
+    if kind == "keypoints":
+        net = KeypointRegressor(body.num_joints, num_joints=body.num_joints,
+                                num_betas=body.num_betas)
+        return net, ("keypoints", "keypoint_confidence")
+    net = PoseRegressor(SmallConvBackbone(feature_dim=256), hidden=512,
+                        num_joints=body.num_joints, num_betas=body.num_betas)
+    return net, ("images",)
+
+
+def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
+               device: torch.device, progress: bool):
+    weights = config.weights[run]
+    if config.grouping == "clip":
+        weights = replace(weights, mesh=0.0)
+    labels = "3d" if run == "c" else "keypoints"
+    train = data.indices("train")
+    samples = data.samples(train, grouping=config.grouping, labels=labels)
+    groups = [s.group for s in samples]
+    frames = [s.frame for s in samples]
+    sampler = GroupBatchSampler(groups, frames, frames_per_group=None,
+                                groups_per_batch=config.groups_per_batch, seed=seed,
+                                drop_last=True)
+    loader = torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
+                                         collate_fn=collate_samples)
+    pl.seed_everything(seed, workers=False, verbose=False)
+    net, inputs = _regressor(config.regressor, body)
+    generator = torch.Generator().manual_seed(10_000 + seed)
+    real = RealPoseSampler(random_poses(config.real_poses, generator),
+                           data.config.beta_std * torch.randn(config.real_poses,
+                                                              body.num_betas,
+                                                              generator=generator))
+    module = TexturePoseModule(
+        net, body, mapper=mapper if weights.texture > 0 else None,
+        discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)
+        if weights.adversarial > 0 else None,
+        real_poses=real if weights.adversarial > 0 else None,
+        config=TexturePoseConfig(weights=weights, lr=config.lr,
+                                 discriminator_lr=config.lr, regressor_inputs=inputs),
+    )
+    trainer = pl.Trainer(
+        max_epochs=-1, max_steps=module.trainer_steps(config.steps), logger=False,
+        enable_checkpointing=False, enable_model_summary=False,
+        enable_progress_bar=progress, accelerator=device.type, devices=1,
+        num_sanity_val_steps=0,
+    )
+    start = time.perf_counter()
+    trainer.fit(module, train_dataloaders=loader)
+    seconds = time.perf_counter() - start
+    test = data.indices("test")
+    batch = collate_samples(data.samples(test, grouping=config.grouping, labels="3d"))
+    module = module.to(device).eval()
+    with torch.no_grad():
+        batch = batch.to(device)
+        pred = module.predict(batch)
+        joints = module.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d").joints
+    return {"mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
+            "pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d)),
+            "seconds": seconds, "steps": module.regressor_updates}
+
+
+def run_protocol(
+    body, layout: UVLayout, config: ProtocolConfig | None = None, *,
+    device: str | torch.device = "cpu", progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> dict:
+    """Train and evaluate the runs of ``config`` over its seeds.
+
+    Returns:
+        A dict with ``"config"``; ``"runs"``, per run its ``"label"`` and, one value
+        per seed, ``"mpjpe"``, ``"pa_mpjpe"`` (millimetres), ``"seconds"`` and
+        ``"steps"`` (the regressor updates made); and ``"summary"``: per run the mean
+        PA-MPJPE, the share of the (a)-(c) gap (b) closes and whether (b) beats (a)
+        on every seed.
+    """
+    config = ProtocolConfig() if config is None else config
+    device = torch.device(device)
+    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, config.texture_resolution,
+                                faces=layout.faces)
+    mapper = TextureMapper(body.faces, atlas).to(device)
+    body = body.to(device)
+    results = {run: {"label": PROTOCOL_RUNS[run], "mpjpe": [], "pa_mpjpe": [], "seconds": [],
+                     "steps": []} for run in config.runs}
+    for seed in range(config.seeds):
+        data = make_synthetic_benchmark(replace(config.data, seed=config.data.seed + 1000 * seed),
+                                        body.cpu(), layout)
+        body = body.to(device)
+        for run in config.runs:
+            scores = _train_one(body, mapper, data, config, run, seed, device, progress)
+            for key in ("mpjpe", "pa_mpjpe", "seconds", "steps"):
+                results[run][key].append(scores[key])
+            if log is not None:
+                log(f"seed {seed} run ({run}): MPJPE {scores['mpjpe']:.1f} mm, PA-MPJPE "
+                    f"{scores['pa_mpjpe']:.1f} mm ({scores['seconds']:.0f} s)")
+    summary = {run: statistics.fmean(r["pa_mpjpe"]) for run, r in results.items()}
+    out = {"config": _as_dict(config), "runs": results, "summary": {"pa_mpjpe": summary}}
+    if all(r in results for r in "abc"):
+        a, b = results["a"]["pa_mpjpe"], results["b"]["pa_mpjpe"]
+        out["summary"]["gap_closed"] = gap_closed(summary["a"], summary["b"], summary["c"])
+        out["summary"]["b_beats_a_every_seed"] = all(x < y for x, y in zip(b, a, strict=True))
+    return out
+
+
+def _as_dict(config: ProtocolConfig) -> dict:
+    data = asdict(config)
+    data["weights"] = {k: asdict(v) for k, v in config.weights.items()}
+    return data
