@@ -1,4 +1,4 @@
-"""The ``kornia-tpose`` command: ``demo``, ``fit``, ``check`` and ``convert-smpl``.
+"""The ``kornia-tpose`` command: ``demo``, ``fit``, ``train``, ``check`` and ``convert-smpl``.
 
 Each subcommand imports what it needs when it runs, so ``kornia-tpose --help`` is
 fast and a missing optional package only affects the subcommand that needs it.
@@ -77,6 +77,46 @@ def _add_body_options(parser: argparse.ArgumentParser) -> None:
                         "machine)")
 
 
+def _add_train_options(parser: argparse.ArgumentParser) -> None:
+    """The options of ``kornia-tpose train``."""
+    data = parser.add_argument_group("data (default: the synthetic benchmark)")
+    data.add_argument("--data", help="a data folder (annotations.json + images)")
+    data.add_argument("--npz", help="a SPIN annotation .npz (needs --image-root)")
+    data.add_argument("--val-npz", help="a SPIN .npz to validate on (with 3D joints)")
+    data.add_argument("--image-root", help="the folder SPIN's imgname is relative to")
+    data.add_argument("--subjects", type=_integer(1), default=32,
+                      help="synthetic training subjects (default 32)")
+    data.add_argument("--views", type=_integer(1), default=1,
+                      help="synthetic views per frame (default 1)")
+    data.add_argument("--grouping", choices=("clip", "instant"), default="clip",
+                      help="groups of the consistency terms: the frames of a clip, or the "
+                      "views of an instant (multi-view)")
+    data.add_argument("--image-size", type=_integer(8, 1024), default=64,
+                      help="side of the images (default 64)")
+    train = parser.add_argument_group("training")
+    train.add_argument("--out", default="kornia_tpose_train", help="output folder")
+    train.add_argument("--steps", type=_integer(1), default=1500,
+                       help="regressor updates (default 1500)")
+    train.add_argument("--groups-per-batch", type=_integer(1), default=4)
+    train.add_argument("--lr", type=_weight, default=1e-3)
+    train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints")
+    train.add_argument("--checkpoint-every", type=_integer(1), default=500,
+                       help="regressor updates between checkpoints (default 500)")
+    train.add_argument("--resume", help="a checkpoint to go on from")
+    train.add_argument("--seed", type=_integer(0), default=0)
+    losses = parser.add_argument_group("loss weights")
+    losses.add_argument("--keypoints-weight", type=_weight, default=1.0)
+    losses.add_argument("--texture-weight", type=_weight, default=1.0)
+    losses.add_argument("--shape-weight", type=_weight, default=0.1)
+    losses.add_argument("--mesh-weight", type=_weight, default=0.0,
+                        help="mesh consistency (calibrated multi-view groups)")
+    losses.add_argument("--adversarial-weight", type=_weight, default=0.01)
+    losses.add_argument("--joints3d-weight", type=_weight, default=0.0,
+                        help="3D joints of the samples that have them")
+    losses.add_argument("--smpl-weight", type=_weight, default=0.0,
+                        help="SMPL pose and betas of the samples that have them")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``kornia-tpose`` command."""
     parser = _Parser(
@@ -113,6 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--texture-weight", type=_weight, default=None,
                      help="texture consistency weight, finite and >= 0 (default: the demo's)")
     _add_body_options(fit)
+
+    train = sub.add_parser(
+        "train", help="train a regressor with the TexturePose losses (Lightning)",
+        description="Train a keypoint or image regressor with TexturePoseModule on the "
+        "synthetic benchmark, a data folder or a SPIN .npz; checkpoints, --resume and "
+        "OUT/results.json.",
+    )
+    _add_train_options(train)
+    _add_body_options(train)
 
     check = sub.add_parser("check", help="run the reference-correctness checks")
     check.add_argument("--seed", type=int, default=0)
@@ -161,6 +210,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from kornia_tpose.training import demo
 
             return demo.run_demo(args)
+        if args.command == "train":
+            from kornia_tpose.training import train_command
+
+            return train_command.run_train(args)
         from kornia_tpose.training import fit_command
 
         return fit_command.run_fit(args)

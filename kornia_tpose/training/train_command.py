@@ -1,0 +1,185 @@
+"""``kornia-tpose train``: train a regressor with the TexturePose losses (Lightning).
+
+Data, one of:
+
+* the synthetic benchmark (default): its training subjects, validated on its
+  held-out ones (``--views N --grouping instant`` for calibrated multi-view groups);
+* ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.folder`);
+* ``--npz FILE --image-root DIR``: SPIN's preprocessed annotations
+  (:mod:`~kornia_tpose.training.spin_data`), with ``--val-npz`` for validation.
+
+The model is :class:`~kornia_tpose.training.module.TexturePoseModule` around a
+:class:`~kornia_tpose.models.KeypointRegressor` (``--regressor keypoints``, the
+default) or an image :class:`~kornia_tpose.models.PoseRegressor`
+(``--regressor image``), with the loss weights of the options. Lightning's
+``Trainer`` runs it with its progress bar, a CSV log (``OUT/lightning_logs``) and
+checkpoints (``OUT/checkpoints``, ``last.ckpt`` included); ``--resume CKPT`` goes on
+from one (optimisers, step count and all). ``OUT/results.json`` gets the
+configuration, the last training terms and the validation MPJPE / PA-MPJPE.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import pytorch_lightning as pl
+import torch
+
+from kornia_tpose.losses.composite import LossWeights
+from kornia_tpose.models import (
+    KeypointRegressor,
+    PoseRegressor,
+    PoseShapeDiscriminator,
+    SmallConvBackbone,
+)
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.demo import _real_pool, load_body
+from kornia_tpose.training.fit_command import parse_device
+from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.sampler import GroupBatchSampler
+
+__all__ = ["run_train"]
+
+
+def _synthetic(args, body, layout):
+    from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+
+    if args.grouping == "instant" and args.views < 2:
+        raise ValueError("--grouping instant: needs --views >= 2")
+    config = SyntheticConfig(train_subjects=args.subjects, test_subjects=4,
+                             clips_per_subject=4, frames_per_clip=5, views=args.views,
+                             image_size=args.image_size, texture_resolution=128,
+                             seed=args.seed)
+    data = make_synthetic_benchmark(config, body, layout)
+    labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
+    train = data.samples(data.indices("train"), grouping=args.grouping, labels=labels)
+    val = data.samples(data.indices("test"), grouping=args.grouping, labels="3d")
+    return SampleListDataset(train), val
+
+
+def _folder(args):
+    from kornia_tpose.training.folder import load_folder
+
+    data = load_folder(args.data, args.image_size, num_joints=24)
+    samples = []
+    for i in range(len(data.names)):
+        kw = {}
+        if data.joints3d is not None:
+            kw["joints3d"] = data.joints3d[i]
+        samples.append(PoseSample(data.images[i], group=int(data.group[i]),
+                                  frame=int(data.frame[i]), keypoints=data.keypoints[i],
+                                  keypoint_confidence=data.confidence[i], **kw))
+    val = samples if data.joints3d is not None else []
+    return SampleListDataset(samples), val
+
+
+def _spin(args):
+    from kornia_tpose.training.spin_data import SpinNpzDataset
+
+    if not args.image_root:
+        raise ValueError("--npz: needs --image-root, the folder imgname is relative to")
+    labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
+    train = SpinNpzDataset(args.npz, args.image_root, args.image_size, labels=labels)
+    val = []
+    if args.val_npz:
+        val_data = SpinNpzDataset(args.val_npz, args.image_root, args.image_size, labels="3d")
+        val = [val_data[i] for i in range(len(val_data))]
+    return train, val
+
+
+def _weights(args) -> LossWeights:
+    return LossWeights(keypoints=args.keypoints_weight, texture=args.texture_weight,
+                       shape=args.shape_weight, mesh=args.mesh_weight,
+                       adversarial=args.adversarial_weight, joints3d=args.joints3d_weight,
+                       smpl=args.smpl_weight)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """The ``train`` subcommand."""
+    if args.data and args.npz:
+        raise ValueError("--data, --npz: expected one data source, got both")
+    if args.resume and not Path(args.resume).is_file():
+        raise FileNotFoundError(f"--resume: {args.resume} does not exist")
+    device = parse_device(args.device)
+    torch.set_num_threads(args.threads)
+    logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.resume:
+        raise ValueError(f"--out: {out} exists and is not empty; choose another folder or "
+                         "--resume from one of its checkpoints")
+    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    if args.npz:
+        train, val = _spin(args)
+        source = f"SPIN npz {args.npz}"
+    elif args.data:
+        train, val = _folder(args)
+        source = f"data folder {args.data}"
+    else:
+        train, val = _synthetic(args, body, layout)
+        source = "synthetic benchmark"
+    weights = _weights(args)
+    sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=None,
+                                groups_per_batch=args.groups_per_batch, seed=args.seed)
+    loader = torch.utils.data.DataLoader(train, batch_sampler=sampler,
+                                         collate_fn=collate_samples)
+    val_loader = None
+    if val:
+        val_loader = torch.utils.data.DataLoader(SampleListDataset(val), batch_size=64,
+                                                 collate_fn=collate_samples)
+    pl.seed_everything(args.seed, workers=False, verbose=False)
+    if args.regressor == "keypoints":
+        net = KeypointRegressor(24, num_joints=body.num_joints, num_betas=body.num_betas)
+        inputs = ("keypoints", "keypoint_confidence")
+    else:
+        net = PoseRegressor(SmallConvBackbone(feature_dim=256), hidden=512,
+                            num_joints=body.num_joints, num_betas=body.num_betas)
+        inputs = ("images",)
+    mapper = None
+    if weights.texture > 0:
+        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, 64, faces=layout.faces)
+        mapper = TextureMapper(body.faces, atlas)
+    discriminator = real = None
+    if weights.adversarial > 0:
+        discriminator = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)
+        real = _real_pool(body, 2000, args.seed, 0.8)
+    module = TexturePoseModule(
+        net, body, mapper=mapper, discriminator=discriminator, real_poses=real,
+        config=TexturePoseConfig(weights=weights, lr=args.lr, discriminator_lr=args.lr,
+                                 regressor_inputs=inputs))
+    checkpoints = pl.callbacks.ModelCheckpoint(
+        dirpath=out / "checkpoints", save_last=True, save_top_k=-1,
+        every_n_train_steps=module.trainer_steps(args.checkpoint_every))
+    trainer = pl.Trainer(
+        max_epochs=-1, max_steps=module.trainer_steps(args.steps),
+        accelerator=device.type, devices=[device.index or 0] if device.type == "cuda" else 1,
+        default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
+        callbacks=[checkpoints], num_sanity_val_steps=0, enable_model_summary=False,
+        # validation every --checkpoint-every training batches (not epochs)
+        check_val_every_n_epoch=None if val_loader is not None else 1,
+        val_check_interval=min(args.checkpoint_every, args.steps)
+        if val_loader is not None else None,
+    )
+    start = time.perf_counter()
+    trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
+                ckpt_path=args.resume)
+    seconds = time.perf_counter() - start
+    logged = {k: float(v) for k, v in trainer.callback_metrics.items()
+              if k.startswith("train/") and math.isfinite(float(v))}
+    metrics = {}
+    if val_loader is not None:
+        metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
+    summary = {"source": source, "body": body_name, "regressor": args.regressor,
+               "updates": module.regressor_updates, "seconds": seconds,
+               "weights": weights.as_dict(),
+               "validation": {k: float(v) for k, v in metrics.items()},
+               "train_last": logged, "checkpoint": str(checkpoints.last_model_path)}
+    (out / "results.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
+    return 0

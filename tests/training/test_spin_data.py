@@ -1,0 +1,103 @@
+"""SPIN's annotation .npz, written by the test in SPIN's exact layout."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from kornia_tpose.geometry.camera import normalized_to_pixels
+from kornia_tpose.training.dataset import collate_samples
+from kornia_tpose.training.spin_data import (
+    SPIN_J24_NAMES,
+    SPIN_J24_TO_SMPL,
+    SpinNpzDataset,
+    read_spin_npz,
+)
+
+
+def _write(tmp_path, n=4, with_3d=True, **override):
+    """n images of 120 x 160 with a bright dot at each SPIN keypoint, and the npz."""
+    rng = np.random.default_rng(0)
+    (tmp_path / "seq_a").mkdir()
+    (tmp_path / "seq_b").mkdir()
+    names, parts = [], []
+    centers = np.array([[80.0, 60.0], [70.0, 55.0], [90.0, 65.0], [75.0, 60.0]])[:n]
+    scales = np.array([0.5, 0.45, 0.55, 0.5])[:n]
+    for i in range(n):
+        image = np.zeros((120, 160, 3), np.uint8)
+        part = np.zeros((24, 3))
+        side = 200 * scales[i]
+        for j in range(24):
+            x, y = centers[i] + (rng.random(2) - 0.5) * 0.8 * side
+            part[j] = [round(x), round(y), 1.0 if j != 3 else 0.0]
+        k = 6  # the dot we look for: SPIN's right wrist
+        cv2.circle(image, (int(part[k, 0]), int(part[k, 1])), 1, (255, 255, 255), -1)
+        name = f"seq_{'ab'[i // 2]}/{i:04d}.png"
+        cv2.imwrite(str(tmp_path / name), image)
+        names.append(name)
+        parts.append(part)
+    fields = {"imgname": np.array(names), "center": centers, "scale": scales,
+              "part": np.stack(parts)}
+    if with_3d:
+        s = np.concatenate([rng.normal(size=(n, 24, 3)), np.ones((n, 24, 1))], -1)
+        fields.update(S=s, pose=rng.normal(scale=0.2, size=(n, 72)),
+                      shape=rng.normal(size=(n, 10)))
+    fields.update(override)
+    np.savez(tmp_path / "train.npz", **fields)
+    return tmp_path / "train.npz", fields
+
+
+def test_keypoints_land_on_their_pixel_in_the_crop(tmp_path):
+    path, fields = _write(tmp_path)
+    data = SpinNpzDataset(path, tmp_path, image_size=64)
+    assert data.groups == [0, 0, 1, 1] and data.frames == [0, 1, 0, 1]
+    for i in range(len(data)):
+        sample = data[i]
+        wrist = SPIN_J24_TO_SMPL[6]  # SMPL right wrist
+        assert wrist == 21 and SPIN_J24_NAMES[6] == "right_wrist"
+        u, v = normalized_to_pixels(sample.keypoints[wrist].double(), (64, 64)).tolist()
+        grey = sample.image.mean(0)
+        y, x = np.unravel_index(int(grey.argmax()), grey.shape)
+        assert abs(x - u) <= 1.0 and abs(y - v) <= 1.0
+        # a keypoint whose SPIN confidence is 0 (left hip) stays missing; SMPL joints
+        # without a SPIN keypoint (spine, hands, ...) have confidence 0
+        assert float(sample.keypoint_confidence[1]) == 0.0
+        assert float(sample.keypoint_confidence[3]) == 0.0
+
+
+def test_3d_labels_follow_the_joint_map(tmp_path):
+    path, fields = _write(tmp_path)
+    data = SpinNpzDataset(path, tmp_path, image_size=32, labels="3d")
+    sample = data[1]
+    for spin, smpl in enumerate(SPIN_J24_TO_SMPL):
+        if smpl >= 0:
+            assert np.allclose(sample.joints3d[smpl].numpy(), fields["S"][1, spin], atol=1e-6)
+    assert float(sample.joints3d[3, 3]) == 0.0  # SMPL spine1: no SPIN joint
+    assert sample.pose.shape == (24, 3, 3) and sample.betas.shape == (10,)
+    batch = collate_samples([data[i] for i in range(len(data))])
+    assert batch.joints3d.shape == (4, 24, 4)
+    assert data[0].joints3d is not None and SpinNpzDataset(path, tmp_path)[0].joints3d is None
+
+
+@pytest.mark.parametrize("override,message", [
+    ({"part": np.zeros((4, 17, 3))}, "'part': expected shape"),
+    ({"scale": np.array([0.5, -1.0, 0.5, 0.5])}, "'scale': expected positive"),
+    ({"center": np.full((4, 2), np.nan)}, "'center': expected finite"),
+    ({"S": np.zeros((4, 24, 3))}, "'S': expected shape"),
+    ({"group": np.array([0.0, 0.5, 1.0, 1.0])}, "'group': expected integer"),
+])
+def test_malformed_fields_are_named(tmp_path, override, message):
+    path, _ = _write(tmp_path, **override)
+    with pytest.raises(ValueError, match=message):
+        read_spin_npz(path)
+
+
+def test_missing_fields_and_images(tmp_path):
+    np.savez(tmp_path / "bad.npz", imgname=np.array(["x.png"]), center=np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="missing fields \\['scale', 'part'\\]"):
+        read_spin_npz(tmp_path / "bad.npz")
+    path, _ = _write(tmp_path / "ok" if (tmp_path / "ok").mkdir() is None else tmp_path)
+    (path.parent / "seq_a" / "0000.png").unlink()
+    with pytest.raises(FileNotFoundError, match="image 0: cannot read"):
+        SpinNpzDataset(path, path.parent)[0]
+    assert torch.is_tensor(SpinNpzDataset(path, path.parent)[2].image)

@@ -1,0 +1,63 @@
+"""``kornia-tpose train``: synthetic data, SPIN npz, checkpoints and resume."""
+
+import json
+
+import pytest
+
+pytest.importorskip("pytorch_lightning")
+
+from kornia_tpose.cli import main  # noqa: E402
+
+_TINY = ["--body", "synthetic", "--subjects", "2", "--image-size", "32",
+         "--groups-per-batch", "2"]
+
+
+def _results(out):
+    return json.loads((out / "results.json").read_text())
+
+
+def test_train_checkpoints_and_resume_to_the_same_budget(tmp_path):
+    out = tmp_path / "run"
+    assert main(["train", *_TINY, "--steps", "4", "--checkpoint-every", "2",
+                 "--out", str(out)]) == 0
+    first = _results(out)
+    assert first["updates"] == 4
+    assert set(first["validation"]) == {"val/mpjpe", "val/pa_mpjpe"}
+    assert "train/keypoints" in first["train_last"] and "train/texture" in first["train_last"]
+    saved = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert "last.ckpt" in saved and len(saved) == 3  # after 2 and 4 updates, and last
+    # resuming from the checkpoint after 2 updates goes on to 4, not 2 more than that
+    middle = next(p for p in (out / "checkpoints").iterdir() if p.name.endswith("step=4.ckpt"))
+    assert main(["train", *_TINY, "--steps", "4", "--checkpoint-every", "2",
+                 "--out", str(out), "--resume", str(middle)]) == 0
+    assert _results(out)["updates"] == 4
+
+
+def test_refuses_a_used_output_folder_and_bad_options(tmp_path, capsys):
+    out = tmp_path / "used"
+    out.mkdir()
+    (out / "keep.txt").write_text("previous")
+    assert main(["train", *_TINY, "--steps", "1", "--out", str(out)]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "previous"
+    assert main(["train", *_TINY, "--resume", str(tmp_path / "none.ckpt"),
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "--resume" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as error:
+        main(["train", "--steps", "0"])
+    assert error.value.code == 2
+
+
+def test_train_on_a_spin_npz(tmp_path):
+    from tests.training.test_spin_data import _write
+
+    root = tmp_path / "spin"
+    root.mkdir()
+    npz, _ = _write(root)
+    out = tmp_path / "run"
+    assert main(["train", "--body", "synthetic", "--npz", str(npz), "--image-root", str(root),
+                 "--val-npz", str(npz), "--image-size", "32", "--steps", "2",
+                 "--groups-per-batch", "1", "--joints3d-weight", "1", "--out", str(out)]) == 0
+    report = _results(out)
+    assert report["updates"] == 2 and report["source"].startswith("SPIN npz")
+    assert report["validation"]["val/pa_mpjpe"] > 0
