@@ -2,18 +2,32 @@
 
 from kornia_tpose.core.check import (
     ShapeError,
+    ValueCheckError,
     check_choice,
+    check_finite,
     check_floating,
+    check_range,
+    check_rotation,
     check_same_device,
     check_shape,
     check_tensor,
+    set_value_checks,
+    value_checks,
+    value_checks_enabled,
 )
 
 __all__ = [
     "ShapeError",
+    "ValueCheckError",
     "check_choice",
+    "check_finite",
     "check_floating",
+    "check_range",
+    "check_rotation",
     "check_same_device",
     "check_shape",
     "check_tensor",
+    "set_value_checks",
+    "value_checks",
+    "value_checks_enabled",
 ]

@@ -1,27 +1,236 @@
 """Argument checks shared by every public function.
 
-All checks raise :class:`ShapeError` (a :class:`ValueError`) or :class:`TypeError`
-with a message that names the argument, what was expected and what came.
+All checks raise :class:`ShapeError` (a :class:`ValueError`), :class:`ValueCheckError`
+(a :class:`ValueError`) or :class:`TypeError` with a message that names the argument,
+what was expected and what came.
+
+Two kinds of checks:
+
+* **Type and shape checks** (:func:`check_tensor`, :func:`check_shape`,
+  :func:`check_floating`, :func:`check_same_device`, :func:`check_choice`) read only
+  metadata; they are always on.
+* **Value checks** (:func:`check_finite`, :func:`check_rotation`,
+  :func:`check_range`) read the tensors' values: non-finite vertices, cameras,
+  keypoints or texture values, matrices that are not rotations, visibilities or
+  confidences out of range. Each costs a reduction and, on an accelerator, a
+  synchronisation with the host. They are **on by default**; like kornia's
+  checks they can be switched off for speed once the inputs are known to be clean:
+
+  - ``kornia_tpose.core.check.set_value_checks(False)`` (process-wide; ``True``
+    turns them back on), or
+  - ``with kornia_tpose.core.check.value_checks(False): ...`` (for a block; the
+    previous setting comes back on exit), or
+  - the environment variable ``KORNIA_TPOSE_VALUE_CHECKS=0`` (read at import;
+    ``0``, ``false``, ``no`` or ``off`` switch them off).
+
+  :func:`value_checks_enabled` says whether they are on. With the value checks off
+  a bad value is not refused: it gives the silent wrong result it would give
+  without them (NaN losses, wrong visibility), so switch them off only for
+  inputs that have passed them before.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import os
+from collections.abc import Iterator, Sequence
 
 import torch
 
 __all__ = [
     "ShapeError",
+    "ValueCheckError",
     "check_shape",
     "check_same_device",
     "check_floating",
     "check_tensor",
     "check_choice",
+    "check_finite",
+    "check_range",
+    "check_rotation",
+    "set_value_checks",
+    "value_checks",
+    "value_checks_enabled",
 ]
 
 
 class ShapeError(ValueError):
     """A tensor argument has the wrong shape."""
+
+
+class ValueCheckError(ValueError):
+    """A tensor argument holds values out of its domain (non-finite, not a rotation, ...)."""
+
+
+def _env_value_checks() -> bool:
+    value = os.environ.get("KORNIA_TPOSE_VALUE_CHECKS", "1").strip().lower()
+    return value not in ("0", "false", "no", "off")
+
+
+_VALUE_CHECKS = _env_value_checks()
+
+
+def value_checks_enabled() -> bool:
+    """Whether the value checks (finiteness, rotations, ranges) run; see the module doc."""
+    return _VALUE_CHECKS
+
+
+def set_value_checks(enabled: bool) -> None:
+    """Switch the value checks on (``True``, the default) or off (``False``) process-wide.
+
+    Example:
+        >>> set_value_checks(False)
+        >>> value_checks_enabled()
+        False
+        >>> set_value_checks(True)
+    """
+    global _VALUE_CHECKS
+    if not isinstance(enabled, bool):
+        raise TypeError(f"enabled: expected a bool, got {type(enabled).__name__}")
+    _VALUE_CHECKS = enabled
+
+
+@contextlib.contextmanager
+def value_checks(enabled: bool) -> Iterator[None]:
+    """Run a block with the value checks on or off; the previous setting returns on exit.
+
+    Example:
+        >>> import torch
+        >>> with value_checks(False):
+        ...     check_finite(torch.tensor([float("nan")]), "x")  # not checked
+    """
+    previous = _VALUE_CHECKS
+    set_value_checks(enabled)
+    try:
+        yield
+    finally:
+        set_value_checks(previous)
+
+
+def _first_index(bad: torch.Tensor) -> tuple[int, ...]:
+    return tuple(int(i) for i in bad.nonzero()[0].tolist())
+
+
+def check_finite(
+    x: torch.Tensor, name: str, where: torch.Tensor | None = None, what: str = ""
+) -> None:
+    """Raise :class:`ValueCheckError` when ``x`` holds NaN or infinite values.
+
+    A value check (see the module doc): skipped when the value checks are off.
+
+    Args:
+        x: the tensor.
+        name: the argument's name, used in the message.
+        where: optional bool mask broadcastable to ``x``: only the values where it is
+            ``True`` must be finite (masked-out values do not matter).
+        what: optional words on what ``where`` selects, for the message.
+
+    Example:
+        >>> import torch
+        >>> try:
+        ...     check_finite(torch.tensor([0.0, float("nan")]), "vertices")
+        ... except ValueCheckError as err:
+        ...     print(str(err)[:55])
+        vertices: expected finite values, got 1 NaN or infinite
+    """
+    if not _VALUE_CHECKS:
+        return
+    check_tensor(x, name)
+    if not (x.is_floating_point() or x.is_complex()):
+        return
+    bad = ~torch.isfinite(x)
+    if where is not None:
+        bad = bad & where
+    if not bool(bad.any()):
+        return
+    count = int(bad.sum())
+    scope = f" {what}" if what else ""
+    raise ValueCheckError(
+        f"{name}: expected finite values{scope}, got {count} NaN or infinite value(s) of "
+        f"{x.numel()} (the first at index {_first_index(bad)})"
+    )
+
+
+def check_range(
+    x: torch.Tensor,
+    name: str,
+    low: float | None = None,
+    high: float | None = None,
+) -> None:
+    """Raise :class:`ValueCheckError` unless every value of ``x`` is finite and in ``[low, high]``.
+
+    A value check (see the module doc): skipped when the value checks are off.
+    ``None`` leaves a side open. Integer and bool tensors are checked against the
+    bounds only.
+
+    Example:
+        >>> import torch
+        >>> try:
+        ...     check_range(torch.tensor([0.5, 2.0]), "visibility", 0.0, 1.0)
+        ... except ValueCheckError as err:
+        ...     print(str(err)[:67])
+        visibility: expected values in [0.0, 1.0], got values in [0.5, 2.0]
+    """
+    if not _VALUE_CHECKS:
+        return
+    check_finite(x, name)
+    if x.numel() == 0 or x.dtype == torch.bool:
+        return
+    bad = torch.zeros_like(x, dtype=torch.bool)
+    if low is not None:
+        bad |= x < low
+    if high is not None:
+        bad |= x > high
+    if not bool(bad.any()):
+        return
+    span = f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+    raise ValueCheckError(
+        f"{name}: expected values in {span}, got values in [{float(x.min())}, "
+        f"{float(x.max())}] (the first out of range at index {_first_index(bad)})"
+    )
+
+
+def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
+    """Raise :class:`ValueCheckError` unless every ``(..., 3, 3)`` matrix is a rotation.
+
+    A rotation has ``R^T R = I`` and ``det R = +1``; the check allows ``tol`` on
+    every entry of ``R^T R - I`` and on ``det R - 1`` and reports the largest
+    deviation (a zero matrix deviates by 1 in both); float16 and bfloat16 matrices get
+    eight times their machine epsilon when that is larger. The shape is not checked here.
+    A value check (see the module doc): skipped when the value checks are off.
+
+    Example:
+        >>> import torch
+        >>> check_rotation(torch.eye(3)[None], "rotation")
+        >>> try:
+        ...     check_rotation(torch.zeros(1, 3, 3), "rotation")
+        ... except ValueCheckError as err:
+        ...     print(str(err)[80:])
+        got a largest deviation of 1 from R^T R = I and 1 from det R = 1 (matrix at index (0,))
+    """
+    if not _VALUE_CHECKS:
+        return
+    check_finite(x, name)
+    if x.numel() == 0:
+        return
+    if x.is_floating_point() and torch.finfo(x.dtype).bits <= 16:
+        tol = max(tol, 8 * torch.finfo(x.dtype).eps)  # half precision rounds to ~1e-3
+    r = x.detach().to(torch.float64) if x.dtype != torch.float64 else x.detach()
+    eye = torch.eye(3, dtype=r.dtype, device=r.device)
+    ortho = (r.transpose(-1, -2) @ r - eye).abs().amax(dim=(-1, -2))
+    det = (torch.linalg.det(r) - 1).abs()
+    worst = torch.maximum(ortho, det)
+    bad = worst > tol
+    if not bool(bad.any()):
+        return
+    flat = int(worst.reshape(-1).argmax())
+    index = (tuple(int(i) for i in torch.unravel_index(torch.tensor(flat), worst.shape))
+             if worst.ndim else ())
+    raise ValueCheckError(
+        f"{name}: expected rotation matrices (R^T R = I and det R = 1 within {tol:g}), got "
+        f"a largest deviation of {float(ortho.reshape(-1)[flat]):.3g} from R^T R = I and "
+        f"{float(det.reshape(-1)[flat]):.3g} from det R = 1 (matrix at index {index})"
+    )
 
 
 def check_tensor(x: object, name: str) -> torch.Tensor:

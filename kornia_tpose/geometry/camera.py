@@ -22,11 +22,15 @@ import torch
 from kornia.geometry.camera import PinholeCamera
 
 from kornia_tpose.core.check import (
+    ValueCheckError,
     check_choice,
+    check_finite,
     check_floating,
+    check_rotation,
     check_same_device,
     check_shape,
     check_tensor,
+    value_checks_enabled,
 )
 
 __all__ = [
@@ -143,7 +147,30 @@ def _check_camera_args(
         check_floating(rotation, "rotation", scale.dtype)
         check_shape(rotation, ["B", 3, 3], "rotation", dims)
     check_same_device({"scale": scale, "translation": translation, "rotation": rotation})
+    _check_scale_values(scale, "scale")
+    check_finite(translation, "translation")
+    if rotation is not None:
+        check_rotation(rotation, "rotation")
     return dims
+
+
+def _check_scale_values(scale: torch.Tensor, name: str) -> None:
+    """A value check: weak-perspective scales must be finite and positive.
+
+    ``s <= 0`` puts the camera behind the body or collapses the image to one point
+    (every texel then "visible", sampling one pixel).
+    """
+    if not value_checks_enabled():
+        return
+    check_finite(scale, name)
+    bad = ~(scale > 0)
+    if bool(bad.any()):
+        first = int(bad.nonzero()[0, 0])
+        raise ValueCheckError(
+            f"{name}: expected positive weak-perspective scales (s > 0), got "
+            f"{int(bad.sum())} of {scale.numel()} <= 0 (the first, {float(scale[first])}, "
+            f"at index {first})"
+        )
 
 
 def _camera_frame(points: torch.Tensor, rotation: torch.Tensor | None) -> torch.Tensor:
@@ -203,9 +230,15 @@ class WeakPerspectiveCamera:
     (an ``int`` keeps the batch dimension); :meth:`to` moves or casts them.
 
     Attributes:
-        scale: ``s``, ``(B,)``.
-        translation: ``t``, ``(B, 2)``, in normalised image coordinates.
-        rotation: ``R``, ``(B, 3, 3)``, or ``None`` for the identity.
+        scale: ``s``, ``(B,)``, finite and positive.
+        translation: ``t``, ``(B, 2)``, in normalised image coordinates, finite.
+        rotation: ``R``, ``(B, 3, 3)`` rotation matrices (``R^T R = I``, ``det R = 1``
+            within 1e-3), or ``None`` for the identity.
+
+    Raises:
+        ValueCheckError: on a non-finite or non-positive scale, a non-finite
+            translation or a rotation that is not one (value checks, see
+            :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -290,6 +323,8 @@ class WeakPerspectiveCamera:
         check_floating(cam, "cam")
         check_shape(cam, ["B", 3], "cam")
         scale, translation = cam[:, 0], cam[:, 1:]
+        _check_scale_values(scale, "cam[:, 0] (the scale s)")
+        check_finite(translation, "cam[:, 1:] (the translation t)")
         if convention == "spin":
             translation = scale[:, None] * translation
         return cls(scale, translation, rotation)

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.conversions import normalize_pixel_coordinates
 
-from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.check import ShapeError, value_checks
 from kornia_tpose.geometry import (
     WeakPerspectiveCamera,
     axis_angle_to_rotmat,
@@ -109,7 +109,10 @@ def test_convention_translation_added_after_scale_vs_spin():
     torch.testing.assert_close(from_spin.to_vector(), ours.to_vector())
     with pytest.raises(ValueError, match="convention: expected one of"):
         WeakPerspectiveCamera.from_vector(spin_vector, convention="hmr")
-    zero = WeakPerspectiveCamera(torch.zeros(1), torch.zeros(1, 2))
+    with pytest.raises(ValueError, match="scale: expected positive weak-perspective"):
+        WeakPerspectiveCamera(torch.zeros(1), torch.zeros(1, 2))
+    with value_checks(False):  # a zero scale built without the value checks
+        zero = WeakPerspectiveCamera(torch.zeros(1), torch.zeros(1, 2))
     with pytest.raises(ValueError, match="scale: the SPIN camera vector needs non-zero"):
         zero.to_vector(convention="spin")
 
@@ -295,6 +298,7 @@ def test_from_pinhole_rejects_anisotropic_camera():
 
 def test_vector_round_trip_and_spin_vector(generator):
     vec = torch.randn(5, 3, generator=generator)
+    vec[:, 0] = vec[:, 0].abs() + 0.1  # weak-perspective scales are positive
     cam = WeakPerspectiveCamera.from_vector(vec)
     torch.testing.assert_close(cam.to_vector(), vec)
     torch.testing.assert_close(cam.scale, vec[:, 0])
