@@ -205,7 +205,7 @@ def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
         >>> try:
         ...     check_rotation(torch.zeros(1, 3, 3), "rotation")
         ... except ValueCheckError as err:
-        ...     print(str(err)[80:])
+        ...     print(str(err)[77:])
         got a largest deviation of 1 from R^T R = I and 1 from det R = 1 (matrix at index (0,))
     """
     if not _VALUE_CHECKS:
