@@ -6,7 +6,14 @@ from typing import Literal
 
 import torch
 
-from kornia_tpose.core.check import ShapeError, check_choice, check_floating, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_choice,
+    check_finite,
+    check_floating,
+    check_rotation,
+    check_shape,
+)
 from kornia_tpose.geometry.rotations import Rot6dLayout, axis_angle_to_rotmat, rot6d_to_rotmat
 
 __all__ = [
@@ -40,6 +47,12 @@ def pose_to_rotmat(
         num_joints: the number of rotations ``J`` expected.
         name: the argument's name in error messages.
         rot6d_layout: the 6D layout (see :mod:`kornia_tpose.geometry.rotations`).
+
+    Raises:
+        ValueCheckError: with ``pose_type="rotmat"``, on matrices that are not
+            rotations (``R^T R = I`` and ``det R = 1`` within 1e-3; the message gives
+            the largest deviation); on non-finite values (value checks, see
+            :mod:`kornia_tpose.core.check`).
     """
     check_choice(pose_type, POSE_TYPES, "pose_type")
     check_floating(pose, name)
@@ -49,9 +62,13 @@ def pose_to_rotmat(
         pose = pose.reshape(pose.shape[0], num_joints, *trailing)
     check_shape(pose, ["B", num_joints, *trailing], f"{name} (pose_type={pose_type!r})")
     if pose_type == "axis_angle":
+        check_finite(pose, f"{name} (pose_type='axis_angle')")
         return axis_angle_to_rotmat(pose)
     if pose_type == "rot6d":
+        check_finite(pose, f"{name} (pose_type='rot6d')")
         return rot6d_to_rotmat(pose, layout=rot6d_layout)
+    # Value check: a zero or scaled matrix is not a rotation (skinning would shear).
+    check_rotation(pose, f"{name} (pose_type='rotmat')")
     return pose
 
 

@@ -3,6 +3,7 @@
 from kornia_tpose.core.check import (
     ShapeError,
     ValueCheckError,
+    check_channels_first,
     check_choice,
     check_finite,
     check_floating,
@@ -19,6 +20,7 @@ from kornia_tpose.core.check import (
 __all__ = [
     "ShapeError",
     "ValueCheckError",
+    "check_channels_first",
     "check_choice",
     "check_finite",
     "check_floating",

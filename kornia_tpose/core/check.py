@@ -45,6 +45,7 @@ __all__ = [
     "check_floating",
     "check_tensor",
     "check_choice",
+    "check_channels_first",
     "check_finite",
     "check_range",
     "check_rotation",
@@ -319,6 +320,33 @@ def check_floating(x: torch.Tensor, name: str, dtype: torch.dtype | None = None)
         raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")
     if dtype is not None and x.dtype != dtype:
         raise TypeError(f"{name}: expected dtype {dtype}, got {x.dtype}")
+
+
+def check_channels_first(x: torch.Tensor, name: str) -> None:
+    """Raise :class:`ShapeError` when an image tensor ``(..., C, H, W)`` looks channels-last.
+
+    A shape check (always on). Images laid out ``(B, H, W, C)`` (numpy, OpenCV,
+    PIL) where ``(B, C, H, W)`` is expected would have their rows taken as channels:
+    a last size of 1 to 4 with more than 4 "channels" is refused with a message
+    that says so. Call it before :func:`check_shape`.
+
+    Example:
+        >>> import torch
+        >>> check_channels_first(torch.zeros(2, 3, 64, 48), "images")
+        >>> try:
+        ...     check_channels_first(torch.zeros(2, 64, 48, 3), "images")
+        ... except ShapeError as err:
+        ...     print(str(err)[:67])
+        images: expected channels first, (..., C, H, W), got (2, 64, 48, 3)
+    """
+    check_tensor(x, name)
+    if x.ndim >= 3 and 1 <= x.shape[-1] <= 4 and x.shape[-3] > 4:
+        raise ShapeError(
+            f"{name}: expected channels first, (..., C, H, W), got {tuple(x.shape)}, which "
+            f"looks channels-last (..., H, W, C) with C={x.shape[-1]}: its {x.shape[-3]} "
+            f"rows would be taken as channels; pass {name}.permute(0, 3, 1, 2) (or "
+            f"movedim(-1, -3))"
+        )
 
 
 def check_choice(value: object, choices: Sequence[object], name: str) -> None:

@@ -40,6 +40,7 @@ __all__ = [
     "pixels_to_normalized",
     "normalized_to_pixels",
     "check_image_size",
+    "check_camera_values",
 ]
 
 #: How a camera vector ``[s, tx, ty]`` reads: ``"paper"`` ``s * X + t``, ``"spin"`` ``s * (X + t)``.
@@ -65,6 +66,37 @@ def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tup
     ):
         raise ValueError(f"{name}: expected a pair of positive ints (H, W), got {image_size!r}")
     return int(size[0]), int(size[1])
+
+
+def check_camera_values(camera: object, name: str = "camera") -> None:
+    """Value checks of a camera's parameters (see :mod:`kornia_tpose.core.check`).
+
+    A :class:`WeakPerspectiveCamera` needs finite positive scales, finite
+    translations and rotation matrices; a kornia ``PinholeCamera`` finite
+    intrinsics with positive focal lengths and finite extrinsics whose ``3 x 3``
+    block is a rotation. Other objects are left to the caller's type check. Skipped
+    when the value checks are off.
+
+    Raises:
+        ValueCheckError: naming ``name`` and the parameter.
+    """
+    if not value_checks_enabled():
+        return
+    if isinstance(camera, WeakPerspectiveCamera):
+        _check_scale_values(camera.scale, f"{name}.scale")
+        check_finite(camera.translation, f"{name}.translation")
+        if camera.rotation is not None:
+            check_rotation(camera.rotation, f"{name}.rotation")
+    elif isinstance(camera, PinholeCamera):
+        check_finite(camera.intrinsics, f"{name}.intrinsics")
+        check_finite(camera.extrinsics, f"{name}.extrinsics")
+        focal = torch.stack([camera.intrinsics[:, 0, 0], camera.intrinsics[:, 1, 1]], -1)
+        if bool((focal <= 0).any()):
+            raise ValueCheckError(
+                f"{name}.intrinsics: expected positive focal lengths fx, fy, got "
+                f"{focal.tolist()}"
+            )
+        check_rotation(camera.extrinsics[:, :3, :3], f"{name}.extrinsics[:, :3, :3]")
 
 
 def _image_scale(

@@ -8,9 +8,13 @@ import torch
 from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.linalg import transform_points
 
-from kornia_tpose.core.check import check_floating, check_shape, check_tensor
+from kornia_tpose.core.check import check_finite, check_floating, check_shape, check_tensor
 from kornia_tpose.core.parallel import run_chunks
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_image_size
+from kornia_tpose.geometry.camera import (
+    WeakPerspectiveCamera,
+    check_camera_values,
+    check_image_size,
+)
 from kornia_tpose.render.fragments import Fragments
 
 __all__ = ["rasterize", "rasterize_mesh", "screen_vertices_for", "check_raster_inputs"]
@@ -442,6 +446,11 @@ def rasterize_mesh(
     Returns:
         :class:`~kornia_tpose.render.fragments.Fragments`.
 
+    Raises:
+        ValueCheckError: on non-finite vertices or camera parameters (value checks,
+            see :mod:`kornia_tpose.core.check`; :func:`rasterize` itself skips faces
+            with a non-finite screen coordinate).
+
     Example:
         >>> import torch
         >>> from kornia_tpose.geometry import WeakPerspectiveCamera
@@ -451,6 +460,10 @@ def rasterize_mesh(
         tensor([[ 0,  0],
                 [ 0, -1]])
     """
+    check_floating(vertices, "vertices")
+    check_shape(vertices, ["B", "N", 3], "vertices")
+    check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
+    check_camera_values(camera, "camera")
     screen, perspective = screen_vertices_for(vertices, camera, image_size)
     return rasterize(screen, faces, image_size, perspective=perspective,
                      cull_backfaces=cull_backfaces)

@@ -10,8 +10,15 @@ from kornia.geometry.camera import PinholeCamera
 from kornia.geometry.linalg import transform_points
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape, check_tensor
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.core.check import (
+    check_channels_first,
+    check_finite,
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_camera_values
 from kornia_tpose.render.fragments import Fragments
 from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
 
@@ -95,12 +102,12 @@ def interpolate_face_attributes(
             f"face_attributes: expected a leading size 1 or {batch} (the fragments' batch), "
             f"got {dims['A']}"
         )
-    p2f = fragments.pix_to_face.reshape(batch, -1)
+    p2f = fragments.pix_to_face.reshape(batch, height * width)
     covered = p2f >= 0
     index = p2f.clamp(min=0)
     attrs = face_attributes.expand(batch, -1, -1, -1)
     corners = torch.gather(attrs, 1, index[..., None, None].expand(-1, -1, 3, dims["C"]))
-    bary = fragments.bary.reshape(batch, -1, 3).to(face_attributes.dtype)
+    bary = fragments.bary.reshape(batch, height * width, 3).to(face_attributes.dtype)
     values = (bary[..., None] * corners).sum(2) * covered[..., None]
     return values.view(batch, height, width, dims["C"])
 
@@ -146,6 +153,7 @@ def _check_colours(
             f"got {given or 'none'}"
         )
     if texture is not None:
+        check_channels_first(texture, "texture")
         check_floating(texture, "texture")
         dims = check_shape(texture, ["T", "C", "R", "S"], "texture")
         if dims["T"] not in (1, batch):
@@ -213,7 +221,15 @@ def render_mesh(
         background: ``(B or 1, C, H, W)`` image behind the mesh; zeros when ``None``.
 
     Returns:
-        :class:`RenderOutput`.
+        :class:`RenderOutput`; an empty batch (``B = 0``) gives empty outputs
+        ``(0, C, H, W)``, ``(0, 1, H, W)``, ...
+
+    Raises:
+        ShapeError: on mismatched shapes and on a texture or background laid out
+            channels-last.
+        ValueCheckError: on non-finite vertices or camera parameters, a
+            non-positive weak-perspective scale or a camera rotation that is not one
+            (value checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -229,6 +245,8 @@ def render_mesh(
     check_floating(vertices, "vertices")
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
     check_shape(faces, ["F", 3], "faces")
+    check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
+    check_camera_values(camera, "camera")
     batch, num_verts, num_faces = dims["B"], dims["N"], faces.shape[0]
     _check_colours(batch, num_verts, num_faces, texture, uv, uv_faces, vertex_colors,
                    face_colors)
@@ -259,6 +277,7 @@ def render_mesh(
         background = torch.zeros(1, colour.shape[1], height, width, dtype=colour.dtype,
                                  device=colour.device)
     else:
+        check_channels_first(background, "background")
         check_floating(background, "background")
         bdims = check_shape(background, ["A", colour.shape[1], height, width], "background")
         if bdims["A"] not in (1, batch):

@@ -21,12 +21,18 @@ from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
+    check_channels_first,
+    check_finite,
     check_floating,
     check_same_device,
     check_shape,
     check_tensor,
 )
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera, pixels_to_normalized
+from kornia_tpose.geometry.camera import (
+    WeakPerspectiveCamera,
+    check_camera_values,
+    pixels_to_normalized,
+)
 from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import load_uv_obj
@@ -192,6 +198,9 @@ def _extract(
 ) -> TextureMaps:
     batch, channels, height, width = images.shape
     image_size = (height, width)
+    if batch == 0:  # no image: empty maps of the right shape (still on the graph)
+        empty = (images[:, :, :1, :1] * 0).expand(0, channels, resolution, resolution)
+        return TextureMaps(empty, images.new_zeros(0, 1, resolution, resolution))
     points = texel_points(vertices, faces, texel_faces, texel_bary)
     grid, texel_screen = _sampling_grid(camera, points, image_size)
     colours = _sample(images, grid)
@@ -258,10 +267,13 @@ def _check_inputs(
     check_tensor(images, "images")
     if images.ndim != 4:
         raise ShapeError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
+    check_channels_first(images, "images")
     check_floating(images, "images")
     dims = check_shape(images, ["B", "C", "H", "W"], "images")
     check_floating(vertices, "vertices", images.dtype)
     check_shape(vertices, ["B", "N", 3], "vertices", dims)
+    # Value check: NaN vertices pass the occlusion test for almost every texel.
+    check_finite(vertices, "vertices")
     check_shape(faces, ["F", 3], "faces")
     if faces.dtype != torch.int64:
         raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
@@ -273,6 +285,7 @@ def _check_inputs(
     if person_mask is not None:
         check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
     _check_camera(camera, dims["B"], (dims["H"], dims["W"]), images.dtype)
+    check_camera_values(camera, "camera")
     params = camera.scale if isinstance(camera, WeakPerspectiveCamera) else camera.intrinsics
     check_same_device(
         {"images": images, "vertices": vertices, "faces": faces, "camera": params,
@@ -336,9 +349,15 @@ def extract_texture_maps(
     Returns:
         :class:`TextureMaps` with ``texture (B, C, R, R)`` and ``visibility (B, 1, R, R)``.
 
+    An empty batch (``B = 0``) gives empty maps ``(0, C, R, R)`` and ``(0, 1, R, R)``.
+
     Raises:
-        ShapeError: on mismatched shapes (batch, atlas vs faces, ...).
+        ShapeError: on mismatched shapes (batch, atlas vs faces, ...) and on images
+            laid out channels-last ``(B, H, W, C)``.
         TypeError: on wrong dtypes or camera types.
+        ValueCheckError: on non-finite vertices or camera parameters, a non-positive
+            weak-perspective scale or a camera rotation that is not one (value checks,
+            see :mod:`kornia_tpose.core.check`).
 
     Convention:
         Sampling uses ``grid_sample(..., mode="bilinear", padding_mode="zeros",
