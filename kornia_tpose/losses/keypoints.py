@@ -5,7 +5,13 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    check_finite,
+    check_floating,
+    check_range,
+    check_same_device,
+    check_shape,
+)
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 
@@ -110,7 +116,18 @@ def keypoint_loss(
         projected = points
     check_same_device({"points": points, "keypoints": keypoints})
     conf = conf.detach()
-    per_keypoint = apply_penalty(projected - xy, penalty, eps).sum(-1)
+    # Value checks: confidences finite and >= 0; the keypoints and points that count
+    # (confidence > 0) finite. A missing keypoint (confidence 0) may hold anything.
+    check_range(conf, "confidence" if confidence is not None else "keypoints[..., 2] "
+                "(the confidence)", 0.0, None)
+    seen = conf > 0
+    what = "where the confidence is > 0"
+    check_finite(xy, "keypoints", seen[..., None], what)
+    check_finite(points, "points", seen[..., None], what)
+    # Selected, not multiplied: what a missing keypoint holds reaches neither the
+    # value nor the gradient.
+    residual = torch.where(seen[..., None], projected - xy, 0.0)
+    per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)
     total = conf.sum()
     return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
 

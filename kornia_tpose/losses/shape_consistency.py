@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import check_finite, check_floating, check_same_device, check_shape
 from kornia_tpose.losses.pairs import PairMode, check_group, pairwise_penalty
 from kornia_tpose.losses.penalties import Penalty
 
@@ -47,6 +47,7 @@ def shape_consistency_loss(
     dims = check_shape(betas, ["B", "K"], "betas")
     check_group(group, dims["B"])
     check_same_device({"betas": betas, "group": group})
+    check_finite(betas, "betas")  # a value check, see kornia_tpose.core.check
     return pairwise_penalty(betas, group, pairs=pairs, penalty=penalty, eps=eps)
 
 

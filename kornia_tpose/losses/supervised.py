@@ -5,7 +5,14 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape, check_tensor
+from kornia_tpose.core.check import (
+    check_finite,
+    check_floating,
+    check_range,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 from kornia_tpose.metrics.mpjpe import Root, center_on_root
 
@@ -46,8 +53,11 @@ def _masked_mean(
     """
     shape = (-1,) + (1,) * (pred.dim() - 1)
     keep = labelled.reshape(shape)
-    target = torch.where(keep, target, pred.detach())
-    residual = apply_penalty(pred - target, penalty, eps)
+    if weight is not None:
+        keep = keep & (weight > 0)
+    # Selected, not multiplied: a NaN where keep is False reaches neither the value
+    # nor the gradient.
+    residual = apply_penalty(torch.where(keep, pred - target, 0.0), penalty, eps)
     weights = keep.to(pred.dtype).expand_as(residual)
     if weight is not None:
         weights = weights * torch.where(keep, weight, 0.0).expand_as(residual)
@@ -171,6 +181,21 @@ def joints3d_loss(
         confidence = confidence.detach()[..., None]
     check_same_device({"pred_joints": pred_joints, "gt_joints": gt_joints})
     labelled = _labelled(mask, dims["B"], pred_joints)
+    if confidence is not None:
+        check_range(confidence, "confidence", 0.0, None)
+    # Value checks on what enters the loss: the joints of labelled samples with a
+    # positive confidence, and their root joints (the centring reads them).
+    used = labelled[:, None].expand(-1, dims["J"])
+    if confidence is not None:
+        used = used & (confidence[..., 0] > 0)
+    if root is not None:
+        index = [root] if isinstance(root, int) else [int(r) for r in root]
+        if index and all(-dims["J"] <= r < dims["J"] for r in index):
+            used = used.clone()
+            used[:, index] |= labelled[:, None]
+    what = "on the labelled joints (mask, confidence > 0, root)"
+    check_finite(pred_joints, "pred_joints", used[..., None], what)
+    check_finite(gt_joints, "gt_joints", used[..., None], what)
     pred = center_on_root(pred_joints, root)
     gt = center_on_root(gt_joints, root)
     return _masked_mean(pred, gt, labelled, penalty, eps, confidence)

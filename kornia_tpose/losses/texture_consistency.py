@@ -7,7 +7,15 @@ from typing import Literal
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_choice, check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    check_channels_first,
+    check_choice,
+    check_finite,
+    check_floating,
+    check_range,
+    check_same_device,
+    check_shape,
+)
 from kornia_tpose.losses.pairs import PairMode, check_group, group_pairs, group_pairs_naive
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
@@ -29,18 +37,23 @@ def _pair_weights(
 ) -> torch.Tensor:
     """Check the arguments; return the detached per-image texel weights ``(B, 1, H, W)``."""
     check_floating(texture, "texture")
+    if texture.ndim == 4:
+        check_channels_first(texture, "texture")
     dims = check_shape(texture, ["B", "C", "H", "W"], "texture")
     check_shape(visibility, ["B", 1, "H", "W"], "visibility", dims)
     if not (visibility.is_floating_point() or visibility.dtype == torch.bool):
         raise TypeError(f"visibility: expected a float or bool tensor, got {visibility.dtype}")
     check_group(group, dims["B"])
     check_same_device({"texture": texture, "visibility": visibility, "group": group})
+    check_range(visibility, "visibility", 0.0, 1.0)  # value checks: kornia_tpose.core.check
     weight = visibility.detach().to(texture.dtype)
     if texel_weight is not None:
         check_floating(texel_weight, "texel_weight")
         check_shape(texel_weight, ["B", 1, "H", "W"], "texel_weight", dims)
         check_same_device({"texture": texture, "texel_weight": texel_weight})
+        check_range(texel_weight, "texel_weight", 0.0, None)
         weight = weight * texel_weight.detach().to(texture.dtype)
+    check_finite(texture, "texture", weight > 0, "on texels of weight > 0 (visible)")
     return weight
 
 
@@ -76,7 +89,9 @@ def texture_consistency_loss(
     zero gradient.
 
     The visibility and the texel weights are detached (they only select texels, as
-    in the paper). The gradient reaches the poses through the texture values.
+    in the paper): what a texel outside the co-visibility holds (NaN included)
+    affects neither the value nor the gradient. The gradient reaches the poses
+    through the texture values.
 
     With ``photometric=True``, for each pair and channel a gain ``g`` and bias ``b``
     are fitted on the co-visible texels (closed-form weighted least squares,
@@ -105,6 +120,12 @@ def texture_consistency_loss(
     Returns:
         A scalar, or ``(P,)`` with ``reduction="none"``.
 
+    Raises:
+        ShapeError: on mismatched shapes, or texture maps laid out channels-last.
+        ValueCheckError: on a visibility outside ``[0, 1]``, a negative or
+            non-finite ``texel_weight``, or non-finite texture values on texels of
+            positive weight (value checks, see :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> texture = torch.zeros(3, 3, 4, 4)
@@ -120,8 +141,11 @@ def texture_consistency_loss(
     i, j = group_pairs(group, pairs)
     # index_select: its backward (index_add) is much faster than advanced indexing's
     mask = weight.index_select(0, i) * weight.index_select(0, j)
-    source = texture.index_select(0, i)
-    target = texture.index_select(0, j)
+    # Selected, not multiplied: a texel outside the co-visibility (NaN or not) reaches
+    # neither the value, nor the photometric fit, nor the gradient.
+    seen = mask > 0
+    source = torch.where(seen, texture.index_select(0, i), 0.0)
+    target = torch.where(seen, texture.index_select(0, j), 0.0)
     if photometric:
         with torch.no_grad():
             gain, bias = fit_gain_bias(source, target, mask, photometric_eps)
