@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import Literal
 
 import torch
 
-from kornia_tpose.core.check import check_choice, check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_choice,
+    check_finite,
+    check_floating,
+    check_same_device,
+    check_shape,
+)
 from kornia_tpose.metrics.procrustes import procrustes_align, scale_align
 
 __all__ = [
@@ -65,10 +73,27 @@ def _prepare(
     check_floating(target, "target", pred.dtype)
     check_shape(target, ["B", "J", 3], "target", dims)
     check_same_device({"pred": pred, "target": target})
+    if dims["J"] == 0:
+        raise ShapeError(f"pred: expected at least one joint (J >= 1), got shape "
+                         f"{tuple(pred.shape)}")
+    if joints is not None:
+        try:
+            index_list = [operator.index(j) for j in joints]
+        except TypeError:
+            raise TypeError(f"joints: expected a sequence of int joint indices, got "
+                            f"{joints!r}") from None
+        if not index_list:
+            raise ValueError("joints: expected a non-empty joint subset (or None for all), "
+                             "got []")
+        if any(not -dims["J"] <= j < dims["J"] for j in index_list):
+            raise ValueError(f"joints: expected joint indices in [0, {dims['J']}), got "
+                             f"{index_list}")
+    check_finite(pred, "pred")  # value checks: see kornia_tpose.core.check
+    check_finite(target, "target")
     pred = center_on_root(pred, root)
     target = center_on_root(target, root)
     if joints is not None:
-        index = torch.as_tensor(joints, dtype=torch.long, device=pred.device)
+        index = torch.as_tensor(index_list, dtype=torch.long, device=pred.device)
         pred, target = pred[:, index], target[:, index]
     return pred, target
 
@@ -82,6 +107,12 @@ def _joint_error(
     reduction: Reduction,
 ) -> torch.Tensor:
     check_choice(reduction, ("mean", "none"), "reduction")
+    if reduction == "mean" and isinstance(pred, torch.Tensor) and pred.ndim == 3 \
+            and pred.shape[0] == 0:
+        raise ShapeError(
+            f"pred: expected at least one sample (B >= 1) for reduction='mean' (the mean "
+            f"of an empty batch is undefined), got shape {tuple(pred.shape)}"
+        )
     pred, target = _prepare(pred, target, root, joints)
     if alignment == "procrustes":
         pred = procrustes_align(pred, target).aligned
@@ -114,6 +145,13 @@ def mpjpe(
         root: the root joint(s) to centre on, or ``None``.
         joints: the joint subset to evaluate, or ``None`` for all.
         reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+
+    Raises:
+        ShapeError: on an empty batch with ``reduction="mean"`` (``"none"`` gives
+            ``(0,)``) or no joint.
+        ValueError: on an empty or out-of-range ``joints`` subset.
+        ValueCheckError: on non-finite joints (a value check, see
+            :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -218,9 +256,16 @@ class JointError:
         self.count += errors.shape[0]
 
     def compute(self) -> torch.Tensor:
-        """The mean error over every sample seen, in millimetres (NaN before any update)."""
+        """The mean error over every sample seen, in millimetres.
+
+        Raises:
+            ValueError: before any sample was seen (no update, or only empty batches).
+        """
         if self.count == 0:
-            return torch.tensor(float("nan"), dtype=torch.float64)
+            raise ValueError(
+                f"{type(self).__name__}.compute: expected at least one sample, got none "
+                "(call update with a non-empty batch first)"
+            )
         return self.total / self.count
 
 

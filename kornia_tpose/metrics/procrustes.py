@@ -45,12 +45,14 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     fix: ``R`` is always a proper rotation), ``R = U S V^T``,
     ``s = tr(D S) / var(X)`` and ``t = mean(y) - s R mean(x)``.
 
-    Degenerate sets give finite results: a source whose points all coincide gets
-    ``s = 0`` (every point lands on the target's centroid, with a finite gradient);
-    collinear or coplanar sets get one of their optimal rotations. The function is
-    differentiable (through ``torch.linalg.svd``); its gradient is exact for
-    distinct singular values of ``Y^T X`` and can be ill-conditioned when two of
-    them coincide, as for any SVD-based alignment.
+    Degenerate sets give finite results and finite gradients: a source or a target
+    whose points all coincide gets ``s = 0`` (every point lands on the target's
+    centroid; no gradient through the rotation); collinear, coplanar or symmetric
+    sets get one of their optimal rotations. The function is differentiable
+    (through ``torch.linalg.svd``); its gradient is exact for distinct singular
+    values of ``Y^T X``. Where two of them coincide (to ``1e3`` machine epsilons,
+    relative) the SVD's gradient is undefined: the rotation is then held constant
+    (detached) and the gradient flows through the scale and translation only.
 
     Args:
         source: ``(B, N, 3)`` points to align (the prediction).
@@ -75,19 +77,30 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     y = target - mean_t
     count = source.shape[1]
     variance = (x * x).sum(dim=(1, 2)) / count
-    positive = variance > 0
-    # A source collapsed to one point has a zero covariance, whose SVD has no stable
-    # gradient; its rotation is irrelevant (s = 0), so a fixed well-conditioned
-    # matrix stands in and the gradient through it is zero.
+    spread = (y.detach() * y.detach()).sum(dim=(1, 2)) / count
+    # A source or a target collapsed to one point has a zero covariance, whose SVD has
+    # no stable gradient; its rotation is irrelevant (s = 0), so a fixed
+    # well-conditioned matrix stands in and the gradient through it is zero.
+    positive = (variance > 0) & (spread > 0)
     stand_in = torch.diag(torch.tensor([3.0, 2.0, 1.0], dtype=source.dtype, device=source.device))
     covariance = torch.where(positive[:, None, None], y.transpose(1, 2) @ x / count, stand_in)
-    u, d, vh = torch.linalg.svd(covariance)
+    # Repeated singular values (symmetric sets, collinear ones, a prediction equal to a
+    # symmetric target) leave the SVD's gradient undefined (1 / (d_i^2 - d_j^2)); there
+    # the rotation is held constant (detached), which keeps the gradient finite.
+    with torch.no_grad():
+        d0 = torch.linalg.svdvals(covariance)
+        gaps = torch.stack([d0[:, 0] - d0[:, 1], d0[:, 1] - d0[:, 2]], 1).amin(1)
+        tiny = 1e3 * torch.finfo(source.dtype).eps
+        repeated = gaps <= tiny * d0[:, 0].clamp(min=torch.finfo(source.dtype).tiny)
+    svd_input = torch.where(repeated[:, None, None], covariance.detach(), covariance)
+    u, d, vh = torch.linalg.svd(svd_input)
     sign = torch.where(torch.linalg.det(u @ vh) < 0, -1.0, 1.0).to(source.dtype)
     fix = torch.cat([torch.ones_like(d[:, :2]), sign[:, None]], dim=1)
     rotation = u @ (fix[:, :, None] * vh)
-    scale = torch.where(
-        positive, (d * fix).sum(dim=1) / torch.where(positive, variance, 1.0), 0.0
-    )
+    # tr(D S) = <R, C>; with R held constant its gradient is still R (R maximises it).
+    trace = torch.where(repeated, (rotation.detach() * covariance).sum(dim=(1, 2)),
+                        (d * fix).sum(dim=1))
+    scale = torch.where(positive, trace / torch.where(positive, variance, 1.0), 0.0)
     translation = mean_t[:, 0] - scale[:, None] * (rotation @ mean_s[:, 0, :, None])[..., 0]
     aligned = scale[:, None, None] * source @ rotation.transpose(1, 2) + translation[:, None]
     return ProcrustesResult(aligned, scale, rotation, translation)

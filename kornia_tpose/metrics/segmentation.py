@@ -148,7 +148,16 @@ def segmentation_scores_from_counts(counts: SegmentationCounts) -> SegmentationS
         classes **including the background** (the UP-3D / SPIN / TexturePose
         convention: the foreground-background F1 averages the two classes, the part
         F1 the seven), skipping classes absent from both prediction and target.
+
+    Raises:
+        ValueError: when no pixel was counted (empty input, or every target pixel
+            ignored): the scores would be NaN.
     """
+    if int(counts.total) <= 0 and int((counts.tp + counts.fp + counts.fn).sum()) == 0:
+        raise ValueError(
+            "counts: expected at least one counted pixel, got none (empty label images, "
+            "or every target pixel is ignore_index)"
+        )
     tp, fp, fn = (x.to(torch.float64) for x in (counts.tp, counts.fp, counts.fn))
     denominator = 2 * tp + fp + fn
     present = denominator > 0
@@ -174,6 +183,9 @@ def segmentation_scores(
 
     See :func:`segmentation_counts` for the arguments and
     :func:`segmentation_scores_from_counts` for the definitions.
+
+    Raises:
+        ValueError: on empty label images (or every target pixel ignored).
 
     Example:
         >>> import torch
@@ -299,5 +311,16 @@ class SegmentationMetric:
         )
 
     def compute(self) -> SegmentationScores:
-        """The scores over every pixel seen (NaN before any update)."""
-        return segmentation_scores_from_counts(self.counts)
+        """The scores over every pixel seen.
+
+        Raises:
+            ValueError: before any pixel was counted (no update, or only empty or
+                fully ignored label images).
+        """
+        try:
+            return segmentation_scores_from_counts(self.counts)
+        except ValueError:
+            raise ValueError(
+                "SegmentationMetric.compute: expected at least one counted pixel, got none "
+                "(call update with non-empty label images first)"
+            ) from None

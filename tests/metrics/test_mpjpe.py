@@ -102,7 +102,8 @@ def test_accumulating_classes_equal_the_functional_mean():
             metric.compute(), fn(pred, gt, root=0, joints=[0, 2, 4, 6, 8]).double()
         )
         metric.reset()
-        assert math.isnan(float(metric.compute()))
+        with pytest.raises(ValueError, match="compute: expected at least one sample"):
+            metric.compute()
     assert JointError("procrustes").alignment == "procrustes"
     with pytest.raises(ValueError, match="alignment"):
         JointError("rigid")

@@ -88,7 +88,8 @@ def test_accumulating_metric_sums_counts_over_batches():
         torch.testing.assert_close(got.accuracy, whole.accuracy)
         torch.testing.assert_close(got.f1, whole.f1)
         metric.reset()
-        assert math.isnan(float(metric.compute().accuracy))
+        with pytest.raises(ValueError, match="compute: expected at least one counted pixel"):
+            metric.compute()
 
 
 def test_bad_input():
