@@ -20,7 +20,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_channels_first,
+    check_finite,
+    check_floating,
+    check_range,
+    check_shape,
+)
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import (
     axis_angle_to_rotmat,
@@ -234,6 +241,13 @@ def fit_frames(
 
     Returns:
         The fitted parameters and the loss history.
+
+    Raises:
+        ShapeError: on mismatched shapes, images laid out channels-last, or an empty
+            batch (``B = 0``: there is nothing to fit).
+        ValueCheckError: on negative or non-finite confidences, or non-finite
+            keypoints where the confidence is positive (value checks).
+        FloatingPointError: when a step makes the parameters or the loss non-finite.
     """
     config = FitConfig() if config is None else config
     w = config.weights
@@ -243,10 +257,18 @@ def fit_frames(
         raise ValueError("config.weights: the fitting has no SMPL-parameter or vertex labels; "
                          f"expected smpl = vertices = 0, got {w.smpl} and {w.vertices}")
     check_floating(images, "images")
+    check_channels_first(images, "images")
     dims = check_shape(images, ["B", 3, "H", "W"], "images")
+    if dims["B"] == 0:
+        raise ShapeError(f"images: expected at least one frame to fit (B >= 1), got shape "
+                         f"{tuple(images.shape)}")
     check_shape(keypoints, ["B", "K", 2], "keypoints", dims)
     check_shape(confidence, ["B", "K"], "confidence", dims)
     check_shape(group, ["B"], "group", dims)
+    # Value checks (kornia_tpose.core.check): the keypoints that count must be finite.
+    check_range(confidence, "confidence", 0.0, None)
+    check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
+                 "where the confidence is > 0")
     if extrinsics is not None:
         check_floating(extrinsics, "extrinsics", images.dtype)
         check_shape(extrinsics, ["B", 3, 3], "extrinsics", dims)

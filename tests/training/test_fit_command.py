@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from kornia_tpose import cli
+from kornia_tpose.core.check import ValueCheckError, value_checks
 from kornia_tpose.training import fit_command
 from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.folder import write_folder
@@ -270,7 +271,15 @@ def test_fit_frames_stops_at_the_first_non_finite_step(tiny_benchmark,
     kp = d.keypoints[idx].clone()
     kp[1, 5] = math.nan  # the reproducer of the issue: one NaN keypoint
     steps = []
-    with pytest.raises(FloatingPointError, match=r"at step 0: parameters of frames \[1\]") as e:
+    # The keypoint loss's value check refuses it before any step ...
+    with pytest.raises(ValueCheckError, match=r"keypoints: expected finite values"):
+        fit_frames(body, d.images[idx], kp, d.confidence[idx], d.groups()[idx],
+                   list(range(24)), config=FitConfig(steps=3),
+                   progress=lambda step, terms: steps.append(step))
+    assert steps == []
+    # ... and without the value checks the fit stops at the first non-finite step.
+    with value_checks(False), pytest.raises(
+            FloatingPointError, match=r"at step 0: parameters of frames \[1\]") as e:
         fit_frames(body, d.images[idx], kp, d.confidence[idx], d.groups()[idx],
                    list(range(24)), config=FitConfig(steps=3),
                    progress=lambda step, terms: steps.append(step))
