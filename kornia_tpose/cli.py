@@ -135,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seeds", type=int, default=3, help="number of seeds (default: 3)")
     demo.add_argument("--data", default=None,
                       help="a data folder (see docs/demo.rst) instead of the synthetic one")
+    demo.add_argument("--protocol", choices=("both", "monocular", "multiview"), default="both",
+                      help="the monocular clips (Table 1), the multi-view instants (Table 5) "
+                      "or both (default; 'multiview' still runs the monocular table first)")
     demo.add_argument("--quick", action="store_true",
                       help="a tiny configuration (smoke test, about a minute)")
     _add_body_options(demo)

@@ -48,7 +48,10 @@ from kornia_tpose.training.synthetic_data import (
     make_synthetic_benchmark,
 )
 
-__all__ = ["RUNS", "DemoConfig", "load_body", "run_ablation", "run_demo"]
+__all__ = [
+    "MULTIVIEW_RUNS", "RUNS", "DemoConfig", "format_results", "load_body", "multiview_config",
+    "run_ablation", "run_demo",
+]
 
 #: The three rows of the ablation: label and loss weights.
 RUNS: dict[str, tuple[str, LossWeights]] = {
@@ -56,6 +59,15 @@ RUNS: dict[str, tuple[str, LossWeights]] = {
     "b": ("2D keypoints + GAN prior + texture (+ shape) consistency",
           LossWeights(adversarial=0.01, texture=1.0, shape=0.1, betas_norm=1e-3)),
     "c": ("3D ground truth", LossWeights(adversarial=0.01, joints3d=10.0, betas_norm=1e-3)),
+}
+
+#: The multi-view rows (paper Table 5): (b) also compares the posed meshes of the
+#: calibrated views of an instant (mesh consistency with the views' extrinsics).
+MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
+    "a": RUNS["a"],
+    "b": ("2D keypoints + GAN prior + texture, shape and mesh consistency across views",
+          LossWeights(adversarial=0.01, texture=1.0, shape=0.1, mesh=1.0, betas_norm=1e-3)),
+    "c": RUNS["c"],
 }
 
 
@@ -74,6 +86,8 @@ class DemoConfig:
             ``"instant"`` (multi-view: the views of a frame; needs ``data.views > 1``).
         person_masks: give the texture term the person masks, so that texels seen
             outside the person are not visible (paper §3.6).
+        rows: the label and weights of each run (:data:`RUNS`, or
+            :data:`MULTIVIEW_RUNS` for the multi-view ablation).
     """
 
     data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
@@ -86,6 +100,14 @@ class DemoConfig:
     runs: tuple[str, ...] = ("a", "b", "c")
     grouping: str = "clip"
     person_masks: bool = True
+    rows: dict[str, tuple[str, LossWeights]] = field(default_factory=lambda: dict(RUNS))
+
+
+def multiview_config(seeds: int = 3) -> DemoConfig:
+    """The multi-view ablation: 4 calibrated views 90 degrees apart, grouped by instant."""
+    data = SyntheticConfig(train_subjects=0, test_subjects=2, clips_per_subject=2,
+                           frames_per_clip=5, views=4, image_size=64, texture_resolution=128)
+    return DemoConfig(data=data, seeds=seeds, grouping="instant", rows=dict(MULTIVIEW_RUNS))
 
 
 def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
@@ -172,7 +194,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     mapper = _mapper(body, layout, config.texture_resolution).to(device)
     body = body.to(device)
     face_uv = _face_uv(layout).to(device)
-    results = {run: {"label": RUNS[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
+    results = {run: {"label": config.rows[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
                for run in config.runs}
     histories: dict[int, dict] = {}
     pictures = {}
@@ -193,7 +215,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
-            cfg = replace(config.fit, weights=RUNS[run][1])
+            cfg = replace(config.fit, weights=config.rows[run][1])
             bar = tqdm(total=cfg.steps, desc=f"seed {seed} run ({run})", disable=not progress,
                        leave=False)
 
@@ -268,6 +290,13 @@ def format_results(results: dict) -> str:
     widths = [max(len(row[k]) for row in rows) for k in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
     lines.insert(1, "-" * len(lines[0]))
+    runs = results["runs"]
+    if all(r in runs for r in "abc"):
+        a, b, c = (statistics.fmean(runs[r]["pa_mpjpe"]) for r in "abc")
+        every = all(x < y for x, y in zip(runs["b"]["pa_mpjpe"], runs["a"]["pa_mpjpe"]))
+        if a != c:
+            lines.append(f"(b) closes {100 * (a - b) / (a - c):.0f}% of the (a)-(c) gap in "
+                         f"PA-MPJPE; beats (a) on every seed: {'yes' if every else 'no'}")
     return "\n".join(lines)
 
 
@@ -297,14 +326,28 @@ def run_demo(args) -> int:
         config.fit = replace(config.fit, steps=args.steps)
     tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
                f"{config.fit.steps} steps each")
+    multiview, views = None, 0
     if args.data:
         results = _ablation_on_folder(body, layout, config, Path(args.data), out)
     else:
+        tqdm.write("monocular clips (paper Table 1): the frames of a clip are compared")
         results = run_ablation(body, layout, config, out, device=device)
+        if getattr(args, "protocol", "both") in ("both", "multiview"):
+            mv = multiview_config(config.seeds)
+            mv.fit, mv.real_poses = config.fit, config.real_poses
+            mv.texture_resolution = config.texture_resolution
+            if getattr(args, "quick", False):
+                mv.data = replace(config.data, views=2)
+            tqdm.write("multi-view (paper Table 5): the calibrated views of an instant")
+            multiview = run_ablation(body, layout, mv, None, device=device)
+            views = mv.data.views
     elapsed = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
     table = format_results(results)
-    print(table)
+    print("monocular clips (paper Table 1)\n" + table if multiview is not None else table)
+    if multiview is not None:
+        print(f"\nmulti-view, {views} calibrated views (paper Table 5)\n"
+              + format_results(multiview))
     print(f"total time {elapsed:.0f} s (CPU time of this process {cpu:.0f} s)")
     curves = draw_loss_curves(results["histories"][0])
     save_image(out / "loss_curves.png", curves)
@@ -312,6 +355,8 @@ def run_demo(args) -> int:
         "body": body_name, "seconds": elapsed, "cpu_seconds": cpu, "table": table,
         "config": json.loads(json.dumps(asdict(config), default=str)),
         "runs": results["runs"], "histories": results["histories"],
+        "multiview": None if multiview is None else {
+            "table": format_results(multiview), "runs": multiview["runs"]},
         "machine": {"python": platform.python_version(), "torch": torch.__version__,
                     "platform": platform.platform(), "threads": torch.get_num_threads()},
     }
@@ -328,11 +373,12 @@ def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Pat
     for run in runs:
         fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
                             list(range(body.num_joints)),
-                            config=replace(config.fit, weights=RUNS[run][1]), mapper=mapper,
+                            config=replace(config.fit, weights=config.rows[run][1]),
+                            mapper=mapper,
                             real=real, target_joints=data.joints3d)
         scores = _evaluate(body, fitted, data.joints3d) if data.joints3d is not None else {
             "mpjpe": float("nan"), "pa_mpjpe": float("nan")}
-        results["runs"][run] = {"label": RUNS[run][0], "mpjpe": [scores["mpjpe"]],
+        results["runs"][run] = {"label": config.rows[run][0], "mpjpe": [scores["mpjpe"]],
                                 "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
         results["histories"][0][run] = fitted.history
     return results
