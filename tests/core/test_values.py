@@ -1,0 +1,113 @@
+"""The value checks and their switch (kornia_tpose.core.check, issue 14)."""
+
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from kornia_tpose.core import check
+from kornia_tpose.core.check import (
+    ShapeError,
+    ValueCheckError,
+    check_channels_first,
+    check_finite,
+    check_range,
+    check_rotation,
+    check_shape,
+    set_value_checks,
+    value_checks,
+    value_checks_enabled,
+)
+
+NAN = torch.tensor([0.0, math.nan])
+ZERO_ROTATION = torch.zeros(3, 3)
+
+
+def _value_failures():
+    failures = 0
+    for call in (lambda: check_finite(NAN, "x"), lambda: check_range(NAN, "x", 0, 1),
+                 lambda: check_rotation(ZERO_ROTATION, "R")):
+        try:
+            call()
+        except ValueCheckError:
+            failures += 1
+    return failures
+
+
+def test_on_by_default_and_error_types():
+    assert value_checks_enabled()
+    assert _value_failures() == 3
+    assert issubclass(ValueCheckError, ValueError) and issubclass(ShapeError, ValueError)
+
+
+def test_switch_and_context_manager_restore_the_setting():
+    try:
+        set_value_checks(False)
+        assert not value_checks_enabled() and _value_failures() == 0
+        with value_checks(True):
+            assert _value_failures() == 3
+        assert _value_failures() == 0
+    finally:
+        set_value_checks(True)
+    with pytest.raises(RuntimeError), value_checks(False):
+        raise RuntimeError("boom")
+    assert value_checks_enabled()  # restored after an exception
+    with pytest.raises(TypeError, match="enabled: expected a bool"):
+        set_value_checks("no")
+
+
+def test_shape_checks_stay_on_without_value_checks():
+    with value_checks(False):
+        with pytest.raises(ShapeError):
+            check_shape(torch.zeros(2, 3), ["B", 4], "x")
+        with pytest.raises(ShapeError, match="channels-last"):
+            check_channels_first(torch.zeros(1, 32, 32, 3), "images")
+
+
+@pytest.mark.parametrize("value, enabled", [("0", False), ("false", False), ("off", False),
+                                            ("no", False), ("1", True), ("", True)])
+def test_environment_variable(value, enabled):
+    code = ("from kornia_tpose.core.check import value_checks_enabled; "
+            "print(value_checks_enabled())")
+    env = dict(os.environ, KORNIA_TPOSE_VALUE_CHECKS=value)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == str(enabled)
+
+
+def test_module_doc_documents_the_switch():
+    for words in ("set_value_checks(False)", "value_checks(False)", "KORNIA_TPOSE_VALUE_CHECKS=0"):
+        assert words in check.__doc__
+
+
+def test_check_finite_masks_and_messages():
+    x = torch.tensor([[1.0, math.inf], [math.nan, 2.0]])
+    with pytest.raises(ValueCheckError, match=r"^x: expected finite values, got 2 NaN or "
+                       r"infinite value\(s\) of 4 \(the first at index \(0, 1\)\)"):
+        check_finite(x, "x")
+    check_finite(x, "x", where=torch.tensor([[True, False], [False, True]]))
+    check_finite(torch.tensor([1, 2]), "ints")  # integers are always finite
+    check_finite(torch.zeros(0, 3), "empty")
+
+
+def test_check_range():
+    check_range(torch.tensor([0.0, 1.0]), "v", 0.0, 1.0)
+    with pytest.raises(ValueCheckError, match=r"^v: expected values in \[0.0, inf\], got "
+                       r"values in \[-1.0, 1.0\]"):
+        check_range(torch.tensor([-1.0, 1.0]), "v", 0.0, None)
+    with pytest.raises(ValueCheckError, match=r"^v: expected finite values"):
+        check_range(torch.tensor([math.inf]), "v", 0.0, None)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16, torch.float32, torch.float64])
+def test_check_rotation_accepts_rotations_in_every_dtype(dtype):
+    from kornia_tpose.geometry import axis_angle_to_rotmat
+    rot = axis_angle_to_rotmat(torch.randn(50, 3, dtype=torch.float64,
+                                           generator=torch.Generator().manual_seed(1)))
+    check_rotation(rot.to(dtype), "R")
+    check_rotation(torch.zeros(0, 3, 3, dtype=dtype), "R")
+    with pytest.raises(ValueCheckError, match="largest deviation"):
+        check_rotation((1.05 * rot).to(dtype), "R")
