@@ -7,7 +7,7 @@ from kornia_tpose.texture.mapper import (
     extract_texture_maps,
     texel_points,
 )
-from kornia_tpose.texture.obj import UVLayout, layout_digest, load_uv_obj
+from kornia_tpose.texture.obj import OBJFileError, UVLayout, layout_digest, load_uv_obj
 from kornia_tpose.texture.visibility import (
     front_facing,
     inside_image,
@@ -16,6 +16,7 @@ from kornia_tpose.texture.visibility import (
 )
 
 __all__ = [
+    "OBJFileError",
     "TextureMapper",
     "TextureMaps",
     "UVAtlas",

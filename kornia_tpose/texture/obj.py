@@ -16,12 +16,13 @@ normals, groups and materials are ignored).
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["UVLayout", "layout_digest", "load_uv_obj"]
+__all__ = ["OBJFileError", "UVLayout", "layout_digest", "load_uv_obj"]
 
 
 @dataclass(frozen=True)
@@ -59,15 +60,56 @@ def layout_digest(uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray | None
     return h.hexdigest()
 
 
+class OBJFileError(ValueError):
+    """An ``.obj`` file cannot be read as a UV layout; the message gives ``file:line``."""
+
+
 def _index(token: str, count: int, kind: str, path: Path, lineno: int) -> int:
     """Turn a 1-based (or negative, relative) OBJ index into a 0-based one."""
-    i = int(token)
+    try:
+        i = int(token)
+    except ValueError:
+        raise OBJFileError(
+            f"path: {path}:{lineno}: expected an integer {kind} index, got {token!r}"
+        ) from None
     j = i - 1 if i > 0 else count + i
     if i == 0 or not 0 <= j < count:
-        raise ValueError(
+        raise OBJFileError(
             f"path: {path}:{lineno}: {kind} index {i} out of range (only {count} defined so far)"
         )
     return j
+
+
+def _numbers(parts: list[str], least: int, most: int, what: str, path: Path,
+             lineno: int) -> list[float]:
+    """The numbers of a ``v`` / ``vt`` record: ``least`` to ``most`` finite floats."""
+    values = parts[1:]
+    if not least <= len(values) <= most:
+        count = f"{least}" if least == most else f"{least} to {most}"
+        raise OBJFileError(
+            f"path: {path}:{lineno}: a '{parts[0]}' record needs {count} numbers ({what}), "
+            f"got {len(values)}: {' '.join(parts)!r}"
+        )
+    out = []
+    for token in values:
+        try:
+            value = float(token)
+        except ValueError:
+            raise OBJFileError(
+                f"path: {path}:{lineno}: '{parts[0]}' expected numbers ({what}), got "
+                f"{token!r}"
+            ) from None
+        if not math.isfinite(value):
+            raise OBJFileError(
+                f"path: {path}:{lineno}: '{parts[0]}' expected finite numbers ({what}), got "
+                f"{token!r}"
+            )
+        out.append(value)
+    return out
+
+
+#: Slack on the ``[0, 1]`` range of texture coordinates (rounding in exporters).
+_UV_SLACK = 1e-6
 
 
 def load_uv_obj(path: str | Path) -> UVLayout:
@@ -84,8 +126,13 @@ def load_uv_obj(path: str | Path) -> UVLayout:
         The :class:`UVLayout`, indices 0-based, in the file's vertex order.
 
     Raises:
-        ValueError: when the file has no faces, a corner has no texture coordinate,
-            or an index is out of range.
+        OBJFileError: (a ``ValueError``) with ``file:line`` in the message, when a
+            ``v`` record does not hold 3 (4, 6 or 7) finite numbers, a ``vt`` record
+            2 (or 3) finite numbers in ``[0, 1]``, a face fewer than 3 corners or a
+            corner without a texture coordinate, an index is not an integer or out of
+            range, a line starts with something that is no OBJ statement (binary
+            data), or the file has no faces.
+        OSError: when the file cannot be read.
 
     Convention:
         ``uv`` is returned as written in the file: origin at the bottom-left of the
@@ -113,22 +160,40 @@ def load_uv_obj(path: str | Path) -> UVLayout:
             if not parts:
                 continue
             key = parts[0]
+            if not (key.isascii() and key.isidentifier()):
+                raise OBJFileError(
+                    f"path: {path}:{lineno}: expected an OBJ statement (v, vt, f, vn, g, "
+                    f"usemtl, ...), got {key!r}: not an OBJ text file?"
+                )
             if key == "v":
-                vertices.append([float(x) for x in parts[1:4]])
+                # x y z, an optional w, or x y z r g b (vertex colours)
+                coords = _numbers(parts, 3, 7, "x y z [w] or x y z r g b", path, lineno)
+                if len(coords) == 5:
+                    raise OBJFileError(
+                        f"path: {path}:{lineno}: a 'v' record needs 3, 4, 6 or 7 numbers, "
+                        f"got 5: {' '.join(parts)!r}"
+                    )
+                vertices.append(coords[:3])
             elif key == "vt":
-                coords = [float(x) for x in parts[1:3]]
-                if len(coords) < 2:
-                    raise ValueError(f"path: {path}:{lineno}: 'vt' needs two coordinates")
-                uv.append(coords)
+                coords = _numbers(parts, 2, 3, "u v [w]", path, lineno)[:2]
+                if not all(-_UV_SLACK <= c <= 1 + _UV_SLACK for c in coords):
+                    raise OBJFileError(
+                        f"path: {path}:{lineno}: 'vt' expected texture coordinates in [0, 1] "
+                        f"(one atlas, no tiling), got {coords}"
+                    )
+                uv.append([min(max(c, 0.0), 1.0) for c in coords])
             elif key == "f":
                 corners = parts[1:]
                 if len(corners) < 3:
-                    raise ValueError(f"path: {path}:{lineno}: a face needs at least 3 corners")
+                    raise OBJFileError(
+                        f"path: {path}:{lineno}: a face needs at least 3 corners, got "
+                        f"{len(corners)}"
+                    )
                 vi, ti = [], []
                 for corner in corners:
                     fields = corner.split("/")
                     if len(fields) < 2 or fields[1] == "":
-                        raise ValueError(
+                        raise OBJFileError(
                             f"path: {path}:{lineno}: face corner {corner!r} has no texture "
                             "coordinate (expected v/vt or v/vt/vn)"
                         )
@@ -138,7 +203,7 @@ def load_uv_obj(path: str | Path) -> UVLayout:
                     faces.append([vi[0], vi[k], vi[k + 1]])
                     uv_faces.append([ti[0], ti[k], ti[k + 1]])
     if not faces:
-        raise ValueError(f"path: {path}: expected at least one face ('f' record), found none")
+        raise OBJFileError(f"path: {path}: expected at least one face ('f' record), found none")
     return UVLayout(
         uv=np.asarray(uv, dtype=np.float64).reshape(-1, 2),
         uv_faces=np.asarray(uv_faces, dtype=np.int64),
