@@ -83,6 +83,30 @@ def _numpy_scalar() -> object:
     raise ImportError("numpy: cannot find multiarray.scalar")
 
 
+def _frombuffer(buffer: object, dtype: object, shape: object, order: object) -> np.ndarray:
+    """``numpy._core.numeric._frombuffer``, what protocol-5 pickles of arrays call.
+
+    The same reconstruction (an array of a plain dtype over the pickled bytes) with
+    its arguments checked first: numeric or bool dtypes only (no object arrays),
+    an in-band buffer, a shape of non-negative ints and the order ``"C"`` or ``"F"``.
+    The result is a writable copy.
+    """
+    if not isinstance(dtype, np.dtype) or dtype.hasobject:
+        raise SMPLFileError(f"a protocol-5 array: expected a plain numpy dtype, got {dtype!r}")
+    if not isinstance(buffer, (bytes, bytearray, memoryview, pickle.PickleBuffer)):
+        raise SMPLFileError(f"a protocol-5 array: expected an in-band byte buffer, got "
+                            f"{type(buffer).__name__}")
+    if not isinstance(shape, tuple) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise SMPLFileError(f"a protocol-5 array: expected a shape of ints >= 0, got {shape!r}")
+    if order not in ("C", "F"):
+        raise SMPLFileError(f"a protocol-5 array: expected order 'C' or 'F', got {order!r}")
+    flat = np.frombuffer(buffer, dtype=dtype)
+    if flat.size != math.prod(shape):
+        raise SMPLFileError(f"a protocol-5 array: {flat.size} values do not fill shape {shape}")
+    return flat.reshape(shape, order=order).copy(order="K")
+
+
 def _allowed() -> dict[tuple[str, str], object]:
     table: dict[tuple[str, str], object] = {
         ("numpy", "ndarray"): np.ndarray,
@@ -93,6 +117,9 @@ def _allowed() -> dict[tuple[str, str], object]:
     for module in ("numpy.core.multiarray", "numpy._core.multiarray"):
         table[(module, "_reconstruct")] = _numpy_reconstruct()
         table[(module, "scalar")] = _numpy_scalar()
+    # protocol 5 (pickle.dump(arrays, f, protocol=5)): arrays over in-band buffers
+    for module in ("numpy.core.numeric", "numpy._core.numeric"):
+        table[(module, "_frombuffer")] = _frombuffer
     for module in ("scipy.sparse.csc", "scipy.sparse._csc", "scipy.sparse"):
         table[(module, "csc_matrix")] = sparse.csc_matrix
     for module in ("scipy.sparse.csr", "scipy.sparse._csr", "scipy.sparse"):
