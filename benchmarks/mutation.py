@@ -8,9 +8,10 @@ temporary directory (``.git``, virtual environments, build outputs and caches le
 out), checks that pytest run there imports the copy's ``kornia_tpose`` (not the
 editable install of the repository), runs the baseline tests once (refusing to go
 on if they fail), then for each mutant writes the change into the copy, runs
-``pytest -x -q -p no:cacheprovider`` on its tests with a timeout and restores the
-file. A mutant is **killed** when a test fails (or errors), **survived** when the
-tests pass, **timeout** when they run past the limit (counted as detected).
+``pytest -x -q -p no:cacheprovider`` on each of its test paths in turn (up to the
+first failure) with a timeout and restores the file. A mutant is **killed** when a
+test fails (or errors), **survived** when the tests pass, **timeout** when they run
+past the limit (counted as detected).
 
 Mutants marked ``equivalent=True`` change no behaviour a test could observe (the
 reason says why); they still run but are reported apart and not counted. The
@@ -52,11 +53,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Test paths by the part of the package a mutant lives in (the most specific first,
-# so that ``-x`` stops early on a kill).
+# Test paths by the part of the package a mutant lives in, run one after the other
+# (one pytest run each) up to the first failure: the most specific first.
 LOSSES = ("tests/losses", "tests/training")
 TEXTURE = ("tests/texture", "tests/reference/test_texture.py", "tests/losses", "tests/training")
 TRAINING = ("tests/training",)
+SAMPLER = ("tests/training/test_sampler.py", "tests/training")
+MODULE = ("tests/training/test_wiring_module.py", "tests/training/test_module.py",
+          "tests/training")
+FIT = ("tests/training/test_wiring_fit.py", "tests/training/test_fit.py", "tests/training")
 METRICS = ("tests/metrics", "tests/reference/test_metrics.py", "tests/losses", "tests/training")
 CAMERA = ("tests/geometry", "tests/reference/test_geometry.py", "tests/texture", "tests/losses")
 
@@ -240,9 +245,15 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "keypoints_mean_over_xy", _L + "keypoints.py",
-        "    per_keypoint = apply_penalty(projected - xy, penalty, eps).sum(-1)\n",
-        "    per_keypoint = apply_penalty(projected - xy, penalty, eps).mean(-1)\n",
+        "    per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)\n",
+        "    per_keypoint = apply_penalty(residual, penalty, eps).mean(-1)\n",
         LOSSES, "keypoint penalty averaged over x, y instead of summed",
+    ),
+    Mutant(
+        "keypoints_missing_not_selected", _L + "keypoints.py",
+        "    residual = torch.where(seen[..., None], projected - xy, 0.0)\n",
+        "    residual = projected - xy\n",
+        LOSSES, "a missing keypoint's coordinates (NaN, anything) reach the keypoint loss",
     ),
     Mutant(
         "keypoints_spin_confidence_ignored", _L + "keypoints.py",
@@ -461,63 +472,80 @@ MUTANTS: tuple[Mutant, ...] = (
         "module_spin_camera", _R + "module.py",
         "        camera = WeakPerspectiveCamera.from_vector(pred.camera)\n",
         '        camera = WeakPerspectiveCamera.from_vector(pred.camera, convention="spin")\n',
-        TRAINING, "the module decodes the regressor's camera in SPIN's convention (issue bug 3)",
+        MODULE, "the module decodes the regressor's camera in SPIN's convention (issue bug 3)",
     ),
     Mutant(
         "module_person_mask_inverted", _R + "module.py",
         "                mask = (batch.mask * present + (1 - present))[:, None]\n",
         "                mask = ((1 - batch.mask) * present + (1 - present))[:, None]\n",
-        TRAINING, "the module inverts the person mask (issue #17 bug 4)",
+        MODULE, "the module inverts the person mask (issue #17 bug 4)",
     ),
     Mutant(
         "module_missing_mask_hides_all", _R + "module.py",
         "                mask = (batch.mask * present + (1 - present))[:, None]\n",
         "                mask = (batch.mask * present)[:, None]\n",
-        TRAINING, "samples without a person mask get an empty one (no texel visible)",
+        MODULE, "samples without a person mask get an empty one (no texel visible)",
     ),
     Mutant(
         "module_keypoint_joints_ignored", _R + "module.py",
         "                joints = joints[:, list(cfg.keypoint_joints)]\n",
         "                joints = joints[:, : len(cfg.keypoint_joints)]\n",
-        TRAINING, "the module takes the first K joints instead of config.keypoint_joints",
+        MODULE, "the module takes the first K joints instead of config.keypoint_joints",
     ),
     Mutant(
         "module_discriminator_gets_root", _R + "module.py",
         "            inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)\n",
         "            inputs.fake_scores = self.discriminator(out.rotmats[:, :-1], out.betas)\n",
-        TRAINING, "the generator term scores the rotations with the root, without the last joint",
+        MODULE, "the generator term scores the rotations with the root, without the last joint",
     ),
     Mutant(
         "module_smpl_mask_or", _R + "module.py",
         "            inputs.smpl_mask = batch.has_pose & batch.has_betas\n",
         "            inputs.smpl_mask = batch.has_pose | batch.has_betas\n",
-        TRAINING, "SMPL term on samples with a pose or betas label (instead of both)",
+        MODULE, "SMPL term on samples with a pose or betas label (instead of both)",
     ),
     Mutant(
         "module_joints3d_mask_dropped", _R + "module.py",
         "            inputs.joints3d_mask = batch.has_joints3d\n",
         "            inputs.joints3d_mask = None\n",
-        TRAINING, "3D joint term on every sample, labelled or not",
+        MODULE, "3D joint term on every sample, labelled or not",
     ),
     Mutant(
         "module_validation_root_ignored", _R + "module.py",
-        '        self.log("val/mpjpe", mpjpe(joints, gt, root=self.config.joints_root), '
-        "batch_size=size)\n",
-        '        self.log("val/mpjpe", mpjpe(joints, gt), batch_size=size)\n',
-        TRAINING, "validation MPJPE without root centring",
+        "mpjpe(joints, gt, root=root, joints=subset)",
+        "mpjpe(joints, gt, joints=subset)",
+        MODULE, "validation MPJPE without root centring",
+    ),
+    Mutant(
+        "module_validation_subset_any", _R + "module.py",
+        "            subset = torch.nonzero((gt[..., 3] > 0).all(0)).flatten().tolist()\n",
+        "            subset = torch.nonzero((gt[..., 3] > 0).any(0)).flatten().tolist()\n",
+        MODULE, "validation MPJPE on the joints some sample has, not those every sample has",
+    ),
+    Mutant(
+        "module_mesh_not_root_relative", _R + "module.py",
+        "            inputs.mesh_vertices = out.vertices - out.joints[:, :1]\n",
+        "            inputs.mesh_vertices = out.vertices\n",
+        MODULE, "multi-view mesh term on posed meshes not centred on their root joint",
+    ),
+    Mutant(
+        "module_extrinsics_transposed", _R + "module.py",
+        "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3]\n",
+        "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3].transpose(1, 2)\n",
+        MODULE, "multi-view mesh term with the views' rotations transposed (camera-to-world)",
     ),
     Mutant(
         "module_texture_pairs_ignored", _R + "module.py",
         "                    pairs=cfg.pairs, penalty=cfg.texture_penalty, "
         "photometric=cfg.photometric\n",
         "                    penalty=cfg.texture_penalty, photometric=cfg.photometric\n",
-        TRAINING, "the module's texture term ignores config.pairs",
+        MODULE, "the module's texture term ignores config.pairs",
     ),
     Mutant(
         "module_joints_root_ignored", _R + "module.py",
         '                "joints3d": Joints3dLoss(root=cfg.joints_root),\n',
         '                "joints3d": Joints3dLoss(),\n',
-        TRAINING, "the module's 3D joint term ignores config.joints_root",
+        MODULE, "the module's 3D joint term ignores config.joints_root",
     ),
     # ---- training/adversarial.py ------------------------------------------------------
     Mutant(
@@ -539,62 +567,62 @@ MUTANTS: tuple[Mutant, ...] = (
         "sampler_sliding_windows", _R + "sampler.py",
         "            for start in range(offset, len(idx) - k + 1, k):\n",
         "            for start in range(offset, len(idx) - k + 1):\n",
-        TRAINING, "sampler windows overlap (a stride of 1 frame instead of k)",
+        SAMPLER, "sampler windows overlap (a stride of 1 frame instead of k)",
     ),
     Mutant(
         "sampler_drops_last_window", _R + "sampler.py",
         "            for start in range(offset, len(idx) - k + 1, k):\n",
         "            for start in range(offset, len(idx) - k, k):\n",
-        TRAINING, "sampler drops a group's last full window (off by one)",
+        SAMPLER, "sampler drops a group's last full window (off by one)",
     ),
     Mutant(
         "sampler_frames_not_sorted", _R + "sampler.py",
         "            sorted(idx, key=lambda i: frames[i]) for _, idx in sorted(members.items())\n",
         "            sorted(idx) for _, idx in sorted(members.items())\n",
-        TRAINING, "sampler windows follow dataset order, not frame numbers",
+        SAMPLER, "sampler windows follow dataset order, not frame numbers",
     ),
     Mutant(
         "sampler_len_ignores_drop_last", _R + "sampler.py",
         "        return full if (self.drop_last or rest == 0) else full + 1\n",
         "        return full if rest == 0 else full + 1\n",
-        TRAINING, "len(sampler) counts the dropped last batch",
+        SAMPLER, "len(sampler) counts the dropped last batch",
     ),
     # ---- training/fit.py --------------------------------------------------------------
     Mutant(
         "fit_person_mask_dropped", _R + "fit.py",
         "                maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)\n",
         "                maps = mapper(blurred, out.vertices, cam)\n",
-        TRAINING, "fit_frames does not pass the person mask to the mapper",
+        FIT, "fit_frames does not pass the person mask to the mapper",
     ),
     Mutant(
         "fit_unblurred_between_visibility", _R + "fit.py",
         "                texture = sample_texture(mapper, blurred, out.vertices, cam)\n",
         "                texture = sample_texture(mapper, images, out.vertices, cam)\n",
-        TRAINING, "fit_frames samples the unblurred images on the steps that reuse the visibility",
+        FIT, "fit_frames samples the unblurred images on the steps that reuse the visibility",
     ),
     Mutant(
         "fit_visibility_never_refreshed", _R + "fit.py",
         "            if step % max(config.visibility_every, 1) == 0:\n",
         "            if step == 0:\n",
-        TRAINING, "fit_frames computes the visibility once and never refreshes it",
+        FIT, "fit_frames computes the visibility once and never refreshes it",
     ),
     Mutant(
         "fit_keypoint_joints_ignored", _R + "fit.py",
         "            joints=out.joints[:, list(keypoint_joints)], camera=cam,\n",
         "            joints=out.joints[:, : len(keypoint_joints)], camera=cam,\n",
-        TRAINING, "fit_frames reprojects the first K joints instead of keypoint_joints",
+        FIT, "fit_frames reprojects the first K joints instead of keypoint_joints",
     ),
     Mutant(
         "fit_translation_unscaled", _R + "fit.py",
         "    trans = x_mean - scale[..., None] * p_mean\n",
         "    trans = x_mean - p_mean\n",
-        TRAINING, "initial camera translation ignores the scale",
+        FIT, "initial camera translation ignores the scale",
     ),
     Mutant(
         "fit_yaw_without_flip", _R + "fit.py",
         "    return flip @ axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
         "    return axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
-        TRAINING, "initial orientation without the x-flip (the body upside down)",
+        FIT, "initial orientation without the x-flip (the body upside down)",
     ),
     # ---- metrics ----------------------------------------------------------------------
     Mutant(
@@ -617,9 +645,15 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "procrustes_scale_ignores_fix", _M + "procrustes.py",
-        "        positive, (d * fix).sum(dim=1) / torch.where(positive, variance, 1.0), 0.0\n",
-        "        positive, d.sum(dim=1) / torch.where(positive, variance, 1.0), 0.0\n",
+        "                        (d * fix).sum(dim=1))\n",
+        "                        d.sum(dim=1))\n",
         METRICS, "Procrustes scale from the singular values without the reflection sign",
+    ),
+    Mutant(
+        "procrustes_collapsed_target", _M + "procrustes.py",
+        "    positive = (variance > 0) & (spread > 0)\n",
+        "    positive = variance > 0\n",
+        METRICS, "Procrustes on a target collapsed to one point: no s = 0 stand-in",
     ),
     Mutant(
         "procrustes_unnormalised_variance", _M + "procrustes.py",
@@ -809,10 +843,18 @@ def run_mutant(copy: Path, mutant: Mutant, timeout: float, threads: int) -> Resu
     if original.count(mutant.old) != 1:
         raise SystemExit(f"{mutant.name}: the old snippet no longer occurs once in the copy")
     path.write_text(original.replace(mutant.old, mutant.new))
+    start = time.perf_counter()
     try:
-        run = run_pytest(copy, mutant.tests, timeout, threads)
+        # One pytest run per test path, in the list's order, up to the first failure:
+        # the most specific tests first (pytest itself would sort a file into its folder).
+        for test in mutant.tests:
+            left = timeout - (time.perf_counter() - start)
+            run = run_pytest(copy, [test], max(left, 1.0), threads)
+            if run.returncode != 0:
+                break
     finally:
         path.write_text(original)
+    run.seconds = time.perf_counter() - start
     if run.returncode is None:
         status, killer = "timeout", f"(over {timeout:.0f} s)"
     elif run.returncode == 0:

@@ -254,7 +254,56 @@ def test_validation_mpjpe_centres_on_the_configured_root(
     logged = {}
     for root in (0, (1, 2)):
         module = _module(body, params, _weights(keypoints=1.0), joints_root=root)
-        module.log = lambda name, value, **kw: logged.__setitem__(name, float(value))
+        module.log = lambda name, value, **kw: logged.__setitem__(name, float(value.detach()))
         module.validation_step(batch, 0)
         assert logged["val/mpjpe"] < 1e-3, root  # millimetres
         assert logged["val/pa_mpjpe"] < 1e-3, root
+
+
+def test_validation_on_confidence_joints_keeps_the_joints_every_sample_has(
+        tiny_benchmark, synthetic_body_and_layout):
+    """``(B, J, 4)`` ground truth: a joint missing (confidence 0) in one sample is left
+    out for all; the others are the oracle's joints shifted, so the error is 0."""
+    body, _ = synthetic_body_and_layout
+    batch, *params = _scene(tiny_benchmark, labels="3d")
+    rot6d, betas, _ = params
+    joints = body(pose=rot6d, betas=betas, pose_type="rot6d").joints
+    gt = torch.cat([joints + torch.tensor([0.1, 0.2, 3.0]), torch.ones_like(joints[..., :1])], -1)
+    gt[0, 5, :3] = 9.0  # sample 0 lacks joint 5: whatever stands there must not count
+    gt[0, 5, 3] = 0.0
+    batch = replace(batch, joints3d=gt)
+    logged = {}
+    module = _module(body, params, _weights(keypoints=1.0), joints_root=0)
+    module.log = lambda name, value, **kw: logged.__setitem__(name, float(value.detach()))
+    module.validation_step(batch, 0)
+    assert logged["val/mpjpe"] < 1e-3
+    assert logged["val/pa_mpjpe"] < 1e-3
+
+
+def test_multiview_mesh_term_moves_each_view_with_its_world_to_camera_rotation(
+        tiny_benchmark, synthetic_body_and_layout):
+    """One body seen by three calibrated views at general angles (``X_cam = E X_world``):
+    the truth, root ``E_b R``, costs 0 in the first view's frame, and a turn of one view's
+    root does not. (Two views half a turn apart would not tell ``E`` from ``E^T``.)"""
+    body, _ = synthetic_body_and_layout
+    data = tiny_benchmark
+    first = int(data.indices("test")[0])
+    batch = collate_samples(data.samples(data.indices("test")[:3], labels="keypoints"))
+    views = axis_angle_to_rotmat(torch.tensor([[0.0, 0.0, 0.0], [0.2, 0.9, 0.1],
+                                               [-0.4, -1.7, 0.5]]))
+    extrinsics = torch.eye(4).repeat(3, 1, 1)
+    extrinsics[:, :3, :3] = views
+    batch = replace(batch, group=torch.zeros(3, dtype=torch.int64), extrinsics=extrinsics,
+                    has_extrinsics=torch.ones(3, dtype=torch.bool))
+    rotmats = axis_angle_to_rotmat(data.pose[first]).repeat(3, 1, 1, 1)
+    rotmats[:, 0] = views @ rotmats[:, 0]
+    betas, camera = data.betas[[first] * 3], data.camera[[first] * 3]
+
+    def mesh_term(rotmats):
+        params = (rotmat_to_rot6d(rotmats), betas, camera)
+        return _term(_module(body, params, _weights(mesh=1.0)), batch, "mesh")
+
+    assert mesh_term(rotmats) < 1e-6
+    turned = rotmats.clone()
+    turned[2, 0] = axis_angle_to_rotmat(torch.tensor([0.0, 0.0, 0.3])) @ turned[2, 0]
+    assert mesh_term(turned) > 1e-3
