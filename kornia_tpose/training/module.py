@@ -80,6 +80,12 @@ class TexturePoseConfig:
     regressor_inputs: Sequence[str] = ("images",)
 
     def __post_init__(self) -> None:
+        if isinstance(self.weights, dict):  # as a checkpoint's hyperparameters hold it
+            unknown = sorted(set(self.weights) - {f.name for f in fields(LossWeights)})
+            if unknown:
+                raise ValueError(f"TexturePoseConfig.weights: unknown loss terms {unknown}; "
+                                 f"known: {[f.name for f in fields(LossWeights)]}")
+            self.weights = LossWeights(**self.weights)
         if not isinstance(self.weights, LossWeights):
             raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
                             f"{type(self.weights).__name__}")
@@ -119,6 +125,17 @@ class TexturePoseModule(pl.LightningModule):
         config: TexturePoseConfig | None = None,
     ) -> None:
         super().__init__()
+        if isinstance(config, dict):
+            # load_from_checkpoint passes the saved hyperparameters: asdict(config)
+            known = {f.name for f in fields(TexturePoseConfig)}
+            unknown = sorted(set(config) - known)
+            if unknown:
+                raise ValueError(f"config: unknown TexturePoseConfig fields {unknown}; "
+                                 f"known: {sorted(known)}")
+            config = TexturePoseConfig(**config)
+        elif config is not None and not isinstance(config, TexturePoseConfig):
+            raise TypeError(f"config: expected a TexturePoseConfig, a dict of its fields or "
+                            f"None, got {type(config).__name__}")
         self.config = TexturePoseConfig() if config is None else config
         if self.config.weights.texture > 0 and mapper is None:
             raise ValueError("mapper: required when config.weights.texture > 0, got None")
