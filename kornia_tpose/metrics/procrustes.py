@@ -53,6 +53,7 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     values of ``Y^T X``. Where two of them coincide (to ``1e3`` machine epsilons,
     relative) the SVD's gradient is undefined: the rotation is then held constant
     (detached) and the gradient flows through the scale and translation only.
+    float16 and bfloat16 sets are aligned in float32 and the results cast back.
 
     Args:
         source: ``(B, N, 3)`` points to align (the prediction).
@@ -71,6 +72,10 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
         (True, 2.0)
     """
     _check_pair(source, target)
+    if source.dtype in (torch.float16, torch.bfloat16):  # no half-precision SVD: float32
+        result = procrustes_align(source.float(), target.float())
+        return ProcrustesResult(*(t.to(source.dtype) for t in (
+            result.aligned, result.scale, result.rotation, result.translation)))
     mean_s = source.mean(dim=1, keepdim=True)
     mean_t = target.mean(dim=1, keepdim=True)
     x = source - mean_s
