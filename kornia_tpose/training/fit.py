@@ -27,6 +27,7 @@ from kornia_tpose.core.check import (
     check_floating,
     check_range,
     check_shape,
+    value_checks,
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import (
@@ -328,29 +329,32 @@ def fit_frames(
             with torch.no_grad():
                 rot6d.copy_(found)
             optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
-        out = body(pose=rot6d, betas=betas, pose_type="rot6d")
-        cam = WeakPerspectiveCamera.from_vector(camera)
-        inputs = LossInputs(
-            group=group, betas=betas, mesh_vertices=out.canonical_vertices,
-            joints=out.joints[:, list(keypoint_joints)], camera=cam,
-            keypoints=keypoints, keypoint_confidence=confidence,
-            pred_joints3d=out.joints, gt_joints3d=target_joints,
-        )
-        if extrinsics is not None:
-            # the posed meshes about their root joint, which the global rotation turns
-            # the body about
-            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
-            inputs.extrinsics_rotation = extrinsics
-        if disc is not None:
-            inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
-        if w.texture > 0:
-            if step % max(config.visibility_every, 1) == 0:
-                maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
-                texture, visibility = maps.texture, maps.visibility
-            else:
-                texture = sample_texture(mapper, blurred, out.vertices, cam)
-            inputs.texture, inputs.visibility = texture, visibility
-        result = criterion(inputs)
+        # fitted parameters, not input (checked above): Adam may step a camera's scale
+        # through 0, which the value checks of cameras refuse
+        with value_checks(False):
+            out = body(pose=rot6d, betas=betas, pose_type="rot6d")
+            cam = WeakPerspectiveCamera.from_vector(camera)
+            inputs = LossInputs(
+                group=group, betas=betas, mesh_vertices=out.canonical_vertices,
+                joints=out.joints[:, list(keypoint_joints)], camera=cam,
+                keypoints=keypoints, keypoint_confidence=confidence,
+                pred_joints3d=out.joints, gt_joints3d=target_joints,
+            )
+            if extrinsics is not None:
+                # the posed meshes about their root joint, which the global rotation turns
+                # the body about
+                inputs.mesh_vertices = out.vertices - out.joints[:, :1]
+                inputs.extrinsics_rotation = extrinsics
+            if disc is not None:
+                inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
+            if w.texture > 0:
+                if step % max(config.visibility_every, 1) == 0:
+                    maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
+                    texture, visibility = maps.texture, maps.visibility
+                else:
+                    texture = sample_texture(mapper, blurred, out.vertices, cam)
+                inputs.texture, inputs.visibility = texture, visibility
+            result = criterion(inputs)
         terms, total = result.terms, result.total
         optimiser.zero_grad(set_to_none=True)
         total.backward()

@@ -24,6 +24,7 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
+from kornia_tpose.core.check import check_finite, check_range, value_checks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
@@ -95,6 +96,17 @@ class TexturePoseConfig:
             raise ValueError(f"TexturePoseConfig.regressor_inputs: expected PoseBatch fields "
                              f"among {known}, got {names}")
         self.regressor_inputs = tuple(names)
+
+
+def _check_batch_values(batch: PoseBatch) -> None:
+    """The value checks of a batch's inputs (skipped when the value checks are off)."""
+    check_finite(batch.images, "batch.images")
+    if batch.keypoints is not None:
+        counted = (batch.keypoint_confidence > 0)[..., None]
+        check_finite(batch.keypoints, "batch.keypoints", where=counted,
+                     what="where the confidence is positive")
+        check_finite(batch.keypoint_confidence, "batch.keypoint_confidence")
+        check_range(batch.keypoint_confidence, "batch.keypoint_confidence", low=0.0)
 
 
 class TexturePoseModule(pl.LightningModule):
@@ -189,8 +201,16 @@ class TexturePoseModule(pl.LightningModule):
 
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
         """The composite loss of ``batch`` (every applicable term) and the body output."""
-        cfg = self.config
+        _check_batch_values(batch)
         pred = self.predict(batch)
+        # The losses then see predictions, not input: a predicted camera may have s <= 0
+        # early in training (the keypoint term turns it back, as in HMR), which the
+        # value checks of cameras refuse; the batch's own values were checked above.
+        with value_checks(False):
+            return self._loss(batch, pred)
+
+    def _loss(self, batch: PoseBatch, pred) -> tuple[LossOutput, object]:
+        cfg = self.config
         out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
         camera = WeakPerspectiveCamera.from_vector(pred.camera)
         inputs = LossInputs(group=batch.group, betas=pred.betas,

@@ -229,3 +229,30 @@ def test_keypoint_regressor_through_the_module(tiny_benchmark, synthetic_body_an
         TexturePoseConfig(regressor_inputs=("pixels",))
     with pytest.raises(ValueError, match="needs \\['keypoints', 'keypoint_confidence'\\]"):
         module.predict(collate_samples(data.samples(data.indices("train"), labels="none")))
+
+
+def test_a_predicted_camera_with_negative_scale_is_trained_not_refused(
+        tiny_benchmark, synthetic_body_and_layout, synthetic_paths):
+    """Early in training a regressor may predict s <= 0: the loss is computed (and its
+    gradient raises s), while the batch's own bad values are still refused."""
+    from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+
+    body, _ = synthetic_body_and_layout
+    data = tiny_benchmark
+    index = data.indices("test")
+    batch = collate_samples(data.samples(index, labels="keypoints"))
+    camera = data.camera[index].clone()
+    camera[:, 0] = -0.05
+    camera.requires_grad_(True)
+    oracle = _Oracle(rotmat_to_rot6d(axis_angle_to_rotmat(data.pose[index])),
+                     data.betas[index], camera)
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
+    module = TexturePoseModule(oracle, body, mapper=mapper, config=_config(adversarial=0.0))
+    result = module.loss(batch)[0]
+    assert {"keypoints", "texture"} <= set(result.terms)
+    result.terms["keypoints"].backward()
+    assert bool((camera.grad[:, 0] < 0).all())  # descent raises the scale towards > 0
+    bad = replace(batch, keypoints=batch.keypoints.clone())
+    bad.keypoints[0, 3] = float("nan")
+    with pytest.raises(ValueError, match="batch.keypoints"):
+        module.loss(bad)
