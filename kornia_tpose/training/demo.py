@@ -62,11 +62,12 @@ RUNS: dict[str, tuple[str, LossWeights]] = {
 }
 
 #: The multi-view rows (paper Table 5): (b) also compares the posed meshes of the
-#: calibrated views of an instant (mesh consistency with the views' extrinsics).
+#: calibrated views of an instant (mesh consistency with the views' extrinsics). The
+#: texture weight 0.3 was chosen on the validation seeds (docs: the demo page).
 MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
     "a": RUNS["a"],
     "b": ("2D keypoints + GAN prior + texture, shape and mesh consistency across views",
-          LossWeights(adversarial=0.01, texture=1.0, shape=0.1, mesh=1.0, betas_norm=1e-3)),
+          LossWeights(adversarial=0.01, texture=0.3, shape=0.1, mesh=1.0, betas_norm=1e-3)),
     "c": RUNS["c"],
 }
 
