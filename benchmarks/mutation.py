@@ -51,6 +51,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from benchmarks.machine import cpu_name
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Test paths by the part of the package a mutant lives in, run one after the other
@@ -895,17 +897,6 @@ def run_all(mutants: Sequence[Mutant], copies: Sequence[Path], timeout: float,
 
 
 # ---- reporting --------------------------------------------------------------------------
-
-
-def cpu_name() -> str:
-    """The CPU model (``/proc/cpuinfo``'s model name, else ``platform.processor()``)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
 
 
 def git_commit() -> str:

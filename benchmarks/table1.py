@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import platform
 import statistics
 import time
 from collections.abc import Sequence
@@ -33,23 +32,13 @@ from pathlib import Path
 
 import torch
 
+from benchmarks.machine import cpu_name
 from kornia_tpose.training.protocol import PROTOCOL_RUNS, ProtocolConfig, run_protocol
 from kornia_tpose.training.synthetic_data import SyntheticConfig
 
 #: The validation data seeds (the evaluation's are 0, 1000, 2000, ...): every choice
 #: of the protocol was made on data drawn from these, never on the evaluation's.
 VALIDATION_SEED = 500
-
-
-def cpu_name() -> str:
-    """The CPU model (``/proc/cpuinfo``'s model name, else ``platform.processor()``)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def protocol_config(name: str, args: argparse.Namespace) -> ProtocolConfig:

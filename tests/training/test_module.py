@@ -3,6 +3,8 @@ from dataclasses import replace
 import pytest
 import torch
 
+from tests.training.oracle import Oracle
+
 pl = pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.losses.adversarial import RealPoseSampler  # noqa: E402
@@ -120,23 +122,6 @@ def test_bad_construction(synthetic_body_and_layout):
                           config=_config(texture=0.0))
 
 
-class _Oracle(torch.nn.Module):
-    """A 'regressor' that answers the ground truth of one fixed batch (our camera)."""
-
-    def __init__(self, rot6d, betas, camera):
-        super().__init__()
-        self.rot6d, self.betas, self.camera = rot6d, betas, camera
-        self.dummy = torch.nn.Parameter(torch.zeros(()))
-
-    def forward(self, images):
-        from kornia_tpose.geometry.rotations import rot6d_to_rotmat
-        from kornia_tpose.models.regressor import RegressorOutput
-
-        rot6d = self.rot6d + 0 * self.dummy
-        return RegressorOutput(rot6d=rot6d, rotmats=rot6d_to_rotmat(rot6d), betas=self.betas,
-                               camera=self.camera, iterations=[])
-
-
 def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_layout,
                                            synthetic_paths):
     """Camera convention and mask polarity, end to end through TexturePoseModule.loss."""
@@ -149,7 +134,7 @@ def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_la
     index = data.indices("test")
     batch = collate_samples(data.samples(index, labels="keypoints"))
     rot6d = rotmat_to_rot6d(axis_angle_to_rotmat(data.pose[index]))
-    oracle = _Oracle(rot6d, data.betas[index], data.camera[index])
+    oracle = Oracle(rot6d, data.betas[index], data.camera[index])
     mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
     module = TexturePoseModule(oracle, body, mapper=mapper,
                                config=_config(texture=1.0, keypoints=1.0))
@@ -190,7 +175,7 @@ def test_multiview_mesh_term_compares_posed_meshes_with_the_extrinsics(
     config = _config(texture=0.0, mesh=1.0, adversarial=0.0)
 
     def mesh_term(rotmats, batch):
-        oracle = _Oracle(rotmat_to_rot6d(rotmats), data.betas[index], data.camera[index])
+        oracle = Oracle(rotmat_to_rot6d(rotmats), data.betas[index], data.camera[index])
         return float(TexturePoseModule(oracle, body, config=config).loss(batch)[0].terms["mesh"])
 
     turned = rotmats.clone()
@@ -244,7 +229,7 @@ def test_a_predicted_camera_with_negative_scale_is_trained_not_refused(
     camera = data.camera[index].clone()
     camera[:, 0] = -0.05
     camera.requires_grad_(True)
-    oracle = _Oracle(rotmat_to_rot6d(axis_angle_to_rotmat(data.pose[index])),
+    oracle = Oracle(rotmat_to_rot6d(axis_angle_to_rotmat(data.pose[index])),
                      data.betas[index], camera)
     mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
     module = TexturePoseModule(oracle, body, mapper=mapper, config=_config(adversarial=0.0))

@@ -12,6 +12,8 @@ from dataclasses import replace
 import pytest
 import torch
 
+from tests.training.oracle import Oracle
+
 pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera  # noqa: E402
@@ -23,25 +25,10 @@ from kornia_tpose.geometry.rotations import (  # noqa: E402
 from kornia_tpose.losses.adversarial import RealPoseSampler  # noqa: E402
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
 from kornia_tpose.models import PoseShapeDiscriminator  # noqa: E402
-from kornia_tpose.models.regressor import RegressorOutput  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
 from kornia_tpose.training.dataset import collate_samples  # noqa: E402
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
 from kornia_tpose.training.motion import random_poses  # noqa: E402
-
-
-class _Oracle(torch.nn.Module):
-    """A 'regressor' answering fixed parameters whatever the images."""
-
-    def __init__(self, rot6d, betas, camera):
-        super().__init__()
-        self.rot6d, self.betas, self.camera = rot6d, betas, camera
-        self.dummy = torch.nn.Parameter(torch.zeros(()))
-
-    def forward(self, images):
-        rot6d = self.rot6d + 0 * self.dummy
-        return RegressorOutput(rot6d=rot6d, rotmats=rot6d_to_rotmat(rot6d), betas=self.betas,
-                               camera=self.camera, iterations=[])
 
 
 def _weights(**on):
@@ -63,7 +50,7 @@ def _scene(data, labels="keypoints", noise=0.0, seed=0):
 
 def _module(body, params, weights, mapper=None, **config):
     rot6d, betas, camera = params
-    return TexturePoseModule(_Oracle(rot6d, betas, camera), body, mapper=mapper,
+    return TexturePoseModule(Oracle(rot6d, betas, camera), body, mapper=mapper,
                              config=TexturePoseConfig(weights=weights, **config))
 
 
@@ -176,7 +163,7 @@ def test_the_adversarial_term_scores_the_non_root_rotations(
     torch.manual_seed(0)
     disc = PoseShapeDiscriminator(pose_hidden=16)
     real = RealPoseSampler(random_poses(16, torch.Generator().manual_seed(0)))
-    module = TexturePoseModule(_Oracle(rot6d, betas, camera), body, discriminator=disc,
+    module = TexturePoseModule(Oracle(rot6d, betas, camera), body, discriminator=disc,
                                real_poses=real,
                                config=TexturePoseConfig(weights=_weights(adversarial=1.0)))
     term = _term(module, batch, "adversarial")
