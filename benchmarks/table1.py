@@ -15,8 +15,10 @@ share of the (a)-(c) gap that (b) closes, and whether (b) beats (a) on every see
 and writes ``results.json``, ``table1.md`` and ``table1.png`` into ``--out``.
 
 Run: ``python -m benchmarks.table1 [--protocol both|monocular|multiview] [--seeds 3]
-[--steps N] [--device cpu|cuda] [--out DIR] [--quick]``. The default budget runs
-both protocols within 60 minutes on a 2-core CPU; ``--quick`` is CI's smoke test.
+[--steps N] [--device cpu|cuda] [--jobs 2] [--out DIR] [--quick]``. The default
+runs the two protocols in two processes, within 60 minutes on a 2-core CPU (52 min
+measured, AMD EPYC, on a machine shared with other jobs); ``--quick`` is CI's smoke
+test.
 """
 
 from __future__ import annotations
@@ -24,9 +26,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing
+import os
 import statistics
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -131,11 +136,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--body", choices=("auto", "anny", "synthetic"), default="auto")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads per run")
+    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                        help="protocols run in parallel processes (default: 2 where the "
+                        "CPU has 2 cores; on a GPU use 1)")
     parser.add_argument("--out", default="benchmarks/results/table1", help="output folder")
     parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     parser.add_argument("--validation", action="store_true",
                         help="run on the validation seeds (for choosing settings)")
     return parser
+
+
+def _run_one(name: str, args: argparse.Namespace, loaded) -> dict:
+    """Protocol ``name`` (in this process or a worker, which loads the body itself)."""
+    logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+    torch.set_num_threads(max(1, args.threads))
+    if loaded is None:
+        from kornia_tpose.training.demo import load_body
+
+        loaded = load_body(args.body)[:2]
+    body, layout = loaded
+    config = protocol_config(name, args)
+    return run_protocol(body, layout, config, device=args.device,
+                        log=lambda line: print(f"{name} {line}", flush=True))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -153,15 +176,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, start = {}, time.perf_counter()
+    jobs = max(1, min(args.jobs, len(names)))
+    if jobs == 1:
+        for name in names:
+            results[name] = _run_one(name, args, (body, layout))
+    else:  # one process per protocol (each with its own threads), the CPU's cores
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {name: pool.submit(_run_one, name, args, None) for name in names}
+            results = {name: future.result() for name, future in futures.items()}
     for name in names:
-        config = protocol_config(name, args)
-        results[name] = run_protocol(body, layout, config, device=args.device,
-                                     log=lambda line, name=name: print(f"{name} {line}",
-                                                                        flush=True))
         print(format_table(name, results[name]), flush=True)
     seconds = time.perf_counter() - start
     report = {"benchmark": "table1", "cpu": cpu_name(), "device": args.device,
-              "threads": torch.get_num_threads(), "body": body_name,
+              "threads": torch.get_num_threads(), "jobs": jobs, "body": body_name,
               "seeds": "validation" if args.validation else "evaluation",
               "seconds": seconds, "runs": PROTOCOL_RUNS, "protocols": results}
     (out / "results.json").write_text(json.dumps(report, indent=1, allow_nan=False))
