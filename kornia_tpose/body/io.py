@@ -37,6 +37,7 @@ __all__ = [
     "validate_smpl_arrays",
     "convert_pkl_to_npz",
     "write_official_pkl",
+    "official_pkl_bytes",
 ]
 
 #: The arrays an SMPL model file must hold.
@@ -518,6 +519,13 @@ def write_official_pkl(path: str | PathLike[str], arrays: Mapping[str, object]) 
     and ``bs_type`` strings of the official files. Neither chumpy nor Python 2 is
     needed to write or to read it (see :func:`load_smpl_arrays`).
     """
+    path = Path(path)
+    path.write_bytes(official_pkl_bytes(arrays))
+    return path
+
+
+def official_pkl_bytes(arrays: Mapping[str, object]) -> bytes:
+    """The bytes :func:`write_official_pkl` writes (validated the same way)."""
     validate_smpl_arrays(arrays)
     content: dict[str, object] = {"bs_style": "lbs", "bs_type": "lrotmin"}
     for key, value in arrays.items():
@@ -531,6 +539,4 @@ def write_official_pkl(path: str | PathLike[str], arrays: Mapping[str, object]) 
     writer.raw(b"\x80\x02")
     writer.dict(content)
     writer.raw(b".")
-    path = Path(path)
-    path.write_bytes(writer.out.getvalue())
-    return path
+    return writer.out.getvalue()

@@ -21,6 +21,8 @@ Convention:
 from __future__ import annotations
 
 import functools
+import os
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +31,7 @@ import torch
 from scipy import sparse
 from scipy.interpolate import PchipInterpolator
 
-from kornia_tpose.body.io import write_official_pkl
+from kornia_tpose.body.io import official_pkl_bytes
 from kornia_tpose.body.joints import h36m_regressor_from_smpl
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
 
@@ -407,11 +409,14 @@ def write_synthetic_model(
     uv, uv_faces = synthetic_uv(gender, seed)
     paths = SyntheticModelPaths(folder / f"{stem}.pkl", folder / f"{stem}.npz",
                                 folder / f"{stem}.obj", folder / f"{stem}_J_regressor_h36m.npy")
-    np.save(paths.h36m_regressor, h36m_regressor_from_smpl(arrays["J_regressor"].toarray()))
-    write_official_pkl(paths.pkl, arrays)
+    # Each file is written under a temporary name and renamed into place, so that
+    # processes writing the same cache concurrently never read a half-written file.
+    regressor = h36m_regressor_from_smpl(arrays["J_regressor"].toarray())
+    _write_atomic(paths.h36m_regressor, lambda handle: np.save(handle, regressor))
+    _write_atomic(paths.pkl, lambda handle: handle.write(official_pkl_bytes(arrays)))
     dense = dict(arrays)
     dense["J_regressor"] = arrays["J_regressor"].toarray()
-    np.savez(paths.npz, **dense)
+    _write_atomic(paths.npz, lambda handle: np.savez(handle, **dense))
     lines = ["# kornia-tpose SYNTHETIC SMPL-layout body (made up; not the SMPL model)"]
     lines += [f"v {x:.8f} {y:.8f} {z:.8f}" for x, y, z in arrays["v_template"]]
     lines += [f"vt {u:.8f} {v:.8f}" for u, v in uv]
@@ -419,8 +424,20 @@ def write_synthetic_model(
         f"f {a + 1}/{ta + 1} {b + 1}/{tb + 1} {c + 1}/{tc + 1}"
         for (a, b, c), (ta, tb, tc) in zip(arrays["f"].astype(np.int64), uv_faces)
     ]
-    paths.obj.write_text("\n".join(lines) + "\n")
+    text = ("\n".join(lines) + "\n").encode()
+    _write_atomic(paths.obj, lambda handle: handle.write(text))
     return paths
+
+
+def _write_atomic(path: Path, write) -> None:
+    """``write(handle)`` into a temporary file next to ``path``, then rename it there."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "wb") as handle:
+            write(handle)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def synthetic_smpl(
