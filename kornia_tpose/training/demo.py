@@ -31,7 +31,6 @@ import torch
 from tqdm import tqdm
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.rasterize import rasterize
@@ -41,7 +40,7 @@ from kornia_tpose.texture.obj import UVLayout, load_uv_obj
 from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, save_image, to_bgr8
 from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.folder import load_folder
-from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.motion import real_pose_pool
 from kornia_tpose.training.synthetic_data import (
     SyntheticConfig,
     default_cache_dir,
@@ -169,13 +168,6 @@ def _face_uv(layout: UVLayout) -> torch.Tensor:
     return torch.from_numpy(layout.uv[layout.uv_faces]).to(torch.float32)
 
 
-def _real_pool(body, count: int, seed: int, beta_std: float) -> RealPoseSampler:
-    g = torch.Generator().manual_seed(10_000 + seed)
-    poses = random_poses(count, g)
-    betas = beta_std * torch.randn(count, body.num_betas, generator=g)
-    return RealPoseSampler(poses, betas)
-
-
 def _evaluate(body, result, target) -> dict[str, float]:
     with torch.no_grad():
         joints = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").joints
@@ -213,7 +205,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         extrinsics = None
         if config.grouping == "instant":  # calibrated views: posed meshes compared
             extrinsics = data.extrinsics[test][:, :3, :3].to(device)
-        real = _real_pool(body, config.real_poses, seed, data_cfg.beta_std)
+        real = real_pose_pool(body.num_betas, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
             cfg = replace(config.fit, weights=config.rows[run][1])
@@ -368,7 +360,7 @@ def run_demo(args) -> int:
 def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Path) -> dict:
     data = load_folder(folder, config.data.image_size)
     mapper = _mapper(body, layout, config.texture_resolution)
-    real = _real_pool(body, config.real_poses, 0, config.data.beta_std)
+    real = real_pose_pool(body.num_betas, config.real_poses, 0, config.data.beta_std)
     runs = [r for r in config.runs if r != "c" or data.joints3d is not None]
     results = {"runs": {}, "histories": {0: {}}}
     for run in runs:

@@ -37,7 +37,7 @@ from kornia_tpose.training.demo import RUNS, load_body
 from kornia_tpose.training.figures import draw_loss_curves
 from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.folder import FolderData, load_folder
-from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.motion import real_pose_pool
 
 __all__ = ["parse_device", "run_fit", "write_outputs"]
 
@@ -131,15 +131,6 @@ def _check_finite(fitted: FitResult, data: FolderData) -> None:
     terms = [k for k, v in fitted.history.items() if not all(map(math.isfinite, v))]
     if frames or terms:
         raise _nonfinite(data, None, frames, terms)
-
-
-def _real_pool(body):
-    from kornia_tpose.losses.adversarial import RealPoseSampler
-
-    g = torch.Generator().manual_seed(10_000)
-    poses = random_poses(REAL_POSES, g)
-    betas = 0.8 * torch.randn(REAL_POSES, body.num_betas, generator=g)
-    return RealPoseSampler(poses, betas)
 
 
 def _mapper(body, layout) -> TextureMapper:
@@ -247,7 +238,7 @@ def run_fit(args) -> int:
                             data.confidence.to(device), data.group.to(device),
                             list(range(body.num_joints)),
                             config=FitConfig(steps=args.steps, weights=weights),
-                            mapper=mapper, real=_real_pool(body),
+                            mapper=mapper, real=real_pose_pool(body.num_betas, REAL_POSES, 0, 0.8),
                             progress=lambda step, terms: bar.update(1))
     except FloatingPointError as error:
         raise _nonfinite(data, getattr(error, "step", None), getattr(error, "frames", []),

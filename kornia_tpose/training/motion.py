@@ -186,3 +186,22 @@ def random_poses(count: int, generator: torch.Generator, clip_length: int = 8) -
     poses = torch.cat(clips)
     order = torch.randperm(poses.shape[0], generator=generator)
     return poses[order[:count]]
+
+
+def real_pose_pool(num_betas: int, count: int = 2000, seed: int = 0,
+                   beta_std: float = 0.8):
+    """The adversarial prior's pool of "real" samples: :func:`random_poses` and betas.
+
+    ``count`` poses and ``(count, num_betas)`` betas drawn with standard deviation
+    ``beta_std``, from one generator seeded with ``10_000 + seed`` (so a pool never
+    shares its draws with the data of the same seed).
+
+    Returns:
+        A :class:`~kornia_tpose.losses.adversarial.RealPoseSampler`.
+    """
+    from kornia_tpose.losses.adversarial import RealPoseSampler
+
+    generator = torch.Generator().manual_seed(10_000 + seed)
+    poses = random_poses(count, generator)
+    betas = beta_std * torch.randn(count, num_betas, generator=generator)
+    return RealPoseSampler(poses, betas)

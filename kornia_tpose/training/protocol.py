@@ -32,7 +32,6 @@ import pytorch_lightning as pl
 import torch
 
 from kornia_tpose.core.check import check_choice
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.models import (
@@ -46,11 +45,11 @@ from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout
 from kornia_tpose.training.dataset import SampleListDataset, collate_samples
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.motion import real_pose_pool
 from kornia_tpose.training.sampler import GroupBatchSampler
 from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
 
-__all__ = ["PROTOCOL_RUNS", "ProtocolConfig", "run_protocol", "gap_closed"]
+__all__ = ["PROTOCOL_RUNS", "ProtocolConfig", "gap_closed", "make_regressor", "run_protocol"]
 
 #: The labels of the three runs.
 PROTOCOL_RUNS = {
@@ -121,7 +120,14 @@ def gap_closed(a: float, b: float, c: float) -> float:
     return (a - b) / (a - c) if a != c else float("nan")
 
 
-def _regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
+def make_regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
+    """The regressor of ``kind`` for ``body`` and its ``regressor_inputs``.
+
+    ``"keypoints"``: a :class:`~kornia_tpose.models.KeypointRegressor` over the body's
+    joints; ``"image"``: a :class:`~kornia_tpose.models.PoseRegressor` on
+    :class:`~kornia_tpose.models.SmallConvBackbone`.
+    """
+    check_choice(kind, ("keypoints", "image"), "regressor")
     if kind == "keypoints":
         net = KeypointRegressor(body.num_joints, num_joints=body.num_joints,
                                 num_betas=body.num_betas)
@@ -147,12 +153,8 @@ def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
     loader = torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
                                          collate_fn=collate_samples)
     pl.seed_everything(seed, workers=False, verbose=False)
-    net, inputs = _regressor(config.regressor, body)
-    generator = torch.Generator().manual_seed(10_000 + seed)
-    real = RealPoseSampler(random_poses(config.real_poses, generator),
-                           data.config.beta_std * torch.randn(config.real_poses,
-                                                              body.num_betas,
-                                                              generator=generator))
+    net, inputs = make_regressor(config.regressor, body)
+    real = real_pose_pool(body.num_betas, config.real_poses, seed, data.config.beta_std)
     module = TexturePoseModule(
         net, body, mapper=mapper if weights.texture > 0 else None,
         discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)

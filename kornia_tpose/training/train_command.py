@@ -32,17 +32,16 @@ import torch
 
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.models import (
-    KeypointRegressor,
-    PoseRegressor,
     PoseShapeDiscriminator,
-    SmallConvBackbone,
 )
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.demo import _real_pool, load_body
+from kornia_tpose.training.demo import load_body
 from kornia_tpose.training.fit_command import parse_device
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.motion import real_pose_pool
+from kornia_tpose.training.protocol import make_regressor
 from kornia_tpose.training.sampler import GroupBatchSampler
 
 __all__ = ["run_train"]
@@ -134,13 +133,7 @@ def run_train(args: argparse.Namespace) -> int:
         val_loader = torch.utils.data.DataLoader(SampleListDataset(val), batch_size=64,
                                                  collate_fn=collate_samples)
     pl.seed_everything(args.seed, workers=False, verbose=False)
-    if args.regressor == "keypoints":
-        net = KeypointRegressor(24, num_joints=body.num_joints, num_betas=body.num_betas)
-        inputs = ("keypoints", "keypoint_confidence")
-    else:
-        net = PoseRegressor(SmallConvBackbone(feature_dim=256), hidden=512,
-                            num_joints=body.num_joints, num_betas=body.num_betas)
-        inputs = ("images",)
+    net, inputs = make_regressor(args.regressor, body)
     mapper = None
     if weights.texture > 0:
         atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, 64, faces=layout.faces)
@@ -148,7 +141,7 @@ def run_train(args: argparse.Namespace) -> int:
     discriminator = real = None
     if weights.adversarial > 0:
         discriminator = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)
-        real = _real_pool(body, 2000, args.seed, 0.8)
+        real = real_pose_pool(body.num_betas, 2000, args.seed, 0.8)
     module = TexturePoseModule(
         net, body, mapper=mapper, discriminator=discriminator, real_poses=real,
         config=TexturePoseConfig(weights=weights, lr=args.lr, discriminator_lr=args.lr,
