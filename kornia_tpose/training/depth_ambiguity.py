@@ -39,6 +39,7 @@ from kornia_tpose.render.renderer import interpolate_face_attributes
 
 __all__ = [
     "LIMB_BONES",
+    "consensus_of_others",
     "flip_bone_depth",
     "global_rotations",
     "resolve_depth_ambiguities",
@@ -123,6 +124,33 @@ def flip_bone_depth(
         if int(parents[k]) == joint:
             out[:, k] = new_world.transpose(-1, -2) @ world[:, k]
     return out
+
+
+def consensus_of_others(
+    texture: torch.Tensor, visibility: torch.Tensor, group: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per frame, the visibility-weighted sum of the *other* frames' texture maps of its group.
+
+    The inputs of :func:`texture_reprojection_error`: frame ``i``'s consensus colour is
+    ``texture_sum[i] / texture_weight[i]`` wherever ``texture_weight[i] > 0``.
+
+    Args:
+        texture: ``(B, C, R, R)`` texture maps.
+        visibility: ``(B, 1, R, R)`` their visibilities.
+        group: ``(B,)`` integer group ids.
+
+    Returns:
+        ``texture_sum (B, C, R, R)`` and ``texture_weight (B, 1, R, R)``.
+    """
+    dims = check_shape(texture, ["B", "C", "R", "R"], "texture")
+    check_shape(visibility, ["B", 1, "R", "R"], "visibility", dims)
+    check_shape(group, ["B"], "group", dims)
+    index = torch.unique(group, return_inverse=True)[1]
+    groups = int(index.max()) + 1 if index.numel() else 0
+    weighted = texture * visibility
+    total = weighted.new_zeros(groups, *weighted.shape[1:]).index_add_(0, index, weighted)
+    seen = visibility.new_zeros(groups, *visibility.shape[1:]).index_add_(0, index, visibility)
+    return total[index] - weighted, seen[index] - visibility
 
 
 def texture_reprojection_error(

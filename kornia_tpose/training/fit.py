@@ -43,6 +43,7 @@ from kornia_tpose.models.discriminator import PoseShapeDiscriminator
 from kornia_tpose.texture.mapper import texel_points
 from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.depth_ambiguity import (
+    consensus_of_others,
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
@@ -424,14 +425,8 @@ class _SearchObjective:
         ref = {"canonical": out.canonical_vertices}
         if self.w.texture > 0:
             maps = self.mapper(self.images, out.vertices, self.camera, person_mask=self.mask)
-            weighted = maps.texture * maps.visibility
-            groups = int(self.group.max()) + 1
-            total = weighted.new_zeros(groups, *weighted.shape[1:]).index_add_(
-                0, self.group, weighted)
-            seen = maps.visibility.new_zeros(groups, *maps.visibility.shape[1:]).index_add_(
-                0, self.group, maps.visibility)
-            ref["texture_sum"] = total[self.group] - weighted
-            ref["texture_weight"] = seen[self.group] - maps.visibility
+            ref["texture_sum"], ref["texture_weight"] = consensus_of_others(
+                maps.texture, maps.visibility, self.group)
         self._cache = (current, ref)
         return ref
 

@@ -3,17 +3,10 @@ import pytest
 import torch
 from kornia.geometry.camera import PinholeCamera
 from texture_meshes import write_obj
-from texture_scenes import camera, two_spheres
+from texture_scenes import camera, smooth_images, two_spheres
 
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.texture import TextureMapper, UVAtlas, extract_texture_maps, texel_points
-
-
-def smooth_images(batch, size, dtype, device):
-    y, x = torch.meshgrid(torch.linspace(0, 1, size[0]), torch.linspace(0, 1, size[1]),
-                          indexing="ij")
-    img = torch.stack([torch.sin(3 * x + 1), torch.cos(2 * y), x * y])
-    return (0.5 + 0.4 * img)[None].repeat(batch, 1, 1, 1).to(dtype=dtype, device=device)
 
 
 @pytest.fixture(scope="module")

@@ -24,3 +24,11 @@ def camera(seed: int, batch: int = 1, dtype=torch.float64) -> WeakPerspectiveCam
     scale = 1.0 + 0.3 * torch.rand(batch, generator=g, dtype=torch.float64)
     shift = 0.1 * torch.randn(batch, 2, generator=g, dtype=torch.float64)
     return WeakPerspectiveCamera(scale, shift, rot).to(dtype=dtype)
+
+
+def smooth_images(batch, size, dtype, device):
+    """Smooth, non-constant test images ``(B, 3, H, W)`` in ``[0.1, 0.9]``."""
+    y, x = torch.meshgrid(torch.linspace(0, 1, size[0]), torch.linspace(0, 1, size[1]),
+                          indexing="ij")
+    img = torch.stack([torch.sin(3 * x + 1), torch.cos(2 * y), x * y])
+    return (0.5 + 0.4 * img)[None].repeat(batch, 1, 1, 1).to(dtype=dtype, device=device)

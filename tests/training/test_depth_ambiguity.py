@@ -9,6 +9,7 @@ from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.training.depth_ambiguity import (
+    consensus_of_others,
     LIMB_BONES,
     flip_bone_depth,
     global_rotations,
@@ -171,3 +172,19 @@ def test_fit_with_depth_search_needs_face_uv_and_runs(tiny_benchmark, synthetic_
                         person_mask=data.masks[test][:, None].float())
     assert torch.isfinite(result.rot6d).all()
     assert len(result.history["total"]) == 3
+
+
+def test_consensus_of_others_sums_the_other_frames_of_each_group():
+    g = torch.Generator().manual_seed(0)
+    texture = torch.rand(5, 3, 4, 4, generator=g, dtype=torch.float64)
+    visibility = (torch.rand(5, 1, 4, 4, generator=g) > 0.4).double()
+    group = torch.tensor([7, 2, 7, 7, 2])
+    total, weight = consensus_of_others(texture, visibility, group)
+    for i in range(5):
+        others = [j for j in range(5) if j != i and group[j] == group[i]]
+        expected = sum(texture[j] * visibility[j] for j in others)
+        torch.testing.assert_close(total[i], expected, rtol=0, atol=1e-12)
+        torch.testing.assert_close(weight[i], sum(visibility[j] for j in others),
+                                   rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="visibility"):
+        consensus_of_others(texture, visibility[:, :, :2], group)

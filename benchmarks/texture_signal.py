@@ -1,0 +1,292 @@
+"""What the texture term can and cannot see in the demo's per-frame fits (issue #13's diagnostics).
+
+On the demo's held-out clips (the **validation** data seeds, 500, 1500, 2500, ...),
+this fits run (a) of :data:`~kornia_tpose.training.demo.RUNS` (2D keypoints + GAN
+prior) and measures, per seed:
+
+1. **Where (a) is wrong.** Its joint error, pelvis-centred in the camera frame, split
+   into the image axes ``x, y`` and the depth axis ``z`` (RMS over joints, mm, and
+   the share of the squared error along ``z``).
+2. **Depth blindness.** Every limb of every true pose mirrored in depth
+   (:func:`~kornia_tpose.training.depth_ambiguity.flip_bone_depth`): the largest
+   change of the texture maps ``A`` over all texels, and the share of texels whose
+   visibility ``V`` changes. Under the weak-perspective camera a texel samples the
+   image at ``s * (x, y) + t``, so ``A`` does not depend on any vertex's depth and
+   the texture term's gradient has no depth component; only the non-differentiated
+   ``V`` does (``tests/texture/test_depth_invariance.py`` pins it).
+3. **Co-visibility.** The share of a frame's visible texels also visible in another
+   frame of its group, averaged over the ordered pairs: at the true poses and at
+   (a)'s fits, for the clips (monocular) and for 4 calibrated views of an instant
+   (multi-view data of the same seed).
+4. **The landscape from (a) to the truth.** Along the path from (a)'s fit to the
+   true parameters (rotations by geodesic interpolation per joint, betas and camera
+   linearly; ``alpha = 0`` is (a), ``1`` the truth): PA-MPJPE, the keypoint term, the
+   paper's texture term (L1 over co-visible texels, the demo's settings) and the
+   texture reprojection error
+   (:func:`~kornia_tpose.training.depth_ambiguity.texture_reprojection_error`, which
+   scores all person pixels).
+
+Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
+
+Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--out DIR]
+[--quick]`` (about 3 minutes of CPU time per seed with the Anny body).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import kornia
+import torch
+
+from benchmarks.machine import cpu_name
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.rotations import (
+    axis_angle_to_rotmat,
+    rot6d_to_rotmat,
+    rotmat_to_axis_angle,
+)
+from kornia_tpose.losses.keypoints import keypoint_loss
+from kornia_tpose.losses.texture_consistency import texture_consistency_loss
+from kornia_tpose.metrics.mpjpe import pa_mpjpe
+from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.training.demo import RUNS, DemoConfig, load_body, multiview_config
+from kornia_tpose.training.depth_ambiguity import (
+    LIMB_BONES,
+    consensus_of_others,
+    flip_bone_depth,
+    texture_reprojection_error,
+)
+from kornia_tpose.training.fit import fit_frames, sample_texture
+from kornia_tpose.training.motion import real_pose_pool
+from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+
+#: The validation data seeds of the demo (``docs/demo.rst``): nothing is chosen here
+#: from the evaluation seeds 0, 1000, 2000.
+VALIDATION_SEED = 500
+ALPHAS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def error_components(pred: torch.Tensor, target: torch.Tensor) -> dict[str, float]:
+    """RMS joint error along the camera axes (mm), pelvis-centred; share of it in depth."""
+    diff = (pred - pred[:, :1]) - (target - target[:, :1])
+    squared = diff.square().mean((0, 1))
+    return {"x_mm": 1000 * float(squared[0].sqrt()), "y_mm": 1000 * float(squared[1].sqrt()),
+            "z_mm": 1000 * float(squared[2].sqrt()),
+            "depth_share": float(squared[2] / squared.sum().clamp_min(1e-12))}
+
+
+def covisible_share(visibility: torch.Tensor, group: torch.Tensor) -> float:
+    """Mean over ordered pairs ``(i, j)`` of a group of ``|V_i & V_j| / |V_i|``."""
+    seen = visibility.flatten(1) > 0.5
+    shares = []
+    for g in torch.unique(group).tolist():
+        members = torch.nonzero(group == g).flatten().tolist()
+        for i in members:
+            for j in members:
+                if i != j and bool(seen[i].any()):
+                    shares.append(float((seen[i] & seen[j]).sum() / seen[i].sum()))
+    return statistics.fmean(shares) if shares else float("nan")
+
+
+def interpolate_rotations(start: torch.Tensor, end: torch.Tensor, alpha: float) -> torch.Tensor:
+    """Geodesic interpolation ``R_0 exp(alpha log(R_0^T R_1))`` of ``(..., 3, 3)`` rotations."""
+    step = rotmat_to_axis_angle(start.transpose(-1, -2) @ end)
+    return start @ axis_angle_to_rotmat(alpha * step)
+
+
+def flip_all_limbs(body, rotmats: torch.Tensor, betas: torch.Tensor) -> torch.Tensor:
+    """Every limb bone of :data:`LIMB_BONES` mirrored in depth, one after the other."""
+    parents = [int(p) for p in body.parents.tolist()]
+    for bone in LIMB_BONES:
+        joints = body(pose=rotmats, betas=betas, pose_type="rotmat").joints
+        rotmats = flip_bone_depth(rotmats, joints, parents, bone)
+    return rotmats
+
+
+class Scene:
+    """One seed's held-out frames with what the measurements need."""
+
+    def __init__(self, body, layout, data_config: SyntheticConfig, grouping: str,
+                 resolution: int, blur: float):
+        data = make_synthetic_benchmark(data_config, body, layout)
+        test = data.indices("test")
+        self.images, self.joints = data.images[test], data.joints3d[test]
+        self.keypoints, self.confidence = data.keypoints[test], data.confidence[test]
+        self.group = data.groups(grouping)[test]
+        self.masks = data.masks[test][:, None]
+        self.rotmats = axis_angle_to_rotmat(data.pose[test])
+        self.betas = data.betas[test].to(self.images.dtype)
+        self.camera = data.camera[test].to(self.images.dtype)
+        self.extrinsics = data.extrinsics[test][:, :3, :3] if grouping == "instant" else None
+        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
+        self.mapper = TextureMapper(body.faces, atlas)
+        self.face_uv = torch.from_numpy(layout.uv[layout.uv_faces]).to(self.images.dtype)
+        size = 2 * math.ceil(2 * blur) + 1
+        self.blurred = kornia.filters.gaussian_blur2d(self.images, (size, size), (blur, blur))
+        self.body = body
+
+    def maps(self, rotmats: torch.Tensor, betas: torch.Tensor, camera: torch.Tensor):
+        with torch.no_grad():
+            out = self.body(pose=rotmats, betas=betas, pose_type="rotmat")
+            cam = WeakPerspectiveCamera.from_vector(camera)
+            return out, cam, self.mapper(self.blurred, out.vertices, cam,
+                                         person_mask=self.masks)
+
+    def terms(self, rotmats: torch.Tensor, betas: torch.Tensor,
+              camera: torch.Tensor) -> dict[str, float]:
+        """PA-MPJPE and the loss terms at the given parameters."""
+        out, cam, maps = self.maps(rotmats, betas, camera)
+        with torch.no_grad():
+            total, weight = consensus_of_others(maps.texture, maps.visibility, self.group)
+            reprojection = texture_reprojection_error(
+                self.blurred, self.masks, out.vertices, cam, self.mapper.faces, self.face_uv,
+                total, weight)
+            return {
+                "pa_mpjpe": float(pa_mpjpe(out.joints, self.joints)),
+                "keypoints": float(keypoint_loss(cam.project(out.joints), self.keypoints,
+                                                 self.confidence)),
+                "texture": float(texture_consistency_loss(maps.texture, maps.visibility,
+                                                          self.group)),
+                "reprojection": float(reprojection.mean()),
+                "covisible": covisible_share(maps.visibility, self.group),
+            }
+
+
+def depth_share_of_gradient(scene: Scene, rotmats, betas, camera, visibility) -> float:
+    """``|dL/dz| / |dL/dvertices|`` of the paper's texture term (visibility held)."""
+    with torch.no_grad():
+        vertices = scene.body(pose=rotmats, betas=betas, pose_type="rotmat").vertices
+    vertices = vertices.clone().requires_grad_(True)
+    texture = sample_texture(scene.mapper, scene.blurred, vertices,
+                             WeakPerspectiveCamera.from_vector(camera))
+    texture_consistency_loss(texture, visibility, scene.group).backward()
+    grad = vertices.grad
+    return float(grad[..., 2].norm() / grad.norm().clamp_min(1e-30))
+
+
+def fit_a(scene: Scene, config: DemoConfig, seed: int, steps: int):
+    real = real_pose_pool(scene.body.num_betas, config.real_poses, seed, config.data.beta_std)
+    fit = replace(config.fit, steps=steps, weights=RUNS["a"][1])
+    result = fit_frames(scene.body, scene.images, scene.keypoints, scene.confidence,
+                        scene.group, list(range(scene.body.num_joints)), config=fit,
+                        mapper=scene.mapper, real=real, person_mask=scene.masks,
+                        generator=torch.Generator().manual_seed(seed))
+    return rot6d_to_rotmat(result.rot6d), result.betas, result.camera
+
+
+def measure_seed(body, layout, config: DemoConfig, seed: int, steps: int) -> dict:
+    data_config = replace(config.data, seed=config.data.seed + 1000 * seed)
+    clips = Scene(body, layout, data_config, "clip", config.texture_resolution,
+                  config.fit.texture_blur)
+    truth = (clips.rotmats, clips.betas, clips.camera)
+    rotmats, betas, camera = fit_a(clips, config, seed, steps)
+    with torch.no_grad():
+        fitted_joints = body(pose=rotmats, betas=betas, pose_type="rotmat").joints
+    report = {"errors_of_a": error_components(fitted_joints, clips.joints)}
+
+    _, _, true_maps = clips.maps(*truth)
+    flipped = flip_all_limbs(body, clips.rotmats, clips.betas)
+    _, _, flip_maps = clips.maps(flipped, clips.betas, clips.camera)
+    seen = true_maps.visibility > 0.5
+    report["depth_flip_of_every_limb"] = {
+        "mean_texture_change": float(
+            (true_maps.texture - flip_maps.texture).abs().mean(1, keepdim=True)[seen].mean()),
+        "visibility_changed_share": float(
+            (seen != (flip_maps.visibility > 0.5)).sum() / seen.sum()),
+        "depth_share_of_gradient": depth_share_of_gradient(clips, *truth, true_maps.visibility),
+    }
+
+    views = replace(multiview_config().data, seed=data_config.seed)
+    multi = Scene(body, layout, views, "instant", config.texture_resolution,
+                  config.fit.texture_blur)
+    report["covisible"] = {
+        "clips_truth": covisible_share(true_maps.visibility, clips.group),
+        "clips_fit_a": clips.terms(rotmats, betas, camera)["covisible"],
+        "multiview_truth": covisible_share(
+            multi.maps(multi.rotmats, multi.betas, multi.camera)[2].visibility, multi.group),
+    }
+    path = []
+    for alpha in ALPHAS:
+        point = (interpolate_rotations(rotmats, clips.rotmats, alpha),
+                 betas + alpha * (clips.betas - betas), camera + alpha * (clips.camera - camera))
+        path.append({"alpha": alpha, **clips.terms(*point)})
+    report["path_a_to_truth"] = path
+    return report
+
+
+def format_report(reports: list[dict]) -> str:
+    lines = ["1. joint errors of (a), camera frame, pelvis-centred (RMS, mm)",
+             "seed  x      y      z      share of squared error in depth"]
+    for seed, r in enumerate(reports):
+        e = r["errors_of_a"]
+        lines.append(f"{seed:<5} {e['x_mm']:<6.1f} {e['y_mm']:<6.1f} {e['z_mm']:<6.1f} "
+                     f"{100 * e['depth_share']:.0f}%")
+    lines += ["", "2. every limb mirrored in depth at the true poses",
+              "seed  mean |change of A| (visible texels)  V changed (share of visible)  "
+              "depth share of the texture gradient"]
+    for seed, r in enumerate(reports):
+        d = r["depth_flip_of_every_limb"]
+        lines.append(f"{seed:<5} {d['mean_texture_change']:<37.4f} "
+                     f"{100 * d['visibility_changed_share']:<28.0f}% "
+                     f"{d['depth_share_of_gradient']:.1e}")
+    lines += ["", "3. co-visible share of a frame's visible texels, mean over pairs",
+              "seed  clips, truth  clips, fits of (a)  4 views, truth"]
+    for seed, r in enumerate(reports):
+        c = r["covisible"]
+        lines.append(f"{seed:<5} {100 * c['clips_truth']:<12.0f}% "
+                     f"{100 * c['clips_fit_a']:<17.0f}% {100 * c['multiview_truth']:.0f}%")
+    lines += ["", "4. from the fits of (a) (alpha 0) to the truth (alpha 1)",
+              "seed  alpha  PA-MPJPE  keypoints  texture (paper)  reprojection  co-visible"]
+    for seed, r in enumerate(reports):
+        for p in r["path_a_to_truth"]:
+            lines.append(f"{seed:<5} {p['alpha']:<6.2f} {p['pa_mpjpe']:<9.1f} "
+                         f"{p['keypoints']:<10.5f} {p['texture']:<16.4f} "
+                         f"{p['reprojection']:<13.4f} {100 * p['covisible']:.0f}%")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=3, help="validation seeds")
+    parser.add_argument("--steps", type=int, default=100, help="fitting steps of (a)")
+    parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
+    parser.add_argument("--out", default="benchmarks/results/texture_signal")
+    parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
+    args = parser.parse_args(argv)
+    if args.seeds < 1 or args.steps < 1:
+        parser.error(f"--seeds and --steps: expected >= 1, got {args.seeds} and {args.steps}")
+    torch.set_num_threads(1)
+    body, layout, name = load_body(args.body)
+    config = DemoConfig()
+    config.data = replace(config.data, seed=VALIDATION_SEED)
+    if args.quick:
+        config.data = replace(config.data, test_subjects=1, clips_per_subject=1,
+                              frames_per_clip=3, image_size=32, texture_resolution=32)
+        config.texture_resolution, config.real_poses = 16, 64
+        config.fit = replace(config.fit, discriminator_warmup=2, real_batch=16)
+    print(f"cpu: {cpu_name()}; body: {name}; validation seeds "
+          f"{[VALIDATION_SEED + 1000 * s for s in range(args.seeds)]}; (a) fitted "
+          f"{args.steps} steps")
+    start = time.process_time()
+    reports = [measure_seed(body, layout, config, seed, args.steps)
+               for seed in range(args.seeds)]
+    print(format_report(reports))
+    print(f"CPU time {time.process_time() - start:.0f} s")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "texture_signal.json").write_text(json.dumps(
+        {"body": name, "cpu": cpu_name(), "steps": args.steps, "seeds": reports}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
