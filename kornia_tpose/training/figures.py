@@ -47,18 +47,19 @@ def draw_loss_curves(
         cv2.putText(panel, f"run {run}", (left, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
         logs = {}
         for name, values in terms.items():
-            values = np.asarray(values, np.float64)
+            values = np.asarray(values, np.float64)  # NaN: the term did not run that step
             positive = values[values > 0]
             if len(values) > 1 and positive.size:
                 logs[name] = np.log10(np.maximum(values, positive.min()))
         if logs:
-            low = min(float(v.min()) for v in logs.values())
-            high = max(float(v.max()) for v in logs.values())
+            low = min(float(np.nanmin(v)) for v in logs.values())
+            high = max(float(np.nanmax(v)) for v in logs.values())
             high = high if high > low else low + 1.0
             for i, (name, values) in enumerate(sorted(logs.items())):
                 steps = np.linspace(left, right, len(values))
                 ys = bottom - (values - low) / (high - low) * (bottom - top)
-                pts = np.stack([steps, ys], -1).round().astype(np.int32)
+                ran = np.isfinite(ys)
+                pts = np.stack([steps[ran], ys[ran]], -1).round().astype(np.int32)
                 colour = _COLOURS[i % len(_COLOURS)]
                 cv2.polylines(panel, [pts], False, colour, 1, cv2.LINE_AA)
                 cv2.putText(panel, name, (left + 5, top + 15 + 14 * i), cv2.FONT_HERSHEY_SIMPLEX,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import kornia
 import torch
@@ -87,6 +87,9 @@ class FitConfig:
             moments are then reset.
         depth_search_step: the step of the search (``0`` searches from the start).
         depth_search_rounds: passes over the limb bones.
+        texture_start: the step from which the texture term counts (before it, the
+            fit runs the other terms only, so that texture consistency starts from
+            poses that already fit the keypoints); ``0`` counts it from the start.
     """
 
     steps: int = 150
@@ -102,6 +105,14 @@ class FitConfig:
     depth_search: bool = False
     depth_search_step: int = 50
     depth_search_rounds: int = 2
+    texture_start: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "visibility_every", "discriminator_warmup", "real_batch",
+                     "depth_search_step", "depth_search_rounds", "texture_start"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"FitConfig.{name}: expected an integer >= 0, got {value!r}")
 
 
 @dataclass
@@ -112,7 +123,9 @@ class FitResult:
         rot6d: ``(B, J, 6)`` fitted rotations (interleaved 6D, root first).
         betas: ``(B, K)`` fitted shapes.
         camera: ``(B, 3)`` fitted weak-perspective cameras ``(s, tx, ty)``.
-        history: every logged term per step (``"total"`` included).
+        history: every logged term, one value per step (``"total"`` included; NaN on
+            the steps where a term did not run, e.g. texture before
+            :attr:`FitConfig.texture_start`).
     """
 
     rot6d: torch.Tensor
@@ -283,11 +296,14 @@ def fit_frames(
     if config.depth_search and w.texture > 0 and face_uv is None:
         raise ValueError("face_uv: required by the depth search when config.weights.texture "
                          "> 0, got None")
-    criterion = TexturePoseLoss(w, modules={
+    modules = {
         "texture": TextureConsistencyLoss(penalty=config.texture_penalty,
                                           photometric=config.photometric),
         "joints3d": Joints3dLoss(root=0),
-    })
+    }
+    criterion = TexturePoseLoss(w, modules=modules)
+    # the steps before config.texture_start run without the texture term
+    early = TexturePoseLoss(replace(w, texture=0.0), modules=modules)
     generator = torch.Generator().manual_seed(0) if generator is None else generator
     dtype = images.dtype
     if init is None:
@@ -348,14 +364,15 @@ def fit_frames(
                 inputs.extrinsics_rotation = extrinsics
             if disc is not None:
                 inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
-            if w.texture > 0:
-                if step % max(config.visibility_every, 1) == 0:
+            texture_on = w.texture > 0 and step >= config.texture_start
+            if texture_on:
+                if (step - config.texture_start) % max(config.visibility_every, 1) == 0:
                     maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
                     texture, visibility = maps.texture, maps.visibility
                 else:
                     texture = sample_texture(mapper, blurred, out.vertices, cam)
                 inputs.texture, inputs.visibility = texture, visibility
-            result = criterion(inputs)
+            result = criterion(inputs) if texture_on or w.texture == 0 else early(inputs)
         terms, total = result.terms, result.total
         optimiser.zero_grad(set_to_none=True)
         total.backward()
@@ -365,8 +382,8 @@ def fit_frames(
                                generator, config.real_batch)
         logged = {name: float(value.detach()) for name, value in terms.items()}
         logged["total"] = float(total.detach())
-        for name, value in logged.items():
-            history.setdefault(name, []).append(value)
+        for name in logged.keys() | history.keys():  # NaN: the term did not run that step
+            history.setdefault(name, [math.nan] * step).append(logged.get(name, math.nan))
         with torch.no_grad():  # stop at the first non-finite step, naming the frames
             finite = torch.cat([rot6d.flatten(1), betas.flatten(1), camera.flatten(1)],
                                1).isfinite().all(1)

@@ -85,3 +85,42 @@ def test_the_visibility_is_recomputed_every_visibility_every_steps(
         return mapper(images, verts, WeakPerspectiveCamera.from_vector(camera)).visibility
 
     assert not torch.equal(visibility(*init), visibility(two.rot6d, two.betas, two.camera))
+
+
+def test_texture_start_runs_the_first_steps_without_the_texture_term(
+        tiny_benchmark, synthetic_body_and_layout, synthetic_paths):
+    """Before ``texture_start`` the fit is the fit without texture, step for step; from it
+    on, the texture term counts, with a visibility computed at that step: its first value
+    equals that of a run started there with texture from step 0."""
+    body, _ = synthetic_body_and_layout
+    images, kp, conf, group, _ = _frames(tiny_benchmark)
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 16)
+    joints = list(range(24))
+    init = initial_parameters(body, kp, conf, joints)
+
+    def run(steps, weights, start=0, init=init):
+        config = FitConfig(steps=steps, lr=0.05, visibility_every=4, texture_start=start,
+                           weights=weights)
+        return fit_frames(body, images, kp, conf, group, joints, config=config, mapper=mapper,
+                          init=init)
+
+    with_texture = LossWeights(keypoints=1.0, texture=1.0)
+    late = run(4, with_texture, start=2)
+    plain = run(2, LossWeights(keypoints=1.0))
+    assert late.history["keypoints"][:2] == plain.history["keypoints"]
+    fresh = run(1, with_texture, init=(plain.rot6d, plain.betas, plain.camera))
+    assert abs(late.history["texture"][2] - fresh.history["texture"][0]) < 1e-6
+    assert fresh.history["texture"][0] > 1e-3
+    # from step 0 the texture term changes the first steps: the check has power
+    early = run(2, with_texture)
+    assert early.history["keypoints"][1] != plain.history["keypoints"][1]
+
+
+def test_fit_config_refuses_negative_counts():
+    import pytest
+
+    for name in ("steps", "texture_start", "visibility_every"):
+        with pytest.raises(ValueError, match=f"FitConfig.{name}"):
+            FitConfig(**{name: -1})
+    with pytest.raises(ValueError, match="FitConfig.steps"):
+        FitConfig(steps=2.5)
