@@ -33,14 +33,13 @@ import math
 import platform
 import resource
 import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import kornia
 import numpy as np
 import torch
 
+from benchmarks.common import no_denormals, timed
 from kornia_tpose.body.synthetic import synthetic_smpl, synthetic_uv
 from kornia_tpose.geometry import WeakPerspectiveCamera
 from kornia_tpose.losses import (
@@ -52,10 +51,6 @@ from kornia_tpose.losses import (
 )
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
 from kornia_tpose.texture import TextureMapper, UVAtlas
-
-
-def no_denormals(x: torch.Tensor) -> torch.Tensor:
-    return torch.where(x.abs() < 1e-9, torch.zeros_like(x), x)
 
 
 def make_inputs(batch: int, group_size: int, size: int, device: torch.device, seed: int):
@@ -75,16 +70,6 @@ def make_inputs(batch: int, group_size: int, size: int, device: torch.device, se
     tensors = [no_denormals(x).to(device) for x in (pose, betas, cam, images, keypoints,
                                                     confidence)]
     return (*tensors, groups.to(device))
-
-
-def timed(fn: Callable[[], None], device: torch.device) -> float:
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    start = time.perf_counter()
-    fn()
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    return time.perf_counter() - start
 
 
 def main() -> None:
@@ -193,7 +178,7 @@ def main() -> None:
         for name, fn in parts.items():
             if name == "texture_loss_naive_peer" and repeat >= args.peer_repeats:
                 continue
-            times[name].append(timed(fn, device))
+            times[name].append(timed(fn, device=device))
 
     def summary(values: list[float]) -> dict[str, float]:
         return {"median_s": statistics.median(values), "min_s": min(values),

@@ -23,13 +23,13 @@ import json
 import platform
 import resource
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 import trimesh
 
+from benchmarks.common import timed
 from kornia_tpose.geometry import WeakPerspectiveCamera, axis_angle_to_rotmat
 from kornia_tpose.render import rasterize
 
@@ -92,12 +92,6 @@ def open3d_views(screen: np.ndarray, faces: np.ndarray, size: int) -> list[np.nd
         scene.add_triangles(o3d.core.Tensor(view), o3d.core.Tensor(tri))
         ids.append(scene.cast_rays(o3d.core.Tensor(rays))["primitive_ids"].numpy())
     return ids
-
-
-def timed(fn, *args) -> float:
-    start = time.perf_counter()
-    fn(*args)
-    return time.perf_counter() - start
 
 
 def main() -> None:

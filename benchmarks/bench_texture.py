@@ -32,7 +32,6 @@ import math
 import platform
 import resource
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +39,7 @@ import torch
 import torch.nn.functional as F
 import trimesh
 
+from benchmarks.common import no_denormals, timed
 from kornia_tpose.body.synthetic import synthetic_smpl, synthetic_uv
 from kornia_tpose.geometry import (
     WeakPerspectiveCamera,
@@ -70,10 +70,6 @@ def smpl_size_mesh(views: int, seed: int):
     new_uv, new_uv_faces = trimesh.remesh.subdivide(uv, uv_faces, face_index=split)
     vertices = torch.from_numpy(np.stack(out)).float()
     return vertices, torch.from_numpy(f).long(), new_uv, new_uv_faces
-
-
-def flush_denormals(x: torch.Tensor) -> torch.Tensor:
-    return torch.where(x.abs() < 1e-9, torch.zeros_like(x), x)
 
 
 def ours(images, vertices, faces, camera, atlas):
@@ -111,12 +107,6 @@ def peer(images, vertices, faces, camera, atlas, size):
     return visible
 
 
-def timed(fn, *args):
-    start = time.perf_counter()
-    fn(*args)
-    return time.perf_counter() - start
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--views", type=int, default=64)
@@ -132,12 +122,12 @@ def main() -> None:
     vertices, faces, uv, uv_faces = smpl_size_mesh(args.views, args.seed)
     atlas = UVAtlas.from_arrays(uv, uv_faces, args.resolution, faces=faces.numpy())
     g = torch.Generator().manual_seed(args.seed)
-    images = flush_denormals(torch.rand(args.views, 3, args.size, args.size, generator=g))
+    images = no_denormals(torch.rand(args.views, 3, args.size, args.size, generator=g))
     rot = axis_angle_to_rotmat(0.2 * torch.randn(args.views, 3, generator=g))
     camera = WeakPerspectiveCamera(
-        flush_denormals(0.85 + 0.1 * torch.rand(args.views, generator=g)),
-        flush_denormals(0.05 * torch.randn(args.views, 2, generator=g)),
-        flush_denormals(rot),
+        no_denormals(0.85 + 0.1 * torch.rand(args.views, generator=g)),
+        no_denormals(0.05 * torch.randn(args.views, 2, generator=g)),
+        no_denormals(rot),
     )
     print(f"mesh: {vertices.shape[1]} vertices, {faces.shape[0]} faces; "
           f"{int(atlas.valid.sum())} valid texels at R={args.resolution}; "
