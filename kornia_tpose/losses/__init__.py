@@ -7,8 +7,6 @@ Each loss is a function plus a thin :class:`torch.nn.Module` holding its options
 from kornia_tpose.losses.adversarial import (
     LSGANDiscriminatorLoss,
     LSGANGeneratorLoss,
-    RealPoseSampler,
-    RealSamples,
     lsgan_discriminator_loss,
     lsgan_generator_loss,
 )
@@ -64,8 +62,6 @@ __all__ = [
     "PENALTIES",
     "PairMode",
     "Penalty",
-    "RealPoseSampler",
-    "RealSamples",
     "SMPLParameterLoss",
     "ShapeConsistencyLoss",
     "ShapePriorLoss",

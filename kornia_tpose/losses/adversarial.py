@@ -1,37 +1,26 @@
-"""The adversarial pose and shape prior of HMR (paper §3.4, Eq. 4): LSGAN losses and real samples.
+"""The adversarial pose and shape prior of HMR (paper §3.4, Eq. 4): the LSGAN losses.
 
 The discriminator network itself is
 :class:`kornia_tpose.models.discriminator.PoseShapeDiscriminator`; the losses here
 take its ``(B, D)`` score tensors (``D = 23 + 1 + 1``: one score per joint, the full
-pose, the shape), one least-squares GAN term per column.
+pose, the shape), one least-squares GAN term per column. The real samples come from
+:class:`kornia_tpose.training.real_poses.RealPoseSampler`.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
-from pathlib import Path
-
-import numpy as np
 import torch
 from torch import nn
 
-from kornia_tpose.body.pose import POSE_TYPES, PoseType, pose_to_rotmat
 from kornia_tpose.core.check import (
-    ShapeError,
-    check_choice,
     check_floating,
     check_same_device,
     check_shape,
 )
-from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = [
     "LSGANDiscriminatorLoss",
     "LSGANGeneratorLoss",
-    "RealPoseSampler",
-    "RealSamples",
     "lsgan_discriminator_loss",
     "lsgan_generator_loss",
 ]
@@ -103,199 +92,3 @@ class LSGANDiscriminatorLoss(nn.Module):
     def forward(self, real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_discriminator_loss`."""
         return lsgan_discriminator_loss(real_scores, fake_scores)
-
-
-@dataclass
-class RealSamples:
-    """A batch of real poses and shapes for the discriminator.
-
-    Attributes:
-        rotmats: ``(B, J, 3, 3)`` rotations relative to the parent of the non-root
-            joints (23 for SMPL), what
-            :class:`~kornia_tpose.models.discriminator.PoseShapeDiscriminator` takes.
-        betas: ``(B, K)`` shape coefficients, or ``None`` when the source has none.
-    """
-
-    rotmats: torch.Tensor
-    betas: torch.Tensor | None
-
-
-class RealPoseSampler:
-    """Draw real poses (and shapes) uniformly, with replacement, from a fixed pool.
-
-    The pool holds poses of **all** the body's joints, the global orientation first
-    (``(M, J, 3)`` axis-angle, ``(M, J, 3, 3)`` rotation matrices or ``(M, J, 6)``
-    6D, named by ``pose_type``; flat ``(M, J * 3)`` also works, e.g. the 72 values of
-    SMPL's pose vector); the global orientation is dropped (``has_root=True``) since
-    the discriminator scores relative rotations only. The pool stays in its compact
-    representation and is converted per drawn batch.
-
-    Build it from tensors (the constructor), from a dataset of dict-like items
-    (:meth:`from_dataset`) or from a ``.npz`` / ``.pt`` file (:meth:`from_file`).
-
-    Args:
-        pose: the pool of poses, see above.
-        betas: ``(M, K)`` shapes, or ``None``.
-        pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
-        num_joints: ``J``, the number of rotations per pose in ``pose`` (24 for SMPL).
-        has_root: whether the first rotation is the global orientation (dropped).
-        rot6d_layout: the 6D layout when ``pose_type="rot6d"``.
-
-    Example:
-        >>> import torch
-        >>> sampler = RealPoseSampler(torch.zeros(100, 72), torch.zeros(100, 10))
-        >>> real = sampler.sample(8, generator=torch.Generator().manual_seed(0))
-        >>> real.rotmats.shape, real.betas.shape
-        (torch.Size([8, 23, 3, 3]), torch.Size([8, 10]))
-    """
-
-    def __init__(
-        self,
-        pose: torch.Tensor,
-        betas: torch.Tensor | None = None,
-        *,
-        pose_type: PoseType = "axis_angle",
-        num_joints: int = 24,
-        has_root: bool = True,
-        rot6d_layout: Rot6dLayout = "interleaved",
-    ) -> None:
-        check_floating(pose, "pose")
-        check_choice(pose_type, POSE_TYPES, "pose_type")
-        width = {"axis_angle": (3,), "rotmat": (3, 3), "rot6d": (6,)}[pose_type]
-        per_pose = tuple(pose.shape[1:])
-        if per_pose not in ((num_joints, *width), (num_joints * math.prod(width),)):
-            raise ShapeError(
-                f"pose: expected shape (M, {num_joints}, {', '.join(map(str, width))}) or "
-                f"(M, {num_joints * math.prod(width)}) for pose_type={pose_type!r}, "
-                f"got {tuple(pose.shape)}"
-            )
-        if pose.shape[0] == 0:
-            raise ValueError("pose: expected at least one pose in the pool, got 0")
-        pose = pose.reshape(pose.shape[0], num_joints, *width)
-        if betas is not None:
-            check_floating(betas, "betas")
-            check_shape(betas, ["M", "K"], "betas", {"M": pose.shape[0]})
-        self.pose = pose[:, 1:] if has_root else pose
-        self.betas = betas
-        self.pose_type = pose_type
-        self.rot6d_layout = rot6d_layout
-
-    def __len__(self) -> int:
-        return self.pose.shape[0]
-
-    @property
-    def num_joints(self) -> int:
-        """The number of relative rotations per drawn pose (23 for SMPL)."""
-        return self.pose.shape[1]
-
-    def sample(
-        self,
-        batch_size: int,
-        *,
-        generator: torch.Generator | None = None,
-        device: torch.device | str | None = None,
-        dtype: torch.dtype = torch.float32,
-    ) -> RealSamples:
-        """Draw ``batch_size`` pool entries uniformly with replacement.
-
-        Args:
-            batch_size: the number of samples.
-            generator: an optional CPU ``torch.Generator`` for reproducible draws.
-            device: the device of the result (the pool's when ``None``).
-            dtype: the floating dtype of the result.
-
-        Returns:
-            :class:`RealSamples`.
-        """
-        if batch_size < 0:
-            raise ValueError(f"batch_size: expected a non-negative integer, got {batch_size}")
-        index = torch.randint(len(self), (batch_size,), generator=generator)
-        pose = self.pose[index.to(self.pose.device)]
-        rotmats = pose_to_rotmat(
-            pose, self.pose_type, self.num_joints, "pose", self.rot6d_layout
-        ).to(device=device or self.pose.device, dtype=dtype)
-        betas = None
-        if self.betas is not None:
-            betas = self.betas[index.to(self.betas.device)]
-            betas = betas.to(device=device or self.betas.device, dtype=dtype)
-        return RealSamples(rotmats, betas)
-
-    @classmethod
-    def from_dataset(
-        cls,
-        dataset: Iterable[Mapping[str, object]],
-        *,
-        pose_key: str = "pose",
-        betas_key: str | None = "betas",
-        pose_type: PoseType = "axis_angle",
-        num_joints: int = 24,
-        has_root: bool = True,
-        rot6d_layout: Rot6dLayout = "interleaved",
-    ) -> RealPoseSampler:
-        """Collect the pool from a dataset whose items are mappings (one pose each).
-
-        Each item's ``pose_key`` (and ``betas_key`` unless ``None``) is a tensor or
-        array of one pose (``(J, 3)``, ``(J * 3,)``, ...) and one shape ``(K,)``.
-        """
-        poses, shapes = [], []
-        for k, item in enumerate(dataset):
-            if pose_key not in item:
-                raise KeyError(f"dataset: item {k} has no {pose_key!r} (pose_key)")
-            poses.append(torch.as_tensor(np.asarray(item[pose_key]), dtype=torch.float32))
-            if betas_key is not None:
-                if betas_key not in item:
-                    raise KeyError(f"dataset: item {k} has no {betas_key!r} (betas_key)")
-                shapes.append(torch.as_tensor(np.asarray(item[betas_key]), dtype=torch.float32))
-        if not poses:
-            raise ValueError("dataset: expected at least one item, got none")
-        pose = torch.stack(poses)
-        betas = torch.stack(shapes) if shapes else None
-        return cls(
-            pose,
-            betas,
-            pose_type=pose_type,
-            num_joints=num_joints,
-            has_root=has_root,
-            rot6d_layout=rot6d_layout,
-        )
-
-    @classmethod
-    def from_file(
-        cls,
-        path: str | Path,
-        *,
-        pose_key: str = "pose",
-        betas_key: str | None = "betas",
-        pose_type: PoseType = "axis_angle",
-        num_joints: int = 24,
-        has_root: bool = True,
-        rot6d_layout: Rot6dLayout = "interleaved",
-    ) -> RealPoseSampler:
-        """Load the pool from a ``.npz`` (numpy) or ``.pt`` (a dict of tensors) file.
-
-        ``pose_key`` holds ``(M, ...)`` poses and ``betas_key`` ``(M, K)`` shapes
-        (``None`` to load rotations only). For SPIN's ``cmu_mosh.npz`` pass
-        ``betas_key="shape"``.
-        """
-        path = Path(path)
-        if path.suffix == ".npz":
-            with np.load(path) as data:
-                arrays = {k: torch.from_numpy(np.asarray(data[k])) for k in data.files}
-        elif path.suffix == ".pt":
-            arrays = torch.load(path, map_location="cpu", weights_only=True)
-            if not isinstance(arrays, Mapping):
-                raise ValueError(f"path: expected {path} to hold a dict of tensors")
-        else:
-            raise ValueError(f"path: expected a .npz or .pt file, got {path}")
-        for key in (pose_key, betas_key):
-            if key is not None and key not in arrays:
-                raise KeyError(f"path: {path} has no {key!r}; it holds {sorted(arrays)}")
-        betas = None if betas_key is None else torch.as_tensor(arrays[betas_key]).float()
-        return cls(
-            torch.as_tensor(arrays[pose_key]).float(),
-            betas,
-            pose_type=pose_type,
-            num_joints=num_joints,
-            has_root=has_root,
-            rot6d_layout=rot6d_layout,
-        )

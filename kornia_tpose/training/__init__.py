@@ -9,6 +9,7 @@ TexturePoseModule``), so that the rest of this package works without it.
 from kornia_tpose.training.dataset import PoseBatch, PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.motion import generate_clip, random_poses
+from kornia_tpose.training.real_poses import RealPoseSampler, RealSamples
 from kornia_tpose.training.sampler import GroupBatchSampler
 from kornia_tpose.training.synthetic_data import (
     SyntheticBenchmark,
@@ -22,6 +23,8 @@ __all__ = [
     "GroupBatchSampler",
     "PoseBatch",
     "PoseSample",
+    "RealPoseSampler",
+    "RealSamples",
     "SampleListDataset",
     "SyntheticBenchmark",
     "SyntheticConfig",

@@ -11,11 +11,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.losses.adversarial import (
-    RealPoseSampler,
-    lsgan_discriminator_loss,
-    lsgan_generator_loss,
-)
+from kornia_tpose.losses.adversarial import lsgan_discriminator_loss, lsgan_generator_loss
+from kornia_tpose.training.real_poses import RealPoseSampler
 
 __all__ = ["generator_term", "discriminator_step"]
 

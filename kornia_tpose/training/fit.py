@@ -35,7 +35,6 @@ from kornia_tpose.geometry.rotations import (
     rot6d_to_rotmat,
     rotmat_to_rot6d,
 )
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
@@ -47,6 +46,7 @@ from kornia_tpose.training.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
+from kornia_tpose.training.real_poses import RealPoseSampler
 
 __all__ = [
     "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",

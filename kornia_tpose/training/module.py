@@ -26,7 +26,6 @@ from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_range, value_checks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
@@ -35,6 +34,7 @@ from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.dataset import PoseBatch
+from kornia_tpose.training.real_poses import RealPoseSampler
 
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 

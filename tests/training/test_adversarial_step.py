@@ -3,9 +3,9 @@
 import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
 from kornia_tpose.training.adversarial import discriminator_step, generator_term
+from kornia_tpose.training.real_poses import RealPoseSampler
 
 
 def _setup(seed=0):

@@ -9,8 +9,8 @@ from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.training.depth_ambiguity import (
-    consensus_of_others,
     LIMB_BONES,
+    consensus_of_others,
     flip_bone_depth,
     global_rotations,
     resolve_depth_ambiguities,

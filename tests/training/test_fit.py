@@ -6,7 +6,6 @@ import torch
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.losses.adversarial import RealPoseSampler
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics import mpjpe
 from kornia_tpose.texture import TextureMapper
@@ -18,6 +17,7 @@ from kornia_tpose.training.fit import (
     sample_texture,
 )
 from kornia_tpose.training.motion import random_poses
+from kornia_tpose.training.real_poses import RealPoseSampler
 
 
 def test_fit_scale_translation_matches_lstsq():

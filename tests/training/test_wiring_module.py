@@ -22,13 +22,13 @@ from kornia_tpose.geometry.rotations import (  # noqa: E402
     rot6d_to_rotmat,
     rotmat_to_rot6d,
 )
-from kornia_tpose.losses.adversarial import RealPoseSampler  # noqa: E402
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
 from kornia_tpose.models import PoseShapeDiscriminator  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
 from kornia_tpose.training.dataset import collate_samples  # noqa: E402
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
 from kornia_tpose.training.motion import random_poses  # noqa: E402
+from kornia_tpose.training.real_poses import RealPoseSampler  # noqa: E402
 
 
 def _weights(**on):

@@ -1,0 +1,57 @@
+"""RealPoseSampler: the real-sample pool of the adversarial prior."""
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_tpose.core.check import ShapeError
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.training.real_poses import RealPoseSampler
+
+
+@pytest.mark.parametrize("pose_type", ["axis_angle", "rotmat", "rot6d"])
+def test_sampler_drops_root_and_converts(pose_type):
+    aa = 0.5 * torch.randn(30, 24, 3, dtype=torch.float64)
+    rot = axis_angle_to_rotmat(aa)
+    pose = {"axis_angle": aa.reshape(30, 72), "rotmat": rot,
+            "rot6d": rot[..., :2].reshape(30, 24, 6)}[pose_type]
+    sampler = RealPoseSampler(pose, pose_type=pose_type)
+    assert len(sampler) == 30 and sampler.num_joints == 23
+    gen = torch.Generator().manual_seed(3)
+    out = sampler.sample(5, generator=gen, dtype=torch.float64)
+    index = torch.randint(30, (5,), generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(out.rotmats, rot[index, 1:])
+    assert out.betas is None
+
+
+def test_sampler_sources_agree(tmp_path):
+    pose = 0.4 * torch.randn(12, 72)
+    betas = torch.randn(12, 10)
+    np.savez(tmp_path / "mosh.npz", pose=pose.numpy(), shape=betas.numpy())
+    torch.save({"pose": pose, "betas": betas}, tmp_path / "poses.pt")
+    dataset = [{"pose": pose[k].numpy(), "betas": betas[k]} for k in range(12)]
+    samplers = [
+        RealPoseSampler(pose, betas),
+        RealPoseSampler.from_file(tmp_path / "mosh.npz", betas_key="shape"),
+        RealPoseSampler.from_file(tmp_path / "poses.pt"),
+        RealPoseSampler.from_dataset(dataset),
+    ]
+    draws = [s.sample(6, generator=torch.Generator().manual_seed(9)) for s in samplers]
+    for d in draws[1:]:
+        torch.testing.assert_close(d.rotmats, draws[0].rotmats)
+        torch.testing.assert_close(d.betas, draws[0].betas)
+    with pytest.raises(KeyError, match="betas"):
+        RealPoseSampler.from_file(tmp_path / "mosh.npz")
+    with pytest.raises(ValueError, match="path"):
+        RealPoseSampler.from_file(tmp_path / "poses.txt")
+
+
+def test_sampler_bad_input():
+    with pytest.raises(ShapeError, match="pose"):
+        RealPoseSampler(torch.zeros(5, 70))
+    with pytest.raises(ValueError, match="pose"):
+        RealPoseSampler(torch.zeros(0, 72))
+    with pytest.raises(ShapeError, match="betas"):
+        RealPoseSampler(torch.zeros(5, 72), torch.zeros(4, 10))
+    with pytest.raises(ValueError, match="pose_type"):
+        RealPoseSampler(torch.zeros(5, 72), pose_type="quaternion")
