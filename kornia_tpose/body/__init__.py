@@ -18,9 +18,11 @@ from kornia_tpose.body.joints import (
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.parts import PART_NAMES, part_labels_from_weights
 from kornia_tpose.body.pose import POSE_TYPES, PoseType, pose_to_rotmat
+from kornia_tpose.body.protocol import BodyModel, check_body_model
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
 
 __all__ = [
+    "BodyModel",
     "BodyOutput",
     "H36M17_JOINT_NAMES",
     "H36M_TO_LSP14",
@@ -34,6 +36,7 @@ __all__ = [
     "SMPL_TO_LSP14",
     "UnsafePickleError",
     "convert_pkl_to_npz",
+    "check_body_model",
     "h36m_regressor_from_smpl",
     "h36m_to_lsp14",
     "load_joint_regressor",

@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from kornia_tpose.body.protocol import BodyModel, check_body_model
 from kornia_tpose.core.check import (
     ShapeError,
     check_channels_first,
@@ -158,7 +159,7 @@ def _fit_scale_translation(
 
 
 def initial_parameters(
-    body: nn.Module,
+    body: BodyModel,
     keypoints: torch.Tensor,
     confidence: torch.Tensor,
     keypoint_joints: Sequence[int],
@@ -206,7 +207,7 @@ def initial_parameters(
 
 
 def fit_frames(
-    body: nn.Module,
+    body: BodyModel,
     images: torch.Tensor,
     keypoints: torch.Tensor,
     confidence: torch.Tensor,
@@ -227,7 +228,7 @@ def fit_frames(
     """Fit per-frame body parameters to images and keypoints.
 
     Args:
-        body: a body model (SMPL-layout: ``num_joints``, ``num_betas``, ``forward``).
+        body: a :class:`~kornia_tpose.body.protocol.BodyModel` (SMPL, Anny or yours).
         images: ``(B, 3, H, W)`` images in ``[0, 1]`` (used by the texture term).
         keypoints: ``(B, K, 2)`` normalised 2D keypoints.
         confidence: ``(B, K)`` keypoint confidences (0 = missing).
@@ -264,6 +265,7 @@ def fit_frames(
             keypoints where the confidence is positive (value checks).
         FloatingPointError: when a step makes the parameters or the loss non-finite.
     """
+    check_body_model(body)
     config = FitConfig() if config is None else config
     w = config.weights
     if not isinstance(w, LossWeights):

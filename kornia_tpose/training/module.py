@@ -24,6 +24,7 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
+from kornia_tpose.body.protocol import BodyModel, check_body_model
 from kornia_tpose.core.check import check_finite, check_range, value_checks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
@@ -116,7 +117,8 @@ class TexturePoseModule(pl.LightningModule):
         regressor: maps images ``(B, C, H, W)`` to a
             :class:`~kornia_tpose.models.RegressorOutput` (e.g.
             :class:`~kornia_tpose.models.PoseRegressor`).
-        body: the body model (``forward(pose=..., betas=..., pose_type="rot6d")``).
+        body: the body model, an ``nn.Module`` that is a
+            :class:`~kornia_tpose.body.protocol.BodyModel` (SMPL, Anny or yours).
         mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
             required when ``config.weights.texture > 0``.
         discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
@@ -129,7 +131,7 @@ class TexturePoseModule(pl.LightningModule):
     def __init__(
         self,
         regressor: nn.Module,
-        body: nn.Module,
+        body: BodyModel,
         *,
         mapper: nn.Module | None = None,
         discriminator: nn.Module | None = None,
@@ -137,6 +139,7 @@ class TexturePoseModule(pl.LightningModule):
         config: TexturePoseConfig | None = None,
     ) -> None:
         super().__init__()
+        check_body_model(body)
         if isinstance(config, dict):
             # load_from_checkpoint passes the saved hyperparameters: asdict(config)
             known = {f.name for f in fields(TexturePoseConfig)}
