@@ -76,7 +76,7 @@ def format_table(name: str, result: dict) -> str:
                      f"{statistics.fmean(r['pa_mpjpe']):9.1f}   {per_seed}   {r['label']}")
     summary = result["summary"]
     if "gap_closed" in summary:
-        lines.append(f"  (b) closes {100 * summary['gap_closed']:.0f}% of the (a)-(c) gap; "
+        lines.append(f"  (b) closes {100 * summary['gap_closed']:.1f}% of the (a)-(c) gap; "
                      f"beats (a) on every seed: {summary['b_beats_a_every_seed']}")
     return "\n".join(lines)
 
@@ -94,7 +94,7 @@ def markdown(results: dict[str, dict]) -> str:
     for name, result in results.items():
         summary = result["summary"]
         if "gap_closed" in summary:
-            lines.append(f"- {name}: (b) closes {100 * summary['gap_closed']:.0f}% of the "
+            lines.append(f"- {name}: (b) closes {100 * summary['gap_closed']:.1f}% of the "
                          f"(a)-(c) gap; beats (a) on every seed: "
                          f"{summary['b_beats_a_every_seed']}")
     return "\n".join(lines) + "\n"

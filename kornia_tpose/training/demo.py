@@ -48,8 +48,8 @@ from kornia_tpose.training.synthetic_data import (
 )
 
 __all__ = [
-    "MULTIVIEW_RUNS", "RUNS", "DemoConfig", "format_results", "load_body", "multiview_config",
-    "run_ablation", "run_demo",
+    "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "RUNS", "DemoConfig", "format_results",
+    "load_body", "multiview_config", "run_ablation", "run_demo",
 ]
 
 #: The three rows of the ablation: label and loss weights.
@@ -69,6 +69,12 @@ MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
           LossWeights(adversarial=0.01, texture=0.3, shape=0.1, mesh=1.0, betas_norm=1e-3)),
     "c": RUNS["c"],
 }
+
+
+#: The multi-view fits count the texture term from this share of their steps on (the
+#: keypoint, prior and mesh terms run alone before): chosen on the validation seeds,
+#: where it gave (b) 52.1 mm against 53.9 from the start (docs: the demo page).
+MULTIVIEW_TEXTURE_START = 0.5
 
 
 @dataclass
@@ -107,7 +113,9 @@ def multiview_config(seeds: int = 3) -> DemoConfig:
     """The multi-view ablation: 4 calibrated views 90 degrees apart, grouped by instant."""
     data = SyntheticConfig(train_subjects=0, test_subjects=2, clips_per_subject=2,
                            frames_per_clip=5, views=4, image_size=64, texture_resolution=128)
-    return DemoConfig(data=data, seeds=seeds, grouping="instant", rows=dict(MULTIVIEW_RUNS))
+    return DemoConfig(data=data, seeds=seeds, grouping="instant", rows=dict(MULTIVIEW_RUNS),
+                      fit=FitConfig(steps=100,
+                                    texture_start=round(MULTIVIEW_TEXTURE_START * 100)))
 
 
 def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
@@ -288,7 +296,7 @@ def format_results(results: dict) -> str:
         a, b, c = (statistics.fmean(runs[r]["pa_mpjpe"]) for r in "abc")
         every = all(x < y for x, y in zip(runs["b"]["pa_mpjpe"], runs["a"]["pa_mpjpe"]))
         if a != c:
-            lines.append(f"(b) closes {100 * (a - b) / (a - c):.0f}% of the (a)-(c) gap in "
+            lines.append(f"(b) closes {100 * (a - b) / (a - c):.1f}% of the (a)-(c) gap in "
                          f"PA-MPJPE; beats (a) on every seed: {'yes' if every else 'no'}")
     return "\n".join(lines)
 
@@ -327,7 +335,9 @@ def run_demo(args) -> int:
         results = run_ablation(body, layout, config, out, device=device)
         if getattr(args, "protocol", "both") in ("both", "multiview"):
             mv = multiview_config(config.seeds)
-            mv.fit, mv.real_poses = config.fit, config.real_poses
+            mv.fit = replace(config.fit, texture_start=round(
+                MULTIVIEW_TEXTURE_START * config.fit.steps))
+            mv.real_poses = config.real_poses
             mv.texture_resolution = config.texture_resolution
             if getattr(args, "quick", False):
                 mv.data = replace(config.data, views=2)
