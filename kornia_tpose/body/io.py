@@ -33,6 +33,8 @@ __all__ = [
     "SMPLFileError",
     "UnsafePickleError",
     "REQUIRED_KEYS",
+    "SMPL_GENDERS",
+    "find_smpl_file",
     "load_smpl_arrays",
     "validate_smpl_arrays",
     "convert_pkl_to_npz",
@@ -348,6 +350,45 @@ def load_smpl_arrays(path: str | PathLike[str]) -> dict[str, object]:
     for key, value in arrays.items():
         out[key] = value if sparse.issparse(value) else np.asarray(value)
     return out
+
+
+#: The genders of the SMPL model files, as smplx names them.
+SMPL_GENDERS = ("neutral", "male", "female")
+
+
+def find_smpl_file(folder: str | PathLike[str], gender: str = "neutral") -> Path:
+    """The model file of ``gender`` in a folder laid out as smplx users keep it.
+
+    Convention:
+        smplx's layout: ``<models>/smpl/SMPL_{NEUTRAL,MALE,FEMALE}.{pkl,npz}``
+        (``smplx.create(<models>, model_type="smpl", gender=...)``). ``folder`` may be
+        ``<models>`` or ``<models>/smpl``; a ``.pkl`` is preferred to an ``.npz`` of
+        the same name, as smplx's default ``ext="pkl"``.
+
+    Args:
+        folder: the models folder or its ``smpl`` sub-folder.
+        gender: ``"neutral"``, ``"male"`` or ``"female"`` (any case).
+
+    Raises:
+        ValueError: on an unknown gender.
+        FileNotFoundError: naming the paths tried and the files the folder holds.
+    """
+    if not isinstance(gender, str) or gender.lower() not in SMPL_GENDERS:
+        raise ValueError(f"gender: expected one of {list(SMPL_GENDERS)}, got {gender!r}")
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"folder: {folder} is not a folder (expected the models "
+                                "folder holding smpl/SMPL_<GENDER>.pkl, or its smpl/)")
+    candidates = [folder / "smpl", folder] if (folder / "smpl").is_dir() else [folder]
+    tried = [c / f"SMPL_{gender.upper()}.{ext}" for c in candidates for ext in ("pkl", "npz")]
+    for path in tried:
+        if path.is_file():
+            return path
+    found = sorted(p.name for c in candidates for p in c.iterdir() if p.is_file())
+    raise FileNotFoundError(
+        f"folder: no SMPL model of gender {gender!r} in {folder}: tried "
+        f"{[str(p) for p in tried]}; found {found or 'no files'}"
+    )
 
 
 def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Path:

@@ -1,4 +1,4 @@
-"""Extra joint sets: regressors loaded from ``.npy`` and the standard index maps.
+"""Extra joint sets: vertex joints, regressors loaded from ``.npy`` and the standard maps.
 
 Convention:
     A joint regressor is a ``(K, N)`` matrix: joint ``k`` is
@@ -6,20 +6,51 @@ Convention:
     ``LSP14_JOINT_NAMES``. The Human3.6M 17-joint order is that of the common
     ``J_regressor_h36m.npy``; :data:`H36M_TO_LSP14` selects the 14 joints of the
     reconstruction error (SPIN's ``H36M_TO_J14``), and :data:`H36M17_JOINT_NAMES`
-    names the 17 joints consistently with that map.
+    names the 17 joints consistently with that map. SPIN's ``J_regressor_extra.npy``
+    holds the 9 joints of :data:`SPIN_EXTRA_JOINT_NAMES`, in that order.
+
+    A **vertex joint** is one mesh vertex taken as a joint (nose, eyes, ears, toes,
+    heels, finger tips), as smplx adds them: :data:`SMPL_VERTEX_IDS` are the vertex
+    indices on the official SMPL mesh (6890 vertices), ordered as smplx appends them
+    after the 24 kinematic joints. The resulting 45 joints (:data:`SMPL45_JOINT_NAMES`)
+    are what :class:`~kornia_tpose.body.smpl.SMPL` returns with
+    ``vertex_joints=SMPL_VERTEX_IDS``, and what :data:`SMPL45_TO_COCO17` and
+    :data:`SMPL45_TO_OPENPOSE25` index. Those maps take each keypoint from the SMPL
+    joint or vertex of the same name; the hips, shoulders and mid-hip are SMPL's
+    joints, which sit inside the body where the 2D detectors' hips sit on its
+    surface (SPIN's choice; the same approximation every SMPL regressor makes).
+
+    The root joint: index 0 is the pelvis in the SMPL-24 (and SMPL-45) order and in
+    the Human3.6M-17 order (:data:`SMPL_ROOT`, :data:`H36M17_ROOT`); the LSP-14 order
+    has no pelvis joint, its root is the mean of the two hips (:data:`LSP14_ROOT`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import check_shape
+from kornia_tpose.core.check import check_choice, check_floating, check_shape
 
 __all__ = [
+    "COCO17_JOINT_NAMES",
+    "H36M17_ROOT",
+    "JOINT_REGRESSOR_LAYOUTS",
+    "LSP14_ROOT",
+    "OPENPOSE25_JOINT_NAMES",
+    "SMPL45_JOINT_NAMES",
+    "SMPL45_TO_COCO17",
+    "SMPL45_TO_OPENPOSE25",
+    "SMPL_JOINT_NAMES",
+    "SMPL_ROOT",
+    "SMPL_VERTEX_IDS",
+    "SMPL_VERTEX_JOINT_NAMES",
+    "SPIN_EXTRA_JOINT_NAMES",
+    "select_vertex_joints",
     "LSP14_JOINT_NAMES",
     "H36M17_JOINT_NAMES",
     "H36M_TO_LSP14",
@@ -28,6 +59,14 @@ __all__ = [
     "h36m_to_lsp14",
     "h36m_regressor_from_smpl",
 ]
+
+#: The 24 joints of SMPL's kinematic tree, in model order.
+SMPL_JOINT_NAMES = (
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck",
+    "left_collar", "right_collar", "head", "left_shoulder", "right_shoulder",
+    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand",
+)  # fmt: skip
 
 #: The 14 LSP joints used by MPJPE / PA-MPJPE on Human3.6M (SPIN's order).
 LSP14_JOINT_NAMES = (
@@ -49,16 +88,124 @@ H36M_TO_LSP14 = (6, 5, 4, 1, 2, 3, 16, 15, 14, 11, 12, 13, 8, 10)
 #: Approximate LSP-14 joints from SMPL's 24 (``head_top`` is SMPL's ``head`` joint).
 SMPL_TO_LSP14 = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, 15)
 
+#: The root joint of the SMPL-24 (and SMPL-45) order: 0, the pelvis.
+SMPL_ROOT = 0
+#: The root joint of the Human3.6M-17 order: 0, the pelvis.
+H36M17_ROOT = 0
+#: The root of the LSP-14 order: the mean of its hips (``right_hip``, ``left_hip``).
+LSP14_ROOT = (2, 3)
+
+#: The 9 joints of SPIN's ``J_regressor_extra.npy`` ``(9, 6890)``, in its row order.
+SPIN_EXTRA_JOINT_NAMES = (
+    "right_hip_lsp", "left_hip_lsp", "neck_lsp", "head_top_lsp", "pelvis_mpii",
+    "thorax_mpii", "spine_h36m", "jaw_h36m", "head_h36m",
+)  # fmt: skip
+
+#: The joint sets of the regressor files :func:`load_joint_regressor` knows, by layout.
+JOINT_REGRESSOR_LAYOUTS: dict[str, tuple[str, ...]] = {
+    "h36m": H36M17_JOINT_NAMES,
+    "spin_extra": SPIN_EXTRA_JOINT_NAMES,
+}
+
+#: The vertex joints smplx appends to SMPL's 24 joints, in its order.
+SMPL_VERTEX_JOINT_NAMES = (
+    "nose", "right_eye", "left_eye", "right_ear", "left_ear",
+    "left_big_toe", "left_small_toe", "left_heel",
+    "right_big_toe", "right_small_toe", "right_heel",
+    "left_thumb", "left_index", "left_middle", "left_ring", "left_pinky",
+    "right_thumb", "right_index", "right_middle", "right_ring", "right_pinky",
+)  # fmt: skip
+
+#: The vertex of the official SMPL mesh (6890 vertices) for each vertex joint.
+SMPL_VERTEX_IDS: Mapping[str, int] = dict(zip(SMPL_VERTEX_JOINT_NAMES, (
+    332, 6260, 2800, 4071, 583,
+    3216, 3226, 3387,
+    6617, 6624, 6787,
+    2746, 2319, 2445, 2556, 2673,
+    6191, 5782, 5905, 6016, 6133,
+)))  # fmt: skip
+
+#: SMPL's 24 kinematic joints followed by the 21 vertex joints (smplx's SMPL output).
+SMPL45_JOINT_NAMES = tuple(SMPL_JOINT_NAMES) + SMPL_VERTEX_JOINT_NAMES
+
+#: The 17 COCO keypoints, in COCO's order.
+COCO17_JOINT_NAMES = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder",
+    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+)  # fmt: skip
+
+#: The 25 keypoints of OpenPose's BODY_25 model, in its order.
+OPENPOSE25_JOINT_NAMES = (
+    "nose", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder",
+    "left_elbow", "left_wrist", "mid_hip", "right_hip", "right_knee", "right_ankle",
+    "left_hip", "left_knee", "left_ankle", "right_eye", "left_eye", "right_ear",
+    "left_ear", "left_big_toe", "left_small_toe", "left_heel", "right_big_toe",
+    "right_small_toe", "right_heel",
+)  # fmt: skip
+
+
+def _smpl45_map(names: tuple[str, ...], aliases: Mapping[str, str]) -> tuple[int, ...]:
+    index = {name: i for i, name in enumerate(SMPL45_JOINT_NAMES)}
+    return tuple(index[aliases.get(name, name)] for name in names)
+
+
+#: Indices into the 45 SMPL joints giving the 17 COCO keypoints.
+SMPL45_TO_COCO17 = _smpl45_map(COCO17_JOINT_NAMES, {})
+
+#: Indices into the 45 SMPL joints giving OpenPose's 25 BODY_25 keypoints
+#: (``mid_hip`` is SMPL's pelvis).
+SMPL45_TO_OPENPOSE25 = _smpl45_map(OPENPOSE25_JOINT_NAMES, {"mid_hip": "pelvis"})
+
+
+def select_vertex_joints(vertices: torch.Tensor, vertex_ids: Mapping[str, int] | object
+                         ) -> torch.Tensor:
+    """The vertices ``(..., K, 3)`` at ``vertex_ids`` (a name -> vertex mapping or indices).
+
+    Example:
+        >>> import torch
+        >>> vertices = torch.arange(12.0).reshape(1, 4, 3)
+        >>> select_vertex_joints(vertices, {"nose": 2, "left_eye": 0})
+        tensor([[[6., 7., 8.],
+                 [0., 1., 2.]]])
+    """
+    check_floating(vertices, "vertices")
+    dims = check_shape(vertices, ["*", "N", 3], "vertices")
+    ids = list(vertex_ids.values()) if isinstance(vertex_ids, Mapping) else list(vertex_ids)
+    index = torch.as_tensor(ids, dtype=torch.long, device=vertices.device)
+    if index.numel() and (int(index.min()) < 0 or int(index.max()) >= dims["N"]):
+        raise ValueError(f"vertex_ids: expected vertex indices in [0, {dims['N']}), got "
+                         f"[{int(index.min())}, {int(index.max())}]")
+    return vertices.index_select(-2, index)
+
 
 def load_joint_regressor(
-    path: str | PathLike[str], num_vertices: int | None = None
+    path: str | PathLike[str], num_vertices: int | None = None, *, layout: str | None = None
 ) -> np.ndarray:
     """Load a ``(K, N)`` joint regressor from a ``.npy`` file (no pickles are loaded).
 
     Args:
-        path: the ``.npy`` file (for instance the common ``J_regressor_h36m.npy``).
+        path: the ``.npy`` file: the common ``J_regressor_h36m.npy`` ``(17, 6890)``,
+            SPIN's ``J_regressor_extra.npy`` ``(9, 6890)`` or any ``(K, N)`` array.
         num_vertices: the model's vertex count ``N`` to check against.
+        layout: the joint set the file must hold, checked by its row count:
+            ``"h36m"`` (:data:`H36M17_JOINT_NAMES`), ``"spin_extra"``
+            (:data:`SPIN_EXTRA_JOINT_NAMES`), or ``None`` for any ``K``
+            (:data:`JOINT_REGRESSOR_LAYOUTS`).
+
+    Returns:
+        The ``(K, N)`` float64 matrix, its rows in the file's (the layout's) order.
+
+    Example:
+        >>> import tempfile, os
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     np.save(os.path.join(d, "J_regressor_extra.npy"), np.full((9, 5), 0.2))
+        ...     load_joint_regressor(os.path.join(d, "J_regressor_extra.npy"), 5,
+        ...                          layout="spin_extra").shape
+        (9, 5)
     """
+    if layout is not None:
+        check_choice(layout, tuple(JOINT_REGRESSOR_LAYOUTS), "layout")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"path: joint regressor file {path} does not exist")
@@ -72,6 +219,12 @@ def load_joint_regressor(
         raise ValueError(
             f"path: expected a numeric (K, N) regressor in {path}, got {matrix.dtype} "
             f"{matrix.shape}"
+        )
+    if layout is not None and matrix.shape[0] != len(JOINT_REGRESSOR_LAYOUTS[layout]):
+        raise ValueError(
+            f"path: expected the {len(JOINT_REGRESSOR_LAYOUTS[layout])} joints of layout "
+            f"{layout!r} ({', '.join(JOINT_REGRESSOR_LAYOUTS[layout])}), got a regressor "
+            f"of {matrix.shape[0]} rows in {path}"
         )
     if num_vertices is not None and matrix.shape[1] != num_vertices:
         raise ValueError(

@@ -14,15 +14,22 @@ from kornia_tpose.core.check import (
     check_rotation,
     check_shape,
 )
-from kornia_tpose.geometry.rotations import Rot6dLayout, axis_angle_to_rotmat, rot6d_to_rotmat
+from kornia_tpose.geometry.rotations import (
+    Rot6dLayout,
+    axis_angle_to_rotmat,
+    rot6d_to_rotmat,
+    rotmat_to_rot6d,
+)
 
 __all__ = [
     "PoseType",
     "POSE_TYPES",
     "check_model_input",
+    "identity_pose",
     "pad_betas",
     "pose_to_rotmat",
     "prepare_body_inputs",
+    "smplx_pose_to_rotmat",
 ]
 
 PoseType = Literal["axis_angle", "rotmat", "rot6d"]
@@ -72,6 +79,89 @@ def pose_to_rotmat(
     return pose
 
 
+def identity_pose(
+    batch: int,
+    num_joints: int,
+    pose_type: PoseType,
+    rot6d_layout: Rot6dLayout = "interleaved",
+    *,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """``num_joints`` identity rotations ``(B, J, ...)`` in the representation named.
+
+    Zeros ``(B, J, 3)`` for ``"axis_angle"``, identity matrices ``(B, J, 3, 3)`` for
+    ``"rotmat"`` and ``(1, 0, 0, 1, 0, 0)`` (``"interleaved"``) or
+    ``(1, 0, 0, 0, 1, 0)`` (``"columns"``) for ``"rot6d"``.
+
+    Example:
+        >>> identity_pose(1, 1, "rot6d", "columns")
+        tensor([[[1., 0., 0., 0., 1., 0.]]])
+    """
+    check_choice(pose_type, POSE_TYPES, "pose_type")
+    eye = torch.eye(3, dtype=dtype, device=device).expand(batch, num_joints, 3, 3)
+    if pose_type == "rotmat":
+        return eye.clone()
+    if pose_type == "rot6d":
+        return rotmat_to_rot6d(eye, rot6d_layout).clone()
+    return torch.zeros(batch, num_joints, 3, dtype=dtype, device=device)
+
+
+def _smplx_part(
+    part: torch.Tensor, name: str, count: int, pose_type: PoseType, rot6d_layout: Rot6dLayout,
+    reference: torch.Tensor,
+) -> torch.Tensor:
+    """One of smplx's pose keywords as ``count`` rotation matrices ``(B, count, 3, 3)``."""
+    check_model_input(part, name, reference)
+    trailing = _TRAILING[pose_type]
+    if count == 1 and part.dim() == 1 + len(trailing) and list(part.shape[1:]) == trailing:
+        part = part.unsqueeze(1)  # smplx's (B, 3) axis-angle or a (B, 3, 3) matrix
+    return pose_to_rotmat(part, pose_type, count, name, rot6d_layout)
+
+
+def smplx_pose_to_rotmat(
+    reference: torch.Tensor,
+    *,
+    global_orient: torch.Tensor | None,
+    body_pose: torch.Tensor | None,
+    pose_type: PoseType,
+    rot6d_layout: Rot6dLayout,
+    num_joints: int,
+) -> torch.Tensor:
+    """The ``global_orient`` and ``body_pose`` of smplx as one pose ``(B, J, 3, 3)``.
+
+    Args:
+        reference: a buffer of the model (its dtype and device are the inputs').
+        global_orient: the root rotation: ``(B, 3)`` or ``(B, 1, 3)`` axis-angle,
+            ``(B, 3, 3)``, ``(B, 1, 3, 3)`` or ``(B, 9)`` rotation matrices, ``(B, 6)``
+            or ``(B, 1, 6)`` 6D, as named by ``pose_type``; the identity when ``None``
+            (as in smplx).
+        body_pose: the ``J - 1`` other joints: ``(B, J - 1, ...)`` per joint as
+            above, or flat ``(B, (J - 1) * D)`` (smplx's ``(B, 69)`` axis-angle); the
+            identity when ``None``.
+        pose_type: the representation of both.
+        rot6d_layout: the 6D layout for ``pose_type="rot6d"``.
+        num_joints: the model's number of joints ``J``.
+    """
+    if global_orient is None and body_pose is None:
+        raise ValueError("pose: expected pose (all joints, the root first) or smplx's "
+                         "global_orient and/or body_pose, got none of them")
+    given = {
+        name: _smplx_part(part, name, count, pose_type, rot6d_layout, reference)
+        for part, name, count in ((global_orient, "global_orient", 1),
+                                  (body_pose, "body_pose", num_joints - 1))
+        if part is not None
+    }
+    batch = next(iter(given.values())).shape[0]
+    if len(given) == 2 and given["body_pose"].shape[0] != batch:
+        raise ShapeError(f"body_pose: expected the batch size of global_orient ({batch}), "
+                         f"got {given['body_pose'].shape[0]}")
+    eye = torch.eye(3, dtype=reference.dtype, device=reference.device)
+    root = given.get("global_orient", eye.expand(batch, 1, 3, 3))
+    rest = given.get("body_pose", eye.expand(batch, num_joints - 1, 3, 3))
+    return torch.cat([root, rest], dim=1)
+
+
 def check_model_input(x: torch.Tensor, name: str, reference: torch.Tensor) -> None:
     """Raise unless ``x`` is floating point with ``reference``'s dtype and device.
 
@@ -94,32 +184,47 @@ def check_model_input(x: torch.Tensor, name: str, reference: torch.Tensor) -> No
 def prepare_body_inputs(
     reference: torch.Tensor,
     *,
-    pose: torch.Tensor,
+    pose: torch.Tensor | None,
     betas: torch.Tensor | None,
     transl: torch.Tensor | None,
     pose_type: PoseType,
     rot6d_layout: Rot6dLayout,
     num_joints: int,
     num_betas: int,
+    global_orient: torch.Tensor | None = None,
+    body_pose: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Check a body model's forward inputs and bring them to one form.
 
     Args:
         reference: a buffer of the model (its dtype and device are the inputs').
-        pose: the pose in the form named by ``pose_type`` (see :func:`pose_to_rotmat`).
+        pose: the pose in the form named by ``pose_type`` (see :func:`pose_to_rotmat`),
+            or ``None`` when ``global_orient`` / ``body_pose`` give it.
         betas: ``(B, K)`` with ``K <= num_betas``, or ``None`` for the mean shape.
         transl: ``(B, 3)`` or ``None``.
         pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
         rot6d_layout: the 6D layout for ``pose_type="rot6d"``.
         num_joints: the model's number of joints ``J``.
         num_betas: the model's number of shape coefficients.
+        global_orient: smplx's root rotation, instead of ``pose`` (see
+            :func:`smplx_pose_to_rotmat`).
+        body_pose: smplx's other joints, instead of ``pose``.
 
     Returns:
         ``rotmats (B, J, 3, 3)``, ``betas (B, K)`` (``K = num_betas`` zeros when
         ``betas`` is ``None``; not padded otherwise) and ``transl``.
     """
-    check_model_input(pose, "pose", reference)
-    rotmats = pose_to_rotmat(pose, pose_type, num_joints, "pose", rot6d_layout)
+    check_choice(pose_type, POSE_TYPES, "pose_type")
+    if pose is not None:
+        if global_orient is not None or body_pose is not None:
+            raise ValueError("pose: give either pose (all joints) or smplx's global_orient / "
+                             "body_pose, not both")
+        check_model_input(pose, "pose", reference)
+        rotmats = pose_to_rotmat(pose, pose_type, num_joints, "pose", rot6d_layout)
+    else:
+        rotmats = smplx_pose_to_rotmat(
+            reference, global_orient=global_orient, body_pose=body_pose,
+            pose_type=pose_type, rot6d_layout=rot6d_layout, num_joints=num_joints)
     batch = rotmats.shape[0]
     dims = {"B": batch}
     if betas is None:

@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.body.fused_skinning import FusedSkinning
+from kornia_tpose.body.joints import SMPL_JOINT_NAMES
 from kornia_tpose.body.lbs import (
     articulate,
     offset_basis,
@@ -26,18 +27,33 @@ from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = ["SMPL", "SMPL_JOINT_NAMES"]
 
-#: The 24 joints of SMPL's kinematic tree, in model order.
-SMPL_JOINT_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck",
-    "left_collar", "right_collar", "head", "left_shoulder", "right_shoulder",
-    "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hand", "right_hand",
-)  # fmt: skip
-
-
 def _tensor(value: object, dtype: torch.dtype) -> torch.Tensor:
     array = value.toarray() if hasattr(value, "toarray") else np.asarray(value)
     return torch.as_tensor(np.ascontiguousarray(array)).to(dtype).contiguous()
+
+
+def _check_vertex_joints(
+    vertex_joints: Mapping[str, int] | None, num_vertices: int, joint_names: Sequence[str]
+) -> dict[str, int]:
+    """The vertex joints as a name -> index dict, each a vertex of the mesh."""
+    if vertex_joints is None:
+        return {}
+    if not isinstance(vertex_joints, Mapping):
+        raise TypeError("vertex_joints: expected a mapping joint name -> vertex index, got "
+                        f"{type(vertex_joints).__name__}")
+    ids = {}
+    for name, index in vertex_joints.items():
+        if not isinstance(name, str) or name in joint_names:
+            raise ValueError(f"vertex_joints: expected names other than the kinematic "
+                             f"joints', got {name!r}")
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not (
+                0 <= index < num_vertices):
+            raise ValueError(
+                f"vertex_joints: the vertex of {name!r} must be an index in [0, "
+                f"{num_vertices}) for this mesh, got {index!r} (SMPL_VERTEX_IDS are the "
+                "official SMPL mesh's 6890 vertices)")
+        ids[name] = int(index)
+    return ids
 
 
 class SMPL(nn.Module):
@@ -63,12 +79,19 @@ class SMPL(nn.Module):
         parents: ``(J,)`` parent of each joint (``parents[0] = -1``).
         num_betas: keep only the first ``num_betas`` shape components (all by default).
         joint_names: names of the ``J`` joints (SMPL's when ``J = 24``).
+        vertex_joints: joints taken at mesh vertices, appended after the ``J``
+            kinematic joints in the output, as smplx does: a mapping name -> vertex
+            index, e.g. :data:`~kornia_tpose.body.joints.SMPL_VERTEX_IDS` for the
+            official SMPL mesh (nose, eyes, ears, toes, heels, finger tips; the 45
+            joints of smplx's SMPL). ``None`` (default): the ``J`` joints only.
         dtype: floating dtype of the buffers.
 
     Convention:
         Body frame: metres, y up, x towards the body's left, z to the front; the rest
         pose is the T-pose. ``pose`` holds all ``J`` joints, the global orientation
-        first. Output joints are the ``J`` kinematic-tree joints, in model order.
+        first (or, as in smplx, ``global_orient`` and ``body_pose``). Output joints are
+        the ``J`` kinematic-tree joints, in model order, then the vertex joints in the
+        order of ``vertex_joints``; :attr:`joint_names` names them all.
 
     Example:
         >>> import torch
@@ -91,6 +114,7 @@ class SMPL(nn.Module):
         parents: object,
         num_betas: int | None = None,
         joint_names: Sequence[str] | None = None,
+        vertex_joints: Mapping[str, int] | None = None,
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
@@ -123,7 +147,9 @@ class SMPL(nn.Module):
             ]
         if len(names) != j:
             raise ValueError(f"joint_names: expected {j} names, got {len(names)}")
-        self.joint_names = names
+        vertex_ids = _check_vertex_joints(vertex_joints, n, names)
+        self.joint_names = names + list(vertex_ids)
+        self.vertex_joint_names = list(vertex_ids)
         self.num_betas = int(num_betas)
         self.num_joints = int(j)
         self.num_vertices = int(n)
@@ -158,6 +184,8 @@ class SMPL(nn.Module):
         self.register_buffer("offset_basis", offset_basis(self.weight_sums), persistent=False)
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
+        self.register_buffer("vertex_joint_ids", torch.tensor(
+            list(vertex_ids.values()), dtype=torch.long), persistent=False)
         self._regressor_names: list[str] = []
         # MKL packs of blend_dirs for the batch sizes in use (float32 on the CPU).
         self._blend_product = PackedRightOperand()
@@ -191,21 +219,60 @@ class SMPL(nn.Module):
         path: str | PathLike[str],
         *,
         num_betas: int | None = None,
+        vertex_joints: Mapping[str, int] | None = None,
         dtype: torch.dtype = torch.float32,
     ) -> SMPL:
         """Load an official SMPL model file (``.pkl`` or ``.npz``).
 
         See :func:`kornia_tpose.body.io.load_smpl_arrays` for the formats and the
-        safety of the ``.pkl`` loader.
+        safety of the ``.pkl`` loader; :meth:`from_folder` finds the file of a gender
+        in a model folder kept as smplx keeps it.
 
         Args:
             path: the model file (any gender, any number of shape components).
             num_betas: keep only the first ``num_betas`` shape components.
+            vertex_joints: vertex joints to append to the output joints (see
+                :class:`SMPL`).
             dtype: floating dtype of the buffers.
         """
         from kornia_tpose.body.io import load_smpl_arrays
 
-        return cls.from_arrays(load_smpl_arrays(path), num_betas=num_betas, dtype=dtype)
+        return cls.from_arrays(load_smpl_arrays(path), num_betas=num_betas,
+                               vertex_joints=vertex_joints, dtype=dtype)
+
+    @classmethod
+    def from_folder(
+        cls,
+        folder: str | PathLike[str],
+        gender: str = "neutral",
+        *,
+        num_betas: int | None = None,
+        vertex_joints: Mapping[str, int] | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> SMPL:
+        """Load the model of ``gender`` from a folder laid out as smplx users keep it.
+
+        ``folder`` is the models folder (holding ``smpl/``) or its ``smpl/``
+        sub-folder; the file is ``SMPL_NEUTRAL``, ``SMPL_MALE`` or ``SMPL_FEMALE``
+        with the extension ``.pkl`` or ``.npz`` (smplx's
+        ``smplx.create(folder, model_type="smpl", gender=...)``). See
+        :func:`kornia_tpose.body.io.find_smpl_file`.
+
+        Example:
+            >>> import tempfile, shutil
+            >>> from pathlib import Path
+            >>> from kornia_tpose.body.synthetic import write_synthetic_model
+            >>> with tempfile.TemporaryDirectory() as d:
+            ...     (Path(d) / "smpl").mkdir()
+            ...     paths = write_synthetic_model(d, gender="female")
+            ...     _ = shutil.copy(paths.pkl, Path(d) / "smpl" / "SMPL_FEMALE.pkl")
+            ...     SMPL.from_folder(d, "female").num_joints
+            24
+        """
+        from kornia_tpose.body.io import find_smpl_file
+
+        return cls.from_file(find_smpl_file(folder, gender), num_betas=num_betas,
+                             vertex_joints=vertex_joints, dtype=dtype)
 
     @classmethod
     def from_arrays(
@@ -213,6 +280,7 @@ class SMPL(nn.Module):
         arrays: Mapping[str, object],
         *,
         num_betas: int | None = None,
+        vertex_joints: Mapping[str, int] | None = None,
         dtype: torch.dtype = torch.float32,
     ) -> SMPL:
         """Build from arrays named as in the official files.
@@ -221,6 +289,8 @@ class SMPL(nn.Module):
             arrays: ``v_template``, ``shapedirs``, ``posedirs``, ``J_regressor``,
                 ``weights``, ``f`` and ``kintree_table``.
             num_betas: keep only the first ``num_betas`` shape components.
+            vertex_joints: vertex joints to append to the output joints (see
+                :class:`SMPL`).
             dtype: floating dtype of the buffers.
         """
         kintree = np.asarray(arrays["kintree_table"]).astype(np.int64)
@@ -233,6 +303,7 @@ class SMPL(nn.Module):
             faces=arrays["f"],
             parents=kintree[0],
             num_betas=num_betas,
+            vertex_joints=vertex_joints,
             dtype=dtype,
         )
 
@@ -279,18 +350,31 @@ class SMPL(nn.Module):
     def forward(
         self,
         *,
-        pose: torch.Tensor,
+        pose: torch.Tensor | None = None,
         betas: torch.Tensor | None = None,
         transl: torch.Tensor | None = None,
+        global_orient: torch.Tensor | None = None,
+        body_pose: torch.Tensor | None = None,
         pose_type: PoseType = "axis_angle",
         rot6d_layout: Rot6dLayout = "interleaved",
     ) -> BodyOutput:
         """Pose and shape the body.
 
+        The pose is given either as ``pose`` (all joints) or, as in smplx, as
+        ``global_orient`` and ``body_pose`` (a missing one is the identity, as in
+        smplx); both in the representation named by ``pose_type``, never guessed from
+        the shape (smplx's ``pose2rot=False`` is ``pose_type="rotmat"``).
+
         Args:
             pose: all ``J`` joint rotations, the global orientation first:
                 ``(B, J, 3)`` axis-angle, ``(B, J, 3, 3)`` rotation matrices or
                 ``(B, J, 6)`` 6D, as named by ``pose_type``.
+            global_orient: smplx's root rotation, instead of ``pose``: ``(B, 3)`` or
+                ``(B, 1, 3)`` axis-angle, ``(B, 1, 3, 3)`` or ``(B, 3, 3)`` matrices,
+                ``(B, 6)`` or ``(B, 1, 6)`` 6D.
+            body_pose: smplx's other ``J - 1`` joints, instead of ``pose``:
+                ``(B, J - 1, D...)`` or flat, e.g. ``(B, 69)`` axis-angle or
+                ``(B, 23, 3, 3)`` matrices.
             betas: ``(B, K)`` shape coefficients, ``K <= num_betas`` (missing ones are
                 zero); zeros when ``None``.
             transl: ``(B, 3)`` translation added to the posed vertices and joints.
@@ -304,6 +388,7 @@ class SMPL(nn.Module):
         rotmats, betas, transl = prepare_body_inputs(
             self.blend_dirs, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
             rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
+            global_orient=global_orient, body_pose=body_pose,
         )
         b = rotmats.shape[0]
         betas = pad_betas(betas, self.num_betas)
@@ -312,20 +397,29 @@ class SMPL(nn.Module):
         v_posed = self._blend_product(coefficients, self.blend_dirs).reshape(
             b, 3, self.num_vertices)
         rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
-        out = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
+        posed = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
                          self.weight_sums, transl, self.offset_basis, self._fused_skinning)
-        return BodyOutput(
-            vertices=out.vertices,
-            joints=out.joints,
-            canonical_vertices=out.canonical_vertices,
-            canonical_joints=out.canonical_joints,
+        out = BodyOutput(
+            vertices=posed.vertices,
+            joints=posed.joints,
+            canonical_vertices=posed.canonical_vertices,
+            canonical_joints=posed.canonical_joints,
             rotmats=rotmats,
             betas=betas,
         )
+        if self.vertex_joint_ids.numel():
+            # (the ids were checked against the mesh when the model was built)
+            ids = self.vertex_joint_ids
+            out.joints = torch.cat([out.joints, out.vertices.index_select(1, ids)], dim=1)
+            out.canonical_joints = torch.cat(
+                [out.canonical_joints, out.canonical_vertices.index_select(1, ids)], dim=1)
+        return out
 
     def extra_repr(self) -> str:
         """Sizes shown by ``print(model)``."""
         return (
             f"num_vertices={self.num_vertices}, num_joints={self.num_joints}, "
             f"num_betas={self.num_betas}, faces={tuple(self.faces.shape)}"
+            + (f", vertex_joints={len(self.vertex_joint_names)}"
+               if self.vertex_joint_names else "")
         )

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import os
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -445,6 +446,7 @@ def synthetic_smpl(
     *,
     gender: str = "neutral",
     seed: int = 0,
+    vertex_joints: Mapping[str, int] | None = None,
     dtype: torch.dtype = torch.float32,
     device: torch.device | str | None = None,
 ) -> SMPL:
@@ -454,6 +456,8 @@ def synthetic_smpl(
         num_betas: the number of shape components.
         gender: ``"neutral"``, ``"male"`` or ``"female"``.
         seed: the seed of the random blend shapes.
+        vertex_joints: vertex joints to append to the output joints (see
+            :class:`~kornia_tpose.body.smpl.SMPL`; indices into this mesh's vertices).
         dtype: floating dtype of the buffers.
         device: where to put the buffers.
 
@@ -462,5 +466,6 @@ def synthetic_smpl(
         >>> smpl.num_joints, smpl.num_betas, smpl.joint_names[0]
         (24, 10, 'pelvis')
     """
-    model = SMPL.from_arrays(_build(gender, int(num_betas), int(seed)), dtype=dtype)
+    model = SMPL.from_arrays(_build(gender, int(num_betas), int(seed)),
+                             vertex_joints=vertex_joints, dtype=dtype)
     return model if device is None else model.to(device)
