@@ -12,6 +12,7 @@ from kornia_tpose.losses.adversarial import (
     lsgan_discriminator_loss,
     lsgan_generator_loss,
 )
+from kornia_tpose.losses.camera_scale import CameraScaleLoss, camera_scale_loss
 from kornia_tpose.losses.composite import (
     TERM_NAMES,
     LossInputs,
@@ -52,6 +53,7 @@ from kornia_tpose.losses.texture_consistency import (
 )
 
 __all__ = [
+    "CameraScaleLoss",
     "Joints3dLoss",
     "KeypointLoss",
     "LSGANDiscriminatorLoss",
@@ -74,6 +76,7 @@ __all__ = [
     "TexturePoseLoss",
     "VertexLoss",
     "apply_penalty",
+    "camera_scale_loss",
     "charbonnier",
     "first_in_group",
     "fit_gain_bias",

@@ -11,6 +11,7 @@ from torch import nn
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
+from kornia_tpose.losses.camera_scale import CameraScaleLoss
 from kornia_tpose.losses.keypoints import KeypointLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
@@ -41,6 +42,8 @@ class LossInputs:
         joints: ``(B, K, 3)`` predicted joints to reproject (or ``(B, K, 2)``
             projections when ``camera`` is ``None``).
         camera: the predicted :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera`.
+        camera_scale: ``(B,)`` the predicted weak-perspective scales ``s`` (camera-scale
+            term).
         keypoints: ``(B, K, 2)`` or ``(B, K, 3)`` 2D keypoints (normalised coordinates).
         keypoint_confidence: ``(B, K)`` confidences, or ``None``.
         fake_scores: ``(B, D)`` discriminator scores of the predictions.
@@ -67,6 +70,7 @@ class LossInputs:
     extrinsics_translation: torch.Tensor | None = None
     joints: torch.Tensor | None = None
     camera: WeakPerspectiveCamera | None = None
+    camera_scale: torch.Tensor | None = None
     keypoints: torch.Tensor | None = None
     keypoint_confidence: torch.Tensor | None = None
     fake_scores: torch.Tensor | None = None
@@ -145,6 +149,7 @@ _TERMS: dict[str, _Term] = {
         lambda m, x: m(x.pred_vertices, x.gt_vertices, x.vertices_mask),
     ),
     "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas)),
+    "camera_scale": _Term(("camera_scale",), CameraScaleLoss, lambda m, x: m(x.camera_scale)),
 }
 
 #: The term names and the :class:`LossInputs` fields each one requires.
@@ -173,6 +178,8 @@ class LossWeights:
         vertices: per-vertex loss against vertex labels.
         betas_norm: the shape prior ``||beta||^2``
             (:func:`~kornia_tpose.losses.shape_prior_loss`).
+        camera_scale: SPIN's camera-scale term ``exp(-10 s)^2``, which keeps the
+            predicted scale positive (:func:`~kornia_tpose.losses.camera_scale_loss`).
 
     Example:
         >>> LossWeights(texture=1.0).as_dict()["texture"]
@@ -188,6 +195,7 @@ class LossWeights:
     joints3d: float = 0.0
     vertices: float = 0.0
     betas_norm: float = 0.0
+    camera_scale: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -221,8 +229,9 @@ class TexturePoseLoss(nn.Module):
     (:func:`~kornia_tpose.losses.lsgan_generator_loss`), ``"smpl"``
     (:func:`~kornia_tpose.losses.smpl_parameter_loss`), ``"joints3d"``
     (:func:`~kornia_tpose.losses.joints3d_loss`), ``"vertices"``
-    (:func:`~kornia_tpose.losses.vertex_loss`) and ``"betas_norm"``
-    (:func:`~kornia_tpose.losses.shape_prior_loss`). A term runs when its weight is
+    (:func:`~kornia_tpose.losses.vertex_loss`), ``"betas_norm"``
+    (:func:`~kornia_tpose.losses.shape_prior_loss`) and ``"camera_scale"``
+    (:func:`~kornia_tpose.losses.camera_scale_loss`). A term runs when its weight is
     non-zero and every input it requires is set in the :class:`LossInputs`; the others
     are skipped (absent from :attr:`LossOutput.terms`).
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import (
     check_finite,
     check_floating,
@@ -129,15 +130,18 @@ def joints3d_loss(
     mask: torch.Tensor | None = None,
     confidence: torch.Tensor | None = None,
     *,
-    root: Root = (2, 3),
+    root: Root = SMPL_ROOT,
     penalty: Penalty = "l1",
     eps: float = 1e-3,
 ) -> torch.Tensor:
     """3D joint loss after pelvis alignment, over labelled samples only.
 
-    Both joint sets are centred on their own root (:func:`kornia_tpose.metrics.center_on_root`;
-    the default ``(2, 3)`` is the mid-hip pelvis of the LSP-14 joint order, SPIN's
-    convention; pass ``0`` for the Human3.6M-17 pelvis, ``None`` for no alignment),
+    Both joint sets are centred on their own root (:func:`kornia_tpose.metrics.center_on_root`).
+    The default ``0`` is the pelvis of the SMPL-24 order, the joints the body models
+    return and the training compares (it is also the Human3.6M-17 pelvis), and the
+    root the training's validation MPJPE uses (``TexturePoseConfig.joints_root``);
+    pass ``(2, 3)`` (:data:`~kornia_tpose.body.joints.LSP14_ROOT`, the mid-hip of
+    the LSP-14 order, SPIN's) for LSP-14 joints, ``None`` for no alignment),
     then ``L = sum c_bj rho(X_pred - X_gt)_bjd / (3 sum c_bj)`` over the labelled
     samples ``b``, joints ``j`` and coordinates ``d``, with per-joint confidences
     ``c`` (1 when not given; 0 marks a missing joint).
@@ -275,7 +279,7 @@ class SMPLParameterLoss(nn.Module):
 class Joints3dLoss(nn.Module):
     """Module form of :func:`joints3d_loss`; stores only its options."""
 
-    def __init__(self, *, root: Root = (2, 3), penalty: Penalty = "l1", eps: float = 1e-3):
+    def __init__(self, *, root: Root = SMPL_ROOT, penalty: Penalty = "l1", eps: float = 1e-3):
         super().__init__()
         self.root = root
         self.penalty = penalty

@@ -14,8 +14,15 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
-from kornia_tpose.geometry.rotations import rot6d_to_rotmat, rotmat_to_rot6d
+from kornia_tpose.body.pose import POSE_TYPES, PoseType
+from kornia_tpose.core.check import check_choice, check_floating, check_shape
+from kornia_tpose.geometry.camera import VectorConvention, WeakPerspectiveCamera
+from kornia_tpose.geometry.rotations import (
+    Rot6dLayout,
+    rot6d_to_rotmat,
+    rotmat_to_axis_angle,
+    rotmat_to_rot6d,
+)
 
 __all__ = ["MeanParameters", "RegressorOutput", "IEFHead", "PoseRegressor"]
 
@@ -55,6 +62,51 @@ class MeanParameters:
         rotmats = torch.eye(3).repeat(num_joints, 1, 1)
         rotmats[0] = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
         return cls(rotmats, torch.zeros(num_betas), torch.tensor([scale, 0.0, 0.0]))
+
+    def pose(self, pose_type: PoseType = "rot6d",
+             rot6d_layout: Rot6dLayout = "interleaved") -> torch.Tensor:
+        """The mean rotations in the representation named: ``(J, 6)``, ``(J, 3, 3)`` or ``(J, 3)``.
+
+        Example:
+            >>> mean = MeanParameters.default()
+            >>> mean.pose("rot6d", "columns")[:2]
+            tensor([[ 1.,  0.,  0.,  0., -1.,  0.],
+                    [ 1.,  0.,  0.,  0.,  1.,  0.]])
+            >>> mean.pose("axis_angle")[0]
+            tensor([3.1416, 0.0000, 0.0000])
+        """
+        check_choice(pose_type, POSE_TYPES, "pose_type")
+        if pose_type == "rotmat":
+            return self.rotmats.clone()
+        if pose_type == "rot6d":
+            return rotmat_to_rot6d(self.rotmats, rot6d_layout)
+        return rotmat_to_axis_angle(self.rotmats)
+
+    def camera_vector(self, convention: VectorConvention = "paper") -> torch.Tensor:
+        """The mean camera ``[s, tx, ty]`` in the convention named (``"paper"`` or ``"spin"``)."""
+        camera = WeakPerspectiveCamera.from_vector(self.camera[None].float())
+        return camera.to_vector(convention)[0].to(self.camera.dtype)
+
+    def vector(
+        self,
+        pose_type: PoseType = "rot6d",
+        rot6d_layout: Rot6dLayout = "interleaved",
+        camera_convention: VectorConvention = "paper",
+    ) -> torch.Tensor:
+        """The flat parameter vector ``[pose (J * D), betas (K), camera (3)]`` a head starts from.
+
+        What a regression head adds its output to (HMR's and SPIN's ``init_pose``,
+        ``init_shape``, ``init_cam``; the bias of a head that regresses the
+        parameters directly), in the pose representation and camera convention of
+        the head's output.
+
+        Example:
+            >>> MeanParameters.default().vector("rotmat").shape
+            torch.Size([229])
+        """
+        return torch.cat([self.pose(pose_type, rot6d_layout).reshape(-1),
+                          self.betas.reshape(-1).to(self.rotmats.dtype),
+                          self.camera_vector(camera_convention).reshape(-1)])
 
 
 @dataclass
@@ -123,14 +175,7 @@ class IEFHead(nn.Module):
         self.num_betas = num_betas
         self.iterations = iterations
         self.param_dim = num_joints * 6 + num_betas + 3
-        init = torch.cat(
-            [
-                rotmat_to_rot6d(mean.rotmats.float()).reshape(-1),
-                mean.betas.float().reshape(-1),
-                mean.camera.float().reshape(-1),
-            ]
-        )
-        self.register_buffer("init_params", init)
+        self.register_buffer("init_params", mean.vector("rot6d", "interleaved").float())
         self.fc = nn.Sequential(
             nn.Linear(feature_dim + self.param_dim, hidden),
             nn.ReLU(inplace=True),

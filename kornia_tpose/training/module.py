@@ -24,6 +24,7 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
+from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import check_finite, check_range, value_checks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.adversarial import RealPoseSampler
@@ -33,6 +34,12 @@ from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.models.outputs import (
+    OUTPUT_LAYOUTS,
+    BodyParameters,
+    OutputLayout,
+    read_regressor_output,
+)
 from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.dataset import PoseBatch
 
@@ -54,7 +61,8 @@ class TexturePoseConfig:
         weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
             (the library's one weights type, shared with the fitting); by default
             keypoints 1, texture 1, shape 0.1, adversarial 0.01, SMPL parameters 1
-            and 3D joints 1. ``"mesh"`` (multi-view groups) and ``"vertices"`` are off.
+            and 3D joints 1. ``"mesh"`` (multi-view groups), ``"vertices"``, ``"betas_norm"`` and
+            ``"camera_scale"`` (SPIN's term keeping ``s > 0``) are off.
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
         texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
@@ -62,12 +70,19 @@ class TexturePoseConfig:
         pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
         keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
             the body's joints in order.
-        joints_root: root joint(s) the 3D joint loss and MPJPE centre on.
+        joints_root: root joint(s) the 3D joint loss and MPJPE centre on, indices
+            into the body's joints: by default ``0``, the pelvis of the SMPL-24 order
+            (:data:`~kornia_tpose.body.joints.SMPL_ROOT`).
         regressor_inputs: the :class:`~kornia_tpose.training.dataset.PoseBatch` fields
             passed, in order, to the regressor: ``("images",)`` for an image
             regressor (HMR, :class:`~kornia_tpose.models.PoseRegressor`),
             ``("keypoints", "keypoint_confidence")`` for a keypoint lifter
             (:class:`~kornia_tpose.models.KeypointRegressor`).
+        output: where the regressor's output holds the pose, betas and camera, the
+            pose's representation and the camera's convention: an
+            :class:`~kornia_tpose.models.OutputLayout` or the name of a shipped one,
+            ``"native"`` (the default, :class:`~kornia_tpose.models.RegressorOutput`),
+            ``"spin"`` (SPIN / HMR) or ``"4d-humans"`` (HMR 2.0).
     """
 
     weights: LossWeights = field(default_factory=_default_weights)
@@ -77,8 +92,9 @@ class TexturePoseConfig:
     photometric: bool = False
     pairs: str = "all"
     keypoint_joints: Sequence[int] | None = None
-    joints_root: int | Sequence[int] = 0
+    joints_root: int | Sequence[int] = SMPL_ROOT
     regressor_inputs: Sequence[str] = ("images",)
+    output: OutputLayout | str = field(default_factory=OutputLayout)
 
     def __post_init__(self) -> None:
         if isinstance(self.weights, dict):  # as a checkpoint's hyperparameters hold it
@@ -96,6 +112,18 @@ class TexturePoseConfig:
             raise ValueError(f"TexturePoseConfig.regressor_inputs: expected PoseBatch fields "
                              f"among {known}, got {names}")
         self.regressor_inputs = tuple(names)
+        if isinstance(self.output, str):
+            self.output = OutputLayout.named(self.output)
+        elif isinstance(self.output, dict):  # as a checkpoint's hyperparameters hold it
+            known = {f.name for f in fields(OutputLayout)}
+            unknown = sorted(set(self.output) - known)
+            if unknown:
+                raise ValueError(f"TexturePoseConfig.output: unknown OutputLayout fields "
+                                 f"{unknown}; known: {sorted(known)}")
+            self.output = OutputLayout(**self.output)
+        if not isinstance(self.output, OutputLayout):
+            raise TypeError(f"TexturePoseConfig.output: expected an OutputLayout or one of "
+                            f"{sorted(OUTPUT_LAYOUTS)}, got {type(self.output).__name__}")
 
 
 def _check_batch_values(batch: PoseBatch) -> None:
@@ -113,10 +141,14 @@ class TexturePoseModule(pl.LightningModule):
     """Train ``regressor`` with the TexturePose losses.
 
     Args:
-        regressor: maps images ``(B, C, H, W)`` to a
-            :class:`~kornia_tpose.models.RegressorOutput` (e.g.
-            :class:`~kornia_tpose.models.PoseRegressor`).
-        body: the body model (``forward(pose=..., betas=..., pose_type="rot6d")``).
+        regressor: any network mapping its inputs (``config.regressor_inputs``, images
+            by default) to an output holding the pose, betas and camera where
+            ``config.output`` says: this library's
+            :class:`~kornia_tpose.models.RegressorOutput` (e.g. from
+            :class:`~kornia_tpose.models.PoseRegressor`), a dict, a dataclass, SPIN's or
+            4D-Humans' outputs (see :mod:`kornia_tpose.models.outputs`).
+        body: the body model (``forward(pose=..., betas=..., pose_type=...,
+            rot6d_layout=...)``, with ``num_joints`` rotations).
         mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
             required when ``config.weights.texture > 0``.
         discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
@@ -199,6 +231,11 @@ class TexturePoseModule(pl.LightningModule):
             raise ValueError(f"batch: the regressor needs {missing}, which this batch lacks")
         return self.regressor(*inputs)
 
+    def body_parameters(self, pred: object) -> BodyParameters:
+        """The pose, betas and camera in the regressor's output ``pred`` (``config.output``)."""
+        return read_regressor_output(pred, self.config.output,
+                                     num_joints=int(self.body.num_joints))
+
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
         """The composite loss of ``batch`` (every applicable term) and the body output."""
         _check_batch_values(batch)
@@ -211,10 +248,11 @@ class TexturePoseModule(pl.LightningModule):
 
     def _loss(self, batch: PoseBatch, pred) -> tuple[LossOutput, object]:
         cfg = self.config
-        out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
-        camera = WeakPerspectiveCamera.from_vector(pred.camera)
-        inputs = LossInputs(group=batch.group, betas=pred.betas,
-                            mesh_vertices=out.canonical_vertices)
+        params = self.body_parameters(pred)
+        out = self.body(**params.body_kwargs())
+        camera = WeakPerspectiveCamera.from_vector(params.camera_vector)
+        inputs = LossInputs(group=batch.group, betas=params.betas,
+                            mesh_vertices=out.canonical_vertices, camera_scale=camera.scale)
         if batch.extrinsics is not None and bool(batch.has_extrinsics.all()):
             # calibrated views: the posed meshes about their root joint (the global
             # rotation turns the body about it), compared in the first view's frame; a
@@ -279,8 +317,7 @@ class TexturePoseModule(pl.LightningModule):
         """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints."""
         if batch.joints3d is None or not bool(batch.has_joints3d.any()):
             return
-        pred = self.predict(batch)
-        out = self.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d")
+        out = self.body(**self.body_parameters(self.predict(batch)).body_kwargs())
         keep = batch.has_joints3d
         gt = batch.joints3d[keep]
         joints = out.joints[keep]

@@ -1,3 +1,5 @@
+import math
+
 import pytest
 import torch
 from torch import nn
@@ -46,12 +48,14 @@ def _full_inputs(dtype=torch.float64):
         pred_vertices=r(4, 7, 3),
         gt_vertices=r(4, 7, 3),
         vertices_mask=torch.tensor([False, True, True, True]),
+        camera_scale=r(4) * 0.1,
     )
 
 
 def test_every_term_equals_its_function_and_total_is_weighted_sum():
     x = _full_inputs()
-    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5, 0.2], strict=True))
+    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5, 0.2, 0.7],
+                       strict=True))
     out = TexturePoseLoss(weights)(x)
     expected = {
         "texture": texture_consistency_loss(x.texture, x.visibility, x.group),
@@ -65,6 +69,8 @@ def test_every_term_equals_its_function_and_total_is_weighted_sum():
         "vertices": vertex_loss(x.pred_vertices, x.gt_vertices, x.vertices_mask),
         # the shape prior by its definition, sum_k beta_k^2 averaged over the batch
         "betas_norm": sum(float(b) ** 2 for b in x.betas.flatten()) / x.betas.shape[0],
+        # SPIN's camera term by its definition, mean of exp(-10 s)^2
+        "camera_scale": sum(math.exp(-10 * float(s)) ** 2 for s in x.camera_scale) / 4,
     }
     assert set(out.terms) == set(expected)
     for name, value in expected.items():

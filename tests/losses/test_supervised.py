@@ -1,6 +1,14 @@
 import pytest
 import torch
 
+from kornia_tpose.body.joints import (
+    H36M17_JOINT_NAMES,
+    H36M17_ROOT,
+    LSP14_JOINT_NAMES,
+    LSP14_ROOT,
+    SMPL_JOINT_NAMES,
+    SMPL_ROOT,
+)
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.losses import (
     Joints3dLoss,
@@ -11,6 +19,7 @@ from kornia_tpose.losses import (
     smpl_parameter_loss,
     vertex_loss,
 )
+from kornia_tpose.training.module import TexturePoseConfig
 
 
 def _rand(*shape, seed=0, dtype=torch.float64):
@@ -62,15 +71,29 @@ def test_no_labelled_sample_is_zero_with_zero_gradient(fn):
 def test_convention_joints3d_pelvis_alignment():
     gt = _rand(2, 14, 3, seed=9)
     shifted = gt + torch.tensor([0.3, -0.2, 5.0], dtype=torch.float64)
-    # default root (2, 3): the mid-hip pelvis of the LSP-14 order
     assert float(joints3d_loss(shifted, gt)) < 1e-12
-    assert float(joints3d_loss(shifted, gt, root=0)) < 1e-12
+    assert float(joints3d_loss(shifted, gt, root=(2, 3))) < 1e-12
     assert float(joints3d_loss(shifted, gt, root=None)) > 0.1
-    # aligned on the mid-hip: moving one hip moves the pelvis by half of it
+    # LSP-14 joints, aligned on the mid-hip (2, 3): moving one hip moves the pelvis by
+    # half of it
     moved = gt.clone()
     moved[:, 2, 0] += 0.2
     expected = (13 * 0.1 + 0.1) / (14 * 3)  # x of 13 joints off by 0.1, hip 2 by +0.1
+    torch.testing.assert_close(float(joints3d_loss(moved, gt, root=LSP14_ROOT)), expected)
+
+
+def test_convention_joints3d_default_root_is_the_smpl24_pelvis():
+    """The default root is joint 0, the pelvis of SMPL-24 (the body's joints, which the
+    training passes), as the training's validation MPJPE (``joints_root=0``)."""
+    gt = _rand(2, 24, 3, seed=4)
+    moved = gt.clone()
+    moved[:, 0, 0] += 0.2  # the pelvis: every other joint is 0.2 off in x after centring
+    expected = 23 * 0.2 / (24 * 3)
     torch.testing.assert_close(float(joints3d_loss(moved, gt)), expected)
+    torch.testing.assert_close(float(Joints3dLoss()(moved, gt)), expected)
+    assert SMPL_JOINT_NAMES[SMPL_ROOT] == "pelvis" and H36M17_JOINT_NAMES[H36M17_ROOT] == "pelvis"
+    assert [LSP14_JOINT_NAMES[i] for i in LSP14_ROOT] == ["right_hip", "left_hip"]
+    assert TexturePoseConfig().joints_root == SMPL_ROOT
 
 
 def test_joints3d_confidence_and_spin_layout():

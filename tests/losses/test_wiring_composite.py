@@ -32,17 +32,18 @@ def test_joints3d_confidence_and_mask_reach_the_term(with_mask, with_confidence)
     pred = torch.randn(4, 14, 3, generator=g, dtype=torch.float64)
     gt = torch.randn(4, 14, 3, generator=g, dtype=torch.float64)
     confidence = torch.rand(4, 14, generator=g, dtype=torch.float64)
-    confidence[:, :4] = 0.0  # missing joints (the roots 2, 3 among them: still centred on)
+    confidence[:, :4] = 0.0  # missing joints (the root 0 among them: still centred on)
     mask = torch.tensor([True, False, True, True])
     inputs = LossInputs(pred_joints3d=pred, gt_joints3d=gt,
                         joints3d_confidence=confidence if with_confidence else None,
                         joints3d_mask=mask if with_mask else None)
     term = float(TexturePoseLoss({"joints3d": 1.0})(inputs).terms["joints3d"])
+    # the composite's default root: joint 0, the pelvis of the SMPL-24 order
     expected = _joints3d_loop(pred, gt, mask if with_mask else None,
-                              confidence if with_confidence else None, root=(2, 3))
+                              confidence if with_confidence else None, root=(0,))
     assert term == pytest.approx(expected, rel=1e-10)
     if with_mask or with_confidence:  # the field makes a difference on these inputs
-        plain = _joints3d_loop(pred, gt, None, None, root=(2, 3))
+        plain = _joints3d_loop(pred, gt, None, None, root=(0,))
         assert abs(expected - plain) > 1e-3
 
 
@@ -55,4 +56,4 @@ def test_joints3d_spin_layout_confidence_reaches_the_term():
     spin = torch.cat([gt, confidence[..., None]], -1)
     term = float(TexturePoseLoss({"joints3d": 1.0})(
         LossInputs(pred_joints3d=pred, gt_joints3d=spin)).terms["joints3d"])
-    assert term == pytest.approx(_joints3d_loop(pred, gt, None, confidence, (2, 3)), rel=1e-10)
+    assert term == pytest.approx(_joints3d_loop(pred, gt, None, confidence, (0,)), rel=1e-10)

@@ -1,0 +1,56 @@
+"""SPIN's camera-scale term ``exp(-10 s)^2``: keeps the weak-perspective scale positive."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.core.check import check_floating, check_shape
+
+__all__ = ["CameraScaleLoss", "camera_scale_loss"]
+
+
+def camera_scale_loss(scale: torch.Tensor, sharpness: float = 10.0) -> torch.Tensor:
+    """Mean over the batch of ``exp(-sharpness * s)^2``, SPIN's camera term.
+
+    A weak-perspective scale ``s <= 0`` puts the camera behind the body (or
+    collapses the image to one point); this term grows exponentially as ``s``
+    falls below ``1 / sharpness`` and vanishes for the scales of a person in the
+    crop (``exp(-18) ~ 1.5e-8`` at ``s = 0.9``, the mean camera). SPIN adds it with
+    weight 1 (``sharpness=10``); it is the term that "forces the network to predict
+    positive depth values" (a positive ``s`` is a positive depth ``2 f / (S s)``).
+
+    Args:
+        scale: ``(B,)`` predicted scales ``s`` (the first entry of the camera vector,
+            the same in the paper's and SPIN's conventions).
+        sharpness: how fast the penalty grows below ``s = 0``; SPIN's 10.
+
+    Returns:
+        A scalar; 0 for an empty batch.
+
+    Example:
+        >>> import torch
+        >>> camera_scale_loss(torch.tensor([0.0, 0.9]))
+        tensor(0.5000)
+    """
+    check_floating(scale, "scale")
+    check_shape(scale, ["B"], "scale")
+    if isinstance(sharpness, bool) or not isinstance(sharpness, (int, float)) or not (
+            sharpness > 0):
+        raise ValueError(f"sharpness: expected a positive number, got {sharpness!r}")
+    if scale.shape[0] == 0:
+        return scale.sum() * 0
+    return torch.exp(-2.0 * float(sharpness) * scale).mean()
+
+
+class CameraScaleLoss(nn.Module):
+    """Module form of :func:`camera_scale_loss`; stores only ``sharpness``."""
+
+    def __init__(self, sharpness: float = 10.0) -> None:
+        super().__init__()
+        camera_scale_loss(torch.zeros(0), sharpness)  # validates sharpness
+        self.sharpness = sharpness
+
+    def forward(self, scale: torch.Tensor) -> torch.Tensor:
+        """See :func:`camera_scale_loss`."""
+        return camera_scale_loss(scale, self.sharpness)
