@@ -17,7 +17,8 @@ class BodyOutput:
         vertices: ``(B, N, 3)`` posed vertices, in the frame set by the global
             orientation and translation (metres).
         joints: ``(B, J, 3)`` posed joints of the model's kinematic tree (24 for SMPL),
-            in the same frame as ``vertices``.
+            followed by its vertex joints when it has some (SMPL's ``vertex_joints``,
+            smplx's 45 joints), in the same frame as ``vertices``.
         canonical_vertices: ``(B, N, 3)`` the vertices with the body pose and shape
             applied but **without** the global orientation and translation (the root
             joint stays where the shaped rest pose puts it). What the multi-view

@@ -279,3 +279,17 @@ def test_from_folder_errors(tmp_path, models_folder):
         SMPL.from_folder(tmp_path, "female")
     with pytest.raises(FileNotFoundError, match="is not a folder"):
         SMPL.from_folder(tmp_path / "absent")
+
+
+def test_smplx_keywords_and_vertex_joints_on_the_device(device, model_files):
+    ids = {"nose": 10, "left_heel": 4000}
+    cpu = SMPL.from_file(model_files.npz, vertex_joints=ids, dtype=torch.float64)
+    moved = SMPL.from_file(model_files.npz, vertex_joints=ids, dtype=torch.float64).to(device)
+    aa, _, betas = _case(8, 2, torch.float64)
+    ref = cpu(global_orient=aa[:, 0], body_pose=aa[:, 1:], betas=betas)
+    out = moved(global_orient=aa[:, 0].to(device), body_pose=aa[:, 1:].to(device),
+                betas=betas.to(device))
+    assert out.joints.shape == (2, 26, 3) and out.joints.device.type == device.type
+    torch.testing.assert_close(out.joints.cpu(), ref.joints, rtol=0, atol=1e-9)
+    torch.testing.assert_close(out.joints[:, 24:].cpu(), ref.vertices[:, [10, 4000]],
+                               rtol=0, atol=1e-9)

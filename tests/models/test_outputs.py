@@ -263,3 +263,19 @@ def test_mean_camera_and_vector_in_the_convention_asked():
     torch.testing.assert_close(head.init_params, mean.vector("rot6d", "interleaved"))
     out = head(torch.zeros(2, 8))  # init_gain 0: exactly the mean
     torch.testing.assert_close(out.camera[0], torch.tensor([0.8, 0.1, 0.2]))
+
+
+@pytest.mark.parametrize("name", ["spin", "4d-humans"])
+def test_adapters_on_the_device(name, device, body):
+    native, others = _outputs(6)
+    output, layout = others[name]
+    moved = {k: ({kk: vv.to(device) for kk, vv in v.items()} if isinstance(v, dict)
+                 else v.to(device)) for k, v in output.items()}
+    params = read_regressor_output(moved, layout)
+    ref = read_regressor_output(output, layout)
+    assert params.pose.device.type == device.type
+    vertices = body.to(device)(**params.body_kwargs()).vertices.cpu()
+    body.to("cpu")
+    torch.testing.assert_close(vertices, body(**ref.body_kwargs()).vertices, rtol=0,
+                               atol=1e-9)
+    torch.testing.assert_close(params.camera_vector.cpu(), ref.camera_vector)
