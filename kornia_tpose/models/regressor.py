@@ -84,8 +84,7 @@ class MeanParameters:
 
     def camera_vector(self, convention: VectorConvention = "paper") -> torch.Tensor:
         """The mean camera ``[s, tx, ty]`` in the convention named (``"paper"`` or ``"spin"``)."""
-        camera = WeakPerspectiveCamera.from_vector(self.camera[None].float())
-        return camera.to_vector(convention)[0].to(self.camera.dtype)
+        return WeakPerspectiveCamera.from_vector(self.camera[None]).to_vector(convention)[0]
 
     def vector(
         self,
@@ -106,7 +105,7 @@ class MeanParameters:
         """
         return torch.cat([self.pose(pose_type, rot6d_layout).reshape(-1),
                           self.betas.reshape(-1).to(self.rotmats.dtype),
-                          self.camera_vector(camera_convention).reshape(-1)])
+                          self.camera_vector(camera_convention).reshape(-1).to(self.rotmats.dtype)])
 
 
 @dataclass

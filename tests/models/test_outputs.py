@@ -279,3 +279,13 @@ def test_adapters_on_the_device(name, device, body):
     torch.testing.assert_close(vertices, body(**ref.body_kwargs()).vertices, rtol=0,
                                atol=1e-9)
     torch.testing.assert_close(params.camera_vector.cpu(), ref.camera_vector)
+
+
+def test_mean_parameters_keep_their_dtype():
+    default = MeanParameters.default()
+    mean = MeanParameters(default.rotmats.double(), default.betas.double(),
+                          torch.tensor([0.7, 0.1, 0.3], dtype=torch.float64))
+    vec = mean.vector("axis_angle", camera_convention="spin")
+    assert vec.dtype == torch.float64
+    torch.testing.assert_close(vec[-3:], torch.tensor([0.7, 0.1 / 0.7, 0.3 / 0.7],
+                                                      dtype=torch.float64), rtol=0, atol=1e-15)
