@@ -10,6 +10,7 @@ from kornia_tpose.losses.adversarial import (
     lsgan_discriminator_loss,
     lsgan_generator_loss,
 )
+from kornia_tpose.losses.camera_scale import CameraScaleLoss, camera_scale_loss
 from kornia_tpose.losses.composite import (
     TERM_NAMES,
     LossInputs,
@@ -50,6 +51,7 @@ from kornia_tpose.losses.texture_consistency import (
 )
 
 __all__ = [
+    "CameraScaleLoss",
     "Joints3dLoss",
     "KeypointLoss",
     "LSGANDiscriminatorLoss",
@@ -70,6 +72,7 @@ __all__ = [
     "TexturePoseLoss",
     "VertexLoss",
     "apply_penalty",
+    "camera_scale_loss",
     "charbonnier",
     "first_in_group",
     "fit_gain_bias",
