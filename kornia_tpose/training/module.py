@@ -13,10 +13,17 @@ Mesh consistency compares the canonical meshes (no global rotation) of a group;
 when every sample of the batch carries its view's ``extrinsics`` (calibrated
 multi-view data), it compares the posed meshes moved into the first view's frame
 with the extrinsics' rotations instead (paper §3.4, Eq. 6).
+
+Checkpoints hold neither the body model (with a real SMPL it is a licensed file) nor
+anything else the constructor is given again when loading; they do hold the random
+state of every process, so that ``trainer.fit(..., ckpt_path=...)`` goes on as the
+uninterrupted run would have (with a
+:class:`~kornia_tpose.training.loader.ResumableDataLoader` for the data's position).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 
@@ -35,8 +42,15 @@ from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.dataset import PoseBatch
+from kornia_tpose.training.random_state import (
+    gather_random_states,
+    random_state,
+    set_random_state,
+)
 
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
+
+_RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
 
 def _default_weights() -> LossWeights:
     return LossWeights(keypoints=1.0, texture=1.0, shape=0.1, adversarial=0.01, smpl=1.0,
@@ -124,6 +138,12 @@ class TexturePoseModule(pl.LightningModule):
         real_poses: the pool of real poses the discriminator learns from; required
             with a discriminator.
         config: loss weights and optimiser settings.
+
+    Checkpoints leave the body out: load one with the body (and the regressor)
+    again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``.
+    The random state a training step starts from is the one the previous step left
+    (validation in between draws nothing from it); checkpoints save it per process
+    and resuming restores it.
     """
 
     def __init__(
@@ -160,6 +180,8 @@ class TexturePoseModule(pl.LightningModule):
         self.real_poses = real_poses
         self.automatic_optimization = False
         self._generator = torch.Generator().manual_seed(0)
+        self._step_random_state: dict | None = None  # as the last training step left it
+        self._loaded_random_states: list | None = None  # from a checkpoint, until resumed
         cfg = self.config
         self.criterion = TexturePoseLoss(
             cfg.weights,
@@ -273,6 +295,7 @@ class TexturePoseModule(pl.LightningModule):
                 self._generator,
             )
             self.log("train/discriminator", d_loss, batch_size=size)
+        self._step_random_state = random_state({"module": self._generator})
         return result.total.detach()
 
     def validation_step(self, batch: PoseBatch, batch_idx: int) -> None:
@@ -299,6 +322,70 @@ class TexturePoseModule(pl.LightningModule):
         root = self.config.joints_root
         self.log("val/mpjpe", mpjpe(joints, gt, root=root, joints=subset), batch_size=size)
         self.log("val/pa_mpjpe", pa_mpjpe(joints, gt, joints=subset), batch_size=size)
+
+    @classmethod
+    def load_from_checkpoint(cls, checkpoint_path, map_location=None, hparams_file=None,
+                             strict=None, **kwargs):
+        """Load a checkpoint; the regressor and the body must be given again.
+
+        Checkpoints hold the regressor's (and discriminator's) weights but not the
+        modules themselves, nor the body model, which is never stored: pass
+        ``regressor=`` (the architecture, its weights come from the checkpoint),
+        ``body=`` (the model trained with) and the other constructor arguments the
+        training had (``mapper``, ``discriminator``, ``real_poses``).
+
+        Raises:
+            TypeError: ``regressor`` or ``body`` is missing.
+        """
+        missing = [name for name in ("regressor", "body") if kwargs.get(name) is None]
+        if missing:
+            raise TypeError(
+                f"TexturePoseModule.load_from_checkpoint: {' and '.join(missing)} required; "
+                "checkpoints do not store the body model (a licensed SMPL file must not end "
+                "up in every checkpoint) nor the regressor's architecture: pass them again, "
+                "e.g. load_from_checkpoint(path, regressor=PoseRegressor(...), body=SMPL(...))")
+        return super().load_from_checkpoint(checkpoint_path, map_location=map_location,
+                                            hparams_file=hparams_file, strict=strict, **kwargs)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        """Drop the body's tensors; save every process's random state (a collective)."""
+        weights = checkpoint["state_dict"]
+        for key in [k for k in weights if k.startswith("body.")]:
+            del weights[key]
+        own = self._step_random_state or random_state({"module": self._generator})
+        checkpoint[_RANDOM_STATE] = gather_random_states(own)
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        """Take the body's tensors from the body given; keep the random states."""
+        weights = checkpoint["state_dict"]
+        for key in [k for k in weights if k.startswith("body.")]:
+            del weights[key]  # a checkpoint from before the body was left out
+        weights.update({f"body.{k}": v for k, v in self.body.state_dict().items()})
+        self._loaded_random_states = checkpoint.get(_RANDOM_STATE)
+
+    def on_train_start(self) -> None:
+        """When resuming (``fit(..., ckpt_path=...)``), restore this process's random state."""
+        states, self._loaded_random_states = self._loaded_random_states, None
+        if states is None or self.trainer.ckpt_path is None:
+            return
+        if len(states) != self.trainer.world_size:
+            warnings.warn(
+                f"the checkpoint holds the random states of {len(states)} processes, this run "
+                f"has {self.trainer.world_size}: the random state is not restored, so the run "
+                "does not repeat the interrupted one", stacklevel=2)
+            return
+        self._step_random_state = states[self.global_rank]
+        set_random_state(self._step_random_state, {"module": self._generator})
+
+    def on_validation_end(self) -> None:
+        """Within training, give the next training step the state the last one left."""
+        if self.trainer.training or self.trainer.state.fn != "fit":
+            return
+        if self._step_random_state is not None:
+            set_random_state(self._step_random_state, {"module": self._generator})
+
+    def on_train_end(self) -> None:
+        self._step_random_state = None
 
     def configure_optimizers(self):
         """Adam for the regressor, and a second Adam for the discriminator."""

@@ -4,14 +4,23 @@ TexturePose compares texture maps within groups (paper §3.5): five consecutive
 frames of a monocular clip, or every view of one multi-view instant (four in
 Human3.6M). :class:`GroupBatchSampler` builds such batches from per-sample group ids
 and frame numbers, and optionally mixes in fully labelled samples.
+
+Under data-parallel training (Lightning's ``strategy="ddp"``, ``torchrun``) every
+process builds the same windows from the same seed and keeps its own share of them:
+whole windows, disjoint across processes, the same number of batches in every
+process. Its position within an epoch can be saved and restored
+(:meth:`GroupBatchSampler.state_dict`), so that a resumed run goes on with the batch
+an uninterrupted one would have drawn next.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
 
 import torch
+import torch.distributed as dist
 
 __all__ = ["GroupBatchSampler"]
 
@@ -26,6 +35,21 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     instant). A batch holds ``groups_per_batch`` windows followed by
     ``labelled_per_batch`` indices drawn from ``labelled_indices``.
 
+    **Several processes** (distributed data parallel): every process shuffles the
+    windows with the same generator (seeded from ``seed`` and the epoch), keeps the
+    first ``R * (W // R)`` of the ``W`` windows and takes every ``R``-th of them from
+    its ``rank`` on. The processes thus see whole windows, disjoint, and the same
+    number of batches (which data parallelism needs: a process with one batch more
+    would wait for the others forever); the ``W mod R < R`` windows left over change
+    from epoch to epoch when shuffling. The labelled samples are drawn batch by
+    batch for every process in turn from the same generator, so that each process
+    gets its own. ``num_replicas`` and ``rank`` default to those of the initialised
+    default process group (read when iterating, so a sampler built before the group
+    exists, as in a Lightning script, works), else to one process. With Lightning,
+    pass ``Trainer(use_distributed_sampler=False)``: Lightning would otherwise try to
+    put its own :class:`~torch.utils.data.DistributedSampler` underneath, which cannot
+    keep groups whole (it refuses this sampler with a ``TypeError``).
+
     Args:
         groups: group id of every sample of the dataset.
         frames: frame number of every sample (dataset order when ``None``).
@@ -36,12 +60,20 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         shuffle: shuffle windows (and offsets) every epoch.
         seed: base seed; epoch ``e`` uses ``seed + e`` (see :meth:`set_epoch`).
         drop_last: drop a last batch with fewer than ``groups_per_batch`` windows.
+        num_replicas: the number of processes sharing the data, ``None`` for the
+            default process group's world size (1 without one).
+        rank: this process's rank in ``[0, num_replicas)``, ``None`` for the default
+            process group's.
 
     Example:
         >>> sampler = GroupBatchSampler([0, 0, 0, 1, 1, 1], frames_per_group=3,
         ...                             groups_per_batch=1, shuffle=False)
         >>> list(sampler)
         [[0, 1, 2], [3, 4, 5]]
+        >>> rank1 = GroupBatchSampler([0, 0, 1, 1, 2, 2], frames_per_group=None,
+        ...                           shuffle=False, num_replicas=2, rank=1)
+        >>> list(rank1)  # of the 3 groups, rank 0 gets group 0 and rank 1 group 1
+        [[2, 3]]
     """
 
     def __init__(
@@ -55,6 +87,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         shuffle: bool = True,
         seed: int = 0,
         drop_last: bool = False,
+        num_replicas: int | None = None,
+        rank: int | None = None,
     ) -> None:
         groups = [int(g) for g in groups]
         frames = list(range(len(groups))) if frames is None else [int(f) for f in frames]
@@ -76,6 +110,14 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         bad = [i for i in labelled if not 0 <= i < len(groups)]
         if bad:
             raise ValueError(f"labelled_indices: expected indices in [0, {len(groups)}), got {bad}")
+        if num_replicas is not None and (isinstance(num_replicas, bool)
+                                         or not isinstance(num_replicas, int)
+                                         or num_replicas < 1):
+            raise ValueError(f"num_replicas: expected an integer >= 1 or None, got {num_replicas!r}")
+        if rank is not None and (isinstance(rank, bool) or not isinstance(rank, int) or rank < 0
+                                 or (num_replicas is not None and rank >= num_replicas)):
+            bound = "num_replicas" if num_replicas is None else num_replicas
+            raise ValueError(f"rank: expected an integer in [0, {bound}) or None, got {rank!r}")
         members: dict[int, list[int]] = defaultdict(list)
         for index, group in enumerate(groups):
             members[group].append(index)
@@ -89,11 +131,83 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         self.shuffle = shuffle
         self.seed = seed
         self.drop_last = drop_last
+        self.num_replicas = num_replicas
+        self.rank = rank
         self.epoch = 0
+        self._resume: tuple[int, int] | None = None  # (epoch, batches to skip)
+        self._position = (0, 0)  # (epoch, batches handed out) of the last iteration
 
     def set_epoch(self, epoch: int) -> None:
-        """Choose the epoch, hence the shuffling (call it before each epoch)."""
+        """Choose the epoch, hence the shuffling (call it before each epoch).
+
+        Lightning calls it at the start of every training epoch.
+        """
+        self.epoch = int(epoch)
+
+    def replicas(self) -> tuple[int, int]:
+        """``(num_replicas, rank)`` as they apply now (see the class description)."""
+        initialised = dist.is_available() and dist.is_initialized()
+        replicas = self.num_replicas
+        if replicas is None:
+            replicas = dist.get_world_size() if initialised else 1
+        rank = self.rank
+        if rank is None:
+            rank = dist.get_rank() if initialised else 0
+        if not 0 <= rank < replicas:
+            raise ValueError(f"rank: expected an integer in [0, {replicas}), got {rank}")
+        return replicas, rank
+
+    def state_dict(self) -> dict[str, int]:
+        """Where the sampler stands: ``{"epoch", "batches", "num_replicas"}``.
+
+        ``batches`` counts the batches of ``epoch`` that the last iteration handed
+        out; after a complete epoch the state is the start of the next one. A
+        :class:`~torch.utils.data.DataLoader` with worker processes draws batches
+        ahead of the training: use
+        :class:`~kornia_tpose.training.loader.ResumableDataLoader`, whose state
+        counts the batches it delivered.
+        """
+        epoch, batches = self._position
+        if epoch != self.epoch:  # set_epoch since: that epoch has not started
+            epoch, batches = self.epoch, 0
+        return self.state_at(epoch, batches)
+
+    def state_at(self, epoch: int, batches: int) -> dict[str, int]:
+        """The :meth:`state_dict` of the position after ``batches`` batches of ``epoch``."""
+        replicas, _ = self.replicas()
+        if batches >= len(self):
+            epoch, batches = epoch + 1, 0
+        return {"epoch": int(epoch), "batches": int(batches), "num_replicas": replicas}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        """Go on from :meth:`state_dict`: the next iteration over ``state["epoch"]``
+        starts after its first ``state["batches"]`` batches.
+
+        The same batches follow as in the interrupted run when the sampler has the
+        same groups, seed and number of processes (otherwise the epoch starts from
+        its first batch, with a warning).
+        """
+        if not isinstance(state, Mapping) or not {"epoch", "batches"} <= set(state):
+            raise ValueError("state: expected a mapping with 'epoch' and 'batches' (from "
+                             f"GroupBatchSampler.state_dict()), got {state!r}")
+        epoch, batches = state["epoch"], state["batches"]
+        for name, value in (("epoch", epoch), ("batches", batches)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"state[{name!r}]: expected an integer >= 0, got {value!r}")
         self.epoch = epoch
+        self._resume = None
+        replicas = state.get("num_replicas", 1)
+        if replicas != self.replicas()[0]:
+            warnings.warn(
+                f"GroupBatchSampler.load_state_dict: the state was saved with {replicas} "
+                f"processes, this run has {self.replicas()[0]}; epoch {epoch} starts from "
+                "its first batch, so the run does not repeat the interrupted one",
+                stacklevel=2)
+            return
+        if batches > len(self):
+            raise ValueError(f"state['batches']: expected at most the {len(self)} batches of "
+                             f"an epoch, got {batches}")
+        self._resume = (epoch, batches)
 
     def _windows(self, generator: torch.Generator) -> list[list[int]]:
         k = self.frames_per_group
@@ -115,26 +229,50 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             windows = [windows[i] for i in order]
         return windows
 
+    def _window_count(self) -> int:
+        k = self.frames_per_group
+        if k is None:
+            return len(self._members)
+        # a random offset never costs a window: it is at most len % k
+        return sum(len(idx) // k for idx in self._members)
+
+    def _per_replica(self, replicas: int) -> int:
+        count = self._window_count()
+        if replicas > 1 and count < replicas:
+            raise ValueError(
+                f"num_replicas: {replicas} processes need at least one window each, but the "
+                f"data has {count} windows (groups of frames_per_group={self.frames_per_group})")
+        return count // replicas
+
     def __iter__(self) -> Iterator[list[int]]:
+        replicas, rank = self.replicas()
+        per = self._per_replica(replicas)
+        skip = 0
+        if self._resume is not None and self._resume[0] == self.epoch:
+            skip = self._resume[1]
+        self._resume = None
+        self._position = (self.epoch, skip)
         generator = torch.Generator().manual_seed(self.seed + self.epoch)
         windows = self._windows(generator)
+        windows = windows[: per * replicas][rank::replicas]
         step = self.groups_per_batch
-        for start in range(0, len(windows), step):
+        for number, start in enumerate(range(0, len(windows), step)):
             chunk = windows[start : start + step]
             if self.drop_last and len(chunk) < step:
                 return
             batch = [i for window in chunk for i in window]
             if self.labelled_per_batch:
-                pick = torch.randint(len(self.labelled), (self.labelled_per_batch,),
-                                     generator=generator)
-                batch += [self.labelled[int(i)] for i in pick]
+                # every process draws every process's picks: one stream, own picks
+                for replica in range(replicas):
+                    pick = torch.randint(len(self.labelled), (self.labelled_per_batch,),
+                                         generator=generator)
+                    if replica == rank:
+                        batch += [self.labelled[int(i)] for i in pick]
+            if number < skip:
+                continue
+            self._position = (self.epoch, number + 1)
             yield batch
 
     def __len__(self) -> int:
-        k = self.frames_per_group
-        if k is None:
-            count = len(self._members)
-        else:
-            count = sum(len(idx) // k for idx in self._members)
-        full, rest = divmod(count, self.groups_per_batch)
+        full, rest = divmod(self._per_replica(self.replicas()[0]), self.groups_per_batch)
         return full if (self.drop_last or rest == 0) else full + 1

@@ -91,8 +91,10 @@ def test_training_steps_log_every_term_and_resume(
     resumed.fit(fresh, train, val, ckpt_path=ckpt)
     assert counter.batches == 1 and resumed.global_step == 6
     loaded = _module(body, synthetic_paths.obj, seed=2)
-    state = torch.load(ckpt, weights_only=False)["state_dict"]
-    loaded.load_state_dict(state)
+    state = torch.load(ckpt, weights_only=True)["state_dict"]
+    keys = loaded.load_state_dict(state, strict=False)  # the body is not in checkpoints
+    assert sorted(keys.missing_keys) == sorted(f"body.{k}" for k in body.state_dict())
+    assert keys.unexpected_keys == []
     for k, v in loaded.regressor.state_dict().items():
         assert torch.equal(v, after[k]), k
 
