@@ -377,6 +377,20 @@ class TexturePoseModule(pl.LightningModule):
         self._step_random_state = states[self.global_rank]
         set_random_state(self._step_random_state, {"module": self._generator})
 
+    def on_train_epoch_start(self) -> None:
+        """Give the training batch samplers the epoch (``set_epoch``), for their shuffle.
+
+        Lightning calls ``set_epoch`` on a data loader's sampler but not on its batch
+        sampler, such as :class:`~kornia_tpose.training.sampler.GroupBatchSampler`.
+        """
+        loaders = self.trainer.train_dataloader
+        if isinstance(loaders, dict):
+            loaders = list(loaders.values())
+        for loader in loaders if isinstance(loaders, (list, tuple)) else [loaders]:
+            batch_sampler = getattr(loader, "batch_sampler", None)
+            if callable(getattr(batch_sampler, "set_epoch", None)):
+                batch_sampler.set_epoch(self.current_epoch)
+
     def on_validation_end(self) -> None:
         """Within training, give the next training step the state the last one left."""
         if self.trainer.training or self.trainer.state.fn != "fit":

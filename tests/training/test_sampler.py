@@ -81,3 +81,157 @@ def test_bad_arguments():
         GroupBatchSampler([0, 0], labelled_per_batch=1)
     with pytest.raises(ValueError, match="labelled_indices"):
         GroupBatchSampler([0, 0], labelled_indices=[5], labelled_per_batch=1)
+
+
+# --- several processes (distributed data parallel) ------------------------------------
+
+def _instants(sizes):
+    """Groups of the given sizes (views of an instant), interleaved in dataset order."""
+    groups = [g for g, n in enumerate(sizes) for _ in range(n)]
+    order = sorted(range(len(groups)), key=lambda i: (i % 3, i))
+    return [groups[i] for i in order]
+
+
+def _rank_batches(groups, replicas, epoch, **kw):
+    out = []
+    for rank in range(replicas):
+        sampler = GroupBatchSampler(groups, frames_per_group=None, num_replicas=replicas,
+                                    rank=rank, **kw)
+        sampler.set_epoch(epoch)
+        batches = list(sampler)
+        assert len(batches) == len(sampler)
+        out.append(batches)
+    return out
+
+
+@pytest.mark.parametrize("replicas", [1, 2, 3, 4])
+@pytest.mark.parametrize("groups_per_batch", [1, 2])
+def test_ranks_get_whole_disjoint_groups_and_as_many_batches(replicas, groups_per_batch):
+    sizes = [4, 2, 3, 4, 1, 4, 2]  # 7 groups: uneven for 2, 3 and 4 processes
+    groups = _instants(sizes)
+    members = {g: {i for i, x in enumerate(groups) if x == g} for g in range(len(sizes))}
+    for epoch in range(3):
+        per_rank = _rank_batches(groups, replicas, epoch, groups_per_batch=groups_per_batch,
+                                 seed=5)
+        assert len({len(b) for b in per_rank}) == 1  # the same number of batches
+        seen = []
+        for batches in per_rank:
+            mine = set()
+            for batch in batches:
+                present = {groups[i] for i in batch}
+                assert len(present) <= groups_per_batch
+                for g in present:  # whole groups
+                    assert {i for i in batch if groups[i] == g} == members[g]
+                mine |= present
+            assert len(mine) == len(sizes) // replicas
+            seen.append(mine)
+        union = set().union(*seen)
+        assert sum(len(s) for s in seen) == len(union)  # disjoint across ranks
+        assert len(union) == replicas * (len(sizes) // replicas)
+
+
+def test_ranks_reshuffle_every_epoch_from_one_seed():
+    groups = _instants([2] * 12)
+
+    def partition(epoch, seed):
+        return [frozenset(groups[i] for b in batches for i in b)
+                for batches in _rank_batches(groups, 3, epoch, seed=seed)]
+
+    assert partition(0, 1) == partition(0, 1)  # every process computes the same split
+    assert len({tuple(partition(e, 1)) for e in range(4)}) == 4
+    assert partition(0, 1) != partition(0, 2)
+    # the left-over windows (12 mod 5 = 2) change from epoch to epoch
+    left = [frozenset(range(12)) - frozenset().union(*[
+        {groups[i] for b in bs for i in b} for bs in _rank_batches(groups, 5, e, seed=0)])
+        for e in range(4)]
+    assert all(len(x) == 2 for x in left) and len(set(left)) > 1
+
+
+def test_ranks_split_the_single_process_order():
+    """The processes share the windows of one shuffled order: rank r takes every
+    R-th window from the r-th on, the last W mod R windows being left over."""
+    groups, frames = _clips()
+    single = GroupBatchSampler(groups, frames, frames_per_group=2, seed=4, num_replicas=1,
+                               rank=0)
+    single.set_epoch(2)
+    windows = list(single)  # groups_per_batch=1: one window per batch
+    for replicas in (2, 3):
+        keep = len(windows) // replicas * replicas
+        for rank in range(replicas):
+            sampler = GroupBatchSampler(groups, frames, frames_per_group=2, seed=4,
+                                        num_replicas=replicas, rank=rank)
+            sampler.set_epoch(2)
+            assert list(sampler) == windows[:keep][rank::replicas]
+
+
+def test_labelled_draws_differ_between_ranks():
+    groups = [0] * 5 + [1] * 5 + [2] * 5 + [3] * 5 + [-1] * 40
+    labelled = list(range(20, 60))
+    kw = dict(frames_per_group=5, groups_per_batch=1, labelled_indices=labelled,
+              labelled_per_batch=8, seed=3)
+    # the unlabelled "group" -1 also makes windows; the picks are what is checked here
+    ranks = [list(GroupBatchSampler(groups, num_replicas=2, rank=r, **kw)) for r in (0, 1)]
+    for batches in ranks:
+        for batch in batches:
+            assert all(i in labelled for i in batch[5:]) and len(batch) == 13
+    assert [b[5:] for b in ranks[0]] != [b[5:] for b in ranks[1]]
+
+
+def test_bad_replicas():
+    with pytest.raises(ValueError, match=r"^num_replicas: expected an integer >= 1"):
+        GroupBatchSampler([0, 1], num_replicas=0)
+    with pytest.raises(ValueError, match=r"^rank: expected an integer in \[0, 2\)"):
+        GroupBatchSampler([0, 1], num_replicas=2, rank=2)
+    with pytest.raises(ValueError, match=r"^rank: expected an integer in \[0, num_replicas\)"):
+        GroupBatchSampler([0, 1], rank=-1)
+    with pytest.raises(ValueError, match=r"^rank: expected an integer in \[0, 1\), got 1"):
+        len(GroupBatchSampler([0, 1], rank=1))  # one process without a process group
+    few = GroupBatchSampler([0, 0, 1, 1], frames_per_group=None, num_replicas=3, rank=0)
+    with pytest.raises(ValueError, match=r"num_replicas: 3 processes need at least one window "
+                                         r"each, but the data has 2 windows"):
+        list(few)
+
+
+# --- position within an epoch --------------------------------------------------------
+
+@pytest.mark.parametrize("replicas", [1, 2])
+def test_state_resumes_with_the_next_batch(replicas):
+    groups, frames = _clips()
+    kw = dict(frames_per_group=2, groups_per_batch=1, labelled_indices=[0, 1, 2],
+              labelled_per_batch=1, seed=9, num_replicas=replicas, rank=replicas - 1)
+    full = GroupBatchSampler(groups, frames, **kw)
+    full.set_epoch(1)
+    want = list(full)
+    assert len(want) >= 3
+    first = GroupBatchSampler(groups, frames, **kw)
+    first.set_epoch(1)
+    it = iter(first)
+    got = [next(it), next(it)]
+    state = first.state_dict()
+    assert state == {"epoch": 1, "batches": 2, "num_replicas": replicas}
+    again = GroupBatchSampler(groups, frames, **kw)
+    again.load_state_dict(state)
+    again.set_epoch(1)  # as Lightning does: the same epoch, the position stays
+    assert got + list(again) == want
+    assert list(again) == want  # only the first iteration after loading skips
+    # at the end of an epoch the state is the start of the next one
+    assert again.state_dict() == {"epoch": 2, "batches": 0, "num_replicas": replicas}
+    again.set_epoch(2)
+    assert again.state_dict()["batches"] == 0
+
+
+def test_state_for_another_epoch_or_world_size():
+    groups, frames = _clips()
+    sampler = GroupBatchSampler(groups, frames, frames_per_group=2, seed=1)
+    sampler.load_state_dict({"epoch": 0, "batches": 3, "num_replicas": 1})
+    sampler.set_epoch(1)  # another epoch than the saved one: nothing to skip
+    assert len(list(sampler)) == len(sampler)
+    with pytest.warns(UserWarning, match="saved with 2 processes, this run has 1"):
+        sampler.load_state_dict({"epoch": 0, "batches": 3, "num_replicas": 2})
+    assert len(list(sampler)) == len(sampler)
+    with pytest.raises(ValueError, match=r"^state\['batches'\]: expected an integer >= 0"):
+        sampler.load_state_dict({"epoch": 0, "batches": -1})
+    with pytest.raises(ValueError, match=r"^state\['batches'\]: expected at most the 10"):
+        sampler.load_state_dict({"epoch": 0, "batches": 11})
+    with pytest.raises(ValueError, match=r"^state: expected a mapping with 'epoch'"):
+        sampler.load_state_dict({"epoch": 0})

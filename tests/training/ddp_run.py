@@ -1,0 +1,70 @@
+"""Two-process data-parallel training through Lightning, run by ``test_ddp.py``.
+
+``python tests/training/ddp_run.py OUT`` trains a keypoint regressor for two epochs
+with ``Trainer(strategy="ddp", accelerator="cpu", devices=2)`` (Lightning starts the
+second process by running this script again) and writes, per rank, the samples each
+training batch held and the regressor's final weights to ``OUT/rank<r>.json``.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import pytorch_lightning as pl
+import torch
+
+from kornia_tpose.body.synthetic import synthetic_smpl
+from kornia_tpose.losses.composite import LossWeights
+from kornia_tpose.models import KeypointRegressor
+from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.loader import ResumableDataLoader
+from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.sampler import GroupBatchSampler
+
+GROUPS, VIEWS, EPOCHS = 7, 3, 2  # 7 groups: one is left over each epoch on 2 ranks
+
+
+class _Record(pl.Callback):
+    def __init__(self, out: Path) -> None:
+        self.out, self.seen = out, []
+
+    def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
+        self.seen.append({"epoch": trainer.current_epoch, "group": batch.group.tolist(),
+                          "frame": batch.frame.tolist()})
+
+    def on_train_end(self, trainer, module):
+        weights = torch.cat([p.detach().flatten() for p in module.regressor.parameters()])
+        report = {"rank": trainer.global_rank, "world_size": trainer.world_size,
+                  "batches": self.seen, "weights": weights.tolist()}
+        (self.out / f"rank{trainer.global_rank}.json").write_text(json.dumps(report))
+
+
+def main(out: Path) -> None:
+    torch.set_num_threads(1)
+    generator = torch.Generator().manual_seed(0)
+    samples = [PoseSample(torch.rand(3, 8, 8, generator=generator), group=g, frame=f,
+                          keypoints=torch.rand(24, 2, generator=generator) * 2 - 1,
+                          keypoint_confidence=torch.ones(24))
+               for f in range(VIEWS) for g in range(GROUPS)]
+    train = SampleListDataset(samples)
+    # no num_replicas / rank: the sampler reads them from the process group Lightning
+    # creates after this script has built it
+    sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=None,
+                                groups_per_batch=1, seed=3)
+    loader = ResumableDataLoader(train, sampler, collate_fn=collate_samples)
+    pl.seed_everything(0, verbose=False)
+    module = TexturePoseModule(
+        KeypointRegressor(24, embed_dim=16, hidden=32), synthetic_smpl(),
+        config=TexturePoseConfig(
+            weights=LossWeights(keypoints=1.0), lr=1e-2,
+            regressor_inputs=("keypoints", "keypoint_confidence")))
+    trainer = pl.Trainer(
+        strategy="ddp", accelerator="cpu", devices=2, max_epochs=EPOCHS,
+        use_distributed_sampler=False, logger=False, enable_checkpointing=False,
+        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
+        default_root_dir=str(out), callbacks=[_Record(out)])
+    trainer.fit(module, loader)
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]))

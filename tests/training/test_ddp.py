@@ -1,0 +1,51 @@
+"""The group-aware sampler under Lightning's DDP: 2 CPU processes (gloo)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pytorch_lightning")
+
+from tests.training.ddp_run import EPOCHS, GROUPS, VIEWS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="DDP launch tested on Linux")
+def test_two_processes_train_on_whole_disjoint_groups(tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(ROOT), os.environ.get("PYTHONPATH", "")]), CUDA_VISIBLE_DEVICES="",
+        OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+    env.pop("MASTER_PORT", None)
+    env.pop("MASTER_ADDR", None)
+    run = subprocess.run([sys.executable, str(ROOT / "tests/training/ddp_run.py"),
+                          str(tmp_path)], env=env, capture_output=True, text=True,
+                         timeout=240, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    reports = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
+    assert [r["rank"] for r in reports] == [0, 1]
+    assert all(r["world_size"] == 2 for r in reports)
+    per_rank = GROUPS // 2
+    partitions = []
+    for epoch in range(EPOCHS):
+        seen = []
+        for report in reports:
+            batches = [b for b in report["batches"] if b["epoch"] == epoch]
+            # the same number of batches on both ranks (else DDP would hang)
+            assert len(batches) == per_rank
+            groups = set()
+            for batch in batches:  # one whole group per batch: all its views, once
+                assert len(set(batch["group"])) == 1
+                assert sorted(batch["frame"]) == list(range(VIEWS))
+                groups.add(batch["group"][0])
+            assert len(groups) == per_rank
+            seen.append(frozenset(groups))
+        assert not seen[0] & seen[1]  # disjoint across ranks
+        partitions.append(tuple(seen))
+    assert partitions[0] != partitions[1]  # reshuffled for the second epoch
+    # DDP averaged the gradients: both ranks end with the same weights
+    assert reports[0]["weights"] == reports[1]["weights"]
