@@ -182,6 +182,7 @@ class TexturePoseModule(pl.LightningModule):
         self._generator = torch.Generator().manual_seed(0)
         self._step_random_state: dict | None = None  # as the last training step left it
         self._loaded_random_states: list | None = None  # from a checkpoint, until resumed
+        self._resume_random_state = False
         cfg = self.config
         self.criterion = TexturePoseLoss(
             cfg.weights,
@@ -364,7 +365,7 @@ class TexturePoseModule(pl.LightningModule):
         self._loaded_random_states = checkpoint.get(_RANDOM_STATE)
 
     def on_train_start(self) -> None:
-        """When resuming (``fit(..., ckpt_path=...)``), restore this process's random state."""
+        """When resuming (``fit(..., ckpt_path=...)``), take this process's random state."""
         states, self._loaded_random_states = self._loaded_random_states, None
         if states is None or self.trainer.ckpt_path is None:
             return
@@ -375,7 +376,14 @@ class TexturePoseModule(pl.LightningModule):
                 "does not repeat the interrupted one", stacklevel=2)
             return
         self._step_random_state = states[self.global_rank]
-        set_random_state(self._step_random_state, {"module": self._generator})
+        self._resume_random_state = True  # restored right before the first step
+
+    def on_train_batch_start(self, batch, batch_idx: int) -> None:
+        # after Lightning's restart work, which draws from torch's generator (it starts
+        # the iterator of the validation it skips)
+        if self._resume_random_state:
+            self._resume_random_state = False
+            set_random_state(self._step_random_state, {"module": self._generator})
 
     def on_train_epoch_start(self) -> None:
         """Give the training batch samplers the epoch (``set_epoch``), for their shuffle.

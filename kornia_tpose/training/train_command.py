@@ -14,7 +14,8 @@ default) or an image :class:`~kornia_tpose.models.PoseRegressor`
 (``--regressor image``), with the loss weights of the options. Lightning's
 ``Trainer`` runs it with its progress bar, a CSV log (``OUT/lightning_logs``) and
 checkpoints (``OUT/checkpoints``, ``last.ckpt`` included); ``--resume CKPT`` goes on
-from one (optimisers, step count and all). ``OUT/results.json`` gets the
+from one (optimisers, step count, random state and position in the epoch): a resumed
+run ends with the weights an uninterrupted one would have. ``OUT/results.json`` gets the
 configuration, the last training terms and the validation MPJPE / PA-MPJPE.
 """
 
@@ -39,6 +40,7 @@ from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.demo import load_body
 from kornia_tpose.training.fit_command import parse_device
+from kornia_tpose.training.loader import ResumableDataLoader
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.motion import real_pose_pool
 from kornia_tpose.training.protocol import make_regressor
@@ -126,8 +128,7 @@ def run_train(args: argparse.Namespace) -> int:
     weights = _weights(args)
     sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=None,
                                 groups_per_batch=args.groups_per_batch, seed=args.seed)
-    loader = torch.utils.data.DataLoader(train, batch_sampler=sampler,
-                                         collate_fn=collate_samples)
+    loader = ResumableDataLoader(train, sampler, collate_fn=collate_samples)
     val_loader = None
     if val:
         val_loader = torch.utils.data.DataLoader(SampleListDataset(val), batch_size=64,
@@ -154,6 +155,7 @@ def run_train(args: argparse.Namespace) -> int:
         accelerator=device.type, devices=[device.index or 0] if device.type == "cuda" else 1,
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
         callbacks=[checkpoints], num_sanity_val_steps=0, enable_model_summary=False,
+        use_distributed_sampler=False,  # the group sampler splits the data itself
         # validation every --checkpoint-every training batches (not epochs)
         check_val_every_n_epoch=None if val_loader is not None else 1,
         val_check_interval=min(args.checkpoint_every, args.steps)

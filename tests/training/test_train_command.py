@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 pytest.importorskip("pytorch_lightning")
 
@@ -26,11 +27,20 @@ def test_train_checkpoints_and_resume_to_the_same_budget(tmp_path):
     assert "train/keypoints" in first["train_last"] and "train/texture" in first["train_last"]
     saved = sorted(p.name for p in (out / "checkpoints").iterdir())
     assert "last.ckpt" in saved and len(saved) == 3  # after 2 and 4 updates, and last
-    # resuming from the checkpoint after 2 updates goes on to 4, not 2 more than that
+    uninterrupted = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    # resuming from the checkpoint after 2 updates goes on to 4, not 2 more than that,
+    # and ends where the uninterrupted run ended (issue 14): same weights, same scores
     middle = next(p for p in (out / "checkpoints").iterdir() if p.name.endswith("step=4.ckpt"))
     assert main(["train", *_TINY, "--steps", "4", "--checkpoint-every", "2",
                  "--out", str(out), "--resume", str(middle)]) == 0
-    assert _results(out)["updates"] == 4
+    resumed = _results(out)
+    assert resumed["updates"] == 4
+    assert resumed["validation"] == first["validation"]
+    again = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    assert set(again["state_dict"]) == set(uninterrupted["state_dict"])
+    assert not [k for k in again["state_dict"] if k.startswith("body.")]
+    for name, value in uninterrupted["state_dict"].items():
+        torch.testing.assert_close(again["state_dict"][name], value, rtol=0, atol=0, msg=name)
 
 
 def test_refuses_a_used_output_folder_and_bad_options(tmp_path, capsys):
