@@ -23,9 +23,9 @@ __all__ = ["ResumableDataLoader"]
 
 
 class ResumableDataLoader(torch.utils.data.DataLoader):
-    """A :class:`~torch.utils.data.DataLoader` of a :class:`GroupBatchSampler` that
-    resumes where it stopped.
+    """A data loader of a :class:`GroupBatchSampler` that resumes where it stopped.
 
+    A :class:`~torch.utils.data.DataLoader` subclass.
     Its :meth:`state_dict` counts the batches it has *delivered* in the current
     epoch (with worker processes the sampler itself runs ahead), and
     :meth:`load_state_dict` makes the next iteration over that epoch start with the
@@ -94,7 +94,9 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
         return self.batch_sampler.state_at(epoch, batches)
 
     def load_state_dict(self, state: Mapping[str, int]) -> None:
-        """Go on after the batches of ``state`` (see
-        :meth:`GroupBatchSampler.load_state_dict`)."""
+        """Go on after the batches of ``state``.
+
+        See :meth:`GroupBatchSampler.load_state_dict`.
+        """
         self.batch_sampler.load_state_dict(state)
         self._delivered = (self.batch_sampler.epoch, 0)

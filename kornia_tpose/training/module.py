@@ -379,6 +379,7 @@ class TexturePoseModule(pl.LightningModule):
         self._resume_random_state = True  # restored right before the first step
 
     def on_train_batch_start(self, batch, batch_idx: int) -> None:
+        """The first step after resuming starts from the saved random state."""
         # after Lightning's restart work, which draws from torch's generator (it starts
         # the iterator of the validation it skips)
         if self._resume_random_state:
@@ -407,6 +408,7 @@ class TexturePoseModule(pl.LightningModule):
             set_random_state(self._step_random_state, {"module": self._generator})
 
     def on_train_end(self) -> None:
+        """Forget the training steps' random state."""
         self._step_random_state = None
 
     def configure_optimizers(self):

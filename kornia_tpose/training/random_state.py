@@ -28,8 +28,10 @@ _KEYS = ("torch", "cuda", "numpy", "python", "generators")
 
 
 def random_state(generators: Mapping[str, torch.Generator] | None = None) -> dict[str, Any]:
-    """The state of torch's (CPU and, once initialised, CUDA), numpy's and Python's
-    global generators, and of ``generators``.
+    """The state of the global generators and of ``generators``.
+
+    The global generators: torch's (CPU, and CUDA once initialised), numpy's and
+    Python's.
 
     Args:
         generators: other generators to capture, by name.

@@ -15,8 +15,8 @@ an uninterrupted one would have drawn next.
 
 from __future__ import annotations
 
-from collections import defaultdict
 import warnings
+from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
 
 import torch
@@ -113,7 +113,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         if num_replicas is not None and (isinstance(num_replicas, bool)
                                          or not isinstance(num_replicas, int)
                                          or num_replicas < 1):
-            raise ValueError(f"num_replicas: expected an integer >= 1 or None, got {num_replicas!r}")
+            raise ValueError(
+                f"num_replicas: expected an integer >= 1 or None, got {num_replicas!r}")
         if rank is not None and (isinstance(rank, bool) or not isinstance(rank, int) or rank < 0
                                  or (num_replicas is not None and rank >= num_replicas)):
             bound = "num_replicas" if num_replicas is None else num_replicas
@@ -180,9 +181,10 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         return {"epoch": int(epoch), "batches": int(batches), "num_replicas": replicas}
 
     def load_state_dict(self, state: Mapping[str, int]) -> None:
-        """Go on from :meth:`state_dict`: the next iteration over ``state["epoch"]``
-        starts after its first ``state["batches"]`` batches.
+        """Go on from :meth:`state_dict`.
 
+        The next iteration over ``state["epoch"]`` starts after its first
+        ``state["batches"]`` batches.
         The same batches follow as in the interrupted run when the sampler has the
         same groups, seed and number of processes (otherwise the epoch starts from
         its first batch, with a warning).

@@ -49,3 +49,23 @@ def test_two_processes_train_on_whole_disjoint_groups(tmp_path):
     assert partitions[0] != partitions[1]  # reshuffled for the second epoch
     # DDP averaged the gradients: both ranks end with the same weights
     assert reports[0]["weights"] == reports[1]["weights"]
+
+
+def test_lightning_refuses_to_put_its_distributed_sampler_under_the_group_sampler():
+    """With ``use_distributed_sampler=True`` under DDP, Lightning rebuilds the loader
+    around a DistributedSampler (which splits samples, not groups); for the group
+    sampler it must refuse, naming the option, instead of splitting groups."""
+    import torch
+    from pytorch_lightning.trainer.states import RunningStage
+    from pytorch_lightning.utilities.data import _update_dataloader
+
+    from kornia_tpose.training.loader import ResumableDataLoader
+    from kornia_tpose.training.sampler import GroupBatchSampler
+
+    data = list(range(6))
+    sampler = GroupBatchSampler([0, 0, 1, 1, 2, 2], frames_per_group=None)
+    split = torch.utils.data.DistributedSampler(data, num_replicas=2, rank=0)
+    for loader in (torch.utils.data.DataLoader(data, batch_sampler=sampler),
+                   ResumableDataLoader(data, sampler)):
+        with pytest.raises(TypeError, match=r"use_distributed_sampler=False"):
+            _update_dataloader(loader, split, mode=RunningStage.TRAINING)
