@@ -8,6 +8,7 @@ TexturePoseModule``), so that the rest of this package works without it.
 
 from kornia_tpose.training.dataset import PoseBatch, PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
+from kornia_tpose.training.loader import ResumableDataLoader
 from kornia_tpose.training.motion import generate_clip, random_poses
 from kornia_tpose.training.sampler import GroupBatchSampler
 from kornia_tpose.training.synthetic_data import (
@@ -22,6 +23,7 @@ __all__ = [
     "GroupBatchSampler",
     "PoseBatch",
     "PoseSample",
+    "ResumableDataLoader",
     "SampleListDataset",
     "SyntheticBenchmark",
     "SyntheticConfig",

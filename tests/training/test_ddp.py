@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 pytest.importorskip("pytorch_lightning")
 
@@ -49,6 +50,16 @@ def test_two_processes_train_on_whole_disjoint_groups(tmp_path):
     assert partitions[0] != partitions[1]  # reshuffled for the second epoch
     # DDP averaged the gradients: both ranks end with the same weights
     assert reports[0]["weights"] == reports[1]["weights"]
+    # the checkpoints hold no body and both processes' random states
+    saved = torch.load(tmp_path / "ckpt" / "step=4.ckpt", weights_only=True)
+    assert not [k for k in saved["state_dict"] if k.startswith("body.")]
+    assert len(saved["kornia_tpose_random_state"]) == 2
+    # resumed from the middle of the second epoch, both processes train on the batches
+    # the uninterrupted run had after that point and end with its weights
+    for rank, report in enumerate(reports):
+        resumed = json.loads((tmp_path / f"resumed_rank{rank}.json").read_text())
+        assert resumed["batches"] == report["batches"][4:]
+        assert resumed["weights"] == report["weights"]
 
 
 def test_lightning_refuses_to_put_its_distributed_sampler_under_the_group_sampler():
