@@ -141,7 +141,10 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     def set_epoch(self, epoch: int) -> None:
         """Choose the epoch, hence the shuffling (call it before each epoch).
 
-        Lightning calls it at the start of every training epoch.
+        :class:`~kornia_tpose.training.module.TexturePoseModule` calls it at the
+        start of every training epoch; Lightning itself calls ``set_epoch`` on
+        samplers only, not on batch samplers, so another LightningModule or a
+        hand-written loop must call it (without, every epoch has epoch 0's order).
         """
         self.epoch = int(epoch)
 
