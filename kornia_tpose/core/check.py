@@ -8,7 +8,9 @@ Two kinds of checks:
 
 * **Type and shape checks** (:func:`check_tensor`, :func:`check_shape`,
   :func:`check_floating`, :func:`check_same_device`, :func:`check_choice`) read only
-  metadata; they are always on.
+  metadata; they are always on. So is :func:`check_faces`, which also reads the
+  faces' index range: an index out of range would fail inside an indexing operation
+  (on CUDA, abort the process) instead of naming the argument.
 * **Value checks** (:func:`check_finite`, :func:`check_rotation`,
   :func:`check_range`) read the tensors' values: non-finite vertices, cameras,
   keypoints or texture values, matrices that are not rotations, visibilities or
@@ -46,6 +48,7 @@ __all__ = [
     "check_tensor",
     "check_choice",
     "check_channels_first",
+    "check_faces",
     "check_finite",
     "check_range",
     "check_rotation",
@@ -320,6 +323,57 @@ def check_floating(x: torch.Tensor, name: str, dtype: torch.dtype | None = None)
         raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")
     if dtype is not None and x.dtype != dtype:
         raise TypeError(f"{name}: expected dtype {dtype}, got {x.dtype}")
+
+
+def check_faces(faces: object, num_vertices: int, name: str = "faces") -> int:
+    """Check triangle faces: an ``(F, 3)`` ``int64`` tensor of indices into ``num_vertices``.
+
+    Always on (see the module's docstring): besides the type and shape it reads the
+    smallest and largest index (one reduction, a host synchronisation on an
+    accelerator).
+
+    Args:
+        faces: the faces to check, ``(F, 3)`` indices of the corners (vertices, or UV
+            vertices for UV faces).
+        num_vertices: how many vertices the indices point into; every index must be in
+            ``[0, num_vertices - 1]``.
+        name: the argument's name, used in the messages.
+
+    Returns:
+        The number of faces ``F``.
+
+    Raises:
+        TypeError: when ``faces`` is not a tensor or not ``int64``.
+        ShapeError: when it is not ``(F, 3)``.
+        ValueError: when an index is out of range.
+
+    Example:
+        >>> import torch
+        >>> check_faces(torch.tensor([[0, 1, 2], [0, 2, 3]]), 4)
+        2
+        >>> check_faces(torch.tensor([[0, 1, 4]]), 4)
+        Traceback (most recent call last):
+        ...
+        ValueError: faces: expected vertex indices in [0, 3] (of 4 vertices), got values in [0, 4]
+    """
+    check_tensor(faces, name)
+    check_shape(faces, ["F", 3], name)
+    if faces.dtype != torch.int64:
+        raise TypeError(f"{name}: expected dtype torch.int64, got {faces.dtype}")
+    if isinstance(num_vertices, bool) or not isinstance(num_vertices, int) or num_vertices < 0:
+        raise ValueError(f"num_vertices: expected an int >= 0, got {num_vertices!r}")
+    if faces.numel() > 0:
+        low, high = (int(v) for v in torch.aminmax(faces))
+        if low < 0 or high >= num_vertices:
+            if num_vertices == 0:
+                raise ValueError(
+                    f"{name}: expected no faces (there are no vertices), got {faces.shape[0]}"
+                )
+            raise ValueError(
+                f"{name}: expected vertex indices in [0, {num_vertices - 1}] (of "
+                f"{num_vertices} vertices), got values in [{low}, {high}]"
+            )
+    return int(faces.shape[0])
 
 
 def check_channels_first(x: torch.Tensor, name: str) -> None:

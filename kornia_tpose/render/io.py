@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import check_floating, check_shape, check_tensor
+from kornia_tpose.core.check import check_faces, check_floating, check_shape, check_tensor
 
 __all__ = ["image_to_uint8", "save_image", "export_textured_mesh", "PART_COLORS",
            "colorize_parts"]
@@ -119,10 +119,11 @@ def export_textured_mesh(
 
     check_floating(vertices, "vertices")
     check_shape(vertices, ["N", 3], "vertices")
-    dims = check_shape(faces, ["F", 3], "faces")
+    num_faces = check_faces(faces, vertices.shape[0], "faces")
     check_floating(uv, "uv")
     check_shape(uv, ["T", 2], "uv")
-    check_shape(uv_faces, [dims["F"], 3], "uv_faces")
+    check_shape(uv_faces, [num_faces, 3], "uv_faces")
+    check_faces(uv_faces, uv.shape[0], "uv_faces")
     check_floating(texture, "texture")
     check_shape(texture, [3, "R", "S"], "texture")
     path = Path(path)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import ShapeError, check_shape
+from kornia_tpose.core.check import ShapeError, check_faces, check_shape
 from kornia_tpose.texture.obj import layout_digest, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
@@ -137,11 +137,7 @@ class UVAtlas:
             faces_np = faces_t.numpy()
         if not isinstance(resolution, int) or resolution < 1:
             raise ValueError(f"resolution: expected a positive int, got {resolution!r}")
-        if uv_faces_t.numel() and (uv_faces_t.min() < 0 or uv_faces_t.max() >= uv_t.shape[0]):
-            raise ValueError(
-                f"uv_faces: expected indices in [0, {uv_t.shape[0]}), got "
-                f"[{int(uv_faces_t.min())}, {int(uv_faces_t.max())}]"
-            )
+        check_faces(uv_faces_t, uv_t.shape[0], "uv_faces")
         digest = layout_digest(uv_t.numpy(), uv_faces_t.numpy(), faces_np)
         key = (digest, resolution)
         if cache and key in _CACHE:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import torch
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import check_faces, check_floating, check_same_device, check_shape
 from kornia_tpose.core.parallel import run_chunks
 from kornia_tpose.geometry.camera import check_image_size
 
@@ -128,9 +128,7 @@ def _check_inputs(
     dims = check_shape(texel_screen, ["B", "M", 3], "texel_screen")
     check_floating(screen_vertices, "screen_vertices", texel_screen.dtype)
     check_shape(screen_vertices, ["B", "N", 3], "screen_vertices", dims)
-    check_shape(faces, ["F", 3], "faces", dims)
-    if faces.dtype != torch.int64:
-        raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
+    check_faces(faces, screen_vertices.shape[1], "faces")
     check_floating(tolerance, "tolerance", texel_screen.dtype)
     check_shape(tolerance, ["B"], "tolerance", dims)
     if active is not None:

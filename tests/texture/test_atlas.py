@@ -104,7 +104,7 @@ def test_atlas_errors():
         UVAtlas.from_arrays(uv, uv_faces[:, :2], 16)
     with pytest.raises(ShapeError, match="faces"):
         UVAtlas.from_arrays(uv, uv_faces, 16, faces=faces[:-1])
-    with pytest.raises(ValueError, match="uv_faces: expected indices"):
+    with pytest.raises(ValueError, match=r"uv_faces: expected vertex indices in \[0, "):
         UVAtlas.from_arrays(uv, uv_faces + len(uv), 16)
     with pytest.raises(ValueError, match="resolution"):
         UVAtlas.from_arrays(uv, uv_faces, 0)
