@@ -1,4 +1,4 @@
-"""Rotations, the weak-perspective camera and rigid transforms."""
+"""Rotations, the weak-perspective camera, the camera protocol and rigid transforms."""
 
 from kornia_tpose.geometry.camera import (
     VectorConvention,
@@ -7,6 +7,13 @@ from kornia_tpose.geometry.camera import (
     normalized_to_pixels,
     pixels_to_normalized,
     weak_perspective_project,
+)
+from kornia_tpose.geometry.camera_model import (
+    Camera,
+    CameraLike,
+    PinholeAdapter,
+    as_camera,
+    screen_vertices_for,
 )
 from kornia_tpose.geometry.rotations import (
     Rot6dLayout,
@@ -24,9 +31,13 @@ from kornia_tpose.geometry.transforms import (
 )
 
 __all__ = [
+    "Camera",
+    "CameraLike",
+    "PinholeAdapter",
     "Rot6dLayout",
     "VectorConvention",
     "WeakPerspectiveCamera",
+    "as_camera",
     "axis_angle_to_rotmat",
     "check_image_size",
     "convert_rot6d_layout",
@@ -37,6 +48,7 @@ __all__ = [
     "rot6d_to_rotmat",
     "rotmat_to_axis_angle",
     "rotmat_to_rot6d",
+    "screen_vertices_for",
     "to_view",
     "transform_points",
     "weak_perspective_project",

@@ -71,32 +71,22 @@ def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tup
 def check_camera_values(camera: object, name: str = "camera") -> None:
     """Value checks of a camera's parameters (see :mod:`kornia_tpose.core.check`).
 
-    A :class:`WeakPerspectiveCamera` needs finite positive scales, finite
-    translations and rotation matrices; a kornia ``PinholeCamera`` finite
-    intrinsics with positive focal lengths and finite extrinsics whose ``3 x 3``
-    block is a rotation. Other objects are left to the caller's type check. Skipped
+    The camera is any camera :func:`~kornia_tpose.geometry.camera_model.as_camera`
+    accepts; this is ``as_camera(camera, name).check_values(name)``. A
+    :class:`WeakPerspectiveCamera` needs finite positive scales, finite translations
+    and rotation matrices; a kornia ``PinholeCamera`` finite intrinsics with positive
+    focal lengths and finite extrinsics whose ``3 x 3`` block is a rotation. Skipped
     when the value checks are off.
 
     Raises:
         ValueCheckError: naming ``name`` and the parameter.
+        TypeError: when ``camera`` is no supported camera.
     """
-    if not value_checks_enabled():
-        return
-    if isinstance(camera, WeakPerspectiveCamera):
-        _check_scale_values(camera.scale, f"{name}.scale")
-        check_finite(camera.translation, f"{name}.translation")
-        if camera.rotation is not None:
-            check_rotation(camera.rotation, f"{name}.rotation")
-    elif isinstance(camera, PinholeCamera):
-        check_finite(camera.intrinsics, f"{name}.intrinsics")
-        check_finite(camera.extrinsics, f"{name}.extrinsics")
-        focal = torch.stack([camera.intrinsics[:, 0, 0], camera.intrinsics[:, 1, 1]], -1)
-        if bool((focal <= 0).any()):
-            raise ValueCheckError(
-                f"{name}.intrinsics: expected positive focal lengths fx, fy, got "
-                f"{focal.tolist()}"
-            )
-        check_rotation(camera.extrinsics[:, :3, :3], f"{name}.extrinsics[:, :3, :3]")
+    # camera_model builds on this module (image sizes, normalised coordinates), so it is
+    # imported here, at call time
+    from kornia_tpose.geometry.camera_model import as_camera
+
+    as_camera(camera, name).check_values(name)
 
 
 def _image_scale(
@@ -259,7 +249,10 @@ class WeakPerspectiveCamera:
 
     The functional form is :func:`weak_perspective_project`; see its ``Convention``.
     ``camera[i]``, ``camera[a:b]`` and ``camera[mask]`` select cameras along the batch
-    (an ``int`` keeps the batch dimension); :meth:`to` moves or casts them.
+    (an ``int`` keeps the batch dimension); :meth:`to` moves or casts them. It is a
+    :class:`~kornia_tpose.geometry.camera_model.Camera` (orthographic screen
+    projection, ``perspective`` is ``False``), usable wherever the library takes a
+    camera.
 
     Attributes:
         scale: ``s``, ``(B,)``, finite and positive.
@@ -374,6 +367,45 @@ class WeakPerspectiveCamera:
                 raise ValueError("scale: the SPIN camera vector needs non-zero scales")
             translation = translation / self.scale[:, None]
         return torch.cat([self.scale[:, None], translation], dim=-1)
+
+    @property
+    def perspective(self) -> bool:
+        """``False``: the screen projection is orthographic (rays along ``+z``)."""
+        return False
+
+    def camera_frame(self, points: torch.Tensor) -> torch.Tensor:
+        """Points ``(B, N, 3)`` in the camera frame: ``R X`` (``X`` when ``R`` is ``None``).
+
+        Convention:
+            The OpenCV frame (x right, y down, z forward); the weak-perspective camera
+            has no translation along the view axis, so depths are relative to the
+            plane ``(R X)_z = 0`` through the world origin.
+        """
+        self._check_points(points)
+        return _camera_frame(points, self.rotation)
+
+    def check_image(self, image_size: Sequence[int], name: str = "camera") -> None:
+        """Check ``image_size``; a weak-perspective camera sees images of any size.
+
+        Its projection is in normalised image coordinates, which do not depend on the
+        image's resolution.
+        """
+        check_image_size(image_size)
+
+    def check_values(self, name: str = "camera") -> None:
+        """Value checks: finite positive scales, finite translations, rotations.
+
+        Skipped when the value checks are off (see :mod:`kornia_tpose.core.check`).
+
+        Raises:
+            ValueCheckError: naming ``name`` and the parameter (``camera.scale``, ...).
+        """
+        if not value_checks_enabled():
+            return
+        _check_scale_values(self.scale, f"{name}.scale")
+        check_finite(self.translation, f"{name}.translation")
+        if self.rotation is not None:
+            check_rotation(self.rotation, f"{name}.rotation")
 
     def _check_points(self, points: torch.Tensor) -> None:
         check_floating(points, "points", self.dtype)

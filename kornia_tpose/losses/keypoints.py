@@ -12,7 +12,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.camera_model import CameraLike, as_camera
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 
 __all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
@@ -63,15 +63,21 @@ def keypoint_loss(
     keypoints: torch.Tensor,
     confidence: torch.Tensor | None = None,
     *,
-    camera: WeakPerspectiveCamera | None = None,
+    camera: CameraLike | None = None,
     penalty: Penalty = "l2",
     eps: float = 1e-3,
 ) -> torch.Tensor:
     r"""Reprojection loss of 3D joints against 2D keypoints with confidences.
 
-    With a ``camera``, ``points`` are 3D joints ``(B, K, 3)`` projected by
-    :meth:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera.project`
-    (``x = s Π(R X) + t``); without one, ``points`` are already projected ``(B, K, 2)``.
+    With a ``camera``, ``points`` are 3D joints ``(B, K, 3)`` projected to normalised
+    image coordinates by the camera's
+    :meth:`~kornia_tpose.geometry.camera_model.Camera.project`: ``x = s Π(R X) + t``
+    for a :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera`; for a kornia
+    ``PinholeCamera`` its pixels ``(u, v)`` normalised by its own image size,
+    ``x = (u + 0.5) * 2 / W - 1``, ``y = (v + 0.5) * 2 / H - 1`` with
+    ``(H, W) = (camera.height, camera.width)`` (see
+    :class:`~kornia_tpose.geometry.camera_model.PinholeAdapter`). Without a camera,
+    ``points`` are already projected ``(B, K, 2)``, in normalised coordinates.
 
     .. math::
 
@@ -84,19 +90,32 @@ def keypoint_loss(
 
     Convention:
         Keypoints are in normalised image coordinates (``-1``/``+1`` the image
-        edges, see :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`).
+        edges, see :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`), never
+        in pixels: keypoints in pixels of an image ``(H, W)`` are converted with
+        ``pixels_to_normalized(keypoints, (H, W))``, with a pinhole camera of that
+        size.
 
     Args:
         points: ``(B, K, 3)`` joints (with ``camera``) or ``(B, K, 2)`` projections.
         keypoints: ``(B, K, 2)``, or ``(B, K, 3)`` with the confidence as the last
             column (see :func:`split_keypoints`).
         confidence: ``(B, K)`` non-negative confidences, or ``None``.
-        camera: the weak-perspective cameras of the frames, or ``None``.
+        camera: the cameras of the frames (a
+            :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera`, a kornia
+            ``PinholeCamera`` or any :class:`~kornia_tpose.geometry.camera_model.Camera`,
+            batch ``B``), or ``None``.
         penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
         eps: the Charbonnier width (normalised units).
 
     Returns:
         A scalar tensor.
+
+    Raises:
+        TypeError: on a ``camera`` that is no camera.
+        ValueCheckError: on non-finite camera parameters (a non-positive scale or
+            focal length, a rotation that is not one), negative confidences, or
+            non-finite keypoints or points where the confidence is positive (value
+            checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -110,6 +129,8 @@ def keypoint_loss(
     dims = {"B": xy.shape[0], "K": xy.shape[1]}
     if camera is not None:
         check_shape(points, ["B", "K", 3], "points (3D joints, with a camera)", dims)
+        camera = as_camera(camera)
+        camera.check_values("camera")
         projected = camera.project(points)
     else:
         check_shape(points, ["B", "K", 2], "points (2D projections, without a camera)", dims)
@@ -145,7 +166,7 @@ class KeypointLoss(nn.Module):
         points: torch.Tensor,
         keypoints: torch.Tensor,
         confidence: torch.Tensor | None = None,
-        camera: WeakPerspectiveCamera | None = None,
+        camera: CameraLike | None = None,
     ) -> torch.Tensor:
         """See :func:`keypoint_loss`."""
         return keypoint_loss(

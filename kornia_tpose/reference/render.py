@@ -107,16 +107,16 @@ def open3d_face_image(case: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         barycentrics ``(H, W, 3)`` w.r.t. the face's vertex order.
     """
     import open3d as o3d
-    from kornia.geometry.camera import PinholeCamera
-    from kornia.geometry.linalg import transform_points
+
+    from kornia_tpose.geometry import as_camera
 
     height, width = case["image_size"]
-    camera, vertices = case["camera"], case["vertices"]
+    camera, vertices = as_camera(case["camera"]), case["vertices"]
     ys, xs = np.meshgrid(np.arange(height, dtype=np.float64),
                          np.arange(width, dtype=np.float64), indexing="ij")
-    if isinstance(camera, PinholeCamera):
-        points = transform_points(camera.extrinsics, vertices)[0].numpy()
-        k = camera.intrinsics[0].numpy()
+    if camera.perspective:
+        points = camera.camera_frame(vertices)[0].numpy()
+        k = case["camera"].intrinsics[0].numpy()  # random_raster_case's kornia camera
         directions = np.stack([(xs - k[0, 2]) / k[0, 0], (ys - k[1, 2]) / k[1, 1],
                                np.ones_like(xs)], -1)
         origins, z0 = np.zeros_like(directions), 0.0
@@ -150,8 +150,7 @@ def check_rasterizer_vs_open3d(seed: int, cases: int) -> CheckResult:
     relative (measured along the ray: camera z for pinhole cases, ``depth - z0`` for
     orthographic ones).
     """
-    from kornia.geometry.camera import PinholeCamera
-
+    from kornia_tpose.geometry import as_camera
     from kornia_tpose.render import rasterize_mesh
 
     rng = np.random.default_rng(seed)
@@ -159,13 +158,9 @@ def check_rasterizer_vs_open3d(seed: int, cases: int) -> CheckResult:
     for case_id in range(cases):
         case = random_raster_case(rng, body=case_id % 2 == 0, pinhole=(case_id // 2) % 2 == 1)
         vertices32 = case["vertices"].float()
-        camera = case["camera"]
-        if isinstance(camera, PinholeCamera):
-            camera = PinholeCamera(camera.intrinsics.float(), camera.extrinsics.float(),
-                                   camera.height.float(), camera.width.float())
-            z0 = 0.0
-        else:
-            camera = camera.to(dtype=torch.float32)
+        camera = as_camera(case["camera"]).to(dtype=torch.float32)
+        z0 = 0.0
+        if not camera.perspective:
             z0 = float(camera.to_screen(vertices32, case["image_size"])[0, :, 2].min()) - 1.0
         frags = rasterize_mesh(vertices32, case["faces"], camera, case["image_size"])
         ours = frags.pix_to_face[0].numpy()

@@ -75,15 +75,6 @@ def _rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
     return rotmat_to_axis_angle(rotmat)
 
 
-def _camera_frame(camera, points: torch.Tensor) -> torch.Tensor:
-    from kornia_tpose.geometry import WeakPerspectiveCamera
-
-    if isinstance(camera, WeakPerspectiveCamera):
-        return points if camera.rotation is None else points @ camera.rotation.transpose(1, 2)
-    ext = camera.extrinsics
-    return points @ ext[:, :3, :3].transpose(1, 2) + ext[:, None, :3, 3]
-
-
 def ray_cast_visibility(case: dict, texel_world: np.ndarray, offset: float) -> np.ndarray:
     """open3d visibility of texel points: the ray towards the camera hits nothing.
 
@@ -94,23 +85,23 @@ def ray_cast_visibility(case: dict, texel_world: np.ndarray, offset: float) -> n
     """
     import open3d as o3d
 
-    from kornia_tpose.geometry import WeakPerspectiveCamera
+    from kornia_tpose.geometry import as_camera
 
-    camera = case["camera"]
-    verts = _camera_frame(camera, case["vertices"])[0].numpy()
-    points = _camera_frame(camera, torch.from_numpy(texel_world)[None])[0].numpy()
+    camera = as_camera(case["camera"])
+    verts = camera.camera_frame(case["vertices"])[0].numpy()
+    points = camera.camera_frame(torch.from_numpy(texel_world)[None])[0].numpy()
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
         o3d.core.Tensor(verts.astype(np.float32)),
         o3d.core.Tensor(case["faces"].numpy().astype(np.uint32)),
     )
-    if isinstance(camera, WeakPerspectiveCamera):
-        direction = np.tile([0.0, 0.0, -1.0], (len(points), 1))
-        limit = np.full(len(points), np.inf)
-    else:
+    if camera.perspective:
         distance = np.linalg.norm(points, axis=-1)
         direction = -points / distance[:, None]
         limit = distance - offset
+    else:
+        direction = np.tile([0.0, 0.0, -1.0], (len(points), 1))
+        limit = np.full(len(points), np.inf)
     rays = np.concatenate([points + offset * direction, direction], axis=1).astype(np.float32)
     hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
     return ~(hit < limit)
@@ -127,6 +118,7 @@ def check_texel_visibility_vs_open3d(seed: int, cases: int) -> CheckResult:
     valid texels count, including those the posed synthetic body buries inside
     another of its parts (where its tubes overlap), which both sides must find hidden.
     """
+    from kornia_tpose.geometry import as_camera
     from kornia_tpose.texture import extract_texture_maps, texel_points
     from kornia_tpose.texture.visibility import inside_image
 
@@ -141,9 +133,7 @@ def check_texel_visibility_vs_open3d(seed: int, cases: int) -> CheckResult:
         flat, texel_faces, texel_bary = atlas.texels()
         ours = maps.visibility.reshape(-1)[flat].bool().numpy()
         points = texel_points(case["vertices"], faces, texel_faces, texel_bary)
-        from kornia_tpose.render.rasterize import screen_vertices_for
-
-        screen = screen_vertices_for(points, camera, (height, width))[0]
+        screen = as_camera(camera).to_screen(points, (height, width))
         diagonal = float((points.amax(1) - points.amin(1)).norm())
         ref = ray_cast_visibility(case, points[0].numpy(), 1e-4 * diagonal)
         ref &= inside_image(screen[0], (height, width)).numpy()
@@ -169,7 +159,7 @@ def check_texture_sampling_vs_cv2_remap(seed: int, cases: int) -> CheckResult:
     """
     import cv2
 
-    from kornia_tpose.render.rasterize import screen_vertices_for
+    from kornia_tpose.geometry import as_camera
     from kornia_tpose.texture import extract_texture_maps, texel_points
     from kornia_tpose.texture.visibility import inside_image
 
@@ -178,22 +168,15 @@ def check_texture_sampling_vs_cv2_remap(seed: int, cases: int) -> CheckResult:
     for k in range(cases):
         case = random_texture_case(rng, perspective=bool(k % 2))
         atlas, faces = case["atlas"], case["faces"]
-        camera = case["camera"].to(dtype=torch.float32) if not k % 2 else case["camera"]
+        camera = as_camera(case["camera"]).to(dtype=torch.float32)
         height, width = case["image_size"]
         picture = rng.uniform(0.0, 1.0, (height, width, 3)).astype(np.float32)
         images = torch.from_numpy(picture).permute(2, 0, 1)[None]
-        if k % 2:
-            from kornia.geometry.camera import PinholeCamera
-
-            camera = PinholeCamera(
-                camera.intrinsics.float(), camera.extrinsics.float(),
-                camera.height.float(), camera.width.float(),
-            )
         vertices = case["vertices"].float()
         texture = extract_texture_maps(images, vertices, faces, camera, atlas).texture
         flat, texel_faces, texel_bary = atlas.texels()
         points = texel_points(vertices, faces, texel_faces, texel_bary.float())
-        screen = screen_vertices_for(points, camera, (height, width))[0][0]
+        screen = camera.to_screen(points, (height, width))[0]
         inside = inside_image(screen, (height, width))
         count = screen.shape[0]
         rows = -(-count // 1024)

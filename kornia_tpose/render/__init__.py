@@ -1,5 +1,6 @@
 """Rasterization of triangle meshes and rendering of images, masks, depth and part labels."""
 
+from kornia_tpose.geometry.camera_model import screen_vertices_for
 from kornia_tpose.render.fragments import Fragments
 from kornia_tpose.render.io import (
     PART_COLORS,
@@ -8,7 +9,7 @@ from kornia_tpose.render.io import (
     image_to_uint8,
     save_image,
 )
-from kornia_tpose.render.rasterize import rasterize, rasterize_mesh, screen_vertices_for
+from kornia_tpose.render.rasterize import rasterize, rasterize_mesh
 from kornia_tpose.render.rasterize_naive import rasterize_naive
 from kornia_tpose.render.renderer import (
     Lighting,

@@ -5,19 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from kornia.geometry.camera import PinholeCamera
-from kornia.geometry.linalg import transform_points
 
-from kornia_tpose.core.check import check_finite, check_floating, check_shape, check_tensor
+from kornia_tpose.core.check import check_faces, check_finite, check_floating, check_shape
 from kornia_tpose.core.parallel import run_chunks
-from kornia_tpose.geometry.camera import (
-    WeakPerspectiveCamera,
-    check_camera_values,
-    check_image_size,
-)
+from kornia_tpose.geometry.camera import check_image_size
+from kornia_tpose.geometry.camera_model import CameraLike, as_camera
 from kornia_tpose.render.fragments import Fragments
 
-__all__ = ["rasterize", "rasterize_mesh", "screen_vertices_for", "check_raster_inputs"]
+__all__ = ["rasterize", "rasterize_mesh", "check_raster_inputs"]
 
 def check_raster_inputs(
     screen_vertices: torch.Tensor, faces: torch.Tensor, image_size: tuple[int, int]
@@ -29,23 +24,12 @@ def check_raster_inputs(
     """
     check_shape(screen_vertices, ["B", "N", 3], "screen_vertices")
     check_floating(screen_vertices, "screen_vertices")
-    check_tensor(faces, "faces")
-    check_shape(faces, ["F", 3], "faces")
-    if faces.dtype != torch.int64:
-        raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
+    check_faces(faces, screen_vertices.shape[1], "faces")
     if faces.device != screen_vertices.device:
         raise ValueError(
             f"faces: expected a tensor on {screen_vertices.device} (the device of "
             f"screen_vertices), got one on {faces.device}"
         )
-    if faces.numel() > 0:
-        low, high = int(faces.min()), int(faces.max())
-        n = screen_vertices.shape[1]
-        if low < 0 or high >= n:
-            raise ValueError(
-                f"faces: expected vertex indices in [0, {n - 1}] (screen_vertices has {n} "
-                f"vertices), got values in [{low}, {high}]"
-            )
     return check_image_size(image_size)
 
 
@@ -375,63 +359,18 @@ def _fill(
     zbuf.index_copy_(0, covered, key.to(zbuf.dtype))
 
 
-def screen_vertices_for(
-    vertices: torch.Tensor,
-    camera: WeakPerspectiveCamera | PinholeCamera,
-    image_size: tuple[int, int],
-) -> tuple[torch.Tensor, bool]:
-    """Screen-space vertices ``(u, v, depth)`` of a mesh seen by a camera.
-
-    Convention:
-        A :class:`~kornia_tpose.geometry.WeakPerspectiveCamera` gives
-        :meth:`~kornia_tpose.geometry.WeakPerspectiveCamera.to_screen` (OpenCV pixels,
-        depth ``(R X)_z``) and orthographic rasterization. A kornia ``PinholeCamera``
-        gives ``(u, v) = pinhole.project(X)`` read as OpenCV pixels (the principal
-        point ``(cx, cy)`` in the same convention) and depth the camera-frame z of
-        ``extrinsics @ X``; rasterization is then perspective.
-
-    Args:
-        vertices: ``(B, N, 3)`` world (body-frame) vertices, one mesh per camera.
-        camera: ``B`` weak-perspective cameras or a kornia ``PinholeCamera`` of batch ``B``.
-        image_size: ``(H, W)``.
-
-    Returns:
-        ``(screen_vertices (B, N, 3), perspective)``.
-    """
-    check_floating(vertices, "vertices")
-    check_shape(vertices, ["B", "N", 3], "vertices")
-    if isinstance(camera, WeakPerspectiveCamera):
-        return camera.to_screen(vertices, image_size), False
-    if isinstance(camera, PinholeCamera):
-        if camera.batch_size != vertices.shape[0]:
-            raise ValueError(
-                f"camera: expected a PinholeCamera of batch {vertices.shape[0]} (one per mesh "
-                f"of vertices), got batch {camera.batch_size}"
-            )
-        if camera.intrinsics.device != vertices.device or camera.intrinsics.dtype != vertices.dtype:
-            raise ValueError(
-                f"camera: expected intrinsics on {vertices.device} with dtype {vertices.dtype} "
-                f"(those of vertices), got {camera.intrinsics.device}, {camera.intrinsics.dtype}"
-            )
-        depth = transform_points(camera.extrinsics, vertices)[..., 2:]
-        return torch.cat([camera.project(vertices), depth], dim=-1), True
-    raise TypeError(
-        "camera: expected a kornia_tpose.geometry.WeakPerspectiveCamera or a kornia "
-        f"PinholeCamera, got {type(camera).__name__}"
-    )
-
-
 def rasterize_mesh(
     vertices: torch.Tensor,
     faces: torch.Tensor,
-    camera: WeakPerspectiveCamera | PinholeCamera,
+    camera: CameraLike,
     image_size: tuple[int, int],
     cull_backfaces: bool = False,
 ) -> Fragments:
-    """Rasterize meshes seen by cameras: :func:`screen_vertices_for` then :func:`rasterize`.
+    """Rasterize meshes seen by cameras: their screen vertices, then :func:`rasterize`.
 
     Convention:
-        See :func:`screen_vertices_for` (which projection, which depth) and
+        See :func:`~kornia_tpose.geometry.camera_model.screen_vertices_for` (which
+        projection, which depth) and
         :func:`rasterize` (pixel centres, ties, windings). Weak-perspective cameras give
         screen-space barycentrics and ``zbuf = (R X)_z``; pinhole cameras give
         perspective-correct barycentrics and ``zbuf`` = camera-frame z.
@@ -439,7 +378,8 @@ def rasterize_mesh(
     Args:
         vertices: ``(B, N, 3)`` vertices, one mesh per camera.
         faces: ``(F, 3)`` ``int64``.
-        camera: a batch of ``B`` weak-perspective cameras or a kornia ``PinholeCamera``.
+        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` or
+            any :class:`~kornia_tpose.geometry.camera_model.Camera`.
         image_size: ``(H, W)``.
         cull_backfaces: skip faces turned away from the camera.
 
@@ -463,7 +403,7 @@ def rasterize_mesh(
     check_floating(vertices, "vertices")
     check_shape(vertices, ["B", "N", 3], "vertices")
     check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
-    check_camera_values(camera, "camera")
-    screen, perspective = screen_vertices_for(vertices, camera, image_size)
-    return rasterize(screen, faces, image_size, perspective=perspective,
-                     cull_backfaces=cull_backfaces)
+    cam = as_camera(camera)
+    cam.check_values("camera")
+    return rasterize(cam.to_screen(vertices, image_size), faces, image_size,
+                     perspective=cam.perspective, cull_backfaces=cull_backfaces)

@@ -6,21 +6,20 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
-from kornia.geometry.camera import PinholeCamera
-from kornia.geometry.linalg import transform_points
 from torch import nn
 
 from kornia_tpose.core.check import (
     check_channels_first,
+    check_faces,
     check_finite,
     check_floating,
     check_same_device,
     check_shape,
     check_tensor,
 )
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_camera_values
+from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.fragments import Fragments
-from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
+from kornia_tpose.render.rasterize import rasterize
 
 __all__ = ["Lighting", "RenderOutput", "render_mesh", "interpolate_face_attributes",
            "MeshRenderer"]
@@ -112,16 +111,10 @@ def interpolate_face_attributes(
     return values.view(batch, height, width, dims["C"])
 
 
-def _camera_points(camera: WeakPerspectiveCamera | PinholeCamera, vertices: torch.Tensor):
-    if isinstance(camera, PinholeCamera):
-        return transform_points(camera.extrinsics, vertices)
-    return vertices if camera.rotation is None else vertices @ camera.rotation.transpose(1, 2)
-
-
 def _shading(
-    vertices: torch.Tensor, faces: torch.Tensor, camera, lighting: Lighting, fragments
+    vertices: torch.Tensor, faces: torch.Tensor, camera: Camera, lighting: Lighting, fragments
 ) -> torch.Tensor:
-    points = _camera_points(camera, vertices)
+    points = camera.camera_frame(vertices)
     tri = points[:, faces]  # (B, F, 3, 3)
     face_normals = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
     vertex_normals = torch.zeros_like(points).index_add_(
@@ -163,8 +156,7 @@ def _check_colours(
         check_floating(uv, "uv")
         check_shape(uv, ["U", 2], "uv")
         check_shape(uv_faces, [num_faces, 3], "uv_faces")
-        if uv_faces.dtype != torch.int64:
-            raise TypeError(f"uv_faces: expected dtype torch.int64, got {uv_faces.dtype}")
+        check_faces(uv_faces, uv.shape[0], "uv_faces")
     if vertex_colors is not None:
         check_floating(vertex_colors, "vertex_colors")
         check_shape(vertex_colors, [batch, num_verts, "C"], "vertex_colors")
@@ -176,7 +168,7 @@ def _check_colours(
 def render_mesh(
     vertices: torch.Tensor,
     faces: torch.Tensor,
-    camera: WeakPerspectiveCamera | PinholeCamera,
+    camera: CameraLike,
     image_size: tuple[int, int],
     *,
     texture: torch.Tensor | None = None,
@@ -207,7 +199,8 @@ def render_mesh(
     Args:
         vertices: ``(B, N, 3)`` world vertices, one mesh per camera.
         faces: ``(F, 3)`` ``int64``.
-        camera: ``B`` weak-perspective cameras or a kornia ``PinholeCamera`` of batch ``B``.
+        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` or
+            any :class:`~kornia_tpose.geometry.camera_model.Camera`.
         image_size: ``(H, W)``.
         texture: ``(B or 1, C, R, R')`` texture maps (needs ``uv`` and ``uv_faces``).
         uv: ``(T, 2)`` UV coordinates.
@@ -246,7 +239,8 @@ def render_mesh(
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
     check_shape(faces, ["F", 3], "faces")
     check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
-    check_camera_values(camera, "camera")
+    camera = as_camera(camera)
+    camera.check_values("camera")
     batch, num_verts, num_faces = dims["B"], dims["N"], faces.shape[0]
     _check_colours(batch, num_verts, num_faces, texture, uv, uv_faces, vertex_colors,
                    face_colors)
@@ -254,8 +248,8 @@ def render_mesh(
                        "uv_faces": uv_faces, "vertex_colors": vertex_colors,
                        "face_colors": face_colors, "vertex_parts": vertex_parts,
                        "background": background})
-    screen, perspective = screen_vertices_for(vertices, camera, image_size)
-    frags = rasterize(screen, faces, image_size, perspective=perspective)
+    frags = rasterize(camera.to_screen(vertices, image_size), faces, image_size,
+                      perspective=camera.perspective)
     height, width = image_size
     covered = (frags.pix_to_face >= 0)[:, None]
 
@@ -325,7 +319,7 @@ class MeshRenderer(nn.Module):
         self,
         vertices: torch.Tensor,
         faces: torch.Tensor,
-        camera: WeakPerspectiveCamera | PinholeCamera,
+        camera: CameraLike,
         *,
         texture: torch.Tensor | None = None,
         uv: torch.Tensor | None = None,

@@ -9,38 +9,31 @@ the pose; ``V`` is a hard, non-differentiable mask.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import kornia.morphology
 import torch
 import torch.nn.functional as F
-from kornia.geometry.camera import PinholeCamera
 from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
     check_channels_first,
+    check_faces,
     check_finite,
     check_floating,
     check_same_device,
     check_shape,
     check_tensor,
 )
-from kornia_tpose.geometry.camera import (
-    WeakPerspectiveCamera,
-    check_camera_values,
-    pixels_to_normalized,
-)
-from kornia_tpose.render.rasterize import rasterize, screen_vertices_for
+from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
+from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import load_uv_obj
 from kornia_tpose.texture.visibility import inside_image, texel_occlusion
 
 __all__ = ["TextureMaps", "TextureMapper", "extract_texture_maps", "texel_points"]
-
-Camera = WeakPerspectiveCamera | PinholeCamera
 
 
 @dataclass
@@ -99,71 +92,29 @@ def texel_points(
     return points.view(count, batch, 3).permute(1, 0, 2).contiguous()
 
 
-def _camera_frame(camera: Camera, points: torch.Tensor) -> torch.Tensor:
-    if isinstance(camera, WeakPerspectiveCamera):
-        if camera.rotation is None:
-            return points
-        return points @ camera.rotation.transpose(-1, -2)
-    extrinsics = camera.extrinsics
-    return points @ extrinsics[:, :3, :3].transpose(-1, -2) + extrinsics[:, None, :3, 3]
-
-
-def _to_screen(camera: Camera, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
-    """``(u, v, depth)`` of points: OpenCV pixels and camera-frame z."""
-    return screen_vertices_for(points, camera, tuple(image_size))[0]
-
-
-def _check_camera(camera: object, batch: int, image_size: tuple[int, int], dtype) -> None:
-    if isinstance(camera, WeakPerspectiveCamera):
-        size, cam_dtype = camera.batch_size, camera.dtype
-    elif isinstance(camera, PinholeCamera):
-        size, cam_dtype = camera.batch_size, camera.intrinsics.dtype
-        heights, widths = camera.height.tolist(), camera.width.tolist()
-        if any(h != image_size[0] for h in heights) or any(w != image_size[1] for w in widths):
-            raise ShapeError(
-                f"camera: expected a PinholeCamera of height {image_size[0]} and width "
-                f"{image_size[1]} (the images'), got heights {heights} and widths {widths}"
-            )
-    else:
-        raise TypeError(
-            "camera: expected a WeakPerspectiveCamera or a kornia PinholeCamera, "
-            f"got {type(camera).__name__}"
-        )
-    if size != batch:
-        raise ShapeError(f"camera: expected a batch of {batch} cameras, got {size}")
-    if cam_dtype != dtype:
-        raise TypeError(f"camera: expected dtype {dtype} (the vertices'), got {cam_dtype}")
+def _check_camera(camera: Camera, batch: int, image_size: tuple[int, int], dtype) -> None:
+    camera.check_image(image_size, "camera")
+    if camera.batch_size != batch:
+        raise ShapeError(f"camera: expected a batch of {batch} cameras, got {camera.batch_size}")
+    if camera.dtype != dtype:
+        raise TypeError(f"camera: expected dtype {dtype} (the vertices'), got {camera.dtype}")
 
 
 def _facing_cosine(
     camera: Camera, cam_vertices: torch.Tensor, faces: torch.Tensor, texel_faces: torch.Tensor,
     cam_texels: torch.Tensor,
 ) -> torch.Tensor:
-    """Cosine between each texel's outward face normal and the direction to the camera."""
+    """Cosine between each texel's outward face normal and the direction to the camera.
+
+    The line of sight runs along ``+z`` of the camera frame (orthographic) or from the
+    camera centre to the texel (perspective).
+    """
     tri = cam_vertices[:, faces[texel_faces].reshape(-1)].reshape(*cam_texels.shape[:2], 3, 3)
     normal = torch.linalg.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
     normal = F.normalize(normal, dim=-1)
-    if isinstance(camera, WeakPerspectiveCamera):
+    if not camera.perspective:
         return -normal[..., 2]
     return -(normal * F.normalize(cam_texels, dim=-1)).sum(-1)
-
-
-def _sampling_grid(
-    camera: Camera, points: torch.Tensor, image_size: Sequence[int]
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Normalised image coordinates ``(B, M, 2)`` of points and their screen positions.
-
-    Returns the ``grid_sample`` coordinates (differentiable) and the detached
-    ``(u, v, depth)`` of :func:`_to_screen`. A weak-perspective camera's projection
-    already is in ``grid_sample``'s convention; the pixels of a perspective one are
-    converted.
-    """
-    if isinstance(camera, WeakPerspectiveCamera):
-        with torch.no_grad():
-            screen = _to_screen(camera, points, image_size)
-        return camera.project(points), screen
-    screen = _to_screen(camera, points, image_size)
-    return pixels_to_normalized(screen[..., :2], image_size), screen.detach()
 
 
 def _sample(images: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
@@ -182,6 +133,37 @@ def _nearest(mask: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
     return torch.gather(mask.reshape(mask.shape[0], -1), 1, y * width + x)
 
 
+def _empty_texture(images: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Empty maps ``(0, C, R, R)`` of an empty batch (still on the graph)."""
+    channels = images.shape[1]
+    return (images[:, :, :1, :1] * 0).expand(0, channels, resolution, resolution)
+
+
+def _texture(
+    images: torch.Tensor,
+    camera: Camera,
+    points: torch.Tensor,
+    flat: torch.Tensor,
+    resolution: int,
+) -> torch.Tensor:
+    """The texture maps ``A (B, C, R, R)``: ``images`` sampled at the texel points' projections.
+
+    Differentiable w.r.t. the images, the points and the camera; zero on the texels
+    outside the atlas (``flat`` holds the valid ones).
+    """
+    batch, channels = images.shape[:2]
+    colours = _sample(images, camera.project(points))
+    # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
+    # last axis of a 2D tensor are several times faster than along that of a 3D one.
+    # Written in place into an empty map whose texels outside the atlas are zeroed.
+    outside = torch.ones(resolution * resolution, dtype=torch.bool, device=flat.device)
+    outside[flat] = False
+    texture = images.new_empty(batch * channels, resolution * resolution)
+    texture.index_fill_(1, outside.nonzero().squeeze(1), 0.0)
+    texture.index_copy_(1, flat, colours.reshape(batch * channels, -1))
+    return texture.reshape(batch, channels, resolution, resolution)
+
+
 def _extract(
     images: torch.Tensor,
     vertices: torch.Tensor,
@@ -196,25 +178,17 @@ def _extract(
     erode: int,
     person_mask: torch.Tensor | None,
 ) -> TextureMaps:
-    batch, channels, height, width = images.shape
+    batch, _, height, width = images.shape
     image_size = (height, width)
     if batch == 0:  # no image: empty maps of the right shape (still on the graph)
-        empty = (images[:, :, :1, :1] * 0).expand(0, channels, resolution, resolution)
-        return TextureMaps(empty, images.new_zeros(0, 1, resolution, resolution))
+        return TextureMaps(_empty_texture(images, resolution),
+                           images.new_zeros(0, 1, resolution, resolution))
     points = texel_points(vertices, faces, texel_faces, texel_bary)
-    grid, texel_screen = _sampling_grid(camera, points, image_size)
-    colours = _sample(images, grid)
-    # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
-    # last axis of a 2D tensor are several times faster than along that of a 3D one.
-    # Written in place into an empty map whose texels outside the atlas are zeroed.
-    outside = torch.ones(resolution * resolution, dtype=torch.bool, device=flat.device)
-    outside[flat] = False
-    texture = images.new_empty(batch * channels, resolution * resolution)
-    texture.index_fill_(1, outside.nonzero().squeeze(1), 0.0)
-    texture.index_copy_(1, flat, colours.reshape(batch * channels, -1))
+    texture = _texture(images, camera, points, flat, resolution)
     with torch.no_grad():
-        perspective = isinstance(camera, PinholeCamera)
-        mesh_screen = _to_screen(camera, vertices.detach(), image_size)
+        perspective = camera.perspective
+        texel_screen = camera.to_screen(points, image_size)
+        mesh_screen = camera.to_screen(vertices, image_size)
         # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
         coords = vertices.detach().transpose(1, 2).contiguous()
         extent = coords.amax(-1) - coords.amin(-1)
@@ -226,8 +200,8 @@ def _extract(
             texel_screen, mesh_screen, faces, tolerance, image_size, perspective, active=visible
         )
         if min_cos_angle is not None:
-            cam_vertices = _camera_frame(camera, vertices.detach())
-            cam_texels = _camera_frame(camera, points.detach())
+            cam_vertices = camera.camera_frame(vertices)
+            cam_texels = camera.camera_frame(points)
             cosine = _facing_cosine(camera, cam_vertices, faces, texel_faces, cam_texels)
             visible &= cosine >= min_cos_angle
         if erode > 0:
@@ -240,10 +214,7 @@ def _extract(
             visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5
         visibility = images.new_zeros(batch, resolution * resolution)
         visibility.index_copy_(1, flat, visible.to(images.dtype))
-    size = (resolution, resolution)
-    return TextureMaps(
-        texture.reshape(batch, channels, *size), visibility.reshape(batch, 1, *size)
-    )
+    return TextureMaps(texture, visibility.reshape(batch, 1, resolution, resolution))
 
 
 def _check_options(depth_tolerance: float, min_cos_angle: float | None, erode: int) -> None:
@@ -263,7 +234,7 @@ def _check_inputs(
     faces: torch.Tensor,
     camera: object,
     person_mask: torch.Tensor | None,
-) -> None:
+) -> Camera:
     check_tensor(images, "images")
     if images.ndim != 4:
         raise ShapeError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
@@ -274,30 +245,24 @@ def _check_inputs(
     check_shape(vertices, ["B", "N", 3], "vertices", dims)
     # Value check: NaN vertices pass the occlusion test for almost every texel.
     check_finite(vertices, "vertices")
-    check_shape(faces, ["F", 3], "faces")
-    if faces.dtype != torch.int64:
-        raise TypeError(f"faces: expected dtype torch.int64, got {faces.dtype}")
-    if faces.numel() and (faces.min() < 0 or faces.max() >= dims["N"]):
-        raise ValueError(
-            f"faces: expected vertex indices in [0, {dims['N']}), got "
-            f"[{int(faces.min())}, {int(faces.max())}]"
-        )
+    check_faces(faces, dims["N"], "faces")
     if person_mask is not None:
         check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
+    camera = as_camera(camera)
     _check_camera(camera, dims["B"], (dims["H"], dims["W"]), images.dtype)
-    check_camera_values(camera, "camera")
-    params = camera.scale if isinstance(camera, WeakPerspectiveCamera) else camera.intrinsics
+    camera.check_values("camera")
     check_same_device(
-        {"images": images, "vertices": vertices, "faces": faces, "camera": params,
+        {"images": images, "vertices": vertices, "faces": faces, "camera": camera,
          "person_mask": person_mask}
     )
+    return camera
 
 
 def extract_texture_maps(
     images: torch.Tensor,
     vertices: torch.Tensor,
     faces: torch.Tensor,
-    camera: Camera,
+    camera: CameraLike,
     atlas: UVAtlas,
     *,
     depth_tolerance: float = 1e-4,
@@ -336,8 +301,10 @@ def extract_texture_maps(
         images: ``(B, C, H, W)`` floating point.
         vertices: ``(B, N, 3)`` posed vertices, same dtype.
         faces: ``(F, 3)`` int64, counter-clockwise seen from outside.
-        camera: a :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera` or a
-            kornia ``PinholeCamera`` of the images' size, ``B`` cameras.
+        camera: ``B`` cameras: a
+            :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera`, a kornia
+            ``PinholeCamera`` of the images' size or any
+            :class:`~kornia_tpose.geometry.camera_model.Camera`.
         atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of the mesh's UV layout.
         depth_tolerance: depth slack as a fraction of the mesh's bounding-box diagonal
             (the default, 1e-4, is 0.2 mm on a person: it only absorbs rounding, since
@@ -369,6 +336,7 @@ def extract_texture_maps(
 
     Example:
         >>> import numpy as np
+        >>> from kornia_tpose.geometry import WeakPerspectiveCamera
         >>> uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
         >>> atlas = UVAtlas.from_arrays(uv, np.array([[0, 1, 2]]), 8)
         >>> verts = torch.tensor([[[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, -0.5, 0.0]]])
@@ -378,7 +346,7 @@ def extract_texture_maps(
         >>> maps.texture.shape, int(maps.visibility.sum())
         (torch.Size([1, 3, 8, 8]), 36)
     """
-    _check_inputs(images, vertices, faces, camera, person_mask)
+    camera = _check_inputs(images, vertices, faces, camera, person_mask)
     _check_options(depth_tolerance, min_cos_angle, erode)
     if not isinstance(atlas, UVAtlas):
         raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
@@ -451,13 +419,58 @@ class TextureMapper(nn.Module):
         self,
         images: torch.Tensor,
         vertices: torch.Tensor,
-        camera: Camera,
+        camera: CameraLike,
         person_mask: torch.Tensor | None = None,
     ) -> TextureMaps:
         """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``."""
-        _check_inputs(images, vertices, self.faces, camera, person_mask)
+        camera = _check_inputs(images, vertices, self.faces, camera, person_mask)
         return _extract(
             images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
             self.texel_bary.to(images.dtype), self.resolution, self.depth_tolerance,
             self.min_cos_angle, self.erode, person_mask,
         )
+
+    def sample(
+        self, images: torch.Tensor, vertices: torch.Tensor, camera: CameraLike
+    ) -> torch.Tensor:
+        """The texture maps alone: the differentiable half of :meth:`forward`.
+
+        ``images (B, C, H, W)`` sampled at the projections of the texels of
+        ``vertices (B, N, 3)``, exactly as :meth:`forward` samples them (texel points
+        by barycentric interpolation, the camera's normalised projection, bilinear
+        ``grid_sample(align_corners=False)`` with zero padding, zero off the atlas),
+        without the visibility test: no rasterization, no occlusion, so it costs a
+        fraction of :meth:`forward`. Use it when a visibility computed earlier is
+        reused (as :func:`~kornia_tpose.training.fit.fit_frames` does between its
+        visibility refreshes).
+
+        Args:
+            images: ``(B, C, H, W)`` floating point.
+            vertices: ``(B, N, 3)`` posed vertices, same dtype.
+            camera: ``B`` cameras, as for :meth:`forward`.
+
+        Returns:
+            ``(B, C, R, R)``, equal to ``forward(images, vertices, camera).texture``;
+            differentiable w.r.t. the images, vertices and camera.
+
+        Raises:
+            ShapeError, TypeError, ValueCheckError: as :meth:`forward`.
+
+        Example:
+            >>> import numpy as np
+            >>> from kornia_tpose.geometry import WeakPerspectiveCamera
+            >>> uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+            >>> faces = torch.tensor([[0, 1, 2]])
+            >>> mapper = TextureMapper(faces, UVAtlas.from_arrays(uv, faces.numpy(), 8))
+            >>> verts = torch.tensor([[[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, -0.5, 0.0]]])
+            >>> cam = WeakPerspectiveCamera.from_vector(torch.tensor([[1.0, 0.0, 0.0]]))
+            >>> images = torch.rand(1, 3, 32, 32)
+            >>> torch.equal(mapper.sample(images, verts, cam), mapper(images, verts, cam).texture)
+            True
+        """
+        camera = _check_inputs(images, vertices, self.faces, camera, None)
+        if images.shape[0] == 0:
+            return _empty_texture(images, self.resolution)
+        points = texel_points(vertices, self.faces, self.texel_faces,
+                              self.texel_bary.to(images.dtype))
+        return _texture(images, camera, points, self.texel_index, self.resolution)

@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import kornia
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from kornia_tpose.core.check import (
@@ -40,7 +39,6 @@ from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLo
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
-from kornia_tpose.texture.mapper import texel_points
 from kornia_tpose.training.adversarial import discriminator_step
 from kornia_tpose.training.depth_ambiguity import (
     resolve_depth_ambiguities,
@@ -48,7 +46,7 @@ from kornia_tpose.training.depth_ambiguity import (
 )
 
 __all__ = [
-    "FitConfig", "FitResult", "fit_frames", "initial_parameters", "sample_texture",
+    "FitConfig", "FitResult", "fit_frames", "initial_parameters",
 ]
 
 
@@ -352,7 +350,7 @@ def fit_frames(
                     maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)
                     texture, visibility = maps.texture, maps.visibility
                 else:
-                    texture = sample_texture(mapper, blurred, out.vertices, cam)
+                    texture = mapper.sample(blurred, out.vertices, cam)
                 inputs.texture, inputs.visibility = texture, visibility
             result = criterion(inputs)
         terms, total = result.terms, result.total
@@ -471,28 +469,6 @@ def _depth_search(body, rot6d, betas, objective, rounds) -> torch.Tensor:
     found, _ = resolve_depth_ambiguities(objective, rotmats, joints, parents,
                                          rounds=rounds)
     return rotmat_to_rot6d(found)
-
-
-def sample_texture(
-    mapper: nn.Module, images: torch.Tensor, vertices: torch.Tensor,
-    camera: WeakPerspectiveCamera,
-) -> torch.Tensor:
-    """Texture maps ``(B, C, R, R)`` like a ``TextureMapper``'s, without the visibility.
-
-    No rasterization: the same sampling as :func:`~kornia_tpose.texture.extract_texture_maps`: texel
-    points by barycentric interpolation, weak-perspective projection to normalised
-    coordinates, bilinear ``grid_sample(align_corners=False)``, zero off the atlas.
-    """
-    points = texel_points(vertices, mapper.faces, mapper.texel_faces,
-                          mapper.texel_bary.to(vertices.dtype))
-    grid = camera.project(points)[:, None]
-    colours = F.grid_sample(images, grid, mode="bilinear", padding_mode="zeros",
-                            align_corners=False)[:, :, 0]
-    batch, channels = images.shape[:2]
-    res = mapper.resolution
-    texture = images.new_zeros(batch, channels, res * res)
-    texture = texture.index_copy(2, mapper.texel_index, colours)
-    return texture.reshape(batch, channels, res, res)
 
 
 def _mean_rotation(rotmats: torch.Tensor) -> torch.Tensor:

@@ -4,7 +4,7 @@ import pytest
 import torch
 from texture_scenes import camera, two_spheres
 
-from kornia_tpose.render.rasterize import screen_vertices_for
+from kornia_tpose.geometry import screen_vertices_for
 from kornia_tpose.texture import (
     UVAtlas,
     extract_texture_maps,

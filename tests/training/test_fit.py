@@ -15,7 +15,6 @@ from kornia_tpose.training.fit import (
     _fit_scale_translation,
     fit_frames,
     initial_parameters,
-    sample_texture,
 )
 from kornia_tpose.training.motion import random_poses
 
@@ -54,19 +53,6 @@ def test_initial_parameters_recover_camera_and_facing(synthetic_body_and_layout)
     out = body(pose=rot6d, pose_type="rot6d")
     torch.testing.assert_close(out.rotmats[:, 0], pose[:, 0], atol=1e-5, rtol=0)
     assert torch.equal(betas, torch.zeros(2, 10))
-
-
-def test_sample_texture_matches_the_mapper(synthetic_body_and_layout, synthetic_paths):
-    body, _ = synthetic_body_and_layout
-    mapper = TextureMapper.from_obj(synthetic_paths.obj, 24)
-    pose = torch.zeros(2, 24, 3)
-    pose[:, 0, 0] = math.pi
-    pose[1, 0, 1] = 0.5
-    verts = body(pose=pose).vertices
-    cam = WeakPerspectiveCamera.from_vector(torch.tensor([[0.9, 0.0, 0.0], [0.8, 0.1, 0.0]]))
-    images = torch.rand(2, 3, 20, 20, generator=torch.Generator().manual_seed(0))
-    expected = mapper(images, verts, cam).texture
-    torch.testing.assert_close(sample_texture(mapper, images, verts, cam), expected)
 
 
 def test_fit_reduces_errors(tiny_benchmark, synthetic_body_and_layout, synthetic_paths):
