@@ -423,11 +423,11 @@ MUTANTS: tuple[Mutant, ...] = (
         TEXTURE, "erode= dilates the silhouette (keeps texels outside it)",
     ),
     Mutant(
-        "mapper_pinhole_frame_untransposed", _T + "mapper.py",
-        "    return points @ extrinsics[:, :3, :3].transpose(-1, -2) "
-        "+ extrinsics[:, None, :3, 3]\n",
-        "    return points @ extrinsics[:, :3, :3] + extrinsics[:, None, :3, 3]\n",
-        TEXTURE, "pinhole camera frame for the facing test uses R^T instead of R",
+        "pinhole_frame_untransposed", "kornia_tpose/geometry/camera_model.py",
+        "        return transform_points(self.pinhole.extrinsics, points)\n",
+        "        extrinsics = self.pinhole.extrinsics\n"
+        "        return points @ extrinsics[:, :3, :3] + extrinsics[:, None, :3, 3]\n",
+        TEXTURE, "the pinhole camera frame (facing test, depth) uses R^T instead of R",
     ),
     Mutant(
         "atlas_uv_v_not_flipped", _T + "atlas.py",
@@ -598,8 +598,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_unblurred_between_visibility", _R + "fit.py",
-        "                texture = sample_texture(mapper, blurred, out.vertices, cam)\n",
-        "                texture = sample_texture(mapper, images, out.vertices, cam)\n",
+        "                texture = mapper.sample(blurred, out.vertices, cam)\n",
+        "                texture = mapper.sample(images, out.vertices, cam)\n",
         FIT, "fit_frames samples the unblurred images on the steps that reuse the visibility",
     ),
     Mutant(
