@@ -51,7 +51,7 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
-from kornia_tpose.geometry.camera import check_image_size
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_image_size
 
 __all__ = ["Camera", "CameraLike", "PinholeAdapter", "as_camera", "screen_vertices_for"]
 
@@ -321,6 +321,8 @@ def as_camera(camera: object, name: str = "camera") -> Camera:
         >>> as_camera(cam) is cam, as_camera(cam.to_pinhole(500.0, (224, 224))).perspective
         (True, True)
     """
+    if isinstance(camera, (WeakPerspectiveCamera, PinholeAdapter)):
+        return camera  # the library's own: no structural check (a hundred times faster)
     if isinstance(camera, PinholeCamera):
         return PinholeAdapter(camera)
     if isinstance(camera, Camera):
