@@ -64,7 +64,7 @@ from kornia_tpose.training.depth_ambiguity import (
     flip_bone_depth,
     texture_reprojection_error,
 )
-from kornia_tpose.training.fit import fit_frames, sample_texture
+from kornia_tpose.training.fit import fit_frames
 from kornia_tpose.training.motion import real_pose_pool
 from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
 
@@ -165,8 +165,8 @@ def depth_share_of_gradient(scene: Scene, rotmats, betas, camera, visibility) ->
     with torch.no_grad():
         vertices = scene.body(pose=rotmats, betas=betas, pose_type="rotmat").vertices
     vertices = vertices.clone().requires_grad_(True)
-    texture = sample_texture(scene.mapper, scene.blurred, vertices,
-                             WeakPerspectiveCamera.from_vector(camera))
+    texture = scene.mapper.sample(scene.blurred, vertices,
+                                  WeakPerspectiveCamera.from_vector(camera))
     texture_consistency_loss(texture, visibility, scene.group).backward()
     grad = vertices.grad
     return float(grad[..., 2].norm() / grad.norm().clamp_min(1e-30))

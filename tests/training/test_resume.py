@@ -8,7 +8,6 @@ import torch
 
 pl = pytest.importorskip("pytorch_lightning")
 
-from kornia_tpose.losses.adversarial import RealPoseSampler  # noqa: E402
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
 from kornia_tpose.models import PoseRegressor, PoseShapeDiscriminator, SmallConvBackbone  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
@@ -17,6 +16,7 @@ from kornia_tpose.training.loader import ResumableDataLoader  # noqa: E402
 from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
 from kornia_tpose.training.motion import random_poses  # noqa: E402
 from kornia_tpose.training.random_state import random_state, set_random_state  # noqa: E402
+from kornia_tpose.training.real_poses import RealPoseSampler  # noqa: E402
 from kornia_tpose.training.sampler import GroupBatchSampler  # noqa: E402
 
 CONFIG = TexturePoseConfig(
