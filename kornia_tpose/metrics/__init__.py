@@ -17,7 +17,9 @@ from kornia_tpose.metrics.procrustes import (
     scale_align,
 )
 from kornia_tpose.metrics.segmentation import (
+    SegmentationAccuracy,
     SegmentationCounts,
+    SegmentationF1,
     SegmentationMetric,
     SegmentationScores,
     foreground_scores,
@@ -32,7 +34,9 @@ __all__ = [
     "NMPJPE",
     "PAMPJPE",
     "ProcrustesResult",
+    "SegmentationAccuracy",
     "SegmentationCounts",
+    "SegmentationF1",
     "SegmentationMetric",
     "SegmentationScores",
     "center_on_root",

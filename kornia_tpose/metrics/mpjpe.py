@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import torch
+from torchmetrics import Metric
 
 from kornia_tpose.core.check import (
     ShapeError,
@@ -32,6 +33,9 @@ __all__ = [
 Root = int | Sequence[int] | None
 Reduction = Literal["mean", "none"]
 Alignment = Literal["none", "procrustes", "scale"]
+
+#: How the metric classes name their state in device errors.
+_STATE = "the metric's state (move the metric with metric.to(device))"
 
 
 def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
@@ -209,17 +213,35 @@ def n_mpjpe(
     return _joint_error(pred, target, "scale", root, joints, reduction)
 
 
-class JointError:
-    """Accumulating joint-error metric (torchmetrics style: update / compute / reset).
+class JointError(Metric):
+    """Joint-error metric accumulated over batches (a :class:`torchmetrics.Metric`).
 
     Accumulates the per-sample errors of :func:`mpjpe` (``alignment="none"``),
     :func:`pa_mpjpe` (``"procrustes"``) or :func:`n_mpjpe` (``"scale"``) over
-    batches, without gradient, and returns their mean in millimetres.
+    batches, without gradient, and returns their mean in millimetres: the error of
+    the concatenated batches, whatever their sizes.
+
+    The state is two tensors that stay on the metric's device (``metric.to(device)``;
+    no copy to the host per batch): ``total``, the float64 sum of the per-sample
+    errors (mm), and ``count``, the int64 number of samples. Both are summed across
+    processes (``dist_reduce_fx="sum"``) when :meth:`compute` runs under
+    ``torch.distributed``, so every rank gets the error over the whole data set. In a
+    Lightning module, keep the metric as an attribute, call ``update`` (or the metric
+    itself) in ``validation_step`` and log the metric object:
+    ``self.log("val/pa_mpjpe", self.val_pa_mpjpe)``; Lightning computes, syncs and
+    resets it at the end of the epoch.
 
     Args:
         alignment: ``"none"``, ``"procrustes"`` or ``"scale"``.
         root: the root joint(s), see :func:`center_on_root`.
         joints: the joint subset, or ``None``.
+        kwargs: torchmetrics' options (``dist_sync_on_step``, ``process_group``,
+            ``sync_on_compute``, ...); an unknown keyword is an error.
+
+    Raises:
+        ValueError: from :meth:`compute` before any sample was seen (torchmetrics'
+            own metrics return 0 or NaN there; an error cannot be mistaken for a
+            score).
 
     Example:
         >>> import torch
@@ -230,38 +252,46 @@ class JointError:
         11.547
     """
 
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    total: torch.Tensor
+    count: torch.Tensor
+
     def __init__(
         self,
         alignment: Alignment = "none",
         *,
         root: Root = None,
         joints: Sequence[int] | None = None,
+        **kwargs: Any,
     ) -> None:
+        super().__init__(**kwargs)
         check_choice(alignment, ("none", "procrustes", "scale"), "alignment")
         self.alignment = alignment
         self.root = root
         self.joints = None if joints is None else list(joints)
-        self.reset()
+        self.add_state("total", torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
 
-    def reset(self) -> None:
-        """Forget every accumulated sample."""
-        self.total = torch.zeros((), dtype=torch.float64)
-        self.count = 0
-
-    @torch.no_grad()
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
-        """Add a batch of ``(B, J, 3)`` predictions and targets (metres)."""
+        """Add a batch of ``(B, J, 3)`` predictions and targets (metres).
+
+        The inputs must be on the metric's device (``metric.to(pred.device)``).
+        """
         errors = _joint_error(pred, target, self.alignment, self.root, self.joints, "none")
-        self.total = self.total + errors.double().sum().cpu()
+        check_same_device({_STATE: self.total, "pred": pred})
+        self.total += errors.detach().sum(dtype=torch.float64)
         self.count += errors.shape[0]
 
     def compute(self) -> torch.Tensor:
-        """The mean error over every sample seen, in millimetres.
+        """The mean error over every sample seen (every process's), in millimetres.
 
         Raises:
             ValueError: before any sample was seen (no update, or only empty batches).
         """
-        if self.count == 0:
+        if int(self.count) == 0:
             raise ValueError(
                 f"{type(self).__name__}.compute: expected at least one sample, got none "
                 "(call update with a non-empty batch first)"
@@ -272,19 +302,25 @@ class JointError:
 class MPJPE(JointError):
     """Accumulating :func:`mpjpe`; see :class:`JointError`."""
 
-    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
-        super().__init__("none", root=root, joints=joints)
+    def __init__(
+        self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__("none", root=root, joints=joints, **kwargs)
 
 
 class PAMPJPE(JointError):
     """Accumulating :func:`pa_mpjpe` (reconstruction error); see :class:`JointError`."""
 
-    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
-        super().__init__("procrustes", root=root, joints=joints)
+    def __init__(
+        self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__("procrustes", root=root, joints=joints, **kwargs)
 
 
 class NMPJPE(JointError):
     """Accumulating :func:`n_mpjpe`; see :class:`JointError`."""
 
-    def __init__(self, *, root: Root = None, joints: Sequence[int] | None = None) -> None:
-        super().__init__("scale", root=root, joints=joints)
+    def __init__(
+        self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__("scale", root=root, joints=joints, **kwargs)

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import torch
+from torchmetrics import Metric
 
 from kornia_tpose.core.check import check_same_device, check_shape, check_tensor
 
 __all__ = [
+    "SegmentationAccuracy",
     "SegmentationCounts",
+    "SegmentationF1",
     "SegmentationMetric",
     "SegmentationScores",
     "foreground_scores",
@@ -61,6 +66,10 @@ class SegmentationScores:
     accuracy: torch.Tensor
     f1: torch.Tensor
     per_class_f1: torch.Tensor
+
+
+#: How the metric classes name their state in device errors.
+_STATE = "the metric's state (move the metric with metric.to(device))"
 
 
 def _check_labels(
@@ -149,26 +158,49 @@ def segmentation_scores_from_counts(counts: SegmentationCounts) -> SegmentationS
         convention: the foreground-background F1 averages the two classes, the part
         F1 the seven), skipping classes absent from both prediction and target.
 
+    When no pixel is counted the scores are undefined, and they are never reported
+    as a number that could pass for a score (torchmetrics' ``MulticlassF1Score`` and
+    ``MulticlassAccuracy`` return their ``zero_division`` value, 0, there, without a
+    warning):
+
+    * no pixel at all (empty label images, or every target pixel ``ignore_index``):
+      a ``ValueError``;
+    * every target pixel ``ignore_index`` with ``count_ignored_as_correct`` (the
+      ignored pixels are counted for the accuracy only): ``accuracy`` is 1 (every
+      counted pixel is correct by that convention), ``f1`` and ``per_class_f1`` are
+      NaN, with a ``UserWarning`` saying why.
+
     Raises:
         ValueError: when no pixel was counted (empty input, or every target pixel
             ignored): the scores would be NaN.
     """
-    if int(counts.total) <= 0 and int((counts.tp + counts.fp + counts.fn).sum()) == 0:
+    counted = counts.tp + counts.fp + counts.fn
+    if int(counts.total) <= 0 and int(counted.sum()) == 0:
         raise ValueError(
             "counts: expected at least one counted pixel, got none (empty label images, "
             "or every target pixel is ignore_index)"
         )
+    device = counts.tp.device
     tp, fp, fn = (x.to(torch.float64) for x in (counts.tp, counts.fp, counts.fn))
     denominator = 2 * tp + fp + fn
     present = denominator > 0
     per_class = torch.where(present, 2 * tp / torch.where(present, denominator, 1.0), torch.nan)
-    f1 = per_class[present].mean() if bool(present.any()) else torch.tensor(torch.nan)
-    total = counts.total.to(torch.float64)
-    if int(counts.total) > 0:
-        accuracy = counts.correct.to(torch.float64) / total
+    if bool(present.any()):
+        f1 = per_class[present].mean()
     else:
-        accuracy = torch.tensor(torch.nan, dtype=torch.float64)
-    return SegmentationScores(accuracy=accuracy, f1=f1.to(torch.float64), per_class_f1=per_class)
+        warnings.warn(
+            "segmentation F1: every target pixel is ignore_index, so no pixel of any class "
+            "was counted and the F1 is undefined: NaN (the accuracy counts the ignored "
+            "pixels as correct: 1)",
+            UserWarning,
+            stacklevel=2,
+        )
+        f1 = torch.tensor(torch.nan, dtype=torch.float64, device=device)
+    if int(counts.total) > 0:
+        accuracy = counts.correct.to(torch.float64) / counts.total.to(torch.float64)
+    else:
+        accuracy = torch.tensor(torch.nan, dtype=torch.float64, device=device)
+    return SegmentationScores(accuracy=accuracy, f1=f1, per_class_f1=per_class)
 
 
 def segmentation_scores(
@@ -185,7 +217,8 @@ def segmentation_scores(
     :func:`segmentation_scores_from_counts` for the definitions.
 
     Raises:
-        ValueError: on empty label images (or every target pixel ignored).
+        ValueError: on empty label images (or every target pixel ignored, unless
+            ``count_ignored_as_correct``: then the F1 is NaN, with a warning).
 
     Example:
         >>> import torch
@@ -247,8 +280,97 @@ def foreground_scores(
     )
 
 
-class SegmentationMetric:
-    """Accumulating segmentation scores (torchmetrics style: update / compute / reset).
+class _SegmentationCounter(Metric):
+    """The pixel counts of :func:`segmentation_counts`, accumulated as torchmetrics state."""
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    tp: torch.Tensor
+    fp: torch.Tensor
+    fn: torch.Tensor
+    correct: torch.Tensor
+    total: torch.Tensor
+
+    def __init__(
+        self,
+        num_classes: int = 7,
+        *,
+        foreground: bool = False,
+        ignore_index: int | None = None,
+        count_ignored_as_correct: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if foreground and num_classes != 7:
+            raise ValueError(
+                f"num_classes: foreground=True scores two classes; got num_classes={num_classes}"
+            )
+        if num_classes < 2:
+            raise ValueError(
+                f"num_classes: expected at least 2 (background and one class), got {num_classes}"
+            )
+        self.num_classes = 2 if foreground else num_classes
+        self.foreground = foreground
+        self.ignore_index = ignore_index
+        self.count_ignored_as_correct = count_ignored_as_correct
+        for name in ("tp", "fp", "fn"):
+            self.add_state(name, torch.zeros(self.num_classes, dtype=torch.int64),
+                           dist_reduce_fx="sum")
+        for name in ("correct", "total"):
+            self.add_state(name, torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
+        """Add a batch of ``(B, H, W)`` predicted and target label images.
+
+        The images must be on the metric's device (``metric.to(pred.device)``).
+        """
+        if self.foreground:
+            pred, target = _to_foreground(pred, target, self.ignore_index)
+        counts = segmentation_counts(
+            pred,
+            target,
+            self.num_classes,
+            ignore_index=self.ignore_index,
+            count_ignored_as_correct=self.count_ignored_as_correct,
+        )
+        check_same_device({_STATE: self.tp, "pred": pred})
+        self.tp += counts.tp
+        self.fp += counts.fp
+        self.fn += counts.fn
+        self.correct += counts.correct
+        self.total += counts.total
+
+    @property
+    def counts(self) -> SegmentationCounts:
+        """The pixel counts accumulated so far (this process's, outside :meth:`compute`)."""
+        return SegmentationCounts(self.tp, self.fp, self.fn, self.correct, self.total)
+
+    def _scores(self) -> SegmentationScores:
+        try:
+            return segmentation_scores_from_counts(self.counts)
+        except ValueError:
+            raise ValueError(
+                f"{type(self).__name__}.compute: expected at least one counted pixel, got none "
+                "(call update with non-empty label images, not all ignore_index, first)"
+            ) from None
+
+
+class SegmentationMetric(_SegmentationCounter):
+    """Segmentation scores accumulated over batches (a :class:`torchmetrics.Metric`).
+
+    Sums the pixel counts of :func:`segmentation_counts` over batches and scores them
+    with :func:`segmentation_scores_from_counts`: the scores of the whole data set,
+    not a mean of per-batch scores. The state (``tp``, ``fp``, ``fn``: ``(C,)``;
+    ``correct``, ``total``: scalars; all int64) stays on the metric's device and is
+    summed across processes (``dist_reduce_fx="sum"``) when :meth:`compute` runs under
+    ``torch.distributed``.
+
+    :meth:`compute` returns every score as a :class:`SegmentationScores`; to log one
+    score with Lightning's ``self.log(name, metric)`` (which needs a scalar), use
+    :class:`SegmentationAccuracy` or :class:`SegmentationF1`, which keep the same
+    state and return one tensor.
 
     Args:
         num_classes: ``C`` (7 for the 6-part LSP evaluation); with
@@ -258,6 +380,15 @@ class SegmentationMetric:
             instead of the parts.
         ignore_index: a target label to ignore, or ``None``.
         count_ignored_as_correct: see :func:`segmentation_counts`.
+        kwargs: torchmetrics' options (``dist_sync_on_step``, ``process_group``,
+            ...); an unknown keyword is an error.
+
+    Raises:
+        ValueError: from :meth:`compute` when no pixel was counted (no update, only
+            empty label images, or every target pixel ``ignore_index`` without
+            ``count_ignored_as_correct``). With ``count_ignored_as_correct`` and
+            every target pixel ignored, the accuracy is 1 and the F1 NaN with a
+            warning (see :func:`segmentation_scores_from_counts`).
 
     Example:
         >>> import torch
@@ -268,59 +399,42 @@ class SegmentationMetric:
         0.75
     """
 
-    def __init__(
-        self,
-        num_classes: int = 7,
-        *,
-        foreground: bool = False,
-        ignore_index: int | None = None,
-        count_ignored_as_correct: bool = False,
-    ) -> None:
-        if foreground and num_classes != 7:
-            raise ValueError(
-                f"num_classes: foreground=True scores two classes; got num_classes={num_classes}"
-            )
-        self.num_classes = 2 if foreground else num_classes
-        self.foreground = foreground
-        self.ignore_index = ignore_index
-        self.count_ignored_as_correct = count_ignored_as_correct
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget every accumulated pixel."""
-        zeros = torch.zeros(self.num_classes, dtype=torch.int64)
-        scalar = torch.zeros((), dtype=torch.int64)
-        self.counts = SegmentationCounts(
-            zeros, zeros.clone(), zeros.clone(), scalar, scalar.clone()
-        )
-
-    @torch.no_grad()
-    def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
-        """Add a batch of ``(B, H, W)`` predicted and target label images."""
-        if self.foreground:
-            pred, target = _to_foreground(pred, target, self.ignore_index)
-        counts = segmentation_counts(
-            pred,
-            target,
-            self.num_classes,
-            ignore_index=self.ignore_index,
-            count_ignored_as_correct=self.count_ignored_as_correct,
-        )
-        self.counts = self.counts + SegmentationCounts(
-            *(x.cpu() for x in (counts.tp, counts.fp, counts.fn, counts.correct, counts.total))
-        )
-
     def compute(self) -> SegmentationScores:
-        """The scores over every pixel seen.
+        """The scores over every pixel seen (every process's)."""
+        return self._scores()
 
-        Raises:
-            ValueError: before any pixel was counted (no update, or only empty or
-                fully ignored label images).
-        """
-        try:
-            return segmentation_scores_from_counts(self.counts)
-        except ValueError:
-            raise ValueError(
-                "SegmentationMetric.compute: expected at least one counted pixel, got none "
-                "(call update with non-empty label images first)"
-            ) from None
+
+class SegmentationAccuracy(_SegmentationCounter):
+    """The accuracy of :class:`SegmentationMetric` as one tensor (for ``self.log``).
+
+    Same arguments, state and errors as :class:`SegmentationMetric`.
+
+    Example:
+        >>> import torch
+        >>> metric = SegmentationAccuracy(foreground=True)
+        >>> metric.update(torch.tensor([[[0, 3], [0, 0]]]), torch.tensor([[[0, 1], [2, 0]]]))
+        >>> metric.compute()
+        tensor(0.7500, dtype=torch.float64)
+    """
+
+    def compute(self) -> torch.Tensor:
+        """The fraction of counted pixels whose labels agree (float64 scalar)."""
+        return self._scores().accuracy
+
+
+class SegmentationF1(_SegmentationCounter):
+    """The mean F1 of :class:`SegmentationMetric` as one tensor (for ``self.log``).
+
+    Same arguments, state and errors as :class:`SegmentationMetric`.
+
+    Example:
+        >>> import torch
+        >>> metric = SegmentationF1(num_classes=3)
+        >>> metric.update(torch.tensor([[[0, 1], [2, 1]]]), torch.tensor([[[0, 1], [2, 2]]]))
+        >>> round(float(metric.compute()), 4)
+        0.7778
+    """
+
+    def compute(self) -> torch.Tensor:
+        """The F1 averaged over the classes present (float64 scalar)."""
+        return self._scores().f1

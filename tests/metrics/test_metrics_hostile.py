@@ -78,10 +78,13 @@ def test_segmentation_with_every_pixel_ignored_is_an_error():
     pred, target = torch.zeros(1, 3, 3, dtype=torch.int64), torch.full((1, 3, 3), 255)
     with pytest.raises(ValueError, match=r"every target pixel is ignore_index"):
         segmentation_scores(pred, target, 7, ignore_index=255)
-    # counted as correct, the ignored pixels are pixels
-    scores = segmentation_scores(pred, target, 7, ignore_index=255,
-                                 count_ignored_as_correct=True)
+    # counted as correct, the ignored pixels are pixels for the accuracy; no class is
+    # counted for the F1: NaN, with a warning
+    with pytest.warns(UserWarning, match="every target pixel is ignore_index.*F1 is undefined"):
+        scores = segmentation_scores(pred, target, 7, ignore_index=255,
+                                     count_ignored_as_correct=True)
     assert float(scores.accuracy) == 1.0
+    assert math.isnan(float(scores.f1)) and bool(scores.per_class_f1.isnan().all())
 
 
 def test_segmentation_metric_compute_before_update_is_an_error():
