@@ -7,19 +7,57 @@ fast and a missing optional package only affects the subcommand that needs it.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import math
 import pickle
+import platform
 import sys
+import time
 from collections.abc import Callable, Sequence
 
-__all__ = ["build_parser", "main"]
+import kornia_tpose
+
+__all__ = ["build_parser", "main", "version_text"]
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` with every default: ``(default: X)`` after each option that has one.
+
+    Options whose default is ``None`` (absent, or chosen at run time) or ``False``
+    (flags) say what happens without them in their own help text instead.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
 
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line on stderr (exit status 2)."""
 
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # noqa: D102 (argparse's)
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _distribution_version(name: str) -> str:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def version_text() -> str:
+    """``kornia-tpose X (torch Y, kornia Z, Python W)``: what ``--version`` prints.
+
+    Read from the package metadata, without importing torch (``--version`` stays fast).
+    """
+    return (f"kornia-tpose {kornia_tpose.__version__} (torch {_distribution_version('torch')}, "
+            f"kornia {_distribution_version('kornia')}, Python {platform.python_version()})")
 
 
 def _integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
@@ -66,15 +104,14 @@ def _add_body_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--body", choices=("auto", "anny", "synthetic", "smpl"), default="auto",
         help="body model: 'smpl' needs --smpl-path and --uv-obj; 'auto' uses Anny when "
-        "it is installed, else the synthetic SMPL-layout body (default: auto)",
+        "it is installed, else the synthetic SMPL-layout body",
     )
     parser.add_argument("--smpl-path", help="an SMPL model file (.pkl or .npz)")
     parser.add_argument("--uv-obj", help="the UV layout (.obj with vt) of --smpl-path")
     parser.add_argument("--device", type=_device, default=None,
                         help="torch device (default: cuda when available, else cpu)")
     parser.add_argument("--threads", type=_integer(1), default=1,
-                        help="CPU threads for torch (default: 1, the fastest on a shared "
-                        "machine)")
+                        help="CPU threads for torch (1 is the fastest on a shared machine)")
 
 
 def _add_train_options(parser: argparse.ArgumentParser) -> None:
@@ -85,32 +122,38 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     data.add_argument("--val-npz", help="a SPIN .npz to validate on (with 3D joints)")
     data.add_argument("--image-root", help="the folder SPIN's imgname is relative to")
     data.add_argument("--subjects", type=_integer(1), default=32,
-                      help="synthetic training subjects (default 32)")
+                      help="synthetic training subjects")
     data.add_argument("--views", type=_integer(1), default=1,
-                      help="synthetic views per frame (default 1)")
+                      help="synthetic views per frame")
     data.add_argument("--grouping", choices=("clip", "instant"), default="clip",
                       help="groups of the consistency terms: the frames of a clip, or the "
                       "views of an instant (multi-view)")
     data.add_argument("--image-size", type=_integer(8, 1024), default=64,
-                      help="side of the images (default 64)")
+                      help="side of the images, 8 to 1024")
     train = parser.add_argument_group("training")
     train.add_argument("--out", default="kornia_tpose_train", help="output folder")
     train.add_argument("--steps", type=_integer(1), default=1500,
-                       help="regressor updates (default 1500)")
-    train.add_argument("--groups-per-batch", type=_integer(1), default=4)
-    train.add_argument("--lr", type=_weight, default=1e-3)
-    train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints")
+                       help="regressor updates")
+    train.add_argument("--groups-per-batch", type=_integer(1), default=4,
+                       help="consistency groups (clips or instants) per batch")
+    train.add_argument("--lr", type=_weight, default=1e-3, help="Adam learning rate")
+    train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
+                       help="the network: from 2D keypoints, or from the images")
     train.add_argument("--checkpoint-every", type=_integer(1), default=500,
-                       help="regressor updates between checkpoints (default 500)")
-    train.add_argument("--resume", help="a checkpoint to go on from")
-    train.add_argument("--seed", type=_integer(0), default=0)
+                       help="regressor updates between checkpoints")
+    train.add_argument("--resume", help="a checkpoint to go on from (default: start afresh)")
+    train.add_argument("--seed", type=_integer(0), default=0, help="random seed")
     losses = parser.add_argument_group("loss weights")
-    losses.add_argument("--keypoints-weight", type=_weight, default=1.0)
-    losses.add_argument("--texture-weight", type=_weight, default=1.0)
-    losses.add_argument("--shape-weight", type=_weight, default=0.1)
+    losses.add_argument("--keypoints-weight", type=_weight, default=1.0,
+                        help="2D keypoint reprojection")
+    losses.add_argument("--texture-weight", type=_weight, default=1.0,
+                        help="texture consistency")
+    losses.add_argument("--shape-weight", type=_weight, default=0.1,
+                        help="shape (betas) consistency")
     losses.add_argument("--mesh-weight", type=_weight, default=0.0,
                         help="mesh consistency (calibrated multi-view groups)")
-    losses.add_argument("--adversarial-weight", type=_weight, default=0.01)
+    losses.add_argument("--adversarial-weight", type=_weight, default=0.01,
+                        help="adversarial pose and shape prior")
     losses.add_argument("--joints3d-weight", type=_weight, default=0.0,
                         help="3D joints of the samples that have them")
     losses.add_argument("--smpl-weight", type=_weight, default=0.0,
@@ -122,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="kornia-tpose", description="TexturePose supervision for human mesh estimation."
     )
+    parser.add_argument("--version", action="version", version=version_text(),
+                        help="print the versions of kornia-tpose, torch, kornia and Python")
     sub = parser.add_subparsers(dest="command", required=True)
 
     demo = sub.add_parser(
@@ -131,13 +176,14 @@ def build_parser() -> argparse.ArgumentParser:
         "print MPJPE / PA-MPJPE and write results, textures, overlays and loss curves.",
     )
     demo.add_argument("--out", default="kornia_tpose_demo", help="output folder")
-    demo.add_argument("--steps", type=int, default=None, help="fitting steps per run")
-    demo.add_argument("--seeds", type=int, default=3, help="number of seeds (default: 3)")
+    demo.add_argument("--steps", type=_integer(1), default=None,
+                      help="fitting steps per run (default: 100, 5 with --quick)")
+    demo.add_argument("--seeds", type=_integer(1), default=3, help="number of seeds")
     demo.add_argument("--data", default=None,
                       help="a data folder (see docs/demo.rst) instead of the synthetic one")
     demo.add_argument("--protocol", choices=("both", "monocular", "multiview"), default="both",
                       help="the monocular clips (Table 1), the multi-view instants (Table 5) "
-                      "or both (default; 'multiview' still runs the monocular table first)")
+                      "or both ('multiview' still runs the monocular table first)")
     demo.add_argument("--quick", action="store_true",
                       help="a tiny configuration (smoke test, about a minute)")
     _add_body_options(demo)
@@ -150,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--overwrite", action="store_true",
                      help="replace an existing, non-empty --out (once the new outputs are "
                      "complete)")
-    fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps (>= 1)")
+    fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps, >= 1")
     fit.add_argument("--size", type=_integer(8, 4096), default=64,
                      help="image side the images are resized to (8 to 4096)")
     fit.add_argument("--texture-weight", type=_weight, default=None,
@@ -166,11 +212,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_options(train)
     _add_body_options(train)
 
-    check = sub.add_parser("check", help="run the reference-correctness checks")
-    check.add_argument("--seed", type=int, default=0)
-    check.add_argument("--cases", type=int, default=None, help="cases per check")
+    check = sub.add_parser(
+        "check", help="run the reference-correctness checks",
+        description="Compare each layer with an independent implementation (smplx, open3d, "
+        "OpenCV, scipy) on fresh random cases; one line per check as it finishes. "
+        "Exit status 1 when a check fails.",
+    )
+    check.add_argument("--seed", type=_integer(0), default=0, help="seed of the random cases")
+    check.add_argument("--cases", type=_integer(1), default=None,
+                       help="cases per check (default: each check's own, see --list)")
     check.add_argument("--json", default=None, help="also write the results as JSON here")
-    check.add_argument("--only", nargs="*", default=None, help="names of checks to run")
+    check.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                       help="names of the checks to run (default: all)")
+    check.add_argument("--list", action="store_true",
+                       help="list the checks (name, default cases, packages, what each "
+                       "compares) and exit")
+    check.add_argument("--verbose", action="store_true",
+                       help="also print what each check wrote (third-party banners and "
+                       "warnings, shown anyway for a check that fails)")
 
     convert = sub.add_parser("convert-smpl", help="convert an SMPL .pkl into a clean .npz")
     convert.add_argument("src", help="the .pkl model file")
@@ -178,19 +237,55 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _list_checks() -> int:
+    from kornia_tpose.reference import registry
+
+    checks = registry.registered_checks()
+    rows = [("check", "cases", "needs", "available", "compares")]
+    for name in sorted(checks):
+        check = checks[name]
+        doc = (check.func.__doc__ or "").strip()
+        summary = doc.splitlines()[0].replace("``", "") if doc else ""
+        rows.append((name, str(check.cases), ", ".join(check.requires) or "-",
+                     "yes" if check.available() else "no", summary))
+    widths = [max(len(row[k]) for row in rows) for k in range(4)]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row[:4], widths)) + "  " + row[4])
+    return 0
+
+
 def _run_check(args: argparse.Namespace) -> int:
     from kornia_tpose.reference import registry
 
-    results = registry.run_checks(
-        args.only, seed=args.seed, cases=args.cases,
-        progress=lambda name: print(f"running {name} ...", file=sys.stderr),
-    )
-    print(registry.format_table(results))
+    if args.list:
+        return _list_checks()
+    names = args.only if args.only is not None else sorted(registry.registered_checks())
+    widths = registry.table_widths(names)
+    print(registry.format_header(widths), flush=True)
+    interactive = sys.stderr.isatty()
+    start = time.perf_counter()
+
+    def progress(name: str) -> None:
+        if interactive:  # a transient line, overwritten by the result
+            print(f"running {name} ...", end="\r", file=sys.stderr, flush=True)
+
+    def report(result: registry.CheckResult) -> None:
+        if interactive:
+            print("\x1b[2K", end="", file=sys.stderr, flush=True)
+        print(registry.format_row(result, widths), flush=True)
+        if result.output and (args.verbose or result.verdict == "FAIL"):
+            print("\n".join(f"    | {line}" for line in result.output.splitlines()),
+                  flush=True)
+
+    results = registry.run_checks(names, seed=args.seed, cases=args.cases,
+                                  progress=progress, on_result=report)
+    counts = {v: sum(r.verdict == v for r in results) for v in ("PASS", "FAIL", "SKIP")}
+    print(f"{counts['PASS']} passed, {counts['FAIL']} failed, {counts['SKIP']} skipped "
+          f"in {time.perf_counter() - start:.1f} s (seed {args.seed})")
     if args.json:
         with open(args.json, "w") as handle:
             handle.write(registry.results_to_json(results, args.seed))
-    failed = [r for r in results if not r.passed and not r.detail.startswith("skipped")]
-    return 1 if failed else 0
+    return 1 if counts["FAIL"] else 0
 
 
 def _run_convert(args: argparse.Namespace) -> int:

@@ -10,9 +10,17 @@ runs them all on a fresh seed; the test suite runs the same functions on a fixed
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import io
 import json
+import math
+import os
+import sys
+import tempfile
+import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -22,8 +30,11 @@ __all__ = [
     "reference_check",
     "registered_checks",
     "run_checks",
+    "format_header",
+    "format_row",
     "format_table",
     "results_to_json",
+    "table_widths",
 ]
 
 #: The modules that hold checks, imported on first use.
@@ -44,12 +55,16 @@ class CheckResult:
     Attributes:
         name: the check's registered name.
         cases: how many random cases were compared.
-        agreement: the measured figure (a fraction of agreeing items, or the worst
-            error, as ``metric`` says).
+        agreement: the measured figure: the worst error, or a fraction of agreeing
+            items, as ``metric`` says (the table's ``measured`` column).
         tolerance: the bound the figure is held to, as text (``">= 0.995"``, ``"<= 1e-5"``).
         passed: whether the figure meets the bound in every case.
-        metric: what ``agreement`` measures.
+        metric: what ``agreement`` measures, with its unit (the table's last column).
         detail: optional extra information (worst case, seed).
+        seconds: how long the check ran (set by :func:`run_checks`; NaN otherwise).
+        output: what the check wrote to stdout and stderr while :func:`run_checks` ran
+            it (third-party banners and warnings: smplx, warp), kept out of the
+            terminal.
     """
 
     name: str
@@ -59,6 +74,15 @@ class CheckResult:
     passed: bool
     metric: str = ""
     detail: str = ""
+    seconds: float = math.nan
+    output: str = ""
+
+    @property
+    def verdict(self) -> str:
+        """``"PASS"``, ``"FAIL"`` or ``"SKIP"`` (a required package is missing)."""
+        if self.passed:
+            return "PASS"
+        return "SKIP" if self.detail.startswith("skipped") else "FAIL"
 
 
 @dataclass
@@ -107,16 +131,61 @@ def registered_checks() -> dict[str, ReferenceCheck]:
     return dict(_REGISTRY)
 
 
+def _run_quietly(func: Callable[[], CheckResult]) -> tuple[CheckResult, str]:
+    """Run ``func`` with stdout and stderr captured, Python and file-descriptor level.
+
+    Third-party code inside the checks prints: smplx warns on every model it builds,
+    warp prints a banner from Python and a CUDA warning from its native library. The
+    text is returned instead of reaching the terminal.
+    """
+    buffer = io.StringIO()
+    with tempfile.TemporaryFile() as native:
+        saved = []
+        for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
+            if stream is not None:
+                stream.flush()
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+            except OSError:  # no such descriptor (an embedded interpreter)
+                continue
+            os.dup2(native.fileno(), fd)
+        try:
+            with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
+                result = func()
+        finally:
+            for stream in (sys.__stdout__, sys.__stderr__):
+                if stream is not None:
+                    stream.flush()
+            for fd, copy in saved:
+                os.dup2(copy, fd)
+                os.close(copy)
+            native.seek(0)
+            written = native.read().decode(errors="replace")
+    return result, (buffer.getvalue() + written).strip("\n")
+
+
 def run_checks(
     names: Sequence[str] | None = None,
     seed: int = 0,
     cases: int | None = None,
     progress: Callable[[str], None] | None = None,
+    on_result: Callable[[CheckResult], None] | None = None,
 ) -> list[CheckResult]:
     """Run the named checks (all when ``None``) and return their results.
 
     A check whose required packages are missing gives a result with ``passed=False``
     and ``detail="skipped: ..."``, so that a missing reference never reads as a pass.
+    A check that raises gives a failed result with the exception in ``detail`` and
+    the traceback in ``output``; the other checks still run. What a check prints is
+    kept in its result's ``output``, not shown.
+
+    Args:
+        names: the checks to run, or ``None`` for all, in name order.
+        seed: the seed; check ``i`` draws its cases from ``seed + 1000 * i``.
+        cases: cases per check, or ``None`` for each check's default.
+        progress: called with a check's name before it runs.
+        on_result: called with each result as soon as its check finishes.
     """
     registry = registered_checks()
     if names is None:
@@ -129,29 +198,69 @@ def run_checks(
         check = registry[name]
         if progress is not None:
             progress(name)
+        start = time.perf_counter()
         if not check.available():
             missing = [m for m in check.requires if importlib.util.find_spec(m) is None]
-            results.append(
-                CheckResult(name, 0, float("nan"), "", False, detail=f"skipped: needs {missing}")
-            )
-            continue
-        results.append(check.func(seed + 1000 * i, cases or check.cases))
+            result = CheckResult(name, 0, float("nan"), "", False,
+                                 detail=f"skipped: needs {missing}")
+        else:
+            def call(check=check, i=i) -> CheckResult:
+                try:
+                    return check.func(seed + 1000 * i, cases or check.cases)
+                except Exception as error:  # one broken check must not hide the others
+                    print(traceback.format_exc(), file=sys.stderr)
+                    return CheckResult(check.name, 0, float("nan"), "", False,
+                                       detail=f"error: {type(error).__name__}: {error}")
+
+            result, output = _run_quietly(call)
+            result.output = output
+        result.seconds = time.perf_counter() - start
+        results.append(result)
+        if on_result is not None:
+            on_result(result)
     return results
 
 
+_HEADER = ("check", "cases", "result", "seconds", "measured", "bound", "measured quantity")
+
+
+def table_widths(names: Sequence[str]) -> list[int]:
+    """Column widths for the table of the checks ``names`` (known before they run).
+
+    The bound column is 24 wide; a longer bound widens its own row only.
+    """
+    return [max([len(_HEADER[0]), *map(len, names)]), 5, 6, 7, 11, 24]
+
+
+def format_header(widths: Sequence[int]) -> str:
+    """The table's header line and its rule, for :func:`format_row` rows."""
+    cells = ["  ".join(h.ljust(w) for h, w in zip(_HEADER, widths)) + "  " + _HEADER[-1]]
+    cells.append("  ".join("-" * w for w in widths) + "  " + "-" * len(_HEADER[-1]))
+    return "\n".join(cells)
+
+
+def format_row(result: CheckResult, widths: Sequence[int]) -> str:
+    """One result as a table row (``widths`` from :func:`table_widths`).
+
+    Columns: the check, the cases compared, PASS / FAIL / SKIP, the time it took, the
+    measured figure (an error or a fraction, see the last column), the bound it is
+    held to, and what the figure measures; a skipped or broken check shows why in
+    the last column.
+    """
+    seconds = "" if math.isnan(result.seconds) else f"{result.seconds:.1f}"
+    measured = "" if math.isnan(result.agreement) else f"{result.agreement:.6g}"
+    last = result.metric if result.verdict == "PASS" or not result.detail else (
+        f"{result.metric} ({result.detail})" if result.metric else result.detail)
+    cells = (result.name, str(result.cases), result.verdict, seconds, measured,
+             result.tolerance)
+    return "  ".join(c.ljust(w) for c, w in zip(cells, widths)) + "  " + last
+
+
 def format_table(results: Sequence[CheckResult]) -> str:
-    """Format results as a plain-text table: check, cases, agreement, tolerance, result."""
-    header = ("check", "cases", "agreement", "metric", "tolerance", "result")
-    rows = [header]
-    for r in results:
-        verdict = "PASS" if r.passed else ("SKIP" if r.detail.startswith("skipped") else "FAIL")
-        rows.append(
-            (r.name, str(r.cases), f"{r.agreement:.6g}", r.metric, r.tolerance, verdict)
-        )
-    widths = [max(len(row[k]) for row in rows) for k in range(len(header))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    """Format results as a plain-text table (see :func:`format_row` for the columns)."""
+    widths = table_widths([r.name for r in results])
+    widths[-1] = max([len(_HEADER[-2]), *(len(r.tolerance) for r in results)])
+    return "\n".join([format_header(widths), *(format_row(r, widths) for r in results)])
 
 
 def results_to_json(results: Sequence[CheckResult], seed: int) -> str:
