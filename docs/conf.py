@@ -4,6 +4,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.abspath(".."))
+sys.path.insert(0, os.path.abspath("_ext"))  # mathml, offline_check
 
 import kornia_tpose  # noqa: E402
 
@@ -17,8 +18,10 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.viewcode",
-    "sphinx.ext.mathjax",
+    "mathml",  # math converted to MathML at build time: no MathJax, no CDN
+    "offline_check",  # the build fails if a page loads anything from the network
 ]
+html_math_renderer = "mathml"
 
 # No network: no intersphinx; references to torch / kornia objects stay plain text.
 nitpicky = False
