@@ -45,10 +45,13 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     cancellation of ``1 - cos t`` at small angles). The angle is taken as
     ``sqrt(|r|^2 + tiny)`` (``tiny``: the dtype's smallest normal number, below the
     rounding of any angle but zero), so that at the zero rotation every ratio is exact
-    and the gradient is finite and correct (kornia's
-    ``axis_angle_to_rotation_matrix`` gives NaN there). The entries are computed as
-    planes over all rotations at once: one vectorised operation per term rather than
-    many tiny ``3 x 3`` products.
+    and the gradient is finite and correct. The entries are computed as planes over
+    all rotations at once: one vectorised operation per term rather than many tiny
+    ``3 x 3`` products. kornia's ``axis_angle_to_rotation_matrix`` (0.9.2) gives the
+    same values and the same finite, exact gradient at zero (both pinned by
+    ``tests/geometry/test_rotations_kornia.py``); this one is used for its speed
+    (about a third of kornia's time, forward and backward, for 1536 rotations on one
+    CPU thread).
 
     Example:
         >>> import torch
