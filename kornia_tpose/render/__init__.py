@@ -4,6 +4,7 @@ from kornia_tpose.render.fragments import Fragments
 from kornia_tpose.render.io import (
     PART_COLORS,
     colorize_parts,
+    encode_image,
     export_textured_mesh,
     image_to_uint8,
     save_image,
@@ -25,6 +26,7 @@ __all__ = [
     "MeshRenderer",
     "RenderOutput",
     "colorize_parts",
+    "encode_image",
     "export_textured_mesh",
     "image_to_uint8",
     "interpolate_face_attributes",

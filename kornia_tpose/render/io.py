@@ -9,8 +9,8 @@ import torch
 
 from kornia_tpose.core.check import check_floating, check_shape, check_tensor
 
-__all__ = ["image_to_uint8", "save_image", "export_textured_mesh", "PART_COLORS",
-           "colorize_parts"]
+__all__ = ["image_to_uint8", "encode_image", "save_image", "export_textured_mesh",
+           "PART_COLORS", "colorize_parts"]
 
 #: RGB colour of each part id (0 background, 1 head, 2 torso, 3/4 left/right arm,
 #: 5/6 left/right leg), in [0, 1].
@@ -25,19 +25,31 @@ PART_COLORS = (
 )
 
 
-def image_to_uint8(image: torch.Tensor) -> np.ndarray:
+def image_to_uint8(image: torch.Tensor | np.ndarray) -> np.ndarray:
     """An RGB (or grey) float image in ``[0, 1]`` as an OpenCV ``uint8`` array.
 
+    The library's one conversion of images for files and OpenCV drawing.
+
     Convention:
-        ``image`` is ``(C, H, W)`` with ``C`` = 3 (RGB) or 1 (grey), or ``(H, W)``;
-        values are clipped to ``[0, 1]`` and rounded (``round(255 * x)``). The result is
-        ``(H, W, 3)`` in OpenCV's **BGR** channel order, or ``(H, W)`` for grey.
+        ``image`` is a float tensor ``(C, H, W)`` with ``C`` = 3 (RGB) or 1 (grey), or
+        ``(H, W)``; values are clipped to ``[0, 1]`` and rounded (``round(255 * x)``).
+        The result is ``(H, W, 3)`` in OpenCV's **BGR** channel order, or ``(H, W)``
+        for grey. A ``uint8`` numpy array ``(H, W, 3)`` (BGR) or ``(H, W)`` is taken
+        as already converted and returned as it is (so that pictures composed with
+        OpenCV go through the same functions).
 
     Example:
         >>> import torch
         >>> image_to_uint8(torch.tensor([[[1.0]], [[0.5]], [[0.0]]])).tolist()
         [[[0, 128, 255]]]
     """
+    if isinstance(image, np.ndarray):
+        if image.dtype != np.uint8 or not (
+            image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)
+        ):
+            raise TypeError(f"image: expected a float tensor or a uint8 array (H, W, 3) or "
+                            f"(H, W), got an array {image.dtype} of shape {image.shape}")
+        return image
     check_floating(image, "image")
     if image.ndim == 2:
         image = image[None]
@@ -50,21 +62,53 @@ def image_to_uint8(image: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(array[::-1].transpose(1, 2, 0))
 
 
-def save_image(path: str | Path, image: torch.Tensor) -> Path:
+def encode_image(image: torch.Tensor | np.ndarray, suffix: str = ".png", *,
+                 scale: int = 1) -> bytes:
+    """The bytes of an image file, as :func:`save_image` writes them.
+
+    Args:
+        image: see :func:`image_to_uint8`.
+        suffix: the format (``".png"``, ``".jpg"``, ...).
+        scale: an integer ``>= 1``: every pixel becomes a ``scale x scale`` block
+            (nearest neighbour), so that small images stay sharp when enlarged.
+    """
+    import cv2
+
+    if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
+        raise ValueError(f"scale: expected an integer >= 1, got {scale!r}")
+    array = image_to_uint8(image)
+    if scale > 1:
+        array = np.repeat(np.repeat(array, scale, axis=0), scale, axis=1)
+    try:
+        ok, encoded = cv2.imencode(suffix, array)
+    except cv2.error:  # no encoder for that suffix
+        ok = False
+    if not ok:
+        raise ValueError(f"suffix: OpenCV could not encode an image as {suffix!r}")
+    return encoded.tobytes()
+
+
+def save_image(path: str | Path, image: torch.Tensor | np.ndarray, *, scale: int = 1) -> Path:
     """Write an RGB / grey float image in ``[0, 1]`` as an 8-bit file with OpenCV.
 
-    See :func:`image_to_uint8` for the layout (RGB in, BGR on disk, as OpenCV expects,
-    so the file shows the right colours). The format follows the suffix (``.png``).
+    The library's one image writer. See :func:`image_to_uint8` for the layout (RGB
+    in, BGR on disk, as OpenCV expects, so the file shows the right colours; a
+    ``uint8`` BGR array is written as it is) and :func:`encode_image` for ``scale``.
+    The format follows the suffix (``.png``); missing parent folders are created.
 
     Returns:
         The path written.
     """
-    import cv2
-
     path = Path(path)
+    try:
+        data = encode_image(image, path.suffix, scale=scale)
+    except ValueError as error:
+        if str(error).startswith("suffix:"):
+            raise ValueError(f"path: OpenCV could not write an image to {str(path)!r} "
+                             f"(unknown format {path.suffix!r})") from None
+        raise
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image_to_uint8(image)):
-        raise ValueError(f"path: OpenCV could not write an image to {str(path)!r}")
+    path.write_bytes(data)
     return path
 
 

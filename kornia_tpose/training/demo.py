@@ -33,11 +33,12 @@ from tqdm import tqdm
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.render.io import image_to_uint8, save_image
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
-from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, save_image, to_bgr8
+from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, require_matplotlib
 from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.folder import load_folder
 from kornia_tpose.training.motion import real_pose_pool
@@ -252,7 +253,7 @@ def _write_pictures(out: Path, body, mapper, images, group, fitted, data, test) 
             frags = rasterize(cam.to_screen(verts, tuple(size)), body.faces, tuple(size))
             masks[run] = (frags.pix_to_face >= 0).numpy()
         first = torch.nonzero(group == group[0]).flatten()
-        rows = [overlay_masks(to_bgr8(images[i]), [masks[r][i] for r in fitted],
+        rows = [overlay_masks(image_to_uint8(images[i]), [masks[r][i] for r in fitted],
                               [f"({r})" for r in fitted]) for i in first.tolist()]
         save_image(out / "overlays.png", np.concatenate(rows, 0), scale=3)
         for run in [r for r in ("a", "b") if r in fitted]:
@@ -260,10 +261,10 @@ def _write_pictures(out: Path, body, mapper, images, group, fitted, data, test) 
             verts = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").vertices
             cam = WeakPerspectiveCamera.from_vector(result.camera)
             maps = mapper(images[first], verts[first], cam[first])
-            tiles = [to_bgr8(t * v) for t, v in zip(maps.texture, maps.visibility)]
+            tiles = [image_to_uint8(t * v) for t, v in zip(maps.texture, maps.visibility)]
             save_image(out / f"texture_maps_{run}.png", np.concatenate(tiles, 1), scale=2)
         subject = int(data.subject[test][0])
-        save_image(out / "texture_ground_truth.png", to_bgr8(data.textures[subject]), scale=1)
+        save_image(out / "texture_ground_truth.png", data.textures[subject])
 
 
 def _summary(values: list[float]) -> tuple[float, float]:
@@ -302,6 +303,7 @@ def _device(name: str | None) -> torch.device:
 def run_demo(args) -> int:
     """The ``demo`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
     torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
+    require_matplotlib()  # the loss curves: fail now, not after the runs
     device = _device(args.device)
     start, cpu_start = time.perf_counter(), time.process_time()
     out = Path(args.out)

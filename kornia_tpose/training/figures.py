@@ -1,77 +1,125 @@
-"""Pictures of the demo, drawn with OpenCV: loss curves, mesh overlays, texture maps."""
+"""Pictures of the demo and of ``fit``: loss curves (matplotlib) and mesh overlays (OpenCV).
+
+Images are written with :func:`kornia_tpose.render.io.save_image` and converted with
+:func:`kornia_tpose.render.io.image_to_uint8`, the library's one writer and one
+conversion. The loss curves need matplotlib (the ``bench`` extra,
+``pip install "kornia-tpose[bench]"``); it is imported when they are drawn, and never
+through ``pyplot``, so the caller's matplotlib backend and figures are left alone.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-import torch
 
-__all__ = ["to_bgr8", "draw_loss_curves", "overlay_masks", "save_image"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["draw_loss_curves", "loss_curves_figure", "overlay_masks", "require_matplotlib"]
 
 _COLOURS = [(200, 60, 40), (40, 140, 40), (30, 30, 200), (160, 40, 160), (20, 150, 180),
             (90, 90, 90), (0, 120, 250), (180, 120, 0)]
 
-
-def to_bgr8(image: torch.Tensor) -> np.ndarray:
-    """``(3, H, W)`` RGB in ``[0, 1]`` to an ``(H, W, 3)`` uint8 BGR array."""
-    rgb = image.detach().cpu().clamp(0, 1).permute(1, 2, 0).numpy()
-    return np.ascontiguousarray((rgb[..., ::-1] * 255).round().astype(np.uint8))
+#: What to tell a user without matplotlib.
+MATPLOTLIB_HINT = 'pip install "kornia-tpose[bench]" (or pip install matplotlib)'
 
 
-def save_image(path: str | Path, image: np.ndarray, scale: int = 1) -> None:
-    """Write ``image`` (uint8 BGR) as PNG, enlarged ``scale`` times (nearest)."""
-    if scale > 1:
-        image = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), image)
+def require_matplotlib() -> None:
+    """Raise a clear ``ImportError`` now if the loss curves could not be drawn later.
+
+    ``kornia-tpose demo`` and ``fit`` call it before they start, rather than failing
+    after the work is done.
+    """
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ImportError(f"the loss curves are drawn with matplotlib, which is not "
+                          f"installed: {MATPLOTLIB_HINT}") from None
+
+
+def _run_title(run: str) -> str:
+    return f"run ({run})" if len(run) == 1 else run
+
+
+def loss_curves_figure(
+    histories: Mapping[str, Mapping[str, Sequence[float]]], size: tuple[int, int] = (360, 480)
+) -> Figure:
+    """The loss curves as a matplotlib ``Figure``: one panel per run, one line per term.
+
+    ``histories[run][term]`` is the term's value at each step. Each panel plots every
+    term against the step on a logarithmic loss axis (labelled, with ticks); a term
+    keeps one colour in every panel, and one legend below the panels names them.
+    Steps where a term is 0 or negative are left out of its line (a log axis cannot
+    show them); a term with no positive value is listed in the legend as not shown.
+
+    Args:
+        histories: per run, per term, the values per step.
+        size: ``(height, width)`` of one panel, in pixels (at 100 dpi).
+
+    Raises:
+        ImportError: without matplotlib (see :func:`require_matplotlib`).
+    """
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    height, width = size
+    terms = sorted({name for run in histories.values() for name in run})
+    palette = [f"C{i}" for i in range(10)] + ["black", "olive", "navy", "maroon"]
+    colour = {name: palette[i % len(palette)] for i, name in enumerate(terms)}
+    runs = list(histories) or ["(no run)"]
+    legend_rows = max(1, math.ceil(len(terms) / 4))
+    figure = Figure(figsize=(width * len(runs) / 100, (height + 24 * legend_rows) / 100),
+                    dpi=100, layout="constrained")
+    axes = figure.subplots(1, len(runs), squeeze=False)[0]
+    shown: set[str] = set()
+    for ax, run in zip(axes, runs):
+        for name, values in sorted(histories.get(run, {}).items()):
+            values = np.asarray(values, np.float64)
+            steps = np.arange(1, len(values) + 1)
+            positive = values > 0
+            if positive.any():
+                ax.plot(steps, np.where(positive, values, np.nan), color=colour[name], lw=1.2)
+                shown.add(name)
+        ax.set_yscale("log")
+        ax.set_xlabel("step")
+        ax.set_ylabel("loss (log scale)")
+        ax.set_title(_run_title(run))
+        ax.grid(True, which="major", alpha=0.3)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=colour[name], lw=2) for name in terms]
+    labels = [name if name in shown else f"{name} (no positive value: not shown)"
+              for name in terms]
+    if handles:
+        figure.legend(handles, labels, loc="outside lower center", ncols=min(4, len(terms)),
+                      frameon=False)
+    return figure
 
 
 def draw_loss_curves(
     histories: Mapping[str, Mapping[str, Sequence[float]]], size: tuple[int, int] = (360, 480)
 ) -> np.ndarray:
-    """One panel per run (``histories[run][term]`` per step), log10 of each term.
+    """:func:`loss_curves_figure` drawn into an image (to save with ``save_image``).
 
     Returns:
-        A uint8 BGR image with the panels side by side, a legend per panel.
+        A ``uint8`` BGR image ``(H, W, 3)`` (OpenCV's layout, as
+        :func:`~kornia_tpose.render.io.image_to_uint8` returns), the panels side by
+        side and the legend below.
+
+    Raises:
+        ImportError: without matplotlib (see :func:`require_matplotlib`).
     """
-    height, width = size
-    panels = []
-    for run, terms in histories.items():
-        panel = np.full((height, width, 3), 255, np.uint8)
-        left, right, top, bottom = 50, width - 10, 30, height - 30
-        cv2.rectangle(panel, (left, top), (right, bottom), (0, 0, 0), 1)
-        cv2.putText(panel, f"run {run}", (left, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
-        logs = {}
-        for name, values in terms.items():
-            values = np.asarray(values, np.float64)
-            positive = values[values > 0]
-            if len(values) > 1 and positive.size:
-                logs[name] = np.log10(np.maximum(values, positive.min()))
-        if logs:
-            low = min(float(v.min()) for v in logs.values())
-            high = max(float(v.max()) for v in logs.values())
-            high = high if high > low else low + 1.0
-            for i, (name, values) in enumerate(sorted(logs.items())):
-                steps = np.linspace(left, right, len(values))
-                ys = bottom - (values - low) / (high - low) * (bottom - top)
-                pts = np.stack([steps, ys], -1).round().astype(np.int32)
-                colour = _COLOURS[i % len(_COLOURS)]
-                cv2.polylines(panel, [pts], False, colour, 1, cv2.LINE_AA)
-                cv2.putText(panel, name, (left + 5, top + 15 + 14 * i), cv2.FONT_HERSHEY_SIMPLEX,
-                            0.4, colour, 1)
-            for value, label in ((low, f"1e{low:.1f}"), (high, f"1e{high:.1f}")):
-                y = int(round(bottom - (value - low) / (high - low) * (bottom - top)))
-                cv2.putText(panel, label, (2, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
-        cv2.putText(panel, "step", (right - 40, height - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    (0, 0, 0), 1)
-        panels.append(panel)
-    if not panels:
-        return np.full((height, width, 3), 255, np.uint8)
-    return np.concatenate(panels, axis=1)
+    figure = loss_curves_figure(histories, size)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+    return np.ascontiguousarray(rgba[..., 2::-1])
 
 
 def overlay_masks(

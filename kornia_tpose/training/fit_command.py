@@ -25,16 +25,16 @@ import uuid
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.render.io import encode_image
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.demo import RUNS, load_body
-from kornia_tpose.training.figures import draw_loss_curves
+from kornia_tpose.training.figures import draw_loss_curves, require_matplotlib
 from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.folder import FolderData, load_folder
 from kornia_tpose.training.motion import real_pose_pool
@@ -155,13 +155,6 @@ def _evaluate(body, fitted: FitResult, target: torch.Tensor, index: Path) -> dic
     return scores
 
 
-def _png(image: np.ndarray) -> bytes:
-    ok, encoded = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError("loss_curves.png: OpenCV could not encode the image")
-    return encoded.tobytes()
-
-
 def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, bytes]:
     """The output files, as bytes, made before anything is written."""
     buffer = io.BytesIO()
@@ -170,7 +163,7 @@ def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, by
     return {
         "parameters.npz": buffer.getvalue(),
         "fit.json": (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode(),
-        "loss_curves.png": _png(draw_loss_curves({"fit": fitted.history})),
+        "loss_curves.png": encode_image(draw_loss_curves({"fit": fitted.history})),
     }
 
 
@@ -221,6 +214,7 @@ def run_fit(args) -> int:
     """The ``fit`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
     torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
     device = parse_device(getattr(args, "device", None))
+    require_matplotlib()  # the loss curves: fail now, not after the fit
     out, folder = Path(args.out), Path(args.data)
     overwrite = bool(getattr(args, "overwrite", False))
     _check_output(out, overwrite)
