@@ -5,6 +5,7 @@ from kornia_tpose.render.fragments import Fragments
 from kornia_tpose.render.io import (
     PART_COLORS,
     colorize_parts,
+    encode_image,
     export_textured_mesh,
     image_to_uint8,
     save_image,
@@ -26,6 +27,7 @@ __all__ = [
     "MeshRenderer",
     "RenderOutput",
     "colorize_parts",
+    "encode_image",
     "export_textured_mesh",
     "image_to_uint8",
     "interpolate_face_attributes",
