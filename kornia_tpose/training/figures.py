@@ -2,9 +2,10 @@
 
 Images are written with :func:`kornia_tpose.render.io.save_image` and converted with
 :func:`kornia_tpose.render.io.image_to_uint8`, the library's one writer and one
-conversion. The loss curves need matplotlib (the ``bench`` extra,
-``pip install "kornia-tpose[bench]"``); it is imported when they are drawn, and never
-through ``pyplot``, so the caller's matplotlib backend and figures are left alone.
+conversion. The loss curves are drawn with matplotlib (a dependency of the package;
+``pip install matplotlib`` where it was installed without its dependencies), imported
+when they are drawn and never through ``pyplot``, so the caller's matplotlib backend
+and figures are left alone.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ _COLOURS = [(200, 60, 40), (40, 140, 40), (30, 30, 200), (160, 40, 160), (20, 15
             (90, 90, 90), (0, 120, 250), (180, 120, 0)]
 
 #: What to tell a user without matplotlib.
-MATPLOTLIB_HINT = 'pip install "kornia-tpose[bench]" (or pip install matplotlib)'
+MATPLOTLIB_HINT = "pip install matplotlib"
 
 
 def require_matplotlib() -> None:
