@@ -352,8 +352,12 @@ class TexturePoseModule(pl.LightningModule):
                 return
         size = int(keep.sum())
         root = self.config.joints_root
-        self.log("val/mpjpe", mpjpe(joints, gt, root=root, joints=subset), batch_size=size)
-        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt, joints=subset), batch_size=size)
+        # each process's mean over its batches, then the mean over the processes (under
+        # DDP with a split validation set; with a plain loader they all score the same)
+        self.log("val/mpjpe", mpjpe(joints, gt, root=root, joints=subset), batch_size=size,
+                 sync_dist=True)
+        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt, joints=subset), batch_size=size,
+                 sync_dist=True)
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path, map_location=None, hparams_file=None,
