@@ -60,8 +60,8 @@ def test_draw_loss_curves_is_a_bgr_image_of_the_panels():
 
 def test_without_matplotlib_the_error_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib raises
-    with pytest.raises(ImportError, match=r'matplotlib, which is not installed: pip install '
-                                          r'"kornia-tpose\[bench\]"'):
+    with pytest.raises(ImportError, match=r"matplotlib, which is not installed: pip install "
+                                          r"matplotlib"):
         figures.require_matplotlib()
-    with pytest.raises(ImportError, match="kornia-tpose"):
+    with pytest.raises(ImportError, match="pip install matplotlib"):
         figures.draw_loss_curves(HISTORIES)
