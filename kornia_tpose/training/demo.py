@@ -26,7 +26,6 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -38,7 +37,13 @@ from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
-from kornia_tpose.training.figures import draw_loss_curves, overlay_masks, require_matplotlib
+from kornia_tpose.training.figures import (
+    draw_loss_curves,
+    figure_to_image,
+    overlays_figure,
+    require_matplotlib,
+    texture_maps_figure,
+)
 from kornia_tpose.training.fit import FitConfig, fit_frames
 from kornia_tpose.training.folder import load_folder
 from kornia_tpose.training.motion import real_pose_pool
@@ -49,8 +54,8 @@ from kornia_tpose.training.synthetic_data import (
 )
 
 __all__ = [
-    "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "RUNS", "DemoConfig", "format_results",
-    "load_body", "multiview_config", "run_ablation", "run_demo",
+    "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "QUICK_WARNING", "RUNS", "DemoConfig",
+    "format_results", "load_body", "multiview_config", "run_ablation", "run_demo",
 ]
 
 #: The three rows of the ablation: label and loss weights.
@@ -251,28 +256,28 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
 
 
 def _write_pictures(out: Path, body, mapper, images, group, fitted, data, test) -> None:
-    """Overlays of the fitted meshes, texture maps of the first clip, GT textures."""
-    size = images.shape[-2:]
-    masks = {}
+    """Overlays with each frame's error, and texture maps, of the first clip (seed 0)."""
+    size = tuple(images.shape[-2:])
+    first = torch.nonzero(group == group[0]).flatten()
+    target = data.joints3d[test][first].to(images.dtype)
+    frames = [image_to_uint8(images[i]) for i in first.tolist()]
+    masks, errors, maps = {}, {}, {}
     with torch.no_grad():
         for run, result in fitted.items():
-            verts = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").vertices
-            cam = WeakPerspectiveCamera.from_vector(result.camera)
-            frags = rasterize(cam.to_screen(verts, tuple(size)), body.faces, tuple(size))
-            masks[run] = (frags.pix_to_face >= 0).numpy()
-        first = torch.nonzero(group == group[0]).flatten()
-        rows = [overlay_masks(image_to_uint8(images[i]), [masks[r][i] for r in fitted],
-                              [f"({r})" for r in fitted]) for i in first.tolist()]
-        save_image(out / "overlays.png", np.concatenate(rows, 0), scale=3)
-        for run in [r for r in ("a", "b") if r in fitted]:
-            result = fitted[run]
-            verts = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").vertices
-            cam = WeakPerspectiveCamera.from_vector(result.camera)
-            maps = mapper(images[first], verts[first], cam[first])
-            tiles = [image_to_uint8(t * v) for t, v in zip(maps.texture, maps.visibility)]
-            save_image(out / f"texture_maps_{run}.png", np.concatenate(tiles, 1), scale=2)
-        subject = int(data.subject[test][0])
-        save_image(out / "texture_ground_truth.png", data.textures[subject])
+            out_run = body(pose=result.rot6d[first], betas=result.betas[first],
+                           pose_type="rot6d")
+            cam = WeakPerspectiveCamera.from_vector(result.camera[first])
+            frags = rasterize(cam.to_screen(out_run.vertices, size), body.faces, size)
+            masks[run] = list((frags.pix_to_face >= 0).numpy())
+            errors[run] = pa_mpjpe(out_run.joints, target, reduction="none").tolist()
+            if run in ("a", "b"):
+                texture = mapper(images[first], out_run.vertices, cam)
+                maps[f"({run})"] = [image_to_uint8(t * v) for t, v in
+                                    zip(texture.texture, texture.visibility)]
+    save_image(out / "overlays.png", figure_to_image(overlays_figure(frames, masks, errors)))
+    subject = int(data.subject[test][0])
+    truth = image_to_uint8(data.textures[subject])
+    save_image(out / "texture_maps.png", figure_to_image(texture_maps_figure(maps, truth)))
 
 
 def _summary(values: list[float]) -> tuple[float, float]:
@@ -281,8 +286,18 @@ def _summary(values: list[float]) -> tuple[float, float]:
     return mean, spread
 
 
-def format_results(results: dict) -> str:
-    """The results table, like the paper's Table 1 (mean ± std over seeds, mm)."""
+#: The line under every table of a ``--quick`` run.
+QUICK_WARNING = ("warning: --quick is a smoke test of the pipeline (a few steps on tiny "
+                 "images): these numbers measure nothing")
+
+
+def format_results(results: dict, quick: bool = False) -> str:
+    """The results table, like the paper's Table 1 (mean ± std over seeds, mm).
+
+    A warning line follows when ``quick`` (a smoke-test configuration) or when (c),
+    the 3D-supervised reference, is not better than (a): the fits have then not
+    converged and the comparison means nothing.
+    """
     rows = [("", "MPJPE", "PA-MPJPE", "per seed (PA-MPJPE)")]
     for run, r in results["runs"].items():
         m, ms = _summary(r["mpjpe"])
@@ -299,6 +314,11 @@ def format_results(results: dict) -> str:
         if a != c:
             lines.append(f"(b) closes {100 * (a - b) / (a - c):.1f}% of the (a)-(c) gap in "
                          f"PA-MPJPE; beats (a) on every seed: {'yes' if every else 'no'}")
+        if c >= a and not quick:
+            lines.append("warning: (c) 3D supervision is not better than (a): the fits have "
+                         "not converged (more --steps?), so the comparison means nothing")
+    if quick:
+        lines.append(QUICK_WARNING)
     return "\n".join(lines)
 
 
@@ -348,11 +368,12 @@ def run_demo(args) -> int:
             views = mv.data.views
     elapsed = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
-    table = format_results(results)
+    quick = bool(getattr(args, "quick", False))
+    table = format_results(results, quick)
     print("monocular clips (paper Table 1)\n" + table if multiview is not None else table)
     if multiview is not None:
         print(f"\nmulti-view, {views} calibrated views (paper Table 5)\n"
-              + format_results(multiview))
+              + format_results(multiview, quick))
     print(f"total time {elapsed:.0f} s (CPU time of this process {cpu:.0f} s)")
     curves = draw_loss_curves(results["histories"][0])
     save_image(out / "loss_curves.png", curves)
@@ -361,7 +382,7 @@ def run_demo(args) -> int:
         "config": json.loads(json.dumps(asdict(config), default=str)),
         "runs": results["runs"], "histories": results["histories"],
         "multiview": None if multiview is None else {
-            "table": format_results(multiview), "runs": multiview["runs"]},
+            "table": format_results(multiview, quick), "runs": multiview["runs"]},
         "machine": {"python": platform.python_version(), "torch": torch.__version__,
                     "platform": platform.platform(), "threads": torch.get_num_threads()},
     }

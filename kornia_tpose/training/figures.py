@@ -20,7 +20,10 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["draw_loss_curves", "loss_curves_figure", "overlay_masks", "require_matplotlib"]
+__all__ = [
+    "draw_loss_curves", "figure_to_image", "loss_curves_figure", "overlay_masks",
+    "overlays_figure", "require_matplotlib", "texture_maps_figure",
+]
 
 _COLOURS = [(200, 60, 40), (40, 140, 40), (30, 30, 200), (160, 40, 160), (20, 150, 180),
             (90, 90, 90), (0, 120, 250), (180, 120, 0)]
@@ -114,13 +117,104 @@ def draw_loss_curves(
     Raises:
         ImportError: without matplotlib (see :func:`require_matplotlib`).
     """
-    figure = loss_curves_figure(histories, size)
+    return figure_to_image(loss_curves_figure(histories, size))
+
+
+def figure_to_image(figure: Figure) -> np.ndarray:
+    """A matplotlib ``Figure`` rendered (Agg) into a ``uint8`` BGR image ``(H, W, 3)``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     canvas = FigureCanvasAgg(figure)
     canvas.draw()
     rgba = np.asarray(canvas.buffer_rgba())
     return np.ascontiguousarray(rgba[..., 2::-1])
+
+
+def _rgb(image: np.ndarray) -> np.ndarray:
+    """BGR ``uint8`` (OpenCV's order, what ``image_to_uint8`` gives) to RGB for imshow."""
+    return np.ascontiguousarray(image[..., ::-1])
+
+
+def overlays_figure(
+    images: Sequence[np.ndarray], masks: Mapping[str, Sequence[np.ndarray]],
+    errors: Mapping[str, Sequence[float]], tile: float = 1.6,
+) -> Figure:
+    """Frames and the fitted meshes of each run over them, with each frame's error.
+
+    Row ``i`` shows frame ``i``, then one panel per run: the run's mesh silhouette
+    tinted over the frame, titled with the run's PA-MPJPE on that frame.
+
+    Args:
+        images: the frames, ``uint8`` BGR ``(H, W, 3)``.
+        masks: per run, one bool ``(H, W)`` silhouette per frame.
+        errors: per run, the PA-MPJPE (mm) of each frame.
+        tile: the size of one panel, inches.
+    """
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    runs = list(masks)
+    for run in runs:
+        if len(masks[run]) != len(images) or len(errors[run]) != len(images):
+            raise ValueError(f"masks[{run!r}], errors[{run!r}]: expected one per frame "
+                             f"({len(images)}), got {len(masks[run])} and {len(errors[run])}")
+    figure = Figure(figsize=(tile * (1 + len(runs)), tile * len(images) + 0.3), dpi=100,
+                    layout="constrained")
+    axes = figure.subplots(len(images), 1 + len(runs), squeeze=False)
+    for i, image in enumerate(images):
+        axes[i, 0].imshow(_rgb(image), interpolation="nearest")
+        axes[i, 0].set_title(f"frame {i}", fontsize=8)
+        # one colour per run, as overlay_masks gives them: the tiles after the frame
+        tiles = overlay_masks(image, [masks[run][i] for run in runs], [""] * len(runs))
+        width = image.shape[1]
+        for k, run in enumerate(runs):
+            tinted = tiles[:, (k + 1) * width:(k + 2) * width]
+            axes[i, k + 1].imshow(_rgb(tinted), interpolation="nearest")
+            axes[i, k + 1].set_title(f"({run}) {errors[run][i]:.0f} mm", fontsize=8)
+    for ax in axes.flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    figure.suptitle("fitted meshes over the frames, PA-MPJPE per frame", fontsize=9)
+    return figure
+
+
+def texture_maps_figure(
+    rows: Mapping[str, Sequence[np.ndarray]], truth: np.ndarray | None = None,
+    tile: float = 1.8,
+) -> Figure:
+    """Texture maps side by side: one row per run, one column per frame.
+
+    Consistent maps along a row mean consistent poses across the frames; black texels
+    were not seen. The subject's true texture, when given, is the first row.
+
+    Args:
+        rows: per label (e.g. ``"(a)"``), one ``uint8`` BGR map ``(R, R, 3)`` per frame.
+        truth: the true texture, ``uint8`` BGR.
+        tile: the size of one map, inches.
+    """
+    require_matplotlib()
+    from matplotlib.figure import Figure
+
+    columns = max([len(maps) for maps in rows.values()] + [1])
+    labels = (["truth"] if truth is not None else []) + list(rows)
+    figure = Figure(figsize=(tile * columns, tile * len(labels) + 0.3), dpi=100,
+                    layout="constrained")
+    axes = figure.subplots(len(labels), columns, squeeze=False)
+    for r, label in enumerate(labels):
+        maps = [truth] if label == "truth" and truth is not None else list(rows[label])
+        for c in range(columns):
+            ax = axes[r, c]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c < len(maps):
+                ax.imshow(_rgb(maps[c]), interpolation="nearest")
+                ax.set_title(f"{label}, frame {c}" if label != "truth" else "true texture",
+                             fontsize=8)
+            else:
+                ax.set_axis_off()
+    figure.suptitle("texture maps sampled at the fitted poses (black: not visible)",
+                    fontsize=9)
+    return figure
 
 
 def overlay_masks(

@@ -3,6 +3,7 @@ import json
 import pytest
 
 from kornia_tpose import cli
+from kornia_tpose.training.demo import QUICK_WARNING
 from kornia_tpose.training.folder import load_folder, write_folder
 
 
@@ -22,9 +23,9 @@ def test_demo_smoke(tmp_path, capsys):
     assert all(len(r["pa_mpjpe"]) == 1 for r in results["runs"].values())
     assert "texture" in results["histories"]["0"]["b"]
     assert len(results["histories"]["0"]["a"]["total"]) == 3
-    for name in ("loss_curves.png", "overlays.png", "texture_maps_b.png",
-                 "texture_ground_truth.png"):
+    for name in ("loss_curves.png", "overlays.png", "texture_maps.png"):
         assert (out / name).stat().st_size > 0, name
+    assert printed.count(QUICK_WARNING) == 2  # under both tables
 
 
 def test_fit_on_a_data_folder(tiny_benchmark, tmp_path):
@@ -84,3 +85,15 @@ def test_errors(tmp_path, capsys):
     assert "--smpl-path" in capsys.readouterr().err
     assert cli.main(["fit", str(tmp_path), "--body", "synthetic"]) == 2
     assert "annotations.json" in capsys.readouterr().err
+
+
+def test_the_table_warns_when_3d_supervision_is_not_better():
+    from kornia_tpose.training.demo import format_results
+
+    def runs(c):
+        return {"runs": {r: {"label": r, "mpjpe": [v], "pa_mpjpe": [v]}
+                         for r, v in (("a", 50.0), ("b", 40.0), ("c", c))}}
+
+    assert "warning" not in format_results(runs(5.0))
+    assert "(c) 3D supervision is not better than (a)" in format_results(runs(60.0))
+    assert format_results(runs(5.0), quick=True).endswith(QUICK_WARNING)

@@ -65,3 +65,40 @@ def test_without_matplotlib_the_error_says_what_to_install(monkeypatch):
         figures.require_matplotlib()
     with pytest.raises(ImportError, match="pip install matplotlib"):
         figures.draw_loss_curves(HISTORIES)
+
+
+def test_a_term_that_did_not_run_leaves_a_gap():
+    figure = figures.loss_curves_figure({"b": {"texture": [float("nan"), 0.5, 0.25]}})
+    (line,) = [ax for ax in figure.axes if ax.get_title()][0].get_lines()
+    y = np.asarray(line.get_ydata(), np.float64)
+    assert np.isnan(y[0]) and np.allclose(y[1:], [0.5, 0.25])
+
+
+def _frames(count, size=12):
+    g = np.random.default_rng(0)
+    return [g.integers(0, 256, (size, size, 3), dtype=np.uint8) for _ in range(count)]
+
+
+def test_overlays_figure_titles_each_frame_with_its_error():
+    images = _frames(3)
+    masks = {r: [np.eye(12, dtype=bool)] * 3 for r in "abc"}
+    errors = {"a": [10.0, 20.0, 30.0], "b": [1.0, 2.0, 3.0], "c": [0.4, 0.5, 0.6]}
+    figure = figures.overlays_figure(images, masks, errors)
+    titles = [ax.get_title() for ax in figure.axes]
+    assert titles[:4] == ["frame 0", "(a) 10 mm", "(b) 1 mm", "(c) 0 mm"]
+    assert "(a) 30 mm" in titles
+    # the frame is shown as RGB: imshow gets the BGR image reversed
+    shown = figure.axes[0].get_images()[0].get_array()
+    assert np.array_equal(np.asarray(shown), images[0][..., ::-1])
+    image = figures.figure_to_image(figure)
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+    with pytest.raises(ValueError, match=r"masks\['a'\], errors\['a'\]: expected one per frame"):
+        figures.overlays_figure(images, {"a": masks["a"][:2]}, {"a": errors["a"]})
+
+
+def test_texture_maps_figure_has_a_row_per_run_and_the_truth_first():
+    maps = {"(a)": _frames(2, 8), "(b)": _frames(3, 8)}
+    figure = figures.texture_maps_figure(maps, truth=_frames(1, 8)[0])
+    titles = [ax.get_title() for ax in figure.axes]
+    assert titles[0] == "true texture"
+    assert "(a), frame 1" in titles and "(b), frame 2" in titles and "(a), frame 2" not in titles
