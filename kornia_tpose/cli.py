@@ -143,6 +143,9 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                        help="regressor updates between checkpoints")
     train.add_argument("--resume", help="a checkpoint to go on from (default: start afresh)")
     train.add_argument("--seed", type=_integer(0), default=0, help="random seed")
+    train.add_argument("--devices", type=_integer(1), default=1,
+                       help="processes of Lightning's DDP strategy, one per device: GPUs "
+                       "with --device cuda, CPU processes (gloo) otherwise")
     losses = parser.add_argument_group("loss weights")
     losses.add_argument("--keypoints-weight", type=_weight, default=1.0,
                         help="2D keypoint reprojection")

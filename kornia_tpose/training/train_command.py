@@ -109,6 +109,13 @@ def run_train(args: argparse.Namespace) -> int:
     if args.resume and not Path(args.resume).is_file():
         raise FileNotFoundError(f"--resume: {args.resume} does not exist")
     device = parse_device(args.device)
+    devices = getattr(args, "devices", 1)
+    if devices > 1 and device.index is not None:
+        raise ValueError(f"--devices {devices}: expected --device cuda or cpu without an "
+                         f"index (DDP takes devices 0..{devices - 1}), got {device}")
+    if devices > 1 and device.type == "cuda" and devices > torch.cuda.device_count():
+        raise ValueError(f"--devices: expected at most the {torch.cuda.device_count()} GPUs "
+                         f"here, got {devices}")
     torch.set_num_threads(args.threads)
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     out = Path(args.out)
@@ -152,7 +159,7 @@ def run_train(args: argparse.Namespace) -> int:
         every_n_train_steps=module.trainer_steps(args.checkpoint_every))
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(args.steps),
-        accelerator=device.type, devices=[device.index or 0] if device.type == "cuda" else 1,
+        accelerator=device.type, **_devices(device, devices),
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
         callbacks=[checkpoints], num_sanity_val_steps=0, enable_model_summary=False,
         use_distributed_sampler=False,  # the group sampler splits the data itself
@@ -175,6 +182,14 @@ def run_train(args: argparse.Namespace) -> int:
                "weights": weights.as_dict(),
                "validation": {k: float(v) for k, v in metrics.items()},
                "train_last": logged, "checkpoint": str(checkpoints.last_model_path)}
-    (out / "results.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
-    print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
+    if trainer.is_global_zero:  # under DDP, one process writes
+        (out / "results.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+        print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
     return 0
+
+
+def _devices(device: torch.device, count: int) -> dict:
+    """The Trainer's ``devices`` (and ``strategy`` for several processes)."""
+    if count > 1:  # Lightning's DDP: one process per device (gloo on the CPU)
+        return {"devices": count, "strategy": "ddp"}
+    return {"devices": [device.index or 0] if device.type == "cuda" else 1}

@@ -71,3 +71,39 @@ def test_train_on_a_spin_npz(tmp_path):
     report = _results(out)
     assert report["updates"] == 2 and report["source"].startswith("SPIN npz")
     assert report["validation"]["val/pa_mpjpe"] > 0
+
+
+def test_devices_ask_lightning_for_ddp(tmp_path, monkeypatch):
+    """``--devices N`` runs Lightning's DDP strategy with N processes (the 2-process run
+    itself is tests/training/test_ddp.py's); one device stays a plain Trainer."""
+    import pytorch_lightning as pl
+
+    from kornia_tpose.training import train_command
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    class Recorder(pl.Trainer):
+        def __init__(self, **kwargs):
+            seen.update(kwargs)
+            raise Stop
+
+    monkeypatch.setattr(train_command.pl, "Trainer", Recorder)
+    with pytest.raises(Stop):
+        main(["train", *_TINY, "--steps", "1", "--devices", "2", "--device", "cpu",
+              "--out", str(tmp_path / "ddp")])
+    assert seen["strategy"] == "ddp" and seen["devices"] == 2
+    assert seen["accelerator"] == "cpu" and seen["use_distributed_sampler"] is False
+    seen.clear()
+    with pytest.raises(Stop):
+        main(["train", *_TINY, "--steps", "1", "--device", "cpu",
+              "--out", str(tmp_path / "one")])
+    assert "strategy" not in seen and seen["devices"] == 1
+
+
+def test_devices_refuse_an_indexed_device(tmp_path, capsys):
+    assert main(["train", *_TINY, "--devices", "2", "--device", "cpu:0",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "--devices 2" in capsys.readouterr().err
