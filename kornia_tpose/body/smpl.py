@@ -21,7 +21,7 @@ from kornia_tpose.body.lbs import (
 )
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_faces, check_floating, check_shape
 from kornia_tpose.core.packed import PackedRightOperand
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
@@ -159,10 +159,7 @@ class SMPL(nn.Module):
         joint_template = j_regressor @ v_template
         joint_shapedirs = torch.einsum("jn,nck->kjc", j_regressor, shapedirs)
         faces_np = np.asarray(faces).astype(np.int64)
-        check_shape(torch.as_tensor(faces_np), ["F", 3], "faces")
-        if faces_np.min() < 0 or faces_np.max() >= n:
-            raise ValueError(f"faces: expected indices in [0, {n}), got [{faces_np.min()}, "
-                             f"{faces_np.max()}]")
+        check_faces(torch.as_tensor(faces_np), n, "faces")
 
         def buffer(name: str, value: torch.Tensor) -> None:
             self.register_buffer(name, value.to(dtype).contiguous())

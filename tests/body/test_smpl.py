@@ -296,3 +296,14 @@ def test_convention_faces_counter_clockwise_outward():
     mesh = trimesh.Trimesh(model.v_template.numpy(), model.faces.numpy(), process=False)
     assert mesh.is_winding_consistent
     assert mesh.volume > 0.03  # outward normals give a positive volume (a ~60 litre body)
+
+
+def test_faces_out_of_range_are_refused_naming_faces():
+    from kornia_tpose.body.synthetic import synthetic_smpl_arrays
+
+    arrays = dict(synthetic_smpl_arrays())
+    faces = np.array(arrays["f"], dtype=np.int64)
+    faces[3, 1] = len(arrays["v_template"])  # one past the last vertex
+    arrays["f"] = faces
+    with pytest.raises(ValueError, match=r"faces: .*vertex indices"):
+        SMPL.from_arrays(arrays)

@@ -22,7 +22,7 @@ from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.lbs import offset_basis, regress_joints
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_faces, check_floating, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
 __all__ = ["AnnyBody", "anny_body"]
@@ -90,6 +90,8 @@ class AnnyBody(nn.Module):
         uv_faces = torch.as_tensor(np.asarray(arrays["uv_faces"], dtype=np.int64))
         check_shape(faces, ["F", 3], "faces", dims)
         check_shape(uv_faces, ["F", 3], "uv_faces", dims)
+        check_faces(faces, dims["N"], "faces")
+        check_faces(uv_faces, self.uv.shape[0], "uv_faces")
         self.register_buffer("faces", faces.contiguous())
         self.register_buffer("uv_faces", uv_faces.contiguous())
         self.register_buffer("parents", torch.tensor(ANNY_PARENTS, dtype=torch.int64))
