@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Iterator, Sequence
 
 import torch
@@ -72,11 +73,30 @@ def _env_value_checks() -> bool:
 
 
 _VALUE_CHECKS = _env_value_checks()
+# Per thread: set while the library recomputes inputs it has already checked.
+_CHECKED = threading.local()
 
 
 def value_checks_enabled() -> bool:
     """Whether the value checks (finiteness, rotations, ranges) run; see the module doc."""
-    return _VALUE_CHECKS
+    return _VALUE_CHECKS and not getattr(_CHECKED, "active", False)
+
+
+@contextlib.contextmanager
+def already_checked() -> Iterator[None]:
+    """Skip the value checks in this thread for a block (internal use).
+
+    For a function that has checked its inputs and recomputes them in another form
+    (float16 values cast to float32, whose rotations are then off by more than the
+    float32 tolerance): the switch of :func:`set_value_checks` is not touched and
+    other threads keep their checks.
+    """
+    previous = getattr(_CHECKED, "active", False)
+    _CHECKED.active = True
+    try:
+        yield
+    finally:
+        _CHECKED.active = previous
 
 
 def set_value_checks(enabled: bool) -> None:
@@ -137,7 +157,7 @@ def check_finite(
         ...     print(str(err)[:55])
         vertices: expected finite values, got 1 NaN or infinite
     """
-    if not _VALUE_CHECKS:
+    if not value_checks_enabled():
         return
     check_tensor(x, name)
     if not (x.is_floating_point() or x.is_complex()):
@@ -175,7 +195,7 @@ def check_range(
         ...     print(str(err)[:67])
         visibility: expected values in [0.0, 1.0], got values in [0.5, 2.0]
     """
-    if not _VALUE_CHECKS:
+    if not value_checks_enabled():
         return
     check_finite(x, name)
     if x.numel() == 0 or x.dtype == torch.bool:
@@ -212,7 +232,7 @@ def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
         ...     print(str(err)[77:])
         got a largest deviation of 1 from R^T R = I and 1 from det R = 1 (matrix at index (0,))
     """
-    if not _VALUE_CHECKS:
+    if not value_checks_enabled():
         return
     check_finite(x, name)
     if x.numel() == 0:

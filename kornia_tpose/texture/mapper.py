@@ -19,6 +19,7 @@ from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
+    already_checked,
     check_channels_first,
     check_faces,
     check_finite,
@@ -31,7 +32,7 @@ from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import load_uv_obj
-from kornia_tpose.texture.visibility import inside_image, texel_occlusion
+from kornia_tpose.texture.visibility import _HALF_DTYPES, inside_image, texel_occlusion
 
 __all__ = ["TextureMaps", "TextureMapper", "extract_texture_maps", "texel_points"]
 
@@ -164,7 +165,82 @@ def _texture(
     return texture.reshape(batch, channels, resolution, resolution)
 
 
+def _float32_bary(texel_bary: torch.Tensor) -> torch.Tensor:
+    """Barycentric coordinates for the float32 computation of half-precision inputs.
+
+    Coordinates stored in half precision themselves (a mapper cast with ``.half()``)
+    are renormalised, so that every texel lies on its face's plane again.
+    """
+    bary = texel_bary.float()
+    if texel_bary.dtype in _HALF_DTYPES:
+        bary = bary / bary.sum(-1, keepdim=True)
+    return bary
+
+
+def _sampled(
+    images: torch.Tensor,
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: Camera,
+    flat: torch.Tensor,
+    texel_faces: torch.Tensor,
+    texel_bary: torch.Tensor,
+    resolution: int,
+) -> torch.Tensor:
+    """The texture maps alone (see :meth:`TextureMapper.sample`), in float32 for half inputs.
+
+    ``texel_bary`` comes in the atlas's precision, as for :func:`_extract`.
+    """
+    dtype = images.dtype
+    if images.shape[0] == 0:
+        return _empty_texture(images, resolution)
+    if dtype in _HALF_DTYPES:
+        with already_checked():  # checked in their own precision, see _extract
+            return _sampled(
+                images.float(), vertices.float(), faces, camera.to(dtype=torch.float32),
+                flat, texel_faces, _float32_bary(texel_bary), resolution,
+            ).to(dtype)
+    points = texel_points(vertices, faces, texel_faces, texel_bary.to(dtype))
+    return _texture(images, camera, points, flat, resolution)
+
+
 def _extract(
+    images: torch.Tensor,
+    vertices: torch.Tensor,
+    faces: torch.Tensor,
+    camera: Camera,
+    flat: torch.Tensor,
+    texel_faces: torch.Tensor,
+    texel_bary: torch.Tensor,
+    resolution: int,
+    depth_tolerance: float,
+    min_cos_angle: float | None,
+    erode: int,
+    person_mask: torch.Tensor | None,
+) -> TextureMaps:
+    """The maps, computed in float32 for float16 and bfloat16 inputs (then cast back).
+
+    ``texel_bary`` comes in the atlas's precision: rounded to half precision, its rows
+    would no longer sum to 1 and the texels would leave their faces' planes.
+    """
+    dtype = images.dtype
+    if dtype not in _HALF_DTYPES:
+        return _extract_maps(
+            images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
+            resolution, depth_tolerance, min_cos_angle, erode, person_mask,
+        )
+    # The inputs passed the value checks in their own precision; in float32 a float16
+    # rotation is off by more than float32's tolerance, so they are not checked again.
+    with already_checked():
+        maps = _extract_maps(
+            images.float(), vertices.float(), faces, camera.to(dtype=torch.float32), flat,
+            texel_faces, _float32_bary(texel_bary), resolution, depth_tolerance, min_cos_angle,
+            erode, person_mask,
+        )
+    return TextureMaps(maps.texture.to(dtype), maps.visibility.to(dtype))
+
+
+def _extract_maps(
     images: torch.Tensor,
     vertices: torch.Tensor,
     faces: torch.Tensor,
@@ -318,6 +394,12 @@ def extract_texture_maps(
 
     An empty batch (``B = 0``) gives empty maps ``(0, C, R, R)`` and ``(0, 1, R, R)``.
 
+    float16 and bfloat16 inputs are computed in float32 and the maps cast back to
+    their dtype (gradients flow to the half-precision inputs): the result is that of
+    the same values in float32, rounded. In half precision itself the depths of the
+    texels and of their own faces differ by more than the depth tolerance, and about
+    a third of the visible texels of a sphere came out hidden.
+
     Raises:
         ShapeError: on mismatched shapes (batch, atlas vs faces, ...) and on images
             laid out channels-last ``(B, H, W, C)``.
@@ -355,7 +437,7 @@ def extract_texture_maps(
     device = images.device
     return _extract(
         images, vertices, faces, camera, flat.to(device), texel_faces.to(device),
-        texel_bary.to(device=device, dtype=images.dtype), atlas.resolution,
+        texel_bary.to(device), atlas.resolution,
         float(depth_tolerance), min_cos_angle, erode, person_mask,
     )
 
@@ -426,7 +508,7 @@ class TextureMapper(nn.Module):
         camera = _check_inputs(images, vertices, self.faces, camera, person_mask)
         return _extract(
             images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
-            self.texel_bary.to(images.dtype), self.resolution, self.depth_tolerance,
+            self.texel_bary, self.resolution, self.depth_tolerance,
             self.min_cos_angle, self.erode, person_mask,
         )
 
@@ -469,8 +551,5 @@ class TextureMapper(nn.Module):
             True
         """
         camera = _check_inputs(images, vertices, self.faces, camera, None)
-        if images.shape[0] == 0:
-            return _empty_texture(images, self.resolution)
-        points = texel_points(vertices, self.faces, self.texel_faces,
-                              self.texel_bary.to(images.dtype))
-        return _texture(images, camera, points, self.texel_index, self.resolution)
+        return _sampled(images, vertices, self.faces, camera, self.texel_index,
+                        self.texel_faces, self.texel_bary, self.resolution)

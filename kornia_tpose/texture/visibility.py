@@ -60,6 +60,8 @@ WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
 _POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
+# Floating dtypes computed in float32 (by :func:`texel_occlusion` and the texture mapper).
+_HALF_DTYPES = (torch.float16, torch.bfloat16)
 # Index tensors are int32 while every index stays below this (int64 beyond).
 _INT32_LIMIT = 2**31
 
@@ -182,6 +184,12 @@ def texel_occlusion(
         integers) and depth grows away from the camera. A point on a face's edge or
         corner is covered by it. Faces of zero screen area cover nothing.
 
+    float16 and bfloat16 inputs are tested in float32 (their values are exact in
+    float32): the result equals that of the same values cast to float32. In half
+    precision itself a face's depth plane, evaluated at a texel of that face, misses the
+    texel's depth by far more than a useful ``tolerance``, so faces would hide their own
+    texels.
+
     Example:
         >>> screen = torch.tensor([[[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [0.0, 4.0, 1.0]]])
         >>> texels = torch.tensor([[[1.0, 1.0, 2.0], [1.0, 1.0, 1.0], [3.5, 3.5, 2.0]]])
@@ -190,6 +198,9 @@ def texel_occlusion(
         tensor([[ True, False, False]])
     """
     query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size, active)
+    if texel_screen.dtype in _HALF_DTYPES:
+        texel_screen, screen_vertices = texel_screen.float(), screen_vertices.float()
+        tolerance = tolerance.float()
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
     step = max(1, _POINTS_PER_CHUNK // max(count, 1))

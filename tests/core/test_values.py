@@ -111,3 +111,33 @@ def test_check_rotation_accepts_rotations_in_every_dtype(dtype):
     check_rotation(torch.zeros(0, 3, 3, dtype=dtype), "R")
     with pytest.raises(ValueCheckError, match="largest deviation"):
         check_rotation((1.05 * rot).to(dtype), "R")
+
+
+def test_already_checked_skips_the_checks_in_its_thread_only():
+    import threading
+
+    seen = []
+    inside = threading.Event()
+    done = threading.Event()
+
+    def other():
+        inside.wait()
+        seen.append(_value_failures())
+        done.set()
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    with check.already_checked():
+        assert not value_checks_enabled() and _value_failures() == 0
+        with check.already_checked():
+            pass
+        assert not value_checks_enabled()  # nested blocks restore the outer state
+        inside.set()
+        done.wait()
+    thread.join()
+    assert seen == [3]  # another thread kept its checks meanwhile
+    assert value_checks_enabled() and _value_failures() == 3
+    with value_checks(False):
+        with check.already_checked():
+            pass
+        assert not value_checks_enabled()  # the switch is not touched
