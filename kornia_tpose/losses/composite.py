@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 
@@ -199,21 +200,52 @@ class LossWeights:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f"LossWeights.{f.name}: expected a number, got "
-                                f"{type(value).__name__}")
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"LossWeights.{f.name}: expected a finite weight >= 0, "
-                                 f"got {value}")
+            setattr(self, f.name, _check_weight(getattr(self, f.name), f"LossWeights.{f.name}"))
+
+    @classmethod
+    def from_mapping(cls, weights: Mapping[str, object], argument: str = "weights") -> LossWeights:
+        """The weights of a mapping term name -> weight; the names left out get 0.
+
+        Unlike the constructor's defaults (keypoints on), a mapping lists the terms it
+        wants. Every value gets the constructor's checks, named ``argument[name]``.
+
+        Raises:
+            TypeError: on a mapping that is not one, or a weight that is not a real number.
+            ValueError: on an unknown term name, or a weight that is negative or not
+                finite.
+
+        Example:
+            >>> LossWeights.from_mapping({"texture": 1.0}).keypoints
+            0.0
+            >>> LossWeights.from_mapping({"texture": -1.0})
+            Traceback (most recent call last):
+            ...
+            ValueError: weights['texture']: expected a finite weight >= 0, got -1.0
+        """
+        if not isinstance(weights, Mapping):
+            raise TypeError(f"{argument}: expected a mapping of term names to weights, got "
+                            f"{type(weights).__name__}")
+        _check_names(weights, argument)
+        checked = {name: _check_weight(value, f"{argument}[{name!r}]")
+                   for name, value in weights.items()}
+        return cls(**{**{f.name: 0.0 for f in fields(cls)}, **checked})
 
     def as_dict(self) -> dict[str, float]:
         """Term name -> weight, every term."""
         return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
+def _check_weight(value: object, name: str) -> float:
+    """A loss weight: a real number (Python or numpy, not a bool), finite and >= 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name}: expected a finite weight >= 0, got {value}")
+    return float(value)
+
+
 def _check_names(names: Mapping[str, object], argument: str) -> None:
-    unknown = sorted(set(names) - set(_TERMS))
+    unknown = sorted(set(names) - set(_TERMS), key=str)
     if unknown:
         raise ValueError(f"{argument}: unknown loss terms {unknown}; known: {list(_TERMS)}")
 
@@ -237,10 +269,15 @@ class TexturePoseLoss(nn.Module):
 
     Args:
         weights: a :class:`LossWeights`, or a mapping term name -> weight (names left
-            out have weight 0; unknown names raise).
+            out have weight 0; see :meth:`LossWeights.from_mapping`).
         modules: optional configured modules replacing a term's default one (same
             ``forward`` signature), e.g.
             ``{"texture": TextureConsistencyLoss(penalty="charbonnier", photometric=True)}``.
+
+    Raises:
+        TypeError: on weights or modules of the wrong type, a weight that is not a real
+            number or a module that is not an ``nn.Module``.
+        ValueError: on unknown term names, or a weight that is negative, NaN or infinite.
 
     Example:
         >>> import torch
@@ -262,15 +299,21 @@ class TexturePoseLoss(nn.Module):
         modules: Mapping[str, nn.Module] | None = None,
     ) -> None:
         super().__init__()
-        if isinstance(weights, LossWeights):
-            weights = weights.as_dict()
-        elif not isinstance(weights, Mapping):
+        if isinstance(weights, Mapping):
+            weights = LossWeights.from_mapping(weights, "weights")
+        elif not isinstance(weights, LossWeights):
             raise TypeError("weights: expected a LossWeights or a mapping of term names to "
                             f"weights, got {type(weights).__name__}")
-        _check_names(weights, "weights")
+        if modules is not None and not isinstance(modules, Mapping):
+            raise TypeError("modules: expected None or a mapping of term names to modules, got "
+                            f"{type(modules).__name__}")
         modules = dict(modules or {})
         _check_names(modules, "modules")
-        self.weights = {name: float(w) for name, w in weights.items()}
+        for name, module in modules.items():
+            if not isinstance(module, nn.Module):
+                raise TypeError(f"modules[{name!r}]: expected a torch.nn.Module, got "
+                                f"{type(module).__name__}")
+        self.weights = weights.as_dict()
         self.terms = nn.ModuleDict(
             {
                 name: modules[name] if name in modules else _TERMS[name].default()

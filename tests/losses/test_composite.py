@@ -1,5 +1,7 @@
 import math
+from types import MappingProxyType
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -99,6 +101,56 @@ def test_loss_weights_refuse_bad_values(bad):
         LossWeights(texture=bad)
     with pytest.raises(TypeError, match="weights: expected a LossWeights or a mapping"):
         TexturePoseLoss([("texture", 1.0)])
+
+
+BAD_WEIGHTS = [
+    (-1.0, ValueError, r"expected a finite weight >= 0, got -1.0"),
+    (float("nan"), ValueError, r"expected a finite weight >= 0, got nan"),
+    (float("inf"), ValueError, r"expected a finite weight >= 0, got inf"),
+    (-float("inf"), ValueError, r"expected a finite weight >= 0, got -inf"),
+    (np.float32("nan"), ValueError, r"expected a finite weight >= 0, got nan"),
+    ("1", TypeError, r"expected a number, got str"),
+    (True, TypeError, r"expected a number, got bool"),
+    (None, TypeError, r"expected a number, got NoneType"),
+    (torch.tensor(1.0), TypeError, r"expected a number, got Tensor"),
+    ([1.0], TypeError, r"expected a number, got list"),
+]
+
+
+@pytest.mark.parametrize("bad, error, message", BAD_WEIGHTS)
+def test_weights_given_as_a_mapping_get_the_loss_weights_checks(bad, error, message):
+    # the reproducer: {"texture": nan} or -1 was taken as it came (a NaN or negative loss)
+    with pytest.raises(error, match=r"^LossWeights.texture: " + message):
+        LossWeights(texture=bad)
+    for mapping in ({"texture": bad}, MappingProxyType({"keypoints": 1.0, "texture": bad})):
+        with pytest.raises(error, match=r"^weights\['texture'\]: " + message):
+            TexturePoseLoss(mapping)
+        with pytest.raises(error, match=r"^weights\['texture'\]: " + message):
+            LossWeights.from_mapping(mapping)
+
+
+def test_weights_mapping_names_and_numbers():
+    with pytest.raises(ValueError, match=r"^weights: unknown loss terms \['textur'\]"):
+        TexturePoseLoss({"textur": 1.0, "texture": float("nan")})  # names are checked first
+    with pytest.raises(ValueError, match=r"^weights: unknown loss terms \[0, 'x'\]"):
+        TexturePoseLoss({0: 1.0, "x": 1.0})
+    with pytest.raises(TypeError, match=r"^cfg: expected a mapping"):
+        LossWeights.from_mapping([("texture", 1.0)], "cfg")
+    # numpy numbers are numbers; names left out of a mapping have weight 0
+    weights = LossWeights.from_mapping({"texture": np.float32(0.5), "shape": np.int64(2)})
+    assert weights.as_dict() == {**dict.fromkeys(TERM_NAMES, 0.0), "texture": 0.5, "shape": 2.0}
+    assert type(weights.texture) is float and LossWeights(mesh=np.float64(3)).mesh == 3.0
+    loss = TexturePoseLoss(MappingProxyType({"texture": 1, "shape": 0}))
+    assert loss.weights == weights.as_dict() | {"texture": 1.0, "shape": 0.0}
+    assert set(loss.terms) == {"texture"}
+
+
+def test_modules_must_be_modules():
+    with pytest.raises(TypeError, match=r"^modules\['texture'\]: expected a torch.nn.Module, "
+                       r"got function"):
+        TexturePoseLoss({"texture": 1.0}, modules={"texture": texture_consistency_loss})
+    with pytest.raises(TypeError, match=r"^modules: expected None or a mapping"):
+        TexturePoseLoss({"texture": 1.0}, modules=[TextureConsistencyLoss()])
 
 
 def test_absent_inputs_and_zero_weights_are_skipped():
