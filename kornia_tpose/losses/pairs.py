@@ -6,7 +6,16 @@ from typing import Literal
 
 import torch
 
-from kornia_tpose.core.check import check_choice, check_shape, check_tensor
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_choice,
+    check_finite,
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+    value_checks_enabled,
+)
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 
 __all__ = [
@@ -123,9 +132,12 @@ def pairwise_penalty(
 
     The mean runs over the pairs of :func:`group_pairs` and every element of
     ``values[b]``. Without any pair the result is exactly ``0`` with a zero gradient.
+    A frame alone in its group is in no pair: it adds nothing to the mean, and its
+    values, which are never read, may be anything (NaN included). Every frame needs its
+    group id: ``group`` must have one entry per row of ``values``.
 
     Args:
-        values: ``(B, ...)`` per-frame values (betas, vertices).
+        values: ``(B, ...)`` floating-point per-frame values (betas, vertices).
         group: ``(B,)`` integer group ids.
         pairs: ``"all"`` or ``"consecutive"``.
         penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"``.
@@ -133,7 +145,29 @@ def pairwise_penalty(
 
     Returns:
         A scalar tensor.
+
+    Raises:
+        ShapeError: when ``group`` is not ``(B,)`` with ``B`` the rows of ``values``.
+        TypeError: on a non-floating ``values`` or a non-integer ``group``.
+        ValueCheckError: on NaN or infinite values in a frame that has a pair (a value
+            check, see :mod:`kornia_tpose.core.check`).
+
+    Example:
+        >>> import torch
+        >>> pairwise_penalty(torch.tensor([[0.0], [2.0], [float("nan")]]),
+        ...                  torch.tensor([0, 0, 1]))  # frame 2 is alone: never read
+        tensor(4.)
     """
+    check_floating(values, "values")
+    if values.ndim == 0:
+        raise ShapeError(f"values: expected shape (B, ...), got {tuple(values.shape)}")
+    check_group(group, values.shape[0])
+    check_same_device({"values": values, "group": group})
     i, j = group_pairs(group, pairs)
+    if value_checks_enabled():
+        paired = torch.zeros(values.shape[0], dtype=torch.bool, device=values.device)
+        paired[i] = paired[j] = True
+        check_finite(values, "values", paired.view(-1, *[1] * (values.ndim - 1)),
+                     "in frames that have a pair")
     residual = apply_penalty(values.index_select(0, i) - values.index_select(0, j), penalty, eps)
     return residual.sum() / max(residual.numel(), 1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -22,15 +23,15 @@ def charbonnier(x: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
 
     Args:
         x: any tensor of residuals.
-        eps: the width of the quadratic region, ``> 0``.
+        eps: the width of the quadratic region, finite and ``> 0``.
 
     Example:
         >>> import torch
         >>> charbonnier(torch.tensor([0.0, 3.0]), eps=4.0)
         tensor([0., 1.])
     """
-    if not eps > 0:
-        raise ValueError(f"eps: expected a positive number, got {eps!r}")
+    if not eps > 0 or not math.isfinite(eps):  # eps = inf gives inf - inf = NaN
+        raise ValueError(f"eps: expected a finite positive number, got {eps!r}")
     return torch.sqrt(x * x + eps * eps) - eps
 
 

@@ -28,3 +28,6 @@ def test_penalty_bad_input():
         apply_penalty(torch.zeros(2), "huber")
     with pytest.raises(ValueError, match="eps"):
         charbonnier(torch.zeros(2), eps=0.0)
+    for eps in (float("inf"), float("nan"), -1.0):  # inf gave inf - inf = NaN
+        with pytest.raises(ValueError, match=r"^eps: expected a finite positive number"):
+            charbonnier(torch.zeros(2), eps=eps)
