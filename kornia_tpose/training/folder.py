@@ -4,7 +4,7 @@ Layout::
 
     my_data/
       annotations.json
-      images/...            (any image files OpenCV reads)
+      images/...            (PNG, JPEG, BMP, WebP, TIFF or Netpbm files)
 
 ``annotations.json`` is a list with one entry per image::
 
@@ -23,7 +23,11 @@ returning anything, and every message names the file, the entry index and the fi
 
 * the file is UTF-8 JSON (a byte order mark is accepted): a non-empty list of objects;
 * ``image`` is a path inside the folder (no absolute paths, no ``..`` or symbolic
-  link leading out of it, checked on the resolved paths) to an image OpenCV decodes;
+  link leading out of it, checked on the resolved paths) to an image OpenCV decodes,
+  in a format whose header gives its size (PNG, JPEG, BMP, WebP, TIFF, Netpbm), that
+  size checked, for every entry, before any image is decoded
+  (:mod:`kornia_tpose.training.image_files`: a crafted header declaring 100000 x 100000
+  pixels is refused, naming the file);
 * ``group`` and ``frame`` (optional, 0 when left out) are integers (``2.0`` is taken,
   ``0.7`` and ``true`` are refused);
 * ``keypoints`` is a list of ``[u, v, c]`` rows of numbers, the same count in every
@@ -47,6 +51,7 @@ import numpy as np
 import torch
 
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
+from kornia_tpose.training.image_files import check_image_file, decode_image
 
 __all__ = ["FolderData", "load_folder", "write_folder"]
 
@@ -257,27 +262,17 @@ def _image_file(root: Path, resolved_root: Path, name: str, where: str) -> Path:
     return resolved
 
 
+def _image_source(where: str, name: str) -> str:
+    return f"{where}: field 'image': cannot read the image {name!r}"
+
+
 def _decode(file: Path, name: str, where: str) -> np.ndarray:
+    source = _image_source(where, name)
     try:
         raw = file.read_bytes()
     except OSError as error:
-        raise OSError(f"{where}: field 'image': cannot read the image {name!r}: "
-                      f"{error.strerror or error}") from None
-    image = None
-    if raw:
-        logging = cv2.utils.logging
-        level = logging.getLogLevel()
-        logging.setLogLevel(logging.LOG_LEVEL_SILENT)  # our message replaces OpenCV's
-        try:
-            image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
-        except cv2.error:
-            image = None
-        finally:
-            logging.setLogLevel(level)
-    if image is None or image.size == 0:
-        what = "an empty file" if not raw else "not an image OpenCV decodes (truncated?)"
-        raise ValueError(f"{where}: field 'image': cannot read the image {name!r}: {what}")
-    return image
+        raise OSError(f"{source}: {error.strerror or error}") from None
+    return decode_image(raw, source)
 
 
 def load_folder(path: str | Path, image_size: int = 64,
@@ -332,6 +327,9 @@ def load_folder(path: str | Path, image_size: int = 64,
             warnings.warn(f"{index}: entry {i} ({e.image}): field 'keypoints': every "
                           "confidence is 0, so the entry's keypoints constrain nothing",
                           UserWarning, stacklevel=2)
+    # Every image's header (format, size) before any image is decoded.
+    for i, (e, file) in enumerate(zip(entries, files)):
+        check_image_file(file, _image_source(f"{index}: entry {i}", e.image))
     images, kps, confs = [], [], []
     for i, (e, file) in enumerate(zip(entries, files)):
         where = f"{index}: entry {i}"

@@ -37,6 +37,7 @@ import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.training.dataset import PoseSample
+from kornia_tpose.training.image_files import decode_image
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -155,6 +156,11 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         self.image_size = int(image_size)
         self.labels = labels
         names = self.data["imgname"]
+        for index, name in enumerate(names):  # the names come from outside
+            relative = Path(name)
+            if relative.is_absolute() or name.startswith(("/", "\\")) or ".." in relative.parts:
+                raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
+                                 f"inside image_root without '..', got {name!r}")
         if "group" in self.data:
             self.groups = [int(g) for g in self.data["group"]]
         else:
@@ -173,9 +179,14 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         """The affine map ``(2, 3)`` from image pixels to crop pixels, and the crop."""
         name = self.data["imgname"][index]
         file = self.root / name
-        image = cv2.imread(str(file), cv2.IMREAD_COLOR)
-        if image is None:
-            raise FileNotFoundError(f"{self.path}: image {index}: cannot read {file}")
+        source = f"{self.path}: image {index}: cannot read {file}"
+        try:
+            raw = file.read_bytes()
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{source}: no such file") from None
+        except OSError as error:
+            raise OSError(f"{source}: {error.strerror or error}") from None
+        image = decode_image(raw, source)  # the header's size checked first
         size = self.image_size
         side = 200.0 * float(self.data["scale"][index])
         cx, cy = self.data["center"][index]

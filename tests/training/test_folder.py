@@ -348,7 +348,7 @@ def test_symlinks_leading_out_of_the_folder(tmp_path):
 @pytest.mark.parametrize("content, expected", [
     (None, "no such file"),
     (b"", "an empty file"),
-    (b"not an image", "not an image OpenCV decodes"),
+    (b"not an image", "not a PNG, JPEG, BMP, WebP, TIFF or Netpbm image"),
     ("truncated", "not an image OpenCV decodes"),
     ("folder", "is not a file"),
 ])
