@@ -13,6 +13,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    check_finite,
     check_floating,
     check_same_device,
     check_shape,
@@ -48,6 +49,7 @@ def lsgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
     """
     check_floating(fake_scores, "fake_scores")
     check_shape(fake_scores, ["B", "D"], "fake_scores")
+    check_finite(fake_scores, "fake_scores")  # a value check, see kornia_tpose.core.check
     return _mean_over_batch((fake_scores - 1.0) ** 2).sum()
 
 
@@ -73,6 +75,8 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
     check_floating(fake_scores, "fake_scores", real_scores.dtype)
     check_shape(fake_scores, ["B_fake", "D"], "fake_scores", dims)
     check_same_device({"real_scores": real_scores, "fake_scores": fake_scores})
+    check_finite(real_scores, "real_scores")  # value checks, see kornia_tpose.core.check
+    check_finite(fake_scores, "fake_scores")
     real = _mean_over_batch((real_scores - 1.0) ** 2)
     fake = _mean_over_batch(fake_scores**2)
     return (real + fake).sum()

@@ -5,7 +5,13 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    check_finite,
+    check_floating,
+    check_rotation,
+    check_same_device,
+    check_shape,
+)
 from kornia_tpose.geometry.transforms import to_view
 from kornia_tpose.losses.pairs import PairMode, check_group, first_in_group, pairwise_penalty
 from kornia_tpose.losses.penalties import Penalty
@@ -37,6 +43,10 @@ def meshes_in_first_view(
 
     Returns:
         ``(B, N, 3)`` vertices in the first view's frame of each group.
+
+    Raises:
+        ValueCheckError: on non-finite vertices or translations, or rotations that are
+            not (value checks, see :mod:`kornia_tpose.core.check`).
     """
     check_floating(vertices, "vertices")
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
@@ -47,7 +57,12 @@ def meshes_in_first_view(
         translation = vertices.new_zeros(dims["B"], 3)
     check_floating(translation, "translation", vertices.dtype)
     check_shape(translation, ["B", 3], "translation", dims)
-    check_same_device({"vertices": vertices, "group": group, "rotation": rotation})
+    check_same_device({"vertices": vertices, "group": group, "rotation": rotation,
+                       "translation": translation})
+    # Value checks: a zero "rotation" collapses every mesh onto one point (loss 0).
+    check_finite(vertices, "vertices")
+    check_rotation(rotation, "rotation")
+    check_finite(translation, "translation")
     first = first_in_group(group)
     return to_view(vertices, rotation, translation, rotation[first], translation[first])
 
@@ -104,6 +119,7 @@ def mesh_consistency_loss(
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
     check_group(group, dims["B"])
     check_same_device({"vertices": vertices, "group": group})
+    check_finite(vertices, "vertices")  # a value check, see kornia_tpose.core.check
     if rotation is not None:
         vertices = meshes_in_first_view(vertices, group, rotation, translation)
     elif translation is not None:

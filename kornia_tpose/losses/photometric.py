@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-from kornia_tpose.core.check import check_floating, check_same_device
+from kornia_tpose.core.check import (
+    check_finite,
+    check_floating,
+    check_range,
+    check_same_device,
+)
 
 __all__ = ["fit_gain_bias", "fit_gain_bias_naive"]
 
@@ -54,11 +61,17 @@ def fit_gain_bias(
     if tuple(weight.shape) != expected:
         raise ValueError(f"weight: expected shape {expected}, got {tuple(weight.shape)}")
     check_same_device({"source": source, "target": target, "weight": weight})
-    if not eps >= 0:
-        raise ValueError(f"eps: expected a non-negative number, got {eps!r}")
-    src = source.flatten(2)
-    tgt = target.flatten(2)
+    if not eps >= 0 or not math.isfinite(eps):
+        raise ValueError(f"eps: expected a finite non-negative number, got {eps!r}")
+    check_range(weight, "weight", 0.0, None)  # value checks, see kornia_tpose.core.check
+    seen = weight > 0
+    what = "on texels of weight > 0"
+    check_finite(source, "source", seen, what)
+    check_finite(target, "target", seen, what)
+    # Selected, not multiplied: values of weight 0 (NaN included) are never read.
     w = weight.flatten(2)
+    src = torch.where(seen, source, 0.0).flatten(2)
+    tgt = torch.where(seen, target, 0.0).flatten(2)
     n = w.sum(-1)
     safe_n = torch.where(n > 0, n, torch.ones_like(n))
     mean_s = (w * src).sum(-1) / safe_n

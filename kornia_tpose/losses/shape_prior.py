@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_finite, check_floating, check_shape
 
 __all__ = ["ShapePriorLoss", "shape_prior_loss"]
 
@@ -30,6 +30,7 @@ def shape_prior_loss(betas: torch.Tensor) -> torch.Tensor:
     """
     check_floating(betas, "betas")
     check_shape(betas, ["B", "K"], "betas")
+    check_finite(betas, "betas")  # a value check, see kornia_tpose.core.check
     if betas.shape[0] == 0:
         return betas.sum() * 0
     return betas.square().sum(-1).mean()

@@ -7,12 +7,15 @@ from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import (
+    ValueCheckError,
     check_finite,
     check_floating,
     check_range,
+    check_rotation,
     check_same_device,
     check_shape,
     check_tensor,
+    value_checks_enabled,
 )
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 from kornia_tpose.metrics.mpjpe import Root, center_on_root
@@ -34,7 +37,19 @@ def _labelled(mask: torch.Tensor | None, batch_size: int, like: torch.Tensor) ->
     check_tensor(mask, "mask")
     check_shape(mask, ["B"], "mask", {"B": batch_size})
     check_same_device({"mask": mask, "prediction": like})
-    return mask if mask.dtype == torch.bool else mask != 0
+    if mask.dtype == torch.bool:
+        return mask
+    if mask.is_complex():
+        raise TypeError(f"mask: expected a bool (or 0/1) tensor, got {mask.dtype}")
+    if value_checks_enabled():
+        bad = (mask != 0) & (mask != 1)  # NaN included
+        if bool(bad.any()):
+            first = int(bad.nonzero()[0, 0])
+            raise ValueCheckError(
+                f"mask: expected bool or 0/1 values (labelled or not), got {int(bad.sum())} "
+                f"other value(s) (the first, {mask[first].item()}, at index {first})"
+            )
+    return mask != 0
 
 
 def _masked_mean(
@@ -100,6 +115,12 @@ def smpl_parameter_loss(
     Returns:
         A scalar tensor.
 
+    Raises:
+        ValueCheckError: on NaN or infinite values in a labelled sample, ground-truth
+            matrices of a labelled sample that are not rotations (a zero matrix), or a
+            ``mask`` holding values other than 0 and 1 (value checks, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> rot = torch.eye(3).repeat(2, 24, 1, 1)
@@ -119,6 +140,15 @@ def smpl_parameter_loss(
         {"pred_rotmats": pred_rotmats, "gt_rotmats": gt_rotmats, "pred_betas": pred_betas}
     )
     labelled = _labelled(mask, dims["B"], pred_rotmats)
+    # Value checks on the labelled samples only (the others' targets may hold anything).
+    what, rows = "on the labelled samples (mask)", labelled[:, None, None, None]
+    for name, value in (("pred_rotmats", pred_rotmats), ("gt_rotmats", gt_rotmats)):
+        check_finite(value, name, rows, what)
+    for name, value in (("pred_betas", pred_betas), ("gt_betas", gt_betas)):
+        check_finite(value, name, labelled[:, None], what)
+    if value_checks_enabled():  # a zero matrix is no rotation label
+        eye = torch.eye(3, dtype=gt_rotmats.dtype, device=gt_rotmats.device)
+        check_rotation(torch.where(rows, gt_rotmats.detach(), eye), "gt_rotmats")
     pose = _masked_mean(pred_rotmats, gt_rotmats, labelled, penalty, eps)
     betas = _masked_mean(pred_betas, gt_betas, labelled, penalty, eps)
     return pose + betas_weight * betas
@@ -222,12 +252,16 @@ def vertex_loss(
     Args:
         pred_vertices: ``(B, N, 3)`` predicted vertices (metres).
         gt_vertices: ``(B, N, 3)`` ground-truth vertices.
-        mask: ``(B,)`` labelled samples, ``None`` for all.
+        mask: ``(B,)`` bool (or 0/1) labelled samples, ``None`` for all.
         penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width (metres).
 
     Returns:
         A scalar tensor.
+
+    Raises:
+        ValueCheckError: on NaN or infinite vertices in a labelled sample, or a ``mask``
+            holding values other than 0 and 1 (value checks).
 
     Example:
         >>> import torch
@@ -241,6 +275,9 @@ def vertex_loss(
     check_shape(gt_vertices, ["B", "N", 3], "gt_vertices", dims)
     check_same_device({"pred_vertices": pred_vertices, "gt_vertices": gt_vertices})
     labelled = _labelled(mask, dims["B"], pred_vertices)
+    what = "on the labelled samples (mask)"
+    check_finite(pred_vertices, "pred_vertices", labelled[:, None, None], what)
+    check_finite(gt_vertices, "gt_vertices", labelled[:, None, None], what)
     return _masked_mean(pred_vertices, gt_vertices, labelled, penalty, eps)
 
 

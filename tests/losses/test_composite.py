@@ -6,6 +6,7 @@ import pytest
 import torch
 from torch import nn
 
+from kornia_tpose.geometry import axis_angle_to_rotmat
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses import (
     TERM_NAMES,
@@ -42,7 +43,7 @@ def _full_inputs(dtype=torch.float64):
         keypoint_confidence=r(4, 5).abs(),
         fake_scores=r(4, 25),
         pred_rotmats=r(4, 24, 3, 3),
-        gt_rotmats=r(4, 24, 3, 3),
+        gt_rotmats=axis_angle_to_rotmat(r(4, 24, 3)),  # labels are rotations
         gt_betas=r(4, 10),
         smpl_mask=torch.tensor([True, False, True, False]),
         pred_joints3d=r(4, 14, 3),

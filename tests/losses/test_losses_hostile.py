@@ -9,9 +9,16 @@ import torch
 from kornia_tpose.core.check import ShapeError, ValueCheckError, value_checks
 from kornia_tpose.geometry import WeakPerspectiveCamera
 from kornia_tpose.losses import (
+    fit_gain_bias,
+    fit_gain_bias_naive,
     joints3d_loss,
     keypoint_loss,
+    lsgan_discriminator_loss,
+    lsgan_generator_loss,
+    mesh_consistency_loss,
+    meshes_in_first_view,
     shape_consistency_loss,
+    shape_prior_loss,
     texture_consistency_loss,
 )
 
@@ -147,3 +154,90 @@ def test_joints3d_unlabelled_or_missing_joints_may_hold_anything(value):
     with pytest.raises(ValueCheckError, match=r"^gt_joints: expected finite values on the "
                        r"labelled joints"):
         joints3d_loss(pred, gt, torch.tensor([True, True, False]), confidence=conf, root=0)
+
+
+@pytest.mark.parametrize("matrix", [torch.zeros(3, 3), 2 * torch.eye(3),
+                                    torch.diag(torch.tensor([1.0, -1.0, 1.0]))])
+def test_mesh_extrinsics_must_be_rotations(matrix):
+    # the reproducer: zero "rotations" moved every mesh to one point, a loss of exactly 0
+    verts = torch.randn(3, 7, 3, generator=G, dtype=torch.float64)
+    group = torch.tensor([0, 0, 0])
+    rotation = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+    rotation[1] = matrix
+    with pytest.raises(ValueCheckError, match=r"^rotation: expected rotation matrices .* "
+                       r"\(matrix at index \(1,\)\)"):
+        mesh_consistency_loss(verts, group, rotation=rotation)
+    with pytest.raises(ValueCheckError, match=r"^rotation: expected rotation matrices"):
+        meshes_in_first_view(verts, group, rotation)
+
+
+@pytest.mark.parametrize("value", NONFINITE)
+def test_mesh_vertices_and_translations_must_be_finite(value):
+    verts = torch.randn(3, 7, 3, generator=G, dtype=torch.float64)
+    group = torch.tensor([0, 0, 1])
+    rotation = torch.eye(3, dtype=torch.float64).repeat(3, 1, 1)
+    bad = verts.clone()
+    bad[2, 4, 1] = value
+    for call in (lambda: mesh_consistency_loss(bad, group),
+                 lambda: mesh_consistency_loss(bad, group, rotation=rotation)):
+        with pytest.raises(ValueCheckError, match=r"^vertices: expected finite values, got 1 "
+                           r"NaN or infinite value\(s\) of 63 \(the first at index \(2, 4, 1\)\)"):
+            call()
+    translation = torch.zeros(3, 3, dtype=torch.float64)
+    translation[0, 2] = value
+    with pytest.raises(ValueCheckError, match=r"^translation: expected finite values"):
+        mesh_consistency_loss(verts, group, rotation=rotation, translation=translation)
+
+
+@pytest.mark.parametrize("value", NONFINITE)
+def test_prior_and_adversarial_inputs_must_be_finite(value):
+    betas = torch.zeros(2, 10)
+    betas[1, 3] = value
+    with pytest.raises(ValueCheckError, match=r"^betas: expected finite values"):
+        shape_prior_loss(betas)
+    scores = torch.zeros(4, 25)
+    scores[2, 7] = value
+    with pytest.raises(ValueCheckError, match=r"^fake_scores: expected finite values"):
+        lsgan_generator_loss(scores)
+    with pytest.raises(ValueCheckError, match=r"^real_scores: expected finite values"):
+        lsgan_discriminator_loss(scores, torch.zeros(3, 25))
+    with pytest.raises(ValueCheckError, match=r"^fake_scores: expected finite values"):
+        lsgan_discriminator_loss(torch.zeros(3, 25), scores)
+
+
+@pytest.mark.parametrize("value", NONFINITE)
+def test_gain_bias_fit_reads_only_the_texels_of_positive_weight(value):
+    # the fit multiplied by the weight: a NaN texel of weight 0 made gain and bias NaN
+    source = torch.rand(2, 3, 8, generator=G, dtype=torch.float64)
+    target = 1.5 * source + 0.2 + 0.01 * torch.rand(2, 3, 8, generator=G, dtype=torch.float64)
+    weight = (torch.rand(2, 1, 8, generator=G) > 0.3).double()
+    weight[:, :, 0] = 0.0
+    reference = fit_gain_bias_naive(source, target, weight)  # the clean values, a loop
+    bad_source, bad_target = source.clone(), target.clone()
+    bad_source[:, 1, 0] = value  # texel 0 has weight 0 everywhere
+    bad_target[1, :, 0] = value
+    gain, bias = fit_gain_bias(bad_source, bad_target, weight)
+    torch.testing.assert_close(gain, reference[0])
+    torch.testing.assert_close(bias, reference[1])
+    torch.testing.assert_close((gain, bias), fit_gain_bias(source, target, weight))
+    counted = weight.clone()
+    counted[1, 0, 0] = 0.5
+    with pytest.raises(ValueCheckError, match=r"^source: expected finite values on texels of "
+                       r"weight > 0, got 1 NaN or infinite value\(s\) of 48 \(the first at "
+                       r"index \(1, 1, 0\)\)"):
+        fit_gain_bias(bad_source, bad_target, counted)
+    with pytest.raises(ValueCheckError, match=r"^target: expected finite values on texels of "
+                       r"weight > 0, got 3 NaN or infinite"):
+        fit_gain_bias(source, bad_target, counted)
+
+
+@pytest.mark.parametrize("bad", [-0.5, math.nan, math.inf])
+def test_gain_bias_weights_must_be_finite_and_non_negative(bad):
+    source = torch.rand(1, 2, 5, generator=G)
+    weight = torch.ones(1, 1, 5)
+    weight[0, 0, 3] = bad
+    with pytest.raises(ValueCheckError, match=r"^weight: expected"):
+        fit_gain_bias(source, source, weight)
+    for eps in (math.inf, math.nan, -1.0):
+        with pytest.raises(ValueError, match=r"^eps: expected a finite non-negative number"):
+            fit_gain_bias(source, source, torch.ones(1, 1, 5), eps=eps)

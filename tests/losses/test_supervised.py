@@ -9,7 +9,8 @@ from kornia_tpose.body.joints import (
     SMPL_JOINT_NAMES,
     SMPL_ROOT,
 )
-from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.check import ShapeError, ValueCheckError, value_checks
+from kornia_tpose.geometry import axis_angle_to_rotmat
 from kornia_tpose.losses import (
     Joints3dLoss,
     SMPLParameterLoss,
@@ -26,9 +27,14 @@ def _rand(*shape, seed=0, dtype=torch.float64):
     return torch.randn(*shape, generator=torch.Generator().manual_seed(seed), dtype=dtype)
 
 
+def _rotations(*shape, seed=0):
+    """Random rotation labels ``(*shape, 3, 3)`` (targets must be rotations)."""
+    return axis_angle_to_rotmat(_rand(*shape, 3, seed=seed))
+
+
 @pytest.mark.parametrize("penalty", ["l1", "l2", "charbonnier"])
 def test_smpl_parameter_loss_matches_loop_over_labelled(penalty, dtype, device):
-    pr, gr = _rand(4, 24, 3, 3, seed=1), _rand(4, 24, 3, 3, seed=2)
+    pr, gr = _rand(4, 24, 3, 3, seed=1), _rotations(4, 24, seed=2)
     pb, gb = _rand(4, 10, seed=3), _rand(4, 10, seed=4)
     mask = torch.tensor([True, False, True, False])
     gr[1] = float("nan")  # unlabelled samples may hold anything
@@ -114,7 +120,7 @@ def test_joints3d_confidence_and_spin_layout():
 def test_gradcheck():
     pr = _rand(3, 4, 3, 3, seed=12).requires_grad_()
     pb = _rand(3, 5, seed=13).requires_grad_()
-    gr, gb = _rand(3, 4, 3, 3, seed=14), _rand(3, 5, seed=15)
+    gr, gb = _rotations(3, 4, seed=14), _rand(3, 5, seed=15)
     mask = torch.tensor([True, False, True])
     assert torch.autograd.gradcheck(
         lambda r, b: smpl_parameter_loss(r, gr, b, gb, mask, penalty="charbonnier", eps=0.1),
@@ -132,7 +138,7 @@ def test_modules_forward_options():
     torch.testing.assert_close(Joints3dLoss(root=0, penalty="l2")(pj, gj),
                                joints3d_loss(pj, gj, root=0, penalty="l2"))
     torch.testing.assert_close(VertexLoss(penalty="l2")(pj, gj), vertex_loss(pj, gj, penalty="l2"))
-    pr, gr = _rand(2, 3, 3, 3, seed=20), _rand(2, 3, 3, 3, seed=21)
+    pr, gr = _rand(2, 3, 3, 3, seed=20), _rotations(2, 3, seed=21)
     pb, gb = _rand(2, 4, seed=22), _rand(2, 4, seed=23)
     torch.testing.assert_close(SMPLParameterLoss(betas_weight=0.1)(pr, gr, pb, gb),
                                smpl_parameter_loss(pr, gr, pb, gb, betas_weight=0.1))
@@ -149,7 +155,74 @@ def test_bad_input():
     with pytest.raises(ValueError, match="root"):
         joints3d_loss(pj, pj, root=(2, 30))
     with pytest.raises(ShapeError, match="gt_betas"):
-        smpl_parameter_loss(torch.randn(2, 3, 3, 3), torch.randn(2, 3, 3, 3),
+        smpl_parameter_loss(torch.randn(2, 3, 3, 3), _rotations(2, 3).float(),
                             torch.randn(2, 10), torch.randn(2, 9))
     with pytest.raises(ShapeError, match="gt_vertices"):
         vertex_loss(pj, torch.randn(2, 7, 3))
+
+
+@pytest.mark.parametrize("sample", [1, 2])
+def test_labelled_values_must_be_finite_and_unlabelled_ones_are_never_read(sample):
+    # the reproducer: a NaN label of a labelled sample gave a NaN loss, without an error
+    rot, betas = _rotations(3, 4, seed=30), _rand(3, 5, seed=31)
+    verts = _rand(3, 6, 3, seed=32)
+    mask = torch.tensor([True, False, True])  # sample 1 is unlabelled
+    bad_rot, bad_betas, bad_verts = rot.clone(), betas.clone(), verts.clone()
+    bad_rot[sample, 1, 0, 0] = float("nan")
+    bad_betas[sample, 3] = float("inf")
+    bad_verts[sample, 5, 2] = float("nan")
+    calls = {
+        "gt_rotmats": lambda: smpl_parameter_loss(rot, bad_rot, betas, betas, mask),
+        "pred_rotmats": lambda: smpl_parameter_loss(bad_rot, rot, betas, betas, mask),
+        "gt_betas": lambda: smpl_parameter_loss(rot, rot, betas, bad_betas, mask),
+        "pred_betas": lambda: smpl_parameter_loss(rot, rot, bad_betas, betas, mask),
+        "gt_vertices": lambda: vertex_loss(verts, bad_verts, mask),
+        "pred_vertices": lambda: vertex_loss(bad_verts, verts, mask),
+    }
+    for name, call in calls.items():
+        if sample == 1:
+            assert torch.isfinite(call())
+        else:
+            with pytest.raises(ValueCheckError, match=rf"^{name}: expected finite values on "
+                               r"the labelled samples \(mask\), got 1 NaN or infinite"):
+                call()
+    with value_checks(False):  # switched off: the silent NaN comes back
+        bad = verts.clone()
+        bad[0, 0, 0] = float("nan")
+        assert torch.isnan(vertex_loss(verts, bad, mask))
+
+
+@pytest.mark.parametrize("matrix", [torch.zeros(3, 3), 2 * torch.eye(3),
+                                    torch.diag(torch.tensor([1.0, 1.0, -1.0]))])
+def test_ground_truth_rotations_of_labelled_samples_must_be_rotations(matrix):
+    # a zero matrix (a missing label stored as zeros) was a target like any other
+    rot, betas = _rotations(3, 4, seed=33), _rand(3, 5, seed=34)
+    labels = rot.clone()
+    labels[2, 3] = matrix.double()
+    with pytest.raises(ValueCheckError, match=r"^gt_rotmats: expected rotation matrices .* "
+                       r"\(matrix at index \(2, 3\)\)"):
+        smpl_parameter_loss(rot, labels, betas, betas)
+    mask = torch.tensor([True, True, False])  # the same label, unlabelled: never read
+    assert float(smpl_parameter_loss(rot, labels, betas, betas, mask)) == 0.0
+
+
+@pytest.mark.parametrize("mask, shown", [
+    (torch.tensor([1.0, 0.5, 0.0]), "0.5"), (torch.tensor([2, 0, 1]), "2"),
+    (torch.tensor([1.0, float("nan"), 0.0]), "nan"), (torch.tensor([-1, 0, 1]), "-1"),
+])
+def test_masks_are_bool_or_zero_one(mask, shown):
+    # a mask of 0.5 or 2 (a weight?) was silently read as "labelled"
+    rot, betas = _rotations(3, 4, seed=35), _rand(3, 5, seed=36)
+    verts, joints = _rand(3, 6, 3, seed=37), _rand(3, 6, 3, seed=38)
+    for call in (lambda: smpl_parameter_loss(rot, rot, betas, betas, mask),
+                 lambda: vertex_loss(verts, verts, mask),
+                 lambda: joints3d_loss(joints, joints, mask)):
+        with pytest.raises(ValueCheckError, match=rf"^mask: expected bool or 0/1 values "
+                           rf"\(labelled or not\), got 1 other value\(s\) \(the first, {shown},"):
+            call()
+    with pytest.raises(TypeError, match=r"^mask: expected a bool"):
+        vertex_loss(verts, verts, torch.ones(3, dtype=torch.complex64))
+    # 0/1 floats and ints are masks
+    expected = vertex_loss(verts, verts + 1, torch.tensor([True, False, True]))
+    for same in (torch.tensor([1.0, 0.0, 1.0]), torch.tensor([1, 0, 1])):
+        torch.testing.assert_close(vertex_loss(verts, verts + 1, same), expected)
