@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_channels_first, check_floating, check_shape
 
 __all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset"]
 
@@ -73,6 +73,7 @@ class PoseSample:
 
     def __post_init__(self) -> None:
         check_floating(self.image, "image")
+        check_channels_first(self.image, "image")  # an (H, W, 3) array would pass as C = H
         dims = check_shape(self.image, ["C", "H", "W"], "image")
         if (self.keypoints is None) != (self.keypoint_confidence is None):
             raise ValueError(
