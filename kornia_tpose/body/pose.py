@@ -8,11 +8,13 @@ import torch
 
 from kornia_tpose.core.check import (
     ShapeError,
+    ValueCheckError,
     check_choice,
     check_finite,
     check_floating,
     check_rotation,
     check_shape,
+    value_checks_enabled,
 )
 from kornia_tpose.geometry.rotations import (
     Rot6dLayout,
@@ -58,7 +60,8 @@ def pose_to_rotmat(
     Raises:
         ValueCheckError: with ``pose_type="rotmat"``, on matrices that are not
             rotations (``R^T R = I`` and ``det R = 1`` within 1e-3; the message gives
-            the largest deviation); on non-finite values (value checks, see
+            the largest deviation); with ``pose_type="rot6d"``, on 6D rotations whose two
+            3-vectors are zero or parallel; on non-finite values (value checks, see
             :mod:`kornia_tpose.core.check`).
     """
     check_choice(pose_type, POSE_TYPES, "pose_type")
@@ -73,7 +76,9 @@ def pose_to_rotmat(
         return axis_angle_to_rotmat(pose)
     if pose_type == "rot6d":
         check_finite(pose, f"{name} (pose_type='rot6d')")
-        return rot6d_to_rotmat(pose, layout=rot6d_layout)
+        rotmats = rot6d_to_rotmat(pose, layout=rot6d_layout)
+        _check_rot6d_independent(rotmats, f"{name} (pose_type='rot6d')")
+        return rotmats
     # Value check: a zero or scaled matrix is not a rotation (skinning would shear).
     check_rotation(pose, f"{name} (pose_type='rotmat')")
     return pose
@@ -160,6 +165,25 @@ def smplx_pose_to_rotmat(
     root = given.get("global_orient", eye.expand(batch, 1, 3, 3))
     rest = given.get("body_pose", eye.expand(batch, num_joints - 1, 3, 3))
     return torch.cat([root, rest], dim=1)
+
+
+def _check_rot6d_independent(rotmats: torch.Tensor, name: str) -> None:
+    """A value check: Gram-Schmidt of two zero or parallel 6D columns is no rotation.
+
+    The orthonormalised result has ``det = 1`` unless the two 3-vectors of the 6D
+    representation are (numerically) dependent, where it has ``det`` near 0 (a zero
+    6D vector gave the zero matrix).
+    """
+    if not value_checks_enabled() or rotmats.numel() == 0:
+        return
+    det = torch.linalg.det(rotmats.detach().to(torch.float64))
+    bad = ~(det > 0.5)
+    if bool(bad.any()):
+        first = tuple(int(i) for i in bad.nonzero()[0].tolist())
+        raise ValueCheckError(
+            f"{name}: expected two linearly independent 3-vectors per rotation, got "
+            f"{int(bad.sum())} of {bad.numel()} zero or parallel (the first at index {first})"
+        )
 
 
 def check_model_input(x: torch.Tensor, name: str, reference: torch.Tensor) -> None:

@@ -21,6 +21,7 @@ from kornia_tpose.body.pose import POSE_TYPES, PoseType, pose_to_rotmat
 from kornia_tpose.core.check import (
     ShapeError,
     check_choice,
+    check_finite,
     check_floating,
     check_shape,
 )
@@ -99,6 +100,7 @@ class RealPoseSampler:
         if betas is not None:
             check_floating(betas, "betas")
             check_shape(betas, ["M", "K"], "betas", {"M": pose.shape[0]})
+            check_finite(betas, "betas")  # drawn as they are (poses are checked per draw)
         self.pose = pose[:, 1:] if has_root else pose
         self.betas = betas
         self.pose_type = pose_type

@@ -8,7 +8,7 @@ import torch
 from kornia_tpose.body.pose import pose_to_rotmat
 from kornia_tpose.body.synthetic import synthetic_smpl
 from kornia_tpose.core.check import ValueCheckError, value_checks
-from kornia_tpose.geometry import axis_angle_to_rotmat
+from kornia_tpose.geometry import axis_angle_to_rotmat, rotmat_to_rot6d
 
 
 @pytest.fixture(scope="module")
@@ -57,3 +57,25 @@ def test_non_finite_poses_are_refused(body, pose_type, width, value):
     with pytest.raises(ValueCheckError, match=rf"^pose \(pose_type='{pose_type}'\): expected "
                        "finite values"):
         body(pose=pose, pose_type=pose_type)
+
+
+@pytest.mark.parametrize("layout", ["interleaved", "columns"])
+@pytest.mark.parametrize("name, column_a, column_b", [
+    ("zero first", [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]),
+    ("zero second", [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+    ("parallel", [1.0, 2.0, 3.0], [-2.0, -4.0, -6.0]),
+    ("all zero", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+])
+def test_rot6d_poses_must_hold_two_independent_vectors(body, layout, name, column_a, column_b):
+    # the reproducer's sibling: a zero 6D rotation became the zero matrix, silently
+    pose = rotmat_to_rot6d(_rotmats(), layout=layout)
+    a, b = torch.tensor(column_a), torch.tensor(column_b)
+    pose[1, 5] = torch.stack([a, b], -1).reshape(6) if layout == "interleaved" else \
+        torch.cat([a, b])
+    with pytest.raises(ValueCheckError, match=r"^pose \(pose_type='rot6d'\): expected two "
+                       r"linearly independent 3-vectors per rotation, got 1 of 48 zero or "
+                       r"parallel \(the first at index \(1, 5\)\)"):
+        body(pose=pose, pose_type="rot6d", rot6d_layout=layout)
+    # a 6D rotation a little off (not orthonormal) still orthonormalises to a rotation
+    pose[1, 5] = rotmat_to_rot6d(torch.eye(3), layout=layout) + 1e-3
+    assert body(pose=pose, pose_type="rot6d", rot6d_layout=layout).vertices.isfinite().all()

@@ -1,11 +1,13 @@
 """RealPoseSampler: the real-sample pool of the adversarial prior."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
 
-from kornia_tpose.core.check import ShapeError
-from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.core.check import ShapeError, ValueCheckError
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
 from kornia_tpose.training.real_poses import RealPoseSampler
 
 
@@ -55,3 +57,18 @@ def test_sampler_bad_input():
         RealPoseSampler(torch.zeros(5, 72), torch.zeros(4, 10))
     with pytest.raises(ValueError, match="pose_type"):
         RealPoseSampler(torch.zeros(5, 72), pose_type="quaternion")
+
+
+def test_real_pose_pools_with_bad_values_are_refused():
+    # a NaN shape in the pool was drawn as it was; a zero 6D pose became a zero matrix
+    betas = torch.zeros(10, 10)
+    betas[4, 2] = math.nan
+    with pytest.raises(ValueCheckError, match=r"^betas: expected finite values, got 1 NaN"):
+        RealPoseSampler(torch.zeros(10, 72), betas)
+    g = torch.Generator().manual_seed(0)
+    pool = rotmat_to_rot6d(axis_angle_to_rotmat(torch.randn(10, 24, 3, generator=g)))
+    pool[:, 7] = 0.0
+    sampler = RealPoseSampler(pool, pose_type="rot6d")
+    with pytest.raises(ValueCheckError, match=r"pose_type='rot6d'\): expected two linearly "
+                       r"independent 3-vectors per rotation, got 4 of 92 zero or parallel"):
+        sampler.sample(4, generator=torch.Generator().manual_seed(0))
