@@ -144,6 +144,7 @@ def _fit_scale_translation(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Closed-form ``s, t`` minimising ``sum c ||s p + t - x||^2``; returns s, t, cost."""
     w = confidence[..., None]
+    keypoints = torch.where(w > 0, keypoints, 0.0)  # selected: missing ones may hold NaN
     total = w.sum(-2).clamp_min(1e-8)
     p_mean = (w * points).sum(-2) / total
     x_mean = (w * keypoints).sum(-2) / total
@@ -177,6 +178,9 @@ def initial_parameters(
     """
     dims = check_shape(keypoints, ["B", "K", 2], "keypoints")
     check_shape(confidence, ["B", "K"], "confidence", dims)
+    check_range(confidence, "confidence", 0.0, None)  # value checks, as in fit_frames
+    check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
+                 "where the confidence is > 0")
     if len(keypoint_joints) != dims["K"]:
         raise ValueError(
             f"keypoint_joints: expected {dims['K']} joint indices (one per keypoint), "
@@ -284,6 +288,8 @@ def fit_frames(
     check_range(confidence, "confidence", 0.0, None)
     check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
                  "where the confidence is > 0")
+    # A missing keypoint (confidence 0) may hold anything: read as 0 from here on.
+    keypoints = torch.where((confidence > 0)[..., None], keypoints, 0.0)
     if extrinsics is not None:
         check_floating(extrinsics, "extrinsics", images.dtype)
         check_shape(extrinsics, ["B", 3, 3], "extrinsics", dims)

@@ -134,3 +134,40 @@ def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body
                                generator=torch.Generator().manual_seed(3)))
     assert torch.equal(runs[0].rot6d, runs[1].rot6d)
     assert runs[0].history == runs[1].history
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_missing_keypoints_may_hold_anything_in_the_fit(synthetic_body_and_layout, value):
+    # the reproducer: a NaN keypoint of confidence 0 (documented as allowed) made the
+    # initial camera NaN, and fit_frames stopped at step 0 "non-finite"
+    body, _ = synthetic_body_and_layout
+    g = torch.Generator().manual_seed(3)
+    images = torch.rand(2, 3, 32, 32, generator=g)
+    keypoints = 0.5 * torch.rand(2, 24, 2, generator=g) - 0.25
+    confidence = torch.ones(2, 24)
+    confidence[1, 5] = 0.0
+    zeroed, held = keypoints.clone(), keypoints.clone()
+    zeroed[1, 5] = 0.0
+    held[1, 5] = value
+    clean = initial_parameters(body, zeroed, confidence, list(range(24)))
+    for got, want in zip(initial_parameters(body, held, confidence, list(range(24))), clean):
+        assert torch.equal(got, want)
+    group = torch.zeros(2, dtype=torch.long)
+    config = FitConfig(steps=3)
+    fitted = fit_frames(body, images, held, confidence, group, list(range(24)), config=config)
+    expected = fit_frames(body, images, zeroed, confidence, group, list(range(24)),
+                          config=config)
+    assert torch.equal(fitted.rot6d, expected.rot6d) and torch.equal(fitted.camera,
+                                                                       expected.camera)
+
+
+def test_initial_parameters_check_the_keypoints_that_count(synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    keypoints, confidence = torch.zeros(1, 24, 2), torch.ones(1, 24)
+    keypoints[0, 3, 1] = math.nan
+    with pytest.raises(ValueError, match=r"^keypoints: expected finite values where the "
+                       r"confidence is > 0"):
+        initial_parameters(body, keypoints, confidence, list(range(24)))
+    confidence[0, 3] = -1.0
+    with pytest.raises(ValueError, match=r"^confidence: expected values in \[0.0, inf\]"):
+        initial_parameters(body, keypoints, confidence, list(range(24)))
