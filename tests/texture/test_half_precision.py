@@ -14,7 +14,7 @@ from kornia.geometry.camera import PinholeCamera
 from texture_scenes import camera, two_spheres
 
 from kornia_tpose.core.check import value_checks
-from kornia_tpose.render.rasterize import screen_vertices_for
+from kornia_tpose.geometry import screen_vertices_for
 from kornia_tpose.texture import (
     TextureMapper,
     UVAtlas,
