@@ -469,89 +469,89 @@ MUTANTS: tuple[Mutant, ...] = (
         "hidden yet, and the depth cull of the second pass is conservative: only the "
         "speed depends on which faces go first",
     ),
-    # ---- training/module.py -----------------------------------------------------------
+    # ---- training/lightning/module.py -------------------------------------------------
     Mutant(
-        "module_spin_camera", _R + "module.py",
+        "module_spin_camera", _R + "lightning/module.py",
         "        camera = WeakPerspectiveCamera.from_vector(pred.camera)\n",
         '        camera = WeakPerspectiveCamera.from_vector(pred.camera, convention="spin")\n',
         MODULE, "the module decodes the regressor's camera in SPIN's convention (issue bug 3)",
     ),
     Mutant(
-        "module_person_mask_inverted", _R + "module.py",
+        "module_person_mask_inverted", _R + "lightning/module.py",
         "                mask = (batch.mask * present + (1 - present))[:, None]\n",
         "                mask = ((1 - batch.mask) * present + (1 - present))[:, None]\n",
         MODULE, "the module inverts the person mask (issue #17 bug 4)",
     ),
     Mutant(
-        "module_missing_mask_hides_all", _R + "module.py",
+        "module_missing_mask_hides_all", _R + "lightning/module.py",
         "                mask = (batch.mask * present + (1 - present))[:, None]\n",
         "                mask = (batch.mask * present)[:, None]\n",
         MODULE, "samples without a person mask get an empty one (no texel visible)",
     ),
     Mutant(
-        "module_keypoint_joints_ignored", _R + "module.py",
+        "module_keypoint_joints_ignored", _R + "lightning/module.py",
         "                joints = joints[:, list(cfg.keypoint_joints)]\n",
         "                joints = joints[:, : len(cfg.keypoint_joints)]\n",
         MODULE, "the module takes the first K joints instead of config.keypoint_joints",
     ),
     Mutant(
-        "module_discriminator_gets_root", _R + "module.py",
+        "module_discriminator_gets_root", _R + "lightning/module.py",
         "            inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)\n",
         "            inputs.fake_scores = self.discriminator(out.rotmats[:, :-1], out.betas)\n",
         MODULE, "the generator term scores the rotations with the root, without the last joint",
     ),
     Mutant(
-        "module_smpl_mask_or", _R + "module.py",
+        "module_smpl_mask_or", _R + "lightning/module.py",
         "            inputs.smpl_mask = batch.has_pose & batch.has_betas\n",
         "            inputs.smpl_mask = batch.has_pose | batch.has_betas\n",
         MODULE, "SMPL term on samples with a pose or betas label (instead of both)",
     ),
     Mutant(
-        "module_joints3d_mask_dropped", _R + "module.py",
+        "module_joints3d_mask_dropped", _R + "lightning/module.py",
         "            inputs.joints3d_mask = batch.has_joints3d\n",
         "            inputs.joints3d_mask = None\n",
         MODULE, "3D joint term on every sample, labelled or not",
     ),
     Mutant(
-        "module_validation_root_ignored", _R + "module.py",
+        "module_validation_root_ignored", _R + "lightning/module.py",
         "mpjpe(joints, gt, root=root, joints=subset)",
         "mpjpe(joints, gt, joints=subset)",
         MODULE, "validation MPJPE without root centring",
     ),
     Mutant(
-        "module_validation_subset_any", _R + "module.py",
+        "module_validation_subset_any", _R + "lightning/module.py",
         "            subset = torch.nonzero((gt[..., 3] > 0).all(0)).flatten().tolist()\n",
         "            subset = torch.nonzero((gt[..., 3] > 0).any(0)).flatten().tolist()\n",
         MODULE, "validation MPJPE on the joints some sample has, not those every sample has",
     ),
     Mutant(
-        "module_mesh_not_root_relative", _R + "module.py",
+        "module_mesh_not_root_relative", _R + "lightning/module.py",
         "            inputs.mesh_vertices = out.vertices - out.joints[:, :1]\n",
         "            inputs.mesh_vertices = out.vertices\n",
         MODULE, "multi-view mesh term on posed meshes not centred on their root joint",
     ),
     Mutant(
-        "module_extrinsics_transposed", _R + "module.py",
+        "module_extrinsics_transposed", _R + "lightning/module.py",
         "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3]\n",
         "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3].transpose(1, 2)\n",
         MODULE, "multi-view mesh term with the views' rotations transposed (camera-to-world)",
     ),
     Mutant(
-        "module_texture_pairs_ignored", _R + "module.py",
+        "module_texture_pairs_ignored", _R + "lightning/module.py",
         "                    pairs=cfg.pairs, penalty=cfg.texture_penalty, "
         "photometric=cfg.photometric\n",
         "                    penalty=cfg.texture_penalty, photometric=cfg.photometric\n",
         MODULE, "the module's texture term ignores config.pairs",
     ),
     Mutant(
-        "module_joints_root_ignored", _R + "module.py",
+        "module_joints_root_ignored", _R + "lightning/module.py",
         '                "joints3d": Joints3dLoss(root=cfg.joints_root),\n',
         '                "joints3d": Joints3dLoss(),\n',
         MODULE, "the module's 3D joint term ignores config.joints_root",
     ),
-    # ---- training/adversarial.py ------------------------------------------------------
+    # ---- training/prior/adversarial.py ------------------------------------------------
     Mutant(
-        "discriminator_step_fakes_as_reals", _R + "adversarial.py",
+        "discriminator_step_fakes_as_reals", _R + "prior/adversarial.py",
         "        disc(sample.rotmats, real_betas), "
         "disc(fake_rotmats.detach(), fake_betas.detach())\n",
         "        disc(fake_rotmats.detach(), fake_betas.detach()), "
@@ -559,69 +559,69 @@ MUTANTS: tuple[Mutant, ...] = (
         TRAINING, "the shared discriminator step passes fakes as reals (issue #17 bug 5)",
     ),
     Mutant(
-        "discriminator_step_no_update", _R + "adversarial.py",
+        "discriminator_step_no_update", _R + "prior/adversarial.py",
         "    loss.backward()\n    optimiser.step()\n",
         "    loss.backward()\n",
         TRAINING, "the discriminator step never steps its optimiser",
     ),
-    # ---- training/sampler.py ----------------------------------------------------------
+    # ---- training/data/sampler.py -----------------------------------------------------
     Mutant(
-        "sampler_sliding_windows", _R + "sampler.py",
+        "sampler_sliding_windows", _R + "data/sampler.py",
         "            for start in range(offset, len(idx) - k + 1, k):\n",
         "            for start in range(offset, len(idx) - k + 1):\n",
         SAMPLER, "sampler windows overlap (a stride of 1 frame instead of k)",
     ),
     Mutant(
-        "sampler_drops_last_window", _R + "sampler.py",
+        "sampler_drops_last_window", _R + "data/sampler.py",
         "            for start in range(offset, len(idx) - k + 1, k):\n",
         "            for start in range(offset, len(idx) - k, k):\n",
         SAMPLER, "sampler drops a group's last full window (off by one)",
     ),
     Mutant(
-        "sampler_frames_not_sorted", _R + "sampler.py",
+        "sampler_frames_not_sorted", _R + "data/sampler.py",
         "            sorted(idx, key=lambda i: frames[i]) for _, idx in sorted(members.items())\n",
         "            sorted(idx) for _, idx in sorted(members.items())\n",
         SAMPLER, "sampler windows follow dataset order, not frame numbers",
     ),
     Mutant(
-        "sampler_len_ignores_drop_last", _R + "sampler.py",
+        "sampler_len_ignores_drop_last", _R + "data/sampler.py",
         "        return full if (self.drop_last or rest == 0) else full + 1\n",
         "        return full if rest == 0 else full + 1\n",
         SAMPLER, "len(sampler) counts the dropped last batch",
     ),
-    # ---- training/fit.py --------------------------------------------------------------
+    # ---- training/fitting/fit.py ------------------------------------------------------
     Mutant(
-        "fit_person_mask_dropped", _R + "fit.py",
+        "fit_person_mask_dropped", _R + "fitting/fit.py",
         "                maps = mapper(blurred, out.vertices, cam, person_mask=person_mask)\n",
         "                maps = mapper(blurred, out.vertices, cam)\n",
         FIT, "fit_frames does not pass the person mask to the mapper",
     ),
     Mutant(
-        "fit_unblurred_between_visibility", _R + "fit.py",
+        "fit_unblurred_between_visibility", _R + "fitting/fit.py",
         "                texture = mapper.sample(blurred, out.vertices, cam)\n",
         "                texture = mapper.sample(images, out.vertices, cam)\n",
         FIT, "fit_frames samples the unblurred images on the steps that reuse the visibility",
     ),
     Mutant(
-        "fit_visibility_never_refreshed", _R + "fit.py",
+        "fit_visibility_never_refreshed", _R + "fitting/fit.py",
         "            if step % max(config.visibility_every, 1) == 0:\n",
         "            if step == 0:\n",
         FIT, "fit_frames computes the visibility once and never refreshes it",
     ),
     Mutant(
-        "fit_keypoint_joints_ignored", _R + "fit.py",
+        "fit_keypoint_joints_ignored", _R + "fitting/fit.py",
         "            joints=out.joints[:, list(keypoint_joints)], camera=cam,\n",
         "            joints=out.joints[:, : len(keypoint_joints)], camera=cam,\n",
         FIT, "fit_frames reprojects the first K joints instead of keypoint_joints",
     ),
     Mutant(
-        "fit_translation_unscaled", _R + "fit.py",
+        "fit_translation_unscaled", _R + "fitting/fit.py",
         "    trans = x_mean - scale[..., None] * p_mean\n",
         "    trans = x_mean - p_mean\n",
         FIT, "initial camera translation ignores the scale",
     ),
     Mutant(
-        "fit_yaw_without_flip", _R + "fit.py",
+        "fit_yaw_without_flip", _R + "fitting/fit.py",
         "    return flip @ axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
         "    return axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
         FIT, "initial orientation without the x-flip (the body upside down)",

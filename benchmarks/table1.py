@@ -1,7 +1,7 @@
 """The paper's training protocol (Table 1) and its multi-view variant (Table 5).
 
 Three runs with the same data, regressor and budget, evaluated on held-out subjects
-over several seeds (see :mod:`kornia_tpose.training.protocol`):
+over several seeds (see :mod:`kornia_tpose.training.lightning.protocol`):
 
 * (a) 2D keypoints + adversarial prior;
 * (b) the same + texture and shape consistency within groups (and, for multi-view
@@ -38,8 +38,8 @@ from pathlib import Path
 import torch
 
 from benchmarks.machine import cpu_name
-from kornia_tpose.training.protocol import PROTOCOL_RUNS, ProtocolConfig, run_protocol
-from kornia_tpose.training.synthetic_data import SyntheticConfig
+from kornia_tpose.training.lightning.protocol import PROTOCOL_RUNS, ProtocolConfig, run_protocol
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig
 
 #: The validation data seeds (the evaluation's are 0, 1000, 2000, ...): every choice
 #: of the protocol was made on data drawn from these, never on the evaluation's.
@@ -152,7 +152,7 @@ def _run_one(name: str, args: argparse.Namespace, loaded) -> dict:
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     torch.set_num_threads(max(1, args.threads))
     if loaded is None:
-        from kornia_tpose.training.demo import load_body
+        from kornia_tpose.training.commands.demo import load_body
 
         loaded = load_body(args.body)[:2]
     body, layout = loaded
@@ -166,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     torch.set_num_threads(max(1, args.threads))
-    from kornia_tpose.training.demo import load_body
+    from kornia_tpose.training.commands.demo import load_body
 
     body, layout, body_name = load_body(args.body)
     names = ("monocular", "multiview") if args.protocol == "both" else (args.protocol,)

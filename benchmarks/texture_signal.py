@@ -1,14 +1,14 @@
 """What the texture term can and cannot see in the demo's per-frame fits (issue #13's diagnostics).
 
 On the demo's held-out clips (the **validation** data seeds, 500, 1500, 2500, ...),
-this fits run (a) of :data:`~kornia_tpose.training.demo.RUNS` (2D keypoints + GAN
+this fits run (a) of :data:`~kornia_tpose.training.commands.demo.RUNS` (2D keypoints + GAN
 prior) and measures, per seed:
 
 1. **Where (a) is wrong.** Its joint error, pelvis-centred in the camera frame, split
    into the image axes ``x, y`` and the depth axis ``z`` (RMS over joints, mm, and
    the share of the squared error along ``z``).
 2. **Depth blindness.** Every limb of every true pose mirrored in depth
-   (:func:`~kornia_tpose.training.depth_ambiguity.flip_bone_depth`): the largest
+   (:func:`~kornia_tpose.training.fitting.depth_ambiguity.flip_bone_depth`): the largest
    change of the texture maps ``A`` over all texels, and the share of texels whose
    visibility ``V`` changes. Under the weak-perspective camera a texel samples the
    image at ``s * (x, y) + t``, so ``A`` does not depend on any vertex's depth and
@@ -23,7 +23,7 @@ prior) and measures, per seed:
    linearly; ``alpha = 0`` is (a), ``1`` the truth): PA-MPJPE, the keypoint term, the
    paper's texture term (L1 over co-visible texels, the demo's settings) and the
    texture reprojection error
-   (:func:`~kornia_tpose.training.depth_ambiguity.texture_reprojection_error`, which
+   (:func:`~kornia_tpose.training.fitting.depth_ambiguity.texture_reprojection_error`, which
    scores all person pixels).
 
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
@@ -57,16 +57,16 @@ from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.metrics.mpjpe import pa_mpjpe
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.training.demo import RUNS, DemoConfig, load_body, multiview_config
-from kornia_tpose.training.depth_ambiguity import (
+from kornia_tpose.training.commands.demo import RUNS, DemoConfig, load_body, multiview_config
+from kornia_tpose.training.fitting.depth_ambiguity import (
     LIMB_BONES,
     consensus_of_others,
     flip_bone_depth,
     texture_reprojection_error,
 )
-from kornia_tpose.training.fit import fit_frames
-from kornia_tpose.training.motion import real_pose_pool
-from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+from kornia_tpose.training.fitting.fit import fit_frames
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
+from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 #: The validation data seeds of the demo (``docs/demo.rst``): nothing is chosen here
 #: from the evaluation seeds 0, 1000, 2000.

@@ -91,7 +91,7 @@ def _weight(text: str) -> float:
 
 def _device(text: str) -> str:
     """An argparse ``type=``: a torch device that exists here (kept as given)."""
-    from kornia_tpose.training.fit_command import parse_device
+    from kornia_tpose.training.commands.fit import parse_device
 
     try:
         parse_device(text)
@@ -308,16 +308,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "convert-smpl":
             return _run_convert(args)
         if args.command == "demo":
-            from kornia_tpose.training import demo
+            from kornia_tpose.training.commands import demo
 
             return demo.run_demo(args)
         if args.command == "train":
-            from kornia_tpose.training import train_command
+            from kornia_tpose.training.commands import train
 
-            return train_command.run_train(args)
-        from kornia_tpose.training import fit_command
+            return train.run_train(args)
+        from kornia_tpose.training.commands import fit
 
-        return fit_command.run_fit(args)
+        return fit.run_fit(args)
     except (ValueError, OSError, ImportError, pickle.UnpicklingError) as error:
         print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
         return 2

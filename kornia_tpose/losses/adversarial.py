@@ -4,7 +4,7 @@ The discriminator network itself is
 :class:`kornia_tpose.models.discriminator.PoseShapeDiscriminator`; the losses here
 take its ``(B, D)`` score tensors (``D = 23 + 1 + 1``: one score per joint, the full
 pose, the shape), one least-squares GAN term per column. The real samples come from
-:class:`kornia_tpose.training.real_poses.RealPoseSampler`.
+:class:`kornia_tpose.training.prior.real_poses.RealPoseSampler`.
 """
 
 from __future__ import annotations

@@ -161,9 +161,9 @@ TERM_NAMES: dict[str, tuple[str, ...]] = {name: term.required for name, term in 
 class LossWeights:
     """The weight of every term of :class:`TexturePoseLoss`, by its name (0: off).
 
-    One type for every consumer: :class:`~kornia_tpose.training.fit.FitConfig`
+    One type for every consumer: :class:`~kornia_tpose.training.fitting.fit.FitConfig`
     (per-frame fitting, the demo and ``kornia-tpose fit``) and
-    :class:`~kornia_tpose.training.module.TexturePoseConfig` (training) both hold one,
+    :class:`~kornia_tpose.training.lightning.module.TexturePoseConfig` (training) both hold one,
     and :class:`TexturePoseLoss` takes one (or a plain mapping with the same names).
     The defaults switch on only the keypoint term.
 

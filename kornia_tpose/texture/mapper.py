@@ -523,7 +523,7 @@ class TextureMapper(nn.Module):
         ``grid_sample(align_corners=False)`` with zero padding, zero off the atlas),
         without the visibility test: no rasterization, no occlusion, so it costs a
         fraction of :meth:`forward`. Use it when a visibility computed earlier is
-        reused (as :func:`~kornia_tpose.training.fit.fit_frames` does between its
+        reused (as :func:`~kornia_tpose.training.fitting.fit.fit_frames` does between its
         visibility refreshes).
 
         Args:

@@ -1,22 +1,41 @@
-"""Training integration: dataset protocol, group-aware sampling, fitting, Lightning, demo.
+"""Training integration: data, synthetic data, the adversarial prior, fitting, Lightning.
 
-:class:`~kornia_tpose.training.module.TexturePoseModule` and its
-:class:`~kornia_tpose.training.module.TexturePoseConfig` need the ``train`` extra
-(pytorch-lightning); they are imported on first access (``kornia_tpose.training.
+The subpackages, one concern each:
+
+* :mod:`~kornia_tpose.training.data`: the sample protocol, data folders, SPIN's files,
+  group-aware batching and a resumable loader;
+* :mod:`~kornia_tpose.training.synthetic`: the synthetic benchmark (motion, clothing,
+  rendering);
+* :mod:`~kornia_tpose.training.prior`: the real-pose pool and the adversarial step,
+  shared by fitting and training;
+* :mod:`~kornia_tpose.training.fitting`: optimisation-based per-frame fitting;
+* :mod:`~kornia_tpose.training.lightning`: the Lightning module, its checkpointed
+  random state and the paper's training protocol;
+* :mod:`~kornia_tpose.training.commands`: ``kornia-tpose fit``, ``train`` and ``demo``.
+
+The names below are re-exported here.
+:class:`~kornia_tpose.training.lightning.module.TexturePoseModule` and its
+:class:`~kornia_tpose.training.lightning.module.TexturePoseConfig` need the ``train``
+extra (pytorch-lightning); they are imported on first access (``kornia_tpose.training.
 TexturePoseModule``), so that the rest of this package works without it.
 """
 
-from kornia_tpose.training.dataset import PoseBatch, PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
-from kornia_tpose.training.loader import ResumableDataLoader
-from kornia_tpose.training.motion import generate_clip, random_poses
-from kornia_tpose.training.real_poses import RealPoseSampler, RealSamples
-from kornia_tpose.training.sampler import GroupBatchSampler
-from kornia_tpose.training.synthetic_data import (
+from kornia_tpose.training.data.dataset import (
+    PoseBatch,
+    PoseSample,
+    SampleListDataset,
+    collate_samples,
+)
+from kornia_tpose.training.data.loader import ResumableDataLoader
+from kornia_tpose.training.data.sampler import GroupBatchSampler
+from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
+from kornia_tpose.training.prior.real_poses import RealPoseSampler, RealSamples
+from kornia_tpose.training.synthetic.benchmark import (
     SyntheticBenchmark,
     SyntheticConfig,
     make_synthetic_benchmark,
 )
+from kornia_tpose.training.synthetic.motion import generate_clip, random_poses
 
 __all__ = [
     "FitConfig",
@@ -44,7 +63,7 @@ _LIGHTNING = ("TexturePoseModule", "TexturePoseConfig")
 
 def __getattr__(name: str) -> object:
     if name in _LIGHTNING:
-        from kornia_tpose.training import module
+        from kornia_tpose.training.lightning import module
 
         return getattr(module, name)
     raise AttributeError(f"module 'kornia_tpose.training' has no attribute {name!r}")

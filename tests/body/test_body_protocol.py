@@ -5,7 +5,7 @@ import torch
 
 from kornia_tpose.body import SMPL, BodyModel, check_body_model
 from kornia_tpose.body.synthetic import synthetic_smpl
-from kornia_tpose.training.fit import fit_frames
+from kornia_tpose.training.fitting.fit import fit_frames
 
 
 def test_the_synthetic_smpl_is_a_body_model():

@@ -10,7 +10,7 @@ from kornia_tpose.losses import (
     lsgan_generator_loss,
 )
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 
 def test_generator_loss_matches_loop(dtype, device):

@@ -20,7 +20,7 @@ from kornia_tpose.losses import (
     smpl_parameter_loss,
     vertex_loss,
 )
-from kornia_tpose.training.module import TexturePoseConfig
+from kornia_tpose.training.lightning.module import TexturePoseConfig
 
 
 def _rand(*shape, seed=0, dtype=torch.float64):

@@ -4,7 +4,7 @@ import pytest
 
 from kornia_tpose.body.synthetic import synthetic_smpl, write_synthetic_model
 from kornia_tpose.texture import load_uv_obj
-from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 
 TINY = SyntheticConfig(
     train_subjects=1, test_subjects=1, clips_per_subject=1, frames_per_clip=3, views=2,

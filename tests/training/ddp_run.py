@@ -19,10 +19,10 @@ import torch
 from kornia_tpose.body.synthetic import synthetic_smpl
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.models import KeypointRegressor
-from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.loader import ResumableDataLoader
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.sampler import GroupBatchSampler
+from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.data.loader import ResumableDataLoader
+from kornia_tpose.training.data.sampler import GroupBatchSampler
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 
 GROUPS, VIEWS, EPOCHS = 7, 3, 2  # 7 groups: one is left over each epoch on 2 ranks
 

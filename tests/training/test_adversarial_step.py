@@ -4,8 +4,8 @@ import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
-from kornia_tpose.training.adversarial import discriminator_step, generator_term
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.adversarial import discriminator_step, generator_term
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 
 def _setup(seed=0):

@@ -3,8 +3,8 @@ import json
 import pytest
 
 from kornia_tpose import cli
-from kornia_tpose.training.demo import QUICK_WARNING
-from kornia_tpose.training.folder import load_folder, write_folder
+from kornia_tpose.training.commands.demo import QUICK_WARNING
+from kornia_tpose.training.data.folder import load_folder, write_folder
 
 
 @pytest.fixture(autouse=True)
@@ -88,7 +88,7 @@ def test_errors(tmp_path, capsys):
 
 
 def test_the_table_warns_when_3d_supervision_is_not_better():
-    from kornia_tpose.training.demo import format_results
+    from kornia_tpose.training.commands.demo import format_results
 
     def runs(c):
         return {"runs": {r: {"label": r, "mpjpe": [v], "pa_mpjpe": [v]}

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from kornia_tpose.texture import UVAtlas
-from kornia_tpose.training.clothing import clothing_texture
+from kornia_tpose.training.synthetic.clothing import clothing_texture
 
 
 @pytest.fixture(scope="module")

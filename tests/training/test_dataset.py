@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from kornia_tpose.core.check import ShapeError
-from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 
 
 def _sample(group=0, frame=0, **kw):

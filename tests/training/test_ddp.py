@@ -70,8 +70,8 @@ def test_lightning_refuses_to_put_its_distributed_sampler_under_the_group_sample
     from pytorch_lightning.trainer.states import RunningStage
     from pytorch_lightning.utilities.data import _update_dataloader
 
-    from kornia_tpose.training.loader import ResumableDataLoader
-    from kornia_tpose.training.sampler import GroupBatchSampler
+    from kornia_tpose.training.data.loader import ResumableDataLoader
+    from kornia_tpose.training.data.sampler import GroupBatchSampler
 
     data = list(range(6))
     sampler = GroupBatchSampler([0, 0, 1, 1, 2, 2], frames_per_group=None)

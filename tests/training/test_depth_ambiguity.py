@@ -8,7 +8,7 @@ from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.texture.atlas import UVAtlas
-from kornia_tpose.training.depth_ambiguity import (
+from kornia_tpose.training.fitting.depth_ambiguity import (
     LIMB_BONES,
     consensus_of_others,
     flip_bone_depth,
@@ -16,9 +16,9 @@ from kornia_tpose.training.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
-from kornia_tpose.training.fit import FitConfig, fit_frames
-from kornia_tpose.training.motion import random_poses
-from kornia_tpose.training.synthetic_data import render_textured
+from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
+from kornia_tpose.training.synthetic.benchmark import render_textured
+from kornia_tpose.training.synthetic.motion import random_poses
 
 
 def _posed(body, count=3, seed=0):

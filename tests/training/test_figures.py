@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from kornia_tpose.training import figures
+from kornia_tpose.training.commands import figures
 
 pytest.importorskip("matplotlib")
 

@@ -9,14 +9,14 @@ from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics import mpjpe
 from kornia_tpose.texture import TextureMapper
-from kornia_tpose.training.fit import (
+from kornia_tpose.training.fitting.fit import (
     FitConfig,
     _fit_scale_translation,
     fit_frames,
     initial_parameters,
 )
-from kornia_tpose.training.motion import random_poses
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
+from kornia_tpose.training.synthetic.motion import random_poses
 
 
 def test_fit_scale_translation_matches_lstsq():

@@ -10,9 +10,9 @@ import torch
 
 from kornia_tpose import cli
 from kornia_tpose.core.check import ValueCheckError, value_checks
-from kornia_tpose.training import fit_command
-from kornia_tpose.training.fit import FitConfig, fit_frames
-from kornia_tpose.training.folder import write_folder
+from kornia_tpose.training.commands import fit as fit_command
+from kornia_tpose.training.data.folder import write_folder
+from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
 
 FAST = ["--body", "synthetic", "--steps", "2", "--size", "16"]
 PREVIOUS = {"parameters.npz": b"previous parameters", "fit.json": b'{"previous": true}\n',

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from kornia_tpose.training.folder import load_folder, write_folder
+from kornia_tpose.training.data.folder import load_folder, write_folder
 
 
 def _write(root, entries, size=(20, 40)):

@@ -10,15 +10,15 @@ import cv2
 import numpy as np
 import pytest
 
-from kornia_tpose.training import image_files
-from kornia_tpose.training.folder import load_folder
-from kornia_tpose.training.image_files import (
+from kornia_tpose.training.data import image_files
+from kornia_tpose.training.data.folder import load_folder
+from kornia_tpose.training.data.image_files import (
     ImageHeader,
     decode_image,
     read_image,
     read_image_header,
 )
-from kornia_tpose.training.spin_data import SpinNpzDataset
+from kornia_tpose.training.data.spin_data import SpinNpzDataset
 
 RNG = np.random.default_rng(0)
 COLOUR = RNG.integers(0, 255, (37, 53, 3), dtype=np.uint8)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.training.motion import MOTIONS, generate_clip, random_poses
+from kornia_tpose.training.synthetic.motion import MOTIONS, generate_clip, random_poses
 
 
 def _g(seed=0):

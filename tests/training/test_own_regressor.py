@@ -15,9 +15,9 @@ from kornia_tpose.losses import LossWeights  # noqa: E402
 from kornia_tpose.models import MeanParameters, NamedOutputs, OutputLayout  # noqa: E402
 from kornia_tpose.models.outputs import RegressorOutputError  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
-from kornia_tpose.training.dataset import SampleListDataset, collate_samples  # noqa: E402
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
-from kornia_tpose.training.sampler import GroupBatchSampler  # noqa: E402
+from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples  # noqa: E402
+from kornia_tpose.training.data.sampler import GroupBatchSampler  # noqa: E402
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
 
 
 class MyNet(nn.Module):

@@ -7,8 +7,8 @@ import pytest
 pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
-from kornia_tpose.training.protocol import ProtocolConfig, gap_closed, run_protocol  # noqa: E402
-from kornia_tpose.training.synthetic_data import SyntheticConfig  # noqa: E402
+from kornia_tpose.training.lightning.protocol import ProtocolConfig, gap_closed, run_protocol  # noqa: E402
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig  # noqa: E402
 
 
 def _tiny(views=1, **kw):

@@ -8,7 +8,7 @@ import torch
 
 from kornia_tpose.core.check import ShapeError, ValueCheckError
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 
 @pytest.mark.parametrize("pose_type", ["axis_angle", "rotmat", "rot6d"])

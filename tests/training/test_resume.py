@@ -11,13 +11,13 @@ pl = pytest.importorskip("pytorch_lightning")
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
 from kornia_tpose.models import PoseRegressor, PoseShapeDiscriminator, SmallConvBackbone  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
-from kornia_tpose.training.dataset import SampleListDataset, collate_samples  # noqa: E402
-from kornia_tpose.training.loader import ResumableDataLoader  # noqa: E402
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
-from kornia_tpose.training.motion import random_poses  # noqa: E402
-from kornia_tpose.training.random_state import random_state, set_random_state  # noqa: E402
-from kornia_tpose.training.real_poses import RealPoseSampler  # noqa: E402
-from kornia_tpose.training.sampler import GroupBatchSampler  # noqa: E402
+from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples  # noqa: E402
+from kornia_tpose.training.data.loader import ResumableDataLoader  # noqa: E402
+from kornia_tpose.training.data.sampler import GroupBatchSampler  # noqa: E402
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
+from kornia_tpose.training.lightning.random_state import random_state, set_random_state  # noqa: E402
+from kornia_tpose.training.prior.real_poses import RealPoseSampler  # noqa: E402
+from kornia_tpose.training.synthetic.motion import random_poses  # noqa: E402
 
 CONFIG = TexturePoseConfig(
     weights=LossWeights(keypoints=1.0, texture=0.5, shape=0.1, adversarial=0.01),

@@ -1,6 +1,6 @@
 import pytest
 
-from kornia_tpose.training.sampler import GroupBatchSampler
+from kornia_tpose.training.data.sampler import GroupBatchSampler
 
 
 def _clips():

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from kornia_tpose.geometry.camera import normalized_to_pixels
-from kornia_tpose.training.dataset import collate_samples
-from kornia_tpose.training.spin_data import (
+from kornia_tpose.training.data.dataset import collate_samples
+from kornia_tpose.training.data.spin_data import (
     SPIN_J24_NAMES,
     SPIN_J24_TO_SMPL,
     SpinNpzDataset,

@@ -5,8 +5,8 @@ import torch
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.training.dataset import PoseSample
-from kornia_tpose.training.synthetic_data import (
+from kornia_tpose.training.data.dataset import PoseSample
+from kornia_tpose.training.synthetic.benchmark import (
     SyntheticConfig,
     make_synthetic_benchmark,
     render_textured,

@@ -78,7 +78,7 @@ def test_devices_ask_lightning_for_ddp(tmp_path, monkeypatch):
     itself is tests/training/test_ddp.py's); one device stays a plain Trainer."""
     import pytorch_lightning as pl
 
-    from kornia_tpose.training import train_command
+    from kornia_tpose.training.commands import train as train_command
 
     seen = {}
 

@@ -8,7 +8,7 @@ from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.texture import TextureMapper
-from kornia_tpose.training.fit import FitConfig, fit_frames, initial_parameters
+from kornia_tpose.training.fitting.fit import FitConfig, fit_frames, initial_parameters
 
 
 def _frames(data):

@@ -25,10 +25,10 @@ from kornia_tpose.geometry.rotations import (  # noqa: E402
 from kornia_tpose.losses.composite import LossWeights  # noqa: E402
 from kornia_tpose.models import PoseShapeDiscriminator  # noqa: E402
 from kornia_tpose.texture import TextureMapper  # noqa: E402
-from kornia_tpose.training.dataset import collate_samples  # noqa: E402
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
-from kornia_tpose.training.motion import random_poses  # noqa: E402
-from kornia_tpose.training.real_poses import RealPoseSampler  # noqa: E402
+from kornia_tpose.training.data.dataset import collate_samples  # noqa: E402
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule  # noqa: E402
+from kornia_tpose.training.prior.real_poses import RealPoseSampler  # noqa: E402
+from kornia_tpose.training.synthetic.motion import random_poses  # noqa: E402
 
 
 def _weights(**on):

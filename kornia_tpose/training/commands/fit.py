@@ -1,7 +1,7 @@
 """``kornia-tpose fit``: fit every image of a data folder, write the parameters.
 
-The fitting is the demo's run (b) (:data:`~kornia_tpose.training.demo.RUNS`) on a data
-folder (:mod:`~kornia_tpose.training.folder`). A failure loses nothing:
+The fitting is the demo's run (b) (:data:`~kornia_tpose.training.commands.demo.RUNS`) on a data
+folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
 
 * the options, the output folder and the whole data folder are checked before any
   fitting;
@@ -33,11 +33,11 @@ from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.io import encode_image
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.training.demo import RUNS, load_body
-from kornia_tpose.training.figures import draw_loss_curves, require_matplotlib
-from kornia_tpose.training.fit import FitConfig, FitResult, fit_frames
-from kornia_tpose.training.folder import FolderData, load_folder
-from kornia_tpose.training.motion import real_pose_pool
+from kornia_tpose.training.commands.demo import RUNS, load_body
+from kornia_tpose.training.commands.figures import draw_loss_curves, require_matplotlib
+from kornia_tpose.training.data.folder import FolderData, load_folder
+from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
+from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = ["parse_device", "run_fit", "write_outputs"]
 

@@ -39,13 +39,13 @@ from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLo
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
-from kornia_tpose.training.adversarial import discriminator_step
-from kornia_tpose.training.depth_ambiguity import (
+from kornia_tpose.training.fitting.depth_ambiguity import (
     consensus_of_others,
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.adversarial import discriminator_step
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = [
     "FitConfig", "FitResult", "fit_frames", "initial_parameters",
@@ -79,7 +79,7 @@ class FitConfig:
             estimate before fitting starts.
         real_batch: real samples per discriminator step.
         depth_search: at step ``depth_search_step``, search the depth flips of the
-            limbs (:func:`~kornia_tpose.training.depth_ambiguity.resolve_depth_ambiguities`)
+            limbs (:func:`~kornia_tpose.training.fitting.depth_ambiguity.resolve_depth_ambiguities`)
             that lower the run's own objective per frame: the weighted keypoint,
             adversarial, 3D-joint and mesh terms and, for the texture weight, the
             texture reprojection error (which needs ``face_uv``); the optimiser's

@@ -4,11 +4,11 @@ Data, one of:
 
 * the synthetic benchmark (default): its training subjects, validated on its
   held-out ones (``--views N --grouping instant`` for calibrated multi-view groups);
-* ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.folder`);
+* ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.data.folder`);
 * ``--npz FILE --image-root DIR``: SPIN's preprocessed annotations
-  (:mod:`~kornia_tpose.training.spin_data`), with ``--val-npz`` for validation.
+  (:mod:`~kornia_tpose.training.data.spin_data`), with ``--val-npz`` for validation.
 
-The model is :class:`~kornia_tpose.training.module.TexturePoseModule` around a
+The model is :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` around a
 :class:`~kornia_tpose.models.KeypointRegressor` (``--regressor keypoints``, the
 default) or an image :class:`~kornia_tpose.models.PoseRegressor`
 (``--regressor image``), with the loss weights of the options. Lightning's
@@ -37,20 +37,20 @@ from kornia_tpose.models import (
 )
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.training.dataset import PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.demo import load_body
-from kornia_tpose.training.fit_command import parse_device
-from kornia_tpose.training.loader import ResumableDataLoader
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.motion import real_pose_pool
-from kornia_tpose.training.protocol import make_regressor
-from kornia_tpose.training.sampler import GroupBatchSampler
+from kornia_tpose.training.commands.demo import load_body
+from kornia_tpose.training.commands.fit import parse_device
+from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.data.loader import ResumableDataLoader
+from kornia_tpose.training.data.sampler import GroupBatchSampler
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.lightning.protocol import make_regressor
+from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = ["run_train"]
 
 
 def _synthetic(args, body, layout):
-    from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+    from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 
     if args.grouping == "instant" and args.views < 2:
         raise ValueError("--grouping instant: needs --views >= 2")
@@ -66,7 +66,7 @@ def _synthetic(args, body, layout):
 
 
 def _folder(args):
-    from kornia_tpose.training.folder import load_folder
+    from kornia_tpose.training.data.folder import load_folder
 
     data = load_folder(args.data, args.image_size, num_joints=24)
     samples = []
@@ -82,7 +82,7 @@ def _folder(args):
 
 
 def _spin(args):
-    from kornia_tpose.training.spin_data import SpinNpzDataset
+    from kornia_tpose.training.data.spin_data import SpinNpzDataset
 
     if not args.image_root:
         raise ValueError("--npz: needs --image-root, the folder imgname is relative to")

@@ -19,7 +19,7 @@ This module provides the two pieces of a discrete search over those flips:
   by the image, not by the pose, so a pose cannot lower the error by hiding a limb.
 
 :func:`resolve_depth_ambiguities` searches greedily, bone by bone, for the flips that
-lower a per-frame objective; :func:`~kornia_tpose.training.fit.fit_frames` runs it
+lower a per-frame objective; :func:`~kornia_tpose.training.fitting.fit.fit_frames` runs it
 with each run's own objective (keypoints and prior for (a), plus the texture score
 for (b), plus the 3D joints for (c)), so every run gets the same search.
 """

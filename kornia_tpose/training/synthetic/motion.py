@@ -197,9 +197,9 @@ def real_pose_pool(num_betas: int, count: int = 2000, seed: int = 0,
     shares its draws with the data of the same seed).
 
     Returns:
-        A :class:`~kornia_tpose.training.real_poses.RealPoseSampler`.
+        A :class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`.
     """
-    from kornia_tpose.training.real_poses import RealPoseSampler
+    from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
     generator = torch.Generator().manual_seed(10_000 + seed)
     poses = random_poses(count, generator)

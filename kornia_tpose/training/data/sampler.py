@@ -141,7 +141,7 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     def set_epoch(self, epoch: int) -> None:
         """Choose the epoch, hence the shuffling (call it before each epoch).
 
-        :class:`~kornia_tpose.training.module.TexturePoseModule` calls it at the
+        :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` calls it at the
         start of every training epoch; Lightning itself calls ``set_epoch`` on
         samplers only, not on batch samplers, so another LightningModule or a
         hand-written loop must call it (without, every epoch has epoch 0's order).
@@ -168,7 +168,7 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         out; after a complete epoch the state is the start of the next one. A
         :class:`~torch.utils.data.DataLoader` with worker processes draws batches
         ahead of the training: use
-        :class:`~kornia_tpose.training.loader.ResumableDataLoader`, whose state
+        :class:`~kornia_tpose.training.data.loader.ResumableDataLoader`, whose state
         counts the batches it delivered.
         """
         epoch, batches = self._position

@@ -7,7 +7,7 @@ middle of an epoch trains on other batches than an uninterrupted one.
 :class:`ResumableDataLoader` has the ``state_dict`` / ``load_state_dict`` pair that
 Lightning saves in its checkpoints and restores before it iterates again: the epoch
 and the number of batches it delivered, handed to its
-:class:`~kornia_tpose.training.sampler.GroupBatchSampler`.
+:class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from kornia_tpose.training.sampler import GroupBatchSampler
+from kornia_tpose.training.data.sampler import GroupBatchSampler
 
 __all__ = ["ResumableDataLoader"]
 

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.losses.adversarial import lsgan_discriminator_loss, lsgan_generator_loss
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = ["generator_term", "discriminator_step"]
 

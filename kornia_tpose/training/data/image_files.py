@@ -4,8 +4,8 @@ A file of a few hundred bytes can declare an image of 100000 x 100000 pixels, an
 few megabytes of compressed zeros can decode to gigabytes (a decompression bomb):
 OpenCV allocates the whole image before it reads a pixel, and its own limit (2**30
 pixels, 3 GiB in colour) is far above what a data set needs. So the readers of the
-data folder (:func:`~kornia_tpose.training.folder.load_folder`) and of SPIN's
-``.npz`` files (:class:`~kornia_tpose.training.spin_data.SpinDataset`) read the width,
+data folder (:func:`~kornia_tpose.training.data.folder.load_folder`) and of SPIN's
+``.npz`` files (:class:`~kornia_tpose.training.data.spin_data.SpinDataset`) read the width,
 height, channels and bits per sample from the file's header first
 (:func:`read_image_header`) and refuse, naming the file, an image whose decoded size
 ``width * height * max(channels, 3) * bytes per sample`` exceeds
@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 #: The largest decoded image accepted, in bytes (256 MiB: a 9000 x 9000 colour image).
-#: Read at every call; raise it (``kornia_tpose.training.image_files.MAX_IMAGE_BYTES =
+#: Read at every call; raise it (``kornia_tpose.training.data.image_files.MAX_IMAGE_BYTES =
 #: 2**30``) for larger images.
 MAX_IMAGE_BYTES = 2**28
 
@@ -288,7 +288,7 @@ def _checked_header(raw: bytes, source: str, max_bytes: int | None) -> ImageHead
             f"{source}: the {header.format.upper()} header declares {header.width} x "
             f"{header.height} pixels, {header.channels} channel(s) of {header.bits} bits: "
             f"{header.decoded_bytes} bytes decoded, more than the {limit} allowed "
-            f"(kornia_tpose.training.image_files.MAX_IMAGE_BYTES); not decoded"
+            f"(kornia_tpose.training.data.image_files.MAX_IMAGE_BYTES); not decoded"
         )
     return header
 

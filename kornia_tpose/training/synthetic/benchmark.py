@@ -1,13 +1,13 @@
 """The synthetic benchmark: textured people in motion, rendered with the project's rasterizer.
 
 No real dataset can be downloaded, so the project generates one. Each subject has
-its own shape and clothing texture (:func:`~kornia_tpose.training.clothing.clothing_texture`)
-and performs short clips of procedural motion
-(:mod:`~kornia_tpose.training.motion`), turning as it goes; each frame is seen by
-``views`` calibrated weak-perspective cameras placed around it. Every image comes with
-2D keypoints (noisy, optionally dropped), 3D ground truth, a person mask and group ids
-(the clip for monocular use, the instant for multi-view use). Background clutter,
-lighting changes between frames and occluders are options.
+its own shape and clothing texture
+(:func:`~kornia_tpose.training.synthetic.clothing.clothing_texture`) and performs short
+clips of procedural motion (:mod:`~kornia_tpose.training.synthetic.motion`), turning as
+it goes; each frame is seen by ``views`` calibrated weak-perspective cameras placed
+around it. Every image comes with 2D keypoints (noisy, optionally dropped), 3D ground
+truth, a person mask and group ids (the clip for monocular use, the instant for
+multi-view use). Background clutter, lighting changes between frames and occluders are options.
 
 The result is deterministic by the configuration (seed included) and cached on disk
 (``~/.cache/kornia_tpose/synthetic/<hash>.pt``, or ``$KORNIA_TPOSE_CACHE``).
@@ -32,9 +32,9 @@ from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import UVLayout
-from kornia_tpose.training.clothing import clothing_texture
-from kornia_tpose.training.dataset import PoseSample
-from kornia_tpose.training.motion import generate_clip
+from kornia_tpose.training.data.dataset import PoseSample
+from kornia_tpose.training.synthetic.clothing import clothing_texture
+from kornia_tpose.training.synthetic.motion import generate_clip
 
 __all__ = [
     "SyntheticConfig",

@@ -15,7 +15,7 @@ as one ``.npz`` with, per image ``i``:
   folder as SPIN's datasets store them, with the frames in file order).
 
 :class:`SpinNpzDataset` crops each box (an affine warp with OpenCV), resizes it to a
-square of ``image_size`` and yields :class:`~kornia_tpose.training.dataset.PoseSample`
+square of ``image_size`` and yields :class:`~kornia_tpose.training.data.dataset.PoseSample`
 objects whose keypoints are in **SMPL's 24-joint order** (normalised crop
 coordinates): SPIN's keypoints of joints that SMPL has (ankles, knees, hips,
 wrists, elbows, shoulders, neck, pelvis; :data:`SPIN_J24_TO_SMPL`) are moved to their
@@ -36,8 +36,8 @@ import numpy as np
 import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.training.dataset import PoseSample
-from kornia_tpose.training.image_files import decode_image
+from kornia_tpose.training.data.dataset import PoseSample
+from kornia_tpose.training.data.image_files import decode_image
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -138,7 +138,7 @@ class SpinNpzDataset(torch.utils.data.Dataset):
 
     Attributes:
         groups: the group id of every image (what
-            :class:`~kornia_tpose.training.sampler.GroupBatchSampler` needs).
+            :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler` needs).
         frames: the order of every image within its group.
     """
 

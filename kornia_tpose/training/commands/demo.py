@@ -1,8 +1,8 @@
 """``kornia-tpose demo`` and ``kornia-tpose fit``: the paper's Table 1 ablation, offline.
 
 The demo renders held-out synthetic subjects performing short clips (monocular
-video, the person turning; :mod:`~kornia_tpose.training.synthetic_data`) and fits
-per-frame body parameters (:func:`~kornia_tpose.training.fit.fit_frames`) three
+video, the person turning; :mod:`~kornia_tpose.training.synthetic.benchmark`) and fits
+per-frame body parameters (:func:`~kornia_tpose.training.fitting.fit.fit_frames`) three
 ways, with the same body model, data, initialisation and step budget:
 
 * (a) 2D keypoints + adversarial prior (a discriminator learning from an
@@ -37,21 +37,21 @@ from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
-from kornia_tpose.training.figures import (
+from kornia_tpose.training.commands.figures import (
     draw_loss_curves,
     figure_to_image,
     overlays_figure,
     require_matplotlib,
     texture_maps_figure,
 )
-from kornia_tpose.training.fit import FitConfig, fit_frames
-from kornia_tpose.training.folder import load_folder
-from kornia_tpose.training.motion import real_pose_pool
-from kornia_tpose.training.synthetic_data import (
+from kornia_tpose.training.data.folder import load_folder
+from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
+from kornia_tpose.training.synthetic.benchmark import (
     SyntheticConfig,
     default_cache_dir,
     make_synthetic_benchmark,
 )
+from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = [
     "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "QUICK_WARNING", "RUNS", "DemoConfig",

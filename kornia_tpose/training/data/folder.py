@@ -26,7 +26,7 @@ returning anything, and every message names the file, the entry index and the fi
   link leading out of it, checked on the resolved paths) to an image OpenCV decodes,
   in a format whose header gives its size (PNG, JPEG, BMP, WebP, TIFF, Netpbm), that
   size checked, for every entry, before any image is decoded
-  (:mod:`kornia_tpose.training.image_files`: a crafted header declaring 100000 x 100000
+  (:mod:`kornia_tpose.training.data.image_files`: a crafted header declaring 100000 x 100000
   pixels is refused, naming the file);
 * ``group`` and ``frame`` (optional, 0 when left out) are integers (``2.0`` is taken,
   ``0.7`` and ``true`` are refused);
@@ -51,7 +51,7 @@ import numpy as np
 import torch
 
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
-from kornia_tpose.training.image_files import check_image_file, decode_image
+from kornia_tpose.training.data.image_files import check_image_file, decode_image
 
 __all__ = ["FolderData", "load_folder", "write_folder"]
 

@@ -10,8 +10,8 @@ model and budget and evaluates it on held-out people:
 * **(c)** 3D supervision (every training sample's 3D joints), the reference.
 
 :func:`run_protocol` does that with
-:class:`~kornia_tpose.training.module.TexturePoseModule` and Lightning's ``Trainer``
-on :func:`~kornia_tpose.training.synthetic_data.make_synthetic_benchmark` data:
+:class:`~kornia_tpose.training.lightning.module.TexturePoseModule` and Lightning's ``Trainer``
+on :func:`~kornia_tpose.training.synthetic.benchmark.make_synthetic_benchmark` data:
 training subjects for training, other subjects (other shapes, clothes and motions)
 for the evaluation. The regressor is a
 :class:`~kornia_tpose.models.KeypointRegressor` (a keypoint lifter on HMR's iterative
@@ -43,11 +43,11 @@ from kornia_tpose.models import (
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout
-from kornia_tpose.training.dataset import SampleListDataset, collate_samples
-from kornia_tpose.training.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.motion import real_pose_pool
-from kornia_tpose.training.sampler import GroupBatchSampler
-from kornia_tpose.training.synthetic_data import SyntheticConfig, make_synthetic_benchmark
+from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
+from kornia_tpose.training.data.sampler import GroupBatchSampler
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
+from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = ["PROTOCOL_RUNS", "ProtocolConfig", "gap_closed", "make_regressor", "run_protocol"]
 

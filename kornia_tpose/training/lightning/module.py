@@ -1,6 +1,6 @@
 """A Lightning module that trains any pose regressor with the TexturePose losses.
 
-Per batch of :class:`~kornia_tpose.training.dataset.PoseBatch` (built with the
+Per batch of :class:`~kornia_tpose.training.data.dataset.PoseBatch` (built with the
 group-aware sampler so that the frames of a clip or the views of an instant share
 the batch): regressor forward, body model, weak-perspective camera, then the terms
 whose inputs the batch has (paper §3.3-3.5): keypoints, texture / shape / mesh
@@ -18,7 +18,7 @@ Checkpoints hold neither the body model (with a real SMPL it is a licensed file)
 anything else the constructor is given again when loading; they do hold the random
 state of every process, so that ``trainer.fit(..., ckpt_path=...)`` goes on as the
 uninterrupted run would have (with a
-:class:`~kornia_tpose.training.loader.ResumableDataLoader` for the data's position).
+:class:`~kornia_tpose.training.data.loader.ResumableDataLoader` for the data's position).
 """
 
 from __future__ import annotations
@@ -47,14 +47,14 @@ from kornia_tpose.models.outputs import (
     OutputLayout,
     read_regressor_output,
 )
-from kornia_tpose.training.adversarial import discriminator_step
-from kornia_tpose.training.dataset import PoseBatch
-from kornia_tpose.training.random_state import (
+from kornia_tpose.training.data.dataset import PoseBatch
+from kornia_tpose.training.lightning.random_state import (
     gather_random_states,
     random_state,
     set_random_state,
 )
-from kornia_tpose.training.real_poses import RealPoseSampler
+from kornia_tpose.training.prior.adversarial import discriminator_step
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 
@@ -88,7 +88,7 @@ class TexturePoseConfig:
         joints_root: root joint(s) the 3D joint loss and MPJPE centre on, indices
             into the body's joints: by default ``0``, the pelvis of the SMPL-24 order
             (:data:`~kornia_tpose.body.joints.SMPL_ROOT`).
-        regressor_inputs: the :class:`~kornia_tpose.training.dataset.PoseBatch` fields
+        regressor_inputs: the :class:`~kornia_tpose.training.data.dataset.PoseBatch` fields
             passed, in order, to the regressor: ``("images",)`` for an image
             regressor (HMR, :class:`~kornia_tpose.models.PoseRegressor`),
             ``("keypoints", "keypoint_confidence")`` for a keypoint lifter
@@ -425,7 +425,7 @@ class TexturePoseModule(pl.LightningModule):
         """Give the training batch samplers the epoch (``set_epoch``), for their shuffle.
 
         Lightning calls ``set_epoch`` on a data loader's sampler but not on its batch
-        sampler, such as :class:`~kornia_tpose.training.sampler.GroupBatchSampler`.
+        sampler, such as :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`.
         """
         loaders = self.trainer.train_dataloader
         if isinstance(loaders, dict):
