@@ -33,18 +33,23 @@ class Lighting:
         ``direction`` points from the surface **towards** the light, in the camera frame
         (OpenCV: x right, y down, z forward); the default ``(0, 0, -1)`` is a light at
         the camera. ``n`` is the unit outward normal (faces counter-clockwise seen from
-        outside), interpolated from area-weighted vertex normals; surfaces turned away
-        from the light get the ambient term only.
+        outside): interpolated from area-weighted vertex normals (smooth shading), or
+        each face's own normal when ``flat``; surfaces turned away from the light get
+        the ambient term only.
 
     Attributes:
         ambient: the ambient term.
         diffuse: the weight of the directional term.
-        direction: ``(3,)`` direction to the light (normalised internally).
+        direction: ``(3,)`` direction to the light, or ``(B, 3)`` one per image
+            (a tensor); normalised internally.
+        flat: shade each face with its own normal (faceted) instead of the
+            interpolated vertex normals.
     """
 
     ambient: float = 0.35
     diffuse: float = 0.65
-    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    direction: tuple[float, float, float] | torch.Tensor = (0.0, 0.0, -1.0)
+    flat: bool = False
 
 
 @dataclass
@@ -111,20 +116,37 @@ def interpolate_face_attributes(
     return values.view(batch, height, width, dims["C"])
 
 
+def _light_directions(lighting: Lighting, batch: int, like: torch.Tensor) -> torch.Tensor:
+    """The unit light directions as ``(1 or B, 3)``, in the dtype and on the device of ``like``."""
+    light = torch.as_tensor(lighting.direction, dtype=like.dtype, device=like.device)
+    dims = check_shape(light, ["A", 3] if light.ndim == 2 else [3], "lighting.direction")
+    if dims.get("A", 1) not in (1, batch):
+        raise ValueError(
+            f"lighting.direction: expected (3,) or one direction per image (1 or {batch}, 3), "
+            f"got {tuple(light.shape)}"
+        )
+    return F.normalize(light, dim=-1).reshape(-1, 3)
+
+
 def _shading(
     vertices: torch.Tensor, faces: torch.Tensor, camera: Camera, lighting: Lighting, fragments
 ) -> torch.Tensor:
     points = camera.camera_frame(vertices)
+    batch, height, width = fragments.pix_to_face.shape
+    light = _light_directions(lighting, batch, points)
     tri = points[:, faces]  # (B, F, 3, 3)
     face_normals = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
-    vertex_normals = torch.zeros_like(points).index_add_(
-        1, faces.reshape(-1), face_normals.repeat_interleave(3, dim=1)
-    )
-    corner_normals = vertex_normals[:, faces]
-    normals = F.normalize(interpolate_face_attributes(fragments, corner_normals), dim=-1)
-    light = F.normalize(torch.tensor(lighting.direction, dtype=points.dtype,
-                                     device=points.device), dim=0)
-    cosine = (normals * light).sum(-1).clamp(min=0.0)
+    if lighting.flat:
+        face_cosine = (F.normalize(face_normals, dim=-1) * light[:, None]).sum(-1).clamp(min=0.0)
+        index = fragments.pix_to_face.clamp(min=0).reshape(batch, -1)
+        cosine = torch.gather(face_cosine, 1, index).reshape(batch, height, width)
+    else:
+        vertex_normals = torch.zeros_like(points).index_add_(
+            1, faces.reshape(-1), face_normals.repeat_interleave(3, dim=1)
+        )
+        corner_normals = vertex_normals[:, faces]
+        normals = F.normalize(interpolate_face_attributes(fragments, corner_normals), dim=-1)
+        cosine = (normals * light[:, None, None]).sum(-1).clamp(min=0.0)
     return (lighting.ambient + lighting.diffuse * cosine)[:, None]
 
 

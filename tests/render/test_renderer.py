@@ -138,6 +138,56 @@ def test_lambertian_shading_follows_the_cosine(device):
     torch.testing.assert_close(back.image, torch.full_like(back.image, 0.2))
 
 
+def _folded_quad(device):
+    """The quad folded along its diagonal: two faces at different angles to the camera."""
+    verts, faces, cam = quad(torch.float64, device)
+    verts = verts.clone()
+    verts[0, 1, 2] = 0.8  # the top-right corner moves away: face (0, 2, 1) tilts
+    return verts, faces, cam
+
+
+def test_flat_shading_gives_each_face_its_own_cosine(device):
+    verts, faces, cam = _folded_quad(device)
+    direction = (0.2, -0.3, -1.0)
+    lighting = Lighting(ambient=0.25, diffuse=0.75, direction=direction, flat=True)
+    white = torch.ones(2, 3, dtype=torch.float64, device=device)
+    out = render_mesh(verts, faces, cam, (16, 16), face_colors=white, lighting=lighting)
+    corners = verts[0].cpu().numpy()[np.array(QUAD_FACES)]  # (F, 3, 3)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    light = np.array(direction) / np.linalg.norm(direction)
+    expected = 0.25 + 0.75 * np.clip(normals @ light, 0.0, None)  # (F,)
+    face = out.fragments.pix_to_face[0].cpu().numpy()
+    shade = out.image[0, 0].cpu().numpy()
+    assert set(np.unique(face)) == {0, 1}
+    for f in (0, 1):
+        np.testing.assert_allclose(shade[face == f], expected[f], rtol=0, atol=1e-12)
+    smooth = render_mesh(verts, faces, cam, (16, 16), face_colors=white,
+                         lighting=Lighting(0.25, 0.75, direction))
+    assert len(torch.unique(smooth.image[0, 0])) > 2  # interpolated normals: a gradient
+
+
+def test_one_light_direction_per_image_matches_separate_renders(device):
+    verts, faces, cam = _folded_quad(device)
+    white = torch.ones(2, 3, dtype=torch.float64, device=device)
+    directions = torch.tensor([[0.3, 0.0, -1.0], [-0.2, 0.5, -1.0]], dtype=torch.float64)
+    both = WeakPerspectiveCamera(cam.scale.repeat(2), cam.translation.repeat(2, 1))
+    for flat in (False, True):
+        out = render_mesh(verts.repeat(2, 1, 1), faces, both, (8, 8), face_colors=white,
+                          lighting=Lighting(direction=directions, flat=flat))
+        for i in range(2):
+            one = render_mesh(verts, faces, cam, (8, 8), face_colors=white,
+                              lighting=Lighting(direction=tuple(directions[i].tolist()),
+                                                flat=flat))
+            torch.testing.assert_close(out.image[i:i + 1], one.image, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="lighting.direction"):
+        render_mesh(verts.repeat(2, 1, 1), faces, both, (8, 8), face_colors=white,
+                    lighting=Lighting(direction=directions.repeat(2, 1)))
+    with pytest.raises(ShapeError, match="lighting.direction"):
+        render_mesh(verts, faces, cam, (8, 8), face_colors=white,
+                    lighting=Lighting(direction=torch.ones(2)))
+
+
 def test_colour_gradients_float64():
     verts, faces, cam = quad()
     colours = torch.rand(1, 4, 2, dtype=torch.float64, requires_grad=True)

@@ -6,6 +6,7 @@ import torch
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.losses.composite import LossWeights
+from kornia_tpose.render.renderer import render_mesh
 from kornia_tpose.texture import TextureMapper
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.training.fitting.depth_ambiguity import (
@@ -17,7 +18,6 @@ from kornia_tpose.training.fitting.depth_ambiguity import (
     texture_reprojection_error,
 )
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
-from kornia_tpose.training.synthetic.benchmark import render_textured
 from kornia_tpose.training.synthetic.motion import random_poses
 
 
@@ -120,10 +120,10 @@ def rendered(synthetic_body_and_layout):
     texture = torch.nn.functional.interpolate(texture, size=64, mode="nearest").repeat(2, 1, 1, 1)
     uv = torch.from_numpy(layout.uv).float()
     uv_faces = torch.from_numpy(layout.uv_faces)
-    images, masks = render_textured(vertices, body.faces, uv, uv_faces, texture, camera, 64,
-                                    ambient=1.0)
+    out = render_mesh(vertices, body.faces, camera, (64, 64), texture=texture, uv=uv,
+                      uv_faces=uv_faces)
     face_uv = uv[uv_faces]
-    return body, vertices, camera, images, masks[:, None].float(), face_uv, texture
+    return body, vertices, camera, out.image, out.mask, face_uv, texture
 
 
 def test_reprojection_error_is_lowest_at_the_rendering_pose(rendered):

@@ -5,12 +5,9 @@ import torch
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.render.renderer import Lighting, render_mesh
 from kornia_tpose.training.data.dataset import PoseSample
-from kornia_tpose.training.synthetic.benchmark import (
-    SyntheticConfig,
-    make_synthetic_benchmark,
-    render_textured,
-)
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 
 
 def test_shapes_and_splits(tiny_benchmark, tiny_config):
@@ -88,7 +85,7 @@ def test_groups_and_samples(tiny_benchmark):
         d.groups("person")
 
 
-def test_convention_render_textured_uv_origin():
+def test_convention_benchmark_rendering_uv_origin():
     # a square facing the camera covering the image, UV = identity map
     verts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0],
                            [-1.0, 1.0, 0.0]]])
@@ -98,8 +95,11 @@ def test_convention_render_textured_uv_origin():
     texture = torch.zeros(1, 3, 8, 8)
     texture[:, 0, :4] = 1.0  # top half of the texture image (v > 0.5) is red
     cam = WeakPerspectiveCamera.from_vector(torch.tensor([[1.0, 0.0, 0.0]]))
-    light = torch.tensor([[0.0, 0.0, -1.0]])
-    image, mask = render_textured(verts, faces, uv, faces, texture, cam, 16, light)
+    # the benchmark's shading: flat, one light direction per image
+    lighting = Lighting(0.45, 0.55, torch.tensor([[0.0, 0.0, -1.0]]), flat=True)
+    out = render_mesh(verts, faces, cam, (16, 16), texture=texture, uv=uv, uv_faces=faces,
+                      lighting=lighting)
+    image, mask = out.image, out.mask
     assert mask.all()
     assert (image[0, 0, :7] > 0.99).all() and (image[0, 0, 9:] < 0.01).all()
     assert (image[0, 1:] < 0.01).all()

@@ -1,4 +1,4 @@
-"""The synthetic benchmark: textured people in motion, rendered with the project's rasterizer.
+"""The synthetic benchmark: textured people in motion, rendered with the project's renderer.
 
 No real dataset can be downloaded, so the project generates one. Each subject has
 its own shape and clothing texture
@@ -7,7 +7,9 @@ clips of procedural motion (:mod:`~kornia_tpose.training.synthetic.motion`), tur
 it goes; each frame is seen by ``views`` calibrated weak-perspective cameras placed
 around it. Every image comes with 2D keypoints (noisy, optionally dropped), 3D ground
 truth, a person mask and group ids (the clip for monocular use, the instant for
-multi-view use). Background clutter, lighting changes between frames and occluders are options.
+multi-view use). The images are :func:`~kornia_tpose.render.renderer.render_mesh`'s,
+with flat Lambert shading. Background clutter, lighting changes between frames and
+occluders are options.
 
 The result is deterministic by the configuration (seed included) and cached on disk
 (``~/.cache/kornia_tpose/synthetic/<hash>.pt``, or ``$KORNIA_TPOSE_CACHE``).
@@ -29,7 +31,7 @@ from torch import nn
 from kornia_tpose.core.check import check_choice
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis_angle
-from kornia_tpose.render.rasterize import rasterize
+from kornia_tpose.render.renderer import Lighting, render_mesh
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import UVLayout
 from kornia_tpose.training.data.dataset import PoseSample
@@ -40,7 +42,6 @@ __all__ = [
     "SyntheticConfig",
     "SyntheticBenchmark",
     "make_synthetic_benchmark",
-    "render_textured",
     "default_cache_dir",
 ]
 
@@ -59,8 +60,8 @@ class SyntheticConfig:
         texture_resolution: side of each subject's texture map.
         background: ``"plain"`` (one colour per clip) or ``"clutter"`` (coloured
             rectangles on a gradient).
-        ambient: the ambient share of the Lambert shading (1 is flat, constant
-            appearance; lower makes a surface point's shade change as the person turns).
+        ambient: the ambient share of the (flat, per-face) Lambert shading (1 is a
+            constant appearance; lower makes a surface point's shade change as the person turns).
         lighting_change: largest relative change of the light's intensity between
             frames (0 keeps it constant within a clip).
         occluders: probability that an image gets an occluding rectangle (removed
@@ -200,58 +201,6 @@ def default_cache_dir() -> Path:
     return base / "synthetic"
 
 
-def render_textured(
-    vertices: torch.Tensor,
-    faces: torch.Tensor,
-    uv: torch.Tensor,
-    uv_faces: torch.Tensor,
-    texture: torch.Tensor,
-    camera: WeakPerspectiveCamera,
-    image_size: int,
-    light: torch.Tensor | None = None,
-    ambient: float = 0.45,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Render textured, Lambert-shaded meshes; returns ``images (B, 3, S, S)``, ``masks (B, S, S)``.
-
-    Args:
-        vertices: ``(B, N, 3)`` vertices in the camera frame.
-        faces: ``(F, 3)`` int64 faces (counter-clockwise from outside).
-        uv: ``(T, 2)`` texture coordinates; ``uv_faces`` ``(F, 3)`` indexes them.
-        uv_faces: see ``uv``.
-        texture: ``(B, 3, R, R)`` texture maps.
-        camera: the weak-perspective cameras of the images.
-        image_size: ``S``.
-        light: ``(B, 3)`` direction towards the light in the camera frame (unit);
-            ``(0, 0, -1)`` (from the camera) when ``None``.
-        ambient: the ambient share of the shading.
-
-    Convention:
-        UV origin bottom-left, ``v`` up; texture row 0 is ``v = 1`` (conventions
-        page). Pixels are sampled at their centres by
-        :func:`~kornia_tpose.render.rasterize.rasterize`.
-    """
-    batch, size = vertices.shape[0], (image_size, image_size)
-    screen = camera.to_screen(vertices, size)
-    fragments = rasterize(screen, faces, size)
-    face = fragments.pix_to_face.clamp_min(0)
-    covered = fragments.pix_to_face >= 0
-    corner_uv = uv[uv_faces[face]]  # (B, H, W, 3, 2)
-    pixel_uv = (fragments.bary[..., None] * corner_uv).sum(-2)
-    grid = torch.stack([2 * pixel_uv[..., 0] - 1, 1 - 2 * pixel_uv[..., 1]], -1)
-    colour = F.grid_sample(texture, grid.to(texture.dtype), mode="bilinear",
-                           padding_mode="border", align_corners=False)
-    tri = vertices[:, faces]  # (B, F, 3, 3)
-    normal = F.normalize(torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0],
-                                            tri[:, :, 2] - tri[:, :, 0]), dim=-1)
-    if light is None:
-        light = vertices.new_tensor([0.0, 0.0, -1.0]).expand(batch, 3)
-    lambert = (normal * light[:, None]).sum(-1).clamp_min(0)  # (B, F)
-    shade = torch.gather(lambert, 1, face.reshape(batch, -1)).reshape(batch, *size)
-    shade = ambient + (1 - ambient) * shade
-    image = colour * shade[:, None] * covered[:, None]
-    return image, covered.to(image.dtype)
-
-
 def _flush(x: torch.Tensor) -> torch.Tensor:
     return torch.where(x.abs() < 1e-9, torch.zeros_like(x), x)
 
@@ -350,8 +299,8 @@ def _generate(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> dic
         for clip_index in range(c.clips_per_subject):
             clip = generate_clip(c.frames_per_clip, g, turn=c.turn)
             background = _background(g, c.background, size * supersample)
-            light = F.normalize(torch.tensor([0.0, 0.0, -1.0]) + 0.6 * torch.randn(3, generator=g),
-                                dim=0)
+            # towards the light, about the camera's direction; render_mesh normalises it
+            light = torch.tensor([0.0, 0.0, -1.0]) + 0.6 * torch.randn(3, generator=g)
             jitter = 0.1 * (torch.rand(2, generator=g) - 0.5)
             for view in range(c.views):
                 yaw = 2 * math.pi * view / c.views
@@ -368,10 +317,12 @@ def _generate(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> dic
                 trans = -scale[:, None] * centre + jitter
                 cam = WeakPerspectiveCamera(scale, trans)
                 gain = 1 + c.lighting_change * (2 * torch.rand(t, generator=g) - 1)
-                image, mask = render_textured(
-                    verts, faces, uv, uv_faces, texture.expand(t, -1, -1, -1), cam,
-                    size * supersample, light.expand(t, 3), ambient=c.ambient,
+                rendered = render_mesh(
+                    verts, faces, cam, (size * supersample,) * 2, texture=texture[None], uv=uv,
+                    uv_faces=uv_faces, lighting=Lighting(c.ambient, 1 - c.ambient,
+                                                         light.expand(t, 3), flat=True),
                 )
+                image, mask = rendered.image, rendered.mask[:, 0]
                 image = image * gain[:, None, None, None]
                 image = image + (1 - mask[:, None]) * background
                 if c.occluders > 0:
