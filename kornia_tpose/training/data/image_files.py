@@ -5,7 +5,7 @@ few megabytes of compressed zeros can decode to gigabytes (a decompression bomb)
 OpenCV allocates the whole image before it reads a pixel, and its own limit (2**30
 pixels, 3 GiB in colour) is far above what a data set needs. So the readers of the
 data folder (:func:`~kornia_tpose.training.data.folder.load_folder`) and of SPIN's
-``.npz`` files (:class:`~kornia_tpose.training.data.spin_data.SpinDataset`) read the width,
+``.npz`` files (:class:`~kornia_tpose.training.data.spin_data.SpinNpzDataset`) read the width,
 height, channels and bits per sample from the file's header first
 (:func:`read_image_header`) and refuse, naming the file, an image whose decoded size
 ``width * height * max(channels, 3) * bytes per sample`` exceeds
@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import re
 import struct
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +35,7 @@ __all__ = [
     "ImageHeader",
     "check_image_file",
     "decode_image",
+    "read_errors",
     "read_image",
     "read_image_header",
 ]
@@ -293,6 +296,33 @@ def _checked_header(raw: bytes, source: str, max_bytes: int | None) -> ImageHead
     return header
 
 
+@contextmanager
+def read_errors(source: str) -> Iterator[None]:
+    """Report a file that cannot be read, inside the block, in one line naming ``source``.
+
+    Args:
+        source: what the messages start with (the file, or where it was named).
+
+    Raises:
+        FileNotFoundError: ``"{source}: no such file"`` when the file is missing.
+        OSError: ``"{source}: {reason}"`` when it cannot be read otherwise.
+
+    Example:
+        >>> from pathlib import Path
+        >>> with read_errors("sample 3"):
+        ...     Path("/no/such/file.png").read_bytes()
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: sample 3: no such file
+    """
+    try:
+        yield
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{source}: no such file") from None
+    except OSError as error:
+        raise OSError(f"{source}: {error.strerror or error}") from None
+
+
 def check_image_file(path: str | Path, source: str, max_bytes: int | None = None) -> ImageHeader:
     """Check an image file's header (format and size) without decoding it.
 
@@ -313,19 +343,14 @@ def check_image_file(path: str | Path, source: str, max_bytes: int | None = None
         ValueError: as :func:`decode_image` for the header.
     """
     path = Path(path)
-    try:
-        with path.open("rb") as handle:
-            raw = handle.read(_PREFIX)
-            try:
-                _header(raw)
-            except _Short:
-                raw += handle.read()
-            except ValueError:
-                pass  # reported below with the source
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{source}: no such file") from None
-    except OSError as error:
-        raise OSError(f"{source}: {error.strerror or error}") from None
+    with read_errors(source), path.open("rb") as handle:
+        raw = handle.read(_PREFIX)
+        try:
+            _header(raw)
+        except _Short:
+            raw += handle.read()
+        except ValueError:
+            pass  # reported below with the source
     return _checked_header(raw, source, max_bytes)
 
 
@@ -338,10 +363,6 @@ def read_image(path: str | Path, max_bytes: int | None = None) -> np.ndarray:
         ValueError: see :func:`decode_image`.
     """
     path = Path(path)
-    try:
+    with read_errors(str(path)):
         raw = path.read_bytes()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no such file") from None
-    except OSError as error:
-        raise OSError(f"{path}: cannot read the image: {error.strerror or error}") from None
     return decode_image(raw, str(path), max_bytes)

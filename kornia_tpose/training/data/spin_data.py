@@ -37,7 +37,7 @@ import torch
 
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.training.data.dataset import PoseSample
-from kornia_tpose.training.data.image_files import decode_image
+from kornia_tpose.training.data.image_files import decode_image, read_errors
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -180,12 +180,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         name = self.data["imgname"][index]
         file = self.root / name
         source = f"{self.path}: image {index}: cannot read {file}"
-        try:
+        with read_errors(source):
             raw = file.read_bytes()
-        except FileNotFoundError:
-            raise FileNotFoundError(f"{source}: no such file") from None
-        except OSError as error:
-            raise OSError(f"{source}: {error.strerror or error}") from None
         image = decode_image(raw, source)  # the header's size checked first
         size = self.image_size
         side = 200.0 * float(self.data["scale"][index])
