@@ -1,6 +1,6 @@
 """Build of the optional native skinning kernel (all metadata is in pyproject.toml).
 
-``kornia_tpose.body._skinning`` is a small C extension without dependencies (no torch
+``kornia_tpose.kernels._skinning`` is a small C extension without dependencies (no torch
 headers): an AVX-512F kernel chosen at run time on x86-64 CPUs that have it. It is
 optional: where it cannot be compiled (no C compiler, another architecture or
 compiler), the package installs without it and uses its PyTorch code path.
@@ -15,8 +15,8 @@ ext_modules = []
 if platform.machine().lower() in ("x86_64", "amd64") and sys.platform != "win32":
     ext_modules.append(
         Extension(
-            "kornia_tpose.body._skinning",
-            sources=["kornia_tpose/body/_skinning.c"],
+            "kornia_tpose.kernels._skinning",
+            sources=["kornia_tpose/kernels/_skinning.c"],
             extra_compile_args=["-O3", "-std=c99"],
             optional=True,
         )

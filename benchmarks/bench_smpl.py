@@ -28,12 +28,12 @@ timings ("steal" in ``/proc/stat``) is printed too: with more than a few percent
 
 After the two warm-up calls of each case, ours multiplies by an MKL pack of its
 blend-shape matrix (made from the second call with a batch size on: a per-model cache
-of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.core.packed``),
+of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.kernels``),
 and skins and places the vertices with the native kernel of
-``kornia_tpose.body.fused_skinning`` where it is built and the CPU has AVX-512F (the
+``kornia_tpose.kernels`` where it is built and the CPU supports it (the
 forward values; the backward is the PyTorch path's). ``KORNIA_TPOSE_NATIVE=0``
 measures the PyTorch path instead, whose skinning reuses the thread's kept block
-buffer (at most 8 MiB, ``kornia_tpose.core.workspace``).
+buffer (at most 8 MiB). The path that ran is printed (``kornia_tpose.kernels.native_path``).
 
 Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
 model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),

@@ -9,21 +9,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.joints import SMPL_JOINT_NAMES
-from kornia_tpose.body.lbs import (
-    articulate,
-    offset_basis,
-    pose_features,
-    regress_joints,
-    shaped_joints,
-    tree_levels,
-)
+from kornia_tpose.body.lbs import lbs, regress_joints, stack_blend_dirs, tree_levels
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_faces, check_floating, check_shape
-from kornia_tpose.core.packed import PackedRightOperand
 from kornia_tpose.geometry.rotations import Rot6dLayout
+from kornia_tpose.kernels import KernelCache
 
 __all__ = ["SMPL", "SMPL_JOINT_NAMES"]
 
@@ -59,20 +51,20 @@ def _check_vertex_joints(
 class SMPL(nn.Module):
     """The SMPL body model (Loper et al. 2015) as a stateless layer.
 
-    The forward pass is :func:`kornia_tpose.body.lbs.lbs` (with its blend-shape products
-    fused into one); this module holds the model
-    arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. In
-    float32 on the CPU the blend-shape product uses MKL packs of the model matrix
-    (:class:`~kornia_tpose.core.packed.PackedRightOperand`: same values, made from the
-    second call with a batch size on, for the last two batch sizes; each takes about
-    the matrix's size, 17 MiB for SMPL). Load an
-    official model file with :meth:`from_file` or the synthetic stand-in with
+    The forward pass is :func:`kornia_tpose.body.lbs.lbs`; this module holds the model
+    arrays as buffers (moved by ``.to(device, dtype)``) and checks the inputs. It owns a
+    :class:`~kornia_tpose.kernels.KernelCache` (what the fast paths keep between calls:
+    in float32 on the CPU up to two copies of the blend-shape matrix, about 17 MiB each
+    for SMPL; results are the same without it). Load an official model file with
+    :meth:`from_file` or the synthetic stand-in with
     :func:`kornia_tpose.body.synthetic.synthetic_smpl`.
 
     Args:
         v_template: ``(N, 3)`` template vertices (T-pose, metres).
-        shapedirs: ``(N, 3, K)`` shape blend shapes.
-        posedirs: ``(N, 3, (J - 1) * 9)`` pose blend shapes.
+        shapedirs: ``(N, 3, K)`` shape blend shapes (the official files' and smplx's
+            layout; :attr:`shapedirs` returns the same layout).
+        posedirs: ``(N, 3, (J - 1) * 9)`` pose blend shapes (the official files' layout;
+            :attr:`posedirs` returns the same layout).
         j_regressor: ``(J, N)`` joint regressor (dense or scipy sparse).
         lbs_weights: ``(N, J)`` skinning weights.
         faces: ``(F, 3)`` vertex indices, counter-clockwise seen from outside.
@@ -164,30 +156,26 @@ class SMPL(nn.Module):
         def buffer(name: str, value: torch.Tensor) -> None:
             self.register_buffer(name, value.to(dtype).contiguous())
 
-        # One coordinate-major matrix (see kornia_tpose.body.lbs): row 0 the template,
-        # then the shape and the pose directions, so that the shaped and pose-corrected
-        # vertices are one matrix product.
-        buffer("blend_dirs", torch.cat([
-            v_template.t().reshape(1, 3 * n),
+        # One coordinate-major matrix (kornia_tpose.body.lbs.stack_blend_dirs): row 0 the
+        # template, then the shape and the pose directions, so that the shaped and
+        # pose-corrected vertices are one matrix product.
+        buffer("blend_dirs", stack_blend_dirs(
+            v_template,
             shapedirs.permute(2, 1, 0).reshape(num_betas, 3 * n),
             posedirs.permute(2, 1, 0).reshape(-1, 3 * n),
-        ]))
+        ))
         buffer("j_regressor", j_regressor)
         buffer("joint_template", joint_template)
         buffer("joint_shapedirs", joint_shapedirs.reshape(num_betas, j * 3))
         # Stored (J, N): the skinning product wants this operand contiguous.
         buffer("lbs_weights_t", weights.t())
         buffer("weight_sums", weights.sum(-1))
-        self.register_buffer("offset_basis", offset_basis(self.weight_sums), persistent=False)
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
         self.register_buffer("vertex_joint_ids", torch.tensor(
             list(vertex_ids.values()), dtype=torch.long), persistent=False)
         self._regressor_names: list[str] = []
-        # MKL packs of blend_dirs for the batch sizes in use (float32 on the CPU).
-        self._blend_product = PackedRightOperand()
-        # Sparse skinning by the native kernel where it applies (float32 CPU).
-        self._fused_skinning = FusedSkinning()
+        self._kernels = KernelCache()
 
     @property
     def v_template(self) -> torch.Tensor:
@@ -201,13 +189,27 @@ class SMPL(nn.Module):
 
     @property
     def shapedirs(self) -> torch.Tensor:
-        """``(K, 3 * N)`` the shape directions, coordinate-major (a view into ``blend_dirs``)."""
-        return self.blend_dirs[1:1 + self.num_betas]
+        """``(N, 3, K)`` the shape directions, the layout of the ``shapedirs`` argument.
+
+        It is smplx's layout too (``smplx.SMPL.shapedirs``), so
+        ``SMPL(shapedirs=model.shapedirs, ...)`` rebuilds the model. A view into the
+        coordinate-major ``blend_dirs`` (not contiguous).
+        """
+        k = self.num_betas
+        return self.blend_dirs[1:1 + k].view(k, 3, self.num_vertices).permute(2, 1, 0)
 
     @property
     def posedirs(self) -> torch.Tensor:
-        """``((J - 1) * 9, 3 * N)`` the pose directions, coordinate-major (a view)."""
-        return self.blend_dirs[1 + self.num_betas:]
+        """``(N, 3, (J - 1) * 9)`` the pose directions, the layout of the ``posedirs`` argument.
+
+        The official files' layout, so that ``SMPL(posedirs=model.posedirs, ...)``
+        rebuilds the model. smplx keeps its buffer ``posedirs`` as ``((J - 1) * 9, 3 * N)``
+        instead, vertex-major: ``model.posedirs.reshape(3 * N, -1).t()``. A view into
+        the coordinate-major ``blend_dirs`` (not contiguous).
+        """
+        p = self.blend_dirs.shape[0] - 1 - self.num_betas
+        rows = self.blend_dirs[1 + self.num_betas:]
+        return rows.view(p, 3, self.num_vertices).permute(2, 1, 0)
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -387,15 +389,10 @@ class SMPL(nn.Module):
             rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
             global_orient=global_orient, body_pose=body_pose,
         )
-        b = rotmats.shape[0]
         betas = pad_betas(betas, self.num_betas)
-        # lbs() with its three blend-shape products fused into one (see blend_dirs).
-        coefficients = torch.cat([betas.new_ones(b, 1), betas, pose_features(rotmats)], dim=1)
-        v_posed = self._blend_product(coefficients, self.blend_dirs).reshape(
-            b, 3, self.num_vertices)
-        rest_joints = shaped_joints(betas, self.joint_template, self.joint_shapedirs)
-        posed = articulate(rotmats, v_posed, rest_joints, self._parent_list, self.lbs_weights,
-                         self.weight_sums, transl, self.offset_basis, self._fused_skinning)
+        posed = lbs(rotmats, betas, self.blend_dirs, self.joint_template, self.joint_shapedirs,
+                    self._parent_list, self.lbs_weights, weight_sums=self.weight_sums,
+                    transl=transl, cache=self._kernels)
         out = BodyOutput(
             vertices=posed.vertices,
             joints=posed.joints,

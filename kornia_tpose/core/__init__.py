@@ -1,4 +1,7 @@
-"""Shared argument checks."""
+"""The argument and value checks shared by every module.
+
+This package holds the checks only; the speed machinery is in :mod:`kornia_tpose.kernels`.
+"""
 
 from kornia_tpose.core.check import (
     ShapeError,

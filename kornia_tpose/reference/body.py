@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from kornia_tpose.body.fused_skinning import native_available
 from kornia_tpose.body.smpl import SMPL
 from kornia_tpose.body.synthetic import synthetic_smpl_arrays
+from kornia_tpose.kernels import native_path
 from kornia_tpose.reference.registry import CheckResult, reference_check
 
 __all__ = ["check_smpl_vs_smplx"]
@@ -26,7 +26,7 @@ def check_smpl_vs_smplx(seed: int, cases: int) -> CheckResult:
     figure is the worst absolute vertex or joint error (metres) over all cases, held to
     1e-9 in float64 and 1e-5 in float32 (both dtypes run in every case). float32 goes
     through the native skinning kernel where it is built
-    (:mod:`kornia_tpose.body.fused_skinning`; the detail says which).
+    (:func:`kornia_tpose.kernels.native_path`; the detail says which).
     """
     import smplx
     from scipy.spatial.transform import Rotation
@@ -84,6 +84,6 @@ def check_smpl_vs_smplx(seed: int, cases: int) -> CheckResult:
         tolerance="<= 1e-9 (float64), <= 1e-5 (float32)",
         passed=passed,
         metric="max abs vertex/joint error, metres (float64)",
-        detail=(f"float32 worst {worst[torch.float32]:.3g} (native skinning kernel: "
-                f"{'yes' if native_available() else 'no'}); float64 worst at {worst_case}"),
+        detail=(f"float32 worst {worst[torch.float32]:.3g} (skinning: {native_path()}); "
+                f"float64 worst at {worst_case}"),
     )

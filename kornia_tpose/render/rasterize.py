@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_faces, check_finite, check_floating, check_shape
-from kornia_tpose.core.parallel import run_chunks
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera
+from kornia_tpose.kernels import run_chunks
 from kornia_tpose.render.fragments import Fragments
 
 __all__ = ["rasterize", "rasterize_mesh", "check_raster_inputs"]

@@ -27,7 +27,7 @@ farthest point). Both passes together test every face against every point that n
 face has hidden yet, so the result is exact whatever the mesh. Work is done a few
 views and a bounded number of pairs at a time, so that the temporaries stay in the
 CPU caches, with int32 indices where they fit, and on the CPU two such chunks run at
-once (:func:`~kornia_tpose.core.parallel.run_chunks`; about 1.8x on two cores).
+once (:func:`~kornia_tpose.kernels.run_chunks`; about 1.8x on two cores).
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_faces, check_floating, check_same_device, check_shape
-from kornia_tpose.core.parallel import run_chunks
 from kornia_tpose.geometry.camera import check_image_size
+from kornia_tpose.kernels import run_chunks
 
 __all__ = [
     "COLUMN_CELLS",

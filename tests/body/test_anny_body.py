@@ -21,10 +21,10 @@ from kornia_tpose.body.anny.convert import (
 )
 from kornia_tpose.body.anny.joints import H36M17_NAMES, LSP14_NAMES
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS, JOINT_BONES
-from kornia_tpose.body.fused_skinning import native_available
 from kornia_tpose.body.joints import h36m_to_lsp14
 from kornia_tpose.body.smpl import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+from kornia_tpose.kernels import native_available
 
 pytestmark = pytest.mark.anny
 
@@ -211,7 +211,7 @@ def test_forward_without_grad_uses_the_native_kernel(body64):
     transl = torch.randn(3, 3, dtype=torch.float64)
     with torch.no_grad():
         fast = body(pose=pose.float(), transl=transl.float())
-    assert body._fused_skinning._entry is not None
+    assert body._kernels._skinning._entry is not None
     graph = body(pose=pose.float().requires_grad_(), transl=transl.float())
     ref = body64(pose=pose, transl=transl)
     for a, b, c in ((fast.vertices, graph.vertices, ref.vertices),

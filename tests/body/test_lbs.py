@@ -11,13 +11,13 @@ from kornia_tpose.body.lbs import (
     blend_shapes,
     kinematic_chain,
     lbs,
-    offset_basis,
     pose_features,
     regress_joints,
     relative_transforms,
     shaped_joints,
     skin_vertices,
     skinning_transforms,
+    stack_blend_dirs,
     tree_levels,
 )
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
@@ -101,7 +101,7 @@ def test_tree_levels_rejects_bad_trees():
 @pytest.fixture(params=["one block", "blocks of 4 vertices"])
 def blocks(request, monkeypatch):
     """Skinning in one block, or in many small ones (as for SMPL-size meshes)."""
-    import kornia_tpose.body.lbs as module
+    import kornia_tpose.kernels._dense as module
 
     if request.param != "one block":
         monkeypatch.setattr(module, "_MIN_BLOCK", 1)
@@ -180,7 +180,8 @@ def test_lbs_matches_loop_reference(blocks):
     expected = naive_skin(v_posed, weights, trans)
 
     cm = lambda d: d.permute(2, 1, 0).reshape(d.shape[2], -1)  # noqa: E731 coordinate-major
-    out = lbs(rot, betas, template, cm(shapedirs), cm(posedirs), regressor @ template,
+    out = lbs(rot, betas, stack_blend_dirs(template, cm(shapedirs), cm(posedirs)),
+              regressor @ template,
               torch.einsum("jn,nck->kjc", regressor, shapedirs).reshape(k, -1), parents, weights)
     assert torch.allclose(out.vertices, expected, atol=1e-12)
     assert torch.allclose(out.joints, world_t, atol=1e-12)
@@ -236,6 +237,7 @@ def test_articulate_matches_loop_values_and_gradients(dtype, blocks, case):
     tol = {"atol": 1e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-11, "rtol": 0}
     torch.testing.assert_close(out.vertices, posed, **tol)
     torch.testing.assert_close(out.canonical_vertices, canonical, **tol)
+    assert out.canonical_vertices.is_contiguous() and out.vertices.is_contiguous()
     g_posed, g_canonical = torch.randn_like(posed), torch.randn_like(canonical)
     got = torch.autograd.grad((out.vertices * g_posed).sum()
                               + (out.canonical_vertices * g_canonical).sum(), inputs)
@@ -275,18 +277,3 @@ def test_articulate_gradgradcheck():
 
     assert torch.autograd.gradcheck(f, (rot, v, rest, w, transl), fast_mode=True)
     assert torch.autograd.gradgradcheck(f, (rot, v, rest, w, transl), fast_mode=True)
-
-
-def test_offset_basis_matches_loop(dtype):
-    s = torch.as_tensor(np.random.default_rng(7).random(5), dtype=dtype)
-    c = torch.as_tensor(np.random.default_rng(8).normal(size=(2, 6)), dtype=dtype)
-    got = (c @ offset_basis(s)).view(2, 5, 3)
-    expected = torch.zeros(2, 5, 3, dtype=dtype)
-    for b in range(2):
-        for n in range(5):
-            expected[b, n] = s[n] * c[b, :3] + c[b, 3:]
-    torch.testing.assert_close(got, expected)
-    with pytest.raises(ValueError, match="weight_sums"):
-        offset_basis(torch.ones(5, 1, dtype=dtype))
-    with pytest.raises(TypeError, match="weight_sums"):
-        offset_basis(torch.ones(5, dtype=torch.int64))

@@ -78,7 +78,7 @@ def test_matches_smplx(fmt, pose_type, dtype, model_files, fake_chumpy):
 def test_repeated_calls_match_smplx(model_files):
     """From the second call with a batch size on, float32 on the CPU, the blend-shape
     product uses an MKL pack of the model matrix (where PyTorch has MKL): same values."""
-    from kornia_tpose.core.packed import mkl_packing_available
+    from kornia_tpose.kernels._packed import mkl_packing_available
 
     ours = SMPL.from_file(model_files.npz)
     ref = _smplx_model("npz", model_files, torch.float32)
@@ -89,7 +89,7 @@ def test_repeated_calls_match_smplx(model_files):
                   transl=transl, pose2rot=False)
         assert (out.vertices - exp.vertices).abs().max().item() <= TOL[torch.float32]
         assert (out.joints - exp.joints[:, :24]).abs().max().item() <= TOL[torch.float32]
-    assert list(ours._blend_product._packs) == ([8] if mkl_packing_available() else [])
+    assert list(ours._kernels._packs._packs) == ([8] if mkl_packing_available() else [])
     import copy
 
     clone = copy.deepcopy(ours)  # packs are not copied; the copy makes its own
@@ -307,3 +307,42 @@ def test_faces_out_of_range_are_refused_naming_faces():
     arrays["f"] = faces
     with pytest.raises(ValueError, match=r"faces: .*vertex indices"):
         SMPL.from_arrays(arrays)
+
+
+def test_shapedirs_and_posedirs_have_the_constructor_layout_and_round_trip():
+    """The properties return the arguments' (N, 3, K) and (N, 3, P) layouts: smplx's for
+    shapedirs, the official files' for posedirs (smplx's posedirs buffer is (P, 3N))."""
+    model = synthetic_smpl(dtype=torch.float64)
+    n, k, p = model.num_vertices, model.num_betas, 9 * (model.num_joints - 1)
+    assert model.shapedirs.shape == (n, 3, k) and model.posedirs.shape == (n, 3, p)
+    rebuilt = SMPL(v_template=model.v_template, shapedirs=model.shapedirs,
+                   posedirs=model.posedirs, j_regressor=model.j_regressor,
+                   lbs_weights=model.lbs_weights, faces=model.faces, parents=model.parents,
+                   dtype=torch.float64)
+    assert torch.equal(rebuilt.blend_dirs, model.blend_dirs)
+    assert torch.equal(rebuilt.shapedirs, model.shapedirs)
+    assert torch.equal(rebuilt.posedirs, model.posedirs)
+    gen = torch.Generator().manual_seed(0)
+    pose = torch.randn(2, 24, 3, generator=gen, dtype=torch.float64) * 0.3
+    betas = torch.randn(2, k, generator=gen, dtype=torch.float64)
+    assert torch.equal(rebuilt(pose=pose, betas=betas).vertices,
+                       model(pose=pose, betas=betas).vertices)
+    ref = smplx.SMPL(model_path="", data_struct=__import__("smplx.utils").utils.Struct(
+        v_template=model.v_template.numpy(), shapedirs=model.shapedirs.numpy(),
+        posedirs=model.posedirs.numpy(), J_regressor=model.j_regressor.numpy(),
+        weights=model.lbs_weights.numpy(), f=model.faces.numpy(),
+        kintree_table=np.stack([model.parents.numpy(), np.arange(24)])),
+        dtype=torch.float64, num_betas=k, **_EXTRA)
+    torch.testing.assert_close(ref.shapedirs, model.shapedirs, atol=0, rtol=0)
+    torch.testing.assert_close(ref.posedirs, model.posedirs.reshape(3 * n, p).t(), atol=0,
+                               rtol=0)
+
+
+def test_every_output_field_is_contiguous():
+    model = synthetic_smpl()
+    gen = torch.Generator().manual_seed(1)
+    for grad in (False, True):
+        pose = (torch.randn(3, 24, 3, generator=gen) * 0.3).requires_grad_(grad)
+        out = model(pose=pose, transl=torch.randn(3, 3, generator=gen))
+        for name in ("vertices", "joints", "canonical_vertices", "canonical_joints"):
+            assert getattr(out, name).is_contiguous(), name

@@ -16,7 +16,6 @@ from __future__ import annotations
 import torch
 
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, TPOSE_FOLLOW, TPOSE_SEGMENTS
-from kornia_tpose.body.fused_skinning import FusedSkinning
 from kornia_tpose.body.lbs import (
     LBSOutput,
     articulate,
@@ -24,6 +23,7 @@ from kornia_tpose.body.lbs import (
     shaped_joints,
     skinning_transforms,
 )
+from kornia_tpose.kernels import KernelCache
 
 __all__ = [
     "align_rotation",
@@ -140,10 +140,10 @@ def anny_lbs(
     joint_template: torch.Tensor,
     joint_shapedirs: torch.Tensor,
     lbs_weights: torch.Tensor,
+    *,
     weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
-    basis: torch.Tensor | None = None,
-    fused: FusedSkinning | None = None,
+    cache: KernelCache | None = None,
 ) -> LBSOutput:
     """The Anny body's forward pass.
 
@@ -162,10 +162,8 @@ def anny_lbs(
         lbs_weights: ``(N, 24)`` skinning weights (rows sum to one).
         weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation of the posed vertices and joints.
-        basis: ``(6, 3 * N)`` :func:`kornia_tpose.body.lbs.offset_basis` of
-            ``weight_sums`` (built when omitted).
-        fused: the model's :class:`~kornia_tpose.body.fused_skinning.FusedSkinning`
-            (the native kernel where it applies; Anny has at most 7 weights per vertex).
+        cache: the model's :class:`~kornia_tpose.kernels.KernelCache` (what the kernels
+            keep between calls; the results are the same without it).
 
     Returns:
         :class:`~kornia_tpose.body.lbs.LBSOutput`; the canonical fields have the root
@@ -179,5 +177,5 @@ def anny_lbs(
     rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
     v_shaped = blend_shapes(betas, shapedirs, v_template.t())
     chain = local_rotations(rotmats, rest_joints)
-    return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights, weight_sums,
-                      transl, basis, fused)
+    return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights,
+                      weight_sums=weight_sums, transl=transl, cache=cache)

@@ -18,12 +18,12 @@ from kornia_tpose.body.anny.convert import (
 from kornia_tpose.body.anny.joints import joint_set_regressors
 from kornia_tpose.body.anny.lbs import anny_lbs
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
-from kornia_tpose.body.fused_skinning import FusedSkinning
-from kornia_tpose.body.lbs import offset_basis, regress_joints
+from kornia_tpose.body.lbs import regress_joints
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_faces, check_floating, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
+from kornia_tpose.kernels import KernelCache
 
 __all__ = ["AnnyBody", "anny_body"]
 
@@ -83,7 +83,6 @@ class AnnyBody(nn.Module):
         buffer("joint_shapedirs", joint_shapedirs.reshape(k, -1))
         buffer("lbs_weights", arrays["lbs_weights"])
         buffer("weight_sums", np.asarray(arrays["lbs_weights"]).sum(-1))
-        self.register_buffer("offset_basis", offset_basis(self.weight_sums), persistent=False)
         buffer("uv", arrays["uv"])
         check_shape(self.lbs_weights, ["N", "J"], "lbs_weights", dims)
         faces = torch.as_tensor(np.asarray(arrays["faces"], dtype=np.int64))
@@ -105,8 +104,8 @@ class AnnyBody(nn.Module):
         self.num_betas = int(k)
         self.num_vertices = int(n)
         self.anny_version = str(arrays.get("anny_version", "unknown"))
-        # Sparse skinning by the native kernel where it applies (float32 CPU).
-        self._fused_skinning = FusedSkinning()
+        # What the kernels keep between calls (kornia_tpose.kernels).
+        self._kernels = KernelCache()
 
     @classmethod
     def from_file(
@@ -184,10 +183,9 @@ class AnnyBody(nn.Module):
             self.joint_template,
             self.joint_shapedirs[:k],
             self.lbs_weights,
-            self.weight_sums,
-            transl,
-            self.offset_basis,
-            self._fused_skinning,
+            weight_sums=self.weight_sums,
+            transl=transl,
+            cache=self._kernels,
         )
         betas = pad_betas(betas, self.num_betas)
         return BodyOutput(

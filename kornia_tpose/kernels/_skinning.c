@@ -1,8 +1,8 @@
 /*
- * kornia_tpose.body._skinning: sparse linear blend skinning fused with the placement of
+ * kornia_tpose.kernels._skinning: sparse linear blend skinning fused with the placement of
  * the posed vertices, float32, for x86-64 CPUs with AVX-512F.
  *
- * The Python wrapper (kornia_tpose/body/fused_skinning.py) checks every argument (dtype,
+ * The Python wrapper (kornia_tpose/kernels/_native.py) checks every argument (dtype,
  * device, shapes, contiguity) before passing raw pointers here; this file trusts them.
  *
  * For batch element b and vertex n, with slots q < K holding the vertex's joints idx[q][n]

@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-import kornia_tpose.body.fused_skinning as fs
-from kornia_tpose.body.fused_skinning import (
-    MAX_SLOTS,
-    FusedSkinning,
-    SkinningInputs,
-    native_available,
-    skinning_slots,
-)
+import kornia_tpose.kernels._native as fs
 from kornia_tpose.body.lbs import _chain_columns, articulate
 from kornia_tpose.body.synthetic import synthetic_smpl
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.kernels import KernelCache, native_available, native_path
+from kornia_tpose.kernels._native import (
+    MAX_SLOTS,
+    FusedSkinning,
+    SkinningInputs,
+    skinning_slots,
+)
 
 needs_native = pytest.mark.skipif(
     not native_available(), reason="the native kernel is not built or this CPU has no AVX-512F"
@@ -122,10 +122,10 @@ def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_tr
     posed, canonical = loop_reference(rotmats, v_posed, rest, parents, weights, transl)
     args = (f32(rotmats), f32(v_posed), f32(rest), parents, f32(weights))
     with torch.no_grad():
-        fused = FusedSkinning()
-        got = articulate(*args, transl=f32(transl), fused=fused)
+        cache = KernelCache()
+        got = articulate(*args, transl=f32(transl), cache=cache)
         plain = articulate(*args, transl=f32(transl))
-    assert fused._entry is not None  # the kernel ran
+    assert cache._skinning._entry is not None  # the kernel ran
     for value, expected in ((got.vertices, posed), (got.canonical_vertices, canonical)):
         torch.testing.assert_close(value.double(), expected, atol=2e-5, rtol=1e-5)
     torch.testing.assert_close(got.vertices, plain.vertices, atol=1e-5, rtol=1e-5)
@@ -133,7 +133,7 @@ def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_tr
                                atol=1e-5, rtol=1e-5)
     assert torch.equal(got.joints, plain.joints)
     assert got.vertices.shape == (b, n, 3) and got.vertices.is_contiguous()
-    assert got.canonical_vertices.shape == (b, n, 3)
+    assert got.canonical_vertices.shape == (b, n, 3) and got.canonical_vertices.is_contiguous()
 
 
 @needs_native
@@ -179,7 +179,7 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         assert not FusedSkinning().accepts(SkinningInputs(*bad))
     with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
-                   torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
+                   torch.zeros(2, 6, 3), [-1] + [0] * 5, w, cache=KernelCache())
     strided = flat.t().contiguous().t()  # the same values, column-major
     torch.testing.assert_close(FusedSkinning().run(SkinningInputs(strided, *ok[1:]))[1],
                                FusedSkinning().run(SkinningInputs(*ok))[1], atol=0, rtol=0)
@@ -202,11 +202,11 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
     g_posed = torch.randn(3, 37, 3, generator=gen)
     g_canonical = torch.randn(3, 37, 3, generator=gen)
 
-    def grads(fused, second_order):
+    def grads(cache, second_order):
         leaves = [x.clone().requires_grad_() for x in inputs]
         tr = leaves[4] if with_transl else None
         out = articulate(leaves[0], leaves[1], leaves[2], parents, leaves[3], transl=tr,
-                         fused=fused)
+                         cache=cache)
         loss = (out.vertices * g_posed).sum() + (out.canonical_vertices * g_canonical).sum()
         loss = loss + out.joints.square().sum()
         first = torch.autograd.grad(loss, leaves, create_graph=second_order)
@@ -215,11 +215,11 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
         total = sum((g * g).sum() for g in first)
         return first + torch.autograd.grad(total, leaves)
 
-    fused = FusedSkinning()
+    cache = KernelCache()
     for second_order in (False, True):
-        got = grads(fused, second_order)
+        got = grads(cache, second_order)
         expected = grads(None, second_order)
-        assert fused._entry is not None
+        assert cache._skinning._entry is not None
         for a, e in zip(got, expected, strict=True):
             scale = float(e.detach().abs().max()) + 1.0
             torch.testing.assert_close(a / scale, e / scale, atol=2e-5, rtol=0)
@@ -228,6 +228,7 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
 def test_environment_variable_turns_the_kernel_off(monkeypatch):
     monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
     assert not native_available()
+    assert native_path() == "pytorch"
 
 
 def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
@@ -239,7 +240,7 @@ def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
     pose = torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(5)) * 0.4
     with torch.no_grad():
         plain = model(pose=pose)
-    assert model._fused_skinning._entry is None  # the kernel did not run
+    assert model._kernels._skinning._entry is None  # the kernel did not run
     graph = model(pose=pose.clone().requires_grad_())
     assert torch.equal(plain.vertices, graph.vertices.detach())
 
@@ -280,10 +281,10 @@ def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
         return out.vertices.detach(), out.canonical_vertices.detach(), grad, fast.vertices
 
     fused = run()
-    slots = model._fused_skinning._entry[2]
+    slots = model._kernels._skinning._entry[2]
     with torch.inference_mode():
         again = model(pose=pose, betas=betas, transl=transl)
-    assert model._fused_skinning._entry[2] is slots  # kept between calls
+    assert model._kernels._skinning._entry[2] is slots  # kept between calls
     assert torch.equal(again.vertices, fused[3])
     monkeypatch.setattr(fs, "_AVAILABLE", False)
     plain = run()
@@ -294,7 +295,7 @@ def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
     with torch.no_grad():
         model.lbs_weights_t.mul_(1.0)  # an in-place change: the slots are made anew
         model(pose=pose, betas=betas, transl=transl)
-    assert model._fused_skinning._entry[2] is not slots
+    assert model._kernels._skinning._entry[2] is not slots
 
 
 @needs_native
@@ -304,6 +305,6 @@ def test_copies_and_pickles_start_without_slots():
     with torch.no_grad():
         expected = model(pose=pose).vertices
     for clone in (copy.deepcopy(model), pickle.loads(pickle.dumps(model))):
-        assert clone._fused_skinning._entry is None
+        assert clone._kernels._skinning._entry is None
         with torch.no_grad():
             torch.testing.assert_close(clone(pose=pose).vertices, expected)

@@ -8,7 +8,7 @@ import pickle
 import pytest
 import torch
 
-from kornia_tpose.core.packed import MIN_PACKED_ROWS, PackedRightOperand, mkl_packing_available
+from kornia_tpose.kernels._packed import MIN_PACKED_ROWS, PackedRightOperand, mkl_packing_available
 
 needs_mkl = pytest.mark.skipif(not mkl_packing_available(), reason="needs PyTorch with MKL")
 

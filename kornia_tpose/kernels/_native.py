@@ -1,16 +1,16 @@
 """Sparse skinning fused with the placement of the posed vertices (native CPU kernel).
 
-Skinning weights are sparse: a vertex follows a few joints (four in the SMPL-size
-arrays of ``benchmarks/bench_smpl.py``, at most three in the synthetic SMPL body, at
-most seven in Anny). PyTorch's dense path (:func:`~kornia_tpose.body.lbs.articulate`)
-blends all ``J`` joint transforms per vertex with one matrix product,
-``(B * 12, J) x (J, N)``, writes the ``12 * B * N`` blended entries, reads them back to
-apply them, and then reads the canonical vertices once more to place the posed ones.
-:class:`FusedSkinning` does it in one pass over the vertices with only each vertex's
-nonzero weights: a small C kernel (``kornia_tpose.body._skinning``, built at install
-where a C compiler is found) for x86-64 CPUs with AVX-512F, which looks up the joints
-of 16 vertices at once with one permutation from a per-batch-element table of the
-transforms (so at most 32 joints).
+Private: :func:`kornia_tpose.kernels.skin_and_place` is the public face. Skinning
+weights are sparse: a vertex follows a few joints (four in the SMPL-size arrays of
+``benchmarks/bench_smpl.py``, at most three in the synthetic SMPL body, at most seven in
+Anny). The dense PyTorch path blends all ``J`` joint transforms per vertex with one
+matrix product, ``(B * 12, J) x (J, N)``, writes the ``12 * B * N`` blended entries,
+reads them back to apply them, and then reads the canonical vertices once more to place
+the posed ones. :class:`FusedSkinning` does it in one pass over the vertices with only
+each vertex's nonzero weights: a small C kernel (``kornia_tpose.kernels._skinning``,
+built at install where a C compiler is found) for x86-64 CPUs with AVX-512F, which
+looks up the joints of 16 vertices at once with one permutation from a
+per-batch-element table of the transforms (so at most 32 joints).
 
 Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
 vertex (beyond that the dense product is as fast: with eight the kernel takes about
@@ -18,9 +18,8 @@ vertex (beyond that the dense product is as fast: with eight the kernel takes ab
 ``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
 built and supported by the CPU. It computes the forward values only: the backward
 (and double backward) is the PyTorch path's, from the same saved tensors, so
-gradients flow as there. Anywhere else :func:`~kornia_tpose.body.lbs.articulate` runs
-its PyTorch path. Results equal that path's up to float32 rounding (the sums run in
-another order; tested to 1e-5 against it, its gradients and the loop reference).
+gradients flow as there. Results equal that path's up to float32 rounding (the sums
+run in another order; tested to 1e-5 against it, its gradients and the loop reference).
 
 ``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
 """
@@ -34,20 +33,11 @@ from dataclasses import dataclass
 
 import torch
 
-from kornia_tpose.core.capture import capture_active
 from kornia_tpose.core.check import check_floating, check_shape
-
-__all__ = [
-    "MAX_SLOTS",
-    "FusedSkinning",
-    "SkinningInputs",
-    "SkinningSlots",
-    "native_available",
-    "skinning_slots",
-]
+from kornia_tpose.kernels._capture import capture_active
 
 try:
-    from kornia_tpose.body import _skinning as _native
+    from kornia_tpose.kernels import _skinning as _native
 except ImportError:  # not built (no compiler at install, another architecture)
     _native = None
 
@@ -58,10 +48,27 @@ MAX_JOINTS = 32
 
 
 def native_available() -> bool:
-    """Whether the native kernel is built, runs on this CPU and is not turned off."""
+    """Whether the native skinning kernel is built, runs on this CPU and is not turned off.
+
+    ``KORNIA_TPOSE_NATIVE=0`` in the environment turns it off.
+    """
     if _native is None or os.environ.get("KORNIA_TPOSE_NATIVE", "1") == "0":
         return False
     return bool(_native.available())
+
+
+def native_path() -> str:
+    """Which skinning code float32 CPU inputs get here, for benchmarks and reports.
+
+    Returns:
+        ``"native avx512"`` or ``"native avx2"`` (the native kernel and the instruction
+        set its variant uses) or ``"pytorch"`` (no kernel: not built, another CPU, or
+        turned off).
+    """
+    if not native_available():
+        return "pytorch"
+    isa = getattr(_native, "isa", None)
+    return f"native {isa() if isa is not None else 'avx512'}"
 
 
 _AVAILABLE = native_available()
@@ -157,7 +164,7 @@ class SkinningInputs:
 class FusedSkinning:
     """The native kernel for a body model's skinning, where it applies.
 
-    :func:`~kornia_tpose.body.lbs.articulate` asks :meth:`accepts`, then runs
+    :func:`~kornia_tpose.kernels.skin_and_place` asks :meth:`accepts`, then runs
     :meth:`run` inside its autograd function (whose backward is the PyTorch path's).
     Holds the :class:`SkinningSlots` of the last weights tensor seen (remade when the
     tensor is another object or was changed in place), so a body model keeps one of

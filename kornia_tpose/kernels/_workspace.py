@@ -23,9 +23,7 @@ import threading
 
 import torch
 
-from kornia_tpose.core.capture import capture_active
-
-__all__ = ["DEFAULT_MAX_BYTES", "release", "scratch"]
+from kornia_tpose.kernels._capture import capture_active
 
 #: Requests above this size get fresh memory (nothing that large is kept).
 DEFAULT_MAX_BYTES = 1 << 24

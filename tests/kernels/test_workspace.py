@@ -7,9 +7,9 @@ import threading
 import pytest
 import torch
 
-from kornia_tpose.core import workspace
-from kornia_tpose.core.capture import capture_active
-from kornia_tpose.core.workspace import release, scratch
+from kornia_tpose.kernels import _workspace as workspace
+from kornia_tpose.kernels._capture import capture_active
+from kornia_tpose.kernels._workspace import release, scratch
 
 
 @pytest.fixture(autouse=True)

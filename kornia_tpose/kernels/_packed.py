@@ -26,9 +26,7 @@ from collections import OrderedDict
 
 import torch
 
-from kornia_tpose.core.capture import capture_active
-
-__all__ = ["PackedRightOperand", "mkl_packing_available"]
+from kornia_tpose.kernels._capture import capture_active
 
 #: Fewer rows than this gain nothing from a pack (measured: 1 and 2 rows).
 MIN_PACKED_ROWS = 4

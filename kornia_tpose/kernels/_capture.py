@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["capture_active"]
-
 
 def capture_active() -> bool:
     """Whether ``torch.compile``, ``torch.jit`` tracing or a ``torch.func`` transform is active.

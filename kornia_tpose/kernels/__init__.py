@@ -1,0 +1,37 @@
+"""The speed machinery, behind a few narrow functions.
+
+Everything here makes results come faster without changing them: each public function
+documents the plain PyTorch expression it equals and is tested against it, and every
+fast path has a PyTorch fallback that runs wherever it does not apply (other devices
+and dtypes, ``torch.compile``, ``torch.jit`` tracing, ``torch.func`` transforms, a
+machine without the native kernel, ``KORNIA_TPOSE_NATIVE=0``).
+
+* :func:`blend_product`: ``coefficients @ matrix`` with a constant model matrix
+  (MKL packs of the matrix on the CPU);
+* :func:`skin` and :func:`skin_and_place`: linear blend skinning, and skinning with the
+  placement of the posed body (the native sparse kernel, or blocked dense products
+  with hand-written backwards);
+* :func:`run_chunks`: independent chunks of work on a few CPU threads;
+* :class:`KernelCache`: what these keep between calls for one body model (a body owns
+  one);
+* :func:`native_available` and :func:`native_path`: whether the native kernel runs
+  here, and which variant.
+
+No function here changes global state (torch's thread counts included).
+"""
+
+from kornia_tpose.kernels._native import native_available, native_path
+from kornia_tpose.kernels.blend import blend_product
+from kornia_tpose.kernels.cache import KernelCache
+from kornia_tpose.kernels.parallel import run_chunks
+from kornia_tpose.kernels.skinning import skin, skin_and_place
+
+__all__ = [
+    "KernelCache",
+    "blend_product",
+    "native_available",
+    "native_path",
+    "run_chunks",
+    "skin",
+    "skin_and_place",
+]
