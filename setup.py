@@ -1,7 +1,7 @@
 """Build of the optional native skinning kernel (all metadata is in pyproject.toml).
 
 ``kornia_tpose.kernels._skinning`` is a small C extension without dependencies (no torch
-headers): an AVX-512F kernel chosen at run time on x86-64 CPUs that have it. It is
+headers): AVX-512F and AVX2 + FMA variants, one chosen at run time by the x86-64 CPU. It is
 optional: where it cannot be compiled (no C compiler, another architecture or
 compiler), the package installs without it and uses its PyTorch code path.
 """

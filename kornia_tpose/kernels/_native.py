@@ -8,9 +8,12 @@ matrix product, ``(B * 12, J) x (J, N)``, writes the ``12 * B * N`` blended entr
 reads them back to apply them, and then reads the canonical vertices once more to place
 the posed ones. :class:`FusedSkinning` does it in one pass over the vertices with only
 each vertex's nonzero weights: a small C kernel (``kornia_tpose.kernels._skinning``,
-built at install where a C compiler is found) for x86-64 CPUs with AVX-512F, which
-looks up the joints of 16 vertices at once with one permutation from a
-per-batch-element table of the transforms (so at most 32 joints).
+built at install where a C compiler is found) for x86-64 CPUs, in two variants chosen
+at run time by what the CPU supports: AVX-512F, which looks up the joints of 16
+vertices at once with one two-register permutation from a per-batch-element table of
+the transforms (so at most 32 joints), and AVX2 + FMA, 8 vertices at a time, four
+one-register permutations and two blends per lookup. Other CPUs (ARM, x86-64 without
+AVX2) take the PyTorch path.
 
 Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
 vertex (beyond that the dense product is as fast: with eight the kernel takes about
@@ -45,6 +48,9 @@ except ImportError:  # not built (no compiler at install, another architecture)
 MAX_SLOTS = 8
 #: The most joints the kernel's per-batch-element table holds (its ``TABLE_JOINTS``).
 MAX_JOINTS = 32
+#: The variant :meth:`FusedSkinning.run` asks for: ``None``, the best the CPU runs, or the
+#: kernel's ``ISA_AVX2`` / ``ISA_AVX512`` (the tests run each variant the CPU supports).
+_ISA: int | None = None
 
 
 def native_available() -> bool:
@@ -72,6 +78,9 @@ def native_path() -> str:
 
 
 _AVAILABLE = native_available()
+#: The variant the kernel runs by default: the best this CPU supports.
+_BEST_ISA = (None if _native is None or _native.isa() is None else
+             _native.ISA_AVX512 if _native.isa() == "avx512" else _native.ISA_AVX2)
 
 
 @dataclass(frozen=True)
@@ -214,7 +223,8 @@ class FusedSkinning:
         """Skin and place by the kernel (the values only: no autograd).
 
         Returns:
-            ``(canonical (B, 3, N), vertices (B, N, 3))``.
+            ``(canonical (B, 3, N), vertices (B, N, 3))``; ``canonical`` is a transposed
+            view of a contiguous ``(B, N, 3)`` tensor where the AVX2 variant ran.
 
         Raises:
             ValueError: for inputs :meth:`accepts` refuses (the kernel reads raw memory:
@@ -240,15 +250,19 @@ class FusedSkinning:
         shift = inputs.coefficients[:, :3].detach().contiguous()
         transl = inputs.coefficients[:, 3:].detach().contiguous()
         sums = inputs.weight_sums.detach().contiguous()
-        canonical = v_posed.new_empty(b, 3, n)
+        isa = _ISA if _ISA is not None else _BEST_ISA
+        # The AVX2 variant writes the canonical vertices as (B, N, 3), the layout the
+        # body's output wants (no transposition afterwards); the AVX-512F one (B, 3, N).
+        interleaved = int(isa == _native.ISA_AVX2)
+        canonical = v_posed.new_empty((b, n, 3) if interleaved else (b, 3, n))
         vertices = v_posed.new_empty(b, n, 3)
         _native.skin_place(
             b, n, slots.num_slots, table.data_ptr(), slots.joints.data_ptr(),
             slots.weights.data_ptr(), v_posed.data_ptr(), rotation.data_ptr(),
             shift.data_ptr(), transl.data_ptr(), sums.data_ptr(), canonical.data_ptr(),
-            vertices.data_ptr(),
+            vertices.data_ptr(), isa, interleaved,
         )
-        return canonical, vertices
+        return (canonical.transpose(1, 2) if interleaved else canonical), vertices
 
     def __deepcopy__(self, memo: dict) -> FusedSkinning:
         return FusedSkinning()

@@ -1,6 +1,7 @@
 /*
  * kornia_tpose.kernels._skinning: sparse linear blend skinning fused with the placement of
- * the posed vertices, float32, for x86-64 CPUs with AVX-512F.
+ * the posed vertices, float32, for x86-64 CPUs with AVX-512F (16 lanes) or AVX2 + FMA
+ * (8 lanes), chosen at run time (__builtin_cpu_supports); other CPUs use the PyTorch path.
  *
  * The Python wrapper (kornia_tpose/kernels/_native.py) checks every argument (dtype,
  * device, shapes, contiguity) before passing raw pointers here; this file trusts them.
@@ -25,7 +26,7 @@
 #define TABLE_JOINTS 32
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-#define HAVE_AVX512_KERNEL 1
+#define HAVE_X86_KERNELS 1
 #include <immintrin.h>
 
 __attribute__((target("avx512f"))) static void
@@ -109,19 +110,140 @@ skin_place_avx512(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const i
         }
     }
 }
+/* The same computation, 8 vertices at a time, for x86-64 CPUs with AVX2 and FMA (and no
+ * AVX-512F). A 32-joint table row is four 8-lane registers: the joint of each lane is looked
+ * up in all four by one in-register permutation each (the low three bits of the joint), and
+ * the right one kept by two blends (bits 3 and 4, moved to the sign bit once per slot). */
+__attribute__((target("avx2,fma"))) static inline __m256
+lookup_avx2(const float *row, __m256i joint, __m256 bit3, __m256 bit4)
+{
+    __m256 a = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row), joint);
+    __m256 b = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 8), joint);
+    __m256 c = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 16), joint);
+    __m256 d = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 24), joint);
+    return _mm256_blendv_ps(_mm256_blendv_ps(a, b, bit3), _mm256_blendv_ps(c, d, bit3), bit4);
+}
+
+/* Stores the x, y, z planes of `rem` (<= 8) vertices interleaved (x y z x y z ...): output
+ * vector q takes element e from plane (8 q + e) % 3 at lane (8 q + e) / 3. */
+__attribute__((target("avx2,fma"))) static inline void
+store_interleaved_avx2(float *dst, int rem, const __m256 *p, const __m256i *pick,
+                       const __m256i *is_y, const __m256i *is_z, int32_t counts[9][8])
+{
+    int total = 3 * rem;
+    for (int q = 0; q < 3; ++q) {
+        int count = total - 8 * q;
+        if (count <= 0)
+            break;
+        count = count > 8 ? 8 : count;
+        __m256 x = _mm256_permutevar8x32_ps(p[0], pick[q]);
+        x = _mm256_blendv_ps(x, _mm256_permutevar8x32_ps(p[1], pick[q]),
+                             _mm256_castsi256_ps(is_y[q]));
+        x = _mm256_blendv_ps(x, _mm256_permutevar8x32_ps(p[2], pick[q]),
+                             _mm256_castsi256_ps(is_z[q]));
+        if (count == 8)
+            _mm256_storeu_ps(dst + 8 * q, x);
+        else
+            _mm256_maskstore_ps(dst + 8 * q, _mm256_loadu_si256((const __m256i *)counts[count]), x);
+    }
+}
+
+__attribute__((target("avx2,fma"))) static void
+skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int32_t *idx,
+                const float *w, const float *v, const float *rot, const float *c0,
+                const float *c1, const float *s, float *canon, float *verts, int interleaved)
+{
+    /* Interleaving three 8-lane planes (x, y, z of 8 vertices) into 24 floats: output vector
+     * q takes element e from plane (8 q + e) % 3 at lane (8 q + e) / 3. */
+    int32_t lanes[3][8], planes[3][8], counts[9][8];
+    for (int q = 0; q < 3; ++q)
+        for (int e = 0; e < 8; ++e) {
+            int g = 8 * q + e;
+            lanes[q][e] = g / 3;
+            planes[q][e] = g % 3;
+        }
+    for (int c = 0; c <= 8; ++c)
+        for (int e = 0; e < 8; ++e)
+            counts[c][e] = e < c ? -1 : 0;
+    __m256i pick[3], is_y[3], is_z[3];
+    for (int q = 0; q < 3; ++q) {
+        __m256i plane = _mm256_loadu_si256((const __m256i *)planes[q]);
+        pick[q] = _mm256_loadu_si256((const __m256i *)lanes[q]);
+        is_y[q] = _mm256_cmpeq_epi32(plane, _mm256_set1_epi32(1));
+        is_z[q] = _mm256_cmpeq_epi32(plane, _mm256_set1_epi32(2));
+    }
+    for (Py_ssize_t b = 0; b < B; ++b) {
+        const float *tb = table + b * 12 * TABLE_JOINTS;
+        const float *vb = v + b * 3 * N;
+        float *cb = canon + b * 3 * N;
+        float *pb = verts + b * N * 3;
+        __m256 r[9], off0[3], off1[3];
+        /* the canonical vertices (B, 3, N), or (B, N, 3) like the posed ones */
+        for (int e = 0; e < 9; ++e)
+            r[e] = _mm256_set1_ps(rot[b * 9 + e]);
+        for (int i = 0; i < 3; ++i) {
+            off0[i] = _mm256_set1_ps(c0[b * 3 + i]);
+            off1[i] = _mm256_set1_ps(c1[b * 3 + i]);
+        }
+        for (Py_ssize_t n0 = 0; n0 < N; n0 += 8) {
+            int rem = N - n0 < 8 ? (int)(N - n0) : 8;
+            __m256i m = _mm256_loadu_si256((const __m256i *)counts[rem]);
+            __m256i joint[MAX_SLOTS];
+            __m256 weight[MAX_SLOTS], bit3[MAX_SLOTS], bit4[MAX_SLOTS];
+            for (int q = 0; q < K; ++q) {
+                joint[q] = _mm256_maskload_epi32((const int *)(idx + q * N + n0), m);
+                weight[q] = _mm256_maskload_ps(w + q * N + n0, m);
+                bit3[q] = _mm256_castsi256_ps(_mm256_slli_epi32(joint[q], 28));
+                bit4[q] = _mm256_castsi256_ps(_mm256_slli_epi32(joint[q], 27));
+            }
+            __m256 out[3];
+            for (int k = 3; k >= 0; --k) { /* the translation column first, as T[9 + i] + ... */
+                __m256 vk = k < 3 ? _mm256_maskload_ps(vb + k * N + n0, m) : _mm256_setzero_ps();
+                for (int i = 0; i < 3; ++i) {
+                    const float *row = tb + (3 * k + i) * TABLE_JOINTS;
+                    __m256 t = _mm256_mul_ps(weight[0], lookup_avx2(row, joint[0], bit3[0], bit4[0]));
+                    for (int q = 1; q < K; ++q)
+                        t = _mm256_fmadd_ps(weight[q], lookup_avx2(row, joint[q], bit3[q], bit4[q]), t);
+                    out[i] = k == 3 ? t : _mm256_fmadd_ps(t, vk, out[i]);
+                }
+            }
+            if (interleaved)
+                store_interleaved_avx2(cb + n0 * 3, rem, out, pick, is_y, is_z, counts);
+            else
+                for (int i = 0; i < 3; ++i)
+                    _mm256_maskstore_ps(cb + i * N + n0, m, out[i]);
+            __m256 sn = _mm256_maskload_ps(s + n0, m);
+            __m256 p[3];
+            for (int i = 0; i < 3; ++i) {
+                __m256 x = _mm256_mul_ps(r[3 * i], out[0]);
+                x = _mm256_fmadd_ps(r[3 * i + 1], out[1], x);
+                x = _mm256_fmadd_ps(r[3 * i + 2], out[2], x);
+                p[i] = _mm256_add_ps(x, _mm256_fmadd_ps(sn, off0[i], off1[i]));
+            }
+            store_interleaved_avx2(pb + n0 * 3, rem, p, pick, is_y, is_z, counts);
+        }
+    }
+}
 #else
-#define HAVE_AVX512_KERNEL 0
+#define HAVE_X86_KERNELS 0
 #endif
 
+/* The instruction sets of the variants, best first: 2 AVX-512F, 1 AVX2 + FMA, 0 none. */
+#define ISA_NONE 0
+#define ISA_AVX2 1
+#define ISA_AVX512 2
+
 static int
-kernel_available(void)
+best_isa(void)
 {
-#if HAVE_AVX512_KERNEL
+#if HAVE_X86_KERNELS
     __builtin_cpu_init();
-    return __builtin_cpu_supports("avx512f") ? 1 : 0;
-#else
-    return 0;
+    if (__builtin_cpu_supports("avx512f"))
+        return ISA_AVX512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
+        return ISA_AVX2;
 #endif
+    return ISA_NONE;
 }
 
 static PyObject *
@@ -129,7 +251,18 @@ py_available(PyObject *self, PyObject *args)
 {
     (void)self;
     (void)args;
-    return PyBool_FromLong(kernel_available());
+    return PyBool_FromLong(best_isa() != ISA_NONE);
+}
+
+static PyObject *
+py_isa(PyObject *self, PyObject *args)
+{
+    (void)self;
+    (void)args;
+    int isa = best_isa();
+    if (isa == ISA_NONE)
+        Py_RETURN_NONE;
+    return PyUnicode_FromString(isa == ISA_AVX512 ? "avx512" : "avx2");
 }
 
 static PyObject *
@@ -137,13 +270,28 @@ py_skin_place(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_ssize_t B, N;
-    int K;
+    int K, isa = -1, interleaved = 0;
     unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
-                          &c1, &s, &canon, &verts))
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|ii", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
+                          &c1, &s, &canon, &verts, &isa, &interleaved))
         return NULL;
-    if (!kernel_available()) {
-        PyErr_SetString(PyExc_RuntimeError, "skin_place: this CPU has no AVX-512F");
+    int best = best_isa();
+    if (best == ISA_NONE) {
+        PyErr_SetString(PyExc_RuntimeError, "skin_place: this CPU has neither AVX-512F nor AVX2 + FMA");
+        return NULL;
+    }
+    if (isa < 0)
+        isa = best;
+    if (isa < ISA_AVX2 || isa > best) {
+        PyErr_Format(PyExc_ValueError,
+                     "skin_place: isa: expected 1 (AVX2) to %d (the best this CPU runs), got %d",
+                     best, isa);
+        return NULL;
+    }
+    if (interleaved && isa != ISA_AVX2) {
+        PyErr_SetString(PyExc_ValueError,
+                        "skin_place: interleaved: the (B, N, 3) canonical layout is the AVX2 "
+                        "variant's only (the AVX-512F one writes (B, 3, N))");
         return NULL;
     }
     if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS) {
@@ -152,27 +300,37 @@ py_skin_place(PyObject *self, PyObject *args)
                      MAX_SLOTS, B, N, K);
         return NULL;
     }
-#if HAVE_AVX512_KERNEL
+#if HAVE_X86_KERNELS
     Py_BEGIN_ALLOW_THREADS
-    skin_place_avx512(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
-                      (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
-                      (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
-                      (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
-                      (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
+    if (isa == ISA_AVX512)
+        skin_place_avx512(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+                          (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
+                          (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
+                          (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
+                          (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
+    else
+        skin_place_avx2(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+                        (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
+                        (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
+                        (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
+                        (float *)(uintptr_t)canon, (float *)(uintptr_t)verts, interleaved);
     Py_END_ALLOW_THREADS
 #endif
     Py_RETURN_NONE;
 }
 
 static PyMethodDef methods[] = {
-    {"available", py_available, METH_NOARGS, "Whether the AVX-512F kernel can run here."},
+    {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
+    {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
     {"skin_place", py_skin_place, METH_VARARGS,
-     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts): raw pointers."},
+     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa[, interleaved]]): "
+     "raw pointers; isa 1 (AVX2) or 2 (AVX-512F), -1 (default) the best the CPU runs; "
+     "interleaved 1: canon is (B, N, 3) (AVX2 only), 0 (default): (B, 3, N)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_skinning", "Fused sparse skinning and placement (AVX-512F).", -1,
+    PyModuleDef_HEAD_INIT, "_skinning", "Fused sparse skinning and placement (AVX-512F or AVX2 + FMA).", -1,
     methods, NULL, NULL, NULL, NULL,
 };
 
@@ -183,7 +341,9 @@ PyInit__skinning(void)
     if (m == NULL)
         return NULL;
     if (PyModule_AddIntConstant(m, "MAX_SLOTS", MAX_SLOTS) < 0 ||
-        PyModule_AddIntConstant(m, "TABLE_JOINTS", TABLE_JOINTS) < 0) {
+        PyModule_AddIntConstant(m, "TABLE_JOINTS", TABLE_JOINTS) < 0 ||
+        PyModule_AddIntConstant(m, "ISA_AVX2", ISA_AVX2) < 0 ||
+        PyModule_AddIntConstant(m, "ISA_AVX512", ISA_AVX512) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -12,8 +12,9 @@ expression it equals (tested against it); how it is computed is this package's a
   backward recomputes them block by block (as differentiable operations under
   ``create_graph=True``, so double backward works); the placement is a matrix product
   that also transposes into the ``(B, N, 3)`` layout;
-* the native kernel (:func:`~kornia_tpose.kernels.native_available`): float32 on the
-  CPU, at most 8 nonzero weights per vertex and 32 joints, outside ``torch.compile``,
+* the native kernel (:func:`~kornia_tpose.kernels.native_available`; an AVX-512F and an
+  AVX2 + FMA variant, chosen at run time): float32 on the CPU, at most 8 nonzero
+  weights per vertex and 32 joints, outside ``torch.compile``,
   ``torch.jit`` tracing and ``torch.func`` transforms, with a
   :class:`~kornia_tpose.kernels.KernelCache`: one pass over the vertices with only their
   nonzero weights, the forward values only (the backward is the PyTorch path's, from
@@ -142,4 +143,5 @@ def skin_and_place(
     else:
         skinned = _BlendAndSkin.apply(flat, lbs_weights, vertices)
         posed = _PlaceBody.apply(skinned, rotation, coefficients, basis)
-    return _swap_last(skinned), posed
+    canonical = skinned.transpose(1, 2)  # contiguous where the kernel wrote (B, N, 3)
+    return (canonical if canonical.is_contiguous() else _swap_last(skinned)), posed

@@ -22,8 +22,24 @@ from kornia_tpose.kernels._native import (
 )
 
 needs_native = pytest.mark.skipif(
-    not native_available(), reason="the native kernel is not built or this CPU has no AVX-512F"
-)
+    not native_available(),
+    reason="the native kernel is not built or this CPU has neither AVX-512F nor AVX2 + FMA")
+
+
+def _variants():
+    """The kernel's variants this CPU runs (their ISA_* numbers), as pytest params."""
+    if not native_available():
+        return []
+    names = {fs._native.ISA_AVX2: "avx2", fs._native.ISA_AVX512: "avx512"}
+    best = fs._native.ISA_AVX512 if fs._native.isa() == "avx512" else fs._native.ISA_AVX2
+    return [pytest.param(isa, id=names[isa]) for isa in names if isa <= best]
+
+
+@pytest.fixture(params=_variants() or [pytest.param(None, id="no kernel")])
+def variant(request, monkeypatch):
+    """Each variant of the kernel the CPU runs (AVX2, and AVX-512F where it has it)."""
+    monkeypatch.setattr(fs, "_ISA", request.param)
+    return request.param
 
 
 def sparse_weights(rng, n, j, max_nonzero):
@@ -116,7 +132,7 @@ def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
     (4, 33, 32, 6),  # the largest table (32 joints)
 ])
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl):
+def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl, variant):
     rotmats, v_posed, rest, parents, weights, transl = problem(
         b * 1000 + n, b, n, j, max_nonzero, with_transl)
     posed, canonical = loop_reference(rotmats, v_posed, rest, parents, weights, transl)
@@ -192,7 +208,7 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
 
 @needs_native
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
+def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl, variant):
     """First and second order, for every input of articulate (the weights too)."""
     rotmats, v_posed, rest, parents, weights, transl = problem(7, 3, 37, 24, 4, with_transl)
     inputs = [f32(rotmats), f32(v_posed), f32(rest), f32(weights)]
@@ -259,13 +275,21 @@ def test_slots_of_bad_weights_are_refused_with_the_argument_named():
 
 
 @needs_native
-def test_the_native_call_refuses_bad_slot_counts():
+def test_the_native_call_refuses_bad_slot_counts_and_variants():
     with pytest.raises(ValueError, match="K <= 8"):
         fs._native.skin_place(1, 1, 9, *([0] * 10))
+    with pytest.raises(ValueError, match="isa"):
+        fs._native.skin_place(1, 1, 1, *([0] * 10), 3)
 
 
 @needs_native
-def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
+def test_the_path_names_the_variant():
+    assert native_path() == f"native {fs._native.isa()}"
+    assert fs._native.isa() in ("avx2", "avx512")
+
+
+@needs_native
+def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch, variant):
     model = synthetic_smpl()
     gen = torch.Generator().manual_seed(3)
     pose = torch.randn(5, 24, 3, generator=gen) * 0.5
