@@ -43,6 +43,7 @@ from pathlib import Path
 import torch
 
 from benchmarks.common import no_denormals, timed, timed_both
+from benchmarks.machine import cpu_name, machine_line, skinning_path
 
 
 def summary(values: list[float]) -> dict[str, float]:
@@ -56,6 +57,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="benchmarks/results/bench_anny.json")
     args = parser.parse_args()
+    print(machine_line(), flush=True)
 
     import anny
     import roma
@@ -138,6 +140,8 @@ def main() -> None:
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor(),
+            "cpu": cpu_name(),
+            "skinning_path": skinning_path(),
             "torch_threads": torch.get_num_threads(),
             "torch": torch.__version__,
             "anny": anny.__version__,

@@ -214,6 +214,9 @@ def main() -> None:
         return
     import smplx
 
+    from benchmarks.machine import cpu_name, machine_line, skinning_path
+
+    print(machine_line(), flush=True)
     arrays = smpl_size_arrays()
     models = {impl: build(impl, arrays) for impl in ("ours", "smplx")}
     results = []
@@ -290,6 +293,7 @@ def main() -> None:
     report = {
         "benchmark": "bench_smpl",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpu": cpu_name(), "skinning_path": skinning_path(),
                     "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                     "load_average": os.getloadavg()},
         "versions": {"python": platform.python_version(), "torch": torch.__version__,

@@ -15,3 +15,28 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+def cpu_simd() -> str:
+    """The vector instruction sets the CPU reports that the native kernel can use."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                names = [f for f in ("avx2", "fma", "avx512f") if f in flags]
+                return " ".join(names) if names else "none of avx2/fma/avx512f"
+    except OSError:
+        pass
+    return "unknown"
+
+
+def skinning_path() -> str:
+    """Which skinning code float32 CPU inputs run: ``native avx512/avx2`` or ``pytorch``."""
+    from kornia_tpose.kernels import native_path
+
+    return native_path()
+
+
+def machine_line() -> str:
+    """One line naming the CPU, its vector instructions and the skinning path that runs."""
+    return f"CPU: {cpu_name()} ({cpu_simd()}); skinning path: {skinning_path()}"

@@ -260,7 +260,7 @@ class FusedSkinning:
             b, n, slots.num_slots, table.data_ptr(), slots.joints.data_ptr(),
             slots.weights.data_ptr(), v_posed.data_ptr(), rotation.data_ptr(),
             shift.data_ptr(), transl.data_ptr(), sums.data_ptr(), canonical.data_ptr(),
-            vertices.data_ptr(), isa, interleaved,
+            vertices.data_ptr(), isa, interleaved, j,
         )
         return (canonical.transpose(1, 2) if interleaved else canonical), vertices
 

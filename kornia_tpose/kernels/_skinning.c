@@ -114,14 +114,23 @@ skin_place_avx512(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const i
  * AVX-512F). A 32-joint table row is four 8-lane registers: the joint of each lane is looked
  * up in all four by one in-register permutation each (the low three bits of the joint), and
  * the right one kept by two blends (bits 3 and 4, moved to the sign bit once per slot). */
-__attribute__((target("avx2,fma"))) static inline __m256
-lookup_avx2(const float *row, __m256i joint, __m256 bit3, __m256 bit4)
+__attribute__((target("avx2,fma"), always_inline)) static inline __m256
+lookup_avx2(const float *row, __m256i joint, __m256 bit3, __m256 bit4, const int groups)
 {
+    /* groups: the 8-joint registers the table's joints fill (1 to 4; a constant in each
+     * specialised loop below, so that the unused permutations and blends disappear) */
     __m256 a = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row), joint);
+    if (groups == 1)
+        return a;
     __m256 b = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 8), joint);
+    __m256 lo = _mm256_blendv_ps(a, b, bit3);
+    if (groups == 2)
+        return lo;
     __m256 c = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 16), joint);
+    if (groups == 3)
+        return _mm256_blendv_ps(lo, c, bit4);
     __m256 d = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 24), joint);
-    return _mm256_blendv_ps(_mm256_blendv_ps(a, b, bit3), _mm256_blendv_ps(c, d, bit3), bit4);
+    return _mm256_blendv_ps(lo, _mm256_blendv_ps(c, d, bit3), bit4);
 }
 
 /* Stores the x, y, z planes of `rem` (<= 8) vertices interleaved (x y z x y z ...): output
@@ -148,11 +157,14 @@ store_interleaved_avx2(float *dst, int rem, const __m256 *p, const __m256i *pick
     }
 }
 
-__attribute__((target("avx2,fma"))) static void
-skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int32_t *idx,
-                const float *w, const float *v, const float *rot, const float *c0,
-                const float *c1, const float *s, float *canon, float *verts, int interleaved)
+__attribute__((target("avx2,fma"), always_inline)) static inline void
+skin_place_avx2_groups(Py_ssize_t B, Py_ssize_t N, int K, const float *table,
+                       const int32_t *idx, const float *w, const float *v, const float *rot,
+                       const float *c0, const float *c1, const float *s, float *canon,
+                       float *verts, int interleaved, const int groups)
 {
+    if (K < 1 || K > MAX_SLOTS) /* checked by the caller; tells the compiler too */
+        return;
     /* Interleaving three 8-lane planes (x, y, z of 8 vertices) into 24 floats: output vector
      * q takes element e from plane (8 q + e) % 3 at lane (8 q + e) / 3. */
     int32_t lanes[3][8], planes[3][8], counts[9][8];
@@ -201,9 +213,9 @@ skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int
                 __m256 vk = k < 3 ? _mm256_maskload_ps(vb + k * N + n0, m) : _mm256_setzero_ps();
                 for (int i = 0; i < 3; ++i) {
                     const float *row = tb + (3 * k + i) * TABLE_JOINTS;
-                    __m256 t = _mm256_mul_ps(weight[0], lookup_avx2(row, joint[0], bit3[0], bit4[0]));
+                    __m256 t = _mm256_mul_ps(weight[0], lookup_avx2(row, joint[0], bit3[0], bit4[0], groups));
                     for (int q = 1; q < K; ++q)
-                        t = _mm256_fmadd_ps(weight[q], lookup_avx2(row, joint[q], bit3[q], bit4[q]), t);
+                        t = _mm256_fmadd_ps(weight[q], lookup_avx2(row, joint[q], bit3[q], bit4[q], groups), t);
                     out[i] = k == 3 ? t : _mm256_fmadd_ps(t, vk, out[i]);
                 }
             }
@@ -223,6 +235,27 @@ skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int
             store_interleaved_avx2(pb + n0 * 3, rem, p, pick, is_y, is_z, counts);
         }
     }
+}
+/* joints: how many table columns are used (1 to TABLE_JOINTS). */
+__attribute__((target("avx2,fma"))) static void
+skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, int joints, const float *table,
+                const int32_t *idx, const float *w, const float *v, const float *rot,
+                const float *c0, const float *c1, const float *s, float *canon, float *verts,
+                int interleaved)
+{
+    int groups = (joints + 7) / 8;
+    if (groups <= 1)
+        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
+                               interleaved, 1);
+    else if (groups == 2)
+        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
+                               interleaved, 2);
+    else if (groups == 3)
+        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
+                               interleaved, 3);
+    else
+        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
+                               interleaved, 4);
 }
 #else
 #define HAVE_X86_KERNELS 0
@@ -270,10 +303,10 @@ py_skin_place(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_ssize_t B, N;
-    int K, isa = -1, interleaved = 0;
+    int K, isa = -1, interleaved = 0, joints = TABLE_JOINTS;
     unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|ii", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
-                          &c1, &s, &canon, &verts, &isa, &interleaved))
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|iii", &B, &N, &K, &table, &idx, &w, &v, &rot,
+                          &c0, &c1, &s, &canon, &verts, &isa, &interleaved, &joints))
         return NULL;
     int best = best_isa();
     if (best == ISA_NONE) {
@@ -294,6 +327,11 @@ py_skin_place(PyObject *self, PyObject *args)
                         "variant's only (the AVX-512F one writes (B, 3, N))");
         return NULL;
     }
+    if (joints < 1 || joints > TABLE_JOINTS) {
+        PyErr_Format(PyExc_ValueError, "skin_place: joints: expected 1 to %d, got %d",
+                     TABLE_JOINTS, joints);
+        return NULL;
+    }
     if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS) {
         PyErr_Format(PyExc_ValueError,
                      "skin_place: expected B >= 0, N >= 0 and 1 <= K <= %d, got %zd, %zd, %d",
@@ -309,7 +347,7 @@ py_skin_place(PyObject *self, PyObject *args)
                           (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
                           (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
     else
-        skin_place_avx2(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+        skin_place_avx2(B, N, K, joints, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
                         (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
                         (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
                         (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
@@ -323,9 +361,10 @@ static PyMethodDef methods[] = {
     {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
     {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
     {"skin_place", py_skin_place, METH_VARARGS,
-     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa[, interleaved]]): "
-     "raw pointers; isa 1 (AVX2) or 2 (AVX-512F), -1 (default) the best the CPU runs; "
-     "interleaved 1: canon is (B, N, 3) (AVX2 only), 0 (default): (B, 3, N)."},
+     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa[, interleaved"
+     "[, joints]]]): raw pointers; isa 1 (AVX2) or 2 (AVX-512F), -1 (default) the best the "
+     "CPU runs; interleaved 1: canon is (B, N, 3) (AVX2 only), 0 (default): (B, 3, N); "
+     "joints: the table columns in use (default 32; the joint indices must be below it)."},
     {NULL, NULL, 0, NULL},
 };
 

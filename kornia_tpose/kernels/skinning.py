@@ -32,7 +32,6 @@ from kornia_tpose.kernels._dense import (
     _BlendAndSkin,
     _FusedSkinAndPlace,
     _PlaceBody,
-    _swap_last,
     offset_basis,
 )
 from kornia_tpose.kernels._native import SkinningInputs
@@ -143,5 +142,6 @@ def skin_and_place(
     else:
         skinned = _BlendAndSkin.apply(flat, lbs_weights, vertices)
         posed = _PlaceBody.apply(skinned, rotation, coefficients, basis)
-    canonical = skinned.transpose(1, 2)  # contiguous where the kernel wrote (B, N, 3)
-    return (canonical if canonical.is_contiguous() else _swap_last(skinned)), posed
+    # contiguous already where the kernel wrote (B, N, 3); otherwise a copy (a strided copy
+    # is exact for every value, and measured faster here than a product by the identity)
+    return skinned.transpose(1, 2).contiguous(), posed

@@ -130,6 +130,9 @@ def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
     (2, 16, 24, 4),  # exactly one full group of 16 vertices
     (5, 37, 24, MAX_SLOTS),  # two groups and a tail; eight weights per vertex at most
     (4, 33, 32, 6),  # the largest table (32 joints)
+    (3, 21, 8, 5),  # tables of 8, 9 and 17 joints: the AVX2 variant's 1, 2 and 3 registers
+    (2, 23, 9, 5),
+    (3, 17, 17, 7),
 ])
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
 def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl, variant):
