@@ -11,8 +11,10 @@ each vertex's nonzero weights: a small C kernel (``kornia_tpose.kernels._skinnin
 built at install where a C compiler is found) for x86-64 CPUs, in two variants chosen
 at run time by what the CPU supports: AVX-512F, which looks up the joints of 16
 vertices at once with one two-register permutation from a per-batch-element table of
-the transforms (so at most 32 joints), and AVX2 + FMA, 8 vertices at a time, four
-one-register permutations and two blends per lookup. Other CPUs (ARM, x86-64 without
+the transforms (so at most 32 joints), and AVX2 + FMA, one vertex at a time, each slot
+adding its joint's whole transform from a joint-major copy of the table with two 8-lane
+FMAs (2x faster on the AMD EPYC measured than 8 vertices at a time with the lookups made
+of permutations and blends, and faster than gathers). Other CPUs (ARM, x86-64 without
 AVX2) take the PyTorch path.
 
 Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
@@ -260,7 +262,7 @@ class FusedSkinning:
             b, n, slots.num_slots, table.data_ptr(), slots.joints.data_ptr(),
             slots.weights.data_ptr(), v_posed.data_ptr(), rotation.data_ptr(),
             shift.data_ptr(), transl.data_ptr(), sums.data_ptr(), canonical.data_ptr(),
-            vertices.data_ptr(), isa, interleaved, j,
+            vertices.data_ptr(), isa,
         )
         return (canonical.transpose(1, 2) if interleaved else canonical), vertices
 

@@ -1,7 +1,8 @@
 /*
  * kornia_tpose.kernels._skinning: sparse linear blend skinning fused with the placement of
- * the posed vertices, float32, for x86-64 CPUs with AVX-512F (16 lanes) or AVX2 + FMA
- * (8 lanes), chosen at run time (__builtin_cpu_supports); other CPUs use the PyTorch path.
+ * the posed vertices, float32, for x86-64 CPUs with AVX-512F (16 vertices at a time) or
+ * AVX2 + FMA (one vertex at a time, 8-lane FMAs over its transform), chosen at run time
+ * (__builtin_cpu_supports); other CPUs use the PyTorch path.
  *
  * The Python wrapper (kornia_tpose/kernels/_native.py) checks every argument (dtype,
  * device, shapes, contiguity) before passing raw pointers here; this file trusts them.
@@ -14,7 +15,8 @@
  *   verts_i  = sum_m rot[b][i][m] canon_m + (s[n] c0[b][i] + c1[b][i])
  *
  * table[b][r][j] (r = 3 k + i: row i of column k of joint j's [R | t], k = 3 the
- * translation) is padded to 32 joints, so that one two-register permutation looks up the
+ * translation) is padded to 32 joints, so that in the AVX-512F variant one two-register
+ * permutation looks up the
  * joints of 16 vertices at once. The loops run over the batch, then over vertices 16 at a
  * time (contiguous loads and stores; masked at the end of a row).
  */
@@ -110,153 +112,76 @@ skin_place_avx512(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const i
         }
     }
 }
-/* The same computation, 8 vertices at a time, for x86-64 CPUs with AVX2 and FMA (and no
- * AVX-512F). A 32-joint table row is four 8-lane registers: the joint of each lane is looked
- * up in all four by one in-register permutation each (the low three bits of the joint), and
- * the right one kept by two blends (bits 3 and 4, moved to the sign bit once per slot). */
-__attribute__((target("avx2,fma"), always_inline)) static inline __m256
-lookup_avx2(const float *row, __m256i joint, __m256 bit3, __m256 bit4, const int groups)
-{
-    /* groups: the 8-joint registers the table's joints fill (1 to 4; a constant in each
-     * specialised loop below, so that the unused permutations and blends disappear) */
-    __m256 a = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row), joint);
-    if (groups == 1)
-        return a;
-    __m256 b = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 8), joint);
-    __m256 lo = _mm256_blendv_ps(a, b, bit3);
-    if (groups == 2)
-        return lo;
-    __m256 c = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 16), joint);
-    if (groups == 3)
-        return _mm256_blendv_ps(lo, c, bit4);
-    __m256 d = _mm256_permutevar8x32_ps(_mm256_loadu_ps(row + 24), joint);
-    return _mm256_blendv_ps(lo, _mm256_blendv_ps(c, d, bit3), bit4);
-}
-
-/* Stores the x, y, z planes of `rem` (<= 8) vertices interleaved (x y z x y z ...): output
- * vector q takes element e from plane (8 q + e) % 3 at lane (8 q + e) / 3. */
-__attribute__((target("avx2,fma"))) static inline void
-store_interleaved_avx2(float *dst, int rem, const __m256 *p, const __m256i *pick,
-                       const __m256i *is_y, const __m256i *is_z, int32_t counts[9][8])
-{
-    int total = 3 * rem;
-    for (int q = 0; q < 3; ++q) {
-        int count = total - 8 * q;
-        if (count <= 0)
-            break;
-        count = count > 8 ? 8 : count;
-        __m256 x = _mm256_permutevar8x32_ps(p[0], pick[q]);
-        x = _mm256_blendv_ps(x, _mm256_permutevar8x32_ps(p[1], pick[q]),
-                             _mm256_castsi256_ps(is_y[q]));
-        x = _mm256_blendv_ps(x, _mm256_permutevar8x32_ps(p[2], pick[q]),
-                             _mm256_castsi256_ps(is_z[q]));
-        if (count == 8)
-            _mm256_storeu_ps(dst + 8 * q, x);
-        else
-            _mm256_maskstore_ps(dst + 8 * q, _mm256_loadu_si256((const __m256i *)counts[count]), x);
-    }
-}
-
-__attribute__((target("avx2,fma"), always_inline)) static inline void
-skin_place_avx2_groups(Py_ssize_t B, Py_ssize_t N, int K, const float *table,
-                       const int32_t *idx, const float *w, const float *v, const float *rot,
-                       const float *c0, const float *c1, const float *s, float *canon,
-                       float *verts, int interleaved, const int groups)
+/* The same computation for x86-64 CPUs with AVX2 and FMA (and no AVX-512F), one vertex at a
+ * time: the batch element's table is first laid out joint-major, 16 floats per joint (its
+ * four columns, each padded to 4), so that a slot adds w * (the joint's whole transform) with
+ * two 8-lane FMAs and no lookup permutation (measured 2x faster here than 8 vertices at a
+ * time with the 32-joint lookup done by permutations and blends, and faster still than
+ * gathers). It writes the canonical vertices as (B, N, 3), the posed ones' layout; 4-lane
+ * stores whose fourth lane lands on the next vertex's x (written after it), masked for the
+ * last vertex of a row. */
+__attribute__((target("avx2,fma"))) static void
+skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int32_t *idx,
+                const float *w, const float *v, const float *rot, const float *c0,
+                const float *c1, const float *s, float *canon, float *verts)
 {
     if (K < 1 || K > MAX_SLOTS) /* checked by the caller; tells the compiler too */
         return;
-    /* Interleaving three 8-lane planes (x, y, z of 8 vertices) into 24 floats: output vector
-     * q takes element e from plane (8 q + e) % 3 at lane (8 q + e) / 3. */
-    int32_t lanes[3][8], planes[3][8], counts[9][8];
-    for (int q = 0; q < 3; ++q)
-        for (int e = 0; e < 8; ++e) {
-            int g = 8 * q + e;
-            lanes[q][e] = g / 3;
-            planes[q][e] = g % 3;
-        }
-    for (int c = 0; c <= 8; ++c)
-        for (int e = 0; e < 8; ++e)
-            counts[c][e] = e < c ? -1 : 0;
-    __m256i pick[3], is_y[3], is_z[3];
-    for (int q = 0; q < 3; ++q) {
-        __m256i plane = _mm256_loadu_si256((const __m256i *)planes[q]);
-        pick[q] = _mm256_loadu_si256((const __m256i *)lanes[q]);
-        is_y[q] = _mm256_cmpeq_epi32(plane, _mm256_set1_epi32(1));
-        is_z[q] = _mm256_cmpeq_epi32(plane, _mm256_set1_epi32(2));
-    }
+    float joints[TABLE_JOINTS * 16] __attribute__((aligned(32)));
+    const __m128i first3 = _mm_setr_epi32(-1, -1, -1, 0);
     for (Py_ssize_t b = 0; b < B; ++b) {
         const float *tb = table + b * 12 * TABLE_JOINTS;
-        const float *vb = v + b * 3 * N;
-        float *cb = canon + b * 3 * N;
-        float *pb = verts + b * N * 3;
-        __m256 r[9], off0[3], off1[3];
-        /* the canonical vertices (B, 3, N), or (B, N, 3) like the posed ones */
-        for (int e = 0; e < 9; ++e)
-            r[e] = _mm256_set1_ps(rot[b * 9 + e]);
-        for (int i = 0; i < 3; ++i) {
-            off0[i] = _mm256_set1_ps(c0[b * 3 + i]);
-            off1[i] = _mm256_set1_ps(c1[b * 3 + i]);
-        }
-        for (Py_ssize_t n0 = 0; n0 < N; n0 += 8) {
-            int rem = N - n0 < 8 ? (int)(N - n0) : 8;
-            __m256i m = _mm256_loadu_si256((const __m256i *)counts[rem]);
-            __m256i joint[MAX_SLOTS];
-            __m256 weight[MAX_SLOTS], bit3[MAX_SLOTS], bit4[MAX_SLOTS];
-            for (int q = 0; q < K; ++q) {
-                joint[q] = _mm256_maskload_epi32((const int *)(idx + q * N + n0), m);
-                weight[q] = _mm256_maskload_ps(w + q * N + n0, m);
-                bit3[q] = _mm256_castsi256_ps(_mm256_slli_epi32(joint[q], 28));
-                bit4[q] = _mm256_castsi256_ps(_mm256_slli_epi32(joint[q], 27));
-            }
-            __m256 out[3];
-            for (int k = 3; k >= 0; --k) { /* the translation column first, as T[9 + i] + ... */
-                __m256 vk = k < 3 ? _mm256_maskload_ps(vb + k * N + n0, m) : _mm256_setzero_ps();
-                for (int i = 0; i < 3; ++i) {
-                    const float *row = tb + (3 * k + i) * TABLE_JOINTS;
-                    __m256 t = _mm256_mul_ps(weight[0], lookup_avx2(row, joint[0], bit3[0], bit4[0], groups));
-                    for (int q = 1; q < K; ++q)
-                        t = _mm256_fmadd_ps(weight[q], lookup_avx2(row, joint[q], bit3[q], bit4[q], groups), t);
-                    out[i] = k == 3 ? t : _mm256_fmadd_ps(t, vk, out[i]);
-                }
-            }
-            if (interleaved)
-                store_interleaved_avx2(cb + n0 * 3, rem, out, pick, is_y, is_z, counts);
-            else
+        for (int j = 0; j < TABLE_JOINTS; ++j)
+            for (int k = 0; k < 4; ++k) {
                 for (int i = 0; i < 3; ++i)
-                    _mm256_maskstore_ps(cb + i * N + n0, m, out[i]);
-            __m256 sn = _mm256_maskload_ps(s + n0, m);
-            __m256 p[3];
-            for (int i = 0; i < 3; ++i) {
-                __m256 x = _mm256_mul_ps(r[3 * i], out[0]);
-                x = _mm256_fmadd_ps(r[3 * i + 1], out[1], x);
-                x = _mm256_fmadd_ps(r[3 * i + 2], out[2], x);
-                p[i] = _mm256_add_ps(x, _mm256_fmadd_ps(sn, off0[i], off1[i]));
+                    joints[16 * j + 4 * k + i] = tb[(3 * k + i) * TABLE_JOINTS + j];
+                joints[16 * j + 4 * k + 3] = 0.0f;
             }
-            store_interleaved_avx2(pb + n0 * 3, rem, p, pick, is_y, is_z, counts);
+        const float *vb = v + b * 3 * N;
+        float *cb = canon + b * N * 3; /* (B, N, 3), like the posed vertices */
+        float *pb = verts + b * N * 3;
+        __m128 r0 = _mm_setr_ps(rot[b * 9 + 0], rot[b * 9 + 3], rot[b * 9 + 6], 0.0f);
+        __m128 r1 = _mm_setr_ps(rot[b * 9 + 1], rot[b * 9 + 4], rot[b * 9 + 7], 0.0f);
+        __m128 r2 = _mm_setr_ps(rot[b * 9 + 2], rot[b * 9 + 5], rot[b * 9 + 8], 0.0f);
+        __m128 off0 = _mm_setr_ps(c0[b * 3 + 0], c0[b * 3 + 1], c0[b * 3 + 2], 0.0f);
+        __m128 off1 = _mm_setr_ps(c1[b * 3 + 0], c1[b * 3 + 1], c1[b * 3 + 2], 0.0f);
+        const __m128 one = _mm_set1_ps(1.0f);
+        for (Py_ssize_t n = 0; n < N; ++n) {
+            const float *row = joints + 16 * idx[n];
+            __m256 wq = _mm256_broadcast_ss(w + n);
+            __m256 lo = _mm256_mul_ps(wq, _mm256_load_ps(row));     /* columns 0 and 1 */
+            __m256 hi = _mm256_mul_ps(wq, _mm256_load_ps(row + 8)); /* columns 2 and 3 */
+            for (int q = 1; q < K; ++q) {
+                row = joints + 16 * idx[q * N + n];
+                wq = _mm256_broadcast_ss(w + q * N + n);
+                lo = _mm256_fmadd_ps(wq, _mm256_load_ps(row), lo);
+                hi = _mm256_fmadd_ps(wq, _mm256_load_ps(row + 8), hi);
+            }
+            /* [c0 v0 | c1 v1] + [c2 v2 | c3], then the two halves added */
+            __m128 vx = _mm_broadcast_ss(vb + n), vy = _mm_broadcast_ss(vb + N + n);
+            __m128 vz = _mm_broadcast_ss(vb + 2 * N + n);
+            __m256 xy = _mm256_insertf128_ps(_mm256_castps128_ps256(vx), vy, 1);
+            __m256 z1 = _mm256_insertf128_ps(_mm256_castps128_ps256(vz), one, 1);
+            __m256 sum = _mm256_fmadd_ps(lo, xy, _mm256_mul_ps(hi, z1));
+            __m128 c = _mm_add_ps(_mm256_castps256_ps128(sum), _mm256_extractf128_ps(sum, 1));
+            __m128 sn = _mm_broadcast_ss(s + n);
+            __m128 p = _mm_fmadd_ps(sn, off0, off1);
+            p = _mm_fmadd_ps(r0, _mm_permute_ps(c, 0x00), p);
+            p = _mm_fmadd_ps(r1, _mm_permute_ps(c, 0x55), p);
+            p = _mm_fmadd_ps(r2, _mm_permute_ps(c, 0xAA), p);
+            /* 4-lane stores: the fourth lane lands on the next vertex's x, written after;
+             * the last vertex of a row is stored with a mask */
+            if (n + 1 < N) {
+                _mm_storeu_ps(pb + 3 * n, p);
+                _mm_storeu_ps(cb + 3 * n, c);
+            } else {
+                _mm_maskstore_ps(pb + 3 * n, first3, p);
+                _mm_maskstore_ps(cb + 3 * n, first3, c);
+            }
         }
     }
 }
-/* joints: how many table columns are used (1 to TABLE_JOINTS). */
-__attribute__((target("avx2,fma"))) static void
-skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, int joints, const float *table,
-                const int32_t *idx, const float *w, const float *v, const float *rot,
-                const float *c0, const float *c1, const float *s, float *canon, float *verts,
-                int interleaved)
-{
-    int groups = (joints + 7) / 8;
-    if (groups <= 1)
-        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
-                               interleaved, 1);
-    else if (groups == 2)
-        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
-                               interleaved, 2);
-    else if (groups == 3)
-        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
-                               interleaved, 3);
-    else
-        skin_place_avx2_groups(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts,
-                               interleaved, 4);
-}
+
 #else
 #define HAVE_X86_KERNELS 0
 #endif
@@ -303,10 +228,10 @@ py_skin_place(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_ssize_t B, N;
-    int K, isa = -1, interleaved = 0, joints = TABLE_JOINTS;
+    int K, isa = -1;
     unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|iii", &B, &N, &K, &table, &idx, &w, &v, &rot,
-                          &c0, &c1, &s, &canon, &verts, &isa, &interleaved, &joints))
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|i", &B, &N, &K, &table, &idx, &w, &v, &rot,
+                          &c0, &c1, &s, &canon, &verts, &isa))
         return NULL;
     int best = best_isa();
     if (best == ISA_NONE) {
@@ -319,17 +244,6 @@ py_skin_place(PyObject *self, PyObject *args)
         PyErr_Format(PyExc_ValueError,
                      "skin_place: isa: expected 1 (AVX2) to %d (the best this CPU runs), got %d",
                      best, isa);
-        return NULL;
-    }
-    if (interleaved && isa != ISA_AVX2) {
-        PyErr_SetString(PyExc_ValueError,
-                        "skin_place: interleaved: the (B, N, 3) canonical layout is the AVX2 "
-                        "variant's only (the AVX-512F one writes (B, 3, N))");
-        return NULL;
-    }
-    if (joints < 1 || joints > TABLE_JOINTS) {
-        PyErr_Format(PyExc_ValueError, "skin_place: joints: expected 1 to %d, got %d",
-                     TABLE_JOINTS, joints);
         return NULL;
     }
     if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS) {
@@ -347,11 +261,11 @@ py_skin_place(PyObject *self, PyObject *args)
                           (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
                           (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
     else
-        skin_place_avx2(B, N, K, joints, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+        skin_place_avx2(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
                         (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
                         (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
                         (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
-                        (float *)(uintptr_t)canon, (float *)(uintptr_t)verts, interleaved);
+                        (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
     Py_END_ALLOW_THREADS
 #endif
     Py_RETURN_NONE;
@@ -361,10 +275,9 @@ static PyMethodDef methods[] = {
     {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
     {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
     {"skin_place", py_skin_place, METH_VARARGS,
-     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa[, interleaved"
-     "[, joints]]]): raw pointers; isa 1 (AVX2) or 2 (AVX-512F), -1 (default) the best the "
-     "CPU runs; interleaved 1: canon is (B, N, 3) (AVX2 only), 0 (default): (B, 3, N); "
-     "joints: the table columns in use (default 32; the joint indices must be below it)."},
+     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa]): raw "
+     "pointers; isa 1 (AVX2: canon is (B, N, 3)) or 2 (AVX-512F: canon is (B, 3, N)), -1 "
+     "(default) the best the CPU runs."},
     {NULL, NULL, 0, NULL},
 };
 
