@@ -184,7 +184,12 @@ def _index_tensor(values: tuple[int, ...], device: torch.device) -> torch.Tensor
 
 def _compose(parent: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
     """``[Rp | tp] [R | t] = [Rp R | Rp t + tp]`` on ``(n, 4, 3, B)`` columns (see below)."""
-    composed = (parent[:, None, :3] * local[:, :, :, None]).sum(2)
+    # Three products of (n, 4, 3, B) summed in order (the same values as one product
+    # reduced over the 3 columns), each small enough for torch to run it on the calling
+    # thread (a parallel region per tiny operation stalls on a busy machine).
+    composed = parent[:, None, 0] * local[:, :, 0, None]
+    composed = composed + parent[:, None, 1] * local[:, :, 1, None]
+    composed = composed + parent[:, None, 2] * local[:, :, 2, None]
     composed[:, 3] += parent[:, 3]
     return composed
 
