@@ -14,8 +14,9 @@ rotations ``R``:
    (:func:`relative_transforms`);
 5. skinning ``v = sum_j w_j A_j v_posed`` (:func:`skin_vertices`).
 
-:func:`lbs` chains them. Every function is batched over a leading ``B``, works in
-float32 and float64 on any device and is differentiable.
+:func:`lbs` chains them (steps 1 and 3 as one product, :func:`posed_rest_vertices`;
+steps 4 and 5 as :func:`articulate`). Every function is batched over a leading ``B``,
+works in float32 and float64 on any device and is differentiable.
 
 Convention:
     Rotation matrices act on column vectors. ``parents[j]`` is the parent of joint
@@ -184,9 +185,8 @@ def _index_tensor(values: tuple[int, ...], device: torch.device) -> torch.Tensor
 
 def _compose(parent: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
     """``[Rp | tp] [R | t] = [Rp R | Rp t + tp]`` on ``(n, 4, 3, B)`` columns (see below)."""
-    # Three products of (n, 4, 3, B) summed in order (the same values as one product
-    # reduced over the 3 columns), each small enough for torch to run it on the calling
-    # thread (a parallel region per tiny operation stalls on a busy machine).
+    # Three (n, 4, 3, B) products summed in order: the same values as one (n, 4, 3, 3, B)
+    # product reduced over the columns, in operations a third of its size.
     composed = parent[:, None, 0] * local[:, :, 0, None]
     composed = composed + parent[:, None, 1] * local[:, :, 1, None]
     composed = composed + parent[:, None, 2] * local[:, :, 2, None]
@@ -322,7 +322,6 @@ def relative_transforms(
     """
     shift = world_joints - (world_rotmats @ rest_joints.unsqueeze(-1)).squeeze(-1)
     return torch.cat([world_rotmats, shift.unsqueeze(-1)], dim=-1)
-
 
 
 def skin_vertices(

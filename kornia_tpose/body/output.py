@@ -22,13 +22,14 @@ class BodyOutput:
         canonical_vertices: ``(B, N, 3)`` the vertices with the body pose and shape
             applied but **without** the global orientation and translation (the root
             joint stays where the shaped rest pose puts it). What the multi-view
-            mesh-consistency loss compares. The body models return it as a transposed
-            view of their coordinate-major skinning result, without a copy: it is not
-            contiguous (use ``reshape`` rather than ``view``, or ``.contiguous()``).
+            mesh-consistency loss compares.
         canonical_joints: ``(B, J, 3)`` the joints in the same canonical frame.
         rotmats: ``(B, J, 3, 3)`` the per-joint rotation matrices used, relative to the
             parent (index 0 is the global orientation).
         betas: ``(B, K)`` the shape coefficients used (zero-padded to the model's count).
+
+    Convention:
+        Every tensor field is contiguous (pinned by the body models' tests).
     """
 
     vertices: torch.Tensor

@@ -316,3 +316,14 @@ def test_joint_sets(body64):
         if name in index and name not in ("pelvis", "head"):  # H36M: mid-hip, head top
             torch.testing.assert_close(h36m[:, k], smpl24[:, index[name]])
     torch.testing.assert_close(h36m_to_lsp14(h36m), lsp)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_every_output_field_is_contiguous(body64, dtype):
+    """float32 goes through the native kernel where it runs, float64 the PyTorch path."""
+    body = copy.deepcopy(body64).to(dtype)
+    gen = torch.Generator().manual_seed(2)
+    pose = (torch.randn(2, 24, 3, generator=gen) * 0.3).to(dtype)
+    out = body(pose=pose, transl=torch.randn(2, 3, generator=gen).to(dtype))
+    for name in ("vertices", "joints", "canonical_vertices", "canonical_joints", "rotmats"):
+        assert getattr(out, name).is_contiguous(), name
