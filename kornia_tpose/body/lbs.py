@@ -251,8 +251,11 @@ def _chain_columns(
     # position J: the identity; a canonical root is [I | 0] too
     columns = torch.cat([identity, columns[1:], identity] if canonical else [columns, identity])
     for step in steps:
-        columns = _compose(columns.index_select(0, _index_tensor(step, columns.device)),
-                           columns)
+        index = _index_tensor(step, columns.device)
+        # the same values either way; under autograd, indexing (whose backward accumulates
+        # in index order in one pass) rather than index_select (a scatter per step)
+        gathered = columns[index] if columns.requires_grad else columns.index_select(0, index)
+        columns = _compose(gathered, columns)
     columns = columns[:j]
     posed = (columns[:, :3] * joints[:, :, None]).sum(1) + columns[:, 3]
     return columns, posed
