@@ -21,10 +21,10 @@ from kornia_tpose.body.anny.convert import (
 )
 from kornia_tpose.body.anny.joints import H36M17_NAMES, LSP14_NAMES
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS, JOINT_BONES
-from kornia_tpose.body.fused_skinning import native_available
 from kornia_tpose.body.joints import h36m_to_lsp14
 from kornia_tpose.body.smpl import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+from kornia_tpose.kernels import native_available
 
 pytestmark = pytest.mark.anny
 
@@ -211,7 +211,7 @@ def test_forward_without_grad_uses_the_native_kernel(body64):
     transl = torch.randn(3, 3, dtype=torch.float64)
     with torch.no_grad():
         fast = body(pose=pose.float(), transl=transl.float())
-    assert body._fused_skinning._entry is not None
+    assert body._kernels._skinning._entry is not None
     graph = body(pose=pose.float().requires_grad_(), transl=transl.float())
     ref = body64(pose=pose, transl=transl)
     for a, b, c in ((fast.vertices, graph.vertices, ref.vertices),
@@ -316,3 +316,14 @@ def test_joint_sets(body64):
         if name in index and name not in ("pelvis", "head"):  # H36M: mid-hip, head top
             torch.testing.assert_close(h36m[:, k], smpl24[:, index[name]])
     torch.testing.assert_close(h36m_to_lsp14(h36m), lsp)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_every_output_field_is_contiguous(body64, dtype):
+    """float32 goes through the native kernel where it runs, float64 the PyTorch path."""
+    body = copy.deepcopy(body64).to(dtype)
+    gen = torch.Generator().manual_seed(2)
+    pose = (torch.randn(2, 24, 3, generator=gen) * 0.3).to(dtype)
+    out = body(pose=pose, transl=torch.randn(2, 3, generator=gen).to(dtype))
+    for name in ("vertices", "joints", "canonical_vertices", "canonical_joints", "rotmats"):
+        assert getattr(out, name).is_contiguous(), name

@@ -9,21 +9,37 @@ import numpy as np
 import pytest
 import torch
 
-import kornia_tpose.body.fused_skinning as fs
-from kornia_tpose.body.fused_skinning import (
-    MAX_SLOTS,
-    FusedSkinning,
-    SkinningInputs,
-    native_available,
-    skinning_slots,
-)
+import kornia_tpose.kernels._native as fs
 from kornia_tpose.body.lbs import _chain_columns, articulate
 from kornia_tpose.body.synthetic import synthetic_smpl
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.kernels import KernelCache, native_available, native_path
+from kornia_tpose.kernels._native import (
+    MAX_SLOTS,
+    FusedSkinning,
+    SkinningInputs,
+    skinning_slots,
+)
 
 needs_native = pytest.mark.skipif(
-    not native_available(), reason="the native kernel is not built or this CPU has no AVX-512F"
-)
+    not native_available(),
+    reason="the native kernel is not built or this CPU has neither AVX-512F nor AVX2 + FMA")
+
+
+def _variants():
+    """The kernel's variants this CPU runs (their ISA_* numbers), as pytest params."""
+    if not native_available():
+        return []
+    names = {fs._native.ISA_AVX2: "avx2", fs._native.ISA_AVX512: "avx512"}
+    best = fs._native.ISA_AVX512 if fs._native.isa() == "avx512" else fs._native.ISA_AVX2
+    return [pytest.param(isa, id=names[isa]) for isa in names if isa <= best]
+
+
+@pytest.fixture(params=_variants() or [pytest.param(None, id="no kernel")])
+def variant(request, monkeypatch):
+    """Each variant of the kernel the CPU runs (AVX2, and AVX-512F where it has it)."""
+    monkeypatch.setattr(fs, "_ISA", request.param)
+    return request.param
 
 
 def sparse_weights(rng, n, j, max_nonzero):
@@ -114,18 +130,21 @@ def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
     (2, 16, 24, 4),  # exactly one full group of 16 vertices
     (5, 37, 24, MAX_SLOTS),  # two groups and a tail; eight weights per vertex at most
     (4, 33, 32, 6),  # the largest table (32 joints)
+    (3, 21, 8, 5),  # tables of 8, 9 and 17 joints: the AVX2 variant's 1, 2 and 3 registers
+    (2, 23, 9, 5),
+    (3, 17, 17, 7),
 ])
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl):
+def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl, variant):
     rotmats, v_posed, rest, parents, weights, transl = problem(
         b * 1000 + n, b, n, j, max_nonzero, with_transl)
     posed, canonical = loop_reference(rotmats, v_posed, rest, parents, weights, transl)
     args = (f32(rotmats), f32(v_posed), f32(rest), parents, f32(weights))
     with torch.no_grad():
-        fused = FusedSkinning()
-        got = articulate(*args, transl=f32(transl), fused=fused)
+        cache = KernelCache()
+        got = articulate(*args, transl=f32(transl), cache=cache)
         plain = articulate(*args, transl=f32(transl))
-    assert fused._entry is not None  # the kernel ran
+    assert cache._skinning._entry is not None  # the kernel ran
     for value, expected in ((got.vertices, posed), (got.canonical_vertices, canonical)):
         torch.testing.assert_close(value.double(), expected, atol=2e-5, rtol=1e-5)
     torch.testing.assert_close(got.vertices, plain.vertices, atol=1e-5, rtol=1e-5)
@@ -133,7 +152,7 @@ def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_tr
                                atol=1e-5, rtol=1e-5)
     assert torch.equal(got.joints, plain.joints)
     assert got.vertices.shape == (b, n, 3) and got.vertices.is_contiguous()
-    assert got.canonical_vertices.shape == (b, n, 3)
+    assert got.canonical_vertices.shape == (b, n, 3) and got.canonical_vertices.is_contiguous()
 
 
 @needs_native
@@ -179,7 +198,7 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         assert not FusedSkinning().accepts(SkinningInputs(*bad))
     with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
-                   torch.zeros(2, 6, 3), [-1] + [0] * 5, w, fused=FusedSkinning())
+                   torch.zeros(2, 6, 3), [-1] + [0] * 5, w, cache=KernelCache())
     strided = flat.t().contiguous().t()  # the same values, column-major
     torch.testing.assert_close(FusedSkinning().run(SkinningInputs(strided, *ok[1:]))[1],
                                FusedSkinning().run(SkinningInputs(*ok))[1], atol=0, rtol=0)
@@ -192,7 +211,7 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
 
 @needs_native
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
+def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl, variant):
     """First and second order, for every input of articulate (the weights too)."""
     rotmats, v_posed, rest, parents, weights, transl = problem(7, 3, 37, 24, 4, with_transl)
     inputs = [f32(rotmats), f32(v_posed), f32(rest), f32(weights)]
@@ -202,11 +221,11 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
     g_posed = torch.randn(3, 37, 3, generator=gen)
     g_canonical = torch.randn(3, 37, 3, generator=gen)
 
-    def grads(fused, second_order):
+    def grads(cache, second_order):
         leaves = [x.clone().requires_grad_() for x in inputs]
         tr = leaves[4] if with_transl else None
         out = articulate(leaves[0], leaves[1], leaves[2], parents, leaves[3], transl=tr,
-                         fused=fused)
+                         cache=cache)
         loss = (out.vertices * g_posed).sum() + (out.canonical_vertices * g_canonical).sum()
         loss = loss + out.joints.square().sum()
         first = torch.autograd.grad(loss, leaves, create_graph=second_order)
@@ -215,11 +234,11 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
         total = sum((g * g).sum() for g in first)
         return first + torch.autograd.grad(total, leaves)
 
-    fused = FusedSkinning()
+    cache = KernelCache()
     for second_order in (False, True):
-        got = grads(fused, second_order)
+        got = grads(cache, second_order)
         expected = grads(None, second_order)
-        assert fused._entry is not None
+        assert cache._skinning._entry is not None
         for a, e in zip(got, expected, strict=True):
             scale = float(e.detach().abs().max()) + 1.0
             torch.testing.assert_close(a / scale, e / scale, atol=2e-5, rtol=0)
@@ -228,6 +247,7 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl):
 def test_environment_variable_turns_the_kernel_off(monkeypatch):
     monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
     assert not native_available()
+    assert native_path() == "pytorch"
 
 
 def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
@@ -239,7 +259,7 @@ def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
     pose = torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(5)) * 0.4
     with torch.no_grad():
         plain = model(pose=pose)
-    assert model._fused_skinning._entry is None  # the kernel did not run
+    assert model._kernels._skinning._entry is None  # the kernel did not run
     graph = model(pose=pose.clone().requires_grad_())
     assert torch.equal(plain.vertices, graph.vertices.detach())
 
@@ -258,13 +278,21 @@ def test_slots_of_bad_weights_are_refused_with_the_argument_named():
 
 
 @needs_native
-def test_the_native_call_refuses_bad_slot_counts():
+def test_the_native_call_refuses_bad_slot_counts_and_variants():
     with pytest.raises(ValueError, match="K <= 8"):
         fs._native.skin_place(1, 1, 9, *([0] * 10))
+    with pytest.raises(ValueError, match="isa"):
+        fs._native.skin_place(1, 1, 1, *([0] * 10), 3)
 
 
 @needs_native
-def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
+def test_the_path_names_the_variant():
+    assert native_path() == f"native {fs._native.isa()}"
+    assert fs._native.isa() in ("avx2", "avx512")
+
+
+@needs_native
+def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch, variant):
     model = synthetic_smpl()
     gen = torch.Generator().manual_seed(3)
     pose = torch.randn(5, 24, 3, generator=gen) * 0.5
@@ -280,10 +308,10 @@ def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
         return out.vertices.detach(), out.canonical_vertices.detach(), grad, fast.vertices
 
     fused = run()
-    slots = model._fused_skinning._entry[2]
+    slots = model._kernels._skinning._entry[2]
     with torch.inference_mode():
         again = model(pose=pose, betas=betas, transl=transl)
-    assert model._fused_skinning._entry[2] is slots  # kept between calls
+    assert model._kernels._skinning._entry[2] is slots  # kept between calls
     assert torch.equal(again.vertices, fused[3])
     monkeypatch.setattr(fs, "_AVAILABLE", False)
     plain = run()
@@ -294,7 +322,7 @@ def test_smpl_through_the_kernel_agrees_with_the_pytorch_path(monkeypatch):
     with torch.no_grad():
         model.lbs_weights_t.mul_(1.0)  # an in-place change: the slots are made anew
         model(pose=pose, betas=betas, transl=transl)
-    assert model._fused_skinning._entry[2] is not slots
+    assert model._kernels._skinning._entry[2] is not slots
 
 
 @needs_native
@@ -304,6 +332,6 @@ def test_copies_and_pickles_start_without_slots():
     with torch.no_grad():
         expected = model(pose=pose).vertices
     for clone in (copy.deepcopy(model), pickle.loads(pickle.dumps(model))):
-        assert clone._fused_skinning._entry is None
+        assert clone._kernels._skinning._entry is None
         with torch.no_grad():
             torch.testing.assert_close(clone(pose=pose).vertices, expected)

@@ -1,0 +1,303 @@
+/*
+ * kornia_tpose.kernels._skinning: sparse linear blend skinning fused with the placement of
+ * the posed vertices, float32, for x86-64 CPUs with AVX-512F (16 vertices at a time) or
+ * AVX2 + FMA (one vertex at a time, 8-lane FMAs over its transform), chosen at run time
+ * (__builtin_cpu_supports); other CPUs use the PyTorch path.
+ *
+ * The Python wrapper (kornia_tpose/kernels/_native.py) checks every argument (dtype,
+ * device, shapes, contiguity) before passing raw pointers here; this file trusts them.
+ *
+ * For batch element b and vertex n, with slots q < K holding the vertex's joints idx[q][n]
+ * and weights w[q][n] (zero weights in unused slots):
+ *
+ *   T        = sum_q w[q][n] table[b][:, idx[q][n]]      (the 12 blended transform entries)
+ *   canon_i  = T[9 + i] + T[i] v0 + T[3 + i] v1 + T[6 + i] v2        (i < 3, v = v[b][:, n])
+ *   verts_i  = sum_m rot[b][i][m] canon_m + (s[n] c0[b][i] + c1[b][i])
+ *
+ * table[b][r][j] (r = 3 k + i: row i of column k of joint j's [R | t], k = 3 the
+ * translation) is padded to 32 joints, so that in the AVX-512F variant one two-register
+ * permutation looks up the
+ * joints of 16 vertices at once. The loops run over the batch, then over vertices 16 at a
+ * time (contiguous loads and stores; masked at the end of a row).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+
+#define MAX_SLOTS 8
+#define TABLE_JOINTS 32
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define HAVE_X86_KERNELS 1
+#include <immintrin.h>
+
+__attribute__((target("avx512f"))) static void
+skin_place_avx512(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int32_t *idx,
+                  const float *w, const float *v, const float *rot, const float *c0,
+                  const float *c1, const float *s, float *canon, float *verts)
+{
+    /* Interleaving three 16-lane planes (x, y, z of 16 vertices) into 48 floats (x y z x y
+     * z ...): output vector q takes element e from plane (16 q + e) % 3 at lane
+     * (16 q + e) / 3; planes 0 and 1 by a two-register permutation, plane 2 merged in. */
+    int32_t first[3][16], second[3][16];
+    __mmask16 from_z[3];
+    for (int q = 0; q < 3; ++q) {
+        from_z[q] = 0;
+        for (int e = 0; e < 16; ++e) {
+            int g = 16 * q + e, lane = g / 3, plane = g % 3;
+            first[q][e] = plane == 0 ? lane : (plane == 1 ? 16 + lane : 0);
+            second[q][e] = lane;
+            if (plane == 2)
+                from_z[q] |= (__mmask16)(1u << e);
+        }
+    }
+    __m512i pick_xy[3], pick_z[3];
+    for (int q = 0; q < 3; ++q) {
+        pick_xy[q] = _mm512_loadu_si512((const void *)first[q]);
+        pick_z[q] = _mm512_loadu_si512((const void *)second[q]);
+    }
+    for (Py_ssize_t b = 0; b < B; ++b) {
+        const float *tb = table + b * 12 * TABLE_JOINTS;
+        const float *vb = v + b * 3 * N;
+        float *cb = canon + b * 3 * N;
+        float *pb = verts + b * N * 3;
+        __m512 r[9], off0[3], off1[3];
+        for (int e = 0; e < 9; ++e)
+            r[e] = _mm512_set1_ps(rot[b * 9 + e]);
+        for (int i = 0; i < 3; ++i) {
+            off0[i] = _mm512_set1_ps(c0[b * 3 + i]);
+            off1[i] = _mm512_set1_ps(c1[b * 3 + i]);
+        }
+        for (Py_ssize_t n0 = 0; n0 < N; n0 += 16) {
+            int rem = N - n0 < 16 ? (int)(N - n0) : 16;
+            __mmask16 m = rem == 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << rem) - 1);
+            __m512i joint[MAX_SLOTS];
+            __m512 weight[MAX_SLOTS];
+            for (int q = 0; q < K; ++q) {
+                joint[q] = _mm512_maskz_loadu_epi32(m, idx + q * N + n0);
+                weight[q] = _mm512_maskz_loadu_ps(m, w + q * N + n0);
+            }
+            __m512 out[3];
+            for (int k = 3; k >= 0; --k) { /* the translation column first, as T[9 + i] + ... */
+                __m512 vk = k < 3 ? _mm512_maskz_loadu_ps(m, vb + k * N + n0) : _mm512_setzero_ps();
+                for (int i = 0; i < 3; ++i) {
+                    const float *row = tb + (3 * k + i) * TABLE_JOINTS;
+                    __m512 lo = _mm512_loadu_ps(row), hi = _mm512_loadu_ps(row + 16);
+                    __m512 t = _mm512_mul_ps(weight[0], _mm512_permutex2var_ps(lo, joint[0], hi));
+                    for (int q = 1; q < K; ++q)
+                        t = _mm512_fmadd_ps(weight[q], _mm512_permutex2var_ps(lo, joint[q], hi), t);
+                    out[i] = k == 3 ? t : _mm512_fmadd_ps(t, vk, out[i]);
+                }
+            }
+            for (int i = 0; i < 3; ++i)
+                _mm512_mask_storeu_ps(cb + i * N + n0, m, out[i]);
+            __m512 sn = _mm512_maskz_loadu_ps(m, s + n0);
+            __m512 p[3];
+            for (int i = 0; i < 3; ++i) {
+                __m512 x = _mm512_mul_ps(r[3 * i], out[0]);
+                x = _mm512_fmadd_ps(r[3 * i + 1], out[1], x);
+                x = _mm512_fmadd_ps(r[3 * i + 2], out[2], x);
+                p[i] = _mm512_add_ps(x, _mm512_fmadd_ps(sn, off0[i], off1[i]));
+            }
+            float *dst = pb + n0 * 3;
+            int total = 3 * rem;
+            for (int q = 0; q < 3; ++q) {
+                int count = total - 16 * q;
+                count = count < 0 ? 0 : (count > 16 ? 16 : count);
+                __mmask16 mq = count == 16 ? (__mmask16)0xFFFF : (__mmask16)((1u << count) - 1);
+                __m512 x = _mm512_permutex2var_ps(p[0], pick_xy[q], p[1]);
+                x = _mm512_mask_permutexvar_ps(x, from_z[q], pick_z[q], p[2]);
+                _mm512_mask_storeu_ps(dst + 16 * q, mq, x);
+            }
+        }
+    }
+}
+/* The same computation for x86-64 CPUs with AVX2 and FMA (and no AVX-512F), one vertex at a
+ * time: the batch element's table is first laid out joint-major, 16 floats per joint (its
+ * four columns, each padded to 4), so that a slot adds w * (the joint's whole transform) with
+ * two 8-lane FMAs and no lookup permutation (measured 2x faster here than 8 vertices at a
+ * time with the 32-joint lookup done by permutations and blends, and faster still than
+ * gathers). It writes the canonical vertices as (B, N, 3), the posed ones' layout; 4-lane
+ * stores whose fourth lane lands on the next vertex's x (written after it), masked for the
+ * last vertex of a row. */
+__attribute__((target("avx2,fma"))) static void
+skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int32_t *idx,
+                const float *w, const float *v, const float *rot, const float *c0,
+                const float *c1, const float *s, float *canon, float *verts)
+{
+    if (K < 1 || K > MAX_SLOTS) /* checked by the caller; tells the compiler too */
+        return;
+    float joints[TABLE_JOINTS * 16] __attribute__((aligned(32)));
+    const __m128i first3 = _mm_setr_epi32(-1, -1, -1, 0);
+    for (Py_ssize_t b = 0; b < B; ++b) {
+        const float *tb = table + b * 12 * TABLE_JOINTS;
+        for (int j = 0; j < TABLE_JOINTS; ++j)
+            for (int k = 0; k < 4; ++k) {
+                for (int i = 0; i < 3; ++i)
+                    joints[16 * j + 4 * k + i] = tb[(3 * k + i) * TABLE_JOINTS + j];
+                joints[16 * j + 4 * k + 3] = 0.0f;
+            }
+        const float *vb = v + b * 3 * N;
+        float *cb = canon + b * N * 3; /* (B, N, 3), like the posed vertices */
+        float *pb = verts + b * N * 3;
+        __m128 r0 = _mm_setr_ps(rot[b * 9 + 0], rot[b * 9 + 3], rot[b * 9 + 6], 0.0f);
+        __m128 r1 = _mm_setr_ps(rot[b * 9 + 1], rot[b * 9 + 4], rot[b * 9 + 7], 0.0f);
+        __m128 r2 = _mm_setr_ps(rot[b * 9 + 2], rot[b * 9 + 5], rot[b * 9 + 8], 0.0f);
+        __m128 off0 = _mm_setr_ps(c0[b * 3 + 0], c0[b * 3 + 1], c0[b * 3 + 2], 0.0f);
+        __m128 off1 = _mm_setr_ps(c1[b * 3 + 0], c1[b * 3 + 1], c1[b * 3 + 2], 0.0f);
+        const __m128 one = _mm_set1_ps(1.0f);
+        for (Py_ssize_t n = 0; n < N; ++n) {
+            const float *row = joints + 16 * idx[n];
+            __m256 wq = _mm256_broadcast_ss(w + n);
+            __m256 lo = _mm256_mul_ps(wq, _mm256_load_ps(row));     /* columns 0 and 1 */
+            __m256 hi = _mm256_mul_ps(wq, _mm256_load_ps(row + 8)); /* columns 2 and 3 */
+            for (int q = 1; q < K; ++q) {
+                row = joints + 16 * idx[q * N + n];
+                wq = _mm256_broadcast_ss(w + q * N + n);
+                lo = _mm256_fmadd_ps(wq, _mm256_load_ps(row), lo);
+                hi = _mm256_fmadd_ps(wq, _mm256_load_ps(row + 8), hi);
+            }
+            /* [c0 v0 | c1 v1] + [c2 v2 | c3], then the two halves added */
+            __m128 vx = _mm_broadcast_ss(vb + n), vy = _mm_broadcast_ss(vb + N + n);
+            __m128 vz = _mm_broadcast_ss(vb + 2 * N + n);
+            __m256 xy = _mm256_insertf128_ps(_mm256_castps128_ps256(vx), vy, 1);
+            __m256 z1 = _mm256_insertf128_ps(_mm256_castps128_ps256(vz), one, 1);
+            __m256 sum = _mm256_fmadd_ps(lo, xy, _mm256_mul_ps(hi, z1));
+            __m128 c = _mm_add_ps(_mm256_castps256_ps128(sum), _mm256_extractf128_ps(sum, 1));
+            __m128 sn = _mm_broadcast_ss(s + n);
+            __m128 p = _mm_fmadd_ps(sn, off0, off1);
+            p = _mm_fmadd_ps(r0, _mm_permute_ps(c, 0x00), p);
+            p = _mm_fmadd_ps(r1, _mm_permute_ps(c, 0x55), p);
+            p = _mm_fmadd_ps(r2, _mm_permute_ps(c, 0xAA), p);
+            /* 4-lane stores: the fourth lane lands on the next vertex's x, written after;
+             * the last vertex of a row is stored with a mask */
+            if (n + 1 < N) {
+                _mm_storeu_ps(pb + 3 * n, p);
+                _mm_storeu_ps(cb + 3 * n, c);
+            } else {
+                _mm_maskstore_ps(pb + 3 * n, first3, p);
+                _mm_maskstore_ps(cb + 3 * n, first3, c);
+            }
+        }
+    }
+}
+
+#else
+#define HAVE_X86_KERNELS 0
+#endif
+
+/* The instruction sets of the variants, best first: 2 AVX-512F, 1 AVX2 + FMA, 0 none. */
+#define ISA_NONE 0
+#define ISA_AVX2 1
+#define ISA_AVX512 2
+
+static int
+best_isa(void)
+{
+#if HAVE_X86_KERNELS
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f"))
+        return ISA_AVX512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
+        return ISA_AVX2;
+#endif
+    return ISA_NONE;
+}
+
+static PyObject *
+py_available(PyObject *self, PyObject *args)
+{
+    (void)self;
+    (void)args;
+    return PyBool_FromLong(best_isa() != ISA_NONE);
+}
+
+static PyObject *
+py_isa(PyObject *self, PyObject *args)
+{
+    (void)self;
+    (void)args;
+    int isa = best_isa();
+    if (isa == ISA_NONE)
+        Py_RETURN_NONE;
+    return PyUnicode_FromString(isa == ISA_AVX512 ? "avx512" : "avx2");
+}
+
+static PyObject *
+py_skin_place(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_ssize_t B, N;
+    int K, isa = -1;
+    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|i", &B, &N, &K, &table, &idx, &w, &v, &rot,
+                          &c0, &c1, &s, &canon, &verts, &isa))
+        return NULL;
+    int best = best_isa();
+    if (best == ISA_NONE) {
+        PyErr_SetString(PyExc_RuntimeError, "skin_place: this CPU has neither AVX-512F nor AVX2 + FMA");
+        return NULL;
+    }
+    if (isa < 0)
+        isa = best;
+    if (isa < ISA_AVX2 || isa > best) {
+        PyErr_Format(PyExc_ValueError,
+                     "skin_place: isa: expected 1 (AVX2) to %d (the best this CPU runs), got %d",
+                     best, isa);
+        return NULL;
+    }
+    if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS) {
+        PyErr_Format(PyExc_ValueError,
+                     "skin_place: expected B >= 0, N >= 0 and 1 <= K <= %d, got %zd, %zd, %d",
+                     MAX_SLOTS, B, N, K);
+        return NULL;
+    }
+#if HAVE_X86_KERNELS
+    Py_BEGIN_ALLOW_THREADS
+    if (isa == ISA_AVX512)
+        skin_place_avx512(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+                          (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
+                          (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
+                          (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
+                          (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
+    else
+        skin_place_avx2(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+                        (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
+                        (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
+                        (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
+                        (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
+    Py_END_ALLOW_THREADS
+#endif
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
+    {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
+    {"skin_place", py_skin_place, METH_VARARGS,
+     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa]): raw "
+     "pointers; isa 1 (AVX2: canon is (B, N, 3)) or 2 (AVX-512F: canon is (B, 3, N)), -1 "
+     "(default) the best the CPU runs."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_skinning", "Fused sparse skinning and placement (AVX-512F or AVX2 + FMA).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC
+PyInit__skinning(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    if (PyModule_AddIntConstant(m, "MAX_SLOTS", MAX_SLOTS) < 0 ||
+        PyModule_AddIntConstant(m, "TABLE_JOINTS", TABLE_JOINTS) < 0 ||
+        PyModule_AddIntConstant(m, "ISA_AVX2", ISA_AVX2) < 0 ||
+        PyModule_AddIntConstant(m, "ISA_AVX512", ISA_AVX512) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
