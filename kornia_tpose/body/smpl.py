@@ -7,13 +7,13 @@ from os import PathLike
 
 import numpy as np
 import torch
-from torch import nn
 
+from kornia_tpose.body.base import BodyBase
 from kornia_tpose.body.joints import SMPL_JOINT_NAMES
-from kornia_tpose.body.lbs import lbs, regress_joints, stack_blend_dirs, tree_levels
+from kornia_tpose.body.lbs import lbs, stack_blend_dirs, tree_levels
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
-from kornia_tpose.core.check import check_faces, check_floating, check_shape
+from kornia_tpose.core.check import check_faces, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
 from kornia_tpose.kernels import KernelCache
 
@@ -48,7 +48,7 @@ def _check_vertex_joints(
     return ids
 
 
-class SMPL(nn.Module):
+class SMPL(BodyBase):
     """The SMPL body model (Loper et al. 2015) as a stateless layer.
 
     The forward pass is :func:`kornia_tpose.body.lbs.lbs`; this module holds the model
@@ -93,6 +93,8 @@ class SMPL(nn.Module):
         >>> out.vertices.shape == (2, smpl.num_vertices, 3), out.joints.shape
         (True, torch.Size([2, 24, 3]))
     """
+
+    _regressor_hint = " (add one with add_joint_regressor)"
 
     def __init__(
         self,
@@ -174,7 +176,6 @@ class SMPL(nn.Module):
         self.register_buffer("parents", parents)
         self.register_buffer("vertex_joint_ids", torch.tensor(
             list(vertex_ids.values()), dtype=torch.long), persistent=False)
-        self._regressor_names: list[str] = []
         self._kernels = KernelCache()
 
     @property
@@ -324,26 +325,7 @@ class SMPL(nn.Module):
             regressor = load_joint_regressor(regressor, self.num_vertices)
         matrix = _tensor(regressor, self.v_template.dtype).to(self.v_template.device)
         check_shape(matrix, ["K", self.num_vertices], f"regressor {name!r}")
-        self.register_buffer(f"regressor_{name}", matrix)
-        if name not in self._regressor_names:
-            self._regressor_names.append(name)
-
-    @property
-    def joint_regressor_names(self) -> list[str]:
-        """The names of the extra regressors registered with :meth:`add_joint_regressor`."""
-        return list(self._regressor_names)
-
-    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
-        """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a registered regressor."""
-        if regressor_name not in self._regressor_names:
-            raise KeyError(
-                f"regressor_name: no joint regressor named {regressor_name!r}; registered: "
-                f"{self._regressor_names} (add one with add_joint_regressor)"
-            )
-        check_floating(vertices, "vertices")
-        check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
-        matrix = getattr(self, f"regressor_{regressor_name}")
-        return regress_joints(matrix.to(vertices.dtype), vertices)
+        self._register_regressor(name, matrix)
 
     # ----------------------------------------------------------------- forward
     def forward(

@@ -7,7 +7,6 @@ from collections.abc import Mapping
 
 import numpy as np
 import torch
-from torch import nn
 
 from kornia_tpose.body.anny.convert import (
     PHENOTYPE_LABELS,
@@ -18,10 +17,10 @@ from kornia_tpose.body.anny.convert import (
 from kornia_tpose.body.anny.joints import joint_set_regressors
 from kornia_tpose.body.anny.lbs import anny_lbs
 from kornia_tpose.body.anny.tree import ANNY_JOINT_NAMES, ANNY_PARENTS
-from kornia_tpose.body.lbs import regress_joints
+from kornia_tpose.body.base import BodyBase
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
-from kornia_tpose.core.check import check_faces, check_floating, check_shape
+from kornia_tpose.core.check import check_faces, check_shape
 from kornia_tpose.geometry.rotations import Rot6dLayout
 from kornia_tpose.kernels import KernelCache
 
@@ -33,7 +32,7 @@ _ARRAYS = (
 )  # fmt: skip
 
 
-class AnnyBody(nn.Module):
+class AnnyBody(BodyBase):
     """The Anny body (NAVER LABS, MakeHuman assets, CC0) with SMPL's interface.
 
     The forward pass is :func:`kornia_tpose.body.anny.lbs.anny_lbs`; this module holds
@@ -94,10 +93,9 @@ class AnnyBody(nn.Module):
         self.register_buffer("faces", faces.contiguous())
         self.register_buffer("uv_faces", uv_faces.contiguous())
         self.register_buffer("parents", torch.tensor(ANNY_PARENTS, dtype=torch.int64))
-        self._regressor_names = []
         for name, matrix in joint_set_regressors(arrays).items():
-            buffer(f"regressor_{name}", matrix)
-            self._regressor_names.append(name)
+            tensor = torch.as_tensor(np.asarray(matrix, dtype=np.float64))
+            self._register_regressor(name, tensor.to(dtype).contiguous())
         self.joint_names = list(ANNY_JOINT_NAMES)
         self.phenotype_labels = list(PHENOTYPE_LABELS)
         self.num_joints = len(ANNY_JOINT_NAMES)
@@ -113,26 +111,6 @@ class AnnyBody(nn.Module):
     ) -> AnnyBody:
         """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`."""
         return cls(load_converted(path), dtype=dtype)
-
-    @property
-    def joint_regressor_names(self) -> list[str]:
-        """The joint sets of :meth:`regress_joints` (:mod:`kornia_tpose.body.anny.joints`)."""
-        return list(self._regressor_names)
-
-    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
-        """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a named regressor.
-
-        Names: ``"smpl24"``, ``"coco17"``, ``"coco23"``, ``"lsp14"``, ``"h36m17"``.
-        """
-        if regressor_name not in self._regressor_names:
-            raise KeyError(
-                f"regressor_name: no joint regressor named {regressor_name!r}; known: "
-                f"{self._regressor_names}"
-            )
-        check_floating(vertices, "vertices")
-        check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
-        matrix = getattr(self, f"regressor_{regressor_name}")
-        return regress_joints(matrix.to(vertices.dtype), vertices)
 
     def uv_atlas(self, resolution: int):  # noqa: ANN201 - avoid importing texture eagerly
         """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout."""

@@ -1,0 +1,60 @@
+"""What every body layer of the library shares: its named joint regressors.
+
+:class:`~kornia_tpose.body.smpl.SMPL` and :class:`~kornia_tpose.body.anny.AnnyBody`
+keep extra joint sets (H36M's 17 joints, LSP's 14, COCO's 17, ...) as ``(K, N)``
+buffers named ``regressor_<name>``, so that they follow ``.to(...)`` and are listed by
+``state_dict()``; :class:`BodyBase` holds the registration, the names and the
+regression once. A user's body does not need it: the structural
+:class:`~kornia_tpose.body.protocol.BodyModel` protocol is what the library asks for.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from kornia_tpose.body.lbs import regress_joints
+from kornia_tpose.core.check import check_floating, check_shape
+
+__all__ = ["BodyBase"]
+
+
+class BodyBase(nn.Module):
+    """A body layer's named joint regressors (a base for the library's bodies).
+
+    Subclasses call ``super().__init__()`` first and define ``num_vertices``.
+    """
+
+    #: A hint appended to the error for an unknown regressor name.
+    _regressor_hint: str = ""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._regressor_names: list[str] = []
+
+    def _register_regressor(self, name: str, matrix: torch.Tensor) -> None:
+        """Keep ``matrix`` ``(K, N)`` as the buffer ``regressor_<name>`` (replacing one)."""
+        self.register_buffer(f"regressor_{name}", matrix)
+        if name not in self._regressor_names:
+            self._regressor_names.append(name)
+
+    @property
+    def joint_regressor_names(self) -> list[str]:
+        """The names :meth:`regress_joints` knows, in the order they were registered."""
+        return list(self._regressor_names)
+
+    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
+        """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a named regressor.
+
+        Raises:
+            KeyError: ``regressor_name`` is not one of :attr:`joint_regressor_names`.
+        """
+        if regressor_name not in self._regressor_names:
+            raise KeyError(
+                f"regressor_name: no joint regressor named {regressor_name!r}; known: "
+                f"{self._regressor_names}{self._regressor_hint}"
+            )
+        check_floating(vertices, "vertices")
+        check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
+        matrix = getattr(self, f"regressor_{regressor_name}")
+        return regress_joints(matrix.to(vertices.dtype), vertices)
