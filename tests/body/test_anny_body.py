@@ -181,6 +181,25 @@ def test_pose_forms_agree(body64, layout):
     assert (ref.betas[:, 4:] == 0).all()
 
 
+def test_smplx_keywords_match_the_full_pose(body64):
+    aa = 0.5 * torch.randn(2, 24, 3, dtype=torch.float64)
+    rotmat = axis_angle_to_rotmat(aa)
+    ref = body64(pose=aa)
+    for kw, kind in [({"global_orient": aa[:, 0], "body_pose": aa[:, 1:].reshape(2, 69)},
+                      "axis_angle"),
+                     ({"global_orient": rotmat[:, :1], "body_pose": rotmat[:, 1:]}, "rotmat")]:
+        out = body64(**kw, pose_type=kind)
+        torch.testing.assert_close(out.vertices, ref.vertices)
+        torch.testing.assert_close(out.joints, ref.joints)
+    # a missing global_orient is the identity (as in smplx)
+    rest_root = aa.clone()
+    rest_root[:, 0] = 0
+    torch.testing.assert_close(body64(body_pose=aa[:, 1:]).vertices,
+                               body64(pose=rest_root).vertices)
+    with pytest.raises(ValueError, match="pose"):
+        body64(pose=aa, body_pose=aa[:, 1:])
+
+
 def test_global_orientation_and_translation_are_rigid(body64):
     pose = 0.4 * torch.randn(2, 24, 3, dtype=torch.float64)
     transl = torch.randn(2, 3, dtype=torch.float64)

@@ -126,18 +126,29 @@ class AnnyBody(BodyBase):
     def forward(
         self,
         *,
-        pose: torch.Tensor,
+        pose: torch.Tensor | None = None,
         betas: torch.Tensor | None = None,
         transl: torch.Tensor | None = None,
+        global_orient: torch.Tensor | None = None,
+        body_pose: torch.Tensor | None = None,
         pose_type: PoseType = "axis_angle",
         rot6d_layout: Rot6dLayout = "interleaved",
     ) -> BodyOutput:
         """Pose and shape the body.
 
+        The pose is given either as ``pose`` (all 24 joints) or, as smplx users write
+        it for SMPL, as ``global_orient`` and ``body_pose`` (a missing one is the
+        identity); both in the representation named by ``pose_type``.
+
         Args:
             pose: the 24 joint rotations relative to the T-pose, the global orientation
                 first: ``(B, 24, 3)`` axis-angle, ``(B, 24, 3, 3)`` rotation matrices or
                 ``(B, 24, 6)`` 6D, as named by ``pose_type``.
+            global_orient: the root rotation, instead of ``pose``: ``(B, 3)`` or
+                ``(B, 1, 3)`` axis-angle, ``(B, 1, 3, 3)`` or ``(B, 3, 3)`` matrices,
+                ``(B, 6)`` or ``(B, 1, 6)`` 6D.
+            body_pose: the other 23 joints, instead of ``pose``: ``(B, 23, D...)`` or
+                flat, e.g. ``(B, 69)`` axis-angle.
             betas: ``(B, K)`` shape coefficients, ``K <= 6`` (missing ones are zero,
                 the mean phenotype); zeros when ``None``.
             transl: ``(B, 3)`` translation added to the posed vertices and joints.
@@ -151,6 +162,7 @@ class AnnyBody(BodyBase):
         rotmats, betas, transl = prepare_body_inputs(
             self.v_template, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
             rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
+            global_orient=global_orient, body_pose=body_pose,
         )
         k = betas.shape[1]
         out = anny_lbs(
