@@ -165,16 +165,18 @@ def _texture(
     return texture.reshape(batch, channels, resolution, resolution)
 
 
-def _float32_bary(texel_bary: torch.Tensor) -> torch.Tensor:
-    """Barycentric coordinates for the float32 computation of half-precision inputs.
+def _as_float32(
+    images: torch.Tensor, vertices: torch.Tensor, camera: Camera, texel_bary: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, Camera, torch.Tensor]:
+    """The inputs of a half-precision call, in float32 (the maps are computed there).
 
-    Coordinates stored in half precision themselves (a mapper cast with ``.half()``)
-    are renormalised, so that every texel lies on its face's plane again.
+    Barycentric coordinates stored in half precision themselves (a mapper cast with
+    ``.half()``) are renormalised, so that every texel lies on its face's plane again.
     """
     bary = texel_bary.float()
     if texel_bary.dtype in _HALF_DTYPES:
         bary = bary / bary.sum(-1, keepdim=True)
-    return bary
+    return images.float(), vertices.float(), camera.to(dtype=torch.float32), bary
 
 
 def _sampled(
@@ -196,9 +198,10 @@ def _sampled(
         return _empty_texture(images, resolution)
     if dtype in _HALF_DTYPES:
         with already_checked():  # checked in their own precision, see _extract
+            images, vertices, camera, texel_bary = _as_float32(
+                images, vertices, camera, texel_bary)
             return _sampled(
-                images.float(), vertices.float(), faces, camera.to(dtype=torch.float32),
-                flat, texel_faces, _float32_bary(texel_bary), resolution,
+                images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
             ).to(dtype)
     points = texel_points(vertices, faces, texel_faces, texel_bary.to(dtype))
     return _texture(images, camera, points, flat, resolution)
@@ -232,10 +235,10 @@ def _extract(
     # The inputs passed the value checks in their own precision; in float32 a float16
     # rotation is off by more than float32's tolerance, so they are not checked again.
     with already_checked():
+        images, vertices, camera, texel_bary = _as_float32(images, vertices, camera, texel_bary)
         maps = _extract_maps(
-            images.float(), vertices.float(), faces, camera.to(dtype=torch.float32), flat,
-            texel_faces, _float32_bary(texel_bary), resolution, depth_tolerance, min_cos_angle,
-            erode, person_mask,
+            images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
+            depth_tolerance, min_cos_angle, erode, person_mask,
         )
     return TextureMaps(maps.texture.to(dtype), maps.visibility.to(dtype))
 
