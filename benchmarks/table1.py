@@ -58,6 +58,12 @@ def protocol_config(name: str, args: argparse.Namespace) -> ProtocolConfig:
     else:
         config = ProtocolConfig(seeds=args.seeds or 3, steps=args.steps or 1000)
         config = replace(config, data=replace(config.data, seed=seed))
+    keypoints = {}
+    if args.keypoint_noise is not None:
+        keypoints["keypoint_noise"] = args.keypoint_noise
+    if args.keypoint_dropout is not None:
+        keypoints["keypoint_dropout"] = args.keypoint_dropout
+    config = replace(config, data=replace(config.data, **keypoints))
     if name == "multiview":
         views = 4 if not args.quick else 2
         train = config.data.train_subjects if args.quick else 16
@@ -133,6 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", type=int, default=None, help="seeds (default 3)")
     parser.add_argument("--steps", type=int, default=None,
                         help="regressor updates per run (default 1000)")
+    parser.add_argument("--keypoint-noise", type=float, default=None, metavar="PX",
+                        help="standard deviation of the 2D keypoints' noise in pixels "
+                        "(default: the benchmark's 1.0)")
+    parser.add_argument("--keypoint-dropout", type=float, default=None, metavar="P",
+                        help="probability that a keypoint is missing (default 0)")
     parser.add_argument("--body", choices=("auto", "anny", "synthetic"), default="auto")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads per run")

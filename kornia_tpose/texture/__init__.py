@@ -1,6 +1,7 @@
 """UV layouts, the texel atlas, texel visibility and texture maps sampled from images."""
 
 from kornia_tpose.texture.atlas import UVAtlas, clear_atlas_cache, uv_to_texel
+from kornia_tpose.texture.blur import blur_images
 from kornia_tpose.texture.mapper import (
     TextureMapper,
     TextureMaps,
@@ -21,6 +22,7 @@ __all__ = [
     "TextureMaps",
     "UVAtlas",
     "UVLayout",
+    "blur_images",
     "clear_atlas_cache",
     "extract_texture_maps",
     "front_facing",

@@ -294,3 +294,54 @@ def test_multiview_mesh_term_moves_each_view_with_its_world_to_camera_rotation(
     turned = rotmats.clone()
     turned[2, 0] = axis_angle_to_rotmat(torch.tensor([0.0, 0.0, 0.3])) @ turned[2, 0]
     assert mesh_term(turned) > 1e-3
+
+
+def test_texture_blur_blurs_the_images_the_texture_term_samples(
+        tiny_benchmark, synthetic_body_and_layout, synthetic_paths):
+    import cv2
+    import numpy as np
+
+    body, _ = synthetic_body_and_layout
+    batch, *params = _scene(tiny_benchmark)
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 12)
+    rot6d, betas, cam = params
+    verts = body(pose=rot6d, betas=betas, pose_type="rot6d").vertices
+    sigma = 1.5
+    size = 2 * int(np.ceil(2 * sigma)) + 1
+    blurred = torch.stack([
+        torch.from_numpy(cv2.GaussianBlur(img.permute(1, 2, 0).numpy(), (size, size), sigma,
+                                          borderType=cv2.BORDER_REFLECT_101)).permute(2, 0, 1)
+        for img in batch.images])
+    sharp_maps = mapper(batch.images, verts, WeakPerspectiveCamera.from_vector(cam),
+                        person_mask=batch.mask[:, None])
+    maps = mapper(blurred, verts, WeakPerspectiveCamera.from_vector(cam),
+                  person_mask=batch.mask[:, None])
+    pairs = _all_pairs(batch.group)
+    expected = _pooled_l1(maps.texture, maps.visibility, pairs)
+    sharp = _pooled_l1(sharp_maps.texture, sharp_maps.visibility, pairs)
+    assert abs(expected - sharp) > 1e-4  # the scene tells blurred from sharp apart
+    module = _module(body, params, _weights(texture=1.0), mapper=mapper, texture_blur=sigma)
+    assert _term(module, batch, "texture") == pytest.approx(expected, rel=1e-4, abs=1e-6)
+    module = _module(body, params, _weights(texture=1.0), mapper=mapper)
+    assert _term(module, batch, "texture") == pytest.approx(sharp, rel=1e-5, abs=1e-7)
+
+
+def test_texture_start_counts_the_texture_term_from_that_regressor_update(
+        tiny_benchmark, synthetic_body_and_layout, synthetic_paths, monkeypatch):
+    body, _ = synthetic_body_and_layout
+    batch, *params = _scene(tiny_benchmark, noise=0.1)
+    mapper = TextureMapper.from_obj(synthetic_paths.obj, 12)
+    module = _module(body, params, _weights(keypoints=1.0, texture=1.0), mapper=mapper,
+                     texture_start=3)
+    for updates, counted in ((0, False), (2, False), (3, True), (7, True)):
+        monkeypatch.setattr(TexturePoseModule, "regressor_updates", property(lambda s, u=updates: u))
+        terms = module.loss(batch)[0].terms
+        assert ("texture" in terms) == counted, updates
+        assert "keypoints" in terms
+
+
+@pytest.mark.parametrize("field, value", [("texture_blur", -0.5), ("texture_blur", float("nan")),
+                                          ("texture_start", -1), ("texture_start", 2.5)])
+def test_texture_blur_and_start_are_checked_by_name(field, value):
+    with pytest.raises(ValueError, match=f"TexturePoseConfig.{field}"):
+        TexturePoseConfig(**{field: value})

@@ -15,7 +15,6 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
-import kornia
 import torch
 from torch import nn
 
@@ -39,6 +38,7 @@ from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLo
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
+from kornia_tpose.texture.blur import blur_images
 from kornia_tpose.training.fitting.depth_ambiguity import (
     consensus_of_others,
     resolve_depth_ambiguities,
@@ -335,11 +335,7 @@ def fit_frames(
         for _ in range(config.discriminator_warmup):
             discriminator_step(disc, disc_opt, real, fake.rotmats[:, 1:], fake.betas,
                                generator, config.real_batch)
-    blurred = images
-    if w.texture > 0 and config.texture_blur > 0:
-        sigma = float(config.texture_blur)
-        size = 2 * math.ceil(2 * sigma) + 1
-        blurred = kornia.filters.gaussian_blur2d(images, (size, size), (sigma, sigma))
+    blurred = blur_images(images, config.texture_blur) if w.texture > 0 else images
     history: dict[str, list[float]] = {}
     for step in range(config.steps):
         if config.depth_search and step == config.depth_search_step:

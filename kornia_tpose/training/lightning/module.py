@@ -23,6 +23,7 @@ uninterrupted run would have (with a
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -47,6 +48,7 @@ from kornia_tpose.models.outputs import (
     OutputLayout,
     read_regressor_output,
 )
+from kornia_tpose.texture.blur import blur_images
 from kornia_tpose.training.data.dataset import PoseBatch
 from kornia_tpose.training.lightning.random_state import (
     gather_random_states,
@@ -81,6 +83,14 @@ class TexturePoseConfig:
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
         texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
+        texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
+            samples (:func:`~kornia_tpose.texture.blur_images`), as
+            :attr:`~kornia_tpose.training.fitting.fit.FitConfig.texture_blur`; 0 (the
+            default, the paper's) samples the images as they are.
+        texture_start: the regressor update from which the texture term counts
+            (before it the other terms train alone), as
+            :attr:`~kornia_tpose.training.fitting.fit.FitConfig.texture_start`; 0
+            counts it from the start.
         photometric: per-pair gain and bias in the texture term (illumination).
         pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
         keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
@@ -104,6 +114,8 @@ class TexturePoseConfig:
     lr: float = 1e-4
     discriminator_lr: float = 1e-4
     texture_penalty: str = "l1"
+    texture_blur: float = 0.0
+    texture_start: int = 0
     photometric: bool = False
     pairs: str = "all"
     keypoint_joints: Sequence[int] | None = None
@@ -121,6 +133,14 @@ class TexturePoseConfig:
         if not isinstance(self.weights, LossWeights):
             raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
                             f"{type(self.weights).__name__}")
+        if (isinstance(self.texture_blur, bool) or not isinstance(self.texture_blur, (int, float))
+                or not math.isfinite(self.texture_blur) or self.texture_blur < 0):
+            raise ValueError("TexturePoseConfig.texture_blur: expected a finite number >= 0 "
+                             f"(pixels), got {self.texture_blur!r}")
+        if (isinstance(self.texture_start, bool) or not isinstance(self.texture_start, int)
+                or self.texture_start < 0):
+            raise ValueError("TexturePoseConfig.texture_start: expected an integer >= 0 "
+                             f"(regressor updates), got {self.texture_start!r}")
         known = [f.name for f in fields(PoseBatch) if not f.name.startswith("has_")]
         names = list(self.regressor_inputs)
         if not names or any(name not in known for name in names):
@@ -283,12 +303,13 @@ class TexturePoseModule(pl.LightningModule):
             inputs.joints, inputs.camera = joints, camera
             inputs.keypoints = batch.keypoints
             inputs.keypoint_confidence = batch.keypoint_confidence
-        if cfg.weights.texture > 0:
+        if cfg.weights.texture > 0 and self.regressor_updates >= cfg.texture_start:
             mask = None
             if batch.mask is not None:
                 present = batch.has_mask[:, None, None].to(batch.mask.dtype)
                 mask = (batch.mask * present + (1 - present))[:, None]
-            maps = self.mapper(batch.images, out.vertices, camera, person_mask=mask)
+            images = blur_images(batch.images, cfg.texture_blur)
+            maps = self.mapper(images, out.vertices, camera, person_mask=mask)
             inputs.texture, inputs.visibility = maps.texture, maps.visibility
         if self.discriminator is not None:
             inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)

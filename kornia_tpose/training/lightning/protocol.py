@@ -76,6 +76,10 @@ class ProtocolConfig:
             or ``"image"`` (:class:`~kornia_tpose.models.PoseRegressor` on
             :class:`~kornia_tpose.models.SmallConvBackbone`).
         texture_resolution: side of the texture maps of the texture term.
+        texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
+            samples (:attr:`TexturePoseConfig.texture_blur
+            <kornia_tpose.training.lightning.module.TexturePoseConfig.texture_blur>`).
+        texture_start: the regressor update from which the texture term counts.
         real_poses: size of the pool of real poses of the adversarial prior.
         weights: the loss weights of each run; ``"b"`` gets mesh consistency only
             with ``grouping="instant"`` (its ``mesh`` weight is ignored for clips).
@@ -92,6 +96,8 @@ class ProtocolConfig:
     lr: float = 1e-3
     regressor: str = "keypoints"
     texture_resolution: int = 64
+    texture_blur: float = 0.0
+    texture_start: int = 0
     real_poses: int = 2000
     weights: dict[str, LossWeights] = field(default_factory=lambda: {
         "a": LossWeights(adversarial=0.01, betas_norm=1e-3),
@@ -161,7 +167,9 @@ def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
         if weights.adversarial > 0 else None,
         real_poses=real if weights.adversarial > 0 else None,
         config=TexturePoseConfig(weights=weights, lr=config.lr,
-                                 discriminator_lr=config.lr, regressor_inputs=inputs),
+                                 discriminator_lr=config.lr, regressor_inputs=inputs,
+                                 texture_blur=config.texture_blur,
+                                 texture_start=config.texture_start),
     )
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(config.steps), logger=False,
