@@ -31,12 +31,15 @@ def cpu_simd() -> str:
 
 
 def skinning_path() -> str:
-    """Which skinning code float32 CPU inputs run: ``native avx512/avx2`` or ``pytorch``."""
+    """Which skinning code CPU inputs run, per dtype: ``float32 native avx2, float64 ...``."""
+    import torch
+
     from kornia_tpose.kernels import native_path
 
-    return native_path()
+    return ", ".join(f"{name} {native_path(dtype)}"
+                     for name, dtype in (("float32", torch.float32), ("float64", torch.float64)))
 
 
 def machine_line() -> str:
-    """One line naming the CPU, its vector instructions and the skinning path that runs."""
+    """One line naming the CPU, its vector instructions and the skinning paths that run."""
     return f"CPU: {cpu_name()} ({cpu_simd()}); skinning path: {skinning_path()}"

@@ -17,14 +17,18 @@ FMAs (2x faster on the AMD EPYC measured than 8 vertices at a time with the look
 of permutations and blends, and faster than gathers). Other CPUs (ARM, x86-64 without
 AVX2) take the PyTorch path.
 
-Where it applies: float32 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
+A float64 variant (AVX2 + FMA, on AVX-512F CPUs too: one vertex at a time, four 4-lane
+FMAs per slot) serves float64 models such as Anny's default.
+
+Where it applies: float32 or float64 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
 vertex (beyond that the dense product is as fast: with eight the kernel takes about
 0.78x the PyTorch path's time at batch 64, with four 0.48x) and 32 joints, outside
 ``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
 built and supported by the CPU. It computes the forward values only: the backward
 (and double backward) is the PyTorch path's, from the same saved tensors, so
-gradients flow as there. Results equal that path's up to float32 rounding (the sums
-run in another order; tested to 1e-5 against it, its gradients and the loop reference).
+gradients flow as there. Results equal that path's up to rounding (the sums run in
+another order; tested to 1e-5 in float32 and 1e-12 in float64 against it, its
+gradients and the loop reference).
 
 ``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
 """
@@ -65,21 +69,35 @@ def native_available() -> bool:
     return bool(_native.available())
 
 
-def native_path() -> str:
-    """Which skinning code float32 CPU inputs get here, for benchmarks and reports.
+def native_path(dtype: torch.dtype = torch.float32) -> str:
+    """Which skinning code CPU inputs of ``dtype`` get here, for benchmarks and reports.
+
+    Args:
+        dtype: ``torch.float32`` (the default) or ``torch.float64``; any other dtype
+            takes the PyTorch path.
 
     Returns:
         ``"native avx512"`` or ``"native avx2"`` (the native kernel and the instruction
-        set its variant uses) or ``"pytorch"`` (no kernel: not built, another CPU, or
-        turned off).
+        set its variant uses; float64 has an AVX2 + FMA variant only) or ``"pytorch"``
+        (no kernel: not built, another CPU, turned off, or another dtype).
     """
     if not native_available():
         return "pytorch"
-    isa = getattr(_native, "isa", None)
-    return f"native {isa() if isa is not None else 'avx512'}"
+    if dtype == torch.float64:
+        return "native avx2" if _native_f64() else "pytorch"
+    if dtype != torch.float32:
+        return "pytorch"
+    return f"native {_native.isa()}"
+
+
+def _native_f64() -> bool:
+    """Whether the built kernel has its float64 variant and the CPU runs it."""
+    available = getattr(_native, "available_f64", None)
+    return available is not None and bool(available())
 
 
 _AVAILABLE = native_available()
+_AVAILABLE_F64 = _AVAILABLE and _native_f64()
 #: The variant the kernel runs by default: the best this CPU supports.
 _BEST_ISA = (None if _native is None or _native.isa() is None else
              _native.ISA_AVX512 if _native.isa() == "avx512" else _native.ISA_AVX2)
@@ -92,7 +110,8 @@ class SkinningSlots:
     Attributes:
         joints: ``(K, N)`` int32, the joint of slot ``q`` of vertex ``n`` (0 in unused
             slots).
-        weights: ``(K, N)`` float32, its weight (0 in unused slots).
+        weights: ``(K, N)``, its weight (0 in unused slots): float64 for float64
+            skinning weights, float32 otherwise.
     """
 
     joints: torch.Tensor
@@ -123,7 +142,8 @@ def skinning_slots(lbs_weights: torch.Tensor) -> SkinningSlots:
     joints = torch.where(weights != 0, order, torch.zeros_like(order))
     return SkinningSlots(
         joints.t().to(torch.int32).contiguous(),
-        weights.t().to(torch.float32).contiguous(),
+        weights.t().to(torch.float64 if lbs_weights.dtype == torch.float64
+                       else torch.float32).contiguous(),
     )
 
 
@@ -193,7 +213,10 @@ class FusedSkinning:
         """
         if not _AVAILABLE or capture_active():
             return False
-        if not all(t.dtype == torch.float32 and t.device.type == "cpu"
+        dtype = inputs.flat.dtype
+        if dtype != torch.float32 and not (dtype == torch.float64 and _AVAILABLE_F64):
+            return False
+        if not all(t.dtype == dtype and t.device.type == "cpu"
                    and t.layout == torch.strided for t in inputs.tensors()):
             return False
         if not inputs.shapes_agree():
@@ -226,7 +249,8 @@ class FusedSkinning:
 
         Returns:
             ``(canonical (B, 3, N), vertices (B, N, 3))``; ``canonical`` is a transposed
-            view of a contiguous ``(B, N, 3)`` tensor where the AVX2 variant ran.
+            view of a contiguous ``(B, N, 3)`` tensor where an AVX2 variant ran (float64
+            always).
 
         Raises:
             ValueError: for inputs :meth:`accepts` refuses (the kernel reads raw memory:
@@ -234,7 +258,8 @@ class FusedSkinning:
         """
         if not self.accepts(inputs):
             raise ValueError(
-                "FusedSkinning.run: expected float32 CPU tensors flat (B*12, J<=32), "
+                "FusedSkinning.run: expected float32 (or, with AVX2, float64) CPU tensors "
+                "of one dtype: flat (B*12, J<=32), "
                 "v_posed (B, 3, N), lbs_weights (N, J) with at most 8 nonzero weights per "
                 "vertex, weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the "
                 f"kernel available ({_AVAILABLE}); got {inputs.describe()}"
@@ -252,18 +277,23 @@ class FusedSkinning:
         shift = inputs.coefficients[:, :3].detach().contiguous()
         transl = inputs.coefficients[:, 3:].detach().contiguous()
         sums = inputs.weight_sums.detach().contiguous()
+        pointers = (table.data_ptr(), slots.joints.data_ptr(), slots.weights.data_ptr(),
+                    v_posed.data_ptr(), rotation.data_ptr(), shift.data_ptr(),
+                    transl.data_ptr(), sums.data_ptr())
+        if v_posed.dtype == torch.float64:  # one variant, AVX2 + FMA, (B, N, 3) outputs
+            canonical = v_posed.new_empty(b, n, 3)
+            vertices = v_posed.new_empty(b, n, 3)
+            _native.skin_place_f64(b, n, slots.num_slots, *pointers, canonical.data_ptr(),
+                                   vertices.data_ptr())
+            return canonical.transpose(1, 2), vertices
         isa = _ISA if _ISA is not None else _BEST_ISA
         # The AVX2 variant writes the canonical vertices as (B, N, 3), the layout the
         # body's output wants (no transposition afterwards); the AVX-512F one (B, 3, N).
         interleaved = int(isa == _native.ISA_AVX2)
         canonical = v_posed.new_empty((b, n, 3) if interleaved else (b, 3, n))
         vertices = v_posed.new_empty(b, n, 3)
-        _native.skin_place(
-            b, n, slots.num_slots, table.data_ptr(), slots.joints.data_ptr(),
-            slots.weights.data_ptr(), v_posed.data_ptr(), rotation.data_ptr(),
-            shift.data_ptr(), transl.data_ptr(), sums.data_ptr(), canonical.data_ptr(),
-            vertices.data_ptr(), isa,
-        )
+        _native.skin_place(b, n, slots.num_slots, *pointers, canonical.data_ptr(),
+                           vertices.data_ptr(), isa)
         return (canonical.transpose(1, 2) if interleaved else canonical), vertices
 
     def __deepcopy__(self, memo: dict) -> FusedSkinning:

@@ -1,8 +1,9 @@
 /*
  * kornia_tpose.kernels._skinning: sparse linear blend skinning fused with the placement of
- * the posed vertices, float32, for x86-64 CPUs with AVX-512F (16 vertices at a time) or
+ * the posed vertices for x86-64 CPUs: float32 with AVX-512F (16 vertices at a time) or
  * AVX2 + FMA (one vertex at a time, 8-lane FMAs over its transform), chosen at run time
- * (__builtin_cpu_supports); other CPUs use the PyTorch path.
+ * (__builtin_cpu_supports), and float64 with AVX2 + FMA (4-lane FMAs); other CPUs use the
+ * PyTorch path.
  *
  * The Python wrapper (kornia_tpose/kernels/_native.py) checks every argument (dtype,
  * device, shapes, contiguity) before passing raw pointers here; this file trusts them.
@@ -182,6 +183,71 @@ skin_place_avx2(Py_ssize_t B, Py_ssize_t N, int K, const float *table, const int
     }
 }
 
+/* The float64 computation, AVX2 + FMA (also the variant of AVX-512F CPUs, which all have
+ * AVX2 + FMA): as skin_place_avx2, one vertex at a time from a joint-major copy of the
+ * table (16 doubles per joint: four columns padded to 4), each slot adding w * (the joint's
+ * whole transform) with four 4-lane FMAs; canonical and posed vertices written as (B, N, 3)
+ * by 4-lane stores whose fourth lane lands on the next vertex's x (written after it), masked
+ * for the last vertex of a row. */
+__attribute__((target("avx2,fma"))) static void
+skin_place_avx2_f64(Py_ssize_t B, Py_ssize_t N, int K, const double *table, const int32_t *idx,
+                    const double *w, const double *v, const double *rot, const double *c0,
+                    const double *c1, const double *s, double *canon, double *verts)
+{
+    if (K < 1 || K > MAX_SLOTS) /* checked by the caller; tells the compiler too */
+        return;
+    double joints[TABLE_JOINTS * 16] __attribute__((aligned(32)));
+    const __m256i first3 = _mm256_setr_epi64x(-1, -1, -1, 0);
+    for (Py_ssize_t b = 0; b < B; ++b) {
+        const double *tb = table + b * 12 * TABLE_JOINTS;
+        for (int j = 0; j < TABLE_JOINTS; ++j)
+            for (int k = 0; k < 4; ++k) {
+                for (int i = 0; i < 3; ++i)
+                    joints[16 * j + 4 * k + i] = tb[(3 * k + i) * TABLE_JOINTS + j];
+                joints[16 * j + 4 * k + 3] = 0.0;
+            }
+        const double *vb = v + b * 3 * N;
+        double *cb = canon + b * N * 3;
+        double *pb = verts + b * N * 3;
+        __m256d r0 = _mm256_setr_pd(rot[b * 9 + 0], rot[b * 9 + 3], rot[b * 9 + 6], 0.0);
+        __m256d r1 = _mm256_setr_pd(rot[b * 9 + 1], rot[b * 9 + 4], rot[b * 9 + 7], 0.0);
+        __m256d r2 = _mm256_setr_pd(rot[b * 9 + 2], rot[b * 9 + 5], rot[b * 9 + 8], 0.0);
+        __m256d off0 = _mm256_setr_pd(c0[b * 3 + 0], c0[b * 3 + 1], c0[b * 3 + 2], 0.0);
+        __m256d off1 = _mm256_setr_pd(c1[b * 3 + 0], c1[b * 3 + 1], c1[b * 3 + 2], 0.0);
+        for (Py_ssize_t n = 0; n < N; ++n) {
+            const double *row = joints + 16 * idx[n];
+            __m256d wq = _mm256_broadcast_sd(w + n);
+            __m256d t0 = _mm256_mul_pd(wq, _mm256_load_pd(row));
+            __m256d t1 = _mm256_mul_pd(wq, _mm256_load_pd(row + 4));
+            __m256d t2 = _mm256_mul_pd(wq, _mm256_load_pd(row + 8));
+            __m256d t3 = _mm256_mul_pd(wq, _mm256_load_pd(row + 12));
+            for (int q = 1; q < K; ++q) {
+                row = joints + 16 * idx[q * N + n];
+                wq = _mm256_broadcast_sd(w + q * N + n);
+                t0 = _mm256_fmadd_pd(wq, _mm256_load_pd(row), t0);
+                t1 = _mm256_fmadd_pd(wq, _mm256_load_pd(row + 4), t1);
+                t2 = _mm256_fmadd_pd(wq, _mm256_load_pd(row + 8), t2);
+                t3 = _mm256_fmadd_pd(wq, _mm256_load_pd(row + 12), t3);
+            }
+            /* c = T[:, 3] + T[:, 0] v0 + T[:, 1] v1 + T[:, 2] v2, as the float32 variants */
+            __m256d c = _mm256_fmadd_pd(t0, _mm256_broadcast_sd(vb + n), t3);
+            c = _mm256_fmadd_pd(t1, _mm256_broadcast_sd(vb + N + n), c);
+            c = _mm256_fmadd_pd(t2, _mm256_broadcast_sd(vb + 2 * N + n), c);
+            __m256d p = _mm256_fmadd_pd(_mm256_broadcast_sd(s + n), off0, off1);
+            p = _mm256_fmadd_pd(r0, _mm256_permute4x64_pd(c, 0x00), p);
+            p = _mm256_fmadd_pd(r1, _mm256_permute4x64_pd(c, 0x55), p);
+            p = _mm256_fmadd_pd(r2, _mm256_permute4x64_pd(c, 0xAA), p);
+            if (n + 1 < N) {
+                _mm256_storeu_pd(pb + 3 * n, p);
+                _mm256_storeu_pd(cb + 3 * n, c);
+            } else {
+                _mm256_maskstore_pd(pb + 3 * n, first3, p);
+                _mm256_maskstore_pd(cb + 3 * n, first3, c);
+            }
+        }
+    }
+}
+
 #else
 #define HAVE_X86_KERNELS 0
 #endif
@@ -271,6 +337,57 @@ py_skin_place(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static int
+has_avx2_fma(void)
+{
+#if HAVE_X86_KERNELS
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+    return 0;
+#endif
+}
+
+static PyObject *
+py_available_f64(PyObject *self, PyObject *args)
+{
+    (void)self;
+    (void)args;
+    return PyBool_FromLong(has_avx2_fma());
+}
+
+static PyObject *
+py_skin_place_f64(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_ssize_t B, N;
+    int K;
+    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
+                          &c1, &s, &canon, &verts))
+        return NULL;
+    if (!has_avx2_fma()) {
+        PyErr_SetString(PyExc_RuntimeError, "skin_place_f64: this CPU lacks AVX2 + FMA");
+        return NULL;
+    }
+    if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS) {
+        PyErr_Format(PyExc_ValueError,
+                     "skin_place_f64: expected B >= 0, N >= 0 and 1 <= K <= %d, got %zd, %zd, %d",
+                     MAX_SLOTS, B, N, K);
+        return NULL;
+    }
+#if HAVE_X86_KERNELS
+    Py_BEGIN_ALLOW_THREADS
+    skin_place_avx2_f64(B, N, K, (const double *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
+                        (const double *)(uintptr_t)w, (const double *)(uintptr_t)v,
+                        (const double *)(uintptr_t)rot, (const double *)(uintptr_t)c0,
+                        (const double *)(uintptr_t)c1, (const double *)(uintptr_t)s,
+                        (double *)(uintptr_t)canon, (double *)(uintptr_t)verts);
+    Py_END_ALLOW_THREADS
+#endif
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
     {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
@@ -278,6 +395,11 @@ static PyMethodDef methods[] = {
      "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa]): raw "
      "pointers; isa 1 (AVX2: canon is (B, N, 3)) or 2 (AVX-512F: canon is (B, 3, N)), -1 "
      "(default) the best the CPU runs."},
+    {"available_f64", py_available_f64, METH_NOARGS,
+     "Whether the float64 variant (AVX2 + FMA) runs on this CPU."},
+    {"skin_place_f64", py_skin_place_f64, METH_VARARGS,
+     "skin_place_f64(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts): raw pointers "
+     "to float64 data (idx int32); canon and verts are (B, N, 3)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -12,15 +12,16 @@ expression it equals (tested against it); how it is computed is this package's a
   backward recomputes them block by block (as differentiable operations under
   ``create_graph=True``, so double backward works); the placement is a matrix product
   that also transposes into the ``(B, N, 3)`` layout;
-* the native kernel (:func:`~kornia_tpose.kernels.native_available`; an AVX-512F and an
-  AVX2 + FMA variant, chosen at run time): float32 on the CPU, at most 8 nonzero
+* the native kernel (:func:`~kornia_tpose.kernels.native_available`; for float32 an
+  AVX-512F and an AVX2 + FMA variant, chosen at run time, for float64 an AVX2 + FMA
+  one): float32 or float64 on the CPU, at most 8 nonzero
   weights per vertex and 32 joints, outside ``torch.compile``,
   ``torch.jit`` tracing and ``torch.func`` transforms, with a
   :class:`~kornia_tpose.kernels.KernelCache`: one pass over the vertices with only their
   nonzero weights, the forward values only (the backward is the PyTorch path's, from
-  the same saved tensors). Results equal the PyTorch path's up to float32 rounding (the
-  sums run in another order; tested to 1e-5). ``KORNIA_TPOSE_NATIVE=0`` in the
-  environment turns it off.
+  the same saved tensors). Results equal the PyTorch path's up to rounding (the
+  sums run in another order; tested to 1e-5 in float32, 1e-12 in float64).
+  ``KORNIA_TPOSE_NATIVE=0`` in the environment turns it off.
 """
 
 from __future__ import annotations

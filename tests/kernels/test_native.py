@@ -109,13 +109,16 @@ def f32(x):
 def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
     rng = np.random.default_rng(0)
     w = torch.as_tensor(sparse_weights(rng, 50, 7, 4))
+    # float64 weights keep float64 slots (the float64 kernel's), any other dtype float32
+    assert skinning_slots(w.half()).weights.dtype == torch.float32
+    assert skinning_slots(w.float()).weights.dtype == torch.float32
     slots = skinning_slots(w)
     assert slots.num_slots == int((w != 0).sum(1).max())
-    assert slots.joints.dtype == torch.int32 and slots.weights.dtype == torch.float32
+    assert slots.joints.dtype == torch.int32 and slots.weights.dtype == torch.float64
     dense = torch.zeros(50, 7, dtype=torch.float64)
     for q in range(slots.num_slots):
-        dense[torch.arange(50), slots.joints[q].long()] += slots.weights[q].double()
-    torch.testing.assert_close(dense, w.float().double(), atol=0, rtol=0)
+        dense[torch.arange(50), slots.joints[q].long()] += slots.weights[q]
+    torch.testing.assert_close(dense, w, atol=0, rtol=0)
     for n in range(50):  # used slots first, joints increasing; unused ones weigh 0
         used = slots.weights[:, n] != 0
         assert bool(used[: int(used.sum())].all())
@@ -135,21 +138,31 @@ def test_slots_hold_each_vertex_nonzero_weights_in_joint_order():
     (3, 17, 17, 7),
 ])
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl, variant):
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_kernel_matches_loops_and_the_pytorch_path(b, n, j, max_nonzero, with_transl, dtype,
+                                                   variant):
+    if dtype == torch.float64 and not fs._AVAILABLE_F64:
+        pytest.skip("the float64 variant needs AVX2 + FMA")
     rotmats, v_posed, rest, parents, weights, transl = problem(
         b * 1000 + n, b, n, j, max_nonzero, with_transl)
     posed, canonical = loop_reference(rotmats, v_posed, rest, parents, weights, transl)
-    args = (f32(rotmats), f32(v_posed), f32(rest), parents, f32(weights))
+
+    def cast(x):
+        return None if x is None else x.to(dtype)
+
+    args = (cast(rotmats), cast(v_posed), cast(rest), parents, cast(weights))
     with torch.no_grad():
         cache = KernelCache()
-        got = articulate(*args, transl=f32(transl), cache=cache)
-        plain = articulate(*args, transl=f32(transl))
+        got = articulate(*args, transl=cast(transl), cache=cache)
+        plain = articulate(*args, transl=cast(transl))
     assert cache._skinning._entry is not None  # the kernel ran
+    assert got.vertices.dtype == dtype
+    tol = {"atol": 2e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-12, "rtol": 1e-12}
     for value, expected in ((got.vertices, posed), (got.canonical_vertices, canonical)):
-        torch.testing.assert_close(value.double(), expected, atol=2e-5, rtol=1e-5)
-    torch.testing.assert_close(got.vertices, plain.vertices, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(got.canonical_vertices, plain.canonical_vertices,
-                               atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(value.double(), expected, **tol)
+    tol = {"atol": 1e-5, "rtol": 1e-5} if dtype == torch.float32 else {"atol": 1e-12, "rtol": 1e-12}
+    torch.testing.assert_close(got.vertices, plain.vertices, **tol)
+    torch.testing.assert_close(got.canonical_vertices, plain.canonical_vertices, **tol)
     assert torch.equal(got.joints, plain.joints)
     assert got.vertices.shape == (b, n, 3) and got.vertices.is_contiguous()
     assert got.canonical_vertices.shape == (b, n, 3) and got.canonical_vertices.is_contiguous()
@@ -179,7 +192,11 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
     assert FusedSkinning().accepts(SkinningInputs(*ok))
     assert FusedSkinning().accepts(
         SkinningInputs(ok[0], ok[1].clone().requires_grad_(), *ok[2:]))
-    assert not FusedSkinning().accepts(SkinningInputs(*call_for(6, few, torch.float64)))
+    double = SkinningInputs(*call_for(6, few, torch.float64))
+    assert FusedSkinning().accepts(double) == fs._AVAILABLE_F64  # AVX2 + FMA
+    assert not FusedSkinning().accepts(SkinningInputs(*call_for(6, few, torch.float16)))
+    mixed = (double.flat.float(), *double.tensors()[1:])  # one float32 tensor among float64
+    assert not FusedSkinning().accepts(SkinningInputs(*mixed))
     assert not FusedSkinning().accepts(SkinningInputs(*call_for(12, many)))  # 9 > MAX_SLOTS weights
     assert not FusedSkinning().accepts(SkinningInputs(*call_for(33, wide)))  # 33 > 32 joints
     flat, v, w, sums, rotation, coefficients = ok  # shapes that disagree: declined
@@ -211,15 +228,18 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
 
 @needs_native
 @pytest.mark.parametrize("with_transl", [False, True], ids=["no transl", "transl"])
-def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl, variant):
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl, dtype, variant):
     """First and second order, for every input of articulate (the weights too)."""
+    if dtype == torch.float64 and not fs._AVAILABLE_F64:
+        pytest.skip("the float64 variant needs AVX2 + FMA")
     rotmats, v_posed, rest, parents, weights, transl = problem(7, 3, 37, 24, 4, with_transl)
-    inputs = [f32(rotmats), f32(v_posed), f32(rest), f32(weights)]
+    inputs = [x.to(dtype) for x in (rotmats, v_posed, rest, weights)]
     if with_transl:
-        inputs.append(f32(transl))
+        inputs.append(transl.to(dtype))
     gen = torch.Generator().manual_seed(8)
-    g_posed = torch.randn(3, 37, 3, generator=gen)
-    g_canonical = torch.randn(3, 37, 3, generator=gen)
+    g_posed = torch.randn(3, 37, 3, generator=gen, dtype=dtype)
+    g_canonical = torch.randn(3, 37, 3, generator=gen, dtype=dtype)
 
     def grads(cache, second_order):
         leaves = [x.clone().requires_grad_() for x in inputs]
@@ -239,15 +259,16 @@ def test_gradients_through_the_kernel_are_the_pytorch_paths(with_transl, variant
         got = grads(cache, second_order)
         expected = grads(None, second_order)
         assert cache._skinning._entry is not None
+        atol = 2e-5 if dtype == torch.float32 else 1e-12
         for a, e in zip(got, expected, strict=True):
             scale = float(e.detach().abs().max()) + 1.0
-            torch.testing.assert_close(a / scale, e / scale, atol=2e-5, rtol=0)
+            torch.testing.assert_close(a / scale, e / scale, atol=atol, rtol=0)
 
 
 def test_environment_variable_turns_the_kernel_off(monkeypatch):
     monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
     assert not native_available()
-    assert native_path() == "pytorch"
+    assert native_path() == native_path(torch.float64) == "pytorch"
 
 
 def test_without_the_extension_the_model_runs_the_pytorch_path(monkeypatch):
@@ -283,12 +304,17 @@ def test_the_native_call_refuses_bad_slot_counts_and_variants():
         fs._native.skin_place(1, 1, 9, *([0] * 10))
     with pytest.raises(ValueError, match="isa"):
         fs._native.skin_place(1, 1, 1, *([0] * 10), 3)
+    if fs._AVAILABLE_F64:
+        with pytest.raises(ValueError, match="K <= 8"):
+            fs._native.skin_place_f64(1, 1, 9, *([0] * 10))
 
 
 @needs_native
 def test_the_path_names_the_variant():
-    assert native_path() == f"native {fs._native.isa()}"
+    assert native_path() == native_path(torch.float32) == f"native {fs._native.isa()}"
     assert fs._native.isa() in ("avx2", "avx512")
+    assert native_path(torch.float64) == ("native avx2" if fs._AVAILABLE_F64 else "pytorch")
+    assert native_path(torch.float16) == "pytorch"
 
 
 @needs_native

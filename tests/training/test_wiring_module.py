@@ -334,7 +334,8 @@ def test_texture_start_counts_the_texture_term_from_that_regressor_update(
     module = _module(body, params, _weights(keypoints=1.0, texture=1.0), mapper=mapper,
                      texture_start=3)
     for updates, counted in ((0, False), (2, False), (3, True), (7, True)):
-        monkeypatch.setattr(TexturePoseModule, "regressor_updates", property(lambda s, u=updates: u))
+        monkeypatch.setattr(TexturePoseModule, "regressor_updates",
+                            property(lambda s, u=updates: u))
         terms = module.loss(batch)[0].terms
         assert ("texture" in terms) == counted, updates
         assert "keypoints" in terms
