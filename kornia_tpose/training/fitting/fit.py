@@ -124,7 +124,7 @@ class FitResult:
         camera: ``(B, 3)`` fitted weak-perspective cameras ``(s, tx, ty)``.
         history: every logged term, one value per step (``"total"`` included; NaN on
             the steps where a term did not run, e.g. texture before
-            :attr:`FitConfig.texture_start`).
+            ``FitConfig.texture_start``).
     """
 
     rot6d: torch.Tensor

@@ -84,12 +84,12 @@ class TexturePoseConfig:
         discriminator_lr: Adam learning rate of the discriminator.
         texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
         texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
-            samples (:func:`~kornia_tpose.texture.blur_images`), as
-            :attr:`~kornia_tpose.training.fitting.fit.FitConfig.texture_blur`; 0 (the
+            samples (:func:`~kornia_tpose.texture.blur.blur_images`), as
+            :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0 (the
             default, the paper's) samples the images as they are.
         texture_start: the regressor update from which the texture term counts
             (before it the other terms train alone), as
-            :attr:`~kornia_tpose.training.fitting.fit.FitConfig.texture_start`; 0
+            :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0
             counts it from the start.
         photometric: per-pair gain and bias in the texture term (illumination).
         pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.

@@ -77,8 +77,8 @@ class ProtocolConfig:
             :class:`~kornia_tpose.models.SmallConvBackbone`).
         texture_resolution: side of the texture maps of the texture term.
         texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
-            samples (:attr:`TexturePoseConfig.texture_blur
-            <kornia_tpose.training.lightning.module.TexturePoseConfig.texture_blur>`).
+            samples (``texture_blur`` of
+            :class:`~kornia_tpose.training.lightning.module.TexturePoseConfig`).
         texture_start: the regressor update from which the texture term counts.
         real_poses: size of the pool of real poses of the adversarial prior.
         weights: the loss weights of each run; ``"b"`` gets mesh consistency only
