@@ -29,6 +29,7 @@ import logging
 import multiprocessing
 import os
 import statistics
+import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -157,6 +158,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stop_with_parent(parent: int) -> None:
+    """Worker initializer: the worker ends when the process that started it does.
+
+    A killed parent otherwise leaves its spawned workers training on (``kill`` of the
+    ``python -m benchmarks.table1`` process does not reach them). On Linux the kernel
+    sends the worker SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``);
+    elsewhere this does nothing.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+    if os.getppid() != parent:  # the parent (pid ``parent``) died before the request
+        os._exit(1)
+
+
 def _run_one(name: str, args: argparse.Namespace, loaded) -> dict:
     """Protocol ``name`` (in this process or a worker, which loads the body itself)."""
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
@@ -192,7 +212,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in names:
             results[name] = _run_one(name, args, (body, layout))
     else:  # one process per protocol (each with its own threads), the CPU's cores
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_stop_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             futures = {name: pool.submit(_run_one, name, args, None) for name in names}
             results = {name: future.result() for name, future in futures.items()}
     for name in names:

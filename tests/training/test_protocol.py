@@ -1,6 +1,12 @@
 """The training protocol (benchmarks.table1) on a tiny configuration."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -55,3 +61,44 @@ def test_benchmark_smoke(tmp_path):
     assert set(report["protocols"]) == {"monocular", "multiview"}
     assert (tmp_path / "table1.png").stat().st_size > 1000
     assert "| monocular |" in (tmp_path / "table1.md").read_text()
+
+
+_ORPHAN_PARENT = """
+import multiprocessing, os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+sys.path.insert(0, sys.argv[1])
+from benchmarks.table1 import _stop_with_parent
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_stop_with_parent, initargs=(os.getpid(),))
+    print(pool.submit(os.getpid).result(), flush=True)  # the worker is up
+    pool.submit(time.sleep, 60)
+    time.sleep(0.5)
+    os._exit(0)  # dies as a killed process would: no executor shutdown
+"""
+
+
+def _running(pid):
+    """Whether process ``pid`` runs (exists and is not a zombie waiting to be reaped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG)")
+def test_table1_workers_end_with_their_parent(tmp_path):
+    script = tmp_path / "parent.py"
+    script.write_text(_ORPHAN_PARENT)
+    root = str(Path(__file__).resolve().parents[2])
+    done = subprocess.run([sys.executable, str(script), root], capture_output=True, text=True,
+                          timeout=120, check=True)
+    worker = int(done.stdout.split()[0])
+    deadline = time.monotonic() + 20
+    while _running(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = _running(worker)
+    if alive:
+        os.kill(worker, signal.SIGKILL)
+    assert not alive, "the worker outlived its parent"
