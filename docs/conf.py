@@ -20,11 +20,23 @@ extensions = [
     "sphinx.ext.viewcode",
     "mathml",  # math converted to MathML at build time: no MathJax, no CDN
     "offline_check",  # the build fails if a page loads anything from the network
+    "reexports",  # kornia_tpose.models.PoseRegressor -> kornia_tpose.models.regressor...
 ]
 html_math_renderer = "mathml"
 
 # No network: no intersphinx; references to torch / kornia objects stay plain text.
-nitpicky = False
+nitpicky = True
+nitpick_ignore_regex = [
+    (r"py:.*", r"(torch|nn|numpy|np|collections|pathlib|os|typing|kornia|torchmetrics|"
+     r"matplotlib|pytorch_lightning|lightning|trimesh|open3d|cv2|concurrent|argparse|"
+     r"dataclasses|enum|io|threading|weakref|types|abc|builtins|_pickle)(\..*)?"),
+    # private classes that appear in signatures and bases
+    (r"py:.*", r".*\._[A-Za-z]\w*"),
+    # type aliases shown by name in the signatures (Literal / Union aliases) and the
+    # standard types autodoc prints unqualified
+    (r"py:class", r"(Penalty|PairMode|Reduction|Root|Alignment|PoseType|Rot6dLayout|Path|"
+     r"Figure)"),
+]
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
 templates_path: list[str] = []
 

@@ -88,11 +88,11 @@ H36M_TO_LSP14 = (6, 5, 4, 1, 2, 3, 16, 15, 14, 11, 12, 13, 8, 10)
 #: Approximate LSP-14 joints from SMPL's 24 (``head_top`` is SMPL's ``head`` joint).
 SMPL_TO_LSP14 = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, 15)
 
-#: The root joint of the SMPL-24 (and SMPL-45) order: 0, the pelvis.
+#: The root joint of the SMPL-24 (and SMPL-45) order, 0, the pelvis.
 SMPL_ROOT = 0
-#: The root joint of the Human3.6M-17 order: 0, the pelvis.
+#: The root joint of the Human3.6M-17 order, 0, the pelvis.
 H36M17_ROOT = 0
-#: The root of the LSP-14 order: the mean of its hips (``right_hip``, ``left_hip``).
+#: The root of the LSP-14 order, the mean of its hips (``right_hip``, ``left_hip``).
 LSP14_ROOT = (2, 3)
 
 #: The 9 joints of SPIN's ``J_regressor_extra.npy`` ``(9, 6890)``, in its row order.

@@ -83,7 +83,7 @@ class SMPL(BodyBase):
         pose is the T-pose. ``pose`` holds all ``J`` joints, the global orientation
         first (or, as in smplx, ``global_orient`` and ``body_pose``). Output joints are
         the ``J`` kinematic-tree joints, in model order, then the vertex joints in the
-        order of ``vertex_joints``; :attr:`joint_names` names them all.
+        order of ``vertex_joints``; ``joint_names`` names them all.
 
     Example:
         >>> import torch
@@ -312,7 +312,8 @@ class SMPL(BodyBase):
         """Register an extra joint regressor ``(K, N)`` (for instance H36M's 17 joints).
 
         Args:
-            name: the name to use with :meth:`regress_joints` (a Python identifier).
+            name: the name to use with
+                :meth:`~kornia_tpose.body.base.BodyBase.regress_joints` (a Python identifier).
             regressor: ``(K, N)`` array, tensor or scipy sparse matrix, or the path of a
                 ``.npy`` file holding one (see
                 :func:`kornia_tpose.body.joints.load_joint_regressor`).

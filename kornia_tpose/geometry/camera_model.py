@@ -129,7 +129,7 @@ class Camera(Protocol):
         ...
 
 
-#: What the public functions take as a camera: a :class:`Camera` or a kornia
+#: What the public functions take as a camera, a :class:`Camera` or a kornia
 #: ``PinholeCamera`` (see :func:`as_camera`).
 CameraLike = Camera | PinholeCamera
 

@@ -69,7 +69,8 @@ def run_chunks(
     For pipelines of many medium-sized operations (tens to hundreds of thousands of
     elements, gathers, sorts), torch's intra-op parallelism leaves the cores mostly
     idle; running two independent chunks at once on two threads (their operations
-    release the GIL) uses them far better. At most :data:`CHUNK_THREADS` threads and
+    release the GIL) uses them far better. At most
+    :data:`~kornia_tpose.kernels.parallel.CHUNK_THREADS` threads and
     never more than ``torch.get_num_threads()``; one chunk at a time, in order, on
     other devices (their kernels are asynchronous already) or with one thread.
 
@@ -87,7 +88,7 @@ def run_chunks(
         device: where the work runs.
 
     Raises:
-        Whatever ``work`` raises, once all submitted chunks have ended.
+        Exception: whatever ``work`` raises, once all submitted chunks have ended.
 
     Example:
         >>> out = torch.zeros(6)

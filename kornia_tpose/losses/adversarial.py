@@ -40,7 +40,7 @@ def lsgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
             (gradient flowing back to the predictions).
 
     Returns:
-        A scalar: the sum over the ``D`` discriminators of the batch mean.
+        A scalar, the sum over the ``D`` discriminators of the batch mean.
 
     Example:
         >>> import torch
@@ -58,7 +58,7 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
 
     Args:
         real_scores: ``(B_real, D)`` scores of real samples (e.g. from
-            :class:`RealPoseSampler`).
+            :class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`).
         fake_scores: ``(B_fake, D)`` scores of **detached** predictions (the
             discriminator step must not update the regressor).
 

@@ -265,7 +265,7 @@ class TexturePoseLoss(nn.Module):
     (:func:`~kornia_tpose.losses.shape_prior_loss`) and ``"camera_scale"``
     (:func:`~kornia_tpose.losses.camera_scale_loss`). A term runs when its weight is
     non-zero and every input it requires is set in the :class:`LossInputs`; the others
-    are skipped (absent from :attr:`LossOutput.terms`).
+    are skipped (absent from ``LossOutput.terms``).
 
     Args:
         weights: a :class:`LossWeights`, or a mapping term name -> weight (names left

@@ -114,7 +114,8 @@ def texture_consistency_loss(
         texel_weight: optional ``(B, 1, R, R)`` non-negative weights per image (a
             blur or confidence map), multiplied into the visibility; detached.
         reduction: ``"mean"`` (the scalar above) or ``"none"``: the ``(P,)`` loss of
-            each pair of :func:`group_pairs` (its own normalisation; ``0`` for a pair
+            each pair of :func:`~kornia_tpose.losses.pairs.group_pairs` (its own
+            normalisation; ``0`` for a pair
             without co-visible texels).
 
     Returns:
@@ -174,8 +175,9 @@ def texture_consistency_loss_naive(
 ) -> torch.Tensor:
     """Slow reference for :func:`texture_consistency_loss` (``reduction="mean"``).
 
-    A Python loop over the pairs of :func:`group_pairs_naive`, one pair at a time,
-    with the photometric fit by :func:`fit_gain_bias_naive`. It shares no code with
+    A Python loop over the pairs of :func:`~kornia_tpose.losses.pairs.group_pairs_naive`,
+    one pair at a time, with the photometric fit by
+    :func:`~kornia_tpose.losses.photometric.fit_gain_bias_naive`. It shares no code with
     the fast path: the texel weights (visibility times ``texel_weight``, detached)
     are recomputed per pair here, so a mistake in either is seen by comparing them.
     """

@@ -32,8 +32,9 @@ class KeypointRegressor(nn.Module):
         image_backbone: optional module mapping images ``(B, C, H, W)`` to
             ``(B, D)`` features (``feature_dim`` attribute), concatenated with the
             embedding; ``forward`` then needs ``images``.
-        **head options**: ``num_joints``, ``num_betas``, ``iterations``, ``hidden``,
-            ``dropout``, ``mean`` and ``init_gain`` as in :class:`IEFHead`.
+        **head: the head's options, ``num_joints``, ``num_betas``, ``iterations``,
+            ``hidden``, ``dropout``, ``mean`` and ``init_gain`` as in
+            :class:`~kornia_tpose.models.regressor.IEFHead`.
 
     Example:
         >>> import torch

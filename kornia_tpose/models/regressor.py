@@ -223,7 +223,7 @@ class PoseRegressor(nn.Module):
     Args:
         backbone: any module mapping images ``(B, C, H, W)`` to features ``(B, D)``.
         feature_dim: ``D``; read from ``backbone.feature_dim`` when ``None``.
-        **head options**: ``num_joints``, ``num_betas``, ``iterations``, ``hidden``,
+        **head: the head's options, ``num_joints``, ``num_betas``, ``iterations``, ``hidden``,
             ``dropout``, ``mean`` and ``init_gain`` as in :class:`IEFHead`.
 
     Example:

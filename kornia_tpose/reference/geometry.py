@@ -34,11 +34,13 @@ def check_camera_vs_opencv(seed: int, cases: int) -> CheckResult:
 
     Each case draws a camera (scale, translation, rotation), an image size, a focal
     length and a body-sized point cloud, converts the camera with
-    :meth:`WeakPerspectiveCamera.to_pinhole` and measures, in pixels (float64):
+    :meth:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera.to_pinhole` and measures, in
+    pixels (float64):
     kornia's ``PinholeCamera.project`` against ``cv2.projectPoints`` for the same
     camera; the weak-perspective projection against ``cv2.projectPoints`` for points
     on the body's plane (where the two cameras coincide); and the camera recovered
-    by :meth:`WeakPerspectiveCamera.from_pinhole` against the original. The figure is
+    by :meth:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera.from_pinhole` against the
+    original. The figure is
     the worst error over all cases.
     """
     import cv2

@@ -149,7 +149,10 @@ class UVAtlas:
 
     @classmethod
     def from_obj(cls, path: str | Path, resolution: int, *, cache: bool = True) -> UVAtlas:
-        """Build the atlas of an ``.obj`` file's UV layout (see :func:`load_uv_obj`)."""
+        """Build the atlas of an ``.obj`` file's UV layout.
+
+        The file is read by :func:`~kornia_tpose.texture.obj.load_uv_obj`.
+        """
         layout = load_uv_obj(path)
         return cls.from_arrays(
             layout.uv, layout.uv_faces, resolution, faces=layout.faces, cache=cache
@@ -170,7 +173,11 @@ class UVAtlas:
         return cls(face_index, bary, valid, resolution, int(uv_faces.shape[0]), digest)
 
     def check_faces(self, faces: torch.Tensor) -> None:
-        """Raise :class:`ShapeError` unless ``faces`` has the atlas's face count."""
+        """Refuse ``faces`` without the atlas's face count.
+
+        Raises:
+            ShapeError: (:class:`~kornia_tpose.core.check.ShapeError`) on another count.
+        """
         check_shape(faces, ["F", 3], "faces")
         if faces.shape[0] != self.num_faces:
             raise ShapeError(

@@ -51,7 +51,7 @@ __all__ = [
     "texel_occlusion_naive",
 ]
 
-#: Point cells per pixel: ``COLUMN_CELLS`` along ``u`` (a row), ``ROW_CELLS`` along ``v``.
+#: Point cells per pixel, ``COLUMN_CELLS`` along ``u`` (a row), ``ROW_CELLS`` along ``v``.
 COLUMN_CELLS = 4
 ROW_CELLS = 1
 #: Points tested against one face at once (a run shorter than this is padded with the

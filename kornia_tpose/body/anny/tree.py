@@ -49,7 +49,7 @@ JOINT_BONES = (
     "lowerarm01.L", "lowerarm01.R", "wrist.L", "wrist.R", "finger3-1.L", "finger3-1.R",
 )  # fmt: skip
 
-#: The arm segments straightened in the T-pose: ``(joint, towards joint, x sign)``. In
+#: The arm segments straightened in the T-pose, ``(joint, towards joint, x sign)``. In
 #: the rest pose of :class:`~kornia_tpose.body.anny.AnnyBody`, the segment from
 #: ``joint`` to ``towards`` points along ``x sign * x`` (the body's left for ``+1``).
 TPOSE_SEGMENTS = (
@@ -58,8 +58,8 @@ TPOSE_SEGMENTS = (
     (20, 22, 1.0), (21, 23, -1.0),  # hands (wrist to middle knuckle)
 )  # fmt: skip
 
-#: Joints that take the T-pose rotation of another: the fingers keep their rest
-#: configuration relative to the palm.
+#: Joints that take the T-pose rotation of another (the fingers keep their rest
+#: configuration relative to the palm).
 TPOSE_FOLLOW = ((22, 20), (23, 21))
 
 
@@ -75,7 +75,7 @@ def bone_to_joint(bone_labels: Sequence[str], bone_parents: Sequence[int]) -> li
         bone_parents: the parent index of each bone (``model.bone_parents``, root -1).
 
     Returns:
-        One joint index per bone: the bone's own joint when it is in
+        One joint index per bone, the bone's own joint when it is in
         :data:`JOINT_BONES`, the side's ``*_foot`` joint for toe bones, the side's
         ``*_hand`` joint for finger bones (thumb included), and otherwise the joint of
         its nearest ancestor in :data:`JOINT_BONES`.

@@ -1,4 +1,4 @@
-"""The ``kornia-tpose`` subcommands that train, fit and demonstrate (:mod:`kornia_tpose.cli`).
+"""The ``kornia-tpose`` subcommands that train, fit and demonstrate (``kornia_tpose.cli``).
 
 * :mod:`~kornia_tpose.training.commands.fit`: ``kornia-tpose fit``;
 * :mod:`~kornia_tpose.training.commands.train`: ``kornia-tpose train`` (Lightning);

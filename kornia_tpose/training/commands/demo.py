@@ -58,7 +58,7 @@ __all__ = [
     "format_results", "load_body", "multiview_config", "run_ablation", "run_demo",
 ]
 
-#: The three rows of the ablation: label and loss weights.
+#: The three rows of the ablation, each a label and loss weights.
 RUNS: dict[str, tuple[str, LossWeights]] = {
     "a": ("2D keypoints + GAN prior", LossWeights(adversarial=0.01, betas_norm=1e-3)),
     "b": ("2D keypoints + GAN prior + texture (+ shape) consistency",
@@ -66,7 +66,7 @@ RUNS: dict[str, tuple[str, LossWeights]] = {
     "c": ("3D ground truth", LossWeights(adversarial=0.01, joints3d=10.0, betas_norm=1e-3)),
 }
 
-#: The multi-view rows (paper Table 5): (b) also compares the posed meshes of the
+#: The multi-view rows (paper Table 5), where (b) also compares the posed meshes of the
 #: calibrated views of an instant (mesh consistency with the views' extrinsics). The
 #: texture weight 0.3 was chosen on the validation seeds (docs: the demo page).
 MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
@@ -329,7 +329,7 @@ def _device(name: str | None) -> torch.device:
 
 
 def run_demo(args) -> int:
-    """The ``demo`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
+    """The ``demo`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
     torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
     require_matplotlib()  # the loss curves: fail now, not after the runs
     device = _device(args.device)

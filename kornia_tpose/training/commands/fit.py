@@ -211,7 +211,7 @@ def write_outputs(out: Path, files: dict[str, bytes]) -> None:
 
 
 def run_fit(args) -> int:
-    """The ``fit`` subcommand (see :func:`kornia_tpose.cli.build_parser`)."""
+    """The ``fit`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
     torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
     device = parse_device(getattr(args, "device", None))
     require_matplotlib()  # the loss curves: fail now, not after the fit

@@ -112,13 +112,15 @@ class PoseBatch:
         images: ``(B, C, H, W)``.
         group: ``(B,)`` int64 group ids.
         frame: ``(B,)`` int64 positions inside the groups.
-        keypoints, keypoint_confidence: ``(B, K, 2)`` and ``(B, K)``; samples without
-            keypoints have confidence 0 everywhere (so every keypoint loss skips them).
-        pose, betas, joints3d, vertices, extrinsics, mask: stacked labels, ``None``
-            when no sample of the batch has the label.
-        has_pose, has_betas, has_joints3d, has_vertices, has_extrinsics, has_mask:
-            ``(B,)`` bool, which samples carry the label; the others hold the identity
-            (``pose``, ``extrinsics``) or zeros, never to be used as a label.
+        keypoints: ``(B, K, 2)``; samples without keypoints have confidence 0
+            everywhere (so every keypoint loss skips them).
+        keypoint_confidence: ``(B, K)``.
+        pose: a stacked label (as are ``betas``, ``joints3d``, ``vertices``,
+            ``extrinsics`` and ``mask``), ``None`` when no sample of the batch has it.
+        has_pose: ``(B,)`` bool, which samples carry the label (as are ``has_betas``,
+            ``has_joints3d``, ``has_vertices``, ``has_extrinsics`` and ``has_mask``);
+            the others hold the identity (``pose``, ``extrinsics``) or zeros, never to
+            be used as a label.
     """
 
     images: torch.Tensor
@@ -216,7 +218,8 @@ class SampleListDataset(torch.utils.data.Dataset):
     """A map-style dataset over a list of :class:`PoseSample` (kept in memory).
 
     Attributes:
-        groups: ``group`` of every sample, in order (what :class:`GroupBatchSampler`
+        groups: ``group`` of every sample, in order (what
+            :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`
             needs without loading images).
         frames: ``frame`` of every sample.
     """

@@ -40,7 +40,7 @@ __all__ = [
     "read_image_header",
 ]
 
-#: The largest decoded image accepted, in bytes (256 MiB: a 9000 x 9000 colour image).
+#: The largest decoded image accepted, in bytes (256 MiB, a 9000 x 9000 colour image).
 #: Read at every call; raise it (``kornia_tpose.training.data.image_files.MAX_IMAGE_BYTES =
 #: 2**30``) for larger images.
 MAX_IMAGE_BYTES = 2**28
@@ -79,7 +79,7 @@ class ImageHeader:
 
     @property
     def decoded_bytes(self) -> int:
-        """An upper bound of the memory decoding takes: ``W * H * max(C, 3) * ceil(bits/8)``.
+        """An upper bound of the memory decoding takes, ``W * H * max(C, 3) * ceil(bits/8)``.
 
         OpenCV's colour image is 3 channels of 8 bits; a decoder may hold the file's
         samples at their own depth on the way.

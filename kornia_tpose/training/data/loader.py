@@ -23,7 +23,9 @@ __all__ = ["ResumableDataLoader"]
 
 
 class ResumableDataLoader(torch.utils.data.DataLoader):
-    """A data loader of a :class:`GroupBatchSampler` that resumes where it stopped.
+    """A data loader of a group batch sampler that resumes where it stopped.
+
+    The sampler is a :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`.
 
     A :class:`~torch.utils.data.DataLoader` subclass.
     Its :meth:`state_dict` counts the batches it has *delivered* in the current
@@ -42,7 +44,7 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
 
     Args:
         dataset: the dataset the sampler's indices point into.
-        batch_sampler: the :class:`GroupBatchSampler`.
+        batch_sampler: the :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`.
         **kwargs: any other :class:`~torch.utils.data.DataLoader` argument
             (``collate_fn``, ``num_workers``, ``pin_memory``...) but ``batch_size``,
             ``shuffle``, ``sampler`` and ``drop_last``, which belong to the sampler.
@@ -96,7 +98,7 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
     def load_state_dict(self, state: Mapping[str, int]) -> None:
         """Go on after the batches of ``state``.
 
-        See :meth:`GroupBatchSampler.load_state_dict`.
+        See :meth:`~kornia_tpose.training.data.sampler.GroupBatchSampler.load_state_dict`.
         """
         self.batch_sampler.load_state_dict(state)
         self._delivered = (self.batch_sampler.epoch, 0)

@@ -127,7 +127,9 @@ def _to_smpl(values: np.ndarray) -> np.ndarray:
 
 
 class SpinNpzDataset(torch.utils.data.Dataset):
-    """The images of a SPIN ``.npz`` as :class:`PoseSample` crops (see the module).
+    """The images of a SPIN ``.npz`` as crops (see the module).
+
+    Each item is a :class:`~kornia_tpose.training.data.dataset.PoseSample`.
 
     Args:
         npz: the annotation file.

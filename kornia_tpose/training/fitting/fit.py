@@ -2,7 +2,8 @@
 
 Each frame gets its own pose (6D per joint), betas and weak-perspective camera,
 optimised with Adam against a weighted sum of the TexturePose terms: 2D keypoint
-reprojection, the adversarial prior (a :class:`PoseShapeDiscriminator` trained
+reprojection, the adversarial prior (a
+:class:`~kornia_tpose.models.discriminator.PoseShapeDiscriminator` trained
 alongside on real poses, as in HMR), texture consistency and shape consistency
 within groups, mesh consistency for multi-view groups, and optionally 3D joints
 (the fully supervised reference). It is the demo's experiment and

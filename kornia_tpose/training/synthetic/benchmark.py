@@ -113,7 +113,8 @@ class SyntheticBenchmark:
         camera: ``(N, 3)`` ground-truth weak-perspective cameras ``(s, tx, ty)``.
         extrinsics: ``(N, 4, 4)`` camera-from-world rotation of each view (the world
             frame is view 0's).
-        subject, clip, frame, view: ``(N,)`` int64 indices.
+        subject: ``(N,)`` int64 subject of each image (``clip``, ``frame`` and ``view``
+            are its other ``(N,)`` int64 indices).
         test: ``(N,)`` bool, images of held-out subjects.
         textures: ``(S, 3, R, R)`` the subjects' texture maps.
     """
@@ -164,7 +165,9 @@ class SyntheticBenchmark:
         self, indices: torch.Tensor | None = None, *, grouping: str = "clip",
         labels: str = "keypoints",
     ) -> list[PoseSample]:
-        """:class:`PoseSample` objects of the images ``indices`` (all when ``None``).
+        """The samples of the images ``indices`` (all when ``None``).
+
+        Each is a :class:`~kornia_tpose.training.data.dataset.PoseSample`.
 
         Args:
             indices: which images.

@@ -141,7 +141,7 @@ def generate_clip(
     Args:
         num_frames: clip length ``T``.
         generator: the random source (deterministic by its seed).
-        motion: one of :data:`MOTIONS`; drawn at random when ``None``.
+        motion: one of ``MOTIONS``; drawn at random when ``None``.
         turn: largest yaw change between consecutive frames (radians); the yaw also
             starts at a random angle, so clips show the person from all sides.
         noise: standard deviation of per-joint angle jitter (radians).
