@@ -27,7 +27,14 @@ def _tiny(views=1, **kw):
 
 def test_every_run_trains_exactly_its_steps_and_is_scored(synthetic_body_and_layout):
     body, layout = synthetic_body_and_layout
-    result = run_protocol(body, layout, _tiny())
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = run_protocol(body, layout, _tiny())
+    # no validation loop and a body in eval mode, both by design: Lightning is not to warn
+    messages = [str(w.message) for w in caught]
+    assert not [m for m in messages if "val_dataloader" in m or "eval mode" in m], messages
     for run in "abc":
         r = result["runs"][run]
         # the discriminator's own optimiser must not halve the regressor's updates

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import statistics
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 
@@ -178,7 +179,12 @@ def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
         num_sanity_val_steps=0,
     )
     start = time.perf_counter()
-    trainer.fit(module, train_dataloaders=loader)
+    with warnings.catch_warnings():
+        # the protocol evaluates once, after training: no validation loop by design; the
+        # body model is a fixed function, kept in eval mode
+        warnings.filterwarnings("ignore", message=".*validation_step.*val_dataloader")
+        warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode")
+        trainer.fit(module, train_dataloaders=loader)
     seconds = time.perf_counter() - start
     test = data.indices("test")
     batch = collate_samples(data.samples(test, grouping=config.grouping, labels="3d"))
