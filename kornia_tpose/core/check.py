@@ -34,6 +34,7 @@ Two kinds of checks:
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import threading
 from collections.abc import Iterator, Sequence
@@ -427,3 +428,16 @@ def check_choice(value: object, choices: Sequence[object], name: str) -> None:
     """Raise ``ValueError`` unless ``value`` is one of ``choices``."""
     if value not in choices:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
+
+
+def check_nonnegative(value: object, name: str, what: str = "a finite number >= 0",
+                      *, integer: bool = False) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite real number ``>= 0`` (not a bool).
+
+    With ``integer=True`` it must be an ``int``. ``what`` words the expectation in the
+    message, e.g. ``"a finite number >= 0 (pixels)"``.
+    """
+    kinds = int if integer else (int, float)
+    if (isinstance(value, bool) or not isinstance(value, kinds)
+            or not math.isfinite(value) or value < 0):
+        raise ValueError(f"{name}: expected {what}, got {value!r}")

@@ -7,7 +7,7 @@ import math
 import kornia
 import torch
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_floating, check_nonnegative, check_shape
 
 __all__ = ["blur_images"]
 
@@ -38,9 +38,7 @@ def blur_images(images: torch.Tensor, sigma: float) -> torch.Tensor:
     """
     check_floating(images, "images")
     check_shape(images, ["B", "C", "H", "W"], "images")
-    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not math.isfinite(sigma) \
-            or sigma < 0:
-        raise ValueError(f"sigma: expected a finite number >= 0 (pixels), got {sigma!r}")
+    check_nonnegative(sigma, "sigma", "a finite number >= 0 (pixels)")
     if sigma == 0:
         return images
     size = 2 * math.ceil(2 * sigma) + 1

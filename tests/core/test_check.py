@@ -94,3 +94,18 @@ def test_check_choice():
     message = "pose_type: expected one of ['a', 'b'], got 'c'"
     with pytest.raises(ValueError, match=re.escape(message)):
         check_choice("c", ["a", "b"], "pose_type")
+
+
+def test_check_nonnegative_takes_finite_numbers_and_names_the_argument():
+    import pytest
+
+    from kornia_tpose.core.check import check_nonnegative
+
+    for ok in (0, 0.0, 2, 1.5):
+        check_nonnegative(ok, "x")
+    check_nonnegative(3, "n", integer=True)
+    for bad in (-1, -0.5, float("nan"), float("inf"), True, "1", None):
+        with pytest.raises(ValueError, match=r"^x: expected a finite number >= 0, got"):
+            check_nonnegative(bad, "x")
+    with pytest.raises(ValueError, match=r"^n: expected an integer, got 2.5"):
+        check_nonnegative(2.5, "n", "an integer", integer=True)

@@ -23,7 +23,6 @@ uninterrupted run would have (with a
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -34,7 +33,7 @@ from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.body.protocol import BodyModel, check_body_model
-from kornia_tpose.core.check import check_finite, check_range, value_checks
+from kornia_tpose.core.check import check_finite, check_nonnegative, check_range, value_checks
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
@@ -133,14 +132,10 @@ class TexturePoseConfig:
         if not isinstance(self.weights, LossWeights):
             raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
                             f"{type(self.weights).__name__}")
-        if (isinstance(self.texture_blur, bool) or not isinstance(self.texture_blur, (int, float))
-                or not math.isfinite(self.texture_blur) or self.texture_blur < 0):
-            raise ValueError("TexturePoseConfig.texture_blur: expected a finite number >= 0 "
-                             f"(pixels), got {self.texture_blur!r}")
-        if (isinstance(self.texture_start, bool) or not isinstance(self.texture_start, int)
-                or self.texture_start < 0):
-            raise ValueError("TexturePoseConfig.texture_start: expected an integer >= 0 "
-                             f"(regressor updates), got {self.texture_start!r}")
+        check_nonnegative(self.texture_blur, "TexturePoseConfig.texture_blur",
+                          "a finite number >= 0 (pixels)")
+        check_nonnegative(self.texture_start, "TexturePoseConfig.texture_start",
+                          "an integer >= 0 (regressor updates)", integer=True)
         known = [f.name for f in fields(PoseBatch) if not f.name.startswith("has_")]
         names = list(self.regressor_inputs)
         if not names or any(name not in known for name in names):
