@@ -109,3 +109,16 @@ def test_table1_workers_end_with_their_parent(tmp_path):
     if alive:
         os.kill(worker, signal.SIGKILL)
     assert not alive, "the worker outlived its parent"
+
+
+def test_table1_keypoint_options_reach_the_benchmark_config():
+    from benchmarks import table1
+
+    for name in ("monocular", "multiview"):
+        args = table1.build_parser().parse_args(
+            ["--validation", "--keypoint-noise", "2.5", "--keypoint-dropout", "0.3"])
+        data = table1.protocol_config(name, args).data
+        assert (data.keypoint_noise, data.keypoint_dropout) == (2.5, 0.3)
+        assert data.seed == table1.VALIDATION_SEED
+        default = table1.protocol_config(name, table1.build_parser().parse_args([])).data
+        assert (default.keypoint_noise, default.keypoint_dropout) == (1.0, 0.0)
