@@ -31,6 +31,10 @@ class _Record(pl.Callback):
     def __init__(self, out: Path, name: str) -> None:
         self.out, self.name, self.seen = out, name, []
 
+    def on_train_batch_start(self, trainer, module, batch, batch_idx):
+        if not self.seen:  # the module's random stream as the first step finds it
+            self.stream = torch.rand(4, generator=module._generator.clone_state()).tolist()
+
     def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
         self.seen.append({"epoch": trainer.current_epoch, "group": batch.group.tolist(),
                           "frame": batch.frame.tolist()})
@@ -38,7 +42,8 @@ class _Record(pl.Callback):
     def on_train_end(self, trainer, module):
         weights = torch.cat([p.detach().flatten() for p in module.regressor.parameters()])
         report = {"rank": trainer.global_rank, "world_size": trainer.world_size,
-                  "batches": self.seen, "weights": weights.tolist()}
+                  "batches": self.seen, "weights": weights.tolist(),
+                  "stream": self.stream}
         (self.out / f"{self.name}{trainer.global_rank}.json").write_text(json.dumps(report))
 
 

@@ -48,6 +48,10 @@ def test_two_processes_train_on_whole_disjoint_groups(tmp_path):
         assert not seen[0] & seen[1]  # disjoint across ranks
         partitions.append(tuple(seen))
     assert partitions[0] != partitions[1]  # reshuffled for the second epoch
+    # each process draws its own real poses: rank r's stream starts from seed r
+    for rank, report in enumerate(reports):
+        expected = torch.rand(4, generator=torch.Generator().manual_seed(rank)).tolist()
+        assert report["stream"] == expected
     # DDP averaged the gradients: both ranks end with the same weights
     assert reports[0]["weights"] == reports[1]["weights"]
     # the checkpoints hold no body and both processes' random states

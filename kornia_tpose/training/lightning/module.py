@@ -224,6 +224,7 @@ class TexturePoseModule(pl.LightningModule):
         self._step_random_state: dict | None = None  # as the last training step left it
         self._loaded_random_states: list | None = None  # from a checkpoint, until resumed
         self._resume_random_state = False
+        self._rank_seeded = False  # on_train_start gives each process its own stream
         cfg = self.config
         self.criterion = TexturePoseLoss(
             cfg.weights,
@@ -416,8 +417,20 @@ class TexturePoseModule(pl.LightningModule):
         self._loaded_random_states = checkpoint.get(_RANDOM_STATE)
 
     def on_train_start(self) -> None:
-        """When resuming (``fit(..., ckpt_path=...)``), take this process's random state."""
+        """Give each process its own random stream; when resuming, its saved state.
+
+        The module's generator draws the real poses of the adversarial prior. Every
+        process of a data-parallel run builds the module with the same seed, so without
+        this each would draw the same real batches (the prior would see ``1 /
+        world_size`` of the real poses it should): process ``r`` continues from seed
+        ``r`` instead (process 0, and a single-process run, keep seed 0). When resuming
+        (``fit(..., ckpt_path=...)``) each process takes the state it saved.
+        """
         states, self._loaded_random_states = self._loaded_random_states, None
+        if not self._rank_seeded:
+            self._rank_seeded = True
+            if self.global_rank > 0:
+                self._generator.manual_seed(self._generator.initial_seed() + self.global_rank)
         if states is None or self.trainer.ckpt_path is None:
             return
         if len(states) != self.trainer.world_size:
