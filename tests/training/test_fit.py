@@ -14,6 +14,7 @@ from kornia_tpose.training.fitting.fit import (
     _fit_scale_translation,
     fit_frames,
     initial_parameters,
+    mean_real_pose,
 )
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 from kornia_tpose.training.synthetic.motion import random_poses
@@ -134,6 +135,34 @@ def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body
                                generator=torch.Generator().manual_seed(3)))
     assert torch.equal(runs[0].rot6d, runs[1].rot6d)
     assert runs[0].history == runs[1].history
+
+
+def test_mean_real_pose_is_the_default_start(tiny_benchmark, synthetic_body_and_layout):
+    """init from mean_real_pose + the same generator is the fit without init, step by step."""
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)))
+    config = FitConfig(steps=3, weights=LossWeights(adversarial=0.1), discriminator_warmup=2,
+                       real_batch=4)
+    kp, conf = d.keypoints[idx], d.confidence[idx]
+    args = (body, d.images[idx], kp, conf, d.groups("clip")[idx], list(range(24)))
+    default = fit_frames(*args, config=config, real=real,
+                         generator=torch.Generator().manual_seed(3))
+    generator = torch.Generator().manual_seed(3)
+    mean = mean_real_pose(real, generator)
+    # the mean of the pool: identity root, then rotations close to the pool's average
+    assert mean.shape == (24, 3, 3) and torch.equal(mean[0], torch.eye(3))
+    torch.testing.assert_close(mean.transpose(-1, -2) @ mean, torch.eye(3).expand(24, 3, 3),
+                               atol=1e-5, rtol=0)
+    init = initial_parameters(body, kp, conf, list(range(24)), mean)
+    explicit = fit_frames(*args, config=config, real=real, init=init, generator=generator)
+    assert torch.equal(default.rot6d, explicit.rot6d)
+    assert default.history == explicit.history
+    # and a different start is a different fit (the comparison can fail)
+    other = fit_frames(*args, config=config, real=real, init=initial_parameters(
+        body, kp, conf, list(range(24))), generator=torch.Generator().manual_seed(3))
+    assert not torch.equal(default.rot6d, other.rot6d)
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf])

@@ -49,7 +49,7 @@ from kornia_tpose.training.prior.adversarial import discriminator_step
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = [
-    "FitConfig", "FitResult", "fit_frames", "initial_parameters",
+    "FitConfig", "FitResult", "fit_frames", "initial_parameters", "mean_real_pose",
 ]
 
 
@@ -209,6 +209,23 @@ def initial_parameters(
     return rotmat_to_rot6d(rotmats), betas, camera
 
 
+def mean_real_pose(real: RealPoseSampler, generator: torch.Generator,
+                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """``(J, 3, 3)``: the identity root, then the chordal mean of 512 of ``real``'s poses.
+
+    The body pose :func:`fit_frames` starts from when it is given ``real`` and no
+    ``init``; it draws from ``generator`` exactly as :func:`fit_frames` does, so that::
+
+        init = initial_parameters(body, kp, conf, joints, mean_real_pose(real, g))
+        fit_frames(..., init=init, generator=g)
+
+    is the same fit as ``fit_frames(..., generator=g)`` with a fresh ``g`` of the same
+    seed (a fit that changes only what is supervised starts where the default one does).
+    """
+    rotmats = real.sample(512, generator=generator, dtype=dtype, device="cpu").rotmats
+    return torch.cat([torch.eye(3, dtype=dtype)[None], _mean_rotation(rotmats)])
+
+
 def fit_frames(
     body: BodyModel,
     images: torch.Tensor,
@@ -314,11 +331,7 @@ def fit_frames(
     generator = torch.Generator().manual_seed(0) if generator is None else generator
     dtype = images.dtype
     if init is None:
-        mean = None
-        if real is not None:
-            mean = _mean_rotation(real.sample(512, generator=generator, dtype=dtype,
-                                              device="cpu").rotmats)
-            mean = torch.cat([torch.eye(3, dtype=dtype)[None], mean])
+        mean = None if real is None else mean_real_pose(real, generator, dtype)
         init = initial_parameters(body, keypoints, confidence, keypoint_joints, mean)
     rot6d = nn.Parameter(init[0].clone().to(dtype))
     betas = nn.Parameter(init[1].clone().to(dtype))
