@@ -26,10 +26,22 @@ prior) and measures, per seed:
    (:func:`~kornia_tpose.training.fitting.depth_ambiguity.texture_reprojection_error`, which
    scores all person pixels).
 
+5. **The ceiling of image-plane supervision** (``--ceiling``). Texture consistency
+   supervises the fit only through where the surface projects in each image. Its
+   best case is therefore an *oracle*: the true 2D projections of 800 surface points
+   (every ``N // 800``-th vertex, the true camera), added to the keypoint term of (a)
+   as extra keypoints (:class:`SurfaceMarkers`). A signal the texture term can never
+   beat: it ties every frame to the truth, not just the frames to each other, on
+   every point, not only the co-visible texels with colour contrast. Fitted as the
+   demo fits (same initialisation, steps and generator), on the monocular clips and on
+   the 4 calibrated views (there also with mesh consistency, the multi-view (b)'s
+   geometry term), beside (a), the demo's (b) and (c).
+
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
 
-Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--out DIR]
-[--quick]`` (about 3 minutes of CPU time per seed with the Anny body).
+Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--ceiling]
+[--out DIR] [--quick]`` (about 3 minutes of CPU time per seed with the Anny body, and
+about 2 more with ``--ceiling``).
 """
 
 from __future__ import annotations
@@ -42,7 +54,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import kornia
 import torch
 
 from benchmarks.machine import cpu_name
@@ -56,15 +67,22 @@ from kornia_tpose.losses.keypoints import keypoint_loss
 from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.metrics.mpjpe import pa_mpjpe
 from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.blur import blur_images
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.training.commands.demo import RUNS, DemoConfig, load_body, multiview_config
+from kornia_tpose.training.commands.demo import (
+    MULTIVIEW_RUNS,
+    RUNS,
+    DemoConfig,
+    load_body,
+    multiview_config,
+)
 from kornia_tpose.training.fitting.depth_ambiguity import (
     LIMB_BONES,
     consensus_of_others,
     flip_bone_depth,
     texture_reprojection_error,
 )
-from kornia_tpose.training.fitting.fit import fit_frames
+from kornia_tpose.training.fitting.fit import fit_frames, initial_parameters, mean_real_pose
 from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
@@ -72,6 +90,8 @@ from kornia_tpose.training.synthetic.motion import real_pose_pool
 #: from the evaluation seeds 0, 1000, 2000.
 VALIDATION_SEED = 500
 ALPHAS = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: Surface points of the image-plane oracle (measurement 5).
+ORACLE_POINTS = 800
 
 
 def error_components(pred: torch.Tensor, target: torch.Tensor) -> dict[str, float]:
@@ -129,8 +149,7 @@ class Scene:
         atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
         self.mapper = TextureMapper(body.faces, atlas)
         self.face_uv = torch.from_numpy(layout.uv[layout.uv_faces]).to(self.images.dtype)
-        size = 2 * math.ceil(2 * blur) + 1
-        self.blurred = kornia.filters.gaussian_blur2d(self.images, (size, size), (blur, blur))
+        self.blurred = blur_images(self.images, blur)
         self.body = body
 
     def maps(self, rotmats: torch.Tensor, betas: torch.Tensor, camera: torch.Tensor):
@@ -222,6 +241,80 @@ def measure_seed(body, layout, config: DemoConfig, seed: int, steps: int) -> dic
     return report
 
 
+class SurfaceMarkers:
+    """A body whose joints are followed by some of its vertices, as extra "joints".
+
+    Given to :func:`~kornia_tpose.training.fitting.fit.fit_frames` with the vertices'
+    true 2D projections appended to the keypoints, the keypoint term becomes the
+    oracle of measurement 5: dense image-plane supervision of the surface. Every other
+    member is the wrapped body's.
+    """
+
+    def __init__(self, body, vertex_ids: torch.Tensor):
+        self.body, self.vertex_ids = body, vertex_ids
+
+    def __getattr__(self, name: str):
+        return getattr(self.body, name)
+
+    def __call__(self, **kwargs):
+        out = self.body(**kwargs)
+        return replace(out, joints=torch.cat([out.joints, out.vertices[:, self.vertex_ids]], 1))
+
+
+def oracle_vertex_ids(num_vertices: int, count: int = ORACLE_POINTS) -> torch.Tensor:
+    """Every ``num_vertices // count``-th vertex (at least every vertex when fewer)."""
+    return torch.arange(0, num_vertices, max(num_vertices // count, 1))
+
+
+def oracle_targets(body, vertex_ids: torch.Tensor, rotmats: torch.Tensor, betas: torch.Tensor,
+                   camera: torch.Tensor) -> torch.Tensor:
+    """``(B, M, 2)`` the true normalised image positions of the oracle's vertices."""
+    with torch.no_grad():
+        truth = body(pose=rotmats, betas=betas, pose_type="rotmat")
+        return WeakPerspectiveCamera.from_vector(camera).project(truth.vertices[:, vertex_ids])
+
+
+def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
+                        steps: int) -> dict[str, float]:
+    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row."""
+    data_config = replace(config.data, seed=config.data.seed + 1000 * seed)
+    scene = Scene(body, layout, data_config, grouping, config.texture_resolution,
+                  config.fit.texture_blur)
+    ids = oracle_vertex_ids(int(body.faces.max()) + 1)
+    dense = oracle_targets(body, ids, scene.rotmats, scene.betas, scene.camera)
+    joints = list(range(body.num_joints))
+    rows = dict(RUNS if grouping == "clip" else MULTIVIEW_RUNS)
+    mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
+    rows = {"a": rows["a"][1], "a + oracle": rows["a"][1], "b": rows["b"][1], "c": rows["c"][1]}
+    if grouping == "instant":
+        rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
+    real = real_pose_pool(body.num_betas, config.real_poses, seed, data_config.beta_std)
+    markers = torch.cat([scene.keypoints, dense], 1)
+    marker_weight = torch.cat([scene.confidence, torch.ones(len(dense), len(ids))], 1)
+    marker_joints = list(range(len(joints) + len(ids)))
+    errors = {}
+    for name, weights in rows.items():
+        generator = torch.Generator().manual_seed(seed)
+        # every row starts where (a) does: the initialisation sees the keypoints only,
+        # and takes the generator's draws that fit_frames would take for it
+        init = initial_parameters(body, scene.keypoints, scene.confidence, joints,
+                                  mean_real_pose(real, generator, scene.images.dtype))
+        kwargs = dict(config=replace(config.fit, steps=steps, weights=weights),
+                      mapper=scene.mapper, real=real, person_mask=scene.masks,
+                      face_uv=scene.face_uv, extrinsics=scene.extrinsics, init=init,
+                      generator=generator)
+        if name.endswith("oracle"):
+            result = fit_frames(SurfaceMarkers(body, ids), scene.images, markers,
+                                marker_weight, scene.group, marker_joints, **kwargs)
+        else:
+            result = fit_frames(body, scene.images, scene.keypoints, scene.confidence,
+                                scene.group, joints, target_joints=scene.joints, **kwargs)
+        with torch.no_grad():
+            fitted = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").joints
+        errors[name] = float(pa_mpjpe(fitted, scene.joints))
+    return errors
+
+
 def format_report(reports: list[dict]) -> str:
     lines = ["1. joint errors of (a), camera frame, pelvis-centred (RMS, mm)",
              "seed  x      y      z      share of squared error in depth"]
@@ -253,6 +346,22 @@ def format_report(reports: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def format_ceiling(ceiling: dict[str, list[dict[str, float]]]) -> str:
+    """Measurement 5's tables: PA-MPJPE per seed and the share of (a)-(c) closed."""
+    lines = ["5. the ceiling of image-plane supervision: PA-MPJPE (mm) per seed; in brackets "
+             "the share of the (a)-(c) gap closed"]
+    for grouping, seeds in ceiling.items():
+        lines.append(f"{'monocular clips' if grouping == 'clip' else '4 calibrated views'}:")
+        for name in seeds[0]:
+            cells = []
+            for errors in seeds:
+                gap = errors["a"] - errors["c"]
+                share = (errors["a"] - errors[name]) / gap if gap > 0 else math.nan
+                cells.append(f"{errors[name]:6.1f} ({100 * share:4.0f}%)")
+            lines.append(f"  {name:<14} " + "  ".join(cells))
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -260,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=100, help="fitting steps of (a)")
     parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
     parser.add_argument("--out", default="benchmarks/results/texture_signal")
+    parser.add_argument("--ceiling", action="store_true",
+                        help="also measurement 5, the image-plane oracle's fits")
     parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.steps < 1:
@@ -280,11 +391,26 @@ def main(argv: list[str] | None = None) -> int:
     reports = [measure_seed(body, layout, config, seed, args.steps)
                for seed in range(args.seeds)]
     print(format_report(reports))
+    ceiling = {}
+    if args.ceiling:
+        views = replace(config, data=replace(multiview_config().data, seed=config.data.seed),
+                        fit=replace(config.fit,
+                                    texture_start=multiview_config().fit.texture_start),
+                        grouping="instant")
+        if args.quick:
+            views.data = replace(views.data, test_subjects=1, clips_per_subject=1,
+                                 frames_per_clip=2, image_size=32, texture_resolution=32)
+        ceiling = {grouping: [image_plane_ceiling(body, layout, cfg, grouping, seed,
+                                                  args.steps)
+                              for seed in range(args.seeds)]
+                   for grouping, cfg in (("clip", config), ("instant", views))}
+        print(format_ceiling(ceiling))
     print(f"CPU time {time.process_time() - start:.0f} s")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "texture_signal.json").write_text(json.dumps(
-        {"body": name, "cpu": cpu_name(), "steps": args.steps, "seeds": reports}, indent=1))
+        {"body": name, "cpu": cpu_name(), "steps": args.steps, "seeds": reports,
+         "ceiling": ceiling}, indent=1))
     return 0
 
 

@@ -1,0 +1,58 @@
+"""The image-plane oracle of ``benchmarks.texture_signal`` (measurement 5) is the truth."""
+
+import torch
+
+from benchmarks.texture_signal import (
+    SurfaceMarkers,
+    format_ceiling,
+    oracle_targets,
+    oracle_vertex_ids,
+)
+from kornia_tpose.geometry.camera import WeakPerspectiveCamera, normalized_to_pixels
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+
+
+def test_markers_follow_the_joints(synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    ids = torch.tensor([0, 5, int(body.faces.max())])
+    pose = 0.2 * torch.randn(2, 24, 3, generator=torch.Generator().manual_seed(0))
+    out, marked = body(pose=pose), SurfaceMarkers(body, ids)(pose=pose)
+    assert torch.equal(marked.joints[:, :24], out.joints)
+    assert torch.equal(marked.joints[:, 24:], out.vertices[:, ids])
+    assert torch.equal(marked.vertices, out.vertices)
+    assert SurfaceMarkers(body, ids).num_joints == body.num_joints  # delegated
+
+
+def test_oracle_vertex_ids_spread_over_the_mesh():
+    assert oracle_vertex_ids(6890).tolist() == list(range(0, 6890, 8))
+    assert oracle_vertex_ids(500).tolist() == list(range(500))
+
+
+def test_oracle_targets_are_where_the_benchmark_sees_the_truth(tiny_benchmark,
+                                                               synthetic_body_and_layout):
+    """The markers of the true pose, through the benchmark's camera, land on the
+    benchmark's keypoints (written by the data generator, noise 0 here) for the joints
+    and on the oracle's targets for the vertices: the oracle's loss is 0 at the truth."""
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    rotmats, betas, camera = axis_angle_to_rotmat(d.pose), d.betas.float(), d.camera.float()
+    ids = oracle_vertex_ids(int(body.faces.max()) + 1)
+    targets = oracle_targets(body, ids, rotmats, betas, camera)
+    marked = SurfaceMarkers(body, ids)(pose=rotmats, betas=betas, pose_type="rotmat")
+    projected = WeakPerspectiveCamera.from_vector(camera).project(marked.joints)
+    torch.testing.assert_close(projected[:, :24], d.keypoints, atol=1e-5, rtol=0)
+    torch.testing.assert_close(projected[:, 24:], targets)
+    # the targets spread over the person's image extent, in the image
+    pixels = normalized_to_pixels(targets, tuple(d.images.shape[-2:]))
+    assert ((pixels > -0.5) & (pixels < d.images.shape[-1] - 0.5)).all()
+    spread = pixels.amax(1) - pixels.amin(1)
+    assert (spread > 5).all()
+    # another pose's targets are not these (the comparison can fail)
+    other = oracle_targets(body, ids, rotmats.flip(0), betas.flip(0), camera)
+    assert (other - targets).abs().amax() > 0.1
+
+
+def test_format_ceiling_reports_the_share_of_the_gap():
+    text = format_ceiling({"clip": [{"a": 100.0, "a + oracle": 75.0, "c": 0.0},
+                                    {"a": 50.0, "a + oracle": 50.0, "c": 10.0}]})
+    assert "a + oracle" in text and "75.0 (  25%)" in text and "50.0 (   0%)" in text
