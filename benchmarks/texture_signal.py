@@ -55,6 +55,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
+from torch import nn
 
 from benchmarks.machine import cpu_name
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
@@ -241,22 +242,39 @@ def measure_seed(body, layout, config: DemoConfig, seed: int, steps: int) -> dic
     return report
 
 
-class SurfaceMarkers:
+class SurfaceMarkers(nn.Module):
     """A body whose joints are followed by some of its vertices, as extra "joints".
 
-    Given to :func:`~kornia_tpose.training.fitting.fit.fit_frames` with the vertices'
-    true 2D projections appended to the keypoints, the keypoint term becomes the
-    oracle of measurement 5: dense image-plane supervision of the surface. Every other
-    member is the wrapped body's.
+    Given to :func:`~kornia_tpose.training.fitting.fit.fit_frames` (or to
+    :class:`~kornia_tpose.training.lightning.module.TexturePoseModule`) with the
+    vertices' true 2D projections appended to the keypoints, the keypoint term becomes
+    the oracle of measurement 5: dense image-plane supervision of the surface. The
+    other members of the :class:`~kornia_tpose.body.protocol.BodyModel` protocol are
+    the wrapped body's.
     """
 
-    def __init__(self, body, vertex_ids: torch.Tensor):
-        self.body, self.vertex_ids = body, vertex_ids
+    def __init__(self, body: nn.Module, vertex_ids: torch.Tensor):
+        super().__init__()
+        self.body = body
+        self.register_buffer("vertex_ids", vertex_ids.long(), persistent=False)
+        self.num_joints, self.num_betas = body.num_joints, body.num_betas
 
-    def __getattr__(self, name: str):
-        return getattr(self.body, name)
+    @property
+    def faces(self) -> torch.Tensor:
+        return self.body.faces
 
-    def __call__(self, **kwargs):
+    @property
+    def parents(self) -> torch.Tensor:
+        return self.body.parents
+
+    @property
+    def joint_regressor_names(self) -> list[str]:
+        return self.body.joint_regressor_names
+
+    def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
+        return self.body.regress_joints(vertices, regressor_name)
+
+    def forward(self, **kwargs):
         out = self.body(**kwargs)
         return replace(out, joints=torch.cat([out.joints, out.vertices[:, self.vertex_ids]], 1))
 

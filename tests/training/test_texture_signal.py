@@ -1,5 +1,6 @@
 """The image-plane oracle of ``benchmarks.texture_signal`` (measurement 5) is the truth."""
 
+import pytest
 import torch
 
 from benchmarks.texture_signal import (
@@ -56,3 +57,61 @@ def test_format_ceiling_reports_the_share_of_the_gap():
     text = format_ceiling({"clip": [{"a": 100.0, "a + oracle": 75.0, "c": 0.0},
                                     {"a": 50.0, "a + oracle": 50.0, "c": 10.0}]})
     assert "a + oracle" in text and "75.0 (  25%)" in text and "50.0 (   0%)" in text
+
+
+def test_the_oracle_reaches_the_training_module_as_keypoints(tiny_benchmark,
+                                                             synthetic_body_and_layout):
+    """benchmarks.training_ceiling's wiring: with the true parameters the module's keypoint
+    term over joints + markers is 0, with the targets of another pose it is not; the
+    regressor sees the 24 body keypoints only."""
+    from benchmarks.training_ceiling import FirstKeypoints, with_oracle
+    from kornia_tpose.geometry.rotations import rotmat_to_rot6d
+    from kornia_tpose.losses.composite import LossWeights
+    from kornia_tpose.training.data.dataset import collate_samples
+    from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
+    from tests.training.oracle import Oracle
+
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    index = d.indices("train")
+    rotmats, betas = axis_angle_to_rotmat(d.pose[index]), d.betas[index].float()
+    camera = d.camera[index].float()
+    ids = oracle_vertex_ids(int(body.faces.max()) + 1)
+    samples = d.samples(index, grouping="clip", labels="keypoints")
+
+    def keypoint_term(targets):
+        batch = collate_samples(with_oracle(samples, targets))
+        module = TexturePoseModule(
+            Oracle(rotmat_to_rot6d(rotmats), betas, camera), SurfaceMarkers(body, ids),
+            config=TexturePoseConfig(weights=LossWeights(keypoints=1.0),
+                                     keypoint_joints=list(range(24 + len(ids)))))
+        return float(module.loss(batch)[0].terms["keypoints"])
+
+    truth = oracle_targets(body, ids, rotmats, betas, camera)
+    assert keypoint_term(truth) < 1e-10
+    assert keypoint_term(truth.flip(0)) > 1e-3
+    seen = []
+
+    class Spy(torch.nn.Module):
+        def forward(self, keypoints, confidence):
+            seen.append((keypoints.shape, confidence.shape))
+            return keypoints
+
+    batch = collate_samples(with_oracle(samples, truth))
+    FirstKeypoints(Spy(), 24)(batch.keypoints, batch.keypoint_confidence)
+    assert seen == [((len(samples), 24, 2), (len(samples), 24))]
+    with pytest.raises(ValueError, match="targets: expected one per sample"):
+        with_oracle(samples, truth[:1])
+
+
+def test_training_ceiling_runs(tmp_path):
+    """The benchmark's smoke configuration writes its three rows, one value per seed."""
+    import json
+
+    from benchmarks.training_ceiling import main
+
+    assert main(["--quick", "--body", "synthetic", "--seeds", "1", "--steps", "2",
+                 "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "training_ceiling.json").read_text())
+    assert list(report["pa_mpjpe"]) == ["a", "a + oracle", "c"]
+    assert all(len(v) == 1 and v[0] > 0 for v in report["pa_mpjpe"].values())
