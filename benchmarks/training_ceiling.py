@@ -8,7 +8,8 @@ where its predicted surface projects in each training image
 the keypoint lifter, 1000 updates), with the true 2D projections of 800 surface points
 (every ``N // 800``-th vertex, the benchmark's camera) added to every training
 sample's keypoints as extra keypoints (:class:`~benchmarks.texture_signal.SurfaceMarkers`);
-the lifter still sees only the 24 body keypoints as its input. A signal the texture
+the lifter still sees only the 24 body keypoints as its input (``--regressor image``:
+the image regressor, which sees the images only). A signal the texture
 term can never beat: it ties every frame to the truth, on every surface point. Trained
 beside (a) and (c) of :func:`~kornia_tpose.training.lightning.protocol.run_protocol`,
 with the same data, seeds, initialisation and budget, on the **validation** seeds.
@@ -16,8 +17,9 @@ with the same data, seeds, initialisation and budget, on the **validation** seed
 Prints the CPU and PA-MPJPE (mm) per seed with the share of the (a)-(c) gap closed;
 writes ``training_ceiling.json`` into ``--out``.
 
-Run: ``python -m benchmarks.training_ceiling [--seeds 2] [--steps 1000] [--out DIR]
-[--quick]`` (about 5 minutes of CPU time per seed with the Anny body).
+Run: ``python -m benchmarks.training_ceiling [--seeds 2] [--steps 1000]
+[--regressor keypoints|image] [--out DIR] [--quick]`` (about 5 minutes of CPU time per
+seed with the Anny body and the lifter).
 """
 
 from __future__ import annotations
@@ -96,10 +98,12 @@ def train_oracle(body, layout, config: ProtocolConfig, seed: int) -> float:
     loader = torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
                                          collate_fn=collate_samples)
     pl.seed_everything(seed, workers=False, verbose=False)
-    net, inputs = make_regressor("keypoints", body)
+    net, inputs = make_regressor(config.regressor, body)
+    if config.regressor == "keypoints":
+        net = FirstKeypoints(net, body.num_joints)
     real = real_pose_pool(body.num_betas, config.real_poses, seed, data.config.beta_std)
     module = TexturePoseModule(
-        FirstKeypoints(net, body.num_joints), SurfaceMarkers(body, ids),
+        net, SurfaceMarkers(body, ids),
         discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas),
         real_poses=real,
         config=TexturePoseConfig(weights=config.weights["a"], lr=config.lr,
@@ -126,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=2, help="validation seeds")
     parser.add_argument("--steps", type=int, default=1000, help="regressor updates")
     parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
+    parser.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
+                        help="the keypoint lifter (the protocol's) or the image regressor")
     parser.add_argument("--out", default="benchmarks/results/training_ceiling")
     parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
@@ -134,14 +140,16 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     body, layout, name = load_body(args.body)
     config = ProtocolConfig(data=replace(ProtocolConfig().data, seed=VALIDATION_SEED),
-                            seeds=args.seeds, steps=args.steps, runs=("a", "c"))
+                            seeds=args.seeds, steps=args.steps, runs=("a", "c"),
+                            regressor=args.regressor)
     if args.quick:
         config = replace(config, data=SyntheticConfig(
             train_subjects=2, test_subjects=1, clips_per_subject=2, frames_per_clip=3,
             image_size=32, texture_resolution=32, seed=VALIDATION_SEED),
             groups_per_batch=2, real_poses=64)
     print(f"cpu: {cpu_name()}; body: {name}; validation seeds "
-          f"{[VALIDATION_SEED + 1000 * s for s in range(args.seeds)]}; {args.steps} updates")
+          f"{[VALIDATION_SEED + 1000 * s for s in range(args.seeds)]}; {args.steps} updates; "
+          f"{args.regressor} regressor")
     start = time.process_time()
     base = run_protocol(body, layout, config)["runs"]
     rows = {"a": base["a"]["pa_mpjpe"],
@@ -156,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "training_ceiling.json").write_text(json.dumps(
-        {"body": name, "cpu": cpu_name(), "steps": args.steps, "pa_mpjpe": rows}, indent=1))
+        {"body": name, "cpu": cpu_name(), "steps": args.steps, "regressor": args.regressor,
+         "pa_mpjpe": rows}, indent=1))
     return 0
 
 
