@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,17 +38,17 @@ from benchmarks.machine import cpu_name
 from benchmarks.table1 import VALIDATION_SEED
 from benchmarks.texture_signal import SurfaceMarkers, oracle_targets, oracle_vertex_ids
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.metrics.mpjpe import pa_mpjpe
 from kornia_tpose.models import PoseShapeDiscriminator
 from kornia_tpose.training.commands.demo import load_body
-from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
-from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.lightning.protocol import (
     ProtocolConfig,
+    evaluate_module,
     gap_closed,
+    group_loader,
     make_regressor,
     run_protocol,
+    train_module,
 )
 from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
@@ -91,12 +90,7 @@ def train_oracle(body, layout, config: ProtocolConfig, seed: int) -> float:
                              data.betas[train].to(data.images.dtype),
                              data.camera[train].to(data.images.dtype))
     samples = with_oracle(data.samples(train, grouping="clip", labels="keypoints"), targets)
-    frames = [s.frame for s in samples]
-    sampler = GroupBatchSampler([s.group for s in samples], frames, frames_per_group=None,
-                                groups_per_batch=config.groups_per_batch, seed=seed,
-                                drop_last=True)
-    loader = torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
-                                         collate_fn=collate_samples)
+    loader = group_loader(samples, config.groups_per_batch, seed)
     pl.seed_everything(seed, workers=False, verbose=False)
     net, inputs = make_regressor(config.regressor, body)
     if config.regressor == "keypoints":
@@ -109,19 +103,8 @@ def train_oracle(body, layout, config: ProtocolConfig, seed: int) -> float:
         config=TexturePoseConfig(weights=config.weights["a"], lr=config.lr,
                                  discriminator_lr=config.lr, regressor_inputs=inputs,
                                  keypoint_joints=list(range(body.num_joints + len(ids)))))
-    trainer = pl.Trainer(max_epochs=-1, max_steps=module.trainer_steps(config.steps),
-                         logger=False, enable_checkpointing=False,
-                         enable_model_summary=False, enable_progress_bar=False,
-                         accelerator="cpu", devices=1, num_sanity_val_steps=0)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*validation_step.*val_dataloader")
-        warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode")
-        trainer.fit(module, train_dataloaders=loader)
-    batch = collate_samples(data.samples(data.indices("test"), grouping="clip", labels="3d"))
-    with torch.no_grad():
-        pred = module.eval().predict(batch)
-        joints = body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d").joints
-    return float(pa_mpjpe(joints, batch.joints3d))
+    train_module(module, loader, config.steps, torch.device("cpu"))
+    return evaluate_module(module, body, data, "clip", torch.device("cpu"))["pa_mpjpe"]
 
 
 def main(argv: list[str] | None = None) -> int:

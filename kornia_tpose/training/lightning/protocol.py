@@ -50,7 +50,10 @@ from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePos
 from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
-__all__ = ["PROTOCOL_RUNS", "ProtocolConfig", "gap_closed", "make_regressor", "run_protocol"]
+__all__ = [
+    "PROTOCOL_RUNS", "ProtocolConfig", "evaluate_module", "gap_closed", "group_loader",
+    "make_regressor", "run_protocol", "train_module",
+]
 
 #: The labels of the three runs.
 PROTOCOL_RUNS = {
@@ -144,21 +147,69 @@ def make_regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
     return net, ("images",)
 
 
+def group_loader(samples: list, groups_per_batch: int, seed: int) -> torch.utils.data.DataLoader:
+    """The protocol's training loader: whole groups of ``samples``, shuffled per epoch.
+
+    Batches of ``groups_per_batch`` whole groups (every frame of each) from a
+    :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler` seeded with ``seed``;
+    the last incomplete batch of an epoch is dropped.
+    """
+    frames = [s.frame for s in samples]
+    sampler = GroupBatchSampler([s.group for s in samples], frames, frames_per_group=None,
+                                groups_per_batch=groups_per_batch, seed=seed, drop_last=True)
+    return torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
+                                       collate_fn=collate_samples)
+
+
+def train_module(module: TexturePoseModule, loader: torch.utils.data.DataLoader, steps: int,
+                 device: torch.device, progress: bool = False) -> float:
+    """Train ``module`` for ``steps`` regressor updates as the protocol does; returns seconds.
+
+    One device, no logger, checkpoints or validation loop (the protocol evaluates once,
+    after training).
+    """
+    trainer = pl.Trainer(
+        max_epochs=-1, max_steps=module.trainer_steps(steps), logger=False,
+        enable_checkpointing=False, enable_model_summary=False,
+        enable_progress_bar=progress, accelerator=device.type, devices=1,
+        num_sanity_val_steps=0,
+    )
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        # the protocol evaluates once, after training: no validation loop by design; the
+        # body model is a fixed function, kept in eval mode
+        warnings.filterwarnings("ignore", message=".*validation_step.*val_dataloader")
+        warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode")
+        trainer.fit(module, train_dataloaders=loader)
+    return time.perf_counter() - start
+
+
+def evaluate_module(module: TexturePoseModule, body, data, grouping: str,
+                    device: torch.device) -> dict[str, float]:
+    """MPJPE and PA-MPJPE (mm) of ``module``'s predictions on ``data``'s test images.
+
+    The joints are ``body``'s (pass the body model itself when the module's body adds
+    outputs of its own).
+    """
+    test = data.indices("test")
+    batch = collate_samples(data.samples(test, grouping=grouping, labels="3d"))
+    module = module.to(device).eval()
+    with torch.no_grad():
+        batch = batch.to(device)
+        pred = module.predict(batch)
+        joints = body.to(device)(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d").joints
+    return {"mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
+            "pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
+
+
 def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
                device: torch.device, progress: bool):
     weights = config.weights[run]
     if config.grouping == "clip":
         weights = replace(weights, mesh=0.0)
     labels = "3d" if run == "c" else "keypoints"
-    train = data.indices("train")
-    samples = data.samples(train, grouping=config.grouping, labels=labels)
-    groups = [s.group for s in samples]
-    frames = [s.frame for s in samples]
-    sampler = GroupBatchSampler(groups, frames, frames_per_group=None,
-                                groups_per_batch=config.groups_per_batch, seed=seed,
-                                drop_last=True)
-    loader = torch.utils.data.DataLoader(SampleListDataset(samples), batch_sampler=sampler,
-                                         collate_fn=collate_samples)
+    samples = data.samples(data.indices("train"), grouping=config.grouping, labels=labels)
+    loader = group_loader(samples, config.groups_per_batch, seed)
     pl.seed_everything(seed, workers=False, verbose=False)
     net, inputs = make_regressor(config.regressor, body)
     real = real_pose_pool(body.num_betas, config.real_poses, seed, data.config.beta_std)
@@ -172,30 +223,9 @@ def _train_one(body, mapper, data, config: ProtocolConfig, run: str, seed: int,
                                  texture_blur=config.texture_blur,
                                  texture_start=config.texture_start),
     )
-    trainer = pl.Trainer(
-        max_epochs=-1, max_steps=module.trainer_steps(config.steps), logger=False,
-        enable_checkpointing=False, enable_model_summary=False,
-        enable_progress_bar=progress, accelerator=device.type, devices=1,
-        num_sanity_val_steps=0,
-    )
-    start = time.perf_counter()
-    with warnings.catch_warnings():
-        # the protocol evaluates once, after training: no validation loop by design; the
-        # body model is a fixed function, kept in eval mode
-        warnings.filterwarnings("ignore", message=".*validation_step.*val_dataloader")
-        warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode")
-        trainer.fit(module, train_dataloaders=loader)
-    seconds = time.perf_counter() - start
-    test = data.indices("test")
-    batch = collate_samples(data.samples(test, grouping=config.grouping, labels="3d"))
-    module = module.to(device).eval()
-    with torch.no_grad():
-        batch = batch.to(device)
-        pred = module.predict(batch)
-        joints = module.body(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d").joints
-    return {"mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
-            "pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d)),
-            "seconds": seconds, "steps": module.regressor_updates}
+    seconds = train_module(module, loader, config.steps, device, progress)
+    scores = evaluate_module(module, module.body, data, config.grouping, device)
+    return {**scores, "seconds": seconds, "steps": module.regressor_updates}
 
 
 def run_protocol(
