@@ -30,7 +30,8 @@ prior) and measures, per seed:
    supervises the fit only through where the surface projects in each image. Its
    best case is therefore an *oracle*: the true 2D projections of 800 surface points
    (every ``N // 800``-th vertex, the true camera), added to the keypoint term of (a)
-   as extra keypoints (:class:`SurfaceMarkers`). A signal the texture term can never
+   as extra keypoints (:class:`SurfaceMarkers`), weighing together as much as the
+   body keypoints. A signal the texture term can never
    beat: it ties every frame to the truth, not just the frames to each other, on
    every point, not only the co-visible texels with colour contrast. Fitted as the
    demo fits (same initialisation, steps and generator), on the monocular clips and on
@@ -292,6 +293,17 @@ def oracle_targets(body, vertex_ids: torch.Tensor, rotmats: torch.Tensor, betas:
         return WeakPerspectiveCamera.from_vector(camera).project(truth.vertices[:, vertex_ids])
 
 
+def oracle_confidence(confidence: torch.Tensor, count: int) -> torch.Tensor:
+    """``(..., count)`` confidences of the oracle's points: together as much as the keypoints'.
+
+    The keypoint term is a confidence-weighted mean, so the points neither drown the
+    body keypoints (800 points at confidence 1 would leave them 3% of the term) nor
+    change the term's scale against the other terms.
+    """
+    total = confidence.sum(-1, keepdim=True)
+    return (total / count).expand(*confidence.shape[:-1], count)
+
+
 def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
                         steps: int) -> dict[str, float]:
     """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row."""
@@ -308,7 +320,8 @@ def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: i
         rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
     real = real_pose_pool(body.num_betas, config.real_poses, seed, data_config.beta_std)
     markers = torch.cat([scene.keypoints, dense], 1)
-    marker_weight = torch.cat([scene.confidence, torch.ones(len(dense), len(ids))], 1)
+    marker_weight = torch.cat([scene.confidence,
+                               oracle_confidence(scene.confidence, len(ids))], 1)
     marker_joints = list(range(len(joints) + len(ids)))
     errors = {}
     for name, weights in rows.items():

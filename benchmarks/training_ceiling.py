@@ -7,7 +7,8 @@ where its predicted surface projects in each training image
 (:mod:`~kornia_tpose.training.lightning.protocol`: 2D keypoints + adversarial prior,
 the keypoint lifter, 1000 updates), with the true 2D projections of 800 surface points
 (every ``N // 800``-th vertex, the benchmark's camera) added to every training
-sample's keypoints as extra keypoints (:class:`~benchmarks.texture_signal.SurfaceMarkers`);
+sample's keypoints as extra keypoints (:class:`~benchmarks.texture_signal.SurfaceMarkers`,
+weighing together as much as the keypoints);
 the lifter still sees only the 24 body keypoints as its input (``--regressor image``:
 the image regressor, which sees the images only). A signal the texture
 term can never beat: it ties every frame to the truth, on every surface point. Trained
@@ -36,7 +37,12 @@ from torch import nn
 
 from benchmarks.machine import cpu_name
 from benchmarks.table1 import VALIDATION_SEED
-from benchmarks.texture_signal import SurfaceMarkers, oracle_targets, oracle_vertex_ids
+from benchmarks.texture_signal import (
+    SurfaceMarkers,
+    oracle_confidence,
+    oracle_targets,
+    oracle_vertex_ids,
+)
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.models import PoseShapeDiscriminator
 from kornia_tpose.training.commands.demo import load_body
@@ -66,13 +72,18 @@ class FirstKeypoints(nn.Module):
 
 
 def with_oracle(samples: list, targets: torch.Tensor) -> list:
-    """The samples with ``targets[i]`` ``(M, 2)`` appended to sample ``i``'s keypoints."""
+    """The samples with ``targets[i]`` ``(M, 2)`` appended to sample ``i``'s keypoints.
+
+    The appended points weigh together as much as the sample's keypoints
+    (:func:`~benchmarks.texture_signal.oracle_confidence`).
+    """
     if len(samples) != len(targets):
         raise ValueError(f"targets: expected one per sample ({len(samples)}), got "
                          f"{len(targets)}")
     return [replace(s, keypoints=torch.cat([s.keypoints, t]),
                     keypoint_confidence=torch.cat([s.keypoint_confidence,
-                                                   torch.ones(len(t))]))
+                                                   oracle_confidence(s.keypoint_confidence,
+                                                                     len(t))]))
             for s, t in zip(samples, targets, strict=True)]
 
 

@@ -115,3 +115,13 @@ def test_training_ceiling_runs(tmp_path):
     report = json.loads((tmp_path / "training_ceiling.json").read_text())
     assert list(report["pa_mpjpe"]) == ["a", "a + oracle", "c"]
     assert all(len(v) == 1 and v[0] > 0 for v in report["pa_mpjpe"].values())
+
+
+def test_oracle_points_weigh_as_much_as_the_keypoints():
+    from benchmarks.texture_signal import oracle_confidence
+
+    confidence = torch.tensor([[1.0, 0.0, 0.5], [0.0, 0.0, 0.0]])
+    weights = oracle_confidence(confidence, 4)
+    assert weights.shape == (2, 4)
+    torch.testing.assert_close(weights.sum(-1), confidence.sum(-1))
+    assert torch.equal(weights[0], torch.full((4,), 0.375))
