@@ -310,7 +310,7 @@ MUTANTS: tuple[Mutant, ...] = (
         LOSSES, "LSGAN discriminator loss averaged over the D columns instead of summed",
     ),
     Mutant(
-        "real_sampler_drops_last_joint", _L + "adversarial.py",
+        "real_sampler_drops_last_joint", _R + "prior/real_poses.py",
         "        self.pose = pose[:, 1:] if has_root else pose\n",
         "        self.pose = pose[:, :-1] if has_root else pose\n",
         LOSSES, "RealPoseSampler drops the last joint instead of the global orientation",
@@ -472,8 +472,9 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- training/lightning/module.py -------------------------------------------------
     Mutant(
         "module_spin_camera", _R + "lightning/module.py",
-        "        camera = WeakPerspectiveCamera.from_vector(pred.camera)\n",
-        '        camera = WeakPerspectiveCamera.from_vector(pred.camera, convention="spin")\n',
+        "        camera = WeakPerspectiveCamera.from_vector(params.camera_vector)\n",
+        '        camera = WeakPerspectiveCamera.from_vector(params.camera_vector, '
+        'convention="spin")\n',
         MODULE, "the module decodes the regressor's camera in SPIN's convention (issue bug 3)",
     ),
     Mutant(
@@ -604,8 +605,9 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_visibility_never_refreshed", _R + "fitting/fit.py",
-        "            if step % max(config.visibility_every, 1) == 0:\n",
-        "            if step == 0:\n",
+        "                if (step - config.texture_start) % max(config.visibility_every, 1)"
+        " == 0:\n",
+        "                if step == config.texture_start:\n",
         FIT, "fit_frames computes the visibility once and never refreshes it",
     ),
     Mutant(
