@@ -36,12 +36,15 @@ prior) and measures, per seed:
    every point, not only the co-visible texels with colour contrast. Fitted as the
    demo fits (same initialisation, steps and generator), on the monocular clips and on
    the 4 calibrated views (there also with mesh consistency, the multi-view (b)'s
-   geometry term), beside (a), the demo's (b) and (c).
+   geometry term), beside (a), the demo's (b) and (c). ``--keypoints lsp14`` gives
+   every fit the 2D keypoints of the 14 joints LSP-style data annotates only
+   (:data:`LSP_LIKE_JOINTS`; the paper's training sets), the errors staying over all
+   24 joints.
 
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
 
 Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--ceiling]
-[--out DIR] [--quick]`` (about 3 minutes of CPU time per seed with the Anny body, and
+[--keypoints all|lsp14] [--out DIR] [--quick]`` (about 3 minutes of CPU time per seed with the Anny body, and
 about 2 more with ``--ceiling``).
 """
 
@@ -59,6 +62,7 @@ import torch
 from torch import nn
 
 from benchmarks.machine import cpu_name
+from kornia_tpose.body.joints import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import (
     axis_angle_to_rotmat,
@@ -304,12 +308,30 @@ def oracle_confidence(confidence: torch.Tensor, count: int) -> torch.Tensor:
     return (total / count).expand(*confidence.shape[:-1], count)
 
 
+#: The body joints annotated in LSP-style data (``--keypoints lsp14``): the 14 of
+#: :data:`~kornia_tpose.body.joints.LSP14_JOINT_NAMES`, with SMPL's head joint for the
+#: head top. The pelvis, spine, collars, feet and hands are then not observed in 2D.
+LSP_LIKE_JOINTS = tuple(SMPL_JOINT_NAMES.index(name) for name in (
+    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle",
+    "right_wrist", "right_elbow", "right_shoulder", "left_shoulder", "left_elbow",
+    "left_wrist", "neck", "head"))
+
+
 def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
-                        steps: int) -> dict[str, float]:
-    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row."""
+                        steps: int, observed: tuple[int, ...] | None = None
+                        ) -> dict[str, float]:
+    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row.
+
+    ``observed``: the joints whose 2D keypoints the fits get (all when ``None``); the
+    others get confidence 0 in every run (the errors are still over all joints).
+    """
     data_config = replace(config.data, seed=config.data.seed + 1000 * seed)
     scene = Scene(body, layout, data_config, grouping, config.texture_resolution,
                   config.fit.texture_blur)
+    if observed is not None:
+        keep = torch.zeros(body.num_joints, dtype=scene.confidence.dtype)
+        keep[list(observed)] = 1.0
+        scene.confidence = scene.confidence * keep
     ids = oracle_vertex_ids(int(body.faces.max()) + 1)
     dense = oracle_targets(body, ids, scene.rotmats, scene.betas, scene.camera)
     joints = list(range(body.num_joints))
@@ -402,6 +424,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="benchmarks/results/texture_signal")
     parser.add_argument("--ceiling", action="store_true",
                         help="also measurement 5, the image-plane oracle's fits")
+    parser.add_argument("--keypoints", choices=("all", "lsp14"), default="all",
+                        help="measurement 5: the 2D keypoints the fits get (lsp14: the 14 "
+                        "joints LSP-style data annotates)")
     parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.steps < 1:
@@ -431,8 +456,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.quick:
             views.data = replace(views.data, test_subjects=1, clips_per_subject=1,
                                  frames_per_clip=2, image_size=32, texture_resolution=32)
+        observed = LSP_LIKE_JOINTS if args.keypoints == "lsp14" else None
         ceiling = {grouping: [image_plane_ceiling(body, layout, cfg, grouping, seed,
-                                                  args.steps)
+                                                  args.steps, observed)
                               for seed in range(args.seeds)]
                    for grouping, cfg in (("clip", config), ("instant", views))}
         print(format_ceiling(ceiling))
@@ -441,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "texture_signal.json").write_text(json.dumps(
         {"body": name, "cpu": cpu_name(), "steps": args.steps, "seeds": reports,
-         "ceiling": ceiling}, indent=1))
+         "ceiling": ceiling, "ceiling_keypoints": args.keypoints}, indent=1))
     return 0
 
 

@@ -125,3 +125,13 @@ def test_oracle_points_weigh_as_much_as_the_keypoints():
     assert weights.shape == (2, 4)
     torch.testing.assert_close(weights.sum(-1), confidence.sum(-1))
     assert torch.equal(weights[0], torch.full((4,), 0.375))
+
+
+def test_lsp_like_joints_are_the_fourteen_annotated_ones():
+    from benchmarks.texture_signal import LSP_LIKE_JOINTS
+    from kornia_tpose.body.joints import LSP14_JOINT_NAMES, SMPL_JOINT_NAMES
+
+    names = [SMPL_JOINT_NAMES[j] for j in LSP_LIKE_JOINTS]
+    assert len(set(LSP_LIKE_JOINTS)) == 14
+    # LSP's names, with SMPL's head joint standing for the head top
+    assert names == [n if n != "head_top" else "head" for n in LSP14_JOINT_NAMES]
