@@ -15,7 +15,8 @@ share of the (a)-(c) gap that (b) closes, and whether (b) beats (a) on every see
 and writes ``results.json``, ``table1.md`` and ``table1.png`` into ``--out``.
 
 Run: ``python -m benchmarks.table1 [--protocol both|monocular|multiview] [--seeds 3]
-[--steps N] [--device cpu|cuda] [--jobs 2] [--out DIR] [--quick]``. The default
+[--steps N] [--regressor keypoints|image] [--device cpu|cuda] [--jobs 2] [--out DIR]
+[--quick]``. The default
 runs the two protocols in two processes, within 60 minutes on a 2-core CPU (52 min
 measured, AMD EPYC, on a machine shared with other jobs); ``--quick`` is CI's smoke
 test.
@@ -64,7 +65,7 @@ def protocol_config(name: str, args: argparse.Namespace) -> ProtocolConfig:
         keypoints["keypoint_noise"] = args.keypoint_noise
     if args.keypoint_dropout is not None:
         keypoints["keypoint_dropout"] = args.keypoint_dropout
-    config = replace(config, data=replace(config.data, **keypoints))
+    config = replace(config, data=replace(config.data, **keypoints), regressor=args.regressor)
     if name == "multiview":
         views = 4 if not args.quick else 2
         train = config.data.train_subjects if args.quick else 16
@@ -145,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the benchmark's 1.0)")
     parser.add_argument("--keypoint-dropout", type=float, default=None, metavar="P",
                         help="probability that a keypoint is missing (default 0)")
+    parser.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
+                        help="the keypoint lifter (default) or the image regressor (the "
+                        "paper's architecture; needs far more updates, a GPU)")
     parser.add_argument("--body", choices=("auto", "anny", "synthetic"), default="auto")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads per run")

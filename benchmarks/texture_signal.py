@@ -44,8 +44,8 @@ prior) and measures, per seed:
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
 
 Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--ceiling]
-[--keypoints all|lsp14] [--out DIR] [--quick]`` (about 3 minutes of CPU time per seed with the Anny body, and
-about 2 more with ``--ceiling``).
+[--keypoints all|lsp14] [--out DIR] [--quick]`` (about 3 minutes of CPU time per seed
+with the Anny body, and about 2 more with ``--ceiling``).
 """
 
 from __future__ import annotations

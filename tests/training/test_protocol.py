@@ -122,3 +122,12 @@ def test_table1_keypoint_options_reach_the_benchmark_config():
         assert data.seed == table1.VALIDATION_SEED
         default = table1.protocol_config(name, table1.build_parser().parse_args([])).data
         assert (default.keypoint_noise, default.keypoint_dropout) == (1.0, 0.0)
+
+
+def test_table1_regressor_option_reaches_the_protocol_config():
+    from benchmarks import table1
+
+    for name in ("monocular", "multiview"):
+        parse = table1.build_parser().parse_args
+        assert table1.protocol_config(name, parse([])).regressor == "keypoints"
+        assert table1.protocol_config(name, parse(["--regressor", "image"])).regressor == "image"
