@@ -313,7 +313,8 @@ MUTANTS: tuple[Mutant, ...] = (
         "real_sampler_drops_last_joint", _R + "prior/real_poses.py",
         "        self.pose = pose[:, 1:] if has_root else pose\n",
         "        self.pose = pose[:, :-1] if has_root else pose\n",
-        LOSSES, "RealPoseSampler drops the last joint instead of the global orientation",
+        ("tests/training/test_real_poses.py", "tests/training"),
+        "RealPoseSampler drops the last joint instead of the global orientation",
     ),
     # ---- losses/composite.py ----------------------------------------------------------
     Mutant(
