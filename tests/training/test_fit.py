@@ -119,15 +119,20 @@ def test_person_mask_reaches_the_texture_term(tiny_benchmark, synthetic_body_and
     assert hidden.history["texture"][0] == 0.0  # no texel inside an empty mask
 
 
-def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body_and_layout):
-    body, _ = synthetic_body_and_layout
-    d = tiny_benchmark
+def _prior_fit_case(d, body, steps, warmup):
+    """A 3-frame fit with the adversarial prior: the positional args, the pool, the config."""
     idx = d.indices("test")[:3]
     real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)))
-    config = FitConfig(steps=2, weights=LossWeights(adversarial=0.1), discriminator_warmup=1,
-                       real_batch=4)
+    config = FitConfig(steps=steps, weights=LossWeights(adversarial=0.1),
+                       discriminator_warmup=warmup, real_batch=4)
     args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx], d.groups("clip")[idx],
             list(range(24)))
+    return args, real, config
+
+
+def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    args, real, config = _prior_fit_case(tiny_benchmark, body, steps=2, warmup=1)
     runs = []
     for _ in range(2):
         torch.rand(7)  # the global random state differs between the calls
@@ -139,22 +144,22 @@ def test_fit_is_deterministic_given_the_generator(tiny_benchmark, synthetic_body
 
 def test_mean_real_pose_is_the_default_start(tiny_benchmark, synthetic_body_and_layout):
     """init from mean_real_pose + the same generator is the fit without init, step by step."""
+    from scipy.spatial.transform import Rotation
+
     body, _ = synthetic_body_and_layout
-    d = tiny_benchmark
-    idx = d.indices("test")[:3]
-    real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)))
-    config = FitConfig(steps=3, weights=LossWeights(adversarial=0.1), discriminator_warmup=2,
-                       real_batch=4)
-    kp, conf = d.keypoints[idx], d.confidence[idx]
-    args = (body, d.images[idx], kp, conf, d.groups("clip")[idx], list(range(24)))
+    args, real, config = _prior_fit_case(tiny_benchmark, body, steps=3, warmup=2)
+    kp, conf = args[2], args[3]
     default = fit_frames(*args, config=config, real=real,
                          generator=torch.Generator().manual_seed(3))
     generator = torch.Generator().manual_seed(3)
+    drawn = real.sample(512, generator=generator.clone_state(), dtype=torch.float32,
+                        device="cpu").rotmats
     mean = mean_real_pose(real, generator)
-    # the mean of the pool: identity root, then rotations close to the pool's average
+    # the identity root, then per joint the chordal mean of the 512 drawn poses (scipy's)
     assert mean.shape == (24, 3, 3) and torch.equal(mean[0], torch.eye(3))
-    torch.testing.assert_close(mean.transpose(-1, -2) @ mean, torch.eye(3).expand(24, 3, 3),
-                               atol=1e-5, rtol=0)
+    for j in range(23):
+        reference = Rotation.from_matrix(drawn[:, j].double().numpy()).mean().as_matrix()
+        np.testing.assert_allclose(mean[1 + j].numpy(), reference, atol=1e-5)
     init = initial_parameters(body, kp, conf, list(range(24)), mean)
     explicit = fit_frames(*args, config=config, real=real, init=init, generator=generator)
     assert torch.equal(default.rot6d, explicit.rot6d)
