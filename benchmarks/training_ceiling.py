@@ -19,8 +19,8 @@ Prints the CPU and PA-MPJPE (mm) per seed with the share of the (a)-(c) gap clos
 writes ``training_ceiling.json`` into ``--out``.
 
 Run: ``python -m benchmarks.training_ceiling [--seeds 2] [--steps 1000]
-[--regressor keypoints|image] [--out DIR] [--quick]`` (about 5 minutes of CPU time per
-seed with the Anny body and the lifter).
+[--regressor keypoints|image] [--device cpu|cuda] [--out DIR] [--quick]`` (about 5
+minutes of CPU time per seed with the Anny body and the lifter).
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ def with_oracle(samples: list, targets: torch.Tensor) -> list:
             for s, t in zip(samples, targets, strict=True)]
 
 
-def train_oracle(body, layout, config: ProtocolConfig, seed: int) -> float:
+def train_oracle(body, layout, config: ProtocolConfig, seed: int,
+                 device: torch.device | str = "cpu") -> float:
     """PA-MPJPE (mm) of run (a) trained with the image-plane oracle, on one seed.
 
     The data, sampler, seeds, regressor and trainer are those of
@@ -114,8 +115,9 @@ def train_oracle(body, layout, config: ProtocolConfig, seed: int) -> float:
         config=TexturePoseConfig(weights=config.weights["a"], lr=config.lr,
                                  discriminator_lr=config.lr, regressor_inputs=inputs,
                                  keypoint_joints=list(range(body.num_joints + len(ids)))))
-    train_module(module, loader, config.steps, torch.device("cpu"))
-    return evaluate_module(module, body, data, "clip", torch.device("cpu"))["pa_mpjpe"]
+    device = torch.device(device)
+    train_module(module, loader, config.steps, device)
+    return evaluate_module(module, body, data, "clip", device)["pa_mpjpe"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
     parser.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
                         help="the keypoint lifter (the protocol's) or the image regressor")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--out", default="benchmarks/results/training_ceiling")
     parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
@@ -145,9 +148,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{[VALIDATION_SEED + 1000 * s for s in range(args.seeds)]}; {args.steps} updates; "
           f"{args.regressor} regressor")
     start = time.process_time()
-    base = run_protocol(body, layout, config)["runs"]
+    base = run_protocol(body, layout, config, device=args.device)["runs"]
     rows = {"a": base["a"]["pa_mpjpe"],
-            "a + oracle": [train_oracle(body, layout, config, seed) for seed in range(args.seeds)],
+            "a + oracle": [train_oracle(body.cpu(), layout, config, seed, args.device)
+                           for seed in range(args.seeds)],
             "c": base["c"]["pa_mpjpe"]}
     print("PA-MPJPE (mm) per seed; in brackets the share of the (a)-(c) gap closed")
     for run, values in rows.items():
