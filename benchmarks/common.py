@@ -1,4 +1,4 @@
-"""Helpers the speed benchmarks share: denormal-free inputs and timing.
+"""Helpers the benchmarks share: denormal-free inputs, timing, the diagnostics' options.
 
 Denormal float32 values slow matrix products on some CPUs by 30x, so every synthetic
 array of a benchmark goes through :func:`no_denormals`. :func:`timed` waits for a CUDA
@@ -7,12 +7,13 @@ device before reading the clock, so a GPU figure is the work's, not its launch's
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable
 
 import torch
 
-__all__ = ["no_denormals", "timed", "timed_both"]
+__all__ = ["diagnostic_parser", "no_denormals", "timed", "timed_both"]
 
 
 def no_denormals(x: torch.Tensor) -> torch.Tensor:
@@ -39,3 +40,24 @@ def timed_both(fn: Callable[..., object], *args) -> tuple[float, float]:
     wall, cpu = time.perf_counter(), time.process_time()
     fn(*args)
     return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _at_least_one(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def diagnostic_parser(doc: str, *, seeds: int, steps: int, steps_help: str,
+                      out: str) -> argparse.ArgumentParser:
+    """The options every validation-seed diagnostic takes (``--seeds``, ``--steps``,
+    ``--body``, ``--out``, ``--quick``); the script adds its own."""
+    parser = argparse.ArgumentParser(description=doc.split("\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--seeds", type=_at_least_one, default=seeds, help="validation seeds")
+    parser.add_argument("--steps", type=_at_least_one, default=steps, help=steps_help)
+    parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
+    parser.add_argument("--out", default=out, help="output folder")
+    parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
+    return parser

@@ -50,7 +50,6 @@ with the Anny body, and about 2 more with ``--ceiling``).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
@@ -61,6 +60,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from benchmarks.common import diagnostic_parser
 from benchmarks.machine import cpu_name
 from kornia_tpose.body.joints import SMPL_JOINT_NAMES
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
@@ -416,21 +416,14 @@ def format_ceiling(ceiling: dict[str, list[dict[str, float]]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=3, help="validation seeds")
-    parser.add_argument("--steps", type=int, default=100, help="fitting steps of (a)")
-    parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
-    parser.add_argument("--out", default="benchmarks/results/texture_signal")
+    parser = diagnostic_parser(__doc__, seeds=3, steps=100, steps_help="fitting steps of (a)",
+                               out="benchmarks/results/texture_signal")
     parser.add_argument("--ceiling", action="store_true",
                         help="also measurement 5, the image-plane oracle's fits")
     parser.add_argument("--keypoints", choices=("all", "lsp14"), default="all",
                         help="measurement 5: the 2D keypoints the fits get (lsp14: the 14 "
                         "joints LSP-style data annotates)")
-    parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.steps < 1:
-        parser.error(f"--seeds and --steps: expected >= 1, got {args.seeds} and {args.steps}")
     torch.set_num_threads(1)
     body, layout, name = load_body(args.body)
     config = DemoConfig()

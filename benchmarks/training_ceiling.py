@@ -25,7 +25,6 @@ minutes of CPU time per seed with the Anny body and the lifter).
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import replace
@@ -35,6 +34,7 @@ import pytorch_lightning as pl
 import torch
 from torch import nn
 
+from benchmarks.common import diagnostic_parser
 from benchmarks.machine import cpu_name
 from benchmarks.table1 import VALIDATION_SEED
 from benchmarks.texture_signal import (
@@ -121,19 +121,12 @@ def train_oracle(body, layout, config: ProtocolConfig, seed: int,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=2, help="validation seeds")
-    parser.add_argument("--steps", type=int, default=1000, help="regressor updates")
-    parser.add_argument("--body", default="auto", help="auto, anny or synthetic")
+    parser = diagnostic_parser(__doc__, seeds=2, steps=1000, steps_help="regressor updates",
+                               out="benchmarks/results/training_ceiling")
     parser.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
                         help="the keypoint lifter (the protocol's) or the image regressor")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--out", default="benchmarks/results/training_ceiling")
-    parser.add_argument("--quick", action="store_true", help="a tiny smoke configuration")
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.steps < 1:
-        parser.error(f"--seeds and --steps: expected >= 1, got {args.seeds} and {args.steps}")
     torch.set_num_threads(1)
     body, layout, name = load_body(args.body)
     config = ProtocolConfig(data=replace(ProtocolConfig().data, seed=VALIDATION_SEED),

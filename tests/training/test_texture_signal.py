@@ -135,3 +135,16 @@ def test_lsp_like_joints_are_the_fourteen_annotated_ones():
     assert len(set(LSP_LIKE_JOINTS)) == 14
     # LSP's names, with SMPL's head joint standing for the head top
     assert names == [n if n != "head_top" else "head" for n in LSP14_JOINT_NAMES]
+
+
+def test_diagnostic_options_refuse_counts_below_one(capsys):
+    from benchmarks.common import diagnostic_parser
+
+    parser = diagnostic_parser("doc", seeds=3, steps=100, steps_help="steps", out="o")
+    args = parser.parse_args([])
+    assert (args.seeds, args.steps, args.body, args.out, args.quick) == (3, 100, "auto", "o",
+                                                                         False)
+    for option in ("--seeds", "--steps"):
+        with pytest.raises(SystemExit):
+            parser.parse_args([option, "0"])
+        assert f"argument {option}: expected an integer >= 1, got 0" in capsys.readouterr().err
