@@ -45,4 +45,5 @@ step cuda_tests python3 -m pytest tests -m cuda -q -rfE -p no:cacheprovider \
 step bench_loss_step python3 benchmarks/bench_loss_step.py --device cuda \
     --out "$OUT/bench_loss_step.json"
 step bench_rasterize python3 benchmarks/bench_rasterize.py --device cuda
+step bench_gpu python3 -m benchmarks.bench_gpu --device cuda --out "$OUT/bench_gpu.json"
 exit "$status"
