@@ -57,15 +57,20 @@ def paired(ours, peer, device: torch.device, repeats: int) -> dict[str, float]:
     return out
 
 
-def smpl_calls(batch: int, device: torch.device, backward: bool):
+def smpl_models(device: torch.device) -> dict[str, torch.nn.Module]:
+    """Ours and smplx's SMPL on the same random arrays of SMPL's sizes."""
     arrays = smpl_size_arrays()
-    models = {impl: build(impl, arrays).to(device) for impl in ("ours", "smplx")}
+    return {impl: build(impl, arrays).to(device) for impl in ("ours", "smplx")}
+
+
+def smpl_calls(models: dict[str, torch.nn.Module], batch: int, device: torch.device,
+               backward: bool):
     gen = torch.Generator().manual_seed(0)
     pose = (torch.randn(batch, N_JOINTS, 3, generator=gen) * 0.5).to(device)
     betas = torch.randn(batch, N_BETAS, generator=gen).to(device)
     transl = torch.randn(batch, 3, generator=gen).to(device)
-    g = no_denormals(torch.randn(batch, arrays["v_template"].shape[0], 3, generator=gen))
-    g = g.to(device)
+    vertices = models["ours"].v_template.shape[0]
+    g = no_denormals(torch.randn(batch, vertices, 3, generator=gen)).to(device)
 
     def call(impl: str):
         def run() -> None:
@@ -122,9 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU"
     print(f"device: {name}; batch {batch}, {size}^2 images, R = {resolution}")
     report = {"device": name, "batch": batch, "size": size, "resolution": resolution}
+    models = smpl_models(device)
     for mode, backward, target in (("forward", False, 0.35),
                                    ("forward_backward", True, 0.5)):
-        row = paired(*smpl_calls(batch, device, backward), device, args.repeats)
+        row = paired(*smpl_calls(models, batch, device, backward), device, args.repeats)
         report[f"smpl_{mode}"] = row
         print(f"SMPL {mode:<17} ours {1e3 * row['ours']:8.3f} ms  smplx "
               f"{1e3 * row['peer']:8.3f} ms  ratio {row['ratio']:.3f} (target <= {target})")

@@ -317,6 +317,16 @@ LSP_LIKE_JOINTS = tuple(SMPL_JOINT_NAMES.index(name) for name in (
     "left_wrist", "neck", "head"))
 
 
+def observed_confidence(confidence: torch.Tensor,
+                        observed: tuple[int, ...] | None) -> torch.Tensor:
+    """``confidence (B, J)`` with every joint outside ``observed`` at 0 (``None``: as is)."""
+    if observed is None:
+        return confidence
+    keep = torch.zeros(confidence.shape[-1], dtype=confidence.dtype)
+    keep[list(observed)] = 1.0
+    return confidence * keep
+
+
 def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
                         steps: int, observed: tuple[int, ...] | None = None
                         ) -> dict[str, float]:
@@ -328,30 +338,31 @@ def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: i
     data_config = replace(config.data, seed=config.data.seed + 1000 * seed)
     scene = Scene(body, layout, data_config, grouping, config.texture_resolution,
                   config.fit.texture_blur)
-    if observed is not None:
-        keep = torch.zeros(body.num_joints, dtype=scene.confidence.dtype)
-        keep[list(observed)] = 1.0
-        scene.confidence = scene.confidence * keep
+    scene.confidence = observed_confidence(scene.confidence, observed)
     ids = oracle_vertex_ids(int(body.faces.max()) + 1)
     dense = oracle_targets(body, ids, scene.rotmats, scene.betas, scene.camera)
     joints = list(range(body.num_joints))
-    rows = dict(RUNS if grouping == "clip" else MULTIVIEW_RUNS)
-    mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
-    rows = {"a": rows["a"][1], "a + oracle": rows["a"][1], "b": rows["b"][1], "c": rows["c"][1]}
+    table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
+    rows = {"a": table["a"][1], "a + oracle": table["a"][1], "b": table["b"][1],
+            "c": table["c"][1]}
     if grouping == "instant":
+        mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
         rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
     real = real_pose_pool(body.num_betas, config.real_poses, seed, data_config.beta_std)
     markers = torch.cat([scene.keypoints, dense], 1)
     marker_weight = torch.cat([scene.confidence,
                                oracle_confidence(scene.confidence, len(ids))], 1)
     marker_joints = list(range(len(joints) + len(ids)))
+    # every row starts where (a) does: the initialisation sees the keypoints only, and
+    # the generator goes on from the draws fit_frames would have taken for it
+    generator = torch.Generator().manual_seed(seed)
+    init = initial_parameters(body, scene.keypoints, scene.confidence, joints,
+                              mean_real_pose(real, generator, scene.images.dtype))
+    after_init = generator.get_state()
     errors = {}
     for name, weights in rows.items():
-        generator = torch.Generator().manual_seed(seed)
-        # every row starts where (a) does: the initialisation sees the keypoints only,
-        # and takes the generator's draws that fit_frames would take for it
-        init = initial_parameters(body, scene.keypoints, scene.confidence, joints,
-                                  mean_real_pose(real, generator, scene.images.dtype))
+        generator = torch.Generator()
+        generator.set_state(after_init)
         kwargs = dict(config=replace(config.fit, steps=steps, weights=weights),
                       mapper=scene.mapper, real=real, person_mask=scene.masks,
                       face_uv=scene.face_uv, extrinsics=scene.extrinsics, init=init,

@@ -148,3 +148,16 @@ def test_diagnostic_options_refuse_counts_below_one(capsys):
         with pytest.raises(SystemExit):
             parser.parse_args([option, "0"])
         assert f"argument {option}: expected an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def test_observed_confidence_keeps_only_the_observed_joints():
+    from benchmarks.texture_signal import LSP_LIKE_JOINTS, observed_confidence
+
+    confidence = torch.full((2, 24), 0.5)
+    confidence[1, 7] = 0.0  # an already missing keypoint stays missing
+    assert observed_confidence(confidence, None) is confidence
+    kept = observed_confidence(confidence, LSP_LIKE_JOINTS)
+    outside = [j for j in range(24) if j not in LSP_LIKE_JOINTS]
+    assert (kept[:, outside] == 0).all()
+    expected = confidence[:, list(LSP_LIKE_JOINTS)]
+    assert torch.equal(kept[:, list(LSP_LIKE_JOINTS)], expected)
