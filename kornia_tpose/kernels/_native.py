@@ -20,6 +20,15 @@ AVX2) take the PyTorch path.
 A float64 variant (AVX2 + FMA, on AVX-512F CPUs too: one vertex at a time, four 4-lane
 FMAs per slot) serves float64 models such as Anny's default.
 
+The batch elements are shared out over the calling thread's OpenMP team (the
+``torch.get_num_threads()`` threads its torch operations run on), through the
+``GOMP_parallel`` entry point of the OpenMP runtime torch loaded
+(:func:`~kornia_tpose.kernels.parallel.openmp_team_entry`): no threads of the kernel's
+own, which would fight torch's still-spinning ones for the cores (on the 2-core EPYC
+measured, the kernel alone took 5.3 ms on one thread beside them, 3.1 ms without them,
+and 2.9 ms on the team of two, SMPL batch 64). Each element is computed the same way on
+any thread: the values do not depend on the team.
+
 Where it applies: float32 or float64 on the CPU, at most :data:`MAX_SLOTS` nonzero weights per
 vertex (beyond that the dense product is as fast: with eight the kernel takes about
 0.78x the PyTorch path's time at batch 64, with four 0.48x) and 32 joints, outside
@@ -44,6 +53,7 @@ import torch
 
 from kornia_tpose.core.check import check_floating, check_shape
 from kornia_tpose.kernels._capture import capture_active
+from kornia_tpose.kernels.parallel import openmp_team_entry
 
 try:
     from kornia_tpose.kernels import _skinning as _native
@@ -101,6 +111,15 @@ _AVAILABLE_F64 = _AVAILABLE and _native_f64()
 #: The variant the kernel runs by default: the best this CPU supports.
 _BEST_ISA = (None if _native is None or _native.isa() is None else
              _native.ISA_AVX512 if _native.isa() == "avx512" else _native.ISA_AVX2)
+
+
+def _team() -> tuple[int, int]:
+    """The kernel's team: ``GOMP_parallel``'s address (0: none) and the threads to use.
+
+    The batch elements are shared out over the calling thread's OpenMP team, the
+    ``torch.get_num_threads()`` threads its torch operations run on.
+    """
+    return openmp_team_entry(), torch.get_num_threads()
 
 
 @dataclass(frozen=True)
@@ -269,6 +288,7 @@ class FusedSkinning:
     def _launch(self, inputs: SkinningInputs) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`run` for inputs :meth:`accepts` has already taken (no second check)."""
         flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()
+        team = _team()
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
         slots = self.slots(inputs.lbs_weights)
         table = flat.new_zeros(b, 12, MAX_JOINTS)
@@ -284,7 +304,7 @@ class FusedSkinning:
             canonical = v_posed.new_empty(b, n, 3)
             vertices = v_posed.new_empty(b, n, 3)
             _native.skin_place_f64(b, n, slots.num_slots, *pointers, canonical.data_ptr(),
-                                   vertices.data_ptr())
+                                   vertices.data_ptr(), *team)
             return canonical.transpose(1, 2), vertices
         isa = _ISA if _ISA is not None else _BEST_ISA
         # The AVX2 variant writes the canonical vertices as (B, N, 3), the layout the
@@ -293,7 +313,7 @@ class FusedSkinning:
         canonical = v_posed.new_empty((b, n, 3) if interleaved else (b, 3, n))
         vertices = v_posed.new_empty(b, n, 3)
         _native.skin_place(b, n, slots.num_slots, *pointers, canonical.data_ptr(),
-                           vertices.data_ptr(), isa)
+                           vertices.data_ptr(), isa, *team)
         return (canonical.transpose(1, 2) if interleaved else canonical), vertices
 
     def __deepcopy__(self, memo: dict) -> FusedSkinning:

@@ -289,15 +289,93 @@ py_isa(PyObject *self, PyObject *args)
     return PyUnicode_FromString(isa == ISA_AVX512 ? "avx512" : "avx2");
 }
 
+/*
+ * Splitting the batch over a team of threads. The caller passes the address of its OpenMP
+ * runtime's GOMP_parallel (the entry point GCC's "#pragma omp parallel" calls; LLVM's and
+ * Intel's runtimes export it too), found in the process at run time: the kernel then runs on
+ * the threads torch's own operations use (no threads of its own, no second runtime), each
+ * thread taking the next batch element until none is left. Without one (0), or with one
+ * thread, it runs on the calling thread.
+ */
+typedef void (*team_fn)(void (*)(void *), void *, unsigned, unsigned);
+
+enum { KIND_F32_AVX2, KIND_F32_AVX512, KIND_F64_AVX2 };
+
+typedef struct {
+    int kind;
+    Py_ssize_t B, N;
+    int K;
+    const char *table, *w, *v, *rot, *c0, *c1, *s;
+    const int32_t *idx;
+    char *canon, *verts;
+    Py_ssize_t next; /* the next batch element to take, shared by the team */
+} SkinJob;
+
+/* Batch elements [b0, b1) of the job: every per-element array starts b0 elements on. */
+static void
+run_elements(const SkinJob *job, Py_ssize_t b0, Py_ssize_t b1)
+{
+#if HAVE_X86_KERNELS
+    const size_t e = job->kind == KIND_F64_AVX2 ? sizeof(double) : sizeof(float);
+    const Py_ssize_t B = b1 - b0, N = job->N, K = job->K;
+    const char *table = job->table + b0 * 12 * TABLE_JOINTS * e, *v = job->v + b0 * 3 * N * e;
+    const char *rot = job->rot + b0 * 9 * e, *c0 = job->c0 + b0 * 3 * e, *c1 = job->c1 + b0 * 3 * e;
+    char *canon = job->canon + b0 * 3 * N * e, *verts = job->verts + b0 * 3 * N * e;
+    if (job->kind == KIND_F64_AVX2)
+        skin_place_avx2_f64(B, N, (int)K, (const double *)table, job->idx, (const double *)job->w,
+                            (const double *)v, (const double *)rot, (const double *)c0,
+                            (const double *)c1, (const double *)job->s, (double *)canon,
+                            (double *)verts);
+    else if (job->kind == KIND_F32_AVX512)
+        skin_place_avx512(B, N, (int)K, (const float *)table, job->idx, (const float *)job->w,
+                          (const float *)v, (const float *)rot, (const float *)c0,
+                          (const float *)c1, (const float *)job->s, (float *)canon,
+                          (float *)verts);
+    else
+        skin_place_avx2(B, N, (int)K, (const float *)table, job->idx, (const float *)job->w,
+                        (const float *)v, (const float *)rot, (const float *)c0,
+                        (const float *)c1, (const float *)job->s, (float *)canon,
+                        (float *)verts);
+#else
+    (void)job;
+    (void)b0;
+    (void)b1;
+#endif
+}
+
+static void
+team_member(void *data)
+{
+    SkinJob *job = (SkinJob *)data;
+    for (;;) {
+        Py_ssize_t b = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
+        if (b >= job->B)
+            return;
+        run_elements(job, b, b + 1);
+    }
+}
+
+static void
+run_job(SkinJob *job, unsigned long long team, int threads)
+{
+    job->next = 0;
+    if (team != 0 && threads > 1 && job->B > 1) {
+        unsigned size = (unsigned)(threads < job->B ? threads : job->B);
+        ((team_fn)(uintptr_t)team)(team_member, job, size, 0);
+    } else {
+        run_elements(job, 0, job->B);
+    }
+}
+
 static PyObject *
 py_skin_place(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_ssize_t B, N;
-    int K, isa = -1;
-    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|i", &B, &N, &K, &table, &idx, &w, &v, &rot,
-                          &c0, &c1, &s, &canon, &verts, &isa))
+    int K, isa = -1, threads = 1;
+    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts, team = 0;
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|iKi", &B, &N, &K, &table, &idx, &w, &v, &rot,
+                          &c0, &c1, &s, &canon, &verts, &isa, &team, &threads))
         return NULL;
     int best = best_isa();
     if (best == ISA_NONE) {
@@ -318,22 +396,15 @@ py_skin_place(PyObject *self, PyObject *args)
                      MAX_SLOTS, B, N, K);
         return NULL;
     }
-#if HAVE_X86_KERNELS
+    SkinJob job = {isa == ISA_AVX512 ? KIND_F32_AVX512 : KIND_F32_AVX2, B, N, K,
+                   (const char *)(uintptr_t)table, (const char *)(uintptr_t)w,
+                   (const char *)(uintptr_t)v, (const char *)(uintptr_t)rot,
+                   (const char *)(uintptr_t)c0, (const char *)(uintptr_t)c1,
+                   (const char *)(uintptr_t)s, (const int32_t *)(uintptr_t)idx,
+                   (char *)(uintptr_t)canon, (char *)(uintptr_t)verts, 0};
     Py_BEGIN_ALLOW_THREADS
-    if (isa == ISA_AVX512)
-        skin_place_avx512(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
-                          (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
-                          (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
-                          (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
-                          (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
-    else
-        skin_place_avx2(B, N, K, (const float *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
-                        (const float *)(uintptr_t)w, (const float *)(uintptr_t)v,
-                        (const float *)(uintptr_t)rot, (const float *)(uintptr_t)c0,
-                        (const float *)(uintptr_t)c1, (const float *)(uintptr_t)s,
-                        (float *)(uintptr_t)canon, (float *)(uintptr_t)verts);
+    run_job(&job, team, threads);
     Py_END_ALLOW_THREADS
-#endif
     Py_RETURN_NONE;
 }
 
@@ -361,10 +432,10 @@ py_skin_place_f64(PyObject *self, PyObject *args)
 {
     (void)self;
     Py_ssize_t B, N;
-    int K;
-    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
-                          &c1, &s, &canon, &verts))
+    int K, threads = 1;
+    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts, team = 0;
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|Ki", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
+                          &c1, &s, &canon, &verts, &team, &threads))
         return NULL;
     if (!has_avx2_fma()) {
         PyErr_SetString(PyExc_RuntimeError, "skin_place_f64: this CPU lacks AVX2 + FMA");
@@ -376,15 +447,15 @@ py_skin_place_f64(PyObject *self, PyObject *args)
                      MAX_SLOTS, B, N, K);
         return NULL;
     }
-#if HAVE_X86_KERNELS
+    SkinJob job = {KIND_F64_AVX2, B, N, K,
+                   (const char *)(uintptr_t)table, (const char *)(uintptr_t)w,
+                   (const char *)(uintptr_t)v, (const char *)(uintptr_t)rot,
+                   (const char *)(uintptr_t)c0, (const char *)(uintptr_t)c1,
+                   (const char *)(uintptr_t)s, (const int32_t *)(uintptr_t)idx,
+                   (char *)(uintptr_t)canon, (char *)(uintptr_t)verts, 0};
     Py_BEGIN_ALLOW_THREADS
-    skin_place_avx2_f64(B, N, K, (const double *)(uintptr_t)table, (const int32_t *)(uintptr_t)idx,
-                        (const double *)(uintptr_t)w, (const double *)(uintptr_t)v,
-                        (const double *)(uintptr_t)rot, (const double *)(uintptr_t)c0,
-                        (const double *)(uintptr_t)c1, (const double *)(uintptr_t)s,
-                        (double *)(uintptr_t)canon, (double *)(uintptr_t)verts);
+    run_job(&job, team, threads);
     Py_END_ALLOW_THREADS
-#endif
     Py_RETURN_NONE;
 }
 

@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-__all__ = ["CHUNK_THREADS", "run_chunks"]
+__all__ = ["CHUNK_THREADS", "openmp_team_entry", "run_chunks"]
 
 #: Threads that :func:`run_chunks` uses at most on the CPU.
 CHUNK_THREADS = 2
@@ -29,6 +29,25 @@ def _loaded_library(fragment: str) -> str | None:
     return None
 
 
+#: Where torch's OpenMP runtime may be found among the loaded libraries: GNU's (Linux
+#: wheels), LLVM's (macOS) and Intel's (conda builds); each exports OpenMP's API and
+#: the ``GOMP_*`` entry points GCC-compiled code calls.
+_OPENMP_LIBRARIES = ("libgomp", "libomp", "libiomp5")
+
+
+def _loaded_function(fragments: Sequence[str], name: str) -> Callable | None:
+    """Function ``name`` of the first loaded library matching one of ``fragments``."""
+    for fragment in fragments:
+        path = _loaded_library(fragment)
+        if path is None:
+            continue
+        try:
+            return getattr(ctypes.CDLL(path), name)
+        except (OSError, AttributeError):
+            continue
+    return None
+
+
 @functools.lru_cache(maxsize=1)
 def _thread_local_setters() -> tuple[Callable[[int], object], ...]:
     """The per-thread thread-count setters of the OpenMP and MKL runtimes torch uses.
@@ -40,18 +59,29 @@ def _thread_local_setters() -> tuple[Callable[[int], object], ...]:
     run with torch's count).
     """
     setters = []
-    for fragment, name in (("libgomp", "omp_set_num_threads"),
-                           ("libtorch_cpu", "MKL_Set_Num_Threads_Local")):
-        path = _loaded_library(fragment)
-        if path is None:
-            continue
-        try:
-            function = getattr(ctypes.CDLL(path), name)
-        except (OSError, AttributeError):
-            continue
-        function.argtypes = [ctypes.c_int]
-        setters.append(function)
+    for fragments, name in ((_OPENMP_LIBRARIES, "omp_set_num_threads"),
+                            (("libtorch_cpu",), "MKL_Set_Num_Threads_Local")):
+        function = _loaded_function(fragments, name)
+        if function is not None:
+            function.argtypes = [ctypes.c_int]
+            setters.append(function)
     return tuple(setters)
+
+
+@functools.lru_cache(maxsize=1)
+def openmp_team_entry() -> int:
+    """The address of ``GOMP_parallel`` in the OpenMP runtime torch's CPU operations use.
+
+    The native kernel runs its batch on a team of the calling thread's
+    ``torch.get_num_threads()`` threads through it: the threads torch's own operations
+    run on (a second thread pool beside them would fight them for the cores). 0 where
+    torch was built without OpenMP or the runtime is not found: the kernel then runs on
+    the calling thread.
+    """
+    if not torch.backends.openmp.is_available():
+        return 0
+    function = _loaded_function(_OPENMP_LIBRARIES, "GOMP_parallel")
+    return 0 if function is None else int(ctypes.cast(function, ctypes.c_void_p).value or 0)
 
 
 def _limit_this_thread(threads: int) -> None:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import ctypes
 import pickle
+import threading
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from kornia_tpose.kernels._native import (
     SkinningInputs,
     skinning_slots,
 )
+from kornia_tpose.kernels.parallel import openmp_team_entry
 
 needs_native = pytest.mark.skipif(
     not native_available(),
@@ -361,3 +364,68 @@ def test_copies_and_pickles_start_without_slots():
         assert clone._kernels._skinning._entry is None
         with torch.no_grad():
             torch.testing.assert_close(clone(pose=pose).vertices, expected)
+
+
+def _kernel_outputs(b, dtype, seed=11):
+    """The kernel's (canonical, vertices) for a random problem of batch ``b``."""
+    rotmats, v_posed, rest, parents, weights, transl = problem(seed, b, 37, 9, 4, True)
+    rotmats, v_posed, rest, weights, transl = (
+        x.to(dtype) for x in (rotmats, v_posed, rest, weights, transl))
+    columns, _ = _chain_columns(rotmats, rest, parents, canonical=True)
+    flat = columns.permute(3, 0, 2, 1).reshape(b * 12, -1).contiguous()
+    shift = torch.randn(b, 3, generator=torch.Generator().manual_seed(seed), dtype=dtype)
+    coefficients = torch.cat([shift, transl], dim=1)
+    inputs = SkinningInputs(flat, v_posed, weights, weights.sum(-1), rotmats[:, 0].contiguous(),
+                            coefficients)
+    fused = FusedSkinning()
+    assert fused.accepts(inputs)
+    return fused.run(inputs)
+
+
+@needs_native
+@pytest.mark.parametrize("b", [1, 2, 5])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_a_team_of_threads_gives_the_calling_threads_values_bit_for_bit(b, dtype, variant,
+                                                                         monkeypatch):
+    """The kernel shares the batch out through the team entry it is handed.
+
+    A stand-in for ``GOMP_parallel`` runs the kernel's team member on the threads asked
+    for, all at once: the values are those of one thread alone, bit for bit, and the
+    team asked for has ``min(threads, B)`` threads (none for one element).
+    """
+    if dtype == torch.float64 and not fs._AVAILABLE_F64:
+        pytest.skip("the float64 variant needs AVX2 + FMA")
+    member_type = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
+    requested = []
+
+    @ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint)
+    def team(member, data, size, flags):
+        requested.append((size, flags))
+        run = member_type(member)
+        others = [threading.Thread(target=run, args=(data,)) for _ in range(size - 1)]
+        for thread in others:
+            thread.start()
+        run(data)
+        for thread in others:
+            thread.join()
+
+    monkeypatch.setattr(fs, "_team", lambda: (0, 1))
+    alone = _kernel_outputs(b, dtype)
+    monkeypatch.setattr(fs, "_team", lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    shared = _kernel_outputs(b, dtype)
+    assert requested == ([] if b == 1 else [(min(3, b), 0)])
+    for got, expected in zip(shared, alone, strict=True):
+        assert torch.equal(got, expected)
+
+
+@needs_native
+def test_the_kernel_runs_on_torchs_openmp_team_where_torch_has_one(monkeypatch):
+    if not torch.backends.openmp.is_available():
+        pytest.skip("torch built without OpenMP: the kernel runs on the calling thread")
+    assert fs._team() == (openmp_team_entry(), torch.get_num_threads())
+    assert openmp_team_entry() != 0  # GOMP_parallel of the runtime torch loaded
+    on_team = _kernel_outputs(6, torch.float32)
+    monkeypatch.setattr(fs, "_team", lambda: (0, 1))
+    alone = _kernel_outputs(6, torch.float32)
+    for got, expected in zip(on_team, alone, strict=True):
+        assert torch.equal(got, expected)
