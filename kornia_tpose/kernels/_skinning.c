@@ -355,6 +355,19 @@ team_member(void *data)
     }
 }
 
+/* The job of the raw pointers of the Python call, in the call's order. */
+static SkinJob
+job_of(int kind, Py_ssize_t B, Py_ssize_t N, int K, const unsigned long long p[10])
+{
+    SkinJob job = {kind, B, N, K,
+                   (const char *)(uintptr_t)p[0], (const char *)(uintptr_t)p[2],
+                   (const char *)(uintptr_t)p[3], (const char *)(uintptr_t)p[4],
+                   (const char *)(uintptr_t)p[5], (const char *)(uintptr_t)p[6],
+                   (const char *)(uintptr_t)p[7], (const int32_t *)(uintptr_t)p[1],
+                   (char *)(uintptr_t)p[8], (char *)(uintptr_t)p[9], 0};
+    return job;
+}
+
 static void
 run_job(SkinJob *job, unsigned long long team, int threads)
 {
@@ -373,9 +386,10 @@ py_skin_place(PyObject *self, PyObject *args)
     (void)self;
     Py_ssize_t B, N;
     int K, isa = -1, threads = 1;
-    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts, team = 0;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|iKi", &B, &N, &K, &table, &idx, &w, &v, &rot,
-                          &c0, &c1, &s, &canon, &verts, &isa, &team, &threads))
+    /* table, idx, w, v, rot, c0, c1, s, canon, verts */
+    unsigned long long p[10], team = 0;
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|iKi", &B, &N, &K, &p[0], &p[1], &p[2], &p[3],
+                          &p[4], &p[5], &p[6], &p[7], &p[8], &p[9], &isa, &team, &threads))
         return NULL;
     int best = best_isa();
     if (best == ISA_NONE) {
@@ -396,12 +410,7 @@ py_skin_place(PyObject *self, PyObject *args)
                      MAX_SLOTS, B, N, K);
         return NULL;
     }
-    SkinJob job = {isa == ISA_AVX512 ? KIND_F32_AVX512 : KIND_F32_AVX2, B, N, K,
-                   (const char *)(uintptr_t)table, (const char *)(uintptr_t)w,
-                   (const char *)(uintptr_t)v, (const char *)(uintptr_t)rot,
-                   (const char *)(uintptr_t)c0, (const char *)(uintptr_t)c1,
-                   (const char *)(uintptr_t)s, (const int32_t *)(uintptr_t)idx,
-                   (char *)(uintptr_t)canon, (char *)(uintptr_t)verts, 0};
+    SkinJob job = job_of(isa == ISA_AVX512 ? KIND_F32_AVX512 : KIND_F32_AVX2, B, N, K, p);
     Py_BEGIN_ALLOW_THREADS
     run_job(&job, team, threads);
     Py_END_ALLOW_THREADS
@@ -433,9 +442,9 @@ py_skin_place_f64(PyObject *self, PyObject *args)
     (void)self;
     Py_ssize_t B, N;
     int K, threads = 1;
-    unsigned long long table, idx, w, v, rot, c0, c1, s, canon, verts, team = 0;
-    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|Ki", &B, &N, &K, &table, &idx, &w, &v, &rot, &c0,
-                          &c1, &s, &canon, &verts, &team, &threads))
+    unsigned long long p[10], team = 0; /* as skin_place's */
+    if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|Ki", &B, &N, &K, &p[0], &p[1], &p[2], &p[3],
+                          &p[4], &p[5], &p[6], &p[7], &p[8], &p[9], &team, &threads))
         return NULL;
     if (!has_avx2_fma()) {
         PyErr_SetString(PyExc_RuntimeError, "skin_place_f64: this CPU lacks AVX2 + FMA");
@@ -447,12 +456,7 @@ py_skin_place_f64(PyObject *self, PyObject *args)
                      MAX_SLOTS, B, N, K);
         return NULL;
     }
-    SkinJob job = {KIND_F64_AVX2, B, N, K,
-                   (const char *)(uintptr_t)table, (const char *)(uintptr_t)w,
-                   (const char *)(uintptr_t)v, (const char *)(uintptr_t)rot,
-                   (const char *)(uintptr_t)c0, (const char *)(uintptr_t)c1,
-                   (const char *)(uintptr_t)s, (const int32_t *)(uintptr_t)idx,
-                   (char *)(uintptr_t)canon, (char *)(uintptr_t)verts, 0};
+    SkinJob job = job_of(KIND_F64_AVX2, B, N, K, p);
     Py_BEGIN_ALLOW_THREADS
     run_job(&job, team, threads);
     Py_END_ALLOW_THREADS
@@ -463,14 +467,16 @@ static PyMethodDef methods[] = {
     {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
     {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
     {"skin_place", py_skin_place, METH_VARARGS,
-     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa]): raw "
-     "pointers; isa 1 (AVX2: canon is (B, N, 3)) or 2 (AVX-512F: canon is (B, 3, N)), -1 "
-     "(default) the best the CPU runs."},
+     "skin_place(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, isa[, team, "
+     "threads]]): raw pointers; isa 1 (AVX2: canon is (B, N, 3)) or 2 (AVX-512F: canon is "
+     "(B, 3, N)), -1 (default) the best the CPU runs; team the address of GOMP_parallel "
+     "(0: none) to share the batch out over threads threads."},
     {"available_f64", py_available_f64, METH_NOARGS,
      "Whether the float64 variant (AVX2 + FMA) runs on this CPU."},
     {"skin_place_f64", py_skin_place_f64, METH_VARARGS,
-     "skin_place_f64(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts): raw pointers "
-     "to float64 data (idx int32); canon and verts are (B, N, 3)."},
+     "skin_place_f64(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, team, "
+     "threads]): raw pointers to float64 data (idx int32); canon and verts are (B, N, 3); "
+     "team and threads as skin_place's."},
     {NULL, NULL, 0, NULL},
 };
 
