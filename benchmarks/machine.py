@@ -31,13 +31,17 @@ def cpu_simd() -> str:
 
 
 def skinning_path() -> str:
-    """Which skinning code CPU inputs run, per dtype: ``float32 native avx2, float64 ...``."""
+    """Which skinning code CPU inputs run, per dtype, and on which threads the kernel runs."""
     import torch
 
     from kornia_tpose.kernels import native_path
+    from kornia_tpose.kernels.parallel import openmp_team_entry
 
-    return ", ".join(f"{name} {native_path(dtype)}"
-                     for name, dtype in (("float32", torch.float32), ("float64", torch.float64)))
+    paths = ", ".join(f"{name} {native_path(dtype)}"
+                      for name, dtype in (("float32", torch.float32), ("float64", torch.float64)))
+    team = (f"an OpenMP team of {torch.get_num_threads()} threads" if openmp_team_entry()
+            else "the calling thread")
+    return f"{paths} (the native kernel on {team})"
 
 
 def machine_line() -> str:
