@@ -1,9 +1,10 @@
 """Build of the optional native skinning kernel (all metadata is in pyproject.toml).
 
-``kornia_tpose.kernels._skinning`` is a small C extension without dependencies (no torch
-headers): AVX-512F and AVX2 + FMA variants, one chosen at run time by the x86-64 CPU. It is
-optional: where it cannot be compiled (no C compiler, another architecture or
-compiler), the package installs without it and uses its PyTorch code path.
+``kornia_tpose.kernels._skinning`` (sparse skinning: AVX-512F and AVX2 + FMA variants, one
+chosen at run time by the x86-64 CPU) and ``kornia_tpose.kernels._occlusion`` (per-texel
+occlusion, portable C) are small C extensions without dependencies (no torch headers).
+They are optional: where they cannot be compiled (no C compiler, another architecture or
+compiler), the package installs without them and uses its PyTorch code paths.
 """
 
 import platform
@@ -17,7 +18,18 @@ if platform.machine().lower() in ("x86_64", "amd64") and sys.platform != "win32"
         Extension(
             "kornia_tpose.kernels._skinning",
             sources=["kornia_tpose/kernels/_skinning.c"],
+            depends=["kornia_tpose/kernels/_team.h"],
             extra_compile_args=["-O3", "-std=c99"],
+            optional=True,
+        )
+    )
+    # Portable C; no contraction into FMAs, so that it computes what its reference does.
+    ext_modules.append(
+        Extension(
+            "kornia_tpose.kernels._occlusion",
+            sources=["kornia_tpose/kernels/_occlusion.c"],
+            depends=["kornia_tpose/kernels/_team.h"],
+            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
             optional=True,
         )
     )

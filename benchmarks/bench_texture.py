@@ -40,6 +40,7 @@ import torch.nn.functional as F
 import trimesh
 
 from benchmarks.common import no_denormals, timed
+from benchmarks.machine import machine_line
 from kornia_tpose.body.synthetic import synthetic_smpl, synthetic_uv
 from kornia_tpose.geometry import (
     WeakPerspectiveCamera,
@@ -129,6 +130,7 @@ def main() -> None:
         no_denormals(0.05 * torch.randn(args.views, 2, generator=g)),
         no_denormals(rot),
     )
+    print(machine_line(), flush=True)
     print(f"mesh: {vertices.shape[1]} vertices, {faces.shape[0]} faces; "
           f"{int(atlas.valid.sum())} valid texels at R={args.resolution}; "
           f"{args.views} views of {args.size}x{args.size}; torch threads "

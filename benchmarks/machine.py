@@ -34,16 +34,22 @@ def skinning_path() -> str:
     """Which skinning code CPU inputs run, per dtype, and on which threads the kernel runs."""
     import torch
 
-    from kornia_tpose.kernels import native_path
+    from kornia_tpose.kernels import native_available, native_path
     from kornia_tpose.kernels.parallel import openmp_team_entry
 
     paths = ", ".join(f"{name} {native_path(dtype)}"
                       for name, dtype in (("float32", torch.float32), ("float64", torch.float64)))
+    if not native_available():
+        return paths
     team = (f"an OpenMP team of {torch.get_num_threads()} threads" if openmp_team_entry()
             else "the calling thread")
     return f"{paths} (the native kernel on {team})"
 
 
 def machine_line() -> str:
-    """One line naming the CPU, its vector instructions and the skinning paths that run."""
-    return f"CPU: {cpu_name()} ({cpu_simd()}); skinning path: {skinning_path()}"
+    """One line naming the CPU, its vector instructions and the native paths that run."""
+    from kornia_tpose.kernels import native_occlusion_available
+
+    occlusion = "native" if native_occlusion_available() else "pytorch"
+    return (f"CPU: {cpu_name()} ({cpu_simd()}); skinning path: {skinning_path()}; "
+            f"texel occlusion: {occlusion}")

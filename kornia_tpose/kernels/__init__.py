@@ -11,6 +11,9 @@ machine without the native kernel, ``KORNIA_TPOSE_NATIVE=0``).
 * :func:`skin` and :func:`skin_and_place`: linear blend skinning, and skinning with the
   placement of the posed body (the native sparse kernel, or blocked dense products
   with hand-written backwards);
+* :func:`native_occlusion`: the per-texel occlusion of
+  :func:`kornia_tpose.texture.texel_occlusion` by a native kernel on the CPU (the loop
+  reference's result, bit for bit);
 * :func:`run_chunks`: independent chunks of work on a few CPU threads;
 * :class:`KernelCache`: what these keep between calls for one body model (a body owns
   one);
@@ -23,6 +26,7 @@ No function here changes global state (torch's thread counts included).
 from kornia_tpose.kernels._native import native_available, native_path
 from kornia_tpose.kernels.blend import blend_product
 from kornia_tpose.kernels.cache import KernelCache
+from kornia_tpose.kernels.occlusion import native_occlusion, native_occlusion_available
 from kornia_tpose.kernels.parallel import run_chunks
 from kornia_tpose.kernels.skinning import skin, skin_and_place
 
@@ -30,6 +34,8 @@ __all__ = [
     "KernelCache",
     "blend_product",
     "native_available",
+    "native_occlusion",
+    "native_occlusion_available",
     "native_path",
     "run_chunks",
     "skin",

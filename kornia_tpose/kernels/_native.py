@@ -23,7 +23,7 @@ FMAs per slot) serves float64 models such as Anny's default.
 The batch elements are shared out over the calling thread's OpenMP team (the
 ``torch.get_num_threads()`` threads its torch operations run on), through the
 ``GOMP_parallel`` entry point of the OpenMP runtime torch loaded
-(:func:`~kornia_tpose.kernels.parallel.openmp_team_entry`): no threads of the kernel's
+(:func:`~kornia_tpose.kernels.parallel.openmp_team`): no threads of the kernel's
 own, which would fight torch's still-spinning ones for the cores (on the 2-core EPYC
 measured, the kernel alone took 5.3 ms on one thread beside them, 3.1 ms without them,
 and 2.9 ms on the team of two, SMPL batch 64). Each element is computed the same way on
@@ -52,8 +52,8 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.kernels import parallel
 from kornia_tpose.kernels._capture import capture_active
-from kornia_tpose.kernels.parallel import openmp_team_entry
 
 try:
     from kornia_tpose.kernels import _skinning as _native
@@ -111,15 +111,6 @@ _AVAILABLE_F64 = _AVAILABLE and _native_f64()
 #: The variant the kernel runs by default: the best this CPU supports.
 _BEST_ISA = (None if _native is None or _native.isa() is None else
              _native.ISA_AVX512 if _native.isa() == "avx512" else _native.ISA_AVX2)
-
-
-def _team() -> tuple[int, int]:
-    """The kernel's team: ``GOMP_parallel``'s address (0: none) and the threads to use.
-
-    The batch elements are shared out over the calling thread's OpenMP team, the
-    ``torch.get_num_threads()`` threads its torch operations run on.
-    """
-    return openmp_team_entry(), torch.get_num_threads()
 
 
 @dataclass(frozen=True)
@@ -288,7 +279,7 @@ class FusedSkinning:
     def _launch(self, inputs: SkinningInputs) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`run` for inputs :meth:`accepts` has already taken (no second check)."""
         flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()
-        team = _team()
+        team = parallel.openmp_team()
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
         slots = self.slots(inputs.lbs_weights)
         table = flat.new_zeros(b, 12, MAX_JOINTS)

@@ -25,6 +25,8 @@
 #include <Python.h>
 #include <stdint.h>
 
+#include "_team.h"
+
 #define MAX_SLOTS 8
 #define TABLE_JOINTS 32
 
@@ -289,16 +291,7 @@ py_isa(PyObject *self, PyObject *args)
     return PyUnicode_FromString(isa == ISA_AVX512 ? "avx512" : "avx2");
 }
 
-/*
- * Splitting the batch over a team of threads. The caller passes the address of its OpenMP
- * runtime's GOMP_parallel (the entry point GCC's "#pragma omp parallel" calls; LLVM's and
- * Intel's runtimes export it too), found in the process at run time: the kernel then runs on
- * the threads torch's own operations use (no threads of its own, no second runtime), each
- * thread taking the next batch element until none is left. Without one (0), or with one
- * thread, it runs on the calling thread.
- */
-typedef void (*team_fn)(void (*)(void *), void *, unsigned, unsigned);
-
+/* The batch elements are shared out over the caller's OpenMP team (_team.h). */
 enum { KIND_F32_AVX2, KIND_F32_AVX512, KIND_F64_AVX2 };
 
 typedef struct {
@@ -308,7 +301,6 @@ typedef struct {
     const char *table, *w, *v, *rot, *c0, *c1, *s;
     const int32_t *idx;
     char *canon, *verts;
-    Py_ssize_t next; /* the next batch element to take, shared by the team */
 } SkinJob;
 
 /* Batch elements [b0, b1) of the job: every per-element array starts b0 elements on. */
@@ -343,16 +335,11 @@ run_elements(const SkinJob *job, Py_ssize_t b0, Py_ssize_t b1)
 #endif
 }
 
+/* The team's item: one batch element. */
 static void
-team_member(void *data)
+skin_element(void *data, Py_ssize_t b)
 {
-    SkinJob *job = (SkinJob *)data;
-    for (;;) {
-        Py_ssize_t b = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
-        if (b >= job->B)
-            return;
-        run_elements(job, b, b + 1);
-    }
+    run_elements((const SkinJob *)data, b, b + 1);
 }
 
 /* The job of the raw pointers of the Python call, in the call's order. */
@@ -364,20 +351,8 @@ job_of(int kind, Py_ssize_t B, Py_ssize_t N, int K, const unsigned long long p[1
                    (const char *)(uintptr_t)p[3], (const char *)(uintptr_t)p[4],
                    (const char *)(uintptr_t)p[5], (const char *)(uintptr_t)p[6],
                    (const char *)(uintptr_t)p[7], (const int32_t *)(uintptr_t)p[1],
-                   (char *)(uintptr_t)p[8], (char *)(uintptr_t)p[9], 0};
+                   (char *)(uintptr_t)p[8], (char *)(uintptr_t)p[9]};
     return job;
-}
-
-static void
-run_job(SkinJob *job, unsigned long long team, int threads)
-{
-    job->next = 0;
-    if (team != 0 && threads > 1 && job->B > 1) {
-        unsigned size = (unsigned)(threads < job->B ? threads : job->B);
-        ((team_fn)(uintptr_t)team)(team_member, job, size, 0);
-    } else {
-        run_elements(job, 0, job->B);
-    }
 }
 
 static PyObject *
@@ -412,7 +387,7 @@ py_skin_place(PyObject *self, PyObject *args)
     }
     SkinJob job = job_of(isa == ISA_AVX512 ? KIND_F32_AVX512 : KIND_F32_AVX2, B, N, K, p);
     Py_BEGIN_ALLOW_THREADS
-    run_job(&job, team, threads);
+    run_on_team(skin_element, &job, job.B, team, threads);
     Py_END_ALLOW_THREADS
     Py_RETURN_NONE;
 }
@@ -458,7 +433,7 @@ py_skin_place_f64(PyObject *self, PyObject *args)
     }
     SkinJob job = job_of(KIND_F64_AVX2, B, N, K, p);
     Py_BEGIN_ALLOW_THREADS
-    run_job(&job, team, threads);
+    run_on_team(skin_element, &job, job.B, team, threads);
     Py_END_ALLOW_THREADS
     Py_RETURN_NONE;
 }

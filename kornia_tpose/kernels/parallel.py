@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-__all__ = ["CHUNK_THREADS", "openmp_team_entry", "run_chunks"]
+__all__ = ["CHUNK_THREADS", "openmp_team", "openmp_team_entry", "run_chunks"]
 
 #: Threads that :func:`run_chunks` uses at most on the CPU.
 CHUNK_THREADS = 2
@@ -66,6 +66,17 @@ def _thread_local_setters() -> tuple[Callable[[int], object], ...]:
             function.argtypes = [ctypes.c_int]
             setters.append(function)
     return tuple(setters)
+
+
+def openmp_team() -> tuple[int, int]:
+    """The team a native kernel shares its work out over, for the calling thread.
+
+    Returns:
+        ``(entry, threads)``: :func:`openmp_team_entry` (0: none, the kernel then runs
+        on the calling thread) and ``torch.get_num_threads()``, the threads the calling
+        thread's torch operations run on.
+    """
+    return openmp_team_entry(), torch.get_num_threads()
 
 
 @functools.lru_cache(maxsize=1)

@@ -28,6 +28,11 @@ face has hidden yet, so the result is exact whatever the mesh. Work is done a fe
 views and a bounded number of pairs at a time, so that the temporaries stay in the
 CPU caches, with int32 indices where they fit, and on the CPU two such chunks run at
 once (:func:`~kornia_tpose.kernels.run_chunks`; about 1.8x on two cores).
+
+That is the PyTorch path, which runs on other devices. On the CPU, where the native
+kernel is built, :func:`~kornia_tpose.kernels.native_occlusion` runs instead: the loop
+reference (:func:`texel_occlusion_naive`) in float64, faces found through a grid over
+the texels, its result that loop's bit for bit (``KORNIA_TPOSE_NATIVE=0`` turns it off).
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ import torch
 from kornia_tpose.core.check import check_faces, check_floating, check_same_device, check_shape
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.kernels import run_chunks
+from kornia_tpose.kernels.occlusion import native_occlusion
 
 __all__ = [
     "COLUMN_CELLS",
@@ -201,6 +207,10 @@ def texel_occlusion(
     if texel_screen.dtype in _HALF_DTYPES:
         texel_screen, screen_vertices = texel_screen.float(), screen_vertices.float()
         tolerance = tolerance.float()
+    native = native_occlusion(texel_screen, screen_vertices, faces, tolerance, perspective,
+                              query)
+    if native is not None:
+        return native
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
     step = max(1, _POINTS_PER_CHUNK // max(count, 1))

@@ -15,7 +15,7 @@ import kornia_tpose.kernels._native as fs
 from kornia_tpose.body.lbs import _chain_columns, articulate
 from kornia_tpose.body.synthetic import synthetic_smpl
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.kernels import KernelCache, native_available, native_path
+from kornia_tpose.kernels import KernelCache, native_available, native_path, parallel
 from kornia_tpose.kernels._native import (
     MAX_SLOTS,
     FusedSkinning,
@@ -409,9 +409,10 @@ def test_a_team_of_threads_gives_the_calling_threads_values_bit_for_bit(b, dtype
         for thread in others:
             thread.join()
 
-    monkeypatch.setattr(fs, "_team", lambda: (0, 1))
+    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
     alone = _kernel_outputs(b, dtype)
-    monkeypatch.setattr(fs, "_team", lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    monkeypatch.setattr(parallel, "openmp_team",
+                        lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
     shared = _kernel_outputs(b, dtype)
     assert requested == ([] if b == 1 else [(min(3, b), 0)])
     for got, expected in zip(shared, alone, strict=True):
@@ -422,10 +423,10 @@ def test_a_team_of_threads_gives_the_calling_threads_values_bit_for_bit(b, dtype
 def test_the_kernel_runs_on_torchs_openmp_team_where_torch_has_one(monkeypatch):
     if not torch.backends.openmp.is_available():
         pytest.skip("torch built without OpenMP: the kernel runs on the calling thread")
-    assert fs._team() == (openmp_team_entry(), torch.get_num_threads())
+    assert parallel.openmp_team() == (openmp_team_entry(), torch.get_num_threads())
     assert openmp_team_entry() != 0  # GOMP_parallel of the runtime torch loaded
     on_team = _kernel_outputs(6, torch.float32)
-    monkeypatch.setattr(fs, "_team", lambda: (0, 1))
+    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
     alone = _kernel_outputs(6, torch.float32)
     for got, expected in zip(on_team, alone, strict=True):
         assert torch.equal(got, expected)
