@@ -14,6 +14,8 @@ machine without the native kernel, ``KORNIA_TPOSE_NATIVE=0``).
 * :func:`native_occlusion`: the per-texel occlusion of
   :func:`kornia_tpose.texture.texel_occlusion` by a native kernel on the CPU (the loop
   reference's result, bit for bit);
+* :func:`~kornia_tpose.kernels.pairs.pair_residual_sums`: the texture-consistency
+  loss's sums over pairs of frames (a native kernel on the CPU, forward and backward);
 * :func:`run_chunks`: independent chunks of work on a few CPU threads;
 * :class:`KernelCache`: what these keep between calls for one body model (a body owns
   one);

@@ -9,10 +9,26 @@ import torch
 
 from kornia_tpose.core.check import check_choice, check_tensor
 
-__all__ = ["Penalty", "PENALTIES", "apply_penalty", "charbonnier"]
+__all__ = ["Penalty", "PENALTIES", "apply_penalty", "charbonnier", "check_penalty"]
 
 Penalty = Literal["l1", "l2", "charbonnier"]
 PENALTIES = ("l1", "l2", "charbonnier")
+
+
+def check_penalty(penalty: str, eps: float) -> None:
+    """Check a penalty's name (``"l1"``, ``"l2"``, ``"charbonnier"``) and Charbonnier's width.
+
+    Raises:
+        ValueError: naming ``penalty`` or ``eps``, what was expected and what came.
+    """
+    check_choice(penalty, PENALTIES, "penalty")
+    if penalty == "charbonnier":
+        _check_width(eps)
+
+
+def _check_width(eps: float) -> None:
+    if not eps > 0 or not math.isfinite(eps):  # eps = inf gives inf - inf = NaN
+        raise ValueError(f"eps: expected a finite positive number, got {eps!r}")
 
 
 def charbonnier(x: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
@@ -30,8 +46,7 @@ def charbonnier(x: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
         >>> charbonnier(torch.tensor([0.0, 3.0]), eps=4.0)
         tensor([0., 1.])
     """
-    if not eps > 0 or not math.isfinite(eps):  # eps = inf gives inf - inf = NaN
-        raise ValueError(f"eps: expected a finite positive number, got {eps!r}")
+    _check_width(eps)
     return torch.sqrt(x * x + eps * eps) - eps
 
 

@@ -16,8 +16,9 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.kernels.pairs import pair_residual_sums
 from kornia_tpose.losses.pairs import PairMode, check_group, group_pairs, group_pairs_naive
-from kornia_tpose.losses.penalties import Penalty, apply_penalty
+from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
 
 __all__ = [
@@ -139,21 +140,23 @@ def texture_consistency_loss(
     """
     check_choice(reduction, ("mean", "none"), "reduction")
     weight = _pair_weights(texture, visibility, group, texel_weight)
+    check_penalty(penalty, eps)
     i, j = group_pairs(group, pairs)
-    # index_select: its backward (index_add) is much faster than advanced indexing's
-    mask = weight.index_select(0, i) * weight.index_select(0, j)
-    # Selected, not multiplied: a texel outside the co-visibility (NaN or not) reaches
-    # neither the value, nor the photometric fit, nor the gradient.
-    seen = mask > 0
-    source = torch.where(seen, texture.index_select(0, i), 0.0)
-    target = torch.where(seen, texture.index_select(0, j), 0.0)
+    gain = bias = None
     if photometric:
         with torch.no_grad():
+            # index_select: its backward (index_add) is much faster than advanced indexing's
+            mask = weight.index_select(0, i) * weight.index_select(0, j)
+            # Selected, not multiplied: a texel outside the co-visibility (NaN or not)
+            # reaches neither the fit, nor the value, nor the gradient.
+            seen = mask > 0
+            source = torch.where(seen, texture.index_select(0, i), 0.0)
+            target = torch.where(seen, texture.index_select(0, j), 0.0)
             gain, bias = fit_gain_bias(source, target, mask, photometric_eps)
-        source = gain[..., None, None] * source + bias[..., None, None]
-    residual = apply_penalty(source - target, penalty, eps)
-    numerator = (mask * residual).sum(dim=(1, 2, 3))
-    denominator = mask.sum(dim=(1, 2, 3)) * texture.shape[1]
+    # the pairs' sums, by the native kernel on the CPU (kornia_tpose.kernels.pairs)
+    numerator, denominator = pair_residual_sums(texture, weight, i, j, penalty=penalty,
+                                                eps=eps, gain=gain, bias=bias)
+    denominator = denominator * texture.shape[1]
     if reduction == "none":
         seen = denominator > 0
         return torch.where(seen, numerator / torch.where(seen, denominator, 1.0), 0.0)

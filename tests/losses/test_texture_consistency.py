@@ -252,3 +252,14 @@ def test_zero_texel_weight_removes_exactly_that_region(fn):
     assert abs(float(unweighted) - _loop_l1(texture, visibility * ones, group)) < 1e-12
     # and the weights matter: without them the value differs
     assert abs(float(fn(texture, visibility, group)) - float(got)) > 1e-3
+
+
+def test_a_bad_penalty_or_width_is_refused_by_name():
+    texture, visibility, group = torch.rand(2, 3, 4, 4), torch.ones(2, 1, 4, 4), torch.zeros(2)
+    group = group.long()
+    with pytest.raises(ValueError, match="penalty"):
+        texture_consistency_loss(texture, visibility, group, penalty="l3")
+    with pytest.raises(ValueError, match="eps"):
+        texture_consistency_loss(texture, visibility, group, penalty="charbonnier", eps=0.0)
+    assert torch.isfinite(texture_consistency_loss(texture, visibility, group, penalty="l1",
+                                                   eps=0.0))  # l1 has no width

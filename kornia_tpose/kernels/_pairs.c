@@ -1,0 +1,232 @@
+/*
+ * kornia_tpose.kernels._pairs: the sums of the texture-consistency loss over pairs of
+ * frames, forward and backward, for the CPU (kornia_tpose.kernels.pairs is the wrapper).
+ *
+ * For pair p = (i, j) of frames with texture A (B, C, T) and texel weights w (B, T):
+ *
+ *   m_t      = w[i][t] w[j][t]                       (only texels with m_t > 0 count)
+ *   x_ct     = g[p][c] A[i][c][t] + h[p][c] - A[j][c][t]   (g = 1, h = 0 without a gain)
+ *   num[p]   = sum_{c, t : m_t > 0} m_t rho(x_ct)
+ *   den[p]   = sum_{t : m_t > 0} m_t
+ *
+ * rho is |x| (penalty 0), x^2 (1) or sqrt(x^2 + eps^2) - eps (2); the backward adds
+ * G[p] m_t rho'(x_ct) g[p][c] to grad[i][c][t] and subtracts G[p] m_t rho'(x_ct) from
+ * grad[j][c][t] (rho' = sign(x), 2 x, x / sqrt(x^2 + eps^2)). Computed in double; the
+ * work is cut into slabs of texels, shared out over the caller's OpenMP team (_team.h),
+ * each slab over every pair in order: the sums are reduced slab by slab in order and the
+ * gradient of a texel is written by one slab only, so the results do not depend on the
+ * team.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+#include "_team.h"
+
+/* Texels per slab. */
+#define SLAB 2048
+
+typedef struct {
+    Py_ssize_t B, C, T, P;
+    int is_double, penalty;
+    double eps;
+    const char *tex, *w, *gain, *bias; /* gain and bias (P, C) or NULL */
+    const int64_t *i, *j;
+    double *partial;    /* forward: (slabs, 2, P) sums of each slab */
+    const double *grad; /* backward: (P,) upstream gradient of num */
+    char *out;          /* backward: (B, C, T) gradient, zeroed */
+} PairJob;
+
+static inline double
+at(const char *data, Py_ssize_t k, int is_double)
+{
+    return is_double ? ((const double *)data)[k] : (double)((const float *)data)[k];
+}
+
+static inline double
+rho(double x, int penalty, double eps)
+{
+    if (penalty == 0)
+        return fabs(x);
+    if (penalty == 1)
+        return x * x;
+    return sqrt(x * x + eps * eps) - eps;
+}
+
+static inline double
+rho_prime(double x, int penalty, double eps)
+{
+    if (penalty == 0)
+        return (double)(x > 0.0) - (double)(x < 0.0);
+    if (penalty == 1)
+        return 2.0 * x;
+    return x / sqrt(x * x + eps * eps);
+}
+
+static void
+forward_slab(void *data, Py_ssize_t s)
+{
+    const PairJob *job = (const PairJob *)data;
+    const Py_ssize_t T = job->T, C = job->C, P = job->P;
+    const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;
+    const int dbl = job->is_double;
+    double *num = job->partial + s * 2 * P, *den = num + P;
+    for (Py_ssize_t p = 0; p < P; ++p) {
+        const Py_ssize_t i = job->i[p], j = job->j[p];
+        double n = 0.0, d = 0.0;
+        for (Py_ssize_t t = t0; t < t1; ++t) {
+            const double m = at(job->w, i * T + t, dbl) * at(job->w, j * T + t, dbl);
+            if (!(m > 0.0))
+                continue;
+            d += m;
+            double r = 0.0;
+            for (Py_ssize_t c = 0; c < C; ++c) {
+                const double g = job->gain ? at(job->gain, p * C + c, dbl) : 1.0;
+                const double h = job->bias ? at(job->bias, p * C + c, dbl) : 0.0;
+                const double x = g * at(job->tex, (i * C + c) * T + t, dbl) + h -
+                                 at(job->tex, (j * C + c) * T + t, dbl);
+                r += rho(x, job->penalty, job->eps);
+            }
+            n += m * r;
+        }
+        num[p] = n;
+        den[p] = d;
+    }
+}
+
+static void
+backward_slab(void *data, Py_ssize_t s)
+{
+    const PairJob *job = (const PairJob *)data;
+    const Py_ssize_t T = job->T, C = job->C, P = job->P;
+    const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;
+    const int dbl = job->is_double;
+    for (Py_ssize_t p = 0; p < P; ++p) {
+        const Py_ssize_t i = job->i[p], j = job->j[p];
+        const double G = job->grad[p];
+        if (G == 0.0)
+            continue;
+        for (Py_ssize_t c = 0; c < C; ++c) {
+            const double g = job->gain ? at(job->gain, p * C + c, dbl) : 1.0;
+            const double h = job->bias ? at(job->bias, p * C + c, dbl) : 0.0;
+            const Py_ssize_t ai = (i * C + c) * T, aj = (j * C + c) * T;
+            for (Py_ssize_t t = t0; t < t1; ++t) {
+                const double m = at(job->w, i * T + t, dbl) * at(job->w, j * T + t, dbl);
+                if (!(m > 0.0))
+                    continue;
+                const double x = g * at(job->tex, ai + t, dbl) + h - at(job->tex, aj + t, dbl);
+                const double v = G * m * rho_prime(x, job->penalty, job->eps);
+                if (dbl) {
+                    ((double *)job->out)[ai + t] += v * g;
+                    ((double *)job->out)[aj + t] -= v;
+                } else {
+                    ((float *)job->out)[ai + t] += (float)(v * g);
+                    ((float *)job->out)[aj + t] -= (float)v;
+                }
+            }
+        }
+    }
+}
+
+/* The arguments both calls share; the caller checked them (kornia_tpose/kernels/pairs.py). */
+static int
+fill(PairJob *job, unsigned long long tex, unsigned long long w, unsigned long long gain,
+     unsigned long long bias, unsigned long long i, unsigned long long j)
+{
+    if (job->B < 0 || job->C < 0 || job->T < 0 || job->P < 0 || job->penalty < 0 ||
+        job->penalty > 2) {
+        PyErr_Format(PyExc_ValueError,
+                     "pairs: expected B, C, T, P >= 0 and a penalty 0-2, got %zd, %zd, %zd, %zd, %d",
+                     job->B, job->C, job->T, job->P, job->penalty);
+        return 0;
+    }
+    job->tex = (const char *)(uintptr_t)tex;
+    job->w = (const char *)(uintptr_t)w;
+    job->gain = (const char *)(uintptr_t)gain;
+    job->bias = (const char *)(uintptr_t)bias;
+    job->i = (const int64_t *)(uintptr_t)i;
+    job->j = (const int64_t *)(uintptr_t)j;
+    return 1;
+}
+
+#define COMMON_FORMAT "nnnnKKKKKKiid"
+
+static PyObject *
+py_forward(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PairJob job = {0};
+    unsigned long long tex, w, gain, bias, i, j, out, team = 0;
+    int threads = 1;
+    if (!PyArg_ParseTuple(args, COMMON_FORMAT "K|Ki", &job.B, &job.C, &job.T, &job.P, &tex, &w,
+                          &gain, &bias, &i, &j, &job.is_double, &job.penalty, &job.eps, &out,
+                          &team, &threads) ||
+        !fill(&job, tex, w, gain, bias, i, j))
+        return NULL;
+    const Py_ssize_t slabs = (job.T + SLAB - 1) / SLAB;
+    job.partial = (double *)calloc((size_t)(slabs > 0 ? slabs : 1) * 2 * (size_t)(job.P + 1),
+                                   sizeof(double));
+    if (!job.partial)
+        return PyErr_NoMemory();
+    double *sums = (double *)(uintptr_t)out; /* (P, 2): numerators, denominators */
+    Py_BEGIN_ALLOW_THREADS
+    run_on_team(forward_slab, &job, slabs, team, threads);
+    for (Py_ssize_t p = 0; p < job.P; ++p) {
+        double n = 0.0, d = 0.0;
+        for (Py_ssize_t k = 0; k < slabs; ++k) {
+            n += job.partial[k * 2 * job.P + p];
+            d += job.partial[k * 2 * job.P + job.P + p];
+        }
+        sums[2 * p] = n;
+        sums[2 * p + 1] = d;
+    }
+    Py_END_ALLOW_THREADS
+    free(job.partial);
+    Py_RETURN_NONE;
+}
+
+static PyObject *
+py_backward(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PairJob job = {0};
+    unsigned long long tex, w, gain, bias, i, j, grad, out, team = 0;
+    int threads = 1;
+    if (!PyArg_ParseTuple(args, COMMON_FORMAT "KK|Ki", &job.B, &job.C, &job.T, &job.P, &tex, &w,
+                          &gain, &bias, &i, &j, &job.is_double, &job.penalty, &job.eps, &grad,
+                          &out, &team, &threads) ||
+        !fill(&job, tex, w, gain, bias, i, j))
+        return NULL;
+    job.grad = (const double *)(uintptr_t)grad;
+    job.out = (char *)(uintptr_t)out;
+    Py_BEGIN_ALLOW_THREADS
+    run_on_team(backward_slab, &job, (job.T + SLAB - 1) / SLAB, team, threads);
+    Py_END_ALLOW_THREADS
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"forward", py_forward, METH_VARARGS,
+     "forward(B, C, T, P, tex, w, gain, bias, i, j, is_double, penalty, eps, out[, team, "
+     "threads]): raw pointers: tex (B, C, T) and w (B, T) of one dtype (float64 when "
+     "is_double, else float32), gain and bias (P, C) of that dtype or 0, i and j (P,) int64; "
+     "writes out (P, 2) float64, each pair's numerator and denominator."},
+    {"backward", py_backward, METH_VARARGS,
+     "backward(B, C, T, P, tex, w, gain, bias, i, j, is_double, penalty, eps, grad, out[, "
+     "team, threads]): adds the gradient of sum_p grad[p] num[p] (grad (P,) float64) to "
+     "out (B, C, T), of the texture's dtype."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_pairs", "Sums of the texture-consistency loss over pairs of frames.",
+    -1, methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC
+PyInit__pairs(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,124 @@
+"""The texture-consistency pair sums: the native kernel against the PyTorch expression."""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import pytest
+import torch
+
+import kornia_tpose.kernels.pairs as pairs
+from kornia_tpose.kernels import parallel
+from kornia_tpose.kernels.pairs import pair_residual_sums, pair_residual_sums_reference
+
+needs_kernel = pytest.mark.skipif(not pairs.native_pairs_available(),
+                                  reason="the native pair kernel is not built")
+
+
+def problem(seed, dtype, photometric, size=(9, 70)):
+    """Frames with zero, fractional and full texel weights, pairs sharing frames."""
+    gen = torch.Generator().manual_seed(seed)
+    texture = torch.rand(6, 3, *size, generator=gen, dtype=torch.float64)
+    weight = torch.rand(6, 1, *size, generator=gen, dtype=torch.float64)
+    weight = torch.where(weight < 0.3, 0.0, torch.where(weight > 0.7, 1.0, weight))
+    texture = torch.where(weight > 0, texture, torch.nan)  # unseen texels hold anything
+    i = torch.tensor([0, 0, 1, 2, 3, 4, 5, 1])
+    j = torch.tensor([1, 2, 2, 3, 5, 5, 0, 4])
+    gain = bias = None
+    if photometric:
+        gain = 0.5 + torch.rand(8, 3, generator=gen, dtype=torch.float64)
+        bias = 0.1 * torch.randn(8, 3, generator=gen, dtype=torch.float64)
+        gain, bias = gain.to(dtype), bias.to(dtype)
+    return texture.to(dtype), weight.to(dtype), i, j, gain, bias
+
+
+def value_and_grad(function, texture, weight, i, j, gain, bias, penalty, upstream):
+    leaf = texture.clone().requires_grad_()
+    numerator, denominator = function(leaf, weight, i, j, penalty=penalty, eps=0.05,
+                                      gain=gain, bias=bias)
+    (grad,) = torch.autograd.grad((numerator * upstream).sum(), leaf)
+    return numerator.detach(), denominator, grad
+
+
+@needs_kernel
+@pytest.mark.parametrize("penalty", ["l1", "l2", "charbonnier"])
+@pytest.mark.parametrize("photometric", [False, True], ids=["plain", "gain and bias"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_kernel_equals_the_pytorch_expression_and_its_gradient(penalty, photometric, dtype,
+                                                                monkeypatch):
+    texture, weight, i, j, gain, bias = problem(1, dtype, photometric)
+    upstream = torch.linspace(-1.0, 2.0, 8, dtype=dtype)
+    ran = []
+    monkeypatch.setattr(pairs._PairSums, "apply",
+                        lambda *a, _apply=pairs._PairSums.apply: ran.append(1) or _apply(*a))
+    fast = value_and_grad(pair_residual_sums, texture, weight, i, j, gain, bias, penalty,
+                          upstream)
+    assert ran  # the kernel ran
+    slow = value_and_grad(pair_residual_sums_reference, texture, weight, i, j, gain, bias,
+                          penalty, upstream)
+    tol = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12,
+                                                                        "atol": 1e-12}
+    for got, expected in zip(fast, slow, strict=True):
+        assert got.dtype == dtype and torch.isfinite(got).all()
+        torch.testing.assert_close(got, expected, **tol)
+    assert (fast[2] != 0).any()
+
+
+@needs_kernel
+@pytest.mark.parametrize("penalty", ["l2", "charbonnier"])
+def test_double_backward_goes_through_the_gradients_expression(penalty):
+    texture, weight, i, j, gain, bias = problem(2, torch.float64, True, size=(2, 3))
+    texture = torch.nan_to_num(texture, nan=0.5).requires_grad_()
+
+    def numerator(t):
+        return pair_residual_sums(t, weight, i, j, penalty=penalty, eps=0.05, gain=gain,
+                                  bias=bias)[0]
+
+    assert torch.autograd.gradcheck(numerator, (texture,))
+    assert torch.autograd.gradgradcheck(numerator, (texture,))
+
+
+@needs_kernel
+def test_the_team_gives_the_same_sums_and_gradient_bit_for_bit(monkeypatch):
+    texture, weight, i, j, gain, bias = problem(3, torch.float32, False)
+    texture = torch.rand(6, 3, 64, 80, generator=torch.Generator().manual_seed(0))
+    weight = (torch.rand(6, 1, 64, 80, generator=torch.Generator().manual_seed(1)) > 0.4)
+    weight = weight.float()  # 5120 texels: three slabs of the kernel
+    upstream = torch.linspace(-1.0, 2.0, 8)
+    member_type = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
+    requested = []
+
+    @ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint)
+    def team(member, data, size, flags):
+        requested.append(size)
+        run = member_type(member)
+        others = [threading.Thread(target=run, args=(data,)) for _ in range(size - 1)]
+        for thread in others:
+            thread.start()
+        run(data)
+        for thread in others:
+            thread.join()
+
+    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
+    alone = value_and_grad(pair_residual_sums, texture, weight, i, j, None, None, "l1",
+                           upstream)
+    monkeypatch.setattr(parallel, "openmp_team",
+                        lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    shared = value_and_grad(pair_residual_sums, texture, weight, i, j, None, None, "l1",
+                            upstream)
+    assert requested == [3, 3]  # the forward and the backward
+    for got, expected in zip(shared, alone, strict=True):
+        assert torch.equal(got, expected)
+
+
+def test_the_pytorch_expression_runs_where_the_kernel_does_not(monkeypatch):
+    texture, weight, i, j, gain, bias = problem(4, torch.float64, False)
+    monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
+    monkeypatch.setattr(pairs._PairSums, "apply", None)  # would fail if called
+    numerator, denominator = pair_residual_sums(texture, weight, i, j)
+    expected = pair_residual_sums_reference(texture, weight, i, j)
+    assert torch.equal(numerator, expected[0]) and torch.equal(denominator, expected[1])
+    monkeypatch.delenv("KORNIA_TPOSE_NATIVE")
+    half = pair_residual_sums(texture.half(), weight.half(), i, j)  # other dtypes
+    assert half[0].dtype == torch.float16
