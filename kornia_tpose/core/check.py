@@ -163,6 +163,10 @@ def check_finite(
     check_tensor(x, name)
     if not (x.is_floating_point() or x.is_complex()):
         return
+    # One pass where all is well: a sum of finite values is finite unless it overflows
+    # (then the full check below decides).
+    if x.numel() and bool(torch.isfinite(x.detach().sum())):
+        return
     bad = ~torch.isfinite(x)
     if where is not None:
         bad = bad & where
@@ -198,9 +202,17 @@ def check_range(
     """
     if not value_checks_enabled():
         return
-    check_finite(x, name)
+    check_tensor(x, name)
     if x.numel() == 0 or x.dtype == torch.bool:
         return
+    # One pass where all is well: extremes that are finite and within the bounds (NaN
+    # propagates into both; otherwise the full checks below report what is wrong).
+    low_value, high_value = torch.aminmax(x.detach())
+    low_value, high_value = float(low_value), float(high_value)
+    if (math.isfinite(low_value) and math.isfinite(high_value)
+            and (low is None or low_value >= low) and (high is None or high_value <= high)):
+        return
+    check_finite(x, name)
     bad = torch.zeros_like(x, dtype=torch.bool)
     if low is not None:
         bad |= x < low

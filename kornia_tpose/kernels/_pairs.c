@@ -9,13 +9,15 @@
  *   num[p]   = sum_{c, t : m_t > 0} m_t rho(x_ct)
  *   den[p]   = sum_{t : m_t > 0} m_t
  *
- * rho is |x| (penalty 0), x^2 (1) or sqrt(x^2 + eps^2) - eps (2); the backward adds
+ * (i != j in every pair: the wrapper checks). rho is |x| (penalty 0), x^2 (1) or
+ * sqrt(x^2 + eps^2) - eps (2); the backward adds
  * G[p] m_t rho'(x_ct) g[p][c] to grad[i][c][t] and subtracts G[p] m_t rho'(x_ct) from
  * grad[j][c][t] (rho' = sign(x), 2 x, x / sqrt(x^2 + eps^2)). Computed in double; the
  * work is cut into slabs of texels, shared out over the caller's OpenMP team (_team.h),
  * each slab over every pair in order: the sums are reduced slab by slab in order and the
  * gradient of a texel is written by one slab only, so the results do not depend on the
- * team.
+ * team. (Out of the co-visibility a texel's value is selected away: a NaN there reaches
+ * neither the sums nor the gradient.)
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -40,12 +42,6 @@ typedef struct {
 } PairJob;
 
 static inline double
-at(const char *data, Py_ssize_t k, int is_double)
-{
-    return is_double ? ((const double *)data)[k] : (double)((const float *)data)[k];
-}
-
-static inline double
 rho(double x, int penalty, double eps)
 {
     if (penalty == 0)
@@ -65,69 +61,103 @@ rho_prime(double x, int penalty, double eps)
     return x / sqrt(x * x + eps * eps);
 }
 
+/* The slab loops for one element type (float or double). The texels outside the
+ * co-visibility (m <= 0, whatever they hold) are skipped: visibility comes in large
+ * connected regions, so the branch is well predicted. */
+#define PAIR_LOOPS(TYPE, NAME)                                                                 \
+    static void forward_##NAME(const PairJob *job, Py_ssize_t s)                               \
+    {                                                                                          \
+        const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
+        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
+        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
+        const TYPE *gains = (const TYPE *)job->gain, *biases = (const TYPE *)job->bias;        \
+        const int penalty = job->penalty;                                                      \
+        const double eps = job->eps;                                                           \
+        double *num = job->partial + s * 2 * P, *den = num + P;                                \
+        for (Py_ssize_t p = 0; p < P; ++p) {                                                   \
+            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                       \
+            const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;           \
+            double g[C], h[C];                                                                 \
+            for (Py_ssize_t c = 0; c < C; ++c) {                                               \
+                g[c] = gains ? (double)gains[p * C + c] : 1.0;                                 \
+                h[c] = biases ? (double)biases[p * C + c] : 0.0;                               \
+            }                                                                                  \
+            double n = 0.0, d = 0.0;                                                           \
+            for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
+                const double m = (double)wi[t] * (double)wj[t];                                \
+                if (!(m > 0.0))                                                                \
+                    continue;                                                                  \
+                double r = 0.0;                                                                \
+                for (Py_ssize_t c = 0; c < C; ++c)                                             \
+                    r += rho(g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t],      \
+                             penalty, eps);                                                    \
+                d += m;                                                                        \
+                n += m * r;                                                                    \
+            }                                                                                  \
+            num[p] = n;                                                                        \
+            den[p] = d;                                                                        \
+        }                                                                                      \
+    }                                                                                          \
+                                                                                               \
+    static void backward_##NAME(const PairJob *job, Py_ssize_t s)                              \
+    {                                                                                          \
+        const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
+        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
+        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
+        const TYPE *gains = (const TYPE *)job->gain, *biases = (const TYPE *)job->bias;        \
+        const int penalty = job->penalty;                                                      \
+        const double eps = job->eps;                                                           \
+        TYPE *out = (TYPE *)job->out;                                                          \
+        for (Py_ssize_t p = 0; p < P; ++p) {                                                   \
+            const double G = job->grad[p];                                                     \
+            if (G == 0.0)                                                                      \
+                continue;                                                                      \
+            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                       \
+            const TYPE *restrict ai = tex + job->i[p] * C * T;                                 \
+            const TYPE *restrict aj = tex + job->j[p] * C * T;                                 \
+            TYPE *restrict oi = out + job->i[p] * C * T; /* i != j: the caller checked */      \
+            TYPE *restrict oj = out + job->j[p] * C * T;                                       \
+            double g[C], h[C];                                                                 \
+            for (Py_ssize_t c = 0; c < C; ++c) {                                               \
+                g[c] = gains ? (double)gains[p * C + c] : 1.0;                                 \
+                h[c] = biases ? (double)biases[p * C + c] : 0.0;                               \
+            }                                                                                  \
+            for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
+                const double m = (double)wi[t] * (double)wj[t];                                \
+                if (!(m > 0.0))                                                                \
+                    continue;                                                                  \
+                const double gm = G * m;                                                       \
+                for (Py_ssize_t c = 0; c < C; ++c) {                                           \
+                    const double x = g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t]; \
+                    const double v = gm * rho_prime(x, penalty, eps);                          \
+                    oi[c * T + t] += (TYPE)(v * g[c]);                                         \
+                    oj[c * T + t] -= (TYPE)v;                                                  \
+                }                                                                              \
+            }                                                                                  \
+        }                                                                                      \
+    }
+
+PAIR_LOOPS(float, f32)
+PAIR_LOOPS(double, f64)
+
 static void
 forward_slab(void *data, Py_ssize_t s)
 {
     const PairJob *job = (const PairJob *)data;
-    const Py_ssize_t T = job->T, C = job->C, P = job->P;
-    const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;
-    const int dbl = job->is_double;
-    double *num = job->partial + s * 2 * P, *den = num + P;
-    for (Py_ssize_t p = 0; p < P; ++p) {
-        const Py_ssize_t i = job->i[p], j = job->j[p];
-        double n = 0.0, d = 0.0;
-        for (Py_ssize_t t = t0; t < t1; ++t) {
-            const double m = at(job->w, i * T + t, dbl) * at(job->w, j * T + t, dbl);
-            if (!(m > 0.0))
-                continue;
-            d += m;
-            double r = 0.0;
-            for (Py_ssize_t c = 0; c < C; ++c) {
-                const double g = job->gain ? at(job->gain, p * C + c, dbl) : 1.0;
-                const double h = job->bias ? at(job->bias, p * C + c, dbl) : 0.0;
-                const double x = g * at(job->tex, (i * C + c) * T + t, dbl) + h -
-                                 at(job->tex, (j * C + c) * T + t, dbl);
-                r += rho(x, job->penalty, job->eps);
-            }
-            n += m * r;
-        }
-        num[p] = n;
-        den[p] = d;
-    }
+    if (job->is_double)
+        forward_f64(job, s);
+    else
+        forward_f32(job, s);
 }
 
 static void
 backward_slab(void *data, Py_ssize_t s)
 {
     const PairJob *job = (const PairJob *)data;
-    const Py_ssize_t T = job->T, C = job->C, P = job->P;
-    const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;
-    const int dbl = job->is_double;
-    for (Py_ssize_t p = 0; p < P; ++p) {
-        const Py_ssize_t i = job->i[p], j = job->j[p];
-        const double G = job->grad[p];
-        if (G == 0.0)
-            continue;
-        for (Py_ssize_t c = 0; c < C; ++c) {
-            const double g = job->gain ? at(job->gain, p * C + c, dbl) : 1.0;
-            const double h = job->bias ? at(job->bias, p * C + c, dbl) : 0.0;
-            const Py_ssize_t ai = (i * C + c) * T, aj = (j * C + c) * T;
-            for (Py_ssize_t t = t0; t < t1; ++t) {
-                const double m = at(job->w, i * T + t, dbl) * at(job->w, j * T + t, dbl);
-                if (!(m > 0.0))
-                    continue;
-                const double x = g * at(job->tex, ai + t, dbl) + h - at(job->tex, aj + t, dbl);
-                const double v = G * m * rho_prime(x, job->penalty, job->eps);
-                if (dbl) {
-                    ((double *)job->out)[ai + t] += v * g;
-                    ((double *)job->out)[aj + t] -= v;
-                } else {
-                    ((float *)job->out)[ai + t] += (float)(v * g);
-                    ((float *)job->out)[aj + t] -= (float)v;
-                }
-            }
-        }
-    }
+    if (job->is_double)
+        backward_f64(job, s);
+    else
+        backward_f32(job, s);
 }
 
 /* The arguments both calls share; the caller checked them (kornia_tpose/kernels/pairs.py). */

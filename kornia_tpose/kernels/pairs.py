@@ -132,7 +132,9 @@ def _kernel_applies(texture, weight, i, j, gain, bias) -> bool:
     floats = [t for t in (texture, weight, gain, bias) if t is not None]
     if any(t.dtype != texture.dtype or t.device.type != "cpu" for t in floats):
         return False
-    return i.device.type == "cpu" and j.device.type == "cpu" and (gain is None) == (bias is None)
+    if i.device.type != "cpu" or j.device.type != "cpu" or (gain is None) != (bias is None):
+        return False
+    return not bool((i == j).any())  # a frame paired with itself: the kernel's outputs alias
 
 
 def _pointers(texture, weight, i, j, gain, bias):

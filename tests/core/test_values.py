@@ -141,3 +141,26 @@ def test_already_checked_skips_the_checks_in_its_thread_only():
         with check.already_checked():
             pass
         assert not value_checks_enabled()  # the switch is not touched
+
+
+def test_the_one_pass_checks_decide_as_the_full_ones():
+    """Finite values whose sum overflows pass; NaN and inf anywhere, or a bound crossed
+    by one value, fail; values on the bounds pass."""
+    big = torch.full((4,), 3e38)  # finite, but their float32 sum is inf
+    check_finite(big, "x")
+    check_range(big, "x", 0.0, None)
+    for bad in (float("nan"), float("inf"), -float("inf")):
+        x = torch.zeros(1000)
+        x[617] = bad
+        with pytest.raises(ValueCheckError, match=r"index \(617,\)"):
+            check_finite(x, "x")
+        with pytest.raises(ValueCheckError, match="x:"):
+            check_range(x, "x", -1.0, 1.0)
+    x = torch.linspace(0.0, 1.0, 11)
+    check_range(x, "x", 0.0, 1.0)
+    x[3] = 1.0 + 1e-6
+    with pytest.raises(ValueCheckError, match=r"\[0.0, 1.0\].*index \(3,\)"):
+        check_range(x, "x", 0.0, 1.0)
+    check_range(torch.arange(5), "n", 0, 4)  # integers against the bounds only
+    with pytest.raises(ValueCheckError, match="n:"):
+        check_range(torch.arange(5), "n", 0, 3)
