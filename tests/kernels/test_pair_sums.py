@@ -122,3 +122,16 @@ def test_the_pytorch_expression_runs_where_the_kernel_does_not(monkeypatch):
     monkeypatch.delenv("KORNIA_TPOSE_NATIVE")
     half = pair_residual_sums(texture.half(), weight.half(), i, j)  # other dtypes
     assert half[0].dtype == torch.float16
+
+
+def test_a_frame_paired_with_itself_takes_the_pytorch_expression(monkeypatch):
+    texture, weight, _, _, gain, bias = problem(5, torch.float32, True)
+    i, j = torch.tensor([0, 2, 3]), torch.tensor([1, 2, 4])  # (2, 2): outputs would alias
+    gain, bias = gain[:3], bias[:3]
+    monkeypatch.setattr(pairs._PairSums, "apply", None)  # would fail if called
+    got = value_and_grad(pair_residual_sums, texture, weight, i, j, gain, bias, "l1",
+                         torch.ones(3))
+    expected = value_and_grad(pair_residual_sums_reference, texture, weight, i, j, gain,
+                              bias, "l1", torch.ones(3))
+    for a, b in zip(got, expected, strict=True):
+        assert torch.equal(a, b)
