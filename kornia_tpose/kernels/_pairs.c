@@ -61,6 +61,21 @@ rho_prime(double x, int penalty, double eps)
     return x / sqrt(x * x + eps * eps);
 }
 
+/* Pair p's gain and bias per channel (1 and 0 without them), from (P, C) arrays of
+ * floats or doubles (size: the element size). */
+static inline void
+pair_gains(const char *gains, const char *biases, size_t size, Py_ssize_t p, Py_ssize_t C,
+           double *g, double *h)
+{
+    for (Py_ssize_t c = 0; c < C; ++c) {
+        const Py_ssize_t k = p * C + c;
+        g[c] = !gains ? 1.0 : size == sizeof(double) ? ((const double *)gains)[k]
+                                                      : (double)((const float *)gains)[k];
+        h[c] = !biases ? 0.0 : size == sizeof(double) ? ((const double *)biases)[k]
+                                                       : (double)((const float *)biases)[k];
+    }
+}
+
 /* The slab loops for one element type (float or double). The texels outside the
  * co-visibility (m <= 0, whatever they hold) are skipped: visibility comes in large
  * connected regions, so the branch is well predicted. */
@@ -70,7 +85,6 @@ rho_prime(double x, int penalty, double eps)
         const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
         const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
         const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
-        const TYPE *gains = (const TYPE *)job->gain, *biases = (const TYPE *)job->bias;        \
         const int penalty = job->penalty;                                                      \
         const double eps = job->eps;                                                           \
         double *num = job->partial + s * 2 * P, *den = num + P;                                \
@@ -78,10 +92,7 @@ rho_prime(double x, int penalty, double eps)
             const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                       \
             const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;           \
             double g[C], h[C];                                                                 \
-            for (Py_ssize_t c = 0; c < C; ++c) {                                               \
-                g[c] = gains ? (double)gains[p * C + c] : 1.0;                                 \
-                h[c] = biases ? (double)biases[p * C + c] : 0.0;                               \
-            }                                                                                  \
+            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                        \
             double n = 0.0, d = 0.0;                                                           \
             for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
                 const double m = (double)wi[t] * (double)wj[t];                                \
@@ -104,7 +115,6 @@ rho_prime(double x, int penalty, double eps)
         const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
         const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
         const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
-        const TYPE *gains = (const TYPE *)job->gain, *biases = (const TYPE *)job->bias;        \
         const int penalty = job->penalty;                                                      \
         const double eps = job->eps;                                                           \
         TYPE *out = (TYPE *)job->out;                                                          \
@@ -118,10 +128,7 @@ rho_prime(double x, int penalty, double eps)
             TYPE *restrict oi = out + job->i[p] * C * T; /* i != j: the caller checked */      \
             TYPE *restrict oj = out + job->j[p] * C * T;                                       \
             double g[C], h[C];                                                                 \
-            for (Py_ssize_t c = 0; c < C; ++c) {                                               \
-                g[c] = gains ? (double)gains[p * C + c] : 1.0;                                 \
-                h[c] = biases ? (double)biases[p * C + c] : 0.0;                               \
-            }                                                                                  \
+            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                        \
             for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
                 const double m = (double)wi[t] * (double)wj[t];                                \
                 if (!(m > 0.0))                                                                \

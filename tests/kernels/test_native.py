@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import copy
-import ctypes
 import pickle
-import threading
 
 import numpy as np
 import pytest
@@ -386,7 +384,7 @@ def _kernel_outputs(b, dtype, seed=11):
 @pytest.mark.parametrize("b", [1, 2, 5])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
 def test_a_team_of_threads_gives_the_calling_threads_values_bit_for_bit(b, dtype, variant,
-                                                                         monkeypatch):
+                                                                         stand_in_team):
     """The kernel shares the batch out through the team entry it is handed.
 
     A stand-in for ``GOMP_parallel`` runs the kernel's team member on the threads asked
@@ -395,38 +393,24 @@ def test_a_team_of_threads_gives_the_calling_threads_values_bit_for_bit(b, dtype
     """
     if dtype == torch.float64 and not fs._AVAILABLE_F64:
         pytest.skip("the float64 variant needs AVX2 + FMA")
-    member_type = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
-    requested = []
 
-    @ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint)
-    def team(member, data, size, flags):
-        requested.append((size, flags))
-        run = member_type(member)
-        others = [threading.Thread(target=run, args=(data,)) for _ in range(size - 1)]
-        for thread in others:
-            thread.start()
-        run(data)
-        for thread in others:
-            thread.join()
-
-    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
+    stand_in_team.alone()
     alone = _kernel_outputs(b, dtype)
-    monkeypatch.setattr(parallel, "openmp_team",
-                        lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    stand_in_team.use(3)
     shared = _kernel_outputs(b, dtype)
-    assert requested == ([] if b == 1 else [(min(3, b), 0)])
+    assert stand_in_team.requested == ([] if b == 1 else [(min(3, b), 0)])
     for got, expected in zip(shared, alone, strict=True):
         assert torch.equal(got, expected)
 
 
 @needs_native
-def test_the_kernel_runs_on_torchs_openmp_team_where_torch_has_one(monkeypatch):
+def test_the_kernel_runs_on_torchs_openmp_team_where_torch_has_one(stand_in_team):
     if not torch.backends.openmp.is_available():
         pytest.skip("torch built without OpenMP: the kernel runs on the calling thread")
     assert parallel.openmp_team() == (openmp_team_entry(), torch.get_num_threads())
     assert openmp_team_entry() != 0  # GOMP_parallel of the runtime torch loaded
     on_team = _kernel_outputs(6, torch.float32)
-    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
+    stand_in_team.alone()
     alone = _kernel_outputs(6, torch.float32)
     for got, expected in zip(on_team, alone, strict=True):
         assert torch.equal(got, expected)

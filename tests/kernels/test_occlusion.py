@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import ctypes
-import threading
-
 import pytest
 import torch
 
 import kornia_tpose.kernels.occlusion as occlusion
-from kornia_tpose.kernels import parallel
 from kornia_tpose.texture import texel_occlusion, texel_occlusion_naive
 
 needs_kernel = pytest.mark.skipif(not occlusion.native_occlusion_available(),
@@ -80,30 +76,16 @@ def test_kernel_is_the_loop_reference_bit_for_bit(seed, dtype, perspective, monk
 
 
 @needs_kernel
-def test_views_shared_out_over_a_team_give_the_same_result(monkeypatch):
+def test_views_shared_out_over_a_team_give_the_same_result(stand_in_team):
     """A stand-in for ``GOMP_parallel`` runs the views on three threads at once."""
     points, verts, tris, tolerance, active = triangle_soup(5, 5, 60, 300, torch.float32, False)
-    member_type = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
-    requested = []
-
-    @ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint)
-    def team(member, data, size, flags):
-        requested.append((size, flags))
-        run = member_type(member)
-        others = [threading.Thread(target=run, args=(data,)) for _ in range(size - 1)]
-        for thread in others:
-            thread.start()
-        run(data)
-        for thread in others:
-            thread.join()
 
     args = (points, verts, tris, tolerance, SIZE)
-    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
+    stand_in_team.alone()
     alone = texel_occlusion(*args, active=active)
-    monkeypatch.setattr(parallel, "openmp_team",
-                        lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    stand_in_team.use(3)
     shared = texel_occlusion(*args, active=active)
-    assert requested == [(3, 0)]
+    assert stand_in_team.requested == [(3, 0)]
     assert torch.equal(shared, alone)
     assert torch.equal(alone, texel_occlusion_naive(*args, active=active))
 

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import ctypes
-import threading
-
 import pytest
 import torch
 
 import kornia_tpose.kernels.pairs as pairs
-from kornia_tpose.kernels import parallel
 from kornia_tpose.kernels.pairs import pair_residual_sums, pair_residual_sums_reference
 
 needs_kernel = pytest.mark.skipif(not pairs.native_pairs_available(),
@@ -80,34 +76,20 @@ def test_double_backward_goes_through_the_gradients_expression(penalty):
 
 
 @needs_kernel
-def test_the_team_gives_the_same_sums_and_gradient_bit_for_bit(monkeypatch):
+def test_the_team_gives_the_same_sums_and_gradient_bit_for_bit(stand_in_team):
     texture, weight, i, j, gain, bias = problem(3, torch.float32, False)
     texture = torch.rand(6, 3, 64, 80, generator=torch.Generator().manual_seed(0))
     weight = (torch.rand(6, 1, 64, 80, generator=torch.Generator().manual_seed(1)) > 0.4)
     weight = weight.float()  # 5120 texels: three slabs of the kernel
     upstream = torch.linspace(-1.0, 2.0, 8)
-    member_type = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
-    requested = []
 
-    @ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint)
-    def team(member, data, size, flags):
-        requested.append(size)
-        run = member_type(member)
-        others = [threading.Thread(target=run, args=(data,)) for _ in range(size - 1)]
-        for thread in others:
-            thread.start()
-        run(data)
-        for thread in others:
-            thread.join()
-
-    monkeypatch.setattr(parallel, "openmp_team", lambda: (0, 1))
+    stand_in_team.alone()
     alone = value_and_grad(pair_residual_sums, texture, weight, i, j, None, None, "l1",
                            upstream)
-    monkeypatch.setattr(parallel, "openmp_team",
-                        lambda: (ctypes.cast(team, ctypes.c_void_p).value, 3))
+    stand_in_team.use(3)
     shared = value_and_grad(pair_residual_sums, texture, weight, i, j, None, None, "l1",
                             upstream)
-    assert requested == [3, 3]  # the forward and the backward
+    assert stand_in_team.requested == [(3, 0), (3, 0)]  # the forward and the backward
     for got, expected in zip(shared, alone, strict=True):
         assert torch.equal(got, expected)
 
