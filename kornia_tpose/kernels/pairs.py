@@ -34,6 +34,8 @@ _PENALTIES = {"l1": 0, "l2": 1, "charbonnier": 2}
 
 
 def _penalty(x: torch.Tensor, penalty: str, eps: float) -> torch.Tensor:
+    """The penalties of :func:`kornia_tpose.losses.penalties.apply_penalty` (the speed
+    layer does not import the losses; the loss checks the name and width first)."""
     if penalty == "l1":
         return x.abs()
     if penalty == "l2":
