@@ -10,7 +10,7 @@
  *   den[p]   = sum_{t : m_t > 0} m_t
  *
  * (i != j in every pair: the wrapper checks). rho is |x| (penalty 0), x^2 (1) or
- * sqrt(x^2 + eps^2) - eps (2); the backward adds
+ * sqrt(x^2 + eps^2) - eps (2); the backward (out zeroed first) adds
  * G[p] m_t rho'(x_ct) g[p][c] to grad[i][c][t] and subtracts G[p] m_t rho'(x_ct) from
  * grad[j][c][t] (rho' = sign(x), 2 x, x / sqrt(x^2 + eps^2)). Computed in double; the
  * work is cut into slabs of texels, shared out over the caller's OpenMP team (_team.h),
@@ -24,6 +24,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "_team.h"
 
@@ -118,6 +119,8 @@ pair_gains(const char *gains, const char *biases, size_t size, Py_ssize_t p, Py_
         const int penalty = job->penalty;                                                      \
         const double eps = job->eps;                                                           \
         TYPE *out = (TYPE *)job->out;                                                          \
+        for (Py_ssize_t k = 0; k < job->B * C; ++k) /* the slab's share of out, zeroed */     \
+            memset(out + k * T + t0, 0, (size_t)(t1 - t0) * sizeof(TYPE));                    \
         for (Py_ssize_t p = 0; p < P; ++p) {                                                   \
             const double G = job->grad[p];                                                     \
             if (G == 0.0)                                                                      \
@@ -252,8 +255,8 @@ static PyMethodDef methods[] = {
      "writes out (P, 2) float64, each pair's numerator and denominator."},
     {"backward", py_backward, METH_VARARGS,
      "backward(B, C, T, P, tex, w, gain, bias, i, j, is_double, penalty, eps, grad, out[, "
-     "team, threads]): adds the gradient of sum_p grad[p] num[p] (grad (P,) float64) to "
-     "out (B, C, T), of the texture's dtype."},
+     "team, threads]): writes the gradient of sum_p grad[p] num[p] (grad (P,) float64) "
+     "into out (B, C, T), of the texture's dtype (its contents are overwritten)."},
     {NULL, NULL, 0, NULL},
 };
 

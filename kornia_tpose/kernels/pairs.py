@@ -34,8 +34,11 @@ _PENALTIES = {"l1": 0, "l2": 1, "charbonnier": 2}
 
 
 def _penalty(x: torch.Tensor, penalty: str, eps: float) -> torch.Tensor:
-    """The penalties of :func:`kornia_tpose.losses.penalties.apply_penalty` (the speed
-    layer does not import the losses; the loss checks the name and width first)."""
+    """The penalties of :func:`kornia_tpose.losses.penalties.apply_penalty`.
+
+    Written out here: the speed layer does not import the losses (the loss checks the
+    name and the width first).
+    """
     if penalty == "l1":
         return x.abs()
     if penalty == "l2":
@@ -176,7 +179,7 @@ class _PairSums(torch.autograd.Function):
         inputs = [t.contiguous() if t is not None else None
                   for t in (texture.detach(), weight, i.to(torch.int64), j.to(torch.int64),
                             gain, bias)]
-        result = torch.zeros_like(inputs[0])
+        result = torch.empty_like(inputs[0])  # the kernel zeroes it, slab by slab
         upstream = upstream.to(torch.float64).contiguous()
         _native.backward(*_pointers(*inputs), _PENALTIES[ctx.penalty], ctx.eps,
                          upstream.data_ptr(), result.data_ptr(), *parallel.openmp_team())

@@ -117,3 +117,14 @@ def test_a_frame_paired_with_itself_takes_the_pytorch_expression(monkeypatch):
                               bias, "l1", torch.ones(3))
     for a, b in zip(got, expected, strict=True):
         assert torch.equal(a, b)
+
+
+@needs_kernel
+def test_frames_in_no_pair_get_a_zero_gradient():
+    texture, weight, _, _, _, _ = problem(6, torch.float32, False, size=(50, 90))  # 3 slabs
+    i, j = torch.tensor([0, 1]), torch.tensor([1, 2])  # frames 3-5 in no pair
+    for _ in range(3):  # fresh buffers may hold what earlier tensors left there
+        _, _, grad = value_and_grad(pair_residual_sums, texture, weight, i, j, None, None,
+                                    "l2", torch.ones(2))
+        assert torch.equal(grad[3:], torch.zeros_like(grad[3:]))
+        assert (grad[:3] != 0).any()
