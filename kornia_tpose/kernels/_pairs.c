@@ -79,72 +79,107 @@ pair_gains(const char *gains, const char *biases, size_t size, Py_ssize_t p, Py_
 
 /* The slab loops for one element type (float or double). The texels outside the
  * co-visibility (m <= 0, whatever they hold) are skipped: visibility comes in large
- * connected regions, so the branch is well predicted. */
+ * connected regions, so the branch is well predicted. Each pair's loop is inlined with
+ * the penalty and, for three channels, the channel count as constants (2x faster than
+ * testing them per texel, on the EPYC measured). */
 #define PAIR_LOOPS(TYPE, NAME)                                                                 \
-    static void forward_##NAME(const PairJob *job, Py_ssize_t s)                               \
-    {                                                                                          \
-        const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
-        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
-        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
-        const int penalty = job->penalty;                                                      \
-        const double eps = job->eps;                                                           \
-        double *num = job->partial + s * 2 * P, *den = num + P;                                \
-        for (Py_ssize_t p = 0; p < P; ++p) {                                                   \
-            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                       \
-            const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;           \
-            double g[C], h[C];                                                                 \
-            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                        \
-            double n = 0.0, d = 0.0;                                                           \
-            for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
-                const double m = (double)wi[t] * (double)wj[t];                                \
-                if (!(m > 0.0))                                                                \
-                    continue;                                                                  \
-                double r = 0.0;                                                                \
-                for (Py_ssize_t c = 0; c < C; ++c)                                             \
-                    r += rho(g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t],      \
-                             penalty, eps);                                                    \
-                d += m;                                                                        \
-                n += m * r;                                                                    \
-            }                                                                                  \
-            num[p] = n;                                                                        \
-            den[p] = d;                                                                        \
-        }                                                                                      \
-    }                                                                                          \
-                                                                                               \
-    static void backward_##NAME(const PairJob *job, Py_ssize_t s)                              \
-    {                                                                                          \
-        const Py_ssize_t T = job->T, C = job->C, P = job->P;                                   \
-        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                    \
-        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;                   \
-        const int penalty = job->penalty;                                                      \
-        const double eps = job->eps;                                                           \
-        TYPE *out = (TYPE *)job->out;                                                          \
-        for (Py_ssize_t k = 0; k < job->B * C; ++k) /* the slab's share of out, zeroed */     \
-            memset(out + k * T + t0, 0, (size_t)(t1 - t0) * sizeof(TYPE));                    \
-        for (Py_ssize_t p = 0; p < P; ++p) {                                                   \
-            const double G = job->grad[p];                                                     \
-            if (G == 0.0)                                                                      \
-                continue;                                                                      \
-            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                       \
-            const TYPE *restrict ai = tex + job->i[p] * C * T;                                 \
-            const TYPE *restrict aj = tex + job->j[p] * C * T;                                 \
-            TYPE *restrict oi = out + job->i[p] * C * T; /* i != j: the caller checked */      \
-            TYPE *restrict oj = out + job->j[p] * C * T;                                       \
-            double g[C], h[C];                                                                 \
-            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                        \
-            for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
-                const double m = (double)wi[t] * (double)wj[t];                                \
-                if (!(m > 0.0))                                                                \
-                    continue;                                                                  \
-                const double gm = G * m;                                                       \
-                for (Py_ssize_t c = 0; c < C; ++c) {                                           \
-                    const double x = g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t]; \
-                    const double v = gm * rho_prime(x, penalty, eps);                          \
-                    oi[c * T + t] += (TYPE)(v * g[c]);                                         \
-                    oj[c * T + t] -= (TYPE)v;                                                  \
-                }                                                                              \
-            }                                                                                  \
-        }                                                                                      \
+    /* One pair's sums over a slab (see backward_pair_). */                             \
+    static inline __attribute__((always_inline)) void forward_pair_##NAME(               \
+        const TYPE *wi, const TYPE *wj, const TYPE *ai, const TYPE *aj, const double *g,   \
+        const double *h, Py_ssize_t T, Py_ssize_t t0, Py_ssize_t t1, const int penalty,    \
+        const double eps, const Py_ssize_t C, double *num, double *den)                    \
+    {                                                                                      \
+        double n = 0.0, d = 0.0;                                                           \
+        for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
+            const double m = (double)wi[t] * (double)wj[t];                                \
+            if (!(m > 0.0))                                                                \
+                continue;                                                                  \
+            double r = 0.0;                                                                \
+            for (Py_ssize_t c = 0; c < C; ++c)                                             \
+                r += rho(g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t],      \
+                         penalty, eps);                                                    \
+            d += m;                                                                        \
+            n += m * r;                                                                    \
+        }                                                                                  \
+        *num = n;                                                                          \
+        *den = d;                                                                          \
+    }                                                                                      \
+                                                                                           \
+    static void forward_##NAME(const PairJob *job, Py_ssize_t s)                           \
+    {                                                                                      \
+        const Py_ssize_t T = job->T, C = job->C, P = job->P;                               \
+        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                \
+        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;               \
+        const double eps = job->eps;                                                       \
+        double *num = job->partial + s * 2 * P, *den = num + P;                            \
+        for (Py_ssize_t p = 0; p < P; ++p) {                                               \
+            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                   \
+            const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;       \
+            double g[C], h[C];                                                             \
+            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                    \
+            if (C == 3 && job->penalty == 0)                                               \
+                forward_pair_##NAME(wi, wj, ai, aj, g, h, T, t0, t1, 0, eps, 3, num + p, den + p); \
+            else if (C == 3 && job->penalty == 1)                                          \
+                forward_pair_##NAME(wi, wj, ai, aj, g, h, T, t0, t1, 1, eps, 3, num + p, den + p); \
+            else if (C == 3)                                                               \
+                forward_pair_##NAME(wi, wj, ai, aj, g, h, T, t0, t1, 2, eps, 3, num + p, den + p); \
+            else                                                                           \
+                forward_pair_##NAME(wi, wj, ai, aj, g, h, T, t0, t1, job->penalty, eps, C, \
+                                    num + p, den + p);                                     \
+        }                                                                                  \
+    }                                                                                      \
+                                                                                           \
+    /* One pair's rows of a slab; inlined with the penalty and the channel count as     \
+     * constants where they are known, so that neither is tested per texel. */           \
+    static inline __attribute__((always_inline)) void backward_pair_##NAME(              \
+        const TYPE *wi, const TYPE *wj, const TYPE *restrict ai, const TYPE *restrict aj,  \
+        TYPE *restrict oi, TYPE *restrict oj, const double *g, const double *h, double G,  \
+        Py_ssize_t T, Py_ssize_t t0, Py_ssize_t t1, const int penalty, const double eps,   \
+        const Py_ssize_t C)                                                                \
+    {                                                                                      \
+        for (Py_ssize_t t = t0; t < t1; ++t) {                                             \
+            const double m = (double)wi[t] * (double)wj[t];                                \
+            if (!(m > 0.0))                                                                \
+                continue;                                                                  \
+            const double gm = G * m;                                                       \
+            for (Py_ssize_t c = 0; c < C; ++c) {                                           \
+                const double x = g[c] * (double)ai[c * T + t] + h[c] - (double)aj[c * T + t]; \
+                const double v = gm * rho_prime(x, penalty, eps);                          \
+                oi[c * T + t] += (TYPE)(v * g[c]);                                         \
+                oj[c * T + t] -= (TYPE)v;                                                  \
+            }                                                                              \
+        }                                                                                  \
+    }                                                                                      \
+                                                                                           \
+    static void backward_##NAME(const PairJob *job, Py_ssize_t s)                          \
+    {                                                                                      \
+        const Py_ssize_t T = job->T, C = job->C, P = job->P;                               \
+        const Py_ssize_t t0 = s * SLAB, t1 = t0 + SLAB < T ? t0 + SLAB : T;                \
+        const TYPE *tex = (const TYPE *)job->tex, *w = (const TYPE *)job->w;               \
+        const double eps = job->eps;                                                       \
+        TYPE *out = (TYPE *)job->out;                                                      \
+        for (Py_ssize_t k = 0; k < job->B * C; ++k) /* the slab's share of out, zeroed */ \
+            memset(out + k * T + t0, 0, (size_t)(t1 - t0) * sizeof(TYPE));                \
+        for (Py_ssize_t p = 0; p < P; ++p) {                                               \
+            const double G = job->grad[p];                                                 \
+            if (G == 0.0)                                                                  \
+                continue;                                                                  \
+            const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                   \
+            const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;       \
+            TYPE *oi = out + job->i[p] * C * T; /* i != j: the caller checked */           \
+            TYPE *oj = out + job->j[p] * C * T;                                            \
+            double g[C], h[C];                                                             \
+            pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                    \
+            if (C == 3 && job->penalty == 0)                                               \
+                backward_pair_##NAME(wi, wj, ai, aj, oi, oj, g, h, G, T, t0, t1, 0, eps, 3); \
+            else if (C == 3 && job->penalty == 1)                                          \
+                backward_pair_##NAME(wi, wj, ai, aj, oi, oj, g, h, G, T, t0, t1, 1, eps, 3); \
+            else if (C == 3)                                                               \
+                backward_pair_##NAME(wi, wj, ai, aj, oi, oj, g, h, G, T, t0, t1, 2, eps, 3); \
+            else                                                                           \
+                backward_pair_##NAME(wi, wj, ai, aj, oi, oj, g, h, G, T, t0, t1,           \
+                                     job->penalty, eps, C);                                \
+        }                                                                                  \
     }
 
 PAIR_LOOPS(float, f32)

@@ -128,3 +128,23 @@ def test_frames_in_no_pair_get_a_zero_gradient():
                                     "l2", torch.ones(2))
         assert torch.equal(grad[3:], torch.zeros_like(grad[3:]))
         assert (grad[:3] != 0).any()
+
+
+@needs_kernel
+@pytest.mark.parametrize("penalty", ["l1", "l2", "charbonnier"])
+@pytest.mark.parametrize("channels", [1, 4])
+def test_other_channel_counts_than_three(penalty, channels):
+    """Three channels run a loop specialised for them; other counts the general one."""
+    gen = torch.Generator().manual_seed(channels)
+    texture = torch.rand(4, channels, 30, 40, generator=gen)
+    weight = (torch.rand(4, 1, 30, 40, generator=gen) > 0.3).float()
+    i, j = torch.tensor([0, 0, 1, 2]), torch.tensor([1, 3, 2, 3])
+    gain = 0.5 + torch.rand(4, channels, generator=gen)
+    bias = 0.1 * torch.randn(4, channels, generator=gen)
+    upstream = torch.linspace(0.5, 2.0, 4)
+    fast = value_and_grad(pair_residual_sums, texture, weight, i, j, gain, bias, penalty,
+                          upstream)
+    slow = value_and_grad(pair_residual_sums_reference, texture, weight, i, j, gain, bias,
+                          penalty, upstream)
+    for got, expected in zip(fast, slow, strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
