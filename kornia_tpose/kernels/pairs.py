@@ -28,7 +28,7 @@ try:
 except ImportError:  # not built (no compiler at install, another architecture)
     _native = None
 
-__all__ = ["pair_residual_sums"]
+__all__ = ["native_pairs_available", "pair_residual_sums", "pair_residual_sums_reference"]
 
 _PENALTIES = {"l1": 0, "l2": 1, "charbonnier": 2}
 

@@ -263,3 +263,36 @@ def test_a_bad_penalty_or_width_is_refused_by_name():
         texture_consistency_loss(texture, visibility, group, penalty="charbonnier", eps=0.0)
     assert torch.isfinite(texture_consistency_loss(texture, visibility, group, penalty="l1",
                                                    eps=0.0))  # l1 has no width
+
+
+def test_the_loss_hands_its_options_to_the_pair_sums_and_the_kernel_runs(monkeypatch):
+    """The wire from the loss to kernels.pairs: penalty, width, the photometric gain and
+    bias, and (on the CPU, kernel built) the native path taken."""
+    import kornia_tpose.kernels.pairs as pairs
+    import kornia_tpose.losses.texture_consistency as module
+
+    calls, ran = [], []
+    original = module.pair_residual_sums
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, "pair_residual_sums", spy)
+    monkeypatch.setattr(pairs._PairSums, "apply",
+                        lambda *a, _apply=pairs._PairSums.apply: ran.append(1) or _apply(*a))
+    gen = torch.Generator().manual_seed(0)
+    texture = torch.rand(4, 3, 8, 8, generator=gen)
+    visibility = (torch.rand(4, 1, 8, 8, generator=gen) > 0.3).float()
+    group = torch.tensor([0, 0, 1, 1])
+    fast = texture_consistency_loss(texture, visibility, group, penalty="charbonnier",
+                                    eps=0.2, photometric=True)
+    (options,) = calls
+    assert options["penalty"] == "charbonnier" and options["eps"] == 0.2
+    assert options["gain"].shape == options["bias"].shape == (2, 3)
+    assert bool(ran) == pairs.native_pairs_available()
+    slow = texture_consistency_loss_naive(texture, visibility, group, penalty="charbonnier",
+                                          eps=0.2, photometric=True)
+    torch.testing.assert_close(fast, slow, rtol=1e-5, atol=1e-6)
+    texture_consistency_loss(texture, visibility, group)
+    assert calls[-1]["gain"] is None and calls[-1]["penalty"] == "l1"
