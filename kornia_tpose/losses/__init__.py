@@ -1,4 +1,4 @@
-"""TexturePose losses: texture/shape/mesh consistency, keypoints, supervision, adversarial prior.
+"""TexturePose losses: consistency (texture, shape, mesh), keypoints, silhouettes, priors.
 
 Each loss is a function plus a thin :class:`torch.nn.Module` holding its options;
 :class:`TexturePoseLoss` combines them by name.
@@ -36,6 +36,14 @@ from kornia_tpose.losses.penalties import PENALTIES, Penalty, apply_penalty, cha
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss, shape_consistency_loss
 from kornia_tpose.losses.shape_prior import ShapePriorLoss, shape_prior_loss
+from kornia_tpose.losses.silhouette import (
+    SilhouetteLoss,
+    SilhouetteTarget,
+    mask_boundary,
+    silhouette_loss,
+    silhouette_loss_naive,
+    strided_vertex_ids,
+)
 from kornia_tpose.losses.supervised import (
     Joints3dLoss,
     SMPLParameterLoss,
@@ -67,6 +75,8 @@ __all__ = [
     "SMPLParameterLoss",
     "ShapeConsistencyLoss",
     "ShapePriorLoss",
+    "SilhouetteLoss",
+    "SilhouetteTarget",
     "TERM_NAMES",
     "TextureConsistencyLoss",
     "TexturePoseLoss",
@@ -83,13 +93,17 @@ __all__ = [
     "keypoint_loss",
     "lsgan_discriminator_loss",
     "lsgan_generator_loss",
+    "mask_boundary",
     "mesh_consistency_loss",
     "meshes_in_first_view",
     "pairwise_penalty",
     "shape_consistency_loss",
     "shape_prior_loss",
+    "silhouette_loss",
+    "silhouette_loss_naive",
     "smpl_parameter_loss",
     "split_keypoints",
+    "strided_vertex_ids",
     "texture_consistency_loss",
     "texture_consistency_loss_naive",
     "vertex_loss",

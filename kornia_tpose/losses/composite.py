@@ -17,6 +17,7 @@ from kornia_tpose.losses.keypoints import KeypointLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.shape_prior import ShapePriorLoss
+from kornia_tpose.losses.silhouette import SilhouetteLoss, SilhouetteTarget
 from kornia_tpose.losses.supervised import Joints3dLoss, SMPLParameterLoss, VertexLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 
@@ -59,6 +60,9 @@ class LossInputs:
         pred_vertices: ``(B, N, 3)`` predicted vertices (vertex loss).
         gt_vertices: ``(B, N, 3)`` ground-truth vertices.
         vertices_mask: ``(B,)`` samples with vertices, ``None`` for all.
+        projected_vertices: ``(B, N, 2)`` the posed vertices projected with the
+            predicted camera, normalised image coordinates (silhouette term).
+        silhouette: the person masks' :class:`~kornia_tpose.losses.silhouette.SilhouetteTarget`.
     """
 
     group: torch.Tensor | None = None
@@ -86,6 +90,8 @@ class LossInputs:
     pred_vertices: torch.Tensor | None = None
     gt_vertices: torch.Tensor | None = None
     vertices_mask: torch.Tensor | None = None
+    projected_vertices: torch.Tensor | None = None
+    silhouette: SilhouetteTarget | None = None
 
 
 @dataclass
@@ -151,6 +157,11 @@ _TERMS: dict[str, _Term] = {
     ),
     "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas)),
     "camera_scale": _Term(("camera_scale",), CameraScaleLoss, lambda m, x: m(x.camera_scale)),
+    "silhouette": _Term(
+        ("projected_vertices", "silhouette"),
+        SilhouetteLoss,
+        lambda m, x: m(x.projected_vertices, x.silhouette),
+    ),
 }
 
 #: The term names and the :class:`LossInputs` fields each one requires.
@@ -181,6 +192,9 @@ class LossWeights:
             (:func:`~kornia_tpose.losses.shape_prior_loss`).
         camera_scale: SPIN's camera-scale term ``exp(-10 s)^2``, which keeps the
             predicted scale positive (:func:`~kornia_tpose.losses.camera_scale_loss`).
+        silhouette: the projected vertices inside the person mask and covering it
+            (:func:`~kornia_tpose.losses.silhouette_loss`), which keeps the texture
+            term from being lowered by hiding a wrong limb.
 
     Example:
         >>> LossWeights(texture=1.0).as_dict()["texture"]
@@ -197,6 +211,7 @@ class LossWeights:
     vertices: float = 0.0
     betas_norm: float = 0.0
     camera_scale: float = 0.0
+    silhouette: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -262,8 +277,9 @@ class TexturePoseLoss(nn.Module):
     (:func:`~kornia_tpose.losses.smpl_parameter_loss`), ``"joints3d"``
     (:func:`~kornia_tpose.losses.joints3d_loss`), ``"vertices"``
     (:func:`~kornia_tpose.losses.vertex_loss`), ``"betas_norm"``
-    (:func:`~kornia_tpose.losses.shape_prior_loss`) and ``"camera_scale"``
-    (:func:`~kornia_tpose.losses.camera_scale_loss`). A term runs when its weight is
+    (:func:`~kornia_tpose.losses.shape_prior_loss`), ``"camera_scale"``
+    (:func:`~kornia_tpose.losses.camera_scale_loss`) and ``"silhouette"``
+    (:func:`~kornia_tpose.losses.silhouette_loss`). A term runs when its weight is
     non-zero and every input it requires is set in the :class:`LossInputs`; the others
     are skipped (absent from ``LossOutput.terms``).
 

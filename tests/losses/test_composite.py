@@ -12,6 +12,7 @@ from kornia_tpose.losses import (
     TERM_NAMES,
     LossInputs,
     LossWeights,
+    SilhouetteTarget,
     TextureConsistencyLoss,
     TexturePoseLoss,
     joints3d_loss,
@@ -19,6 +20,7 @@ from kornia_tpose.losses import (
     lsgan_generator_loss,
     mesh_consistency_loss,
     shape_consistency_loss,
+    silhouette_loss_naive,
     smpl_parameter_loss,
     texture_consistency_loss,
     vertex_loss,
@@ -52,12 +54,19 @@ def _full_inputs(dtype=torch.float64):
         gt_vertices=r(4, 7, 3),
         vertices_mask=torch.tensor([False, True, True, True]),
         camera_scale=r(4) * 0.1,
+        projected_vertices=r(4, 9, 2) * 0.7,
+        silhouette=SilhouetteTarget.from_masks(_MASKS),
     )
+
+
+_MASKS = torch.zeros(4, 1, 8, 8)
+_MASKS[:, :, 2:6, 1:5] = 1.0
+_MASKS[1, :, 5:8, 4:8] = 1.0
 
 
 def test_every_term_equals_its_function_and_total_is_weighted_sum():
     x = _full_inputs()
-    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5, 0.2, 0.7],
+    weights = dict(zip(TERM_NAMES, [1.0, 0.1, 2.0, 3.0, 0.01, 1.5, 5.0, 0.5, 0.2, 0.7, 0.3],
                        strict=True))
     out = TexturePoseLoss(weights)(x)
     expected = {
@@ -74,6 +83,7 @@ def test_every_term_equals_its_function_and_total_is_weighted_sum():
         "betas_norm": sum(float(b) ** 2 for b in x.betas.flatten()) / x.betas.shape[0],
         # SPIN's camera term by its definition, mean of exp(-10 s)^2
         "camera_scale": sum(math.exp(-10 * float(s)) ** 2 for s in x.camera_scale) / 4,
+        "silhouette": silhouette_loss_naive(x.projected_vertices, _MASKS),
     }
     assert set(out.terms) == set(expected)
     for name, value in expected.items():

@@ -2,6 +2,7 @@
 steps that reuse the visibility, and the visibility's refresh, each against a known
 answer or a second run that computes the same quantity from scratch."""
 
+import pytest
 import torch
 
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
@@ -124,3 +125,43 @@ def test_fit_config_refuses_negative_counts():
             FitConfig(**{name: -1})
     with pytest.raises(ValueError, match="FitConfig.steps"):
         FitConfig(steps=2.5)
+
+
+def test_the_silhouette_term_compares_the_strided_projected_vertices_with_each_frames_mask(
+        tiny_benchmark, synthetic_body_and_layout):
+    """From the truth with a zero learning rate, the silhouette term of the first step is
+    the mean over the frames of the slow loop's value on that frame's own mask, for the
+    vertices ``silhouette_points`` selects; a frame given another frame's mask, or all
+    vertices, give other values (the check has power)."""
+    from kornia_tpose.losses.silhouette import silhouette_loss_naive
+
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    images, kp, conf, group, index = _frames(d)
+    truth = (rotmat_to_rot6d(axis_angle_to_rotmat(d.pose[index])), d.betas[index],
+             d.camera[index])
+    masks = d.masks[index][:, None]
+    count = int(body.faces.max()) + 1
+    stride = -(-count // 300)
+
+    def first_step(person_mask, points):
+        config = FitConfig(steps=1, lr=0.0, silhouette_points=points,
+                           weights=LossWeights(keypoints=1.0, silhouette=1.0))
+        return fit_frames(body, images, kp, conf, group, list(range(24)), config=config,
+                          init=truth, person_mask=person_mask).history["silhouette"][0]
+
+    with torch.no_grad():
+        vertices = body(pose=truth[0], betas=truth[1], pose_type="rot6d").vertices
+        points = WeakPerspectiveCamera.from_vector(truth[2]).project(vertices[:, ::stride])
+        expected = float(silhouette_loss_naive(points.double(), masks))
+    assert first_step(masks, 300) == pytest.approx(expected, rel=1e-5)
+    assert abs(first_step(masks.flip(0), 300) - expected) > 0.1 * expected
+    assert abs(first_step(masks, 0) - expected) > 1e-3 * expected
+
+
+def test_the_silhouette_term_needs_person_masks(tiny_benchmark, synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    images, kp, conf, group, _ = _frames(tiny_benchmark)
+    config = FitConfig(steps=1, weights=LossWeights(keypoints=1.0, silhouette=1.0))
+    with pytest.raises(ValueError, match="person_mask: required"):
+        fit_frames(body, images, kp, conf, group, list(range(24)), config=config)

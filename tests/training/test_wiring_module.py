@@ -346,3 +346,31 @@ def test_texture_start_counts_the_texture_term_from_that_regressor_update(
 def test_texture_blur_and_start_are_checked_by_name(field, value):
     with pytest.raises(ValueError, match=f"TexturePoseConfig.{field}"):
         TexturePoseConfig(**{field: value})
+
+
+def test_the_silhouette_term_uses_each_samples_mask_and_skips_samples_without_one(
+        tiny_benchmark, synthetic_body_and_layout):
+    """The term equals the slow loop's value over the samples that have a mask, each on its
+    own mask, for the vertices ``silhouette_points`` selects."""
+    from kornia_tpose.losses.silhouette import silhouette_loss_naive
+
+    body, _ = synthetic_body_and_layout
+    batch, *params = _scene(tiny_benchmark)
+    has_mask = batch.has_mask.clone()
+    has_mask[1] = False  # sample 1 has no mask: what its slot holds must not count
+    mask = batch.mask.clone()
+    mask[1] = batch.mask[0]
+    batch = replace(batch, mask=mask, has_mask=has_mask)
+    module = _module(body, params, _weights(silhouette=1.0), silhouette_points=250)
+    term = _term(module, batch, "silhouette")
+    rot6d, betas, cam = params
+    with torch.no_grad():
+        vertices = body(pose=rot6d, betas=betas, pose_type="rot6d").vertices
+        stride = -(-vertices.shape[1] // 250)
+        points = WeakPerspectiveCamera.from_vector(cam).project(vertices[:, ::stride])
+    keep = [b for b in range(len(batch)) if bool(has_mask[b])]
+    expected = float(silhouette_loss_naive(points[keep].double(), batch.mask[keep][:, None]))
+    assert term == pytest.approx(expected, rel=1e-5)
+    everyone = _term(_module(body, params, _weights(silhouette=1.0), silhouette_points=250),
+                     replace(batch, has_mask=torch.ones_like(has_mask)), "silhouette")
+    assert abs(everyone - expected) > 1e-2 * expected  # the wrong mask would count

@@ -36,6 +36,7 @@ from kornia_tpose.geometry.rotations import (
     rotmat_to_rot6d,
 )
 from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLoss
+from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
@@ -90,6 +91,10 @@ class FitConfig:
         texture_start: the step from which the texture term counts (before it, the
             fit runs the other terms only, so that texture consistency starts from
             poses that already fit the keypoints); ``0`` counts it from the start.
+        silhouette_points: the silhouette term (weight ``silhouette``) compares about
+            this many of the posed vertices
+            (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`) with the person
+            masks; all of them when 0.
     """
 
     steps: int = 150
@@ -106,10 +111,12 @@ class FitConfig:
     depth_search_step: int = 50
     depth_search_rounds: int = 2
     texture_start: int = 0
+    silhouette_points: int = 2000
 
     def __post_init__(self) -> None:
         for name in ("steps", "visibility_every", "discriminator_warmup", "real_batch",
-                     "depth_search_step", "depth_search_rounds", "texture_start"):
+                     "depth_search_step", "depth_search_rounds", "texture_start",
+                     "silhouette_points"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"FitConfig.{name}: expected an integer >= 0, got {value!r}")
@@ -262,7 +269,8 @@ def fit_frames(
         target_joints: ``(B, J, 3)`` ground-truth joints for the 3D term.
         person_mask: optional ``(B, 1, H, W)`` person masks: texels whose projection
             falls outside are not visible (paper §3.6), so the texture term cannot
-            be lowered by sampling the background.
+            be lowered by sampling the background; the silhouette term's targets
+            (required when its weight is positive).
         init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
             (with the mean of ``real``'s poses as the body pose) when ``None``.
         face_uv: ``(F, 3, 2)`` the UV of each face corner of ``mapper``'s faces; the
@@ -317,6 +325,10 @@ def fit_frames(
         raise ValueError("real: required when config.weights.adversarial > 0, got None")
     if w.joints3d > 0 and target_joints is None:
         raise ValueError("target_joints: required when config.weights.joints3d > 0, got None")
+    if w.silhouette > 0 and person_mask is None:
+        raise ValueError("person_mask: required when config.weights.silhouette > 0, got None")
+    if person_mask is not None:
+        check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
     if config.depth_search and w.texture > 0 and face_uv is None:
         raise ValueError("face_uv: required by the depth search when config.weights.texture "
                          "> 0, got None")
@@ -350,6 +362,11 @@ def fit_frames(
             discriminator_step(disc, disc_opt, real, fake.rotmats[:, 1:], fake.betas,
                                generator, config.real_batch)
     blurred = blur_images(images, config.texture_blur) if w.texture > 0 else images
+    silhouette = outline = None
+    if w.silhouette > 0:
+        silhouette = SilhouetteTarget.from_masks(person_mask)
+        outline = strided_vertex_ids(int(body.faces.max()) + 1, config.silhouette_points,
+                                     images.device)
     history: dict[str, list[float]] = {}
     for step in range(config.steps):
         if config.depth_search and step == config.depth_search_step:
@@ -373,6 +390,9 @@ def fit_frames(
                 keypoints=keypoints, keypoint_confidence=confidence,
                 pred_joints3d=out.joints, gt_joints3d=target_joints,
             )
+            if silhouette is not None:
+                inputs.projected_vertices = cam.project(out.vertices.index_select(1, outline))
+                inputs.silhouette = silhouette
             if extrinsics is not None:
                 # the posed meshes about their root joint, which the global rotation turns
                 # the body about

@@ -38,6 +38,7 @@ from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
+from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
@@ -92,6 +93,10 @@ class TexturePoseConfig:
             counts it from the start.
         photometric: per-pair gain and bias in the texture term (illumination).
         pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
+        silhouette_points: the silhouette term (weight ``silhouette``; batches with
+            person masks) compares about this many of the posed vertices with the
+            masks (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`); all
+            when 0.
         keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
             the body's joints in order.
         joints_root: root joint(s) the 3D joint loss and MPJPE centre on, indices
@@ -117,6 +122,7 @@ class TexturePoseConfig:
     texture_start: int = 0
     photometric: bool = False
     pairs: str = "all"
+    silhouette_points: int = 2000
     keypoint_joints: Sequence[int] | None = None
     joints_root: int | Sequence[int] = SMPL_ROOT
     regressor_inputs: Sequence[str] = ("images",)
@@ -136,6 +142,8 @@ class TexturePoseConfig:
                           "a finite number >= 0 (pixels)")
         check_nonnegative(self.texture_start, "TexturePoseConfig.texture_start",
                           "an integer >= 0 (regressor updates)", integer=True)
+        check_nonnegative(self.silhouette_points, "TexturePoseConfig.silhouette_points",
+                          "an integer >= 0 (vertices)", integer=True)
         known = [f.name for f in fields(PoseBatch) if not f.name.startswith("has_")]
         names = list(self.regressor_inputs)
         if not names or any(name not in known for name in names):
@@ -307,6 +315,12 @@ class TexturePoseModule(pl.LightningModule):
             images = blur_images(batch.images, cfg.texture_blur)
             maps = self.mapper(images, out.vertices, camera, person_mask=mask)
             inputs.texture, inputs.visibility = maps.texture, maps.visibility
+        if cfg.weights.silhouette > 0 and batch.mask is not None:
+            outline = strided_vertex_ids(out.vertices.shape[1], cfg.silhouette_points,
+                                         out.vertices.device)
+            inputs.projected_vertices = camera.project(out.vertices.index_select(1, outline))
+            inputs.silhouette = SilhouetteTarget.from_masks(batch.mask[:, None],
+                                                            present=batch.has_mask)
         if self.discriminator is not None:
             inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)
         if batch.pose is not None and batch.betas is not None:
