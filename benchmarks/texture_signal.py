@@ -41,11 +41,19 @@ prior) and measures, per seed:
    (:data:`LSP_LIKE_JOINTS`; the paper's training sets), the errors staying over all
    24 joints.
 
+6. **The silhouette term** (``--silhouette``): the remedy for hiding that does not
+   depend on visibility (:func:`~kornia_tpose.losses.silhouette.silhouette_loss`: the
+   projected vertices inside the person mask and covering it), added to (a), to (b)
+   and, on the views, to mesh consistency alone, at the weights of
+   :data:`SILHOUETTE_WEIGHTS`; the same shared start as measurement 5. ``--keypoints``
+   applies to it too.
+
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
 
 Run: ``python -m benchmarks.texture_signal [--seeds 3] [--steps 100] [--ceiling]
-[--keypoints all|lsp14] [--out DIR] [--quick]`` (about 3 minutes of CPU time per seed
-with the Anny body, and about 2 more with ``--ceiling``).
+[--silhouette] [--keypoints all|lsp14] [--out DIR] [--quick]`` (about 3 minutes of CPU
+time per seed with the Anny body, about 2 more with ``--ceiling`` and about 10 more
+with ``--silhouette``).
 """
 
 from __future__ import annotations
@@ -69,6 +77,7 @@ from kornia_tpose.geometry.rotations import (
     rot6d_to_rotmat,
     rotmat_to_axis_angle,
 )
+from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.losses.keypoints import keypoint_loss
 from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.metrics.mpjpe import pa_mpjpe
@@ -98,6 +107,8 @@ VALIDATION_SEED = 500
 ALPHAS = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Surface points of the image-plane oracle (measurement 5).
 ORACLE_POINTS = 800
+#: The silhouette weights of measurement 6.
+SILHOUETTE_WEIGHTS = (0.03, 0.1, 1.0)
 
 
 def error_components(pred: torch.Tensor, target: torch.Tensor) -> dict[str, float]:
@@ -327,34 +338,31 @@ def observed_confidence(confidence: torch.Tensor,
     return confidence * keep
 
 
-def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
-                        steps: int, observed: tuple[int, ...] | None = None
-                        ) -> dict[str, float]:
-    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row.
+def fit_rows(body, layout, config: DemoConfig, grouping: str, seed: int, steps: int,
+             rows: dict[str, LossWeights], observed: tuple[int, ...] | None = None,
+             oracle_rows: tuple[str, ...] = ()) -> dict[str, float]:
+    """PA-MPJPE (mm) of one seed's fits, one per row of ``rows`` (name -> weights).
 
-    ``observed``: the joints whose 2D keypoints the fits get (all when ``None``); the
-    others get confidence 0 in every run (the errors are still over all joints).
+    Every row starts where (a) does (the initialisation sees the keypoints only, and
+    each row's generator goes on from the draws ``fit_frames`` would have taken for
+    it); the rows named in ``oracle_rows`` also get the image-plane oracle's points
+    (measurement 5). ``observed``: the joints whose 2D keypoints the fits get (all
+    when ``None``); the others get confidence 0 in every run (the errors are still
+    over all joints).
     """
     data_config = replace(config.data, seed=config.data.seed + 1000 * seed)
     scene = Scene(body, layout, data_config, grouping, config.texture_resolution,
                   config.fit.texture_blur)
     scene.confidence = observed_confidence(scene.confidence, observed)
-    ids = oracle_vertex_ids(int(body.faces.max()) + 1)
-    dense = oracle_targets(body, ids, scene.rotmats, scene.betas, scene.camera)
     joints = list(range(body.num_joints))
-    table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
-    rows = {"a": table["a"][1], "a + oracle": table["a"][1], "b": table["b"][1],
-            "c": table["c"][1]}
-    if grouping == "instant":
-        mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
-        rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
     real = real_pose_pool(body.num_betas, config.real_poses, seed, data_config.beta_std)
-    markers = torch.cat([scene.keypoints, dense], 1)
-    marker_weight = torch.cat([scene.confidence,
-                               oracle_confidence(scene.confidence, len(ids))], 1)
-    marker_joints = list(range(len(joints) + len(ids)))
-    # every row starts where (a) does: the initialisation sees the keypoints only, and
-    # the generator goes on from the draws fit_frames would have taken for it
+    if oracle_rows:
+        ids = oracle_vertex_ids(int(body.faces.max()) + 1)
+        dense = oracle_targets(body, ids, scene.rotmats, scene.betas, scene.camera)
+        markers = torch.cat([scene.keypoints, dense], 1)
+        marker_weight = torch.cat([scene.confidence,
+                                   oracle_confidence(scene.confidence, len(ids))], 1)
+        marker_joints = list(range(len(joints) + len(ids)))
     generator = torch.Generator().manual_seed(seed)
     init = initial_parameters(body, scene.keypoints, scene.confidence, joints,
                               mean_real_pose(real, generator, scene.images.dtype))
@@ -367,7 +375,7 @@ def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: i
                       mapper=scene.mapper, real=real, person_mask=scene.masks,
                       face_uv=scene.face_uv, extrinsics=scene.extrinsics, init=init,
                       generator=generator)
-        if name.endswith("oracle"):
+        if name in oracle_rows:
             result = fit_frames(SurfaceMarkers(body, ids), scene.images, markers,
                                 marker_weight, scene.group, marker_joints, **kwargs)
         else:
@@ -377,6 +385,34 @@ def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: i
             fitted = body(pose=result.rot6d, betas=result.betas, pose_type="rot6d").joints
         errors[name] = float(pa_mpjpe(fitted, scene.joints))
     return errors
+
+
+def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
+                        steps: int, observed: tuple[int, ...] | None = None
+                        ) -> dict[str, float]:
+    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row."""
+    table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
+    rows = {"a": table["a"][1], "a + oracle": table["a"][1], "b": table["b"][1],
+            "c": table["c"][1]}
+    if grouping == "instant":
+        mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
+        rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
+    return fit_rows(body, layout, config, grouping, seed, steps, rows, observed,
+                    oracle_rows=("a + oracle", "mesh + oracle"))
+
+
+def silhouette_rows(grouping: str) -> dict[str, LossWeights]:
+    """Measurement 6's rows: (a), (b) and (c), and the silhouette term added to (a) and (b)
+    (and, for the views, to mesh consistency alone) at each of :data:`SILHOUETTE_WEIGHTS`."""
+    table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
+    rows = {"a": table["a"][1], "b": table["b"][1], "c": table["c"][1]}
+    bases = {"a": table["a"][1], "b": table["b"][1]}
+    if grouping == "instant":
+        rows["mesh"] = bases["mesh"] = replace(table["b"][1], texture=0.0)
+    for base, weights in bases.items():
+        for weight in SILHOUETTE_WEIGHTS:
+            rows[f"{base} + silhouette {weight:g}"] = replace(weights, silhouette=weight)
+    return rows
 
 
 def format_report(reports: list[dict]) -> str:
@@ -410,10 +446,11 @@ def format_report(reports: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def format_ceiling(ceiling: dict[str, list[dict[str, float]]]) -> str:
-    """Measurement 5's tables: PA-MPJPE per seed and the share of (a)-(c) closed."""
-    lines = ["5. the ceiling of image-plane supervision: PA-MPJPE (mm) per seed; in brackets "
-             "the share of the (a)-(c) gap closed"]
+def format_ceiling(ceiling: dict[str, list[dict[str, float]]],
+                   title: str = "5. the ceiling of image-plane supervision") -> str:
+    """Measurement 5's (or 6's) tables: PA-MPJPE per seed and the share of (a)-(c) closed."""
+    lines = [f"{title}: PA-MPJPE (mm) per seed; in brackets the share of the (a)-(c) gap "
+             "closed"]
     for grouping, seeds in ceiling.items():
         lines.append(f"{'monocular clips' if grouping == 'clip' else '4 calibrated views'}:")
         for name in seeds[0]:
@@ -422,7 +459,7 @@ def format_ceiling(ceiling: dict[str, list[dict[str, float]]]) -> str:
                 gap = errors["a"] - errors["c"]
                 share = (errors["a"] - errors[name]) / gap if gap > 0 else math.nan
                 cells.append(f"{errors[name]:6.1f} ({100 * share:4.0f}%)")
-            lines.append(f"  {name:<14} " + "  ".join(cells))
+            lines.append(f"  {name:<24} " + "  ".join(cells))
     return "\n".join(lines)
 
 
@@ -431,6 +468,8 @@ def main(argv: list[str] | None = None) -> int:
                                out="benchmarks/results/texture_signal")
     parser.add_argument("--ceiling", action="store_true",
                         help="also measurement 5, the image-plane oracle's fits")
+    parser.add_argument("--silhouette", action="store_true",
+                        help="also measurement 6, the silhouette term's fits")
     parser.add_argument("--keypoints", choices=("all", "lsp14"), default="all",
                         help="measurement 5: the 2D keypoints the fits get (lsp14: the 14 "
                         "joints LSP-style data annotates)")
@@ -451,27 +490,33 @@ def main(argv: list[str] | None = None) -> int:
     reports = [measure_seed(body, layout, config, seed, args.steps)
                for seed in range(args.seeds)]
     print(format_report(reports))
-    ceiling = {}
+    views = replace(config, data=replace(multiview_config().data, seed=config.data.seed),
+                    fit=replace(config.fit, texture_start=multiview_config().fit.texture_start),
+                    grouping="instant")
+    if args.quick:
+        views.data = replace(views.data, test_subjects=1, clips_per_subject=1,
+                             frames_per_clip=2, image_size=32, texture_resolution=32)
+    observed = LSP_LIKE_JOINTS if args.keypoints == "lsp14" else None
+    ceiling, silhouette = {}, {}
     if args.ceiling:
-        views = replace(config, data=replace(multiview_config().data, seed=config.data.seed),
-                        fit=replace(config.fit,
-                                    texture_start=multiview_config().fit.texture_start),
-                        grouping="instant")
-        if args.quick:
-            views.data = replace(views.data, test_subjects=1, clips_per_subject=1,
-                                 frames_per_clip=2, image_size=32, texture_resolution=32)
-        observed = LSP_LIKE_JOINTS if args.keypoints == "lsp14" else None
         ceiling = {grouping: [image_plane_ceiling(body, layout, cfg, grouping, seed,
                                                   args.steps, observed)
                               for seed in range(args.seeds)]
                    for grouping, cfg in (("clip", config), ("instant", views))}
         print(format_ceiling(ceiling))
+    if args.silhouette:
+        silhouette = {grouping: [fit_rows(body, layout, cfg, grouping, seed, args.steps,
+                                          silhouette_rows(grouping), observed)
+                                 for seed in range(args.seeds)]
+                      for grouping, cfg in (("clip", config), ("instant", views))}
+        print(format_ceiling(silhouette, "6. the silhouette term"))
     print(f"CPU time {time.process_time() - start:.0f} s")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "texture_signal.json").write_text(json.dumps(
         {"body": name, "cpu": cpu_name(), "steps": args.steps, "seeds": reports,
-         "ceiling": ceiling, "ceiling_keypoints": args.keypoints}, indent=1))
+         "ceiling": ceiling, "silhouette": silhouette, "ceiling_keypoints": args.keypoints},
+        indent=1))
     return 0
 
 

@@ -161,3 +161,33 @@ def test_observed_confidence_keeps_only_the_observed_joints():
     assert (kept[:, outside] == 0).all()
     expected = confidence[:, list(LSP_LIKE_JOINTS)]
     assert torch.equal(kept[:, list(LSP_LIKE_JOINTS)], expected)
+
+
+def test_silhouette_rows_add_the_term_to_each_base_at_each_weight():
+    from benchmarks.texture_signal import SILHOUETTE_WEIGHTS, silhouette_rows
+    from kornia_tpose.training.commands.demo import MULTIVIEW_RUNS, RUNS
+
+    clips, views = silhouette_rows("clip"), silhouette_rows("instant")
+    assert clips["b"] == RUNS["b"][1] and views["b"] == MULTIVIEW_RUNS["b"][1]
+    assert views["mesh"].texture == 0.0 and views["mesh"].mesh == MULTIVIEW_RUNS["b"][1].mesh
+    for weight in SILHOUETTE_WEIGHTS:
+        row = clips[f"b + silhouette {weight:g}"]
+        assert row.silhouette == weight and row.texture == RUNS["b"][1].texture
+        assert views[f"mesh + silhouette {weight:g}"].silhouette == weight
+    assert "mesh + silhouette 0.1" not in clips
+    assert all(w.silhouette == 0 for n, w in clips.items() if "silhouette" not in n)
+
+
+def test_texture_signal_runs_every_measurement(tmp_path, capsys):
+    """The smoke configuration of measurements 1-6 writes every row, one value per seed."""
+    import json
+
+    from benchmarks.texture_signal import main, silhouette_rows
+
+    assert main(["--quick", "--body", "synthetic", "--seeds", "1", "--steps", "2",
+                 "--ceiling", "--silhouette", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "texture_signal.json").read_text())
+    for grouping in ("clip", "instant"):
+        assert list(report["silhouette"][grouping][0]) == list(silhouette_rows(grouping))
+        assert "a + oracle" in report["ceiling"][grouping][0]
+    assert "6. the silhouette term" in capsys.readouterr().out
