@@ -46,7 +46,7 @@ _PENALTIES = ("l2", "l1", "charbonnier")
 Reduction = Literal["mean", "none"]
 
 #: Elements of one chunk of the nearest-neighbour search (points x boundary pixels).
-_CHUNK_ELEMENTS = 1 << 22
+_CHUNK_ELEMENTS = 1 << 20
 
 
 def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
@@ -232,15 +232,17 @@ def _nearest(points: torch.Tensor, boundary: torch.Tensor, weight: torch.Tensor
     batch, count = points.shape[:2]
     # the padding sits far away: never anyone's nearest
     far = torch.where(weight[..., None] > 0, boundary, 1e4)
-    far_norm = far.square().sum(-1)  # (B, K)
+    # |p|^2 - 2 p.b + |b|^2 as one product of [p, |p|^2, 1] and [-2 b, 1, |b|^2]
+    right = torch.cat([-2 * far, torch.ones_like(far[..., :1]),
+                       far.square().sum(-1, keepdim=True)], -1).transpose(1, 2)
+    left = torch.cat([points, points.square().sum(-1, keepdim=True),
+                      torch.ones_like(points[..., :1])], -1)
     chunk = max(1, _CHUNK_ELEMENTS // max(batch * boundary.shape[1], 1))
     to_boundary = torch.zeros(batch, count, dtype=torch.long, device=points.device)
     best = torch.full(boundary.shape[:2], torch.inf, dtype=points.dtype, device=points.device)
     to_point = torch.zeros(boundary.shape[:2], dtype=torch.long, device=points.device)
     for begin in range(0, count, chunk):
-        part = points[:, begin:begin + chunk]
-        squared = torch.baddbmm(far_norm[:, None, :], part, far.transpose(1, 2), alpha=-2.0)
-        squared += part.square().sum(-1, keepdim=True)  # (B, n, K)
+        squared = torch.bmm(left[:, begin:begin + chunk], right)  # (B, n, K)
         to_boundary[:, begin:begin + chunk] = squared.argmin(2)
         value, index = squared.min(1)  # (B, K)
         better = value < best
