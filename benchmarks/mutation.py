@@ -119,8 +119,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "tc_no_channel_normalisation", _L + "texture_consistency.py",
-        "    denominator = mask.sum(dim=(1, 2, 3)) * texture.shape[1]\n",
-        "    denominator = mask.sum(dim=(1, 2, 3))\n",
+        "    denominator = denominator * texture.shape[1]\n",
+        "    denominator = denominator\n",
         LOSSES, "texture loss normalised by the texels only, not texels x channels",
     ),
     Mutant(
@@ -138,13 +138,13 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "tc_photometric_differentiated", _L + "texture_consistency.py",
         "        with torch.no_grad():\n"
-        "            gain, bias = fit_gain_bias(source, target, mask, photometric_eps)\n",
+        "            # index_select: its backward",
         "        if True:\n"
-        "            gain, bias = fit_gain_bias(source, target, mask, photometric_eps)\n",
+        "            # index_select: its backward",
         LOSSES, "the photometric gain/bias fit is differentiated (the net can degrade it)",
     ),
     Mutant(
-        "tc_photometric_on_target", _L + "texture_consistency.py",
+        "tc_photometric_on_target", "kornia_tpose/kernels/pairs.py",
         "        source = gain[..., None, None] * source + bias[..., None, None]\n",
         "        target = gain[..., None, None] * target + bias[..., None, None]\n",
         LOSSES, "the photometric gain/bias is applied to the second frame instead of the first",
@@ -316,6 +316,33 @@ MUTANTS: tuple[Mutant, ...] = (
         ("tests/training/test_real_poses.py", "tests/training"),
         "RealPoseSampler drops the last joint instead of the global orientation",
     ),
+    # ---- losses/silhouette.py ---------------------------------------------------------
+    Mutant(
+        "sil_margin_ignored", _L + "silhouette.py",
+        "    beyond = _beyond((points - nearest_boundary).square().sum(-1), margin * pixel)\n",
+        "    beyond = _beyond((points - nearest_boundary).square().sum(-1), 0.0)\n",
+        LOSSES, "silhouette loss: the margin outside the mask pixels' centres is not granted",
+    ),
+    Mutant(
+        "sil_padding_counted", _L + "silhouette.py",
+        "penalty, eps) * weight\n",
+        "penalty, eps)\n",
+        LOSSES, "silhouette loss: the boundary's padding slots count as boundary pixels",
+    ),
+    Mutant(
+        "sil_inside_points_pulled", _L + "silhouette.py",
+        "    outside = (~inside & in_image & target.present[:, None]).to(points.dtype)\n",
+        "    outside = (in_image & target.present[:, None]).to(points.dtype)\n",
+        LOSSES, "silhouette loss: points inside the mask are pulled to its boundary too",
+    ),
+    Mutant(
+        "sil_boundary_rows_for_columns", _L + "silhouette.py",
+        "        boundary[image, slot, 0] = (col.to(dtype) + 0.5) * (2.0 / width) - 1.0\n"
+        "        boundary[image, slot, 1] = (row.to(dtype) + 0.5) * (2.0 / height) - 1.0\n",
+        "        boundary[image, slot, 1] = (col.to(dtype) + 0.5) * (2.0 / width) - 1.0\n"
+        "        boundary[image, slot, 0] = (row.to(dtype) + 0.5) * (2.0 / height) - 1.0\n",
+        LOSSES, "silhouette target: boundary pixels as (row, column) instead of (x, y)",
+    ),
     # ---- losses/composite.py ----------------------------------------------------------
     Mutant(
         "composite_drops_texel_weight", _L + "composite.py",
@@ -470,6 +497,12 @@ MUTANTS: tuple[Mutant, ...] = (
         "hidden yet, and the depth cull of the second pass is conservative: only the "
         "speed depends on which faces go first",
     ),
+    Mutant(
+        "fit_silhouette_all_vertices", _R + "fitting/fit.py",
+        "cam.project(out.vertices.index_select(1, outline))\n",
+        "cam.project(out.vertices)\n",
+        FIT, "fit_frames' silhouette term ignores silhouette_points (every vertex)",
+    ),
     # ---- training/lightning/module.py -------------------------------------------------
     Mutant(
         "module_spin_camera", _R + "lightning/module.py",
@@ -489,6 +522,12 @@ MUTANTS: tuple[Mutant, ...] = (
         "                mask = (batch.mask * present + (1 - present))[:, None]\n",
         "                mask = (batch.mask * present)[:, None]\n",
         MODULE, "samples without a person mask get an empty one (no texel visible)",
+    ),
+    Mutant(
+        "module_silhouette_ignores_has_mask", _R + "lightning/module.py",
+        "                                                            present=batch.has_mask)\n",
+        "                                                            present=None)\n",
+        MODULE, "the module's silhouette term counts samples without a mask",
     ),
     Mutant(
         "module_keypoint_joints_ignored", _R + "lightning/module.py",

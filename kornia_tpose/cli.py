@@ -161,6 +161,9 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                         help="3D joints of the samples that have them")
     losses.add_argument("--smpl-weight", type=_weight, default=0.0,
                         help="SMPL pose and betas of the samples that have them")
+    losses.add_argument("--silhouette-weight", type=_weight, default=0.0,
+                        help="projected vertices inside the person masks and covering them "
+                        "(samples with masks)")
     losses.add_argument("--texture-blur", type=_weight, default=0.0, metavar="SIGMA",
                         help="Gaussian blur (pixels) of the images the texture term samples")
     losses.add_argument("--texture-start", type=_integer(0), default=0, metavar="STEP",

@@ -159,7 +159,13 @@ def test_photometric_removes_an_illumination_change():
     assert float(fitted) < 1e-3
 
 
-def test_photometric_fit_is_not_differentiated():
+@pytest.mark.parametrize("path", ["default", "reference"])
+def test_photometric_fit_is_not_differentiated(path, monkeypatch):
+    """On the native pair sums (CPU) and on their PyTorch reference (every other device)."""
+    if path == "reference":
+        import kornia_tpose.kernels.pairs as pairs
+
+        monkeypatch.setattr(pairs, "_kernel_applies", lambda *args: False)
     texture, visibility, group, _ = _case(4, batch=2)
     group = torch.tensor([0, 0])
     t = texture.clone().requires_grad_()

@@ -135,3 +135,18 @@ def test_texture_blur_and_start_reach_the_module(tmp_path, monkeypatch, capsys):
             main(["train", *_TINY, *bad, "--out", str(tmp_path / "c")])
         assert error.value.code == 2
         assert bad[0] in capsys.readouterr().err
+
+
+def test_every_loss_weight_option_reaches_its_term():
+    """Each ``--<term>-weight`` of ``kornia-tpose train`` sets that term's weight, only it."""
+    from kornia_tpose.cli import build_parser
+    from kornia_tpose.training.commands.train import _weights
+
+    parser = build_parser()
+    default = _weights(parser.parse_args(["train"])).as_dict()
+    for term in ("keypoints", "texture", "shape", "mesh", "adversarial", "joints3d", "smpl",
+                 "silhouette"):
+        weights = _weights(parser.parse_args(["train", f"--{term}-weight", "0.25"])).as_dict()
+        assert weights[term] == 0.25
+        assert {k: v for k, v in weights.items() if k != term} == {
+            k: v for k, v in default.items() if k != term}

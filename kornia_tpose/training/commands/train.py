@@ -99,7 +99,7 @@ def _weights(args) -> LossWeights:
     return LossWeights(keypoints=args.keypoints_weight, texture=args.texture_weight,
                        shape=args.shape_weight, mesh=args.mesh_weight,
                        adversarial=args.adversarial_weight, joints3d=args.joints3d_weight,
-                       smpl=args.smpl_weight)
+                       smpl=args.smpl_weight, silhouette=args.silhouette_weight)
 
 
 def run_train(args: argparse.Namespace) -> int:
