@@ -210,3 +210,39 @@ def test_module_and_composite_term_wire_the_options():
     assert float(out.terms["silhouette"]) == float(expected)
     assert float(out.total) == pytest.approx(2.0 * float(expected))
     assert "silhouette" not in composite(LossInputs(projected_vertices=points)).terms
+
+
+def test_a_limb_mirrored_in_depth_is_seen_by_the_side_views_silhouette_not_its_own():
+    """The remedy's point: a forearm mirrored in depth in view 0's frame keeps view 0's
+    image, so its own silhouette term barely changes (texture consistency's blind spot
+    too), while a view 90 degrees to the side sees the forearm elsewhere."""
+    import math
+
+    from kornia_tpose.body.synthetic import synthetic_smpl
+    from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+    from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+    from kornia_tpose.render.rasterize import rasterize_mesh
+    from kornia_tpose.training.fitting.depth_ambiguity import flip_bone_depth
+
+    body = synthetic_smpl()
+    pose = torch.zeros(1, 24, 3)
+    pose[0, 0] = torch.tensor([math.pi, 0.0, 0.0])  # upright in view 0's frame (y down)
+    pose[0, 16] = torch.tensor([0.0, 0.0, -1.2])  # the left arm down
+    pose[0, 18] = torch.tensor([0.0, 1.3, 0.0])  # the elbow bent: the forearm comes forward
+    rotmats = axis_angle_to_rotmat(pose)
+    truth = body(pose=rotmats, pose_type="rotmat")
+    flipped = body(pose=flip_bone_depth(rotmats, truth.joints, body.parents.tolist(), (18, 20)),
+                   pose_type="rotmat")
+    forearm = truth.joints[0, 20] - truth.joints[0, 18]
+    assert float(forearm[2]) > 0.15  # mostly towards the camera: the mirror is a real change
+    side = axis_angle_to_rotmat(torch.tensor([[0.0, math.pi / 2, 0.0]]))
+    losses = {}
+    for view, rotation in (("front", None), ("side", side)):
+        camera = WeakPerspectiveCamera(torch.tensor([0.9]), torch.zeros(1, 2), rotation=rotation)
+        fragments = rasterize_mesh(truth.vertices, body.faces, camera, (64, 64))
+        target = SilhouetteTarget.from_masks((fragments.pix_to_face >= 0)[:, None].float())
+        losses[view] = [float(silhouette_loss(camera.project(out.vertices), target))
+                        for out in (truth, flipped)]
+    front, side = losses["front"], losses["side"]
+    assert front[1] < 2 * front[0]  # its own view: no joint moves in the image
+    assert side[1] > 20 * side[0]  # the side view: the forearm points the other way
