@@ -30,9 +30,9 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.losses.penalties import Penalty, check_penalty
 
 __all__ = [
-    "SilhouettePenalty",
     "SilhouetteLoss",
     "SilhouetteTarget",
     "mask_boundary",
@@ -41,8 +41,6 @@ __all__ = [
     "strided_vertex_ids",
 ]
 
-SilhouettePenalty = Literal["l2", "l1", "charbonnier"]
-_PENALTIES = ("l2", "l1", "charbonnier")
 Reduction = Literal["mean", "none"]
 
 #: Elements of one chunk of the nearest-neighbour search (points x boundary pixels).
@@ -181,9 +179,7 @@ def _check_inputs(points: torch.Tensor, target: SilhouetteTarget, penalty: str,
     check_shape(target.mask, ["B", "H", "W"], "target.mask", dims)
     check_same_device({"points": points, "target.mask": target.mask,
                        "target.boundary": target.boundary})
-    check_choice(penalty, _PENALTIES, "penalty")
-    if penalty == "charbonnier" and not (isinstance(eps, (int, float)) and eps > 0):
-        raise ValueError(f"eps: expected a Charbonnier width > 0, got {eps!r}")
+    check_penalty(penalty, eps)
     if not (isinstance(margin, (int, float)) and 0 <= margin < float("inf")):
         raise ValueError(f"margin: expected a finite distance >= 0 (pixels), got {margin!r}")
     check_finite(points, "points")
@@ -255,7 +251,7 @@ def silhouette_loss(
     points: torch.Tensor,
     target: SilhouetteTarget,
     *,
-    penalty: SilhouettePenalty = "l2",
+    penalty: Penalty = "l2",
     eps: float = 1e-2,
     margin: float = 0.5**0.5,
     reduction: Reduction = "mean",
@@ -346,7 +342,7 @@ def silhouette_loss_naive(
     points: torch.Tensor,
     masks: torch.Tensor,
     *,
-    penalty: SilhouettePenalty = "l2",
+    penalty: Penalty = "l2",
     eps: float = 1e-2,
     margin: float = 0.5**0.5,
 ) -> torch.Tensor:
@@ -414,10 +410,10 @@ class SilhouetteLoss(nn.Module):
         torch.Size([])
     """
 
-    def __init__(self, *, penalty: SilhouettePenalty = "l2", eps: float = 1e-2,
+    def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-2,
                  margin: float = 0.5**0.5, reduction: Reduction = "mean") -> None:
         super().__init__()
-        check_choice(penalty, _PENALTIES, "penalty")
+        check_penalty(penalty, eps)
         check_choice(reduction, ("mean", "none"), "reduction")
         self.penalty, self.eps, self.margin, self.reduction = penalty, eps, margin, reduction
 
