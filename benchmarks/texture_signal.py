@@ -43,10 +43,12 @@ prior) and measures, per seed:
 
 6. **The silhouette term** (``--silhouette``): the remedy for hiding that does not
    depend on visibility (:func:`~kornia_tpose.losses.silhouette.silhouette_loss`: the
-   projected vertices inside the person mask and covering it), added to (a), to (b)
-   and, on the views, to mesh consistency alone, at the weights of
+   projected vertices inside the person mask and covering it), added to (a), to
+   texture (+ shape) consistency (:func:`texture_row`, the demo's (b) without it) and,
+   on the views, to mesh consistency alone, at the weights of
    :data:`SILHOUETTE_WEIGHTS`; the same shared start as measurement 5. ``--keypoints``
-   applies to it too.
+   applies to it too. The demo's (b) is one of these rows (weight 1 on the clips, 0.1
+   on the views: chosen here, on the validation seeds).
 
 Prints the CPU and the tables; writes ``texture_signal.json`` into ``--out``.
 
@@ -387,28 +389,40 @@ def fit_rows(body, layout, config: DemoConfig, grouping: str, seed: int, steps: 
     return errors
 
 
+def texture_row(grouping: str) -> LossWeights:
+    """The demo's (b) without its silhouette term: texture and shape (and, for the views,
+    mesh) consistency, the (b) that measurements 5 and 6 compare with."""
+    table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
+    return replace(table["b"][1], silhouette=0.0)
+
+
 def image_plane_ceiling(body, layout, config: DemoConfig, grouping: str, seed: int,
                         steps: int, observed: tuple[int, ...] | None = None
                         ) -> dict[str, float]:
-    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row."""
+    """PA-MPJPE (mm) of the fits of measurement 5 on one seed; one entry per row.
+
+    Row ``"b"`` is :func:`texture_row` (the demo's (b) without its silhouette term).
+    """
     table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
-    rows = {"a": table["a"][1], "a + oracle": table["a"][1], "b": table["b"][1],
+    rows = {"a": table["a"][1], "a + oracle": table["a"][1], "b": texture_row(grouping),
             "c": table["c"][1]}
     if grouping == "instant":
-        mesh_weights = replace(MULTIVIEW_RUNS["b"][1], texture=0.0)
+        mesh_weights = replace(texture_row(grouping), texture=0.0)
         rows |= {"mesh": mesh_weights, "mesh + oracle": mesh_weights}
     return fit_rows(body, layout, config, grouping, seed, steps, rows, observed,
                     oracle_rows=("a + oracle", "mesh + oracle"))
 
 
 def silhouette_rows(grouping: str) -> dict[str, LossWeights]:
-    """Measurement 6's rows: (a), (b) and (c), and the silhouette term added to (a) and (b)
-    (and, for the views, to mesh consistency alone) at each of :data:`SILHOUETTE_WEIGHTS`."""
+    """Measurement 6's rows: (a), ``"texture"`` (:func:`texture_row`) and (c), and the
+    silhouette term added to (a) and to ``"texture"`` (and, for the views, to mesh
+    consistency alone, ``"mesh"``) at each of :data:`SILHOUETTE_WEIGHTS`."""
     table = RUNS if grouping == "clip" else MULTIVIEW_RUNS
-    rows = {"a": table["a"][1], "b": table["b"][1], "c": table["c"][1]}
-    bases = {"a": table["a"][1], "b": table["b"][1]}
+    bases = {"a": table["a"][1], "texture": texture_row(grouping)}
     if grouping == "instant":
-        rows["mesh"] = bases["mesh"] = replace(table["b"][1], texture=0.0)
+        bases["mesh"] = replace(texture_row(grouping), texture=0.0)
+    rows = {"a": bases["a"], "texture": bases["texture"], "c": table["c"][1]}
+    rows |= {name: weights for name, weights in bases.items() if name == "mesh"}
     for base, weights in bases.items():
         for weight in SILHOUETTE_WEIGHTS:
             rows[f"{base} + silhouette {weight:g}"] = replace(weights, silhouette=weight)

@@ -164,16 +164,22 @@ def test_observed_confidence_keeps_only_the_observed_joints():
 
 
 def test_silhouette_rows_add_the_term_to_each_base_at_each_weight():
+    from dataclasses import replace
+
     from benchmarks.texture_signal import SILHOUETTE_WEIGHTS, silhouette_rows
     from kornia_tpose.training.commands.demo import MULTIVIEW_RUNS, RUNS
 
     clips, views = silhouette_rows("clip"), silhouette_rows("instant")
-    assert clips["b"] == RUNS["b"][1] and views["b"] == MULTIVIEW_RUNS["b"][1]
+    # "texture" is the demo's (b) without its silhouette term; the demo's (b) is a row
+    assert clips["texture"] == replace(RUNS["b"][1], silhouette=0.0)
+    assert views["texture"] == replace(MULTIVIEW_RUNS["b"][1], silhouette=0.0)
+    assert RUNS["b"][1] in clips.values() and MULTIVIEW_RUNS["b"][1] in views.values()
     assert views["mesh"].texture == 0.0 and views["mesh"].mesh == MULTIVIEW_RUNS["b"][1].mesh
     for weight in SILHOUETTE_WEIGHTS:
-        row = clips[f"b + silhouette {weight:g}"]
+        row = clips[f"texture + silhouette {weight:g}"]
         assert row.silhouette == weight and row.texture == RUNS["b"][1].texture
         assert views[f"mesh + silhouette {weight:g}"].silhouette == weight
+        assert clips[f"a + silhouette {weight:g}"] == replace(RUNS["a"][1], silhouette=weight)
     assert "mesh + silhouette 0.1" not in clips
     assert all(w.silhouette == 0 for n, w in clips.items() if "silhouette" not in n)
 

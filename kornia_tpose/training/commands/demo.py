@@ -58,21 +58,28 @@ __all__ = [
     "format_results", "load_body", "multiview_config", "run_ablation", "run_demo",
 ]
 
-#: The three rows of the ablation, each a label and loss weights.
+#: The three rows of the ablation, each a label and loss weights. (b)'s silhouette term
+#: (weight 1) keeps texture consistency from being lowered by hiding a wrong limb; it
+#: was chosen on the validation seeds (docs: the demo page, measurement 6), where (b)
+#: with it beat (a) on every seed and (a) with it alone did not move.
 RUNS: dict[str, tuple[str, LossWeights]] = {
     "a": ("2D keypoints + GAN prior", LossWeights(adversarial=0.01, betas_norm=1e-3)),
-    "b": ("2D keypoints + GAN prior + texture (+ shape) consistency",
-          LossWeights(adversarial=0.01, texture=1.0, shape=0.1, betas_norm=1e-3)),
+    "b": ("2D keypoints + GAN prior + texture (+ shape) consistency + silhouettes",
+          LossWeights(adversarial=0.01, texture=1.0, shape=0.1, betas_norm=1e-3,
+                      silhouette=1.0)),
     "c": ("3D ground truth", LossWeights(adversarial=0.01, joints3d=10.0, betas_norm=1e-3)),
 }
 
 #: The multi-view rows (paper Table 5), where (b) also compares the posed meshes of the
 #: calibrated views of an instant (mesh consistency with the views' extrinsics). The
-#: texture weight 0.3 was chosen on the validation seeds (docs: the demo page).
+#: texture weight 0.3 and the silhouette weight 0.1 were chosen on the validation seeds
+#: (docs: the demo page).
 MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
     "a": RUNS["a"],
-    "b": ("2D keypoints + GAN prior + texture, shape and mesh consistency across views",
-          LossWeights(adversarial=0.01, texture=0.3, shape=0.1, mesh=1.0, betas_norm=1e-3)),
+    "b": ("2D keypoints + GAN prior + texture, shape and mesh consistency across views "
+          "+ silhouettes",
+          LossWeights(adversarial=0.01, texture=0.3, shape=0.1, mesh=1.0, betas_norm=1e-3,
+                      silhouette=0.1)),
     "c": RUNS["c"],
 }
 
@@ -97,7 +104,8 @@ class DemoConfig:
         grouping: ``"clip"`` (monocular video: the frames of a clip are compared) or
             ``"instant"`` (multi-view: the views of a frame; needs ``data.views > 1``).
         person_masks: give the texture term the person masks, so that texels seen
-            outside the person are not visible (paper §3.6).
+            outside the person are not visible (paper §3.6), and the silhouette term
+            its targets; without them the silhouette term is off.
         rows: the label and weights of each run (:data:`RUNS`, or
             :data:`MULTIVIEW_RUNS` for the multi-view ablation).
     """
@@ -222,7 +230,10 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         real = real_pose_pool(body.num_betas, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
-            cfg = replace(config.fit, weights=config.rows[run][1])
+            weights = config.rows[run][1]
+            if masks is None:  # the silhouette term compares with the masks
+                weights = replace(weights, silhouette=0.0)
+            cfg = replace(config.fit, weights=weights)
             bar = tqdm(total=cfg.steps, desc=f"seed {seed} run ({run})", disable=not progress,
                        leave=False)
 
@@ -399,7 +410,9 @@ def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Pat
     for run in runs:
         fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
                             list(range(body.num_joints)),
-                            config=replace(config.fit, weights=config.rows[run][1]),
+                            # a data folder has no person masks: no silhouette term
+                            config=replace(config.fit, weights=replace(
+                                config.rows[run][1], silhouette=0.0)),
                             mapper=mapper,
                             real=real, target_joints=data.joints3d)
         scores = _evaluate(body, fitted, data.joints3d) if data.joints3d is not None else {

@@ -221,7 +221,7 @@ def run_fit(args) -> int:
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     data = load_folder(folder, args.size, num_joints=body.num_joints)
     _check_output_spares_data(out, folder, data)
-    weights = RUNS["b"][1]
+    weights = replace(RUNS["b"][1], silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:
         weights = replace(weights, texture=float(args.texture_weight))
     mapper = _mapper(body, layout).to(device)
