@@ -7,7 +7,8 @@ ways, with the same body model, data, initialisation and step budget:
 
 * (a) 2D keypoints + adversarial prior (a discriminator learning from an
   independent pool of procedurally generated poses);
-* (b) the same + texture consistency and shape consistency within each clip;
+* (b) the same + texture consistency and shape consistency within each clip, and the
+  silhouette term (the projected body inside the person masks and covering them);
 * (c) full 3D supervision (3D joints), the reference.
 
 It reports MPJPE and PA-MPJPE (reconstruction error) in millimetres over the 24 body
