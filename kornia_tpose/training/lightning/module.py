@@ -93,10 +93,6 @@ class TexturePoseConfig:
             counts it from the start.
         photometric: per-pair gain and bias in the texture term (illumination).
         pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
-        silhouette_points: the silhouette term (weight ``silhouette``; batches with
-            person masks) compares about this many of the posed vertices with the
-            masks (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`); all
-            when 0.
         keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
             the body's joints in order.
         joints_root: root joint(s) the 3D joint loss and MPJPE centre on, indices
@@ -112,6 +108,10 @@ class TexturePoseConfig:
             :class:`~kornia_tpose.models.OutputLayout` or the name of a shipped one,
             ``"native"`` (the default, :class:`~kornia_tpose.models.RegressorOutput`),
             ``"spin"`` (SPIN / HMR) or ``"4d-humans"`` (HMR 2.0).
+        silhouette_points: the silhouette term (weight ``silhouette``; batches with
+            person masks) compares about this many of the posed vertices with the
+            masks (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`); all
+            when 0.
     """
 
     weights: LossWeights = field(default_factory=_default_weights)
@@ -122,11 +122,11 @@ class TexturePoseConfig:
     texture_start: int = 0
     photometric: bool = False
     pairs: str = "all"
-    silhouette_points: int = 2000
     keypoint_joints: Sequence[int] | None = None
     joints_root: int | Sequence[int] = SMPL_ROOT
     regressor_inputs: Sequence[str] = ("images",)
     output: OutputLayout | str = field(default_factory=OutputLayout)
+    silhouette_points: int = 2000
 
     def __post_init__(self) -> None:
         if isinstance(self.weights, dict):  # as a checkpoint's hyperparameters hold it
