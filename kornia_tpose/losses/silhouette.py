@@ -54,7 +54,11 @@ def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
     boundary pixels. The mask pixel nearest to any pixel outside the mask is always a
     boundary pixel (a nearer neighbour towards it would exist otherwise), which is what
     makes the boundary enough for the distances of :func:`silhouette_loss`.
+
+    Raises:
+        ShapeError: on a mask that is not ``(B, H, W)``.
     """
+    check_shape(mask, ["B", "H", "W"], "mask")
     inside = mask.bool()
     padded = nn.functional.pad(inside[:, None].to(torch.uint8), (1, 1, 1, 1))[:, 0].bool()
     interior = (padded[:, :-2, 1:-1] & padded[:, 2:, 1:-1]

@@ -196,6 +196,8 @@ def test_bad_input_names_the_argument():
         SilhouetteTarget.from_masks(torch.ones(2, 1, 4, 4), present=torch.ones(3, dtype=bool))
     with pytest.raises(ValueCheckError, match="masks"):
         SilhouetteTarget.from_masks(torch.full((1, 1, 4, 4), float("nan")))
+    with pytest.raises(ShapeError, match="mask"):
+        mask_boundary(torch.ones(1, 1, 4, 4))
 
 
 def test_module_and_composite_term_wire_the_options():
