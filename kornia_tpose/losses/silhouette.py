@@ -383,7 +383,7 @@ def silhouette_loss_naive(
                 return squared
             if penalty == "charbonnier":
                 return torch.sqrt(squared + eps * eps) - eps
-            return torch.sqrt(squared) if float(squared) > 0 else squared * 0.0
+            return torch.sqrt(squared) if float(squared.detach()) > 0 else squared * 0.0
 
         away = points.new_zeros(())
         for p in points[b]:
