@@ -127,7 +127,7 @@ def test_chunked_search_gives_the_same_loss(monkeypatch):
     monkeypatch.setattr(silhouette_module, "_CHUNK_ELEMENTS", 97)  # many small chunks
     chunked = silhouette_loss(points, target)
     grad_chunked, = torch.autograd.grad(chunked, points)
-    assert float(chunked) == float(whole)
+    assert torch.equal(chunked.detach(), whole.detach())
     assert torch.equal(grad_chunked, grad_whole)
 
 
