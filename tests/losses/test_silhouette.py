@@ -173,7 +173,7 @@ def test_no_mask_anywhere_gives_zero_with_zero_gradient():
     points = torch.rand(2, 4, 2, requires_grad=True)
     loss = silhouette_loss(points, target)
     loss.backward()
-    assert float(loss) == 0.0 and float(points.grad.abs().sum()) == 0.0
+    assert float(loss.detach()) == 0.0 and float(points.grad.abs().sum()) == 0.0
 
 
 def test_bad_input_names_the_argument():
