@@ -44,7 +44,7 @@ __all__ = [
 Reduction = Literal["mean", "none"]
 
 #: Elements of one chunk of the nearest-neighbour search (points x boundary pixels).
-_CHUNK_ELEMENTS = 1 << 20
+_CHUNK_ELEMENTS = 1 << 18
 
 
 def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
@@ -225,29 +225,37 @@ def _nearest(points: torch.Tensor, boundary: torch.Tensor, weight: torch.Tensor
              ) -> tuple[torch.Tensor, torch.Tensor]:
     """Each point's nearest boundary pixel ``(B, N)``, each boundary pixel's nearest point.
 
-    The second is ``(B, K)``. Searched in chunks of the points, the squared distances as
-    ``|p|^2 + |b|^2 - 2 p.b`` (one batched product): only the choice of the nearest
-    comes from here, the distances themselves are recomputed exactly by the caller.
+    The second is ``(B, K)``. The squared distances are ``|b|^2 - 2 b.p + |p|^2``, one
+    batched product of augmented coordinates laid out ``(images, K, points)``, so that
+    both searches are reductions along memory; a few images (or a part of one image's
+    points) at a time, to stay in cache. Only the choice of the nearest comes from
+    here: the distances themselves are recomputed exactly by the caller.
     """
     batch, count = points.shape[:2]
+    pixels = boundary.shape[1]
     # the padding sits far away: never anyone's nearest
     far = torch.where(weight[..., None] > 0, boundary, 1e4)
-    # |p|^2 - 2 p.b + |b|^2 as one product of [p, |p|^2, 1] and [-2 b, 1, |b|^2]
-    right = torch.cat([-2 * far, torch.ones_like(far[..., :1]),
-                       far.square().sum(-1, keepdim=True)], -1).transpose(1, 2)
-    left = torch.cat([points, points.square().sum(-1, keepdim=True),
-                      torch.ones_like(points[..., :1])], -1)
-    chunk = max(1, _CHUNK_ELEMENTS // max(batch * boundary.shape[1], 1))
+    left = torch.cat([-2 * far, torch.ones_like(far[..., :1]),
+                      far.square().sum(-1, keepdim=True)], -1)  # (B, K, 4)
+    right = torch.cat([points, points.square().sum(-1, keepdim=True),
+                       torch.ones_like(points[..., :1])], -1).transpose(1, 2)  # (B, 4, N)
+    images = max(1, _CHUNK_ELEMENTS // max(pixels * count, 1))
+    span = max(1, _CHUNK_ELEMENTS // max(images * pixels, 1))
     to_boundary = torch.zeros(batch, count, dtype=torch.long, device=points.device)
-    best = torch.full(boundary.shape[:2], torch.inf, dtype=points.dtype, device=points.device)
-    to_point = torch.zeros(boundary.shape[:2], dtype=torch.long, device=points.device)
-    for begin in range(0, count, chunk):
-        squared = torch.bmm(left[:, begin:begin + chunk], right)  # (B, n, K)
-        to_boundary[:, begin:begin + chunk] = squared.argmin(2)
-        value, index = squared.min(1)  # (B, K)
-        better = value < best
-        best = torch.where(better, value, best)
-        to_point = torch.where(better, index + begin, to_point)
+    to_point = torch.zeros(batch, pixels, dtype=torch.long, device=points.device)
+    for first in range(0, batch, images):
+        rows = slice(first, first + images)
+        best = None
+        for begin in range(0, count, span):
+            squared = torch.bmm(left[rows], right[rows, :, begin:begin + span])  # (b, K, n)
+            to_boundary[rows, begin:begin + span] = squared.argmin(1)
+            value, index = squared.min(2)  # (b, K)
+            if best is None:
+                best, to_point[rows] = value, index
+            else:  # the earliest of equals, as one search over all points would keep
+                better = value < best
+                best = torch.where(better, value, best)
+                to_point[rows] = torch.where(better, index + begin, to_point[rows])
     return to_boundary, to_point
 
 
