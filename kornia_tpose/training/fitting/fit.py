@@ -85,7 +85,8 @@ class FitConfig:
             that lower the run's own objective per frame: the weighted keypoint,
             adversarial, 3D-joint and mesh terms and, for the texture weight, the
             texture reprojection error (which needs ``face_uv``); the optimiser's
-            moments are then reset.
+            moments are then reset. The silhouette term is not part of it: a flip
+            leaves the frame's own silhouette as it was.
         depth_search_step: the step of the search (``0`` searches from the start).
         depth_search_rounds: passes over the limb bones.
         texture_start: the step from which the texture term counts (before it, the
