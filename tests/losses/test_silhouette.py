@@ -40,6 +40,15 @@ def test_boundary_is_mask_minus_its_cross_erosion_as_opencv_computes_it():
         np.testing.assert_array_equal(edge.numpy(), (m - eroded).astype(bool))
 
 
+def test_boundary_is_mask_minus_kornias_cross_erosion():
+    import kornia
+
+    masks = _random_masks(3, 15, 21, seed=15)
+    cross = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.0, 1.0, 0.0]])
+    eroded = kornia.morphology.erosion(masks, cross, border_type="constant", border_value=0.0)
+    assert torch.equal(mask_boundary(masks[:, 0]), masks[:, 0].bool() & ~eroded[:, 0].bool())
+
+
 def test_target_lists_every_boundary_pixel_once_in_normalised_coordinates():
     masks = _random_masks(2, 9, 14, seed=2)
     masks[1] = 0  # no mask pixel at all: no boundary, all padding
