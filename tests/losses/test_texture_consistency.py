@@ -181,7 +181,13 @@ def test_photometric_fit_is_not_differentiated(path, monkeypatch):
     torch.testing.assert_close(t.grad, t2.grad)
 
 
-def test_visibility_and_weights_are_detached():
+@pytest.mark.parametrize("path", ["default", "reference"])
+def test_visibility_and_weights_are_detached(path, monkeypatch):
+    """On the native pair sums (CPU) and on their PyTorch reference (every other device)."""
+    if path == "reference":
+        import kornia_tpose.kernels.pairs as pairs
+
+        monkeypatch.setattr(pairs, "_kernel_applies", lambda *args: False)
     texture, visibility, group, weight = _case(6)
     texture.requires_grad_()
     visibility.requires_grad_()
