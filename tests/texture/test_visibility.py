@@ -16,6 +16,15 @@ from kornia_tpose.texture import (
 )
 
 
+@pytest.fixture(params=["native", "pytorch"], autouse=True)
+def occlusion_path(request, monkeypatch):
+    """Every test here runs on both occlusion paths: the CPU's native kernel (where it is
+    built) and the PyTorch path that every other device takes."""
+    if request.param == "pytorch":
+        monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
+    return request.param
+
+
 def _sphere_scene(batch, dtype=torch.float64, perspective=False):
     verts, faces, uv, uv_faces = two_spheres(6, 8)
     atlas = UVAtlas.from_arrays(uv, uv_faces, 24, faces=faces)
