@@ -108,7 +108,8 @@ def texture_consistency_loss(
             soft weights in ``[0, 1]``) or bool.
         group: ``(B,)`` integer group ids.
         pairs: ``"all"`` pairs within a group or ``"consecutive"`` ones (batch order).
-        penalty: ``"l1"`` (the paper's), ``"l2"`` (squared) or ``"charbonnier"``.
+        penalty: ``"l1"`` (the default; the paper writes an unspecified
+            norm), ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width (texture units); used only by ``"charbonnier"``.
         photometric: fit a gain and bias per pair and channel (see above).
         photometric_eps: ridge of the gain towards 1 in the photometric fit.

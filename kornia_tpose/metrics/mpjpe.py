@@ -44,8 +44,9 @@ def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
     Convention:
         ``root`` is a joint index (``0``, the pelvis of the Human3.6M-17 order), a
         sequence of indices whose mean is the root (``(2, 3)``, the hips of the
-        LSP-14 order: the mid-hip pelvis of SPIN's evaluation), or ``None`` (no
-        centring).
+        LSP-14 order: the mid-hip pelvis of HMR's evaluation; SPIN's evaluation
+        centres the Human3.6M-17 joints on ``0`` before taking the 14), or ``None``
+        (no centring).
 
     Args:
         points: ``(B, J, 3)`` joints.

@@ -98,12 +98,21 @@ def _check_labels(
         )
 
 
+def _check_ignored(ignored_as_background: bool, count_ignored_as_correct: bool) -> None:
+    if ignored_as_background and count_ignored_as_correct:
+        raise ValueError(
+            "ignored_as_background, count_ignored_as_correct: expected at most one of the "
+            "two conventions for ignored pixels, got both"
+        )
+
+
 def segmentation_counts(
     pred: torch.Tensor,
     target: torch.Tensor,
     num_classes: int = 7,
     *,
     ignore_index: int | None = None,
+    ignored_as_background: bool = False,
     count_ignored_as_correct: bool = False,
 ) -> SegmentationCounts:
     """Count true positives, false positives and false negatives per class.
@@ -111,22 +120,33 @@ def segmentation_counts(
     Convention:
         Label images are ``(B, H, W)`` integers, ``0`` the background and
         ``1 .. C - 1`` the parts (6 parts for the LSP evaluation: ``num_classes=7``).
-        Pixels whose target is ``ignore_index`` are left out of the per-class counts;
-        for the accuracy they are left out too, unless ``count_ignored_as_correct``
-        (the UP-3D / SPIN evaluation code sets both labels to background there, so
-        they count as correct pixels).
+        Pixels whose target is ``ignore_index`` are left out of the per-class counts.
+        For the accuracy they are left out too, unless one of two conventions says
+        otherwise:
+
+        * ``ignored_as_background``: SPIN's LSP evaluation code's (its ``eval.py``
+          sets ignored target pixels to the background before comparing):
+          every ignored pixel is counted, and it is correct where the prediction is
+          background (``0``);
+        * ``count_ignored_as_correct``: every ignored pixel is counted as correct,
+          whatever the prediction.
 
     Args:
         pred: ``(B, H, W)`` predicted labels in ``[0, num_classes)``.
         target: ``(B, H, W)`` ground-truth labels (or ``ignore_index``).
         num_classes: ``C``, background included.
         ignore_index: a target label to ignore, or ``None``.
+        ignored_as_background: see above.
         count_ignored_as_correct: see above.
 
     Returns:
         The :class:`SegmentationCounts` of the batch.
+
+    Raises:
+        ValueError: when both conventions are asked for.
     """
     _check_labels(pred, target, num_classes, ignore_index)
+    _check_ignored(ignored_as_background, count_ignored_as_correct)
     valid = torch.ones_like(target, dtype=torch.bool)
     if ignore_index is not None:
         valid = target != ignore_index
@@ -136,9 +156,13 @@ def segmentation_counts(
     tp = confusion.diagonal()
     correct = tp.sum()
     total = valid.sum().to(torch.int64)
-    if count_ignored_as_correct:
-        ignored = (~valid).sum().to(torch.int64)
-        correct, total = correct + ignored, total + ignored
+    if ignored_as_background or count_ignored_as_correct:
+        ignored = ~valid
+        total = total + ignored.sum().to(torch.int64)
+        if ignored_as_background:
+            correct = correct + (pred[ignored] == 0).sum().to(torch.int64)
+        else:
+            correct = correct + ignored.sum().to(torch.int64)
     return SegmentationCounts(
         tp=tp.clone(),
         fp=confusion.sum(dim=0) - tp,
@@ -165,10 +189,11 @@ def segmentation_scores_from_counts(counts: SegmentationCounts) -> SegmentationS
 
     * no pixel at all (empty label images, or every target pixel ``ignore_index``):
       a ``ValueError``;
-    * every target pixel ``ignore_index`` with ``count_ignored_as_correct`` (the
-      ignored pixels are counted for the accuracy only): ``accuracy`` is 1 (every
-      counted pixel is correct by that convention), ``f1`` and ``per_class_f1`` are
-      NaN, with a ``UserWarning`` saying why.
+    * every target pixel ``ignore_index`` with ``ignored_as_background`` or
+      ``count_ignored_as_correct`` (the ignored pixels are counted for the accuracy
+      only): ``accuracy`` is what that convention gives (the share of background
+      predictions, or 1), ``f1`` and ``per_class_f1`` are NaN, with a
+      ``UserWarning`` saying why.
 
     Raises:
         ValueError: when no pixel was counted (empty input, or every target pixel
@@ -191,7 +216,7 @@ def segmentation_scores_from_counts(counts: SegmentationCounts) -> SegmentationS
         warnings.warn(
             "segmentation F1: every target pixel is ignore_index, so no pixel of any class "
             "was counted and the F1 is undefined: NaN (the accuracy counts the ignored "
-            "pixels as correct: 1)",
+            "pixels by the convention asked for)",
             UserWarning,
             stacklevel=2,
         )
@@ -209,6 +234,7 @@ def segmentation_scores(
     num_classes: int = 7,
     *,
     ignore_index: int | None = None,
+    ignored_as_background: bool = False,
     count_ignored_as_correct: bool = False,
 ) -> SegmentationScores:
     """Part segmentation accuracy and F1 of a batch of label images.
@@ -218,7 +244,8 @@ def segmentation_scores(
 
     Raises:
         ValueError: on empty label images (or every target pixel ignored, unless
-            ``count_ignored_as_correct``: then the F1 is NaN, with a warning).
+            ``ignored_as_background`` or ``count_ignored_as_correct``: then the F1 is
+            NaN, with a warning).
 
     Example:
         >>> import torch
@@ -234,6 +261,7 @@ def segmentation_scores(
             target,
             num_classes,
             ignore_index=ignore_index,
+            ignored_as_background=ignored_as_background,
             count_ignored_as_correct=count_ignored_as_correct,
         )
     )
@@ -255,6 +283,7 @@ def foreground_scores(
     target: torch.Tensor,
     *,
     ignore_index: int | None = None,
+    ignored_as_background: bool = False,
     count_ignored_as_correct: bool = False,
 ) -> SegmentationScores:
     """Foreground/background (silhouette) accuracy and F1.
@@ -276,6 +305,7 @@ def foreground_scores(
         target_fg,
         2,
         ignore_index=ignore_index,
+        ignored_as_background=ignored_as_background,
         count_ignored_as_correct=count_ignored_as_correct,
     )
 
@@ -299,10 +329,12 @@ class _SegmentationCounter(Metric):
         *,
         foreground: bool = False,
         ignore_index: int | None = None,
+        ignored_as_background: bool = False,
         count_ignored_as_correct: bool = False,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        _check_ignored(ignored_as_background, count_ignored_as_correct)
         if foreground and num_classes != 7:
             raise ValueError(
                 f"num_classes: foreground=True scores two classes; got num_classes={num_classes}"
@@ -314,6 +346,7 @@ class _SegmentationCounter(Metric):
         self.num_classes = 2 if foreground else num_classes
         self.foreground = foreground
         self.ignore_index = ignore_index
+        self.ignored_as_background = ignored_as_background
         self.count_ignored_as_correct = count_ignored_as_correct
         for name in ("tp", "fp", "fn"):
             self.add_state(name, torch.zeros(self.num_classes, dtype=torch.int64),
@@ -333,6 +366,7 @@ class _SegmentationCounter(Metric):
             target,
             self.num_classes,
             ignore_index=self.ignore_index,
+            ignored_as_background=self.ignored_as_background,
             count_ignored_as_correct=self.count_ignored_as_correct,
         )
         check_same_device({_STATE: self.tp, "pred": pred})
@@ -379,6 +413,8 @@ class SegmentationMetric(_SegmentationCounter):
         foreground: score foreground/background (every label ``> 0`` is foreground)
             instead of the parts.
         ignore_index: a target label to ignore, or ``None``.
+        ignored_as_background: SPIN's LSP accuracy (see
+            :func:`segmentation_counts`).
         count_ignored_as_correct: see :func:`segmentation_counts`.
         kwargs: torchmetrics' options (``dist_sync_on_step``, ``process_group``,
             ...); an unknown keyword is an error.
@@ -386,9 +422,11 @@ class SegmentationMetric(_SegmentationCounter):
     Raises:
         ValueError: from :meth:`compute` when no pixel was counted (no update, only
             empty label images, or every target pixel ``ignore_index`` without
-            ``count_ignored_as_correct``). With ``count_ignored_as_correct`` and
-            every target pixel ignored, the accuracy is 1 and the F1 NaN with a
-            warning (see :func:`segmentation_scores_from_counts`).
+            ``ignored_as_background`` or ``count_ignored_as_correct``). With one of
+            those and every target pixel ignored, the accuracy is what the convention
+            gives and the F1 NaN with a warning (see
+            :func:`segmentation_scores_from_counts`); both at once: a ``ValueError``
+            at construction.
 
     Example:
         >>> import torch

@@ -166,10 +166,11 @@ def _segmentation_batches(seed):
 
 
 @pytest.mark.parametrize("foreground", [False, True])
-@pytest.mark.parametrize("as_correct", [False, True])
-def test_segmentation_scalar_metrics_equal_the_functional_scores(foreground, as_correct):
+@pytest.mark.parametrize("ignored", ["excluded", "as_background", "as_correct"])
+def test_segmentation_scalar_metrics_equal_the_functional_scores(foreground, ignored):
     preds, targets = _segmentation_batches(7)
-    options = dict(ignore_index=255, count_ignored_as_correct=as_correct)
+    options = dict(ignore_index=255, ignored_as_background=ignored == "as_background",
+                   count_ignored_as_correct=ignored == "as_correct")
     metrics = [cls(foreground=foreground, **options)
                for cls in (SegmentationMetric, SegmentationAccuracy, SegmentationF1)]
     for metric in metrics:

@@ -34,6 +34,55 @@ def _loop_counts(pred, target, classes, ignore=None, ignored_correct=False):
     return tp, fp, fn, correct, total
 
 
+def _spin_accuracy(pred, target, ignore):
+    # SPIN's eval.py, per image: ignored target pixels become background, then every
+    # pixel of the image is compared
+    correct = total = 0
+    for p_img, t_img in zip(pred.tolist(), target.tolist()):
+        for p_row, t_row in zip(p_img, t_img):
+            for p, t in zip(p_row, t_row):
+                t = 0 if t == ignore else t
+                correct += p == t
+                total += 1
+    return correct, total
+
+
+@pytest.mark.parametrize("foreground", [False, True])
+def test_ignored_as_background_is_spins_accuracy(foreground, device):
+    g = torch.Generator().manual_seed(3)
+    target = torch.randint(0, 7, (3, 8, 10), generator=g)
+    pred = torch.randint(0, 7, (3, 8, 10), generator=g)
+    target[0, :3] = 255
+    target[2, :, 4:] = 255
+    pred[2, :, 7:] = 0  # some background predictions over the ignored band
+    args = (pred.to(device), target.to(device))
+    if foreground:
+        scores = foreground_scores(*args, ignore_index=255, ignored_as_background=True)
+        correct, total = _spin_accuracy((pred > 0).long(), (target > 0).long()
+                                        .masked_fill(target == 255, 255), 255)
+    else:
+        scores = segmentation_scores(*args, 7, ignore_index=255, ignored_as_background=True)
+        correct, total = _spin_accuracy(pred, target, 255)
+    assert total == target.numel()
+    assert float(scores.accuracy) == correct / total
+    # the per-class counts leave the ignored pixels out, as SPIN's do
+    plain = (foreground_scores(*args, ignore_index=255) if foreground else
+             segmentation_scores(*args, 7, ignore_index=255))
+    torch.testing.assert_close(scores.per_class_f1, plain.per_class_f1, equal_nan=True)
+    assert float(scores.accuracy) != float(plain.accuracy)
+
+
+def test_ignored_pixel_conventions_are_exclusive():
+    x = torch.zeros(1, 2, 2, dtype=torch.int64)
+    with pytest.raises(ValueError, match="^ignored_as_background, count_ignored_as_correct: "
+                                         "expected at most one"):
+        segmentation_scores(x, x, 7, ignore_index=255, ignored_as_background=True,
+                            count_ignored_as_correct=True)
+    with pytest.raises(ValueError, match="expected at most one"):
+        SegmentationMetric(ignore_index=255, ignored_as_background=True,
+                           count_ignored_as_correct=True)
+
+
 @pytest.mark.parametrize("ignore", [None, 255])
 @pytest.mark.parametrize("ignored_correct", [False, True])
 def test_counts_match_pixel_loop(ignore, ignored_correct, device):

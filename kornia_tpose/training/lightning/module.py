@@ -82,11 +82,12 @@ class TexturePoseConfig:
             ``"camera_scale"`` (SPIN's term keeping ``s > 0``) are off.
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
-        texture_penalty: ``"l1"`` (the paper's), ``"l2"`` or ``"charbonnier"``.
+        texture_penalty: ``"l1"`` (the default; the paper writes an unspecified norm),
+            ``"l2"`` or ``"charbonnier"``.
         texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
             samples (:func:`~kornia_tpose.texture.blur.blur_images`), as
             :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0 (the
-            default, the paper's) samples the images as they are.
+            default; the paper blurs nothing) samples the images as they are.
         texture_start: the regressor update from which the texture term counts
             (before it the other terms train alone), as
             :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0
