@@ -13,6 +13,7 @@ from kornia_tpose.geometry.camera_model import (
     CameraLike,
     PinholeAdapter,
     as_camera,
+    check_camera_batch,
     screen_vertices_for,
 )
 from kornia_tpose.geometry.rotations import (
@@ -39,6 +40,7 @@ __all__ = [
     "WeakPerspectiveCamera",
     "as_camera",
     "axis_angle_to_rotmat",
+    "check_camera_batch",
     "check_image_size",
     "convert_rot6d_layout",
     "invert_extrinsics",

@@ -53,7 +53,14 @@ from kornia_tpose.core.check import (
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera, check_image_size
 
-__all__ = ["Camera", "CameraLike", "PinholeAdapter", "as_camera", "screen_vertices_for"]
+__all__ = [
+    "Camera",
+    "CameraLike",
+    "PinholeAdapter",
+    "as_camera",
+    "check_camera_batch",
+    "screen_vertices_for",
+]
 
 
 @runtime_checkable
@@ -334,6 +341,38 @@ def as_camera(camera: object, name: str = "camera") -> Camera:
     )
 
 
+def check_camera_batch(camera: Camera, batch: int, of: str, name: str = "camera") -> None:
+    """Check that ``camera`` holds one camera per sample of the argument ``of``.
+
+    The layers call it before they hand points to the camera, so that a batch
+    mismatch names the arguments the caller passed (``camera`` and, say,
+    ``vertices``) rather than the camera's internal ``points``.
+
+    Args:
+        camera: a :class:`Camera` (see :func:`as_camera`).
+        batch: the batch size of the argument ``of``.
+        of: the name of that argument, for the message.
+        name: the camera argument's name, for the message.
+
+    Raises:
+        ShapeError: when ``camera.batch_size != batch``.
+
+    Example:
+        >>> import torch
+        >>> from kornia_tpose.geometry import WeakPerspectiveCamera
+        >>> cam = WeakPerspectiveCamera(torch.ones(2), torch.zeros(2, 2))
+        >>> check_camera_batch(cam, 3, "vertices")
+        Traceback (most recent call last):
+            ...
+        kornia_tpose.core.check.ShapeError: camera: expected one camera per sample of vertices (3), got a batch of 2 cameras
+    """
+    if camera.batch_size != batch:
+        raise ShapeError(
+            f"{name}: expected one camera per sample of {of} ({batch}), got a batch of "
+            f"{camera.batch_size} cameras"
+        )
+
+
 def screen_vertices_for(
     vertices: torch.Tensor, camera: CameraLike, image_size: tuple[int, int]
 ) -> tuple[torch.Tensor, bool]:
@@ -360,4 +399,6 @@ def screen_vertices_for(
     check_floating(vertices, "vertices")
     check_shape(vertices, ["B", "N", 3], "vertices")
     cam = as_camera(camera)
+    check_camera_batch(cam, vertices.shape[0], "vertices")
+    cam.check_image(image_size, "camera")
     return cam.to_screen(vertices, image_size), cam.perspective

@@ -12,7 +12,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
-from kornia_tpose.geometry.camera_model import CameraLike, as_camera
+from kornia_tpose.geometry.camera_model import CameraLike, as_camera, check_camera_batch
 from kornia_tpose.losses.penalties import Penalty, apply_penalty
 
 __all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
@@ -130,11 +130,10 @@ def keypoint_loss(
     if camera is not None:
         check_shape(points, ["B", "K", 3], "points (3D joints, with a camera)", dims)
         camera = as_camera(camera)
+        check_camera_batch(camera, xy.shape[0], "keypoints")
         camera.check_values("camera")
-        projected = camera.project(points)
     else:
         check_shape(points, ["B", "K", 2], "points (2D projections, without a camera)", dims)
-        projected = points
     check_same_device({"points": points, "keypoints": keypoints})
     conf = conf.detach()
     # Value checks: confidences finite and >= 0; the keypoints and points that count
@@ -145,12 +144,30 @@ def keypoint_loss(
     what = "where the confidence is > 0"
     check_finite(xy, "keypoints", seen[..., None], what)
     check_finite(points, "points", seen[..., None], what)
+    if camera is not None:
+        points = _finite_points(points)
+    projected = points if camera is None else camera.project(points)
     # Selected, not multiplied: what a missing keypoint holds reaches neither the
     # value nor the gradient.
     residual = torch.where(seen[..., None], projected - xy, 0.0)
     per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)
     total = conf.sum()
     return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def _finite_points(points: torch.Tensor) -> torch.Tensor:
+    """``points`` with every non-finite point (all missing ones) moved to a finite one.
+
+    A NaN point projected by the camera would make the camera's gradient NaN even
+    though its residual is masked (the projection's backward multiplies the zero
+    gradient by NaN). Such points go to the mean of their sample's finite points
+    (0 when there is none), which lies in front of any camera that sees the body.
+    """
+    finite = torch.isfinite(points).all(-1, keepdim=True)
+    weight = finite.to(points.dtype)
+    safe = torch.where(finite, points, 0.0).detach()
+    centre = (safe * weight).sum(1, keepdim=True) / weight.sum(1, keepdim=True).clamp_min(1)
+    return torch.where(finite, points, centre)
 
 
 class KeypointLoss(nn.Module):

@@ -16,6 +16,7 @@ from kornia_tpose.geometry import (
     WeakPerspectiveCamera,
     as_camera,
     axis_angle_to_rotmat,
+    check_camera_batch,
     screen_vertices_for,
 )
 from kornia_tpose.geometry.camera import check_camera_values
@@ -127,6 +128,22 @@ def test_screen_vertices_for_says_whether_the_projection_is_perspective(generato
                                  torch.zeros(1, 2, dtype=torch.float64))
     screen, perspective = screen_vertices_for(points, weak, (40, 60))
     assert not perspective and torch.equal(screen, weak.to_screen(points, (40, 60)))
+
+
+def test_screen_vertices_for_refuses_a_pinhole_of_another_image_and_another_batch(generator):
+    # a pinhole's pixels belong to its own image size: drawing into another size would
+    # put the mesh at the wrong place, silently
+    pinhole = random_pinhole([(40, 60)], generator)
+    points = random_points(1, 5, generator)
+    with pytest.raises(ShapeError, match=r"^camera: expected a PinholeCamera of height 80"):
+        screen_vertices_for(points, pinhole, (80, 120))
+    with pytest.raises(ShapeError, match=re.escape(
+            "camera: expected one camera per sample of vertices (2), got a batch of 1 "
+            "cameras")):
+        screen_vertices_for(random_points(2, 5, generator), pinhole, (40, 60))
+    with pytest.raises(ShapeError, match=re.escape(
+            "camera: expected one camera per sample of keypoints (3), got a batch of 1")):
+        check_camera_batch(as_camera(pinhole), 3, "keypoints")
 
 
 def test_check_image_pinholes_need_their_own_size_weak_cameras_any():

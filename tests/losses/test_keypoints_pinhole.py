@@ -99,7 +99,8 @@ def test_pinhole_gradients_reach_the_camera_and_joints():
 def test_pinhole_camera_errors_are_clear():
     camera = pinhole([(100, 120), (100, 120)])
     joints = torch.zeros(3, 4, 3, dtype=torch.float64)
-    with pytest.raises(ValueError, match="camera: expected a PinholeCamera of batch 3"):
+    with pytest.raises(ValueError, match=r"^camera: expected one camera per sample of "
+                                         r"keypoints \(3\), got a batch of 2 cameras$"):
         keypoint_loss(joints, torch.zeros(3, 4, 2, dtype=torch.float64), camera=camera)
     camera.intrinsics[1, 0, 0] = float("nan")
     with pytest.raises(ValueCheckError, match=r"^camera.intrinsics: expected finite"):
