@@ -7,7 +7,8 @@ what was expected and what came.
 Two kinds of checks:
 
 * **Type and shape checks** (:func:`check_tensor`, :func:`check_shape`,
-  :func:`check_floating`, :func:`check_same_device`, :func:`check_choice`) read only
+  :func:`check_floating`, :func:`check_same_device`, :func:`check_choice`,
+  :func:`check_module_input`) read only
   metadata; they are always on. So is :func:`check_faces`, which also reads the
   faces' index range: an index out of range would fail inside an indexing operation
   (on CUDA, abort the process) instead of naming the argument.
@@ -47,6 +48,7 @@ __all__ = [
     "check_shape",
     "check_same_device",
     "check_floating",
+    "check_module_input",
     "check_tensor",
     "check_choice",
     "check_channels_first",
@@ -356,6 +358,39 @@ def check_floating(x: torch.Tensor, name: str, dtype: torch.dtype | None = None)
         raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")
     if dtype is not None and x.dtype != dtype:
         raise TypeError(f"{name}: expected dtype {dtype}, got {x.dtype}")
+
+
+def check_module_input(x: torch.Tensor, module: torch.nn.Module, name: str) -> None:
+    """Raise ``TypeError`` unless ``x`` has the dtype and device of ``module``'s parameters.
+
+    A float64 batch given to a float32 network (or a CPU batch to a CUDA one) would
+    fail inside a convolution or a matrix product with a message that names neither.
+    Under ``torch.autocast`` for ``x``'s device a dtype different from the
+    parameters' is what mixed precision does, and is accepted. A module without
+    parameters accepts anything.
+
+    Example:
+        >>> net = torch.nn.Linear(2, 1)
+        >>> check_module_input(torch.zeros(1, 2, dtype=torch.float64), net, "features")
+        Traceback (most recent call last):
+            ...
+        TypeError: features: expected dtype torch.float32 (the Linear's parameters; convert the input or the model with .to()), got torch.float64
+    """
+    check_tensor(x, name)
+    parameter = next(module.parameters(), None)
+    if parameter is None:
+        return
+    what = f"the {type(module).__name__}'s parameters"
+    if x.device != parameter.device:
+        raise TypeError(
+            f"{name}: expected a tensor on {parameter.device} ({what}; move the input or "
+            f"the model with .to()), got one on {x.device}"
+        )
+    if x.dtype != parameter.dtype and not torch.is_autocast_enabled(x.device.type):
+        raise TypeError(
+            f"{name}: expected dtype {parameter.dtype} ({what}; convert the input or the "
+            f"model with .to()), got {x.dtype}"
+        )
 
 
 def check_faces(faces: object, num_vertices: int, name: str = "faces") -> int:

@@ -12,7 +12,7 @@ import importlib.util
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_floating, check_module_input, check_shape
 
 __all__ = ["SmallConvBackbone", "resnet50_backbone"]
 
@@ -67,6 +67,7 @@ class SmallConvBackbone(nn.Module):
         """Map ``images`` ``(B, C, H, W)`` to features ``(B, feature_dim)``."""
         check_floating(images, "images")
         check_shape(images, ["B", self.in_channels, "H", "W"], "images")
+        check_module_input(images, self, "images")
         return self.project(self.features(images).mean(dim=(2, 3)))
 
 
@@ -81,6 +82,7 @@ class _TorchvisionFeatures(nn.Module):
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         check_floating(images, "images")
         check_shape(images, ["B", 3, "H", "W"], "images")
+        check_module_input(images, self, "images")
         return self.net(images)
 
 

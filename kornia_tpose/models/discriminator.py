@@ -10,7 +10,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    check_floating,
+    check_module_input,
+    check_same_device,
+    check_shape,
+)
 
 __all__ = ["PoseShapeDiscriminator"]
 
@@ -95,6 +100,8 @@ class PoseShapeDiscriminator(nn.Module):
         dims = check_shape(rotmats, ["B", self.num_joints, 3, 3], "rotmats")
         check_shape(betas, ["B", self.num_betas], "betas", dims)
         check_same_device({"rotmats": rotmats, "betas": betas})
+        check_module_input(rotmats, self, "rotmats")
+        check_module_input(betas, self, "betas")
         embed = self.joint_embed(rotmats.reshape(rotmats.shape[0], self.num_joints, 9))
         per_joint = (embed * self.joint_weight).sum(-1) + self.joint_bias
         full = self.pose_head(embed.flatten(1))

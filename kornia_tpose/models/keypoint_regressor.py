@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_floating, check_module_input, check_shape
 from kornia_tpose.models.regressor import IEFHead, MeanParameters, RegressorOutput
 
 __all__ = ["KeypointRegressor"]
@@ -86,8 +86,12 @@ class KeypointRegressor(nn.Module):
         dims = check_shape(keypoints, ["B", self.num_keypoints, 2], "keypoints")
         check_floating(confidence, "confidence", keypoints.dtype)
         check_shape(confidence, ["B", self.num_keypoints], "confidence", dims)
+        check_module_input(keypoints, self.embed, "keypoints")
         c = confidence[..., None]
-        features = self.embed(torch.cat([keypoints * c, c], -1).flatten(1))
+        # Selected, not multiplied: a missing keypoint (confidence 0) may hold anything,
+        # NaN included, and reaches nothing.
+        weighted = torch.where(c > 0, keypoints * c, 0.0)
+        features = self.embed(torch.cat([weighted, c], -1).flatten(1))
         if self.image_backbone is not None:
             if images is None:
                 raise ValueError("images: required by the image backbone, got None")

@@ -15,7 +15,12 @@ import torch
 from torch import nn
 
 from kornia_tpose.body.pose import POSE_TYPES, PoseType
-from kornia_tpose.core.check import check_choice, check_floating, check_shape
+from kornia_tpose.core.check import (
+    check_choice,
+    check_floating,
+    check_module_input,
+    check_shape,
+)
 from kornia_tpose.geometry.camera import VectorConvention, WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import (
     Rot6dLayout,
@@ -197,6 +202,7 @@ class IEFHead(nn.Module):
         """Regress parameters from ``features`` ``(B, feature_dim)``."""
         check_floating(features, "features")
         check_shape(features, ["B", self.fc[0].in_features - self.param_dim], "features")
+        check_module_input(features, self, "features")
         params = self.init_params.to(features.dtype).expand(features.shape[0], -1)
         history = []
         for _ in range(self.iterations):

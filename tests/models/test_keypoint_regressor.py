@@ -20,6 +20,9 @@ def test_missing_keypoints_are_ignored():
     moved = kp.clone()
     moved[:, 5] = 1e3  # the placeholder of a missing keypoint must not matter
     torch.testing.assert_close(net(kp, conf).rot6d, net(moved, conf).rot6d)
+    for filler in (float("nan"), float("inf")):  # not even when it is not finite
+        moved[:, 5] = filler
+        torch.testing.assert_close(net(kp, conf).rot6d, net(moved, conf).rot6d)
     kept = kp.clone()
     kept[:, 6] += 0.5  # a present one does
     assert not torch.allclose(net(kp, conf).rot6d, net(kept, conf).rot6d)
