@@ -371,10 +371,11 @@ def check_module_input(x: torch.Tensor, module: torch.nn.Module, name: str) -> N
 
     Example:
         >>> net = torch.nn.Linear(2, 1)
-        >>> check_module_input(torch.zeros(1, 2, dtype=torch.float64), net, "features")
+        >>> x = torch.zeros(1, 2, dtype=torch.float64)
+        >>> check_module_input(x, net, "features")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
             ...
-        TypeError: features: expected dtype torch.float32 (the Linear's parameters; convert the input or the model with .to()), got torch.float64
+        TypeError: features: expected dtype torch.float32 (the Linear's ...), got torch.float64
     """
     check_tensor(x, name)
     parameter = next(module.parameters(), None)

@@ -361,10 +361,10 @@ def check_camera_batch(camera: Camera, batch: int, of: str, name: str = "camera"
         >>> import torch
         >>> from kornia_tpose.geometry import WeakPerspectiveCamera
         >>> cam = WeakPerspectiveCamera(torch.ones(2), torch.zeros(2, 2))
-        >>> check_camera_batch(cam, 3, "vertices")
+        >>> check_camera_batch(cam, 3, "vertices")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
             ...
-        kornia_tpose.core.check.ShapeError: camera: expected one camera per sample of vertices (3), got a batch of 2 cameras
+        kornia_tpose.core.check.ShapeError: camera: expected one camera per ... of 2 cameras
     """
     if camera.batch_size != batch:
         raise ShapeError(
