@@ -171,8 +171,18 @@ def select_vertex_joints(vertices: torch.Tensor, vertex_ids: Mapping[str, int] |
     """
     check_floating(vertices, "vertices")
     dims = check_shape(vertices, ["*", "N", 3], "vertices")
-    ids = list(vertex_ids.values()) if isinstance(vertex_ids, Mapping) else list(vertex_ids)
-    index = torch.as_tensor(ids, dtype=torch.long, device=vertices.device)
+    if isinstance(vertex_ids, torch.Tensor):
+        if vertex_ids.is_floating_point() or vertex_ids.is_complex() or (
+                vertex_ids.dtype == torch.bool):
+            raise TypeError(f"vertex_ids: expected integer vertex indices, got {vertex_ids.dtype}")
+        ids = vertex_ids.flatten().tolist()
+    else:
+        ids = list(vertex_ids.values()) if isinstance(vertex_ids, Mapping) else list(vertex_ids)
+    bad = [i for i in ids if isinstance(i, (bool, np.bool_))
+           or not isinstance(i, (int, np.integer))]
+    if bad:
+        raise TypeError(f"vertex_ids: expected integer vertex indices, got {bad[0]!r}")
+    index = torch.as_tensor([int(i) for i in ids], dtype=torch.long, device=vertices.device)
     if index.numel() and (int(index.min()) < 0 or int(index.max()) >= dims["N"]):
         raise ValueError(f"vertex_ids: expected vertex indices in [0, {dims['N']}), got "
                          f"[{int(index.min())}, {int(index.max())}]")

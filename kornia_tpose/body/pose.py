@@ -260,9 +260,11 @@ def prepare_body_inputs(
             raise ShapeError(
                 f"betas: expected shape (B={batch}, K<={num_betas}), got {tuple(betas.shape)}"
             )
+        check_finite(betas, "betas")
     if transl is not None:
         check_model_input(transl, "transl", reference)
         check_shape(transl, ["B", 3], "transl", dims)
+        check_finite(transl, "transl")
     return rotmats, betas, transl
 
 

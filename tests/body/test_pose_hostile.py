@@ -79,3 +79,16 @@ def test_rot6d_poses_must_hold_two_independent_vectors(body, layout, name, colum
     # a 6D rotation a little off (not orthonormal) still orthonormalises to a rotation
     pose[1, 5] = rotmat_to_rot6d(torch.eye(3), layout=layout) + 1e-3
     assert body(pose=pose, pose_type="rot6d", rot6d_layout=layout).vertices.isfinite().all()
+
+
+@pytest.mark.parametrize("name", ["betas", "transl"])
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_betas_and_translations_are_refused(body, name, value):
+    # they would make every vertex NaN or infinite, silently
+    bad = torch.zeros(2, 10 if name == "betas" else 3)
+    bad[1, 2] = value
+    with pytest.raises(ValueCheckError, match=rf"^{name}: expected finite values"):
+        body(pose=_rotmats(), pose_type="rotmat", **{name: bad})
+    with value_checks(False):
+        out = body(pose=_rotmats(), pose_type="rotmat", **{name: bad})
+    assert not bool(torch.isfinite(out.vertices[1]).all())

@@ -3,6 +3,7 @@ SPIN's extra regressors and the models folder by gender, each against smplx itse
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import numpy as np
@@ -183,6 +184,19 @@ def test_select_vertex_joints_indexes_vertices():
     vertices = torch.randn(2, 7, 3)
     out = select_vertex_joints(vertices, {"a": 5, "b": 0})
     assert torch.equal(out[:, 0], vertices[:, 5]) and torch.equal(out[:, 1], vertices[:, 0])
+    for ids in ([5, 0], np.array([5, 0]), torch.tensor([5, 0], dtype=torch.int32)):
+        assert torch.equal(select_vertex_joints(vertices, ids), out)
+
+
+@pytest.mark.parametrize("ids, got", [
+    ({"a": 1.5}, "1.5"), ([True], "True"), (np.array([0.0, 2.0]), "np.float64(0.0)"),
+    (torch.tensor([1.0]), "torch.float32"),
+])
+def test_select_vertex_joints_refuses_indices_that_are_not_integers(ids, got):
+    # a float index would be truncated to another vertex, silently
+    with pytest.raises(TypeError, match=rf"^vertex_ids: expected integer vertex indices, "
+                                        rf"got {re.escape(got)}$"):
+        select_vertex_joints(torch.zeros(1, 4, 3), ids)
 
 
 # ------------------------------------------------------------- keypoint maps
