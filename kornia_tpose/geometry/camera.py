@@ -299,7 +299,17 @@ class WeakPerspectiveCamera:
 
     def __getitem__(self, index: int | slice | torch.Tensor) -> WeakPerspectiveCamera:
         """Select cameras along the batch; an ``int`` keeps the batch dimension (B = 1)."""
-        if isinstance(index, int):
+        if isinstance(index, torch.Tensor) and index.dim() == 0 and not (
+                index.is_floating_point() or index.is_complex() or index.dtype == torch.bool):
+            index = int(index)  # a 0-d integer tensor: as an int
+        if isinstance(index, bool) or not isinstance(index, (Integral, slice, torch.Tensor)) or (
+                isinstance(index, torch.Tensor) and index.dim() != 1):
+            raise TypeError(
+                "index: expected an int, a slice, or a 1-D tensor of indices or a mask, got "
+                + (f"a {index.dim()}-D tensor" if isinstance(index, torch.Tensor) else repr(index))
+            )
+        if isinstance(index, Integral):
+            index = int(index)  # numpy integers too
             if not -self.batch_size <= index < self.batch_size:
                 raise IndexError(
                     f"index: {index} out of range for a batch of {self.batch_size} cameras"
@@ -479,8 +489,10 @@ class WeakPerspectiveCamera:
                     f"focal_length: expected a float or a (B,) tensor, got {focal_length!r}"
                 )
             f = torch.full_like(self.scale, float(focal_length))
-        if bool((f <= 0).any()):
-            raise ValueError(f"focal_length: expected positive values, got {focal_length}")
+        if not bool(torch.isfinite(f).all()) or bool((f <= 0).any()):
+            raise ValueError(
+                f"focal_length: expected finite positive values, got {f.tolist()}"
+            )
         if bool((self.scale <= 0).any()):
             raise ValueError("scale: to_pinhole needs positive scales (a camera in front)")
         batch, kw = self.batch_size, {"dtype": self.dtype, "device": self.device}
@@ -541,8 +553,8 @@ class WeakPerspectiveCamera:
             check_same_device({"pinhole": fx, "depth": depth})
             depth = depth.to(fx.dtype)
             name = "depth"
-        if bool((depth <= 0).any()):
-            raise ValueError(f"{name}: expected positive depths, got {depth.tolist()}")
+        if not bool(torch.isfinite(depth).all()) or bool((depth <= 0).any()):
+            raise ValueError(f"{name}: expected finite positive depths, got {depth.tolist()}")
         scale = 2 * fx / (width * depth)
         offset = torch.stack([2 * (cx + 0.5) / width - 1, 2 * (cy + 0.5) / height - 1], -1)
         shift = scale[:, None] * translation[:, :2] + offset

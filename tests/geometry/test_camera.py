@@ -1,3 +1,4 @@
+import math
 import re
 
 import cv2
@@ -292,8 +293,11 @@ def test_from_pinhole_rejects_anisotropic_camera():
     intrinsics[0, 1, 1] = 1000.0
     extrinsics[0, 2, 3] = -5.0
     pinhole = PinholeCamera(intrinsics, extrinsics, torch.tensor([224.0]), torch.tensor([224.0]))
-    with pytest.raises(ValueError, match="pinhole.tz: expected positive depths"):
+    with pytest.raises(ValueError, match="pinhole.tz: expected finite positive depths"):
         WeakPerspectiveCamera.from_pinhole(pinhole)
+    for depth in (math.nan, math.inf, 0.0):  # named as the depth, not as the scale it gives
+        with pytest.raises(ValueError, match=r"^depth: expected finite positive depths"):
+            WeakPerspectiveCamera.from_pinhole(pinhole, torch.tensor([depth]))
 
 
 def test_vector_round_trip_and_spin_vector(generator):
@@ -317,6 +321,15 @@ def test_indexing_and_to(generator):
     torch.testing.assert_close(cam[mask].rotation, cam.rotation[mask])
     with pytest.raises(IndexError, match="index: 4 out of range"):
         cam[4]
+    # numpy and 0-d tensor integers are ints; a bool, a float or a 2-D tensor is no index
+    for index in (np.int64(2), torch.tensor(2), torch.tensor(2, dtype=torch.int32)):
+        torch.testing.assert_close(cam[index].to_vector(), one.to_vector())
+    for index, got in ((True, "True"), (1.0, "1.0"), (torch.tensor(True), "a 0-D tensor"),
+                       (torch.zeros(2, 2, dtype=torch.long), "a 2-D tensor")):
+        with pytest.raises(TypeError, match=re.escape(
+                f"index: expected an int, a slice, or a 1-D tensor of indices or a mask, got "
+                f"{got}")):
+            cam[index]
     cam32 = cam.to(dtype=torch.float32)
     assert cam32.dtype == torch.float32 and cam32.rotation.dtype == torch.float32
     assert cam.to("cpu").device == torch.device("cpu")
@@ -404,8 +417,9 @@ def test_bad_points_and_image_size():
         pixels_to_normalized(torch.zeros(3, 3), (10, 10))
     with pytest.raises(ShapeError, match=msg("cam: expected shape (B, 3), got (2, 4)")):
         WeakPerspectiveCamera.from_vector(torch.zeros(2, 4))
-    with pytest.raises(ValueError, match="focal_length: expected positive values"):
-        cam.to_pinhole(-1.0, (10, 10))
+    for focal_length in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="focal_length: expected finite positive values"):
+            cam.to_pinhole(focal_length, (10, 10))
     with pytest.raises(ShapeError, match=msg("focal_length: expected shape (B=2), got (3,)")):
         cam.to_pinhole(torch.ones(3), (10, 10))
     with pytest.raises(TypeError, match="focal_length: expected a float or a"):
