@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.check import check_finite, check_floating, check_shape
 
 __all__ = ["CameraScaleLoss", "camera_scale_loss"]
 
@@ -28,6 +30,10 @@ def camera_scale_loss(scale: torch.Tensor, sharpness: float = 10.0) -> torch.Ten
     Returns:
         A scalar; 0 for an empty batch.
 
+    Raises:
+        ValueCheckError: on non-finite scales (a value check, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> camera_scale_loss(torch.tensor([0.0, 0.9]))
@@ -36,8 +42,9 @@ def camera_scale_loss(scale: torch.Tensor, sharpness: float = 10.0) -> torch.Ten
     check_floating(scale, "scale")
     check_shape(scale, ["B"], "scale")
     if isinstance(sharpness, bool) or not isinstance(sharpness, (int, float)) or not (
-            sharpness > 0):
-        raise ValueError(f"sharpness: expected a positive number, got {sharpness!r}")
+            0 < sharpness < math.inf):
+        raise ValueError(f"sharpness: expected a finite positive number, got {sharpness!r}")
+    check_finite(scale, "scale")
     if scale.shape[0] == 0:
         return scale.sum() * 0
     return torch.exp(-2.0 * float(sharpness) * scale).mean()

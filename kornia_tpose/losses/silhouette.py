@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    ShapeError,
     check_choice,
     check_finite,
     check_floating,
@@ -112,17 +113,25 @@ class SilhouetteTarget:
                 default: the loss rounds them once to the points' dtype).
 
         Raises:
-            ShapeError: on masks that are not ``(B, 1, H, W)`` or ``(B, H, W)``, or a
-                ``present`` of another batch size.
+            ShapeError: on masks that are not ``(B, 1, H, W)`` or ``(B, H, W)`` (or have
+                no pixels), or a ``present`` of another batch size.
+            TypeError: on a ``dtype`` that is not floating point.
             ValueCheckError: on non-finite mask values.
         """
         if not isinstance(masks, torch.Tensor):
             raise TypeError(f"masks: expected a tensor, got {type(masks).__name__}")
+        if not dtype.is_floating_point:
+            raise TypeError(f"dtype: expected a floating-point dtype, got {dtype}")
+        given = tuple(masks.shape)
         if masks.ndim == 4:
             dims = check_shape(masks, ["B", 1, "H", "W"], "masks")
             masks = masks[:, 0]
         else:
             dims = check_shape(masks, ["B", "H", "W"], "masks")
+        if not (dims["H"] and dims["W"]):
+            raise ShapeError(
+                f"masks: expected images of at least 1 x 1 pixels, got {given}"
+            )
         if masks.is_floating_point():
             check_finite(masks, "masks")
             inside = masks > 0.5
@@ -184,6 +193,11 @@ def _check_inputs(points: torch.Tensor, target: SilhouetteTarget, penalty: str,
         raise TypeError(f"target: expected a SilhouetteTarget, got {type(target).__name__}")
     check_floating(points, "points")
     dims = check_shape(points, ["B", "N", 2], "points")
+    if dims["N"] == 0:
+        raise ShapeError(
+            "points: expected at least one point per image (the coverage half measures "
+            f"each boundary pixel's distance to its nearest point), got {tuple(points.shape)}"
+        )
     check_shape(target.mask, ["B", "H", "W"], "target.mask", dims)
     check_same_device({"points": points, "target.mask": target.mask,
                        "target.boundary": target.boundary})
@@ -316,7 +330,7 @@ def silhouette_loss(
 
     Raises:
         TypeError: on a target that is not a :class:`SilhouetteTarget`.
-        ShapeError: on mismatched shapes.
+        ShapeError: on mismatched shapes, or no points.
         ValueCheckError: on non-finite points.
 
     Example:
@@ -346,7 +360,7 @@ def silhouette_loss(
     away = torch.where(outside > 0, away, 0.0) * has_boundary[:, None]
     nearest_point = torch.gather(points, 1, to_point[..., None].expand(-1, -1, 2))
     uncovered = _penalise((boundary - nearest_point).square().sum(-1), penalty, eps) * weight
-    per_image = (away.mean(1) if points.shape[1] else away.sum(1)) + (
+    per_image = away.mean(1) + (
         uncovered.sum(1) / weight.sum(1).clamp_min(1.0))
     if reduction == "none":
         return per_image

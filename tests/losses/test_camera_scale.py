@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 
+from kornia_tpose.core.check import ValueCheckError
 from kornia_tpose.losses import CameraScaleLoss, LossInputs, TexturePoseLoss, camera_scale_loss
 
 
@@ -26,8 +27,12 @@ def test_camera_scale_loss_sharpness_and_errors():
     assert float(camera_scale_loss(s, sharpness=5.0)) == pytest.approx(
         (math.exp(-1.0) + math.exp(-2.0)) / 2, rel=1e-6)
     assert float(camera_scale_loss(torch.zeros(0))) == 0.0
-    with pytest.raises(ValueError, match="sharpness: expected a positive number"):
-        CameraScaleLoss(sharpness=0)
+    for sharpness in (0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="sharpness: expected a finite positive number"):
+            CameraScaleLoss(sharpness=sharpness)
+    for value in (math.nan, math.inf, -math.inf):  # a NaN loss would hide which input
+        with pytest.raises(ValueCheckError, match=r"^scale: expected finite values"):
+            camera_scale_loss(torch.tensor([0.9, value]))
     with pytest.raises(ValueError, match="scale"):
         camera_scale_loss(torch.zeros(2, 3))
     with pytest.raises(TypeError, match="scale"):

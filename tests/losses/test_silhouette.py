@@ -1,5 +1,7 @@
 """The silhouette term against OpenCV's morphology and distance transform and a slow loop."""
 
+import re
+
 import cv2
 import numpy as np
 import pytest
@@ -207,6 +209,19 @@ def test_bad_input_names_the_argument():
         SilhouetteTarget.from_masks(torch.full((1, 1, 4, 4), float("nan")))
     with pytest.raises(ShapeError, match="mask"):
         mask_boundary(torch.ones(1, 1, 4, 4))
+    with pytest.raises(ShapeError, match=re.escape(
+            "points: expected at least one point per image (the coverage half measures "
+            "each boundary pixel's distance to its nearest point), got (2, 0, 2)")):
+        silhouette_loss(torch.zeros(2, 0, 2), target)
+    with pytest.raises(ShapeError, match=re.escape(
+            "masks: expected images of at least 1 x 1 pixels, got (1, 1, 0, 8)")):
+        SilhouetteTarget.from_masks(torch.zeros(1, 1, 0, 8))
+    with pytest.raises(TypeError, match="^dtype: expected a floating-point dtype, got "
+                                        "torch.int64$"):
+        SilhouetteTarget.from_masks(torch.ones(1, 1, 4, 4), dtype=torch.long)
+    # an empty batch is legal: nothing to count
+    empty = SilhouetteTarget.from_masks(torch.ones(0, 1, 4, 4))
+    assert float(silhouette_loss(torch.zeros(0, 3, 2), empty)) == 0.0
 
 
 def test_module_and_composite_term_wire_the_options():
