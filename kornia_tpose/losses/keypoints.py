@@ -13,7 +13,7 @@ from kornia_tpose.core.check import (
     check_shape,
 )
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera, check_camera_batch
-from kornia_tpose.losses.penalties import Penalty, apply_penalty
+from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 
 __all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
 
@@ -175,6 +175,7 @@ class KeypointLoss(nn.Module):
 
     def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-3) -> None:
         super().__init__()
+        check_penalty(penalty, eps)
         self.penalty = penalty
         self.eps = eps
 

@@ -13,8 +13,14 @@ from kornia_tpose.core.check import (
     check_shape,
 )
 from kornia_tpose.geometry.transforms import to_view
-from kornia_tpose.losses.pairs import PairMode, check_group, first_in_group, pairwise_penalty
-from kornia_tpose.losses.penalties import Penalty
+from kornia_tpose.losses.pairs import (
+    PairMode,
+    check_group,
+    check_pairs,
+    first_in_group,
+    pairwise_penalty,
+)
+from kornia_tpose.losses.penalties import Penalty, check_penalty
 
 __all__ = ["MeshConsistencyLoss", "mesh_consistency_loss", "meshes_in_first_view"]
 
@@ -141,6 +147,8 @@ class MeshConsistencyLoss(nn.Module):
         eps: float = 1e-3,
     ) -> None:
         super().__init__()
+        check_pairs(pairs)
+        check_penalty(penalty, eps)
         self.center = center
         self.pairs = pairs
         self.penalty = penalty

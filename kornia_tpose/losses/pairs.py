@@ -16,12 +16,13 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
-from kornia_tpose.losses.penalties import Penalty, apply_penalty
+from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 
 __all__ = [
     "PairMode",
     "PAIR_MODES",
     "check_group",
+    "check_pairs",
     "first_in_group",
     "group_pairs",
     "group_pairs_naive",
@@ -30,6 +31,15 @@ __all__ = [
 
 PairMode = Literal["all", "consecutive"]
 PAIR_MODES = ("all", "consecutive")
+
+
+def check_pairs(pairs: object) -> None:
+    """Check a pair mode: ``"all"`` or ``"consecutive"`` (see :func:`group_pairs`).
+
+    Raises:
+        ValueError: naming ``pairs``, what was expected and what came.
+    """
+    check_choice(pairs, PAIR_MODES, "pairs")
 
 
 def check_group(group: torch.Tensor, batch_size: int | None = None, name: str = "group") -> None:
@@ -163,6 +173,8 @@ def pairwise_penalty(
         raise ShapeError(f"values: expected shape (B, ...), got {tuple(values.shape)}")
     check_group(group, values.shape[0])
     check_same_device({"values": values, "group": group})
+    check_pairs(pairs)
+    check_penalty(penalty, eps)
     i, j = group_pairs(group, pairs)
     if value_checks_enabled():
         paired = torch.zeros(values.shape[0], dtype=torch.bool, device=values.device)

@@ -6,8 +6,8 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_floating, check_same_device, check_shape
-from kornia_tpose.losses.pairs import PairMode, check_group, pairwise_penalty
-from kornia_tpose.losses.penalties import Penalty
+from kornia_tpose.losses.pairs import PairMode, check_group, check_pairs, pairwise_penalty
+from kornia_tpose.losses.penalties import Penalty, check_penalty
 
 __all__ = ["ShapeConsistencyLoss", "shape_consistency_loss"]
 
@@ -56,6 +56,8 @@ class ShapeConsistencyLoss(nn.Module):
 
     def __init__(self, *, pairs: PairMode = "all", penalty: Penalty = "l2", eps: float = 1e-3):
         super().__init__()
+        check_pairs(pairs)
+        check_penalty(penalty, eps)
         self.pairs = pairs
         self.penalty = penalty
         self.eps = eps

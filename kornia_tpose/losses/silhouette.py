@@ -202,10 +202,15 @@ def _check_inputs(points: torch.Tensor, target: SilhouetteTarget, penalty: str,
     check_same_device({"points": points, "target.mask": target.mask,
                        "target.boundary": target.boundary})
     check_penalty(penalty, eps)
-    if not (isinstance(margin, (int, float)) and 0 <= margin < float("inf")):
-        raise ValueError(f"margin: expected a finite distance >= 0 (pixels), got {margin!r}")
+    _check_margin(margin)
     check_finite(points, "points")
     return dims
+
+
+def _check_margin(margin: object) -> None:
+    if isinstance(margin, bool) or not (
+            isinstance(margin, (int, float)) and 0 <= margin < float("inf")):
+        raise ValueError(f"margin: expected a finite distance >= 0 (pixels), got {margin!r}")
 
 
 def _penalise(squared: torch.Tensor, penalty: str, eps: float) -> torch.Tensor:
@@ -445,6 +450,7 @@ class SilhouetteLoss(nn.Module):
         super().__init__()
         check_penalty(penalty, eps)
         check_choice(reduction, ("mean", "none"), "reduction")
+        _check_margin(margin)
         self.penalty, self.eps, self.margin, self.reduction = penalty, eps, margin, reduction
 
     def forward(self, points: torch.Tensor, target: SilhouetteTarget) -> torch.Tensor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -17,7 +18,13 @@ from kornia_tpose.core.check import (
     check_shape,
 )
 from kornia_tpose.kernels.pairs import pair_residual_sums
-from kornia_tpose.losses.pairs import PairMode, check_group, group_pairs, group_pairs_naive
+from kornia_tpose.losses.pairs import (
+    PairMode,
+    check_group,
+    check_pairs,
+    group_pairs,
+    group_pairs_naive,
+)
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
 
@@ -56,6 +63,20 @@ def _pair_weights(
         weight = weight * texel_weight.detach().to(texture.dtype)
     check_finite(texture, "texture", weight > 0, "on texels of weight > 0 (visible)")
     return weight
+
+
+def _check_options(pairs: object, penalty: str, eps: float, photometric: object,
+                   photometric_eps: float, reduction: object) -> None:
+    check_pairs(pairs)
+    check_penalty(penalty, eps)
+    check_choice(reduction, ("mean", "none"), "reduction")
+    if not isinstance(photometric, bool):
+        raise TypeError(f"photometric: expected a bool, got {photometric!r}")
+    if isinstance(photometric_eps, bool) or not isinstance(photometric_eps, (int, float)) or (
+            not 0 <= photometric_eps < math.inf):
+        raise ValueError(
+            f"photometric_eps: expected a finite number >= 0, got {photometric_eps!r}"
+        )
 
 
 def texture_consistency_loss(
@@ -139,9 +160,8 @@ def texture_consistency_loss(
         >>> loss
         tensor(0.5000)
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    _check_options(pairs, penalty, eps, photometric, photometric_eps, reduction)
     weight = _pair_weights(texture, visibility, group, texel_weight)
-    check_penalty(penalty, eps)
     i, j = group_pairs(group, pairs)
     gain = bias = None
     if photometric:
@@ -229,6 +249,7 @@ class TextureConsistencyLoss(nn.Module):
         reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
+        _check_options(pairs, penalty, eps, photometric, photometric_eps, reduction)
         self.pairs = pairs
         self.penalty = penalty
         self.eps = eps
