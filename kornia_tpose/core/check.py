@@ -26,6 +26,9 @@ Two kinds of checks:
   - the environment variable ``KORNIA_TPOSE_VALUE_CHECKS=0`` (read at import;
     ``0``, ``false``, ``no`` or ``off`` switch them off).
 
+  Tensors on the ``meta`` device have no values: the value checks pass them (shape
+  inference and deferred initialisation run through the library unchecked).
+
   :func:`value_checks_enabled` says whether they are on. With the value checks off
   a bad value is not refused: it gives the silent wrong result it would give
   without them (NaN losses, wrong visibility), so switch them off only for
@@ -163,8 +166,8 @@ def check_finite(
     if not value_checks_enabled():
         return
     check_tensor(x, name)
-    if not (x.is_floating_point() or x.is_complex()):
-        return
+    if x.is_meta or not (x.is_floating_point() or x.is_complex()):
+        return  # a meta tensor has no values to check
     # One pass where all is well: a sum of finite values is finite unless it overflows
     # (then the full check below decides).
     if x.numel() and bool(torch.isfinite(x.detach().sum())):
@@ -205,7 +208,7 @@ def check_range(
     if not value_checks_enabled():
         return
     check_tensor(x, name)
-    if x.numel() == 0 or x.dtype == torch.bool:
+    if x.is_meta or x.numel() == 0 or x.dtype == torch.bool:
         return
     # One pass where all is well: extremes that are finite and within the bounds (NaN
     # propagates into both; otherwise the full checks below report what is wrong).
@@ -250,7 +253,7 @@ def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
     if not value_checks_enabled():
         return
     check_finite(x, name)
-    if x.numel() == 0:
+    if x.is_meta or x.numel() == 0:
         return
     if x.is_floating_point() and torch.finfo(x.dtype).bits <= 16:
         tol = max(tol, 8 * torch.finfo(x.dtype).eps)  # half precision rounds to ~1e-3
@@ -431,7 +434,7 @@ def check_faces(faces: object, num_vertices: int, name: str = "faces") -> int:
         raise TypeError(f"{name}: expected dtype torch.int64, got {faces.dtype}")
     if isinstance(num_vertices, bool) or not isinstance(num_vertices, int) or num_vertices < 0:
         raise ValueError(f"num_vertices: expected an int >= 0, got {num_vertices!r}")
-    if faces.numel() > 0:
+    if faces.numel() > 0 and not faces.is_meta:
         low, high = (int(v) for v in torch.aminmax(faces))
         if low < 0 or high >= num_vertices:
             if num_vertices == 0:

@@ -182,7 +182,7 @@ def _check_scale_values(scale: torch.Tensor, name: str) -> None:
     ``s <= 0`` puts the camera behind the body or collapses the image to one point
     (every texel then "visible", sampling one pixel).
     """
-    if not value_checks_enabled():
+    if not value_checks_enabled() or scale.is_meta:
         return
     check_finite(scale, name)
     bad = ~(scale > 0)

@@ -48,11 +48,17 @@ def check_group(group: torch.Tensor, batch_size: int | None = None, name: str = 
     Raises:
         TypeError: when ``group`` is not an integer tensor.
         ShapeError: when its shape is not ``(batch_size,)``.
+        ValueError: on the meta device (the pairs depend on the ids' values).
     """
     check_tensor(group, name)
     if group.is_floating_point() or group.is_complex() or group.dtype == torch.bool:
         raise TypeError(f"{name}: expected an integer tensor of group ids, got {group.dtype}")
     check_shape(group, ["B"], name, None if batch_size is None else {"B": batch_size})
+    if group.is_meta:
+        raise ValueError(
+            f"{name}: expected group ids with values (the pairs depend on them), got a "
+            "tensor on the meta device"
+        )
 
 
 def group_pairs(
