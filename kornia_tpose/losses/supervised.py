@@ -17,8 +17,8 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
-from kornia_tpose.losses.penalties import Penalty, apply_penalty
-from kornia_tpose.metrics.mpjpe import Root, center_on_root
+from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
+from kornia_tpose.metrics.mpjpe import Root, center_on_root, root_indices
 
 __all__ = [
     "Joints3dLoss",
@@ -222,9 +222,9 @@ def joints3d_loss(
     used = labelled[:, None].expand(-1, dims["J"])
     if confidence is not None:
         used = used & (confidence[..., 0] > 0)
-    if root is not None:
-        index = [root] if isinstance(root, int) else [int(r) for r in root]
-        if index and all(-dims["J"] <= r < dims["J"] for r in index):
+    index = root_indices(root)
+    if index is not None:
+        if all(-dims["J"] <= r < dims["J"] for r in index):
             used = used.clone()
             used[:, index] |= labelled[:, None]
     what = "on the labelled joints (mask, confidence > 0, root)"
@@ -288,6 +288,7 @@ class SMPLParameterLoss(nn.Module):
         self, *, betas_weight: float = 1.0, penalty: Penalty = "l2", eps: float = 1e-3
     ) -> None:
         super().__init__()
+        check_penalty(penalty, eps)
         self.betas_weight = betas_weight
         self.penalty = penalty
         self.eps = eps
@@ -318,6 +319,8 @@ class Joints3dLoss(nn.Module):
 
     def __init__(self, *, root: Root = SMPL_ROOT, penalty: Penalty = "l1", eps: float = 1e-3):
         super().__init__()
+        root_indices(root)  # its type now; its range when the joints arrive
+        check_penalty(penalty, eps)
         self.root = root
         self.penalty = penalty
         self.eps = eps
@@ -346,6 +349,7 @@ class VertexLoss(nn.Module):
 
     def __init__(self, *, penalty: Penalty = "l1", eps: float = 1e-3) -> None:
         super().__init__()
+        check_penalty(penalty, eps)
         self.penalty = penalty
         self.eps = eps
 

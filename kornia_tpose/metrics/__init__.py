@@ -9,6 +9,7 @@ from kornia_tpose.metrics.mpjpe import (
     mpjpe,
     n_mpjpe,
     pa_mpjpe,
+    root_indices,
 )
 from kornia_tpose.metrics.procrustes import (
     ProcrustesResult,
@@ -46,6 +47,7 @@ __all__ = [
     "pa_mpjpe",
     "procrustes_align",
     "procrustes_align_naive",
+    "root_indices",
     "scale_align",
     "segmentation_counts",
     "segmentation_scores",

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import operator
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from torchmetrics import Metric
 
@@ -17,7 +18,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
-from kornia_tpose.metrics.procrustes import procrustes_align, scale_align
+from kornia_tpose.metrics.procrustes import _unit_scale, procrustes_align, scale_align
 
 __all__ = [
     "JointError",
@@ -28,6 +29,7 @@ __all__ = [
     "mpjpe",
     "n_mpjpe",
     "pa_mpjpe",
+    "root_indices",
 ]
 
 Root = int | Sequence[int] | None
@@ -38,6 +40,77 @@ Alignment = Literal["none", "procrustes", "scale"]
 _STATE = "the metric's state (move the metric with metric.to(device))"
 
 
+def _index(value: object) -> int | None:
+    """``value`` as an ``int`` when it is an integer index, else ``None``.
+
+    An ``int``, a numpy integer or a one-element integer array or tensor; never a bool
+    (``True`` would be taken as a mask, or as joint 1).
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return None
+    if isinstance(value, torch.Tensor) and value.dtype == torch.bool:
+        return None
+    if isinstance(value, np.ndarray) and value.dtype == np.bool_:
+        return None
+    try:
+        return operator.index(value)
+    except TypeError:
+        return None
+
+
+def _indices(value: object) -> list[int] | None:
+    """The indices of a collection of integer indices (list, tuple, 1-D array), or ``None``."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        return None
+    try:
+        index = [_index(v) for v in value]
+    except TypeError:  # a 0-d array or tensor is not iterable after all
+        return None
+    return None if any(i is None for i in index) else index
+
+
+def root_indices(root: object) -> list[int] | None:
+    """Check the type of ``root`` (see :func:`center_on_root`); its indices, ``None`` for none.
+
+    For the layers that take a ``root`` argument (the metrics, the 3D-joint loss): the
+    indices can only be range-checked against the joints (:func:`center_on_root`).
+
+    Raises:
+        ValueError: naming ``root`` when it is not a joint index, a non-empty
+            sequence of them or ``None``.
+
+    Example:
+        >>> root_indices(0), root_indices((2, 3)), root_indices(None)
+        ([0], [2, 3], None)
+    """
+    if root is None:
+        return None
+    single = _index(root)
+    if single is not None:
+        return [single]
+    index = _indices(root)
+    if not index:  # not integers, or empty
+        raise ValueError(
+            f"root: expected a joint index (an int, not a bool), a non-empty sequence of "
+            f"joint indices or None, got {root!r}"
+        )
+    return index
+
+
+def _joint_indices(joints: object) -> list[int] | None:
+    """Check the type of a ``joints`` subset; its indices (not range-checked), or ``None``."""
+    if joints is None:
+        return None
+    index = _indices(joints)
+    if index is None:
+        raise TypeError(f"joints: expected a sequence of int joint indices (not bools), got "
+                        f"{joints!r}")
+    if not index:
+        raise ValueError("joints: expected a non-empty joint subset (or None for all), "
+                         "got []")
+    return index
+
+
 def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
     """Subtract the root joint (or the mean of several joints) from every joint.
 
@@ -46,7 +119,8 @@ def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
         sequence of indices whose mean is the root (``(2, 3)``, the hips of the
         LSP-14 order: the mid-hip pelvis of HMR's evaluation; SPIN's evaluation
         centres the Human3.6M-17 joints on ``0`` before taking the 14), or ``None``
-        (no centring).
+        (no centring). An index is an ``int`` or a numpy integer (not a bool, which
+        would be taken as a mask), in ``[-J, J)``.
 
     Args:
         points: ``(B, J, 3)`` joints.
@@ -55,17 +129,25 @@ def center_on_root(points: torch.Tensor, root: Root) -> torch.Tensor:
     Returns:
         ``(B, J, 3)`` joints relative to the root.
 
+    Raises:
+        ValueError: when ``root`` is of another type (a bool, a float, a string, an
+            empty sequence, ...) or an index is out of range.
+
     Example:
         >>> import torch
         >>> center_on_root(torch.tensor([[[1.0, 0, 0], [3.0, 0, 0]]]), (0, 1))
         tensor([[[-1.,  0.,  0.],
                  [ 1.,  0.,  0.]]])
     """
-    if root is None:
+    return _center(points, root_indices(root), root)
+
+
+def _center(points: torch.Tensor, index: list[int] | None, root: object) -> torch.Tensor:
+    """:func:`center_on_root` with the indices of ``root`` already read."""
+    if index is None:
         return points
-    index = [root] if isinstance(root, int) else [int(r) for r in root]
     joints = points.shape[-2]
-    if not index or any(not -joints <= r < joints for r in index):
+    if any(not -joints <= r < joints for r in index):
         raise ValueError(f"root: expected joint indices in [0, {joints}), got {root!r}")
     return points - points[..., index, :].mean(dim=-2, keepdim=True)
 
@@ -81,23 +163,16 @@ def _prepare(
     if dims["J"] == 0:
         raise ShapeError(f"pred: expected at least one joint (J >= 1), got shape "
                          f"{tuple(pred.shape)}")
-    if joints is not None:
-        try:
-            index_list = [operator.index(j) for j in joints]
-        except TypeError:
-            raise TypeError(f"joints: expected a sequence of int joint indices, got "
-                            f"{joints!r}") from None
-        if not index_list:
-            raise ValueError("joints: expected a non-empty joint subset (or None for all), "
-                             "got []")
-        if any(not -dims["J"] <= j < dims["J"] for j in index_list):
-            raise ValueError(f"joints: expected joint indices in [0, {dims['J']}), got "
-                             f"{index_list}")
+    root_index = root_indices(root)  # the type now, the range in center_on_root
+    index_list = _joint_indices(joints)
+    if index_list is not None and any(not -dims["J"] <= j < dims["J"] for j in index_list):
+        raise ValueError(f"joints: expected joint indices in [0, {dims['J']}), got "
+                         f"{index_list}")
     check_finite(pred, "pred")  # value checks: see kornia_tpose.core.check
     check_finite(target, "target")
-    pred = center_on_root(pred, root)
-    target = center_on_root(target, root)
-    if joints is not None:
+    pred = _center(pred, root_index, root)
+    target = _center(target, root_index, root)
+    if index_list is not None:
         index = torch.as_tensor(index_list, dtype=torch.long, device=pred.device)
         pred, target = pred[:, index], target[:, index]
     return pred, target
@@ -123,7 +198,13 @@ def _joint_error(
         pred = procrustes_align(pred, target).aligned
     elif alignment == "scale":
         pred = scale_align(pred, target)
+    # Per sample, on both sets divided by a power of two (exact; see _unit_scale), so
+    # that the squares of very large or very small differences neither overflow nor
+    # underflow; multiplied back after.
+    unit = torch.maximum(_unit_scale(pred), _unit_scale(target))
+    pred, target = pred / unit, target / unit
     per_sample = 1000.0 * torch.linalg.vector_norm(pred - target, dim=-1).mean(dim=-1)
+    per_sample = per_sample * unit[:, 0, 0]
     return per_sample.mean() if reduction == "mean" else per_sample
 
 
@@ -147,14 +228,19 @@ def mpjpe(
     Args:
         pred: ``(B, J, 3)`` predicted joints, metres.
         target: ``(B, J, 3)`` ground-truth joints, metres.
-        root: the root joint(s) to centre on, or ``None``.
-        joints: the joint subset to evaluate, or ``None`` for all.
+        root: the root joint(s) to centre on, or ``None``: an ``int`` (a numpy
+            integer too, not a bool) or a non-empty sequence of them (see
+            :func:`center_on_root`).
+        joints: the joint subset to evaluate (a sequence of ``int`` indices, not
+            bools), or ``None`` for all.
         reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
 
     Raises:
         ShapeError: on an empty batch with ``reduction="mean"`` (``"none"`` gives
             ``(0,)``) or no joint.
-        ValueError: on an empty or out-of-range ``joints`` subset.
+        ValueError: on an empty or out-of-range ``joints`` subset, or a ``root`` of
+            another type (a bool, a float, ...) or out of range.
+        TypeError: on ``joints`` that are not integer indices.
         ValueCheckError: on non-finite joints (a value check, see
             :mod:`kornia_tpose.core.check`).
 
@@ -240,9 +326,12 @@ class JointError(Metric):
             ``sync_on_compute``, ...); an unknown keyword is an error.
 
     Raises:
-        ValueError: from :meth:`compute` before any sample was seen (torchmetrics'
-            own metrics return 0 or NaN there; an error cannot be mistaken for a
-            score).
+        ValueError: at construction, on a ``root`` of another type than
+            :func:`center_on_root` accepts or an empty ``joints`` subset (the indices'
+            range is checked by :meth:`update`, when the joints arrive); from
+            :meth:`compute` before any sample was seen (torchmetrics' own metrics
+            return 0 or NaN there; an error cannot be mistaken for a score).
+        TypeError: at construction, on ``joints`` that are not integer indices.
 
     Example:
         >>> import torch
@@ -270,9 +359,13 @@ class JointError(Metric):
     ) -> None:
         super().__init__(**kwargs)
         check_choice(alignment, ("none", "procrustes", "scale"), "alignment")
+        # The types now; the indices' range when the joints arrive (update).
+        root_index = root_indices(root)
         self.alignment = alignment
+        if root_index is not None:
+            root = root_index[0] if _index(root) is not None else tuple(root_index)
         self.root = root
-        self.joints = None if joints is None else list(joints)
+        self.joints = _joint_indices(joints)
         self.add_state("total", torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
 

@@ -37,6 +37,27 @@ def _check_pair(source: torch.Tensor, target: torch.Tensor) -> None:
     check_same_device({"source": source, "target": target})
 
 
+def _unit_scale(x: torch.Tensor) -> torch.Tensor:
+    """A per-sample power of two near the largest magnitude of ``(B, N, D)`` points: ``(B, 1, 1)``.
+
+    ``x / _unit_scale(x)`` has its largest magnitude in ``[1, 2)``. Dividing by a power
+    of two (and multiplying back) is exact in floating point, so a scale-equivariant
+    computation run on the normalised points gives the same result, bit for bit, on
+    ordinary inputs, and a finite one where squares of very large (``1e20`` in
+    float32) or very small coordinates would overflow or underflow. The factor is 1
+    where the largest magnitude is zero, not finite or too close to the ends of the
+    dtype's normal range; it is detached (a constant for autograd).
+    """
+    if x.shape[1] == 0 or x.shape[2] == 0:
+        return torch.ones(x.shape[0], 1, 1, dtype=x.dtype, device=x.device)
+    peak = x.detach().abs().amax(dim=(1, 2), keepdim=True)
+    finfo = torch.finfo(x.dtype)
+    usable = (peak >= 4 * finfo.tiny) & (peak <= finfo.max / 4)  # False for NaN, inf, 0
+    mantissa = torch.frexp(peak).mantissa  # peak = mantissa * 2**e, mantissa in [0.5, 1)
+    # (peak / 2) / mantissa = 2**(e - 1), exactly: peak / 2**(e - 1) is in [1, 2).
+    return torch.where(usable, (peak * 0.5) / torch.where(usable, mantissa, 1.0), 1.0)
+
+
 def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
     """Per-sample similarity Procrustes: the ``s, R, t`` minimising ``sum ||s R x + t - y||^2``.
 
@@ -76,6 +97,21 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
         result = procrustes_align(source.float(), target.float())
         return ProcrustesResult(*(t.to(source.dtype) for t in (
             result.aligned, result.scale, result.rotation, result.translation)))
+    # The alignment is scale-equivariant: it runs on both sets divided by a power of
+    # two (exact), so that the covariance and the variances of very large or very
+    # small coordinates neither overflow nor underflow (an SVD of infinite values).
+    unit_s, unit_t = _unit_scale(source), _unit_scale(target)
+    result = _procrustes(source / unit_s, target / unit_t)
+    return ProcrustesResult(
+        result.aligned * unit_t,
+        result.scale * (unit_t / unit_s)[:, 0, 0],
+        result.rotation,
+        result.translation * unit_t[:, 0],
+    )
+
+
+def _procrustes(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
+    """:func:`procrustes_align` of checked float32 or float64 sets."""
     mean_s = source.mean(dim=1, keepdim=True)
     mean_t = target.mean(dim=1, keepdim=True)
     x = source - mean_s
@@ -164,8 +200,12 @@ def scale_align(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         tensor([3., 3., 3.])
     """
     _check_pair(source, target)
+    # On the sets divided by powers of two (exact; see _unit_scale), so that the dot
+    # products of very large or very small coordinates neither overflow nor underflow.
+    unit_s, unit_t = _unit_scale(source), _unit_scale(target)
+    source, target = source / unit_s, target / unit_t
     dot = (source * target).sum(dim=(1, 2))
     norm = (source * source).sum(dim=(1, 2))
     positive = norm > 0
     scale = torch.where(positive, dot / torch.where(positive, norm, 1.0), 0.0)
-    return scale[:, None, None] * source
+    return (scale[:, None, None] * source) * unit_t

@@ -6,6 +6,7 @@ import warnings
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torchmetrics import Metric
 
@@ -72,9 +73,36 @@ class SegmentationScores:
 _STATE = "the metric's state (move the metric with metric.to(device))"
 
 
-def _check_labels(
-    pred: torch.Tensor, target: torch.Tensor, num_classes: int, ignore_index: int | None
-) -> None:
+def _integer(value: object) -> int | None:
+    """``value`` as an ``int`` if it is an ``int`` or numpy integer (not a bool), else ``None``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        return None
+    return int(value)
+
+
+def _check_num_classes(num_classes: object) -> int:
+    value = _integer(num_classes)
+    if value is None or value < 2:
+        raise ValueError(
+            f"num_classes: expected an int >= 2 (background and one class), got {num_classes!r}"
+        )
+    return value
+
+
+def _check_ignore_index(ignore_index: object) -> int | None:
+    if ignore_index is None:
+        return None
+    value = _integer(ignore_index)
+    if value is None or not -(2**63) <= value < 2**63:  # compared with int64 labels
+        raise ValueError(
+            f"ignore_index: expected an int (a target label to ignore) or None, got "
+            f"{ignore_index!r}"
+        )
+    return value
+
+
+def _check_label_images(pred: object, target: object) -> tuple[torch.Tensor, torch.Tensor]:
+    """Check the types and shapes of two label images; return them as int64."""
     for name, x in (("pred", pred), ("target", target)):
         check_tensor(x, name)
         if x.is_floating_point() or x.is_complex() or x.dtype == torch.bool:
@@ -82,20 +110,36 @@ def _check_labels(
     dims = check_shape(pred, ["B", "H", "W"], "pred")
     check_shape(target, ["B", "H", "W"], "target", dims)
     check_same_device({"pred": pred, "target": target})
-    if num_classes < 2:
-        raise ValueError(
-            f"num_classes: expected at least 2 (background and one class), got {num_classes}"
-        )
-    if pred.numel() and (int(pred.min()) < 0 or int(pred.max()) >= num_classes):
-        low, high = int(pred.min()), int(pred.max())
-        raise ValueError(f"pred: expected labels in [0, {num_classes}), got [{low}, {high}]")
-    valid = target if ignore_index is None else target[target != ignore_index]
-    if valid.numel() and (int(valid.min()) < 0 or int(valid.max()) >= num_classes):
-        raise ValueError(
-            f"target: expected labels in [0, {num_classes})"
-            + ("" if ignore_index is None else f" or {ignore_index} (ignored)")
-            + f", got [{int(valid.min())}, {int(valid.max())}]"
-        )
+    # int64 from here on: labels of a narrower type would wrap in the confusion codes
+    # (target * C + pred) and in the comparisons with ignore_index.
+    return pred.to(torch.int64), target.to(torch.int64)
+
+
+def _check_label_range(
+    x: torch.Tensor, name: str, num_classes: int | None, ignore_index: int | None
+) -> None:
+    """Labels in ``[0, num_classes)`` (``>= 0`` for ``None``), or ``ignore_index``."""
+    valid = x if ignore_index is None else x[x != ignore_index]
+    if not valid.numel():
+        return
+    low, high = (int(v) for v in torch.aminmax(valid))
+    if low < 0 or (num_classes is not None and high >= num_classes):
+        span = ("labels >= 0 (0 the background, > 0 the foreground)" if num_classes is None
+                else f"labels in [0, {num_classes})")
+        ignored = "" if ignore_index is None else f" or {ignore_index} (ignored)"
+        raise ValueError(f"{name}: expected {span}{ignored}, got [{low}, {high}]")
+
+
+def _check_labels(
+    pred: object, target: object, num_classes: object, ignore_index: object
+) -> tuple[torch.Tensor, torch.Tensor, int, int | None]:
+    """Check the label images and the arguments; return the int64 images and the ints."""
+    pred, target = _check_label_images(pred, target)
+    num_classes = _check_num_classes(num_classes)
+    ignore_index = _check_ignore_index(ignore_index)
+    _check_label_range(pred, "pred", num_classes, None)
+    _check_label_range(target, "target", num_classes, ignore_index)
+    return pred, target, num_classes, ignore_index
 
 
 def _check_ignored(ignored_as_background: bool, count_ignored_as_correct: bool) -> None:
@@ -118,8 +162,10 @@ def segmentation_counts(
     """Count true positives, false positives and false negatives per class.
 
     Convention:
-        Label images are ``(B, H, W)`` integers, ``0`` the background and
-        ``1 .. C - 1`` the parts (6 parts for the LSP evaluation: ``num_classes=7``).
+        Label images are ``(B, H, W)`` integers of any integer dtype (``uint8``,
+        ``int8`` ... ``int64``; counted in ``int64``, so every dtype gives the same
+        counts), ``0`` the background and ``1 .. C - 1`` the parts (6 parts for the
+        LSP evaluation: ``num_classes=7``).
         Pixels whose target is ``ignore_index`` are left out of the per-class counts.
         For the accuracy they are left out too, unless one of two conventions says
         otherwise:
@@ -134,8 +180,10 @@ def segmentation_counts(
     Args:
         pred: ``(B, H, W)`` predicted labels in ``[0, num_classes)``.
         target: ``(B, H, W)`` ground-truth labels (or ``ignore_index``).
-        num_classes: ``C``, background included.
-        ignore_index: a target label to ignore, or ``None``.
+        num_classes: ``C``, background included: an ``int >= 2`` (a numpy integer
+            too; not a bool).
+        ignore_index: a target label to ignore (an ``int``, negative ones too), or
+            ``None``.
         ignored_as_background: see above.
         count_ignored_as_correct: see above.
 
@@ -143,14 +191,21 @@ def segmentation_counts(
         The :class:`SegmentationCounts` of the batch.
 
     Raises:
-        ValueError: when both conventions are asked for.
+        TypeError: when ``pred`` or ``target`` is not an integer tensor (float, complex
+            and bool label images are refused).
+        ShapeError: when they are not both ``(B, H, W)`` of one shape.
+        ValueError: when a label is out of range, ``num_classes`` is not an ``int >= 2``,
+            ``ignore_index`` not an ``int`` or ``None``, or both conventions are asked
+            for.
     """
-    _check_labels(pred, target, num_classes, ignore_index)
+    pred, target, num_classes, ignore_index = _check_labels(
+        pred, target, num_classes, ignore_index
+    )
     _check_ignored(ignored_as_background, count_ignored_as_correct)
     valid = torch.ones_like(target, dtype=torch.bool)
     if ignore_index is not None:
         valid = target != ignore_index
-    codes = target[valid] * num_classes + pred[valid]
+    codes = target[valid] * num_classes + pred[valid]  # int64: no wrap-around
     confusion = torch.bincount(codes, minlength=num_classes * num_classes)
     confusion = confusion.reshape(num_classes, num_classes).to(torch.int64)
     tp = confusion.diagonal()
@@ -267,15 +322,29 @@ def segmentation_scores(
     )
 
 
+#: The target code of ignored pixels once binarised: neither background (0) nor
+#: foreground (1), so that an ``ignore_index`` of 0 or 1 cannot take other labels along.
+_IGNORED = -1
+
+
 def _to_foreground(
-    pred: torch.Tensor, target: torch.Tensor, ignore_index: int | None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    check_tensor(pred, "pred")
-    check_tensor(target, "target")
+    pred: object, target: object, ignore_index: object
+) -> tuple[torch.Tensor, torch.Tensor, int | None]:
+    """Binarise checked label images: 0 background, 1 foreground, :data:`_IGNORED`.
+
+    Returns the binarised images and the ignore index to count them with. Labels are
+    checked before they are thresholded (an integer type, ``>= 0`` or ``ignore_index``):
+    a float or negative label would otherwise pass as background or foreground.
+    """
+    pred, target = _check_label_images(pred, target)
+    ignore_index = _check_ignore_index(ignore_index)
+    _check_label_range(pred, "pred", None, None)
+    _check_label_range(target, "target", None, ignore_index)
     target_fg = (target > 0).to(torch.int64)
-    if ignore_index is not None:
-        target_fg = torch.where(target == ignore_index, ignore_index, target_fg)
-    return (pred > 0).to(torch.int64), target_fg
+    if ignore_index is None:
+        return (pred > 0).to(torch.int64), target_fg, None
+    target_fg = torch.where(target == ignore_index, _IGNORED, target_fg)
+    return (pred > 0).to(torch.int64), target_fg, _IGNORED
 
 
 def foreground_scores(
@@ -292,6 +361,19 @@ def foreground_scores(
     foreground F1 scores (see :func:`segmentation_scores_from_counts`). Part label
     images can be passed directly.
 
+    ``pred`` and ``target`` are ``(B, H, W)`` integer label images (any integer dtype)
+    with labels ``>= 0``; a target pixel equal to ``ignore_index`` (an ``int`` or
+    ``None``) is ignored, whatever its value (``ignore_index=1`` ignores the pixels
+    labelled 1, not the other foreground labels). The labels are checked before they
+    are thresholded: float, bool or negative labels are refused, not binarised. The
+    other arguments are those of :func:`segmentation_counts`.
+
+    Raises:
+        TypeError: on a label image that is not an integer tensor.
+        ValueError: on a negative label (other than ``ignore_index``) or an
+            ``ignore_index`` that is not an ``int``; and as
+            :func:`segmentation_scores`.
+
     Example:
         >>> import torch
         >>> pred, target = torch.tensor([[[0, 3], [0, 0]]]), torch.tensor([[[0, 1], [2, 0]]])
@@ -299,12 +381,12 @@ def foreground_scores(
         >>> float(scores.accuracy), round(float(scores.f1), 4)
         (0.75, 0.7333)
     """
-    pred_fg, target_fg = _to_foreground(pred, target, ignore_index)
+    pred_fg, target_fg, ignore_fg = _to_foreground(pred, target, ignore_index)
     return segmentation_scores(
         pred_fg,
         target_fg,
         2,
-        ignore_index=ignore_index,
+        ignore_index=ignore_fg,
         ignored_as_background=ignored_as_background,
         count_ignored_as_correct=count_ignored_as_correct,
     )
@@ -335,13 +417,11 @@ class _SegmentationCounter(Metric):
     ) -> None:
         super().__init__(**kwargs)
         _check_ignored(ignored_as_background, count_ignored_as_correct)
+        num_classes = _check_num_classes(num_classes)
+        ignore_index = _check_ignore_index(ignore_index)
         if foreground and num_classes != 7:
             raise ValueError(
                 f"num_classes: foreground=True scores two classes; got num_classes={num_classes}"
-            )
-        if num_classes < 2:
-            raise ValueError(
-                f"num_classes: expected at least 2 (background and one class), got {num_classes}"
             )
         self.num_classes = 2 if foreground else num_classes
         self.foreground = foreground
@@ -359,13 +439,14 @@ class _SegmentationCounter(Metric):
 
         The images must be on the metric's device (``metric.to(pred.device)``).
         """
+        ignore_index = self.ignore_index
         if self.foreground:
-            pred, target = _to_foreground(pred, target, self.ignore_index)
+            pred, target, ignore_index = _to_foreground(pred, target, ignore_index)
         counts = segmentation_counts(
             pred,
             target,
             self.num_classes,
-            ignore_index=self.ignore_index,
+            ignore_index=ignore_index,
             ignored_as_background=self.ignored_as_background,
             count_ignored_as_correct=self.count_ignored_as_correct,
         )
@@ -407,12 +488,12 @@ class SegmentationMetric(_SegmentationCounter):
     state and return one tensor.
 
     Args:
-        num_classes: ``C`` (7 for the 6-part LSP evaluation); with
+        num_classes: ``C`` (7 for the 6-part LSP evaluation), an ``int >= 2``; with
             ``foreground=True`` the two classes background and foreground are scored
             and ``num_classes`` must be left at its default.
-        foreground: score foreground/background (every label ``> 0`` is foreground)
-            instead of the parts.
-        ignore_index: a target label to ignore, or ``None``.
+        foreground: score foreground/background (every label ``> 0`` is foreground;
+            labels are checked as by :func:`foreground_scores`) instead of the parts.
+        ignore_index: a target label to ignore (an ``int``), or ``None``.
         ignored_as_background: SPIN's LSP accuracy (see
             :func:`segmentation_counts`).
         count_ignored_as_correct: see :func:`segmentation_counts`.
@@ -420,7 +501,10 @@ class SegmentationMetric(_SegmentationCounter):
             ...); an unknown keyword is an error.
 
     Raises:
-        ValueError: from :meth:`compute` when no pixel was counted (no update, only
+        ValueError: at construction, when ``num_classes`` is not an ``int >= 2`` or
+            ``ignore_index`` not an ``int`` or ``None``; from ``update``, as
+            :func:`segmentation_counts` (or :func:`foreground_scores`) on bad label
+            images; from :meth:`compute` when no pixel was counted (no update, only
             empty label images, or every target pixel ``ignore_index`` without
             ``ignored_as_background`` or ``count_ignored_as_correct``). With one of
             those and every target pixel ignored, the accuracy is what the convention

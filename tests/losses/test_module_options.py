@@ -8,11 +8,15 @@ import pytest
 import torch
 
 from kornia_tpose.losses import (
+    Joints3dLoss,
     KeypointLoss,
     MeshConsistencyLoss,
     ShapeConsistencyLoss,
     SilhouetteLoss,
+    SMPLParameterLoss,
     TextureConsistencyLoss,
+    VertexLoss,
+    joints3d_loss,
     mesh_consistency_loss,
     shape_consistency_loss,
     texture_consistency_loss,
@@ -38,6 +42,11 @@ _PENALTY = r"^penalty: expected one of"
     (lambda: KeypointLoss(penalty="charbonnier", eps=math.inf), r"^eps: expected a finite"),
     (lambda: SilhouetteLoss(margin=-1.0), r"^margin: expected a finite distance >= 0"),
     (lambda: SilhouetteLoss(margin=True), r"^margin: expected a finite distance >= 0"),
+    (lambda: Joints3dLoss(root=True), r"^root: expected a joint index \(an int, not a bool\)"),
+    (lambda: Joints3dLoss(root=1.0), r"^root: expected a joint index"),
+    (lambda: Joints3dLoss(penalty="huber"), _PENALTY),
+    (lambda: SMPLParameterLoss(penalty="huber"), _PENALTY),
+    (lambda: VertexLoss(penalty="huber"), _PENALTY),
 ])
 def test_modules_refuse_bad_options_when_built(build, match):
     with pytest.raises((ValueError, TypeError), match=match):
@@ -53,3 +62,17 @@ def test_the_functions_name_the_pair_mode_as_pairs():
         shape_consistency_loss(torch.rand(2, 10), group, pairs="pairs")
     with pytest.raises(ValueError, match=_PAIRS):
         mesh_consistency_loss(torch.rand(2, 5, 3), group, pairs="pairs")
+
+
+@pytest.mark.parametrize("root", [True, 1.0, "pelvis", ()])
+def test_joints3d_loss_names_a_root_that_is_no_joint_index(root):
+    # True was taken as a mask, 1.0 and a string failed inside Python's int()
+    with pytest.raises(ValueError, match=r"^root: expected a joint index"):
+        joints3d_loss(torch.zeros(2, 5, 3), torch.zeros(2, 5, 3), root=root)
+
+
+def test_joints3d_loss_takes_numpy_roots_as_ints():
+    import numpy as np
+    pred, gt = torch.rand(2, 5, 3), torch.rand(2, 5, 3)
+    assert float(joints3d_loss(pred, gt, root=np.int64(1))) == float(
+        joints3d_loss(pred, gt, root=1))
