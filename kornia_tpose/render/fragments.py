@@ -26,11 +26,17 @@ class Fragments:
         zbuf: ``(B, H, W)`` the interpolated depth of the nearest face at the pixel centre
             (camera z for perspective rasterization, the screen depth otherwise);
             ``+inf`` on background pixels.
+        num_faces: ``F``, the number of faces that were rasterized (the rows of
+            ``faces``), which per-face attributes interpolated on these fragments must
+            have; ``None`` when unknown (fragments built by hand), where
+            :func:`~kornia_tpose.render.interpolate_face_attributes` checks the largest
+            face index instead.
     """
 
     pix_to_face: torch.Tensor
     bary: torch.Tensor
     zbuf: torch.Tensor
+    num_faces: int | None = None
 
     @property
     def mask(self) -> torch.Tensor:

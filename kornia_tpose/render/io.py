@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import check_faces, check_floating, check_shape, check_tensor
+from kornia_tpose.core.check import (
+    check_faces,
+    check_finite,
+    check_floating,
+    check_shape,
+    check_tensor,
+)
 
 __all__ = ["image_to_uint8", "encode_image", "save_image", "export_textured_mesh",
            "PART_COLORS", "colorize_parts"]
@@ -113,7 +119,17 @@ def save_image(path: str | Path, image: torch.Tensor | np.ndarray, *, scale: int
 
 
 def colorize_parts(labels: torch.Tensor) -> torch.Tensor:
-    """Part-label image ``(H, W)`` int64 to an RGB image ``(3, H, W)`` with :data:`PART_COLORS`.
+    """Part-label image ``(H, W)`` to an RGB image ``(3, H, W)`` with :data:`PART_COLORS`.
+
+    ``labels`` is an integer tensor of any integer dtype (``uint8`` ... ``int64``; not
+    bool nor float) holding part ids in ``[0, 6]``. An empty image (``H`` or ``W``
+    zero) gives an empty ``(3, H, W)`` image. The result is float32 on the labels'
+    device.
+
+    Raises:
+        TypeError: when ``labels`` is not an integer tensor.
+        ShapeError: when it is not ``(H, W)``.
+        ValueError: when a part id is out of ``[0, 6]``.
 
     Example:
         >>> import torch
@@ -122,10 +138,17 @@ def colorize_parts(labels: torch.Tensor) -> torch.Tensor:
     """
     check_tensor(labels, "labels")
     check_shape(labels, ["H", "W"], "labels")
-    if labels.is_floating_point() or int(labels.min()) < 0 or int(labels.max()) >= len(
-        PART_COLORS
-    ):
-        raise ValueError(f"labels: expected integer part ids in [0, {len(PART_COLORS) - 1}]")
+    last = len(PART_COLORS) - 1
+    if labels.is_floating_point() or labels.is_complex() or labels.dtype == torch.bool:
+        raise TypeError(f"labels: expected an integer tensor of part ids in [0, {last}], got "
+                        f"{labels.dtype}")
+    # int64 indices: a uint8 index tensor would be taken as a mask.
+    labels = labels.to(torch.int64)
+    if labels.numel():
+        low, high = (int(v) for v in torch.aminmax(labels))
+        if low < 0 or high > last:
+            raise ValueError(f"labels: expected part ids in [0, {last}], got values in "
+                             f"[{low}, {high}]")
     palette = torch.tensor(PART_COLORS, dtype=torch.float32, device=labels.device)
     return palette[labels].permute(2, 0, 1)
 
@@ -149,14 +172,21 @@ def export_textured_mesh(
 
     Args:
         path: the ``.obj`` file; the ``.mtl`` and the ``.png`` are written beside it.
-        vertices: ``(N, 3)``.
+        vertices: ``(N, 3)``, finite.
         faces: ``(F, 3)`` int64.
-        uv: ``(T, 2)`` UV coordinates.
+        uv: ``(T, 2)`` UV coordinates, finite.
         uv_faces: ``(F, 3)`` int64 rows of ``uv`` per face corner.
-        texture: ``(3, R, R')`` RGB in ``[0, 1]``.
+        texture: ``(3, R, R')`` RGB in ``[0, 1]``, finite.
 
     Returns:
         The path of the OBJ file.
+
+    Raises:
+        ShapeError, TypeError, ValueError: on arguments of the wrong shape or dtype,
+            face indices out of range or a path that is not ``.obj``.
+        ValueCheckError: on non-finite vertices, UV coordinates or texture values
+            (value checks, see :mod:`kornia_tpose.core.check`). Every argument is
+            checked before a file or folder is written.
     """
     import trimesh
     from PIL import Image
@@ -170,6 +200,11 @@ def export_textured_mesh(
     check_faces(uv_faces, uv.shape[0], "uv_faces")
     check_floating(texture, "texture")
     check_shape(texture, [3, "R", "S"], "texture")
+    # Value checks, before anything is written: OBJ readers choke on "nan" vertices and
+    # a NaN texel has no 8-bit colour.
+    check_finite(vertices, "vertices")
+    check_finite(uv, "uv")
+    check_finite(texture, "texture")
     path = Path(path)
     if path.suffix.lower() != ".obj":
         raise ValueError(f"path: expected a .obj file, got {str(path)!r}")

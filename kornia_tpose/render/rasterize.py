@@ -6,13 +6,18 @@ from dataclasses import dataclass
 
 import torch
 
-from kornia_tpose.core.check import check_faces, check_finite, check_floating, check_shape
+from kornia_tpose.core.check import (
+    check_faces,
+    check_finite,
+    check_floating,
+    check_shape,
+)
 from kornia_tpose.geometry.camera import check_image_size
-from kornia_tpose.geometry.camera_model import CameraLike, as_camera
+from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera, check_camera_batch
 from kornia_tpose.kernels import run_chunks
 from kornia_tpose.render.fragments import Fragments
 
-__all__ = ["rasterize", "rasterize_mesh", "check_raster_inputs"]
+__all__ = ["rasterize", "rasterize_mesh", "check_raster_inputs", "check_mesh_camera"]
 
 def check_raster_inputs(
     screen_vertices: torch.Tensor, faces: torch.Tensor, image_size: tuple[int, int]
@@ -31,6 +36,49 @@ def check_raster_inputs(
             f"screen_vertices), got one on {faces.device}"
         )
     return check_image_size(image_size)
+
+
+def check_mesh_camera(
+    vertices: torch.Tensor, camera: object, image_size: tuple[int, int]
+) -> tuple[Camera, tuple[int, int]]:
+    """Check the meshes and cameras of :func:`rasterize_mesh` and ``render_mesh``.
+
+    ``vertices`` must be ``(B, N, 3)`` floating point with finite values, ``camera`` a
+    camera (see :func:`~kornia_tpose.geometry.camera_model.as_camera`) of batch ``B``,
+    of the vertices' dtype and device, that sees images of ``image_size`` (a kornia
+    ``PinholeCamera`` built for another image size would draw the mesh at the pixels
+    of that size), with valid parameters (value checks).
+
+    Returns:
+        The camera as a :class:`~kornia_tpose.geometry.camera_model.Camera` and
+        ``(H, W)`` as Python ints.
+
+    Raises:
+        ShapeError: on vertices that are not ``(B, N, 3)``, a batch of cameras other than
+            ``B`` or cameras of another image size.
+        TypeError: on non-floating vertices, another dtype than the camera's or an
+            object that is no camera.
+        ValueError: on an invalid ``image_size`` or vertices on another device.
+        ValueCheckError: on non-finite vertices or invalid camera parameters.
+    """
+    check_floating(vertices, "vertices")
+    dims = check_shape(vertices, ["B", "N", 3], "vertices")
+    size = check_image_size(image_size)
+    cam = as_camera(camera)
+    check_camera_batch(cam, dims["B"], "vertices")
+    if cam.dtype != vertices.dtype:
+        raise TypeError(
+            f"vertices: expected dtype {cam.dtype} (the camera's), got {vertices.dtype}"
+        )
+    if cam.device != vertices.device:
+        raise ValueError(
+            f"vertices: expected a tensor on {cam.device} (the device of camera), got one "
+            f"on {vertices.device}"
+        )
+    cam.check_image(size, "camera")
+    check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
+    cam.check_values("camera")
+    return cam, size
 
 
 # Rows of _FaceSetup.coef: edge function i is w_i = (B_i dy + C_i) + A_i dx in box-local
@@ -323,7 +371,7 @@ def _rasterize(
                   (pix_to_face[views].view(-1), bary[views].view(-1, 3), zbuf[views].view(-1)))
 
     run_chunks(work, chunks, device)
-    return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf)
+    return Fragments(pix_to_face=pix_to_face, bary=bary, zbuf=zbuf, num_faces=faces.shape[0])
 
 
 def _fill(
@@ -376,10 +424,10 @@ def rasterize_mesh(
         perspective-correct barycentrics and ``zbuf`` = camera-frame z.
 
     Args:
-        vertices: ``(B, N, 3)`` vertices, one mesh per camera.
+        vertices: ``(B, N, 3)`` vertices, one mesh per camera, in the cameras' dtype.
         faces: ``(F, 3)`` ``int64``.
-        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` or
-            any :class:`~kornia_tpose.geometry.camera_model.Camera`.
+        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` of
+            the image size or any :class:`~kornia_tpose.geometry.camera_model.Camera`.
         image_size: ``(H, W)``.
         cull_backfaces: skip faces turned away from the camera.
 
@@ -387,6 +435,8 @@ def rasterize_mesh(
         :class:`~kornia_tpose.render.fragments.Fragments`.
 
     Raises:
+        ShapeError: on a batch of vertices other than the cameras' and on a
+            ``PinholeCamera`` whose height and width are not ``image_size``.
         ValueCheckError: on non-finite vertices or camera parameters (value checks,
             see :mod:`kornia_tpose.core.check`; :func:`rasterize` itself skips faces
             with a non-finite screen coordinate).
@@ -400,10 +450,6 @@ def rasterize_mesh(
         tensor([[ 0,  0],
                 [ 0, -1]])
     """
-    check_floating(vertices, "vertices")
-    check_shape(vertices, ["B", "N", 3], "vertices")
-    check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
-    cam = as_camera(camera)
-    cam.check_values("camera")
+    cam, image_size = check_mesh_camera(vertices, camera, image_size)
     return rasterize(cam.to_screen(vertices, image_size), faces, image_size,
                      perspective=cam.perspective, cull_backfaces=cull_backfaces)

@@ -97,4 +97,5 @@ def rasterize_naive(
         ),
         bary=torch.tensor(bary, dtype=dtype, device=device).view(batch, height, width, 3),
         zbuf=torch.tensor(zbuf, dtype=dtype, device=device).view(batch, height, width),
+        num_faces=len(face_list),
     )

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from numbers import Real
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from kornia_tpose.core.check import (
+    ShapeError,
+    ValueCheckError,
     check_channels_first,
     check_faces,
     check_finite,
@@ -16,10 +22,12 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
     check_tensor,
+    value_checks_enabled,
 )
-from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
+from kornia_tpose.geometry.camera import check_image_size
+from kornia_tpose.geometry.camera_model import Camera, CameraLike
 from kornia_tpose.render.fragments import Fragments
-from kornia_tpose.render.rasterize import rasterize
+from kornia_tpose.render.rasterize import check_mesh_camera, rasterize
 
 __all__ = ["Lighting", "RenderOutput", "render_mesh", "interpolate_face_attributes",
            "MeshRenderer"]
@@ -38,18 +46,85 @@ class Lighting:
         the ambient term only.
 
     Attributes:
-        ambient: the ambient term.
-        diffuse: the weight of the directional term.
-        direction: ``(3,)`` direction to the light, or ``(B, 3)`` one per image
-            (a tensor); normalised internally.
+        ambient: the ambient term, a finite number ``>= 0``.
+        diffuse: the weight of the directional term, a finite number ``>= 0``.
+        direction: ``(3,)`` direction to the light (three finite numbers, not all
+            zero), or ``(B, 3)`` one per image (a tensor); normalised internally.
         flat: shade each face with its own normal (faceted) instead of the
             interpolated vertex normals.
+
+    Raises:
+        TypeError: on an ambient or diffuse term that is no real number, a direction
+            that is neither three numbers nor a real tensor, or a ``flat`` that is no
+            bool.
+        ValueError: on a negative or non-finite ambient or diffuse term and on a
+            direction of three numbers that are all zero or not all finite.
+        ShapeError: on a direction tensor that is neither ``(3,)`` nor ``(B, 3)``.
+        ValueCheckError: on a direction tensor with a zero or non-finite row (value
+            checks, see :mod:`kornia_tpose.core.check`).
+
+    The fields are checked when the lighting is built and again when it is used
+    (:func:`render_mesh`), so that a field changed in between is checked too.
     """
 
     ambient: float = 0.35
     diffuse: float = 0.65
     direction: tuple[float, float, float] | torch.Tensor = (0.0, 0.0, -1.0)
     flat: bool = False
+
+    def __post_init__(self) -> None:
+        _check_lighting(self)
+
+
+def _check_term(value: object, name: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise TypeError(f"{name}: expected a finite number >= 0, got {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+
+
+def _check_lighting(lighting: object, name: str = "lighting") -> None:
+    """Check the fields of a :class:`Lighting` (see its ``Raises``)."""
+    if not isinstance(lighting, Lighting):
+        raise TypeError(f"{name}: expected a Lighting or None, got {type(lighting).__name__}")
+    _check_term(lighting.ambient, f"{name}.ambient")
+    _check_term(lighting.diffuse, f"{name}.diffuse")
+    if not isinstance(lighting.flat, bool):
+        raise TypeError(f"{name}.flat: expected a bool, got {lighting.flat!r}")
+    direction, where = lighting.direction, f"{name}.direction"
+    if isinstance(direction, np.ndarray):
+        direction = torch.from_numpy(direction)
+    if isinstance(direction, torch.Tensor):
+        if direction.dtype == torch.bool or direction.is_complex():
+            raise TypeError(f"{where}: expected a real tensor, got {direction.dtype}")
+        check_shape(direction, ["A", 3] if direction.ndim == 2 else [3], where)
+        if not value_checks_enabled() or direction.is_meta:
+            return  # a meta tensor has no values to check
+        check_finite(direction, where)
+        zero = (direction == 0).all(-1).reshape(-1)
+        if bool(zero.any()):
+            raise ValueCheckError(
+                f"{where}: expected non-zero directions to the light, got "
+                f"{int(zero.sum())} zero direction(s) (the first at index "
+                f"{int(zero.nonzero()[0, 0])})"
+            )
+        return
+    if isinstance(direction, (str, bytes)) or not isinstance(direction, Sequence):
+        raise TypeError(
+            f"{where}: expected three numbers or a (3,) or (B, 3) tensor, got {direction!r}"
+        )
+    if len(direction) != 3 or not all(
+        isinstance(d, Real) and not isinstance(d, bool) for d in direction
+    ):
+        raise TypeError(
+            f"{where}: expected three numbers or a (3,) or (B, 3) tensor, got {direction!r}"
+        )
+    if not all(math.isfinite(d) for d in direction):
+        raise ValueError(f"{where}: expected finite values, got {tuple(direction)!r}")
+    if all(d == 0 for d in direction):
+        raise ValueError(
+            f"{where}: expected a non-zero direction to the light, got {tuple(direction)!r}"
+        )
 
 
 @dataclass
@@ -83,11 +158,20 @@ def interpolate_face_attributes(
 
     Args:
         fragments: a rasterization of ``F`` faces.
-        face_attributes: ``(B or 1, F, 3, C)`` the attribute at each corner of each face,
-            in the faces' vertex order.
+        face_attributes: ``(B or 1, F, 3, C)`` floating point, the attribute at each
+            corner of each face, in the faces' vertex order.
 
     Returns:
         ``(B, H, W, C)``, zero on the background; differentiable w.r.t. the attributes.
+
+    Raises:
+        TypeError: on fragments that are no
+            :class:`~kornia_tpose.render.fragments.Fragments` or attributes that are not
+            floating point.
+        ShapeError: on attributes of another face count than the fragments' (their
+            ``num_faces``; for fragments without it, attributes of fewer faces than
+            the largest face index the fragments hold) or of another batch.
+        ValueError: on attributes on another device than the fragments.
 
     Example:
         >>> import torch
@@ -98,7 +182,10 @@ def interpolate_face_attributes(
         >>> interpolate_face_attributes(frags, colour)[0, 0, 2]
         tensor([0.5000, 0.5000, 0.0000])
     """
+    if not isinstance(fragments, Fragments):
+        raise TypeError(f"fragments: expected a Fragments, got {type(fragments).__name__}")
     check_tensor(face_attributes, "face_attributes")
+    check_floating(face_attributes, "face_attributes")
     batch, height, width = fragments.pix_to_face.shape
     dims = check_shape(face_attributes, ["A", "F", 3, "C"], "face_attributes")
     if dims["A"] not in (1, batch):
@@ -106,6 +193,24 @@ def interpolate_face_attributes(
             f"face_attributes: expected a leading size 1 or {batch} (the fragments' batch), "
             f"got {dims['A']}"
         )
+    check_same_device({"fragments.pix_to_face": fragments.pix_to_face,
+                       "face_attributes": face_attributes})
+    if fragments.num_faces is not None:
+        if dims["F"] != fragments.num_faces:
+            raise ShapeError(
+                f"face_attributes: expected shape ({dims['A']}, F={fragments.num_faces}, 3, "
+                f"{dims['C']}), one row per face of the rasterization (fragments.num_faces "
+                f"= {fragments.num_faces}), got {tuple(face_attributes.shape)}"
+            )
+    elif fragments.pix_to_face.numel() and not fragments.pix_to_face.is_meta:
+        # Fragments built by hand: the face indices must all be rows of the attributes.
+        largest = int(fragments.pix_to_face.max())
+        if largest >= dims["F"]:
+            raise ShapeError(
+                f"face_attributes: expected at least {largest + 1} faces (fragments."
+                f"pix_to_face holds face index {largest}), got shape "
+                f"{tuple(face_attributes.shape)}"
+            )
     p2f = fragments.pix_to_face.reshape(batch, height * width)
     covered = p2f >= 0
     index = p2f.clamp(min=0)
@@ -221,8 +326,8 @@ def render_mesh(
     Args:
         vertices: ``(B, N, 3)`` world vertices, one mesh per camera.
         faces: ``(F, 3)`` ``int64``.
-        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` or
-            any :class:`~kornia_tpose.geometry.camera_model.Camera`.
+        camera: ``B`` cameras: weak-perspective cameras, a kornia ``PinholeCamera`` of
+            the image size or any :class:`~kornia_tpose.geometry.camera_model.Camera`.
         image_size: ``(H, W)``.
         texture: ``(B or 1, C, R, R')`` texture maps (needs ``uv`` and ``uv_faces``).
         uv: ``(T, 2)`` UV coordinates.
@@ -240,8 +345,11 @@ def render_mesh(
         ``(0, C, H, W)``, ``(0, 1, H, W)``, ...
 
     Raises:
-        ShapeError: on mismatched shapes and on a texture or background laid out
-            channels-last.
+        ShapeError: on mismatched shapes (a batch of vertices other than the cameras'
+            included), on a kornia ``PinholeCamera`` whose height and width are not
+            ``image_size`` and on a texture or background laid out channels-last.
+        TypeError: on a ``lighting`` that is no :class:`Lighting` (and see
+            :class:`Lighting` for its fields).
         ValueCheckError: on non-finite vertices or camera parameters, a
             non-positive weak-perspective scale or a camera rotation that is not one
             (value checks, see :mod:`kornia_tpose.core.check`).
@@ -257,13 +365,11 @@ def render_mesh(
         (tensor([1.0000, 0.5000, 0.0000]), tensor([[1., 1.],
                 [1., 0.]]))
     """
-    check_floating(vertices, "vertices")
-    dims = check_shape(vertices, ["B", "N", 3], "vertices")
+    camera, image_size = check_mesh_camera(vertices, camera, image_size)
     check_shape(faces, ["F", 3], "faces")
-    check_finite(vertices, "vertices")  # value checks: see kornia_tpose.core.check
-    camera = as_camera(camera)
-    camera.check_values("camera")
-    batch, num_verts, num_faces = dims["B"], dims["N"], faces.shape[0]
+    if lighting is not None:
+        _check_lighting(lighting)
+    batch, num_verts, num_faces = vertices.shape[0], vertices.shape[1], faces.shape[0]
     _check_colours(batch, num_verts, num_faces, texture, uv, uv_faces, vertex_colors,
                    face_colors)
     check_same_device({"vertices": vertices, "faces": faces, "texture": texture, "uv": uv,
@@ -318,8 +424,12 @@ class MeshRenderer(nn.Module):
     """Module form of :func:`render_mesh`; holds only the image size and the lighting.
 
     Args:
-        image_size: ``(H, W)``.
+        image_size: ``(H, W)``, two positive ints.
         lighting: Lambertian shading, or ``None`` for unshaded colours.
+
+    Raises:
+        ValueError: on an invalid ``image_size``.
+        TypeError: on a ``lighting`` that is neither a :class:`Lighting` nor ``None``.
 
     Example:
         >>> import torch
@@ -334,7 +444,9 @@ class MeshRenderer(nn.Module):
 
     def __init__(self, image_size: tuple[int, int], lighting: Lighting | None = None) -> None:
         super().__init__()
-        self.image_size = tuple(image_size)
+        self.image_size = check_image_size(image_size)
+        if lighting is not None:
+            _check_lighting(lighting)
         self.lighting = lighting
 
     def forward(

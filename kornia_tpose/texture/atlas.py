@@ -17,17 +17,46 @@ a hash of the layout and ``R``) and can be saved to / loaded from an ``.npz`` fi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Integral
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import ShapeError, check_faces, check_shape
+from kornia_tpose.core.check import ShapeError, check_faces, check_finite, check_shape
 from kornia_tpose.texture.obj import layout_digest, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
 
 _CACHE: dict[tuple[str, int], UVAtlas] = {}
+
+
+def _as_array(values: object, name: str) -> np.ndarray:
+    if isinstance(values, torch.Tensor):
+        return values.detach().cpu().numpy()
+    try:
+        return np.asarray(values)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name}: expected an array, got {type(values).__name__}") from error
+
+
+def _index_tensor(values: object, name: str) -> torch.Tensor:
+    """``values`` as an int64 tensor, refusing non-integer dtypes (no silent truncation)."""
+    array = _as_array(values, name)
+    if array.dtype.kind not in "iu" and not (array.size == 0 and array.dtype.kind == "f"):
+        raise TypeError(
+            f"{name}: expected integer indices (an integer dtype), got an array of "
+            f"{array.dtype}"
+        )
+    return torch.as_tensor(array.astype(np.int64))
+
+
+def _real_array(values: object, name: str) -> np.ndarray:
+    """``values`` as float64, refusing what is not real numbers (strings, complex, bool)."""
+    array = _as_array(values, name)
+    if array.dtype.kind not in "iuf":
+        raise TypeError(f"{name}: expected real numbers, got an array of {array.dtype}")
+    return array.astype(np.float64)
 
 
 def uv_to_texel(uv: torch.Tensor, resolution: int) -> torch.Tensor:
@@ -106,16 +135,26 @@ class UVAtlas:
         """Build (or fetch from the cache) the atlas of a UV layout.
 
         Args:
-            uv: ``(T, 2)`` texture coordinates in ``[0, 1]``, ``v`` up.
-            uv_faces: ``(F, 3)`` int indices into ``uv``, face order and corner order
-                those of the mesh's ``faces``.
-            resolution: the texture side ``R`` (64 to 512 in practice; any ``R >= 1``).
-            faces: optional ``(F, 3)`` mesh faces; only checked against ``uv_faces``
-                and hashed into the cache key.
+            uv: ``(T, 2)`` finite texture coordinates in ``[0, 1]``, ``v`` up.
+            uv_faces: ``(F, 3)`` integer indices into ``uv`` (an integer dtype), face
+                order and corner order those of the mesh's ``faces``.
+            resolution: the texture side ``R``, an int (Python or numpy; 64 to 512 in
+                practice; any ``R >= 1``).
+            faces: optional ``(F, 3)`` integer mesh faces; only checked against
+                ``uv_faces`` and hashed into the cache key.
             cache: look up / store the result in the in-memory cache.
 
         Returns:
             The :class:`UVAtlas` (shared with the cache when ``cache``; do not modify).
+
+        Raises:
+            TypeError: on faces or UV faces of a non-integer dtype (float indices are
+                not rounded) or UV coordinates that are not real numbers.
+            ShapeError: on arrays of the wrong shape.
+            ValueError: on a ``resolution`` that is no positive int and on UV faces
+                out of range.
+            ValueCheckError: on non-finite UV coordinates (a value check, see
+                :mod:`kornia_tpose.core.check`).
 
         Example:
             >>> uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
@@ -126,17 +165,21 @@ class UVAtlas:
                     [1, 1, 1, 0],
                     [1, 1, 1, 1]], dtype=torch.int32)
         """
-        uv_t = torch.as_tensor(np.asarray(uv, dtype=np.float64))
-        uv_faces_t = torch.as_tensor(np.asarray(uv_faces, dtype=np.int64))
+        uv_t = torch.as_tensor(_real_array(uv, "uv"))
+        uv_faces_t = _index_tensor(uv_faces, "uv_faces")
         check_shape(uv_t, ["T", 2], "uv")
         dims = check_shape(uv_faces_t, ["F", 3], "uv_faces")
         faces_np = None
         if faces is not None:
-            faces_t = torch.as_tensor(np.asarray(faces, dtype=np.int64))
+            faces_t = _index_tensor(faces, "faces")
             check_shape(faces_t, ["F", 3], "faces", dims)
             faces_np = faces_t.numpy()
-        if not isinstance(resolution, int) or resolution < 1:
+        if (isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, Integral)
+                or resolution < 1):
             raise ValueError(f"resolution: expected a positive int, got {resolution!r}")
+        resolution = int(resolution)
+        # Value check: a NaN texture coordinate drops its faces from the atlas silently.
+        check_finite(uv_t, "uv")
         check_faces(uv_faces_t, uv_t.shape[0], "uv_faces")
         digest = layout_digest(uv_t.numpy(), uv_faces_t.numpy(), faces_np)
         key = (digest, resolution)

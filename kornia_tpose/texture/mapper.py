@@ -9,7 +9,9 @@ the pose; ``V`` is a hard, non-differentiable mask.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from numbers import Real
 from pathlib import Path
 
 import kornia.morphology
@@ -19,6 +21,7 @@ from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
+    ValueCheckError,
     already_checked,
     check_channels_first,
     check_faces,
@@ -27,6 +30,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
     check_tensor,
+    value_checks_enabled,
 )
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
@@ -34,7 +38,13 @@ from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import load_uv_obj
 from kornia_tpose.texture.visibility import _HALF_DTYPES, inside_image, texel_occlusion
 
-__all__ = ["TextureMaps", "TextureMapper", "extract_texture_maps", "texel_points"]
+__all__ = [
+    "MIN_SPAN_SPACINGS",
+    "TextureMaps",
+    "TextureMapper",
+    "extract_texture_maps",
+    "texel_points",
+]
 
 
 @dataclass
@@ -161,7 +171,7 @@ def _texture(
     outside[flat] = False
     texture = images.new_empty(batch * channels, resolution * resolution)
     texture.index_fill_(1, outside.nonzero().squeeze(1), 0.0)
-    texture.index_copy_(1, flat, colours.reshape(batch * channels, -1))
+    texture.index_copy_(1, flat, colours.reshape(batch * channels, flat.shape[0]))
     return texture.reshape(batch, channels, resolution, resolution)
 
 
@@ -231,14 +241,17 @@ def _extract(
         return _extract_maps(
             images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
             resolution, depth_tolerance, min_cos_angle, erode, person_mask,
+            value_checks_enabled(),
         )
     # The inputs passed the value checks in their own precision; in float32 a float16
     # rotation is off by more than float32's tolerance, so they are not checked again.
+    # The projection is checked in float32, where it is computed (_check_resolved).
+    check_resolved = value_checks_enabled()
     with already_checked():
         images, vertices, camera, texel_bary = _as_float32(images, vertices, camera, texel_bary)
         maps = _extract_maps(
             images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
-            depth_tolerance, min_cos_angle, erode, person_mask,
+            depth_tolerance, min_cos_angle, erode, person_mask, check_resolved,
         )
     return TextureMaps(maps.texture.to(dtype), maps.visibility.to(dtype))
 
@@ -256,6 +269,7 @@ def _extract_maps(
     min_cos_angle: float | None,
     erode: int,
     person_mask: torch.Tensor | None,
+    check_resolved: bool,
 ) -> TextureMaps:
     batch, _, height, width = images.shape
     image_size = (height, width)
@@ -275,6 +289,8 @@ def _extract_maps(
         visible = inside_image(texel_screen, image_size)
         if perspective:
             visible &= texel_screen[..., 2] > 0
+        if check_resolved:
+            _check_resolved(camera, mesh_screen, visible.any(1), image_size)
         visible &= ~texel_occlusion(
             texel_screen, mesh_screen, faces, tolerance, image_size, perspective, active=visible
         )
@@ -296,10 +312,72 @@ def _extract_maps(
     return TextureMaps(texture, visibility.reshape(batch, 1, resolution, resolution))
 
 
+#: The projected mesh must span at least this many spacings of its screen coordinates'
+#: floating-point values (a rounding of at most 2**-16, 1.5e-5, of its size, about a
+#: hundred times that of an ordinary view) for the occlusion test to resolve it: a
+#: weak-perspective view whose mesh spans less (a tiny scale in float32) is refused.
+MIN_SPAN_SPACINGS = 2**16
+
+
+def _check_resolved(
+    camera: Camera, mesh_screen: torch.Tensor, queried: torch.Tensor,
+    image_size: tuple[int, int],
+) -> None:
+    """A value check: refuse weak-perspective views whose projection the dtype cannot resolve.
+
+    The occlusion test runs on the screen coordinates ``(u, v)``. A weak-perspective
+    camera maps the mesh to ``u = s x W / 2 + c`` with ``c`` near the image centre: for
+    a scale ``s`` so small that the mesh spans only a few of the dtype's spacings at
+    ``|u|``, the coordinates collapse to ``c`` plus rounding, and the visibility
+    becomes noise (float32, a body at ``s = 1e-6``: a tenth of the visible texels,
+    at ``1e-8`` every texel, back-facing ones included). The test itself does not
+    depend on ``s`` (occlusion under an orthographic projection does not), so such a
+    view is refused rather than answered: a view whose projected mesh spans fewer than
+    :data:`MIN_SPAN_SPACINGS` spacings of its coordinates' largest magnitude, among
+    the views with a texel in the image (``queried``, ``(B,)``). Perspective cameras
+    are not checked. The caller skips it when the value checks are off.
+    """
+    if camera.perspective or mesh_screen.is_meta or not bool(queried.any()):
+        return
+    xy = mesh_screen[..., :2]
+    span = (xy.amax(1) - xy.amin(1)).amax(-1)  # (B,) the larger side of the box
+    magnitude = xy.abs().amax(1).amax(-1)
+    spacing = torch.nextafter(magnitude, magnitude.new_tensor(torch.inf)) - magnitude
+    bad = (span < MIN_SPAN_SPACINGS * spacing) & queried
+    if not bool(bad.any()):
+        return
+    view = int(bad.nonzero()[0, 0])
+    span_v, mag_v, gap = float(span[view]), float(magnitude[view]), float(spacing[view])
+    need = MIN_SPAN_SPACINGS * gap
+    dtype = str(xy.dtype).replace("torch.", "")
+    what = (f"the mesh spans {span_v:.3g} pixels of the {image_size[0]}x{image_size[1]} "
+            f"image, where its {dtype} screen coordinates (up to {mag_v:.3g} pixels) are "
+            f"spaced {gap:.3g} pixels apart; the occlusion test needs a span of at least "
+            f"{MIN_SPAN_SPACINGS} spacings ({need:.3g} pixels)")
+    scale = getattr(camera, "scale", None)
+    if isinstance(scale, torch.Tensor) and scale.shape == (camera.batch_size,):
+        s = float(scale[view])
+        raise ValueCheckError(
+            f"camera.scale: expected a weak-perspective scale at which {dtype} resolves "
+            f"the projected mesh, got {s:.3g} at index {view}: {what}, which needs a scale "
+            f"of at least about {s * need / max(span_v, 1e-300):.3g} (or float64 inputs)"
+        )
+    raise ValueCheckError(
+        f"camera: expected a projection that {dtype} resolves, got one of the mesh at "
+        f"index {view} too small: {what} (or pass float64 inputs)"
+    )
+
+
 def _check_options(depth_tolerance: float, min_cos_angle: float | None, erode: int) -> None:
-    if not isinstance(depth_tolerance, (int, float)) or not depth_tolerance >= 0:
-        raise ValueError(f"depth_tolerance: expected a float >= 0, got {depth_tolerance!r}")
-    if min_cos_angle is not None and not -1.0 <= min_cos_angle <= 1.0:
+    if (isinstance(depth_tolerance, bool) or not isinstance(depth_tolerance, Real)
+            or not math.isfinite(depth_tolerance) or not depth_tolerance >= 0):
+        raise ValueError(
+            f"depth_tolerance: expected a float >= 0 (finite), got {depth_tolerance!r}"
+        )
+    if min_cos_angle is not None and (
+        isinstance(min_cos_angle, bool) or not isinstance(min_cos_angle, Real)
+        or not -1.0 <= min_cos_angle <= 1.0
+    ):
         raise ValueError(
             f"min_cos_angle: expected None or a float in [-1, 1], got {min_cos_angle!r}"
         )
@@ -408,8 +486,15 @@ def extract_texture_maps(
             laid out channels-last ``(B, H, W, C)``.
         TypeError: on wrong dtypes or camera types.
         ValueCheckError: on non-finite vertices or camera parameters, a non-positive
-            weak-perspective scale or a camera rotation that is not one (value checks,
-            see :mod:`kornia_tpose.core.check`).
+            weak-perspective scale, a camera rotation that is not one or a
+            weak-perspective scale so small that the dtype cannot resolve the projected
+            mesh (fewer than :data:`MIN_SPAN_SPACINGS` floating-point spacings across
+            it: with float32 and a body in the middle of the image, scales below about
+            0.005; the visibility would be rounding noise) (value checks, see
+            :mod:`kornia_tpose.core.check`).
+
+    An image of no channel (``C = 0``) gives empty texture maps ``(B, 0, R, R)`` and
+    the visibility of the mesh.
 
     Convention:
         Sampling uses ``grid_sample(..., mode="bilinear", padding_mode="zeros",

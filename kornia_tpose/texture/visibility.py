@@ -42,7 +42,14 @@ from dataclasses import dataclass
 
 import torch
 
-from kornia_tpose.core.check import check_faces, check_floating, check_same_device, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_faces,
+    check_floating,
+    check_same_device,
+    check_shape,
+    check_tensor,
+)
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.kernels import run_chunks
 from kornia_tpose.kernels.occlusion import native_occlusion
@@ -100,12 +107,19 @@ def front_facing(screen_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Te
     """Whether each face is turned towards the camera, from its screen-space winding.
 
     Args:
-        screen_vertices: ``(B, N, 2+)`` pixel coordinates ``(u, v, ...)``.
-        faces: ``(F, 3)`` int64, counter-clockwise seen from outside.
+        screen_vertices: ``(B, N, 2+)`` floating-point pixel coordinates ``(u, v, ...)``.
+        faces: ``(F, 3)`` int64 indices into the ``N`` vertices, counter-clockwise seen
+            from outside, on the device of ``screen_vertices``.
 
     Returns:
         ``(B, F)`` bool: the signed area
         ``(u1 - u0) (v2 - v0) - (v1 - v0) (u2 - u0)`` is negative.
+
+    Raises:
+        ShapeError: on ``screen_vertices`` that are not ``(B, N, 2+)`` or faces that
+            are not ``(F, 3)``.
+        TypeError: on non-floating ``screen_vertices`` or faces that are not int64.
+        ValueError: on a face index out of ``[0, N - 1]`` or tensors on two devices.
 
     Convention:
         In the OpenCV camera frame (y down) an outward-facing counter-clockwise face
@@ -117,7 +131,15 @@ def front_facing(screen_vertices: torch.Tensor, faces: torch.Tensor) -> torch.Te
         >>> front_facing(screen, torch.tensor([[0, 1, 2], [0, 2, 1]]))
         tensor([[ True, False]])
     """
-    check_shape(faces, ["F", 3], "faces")
+    check_tensor(screen_vertices, "screen_vertices")
+    if screen_vertices.ndim != 3 or screen_vertices.shape[-1] < 2:
+        raise ShapeError(
+            f"screen_vertices: expected shape (B, N, 2+) (pixel coordinates u, v, ...), got "
+            f"{tuple(screen_vertices.shape)}"
+        )
+    check_floating(screen_vertices, "screen_vertices")
+    check_faces(faces, screen_vertices.shape[1], "faces")
+    check_same_device({"screen_vertices": screen_vertices, "faces": faces})
     tri = screen_vertices[:, faces.reshape(-1), :2].reshape(screen_vertices.shape[0], -1, 3, 2)
     d1, d2 = tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0]
     return d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0] < 0

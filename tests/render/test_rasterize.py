@@ -263,7 +263,9 @@ def test_bad_inputs_raise_clear_errors():
         rasterize_mesh(verts, faces, "camera", (4, 4))
     pinhole = PinholeCamera(torch.eye(4)[None].repeat(2, 1, 1), torch.eye(4)[None].repeat(2, 1, 1),
                             torch.ones(2), torch.ones(2))
-    with pytest.raises(ValueError, match="camera: expected a PinholeCamera of batch 1"):
+    # the user's arguments are named (vertices and camera), not the camera's internals
+    with pytest.raises(ShapeError, match=r"^camera: expected one camera per sample of "
+                       r"vertices \(1\), got a batch of 2 cameras$"):
         rasterize_mesh(verts, faces, pinhole, (4, 4))
 
 
