@@ -182,8 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser(
         "demo", help="the Table 1 ablation of the paper on the synthetic benchmark",
         description="Fit held-out synthetic clips three ways: (a) 2D keypoints + "
-        "adversarial prior, (b) + texture and shape consistency, (c) 3D supervision; "
-        "print MPJPE / PA-MPJPE and write results, textures, overlays and loss curves.",
+        "adversarial prior, (b) the same + texture and shape consistency + the silhouette "
+        "term (multi-view: + mesh consistency), (c) 3D supervision; print MPJPE / "
+        "PA-MPJPE and write results, textures, overlays and loss curves.",
     )
     demo.add_argument("--out", default="kornia_tpose_demo", help="output folder")
     demo.add_argument("--steps", type=_integer(1), default=None,
@@ -225,10 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser(
         "check", help="run the reference-correctness checks",
         description="Compare each layer with an independent implementation (smplx, open3d, "
-        "OpenCV, scipy) on fresh random cases; one line per check as it finishes. "
-        "Exit status 1 when a check fails.",
+        "OpenCV, scipy) on random cases drawn from a seed (0 unless --seed; each check's "
+        "cases depend on the seed and its name only, so --only NAME with the same seed "
+        "repeats them); one line per check as it finishes. Exit status 1 when a check "
+        "fails.",
     )
-    check.add_argument("--seed", type=_integer(0), default=0, help="seed of the random cases")
+    check.add_argument("--seed", type=_integer(0), default=0,
+                       help="seed of the random cases (a new seed gives new cases)")
     check.add_argument("--cases", type=_integer(1), default=None,
                        help="cases per check (default: each check's own, see --list)")
     check.add_argument("--json", default=None, help="also write the results as JSON here")

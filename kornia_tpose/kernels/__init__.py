@@ -19,8 +19,17 @@ machine without the native kernel, ``KORNIA_TPOSE_NATIVE=0``).
 * :func:`run_chunks`: independent chunks of work on a few CPU threads;
 * :class:`KernelCache`: what these keep between calls for one body model (a body owns
   one);
-* :func:`native_available` and :func:`native_path`: whether the native kernel runs
-  here, and which variant.
+* :func:`native_available` and :func:`native_path`: whether the native *skinning*
+  kernel (``_skinning``, x86-64 with AVX2 + FMA or AVX-512F) runs here, and which
+  variant a dtype gets;
+* :func:`native_occlusion_available`: whether the native occlusion kernel
+  (``_occlusion``) is built and not turned off;
+* :func:`native_pairs_available`: whether the native pair-sums kernel (``_pairs``) is
+  built and not turned off.
+
+Each of the three kernels is optional and checked on its own: a machine may have one
+without another (the skinning kernel is built on x86-64 only, the other two wherever
+a C compiler is found), and ``KORNIA_TPOSE_NATIVE=0`` turns all three off.
 
 No function here changes global state (torch's thread counts included).
 """
@@ -29,6 +38,7 @@ from kornia_tpose.kernels._native import native_available, native_path
 from kornia_tpose.kernels.blend import blend_product
 from kornia_tpose.kernels.cache import KernelCache
 from kornia_tpose.kernels.occlusion import native_occlusion, native_occlusion_available
+from kornia_tpose.kernels.pairs import native_pairs_available
 from kornia_tpose.kernels.parallel import run_chunks
 from kornia_tpose.kernels.skinning import skin, skin_and_place
 
@@ -38,6 +48,7 @@ __all__ = [
     "native_available",
     "native_occlusion",
     "native_occlusion_available",
+    "native_pairs_available",
     "native_path",
     "run_chunks",
     "skin",

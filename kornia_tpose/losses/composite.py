@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 import torch
 from torch import nn
 
-from kornia_tpose.geometry.camera import WeakPerspectiveCamera
+from kornia_tpose.geometry.camera_model import CameraLike
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.camera_scale import CameraScaleLoss
 from kornia_tpose.losses.keypoints import KeypointLoss
@@ -43,7 +43,12 @@ class LossInputs:
         extrinsics_translation: ``(B, 3)`` world-to-camera translations, or ``None``.
         joints: ``(B, K, 3)`` predicted joints to reproject (or ``(B, K, 2)``
             projections when ``camera`` is ``None``).
-        camera: the predicted :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera`.
+        camera: the predicted camera that projects ``joints`` for the keypoint term:
+            any :data:`~kornia_tpose.geometry.camera_model.CameraLike` that
+            :func:`~kornia_tpose.geometry.camera_model.as_camera` accepts, a
+            :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera` or a kornia
+            ``PinholeCamera`` (its pixels normalised by its own image size, see
+            :func:`~kornia_tpose.losses.keypoints.keypoint_loss`).
         camera_scale: ``(B,)`` the predicted weak-perspective scales ``s`` (camera-scale
             term).
         keypoints: ``(B, K, 2)`` or ``(B, K, 3)`` 2D keypoints (normalised coordinates).
@@ -74,7 +79,7 @@ class LossInputs:
     extrinsics_rotation: torch.Tensor | None = None
     extrinsics_translation: torch.Tensor | None = None
     joints: torch.Tensor | None = None
-    camera: WeakPerspectiveCamera | None = None
+    camera: CameraLike | None = None
     camera_scale: torch.Tensor | None = None
     keypoints: torch.Tensor | None = None
     keypoint_confidence: torch.Tensor | None = None

@@ -132,7 +132,7 @@ def check_anny_vs_anny_forward(seed: int, cases: int) -> CheckResult:
 
 @reference_check("anny_shape_linearisation", cases=16, requires=("anny",))
 def check_anny_shape_linearisation(seed: int, cases: int) -> CheckResult:
-    """The linear shape space against Anny's rest vertices at |beta| <= 0.5."""
+    """The linear shape space against Anny's rest vertices at ``|beta| <= 0.5``."""
     from kornia_tpose.body.anny.convert import (
         BLENDER_TO_BODY,
         PHENOTYPE_LABELS,

@@ -1,11 +1,13 @@
 """The registry of reference-correctness checks.
 
 A reference check compares one piece of the library with an independent
-implementation (smplx, open3d ray casting, OpenCV, scipy) on fresh random cases and
-returns a :class:`CheckResult`. Checks live beside the layer they check
+implementation (smplx, open3d ray casting, OpenCV, scipy) on random cases drawn from a
+seed and returns a :class:`CheckResult`. Checks live beside the layer they check
 (``kornia_tpose/reference/<layer>.py``) and register themselves with
-:func:`reference_check`. ``kornia-tpose check`` (or ``python -m benchmarks.reference``)
-runs them all on a fresh seed; the test suite runs the same functions on a fixed seed.
+:func:`reference_check`. ``kornia-tpose check`` runs them all on random cases drawn
+from a seed (0 unless ``--seed``): each check from :func:`check_seed` of that seed and
+its own name, so a check run alone (``--only NAME``) draws the cases it draws in the
+full run. The test suite runs the same functions on a fixed seed.
 """
 
 from __future__ import annotations
@@ -21,12 +23,14 @@ import sys
 import tempfile
 import time
 import traceback
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 __all__ = [
     "CheckResult",
     "ReferenceCheck",
+    "check_seed",
     "reference_check",
     "registered_checks",
     "run_checks",
@@ -131,6 +135,23 @@ def registered_checks() -> dict[str, ReferenceCheck]:
     return dict(_REGISTRY)
 
 
+def check_seed(seed: int, name: str) -> int:
+    """The seed check ``name`` draws its cases from in a run on ``seed``.
+
+    ``seed + zlib.crc32(name)``: it depends on the run's seed and the check's own name
+    only, not on which other checks run or in what order, so that a check run alone
+    (``kornia-tpose check --only NAME --seed N``) repeats the cases it had in the full
+    run on seed ``N``, and adding a check changes no other check's cases.
+
+    Example:
+        >>> check_seed(0, "camera_vs_opencv") == check_seed(0, "camera_vs_opencv")
+        True
+        >>> check_seed(1, "camera_vs_opencv") - check_seed(0, "camera_vs_opencv")
+        1
+    """
+    return seed + zlib.crc32(name.encode("utf-8"))
+
+
 def _run_quietly(func: Callable[[], CheckResult]) -> tuple[CheckResult, str]:
     """Run ``func`` with stdout and stderr captured, Python and file-descriptor level.
 
@@ -182,7 +203,8 @@ def run_checks(
 
     Args:
         names: the checks to run, or ``None`` for all, in name order.
-        seed: the seed; check ``i`` draws its cases from ``seed + 1000 * i``.
+        seed: the seed of the run; each check draws its cases from
+            :func:`check_seed` of it and the check's name (whatever else runs).
         cases: cases per check, or ``None`` for each check's default.
         progress: called with a check's name before it runs.
         on_result: called with each result as soon as its check finishes.
@@ -194,7 +216,7 @@ def run_checks(
     if unknown:
         raise ValueError(f"names: unknown reference checks {unknown}; known: {sorted(registry)}")
     results = []
-    for i, name in enumerate(names):
+    for name in names:
         check = registry[name]
         if progress is not None:
             progress(name)
@@ -204,9 +226,9 @@ def run_checks(
             result = CheckResult(name, 0, float("nan"), "", False,
                                  detail=f"skipped: needs {missing}")
         else:
-            def call(check=check, i=i) -> CheckResult:
+            def call(check=check) -> CheckResult:
                 try:
-                    return check.func(seed + 1000 * i, cases or check.cases)
+                    return check.func(check_seed(seed, check.name), cases or check.cases)
                 except Exception as error:  # one broken check must not hide the others
                     print(traceback.format_exc(), file=sys.stderr)
                     return CheckResult(check.name, 0, float("nan"), "", False,

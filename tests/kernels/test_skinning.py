@@ -166,6 +166,7 @@ def test_offset_basis_matches_loop(dtype):
 def test_the_public_names_are_the_narrow_functions():
     assert sorted(kernels.__all__) == ["KernelCache", "blend_product", "native_available",
                                        "native_occlusion", "native_occlusion_available",
-                                       "native_path", "run_chunks", "skin", "skin_and_place"]
+                                       "native_pairs_available", "native_path", "run_chunks",
+                                       "skin", "skin_and_place"]
     assert kernels.native_path() in ("pytorch", "native avx2", "native avx512")
     assert (kernels.native_path() == "pytorch") == (not kernels.native_available())

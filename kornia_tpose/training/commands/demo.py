@@ -306,9 +306,10 @@ QUICK_WARNING = ("warning: --quick is a smoke test of the pipeline (a few steps 
 def format_results(results: dict, quick: bool = False) -> str:
     """The results table, like the paper's Table 1 (mean ± std over seeds, mm).
 
-    A warning line follows when ``quick`` (a smoke-test configuration) or when (c),
-    the 3D-supervised reference, is not better than (a): the fits have then not
-    converged and the comparison means nothing.
+    A warning line follows when (c), the 3D-supervised reference, is not better than
+    (a): the fits have then not converged and the comparison means nothing. It is
+    printed under ``quick`` too, where it says that the smoke-test configuration is too
+    small to mean anything, and :data:`QUICK_WARNING` follows every ``quick`` table.
     """
     rows = [("", "MPJPE", "PA-MPJPE", "per seed (PA-MPJPE)")]
     for run, r in results["runs"].items():
@@ -326,9 +327,11 @@ def format_results(results: dict, quick: bool = False) -> str:
         if a != c:
             lines.append(f"(b) closes {100 * (a - b) / (a - c):.1f}% of the (a)-(c) gap in "
                          f"PA-MPJPE; beats (a) on every seed: {'yes' if every else 'no'}")
-        if c >= a and not quick:
-            lines.append("warning: (c) 3D supervision is not better than (a): the fits have "
-                         "not converged (more --steps?), so the comparison means nothing")
+        if c >= a:
+            lines.append("warning: (c) 3D supervision is not better than (a): " + (
+                "under --quick the configuration is too small for the comparison to mean "
+                "anything" if quick else "the fits have not converged (more --steps?), so the "
+                "comparison means nothing"))
     if quick:
         lines.append(QUICK_WARNING)
     return "\n".join(lines)
