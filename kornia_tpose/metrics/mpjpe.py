@@ -8,7 +8,6 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from torchmetrics import Metric
 
 from kornia_tpose.core.check import (
     ShapeError,
@@ -19,6 +18,7 @@ from kornia_tpose.core.check import (
     check_shape,
 )
 from kornia_tpose.metrics.procrustes import _unit_scale, procrustes_align, scale_align
+from kornia_tpose.metrics.state import ExactStateMetric
 
 __all__ = [
     "JointError",
@@ -300,7 +300,7 @@ def n_mpjpe(
     return _joint_error(pred, target, "scale", root, joints, reduction)
 
 
-class JointError(Metric):
+class JointError(ExactStateMetric):
     """Joint-error metric accumulated over batches (a :class:`torchmetrics.Metric`).
 
     Accumulates the per-sample errors of :func:`mpjpe` (``alignment="none"``),

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torchmetrics import Metric
 
 from kornia_tpose.core.check import check_same_device, check_shape, check_tensor
+from kornia_tpose.metrics.state import ExactStateMetric
 
 __all__ = [
     "SegmentationAccuracy",
@@ -392,7 +392,7 @@ def foreground_scores(
     )
 
 
-class _SegmentationCounter(Metric):
+class _SegmentationCounter(ExactStateMetric):
     """The pixel counts of :func:`segmentation_counts`, accumulated as torchmetrics state."""
 
     is_differentiable = False

@@ -320,3 +320,24 @@ def test_lightning_logs_the_metric_objects(tmp_path):
     whole = segmentation_scores(torch.cat([a.flatten(0, 1) for a, _ in labels])[None],
                                 torch.cat([b.flatten(0, 1) for _, b in labels])[None])
     assert abs(logged["val/f1"] - float(whole.f1)) < 1e-6
+
+
+@pytest.mark.parametrize("build", [lambda: MPJPE(), lambda: SegmentationMetric(num_classes=3)])
+def test_set_dtype_keeps_the_exact_state(build):
+    # torchmetrics' set_dtype(float16) would make the count float16 (exact only up to
+    # 2048) and the millimetre sum overflow at 65504: 12000 samples then gave inf
+    metric = build()
+    before = {name: getattr(metric, name).dtype for name in metric._defaults}
+    assert metric.set_dtype(torch.float16) is metric
+    assert {name: getattr(metric, name).dtype for name in metric._defaults} == before
+
+
+def test_mpjpe_of_many_samples_after_set_dtype_is_the_float64_mean():
+    g = torch.Generator().manual_seed(3)
+    pred = torch.rand(12_000, 4, 3, generator=g, dtype=torch.float64)
+    gt = torch.rand(12_000, 4, 3, generator=g, dtype=torch.float64)
+    metric = MPJPE().set_dtype(torch.float16)
+    for start in range(0, 12_000, 3000):
+        metric.update(pred[start:start + 3000].half(), gt[start:start + 3000].half())
+    expected = 1000 * (pred.half().double() - gt.half().double()).norm(dim=-1).mean()
+    torch.testing.assert_close(metric.compute().double(), expected, rtol=1e-3, atol=0)
