@@ -391,7 +391,7 @@ def _check_inputs(
     faces: torch.Tensor,
     camera: object,
     person_mask: torch.Tensor | None,
-) -> Camera:
+) -> tuple[Camera, torch.Tensor | None]:
     check_tensor(images, "images")
     if images.ndim != 4:
         raise ShapeError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
@@ -404,7 +404,12 @@ def _check_inputs(
     check_finite(vertices, "vertices")
     check_faces(faces, dims["N"], "faces")
     if person_mask is not None:
-        check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
+        check_tensor(person_mask, "person_mask")
+        if person_mask.ndim == 3:  # (B, H, W), as PoseBatch.mask holds it
+            check_shape(person_mask, ["B", "H", "W"], "person_mask", dims)
+            person_mask = person_mask[:, None]
+        else:
+            check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
     camera = as_camera(camera)
     _check_camera(camera, dims["B"], (dims["H"], dims["W"]), images.dtype)
     camera.check_values("camera")
@@ -412,7 +417,7 @@ def _check_inputs(
         {"images": images, "vertices": vertices, "faces": faces, "camera": camera,
          "person_mask": person_mask}
     )
-    return camera
+    return camera, person_mask
 
 
 def extract_texture_maps(
@@ -468,7 +473,7 @@ def extract_texture_maps(
             the test is exact at the texel's position).
         min_cos_angle: reject texels facing the camera less than this; ``None`` keeps all.
         erode: silhouette erosion in pixels; ``0`` for none.
-        person_mask: optional ``(B, 1, H, W)`` mask of the person.
+        person_mask: optional ``(B, 1, H, W)`` (or ``(B, H, W)``) mask of the person.
 
     Returns:
         :class:`TextureMaps` with ``texture (B, C, R, R)`` and ``visibility (B, 1, R, R)``.
@@ -516,7 +521,7 @@ def extract_texture_maps(
         >>> maps.texture.shape, int(maps.visibility.sum())
         (torch.Size([1, 3, 8, 8]), 36)
     """
-    camera = _check_inputs(images, vertices, faces, camera, person_mask)
+    camera, person_mask = _check_inputs(images, vertices, faces, camera, person_mask)
     _check_options(depth_tolerance, min_cos_angle, erode)
     if not isinstance(atlas, UVAtlas):
         raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
@@ -593,7 +598,7 @@ class TextureMapper(nn.Module):
         person_mask: torch.Tensor | None = None,
     ) -> TextureMaps:
         """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``."""
-        camera = _check_inputs(images, vertices, self.faces, camera, person_mask)
+        camera, person_mask = _check_inputs(images, vertices, self.faces, camera, person_mask)
         return _extract(
             images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
             self.texel_bary, self.resolution, self.depth_tolerance,
@@ -638,6 +643,6 @@ class TextureMapper(nn.Module):
             >>> torch.equal(mapper.sample(images, verts, cam), mapper(images, verts, cam).texture)
             True
         """
-        camera = _check_inputs(images, vertices, self.faces, camera, None)
+        camera, _ = _check_inputs(images, vertices, self.faces, camera, None)
         return _sampled(images, vertices, self.faces, camera, self.texel_index,
                         self.texel_faces, self.texel_bary, self.resolution)

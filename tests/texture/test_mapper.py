@@ -108,6 +108,10 @@ def test_options_cosine_erosion_and_person_mask(spheres):
     u = cam.to_screen(texel_points(v, faces, texel_faces, bary), size)[0, :, 0]
     keep = torch.floor(u + 0.5) < size[1] // 2
     torch.testing.assert_close(left.reshape(-1)[flat], base.reshape(-1)[flat] * keep)
+    # a (B, H, W) mask (PoseBatch.mask's layout) and a bool one mean the same
+    for other in (half[:, 0], half[:, 0] > 0.5):
+        again = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=other).visibility
+        assert torch.equal(again, left)
 
 
 def test_pinhole_camera_close_to_weak_perspective_at_long_focal(spheres):
