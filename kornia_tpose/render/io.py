@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from kornia_tpose.core.check import (
+    ShapeError,
     check_faces,
     check_finite,
     check_floating,
@@ -55,6 +56,8 @@ def image_to_uint8(image: torch.Tensor | np.ndarray) -> np.ndarray:
         ):
             raise TypeError(f"image: expected a float tensor or a uint8 array (H, W, 3) or "
                             f"(H, W), got an array {image.dtype} of shape {image.shape}")
+        if 0 in image.shape[:2]:
+            raise ShapeError(f"image: expected at least 1 x 1 pixels, got shape {image.shape}")
         return image
     check_floating(image, "image")
     if image.ndim == 2:
@@ -62,6 +65,10 @@ def image_to_uint8(image: torch.Tensor | np.ndarray) -> np.ndarray:
     dims = check_shape(image, ["C", "H", "W"], "image")
     if dims["C"] not in (1, 3):
         raise ValueError(f"image: expected 1 or 3 channels, got {dims['C']}")
+    if not (dims["H"] and dims["W"]):
+        raise ShapeError(
+            f"image: expected at least 1 x 1 pixels, got shape {tuple(image.shape)}"
+        )
     array = (image.detach().clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
     if dims["C"] == 1:
         return array[0]

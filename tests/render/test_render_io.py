@@ -30,6 +30,15 @@ def test_image_checks():
     assert colorize_parts(torch.zeros(2, 3, dtype=torch.int64)).shape == (3, 2, 3)
 
 
+@pytest.mark.parametrize("image", [torch.zeros(3, 0, 4), torch.zeros(0, 5),
+                                   np.zeros((0, 4, 3), np.uint8)])
+def test_empty_images_are_named_not_blamed_on_the_format(tmp_path, image):
+    # OpenCV refuses to encode them, which read as "unknown format '.png'"
+    with pytest.raises(ShapeError, match=r"^image: expected at least 1 x 1 pixels"):
+        save_image(tmp_path / "x.png", image)
+    assert not (tmp_path / "x.png").exists()
+
+
 def test_exported_obj_reloads_with_the_same_geometry_and_texture(tmp_path):
     gen = torch.Generator().manual_seed(0)
     box = trimesh.creation.box()
