@@ -22,7 +22,7 @@ from typing import Literal
 import kornia.geometry.conversions as kgc
 import torch
 
-from kornia_tpose.core.check import check_choice, check_floating, check_shape
+from kornia_tpose.core.check import check_choice, check_floating, check_rotation, check_shape
 
 __all__ = [
     "Rot6dLayout",
@@ -47,7 +47,8 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     rounding of any angle but zero), so that at the zero rotation every ratio is exact
     and the gradient is finite and correct. The entries are computed as planes over
     all rotations at once: one vectorised operation per term rather than many tiny
-    ``3 x 3`` products. kornia's ``axis_angle_to_rotation_matrix`` (0.9.2) gives the
+    ``3 x 3`` products; float16 and bfloat16 angles are computed in float32. kornia's
+    ``axis_angle_to_rotation_matrix`` (0.9.2) gives the
     same values and the same finite, exact gradient at zero (both pinned by
     ``tests/geometry/test_rotations_kornia.py``); this one is used for its speed
     (about a third of kornia's time, forward and backward, for 1536 rotations on one
@@ -60,6 +61,9 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     """
     check_floating(axis_angle, "axis_angle")
     check_shape(axis_angle, ["*", 3], "axis_angle")
+    if torch.finfo(axis_angle.dtype).bits < 32:
+        # |r|^2 overflows float16 from |r| = 256 rad: computed in float32, rounded once
+        return axis_angle_to_rotmat(axis_angle.float()).to(axis_angle.dtype)
     lead = axis_angle.shape[:-1]
     r = axis_angle.reshape(-1, 3).t().contiguous()  # (3, M): the x, y and z planes
     angle = (r * r).sum(0).add_(torch.finfo(r.dtype).tiny).sqrt()
@@ -78,9 +82,15 @@ def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
     """Rotation matrices ``(..., 3, 3)`` to axis-angle ``(..., 3)`` (angle in ``[0, pi]``).
 
     Goes through kornia's quaternion conversion, which is robust near ``pi``.
+
+    Raises:
+        ValueCheckError: on matrices that are not rotations (a value check, see
+            :mod:`kornia_tpose.core.check`): the conversion would give some angle for
+            them (``[0, 0, pi]`` for the zero matrix).
     """
     check_floating(rotmat, "rotmat")
     check_shape(rotmat, ["*", 3, 3], "rotmat")
+    check_rotation(rotmat, "rotmat")
     lead = rotmat.shape[:-2]
     flat = rotmat.reshape(-1, 3, 3)
     quat = kgc.rotation_matrix_to_quaternion(flat.contiguous())

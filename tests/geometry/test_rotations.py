@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.check import ShapeError, ValueCheckError
 from kornia_tpose.geometry import (
     axis_angle_to_rotmat,
     convert_rot6d_layout,
@@ -49,12 +49,30 @@ def test_axis_angle_to_rotmat_small_angles_match_scipy(device, dtype):
     torch.testing.assert_close(got, expected, atol=tol(dtype) * 0.1, rtol=0)
 
 
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_axis_angle_to_rotmat_half_precision_large_angles_match_scipy(dtype):
+    # |r|^2 overflowed float16 from 256 rad: every entry was NaN
+    r = torch.tensor([[300.0, 0.0, 0.0], [0.0, -200.0, 190.0], [0.3, 0.2, -0.1]])
+    r = r.to(dtype)
+    out = axis_angle_to_rotmat(r)
+    assert out.dtype == dtype and bool(torch.isfinite(out).all())
+    expected = Rotation.from_rotvec(r.double().numpy()).as_matrix()
+    np.testing.assert_allclose(out.double().numpy(), expected, atol=8e-3)
+
+
 def test_rotmat_to_axis_angle_matches_scipy(generator, device, dtype):
     aa = random_axis_angle(64, generator)
     rotmat = torch.from_numpy(Rotation.from_rotvec(aa.numpy()).as_matrix())
     got = rotmat_to_axis_angle(rotmat.to(device, dtype)).cpu().double()
     expected = torch.from_numpy(Rotation.from_matrix(rotmat.numpy()).as_rotvec())
     torch.testing.assert_close(got, expected, atol=10 * tol(dtype), rtol=0)
+
+
+def test_rotmat_to_axis_angle_refuses_matrices_that_are_no_rotation():
+    # the zero matrix came back as [0, 0, pi]
+    for bad in (torch.zeros(1, 3, 3), 2 * torch.eye(3)[None], -torch.eye(3)[None]):
+        with pytest.raises(ValueCheckError, match="^rotmat: expected rotation matrices"):
+            rotmat_to_axis_angle(bad)
 
 
 def test_rotmat_to_axis_angle_near_pi_matches_scipy(device):
