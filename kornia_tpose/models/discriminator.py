@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    ShapeError,
     check_floating,
     check_module_input,
     check_same_device,
@@ -97,6 +98,12 @@ class PoseShapeDiscriminator(nn.Module):
         """
         check_floating(rotmats, "rotmats")
         check_floating(betas, "betas")
+        if rotmats.ndim == 4 and rotmats.shape[1] == self.num_joints + 1:
+            raise ShapeError(
+                f"rotmats: expected shape (B, {self.num_joints}, 3, 3), the rotations of "
+                "every joint but the root (BodyOutput.rotmats[:, 1:]), got "
+                f"{tuple(rotmats.shape)}: the root's too"
+            )
         dims = check_shape(rotmats, ["B", self.num_joints, 3, 3], "rotmats")
         check_shape(betas, ["B", self.num_betas], "betas", dims)
         check_same_device({"rotmats": rotmats, "betas": betas})

@@ -69,3 +69,11 @@ def test_check_module_input_devices_and_modules_without_parameters():
     check_module_input(torch.zeros(1, 2, dtype=torch.float64), torch.nn.ReLU(), "x")
     with pytest.raises(TypeError, match="^x: expected a torch.Tensor, got list$"):
         check_module_input([0.0], torch.nn.Linear(2, 1), "x")
+
+
+def test_the_discriminator_says_the_root_is_left_out():
+    # passing every joint's rotation (24) where the 23 non-root ones go is the usual slip
+    with pytest.raises(ValueError, match=re.escape(
+            "rotmats: expected shape (B, 23, 3, 3), the rotations of every joint but the "
+            "root (BodyOutput.rotmats[:, 1:]), got (2, 24, 3, 3): the root's too")):
+        PoseShapeDiscriminator()(torch.eye(3).expand(2, 24, 3, 3), torch.zeros(2, 10))
