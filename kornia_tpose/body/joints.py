@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import check_choice, check_floating, check_shape
+from kornia_tpose.core.check import check_choice, check_floating, check_shape, is_index
 
 __all__ = [
     "COCO17_JOINT_NAMES",
@@ -178,8 +178,7 @@ def select_vertex_joints(vertices: torch.Tensor, vertex_ids: Mapping[str, int] |
         ids = vertex_ids.flatten().tolist()
     else:
         ids = list(vertex_ids.values()) if isinstance(vertex_ids, Mapping) else list(vertex_ids)
-    bad = [i for i in ids if isinstance(i, (bool, np.bool_))
-           or not isinstance(i, (int, np.integer))]
+    bad = [i for i in ids if not is_index(i)]
     if bad:
         raise TypeError(f"vertex_ids: expected integer vertex indices, got {bad[0]!r}")
     index = torch.as_tensor([int(i) for i in ids], dtype=torch.long, device=vertices.device)

@@ -13,7 +13,7 @@ from kornia_tpose.body.joints import SMPL_JOINT_NAMES
 from kornia_tpose.body.lbs import lbs, stack_blend_dirs, tree_levels
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
-from kornia_tpose.core.check import check_faces, check_shape
+from kornia_tpose.core.check import check_faces, check_shape, is_index
 from kornia_tpose.geometry.rotations import Rot6dLayout
 from kornia_tpose.kernels import KernelCache
 
@@ -38,8 +38,7 @@ def _check_vertex_joints(
         if not isinstance(name, str) or name in joint_names:
             raise ValueError(f"vertex_joints: expected names other than the kinematic "
                              f"joints', got {name!r}")
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not (
-                0 <= index < num_vertices):
+        if not is_index(index) or not 0 <= index < num_vertices:
             raise ValueError(
                 f"vertex_joints: the vertex of {name!r} must be an index in [0, "
                 f"{num_vertices}) for this mesh, got {index!r} (SMPL_VERTEX_IDS are the "

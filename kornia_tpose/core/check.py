@@ -42,6 +42,7 @@ import math
 import os
 import threading
 from collections.abc import Iterator, Sequence
+from numbers import Integral
 
 import torch
 
@@ -54,6 +55,7 @@ __all__ = [
     "check_module_input",
     "check_tensor",
     "check_choice",
+    "is_index",
     "check_channels_first",
     "check_faces",
     "check_finite",
@@ -395,6 +397,21 @@ def check_module_input(x: torch.Tensor, module: torch.nn.Module, name: str) -> N
             f"{name}: expected dtype {parameter.dtype} ({what}; convert the input or the "
             f"model with .to()), got {x.dtype}"
         )
+
+
+def is_index(value: object) -> bool:
+    """Whether ``value`` is an integer index: an ``int`` or a numpy integer, not a bool.
+
+    ``True`` is an ``int`` to Python (and selects element 1, or is taken as a mask by
+    torch), so every argument that takes an index or a count asks this instead of
+    ``isinstance(value, int)``.
+
+    Example:
+        >>> import numpy as np
+        >>> is_index(3), is_index(np.int64(3)), is_index(True), is_index(3.0)
+        (True, True, False, False)
+    """
+    return isinstance(value, Integral) and not isinstance(value, bool)
 
 
 def check_faces(faces: object, num_vertices: int, name: str = "faces") -> int:

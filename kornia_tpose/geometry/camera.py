@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Integral
 from typing import Literal
 
 import torch
@@ -30,6 +29,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
     check_tensor,
+    is_index,
     value_checks_enabled,
 )
 
@@ -62,7 +62,7 @@ def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tup
         raise ValueError(f"{name}: expected a pair of ints (H, W), got {image_size!r}")
     size = tuple(image_size)
     if len(size) != 2 or not all(
-        isinstance(v, Integral) and not isinstance(v, bool) and v > 0 for v in size
+        is_index(v) and v > 0 for v in size
     ):
         raise ValueError(f"{name}: expected a pair of positive ints (H, W), got {image_size!r}")
     return int(size[0]), int(size[1])
@@ -302,13 +302,13 @@ class WeakPerspectiveCamera:
         if isinstance(index, torch.Tensor) and index.dim() == 0 and not (
                 index.is_floating_point() or index.is_complex() or index.dtype == torch.bool):
             index = int(index)  # a 0-d integer tensor: as an int
-        if isinstance(index, bool) or not isinstance(index, (Integral, slice, torch.Tensor)) or (
+        if not (is_index(index) or isinstance(index, (slice, torch.Tensor))) or (
                 isinstance(index, torch.Tensor) and index.dim() != 1):
             raise TypeError(
                 "index: expected an int, a slice, or a 1-D tensor of indices or a mask, got "
                 + (f"a {index.dim()}-D tensor" if isinstance(index, torch.Tensor) else repr(index))
             )
-        if isinstance(index, Integral):
+        if is_index(index):
             index = int(index)  # numpy integers too
             if not -self.batch_size <= index < self.batch_size:
                 raise IndexError(

@@ -6,10 +6,9 @@ import warnings
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 
-from kornia_tpose.core.check import check_same_device, check_shape, check_tensor
+from kornia_tpose.core.check import check_same_device, check_shape, check_tensor, is_index
 from kornia_tpose.metrics.state import ExactStateMetric
 
 __all__ = [
@@ -74,10 +73,8 @@ _STATE = "the metric's state (move the metric with metric.to(device))"
 
 
 def _integer(value: object) -> int | None:
-    """``value`` as an ``int`` if it is an ``int`` or numpy integer (not a bool), else ``None``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        return None
-    return int(value)
+    """``value`` as an ``int`` if it is an index (:func:`~kornia_tpose.core.check.is_index`)."""
+    return int(value) if is_index(value) else None
 
 
 def _check_num_classes(num_classes: object) -> int:

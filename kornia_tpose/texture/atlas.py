@@ -17,13 +17,18 @@ a hash of the layout and ``R``) and can be saved to / loaded from an ``.npz`` fi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from numbers import Integral
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from kornia_tpose.core.check import ShapeError, check_faces, check_finite, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_faces,
+    check_finite,
+    check_shape,
+    is_index,
+)
 from kornia_tpose.texture.obj import layout_digest, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
@@ -174,8 +179,7 @@ class UVAtlas:
             faces_t = _index_tensor(faces, "faces")
             check_shape(faces_t, ["F", 3], "faces", dims)
             faces_np = faces_t.numpy()
-        if (isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, Integral)
-                or resolution < 1):
+        if not is_index(resolution) or resolution < 1:
             raise ValueError(f"resolution: expected a positive int, got {resolution!r}")
         resolution = int(resolution)
         # Value check: a NaN texture coordinate drops its faces from the atlas silently.
