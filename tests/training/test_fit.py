@@ -117,6 +117,9 @@ def test_person_mask_reaches_the_texture_term(tiny_benchmark, synthetic_body_and
                         person_mask=torch.zeros(3, 1, 32, 32))
     assert seen.history["texture"][0] > 0
     assert hidden.history["texture"][0] == 0.0  # no texel inside an empty mask
+    # the (B, H, W) layout of the masks (PoseBatch.mask, SyntheticBenchmark.masks)
+    flat = fit_frames(*args, config=config, mapper=mapper, person_mask=d.masks[idx])
+    assert flat.history["texture"] == seen.history["texture"]
 
 
 def _prior_fit_case(d, body, steps, warmup):

@@ -27,6 +27,7 @@ from kornia_tpose.core.check import (
     check_floating,
     check_range,
     check_shape,
+    check_tensor,
     value_checks,
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
@@ -268,10 +269,10 @@ def fit_frames(
         real: the pool of real poses (and shapes) of the adversarial prior; required
             when the adversarial weight is positive.
         target_joints: ``(B, J, 3)`` ground-truth joints for the 3D term.
-        person_mask: optional ``(B, 1, H, W)`` person masks: texels whose projection
-            falls outside are not visible (paper §3.6), so the texture term cannot
-            be lowered by sampling the background; the silhouette term's targets
-            (required when its weight is positive).
+        person_mask: optional ``(B, 1, H, W)`` (or ``(B, H, W)``) person masks:
+            texels whose projection falls outside are not visible (paper §3.6), so
+            the texture term cannot be lowered by sampling the background; the
+            silhouette term's targets (required when its weight is positive).
         init: ``(rot6d, betas, camera)`` to start from; :func:`initial_parameters`
             (with the mean of ``real``'s poses as the body pose) when ``None``.
         face_uv: ``(F, 3, 2)`` the UV of each face corner of ``mapper``'s faces; the
@@ -329,6 +330,10 @@ def fit_frames(
     if w.silhouette > 0 and person_mask is None:
         raise ValueError("person_mask: required when config.weights.silhouette > 0, got None")
     if person_mask is not None:
+        check_tensor(person_mask, "person_mask")
+        if person_mask.ndim == 3:  # (B, H, W), as PoseBatch.mask holds it
+            check_shape(person_mask, ["B", "H", "W"], "person_mask", dims)
+            person_mask = person_mask[:, None]
         check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
     if config.depth_search and w.texture > 0 and face_uv is None:
         raise ValueError("face_uv: required by the depth search when config.weights.texture "
