@@ -555,15 +555,15 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "module_validation_root_ignored", _R + "lightning/module.py",
-        "mpjpe(joints, gt, root=root, joints=subset)",
-        "mpjpe(joints, gt, joints=subset)",
-        MODULE, "validation MPJPE without root centring",
+        "                errors[members] = mpjpe(joints[members], gt[members], root=root,\n",
+        "                errors[members] = mpjpe(joints[members], gt[members], root=None,\n",
+        MODULE, "validation MPJPE (per-joint confidences) without root centring",
     ),
     Mutant(
         "module_validation_subset_any", _R + "lightning/module.py",
-        "            subset = torch.nonzero((gt[..., 3] > 0).all(0)).flatten().tolist()\n",
-        "            subset = torch.nonzero((gt[..., 3] > 0).any(0)).flatten().tolist()\n",
-        MODULE, "validation MPJPE on the joints some sample has, not those every sample has",
+        "                subset = torch.nonzero(pattern).flatten().tolist()\n",
+        "                subset = list(range(pattern.numel()))\n",
+        MODULE, "validation MPJPE on every joint, the missing ones (confidence 0) too",
     ),
     Mutant(
         "module_mesh_not_root_relative", _R + "lightning/module.py",
@@ -601,9 +601,16 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "discriminator_step_no_update", _R + "prior/adversarial.py",
-        "    loss.backward()\n    optimiser.step()\n",
-        "    loss.backward()\n",
+        "    average_gradients(disc)\n    optimiser.step()\n",
+        "    average_gradients(disc)\n",
         TRAINING, "the discriminator step never steps its optimiser",
+    ),
+    Mutant(
+        "discriminator_gradients_not_averaged", _R + "prior/adversarial.py",
+        "    loss.backward()\n    average_gradients(disc)\n",
+        "    loss.backward()\n",
+        ("tests/training/test_ddp.py", "tests/training"),
+        "each DDP process steps its discriminator on its own gradients",
     ),
     # ---- training/data/sampler.py -----------------------------------------------------
     Mutant(

@@ -118,6 +118,8 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     """The options of ``kornia-tpose train``."""
     data = parser.add_argument_group("data (default: the synthetic benchmark)")
     data.add_argument("--data", help="a data folder (annotations.json + images)")
+    data.add_argument("--val-data", help="a data folder to validate on (with 3D joints); "
+                      "without it a --data run has no validation")
     data.add_argument("--npz", help="a SPIN annotation .npz (needs --image-root)")
     data.add_argument("--val-npz", help="a SPIN .npz to validate on (with 3D joints)")
     data.add_argument("--image-root", help="the folder SPIN's imgname is relative to")

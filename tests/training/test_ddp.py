@@ -11,7 +11,13 @@ import torch
 
 pytest.importorskip("pytorch_lightning")
 
-from tests.training.ddp_run import EPOCHS, GROUPS, VIEWS  # noqa: E402
+from tests.training.ddp_run import (  # noqa: E402
+    EPOCHS,
+    GROUPS,
+    RESUME_BATCHES,
+    RESUME_FROM,
+    VIEWS,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,16 +60,22 @@ def test_two_processes_train_on_whole_disjoint_groups(tmp_path):
         assert report["stream"] == expected
     # DDP averaged the gradients: both ranks end with the same weights
     assert reports[0]["weights"] == reports[1]["weights"]
+    # the discriminator's gradients (its own backward, outside DDP's) are averaged too:
+    # each rank scored its own real poses, yet both end with the same discriminator
+    assert reports[0]["discriminator"] == reports[1]["discriminator"]
     # the checkpoints hold no body and both processes' random states
-    saved = torch.load(tmp_path / "ckpt" / "step=4.ckpt", weights_only=True)
+    saved = torch.load(tmp_path / "ckpt" / RESUME_FROM, weights_only=True)
     assert not [k for k in saved["state_dict"] if k.startswith("body.")]
     assert len(saved["kornia_tpose_random_state"]) == 2
+    assert {k.split(".")[0] for k in saved["state_dict"]} == {"regressor", "discriminator"}
     # resumed from the middle of the second epoch, both processes train on the batches
-    # the uninterrupted run had after that point and end with its weights
+    # the uninterrupted run had after that point and end with its weights, the
+    # discriminator's included (the checkpoint holds rank 0's, which is every rank's)
     for rank, report in enumerate(reports):
         resumed = json.loads((tmp_path / f"resumed_rank{rank}.json").read_text())
-        assert resumed["batches"] == report["batches"][4:]
+        assert resumed["batches"] == report["batches"][RESUME_BATCHES:]
         assert resumed["weights"] == report["weights"]
+        assert resumed["discriminator"] == report["discriminator"]
 
 
 def test_lightning_refuses_to_put_its_distributed_sampler_under_the_group_sampler():

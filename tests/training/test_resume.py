@@ -178,3 +178,62 @@ def test_resumed_runs_end_as_the_uninterrupted_run(tiny_benchmark, synthetic_bod
                 for key, value in values.items():
                     torch.testing.assert_close(got_opt["state"][index][key], value,
                                                rtol=0, atol=0)
+
+
+def test_a_checkpoint_saved_after_fit_stopped_within_an_epoch_resumes_that_epoch(
+        tiny_benchmark, synthetic_body_and_layout, synthetic_paths, tmp_path):
+    """``fit`` stopped by ``max_steps`` in the middle of an epoch, then
+    ``trainer.save_checkpoint`` (after ``fit`` returned, and after a ``validate`` that
+    draws from torch's generator): resuming trains the rest of that epoch, as the
+    uninterrupted run does, and ends with its weights and optimiser states, bit for bit.
+    (Lightning counts the stopped epoch as done; without the module's fix-up the resumed
+    run would start the next epoch and never train the stopped one's last batch.)"""
+    body, _ = synthetic_body_and_layout
+
+    class Seen(pl.Callback):
+        def __init__(self):
+            self.batches = []
+
+        def on_train_batch_start(self, trainer, module, batch, batch_idx):
+            self.batches.append((trainer.current_epoch, batch.group.tolist(),
+                                 batch.frame.tolist()))
+
+    train, val = _loaders(tiny_benchmark)
+    assert len(train) == 2  # batches per epoch: 3 batches stop in the middle of epoch 1
+    steps = 2 * 5  # two optimiser steps per batch (the discriminator's)
+    seen = Seen()
+    module = TexturePoseModule(body=body, config=CONFIG, **_parts(synthetic_paths.obj))
+    _trainer(tmp_path, steps, enable_checkpointing=False, callbacks=[seen]).fit(
+        module, train, val)
+    want = _weights(module)
+    want_opt = [o.state_dict() for o in module.optimizers()]
+
+    train, val = _loaders(tiny_benchmark)
+    first = TexturePoseModule(body=body, config=CONFIG, **_parts(synthetic_paths.obj))
+    stopped = _trainer(tmp_path / "a", 2 * 3, enable_checkpointing=False)
+    stopped.fit(first, train, val)
+    stopped.validate(first, val, verbose=False)  # shuffles: draws from torch's generator
+    path = tmp_path / "after_fit.ckpt"
+    stopped.save_checkpoint(path)
+    saved = torch.load(path, weights_only=True)
+    assert saved["global_step"] == 2 * 3
+    # the loader's position and the epoch agree: epoch 1, one batch of it trained
+    assert saved["loops"]["fit_loop"]["state_dict"]["combined_loader"] == [
+        {"epoch": 1, "batches": 1, "num_replicas": 1}]
+    assert saved["epoch"] == 1
+
+    train, val = _loaders(tiny_benchmark)
+    again = Seen()
+    fresh = TexturePoseModule(body=body, config=CONFIG, **_parts(synthetic_paths.obj, seed=9))
+    resumed = _trainer(tmp_path / "b", steps, enable_checkpointing=False, callbacks=[again])
+    resumed.fit(fresh, train, val, ckpt_path=path)
+    assert again.batches == seen.batches[3:]  # epoch 1's second batch first
+    got = _weights(fresh)
+    for name in want:
+        torch.testing.assert_close(got[name], want[name], rtol=0, atol=0, msg=name)
+    for got_opt, want_o in zip([o.state_dict() for o in fresh.optimizers()], want_opt,
+                               strict=True):
+        for index, values in want_o["state"].items():
+            for key, value in values.items():
+                torch.testing.assert_close(got_opt["state"][index][key], value,
+                                           rtol=0, atol=0)

@@ -101,3 +101,33 @@ def test_missing_fields_and_images(tmp_path):
     with pytest.raises(FileNotFoundError, match="image 0: cannot read"):
         SpinNpzDataset(path, path.parent)[0]
     assert torch.is_tensor(SpinNpzDataset(path, path.parent)[2].image)
+
+
+def test_has_smpl_zero_means_no_pose_nor_betas_label(tmp_path):
+    """SPIN's ``has_smpl``: images without an SMPL fit store zeros in ``pose`` / ``shape``;
+    those zeros are no label (else the T-pose and the mean shape would be supervised)."""
+    path, fields = _write(tmp_path, has_smpl=np.array([1.0, 0.0, 1.0, 0.0]))
+    fields["pose"][[1, 3]] = 0.0  # SPIN's placeholders where there is no fit
+    fields["shape"][[1, 3]] = 0.0
+    np.savez(path, **fields)
+    data = SpinNpzDataset(path, tmp_path, image_size=16, labels="3d")
+    samples = [data[i] for i in range(len(data))]
+    assert [s.pose is not None for s in samples] == [True, False, True, False]
+    assert [s.betas is not None for s in samples] == [True, False, True, False]
+    assert all(s.joints3d is not None for s in samples)  # S does not depend on has_smpl
+    batch = collate_samples(samples)
+    assert batch.has_pose.tolist() == [True, False, True, False]
+    assert batch.has_betas.tolist() == [True, False, True, False]
+    # the fitted samples keep their own labels, against an independent Rodrigues
+    from scipy.spatial.transform import Rotation
+
+    want = Rotation.from_rotvec(fields["pose"][2].reshape(24, 3)).as_matrix()
+    np.testing.assert_allclose(samples[2].pose.numpy(), want, atol=1e-5)
+    np.testing.assert_allclose(samples[2].betas.numpy(), fields["shape"][2], atol=1e-6)
+    # without has_smpl every image with pose and shape has the label (as before)
+    plain, _ = _write(tmp_path / "plain" if (tmp_path / "plain").mkdir() is None else tmp_path)
+    assert all(SpinNpzDataset(plain, plain.parent, 16, labels="3d")[i].pose is not None
+               for i in range(4))
+    with pytest.raises(ValueError, match="'has_smpl': expected 0 or 1"):
+        read_spin_npz(_write(tmp_path / "bad" if (tmp_path / "bad").mkdir() is None
+                             else tmp_path, has_smpl=np.array([1.0, 2.0, 0.0, 1.0]))[0])

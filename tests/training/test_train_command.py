@@ -8,6 +8,7 @@ import torch
 pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.cli import main  # noqa: E402
+from kornia_tpose.training.data.dataset import collate_samples  # noqa: E402
 
 _TINY = ["--body", "synthetic", "--subjects", "2", "--image-size", "32",
          "--groups-per-batch", "2"]
@@ -150,3 +151,154 @@ def test_every_loss_weight_option_reaches_its_term():
         assert weights[term] == 0.25
         assert {k: v for k, v in weights.items() if k != term} == {
             k: v for k, v in default.items() if k != term}
+
+
+def _recording_module(monkeypatch):
+    """Make the train command's module record itself in the returned list."""
+    from kornia_tpose.training.commands import train as train_command
+
+    built = []
+
+    class Recorder(train_command.TexturePoseModule):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self)
+
+    monkeypatch.setattr(train_command, "TexturePoseModule", Recorder)
+    return built
+
+
+def _own_weights(state_dict):
+    return {k: v for k, v in state_dict.items() if not k.startswith("body.")}
+
+
+def test_last_checkpoint_holds_the_final_weights_and_resumes_exactly(tmp_path, monkeypatch):
+    """``--steps`` not a multiple of ``--checkpoint-every``: ``last.ckpt`` still holds the
+    final weights (those whose validation results.json reports), and resuming from it
+    (taken in the middle of an epoch, at the end of the run) goes on as an uninterrupted
+    run of more steps."""
+    from kornia_tpose.training.lightning.module import TexturePoseModule
+    from kornia_tpose.training.lightning.protocol import make_regressor
+
+    built = _recording_module(monkeypatch)
+    out = tmp_path / "run"
+    assert main(["train", *_TINY, "--steps", "3", "--checkpoint-every", "2", "--lr", "0.002",
+                 "--seed", "5", "--out", str(out)]) == 0
+    module = built[-1]
+    report = _results(out)
+    last = out / "checkpoints" / "last.ckpt"
+    assert report["checkpoint"] == str(last)
+    saved = torch.load(last, weights_only=True)
+    assert saved["global_step"] == module.trainer_steps(3) == module.global_step
+    final = _own_weights(module.state_dict())
+    assert set(saved["state_dict"]) == set(final)
+    for name, value in final.items():
+        torch.testing.assert_close(saved["state_dict"][name], value, rtol=0, atol=0, msg=name)
+    # the configuration is in results.json
+    assert {k: report[k] for k in ("lr", "steps", "seed", "groups_per_batch", "image_size",
+                                   "checkpoint_every")} == {
+        "lr": 0.002, "steps": 3, "seed": 5, "groups_per_batch": 2, "image_size": 32,
+        "checkpoint_every": 2}
+    assert report["validation_source"].startswith("synthetic benchmark")
+    # the documented way back to the regressor: make_regressor and load_for_inference
+    body = module.body
+    loaded = TexturePoseModule.load_for_inference(
+        last, regressor=make_regressor(report["regressor"], body)[0], body=body)
+    for name, value in module.regressor.state_dict().items():
+        torch.testing.assert_close(loaded.regressor.state_dict()[name], value, rtol=0, atol=0)
+
+    # resuming from last.ckpt (3 updates: inside the first epoch, of 4 batches) to 6
+    # updates ends where an uninterrupted 6-update run ends
+    assert main(["train", *_TINY, "--steps", "6", "--checkpoint-every", "2", "--lr", "0.002",
+                 "--seed", "5", "--out", str(out), "--resume", str(last)]) == 0
+    resumed = _own_weights(built[-1].state_dict())
+    whole = tmp_path / "whole"
+    assert main(["train", *_TINY, "--steps", "6", "--checkpoint-every", "2", "--lr", "0.002",
+                 "--seed", "5", "--out", str(whole)]) == 0
+    uninterrupted = _own_weights(built[-1].state_dict())
+    assert _results(out)["validation"] == _results(whole)["validation"]
+    for name, value in uninterrupted.items():
+        torch.testing.assert_close(resumed[name], value, rtol=0, atol=0, msg=name)
+
+
+def _write_folder(root, seed, groups=2, frames=3):
+    """A data folder (annotations.json + images) with 24 keypoints and 3D joints."""
+    import cv2
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    (root / "images").mkdir(parents=True)
+    entries = []
+    for g in range(groups):
+        for f in range(frames):
+            name = f"images/{g}_{f}.png"
+            cv2.imwrite(str(root / name), (rng.random((24, 24, 3)) * 255).astype(np.uint8))
+            keypoints = np.c_[rng.uniform(2, 22, (24, 2)), np.ones(24)]
+            entries.append({"image": name, "group": g, "frame": f,
+                            "keypoints": keypoints.tolist(),
+                            "joints3d": (rng.normal(size=(24, 3)) * 0.3).tolist()})
+    (root / "annotations.json").write_text(json.dumps(entries))
+    return root
+
+
+def _train_args(argv, val_data=None):
+    """``kornia-tpose train`` arguments as the command line gives them."""
+    from kornia_tpose.cli import build_parser
+
+    extra = [] if val_data is None else ["--val-data", val_data]
+    return build_parser().parse_args(["train", *argv, *extra])
+
+
+def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
+    """``--data`` never reports the training samples' error as validation: without
+    ``--val-data`` there is no validation (results.json says so); with it, the scores are
+    those of the --val-data folder."""
+    from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+    from kornia_tpose.training.commands.train import _folder_samples, run_train
+
+    train = _write_folder(tmp_path / "train", seed=1)
+    val = _write_folder(tmp_path / "val", seed=2)
+    common = ["--body", "synthetic", "--data", str(train), "--image-size", "16", "--steps", "2",
+              "--groups-per-batch", "1", "--texture-weight", "0", "--adversarial-weight", "0"]
+    built = _recording_module(monkeypatch)
+    assert run_train(_train_args([*common, "--out", str(tmp_path / "a")])) == 0
+    report = _results(tmp_path / "a")
+    assert report["validation"] == {}
+    assert report["validation_source"].startswith("none")
+    assert "--val-data" in report["validation_source"]
+
+    assert run_train(_train_args([*common, "--out", str(tmp_path / "b")], str(val))) == 0
+    report = _results(tmp_path / "b")
+    assert report["validation_source"] == f"data folder {val}"
+    module = built[-1].eval()
+    samples, _ = _folder_samples(val, 16)
+    batch = collate_samples(samples)
+    with torch.no_grad():
+        joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints
+    # the validation folder's error, not the training folder's
+    want = {"val/mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
+            "val/pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
+    assert report["validation"] == pytest.approx(want, rel=1e-5)
+    samples, _ = _folder_samples(train, 16)
+    batch = collate_samples(samples)
+    with torch.no_grad():
+        joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints
+    assert report["validation"]["val/mpjpe"] != pytest.approx(
+        float(mpjpe(joints, batch.joints3d, root=0)), rel=1e-3)
+
+
+def test_val_data_refuses_what_it_cannot_validate(tmp_path, capsys):
+    from kornia_tpose.training.commands.train import run_train
+
+    train = _write_folder(tmp_path / "train", seed=1)
+    no3d = tmp_path / "no3d"
+    _write_folder(no3d, seed=3)
+    entries = json.loads((no3d / "annotations.json").read_text())
+    for entry in entries:
+        del entry["joints3d"]
+    (no3d / "annotations.json").write_text(json.dumps(entries))
+    with pytest.raises(ValueError, match=r"^--val-data: .* has no joints3d"):
+        run_train(_train_args(["--body", "synthetic", "--data", str(train), "--image-size",
+                               "16", "--out", str(tmp_path / "a")], str(no3d)))
+    with pytest.raises(ValueError, match=r"^--val-data: validates a --data FOLDER run"):
+        run_train(_train_args([*_TINY, "--out", str(tmp_path / "b")], str(train)))

@@ -247,10 +247,12 @@ def test_validation_mpjpe_centres_on_the_configured_root(
         assert logged["val/pa_mpjpe"] < 1e-3, root
 
 
-def test_validation_on_confidence_joints_keeps_the_joints_every_sample_has(
+def test_validation_on_confidence_joints_leaves_out_each_samples_missing_joints(
         tiny_benchmark, synthetic_body_and_layout):
     """``(B, J, 4)`` ground truth: a joint missing (confidence 0) in one sample is left
-    out for all; the others are the oracle's joints shifted, so the error is 0."""
+    out of that sample's error; the others are the oracle's joints shifted, so the error
+    is 0 (tests/training/test_validation_metrics.py checks non-zero errors against a
+    per-sample reference at several batch sizes)."""
     body, _ = synthetic_body_and_layout
     batch, *params = _scene(tiny_benchmark, labels="3d")
     rot6d, betas, _ = params

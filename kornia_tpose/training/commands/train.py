@@ -4,19 +4,37 @@ Data, one of:
 
 * the synthetic benchmark (default): its training subjects, validated on its
   held-out ones (``--views N --grouping instant`` for calibrated multi-view groups);
-* ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.data.folder`);
+* ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.data.folder`), with
+  ``--val-data FOLDER`` (another data folder, with 3D joints) for validation;
 * ``--npz FILE --image-root DIR``: SPIN's preprocessed annotations
   (:mod:`~kornia_tpose.training.data.spin_data`), with ``--val-npz`` for validation.
+
+Without ``--val-data`` / ``--val-npz`` a data folder or an npz trains without
+validation (the training samples are never scored as if they were a validation set);
+``results.json`` then has an empty ``validation`` and says so in
+``validation_source``.
 
 The model is :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` around a
 :class:`~kornia_tpose.models.KeypointRegressor` (``--regressor keypoints``, the
 default) or an image :class:`~kornia_tpose.models.PoseRegressor`
 (``--regressor image``), with the loss weights of the options. Lightning's
 ``Trainer`` runs it with its progress bar, a CSV log (``OUT/lightning_logs``) and
-checkpoints (``OUT/checkpoints``, ``last.ckpt`` included); ``--resume CKPT`` goes on
-from one (optimisers, step count, random state and position in the epoch): a resumed
-run ends with the weights an uninterrupted one would have. ``OUT/results.json`` gets the
-configuration, the last training terms and the validation MPJPE / PA-MPJPE.
+checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates, and
+``last.ckpt``, which at the end holds the final weights, those whose validation
+``results.json`` reports, whether or not ``--steps`` is a multiple of
+``--checkpoint-every``); ``--resume CKPT`` goes on from one (optimisers, step count,
+random state and position in the epoch), ``last.ckpt`` included: a resumed run ends
+with the weights an uninterrupted one would have. ``OUT/results.json`` gets the
+configuration (data source, body, regressor, loss weights, ``lr``, ``steps``,
+``seed``, ``groups_per_batch``, ``image_size``, ``checkpoint_every``, ...), the last
+training terms, the validation MPJPE / PA-MPJPE and where they come from
+(``validation_source``), and the path of ``last.ckpt``.
+
+To predict with the trained regressor, rebuild its architecture with
+:func:`~kornia_tpose.training.lightning.protocol.make_regressor` (the ``--regressor``
+kind) and load it with
+:meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.load_for_inference`
+(see :doc:`/training`).
 """
 
 from __future__ import annotations
@@ -62,13 +80,13 @@ def _synthetic(args, body, layout):
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
     train = data.samples(data.indices("train"), grouping=args.grouping, labels=labels)
     val = data.samples(data.indices("test"), grouping=args.grouping, labels="3d")
-    return SampleListDataset(train), val
+    return SampleListDataset(train), val, "synthetic benchmark: its held-out test subjects"
 
 
-def _folder(args):
+def _folder_samples(path, image_size):
     from kornia_tpose.training.data.folder import load_folder
 
-    data = load_folder(args.data, args.image_size, num_joints=24)
+    data = load_folder(path, image_size, num_joints=24)
     samples = []
     for i in range(len(data.names)):
         kw = {}
@@ -77,8 +95,21 @@ def _folder(args):
         samples.append(PoseSample(data.images[i], group=int(data.group[i]),
                                   frame=int(data.frame[i]), keypoints=data.keypoints[i],
                                   keypoint_confidence=data.confidence[i], **kw))
-    val = samples if data.joints3d is not None else []
-    return SampleListDataset(samples), val
+    return samples, data.joints3d is not None
+
+
+def _folder(args):
+    samples, _ = _folder_samples(args.data, args.image_size)
+    val, source = [], None
+    val_data = getattr(args, "val_data", None)
+    if val_data:
+        val, has_3d = _folder_samples(val_data, args.image_size)
+        if not has_3d:
+            raise ValueError(f"--val-data: {val_data} has no joints3d, which validation "
+                             "(MPJPE / PA-MPJPE) needs")
+        source = f"data folder {val_data}"
+    # never the training samples: their error is no validation error
+    return SampleListDataset(samples), val, source
 
 
 def _spin(args):
@@ -88,11 +119,12 @@ def _spin(args):
         raise ValueError("--npz: needs --image-root, the folder imgname is relative to")
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
     train = SpinNpzDataset(args.npz, args.image_root, args.image_size, labels=labels)
-    val = []
+    val, source = [], None
     if args.val_npz:
         val_data = SpinNpzDataset(args.val_npz, args.image_root, args.image_size, labels="3d")
         val = [val_data[i] for i in range(len(val_data))]
-    return train, val
+        source = f"SPIN npz {args.val_npz}"
+    return train, val, source
 
 
 def _weights(args) -> LossWeights:
@@ -106,6 +138,13 @@ def run_train(args: argparse.Namespace) -> int:
     """The ``train`` subcommand."""
     if args.data and args.npz:
         raise ValueError("--data, --npz: expected one data source, got both")
+    val_data = getattr(args, "val_data", None)
+    if val_data and not args.data:
+        raise ValueError("--val-data: validates a --data FOLDER run (use --val-npz with "
+                         f"--npz), got --val-data {val_data} without --data")
+    if getattr(args, "val_npz", None) and not args.npz:
+        raise ValueError("--val-npz: validates an --npz run (use --val-data with --data), "
+                         f"got --val-npz {args.val_npz} without --npz")
     if args.resume and not Path(args.resume).is_file():
         raise FileNotFoundError(f"--resume: {args.resume} does not exist")
     device = parse_device(args.device)
@@ -124,14 +163,18 @@ def run_train(args: argparse.Namespace) -> int:
                          "--resume from one of its checkpoints")
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if args.npz:
-        train, val = _spin(args)
+        train, val, val_source = _spin(args)
         source = f"SPIN npz {args.npz}"
     elif args.data:
-        train, val = _folder(args)
+        train, val, val_source = _folder(args)
         source = f"data folder {args.data}"
     else:
-        train, val = _synthetic(args, body, layout)
+        train, val, val_source = _synthetic(args, body, layout)
         source = "synthetic benchmark"
+    if not val:
+        val_source = ("none: no validation data (" + (
+            "--val-data FOLDER" if args.data else "--val-npz FILE") + " gives it); the "
+            "training samples are not scored as validation")
     weights = _weights(args)
     sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=None,
                                 groups_per_batch=args.groups_per_batch, seed=args.seed)
@@ -158,11 +201,12 @@ def run_train(args: argparse.Namespace) -> int:
     checkpoints = pl.callbacks.ModelCheckpoint(
         dirpath=out / "checkpoints", save_last=True, save_top_k=-1,
         every_n_train_steps=module.trainer_steps(args.checkpoint_every))
+    final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(args.steps),
         accelerator=device.type, **_devices(device, devices),
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
-        callbacks=[checkpoints], num_sanity_val_steps=0, enable_model_summary=False,
+        callbacks=[checkpoints, final], num_sanity_val_steps=0, enable_model_summary=False,
         use_distributed_sampler=False,  # the group sampler splits the data itself
         # validation every --checkpoint-every training batches (not epochs)
         check_val_every_n_epoch=None if val_loader is not None else 1,
@@ -180,13 +224,34 @@ def run_train(args: argparse.Namespace) -> int:
         metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
     summary = {"source": source, "body": body_name, "regressor": args.regressor,
                "updates": module.regressor_updates, "seconds": seconds,
-               "weights": weights.as_dict(),
+               "weights": weights.as_dict(), "lr": args.lr, "steps": args.steps,
+               "seed": args.seed, "groups_per_batch": args.groups_per_batch,
+               "image_size": args.image_size, "checkpoint_every": args.checkpoint_every,
+               "texture_blur": args.texture_blur, "texture_start": args.texture_start,
+               "devices": devices, "resumed_from": args.resume,
+               "validation_source": val_source,
                "validation": {k: float(v) for k, v in metrics.items()},
-               "train_last": logged, "checkpoint": str(checkpoints.last_model_path)}
+               "train_last": logged, "checkpoint": str(final.path)}
     if trainer.is_global_zero:  # under DDP, one process writes
         (out / "results.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
         print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
     return 0
+
+
+class _FinalCheckpoint(pl.callbacks.Checkpoint):
+    """Save the final weights to ``path`` (``last.ckpt``) when training ends.
+
+    ``ModelCheckpoint(save_last=True)`` writes ``last.ckpt`` with its periodic
+    checkpoints only, so when the last update is not one of theirs the file would hold
+    older weights than the run ends with. A :class:`~pytorch_lightning.callbacks.Checkpoint`,
+    so Lightning runs it after the ``ModelCheckpoint`` before it in the list.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        trainer.save_checkpoint(self.path)  # every process calls it; one writes
 
 
 def _devices(device: torch.device, count: int) -> dict:

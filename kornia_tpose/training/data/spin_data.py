@@ -10,7 +10,9 @@ as one ``.npz`` with, per image ``i``:
   SPIN's 24-joint order (:data:`SPIN_J24_NAMES`);
 * optional ``S[i]`` ``(24, 4)``: 3D joints (metres) with a confidence, same order;
   ``pose[i]`` ``(72,)`` SMPL axis-angle and ``shape[i]`` ``(10,)`` betas (SMPL
-  fits, where the dataset has them); ``group[i]``: our addition, the clip or instant
+  fits, where the dataset has them), with SPIN's optional ``has_smpl[i]`` (1 where
+  image ``i`` has a fit, 0 where its ``pose`` and ``shape`` are placeholder zeros,
+  which then are no label); ``group[i]``: our addition, the clip or instant
   id for the consistency terms (otherwise the image's folder, one video sequence per
   folder as SPIN's datasets store them, with the frames in file order).
 
@@ -109,11 +111,16 @@ def read_spin_npz(path: str | Path) -> dict[str, np.ndarray]:
                              f"{out['scale'].min()}")
         if (out["part"][..., 2] < 0).any():
             raise ValueError(f"{path}: field 'part': expected confidences >= 0")
-        for name, shape in (("S", [24, 4]), ("pose", [72]), ("shape", [10]), ("group", [])):
+        for name, shape in (("S", [24, 4]), ("pose", [72]), ("shape", [10]), ("group", []),
+                            ("has_smpl", [])):
             if name in data.files:
                 out[name] = _field(data, name, path, shape, n)
         if "group" in out and not np.array_equal(out["group"], np.round(out["group"])):
             raise ValueError(f"{path}: field 'group': expected integer ids")
+        if "has_smpl" in out and not np.isin(out["has_smpl"], (0.0, 1.0)).all():
+            bad = np.unique(out["has_smpl"][~np.isin(out["has_smpl"], (0.0, 1.0))])
+            raise ValueError(f"{path}: field 'has_smpl': expected 0 or 1 per image, got "
+                             f"{bad[:5].tolist()}")
     return out
 
 
@@ -136,7 +143,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         image_root: the folder ``imgname`` is relative to.
         image_size: side of the square crops.
         labels: ``"keypoints"`` (2D keypoints only) or ``"3d"`` (also the 3D joints,
-            pose and betas where the file has them).
+            pose and betas where the file has them; with ``has_smpl``, the pose and
+            betas only of the images whose ``has_smpl`` is 1).
 
     Attributes:
         groups: the group id of every image (what
@@ -211,7 +219,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                 joints = _to_smpl(self.data["S"][index])  # (24, 4), confidence last
                 if joints[0, 3] > 0:  # the losses and metrics centre on the pelvis
                     sample["joints3d"] = torch.from_numpy(joints).float()
-            if "pose" in self.data and "shape" in self.data:
+            fitted = "has_smpl" not in self.data or self.data["has_smpl"][index] > 0
+            if "pose" in self.data and "shape" in self.data and fitted:
                 pose = torch.from_numpy(self.data["pose"][index]).float().reshape(24, 3)
                 sample["pose"] = axis_angle_to_rotmat(pose)
                 sample["betas"] = torch.from_numpy(self.data["shape"][index]).float()

@@ -24,7 +24,7 @@ uninterrupted run would have (with a
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 
 import pytorch_lightning as pl
@@ -41,7 +41,7 @@ from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
-from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
+from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe, root_indices
 from kornia_tpose.models.outputs import (
     OUTPUT_LAYOUTS,
     BodyParameters,
@@ -61,6 +61,59 @@ from kornia_tpose.training.prior.real_poses import RealPoseSampler
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 
 _RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
+
+
+def _reopen_stopped_epoch(checkpoint: dict, batches_per_epoch: int | float | None) -> None:
+    """Make a checkpoint of a fit stopped within an epoch resume within that epoch.
+
+    When ``fit`` stops before an epoch's batches are done (``max_steps`` reached,
+    early stopping), Lightning closes the epoch anyway: a checkpoint saved then (after
+    ``fit`` returned, or in ``on_train_end``) counts it as completed, so a run resumed
+    from it starts the next epoch while the data loader's saved position (a
+    :class:`~kornia_tpose.training.data.loader.ResumableDataLoader`'s ``{"epoch",
+    "batches"}``) is within the stopped one: the rest of that epoch would never be
+    trained. This puts the loop counters back to where a checkpoint saved after that
+    epoch's last trained batch has them (Lightning's ``on_train_batch_end`` form), so
+    the resumed run trains the rest of the epoch first, as the uninterrupted run does.
+
+    Changed only when every saved loader position is the same ``(epoch e, batches b)``
+    with ``0 < b < batches_per_epoch`` and the counters say epoch ``e`` is completed
+    after ``b`` batches; anything else (a checkpoint taken during training, at an
+    epoch's end, with a loader that saves no position) is left as it is.
+    """
+    loop = checkpoint.get("loops", {}).get("fit_loop") if isinstance(
+        checkpoint.get("loops"), dict) else None
+    if not isinstance(loop, dict) or not batches_per_epoch:
+        return
+    try:
+        epochs = loop["epoch_progress"]
+        batches = loop["epoch_loop.batch_progress"]
+        stepped = loop["epoch_loop.state_dict"]
+        loaders = loop["state_dict"]["combined_loader"]
+        positions = {(int(s["epoch"]), int(s["batches"])) for s in loaders}
+    except (KeyError, TypeError, ValueError):
+        return
+    if len(positions) != 1 or len(loaders) == 0:
+        return
+    (epoch, done), = positions
+    if not 0 < done < batches_per_epoch or batches.get("is_last_batch"):
+        return
+    e_cur, e_tot = epochs["current"], epochs["total"]
+    b_cur, b_tot = batches["current"], batches["total"]
+    closed = all(e_cur[k] == epoch + 1 for k in ("ready", "started", "processed", "completed"))
+    closed = closed and e_tot["processed"] == e_tot["completed"] == e_tot["started"]
+    after = all(b_cur[k] == done for k in ("ready", "started", "processed", "completed"))
+    after = after and b_tot["completed"] == b_tot["processed"] and b_tot["completed"] > 0
+    if not (closed and after):
+        return
+    for progress in (e_cur, e_tot):
+        progress["processed"] -= 1
+        progress["completed"] -= 1
+    b_cur["completed"] -= 1
+    b_tot["completed"] -= 1
+    if isinstance(stepped, dict) and stepped.get("_batches_that_stepped", 0) > 0:
+        stepped["_batches_that_stepped"] -= 1
+    checkpoint["epoch"] = epoch
 
 def _default_weights() -> LossWeights:
     return LossWeights(keypoints=1.0, texture=1.0, shape=0.1, adversarial=0.01, smpl=1.0,
@@ -176,6 +229,99 @@ def _check_batch_values(batch: PoseBatch) -> None:
         check_range(batch.keypoint_confidence, "batch.keypoint_confidence", low=0.0)
 
 
+def _peek_checkpoint(path, map_location=None, required: bool = False) -> dict | None:
+    """The checkpoint's dict (on the CPU unless ``map_location``), or ``None`` if unreadable.
+
+    ``required``: raise instead of returning ``None``. A file object is read and put back
+    where it was, for Lightning to read it again.
+    """
+    if hasattr(path, "read"):
+        if not (hasattr(path, "seek") and hasattr(path, "tell")):
+            if required:
+                raise ValueError("checkpoint_path: expected a path or a seekable file")
+            return None
+        where = path.tell()
+        try:
+            return torch.load(path, map_location=map_location or "cpu", weights_only=True)
+        except Exception:
+            if required:
+                raise
+            return None
+        finally:
+            path.seek(where)
+    try:
+        from pathlib import Path
+
+        if required and not Path(path).is_file():
+            raise FileNotFoundError(f"checkpoint_path: {path} does not exist")
+        return torch.load(path, map_location=map_location or "cpu", weights_only=True)
+    except Exception:
+        if required:
+            raise
+        return None  # a remote path or another format: Lightning reads it
+
+
+def _merge_config(saved: Mapping, override: Mapping) -> dict:
+    """``saved`` (a TexturePoseConfig as a dict) with the fields of ``override`` replaced.
+
+    ``weights`` and ``output`` given as dicts are merged term by term into the saved ones.
+    """
+    known = {f.name for f in fields(TexturePoseConfig)}
+    unknown = sorted(set(override) - known)
+    if unknown:
+        raise ValueError(f"config: unknown TexturePoseConfig fields {unknown}; "
+                         f"known: {sorted(known)}")
+    merged = dict(saved)
+    for name, value in override.items():
+        if name in ("weights", "output") and isinstance(value, Mapping) \
+                and isinstance(merged.get(name), Mapping):
+            merged[name] = {**merged[name], **value}
+        else:
+            merged[name] = value
+    return merged
+
+
+def _check_discriminator(weights: Mapping, given: bool, who: str) -> None:
+    """A clear error when the checkpoint's and the module's discriminators do not match."""
+    saved = any(k.startswith("discriminator.") for k in weights)
+    if saved and not given:
+        raise TypeError(
+            f"discriminator: the checkpoint holds a discriminator's weights (trained with the "
+            f"adversarial prior, kornia-tpose train's default) but {who}: pass "
+            "discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas) and "
+            "real_poses=... as in training to go on training (load_from_checkpoint(..., "
+            "strict=False) leaves the discriminator out), or load the regressor alone with "
+            "TexturePoseModule.load_for_inference(path, regressor=..., body=...) to predict")
+    if given and not saved:
+        raise ValueError(
+            f"discriminator: one was given ({who}) but the checkpoint holds no discriminator "
+            "weights (trained without the adversarial prior): leave discriminator and "
+            "real_poses out")
+
+
+def _check_loading_arguments(config, weights: Mapping, kwargs: Mapping, strict) -> None:
+    """load_from_checkpoint's checks of the constructor arguments against the checkpoint."""
+    if isinstance(config, Mapping):
+        try:
+            config = TexturePoseConfig(**config)
+        except (TypeError, ValueError):
+            config = None  # the constructor names what is wrong with it
+    elif config is None:
+        config = TexturePoseConfig()  # as the constructor does
+    texture = config.weights.texture if isinstance(config, TexturePoseConfig) else 0.0
+    if texture > 0 and kwargs.get("mapper") is None:
+        raise TypeError(
+            f"mapper: required: the checkpoint's config has weights.texture = {texture} > 0, "
+            "so the training module needs the TextureMapper the training had; pass mapper=..., "
+            "or config={'weights': {'texture': 0.0}} to go on without the texture term, or "
+            "load the regressor alone with TexturePoseModule.load_for_inference(path, "
+            "regressor=..., body=...) to predict")
+    if strict is not False:
+        given = kwargs.get("discriminator") is not None
+        _check_discriminator(weights, given, "load_from_checkpoint" if given else
+                             "load_from_checkpoint got none")
+
+
 class TexturePoseModule(pl.LightningModule):
     """Train ``regressor`` with the TexturePose losses.
 
@@ -189,7 +335,9 @@ class TexturePoseModule(pl.LightningModule):
         config: loss weights and optimiser settings.
 
     Checkpoints leave the body out: load one with the body (and the regressor)
-    again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``.
+    again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``
+    with the training's other arguments (to go on training), or
+    :meth:`load_for_inference` (the regressor's weights alone, to predict and validate).
     The random state a training step starts from is the one the previous step left
     (validation in between draws nothing from it); checkpoints save it per process
     and resuming restores it.
@@ -204,6 +352,7 @@ class TexturePoseModule(pl.LightningModule):
         discriminator: nn.Module | None = None,
         real_poses: RealPoseSampler | None = None,
         config: TexturePoseConfig | None = None,
+        _inference_only: bool = False,
     ) -> None:
         super().__init__()
         check_body_model(body)
@@ -219,7 +368,8 @@ class TexturePoseModule(pl.LightningModule):
             raise TypeError(f"config: expected a TexturePoseConfig, a dict of its fields or "
                             f"None, got {type(config).__name__}")
         self.config = TexturePoseConfig() if config is None else config
-        if self.config.weights.texture > 0 and mapper is None:
+        self._inference_only = bool(_inference_only)  # load_for_inference: no training
+        if self.config.weights.texture > 0 and mapper is None and not self._inference_only:
             raise ValueError("mapper: required when config.weights.texture > 0, got None")
         if discriminator is not None and real_poses is None:
             raise ValueError("real_poses: required with a discriminator, got None")
@@ -231,6 +381,7 @@ class TexturePoseModule(pl.LightningModule):
         self.automatic_optimization = False
         self._generator = torch.Generator().manual_seed(0)
         self._step_random_state: dict | None = None  # as the last training step left it
+        self._ended_fit: dict | None = None  # how the last fit ended, for a later checkpoint
         self._loaded_random_states: list | None = None  # from a checkpoint, until resumed
         self._resume_random_state = False
         self._rank_seeded = False  # on_train_start gives each process its own stream
@@ -364,7 +515,15 @@ class TexturePoseModule(pl.LightningModule):
         return result.total.detach()
 
     def validation_step(self, batch: PoseBatch, batch_idx: int) -> None:
-        """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints."""
+        """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints.
+
+        Each sample is scored on its own joints: with ``(J, 4)`` joints (SPIN's ``S``,
+        the confidence last) on those with a positive confidence, so that the scores
+        are the mean over the samples of each one's error and do not depend on how
+        the validation set is cut into batches. A sample with no joint of positive
+        confidence is not scored; one whose root joint (``config.joints_root``) has
+        confidence 0 is an error (MPJPE centres on it).
+        """
         if batch.joints3d is None or not bool(batch.has_joints3d.any()):
             return
         out = self.body(**self.body_parameters(self.predict(batch)).body_kwargs())
@@ -376,34 +535,67 @@ class TexturePoseModule(pl.LightningModule):
                 f"batch.joints3d: expected the body's {joints.shape[1]} joints, "
                 f"got {gt.shape[1]}"
             )
-        subset = None
-        if gt.shape[-1] == 4:  # per-joint confidences: the joints every sample has
-            subset = torch.nonzero((gt[..., 3] > 0).all(0)).flatten().tolist()
-            gt = gt[..., :3]
-            if not subset:
-                return
-        size = int(keep.sum())
         root = self.config.joints_root
-        # each process's mean over its batches, then the mean over the processes (under
+        if gt.shape[-1] == 4:  # per-joint confidences: each sample on its own joints
+            valid = gt[..., 3] > 0
+            gt = gt[..., :3]
+            scored = valid.any(1)
+            roots = root_indices(root) or []
+            lacking = scored & ~valid[:, roots].all(1) if roots else torch.zeros_like(scored)
+            if bool(lacking.any()):
+                samples = torch.nonzero(keep).flatten()[lacking].tolist()
+                raise ValueError(
+                    f"batch.joints3d: samples {samples[:5]} of the batch have confidence 0 "
+                    f"at the root joint(s) {root} (config.joints_root), which MPJPE centres "
+                    "on; give such samples no joints3d, or all-zero confidences")
+            valid, gt, joints = valid[scored], gt[scored], joints[scored]
+            if len(gt) == 0:
+                return
+            patterns, group = torch.unique(valid, dim=0, return_inverse=True)
+            errors = joints.new_empty(len(gt))
+            aligned = joints.new_empty(len(gt))
+            for number, pattern in enumerate(patterns):
+                members = group == number
+                subset = torch.nonzero(pattern).flatten().tolist()
+                errors[members] = mpjpe(joints[members], gt[members], root=root,
+                                        joints=subset, reduction="none")
+                aligned[members] = pa_mpjpe(joints[members], gt[members], joints=subset,
+                                            reduction="none")
+            errors, aligned = errors.mean(), aligned.mean()
+        else:
+            errors = mpjpe(joints, gt, root=root)
+            aligned = pa_mpjpe(joints, gt)
+        size = len(gt)
+        # each process's mean over its samples, then the mean over the processes (under
         # DDP with a split validation set; with a plain loader they all score the same)
-        self.log("val/mpjpe", mpjpe(joints, gt, root=root, joints=subset), batch_size=size,
-                 sync_dist=True)
-        self.log("val/pa_mpjpe", pa_mpjpe(joints, gt, joints=subset), batch_size=size,
-                 sync_dist=True)
+        self.log("val/mpjpe", errors, batch_size=size, sync_dist=True)
+        self.log("val/pa_mpjpe", aligned, batch_size=size, sync_dist=True)
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path, map_location=None, hparams_file=None,
                              strict=None, **kwargs):
-        """Load a checkpoint; the regressor and the body must be given again.
+        """Load a checkpoint to go on training; the regressor and the body must be given again.
 
         Checkpoints hold the regressor's (and discriminator's) weights but not the
         modules themselves, nor the body model, which is never stored: pass
         ``regressor=`` (the architecture, its weights come from the checkpoint),
         ``body=`` (the model trained with) and the other constructor arguments the
-        training had (``mapper``, ``discriminator``, ``real_poses``).
+        training had: ``mapper`` when the saved config has a texture weight,
+        ``discriminator`` and ``real_poses`` when the checkpoint holds a discriminator
+        (``kornia-tpose train``'s default, ``--adversarial-weight 0.01``). To predict
+        or validate only, :meth:`load_for_inference` needs neither.
+
+        ``config`` is the saved configuration unless given: a dict is merged into the
+        saved one, field by field (``weights`` and ``output`` term by term), e.g.
+        ``config={"weights": {"texture": 0.0}}`` switches the texture term off and
+        keeps the rest; a :class:`TexturePoseConfig` replaces it whole.
 
         Raises:
-            TypeError: ``regressor`` or ``body`` is missing.
+            TypeError: ``regressor`` or ``body`` is missing; ``mapper`` is missing while
+                the config has a texture weight; ``discriminator`` is missing while the
+                checkpoint holds one (unless ``strict=False``).
+            ValueError: ``discriminator`` is given but the checkpoint holds none (unless
+                ``strict=False``); ``config`` names unknown fields.
         """
         missing = [name for name in ("regressor", "body") if kwargs.get(name) is None]
         if missing:
@@ -412,20 +604,110 @@ class TexturePoseModule(pl.LightningModule):
                 "checkpoints do not store the body model (a licensed SMPL file must not end "
                 "up in every checkpoint) nor the regressor's architecture: pass them again, "
                 "e.g. load_from_checkpoint(path, regressor=PoseRegressor(...), body=SMPL(...))")
+        saved = _peek_checkpoint(checkpoint_path)
+        if saved is not None:
+            hparams = saved.get("hyper_parameters") or {}
+            if hparams_file is not None:
+                from pytorch_lightning.core.saving import load_hparams_from_yaml
+
+                if str(hparams_file).endswith((".yaml", ".yml")):
+                    hparams = load_hparams_from_yaml(hparams_file) or {}
+            saved_config = hparams.get("config") if isinstance(hparams, Mapping) else None
+            if isinstance(kwargs.get("config"), Mapping) and isinstance(saved_config, Mapping):
+                kwargs["config"] = _merge_config(saved_config, kwargs["config"])
+            effective = kwargs.get("config", saved_config)
+            _check_loading_arguments(effective, saved.get("state_dict") or {}, kwargs, strict)
         return super().load_from_checkpoint(checkpoint_path, map_location=map_location,
                                             hparams_file=hparams_file, strict=strict, **kwargs)
 
+    @classmethod
+    def load_for_inference(cls, checkpoint_path, *, regressor: nn.Module, body: BodyModel,
+                           map_location=None) -> TexturePoseModule:
+        """The trained regressor of a checkpoint, in a module to predict and validate with.
+
+        Only the regressor's weights are loaded (into ``regressor``, which must be the
+        training's architecture: for ``kornia-tpose train``,
+        ``kornia_tpose.training.lightning.protocol.make_regressor(kind, body)[0]`` with
+        the ``--regressor`` kind, ``"keypoints"`` by default); the configuration is the
+        saved one, so :meth:`predict`, :meth:`body_parameters` and ``trainer.validate``
+        read the regressor's output as in training. No mapper, discriminator nor real
+        poses are needed, and the module cannot be trained (``trainer.fit`` raises; use
+        :meth:`load_from_checkpoint` with them to go on training). Returned in eval mode.
+
+        Raises:
+            FileNotFoundError: no such checkpoint.
+            ValueError: the file is no checkpoint of this module (no regressor weights),
+                or ``regressor``'s parameters do not match the saved ones.
+        """
+        saved = _peek_checkpoint(checkpoint_path, map_location=map_location, required=True)
+        weights = saved.get("state_dict") or {}
+        own = {k[len("regressor."):]: v for k, v in weights.items() if k.startswith("regressor.")}
+        if not own:
+            raise ValueError(f"checkpoint_path: {checkpoint_path} holds no regressor weights "
+                             "(regressor.*): not a TexturePoseModule checkpoint")
+        hparams = saved.get("hyper_parameters") or {}
+        config = hparams.get("config") if isinstance(hparams, Mapping) else None
+        module = cls(regressor, body, config=config, _inference_only=True)
+        try:
+            regressor.load_state_dict(own, strict=True)
+        except RuntimeError as error:
+            raise ValueError(
+                "regressor: its parameters do not match the checkpoint's regressor; build "
+                "the architecture the training used (kornia-tpose train: make_regressor(kind, "
+                "body) from kornia_tpose.training.lightning.protocol, with its --regressor "
+                f"kind). {str(error).splitlines()[0]} ...") from None
+        return module.eval()
+
+    def setup(self, stage: str) -> None:
+        """Refuse to train a module loaded for inference."""
+        if stage == "fit" and self._inference_only:
+            raise RuntimeError(
+                "TexturePoseModule: loaded with load_for_inference (the regressor alone, no "
+                "mapper nor discriminator), it cannot be trained; load the checkpoint with "
+                "load_from_checkpoint(path, regressor=..., body=..., mapper=..., "
+                "discriminator=..., real_poses=...) to go on training")
+
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        """Drop the body's tensors; save every process's random state (a collective)."""
+        """Drop the body's tensors; save every process's random state (a collective).
+
+        A checkpoint saved once ``fit`` stopped within an epoch (``max_steps``), e.g.
+        ``trainer.save_checkpoint(...)`` after ``fit`` returned, gets the loop counters
+        of that epoch's last trained batch, so that resuming from it trains the rest of
+        the epoch as the uninterrupted run does (Lightning would count the epoch as done
+        and skip its remaining batches).
+        """
         weights = checkpoint["state_dict"]
         for key in [k for k in weights if k.startswith("body.")]:
             del weights[key]
-        own = self._step_random_state or random_state({"module": self._generator})
+        ended = self._ended_fit
+        if ended is not None and checkpoint.get("global_step") != ended["global_step"]:
+            ended = None  # trained since (e.g. another fit): not that fit's end
+        own = (self._step_random_state or (ended or {}).get("random_state")
+               or random_state({"module": self._generator}))
         checkpoint[_RANDOM_STATE] = gather_random_states(own)
+        trainer = getattr(self, "_trainer", None)
+        if trainer is None:
+            return
+        batches_per_epoch = trainer.num_training_batches
+        loop = checkpoint.get("loops", {}).get("fit_loop")
+        if ended is not None and ended["loaders"] and isinstance(loop, dict) \
+                and isinstance(loop.get("state_dict"), dict) \
+                and "combined_loader" not in loop["state_dict"]:
+            # trainer.validate(...) after fit detaches the training loader: Lightning's
+            # checkpoint would then hold no position and a resumed run would start the
+            # epoch again from its first batch
+            loop["state_dict"]["combined_loader"] = ended["loaders"]
+            batches_per_epoch = ended["batches_per_epoch"]
+        _reopen_stopped_epoch(checkpoint, batches_per_epoch)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         """Take the body's tensors from the body given; keep the random states."""
         weights = checkpoint["state_dict"]
+        if getattr(self, "_trainer", None) is not None and getattr(self, "strict_loading", True):
+            # trainer.fit(..., ckpt_path=...): the same discriminator check as loading
+            _check_discriminator(weights, self.discriminator is not None,
+                                 "the module resumed has none" if self.discriminator is None
+                                 else "the module resumed")
         for key in [k for k in weights if k.startswith("body.")]:
             del weights[key]  # a checkpoint from before the body was left out
         weights.update({f"body.{k}": v for k, v in self.body.state_dict().items()})
@@ -442,6 +724,7 @@ class TexturePoseModule(pl.LightningModule):
         (``fit(..., ckpt_path=...)``) each process takes the state it saved.
         """
         states, self._loaded_random_states = self._loaded_random_states, None
+        self._ended_fit = None
         if not self._rank_seeded:
             self._rank_seeded = True
             if self.global_rank > 0:
@@ -487,7 +770,24 @@ class TexturePoseModule(pl.LightningModule):
             set_random_state(self._step_random_state, {"module": self._generator})
 
     def on_train_end(self) -> None:
-        """Forget the training steps' random state."""
+        """Forget the training steps' random state (a checkpoint saved after ``fit`` keeps it).
+
+        A checkpoint saved after ``fit`` returned (``trainer.save_checkpoint``) gets the
+        random state and the training loaders' positions as the last step left them,
+        even after a ``trainer.validate`` in between.
+        """
+        loaders = self.trainer.train_dataloader
+        if isinstance(loaders, Mapping):
+            loaders = None  # Lightning's order of several named loaders: not guessed here
+        elif not isinstance(loaders, (list, tuple)):
+            loaders = [] if loaders is None else [loaders]
+        states = [dl.state_dict() for dl in loaders or []
+                  if callable(getattr(dl, "state_dict", None))
+                  and callable(getattr(dl, "load_state_dict", None))]
+        self._ended_fit = {"global_step": int(self.trainer.global_step),
+                           "random_state": self._step_random_state,
+                           "loaders": states if loaders and len(states) == len(loaders) else [],
+                           "batches_per_epoch": self.trainer.num_training_batches}
         self._step_random_state = None
 
     def configure_optimizers(self):
