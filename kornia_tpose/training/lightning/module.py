@@ -131,8 +131,10 @@ class TexturePoseConfig:
         weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
             (the library's one weights type, shared with the fitting); by default
             keypoints 1, texture 1, shape 0.1, adversarial 0.01, SMPL parameters 1
-            and 3D joints 1. ``"mesh"`` (multi-view groups), ``"vertices"``, ``"betas_norm"`` and
-            ``"camera_scale"`` (SPIN's term keeping ``s > 0``) are off.
+            and 3D joints 1. ``"mesh"`` (multi-view groups), ``"vertices"``,
+            ``"betas_norm"``, ``"camera_scale"`` (SPIN's term keeping ``s > 0``) and
+            ``"silhouette"`` (batches with person masks) are off. See "Loss weights and
+            their scale" in the training docs for where these come from.
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
         texture_penalty: ``"l1"`` (the default; the paper writes an unspecified norm),
