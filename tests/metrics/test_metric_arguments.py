@@ -26,6 +26,7 @@ from kornia_tpose.metrics import (
     segmentation_counts,
     segmentation_scores,
 )
+from tests.metrics.pixel_loops import loop_counts
 
 SEGMENTATION_CLASSES = [SegmentationMetric, SegmentationAccuracy, SegmentationF1]
 JOINT_ERRORS = [mpjpe, pa_mpjpe, n_mpjpe]
@@ -33,25 +34,6 @@ JOINT_CLASSES = [MPJPE, PAMPJPE, NMPJPE]
 
 
 # ---- references ------------------------------------------------------------------------
-
-
-def _loop_counts(pred, target, classes, ignore=None):
-    """Per-class tp / fp / fn, correct and total, pixel by pixel in Python ints."""
-    tp, fp, fn = [0] * classes, [0] * classes, [0] * classes
-    correct = total = 0
-    for p_img, t_img in zip(pred.tolist(), target.tolist()):
-        for p_row, t_row in zip(p_img, t_img):
-            for p, t in zip(p_row, t_row):
-                if ignore is not None and t == ignore:
-                    continue
-                total += 1
-                if p == t:
-                    correct += 1
-                    tp[p] += 1
-                else:
-                    fp[p] += 1
-                    fn[t] += 1
-    return tp, fp, fn, correct, total
 
 
 def _as_lists(counts):
@@ -89,7 +71,7 @@ def test_every_integer_dtype_counts_like_the_pixel_loop(dtype, classes, ignore):
     pred[0, 0, :] = classes - 1
     if ignore is not None:
         target[1, :2] = ignore
-    expected = _loop_counts(pred, target, classes, ignore)
+    expected = loop_counts(pred, target, classes, ignore)
     narrow = segmentation_counts(pred.to(dtype), target.to(dtype), classes, ignore_index=ignore)
     wide = segmentation_counts(pred, target, classes, ignore_index=ignore)
     assert _as_lists(narrow) == expected
@@ -112,7 +94,7 @@ def test_an_ignore_index_beyond_the_label_dtype_does_not_wrap():
     target = torch.tensor([[[0, 1], [1, 0]]], dtype=torch.uint8)
     pred = torch.tensor([[[0, 1], [0, 0]]], dtype=torch.uint8)
     counts = segmentation_counts(pred, target, 2, ignore_index=256)
-    assert _as_lists(counts) == _loop_counts(pred, target, 2)  # nothing ignored
+    assert _as_lists(counts) == loop_counts(pred, target, 2)  # nothing ignored
     with pytest.raises(ValueError, match=r"^target: expected labels in \[0, 2\) or -1 "
                                          r"\(ignored\), got \[0, 255\]"):
         segmentation_scores(pred, target.masked_fill(target == 1, 255), 2, ignore_index=-1)
@@ -215,7 +197,7 @@ def test_num_classes_must_be_an_int_of_two_or_more(value):
 def test_num_classes_may_be_a_numpy_integer():
     g = torch.Generator().manual_seed(2)
     pred, target = (torch.randint(0, 5, (2, 4, 4), generator=g) for _ in range(2))
-    assert _as_lists(segmentation_counts(pred, target, np.int64(5))) == _loop_counts(
+    assert _as_lists(segmentation_counts(pred, target, np.int64(5))) == loop_counts(
         pred, target, 5)
     metric = SegmentationF1(np.int32(5))
     metric.update(pred, target)
@@ -245,7 +227,7 @@ def test_ignore_index_may_be_a_numpy_integer():
     target = torch.tensor([[[0, 255], [1, 2]]])
     pred = torch.tensor([[[0, 1], [1, 1]]])
     counts = segmentation_counts(pred, target, 3, ignore_index=np.int64(255))
-    assert _as_lists(counts) == _loop_counts(pred, target, 3, 255)
+    assert _as_lists(counts) == loop_counts(pred, target, 3, 255)
 
 
 # ---- 4. root and joints ----------------------------------------------------------------

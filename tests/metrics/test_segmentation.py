@@ -10,28 +10,7 @@ from kornia_tpose.metrics import (
     segmentation_counts,
     segmentation_scores,
 )
-
-
-def _loop_counts(pred, target, classes, ignore=None, ignored_correct=False):
-    tp, fp, fn = [0] * classes, [0] * classes, [0] * classes
-    correct = total = 0
-    for b in range(pred.shape[0]):
-        for y in range(pred.shape[1]):
-            for x in range(pred.shape[2]):
-                p, t = int(pred[b, y, x]), int(target[b, y, x])
-                if ignore is not None and t == ignore:
-                    if ignored_correct:
-                        correct += 1
-                        total += 1
-                    continue
-                total += 1
-                correct += p == t
-                if p == t:
-                    tp[p] += 1
-                else:
-                    fp[p] += 1
-                    fn[t] += 1
-    return tp, fp, fn, correct, total
+from tests.metrics.pixel_loops import loop_counts
 
 
 def _spin_accuracy(pred, target, ignore):
@@ -95,7 +74,7 @@ def test_counts_match_pixel_loop(ignore, ignored_correct, device):
         pred.to(device), target.to(device), 7, ignore_index=ignore,
         count_ignored_as_correct=ignored_correct,
     )
-    tp, fp, fn, correct, total = _loop_counts(pred, target, 7, ignore, ignored_correct)
+    tp, fp, fn, correct, total = loop_counts(pred, target, 7, ignore, ignored_correct)
     assert counts.tp.tolist() == tp and counts.fp.tolist() == fp and counts.fn.tolist() == fn
     assert int(counts.correct) == correct and int(counts.total) == total
 
