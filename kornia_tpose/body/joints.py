@@ -240,6 +240,13 @@ def load_joint_regressor(
             f"path: expected a (K, {num_vertices}) regressor for this model, got "
             f"{matrix.shape} in {path}"
         )
+    bad = ~np.isfinite(matrix)
+    if bad.any():
+        row, col = (int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"path: expected finite weights in {path}, got {int(bad.sum())} NaN or infinite "
+            f"(the first at row {row}, vertex {col})"
+        )
     return matrix.astype(np.float64)
 
 

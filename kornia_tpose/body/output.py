@@ -29,7 +29,10 @@ class BodyOutput:
         betas: ``(B, K)`` the shape coefficients used (zero-padded to the model's count).
 
     Convention:
-        Every tensor field is contiguous (pinned by the body models' tests).
+        Every tensor field is contiguous (pinned by the body models' tests): the
+        fields that come straight from the inputs (``rotmats`` from a rotation-matrix
+        pose, ``betas``) are made so when they are not, as expanded or transposed
+        inputs can be.
     """
 
     vertices: torch.Tensor
@@ -38,3 +41,7 @@ class BodyOutput:
     canonical_joints: torch.Tensor
     rotmats: torch.Tensor
     betas: torch.Tensor
+
+    def __post_init__(self) -> None:
+        self.rotmats = self.rotmats.contiguous()
+        self.betas = self.betas.contiguous()

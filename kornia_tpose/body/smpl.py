@@ -111,6 +111,10 @@ class SMPL(BodyBase):
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
+        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+            raise TypeError(f"dtype: expected a floating-point torch dtype, got {dtype!r}")
+        if num_betas is not None and not is_index(num_betas):
+            raise TypeError(f"num_betas: expected an int or None, got {num_betas!r}")
         v_template = _tensor(v_template, torch.float64)
         shapedirs = _tensor(shapedirs, torch.float64)
         posedirs = _tensor(posedirs, torch.float64)
@@ -317,14 +321,23 @@ class SMPL(BodyBase):
                 ``.npy`` file holding one (see
                 :func:`kornia_tpose.body.joints.load_joint_regressor`).
         """
-        if not name.isidentifier():
+        if not isinstance(name, str) or not name.isidentifier():
             raise ValueError(f"name: expected a Python identifier, got {name!r}")
         if isinstance(regressor, (str, PathLike)):
             from kornia_tpose.body.joints import load_joint_regressor
 
             regressor = load_joint_regressor(regressor, self.num_vertices)
+        if isinstance(regressor, torch.Tensor):
+            regressor = regressor.detach().cpu()  # a constant of the model, like its buffers
         matrix = _tensor(regressor, self.v_template.dtype).to(self.v_template.device)
         check_shape(matrix, ["K", self.num_vertices], f"regressor {name!r}")
+        if not bool(torch.isfinite(matrix).all()):
+            row, col = (int(i) for i in torch.nonzero(~torch.isfinite(matrix))[0])
+            raise ValueError(
+                f"regressor {name!r}: expected finite weights, got "
+                f"{int((~torch.isfinite(matrix)).sum())} NaN or infinite (the first at row "
+                f"{row}, vertex {col})"
+            )
         self._register_regressor(name, matrix)
 
     # ----------------------------------------------------------------- forward

@@ -344,5 +344,9 @@ def test_every_output_field_is_contiguous(body64, dtype):
     gen = torch.Generator().manual_seed(2)
     pose = (torch.randn(2, 24, 3, generator=gen) * 0.3).to(dtype)
     out = body(pose=pose, transl=torch.randn(2, 3, generator=gen).to(dtype))
-    for name in ("vertices", "joints", "canonical_vertices", "canonical_joints", "rotmats"):
+    for name in ("vertices", "joints", "canonical_vertices", "canonical_joints", "rotmats",
+                 "betas"):
         assert getattr(out, name).is_contiguous(), name
+    out = body(pose=torch.eye(3, dtype=dtype).expand(2, 24, 3, 3), pose_type="rotmat",
+               betas=torch.zeros(body.num_betas, 2, dtype=dtype).t())
+    assert out.rotmats.is_contiguous() and out.betas.is_contiguous()

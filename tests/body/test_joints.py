@@ -71,3 +71,32 @@ def test_load_joint_regressor_errors(tmp_path):
     (tmp_path / "r.txt").write_text("1")
     with pytest.raises(ValueError, match="expected a .npy"):
         load_joint_regressor(tmp_path / "r.txt")
+
+
+def test_non_finite_regressors_are_refused_from_files_and_arrays(tmp_path):
+    # they gave NaN and infinite joints without a word, where model files are checked
+    body = synthetic_smpl()
+    matrix = np.full((17, body.num_vertices), 1.0 / body.num_vertices)
+    matrix[3, 10] = np.nan
+    matrix[4, 11] = np.inf
+    np.save(tmp_path / "r.npy", matrix)
+    with pytest.raises(ValueError, match=r"^path: expected finite weights in .*r\.npy, got 2 "
+                                         r"NaN or infinite \(the first at row 3, vertex 10\)"):
+        load_joint_regressor(tmp_path / "r.npy")
+    with pytest.raises(ValueError, match=r"^path: expected finite weights"):
+        body.add_joint_regressor("h36m", tmp_path / "r.npy")
+    with pytest.raises(ValueError, match=r"^regressor 'h36m': expected finite weights, got 2 "
+                                         r"NaN or infinite \(the first at row 3, vertex 10\)"):
+        body.add_joint_regressor("h36m", matrix)
+    assert "h36m" not in body.joint_regressor_names
+
+
+def test_add_joint_regressor_takes_a_tensor_that_requires_grad_and_names_a_bad_name():
+    body = synthetic_smpl()
+    weights = torch.full((2, body.num_vertices), 1.0 / body.num_vertices, requires_grad=True)
+    body.add_joint_regressor("two", weights)
+    vertices = torch.randn(1, body.num_vertices, 3)
+    torch.testing.assert_close(body.regress_joints(vertices, "two"),
+                               (weights.detach() @ vertices[0])[None])
+    with pytest.raises(ValueError, match=r"^name: expected a Python identifier, got 3$"):
+        body.add_joint_regressor(3, weights.detach())

@@ -344,5 +344,22 @@ def test_every_output_field_is_contiguous():
     for grad in (False, True):
         pose = (torch.randn(3, 24, 3, generator=gen) * 0.3).requires_grad_(grad)
         out = model(pose=pose, transl=torch.randn(3, 3, generator=gen))
-        for name in ("vertices", "joints", "canonical_vertices", "canonical_joints"):
+        for name in ("vertices", "joints", "canonical_vertices", "canonical_joints",
+                     "rotmats", "betas"):
             assert getattr(out, name).is_contiguous(), name
+    # inputs that are not: expanded rotation matrices, transposed betas
+    out = model(pose=torch.eye(3).expand(2, 24, 3, 3), pose_type="rotmat",
+                betas=torch.randn(10, 2, generator=gen).t())
+    assert out.rotmats.is_contiguous() and out.betas.is_contiguous()
+
+
+@pytest.mark.parametrize("options, error, match", [
+    (dict(num_betas=True), TypeError, r"^num_betas: expected an int or None, got True$"),
+    (dict(num_betas=2.0), TypeError, r"^num_betas: expected an int or None, got 2.0$"),
+    (dict(dtype=torch.int64), TypeError, r"^dtype: expected a floating-point torch dtype"),
+    (dict(dtype="float32"), TypeError, r"^dtype: expected a floating-point torch dtype"),
+])
+def test_from_file_names_bad_options(model_files, options, error, match):
+    # an integer model was built without a word (and failed at the first forward)
+    with pytest.raises(error, match=match):
+        SMPL.from_file(model_files.npz, **options)

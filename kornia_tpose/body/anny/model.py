@@ -59,6 +59,8 @@ class AnnyBody(BodyBase):
 
     def __init__(self, arrays: Mapping[str, np.ndarray], *, dtype: torch.dtype = torch.float32):
         super().__init__()
+        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+            raise TypeError(f"dtype: expected a floating-point torch dtype, got {dtype!r}")
         missing = [k for k in _ARRAYS if k not in arrays]
         if missing:
             raise ValueError(f"arrays: missing the converted arrays {missing}")
