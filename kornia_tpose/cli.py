@@ -7,13 +7,19 @@ fast and a missing optional package only affects the subcommand that needs it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.metadata
 import math
+import os
 import pickle
 import platform
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 
 import kornia_tpose
 
@@ -201,14 +207,23 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a tiny configuration (smoke test, about a minute)")
     _add_body_options(demo)
 
-    fit = sub.add_parser("fit", help="fit body parameters to a folder of images + keypoints")
+    fit = sub.add_parser(
+        "fit", help="fit body parameters to a folder of images + keypoints",
+        description="Fit body parameters to a folder of images + keypoints and write "
+        "parameters.npz, fit.json and loss_curves.png to --out, all at once when the fit "
+        "succeeds. Exit status 0 on success, 2 on an error (one line, nothing written), "
+        "130 on Ctrl-C and 143 on SIGTERM (nothing written, unless the line says what "
+        "was).",
+    )
     fit.add_argument("data", help="data folder (see docs/demo.rst for the layout)")
     fit.add_argument("--out", default="kornia_tpose_fit",
                      help="output folder: written only when the fit succeeds, all at once "
-                     "(a new or empty folder unless --overwrite)")
+                     "(a new or empty folder unless --overwrite; never one that holds the "
+                     "data, --smpl-path, --uv-obj or the cache folder)")
     fit.add_argument("--overwrite", action="store_true",
                      help="replace an existing, non-empty --out (once the new outputs are "
-                     "complete)")
+                     "complete; should the previous folder, moved aside, then resist "
+                     "deletion, the run still succeeds and names what is left)")
     fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps, >= 1")
     fit.add_argument("--size", type=_integer(8, 4096), default=64,
                      help="image side the images are resized to (8 to 4096)")
@@ -247,9 +262,17 @@ def build_parser() -> argparse.ArgumentParser:
                        help="also print what each check wrote (third-party banners and "
                        "warnings, shown anyway for a check that fails)")
 
-    convert = sub.add_parser("convert-smpl", help="convert an SMPL .pkl into a clean .npz")
+    convert = sub.add_parser(
+        "convert-smpl", help="convert an SMPL .pkl into a clean .npz",
+        description="Convert an SMPL model file (.pkl) into a clean .npz (plain arrays, "
+        "dense J_regressor), written through a temporary file next to DST and renamed "
+        "into place: an error (exit status 2), Ctrl-C (130) or SIGTERM (143) leaves "
+        "nothing behind. An existing DST is kept unless --overwrite.",
+    )
     convert.add_argument("src", help="the .pkl model file")
-    convert.add_argument("dst", help="the .npz to write")
+    convert.add_argument("dst", help="the .npz to write (a new file unless --overwrite)")
+    convert.add_argument("--overwrite", action="store_true",
+                         help="replace an existing DST (once the new file is complete)")
     return parser
 
 
@@ -270,12 +293,49 @@ def _list_checks() -> int:
     return 0
 
 
+def _check_json_target(path: str) -> None:
+    """Refuse a ``check --json`` path that cannot take the file, before any check runs."""
+    target = Path(path)
+    if not path or target.is_dir():
+        raise ValueError(f"--json: expected the path of a file to write, got {path!r}"
+                         + (", which is a folder" if path else ""))
+    parent = Path(os.path.abspath(target)).parent
+    if not parent.is_dir():
+        raise ValueError(f"--json: expected a file in an existing folder, got {path!r}, "
+                         f"but {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK) or (
+            target.exists() and not os.access(target, os.W_OK)):
+        raise ValueError(f"--json: expected a file that can be written, got {path!r}, but "
+                         "permission is denied")
+
+
+def _write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place."""
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        with open(tmp, "x") as handle:
+            handle.write(text)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def _run_check(args: argparse.Namespace) -> int:
     from kornia_tpose.reference import registry
 
     if args.list:
         return _list_checks()
-    names = args.only if args.only is not None else sorted(registry.registered_checks())
+    known = registry.registered_checks()
+    if args.only is not None:
+        unknown = [name for name in args.only if name not in known]
+        if unknown:
+            raise ValueError(f"--only: expected names of checks (see --list), got unknown "
+                             f"reference checks {unknown}; known: {sorted(known)}")
+    if args.json is not None:
+        _check_json_target(args.json)
+    names = args.only if args.only is not None else sorted(known)
     widths = registry.table_widths(names)
     print(registry.format_header(widths), flush=True)
     interactive = sys.stderr.isatty()
@@ -298,42 +358,100 @@ def _run_check(args: argparse.Namespace) -> int:
     counts = {v: sum(r.verdict == v for r in results) for v in ("PASS", "FAIL", "SKIP")}
     print(f"{counts['PASS']} passed, {counts['FAIL']} failed, {counts['SKIP']} skipped "
           f"in {time.perf_counter() - start:.1f} s (seed {args.seed})")
-    if args.json:
-        with open(args.json, "w") as handle:
-            handle.write(registry.results_to_json(results, args.seed))
+    if args.json is not None:
+        _write_text(args.json, registry.results_to_json(results, args.seed))
     return 1 if counts["FAIL"] else 0
 
 
 def _run_convert(args: argparse.Namespace) -> int:
     from kornia_tpose.body.io import convert_pkl_to_npz
 
-    convert_pkl_to_npz(args.src, args.dst)
+    convert_pkl_to_npz(args.src, args.dst, overwrite=bool(args.overwrite))
     print(f"wrote {args.dst}")
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``kornia-tpose``; returns the exit status."""
-    args = build_parser().parse_args(argv)
+#: The subcommands whose interruption (Ctrl-C, SIGTERM) is a clean exit: their outputs
+#: are written through temporary files, removed by the clean-ups an interruption runs.
+_INTERRUPTIBLE = ("convert-smpl", "fit")
+
+#: Exit statuses of an interrupted subcommand (the shell's 128 + signal number).
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread.
+
+    A ``KeyboardInterrupt``, so that the same clean-ups run as for Ctrl-C, and
+    ``except Exception`` does not swallow it.
+    """
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` in the main thread.
+
+    A second SIGTERM, during the clean-ups, is ignored. The previous handler is back
+    afterwards. Outside the main thread (where handlers cannot be set) nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # let the clean-ups finish
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
     try:
-        if args.command == "check":
-            return _run_check(args)
-        if args.command == "convert-smpl":
-            return _run_convert(args)
-        if args.command == "demo":
-            from kornia_tpose.training.commands import demo
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
-            return demo.run_demo(args)
-        if args.command == "train":
-            from kornia_tpose.training.commands import train
 
-            return train.run_train(args)
-        from kornia_tpose.training.commands import fit
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "check":
+        return _run_check(args)
+    if args.command == "convert-smpl":
+        return _run_convert(args)
+    if args.command == "demo":
+        from kornia_tpose.training.commands import demo
 
-        return fit.run_fit(args)
+        return demo.run_demo(args)
+    if args.command == "train":
+        from kornia_tpose.training.commands import train
+
+        return train.run_train(args)
+    from kornia_tpose.training.commands import fit
+
+    return fit.run_fit(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``kornia-tpose``; returns the exit status.
+
+    0: success; 1: ``check`` found a failing check; 2: an error (one line on stderr);
+    for ``fit`` and ``convert-smpl``, 130 on Ctrl-C and 143 on SIGTERM (one line
+    saying what was written: nothing, unless the line says otherwise).
+    """
+    args = build_parser().parse_args(argv)
+    interruptible = args.command in _INTERRUPTIBLE
+    try:
+        with _sigterm_raises() if interruptible else contextlib.nullcontext():
+            return _dispatch(args)
     except (ValueError, OSError, ImportError, pickle.UnpicklingError) as error:
         print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as interrupt:
+        if not interruptible:
+            raise
+        terminated = isinstance(interrupt, Terminated)
+        kept = interrupt.args[0] if interrupt.args and isinstance(interrupt.args[0], str) \
+            else "nothing written"
+        print(f"kornia-tpose {args.command}: {'terminated' if terminated else 'interrupted'}"
+              f"; {kept}", file=sys.stderr)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

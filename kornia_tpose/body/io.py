@@ -13,6 +13,7 @@ naming it, before anything is called.
 
 from __future__ import annotations
 
+import contextlib
 import copyreg
 import importlib
 import io
@@ -20,7 +21,7 @@ import math
 import os
 import pickle
 import struct
-import tempfile
+import uuid
 import zipfile
 from collections.abc import Mapping
 from os import PathLike
@@ -334,6 +335,9 @@ def load_smpl_arrays(path: str | PathLike[str]) -> dict[str, object]:
         UnsafePickleError: the pickle references anything but model arrays.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"path: expected an SMPL model file, got {path}, which is a "
+                                "folder")
     if not path.is_file():
         raise FileNotFoundError(f"path: SMPL model file {path} does not exist")
     suffix = path.suffix.lower()
@@ -391,25 +395,69 @@ def find_smpl_file(folder: str | PathLike[str], gender: str = "neutral") -> Path
     )
 
 
-def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Path:
+def _check_destination(src: Path, dst: Path, given: str, overwrite: bool) -> None:
+    """Refuse a ``dst`` that is not a new ``.npz`` path (or an existing one with ``overwrite``)."""
+    if not given:
+        raise ValueError("dst: expected the path of the .npz file to write, got ''")
+    if dst.resolve() == src.resolve() or (dst.exists() and src.exists()
+                                          and os.path.samefile(src, dst)):
+        raise ValueError(f"dst: {dst} is the source model file; choose another path")
+    if dst.is_dir():
+        raise ValueError(f"dst: expected the path of the .npz file to write, got {dst}, "
+                         "which is a folder")
+    if dst.suffix.lower() != ".npz":
+        raise ValueError(f"dst: expected a path ending in .npz, got {dst}")
+    if (dst.exists() or dst.is_symlink()) and not overwrite:
+        raise ValueError(f"dst: expected a new file, got {dst}, which exists; pass "
+                         "--overwrite to replace it")
+    for folder in Path(os.path.abspath(dst)).parents:
+        if folder.exists():
+            if not folder.is_dir():
+                raise ValueError(f"dst: expected a path in a folder, got {dst}, but {folder} "
+                                 "is a file")
+            break
+
+
+def _check_source(src: Path, given: str) -> None:
+    if not given:
+        raise ValueError("src: expected the path of an SMPL model file (.pkl), got ''")
+    if src.is_dir():
+        raise ValueError(f"src: expected an SMPL model file (.pkl), got {src}, which is a "
+                         "folder")
+    if not src.is_file():
+        raise FileNotFoundError(f"src: SMPL model file {src} does not exist")
+
+
+def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str], *,
+                       overwrite: bool = True) -> Path:
     """Convert an official ``.pkl`` into a clean ``.npz`` (plain arrays, dense regressor).
 
     Keeps the required arrays (:data:`REQUIRED_KEYS`) and every other numeric array
     of the file (``J``, ``weights_prior``, ...); drops strings and nested objects.
 
     The file is written through a temporary file in ``dst``'s folder and renamed, so
-    a failure leaves nothing half-written; ``dst`` must not be ``src``.
+    a failure (or an interruption) leaves nothing half-written; it gets the
+    permissions of a new file (the umask's). ``dst`` must end in ``.npz`` and must not
+    be ``src``.
+
+    Args:
+        src: the model file (``.pkl``, or an ``.npz`` to clean).
+        dst: the ``.npz`` to write; folders missing on its path are created.
+        overwrite: replace an existing ``dst``; with ``False`` it is refused
+            (``kornia-tpose convert-smpl`` without ``--overwrite``).
 
     Returns:
         The path written (``dst``).
 
     Raises:
-        ValueError: ``dst`` is ``src`` (the same file, by any name).
+        ValueError: ``dst`` is ``src`` (the same file, by any name), a folder, not a
+            ``.npz`` path, or exists and ``overwrite`` is ``False``; ``src`` is a folder.
+        FileNotFoundError: ``src`` does not exist.
     """
+    given_src, given_dst = os.fspath(src), os.fspath(dst)
     src, dst = Path(src), Path(dst)
-    if dst.resolve() == src.resolve() or (dst.exists() and src.exists()
-                                          and os.path.samefile(src, dst)):
-        raise ValueError(f"dst: {dst} is the source model file; choose another path")
+    _check_source(src, given_src)
+    _check_destination(src, dst, given_dst, overwrite)
     arrays = load_smpl_arrays(src)
     clean = {}
     for key, value in arrays.items():
@@ -419,14 +467,25 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str]) -> Pa
         if key in REQUIRED_KEYS or value.dtype.kind in "biuf":
             clean[key] = value
     validate_smpl_arrays(clean, str(dst))
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
+    created = [f for f in Path(os.path.abspath(dst)).parents if not f.exists()]
+    tmp = None
     try:
-        with os.fdopen(fd, "wb") as handle:  # np.savez would append ".npz" to other names
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dst.parent / f".{dst.name}.{uuid.uuid4().hex[:12]}.tmp"
+        # "x": a new file with the umask's permissions (mkstemp's would be 0600)
+        with open(tmp, "xb") as handle:  # np.savez would append ".npz" to other names
             np.savez(handle, **clean)
+            handle.flush()
+            os.fsync(handle.fileno())
         os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as error:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        for folder in created:  # innermost first; only the empty ones this call made
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(error, OSError):  # name dst, not the temporary file
+            raise OSError(f"dst: cannot write {dst} ({error.strerror or error})") from error
         raise
     return dst
 

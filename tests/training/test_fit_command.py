@@ -2,6 +2,12 @@
 
 import json
 import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -368,3 +374,238 @@ def test_the_fit_runs_on_the_device(data, tmp_path, capsys, monkeypatch, device)
     assert status == 0, err
     assert {d.type for d in seen.values()} == {device.type}
     assert json.loads((out / "fit.json").read_text())["device"].startswith(device.type)
+
+
+# ------------------------------------------------------------ inputs inside --out
+def _models(folder, synthetic_paths):
+    """A user's models folder: an SMPL model and its UV layout (synthetic ones)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "SMPL_NEUTRAL.pkl").write_bytes(synthetic_paths.pkl.read_bytes())
+    (folder / "uv.obj").write_bytes(synthetic_paths.obj.read_bytes())
+    return folder
+
+
+@pytest.mark.parametrize("where, named", [
+    ("models", "--smpl-path"),  # the reproducer: --out is the models folder
+    ("above", "--smpl-path"),
+    ("uv only", "--uv-obj"),
+    ("through a link", "--smpl-path"),
+    ("linked out", "--smpl-path"),
+])
+def test_output_holding_the_model_files_is_refused(data, tmp_path, capsys, no_fit,
+                                                   synthetic_paths, where, named):
+    models = _models(tmp_path / "proj" / "models", synthetic_paths)
+    (models / "fit.json").write_bytes(b"an earlier fit")
+    smpl, uv = models / "SMPL_NEUTRAL.pkl", models / "uv.obj"
+    out = models
+    if where == "above":
+        out = tmp_path / "proj"
+    elif where == "uv only":
+        smpl = synthetic_paths.pkl
+    elif where == "through a link":  # --smpl-path names the model through a link
+        (tmp_path / "link").symlink_to(models)
+        smpl, uv = tmp_path / "link" / "SMPL_NEUTRAL.pkl", synthetic_paths.obj
+    elif where == "linked out":  # --out reaches the models folder through a link
+        (tmp_path / "via").symlink_to(tmp_path / "proj")
+        out = tmp_path / "via" / "models"
+    before = _snapshot(tmp_path / "proj")
+    status, err = _run(["fit", str(data), "--out", str(out), "--overwrite", "--body", "smpl",
+                        "--smpl-path", str(smpl), "--uv-obj", str(uv), "--steps", "2",
+                        "--size", "16"], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert "--out: expected a folder that does not hold the inputs of the run" in line
+    assert f"the {named} file" in line
+    assert _snapshot(tmp_path / "proj") == before
+    assert _leftovers(out.parent) == []
+
+
+@pytest.mark.parametrize("where", ["the cache", "above the cache"])
+def test_output_holding_the_cache_is_refused(data, tmp_path, capsys, no_fit, monkeypatch,
+                                             where):
+    cache = tmp_path / "proj" / "cache"
+    (cache / "synthetic_model").mkdir(parents=True)
+    (cache / "anny_0.6.2_f1.npz").write_bytes(b"a converted Anny file")
+    monkeypatch.setenv("KORNIA_TPOSE_CACHE", str(cache))
+    out = cache if where == "the cache" else cache.parent
+    before = _snapshot(tmp_path / "proj")
+    status, err = _run(["fit", str(data), "--out", str(out), "--overwrite", *FAST], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert "--out: expected a folder that does not hold the inputs of the run" in line
+    assert f"the cache folder ($KORNIA_TPOSE_CACHE) {cache}" in line
+    assert _snapshot(tmp_path / "proj") == before
+
+
+@pytest.mark.parametrize("option", ["--smpl-path", "--uv-obj"])
+@pytest.mark.parametrize("kind", ["missing", "folder"])
+def test_a_missing_model_file_names_its_option(data, tmp_path, capsys, no_fit,
+                                               synthetic_paths, option, kind):
+    wrong = tmp_path / "nowhere"
+    if kind == "folder":
+        wrong.mkdir()
+    files = {"--smpl-path": str(synthetic_paths.pkl), "--uv-obj": str(synthetic_paths.obj)}
+    files[option] = str(wrong)
+    status, err = _run(["fit", str(data), "--out", str(tmp_path / "out"), "--body", "smpl",
+                        "--smpl-path", files["--smpl-path"], "--uv-obj", files["--uv-obj"],
+                        "--steps", "2", "--size", "16"], capsys)
+    assert status == 2
+    line = _one_line(err)
+    expected = "which is a folder" if kind == "folder" else "which does not exist"
+    assert line.startswith(f"kornia-tpose fit: error: {option}: expected ")
+    assert str(wrong) in line and expected in line
+    assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------ an unwritable --out
+@pytest.fixture
+def read_only(tmp_path):
+    """Make a folder read-only, for root too (``chattr +i``); undone afterwards."""
+    made = []
+
+    def make(folder):
+        if os.geteuid() != 0:
+            folder.chmod(0o555)
+        elif shutil.which("chattr") is None or subprocess.run(
+                ["chattr", "+i", str(folder)], capture_output=True).returncode != 0:
+            pytest.skip("no way to make a folder read-only for root here")
+        made.append(folder)
+        return folder
+
+    yield make
+    for folder in made:
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
+        else:
+            folder.chmod(0o755)
+
+
+@pytest.mark.parametrize("depth", ["parent", "ancestor"])
+def test_an_unwritable_output_folder_is_refused_before_the_fit(data, tmp_path, capsys,
+                                                               no_fit, read_only, depth):
+    parent = tmp_path / "locked"
+    parent.mkdir()
+    read_only(parent)
+    out = parent / "out" if depth == "parent" else parent / "a" / "b" / "out"
+    status, err = _run(["fit", str(data), "--out", str(out), *FAST], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert line.startswith("kornia-tpose fit: error: --out: expected a folder that can be "
+                           f"written, got {out}")
+    assert str(parent) in line
+    assert list(parent.iterdir()) == []
+
+
+def test_an_old_folder_that_resists_deletion_is_named_and_the_run_succeeds(
+        data, previous, capsys, monkeypatch):
+    removed = []
+
+    def stubborn(path):
+        removed.append(path)
+        raise PermissionError(13, "Permission denied", str(path / "notes"))
+
+    monkeypatch.setattr(fit_command, "_remove", stubborn)
+    before = _snapshot(previous)
+    status, err = _run(["fit", str(data), "--out", str(previous), "--overwrite", *FAST],
+                       capsys)
+    assert status == 0, err
+    line = _one_line(err)
+    (old,) = removed
+    assert line.startswith(f"kornia-tpose fit: note: the outputs are written to {previous}")
+    assert str(old) in line and "Permission denied" in line and "by hand" in line
+    assert sorted(_snapshot(previous)) == ["fit.json", "loss_curves.png", "parameters.npz"]
+    assert _snapshot(old) == before  # the previous outputs, where the note says
+    assert _leftovers(previous.parent) == [old.name]
+
+
+# ------------------------------------------------------------ a damaged Anny cache
+def _damaged_anny_cache(folder):
+    from kornia_tpose.body.anny.convert import _installed_anny_version, converted_path
+
+    path = converted_path(_installed_anny_version() or "0.6.2", folder)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    np.savez_compressed(path, v_template=rng.normal(size=(4000, 3)),
+                        format_version=np.array(1))
+    path.write_bytes(path.read_bytes()[:5000])  # truncated, like `head -c`
+    return path
+
+
+def test_a_damaged_anny_cache_is_named(data, tmp_path, capsys, no_fit):
+    path = _damaged_anny_cache(tmp_path / "cache")
+    status, err = _run(["fit", str(data), "--out", str(tmp_path / "out"), "--body", "anny",
+                        "--steps", "2", "--size", "16"], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert f"{path} is a damaged converted Anny file" in line
+    assert line.endswith("delete it to convert again")
+    assert not (tmp_path / "out").exists()
+
+
+def test_auto_falls_back_to_the_synthetic_body_on_a_damaged_anny_cache(data, tmp_path,
+                                                                      capsys):
+    path = _damaged_anny_cache(tmp_path / "cache")
+    out = tmp_path / "out"
+    capsys.readouterr()
+    status = cli.main(["fit", str(data), "--out", str(out), "--steps", "2", "--size", "16"])
+    stdout, err = capsys.readouterr()
+    assert status == 0, err
+    assert "Traceback" not in err
+    (note,) = [ln for ln in err.splitlines() if ln.startswith("note: ")]
+    assert "the Anny body is not usable here" in note and str(path) in note
+    assert note.endswith("using the synthetic body")
+    assert json.loads(stdout)["body"] == "synthetic SMPL-layout body"  # stdout: the JSON
+    assert json.loads((out / "fit.json").read_text())["body"] == "synthetic SMPL-layout body"
+
+
+# ------------------------------------------------------------ Ctrl-C and SIGTERM
+#: The child: ``kornia-tpose fit`` stopped at ``stage`` (the fit, or the writing of the
+#: outputs into the temporary folder) until a signal comes; it marks the moment with a
+#: file. SIGINT is made Python's own even where the test runs with Ctrl-C ignored.
+_STOPPED_FIT = r"""
+import os, signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from kornia_tpose import cli
+from kornia_tpose.training.commands import fit
+
+stage, marker = sys.argv[1], sys.argv[2]
+
+def stop(*args, **kwargs):
+    open(marker, "w").close()
+    time.sleep(120)
+    raise AssertionError("no signal came")
+
+if stage == "fitting":
+    fit.fit_frames = stop
+else:
+    fit.os.fsync = stop
+sys.exit(cli.main(sys.argv[3:]))
+"""
+
+
+@pytest.mark.parametrize("signum, stage, overwrite", [
+    ("SIGTERM", "writing", True), ("SIGINT", "fitting", False),
+])
+def test_an_interruption_writes_nothing(data, previous, tmp_path, signum, stage, overwrite):
+    out = previous if overwrite else tmp_path / "new"
+    before = _snapshot(previous)
+    marker = tmp_path / "stopped"
+    argv = ["fit", str(data), "--out", str(out), *FAST] + (["--overwrite"] if overwrite else [])
+    process = subprocess.Popen([sys.executable, "-c", _STOPPED_FIT, stage, str(marker), *argv],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert marker.exists(), process.communicate(timeout=60)
+        process.send_signal(getattr(signal, signum))
+        stdout, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
+    assert process.returncode == status, err
+    assert _one_line(err) == f"kornia-tpose fit: {word}; nothing written"
+    assert stdout == ""
+    assert _snapshot(previous) == before
+    assert not (tmp_path / "new").exists()
+    assert _leftovers(tmp_path) == []

@@ -26,6 +26,8 @@ from __future__ import annotations
 import os
 import sys
 import time
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -282,9 +284,32 @@ def convert_anny(
 
 
 def load_converted(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Read a converted file into a dict of arrays (checking its format version)."""
-    with np.load(Path(path), allow_pickle=False) as data:
-        arrays = {key: data[key] for key in data.files}
+    """Read a converted file into a dict of arrays (checking its format version).
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: the file is damaged (not a readable ``.npz``: truncated, a bad
+            CRC, ...) or of another format version; the message names it and says to
+            delete it, so that the next use converts again.
+    """
+    path = Path(path)
+    if not path.is_file():
+        if path.is_dir():
+            raise ValueError(f"path: expected a converted Anny file, got {path}, which is "
+                             "a folder")
+        raise FileNotFoundError(f"path: converted Anny file {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except PermissionError as error:
+        raise PermissionError(f"path: cannot read the converted Anny file {path} "
+                              f"({error.strerror})") from None
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, KeyError, TypeError,
+            AttributeError) as error:
+        raise ValueError(
+            f"path: {path} is a damaged converted Anny file ({type(error).__name__}: "
+            f"{error}); delete it to convert again"
+        ) from None
     found = int(arrays.get("format_version", -1))
     if found != FORMAT_VERSION:
         raise ValueError(

@@ -23,6 +23,7 @@ import importlib.util
 import json
 import platform
 import statistics
+import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -173,8 +174,9 @@ def _try_anny(required: bool):
     except (ImportError, OSError, RuntimeError, ValueError) as error:
         if required:
             raise
+        # on stderr: the stdout of ``fit`` is its JSON summary
         tqdm.write(f"note: the Anny body is not usable here ({error}); using the synthetic "
-                   "body")
+                   "body", file=sys.stderr)
         return None
     layout = UVLayout(uv=body.uv.double().numpy(), uv_faces=body.uv_faces.numpy(),
                       faces=body.faces.numpy(), vertices=body.v_template.double().numpy())

@@ -3,14 +3,22 @@
 The fitting is the demo's run (b) (:data:`~kornia_tpose.training.commands.demo.RUNS`) on a data
 folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
 
-* the options, the output folder and the whole data folder are checked before any
-  fitting;
+* the options (``--smpl-path`` and ``--uv-obj`` existing files), the output folder
+  (that a file can be created where it goes) and the whole data folder are checked
+  before any fitting;
 * an existing, non-empty output folder is replaced only with ``--overwrite``, and never
-  when it holds the data folder's files;
+  when it holds (or is) an input of the run: the data folder's files, ``--smpl-path``,
+  ``--uv-obj`` or the cache folder (``$KORNIA_TPOSE_CACHE``, the Anny cache), symbolic
+  links resolved or not;
 * a fit that goes non-finite stops with an error naming the frames (their images);
 * the outputs (``parameters.npz``, ``fit.json``, ``loss_curves.png``) are written into
   a temporary folder next to the output folder and renamed into place only once all
-  of them are complete; with ``--overwrite`` the old folder goes only then;
+  of them are complete; with ``--overwrite`` the old folder goes only then. Should
+  the old folder (moved aside as ``.OUT.<id>.old``) then resist deletion, the outputs
+  are in place: the run succeeds (exit status 0) with a note on stderr naming the
+  folder left behind;
+* an interruption (Ctrl-C, SIGTERM: see :func:`kornia_tpose.cli.main`) leaves no
+  temporary folder, and the previous outputs as they were;
 * ``fit.json`` is strict JSON (no ``NaN`` literals).
 """
 
@@ -21,9 +29,12 @@ import json
 import math
 import os
 import shutil
+import sys
+import tempfile
 import uuid
 from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -39,7 +50,7 @@ from kornia_tpose.training.data.folder import FolderData, load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
-__all__ = ["parse_device", "run_fit", "write_outputs"]
+__all__ = ["Leftover", "parse_device", "run_fit", "write_outputs"]
 
 #: Resolution of the texture maps of the texture term, and the real-pose pool size.
 TEXTURE_RESOLUTION = 64
@@ -92,16 +103,97 @@ def _check_output(out: Path, overwrite: bool) -> None:
                          "files; pass --overwrite to replace it")
 
 
+def _within(path: Path, folder: Path) -> bool:
+    """Whether replacing ``folder`` would take ``path`` along.
+
+    By the names as given (made absolute) or with the symbolic links resolved, of
+    either.
+    """
+    paths = {Path(os.path.abspath(path)), path.resolve()}
+    absolute = Path(os.path.abspath(folder))
+    # the entry that is renamed (its parent's links resolved), and where it leads
+    folders = {absolute, absolute.parent.resolve() / absolute.name, folder.resolve()}
+    return any(p.is_relative_to(f) for p in paths for f in folders)
+
+
+def _cache_folders() -> list[tuple[Path, str]]:
+    """The cache folders a run may read (or write): the synthetic model's, Anny's."""
+    from kornia_tpose.training.synthetic.benchmark import default_cache_dir
+
+    where = " ($KORNIA_TPOSE_CACHE)" if os.environ.get("KORNIA_TPOSE_CACHE") else ""
+    folders = [(default_cache_dir().parent, f"the cache folder{where}")]
+    try:
+        from kornia_tpose.body.anny.convert import cache_dir
+    except ImportError:
+        return folders
+    folders.append((cache_dir(), f"the Anny cache folder{where}"))
+    return folders
+
+
+def _check_output_spares_inputs(out: Path, folder: Path, smpl_path: str | None,
+                                uv_obj: str | None) -> None:
+    """Refuse an ``--out`` whose replacement would delete an input of the run.
+
+    Before the data folder is read: its ``annotations.json``, ``--smpl-path``,
+    ``--uv-obj`` and the cache folders (see :func:`_check_output_spares_data` for the
+    images).
+    """
+    if _within(folder / "annotations.json", out) or _within(folder, out):
+        raise ValueError(f"--out: expected a folder that does not hold the data, got "
+                         f"{out}, which holds the data folder {folder}")
+    named = [(Path(p), f"the {option} file") for option, p in
+             (("--smpl-path", smpl_path), ("--uv-obj", uv_obj)) if p]
+    for path, what in named + _cache_folders():
+        if _within(path, out):
+            relation = "is" if _within(out, path) else "holds"
+            raise ValueError(f"--out: expected a folder that does not hold the inputs of "
+                             f"the run, got {out}, which {relation} {what} {path}; choose "
+                             "another --out")
+
+
 def _check_output_spares_data(out: Path, folder: Path, data: FolderData) -> None:
     """Refuse an ``--out`` whose replacement would delete files of the data folder."""
-    if not out.is_dir():
-        return
-    target = out.resolve()
     inputs = [folder / "annotations.json"] + [folder / name for name in data.names]
     for file in inputs:
-        if file.resolve().is_relative_to(target):
+        if _within(file, out):
             raise ValueError(f"--out: expected a folder that does not hold the data, got "
                              f"{out}, which holds {file} of the data folder {folder}")
+
+
+def _check_input_files(args) -> None:
+    """``--smpl-path`` and ``--uv-obj`` of ``--body smpl``: existing files."""
+    if getattr(args, "body", None) != "smpl":
+        return
+    for option, path in (("--smpl-path", args.smpl_path), ("--uv-obj", args.uv_obj)):
+        if not path:
+            raise ValueError("--body smpl: needs --smpl-path and --uv-obj")
+        if Path(path).is_dir():
+            raise ValueError(f"{option}: expected a file, got {path}, which is a folder")
+        if not Path(path).is_file():
+            raise ValueError(f"{option}: expected an existing file, got {path}, which does "
+                             "not exist")
+
+
+def _check_writable(out: Path) -> None:
+    """Refuse an ``--out`` where no file can be created (before the fit, not after it).
+
+    A probe file is created and removed in the folder that will hold ``out`` (or,
+    when that is missing, in its nearest existing ancestor, where it will be made).
+    """
+    parent = Path(os.path.abspath(out)).parent
+    while not (parent.exists() or parent.is_symlink()):
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out: expected a folder path, got {out}, but {parent} is a file")
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{out.name or 'out'}.",
+                                     suffix=".probe")
+    except OSError as error:
+        raise ValueError(f"--out: expected a folder that can be written, got {out}, but no "
+                         f"file can be created in {parent} ({error.strerror or error})") \
+            from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _frames(data: FolderData, frames: list[int], shown: int = 5) -> str:
@@ -174,11 +266,25 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
 
 
-def write_outputs(out: Path, files: dict[str, bytes]) -> None:
+class Leftover(NamedTuple):
+    """The previous output folder that :func:`write_outputs` could not delete.
+
+    It was moved aside, and the new outputs are in place; ``reason`` says why.
+    """
+
+    path: Path
+    reason: str
+
+
+def write_outputs(out: Path, files: dict[str, bytes]) -> Leftover | None:
     """Write ``files`` as the folder ``out``: into a temporary folder, then renamed.
 
     An existing ``out`` is moved aside only once the new folder is complete, and
     deleted once the new one is in place (put back if that rename fails).
+
+    Returns:
+        ``None``, or the moved-aside previous folder when it could not be (fully)
+        deleted: the new outputs are in place all the same.
     """
     out = Path(os.path.abspath(out))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -206,8 +312,17 @@ def write_outputs(out: Path, files: dict[str, bytes]) -> None:
     finally:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
-    if old is not None:
+    if old is None:
+        return None
+    try:
         _remove(old)
+    except OSError as error:
+        return Leftover(old, error.strerror or str(error))
+    except KeyboardInterrupt as interrupt:  # Ctrl-C or SIGTERM: say what is where
+        interrupt.args = (f"the outputs are written to {out}; the previous ones are left "
+                          f"in {old}",)
+        raise
+    return None
 
 
 def run_fit(args) -> int:
@@ -218,6 +333,9 @@ def run_fit(args) -> int:
     out, folder = Path(args.out), Path(args.data)
     overwrite = bool(getattr(args, "overwrite", False))
     _check_output(out, overwrite)
+    _check_input_files(args)
+    _check_output_spares_inputs(out, folder, args.smpl_path, args.uv_obj)
+    _check_writable(out)
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     data = load_folder(folder, args.size, num_joints=body.num_joints)
     _check_output_spares_data(out, folder, data)
@@ -247,6 +365,10 @@ def run_fit(args) -> int:
     if data.joints3d is not None:
         summary.update(_evaluate(body.cpu(), fitted, data.joints3d,
                                  folder / "annotations.json"))
-    write_outputs(out, _outputs(fitted, data, summary))
+    leftover = write_outputs(out, _outputs(fitted, data, summary))
     print(json.dumps(summary, indent=1, allow_nan=False))
+    if leftover is not None:
+        print(f"kornia-tpose fit: note: the outputs are written to {out}, but the previous "
+              f"outputs, moved aside to {leftover.path}, could not all be deleted "
+              f"({leftover.reason}); delete that folder by hand", file=sys.stderr)
     return 0

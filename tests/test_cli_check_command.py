@@ -1,0 +1,63 @@
+"""``kornia-tpose check``: a wrong ``--only`` or ``--json`` is refused before any check runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from kornia_tpose import cli
+from kornia_tpose.reference import registry
+
+
+def _run(argv, capsys):
+    capsys.readouterr()
+    try:
+        status = cli.main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+@pytest.fixture
+def no_checks(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("no check may run")
+
+    monkeypatch.setattr(registry, "run_checks", refuse)
+
+
+def test_an_unknown_check_is_refused_before_the_table(capsys, no_checks):
+    status, out, err = _run(["check", "--only", "rotations_vs_scipy", "bogus"], capsys)
+    assert status == 2
+    assert out == ""  # not even the table's header
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith("kornia-tpose check: error: --only: expected names of checks")
+    assert "'bogus'" in lines[0] and "rotations_vs_scipy" in lines[0]
+
+
+@pytest.mark.parametrize("where", ["folder", "missing folder", "empty"])
+def test_a_json_path_that_cannot_be_written_is_refused_first(tmp_path, capsys, no_checks,
+                                                             where):
+    target = {"folder": tmp_path, "missing folder": tmp_path / "nope" / "r.json",
+              "empty": ""}[where]
+    status, out, err = _run(["check", "--only", "rotations_vs_scipy", "--json", str(target)],
+                            capsys)
+    assert status == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith("kornia-tpose check: error: --json: expected ")
+    assert repr(str(target)) in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_the_json_file_is_written_whole(tmp_path, capsys):
+    target = tmp_path / "r.json"
+    target.write_text("earlier results")
+    status, _, err = _run(["check", "--only", "rotations_vs_scipy", "--cases", "2", "--json",
+                           str(target)], capsys)
+    assert status == 0, err
+    assert json.loads(target.read_text())["results"][0]["name"] == "rotations_vs_scipy"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
