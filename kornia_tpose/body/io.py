@@ -124,10 +124,13 @@ def _allowed() -> dict[tuple[str, str], object]:
     # protocol 5 (pickle.dump(arrays, f, protocol=5)): arrays over in-band buffers
     for module in ("numpy.core.numeric", "numpy._core.numeric"):
         table[(module, "_frombuffer")] = _frombuffer
-    for module in ("scipy.sparse.csc", "scipy.sparse._csc", "scipy.sparse"):
-        table[(module, "csc_matrix")] = sparse.csc_matrix
-    for module in ("scipy.sparse.csr", "scipy.sparse._csr", "scipy.sparse"):
-        table[(module, "csr_matrix")] = sparse.csr_matrix
+    # the sparse formats smplx reads a J_regressor in (matrices and the newer arrays)
+    for kind in ("csc", "csr", "coo"):
+        for module in (f"scipy.sparse.{kind}", f"scipy.sparse._{kind}", "scipy.sparse"):
+            for suffix in ("matrix", "array"):
+                name = f"{kind}_{suffix}"
+                if hasattr(sparse, name):
+                    table[(module, name)] = getattr(sparse, name)
     for module in ("__builtin__", "builtins"):
         table[(module, "set")] = set
         table[(module, "frozenset")] = frozenset
@@ -150,8 +153,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
         except KeyError:
             raise UnsafePickleError(
                 f"refusing to load {module}.{name}: an SMPL model file holds only numpy "
-                "arrays, scipy sparse matrices and chumpy arrays; this pickle references "
-                "another class or function and was not run"
+                "arrays, scipy CSC / CSR / COO sparse matrices or arrays and chumpy arrays; "
+                "this pickle references another class or function and was not run"
             ) from None
 
 
@@ -246,13 +249,38 @@ def _shape(value: object) -> tuple[int, ...]:
     return tuple(getattr(value, "shape", np.shape(value)))
 
 
+def _check_coo(value: object) -> None:
+    """A COO matrix's structure, read from a file: what its constructor would check.
+
+    A pickle restores the arrays without the constructor, and scipy's conversions
+    index with them unchecked: integer ``row`` / ``col`` of the data's length, within
+    the shape.
+    """
+    rows, cols = np.asarray(value.row), np.asarray(value.col)
+    count = np.asarray(value.data).shape
+    shape = value.shape
+    if rows.dtype.kind not in "iu" or cols.dtype.kind not in "iu":
+        raise ValueError(f"row and col must be integers, got {rows.dtype} and {cols.dtype}")
+    if rows.ndim != 1 or rows.shape != count or cols.shape != count:
+        raise ValueError(f"row, col and data must be of one length, got {rows.shape}, "
+                         f"{cols.shape} and {count}")
+    if rows.size and (rows.min() < 0 or rows.max() >= shape[0] or cols.min() < 0
+                      or cols.max() >= shape[1]):
+        raise ValueError(f"indices out of the shape {shape}")
+
+
 def _check_payload(value: object, name: str, integer: bool) -> None:
     """A model array's own structure: numeric dtype, finite values, valid sparse layout."""
     if sparse.issparse(value):
-        if value.format not in ("csc", "csr"):
-            raise SMPLFileError(f"{name}: expected a CSC or CSR matrix, got {value.format}")
+        if value.format not in ("csc", "csr", "coo"):
+            raise SMPLFileError(
+                f"{name}: expected a CSC, CSR or COO matrix, got {value.format}"
+            )
         try:
-            value.check_format(full_check=True)
+            if value.format == "coo":
+                _check_coo(value)
+            else:
+                value.check_format(full_check=True)
         except (ValueError, TypeError, AttributeError, IndexError) as err:
             raise SMPLFileError(f"{name}: the sparse matrix's structure is invalid "
                                 f"({err})") from None

@@ -181,3 +181,19 @@ def test_obj_has_uvs_with_seams(model_files):
     # a seam: some vertex is used with two different texture coordinates
     pairs = {(a, b) for a, b in zip(fv.ravel(), ft.ravel())}
     assert len(pairs) > len(v)
+
+
+@pytest.mark.parametrize("kind", ["csc_matrix", "csr_matrix", "coo_matrix", "csc_array",
+                                  "csr_array", "coo_array"])
+def test_every_sparse_format_smplx_reads_is_read(kind, tmp_path):
+    # a J_regressor stored as a COO matrix or as one of scipy's sparse arrays was refused
+    # ("holds only ... scipy sparse matrices"), where smplx reads it
+    arrays = synthetic_smpl_arrays()
+    dense = _dense(arrays["J_regressor"])
+    arrays["J_regressor"] = getattr(sparse, kind)(dense)
+    path = tmp_path / "model.pkl"
+    with open(path, "wb") as handle:
+        pickle.dump(arrays, handle, protocol=2)
+    loaded = load_smpl_arrays(path)
+    assert np.array_equal(_dense(loaded["J_regressor"]), dense)
+    SMPL.from_file(path)  # and builds a model
