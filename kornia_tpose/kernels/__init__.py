@@ -18,7 +18,9 @@ machine without the native kernel, ``KORNIA_TPOSE_NATIVE=0``).
   loss's sums over pairs of frames (a native kernel on the CPU, forward and backward);
 * :func:`run_chunks`: independent chunks of work on a few CPU threads;
 * :class:`KernelCache`: what these keep between calls for one body model (a body owns
-  one);
+  one; it sees in-place changes that bump a tensor's version counter, not writes through
+  ``.data`` or numpy: :func:`kornia_tpose.kernels.cache.clear_caches` refreshes a model
+  after those, see :mod:`kornia_tpose.kernels.cache`);
 * :func:`native_available` and :func:`native_path`: whether the native *skinning*
   kernel (``_skinning``, x86-64 with AVX2 + FMA or AVX-512F) runs here, and which
   variant a dtype gets;
@@ -31,12 +33,17 @@ Each of the three kernels is optional and checked on its own: a machine may have
 without another (the skinning kernel is built on x86-64 only, the other two wherever
 a C compiler is found), and ``KORNIA_TPOSE_NATIVE=0`` turns all three off.
 
+The public functions that hand raw pointers to a native kernel
+(:func:`native_occlusion`, :func:`~kornia_tpose.kernels.pairs.pair_residual_sums`) check
+shapes, devices and index ranges first (metadata and one ``aminmax`` over the indices),
+so that no call can make a kernel read or write out of bounds.
+
 No function here changes global state (torch's thread counts included).
 """
 
 from kornia_tpose.kernels._native import native_available, native_path
 from kornia_tpose.kernels.blend import blend_product
-from kornia_tpose.kernels.cache import KernelCache
+from kornia_tpose.kernels.cache import KernelCache, clear_caches
 from kornia_tpose.kernels.occlusion import native_occlusion, native_occlusion_available
 from kornia_tpose.kernels.pairs import native_pairs_available
 from kornia_tpose.kernels.parallel import run_chunks
@@ -45,6 +52,7 @@ from kornia_tpose.kernels.skinning import skin, skin_and_place
 __all__ = [
     "KernelCache",
     "blend_product",
+    "clear_caches",
     "native_available",
     "native_occlusion",
     "native_occlusion_available",

@@ -5,6 +5,11 @@ kept scratch buffers). That state has no place where PyTorch records or transfor
 the computation instead of just running it: ``torch.compile``, ``torch.jit`` tracing
 (and so ONNX export) and the ``torch.func`` transforms (vmap, grad, jacrev...). There
 the plain operations are used.
+
+The ``torch.func`` transforms refuse more: a custom ``torch.autograd.Function`` without
+a ``setup_context`` (the hand-written backwards of skinning and placement) cannot run
+under them at all, so there (:func:`functorch_active`) the plain PyTorch expressions
+run, without any custom function.
 """
 
 from __future__ import annotations
@@ -21,6 +26,18 @@ def capture_active() -> bool:
     """
     if torch.compiler.is_compiling() or torch.jit.is_tracing():
         return True
+    return functorch_active()
+
+
+def functorch_active() -> bool:
+    """Whether a ``torch.func`` transform (vmap, grad, jacrev, jvp...) is active.
+
+    Example:
+        >>> functorch_active()
+        False
+        >>> bool(torch.func.vmap(lambda x: torch.tensor(functorch_active()))(torch.zeros(2)).all())
+        True
+    """
     try:
         return torch._C._functorch.peek_interpreter_stack() is not None
     except AttributeError:  # pragma: no cover - older PyTorch

@@ -60,6 +60,8 @@ def _block_buffer(like: torch.Tensor, batch: int, parts: list[slice]) -> torch.T
     buffer: fresh 8 MiB on every call would cost some 2000 page faults whenever the
     allocator has given the memory back (after any other large workload).
     """
+    if not parts:  # no vertices
+        return like.new_empty(0)
     return scratch(12 * batch * (parts[0].stop - parts[0].start), like)
 
 
@@ -178,6 +180,10 @@ def _skin_backward_differentiable(flat, weights, vertices, grad, needs):  # noqa
                 grad_flat = torch.addmm(grad_flat, grad_blended, weights[part])
             if need_weights:
                 parts_weights.append(grad_blended.t() @ flat)
+    if n == 0:  # no blocks: the (empty) gradients of no vertices
+        grad_weights = torch.zeros_like(weights) if need_weights else None
+        grad_vertices = torch.zeros_like(vertices) if need_vertices else None
+        return grad_flat, grad_weights, grad_vertices
     grad_weights = torch.cat(parts_weights) if need_weights else None
     grad_vertices = torch.cat(parts_vertices, dim=2) if need_vertices else None
     return grad_flat, grad_weights, grad_vertices
@@ -265,19 +271,21 @@ class _FusedSkinAndPlace(torch.autograd.Function):
     """:class:`_BlendAndSkin` then :class:`_PlaceBody`, the forward by the native kernel.
 
     Inputs ``(flat, weights, vertices, rotation, coefficients, basis, weight_sums,
-    fused)``; outputs ``(skinned (B, 3, N), vertices (B, N, 3))``. The backward is the
-    two functions' (the same formulas on the same saved tensors), so the gradients,
+    fused, slots)`` (``slots``: what ``fused.accepted_slots`` gave); outputs
+    ``(skinned (B, 3, N), vertices (B, N, 3))``. The backward is the two functions' (the
+    same formulas on the same saved tensors), so the gradients,
     double backward included, are the PyTorch path's; ``weight_sums`` (the kernel's
     ``s``) gets its gradient through ``basis``, as there.
     """
 
     @staticmethod
     def forward(ctx, flat, weights, vertices, rotation, coefficients, basis, weight_sums,  # noqa: ANN001, ANN205, D102
-                fused):
+                fused, slots):
         ctx.set_materialize_grads(False)
-        # skin_and_place has asked fused.accepts for these very tensors
+        # skin_and_place has asked fused.accepted_slots for these very tensors (slots)
         skinned, placed = fused._launch(
-            SkinningInputs(flat, vertices, weights, weight_sums, rotation, coefficients))
+            SkinningInputs(flat, vertices, weights, weight_sums, rotation, coefficients),
+            slots)
         ctx.save_for_backward(flat, weights, vertices, skinned, rotation, coefficients, basis)
         return skinned, placed
 
@@ -296,6 +304,6 @@ class _FusedSkinAndPlace(torch.autograd.Function):
         skin = [None] * 3
         if skin_needed and grad is not None:
             skin = _skin_grads(flat, weights, vertices, grad, needs[:3])
-        return (*skin, *place[1:], None, None)
+        return (*skin, *place[1:], None, None, None)
 
 

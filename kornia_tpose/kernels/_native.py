@@ -113,6 +113,15 @@ _BEST_ISA = (None if _native is None or _native.isa() is None else
              _native.ISA_AVX512 if _native.isa() == "avx512" else _native.ISA_AVX2)
 
 
+def _keepable(t: torch.Tensor) -> bool:
+    """Whether what is made from ``t`` may be kept between calls, tied to its version.
+
+    Not for an inference tensor (made under ``torch.inference_mode()``): it has no
+    version counter, and may be written in place inside inference mode unseen.
+    """
+    return not t.is_inference()
+
+
 @dataclass(frozen=True)
 class SkinningSlots:
     """The nonzero skinning weights of every vertex, in ``K`` slots (zero-padded).
@@ -208,8 +217,10 @@ class FusedSkinning:
     :func:`~kornia_tpose.kernels.skin_and_place` asks :meth:`accepts`, then runs
     :meth:`run` inside its autograd function (whose backward is the PyTorch path's).
     Holds the :class:`SkinningSlots` of the last weights tensor seen (remade when the
-    tensor is another object or was changed in place), so a body model keeps one of
-    these beside its buffers. Copies and pickles start empty.
+    tensor is another object or was changed in place by an operation that bumps its
+    version counter; a write through ``.data`` or numpy is not seen: see :meth:`slots`),
+    so a body model keeps one of these beside its buffers. Nothing is kept for inference
+    tensors. Copies and pickles start empty.
     """
 
     def __init__(self) -> None:
@@ -221,28 +232,47 @@ class FusedSkinning:
 
         On a mismatch of shapes too: the PyTorch path then runs and raises its own error.
         """
+        return self.accepted_slots(inputs) is not None
+
+    def accepted_slots(self, inputs: SkinningInputs) -> SkinningSlots | None:
+        """The slots :meth:`run` would skin ``inputs`` with, or ``None`` where it cannot.
+
+        :meth:`accepts` as the slots themselves, so that a caller that goes on to
+        :meth:`_launch` does not ask for them twice (they are made anew on every call
+        for weights that are not kept: see :meth:`slots`).
+        """
         if not _AVAILABLE or capture_active():
-            return False
+            return None
         dtype = inputs.flat.dtype
         if dtype != torch.float32 and not (dtype == torch.float64 and _AVAILABLE_F64):
-            return False
+            return None
         if not all(t.dtype == dtype and t.device.type == "cpu"
                    and t.layout == torch.strided for t in inputs.tensors()):
-            return False
+            return None
         if not inputs.shapes_agree():
-            return False
+            return None
         b, j, n = inputs.v_posed.shape[0], inputs.flat.shape[1], inputs.v_posed.shape[2]
         if j > MAX_JOINTS or b == 0 or n == 0:
-            return False
-        return self.slots(inputs.lbs_weights).num_slots <= MAX_SLOTS
+            return None
+        slots = self.slots(inputs.lbs_weights)
+        return slots if slots.num_slots <= MAX_SLOTS else None
 
     def slots(self, lbs_weights: torch.Tensor) -> SkinningSlots:
         """The slots of ``lbs_weights``, kept between calls.
 
         Tied to the tensor that owns the memory (a model's buffer, of which
         ``lbs_weights`` may be a new view on every call), its layout and its version
-        counter, which in-place changes bump.
+        counter, which in-place operations bump (``load_state_dict`` included; ``.to()``
+        and reassignment give another tensor). A write that bypasses the version counter
+        (through ``.data``, ``.numpy()``, ``gradcheck``'s perturbations) is not seen
+        (``gradcheck`` with respect to the weights perturbs them so: give the function it
+        checks no cache, or a fresh one on every call);
+        :meth:`~kornia_tpose.kernels.KernelCache.clear` drops the slots. Not kept, but
+        made anew on every call, for inference tensors (made under
+        ``torch.inference_mode()``: they have no version counter).
         """
+        if not _keepable(lbs_weights):
+            return skinning_slots(lbs_weights.detach())
         owner = lbs_weights if lbs_weights._base is None else lbs_weights._base
         key = (lbs_weights.data_ptr(), lbs_weights._version, tuple(lbs_weights.shape),
                lbs_weights.stride())
@@ -266,7 +296,8 @@ class FusedSkinning:
             ValueError: for inputs :meth:`accepts` refuses (the kernel reads raw memory:
                 it never sees them).
         """
-        if not self.accepts(inputs):
+        slots = self.accepted_slots(inputs)
+        if slots is None:
             raise ValueError(
                 "FusedSkinning.run: expected float32 (or, with AVX2, float64) CPU tensors "
                 "of one dtype: flat (B*12, J<=32), "
@@ -274,14 +305,20 @@ class FusedSkinning:
                 "vertex, weight_sums (N,), rotation (B, 3, 3), coefficients (B, 6), and the "
                 f"kernel available ({_AVAILABLE}); got {inputs.describe()}"
             )
-        return self._launch(inputs)
+        return self._launch(inputs, slots)
 
-    def _launch(self, inputs: SkinningInputs) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`run` for inputs :meth:`accepts` has already taken (no second check)."""
+    def _launch(self, inputs: SkinningInputs,
+                slots: SkinningSlots | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`run` for inputs :meth:`accepts` has already taken (no second check).
+
+        ``slots``: those :meth:`accepted_slots` gave for ``inputs`` (asked for again
+        when not given).
+        """
         flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()
         team = parallel.openmp_team()
         b, j, n = v_posed.shape[0], flat.shape[1], v_posed.shape[2]
-        slots = self.slots(inputs.lbs_weights)
+        if slots is None:
+            slots = self.slots(inputs.lbs_weights)
         table = flat.new_zeros(b, 12, MAX_JOINTS)
         table[:, :, :j] = flat.reshape(b, 12, j)
         rotation = inputs.rotation.detach().contiguous()

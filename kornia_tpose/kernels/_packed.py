@@ -14,8 +14,9 @@ packed layout is specific to the number of rows), made from the second call with
 batch size on (a one-off call does not pay the packing: 27 ms, some eight products, at
 SMPL's size), and only where they apply: float32 on the CPU, a PyTorch built with MKL,
 outside ``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and a
-matrix that does not require a gradient. Anywhere else the product is the plain
-``x @ matrix``. Each pack holds a copy of the matrix (about its size in memory).
+matrix that does not require a gradient and is no inference tensor. Anywhere else the
+product is the plain ``x @ matrix``. Each pack holds a copy of the matrix (about its
+size in memory).
 """
 
 from __future__ import annotations
@@ -67,9 +68,13 @@ class PackedRightOperand:
     Holds MKL packs of ``matrix`` for up to ``capacity`` batch sizes (see the module
     docstring for when they are used). A pack is remade when ``matrix`` changes: another
     tensor object (``.to()``, a new buffer: packs are tied to the tensor itself, not to
-    its address, which a new tensor may reuse), or the same one written in place (its
-    version counter). Copies and pickles of the owner start with no packs (MKL's packed data
-    cannot be copied).
+    its address, which a new tensor may reuse), or the same one written in place by an
+    operation that bumps its version counter (``load_state_dict`` included). A write that
+    bypasses the version counter (through ``.data``, numpy, ``gradcheck``'s perturbations)
+    is not seen: the packs keep the old values until :meth:`clear`. An inference tensor
+    (made under ``torch.inference_mode()``: no version counter) is never packed, its
+    product is the plain one. Copies and pickles of the owner start with no packs (MKL's
+    packed data cannot be copied).
 
     Args:
         capacity: batch sizes whose packs are kept (the least recently used one goes).
@@ -108,6 +113,7 @@ class PackedRightOperand:
             and x.device.type == matrix.device.type == "cpu"
             and x.layout == matrix.layout == torch.strided
             and not matrix.requires_grad
+            and not matrix.is_inference()  # no version counter: see the class docstring
             and not capture_active()
         ):
             return None
@@ -129,7 +135,7 @@ class PackedRightOperand:
             return packed
 
     def clear(self) -> None:
-        """Drop every pack (their memory is freed)."""
+        """Drop every pack (their memory is freed): after a write the version misses."""
         with self._lock:
             self._packs.clear()
             self._seen.clear()

@@ -9,7 +9,8 @@
  *   num[p]   = sum_{c, t : m_t > 0} m_t rho(x_ct)
  *   den[p]   = sum_{t : m_t > 0} m_t
  *
- * (i != j in every pair: the wrapper checks). rho is |x| (penalty 0), x^2 (1) or
+ * (i != j in every pair, every index in [0, B - 1], C <= MAX_CHANNELS: the wrapper
+ * checks; C is checked here too). rho is |x| (penalty 0), x^2 (1) or
  * sqrt(x^2 + eps^2) - eps (2); the backward (out zeroed first) adds
  * G[p] m_t rho'(x_ct) g[p][c] to grad[i][c][t] and subtracts G[p] m_t rho'(x_ct) from
  * grad[j][c][t] (rho' = sign(x), 2 x, x / sqrt(x^2 + eps^2)). Computed in double; the
@@ -30,6 +31,9 @@
 
 /* Texels per slab. */
 #define SLAB 2048
+/* The most channels: each pair's gain and bias per channel are held in arrays of this
+ * size on the stack (the wrapper takes the PyTorch expression for more). */
+#define MAX_CHANNELS 64
 
 typedef struct {
     Py_ssize_t B, C, T, P;
@@ -115,7 +119,7 @@ pair_gains(const char *gains, const char *biases, size_t size, Py_ssize_t p, Py_
         for (Py_ssize_t p = 0; p < P; ++p) {                                               \
             const TYPE *wi = w + job->i[p] * T, *wj = w + job->j[p] * T;                   \
             const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;       \
-            double g[C], h[C];                                                             \
+            double g[MAX_CHANNELS], h[MAX_CHANNELS]; /* C <= MAX_CHANNELS: checked */ \
             pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                    \
             if (C == 3 && job->penalty == 0)                                               \
                 forward_pair_##NAME(wi, wj, ai, aj, g, h, T, t0, t1, 0, eps, 3, num + p, den + p); \
@@ -168,7 +172,7 @@ pair_gains(const char *gains, const char *biases, size_t size, Py_ssize_t p, Py_
             const TYPE *ai = tex + job->i[p] * C * T, *aj = tex + job->j[p] * C * T;       \
             TYPE *oi = out + job->i[p] * C * T; /* i != j: the caller checked */           \
             TYPE *oj = out + job->j[p] * C * T;                                            \
-            double g[C], h[C];                                                             \
+            double g[MAX_CHANNELS], h[MAX_CHANNELS]; /* C <= MAX_CHANNELS: checked */ \
             pair_gains(job->gain, job->bias, sizeof(TYPE), p, C, g, h);                    \
             if (C == 3 && job->penalty == 0)                                               \
                 backward_pair_##NAME(wi, wj, ai, aj, oi, oj, g, h, G, T, t0, t1, 0, eps, 3); \
@@ -211,10 +215,11 @@ fill(PairJob *job, unsigned long long tex, unsigned long long w, unsigned long l
      unsigned long long bias, unsigned long long i, unsigned long long j)
 {
     if (job->B < 0 || job->C < 0 || job->T < 0 || job->P < 0 || job->penalty < 0 ||
-        job->penalty > 2) {
+        job->penalty > 2 || job->C > MAX_CHANNELS) {
         PyErr_Format(PyExc_ValueError,
-                     "pairs: expected B, C, T, P >= 0 and a penalty 0-2, got %zd, %zd, %zd, %zd, %d",
-                     job->B, job->C, job->T, job->P, job->penalty);
+                     "pairs: expected B, C, T, P >= 0, C <= %d and a penalty 0-2, got %zd, %zd, "
+                     "%zd, %zd, %d",
+                     MAX_CHANNELS, job->B, job->C, job->T, job->P, job->penalty);
         return 0;
     }
     job->tex = (const char *)(uintptr_t)tex;
@@ -303,5 +308,10 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC
 PyInit__pairs(void)
 {
-    return PyModule_Create(&module);
+    PyObject *m = PyModule_Create(&module);
+    if (m && PyModule_AddIntConstant(m, "MAX_CHANNELS", MAX_CHANNELS) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

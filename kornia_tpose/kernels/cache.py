@@ -1,4 +1,35 @@
-"""What the kernels keep between calls for one body model."""
+"""What the kernels keep between calls for one body model.
+
+What is kept is made from a model's constant tensors (the blend-shape matrix, the
+skinning weights and their row sums) and tied to each tensor: to the object itself
+(held weakly), its address, shape, strides and its **version counter**, which PyTorch
+bumps on every in-place operation. So the kept state is remade, and results stay those
+of the plain expressions, after
+
+* an in-place operation on the tensor (``buf.mul_(2)``, ``buf[0] += 1`` or
+  ``buf.copy_(other)``, under ``torch.no_grad()`` or not), an optimizer's step on a
+  parameter, ``load_state_dict`` (which copies into the buffers in place);
+* ``.to()`` / ``.double()`` / ``.cuda()`` and reassignment of a buffer (another tensor).
+
+It is **not** remade after a write that bypasses the version counter: through
+``tensor.data`` (``buf.data[0] += 1``, ``buf.data.copy_(...)``), through a numpy array
+sharing the memory (``buf.numpy()[...] = ...``, ``torch.from_numpy``), through
+``gradcheck``'s perturbation of its inputs (which writes through ``.data``: the function
+a gradcheck with respect to the skinning weights checks must use no cache, or a fresh
+one on every call), or through DLPack / raw pointers. Checking the contents on every
+call would cost a pass over the 18 MB matrix; instead, after such a write call
+:meth:`KernelCache.clear` or :func:`clear_caches` on the model, e.g.
+``kornia_tpose.kernels.cache.clear_caches(body)``, and the next call remakes
+everything from the current values.
+
+Inference tensors (made under ``torch.inference_mode()``, e.g. a body built or
+converted with ``.to()`` there) have no version counter and may be written in place
+inside inference mode: nothing is kept for them, it is made anew on every call (the
+values are the same; the MKL packs are not used and the native kernel's slots cost a
+sort of the weights per call). Build a model outside inference mode, and call it
+inside, to keep the speed. (Gradients through such a model are refused by PyTorch
+itself: inference tensors cannot be saved for backward.)
+"""
 
 from __future__ import annotations
 
@@ -12,7 +43,7 @@ from kornia_tpose.kernels._dense import offset_basis
 from kornia_tpose.kernels._native import FusedSkinning
 from kornia_tpose.kernels._packed import PackedRightOperand
 
-__all__ = ["KernelCache"]
+__all__ = ["KernelCache", "clear_caches"]
 
 
 class KernelCache:
@@ -23,7 +54,10 @@ class KernelCache:
     native kernel and the basis of the placement offsets (see
     :func:`~kornia_tpose.kernels.skin_and_place`). Each entry is tied to the tensor it was
     made from and remade when that tensor is another object (``.to()``, a new buffer) or
-    was changed in place; nothing here changes a result, only how fast it comes. Copies
+    was changed in place by an operation that bumps its version counter (``load_state_dict``
+    included); nothing here changes a result, only how fast it comes. A write that bypasses
+    the version counter (``.data``, numpy, ``gradcheck``) is not seen: call :meth:`clear`
+    after one (see the module docstring). Nothing is kept for inference tensors. Copies
     and pickles start empty.
 
     Example:
@@ -44,10 +78,10 @@ class KernelCache:
     def offset_basis(self, weight_sums: torch.Tensor) -> torch.Tensor:
         """The ``(6, 3 * N)`` placement basis of ``weight_sums`` ``(N,)``, kept between calls.
 
-        Kept only for a tensor that needs no gradient, outside graph capture and function
-        transforms; otherwise made anew.
+        Kept only for a tensor that needs no gradient and is no inference tensor, outside
+        graph capture and function transforms; otherwise made anew.
         """
-        if weight_sums.requires_grad or capture_active():
+        if weight_sums.requires_grad or weight_sums.is_inference() or capture_active():
             return offset_basis(weight_sums)
         owner = weight_sums if weight_sums._base is None else weight_sums._base
         key = (weight_sums.data_ptr(), weight_sums._version, tuple(weight_sums.shape),
@@ -63,7 +97,11 @@ class KernelCache:
         return basis
 
     def clear(self) -> None:
-        """Drop everything kept (the memory of the packs is freed)."""
+        """Drop everything kept (the memory of the packs is freed); the next call remakes it.
+
+        The way to refresh the cache after a write its version checks do not see (through
+        ``.data``, numpy or ``gradcheck``; see the module docstring).
+        """
         self._packs.clear()
         self._skinning = FusedSkinning()
         with self._lock:
@@ -80,3 +118,34 @@ class KernelCache:
 
     def __repr__(self) -> str:
         return f"KernelCache(packs={self._packs!r}, skinning={self._skinning!r})"
+
+
+def clear_caches(module: torch.nn.Module) -> int:
+    """Clear the :class:`KernelCache` of every body model in ``module`` (submodules included).
+
+    After a model's tensors were written in a way the caches do not see (through
+    ``.data``, numpy or ``gradcheck``: see the module docstring), the next call then
+    remakes what they keep from the current values.
+
+    Args:
+        module: a body model, or any module that holds some.
+
+    Returns:
+        How many caches were cleared.
+
+    Example:
+        >>> from kornia_tpose.body.synthetic import synthetic_smpl
+        >>> body = synthetic_smpl()
+        >>> body.blend_dirs.data[0] += 0.1  # moves the template: no version bump
+        >>> clear_caches(body)
+        1
+    """
+    if not isinstance(module, torch.nn.Module):
+        raise TypeError(f"module: expected a torch.nn.Module, got {type(module).__name__}")
+    count = 0
+    for sub in module.modules():
+        for value in list(vars(sub).values()):
+            if isinstance(value, KernelCache):
+                value.clear()
+                count += 1
+    return count

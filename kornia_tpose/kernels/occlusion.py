@@ -8,6 +8,10 @@ loop's operations in its order, and finds each texel's candidate faces through a
 over the texels: its result is the reference's, bit for bit (tested on random scenes,
 both cameras, float32 and float64), the views shared out over the calling thread's
 OpenMP team (:func:`~kornia_tpose.kernels.parallel.openmp_team`).
+
+:func:`native_occlusion` checks what the kernel reads before it runs, a direct call
+included: the shapes (metadata) and, by one ``aminmax`` over the faces, that every
+corner names a vertex; a mistake raises an error that names the argument.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import os
 
 import torch
 
+from kornia_tpose.core.check import check_faces, check_shape, check_tensor
 from kornia_tpose.kernels import parallel
 from kornia_tpose.kernels._capture import capture_active
 
@@ -42,24 +47,62 @@ def native_occlusion(
 ) -> torch.Tensor | None:
     """Occlusion of the queried texels by the native kernel, or ``None`` where it does not run.
 
-    Arguments as :func:`kornia_tpose.texture.texel_occlusion`'s, already checked by it
-    (``faces`` within the vertices), with ``query`` ``(B, M)`` bool the texels to look
-    at. It runs for float32 and float64 CPU tensors outside graph capture, with the
-    kernel available.
+    Arguments as :func:`kornia_tpose.texture.texel_occlusion`'s: ``texel_screen``
+    ``(B, M, 3)``, ``screen_vertices`` ``(B, N, 3)``, ``faces`` ``(F, 3)`` integer
+    indices into the ``N`` vertices, ``tolerance`` ``(B,)``, with ``query`` ``(B, M)``
+    bool the texels to look at. It runs for float32 and float64 CPU tensors (all three
+    floating ones of one dtype) outside graph capture, with the kernel available.
 
     Returns:
         ``(B, M)`` bool, ``True`` where a face hides a queried texel; ``None`` where the
         kernel does not run (the caller's PyTorch path then does).
+
+    Raises:
+        ShapeError: on shapes other than these.
+        TypeError: on faces that are not integers, or an argument that is no tensor.
+        ValueError: on a face index outside ``[0, N - 1]``.
+
+    Example:
+        >>> screen = torch.tensor([[[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [0.0, 4.0, 1.0]]])
+        >>> texels = torch.tensor([[[1.0, 1.0, 2.0], [1.0, 1.0, 1.0]]])
+        >>> out = native_occlusion(texels, screen, torch.tensor([[0, 1, 2]]),
+        ...                        torch.tensor([0.01]), False, torch.ones(1, 2, dtype=torch.bool))
+        >>> out is None or out.tolist() == [[True, False]]
+        True
     """
+    dims = _check_shapes(texel_screen, screen_vertices, faces, tolerance, query)
     tensors = (texel_screen, screen_vertices, tolerance)
     if (not native_occlusion_available() or capture_active()
             or texel_screen.dtype not in (torch.float32, torch.float64)
-            or any(t.dtype != texel_screen.dtype or t.device.type != "cpu" for t in tensors)
-            or faces.device.type != "cpu" or query.device.type != "cpu"):
+            or any(t.dtype != texel_screen.dtype or t.device.type != "cpu"
+                   or t.layout != torch.strided for t in tensors)
+            or faces.device.type != "cpu" or query.device.type != "cpu"
+            or faces.layout != torch.strided or query.layout != torch.strided):
         return None
-    texel_screen, screen_vertices, tolerance = (t.detach().contiguous() for t in tensors)
     faces = faces.to(torch.int64).contiguous()
+    check_faces(faces, dims["N"], "faces")  # the kernel indexes the vertices with them
+    texel_screen, screen_vertices, tolerance = (t.detach().contiguous() for t in tensors)
     query = query.to(torch.bool).contiguous()
+    return _occlude(texel_screen, screen_vertices, faces, tolerance, perspective, query)
+
+
+def _check_shapes(texel_screen, screen_vertices, faces, tolerance, query) -> dict[str, int]:
+    """The shape checks of :func:`native_occlusion` (metadata only); the named sizes."""
+    for name, t in (("texel_screen", texel_screen), ("screen_vertices", screen_vertices),
+                    ("faces", faces), ("tolerance", tolerance), ("query", query)):
+        check_tensor(t, name)
+    dims = check_shape(texel_screen, ["B", "M", 3], "texel_screen")
+    check_shape(screen_vertices, ["B", "N", 3], "screen_vertices", dims)
+    check_shape(faces, ["F", 3], "faces", dims)
+    check_shape(tolerance, ["B"], "tolerance", dims)
+    check_shape(query, ["B", "M"], "query", dims)
+    if faces.dtype == torch.bool or faces.is_floating_point() or faces.is_complex():
+        raise TypeError(f"faces: expected an integer tensor (int64), got {faces.dtype}")
+    return dims
+
+
+def _occlude(texel_screen, screen_vertices, faces, tolerance, perspective, query):
+    """The kernel's call on checked, contiguous CPU tensors (int64 faces, bool query)."""
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool)
     _native.occlude(batch, count, screen_vertices.shape[1], faces.shape[0],

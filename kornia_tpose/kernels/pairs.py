@@ -8,10 +8,16 @@ times over (selected copies, the residual, the penalty, the weighted penalty, an
 many again in the backward: for the training step's 126 pairs of 3 x 128 x 128 maps,
 about ten tensors of 25 MB); the kernel (``kornia_tpose.kernels._pairs``) makes one pass
 over the texels for the values and one for the gradient, in float64, on the calling
-thread's OpenMP team. It runs for float32 and float64 CPU tensors with the kernel built,
-outside graph capture and ``KORNIA_TPOSE_NATIVE=0``; elsewhere the PyTorch expression
-runs. Double backward (``create_graph=True``) goes through the PyTorch expression of
-the gradient.
+thread's OpenMP team. It runs for float32 and float64 CPU tensors (the weights, gain
+and bias of the texture's dtype) of at most :data:`MAX_CHANNELS` channels with the
+kernel built, outside graph capture and ``KORNIA_TPOSE_NATIVE=0``; elsewhere (more
+channels included) the PyTorch expression runs. Double backward (``create_graph=True``)
+goes through the PyTorch expression of the gradient.
+
+:func:`pair_residual_sums` checks its arguments on every path before anything reads
+them (the kernel reads raw memory): the shapes (metadata), the devices, the index
+dtype and, by one ``aminmax`` over the ``2 P`` pair indices, that every index names a
+frame. A mistake raises an error that names the argument.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import os
 
 import torch
 
+from kornia_tpose.core.check import check_floating, check_shape, check_tensor
 from kornia_tpose.kernels import parallel
 from kornia_tpose.kernels._capture import capture_active
 
@@ -28,9 +35,14 @@ try:
 except ImportError:  # not built (no compiler at install, another architecture)
     _native = None
 
-__all__ = ["native_pairs_available", "pair_residual_sums", "pair_residual_sums_reference"]
+__all__ = ["MAX_CHANNELS", "native_pairs_available", "pair_residual_sums",
+           "pair_residual_sums_reference"]
 
 _PENALTIES = {"l1": 0, "l2": 1, "charbonnier": 2}
+
+#: The most channels the kernel takes (its ``MAX_CHANNELS``: each pair's gain and bias
+#: per channel are held in fixed arrays on the stack); more take the PyTorch expression.
+MAX_CHANNELS = 64
 
 
 def _penalty(x: torch.Tensor, penalty: str, eps: float) -> torch.Tensor:
@@ -105,8 +117,9 @@ def pair_residual_sums(
     Args:
         texture: ``(B, C, H, W)`` the frames' texture maps.
         weight: ``(B, 1, H, W)`` their texel weights ``>= 0`` (detached; visibility).
-        i: ``(P,)`` int64 the first frame of each pair.
-        j: ``(P,)`` int64 the second.
+        i: ``(P,)`` integer (int64 or int32) the first frame of each pair, in
+            ``[0, B - 1]``.
+        j: ``(P,)`` integer the second, in ``[0, B - 1]``.
         penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"`` (width ``eps``).
         eps: the Charbonnier width.
         gain: optional ``(P, C)`` (detached) gain on the first frame, with ``bias``.
@@ -114,8 +127,30 @@ def pair_residual_sums(
 
     Returns:
         ``(numerator (P,), denominator (P,))`` in the texture's dtype.
+
+    Raises:
+        ShapeError: on shapes other than these (no broadcasting: a ``(B, C, H, W)``
+            weight or a ``(P, 1)`` gain is refused, not read as another layout).
+        TypeError: on a non-floating texture, indices that are not integers, a penalty
+            that is no string.
+        IndexError: on a pair index outside ``[0, B - 1]`` (negative ones included).
+        ValueError: on an unknown penalty, a gain without a bias (or the reverse), or
+            tensors on different devices.
+
+    Example:
+        >>> texture, weight = torch.zeros(3, 2, 4, 4), torch.ones(3, 1, 4, 4)
+        >>> texture[1] = 0.5
+        >>> numerator, denominator = pair_residual_sums(
+        ...     texture, weight, torch.tensor([0, 0]), torch.tensor([1, 2]))
+        >>> numerator, denominator
+        (tensor([16.,  0.]), tensor([16., 16.]))
+        >>> pair_residual_sums(texture, weight, torch.tensor([0]), torch.tensor([3]))
+        Traceback (most recent call last):
+        ...
+        IndexError: j: expected frame indices in [0, 2] (of 3 frames), got values in [3, 3]
     """
-    if not _kernel_applies(texture, weight, i, j, gain, bias):
+    self_pair = _check_arguments(texture, weight, i, j, penalty, gain, bias)
+    if self_pair or not _kernel_applies(texture, weight, i, j, gain, bias):
         return pair_residual_sums_reference(texture, weight, i, j, penalty=penalty, eps=eps,
                                             gain=gain, bias=bias)
     sums = _PairSums.apply(texture, weight.detach(), i, j, penalty, float(eps),
@@ -129,17 +164,64 @@ def native_pairs_available() -> bool:
     return _native is not None and os.environ.get("KORNIA_TPOSE_NATIVE", "1") != "0"
 
 
+def _check_arguments(texture, weight, i, j, penalty, gain, bias) -> bool:
+    """Check :func:`pair_residual_sums`'s arguments; return whether a frame pairs with itself.
+
+    Metadata, and one host synchronisation for the ``2 P`` indices (their range and the
+    self-pairs together, which the kernel cannot take: its outputs would alias).
+    """
+    check_floating(texture, "texture")
+    dims = check_shape(texture, ["B", "C", "H", "W"], "texture")
+    check_shape(weight, ["B", 1, "H", "W"], "weight", dims)
+    for name, index in (("i", i), ("j", j)):
+        check_tensor(index, name)
+        if index.dtype == torch.bool or index.is_floating_point() or index.is_complex():
+            raise TypeError(f"{name}: expected an integer tensor (int64), got {index.dtype}")
+        if index.layout != torch.strided:
+            raise TypeError(f"{name}: expected a dense (strided) tensor, got {index.layout}")
+    check_shape(i, ["P"], "i", dims)
+    check_shape(j, ["P"], "j", dims)
+    if (gain is None) != (bias is None):
+        raise ValueError("gain, bias: expected both or neither, got "
+                         f"{'gain' if bias is None else 'bias'} alone")
+    if gain is not None:
+        check_tensor(gain, "gain")
+        check_tensor(bias, "bias")
+        check_shape(gain, ["P", "C"], "gain", dims)
+        check_shape(bias, ["P", "C"], "bias", dims)
+    if not isinstance(penalty, str):
+        raise TypeError(f"penalty: expected a string, got {type(penalty).__name__}")
+    if penalty not in _PENALTIES:
+        raise ValueError(f"penalty: expected one of {sorted(_PENALTIES)}, got {penalty!r}")
+    for name, t in (("weight", weight), ("i", i), ("j", j), ("gain", gain), ("bias", bias)):
+        if t is not None and t.device != texture.device:
+            raise ValueError(f"{name}: expected a tensor on {texture.device} (the texture's "
+                             f"device), got one on {t.device}")
+    if dims["P"] == 0 or i.is_meta or j.is_meta:  # nothing to read
+        return False
+    both = torch.stack((i, j))
+    low, high = torch.aminmax(both)
+    low, high, self_pair = torch.stack((low, high, (i == j).any().to(low.dtype))).tolist()
+    frames = dims["B"]
+    if low < 0 or high >= frames:
+        for name, index in (("i", i), ("j", j)):  # name the culprit (the error path only)
+            first, last = (int(v) for v in torch.aminmax(index))
+            if first < 0 or last >= frames:
+                raise IndexError(
+                    f"{name}: expected frame indices in [0, {frames - 1}] (of {frames} "
+                    f"frames), got values in [{first}, {last}]")
+    return bool(self_pair)
+
+
 def _kernel_applies(texture, weight, i, j, gain, bias) -> bool:
+    """Whether the kernel takes these (checked) arguments; self-pairs are the caller's."""
     if not native_pairs_available() or capture_active():
         return False
-    if texture.dtype not in (torch.float32, torch.float64) or texture.dim() != 4:
+    if texture.dtype not in (torch.float32, torch.float64) or texture.shape[1] > MAX_CHANNELS:
         return False
     floats = [t for t in (texture, weight, gain, bias) if t is not None]
-    if any(t.dtype != texture.dtype or t.device.type != "cpu" for t in floats):
-        return False
-    if i.device.type != "cpu" or j.device.type != "cpu" or (gain is None) != (bias is None):
-        return False
-    return not bool((i == j).any())  # a frame paired with itself: the kernel's outputs alias
+    return all(t.dtype == texture.dtype and t.device.type == "cpu"
+               and t.layout == torch.strided for t in floats)
 
 
 def _pointers(texture, weight, i, j, gain, bias):

@@ -21,7 +21,13 @@ expression it equals (tested against it); how it is computed is this package's a
   nonzero weights, the forward values only (the backward is the PyTorch path's, from
   the same saved tensors). Results equal the PyTorch path's up to rounding (the
   sums run in another order; tested to 1e-5 in float32, 1e-12 in float64).
-  ``KORNIA_TPOSE_NATIVE=0`` in the environment turns it off.
+  ``KORNIA_TPOSE_NATIVE=0`` in the environment turns it off;
+* under the ``torch.func`` transforms (``grad``, ``jacrev``, ``vmap``...), which cannot
+  run a custom ``torch.autograd.Function`` such as the two paths' hand-written
+  backwards: the reference expressions themselves, as plain differentiable operations
+  (nothing kept, no buffer reused), which the transforms differentiate and batch.
+
+``N = 0`` vertices give empty outputs of the documented shapes on every path.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from __future__ import annotations
 import torch
 
 from kornia_tpose.core.check import check_floating
+from kornia_tpose.kernels._capture import functorch_active
 from kornia_tpose.kernels._dense import (
     _BlendAndSkin,
     _FusedSkinAndPlace,
@@ -45,6 +52,20 @@ def _flat(transforms: torch.Tensor) -> torch.Tensor:
     """``(B, J, 3, 4)`` transforms as the ``(B * 12, J)`` operand (``(B, column, row)`` rows)."""
     b, j = transforms.shape[:2]
     return transforms.permute(0, 3, 2, 1).reshape(b * 12, j)
+
+
+def _skin_plain(flat: torch.Tensor, lbs_weights: torch.Tensor,
+                vertices: torch.Tensor) -> torch.Tensor:
+    """:func:`skin` as plain differentiable operations (for the ``torch.func`` transforms).
+
+    ``flat`` ``(B * 12, J)`` (see :func:`_flat`), ``lbs_weights`` ``(N, J)``, ``vertices``
+    ``(B, 3, N)``; returns ``(B, 3, N)``: the blended transforms ``(B, 4, 3, N)`` by one
+    product, then applied.
+    """
+    b, n = vertices.shape[0], vertices.shape[2]
+    blended = (flat @ lbs_weights.t()).reshape(b, 4, 3, n)
+    return (blended[:, 3] + blended[:, 0] * vertices[:, None, 0]
+            + blended[:, 1] * vertices[:, None, 1] + blended[:, 2] * vertices[:, None, 2])
 
 
 def _check(transforms: torch.Tensor, vertices: torch.Tensor, lbs_weights: torch.Tensor) -> None:
@@ -85,6 +106,8 @@ def skin(
         True
     """
     _check(transforms, vertices, lbs_weights)
+    if functorch_active():  # no custom autograd.Function under torch.func transforms
+        return _skin_plain(_flat(transforms), lbs_weights, vertices)
     return _BlendAndSkin.apply(_flat(transforms), lbs_weights, vertices)
 
 
@@ -131,15 +154,22 @@ def skin_and_place(
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
     flat = _flat(transforms)
+    if functorch_active():  # the reference itself: no custom autograd.Function, no cache
+        canonical = _skin_plain(flat, lbs_weights, vertices).transpose(1, 2)
+        posed = canonical @ rotation.transpose(1, 2) + weight_sums[:, None] * shift[:, None]
+        if transl is not None:
+            posed = posed + transl[:, None]
+        return canonical.contiguous(), posed.contiguous()
     moved = torch.zeros_like(shift) if transl is None else transl
     coefficients = torch.cat([shift, moved], dim=1)
     basis = offset_basis(weight_sums) if cache is None else cache.offset_basis(weight_sums)
     fused = None if cache is None else cache._skinning
-    if fused is not None and fused.accepts(
-        SkinningInputs(flat, vertices, lbs_weights, weight_sums, rotation, coefficients)
-    ):
+    slots = None if fused is None else fused.accepted_slots(
+        SkinningInputs(flat, vertices, lbs_weights, weight_sums, rotation, coefficients))
+    if slots is not None:
         skinned, posed = _FusedSkinAndPlace.apply(
-            flat, lbs_weights, vertices, rotation, coefficients, basis, weight_sums, fused)
+            flat, lbs_weights, vertices, rotation, coefficients, basis, weight_sums, fused,
+            slots)
     else:
         skinned = _BlendAndSkin.apply(flat, lbs_weights, vertices)
         posed = _PlaceBody.apply(skinned, rotation, coefficients, basis)

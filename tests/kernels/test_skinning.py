@@ -164,7 +164,8 @@ def test_offset_basis_matches_loop(dtype):
 
 
 def test_the_public_names_are_the_narrow_functions():
-    assert sorted(kernels.__all__) == ["KernelCache", "blend_product", "native_available",
+    assert sorted(kernels.__all__) == ["KernelCache", "blend_product", "clear_caches",
+                                       "native_available",
                                        "native_occlusion", "native_occlusion_available",
                                        "native_pairs_available", "native_path", "run_chunks",
                                        "skin", "skin_and_place"]
