@@ -6,18 +6,10 @@ import json
 
 import pytest
 
-from kornia_tpose import cli
 from kornia_tpose.reference import registry
+from tests.cli_run import run_cli
 
-
-def _run(argv, capsys):
-    capsys.readouterr()
-    try:
-        status = cli.main(argv)
-    except SystemExit as exit_:
-        status = exit_.code
-    out, err = capsys.readouterr()
-    return status, out, err
+_run = run_cli
 
 
 @pytest.fixture

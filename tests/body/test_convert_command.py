@@ -19,17 +19,9 @@ import pytest
 from kornia_tpose import cli
 from kornia_tpose.body.io import convert_pkl_to_npz, load_smpl_arrays
 from kornia_tpose.body.synthetic import write_synthetic_model
+from tests.cli_run import run_cli
 
-
-def _run(argv, capsys):
-    """``(exit status, stdout, stderr)`` of ``kornia-tpose argv`` (argparse errors included)."""
-    capsys.readouterr()
-    try:
-        status = cli.main(argv)
-    except SystemExit as exit_:
-        status = exit_.code
-    out, err = capsys.readouterr()
-    return status, out, err
+_run = run_cli
 
 
 def _one_line(err):

@@ -19,6 +19,7 @@ from kornia_tpose.core.check import ValueCheckError, value_checks
 from kornia_tpose.training.commands import fit as fit_command
 from kornia_tpose.training.data.folder import write_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
+from tests.cli_run import run_cli
 
 FAST = ["--body", "synthetic", "--steps", "2", "--size", "16"]
 PREVIOUS = {"parameters.npz": b"previous parameters", "fit.json": b'{"previous": true}\n',
@@ -60,12 +61,8 @@ def _leftovers(folder):
 
 def _run(argv, capsys):
     """``(exit status, stderr)`` of ``kornia-tpose argv`` (argparse errors included)."""
-    capsys.readouterr()
-    try:
-        status = cli.main(argv)
-    except SystemExit as exit_:
-        status = exit_.code
-    return status, capsys.readouterr().err
+    status, _, err = run_cli(argv, capsys)
+    return status, err
 
 
 def _one_line(err):
