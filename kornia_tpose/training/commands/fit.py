@@ -17,7 +17,7 @@ folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
   the old folder (moved aside as ``.OUT.<id>.old``) then resist deletion, the outputs
   are in place: the run succeeds (exit status 0) with a note on stderr naming the
   folder left behind;
-* an interruption (Ctrl-C, SIGTERM: see :func:`kornia_tpose.cli.main`) leaves no
+* an interruption (Ctrl-C, SIGTERM: see ``kornia_tpose.cli.main``) leaves no
   temporary folder, and the previous outputs as they were;
 * ``fit.json`` is strict JSON (no ``NaN`` literals).
 """
