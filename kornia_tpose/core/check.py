@@ -27,7 +27,8 @@ Two kinds of checks:
     ``0``, ``false``, ``no`` or ``off`` switch them off).
 
   Tensors on the ``meta`` device have no values: the value checks pass them (shape
-  inference and deferred initialisation run through the library unchecked).
+  inference and deferred initialisation run through the library unchecked); so do
+  the batched tensors of ``torch.func.vmap``, which cannot be read per sample.
 
   :func:`value_checks_enabled` says whether they are on. With the value checks off
   a bad value is not refused: it gives the silent wrong result it would give
@@ -86,8 +87,21 @@ _CHECKED = threading.local()
 
 
 def value_checks_enabled() -> bool:
-    """Whether the value checks (finiteness, rotations, ranges) run; see the module doc."""
-    return _VALUE_CHECKS and not getattr(_CHECKED, "active", False)
+    """Whether the value checks (finiteness, rotations, ranges) run; see the module doc.
+
+    They do not run under ``torch.func.vmap``, whose batched tensors cannot be read
+    into a Python ``bool`` (the checks' branches).
+    """
+    return _VALUE_CHECKS and not getattr(_CHECKED, "active", False) and not _in_vmap()
+
+
+def _in_vmap() -> bool:
+    """Whether a ``torch.func.vmap`` is among the active function transforms."""
+    functorch = getattr(torch._C, "_functorch", None)
+    if functorch is None or functorch.peek_interpreter_stack() is None:
+        return False
+    vmap = functorch.TransformType.Vmap
+    return any(level.key() == vmap for level in functorch.get_interpreter_stack())
 
 
 @contextlib.contextmanager

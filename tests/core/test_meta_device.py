@@ -45,3 +45,23 @@ def test_group_pairs_need_values():
         shape_consistency_loss(meta(2, 10), group)
     with pytest.raises(ValueError, match=match):
         texture_consistency_loss(meta(2, 3, 8, 8), meta(2, 1, 8, 8), group)
+
+
+def test_value_checks_step_aside_under_vmap_only():
+    import torch.func
+
+    from kornia_tpose.core.check import value_checks_enabled
+
+    seen = []
+
+    def probe(x):
+        seen.append(value_checks_enabled())
+        return x.sum()
+
+    torch.func.vmap(probe)(torch.zeros(2, 3))
+    torch.func.grad(probe)(torch.zeros(3))
+    torch.func.vmap(torch.func.grad(probe))(torch.zeros(2, 3))
+    assert seen == [False, True, False] and value_checks_enabled()
+    # and outside a transform a bad value is still refused
+    with pytest.raises(ValueError, match="x: expected finite values"):
+        check_finite(torch.tensor([float("nan")]), "x")

@@ -14,7 +14,6 @@ import torch
 
 import kornia_tpose.kernels._native as fs
 from kornia_tpose.body.synthetic import synthetic_smpl
-from kornia_tpose.core.check import value_checks
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.kernels import KernelCache, skin, skin_and_place
 
@@ -128,6 +127,8 @@ def test_a_body_under_the_transforms_equals_autograd(path):
     few = lambda p: body(pose=p).vertices[:, :5]  # noqa: E731
     torch.testing.assert_close(torch.func.jacrev(few)(pose),
                                torch.autograd.functional.jacobian(few, pose), **TOL)
-    with value_checks(False):  # the value checks' data-dependent branches refuse vmap
-        got = torch.func.vmap(lambda p: body(pose=p[None]).vertices[0])(pose)
+    # the value checks step aside under vmap (their branches cannot read batched values)
+    got = torch.func.vmap(lambda p: body(pose=p[None]).vertices[0])(pose)
     torch.testing.assert_close(got, body(pose=pose).vertices, **TOL)
+    both = torch.func.vmap(torch.func.grad(lambda p: loss(p[None])))(pose)
+    torch.testing.assert_close(both, expected, **TOL)
