@@ -71,19 +71,53 @@ def native_occlusion(
         True
     """
     dims = _check_shapes(texel_screen, screen_vertices, faces, tolerance, query)
-    tensors = (texel_screen, screen_vertices, tolerance)
-    if (not native_occlusion_available() or capture_active()
-            or texel_screen.dtype not in (torch.float32, torch.float64)
-            or any(t.dtype != texel_screen.dtype or t.device.type != "cpu"
-                   or t.layout != torch.strided for t in tensors)
-            or faces.device.type != "cpu" or query.device.type != "cpu"
-            or faces.layout != torch.strided or query.layout != torch.strided):
+    if not _takes(texel_screen, screen_vertices, faces, tolerance, query):
         return None
     faces = faces.to(torch.int64).contiguous()
     check_faces(faces, dims["N"], "faces")  # the kernel indexes the vertices with them
-    texel_screen, screen_vertices, tolerance = (t.detach().contiguous() for t in tensors)
-    query = query.to(torch.bool).contiguous()
-    return _occlude(texel_screen, screen_vertices, faces, tolerance, perspective, query)
+    return _prepare_and_occlude(texel_screen, screen_vertices, faces, tolerance, perspective,
+                                query)
+
+
+def occlusion_of_checked_inputs(
+    texel_screen: torch.Tensor,
+    screen_vertices: torch.Tensor,
+    faces: torch.Tensor,
+    tolerance: torch.Tensor,
+    perspective: bool,
+    query: torch.Tensor,
+) -> torch.Tensor | None:
+    """:func:`native_occlusion` for a caller that has checked every input already.
+
+    :func:`~kornia_tpose.texture.visibility.texel_occlusion` checks the shapes and the
+    faces' index range before it asks the kernel; this skips checking them again.
+    """
+    if not _takes(texel_screen, screen_vertices, faces, tolerance, query):
+        return None
+    return _prepare_and_occlude(texel_screen, screen_vertices,
+                                faces.to(torch.int64).contiguous(), tolerance, perspective,
+                                query)
+
+
+def _takes(texel_screen, screen_vertices, faces, tolerance, query) -> bool:
+    """Whether the kernel runs these inputs (dtypes, CPU, strided; not under capture)."""
+    tensors = (texel_screen, screen_vertices, tolerance)
+    return not (
+        not native_occlusion_available() or capture_active()
+        or texel_screen.dtype not in (torch.float32, torch.float64)
+        or any(t.dtype != texel_screen.dtype or t.device.type != "cpu"
+               or t.layout != torch.strided for t in tensors)
+        or faces.device.type != "cpu" or query.device.type != "cpu"
+        or faces.layout != torch.strided or query.layout != torch.strided
+    )
+
+
+def _prepare_and_occlude(texel_screen, screen_vertices, faces, tolerance, perspective, query):
+    """Contiguous, detached kernel inputs (faces already int64 and in range), then the call."""
+    texel_screen, screen_vertices, tolerance = (
+        t.detach().contiguous() for t in (texel_screen, screen_vertices, tolerance))
+    return _occlude(texel_screen, screen_vertices, faces, tolerance, perspective,
+                    query.to(torch.bool).contiguous())
 
 
 def _check_shapes(texel_screen, screen_vertices, faces, tolerance, query) -> dict[str, int]:

@@ -52,7 +52,7 @@ from kornia_tpose.core.check import (
 )
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.kernels import run_chunks
-from kornia_tpose.kernels.occlusion import native_occlusion
+from kornia_tpose.kernels.occlusion import occlusion_of_checked_inputs
 
 __all__ = [
     "COLUMN_CELLS",
@@ -229,8 +229,8 @@ def texel_occlusion(
     if texel_screen.dtype in _HALF_DTYPES:
         texel_screen, screen_vertices = texel_screen.float(), screen_vertices.float()
         tolerance = tolerance.float()
-    native = native_occlusion(texel_screen, screen_vertices, faces, tolerance, perspective,
-                              query)
+    native = occlusion_of_checked_inputs(texel_screen, screen_vertices, faces, tolerance,
+                                         perspective, query)
     if native is not None:
         return native
     batch, count = texel_screen.shape[:2]

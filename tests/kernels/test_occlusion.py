@@ -62,14 +62,14 @@ def test_kernel_is_the_loop_reference_bit_for_bit(seed, dtype, perspective, monk
     slow = texel_occlusion_naive(*args, active=active)
     assert slow.any() and not slow.all()
     calls = []
-    original = occlusion.native_occlusion
+    original = occlusion.occlusion_of_checked_inputs
 
     def spy(*a):
         calls.append(1)
         return original(*a)
 
     import kornia_tpose.texture.visibility as visibility
-    monkeypatch.setattr(visibility, "native_occlusion", spy)
+    monkeypatch.setattr(visibility, "occlusion_of_checked_inputs", spy)
     fast = texel_occlusion(*args, active=active)
     assert calls and fast.dtype == torch.bool
     assert torch.equal(fast, slow)
