@@ -208,3 +208,51 @@ def test_initial_parameters_check_the_keypoints_that_count(synthetic_body_and_la
     confidence[0, 3] = -1.0
     with pytest.raises(ValueError, match=r"^confidence: expected values in \[0.0, inf\]"):
         initial_parameters(body, keypoints, confidence, list(range(24)))
+
+
+def _view_rotations(count: int) -> torch.Tensor:
+    """World-to-camera rotations of ``count`` views turning about the vertical axis."""
+    yaw = torch.arange(count, dtype=torch.float32) * (math.pi / 2)
+    return axis_angle_to_rotmat(torch.stack([torch.zeros(count), yaw,
+                                             torch.zeros(count)], -1))
+
+
+def test_fit_reads_extrinsics_as_transforms_or_rotations(tiny_benchmark,
+                                                         synthetic_body_and_layout):
+    # PoseSample keeps a view's extrinsics as a 4 x 4 transform; the fit takes that or
+    # its rotation, and under weak perspective the translation changes nothing.
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    rotation = _view_rotations(3)
+    transform = torch.eye(4).repeat(3, 1, 1)
+    transform[:, :3, :3] = rotation
+    transform[:, :3, 3] = torch.tensor([[0.3, -1.0, 4.0], [2.0, 0.5, -3.0], [0.0, 0.0, 7.0]])
+    config = FitConfig(steps=3, weights=LossWeights(keypoints=1.0, mesh=1.0))
+    args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx],
+            torch.zeros(3, dtype=torch.int64), list(range(24)))
+    from_rotation = fit_frames(*args, config=config, extrinsics=rotation)
+    from_transform = fit_frames(*args, config=config, extrinsics=transform)
+    canonical = fit_frames(*args, config=config)
+    assert from_transform.history == from_rotation.history
+    assert torch.equal(from_transform.rot6d, from_rotation.rot6d)
+    # the extrinsics reach the mesh term: the posed meshes of three turned views
+    # disagree where the canonical meshes agree
+    assert from_rotation.history["mesh"][0] > canonical.history["mesh"][0]
+
+
+def test_fit_refuses_extrinsics_that_are_no_transforms(tiny_benchmark,
+                                                       synthetic_body_and_layout):
+    body, _ = synthetic_body_and_layout
+    d = tiny_benchmark
+    idx = d.indices("test")[:2]
+    args = (body, d.images[idx], d.keypoints[idx], d.confidence[idx],
+            torch.zeros(2, dtype=torch.int64), list(range(24)))
+    config = FitConfig(steps=1, weights=LossWeights(keypoints=1.0, mesh=1.0))
+    with pytest.raises(ValueError, match=r"extrinsics: expected shape \(B, 4, 4\).*\(B, 3, 3\)"
+                                         r".*got \(2, 3, 4\)"):
+        fit_frames(*args, config=config, extrinsics=torch.eye(4)[:3].repeat(2, 1, 1))
+    projection = torch.eye(4).repeat(2, 1, 1)
+    projection[1, 3, 2] = 1.0  # a projection matrix's last row, not a rigid transform's
+    with pytest.raises(ValueError, match=r"extrinsics: .*last row is \(0, 0, 0, 1\).*frame 1"):
+        fit_frames(*args, config=config, extrinsics=projection)

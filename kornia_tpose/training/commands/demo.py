@@ -229,7 +229,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         masks = data.masks[test][:, None].to(device) if config.person_masks else None
         extrinsics = None
         if config.grouping == "instant":  # calibrated views: posed meshes compared
-            extrinsics = data.extrinsics[test][:, :3, :3].to(device)
+            extrinsics = data.extrinsics[test].to(device)
         real = real_pose_pool(body.num_betas, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:

@@ -22,6 +22,7 @@ from torch import nn
 from kornia_tpose.body.protocol import BodyModel, check_body_model
 from kornia_tpose.core.check import (
     ShapeError,
+    ValueCheckError,
     check_channels_first,
     check_finite,
     check_floating,
@@ -29,6 +30,7 @@ from kornia_tpose.core.check import (
     check_shape,
     check_tensor,
     value_checks,
+    value_checks_enabled,
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import (
@@ -277,10 +279,13 @@ def fit_frames(
             (with the mean of ``real``'s poses as the body pose) when ``None``.
         face_uv: ``(F, 3, 2)`` the UV of each face corner of ``mapper``'s faces; the
             texture score of the depth search renders the group's texture with it.
-        extrinsics: ``(B, 3, 3)`` world-to-camera rotations of calibrated views (the
-            views of an instant share a group). With them the mesh term compares the
-            **posed** meshes moved into the first view's frame (paper §3.4, Eq. 6);
-            without them, the canonical (unposed-root) meshes.
+        extrinsics: the calibrated views' world-to-camera transforms, ``(B, 4, 4)`` as
+            :class:`~kornia_tpose.training.data.dataset.PoseSample` holds them, or their
+            ``(B, 3, 3)`` rotations (the views of an instant share a group). Only the
+            rotation is used: a weak-perspective fit has no depth to translate. With
+            them the mesh term compares the **posed** meshes moved into the first
+            view's frame (paper §3.4, Eq. 6); without them, the canonical
+            (unposed-root) meshes.
         generator: random source of the discriminator's initialisation and real batches
             (the fit is deterministic given it).
         progress: called as ``progress(step, terms)`` after every step.
@@ -319,8 +324,7 @@ def fit_frames(
     # A missing keypoint (confidence 0) may hold anything: read as 0 from here on.
     keypoints = torch.where((confidence > 0)[..., None], keypoints, 0.0)
     if extrinsics is not None:
-        check_floating(extrinsics, "extrinsics", images.dtype)
-        check_shape(extrinsics, ["B", 3, 3], "extrinsics", dims)
+        extrinsics = _extrinsics_rotation(extrinsics, images.dtype, dims)
     if w.texture > 0 and mapper is None:
         raise ValueError("mapper: required when config.weights.texture > 0, got None")
     if w.adversarial > 0 and real is None:
@@ -447,6 +451,28 @@ def fit_frames(
         if progress is not None:
             progress(step, logged)
     return FitResult(rot6d.detach(), betas.detach(), camera.detach(), history)
+
+
+def _extrinsics_rotation(extrinsics: torch.Tensor, dtype: torch.dtype,
+                         dims: dict[str, int]) -> torch.Tensor:
+    """``fit_frames``' ``extrinsics``, ``(B, 4, 4)`` or ``(B, 3, 3)``, as ``(B, 3, 3)``."""
+    check_tensor(extrinsics, "extrinsics")
+    check_floating(extrinsics, "extrinsics", dtype)
+    if extrinsics.dim() != 3 or tuple(extrinsics.shape[1:]) not in ((4, 4), (3, 3)):
+        raise ShapeError(f"extrinsics: expected shape (B, 4, 4) (world-to-camera transforms) "
+                         f"or (B, 3, 3) (their rotations), got {tuple(extrinsics.shape)}")
+    if extrinsics.shape[1] == 4:
+        if value_checks_enabled() and not extrinsics.is_meta:
+            last = extrinsics[:, 3].detach()
+            expected = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=last.dtype, device=last.device)
+            if extrinsics.numel() and bool((last - expected).abs().amax() > 1e-6):
+                frame = int((last - expected).abs().amax(-1).argmax())
+                raise ValueCheckError(
+                    "extrinsics: expected rigid 4 x 4 transforms, whose last row is "
+                    f"(0, 0, 0, 1), got {last[frame].tolist()} (frame {frame})")
+        extrinsics = extrinsics[:, :3, :3]
+    check_shape(extrinsics, ["B", 3, 3], "extrinsics", dims)
+    return extrinsics
 
 
 def _group_index(group: torch.Tensor) -> torch.Tensor:
