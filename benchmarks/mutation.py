@@ -537,9 +537,17 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "module_discriminator_gets_root", _R + "lightning/module.py",
-        "            inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)\n",
-        "            inputs.fake_scores = self.discriminator(out.rotmats[:, :-1], out.betas)\n",
-        MODULE, "the generator term scores the rotations with the root, without the last joint",
+        "            return out.rotmats[:, 1:], out.betas\n",
+        "            return out.rotmats[:, :-1], out.betas\n",
+        MODULE, "the adversarial prior scores the rotations with the root, without the last "
+        "joint",
+    ),
+    Mutant(
+        "module_adversarial_all_ignored", _R + "lightning/module.py",
+        '        if self.config.adversarial_iterations == "final":\n',
+        "        if True:\n",
+        ("tests/training/test_adversarial_iterations.py", *MODULE),
+        "adversarial_iterations='all' still scores the final estimate alone",
     ),
     Mutant(
         "module_smpl_mask_or", _R + "lightning/module.py",
@@ -593,10 +601,8 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- training/prior/adversarial.py ------------------------------------------------
     Mutant(
         "discriminator_step_fakes_as_reals", _R + "prior/adversarial.py",
-        "        disc(sample.rotmats, real_betas), "
-        "disc(fake_rotmats.detach(), fake_betas.detach())\n",
-        "        disc(fake_rotmats.detach(), fake_betas.detach()), "
-        "disc(sample.rotmats, real_betas)\n",
+        "    loss = lsgan_discriminator_loss(real_scores, fake_scores)\n",
+        "    loss = lsgan_discriminator_loss(fake_scores, real_scores)\n",
         TRAINING, "the shared discriminator step passes fakes as reals (issue #17 bug 5)",
     ),
     Mutant(
@@ -674,6 +680,12 @@ MUTANTS: tuple[Mutant, ...] = (
         "    return flip @ axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
         "    return axis_angle_to_rotmat(torch.stack([zero, yaw, zero], -1))\n",
         FIT, "initial orientation without the x-flip (the body upside down)",
+    ),
+    Mutant(
+        "fit_shape_score_without_real_shapes", _R + "fitting/fit.py",
+        "    shape = real is None or real.has_betas\n",
+        "    shape = True\n",
+        FIT, "the fit scores the shape on a pool without shapes",
     ),
     # ---- metrics ----------------------------------------------------------------------
     Mutant(

@@ -176,6 +176,9 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                         help="Gaussian blur (pixels) of the images the texture term samples")
     losses.add_argument("--texture-start", type=_integer(0), default=0, metavar="STEP",
                         help="the regressor update from which the texture term counts")
+    losses.add_argument("--adversarial-iterations", choices=("final", "all"), default="final",
+                        help="the regressor estimates the adversarial prior scores: the final "
+                        "one, or every refinement iteration's as HMR")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,9 +9,16 @@ from kornia_tpose.models.outputs import (
     NamedOutputs,
     OutputLayout,
     RegressorOutputError,
+    read_iterations,
     read_regressor_output,
 )
-from kornia_tpose.models.regressor import IEFHead, MeanParameters, PoseRegressor, RegressorOutput
+from kornia_tpose.models.regressor import (
+    IEFHead,
+    MeanParameters,
+    PoseRegressor,
+    RegressorOutput,
+    decode_parameters,
+)
 
 __all__ = [
     "OUTPUT_LAYOUTS",
@@ -26,6 +33,8 @@ __all__ = [
     "RegressorOutput",
     "RegressorOutputError",
     "SmallConvBackbone",
+    "decode_parameters",
+    "read_iterations",
     "read_regressor_output",
     "resnet50_backbone",
 ]

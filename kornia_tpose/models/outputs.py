@@ -50,6 +50,7 @@ __all__ = [
     "NamedOutputs",
     "OutputLayout",
     "RegressorOutputError",
+    "read_iterations",
     "read_regressor_output",
 ]
 
@@ -300,6 +301,55 @@ def read_regressor_output(
         camera = torch.cat([camera[:, :1], camera[:, :1] * camera[:, 1:]], dim=1)
     return BodyParameters(pose=pose, pose_type=kind, rot6d_layout=layout.rot6d_layout,
                           betas=betas, camera_vector=camera)
+
+
+def read_iterations(output: object, params: BodyParameters, num_joints: int,
+                    who: str = "iterations") -> list[torch.Tensor]:
+    """The refinement iterations a regressor's ``output`` keeps, checked against ``params``.
+
+    Args:
+        output: what the regressor returned; its ``iterations`` (a field or a key) must
+            be one flat parameter vector ``(B, 6J + K + 3)`` per refinement iteration,
+            the last one last, in :class:`~kornia_tpose.models.IEFHead`'s layout
+            ``[rot6d (6J), betas (K), camera (3)]`` (the ``iterations`` of
+            :class:`~kornia_tpose.models.RegressorOutput`).
+        params: the output's final parameters (:func:`read_regressor_output`).
+        num_joints: ``J``, the body model's number of rotations.
+        who: what needs the iterations, for the error messages.
+
+    Returns:
+        The ``T`` vectors (decode one with
+        :func:`~kornia_tpose.models.regressor.decode_parameters`).
+
+    Raises:
+        RegressorOutputError: the output keeps no iterations, an iteration is not
+            ``(B, 6J + K + 3)``, or the last iteration's betas are not the final
+            estimate's (the vectors are then in another layout).
+    """
+    iterations = (output.get("iterations") if isinstance(output, Mapping)
+                  else getattr(output, "iterations", None))
+    if not isinstance(iterations, Sequence) or isinstance(iterations, str) \
+            or len(iterations) == 0:
+        got = "none" if iterations is None else f"{type(iterations).__name__} {iterations!r}"
+        raise RegressorOutputError(
+            f"{who}: the regressor's output keeps no iterations (got {got}; expected "
+            "RegressorOutput.iterations, one flat parameter vector [rot6d (6J), betas (K), "
+            "camera (3)] per refinement iteration, as IEFHead returns them)")
+    batch, num_betas = params.betas.shape
+    width = 6 * num_joints + num_betas + 3
+    for t, vector in enumerate(iterations):
+        if not isinstance(vector, torch.Tensor) or tuple(vector.shape) != (batch, width):
+            got = tuple(vector.shape) if isinstance(vector, torch.Tensor) else _describe(vector)
+            raise RegressorOutputError(
+                f"{who}: the regressor output's iterations[{t}] must be a flat parameter "
+                f"vector (B, 6J + K + 3) = ({batch}, {width}) (IEFHead's layout), got {got}")
+    last = iterations[-1][:, 6 * num_joints:6 * num_joints + num_betas].detach()
+    if not torch.equal(last, params.betas.detach()):
+        raise RegressorOutputError(
+            f"{who}: the regressor output's last iteration is not its final estimate (its "
+            "betas differ), so its iterations are not in IEFHead's layout [rot6d (6J), "
+            "betas (K), camera (3)]")
+    return list(iterations)
 
 
 def _same_batch(a: torch.Tensor, b: torch.Tensor, name_a: str, name_b: str) -> None:

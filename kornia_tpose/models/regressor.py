@@ -29,7 +29,7 @@ from kornia_tpose.geometry.rotations import (
     rotmat_to_rot6d,
 )
 
-__all__ = ["MeanParameters", "RegressorOutput", "IEFHead", "PoseRegressor"]
+__all__ = ["MeanParameters", "RegressorOutput", "IEFHead", "PoseRegressor", "decode_parameters"]
 
 
 @dataclass
@@ -111,6 +111,47 @@ class MeanParameters:
         return torch.cat([self.pose(pose_type, rot6d_layout).reshape(-1),
                           self.betas.reshape(-1).to(self.rotmats.dtype),
                           self.camera_vector(camera_convention).reshape(-1).to(self.rotmats.dtype)])
+
+
+def decode_parameters(
+    params: torch.Tensor, num_joints: int, num_betas: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Split a flat parameter vector of :class:`IEFHead` into its rotations, shape and camera.
+
+    What the head does with its last iteration's vector, and what turns any entry of
+    the ``iterations`` of :class:`RegressorOutput` into that iteration's parameters.
+
+    Args:
+        params: ``(B, 6J + K + 3)`` flat parameter vectors.
+        num_joints: ``J``, the number of rotations (24 for SMPL).
+        num_betas: ``K``, the number of shape coefficients.
+
+    Returns:
+        ``(rot6d, rotmats, betas, camera)``: ``(B, J, 6)`` 6D rotations (interleaved),
+        ``(B, J, 3, 3)`` the same as matrices (Gram-Schmidt,
+        :func:`~kornia_tpose.geometry.rotations.rot6d_to_rotmat`), ``(B, K)`` betas and
+        ``(B, 3)`` the weak-perspective camera ``(s, tx, ty)``; slices of ``params``
+        (the gradient flows back to it).
+
+    Raises:
+        ShapeError: ``params`` is not ``(B, 6J + K + 3)``.
+
+    Convention:
+        ``params = [rot6d (J * 6, interleaved: R[:, :2] flattened row-major), betas (K),
+        camera (3)]``, the global orientation first (:class:`IEFHead`'s layout).
+
+    Example:
+        >>> vector = MeanParameters.default().vector("rot6d")[None]
+        >>> rot6d, rotmats, betas, camera = decode_parameters(vector, 24, 10)
+        >>> rotmats.shape, betas.shape, camera[0]
+        (torch.Size([1, 24, 3, 3]), torch.Size([1, 10]), tensor([0.9000, 0.0000, 0.0000]))
+    """
+    check_floating(params, "params")
+    j6 = num_joints * 6
+    check_shape(params, ["B", j6 + num_betas + 3], "params")
+    rot6d = params[:, :j6].reshape(-1, num_joints, 6)
+    return (rot6d, rot6d_to_rotmat(rot6d), params[:, j6 : j6 + num_betas],
+            params[:, j6 + num_betas :])
 
 
 @dataclass
@@ -212,14 +253,10 @@ class IEFHead(nn.Module):
             )
             params = params + delta
             history.append(params)
-        j6 = self.num_joints * 6
-        rot6d = params[:, :j6].reshape(-1, self.num_joints, 6)
+        rot6d, rotmats, betas, camera = decode_parameters(params, self.num_joints,
+                                                          self.num_betas)
         return RegressorOutput(
-            rot6d=rot6d,
-            rotmats=rot6d_to_rotmat(rot6d),
-            betas=params[:, j6 : j6 + self.num_betas],
-            camera=params[:, j6 + self.num_betas :],
-            iterations=history,
+            rot6d=rot6d, rotmats=rotmats, betas=betas, camera=camera, iterations=history
         )
 
 

@@ -1,10 +1,19 @@
 """Which way the shared discriminator update pushes the real and the fake scores."""
 
+import copy
+
+import pytest
 import torch
 
-from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.core.check import ShapeError
+from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
-from kornia_tpose.training.prior.adversarial import discriminator_step, generator_term
+from kornia_tpose.training.prior.adversarial import (
+    discriminator_scores,
+    discriminator_step,
+    generator_term,
+    iteration_samples,
+)
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 
@@ -58,3 +67,101 @@ def test_generator_term_pulls_fakes_towards_real_scores():
     # a step down the generator term raises the shape discriminator's score of the fakes
     assert float(after) < float(before)
     assert float(score_after) > float(score_before)
+
+
+def _hand_lsgan(real_scores, fake_scores, columns):
+    """``sum_k [mean_b (D_k(real) - 1)^2 + mean_b D_k(fake)^2]`` over ``columns``, written out."""
+    total = 0.0
+    for k in range(columns):
+        total += sum((float(s) - 1.0) ** 2 for s in real_scores[:, k]) / real_scores.shape[0]
+        total += sum(float(s) ** 2 for s in fake_scores[:, k]) / fake_scores.shape[0]
+    return total
+
+
+def test_discriminator_step_without_shapes_leaves_the_shape_score_out():
+    disc, real, fake_rotmats, fake_betas = _setup(2)
+    shapeless = RealPoseSampler(real.pose, pose_type=real.pose_type, num_joints=23,
+                                has_root=False)
+    assert not shapeless.has_betas
+    # the same poses with zero betas, the mean shape, as real shapes: all 25 scores
+    zero_shapes = RealPoseSampler(real.pose, torch.zeros(len(real), 10),
+                                  pose_type=real.pose_type, num_joints=23, has_root=False)
+    twin = copy.deepcopy(disc)
+    losses, grads = {}, {}
+    for shape, model, pool in ((False, disc, shapeless), (True, twin, zero_shapes)):
+        optimiser = torch.optim.SGD(model.parameters(), lr=0.0)  # keeps the gradients
+        losses[shape] = discriminator_step(model, optimiser, pool, fake_rotmats,
+                                           fake_betas, torch.Generator().manual_seed(5), 32)
+        grads[shape] = {n: p.grad.clone() for n, p in model.named_parameters()}
+    sample = shapeless.sample(32, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        real_scores = disc(sample.rotmats, torch.zeros(32, 10))
+        fake_scores = disc(fake_rotmats, fake_betas)
+    # the 23 joint scores and the full pose's; the shape's, which has no real sample, not
+    assert losses[False] == pytest.approx(_hand_lsgan(real_scores, fake_scores, 24), rel=1e-5)
+    assert losses[True] == pytest.approx(_hand_lsgan(real_scores, fake_scores, 25), rel=1e-5)
+    for name, grad in grads[False].items():
+        if name.startswith("shape_head."):
+            assert bool((grad == 0).all()), name  # nothing trains the shape score
+            assert float(grads[True][name].abs().max()) > 0, name
+        else:  # the pose scores learn as they do with the shape's
+            torch.testing.assert_close(grad, grads[True][name], rtol=1e-5, atol=1e-7)
+    # and an optimiser that steps leaves the shape score as it was
+    before = copy.deepcopy(disc.shape_head.state_dict())
+    optimiser = torch.optim.Adam(disc.parameters(), lr=1e-2)
+    pose_before = disc.pose_head[0].weight.clone()
+    for _ in range(3):
+        discriminator_step(disc, optimiser, shapeless, fake_rotmats, fake_betas, None, 32,
+                           shape=False)
+    # asking for the shape score without real shapes is refused, not trained on zeros
+    with pytest.raises(ValueError, match="shape: True .* has none"):
+        discriminator_step(disc, optimiser, shapeless, fake_rotmats, fake_betas, None, 32,
+                           shape=True)
+    for name, value in disc.shape_head.state_dict().items():
+        assert torch.equal(value, before[name]), name
+    assert not torch.equal(disc.pose_head[0].weight, pose_before)
+
+
+def test_generator_term_without_the_shape_score():
+    disc, _, fake_rotmats, fake_betas = _setup(3)
+    betas = fake_betas.clone().requires_grad_()
+    rotmats = fake_rotmats.clone().requires_grad_()
+    term = generator_term(disc, rotmats, betas, shape=False)
+    full = generator_term(disc, rotmats, betas)
+    with torch.no_grad():
+        scores = disc(fake_rotmats, fake_betas)
+    expected = [sum((float(s) - 1.0) ** 2 for s in scores[:, k]) / scores.shape[0]
+                for k in range(25)]
+    assert float(term) == pytest.approx(sum(expected[:24]), rel=1e-5)
+    assert float(full) == pytest.approx(sum(expected), rel=1e-5)
+    grad_betas, grad_rotmats = torch.autograd.grad(term, (betas, rotmats))
+    assert bool((grad_betas == 0).all())  # no pull on the betas from an untrained score
+    full_betas, full_rotmats = torch.autograd.grad(full, (betas, rotmats))
+    assert float(full_betas.abs().max()) > 0
+    torch.testing.assert_close(grad_rotmats, full_rotmats)
+
+
+def test_discriminator_scores_needs_a_shape_column_to_drop():
+    with pytest.raises(ShapeError, match="shape=False"):
+        discriminator_scores(lambda r, b: torch.zeros(r.shape[0]), torch.zeros(2, 23, 3, 3),
+                             torch.zeros(2, 10), shape=False)
+
+
+def test_iteration_samples_stacks_each_iteration_decoded():
+    g = torch.Generator().manual_seed(4)
+    truth = [axis_angle_to_rotmat(torch.randn(3, 24, 3, generator=g)) for _ in range(2)]
+    rot6d = [rotmat_to_rot6d(r) for r in truth]
+    betas = [torch.randn(3, 10, generator=g) for _ in range(2)]
+    vectors = [torch.cat([r.reshape(3, -1), b, torch.randn(3, 3, generator=g)], 1)
+               for r, b in zip(rot6d, betas)]
+    rotmats, stacked = iteration_samples(vectors, 24, 10)
+    assert rotmats.shape == (6, 23, 3, 3) and stacked.shape == (6, 10)
+    for t in range(2):  # iteration t in rows 3t .. 3t + 2, the root dropped
+        torch.testing.assert_close(rotmats[3 * t: 3 * t + 3], truth[t][:, 1:])
+        torch.testing.assert_close(stacked[3 * t: 3 * t + 3], betas[t], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="iterations"):
+        iteration_samples([], 24, 10)
+    with pytest.raises(ShapeError, match=r"iterations\[1\]"):
+        iteration_samples([vectors[0], vectors[1][:2]], 24, 10)
+    with pytest.raises(ShapeError, match="params"):
+        iteration_samples([vectors[0][:, 1:]], 24, 10)

@@ -256,3 +256,23 @@ def test_fit_refuses_extrinsics_that_are_no_transforms(tiny_benchmark,
     projection[1, 3, 2] = 1.0  # a projection matrix's last row, not a rigid transform's
     with pytest.raises(ValueError, match=r"extrinsics: .*last row is \(0, 0, 0, 1\).*frame 1"):
         fit_frames(*args, config=config, extrinsics=projection)
+
+
+@pytest.mark.parametrize("pool_shapes", [False, True])
+def test_fit_prior_leaves_the_shape_score_out_without_real_shapes(
+        tiny_benchmark, synthetic_body_and_layout, pool_shapes):
+    # A pool without shapes has no real shape to learn from: the prior then scores the
+    # poses only, so the adversarial term alone never moves the betas.
+    body, _ = synthetic_body_and_layout
+    args, real, config = _prior_fit_case(tiny_benchmark, body, steps=3, warmup=2)
+    if pool_shapes:
+        real = RealPoseSampler(random_poses(32, torch.Generator().manual_seed(1)),
+                               torch.randn(32, body.num_betas,
+                                           generator=torch.Generator().manual_seed(2)))
+    config = FitConfig(steps=3, weights=LossWeights(keypoints=0.0, adversarial=1.0),
+                       discriminator_warmup=2, real_batch=4)
+    init = initial_parameters(body, args[2], args[3], args[5])
+    fitted = fit_frames(*args, config=config, real=real, init=init,
+                        generator=torch.Generator().manual_seed(3))
+    assert torch.equal(fitted.betas, init[1]) is not pool_shapes
+    assert not torch.equal(fitted.rot6d, init[0])  # the poses are scored either way

@@ -72,3 +72,11 @@ def test_real_pose_pools_with_bad_values_are_refused():
     with pytest.raises(ValueCheckError, match=r"pose_type='rot6d'\): expected two linearly "
                        r"independent 3-vectors per rotation, got 4 of 92 zero or parallel"):
         sampler.sample(4, generator=torch.Generator().manual_seed(0))
+
+
+def test_sampler_says_whether_it_has_shapes():
+    pose = torch.zeros(6, 72)
+    with_shapes = RealPoseSampler(pose, torch.randn(6, 10))
+    without = RealPoseSampler(pose)
+    assert with_shapes.has_betas and with_shapes.sample(2).betas is not None
+    assert not without.has_betas and without.sample(2).betas is None

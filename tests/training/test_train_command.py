@@ -110,7 +110,7 @@ def test_devices_refuse_an_indexed_device(tmp_path, capsys):
     assert "--devices 2" in capsys.readouterr().err
 
 
-def test_texture_blur_and_start_reach_the_module(tmp_path, monkeypatch, capsys):
+def test_texture_and_prior_options_reach_the_module(tmp_path, monkeypatch, capsys):
     from kornia_tpose.training.commands import train as train_command
 
     seen = {}
@@ -126,12 +126,15 @@ def test_texture_blur_and_start_reach_the_module(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(train_command, "TexturePoseModule", Recorder)
     with pytest.raises(Stop):
         main(["train", *_TINY, "--steps", "1", "--texture-blur", "1.5", "--texture-start", "3",
-              "--out", str(tmp_path / "a")])
+              "--adversarial-iterations", "all", "--out", str(tmp_path / "a")])
     assert seen["config"].texture_blur == 1.5 and seen["config"].texture_start == 3
+    assert seen["config"].adversarial_iterations == "all"
     with pytest.raises(Stop):
         main(["train", *_TINY, "--steps", "1", "--out", str(tmp_path / "b")])
     assert seen["config"].texture_blur == 0.0 and seen["config"].texture_start == 0
-    for bad in (["--texture-blur", "-1"], ["--texture-start", "-2"]):
+    assert seen["config"].adversarial_iterations == "final"
+    for bad in (["--texture-blur", "-1"], ["--texture-start", "-2"],
+                ["--adversarial-iterations", "every"]):
         with pytest.raises(SystemExit) as error:
             main(["train", *_TINY, *bad, "--out", str(tmp_path / "c")])
         assert error.value.code == 2

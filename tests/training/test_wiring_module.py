@@ -155,21 +155,27 @@ def test_keypoint_joints_select_the_body_joints_of_the_keypoints(
     assert _term(module, batch, "keypoints") > 1e-3
 
 
+@pytest.mark.parametrize("pool_shapes", [True, False])
 def test_the_adversarial_term_scores_the_non_root_rotations(
-        tiny_benchmark, synthetic_body_and_layout):
+        tiny_benchmark, synthetic_body_and_layout, pool_shapes):
     body, _ = synthetic_body_and_layout
     batch, *params = _scene(tiny_benchmark, noise=0.3)
     rot6d, betas, camera = params
     torch.manual_seed(0)
     disc = PoseShapeDiscriminator(pose_hidden=16)
-    real = RealPoseSampler(random_poses(16, torch.Generator().manual_seed(0)))
+    poses = random_poses(16, torch.Generator().manual_seed(0))
+    real = (RealPoseSampler(poses, torch.randn(16, 10, generator=torch.Generator().manual_seed(1)))
+            if pool_shapes else RealPoseSampler(poses))
     module = TexturePoseModule(Oracle(rot6d, betas, camera), body, discriminator=disc,
                                real_poses=real,
                                config=TexturePoseConfig(weights=_weights(adversarial=1.0)))
     term = _term(module, batch, "adversarial")
     # HMR's prior: the 23 relative rotations after the global orientation, and the shape
+    # (its score, the last, only when the pool has real shapes to learn it from)
     with torch.no_grad():
         scores = disc(rot6d_to_rotmat(rot6d)[:, 1:], betas)
+    if not pool_shapes:
+        scores = scores[:, :-1]
     expected = sum(
         sum((float(scores[b, k]) - 1.0) ** 2 for b in range(scores.shape[0])) / scores.shape[0]
         for k in range(scores.shape[1])

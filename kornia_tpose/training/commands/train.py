@@ -197,7 +197,8 @@ def run_train(args: argparse.Namespace) -> int:
         net, body, mapper=mapper, discriminator=discriminator, real_poses=real,
         config=TexturePoseConfig(weights=weights, lr=args.lr, discriminator_lr=args.lr,
                                  regressor_inputs=inputs, texture_blur=args.texture_blur,
-                                 texture_start=args.texture_start))
+                                 texture_start=args.texture_start,
+                                 adversarial_iterations=args.adversarial_iterations))
     checkpoints = pl.callbacks.ModelCheckpoint(
         dirpath=out / "checkpoints", save_last=True, save_top_k=-1,
         every_n_train_steps=module.trainer_steps(args.checkpoint_every))

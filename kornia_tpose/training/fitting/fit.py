@@ -49,7 +49,7 @@ from kornia_tpose.training.fitting.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
-from kornia_tpose.training.prior.adversarial import discriminator_step
+from kornia_tpose.training.prior.adversarial import discriminator_scores, discriminator_step
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = [
@@ -360,6 +360,8 @@ def fit_frames(
     camera = nn.Parameter(init[2].clone().to(dtype))
     optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
     disc = disc_opt = None
+    # the shape's score only with real shapes to learn it from (see discriminator_scores)
+    shape = real is None or real.has_betas
     if w.adversarial > 0:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=generator)))
@@ -370,7 +372,7 @@ def fit_frames(
             fake = body(pose=rot6d, betas=betas, pose_type="rot6d")
         for _ in range(config.discriminator_warmup):
             discriminator_step(disc, disc_opt, real, fake.rotmats[:, 1:], fake.betas,
-                               generator, config.real_batch)
+                               generator, config.real_batch, shape=shape)
     blurred = blur_images(images, config.texture_blur) if w.texture > 0 else images
     silhouette = outline = None
     if w.silhouette > 0:
@@ -383,7 +385,7 @@ def fit_frames(
             objective = _SearchObjective(body, config, keypoints, confidence, group,
                                          keypoint_joints, disc, mapper, blurred, person_mask,
                                          face_uv, target_joints, betas.detach(),
-                                         camera.detach())
+                                         camera.detach(), shape)
             found = _depth_search(body, rot6d.detach(), betas.detach(), objective,
                                   config.depth_search_rounds)
             with torch.no_grad():
@@ -409,7 +411,8 @@ def fit_frames(
                 inputs.mesh_vertices = out.vertices - out.joints[:, :1]
                 inputs.extrinsics_rotation = extrinsics
             if disc is not None:
-                inputs.fake_scores = disc(out.rotmats[:, 1:], out.betas)
+                inputs.fake_scores = discriminator_scores(disc, out.rotmats[:, 1:], out.betas,
+                                                          shape=shape)
             texture_on = w.texture > 0 and step >= config.texture_start
             if texture_on:
                 if (step - config.texture_start) % max(config.visibility_every, 1) == 0:
@@ -425,7 +428,7 @@ def fit_frames(
         optimiser.step()
         if disc is not None:
             discriminator_step(disc, disc_opt, real, out.rotmats[:, 1:], out.betas,
-                               generator, config.real_batch)
+                               generator, config.real_batch, shape=shape)
         logged = {name: float(value.detach()) for name, value in terms.items()}
         logged["total"] = float(total.detach())
         for name in logged.keys() | history.keys():  # NaN: the term did not run that step
@@ -487,8 +490,8 @@ class _SearchObjective:
     """
 
     def __init__(self, body, config, keypoints, confidence, group, keypoint_joints, disc,
-                 mapper, images, person_mask, face_uv, target_joints, betas, camera):
-        self.body, self.w, self.disc = body, config.weights, disc
+                 mapper, images, person_mask, face_uv, target_joints, betas, camera, shape):
+        self.body, self.w, self.disc, self.shape = body, config.weights, disc, shape
         self.keypoints, self.confidence = keypoints, confidence
         self.joints_index = list(keypoint_joints)
         self.group = _group_index(group)
@@ -522,7 +525,8 @@ class _SearchObjective:
         score = w.keypoints * (self.confidence * squared).sum(-1) / (
             self.confidence.sum(-1).clamp_min(1e-8))
         if self.disc is not None and w.adversarial > 0:
-            scores = self.disc(out.rotmats[:, 1:], out.betas)
+            scores = discriminator_scores(self.disc, out.rotmats[:, 1:], out.betas,
+                                          shape=self.shape)
             score = score + w.adversarial * (scores - 1).square().sum(-1)
         if w.joints3d > 0:
             pred = out.joints - out.joints[:, :1]

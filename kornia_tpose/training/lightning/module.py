@@ -26,14 +26,22 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
+from typing import Literal
 
 import pytorch_lightning as pl
 import torch
+from pytorch_lightning.utilities import rank_zero_warn
 from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.body.protocol import BodyModel, check_body_model
-from kornia_tpose.core.check import check_finite, check_nonnegative, check_range, value_checks
+from kornia_tpose.core.check import (
+    check_choice,
+    check_finite,
+    check_nonnegative,
+    check_range,
+    value_checks,
+)
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
@@ -46,6 +54,7 @@ from kornia_tpose.models.outputs import (
     OUTPUT_LAYOUTS,
     BodyParameters,
     OutputLayout,
+    read_iterations,
     read_regressor_output,
 )
 from kornia_tpose.texture.blur import blur_images
@@ -55,7 +64,11 @@ from kornia_tpose.training.lightning.random_state import (
     random_state,
     set_random_state,
 )
-from kornia_tpose.training.prior.adversarial import discriminator_step
+from kornia_tpose.training.prior.adversarial import (
+    discriminator_scores,
+    discriminator_step,
+    iteration_samples,
+)
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
@@ -137,6 +150,19 @@ class TexturePoseConfig:
             their scale" in the training docs for where these come from.
         lr: Adam learning rate of the regressor.
         discriminator_lr: Adam learning rate of the discriminator.
+        adversarial_iterations: which of the regressor's estimates the adversarial prior
+            scores. ``"final"`` (the default; the docs' recorded figures were measured
+            with it): the last iteration's alone, ``B`` fakes against ``B`` real
+            samples. ``"all"``: every refinement iteration's, as HMR: the generator's
+            term is the mean over the ``T * B`` estimates of the ``T`` iterations and
+            the discriminator step takes them all against ``T * B`` real samples.
+            ``"all"`` needs a regressor whose output keeps its iterations (the
+            ``iterations`` of :class:`~kornia_tpose.models.RegressorOutput`, the flat
+            parameter vectors of an :class:`~kornia_tpose.models.IEFHead`, as
+            :class:`~kornia_tpose.models.PoseRegressor` and
+            :class:`~kornia_tpose.models.KeypointRegressor` return): an output without
+            them is a :class:`~kornia_tpose.models.RegressorOutputError` at the first
+            step. No effect without a discriminator.
         texture_penalty: ``"l1"`` (the default; the paper writes an unspecified norm),
             ``"l2"`` or ``"charbonnier"``.
         texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
@@ -173,6 +199,7 @@ class TexturePoseConfig:
     weights: LossWeights = field(default_factory=_default_weights)
     lr: float = 1e-4
     discriminator_lr: float = 1e-4
+    adversarial_iterations: Literal["final", "all"] = "final"
     texture_penalty: str = "l1"
     texture_blur: float = 0.0
     texture_start: int = 0
@@ -194,6 +221,8 @@ class TexturePoseConfig:
         if not isinstance(self.weights, LossWeights):
             raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
                             f"{type(self.weights).__name__}")
+        check_choice(self.adversarial_iterations, ("final", "all"),
+                     "TexturePoseConfig.adversarial_iterations")
         check_nonnegative(self.texture_blur, "TexturePoseConfig.texture_blur",
                           "a finite number >= 0 (pixels)")
         check_nonnegative(self.texture_start, "TexturePoseConfig.texture_start",
@@ -333,7 +362,10 @@ class TexturePoseModule(pl.LightningModule):
         discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
             ``None`` for no adversarial prior.
         real_poses: the pool of real poses the discriminator learns from; required
-            with a discriminator.
+            with a discriminator. A pool without shapes leaves the discriminator's shape
+            score (its last column) out of the generator's term and of the
+            discriminator's loss (with a warning), instead of teaching it that only the
+            mean shape is real.
         config: loss weights and optimiser settings.
 
     Checkpoints leave the body out: load one with the body (and the regressor)
@@ -380,6 +412,13 @@ class TexturePoseModule(pl.LightningModule):
         self.mapper = mapper
         self.discriminator = discriminator
         self.real_poses = real_poses
+        # the shape's score is trained and counted only with real shapes to learn from
+        self._real_shapes = real_poses is None or bool(real_poses.has_betas)
+        if discriminator is not None and not self._real_shapes and not self._inference_only:
+            rank_zero_warn(
+                "real_poses: the pool has no shapes (betas), so the discriminator's shape "
+                "score is left out of the adversarial prior (the generator's term and the "
+                "discriminator's loss); give the pool betas to train it", stacklevel=5)
         self.automatic_optimization = False
         self._generator = torch.Generator().manual_seed(0)
         self._step_random_state: dict | None = None  # as the last training step left it
@@ -433,6 +472,11 @@ class TexturePoseModule(pl.LightningModule):
 
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
         """The composite loss of ``batch`` (every applicable term) and the body output."""
+        result, out, _ = self._losses(batch)
+        return result, out
+
+    def _losses(self, batch: PoseBatch):
+        """:meth:`loss`, and the estimates the adversarial prior scored (or ``None``)."""
         _check_batch_values(batch)
         pred = self.predict(batch)
         # The losses then see predictions, not input: a predicted camera may have s <= 0
@@ -441,7 +485,22 @@ class TexturePoseModule(pl.LightningModule):
         with value_checks(False):
             return self._loss(batch, pred)
 
-    def _loss(self, batch: PoseBatch, pred) -> tuple[LossOutput, object]:
+    def _adversarial_estimates(self, pred, params: BodyParameters,
+                               out) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rotations (non-root) and betas the adversarial prior scores.
+
+        ``config.adversarial_iterations``: the final estimate's, or every iteration's
+        stacked (``(T * B, J - 1, 3, 3)`` and ``(T * B, K)``, iteration by iteration).
+        """
+        if self.config.adversarial_iterations == "final":
+            return out.rotmats[:, 1:], out.betas
+        num_joints = int(self.body.num_joints)
+        iterations = read_iterations(
+            pred, params, num_joints, "TexturePoseConfig.adversarial_iterations='all' "
+            "(use 'final' with a regressor that keeps no IEF iterations)")
+        return iteration_samples(iterations, num_joints, params.betas.shape[1])
+
+    def _loss(self, batch: PoseBatch, pred):
         cfg = self.config
         params = self.body_parameters(pred)
         out = self.body(**params.body_kwargs())
@@ -475,8 +534,11 @@ class TexturePoseModule(pl.LightningModule):
             inputs.projected_vertices = camera.project(out.vertices.index_select(1, outline))
             inputs.silhouette = SilhouetteTarget.from_masks(batch.mask[:, None],
                                                             present=batch.has_mask)
+        fakes = None
         if self.discriminator is not None:
-            inputs.fake_scores = self.discriminator(out.rotmats[:, 1:], out.betas)
+            fakes = self._adversarial_estimates(pred, params, out)
+            inputs.fake_scores = discriminator_scores(self.discriminator, *fakes,
+                                                      shape=self._real_shapes)
         if batch.pose is not None and batch.betas is not None:
             inputs.pred_rotmats, inputs.gt_rotmats = out.rotmats, batch.pose
             inputs.gt_betas = batch.betas
@@ -487,13 +549,13 @@ class TexturePoseModule(pl.LightningModule):
         if batch.vertices is not None:
             inputs.pred_vertices, inputs.gt_vertices = out.vertices, batch.vertices
             inputs.vertices_mask = batch.has_vertices
-        return self.criterion(inputs), out
+        return self.criterion(inputs), out, fakes
 
     def training_step(self, batch: PoseBatch, batch_idx: int) -> torch.Tensor:
         """One generator step (and one discriminator step when there is one)."""
         optimisers = self.optimizers()
         opt_g = optimisers[0] if isinstance(optimisers, list) else optimisers
-        result, out = self.loss(batch)
+        result, _, fakes = self._losses(batch)
         if not result.terms:
             raise ValueError(
                 "batch: no loss term applies (no keypoints, no 3D labels and every "
@@ -508,9 +570,10 @@ class TexturePoseModule(pl.LightningModule):
         self.log("train/total", result.total.detach(), prog_bar=True, batch_size=size)
         if self.discriminator is not None:
             opt_d = optimisers[1]
+            # as many real samples as estimates: T * B with adversarial_iterations="all"
             d_loss = discriminator_step(
-                self.discriminator, opt_d, self.real_poses, out.rotmats[:, 1:], out.betas,
-                self._generator,
+                self.discriminator, opt_d, self.real_poses, *fakes, self._generator,
+                shape=self._real_shapes,
             )
             self.log("train/discriminator", d_loss, batch_size=size)
         self._step_random_state = random_state({"module": self._generator})

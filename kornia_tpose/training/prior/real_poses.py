@@ -114,6 +114,18 @@ class RealPoseSampler:
         """The number of relative rotations per drawn pose (23 for SMPL)."""
         return self.pose.shape[1]
 
+    @property
+    def has_betas(self) -> bool:
+        """Whether the pool holds shapes (``sample(...).betas`` is then not ``None``).
+
+        Without shapes the discriminator has no real shape to learn from: the
+        adversarial prior then leaves the shape's score out
+        (:func:`~kornia_tpose.training.prior.adversarial.discriminator_step`'s
+        ``shape=False``, which :class:`~kornia_tpose.training.lightning.module.TexturePoseModule`
+        passes), instead of teaching it that only the mean shape is real.
+        """
+        return self.betas is not None
+
     def sample(
         self,
         batch_size: int,
