@@ -27,10 +27,19 @@ class BodyBase(nn.Module):
 
     #: A hint appended to the error for an unknown regressor name.
     _regressor_hint: str = ""
+    #: Buffers that earlier versions kept in ``state_dict`` and that are now derived
+    #: from the others (and kept by the model's kernel cache): dropped on load, so
+    #: that a ``state_dict`` saved by an earlier version loads strictly.
+    _derived_buffers: tuple[str, ...] = ("weight_sums",)
 
     def __init__(self) -> None:
         super().__init__()
         self._regressor_names: list[str] = []
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        for name in self._derived_buffers:
+            state_dict.pop(prefix + name, None)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _register_regressor(self, name: str, matrix: torch.Tensor) -> None:
         """Keep ``matrix`` ``(K, N)`` as the buffer ``regressor_<name>`` (replacing one)."""

@@ -174,7 +174,6 @@ class SMPL(BodyBase):
         buffer("joint_shapedirs", joint_shapedirs.reshape(num_betas, j * 3))
         # Stored (J, N): the skinning product wants this operand contiguous.
         buffer("lbs_weights_t", weights.t())
-        buffer("weight_sums", weights.sum(-1))
         self.register_buffer("faces", torch.as_tensor(faces_np).contiguous())
         self.register_buffer("parents", parents)
         self.register_buffer("vertex_joint_ids", torch.tensor(
@@ -190,6 +189,16 @@ class SMPL(BodyBase):
     def lbs_weights(self) -> torch.Tensor:
         """``(N, J)`` the skinning weights (a view of the ``(J, N)`` buffer ``lbs_weights_t``)."""
         return self.lbs_weights_t.t()
+
+    @property
+    def weight_sums(self) -> torch.Tensor:
+        """``(N,)`` the row sums of :attr:`lbs_weights`, those of the current weights.
+
+        Kept between calls by the model's :class:`~kornia_tpose.kernels.KernelCache` and
+        remade after an in-place change of ``lbs_weights_t`` (see
+        :mod:`kornia_tpose.kernels.cache`).
+        """
+        return self._kernels.weight_sums(self.lbs_weights)
 
     @property
     def shapedirs(self) -> torch.Tensor:

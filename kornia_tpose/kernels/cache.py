@@ -38,7 +38,7 @@ import weakref
 
 import torch
 
-from kornia_tpose.kernels._capture import capture_active
+from kornia_tpose.kernels._capture import capture_active, functorch_active
 from kornia_tpose.kernels._dense import offset_basis
 from kornia_tpose.kernels._native import FusedSkinning
 from kornia_tpose.kernels._packed import PackedRightOperand
@@ -51,7 +51,7 @@ class KernelCache:
 
     It holds MKL packs of the blend-shape matrix for the batch sizes in use (see
     :func:`~kornia_tpose.kernels.blend_product`), the nonzero skinning weights of the
-    native kernel and the basis of the placement offsets (see
+    native kernel, their row sums and the basis of the placement offsets (see
     :func:`~kornia_tpose.kernels.skin_and_place`). Each entry is tied to the tensor it was
     made from and remade when that tensor is another object (``.to()``, a new buffer) or
     was changed in place by an operation that bumps its version counter (``load_state_dict``
@@ -73,7 +73,33 @@ class KernelCache:
         self._packs = PackedRightOperand()
         self._skinning = FusedSkinning()
         self._basis: tuple[weakref.ref, tuple, torch.Tensor] | None = None
+        self._sums: tuple[weakref.ref, tuple, torch.Tensor] | None = None
         self._lock = threading.Lock()
+
+    def weight_sums(self, lbs_weights: torch.Tensor) -> torch.Tensor:
+        """The ``(N,)`` row sums ``lbs_weights.sum(-1)`` of ``lbs_weights`` ``(N, J)``, kept.
+
+        Remade, like everything kept here, when the weights are another tensor or were
+        changed in place (so a model's skinning stays that of its current weights). Made
+        anew, and differentiable, for weights that need a gradient; made anew too under
+        graph capture, inside ``torch.func`` transforms and for inference tensors (then
+        as an inference tensor, so that nothing derived from it is kept either).
+        """
+        if lbs_weights.is_inference():
+            with torch.inference_mode():
+                return lbs_weights.sum(-1)
+        if lbs_weights.requires_grad or capture_active() or functorch_active():
+            return lbs_weights.sum(-1)
+        owner, key = _owner_and_key(lbs_weights)
+        with self._lock:
+            entry = self._sums
+            if entry is not None and entry[0]() is owner and entry[1] == key:
+                return entry[2]
+        with torch.inference_mode(False), torch.no_grad():
+            sums = lbs_weights.sum(-1)
+        with self._lock:
+            self._sums = (weakref.ref(owner), key, sums)
+        return sums
 
     def offset_basis(self, weight_sums: torch.Tensor) -> torch.Tensor:
         """The ``(6, 3 * N)`` placement basis of ``weight_sums`` ``(N,)``, kept between calls.
@@ -83,9 +109,7 @@ class KernelCache:
         """
         if weight_sums.requires_grad or weight_sums.is_inference() or capture_active():
             return offset_basis(weight_sums)
-        owner = weight_sums if weight_sums._base is None else weight_sums._base
-        key = (weight_sums.data_ptr(), weight_sums._version, tuple(weight_sums.shape),
-               weight_sums.stride(), weight_sums.dtype, weight_sums.device)
+        owner, key = _owner_and_key(weight_sums)
         with self._lock:
             entry = self._basis
             if entry is not None and entry[0]() is owner and entry[1] == key:
@@ -106,6 +130,7 @@ class KernelCache:
         self._skinning = FusedSkinning()
         with self._lock:
             self._basis = None
+            self._sums = None
 
     def __deepcopy__(self, memo: dict) -> KernelCache:
         return KernelCache()
@@ -118,6 +143,18 @@ class KernelCache:
 
     def __repr__(self) -> str:
         return f"KernelCache(packs={self._packs!r}, skinning={self._skinning!r})"
+
+
+def _owner_and_key(tensor: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+    """The tensor owning ``tensor``'s storage (held weakly) and what ties an entry to it.
+
+    The key holds the address, version counter (shared by a view and its base), shape,
+    strides, dtype and device, so that an entry is remade after an in-place change or
+    for another view.
+    """
+    owner = tensor if tensor._base is None else tensor._base
+    return owner, (tensor.data_ptr(), tensor._version, tuple(tensor.shape), tensor.stride(),
+                   tensor.dtype, tensor.device)
 
 
 def clear_caches(module: torch.nn.Module) -> int:

@@ -284,13 +284,13 @@ def _extract_maps(
         mesh_screen = camera.to_screen(vertices, image_size)
         # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
         coords = vertices.detach().transpose(1, 2).contiguous()
-        extent = coords.amax(-1) - coords.amin(-1)
-        tolerance = depth_tolerance * extent.norm(dim=-1)
+        diagonal = (coords.amax(-1) - coords.amin(-1)).norm(dim=-1)
+        tolerance = depth_tolerance * diagonal
         visible = inside_image(texel_screen, image_size)
         if perspective:
             visible &= texel_screen[..., 2] > 0
         if check_resolved:
-            _check_resolved(camera, mesh_screen, visible.any(1), image_size)
+            _check_resolved(camera, mesh_screen, diagonal, visible.any(1), image_size)
         visible &= ~texel_occlusion(
             texel_screen, mesh_screen, faces, tolerance, image_size, perspective, active=visible
         )
@@ -314,57 +314,130 @@ def _extract_maps(
 
 #: The projected mesh must span at least this many spacings of its screen coordinates'
 #: floating-point values (a rounding of at most 2**-16, 1.5e-5, of its size, about a
-#: hundred times that of an ordinary view) for the occlusion test to resolve it: a
-#: weak-perspective view whose mesh spans less (a tiny scale in float32) is refused.
+#: hundred times that of an ordinary view) for the occlusion test to resolve it: a view
+#: whose mesh spans less (a tiny weak-perspective scale or focal length in float32) is
+#: refused. Seen by a perspective camera, the mesh's size (its bounding-box diagonal,
+#: of which the depth tolerance is a fraction) must also span as many spacings of its
+#: depths: a mesh farther away is refused.
 MIN_SPAN_SPACINGS = 2**16
 
 
 def _check_resolved(
-    camera: Camera, mesh_screen: torch.Tensor, queried: torch.Tensor,
+    camera: Camera, mesh_screen: torch.Tensor, diagonal: torch.Tensor, queried: torch.Tensor,
     image_size: tuple[int, int],
 ) -> None:
-    """A value check: refuse weak-perspective views whose projection the dtype cannot resolve.
+    """A value check: refuse views whose projection the dtype cannot resolve.
 
     The occlusion test runs on the screen coordinates ``(u, v)``. A weak-perspective
     camera maps the mesh to ``u = s x W / 2 + c`` with ``c`` near the image centre: for
     a scale ``s`` so small that the mesh spans only a few of the dtype's spacings at
     ``|u|``, the coordinates collapse to ``c`` plus rounding, and the visibility
     becomes noise (float32, a body at ``s = 1e-6``: a tenth of the visible texels,
-    at ``1e-8`` every texel, back-facing ones included). The test itself does not
-    depend on ``s`` (occlusion under an orthographic projection does not), so such a
-    view is refused rather than answered: a view whose projected mesh spans fewer than
-    :data:`MIN_SPAN_SPACINGS` spacings of its coordinates' largest magnitude, among
-    the views with a texel in the image (``queried``, ``(B,)``). Perspective cameras
-    are not checked. The caller skips it when the value checks are off.
+    at ``1e-8`` every texel, back-facing ones included). A perspective camera,
+    ``u = fx X / Z + cx``, does the same at a tiny focal length ``fx`` (float32, two
+    spheres 3 m away at ``fx = 0.01``: a third as many wrong as visible); and its depth
+    test, on ``1 / Z``, fails once the depth tolerance is only a few spacings of ``Z``
+    (the same spheres at 300 m, at a focal length that keeps their size in the image).
+    The test itself depends on neither the scale nor the focal length (occlusion along
+    the same rays), so such a view is refused rather than answered: among the views
+    with a texel in the image (``queried``, ``(B,)``), one whose projected mesh spans
+    fewer than :data:`MIN_SPAN_SPACINGS` spacings of its screen coordinates' largest
+    magnitude, or, for a perspective camera, whose size (``diagonal``, ``(B,)``, the
+    bounding-box diagonal the tolerance is a fraction of) spans fewer than as many
+    spacings of its largest depth. A perspective view counts only its vertices in front
+    of the camera. The caller skips it when the value checks are off.
     """
-    if camera.perspective or mesh_screen.is_meta or not bool(queried.any()):
+    if mesh_screen.is_meta or not bool(queried.any()):
         return
-    xy = mesh_screen[..., :2]
-    span = (xy.amax(1) - xy.amin(1)).amax(-1)  # (B,) the larger side of the box
-    magnitude = xy.abs().amax(1).amax(-1)
+    xy, depth = mesh_screen[..., :2], mesh_screen[..., 2]
+    if not camera.perspective:
+        span = (xy.amax(1) - xy.amin(1)).amax(-1)  # (B,) the larger side of the box
+        found = _unresolved(span, xy.abs().amax(1).amax(-1), queried)
+        if found is not None:
+            raise _screen_error(camera, image_size, *found)
+        return
+    front = depth > 0  # vertices behind the camera project nowhere
+    queried = queried & front.any(1)
+    inside = front[..., None]
+    span = (xy.masked_fill(~inside, -torch.inf).amax(1)
+            - xy.masked_fill(~inside, torch.inf).amin(1)).amax(-1)
+    found = _unresolved(span, xy.abs().masked_fill(~inside, 0).amax(1).amax(-1), queried)
+    if found is not None:
+        raise _screen_error(camera, image_size, *found)
+    found = _unresolved(diagonal.to(depth.dtype), depth.masked_fill(~front, 0).amax(1),
+                        queried)
+    if found is not None:
+        raise _depth_error(camera, *found)
+
+
+def _unresolved(
+    span: torch.Tensor, magnitude: torch.Tensor, queried: torch.Tensor
+) -> tuple[int, float, float, float, str] | None:
+    """The first queried view whose ``span`` ``(B,)`` is too few spacings of ``magnitude``.
+
+    The criterion of :func:`_check_resolved`: ``span`` below :data:`MIN_SPAN_SPACINGS`
+    spacings of the dtype at ``magnitude`` ``(B,)`` (both ``>= 0``). Returns ``(view,
+    span, magnitude, spacing, dtype name)``, or ``None``.
+    """
     spacing = torch.nextafter(magnitude, magnitude.new_tensor(torch.inf)) - magnitude
     bad = (span < MIN_SPAN_SPACINGS * spacing) & queried
     if not bool(bad.any()):
-        return
+        return None
     view = int(bad.nonzero()[0, 0])
-    span_v, mag_v, gap = float(span[view]), float(magnitude[view]), float(spacing[view])
+    return (view, float(span[view]), float(magnitude[view]), float(spacing[view]),
+            str(span.dtype).replace("torch.", ""))
+
+
+def _screen_error(
+    camera: Camera, image_size: tuple[int, int], view: int, span: float, magnitude: float,
+    gap: float, dtype: str,
+) -> ValueCheckError:
+    """The error for a projected mesh too small to resolve, naming the camera's parameter."""
     need = MIN_SPAN_SPACINGS * gap
-    dtype = str(xy.dtype).replace("torch.", "")
-    what = (f"the mesh spans {span_v:.3g} pixels of the {image_size[0]}x{image_size[1]} "
-            f"image, where its {dtype} screen coordinates (up to {mag_v:.3g} pixels) are "
-            f"spaced {gap:.3g} pixels apart; the occlusion test needs a span of at least "
-            f"{MIN_SPAN_SPACINGS} spacings ({need:.3g} pixels)")
+    factor = need / max(span, 1e-300)
+    what = (f"the mesh spans {span:.3g} pixels of the {image_size[0]}x{image_size[1]} "
+            f"image, where its {dtype} screen coordinates (up to {magnitude:.3g} pixels) "
+            f"are spaced {gap:.3g} pixels apart; the occlusion test needs a span of at "
+            f"least {MIN_SPAN_SPACINGS} spacings ({need:.3g} pixels)")
     scale = getattr(camera, "scale", None)
-    if isinstance(scale, torch.Tensor) and scale.shape == (camera.batch_size,):
+    if not camera.perspective and isinstance(scale, torch.Tensor) \
+            and scale.shape == (camera.batch_size,):
         s = float(scale[view])
-        raise ValueCheckError(
+        return ValueCheckError(
             f"camera.scale: expected a weak-perspective scale at which {dtype} resolves "
             f"the projected mesh, got {s:.3g} at index {view}: {what}, which needs a scale "
-            f"of at least about {s * need / max(span_v, 1e-300):.3g} (or float64 inputs)"
+            f"of at least about {s * factor:.3g} (or float64 inputs)"
         )
-    raise ValueCheckError(
+    pinhole = getattr(camera, "pinhole", None)  # kornia's, adapted (PinholeAdapter)
+    if pinhole is not None:
+        fx, fy = float(pinhole.fx[view]), float(pinhole.fy[view])
+        return ValueCheckError(
+            f"camera.intrinsics: expected focal lengths at which {dtype} resolves the "
+            f"projected mesh, got fx = {fx:.3g}, fy = {fy:.3g} at index {view}: {what}, "
+            f"which needs focal lengths of at least about {fx * factor:.3g}, "
+            f"{fy * factor:.3g} (or the mesh nearer the camera, or float64 inputs)"
+        )
+    return ValueCheckError(
         f"camera: expected a projection that {dtype} resolves, got one of the mesh at "
         f"index {view} too small: {what} (or pass float64 inputs)"
+    )
+
+
+def _depth_error(
+    camera: Camera, view: int, span: float, magnitude: float, gap: float, dtype: str,
+) -> ValueCheckError:
+    """The error for a mesh too far from a perspective camera for its depths to resolve."""
+    need = MIN_SPAN_SPACINGS * gap
+    what = (f"the mesh's size (bounding-box diagonal {span:.3g}) spans fewer than "
+            f"{MIN_SPAN_SPACINGS} spacings of its {dtype} depths (up to {magnitude:.3g}, "
+            f"spaced {gap:.3g} apart; {need:.3g} needed), so that the depth test cannot "
+            f"tell it from rounding; depths up to about {magnitude * span / need:.3g} "
+            f"resolve it")
+    name = "camera.extrinsics" if getattr(camera, "pinhole", None) is not None else "camera"
+    return ValueCheckError(
+        f"{name}: expected the mesh at a depth that {dtype} resolves, got one at index "
+        f"{view} too far: {what} (move the camera or the vertices nearer, or pass float64 "
+        f"inputs)"
     )
 
 
@@ -491,12 +564,14 @@ def extract_texture_maps(
             laid out channels-last ``(B, H, W, C)``.
         TypeError: on wrong dtypes or camera types.
         ValueCheckError: on non-finite vertices or camera parameters, a non-positive
-            weak-perspective scale, a camera rotation that is not one or a
-            weak-perspective scale so small that the dtype cannot resolve the projected
+            weak-perspective scale, a camera rotation that is not one, or a
+            weak-perspective scale or a perspective focal length so small (or a mesh so
+            far from a perspective camera) that the dtype cannot resolve the projected
             mesh (fewer than :data:`MIN_SPAN_SPACINGS` floating-point spacings across
-            it: with float32 and a body in the middle of the image, scales below about
-            0.005; the visibility would be rounding noise) (value checks, see
-            :mod:`kornia_tpose.core.check`).
+            it, or, for a perspective camera, its size spanning fewer than as many
+            spacings of its depths: with float32 and a body in the middle of the image,
+            scales below about 0.005; the visibility would be rounding noise) (value
+            checks, see :mod:`kornia_tpose.core.check`).
 
     An image of no channel (``C = 0``) gives empty texture maps ``(B, 0, R, R)`` and
     the visibility of the mesh.

@@ -29,6 +29,14 @@ views and a bounded number of pairs at a time, so that the temporaries stay in t
 CPU caches, with int32 indices where they fit, and on the CPU two such chunks run at
 once (:func:`~kornia_tpose.kernels.run_chunks`; about 1.8x on two cores).
 
+Memory does not grow with the image: a chunk holds about ``_POINTS_PER_CHUNK`` points
+(or one view's), its views' faces, the first point of every cell of the grid as a table
+only up to ``_DENSE_CELLS`` cells (beyond, a large image, each lookup searches the
+sorted points' cells instead: the same integers), the faces cut into cell rows at most
+``_ROWS_PER_BLOCK`` rows at a time (a face taller than that alone), and their point
+windows, tested ``_WINDOWS_PER_BLOCK`` at a time. At 2160 x 3840 with 4 views of 16k
+texels a dense table took 0.76 GB; now the image size changes none of these bounds.
+
 That is the PyTorch path, which runs on other devices. On the CPU, where the native
 kernel is built, :func:`~kornia_tpose.kernels.native_occlusion` runs instead: the loop
 reference (:func:`texel_occlusion_naive`) in float64, faces found through a grid over
@@ -73,6 +81,10 @@ WINDOW = 4
 # Views whose points are sorted together, and (face, point window) pairs per block.
 _POINTS_PER_CHUNK = 1 << 16
 _WINDOWS_PER_BLOCK = 1 << 15
+# Face rows (a face cut into the cell rows it spans) handled at once, and the largest
+# grid whose first point per cell is kept as a table (see _CellStarts).
+_ROWS_PER_BLOCK = 1 << 18
+_DENSE_CELLS = 1 << 22
 # Floating dtypes computed in float32 (by :func:`texel_occlusion` and the texture mapper).
 _HALF_DTYPES = (torch.float16, torch.bfloat16)
 # Index tensors are int32 while every index stays below this (int64 beyond).
@@ -339,7 +351,7 @@ def _sorted_points(
 def _slots(
     ids: torch.Tensor, cell: torch.Tensor, points: torch.Tensor, count: int, batch: int,
     cells: int, itype: torch.dtype,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, _CellStarts]:
     """Sorted points laid out in slots, read in windows of ``WINDOW`` consecutive slots.
 
     Args:
@@ -357,16 +369,15 @@ def _slots(
           ``WINDOW`` slots from it on, then their ``v``, then their keys;
         * ``far`` ``(S,)``: the largest key of those ``WINDOW`` slots: a face whose key
           is nowhere below it hides none of them;
-        * ``starts`` ``(cells + 1,)``: the first point of every cell, counted without
-          the padding.
+        * ``starts``: the first point of every cell, counted without the padding (see
+          :class:`_CellStarts`).
 
     Each view's points are followed by ``WINDOW`` padding slots (NaN positions, key
     ``-inf``), so that a window that runs past a view's last point tests padding (which
     fails every comparison), never a point of the next view.
     """
     total = ids.shape[0]
-    starts = torch.zeros(cells + 1, dtype=itype, device=ids.device)
-    torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype, out=starts[1:])
+    starts = _CellStarts(cell, cells, itype)
     view = torch.div(ids, count, rounding_mode="floor")
     slot = torch.arange(total, device=ids.device).add_(view, alpha=WINDOW)
     data = points.new_full((3, total + batch * WINDOW), torch.nan)
@@ -399,6 +410,34 @@ def _face_coefficients(
         [x[2], y[2], wa_u, wa_v, wb_u, wb_v, key[2], da * wa_u + db * wb_u,
          da * wa_v + db * wb_v]
     )
+
+
+class _CellStarts:
+    """The first sorted point of every cell of the grid, ``starts[c]``, looked up by cell.
+
+    ``starts[c]`` is the number of points in cells below ``c`` (``c`` in ``[0, cells]``).
+    A grid of at most ``_DENSE_CELLS`` cells keeps it as a table (one gather per lookup);
+    a larger one (a large image: the grid has ``COLUMN_CELLS * ROW_CELLS`` cells per
+    pixel of the points' range) searches the points' sorted cells instead, so that its
+    memory follows the points, not the image. Both give the same integers.
+    """
+
+    def __init__(self, cell: torch.Tensor, cells: int, itype: torch.dtype) -> None:
+        self.itype = itype
+        if cells + 1 <= _DENSE_CELLS:
+            self.table: torch.Tensor | None = torch.zeros(cells + 1, dtype=itype,
+                                                          device=cell.device)
+            torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype,
+                         out=self.table[1:])
+            self.cell = None
+        else:
+            self.table, self.cell = None, cell.to(itype)
+
+    def __call__(self, cells: torch.Tensor) -> torch.Tensor:
+        """``starts[cells]`` for ``cells`` of the index dtype, as that dtype."""
+        if self.table is not None:
+            return self.table.index_select(0, cells)
+        return torch.searchsorted(self.cell, cells, out_int32=self.itype == torch.int32)
 
 
 @dataclass
@@ -494,7 +533,7 @@ def _occlusion_chunk(
 def _find_covered(
     prepared: _Faces,
     heights: torch.Tensor,
-    starts: torch.Tensor,
+    starts: _CellStarts,
     table: torch.Tensor,
     cols: int,
     far: torch.Tensor | None,
@@ -502,20 +541,50 @@ def _find_covered(
     """Which slots ``(S + WINDOW,)`` a face of those with ``heights > 0`` hides.
 
     With ``far`` (see :func:`_slots`), windows that lie wholly in front of the face are
-    skipped first.
+    skipped first. The faces are taken in runs of at most ``_ROWS_PER_BLOCK`` cell rows
+    in all (a face that spans more is a run of its own).
     """
+    hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=heights.device)
+    ends = torch.cumsum(heights, 0, dtype=torch.int64)
+    total = int(ends[-1]) if ends.numel() else 0
+    first = 0
+    while first < heights.shape[0] and total > 0:
+        done = int(ends[first - 1]) if first else 0
+        if total - done <= _ROWS_PER_BLOCK:
+            last = heights.shape[0]
+        else:  # the faces whose rows end within the budget, at least one
+            last = int(torch.searchsorted(ends, done + _ROWS_PER_BLOCK, right=True))
+            last = max(last, first + 1)
+        _find_covered_by(prepared, heights, first, last, starts, table, cols, far, hit)
+        first = last
+    return hit
+
+
+def _find_covered_by(
+    prepared: _Faces,
+    heights: torch.Tensor,
+    first: int,
+    last: int,
+    starts: _CellStarts,
+    table: torch.Tensor,
+    cols: int,
+    far: torch.Tensor | None,
+    hit: torch.Tensor,
+) -> None:
+    """Mark in ``hit`` the slots that faces ``first .. last - 1`` hide (see above)."""
     device, itype = heights.device, heights.dtype
-    hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=device)
+    heights = heights[first:last]
     # Every face cut into the cell rows it spans; on each, the run of points of the
     # columns it spans.
     face = _repeat(heights)
     if face.numel() == 0:
-        return hit
+        return
     step = torch.arange(face.shape[0], dtype=itype, device=device)
     step -= (torch.cumsum(heights, 0, dtype=itype) - heights).index_select(0, face)
     step *= cols  # the face-row's offset in cells from the face's first row
-    lo = starts.index_select(0, prepared.cell_lo.index_select(0, face).add_(step))
-    hi = starts.index_select(0, prepared.cell_hi.index_select(0, face).add_(step))
+    face += first
+    lo = starts(prepared.cell_lo.index_select(0, face).add_(step))
+    hi = starts(prepared.cell_hi.index_select(0, face).add_(step))
     # Windows of WINDOW points, each tested against one face.
     windows = (hi - lo + (WINDOW - 1)).div_(WINDOW, rounding_mode="floor")
     # Slots: each view's points are followed by its padding.
@@ -532,7 +601,6 @@ def _find_covered(
     for block in range(0, window_face.shape[0], _WINDOWS_PER_BLOCK):
         part = slice(block, block + _WINDOWS_PER_BLOCK)
         _test_windows(prepared.coef, window_face[part], window_start[part], table, hit)
-    return hit
 
 
 def _repeat(counts: torch.Tensor) -> torch.Tensor:

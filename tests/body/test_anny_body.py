@@ -222,6 +222,44 @@ def test_dtypes_and_devices_agree(body64, device, dtype):
     torch.testing.assert_close(out.vertices.cpu().double(), ref.vertices, atol=1e-5, rtol=0)
 
 
+@pytest.mark.parametrize("path", ["native", "pytorch"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_in_place_edit_of_the_weights_reaches_the_forward(anny_cache, body64, path, dtype,
+                                                          monkeypatch):
+    """A body whose weights were changed in place is the body built from the changed
+    weights, on the native and the PyTorch paths, with and without a graph."""
+    import anny
+
+    import kornia_tpose.kernels._native as fs
+    from kornia_tpose.body.anny import AnnyBody
+    from kornia_tpose.body.anny.convert import load_converted
+
+    if path == "pytorch":
+        monkeypatch.setattr(fs, "_AVAILABLE", False)
+        monkeypatch.setattr(fs, "_AVAILABLE_F64", False)
+    body = copy.deepcopy(body64).to(dtype)
+    gen = torch.Generator().manual_seed(4)
+    pose = (0.3 * torch.randn(2, 24, 3, generator=gen, dtype=torch.float64)).to(dtype)
+    betas = torch.randn(2, body.num_betas, generator=gen, dtype=torch.float64).to(dtype)
+    for grad in (False, True):  # the caches now hold what the file's weights give
+        with torch.set_grad_enabled(grad):
+            body(pose=pose, betas=betas)
+    arrays = dict(load_converted(converted_path(anny.__version__, anny_cache)))
+    scale = 0.5 + np.random.default_rng(0).random((body.num_vertices, 1))
+    arrays["lbs_weights"] = np.asarray(arrays["lbs_weights"]) * scale
+    with torch.no_grad():  # rows no longer sum to one
+        body.lbs_weights.mul_(torch.as_tensor(scale, dtype=dtype))
+    rebuilt = AnnyBody(arrays, dtype=dtype)
+    torch.testing.assert_close(body.weight_sums, rebuilt.weight_sums)
+    tol = {torch.float32: 1e-5, torch.float64: 1e-12}[dtype]
+    for grad in (False, True):
+        with torch.set_grad_enabled(grad):
+            out = body(pose=pose.clone().requires_grad_(grad), betas=betas)
+            exp = rebuilt(pose=pose, betas=betas)
+        for a, b in ((out.vertices, exp.vertices), (out.joints, exp.joints)):
+            torch.testing.assert_close(a.detach(), b.detach(), atol=tol, rtol=0)
+
+
 @pytest.mark.skipif(not native_available(), reason="the native skinning kernel is not built")
 def test_forward_without_grad_uses_the_native_kernel(body64):
     """Anny (at most 7 weights per vertex) goes through the fused kernel in float32."""

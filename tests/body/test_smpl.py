@@ -109,6 +109,46 @@ def test_canonical_matches_smplx_without_global_orientation(dtype, model_files):
     assert (out.canonical_joints - exp.joints[:, :24]).abs().max().item() <= TOL[dtype]
 
 
+@pytest.mark.parametrize("edit", ["mul_", "copy_"])
+@pytest.mark.parametrize("path", ["native", "pytorch"])
+def test_in_place_edit_of_the_weights_reaches_the_forward(path, edit, dtype, model_files,
+                                                          monkeypatch):
+    """After the weights are changed in place (a user normalising or fine-tuning them),
+    the forward is smplx's with the same edit, on the native and the PyTorch paths, with
+    and without a graph: nothing derived from the old weights (their row sums included)
+    is kept."""
+    import kornia_tpose.kernels._native as fs
+
+    if path == "pytorch":
+        monkeypatch.setattr(fs, "_AVAILABLE", False)
+        monkeypatch.setattr(fs, "_AVAILABLE_F64", False)
+    ours = SMPL.from_file(model_files.npz, dtype=dtype)
+    ref = _smplx_model("npz", model_files, dtype)
+    axis_angle, rotmats, betas, transl = _random_case(5, 4, dtype)
+    for grad in (False, True):  # the caches now hold what the file's weights give
+        with torch.set_grad_enabled(grad):
+            ours(pose=axis_angle, betas=betas, transl=transl)
+    gen = torch.Generator().manual_seed(0)
+    scale = (0.5 + torch.rand(ours.num_vertices, 1, generator=gen)).to(dtype)
+    with torch.no_grad():  # rows no longer sum to one
+        if edit == "mul_":
+            ours.lbs_weights.mul_(scale)  # through the public (N, J) view
+        else:
+            ours.lbs_weights_t.copy_((ours.lbs_weights * scale).t())
+        ref.lbs_weights.mul_(scale)
+    torch.testing.assert_close(ours.weight_sums, ref.lbs_weights.sum(-1), rtol=0, atol=1e-6)
+    exp = ref(global_orient=rotmats[:, :1], body_pose=rotmats[:, 1:], betas=betas,
+              transl=transl, pose2rot=False)
+    for grad in (False, True):
+        with torch.set_grad_enabled(grad):
+            out = ours(pose=axis_angle.clone().requires_grad_(grad), betas=betas, transl=transl)
+        if path == "native" and not grad and fs._AVAILABLE and (
+                dtype == torch.float32 or fs._AVAILABLE_F64):
+            assert ours._kernels._skinning._entry is not None  # the kernel ran
+        assert (out.vertices - exp.vertices).abs().max().item() <= TOL[dtype]
+        assert (out.joints - exp.joints[:, :24]).abs().max().item() <= TOL[dtype]
+
+
 @pytest.mark.parametrize("num_betas", [1, 4, 10])
 def test_fewer_betas_are_zero_padded(num_betas, device, model_files):
     ours = SMPL.from_file(model_files.npz, dtype=torch.float64).to(device)
@@ -363,3 +403,22 @@ def test_from_file_names_bad_options(model_files, options, error, match):
     # an integer model was built without a word (and failed at the first forward)
     with pytest.raises(error, match=match):
         SMPL.from_file(model_files.npz, **options)
+
+
+def test_a_state_dict_holding_the_old_weight_sums_loads(model_files):
+    # Earlier versions kept the skinning weights' row sums as a buffer; they are now
+    # derived from the weights. Such a state_dict loads strictly, and the sums (and the
+    # forward) follow the loaded weights, not the stale row sums it carries.
+    source = SMPL.from_file(model_files.npz, dtype=torch.float64)
+    state = source.state_dict()
+    assert "weight_sums" not in state
+    scale = 0.5 + torch.rand(source.num_vertices, 1, generator=torch.Generator().manual_seed(0),
+                             dtype=torch.float64)
+    state["lbs_weights_t"] = (source.lbs_weights * scale).t().contiguous()
+    state["weight_sums"] = torch.full((source.num_vertices,), 7.0, dtype=torch.float64)
+    target = SMPL.from_file(model_files.npz, dtype=torch.float64)
+    target.load_state_dict(state)  # strict
+    torch.testing.assert_close(target.weight_sums, (source.lbs_weights * scale).sum(-1),
+                               rtol=0, atol=1e-12)
+    with pytest.raises(RuntimeError, match="Unexpected key"):  # other keys stay strict
+        target.load_state_dict({**state, "not_a_buffer": torch.zeros(1)})

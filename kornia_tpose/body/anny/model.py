@@ -83,7 +83,6 @@ class AnnyBody(BodyBase):
         buffer("joint_template", arrays["joint_template"])
         buffer("joint_shapedirs", joint_shapedirs.reshape(k, -1))
         buffer("lbs_weights", arrays["lbs_weights"])
-        buffer("weight_sums", np.asarray(arrays["lbs_weights"]).sum(-1))
         buffer("uv", arrays["uv"])
         check_shape(self.lbs_weights, ["N", "J"], "lbs_weights", dims)
         faces = torch.as_tensor(np.asarray(arrays["faces"], dtype=np.int64))
@@ -113,6 +112,16 @@ class AnnyBody(BodyBase):
     ) -> AnnyBody:
         """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`."""
         return cls(load_converted(path), dtype=dtype)
+
+    @property
+    def weight_sums(self) -> torch.Tensor:
+        """``(N,)`` the row sums of ``lbs_weights``, those of the current weights.
+
+        Kept between calls by the model's :class:`~kornia_tpose.kernels.KernelCache` and
+        remade after an in-place change of ``lbs_weights`` (see
+        :mod:`kornia_tpose.kernels.cache`).
+        """
+        return self._kernels.weight_sums(self.lbs_weights)
 
     def uv_atlas(self, resolution: int):  # noqa: ANN201 - avoid importing texture eagerly
         """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout."""
