@@ -102,6 +102,59 @@ _T = "kornia_tpose/texture/"
 _R = "kornia_tpose/training/"
 _M = "kornia_tpose/metrics/"
 
+# The body layer, the kernels and the geometry helpers.
+_B = "kornia_tpose/body/"
+_K = "kornia_tpose/kernels/"
+_G = "kornia_tpose/geometry/"
+
+BODY_LBS = ("tests/body/test_tree_dtype_and_regressors.py", "tests/body/test_lbs.py",
+            "tests/body/test_smpl.py", "tests/reference/test_body.py")
+BODY_SMPL = ("tests/body/test_tree_dtype_and_regressors.py", "tests/body/test_smpl.py",
+             "tests/body/test_smplx_habits.py", "tests/reference/test_body.py",
+             "tests/body/test_lbs.py")
+BODY_POSE = ("tests/body/test_tree_dtype_and_regressors.py", "tests/body/test_pose_hostile.py",
+             "tests/body/test_smplx_habits.py", "tests/body/test_smpl.py",
+             "tests/body/test_anny_body.py")
+BODY_ANNY = ("tests/body/test_tree_dtype_and_regressors.py", "tests/body/test_anny_tree.py",
+             "tests/body/test_anny_body.py", "tests/reference/test_anny.py")
+BODY_JOINTS = ("tests/body/test_tree_dtype_and_regressors.py", "tests/body/test_joints.py",
+               "tests/body/test_smplx_habits.py", "tests/body/test_smpl.py")
+KERNELS = ("tests/kernels/test_cache_and_dispatch.py", "tests/kernels",
+           "tests/body/test_lbs.py", "tests/body/test_smpl.py")
+KERNELS_OCCLUSION = ("tests/kernels/test_cache_and_dispatch.py",
+                     "tests/kernels/test_occlusion.py",
+                     "tests/kernels/test_wrapper_checks.py",
+                     "tests/texture/test_visibility.py")
+GEOMETRY = ("tests/geometry/test_geometry_checks.py", "tests/geometry",
+            "tests/reference/test_geometry.py")
+CAMERA_MODEL = ("tests/geometry/test_geometry_checks.py", "tests/geometry",
+                "tests/texture/test_visibility.py", "tests/render")
+KERNELS_PARALLEL = ("tests/kernels/test_cache_and_dispatch.py",
+                    "tests/kernels/test_parallel.py", "tests/kernels")
+
+# The models, the renderer, the segmentation metrics and the training data.
+_MOD = "kornia_tpose/models/"
+_REN = "kornia_tpose/render/"
+_SEG = "kornia_tpose/metrics/segmentation.py"
+_DAT = "kornia_tpose/training/data/"
+_SYN = "kornia_tpose/training/synthetic/"
+
+MODELS = ("tests/models/test_data_flow.py", "tests/models")
+RENDER = ("tests/render/test_smooth_shading.py", "tests/render", "tests/reference/test_render.py",
+          "kornia_tpose/render")
+SEGMENTATION = ("tests/metrics/test_segmentation.py", "tests/metrics",
+                "tests/reference/test_metrics.py", "kornia_tpose/metrics/segmentation.py")
+SPIN = ("tests/training/test_data_conventions.py", "tests/training/test_spin_data.py",
+        "kornia_tpose/training/data")
+FOLDER = ("tests/training/test_data_conventions.py", "tests/training/test_folder.py",
+          "kornia_tpose/training/data")
+IMAGE_FILES = ("tests/training/test_data_conventions.py", "tests/training/test_image_files.py",
+               "tests/training/test_folder.py", "kornia_tpose/training/data")
+DATASET = ("tests/training/test_data_conventions.py", "tests/training/test_dataset.py",
+           "tests/training/test_spin_data.py", "kornia_tpose/training/data")
+SYNTHETIC = ("tests/training/test_data_conventions.py", "tests/training/test_synthetic_data.py",
+             "tests/training/test_motion.py", "kornia_tpose/training/synthetic")
+
 MUTANTS: tuple[Mutant, ...] = (
     # ---- losses/texture_consistency.py ------------------------------------------------
     Mutant(
@@ -767,6 +820,634 @@ MUTANTS: tuple[Mutant, ...] = (
         "        intrinsics[:, 1, 1] = f * height / width\n",
         "        intrinsics[:, 1, 1] = f\n",
         CAMERA, "to_pinhole uses fy = f on non-square images",
+    ),
+    # ---- body/lbs.py ---------------------------------------------------------
+    Mutant(
+        "lbs_pose_features_transposed", _B + "lbs.py",
+        "    return (rotmats[:, 1:] - eye).reshape(",
+        "    return (rotmats[:, 1:].transpose(-1, -2) - eye).reshape(",
+        BODY_LBS, "pose-blend-shape features from R^T - I instead of R - I",
+    ),
+    Mutant(
+        "lbs_joints_root_untransposed", _B + "lbs.py",
+        "    joints = canonical_joints @ root_r.transpose(-1, -2) + offset[:, None]\n",
+        "    joints = canonical_joints @ root_r + offset[:, None]\n",
+        BODY_LBS, "posed joints rotated by R0^T (vertices by R0)",
+    ),
+    Mutant(
+        "lbs_canonical_chain_through_root", _B + "lbs.py",
+        "    up = [j if p < 0 or (canonical and p == 0) else p for p in parents]\n",
+        "    up = [j if p < 0 else p for p in parents]\n",
+        BODY_LBS, "the canonical chain still composes every joint with the root's",
+        equivalent=True,
+        reason="the canonical root's columns are [I | 0] exactly, and composing with them (1 * "
+               "x + 0 * y + 0 * z, + 0) gives the same values bit for bit: one pointer-jumping "
+               "step more, the same transforms",
+    ),
+    Mutant(
+        "lbs_tree_order_not_inverted", _B + "lbs.py",
+        "    return tuple(levels), (None if order == list(range(len(order))) else "
+        "tuple(inverse))\n",
+        "    return tuple(levels), (None if order == list(range(len(order))) else "
+        "tuple(order))\n",
+        BODY_LBS, "tree_levels returns the level order, not its inverse permutation",
+    ),
+    # ---- body/smpl.py --------------------------------------------------------
+    Mutant(
+        "smpl_template_read_as_float32", _B + "smpl.py",
+        "        v_template = _tensor(v_template, torch.float64)\n",
+        "        v_template = _tensor(v_template, torch.float32)\n",
+        BODY_SMPL, "the template rounded to float32 on the way to a float64 model",
+    ),
+    Mutant(
+        "smpl_weights_read_as_float32", _B + "smpl.py",
+        "        weights = _tensor(lbs_weights, torch.float64)\n",
+        "        weights = _tensor(lbs_weights, torch.float32)\n",
+        BODY_SMPL, "the skinning weights rounded to float32 for a float64 model",
+    ),
+    Mutant(
+        "smpl_extra_regressor_float32", _B + "smpl.py",
+        "        matrix = _tensor(regressor, "
+        "self.v_template.dtype).to(self.v_template.device)\n",
+        "        matrix = _tensor(regressor, torch.float32).to(self.v_template.device)\n",
+        BODY_SMPL, "add_joint_regressor keeps a float32 copy for a float64 model",
+    ),
+    Mutant(
+        "smpl_root_parent_not_reset", _B + "smpl.py",
+        "        parents = parents.clone()\n"
+        "        parents[0] = -1\n",
+        "        parents = parents.clone()\n",
+        BODY_SMPL, "the official kintree root (2**32 - 1) is not mapped to -1",
+    ),
+    Mutant(
+        "smpl_vertex_joint_id_bound", _B + "smpl.py",
+        "        if not is_index(index) or not 0 <= index < num_vertices:\n",
+        "        if not is_index(index) or not 0 <= index <= num_vertices:\n",
+        BODY_SMPL, "vertex_joints accepts the vertex index N (one past the mesh)",
+    ),
+    Mutant(
+        "smpl_canonical_vertex_joints_posed", _B + "smpl.py",
+        "                [out.canonical_joints, out.canonical_vertices.index_select(1, ids)], "
+        "dim=1)\n",
+        "                [out.canonical_joints, out.vertices.index_select(1, ids)], dim=1)\n",
+        BODY_SMPL, "canonical vertex joints taken from the posed vertices",
+    ),
+    # ---- body/pose.py --------------------------------------------------------
+    Mutant(
+        "pose_smplx_keywords_ignore_rot6d_layout", _B + "pose.py",
+        "    return pose_to_rotmat(part, pose_type, count, name, rot6d_layout",
+        "    return pose_to_rotmat(part, pose_type, count, name",
+        BODY_POSE, "global_orient / body_pose ignore rot6d_layout (always interleaved)",
+    ),
+    # ---- body/anny/lbs.py ----------------------------------------------------
+    Mutant(
+        "anny_hands_do_not_follow_wrists", _B + "anny/lbs.py",
+        "    for j, source in TPOSE_FOLLOW:\n"
+        "        slots[j] = slots[source]\n",
+        "",
+        BODY_ANNY, "the hands keep the identity T-pose offset (fingers bent off the palm)",
+    ),
+    # ---- body/anny/joints.py -------------------------------------------------
+    Mutant(
+        "anny_h36m_spine_from_smpl_pelvis", _B + "anny/joints.py",
+        "spine=0.5 * (pelvis + row[\"neck\"]),",
+        "spine=0.5 * (row[\"pelvis\"] + row[\"neck\"]),",
+        BODY_ANNY, "Anny's h36m17 spine from SMPL's pelvis joint, not the mid-hip",
+    ),
+    Mutant(
+        "anny_h36m_thorax_spine3", _B + "anny/joints.py",
+        "thorax=row[\"neck\"],",
+        "thorax=row[\"spine3\"],",
+        BODY_ANNY, "Anny's h36m17 thorax at SMPL's spine3, not its neck",
+    ),
+    # ---- body/joints.py ------------------------------------------------------
+    Mutant(
+        "h36m_from_smpl_spine_rows", _B + "joints.py",
+        "(8,), (3, 6), (9, 12),",
+        "(8,), (6, 9), (9, 12),",
+        BODY_JOINTS, "approximate H36M spine from spine2/spine3 instead of spine1/spine2",
+    ),
+    # ---- kernels/cache.py ----------------------------------------------------
+    Mutant(
+        "cache_clear_keeps_slots", _K + "cache.py",
+        "        self._packs.clear()\n"
+        "        self._skinning = FusedSkinning()\n",
+        "        self._packs.clear()\n",
+        KERNELS, "KernelCache.clear keeps the native kernel's slots",
+    ),
+    # ---- kernels/_native.py --------------------------------------------------
+    Mutant(
+        "native_slots_key_without_version", _K + "_native.py",
+        "        key = (lbs_weights.data_ptr(), lbs_weights._version, "
+        "tuple(lbs_weights.shape),\n",
+        "        key = (lbs_weights.data_ptr(), tuple(lbs_weights.shape),\n",
+        KERNELS, "native slots not remade after an in-place write of the weights",
+    ),
+    Mutant(
+        "native_accepts_mixed_dtypes", _K + "_native.py",
+        "        if not all(t.dtype == dtype and t.device.type == \"cpu\"\n",
+        "        if not all(t.device.type == \"cpu\"\n",
+        KERNELS, "the native kernel takes inputs of mixed dtypes (reads raw memory)",
+    ),
+    Mutant(
+        "native_v_posed_not_contiguous", _K + "_native.py",
+        "        flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach().contiguous()\n",
+        "        flat, v_posed = inputs.flat.detach(), inputs.v_posed.detach()\n",
+        KERNELS, "the native kernel reads strided (B, 3, N) vertices as contiguous",
+    ),
+    # ---- kernels/cache.py ----------------------------------------------------
+    Mutant(
+        "cache_basis_kept_for_weight_sums_requiring_grad", _K + "cache.py",
+        "        if weight_sums.requires_grad or weight_sums.is_inference() or "
+        "capture_active():\n",
+        "        if weight_sums.is_inference() or capture_active():\n",
+        KERNELS, "the kept (detached) offset basis serves weight_sums that need a grad",
+    ),
+    # ---- kernels/_packed.py --------------------------------------------------
+    Mutant(
+        "packs_not_tied_to_the_tensor", _K + "_packed.py",
+        "            if entry is not None and entry[0]() is matrix and entry[1] == key:\n",
+        "            if entry is not None and entry[1] == key:\n",
+        KERNELS, "MKL pack reused for another tensor at the same address",
+    ),
+    Mutant(
+        "packs_for_a_matrix_that_requires_grad", _K + "_packed.py",
+        "            and not matrix.requires_grad\n",
+        "",
+        KERNELS, "packed product for a matrix that requires grad (its grad lost)",
+    ),
+    # ---- kernels/_dense.py ---------------------------------------------------
+    Mutant(
+        "fused_backward_drops_canonical_grad", _K + "_dense.py",
+        "            grad = place[0] if grad is None else grad + place[0]\n",
+        "            grad = place[0]\n",
+        KERNELS, "native path's backward drops the canonical output's gradient",
+    ),
+    # ---- kernels/occlusion.py ------------------------------------------------
+    Mutant(
+        "occlusion_mixed_dtypes_to_kernel", _K + "occlusion.py",
+        "        or any(t.dtype != texel_screen.dtype or t.device.type != \"cpu\"\n",
+        "        or any(t.device.type != \"cpu\"\n",
+        KERNELS_OCCLUSION, "occlusion kernel takes float32 and float64 inputs mixed",
+    ),
+    # ---- kernels/parallel.py -------------------------------------------------
+    Mutant(
+        "run_chunks_errors_swallowed", _K + "parallel.py",
+        "        for done in [pool.submit(work, chunk) for chunk in chunks]:\n"
+        "            done.result()\n",
+        "        for chunk in chunks:\n"
+        "            pool.submit(work, chunk)\n",
+        KERNELS_PARALLEL, "run_chunks does not raise a chunk's error",
+    ),
+    # ---- geometry/rotations.py -----------------------------------------------
+    Mutant(
+        "rotmat_to_axis_angle_no_hemisphere", _G + "rotations.py",
+        "    quat = torch.where(quat[..., :1] < 0, -quat, quat)\n",
+        "",
+        GEOMETRY, "rotmat_to_axis_angle without picking w >= 0",
+        equivalent=True,
+        reason="kornia's quaternion_to_axis_angle (0.9.2) already takes atan2(-sin, -cos) for "
+               "w < 0: q and -q give the same axis-angle (checked on random quaternions)",
+    ),
+    Mutant(
+        "axis_angle_eps_instead_of_tiny", _G + "rotations.py",
+        "    angle = (r * r).sum(0).add_(torch.finfo(r.dtype).tiny).sqrt()\n",
+        "    angle = (r * r).sum(0).add_(torch.finfo(r.dtype).eps).sqrt()\n",
+        GEOMETRY, "Rodrigues' angle regularised with eps, not tiny (small angles off)",
+    ),
+    # ---- geometry/transforms.py ----------------------------------------------
+    Mutant(
+        "rigid_translation_dtype_unchecked", _G + "transforms.py",
+        "    check_floating(translation, names[1], rotation.dtype)\n",
+        "    check_floating(translation, names[1])\n",
+        GEOMETRY, "a translation of another dtype than the rotation is accepted",
+    ),
+    # ---- geometry/camera_model.py --------------------------------------------
+    Mutant(
+        "pinhole_extrinsics_rotation_unchecked", _G + "camera_model.py",
+        "        check_rotation(extrinsics[:, :3, :3], f\"{name}.extrinsics[:, :3, :3]\")\n",
+        "",
+        CAMERA_MODEL, "check_values accepts pinhole extrinsics that are no rotation",
+    ),
+    Mutant(
+        "pinhole_zero_focal_accepted", _G + "camera_model.py",
+        "        if bool((focal <= 0).any()):\n",
+        "        if bool((focal < 0).any()):\n",
+        CAMERA_MODEL, "check_values accepts a zero focal length",
+    ),
+    # ---- models/regressor.py -----------------------------------------------------
+    Mutant(
+        "ief_no_feedback", _MOD + "regressor.py",
+        "            hidden = self.fc(torch.cat([features, params], dim=1))\n",
+        "            hidden = self.fc(torch.cat([features, self.init_params.to(features.dtype)"
+        ".expand(features.shape[0], -1)], dim=1))\n",
+        MODELS + (_MOD + "regressor.py",),
+        "IEF: every iteration sees the mean parameters, not the current estimate",
+    ),
+    Mutant(
+        "ief_zero_start", _MOD + "regressor.py",
+        "        params = self.init_params.to(features.dtype).expand(features.shape[0], -1)\n",
+        "        params = torch.zeros_like(self.init_params, dtype=features.dtype)"
+        ".expand(features.shape[0], -1)\n",
+        MODELS + (_MOD + "regressor.py",),
+        "IEF starts from zeros instead of the mean parameters",
+    ),
+    Mutant(
+        "ief_custom_mean_ignored", _MOD + "regressor.py",
+        '        self.register_buffer("init_params", mean.vector("rot6d", "interleaved").float('
+        '))\n',
+        '        self.register_buffer("init_params", MeanParameters.default(num_joints, num_betas)'
+        '.vector("rot6d", "interleaved").float())\n',
+        MODELS + (_MOD + "regressor.py",),
+        "IEFHead ignores the mean parameters it is given (starts from the default)",
+    ),
+    Mutant(
+        "ief_mean_rot6d_columns", _MOD + "regressor.py",
+        '        self.register_buffer("init_params", mean.vector("rot6d", "interleaved").float('
+        '))\n',
+        '        self.register_buffer("init_params", mean.vector("rot6d", "columns").float())\n',
+        MODELS + (_MOD + "regressor.py",),
+        "IEF's mean pose in the 'columns' 6D layout, read back as 'interleaved'",
+    ),
+    Mutant(
+        "ief_decoders_swapped", _MOD + "regressor.py",
+        "[self.dec_pose(hidden), self.dec_betas(hidden), self.dec_camera(hidden)]",
+        "[self.dec_pose(hidden), self.dec_camera(hidden), self.dec_betas(hidden)]",
+        MODELS + (_MOD + "regressor.py",),
+        "IEF: the camera decoder's delta added to the first betas (and vice versa)",
+    ),
+    Mutant(
+        "ief_camera_last_three", _MOD + "regressor.py",
+        "            params[:, j6 + num_betas :])\n",
+        "            params[:, -3:])\n",
+        MODELS + (_MOD + "regressor.py",),
+        "the camera sliced as the last three parameters",
+        equivalent=True,
+        reason="decode_parameters checks params is (B, 6J + K + 3) = [pose, betas, camera] "
+               "first, so its last three entries are the camera's",
+    ),
+    Mutant(
+        "ief_rotmats_columns", _MOD + "regressor.py",
+        "    return (rot6d, rot6d_to_rotmat(rot6d), params[:, j6 : j6 + num_betas],\n",
+        '    return (rot6d, rot6d_to_rotmat(rot6d, "columns"), params[:, j6 : j6 + num_betas],\n',
+        MODELS + (_MOD + "regressor.py",),
+        "RegressorOutput.rotmats decoded from the 6D rotations in the wrong layout",
+    ),
+    Mutant(
+        "ief_history_before_update", _MOD + "regressor.py",
+        "            params = params + delta\n            history.append(params)\n",
+        "            history.append(params)\n            params = params + delta\n",
+        MODELS + (_MOD + "regressor.py",),
+        "IEF's iterations list holds the estimate before each update (the mean first)",
+    ),
+    Mutant(
+        "mean_camera_convention_ignored", _MOD + "regressor.py",
+        "        return WeakPerspectiveCamera.from_vector(self.camera[None]).to_vector("
+        "convention)[0]\n",
+        '        return WeakPerspectiveCamera.from_vector(self.camera[None]).to_vector('
+        '"paper")[0]\n',
+        MODELS + (_MOD + "regressor.py",),
+        "MeanParameters.camera_vector ignores the convention asked for",
+    ),
+    # ---- models/discriminator.py -------------------------------------------------
+    Mutant(
+        "disc_joint_weight_shared", _MOD + "discriminator.py",
+        "        per_joint = (embed * self.joint_weight).sum(-1) + self.joint_bias\n",
+        "        per_joint = (embed * self.joint_weight[0]).sum(-1) + self.joint_bias\n",
+        MODELS + (_MOD + "discriminator.py",),
+        "discriminator: every joint scored with the first joint's output weights",
+    ),
+    Mutant(
+        "disc_heads_swapped", _MOD + "discriminator.py",
+        "        return torch.cat([per_joint, full, shape], dim=1)\n",
+        "        return torch.cat([per_joint, shape, full], dim=1)\n",
+        MODELS + (_MOD + "discriminator.py",),
+        "discriminator: the shape score where the full-pose score belongs",
+    ),
+    Mutant(
+        "disc_rotmats_column_major", _MOD + "discriminator.py",
+        "        embed = self.joint_embed(rotmats.reshape(rotmats.shape[0], self.num_joints, 9))\n",
+        "        embed = self.joint_embed(rotmats.transpose(-1, -2)"
+        ".reshape(rotmats.shape[0], self.num_joints, 9))\n",
+        MODELS + (_MOD + "discriminator.py",),
+        "discriminator flattens each rotation column-major (scores R^T)",
+    ),
+    # ---- models/keypoint_regressor.py --------------------------------------------
+    Mutant(
+        "kpreg_confidence_dropped", _MOD + "keypoint_regressor.py",
+        "        features = self.embed(torch.cat([weighted, c], -1).flatten(1))\n",
+        "        features = self.embed(torch.cat([weighted, torch.ones_like(c)], -1).flatten(1))\n",
+        MODELS + (_MOD + "keypoint_regressor.py",),
+        "KeypointRegressor: the confidence column replaced by ones",
+    ),
+    Mutant(
+        "kpreg_missing_not_selected", _MOD + "keypoint_regressor.py",
+        "        weighted = torch.where(c > 0, keypoints * c, 0.0)\n",
+        "        weighted = keypoints * c\n",
+        MODELS + (_MOD + "keypoint_regressor.py",),
+        "KeypointRegressor multiplies by the confidence: a NaN missing keypoint leaks",
+    ),
+    # ---- models/outputs.py -------------------------------------------------------
+    Mutant(
+        "outputs_spin_layout_paper", _MOD + "outputs.py",
+        '                   camera="pred_camera", camera_convention="spin")\n',
+        '                   camera="pred_camera", camera_convention="paper")\n',
+        MODELS + (_MOD + "outputs.py",),
+        "OutputLayout.spin reads SPIN's camera in the paper's convention",
+    ),
+    Mutant(
+        "outputs_spin_divides", _MOD + "outputs.py",
+        "        camera = torch.cat([camera[:, :1], camera[:, :1] * camera[:, 1:]], dim=1)\n",
+        "        camera = torch.cat([camera[:, :1], camera[:, 1:] / camera[:, :1]], dim=1)\n",
+        MODELS + (_MOD + "outputs.py",),
+        "read_regressor_output: SPIN camera t = t' / s instead of s t'",
+    ),
+    Mutant(
+        "outputs_4dh_layout_paper", _MOD + "outputs.py",
+        '                   betas="pred_smpl_params.betas", camera="pred_cam",\n'
+        '                   camera_convention="spin")\n',
+        '                   betas="pred_smpl_params.betas", camera="pred_cam",\n'
+        '                   camera_convention="paper")\n',
+        MODELS + (_MOD + "outputs.py",),
+        "OutputLayout.four_d_humans reads 4D-Humans' camera in the paper's convention",
+    ),
+    Mutant(
+        "outputs_root_last", _MOD + "outputs.py",
+        "        pose = torch.cat([root, pose], dim=1)\n",
+        "        pose = torch.cat([pose, root], dim=1)\n",
+        MODELS + (_MOD + "outputs.py",),
+        "read_regressor_output puts a separate global_orient after the body pose",
+    ),
+    # ---- models/backbone.py ------------------------------------------------------
+    Mutant(
+        "backbone_one_stage_short", _MOD + "backbone.py",
+        "        for stage in range(depth):\n",
+        "        for stage in range(depth - 1):\n",
+        MODELS + (_MOD + "backbone.py",),
+        "SmallConvBackbone builds depth - 1 stride-2 stages",
+    ),
+    # ---- render/rasterize.py -----------------------------------------------------
+    Mutant(
+        "rast_zbuffer_farthest", _REN + "rasterize.py",
+        "    key = floats[0] + floats[1] * (pair + ints[0]).to(dtype)\n",
+        "    key = -(floats[0] + floats[1] * (pair + ints[0]).to(dtype))\n",
+        RENDER, "z-buffer keeps the farthest face (the comparison flipped)",
+    ),
+    Mutant(
+        "rast_half_pixel_offset", _REN + "rasterize.py",
+        "    x, y = x - col0, y - row0\n",
+        "    x, y = x - col0 - 0.5, y - row0 - 0.5\n",
+        RENDER, "coverage tested at (x + 0.5, y + 0.5) instead of the pixel centres",
+    ),
+    Mutant(
+        "rast_bary_permuted", _REN + "rasterize.py",
+        "    bary.index_copy_(0, covered, (weights / weights.sum(1, keepdim=True)).to("
+        "bary.dtype))\n",
+        "    bary.index_copy_(0, covered, (weights.roll(1, 1) / weights.sum(1, keepdim=True))"
+        ".to(bary.dtype))\n",
+        RENDER, "barycentric weights written in the wrong corner order",
+    ),
+    Mutant(
+        "rast_cull_flipped", _REN + "rasterize.py",
+        "        valid &= area < 0\n",
+        "        valid &= area > 0\n",
+        RENDER, "cull_backfaces keeps the back faces",
+    ),
+    Mutant(
+        "rast_no_perspective_correction", _REN + "rasterize.py",
+        "        weights = weights * coef[_IZ:].t()\n",
+        "        weights = weights\n",
+        RENDER, "perspective rasterization returns screen-space barycentrics",
+    ),
+    Mutant(
+        "rast_float64_winner_amax", _REN + "rasterize.py",
+        '            best.scatter_reduce_(0, pixel[nearest], rows[nearest], "amin")\n',
+        '            best.scatter_reduce_(0, pixel[nearest], rows[nearest], "amax")\n',
+        RENDER, "float64 z-buffer picks the face with amax against the int64-max "
+        "sentinel: no float64 pixel is ever covered",
+    ),
+    Mutant(
+        "rast_last_column_dropped", _REN + "rasterize.py",
+        "    col1 = _max3(x).floor_().clamp_(-1, width - 1)\n",
+        "    col1 = _max3(x).floor_().clamp_(-1, width - 2)\n",
+        RENDER, "the last image column is never covered (box clamp off by one)",
+    ),
+    # ---- render/renderer.py ------------------------------------------------------
+    Mutant(
+        "render_uv_v_not_flipped", _REN + "renderer.py",
+        "        grid = torch.stack([2 * pixel_uv[..., 0] - 1, 1 - 2 * pixel_uv[..., 1]], -1)\n",
+        "        grid = torch.stack([2 * pixel_uv[..., 0] - 1, 2 * pixel_uv[..., 1] - 1], -1)\n",
+        RENDER, "texture sampled with v down (row 0 at v = 0)",
+    ),
+    Mutant(
+        "render_parts_farthest_corner", _REN + "renderer.py",
+        "        nearest = frags.bary.argmax(-1, keepdim=True)  # (B, H, W, 1)\n",
+        "        nearest = frags.bary.argmin(-1, keepdim=True)  # (B, H, W, 1)\n",
+        RENDER, "part labels from the corner with the smallest barycentric",
+    ),
+    Mutant(
+        "render_normals_flipped", _REN + "renderer.py",
+        "    face_normals = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] -"
+        " tri[:, :, 0])\n",
+        "    face_normals = torch.linalg.cross(tri[:, :, 2] - tri[:, :, 0], tri[:, :, 1] -"
+        " tri[:, :, 0])\n",
+        RENDER, "shading normals point inwards",
+    ),
+    Mutant(
+        "render_smooth_normals_unweighted", _REN + "renderer.py",
+        "            1, faces.reshape(-1), face_normals.repeat_interleave(3, dim=1)\n",
+        "            1, faces.reshape(-1), F.normalize(face_normals, dim=-1).repeat_interleave("
+        "3, dim=1)\n",
+        RENDER, "smooth shading: vertex normals not area-weighted",
+    ),
+    Mutant(
+        "render_depth_background_inf", _REN + "renderer.py",
+        "    depth = torch.where(covered, frags.zbuf[:, None], 0.0)\n",
+        "    depth = frags.zbuf[:, None]\n",
+        RENDER, "render_mesh's depth is +inf on the background instead of 0",
+    ),
+    # ---- metrics/segmentation.py -------------------------------------------------
+    Mutant(
+        "seg_confusion_transposed", _SEG,
+        "    codes = target[valid] * num_classes + pred[valid]  # int64: no wrap-around\n",
+        "    codes = pred[valid] * num_classes + target[valid]  # int64: no wrap-around\n",
+        SEGMENTATION, "confusion matrix transposed: false positives and negatives swapped",
+    ),
+    Mutant(
+        "seg_label_range_off_by_one", _SEG,
+        "    if low < 0 or (num_classes is not None and high >= num_classes):\n",
+        "    if low < 0 or (num_classes is not None and high > num_classes):\n",
+        SEGMENTATION, "a label equal to num_classes passes the range check",
+    ),
+    Mutant(
+        "seg_ignored_in_total", _SEG,
+        "    total = valid.sum().to(torch.int64)\n",
+        "    total = torch.tensor(target.numel(), dtype=torch.int64, device=target.device)\n",
+        SEGMENTATION, "ignored pixels counted in the accuracy's denominator",
+    ),
+    Mutant(
+        "seg_f1_without_background", _SEG,
+        "        f1 = per_class[present].mean()\n",
+        "        f1 = per_class[1:][present[1:]].mean()\n",
+        SEGMENTATION, "mean F1 leaves out the background class",
+    ),
+    Mutant(
+        "seg_ignored_background_inverted", _SEG,
+        "            correct = correct + (pred[ignored] == 0).sum().to(torch.int64)\n",
+        "            correct = correct + (pred[ignored] != 0).sum().to(torch.int64)\n",
+        SEGMENTATION, "ignored_as_background: ignored pixels correct where predicted foreground",
+    ),
+    Mutant(
+        "seg_metric_fn_from_fp", _SEG,
+        "        self.fn += counts.fn\n",
+        "        self.fn += counts.fp\n",
+        SEGMENTATION, "SegmentationMetric accumulates the false positives as false negatives",
+    ),
+    Mutant(
+        "seg_foreground_threshold", _SEG,
+        "    target_fg = (target > 0).to(torch.int64)\n",
+        "    target_fg = (target > 1).to(torch.int64)\n",
+        SEGMENTATION, "foreground scores: target label 1 counted as background",
+    ),
+    # ---- training/data/spin_data.py ----------------------------------------------
+    Mutant(
+        "spin_confidence_dropped", _DAT + "spin_data.py",
+        "        keypoints = _to_smpl(np.concatenate([normalised, part[:, 2:]], 1))\n",
+        "        keypoints = _to_smpl(np.concatenate([normalised, np.ones_like(part[:, 2:])],"
+        " 1))\n",
+        SPIN, "SPIN's keypoint confidence column replaced by ones (missing keypoints used)",
+    ),
+    Mutant(
+        "spin_scale_100", _DAT + "spin_data.py",
+        '        side = 200.0 * float(self.data["scale"][index])\n',
+        '        side = 100.0 * float(self.data["scale"][index])\n',
+        SPIN, "SPIN box side 100 * scale instead of 200 * scale",
+    ),
+    Mutant(
+        "spin_has_smpl_ignored", _DAT + "spin_data.py",
+        '        fitted = "has_smpl" not in self.data or self.data["has_smpl"][index] > 0\n',
+        "        fitted = True\n",
+        SPIN, "SPIN's has_smpl ignored: placeholder zero poses used as labels",
+    ),
+    Mutant(
+        "spin_centre_swapped", _DAT + "spin_data.py",
+        '        cx, cy = self.data["center"][index]\n',
+        '        cy, cx = self.data["center"][index]\n',
+        SPIN, "SPIN crop centre read as (y, x)",
+    ),
+    Mutant(
+        "spin_legs_left_right", _DAT + "spin_data.py",
+        "SPIN_J24_TO_SMPL = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, -1, 0,\n",
+        "SPIN_J24_TO_SMPL = (7, 4, 1, 2, 5, 8, 21, 19, 17, 16, 18, 20, 12, -1, 0,\n",
+        SPIN, "SPIN's right and left legs mapped to the other side's SMPL joints",
+    ),
+    Mutant(
+        "spin_crop_half_pixel", _DAT + "spin_data.py",
+        "        affine = np.array([[k, 0.0, (size - 1) / 2 - k * cx],\n",
+        "        affine = np.array([[k, 0.0, size / 2 - k * cx],\n",
+        SPIN, "SPIN crop: box centre half a pixel off in x (pixel-centre convention)",
+    ),
+    Mutant(
+        "spin_normalise_corners", _DAT + "spin_data.py",
+        "        normalised = (2 * pixels + 1) / size - 1  # OpenCV pixels, align_corners=False\n",
+        "        normalised = 2 * pixels / size - 1  # OpenCV pixels, align_corners=False\n",
+        SPIN, "SPIN keypoints normalised without the half-pixel offset",
+    ),
+    Mutant(
+        "spin_bgr_image", _DAT + "spin_data.py",
+        "        image = torch.from_numpy(crop[..., ::-1].copy()).permute(2, 0, 1).float() / 255\n",
+        "        image = torch.from_numpy(crop.copy()).permute(2, 0, 1).float() / 255\n",
+        SPIN, "SPIN crops in OpenCV's BGR order, not RGB",
+    ),
+    Mutant(
+        "spin_pelvis_spin_index", _DAT + "spin_data.py",
+        "                if joints[0, 3] > 0:  # the losses and metrics centre on the pelvis\n",
+        "                if joints[14, 3] > 0:  # the losses and metrics centre on the pelvis\n",
+        SPIN, "3D joints kept by SPIN's pelvis index applied to SMPL's order",
+    ),
+    # ---- training/data/dataset.py ------------------------------------------------
+    Mutant(
+        "collate_confidence_unmasked", _DAT + "dataset.py",
+        '        out["keypoint_confidence"] = conf * has_kp[:, None].to(conf.dtype)\n',
+        '        out["keypoint_confidence"] = conf\n',
+        DATASET, "collate does not zero the confidence of samples without keypoints",
+        equivalent=True,
+        reason="PoseSample requires keypoint_confidence exactly when keypoints are given, and "
+               "_stack_optional fills the samples lacking it with zeros, so conf is already 0 "
+               "where has_kp is False",
+    ),
+    Mutant(
+        "collate_pose_fill_zeros", _DAT + "dataset.py",
+        "    fill = torch.eye(ref.shape[-1], dtype=ref.dtype).expand_as(ref) if name in (\n",
+        "    fill = torch.zeros_like(ref) if name in (\n",
+        DATASET, "collate fills missing poses and extrinsics with zeros, not the identity",
+    ),
+    Mutant(
+        "collate_has_label_all_true", _DAT + "dataset.py",
+        "    return torch.stack(rows), torch.tensor(present)\n",
+        "    return torch.stack(rows), torch.ones(len(present), dtype=torch.bool)\n",
+        DATASET, "collate marks every sample as carrying every stacked label",
+    ),
+    # ---- training/data/folder.py -------------------------------------------------
+    Mutant(
+        "folder_size_swapped", _DAT + "folder.py",
+        "        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (height,"
+        " width)).float()\n",
+        "        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (width,"
+        " height)).float()\n",
+        FOLDER, "load_folder normalises keypoints by (W, H): wrong on non-square images",
+    ),
+    Mutant(
+        "folder_write_bgr", _DAT + "folder.py",
+        "        cv2.imwrite(str(root / name), rgb[..., ::-1])\n",
+        "        cv2.imwrite(str(root / name), rgb)\n",
+        FOLDER, "write_folder writes RGB where OpenCV expects BGR (channels swapped)",
+    ),
+    # ---- training/data/image_files.py --------------------------------------------
+    Mutant(
+        "png_header_width_height", _DAT + "image_files.py",
+        '    width, height, bits, colour = _unpack(">IIBB", raw, 16)\n',
+        '    height, width, bits, colour = _unpack(">IIBB", raw, 16)\n',
+        IMAGE_FILES, "PNG header read as height, width",
+    ),
+    Mutant(
+        "decoded_bytes_grey", _DAT + "image_files.py",
+        "        return self.width * self.height * max(self.channels, 3) * max(1, -(-self.bits"
+        " // 8))\n",
+        "        return self.width * self.height * self.channels * max(1, -(-self.bits // 8))\n",
+        IMAGE_FILES, "decoded size of a grey image counted at one channel (decoded as three)",
+    ),
+    Mutant(
+        "bmp_top_down_height", _DAT + "image_files.py",
+        '    return ImageHeader("bmp", abs(width), abs(height), 4 if bpp == 32 else 3, 8)\n',
+        '    return ImageHeader("bmp", abs(width), height, 4 if bpp == 32 else 3, 8)\n',
+        IMAGE_FILES, "a top-down BMP (negative height) refused",
+    ),
+    # ---- training/synthetic/motion.py --------------------------------------------
+    Mutant(
+        "motion_flip_after_yaw", _SYN + "motion.py",
+        "    root = flip @ axis_angle_to_rotmat(body_pose[:, 0])\n",
+        "    root = axis_angle_to_rotmat(body_pose[:, 0]) @ flip\n",
+        SYNTHETIC, "global orientation R_y(yaw) R_x(pi) instead of R_x(pi) R_y(yaw)",
+    ),
+    Mutant(
+        "motion_root_clamped", _SYN + "motion.py",
+        "    low[0], high[0] = -math.pi, math.pi\n",
+        "    low[0], high[0] = -_DEFAULT_LIMIT, _DEFAULT_LIMIT\n",
+        SYNTHETIC, "the root's yaw clamped to +-0.15 rad (people never turn away)",
+    ),
+    # ---- training/synthetic/benchmark.py -----------------------------------------
+    Mutant(
+        "synthetic_groups_collide", _SYN + "benchmark.py",
+        '            return clip_id * c.views + self.view\n',
+        '            return clip_id + self.view\n',
+        SYNTHETIC, "clip groups of different views and clips share ids",
+    ),
+    Mutant(
+        "synthetic_translation_unscaled", _SYN + "benchmark.py",
+        "                trans = -scale[:, None] * centre + jitter\n",
+        "                trans = -centre + jitter\n",
+        SYNTHETIC, "synthetic cameras centre the pelvis without the scale",
     ),
 )
 

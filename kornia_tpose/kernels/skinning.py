@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import torch
 
-from kornia_tpose.core.check import check_floating
+from kornia_tpose.core.check import check_floating, check_same_device, check_shape
 from kornia_tpose.kernels._capture import functorch_active
 from kornia_tpose.kernels._dense import (
     _BlendAndSkin,
@@ -68,16 +68,24 @@ def _skin_plain(flat: torch.Tensor, lbs_weights: torch.Tensor,
             + blended[:, 1] * vertices[:, None, 1] + blended[:, 2] * vertices[:, None, 2])
 
 
-def _check(transforms: torch.Tensor, vertices: torch.Tensor, lbs_weights: torch.Tensor) -> None:
+def _check(transforms: torch.Tensor, vertices: torch.Tensor, lbs_weights: torch.Tensor,
+           **placement: torch.Tensor | None) -> None:
+    """Shapes, dtypes and devices of :func:`skin`'s (and :func:`skin_and_place`'s) inputs.
+
+    Every floating input shares ``transforms``' dtype and device, so that a mismatch is
+    named here rather than failing inside a product (or in the native kernel).
+    """
     check_floating(transforms, "transforms")
-    check_floating(vertices, "vertices")
-    check_floating(lbs_weights, "lbs_weights")
-    if transforms.dim() != 4 or transforms.shape[2:] != (3, 4):
-        raise ValueError(f"transforms: expected (B, J, 3, 4), got {tuple(transforms.shape)}")
-    if vertices.dim() != 3 or vertices.shape[1] != 3:
-        raise ValueError(f"vertices: expected (B, 3, N), got {tuple(vertices.shape)}")
-    if lbs_weights.dim() != 2:
-        raise ValueError(f"lbs_weights: expected (N, J), got {tuple(lbs_weights.shape)}")
+    dims = check_shape(transforms, ["B", "J", 3, 4], "transforms")
+    specs = {"vertices": ["B", 3, "N"], "lbs_weights": ["N", "J"], "rotation": ["B", 3, 3],
+             "shift": ["B", 3], "transl": ["B", 3], "weight_sums": ["N"]}
+    given = {"vertices": vertices, "lbs_weights": lbs_weights, **placement}
+    for name, value in given.items():
+        if value is None:
+            continue
+        check_floating(value, name, transforms.dtype)
+        check_shape(value, specs[name], name, dims)
+    check_same_device({"transforms": transforms, **given})
 
 
 def skin(
@@ -150,7 +158,8 @@ def skin_and_place(
         ``(canonical (B, N, 3), posed (B, N, 3))``, both contiguous; differentiable twice
         for every input.
     """
-    _check(transforms, vertices, lbs_weights)
+    _check(transforms, vertices, lbs_weights, rotation=rotation, shift=shift, transl=transl,
+           weight_sums=weight_sums)
     if weight_sums is None:
         weight_sums = lbs_weights.sum(-1)
     flat = _flat(transforms)

@@ -214,7 +214,9 @@ def test_kernel_declines_where_it_does_not_apply(monkeypatch):
         (flat.view(2, 12, 6), v, w, sums, rotation, coefficients),
     ):
         assert not FusedSkinning().accepts(SkinningInputs(*bad))
-    with torch.no_grad(), pytest.raises(RuntimeError):  # the PyTorch path's own error
+    # the public wrapper names the mismatch before either path runs
+    with torch.no_grad(), pytest.raises(ValueError, match=r"lbs_weights: expected shape "
+                                                          r"\(N=19, J=6\), got \(20, 6\)"):
         articulate(axis_angle_to_rotmat(torch.zeros(2, 6, 3)), v[:, :, :19],
                    torch.zeros(2, 6, 3), [-1] + [0] * 5, w, cache=KernelCache())
     strided = flat.t().contiguous().t()  # the same values, column-major

@@ -163,3 +163,47 @@ def test_occlusion_shapes_and_dtypes_are_checked():
         args[position] = value
         with pytest.raises(error, match=message):
             native_occlusion(*args)
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_skinning_wrappers_name_mismatched_inputs(native, monkeypatch):
+    # skin and skin_and_place hand their inputs to a product (or the native kernel):
+    # another dtype, shape or device is named before either runs
+    from kornia_tpose.kernels import KernelCache, skin, skin_and_place
+
+    if not native:
+        monkeypatch.setenv("KORNIA_TPOSE_NATIVE", "0")
+    gen = torch.Generator().manual_seed(0)
+    transforms = torch.eye(3, 4).expand(2, 5, 3, 4).contiguous()
+    weights = torch.rand(7, 5, generator=gen)
+    vertices = torch.randn(2, 3, 7, generator=gen)
+    rotation, shift = torch.eye(3).expand(2, 3, 3).contiguous(), torch.zeros(2, 3)
+    torch.testing.assert_close(skin(transforms, weights, vertices),
+                               vertices * weights.sum(-1), rtol=1e-6, atol=1e-6)
+    skin_cases = [
+        ((transforms, weights.double(), vertices), TypeError,
+         r"^lbs_weights: expected dtype torch.float32, got torch.float64"),
+        ((transforms, weights, vertices.double()), TypeError, r"^vertices: expected dtype"),
+        ((transforms, weights[:, :4], vertices), ShapeError,
+         r"^lbs_weights: expected shape \(N=7, J=5\), got \(7, 4\)"),
+        ((transforms, weights, vertices[:1]), ShapeError,
+         r"^vertices: expected shape \(B=2, 3, N\)"),
+        ((transforms, weights, vertices.to("meta")), ValueError,
+         r"^vertices: expected a tensor on cpu"),
+    ]
+    for args, error, message in skin_cases:
+        with pytest.raises(error, match=message):
+            skin(*args)
+    place = {"rotation": rotation, "shift": shift, "transl": torch.zeros(2, 3),
+             "weight_sums": weights.sum(-1), "cache": KernelCache()}
+    skin_and_place(transforms, vertices, weights, **place)
+    place_cases = [
+        ("rotation", rotation[:1], ShapeError, r"^rotation: expected shape \(B=2, 3, 3\)"),
+        ("shift", shift.double(), TypeError, r"^shift: expected dtype torch.float32"),
+        ("transl", torch.zeros(2, 2), ShapeError, r"^transl: expected shape \(B=2, 3\)"),
+        ("weight_sums", weights.sum(-1)[:6], ShapeError,
+         r"^weight_sums: expected shape \(N=7\), got \(6,\)"),
+    ]
+    for name, value, error, message in place_cases:
+        with pytest.raises(error, match=message):
+            skin_and_place(transforms, vertices, weights, **{**place, name: value})
