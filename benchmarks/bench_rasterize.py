@@ -4,9 +4,12 @@ Ours: ``kornia_tpose.render.rasterize`` on the whole batch of views (weak-perspe
 screen vertices). Peer: open3d ``RaycastingScene``, built and cast for each view
 (orthographic rays along +z from every pixel centre), which gives the same face-index
 image. Both run in the same process, alternating, median and spread over repeats.
+open3d is optional (the ``reference`` extra): without it the peer is skipped and the
+report says so (``"open3d": null``, its timings and the agreement ``null``).
 
-Run: ``python benchmarks/bench_rasterize.py [--views 64] [--size 224] [--repeats 7]``.
-Writes ``benchmarks/results/bench_rasterize.json``.
+Run: ``python benchmarks/bench_rasterize.py [--views 64] [--size 224] [--repeats 7]
+[--device cuda] [--out FILE]``. Writes ``--out`` (JSON; by default
+``benchmarks/results/bench_rasterize.json``).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
+import importlib.util
 import json
 import platform
 import resource
@@ -101,8 +105,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "results"
+                                             / "bench_rasterize.json"),
+                        help="the JSON report (default: benchmarks/results/)")
     args = parser.parse_args()
-    import open3d as o3d
+    peer = importlib.util.find_spec("open3d") is not None
+    if not peer:
+        print("open3d is not installed: the open3d peer (agreement and timings) is skipped")
 
     vertices, faces_np = humanoid_mesh()
     screen = make_views(vertices, args.views, args.size, args.seed)
@@ -117,19 +126,26 @@ def main() -> None:
 
     frags = rasterize(screen_dev, faces_dev, (args.size, args.size))
     coverage = float(frags.mask.float().mean())
-    # Untimed: the face images agree with open3d's (misses are INVALID_ID = 2**32 - 1).
-    ref = np.stack(open3d_views(screen_np, faces_np, args.size)).astype(np.int64)
-    ref[ref == 2**32 - 1] = -1
-    ours_ids = frags.pix_to_face.cpu().numpy()
-    either = (ours_ids >= 0) | (ref >= 0)
-    agreement = float(((ours_ids == ref) & either).sum() / either.sum())
+    agreement, o3d_version = None, None
+    if peer:
+        import open3d as o3d
+
+        o3d_version = o3d.__version__
+        # Untimed: the face images agree with open3d's (misses are INVALID_ID = 2**32 - 1).
+        ref = np.stack(open3d_views(screen_np, faces_np, args.size)).astype(np.int64)
+        ref[ref == 2**32 - 1] = -1
+        ours_ids = frags.pix_to_face.cpu().numpy()
+        either = (ours_ids >= 0) | (ref >= 0)
+        agreement = float(((ours_ids == ref) & either).sum() / either.sum())
+        open3d_views(screen_np[:2], faces_np, args.size)
     run_ours()
-    open3d_views(screen_np[:2], faces_np, args.size)
     t_ours, t_o3d = [], []
     for _ in range(args.repeats):
         t_ours.append(timed(run_ours))
-        t_o3d.append(timed(open3d_views, screen_np, faces_np, args.size))
-    med_ours, med_o3d = statistics.median(t_ours), statistics.median(t_o3d)
+        if peer:
+            t_o3d.append(timed(open3d_views, screen_np, faces_np, args.size))
+    med_ours = statistics.median(t_ours)
+    med_o3d = statistics.median(t_o3d) if peer else None
     result = {
         "benchmark": "rasterize",
         "views": args.views,
@@ -141,12 +157,13 @@ def main() -> None:
         "device": args.device,
         "ours_ms_per_view": 1e3 * med_ours / args.views,
         "ours_spread_ms": [1e3 * min(t_ours) / args.views, 1e3 * max(t_ours) / args.views],
-        "open3d_ms_per_view": 1e3 * med_o3d / args.views,
-        "open3d_spread_ms": [1e3 * min(t_o3d) / args.views, 1e3 * max(t_o3d) / args.views],
-        "ratio_ours_over_open3d": med_ours / med_o3d,
+        "open3d_ms_per_view": 1e3 * med_o3d / args.views if peer else None,
+        "open3d_spread_ms": ([1e3 * min(t_o3d) / args.views, 1e3 * max(t_o3d) / args.views]
+                             if peer else None),
+        "ratio_ours_over_open3d": med_ours / med_o3d if peer else None,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "torch": torch.__version__,
-        "open3d": o3d.__version__,
+        "open3d": o3d_version,
         "threads": torch.get_num_threads(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "machine": platform.platform(),
@@ -156,8 +173,8 @@ def main() -> None:
         result["cuda_peak_mib"] = torch.cuda.max_memory_allocated() / 2**20
         result["gpu"] = torch.cuda.get_device_name()
     print(json.dumps(result, indent=2))
-    out = Path(__file__).parent / "results" / "bench_rasterize.json"
-    out.parent.mkdir(exist_ok=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
 
 

@@ -44,6 +44,7 @@ step cuda_tests python3 -m pytest tests -m cuda -q -rfE -p no:cacheprovider \
     --continue-on-collection-errors
 step bench_loss_step python3 benchmarks/bench_loss_step.py --device cuda \
     --out "$OUT/bench_loss_step.json"
-step bench_rasterize python3 benchmarks/bench_rasterize.py --device cuda
+step bench_rasterize python3 benchmarks/bench_rasterize.py --device cuda \
+    --out "$OUT/bench_rasterize.json"
 step bench_gpu python3 -m benchmarks.bench_gpu --device cuda --out "$OUT/bench_gpu.json"
 exit "$status"

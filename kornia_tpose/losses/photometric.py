@@ -95,8 +95,8 @@ def fit_gain_bias_naive(
     The normal equations of ``sum_t w_t (g a_t + b - b_t)^2 + eps n (g - 1)^2`` are
     ``[[S_aa + eps n, S_a], [S_a, n]] [g, b] = [S_ab + eps n, S_b]``, solved in a loop.
     """
-    gains = torch.ones(source.shape[:2], dtype=source.dtype)
-    biases = torch.zeros(source.shape[:2], dtype=source.dtype)
+    gains = torch.ones(source.shape[:2], dtype=source.dtype, device=source.device)
+    biases = torch.zeros(source.shape[:2], dtype=source.dtype, device=source.device)
     for p in range(source.shape[0]):
         w = weight[p, 0].flatten().double()
         n = float(w.sum())

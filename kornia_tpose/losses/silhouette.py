@@ -399,7 +399,7 @@ def silhouette_loss_naive(
                 if not bool(mask[row, col]):
                     continue
                 centre = torch.tensor([(col + 0.5) * 2 / width - 1, (row + 0.5) * 2 / height - 1],
-                                      dtype=points.dtype)
+                                      dtype=points.dtype, device=points.device)
                 centres.append(centre)
                 neighbours = ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1))
                 if any(not (0 <= r < height and 0 <= c < width) or not bool(mask[r, c])

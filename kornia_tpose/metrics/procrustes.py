@@ -164,7 +164,7 @@ def procrustes_align_naive(source: torch.Tensor, target: torch.Tensor) -> Procru
         cov = sum(torch.outer(ys[k] - my, xs[k] - mx) for k in range(n)) / n
         var = sum(float((xs[k] - mx) @ (xs[k] - mx)) for k in range(n)) / n
         u, d, vh = torch.linalg.svd(cov)
-        s_fix = torch.eye(3, dtype=torch.float64)
+        s_fix = torch.eye(3, dtype=torch.float64, device=source.device)
         if float(torch.linalg.det(u) * torch.linalg.det(vh)) < 0:
             s_fix[2, 2] = -1.0
         rot = u @ s_fix @ vh
@@ -175,7 +175,7 @@ def procrustes_align_naive(source: torch.Tensor, target: torch.Tensor) -> Procru
     dtype = source.dtype
     return ProcrustesResult(
         torch.stack([r[0] for r in results]).to(dtype),
-        torch.tensor([r[1] for r in results], dtype=dtype),
+        torch.tensor([r[1] for r in results], dtype=dtype, device=source.device),
         torch.stack([r[2] for r in results]).to(dtype),
         torch.stack([r[3] for r in results]).to(dtype),
     )

@@ -5,8 +5,7 @@ import torch
 
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.models import SmallConvBackbone, resnet50_backbone
-
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+from tests.conftest import DEVICES
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

@@ -4,8 +4,7 @@ import torch
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.models import PoseShapeDiscriminator
-
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+from tests.conftest import DEVICES
 
 
 def _inputs(b=3, dtype=torch.float32, device="cpu", seed=0):

@@ -7,8 +7,7 @@ from torch import nn
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
 from kornia_tpose.models import IEFHead, MeanParameters, PoseRegressor, SmallConvBackbone
-
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+from tests.conftest import DEVICES
 
 
 class FlatBackbone(nn.Module):

@@ -1,5 +1,4 @@
 import numpy as np
-import open3d as o3d
 import pytest
 import torch
 from texture_scenes import camera, two_spheres
@@ -138,6 +137,7 @@ def test_convention_inside_image_pixel_centres():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_visibility_agrees_with_open3d_ray_casting(seed):
+    o3d = pytest.importorskip("open3d")  # optional (the reference extra): skip without it
     verts, faces, uv, uv_faces = two_spheres(24, 32)
     atlas = UVAtlas.from_arrays(uv, uv_faces, 128, faces=faces)
     v = torch.from_numpy(verts)[None]

@@ -48,6 +48,7 @@ from kornia_tpose.training.commands.figures import (
 )
 from kornia_tpose.training.data.folder import load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
+from kornia_tpose.training.placement import on_device
 from kornia_tpose.training.synthetic.benchmark import (
     SyntheticConfig,
     default_cache_dir,
@@ -204,13 +205,18 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
                  progress: bool = True, device: str | torch.device = "cpu") -> dict:
     """Run the ablation of :data:`RUNS` over ``config.seeds`` seeds; returns the results.
 
+    The data are generated on the CPU (with a CPU copy of ``body`` where it is
+    elsewhere) and moved to ``device``, where the fits run on a copy of ``body``:
+    ``body`` itself is not moved.
+
     Returns:
         A dict with ``"runs"`` (per run: its ``"label"`` and lists, one value per
         seed, of ``"mpjpe"``, ``"pa_mpjpe"`` and ``"seconds"``) and ``"histories"``
         (per seed, per run, per term: the value at every step).
     """
-    mapper = _mapper(body, layout, config.texture_resolution).to(device)
-    body = body.to(device)
+    cpu_body = on_device(body, "cpu")
+    cpu_mapper = _mapper(cpu_body, layout, config.texture_resolution)
+    body, mapper = on_device(body, device), on_device(cpu_mapper, device)
     face_uv = _face_uv(layout).to(device)
     results = {run: {"label": config.rows[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
                for run in config.runs}
@@ -219,7 +225,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     for seed in range(config.seeds):
         data_cfg = replace(config.data, seed=config.data.seed + 1000 * seed)
         t0 = time.perf_counter()
-        data = make_synthetic_benchmark(data_cfg, body, layout)
+        data = make_synthetic_benchmark(data_cfg, cpu_body, layout)
         if progress:
             tqdm.write(f"seed {seed}: {len(data)} images ready ({time.perf_counter() - t0:.1f} s)")
         test = data.indices("test")
@@ -263,9 +269,8 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         if seed == 0 and out is not None:
             cpu = {run: replace(f, rot6d=f.rot6d.cpu(), betas=f.betas.cpu(),
                                 camera=f.camera.cpu()) for run, f in pictures.items()}
-            _write_pictures(out, body.cpu(), mapper.cpu(), images.cpu(), group.cpu(), cpu,
+            _write_pictures(out, cpu_body, cpu_mapper, images.cpu(), group.cpu(), cpu,
                             data, test)
-            body, mapper = body.to(device), mapper.to(device)
     return {"runs": results, "histories": histories}
 
 
@@ -368,7 +373,7 @@ def run_demo(args) -> int:
                f"{config.fit.steps} steps each")
     multiview, views = None, 0
     if args.data:
-        results = _ablation_on_folder(body, layout, config, Path(args.data), out)
+        results = _ablation_on_folder(body, layout, config, Path(args.data), device)
     else:
         tqdm.write("monocular clips (paper Table 1): the frames of a clip are compared")
         results = run_ablation(body, layout, config, out, device=device)
@@ -407,21 +412,27 @@ def run_demo(args) -> int:
     return 0
 
 
-def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path, out: Path) -> dict:
+def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path,
+                        device: str | torch.device = "cpu") -> dict:
+    """The runs of ``config`` fitted on ``device`` to a data folder (``--data``)."""
     data = load_folder(folder, config.data.image_size)
-    mapper = _mapper(body, layout, config.texture_resolution)
+    mapper = on_device(_mapper(body, layout, config.texture_resolution), device)
+    body = on_device(body, device)
+    images, keypoints = data.images.to(device), data.keypoints.to(device)
+    confidence, group = data.confidence.to(device), data.group.to(device)
+    joints = None if data.joints3d is None else data.joints3d.to(device)
     real = real_pose_pool(body.num_betas, config.real_poses, 0, config.data.beta_std)
     runs = [r for r in config.runs if r != "c" or data.joints3d is not None]
     results = {"runs": {}, "histories": {0: {}}}
     for run in runs:
-        fitted = fit_frames(body, data.images, data.keypoints, data.confidence, data.group,
+        fitted = fit_frames(body, images, keypoints, confidence, group,
                             list(range(body.num_joints)),
                             # a data folder has no person masks: no silhouette term
                             config=replace(config.fit, weights=replace(
                                 config.rows[run][1], silhouette=0.0)),
                             mapper=mapper,
-                            real=real, target_joints=data.joints3d)
-        scores = _evaluate(body, fitted, data.joints3d) if data.joints3d is not None else {
+                            real=real, target_joints=joints)
+        scores = _evaluate(body, fitted, joints) if joints is not None else {
             "mpjpe": float("nan"), "pa_mpjpe": float("nan")}
         results["runs"][run] = {"label": config.rows[run][0], "mpjpe": [scores["mpjpe"]],
                                 "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}

@@ -47,6 +47,7 @@ from kornia_tpose.texture.obj import UVLayout
 from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
+from kornia_tpose.training.placement import on_device
 from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
@@ -197,7 +198,8 @@ def evaluate_module(module: TexturePoseModule, body, data, grouping: str,
     with torch.no_grad():
         batch = batch.to(device)
         pred = module.predict(batch)
-        joints = body.to(device)(pose=pred.rot6d, betas=pred.betas, pose_type="rot6d").joints
+        joints = on_device(body, device)(pose=pred.rot6d, betas=pred.betas,
+                                         pose_type="rot6d").joints
     return {"mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
             "pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
 
@@ -247,13 +249,13 @@ def run_protocol(
     atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, config.texture_resolution,
                                 faces=layout.faces)
     mapper = TextureMapper(body.faces, atlas).to(device)
-    body = body.to(device)
+    # data made with a CPU body, training on the device; the caller's body stays put
+    cpu_body, body = on_device(body, "cpu"), on_device(body, device)
     results = {run: {"label": PROTOCOL_RUNS[run], "mpjpe": [], "pa_mpjpe": [], "seconds": [],
                      "steps": []} for run in config.runs}
     for seed in range(config.seeds):
         data = make_synthetic_benchmark(replace(config.data, seed=config.data.seed + 1000 * seed),
-                                        body.cpu(), layout)
-        body = body.to(device)
+                                        cpu_body, layout)
         for run in config.runs:
             scores = _train_one(body, mapper, data, config, run, seed, device, progress)
             for key in ("mpjpe", "pa_mpjpe", "seconds", "steps"):
