@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -68,3 +69,20 @@ def test_bad_arguments():
         generate_clip(0, _g())
     with pytest.raises(ValueError, match="count"):
         random_poses(0, _g())
+
+
+def test_clips_keep_turning_across_half_a_turn():
+    # the yaw grows by the clip's rate every frame, also where it crosses +-pi (it was
+    # clamped there, so one clip in seven froze at the back view)
+    from scipy.spatial.transform import Rotation
+
+    generator = torch.Generator().manual_seed(0)
+    crossed = 0
+    for _ in range(60):
+        clip = generate_clip(8, generator)
+        body = Rotation.from_rotvec(clip.body_pose[:, 0].double().numpy()).as_matrix()
+        yaw = np.arctan2(body[:, 0, 2], body[:, 0, 0])  # R_y(yaw)
+        steps = np.angle(np.exp(1j * np.diff(yaw)))  # wrapped to (-pi, pi]
+        np.testing.assert_allclose(steps, steps[0], atol=1e-5)
+        crossed += int(np.any(np.abs(np.diff(yaw)) > np.pi))
+    assert crossed >= 3  # clips that cross the back view were among them

@@ -37,6 +37,20 @@ def test_cache_roundtrip_and_determinism(
         assert torch.equal(getattr(loaded, name), getattr(again, name)), name
 
 
+def test_a_cache_of_another_generator_version_is_not_served(
+    tiny_config, synthetic_body_and_layout, tmp_path, monkeypatch
+):
+    # the same configuration makes other data after a generator fix: the cache key
+    # carries the generator's version, so a file made before is never read as current
+    import kornia_tpose.training.synthetic.benchmark as benchmark
+
+    body, layout = synthetic_body_and_layout
+    make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    monkeypatch.setattr(benchmark, "GENERATOR_VERSION", benchmark.GENERATOR_VERSION - 1)
+    make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("*.pt"))) == 2
+
+
 def test_ground_truth_is_consistent(tiny_benchmark, synthetic_body_and_layout):
     body, _ = synthetic_body_and_layout
     d = tiny_benchmark

@@ -221,9 +221,17 @@ def _background(g: torch.Generator, kind: str, size: int) -> torch.Tensor:
     return image.clamp(0, 1)
 
 
+#: The version of what the generator makes from a configuration, part of the cache key:
+#: bumped whenever the same configuration gives other data, so that no cache made
+#: before is served. 2: clips keep turning across the back view (the root's yaw was
+#: clamped to [-pi, pi] before, freezing about one clip in seven).
+GENERATOR_VERSION = 2
+
+
 def _cache_key(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> str:
     payload = json.dumps(asdict(config), sort_keys=True)
     digest = hashlib.sha1(payload.encode())
+    digest.update(f"generator {GENERATOR_VERSION}".encode())
     digest.update(layout.digest().encode())
     digest.update(str(body.num_vertices).encode())
     with torch.no_grad():

@@ -69,7 +69,7 @@ class MotionClip:
 def _clamp_to_limits(angles: torch.Tensor) -> torch.Tensor:
     low = torch.full((24, 3), -_DEFAULT_LIMIT, dtype=angles.dtype)
     high = torch.full((24, 3), _DEFAULT_LIMIT, dtype=angles.dtype)
-    low[0], high[0] = -math.pi, math.pi
+    low[0], high[0] = -math.inf, math.inf  # the root turns freely (its yaw only)
     for (joint, axis), (lo, hi) in JOINT_LIMITS.items():
         low[joint, axis], high[joint, axis] = lo, hi
     return torch.maximum(torch.minimum(angles, high), low)
