@@ -15,6 +15,7 @@ from torch import nn
 
 from kornia_tpose.body.lbs import regress_joints
 from kornia_tpose.core.check import check_floating, check_shape
+from kornia_tpose.core.precision import own_precision
 
 __all__ = ["BodyBase"]
 
@@ -55,6 +56,9 @@ class BodyBase(nn.Module):
     def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
         """Joints ``(B, K, 3)`` from ``vertices`` ``(B, N, 3)`` with a named regressor.
 
+        The joints are in the vertices' dtype, under ``torch.autocast`` too (the
+        product runs with autocast off, see :mod:`kornia_tpose.core.precision`).
+
         Raises:
             KeyError: ``regressor_name`` is not one of :attr:`joint_regressor_names`.
         """
@@ -66,4 +70,5 @@ class BodyBase(nn.Module):
         check_floating(vertices, "vertices")
         check_shape(vertices, ["B", self.num_vertices, 3], "vertices")
         matrix = getattr(self, f"regressor_{regressor_name}")
-        return regress_joints(matrix.to(vertices.dtype), vertices)
+        with own_precision(vertices):
+            return regress_joints(matrix.to(vertices.dtype), vertices)

@@ -45,6 +45,8 @@ def pose_to_rotmat(
     num_joints: int,
     name: str = "pose",
     rot6d_layout: Rot6dLayout = "interleaved",
+    *,
+    dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
     """Convert a pose of ``num_joints`` rotations to rotation matrices ``(B, J, 3, 3)``.
 
@@ -56,6 +58,12 @@ def pose_to_rotmat(
         num_joints: the number of rotations ``J`` expected.
         name: the argument's name in error messages.
         rot6d_layout: the 6D layout (see :mod:`kornia_tpose.geometry.rotations`).
+        dtype: the dtype of the result (``pose``'s when ``None``): a body model under
+            ``torch.autocast`` converts the pose in its own dtype (see
+            :mod:`kornia_tpose.core.precision`). Axis-angle and 6D poses are cast
+            first and converted in ``dtype``; rotation matrices are checked in their
+            own precision (a bfloat16 rotation is one only within bfloat16's
+            tolerance), then cast.
 
     Raises:
         ValueCheckError: with ``pose_type="rotmat"``, on matrices that are not
@@ -71,6 +79,8 @@ def pose_to_rotmat(
     if pose.dim() == 2 and pose.shape[1] == num_joints * width:
         pose = pose.reshape(pose.shape[0], num_joints, *trailing)
     check_shape(pose, ["B", num_joints, *trailing], f"{name} (pose_type={pose_type!r})")
+    if pose_type != "rotmat" and dtype is not None:
+        pose = pose.to(dtype)
     if pose_type == "axis_angle":
         check_finite(pose, f"{name} (pose_type='axis_angle')")
         return axis_angle_to_rotmat(pose)
@@ -81,7 +91,7 @@ def pose_to_rotmat(
         return rotmats
     # Value check: a zero or scaled matrix is not a rotation (skinning would shear).
     check_rotation(pose, f"{name} (pose_type='rotmat')")
-    return pose
+    return pose if dtype is None else pose.to(dtype)
 
 
 def identity_pose(
@@ -114,14 +124,15 @@ def identity_pose(
 
 def _smplx_part(
     part: torch.Tensor, name: str, count: int, pose_type: PoseType, rot6d_layout: Rot6dLayout,
-    reference: torch.Tensor,
+    reference: torch.Tensor, cast_inputs: bool,
 ) -> torch.Tensor:
     """One of smplx's pose keywords as ``count`` rotation matrices ``(B, count, 3, 3)``."""
-    check_model_input(part, name, reference)
+    check_model_input(part, name, reference, any_dtype=cast_inputs)
     trailing = _TRAILING[pose_type]
     if count == 1 and part.dim() == 1 + len(trailing) and list(part.shape[1:]) == trailing:
         part = part.unsqueeze(1)  # smplx's (B, 3) axis-angle or a (B, 3, 3) matrix
-    return pose_to_rotmat(part, pose_type, count, name, rot6d_layout)
+    return pose_to_rotmat(part, pose_type, count, name, rot6d_layout,
+                          dtype=reference.dtype if cast_inputs else None)
 
 
 def smplx_pose_to_rotmat(
@@ -132,6 +143,7 @@ def smplx_pose_to_rotmat(
     pose_type: PoseType,
     rot6d_layout: Rot6dLayout,
     num_joints: int,
+    cast_inputs: bool = False,
 ) -> torch.Tensor:
     """The ``global_orient`` and ``body_pose`` of smplx as one pose ``(B, J, 3, 3)``.
 
@@ -147,12 +159,14 @@ def smplx_pose_to_rotmat(
         pose_type: the representation of both.
         rot6d_layout: the 6D layout for ``pose_type="rot6d"``.
         num_joints: the model's number of joints ``J``.
+        cast_inputs: accept any floating dtype and cast to ``reference``'s (under
+            ``torch.autocast``, see :func:`prepare_body_inputs`).
     """
     if global_orient is None and body_pose is None:
         raise ValueError("pose: expected pose (all joints, the root first) or smplx's "
                          "global_orient and/or body_pose, got none of them")
     given = {
-        name: _smplx_part(part, name, count, pose_type, rot6d_layout, reference)
+        name: _smplx_part(part, name, count, pose_type, rot6d_layout, reference, cast_inputs)
         for part, name, count in ((global_orient, "global_orient", 1),
                                   (body_pose, "body_pose", num_joints - 1))
         if part is not None
@@ -186,14 +200,18 @@ def _check_rot6d_independent(rotmats: torch.Tensor, name: str) -> None:
         )
 
 
-def check_model_input(x: torch.Tensor, name: str, reference: torch.Tensor) -> None:
+def check_model_input(
+    x: torch.Tensor, name: str, reference: torch.Tensor, *, any_dtype: bool = False
+) -> None:
     """Raise unless ``x`` is floating point with ``reference``'s dtype and device.
 
     Body models take inputs in their own dtype and on their own device (no silent
-    casts); ``reference`` is one of the model's buffers.
+    casts); ``reference`` is one of the model's buffers. ``any_dtype=True`` accepts
+    any floating dtype (on the model's device): under ``torch.autocast`` the model
+    casts its inputs to its own dtype (see :mod:`kornia_tpose.core.precision`).
     """
     check_floating(x, name)
-    if x.dtype != reference.dtype:
+    if x.dtype != reference.dtype and not any_dtype:
         raise TypeError(
             f"{name}: expected dtype {reference.dtype} (the model's; convert the model with "
             f".to(dtype) or the input), got {x.dtype}"
@@ -217,6 +235,7 @@ def prepare_body_inputs(
     num_betas: int,
     global_orient: torch.Tensor | None = None,
     body_pose: torch.Tensor | None = None,
+    cast_inputs: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Check a body model's forward inputs and bring them to one form.
 
@@ -233,6 +252,11 @@ def prepare_body_inputs(
         global_orient: smplx's root rotation, instead of ``pose`` (see
             :func:`smplx_pose_to_rotmat`).
         body_pose: smplx's other joints, instead of ``pose``.
+        cast_inputs: what a body model passes under ``torch.autocast`` (see
+            :class:`~kornia_tpose.core.precision.own_precision`): floating inputs of
+            any dtype on the model's device are accepted and cast to ``reference``'s
+            dtype (checked as :func:`pose_to_rotmat` says). ``False`` (outside
+            autocast): an input of another dtype is refused by name.
 
     Returns:
         ``rotmats (B, J, 3, 3)``, ``betas (B, K)`` (``K = num_betas`` zeros when
@@ -243,18 +267,22 @@ def prepare_body_inputs(
         if global_orient is not None or body_pose is not None:
             raise ValueError("pose: give either pose (all joints) or smplx's global_orient / "
                              "body_pose, not both")
-        check_model_input(pose, "pose", reference)
-        rotmats = pose_to_rotmat(pose, pose_type, num_joints, "pose", rot6d_layout)
+        check_model_input(pose, "pose", reference, any_dtype=cast_inputs)
+        rotmats = pose_to_rotmat(pose, pose_type, num_joints, "pose", rot6d_layout,
+                                 dtype=reference.dtype if cast_inputs else None)
     else:
         rotmats = smplx_pose_to_rotmat(
             reference, global_orient=global_orient, body_pose=body_pose,
-            pose_type=pose_type, rot6d_layout=rot6d_layout, num_joints=num_joints)
+            pose_type=pose_type, rot6d_layout=rot6d_layout, num_joints=num_joints,
+            cast_inputs=cast_inputs)
     batch = rotmats.shape[0]
     dims = {"B": batch}
     if betas is None:
         betas = rotmats.new_zeros(batch, num_betas)
     else:
-        check_model_input(betas, "betas", reference)
+        check_model_input(betas, "betas", reference, any_dtype=cast_inputs)
+        if cast_inputs:
+            betas = betas.to(reference.dtype)
         check_shape(betas, ["B", "K"], "betas", dims)
         if dims["K"] > num_betas:
             raise ShapeError(
@@ -262,7 +290,9 @@ def prepare_body_inputs(
             )
         check_finite(betas, "betas")
     if transl is not None:
-        check_model_input(transl, "transl", reference)
+        check_model_input(transl, "transl", reference, any_dtype=cast_inputs)
+        if cast_inputs:
+            transl = transl.to(reference.dtype)
         check_shape(transl, ["B", 3], "transl", dims)
         check_finite(transl, "transl")
     return rotmats, betas, transl

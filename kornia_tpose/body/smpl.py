@@ -14,6 +14,7 @@ from kornia_tpose.body.lbs import lbs, stack_blend_dirs, tree_levels
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_faces, check_shape, is_index
+from kornia_tpose.core.precision import own_precision
 from kornia_tpose.geometry.rotations import Rot6dLayout
 from kornia_tpose.kernels import KernelCache
 
@@ -387,16 +388,25 @@ class SMPL(BodyBase):
         Returns:
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
+
+        Under ``torch.autocast`` the forward runs in the model's dtype with autocast
+        off, its inputs (of any floating dtype, a network's float16 or bfloat16
+        outputs) cast to it; the outputs are in the model's dtype and equal the
+        forward of the cast inputs outside autocast (see
+        :mod:`kornia_tpose.core.precision`). Outside autocast an input of another
+        dtype is refused.
         """
-        rotmats, betas, transl = prepare_body_inputs(
-            self.blend_dirs, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
-            rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
-            global_orient=global_orient, body_pose=body_pose,
-        )
-        betas = pad_betas(betas, self.num_betas)
-        posed = lbs(rotmats, betas, self.blend_dirs, self.joint_template, self.joint_shapedirs,
-                    self._parent_list, self.lbs_weights, weight_sums=self.weight_sums,
-                    transl=transl, cache=self._kernels)
+        with own_precision(self.blend_dirs) as precision:
+            rotmats, betas, transl = prepare_body_inputs(
+                self.blend_dirs, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
+                rot6d_layout=rot6d_layout, num_joints=self.num_joints,
+                num_betas=self.num_betas, global_orient=global_orient, body_pose=body_pose,
+                cast_inputs=precision.active,
+            )
+            betas = pad_betas(betas, self.num_betas)
+            posed = lbs(rotmats, betas, self.blend_dirs, self.joint_template,
+                        self.joint_shapedirs, self._parent_list, self.lbs_weights,
+                        weight_sums=self.weight_sums, transl=transl, cache=self._kernels)
         out = BodyOutput(
             vertices=posed.vertices,
             joints=posed.joints,

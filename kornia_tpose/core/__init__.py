@@ -1,6 +1,9 @@
-"""The argument and value checks shared by every module.
+"""The argument and value checks shared by every module, and the precision rule.
 
-This package holds the checks only; the speed machinery is in :mod:`kornia_tpose.kernels`.
+This package holds the checks (:mod:`~kornia_tpose.core.check`) and the rule that the
+geometry runs in its own dtype under ``torch.autocast``
+(:mod:`~kornia_tpose.core.precision`); the speed machinery is in
+:mod:`kornia_tpose.kernels`.
 """
 
 from kornia_tpose.core.check import (

@@ -22,6 +22,7 @@ from kornia.geometry.camera import PinholeCamera
 
 from kornia_tpose.core.check import (
     ValueCheckError,
+    already_checked,
     check_choice,
     check_finite,
     check_floating,
@@ -32,6 +33,7 @@ from kornia_tpose.core.check import (
     is_index,
     value_checks_enabled,
 )
+from kornia_tpose.core.precision import own_precision
 
 __all__ = [
     "VectorConvention",
@@ -159,6 +161,7 @@ def _check_camera_args(
     translation: torch.Tensor,
     rotation: torch.Tensor | None,
     dims: dict[str, int] | None = None,
+    rotation_checked: bool = False,
 ) -> dict[str, int]:
     dims = {} if dims is None else dims
     check_floating(scale, "scale")
@@ -171,7 +174,7 @@ def _check_camera_args(
     check_same_device({"scale": scale, "translation": translation, "rotation": rotation})
     _check_scale_values(scale, "scale")
     check_finite(translation, "translation")
-    if rotation is not None:
+    if rotation is not None and not rotation_checked:
         check_rotation(rotation, "rotation")
     return dims
 
@@ -222,7 +225,11 @@ def weak_perspective_project(
         rotation: optional ``R``, ``(B, 3, 3)``; the identity when ``None``.
 
     Returns:
-        Normalised image coordinates ``(B, N, 2)``.
+        Normalised image coordinates ``(B, N, 2)``, in the points' dtype. Under
+        ``torch.autocast`` the camera parameters (a network's float16 or bfloat16
+        outputs) are cast to the points' dtype and the projection runs with autocast
+        off (see :mod:`kornia_tpose.core.precision`); a rotation is checked in its
+        own precision first. Outside autocast all must share one dtype.
 
     Example:
         >>> import torch
@@ -232,15 +239,25 @@ def weak_perspective_project(
         >>> x
         tensor([[[ 1.1000, -1.0000]]])
     """
-    dims = _check_camera_args(scale, translation, rotation)
-    check_floating(points, "points", scale.dtype)
-    check_shape(points, ["B", "N", 3], "points", dims)
-    check_same_device({"scale": scale, "points": points})
-    if rotation is None:
-        return scale[:, None, None] * points[..., :2] + translation[:, None, :]
-    # One product: s Π(R X) = X (s R^T)[:, :2 columns].
-    matrix = rotation.transpose(1, 2)[..., :2] * scale[:, None, None]
-    return torch.bmm(points, matrix).add_(translation[:, None, :])
+    with own_precision(points) as precision:
+        rotation_checked = False
+        if precision.active:
+            if rotation is not None and rotation.dtype != points.dtype:
+                check_floating(rotation, "rotation")
+                check_rotation(rotation, "rotation")  # in its own precision
+                rotation_checked = True
+            scale, translation = precision.cast(scale), precision.cast(translation)
+            rotation = precision.cast(rotation)
+        dims = _check_camera_args(scale, translation, rotation,
+                                  rotation_checked=rotation_checked)
+        check_floating(points, "points", scale.dtype)
+        check_shape(points, ["B", "N", 3], "points", dims)
+        check_same_device({"scale": scale, "points": points})
+        if rotation is None:
+            return scale[:, None, None] * points[..., :2] + translation[:, None, :]
+        # One product: s Π(R X) = X (s R^T)[:, :2 columns].
+        matrix = rotation.transpose(1, 2)[..., :2] * scale[:, None, None]
+        return torch.bmm(points, matrix).add_(translation[:, None, :])
 
 
 @dataclass(eq=False)
@@ -391,8 +408,10 @@ class WeakPerspectiveCamera:
             has no translation along the view axis, so depths are relative to the
             plane ``(R X)_z = 0`` through the world origin.
         """
-        self._check_points(points)
-        return _camera_frame(points, self.rotation)
+        with own_precision(points) as precision:
+            camera = self._in_dtype_of(precision)
+            camera._check_points(points)
+            return _camera_frame(points, camera.rotation)
 
     def check_image(self, image_size: Sequence[int], name: str = "camera") -> None:
         """Check ``image_size``; a weak-perspective camera sees images of any size.
@@ -417,13 +436,30 @@ class WeakPerspectiveCamera:
         if self.rotation is not None:
             check_rotation(self.rotation, f"{name}.rotation")
 
+    def _in_dtype_of(self, precision: own_precision) -> WeakPerspectiveCamera:
+        """The cameras in the points' dtype under autocast (``precision.active``).
+
+        They were checked in their own precision when they were made, and are not
+        checked again in the new one (a bfloat16 rotation is one only within
+        bfloat16's tolerance).
+        """
+        if not precision.active or precision.dtype == self.dtype:
+            return self
+        with already_checked():
+            return self.to(dtype=precision.dtype)
+
     def _check_points(self, points: torch.Tensor) -> None:
         check_floating(points, "points", self.dtype)
         check_shape(points, ["B", "N", 3], "points", {"B": self.batch_size})
         check_same_device({"camera": self.scale, "points": points})
 
     def project(self, points: torch.Tensor) -> torch.Tensor:
-        """Project ``points (B, N, 3)`` to normalised image coordinates ``(B, N, 2)``."""
+        """Project ``points (B, N, 3)`` to normalised image coordinates ``(B, N, 2)``.
+
+        In the points' dtype; under ``torch.autocast`` the cameras are cast to it
+        (see :func:`weak_perspective_project`), as in :meth:`camera_frame`,
+        :meth:`project_pixels` and :meth:`to_screen`.
+        """
         return weak_perspective_project(points, self.scale, self.translation, self.rotation)
 
     def project_pixels(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -442,6 +478,11 @@ class WeakPerspectiveCamera:
             camera-frame z of ``R X`` in the units of ``points`` (metres): larger is
             farther, the camera looks down ``+z``.
         """
+        with own_precision(points) as precision:
+            return self._in_dtype_of(precision)._to_screen(points, image_size)
+
+    def _to_screen(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+        """:meth:`to_screen` of points in the cameras' dtype."""
         self._check_points(points)
         # One affine map of X: u = (s x + t_x + 1) W / 2 - 0.5, v likewise, depth = z,
         # with (x, y, z) = R X.

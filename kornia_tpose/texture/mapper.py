@@ -32,6 +32,7 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
+from kornia_tpose.core.precision import own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
@@ -198,10 +199,11 @@ def _sampled(
     texel_faces: torch.Tensor,
     texel_bary: torch.Tensor,
     resolution: int,
+    checked: bool = False,
 ) -> torch.Tensor:
     """The texture maps alone (see :meth:`TextureMapper.sample`), in float32 for half inputs.
 
-    ``texel_bary`` comes in the atlas's precision, as for :func:`_extract`.
+    ``texel_bary`` comes in the atlas's precision, ``checked`` as for :func:`_extract`.
     """
     dtype = images.dtype
     if images.shape[0] == 0:
@@ -214,6 +216,9 @@ def _sampled(
                 images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
             ).to(dtype)
     points = texel_points(vertices, faces, texel_faces, texel_bary.to(dtype))
+    if checked:
+        with already_checked():  # a camera cast under autocast, see _extract
+            return _texture(images, camera, points, flat, resolution)
     return _texture(images, camera, points, flat, resolution)
 
 
@@ -230,13 +235,25 @@ def _extract(
     min_cos_angle: float | None,
     erode: int,
     person_mask: torch.Tensor | None,
+    checked: bool = False,
 ) -> TextureMaps:
     """The maps, computed in float32 for float16 and bfloat16 inputs (then cast back).
 
     ``texel_bary`` comes in the atlas's precision: rounded to half precision, its rows
     would no longer sum to 1 and the texels would leave their faces' planes.
+    ``checked``: the camera passed its value checks in its own precision and was then
+    cast (under ``torch.autocast``, see :func:`_check_inputs`): not checked again, as
+    for half-precision inputs.
     """
     dtype = images.dtype
+    if checked and dtype not in _HALF_DTYPES:
+        check_resolved = value_checks_enabled()
+        with already_checked():
+            return _extract_maps(
+                images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
+                resolution, depth_tolerance, min_cos_angle, erode, person_mask,
+                check_resolved,
+            )
     if dtype not in _HALF_DTYPES:
         return _extract_maps(
             images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
@@ -464,12 +481,21 @@ def _check_inputs(
     faces: torch.Tensor,
     camera: object,
     person_mask: torch.Tensor | None,
-) -> tuple[Camera, torch.Tensor | None]:
+    precision: own_precision,
+) -> tuple[torch.Tensor, Camera, torch.Tensor | None, bool]:
+    """The checked inputs ``(images, camera, person_mask, checked)``.
+
+    Under ``torch.autocast`` (``precision.active``) the images and the camera come
+    back in the vertices' dtype, the camera's values checked in its own precision
+    first (a bfloat16 rotation is one only within bfloat16's tolerance); ``checked``
+    says that the camera was cast so (and is not to be checked again).
+    """
     check_tensor(images, "images")
     if images.ndim != 4:
         raise ShapeError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
     check_channels_first(images, "images")
     check_floating(images, "images")
+    images = precision.cast(images)
     dims = check_shape(images, ["B", "C", "H", "W"], "images")
     check_floating(vertices, "vertices", images.dtype)
     check_shape(vertices, ["B", "N", 3], "vertices", dims)
@@ -484,13 +510,19 @@ def _check_inputs(
         else:
             check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
     camera = as_camera(camera)
+    cast_camera = precision.active and camera.dtype != images.dtype
+    if cast_camera:  # checked in its own precision, not again in the new one
+        camera.check_values("camera")
+        with already_checked():
+            camera = camera.to(dtype=images.dtype)
     _check_camera(camera, dims["B"], (dims["H"], dims["W"]), images.dtype)
-    camera.check_values("camera")
+    if not cast_camera:
+        camera.check_values("camera")
     check_same_device(
         {"images": images, "vertices": vertices, "faces": faces, "camera": camera,
          "person_mask": person_mask}
     )
-    return camera, person_mask
+    return images, camera, person_mask, cast_camera
 
 
 def extract_texture_maps(
@@ -559,6 +591,14 @@ def extract_texture_maps(
     texels and of their own faces differ by more than the depth tolerance, and about
     a third of the visible texels of a sphere came out hidden.
 
+    Under ``torch.autocast`` the vertices' dtype is the working dtype: the images and
+    the camera (a network's float16 or bfloat16 outputs) are cast to it, the maps are
+    computed with autocast off, exactly as outside autocast for those cast inputs,
+    and come out in the vertices' dtype (float32 vertices from a float32 body: float32
+    maps; half-precision vertices: computed in float32 as above, in their dtype).
+    Gradients flow back through the casts (see :mod:`kornia_tpose.core.precision`).
+    Outside autocast the images, vertices and camera must share one dtype.
+
     Raises:
         ShapeError: on mismatched shapes (batch, atlas vs faces, ...) and on images
             laid out channels-last ``(B, H, W, C)``.
@@ -596,18 +636,20 @@ def extract_texture_maps(
         >>> maps.texture.shape, int(maps.visibility.sum())
         (torch.Size([1, 3, 8, 8]), 36)
     """
-    camera, person_mask = _check_inputs(images, vertices, faces, camera, person_mask)
-    _check_options(depth_tolerance, min_cos_angle, erode)
-    if not isinstance(atlas, UVAtlas):
-        raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
-    atlas.check_faces(faces)
-    flat, texel_faces, texel_bary = atlas.texels()
-    device = images.device
-    return _extract(
-        images, vertices, faces, camera, flat.to(device), texel_faces.to(device),
-        texel_bary.to(device), atlas.resolution,
-        float(depth_tolerance), min_cos_angle, erode, person_mask,
-    )
+    with own_precision(vertices) as precision:
+        images, camera, person_mask, checked = _check_inputs(
+            images, vertices, faces, camera, person_mask, precision)
+        _check_options(depth_tolerance, min_cos_angle, erode)
+        if not isinstance(atlas, UVAtlas):
+            raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
+        atlas.check_faces(faces)
+        flat, texel_faces, texel_bary = atlas.texels()
+        device = images.device
+        return _extract(
+            images, vertices, faces, camera, flat.to(device), texel_faces.to(device),
+            texel_bary.to(device), atlas.resolution,
+            float(depth_tolerance), min_cos_angle, erode, person_mask, checked,
+        )
 
 
 class TextureMapper(nn.Module):
@@ -672,13 +714,18 @@ class TextureMapper(nn.Module):
         camera: CameraLike,
         person_mask: torch.Tensor | None = None,
     ) -> TextureMaps:
-        """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``."""
-        camera, person_mask = _check_inputs(images, vertices, self.faces, camera, person_mask)
-        return _extract(
-            images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
-            self.texel_bary, self.resolution, self.depth_tolerance,
-            self.min_cos_angle, self.erode, person_mask,
-        )
+        """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``.
+
+        See :func:`extract_texture_maps`, under ``torch.autocast`` too.
+        """
+        with own_precision(vertices) as precision:
+            images, camera, person_mask, checked = _check_inputs(
+                images, vertices, self.faces, camera, person_mask, precision)
+            return _extract(
+                images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
+                self.texel_bary, self.resolution, self.depth_tolerance,
+                self.min_cos_angle, self.erode, person_mask, checked,
+            )
 
     def sample(
         self, images: torch.Tensor, vertices: torch.Tensor, camera: CameraLike
@@ -701,7 +748,8 @@ class TextureMapper(nn.Module):
 
         Returns:
             ``(B, C, R, R)``, equal to ``forward(images, vertices, camera).texture``;
-            differentiable w.r.t. the images, vertices and camera.
+            differentiable w.r.t. the images, vertices and camera (in the vertices'
+            dtype under ``torch.autocast``, as :func:`extract_texture_maps`).
 
         Raises:
             ShapeError, TypeError, ValueCheckError: as :meth:`forward`.
@@ -718,6 +766,8 @@ class TextureMapper(nn.Module):
             >>> torch.equal(mapper.sample(images, verts, cam), mapper(images, verts, cam).texture)
             True
         """
-        camera, _ = _check_inputs(images, vertices, self.faces, camera, None)
-        return _sampled(images, vertices, self.faces, camera, self.texel_index,
-                        self.texel_faces, self.texel_bary, self.resolution)
+        with own_precision(vertices) as precision:
+            images, camera, _, checked = _check_inputs(
+                images, vertices, self.faces, camera, None, precision)
+            return _sampled(images, vertices, self.faces, camera, self.texel_index,
+                            self.texel_faces, self.texel_bary, self.resolution, checked)

@@ -21,6 +21,7 @@ from kornia_tpose.body.base import BodyBase
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType, pad_betas, prepare_body_inputs
 from kornia_tpose.core.check import check_faces, check_shape
+from kornia_tpose.core.precision import own_precision
 from kornia_tpose.geometry.rotations import Rot6dLayout
 from kornia_tpose.kernels import KernelCache
 
@@ -169,25 +170,31 @@ class AnnyBody(BodyBase):
         Returns:
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
+
+        Under ``torch.autocast`` the forward runs in the model's dtype with autocast
+        off, its inputs cast to it, as :meth:`kornia_tpose.body.SMPL.forward` does
+        (see :mod:`kornia_tpose.core.precision`).
         """
-        rotmats, betas, transl = prepare_body_inputs(
-            self.v_template, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
-            rot6d_layout=rot6d_layout, num_joints=self.num_joints, num_betas=self.num_betas,
-            global_orient=global_orient, body_pose=body_pose,
-        )
-        k = betas.shape[1]
-        out = anny_lbs(
-            rotmats,
-            betas,
-            self.v_template,
-            self.shapedirs[:k],
-            self.joint_template,
-            self.joint_shapedirs[:k],
-            self.lbs_weights,
-            weight_sums=self.weight_sums,
-            transl=transl,
-            cache=self._kernels,
-        )
+        with own_precision(self.v_template) as precision:
+            rotmats, betas, transl = prepare_body_inputs(
+                self.v_template, pose=pose, betas=betas, transl=transl, pose_type=pose_type,
+                rot6d_layout=rot6d_layout, num_joints=self.num_joints,
+                num_betas=self.num_betas, global_orient=global_orient, body_pose=body_pose,
+                cast_inputs=precision.active,
+            )
+            k = betas.shape[1]
+            out = anny_lbs(
+                rotmats,
+                betas,
+                self.v_template,
+                self.shapedirs[:k],
+                self.joint_template,
+                self.joint_shapedirs[:k],
+                self.lbs_weights,
+                weight_sums=self.weight_sums,
+                transl=transl,
+                cache=self._kernels,
+            )
         betas = pad_betas(betas, self.num_betas)
         return BodyOutput(
             vertices=out.vertices,
