@@ -42,6 +42,24 @@ def generator() -> torch.Generator:
     return torch.Generator().manual_seed(0)
 
 
+@pytest.fixture(scope="session")
+def anny_cache(tmp_path_factory: pytest.TempPathFactory):
+    """The Anny body converted once per session into a shared temporary cache folder.
+
+    Skips the test when the ``anny`` package is not installed; its first conversion
+    builds anny's own caches (about two minutes, see the body-models page).
+    """
+    pytest.importorskip("anny")
+    from kornia_tpose.body.anny import convert_anny, find_converted
+
+    folder = tmp_path_factory.getbasetemp() / "kornia_tpose_cache"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("KORNIA_TPOSE_CACHE", str(folder))
+        if find_converted(folder) is None:
+            convert_anny(folder, progress=True)
+        yield folder
+
+
 # ``--doctest-modules`` would import every conftest.py as a plain module named
 # ``conftest`` and trip over the several of them; pytest loads them as conftests anyway.
 collect_ignore_glob = ["conftest.py", "*/conftest.py"]

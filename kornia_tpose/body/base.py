@@ -1,10 +1,12 @@
-"""What every body layer of the library shares: its named joint regressors.
+"""What every body layer of the library shares: joint regressors, weight sums, loading.
 
 :class:`~kornia_tpose.body.smpl.SMPL` and :class:`~kornia_tpose.body.anny.AnnyBody`
 keep extra joint sets (H36M's 17 joints, LSP's 14, COCO's 17, ...) as ``(K, N)``
 buffers named ``regressor_<name>``, so that they follow ``.to(...)`` and are listed by
 ``state_dict()``; :class:`BodyBase` holds the registration, the names and the
-regression once. A user's body does not need it: the structural
+regression once, with the skinning weights' row sums (kept by the model's kernel
+cache) and the loading of state dicts that earlier versions wrote. A user's body
+does not need it: the structural
 :class:`~kornia_tpose.body.protocol.BodyModel` protocol is what the library asks for.
 """
 
@@ -23,7 +25,9 @@ __all__ = ["BodyBase"]
 class BodyBase(nn.Module):
     """A body layer's named joint regressors (a base for the library's bodies).
 
-    Subclasses call ``super().__init__()`` first and define ``num_vertices``.
+    Subclasses call ``super().__init__()`` first and define ``num_vertices``,
+    ``lbs_weights`` ``(N, J)`` and ``_kernels`` (their
+    :class:`~kornia_tpose.kernels.KernelCache`), which :attr:`weight_sums` reads.
     """
 
     #: A hint appended to the error for an unknown regressor name.
@@ -36,6 +40,16 @@ class BodyBase(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self._regressor_names: list[str] = []
+
+    @property
+    def weight_sums(self) -> torch.Tensor:
+        """``(N,)`` the row sums of the skinning weights ``lbs_weights``, as they are now.
+
+        Kept between calls by the model's :class:`~kornia_tpose.kernels.KernelCache`
+        (``_kernels``) and remade after an in-place change of the weights (see
+        :mod:`kornia_tpose.kernels.cache`).
+        """
+        return self._kernels.weight_sums(self.lbs_weights)
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
         for name in self._derived_buffers:

@@ -192,16 +192,6 @@ class SMPL(BodyBase):
         return self.lbs_weights_t.t()
 
     @property
-    def weight_sums(self) -> torch.Tensor:
-        """``(N,)`` the row sums of :attr:`lbs_weights`, those of the current weights.
-
-        Kept between calls by the model's :class:`~kornia_tpose.kernels.KernelCache` and
-        remade after an in-place change of ``lbs_weights_t`` (see
-        :mod:`kornia_tpose.kernels.cache`).
-        """
-        return self._kernels.weight_sums(self.lbs_weights)
-
-    @property
     def shapedirs(self) -> torch.Tensor:
         """``(N, 3, K)`` the shape directions, the layout of the ``shapedirs`` argument.
 

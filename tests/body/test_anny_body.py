@@ -32,22 +32,6 @@ C = torch.as_tensor(BLENDER_TO_BODY)
 
 
 @pytest.fixture(scope="session")
-def anny_cache(tmp_path_factory):
-    """Convert anny once per session into a shared temporary cache folder."""
-    pytest.importorskip("anny")
-    from kornia_tpose.body.anny import find_converted
-
-    folder = tmp_path_factory.getbasetemp() / "kornia_tpose_cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("KORNIA_TPOSE_CACHE", str(folder))
-        if find_converted(folder) is None:
-            from kornia_tpose.body.anny import convert_anny
-
-            convert_anny(folder, progress=True)
-        yield folder
-
-
-@pytest.fixture(scope="session")
 def anny_model(anny_cache):
     import anny
 

@@ -154,17 +154,11 @@ def test_h36m_regressor_from_smpl_rows_are_the_documented_joint_means():
 
 
 @pytest.fixture(scope="module")
-def anny64(tmp_path_factory):
-    """The Anny body in float64 (converted once into pytest's shared temporary cache)."""
-    pytest.importorskip("anny")
-    from kornia_tpose.body.anny import anny_body, convert_anny, find_converted
+def anny64(anny_cache):
+    """The Anny body in float64 (from the session's converted cache)."""
+    from kornia_tpose.body.anny import anny_body
 
-    folder = tmp_path_factory.getbasetemp() / "kornia_tpose_cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("KORNIA_TPOSE_CACHE", str(folder))
-        if find_converted(folder) is None:
-            convert_anny(folder, progress=False)
-        return anny_body(dtype=torch.float64, folder=folder)
+    return anny_body(dtype=torch.float64, folder=anny_cache)
 
 
 @pytest.mark.anny

@@ -10,20 +10,6 @@ from kornia_tpose.reference.anny import (
 from kornia_tpose.reference.registry import registered_checks
 
 
-@pytest.fixture(scope="session")
-def anny_cache(tmp_path_factory):
-    """Convert anny once per session into the folder tests/body/test_anny_body.py uses."""
-    pytest.importorskip("anny")
-    from kornia_tpose.body.anny import convert_anny, find_converted
-
-    folder = tmp_path_factory.getbasetemp() / "kornia_tpose_cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("KORNIA_TPOSE_CACHE", str(folder))
-        if find_converted(folder) is None:
-            convert_anny(folder, progress=True)
-        yield folder
-
-
 @pytest.mark.anny
 @pytest.mark.parametrize(
     ("check", "cases"),

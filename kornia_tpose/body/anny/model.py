@@ -114,16 +114,6 @@ class AnnyBody(BodyBase):
         """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`."""
         return cls(load_converted(path), dtype=dtype)
 
-    @property
-    def weight_sums(self) -> torch.Tensor:
-        """``(N,)`` the row sums of ``lbs_weights``, those of the current weights.
-
-        Kept between calls by the model's :class:`~kornia_tpose.kernels.KernelCache` and
-        remade after an in-place change of ``lbs_weights`` (see
-        :mod:`kornia_tpose.kernels.cache`).
-        """
-        return self._kernels.weight_sums(self.lbs_weights)
-
     def uv_atlas(self, resolution: int):  # noqa: ANN201 - avoid importing texture eagerly
         """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout."""
         from kornia_tpose.texture.atlas import UVAtlas
