@@ -29,8 +29,8 @@ class own_precision:  # noqa: N801 - a context manager, named like torch.no_grad
 
     When autocast is on for ``reference``'s device type
     (``torch.is_autocast_enabled(device_type)``), the block runs with it off
-    (``torch.autocast(device_type, enabled=False)``) and :attr:`active` is ``True``:
-    the entry point then brings its floating inputs to :attr:`dtype` with
+    (``torch.autocast(device_type, enabled=False)``) and ``active`` is ``True``:
+    the entry point then brings its floating inputs to ``dtype`` with
     :meth:`cast`. Outside autocast (or when ``reference`` is no floating-point
     tensor, which the entry point's checks then name, or on a device type without
     autocast, such as ``meta``) it does nothing, at the cost of one look-up of the
@@ -83,7 +83,7 @@ class own_precision:  # noqa: N801 - a context manager, named like torch.no_grad
             self._off.__exit__(*exc)
 
     def cast(self, x: torch.Tensor | None) -> torch.Tensor | None:
-        """``x`` in :attr:`dtype` when :attr:`active` and ``x`` is a floating tensor.
+        """``x`` in ``dtype`` when ``active`` and ``x`` is a floating tensor.
 
         Anything else (``None``, an integer or boolean tensor, a non-tensor that the
         checks will name) comes back as it is; so does everything outside autocast.
