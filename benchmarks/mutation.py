@@ -1432,9 +1432,16 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "motion_root_clamped", _SYN + "motion.py",
-        "    low[0], high[0] = -math.pi, math.pi\n",
+        "    low[0], high[0] = -math.inf, math.inf  # the root turns freely (its yaw only)\n",
         "    low[0], high[0] = -_DEFAULT_LIMIT, _DEFAULT_LIMIT\n",
         SYNTHETIC, "the root's yaw clamped to +-0.15 rad (people never turn away)",
+    ),
+    Mutant(
+        "motion_root_clamped_at_the_back", _SYN + "motion.py",
+        "    low[0], high[0] = -math.inf, math.inf  # the root turns freely (its yaw only)\n",
+        "    low[0], high[0] = -math.pi, math.pi\n",
+        ("tests/training/test_motion.py", *SYNTHETIC),
+        "the root's yaw clamped to [-pi, pi]: clips freeze at the back view",
     ),
     # ---- training/synthetic/benchmark.py -----------------------------------------
     Mutant(

@@ -179,6 +179,20 @@ def _creator(name: str):
     return original, create
 
 
+def _clear_device_keyed_caches() -> None:
+    """Empty the library's caches keyed by a device, on entering and leaving the simulation.
+
+    The simulated tensors report the ``meta`` device: a cache keyed by the device (the
+    joint-index tensors of :mod:`kornia_tpose.body.lbs`) may hold a real meta tensor,
+    without values, that a test on the meta device made, and would hand it to the
+    simulation (or keep a simulated tensor for a later meta test). A limit of the
+    simulation, not of a real device, whose cache entries are its own.
+    """
+    from kornia_tpose.body import lbs
+
+    lbs._index_tensor.cache_clear()
+
+
 class SimulatedDevice(TorchDispatchMode):
     """The dispatch mode that runs the simulated device (see the module docstring).
 
@@ -190,6 +204,7 @@ class SimulatedDevice(TorchDispatchMode):
 
     def __enter__(self):
         if not _ACTIVE:
+            _clear_device_keyed_caches()
             for name in _CREATORS:
                 _ORIGINAL[name], create = _creator(name)
                 setattr(torch, name, create)
@@ -202,6 +217,7 @@ class SimulatedDevice(TorchDispatchMode):
             for name, original in _ORIGINAL.items():
                 setattr(torch, name, original)
             _ORIGINAL.clear()
+            _clear_device_keyed_caches()
         return super().__exit__(*exc)
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
