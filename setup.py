@@ -1,12 +1,13 @@
 """Build of the optional native kernels (all metadata is in pyproject.toml).
 
 ``kornia_tpose.kernels._skinning`` (sparse skinning: AVX-512F and AVX2 + FMA variants, one
-chosen at run time by the x86-64 CPU), ``kornia_tpose.kernels._occlusion`` (per-texel
+chosen at run time by the x86-64 CPU), ``kornia_tpose.kernels._blend`` (the blend-shape
+product with a packed matrix, AVX2 + FMA), ``kornia_tpose.kernels._occlusion`` (per-texel
 occlusion) and ``kornia_tpose.kernels._pairs`` (the texture loss's pair sums), both
 portable C, are small C extensions without dependencies (no torch headers).
-The skinning kernel is built on x86-64, the portable two everywhere but Windows. They are
-optional: where they cannot be compiled (no C compiler, another architecture or
-compiler), the package installs without them and uses its PyTorch code paths.
+The skinning and blend kernels are built on x86-64, the portable two everywhere but
+Windows. They are optional: where they cannot be compiled (no C compiler, another
+architecture or compiler), the package installs without them and uses its PyTorch code paths.
 """
 
 import platform
@@ -33,5 +34,6 @@ if sys.platform != "win32":
     ext_modules += [kernel("_pairs"), kernel("_occlusion", "-ffp-contract=off")]
     if platform.machine().lower() in ("x86_64", "amd64"):
         ext_modules.append(kernel("_skinning"))  # AVX-512F and AVX2 + FMA intrinsics
+        ext_modules.append(kernel("_blend"))  # AVX2 + FMA intrinsics
 
 setup(ext_modules=ext_modules)

@@ -44,6 +44,7 @@ import torch
 
 from benchmarks.common import no_denormals, timed, timed_both
 from benchmarks.machine import cpu_name, machine_line, skinning_path
+from kornia_tpose.kernels import blend_path
 
 
 def summary(values: list[float]) -> dict[str, float]:
@@ -141,7 +142,7 @@ def main() -> None:
             "platform": platform.platform(),
             "processor": platform.processor(),
             "cpu": cpu_name(),
-            "skinning_path": skinning_path(),
+            "skinning_path": skinning_path(), "blend_path": blend_path(),
             "torch_threads": torch.get_num_threads(),
             "torch": torch.__version__,
             "anny": anny.__version__,

@@ -26,14 +26,18 @@ the work done. The share of CPU time the hypervisor gave to other guests during 
 timings ("steal" in ``/proc/stat``) is printed too: with more than a few percent, the
 2 threads do not both run and the figures are not the machine's.
 
-After the two warm-up calls of each case, ours multiplies by an MKL pack of its
-blend-shape matrix (made from the second call with a batch size on: a per-model cache
-of about the matrix's size, 17 MiB, like a buffer; see ``kornia_tpose.kernels``),
-and skins and places the vertices with the native kernel of
+After the two warm-up calls of each case, ours multiplies by a kept pack of its
+blend-shape matrix (``kornia_tpose.kernels.blend_path``: the native blend kernel's
+panels on x86-64 CPUs with AVX2 + FMA and without AVX-512F, made on the first call;
+MKL's pack elsewhere, made from the second call with a batch size on; a per-model
+cache of about the matrix's size, 17 MiB, like a buffer; see
+``kornia_tpose.kernels``), and skins and places the vertices with the native kernel of
 ``kornia_tpose.kernels`` where it is built and the CPU supports it (the
 forward values; the backward is the PyTorch path's). ``KORNIA_TPOSE_NATIVE=0``
 measures the PyTorch path instead, whose skinning reuses the thread's kept block
-buffer (at most 8 MiB). The path that ran is printed (``kornia_tpose.kernels.native_path``).
+buffer (at most 8 MiB), and MKL's packs (or the plain product) for the blend shapes.
+The paths that ran are printed (``kornia_tpose.kernels.blend_path`` and
+``native_path``).
 
 Peak memory: for each (implementation, batch, mode) a fresh subprocess builds the
 model and inputs, resets the kernel's peak-RSS counter (``/proc/self/clear_refs``),
@@ -215,6 +219,7 @@ def main() -> None:
     import smplx
 
     from benchmarks.machine import cpu_name, machine_line, skinning_path
+    from kornia_tpose.kernels import blend_path
 
     print(machine_line(), flush=True)
     arrays = smpl_size_arrays()
@@ -293,7 +298,7 @@ def main() -> None:
     report = {
         "benchmark": "bench_smpl",
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpu": cpu_name(), "skinning_path": skinning_path(),
+                    "cpu": cpu_name(), "skinning_path": skinning_path(), "blend_path": blend_path(),
                     "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                     "load_average": os.getloadavg()},
         "versions": {"python": platform.python_version(), "torch": torch.__version__,

@@ -48,8 +48,8 @@ def skinning_path() -> str:
 
 def machine_line() -> str:
     """One line naming the CPU, its vector instructions and the native paths that run."""
-    from kornia_tpose.kernels import native_occlusion_available
+    from kornia_tpose.kernels import blend_path, native_occlusion_available
 
     occlusion = "native" if native_occlusion_available() else "pytorch"
-    return (f"CPU: {cpu_name()} ({cpu_simd()}); skinning path: {skinning_path()}; "
-            f"texel occlusion: {occlusion}")
+    return (f"CPU: {cpu_name()} ({cpu_simd()}); blend product (float32): {blend_path()}; "
+            f"skinning path: {skinning_path()}; texel occlusion: {occlusion}")

@@ -972,9 +972,21 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "packs_for_a_matrix_that_requires_grad", _K + "_packed.py",
-        "            and not matrix.requires_grad\n",
+        "        and not matrix.requires_grad\n",
         "",
         KERNELS, "packed product for a matrix that requires grad (its grad lost)",
+    ),
+    Mutant(
+        "panels_not_remade_after_an_in_place_change", _K + "_packed.py",
+        "            if entry is None or entry[0]() is not matrix or entry[1] != key:\n",
+        "            if entry is None or entry[0]() is not matrix:\n",
+        KERNELS, "native panels kept after the matrix changed in place (stale values)",
+    ),
+    Mutant(
+        "panels_read_a_strided_batch_as_contiguous", _K + "_packed.py",
+        "        x = x.contiguous()\n",
+        "",
+        KERNELS, "the native panel product reads a transposed batch's memory as (B, K)",
     ),
     # ---- kernels/_dense.py ---------------------------------------------------
     Mutant(

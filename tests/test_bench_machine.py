@@ -1,4 +1,4 @@
-"""The line every benchmark prints first: the CPU, the skinning paths and the kernel's threads."""
+"""The line every benchmark prints first: the CPU, the blend and skinning paths, the threads."""
 
 from __future__ import annotations
 
@@ -6,11 +6,17 @@ import torch
 
 import kornia_tpose.kernels.parallel as parallel
 from benchmarks.machine import machine_line
-from kornia_tpose.kernels import native_available, native_occlusion_available, native_path
+from kornia_tpose.kernels import (
+    blend_path,
+    native_available,
+    native_occlusion_available,
+    native_path,
+)
 
 
 def test_the_line_names_the_paths_and_the_threads_the_kernel_runs_on(monkeypatch):
     line = machine_line()
+    assert f"; blend product (float32): {blend_path()};" in line
     assert f"float32 {native_path(torch.float32)}" in line
     assert f"float64 {native_path(torch.float64)}" in line
     if native_available() and parallel.openmp_team_entry():

@@ -15,14 +15,25 @@ def blend_product(
 ) -> torch.Tensor:
     """The product ``coefficients @ matrix`` of a batch with a constant model matrix.
 
-    Reference: ``coefficients @ matrix``, which this returns bit for bit. With a
-    ``cache``, in float32 on the CPU with a PyTorch built with MKL, the product uses MKL
-    packs of ``matrix`` kept in the cache (made from the second call with a batch size
-    on, for the last two batch sizes, each about the size of ``matrix``: a GEMM
-    otherwise copies its right operand into its kernels' layout on every call, much of
-    the work for a few dozen rows by an 18 MB matrix). Anywhere else (other devices and
-    dtypes, a ``matrix`` that requires a gradient, ``torch.compile``, ``torch.jit``
-    tracing, ``torch.func`` transforms) it is the plain product. Differentiable.
+    Reference: ``coefficients @ matrix``. With a ``cache``, in float32 on the CPU, the
+    product uses a pack of ``matrix`` kept in the cache (a GEMM otherwise copies its
+    right operand into its kernels' layout on every call, much of the work for a few
+    dozen rows by an 18 MB matrix), one of two kinds chosen by the CPU
+    (:func:`~kornia_tpose.kernels.blend_path`; see :mod:`kornia_tpose.kernels._packed`):
+
+    * the native blend kernel's panels (x86-64 with AVX2 + FMA and without AVX-512F):
+      one copy of ``matrix`` made on the first call, for every batch size; the values
+      equal the reference's up to float32 rounding of the sum over ``K`` (each entry is
+      summed in order of ``k``, so a row's values do not depend on the batch it is in
+      or on the number of threads);
+    * MKL's packs (elsewhere, with a PyTorch built with MKL): for the last two batch
+      sizes, made from the second call with a batch size on, each about the size of
+      ``matrix``; the reference's values bit for bit.
+
+    Anywhere else (other devices and dtypes, a ``matrix`` that requires a gradient,
+    ``torch.compile``, ``torch.jit`` tracing, ``torch.func`` transforms, without a
+    cache) it is the plain product. Differentiable (the backward is the plain
+    ``grad @ matrix.T``).
 
     Args:
         coefficients: ``(B, K)``.

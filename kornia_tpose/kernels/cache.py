@@ -25,10 +25,11 @@ everything from the current values.
 Inference tensors (made under ``torch.inference_mode()``, e.g. a body built or
 converted with ``.to()`` there) have no version counter and may be written in place
 inside inference mode: nothing is kept for them, it is made anew on every call (the
-values are the same; the MKL packs are not used and the native kernel's slots cost a
-sort of the weights per call). Build a model outside inference mode, and call it
-inside, to keep the speed. (Gradients through such a model are refused by PyTorch
-itself: inference tensors cannot be saved for backward.)
+blend-shape matrix is not packed: the product is the plain one, equal to the native
+panels' up to float32 rounding; the native kernel's slots cost a sort of the weights
+per call). Build a model outside inference mode, and call it inside, to keep the speed.
+(Gradients through such a model are refused by PyTorch itself: inference tensors cannot
+be saved for backward.)
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ __all__ = ["KernelCache", "clear_caches"]
 class KernelCache:
     """The state the kernels keep for one body model: a body owns one beside its buffers.
 
-    It holds MKL packs of the blend-shape matrix for the batch sizes in use (see
+    It holds the packs of the blend-shape matrix (the native blend kernel's panels, or
+    MKL's packs for the batch sizes in use: see
     :func:`~kornia_tpose.kernels.blend_product`), the nonzero skinning weights of the
     native kernel, their row sums and the basis of the placement offsets (see
     :func:`~kornia_tpose.kernels.skin_and_place`). Each entry is tied to the tensor it was

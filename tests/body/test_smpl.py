@@ -76,9 +76,10 @@ def test_matches_smplx(fmt, pose_type, dtype, model_files, fake_chumpy):
 
 
 def test_repeated_calls_match_smplx(model_files):
-    """From the second call with a batch size on, float32 on the CPU, the blend-shape
-    product uses an MKL pack of the model matrix (where PyTorch has MKL): same values."""
-    from kornia_tpose.kernels._packed import mkl_packing_available
+    """Float32 on the CPU, the blend-shape product uses a kept pack of the model matrix
+    (:func:`~kornia_tpose.kernels.blend_path`: native panels from the first call, or an
+    MKL pack from the second call with a batch size on): the same values to smplx."""
+    from kornia_tpose.kernels import blend_path
 
     ours = SMPL.from_file(model_files.npz)
     ref = _smplx_model("npz", model_files, torch.float32)
@@ -89,7 +90,9 @@ def test_repeated_calls_match_smplx(model_files):
                   transl=transl, pose2rot=False)
         assert (out.vertices - exp.vertices).abs().max().item() <= TOL[torch.float32]
         assert (out.joints - exp.joints[:, :24]).abs().max().item() <= TOL[torch.float32]
-    assert list(ours._kernels._packs._packs) == ([8] if mkl_packing_available() else [])
+    packs = ours._kernels._packs
+    assert (packs._panels is not None) == (blend_path() == "native avx2 panels")
+    assert list(packs._packs) == ([8] if blend_path() == "mkl packs" else [])
     import copy
 
     clone = copy.deepcopy(ours)  # packs are not copied; the copy makes its own

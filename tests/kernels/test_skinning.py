@@ -11,7 +11,7 @@ import torch
 
 import kornia_tpose.kernels as kernels
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
-from kornia_tpose.kernels import KernelCache, blend_product, skin, skin_and_place
+from kornia_tpose.kernels import KernelCache, blend_path, blend_product, skin, skin_and_place
 from kornia_tpose.kernels._dense import offset_basis
 
 
@@ -119,13 +119,21 @@ def test_bad_shapes_name_the_argument():
 
 
 @pytest.mark.parametrize("rows", [1, 8, 64])
-def test_blend_product_equals_the_plain_product_bit_for_bit(rows):
+def test_blend_product_equals_the_plain_product(rows):
+    """Bit for bit on the MKL packs and the plain path; up to float32 rounding of the sum
+    on the native panels (float64 product as the reference)."""
     gen = torch.Generator().manual_seed(rows)
     matrix = torch.randn(30, 200, generator=gen)
     cache = KernelCache()
     for _ in range(3):  # the first call, the one that packs, and one with the pack
         x = torch.randn(rows, 30, generator=gen)
-        assert torch.equal(blend_product(x, matrix, cache=cache), x @ matrix)
+        got = blend_product(x, matrix, cache=cache)
+        if blend_path() == "native avx2 panels":
+            exact = x.double() @ matrix.double()
+            bound = 30 * 2.0**-24 * (x.double().abs() @ matrix.double().abs()) * 1.01
+            assert ((got.double() - exact).abs() <= bound).all()
+        else:
+            assert torch.equal(got, x @ matrix)
     x = torch.randn(rows, 30, generator=gen, dtype=torch.float64)
     assert torch.equal(blend_product(x, matrix.double(), cache=cache), x @ matrix.double())
 
@@ -164,8 +172,9 @@ def test_offset_basis_matches_loop(dtype):
 
 
 def test_the_public_names_are_the_narrow_functions():
-    assert sorted(kernels.__all__) == ["KernelCache", "blend_product", "clear_caches",
-                                       "native_available",
+    assert sorted(kernels.__all__) == ["KernelCache", "blend_path", "blend_product",
+                                       "clear_caches", "native_available",
+                                       "native_blend_available",
                                        "native_occlusion", "native_occlusion_available",
                                        "native_pairs_available", "native_path", "run_chunks",
                                        "skin", "skin_and_place"]
