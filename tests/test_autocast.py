@@ -276,3 +276,45 @@ def test_texture_maps_under_autocast_are_those_of_the_cast_inputs(smpl, mapper, 
     assert maps.texture.dtype == low
     assert torch.equal(maps.texture, ref.texture)
     assert torch.equal(maps.visibility, ref.visibility)
+
+
+@pytest.mark.parametrize("low", LOW)
+def test_the_low_level_forward_functions_run_in_the_models_dtype(smpl, anny, low):
+    """``lbs``, ``articulate`` and ``anny_lbs`` called directly under autocast: the float32
+    result of the cast inputs (before, the autocast product inside failed on a dtype the
+    caller never passed)."""
+    from kornia_tpose.body.anny.lbs import anny_lbs
+    from kornia_tpose.body.lbs import articulate, lbs
+
+    g = torch.Generator().manual_seed(3)
+    rotmats = axis_angle_to_rotmat(0.3 * torch.randn(2, 24, 3, generator=g))
+    low_rotmats, betas = rotmats.to(low), torch.randn(2, 10, generator=g).to(low)
+    transl = torch.randn(2, 3, generator=g).to(low)
+
+    def smpl_lbs(r, b, t):
+        return lbs(r, b, smpl.blend_dirs, smpl.joint_template, smpl.joint_shapedirs,
+                   smpl.parents, smpl.lbs_weights, transl=t)
+
+    v_posed = (smpl.v_template.t() + 0.01 * torch.randn(2, 3, smpl.num_vertices, generator=g))
+    low_v_posed = v_posed.to(low)
+
+    def smpl_articulate(r, b, t):
+        v = low_v_posed if b.dtype == low else low_v_posed.to(b.dtype)
+        return articulate(r, v, smpl.joint_template.expand(2, 24, 3), smpl.parents,
+                          smpl.lbs_weights, transl=t)
+
+    def anny_forward(r, b, t):
+        k = anny.num_betas
+        return anny_lbs(r, b[:, :k], anny.v_template, anny.shapedirs[:k], anny.joint_template,
+                        anny.joint_shapedirs[:k], anny.lbs_weights, transl=t)
+
+    for run, dtype in ((smpl_lbs, torch.float32), (smpl_articulate, torch.float32),
+                       (anny_forward, anny.v_template.dtype)):
+        with torch.autocast("cpu", dtype=low):
+            out = run(low_rotmats, betas, transl)
+        with already_checked():  # the cast copy of the low-precision rotations
+            ref = run(low_rotmats.to(dtype), betas.to(dtype), transl.to(dtype))
+        for name in ("vertices", "joints", "canonical_vertices", "canonical_joints"):
+            got, want = getattr(out, name), getattr(ref, name)
+            assert got.dtype == want.dtype == dtype, name
+            assert torch.equal(got, want), name

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import torch
 
+from kornia_tpose.core.precision import own_precision
 from kornia_tpose.kernels import KernelCache, blend_product, skin, skin_and_place
 
 __all__ = [
@@ -395,7 +396,29 @@ def articulate(
             canonical ones).
         cache: the body model's :class:`~kornia_tpose.kernels.KernelCache` (what the
             kernels keep between calls; the results are the same without it).
+
+    Under ``torch.autocast`` it runs in ``lbs_weights``' dtype with autocast off, its
+    floating inputs cast to it (:mod:`kornia_tpose.core.precision`).
     """
+    with own_precision(lbs_weights) as precision:
+        if precision.active:
+            rotmats, v_posed, rest_joints, weight_sums, transl = (
+                precision.cast(t) for t in (rotmats, v_posed, rest_joints, weight_sums, transl))
+        return _articulate(rotmats, v_posed, rest_joints, parents, lbs_weights,
+                           weight_sums=weight_sums, transl=transl, cache=cache)
+
+
+def _articulate(
+    rotmats: torch.Tensor,
+    v_posed: torch.Tensor,
+    rest_joints: torch.Tensor,
+    parents: torch.Tensor | Sequence[int],
+    lbs_weights: torch.Tensor,
+    *,
+    weight_sums: torch.Tensor | None,
+    transl: torch.Tensor | None,
+    cache: KernelCache | None,
+) -> LBSOutput:
     columns, canonical_joints = _chain_columns(rotmats, rest_joints, parents, canonical=True)
     canonical_joints = canonical_joints.permute(2, 0, 1).contiguous()
     root_r = rotmats[:, 0]
@@ -497,8 +520,17 @@ def lbs(
         ...           m.joint_template, m.joint_shapedirs, m.parents, m.lbs_weights)
         >>> torch.allclose(out.vertices[0], m.v_template, atol=1e-6)
         True
+
+    Under ``torch.autocast`` it runs in ``blend_dirs``' dtype with autocast off, its
+    floating inputs cast to it (:mod:`kornia_tpose.core.precision`), as the body
+    models' forward does.
     """
-    rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
-    v_posed = posed_rest_vertices(rotmats, betas, blend_dirs, cache=cache)
-    return articulate(rotmats, v_posed, rest_joints, parents, lbs_weights,
-                      weight_sums=weight_sums, transl=transl, cache=cache)
+    with own_precision(blend_dirs) as precision:
+        if precision.active:
+            rotmats, betas, joint_template, joint_shapedirs, lbs_weights, weight_sums, transl = (
+                precision.cast(t) for t in (rotmats, betas, joint_template, joint_shapedirs,
+                                            lbs_weights, weight_sums, transl))
+        rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
+        v_posed = posed_rest_vertices(rotmats, betas, blend_dirs, cache=cache)
+        return _articulate(rotmats, v_posed, rest_joints, parents, lbs_weights,
+                           weight_sums=weight_sums, transl=transl, cache=cache)

@@ -23,6 +23,7 @@ from kornia_tpose.body.lbs import (
     shaped_joints,
     skinning_transforms,
 )
+from kornia_tpose.core.precision import own_precision
 from kornia_tpose.kernels import KernelCache
 
 __all__ = [
@@ -173,9 +174,19 @@ def anny_lbs(
         Body frame, metres. The pose is relative to the T-pose of
         :func:`tpose_rotations`: identity rotations give the T-pose; the rotations
         ``T_parent(j) T_j^T`` (root: the identity) give back the A-pose rest mesh.
+
+    Under ``torch.autocast`` it runs in ``shapedirs``' dtype with autocast off, its
+    floating inputs cast to it (:mod:`kornia_tpose.core.precision`), as the body
+    model's forward does.
     """
-    rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
-    v_shaped = blend_shapes(betas, shapedirs, v_template.t())
-    chain = local_rotations(rotmats, rest_joints)
-    return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights,
-                      weight_sums=weight_sums, transl=transl, cache=cache)
+    with own_precision(shapedirs) as precision:
+        if precision.active:
+            (rotmats, betas, v_template, joint_template, joint_shapedirs, lbs_weights,
+             weight_sums, transl) = (
+                precision.cast(t) for t in (rotmats, betas, v_template, joint_template,
+                                            joint_shapedirs, lbs_weights, weight_sums, transl))
+        rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
+        v_shaped = blend_shapes(betas, shapedirs, v_template.t())
+        chain = local_rotations(rotmats, rest_joints)
+        return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights,
+                          weight_sums=weight_sums, transl=transl, cache=cache)
