@@ -977,6 +977,12 @@ MUTANTS: tuple[Mutant, ...] = (
         KERNELS, "packed product for a matrix that requires grad (its grad lost)",
     ),
     Mutant(
+        "panels_not_tied_to_the_tensor", _K + "_packed.py",
+        "            if entry is None or entry[0]() is not matrix or entry[1] != key:\n",
+        "            if entry is None or entry[1] != key:\n",
+        KERNELS, "native panels reused for another tensor at the same address",
+    ),
+    Mutant(
         "panels_not_remade_after_an_in_place_change", _K + "_packed.py",
         "            if entry is None or entry[0]() is not matrix or entry[1] != key:\n",
         "            if entry is None or entry[0]() is not matrix:\n",

@@ -40,11 +40,14 @@ def test_run_chunks_on_two_threads_raises_the_error_of_a_chunk(two_threads):
     assert sorted(done) == [0, 1, 3]  # the other chunks ran
 
 
-@pytest.mark.skipif(not packed._AVAILABLE, reason="no MKL packed GEMM in this PyTorch")
-def test_a_pack_is_not_reused_for_another_tensor_at_the_same_address():
+@pytest.mark.parametrize("path", ["mkl packs", "native avx2 panels"])
+def test_a_pack_is_not_reused_for_another_tensor_at_the_same_address(monkeypatch, path):
     """A new tensor over the same memory (here numpy's buffer, rewritten meanwhile) has
     the same address, version 0, shape and strides as the one packed: only the tensor's
-    identity tells them apart."""
+    identity tells them apart (MKL's packs and the native panels alike)."""
+    if not (packed._AVAILABLE if path == "mkl packs" else packed.native_blend_available()):
+        pytest.skip(f"no {path} here")
+    monkeypatch.setattr(packed, "_PATH", path)
     rng = np.random.default_rng(0)
     buffer = rng.standard_normal((64, 96)).astype(np.float32)
     x = torch.as_tensor(rng.standard_normal((8, 64)).astype(np.float32))
