@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 
 import torch
 from torch import nn
 
-from kornia_tpose.geometry.camera_model import CameraLike
+from kornia_tpose.core.check import ShapeError
+from kornia_tpose.geometry.camera_model import CameraLike, as_camera
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.camera_scale import CameraScaleLoss
 from kornia_tpose.losses.keypoints import KeypointLoss
@@ -29,8 +31,11 @@ class LossInputs:
     """What one batch offers to the losses; every field is optional.
 
     A term of :class:`TexturePoseLoss` runs when all its required fields are set
-    (see :data:`TERM_NAMES`), so a batch without 3D labels simply leaves the
-    supervised fields at ``None``.
+    (see :data:`TERM_NAMES`), and is skipped when the batch offers none of the
+    fields that ask for it (its labels, see :class:`TexturePoseLoss`): a batch
+    without 3D labels simply leaves the supervised fields at ``None``. A term given
+    in part (its labels without its prediction, texture maps without ``group``) is
+    an error naming the fields given and missing.
 
     Attributes:
         group: ``(B,)`` integer group ids (clip or instant) for the consistency terms.
@@ -104,7 +109,10 @@ class LossOutput:
     """The result of :class:`TexturePoseLoss`.
 
     Attributes:
-        total: the weighted sum of the computed terms (a scalar; ``0`` when none ran).
+        total: the weighted sum of the computed terms, a scalar. When none ran it is
+            a zero of the inputs' dtype and device that requires grad (in grad
+            mode) but depends on no parameter: ``total.backward()`` is a no-op that
+            leaves every gradient as it was; test ``terms`` to skip such a batch.
         terms: every computed term, **unweighted**, by name.
         weights: the weight applied to each computed term.
     """
@@ -122,9 +130,29 @@ class LossOutput:
 
 @dataclass(frozen=True)
 class _Term:
+    """How :class:`TexturePoseLoss` feeds one term from a :class:`LossInputs`.
+
+    Attributes:
+        required: the fields the term cannot run without.
+        default: the module of the term when none is given.
+        call: the module called on the inputs.
+        asks: the fields whose presence asks for the term (at least one of them is
+            required): the term is skipped when all are ``None``, an error when some
+            are set but a required field is not.
+        optional: the other fields the term reads.
+        same_dtype: the floating fields (``camera``: its parameters) that the term
+            function wants of one dtype.
+        renamed: the term function's argument names that are not the fields' names,
+            as ``(argument, field)`` pairs.
+    """
+
     required: tuple[str, ...]
     default: Callable[[], nn.Module]
     call: Callable[[nn.Module, LossInputs], torch.Tensor]
+    asks: tuple[str, ...]
+    optional: tuple[str, ...] = ()
+    same_dtype: tuple[str, ...] = ()
+    renamed: tuple[tuple[str, str], ...] = ()
 
 
 _TERMS: dict[str, _Term] = {
@@ -132,40 +160,75 @@ _TERMS: dict[str, _Term] = {
         ("texture", "visibility", "group"),
         TextureConsistencyLoss,
         lambda m, x: m(x.texture, x.visibility, x.group, x.texel_weight),
+        asks=("texture", "visibility", "texel_weight"),
+        optional=("texel_weight",),
     ),
-    "shape": _Term(("betas", "group"), ShapeConsistencyLoss, lambda m, x: m(x.betas, x.group)),
+    "shape": _Term(
+        ("betas", "group"), ShapeConsistencyLoss, lambda m, x: m(x.betas, x.group),
+        asks=("group",),
+    ),
     "mesh": _Term(
         ("mesh_vertices", "group"),
         MeshConsistencyLoss,
         lambda m, x: m(x.mesh_vertices, x.group, x.extrinsics_rotation, x.extrinsics_translation),
+        asks=("group", "extrinsics_rotation", "extrinsics_translation"),
+        optional=("extrinsics_rotation", "extrinsics_translation"),
+        same_dtype=("mesh_vertices", "extrinsics_rotation", "extrinsics_translation"),
+        renamed=(("vertices", "mesh_vertices"), ("rotation", "extrinsics_rotation"),
+                 ("translation", "extrinsics_translation")),
     ),
     "keypoints": _Term(
         ("joints", "keypoints"),
         KeypointLoss,
         lambda m, x: m(x.joints, x.keypoints, x.keypoint_confidence, x.camera),
+        asks=("keypoints", "keypoint_confidence"),
+        optional=("keypoint_confidence", "camera"),
+        same_dtype=("joints", "keypoints", "keypoint_confidence", "camera"),
+        renamed=(("points", "joints"), ("confidence", "keypoint_confidence")),
     ),
-    "adversarial": _Term(("fake_scores",), LSGANGeneratorLoss, lambda m, x: m(x.fake_scores)),
+    "adversarial": _Term(
+        ("fake_scores",), LSGANGeneratorLoss, lambda m, x: m(x.fake_scores),
+        asks=("fake_scores",),
+    ),
     "smpl": _Term(
         ("pred_rotmats", "gt_rotmats", "betas", "gt_betas"),
         SMPLParameterLoss,
         lambda m, x: m(x.pred_rotmats, x.gt_rotmats, x.betas, x.gt_betas, x.smpl_mask),
+        asks=("gt_rotmats", "gt_betas"),
+        optional=("smpl_mask",),
+        same_dtype=("pred_rotmats", "gt_rotmats", "betas", "gt_betas"),
+        renamed=(("pred_betas", "betas"), ("mask", "smpl_mask")),
     ),
     "joints3d": _Term(
         ("pred_joints3d", "gt_joints3d"),
         Joints3dLoss,
         lambda m, x: m(x.pred_joints3d, x.gt_joints3d, x.joints3d_mask, x.joints3d_confidence),
+        asks=("gt_joints3d", "joints3d_confidence"),
+        optional=("joints3d_mask", "joints3d_confidence"),
+        same_dtype=("pred_joints3d", "gt_joints3d", "joints3d_confidence"),
+        renamed=(("pred_joints", "pred_joints3d"), ("gt_joints", "gt_joints3d"),
+                 ("confidence", "joints3d_confidence"), ("mask", "joints3d_mask")),
     ),
     "vertices": _Term(
         ("pred_vertices", "gt_vertices"),
         VertexLoss,
         lambda m, x: m(x.pred_vertices, x.gt_vertices, x.vertices_mask),
+        asks=("gt_vertices",),
+        optional=("vertices_mask",),
+        same_dtype=("pred_vertices", "gt_vertices"),
+        renamed=(("mask", "vertices_mask"),),
     ),
-    "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas)),
-    "camera_scale": _Term(("camera_scale",), CameraScaleLoss, lambda m, x: m(x.camera_scale)),
+    "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas), asks=("betas",)),
+    "camera_scale": _Term(
+        ("camera_scale",), CameraScaleLoss, lambda m, x: m(x.camera_scale),
+        asks=("camera_scale",), renamed=(("scale", "camera_scale"),),
+    ),
     "silhouette": _Term(
         ("projected_vertices", "silhouette"),
         SilhouetteLoss,
         lambda m, x: m(x.projected_vertices, x.silhouette),
+        asks=("silhouette",),
+        renamed=(("points", "projected_vertices"), ("target", "silhouette")),
     ),
 }
 
@@ -285,8 +348,33 @@ class TexturePoseLoss(nn.Module):
     (:func:`~kornia_tpose.losses.shape_prior_loss`), ``"camera_scale"``
     (:func:`~kornia_tpose.losses.camera_scale_loss`) and ``"silhouette"``
     (:func:`~kornia_tpose.losses.silhouette_loss`). A term runs when its weight is
-    non-zero and every input it requires is set in the :class:`LossInputs`; the others
-    are skipped (absent from ``LossOutput.terms``).
+    non-zero and every input it requires is set in the :class:`LossInputs`.
+
+    Convention:
+        A term of weight 0 is not built and reads none of its inputs. A term of
+        non-zero weight is skipped (absent from ``LossOutput.terms``) when the batch
+        offers none of the fields that ask for it: its labels (``keypoints`` or
+        ``keypoint_confidence``; ``gt_rotmats`` or ``gt_betas``; ``gt_joints3d`` or
+        ``joints3d_confidence``; ``gt_vertices``; ``silhouette``), the group ids of
+        the ``"shape"`` and ``"mesh"`` terms (or the extrinsics of ``"mesh"``), the
+        texture maps of ``"texture"`` (``texture``, ``visibility`` or
+        ``texel_weight``) and the only input of ``"adversarial"``, ``"betas_norm"``
+        and ``"camera_scale"``. Predictions alone (``joints``, ``pred_joints3d``,
+        ``camera``, the masks) ask for nothing: a batch without 3D labels may leave
+        just ``gt_joints3d`` at ``None``. Once a field asks for a term, every field it
+        requires must be set: keypoints without ``joints``, or texture maps without
+        ``group``, are a ``ValueError`` naming the term, the fields given and those
+        missing. When no term runs, ``LossOutput.terms`` is empty and ``total`` a
+        zero that backpropagates to nothing (see :class:`LossOutput`).
+
+        Errors name the :class:`LossInputs` fields: the fields that the running terms
+        read must share one device, and those that a term's function wants of one
+        dtype must have it (the message blames the field that differs from the
+        others); ``joints`` must hold one joint per keypoint (with a pointer to
+        ``keypoint_joints``); and the errors of the terms' functions name the field
+        for each argument (``joints`` for ``points``, ``camera_scale`` for ``scale``,
+        ``gt_joints3d`` for ``gt_joints``, ...). The functions called directly keep
+        their own argument names.
 
     Args:
         weights: a :class:`LossWeights`, or a mapping term name -> weight (names left
@@ -299,6 +387,7 @@ class TexturePoseLoss(nn.Module):
         TypeError: on weights or modules of the wrong type, a weight that is not a real
             number or a module that is not an ``nn.Module``.
         ValueError: on unknown term names, or a weight that is negative, NaN or infinite.
+            (The errors of bad inputs are those of :meth:`forward`.)
 
     Example:
         >>> import torch
@@ -312,6 +401,11 @@ class TexturePoseLoss(nn.Module):
         >>> out = loss(inputs)
         >>> sorted(out.terms)
         ['shape', 'texture']
+        >>> loss(LossInputs(texture=inputs.texture, visibility=inputs.visibility))
+        ... # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: LossInputs: the 'texture' term ... got texture, visibility but not group ...
     """
 
     def __init__(
@@ -344,27 +438,198 @@ class TexturePoseLoss(nn.Module):
         )
 
     def forward(self, inputs: LossInputs) -> LossOutput:
-        """Compute the terms present in ``inputs``; see :class:`TexturePoseLoss`."""
+        """Compute the terms present in ``inputs``; see :class:`TexturePoseLoss`.
+
+        Raises:
+            TypeError: on ``inputs`` that are no :class:`LossInputs`, or fields of a
+                term of different dtypes where its function wants one.
+            ValueError: on a term with some of its inputs given and a required one
+                missing, fields of the running terms on different devices, and every
+                error of a term's function, named by the :class:`LossInputs` fields.
+            ShapeError: on ``joints`` that are not one per keypoint, and the shape
+                errors of the terms' functions.
+        """
         if not isinstance(inputs, LossInputs):
             raise TypeError(f"inputs: expected a LossInputs, got {type(inputs).__name__}")
-        terms: dict[str, torch.Tensor] = {}
-        used: dict[str, float] = {}
-        for name, module in self.terms.items():
+        running: list[str] = []
+        incomplete: list[str] = []
+        for name in self.terms:
             term = _TERMS[name]
+            if all(getattr(inputs, f) is None for f in term.asks):
+                continue  # the batch offers nothing for the term
             if any(getattr(inputs, f) is None for f in term.required):
-                continue
-            terms[name] = term.call(module, inputs)
-            used[name] = self.weights[name]
+                incomplete.append(name)
+            else:
+                running.append(name)
+        if incomplete:
+            raise ValueError(_incomplete_message(inputs, incomplete, self.weights))
+        _check_devices(inputs, running)
+        terms: dict[str, torch.Tensor] = {}
+        for name in running:
+            term = _TERMS[name]
+            _check_dtypes(inputs, term.same_dtype)
+            if name == "keypoints":
+                _check_keypoint_joints(inputs.joints, inputs.keypoints)
+            try:
+                terms[name] = term.call(self.terms[name], inputs)
+            except (TypeError, ValueError) as error:
+                _rename_arguments(error, term.renamed)
+                raise
+        used = {name: self.weights[name] for name in terms}
         if terms:
             total = sum(used[name] * value for name, value in terms.items())
         else:
-            total = torch.zeros((), device=_any_device(inputs))
+            dtype, device = _any_dtype_device(inputs)
+            # a zero that backpropagates (to no parameter): `total.backward()` is a no-op
+            total = torch.zeros((), dtype=dtype, device=device,
+                                requires_grad=torch.is_grad_enabled())
         return LossOutput(total=total, terms=terms, weights=used)
 
 
-def _any_device(inputs: LossInputs) -> torch.device:
+def _incomplete_message(inputs: LossInputs, names: list[str], weights: dict[str, float]) -> str:
+    """The error of terms given in part: each term, its fields given and missing."""
+    parts = []
+    for name in names:
+        term = _TERMS[name]
+        given = [f for f in term.required + term.optional if getattr(inputs, f) is not None]
+        missing = [f for f in term.required if getattr(inputs, f) is None]
+        asking = [f for f in term.asks if getattr(inputs, f) is not None]
+        parts.append(
+            f"the {name!r} term (weight {weights[name]}) needs {', '.join(term.required)}; "
+            f"got {', '.join(given)} but not {', '.join(missing)} (set "
+            f"{'it' if len(missing) == 1 else 'them'}, or leave {', '.join(asking)} at None "
+            "to skip the term for this batch)"
+        )
+    return "LossInputs: " + "; ".join(parts) + "; a term of weight 0 reads no input"
+
+
+def _fields_of(inputs: LossInputs, names: list[str]) -> list[str]:
+    """The set fields that the terms ``names`` read, each once, in the fields' order."""
+    wanted = {f for name in names for f in _TERMS[name].required + _TERMS[name].optional}
+    return [f.name for f in fields(inputs)
+            if f.name in wanted and getattr(inputs, f.name) is not None]
+
+
+def _attribute(value: object, attribute: str) -> object | None:
+    """The ``device`` or ``dtype`` of a field: a tensor's, a camera's or a target's."""
+    if isinstance(value, torch.Tensor):
+        return getattr(value, attribute)
+    if isinstance(value, SilhouetteTarget):
+        return getattr(value.mask, attribute) if attribute == "device" else None
+    if value is None:
+        return None
+    try:
+        return getattr(as_camera(value), attribute)
+    except TypeError:  # not a camera: the term's function names it
+        return None
+
+
+def _odd_one_out(
+    values: list[tuple[str, object]], ranking: Mapping[object, int] | None = None
+) -> tuple[str, object, object, list[str]] | None:
+    """The first field whose value is not the most common one.
+
+    Ties go to the value ranked higher in ``ranking`` (counts of a wider set of
+    fields), then to the first seen.
+
+    Returns:
+        ``(field, its value, the common value, the fields holding it)``, or ``None``
+        when all agree.
+    """
+    counts: dict[object, list[str]] = {}
+    for name, value in values:
+        counts.setdefault(value, []).append(name)
+    if len(counts) < 2:
+        return None
+    ranking = ranking or {}
+    common = max(counts, key=lambda v: (len(counts[v]), ranking.get(v, 0)))  # first of the best
+    name, value = next((n, v) for n, v in values if v != common)
+    return name, value, common, counts[common]
+
+
+def _check_devices(inputs: LossInputs, names: list[str]) -> None:
+    """Raise ``ValueError`` unless the fields of each running term share one device.
+
+    The field blamed is the one off the device of most of the term's fields (on a
+    tie, of most of the running terms' fields). The fields of different terms are not
+    compared with each other.
+    """
+    ranking: dict[object, int] = {}
+    for f in _fields_of(inputs, names):
+        device = _attribute(getattr(inputs, f), "device")
+        if device is not None:
+            ranking[device] = ranking.get(device, 0) + 1
+    for term in names:
+        values = [(f, _attribute(getattr(inputs, f), "device")) for f in _fields_of(inputs, [term])]
+        odd = _odd_one_out([(f, d) for f, d in values if d is not None], ranking)
+        if odd is not None:
+            name, device, common, holders = odd
+            what, got = ("parameters", "them") if name == "camera" else ("a tensor", "one")
+            raise ValueError(f"{name}: expected {what} on {common} (the device of "
+                             f"{', '.join(holders)}), got {got} on {device}")
+
+
+def _check_dtypes(inputs: LossInputs, names: tuple[str, ...]) -> None:
+    """Raise ``TypeError`` unless the set fields ``names`` are floating, of one dtype."""
+    values = []
+    for name in names:
+        value = getattr(inputs, name)
+        if isinstance(value, torch.Tensor) and not value.is_floating_point():
+            raise TypeError(f"{name}: expected a floating-point tensor, got {value.dtype}")
+        dtype = _attribute(value, "dtype")
+        if dtype is not None:
+            values.append((name, dtype))
+    odd = _odd_one_out(values)
+    if odd is not None:
+        name, dtype, common, holders = odd
+        raise TypeError(f"{name}: expected dtype {common} (that of {', '.join(holders)}), "
+                        f"got {dtype}")
+
+
+def _check_keypoint_joints(joints: object, keypoints: object) -> None:
+    """Raise ``ShapeError`` unless there is one joint per keypoint, pointing to the option."""
+    if not (isinstance(joints, torch.Tensor) and isinstance(keypoints, torch.Tensor)):
+        return
+    if (joints.dim() != 3 or keypoints.dim() != 3 or keypoints.shape[-1] not in (2, 3)
+            or joints.shape[1] == keypoints.shape[1]):
+        return  # the term's function checks the rest
+    raise ShapeError(
+        f"joints: expected one joint per keypoint, in the keypoints' order "
+        f"({keypoints.shape[1]}, as keypoints {tuple(keypoints.shape)} holds), got "
+        f"{joints.shape[1]} (shape {tuple(joints.shape)}); select the joints of the "
+        "keypoints, joints[:, keypoint_joints] (in training TexturePoseConfig.keypoint_joints, "
+        "in fitting the keypoint_joints of fit_frames)"
+    )
+
+
+def _rename_arguments(error: Exception, renamed: tuple[tuple[str, str], ...]) -> None:
+    """Name, in ``error``'s message, the :class:`LossInputs` fields, not the arguments.
+
+    The checks of the term functions begin their messages with the argument's name
+    (``"points: ..."``, ``"points (3D joints, with a camera): ..."``,
+    ``"target.mask: ..."``); that name, an argument given as ``name=None`` in a hint and
+    the argument names with ``_`` or ``.`` anywhere in the message become the fields'.
+    """
+    if not renamed or not error.args or not isinstance(error.args[0], str):
+        return
+    message = error.args[0]
+    for argument, name in renamed:
+        lead = re.match(rf"{re.escape(argument)}(?=[:\s\[.])", message)
+        if lead is not None:
+            message = name + message[lead.end():]
+        message = re.sub(rf"\b{re.escape(argument)}=None", f"{name}=None", message)
+        if "_" in argument:
+            message = re.sub(rf"(?<![\w.]){re.escape(argument)}(?![\w])", name, message)
+    error.args = (message, *error.args[1:])
+
+
+def _any_dtype_device(inputs: LossInputs) -> tuple[torch.dtype, torch.device]:
+    """The dtype and device of the first floating-point tensor field (the defaults: none)."""
+    device = None
     for f in fields(inputs):
         value = getattr(inputs, f.name)
         if isinstance(value, torch.Tensor):
-            return value.device
-    return torch.device("cpu")
+            device = value.device if device is None else device
+            if value.is_floating_point():
+                return value.dtype, value.device
+    return torch.get_default_dtype(), torch.device("cpu") if device is None else device

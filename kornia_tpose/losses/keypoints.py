@@ -111,7 +111,10 @@ def keypoint_loss(
         A scalar tensor.
 
     Raises:
-        TypeError: on a ``camera`` that is no camera.
+        TypeError: on a ``camera`` that is no camera, or inputs (the camera's
+            parameters included) of different floating dtypes.
+        ValueError: on inputs (the camera included) on different devices.
+        ShapeError: on inputs whose shapes do not match.
         ValueCheckError: on non-finite camera parameters (a non-positive scale or
             focal length, a rotation that is not one), negative confidences, or
             non-finite keypoints or points where the confidence is positive (value
@@ -124,6 +127,7 @@ def keypoint_loss(
         >>> keypoint_loss(pred, gt, penalty="l1")
         tensor(0.1000)
     """
+    _check_keypoints_odd(points, keypoints, confidence)
     xy, conf = split_keypoints(keypoints, confidence)
     check_floating(points, "points", xy.dtype)
     dims = {"B": xy.shape[0], "K": xy.shape[1]}
@@ -135,6 +139,9 @@ def keypoint_loss(
     else:
         check_shape(points, ["B", "K", 2], "points (2D projections, without a camera)", dims)
     check_same_device({"points": points, "keypoints": keypoints})
+    if camera is not None and camera.device != points.device:
+        raise ValueError(f"camera: expected parameters on {points.device} (the device of "
+                         f"points and keypoints), got them on {camera.device}")
     conf = conf.detach()
     # Value checks: confidences finite and >= 0; the keypoints and points that count
     # (confidence > 0) finite. A missing keypoint (confidence 0) may hold anything.
@@ -153,6 +160,25 @@ def keypoint_loss(
     per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)
     total = conf.sum()
     return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def _check_keypoints_odd(points: object, keypoints: object, confidence: object) -> None:
+    """Blame ``keypoints`` when their dtype or device alone differs from the others'.
+
+    :func:`split_keypoints` checks ``confidence`` against ``keypoints`` first, which
+    would name ``confidence`` when only ``keypoints`` are of another dtype or device
+    than ``points`` and ``confidence``; the other mismatches are left to the checks
+    that follow.
+    """
+    if not all(isinstance(x, torch.Tensor) and x.is_floating_point()
+               for x in (points, keypoints, confidence)):
+        return
+    if points.dtype == confidence.dtype != keypoints.dtype:
+        raise TypeError(f"keypoints: expected dtype {points.dtype} (that of points and "
+                        f"confidence), got {keypoints.dtype}")
+    if points.device == confidence.device != keypoints.device:
+        raise ValueError(f"keypoints: expected a tensor on {points.device} (the device of "
+                         f"points and confidence), got one on {keypoints.device}")
 
 
 def _finite_points(points: torch.Tensor) -> torch.Tensor:
