@@ -34,6 +34,9 @@ __all__ = [
     "SMPLFileError",
     "UnsafePickleError",
     "REQUIRED_KEYS",
+    "WEIGHT_SUM_TOLERANCE",
+    "REGRESSOR_SUM_TOLERANCE",
+    "WEIGHT_NEGATIVE_SLACK",
     "SMPL_GENDERS",
     "find_smpl_file",
     "load_smpl_arrays",
@@ -270,7 +273,11 @@ def _check_coo(value: object) -> None:
 
 
 def _check_payload(value: object, name: str, integer: bool) -> None:
-    """A model array's own structure: numeric dtype, finite values, valid sparse layout."""
+    """A model array's own structure: dtype, finite values, valid sparse layout.
+
+    ``integer``: an integer (or bool) array, else a floating one (the official files'
+    float64, or float32 after a conversion).
+    """
     if sparse.issparse(value):
         if value.format not in ("csc", "csr", "coo"):
             raise SMPLFileError(
@@ -291,25 +298,103 @@ def _check_payload(value: object, name: str, integer: bool) -> None:
         except (ValueError, TypeError) as err:
             raise SMPLFileError(f"{name}: expected a numeric array, got "
                                 f"{type(value).__name__} ({err})") from None
-    kinds = "biu" if integer else "biuf"
+    kinds = "biu" if integer else "f"
     if data.dtype.kind not in kinds:
-        expected = "an integer array" if integer else "a numeric array"
+        expected = ("an integer array" if integer
+                    else "a numeric array of a floating-point dtype")
         raise SMPLFileError(f"{name}: expected {expected}, got dtype {data.dtype}")
     if data.dtype.kind == "f" and not np.isfinite(data).all():
         raise SMPLFileError(f"{name}: expected finite values, got "
                             f"{int((~np.isfinite(data)).sum())} NaN or infinite ones")
 
 
+#: Largest deviation from 1 of a row sum of ``weights`` (each vertex's skinning weights).
+WEIGHT_SUM_TOLERANCE = 1e-3
+#: Largest deviation from 1 of a row sum of ``J_regressor`` (each joint's regressor).
+#: Loose on purpose: SMPL's regressor was learned by non-negative least squares with a
+#: term that *encourages* each row to add to one (Loper et al. 2015), not a constraint;
+#: an all-zero, scaled or sign-flipped row is still far outside it.
+REGRESSOR_SUM_TOLERANCE = 0.05
+#: Slack below 0 for a skinning weight (rounding in converters).
+WEIGHT_NEGATIVE_SLACK = 1e-6
+
+
+def _row_sums(value: object) -> np.ndarray:
+    return np.asarray(value.sum(axis=1) if sparse.issparse(value)
+                      else np.asarray(value).sum(axis=1), dtype=np.float64).ravel()
+
+
+def _check_values(arrays: Mapping[str, object]) -> list[str]:
+    """The value checks of a model of consistent shapes: what every official file meets.
+
+    Skinning weights non-negative with rows summing to 1, joint-regressor rows summing
+    to 1 (weighted means of vertices), a kinematic tree whose joint ids are
+    ``0..J-1`` in order and whose parents precede their children (SMPL's order).
+    """
+    from kornia_tpose.body.lbs import tree_levels
+
+    bad = []
+    weights = np.asarray(arrays["weights"])
+    if weights.size and weights.min() < -WEIGHT_NEGATIVE_SLACK:
+        row = int(np.argmax((weights < -WEIGHT_NEGATIVE_SLACK).any(axis=1)))
+        bad.append(f"weights: expected skinning weights >= 0, got "
+                   f"{int((weights < -WEIGHT_NEGATIVE_SLACK).sum())} negative ones (the "
+                   f"first at vertex {row}: {weights[row].min():.6g})")
+    for key, tol, what in (("weights", WEIGHT_SUM_TOLERANCE, "vertex"),
+                           ("J_regressor", REGRESSOR_SUM_TOLERANCE, "joint")):
+        sums = _row_sums(arrays[key])
+        off = np.abs(sums - 1.0) > tol
+        if off.any():
+            row = int(np.argmax(off))
+            bad.append(f"{key}: expected every row to sum to 1 (within {tol:g}), got "
+                       f"{int(off.sum())} of {sums.size} rows that do not (the first, "
+                       f"{what} {row}, sums to {sums[row]:.6g})")
+    kintree = np.asarray(arrays["kintree_table"]).astype(np.int64)
+    ids = kintree[1]
+    if not np.array_equal(ids, np.arange(ids.size)):
+        at = int(np.argmax(ids != np.arange(ids.size)))
+        bad.append(f"kintree_table: expected row 1 (the joint ids) to be 0..{ids.size - 1} "
+                   f"in order, got {ids[at]} at column {at}")
+    else:
+        parents = (-1, *(int(p) for p in kintree[0, 1:]))
+        try:
+            tree_levels(parents)
+        except ValueError as err:
+            bad.append(f"kintree_table: row 0 (the parents): {err}")
+    return bad
+
+
 def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -> None:
     """Raise :class:`SMPLFileError` unless ``arrays`` hold a consistent SMPL model.
 
-    Checks that every key of :data:`REQUIRED_KEYS` is present and holds a numeric
-    array (integer ``f`` and ``kintree_table``) of finite values, a sparse
-    ``J_regressor`` with a valid structure (indices in range, monotone index
+    The one validation of a model file's arrays: :func:`load_smpl_arrays` (hence
+    :meth:`SMPL.from_file <kornia_tpose.body.smpl.SMPL.from_file>`),
+    :func:`convert_pkl_to_npz` (``kornia-tpose convert-smpl``) and
+    :func:`write_official_pkl` all run it.
+
+    Checks that every key of :data:`REQUIRED_KEYS` is present and holds a
+    floating-point array (integer ``f`` and ``kintree_table``) of finite values, a
+    sparse ``J_regressor`` with a valid structure (indices in range, monotone index
     pointers), and that the shapes agree: ``v_template (N, 3)``,
     ``shapedirs (N, 3, K)``, ``posedirs (N, 3, (J-1)*9)``,
     ``J_regressor (J, N)``, ``weights (N, J)``, ``f (F, 3)`` with indices below ``N``,
-    ``kintree_table (2, J)``.
+    ``kintree_table (2, J)``. Then the values of a usable SMPL model (checked on the
+    project's synthetic files in the official layout; the official files cannot be
+    downloaded here, hence the loose tolerances): ``weights`` >= 0
+    (:data:`WEIGHT_NEGATIVE_SLACK` below for rounding) with rows summing to 1 within
+    :data:`WEIGHT_SUM_TOLERANCE`, ``J_regressor`` rows summing to 1 within
+    :data:`REGRESSOR_SUM_TOLERANCE` (so none is all zero), and
+    ``kintree_table``'s row 1 the joint ids ``0..J-1`` and row 0 parents that precede
+    their children (``kintree_table[0, 0]``, the root's, is not read: the official
+    files hold ``2**32 - 1`` there).
+
+    Args:
+        arrays: the arrays, named as in the official files.
+        source: what the arrays come from (the file's path), named in the errors.
+
+    Raises:
+        SMPLFileError: naming ``source`` and the key, on the first kind of problem
+            found (every problem of that kind listed).
     """
     missing = [k for k in REQUIRED_KEYS if k not in arrays]
     if missing:
@@ -346,6 +431,8 @@ def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -
         if faces.size and (faces.min() < 0 or faces.max() >= vt[0]):
             bad.append(f"f: expected vertex indices in [0, {vt[0]}), got "
                        f"[{faces.min()}, {faces.max()}]")
+    if not bad:
+        bad = _check_values(arrays)
     if bad:
         raise SMPLFileError(f"{source} is not a consistent SMPL model: " + "; ".join(bad))
 

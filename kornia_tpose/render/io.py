@@ -160,6 +160,28 @@ def colorize_parts(labels: torch.Tensor) -> torch.Tensor:
     return palette[labels].permute(2, 0, 1)
 
 
+def _check_texture_name(path: Path) -> None:
+    """Refuse to replace a ``<name>.png`` that is not this mesh's texture.
+
+    The texture of ``<name>.obj`` is ``<name>.png``; an existing one is this mesh's
+    (an earlier export, replaced) only when ``<name>.mtl`` names it.
+    """
+    image, mtl = path.with_suffix(".png"), path.with_suffix(".mtl")
+    if not (image.exists() or image.is_symlink()):
+        return
+    try:
+        records = [line.split(None, 1) for line in mtl.read_text(errors="replace").splitlines()]
+    except OSError:
+        records = []
+    if not any(len(r) == 2 and r[0] == "map_Kd" and r[1].strip() == image.name
+               for r in records):
+        raise FileExistsError(
+            f"path: the texture of {path.name} would be written to {image}, which exists "
+            f"and is not that mesh's texture (no {mtl.name} naming it); move it or choose "
+            "another mesh name"
+        )
+
+
 def export_textured_mesh(
     path: str | Path,
     vertices: torch.Tensor,
@@ -178,7 +200,9 @@ def export_textured_mesh(
         ``(C, R, R')`` has row 0 at the top, so the PNG opens the right way up.
 
     Args:
-        path: the ``.obj`` file; the ``.mtl`` and the ``.png`` are written beside it.
+        path: the ``.obj`` file; the ``.mtl`` and the ``.png`` are written beside it,
+            named after it (``a.obj``: ``a.mtl``, ``a.png``, material ``a``), so
+            meshes exported into one folder do not share (overwrite) a texture.
         vertices: ``(N, 3)``, finite.
         faces: ``(F, 3)`` int64.
         uv: ``(T, 2)`` UV coordinates, finite.
@@ -190,7 +214,10 @@ def export_textured_mesh(
 
     Raises:
         ShapeError, TypeError, ValueError: on arguments of the wrong shape or dtype,
-            face indices out of range or a path that is not ``.obj``.
+            face indices out of range or a path that is not ``.obj`` (or whose name
+            has white space, which the ``mtllib`` / ``map_Kd`` records cannot hold).
+        FileExistsError: ``<name>.png`` exists and is not this mesh's texture (no
+            ``<name>.mtl`` names it): another file is not replaced.
         ValueCheckError: on non-finite vertices, UV coordinates or texture values
             (value checks, see :mod:`kornia_tpose.core.check`). Every argument is
             checked before a file or folder is written.
@@ -215,16 +242,23 @@ def export_textured_mesh(
     path = Path(path)
     if path.suffix.lower() != ".obj":
         raise ValueError(f"path: expected a .obj file, got {str(path)!r}")
+    if any(c.isspace() for c in path.stem):
+        raise ValueError(f"path: expected a file name without white space (the .obj names "
+                         f"its .mtl and the .mtl its .png by that name), got {path.name!r}")
+    _check_texture_name(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     corners = torch.stack([faces.reshape(-1), uv_faces.reshape(-1)], 1).cpu()
     pairs, new_faces = torch.unique(corners, dim=0, return_inverse=True)
+    # The material, hence the .mtl and the .png (trimesh names the image after the
+    # material), is named after the mesh file: meshes exported into one folder keep
+    # their own textures (trimesh's default name, "material_0", is one for all).
+    material = trimesh.visual.material.SimpleMaterial(
+        image=Image.fromarray(image_to_uint8(texture)[..., ::-1].copy()), name=path.stem)
     mesh = trimesh.Trimesh(
         vertices=vertices.detach().cpu().double().numpy()[pairs[:, 0].numpy()],
         faces=new_faces.view(-1, 3).numpy(),
         visual=trimesh.visual.TextureVisuals(
-            uv=uv.detach().cpu().double().numpy()[pairs[:, 1].numpy()],
-            image=Image.fromarray(image_to_uint8(texture)[..., ::-1].copy()),
-        ),
+            uv=uv.detach().cpu().double().numpy()[pairs[:, 1].numpy()], material=material),
         process=False,
     )
     mesh.export(path, mtl_name=path.with_suffix(".mtl").name)

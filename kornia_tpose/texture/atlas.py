@@ -16,7 +16,9 @@ a hash of the layout and ``R``) and can be saved to / loaded from an ``.npz`` fi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+import zipfile
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,7 @@ from kornia_tpose.core.check import (
     check_shape,
     is_index,
 )
-from kornia_tpose.texture.obj import layout_digest, load_uv_obj
+from kornia_tpose.texture.obj import layout_digest, layout_source, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
 
@@ -62,6 +64,35 @@ def _real_array(values: object, name: str) -> np.ndarray:
     if array.dtype.kind not in "iuf":
         raise TypeError(f"{name}: expected real numbers, got an array of {array.dtype}")
     return array.astype(np.float64)
+
+
+def _face_mismatch(given: np.ndarray, layout: np.ndarray, name: str) -> str:
+    """Why the ``(F, 3)`` faces ``given`` are not the layout's (same count): the first one."""
+    differ = np.flatnonzero((given != layout).any(axis=1))
+    i = int(differ[0])
+    g, expected = given[i].tolist(), layout[i].tolist()
+    rotated = ((given == np.roll(layout, -1, axis=1)).all(axis=1)
+               | (given == np.roll(layout, -2, axis=1)).all(axis=1))
+    if rotated[i]:
+        why = ("the same triangle with its corners rotated, so each corner's texture "
+               "coordinate would go to another vertex"
+               + ("; every differing face is so rotated" if rotated[differ].all() else "")
+               + ": write the .obj's faces with the model's corner order")
+    elif sorted(g) == sorted(expected):
+        why = "the same vertices in the opposite winding"
+    else:
+        def canonical(face: np.ndarray) -> tuple[int, ...]:
+            k = int(np.argmin(face))
+            return tuple(int(v) for v in np.roll(face, -k))
+
+        where = {canonical(f): k for k, f in enumerate(layout)}
+        j = where.get(canonical(given[i]))
+        why = (f"the layout has that triangle as its face {j}: the faces are in another "
+               "order; write the .obj's faces in the model's order" if j is not None
+               else "a triangle the layout does not have")
+    return (f"faces: expected the faces of {name}, in the same order with the same corner "
+            f"order (the atlas weighs their corners); {len(differ)} of {len(given)} faces "
+            f"differ, the first is face {i}: {g} given, {expected} in the layout ({why})")
 
 
 def uv_to_texel(uv: torch.Tensor, resolution: int) -> torch.Tensor:
@@ -115,6 +146,11 @@ class UVAtlas:
         num_faces: ``F``, the number of faces of the layout (checked against the
             faces the atlas is used with).
         digest: the layout hash the atlas was built from.
+        faces: ``(F, 3)`` int64 the layout's mesh faces when it was built with them
+            (``None`` otherwise); the faces the atlas is used with must then be these,
+            in the same order with the same corner order (:meth:`check_faces`).
+        source: the file the layout (or the atlas) was read from, named in the
+            errors; ``""`` when unknown.
 
     Convention:
         Row 0 is the top of the texture (``v`` near 1); see :func:`uv_to_texel`.
@@ -126,6 +162,8 @@ class UVAtlas:
     resolution: int
     num_faces: int
     digest: str = ""
+    faces: torch.Tensor | None = None
+    source: str = ""
 
     @classmethod
     def from_arrays(
@@ -136,6 +174,7 @@ class UVAtlas:
         *,
         faces: np.ndarray | torch.Tensor | None = None,
         cache: bool = True,
+        source: str | os.PathLike[str] | None = None,
     ) -> UVAtlas:
         """Build (or fetch from the cache) the atlas of a UV layout.
 
@@ -145,9 +184,13 @@ class UVAtlas:
                 order and corner order those of the mesh's ``faces``.
             resolution: the texture side ``R``, an int (Python or numpy; 64 to 512 in
                 practice; any ``R >= 1``).
-            faces: optional ``(F, 3)`` integer mesh faces; only checked against
-                ``uv_faces`` and hashed into the cache key.
+            faces: optional ``(F, 3)`` integer mesh faces of the layout: kept (the
+                faces the atlas is used with must then be these, see
+                :meth:`check_faces`) and hashed into the cache key.
             cache: look up / store the result in the in-memory cache.
+            source: the file the layout comes from, named in the errors; by default
+                the ``.obj`` file :func:`~kornia_tpose.texture.obj.load_uv_obj` last
+                read this layout from, if any.
 
         Returns:
             The :class:`UVAtlas` (shared with the cache when ``cache``; do not modify).
@@ -187,9 +230,15 @@ class UVAtlas:
         check_faces(uv_faces_t, uv_t.shape[0], "uv_faces")
         digest = layout_digest(uv_t.numpy(), uv_faces_t.numpy(), faces_np)
         key = (digest, resolution)
+        source = os.fspath(source) if source is not None else layout_source(digest) or ""
         if cache and key in _CACHE:
-            return _CACHE[key]
+            atlas = _CACHE[key]
+            # the same arrays read from another file: the tensors shared, that file named
+            return atlas if atlas.source == source else replace(atlas, source=source)
         atlas = cls._build(uv_t, uv_faces_t, resolution, digest)
+        if faces_np is not None:
+            atlas.faces = torch.from_numpy(faces_np.copy())
+        atlas.source = source
         if cache:
             _CACHE[key] = atlas
         return atlas
@@ -202,7 +251,8 @@ class UVAtlas:
         """
         layout = load_uv_obj(path)
         return cls.from_arrays(
-            layout.uv, layout.uv_faces, resolution, faces=layout.faces, cache=cache
+            layout.uv, layout.uv_faces, resolution, faces=layout.faces, cache=cache,
+            source=path,
         )
 
     @classmethod
@@ -219,44 +269,113 @@ class UVAtlas:
         bary = torch.where(valid[..., None], fragments.bary[0], 0.0).to(torch.float64)
         return cls(face_index, bary, valid, resolution, int(uv_faces.shape[0]), digest)
 
+    def _layout_name(self) -> str:
+        return f"the UV layout of {self.source}" if self.source else "the atlas's layout"
+
     def check_faces(self, faces: torch.Tensor) -> None:
-        """Refuse ``faces`` without the atlas's face count.
+        """Refuse ``faces`` that are not the faces of the atlas's layout.
+
+        The atlas's barycentric coordinates weigh the corners of the layout's faces:
+        used with other faces they would put each texel on another triangle (faces in
+        another order) or give a corner's weight to another vertex (corners rotated),
+        silently. So ``faces`` must have the layout's face count and, when the atlas
+        was built with the layout's faces (:attr:`faces`), be those faces in the same
+        order with the same corner order.
 
         Raises:
             ShapeError: (:class:`~kornia_tpose.core.check.ShapeError`) on another count.
+            ValueError: on other faces, naming the layout's file (:attr:`source`),
+                how many faces differ and the first one (corners rotated, winding
+                reversed, found at another index, or not in the layout).
         """
         check_shape(faces, ["F", 3], "faces")
         if faces.shape[0] != self.num_faces:
             raise ShapeError(
-                f"faces: expected ({self.num_faces}, 3) to match the atlas's layout, "
+                f"faces: expected ({self.num_faces}, 3) to match {self._layout_name()}, "
                 f"got {tuple(faces.shape)}"
             )
+        if self.faces is None:
+            return
+        given = faces.detach().to("cpu", torch.int64)
+        if not torch.equal(given, self.faces):
+            raise ValueError(_face_mismatch(given.numpy(), self.faces.numpy(),
+                                            self._layout_name()))
 
     def texels(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The valid texels: flat indices ``(M,)``, faces ``(M,)`` and bary ``(M, 3)``."""
         flat = torch.nonzero(self.valid.reshape(-1), as_tuple=True)[0]
         return flat, self.face_index.reshape(-1)[flat], self.bary.reshape(-1, 3)[flat]
 
-    def save(self, path: str | Path) -> None:
-        """Write the atlas to an ``.npz`` file."""
-        np.savez_compressed(
-            path,
-            face_index=self.face_index.cpu().numpy(),
-            bary=self.bary.cpu().numpy(),
-            resolution=np.int64(self.resolution),
-            num_faces=np.int64(self.num_faces),
-            digest=np.str_(self.digest),
-        )
+    def save(self, path: str | Path) -> Path:
+        """Write the atlas in the ``.npz`` format to ``path``, exactly that path.
+
+        Args:
+            path: the file to write (``atlas.npz`` by habit; any other name is kept as
+                given, where ``numpy.savez`` would append ``.npz``, so that
+                :meth:`load` reads the same path).
+
+        Returns:
+            The path written.
+
+        Raises:
+            ValueError: on a path that is a folder.
+        """
+        path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"path: expected the .npz file to write, got {path}, which is a "
+                             "folder")
+        arrays = {
+            "face_index": self.face_index.cpu().numpy(),
+            "bary": self.bary.cpu().numpy(),
+            "resolution": np.int64(self.resolution),
+            "num_faces": np.int64(self.num_faces),
+            "digest": np.str_(self.digest),
+        }
+        if self.faces is not None:
+            arrays["faces"] = self.faces.cpu().numpy()
+        with open(path, "wb") as handle:  # a file object: no extension appended
+            np.savez_compressed(handle, **arrays)
+        return path
 
     @classmethod
     def load(cls, path: str | Path) -> UVAtlas:
-        """Read an atlas written by :meth:`save`."""
-        with np.load(path) as data:
-            face_index = torch.from_numpy(data["face_index"]).to(torch.int64)
-            bary = torch.from_numpy(data["bary"]).to(torch.float64)
-            resolution = int(data["resolution"])
-            num_faces = int(data["num_faces"])
-            digest = str(data["digest"])
-        check_shape(face_index, [resolution, resolution], "face_index")
-        check_shape(bary, [resolution, resolution, 3], "bary")
-        return cls(face_index, bary, face_index >= 0, resolution, num_faces, digest)
+        """Read an atlas written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: the file does not exist.
+            ValueError: naming the file, when it is no readable ``.npz`` (truncated,
+                corrupt, another format), holds pickled objects, or lacks an array of
+                an atlas or holds one of the wrong shape or kind.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"path: atlas file {path} does not exist"
+                                    + (" (it is a folder)" if path.is_dir() else ""))
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in ("face_index", "bary", "resolution", "num_faces",
+                                       "digest") if k not in data.files]
+                if missing:
+                    raise ValueError(f"missing {missing} (found {sorted(data.files)})")
+                face_index = _index_tensor(data["face_index"], "face_index")
+                bary = torch.as_tensor(_real_array(data["bary"], "bary"))
+                resolution = data["resolution"]
+                num_faces = data["num_faces"]
+                digest = str(data["digest"])
+                faces = (_index_tensor(data["faces"], "faces") if "faces" in data.files
+                         else None)
+                if not (resolution.shape == () and is_index(resolution.item())
+                        and resolution > 0 and num_faces.shape == ()
+                        and is_index(num_faces.item()) and num_faces >= 0):
+                    raise ValueError(f"expected a positive int resolution and an int face "
+                                     f"count, got {resolution!r} and {num_faces!r}")
+                resolution, num_faces = int(resolution), int(num_faces)
+                check_shape(face_index, [resolution, resolution], "face_index")
+                check_shape(bary, [resolution, resolution, 3], "bary")
+                if faces is not None:
+                    check_shape(faces, [num_faces, 3], "faces")
+        except (OSError, EOFError, zipfile.BadZipFile, ValueError, TypeError, KeyError) as err:
+            raise ValueError(f"path: {path} is not a readable atlas file written by "
+                             f"UVAtlas.save ({type(err).__name__}: {err})") from None
+        return cls(face_index, bary, face_index >= 0, resolution, num_faces, digest, faces,
+                   str(path))

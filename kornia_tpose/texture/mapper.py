@@ -602,6 +602,9 @@ def extract_texture_maps(
     Raises:
         ShapeError: on mismatched shapes (batch, atlas vs faces, ...) and on images
             laid out channels-last ``(B, H, W, C)``.
+        ValueError: on faces that are not those of the atlas's layout (when it was
+            built with them: the same faces in the same order with the same corner
+            order, :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
         TypeError: on wrong dtypes or camera types.
         ValueCheckError: on non-finite vertices or camera parameters, a non-positive
             weak-perspective scale, a camera rotation that is not one, or a
@@ -659,7 +662,9 @@ class TextureMapper(nn.Module):
     them) and the visibility options.
 
     Args:
-        faces: ``(F, 3)`` int64 faces of the mesh.
+        faces: ``(F, 3)`` int64 faces of the mesh: those of the atlas's layout, in
+            its order and corner order (refused otherwise, see
+            :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
         atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of its UV layout.
         depth_tolerance: see :func:`extract_texture_maps`.
         min_cos_angle: see :func:`extract_texture_maps`.

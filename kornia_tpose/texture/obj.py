@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OBJFileError", "UVLayout", "layout_digest", "load_uv_obj"]
+__all__ = ["OBJFileError", "UVLayout", "layout_digest", "layout_source", "load_uv_obj"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,21 @@ def layout_digest(uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray | None
     if faces is not None:
         h.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
     return h.hexdigest()
+
+
+#: The file each UV layout was last read from, by :func:`layout_digest`: an atlas built
+#: from a layout's arrays (:meth:`UVAtlas.from_arrays
+#: <kornia_tpose.texture.atlas.UVAtlas.from_arrays>`) names that file in its errors.
+_SOURCES: dict[str, str] = {}
+_MAX_SOURCES = 64
+
+
+def layout_source(digest: str) -> str | None:
+    """The ``.obj`` file a layout of this digest was last read from by :func:`load_uv_obj`.
+
+    ``None`` when no file of that layout was read in this process.
+    """
+    return _SOURCES.get(digest)
 
 
 class OBJFileError(ValueError):
@@ -123,7 +138,9 @@ def load_uv_obj(path: str | Path) -> UVLayout:
             (``v/vt`` or ``v/vt/vn``).
 
     Returns:
-        The :class:`UVLayout`, indices 0-based, in the file's vertex order.
+        The :class:`UVLayout`, indices 0-based, in the file's vertex order. The file
+        is remembered by the layout's digest (:func:`layout_source`), so that an atlas
+        built from these arrays names it in its errors.
 
     Raises:
         OBJFileError: (a ``ValueError``) with ``file:line`` in the message, when a
@@ -204,9 +221,15 @@ def load_uv_obj(path: str | Path) -> UVLayout:
                     uv_faces.append([ti[0], ti[k], ti[k + 1]])
     if not faces:
         raise OBJFileError(f"path: {path}: expected at least one face ('f' record), found none")
-    return UVLayout(
+    layout = UVLayout(
         uv=np.asarray(uv, dtype=np.float64).reshape(-1, 2),
         uv_faces=np.asarray(uv_faces, dtype=np.int64),
         faces=np.asarray(faces, dtype=np.int64),
         vertices=np.asarray(vertices, dtype=np.float64).reshape(-1, 3),
     )
+    digest = layout.digest()
+    _SOURCES.pop(digest, None)  # the latest file last, the oldest dropped first
+    _SOURCES[digest] = str(path)
+    while len(_SOURCES) > _MAX_SOURCES:
+        del _SOURCES[next(iter(_SOURCES))]
+    return layout
