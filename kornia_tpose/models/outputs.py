@@ -312,14 +312,20 @@ def read_iterations(output: object, params: BodyParameters, num_joints: int,
             be one flat parameter vector ``(B, 6J + K + 3)`` per refinement iteration,
             the last one last, in :class:`~kornia_tpose.models.IEFHead`'s layout
             ``[rot6d (6J), betas (K), camera (3)]`` (the ``iterations`` of
-            :class:`~kornia_tpose.models.RegressorOutput`).
+            :class:`~kornia_tpose.models.RegressorOutput`), the 6D rotations in the
+            output's ``OutputLayout.rot6d_layout`` (``params.rot6d_layout``:
+            ``"interleaved"``, IEFHead's, unless the layout says ``"columns"``).
         params: the output's final parameters (:func:`read_regressor_output`).
         num_joints: ``J``, the body model's number of rotations.
         who: what needs the iterations, for the error messages.
 
     Returns:
-        The ``T`` vectors (decode one with
-        :func:`~kornia_tpose.models.regressor.decode_parameters`).
+        The ``T`` vectors in IEFHead's layout, their 6D rotations interleaved whatever
+        the output's layout (``"columns"`` ones reordered, the same rotations, the
+        gradient flowing back to the output's), so that
+        :func:`~kornia_tpose.models.regressor.decode_parameters` and
+        :func:`~kornia_tpose.training.prior.adversarial.iteration_samples` decode each
+        to the rotations the body model decodes the final estimate's to.
 
     Raises:
         RegressorOutputError: the output keeps no iterations, an iteration is not
@@ -349,7 +355,21 @@ def read_iterations(output: object, params: BodyParameters, num_joints: int,
             f"{who}: the regressor output's last iteration is not its final estimate (its "
             "betas differ), so its iterations are not in IEFHead's layout [rot6d (6J), "
             "betas (K), camera (3)]")
-    return list(iterations)
+    return [_interleaved(vector, num_joints, params.rot6d_layout) for vector in iterations]
+
+
+def _interleaved(vector: torch.Tensor, num_joints: int, layout: str) -> torch.Tensor:
+    """A flat ``[rot6d (6J), betas, camera]`` vector with its 6D in ``"interleaved"``.
+
+    ``"columns"`` holds ``R``'s first two columns one after the other,
+    ``(R00, R10, R20, R01, R11, R21)``; ``"interleaved"`` the same six entries row by
+    row, ``(R00, R01, R10, R11, R20, R21)`` (:mod:`kornia_tpose.geometry.rotations`).
+    """
+    if layout == "interleaved":
+        return vector
+    j6 = 6 * num_joints
+    rot6d = vector[:, :j6].reshape(-1, num_joints, 2, 3).transpose(-1, -2)
+    return torch.cat([rot6d.reshape(-1, j6), vector[:, j6:]], dim=1)
 
 
 def _same_batch(a: torch.Tensor, b: torch.Tensor, name_a: str, name_b: str) -> None:

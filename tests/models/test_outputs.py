@@ -289,3 +289,44 @@ def test_mean_parameters_keep_their_dtype():
     assert vec.dtype == torch.float64
     torch.testing.assert_close(vec[-3:], torch.tensor([0.7, 0.1 / 0.7, 0.3 / 0.7],
                                                       dtype=torch.float64), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("layout", ["interleaved", "columns"])
+def test_read_iterations_gives_each_iteration_as_the_final_estimate_decodes_it(layout, body):
+    # an IEF output of its own 6D layout (4D-Humans' "columns": R's first two columns
+    # one after the other; SPIN's "interleaved": row by row): each iteration must come
+    # back as the rotations the body model reads in the final estimate of that vector
+    from kornia_tpose.body.pose import pose_to_rotmat
+    from kornia_tpose.geometry.rotations import rot6d_to_rotmat
+    from kornia_tpose.models import read_iterations
+    from kornia_tpose.models.regressor import decode_parameters
+    from kornia_tpose.training.prior.adversarial import iteration_samples
+
+    rotations, vectors = [], []
+    for seed in range(3):
+        _, rotmats, betas, camera = _case(seed)
+        rotations.append(rotmats)
+        vectors.append(torch.cat([_six(rotmats, layout).reshape(B, -1), betas, camera],
+                                 1).requires_grad_())
+    last = vectors[-1]
+    output = {"pose": last[:, :144], "betas": last[:, 144:154], "camera": last[:, 154:],
+              "iterations": vectors}
+    read_as = OutputLayout(pose="pose", rot6d_layout=layout)
+    params = read_regressor_output(output, read_as)
+    its = read_iterations(output, params, 24)
+    assert len(its) == 3
+    for t, (vector, got) in enumerate(zip(vectors, its, strict=True)):
+        final = read_regressor_output({**output, "pose": vector[:, :144]}, read_as)
+        want = pose_to_rotmat(final.pose, final.pose_type, 24, rot6d_layout=final.rot6d_layout)
+        by_hand = rot6d_to_rotmat(vector[:, :144].reshape(B, 24, 6), layout=layout)
+        _, decoded, shapes, cameras = decode_parameters(got, 24, 10)
+        torch.testing.assert_close(decoded, want, rtol=0, atol=1e-12, msg=f"iteration {t}")
+        torch.testing.assert_close(decoded, by_hand, rtol=0, atol=1e-12)
+        torch.testing.assert_close(decoded, rotations[t], rtol=0, atol=1e-12)  # scipy's
+        torch.testing.assert_close(shapes, vector[:, 144:154], rtol=0, atol=0)
+        torch.testing.assert_close(cameras, vector[:, 154:], rtol=0, atol=0)
+    fakes, _ = iteration_samples(its, 24, 10)  # the adversarial prior's decoding
+    torch.testing.assert_close(fakes, torch.cat([r[:, 1:] for r in rotations]), rtol=0,
+                               atol=1e-12)
+    its[0].sum().backward()  # the gradient reaches the output's own vector
+    assert vectors[0].grad is not None and float(vectors[0].grad.abs().sum()) > 0

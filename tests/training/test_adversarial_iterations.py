@@ -269,3 +269,58 @@ def test_all_reads_a_regressor_whose_camera_is_spins(tiny_benchmark, synthetic_b
     fakes = module.discriminator.calls[-1][0]
     expected, _ = _by_hand(module.regressor.last.iterations)
     torch.testing.assert_close(fakes, expected)
+
+
+class _OwnLayoutIEF(torch.nn.Module):
+    """An IEF regressor of its own layout: ``{"pose", "shape", "cam", "iterations"}``.
+
+    Its ``T`` iteration vectors ``[rot6d (6J), betas (K), camera (3)]`` hold random
+    rotations in the 6D ``layout``; the final pose is the last one's.
+    """
+
+    def __init__(self, layout, batch=4, seed=3):
+        super().__init__()
+        from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_rot6d
+
+        g = torch.Generator().manual_seed(seed)
+        self.truth = axis_angle_to_rotmat(torch.randn(ITERATIONS, batch, 24, 3, generator=g))
+        rot6d = rotmat_to_rot6d(self.truth, layout).reshape(ITERATIONS, batch, 24 * 6)
+        betas = 0.3 * torch.randn(ITERATIONS, batch, 10, generator=g)
+        camera = torch.tensor([0.9, 0.0, 0.0]).expand(ITERATIONS, batch, 3)
+        self.vectors = torch.nn.Parameter(torch.cat([rot6d, betas, camera], -1))
+
+    def forward(self, images):
+        its = list(self.vectors.unbind(0))
+        last = its[-1]
+        return {"pose": last[:, :144], "shape": last[:, 144:154], "cam": last[:, 154:],
+                "iterations": its}
+
+
+@pytest.mark.parametrize("layout", ["interleaved", "columns"])
+def test_all_decodes_the_iterations_in_the_outputs_6d_layout(
+        tiny_benchmark, synthetic_body_and_layout, layout):
+    # every iteration must be decoded as the final estimate is: as the body decodes
+    # the pose of an output whose final vector were that iteration's
+    from kornia_tpose.geometry.rotations import rot6d_to_rotmat
+    from kornia_tpose.models.outputs import OutputLayout, read_regressor_output
+
+    body, _ = synthetic_body_and_layout
+    output = OutputLayout(pose="pose", rot6d_layout=layout, betas="shape", camera="cam")
+    regressor = _OwnLayoutIEF(layout)
+    disc = _Recording(PoseShapeDiscriminator(pose_hidden=16))
+    module = TexturePoseModule(
+        regressor, body, discriminator=disc, real_poses=_pool(),
+        config=TexturePoseConfig(weights=_weights(adversarial=1.0),
+                                 adversarial_iterations="all", output=output))
+    module.loss(_batch(tiny_benchmark))
+    (fed, _), = disc.calls
+    count = len(regressor.truth[0])
+    for t, vector in enumerate(regressor.vectors.detach()):
+        final = read_regressor_output({"pose": vector[:, :144], "shape": vector[:, 144:154],
+                                       "cam": vector[:, 154:]}, output)
+        decoded = body(**final.body_kwargs()).rotmats[:, 1:]
+        by_hand = rot6d_to_rotmat(vector[:, :144].reshape(count, 24, 6), layout=layout)
+        rows = fed[t * count:(t + 1) * count]
+        torch.testing.assert_close(rows, decoded, atol=1e-5, rtol=0)
+        torch.testing.assert_close(rows, by_hand[:, 1:], atol=1e-5, rtol=0)
+        torch.testing.assert_close(rows, regressor.truth[t][:, 1:], atol=1e-5, rtol=0)

@@ -96,3 +96,45 @@ def test_lightning_refuses_to_put_its_distributed_sampler_under_the_group_sample
                    ResumableDataLoader(data, sampler)):
         with pytest.raises(TypeError, match=r"use_distributed_sampler=False"):
             _update_dataloader(loader, split, mode=RunningStage.TRAINING)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="DDP launch tested on Linux")
+def test_validation_over_two_processes_is_the_mean_over_all_their_samples(
+        tmp_path, synthetic_body_and_layout):
+    # a validation set split between the processes (as a DistributedSampler splits it):
+    # a process whose share has no 3D joints must still take part in the metrics' sum
+    # (else the other one waits for it forever), and the scores are the means over all
+    # the samples scored, not the mean of each process's mean
+    import numpy as np
+
+    from tests.training.ddp_validation_run import SHARES, WITHOUT_JOINTS, scene
+    from tests.training.test_validation_metrics import _reference
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(ROOT), os.environ.get("PYTHONPATH", "")]), CUDA_VISIBLE_DEVICES="",
+        OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+    env.pop("MASTER_PORT", None)
+    env.pop("MASTER_ADDR", None)
+    run = subprocess.run([sys.executable, str(ROOT / "tests/training/ddp_validation_run.py"),
+                          str(tmp_path)], env=env, capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)  # about 15 s; a deadlock hangs
+    assert run.returncode == 0, run.stderr[-3000:]
+    reports = [json.loads((tmp_path / f"val_rank{r}.json").read_text()) for r in (0, 1)]
+    body, _ = synthetic_body_and_layout
+    samples, rot6d, betas = scene(body)
+    with torch.no_grad():
+        pred = body(pose=rot6d, betas=betas, pose_type="rot6d").joints.double().numpy()
+    for share, per_rank in SHARES.items():
+        scored = [[i for batch in batches for i in batch if i not in WITHOUT_JOINTS]
+                  for batches in per_rank]
+        everyone = sorted(scored[0] + scored[1])
+        gt = np.stack([samples[i].joints3d.double().numpy() for i in everyone])
+        want_mpjpe, want_pa = _reference(pred[everyone], gt, np.ones(gt.shape[:2], bool))
+        for report in reports:
+            assert report[share]["val/mpjpe"] == pytest.approx(want_mpjpe, rel=1e-5), share
+            assert report[share]["val/pa_mpjpe"] == pytest.approx(want_pa, rel=1e-4), share
+        if all(scored):  # the mean of the processes' means would be another number
+            means = [_reference(pred[s], np.stack([samples[i].joints3d.double().numpy()
+                                                   for i in s]), np.ones((len(s), 24), bool))[0]
+                     for s in scored]
+            assert abs(np.mean(means) - want_mpjpe) > 1.0

@@ -115,10 +115,27 @@ def test_full_supervision_terms_and_no_term_error(
 
 
 def test_bad_construction(synthetic_body_and_layout):
-    body, _ = synthetic_body_and_layout
+    body, layout = synthetic_body_and_layout
     reg = PoseRegressor(SmallConvBackbone(width=4, depth=2, feature_dim=8), hidden=8)
     with pytest.raises(ValueError, match="mapper"):
         TexturePoseModule(reg, body)
+    # a mapper or a discriminator of another kind is refused at once, not at the first
+    # step deep inside ('UVLayout' object is not callable)
+    with pytest.raises(TypeError, match=r"^mapper: expected a TextureMapper .* got UVLayout; "
+                                        r"a UVLayout \(the second value load_body returns\)"
+                                        r".*make_mapper\(body, layout\)"):
+        TexturePoseModule(reg, body, mapper=layout)
+    with pytest.raises(TypeError, match=r"^mapper: expected a TextureMapper .* got str "
+                                        r"'mapper.obj'; .*TextureMapper.from_obj"):
+        TexturePoseModule(reg, body, mapper="mapper.obj")
+    with pytest.raises(TypeError, match=r"^mapper: expected a TextureMapper .* got int 64$"):
+        TexturePoseModule(reg, body, mapper=64)
+    real = RealPoseSampler(torch.zeros(4, 24, 3))
+    for bad, shown in ((PoseShapeDiscriminator, "type"), ("disc", "str 'disc'")):
+        with pytest.raises(TypeError, match=rf"^discriminator: expected a discriminator "
+                                            rf"module .* got {shown}"):
+            TexturePoseModule(reg, body, discriminator=bad, real_poses=real,
+                              config=_config(texture=0.0))
     with pytest.raises(ValueError, match="real_poses"):
         TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
                           config=_config(texture=0.0))

@@ -3,6 +3,7 @@ SPIN and 4D-Humans outputs giving the native output's losses, and the config's l
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict
 
 import pytest
@@ -173,4 +174,13 @@ def test_a_wrong_output_fails_naming_the_field(tiny_benchmark, synthetic_body_an
         weights=LossWeights(keypoints=1.0)))  # the native layout: MyNet's names differ
     with pytest.raises(RegressorOutputError, match="no field 'rot6d' for the pose.*"
                                                    "\\['cam', 'pose6d', 'shape'\\]"):
+        module.loss(batch)
+    # the error says where the module's layout is declared, and which one it read with
+    with pytest.raises(RegressorOutputError, match="TexturePoseConfig.output = 'native': "
+                                                   "declare the regressor's layout there"):
+        module.body_parameters(module.predict(batch))
+    other = OutputLayout(pose="pose6d", betas="betas", camera="cam")
+    module.config.output = other
+    with pytest.raises(RegressorOutputError, match="no field 'betas'.*TexturePoseConfig."
+                                                   f"output = {re.escape(repr(other))}"):
         module.loss(batch)

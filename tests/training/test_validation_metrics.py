@@ -126,3 +126,30 @@ def test_validation_refuses_a_sample_without_its_root_joint(synthetic_body_and_l
     with pytest.raises(ValueError, match=r"^batch\.joints3d: samples \[3\] .*confidence 0 at "
                                          r"the root joint\(s\) 0 \(config\.joints_root\)"):
         module.validation_step(batch, 0)
+
+
+def test_validation_logs_the_mean_over_all_samples_with_joints(synthetic_body_and_layout):
+    # (J, 3) joints, some samples without any: the logged scores are the NumPy means
+    # over the samples that have them, whatever the batches; each validation run
+    # starts afresh; a run without 3D joints logs nothing
+    body, _ = synthetic_body_and_layout
+    module, samples, pred, gt, _ = _scene(body)
+    plain = [PoseSample(s.image, group=s.group,
+                        joints3d=None if i in (1, 4) else s.joints3d[:, :3].clone())
+             for i, s in enumerate(samples)]
+    gt = np.stack([s.joints3d[:, :3].double().numpy() for s in samples])
+    everyone = np.ones(gt.shape[:2], bool)
+    trainer = pl.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
+                         enable_model_summary=False)
+    for chosen, batch_size in (([0, 1, 2, 3, 4, 5, 6], 3), ([0, 1, 2, 3, 4, 5, 6], 2),
+                               ([3, 4, 5], 1), ([1, 2, 3, 4, 6], 4)):
+        scored = [i for i in chosen if i not in (1, 4)]
+        want_mpjpe, want_pa = _reference(pred[scored], gt[scored], everyone[scored])
+        loader = torch.utils.data.DataLoader([plain[i] for i in chosen],
+                                             batch_size=batch_size, collate_fn=collate_samples)
+        got = trainer.validate(module, loader, verbose=False)[0]
+        assert got["val/mpjpe"] == pytest.approx(want_mpjpe, rel=1e-5), chosen
+        assert got["val/pa_mpjpe"] == pytest.approx(want_pa, rel=1e-4), chosen
+    loader = torch.utils.data.DataLoader([plain[1], plain[4]], batch_size=1,
+                                         collate_fn=collate_samples)
+    assert trainer.validate(module, loader, verbose=False) == [{}]

@@ -248,7 +248,9 @@ def test_validation_mpjpe_centres_on_the_configured_root(
     for root in (0, (1, 2)):
         module = _module(body, params, _weights(keypoints=1.0), joints_root=root)
         module.log = lambda name, value, **kw: logged.__setitem__(name, float(value.detach()))
+        module.on_validation_epoch_start()
         module.validation_step(batch, 0)
+        module.on_validation_epoch_end()  # logs the epoch's means
         assert logged["val/mpjpe"] < 1e-3, root  # millimetres
         assert logged["val/pa_mpjpe"] < 1e-3, root
 
@@ -270,7 +272,9 @@ def test_validation_on_confidence_joints_leaves_out_each_samples_missing_joints(
     logged = {}
     module = _module(body, params, _weights(keypoints=1.0), joints_root=0)
     module.log = lambda name, value, **kw: logged.__setitem__(name, float(value.detach()))
+    module.on_validation_epoch_start()
     module.validation_step(batch, 0)
+    module.on_validation_epoch_end()  # logs the epoch's means
     assert logged["val/mpjpe"] < 1e-3
     assert logged["val/pa_mpjpe"] < 1e-3
 

@@ -7,7 +7,8 @@ whose inputs the batch has (paper §3.3-3.5): keypoints, texture / shape / mesh
 consistency within groups, the adversarial prior with its own discriminator step
 (as in HMR: two optimisers, manual optimisation), and the fully supervised terms on
 the samples that carry 3D labels. Every term is logged; validation logs MPJPE and
-PA-MPJPE (millimetres).
+PA-MPJPE (millimetres), the means over all the validation samples with 3D joints (every
+process's under DDP, at the epoch's end).
 
 Mesh consistency compares the canonical meshes (no global rotation) of a group;
 when every sample of the batch carries its view's ``extrinsics`` (calibrated
@@ -26,6 +27,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
+from os import PathLike
 from typing import Literal
 
 import pytorch_lightning as pl
@@ -50,14 +52,18 @@ from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe, root_indices
+from kornia_tpose.metrics.state import ExactStateMetric
 from kornia_tpose.models.outputs import (
     OUTPUT_LAYOUTS,
     BodyParameters,
     OutputLayout,
+    RegressorOutputError,
     read_iterations,
     read_regressor_output,
 )
 from kornia_tpose.texture.blur import blur_images
+from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.texture.obj import UVLayout
 from kornia_tpose.training.data.dataset import PoseBatch
 from kornia_tpose.training.lightning.random_state import (
     gather_random_states,
@@ -160,9 +166,10 @@ class TexturePoseConfig:
             ``iterations`` of :class:`~kornia_tpose.models.RegressorOutput`, the flat
             parameter vectors of an :class:`~kornia_tpose.models.IEFHead`, as
             :class:`~kornia_tpose.models.PoseRegressor` and
-            :class:`~kornia_tpose.models.KeypointRegressor` return): an output without
-            them is a :class:`~kornia_tpose.models.RegressorOutputError` at the first
-            step. No effect without a discriminator.
+            :class:`~kornia_tpose.models.KeypointRegressor` return), their 6D
+            rotations in ``output``'s ``rot6d_layout``: an output without them is a
+            :class:`~kornia_tpose.models.RegressorOutputError` at the first step. No
+            effect without a discriminator.
         texture_penalty: ``"l1"`` (the default; the paper writes an unspecified norm),
             ``"l2"`` or ``"charbonnier"``.
         texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
@@ -353,20 +360,104 @@ def _check_loading_arguments(config, weights: Mapping, kwargs: Mapping, strict) 
                              "load_from_checkpoint got none")
 
 
+class _ValidationErrors(ExactStateMetric):
+    """The validation's MPJPE and PA-MPJPE (mm), summed over the samples scored.
+
+    Its state, float64 sums of the per-sample errors and the int64 number of samples,
+    is summed over the processes (``dist_reduce_fx="sum"``) by :meth:`scores`, so
+    that every process gets the means over all the processes' samples (a process that
+    scored none adds zeros), whatever their numbers per process. It takes per-sample
+    errors rather than joints (as :class:`~kornia_tpose.metrics.MPJPE` and
+    :class:`~kornia_tpose.metrics.PAMPJPE` do) because each sample is scored on its own
+    joints, those of positive confidence, while those metrics score one joint subset.
+    """
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    mpjpe: torch.Tensor
+    pa_mpjpe: torch.Tensor
+    count: torch.Tensor
+
+    def __init__(self) -> None:
+        super().__init__()
+        for name in ("mpjpe", "pa_mpjpe"):
+            self.add_state(name, torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(self, errors: torch.Tensor, aligned: torch.Tensor) -> None:
+        """Add ``(N,)`` per-sample MPJPE and PA-MPJPE (mm) of ``N`` samples."""
+        self.mpjpe += errors.detach().sum(dtype=torch.float64)
+        self.pa_mpjpe += aligned.detach().sum(dtype=torch.float64)
+        self.count += errors.shape[0]
+
+    def _means(self) -> dict[str, torch.Tensor]:
+        count = int(self.count)
+        if count == 0:
+            return {}
+        return {"mpjpe": self.mpjpe / count, "pa_mpjpe": self.pa_mpjpe / count}
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        """``{"mpjpe", "pa_mpjpe"}``: the means (mm); ``{}`` before any sample."""
+        return self._means()
+
+    def scores(self) -> dict[str, torch.Tensor]:
+        """:meth:`compute` over every process's samples (a collective under DDP).
+
+        Every process must call it; it takes part in the sum whatever it holds, and
+        keeps its own state (as :meth:`compute` does, without its warning on a
+        process that saw no sample).
+        """
+        with self.sync_context(dist_sync_fn=self.dist_sync_fn,
+                               process_group=self.process_group):
+            return self._means()
+
+
+def _kind(value: object) -> str:
+    """``value``'s type, and the value itself when it is short, for error messages."""
+    shown = repr(value)
+    return f"{type(value).__name__} {shown}" if len(shown) <= 60 else type(value).__name__
+
+
+def _check_mapper(mapper: object) -> None:
+    """A clear error when ``mapper`` is neither ``None`` nor a :class:`TextureMapper`."""
+    if mapper is None or isinstance(mapper, TextureMapper):
+        return
+    hint = ""
+    if isinstance(mapper, UVLayout):
+        hint = ("; a UVLayout (the second value load_body returns) is the UV map the mapper "
+                "is built from: make_mapper(body, layout) "
+                "(kornia_tpose.training.lightning.protocol) builds kornia-tpose train's")
+    elif isinstance(mapper, (str, PathLike)):
+        hint = "; for a UV map's .obj file, TextureMapper.from_obj(path, resolution)"
+    raise TypeError(f"mapper: expected a TextureMapper (kornia_tpose.texture) or None, got "
+                    f"{_kind(mapper)}{hint}")
+
+
 class TexturePoseModule(pl.LightningModule):
     """Train ``regressor`` with the TexturePose losses.
 
     Args:
         mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
             required when ``config.weights.texture > 0``.
-        discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator`, or
-            ``None`` for no adversarial prior.
+            :func:`~kornia_tpose.training.lightning.protocol.make_mapper` builds one from
+            the body and its UV layout (``kornia-tpose train``'s).
+        discriminator: a :class:`~kornia_tpose.models.PoseShapeDiscriminator` (or
+            another module scoring ``(rotmats, betas)``), or ``None`` for no
+            adversarial prior.
         real_poses: the pool of real poses the discriminator learns from; required
             with a discriminator. A pool without shapes leaves the discriminator's shape
             score (its last column) out of the generator's term and of the
             discriminator's loss (with a warning), instead of teaching it that only the
             mean shape is real.
         config: loss weights and optimiser settings.
+
+    Raises:
+        TypeError: ``mapper`` is not a ``TextureMapper`` (a ``UVLayout``, a path, ...) or
+            ``discriminator`` is not a module; ``config`` is of another type.
+        ValueError: ``mapper`` is missing with a texture weight, ``real_poses`` with a
+            discriminator; ``config`` names unknown fields.
 
     Checkpoints leave the body out: load one with the body (and the regressor)
     again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``
@@ -403,6 +494,12 @@ class TexturePoseModule(pl.LightningModule):
                             f"None, got {type(config).__name__}")
         self.config = TexturePoseConfig() if config is None else config
         self._inference_only = bool(_inference_only)  # load_for_inference: no training
+        _check_mapper(mapper)
+        if discriminator is not None and not isinstance(discriminator, nn.Module):
+            raise TypeError(
+                "discriminator: expected a discriminator module (an nn.Module scoring "
+                "(rotmats, betas), e.g. PoseShapeDiscriminator(body.num_joints - 1, "
+                f"body.num_betas)) or None, got {_kind(discriminator)}")
         if self.config.weights.texture > 0 and mapper is None and not self._inference_only:
             raise ValueError("mapper: required when config.weights.texture > 0, got None")
         if discriminator is not None and real_poses is None:
@@ -438,6 +535,9 @@ class TexturePoseModule(pl.LightningModule):
                 "joints3d": Joints3dLoss(root=cfg.joints_root),
             },
         )
+        # the validation's sums (no parameters, no checkpoint entries), summed over the
+        # processes at the epoch's end
+        self.val_errors = _ValidationErrors()
         self.save_hyperparameters({"config": asdict(cfg)})
 
     def forward(self, *inputs: torch.Tensor):
@@ -466,9 +566,24 @@ class TexturePoseModule(pl.LightningModule):
         return self.regressor(*inputs)
 
     def body_parameters(self, pred: object) -> BodyParameters:
-        """The pose, betas and camera in the regressor's output ``pred`` (``config.output``)."""
-        return read_regressor_output(pred, self.config.output,
-                                     num_joints=int(self.body.num_joints))
+        """The pose, betas and camera in the regressor's output ``pred`` (``config.output``).
+
+        Raises:
+            RegressorOutputError: ``pred`` does not hold what ``config.output`` says;
+                the message says to declare the regressor's layout in
+                ``TexturePoseConfig.output``.
+        """
+        layout = self.config.output
+        try:
+            return read_regressor_output(pred, layout, num_joints=int(self.body.num_joints))
+        except RegressorOutputError as error:
+            shipped = [name for name, make in OUTPUT_LAYOUTS.items() if make() == layout]
+            current = repr(shipped[0]) if shipped else repr(layout)
+            raise RegressorOutputError(
+                f"{error}. TexturePoseModule reads the regressor's output with "
+                f"TexturePoseConfig.output = {current}: declare the regressor's layout "
+                "there, TexturePoseConfig(output=OutputLayout(pose=..., pose_type=..., "
+                f"betas=..., camera=..., ...)) or one of {sorted(OUTPUT_LAYOUTS)}") from None
 
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
         """The composite loss of ``batch`` (every applicable term) and the body output."""
@@ -580,12 +695,15 @@ class TexturePoseModule(pl.LightningModule):
         return result.total.detach()
 
     def validation_step(self, batch: PoseBatch, batch_idx: int) -> None:
-        """Log MPJPE and PA-MPJPE (mm) on the samples with 3D joints.
+        """Add the MPJPE and PA-MPJPE (mm) of the samples with 3D joints to the epoch's.
 
-        Each sample is scored on its own joints: with ``(J, 4)`` joints (SPIN's ``S``,
-        the confidence last) on those with a positive confidence, so that the scores
-        are the mean over the samples of each one's error and do not depend on how
-        the validation set is cut into batches. A sample with no joint of positive
+        ``val/mpjpe`` and ``val/pa_mpjpe`` are logged at the epoch's end
+        (:meth:`on_validation_epoch_end`): the means over all the validation samples
+        scored, those of every process under DDP. Each sample is scored on its own
+        joints: with ``(J, 4)`` joints (SPIN's ``S``, the confidence last) on those
+        with a positive confidence, so that the scores are the mean over the samples
+        of each one's error and do not depend on how the validation set is cut into
+        batches nor shared among processes. A sample with no joint of positive
         confidence is not scored; one whose root joint (``config.joints_root``) has
         confidence 0 is an error (MPJPE centres on it).
         """
@@ -626,15 +744,29 @@ class TexturePoseModule(pl.LightningModule):
                                         joints=subset, reduction="none")
                 aligned[members] = pa_mpjpe(joints[members], gt[members], joints=subset,
                                             reduction="none")
-            errors, aligned = errors.mean(), aligned.mean()
         else:
-            errors = mpjpe(joints, gt, root=root)
-            aligned = pa_mpjpe(joints, gt)
-        size = len(gt)
-        # each process's mean over its samples, then the mean over the processes (under
-        # DDP with a split validation set; with a plain loader they all score the same)
-        self.log("val/mpjpe", errors, batch_size=size, sync_dist=True)
-        self.log("val/pa_mpjpe", aligned, batch_size=size, sync_dist=True)
+            errors = mpjpe(joints, gt, root=root, reduction="none")
+            aligned = pa_mpjpe(joints, gt, reduction="none")
+        self.val_errors.to(errors.device).update(errors, aligned)
+
+    def on_validation_epoch_start(self) -> None:
+        """Start the validation's sums afresh."""
+        self.val_errors.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        """Log ``val/mpjpe`` and ``val/pa_mpjpe``: the means over every process's samples.
+
+        Every process takes part in the one sum of the errors and counts, whatever its
+        share of the validation set held (under DDP with a split validation set, a
+        process may have no sample with 3D joints), so all of them log the same values,
+        or none does when no process scored a sample.
+        """
+        scores = self.val_errors.scores()
+        self.val_errors.reset()
+        for name, value in scores.items():
+            # the same value on every process already: "max" keeps it exactly as it is
+            # (Lightning reduces epoch-level values over the processes)
+            self.log(f"val/{name}", value.float(), sync_dist=True, reduce_fx="max")
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path, map_location=None, hparams_file=None,

@@ -53,7 +53,7 @@ from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = [
     "PROTOCOL_RUNS", "ProtocolConfig", "evaluate_module", "gap_closed", "group_loader",
-    "make_regressor", "run_protocol", "train_module",
+    "make_mapper", "make_regressor", "run_protocol", "train_module",
 ]
 
 #: The labels of the three runs.
@@ -146,6 +146,35 @@ def make_regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
     net = PoseRegressor(SmallConvBackbone(feature_dim=256), hidden=512,
                         num_joints=body.num_joints, num_betas=body.num_betas)
     return net, ("images",)
+
+
+def make_mapper(body, layout: UVLayout, resolution: int = 64) -> TextureMapper:
+    """The :class:`~kornia_tpose.texture.TextureMapper` of ``body`` on the UV map ``layout``.
+
+    ``kornia-tpose train``'s mapper (its texture maps are ``64 x 64``): give it again,
+    built from the same body and layout, to load one of its checkpoints with
+    :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.load_from_checkpoint`.
+
+    Args:
+        body: the body model (its ``faces``).
+        layout: its :class:`~kornia_tpose.texture.obj.UVLayout`, the second value
+            :func:`~kornia_tpose.training.commands.demo.load_body` returns.
+        resolution: the texture maps' size in texels.
+
+    Returns:
+        The mapper, on the CPU.
+
+    Raises:
+        TypeError: ``layout`` is not a ``UVLayout``.
+        ShapeError: the body has another number of faces than the layout
+            (:meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
+    """
+    if not isinstance(layout, UVLayout):
+        raise TypeError(f"layout: expected a UVLayout (load_body's second value, or "
+                        f"kornia_tpose.texture.obj.load_uv_obj(path)), got "
+                        f"{type(layout).__name__}")
+    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
+    return TextureMapper(body.faces, atlas)
 
 
 def group_loader(samples: list, groups_per_batch: int, seed: int) -> torch.utils.data.DataLoader:
@@ -246,9 +275,7 @@ def run_protocol(
     """
     config = ProtocolConfig() if config is None else config
     device = torch.device(device)
-    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, config.texture_resolution,
-                                faces=layout.faces)
-    mapper = TextureMapper(body.faces, atlas).to(device)
+    mapper = make_mapper(body, layout, config.texture_resolution).to(device)
     # data made with a CPU body, training on the device; the caller's body stays put
     cpu_body, body = on_device(body, "cpu"), on_device(body, device)
     results = {run: {"label": PROTOCOL_RUNS[run], "mpjpe": [], "pa_mpjpe": [], "seconds": [],

@@ -101,8 +101,11 @@ def iteration_samples(
 
     Args:
         iterations: ``T`` flat parameter vectors ``(B, 6J + K + 3)``, one per iteration
-            (the ``iterations`` of :class:`~kornia_tpose.models.RegressorOutput`),
-            decoded with :func:`~kornia_tpose.models.regressor.decode_parameters`.
+            in :class:`~kornia_tpose.models.IEFHead`'s layout (interleaved 6D): the
+            ``iterations`` of :class:`~kornia_tpose.models.RegressorOutput`, or those
+            :func:`~kornia_tpose.models.read_iterations` returns for any output (in
+            that layout whatever the output's), decoded with
+            :func:`~kornia_tpose.models.regressor.decode_parameters`.
         num_joints: ``J``, the body's rotations (the root first).
         num_betas: ``K``.
 
