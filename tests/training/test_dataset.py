@@ -1,7 +1,12 @@
+import hashlib
+import re
+
+import numpy as np
 import pytest
 import torch
 
 from kornia_tpose.core.check import ShapeError
+from kornia_tpose.losses.pairs import group_pairs
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 
 
@@ -57,10 +62,24 @@ def test_sample_validation():
 @pytest.mark.parametrize("channels", [1, 3, 4])
 def test_channels_last_images_are_refused_saying_so(channels):
     # an (H, W, C) image (numpy, OpenCV, PIL) was taken as H channels of W x C pixels
-    with pytest.raises(ShapeError, match=r"^image: expected channels first, \(\.\.\., C, H, "
+    with pytest.raises(ShapeError, match=r"^image: expected channels first, \(C, H, "
                        rf"W\), got \(64, 48, {channels}\), which looks channels-last"):
         PoseSample(torch.rand(64, 48, channels), group=0)
     assert PoseSample(torch.rand(channels, 64, 48), group=0).image.shape == (channels, 64, 48)
+
+
+@pytest.mark.parametrize("shape", [(32, 32, 3), (64, 48, 1)])
+def test_the_channels_last_hint_works_on_a_single_image(shape):
+    # the hint was image.permute(0, 3, 1, 2), for a batch: on an (H, W, C) image it fails
+    image = torch.rand(*shape)
+    with pytest.raises(ShapeError) as info:
+        PoseSample(image, group=0)
+    hint = re.search(r"pass image\.permute\(([\d, ]+)\)", str(info.value))
+    assert hint is not None, str(info.value)
+    fixed = image.permute(*(int(d) for d in hint.group(1).split(",")))  # as suggested
+    # the independent reference: numpy's (H, W, C) -> (C, H, W)
+    assert np.array_equal(fixed.numpy(), np.transpose(image.numpy(), (2, 0, 1)))
+    assert PoseSample(fixed, group=0).image.shape == (shape[2], *shape[:2])
 
 
 def test_collate_bad_input():
@@ -82,3 +101,56 @@ def test_sample_list_dataset_with_dataloader():
     batches = list(loader)
     assert [b.group.tolist() for b in batches] == [[0, 0, 0], [1, 1, 1]]
     assert batches[1].betas[:, 0].tolist() == [1.0, 1.0, 1.0]
+
+
+def _pairs_by_name(names):
+    """Slow reference: the index pairs i < j of equal group names."""
+    return [(i, j) for i in range(len(names)) for j in range(i + 1, len(names))
+            if names[i] == names[j]]
+
+
+def test_string_group_ids_are_batched_as_their_names_group_them():
+    # clip names were accepted by PoseSample, then collate failed inside torch
+    # ("too many dimensions 'str'")
+    names = ["S1_Walking_1", "S1_Walking_1", "S9_Sitting", 7, "S1_Walking_1", "S9_Sitting", 7]
+    batch = collate_samples([_sample(g, f) for f, g in enumerate(names)])
+    assert batch.group.dtype == torch.int64
+    i, j = group_pairs(batch.group)
+    assert list(zip(i.tolist(), j.tolist())) == _pairs_by_name(names)
+    assert batch.group[3] == 7  # integer ids are kept
+    # the same name gets the same id in every batch, so a texture-loss pair never
+    # depends on which other samples share the batch
+    again = collate_samples([_sample("S9_Sitting"), _sample("S1_Walking_1")])
+    assert again.group.tolist() == [batch.group[2].item(), batch.group[0].item()]
+    from kornia_tpose.training.data.dataset import group_id
+
+    assert group_id("S9_Sitting") == batch.group[2].item() < 0
+
+
+def test_string_group_ids_do_not_depend_on_the_process():
+    # data-loader workers and data-parallel processes must agree, so the id is not
+    # Python's hash() of the string (which changes with PYTHONHASHSEED) but the
+    # documented BLAKE2b digest, recomputed here with hashlib
+    from kornia_tpose.training.data.dataset import group_id
+
+    for name in ("S1_Walking_1", "clip_b", "", "Übung 3"):
+        digest = hashlib.blake2b(name.encode("utf-8"), digest_size=8).digest()
+        assert group_id(name) == -1 - (int.from_bytes(digest, "little") >> 1)
+    assert group_id("S1_Walking_1") != group_id("clip_b")
+
+
+@pytest.mark.parametrize("group, shown", [
+    (0.7, "0.7 (float)"), (2.0, "2.0 (float)"), (True, "True (bool)"), (None, "None"),
+    (("a", 1), "('a', 1) (tuple)"), (torch.tensor([0, 1]), "a tensor of shape (2,)"),
+    (torch.tensor(0.5), "a tensor of shape ()"),
+])
+def test_other_group_ids_are_refused(group, shown):
+    with pytest.raises(TypeError, match=r"^group: expected an integer or a string \(a clip "
+                       rf"name\), got {re.escape(shown)}"):
+        _sample(group)
+
+
+def test_integer_like_group_ids_become_ints():
+    assert _sample(torch.tensor(4)).group == 4 and type(_sample(np.int64(5)).group) is int
+    with pytest.raises(TypeError, match=r"^frame: expected an integer, got 1.5"):
+        _sample(0, 1.5)

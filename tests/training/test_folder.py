@@ -40,15 +40,17 @@ def _error(root, error=ValueError, **kwargs):
 
 
 def test_convention_pixel_keypoints_become_normalised(tmp_path):
-    # a 40 x 20 (W x H) image: pixel centre (0, 0) -> (-1 + 1/40, -1 + 1/20);
-    # the far corner (W - 0.5, H - 0.5) -> (1, 1)
+    # a 40 x 20 (W x H) image is padded to 40 x 40, 10 rows above: pixel centre (0, 0)
+    # is (0, 10) of the square -> (-1 + 1/40, -1 + 21/40); the far corner
+    # (W - 0.5, H - 0.5) = (39.5, 29.5) of the square -> (1, 0.5). (Before, the image was
+    # stretched to a square and the keypoints normalised by W and H apart.)
     entry = {"image": "images/a.png", "group": 3, "frame": 1,
              "keypoints": [[0.0, 0.0, 1.0], [39.5, 19.5, 0.5]]}
     _write(tmp_path, [entry])
     data = load_folder(tmp_path, image_size=16)
     assert data.images.shape == (1, 3, 16, 16)
     torch.testing.assert_close(data.keypoints[0],
-                               torch.tensor([[-1 + 1 / 40, -1 + 1 / 20], [1.0, 1.0]]))
+                               torch.tensor([[-1 + 1 / 40, -1 + 21 / 40], [1.0, 0.5]]))
     assert data.confidence.tolist() == [[1.0, 0.5]]
     assert data.group.tolist() == [3] and data.frame.tolist() == [1]
     assert data.joints3d is None
@@ -338,8 +340,9 @@ def test_symlinks_leading_out_of_the_folder(tmp_path):
         message = _error(root)
         assert "annotations.json: entry 1: field 'image'" in message
         assert "expected a path inside the folder" in message and str(outside) in message
-    # a link that stays inside the folder is fine
-    (root / "images" / "inside.png").symlink_to(root / "images" / "0.png")
+    # a link that stays inside the folder is fine (to entry 1's own image: a link to
+    # entry 0's would list that image twice)
+    (root / "images" / "inside.png").symlink_to(root / "images" / "1.png")
     entries[1]["image"] = "images/inside.png"
     (root / "annotations.json").write_text(json.dumps(entries))
     assert load_folder(root, image_size=8).names[1] == "images/inside.png"
@@ -403,3 +406,108 @@ def test_write_folder_round_trip(tmp_path):
     data = load_folder(root, image_size=8, num_joints=5)
     assert (data.keypoints - keypoints).abs().max() < 1e-5
     assert data.joints3d.shape == (2, 5, 3) and data.frame.tolist() == [0, 1]
+
+
+@pytest.mark.parametrize("field, hint", [("jonts3d", " (did you mean 'joints3d'?)"),
+                                         ("keypionts", " (did you mean 'keypoints'?)"),
+                                         ("camera", "")])
+def test_unknown_fields_are_refused(tmp_path, field, hint):
+    # a misspelled "jonts3d" was ignored: no evaluation, and no word said
+    entries = _entries(joints3d=True)
+    entries[1][field] = entries[1].pop("joints3d")
+    _write(tmp_path, entries)
+    message = _error(tmp_path)
+    assert (f"annotations.json: entry 1: unknown field {field!r}{hint}; the fields are "
+            "'image', 'group', 'frame', 'keypoints', 'joints3d'") in message
+
+
+def test_entries_sharing_a_group_and_frame_are_refused(tmp_path):
+    entries = _entries(3)
+    entries[2]["group"], entries[2]["frame"] = 0, 0
+    _write(tmp_path, entries)
+    assert ("annotations.json: entries 0 and 2: fields 'group', 'frame': expected each frame "
+            "of a group once, got group 0 frame 0 twice") in _error(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["images/0.png", "images/../images/0.png", "./images/0.png"])
+def test_an_image_listed_twice_is_refused(tmp_path, name):
+    entries = _entries(3)
+    _write(tmp_path, entries)
+    entries[2]["image"] = name
+    (tmp_path / "annotations.json").write_text(json.dumps(entries))
+    message = _error(tmp_path)
+    assert "annotations.json: entries 0 and 2: field 'image': expected each image once" in message
+    assert repr(name) in message
+
+
+@pytest.mark.parametrize("height, width", [(21, 40), (40, 26), (9, 9)])
+def test_non_square_images_are_padded_not_stretched(tmp_path, height, width):
+    # a non-square image was stretched to a square (the person distorted), silently
+    rng = np.random.default_rng(0)
+    bgr = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "a.png"), bgr)
+    pixels = [(0, 0), (width - 1, height - 1), (width // 3, height // 2)]  # (x, y)
+    entry = {"image": "images/a.png", "group": 0,
+             "keypoints": [[float(x), float(y), 1.0] for x, y in pixels]}
+    (tmp_path / "annotations.json").write_text(json.dumps([entry]))
+    side = max(height, width)
+    data = load_folder(tmp_path, image_size=side)  # no resize: the padded image itself
+    top, left = (side - height) // 2, (side - width) // 2
+    padded = np.zeros((side, side, 3), np.uint8)
+    padded[top:top + height, left:left + width] = bgr
+    expected = torch.from_numpy(padded[..., ::-1].copy()).permute(2, 0, 1).float() / 255
+    torch.testing.assert_close(data.images[0], expected, rtol=0, atol=0)
+    # each keypoint still points at its pixel: sampled at the keypoint (the
+    # grid_sample convention of the docs), the image gives the pixel's colour
+    grid = data.keypoints[0].view(1, 1, -1, 2)
+    sampled = torch.nn.functional.grid_sample(data.images, grid, mode="nearest",
+                                              align_corners=False)[0, :, 0].T
+    for (x, y), colour in zip(pixels, sampled, strict=True):
+        rgb = torch.from_numpy(bgr[y, x, ::-1].copy()).float() / 255
+        torch.testing.assert_close(colour, rgb, rtol=0, atol=0)
+
+
+def test_write_folder_never_replaces_nor_merges_into_a_data_set(tmp_path):
+    # writing into a folder with a data set replaced its annotations.json (4 entries
+    # became 1) and left the old images
+    g = torch.Generator().manual_seed(0)
+    args = (torch.rand(4, 3, 8, 8, generator=g), torch.rand(4, 5, 2, generator=g) * 2 - 1,
+            torch.ones(4, 5), torch.tensor([0, 0, 1, 1]), torch.tensor([0, 1, 0, 1]))
+    root = write_folder(tmp_path / "data", *args)
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    with pytest.raises(FileExistsError, match=r"^path: expected a new or empty folder, got "
+                       r".*data, which holds 2 items \(annotations.json, images\)"):
+        write_folder(root, *(a[:1] for a in args))
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
+    assert len(load_folder(root, image_size=8).names) == 4
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(FileExistsError, match="which is a file"):
+        write_folder(tmp_path / "a_file", *args)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert len(load_folder(write_folder(empty, *args), image_size=8).names) == 4
+
+
+def test_write_folder_refuses_what_load_folder_would_and_leaves_nothing(tmp_path,
+                                                                       monkeypatch):
+    g = torch.Generator().manual_seed(0)
+    args = (torch.rand(2, 3, 8, 8, generator=g), torch.zeros(2, 5, 2), torch.ones(2, 5),
+            torch.tensor([3, 3]), torch.tensor([1, 1]))
+    with pytest.raises(ValueError, match=r"^group, frame: expected each frame of a group "
+                       r"once, got group 3 frame 1 at images 0 and 1"):
+        write_folder(tmp_path / "dup", *args)
+    assert not (tmp_path / "dup").exists()
+    # an error while writing (the disk full at the second image) removes what was
+    # written: no annotations listing lost images
+    calls, real = [], cv2.imwrite
+
+    def imwrite(name, image):
+        calls.append(name)
+        return len(calls) < 2 and real(name, image)
+
+    monkeypatch.setattr(cv2, "imwrite", imwrite)
+    with pytest.raises(OSError, match=r"^path: cannot write the image .*00001\.png"):
+        write_folder(tmp_path / "bad", args[0], args[1], args[2], torch.tensor([0, 1]),
+                     args[4])
+    assert len(calls) == 2 and not (tmp_path / "bad").exists()

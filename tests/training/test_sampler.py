@@ -1,5 +1,8 @@
 import pytest
+import torch
 
+from kornia_tpose.losses.pairs import group_pairs
+from kornia_tpose.training.data.dataset import PoseSample, collate_samples
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 
 
@@ -235,3 +238,34 @@ def test_state_for_another_epoch_or_world_size():
         sampler.load_state_dict({"epoch": 0, "batches": 11})
     with pytest.raises(ValueError, match=r"^state: expected a mapping with 'epoch'"):
         sampler.load_state_dict({"epoch": 0})
+
+
+@pytest.mark.parametrize("shuffle", [False, True])
+def test_string_group_ids_give_the_batches_of_integer_ids(shuffle):
+    # clip names: the same windows as integer ids numbering the names in sorted order
+    # (the order without shuffling), and each window is one group of the batch too
+    groups, frames = _clips()
+    names = {10: "S9_Walking", 20: "S1_Sitting", 30: "S5_Eating"}
+    named = [names[g] for g in groups]
+    rank = {name: r for r, name in enumerate(sorted(names.values()))}
+    kwargs = dict(frames_per_group=5, groups_per_batch=2, shuffle=shuffle, seed=3)
+    expected = list(GroupBatchSampler([rank[n] for n in named], frames, **kwargs))
+    assert list(GroupBatchSampler(named, frames, **kwargs)) == expected
+    samples = [PoseSample(torch.zeros(3, 4, 4), group=n, frame=f)
+               for n, f in zip(named, frames, strict=True)]
+    for batch in expected:
+        windows = _check_windows(batch, named, frames, 5)
+        ids = collate_samples([samples[i] for i in batch]).group
+        i, j = group_pairs(ids)
+        in_window = {(a, b) for w in windows for a in range(len(batch))
+                     for b in range(a + 1, len(batch)) if batch[a] in w and batch[b] in w}
+        assert set(zip(i.tolist(), j.tolist())) == in_window
+
+
+def test_integer_and_string_group_ids_never_merge():
+    # integer ids first by value, then names; "3" is not the group 3
+    sampler = GroupBatchSampler([3, "3", "a", 3, "a", "3"], frames_per_group=None,
+                                shuffle=False)
+    assert list(sampler) == [[0, 3], [1, 5], [2, 4]]
+    with pytest.raises(TypeError, match=r"^groups\[1\]: expected an integer or a string"):
+        GroupBatchSampler([0, 0.5])

@@ -1,5 +1,7 @@
 """SPIN's annotation .npz, written by the test in SPIN's exact layout."""
 
+import zipfile
+
 import cv2
 import numpy as np
 import pytest
@@ -131,3 +133,98 @@ def test_has_smpl_zero_means_no_pose_nor_betas_label(tmp_path):
     with pytest.raises(ValueError, match="'has_smpl': expected 0 or 1"):
         read_spin_npz(_write(tmp_path / "bad" if (tmp_path / "bad").mkdir() is None
                              else tmp_path, has_smpl=np.array([1.0, 2.0, 0.0, 1.0]))[0])
+
+
+def _error(path, error=ValueError, **kwargs):
+    with pytest.raises(error) as info:
+        read_spin_npz(path, **kwargs)
+    return str(info.value)
+
+
+def test_damaged_or_foreign_files_are_named(tmp_path):
+    # a truncated or CRC-damaged file raised zipfile.BadZipFile; a text file named .npz
+    # gave numpy's "contains pickled (object) data"; a folder "does not exist"
+    path, _ = _write(tmp_path)
+    raw = path.read_bytes()
+    (tmp_path / "trunc.npz").write_bytes(raw[: len(raw) // 2])
+    assert _error(tmp_path / "trunc.npz").startswith(
+        f"{tmp_path / 'trunc.npz'}: expected a SPIN .npz (a zip archive of .npy arrays")
+    (tmp_path / "text.npz").write_text("imgname,center\n")
+    assert "got a file that is not a zip archive" in _error(tmp_path / "text.npz")
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
+    assert "got a file that is not a zip archive" in _error(tmp_path / "array.npz")
+    # one byte of the (stored, uncompressed) imgname array flipped: its CRC fails
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo("imgname.npy")
+    damaged = bytearray(raw)
+    damaged[info.header_offset + 30 + len(info.filename) + info.file_size - 1] ^= 0xFF
+    (tmp_path / "crc.npz").write_bytes(bytes(damaged))
+    message = _error(tmp_path / "crc.npz")
+    assert message.startswith(f"{tmp_path / 'crc.npz'}: field 'imgname': cannot read it, the "
+                              "file is damaged or truncated")
+    assert _error(tmp_path / "seq_a", FileNotFoundError) == (
+        f"npz: expected a SPIN .npz file, got {tmp_path / 'seq_a'}, which is a folder")
+    assert "which does not exist" in _error(tmp_path / "nope.npz", FileNotFoundError)
+
+
+def test_object_arrays_are_refused_naming_the_field(tmp_path):
+    path, fields = _write(tmp_path)
+    names = np.array([str(n) for n in fields["imgname"]], dtype=object)
+    np.savez(path, **{**fields, "imgname": names})
+    message = _error(path)
+    assert message.startswith(f"{path}: field 'imgname': expected an array of strings or "
+                              "numbers, got an array of Python objects")
+
+
+def test_an_npz_without_images_is_refused(tmp_path):
+    # it gave 0 training updates and exit status 0
+    path, fields = _write(tmp_path)
+    np.savez(path, imgname=np.array([], dtype=str), center=np.zeros((0, 2)),
+             scale=np.zeros(0), part=np.zeros((0, 24, 3)))
+    assert _error(path) == (f"{path}: field 'imgname': expected at least one image, got an "
+                            "empty array (no image to train or validate on)")
+
+
+def test_required_fields(tmp_path):
+    # --val-npz without S validated nothing ("validation": {}) without a word
+    path, _ = _write(tmp_path, with_3d=False)
+    message = _error(path, required=("S",))
+    assert message.startswith(f"{path}: missing the field 'S' (the 3D joints), which is "
+                              "required here")
+    with pytest.raises(ValueError, match="missing the field 'S'"):
+        SpinNpzDataset(path, tmp_path, 16, labels="3d", required=("S",))
+    assert len(SpinNpzDataset(path, tmp_path, 16, labels="3d")) == 4
+    with pytest.raises(ValueError, match=r"^required: expected fields among"):
+        read_spin_npz(path, required=("joints3d",))
+
+
+def test_required_3d_joints_need_a_pelvis(tmp_path):
+    root = tmp_path / "a"
+    root.mkdir()
+    path, fields = _write(root)
+    s = fields["S"].copy()
+    s[:, SPIN_J24_NAMES.index("pelvis"), 3] = 0.0  # no image's 3D joints are usable
+    np.savez(path, **{**fields, "S": s})
+    assert "field 'S': expected 3D joints with the pelvis" in _error(path, required=("S",))
+    s[2, SPIN_J24_NAMES.index("pelvis"), 3] = 1.0
+    np.savez(path, **{**fields, "S": s})
+    assert read_spin_npz(path, required=("S",))["S"].shape == (4, 24, 4)
+
+
+@pytest.mark.parametrize("dtype", [str, bytes])
+def test_group_may_hold_clip_names(tmp_path, dtype):
+    # clip names were refused ("expected numbers"): they batch like the integer ids
+    # numbering them
+    names = np.array(["S9_Walking", "S1_Sitting", "S9_Walking", "S1_Sitting"]).astype(dtype)
+    path, _ = _write(tmp_path, group=names)
+    ds = SpinNpzDataset(path, tmp_path, 16)
+    assert ds.groups == ["S9_Walking", "S1_Sitting", "S9_Walking", "S1_Sitting"]
+    assert ds.frames == [0, 0, 1, 1]
+    batch = collate_samples([ds[i] for i in range(4)])
+    ids = batch.group.tolist()
+    assert ids[0] == ids[2] != ids[1] == ids[3]
+    (tmp_path / "b").mkdir()
+    path, _ = _write(tmp_path / "b", group=names[:3])
+    with pytest.raises(ValueError, match=r"field 'group': expected shape \(4,\)"):
+        read_spin_npz(path)

@@ -1,4 +1,6 @@
 import math
+import re
+import warnings
 
 import pytest
 import torch
@@ -124,3 +126,47 @@ def test_bad_config(synthetic_body_and_layout):
     with pytest.raises(ValueError, match="config.background"):
         make_synthetic_benchmark(SyntheticConfig(background="sky"), body, layout,
                                  use_cache=False)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "not a benchmark"])
+def test_an_unreadable_cache_file_is_named_and_generated_again(
+    tiny_benchmark, tiny_config, synthetic_body_and_layout, tmp_path, damage
+):
+    # a truncated cache file (a killed run, a full disk) made every later run fail with
+    # the zip reader's RuntimeError, never naming the file, never rebuilding it
+    body, layout = synthetic_body_and_layout
+    make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.pt")
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:1000])
+    else:
+        torch.save({"images": torch.zeros(1)}, path)
+    with pytest.warns(UserWarning, match=rf"synthetic benchmark cache: cannot use "
+                      rf"{re.escape(str(path))} .*generating the benchmark again"):
+        rebuilt = make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the file is good again
+        loaded = make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    for name in ("images", "keypoints", "pose", "joints3d", "masks"):
+        assert torch.equal(getattr(rebuilt, name), getattr(tiny_benchmark, name)), name
+        assert torch.equal(getattr(loaded, name), getattr(tiny_benchmark, name)), name
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no temporary left
+
+
+def test_the_cache_is_written_through_a_temporary_file_of_its_own(
+    tiny_config, synthetic_body_and_layout, tmp_path
+):
+    # the cache was written through the fixed name <key>.tmp: a second process filling
+    # the same entry at once wrote into the same file, and one renamed the other's
+    # half-written bytes into place. Another process's temporary file, here still being
+    # written, must be neither written to nor moved.
+    body, layout = synthetic_body_and_layout
+    make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    (path,) = tmp_path.glob("*.pt")
+    path.unlink()
+    other = path.with_suffix(".tmp")
+    other.write_bytes(b"another process's half-written cache")
+    make_synthetic_benchmark(tiny_config, body, layout, cache_dir=tmp_path)
+    assert other.read_bytes() == b"another process's half-written cache"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([path.name, other.name])
+    assert torch.load(path, weights_only=True)["images"].shape[0] == tiny_config.num_images

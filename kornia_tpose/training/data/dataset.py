@@ -4,18 +4,82 @@ A user's data plugs in as any map-style dataset whose items are :class:`PoseSamp
 (``torch.utils.data.Dataset`` or a plain sequence); :func:`collate_samples` stacks
 them into a :class:`PoseBatch` with a presence mask for every optional label, so that
 the losses skip what a sample lacks instead of seeing a made-up value.
+
+Group ids are integers or strings (clip names such as ``"S1_Walking_1"``);
+:func:`group_id` turns each into the ``int64`` id a :class:`PoseBatch` carries, and
+:class:`~kornia_tpose.training.data.sampler.GroupBatchSampler` groups by the same ids,
+so the sampler's windows, the batches and the consistency losses' pairs agree.
 """
 
 from __future__ import annotations
 
+import hashlib
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import torch
 
-from kornia_tpose.core.check import check_channels_first, check_floating, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_channels_first,
+    check_floating,
+    check_shape,
+)
 
-__all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset"]
+__all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset", "group_id"]
+
+_INT64 = 2**63
+
+
+def _integer(value: object, name: str, what: str) -> int:
+    """``value`` as a Python int: ints, numpy integers, one-element integer tensors."""
+    if not isinstance(value, (bool, float)) and not (
+            isinstance(value, torch.Tensor) and value.dtype == torch.bool):
+        try:
+            number = operator.index(value)
+        except TypeError:
+            pass
+        else:
+            if -_INT64 <= number < _INT64:
+                return number
+    shown = f"{value!r} ({type(value).__name__})"
+    if isinstance(value, torch.Tensor):
+        shown = f"a tensor of shape {tuple(value.shape)} and dtype {value.dtype}"
+    raise TypeError(f"{name}: expected {what}, got {shown}")
+
+
+def group_id(group: int | str, name: str = "group") -> int:
+    """The ``int64`` id under which a sample's group is batched.
+
+    An integer id (a Python or numpy integer, a one-element integer tensor) is kept as
+    it is. A string (a clip name) becomes a negative id, ``-1 - (h >> 1)`` where ``h``
+    is the first 8 bytes (little-endian) of the BLAKE2b hash of its UTF-8 text: the same
+    in every process and every run (unlike Python's ``hash``), so data-loader workers
+    and data-parallel processes agree. A string thus never shares a group with a
+    non-negative integer id; two different strings share one with probability
+    ``2**-63``.
+
+    Args:
+        group: the group id, an integer or a string.
+        name: the argument's name, used in the messages.
+
+    Returns:
+        The id, an ``int`` in ``[-2**63, 2**63)``.
+
+    Raises:
+        TypeError: for anything else (a float, a bool, a tuple...).
+
+    Example:
+        >>> group_id(3)
+        3
+        >>> group_id("S1_Walking_1") == group_id("S1_Walking_1") < 0
+        True
+    """
+    if isinstance(group, str):
+        digest = hashlib.blake2b(group.encode("utf-8", "surrogatepass"), digest_size=8)
+        return -1 - (int.from_bytes(digest.digest(), "little") >> 1)
+    return _integer(group, name, "an integer or a string (a clip name)")
 
 _OPTIONAL = (
     "keypoints",
@@ -35,10 +99,12 @@ class PoseSample:
     Attributes:
         image: ``(C, H, W)`` float image, values in ``[0, 1]``.
         group: id of the person-group the image belongs to: the clip for monocular
-            video, the instant for multi-view. Texture and shape consistency compare
-            images of the same group only.
+            video, the instant for multi-view; an integer or a string (a clip name
+            such as ``"S1_Walking_1"``, batched under :func:`group_id`). Texture and
+            shape consistency compare images of the same group only.
         frame: position inside the group (frame number of a clip, camera index of a
-            multi-view instant); the sampler keeps consecutive frames together.
+            multi-view instant), an integer; the sampler keeps consecutive frames
+            together.
         keypoints: ``(K, 2)`` 2D keypoints in normalised image coordinates
             (``[-1, 1]``, see the conventions page), or ``None``.
         keypoint_confidence: ``(K,)`` confidence per keypoint, 0 for a missing one;
@@ -60,7 +126,7 @@ class PoseSample:
     """
 
     image: torch.Tensor
-    group: int
+    group: int | str
     frame: int = 0
     keypoints: torch.Tensor | None = None
     keypoint_confidence: torch.Tensor | None = None
@@ -72,7 +138,17 @@ class PoseSample:
     mask: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.group, str):
+            self.group = group_id(self.group)
+        self.frame = _integer(self.frame, "frame", "an integer")
         check_floating(self.image, "image")
+        image = self.image
+        if image.ndim == 3 and 1 <= image.shape[-1] <= 4 and image.shape[-3] > 4:
+            raise ShapeError(  # the hint of check_channels_first is for batches
+                f"image: expected channels first, (C, H, W), got {tuple(image.shape)}, "
+                f"which looks channels-last (H, W, C) with C={image.shape[-1]}: its "
+                f"{image.shape[-3]} rows would be taken as channels; pass "
+                "image.permute(2, 0, 1)")
         check_channels_first(self.image, "image")  # an (H, W, 3) array would pass as C = H
         dims = check_shape(self.image, ["C", "H", "W"], "image")
         if (self.keypoints is None) != (self.keypoint_confidence is None):
@@ -110,7 +186,7 @@ class PoseBatch:
 
     Attributes:
         images: ``(B, C, H, W)``.
-        group: ``(B,)`` int64 group ids.
+        group: ``(B,)`` int64 group ids, :func:`group_id` of the samples' groups.
         frame: ``(B,)`` int64 positions inside the groups.
         keypoints: ``(B, K, 2)``; samples without keypoints have confidence 0
             everywhere (so every keypoint loss skips them).
@@ -199,7 +275,8 @@ def collate_samples(samples: Sequence[PoseSample]) -> PoseBatch:
         raise ValueError(f"samples: expected images of one shape, got {sorted(shapes)}")
     out: dict[str, torch.Tensor | None] = {
         "images": torch.stack([s.image for s in samples]),
-        "group": torch.tensor([s.group for s in samples], dtype=torch.int64),
+        "group": torch.tensor([group_id(s.group, f"samples[{i}].group")
+                               for i, s in enumerate(samples)], dtype=torch.int64),
         "frame": torch.tensor([s.frame for s in samples], dtype=torch.int64),
     }
     keypoints, has_kp = _stack_optional(samples, "keypoints")

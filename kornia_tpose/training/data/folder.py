@@ -15,8 +15,10 @@ Layout::
                                           # c = confidence, 0 for a missing keypoint
      "joints3d": [[x, y, z], ...]}        # optional: metres, camera frame (evaluation)
 
-Images should be square crops around the person (they are resized to the size asked
-for; keypoints are rescaled with them).
+Images should be square crops around the person. They are resized to the size asked
+for, keypoints rescaled with them; a non-square image is first padded with black,
+centred, to a square (its longer side), its keypoints moved with it: never stretched.
+The keypoints (and a camera fitted to them) then refer to the padded square.
 
 The folder is input from outside, so :func:`load_folder` checks all of it before
 returning anything, and every message names the file, the entry index and the field:
@@ -35,13 +37,24 @@ returning anything, and every message names the file, the entry index and the fi
   ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning;
 * ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, one per
   keypoint, given for every entry or for none;
-* no field is ``null`` (leave an optional field out instead).
+* no field is ``null`` (leave an optional field out instead), and there is no other
+  field (a misspelled ``"jonts3d"`` would otherwise drop the evaluation silently);
+* no two entries share a ``(group, frame)`` pair or an image file (compared once
+  the paths are resolved).
+
+:func:`write_folder` writes this layout into a new or empty folder only: it refuses a
+folder that holds anything (an existing data set is never replaced nor merged
+into), and writes ``annotations.json`` last, through a temporary file renamed into
+place, so that an interrupted write leaves no annotations that list missing images.
 """
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+import os
+import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +69,7 @@ from kornia_tpose.training.data.image_files import check_image_file, decode_imag
 __all__ = ["FolderData", "load_folder", "write_folder"]
 
 _INT64 = 2**63
+_FIELDS = ("image", "group", "frame", "keypoints", "joints3d")
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -191,6 +205,12 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
     if not isinstance(entry, dict):
         raise ValueError(f"{where}: expected an object {{\"image\": ..., \"group\": ..., "
                          f"\"keypoints\": ...}}, got {_describe(entry)}")
+    unknown = [k for k in entry if k not in _FIELDS]
+    if unknown:
+        close = difflib.get_close_matches(str(unknown[0]), _FIELDS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"{where}: unknown field {unknown[0]!r}{hint}; the fields are "
+                         f"{', '.join(repr(k) for k in _FIELDS)}")
     missing = [k for k in ("image", "group", "keypoints") if k not in entry]
     if missing:
         raise ValueError(f"{where}: lacks the field{'s' if len(missing) > 1 else ''} "
@@ -280,7 +300,9 @@ def load_folder(path: str | Path, image_size: int = 64,
     """Read a data folder (see the module docstring), resizing images to ``image_size``.
 
     Every entry is checked (fields, then image paths, then the images) before any
-    tensor is made; the checks are listed in the module docstring.
+    tensor is made; the checks are listed in the module docstring. A non-square
+    image is padded (black, centred) to a square before the resize, its keypoints
+    moved with it.
 
     Args:
         path: the folder.
@@ -290,8 +312,9 @@ def load_folder(path: str | Path, image_size: int = 64,
 
     Raises:
         FileNotFoundError: when the folder, its ``annotations.json`` or an image is missing.
-        ValueError: on malformed entries or images (the message names the file, the
-            entry index and the field).
+        ValueError: on malformed entries or images, unknown fields, and entries sharing
+            a ``(group, frame)`` or an image (the message names the file, the entry
+            index and the field).
 
     Warns:
         UserWarning: for an entry whose keypoint confidences are all 0.
@@ -319,9 +342,23 @@ def load_folder(path: str | Path, image_size: int = 64,
         raise ValueError(f"{index}: field 'joints3d': expected in every entry or in none, got "
                          f"{len(entries) - len(lacking)} entries with it and {len(lacking)} "
                          f"without (entries {shown})")
+    first: dict[tuple[int, int], int] = {}
+    for i, e in enumerate(entries):
+        j = first.setdefault((e.group, e.frame), i)
+        if j != i:
+            raise ValueError(f"{index}: entries {j} and {i}: fields 'group', 'frame': expected "
+                             f"each frame of a group once, got group {e.group} frame "
+                             f"{e.frame} twice")
     resolved_root = root.resolve()
     files = [_image_file(root, resolved_root, e.image, f"{index}: entry {i}")
              for i, e in enumerate(entries)]
+    listed: dict[Path, int] = {}
+    for i, file in enumerate(files):
+        j = listed.setdefault(file, i)
+        if j != i:
+            raise ValueError(f"{index}: entries {j} and {i}: field 'image': expected each "
+                             f"image once, got {file} twice ({entries[j].image!r}, "
+                             f"{entries[i].image!r})")
     for i, e in enumerate(entries):
         if not (e.keypoints[:, 2] > 0).any():
             warnings.warn(f"{index}: entry {i} ({e.image}): field 'keypoints': every "
@@ -335,13 +372,19 @@ def load_folder(path: str | Path, image_size: int = 64,
         where = f"{index}: entry {i}"
         image = _decode(file, e.image, where)
         height, width = image.shape[:2]
+        side = max(height, width)
+        top, left = (side - height) // 2, (side - width) // 2
+        if height != width:  # pad to a square, never stretch
+            image = cv2.copyMakeBorder(image, top, side - height - top, left,
+                                       side - width - left, cv2.BORDER_CONSTANT, value=0)
         image = cv2.resize(image, (image_size, image_size), interpolation=cv2.INTER_AREA)
         images.append(torch.from_numpy(image[..., ::-1].copy()).permute(2, 0, 1).float() / 255)
-        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (height, width)).float()
+        shifted = e.keypoints[:, :2] + np.array([left, top], dtype=np.float64)
+        xy = pixels_to_normalized(torch.from_numpy(shifted), (side, side)).float()
         conf = torch.from_numpy(e.keypoints[:, 2]).float()
         if not (xy.isfinite().all() and conf.isfinite().all()):
             raise ValueError(f"{where}: field 'keypoints': expected values within float32 "
-                             f"once normalised to the {width} x {height} image, got "
+                             f"once normalised to the {side} x {side} image, got "
                              f"{np.abs(e.keypoints).max():.3g} at most")
         kps.append(xy)
         confs.append(conf)
@@ -363,21 +406,77 @@ def write_folder(
     frame: torch.Tensor,
     joints3d: torch.Tensor | None = None,
 ) -> Path:
-    """Write tensors in the folder layout (PNG images, pixel keypoints); returns the folder."""
+    """Write tensors in the folder layout (PNG images, pixel keypoints); returns the folder.
+
+    Args:
+        path: a folder that does not exist yet or is empty.
+        images: ``(B, 3, H, W)`` RGB in ``[0, 1]``.
+        keypoints: ``(B, K, 2)`` normalised image coordinates.
+        confidence: ``(B, K)``.
+        group: ``(B,)`` integer group ids.
+        frame: ``(B,)`` integer frames; no two images share a ``(group, frame)``.
+        joints3d: ``(B, K, 3)`` or ``None``.
+
+    Raises:
+        FileExistsError: when ``path`` holds anything already (an existing data set is
+            never replaced nor merged into: write elsewhere, or remove it first), or
+            is a file.
+        ValueError: when two images share a ``(group, frame)`` (:func:`load_folder`
+            would refuse the folder).
+
+    The images are written first and ``annotations.json`` last, through a temporary
+    file renamed into place; on an error the files written so far are removed.
+    """
     root = Path(path)
-    (root / "images").mkdir(parents=True, exist_ok=True)
-    size = images.shape[-2:]
-    pixels = normalized_to_pixels(keypoints.double(), tuple(size))
-    entries = []
+    if root.exists() and not root.is_dir():
+        raise FileExistsError(f"path: expected a new or empty folder, got {root}, which is "
+                              "a file")
+    if root.is_dir() and any(root.iterdir()):
+        held = sorted(p.name for p in root.iterdir())
+        shown = ", ".join(held[:5]) + (", ..." if len(held) > 5 else "")
+        raise FileExistsError(f"path: expected a new or empty folder, got {root}, which "
+                              f"holds {len(held)} item{'s' if len(held) != 1 else ''} "
+                              f"({shown}); write_folder never replaces nor merges into a "
+                              "data set: write elsewhere or remove the folder first")
+    pairs: dict[tuple[int, int], int] = {}
     for i in range(images.shape[0]):
-        name = f"images/{int(group[i]):04d}_{int(frame[i]):03d}_{i:05d}.png"
-        rgb = (images[i].permute(1, 2, 0).clamp(0, 1).numpy() * 255).round().astype(np.uint8)
-        cv2.imwrite(str(root / name), rgb[..., ::-1])
-        kp = torch.cat([pixels[i], confidence[i, :, None].double()], -1)
-        entry = {"image": name, "group": int(group[i]), "frame": int(frame[i]),
-                 "keypoints": kp.tolist()}
-        if joints3d is not None:
-            entry["joints3d"] = joints3d[i].tolist()
-        entries.append(entry)
-    (root / "annotations.json").write_text(json.dumps(entries))
+        j = pairs.setdefault((int(group[i]), int(frame[i])), i)
+        if j != i:
+            raise ValueError(f"group, frame: expected each frame of a group once, got group "
+                             f"{int(group[i])} frame {int(frame[i])} at images {j} and {i}")
+    created = [p for p in (root, root / "images") if not p.exists()]
+    (root / "images").mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    try:
+        size = images.shape[-2:]
+        pixels = normalized_to_pixels(keypoints.double(), tuple(size))
+        entries = []
+        for i in range(images.shape[0]):
+            name = f"images/{int(group[i]):04d}_{int(frame[i]):03d}_{i:05d}.png"
+            rgb = (images[i].permute(1, 2, 0).clamp(0, 1).numpy() * 255).round().astype(np.uint8)
+            written.append(root / name)
+            if not (
+                cv2.imwrite(str(root / name), rgb[..., ::-1])
+            ):
+                raise OSError(f"path: cannot write the image {root / name}")
+            kp = torch.cat([pixels[i], confidence[i, :, None].double()], -1)
+            entry = {"image": name, "group": int(group[i]), "frame": int(frame[i]),
+                     "keypoints": kp.tolist()}
+            if joints3d is not None:
+                entry["joints3d"] = joints3d[i].tolist()
+            entries.append(entry)
+        handle, temporary = tempfile.mkstemp(prefix=".annotations.", suffix=".tmp", dir=root)
+        written.append(Path(temporary))
+        with os.fdopen(handle, "w", encoding="utf-8") as out:
+            out.write(json.dumps(entries))
+        os.replace(temporary, root / "annotations.json")
+    except BaseException:
+        for file in written:
+            file.unlink(missing_ok=True)
+        for folder in reversed(created):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        raise
     return root

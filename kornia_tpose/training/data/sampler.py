@@ -22,6 +22,8 @@ from collections.abc import Iterator, Mapping, Sequence
 import torch
 import torch.distributed as dist
 
+from kornia_tpose.training.data.dataset import group_id
+
 __all__ = ["GroupBatchSampler"]
 
 
@@ -50,8 +52,14 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     put its own :class:`~torch.utils.data.DistributedSampler` underneath, which cannot
     keep groups whole (it refuses this sampler with a ``TypeError``).
 
+    Group ids are integers or strings (clip names): samples are grouped by
+    :func:`~kornia_tpose.training.data.dataset.group_id`, the id
+    :func:`~kornia_tpose.training.data.dataset.collate_samples` puts in the batch, so
+    a window is one group for the consistency losses too. Without shuffling the
+    groups come in order: integer ids by value, then strings by name.
+
     Args:
-        groups: group id of every sample of the dataset.
+        groups: group id of every sample of the dataset (an integer or a string).
         frames: frame number of every sample (dataset order when ``None``).
         frames_per_group: window length ``k`` (5 in the paper for clips), or ``None``.
         groups_per_batch: windows per batch.
@@ -90,7 +98,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         num_replicas: int | None = None,
         rank: int | None = None,
     ) -> None:
-        groups = [int(g) for g in groups]
+        groups = list(groups)
+        ids = [group_id(g, f"groups[{i}]") for i, g in enumerate(groups)]
         frames = list(range(len(groups))) if frames is None else [int(f) for f in frames]
         if len(frames) != len(groups):
             raise ValueError(
@@ -120,10 +129,13 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             bound = "num_replicas" if num_replicas is None else num_replicas
             raise ValueError(f"rank: expected an integer in [0, {bound}) or None, got {rank!r}")
         members: dict[int, list[int]] = defaultdict(list)
-        for index, group in enumerate(groups):
-            members[group].append(index)
+        order: dict[int, tuple[int, int, str]] = {}  # integer ids by value, then names
+        for index, (group, gid) in enumerate(zip(groups, ids)):
+            members[gid].append(index)
+            order.setdefault(gid, (1, 0, group) if isinstance(group, str) else (0, gid, ""))
         self._members = [
-            sorted(idx, key=lambda i: frames[i]) for _, idx in sorted(members.items())
+            sorted(members[gid], key=lambda i: frames[i])
+            for gid in sorted(members, key=order.__getitem__)
         ]
         self.frames_per_group = frames_per_group
         self.groups_per_batch = groups_per_batch

@@ -13,8 +13,10 @@ as one ``.npz`` with, per image ``i``:
   fits, where the dataset has them), with SPIN's optional ``has_smpl[i]`` (1 where
   image ``i`` has a fit, 0 where its ``pose`` and ``shape`` are placeholder zeros,
   which then are no label); ``group[i]``: our addition, the clip or instant
-  id for the consistency terms (otherwise the image's folder, one video sequence per
-  folder as SPIN's datasets store them, with the frames in file order).
+  id for the consistency terms, integers or strings (clip names; see
+  :func:`~kornia_tpose.training.data.dataset.group_id`), otherwise the image's
+  folder (one video sequence per folder as SPIN's datasets store them, with the
+  frames in file order).
 
 :class:`SpinNpzDataset` crops each box (an affine warp with OpenCV), resizes it to a
 square of ``image_size`` and yields :class:`~kornia_tpose.training.data.dataset.PoseSample`
@@ -30,6 +32,8 @@ loss and metric centres on, is given.
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -56,6 +60,33 @@ SPIN_J24_TO_SMPL = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, -1, 0,
                     -1, -1, -1, -1, -1, -1, -1, -1, -1)
 
 _SMPL_JOINTS = 24
+_PELVIS = SPIN_J24_NAMES.index("pelvis")
+_OPTIONAL = {"S": "the 3D joints", "pose": "the SMPL poses", "shape": "the SMPL betas",
+             "group": "the group ids", "has_smpl": "which images have an SMPL fit"}
+
+
+class _Members:
+    """The arrays of an open ``.npz``, each read on demand with errors naming it."""
+
+    def __init__(self, data, path: Path) -> None:
+        self.data, self.path, self.files = data, path, list(data.files)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.files
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return np.asarray(self.data[name])
+        except ValueError as err:
+            if "allow_pickle" in str(err):  # an object array: loading it would unpickle
+                raise ValueError(f"{self.path}: field {name!r}: expected an array of strings "
+                                 "or numbers, got an array of Python objects, which is not "
+                                 "loaded (that would unpickle code from the file); save it as "
+                                 "np.array(values, dtype=str) or of numbers") from None
+            raise ValueError(f"{self.path}: field {name!r}: cannot read it ({err})") from None
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as err:
+            raise ValueError(f"{self.path}: field {name!r}: cannot read it, the file is "
+                             f"damaged or truncated ({err})") from None
 
 
 def _field(data, name: str, path: Path, shape: Sequence[int | None], count: int | None,
@@ -78,30 +109,59 @@ def _field(data, name: str, path: Path, shape: Sequence[int | None], count: int 
     return value
 
 
-def read_spin_npz(path: str | Path) -> dict[str, np.ndarray]:
+def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, np.ndarray]:
     """Read and check a SPIN annotation file; returns its fields as arrays.
 
+    Args:
+        path: the ``.npz`` file.
+        required: optional fields (``"S"``, ``"pose"``, ``"shape"``, ``"group"``,
+            ``"has_smpl"``) the caller needs: their absence is an error, not an empty
+            label (validation needs ``"S"``, the 3D joints).
+
     Raises:
-        FileNotFoundError: no such file.
-        ValueError: a missing or malformed field, named with the file.
+        FileNotFoundError: no such file, or a folder.
+        ValueError: a file that is not an ``.npz`` (a zip archive of ``.npy`` arrays),
+            truncated or damaged; a field that is missing, holds pickled objects or is
+            malformed; no image. Each message names the file, and the field.
     """
+    unknown = [k for k in required if k not in _OPTIONAL]
+    if unknown:
+        raise ValueError(f"required: expected fields among {list(_OPTIONAL)}, got {unknown}")
     path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"npz: expected a SPIN .npz file, got {path}, which does not "
+                                "exist")
     if not path.is_file():
-        raise FileNotFoundError(f"npz: {path} does not exist")
+        raise FileNotFoundError(f"npz: expected a SPIN .npz file, got {path}, which is "
+                                f"{'a folder' if path.is_dir() else 'not a file'}")
     try:
-        data = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as err:
-        raise ValueError(f"{path}: not a readable .npz without pickled objects ({err})") from None
-    with data:
-        missing = [k for k in ("imgname", "center", "scale", "part") if k not in data.files]
+        archive = zipfile.is_zipfile(path)
+        data = np.load(path, allow_pickle=False) if archive else None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise ValueError(f"{path}: cannot read the .npz, the file is damaged or truncated "
+                         f"({err})") from None
+    if data is None or not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: expected a SPIN .npz (a zip archive of .npy arrays, as "
+                         "numpy.savez writes), got a file that is not a zip archive "
+                         "(truncated, or another format)")
+    with data as npz:
+        data = _Members(npz, path)
+        missing = [k for k in ("imgname", "center", "scale", "part") if k not in data]
         if missing:
             raise ValueError(f"{path}: missing fields {missing} (found {sorted(data.files)}); "
                              "expected SPIN's imgname, center, scale, part")
-        names = np.asarray(data["imgname"])
+        absent = [k for k in required if k not in data]
+        if absent:
+            raise ValueError(f"{path}: missing the field {absent[0]!r} ({_OPTIONAL[absent[0]]}"
+                             f"), which is required here (found {sorted(data.files)})")
+        names = data["imgname"]
         if names.ndim != 1 or names.dtype.kind not in "US":
             raise ValueError(f"{path}: field 'imgname': expected N strings, got dtype "
                              f"{names.dtype} and shape {names.shape}")
         n = len(names)
+        if n == 0:
+            raise ValueError(f"{path}: field 'imgname': expected at least one image, got an "
+                             "empty array (no image to train or validate on)")
         out = {"imgname": names.astype(str),
                "center": _field(data, "center", path, [2], n),
                "scale": _field(data, "scale", path, [], n),
@@ -113,14 +173,22 @@ def read_spin_npz(path: str | Path) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: field 'part': expected confidences >= 0")
         for name, shape in (("S", [24, 4]), ("pose", [72]), ("shape", [10]), ("group", []),
                             ("has_smpl", [])):
-            if name in data.files:
-                out[name] = _field(data, name, path, shape, n)
-        if "group" in out and not np.array_equal(out["group"], np.round(out["group"])):
+            if name in data:
+                strings = name == "group" and data[name].dtype.kind in "US"  # clip names
+                out[name] = _field(data, name, path, shape, n, "s" if strings else "f")
+        if "group" in out and out["group"].dtype.kind == "S":
+            out["group"] = out["group"].astype(str)
+        if ("group" in out and out["group"].dtype.kind == "f"
+                and not np.array_equal(out["group"], np.round(out["group"]))):
             raise ValueError(f"{path}: field 'group': expected integer ids")
         if "has_smpl" in out and not np.isin(out["has_smpl"], (0.0, 1.0)).all():
             bad = np.unique(out["has_smpl"][~np.isin(out["has_smpl"], (0.0, 1.0))])
             raise ValueError(f"{path}: field 'has_smpl': expected 0 or 1 per image, got "
                              f"{bad[:5].tolist()}")
+    if "S" in required and not (out["S"][:, _PELVIS, 3] > 0).any():
+        raise ValueError(f"{path}: field 'S': expected 3D joints with the pelvis (SPIN joint "
+                         f"{_PELVIS}, the root every 3D metric centres on) in some image, got "
+                         "confidence 0 for it in every image")
     return out
 
 
@@ -145,6 +213,12 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         labels: ``"keypoints"`` (2D keypoints only) or ``"3d"`` (also the 3D joints,
             pose and betas where the file has them; with ``has_smpl``, the pose and
             betas only of the images whose ``has_smpl`` is 1).
+        required: optional fields that must be in the file, see :func:`read_spin_npz`
+            (``("S",)`` for validation, which scores the 3D joints).
+
+    Raises:
+        FileNotFoundError: when the file or ``image_root`` is missing.
+        ValueError: see :func:`read_spin_npz`.
 
     Attributes:
         groups: the group id of every image (what
@@ -153,7 +227,7 @@ class SpinNpzDataset(torch.utils.data.Dataset):
     """
 
     def __init__(self, npz: str | Path, image_root: str | Path, image_size: int = 224,
-                 labels: str = "keypoints") -> None:
+                 labels: str = "keypoints", required: Sequence[str] = ()) -> None:
         if labels not in ("keypoints", "3d"):
             raise ValueError(f"labels: expected 'keypoints' or '3d', got {labels!r}")
         if image_size < 8:
@@ -162,7 +236,7 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         self.root = Path(image_root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"image_root: {self.root} is not a folder")
-        self.data = read_spin_npz(self.path)
+        self.data = read_spin_npz(self.path, required)
         self.image_size = int(image_size)
         self.labels = labels
         names = self.data["imgname"]
@@ -172,7 +246,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                 raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
                                  f"inside image_root without '..', got {name!r}")
         if "group" in self.data:
-            self.groups = [int(g) for g in self.data["group"]]
+            self.groups = [str(g) if isinstance(g, str) else int(g)
+                           for g in self.data["group"].tolist()]
         else:
             folders: dict[str, int] = {}
             self.groups = [folders.setdefault(str(Path(n).parent), len(folders)) for n in names]

@@ -12,7 +12,11 @@ with flat Lambert shading. Background clutter, lighting changes between frames a
 occluders are options.
 
 The result is deterministic by the configuration (seed included) and cached on disk
-(``~/.cache/kornia_tpose/synthetic/<hash>.pt``, or ``$KORNIA_TPOSE_CACHE``).
+(``~/.cache/kornia_tpose/synthetic/<hash>.pt``, or ``$KORNIA_TPOSE_CACHE``). A cache
+file is written through a temporary file of its own (unique per process) renamed into
+place, so processes filling the cache at once never mix their bytes; a cache file that
+cannot be read (truncated by a full disk or a killed run, or not a benchmark) is
+reported with a warning naming it and generated again.
 """
 
 from __future__ import annotations
@@ -21,7 +25,9 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import asdict, dataclass
+import uuid
+import warnings
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
@@ -240,6 +246,43 @@ def _cache_key(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> st
     return digest.hexdigest()[:16]
 
 
+def _read_cache(path: Path, config: SyntheticConfig) -> dict | None:
+    """The benchmark cached in ``path``; ``None`` (with a warning) when unreadable."""
+    try:
+        data = torch.load(path, weights_only=True)
+    except FileNotFoundError:
+        return None
+    except Exception as error:  # the zip reader's RuntimeError, the unpickler's, EOFError...
+        reason = f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+    else:
+        names = {f.name for f in fields(SyntheticBenchmark)} - {"config"}
+        if (isinstance(data, dict) and set(data) == names
+                and all(isinstance(v, torch.Tensor) for v in data.values())
+                and data["images"].shape[0] == config.num_images):
+            return data
+        reason = "it holds something else than the benchmark of this configuration"
+    warnings.warn(f"synthetic benchmark cache: cannot use {path} ({reason}); generating the "
+                  "benchmark again and replacing the file", UserWarning, stacklevel=3)
+    return None
+
+
+def _write_cache(path: Path, data: dict) -> None:
+    """Write ``data`` to ``path`` through a unique temporary file and an atomic rename."""
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(temporary, "xb") as out:
+            torch.save(data, out)
+        os.replace(temporary, path)
+    except OSError as error:  # a full disk or a read-only cache: the data is still good
+        temporary.unlink(missing_ok=True)
+        warnings.warn(f"synthetic benchmark cache: cannot write {path} ({error}); going on "
+                      "without caching it", UserWarning, stacklevel=3)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
 def make_synthetic_benchmark(
     config: SyntheticConfig,
     body: nn.Module,
@@ -256,6 +299,10 @@ def make_synthetic_benchmark(
         layout: the body's UV layout (:func:`~kornia_tpose.texture.load_uv_obj`).
         cache_dir: where cached benchmarks live; :func:`default_cache_dir` when ``None``.
         use_cache: read and write the cache.
+
+    Warns:
+        UserWarning: when the cache file cannot be read (it is generated again and
+            replaced) or written (the benchmark is returned all the same).
 
     Example:
         >>> from kornia_tpose.body.synthetic import synthetic_smpl, write_synthetic_model
@@ -276,14 +323,12 @@ def make_synthetic_benchmark(
     if use_cache:
         folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         path = folder / f"{_cache_key(config, body, layout)}.pt"
-        if path.exists():
-            return SyntheticBenchmark(config=config, **torch.load(path, weights_only=True))
+        cached = _read_cache(path, config) if path.exists() else None
+        if cached is not None:
+            return SyntheticBenchmark(config=config, **cached)
     data = _generate(config, body, layout)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save(data, tmp)
-        tmp.replace(path)
+        _write_cache(path, data)
     return SyntheticBenchmark(config=config, **data)
 
 
