@@ -498,11 +498,13 @@ def check_channels_first(x: torch.Tensor, name: str) -> None:
     """
     check_tensor(x, name)
     if x.ndim >= 3 and 1 <= x.shape[-1] <= 4 and x.shape[-3] > 4:
+        # the permutation that moves the last axis before the two image axes
+        order = (*range(x.ndim - 3), x.ndim - 1, x.ndim - 3, x.ndim - 2)
         raise ShapeError(
             f"{name}: expected channels first, (..., C, H, W), got {tuple(x.shape)}, which "
             f"looks channels-last (..., H, W, C) with C={x.shape[-1]}: its {x.shape[-3]} "
-            f"rows would be taken as channels; pass {name}.permute(0, 3, 1, 2) (or "
-            f"movedim(-1, -3))"
+            f"rows would be taken as channels; pass {name}.permute{order} (or "
+            f"{name}.movedim(-1, -3))"
         )
 
 

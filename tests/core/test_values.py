@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -164,3 +165,19 @@ def test_the_one_pass_checks_decide_as_the_full_ones():
     check_range(torch.arange(5), "n", 0, 4)  # integers against the bounds only
     with pytest.raises(ValueCheckError, match="n:"):
         check_range(torch.arange(5), "n", 0, 3)
+
+
+@pytest.mark.parametrize("shape", [(32, 24, 3), (2, 32, 24, 3), (2, 5, 32, 24, 1)])
+def test_the_channels_last_hint_is_the_permutation_for_the_tensor(shape):
+    """The suggested ``permute`` moves the channels of a tensor of any number of
+    dimensions before its two image axes (numpy's ``moveaxis`` as the reference)."""
+    import re
+
+    x = torch.rand(*shape)
+    with pytest.raises(ShapeError) as info:
+        check_channels_first(x, "images")
+    hint = re.search(r"pass images\.permute\(([\d, ]+)\)", str(info.value))
+    assert hint is not None, str(info.value)
+    fixed = x.permute(*(int(d) for d in hint.group(1).split(",")))
+    assert np.array_equal(fixed.numpy(), np.moveaxis(x.numpy(), -1, -3))
+    check_channels_first(fixed, "images")

@@ -62,8 +62,8 @@ def test_sample_validation():
 @pytest.mark.parametrize("channels", [1, 3, 4])
 def test_channels_last_images_are_refused_saying_so(channels):
     # an (H, W, C) image (numpy, OpenCV, PIL) was taken as H channels of W x C pixels
-    with pytest.raises(ShapeError, match=r"^image: expected channels first, \(C, H, "
-                       rf"W\), got \(64, 48, {channels}\), which looks channels-last"):
+    with pytest.raises(ShapeError, match=r"^image: expected channels first, \(\.\.\., C, "
+                       rf"H, W\), got \(64, 48, {channels}\), which looks channels-last"):
         PoseSample(torch.rand(64, 48, channels), group=0)
     assert PoseSample(torch.rand(channels, 64, 48), group=0).image.shape == (channels, 64, 48)
 

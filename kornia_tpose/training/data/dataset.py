@@ -21,7 +21,6 @@ from dataclasses import dataclass, fields
 import torch
 
 from kornia_tpose.core.check import (
-    ShapeError,
     check_channels_first,
     check_floating,
     check_shape,
@@ -142,13 +141,6 @@ class PoseSample:
             self.group = group_id(self.group)
         self.frame = _integer(self.frame, "frame", "an integer")
         check_floating(self.image, "image")
-        image = self.image
-        if image.ndim == 3 and 1 <= image.shape[-1] <= 4 and image.shape[-3] > 4:
-            raise ShapeError(  # the hint of check_channels_first is for batches
-                f"image: expected channels first, (C, H, W), got {tuple(image.shape)}, "
-                f"which looks channels-last (H, W, C) with C={image.shape[-1]}: its "
-                f"{image.shape[-3]} rows would be taken as channels; pass "
-                "image.permute(2, 0, 1)")
         check_channels_first(self.image, "image")  # an (H, W, 3) array would pass as C = H
         dims = check_shape(self.image, ["C", "H", "W"], "image")
         if (self.keypoints is None) != (self.keypoint_confidence is None):
