@@ -195,9 +195,18 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fit held-out synthetic clips three ways: (a) 2D keypoints + "
         "adversarial prior, (b) the same + texture and shape consistency + the silhouette "
         "term (multi-view: + mesh consistency), (c) 3D supervision; print MPJPE / "
-        "PA-MPJPE and write results, textures, overlays and loss curves.",
+        "PA-MPJPE and write results, textures, overlays and loss curves to --out, all at "
+        "once when the demo succeeds. Exit status 0 on success, 2 on an error (one line, "
+        "nothing written), 130 on Ctrl-C and 143 on SIGTERM (nothing written).",
     )
-    demo.add_argument("--out", default="kornia_tpose_demo", help="output folder")
+    demo.add_argument("--out", default="kornia_tpose_demo",
+                      help="output folder: written only when the demo succeeds, all at once "
+                      "(a new or empty folder unless --overwrite)")
+    demo.add_argument("--overwrite", action="store_true",
+                      help="replace the outputs of an earlier demo in --out (results.json, "
+                      "loss_curves.png, overlays.png, texture_maps.png), once the new ones "
+                      "are complete; an --out that holds anything else is refused, never "
+                      "emptied")
     demo.add_argument("--steps", type=_integer(1), default=None,
                       help="fitting steps per run (default: 100, 5 with --quick)")
     demo.add_argument("--seeds", type=_integer(1), default=3, help="number of seeds")
@@ -224,9 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "(a new or empty folder unless --overwrite; never one that holds the "
                      "data, --smpl-path, --uv-obj or the cache folder)")
     fit.add_argument("--overwrite", action="store_true",
-                     help="replace an existing, non-empty --out (once the new outputs are "
-                     "complete; should the previous folder, moved aside, then resist "
-                     "deletion, the run still succeeds and names what is left)")
+                     help="replace the outputs of an earlier fit in --out (parameters.npz, "
+                     "fit.json, loss_curves.png), once the new ones are complete; an --out "
+                     "that holds anything else is refused, never emptied (should the "
+                     "previous folder, moved aside, then resist deletion, the run still "
+                     "succeeds and names what is left)")
     fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps, >= 1")
     fit.add_argument("--size", type=_integer(8, 4096), default=64,
                      help="image side the images are resized to (8 to 4096)")
@@ -375,8 +386,9 @@ def _run_convert(args: argparse.Namespace) -> int:
 
 
 #: The subcommands whose interruption (Ctrl-C, SIGTERM) is a clean exit: their outputs
-#: are written through temporary files, removed by the clean-ups an interruption runs.
-_INTERRUPTIBLE = ("convert-smpl", "fit")
+#: are written through temporary files, removed by the clean-ups an interruption runs
+#: (``train`` names its last checkpoint).
+_INTERRUPTIBLE = ("convert-smpl", "demo", "fit", "train")
 
 #: Exit statuses of an interrupted subcommand (the shell's 128 + signal number).
 EXIT_INTERRUPTED = 128 + signal.SIGINT
@@ -435,8 +447,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``kornia-tpose``; returns the exit status.
 
     0: success; 1: ``check`` found a failing check; 2: an error (one line on stderr);
-    for ``fit`` and ``convert-smpl``, 130 on Ctrl-C and 143 on SIGTERM (one line
-    saying what was written: nothing, unless the line says otherwise).
+    for ``demo``, ``fit``, ``train`` and ``convert-smpl``, 130 on Ctrl-C and 143 on
+    SIGTERM (one line saying what was written: nothing, unless the line says
+    otherwise; ``train`` names its last checkpoint).
     """
     args = build_parser().parse_args(argv)
     interruptible = args.command in _INTERRUPTIBLE

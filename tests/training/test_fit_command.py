@@ -17,13 +17,14 @@ import torch
 from kornia_tpose import cli
 from kornia_tpose.core.check import ValueCheckError, value_checks
 from kornia_tpose.training.commands import fit as fit_command
+from kornia_tpose.training.commands import output
 from kornia_tpose.training.data.folder import write_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
 from tests.cli_run import run_cli
 
 FAST = ["--body", "synthetic", "--steps", "2", "--size", "16"]
 PREVIOUS = {"parameters.npz": b"previous parameters", "fit.json": b'{"previous": true}\n',
-            "loss_curves.png": b"previous curves", "notes/mine.txt": b"the user's notes"}
+            "loss_curves.png": b"previous curves"}
 
 
 @pytest.fixture(autouse=True)
@@ -217,6 +218,30 @@ def test_overwrite_replaces_the_folder_once_the_new_one_is_complete(data, previo
     assert seen == [True]
     assert sorted(_snapshot(previous)) == ["fit.json", "loss_curves.png", "parameters.npz"]
     assert (previous / "fit.json").read_bytes() != before["fit.json"]
+    assert _leftovers(previous.parent) == []
+
+
+@pytest.mark.parametrize("here", [False, True])
+def test_overwrite_never_deletes_what_fit_did_not_write(data, previous, capsys, monkeypatch,
+                                                        here):
+    """``--overwrite`` replaces an earlier fit's outputs only: a folder that also holds
+    other files (the user's, a subfolder) is refused and left as it was, ``--out .``
+    included."""
+    (previous / "chapter1.tex").write_text("chapter 1")
+    (previous / "figs").mkdir()
+    (previous / "figs" / "f.png").write_bytes(b"figure")
+    before = _snapshot(previous)
+    if here:
+        monkeypatch.chdir(previous)
+    target = "." if here else str(previous)
+    status, err = _run(["fit", str(data), "--out", target, "--overwrite", *FAST], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert line.startswith("kornia-tpose fit: error: --out: --overwrite replaces only the "
+                           "outputs of an earlier kornia-tpose fit (parameters.npz, fit.json, "
+                           f"loss_curves.png), got {target}, which also holds chapter1.tex, "
+                           "figs/")
+    assert _snapshot(previous) == before
     assert _leftovers(previous.parent) == []
 
 
@@ -499,9 +524,9 @@ def test_an_old_folder_that_resists_deletion_is_named_and_the_run_succeeds(
 
     def stubborn(path):
         removed.append(path)
-        raise PermissionError(13, "Permission denied", str(path / "notes"))
+        raise PermissionError(13, "Permission denied", str(path / "fit.json"))
 
-    monkeypatch.setattr(fit_command, "_remove", stubborn)
+    monkeypatch.setattr(output, "_remove", stubborn)
     before = _snapshot(previous)
     status, err = _run(["fit", str(data), "--out", str(previous), "--overwrite", *FAST],
                        capsys)

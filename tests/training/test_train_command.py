@@ -1,6 +1,7 @@
 """``kornia-tpose train``: synthetic data, SPIN npz, checkpoints and resume."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -72,6 +73,26 @@ def test_train_on_a_spin_npz(tmp_path):
     report = _results(out)
     assert report["updates"] == 2 and report["source"].startswith("SPIN npz")
     assert report["validation"]["val/pa_mpjpe"] > 0
+
+
+def test_a_val_npz_without_3d_joints_is_refused(tmp_path, capsys):
+    """Validation scores 3D joints: a ``--val-npz`` without ``S`` is refused by name, as
+    ``--val-data`` without joints3d is (it trained, with ``"validation": {}``)."""
+    from tests.training.test_spin_data import _write
+
+    root = tmp_path / "spin"
+    root.mkdir()
+    npz, _ = _write(root)
+    val_root = tmp_path / "val"
+    val_root.mkdir()
+    val, _ = _write(val_root, with_3d=False)
+    out = tmp_path / "run"
+    assert main(["train", "--body", "synthetic", "--npz", str(npz), "--image-root", str(root),
+                 "--val-npz", str(val), "--image-size", "32", "--steps", "1",
+                 "--groups-per-batch", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--val-npz" in err and "'S'" in err, err
+    assert not out.exists()
 
 
 def test_devices_ask_lightning_for_ddp(tmp_path, monkeypatch):
@@ -305,3 +326,258 @@ def test_val_data_refuses_what_it_cannot_validate(tmp_path, capsys):
                                "16", "--out", str(tmp_path / "a")], str(no3d)))
     with pytest.raises(ValueError, match=r"^--val-data: validates a --data FOLDER run"):
         run_train(_train_args([*_TINY, "--out", str(tmp_path / "b")], str(train)))
+
+
+def test_the_documented_recipe_loads_a_train_checkpoint_to_go_on_training(tmp_path,
+                                                                          monkeypatch):
+    """The training page's load_from_checkpoint recipe for a ``kornia-tpose train`` run
+    (texture weight and adversarial prior, the defaults): the module it rebuilds has the
+    run's mapper, weights and discriminator, so its losses on a batch are the run's."""
+    from kornia_tpose.models import PoseShapeDiscriminator
+    from kornia_tpose.training.commands.demo import load_body
+    from kornia_tpose.training.data.dataset import PoseSample
+    from kornia_tpose.training.lightning.module import TexturePoseModule
+    from kornia_tpose.training.lightning.protocol import make_mapper, make_regressor
+    from kornia_tpose.training.synthetic.motion import real_pose_pool
+
+    built = _recording_module(monkeypatch)
+    out = tmp_path / "run"
+    assert main(["train", *_TINY, "--steps", "1", "--out", str(out)]) == 0
+    trained = built[-1]
+    assert trained.mapper is not None and trained.discriminator is not None
+    report = _results(out)
+    body, layout, _ = load_body("synthetic", cache=tmp_path / "cache")
+    module = TexturePoseModule.load_from_checkpoint(
+        out / "checkpoints" / "last.ckpt",
+        regressor=make_regressor(report["regressor"], body)[0],
+        body=body,
+        mapper=make_mapper(body, layout),
+        discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas),
+        real_poses=real_pose_pool(body.num_betas, 2000, report["seed"], 0.8))
+    # the run's mapper: the same texels of the same faces
+    for name in ("faces", "texel_index", "texel_faces", "texel_bary"):
+        torch.testing.assert_close(getattr(module.mapper, name),
+                                   getattr(trained.mapper, name), rtol=0, atol=0, msg=name)
+    for name, value in trained.discriminator.state_dict().items():
+        torch.testing.assert_close(module.discriminator.state_dict()[name], value,
+                                   rtol=0, atol=0, msg=name)
+    rng = torch.Generator().manual_seed(0)
+    batch = collate_samples([
+        PoseSample(torch.rand(3, 32, 32, generator=rng), group=0, frame=f,
+                   keypoints=torch.rand(24, 2, generator=rng) * 1.6 - 0.8,
+                   keypoint_confidence=torch.ones(24)) for f in range(3)])
+    trained.eval()
+    module.eval()
+    with torch.no_grad():
+        want, _ = trained.loss(batch)
+        got, _ = module.loss(batch)
+    assert "texture" in want.terms and "adversarial" in want.terms
+    assert set(got.terms) == set(want.terms)
+    for name, value in want.terms.items():
+        torch.testing.assert_close(got.terms[name], value, rtol=0, atol=0, msg=name)
+
+
+# ------------------------------------------------------------ resuming, --out and failures
+#: The smallest run (a few seconds on the CPU).
+_SMALL = ["--body", "synthetic", "--subjects", "1", "--image-size", "8", "--groups-per-batch",
+          "1", "--checkpoint-every", "1"]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """An output folder of a 2-update run (checkpoints after 1 and 2 updates)."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    assert main(["train", *_SMALL, "--steps", "2", "--out", str(out)]) == 0
+    return out
+
+
+def _snapshot(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _error_line(capsys):
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "kornia-tpose train:" in ln]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0][lines[0].index("kornia-tpose train:"):]
+
+
+@pytest.fixture
+def no_body(monkeypatch):
+    """Fail the test when the command gets as far as building the body."""
+    from kornia_tpose.training.commands import train as train_command
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the body must not be built")
+
+    monkeypatch.setattr(train_command, "load_body", refuse)
+
+
+def test_resume_goes_into_the_runs_own_folder_or_a_new_one(finished_run, tmp_path, capsys,
+                                                          no_body):
+    last = finished_run / "checkpoints" / "last.ckpt"
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "my_notes.txt").write_text("mine")
+    (other / "results.json").write_text("{}")
+    before = _snapshot(other)
+    assert main(["train", *_SMALL, "--steps", "3", "--resume", str(last),
+                 "--out", str(other)]) == 2
+    line = _error_line(capsys)
+    assert line.startswith(f"kornia-tpose train: error: --out: expected the folder of the "
+                           f"run --resume {last} belongs to ({finished_run}), or a new or "
+                           f"empty one, got {other}, which holds my_notes.txt, results.json")
+    assert _snapshot(other) == before
+    # the checkpoints folder itself is not the run's folder either
+    assert main(["train", *_SMALL, "--steps", "3", "--resume", str(last),
+                 "--out", str(finished_run / "checkpoints")]) == 2
+    assert "--out: expected the folder of the run" in _error_line(capsys)
+
+
+def test_a_used_folder_names_a_checkpoint_that_exists(finished_run, capsys, no_body):
+    assert main(["train", *_SMALL, "--steps", "2", "--out", str(finished_run)]) == 2
+    line = _error_line(capsys)
+    assert line.startswith(f"kornia-tpose train: error: --out: expected a new or empty "
+                           f"folder, got {finished_run}, which holds checkpoints/, ")
+    hint = line.removesuffix(" to go on with the run there").split(", or --resume ")[-1]
+    assert hint == str(finished_run / "checkpoints" / "last.ckpt")  # the newest
+    assert torch.load(hint, weights_only=True)["global_step"] > 0
+
+
+@pytest.mark.parametrize("options, expected", [
+    (["--lr", "0.5"], "--lr: expected the values of the run that wrote --resume {last} "
+     "(--lr 0.001), got --lr 0.5"),
+    (["--adversarial-weight", "0", "--texture-weight", "2"],
+     "--texture-weight, --adversarial-weight: expected the values of the run that wrote "
+     "--resume {last} (--texture-weight 1 --adversarial-weight 0.01), got --texture-weight 2 "
+     "--adversarial-weight 0"),
+    (["--regressor", "image"], "--regressor: expected the values of the run that wrote "
+     "--resume {last} (--regressor keypoints), got --regressor image"),
+    (["--steps", "1"], "--steps: expected at least the 2 regressor updates that --resume "
+     "{last} has done"),
+])
+def test_resume_refuses_options_it_would_ignore(finished_run, tmp_path, capsys, no_body,
+                                               options, expected):
+    last = finished_run / "checkpoints" / "last.ckpt"
+    argv = ["train", *_SMALL, "--steps", "3", "--resume", str(last),
+            "--out", str(tmp_path / "new"), *options]
+    assert main(argv) == 2
+    line = _error_line(capsys)
+    assert line.startswith("kornia-tpose train: error: " + expected.format(last=last)), line
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("damage", ["text", "truncated", "folder", "not_a_run"])
+def test_a_bad_resume_file_is_named(finished_run, tmp_path, capsys, no_body, damage):
+    bad = tmp_path / "bad.ckpt"
+    if damage == "text":
+        bad.write_text("not a checkpoint\n" * 20)
+    elif damage == "truncated":
+        bad.write_bytes((finished_run / "checkpoints" / "last.ckpt").read_bytes()[:100000])
+    elif damage == "folder":
+        bad.mkdir()
+    else:
+        torch.save({"state_dict": {}}, bad)
+    assert main(["train", *_SMALL, "--steps", "3", "--resume", str(bad),
+                 "--out", str(tmp_path / "new")]) == 2
+    line = _error_line(capsys)
+    assert line.startswith(f"kornia-tpose train: error: --resume: expected a checkpoint "
+                           f"{'file' if damage == 'folder' else 'written by kornia-tpose train'}"
+                           f", got {bad}"), line
+
+
+def test_an_output_path_that_is_a_file(tmp_path, capsys, no_body):
+    out = tmp_path / "file"
+    out.write_text("x")
+    assert main(["train", *_SMALL, "--steps", "1", "--out", str(out)]) == 2
+    assert _error_line(capsys) == (f"kornia-tpose train: error: --out: expected a folder, "
+                                   f"got {out}, which is a file")
+    assert out.read_text() == "x"
+
+
+def test_data_errors_name_the_option(tmp_path, capsys):
+    root = tmp_path / "root"
+    root.write_text("a file")
+    assert main(["train", *_SMALL, "--steps", "1", "--npz", str(tmp_path / "none.npz"),
+                 "--image-root", str(tmp_path), "--out", str(tmp_path / "a")]) == 2
+    assert _error_line(capsys).startswith("kornia-tpose train: error: --npz: ")
+    assert main(["train", *_SMALL, "--steps", "1", "--data", str(tmp_path / "none"),
+                 "--out", str(tmp_path / "b")]) == 2
+    assert _error_line(capsys).startswith("kornia-tpose train: error: --data: ")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_divergence_names_the_learning_rate_and_leaves_no_log(tmp_path, capsys):
+    out = tmp_path / "nested" / "run"
+    assert main(["train", *_SMALL, "--checkpoint-every", "1000", "--steps", "3", "--lr", "1e30",
+                 "--out", str(out)]) == 2
+    line = _error_line(capsys)
+    assert line.startswith("kornia-tpose train: error: training diverged with --lr 1e+30: "
+                           "non-finite values after "), line
+    assert line.endswith("lower --lr; no checkpoint written"), line
+    # no lightning_logs/version_0/hparams.yaml that would make the rerun refuse the folder
+    assert not (tmp_path / "nested").exists()
+
+
+#: The child: ``kornia-tpose train`` stopped, inside Lightning's ``fit``, at its first
+#: training step (``start``: no checkpoint yet) or at the end of its training (``end``:
+#: after the periodic checkpoints, before ``last.ckpt`` is rewritten) until a signal
+#: comes; it marks the moment with a file.
+_STOPPED_TRAIN = r"""
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from kornia_tpose import cli
+from kornia_tpose.training.commands import train
+
+stage, marker = sys.argv[1], sys.argv[2]
+
+def stop(*args, **kwargs):
+    open(marker, "w").close()
+    time.sleep(120)
+    raise AssertionError("no signal came")
+
+if stage == "start":
+    train.TexturePoseModule.training_step = stop
+else:
+    train._FinalCheckpoint.on_train_end = stop
+sys.exit(cli.main(sys.argv[3:]))
+"""
+
+
+@pytest.mark.parametrize("signum, stage", [("SIGINT", "end"), ("SIGTERM", "start")])
+def test_an_interruption_names_the_last_checkpoint(tmp_path, signum, stage):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out, marker = tmp_path / "run", tmp_path / "stopped"
+    argv = ["train", *_SMALL, "--steps", "2", "--out", str(out)]
+    process = subprocess.Popen([sys.executable, "-c", _STOPPED_TRAIN, stage, str(marker),
+                                *argv],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert marker.exists(), process.communicate(timeout=60)
+        process.send_signal(getattr(signal, signum))
+        stdout, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
+    assert process.returncode == status, err
+    lines = [ln[ln.index("kornia-tpose train:"):] for ln in err.splitlines()
+             if "kornia-tpose train:" in ln]
+    assert "Traceback" not in err and len(lines) == 1, err
+    if stage == "end":
+        prefix = f"kornia-tpose train: {word}; the last checkpoint is "
+        assert lines[0].startswith(prefix), lines[0]
+        last = lines[0].removeprefix(prefix).split(" ")[0]
+        assert lines[0] == f"{prefix}{last} (go on with --resume {last})"
+        assert Path(last).parent == out / "checkpoints"
+        assert torch.load(last, weights_only=True)["global_step"] > 0
+    else:
+        assert lines[0] == f"kornia-tpose train: {word}; no checkpoint written"
+        assert not out.exists()

@@ -15,15 +15,27 @@ It reports MPJPE and PA-MPJPE (reconstruction error) in millimetres over the 24 
 joints, pelvis-centred, as mean and spread over seeds (each seed draws new subjects,
 clips and real poses), and writes ``results.json``, loss curves, mesh overlays and
 texture maps to the output folder. See ``docs/demo.rst``.
+
+The output folder is handled as ``kornia-tpose fit`` handles its own
+(:mod:`~kornia_tpose.training.commands.output`): a new or empty ``--out``, or with
+``--overwrite`` one holding only an earlier demo's outputs
+(:data:`~kornia_tpose.training.commands.output.DEMO_OUTPUTS`); the options are checked
+before any run; the outputs are written at the end, all at once (a temporary folder
+renamed into place), so that a failure or an interruption (Ctrl-C, SIGTERM) writes
+nothing and leaves the previous outputs as they were. ``results.json`` is strict JSON
+(a non-finite number is written ``null``).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import platform
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,7 +46,7 @@ from tqdm import tqdm
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
-from kornia_tpose.render.io import image_to_uint8, save_image
+from kornia_tpose.render.io import encode_image, image_to_uint8, save_image
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
@@ -45,6 +57,13 @@ from kornia_tpose.training.commands.figures import (
     overlays_figure,
     require_matplotlib,
     texture_maps_figure,
+)
+from kornia_tpose.training.commands.output import (
+    DEMO_OUTPUTS,
+    check_output,
+    check_writable,
+    option_names,
+    write_outputs,
 )
 from kornia_tpose.training.data.folder import load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
@@ -142,6 +161,10 @@ def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | No
     ``"auto"`` takes the Anny body when ``kornia_tpose.body.anny`` and the ``anny``
     package are importable (or a converted Anny file exists), else the synthetic
     SMPL-layout body; ``"smpl"`` loads ``smpl_path`` with the UV map ``uv_obj``.
+
+    Raises:
+        ValueError: for ``"smpl"``, naming ``--smpl-path`` or ``--uv-obj`` (the
+            command-line options) when a file is missing or not a model / UV map.
     """
     from kornia_tpose.body.smpl import SMPL
     from kornia_tpose.body.synthetic import synthetic_smpl, write_synthetic_model
@@ -149,7 +172,11 @@ def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | No
     if kind == "smpl":
         if not smpl_path or not uv_obj:
             raise ValueError("--body smpl: needs --smpl-path and --uv-obj")
-        return SMPL.from_file(smpl_path), load_uv_obj(uv_obj), f"SMPL ({Path(smpl_path).name})"
+        with option_names({"path": "--smpl-path"}):  # the errors name the option
+            body = SMPL.from_file(smpl_path)
+        with option_names({"path": "--uv-obj"}):
+            layout = load_uv_obj(uv_obj)
+        return body, layout, f"SMPL ({Path(smpl_path).name})"
     if kind in ("auto", "anny"):
         anny = _try_anny(required=kind == "anny")
         if anny is not None:
@@ -320,6 +347,9 @@ def format_results(results: dict, quick: bool = False) -> str:
     """
     rows = [("", "MPJPE", "PA-MPJPE", "per seed (PA-MPJPE)")]
     for run, r in results["runs"].items():
+        if not all(map(math.isfinite, r["mpjpe"] + r["pa_mpjpe"])):  # not scored
+            rows.append((f"({run}) {r['label']}", "n/a", "n/a", "n/a (no 3D joints)"))
+            continue
         m, ms = _summary(r["mpjpe"])
         p, ps = _summary(r["pa_mpjpe"])
         rows.append((f"({run}) {r['label']}", f"{m:.1f} ± {ms:.1f}", f"{p:.1f} ± {ps:.1f}",
@@ -350,14 +380,36 @@ def _device(name: str | None) -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def _strict(value):
+    """``value`` with every non-finite float replaced by ``None`` (strict JSON's null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
+
+
 def run_demo(args) -> int:
-    """The ``demo`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
+    """The ``demo`` subcommand (see ``kornia_tpose.cli.build_parser``).
+
+    Raises:
+        ValueError: naming the option, for an ``--out`` that is a file or a folder it
+            may not replace (see :mod:`~kornia_tpose.training.commands.output`), a
+            missing or bad ``--smpl-path`` / ``--uv-obj`` / ``--data``; all before
+            any run.
+    """
+    from kornia_tpose.training.commands.fit import _check_input_files
+
     torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
     require_matplotlib()  # the loss curves: fail now, not after the runs
     device = _device(args.device)
     start, cpu_start = time.perf_counter(), time.process_time()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output(out, bool(getattr(args, "overwrite", False)), DEMO_OUTPUTS, "demo")
+    _check_input_files(args)
+    check_writable(out)
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     config = DemoConfig(seeds=args.seeds)
     if getattr(args, "quick", False):
@@ -369,36 +421,38 @@ def run_demo(args) -> int:
         )
     if args.steps is not None:
         config.fit = replace(config.fit, steps=args.steps)
+    folder = None
+    if args.data:
+        folder = _load_data_folder(Path(args.data), config.data.image_size)
     tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
                f"{config.fit.steps} steps each")
     multiview, views = None, 0
-    if args.data:
-        results = _ablation_on_folder(body, layout, config, Path(args.data), device)
-    else:
-        tqdm.write("monocular clips (paper Table 1): the frames of a clip are compared")
-        results = run_ablation(body, layout, config, out, device=device)
-        if getattr(args, "protocol", "both") in ("both", "multiview"):
-            mv = multiview_config(config.seeds)
-            mv.fit = replace(config.fit, texture_start=round(
-                MULTIVIEW_TEXTURE_START * config.fit.steps))
-            mv.real_poses = config.real_poses
-            mv.texture_resolution = config.texture_resolution
-            if getattr(args, "quick", False):
-                mv.data = replace(config.data, views=2)
-            tqdm.write("multi-view (paper Table 5): the calibrated views of an instant")
-            multiview = run_ablation(body, layout, mv, None, device=device)
-            views = mv.data.views
+    pictures = Path(tempfile.mkdtemp(prefix="kornia_tpose_demo."))  # renamed at the end
+    try:
+        if folder is not None:
+            results = _ablation_on_folder(body, layout, config, folder, device)
+        else:
+            tqdm.write("monocular clips (paper Table 1): the frames of a clip are compared")
+            results = run_ablation(body, layout, config, pictures, device=device)
+            if getattr(args, "protocol", "both") in ("both", "multiview"):
+                mv = multiview_config(config.seeds)
+                mv.fit = replace(config.fit, texture_start=round(
+                    MULTIVIEW_TEXTURE_START * config.fit.steps))
+                mv.real_poses = config.real_poses
+                mv.texture_resolution = config.texture_resolution
+                if getattr(args, "quick", False):
+                    mv.data = replace(config.data, views=2)
+                tqdm.write("multi-view (paper Table 5): the calibrated views of an instant")
+                multiview = run_ablation(body, layout, mv, None, device=device)
+                views = mv.data.views
+        files = {p.name: p.read_bytes() for p in sorted(pictures.iterdir())}
+    finally:
+        shutil.rmtree(pictures, ignore_errors=True)
     elapsed = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
     quick = bool(getattr(args, "quick", False))
     table = format_results(results, quick)
-    print("monocular clips (paper Table 1)\n" + table if multiview is not None else table)
-    if multiview is not None:
-        print(f"\nmulti-view, {views} calibrated views (paper Table 5)\n"
-              + format_results(multiview, quick))
-    print(f"total time {elapsed:.0f} s (CPU time of this process {cpu:.0f} s)")
-    curves = draw_loss_curves(results["histories"][0])
-    save_image(out / "loss_curves.png", curves)
+    files["loss_curves.png"] = encode_image(draw_loss_curves(results["histories"][0]))
     payload = {
         "body": body_name, "seconds": elapsed, "cpu_seconds": cpu, "table": table,
         "config": json.loads(json.dumps(asdict(config), default=str)),
@@ -408,21 +462,49 @@ def run_demo(args) -> int:
         "machine": {"python": platform.python_version(), "torch": torch.__version__,
                     "platform": platform.platform(), "threads": torch.get_num_threads()},
     }
-    (out / "results.json").write_text(json.dumps(payload, indent=1))
+    files["results.json"] = json.dumps(_strict(payload), indent=1, allow_nan=False).encode()
+    leftover = write_outputs(out, files)
+    print("monocular clips (paper Table 1)\n" + table if multiview is not None else table)
+    if multiview is not None:
+        print(f"\nmulti-view, {views} calibrated views (paper Table 5)\n"
+              + format_results(multiview, quick))
+    print(f"total time {elapsed:.0f} s (CPU time of this process {cpu:.0f} s)")
+    if leftover is not None:
+        print(f"kornia-tpose demo: note: the outputs are written to {out}, but the previous "
+              f"outputs, moved aside to {leftover.path}, could not all be deleted "
+              f"({leftover.reason}); delete that folder by hand", file=sys.stderr)
     return 0
 
 
-def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path,
+def _load_data_folder(folder: Path, image_size: int):
+    """The ``--data`` folder, read before any run.
+
+    Raises:
+        ValueError: naming ``--data``, when the folder is not a data folder.
+    """
+    with option_names({"data": "--data"}):
+        data = load_folder(folder, image_size)
+    if data.joints3d is None:
+        tqdm.write(f"note: --data {folder} has no joints3d: runs (a) and (b) are fitted but "
+                   "not scored (n/a in the table, null in results.json), (c) is left out")
+    return data
+
+
+def _ablation_on_folder(body, layout, config: DemoConfig, data,
                         device: str | torch.device = "cpu") -> dict:
-    """The runs of ``config`` fitted on ``device`` to a data folder (``--data``)."""
-    data = load_folder(folder, config.data.image_size)
+    """The runs of ``config`` fitted on ``device`` to a data folder (``--data``).
+
+    ``data`` is the folder loaded by :func:`_load_data_folder`. Without its 3D joints,
+    (c) is left out and the scores of (a) and (b) are NaN (``null`` in
+    ``results.json``).
+    """
     mapper = on_device(_mapper(body, layout, config.texture_resolution), device)
     body = on_device(body, device)
     images, keypoints = data.images.to(device), data.keypoints.to(device)
     confidence, group = data.confidence.to(device), data.group.to(device)
     joints = None if data.joints3d is None else data.joints3d.to(device)
     real = real_pose_pool(body.num_betas, config.real_poses, 0, config.data.beta_std)
-    runs = [r for r in config.runs if r != "c" or data.joints3d is not None]
+    runs = [r for r in config.runs if r != "c" or joints is not None]
     results = {"runs": {}, "histories": {0: {}}}
     for run in runs:
         fitted = fit_frames(body, images, keypoints, confidence, group,
@@ -433,7 +515,7 @@ def _ablation_on_folder(body, layout, config: DemoConfig, folder: Path,
                             mapper=mapper,
                             real=real, target_joints=joints)
         scores = _evaluate(body, fitted, joints) if joints is not None else {
-            "mpjpe": float("nan"), "pa_mpjpe": float("nan")}
+            "mpjpe": math.nan, "pa_mpjpe": math.nan}
         results["runs"][run] = {"label": config.rows[run][0], "mpjpe": [scores["mpjpe"]],
                                 "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
         results["histories"][0][run] = fitted.history

@@ -6,7 +6,10 @@ folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
 * the options (``--smpl-path`` and ``--uv-obj`` existing files), the output folder
   (that a file can be created where it goes) and the whole data folder are checked
   before any fitting;
-* an existing, non-empty output folder is replaced only with ``--overwrite``, and never
+* an existing, non-empty output folder is replaced only with ``--overwrite``, and only
+  when it holds nothing but the outputs of an earlier fit (``parameters.npz``,
+  ``fit.json``, ``loss_curves.png``; any other file or folder in it is refused, never
+  deleted: :func:`~kornia_tpose.training.commands.output.check_output`), and never
   when it holds (or is) an input of the run: the data folder's files, ``--smpl-path``,
   ``--uv-obj`` or the cache folder (``$KORNIA_TPOSE_CACHE``, the Anny cache), symbolic
   links resolved or not;
@@ -28,13 +31,9 @@ import io
 import json
 import math
 import os
-import shutil
 import sys
-import tempfile
-import uuid
 from dataclasses import replace
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -46,6 +45,13 @@ from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.commands.demo import RUNS, load_body
 from kornia_tpose.training.commands.figures import draw_loss_curves, require_matplotlib
+from kornia_tpose.training.commands.output import (
+    FIT_OUTPUTS,
+    Leftover,
+    check_output,
+    check_writable,
+    write_outputs,
+)
 from kornia_tpose.training.data.folder import FolderData, load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.synthetic.motion import real_pose_pool
@@ -89,18 +95,6 @@ def parse_device(name: str | None) -> torch.device:
                              "MPS is not available here (use --device cpu)")
         return device
     raise ValueError(f"--device: expected cpu, cuda, cuda:N or mps, got {name!r}")
-
-
-def _check_output(out: Path, overwrite: bool) -> None:
-    """Refuse an ``--out`` that is a file, or a non-empty folder without ``--overwrite``."""
-    if not (out.exists() or out.is_symlink()):
-        return
-    if not out.is_dir():
-        raise ValueError(f"--out: expected a folder, got {out}, which is "
-                         f"{'a broken link' if out.is_symlink() else 'a file'}")
-    if not overwrite and any(out.iterdir()):
-        raise ValueError(f"--out: expected a new or empty folder, got {out}, which holds "
-                         "files; pass --overwrite to replace it")
 
 
 def _within(path: Path, folder: Path) -> bool:
@@ -174,28 +168,6 @@ def _check_input_files(args) -> None:
                              "not exist")
 
 
-def _check_writable(out: Path) -> None:
-    """Refuse an ``--out`` where no file can be created (before the fit, not after it).
-
-    A probe file is created and removed in the folder that will hold ``out`` (or,
-    when that is missing, in its nearest existing ancestor, where it will be made).
-    """
-    parent = Path(os.path.abspath(out)).parent
-    while not (parent.exists() or parent.is_symlink()):
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"--out: expected a folder path, got {out}, but {parent} is a file")
-    try:
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{out.name or 'out'}.",
-                                     suffix=".probe")
-    except OSError as error:
-        raise ValueError(f"--out: expected a folder that can be written, got {out}, but no "
-                         f"file can be created in {parent} ({error.strerror or error})") \
-            from None
-    os.close(fd)
-    os.unlink(probe)
-
-
 def _frames(data: FolderData, frames: list[int], shown: int = 5) -> str:
     named = [f"entry {i} ({data.names[i]})" for i in frames[:shown]]
     more = f" and {len(frames) - shown} more" if len(frames) > shown else ""
@@ -259,72 +231,6 @@ def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, by
     }
 
 
-def _remove(path: Path) -> None:
-    if path.is_symlink() or not path.is_dir():
-        path.unlink(missing_ok=True)
-    else:
-        shutil.rmtree(path)
-
-
-class Leftover(NamedTuple):
-    """The previous output folder that :func:`write_outputs` could not delete.
-
-    It was moved aside, and the new outputs are in place; ``reason`` says why.
-    """
-
-    path: Path
-    reason: str
-
-
-def write_outputs(out: Path, files: dict[str, bytes]) -> Leftover | None:
-    """Write ``files`` as the folder ``out``: into a temporary folder, then renamed.
-
-    An existing ``out`` is moved aside only once the new folder is complete, and
-    deleted once the new one is in place (put back if that rename fails).
-
-    Returns:
-        ``None``, or the moved-aside previous folder when it could not be (fully)
-        deleted: the new outputs are in place all the same.
-    """
-    out = Path(os.path.abspath(out))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging: Path | None = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.tmp"
-    staging.mkdir()  # the permissions of a new folder (the umask's), unlike mkdtemp
-    old = None
-    try:
-        for name, content in files.items():
-            with open(staging / name, "wb") as handle:
-                handle.write(content)
-                handle.flush()
-                os.fsync(handle.fileno())
-        if out.exists() or out.is_symlink():
-            old = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.old"
-            os.rename(out, old)
-            try:
-                os.rename(staging, out)
-            except BaseException:
-                os.rename(old, out)
-                old = None
-                raise
-        else:
-            os.rename(staging, out)
-        staging = None
-    finally:
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
-    if old is None:
-        return None
-    try:
-        _remove(old)
-    except OSError as error:
-        return Leftover(old, error.strerror or str(error))
-    except KeyboardInterrupt as interrupt:  # Ctrl-C or SIGTERM: say what is where
-        interrupt.args = (f"the outputs are written to {out}; the previous ones are left "
-                          f"in {old}",)
-        raise
-    return None
-
-
 def run_fit(args) -> int:
     """The ``fit`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
     torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
@@ -332,13 +238,14 @@ def run_fit(args) -> int:
     require_matplotlib()  # the loss curves: fail now, not after the fit
     out, folder = Path(args.out), Path(args.data)
     overwrite = bool(getattr(args, "overwrite", False))
-    _check_output(out, overwrite)
     _check_input_files(args)
     _check_output_spares_inputs(out, folder, args.smpl_path, args.uv_obj)
-    _check_writable(out)
+    check_writable(out)
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     data = load_folder(folder, args.size, num_joints=body.num_joints)
     _check_output_spares_data(out, folder, data)
+    # after the more specific checks of the inputs; before any fitting
+    check_output(out, overwrite, FIT_OUTPUTS, "fit")
     weights = replace(RUNS["b"][1], silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:
         weights = replace(weights, texture=float(args.texture_weight))

@@ -24,11 +24,13 @@ checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates
 ``results.json`` reports, whether or not ``--steps`` is a multiple of
 ``--checkpoint-every``); ``--resume CKPT`` goes on from one (optimisers, step count,
 random state and position in the epoch), ``last.ckpt`` included: a resumed run ends
-with the weights an uninterrupted one would have. ``OUT/results.json`` gets the
-configuration (data source, body, regressor, loss weights, ``lr``, ``steps``,
-``seed``, ``groups_per_batch``, ``image_size``, ``checkpoint_every``, ...), the last
-training terms, the validation MPJPE / PA-MPJPE and where they come from
-(``validation_source``), and the path of ``last.ckpt``.
+with the weights an uninterrupted one would have. It takes the options of the run that
+wrote the checkpoint (another ``--lr``, loss weight or ``--regressor`` is refused, not
+ignored) and goes into that run's folder or a new one (see ``docs/training.rst``).
+``OUT/results.json`` gets the configuration (data source, body, regressor, loss
+weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``image_size``,
+``checkpoint_every``, ...), the last training terms, the validation MPJPE / PA-MPJPE
+and where they come from (``validation_source``), and the path of ``last.ckpt``.
 
 To predict with the trained regressor, rebuild its architecture with
 :func:`~kornia_tpose.training.lightning.protocol.make_regressor` (the ``--regressor``
@@ -43,25 +45,30 @@ import argparse
 import json
 import logging
 import math
+import os
+import shutil
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
 import pytorch_lightning as pl
 import torch
 
+from kornia_tpose.core.check import ValueCheckError
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.models import (
     PoseShapeDiscriminator,
 )
-from kornia_tpose.texture.atlas import UVAtlas
-from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.commands.demo import load_body
-from kornia_tpose.training.commands.fit import parse_device
+from kornia_tpose.training.commands.fit import _check_input_files, parse_device
+from kornia_tpose.training.commands.output import option_names, write_file
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.lightning.protocol import make_regressor
+from kornia_tpose.training.lightning.protocol import make_mapper, make_regressor
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = ["run_train"]
@@ -99,11 +106,13 @@ def _folder_samples(path, image_size):
 
 
 def _folder(args):
-    samples, _ = _folder_samples(args.data, args.image_size)
+    with option_names({"data": "--data"}):
+        samples, _ = _folder_samples(args.data, args.image_size)
     val, source = [], None
     val_data = getattr(args, "val_data", None)
     if val_data:
-        val, has_3d = _folder_samples(val_data, args.image_size)
+        with option_names({"data": "--val-data"}):
+            val, has_3d = _folder_samples(val_data, args.image_size)
         if not has_3d:
             raise ValueError(f"--val-data: {val_data} has no joints3d, which validation "
                              "(MPJPE / PA-MPJPE) needs")
@@ -112,16 +121,30 @@ def _folder(args):
     return SampleListDataset(samples), val, source
 
 
-def _spin(args):
+def _spin_dataset(option: str, path: str, args, **kwargs):
+    """The SPIN npz dataset of ``path``, its errors naming ``option``."""
     from kornia_tpose.training.data.spin_data import SpinNpzDataset
 
+    try:
+        with option_names({"npz": option, "image_root": "--image-root"}):
+            return SpinNpzDataset(path, args.image_root, args.image_size, **kwargs)
+    except ValueError as error:
+        if str(error).startswith("--"):
+            raise
+        raise ValueError(f"{option}: {error}") from error  # the file's own errors
+
+
+def _spin(args):
     if not args.image_root:
         raise ValueError("--npz: needs --image-root, the folder imgname is relative to")
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
-    train = SpinNpzDataset(args.npz, args.image_root, args.image_size, labels=labels)
+    train = _spin_dataset("--npz", args.npz, args, labels=labels)
     val, source = [], None
     if args.val_npz:
-        val_data = SpinNpzDataset(args.val_npz, args.image_root, args.image_size, labels="3d")
+        # validation scores 3D joints: a file without S is refused, as --val-data
+        # without joints3d is
+        val_data = _spin_dataset("--val-npz", args.val_npz, args, labels="3d",
+                                 required=("S",))
         val = [val_data[i] for i in range(len(val_data))]
         source = f"SPIN npz {args.val_npz}"
     return train, val, source
@@ -135,7 +158,19 @@ def _weights(args) -> LossWeights:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    """The ``train`` subcommand."""
+    """The ``train`` subcommand.
+
+    Before the body and the data are built: the ``--resume`` file is read and its run's
+    options compared with the given ones (:func:`_check_resume_options`), and ``--out``
+    must be a new or empty folder, or the resumed run's own (:func:`_check_output`). A
+    run that fails or is interrupted before its first checkpoint removes what it wrote.
+
+    Raises:
+        ValueError: naming the option, for the refusals above, and when the training
+            diverges (naming ``--lr``).
+        KeyboardInterrupt: on Ctrl-C or SIGTERM (``kornia_tpose.cli.Terminated``), its
+            message naming the last checkpoint, or saying that none was written.
+    """
     if args.data and args.npz:
         raise ValueError("--data, --npz: expected one data source, got both")
     val_data = getattr(args, "val_data", None)
@@ -145,8 +180,10 @@ def run_train(args: argparse.Namespace) -> int:
     if getattr(args, "val_npz", None) and not args.npz:
         raise ValueError("--val-npz: validates an --npz run (use --val-data with --data), "
                          f"got --val-npz {args.val_npz} without --npz")
-    if args.resume and not Path(args.resume).is_file():
-        raise FileNotFoundError(f"--resume: {args.resume} does not exist")
+    saved = None
+    if args.resume:  # before the body and the data are built
+        saved = _read_checkpoint(args.resume)
+        _check_resume_options(args, saved)
     device = parse_device(args.device)
     devices = getattr(args, "devices", 1)
     if devices > 1 and device.index is not None:
@@ -158,9 +195,10 @@ def run_train(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()) and not args.resume:
-        raise ValueError(f"--out: {out} exists and is not empty; choose another folder or "
-                         "--resume from one of its checkpoints")
+    _check_output(out, args.resume)
+    _check_input_files(args)
+    top = _new_top(out)  # what a failed run removes (nothing of a folder that held files)
+    was_empty = top is None and not any(out.iterdir())
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if args.npz:
         train, val, val_source = _spin(args)
@@ -187,8 +225,7 @@ def run_train(args: argparse.Namespace) -> int:
     net, inputs = make_regressor(args.regressor, body)
     mapper = None
     if weights.texture > 0:
-        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, 64, faces=layout.faces)
-        mapper = TextureMapper(body.faces, atlas)
+        mapper = make_mapper(body, layout)
     discriminator = real = None
     if weights.adversarial > 0:
         discriminator = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)
@@ -199,21 +236,64 @@ def run_train(args: argparse.Namespace) -> int:
                                  regressor_inputs=inputs, texture_blur=args.texture_blur,
                                  texture_start=args.texture_start,
                                  adversarial_iterations=args.adversarial_iterations))
+    if saved is not None:
+        _check_resume_regressor(module, saved, args)
+        del saved  # Lightning reads the file again
     checkpoints = pl.callbacks.ModelCheckpoint(
         dirpath=out / "checkpoints", save_last=True, save_top_k=-1,
         every_n_train_steps=module.trainer_steps(args.checkpoint_every))
     final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
+    interruption = _Interruption()
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(args.steps),
         accelerator=device.type, **_devices(device, devices),
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
-        callbacks=[checkpoints, final], num_sanity_val_steps=0, enable_model_summary=False,
+        callbacks=[checkpoints, final, interruption], num_sanity_val_steps=0,
+        enable_model_summary=False,
         use_distributed_sampler=False,  # the group sampler splits the data itself
         # validation every --checkpoint-every training batches (not epochs)
         check_val_every_n_epoch=None if val_loader is not None else 1,
         val_check_interval=min(args.checkpoint_every, args.steps)
         if val_loader is not None else None,
     )
+    main_thread = threading.current_thread() is threading.main_thread()
+    sigint = signal.getsignal(signal.SIGINT) if main_thread else None
+    try:
+        return _fit_and_report(args, out, trainer, module, loader, val_loader, final, {
+            "source": source, "body": body_name, "regressor": args.regressor,
+            "weights": weights.as_dict(), "devices": devices, "validation_source": val_source})
+    except BaseException as error:
+        # Lightning turns Ctrl-C / SIGTERM into sys.exit(1): the interruption it caught
+        interrupt = error if isinstance(error, KeyboardInterrupt) else (
+            interruption.interrupt if isinstance(error, SystemExit) else None)
+        if isinstance(error, SystemExit) and interrupt is None:
+            raise
+        last = _last_checkpoint(out)
+        if last is None:  # nothing to resume from: nothing left that the run wrote
+            _undo_outputs(out, top, was_empty)
+        if interrupt is not None:
+            interrupt.args = (f"the last checkpoint is {last} (go on with --resume {last})"
+                              if last is not None else "no checkpoint written",)
+            raise interrupt from None
+        if _diverged(module, error):
+            kept = (f"; the checkpoints in {last.parent} may hold diverged weights"
+                    if last is not None else "; no checkpoint written")
+            raise ValueError(f"training diverged with --lr {args.lr:g}: non-finite values "
+                             f"after {module.regressor_updates} regressor update(s) ({error}); "
+                             f"lower --lr{kept}") from error
+        raise
+    finally:
+        if sigint is not None:  # Lightning ignores Ctrl-C after catching one
+            signal.signal(signal.SIGINT, sigint)
+
+
+def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseModule, loader,
+                    val_loader, final: _FinalCheckpoint, known: dict) -> int:
+    """Train, validate and write ``OUT/results.json`` (through a temporary file).
+
+    ``known``: the ``source``, ``body``, ``regressor``, ``weights``, ``devices`` and
+    ``validation_source`` of ``results.json``.
+    """
     start = time.perf_counter()
     trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
                 ckpt_path=args.resume)
@@ -223,18 +303,19 @@ def run_train(args: argparse.Namespace) -> int:
     metrics = {}
     if val_loader is not None:
         metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
-    summary = {"source": source, "body": body_name, "regressor": args.regressor,
-               "updates": module.regressor_updates, "seconds": seconds,
-               "weights": weights.as_dict(), "lr": args.lr, "steps": args.steps,
-               "seed": args.seed, "groups_per_batch": args.groups_per_batch,
-               "image_size": args.image_size, "checkpoint_every": args.checkpoint_every,
-               "texture_blur": args.texture_blur, "texture_start": args.texture_start,
-               "devices": devices, "resumed_from": args.resume,
-               "validation_source": val_source,
+    summary = {"source": known["source"], "body": known["body"],
+               "regressor": known["regressor"], "updates": module.regressor_updates,
+               "seconds": seconds, "weights": known["weights"], "lr": args.lr,
+               "steps": args.steps, "seed": args.seed,
+               "groups_per_batch": args.groups_per_batch, "image_size": args.image_size,
+               "checkpoint_every": args.checkpoint_every, "texture_blur": args.texture_blur,
+               "texture_start": args.texture_start, "devices": known["devices"],
+               "resumed_from": args.resume, "validation_source": known["validation_source"],
                "validation": {k: float(v) for k, v in metrics.items()},
                "train_last": logged, "checkpoint": str(final.path)}
     if trainer.is_global_zero:  # under DDP, one process writes
-        (out / "results.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+        write_file(out / "results.json",
+                   json.dumps(summary, indent=1, allow_nan=False).encode())
         print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
     return 0
 
@@ -260,3 +341,224 @@ def _devices(device: torch.device, count: int) -> dict:
     if count > 1:  # Lightning's DDP: one process per device (gloo on the CPU)
         return {"devices": count, "strategy": "ddp"}
     return {"devices": [device.index or 0] if device.type == "cuda" else 1}
+
+
+#: The loss-weight fields of :class:`~kornia_tpose.losses.composite.LossWeights` that
+#: ``train`` has an option for, and the option.
+_WEIGHT_OPTIONS = {"keypoints": "--keypoints-weight", "texture": "--texture-weight",
+                   "shape": "--shape-weight", "mesh": "--mesh-weight",
+                   "adversarial": "--adversarial-weight", "joints3d": "--joints3d-weight",
+                   "smpl": "--smpl-weight", "silhouette": "--silhouette-weight"}
+
+
+def _read_checkpoint(path: str) -> dict:
+    """The checkpoint of ``--resume``, read (on the CPU) before anything is built.
+
+    Raises:
+        FileNotFoundError: when ``path`` does not exist.
+        ValueError: naming ``--resume``, when it is a folder, cannot be read as a
+            checkpoint (a text file, a truncated one) or is not one of
+            ``kornia-tpose train`` (no :class:`TexturePoseModule` configuration).
+    """
+    file = Path(path)
+    if file.is_dir():
+        raise ValueError(f"--resume: expected a checkpoint file, got {path}, which is a folder")
+    if not file.is_file():
+        raise FileNotFoundError(f"--resume: {path} does not exist")
+    try:
+        saved = torch.load(file, map_location="cpu", weights_only=True)
+    except Exception as error:  # the unpickler's KeyError, the zip reader's RuntimeError, ...
+        reason = str(error).split(". ")[0].strip()[:200] or type(error).__name__
+        raise ValueError(f"--resume: expected a checkpoint written by kornia-tpose train, got "
+                         f"{path}, which cannot be read as one (damaged, truncated or not a "
+                         f"checkpoint: {type(error).__name__}: {reason})") from None
+    hparams = saved.get("hyper_parameters") if isinstance(saved, dict) else None
+    config = hparams.get("config") if isinstance(hparams, dict) else None
+    if not (isinstance(config, dict) and isinstance(saved.get("state_dict"), dict)
+            and isinstance(saved.get("global_step"), int)):
+        raise ValueError(f"--resume: expected a checkpoint written by kornia-tpose train, got "
+                         f"{path}, which is not one (it has no TexturePoseModule configuration, "
+                         "weights and step count)")
+    return saved
+
+
+def _checkpoint_updates(saved: dict) -> int:
+    """The regressor updates a checkpoint has done (two optimiser steps each with the prior)."""
+    adversarial = any(k.startswith("discriminator.") for k in saved["state_dict"])
+    return int(saved["global_step"]) // (2 if adversarial else 1)
+
+
+def _shown(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
+    """Refuse options that differ from the run of the checkpoint, and a smaller ``--steps``.
+
+    A resumed run goes on with the checkpoint's optimiser states (its learning rate) and
+    loss configuration: an option that would change them is refused rather than ignored.
+
+    Raises:
+        ValueError: naming the options that differ (with the checkpoint's values), or
+            ``--steps`` when it is below the updates the checkpoint has done.
+    """
+    config = saved["hyper_parameters"]["config"]
+    weights, saved_weights = _weights(args).as_dict(), config.get("weights") or {}
+    inputs = tuple(config.get("regressor_inputs") or ())
+    pairs = [(option, weights[name], saved_weights.get(name))
+             for name, option in _WEIGHT_OPTIONS.items()]
+    pairs += [("--lr", args.lr, config.get("lr")),
+              ("--texture-blur", args.texture_blur, config.get("texture_blur")),
+              ("--texture-start", args.texture_start, config.get("texture_start")),
+              ("--adversarial-iterations", args.adversarial_iterations,
+               config.get("adversarial_iterations")),
+              ("--regressor", args.regressor,
+               ("image" if "images" in inputs else "keypoints") if inputs else None)]
+    differ = [(option, given, was) for option, given, was in pairs
+              if was is not None and given != was]
+    if differ:
+        raise ValueError(
+            f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
+            f"wrote --resume {args.resume} ("
+            + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
+            + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
+            + ": a resumed run goes on with the checkpoint's optimiser states and losses; "
+            "pass its values, or start a new run (no --resume) to change them")
+    done = _checkpoint_updates(saved)
+    if args.steps < done:
+        raise ValueError(f"--steps: expected at least the {done} regressor updates that "
+                         f"--resume {args.resume} has done (--steps counts the updates of the "
+                         f"whole run, the resumed ones included), got {args.steps}")
+    if args.steps == done:
+        print(f"kornia-tpose train: note: --resume {args.resume} has done the {done} updates "
+              f"of --steps {args.steps}: nothing left to train; validating it",
+              file=sys.stderr)
+
+
+def _check_resume_regressor(module: TexturePoseModule, saved: dict, args) -> None:
+    """Refuse a checkpoint whose regressor does not fit this run's (another body, ...).
+
+    Raises:
+        ValueError: naming ``--resume``, ``--regressor`` and ``--body``.
+    """
+    own = {f"regressor.{k}": tuple(v.shape) for k, v in module.regressor.state_dict().items()}
+    held = {k: tuple(v.shape) for k, v in saved["state_dict"].items()
+            if k.startswith("regressor.")}
+    if own == held:
+        return
+    missing, extra = sorted(set(own) - set(held)), sorted(set(held) - set(own))
+    shapes = [k for k in sorted(set(own) & set(held)) if own[k] != held[k]]
+    if shapes:
+        what = (f"{shapes[0]} is {list(held[shapes[0]])} there, {list(own[shapes[0]])} "
+                "here")
+    else:
+        what = (f"{len(missing)} weight(s) missing, {len(extra)} unexpected "
+                f"(e.g. {(missing or extra)[0]})")
+    raise ValueError(f"--resume: expected a checkpoint of this run's regressor (--regressor "
+                     f"{args.regressor}, --body {args.body}), got {args.resume}, whose regressor "
+                     f"differs ({what}); resume with the options of the run that wrote it")
+
+
+def _last_checkpoint(out: Path) -> Path | None:
+    """The newest checkpoint in ``out/checkpoints`` (``None`` when there is none)."""
+    folder = out / "checkpoints"
+    saved = [p for p in folder.glob("*.ckpt") if p.is_file()] if folder.is_dir() else []
+    return max(saved, key=lambda p: (p.stat().st_mtime_ns, p.name == "last.ckpt"),
+               default=None)
+
+
+def _run_folder(checkpoint: str) -> Path | None:
+    """The output folder a checkpoint of ``train`` is in (``OUT/checkpoints/X.ckpt``)."""
+    parent = Path(os.path.abspath(checkpoint)).parent
+    return parent.parent if parent.name == "checkpoints" else None
+
+
+def _check_output(out: Path, resume: str | None) -> None:
+    """Refuse an ``--out`` that is a file, or a non-empty folder not the resumed run's.
+
+    ``--out`` is a new or empty folder, or, with ``--resume``, the folder of the run the
+    checkpoint belongs to (``--resume OUT/checkpoints/last.ckpt``).
+
+    Raises:
+        ValueError: naming ``--out`` (and, when it holds checkpoints, how to resume).
+    """
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out: expected a folder, got {out}, which is "
+                         f"{'a broken link' if out.is_symlink() else 'a file'}")
+    entries = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
+    if not entries:
+        return
+    own = _run_folder(resume) if resume else None
+    if own is not None and own.resolve() == out.resolve():
+        return
+    shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5
+                                       else "")
+    last = _last_checkpoint(out)
+    hint = f", or --resume {last} to go on with the run there" if last is not None else ""
+    expected = "a new or empty folder"
+    if resume:
+        expected = (f"the folder of the run --resume {resume} belongs to"
+                    + (f" ({own})" if own is not None else "") + ", or a new or empty one")
+    raise ValueError(f"--out: expected {expected}, got {out}, which holds {shown}; choose "
+                     f"another --out{hint}")
+
+
+def _new_top(out: Path) -> Path | None:
+    """The outermost folder of ``out``'s path that does not exist yet (``None``: all do)."""
+    path, top = Path(os.path.abspath(out)), None
+    while not (path.exists() or path.is_symlink()):
+        path, top = path.parent, path
+    return top
+
+
+def _undo_outputs(out: Path, top: Path | None, was_empty: bool) -> None:
+    """Remove what a failed run without checkpoints wrote (its CSV log): nothing else.
+
+    ``top``: the outermost folder the run created, removed with ``out`` as long as the
+    folders between them hold nothing else (else ``out`` alone goes); for an ``out``
+    that was empty when the run started, its contents.
+    """
+    if top is not None:
+        if not top.is_dir():  # the run stopped before writing anything
+            return
+        out = Path(os.path.abspath(out))
+        while top != out and [p.name for p in top.iterdir()] != [out.relative_to(top).parts[0]]:
+            top = top / out.relative_to(top).parts[0]  # something else came in there
+        shutil.rmtree(top, ignore_errors=True)
+    elif was_empty and out.is_dir():
+        for entry in out.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+
+def _diverged(module: TexturePoseModule, error: BaseException) -> bool:
+    """Whether ``error`` is the training going non-finite (the data are checked finite).
+
+    The weights are non-finite, or a layer refused the non-finite values that weights
+    grown too large gave (:func:`~kornia_tpose.core.check.check_finite`).
+    """
+    if not isinstance(error, Exception):
+        return False
+    if isinstance(error, ValueCheckError) and "expected finite values" in str(error):
+        return True
+    return any(not bool(torch.isfinite(p).all()) for p in module.parameters()
+               if p.is_floating_point())
+
+
+class _Interruption(pl.Callback):
+    """Keeps the ``KeyboardInterrupt`` (Ctrl-C, or SIGTERM's ``Terminated``) Lightning catches.
+
+    Lightning turns it into ``sys.exit(1)`` after its clean-ups; ``run_train`` raises it
+    again, with a message naming the last checkpoint.
+    """
+
+    def __init__(self) -> None:
+        self.interrupt: KeyboardInterrupt | None = None
+
+    def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
+        if isinstance(exception, KeyboardInterrupt):
+            self.interrupt = exception

@@ -1,0 +1,206 @@
+"""``kornia-tpose demo``: its output folder is handled as ``fit``'s (all or nothing)."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from kornia_tpose.training.commands import demo as demo_command
+from kornia_tpose.training.data.folder import write_folder
+from tests.cli_run import run_cli
+
+#: The smallest demo on a data folder (one step per run).
+FAST = ["--quick", "--steps", "1", "--seeds", "1", "--body", "synthetic"]
+PREVIOUS = {"results.json": b'{"previous": true}\n', "loss_curves.png": b"previous curves",
+            "overlays.png": b"previous overlays", "texture_maps.png": b"previous maps"}
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("KORNIA_TPOSE_CACHE", str(tmp_path / "cache"))
+
+
+def _write(tiny_benchmark, folder, joints3d=True):
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    return write_folder(folder, d.images[idx], d.keypoints[idx], d.confidence[idx],
+                        d.groups()[idx], d.frame[idx], d.joints3d[idx] if joints3d else None)
+
+
+@pytest.fixture
+def data(tiny_benchmark, tmp_path):
+    return _write(tiny_benchmark, tmp_path / "data")
+
+
+@pytest.fixture
+def previous(tmp_path):
+    """The output folder of an earlier demo."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name, content in PREVIOUS.items():
+        (out / name).write_bytes(content)
+    return out
+
+
+@pytest.fixture
+def no_run(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("no run must start")
+
+    monkeypatch.setattr(demo_command, "fit_frames", refuse)
+
+
+def _snapshot(path):
+    return {p.relative_to(path).as_posix(): p.read_bytes()
+            for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def _error(argv, capsys):
+    status, _, err = run_cli(argv, capsys)
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert "Traceback" not in err
+    assert lines[-1].startswith("kornia-tpose demo: error: "), err
+    return lines[-1].removeprefix("kornia-tpose demo: error: ")
+
+
+def _strict_json(text):
+    def refuse(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_a_used_folder_is_kept_without_overwrite(data, previous, capsys, no_run):
+    before = _snapshot(previous)
+    message = _error(["demo", *FAST, "--data", str(data), "--out", str(previous)], capsys)
+    assert message.startswith(f"--out: expected a new or empty folder, got {previous}, which "
+                              "holds loss_curves.png, overlays.png, results.json, "
+                              "texture_maps.png; pass --overwrite")
+    assert _snapshot(previous) == before
+
+
+def test_overwrite_never_deletes_what_the_demo_did_not_write(data, previous, capsys, no_run):
+    (previous / "notes.txt").write_text("mine")
+    before = _snapshot(previous)
+    message = _error(["demo", *FAST, "--data", str(data), "--out", str(previous),
+                      "--overwrite"], capsys)
+    assert message.startswith("--out: --overwrite replaces only the outputs of an earlier "
+                              "kornia-tpose demo (results.json, loss_curves.png, overlays.png, "
+                              f"texture_maps.png), got {previous}, which also holds notes.txt")
+    assert _snapshot(previous) == before
+
+
+def test_overwrite_replaces_every_output_at_once(data, previous, capsys, monkeypatch):
+    """The previous outputs stay as they were while the runs go on, and then all go:
+    no stale pictures of an earlier synthetic demo next to a ``--data`` demo's results.
+    A non-finite value is written as null (strict JSON)."""
+    before = _snapshot(previous)
+    seen = []
+    fit_frames = demo_command.fit_frames
+
+    def spy(*args, **kwargs):
+        seen.append(_snapshot(previous) == before)
+        fitted = fit_frames(*args, **kwargs)
+        fitted.history["total"][0] = float("nan")
+        return fitted
+
+    monkeypatch.setattr(demo_command, "fit_frames", spy)
+    status, _, err = run_cli(["demo", *FAST, "--data", str(data), "--out", str(previous),
+                              "--overwrite"], capsys)
+    assert status == 0, err
+    assert seen == [True, True, True]  # runs (a), (b), (c)
+    assert sorted(_snapshot(previous)) == ["loss_curves.png", "results.json"]
+    results = _strict_json((previous / "results.json").read_text())
+    assert set(results["runs"]) == {"a", "b", "c"}
+    assert results["histories"]["0"]["a"]["total"][0] is None
+    assert sorted(p.name for p in previous.parent.iterdir() if p.name.startswith(".")) == []
+
+
+def test_an_early_failure_leaves_no_folder(tmp_path, capsys):
+    out = tmp_path / "new" / "out"
+    message = _error(["demo", *FAST, "--data", str(tmp_path / "none"), "--out", str(out)],
+                     capsys)
+    assert message.startswith("--data: expected a folder with an annotations.json")
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_bad_model_file_names_its_option(synthetic_paths, tmp_path, capsys):
+    bad = tmp_path / "model.pkl"
+    bad.write_text("not a model\n")
+    out = tmp_path / "out"
+    message = _error(["demo", *FAST, "--body", "smpl", "--smpl-path", str(bad), "--uv-obj",
+                      str(synthetic_paths.obj), "--out", str(out)], capsys)
+    assert message.startswith("--smpl-path: "), message
+    assert not out.exists()
+
+
+def test_a_data_folder_without_3d_joints_gives_strict_json(tiny_benchmark, tmp_path,
+                                                            capsys):
+    """Runs (a) and (b) are fitted, not scored: null in results.json (never ``NaN``),
+    n/a in the table."""
+    folder = _write(tiny_benchmark, tmp_path / "no3d", joints3d=False)
+    out = tmp_path / "out"
+    status, printed, err = run_cli(["demo", *FAST, "--data", str(folder), "--out", str(out)],
+                                   capsys)
+    assert status == 0, err
+    results = _strict_json((out / "results.json").read_text())
+    assert set(results["runs"]) == {"a", "b"}
+    for run in results["runs"].values():
+        assert run["mpjpe"] == [None] and run["pa_mpjpe"] == [None]
+    assert "nan" not in printed and printed.count("n/a (no 3D joints)") == 2
+
+
+#: The child: ``kornia-tpose demo`` stopped in its first multi-view run (the monocular
+#: runs and their pictures done) until a signal comes; it marks the moment with a file.
+#: SIGINT is made Python's own.
+_STOPPED_DEMO = r"""
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from kornia_tpose import cli
+from kornia_tpose.training.commands import demo
+
+marker = sys.argv[1]
+fit_frames, calls = demo.fit_frames, []
+
+def stop(*args, **kwargs):
+    calls.append(1)
+    if len(calls) <= 3:  # the monocular runs (a), (b), (c)
+        return fit_frames(*args, **kwargs)
+    open(marker, "w").close()
+    time.sleep(120)
+    raise AssertionError("no signal came")
+
+demo.fit_frames = stop
+sys.exit(cli.main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_an_interruption_writes_nothing(previous, tmp_path, monkeypatch, signum):
+    before = _snapshot(previous)
+    marker, scratch = tmp_path / "stopped", tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))  # where the pictures are drawn
+    argv = ["demo", *FAST, "--protocol", "both", "--out", str(previous), "--overwrite"]
+    process = subprocess.Popen([sys.executable, "-c", _STOPPED_DEMO, str(marker), *argv],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert marker.exists(), process.communicate(timeout=60)
+        process.send_signal(getattr(signal, signum))
+        _, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
+    assert process.returncode == status, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].endswith(f"kornia-tpose demo: {word}; nothing written")
+    assert _snapshot(previous) == before
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("kornia_tpose")] == []
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
