@@ -448,8 +448,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "composite_weight_of_first_term", _L + "composite.py",
-        "            used[name] = self.weights[name]\n",
-        "            used[name] = next(iter(self.weights.values()))\n",
+        "        used = {name: self.weights[name] for name in terms}\n",
+        "        used = {name: next(iter(self.weights.values())) for name in terms}\n",
         LOSSES, "TexturePoseLoss applies one weight (the first term's) to every term",
     ),
     # ---- texture/mapper.py, atlas.py, visibility.py -----------------------------------
@@ -686,8 +686,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "sampler_frames_not_sorted", _R + "data/sampler.py",
-        "            sorted(idx, key=lambda i: frames[i]) for _, idx in sorted(members.items())\n",
-        "            sorted(idx) for _, idx in sorted(members.items())\n",
+        "            sorted(members[gid], key=lambda i: frames[i])\n",
+        "            sorted(members[gid])\n",
         SAMPLER, "sampler windows follow dataset order, not frame numbers",
     ),
     Mutant(
@@ -1409,11 +1409,9 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- training/data/folder.py -------------------------------------------------
     Mutant(
         "folder_size_swapped", _DAT + "folder.py",
-        "        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (height,"
-        " width)).float()\n",
-        "        xy = pixels_to_normalized(torch.from_numpy(e.keypoints[:, :2]), (width,"
-        " height)).float()\n",
-        FOLDER, "load_folder normalises keypoints by (W, H): wrong on non-square images",
+        "        shifted = e.keypoints[:, :2] + np.array([left, top], dtype=np.float64)\n",
+        "        shifted = e.keypoints[:, :2] + np.array([top, left], dtype=np.float64)\n",
+        FOLDER, "load_folder pads a non-square image but moves the keypoints by (top, left)",
     ),
     Mutant(
         "folder_write_bgr", _DAT + "folder.py",
