@@ -33,10 +33,7 @@
 
 #define PANEL 16
 #define ROWS 6
-#ifndef ROW_BLOCK
-#define ROW_BLOCK (16 * ROWS)
-#endif
-/* rows whose slivers (ROW_BLOCK K floats) stay in the L2 */
+#define ROW_BLOCK (16 * ROWS) /* rows whose slivers (ROW_BLOCK K floats) stay in the L2 */
 #define GROUP 4               /* panels per work item */
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
@@ -99,6 +96,69 @@ block_any(int rows, Py_ssize_t K, const float *sliver, const float *panel, float
     default: block(1, K, sliver, panel, out, ldo, cols); break;
     }
 }
+
+/* The same entries for a sliver of rows < 4 rows over np consecutive full panels at once
+ * (rows np <= 6, panels K 16 floats apart): with one panel such a block has only 2 rows
+ * independent FMA chains, too few to hide the FMA latency (at one row the product ran at
+ * half the plain product's speed); np panels give 2 rows np. Each entry is still the sum
+ * over k in order, one FMA per term: the values are block()'s. */
+static inline __attribute__((always_inline, target("avx2,fma"))) void
+block_narrow(const int rows, const int np, Py_ssize_t K, const float *sliver,
+             const float *panel, Py_ssize_t stride, float *out, Py_ssize_t ldo)
+{
+    const __m256 z = _mm256_setzero_ps();
+#define DECLARE(r) __m256 c##r##00 = z, c##r##01 = z, c##r##10 = z, c##r##11 = z, \
+                          c##r##20 = z, c##r##21 = z, c##r##30 = z, c##r##31 = z;
+    DECLARE(0) DECLARE(1) DECLARE(2)
+#undef DECLARE
+    for (Py_ssize_t k = 0; k < K; ++k) {
+        const float *ak = sliver + k * ROWS;
+        __m256 b00 = z, b01 = z, b10 = z, b11 = z, b20 = z, b21 = z, b30 = z, b31 = z;
+#define LOAD(q)                                                                            \
+    if (np > q) {                                                                          \
+        b##q##0 = _mm256_loadu_ps(panel + q * stride + k * PANEL);                         \
+        b##q##1 = _mm256_loadu_ps(panel + q * stride + k * PANEL + 8);                     \
+    }
+        LOAD(0) LOAD(1) LOAD(2) LOAD(3)
+#undef LOAD
+#define FMA(r, q)                                                                          \
+    if (np > q) {                                                                          \
+        c##r##q##0 = _mm256_fmadd_ps(av, b##q##0, c##r##q##0);                             \
+        c##r##q##1 = _mm256_fmadd_ps(av, b##q##1, c##r##q##1);                             \
+    }
+#define ROW(r)                                                                             \
+    if (rows > r) {                                                                        \
+        const __m256 av = _mm256_broadcast_ss(ak + r);                                     \
+        FMA(r, 0) FMA(r, 1) FMA(r, 2) FMA(r, 3)                                            \
+    }
+        ROW(0) ROW(1) ROW(2)
+#undef ROW
+#undef FMA
+    }
+#define PUT(r, q)                                                                          \
+    if (rows > r && np > q) {                                                              \
+        _mm256_storeu_ps(out + r * ldo + q * PANEL, c##r##q##0);                           \
+        _mm256_storeu_ps(out + r * ldo + q * PANEL + 8, c##r##q##1);                       \
+    }
+    PUT(0, 0) PUT(0, 1) PUT(0, 2) PUT(0, 3)
+    PUT(1, 0) PUT(1, 1) PUT(1, 2) PUT(1, 3)
+    PUT(2, 0) PUT(2, 1) PUT(2, 2) PUT(2, 3)
+#undef PUT
+}
+
+/* The panels a narrow sliver of `rows` rows takes at once (rows np chains of two). */
+#define NARROW_PANELS(rows) ((rows) == 1 ? 4 : 2)
+
+__attribute__((target("avx2,fma"))) static void
+block_narrow_any(int rows, Py_ssize_t K, const float *sliver, const float *panel,
+                 Py_ssize_t stride, float *out, Py_ssize_t ldo)
+{
+    switch (rows) {
+    case 3: block_narrow(3, 2, K, sliver, panel, stride, out, ldo); break;
+    case 2: block_narrow(2, 2, K, sliver, panel, stride, out, ldo); break;
+    default: block_narrow(1, 4, K, sliver, panel, stride, out, ldo); break;
+    }
+}
 #else
 #define HAVE_X86_KERNELS 0
 #endif
@@ -140,14 +200,32 @@ product_item(void *data, Py_ssize_t item)
     Py_ssize_t r_end = r_begin + ROW_BLOCK < job->B ? r_begin + ROW_BLOCK : job->B;
     Py_ssize_t p_begin = (item % job->groups) * GROUP;
     Py_ssize_t p_end = p_begin + GROUP < job->panels ? p_begin + GROUP : job->panels;
+    Py_ssize_t stride = job->K * PANEL;
+    /* the row block's last sliver, when it has fewer than 4 rows, goes by block_narrow */
+    Py_ssize_t tail = (r_end - r_begin) % ROWS;
+    Py_ssize_t r_full = tail > 0 && tail < 4 ? r_end - tail : r_end;
     for (Py_ssize_t p = p_begin; p < p_end; ++p) {
         Py_ssize_t c0 = p * PANEL;
         int cols = (int)(job->M - c0 < PANEL ? job->M - c0 : PANEL);
-        const float *panel = job->packed + p * job->K * PANEL;
-        for (Py_ssize_t r0 = r_begin; r0 < r_end; r0 += ROWS) {
-            int rows = (int)(r_end - r0 < ROWS ? r_end - r0 : ROWS);
+        const float *panel = job->packed + p * stride;
+        for (Py_ssize_t r0 = r_begin; r0 < r_full; r0 += ROWS) {
+            int rows = (int)(r_full - r0 < ROWS ? r_full - r0 : ROWS);
             block_any(rows, job->K, job->slivers + r0 * job->K, panel,
                       job->out + r0 * job->M + c0, job->M, cols);
+        }
+    }
+    if (r_full < r_end) {
+        int rows = (int)(r_end - r_full), np = NARROW_PANELS(rows);
+        const float *sliver = job->slivers + r_full * job->K;
+        Py_ssize_t p = p_begin;
+        for (; p + np <= p_end && (p + np) * PANEL <= job->M; p += np)
+            block_narrow_any(rows, job->K, sliver, job->packed + p * stride, stride,
+                             job->out + r_full * job->M + p * PANEL, job->M);
+        for (; p < p_end; ++p) {
+            Py_ssize_t c0 = p * PANEL;
+            int cols = (int)(job->M - c0 < PANEL ? job->M - c0 : PANEL);
+            block_any(rows, job->K, sliver, job->packed + p * stride,
+                      job->out + r_full * job->M + c0, job->M, cols);
         }
     }
 #else

@@ -154,10 +154,12 @@ def _within_rounding(got: torch.Tensor, x: torch.Tensor, matrix: torch.Tensor) -
 @pytest.mark.usefixtures("panels_path")
 @pytest.mark.parametrize(("rows", "k", "m"), [
     (1, 5, 7), (6, 37, 16), (7, 37, 300), (64, 218, 20670), (97, 30, 33), (200, 1, 17),
+    (1, 37, 300), (2, 37, 300), (3, 37, 100), (9, 37, 100), (98, 20, 70),
 ])
 def test_panels_are_the_product_up_to_rounding(rows, k, m):
-    """Every row block (6 rows, the last partial) and panel (16 columns, the last partial),
-    beyond one row block of 96 rows too, against the float64 product."""
+    """Every row block (6 rows, the last partial: below 4 rows over several panels at
+    once) and panel (16 columns, the last partial), beyond one row block of 96 rows too,
+    against the float64 product."""
     product = PackedRightOperand()
     x, matrix = _case(rows, k, m)
     for _ in range(2):  # the call that packs and one with the pack
@@ -187,6 +189,8 @@ def test_panel_rows_do_not_depend_on_the_batch_nor_the_threads():
     whole = product(x, matrix)
     for row in (0, 5, 6, 95, 96, 99):  # first, last of a sliver and of a row block
         assert torch.equal(product(x[row:row + 1], matrix)[0], whole[row])
+    for rows in (2, 3):  # the narrow slivers (below 4 rows) against the six-row ones
+        assert torch.equal(product(x[6:6 + rows], matrix), whole[6:6 + rows])
     threads = torch.get_num_threads()
     try:
         torch.set_num_threads(1)
