@@ -21,7 +21,7 @@ def kernel(name: str, *flags: str) -> Extension:
     return Extension(
         f"kornia_tpose.kernels.{name}",
         sources=[f"kornia_tpose/kernels/{name}.c"],
-        depends=["kornia_tpose/kernels/_team.h"],
+        depends=["kornia_tpose/kernels/_team.h", "kornia_tpose/kernels/_cpu.h"],
         extra_compile_args=["-O3", "-std=c99", *flags],
         optional=True,
     )

@@ -17,7 +17,6 @@ import signal
 import sys
 import threading
 import time
-import uuid
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
@@ -323,19 +322,6 @@ def _check_json_target(path: str) -> None:
                          "permission is denied")
 
 
-def _write_text(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed into place."""
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with open(tmp, "x") as handle:
-            handle.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _run_check(args: argparse.Namespace) -> int:
     from kornia_tpose.reference import registry
 
@@ -373,7 +359,9 @@ def _run_check(args: argparse.Namespace) -> int:
     print(f"{counts['PASS']} passed, {counts['FAIL']} failed, {counts['SKIP']} skipped "
           f"in {time.perf_counter() - start:.1f} s (seed {args.seed})")
     if args.json is not None:
-        _write_text(args.json, registry.results_to_json(results, args.seed))
+        from kornia_tpose.training.commands.output import write_file
+
+        write_file(Path(args.json), registry.results_to_json(results, args.seed).encode())
     return 1 if counts["FAIL"] else 0
 
 

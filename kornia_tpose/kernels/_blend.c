@@ -29,6 +29,7 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "_cpu.h"
 #include "_team.h"
 
 #define PANEL 16
@@ -163,28 +164,6 @@ block_narrow_any(int rows, Py_ssize_t K, const float *sliver, const float *panel
 #define HAVE_X86_KERNELS 0
 #endif
 
-static int
-has_avx2_fma(void)
-{
-#if HAVE_X86_KERNELS
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-#else
-    return 0;
-#endif
-}
-
-static int
-has_avx512f(void)
-{
-#if HAVE_X86_KERNELS
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx512f");
-#else
-    return 0;
-#endif
-}
-
 typedef struct {
     Py_ssize_t B, K, M, panels, groups;
     const float *slivers, *packed;
@@ -239,7 +218,7 @@ py_available(PyObject *self, PyObject *args)
 {
     (void)self;
     (void)args;
-    return PyBool_FromLong(has_avx2_fma());
+    return PyBool_FromLong(cpu_has_avx2_fma());
 }
 
 static PyObject *
@@ -247,7 +226,7 @@ py_avx512f(PyObject *self, PyObject *args)
 {
     (void)self;
     (void)args;
-    return PyBool_FromLong(has_avx512f());
+    return PyBool_FromLong(cpu_has_avx512f());
 }
 
 static PyObject *
@@ -289,7 +268,7 @@ py_product(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "nnnKKKK|Ki", &B, &K, &M, &a_ptr, &packed_ptr, &out_ptr,
                           &scratch_ptr, &team, &threads))
         return NULL;
-    if (!has_avx2_fma()) {
+    if (!cpu_has_avx2_fma()) {
         PyErr_SetString(PyExc_RuntimeError, "product: this CPU lacks AVX2 + FMA");
         return NULL;
     }

@@ -25,6 +25,7 @@
 #include <Python.h>
 #include <stdint.h>
 
+#include "_cpu.h"
 #include "_team.h"
 
 #define MAX_SLOTS 8
@@ -263,10 +264,9 @@ static int
 best_isa(void)
 {
 #if HAVE_X86_KERNELS
-    __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx512f"))
+    if (cpu_has_avx512f())
         return ISA_AVX512;
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))
+    if (cpu_has_avx2_fma())
         return ISA_AVX2;
 #endif
     return ISA_NONE;
@@ -392,23 +392,12 @@ py_skin_place(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-static int
-has_avx2_fma(void)
-{
-#if HAVE_X86_KERNELS
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-#else
-    return 0;
-#endif
-}
-
 static PyObject *
 py_available_f64(PyObject *self, PyObject *args)
 {
     (void)self;
     (void)args;
-    return PyBool_FromLong(has_avx2_fma());
+    return PyBool_FromLong(cpu_has_avx2_fma());
 }
 
 static PyObject *
@@ -421,7 +410,7 @@ py_skin_place_f64(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "nniKKKKKKKKKK|Ki", &B, &N, &K, &p[0], &p[1], &p[2], &p[3],
                           &p[4], &p[5], &p[6], &p[7], &p[8], &p[9], &team, &threads))
         return NULL;
-    if (!has_avx2_fma()) {
+    if (!cpu_has_avx2_fma()) {
         PyErr_SetString(PyExc_RuntimeError, "skin_place_f64: this CPU lacks AVX2 + FMA");
         return NULL;
     }
