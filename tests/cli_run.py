@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import pytest
 
@@ -18,3 +23,25 @@ def run_cli(argv: Sequence[str], capsys: pytest.CaptureFixture[str]) -> tuple[ob
         status = exit_.code
     out, err = capsys.readouterr()
     return status, out, err
+
+
+def interrupt_when_marked(script: str, args: Sequence[str], marker: Path,
+                          signum: str) -> tuple[int, str, str]:
+    """Run ``python -c script *args``, send it ``signum`` once it has created ``marker``.
+
+    ``script`` stops the command at the moment under test and creates the file
+    ``marker`` there (then waits for the signal). Returns ``(exit status, stdout,
+    stderr)``; fails when the marker does not come within 300 s.
+    """
+    process = subprocess.Popen([sys.executable, "-c", script, *args],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert marker.exists(), process.communicate(timeout=60)
+        process.send_signal(getattr(signal, signum))
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    return process.returncode, stdout, stderr

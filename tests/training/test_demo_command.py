@@ -1,16 +1,12 @@
 """``kornia-tpose demo``: its output folder is handled as ``fit``'s (all or nothing)."""
 
 import json
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
 from kornia_tpose.training.commands import demo as demo_command
 from kornia_tpose.training.data.folder import write_folder
-from tests.cli_run import run_cli
+from tests.cli_run import interrupt_when_marked, run_cli
 
 #: The smallest demo on a data folder (one step per run).
 FAST = ["--quick", "--steps", "1", "--seeds", "1", "--body", "synthetic"]
@@ -186,19 +182,10 @@ def test_an_interruption_writes_nothing(previous, tmp_path, monkeypatch, signum)
     scratch.mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch))  # where the pictures are drawn
     argv = ["demo", *FAST, "--protocol", "both", "--out", str(previous), "--overwrite"]
-    process = subprocess.Popen([sys.executable, "-c", _STOPPED_DEMO, str(marker), *argv],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 300
-        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert marker.exists(), process.communicate(timeout=60)
-        process.send_signal(getattr(signal, signum))
-        _, err = process.communicate(timeout=120)
-    finally:
-        process.kill()
+    returncode, _, err = interrupt_when_marked(_STOPPED_DEMO, [str(marker), *argv], marker,
+                                               signum)
     word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
-    assert process.returncode == status, err
+    assert returncode == status, err
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1].endswith(f"kornia-tpose demo: {word}; nothing written")
     assert _snapshot(previous) == before

@@ -4,10 +4,7 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
-import sys
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -20,7 +17,7 @@ from kornia_tpose.training.commands import fit as fit_command
 from kornia_tpose.training.commands import output
 from kornia_tpose.training.data.folder import write_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
-from tests.cli_run import run_cli
+from tests.cli_run import interrupt_when_marked, run_cli
 
 FAST = ["--body", "synthetic", "--steps", "2", "--size", "16"]
 PREVIOUS = {"parameters.npz": b"previous parameters", "fit.json": b'{"previous": true}\n',
@@ -613,19 +610,10 @@ def test_an_interruption_writes_nothing(data, previous, tmp_path, signum, stage,
     before = _snapshot(previous)
     marker = tmp_path / "stopped"
     argv = ["fit", str(data), "--out", str(out), *FAST] + (["--overwrite"] if overwrite else [])
-    process = subprocess.Popen([sys.executable, "-c", _STOPPED_FIT, stage, str(marker), *argv],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 300
-        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert marker.exists(), process.communicate(timeout=60)
-        process.send_signal(getattr(signal, signum))
-        stdout, err = process.communicate(timeout=120)
-    finally:
-        process.kill()
+    returncode, stdout, err = interrupt_when_marked(_STOPPED_FIT, [stage, str(marker), *argv],
+                                                    marker, signum)
     word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
-    assert process.returncode == status, err
+    assert returncode == status, err
     assert _one_line(err) == f"kornia-tpose fit: {word}; nothing written"
     assert stdout == ""
     assert _snapshot(previous) == before

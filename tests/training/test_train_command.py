@@ -10,6 +10,7 @@ pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.cli import main  # noqa: E402
 from kornia_tpose.training.data.dataset import collate_samples  # noqa: E402
+from tests.cli_run import interrupt_when_marked  # noqa: E402
 
 _TINY = ["--body", "synthetic", "--subjects", "2", "--image-size", "32",
          "--groups-per-batch", "2"]
@@ -547,27 +548,13 @@ sys.exit(cli.main(sys.argv[3:]))
 
 @pytest.mark.parametrize("signum, stage", [("SIGINT", "end"), ("SIGTERM", "start")])
 def test_an_interruption_names_the_last_checkpoint(tmp_path, signum, stage):
-    import signal
-    import subprocess
-    import sys
-    import time
 
     out, marker = tmp_path / "run", tmp_path / "stopped"
     argv = ["train", *_SMALL, "--steps", "2", "--out", str(out)]
-    process = subprocess.Popen([sys.executable, "-c", _STOPPED_TRAIN, stage, str(marker),
-                                *argv],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 300
-        while not marker.exists() and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert marker.exists(), process.communicate(timeout=60)
-        process.send_signal(getattr(signal, signum))
-        stdout, err = process.communicate(timeout=120)
-    finally:
-        process.kill()
+    returncode, stdout, err = interrupt_when_marked(_STOPPED_TRAIN, [stage, str(marker), *argv],
+                                                    marker, signum)
     word, status = {"SIGTERM": ("terminated", 143), "SIGINT": ("interrupted", 130)}[signum]
-    assert process.returncode == status, err
+    assert returncode == status, err
     lines = [ln[ln.index("kornia-tpose train:"):] for ln in err.splitlines()
              if "kornia-tpose train:" in ln]
     assert "Traceback" not in err and len(lines) == 1, err
