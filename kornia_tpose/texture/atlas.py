@@ -279,12 +279,12 @@ class UVAtlas:
         used with other faces they would put each texel on another triangle (faces in
         another order) or give a corner's weight to another vertex (corners rotated),
         silently. So ``faces`` must have the layout's face count and, when the atlas
-        was built with the layout's faces (:attr:`faces`), be those faces in the same
+        was built with the layout's faces (``faces``), be those faces in the same
         order with the same corner order.
 
         Raises:
             ShapeError: (:class:`~kornia_tpose.core.check.ShapeError`) on another count.
-            ValueError: on other faces, naming the layout's file (:attr:`source`),
+            ValueError: on other faces, naming the layout's file (``source``),
                 how many faces differ and the first one (corners rotated, winding
                 reversed, found at another index, or not in the layout).
         """

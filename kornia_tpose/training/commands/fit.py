@@ -56,7 +56,9 @@ from kornia_tpose.training.data.folder import FolderData, load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
-__all__ = ["Leftover", "parse_device", "run_fit", "write_outputs"]
+# Leftover and write_outputs moved to commands.output (shared with demo and train); their
+# names stay importable from here.
+__all__ = ["parse_device", "run_fit"]
 
 #: Resolution of the texture maps of the texture term, and the real-pose pool size.
 TEXTURE_RESOLUTION = 64

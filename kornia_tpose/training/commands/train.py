@@ -161,8 +161,8 @@ def run_train(args: argparse.Namespace) -> int:
     """The ``train`` subcommand.
 
     Before the body and the data are built: the ``--resume`` file is read and its run's
-    options compared with the given ones (:func:`_check_resume_options`), and ``--out``
-    must be a new or empty folder, or the resumed run's own (:func:`_check_output`). A
+    options compared with the given ones (``_check_resume_options``), and ``--out``
+    must be a new or empty folder, or the resumed run's own (``_check_output``). A
     run that fails or is interrupted before its first checkpoint removes what it wrote.
 
     Raises:
