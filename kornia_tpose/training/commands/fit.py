@@ -47,17 +47,16 @@ from kornia_tpose.training.commands.demo import RUNS, load_body
 from kornia_tpose.training.commands.figures import draw_loss_curves, require_matplotlib
 from kornia_tpose.training.commands.output import (
     FIT_OUTPUTS,
-    Leftover,
     check_output,
     check_writable,
     write_outputs,
 )
+from kornia_tpose.training.commands.output import Leftover as Leftover  # moved; importable here
 from kornia_tpose.training.data.folder import FolderData, load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
-# Leftover and write_outputs moved to commands.output (shared with demo and train); their
-# names stay importable from here.
+# Leftover and write_outputs moved to commands.output (shared with demo and train).
 __all__ = ["parse_device", "run_fit"]
 
 #: Resolution of the texture maps of the texture term, and the real-pose pool size.
