@@ -21,7 +21,6 @@ import math
 import os
 import pickle
 import struct
-import uuid
 import zipfile
 from collections.abc import Mapping
 from os import PathLike
@@ -29,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 from scipy import sparse
+
+from kornia_tpose.core.files import atomic_write
 
 __all__ = [
     "SMPLFileError",
@@ -583,19 +584,11 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str], *,
             clean[key] = value
     validate_smpl_arrays(clean, str(dst))
     created = [f for f in Path(os.path.abspath(dst)).parents if not f.exists()]
-    tmp = None
     try:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.parent / f".{dst.name}.{uuid.uuid4().hex[:12]}.tmp"
-        # "x": a new file with the umask's permissions (mkstemp's would be 0600)
-        with open(tmp, "xb") as handle:  # np.savez would append ".npz" to other names
+        with atomic_write(dst) as handle:  # np.savez would append ".npz" to other names
             np.savez(handle, **clean)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, dst)
     except BaseException as error:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
         for folder in created:  # innermost first; only the empty ones this call made
             with contextlib.suppress(OSError):
                 folder.rmdir()

@@ -21,8 +21,6 @@ Convention:
 from __future__ import annotations
 
 import functools
-import os
-import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +33,7 @@ from scipy.interpolate import PchipInterpolator
 from kornia_tpose.body.io import official_pkl_bytes
 from kornia_tpose.body.joints import h36m_regressor_from_smpl
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
+from kornia_tpose.core.files import atomic_write
 
 __all__ = [
     "SyntheticModelPaths",
@@ -431,14 +430,9 @@ def write_synthetic_model(
 
 
 def _write_atomic(path: Path, write) -> None:
-    """``write(handle)`` into a temporary file next to ``path``, then rename it there."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    """``write(handle)`` into ``path`` whole or not at all."""
+    with atomic_write(path) as handle:
+        write(handle)
 
 
 def synthetic_smpl(

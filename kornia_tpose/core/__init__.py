@@ -1,8 +1,9 @@
-"""The argument and value checks shared by every module, and the precision rule.
+"""The argument and value checks shared by every module, and two shared rules.
 
-This package holds the checks (:mod:`~kornia_tpose.core.check`) and the rule that the
+This package holds the checks (:mod:`~kornia_tpose.core.check`), the rule that the
 geometry runs in its own dtype under ``torch.autocast``
-(:mod:`~kornia_tpose.core.precision`); the speed machinery is in
+(:mod:`~kornia_tpose.core.precision`) and the rule that a file is written whole or not
+at all (:mod:`~kornia_tpose.core.files`); the speed machinery is in
 :mod:`kornia_tpose.kernels`.
 """
 

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, JOINT_BONES, bone_to_joint
+from kornia_tpose.core.files import atomic_write
 
 __all__ = [
     "FORMAT_VERSION",
@@ -269,9 +270,8 @@ def convert_anny(
         format_version=np.array(FORMAT_VERSION),
     )
     target.parent.mkdir(parents=True, exist_ok=True)
-    partial = target.with_name(target.name + f".{os.getpid()}.tmp.npz")
-    np.savez_compressed(partial, **arrays)
-    os.replace(partial, target)
+    with atomic_write(target) as handle:
+        np.savez_compressed(handle, **arrays)
     bar.update()
     bar.close()
     if progress:

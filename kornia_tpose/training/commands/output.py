@@ -26,6 +26,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
+from kornia_tpose.core.files import atomic_write
+
 __all__ = ["DEMO_OUTPUTS", "FIT_OUTPUTS", "Leftover", "check_output", "check_writable",
            "option_names", "write_file", "write_outputs"]
 
@@ -174,18 +176,12 @@ def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
 
 
 def write_file(path: Path, content: bytes) -> None:
-    """Write ``content`` to ``path`` through a temporary file renamed into place."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
-    try:
-        with open(tmp, "xb") as handle:
-            handle.write(content)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    """Write ``content`` to ``path`` whole or not at all.
+
+    See :func:`~kornia_tpose.core.files.atomic_write`.
+    """
+    with atomic_write(path) as handle:
+        handle.write(content)
 
 
 @contextlib.contextmanager

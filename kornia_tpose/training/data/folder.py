@@ -53,8 +53,6 @@ from __future__ import annotations
 import difflib
 import json
 import math
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +61,7 @@ import cv2
 import numpy as np
 import torch
 
+from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
 from kornia_tpose.training.data.image_files import check_image_file, decode_image
 
@@ -465,11 +464,8 @@ def write_folder(
             if joints3d is not None:
                 entry["joints3d"] = joints3d[i].tolist()
             entries.append(entry)
-        handle, temporary = tempfile.mkstemp(prefix=".annotations.", suffix=".tmp", dir=root)
-        written.append(Path(temporary))
-        with os.fdopen(handle, "w", encoding="utf-8") as out:
-            out.write(json.dumps(entries))
-        os.replace(temporary, root / "annotations.json")
+        with atomic_write(root / "annotations.json") as out:
+            out.write(json.dumps(entries).encode("utf-8"))
     except BaseException:
         for file in written:
             file.unlink(missing_ok=True)

@@ -25,7 +25,6 @@ import hashlib
 import json
 import math
 import os
-import uuid
 import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -35,6 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from kornia_tpose.core.check import check_choice
+from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis_angle
 from kornia_tpose.render.renderer import Lighting, render_mesh
@@ -267,20 +267,14 @@ def _read_cache(path: Path, config: SyntheticConfig) -> dict | None:
 
 
 def _write_cache(path: Path, data: dict) -> None:
-    """Write ``data`` to ``path`` through a unique temporary file and an atomic rename."""
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    """Write ``data`` to ``path`` whole or not at all (a unique temporary file, renamed)."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(temporary, "xb") as out:
+        with atomic_write(path) as out:
             torch.save(data, out)
-        os.replace(temporary, path)
     except OSError as error:  # a full disk or a read-only cache: the data is still good
-        temporary.unlink(missing_ok=True)
         warnings.warn(f"synthetic benchmark cache: cannot write {path} ({error}); going on "
                       "without caching it", UserWarning, stacklevel=3)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
 
 
 def make_synthetic_benchmark(
