@@ -139,6 +139,14 @@ def test_bad_construction(synthetic_body_and_layout):
     with pytest.raises(ValueError, match="real_poses"):
         TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
                           config=_config(texture=0.0))
+    # a raw pool of poses, or no module as the regressor: refused by name at once (they
+    # failed with an AttributeError inside the constructor, or at the first step)
+    with pytest.raises(TypeError, match=r"^real_poses: expected a RealPoseSampler or None, "
+                                        r"got Tensor; .*RealPoseSampler\(poses, betas\)"):
+        TexturePoseModule(reg, body, discriminator=PoseShapeDiscriminator(pose_hidden=8),
+                          real_poses=torch.zeros(4, 24, 3), config=_config(texture=0.0))
+    with pytest.raises(TypeError, match=r"^regressor: expected an nn.Module .* got str"):
+        TexturePoseModule("resnet50", body, config=_config(texture=0.0))
 
 
 def test_module_wiring_at_the_ground_truth(tiny_benchmark, synthetic_body_and_layout,

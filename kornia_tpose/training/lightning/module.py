@@ -454,8 +454,9 @@ class TexturePoseModule(pl.LightningModule):
         config: loss weights and optimiser settings.
 
     Raises:
-        TypeError: ``mapper`` is not a ``TextureMapper`` (a ``UVLayout``, a path, ...) or
-            ``discriminator`` is not a module; ``config`` is of another type.
+        TypeError: ``mapper`` is not a ``TextureMapper`` (a ``UVLayout``, a path, ...),
+            ``discriminator`` or ``regressor`` is not a module, ``real_poses`` is not a
+            ``RealPoseSampler`` (a tensor pool, ...); ``config`` is of another type.
         ValueError: ``mapper`` is missing with a texture weight, ``real_poses`` with a
             discriminator; ``config`` names unknown fields.
 
@@ -504,6 +505,15 @@ class TexturePoseModule(pl.LightningModule):
             raise ValueError("mapper: required when config.weights.texture > 0, got None")
         if discriminator is not None and real_poses is None:
             raise ValueError("real_poses: required with a discriminator, got None")
+        if real_poses is not None and not isinstance(real_poses, RealPoseSampler):
+            hint = ("; a pool of poses (and betas) as tensors goes in RealPoseSampler(poses, "
+                    "betas) (kornia_tpose.training.prior.real_poses)"
+                    if isinstance(real_poses, (torch.Tensor, tuple, list)) else "")
+            raise TypeError(f"real_poses: expected a RealPoseSampler or None, got "
+                            f"{_kind(real_poses)}{hint}")
+        if not isinstance(regressor, nn.Module):
+            raise TypeError(f"regressor: expected an nn.Module (the network whose output "
+                            f"config.output reads), got {_kind(regressor)}")
         self.regressor = regressor
         self.body = body
         self.mapper = mapper
