@@ -29,6 +29,11 @@ How it works:
   and ``torch.asarray`` with ``device=`` the simulated device are redirected while the
   mode is active (PyTorch would otherwise build a real meta tensor without values).
 
+* It counts the ops that ran on device tensors (``ops``: on CUDA each is a kernel
+  launch at least) and those that make the host wait for the device on CUDA
+  (``synchronisations``: ``.item()``, ``nonzero``, bool-mask indexing, ...;
+  :func:`synchronises`), so that a test can pin how they grow with the batch.
+
 What it cannot simulate: numerics of the GPU (TF32 matmuls and convolutions, other
 reduction orders, fused kernels), ``torch.autocast("cuda")`` (its dtype rules differ
 from CPU autocast), nondeterministic atomics (``index_add_``/``scatter_add_`` order),
@@ -47,12 +52,14 @@ Usage::
 
 from __future__ import annotations
 
+import collections
+
 import torch
 import torch.utils._pytree as pytree
 from torch.utils._python_dispatch import TorchDispatchMode
 
 __all__ = ["DEVICE", "STRICT_OPS", "DeviceMixError", "SimulatedDevice", "SimulatedTensor",
-           "is_simulated"]
+           "is_simulated", "synchronises"]
 
 aten = torch.ops.aten
 
@@ -193,14 +200,55 @@ def _clear_device_keyed_caches() -> None:
     lbs._index_tensor.cache_clear()
 
 
+#: Ops whose result's size or value the host must read from the device (CUDA waits for
+#: every queued kernel): ``.item()`` / ``int(t)`` / ``bool(t)``, ``nonzero`` and the ops
+#: built on it.
+_SYNCHRONISING = frozenset({"_local_scalar_dense", "nonzero", "masked_select", "unique",
+                            "_unique", "_unique2", "unique_consecutive", "unique_dim",
+                            "is_nonzero", "equal", "nonzero_static"})
+
+
+def synchronises(func, args, kwargs) -> bool:
+    """Whether CUDA's version of ATen op ``func`` on these arguments waits for the device.
+
+    The ops of ``_SYNCHRONISING``; ``repeat_interleave`` without ``output_size``; indexing
+    with a bool mask (a ``nonzero`` inside); a copy to the CPU.
+    """
+    name = func.overloadpacket.__name__
+    if name in _SYNCHRONISING:
+        return True
+    if name == "repeat_interleave":
+        return kwargs.get("output_size") is None
+    if name in ("index", "index_put", "index_put_", "_index_put_impl_"):
+        indices = args[1] if len(args) > 1 else kwargs.get("indices", ())
+        return any(isinstance(t, torch.Tensor) and t.dtype == torch.bool
+                   for t in indices or ())
+    if name == "_to_copy":
+        return _is_cpu(kwargs.get("device"))
+    return False
+
+
+def _is_cpu(device) -> bool:
+    return device is not None and torch.device(device).type == "cpu"
+
+
 class SimulatedDevice(TorchDispatchMode):
     """The dispatch mode that runs the simulated device (see the module docstring).
 
     Attributes:
         device: the device to pass as ``device=`` (:data:`DEVICE`).
+        ops: the ATen ops that ran on device tensors, by name (``"index_select"``): on
+            CUDA each is at least one kernel launch.
+        synchronisations: how many of them make the host wait for the device on CUDA
+            (:func:`synchronises`).
     """
 
     device = DEVICE
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ops: collections.Counter[str] = collections.Counter()
+        self.synchronisations = 0
 
     def __enter__(self):
         if not _ACTIVE:
@@ -232,6 +280,9 @@ class SimulatedDevice(TorchDispatchMode):
             wrap_outputs = to_device  # .to(device): the target decides
         if func is aten.copy_.default and not isinstance(args[0], SimulatedTensor):
             wrap_outputs = False  # a copy into a CPU tensor
+        if on_device:
+            self.ops[func.overloadpacket.__name__] += 1
+            self.synchronisations += synchronises(func, args, kwargs)
         if on_device and func not in _TRANSFERS:
             self._check_mix(func, args, kwargs, leaves)
         generator = kwargs.get("generator")

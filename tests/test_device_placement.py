@@ -91,6 +91,22 @@ def test_the_simulation_allows_what_cuda_allows(sim):
     assert torch.rand(2, generator=torch.Generator().manual_seed(0)).to(DEV).shape == (2,)
 
 
+def test_the_simulation_counts_launches_and_host_waits(sim):
+    x = torch.arange(6.0, device=DEV)
+    before = sim.synchronisations
+    y = (x + 1.0) * 2.0  # two launches, no wait
+    assert sim.synchronisations == before and sim.ops["add"] == 1 and sim.ops["mul"] == 1
+    waits = [lambda: y.sum().item(), lambda: y[y > 4.0], lambda: torch.nonzero(y),
+             lambda: torch.repeat_interleave(torch.tensor([1, 2], device=DEV)),
+             lambda: y.cpu()]
+    for k, wait in enumerate(waits, 1):
+        wait()
+        assert sim.synchronisations == before + k
+    torch.repeat_interleave(torch.tensor([1, 2], device=DEV), output_size=3)
+    y[torch.tensor([0, 2], device=DEV)]  # integer indices: no wait
+    assert sim.synchronisations == before + len(waits)
+
+
 # Bodies, cameras, texture ---------------------------------------------------------------
 
 

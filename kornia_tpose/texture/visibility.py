@@ -29,13 +29,20 @@ views and a bounded number of pairs at a time, so that the temporaries stay in t
 CPU caches, with int32 indices where they fit, and on the CPU two such chunks run at
 once (:func:`~kornia_tpose.kernels.run_chunks`; about 1.8x on two cores).
 
-Memory does not grow with the image: a chunk holds about ``_POINTS_PER_CHUNK`` points
-(or one view's), its views' faces, the first point of every cell of the grid as a table
-only up to ``_DENSE_CELLS`` cells (beyond, a large image, each lookup searches the
-sorted points' cells instead: the same integers), the faces cut into cell rows at most
-``_ROWS_PER_BLOCK`` rows at a time (a face taller than that alone), and their point
-windows, tested ``_WINDOWS_PER_BLOCK`` at a time. At 2160 x 3840 with 4 views of 16k
-texels a dense table took 0.76 GB; now the image size changes none of these bounds.
+Memory does not grow with the image: a chunk holds about ``points`` points (or one
+view's), its views' faces, the first point of every cell of the grid as a table only up
+to ``dense_cells`` cells (beyond, a large image, each lookup searches the sorted points'
+cells instead: the same integers), the faces cut into cell rows at most ``rows`` rows at
+a time (a face taller than that alone), and their point windows, tested ``windows`` at
+a time (the fields of a :class:`_Budget`). At 2160 x 3840 with 4 views of 16k texels a
+dense table took 0.76 GB; now the image size changes none of these bounds.
+
+The bounds depend on the device. On the CPU they keep a chunk's temporaries in the
+caches (``_CPU_BUDGET``). On other devices every operation is a kernel launch, and every
+chunk and block costs a few host synchronisations (the sizes of data-dependent
+results), so the bounds are large (``_DEVICE_BUDGET``, a few hundred MB of temporaries
+at most): a batch of 64 views of 128 x 128 texels is one chunk, and the number of
+operations no longer grows with the batch.
 
 That is the PyTorch path, which runs on other devices. On the CPU, where the native
 kernel is built, :func:`~kornia_tpose.kernels.native_occlusion` runs instead: the loop
@@ -78,13 +85,28 @@ ROW_CELLS = 1
 #: Points tested against one face at once (a run shorter than this is padded with the
 #: points after it, which are tested too: every tested pair is a true test).
 WINDOW = 4
-# Views whose points are sorted together, and (face, point window) pairs per block.
-_POINTS_PER_CHUNK = 1 << 16
-_WINDOWS_PER_BLOCK = 1 << 15
-# Face rows (a face cut into the cell rows it spans) handled at once, and the largest
-# grid whose first point per cell is kept as a table (see _CellStarts).
-_ROWS_PER_BLOCK = 1 << 18
-_DENSE_CELLS = 1 << 22
+
+
+@dataclass(frozen=True)
+class _Budget:
+    """How much of the work the PyTorch path does at once (see the module text)."""
+
+    points: int  # points of the views sorted together (a chunk: whole views)
+    windows: int  # (face, point window) pairs tested per block
+    rows: int  # face rows (a face cut into the cell rows it spans) handled at once
+    dense_cells: int  # the largest grid whose first point per cell is a table (_CellStarts)
+
+
+_CPU_BUDGET = _Budget(points=1 << 16, windows=1 << 15, rows=1 << 18, dense_cells=1 << 22)
+# About 200 MB of temporaries per block of windows, 70 MB for the largest table.
+_DEVICE_BUDGET = _Budget(points=1 << 20, windows=1 << 20, rows=1 << 20, dense_cells=1 << 24)
+
+
+def _budget(device: torch.device) -> _Budget:
+    """The bounds for work on ``device``."""
+    return _CPU_BUDGET if device.type == "cpu" else _DEVICE_BUDGET
+
+
 # Floating dtypes computed in float32 (by :func:`texel_occlusion` and the texture mapper).
 _HALF_DTYPES = (torch.float16, torch.bfloat16)
 # Index tensors are int32 while every index stays below this (int64 beyond).
@@ -247,14 +269,15 @@ def texel_occlusion(
         return native
     batch, count = texel_screen.shape[:2]
     out = torch.zeros(batch, count, dtype=torch.bool, device=texel_screen.device)
-    step = max(1, _POINTS_PER_CHUNK // max(count, 1))
+    budget = _budget(texel_screen.device)
+    step = max(1, budget.points // max(count, 1))
     chunks = [slice(first, min(first + step, batch)) for first in range(0, batch, step)]
 
     def work(views: slice) -> None:
         with torch.no_grad():  # grad mode is per thread
             out[views] = _occlusion_chunk(
                 texel_screen[views], screen_vertices[views], faces, tolerance[views],
-                perspective, query[views],
+                perspective, query[views], budget,
             )
 
     run_chunks(work, chunks, texel_screen.device)
@@ -350,7 +373,7 @@ def _sorted_points(
 
 def _slots(
     ids: torch.Tensor, cell: torch.Tensor, points: torch.Tensor, count: int, batch: int,
-    cells: int, itype: torch.dtype,
+    cells: int, itype: torch.dtype, dense_cells: int,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, _CellStarts]:
     """Sorted points laid out in slots, read in windows of ``WINDOW`` consecutive slots.
 
@@ -362,6 +385,7 @@ def _slots(
         batch: views.
         cells: cells of the grid.
         itype: the integer dtype of ``starts`` (that of the chunk's index pipeline).
+        dense_cells: the largest grid whose ``starts`` is a table (:class:`_CellStarts`).
 
     Returns:
         * ``slot`` ``(P,)``: the slot of every point;
@@ -377,7 +401,7 @@ def _slots(
     fails every comparison), never a point of the next view.
     """
     total = ids.shape[0]
-    starts = _CellStarts(cell, cells, itype)
+    starts = _CellStarts(cell, cells, itype, dense_cells)
     view = torch.div(ids, count, rounding_mode="floor")
     slot = torch.arange(total, device=ids.device).add_(view, alpha=WINDOW)
     data = points.new_full((3, total + batch * WINDOW), torch.nan)
@@ -416,15 +440,16 @@ class _CellStarts:
     """The first sorted point of every cell of the grid, ``starts[c]``, looked up by cell.
 
     ``starts[c]`` is the number of points in cells below ``c`` (``c`` in ``[0, cells]``).
-    A grid of at most ``_DENSE_CELLS`` cells keeps it as a table (one gather per lookup);
+    A grid of at most ``dense_cells`` cells keeps it as a table (one gather per lookup);
     a larger one (a large image: the grid has ``COLUMN_CELLS * ROW_CELLS`` cells per
     pixel of the points' range) searches the points' sorted cells instead, so that its
     memory follows the points, not the image. Both give the same integers.
     """
 
-    def __init__(self, cell: torch.Tensor, cells: int, itype: torch.dtype) -> None:
+    def __init__(self, cell: torch.Tensor, cells: int, itype: torch.dtype,
+                 dense_cells: int) -> None:
         self.itype = itype
-        if cells + 1 <= _DENSE_CELLS:
+        if cells + 1 <= dense_cells:
             self.table: torch.Tensor | None = torch.zeros(cells + 1, dtype=itype,
                                                           device=cell.device)
             torch.cumsum(torch.bincount(cell, minlength=cells), 0, dtype=itype,
@@ -502,6 +527,7 @@ def _occlusion_chunk(
     tolerance: torch.Tensor,
     perspective: bool,
     query: torch.Tensor,
+    budget: _Budget,
 ) -> torch.Tensor:
     batch, count = texel_screen.shape[:2]
     device = texel_screen.device
@@ -519,8 +545,10 @@ def _occlusion_chunk(
     # (mostly in front of them: their windows are culled by depth).
     for front in (True, False):
         heights = torch.where(prepared.front == front, prepared.heights, 0)
-        slot, table, far, starts = _slots(ids, cell, points, count, batch, cells, itype)
-        hidden = _find_covered(prepared, heights, starts, table, grid[3], None if front else far)
+        slot, table, far, starts = _slots(ids, cell, points, count, batch, cells, itype,
+                                          budget.dense_cells)
+        hidden = _find_covered(prepared, heights, starts, table, grid[3],
+                               None if front else far, budget)
         hidden = hidden.index_select(0, slot)
         out[ids[hidden]] = True
         seen = ~hidden
@@ -537,12 +565,13 @@ def _find_covered(
     table: torch.Tensor,
     cols: int,
     far: torch.Tensor | None,
+    budget: _Budget,
 ) -> torch.Tensor:
     """Which slots ``(S + WINDOW,)`` a face of those with ``heights > 0`` hides.
 
     With ``far`` (see :func:`_slots`), windows that lie wholly in front of the face are
-    skipped first. The faces are taken in runs of at most ``_ROWS_PER_BLOCK`` cell rows
-    in all (a face that spans more is a run of its own).
+    skipped first. The faces are taken in runs of at most ``budget.rows`` cell rows in
+    all (a face that spans more is a run of its own).
     """
     hit = torch.zeros(table.shape[1] + WINDOW, dtype=torch.bool, device=heights.device)
     ends = torch.cumsum(heights, 0, dtype=torch.int64)
@@ -550,12 +579,13 @@ def _find_covered(
     first = 0
     while first < heights.shape[0] and total > 0:
         done = int(ends[first - 1]) if first else 0
-        if total - done <= _ROWS_PER_BLOCK:
+        if total - done <= budget.rows:
             last = heights.shape[0]
         else:  # the faces whose rows end within the budget, at least one
-            last = int(torch.searchsorted(ends, done + _ROWS_PER_BLOCK, right=True))
+            last = int(torch.searchsorted(ends, done + budget.rows, right=True))
             last = max(last, first + 1)
-        _find_covered_by(prepared, heights, first, last, starts, table, cols, far, hit)
+        _find_covered_by(prepared, heights, first, last, starts, table, cols, far, hit,
+                         budget.windows)
         first = last
     return hit
 
@@ -570,8 +600,12 @@ def _find_covered_by(
     cols: int,
     far: torch.Tensor | None,
     hit: torch.Tensor,
+    block_windows: int,
 ) -> None:
-    """Mark in ``hit`` the slots that faces ``first .. last - 1`` hide (see above)."""
+    """Mark in ``hit`` the slots that faces ``first .. last - 1`` hide (see above).
+
+    The (face, point window) pairs are tested ``block_windows`` at a time.
+    """
     device, itype = heights.device, heights.dtype
     heights = heights[first:last]
     # Every face cut into the cell rows it spans; on each, the run of points of the
@@ -598,8 +632,8 @@ def _find_covered_by(
         deep = prepared.near.index_select(0, window_face) < far.index_select(0, window_start)
         deep = deep.nonzero().squeeze(1)
         window_start, window_face = window_start[deep], window_face[deep]
-    for block in range(0, window_face.shape[0], _WINDOWS_PER_BLOCK):
-        part = slice(block, block + _WINDOWS_PER_BLOCK)
+    for block in range(0, window_face.shape[0], block_windows):
+        part = slice(block, block + block_windows)
         _test_windows(prepared.coef, window_face[part], window_start[part], table, hit)
 
 

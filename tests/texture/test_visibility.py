@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -169,10 +171,11 @@ def test_texel_occlusion_chunks_threads_and_index_widths_change_nothing(monkeypa
     texels, screen, f, size = _sphere_scene(3)
     tol = torch.tensor([1e-4, 0.01, 0.03], dtype=torch.float64)
     whole = texel_occlusion(texels, screen, f, tol, size)
-    monkeypatch.setattr(visibility, "_POINTS_PER_CHUNK", 1)  # one view per chunk
+    budget = visibility._CPU_BUDGET
+    monkeypatch.setattr(visibility, "_CPU_BUDGET", replace(budget, points=1))  # a view a chunk
     chunked = texel_occlusion(texels, screen, f, tol, size)
-    monkeypatch.setattr(visibility, "_WINDOWS_PER_BLOCK", 7)  # and many small blocks
-    blocked = texel_occlusion(texels, screen, f, tol, size)
+    monkeypatch.setattr(visibility, "_CPU_BUDGET", replace(budget, points=1, windows=7))
+    blocked = texel_occlusion(texels, screen, f, tol, size)  # and many small blocks
     monkeypatch.setattr(visibility, "_INT32_LIMIT", 0)  # and int64 indices throughout
     wide = texel_occlusion(texels, screen, f, tol, size)
     torch.testing.assert_close(chunked, whole)

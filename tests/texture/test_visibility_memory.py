@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from dataclasses import replace
 
 import pytest
 import torch
@@ -108,10 +109,11 @@ def test_cell_search_and_face_row_blocks_change_nothing(perspective, monkeypatch
     tol = torch.tensor([1e-4, 0.01, 0.03], dtype=torch.float64)
     args = (texels, screen, f, tol, size, perspective)
     whole = visibility.texel_occlusion(*args)
-    monkeypatch.setattr(visibility, "_DENSE_CELLS", 0)  # search the sorted cells
-    searched = visibility.texel_occlusion(*args)
-    monkeypatch.setattr(visibility, "_ROWS_PER_BLOCK", 5)  # and many runs of faces
-    blocked = visibility.texel_occlusion(*args)
+    budget = visibility._CPU_BUDGET
+    monkeypatch.setattr(visibility, "_CPU_BUDGET", replace(budget, dense_cells=0))
+    searched = visibility.texel_occlusion(*args)  # searches the sorted cells
+    monkeypatch.setattr(visibility, "_CPU_BUDGET", replace(budget, dense_cells=0, rows=5))
+    blocked = visibility.texel_occlusion(*args)  # and many runs of faces
     monkeypatch.setattr(visibility, "_INT32_LIMIT", 0)  # and int64 indices throughout
     wide = visibility.texel_occlusion(*args)
     slow = texel_occlusion_naive(*args)
