@@ -41,15 +41,21 @@ def _swap_last(x: torch.Tensor) -> torch.Tensor:
 
 
 #: Skinning works on blocks of vertices whose blended transforms take about this many bytes
-#: (they stay in cache, and one buffer serves every block), and of at least ``_MIN_BLOCK``
-#: vertices.
+#: (on the CPU they stay in cache, and one buffer serves every block), and of at least
+#: ``_MIN_BLOCK`` vertices. On other devices, where every block costs kernel launches,
+#: blocks of up to ``_DEVICE_BLOCK_BYTES`` (a batch of 512 SMPL bodies in float32 is one).
 _BLOCK_BYTES = 1 << 23
+_DEVICE_BLOCK_BYTES = 1 << 28
 _MIN_BLOCK = 128
 
 
-def _chunks(batch: int, n: int, dtype: torch.dtype) -> list[slice]:
-    """Vertex ranges whose blended transforms (``12 * batch`` values each) stay in cache."""
-    size = max(_MIN_BLOCK, min(n, _BLOCK_BYTES // max(12 * batch * dtype.itemsize, 1)))
+def _chunks(batch: int, n: int, like: torch.Tensor) -> list[slice]:
+    """Vertex ranges whose blended transforms (``12 * batch`` values each) stay in cache.
+
+    ``like`` gives the dtype and the device (see :data:`_DEVICE_BLOCK_BYTES`).
+    """
+    budget = _BLOCK_BYTES if like.device.type == "cpu" else _DEVICE_BLOCK_BYTES
+    size = max(_MIN_BLOCK, min(n, budget // max(12 * batch * like.dtype.itemsize, 1)))
     return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
 
@@ -98,7 +104,7 @@ class _BlendAndSkin(torch.autograd.Function):
         # BLAS is much slower on a transposed view; no copy when ``weights`` is the
         # transpose of a contiguous (J, N) tensor (as the body models store it).
         weights_t = weights.t().contiguous()
-        parts = _chunks(b, n, vertices.dtype)
+        parts = _chunks(b, n, vertices)
         buffer = _block_buffer(vertices, b, parts)
         out = vertices.new_empty(b, 3, n)
         for part in parts:
@@ -130,7 +136,7 @@ def _skin_backward(flat, weights, vertices, grad, needs):  # noqa: ANN001, ANN20
     need_flat, need_weights, need_vertices = needs
     b, n = vertices.shape[0], vertices.shape[2]
     weights_t = weights.t().contiguous()
-    parts = _chunks(b, n, vertices.dtype)
+    parts = _chunks(b, n, vertices)
     buffer = _block_buffer(vertices, b, parts)
     grad_flat = torch.zeros_like(flat) if need_flat else None
     grad_weights = weights.new_empty(weights.shape) if need_weights else None
@@ -163,7 +169,7 @@ def _skin_backward_differentiable(flat, weights, vertices, grad, needs):  # noqa
     weights_t = weights.t()
     grad_flat = torch.zeros_like(flat) if need_flat else None
     parts_weights, parts_vertices = [], []
-    for part in _chunks(b, n, vertices.dtype):
+    for part in _chunks(b, n, vertices):
         g = grad[:, :, part]
         if need_vertices:
             blended = (flat @ weights_t[:, part]).view(b, 4, 3, part.stop - part.start)

@@ -44,8 +44,12 @@ __all__ = [
 
 Reduction = Literal["mean", "none"]
 
-#: Elements of one chunk of the nearest-neighbour search (points x boundary pixels).
+#: Elements of one chunk of the nearest-neighbour search (points x boundary pixels): on
+#: the CPU a cache's worth; on other devices, where each chunk costs kernel launches,
+#: 256 MB of float32 distances (a batch of 64 images of 6890 points and 1000 boundary
+#: pixels in 7 chunks).
 _CHUNK_ELEMENTS = 1 << 18
+_DEVICE_CHUNK_ELEMENTS = 1 << 26
 
 
 def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
@@ -251,7 +255,8 @@ def _nearest(points: torch.Tensor, boundary: torch.Tensor, weight: torch.Tensor
     The second is ``(B, K)``. The squared distances are ``|b|^2 - 2 b.p + |p|^2``, one
     batched product of augmented coordinates laid out ``(images, K, points)``, so that
     both searches are reductions along memory; a few images (or a part of one image's
-    points) at a time, to stay in cache. Only the choice of the nearest comes from
+    points) at a time, to stay in cache on the CPU (and in far larger chunks on other
+    devices, where each costs launches). Only the choice of the nearest comes from
     here: the distances themselves are recomputed exactly by the caller.
     """
     batch, count = points.shape[:2]
@@ -262,8 +267,9 @@ def _nearest(points: torch.Tensor, boundary: torch.Tensor, weight: torch.Tensor
                       far.square().sum(-1, keepdim=True)], -1)  # (B, K, 4)
     right = torch.cat([points, points.square().sum(-1, keepdim=True),
                        torch.ones_like(points[..., :1])], -1).transpose(1, 2)  # (B, 4, N)
-    images = max(1, _CHUNK_ELEMENTS // max(pixels * count, 1))
-    span = max(1, _CHUNK_ELEMENTS // max(images * pixels, 1))
+    elements = _CHUNK_ELEMENTS if points.device.type == "cpu" else _DEVICE_CHUNK_ELEMENTS
+    images = max(1, elements // max(pixels * count, 1))
+    span = max(1, elements // max(images * pixels, 1))
     to_boundary = torch.zeros(batch, count, dtype=torch.long, device=points.device)
     to_point = torch.zeros(batch, pixels, dtype=torch.long, device=points.device)
     for first in range(0, batch, images):

@@ -89,6 +89,29 @@ def test_skin_and_place_matches_its_reference_values_and_gradients(dtype, blocks
         torch.testing.assert_close(a, e, **tolerance(dtype))
 
 
+def test_launches_on_a_device_do_not_grow_with_the_batch():
+    # On a device every block of vertices costs kernel launches: blocks there hold a
+    # whole batch (the CPU's cache-sized ones would be 3 and 11 blocks of SMPL here).
+    from kornia_tpose.body.synthetic import synthetic_smpl
+    from tests.simulated_device import SimulatedDevice
+
+    body, counts = synthetic_smpl(), []
+    for batch in (64, 256):
+        pose = 0.1 * torch.randn(batch, 24, 3, generator=torch.Generator().manual_seed(0))
+        expected = pose.clone().requires_grad_()
+        reference = body(pose=expected)
+        reference.vertices.square().sum().backward()
+        with SimulatedDevice() as sim:
+            on_device = pose.to(sim.device).requires_grad_()
+            out = synthetic_smpl().to(sim.device)(pose=on_device)
+            out.vertices.square().sum().backward()
+            counts.append(sum(sim.ops.values()))
+            vertices, grad = out.vertices.cpu(), on_device.grad.cpu()
+        torch.testing.assert_close(vertices, reference.vertices)
+        torch.testing.assert_close(grad, expected.grad, rtol=1e-4, atol=1e-3)
+    assert counts[1] == counts[0]
+
+
 def test_skin_and_place_gradgradcheck():
     transforms, weights, vertices, rotation, shift, transl = (
         x.requires_grad_() for x in problem(torch.float64, b=2, n=5, j=3, seed=3))

@@ -142,6 +142,26 @@ def test_chunked_search_gives_the_same_loss(monkeypatch):
     assert torch.equal(grad_chunked, grad_whole)
 
 
+def test_search_launches_do_not_grow_with_the_batch_on_a_device():
+    # On a device each chunk of the search costs launches: there one chunk holds many
+    # images (the CPU's cache-sized chunks would hold a part of one image each here).
+    from tests.simulated_device import SimulatedDevice
+
+    g = torch.Generator().manual_seed(13)
+    counts = []
+    for batch in (2, 16):
+        masks = _random_masks(batch, 48, 48, seed=14)
+        points = torch.rand(batch, 3000, 2, generator=g, dtype=torch.float64) * 2 - 1
+        target = SilhouetteTarget.from_masks(masks)
+        assert target.boundary.shape[1] * 3000 > 2 * silhouette_module._CHUNK_ELEMENTS
+        with SimulatedDevice() as sim:
+            loss = silhouette_loss(points.to(sim.device), target.to(sim.device))
+            counts.append((sum(sim.ops.values()), sim.synchronisations))
+            loss = loss.cpu()
+        assert torch.equal(loss, silhouette_loss(points, target))  # the CPU's value
+    assert counts[1] == counts[0]
+
+
 def test_gradcheck():
     masks = _random_masks(2, 10, 10, seed=11)
     points = torch.rand(2, 12, 2, generator=torch.Generator().manual_seed(12),
