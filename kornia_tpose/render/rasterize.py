@@ -85,8 +85,11 @@ def check_mesh_camera(
 # pixel coordinates (dx, dy), signed so that w_i >= 0 inside; the z-buffer key is
 # (NB dy + NC) + NA dx; IZ_i are the inverse corner depths (perspective only).
 _A, _B, _C, _NEAR, _IZ = 0, 3, 6, 9, 12
-# Faces set up at once: this many divided by F views per chunk.
+# Faces set up at once: this many divided by F views per chunk. On the CPU a cache's
+# worth; on other devices, where each chunk costs kernel launches and host waits, enough
+# for 64 views of a 27k-face mesh (about 0.4 GB of temporaries at 224 x 224).
 _FACES_PER_CHUNK = 1 << 15
+_DEVICE_FACES_PER_CHUNK = 1 << 21
 
 
 @dataclass
@@ -358,7 +361,8 @@ def _rasterize(
     zbuf = torch.full((batch, height, width), torch.inf, dtype=dtype, device=device)
     # A few views at a time keep the per-face temporaries small (cache-sized on CPUs);
     # on the CPU two chunks run at once (run_chunks).
-    step = max(1, _FACES_PER_CHUNK // max(faces.shape[0], 1))
+    budget = _FACES_PER_CHUNK if device.type == "cpu" else _DEVICE_FACES_PER_CHUNK
+    step = max(1, budget // max(faces.shape[0], 1))
     chunks = [slice(first, min(first + step, batch)) for first in range(0, batch, step)]
 
     def work(views: slice) -> None:

@@ -179,6 +179,29 @@ def test_view_chunks_on_threads_equal_one_chunk(monkeypatch, dtype):
                           1e-4 if dtype == torch.float32 else 1e-9)
 
 
+def test_launches_on_a_device_do_not_grow_with_the_batch():
+    # On a device every chunk of views costs launches and host waits: one chunk there
+    # (the CPU's cache-sized chunks would hold 2 of these views each).
+    from tests.simulated_device import SimulatedDevice
+
+    counts = []
+    for batch in (2, 16):
+        gen = torch.Generator().manual_seed(6)
+        # 12000 small triangles (as a body mesh's) over the image, in 1 to 3 depth units
+        centre = torch.rand(batch, 12000, 1, 3, generator=gen) * torch.tensor([28.0, 24.0, 2.0])
+        corner = centre + torch.rand(batch, 12000, 3, 3, generator=gen) * 3.0 - 1.5
+        verts = corner.add(torch.tensor([0.0, 0.0, 2.5])).reshape(batch, -1, 3)
+        faces = torch.arange(36000).view(12000, 3)
+        expected = rasterize(verts, faces, (24, 28))
+        with SimulatedDevice() as sim:
+            frags = rasterize(verts.to(sim.device), faces.to(sim.device), (24, 28))
+            counts.append((sum(sim.ops.values()), sim.synchronisations))
+            got = frags.pix_to_face.cpu(), frags.bary.cpu(), frags.zbuf.cpu()
+        assert torch.equal(got[0], expected.pix_to_face) and (got[0] >= 0).any()
+        assert torch.equal(got[1], expected.bary) and torch.equal(got[2], expected.zbuf)
+    assert counts[1] == counts[0]
+
+
 def test_perspective_barycentrics_match_ray_plane_intersection(dtype, device):
     gen = torch.Generator().manual_seed(4)
     size = (32, 40)
