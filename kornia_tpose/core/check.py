@@ -43,7 +43,7 @@ import math
 import os
 import threading
 from collections.abc import Iterator, Sequence
-from numbers import Integral
+from numbers import Integral, Real
 
 import torch
 
@@ -56,6 +56,8 @@ __all__ = [
     "check_module_input",
     "check_tensor",
     "check_choice",
+    "check_nonnegative",
+    "check_positive",
     "is_index",
     "check_channels_first",
     "check_faces",
@@ -514,14 +516,62 @@ def check_choice(value: object, choices: Sequence[object], name: str) -> None:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
 
 
+def _number(value: object, integer: bool) -> int | float | None:
+    """``value`` as a Python ``int`` / ``float`` when it is a real number, else ``None``.
+
+    Python and numpy numbers count (``numbers.Integral`` / ``numbers.Real``: a value read
+    from an ``.npz`` file or a numpy config passes as a Python one does); bools do not.
+    """
+    kind = Integral if integer else Real
+    if isinstance(value, bool) or not isinstance(value, kind) or type(value).__name__ == "bool_":
+        return None
+    return int(value) if integer else float(value)
+
+
 def check_nonnegative(value: object, name: str, what: str = "a finite number >= 0",
-                      *, integer: bool = False) -> None:
+                      *, integer: bool = False) -> int | float:
     """Raise ``ValueError`` unless ``value`` is a finite real number ``>= 0`` (not a bool).
 
-    With ``integer=True`` it must be an ``int``. ``what`` words the expectation in the
-    message, e.g. ``"a finite number >= 0 (pixels)"``.
+    With ``integer=True`` it must be an integer. Python and numpy numbers are accepted
+    alike. ``what`` words the expectation in the message, e.g.
+    ``"a finite number >= 0 (pixels)"``.
+
+    Returns:
+        The value as a Python ``float`` (``int`` with ``integer=True``).
+
+    Example:
+        >>> check_nonnegative(2, "steps", integer=True)
+        2
+        >>> check_nonnegative(-1.0, "sigma")
+        Traceback (most recent call last):
+        ...
+        ValueError: sigma: expected a finite number >= 0, got -1.0
     """
-    kinds = int if integer else (int, float)
-    if (isinstance(value, bool) or not isinstance(value, kinds)
-            or not math.isfinite(value) or value < 0):
+    number = _number(value, integer)
+    if number is None or not math.isfinite(number) or number < 0:
         raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return number
+
+
+def check_positive(value: object, name: str, what: str = "a finite number > 0",
+                   *, integer: bool = False) -> int | float:
+    """Raise ``ValueError`` unless ``value`` is a finite real number ``> 0`` (not a bool).
+
+    As :func:`check_nonnegative`, with zero refused: with ``integer=True``, an integer
+    ``>= 1``.
+
+    Returns:
+        The value as a Python ``float`` (``int`` with ``integer=True``).
+
+    Example:
+        >>> check_positive(3, "scale", "an integer >= 1", integer=True)
+        3
+        >>> check_positive(0, "scale", "an integer >= 1", integer=True)
+        Traceback (most recent call last):
+        ...
+        ValueError: scale: expected an integer >= 1, got 0
+    """
+    number = _number(value, integer)
+    if number is None or not math.isfinite(number) or number <= 0:
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return number

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_finite, check_floating, check_shape
+from kornia_tpose.core.check import check_finite, check_floating, check_positive, check_shape
 
 __all__ = ["CameraScaleLoss", "camera_scale_loss"]
 
@@ -41,9 +39,7 @@ def camera_scale_loss(scale: torch.Tensor, sharpness: float = 10.0) -> torch.Ten
     """
     check_floating(scale, "scale")
     check_shape(scale, ["B"], "scale")
-    if isinstance(sharpness, bool) or not isinstance(sharpness, (int, float)) or not (
-            0 < sharpness < math.inf):
-        raise ValueError(f"sharpness: expected a finite positive number, got {sharpness!r}")
+    sharpness = check_positive(sharpness, "sharpness", "a finite positive number")
     check_finite(scale, "scale")
     if scale.shape[0] == 0:
         return scale.sum() * 0

@@ -28,6 +28,7 @@ from kornia_tpose.core.check import (
     check_choice,
     check_finite,
     check_floating,
+    check_nonnegative,
     check_same_device,
     check_shape,
 )
@@ -184,9 +185,9 @@ def strided_vertex_ids(num_vertices: int, count: int,
         >>> strided_vertex_ids(10, 4)
         tensor([0, 3, 6, 9])
     """
-    for value, name in ((num_vertices, "num_vertices"), (count, "count")):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
+    num_vertices = check_nonnegative(num_vertices, "num_vertices", "an integer >= 0",
+                                     integer=True)
+    count = check_nonnegative(count, "count", "an integer >= 0", integer=True)
     stride = 1 if count == 0 or count >= num_vertices else -(-num_vertices // count)
     return torch.arange(0, num_vertices, stride, device=device)
 
@@ -212,9 +213,7 @@ def _check_inputs(points: torch.Tensor, target: SilhouetteTarget, penalty: str,
 
 
 def _check_margin(margin: object) -> None:
-    if isinstance(margin, bool) or not (
-            isinstance(margin, (int, float)) and 0 <= margin < float("inf")):
-        raise ValueError(f"margin: expected a finite distance >= 0 (pixels), got {margin!r}")
+    check_nonnegative(margin, "margin", "a finite distance >= 0 (pixels)")
 
 
 def _penalise(squared: torch.Tensor, penalty: str, eps: float) -> torch.Tensor:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import torch
@@ -13,6 +12,7 @@ from kornia_tpose.core.check import (
     check_choice,
     check_finite,
     check_floating,
+    check_nonnegative,
     check_range,
     check_same_device,
     check_shape,
@@ -72,11 +72,7 @@ def _check_options(pairs: object, penalty: str, eps: float, photometric: object,
     check_choice(reduction, ("mean", "none"), "reduction")
     if not isinstance(photometric, bool):
         raise TypeError(f"photometric: expected a bool, got {photometric!r}")
-    if isinstance(photometric_eps, bool) or not isinstance(photometric_eps, (int, float)) or (
-            not 0 <= photometric_eps < math.inf):
-        raise ValueError(
-            f"photometric_eps: expected a finite number >= 0, got {photometric_eps!r}"
-        )
+    check_nonnegative(photometric_eps, "photometric_eps")
 
 
 def texture_consistency_loss(

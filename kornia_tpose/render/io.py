@@ -12,6 +12,7 @@ from kornia_tpose.core.check import (
     check_faces,
     check_finite,
     check_floating,
+    check_positive,
     check_shape,
     check_tensor,
 )
@@ -87,8 +88,7 @@ def encode_image(image: torch.Tensor | np.ndarray, suffix: str = ".png", *,
     """
     import cv2
 
-    if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
-        raise ValueError(f"scale: expected an integer >= 1, got {scale!r}")
+    scale = check_positive(scale, "scale", "an integer >= 1", integer=True)
     array = image_to_uint8(image)
     if scale > 1:
         array = np.repeat(np.repeat(array, scale, axis=0), scale, axis=1)

@@ -109,3 +109,26 @@ def test_check_nonnegative_takes_finite_numbers_and_names_the_argument():
             check_nonnegative(bad, "x")
     with pytest.raises(ValueError, match=r"^n: expected an integer, got 2.5"):
         check_nonnegative(2.5, "n", "an integer", integer=True)
+
+
+def test_numpy_numbers_pass_as_python_ones_and_come_back_as_python_numbers():
+    import numpy as np
+    import pytest
+
+    from kornia_tpose.core.check import check_nonnegative, check_positive
+
+    for value, integer in ((np.int64(3), True), (np.int32(3), True), (np.float32(1.5), False),
+                           (np.float64(0.0), False), (np.int64(2), False)):
+        out = check_nonnegative(value, "x", integer=integer)
+        assert type(out) is (int if integer else float) and out == value
+    assert check_positive(np.float32(0.25), "x") == 0.25
+    assert type(check_positive(np.uint8(4), "n", integer=True)) is int
+    for bad in (np.bool_(True), np.float64("nan"), np.float32(-1.0), np.array([1.0])):
+        with pytest.raises(ValueError, match=r"^x: expected a finite number >= 0, got"):
+            check_nonnegative(bad, "x")
+    with pytest.raises(ValueError, match=r"^n: expected an integer >= 1, got np.int64\(0\)"):
+        check_positive(np.int64(0), "n", "an integer >= 1", integer=True)
+    with pytest.raises(ValueError, match=r"^n: expected an integer >= 1, got np.float64\(1.0\)"):
+        check_positive(np.float64(1.0), "n", "an integer >= 1", integer=True)
+    with pytest.raises(ValueError, match=r"^s: expected a finite number > 0, got 0.0"):
+        check_positive(0.0, "s")

@@ -61,6 +61,7 @@ import cv2
 import numpy as np
 import torch
 
+from kornia_tpose.core.check import check_positive
 from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
 from kornia_tpose.training.data.image_files import check_image_file, decode_image
@@ -318,11 +319,10 @@ def load_folder(path: str | Path, image_size: int = 64,
     Warns:
         UserWarning: for an entry whose keypoint confidences are all 0.
     """
-    if isinstance(image_size, bool) or not isinstance(image_size, int) or image_size < 1:
-        raise ValueError(f"image_size: expected a positive integer, got {image_size!r}")
-    if num_joints is not None and (isinstance(num_joints, bool)
-                                   or not isinstance(num_joints, int) or num_joints < 1):
-        raise ValueError(f"num_joints: expected a positive integer or None, got {num_joints!r}")
+    image_size = check_positive(image_size, "image_size", "a positive integer", integer=True)
+    if num_joints is not None:
+        num_joints = check_positive(num_joints, "num_joints", "a positive integer or None",
+                                    integer=True)
     root = Path(path)
     if not root.is_dir():
         state = "is not a folder" if root.exists() else "does not exist"

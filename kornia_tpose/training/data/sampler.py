@@ -22,6 +22,7 @@ from collections.abc import Iterator, Mapping, Sequence
 import torch
 import torch.distributed as dist
 
+from kornia_tpose.core.check import check_nonnegative
 from kornia_tpose.training.data.dataset import group_id
 
 __all__ = ["GroupBatchSampler"]
@@ -208,9 +209,9 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             raise ValueError("state: expected a mapping with 'epoch' and 'batches' (from "
                              f"GroupBatchSampler.state_dict()), got {state!r}")
         epoch, batches = state["epoch"], state["batches"]
-        for name, value in (("epoch", epoch), ("batches", batches)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"state[{name!r}]: expected an integer >= 0, got {value!r}")
+        epoch = check_nonnegative(epoch, "state['epoch']", "an integer >= 0", integer=True)
+        batches = check_nonnegative(batches, "state['batches']", "an integer >= 0",
+                                    integer=True)
         self.epoch = epoch
         self._resume = None
         replicas = state.get("num_replicas", 1)
