@@ -135,100 +135,108 @@ class _Term:
     Attributes:
         required: the fields the term cannot run without.
         default: the module of the term when none is given.
-        call: the module called on the inputs.
+        arguments: what the term's module is called with, in order, as
+            ``(parameter, field)`` pairs: the parameter of the default module's
+            ``forward`` (pinned by a test) and the :class:`LossInputs` field passed to it
+            (a module given instead is called with the same fields, positionally).
         asks: the fields whose presence asks for the term (at least one of them is
             required): the term is skipped when all are ``None``, an error when some
             are set but a required field is not.
         optional: the other fields the term reads.
         same_dtype: the floating fields (``camera``: its parameters) that the term
             function wants of one dtype.
-        renamed: the term function's argument names that are not the fields' names,
-            as ``(argument, field)`` pairs.
     """
 
     required: tuple[str, ...]
     default: Callable[[], nn.Module]
-    call: Callable[[nn.Module, LossInputs], torch.Tensor]
+    arguments: tuple[tuple[str, str], ...]
     asks: tuple[str, ...]
     optional: tuple[str, ...] = ()
     same_dtype: tuple[str, ...] = ()
-    renamed: tuple[tuple[str, str], ...] = ()
+
+    def call(self, module: nn.Module, inputs: LossInputs) -> torch.Tensor:
+        """The term's module on the fields of ``inputs`` (see ``arguments``)."""
+        return module(*(getattr(inputs, name) for _, name in self.arguments))
+
+    @property
+    def renamed(self) -> tuple[tuple[str, str], ...]:
+        """The ``(parameter, field)`` pairs whose names differ (for error messages)."""
+        return tuple(pair for pair in self.arguments if pair[0] != pair[1])
+
+
+def _same(*names: str) -> tuple[tuple[str, str], ...]:
+    """``(name, name)`` pairs: fields passed to parameters of their own names."""
+    return tuple((name, name) for name in names)
 
 
 _TERMS: dict[str, _Term] = {
     "texture": _Term(
         ("texture", "visibility", "group"),
         TextureConsistencyLoss,
-        lambda m, x: m(x.texture, x.visibility, x.group, x.texel_weight),
+        _same("texture", "visibility", "group", "texel_weight"),
         asks=("texture", "visibility", "texel_weight"),
         optional=("texel_weight",),
     ),
     "shape": _Term(
-        ("betas", "group"), ShapeConsistencyLoss, lambda m, x: m(x.betas, x.group),
-        asks=("group",),
+        ("betas", "group"), ShapeConsistencyLoss, _same("betas", "group"), asks=("group",),
     ),
     "mesh": _Term(
         ("mesh_vertices", "group"),
         MeshConsistencyLoss,
-        lambda m, x: m(x.mesh_vertices, x.group, x.extrinsics_rotation, x.extrinsics_translation),
+        (("vertices", "mesh_vertices"), ("group", "group"),
+         ("rotation", "extrinsics_rotation"), ("translation", "extrinsics_translation")),
         asks=("group", "extrinsics_rotation", "extrinsics_translation"),
         optional=("extrinsics_rotation", "extrinsics_translation"),
         same_dtype=("mesh_vertices", "extrinsics_rotation", "extrinsics_translation"),
-        renamed=(("vertices", "mesh_vertices"), ("rotation", "extrinsics_rotation"),
-                 ("translation", "extrinsics_translation")),
     ),
     "keypoints": _Term(
         ("joints", "keypoints"),
         KeypointLoss,
-        lambda m, x: m(x.joints, x.keypoints, x.keypoint_confidence, x.camera),
+        (("points", "joints"), ("keypoints", "keypoints"),
+         ("confidence", "keypoint_confidence"), ("camera", "camera")),
         asks=("keypoints", "keypoint_confidence"),
         optional=("keypoint_confidence", "camera"),
         same_dtype=("joints", "keypoints", "keypoint_confidence", "camera"),
-        renamed=(("points", "joints"), ("confidence", "keypoint_confidence")),
     ),
     "adversarial": _Term(
-        ("fake_scores",), LSGANGeneratorLoss, lambda m, x: m(x.fake_scores),
-        asks=("fake_scores",),
+        ("fake_scores",), LSGANGeneratorLoss, _same("fake_scores"), asks=("fake_scores",),
     ),
     "smpl": _Term(
         ("pred_rotmats", "gt_rotmats", "betas", "gt_betas"),
         SMPLParameterLoss,
-        lambda m, x: m(x.pred_rotmats, x.gt_rotmats, x.betas, x.gt_betas, x.smpl_mask),
+        (*_same("pred_rotmats", "gt_rotmats"), ("pred_betas", "betas"),
+         ("gt_betas", "gt_betas"), ("mask", "smpl_mask")),
         asks=("gt_rotmats", "gt_betas"),
         optional=("smpl_mask",),
         same_dtype=("pred_rotmats", "gt_rotmats", "betas", "gt_betas"),
-        renamed=(("pred_betas", "betas"), ("mask", "smpl_mask")),
     ),
     "joints3d": _Term(
         ("pred_joints3d", "gt_joints3d"),
         Joints3dLoss,
-        lambda m, x: m(x.pred_joints3d, x.gt_joints3d, x.joints3d_mask, x.joints3d_confidence),
+        (("pred_joints", "pred_joints3d"), ("gt_joints", "gt_joints3d"),
+         ("mask", "joints3d_mask"), ("confidence", "joints3d_confidence")),
         asks=("gt_joints3d", "joints3d_confidence"),
         optional=("joints3d_mask", "joints3d_confidence"),
         same_dtype=("pred_joints3d", "gt_joints3d", "joints3d_confidence"),
-        renamed=(("pred_joints", "pred_joints3d"), ("gt_joints", "gt_joints3d"),
-                 ("confidence", "joints3d_confidence"), ("mask", "joints3d_mask")),
     ),
     "vertices": _Term(
         ("pred_vertices", "gt_vertices"),
         VertexLoss,
-        lambda m, x: m(x.pred_vertices, x.gt_vertices, x.vertices_mask),
+        (*_same("pred_vertices", "gt_vertices"), ("mask", "vertices_mask")),
         asks=("gt_vertices",),
         optional=("vertices_mask",),
         same_dtype=("pred_vertices", "gt_vertices"),
-        renamed=(("mask", "vertices_mask"),),
     ),
-    "betas_norm": _Term(("betas",), ShapePriorLoss, lambda m, x: m(x.betas), asks=("betas",)),
+    "betas_norm": _Term(("betas",), ShapePriorLoss, _same("betas"), asks=("betas",)),
     "camera_scale": _Term(
-        ("camera_scale",), CameraScaleLoss, lambda m, x: m(x.camera_scale),
-        asks=("camera_scale",), renamed=(("scale", "camera_scale"),),
+        ("camera_scale",), CameraScaleLoss, (("scale", "camera_scale"),),
+        asks=("camera_scale",),
     ),
     "silhouette": _Term(
         ("projected_vertices", "silhouette"),
         SilhouetteLoss,
-        lambda m, x: m(x.projected_vertices, x.silhouette),
+        (("points", "projected_vertices"), ("target", "silhouette")),
         asks=("silhouette",),
-        renamed=(("points", "projected_vertices"), ("target", "silhouette")),
     ),
 }
 

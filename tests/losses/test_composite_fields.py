@@ -269,6 +269,23 @@ def test_the_term_functions_keep_their_argument_names():
         joints3d_loss(torch.zeros(B, 24, 3), torch.zeros(B, 17, 4))
 
 
+def test_each_term_passes_its_fields_to_the_parameters_it_names():
+    # The table that feeds each term names the default module's parameters: renaming or
+    # reordering one fails here (instead of passing a field to the wrong parameter, or
+    # leaving errors named after the old argument).
+    import dataclasses
+    import inspect
+
+    from kornia_tpose.losses.composite import _TERMS
+
+    fields = {f.name for f in dataclasses.fields(LossInputs)}
+    for name, term in _TERMS.items():
+        parameters = list(inspect.signature(term.default().forward).parameters)
+        assert [parameter for parameter, _ in term.arguments] == parameters, name
+        passed = [field for _, field in term.arguments]
+        assert set(passed) <= fields and set(term.required + term.optional) == set(passed), name
+
+
 def test_keypoint_loss_blames_the_keypoints_or_camera_that_differ():
     # the reproducer: float64 keypoints (or keypoints on another device) between float32
     # points and confidence were reported as a wrong confidence, a camera on another
