@@ -30,8 +30,8 @@ import torch
 from scipy import sparse
 from scipy.interpolate import PchipInterpolator
 
-from kornia_tpose.body.io import official_pkl_bytes
 from kornia_tpose.body.joints import h36m_regressor_from_smpl
+from kornia_tpose.body.official_pkl import official_pkl_bytes
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
 from kornia_tpose.core.files import atomic_write
 
@@ -412,11 +412,14 @@ def write_synthetic_model(
     # Each file is written under a temporary name and renamed into place, so that
     # processes writing the same cache concurrently never read a half-written file.
     regressor = h36m_regressor_from_smpl(arrays["J_regressor"].toarray())
-    _write_atomic(paths.h36m_regressor, lambda handle: np.save(handle, regressor))
-    _write_atomic(paths.pkl, lambda handle: handle.write(official_pkl_bytes(arrays)))
+    with atomic_write(paths.h36m_regressor) as handle:
+        np.save(handle, regressor)
+    with atomic_write(paths.pkl) as handle:
+        handle.write(official_pkl_bytes(arrays))
     dense = dict(arrays)
     dense["J_regressor"] = arrays["J_regressor"].toarray()
-    _write_atomic(paths.npz, lambda handle: np.savez(handle, **dense))
+    with atomic_write(paths.npz) as handle:
+        np.savez(handle, **dense)
     lines = ["# kornia-tpose SYNTHETIC SMPL-layout body (made up; not the SMPL model)"]
     lines += [f"v {x:.8f} {y:.8f} {z:.8f}" for x, y, z in arrays["v_template"]]
     lines += [f"vt {u:.8f} {v:.8f}" for u, v in uv]
@@ -424,15 +427,9 @@ def write_synthetic_model(
         f"f {a + 1}/{ta + 1} {b + 1}/{tb + 1} {c + 1}/{tc + 1}"
         for (a, b, c), (ta, tb, tc) in zip(arrays["f"].astype(np.int64), uv_faces)
     ]
-    text = ("\n".join(lines) + "\n").encode()
-    _write_atomic(paths.obj, lambda handle: handle.write(text))
+    with atomic_write(paths.obj) as handle:
+        handle.write(("\n".join(lines) + "\n").encode())
     return paths
-
-
-def _write_atomic(path: Path, write) -> None:
-    """``write(handle)`` into ``path`` whole or not at all."""
-    with atomic_write(path) as handle:
-        write(handle)
 
 
 def synthetic_smpl(

@@ -34,7 +34,7 @@ view's), its views' faces, the first point of every cell of the grid as a table 
 to ``dense_cells`` cells (beyond, a large image, each lookup searches the sorted points'
 cells instead: the same integers), the faces cut into cell rows at most ``rows`` rows at
 a time (a face taller than that alone), and their point windows, tested ``windows`` at
-a time (the fields of a :class:`_Budget`). At 2160 x 3840 with 4 views of 16k texels a
+a time (the fields of the private ``_Budget``). At 2160 x 3840 with 4 views of 16k texels a
 dense table took 0.76 GB; now the image size changes none of these bounds.
 
 The bounds depend on the device. On the CPU they keep a chunk's temporaries in the

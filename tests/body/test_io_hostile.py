@@ -16,17 +16,14 @@ import pytest
 from scipy import sparse
 
 from kornia_tpose.body import io as smpl_io
+from kornia_tpose.body import official_pkl
 from kornia_tpose.body.io import SMPLFileError, convert_pkl_to_npz, load_smpl_arrays
 from kornia_tpose.body.synthetic import synthetic_smpl_arrays
 
 
 def _official_pickle(content: dict) -> bytes:
     """A protocol-2 pickle of ``content`` written as the official files are (no checks)."""
-    writer = smpl_io._Py2Pickler()
-    writer.raw(b"\x80\x02")
-    writer.dict(content)
-    writer.raw(b".")
-    return writer.out.getvalue()
+    return official_pkl._pickle_dict(content)
 
 
 def _with_regressor_state(**state) -> bytes:
@@ -37,7 +34,7 @@ def _with_regressor_state(**state) -> bytes:
               "indptr": m.indptr.astype(np.int32), "indices": m.indices.astype(np.int32),
               "data": m.data}
     fields.update(state)
-    writer = smpl_io._Py2Pickler()
+    writer = official_pkl._Py2Pickler()
     writer.raw(b"\x80\x02(")
     for key, value in arrays.items():
         writer.value(key)
@@ -128,7 +125,7 @@ def test_bad_dense_payloads(tmp_path, key, value, message):
     src = tmp_path / "bad.pkl"
     if value == "object":  # the writer refuses to write what the loader would refuse
         with pytest.raises(SMPLFileError, match=f"{key}.*{message}"):
-            smpl_io.write_official_pkl(src, arrays)
+            official_pkl.write_official_pkl(src, arrays)
         assert not src.exists()
         return
     src.write_bytes(_official_pickle(arrays))

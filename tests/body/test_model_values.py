@@ -14,6 +14,7 @@ import torch
 from scipy import sparse
 
 from kornia_tpose.body import io as smpl_io
+from kornia_tpose.body import official_pkl
 from kornia_tpose.body.io import SMPLFileError, convert_pkl_to_npz, load_smpl_arrays
 from kornia_tpose.body.smpl import SMPL
 from kornia_tpose.body.synthetic import synthetic_smpl_arrays
@@ -23,13 +24,9 @@ def _pkl(path, arrays):
     """``arrays`` as an official-style pickle (chumpy objects, CSC regressor), unchecked."""
     content = {"bs_style": "lbs", "bs_type": "lrotmin"}
     for key, value in arrays.items():
-        content[key] = (smpl_io._ChValue(value) if key in smpl_io._CHUMPY_KEYS
+        content[key] = (official_pkl._ChValue(value) if key in official_pkl._CHUMPY_KEYS
                         and np.asarray(value).dtype.kind == "f" else value)
-    writer = smpl_io._Py2Pickler()
-    writer.raw(b"\x80\x02")
-    writer.dict(content)
-    writer.raw(b".")
-    path.write_bytes(writer.out.getvalue())
+    path.write_bytes(official_pkl._pickle_dict(content))
     return path
 
 
