@@ -532,9 +532,12 @@ def test_an_old_folder_that_resists_deletion_is_named_and_the_run_succeeds(
     (old,) = removed
     assert line.startswith(f"kornia-tpose fit: note: the outputs are written to {previous}")
     assert str(old) in line and "Permission denied" in line and "by hand" in line
-    assert sorted(_snapshot(previous)) == ["fit.json", "loss_curves.png", "parameters.npz"]
+    # moved aside inside the output folder, which stays the same folder
+    assert old.parent == previous and _leftovers(previous) == [old.name]
+    assert sorted(p.name for p in previous.iterdir() if p != old) == [
+        "fit.json", "loss_curves.png", "parameters.npz"]
     assert _snapshot(old) == before  # the previous outputs, where the note says
-    assert _leftovers(previous.parent) == [old.name]
+    assert _leftovers(previous.parent) == []
 
 
 # ------------------------------------------------------------ a damaged Anny cache

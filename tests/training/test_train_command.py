@@ -338,8 +338,11 @@ def test_the_documented_recipe_loads_a_train_checkpoint_to_go_on_training(tmp_pa
     from kornia_tpose.training.commands.demo import load_body
     from kornia_tpose.training.data.dataset import PoseSample
     from kornia_tpose.training.lightning.module import TexturePoseModule
-    from kornia_tpose.training.lightning.protocol import make_mapper, make_regressor
-    from kornia_tpose.training.synthetic.motion import real_pose_pool
+    from kornia_tpose.training.lightning.protocol import (
+        make_mapper,
+        make_real_poses,
+        make_regressor,
+    )
 
     built = _recording_module(monkeypatch)
     out = tmp_path / "run"
@@ -354,7 +357,7 @@ def test_the_documented_recipe_loads_a_train_checkpoint_to_go_on_training(tmp_pa
         body=body,
         mapper=make_mapper(body, layout),
         discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas),
-        real_poses=real_pose_pool(body.num_betas, 2000, report["seed"], 0.8))
+        real_poses=make_real_poses(body, report["seed"]))
     # the run's mapper: the same texels of the same faces
     for name in ("faces", "texel_index", "texel_faces", "texel_bary"):
         torch.testing.assert_close(getattr(module.mapper, name),

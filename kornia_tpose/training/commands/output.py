@@ -8,9 +8,11 @@ Conventions, shared by the commands:
   (``demo``, ``fit``), and then only when everything in it is one of the command's own
   outputs (:data:`DEMO_OUTPUTS`, :data:`FIT_OUTPUTS`): a folder that holds anything
   else (the user's files, another command's outputs) is refused, never emptied;
-* the outputs are written into a temporary folder next to ``--out`` and renamed into
-  place once all of them are complete (:func:`write_outputs`), so that a failure or
-  an interruption leaves the previous outputs as they were and no temporary folder;
+* the outputs are written into a temporary folder and renamed into place once all of
+  them are complete (:func:`write_outputs`), so that a failure or an interruption
+  leaves the previous outputs as they were and no temporary folder; an existing
+  ``--out`` stays the same folder (its outputs are replaced inside it), so that
+  ``--out .`` leaves the shell in a folder that still exists;
 * where the commands' errors name a library argument (``path: ...``), the command
   names its option instead (:func:`option_names`).
 """
@@ -20,7 +22,9 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -112,65 +116,141 @@ def _remove(path: Path) -> None:
 
 
 class Leftover(NamedTuple):
-    """The previous output folder that :func:`write_outputs` could not delete.
+    """The previous outputs that :func:`write_outputs` could not delete.
 
-    It was moved aside, and the new outputs are in place; ``reason`` says why.
+    They were moved aside, into a hidden folder in the output folder, and the new
+    outputs are in place; ``reason`` says why.
     """
 
     path: Path
     reason: str
 
 
-def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
-    """Write ``files`` as the folder ``out``: into a temporary folder, then renamed.
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Within the block, Ctrl-C and SIGTERM wait: their handlers run once it is done.
 
-    An existing ``out`` (checked by :func:`check_output`: it holds only outputs of an
-    earlier run) is moved aside only once the new folder is complete, and deleted once
-    the new one is in place (put back if that rename fails).
+    The block is a few renames that must happen all or none. A signal that comes in
+    it is recorded and its handler (the one in place before the block) runs after it:
+    the Python handler is called, the default action of ``SIG_DFL`` taken
+    (``signal.raise_signal``), ``SIG_IGN`` ignored. Outside the main thread, where
+    handlers cannot be set, nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, object]] = []
+    previous = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(signum)
+        if handler is None or handler == signal.SIG_IGN:
+            continue  # not set from Python (nothing to restore), or ignored
+        previous[signum] = handler
+        signal.signal(signum, lambda number, frame: caught.append((number, frame)))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum, frame in caught:
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, frame)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
+
+
+def _replace_in_place(out: Path, staging: Path, names: Sequence[str], aside: Path) -> None:
+    """Move ``out``'s entries into ``aside`` and the staged ``names`` into ``out``.
+
+    All or none: on a failure, what was moved goes back where it was.
+    """
+    moved: list[tuple[Path, Path]] = []  # (from, to), in order
+    try:
+        aside.mkdir()
+        for entry in sorted(out.iterdir()):
+            if entry not in (staging, aside):
+                moved.append((entry, aside / entry.name))
+                os.rename(*moved[-1])
+        for name in names:
+            moved.append((staging / name, out / name))
+            os.rename(*moved[-1])
+    except BaseException:
+        for source, target in reversed(moved):
+            with contextlib.suppress(OSError):
+                os.rename(target, source)
+        with contextlib.suppress(OSError):
+            aside.rmdir()
+        raise
+
+
+def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
+    """Write ``files`` as the contents of the folder ``out``, all of them or none.
+
+    The files are written (and synced) into a temporary folder first: next to a new
+    ``out``, which that folder then becomes (one rename); inside an existing ``out``
+    (checked by :func:`check_output`: it holds only outputs of an earlier run), whose
+    previous entries are then moved into a hidden folder there and the new files into
+    ``out`` (renames within ``out``, put back on a failure, with Ctrl-C and SIGTERM
+    deferred until they are done), and the previous entries deleted. An existing
+    ``out`` is kept, not replaced: the same folder (its inode, permissions, a link to
+    it), so that a shell whose working directory it is (``--out .``) stays in it.
 
     Args:
         out: the output folder.
-        files: the name (relative to ``out``) and content of every output.
+        files: the name (a file directly in ``out``) and content of every output.
 
     Returns:
-        ``None``, or the moved-aside previous folder when it could not be (fully)
-        deleted: the new outputs are in place all the same.
+        ``None``, or the hidden folder in ``out`` holding the previous outputs when they
+        could not be (fully) deleted: the new outputs are in place all the same.
     """
     out = Path(os.path.abspath(out))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging: Path | None = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.tmp"
+    names = list(files)
+    nested = [name for name in names if Path(name).name != name]
+    if nested:
+        raise ValueError(f"files: expected the names of files directly in the folder, got "
+                         f"{nested}")
+    tag = uuid.uuid4().hex[:12]
+    existing = out.is_dir()
+    if not existing:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    staging = (out if existing else out.parent) / f".{out.name or 'out'}.{tag}.tmp"
     staging.mkdir()  # the permissions of a new folder (the umask's), unlike mkdtemp
-    old = None
+    aside = out / f".{out.name or 'out'}.{tag}.old"
+    placed = False
     try:
         for name, content in files.items():
             with open(staging / name, "wb") as handle:
                 handle.write(content)
                 handle.flush()
                 os.fsync(handle.fileno())
-        if out.exists() or out.is_symlink():
-            old = out.parent / f".{out.name}.{uuid.uuid4().hex[:12]}.old"
-            os.rename(out, old)
-            try:
-                os.rename(staging, out)
-            except BaseException:
-                os.rename(old, out)
-                old = None
-                raise
-        else:
+        if not existing:
             os.rename(staging, out)
-        staging = None
+            return None
+        with _signals_deferred():
+            _replace_in_place(out, staging, names, aside)
+            placed = True
+    except KeyboardInterrupt as interrupt:
+        if placed:  # the signal waited for the renames: the new outputs are in place
+            left = _delete_previous(out, aside)
+            interrupt.args = (f"the outputs are written to {out}" + (
+                f"; the previous ones are left in {left.path}" if left is not None else ""),)
+        raise
     finally:
-        if staging is not None:
+        if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
-    if old is None:
-        return None
+    return _delete_previous(out, aside)
+
+
+def _delete_previous(out: Path, aside: Path) -> Leftover | None:
+    """Delete the previous outputs moved into ``aside``; a :class:`Leftover` if that fails."""
     try:
-        _remove(old)
+        _remove(aside)
     except OSError as error:
-        return Leftover(old, error.strerror or str(error))
+        return Leftover(aside, error.strerror or str(error))
     except KeyboardInterrupt as interrupt:  # Ctrl-C or SIGTERM: say what is where
         interrupt.args = (f"the outputs are written to {out}; the previous ones are left "
-                          f"in {old}",)
+                          f"in {aside}",)
         raise
     return None
 

@@ -26,7 +26,9 @@ checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates
 random state and position in the epoch), ``last.ckpt`` included: a resumed run ends
 with the weights an uninterrupted one would have. It takes the options of the run that
 wrote the checkpoint (another ``--lr``, loss weight or ``--regressor`` is refused, not
-ignored) and goes into that run's folder or a new one (see ``docs/training.rst``).
+ignored) and its body (another ``--body`` / ``--smpl-path`` model is refused, even one
+of the same sizes) and goes into that run's folder or a new one (see
+``docs/training.rst``).
 ``OUT/results.json`` gets the configuration (data source, body, regressor, loss
 weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``image_size``,
 ``checkpoint_every``, ...), the last training terms, the validation MPJPE / PA-MPJPE
@@ -67,9 +69,12 @@ from kornia_tpose.training.commands.output import option_names, write_file
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
-from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
-from kornia_tpose.training.lightning.protocol import make_mapper, make_regressor
-from kornia_tpose.training.synthetic.motion import real_pose_pool
+from kornia_tpose.training.lightning.module import (
+    TexturePoseConfig,
+    TexturePoseModule,
+    _body_mismatch,
+)
+from kornia_tpose.training.lightning.protocol import make_mapper, make_real_poses, make_regressor
 
 __all__ = ["run_train"]
 
@@ -166,8 +171,10 @@ def run_train(args: argparse.Namespace) -> int:
     run that fails or is interrupted before its first checkpoint removes what it wrote.
 
     Raises:
-        ValueError: naming the option, for the refusals above, and when the training
-            diverges (naming ``--lr``).
+        ValueError: naming the option, for the refusals above, for a ``--resume``
+            checkpoint trained with another body than ``--body`` gives (once the body is
+            loaded, before the data are built), and when the training diverges (naming
+            ``--lr``).
         KeyboardInterrupt: on Ctrl-C or SIGTERM (``kornia_tpose.cli.Terminated``), its
             message naming the last checkpoint, or saying that none was written.
     """
@@ -200,6 +207,8 @@ def run_train(args: argparse.Namespace) -> int:
     top = _new_top(out)  # what a failed run removes (nothing of a folder that held files)
     was_empty = top is None and not any(out.iterdir())
     body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    if saved is not None:  # before the data are built
+        _check_resume_body(body, saved, args)
     if args.npz:
         train, val, val_source = _spin(args)
         source = f"SPIN npz {args.npz}"
@@ -229,7 +238,7 @@ def run_train(args: argparse.Namespace) -> int:
     discriminator = real = None
     if weights.adversarial > 0:
         discriminator = PoseShapeDiscriminator(body.num_joints - 1, body.num_betas)
-        real = real_pose_pool(body.num_betas, 2000, args.seed, 0.8)
+        real = make_real_poses(body, args.seed)
     module = TexturePoseModule(
         net, body, mapper=mapper, discriminator=discriminator, real_poses=real,
         config=TexturePoseConfig(weights=weights, lr=args.lr, discriminator_lr=args.lr,
@@ -433,6 +442,27 @@ def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
         print(f"kornia-tpose train: note: --resume {args.resume} has done the {done} updates "
               f"of --steps {args.steps}: nothing left to train; validating it",
               file=sys.stderr)
+
+
+def _check_resume_body(body, saved: dict, args) -> None:
+    """Refuse a checkpoint trained with another body than ``--body`` (``--smpl-path``) gives.
+
+    The checkpoint records the body it trained with (kind, sizes, a fingerprint of its
+    values): another one is refused even when the regressor's shapes fit (another
+    gender of SMPL, the synthetic body for a real one). A checkpoint of an earlier
+    version, which records none, is not checked (with a warning).
+
+    Raises:
+        ValueError: naming ``--body`` (and ``--smpl-path``) and ``--resume``.
+    """
+    mismatch = _body_mismatch(saved, body, warn=False)  # Lightning's loading warns
+    if mismatch is None:
+        return
+    given = f"--body {args.body}" + (f" --smpl-path {args.smpl_path}"
+                                     if args.body == "smpl" else "")
+    raise ValueError(f"--body: expected the body the run that wrote --resume {args.resume} "
+                     f"trained with ({mismatch[0]}), got {given} ({mismatch[1]}); resume with "
+                     "that run's --body (and --smpl-path, the same model file)")
 
 
 def _check_resume_regressor(module: TexturePoseModule, saved: dict, args) -> None:

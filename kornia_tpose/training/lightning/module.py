@@ -16,14 +16,16 @@ multi-view data), it compares the posed meshes moved into the first view's frame
 with the extrinsics' rotations instead (paper §3.4, Eq. 6).
 
 Checkpoints hold neither the body model (with a real SMPL it is a licensed file) nor
-anything else the constructor is given again when loading; they do hold the random
-state of every process, so that ``trainer.fit(..., ckpt_path=...)`` goes on as the
-uninterrupted run would have (with a
+anything else the constructor is given again when loading; they record the body's
+identity (kind, sizes and a fingerprint of its values), so that loading refuses another
+body, and hold the random state of every process, so that ``trainer.fit(...,
+ckpt_path=...)`` goes on as the uninterrupted run would have (with a
 :class:`~kornia_tpose.training.data.loader.ResumableDataLoader` for the data's position).
 """
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -80,6 +82,90 @@ from kornia_tpose.training.prior.real_poses import RealPoseSampler
 __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 
 _RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
+_BODY = "kornia_tpose_body"  # the checkpoint's entry: the identity of the body trained with
+
+#: The body's arrays the fingerprint of :func:`_body_identity` hashes, when it has them.
+_FINGERPRINT_ARRAYS = ("v_template", "shapedirs", "faces", "parents")
+
+
+def _body_identity(body: BodyModel) -> dict:
+    """A compact identity of ``body``: what a checkpoint records of the body it trained with.
+
+    ``{"kind", "num_vertices", "num_joints", "num_betas", "fingerprint"}``: the body's
+    class name, its sizes (``num_vertices`` is ``None`` for a body without one) and the
+    first 16 hex digits of a SHA-256 of the arrays that make the mesh: the template
+    vertices ``v_template``, the shape directions ``shapedirs`` (the first
+    ``num_betas``, as the body holds them), the ``faces`` and the ``parents`` (those of
+    them the body has; a user's :class:`~kornia_tpose.body.protocol.BodyModel` may lack
+    the first two). Each array goes in with its name and shape, its floating values
+    rounded to float32 (little-endian) and its integers as int64, so that the
+    fingerprint is the same on every run and device and for float32 and float64 bodies
+    of the same model file; a half-precision body gets another one.
+    """
+    digest = hashlib.sha256()
+    for name in _FINGERPRINT_ARRAYS:
+        value = getattr(body, name, None)
+        if not isinstance(value, torch.Tensor):
+            continue
+        value = value.detach().to("cpu")
+        if value.is_floating_point():
+            array = value.to(torch.float32).contiguous().numpy().astype("<f4", copy=False)
+        else:
+            array = value.to(torch.int64).contiguous().numpy().astype("<i8", copy=False)
+        digest.update(f"{name}{tuple(array.shape)}".encode())
+        digest.update(array.tobytes())
+    vertices = getattr(body, "num_vertices", None)
+    return {"kind": type(body).__name__,
+            "num_vertices": None if vertices is None else int(vertices),
+            "num_joints": int(body.num_joints), "num_betas": int(body.num_betas),
+            "fingerprint": digest.hexdigest()[:16]}
+
+
+def _describe_body(identity: Mapping) -> str:
+    """``identity`` (:func:`_body_identity`'s) in words, for the error messages."""
+    vertices = identity.get("num_vertices")
+    sizes = [] if vertices is None else [f"{vertices} vertices"]
+    sizes += [f"{identity.get('num_joints')} joints", f"{identity.get('num_betas')} betas"]
+    return (f"{identity.get('kind')} with {', '.join(sizes)}, fingerprint "
+            f"{identity.get('fingerprint')}")
+
+
+def _body_mismatch(checkpoint: Mapping, body: BodyModel,
+                   warn: bool = True) -> tuple[str, str] | None:
+    """``(trained with, given)`` in words when ``body`` is not the checkpoint's body.
+
+    ``None`` when it is, or when the checkpoint records no body (written before the
+    identity was recorded: nothing to compare; ``warn``: with a warning that says so).
+    """
+    saved = checkpoint.get(_BODY)
+    if not isinstance(saved, Mapping):
+        if warn:
+            rank_zero_warn(
+                "body: the checkpoint records no identity of the body it was trained with "
+                "(written by an earlier version of kornia-tpose), so the body given cannot "
+                "be checked against it; make sure it is the training's (the same model "
+                "file), and save the checkpoint again to record it", stacklevel=4)
+        return None
+    given = _body_identity(body)
+    keys = ("kind", "num_vertices", "num_joints", "num_betas", "fingerprint")
+    if all(saved.get(key) == given[key] for key in keys):
+        return None
+    return _describe_body(saved), _describe_body(given)
+
+
+def _check_body(checkpoint: Mapping, body: BodyModel) -> None:
+    """Refuse a ``body`` other than the one ``checkpoint`` was trained with.
+
+    Raises:
+        ValueError: naming ``body``, with the checkpoint's body and the one given.
+    """
+    mismatch = _body_mismatch(checkpoint, body)
+    if mismatch is not None:
+        raise ValueError(
+            f"body: expected the body the checkpoint was trained with ({mismatch[0]}), got "
+            f"{mismatch[1]}: its weights fit that body only (another gender or model file "
+            "with the same sizes gives silently wrong poses); pass the training's body "
+            "(the same model file)")
 
 
 def _reopen_stopped_epoch(checkpoint: dict, batches_per_epoch: int | float | None) -> None:
@@ -797,12 +883,21 @@ class TexturePoseModule(pl.LightningModule):
         ``config={"weights": {"texture": 0.0}}`` switches the texture term off and
         keeps the rest; a :class:`TexturePoseConfig` replaces it whole.
 
+        ``body`` must be the body the checkpoint was trained with: the checkpoint records
+        its kind, numbers of vertices, joints and betas and a fingerprint of its values
+        (template, shape directions, faces, tree), and another body is refused even when
+        the regressor's shapes would fit it (another gender of SMPL, the synthetic body
+        for a real one). A float64 copy of the training's body is the same body. A
+        checkpoint written before this was recorded loads with any body, with a warning
+        that it cannot be checked.
+
         Raises:
             TypeError: ``regressor`` or ``body`` is missing; ``mapper`` is missing while
                 the config has a texture weight; ``discriminator`` is missing while the
                 checkpoint holds one (unless ``strict=False``).
             ValueError: ``discriminator`` is given but the checkpoint holds none (unless
-                ``strict=False``); ``config`` names unknown fields.
+                ``strict=False``); ``config`` names unknown fields; ``body`` is not the
+                one the checkpoint was trained with.
         """
         missing = [name for name in ("regressor", "body") if kwargs.get(name) is None]
         if missing:
@@ -841,10 +936,14 @@ class TexturePoseModule(pl.LightningModule):
         poses are needed, and the module cannot be trained (``trainer.fit`` raises; use
         :meth:`load_from_checkpoint` with them to go on training). Returned in eval mode.
 
+        ``body`` must be the one the checkpoint was trained with (as in
+        :meth:`load_from_checkpoint`).
+
         Raises:
             FileNotFoundError: no such checkpoint.
             ValueError: the file is no checkpoint of this module (no regressor weights),
-                or ``regressor``'s parameters do not match the saved ones.
+                ``body`` is not the training's, or ``regressor``'s parameters do not match
+                the saved ones.
         """
         saved = _peek_checkpoint(checkpoint_path, map_location=map_location, required=True)
         weights = saved.get("state_dict") or {}
@@ -855,6 +954,7 @@ class TexturePoseModule(pl.LightningModule):
         hparams = saved.get("hyper_parameters") or {}
         config = hparams.get("config") if isinstance(hparams, Mapping) else None
         module = cls(regressor, body, config=config, _inference_only=True)
+        _check_body(saved, body)
         try:
             regressor.load_state_dict(own, strict=True)
         except RuntimeError as error:
@@ -875,7 +975,11 @@ class TexturePoseModule(pl.LightningModule):
                 "discriminator=..., real_poses=...) to go on training")
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        """Drop the body's tensors; save every process's random state (a collective).
+        """Drop the body's tensors; record its identity; save every process's random state.
+
+        The body's identity (its kind, sizes and a fingerprint of its template, shape
+        directions, faces and tree) is what loading checks the body given against. Saving
+        the random states is a collective under DDP.
 
         A checkpoint saved once ``fit`` stopped within an epoch (``max_steps``), e.g.
         ``trainer.save_checkpoint(...)`` after ``fit`` returned, gets the loop counters
@@ -886,6 +990,7 @@ class TexturePoseModule(pl.LightningModule):
         weights = checkpoint["state_dict"]
         for key in [k for k in weights if k.startswith("body.")]:
             del weights[key]
+        checkpoint[_BODY] = _body_identity(self.body)
         ended = self._ended_fit
         if ended is not None and checkpoint.get("global_step") != ended["global_step"]:
             ended = None  # trained since (e.g. another fit): not that fit's end
@@ -908,7 +1013,14 @@ class TexturePoseModule(pl.LightningModule):
         _reopen_stopped_epoch(checkpoint, batches_per_epoch)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        """Take the body's tensors from the body given; keep the random states."""
+        """Check the body given against the checkpoint's; take its tensors; keep the random states.
+
+        Raises:
+            ValueError: the module's body is not the one the checkpoint was trained with
+                (a checkpoint of an earlier version, which records none, is not checked:
+                a warning says so).
+        """
+        _check_body(checkpoint, self.body)
         weights = checkpoint["state_dict"]
         if getattr(self, "_trainer", None) is not None and getattr(self, "strict_loading", True):
             # trainer.fit(..., ckpt_path=...): the same discriminator check as loading

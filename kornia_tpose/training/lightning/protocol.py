@@ -48,12 +48,13 @@ from kornia_tpose.training.data.dataset import SampleListDataset, collate_sample
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.placement import on_device
+from kornia_tpose.training.prior.real_poses import RealPoseSampler
 from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 __all__ = [
     "PROTOCOL_RUNS", "ProtocolConfig", "evaluate_module", "gap_closed", "group_loader",
-    "make_mapper", "make_regressor", "run_protocol", "train_module",
+    "make_mapper", "make_real_poses", "make_regressor", "run_protocol", "train_module",
 ]
 
 #: The labels of the three runs.
@@ -175,6 +176,28 @@ def make_mapper(body, layout: UVLayout, resolution: int = 64) -> TextureMapper:
                         f"{type(layout).__name__}")
     atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
     return TextureMapper(body.faces, atlas)
+
+
+def make_real_poses(body, seed: int = 0, count: int = 2000,
+                    beta_std: float = 0.8) -> RealPoseSampler:
+    """``kornia-tpose train``'s pool of real poses for the adversarial prior.
+
+    ``kornia_tpose.training.synthetic.motion.real_pose_pool`` with the command's
+    settings (the defaults: 2000 poses, betas of standard deviation 0.8, the synthetic
+    benchmark's); ``seed`` is the run's ``--seed`` (``results.json`` holds it). Give it
+    again, with that seed, to load one of the command's checkpoints to go on training
+    with :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.load_from_checkpoint`.
+
+    Args:
+        body: the body model (its ``num_betas``).
+        seed: the run's seed (the pool draws from ``10_000 + seed``).
+        count: the number of poses (and betas) in the pool.
+        beta_std: the standard deviation of the pool's betas.
+
+    Returns:
+        A :class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`, on the CPU.
+    """
+    return real_pose_pool(int(body.num_betas), count, seed, beta_std)
 
 
 def group_loader(samples: list, groups_per_batch: int, seed: int) -> torch.utils.data.DataLoader:
