@@ -33,7 +33,7 @@ from kornia_tpose.body.joints import (
 from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.parts import PART_NAMES, part_labels_from_weights
 from kornia_tpose.body.pose import POSE_TYPES, PoseType, pose_to_rotmat
-from kornia_tpose.body.protocol import BodyModel, check_body_model
+from kornia_tpose.body.protocol import BodyModel, body_identity, check_body_model
 from kornia_tpose.body.smpl import SMPL, SMPL_JOINT_NAMES
 
 __all__ = [
@@ -64,6 +64,7 @@ __all__ = [
     "SPIN_EXTRA_JOINT_NAMES",
     "UnsafePickleError",
     "convert_pkl_to_npz",
+    "body_identity",
     "check_body_model",
     "find_smpl_file",
     "h36m_regressor_from_smpl",

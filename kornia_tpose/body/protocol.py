@@ -8,6 +8,7 @@ training take any :class:`BodyModel` and check it with :func:`check_body_model`.
 
 from __future__ import annotations
 
+import hashlib
 from typing import Protocol, runtime_checkable
 
 import torch
@@ -16,7 +17,7 @@ from kornia_tpose.body.output import BodyOutput
 from kornia_tpose.body.pose import PoseType
 from kornia_tpose.geometry.rotations import Rot6dLayout
 
-__all__ = ["BodyModel", "check_body_model"]
+__all__ = ["FINGERPRINT_ARRAYS", "BodyModel", "body_identity", "check_body_model"]
 
 
 @runtime_checkable
@@ -79,3 +80,51 @@ def check_body_model(body: object, name: str = "body") -> None:
     if missing:
         raise TypeError(f"{name}: expected a body model (kornia_tpose.body.BodyModel), got "
                         f"{type(body).__name__} without {', '.join(missing)}")
+
+
+#: The body's arrays the fingerprint of :func:`body_identity` hashes, when it has them.
+FINGERPRINT_ARRAYS = ("v_template", "shapedirs", "faces", "parents")
+
+
+def body_identity(body: BodyModel) -> dict:
+    """A compact identity of ``body``: what a checkpoint records of the body it trained with.
+
+    ``{"kind", "num_vertices", "num_joints", "num_betas", "fingerprint"}``: the body's
+    class name, its sizes (``num_vertices`` is ``None`` for a body without one) and the
+    first 16 hex digits of a SHA-256 of the arrays that make the mesh: the template
+    vertices ``v_template``, the shape directions ``shapedirs`` (the first
+    ``num_betas``, as the body holds them), the ``faces`` and the ``parents`` (those of
+    them the body has; a user's :class:`~kornia_tpose.body.protocol.BodyModel` may lack
+    the first two). Each array goes in with its name and shape, its floating values
+    rounded to float32 (little-endian) and its integers as int64, so that the
+    fingerprint is the same on every run and device and for float32 and float64 bodies
+    of the same model file; a half-precision body gets another one.
+
+    Returns:
+        The identity, a dict of JSON-serialisable values.
+
+    Example:
+        >>> from kornia_tpose.body.synthetic import synthetic_smpl
+        >>> same = body_identity(synthetic_smpl()) == body_identity(
+        ...     synthetic_smpl(dtype=torch.float64))
+        >>> other = body_identity(synthetic_smpl(gender="male"))["fingerprint"]
+        >>> same, other == body_identity(synthetic_smpl())["fingerprint"]
+        (True, False)
+    """
+    digest = hashlib.sha256()
+    for name in FINGERPRINT_ARRAYS:
+        value = getattr(body, name, None)
+        if not isinstance(value, torch.Tensor):
+            continue
+        value = value.detach().to("cpu")
+        if value.is_floating_point():
+            array = value.to(torch.float32).contiguous().numpy().astype("<f4", copy=False)
+        else:
+            array = value.to(torch.int64).contiguous().numpy().astype("<i8", copy=False)
+        digest.update(f"{name}{tuple(array.shape)}".encode())
+        digest.update(array.tobytes())
+    vertices = getattr(body, "num_vertices", None)
+    return {"kind": type(body).__name__,
+            "num_vertices": None if vertices is None else int(vertices),
+            "num_joints": int(body.num_joints), "num_betas": int(body.num_betas),
+            "fingerprint": digest.hexdigest()[:16]}

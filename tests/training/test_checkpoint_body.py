@@ -102,9 +102,9 @@ def test_the_checkpoint_records_the_body_from_its_values(trained):
 def test_the_fingerprint_is_the_same_in_another_process(trained):
     """No state of the process (hash seeds, threads) goes into it."""
     code = ("import torch; from kornia_tpose.body.synthetic import synthetic_smpl; "
-            "from kornia_tpose.training.lightning.module import _body_identity; "
+            "from kornia_tpose.body.protocol import body_identity; "
             "torch.set_num_threads(1); "
-            "print(_body_identity(synthetic_smpl(dtype=torch.float64))['fingerprint'])")
+            "print(body_identity(synthetic_smpl(dtype=torch.float64))['fingerprint'])")
     env = {**os.environ, "PYTHONHASHSEED": "123", "OMP_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env, timeout=300, check=True)
@@ -134,7 +134,7 @@ def _nudged_body():
 def test_float32_and_float64_bodies_of_one_float64_file_are_the_same_body():
     """A file's float64 values that float32 cannot hold: the float32 body rounds them,
     the float64 one keeps them; both are the file's body (one fingerprint)."""
-    from kornia_tpose.training.lightning.module import _body_identity
+    from kornia_tpose.body.protocol import body_identity
 
     arrays = synthetic_smpl_arrays("neutral")
     rng = np.random.default_rng(0)
@@ -142,8 +142,8 @@ def test_float32_and_float64_bodies_of_one_float64_file_are_the_same_body():
         arrays[name] = arrays[name] + 1e-9 * rng.standard_normal(arrays[name].shape)
     single, double = _smpl(arrays, torch.float32), _smpl(arrays, torch.float64)
     assert not torch.equal(single.v_template.double(), double.v_template)  # not the same
-    assert _body_identity(single) == _body_identity(double)
-    assert _body_identity(double)["fingerprint"] != _file_fingerprint("neutral")
+    assert body_identity(single) == body_identity(double)
+    assert body_identity(double)["fingerprint"] != _file_fingerprint("neutral")
 
 
 @pytest.mark.parametrize("make", [_same_sizes_other_body, _nudged_body])

@@ -25,7 +25,6 @@ ckpt_path=...)`` goes on as the uninterrupted run would have (with a
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -38,7 +37,7 @@ from pytorch_lightning.utilities import rank_zero_warn
 from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
-from kornia_tpose.body.protocol import BodyModel, check_body_model
+from kornia_tpose.body.protocol import BodyModel, body_identity, check_body_model
 from kornia_tpose.core.check import (
     check_choice,
     check_finite,
@@ -84,45 +83,8 @@ __all__ = ["TexturePoseConfig", "TexturePoseModule"]
 _RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
 _BODY = "kornia_tpose_body"  # the checkpoint's entry: the identity of the body trained with
 
-#: The body's arrays the fingerprint of :func:`_body_identity` hashes, when it has them.
-_FINGERPRINT_ARRAYS = ("v_template", "shapedirs", "faces", "parents")
-
-
-def _body_identity(body: BodyModel) -> dict:
-    """A compact identity of ``body``: what a checkpoint records of the body it trained with.
-
-    ``{"kind", "num_vertices", "num_joints", "num_betas", "fingerprint"}``: the body's
-    class name, its sizes (``num_vertices`` is ``None`` for a body without one) and the
-    first 16 hex digits of a SHA-256 of the arrays that make the mesh: the template
-    vertices ``v_template``, the shape directions ``shapedirs`` (the first
-    ``num_betas``, as the body holds them), the ``faces`` and the ``parents`` (those of
-    them the body has; a user's :class:`~kornia_tpose.body.protocol.BodyModel` may lack
-    the first two). Each array goes in with its name and shape, its floating values
-    rounded to float32 (little-endian) and its integers as int64, so that the
-    fingerprint is the same on every run and device and for float32 and float64 bodies
-    of the same model file; a half-precision body gets another one.
-    """
-    digest = hashlib.sha256()
-    for name in _FINGERPRINT_ARRAYS:
-        value = getattr(body, name, None)
-        if not isinstance(value, torch.Tensor):
-            continue
-        value = value.detach().to("cpu")
-        if value.is_floating_point():
-            array = value.to(torch.float32).contiguous().numpy().astype("<f4", copy=False)
-        else:
-            array = value.to(torch.int64).contiguous().numpy().astype("<i8", copy=False)
-        digest.update(f"{name}{tuple(array.shape)}".encode())
-        digest.update(array.tobytes())
-    vertices = getattr(body, "num_vertices", None)
-    return {"kind": type(body).__name__,
-            "num_vertices": None if vertices is None else int(vertices),
-            "num_joints": int(body.num_joints), "num_betas": int(body.num_betas),
-            "fingerprint": digest.hexdigest()[:16]}
-
-
 def _describe_body(identity: Mapping) -> str:
-    """``identity`` (:func:`_body_identity`'s) in words, for the error messages."""
+    """``identity`` (:func:`~kornia_tpose.body.protocol.body_identity`'s) in words."""
     vertices = identity.get("num_vertices")
     sizes = [] if vertices is None else [f"{vertices} vertices"]
     sizes += [f"{identity.get('num_joints')} joints", f"{identity.get('num_betas')} betas"]
@@ -146,7 +108,7 @@ def _body_mismatch(checkpoint: Mapping, body: BodyModel,
                 "be checked against it; make sure it is the training's (the same model "
                 "file), and save the checkpoint again to record it", stacklevel=4)
         return None
-    given = _body_identity(body)
+    given = body_identity(body)
     keys = ("kind", "num_vertices", "num_joints", "num_betas", "fingerprint")
     if all(saved.get(key) == given[key] for key in keys):
         return None
@@ -990,7 +952,7 @@ class TexturePoseModule(pl.LightningModule):
         weights = checkpoint["state_dict"]
         for key in [k for k in weights if k.startswith("body.")]:
             del weights[key]
-        checkpoint[_BODY] = _body_identity(self.body)
+        checkpoint[_BODY] = body_identity(self.body)
         ended = self._ended_fit
         if ended is not None and checkpoint.get("global_step") != ended["global_step"]:
             ended = None  # trained since (e.g. another fit): not that fit's end
