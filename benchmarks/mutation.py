@@ -551,8 +551,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_silhouette_all_vertices", _R + "fitting/fit.py",
-        "cam.project(out.vertices.index_select(1, outline))\n",
-        "cam.project(out.vertices)\n",
+        "camera.project(out.vertices.index_select(1, self.outline))\n",
+        "camera.project(out.vertices)\n",
         FIT, "fit_frames' silhouette term ignores silhouette_points (every vertex)",
     ),
     # ---- training/lightning/module.py -------------------------------------------------
@@ -717,8 +717,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_keypoint_joints_ignored", _R + "fitting/fit.py",
-        "            joints=out.joints[:, list(keypoint_joints)], camera=cam,\n",
-        "            joints=out.joints[:, : len(keypoint_joints)], camera=cam,\n",
+        "            joints=out.joints[:, self.keypoint_joints], camera=camera,\n",
+        "            joints=out.joints[:, : len(self.keypoint_joints)], camera=camera,\n",
         FIT, "fit_frames reprojects the first K joints instead of keypoint_joints",
     ),
     Mutant(

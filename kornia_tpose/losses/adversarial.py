@@ -9,10 +9,13 @@ pose, the shape), one least-squares GAN term per column. The real samples come f
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    check_choice,
     check_finite,
     check_floating,
     check_same_device,
@@ -26,30 +29,41 @@ __all__ = [
     "lsgan_generator_loss",
 ]
 
+Reduction = Literal["mean", "none"]
+
 
 def _mean_over_batch(x: torch.Tensor) -> torch.Tensor:
     """Per-column mean over the batch; an empty batch gives zeros (no NaN)."""
     return x.sum(dim=0) / max(x.shape[0], 1)
 
 
-def lsgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
+def lsgan_generator_loss(fake_scores: torch.Tensor, reduction: Reduction = "mean") -> torch.Tensor:
     """Generator loss ``sum_k mean_b (D_k(fake_b) - 1)^2``.
 
     Args:
         fake_scores: ``(B, D)`` discriminator scores of the predicted poses and shapes
             (gradient flowing back to the predictions).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)`` each sample's
+            ``sum_k (D_k(fake_b) - 1)^2``, whose plain mean over the batch is the
+            ``"mean"`` value (an empty batch gives ``(0,)``).
 
     Returns:
-        A scalar, the sum over the ``D`` discriminators of the batch mean.
+        A scalar, the sum over the ``D`` discriminators of the batch mean, or ``(B,)``
+        with ``reduction="none"``.
 
     Example:
         >>> import torch
         >>> lsgan_generator_loss(torch.zeros(4, 25))
         tensor(25.)
+        >>> lsgan_generator_loss(torch.zeros(2, 25), reduction="none")
+        tensor([25., 25.])
     """
+    check_choice(reduction, ("mean", "none"), "reduction")
     check_floating(fake_scores, "fake_scores")
     check_shape(fake_scores, ["B", "D"], "fake_scores")
     check_finite(fake_scores, "fake_scores")  # a value check, see kornia_tpose.core.check
+    if reduction == "none":
+        return ((fake_scores - 1.0) ** 2).sum(-1)
     return _mean_over_batch((fake_scores - 1.0) ** 2).sum()
 
 
@@ -83,11 +97,16 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
 
 
 class LSGANGeneratorLoss(nn.Module):
-    """Module form of :func:`lsgan_generator_loss` (no options)."""
+    """Module form of :func:`lsgan_generator_loss`; stores only its ``reduction``."""
+
+    def __init__(self, *, reduction: Reduction = "mean") -> None:
+        super().__init__()
+        check_choice(reduction, ("mean", "none"), "reduction")
+        self.reduction = reduction
 
     def forward(self, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_generator_loss`."""
-        return lsgan_generator_loss(fake_scores)
+        return lsgan_generator_loss(fake_scores, reduction=self.reduction)
 
 
 class LSGANDiscriminatorLoss(nn.Module):

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    check_choice,
     check_finite,
     check_floating,
     check_range,
@@ -16,6 +19,8 @@ from kornia_tpose.geometry.camera_model import CameraLike, as_camera, check_came
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 
 __all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
+
+Reduction = Literal["mean", "none"]
 
 
 def split_keypoints(
@@ -66,6 +71,7 @@ def keypoint_loss(
     camera: CameraLike | None = None,
     penalty: Penalty = "l2",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     r"""Reprojection loss of 3D joints against 2D keypoints with confidences.
 
@@ -88,6 +94,11 @@ def keypoint_loss(
     two coordinates. A confidence of 0 marks a missing keypoint; with no confidence
     at all the loss is ``0`` with a zero gradient.
 
+    With ``reduction="none"`` the result is ``(B,)``: each sample's loss alone,
+    ``L_b = sum_k c_bk sum_d rho(.) / sum_k c_bk`` (the value of the sample as a batch
+    of one; ``0`` for a sample without confidence). The mean is their weighted mean
+    ``L = sum_b C_b L_b / sum_b C_b`` with the weights ``C_b = sum_k c_bk``.
+
     Convention:
         Keypoints are in normalised image coordinates (``-1``/``+1`` the image
         edges, see :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`), never
@@ -106,9 +117,10 @@ def keypoint_loss(
             batch ``B``), or ``None``.
         penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
         eps: the Charbonnier width (normalised units).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)`` per sample.
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
         TypeError: on a ``camera`` that is no camera, or inputs (the camera's
@@ -127,6 +139,7 @@ def keypoint_loss(
         >>> keypoint_loss(pred, gt, penalty="l1")
         tensor(0.1000)
     """
+    check_choice(reduction, ("mean", "none"), "reduction")
     _check_keypoints_odd(points, keypoints, confidence)
     xy, conf = split_keypoints(keypoints, confidence)
     check_floating(points, "points", xy.dtype)
@@ -158,6 +171,10 @@ def keypoint_loss(
     # value nor the gradient.
     residual = torch.where(seen[..., None], projected - xy, 0.0)
     per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)
+    if reduction == "none":
+        total = conf.sum(-1)
+        return (conf * per_keypoint).sum(-1) / torch.where(total > 0, total,
+                                                           torch.ones_like(total))
     total = conf.sum()
     return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
 
@@ -199,11 +216,14 @@ def _finite_points(points: torch.Tensor) -> torch.Tensor:
 class KeypointLoss(nn.Module):
     """Module form of :func:`keypoint_loss`; stores only its options."""
 
-    def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-3) -> None:
+    def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-3,
+                 reduction: Reduction = "mean") -> None:
         super().__init__()
         check_penalty(penalty, eps)
+        check_choice(reduction, ("mean", "none"), "reduction")
         self.penalty = penalty
         self.eps = eps
+        self.reduction = reduction
 
     def forward(
         self,
@@ -214,5 +234,6 @@ class KeypointLoss(nn.Module):
     ) -> torch.Tensor:
         """See :func:`keypoint_loss`."""
         return keypoint_loss(
-            points, keypoints, confidence, camera=camera, penalty=self.penalty, eps=self.eps
+            points, keypoints, confidence, camera=camera, penalty=self.penalty, eps=self.eps,
+            reduction=self.reduction,
         )

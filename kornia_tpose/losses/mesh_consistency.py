@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    check_choice,
     check_finite,
     check_floating,
     check_rotation,
@@ -18,11 +21,14 @@ from kornia_tpose.losses.pairs import (
     check_group,
     check_pairs,
     first_in_group,
+    group_pairs,
     pairwise_penalty,
 )
-from kornia_tpose.losses.penalties import Penalty, check_penalty
+from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 
 __all__ = ["MeshConsistencyLoss", "mesh_consistency_loss", "meshes_in_first_view"]
+
+Reduction = Literal["mean", "none"]
 
 
 def meshes_in_first_view(
@@ -83,6 +89,7 @@ def mesh_consistency_loss(
     pairs: PairMode = "all",
     penalty: Penalty = "l1",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """Mesh consistency: the mean per-vertex penalty ``rho(M_i - M_j)`` within each group.
 
@@ -100,6 +107,12 @@ def mesh_consistency_loss(
     pairs of :func:`~kornia_tpose.losses.pairs.group_pairs`, the ``N`` vertices and
     the 3 coordinates. No pair gives ``0`` with a zero gradient.
 
+    With ``reduction="none"`` the result is ``(P,)``, one value per pair ``(i, j)`` of
+    :func:`~kornia_tpose.losses.pairs.group_pairs` (in its order):
+    ``sum_(n,d) rho(M_ind - M_jnd) / (3 N)``, the meshes compared as above (with
+    extrinsics, in the frame of the group's first view). Every pair has the same
+    ``3 N`` elements, so their plain mean is the ``"mean"`` value (no pair: ``(0,)``).
+
     Args:
         vertices: ``(B, N, 3)`` canonical meshes, or posed meshes with extrinsics.
         group: ``(B,)`` integer group ids.
@@ -110,9 +123,10 @@ def mesh_consistency_loss(
         pairs: ``"all"`` or ``"consecutive"``.
         penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(P,)`` per pair.
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(P,)`` with ``reduction="none"``.
 
     Example:
         >>> import torch
@@ -120,7 +134,10 @@ def mesh_consistency_loss(
         >>> meshes[1] += 0.3
         >>> mesh_consistency_loss(meshes, torch.tensor([0, 0, 1]))
         tensor(0.3000)
+        >>> mesh_consistency_loss(meshes, torch.tensor([0, 0, 0]), reduction="none")
+        tensor([0.3000, 0.0000, 0.3000])
     """
+    check_choice(reduction, ("mean", "none"), "reduction")
     check_floating(vertices, "vertices")
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
     check_group(group, dims["B"])
@@ -132,6 +149,13 @@ def mesh_consistency_loss(
         raise ValueError("translation: given without rotation; pass both extrinsics")
     if center:
         vertices = vertices - vertices.mean(dim=1, keepdim=True)
+    if reduction == "none":
+        check_pairs(pairs)
+        check_penalty(penalty, eps)
+        i, j = group_pairs(group, pairs)
+        residual = apply_penalty(vertices.index_select(0, i) - vertices.index_select(0, j),
+                                 penalty, eps)
+        return residual.sum((1, 2)) / max(3 * vertices.shape[1], 1)
     return pairwise_penalty(vertices, group, pairs=pairs, penalty=penalty, eps=eps)
 
 
@@ -145,14 +169,17 @@ class MeshConsistencyLoss(nn.Module):
         pairs: PairMode = "all",
         penalty: Penalty = "l1",
         eps: float = 1e-3,
+        reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
         check_pairs(pairs)
         check_penalty(penalty, eps)
+        check_choice(reduction, ("mean", "none"), "reduction")
         self.center = center
         self.pairs = pairs
         self.penalty = penalty
         self.eps = eps
+        self.reduction = reduction
 
     def forward(
         self,
@@ -171,4 +198,5 @@ class MeshConsistencyLoss(nn.Module):
             pairs=self.pairs,
             penalty=self.penalty,
             eps=self.eps,
+            reduction=self.reduction,
         )

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import (
     ValueCheckError,
+    check_choice,
     check_finite,
     check_floating,
     check_range,
@@ -28,6 +31,8 @@ __all__ = [
     "smpl_parameter_loss",
     "vertex_loss",
 ]
+
+Reduction = Literal["mean", "none"]
 
 
 def _labelled(mask: torch.Tensor | None, batch_size: int, like: torch.Tensor) -> torch.Tensor:
@@ -59,13 +64,15 @@ def _masked_mean(
     penalty: Penalty,
     eps: float,
     weight: torch.Tensor | None = None,
+    per_sample: bool = False,
 ) -> torch.Tensor:
     """Mean penalty over the elements of the labelled samples (0 when there is none).
 
     Unlabelled samples never enter the computation: their target is replaced by the
     detached prediction (a zero residual), so that whatever stands in their target
     (zeros, NaN) has no effect on the value or the gradient. ``weight`` (broadcast to
-    the residual) weighs the elements, e.g. per-joint confidences.
+    the residual) weighs the elements, e.g. per-joint confidences. ``per_sample``:
+    ``(B,)``, each sample's own weighted mean (0 for an unlabelled one).
     """
     shape = (-1,) + (1,) * (pred.dim() - 1)
     keep = labelled.reshape(shape)
@@ -77,6 +84,10 @@ def _masked_mean(
     weights = keep.to(pred.dtype).expand_as(residual)
     if weight is not None:
         weights = weights * torch.where(keep, weight, 0.0).expand_as(residual)
+    if per_sample:
+        total = weights.flatten(1).sum(1)
+        numerator = (weights * residual).flatten(1).sum(1)
+        return numerator / torch.where(total > 0, total, torch.ones_like(total))
     total = weights.sum()
     return (weights * residual).sum() / torch.where(total > 0, total, torch.ones_like(total))
 
@@ -163,6 +174,7 @@ def joints3d_loss(
     root: Root = SMPL_ROOT,
     penalty: Penalty = "l1",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """3D joint loss after pelvis alignment, over labelled samples only.
 
@@ -176,6 +188,12 @@ def joints3d_loss(
     samples ``b``, joints ``j`` and coordinates ``d``, with per-joint confidences
     ``c`` (1 when not given; 0 marks a missing joint).
 
+    With ``reduction="none"`` the result is ``(B,)``: each sample's loss alone,
+    ``L_b = sum c_bj rho(.)_bjd / (3 sum_j c_bj)`` (its value as a batch of one; ``0``
+    for an unlabelled sample or one without confidence). The mean is their weighted
+    mean ``sum_b W_b L_b / sum_b W_b`` with ``W_b = sum_j c_bj`` over the labelled
+    samples (``W_b = 0`` for the others).
+
     Args:
         pred_joints: ``(B, J, 3)`` predicted joints (metres).
         gt_joints: ``(B, J, 3)`` ground truth, or ``(B, J, 4)`` with the confidence as
@@ -185,9 +203,10 @@ def joints3d_loss(
         root: the root joint(s) to centre on (see above).
         penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)`` per sample.
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Example:
         >>> import torch
@@ -197,6 +216,7 @@ def joints3d_loss(
         >>> joints3d_loss(pred, gt, root=None)
         tensor(0.0250)
     """
+    check_choice(reduction, ("mean", "none"), "reduction")
     check_floating(pred_joints, "pred_joints")
     dims = check_shape(pred_joints, ["B", "J", 3], "pred_joints")
     check_floating(gt_joints, "gt_joints", pred_joints.dtype)
@@ -232,7 +252,8 @@ def joints3d_loss(
     check_finite(gt_joints, "gt_joints", used[..., None], what)
     pred = center_on_root(pred_joints, root)
     gt = center_on_root(gt_joints, root)
-    return _masked_mean(pred, gt, labelled, penalty, eps, confidence)
+    return _masked_mean(pred, gt, labelled, penalty, eps, confidence,
+                        per_sample=reduction == "none")
 
 
 def vertex_loss(
@@ -317,13 +338,16 @@ class SMPLParameterLoss(nn.Module):
 class Joints3dLoss(nn.Module):
     """Module form of :func:`joints3d_loss`; stores only its options."""
 
-    def __init__(self, *, root: Root = SMPL_ROOT, penalty: Penalty = "l1", eps: float = 1e-3):
+    def __init__(self, *, root: Root = SMPL_ROOT, penalty: Penalty = "l1", eps: float = 1e-3,
+                 reduction: Reduction = "mean"):
         super().__init__()
         root_indices(root)  # its type now; its range when the joints arrive
         check_penalty(penalty, eps)
+        check_choice(reduction, ("mean", "none"), "reduction")
         self.root = root
         self.penalty = penalty
         self.eps = eps
+        self.reduction = reduction
 
     def forward(
         self,
@@ -341,6 +365,7 @@ class Joints3dLoss(nn.Module):
             root=self.root,
             penalty=self.penalty,
             eps=self.eps,
+            reduction=self.reduction,
         )
 
 

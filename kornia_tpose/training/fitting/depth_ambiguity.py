@@ -20,8 +20,9 @@ This module provides the two pieces of a discrete search over those flips:
 
 :func:`resolve_depth_ambiguities` searches greedily, bone by bone, for the flips that
 lower a per-frame objective; :func:`~kornia_tpose.training.fitting.fit.fit_frames` runs it
-with each run's own objective (keypoints and prior for (a), plus the texture score
-for (b), plus the 3D joints for (c)), so every run gets the same search.
+with each run's own loss (the fit's terms and weights, with the texture score in place
+of the texture-consistency term; see ``FitConfig.depth_search``), so every run gets the
+same search.
 """
 
 from __future__ import annotations

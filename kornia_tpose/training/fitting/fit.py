@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import torch
 from torch import nn
@@ -38,8 +39,12 @@ from kornia_tpose.geometry.rotations import (
     rot6d_to_rotmat,
     rotmat_to_rot6d,
 )
+from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLoss
-from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
+from kornia_tpose.losses.keypoints import KeypointLoss
+from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss, meshes_in_first_view
+from kornia_tpose.losses.pairs import group_pairs
+from kornia_tpose.losses.silhouette import SilhouetteLoss, SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.models.discriminator import PoseShapeDiscriminator
@@ -49,16 +54,13 @@ from kornia_tpose.training.fitting.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
+from kornia_tpose.training.loss_options import check_loss_options, default_weights
 from kornia_tpose.training.prior.adversarial import discriminator_scores, discriminator_step
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
 __all__ = [
     "FitConfig", "FitResult", "fit_frames", "initial_parameters", "mean_real_pose",
 ]
-
-
-def _default_weights() -> LossWeights:
-    return LossWeights(keypoints=1.0, betas_norm=1e-3)
 
 
 @dataclass
@@ -69,7 +71,11 @@ class FitConfig:
         steps: Adam steps.
         lr: learning rate of the body parameters.
         weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
-            (the library's one weights type, shared with the training); by default
+            (the library's one weights type, shared with the training), or a mapping
+            term name -> weight, which means what it means to
+            :class:`~kornia_tpose.losses.composite.TexturePoseLoss` (the terms it
+            names, the others 0; see
+            :func:`~kornia_tpose.training.loss_options.check_loss_options`); by default
             keypoints 1 and the shape prior ``betas_norm`` 1e-3. ``"smpl"`` and
             ``"vertices"`` need labels the fitting does not take and must stay 0.
         texture_blur: Gaussian blur (sigma, pixels) of the images before texture
@@ -85,11 +91,16 @@ class FitConfig:
         real_batch: real samples per discriminator step.
         depth_search: at step ``depth_search_step``, search the depth flips of the
             limbs (:func:`~kornia_tpose.training.fitting.depth_ambiguity.resolve_depth_ambiguities`)
-            that lower the run's own objective per frame: the weighted keypoint,
-            adversarial, 3D-joint and mesh terms and, for the texture weight, the
-            texture reprojection error (which needs ``face_uv``); the optimiser's
-            moments are then reset. The silhouette term is not part of it: a flip
-            leaves the frame's own silhouette as it was.
+            that lower the run's own loss: each frame's flip is kept where it lowers the
+            fit's loss with the other frames held, every term computed by the fit's own
+            loss functions on the fit's inputs (their per-sample ``reduction="none"``),
+            with its weights and ``extrinsics`` (the posed meshes in the first view's
+            frame). The texture term alone is replaced, by the texture reprojection
+            error of
+            :func:`~kornia_tpose.training.fitting.depth_ambiguity.texture_reprojection_error`
+            (which needs ``face_uv``; each frame counts its error over the batch size,
+            with the texture weight), since texture consistency rewards hiding. The
+            optimiser's moments are then reset.
         depth_search_step: the step of the search (``0`` searches from the start).
         depth_search_rounds: passes over the limb bones.
         texture_start: the step from which the texture term counts (before it, the
@@ -103,7 +114,7 @@ class FitConfig:
 
     steps: int = 150
     lr: float = 0.03
-    weights: LossWeights = field(default_factory=_default_weights)
+    weights: LossWeights = field(default_factory=partial(default_weights, "fitting"))
     texture_blur: float = 1.0
     texture_penalty: str = "l1"
     photometric: bool = False
@@ -118,12 +129,20 @@ class FitConfig:
     silhouette_points: int = 2000
 
     def __post_init__(self) -> None:
+        # the fields shared with TexturePoseConfig, as it checks them (weights given as a
+        # mapping: the terms it names, the others 0)
+        self.weights = check_loss_options(self, "FitConfig")
+        if self.weights.smpl > 0 or self.weights.vertices > 0:
+            raise ValueError("FitConfig.weights: the fitting has no SMPL-parameter or vertex "
+                             "labels; expected smpl = vertices = 0, got "
+                             f"{self.weights.smpl} and {self.weights.vertices}")
         for name in ("steps", "visibility_every", "discriminator_warmup", "real_batch",
-                     "depth_search_step", "depth_search_rounds", "texture_start",
-                     "silhouette_points"):
+                     "depth_search_step", "depth_search_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"FitConfig.{name}: expected an integer >= 0, got {value!r}")
+        if not isinstance(self.depth_search, bool):
+            raise TypeError(f"FitConfig.depth_search: expected a bool, got {self.depth_search!r}")
 
 
 @dataclass
@@ -294,6 +313,9 @@ def fit_frames(
         The fitted parameters and the loss history.
 
     Raises:
+        TypeError: on a ``config`` whose ``weights`` were replaced by something other
+            than a :class:`~kornia_tpose.losses.composite.LossWeights` after its
+            construction (which checks them).
         ShapeError: on mismatched shapes, images laid out channels-last, or an empty
             batch (``B = 0``: there is nothing to fit).
         ValueCheckError: on negative or non-finite confidences, or non-finite
@@ -342,11 +364,7 @@ def fit_frames(
     if config.depth_search and w.texture > 0 and face_uv is None:
         raise ValueError("face_uv: required by the depth search when config.weights.texture "
                          "> 0, got None")
-    modules = {
-        "texture": TextureConsistencyLoss(penalty=config.texture_penalty,
-                                          photometric=config.photometric),
-        "joints3d": Joints3dLoss(root=0),
-    }
+    modules = _term_modules(config, "mean")
     criterion = TexturePoseLoss(w, modules=modules)
     # the steps before config.texture_start run without the texture term
     early = TexturePoseLoss(replace(w, texture=0.0), modules=modules)
@@ -379,15 +397,14 @@ def fit_frames(
         silhouette = SilhouetteTarget.from_masks(person_mask)
         outline = strided_vertex_ids(int(body.faces.max()) + 1, config.silhouette_points,
                                      images.device)
+    frames = _Frames(group, keypoints, confidence, list(keypoint_joints), target_joints,
+                     extrinsics, silhouette, outline)
     history: dict[str, list[float]] = {}
     for step in range(config.steps):
         if config.depth_search and step == config.depth_search_step:
-            objective = _SearchObjective(body, config, keypoints, confidence, group,
-                                         keypoint_joints, disc, mapper, blurred, person_mask,
-                                         face_uv, target_joints, betas.detach(),
-                                         camera.detach(), shape)
-            found = _depth_search(body, rot6d.detach(), betas.detach(), objective,
-                                  config.depth_search_rounds)
+            objective = _SearchObjective(body, config, frames, disc, shape, mapper, blurred,
+                                         person_mask, face_uv, betas.detach(), camera.detach())
+            found = _depth_search(body, rot6d.detach(), objective, config.depth_search_rounds)
             with torch.no_grad():
                 rot6d.copy_(found)
             optimiser = torch.optim.Adam([rot6d, betas, camera], lr=config.lr)
@@ -396,23 +413,7 @@ def fit_frames(
         with value_checks(False):
             out = body(pose=rot6d, betas=betas, pose_type="rot6d")
             cam = WeakPerspectiveCamera.from_vector(camera)
-            inputs = LossInputs(
-                group=group, betas=betas, mesh_vertices=out.canonical_vertices,
-                joints=out.joints[:, list(keypoint_joints)], camera=cam,
-                keypoints=keypoints, keypoint_confidence=confidence,
-                pred_joints3d=out.joints, gt_joints3d=target_joints,
-            )
-            if silhouette is not None:
-                inputs.projected_vertices = cam.project(out.vertices.index_select(1, outline))
-                inputs.silhouette = silhouette
-            if extrinsics is not None:
-                # the posed meshes about their root joint, which the global rotation turns
-                # the body about
-                inputs.mesh_vertices = out.vertices - out.joints[:, :1]
-                inputs.extrinsics_rotation = extrinsics
-            if disc is not None:
-                inputs.fake_scores = discriminator_scores(disc, out.rotmats[:, 1:], out.betas,
-                                                          shape=shape)
+            inputs = frames.inputs(out, cam, betas, disc, shape)
             texture_on = w.texture > 0 and step >= config.texture_start
             if texture_on:
                 if (step - config.texture_start) % max(config.visibility_every, 1) == 0:
@@ -478,74 +479,207 @@ def _extrinsics_rotation(extrinsics: torch.Tensor, dtype: torch.dtype,
     return extrinsics
 
 
-def _group_index(group: torch.Tensor) -> torch.Tensor:
-    return torch.unique(group, return_inverse=True)[1]
+def _term_modules(config: FitConfig, reduction: str) -> dict[str, nn.Module]:
+    """The modules of the fit's terms: ``"mean"`` for the fit, ``"none"`` for the search.
+
+    One place for both, so that the depth search scores the fit's own terms with the
+    fit's options (the texture term has no per-frame form in the search: it is replaced
+    by the texture reprojection error, see :class:`_SearchObjective`).
+    """
+    return {
+        "keypoints": KeypointLoss(reduction=reduction),
+        "adversarial": LSGANGeneratorLoss(reduction=reduction),
+        "joints3d": Joints3dLoss(root=0, reduction=reduction),
+        "mesh": MeshConsistencyLoss(reduction=reduction),
+        "silhouette": SilhouetteLoss(reduction=reduction),
+        "texture": TextureConsistencyLoss(penalty=config.texture_penalty,
+                                          photometric=config.photometric),
+    }
+
+
+@dataclass
+class _Frames:
+    """What every :class:`LossInputs` of a fit shares, and how a body's output fills one.
+
+    The fit's steps and the depth search build their inputs here, so that both compare
+    the same things (the posed meshes in the first view's frame with extrinsics, the
+    canonical ones without).
+    """
+
+    group: torch.Tensor
+    keypoints: torch.Tensor
+    confidence: torch.Tensor
+    keypoint_joints: list[int]
+    target_joints: torch.Tensor | None
+    extrinsics: torch.Tensor | None
+    silhouette: SilhouetteTarget | None
+    outline: torch.Tensor | None
+
+    def inputs(self, out, camera: WeakPerspectiveCamera, betas: torch.Tensor,
+               disc: PoseShapeDiscriminator | None, shape: bool) -> LossInputs:
+        """The inputs of every term but the texture term for the body output ``out``."""
+        inputs = LossInputs(
+            group=self.group, betas=betas, mesh_vertices=out.canonical_vertices,
+            joints=out.joints[:, self.keypoint_joints], camera=camera,
+            keypoints=self.keypoints, keypoint_confidence=self.confidence,
+            pred_joints3d=out.joints, gt_joints3d=self.target_joints,
+        )
+        if self.silhouette is not None:
+            inputs.projected_vertices = camera.project(out.vertices.index_select(1, self.outline))
+            inputs.silhouette = self.silhouette
+        if self.extrinsics is not None:
+            # the posed meshes about their root joint, which the global rotation turns
+            # the body about
+            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
+            inputs.extrinsics_rotation = self.extrinsics
+        if disc is not None:
+            inputs.fake_scores = discriminator_scores(disc, out.rotmats[:, 1:], out.betas,
+                                                      shape=shape)
+        return inputs
+
+
+#: The terms of one frame each, scored by the search through their ``"none"`` reduction.
+_PER_FRAME_TERMS = ("keypoints", "adversarial", "joints3d", "silhouette")
+#: The terms no flip changes (the betas are held): a constant of the search.
+_HELD_TERMS = ("shape", "betas_norm")
 
 
 class _SearchObjective:
-    """A run's objective per frame, for the depth search (no gradients).
+    """The fit's own loss per frame, for the depth search (no gradients).
 
-    ``(candidate, current) -> (B,)``: frame ``i`` posed by ``candidate``, compared
-    (texture, mesh) with the other frames of its group posed by ``current``.
+    ``(candidate, current) -> (B,)``. At ``candidate = current`` frame ``i``'s value is
+    its share of the fit's loss (its weighted part of each per-frame term's mean, half
+    of each pair it belongs to for the mesh term, an equal part of the terms that no
+    flip changes), so the values sum to the loss of the fit's terms (all but texture).
+    For another ``candidate``, frame ``i``'s value moves by the change of that loss when
+    frame ``i`` alone is posed by ``candidate`` (the other frames as in ``current``): a
+    flip lowers the score exactly when it lowers the fit's loss.
+
+    The terms are those of the fit (:func:`_term_modules`, the same
+    :class:`_Frames` inputs, the extrinsics included), through their ``"none"``
+    reductions. The texture term is replaced by the texture reprojection error of
+    :func:`~kornia_tpose.training.fitting.depth_ambiguity.texture_reprojection_error`
+    (texture consistency rewards hiding), with the texture weight, each frame's share
+    being its error over ``B`` (the fit's texture term is a mean as well).
     """
 
-    def __init__(self, body, config, keypoints, confidence, group, keypoint_joints, disc,
-                 mapper, images, person_mask, face_uv, target_joints, betas, camera, shape):
-        self.body, self.w, self.disc, self.shape = body, config.weights, disc, shape
-        self.keypoints, self.confidence = keypoints, confidence
-        self.joints_index = list(keypoint_joints)
-        self.group = _group_index(group)
+    def __init__(self, body, config, frames, disc, shape, mapper, images, person_mask, face_uv,
+                 betas, camera):
+        self.body, self.frames, self.disc, self.shape = body, frames, disc, shape
+        self.w = w = config.weights
         self.mapper, self.images, self.face_uv = mapper, images, face_uv
         self.mask = person_mask
         if self.mask is None:
             self.mask = images.new_ones(images.shape[0], 1, *images.shape[-2:])
-        self.target, self.betas = target_joints, betas
+        self.betas = betas
         self.camera = WeakPerspectiveCamera.from_vector(camera)
+        modules = _term_modules(config, "none")
+        self.per_frame = TexturePoseLoss({name: getattr(w, name) for name in _PER_FRAME_TERMS},
+                                         modules=modules)
+        self.mesh = modules["mesh"]
+        self.pairs = group_pairs(frames.group, self.mesh.pairs)
+        self.share = self._shares(frames, images.shape[0], images.dtype)
+        with value_checks(False):
+            held = TexturePoseLoss({name: getattr(w, name) for name in _HELD_TERMS},
+                                   modules=_term_modules(config, "mean"))
+            self.held = held(LossInputs(group=frames.group, betas=betas)).total.detach()
+        self.held = self.held / images.shape[0]
         self._cache: tuple[torch.Tensor, dict] | None = None
+
+    @staticmethod
+    def _shares(frames: _Frames, batch: int, dtype: torch.dtype) -> dict[str, torch.Tensor]:
+        """Per term, the ``(B,)`` weights turning its ``"none"`` values into shares of its mean.
+
+        The weighted means of the terms' documentation: the confidence totals of the
+        keypoint and 3D joint terms, the images with a mask of the silhouette term, the
+        plain mean of the adversarial term.
+        """
+        def normalised(weight: torch.Tensor) -> torch.Tensor:
+            total = weight.sum()
+            return weight / torch.where(total > 0, total, torch.ones_like(total))
+
+        conf = frames.confidence.to(dtype)
+        plain = conf.new_full((batch,), 1.0 / batch)
+        shares = {"keypoints": normalised(conf.sum(-1)), "adversarial": plain,
+                  "joints3d": plain}
+        target = frames.target_joints
+        if target is not None and target.shape[-1] == 4:  # the last column: the confidence
+            shares["joints3d"] = normalised(target[..., 3].to(dtype).sum(-1))
+        if frames.silhouette is not None:
+            target = frames.silhouette
+            counted = target.present & (target.boundary_weight.sum(1) > 0)
+            shares["silhouette"] = normalised(counted.to(dtype))
+        return shares
 
     def pose(self, rotmats: torch.Tensor):
         return self.body(pose=rotmats, betas=self.betas, pose_type="rotmat")
+
+    def _inputs(self, out) -> LossInputs:
+        return self.frames.inputs(out, self.camera, self.betas, self.disc, self.shape)
+
+    def _meshes(self, inputs: LossInputs) -> torch.Tensor:
+        """The meshes the mesh term compares: in the first view's frame with extrinsics."""
+        if inputs.extrinsics_rotation is None:
+            return inputs.mesh_vertices
+        return meshes_in_first_view(inputs.mesh_vertices, inputs.group,
+                                    inputs.extrinsics_rotation)
+
+    def _pair_values(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """``(P,)`` the mesh term of the fit's pairs ``(i, j)``: ``first[i]`` vs ``second[j]``."""
+        i, j = self.pairs
+        count = i.shape[0]
+        stacked = torch.cat([first.index_select(0, i), second.index_select(0, j)])
+        # pair k alone in group k: the pairs come back as (k, P + k), in the order of k
+        ids = torch.arange(count, device=stacked.device).repeat(2)
+        return self.mesh(stacked, ids)
 
     def _reference(self, current: torch.Tensor) -> dict:
         if self._cache is not None and self._cache[0] is current:
             return self._cache[1]
         out = self.pose(current)
-        ref = {"canonical": out.canonical_vertices}
+        ref = {}
+        if self.w.mesh > 0:
+            ref["meshes"] = self._meshes(self._inputs(out))
+            ref["pairs"] = self._pair_values(ref["meshes"], ref["meshes"])
         if self.w.texture > 0:
             maps = self.mapper(self.images, out.vertices, self.camera, person_mask=self.mask)
             ref["texture_sum"], ref["texture_weight"] = consensus_of_others(
-                maps.texture, maps.visibility, self.group)
+                maps.texture, maps.visibility, self.frames.group)
         self._cache = (current, ref)
         return ref
 
     def __call__(self, candidate: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        w, out, ref = self.w, self.pose(candidate), self._reference(current)
-        projected = self.camera.project(out.joints[:, self.joints_index])
-        squared = (projected - self.keypoints).square().sum(-1)
-        score = w.keypoints * (self.confidence * squared).sum(-1) / (
-            self.confidence.sum(-1).clamp_min(1e-8))
-        if self.disc is not None and w.adversarial > 0:
-            scores = discriminator_scores(self.disc, out.rotmats[:, 1:], out.betas,
-                                          shape=self.shape)
-            score = score + w.adversarial * (scores - 1).square().sum(-1)
-        if w.joints3d > 0:
-            pred = out.joints - out.joints[:, :1]
-            true = self.target - self.target[:, :1]
-            score = score + w.joints3d * (pred - true).abs().mean((1, 2))
-        if w.mesh > 0:
-            same = self.group[:, None] == self.group[None]
-            others = same & ~torch.eye(len(self.group), dtype=torch.bool, device=same.device)
-            diff = (out.canonical_vertices[:, None] - ref["canonical"][None]).abs().mean((2, 3))
-            count = others.sum(1).clamp_min(1)
-            score = score + w.mesh * (diff * others).sum(1) / count
+        # the parameters are fitted ones, as in the fit's steps (a camera's scale may
+        # have been stepped through 0)
+        with value_checks(False):
+            return self._score(candidate, current)
+
+    def _score(self, candidate: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        w, ref = self.w, self._reference(current)
+        out = self.pose(candidate)
+        inputs = self._inputs(out)
+        score = self.held.expand(out.joints.shape[0]).clone()
+        result = self.per_frame(inputs)
+        for name, value in result.terms.items():
+            score = score + result.weights[name] * self.share[name] * value
+        i, j = self.pairs
+        if w.mesh > 0 and i.numel():
+            meshes, count = self._meshes(inputs), i.shape[0]
+            # pairs (i, j): frame i from candidate, j from current, and the other way round
+            moved_first = self._pair_values(meshes, ref["meshes"])
+            moved_second = self._pair_values(ref["meshes"], meshes)
+            mesh = torch.zeros_like(score).index_add_(0, i, moved_first)
+            mesh.index_add_(0, j, moved_second)
+            mesh.index_add_(0, i, -0.5 * ref["pairs"]).index_add_(0, j, -0.5 * ref["pairs"])
+            score = score + w.mesh * mesh / count
         if w.texture > 0:
             score = score + w.texture * texture_reprojection_error(
                 self.images, self.mask, out.vertices, self.camera, self.mapper.faces,
-                self.face_uv, ref["texture_sum"], ref["texture_weight"])
+                self.face_uv, ref["texture_sum"], ref["texture_weight"]) / score.shape[0]
         return score
 
 
-def _depth_search(body, rot6d, betas, objective, rounds) -> torch.Tensor:
+def _depth_search(body, rot6d, objective, rounds) -> torch.Tensor:
     rotmats = rot6d_to_rotmat(rot6d)
     parents = [int(p) for p in body.parents.tolist()]
 
