@@ -38,7 +38,8 @@ def test_config_from_its_dict_is_the_same_config():
     with pytest.raises(ValueError, match=r"TexturePoseConfig.weights: unknown loss terms "
                        r"\['bogus'\]"):
         TexturePoseConfig(weights={"bogus": 1.0})
-    with pytest.raises(ValueError, match=r"LossWeights.texture: expected a finite weight"):
+    with pytest.raises(ValueError, match=r"TexturePoseConfig.weights\['texture'\]: expected "
+                       r"a finite weight"):
         TexturePoseConfig(weights={"texture": -1.0})
 
 

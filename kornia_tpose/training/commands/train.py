@@ -69,11 +69,8 @@ from kornia_tpose.training.commands.output import option_names, write_file
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
-from kornia_tpose.training.lightning.module import (
-    TexturePoseConfig,
-    TexturePoseModule,
-    _body_mismatch,
-)
+from kornia_tpose.training.lightning.checkpoint import _body_mismatch
+from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.lightning.protocol import make_mapper, make_real_poses, make_regressor
 
 __all__ = ["run_train"]

@@ -26,38 +26,32 @@ ckpt_path=...)`` goes on as the uninterrupted run would have (with a
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import asdict, fields
 from os import PathLike
-from typing import Literal
 
 import pytorch_lightning as pl
 import torch
 from pytorch_lightning.utilities import rank_zero_warn
 from torch import nn
 
-from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.body.protocol import BodyModel, body_identity, check_body_model
 from kornia_tpose.core.check import (
-    check_choice,
     check_finite,
-    check_nonnegative,
     check_range,
     value_checks,
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
-from kornia_tpose.losses.composite import LossInputs, LossOutput, LossWeights, TexturePoseLoss
+from kornia_tpose.losses.composite import LossInputs, LossOutput, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
 from kornia_tpose.losses.supervised import Joints3dLoss
 from kornia_tpose.losses.texture_consistency import TextureConsistencyLoss
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe, root_indices
-from kornia_tpose.metrics.state import ExactStateMetric
 from kornia_tpose.models.outputs import (
     OUTPUT_LAYOUTS,
     BodyParameters,
-    OutputLayout,
     RegressorOutputError,
     read_iterations,
     read_regressor_output,
@@ -78,230 +72,19 @@ from kornia_tpose.training.prior.adversarial import (
 )
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
 
-__all__ = ["TexturePoseConfig", "TexturePoseModule"]
+__all__ = ["TexturePoseModule"]  # and TexturePoseConfig, from .config, as before
 
-_RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
-_BODY = "kornia_tpose_body"  # the checkpoint's entry: the identity of the body trained with
-
-def _describe_body(identity: Mapping) -> str:
-    """``identity`` (:func:`~kornia_tpose.body.protocol.body_identity`'s) in words."""
-    vertices = identity.get("num_vertices")
-    sizes = [] if vertices is None else [f"{vertices} vertices"]
-    sizes += [f"{identity.get('num_joints')} joints", f"{identity.get('num_betas')} betas"]
-    return (f"{identity.get('kind')} with {', '.join(sizes)}, fingerprint "
-            f"{identity.get('fingerprint')}")
-
-
-def _body_mismatch(checkpoint: Mapping, body: BodyModel,
-                   warn: bool = True) -> tuple[str, str] | None:
-    """``(trained with, given)`` in words when ``body`` is not the checkpoint's body.
-
-    ``None`` when it is, or when the checkpoint records no body (written before the
-    identity was recorded: nothing to compare; ``warn``: with a warning that says so).
-    """
-    saved = checkpoint.get(_BODY)
-    if not isinstance(saved, Mapping):
-        if warn:
-            rank_zero_warn(
-                "body: the checkpoint records no identity of the body it was trained with "
-                "(written by an earlier version of kornia-tpose), so the body given cannot "
-                "be checked against it; make sure it is the training's (the same model "
-                "file), and save the checkpoint again to record it", stacklevel=4)
-        return None
-    given = body_identity(body)
-    keys = ("kind", "num_vertices", "num_joints", "num_betas", "fingerprint")
-    if all(saved.get(key) == given[key] for key in keys):
-        return None
-    return _describe_body(saved), _describe_body(given)
-
-
-def _check_body(checkpoint: Mapping, body: BodyModel) -> None:
-    """Refuse a ``body`` other than the one ``checkpoint`` was trained with.
-
-    Raises:
-        ValueError: naming ``body``, with the checkpoint's body and the one given.
-    """
-    mismatch = _body_mismatch(checkpoint, body)
-    if mismatch is not None:
-        raise ValueError(
-            f"body: expected the body the checkpoint was trained with ({mismatch[0]}), got "
-            f"{mismatch[1]}: its weights fit that body only (another gender or model file "
-            "with the same sizes gives silently wrong poses); pass the training's body "
-            "(the same model file)")
-
-
-def _reopen_stopped_epoch(checkpoint: dict, batches_per_epoch: int | float | None) -> None:
-    """Make a checkpoint of a fit stopped within an epoch resume within that epoch.
-
-    When ``fit`` stops before an epoch's batches are done (``max_steps`` reached,
-    early stopping), Lightning closes the epoch anyway: a checkpoint saved then (after
-    ``fit`` returned, or in ``on_train_end``) counts it as completed, so a run resumed
-    from it starts the next epoch while the data loader's saved position (a
-    :class:`~kornia_tpose.training.data.loader.ResumableDataLoader`'s ``{"epoch",
-    "batches"}``) is within the stopped one: the rest of that epoch would never be
-    trained. This puts the loop counters back to where a checkpoint saved after that
-    epoch's last trained batch has them (Lightning's ``on_train_batch_end`` form), so
-    the resumed run trains the rest of the epoch first, as the uninterrupted run does.
-
-    Changed only when every saved loader position is the same ``(epoch e, batches b)``
-    with ``0 < b < batches_per_epoch`` and the counters say epoch ``e`` is completed
-    after ``b`` batches; anything else (a checkpoint taken during training, at an
-    epoch's end, with a loader that saves no position) is left as it is.
-    """
-    loop = checkpoint.get("loops", {}).get("fit_loop") if isinstance(
-        checkpoint.get("loops"), dict) else None
-    if not isinstance(loop, dict) or not batches_per_epoch:
-        return
-    try:
-        epochs = loop["epoch_progress"]
-        batches = loop["epoch_loop.batch_progress"]
-        stepped = loop["epoch_loop.state_dict"]
-        loaders = loop["state_dict"]["combined_loader"]
-        positions = {(int(s["epoch"]), int(s["batches"])) for s in loaders}
-    except (KeyError, TypeError, ValueError):
-        return
-    if len(positions) != 1 or len(loaders) == 0:
-        return
-    (epoch, done), = positions
-    if not 0 < done < batches_per_epoch or batches.get("is_last_batch"):
-        return
-    e_cur, e_tot = epochs["current"], epochs["total"]
-    b_cur, b_tot = batches["current"], batches["total"]
-    closed = all(e_cur[k] == epoch + 1 for k in ("ready", "started", "processed", "completed"))
-    closed = closed and e_tot["processed"] == e_tot["completed"] == e_tot["started"]
-    after = all(b_cur[k] == done for k in ("ready", "started", "processed", "completed"))
-    after = after and b_tot["completed"] == b_tot["processed"] and b_tot["completed"] > 0
-    if not (closed and after):
-        return
-    for progress in (e_cur, e_tot):
-        progress["processed"] -= 1
-        progress["completed"] -= 1
-    b_cur["completed"] -= 1
-    b_tot["completed"] -= 1
-    if isinstance(stepped, dict) and stepped.get("_batches_that_stepped", 0) > 0:
-        stepped["_batches_that_stepped"] -= 1
-    checkpoint["epoch"] = epoch
-
-def _default_weights() -> LossWeights:
-    return LossWeights(keypoints=1.0, texture=1.0, shape=0.1, adversarial=0.01, smpl=1.0,
-                       joints3d=1.0)
-
-
-@dataclass
-class TexturePoseConfig:
-    """Loss weights and optimiser settings of :class:`TexturePoseModule`.
-
-    A weight of 0 switches its term off; a term whose labels the batch lacks is
-    skipped (and not logged) whatever its weight.
-
-    Attributes:
-        weights: the :class:`~kornia_tpose.losses.composite.LossWeights` of the terms
-            (the library's one weights type, shared with the fitting); by default
-            keypoints 1, texture 1, shape 0.1, adversarial 0.01, SMPL parameters 1
-            and 3D joints 1. ``"mesh"`` (multi-view groups), ``"vertices"``,
-            ``"betas_norm"``, ``"camera_scale"`` (SPIN's term keeping ``s > 0``) and
-            ``"silhouette"`` (batches with person masks) are off. See "Loss weights and
-            their scale" in the training docs for where these come from.
-        lr: Adam learning rate of the regressor.
-        discriminator_lr: Adam learning rate of the discriminator.
-        adversarial_iterations: which of the regressor's estimates the adversarial prior
-            scores. ``"final"`` (the default; the docs' recorded figures were measured
-            with it): the last iteration's alone, ``B`` fakes against ``B`` real
-            samples. ``"all"``: every refinement iteration's, as HMR: the generator's
-            term is the mean over the ``T * B`` estimates of the ``T`` iterations and
-            the discriminator step takes them all against ``T * B`` real samples.
-            ``"all"`` needs a regressor whose output keeps its iterations (the
-            ``iterations`` of :class:`~kornia_tpose.models.RegressorOutput`, the flat
-            parameter vectors of an :class:`~kornia_tpose.models.IEFHead`, as
-            :class:`~kornia_tpose.models.PoseRegressor` and
-            :class:`~kornia_tpose.models.KeypointRegressor` return), their 6D
-            rotations in ``output``'s ``rot6d_layout``: an output without them is a
-            :class:`~kornia_tpose.models.RegressorOutputError` at the first step. No
-            effect without a discriminator.
-        texture_penalty: ``"l1"`` (the default; the paper writes an unspecified norm),
-            ``"l2"`` or ``"charbonnier"``.
-        texture_blur: Gaussian blur (sigma, pixels) of the images the texture term
-            samples (:func:`~kornia_tpose.texture.blur.blur_images`), as
-            :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0 (the
-            default; the paper blurs nothing) samples the images as they are.
-        texture_start: the regressor update from which the texture term counts
-            (before it the other terms train alone), as
-            :class:`~kornia_tpose.training.fitting.fit.FitConfig`'s; 0
-            counts it from the start.
-        photometric: per-pair gain and bias in the texture term (illumination).
-        pairs: ``"all"`` pairs of a group or ``"consecutive"`` ones.
-        keypoint_joints: body joint of each keypoint; ``None`` when the keypoints are
-            the body's joints in order.
-        joints_root: root joint(s) the 3D joint loss and MPJPE centre on, indices
-            into the body's joints: by default ``0``, the pelvis of the SMPL-24 order
-            (:data:`~kornia_tpose.body.joints.SMPL_ROOT`).
-        regressor_inputs: the :class:`~kornia_tpose.training.data.dataset.PoseBatch` fields
-            passed, in order, to the regressor: ``("images",)`` for an image
-            regressor (HMR, :class:`~kornia_tpose.models.PoseRegressor`),
-            ``("keypoints", "keypoint_confidence")`` for a keypoint lifter
-            (:class:`~kornia_tpose.models.KeypointRegressor`).
-        output: where the regressor's output holds the pose, betas and camera, the
-            pose's representation and the camera's convention: an
-            :class:`~kornia_tpose.models.OutputLayout` or the name of a shipped one,
-            ``"native"`` (the default, :class:`~kornia_tpose.models.RegressorOutput`),
-            ``"spin"`` (SPIN / HMR) or ``"4d-humans"`` (HMR 2.0).
-        silhouette_points: the silhouette term (weight ``silhouette``; batches with
-            person masks) compares about this many of the posed vertices with the
-            masks (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`); all
-            when 0.
-    """
-
-    weights: LossWeights = field(default_factory=_default_weights)
-    lr: float = 1e-4
-    discriminator_lr: float = 1e-4
-    adversarial_iterations: Literal["final", "all"] = "final"
-    texture_penalty: str = "l1"
-    texture_blur: float = 0.0
-    texture_start: int = 0
-    photometric: bool = False
-    pairs: str = "all"
-    keypoint_joints: Sequence[int] | None = None
-    joints_root: int | Sequence[int] = SMPL_ROOT
-    regressor_inputs: Sequence[str] = ("images",)
-    output: OutputLayout | str = field(default_factory=OutputLayout)
-    silhouette_points: int = 2000
-
-    def __post_init__(self) -> None:
-        if isinstance(self.weights, dict):  # as a checkpoint's hyperparameters hold it
-            unknown = sorted(set(self.weights) - {f.name for f in fields(LossWeights)})
-            if unknown:
-                raise ValueError(f"TexturePoseConfig.weights: unknown loss terms {unknown}; "
-                                 f"known: {[f.name for f in fields(LossWeights)]}")
-            self.weights = LossWeights(**self.weights)
-        if not isinstance(self.weights, LossWeights):
-            raise TypeError("TexturePoseConfig.weights: expected a LossWeights, got "
-                            f"{type(self.weights).__name__}")
-        check_choice(self.adversarial_iterations, ("final", "all"),
-                     "TexturePoseConfig.adversarial_iterations")
-        check_nonnegative(self.texture_blur, "TexturePoseConfig.texture_blur",
-                          "a finite number >= 0 (pixels)")
-        check_nonnegative(self.texture_start, "TexturePoseConfig.texture_start",
-                          "an integer >= 0 (regressor updates)", integer=True)
-        check_nonnegative(self.silhouette_points, "TexturePoseConfig.silhouette_points",
-                          "an integer >= 0 (vertices)", integer=True)
-        known = [f.name for f in fields(PoseBatch) if not f.name.startswith("has_")]
-        names = list(self.regressor_inputs)
-        if not names or any(name not in known for name in names):
-            raise ValueError(f"TexturePoseConfig.regressor_inputs: expected PoseBatch fields "
-                             f"among {known}, got {names}")
-        self.regressor_inputs = tuple(names)
-        if isinstance(self.output, str):
-            self.output = OutputLayout.named(self.output)
-        elif isinstance(self.output, dict):  # as a checkpoint's hyperparameters hold it
-            known = {f.name for f in fields(OutputLayout)}
-            unknown = sorted(set(self.output) - known)
-            if unknown:
-                raise ValueError(f"TexturePoseConfig.output: unknown OutputLayout fields "
-                                 f"{unknown}; known: {sorted(known)}")
-            self.output = OutputLayout(**self.output)
-        if not isinstance(self.output, OutputLayout):
-            raise TypeError(f"TexturePoseConfig.output: expected an OutputLayout or one of "
-                            f"{sorted(OUTPUT_LAYOUTS)}, got {type(self.output).__name__}")
+from kornia_tpose.training.lightning.checkpoint import (
+    _BODY,
+    _RANDOM_STATE,
+    _check_body,
+    _check_discriminator,
+    _check_loading_arguments,
+    _peek_checkpoint,
+    _reopen_stopped_epoch,
+)
+from kornia_tpose.training.lightning.config import TexturePoseConfig, _merge_config
+from kornia_tpose.training.lightning.validation import _ValidationErrors
 
 
 def _check_batch_values(batch: PoseBatch) -> None:
@@ -313,153 +96,6 @@ def _check_batch_values(batch: PoseBatch) -> None:
                      what="where the confidence is positive")
         check_finite(batch.keypoint_confidence, "batch.keypoint_confidence")
         check_range(batch.keypoint_confidence, "batch.keypoint_confidence", low=0.0)
-
-
-def _peek_checkpoint(path, map_location=None, required: bool = False) -> dict | None:
-    """The checkpoint's dict (on the CPU unless ``map_location``), or ``None`` if unreadable.
-
-    ``required``: raise instead of returning ``None``. A file object is read and put back
-    where it was, for Lightning to read it again.
-    """
-    if hasattr(path, "read"):
-        if not (hasattr(path, "seek") and hasattr(path, "tell")):
-            if required:
-                raise ValueError("checkpoint_path: expected a path or a seekable file")
-            return None
-        where = path.tell()
-        try:
-            return torch.load(path, map_location=map_location or "cpu", weights_only=True)
-        except Exception:
-            if required:
-                raise
-            return None
-        finally:
-            path.seek(where)
-    try:
-        from pathlib import Path
-
-        if required and not Path(path).is_file():
-            raise FileNotFoundError(f"checkpoint_path: {path} does not exist")
-        return torch.load(path, map_location=map_location or "cpu", weights_only=True)
-    except Exception:
-        if required:
-            raise
-        return None  # a remote path or another format: Lightning reads it
-
-
-def _merge_config(saved: Mapping, override: Mapping) -> dict:
-    """``saved`` (a TexturePoseConfig as a dict) with the fields of ``override`` replaced.
-
-    ``weights`` and ``output`` given as dicts are merged term by term into the saved ones.
-    """
-    known = {f.name for f in fields(TexturePoseConfig)}
-    unknown = sorted(set(override) - known)
-    if unknown:
-        raise ValueError(f"config: unknown TexturePoseConfig fields {unknown}; "
-                         f"known: {sorted(known)}")
-    merged = dict(saved)
-    for name, value in override.items():
-        if name in ("weights", "output") and isinstance(value, Mapping) \
-                and isinstance(merged.get(name), Mapping):
-            merged[name] = {**merged[name], **value}
-        else:
-            merged[name] = value
-    return merged
-
-
-def _check_discriminator(weights: Mapping, given: bool, who: str) -> None:
-    """A clear error when the checkpoint's and the module's discriminators do not match."""
-    saved = any(k.startswith("discriminator.") for k in weights)
-    if saved and not given:
-        raise TypeError(
-            f"discriminator: the checkpoint holds a discriminator's weights (trained with the "
-            f"adversarial prior, kornia-tpose train's default) but {who}: pass "
-            "discriminator=PoseShapeDiscriminator(body.num_joints - 1, body.num_betas) and "
-            "real_poses=... as in training to go on training (load_from_checkpoint(..., "
-            "strict=False) leaves the discriminator out), or load the regressor alone with "
-            "TexturePoseModule.load_for_inference(path, regressor=..., body=...) to predict")
-    if given and not saved:
-        raise ValueError(
-            f"discriminator: one was given ({who}) but the checkpoint holds no discriminator "
-            "weights (trained without the adversarial prior): leave discriminator and "
-            "real_poses out")
-
-
-def _check_loading_arguments(config, weights: Mapping, kwargs: Mapping, strict) -> None:
-    """load_from_checkpoint's checks of the constructor arguments against the checkpoint."""
-    if isinstance(config, Mapping):
-        try:
-            config = TexturePoseConfig(**config)
-        except (TypeError, ValueError):
-            config = None  # the constructor names what is wrong with it
-    elif config is None:
-        config = TexturePoseConfig()  # as the constructor does
-    texture = config.weights.texture if isinstance(config, TexturePoseConfig) else 0.0
-    if texture > 0 and kwargs.get("mapper") is None:
-        raise TypeError(
-            f"mapper: required: the checkpoint's config has weights.texture = {texture} > 0, "
-            "so the training module needs the TextureMapper the training had; pass mapper=..., "
-            "or config={'weights': {'texture': 0.0}} to go on without the texture term, or "
-            "load the regressor alone with TexturePoseModule.load_for_inference(path, "
-            "regressor=..., body=...) to predict")
-    if strict is not False:
-        given = kwargs.get("discriminator") is not None
-        _check_discriminator(weights, given, "load_from_checkpoint" if given else
-                             "load_from_checkpoint got none")
-
-
-class _ValidationErrors(ExactStateMetric):
-    """The validation's MPJPE and PA-MPJPE (mm), summed over the samples scored.
-
-    Its state, float64 sums of the per-sample errors and the int64 number of samples,
-    is summed over the processes (``dist_reduce_fx="sum"``) by :meth:`scores`, so
-    that every process gets the means over all the processes' samples (a process that
-    scored none adds zeros), whatever their numbers per process. It takes per-sample
-    errors rather than joints (as :class:`~kornia_tpose.metrics.MPJPE` and
-    :class:`~kornia_tpose.metrics.PAMPJPE` do) because each sample is scored on its own
-    joints, those of positive confidence, while those metrics score one joint subset.
-    """
-
-    is_differentiable = False
-    higher_is_better = False
-    full_state_update = False
-
-    mpjpe: torch.Tensor
-    pa_mpjpe: torch.Tensor
-    count: torch.Tensor
-
-    def __init__(self) -> None:
-        super().__init__()
-        for name in ("mpjpe", "pa_mpjpe"):
-            self.add_state(name, torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
-
-    def update(self, errors: torch.Tensor, aligned: torch.Tensor) -> None:
-        """Add ``(N,)`` per-sample MPJPE and PA-MPJPE (mm) of ``N`` samples."""
-        self.mpjpe += errors.detach().sum(dtype=torch.float64)
-        self.pa_mpjpe += aligned.detach().sum(dtype=torch.float64)
-        self.count += errors.shape[0]
-
-    def _means(self) -> dict[str, torch.Tensor]:
-        count = int(self.count)
-        if count == 0:
-            return {}
-        return {"mpjpe": self.mpjpe / count, "pa_mpjpe": self.pa_mpjpe / count}
-
-    def compute(self) -> dict[str, torch.Tensor]:
-        """``{"mpjpe", "pa_mpjpe"}``: the means (mm); ``{}`` before any sample."""
-        return self._means()
-
-    def scores(self) -> dict[str, torch.Tensor]:
-        """:meth:`compute` over every process's samples (a collective under DDP).
-
-        Every process must call it; it takes part in the sum whatever it holds, and
-        keeps its own state (as :meth:`compute` does, without its warning on a
-        process that saw no sample).
-        """
-        with self.sync_context(dist_sync_fn=self.dist_sync_fn,
-                               process_group=self.process_group):
-            return self._means()
 
 
 def _kind(value: object) -> str:
@@ -843,7 +479,9 @@ class TexturePoseModule(pl.LightningModule):
         ``config`` is the saved configuration unless given: a dict is merged into the
         saved one, field by field (``weights`` and ``output`` term by term), e.g.
         ``config={"weights": {"texture": 0.0}}`` switches the texture term off and
-        keeps the rest; a :class:`TexturePoseConfig` replaces it whole.
+        keeps the rest; a
+        :class:`~kornia_tpose.training.lightning.config.TexturePoseConfig` replaces it
+        whole.
 
         ``body`` must be the body the checkpoint was trained with: the checkpoint records
         its kind, numbers of vertices, joints and betas and a fingerprint of its values
