@@ -462,11 +462,30 @@ class WeakPerspectiveCamera:
         """
         return weak_perspective_project(points, self.scale, self.translation, self.rotation)
 
-    def project_pixels(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
+    def project_pixels(
+        self, points: torch.Tensor, image_size: Sequence[int] | None = None
+    ) -> torch.Tensor:
         """Project ``points (B, N, 3)`` to pixel coordinates ``(B, N, 2)`` (OpenCV centres).
 
-        ``image_size`` is ``(H, W)``; see :func:`normalized_to_pixels`.
+        The :class:`~kornia_tpose.geometry.camera_model.Camera` protocol's signature:
+        a weak-perspective camera projects to normalised image coordinates, which are
+        pixels only for an image size, so ``image_size`` is required here (a pinhole
+        camera has its own).
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera.
+            image_size: ``(H, W)``; see :func:`normalized_to_pixels`.
+
+        Returns:
+            ``(B, N, 2)`` pixels ``(u, v)``.
+
+        Raises:
+            ValueError: when ``image_size`` is missing or not two positive ints.
         """
+        if image_size is None:
+            raise ValueError("image_size: expected the (H, W) of the image the pixels are "
+                             "in (a weak-perspective camera projects to normalised "
+                             "coordinates, whatever the image size), got None")
         check_image_size(image_size)
         return normalized_to_pixels(self.project(points), image_size)
 

@@ -12,7 +12,8 @@ below:
   :attr:`Camera.perspective` saying whether the projection is perspective (rays
   through the camera centre) or orthographic (rays along the camera's ``+z``);
 * :meth:`Camera.project`: normalised image coordinates (``-1``/``+1`` the image
-  edges, the convention of keypoints and of ``grid_sample(align_corners=False)``);
+  edges, the convention of keypoints and of ``grid_sample(align_corners=False)``),
+  and :meth:`Camera.project_pixels` the same points in OpenCV pixels;
 * :meth:`Camera.check_image`, :meth:`Camera.check_values`, :meth:`Camera.to` and the
   batch size, dtype and device.
 
@@ -119,6 +120,17 @@ class Camera(Protocol):
 
     def project(self, points: torch.Tensor) -> torch.Tensor:
         """Normalised image coordinates ``(B, N, 2)``, differentiable."""
+        ...
+
+    def project_pixels(
+        self, points: torch.Tensor, image_size: Sequence[int] | None = None
+    ) -> torch.Tensor:
+        """OpenCV pixel coordinates ``(B, N, 2)``, differentiable.
+
+        ``image_size`` ``(H, W)`` is the image the pixels are in: a camera that has its
+        own (a pinhole camera) checks it against it when given, one that has none (the
+        weak-perspective camera) requires it.
+        """
         ...
 
     def check_image(self, image_size: Sequence[int], name: str = "camera") -> None:
@@ -235,8 +247,34 @@ class PinholeAdapter:
         depth = self.camera_frame(points)[..., 2:]
         return torch.cat([self.pinhole.project(points), depth], dim=-1)
 
-    def project_pixels(self, points: torch.Tensor) -> torch.Tensor:
-        """OpenCV pixel coordinates ``(B, N, 2)``: ``pinhole.project(points)``."""
+    def project_pixels(
+        self, points: torch.Tensor, image_size: Sequence[int] | None = None
+    ) -> torch.Tensor:
+        """OpenCV pixel coordinates ``(B, N, 2)``: ``pinhole.project(points)``.
+
+        The pixels are those of the cameras' own images (their intrinsics, height and
+        width); ``image_size``, when given, is checked against them.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera.
+            image_size: ``(H, W)``, optional: the size of every camera's image.
+
+        Returns:
+            ``(B, N, 2)`` pixels ``(u, v)``.
+
+        Raises:
+            ValueError: on an ``image_size`` that is not two positive ints.
+            ShapeError: naming ``image_size``, when a camera's height and width are
+                not ``image_size``.
+        """
+        if image_size is not None:
+            height, width = check_image_size(image_size)
+            heights, widths = self.pinhole.height.tolist(), self.pinhole.width.tolist()
+            if any(h != height for h in heights) or any(w != width for w in widths):
+                raise ShapeError(
+                    f"image_size: expected the size of the cameras' images (the pixels are "
+                    f"theirs), heights {heights} and widths {widths}, got {tuple(image_size)}"
+                )
         self._check_points(points)
         return self.pinhole.project(points)
 

@@ -31,7 +31,7 @@ from kornia_tpose.core.check import (
     check_shape,
     is_index,
 )
-from kornia_tpose.texture.obj import layout_digest, layout_source, load_uv_obj
+from kornia_tpose.texture.obj import UVLayout, layout_digest, layout_source, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
 
@@ -242,6 +242,42 @@ class UVAtlas:
         if cache:
             _CACHE[key] = atlas
         return atlas
+
+    @classmethod
+    def from_layout(cls, layout: UVLayout, resolution: int, *, cache: bool = True) -> UVAtlas:
+        """The atlas of a :class:`~kornia_tpose.texture.obj.UVLayout` (built or from the cache).
+
+        :meth:`from_arrays` of the layout's ``uv``, ``uv_faces`` and mesh ``faces``:
+        the atlas then refuses faces other than the layout's (:meth:`check_faces`).
+
+        Args:
+            layout: the :class:`~kornia_tpose.texture.obj.UVLayout` (as
+                :func:`~kornia_tpose.texture.obj.load_uv_obj` reads it, or the second
+                value of :func:`~kornia_tpose.training.bodies.load_body`).
+            resolution: the texture side ``R``, a positive int.
+            cache: look up / store the result in the in-memory cache.
+
+        Returns:
+            The :class:`UVAtlas` (shared with the cache when ``cache``; do not modify),
+            naming in its errors the ``.obj`` file the layout was read from, if any.
+
+        Raises:
+            TypeError: on a ``layout`` that is not a ``UVLayout``; otherwise as
+                :meth:`from_arrays`.
+
+        Example:
+            >>> layout = UVLayout(uv=np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+            ...                   uv_faces=np.array([[0, 1, 2]]), faces=np.array([[0, 1, 2]]),
+            ...                   vertices=np.zeros((3, 3)))
+            >>> atlas = UVAtlas.from_layout(layout, 4)
+            >>> atlas.resolution, int(atlas.valid.sum()), atlas.faces.tolist()
+            (4, 10, [[0, 1, 2]])
+        """
+        if not isinstance(layout, UVLayout):
+            raise TypeError(f"layout: expected a UVLayout (kornia_tpose.texture.obj."
+                            f"load_uv_obj(path)), got {type(layout).__name__}")
+        return cls.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces,
+                               cache=cache)
 
     @classmethod
     def from_obj(cls, path: str | Path, resolution: int, *, cache: bool = True) -> UVAtlas:

@@ -36,7 +36,7 @@ from kornia_tpose.core.precision import own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
-from kornia_tpose.texture.obj import load_uv_obj
+from kornia_tpose.texture.obj import UVLayout, load_uv_obj
 from kornia_tpose.texture.visibility import _HALF_DTYPES, inside_image, texel_occlusion
 
 __all__ = [
@@ -705,12 +705,66 @@ class TextureMapper(nn.Module):
         erode: int = 0,
     ) -> TextureMapper:
         """A mapper for the mesh and UV layout of an ``.obj`` file (faces from the file)."""
-        layout = load_uv_obj(path)
-        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
-        return cls(
-            torch.from_numpy(layout.faces), atlas, depth_tolerance=depth_tolerance,
-            min_cos_angle=min_cos_angle, erode=erode,
-        )
+        return cls.from_layout(load_uv_obj(path), resolution, depth_tolerance=depth_tolerance,
+                               min_cos_angle=min_cos_angle, erode=erode)
+
+    @classmethod
+    def from_layout(
+        cls,
+        layout: UVLayout,
+        resolution: int,
+        *,
+        faces: torch.Tensor | None = None,
+        depth_tolerance: float = 1e-4,
+        min_cos_angle: float | None = None,
+        erode: int = 0,
+    ) -> TextureMapper:
+        """A mapper for a mesh with the UV layout ``layout``, texture maps ``R x R``.
+
+        The atlas is :meth:`UVAtlas.from_layout
+        <kornia_tpose.texture.atlas.UVAtlas.from_layout>`'s.
+
+        Args:
+            layout: the :class:`~kornia_tpose.texture.obj.UVLayout` (as
+                :func:`~kornia_tpose.texture.obj.load_uv_obj` reads it, or the second
+                value of :func:`~kornia_tpose.training.bodies.load_body`).
+            resolution: the texture side ``R``, a positive int.
+            faces: ``(F, 3)`` int64 faces of the mesh the mapper is used with (a body's
+                ``faces``): refused unless they are the layout's, in its order and
+                corner order; by default the layout's own.
+            depth_tolerance: see :func:`extract_texture_maps`.
+            min_cos_angle: see :func:`extract_texture_maps`.
+            erode: see :func:`extract_texture_maps`.
+
+        Returns:
+            The :class:`TextureMapper`, on the CPU.
+
+        Raises:
+            TypeError: on a ``layout`` that is not a ``UVLayout``.
+            ShapeError: on ``faces`` of another number of faces than the layout.
+            ValueError: on ``faces`` that are not the layout's
+                (:meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`), on a
+                ``resolution`` that is no positive int and on bad options.
+
+        Example:
+            >>> import numpy as np
+            >>> from kornia_tpose.texture.obj import UVLayout
+            >>> layout = UVLayout(uv=np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+            ...                   uv_faces=np.array([[0, 1, 2]]), faces=np.array([[0, 1, 2]]),
+            ...                   vertices=np.zeros((3, 3)))
+            >>> mapper = TextureMapper.from_layout(layout, 8, min_cos_angle=0.2)
+            >>> mapper.resolution, mapper.faces.tolist()
+            (8, [[0, 1, 2]])
+            >>> flipped = torch.tensor([[0, 2, 1]])
+            >>> TextureMapper.from_layout(layout, 8, faces=flipped)  # doctest: +ELLIPSIS
+            Traceback (most recent call last):
+                ...
+            ValueError: faces: expected ... (the same vertices in the opposite winding)
+        """
+        atlas = UVAtlas.from_layout(layout, resolution)
+        mesh_faces = torch.from_numpy(layout.faces) if faces is None else faces
+        return cls(mesh_faces, atlas, depth_tolerance=depth_tolerance,
+                   min_cos_angle=min_cos_angle, erode=erode)
 
     def forward(
         self,

@@ -11,7 +11,9 @@ The subpackages, one concern each:
 * :mod:`~kornia_tpose.training.fitting`: optimisation-based per-frame fitting;
 * :mod:`~kornia_tpose.training.lightning`: the Lightning module, its checkpointed
   random state and the paper's training protocol;
-* :mod:`~kornia_tpose.training.commands`: ``kornia-tpose fit``, ``train`` and ``demo``.
+* :mod:`~kornia_tpose.training.commands`: ``kornia-tpose fit``, ``train`` and ``demo``;
+* :mod:`~kornia_tpose.training.bodies`: the body models they run with, each with its
+  UV layout (:func:`~kornia_tpose.training.bodies.load_body`).
 
 The names below are re-exported here.
 :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` and its
@@ -20,6 +22,7 @@ extra (pytorch-lightning); they are imported on first access (``kornia_tpose.tra
 TexturePoseModule``), so that the rest of this package works without it.
 """
 
+from kornia_tpose.training.bodies import LoadedBody, load_body
 from kornia_tpose.training.data.dataset import (
     PoseBatch,
     PoseSample,
@@ -41,6 +44,7 @@ __all__ = [
     "FitConfig",
     "FitResult",
     "GroupBatchSampler",
+    "LoadedBody",
     "PoseBatch",
     "PoseSample",
     "RealPoseSampler",
@@ -54,6 +58,7 @@ __all__ = [
     "collate_samples",
     "fit_frames",
     "generate_clip",
+    "load_body",
     "make_synthetic_benchmark",
     "random_poses",
 ]

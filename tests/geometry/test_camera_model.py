@@ -237,6 +237,9 @@ class Delegating:
     def project(self, points):
         return self.inner.project(points)
 
+    def project_pixels(self, points, image_size=None):
+        return self.inner.project_pixels(points, image_size)
+
     def check_image(self, image_size, name="camera"):
         self.inner.check_image(image_size, name)
 

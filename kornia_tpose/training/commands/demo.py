@@ -28,7 +28,6 @@ nothing and leaves the previous outputs as they were. ``results.json`` is strict
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import platform
@@ -37,6 +36,8 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -48,9 +49,9 @@ from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.io import encode_image, image_to_uint8, save_image
 from kornia_tpose.render.rasterize import rasterize
-from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.texture.obj import UVLayout, load_uv_obj
+from kornia_tpose.texture.obj import UVLayout
+from kornia_tpose.training.bodies import load_body as load_body  # moved; importable here
 from kornia_tpose.training.commands.figures import (
     draw_loss_curves,
     figure_to_image,
@@ -68,16 +69,14 @@ from kornia_tpose.training.commands.output import (
 from kornia_tpose.training.data.folder import load_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
 from kornia_tpose.training.placement import on_device
-from kornia_tpose.training.synthetic.benchmark import (
-    SyntheticConfig,
-    default_cache_dir,
-    make_synthetic_benchmark,
-)
+from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
+# load_body moved to kornia_tpose.training.bodies; importable here as before.
 __all__ = [
-    "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "QUICK_WARNING", "RUNS", "DemoConfig",
-    "format_results", "load_body", "multiview_config", "run_ablation", "run_demo",
+    "BODY_OPTIONS", "MULTIVIEW_RUNS", "MULTIVIEW_TEXTURE_START", "QUICK_WARNING", "RUNS",
+    "DemoConfig", "body_options", "format_results", "multiview_config", "run_ablation",
+    "run_demo",
 ]
 
 #: The three rows of the ablation, each a label and loss weights. (b)'s silhouette term
@@ -154,66 +153,45 @@ def multiview_config(seeds: int = 3) -> DemoConfig:
                                     texture_start=round(MULTIVIEW_TEXTURE_START * 100)))
 
 
-def load_body(kind: str = "auto", smpl_path: str | None = None, uv_obj: str | None = None,
-              cache: Path | None = None):
-    """The demo's body model, its UV layout and its name.
+#: :func:`~kornia_tpose.training.bodies.load_body`'s arguments and the commands' options
+#: for them: under :func:`body_options`, its errors name the options.
+BODY_OPTIONS = {"kind": "--body", "smpl_path": "--smpl-path", "uv_obj": "--uv-obj"}
 
-    ``"auto"`` takes the Anny body when ``kornia_tpose.body.anny`` and the ``anny``
-    package are importable (or a converted Anny file exists), else the synthetic
-    SMPL-layout body; ``"smpl"`` loads ``smpl_path`` with the UV map ``uv_obj``.
+
+@contextmanager
+def body_options() -> Iterator[None]:
+    """Within the block, ``load_body``'s errors name the commands' options.
+
+    :func:`~kornia_tpose.training.bodies.load_body`'s arguments become the options of
+    :data:`BODY_OPTIONS`; ``kornia-tpose demo``, ``fit`` and ``train`` load their body under it.
 
     Raises:
-        ValueError: for ``"smpl"``, naming ``--smpl-path`` or ``--uv-obj`` (the
-            command-line options) when a file is missing or not a model / UV map.
+        ValueError: an error of the block whose message starts with one of
+            ``load_body``'s arguments (``"smpl_path: ..."``), again, starting with
+            the option (``"--smpl-path: ..."``); see
+            :func:`~kornia_tpose.training.commands.output.option_names`.
+        ImportError: an ``ImportError`` of the block that starts with ``"kind: "``,
+            again, starting with ``"--body: "``.
+
+    Example:
+        >>> with body_options():
+        ...     load_body("smpl", smpl_path=None, uv_obj=None)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+            ...
+        ValueError: --smpl-path: expected an SMPL model file (.pkl or .npz) ..., got None
     """
-    from kornia_tpose.body.smpl import SMPL
-    from kornia_tpose.body.synthetic import synthetic_smpl, write_synthetic_model
-
-    if kind == "smpl":
-        if not smpl_path or not uv_obj:
-            raise ValueError("--body smpl: needs --smpl-path and --uv-obj")
-        with option_names({"path": "--smpl-path"}):  # the errors name the option
-            body = SMPL.from_file(smpl_path)
-        with option_names({"path": "--uv-obj"}):
-            layout = load_uv_obj(uv_obj)
-        return body, layout, f"SMPL ({Path(smpl_path).name})"
-    if kind in ("auto", "anny"):
-        anny = _try_anny(required=kind == "anny")
-        if anny is not None:
-            return anny
-    folder = (cache or default_cache_dir().parent) / "synthetic_model"
-    paths = write_synthetic_model(folder)
-    return synthetic_smpl(), load_uv_obj(paths.obj), "synthetic SMPL-layout body"
-
-
-def _try_anny(required: bool):
-    if importlib.util.find_spec("kornia_tpose.body.anny") is None:
-        if required:
-            raise ImportError("--body anny: kornia_tpose.body.anny is not available")
-        return None
-    from kornia_tpose.body import anny as anny_module
-
-    if anny_module.find_converted() is None and importlib.util.find_spec("anny") is None:
-        if required:
-            raise ImportError("--body anny: needs `pip install kornia-tpose[anny]`")
-        return None
     try:
-        body = anny_module.anny_body()
-    except (ImportError, OSError, RuntimeError, ValueError) as error:
-        if required:
+        with option_names(BODY_OPTIONS):
+            yield
+    except ImportError as error:
+        message = str(error)
+        if not message.startswith("kind: "):
             raise
-        # on stderr: the stdout of ``fit`` is its JSON summary
-        tqdm.write(f"note: the Anny body is not usable here ({error}); using the synthetic "
-                   "body", file=sys.stderr)
-        return None
-    layout = UVLayout(uv=body.uv.double().numpy(), uv_faces=body.uv_faces.numpy(),
-                      faces=body.faces.numpy(), vertices=body.v_template.double().numpy())
-    return body, layout, "Anny"
+        raise ImportError(f"{BODY_OPTIONS['kind']}: {message[len('kind: '):]}") from error
 
 
 def _mapper(body, layout: UVLayout, resolution: int) -> TextureMapper:
-    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
-    return TextureMapper(body.faces, atlas)
+    return TextureMapper.from_layout(layout, resolution, faces=body.faces)
 
 
 def _face_uv(layout: UVLayout) -> torch.Tensor:
@@ -410,7 +388,8 @@ def run_demo(args) -> int:
     check_output(out, bool(getattr(args, "overwrite", False)), DEMO_OUTPUTS, "demo")
     _check_input_files(args)
     check_writable(out)
-    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    with body_options():
+        body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     config = DemoConfig(seeds=args.seeds)
     if getattr(args, "quick", False):
         config = DemoConfig(

@@ -41,9 +41,9 @@ from tqdm import tqdm
 
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.io import encode_image
-from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
-from kornia_tpose.training.commands.demo import RUNS, load_body
+from kornia_tpose.training.bodies import load_body
+from kornia_tpose.training.commands.demo import RUNS, body_options
 from kornia_tpose.training.commands.figures import draw_loss_curves, require_matplotlib
 from kornia_tpose.training.commands.output import (
     FIT_OUTPUTS,
@@ -199,9 +199,7 @@ def _check_finite(fitted: FitResult, data: FolderData) -> None:
 
 
 def _mapper(body, layout) -> TextureMapper:
-    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, TEXTURE_RESOLUTION,
-                                faces=layout.faces)
-    return TextureMapper(body.faces, atlas)
+    return TextureMapper.from_layout(layout, TEXTURE_RESOLUTION, faces=body.faces)
 
 
 def _evaluate(body, fitted: FitResult, target: torch.Tensor, index: Path) -> dict[str, float]:
@@ -242,7 +240,8 @@ def run_fit(args) -> int:
     _check_input_files(args)
     _check_output_spares_inputs(out, folder, args.smpl_path, args.uv_obj)
     check_writable(out)
-    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    with body_options():
+        body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     data = load_folder(folder, args.size, num_joints=body.num_joints)
     _check_output_spares_data(out, folder, data)
     # after the more specific checks of the inputs; before any fitting

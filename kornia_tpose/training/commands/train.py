@@ -63,7 +63,8 @@ from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.models import (
     PoseShapeDiscriminator,
 )
-from kornia_tpose.training.commands.demo import load_body
+from kornia_tpose.training.bodies import load_body
+from kornia_tpose.training.commands.demo import body_options
 from kornia_tpose.training.commands.fit import _check_input_files, parse_device
 from kornia_tpose.training.commands.output import option_names, write_file
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
@@ -203,7 +204,8 @@ def run_train(args: argparse.Namespace) -> int:
     _check_input_files(args)
     top = _new_top(out)  # what a failed run removes (nothing of a folder that held files)
     was_empty = top is None and not any(out.iterdir())
-    body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
+    with body_options():
+        body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if saved is not None:  # before the data are built
         _check_resume_body(body, saved, args)
     if args.npz:

@@ -41,7 +41,6 @@ from kornia_tpose.models import (
     PoseShapeDiscriminator,
     SmallConvBackbone,
 )
-from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.texture.obj import UVLayout
 from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
@@ -159,7 +158,7 @@ def make_mapper(body, layout: UVLayout, resolution: int = 64) -> TextureMapper:
     Args:
         body: the body model (its ``faces``).
         layout: its :class:`~kornia_tpose.texture.obj.UVLayout`, the second value
-            :func:`~kornia_tpose.training.commands.demo.load_body` returns.
+            :func:`~kornia_tpose.training.bodies.load_body` returns.
         resolution: the texture maps' size in texels.
 
     Returns:
@@ -174,8 +173,7 @@ def make_mapper(body, layout: UVLayout, resolution: int = 64) -> TextureMapper:
         raise TypeError(f"layout: expected a UVLayout (load_body's second value, or "
                         f"kornia_tpose.texture.obj.load_uv_obj(path)), got "
                         f"{type(layout).__name__}")
-    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
-    return TextureMapper(body.faces, atlas)
+    return TextureMapper.from_layout(layout, resolution, faces=body.faces)
 
 
 def make_real_poses(body, seed: int = 0, count: int = 2000,

@@ -334,8 +334,7 @@ def _generate(config: SyntheticConfig, body: nn.Module, layout: UVLayout) -> dic
     faces = body.faces
     uv = torch.as_tensor(layout.uv, dtype=torch.float32)
     uv_faces = torch.as_tensor(layout.uv_faces, dtype=torch.int64)
-    atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, c.texture_resolution,
-                                faces=layout.faces)
+    atlas = UVAtlas.from_layout(layout, c.texture_resolution)
     rest = body(pose=torch.zeros(1, 24, 3)).vertices[0]
     out: dict[str, list] = {k: [] for k in (
         "images", "masks", "keypoints", "confidence", "pose", "betas", "joints3d", "camera",
