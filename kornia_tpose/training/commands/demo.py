@@ -20,9 +20,10 @@ The output folder is handled as ``kornia-tpose fit`` handles its own
 (:mod:`~kornia_tpose.training.commands.output`): a new or empty ``--out``, or with
 ``--overwrite`` one holding only an earlier demo's outputs
 (:data:`~kornia_tpose.training.commands.output.DEMO_OUTPUTS`); the options are checked
-before any run; the outputs are written at the end, all at once (a temporary folder
-renamed into place), so that a failure or an interruption (Ctrl-C, SIGTERM) writes
-nothing and leaves the previous outputs as they were. ``results.json`` is strict JSON
+before any run; the outputs are written at the end, all at once (staged in a temporary
+folder, then moved in; an existing ``--out`` stays the same folder), so that a failure
+or an interruption (Ctrl-C, SIGTERM) writes nothing and leaves the previous outputs as
+they were. ``results.json`` is strict JSON
 (a non-finite number is written ``null``).
 """
 

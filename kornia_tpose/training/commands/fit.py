@@ -15,11 +15,12 @@ folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
   links resolved or not;
 * a fit that goes non-finite stops with an error naming the frames (their images);
 * the outputs (``parameters.npz``, ``fit.json``, ``loss_curves.png``) are written into
-  a temporary folder next to the output folder and renamed into place only once all
-  of them are complete; with ``--overwrite`` the old folder goes only then. Should
-  the old folder (moved aside as ``.OUT.<id>.old``) then resist deletion, the outputs
-  are in place: the run succeeds (exit status 0) with a note on stderr naming the
-  folder left behind;
+  a temporary folder and moved into the output folder only once all of them are
+  complete (an existing output folder stays the same folder: ``--out .`` is safe);
+  with ``--overwrite`` the old outputs go only then. Should they (moved aside into a
+  hidden ``.OUT.<id>.old`` folder inside it) then resist deletion, the outputs are in
+  place: the run succeeds (exit status 0) with a note on stderr naming the folder left
+  behind;
 * an interruption (Ctrl-C, SIGTERM: see ``kornia_tpose.cli.main``) leaves no
   temporary folder, and the previous outputs as they were;
 * ``fit.json`` is strict JSON (no ``NaN`` literals).
