@@ -268,12 +268,12 @@ class PinholeAdapter:
                 not ``image_size``.
         """
         if image_size is not None:
-            height, width = check_image_size(image_size)
-            heights, widths = self.pinhole.height.tolist(), self.pinhole.width.tolist()
-            if any(h != height for h in heights) or any(w != width for w in widths):
+            other = self._other_sizes(image_size)
+            if other is not None:
                 raise ShapeError(
                     f"image_size: expected the size of the cameras' images (the pixels are "
-                    f"theirs), heights {heights} and widths {widths}, got {tuple(image_size)}"
+                    f"theirs), heights {other[0]} and widths {other[1]}, got "
+                    f"{tuple(image_size)}"
                 )
         self._check_points(points)
         return self.pinhole.project(points)
@@ -296,13 +296,25 @@ class PinholeAdapter:
         Raises:
             ShapeError: naming ``name``, the expected and the cameras' sizes.
         """
+        other = self._other_sizes(image_size)
+        if other is not None:
+            height, width = image_size
+            raise ShapeError(
+                f"{name}: expected a PinholeCamera of height {height} and width {width} "
+                f"(the images'), got heights {other[0]} and widths {other[1]}"
+            )
+
+    def _other_sizes(self, image_size: Sequence[int]) -> tuple[list, list] | None:
+        """The cameras' heights and widths when one differs from ``image_size``, else ``None``.
+
+        Raises:
+            ValueError: on an ``image_size`` that is not two positive ints.
+        """
         height, width = check_image_size(image_size)
         heights, widths = self.pinhole.height.tolist(), self.pinhole.width.tolist()
         if any(h != height for h in heights) or any(w != width for w in widths):
-            raise ShapeError(
-                f"{name}: expected a PinholeCamera of height {height} and width {width} "
-                f"(the images'), got heights {heights} and widths {widths}"
-            )
+            return heights, widths
+        return None
 
     def check_values(self, name: str = "camera") -> None:
         """Value checks: finite intrinsics and extrinsics, positive focals, rotations.

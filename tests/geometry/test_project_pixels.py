@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from kornia.geometry.camera import PinholeCamera
+from test_camera_model import random_pinhole
 
 from kornia_tpose.core.check import ShapeError
 from kornia_tpose.geometry import (
@@ -20,24 +20,6 @@ from kornia_tpose.geometry import (
     as_camera,
     axis_angle_to_rotmat,
 )
-
-
-def _pinhole(sizes, generator):
-    """Pinhole cameras of random K (fx != fy, off-centre c) and [R | T], float64."""
-    batch = len(sizes)
-    k = torch.eye(4, dtype=torch.float64).repeat(batch, 1, 1)
-    e = torch.eye(4, dtype=torch.float64).repeat(batch, 1, 1)
-    for b, (height, width) in enumerate(sizes):
-        f = 300 + 400 * torch.rand(2, generator=generator, dtype=torch.float64)
-        k[b, 0, 0], k[b, 1, 1] = f[0], f[1]
-        k[b, 0, 2] = width / 2 - 0.5 + 5 * torch.randn(1, generator=generator).item()
-        k[b, 1, 2] = height / 2 - 0.5 + 5 * torch.randn(1, generator=generator).item()
-    e[:, :3, :3] = axis_angle_to_rotmat(
-        0.4 * torch.randn(batch, 3, generator=generator, dtype=torch.float64))
-    e[:, :3, 3] = torch.tensor([0.1, -0.2, 4.0], dtype=torch.float64)
-    heights = torch.tensor([float(h) for h, _ in sizes], dtype=torch.float64)
-    widths = torch.tensor([float(w) for _, w in sizes], dtype=torch.float64)
-    return PinholeCamera(k, e, heights, widths)
 
 
 def _weak(batch, generator):
@@ -121,7 +103,7 @@ def test_a_camera_of_ones_own_without_project_pixels_is_no_camera():
 def test_generic_code_gets_pixels_from_either_camera(generator):
     size = (40, 60)
     points = _points(2, generator)
-    pinhole = _pinhole([size, size], generator)
+    pinhole = random_pinhole([size, size], generator)
     weak = _weak(2, generator)
     want = {"pinhole": _opencv(points, pinhole), "weak": _weak_by_hand(points, weak, size)}
     for name, camera in (("pinhole", pinhole), ("adapter", PinholeAdapter(pinhole)),
@@ -140,7 +122,7 @@ def test_generic_code_gets_pixels_from_either_camera(generator):
 
 def test_the_pinhole_has_its_own_size_and_checks_a_given_one(generator):
     sizes = [(40, 60), (50, 30)]  # a batch of two image sizes: no size fits both
-    pinhole = _pinhole(sizes, generator)
+    pinhole = random_pinhole(sizes, generator)
     points = _points(2, generator)
     cam = as_camera(pinhole)
     np.testing.assert_allclose(cam.project_pixels(points).numpy(), _opencv(points, pinhole),
@@ -151,7 +133,7 @@ def test_the_pinhole_has_its_own_size_and_checks_a_given_one(generator):
                                              r"widths \[60.0, 30.0\], got "
                                              + rf"\({size[0]}, {size[1]}\)$"):
             cam.project_pixels(points, size)
-    one = as_camera(_pinhole([(40, 60)], generator))
+    one = as_camera(random_pinhole([(40, 60)], generator))
     assert one.project_pixels(points[:1], [40, 60]).shape == (1, 7, 2)
     for bad in [(40, 0), 40, (40.5, 60), (40, 60, 3)]:
         with pytest.raises(ValueError, match="^image_size: expected a pair"):
