@@ -1000,6 +1000,18 @@ MUTANTS: tuple[Mutant, ...] = (
         "            grad = place[0]\n",
         KERNELS, "native path's backward drops the canonical output's gradient",
     ),
+    Mutant(
+        "native_backward_with_weight_gradients", _K + "_dense.py",
+        "            if not torch.is_grad_enabled() and not needs[1]:",
+        "            if not torch.is_grad_enabled():",
+        KERNELS, "the kernel's backward (no weight gradient) runs where the weights need one",
+    ),
+    Mutant(
+        "native_backward_vertices_unasked", _K + "_dense.py",
+        "native = ctx.fused.backward(flat, ctx.slots, vertices, grad, needs[2])",
+        "native = ctx.fused.backward(flat, ctx.slots, vertices, grad, False)",
+        KERNELS, "the kernel's backward leaves out the rest vertices' gradient",
+    ),
     # ---- kernels/occlusion.py ------------------------------------------------
     Mutant(
         "occlusion_mixed_dtypes_to_kernel", _K + "occlusion.py",

@@ -12,7 +12,9 @@ made of PyTorch operations (no native code) and works on any device and dtype:
   ``(B, 3, N)`` by one product that also transposes, the offsets by another with the
   :func:`offset_basis`;
 * :class:`_FusedSkinAndPlace`: both at once by the native kernel
-  (:mod:`kornia_tpose.kernels._native`), with the two functions' backward.
+  (:mod:`kornia_tpose.kernels._native`), with the two functions' backward (the
+  skinning's by the kernel too, with each vertex's few joints, when no double backward
+  and no gradient of the weights is asked for).
 """
 
 from __future__ import annotations
@@ -293,6 +295,7 @@ class _FusedSkinAndPlace(torch.autograd.Function):
             SkinningInputs(flat, vertices, weights, weight_sums, rotation, coefficients),
             slots)
         ctx.save_for_backward(flat, weights, vertices, skinned, rotation, coefficients, basis)
+        ctx.fused, ctx.slots = fused, slots
         return skinned, placed
 
     @staticmethod
@@ -309,7 +312,13 @@ class _FusedSkinAndPlace(torch.autograd.Function):
             grad = place[0] if grad is None else grad + place[0]
         skin = [None] * 3
         if skin_needed and grad is not None:
-            skin = _skin_grads(flat, weights, vertices, grad, needs[:3])
+            native = None
+            if not torch.is_grad_enabled() and not needs[1]:  # no double backward, weights
+                native = ctx.fused.backward(flat, ctx.slots, vertices, grad, needs[2])
+            if native is not None:  # the kernel's backward, with the vertices' few joints
+                skin = [native[0] if needs[0] else None, None, native[1]]
+            else:
+                skin = _skin_grads(flat, weights, vertices, grad, needs[:3])
         return (*skin, *place[1:], None, None, None)
 
 

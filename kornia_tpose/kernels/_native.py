@@ -33,11 +33,14 @@ Where it applies: float32 or float64 on the CPU, at most :data:`MAX_SLOTS` nonze
 vertex (beyond that the dense product is as fast: with eight the kernel takes about
 0.78x the PyTorch path's time at batch 64, with four 0.48x) and 32 joints, outside
 ``torch.compile``, ``torch.jit`` tracing and ``torch.func`` transforms, and the kernel
-built and supported by the CPU. It computes the forward values only: the backward
-(and double backward) is the PyTorch path's, from the same saved tensors, so
-gradients flow as there. Results equal that path's up to rounding (the sums run in
-another order; tested to 1e-5 in float32 and 1e-12 in float64 against it, its
-gradients and the loop reference).
+built and supported by the CPU. The backward of the skinning is the kernel's too
+(:meth:`FusedSkinning.backward`, AVX2 + FMA in both dtypes: with each vertex's nonzero
+weights, where the PyTorch path multiplies by all ``J``; on the 2-core AMD EPYC measured,
+3.4 ms against 13.5-14.6 ms at SMPL's batch 64 on one thread, process CPU time) when
+no gradient of the weights and no double backward is asked for; otherwise, and for the
+placement's backward, the PyTorch path's formulas run on the same saved tensors. Results
+equal that path's up to rounding (the sums run in another order; tested to 1e-5 in
+float32 and 1e-12 in float64 against it, its gradients and the loop reference).
 
 ``KORNIA_TPOSE_NATIVE=0`` in the environment turns the kernel off.
 """
@@ -343,6 +346,44 @@ class FusedSkinning:
         _native.skin_place(b, n, slots.num_slots, *pointers, canonical.data_ptr(),
                            vertices.data_ptr(), isa, *team)
         return (canonical.transpose(1, 2) if interleaved else canonical), vertices
+
+    def backward(self, flat: torch.Tensor, slots: SkinningSlots, v_posed: torch.Tensor,
+                 grad: torch.Tensor, need_vertices: bool
+                 ) -> tuple[torch.Tensor, torch.Tensor | None] | None:
+        """The skinning's gradients for ``flat`` and ``v_posed`` by the kernel, or ``None``.
+
+        The backward of the blend-and-skin half of :meth:`run` (the placement's is the
+        PyTorch path's): from ``grad`` ``(B, 3, N)`` (any strides), the gradient of the
+        canonical vertices, ``(grad_flat (B * 12, J), grad_v_posed (B, 3, N) or None)``
+        with only each vertex's nonzero weights (``slots``, as the forward took them),
+        where the PyTorch path multiplies by all ``J``. Each batch element's sums run
+        over the vertices in order, on one thread of the team: the values do not depend
+        on the thread count. ``None`` where the kernel does not take the inputs (not
+        built or turned off, another dtype or device, a kernel built before it had a
+        backward, under graph capture): the caller then takes the PyTorch path. Not
+        differentiable (a double backward takes the PyTorch path).
+        """
+        backward = getattr(_native, "skin_backward", None)
+        tensors = (flat, v_posed, grad, slots.weights)
+        if (backward is None or not native_available() or capture_active()
+                or flat.dtype not in (torch.float32, torch.float64)
+                or (flat.dtype == torch.float64 and not _AVAILABLE_F64)
+                or any(t.dtype != flat.dtype or t.device.type != "cpu"
+                       or t.layout != torch.strided for t in tensors)
+                or flat.dim() != 2 or flat.shape[1] > MAX_JOINTS or grad.dim() != 3
+                or grad.shape != v_posed.shape or flat.shape[0] != 12 * v_posed.shape[0]
+                or slots.joints.shape[1] != v_posed.shape[2]):
+            return None
+        flat, v_posed = flat.detach().contiguous(), v_posed.detach().contiguous()
+        grad = grad.detach()
+        b, n, j = v_posed.shape[0], v_posed.shape[2], flat.shape[1]
+        grad_flat = torch.empty_like(flat)
+        grad_v = torch.empty_like(v_posed) if need_vertices else None
+        backward(b, n, slots.num_slots, j, int(flat.dtype == torch.float64), flat.data_ptr(),
+                 slots.joints.data_ptr(), slots.weights.data_ptr(), v_posed.data_ptr(),
+                 grad.data_ptr(), *grad.stride(), grad_flat.data_ptr(),
+                 0 if grad_v is None else grad_v.data_ptr(), *parallel.openmp_team())
+        return grad_flat, grad_v
 
     def __deepcopy__(self, memo: dict) -> FusedSkinning:
         return FusedSkinning()

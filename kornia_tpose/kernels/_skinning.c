@@ -30,6 +30,7 @@
 
 #define MAX_SLOTS 8
 #define TABLE_JOINTS 32
+#define BACKWARD_COPIES 4
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define HAVE_X86_KERNELS 1
@@ -251,6 +252,105 @@ skin_place_avx2_f64(Py_ssize_t B, Py_ssize_t N, int K, const double *table, cons
     }
 }
 
+/* The backward of the skinning (the placement's is PyTorch's), for one batch element, from
+ * its gradient g = dL/dcanon (element (i, n) at g[i * gc + n * gn]) and, as in the forward,
+ * the blended transform T of vertex n and vh = (v0, v1, v2, 1):
+ *
+ *   grad_v[k][n]       = sum_i T[3 k + i] g_i                                   (k < 3)
+ *   grad_flat[3k+i][j] = sum_n sum_q [idx[q][n] == j] w[q][n] g_i vh_k
+ *
+ * only each vertex's nonzero weights (the PyTorch path multiplies by all J of them). The
+ * joints' sums are kept in BACKWARD_COPIES joint-major tables on the stack (vertex n adds
+ * into table n % BACKWARD_COPIES), added up and written once: the same sums in the same
+ * order on any thread, so the result does not depend on the team. grad_v may
+ * be NULL (not wanted). J <= TABLE_JOINTS, 1 <= K <= MAX_SLOTS (checked by the caller). */
+/* VEC: a vector type of LANES lanes of REAL; a joint's 16 entries are 16 / LANES vectors.
+ * LOAD / STORE aligned, FMA(a, b, c) = a * b + c, SET1 a broadcast, OUTER the vertex's
+ * g_i vh_k entries. */
+#define DEFINE_SKIN_BACKWARD(NAME, REAL, VEC, LANES, LOAD, STORE, FMA, MUL, SET1, ZERO, OUTER) \
+    __attribute__((target("avx2,fma"))) static void NAME(                                      \
+        Py_ssize_t N, int K, int J, const REAL *flat, const int32_t *idx, const REAL *w,       \
+        const REAL *v, const REAL *g, Py_ssize_t gc, Py_ssize_t gn, REAL *grad_flat,           \
+        REAL *grad_v)                                                                          \
+    {                                                                                          \
+        enum { P = 16 / (LANES) };                                                             \
+        if (K < 1 || K > MAX_SLOTS || J < 0 || J > TABLE_JOINTS)                               \
+            return;                                                                            \
+        /* 16 entries a joint (12 used: column k, row i at 4 k + i), and BACKWARD_COPIES      \
+         * copies of the sums, vertex n adding into copy n % BACKWARD_COPIES: consecutive     \
+         * vertices share joints, and one copy would chain their additions through memory */  \
+        REAL tab[TABLE_JOINTS * 16] __attribute__((aligned(32)));                              \
+        REAL acc[BACKWARD_COPIES * TABLE_JOINTS * 16] __attribute__((aligned(32)));            \
+        for (int j = 0; j < TABLE_JOINTS; ++j)                                                 \
+            for (int k = 0; k < 4; ++k)                                                        \
+                for (int i = 0; i < 4; ++i)                                                    \
+                    tab[16 * j + 4 * k + i] =                                                  \
+                        j < J && i < 3 ? flat[(3 * k + i) * J + j] : (REAL)0;                  \
+        for (int e = 0; e < BACKWARD_COPIES * TABLE_JOINTS * 16; e += LANES)                   \
+            STORE(acc + e, ZERO());                                                            \
+        for (Py_ssize_t n = 0; n < N; ++n) {                                                   \
+            const REAL g0 = g[n * gn], g1 = g[gc + n * gn], g2 = g[2 * gc + n * gn];           \
+            if (grad_v != NULL) {                                                              \
+                REAL t[16] __attribute__((aligned(32)));                                       \
+                VEC tv[P];                                                                     \
+                VEC wq = SET1(w[n]);                                                           \
+                const REAL *row = tab + 16 * idx[n];                                           \
+                for (int c = 0; c < P; ++c)                                                    \
+                    tv[c] = MUL(wq, LOAD(row + (LANES) * c));                                  \
+                for (int q = 1; q < K; ++q) {                                                  \
+                    wq = SET1(w[q * N + n]);                                                   \
+                    row = tab + 16 * idx[q * N + n];                                           \
+                    for (int c = 0; c < P; ++c)                                                \
+                        tv[c] = FMA(wq, LOAD(row + (LANES) * c), tv[c]);                       \
+                }                                                                              \
+                for (int c = 0; c < P; ++c)                                                    \
+                    STORE(t + (LANES) * c, tv[c]);                                             \
+                for (int k = 0; k < 3; ++k)                                                    \
+                    grad_v[k * N + n] = t[4 * k] * g0 + t[4 * k + 1] * g1 + t[4 * k + 2] * g2;  \
+            }                                                                                  \
+            VEC dv[P]; /* g_i vh_k at 4 k + i, made in registers (no store-to-load trip) */  \
+            OUTER(dv, g0, g1, g2, v[n], v[N + n], v[2 * N + n]);                               \
+            REAL *copy = acc + (n % BACKWARD_COPIES) * TABLE_JOINTS * 16;                      \
+            for (int q = 0; q < K; ++q) {                                                      \
+                const VEC wq = SET1(w[q * N + n]);                                             \
+                REAL *a = copy + 16 * idx[q * N + n];                                          \
+                for (int c = 0; c < P; ++c)                                                    \
+                    STORE(a + (LANES) * c, FMA(wq, dv[c], LOAD(a + (LANES) * c)));             \
+            }                                                                                  \
+        }                                                                                      \
+        for (int k = 0; k < 4; ++k)                                                            \
+            for (int i = 0; i < 3; ++i)                                                        \
+                for (int j = 0; j < J; ++j) {                                                  \
+                    REAL sum = acc[16 * j + 4 * k + i];                                        \
+                    for (int c = 1; c < BACKWARD_COPIES; ++c)                                  \
+                        sum += acc[(c * TABLE_JOINTS + j) * 16 + 4 * k + i];                   \
+                    grad_flat[(3 * k + i) * J + j] = sum;                                      \
+                }                                                                              \
+    }
+
+/* dv = the 16 entries g_i vh_k (4 k + i; lane 4 k + 3 zero), vh = (v0, v1, v2, 1) */
+#define OUTER_F32(dv, g0, g1, g2, v0, v1, v2)                                                  \
+    do {                                                                                       \
+        const __m256 gq = _mm256_setr_ps(g0, g1, g2, 0.0f, g0, g1, g2, 0.0f);                  \
+        (dv)[0] = _mm256_mul_ps(gq, _mm256_setr_ps(v0, v0, v0, v0, v1, v1, v1, v1));           \
+        (dv)[1] = _mm256_mul_ps(gq, _mm256_setr_ps(v2, v2, v2, v2, 1.0f, 1.0f, 1.0f, 1.0f));   \
+    } while (0)
+#define OUTER_F64(dv, g0, g1, g2, v0, v1, v2)                                                  \
+    do {                                                                                       \
+        const __m256d gq = _mm256_setr_pd(g0, g1, g2, 0.0);                                    \
+        (dv)[0] = _mm256_mul_pd(gq, _mm256_set1_pd(v0));                                       \
+        (dv)[1] = _mm256_mul_pd(gq, _mm256_set1_pd(v1));                                       \
+        (dv)[2] = _mm256_mul_pd(gq, _mm256_set1_pd(v2));                                       \
+        (dv)[3] = gq;                                                                          \
+    } while (0)
+
+DEFINE_SKIN_BACKWARD(skin_backward_f32, float, __m256, 8, _mm256_load_ps, _mm256_store_ps,
+                     _mm256_fmadd_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setzero_ps,
+                     OUTER_F32)
+DEFINE_SKIN_BACKWARD(skin_backward_f64, double, __m256d, 4, _mm256_load_pd, _mm256_store_pd,
+                     _mm256_fmadd_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+                     OUTER_F64)
+
 #else
 #define HAVE_X86_KERNELS 0
 #endif
@@ -427,6 +527,75 @@ py_skin_place_f64(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* The backward's job: per batch element b, its rows of flat / grad_flat (12 J values), of v
+ * and grad_v (3 N) and of g (at b * gb elements on, strides gc and gn). */
+typedef struct {
+    int f64;
+    Py_ssize_t N;
+    int K, J;
+    const char *flat, *w, *v, *g;
+    const int32_t *idx;
+    Py_ssize_t gb, gc, gn;
+    char *grad_flat, *grad_v;
+} BackwardJob;
+
+static void
+backward_element(void *data, Py_ssize_t b)
+{
+#if HAVE_X86_KERNELS
+    const BackwardJob *job = (const BackwardJob *)data;
+    const size_t e = job->f64 ? sizeof(double) : sizeof(float);
+    const Py_ssize_t N = job->N, J = job->J;
+    const char *flat = job->flat + b * 12 * J * e, *v = job->v + b * 3 * N * e;
+    const char *g = job->g + b * job->gb * e;
+    char *grad_flat = job->grad_flat + b * 12 * J * e;
+    char *grad_v = job->grad_v == NULL ? NULL : job->grad_v + b * 3 * N * e;
+    if (job->f64)
+        skin_backward_f64(N, job->K, job->J, (const double *)flat, job->idx,
+                          (const double *)job->w, (const double *)v, (const double *)g, job->gc,
+                          job->gn, (double *)grad_flat, (double *)grad_v);
+    else
+        skin_backward_f32(N, job->K, job->J, (const float *)flat, job->idx,
+                          (const float *)job->w, (const float *)v, (const float *)g, job->gc,
+                          job->gn, (float *)grad_flat, (float *)grad_v);
+#else
+    (void)data;
+    (void)b;
+#endif
+}
+
+static PyObject *
+py_skin_backward(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_ssize_t B, N, gb, gc, gn;
+    int K, J, f64, threads = 1;
+    /* flat, idx, w, v, g, grad_flat, grad_v (0: not wanted) */
+    unsigned long long p[7], team = 0;
+    if (!PyArg_ParseTuple(args, "nniiiKKKKKnnnKK|Ki", &B, &N, &K, &J, &f64, &p[0], &p[1], &p[2],
+                          &p[3], &p[4], &gb, &gc, &gn, &p[5], &p[6], &team, &threads))
+        return NULL;
+    if (!cpu_has_avx2_fma()) {
+        PyErr_SetString(PyExc_RuntimeError, "skin_backward: this CPU lacks AVX2 + FMA");
+        return NULL;
+    }
+    if (B < 0 || N < 0 || K < 1 || K > MAX_SLOTS || J < 1 || J > TABLE_JOINTS) {
+        PyErr_Format(PyExc_ValueError,
+                     "skin_backward: expected B >= 0, N >= 0, 1 <= K <= %d and 1 <= J <= %d, "
+                     "got %zd, %zd, %d, %d", MAX_SLOTS, TABLE_JOINTS, B, N, K, J);
+        return NULL;
+    }
+    BackwardJob job = {f64 != 0, N, K, J,
+                       (const char *)(uintptr_t)p[0], (const char *)(uintptr_t)p[2],
+                       (const char *)(uintptr_t)p[3], (const char *)(uintptr_t)p[4],
+                       (const int32_t *)(uintptr_t)p[1], gb, gc, gn,
+                       (char *)(uintptr_t)p[5], (char *)(uintptr_t)p[6]};
+    Py_BEGIN_ALLOW_THREADS
+    run_on_team(backward_element, &job, B, team, threads);
+    Py_END_ALLOW_THREADS
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"available", py_available, METH_NOARGS, "Whether a variant of the kernel runs on this CPU."},
     {"isa", py_isa, METH_NOARGS, "The best variant this CPU runs: 'avx512', 'avx2' or None."},
@@ -441,6 +610,11 @@ static PyMethodDef methods[] = {
      "skin_place_f64(B, N, K, table, idx, w, v, rot, c0, c1, s, canon, verts[, team, "
      "threads]): raw pointers to float64 data (idx int32); canon and verts are (B, N, 3); "
      "team and threads as skin_place's."},
+    {"skin_backward", py_skin_backward, METH_VARARGS,
+     "skin_backward(B, N, K, J, f64, flat, idx, w, v, g, gb, gc, gn, grad_flat, grad_v[, "
+     "team, threads]): the skinning's backward (AVX2 + FMA), raw pointers: flat and grad_flat "
+     "(B * 12, J), v and grad_v (B, 3, N) contiguous (grad_v 0: not wanted), g element "
+     "(b, i, n) at b gb + i gc + n gn; float64 when f64; team and threads as skin_place's."},
     {NULL, NULL, 0, NULL},
 };
 
