@@ -28,8 +28,8 @@ prior) and measures, per seed:
 
 5. **The ceiling of image-plane supervision** (``--ceiling``). Texture consistency
    supervises the fit only through where the surface projects in each image. Its
-   best case is therefore an *oracle*: the true 2D projections of 800 surface points
-   (every ``N // 800``-th vertex, the true camera), added to the keypoint term of (a)
+   best case is therefore an *oracle*: the true 2D projections of about 800 surface points
+   (every ``N // 800``-th vertex: 807 of Anny's; the true camera), added to the keypoint term of (a)
    as extra keypoints (:class:`SurfaceMarkers`), weighing together as much as the
    body keypoints. A signal the texture term can never
    beat: it ties every frame to the truth, not just the frames to each other, on

@@ -5,8 +5,8 @@ where its predicted surface projects in each training image
 (``benchmarks.texture_signal``, measurement 2). Its best case is therefore an
 *oracle*: run (a) of the monocular training protocol
 (:mod:`~kornia_tpose.training.lightning.protocol`: 2D keypoints + adversarial prior,
-the keypoint lifter, 1000 updates), with the true 2D projections of 800 surface points
-(every ``N // 800``-th vertex, the benchmark's camera) added to every training
+the keypoint lifter, 1000 updates), with the true 2D projections of about 800 surface points
+(every ``N // 800``-th vertex: 807 of Anny's, the benchmark's camera) added to every training
 sample's keypoints as extra keypoints (:class:`~benchmarks.texture_signal.SurfaceMarkers`,
 weighing together as much as the keypoints);
 the lifter still sees only the 24 body keypoints as its input (``--regressor image``:
@@ -16,7 +16,10 @@ beside (a) and (c) of :func:`~kornia_tpose.training.lightning.protocol.run_proto
 with the same data, seeds, initialisation and budget, on the **validation** seeds.
 
 Prints the CPU and PA-MPJPE (mm) per seed with the share of the (a)-(c) gap closed;
-writes ``training_ceiling.json`` into ``--out``.
+writes ``training_ceiling.json`` into ``--out``. A single run of this protocol moves by
+5-10 mm between initialisations and under changes that leave the loss the same
+(``docs/demo.rst`` measures it): differences smaller than that need several
+initialisations per seed to be read.
 
 Run: ``python -m benchmarks.training_ceiling [--seeds 2] [--steps 1000]
 [--regressor keypoints|image] [--device cpu|cuda] [--out DIR] [--quick]`` (about 5
