@@ -21,7 +21,11 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["own_precision"]
+__all__ = ["HALF_DTYPES", "own_precision"]
+
+#: The half-precision floating dtypes, which the geometry that cannot resolve its
+#: tolerances in them (occlusion tests, rasterization, SVD) computes in float32.
+HALF_DTYPES = (torch.float16, torch.bfloat16)
 
 
 class own_precision:  # noqa: N801 - a context manager, named like torch.no_grad

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.precision import HALF_DTYPES
 
 __all__ = ["ProcrustesResult", "procrustes_align", "procrustes_align_naive", "scale_align"]
 
@@ -93,7 +94,7 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
         (True, 2.0)
     """
     _check_pair(source, target)
-    if source.dtype in (torch.float16, torch.bfloat16):  # no half-precision SVD: float32
+    if source.dtype in HALF_DTYPES:  # no half-precision SVD: float32
         result = procrustes_align(source.float(), target.float())
         return ProcrustesResult(*(t.to(source.dtype) for t in (
             result.aligned, result.scale, result.rotation, result.translation)))

@@ -12,6 +12,7 @@ from kornia_tpose.core.check import (
     check_floating,
     check_shape,
 )
+from kornia_tpose.core.precision import HALF_DTYPES
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera, check_camera_batch
 from kornia_tpose.kernels import run_chunks
@@ -355,7 +356,7 @@ def _rasterize(
 ) -> Fragments:
     height, width = image_size
     batch, dtype, device = screen_vertices.shape[0], screen_vertices.dtype, faces.device
-    work_dtype = torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
+    work_dtype = torch.float32 if dtype in HALF_DTYPES else dtype
     pix_to_face = torch.full((batch, height, width), -1, dtype=torch.int64, device=device)
     bary = torch.zeros(batch, height, width, 3, dtype=dtype, device=device)
     zbuf = torch.full((batch, height, width), torch.inf, dtype=dtype, device=device)

@@ -32,12 +32,12 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
-from kornia_tpose.core.precision import own_precision
+from kornia_tpose.core.precision import HALF_DTYPES, own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
-from kornia_tpose.texture.visibility import _HALF_DTYPES, inside_image, texel_occlusion
+from kornia_tpose.texture.visibility import inside_image, texel_occlusion
 
 __all__ = [
     "MIN_SPAN_SPACINGS",
@@ -185,7 +185,7 @@ def _as_float32(
     ``.half()``) are renormalised, so that every texel lies on its face's plane again.
     """
     bary = texel_bary.float()
-    if texel_bary.dtype in _HALF_DTYPES:
+    if texel_bary.dtype in HALF_DTYPES:
         bary = bary / bary.sum(-1, keepdim=True)
     return images.float(), vertices.float(), camera.to(dtype=torch.float32), bary
 
@@ -208,7 +208,7 @@ def _sampled(
     dtype = images.dtype
     if images.shape[0] == 0:
         return _empty_texture(images, resolution)
-    if dtype in _HALF_DTYPES:
+    if dtype in HALF_DTYPES:
         with already_checked():  # checked in their own precision, see _extract
             images, vertices, camera, texel_bary = _as_float32(
                 images, vertices, camera, texel_bary)
@@ -246,7 +246,7 @@ def _extract(
     for half-precision inputs.
     """
     dtype = images.dtype
-    if checked and dtype not in _HALF_DTYPES:
+    if checked and dtype not in HALF_DTYPES:
         check_resolved = value_checks_enabled()
         with already_checked():
             return _extract_maps(
@@ -254,7 +254,7 @@ def _extract(
                 resolution, depth_tolerance, min_cos_angle, erode, person_mask,
                 check_resolved,
             )
-    if dtype not in _HALF_DTYPES:
+    if dtype not in HALF_DTYPES:
         return _extract_maps(
             images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
             resolution, depth_tolerance, min_cos_angle, erode, person_mask,

@@ -65,6 +65,7 @@ from kornia_tpose.core.check import (
     check_shape,
     check_tensor,
 )
+from kornia_tpose.core.precision import HALF_DTYPES
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.kernels import run_chunks
 from kornia_tpose.kernels.occlusion import occlusion_of_checked_inputs
@@ -107,8 +108,6 @@ def _budget(device: torch.device) -> _Budget:
     return _CPU_BUDGET if device.type == "cpu" else _DEVICE_BUDGET
 
 
-# Floating dtypes computed in float32 (by :func:`texel_occlusion` and the texture mapper).
-_HALF_DTYPES = (torch.float16, torch.bfloat16)
 # Index tensors are int32 while every index stays below this (int64 beyond).
 _INT32_LIMIT = 2**31
 
@@ -260,7 +259,7 @@ def texel_occlusion(
         tensor([[ True, False, False]])
     """
     query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size, active)
-    if texel_screen.dtype in _HALF_DTYPES:
+    if texel_screen.dtype in HALF_DTYPES:
         texel_screen, screen_vertices = texel_screen.float(), screen_vertices.float()
         tolerance = tolerance.float()
     native = occlusion_of_checked_inputs(texel_screen, screen_vertices, faces, tolerance,
