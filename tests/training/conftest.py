@@ -32,3 +32,14 @@ def tiny_benchmark(synthetic_body_and_layout, tmp_path_factory):
     body, layout = synthetic_body_and_layout
     cache = tmp_path_factory.mktemp("synthetic_cache")
     return make_synthetic_benchmark(TINY, body, layout, cache_dir=cache)
+
+
+@pytest.fixture
+def data(tiny_benchmark, tmp_path):
+    """A data folder of three test images of the tiny benchmark (with their 3D joints)."""
+    from kornia_tpose.training.data.folder import write_folder
+
+    d = tiny_benchmark
+    idx = d.indices("test")[:3]
+    return write_folder(tmp_path / "data", d.images[idx], d.keypoints[idx], d.confidence[idx],
+                        d.groups()[idx], d.frame[idx], d.joints3d[idx])

@@ -132,17 +132,6 @@ def _error_line(err: str, command: str) -> str:
     return lines[0]
 
 
-@pytest.fixture
-def data(tiny_benchmark, tmp_path):
-    """A data folder of three test images of the tiny benchmark."""
-    from kornia_tpose.training.data.folder import write_folder
-
-    d = tiny_benchmark
-    idx = d.indices("test")[:3]
-    return write_folder(tmp_path / "data", d.images[idx], d.keypoints[idx], d.confidence[idx],
-                        d.groups()[idx], d.frame[idx], d.joints3d[idx])
-
-
 def test_fit_names_the_option_of_a_file_that_is_no_model(data, synthetic_paths, tmp_path,
                                                          capsys, monkeypatch):
     monkeypatch.setenv("KORNIA_TPOSE_CACHE", str(tmp_path / "cache"))

@@ -27,11 +27,6 @@ def _write(tiny_benchmark, folder, joints3d=True):
 
 
 @pytest.fixture
-def data(tiny_benchmark, tmp_path):
-    return _write(tiny_benchmark, tmp_path / "data")
-
-
-@pytest.fixture
 def previous(tmp_path):
     """The output folder of an earlier demo."""
     out = tmp_path / "out"

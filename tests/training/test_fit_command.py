@@ -15,7 +15,6 @@ from kornia_tpose import cli
 from kornia_tpose.core.check import ValueCheckError, value_checks
 from kornia_tpose.training.commands import fit as fit_command
 from kornia_tpose.training.commands import output
-from kornia_tpose.training.data.folder import write_folder
 from kornia_tpose.training.fitting.fit import FitConfig, fit_frames
 from tests.cli_run import interrupt_when_marked, run_cli
 
@@ -27,14 +26,6 @@ PREVIOUS = {"parameters.npz": b"previous parameters", "fit.json": b'{"previous":
 @pytest.fixture(autouse=True)
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("KORNIA_TPOSE_CACHE", str(tmp_path / "cache"))
-
-
-@pytest.fixture
-def data(tiny_benchmark, tmp_path):
-    d = tiny_benchmark
-    idx = d.indices("test")[:3]
-    return write_folder(tmp_path / "data", d.images[idx], d.keypoints[idx], d.confidence[idx],
-                        d.groups()[idx], d.frame[idx], d.joints3d[idx])
 
 
 @pytest.fixture
