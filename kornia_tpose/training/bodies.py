@@ -102,8 +102,9 @@ def load_body(
         return _load_smpl(smpl_path, uv_obj)
     for argument, value in (("smpl_path", smpl_path), ("uv_obj", uv_obj)):
         if value is not None:
-            raise ValueError(f"{argument}: a file is read only for the SMPL body (kind "
-                             f"'smpl'), got {os.fspath(value)} with kind {kind!r}")
+            raise ValueError(f"{argument}: a file is read only for the SMPL body ('smpl'), "
+                             f"got {os.fspath(value)} for the body {kind!r}: ask for 'smpl' "
+                             "to load it, or leave the file out")
     if kind in ("auto", "anny"):
         anny = _try_anny(required=kind == "anny")
         if anny is not None:

@@ -82,7 +82,7 @@ def test_smpl_errors_name_the_argument_not_an_option(synthetic_paths, tmp_path, 
 def test_a_model_file_for_another_kind_is_refused(synthetic_paths, tmp_path, kind, argument):
     """It would not be read: the body would silently not be the file's."""
     with pytest.raises(ValueError, match=f"^{argument}: a file is read only for the SMPL "
-                                         f"body .*with kind '{kind}'"):
+                                         f"body .*for the body '{kind}': ask for 'smpl'"):
         bodies.load_body(kind, cache=tmp_path, **{argument: synthetic_paths.pkl})
 
 
@@ -155,7 +155,7 @@ def test_the_commands_refuse_a_model_file_for_another_body(command, data, synthe
     assert status == 2
     line = _error_line(capsys.readouterr().err, command)
     assert line.startswith(f"kornia-tpose {command}: error: --smpl-path: a file is read "
-                           "only for the SMPL body (kind 'smpl')"), line
+                           "only for the SMPL body ('smpl'), got "), line
     assert not (tmp_path / "out").exists()
 
 
