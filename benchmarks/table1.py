@@ -187,7 +187,7 @@ def _run_one(name: str, args: argparse.Namespace, loaded) -> dict:
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     torch.set_num_threads(max(1, args.threads))
     if loaded is None:
-        from kornia_tpose.training.commands.demo import load_body
+        from kornia_tpose.training.bodies import load_body
 
         loaded = load_body(args.body)[:2]
     body, layout = loaded
@@ -201,7 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     torch.set_num_threads(max(1, args.threads))
-    from kornia_tpose.training.commands.demo import load_body
+    from kornia_tpose.training.bodies import load_body
 
     body, layout, body_name = load_body(args.body)
     names = ("monocular", "multiview") if args.protocol == "both" else (args.protocol,)

@@ -83,14 +83,13 @@ from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.losses.keypoints import keypoint_loss
 from kornia_tpose.losses.texture_consistency import texture_consistency_loss
 from kornia_tpose.metrics.mpjpe import pa_mpjpe
-from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.blur import blur_images
 from kornia_tpose.texture.mapper import TextureMapper
+from kornia_tpose.training.bodies import load_body
 from kornia_tpose.training.commands.demo import (
     MULTIVIEW_RUNS,
     RUNS,
     DemoConfig,
-    load_body,
     multiview_config,
 )
 from kornia_tpose.training.fitting.depth_ambiguity import (
@@ -165,8 +164,7 @@ class Scene:
         self.betas = data.betas[test].to(self.images.dtype)
         self.camera = data.camera[test].to(self.images.dtype)
         self.extrinsics = data.extrinsics[test][:, :3, :3] if grouping == "instant" else None
-        atlas = UVAtlas.from_arrays(layout.uv, layout.uv_faces, resolution, faces=layout.faces)
-        self.mapper = TextureMapper(body.faces, atlas)
+        self.mapper = TextureMapper.from_layout(layout, resolution, faces=body.faces)
         self.face_uv = torch.from_numpy(layout.uv[layout.uv_faces]).to(self.images.dtype)
         self.blurred = blur_images(self.images, blur)
         self.body = body

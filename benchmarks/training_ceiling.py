@@ -48,7 +48,7 @@ from benchmarks.texture_signal import (
 )
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.models import PoseShapeDiscriminator
-from kornia_tpose.training.commands.demo import load_body
+from kornia_tpose.training.bodies import load_body
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.lightning.protocol import (
     ProtocolConfig,
