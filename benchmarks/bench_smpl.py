@@ -33,7 +33,8 @@ MKL's pack elsewhere, made from the second call with a batch size on; a per-mode
 cache of about the matrix's size, 17 MiB, like a buffer; see
 ``kornia_tpose.kernels``), and skins and places the vertices with the native kernel of
 ``kornia_tpose.kernels`` where it is built and the CPU supports it (the
-forward values; the backward is the PyTorch path's). ``KORNIA_TPOSE_NATIVE=0``
+forward values and the skinning's backward; the placement's and the blend product's
+backwards are PyTorch's). ``KORNIA_TPOSE_NATIVE=0``
 measures the PyTorch path instead, whose skinning reuses the thread's kept block
 buffer (at most 8 MiB), and MKL's packs (or the plain product) for the blend shapes.
 The paths that ran are printed (``kornia_tpose.kernels.blend_path`` and

@@ -218,7 +218,8 @@ class FusedSkinning:
     """The native kernel for a body model's skinning, where it applies.
 
     :func:`~kornia_tpose.kernels.skin_and_place` asks :meth:`accepts`, then runs
-    :meth:`run` inside its autograd function (whose backward is the PyTorch path's).
+    :meth:`run` inside its autograd function (whose backward is :meth:`backward` for the
+    skinning where it applies, the PyTorch path's formulas otherwise).
     Holds the :class:`SkinningSlots` of the last weights tensor seen (remade when the
     tensor is another object or was changed in place by an operation that bumps its
     version counter; a write through ``.data`` or numpy is not seen: see :meth:`slots`),

@@ -18,8 +18,9 @@ expression it equals (tested against it); how it is computed is this package's a
   weights per vertex and 32 joints, outside ``torch.compile``,
   ``torch.jit`` tracing and ``torch.func`` transforms, with a
   :class:`~kornia_tpose.kernels.KernelCache`: one pass over the vertices with only their
-  nonzero weights, the forward values only (the backward is the PyTorch path's, from
-  the same saved tensors). Results equal the PyTorch path's up to rounding (the
+  nonzero weights; the skinning's backward too where no gradient of the weights and
+  no double backward is asked for (otherwise the PyTorch path's formulas, from the
+  same saved tensors). Results equal the PyTorch path's up to rounding (the
   sums run in another order; tested to 1e-5 in float32, 1e-12 in float64).
   ``KORNIA_TPOSE_NATIVE=0`` in the environment turns it off;
 * under the ``torch.func`` transforms (``grad``, ``jacrev``, ``vmap``...), which cannot
