@@ -60,9 +60,8 @@ from kornia_tpose.training.synthetic.motion import real_pose_pool
 # Leftover and write_outputs moved to commands.output (shared with demo and train).
 __all__ = ["parse_device", "run_fit"]
 
-#: Resolution of the texture maps of the texture term, and the real-pose pool size.
+#: Resolution of the texture maps of the texture term.
 TEXTURE_RESOLUTION = 64
-REAL_POSES = 2000
 
 
 def parse_device(name: str | None) -> torch.device:
@@ -258,7 +257,7 @@ def run_fit(args) -> int:
                             data.confidence.to(device), data.group.to(device),
                             list(range(body.num_joints)),
                             config=FitConfig(steps=args.steps, weights=weights),
-                            mapper=mapper, real=real_pose_pool(body.num_betas, REAL_POSES, 0, 0.8),
+                            mapper=mapper, real=real_pose_pool(body.num_betas),
                             progress=lambda step, terms: bar.update(1))
     except FloatingPointError as error:
         raise _nonfinite(data, getattr(error, "step", None), getattr(error, "frames", []),

@@ -176,26 +176,23 @@ def make_mapper(body, layout: UVLayout, resolution: int = 64) -> TextureMapper:
     return TextureMapper.from_layout(layout, resolution, faces=body.faces)
 
 
-def make_real_poses(body, seed: int = 0, count: int = 2000,
-                    beta_std: float = 0.8) -> RealPoseSampler:
+def make_real_poses(body, seed: int = 0) -> RealPoseSampler:
     """``kornia-tpose train``'s pool of real poses for the adversarial prior.
 
-    ``kornia_tpose.training.synthetic.motion.real_pose_pool`` with the command's
-    settings (the defaults: 2000 poses, betas of standard deviation 0.8, the synthetic
-    benchmark's); ``seed`` is the run's ``--seed`` (``results.json`` holds it). Give it
+    ``kornia_tpose.training.synthetic.motion.real_pose_pool`` with its defaults
+    (2000 poses, betas of standard deviation 0.8, the synthetic benchmark's) for the
+    body's betas; ``seed`` is the run's ``--seed`` (``results.json`` holds it). Give it
     again, with that seed, to load one of the command's checkpoints to go on training
     with :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.load_from_checkpoint`.
 
     Args:
         body: the body model (its ``num_betas``).
         seed: the run's seed (the pool draws from ``10_000 + seed``).
-        count: the number of poses (and betas) in the pool.
-        beta_std: the standard deviation of the pool's betas.
 
     Returns:
         A :class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`, on the CPU.
     """
-    return real_pose_pool(int(body.num_betas), count, seed, beta_std)
+    return real_pose_pool(int(body.num_betas), seed=seed)
 
 
 def group_loader(samples: list, groups_per_batch: int, seed: int) -> torch.utils.data.DataLoader:
