@@ -64,6 +64,11 @@ SAMPLER = ("tests/training/test_sampler.py", "tests/training")
 MODULE = ("tests/training/test_wiring_module.py", "tests/training/test_module.py",
           "tests/training")
 FIT = ("tests/training/test_wiring_fit.py", "tests/training/test_fit.py", "tests/training")
+# The tests of one pipeline only: a mutant of what both share (training/loss_inputs.py) is
+# planted twice, so that each pipeline's own tests are shown to see it.
+MODULE_ONLY = ("tests/training/test_wiring_module.py", "tests/training/test_module.py")
+FIT_ONLY = ("tests/training/test_wiring_fit.py", "tests/training/test_fit.py",
+            "tests/training/test_depth_search_objective.py")
 METRICS = ("tests/metrics", "tests/reference/test_metrics.py", "tests/losses", "tests/training")
 CAMERA = ("tests/geometry", "tests/reference/test_geometry.py", "tests/texture", "tests/losses")
 
@@ -549,11 +554,40 @@ MUTANTS: tuple[Mutant, ...] = (
         "hidden yet, and the depth cull of the second pass is conservative: only the "
         "speed depends on which faces go first",
     ),
+    # ---- training/loss_inputs.py (shared by the module and the fit) ------------------
+    *(
+        Mutant(
+            f"loss_inputs_silhouette_all_vertices_{who}", _R + "loss_inputs.py",
+            "camera.project(out.vertices.index_select(1, outline))\n",
+            "camera.project(out.vertices)\n",
+            tests, f"the silhouette term ignores silhouette_points (every vertex), {who} tests",
+        )
+        for who, tests in (("module", MODULE_ONLY), ("fit", FIT_ONLY))
+    ),
+    *(
+        Mutant(
+            f"loss_inputs_keypoint_joints_ignored_{who}", _R + "loss_inputs.py",
+            "            joints = joints[:, list(keypoint_joints)]\n",
+            "            joints = joints[:, : len(keypoint_joints)]\n",
+            tests, f"the first K joints reprojected instead of keypoint_joints, {who} tests",
+        )
+        for who, tests in (("module", MODULE_ONLY), ("fit", FIT_ONLY))
+    ),
+    *(
+        Mutant(
+            f"loss_inputs_mesh_not_root_relative_{who}", _R + "loss_inputs.py",
+            "        inputs.mesh_vertices = out.vertices - out.joints[:, :1]\n",
+            "        inputs.mesh_vertices = out.vertices\n",
+            tests, f"multi-view mesh term on posed meshes not centred on their root joint, "
+            f"{who} tests",
+        )
+        for who, tests in (("module", MODULE_ONLY), ("fit", FIT_ONLY))
+    ),
     Mutant(
-        "fit_silhouette_all_vertices", _R + "fitting/fit.py",
-        "camera.project(out.vertices.index_select(1, self.outline))\n",
-        "camera.project(out.vertices)\n",
-        FIT, "fit_frames' silhouette term ignores silhouette_points (every vertex)",
+        "loss_inputs_camera_scale_dropped", _R + "loss_inputs.py",
+        "                        camera_scale=camera.scale)\n",
+        "                        camera_scale=None)\n",
+        FIT, "the camera-scale term is skipped (a positive weight silently ignored)",
     ),
     # ---- training/lightning/module.py -------------------------------------------------
     Mutant(
@@ -577,15 +611,18 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "module_silhouette_ignores_has_mask", _R + "lightning/module.py",
-        "                                                            present=batch.has_mask)\n",
-        "                                                            present=None)\n",
+        "            silhouette = SilhouetteTarget.from_masks(batch.mask[:, None], "
+        "present=batch.has_mask)\n",
+        "            silhouette = SilhouetteTarget.from_masks(batch.mask[:, None], "
+        "present=None)\n",
         MODULE, "the module's silhouette term counts samples without a mask",
     ),
     Mutant(
         "module_keypoint_joints_ignored", _R + "lightning/module.py",
-        "                joints = joints[:, list(cfg.keypoint_joints)]\n",
-        "                joints = joints[:, : len(cfg.keypoint_joints)]\n",
-        MODULE, "the module takes the first K joints instead of config.keypoint_joints",
+        "            keypoint_joints=cfg.keypoint_joints, silhouette=silhouette, "
+        "outline=outline)\n",
+        "            keypoint_joints=None, silhouette=silhouette, outline=outline)\n",
+        MODULE, "the module reprojects every joint instead of config.keypoint_joints",
     ),
     Mutant(
         "module_discriminator_gets_root", _R + "lightning/module.py",
@@ -626,15 +663,9 @@ MUTANTS: tuple[Mutant, ...] = (
         MODULE, "validation MPJPE on every joint, the missing ones (confidence 0) too",
     ),
     Mutant(
-        "module_mesh_not_root_relative", _R + "lightning/module.py",
-        "            inputs.mesh_vertices = out.vertices - out.joints[:, :1]\n",
-        "            inputs.mesh_vertices = out.vertices\n",
-        MODULE, "multi-view mesh term on posed meshes not centred on their root joint",
-    ),
-    Mutant(
         "module_extrinsics_transposed", _R + "lightning/module.py",
-        "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3]\n",
-        "            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3].transpose(1, 2)\n",
+        "            rotation = batch.extrinsics[:, :3, :3]  # calibrated views\n",
+        "            rotation = batch.extrinsics[:, :3, :3].transpose(1, 2)  # calibrated views\n",
         MODULE, "multi-view mesh term with the views' rotations transposed (camera-to-world)",
     ),
     Mutant(
@@ -717,9 +748,9 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_keypoint_joints_ignored", _R + "fitting/fit.py",
-        "            joints=out.joints[:, self.keypoint_joints], camera=camera,\n",
-        "            joints=out.joints[:, : len(self.keypoint_joints)], camera=camera,\n",
-        FIT, "fit_frames reprojects the first K joints instead of keypoint_joints",
+        "            keypoint_joints=self.keypoint_joints, silhouette=self.silhouette,\n",
+        "            keypoint_joints=None, silhouette=self.silhouette,\n",
+        FIT, "fit_frames reprojects every joint instead of keypoint_joints",
     ),
     Mutant(
         "fit_translation_unscaled", _R + "fitting/fit.py",

@@ -21,8 +21,10 @@ from kornia_tpose.training.fitting.fit import FitConfig, _Frames, _SearchObjecti
 from kornia_tpose.training.prior.adversarial import discriminator_scores
 
 DTYPE = torch.float64
+# (the camera-scale term exp(-10 s)^2 is ~1e-7 at the scenes' scales 0.8-1.2: weighted
+# so that its part, ~1e-4, is far above the comparisons' tolerances)
 ALL_TERMS = LossWeights(keypoints=1.0, adversarial=0.05, joints3d=2.0, mesh=1.5, shape=0.3,
-                        betas_norm=1e-2, silhouette=0.7)
+                        betas_norm=1e-2, silhouette=0.7, camera_scale=1e3)
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +72,7 @@ def _fit_loss(body, scene, weights, rotmats, outline):
         keypoint_confidence=scene["confidence"], pred_joints3d=out.joints,
         gt_joints3d=scene["target"],
         projected_vertices=cam.project(out.vertices[:, outline]),
-        silhouette=SilhouetteTarget.from_masks(scene["masks"]),
+        silhouette=SilhouetteTarget.from_masks(scene["masks"]), camera_scale=cam.scale,
     )
     if scene["extrinsics"] is not None:
         inputs.mesh_vertices = out.vertices - out.joints[:, :1]
@@ -155,7 +157,8 @@ def test_the_search_objective_sums_to_the_fit_loss(body, calibrated, seed):
     reference = _fit_loss(body, scene, weights, rotmats, outline)
     torch.testing.assert_close(torch.tensor(logged["total"][0], dtype=DTYPE), reference,
                                rtol=1e-9, atol=0)
-    assert set(logged) >= {"keypoints", "joints3d", "mesh", "shape", "betas_norm", "silhouette"}
+    assert set(logged) >= {"keypoints", "joints3d", "mesh", "shape", "betas_norm", "silhouette",
+                           "camera_scale"}
     score = _objective(body, scene, config, outline)(rotmats, rotmats)
     torch.testing.assert_close(score.sum(), reference, rtol=1e-9, atol=0)
 

@@ -54,6 +54,7 @@ from kornia_tpose.training.fitting.depth_ambiguity import (
     resolve_depth_ambiguities,
     texture_reprojection_error,
 )
+from kornia_tpose.training.loss_inputs import body_loss_inputs
 from kornia_tpose.training.loss_options import check_loss_options, default_weights
 from kornia_tpose.training.prior.adversarial import discriminator_scores, discriminator_step
 from kornia_tpose.training.prior.real_poses import RealPoseSampler
@@ -502,8 +503,10 @@ class _Frames:
     """What every :class:`LossInputs` of a fit shares, and how a body's output fills one.
 
     The fit's steps and the depth search build their inputs here, so that both compare
-    the same things (the posed meshes in the first view's frame with extrinsics, the
-    canonical ones without).
+    the same things, filled by
+    :func:`~kornia_tpose.training.loss_inputs.body_loss_inputs` as the training fills
+    them (the posed meshes in the first view's frame with extrinsics, the canonical ones
+    without).
     """
 
     group: torch.Tensor
@@ -518,20 +521,12 @@ class _Frames:
     def inputs(self, out, camera: WeakPerspectiveCamera, betas: torch.Tensor,
                disc: PoseShapeDiscriminator | None, shape: bool) -> LossInputs:
         """The inputs of every term but the texture term for the body output ``out``."""
-        inputs = LossInputs(
-            group=self.group, betas=betas, mesh_vertices=out.canonical_vertices,
-            joints=out.joints[:, self.keypoint_joints], camera=camera,
+        inputs = body_loss_inputs(
+            out, camera, group=self.group, betas=betas, extrinsics_rotation=self.extrinsics,
             keypoints=self.keypoints, keypoint_confidence=self.confidence,
-            pred_joints3d=out.joints, gt_joints3d=self.target_joints,
-        )
-        if self.silhouette is not None:
-            inputs.projected_vertices = camera.project(out.vertices.index_select(1, self.outline))
-            inputs.silhouette = self.silhouette
-        if self.extrinsics is not None:
-            # the posed meshes about their root joint, which the global rotation turns
-            # the body about
-            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
-            inputs.extrinsics_rotation = self.extrinsics
+            keypoint_joints=self.keypoint_joints, silhouette=self.silhouette,
+            outline=self.outline)
+        inputs.pred_joints3d, inputs.gt_joints3d = out.joints, self.target_joints
         if disc is not None:
             inputs.fake_scores = discriminator_scores(disc, out.rotmats[:, 1:], out.betas,
                                                       shape=shape)
@@ -540,8 +535,8 @@ class _Frames:
 
 #: The terms of one frame each, scored by the search through their ``"none"`` reduction.
 _PER_FRAME_TERMS = ("keypoints", "adversarial", "joints3d", "silhouette")
-#: The terms no flip changes (the betas are held): a constant of the search.
-_HELD_TERMS = ("shape", "betas_norm")
+#: The terms no flip changes (the betas and the cameras are held): a constant of the search.
+_HELD_TERMS = ("shape", "betas_norm", "camera_scale")
 
 
 class _SearchObjective:
@@ -582,7 +577,8 @@ class _SearchObjective:
         with value_checks(False):
             held = TexturePoseLoss({name: getattr(w, name) for name in _HELD_TERMS},
                                    modules=_term_modules(config, "mean"))
-            self.held = held(LossInputs(group=frames.group, betas=betas)).total.detach()
+            self.held = held(LossInputs(group=frames.group, betas=betas,
+                                        camera_scale=self.camera.scale)).total.detach()
         self.held = self.held / images.shape[0]
         self._cache: tuple[torch.Tensor, dict] | None = None
 

@@ -42,7 +42,7 @@ from kornia_tpose.core.check import (
     value_checks,
 )
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
-from kornia_tpose.losses.composite import LossInputs, LossOutput, TexturePoseLoss
+from kornia_tpose.losses.composite import LossOutput, TexturePoseLoss
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss
 from kornia_tpose.losses.silhouette import SilhouetteTarget, strided_vertex_ids
@@ -65,6 +65,7 @@ from kornia_tpose.training.lightning.random_state import (
     random_state,
     set_random_state,
 )
+from kornia_tpose.training.loss_inputs import body_loss_inputs
 from kornia_tpose.training.prior.adversarial import (
     discriminator_scores,
     discriminator_step,
@@ -314,21 +315,18 @@ class TexturePoseModule(pl.LightningModule):
         params = self.body_parameters(pred)
         out = self.body(**params.body_kwargs())
         camera = WeakPerspectiveCamera.from_vector(params.camera_vector)
-        inputs = LossInputs(group=batch.group, betas=params.betas,
-                            mesh_vertices=out.canonical_vertices, camera_scale=camera.scale)
+        rotation = None
         if batch.extrinsics is not None and bool(batch.has_extrinsics.all()):
-            # calibrated views: the posed meshes about their root joint (the global
-            # rotation turns the body about it), compared in the first view's frame; a
-            # weak-perspective mesh has no depth, so only the rotation is used
-            inputs.mesh_vertices = out.vertices - out.joints[:, :1]
-            inputs.extrinsics_rotation = batch.extrinsics[:, :3, :3]
-        if batch.keypoints is not None:
-            joints = out.joints
-            if cfg.keypoint_joints is not None:
-                joints = joints[:, list(cfg.keypoint_joints)]
-            inputs.joints, inputs.camera = joints, camera
-            inputs.keypoints = batch.keypoints
-            inputs.keypoint_confidence = batch.keypoint_confidence
+            rotation = batch.extrinsics[:, :3, :3]  # calibrated views
+        silhouette = outline = None
+        if cfg.weights.silhouette > 0 and batch.mask is not None:
+            outline = strided_vertex_ids(out.vertices.shape[1], cfg.silhouette_points,
+                                         out.vertices.device)
+            silhouette = SilhouetteTarget.from_masks(batch.mask[:, None], present=batch.has_mask)
+        inputs = body_loss_inputs(
+            out, camera, group=batch.group, betas=params.betas, extrinsics_rotation=rotation,
+            keypoints=batch.keypoints, keypoint_confidence=batch.keypoint_confidence,
+            keypoint_joints=cfg.keypoint_joints, silhouette=silhouette, outline=outline)
         if cfg.weights.texture > 0 and self.regressor_updates >= cfg.texture_start:
             mask = None
             if batch.mask is not None:
@@ -337,12 +335,6 @@ class TexturePoseModule(pl.LightningModule):
             images = blur_images(batch.images, cfg.texture_blur)
             maps = self.mapper(images, out.vertices, camera, person_mask=mask)
             inputs.texture, inputs.visibility = maps.texture, maps.visibility
-        if cfg.weights.silhouette > 0 and batch.mask is not None:
-            outline = strided_vertex_ids(out.vertices.shape[1], cfg.silhouette_points,
-                                         out.vertices.device)
-            inputs.projected_vertices = camera.project(out.vertices.index_select(1, outline))
-            inputs.silhouette = SilhouetteTarget.from_masks(batch.mask[:, None],
-                                                            present=batch.has_mask)
         fakes = None
         if self.discriminator is not None:
             fakes = self._adversarial_estimates(pred, params, out)
