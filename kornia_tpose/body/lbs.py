@@ -372,7 +372,6 @@ def articulate(
     parents: torch.Tensor | Sequence[int],
     lbs_weights: torch.Tensor,
     *,
-    weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
     cache: KernelCache | None = None,
 ) -> LBSOutput:
@@ -391,7 +390,6 @@ def articulate(
         rest_joints: ``(B, J, 3)`` shaped rest joints.
         parents: ``(J,)`` parent indices.
         lbs_weights: ``(N, J)`` skinning weights.
-        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation added to the posed vertices and joints (not to the
             canonical ones).
         cache: the body model's :class:`~kornia_tpose.kernels.KernelCache` (what the
@@ -402,10 +400,10 @@ def articulate(
     """
     with own_precision(lbs_weights) as precision:
         if precision.active:
-            rotmats, v_posed, rest_joints, weight_sums, transl = (
-                precision.cast(t) for t in (rotmats, v_posed, rest_joints, weight_sums, transl))
+            rotmats, v_posed, rest_joints, transl = (
+                precision.cast(t) for t in (rotmats, v_posed, rest_joints, transl))
         return _articulate(rotmats, v_posed, rest_joints, parents, lbs_weights,
-                           weight_sums=weight_sums, transl=transl, cache=cache)
+                           transl=transl, cache=cache)
 
 
 def _articulate(
@@ -415,7 +413,6 @@ def _articulate(
     parents: torch.Tensor | Sequence[int],
     lbs_weights: torch.Tensor,
     *,
-    weight_sums: torch.Tensor | None,
     transl: torch.Tensor | None,
     cache: KernelCache | None,
 ) -> LBSOutput:
@@ -427,7 +424,7 @@ def _articulate(
     offset = shift if transl is None else shift + transl
     canonical, vertices = skin_and_place(
         columns.permute(3, 0, 2, 1), v_posed, lbs_weights, rotation=root_r, shift=shift,
-        transl=transl, weight_sums=weight_sums, cache=cache)
+        transl=transl, cache=cache)
     joints = canonical_joints @ root_r.transpose(-1, -2) + offset[:, None]
     return LBSOutput(
         vertices=vertices,
@@ -489,7 +486,6 @@ def lbs(
     parents: torch.Tensor | Sequence[int],
     lbs_weights: torch.Tensor,
     *,
-    weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
     cache: KernelCache | None = None,
 ) -> LBSOutput:
@@ -508,9 +504,10 @@ def lbs(
         joint_shapedirs: ``(K, J * 3)`` regressed shape directions (joint-major).
         parents: ``(J,)`` parent indices.
         lbs_weights: ``(N, J)`` skinning weights.
-        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation added to the posed vertices and joints.
-        cache: the body model's :class:`~kornia_tpose.kernels.KernelCache`.
+        cache: the body model's :class:`~kornia_tpose.kernels.KernelCache` (what the
+            kernels keep between calls, the weights' row sums included; the results are
+            the same without it).
 
     Example:
         >>> import torch
@@ -527,10 +524,10 @@ def lbs(
     """
     with own_precision(blend_dirs) as precision:
         if precision.active:
-            rotmats, betas, joint_template, joint_shapedirs, lbs_weights, weight_sums, transl = (
+            rotmats, betas, joint_template, joint_shapedirs, lbs_weights, transl = (
                 precision.cast(t) for t in (rotmats, betas, joint_template, joint_shapedirs,
-                                            lbs_weights, weight_sums, transl))
+                                            lbs_weights, transl))
         rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
         v_posed = posed_rest_vertices(rotmats, betas, blend_dirs, cache=cache)
         return _articulate(rotmats, v_posed, rest_joints, parents, lbs_weights,
-                           weight_sums=weight_sums, transl=transl, cache=cache)
+                           transl=transl, cache=cache)

@@ -396,7 +396,7 @@ class SMPL(BodyBase):
             betas = pad_betas(betas, self.num_betas)
             posed = lbs(rotmats, betas, self.blend_dirs, self.joint_template,
                         self.joint_shapedirs, self._parent_list, self.lbs_weights,
-                        weight_sums=self.weight_sums, transl=transl, cache=self._kernels)
+                        transl=transl, cache=self._kernels)
         out = BodyOutput(
             vertices=posed.vertices,
             joints=posed.joints,

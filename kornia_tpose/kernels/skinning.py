@@ -134,7 +134,8 @@ def skin_and_place(
     """Skin the canonical body and place the posed one: ``R0 v_canonical + s_n shift + transl``.
 
     Reference (the plain PyTorch expressions it equals up to rounding), with
-    ``s = lbs_weights.sum(-1)`` unless ``weight_sums`` is given::
+    ``s = lbs_weights.sum(-1)`` (``weight_sums`` when given; the cache's, kept between
+    calls, when a cache is given)::
 
         canonical = skin(transforms, lbs_weights, vertices).transpose(1, 2)
         posed = canonical @ rotation.transpose(1, 2) + s[:, None] * shift[:, None]
@@ -151,7 +152,8 @@ def skin_and_place(
         rotation: ``(B, 3, 3)`` the root rotation ``R0``.
         shift: ``(B, 3)`` the offset scaled by each vertex's weight sum.
         transl: ``(B, 3)`` the translation added to every posed vertex.
-        weight_sums: ``(N,)`` the row sums ``s`` of ``lbs_weights``.
+        weight_sums: ``(N,)`` the row sums ``s`` of ``lbs_weights`` (computed, or taken
+            from ``cache``, when omitted).
         cache: the body model's :class:`~kornia_tpose.kernels.KernelCache` (the native
             kernel runs only with one; see the module docstring).
 
@@ -162,7 +164,7 @@ def skin_and_place(
     _check(transforms, vertices, lbs_weights, rotation=rotation, shift=shift, transl=transl,
            weight_sums=weight_sums)
     if weight_sums is None:
-        weight_sums = lbs_weights.sum(-1)
+        weight_sums = lbs_weights.sum(-1) if cache is None else cache.weight_sums(lbs_weights)
     flat = _flat(transforms)
     if functorch_active():  # the reference itself: no custom autograd.Function, no cache
         canonical = _skin_plain(flat, lbs_weights, vertices).transpose(1, 2)

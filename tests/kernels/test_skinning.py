@@ -179,6 +179,27 @@ def test_the_cache_keeps_the_offset_basis_of_a_tensor_and_remakes_it_on_change()
     assert cache._basis is None
 
 
+def test_a_body_forward_keeps_its_weight_sums_and_offset_basis(monkeypatch):
+    """The body layer passes no row sums: skin_and_place takes the cache's, kept between calls.
+
+    (Sums made anew per call would be another tensor each time, and the basis made from
+    them would be remade on every forward.)
+    """
+    import kornia_tpose.kernels.cache as cache_module
+    from kornia_tpose.body.synthetic import synthetic_smpl
+
+    builds = []
+    real = cache_module.offset_basis
+    monkeypatch.setattr(cache_module, "offset_basis",
+                        lambda sums: builds.append(sums) or real(sums))
+    body = synthetic_smpl()
+    for _ in range(3):
+        body(pose=0.1 * torch.ones(2, 24, 3))
+    assert len(builds) == 1
+    assert builds[0] is body.weight_sums
+    torch.testing.assert_close(builds[0], body.lbs_weights.sum(-1), rtol=0, atol=0)
+
+
 def test_offset_basis_matches_loop(dtype):
     s = torch.as_tensor(np.random.default_rng(7).random(5), dtype=dtype)
     c = torch.as_tensor(np.random.default_rng(8).normal(size=(2, 6)), dtype=dtype)

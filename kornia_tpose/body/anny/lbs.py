@@ -142,7 +142,6 @@ def anny_lbs(
     joint_shapedirs: torch.Tensor,
     lbs_weights: torch.Tensor,
     *,
-    weight_sums: torch.Tensor | None = None,
     transl: torch.Tensor | None = None,
     cache: KernelCache | None = None,
 ) -> LBSOutput:
@@ -161,7 +160,6 @@ def anny_lbs(
         joint_template: ``(24, 3)`` mean-shape rest joints.
         joint_shapedirs: ``(K, 24 * 3)`` joint shape directions.
         lbs_weights: ``(N, 24)`` skinning weights (rows sum to one).
-        weight_sums: ``(N,)`` row sums of ``lbs_weights`` (computed when omitted).
         transl: ``(B, 3)`` translation of the posed vertices and joints.
         cache: the model's :class:`~kornia_tpose.kernels.KernelCache` (what the kernels
             keep between calls; the results are the same without it).
@@ -182,11 +180,11 @@ def anny_lbs(
     with own_precision(shapedirs) as precision:
         if precision.active:
             (rotmats, betas, v_template, joint_template, joint_shapedirs, lbs_weights,
-             weight_sums, transl) = (
+             transl) = (
                 precision.cast(t) for t in (rotmats, betas, v_template, joint_template,
-                                            joint_shapedirs, lbs_weights, weight_sums, transl))
+                                            joint_shapedirs, lbs_weights, transl))
         rest_joints = shaped_joints(betas, joint_template, joint_shapedirs)
         v_shaped = blend_shapes(betas, shapedirs, v_template.t())
         chain = local_rotations(rotmats, rest_joints)
         return articulate(chain, v_shaped, rest_joints, ANNY_PARENTS, lbs_weights,
-                          weight_sums=weight_sums, transl=transl, cache=cache)
+                          transl=transl, cache=cache)

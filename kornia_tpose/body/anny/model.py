@@ -181,7 +181,6 @@ class AnnyBody(BodyBase):
                 self.joint_template,
                 self.joint_shapedirs[:k],
                 self.lbs_weights,
-                weight_sums=self.weight_sums,
                 transl=transl,
                 cache=self._kernels,
             )
