@@ -381,18 +381,18 @@ def run_demo(args) -> int:
     """
     from kornia_tpose.training.commands.fit import _check_input_files
 
-    torch.set_num_threads(max(1, int(getattr(args, "threads", 1) or 1)))
+    torch.set_num_threads(args.threads)
     require_matplotlib()  # the loss curves: fail now, not after the runs
     device = _device(args.device)
     start, cpu_start = time.perf_counter(), time.process_time()
     out = Path(args.out)
-    check_output(out, bool(getattr(args, "overwrite", False)), DEMO_OUTPUTS, "demo")
+    check_output(out, args.overwrite, DEMO_OUTPUTS, "demo")
     _check_input_files(args)
     check_writable(out)
     with body_options():
         body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     config = DemoConfig(seeds=args.seeds)
-    if getattr(args, "quick", False):
+    if args.quick:
         config = DemoConfig(
             data=SyntheticConfig(train_subjects=0, test_subjects=1, clips_per_subject=1,
                                  frames_per_clip=3, image_size=32, texture_resolution=32),
@@ -414,13 +414,13 @@ def run_demo(args) -> int:
         else:
             tqdm.write("monocular clips (paper Table 1): the frames of a clip are compared")
             results = run_ablation(body, layout, config, pictures, device=device)
-            if getattr(args, "protocol", "both") in ("both", "multiview"):
+            if args.protocol in ("both", "multiview"):
                 mv = multiview_config(config.seeds)
                 mv.fit = replace(config.fit, texture_start=round(
                     MULTIVIEW_TEXTURE_START * config.fit.steps))
                 mv.real_poses = config.real_poses
                 mv.texture_resolution = config.texture_resolution
-                if getattr(args, "quick", False):
+                if args.quick:
                     mv.data = replace(config.data, views=2)
                 tqdm.write("multi-view (paper Table 5): the calibrated views of an instant")
                 multiview = run_ablation(body, layout, mv, None, device=device)
@@ -430,7 +430,7 @@ def run_demo(args) -> int:
         shutil.rmtree(pictures, ignore_errors=True)
     elapsed = time.perf_counter() - start
     cpu = time.process_time() - cpu_start
-    quick = bool(getattr(args, "quick", False))
+    quick = args.quick
     table = format_results(results, quick)
     files["loss_curves.png"] = encode_image(draw_loss_curves(results["histories"][0]))
     payload = {

@@ -157,7 +157,7 @@ def _check_output_spares_data(out: Path, folder: Path, data: FolderData) -> None
 
 def _check_input_files(args) -> None:
     """``--smpl-path`` and ``--uv-obj`` of ``--body smpl``: existing files."""
-    if getattr(args, "body", None) != "smpl":
+    if args.body != "smpl":
         return
     for option, path in (("--smpl-path", args.smpl_path), ("--uv-obj", args.uv_obj)):
         if not path:
@@ -232,11 +232,11 @@ def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, by
 
 def run_fit(args) -> int:
     """The ``fit`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
-    torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
-    device = parse_device(getattr(args, "device", None))
+    torch.set_num_threads(args.threads)
+    device = parse_device(args.device)
     require_matplotlib()  # the loss curves: fail now, not after the fit
     out, folder = Path(args.out), Path(args.data)
-    overwrite = bool(getattr(args, "overwrite", False))
+    overwrite = args.overwrite
     _check_input_files(args)
     _check_output_spares_inputs(out, folder, args.smpl_path, args.uv_obj)
     check_writable(out)

@@ -112,7 +112,7 @@ def _folder(args):
     with option_names({"data": "--data"}):
         samples, _ = _folder_samples(args.data, args.image_size)
     val, source = [], None
-    val_data = getattr(args, "val_data", None)
+    val_data = args.val_data
     if val_data:
         with option_names({"data": "--val-data"}):
             val, has_3d = _folder_samples(val_data, args.image_size)
@@ -178,11 +178,11 @@ def run_train(args: argparse.Namespace) -> int:
     """
     if args.data and args.npz:
         raise ValueError("--data, --npz: expected one data source, got both")
-    val_data = getattr(args, "val_data", None)
+    val_data = args.val_data
     if val_data and not args.data:
         raise ValueError("--val-data: validates a --data FOLDER run (use --val-npz with "
                          f"--npz), got --val-data {val_data} without --data")
-    if getattr(args, "val_npz", None) and not args.npz:
+    if args.val_npz and not args.npz:
         raise ValueError("--val-npz: validates an --npz run (use --val-data with --data), "
                          f"got --val-npz {args.val_npz} without --npz")
     saved = None
@@ -190,7 +190,7 @@ def run_train(args: argparse.Namespace) -> int:
         saved = _read_checkpoint(args.resume)
         _check_resume_options(args, saved)
     device = parse_device(args.device)
-    devices = getattr(args, "devices", 1)
+    devices = args.devices
     if devices > 1 and device.index is not None:
         raise ValueError(f"--devices {devices}: expected --device cuda or cpu without an "
                          f"index (DDP takes devices 0..{devices - 1}), got {device}")
