@@ -9,8 +9,10 @@ the pose; ``V`` is a hard, non-differentiable mask.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
 from numbers import Real
 from pathlib import Path
 
@@ -21,7 +23,6 @@ from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
-    ValueCheckError,
     already_checked,
     check_channels_first,
     check_faces,
@@ -35,6 +36,7 @@ from kornia_tpose.core.check import (
 from kornia_tpose.core.precision import HALF_DTYPES, own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
+from kornia_tpose.texture import _resolution
 from kornia_tpose.texture.atlas import UVAtlas
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
 from kornia_tpose.texture.visibility import inside_image, texel_occlusion
@@ -46,6 +48,15 @@ __all__ = [
     "extract_texture_maps",
     "texel_points",
 ]
+
+#: The projected mesh must span at least this many spacings of its screen coordinates'
+#: floating-point values (a rounding of at most 2**-16, 1.5e-5, of its size, about a
+#: hundred times that of an ordinary view) for the occlusion test to resolve it: a view
+#: whose mesh spans less (a tiny weak-perspective scale or focal length in float32) is
+#: refused. Seen by a perspective camera, the mesh's size (its bounding-box diagonal,
+#: of which the depth tolerance is a fraction) must also span as many spacings of its
+#: depths: a mesh farther away is refused.
+MIN_SPAN_SPACINGS = _resolution.MIN_SPAN_SPACINGS
 
 
 @dataclass
@@ -104,6 +115,57 @@ def texel_points(
     return points.view(count, batch, 3).permute(1, 0, 2).contiguous()
 
 
+@dataclass(frozen=True)
+class _Texels:
+    """The atlas's valid texels on a mesh: where the maps are sampled.
+
+    Attributes:
+        faces: ``(F, 3)`` int64 faces of the mesh.
+        flat: ``(M,)`` the index ``row * R + column`` of each valid texel in the
+            flattened ``R x R`` map.
+        texel_faces: ``(M,)`` the face of each.
+        bary: ``(M, 3)`` its barycentric coordinates on that face, in the atlas's
+            precision until :func:`_working_precision` brings them to the computation's.
+        resolution: the texture side ``R``.
+    """
+
+    faces: torch.Tensor
+    flat: torch.Tensor
+    texel_faces: torch.Tensor
+    bary: torch.Tensor
+    resolution: int
+
+    def points(self, vertices: torch.Tensor) -> torch.Tensor:
+        """The texels' 3D points ``(B, M, 3)`` on ``vertices (B, N, 3)`` (:func:`texel_points`)."""
+        return texel_points(vertices, self.faces, self.texel_faces, self.bary)
+
+
+@dataclass(frozen=True)
+class _View:
+    """The checked inputs of one call: ``B`` images of posed meshes seen by ``B`` cameras.
+
+    Attributes:
+        images: ``(B, C, H, W)``.
+        vertices: ``(B, N, 3)`` posed vertices, the images' dtype.
+        camera: the ``B`` cameras, the images' dtype.
+        person_mask: ``None`` or ``(B, 1, H, W)``, the mask of the person.
+    """
+
+    images: torch.Tensor
+    vertices: torch.Tensor
+    camera: Camera
+    person_mask: torch.Tensor | None = None
+
+
+@dataclass(frozen=True)
+class _VisibilityOptions:
+    """The visibility tests' options, checked (see :func:`extract_texture_maps`)."""
+
+    depth_tolerance: float
+    min_cos_angle: float | None
+    erode: int
+
+
 def _check_camera(camera: Camera, batch: int, image_size: tuple[int, int], dtype) -> None:
     camera.check_image(image_size, "camera")
     if camera.batch_size != batch:
@@ -113,15 +175,15 @@ def _check_camera(camera: Camera, batch: int, image_size: tuple[int, int], dtype
 
 
 def _facing_cosine(
-    camera: Camera, cam_vertices: torch.Tensor, faces: torch.Tensor, texel_faces: torch.Tensor,
-    cam_texels: torch.Tensor,
+    camera: Camera, cam_vertices: torch.Tensor, cam_texels: torch.Tensor, texels: _Texels
 ) -> torch.Tensor:
     """Cosine between each texel's outward face normal and the direction to the camera.
 
     The line of sight runs along ``+z`` of the camera frame (orthographic) or from the
     camera centre to the texel (perspective).
     """
-    tri = cam_vertices[:, faces[texel_faces].reshape(-1)].reshape(*cam_texels.shape[:2], 3, 3)
+    corners = texels.faces[texels.texel_faces].reshape(-1)
+    tri = cam_vertices[:, corners].reshape(*cam_texels.shape[:2], 3, 3)
     normal = torch.linalg.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])
     normal = F.normalize(normal, dim=-1)
     if not camera.perspective:
@@ -151,20 +213,63 @@ def _empty_texture(images: torch.Tensor, resolution: int) -> torch.Tensor:
     return (images[:, :, :1, :1] * 0).expand(0, channels, resolution, resolution)
 
 
-def _texture(
-    images: torch.Tensor,
-    camera: Camera,
-    points: torch.Tensor,
-    flat: torch.Tensor,
-    resolution: int,
-) -> torch.Tensor:
-    """The texture maps ``A (B, C, R, R)``: ``images`` sampled at the texel points' projections.
+def _as_float32(view: _View, texels: _Texels) -> tuple[_View, _Texels]:
+    """The view and texels of a half-precision call, in float32 (the maps are computed there).
+
+    Barycentric coordinates stored in half precision themselves (a mapper cast with
+    ``.half()``) are renormalised, so that every texel lies on its face's plane again.
+    """
+    bary = texels.bary.float()
+    if texels.bary.dtype in HALF_DTYPES:
+        bary = bary / bary.sum(-1, keepdim=True)
+    view = replace(view, images=view.images.float(), vertices=view.vertices.float(),
+                   camera=view.camera.to(dtype=torch.float32))
+    return view, replace(texels, bary=bary)
+
+
+@contextlib.contextmanager
+def _working_precision(
+    view: _View, texels: _Texels, checked: bool
+) -> Iterator[tuple[_View, _Texels, bool]]:
+    """The precision a call is computed in, for the maps and the sample path alike.
+
+    Yields ``(view, texels, check_resolved)``: the view and the texels in the
+    computation's dtype, and whether the block is to run
+    :func:`~kornia_tpose.texture._resolution.check_resolved` (the value checks are on).
+    The caller casts its results back to ``view.images.dtype`` (a no-op but for half
+    precision).
+
+    * float16 and bfloat16 inputs are computed in float32 (:func:`_as_float32`). They
+      passed the value checks in their own precision; in float32 a float16 rotation is
+      off by more than float32's tolerance, so the value checks are off in the block.
+      The projection is checked in float32, where it is computed (``check_resolved``).
+    * Other dtypes are computed in their own, the barycentric coordinates (which come
+      in the atlas's precision: rounded to half precision, their rows would no longer
+      sum to 1 and the texels would leave their faces' planes) brought to it. When
+      ``checked`` (the camera passed its value checks in its own precision and was then
+      cast, under ``torch.autocast``, see :func:`_check_inputs`) the value checks are
+      off in the block too, as for half-precision inputs.
+    """
+    check_resolved = value_checks_enabled()
+    dtype = view.images.dtype
+    half = dtype in HALF_DTYPES
+    with already_checked() if half or checked else contextlib.nullcontext():
+        if half:
+            view, texels = _as_float32(view, texels)
+        else:
+            texels = replace(texels, bary=texels.bary.to(dtype))
+        yield view, texels, check_resolved
+
+
+def _texture(view: _View, texels: _Texels, points: torch.Tensor) -> torch.Tensor:
+    """The texture maps ``A (B, C, R, R)``: the images sampled at the texel ``points``' projections.
 
     Differentiable w.r.t. the images, the points and the camera; zero on the texels
-    outside the atlas (``flat`` holds the valid ones).
+    outside the atlas.
     """
+    images, flat, resolution = view.images, texels.flat, texels.resolution
     batch, channels = images.shape[:2]
-    colours = _sample(images, camera.project(points))
+    colours = _sample(images, view.camera.project(points))
     # Scattered as (B * C, R * R) rows: index_copy and its backward (a gather) along the
     # last axis of a 2D tensor are several times faster than along that of a 3D one.
     # Written in place into an empty map whose texels outside the atlas are zeroed.
@@ -176,125 +281,23 @@ def _texture(
     return texture.reshape(batch, channels, resolution, resolution)
 
 
-def _as_float32(
-    images: torch.Tensor, vertices: torch.Tensor, camera: Camera, texel_bary: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, Camera, torch.Tensor]:
-    """The inputs of a half-precision call, in float32 (the maps are computed there).
-
-    Barycentric coordinates stored in half precision themselves (a mapper cast with
-    ``.half()``) are renormalised, so that every texel lies on its face's plane again.
-    """
-    bary = texel_bary.float()
-    if texel_bary.dtype in HALF_DTYPES:
-        bary = bary / bary.sum(-1, keepdim=True)
-    return images.float(), vertices.float(), camera.to(dtype=torch.float32), bary
-
-
-def _sampled(
-    images: torch.Tensor,
-    vertices: torch.Tensor,
-    faces: torch.Tensor,
-    camera: Camera,
-    flat: torch.Tensor,
-    texel_faces: torch.Tensor,
-    texel_bary: torch.Tensor,
-    resolution: int,
-    checked: bool = False,
-) -> torch.Tensor:
-    """The texture maps alone (see :meth:`TextureMapper.sample`), in float32 for half inputs.
-
-    ``texel_bary`` comes in the atlas's precision, ``checked`` as for :func:`_extract`.
-    """
-    dtype = images.dtype
-    if images.shape[0] == 0:
-        return _empty_texture(images, resolution)
-    if dtype in HALF_DTYPES:
-        with already_checked():  # checked in their own precision, see _extract
-            images, vertices, camera, texel_bary = _as_float32(
-                images, vertices, camera, texel_bary)
-            return _sampled(
-                images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
-            ).to(dtype)
-    points = texel_points(vertices, faces, texel_faces, texel_bary.to(dtype))
-    if checked:
-        with already_checked():  # a camera cast under autocast, see _extract
-            return _texture(images, camera, points, flat, resolution)
-    return _texture(images, camera, points, flat, resolution)
-
-
-def _extract(
-    images: torch.Tensor,
-    vertices: torch.Tensor,
-    faces: torch.Tensor,
-    camera: Camera,
-    flat: torch.Tensor,
-    texel_faces: torch.Tensor,
-    texel_bary: torch.Tensor,
-    resolution: int,
-    depth_tolerance: float,
-    min_cos_angle: float | None,
-    erode: int,
-    person_mask: torch.Tensor | None,
-    checked: bool = False,
-) -> TextureMaps:
-    """The maps, computed in float32 for float16 and bfloat16 inputs (then cast back).
-
-    ``texel_bary`` comes in the atlas's precision: rounded to half precision, its rows
-    would no longer sum to 1 and the texels would leave their faces' planes.
-    ``checked``: the camera passed its value checks in its own precision and was then
-    cast (under ``torch.autocast``, see :func:`_check_inputs`): not checked again, as
-    for half-precision inputs.
-    """
-    dtype = images.dtype
-    if checked and dtype not in HALF_DTYPES:
-        check_resolved = value_checks_enabled()
-        with already_checked():
-            return _extract_maps(
-                images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
-                resolution, depth_tolerance, min_cos_angle, erode, person_mask,
-                check_resolved,
-            )
-    if dtype not in HALF_DTYPES:
-        return _extract_maps(
-            images, vertices, faces, camera, flat, texel_faces, texel_bary.to(dtype),
-            resolution, depth_tolerance, min_cos_angle, erode, person_mask,
-            value_checks_enabled(),
-        )
-    # The inputs passed the value checks in their own precision; in float32 a float16
-    # rotation is off by more than float32's tolerance, so they are not checked again.
-    # The projection is checked in float32, where it is computed (_check_resolved).
-    check_resolved = value_checks_enabled()
-    with already_checked():
-        images, vertices, camera, texel_bary = _as_float32(images, vertices, camera, texel_bary)
-        maps = _extract_maps(
-            images, vertices, faces, camera, flat, texel_faces, texel_bary, resolution,
-            depth_tolerance, min_cos_angle, erode, person_mask, check_resolved,
-        )
-    return TextureMaps(maps.texture.to(dtype), maps.visibility.to(dtype))
-
-
-def _extract_maps(
-    images: torch.Tensor,
-    vertices: torch.Tensor,
-    faces: torch.Tensor,
-    camera: Camera,
-    flat: torch.Tensor,
-    texel_faces: torch.Tensor,
-    texel_bary: torch.Tensor,
-    resolution: int,
-    depth_tolerance: float,
-    min_cos_angle: float | None,
-    erode: int,
-    person_mask: torch.Tensor | None,
+def _visibility(
+    view: _View,
+    texels: _Texels,
+    points: torch.Tensor,
+    options: _VisibilityOptions,
     check_resolved: bool,
-) -> TextureMaps:
+) -> torch.Tensor:
+    """The visibility ``V (B, 1, R, R)``: the tests of :func:`extract_texture_maps` (detached).
+
+    ``points`` are the texels' 3D points; ``check_resolved`` runs
+    :func:`~kornia_tpose.texture._resolution.check_resolved` on the projection.
+    """
+    images, vertices, camera, person_mask = (
+        view.images, view.vertices, view.camera, view.person_mask)
+    faces, min_cos_angle, erode = texels.faces, options.min_cos_angle, options.erode
     batch, _, height, width = images.shape
     image_size = (height, width)
-    if batch == 0:  # no image: empty maps of the right shape (still on the graph)
-        return TextureMaps(_empty_texture(images, resolution),
-                           images.new_zeros(0, 1, resolution, resolution))
-    points = texel_points(vertices, faces, texel_faces, texel_bary)
-    texture = _texture(images, camera, points, flat, resolution)
     with torch.no_grad():
         perspective = camera.perspective
         texel_screen = camera.to_screen(points, image_size)
@@ -302,19 +305,20 @@ def _extract_maps(
         # The meshes' bounding boxes (a contiguous N axis reduces several times faster).
         coords = vertices.detach().transpose(1, 2).contiguous()
         diagonal = (coords.amax(-1) - coords.amin(-1)).norm(dim=-1)
-        tolerance = depth_tolerance * diagonal
+        tolerance = options.depth_tolerance * diagonal
         visible = inside_image(texel_screen, image_size)
         if perspective:
             visible &= texel_screen[..., 2] > 0
         if check_resolved:
-            _check_resolved(camera, mesh_screen, diagonal, visible.any(1), image_size)
+            _resolution.check_resolved(camera, mesh_screen, diagonal, visible.any(1),
+                                       image_size)
         visible &= ~texel_occlusion(
             texel_screen, mesh_screen, faces, tolerance, image_size, perspective, active=visible
         )
         if min_cos_angle is not None:
             cam_vertices = camera.camera_frame(vertices)
             cam_texels = camera.camera_frame(points)
-            cosine = _facing_cosine(camera, cam_vertices, faces, texel_faces, cam_texels)
+            cosine = _facing_cosine(camera, cam_vertices, cam_texels, texels)
             visible &= cosine >= min_cos_angle
         if erode > 0:
             silhouette = rasterize(mesh_screen, faces, image_size, perspective=perspective).mask
@@ -324,138 +328,37 @@ def _extract_maps(
             visible &= _nearest(core, texel_screen) > 0.5
         if person_mask is not None:
             visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5
+        resolution = texels.resolution
         visibility = images.new_zeros(batch, resolution * resolution)
-        visibility.index_copy_(1, flat, visible.to(images.dtype))
-    return TextureMaps(texture, visibility.reshape(batch, 1, resolution, resolution))
+        visibility.index_copy_(1, texels.flat, visible.to(images.dtype))
+    return visibility.reshape(batch, 1, resolution, resolution)
 
 
-#: The projected mesh must span at least this many spacings of its screen coordinates'
-#: floating-point values (a rounding of at most 2**-16, 1.5e-5, of its size, about a
-#: hundred times that of an ordinary view) for the occlusion test to resolve it: a view
-#: whose mesh spans less (a tiny weak-perspective scale or focal length in float32) is
-#: refused. Seen by a perspective camera, the mesh's size (its bounding-box diagonal,
-#: of which the depth tolerance is a fraction) must also span as many spacings of its
-#: depths: a mesh farther away is refused.
-MIN_SPAN_SPACINGS = 2**16
+def _extract(
+    view: _View, texels: _Texels, options: _VisibilityOptions, checked: bool
+) -> TextureMaps:
+    """The maps of a checked view, in its working precision (:func:`_working_precision`).
 
-
-def _check_resolved(
-    camera: Camera, mesh_screen: torch.Tensor, diagonal: torch.Tensor, queried: torch.Tensor,
-    image_size: tuple[int, int],
-) -> None:
-    """A value check: refuse views whose projection the dtype cannot resolve.
-
-    The occlusion test runs on the screen coordinates ``(u, v)``. A weak-perspective
-    camera maps the mesh to ``u = s x W / 2 + c`` with ``c`` near the image centre: for
-    a scale ``s`` so small that the mesh spans only a few of the dtype's spacings at
-    ``|u|``, the coordinates collapse to ``c`` plus rounding, and the visibility
-    becomes noise (float32, a body at ``s = 1e-6``: a tenth of the visible texels,
-    at ``1e-8`` every texel, back-facing ones included). A perspective camera,
-    ``u = fx X / Z + cx``, does the same at a tiny focal length ``fx`` (float32, two
-    spheres 3 m away at ``fx = 0.01``: a third as many wrong as visible); and its depth
-    test, on ``1 / Z``, fails once the depth tolerance is only a few spacings of ``Z``
-    (the same spheres at 300 m, at a focal length that keeps their size in the image).
-    The test itself depends on neither the scale nor the focal length (occlusion along
-    the same rays), so such a view is refused rather than answered: among the views
-    with a texel in the image (``queried``, ``(B,)``), one whose projected mesh spans
-    fewer than :data:`MIN_SPAN_SPACINGS` spacings of its screen coordinates' largest
-    magnitude, or, for a perspective camera, whose size (``diagonal``, ``(B,)``, the
-    bounding-box diagonal the tolerance is a fraction of) spans fewer than as many
-    spacings of its largest depth. A perspective view counts only its vertices in front
-    of the camera. The caller skips it when the value checks are off.
+    ``checked`` as for :func:`_working_precision`.
     """
-    if mesh_screen.is_meta or not bool(queried.any()):
-        return
-    xy, depth = mesh_screen[..., :2], mesh_screen[..., 2]
-    if not camera.perspective:
-        span = (xy.amax(1) - xy.amin(1)).amax(-1)  # (B,) the larger side of the box
-        found = _unresolved(span, xy.abs().amax(1).amax(-1), queried)
-        if found is not None:
-            raise _screen_error(camera, image_size, *found)
-        return
-    front = depth > 0  # vertices behind the camera project nowhere
-    queried = queried & front.any(1)
-    inside = front[..., None]
-    span = (xy.masked_fill(~inside, -torch.inf).amax(1)
-            - xy.masked_fill(~inside, torch.inf).amin(1)).amax(-1)
-    found = _unresolved(span, xy.abs().masked_fill(~inside, 0).amax(1).amax(-1), queried)
-    if found is not None:
-        raise _screen_error(camera, image_size, *found)
-    found = _unresolved(diagonal.to(depth.dtype), depth.masked_fill(~front, 0).amax(1),
-                        queried)
-    if found is not None:
-        raise _depth_error(camera, *found)
+    images, resolution = view.images, texels.resolution
+    if images.shape[0] == 0:  # no image: empty maps of the right shape (still on the graph)
+        return TextureMaps(_empty_texture(images, resolution),
+                           images.new_zeros(0, 1, resolution, resolution))
+    with _working_precision(view, texels, checked) as (view, texels, check_resolved):
+        points = texels.points(view.vertices)
+        texture = _texture(view, texels, points)
+        visibility = _visibility(view, texels, points, options, check_resolved)
+    return TextureMaps(texture.to(images.dtype), visibility.to(images.dtype))
 
 
-def _unresolved(
-    span: torch.Tensor, magnitude: torch.Tensor, queried: torch.Tensor
-) -> tuple[int, float, float, float, str] | None:
-    """The first queried view whose ``span`` ``(B,)`` is too few spacings of ``magnitude``.
-
-    The criterion of :func:`_check_resolved`: ``span`` below :data:`MIN_SPAN_SPACINGS`
-    spacings of the dtype at ``magnitude`` ``(B,)`` (both ``>= 0``). Returns ``(view,
-    span, magnitude, spacing, dtype name)``, or ``None``.
-    """
-    spacing = torch.nextafter(magnitude, magnitude.new_tensor(torch.inf)) - magnitude
-    bad = (span < MIN_SPAN_SPACINGS * spacing) & queried
-    if not bool(bad.any()):
-        return None
-    view = int(bad.nonzero()[0, 0])
-    return (view, float(span[view]), float(magnitude[view]), float(spacing[view]),
-            str(span.dtype).replace("torch.", ""))
-
-
-def _screen_error(
-    camera: Camera, image_size: tuple[int, int], view: int, span: float, magnitude: float,
-    gap: float, dtype: str,
-) -> ValueCheckError:
-    """The error for a projected mesh too small to resolve, naming the camera's parameter."""
-    need = MIN_SPAN_SPACINGS * gap
-    factor = need / max(span, 1e-300)
-    what = (f"the mesh spans {span:.3g} pixels of the {image_size[0]}x{image_size[1]} "
-            f"image, where its {dtype} screen coordinates (up to {magnitude:.3g} pixels) "
-            f"are spaced {gap:.3g} pixels apart; the occlusion test needs a span of at "
-            f"least {MIN_SPAN_SPACINGS} spacings ({need:.3g} pixels)")
-    scale = getattr(camera, "scale", None)
-    if not camera.perspective and isinstance(scale, torch.Tensor) \
-            and scale.shape == (camera.batch_size,):
-        s = float(scale[view])
-        return ValueCheckError(
-            f"camera.scale: expected a weak-perspective scale at which {dtype} resolves "
-            f"the projected mesh, got {s:.3g} at index {view}: {what}, which needs a scale "
-            f"of at least about {s * factor:.3g} (or float64 inputs)"
-        )
-    pinhole = getattr(camera, "pinhole", None)  # kornia's, adapted (PinholeAdapter)
-    if pinhole is not None:
-        fx, fy = float(pinhole.fx[view]), float(pinhole.fy[view])
-        return ValueCheckError(
-            f"camera.intrinsics: expected focal lengths at which {dtype} resolves the "
-            f"projected mesh, got fx = {fx:.3g}, fy = {fy:.3g} at index {view}: {what}, "
-            f"which needs focal lengths of at least about {fx * factor:.3g}, "
-            f"{fy * factor:.3g} (or the mesh nearer the camera, or float64 inputs)"
-        )
-    return ValueCheckError(
-        f"camera: expected a projection that {dtype} resolves, got one of the mesh at "
-        f"index {view} too small: {what} (or pass float64 inputs)"
-    )
-
-
-def _depth_error(
-    camera: Camera, view: int, span: float, magnitude: float, gap: float, dtype: str,
-) -> ValueCheckError:
-    """The error for a mesh too far from a perspective camera for its depths to resolve."""
-    need = MIN_SPAN_SPACINGS * gap
-    what = (f"the mesh's size (bounding-box diagonal {span:.3g}) spans fewer than "
-            f"{MIN_SPAN_SPACINGS} spacings of its {dtype} depths (up to {magnitude:.3g}, "
-            f"spaced {gap:.3g} apart; {need:.3g} needed), so that the depth test cannot "
-            f"tell it from rounding; depths up to about {magnitude * span / need:.3g} "
-            f"resolve it")
-    name = "camera.extrinsics" if getattr(camera, "pinhole", None) is not None else "camera"
-    return ValueCheckError(
-        f"{name}: expected the mesh at a depth that {dtype} resolves, got one at index "
-        f"{view} too far: {what} (move the camera or the vertices nearer, or pass float64 "
-        f"inputs)"
-    )
+def _sampled(view: _View, texels: _Texels, checked: bool) -> torch.Tensor:
+    """The texture maps alone (see :meth:`TextureMapper.sample`), as :func:`_extract`'s."""
+    images = view.images
+    if images.shape[0] == 0:
+        return _empty_texture(images, texels.resolution)
+    with _working_precision(view, texels, checked) as (view, texels, _):
+        return _texture(view, texels, texels.points(view.vertices)).to(images.dtype)
 
 
 def _check_options(depth_tolerance: float, min_cos_angle: float | None, erode: int) -> None:
@@ -482,11 +385,11 @@ def _check_inputs(
     camera: object,
     person_mask: torch.Tensor | None,
     precision: own_precision,
-) -> tuple[torch.Tensor, Camera, torch.Tensor | None, bool]:
-    """The checked inputs ``(images, camera, person_mask, checked)``.
+) -> tuple[_View, bool]:
+    """The checked inputs as a :class:`_View`, and ``checked``.
 
-    Under ``torch.autocast`` (``precision.active``) the images and the camera come
-    back in the vertices' dtype, the camera's values checked in its own precision
+    Under ``torch.autocast`` (``precision.active``) the view's images and camera are
+    in the vertices' dtype, the camera's values checked in its own precision
     first (a bfloat16 rotation is one only within bfloat16's tolerance); ``checked``
     says that the camera was cast so (and is not to be checked again).
     """
@@ -522,7 +425,7 @@ def _check_inputs(
         {"images": images, "vertices": vertices, "faces": faces, "camera": camera,
          "person_mask": person_mask}
     )
-    return images, camera, person_mask, cast_camera
+    return _View(images, vertices, camera, person_mask), cast_camera
 
 
 def extract_texture_maps(
@@ -640,19 +543,17 @@ def extract_texture_maps(
         (torch.Size([1, 3, 8, 8]), 36)
     """
     with own_precision(vertices) as precision:
-        images, camera, person_mask, checked = _check_inputs(
-            images, vertices, faces, camera, person_mask, precision)
+        view, checked = _check_inputs(images, vertices, faces, camera, person_mask, precision)
         _check_options(depth_tolerance, min_cos_angle, erode)
         if not isinstance(atlas, UVAtlas):
             raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
         atlas.check_faces(faces)
         flat, texel_faces, texel_bary = atlas.texels()
-        device = images.device
-        return _extract(
-            images, vertices, faces, camera, flat.to(device), texel_faces.to(device),
-            texel_bary.to(device), atlas.resolution,
-            float(depth_tolerance), min_cos_angle, erode, person_mask, checked,
-        )
+        device = view.images.device
+        texels = _Texels(faces, flat.to(device), texel_faces.to(device),
+                         texel_bary.to(device), atlas.resolution)
+        options = _VisibilityOptions(float(depth_tolerance), min_cos_angle, erode)
+        return _extract(view, texels, options, checked)
 
 
 class TextureMapper(nn.Module):
@@ -766,6 +667,11 @@ class TextureMapper(nn.Module):
         return cls(mesh_faces, atlas, depth_tolerance=depth_tolerance,
                    min_cos_angle=min_cos_angle, erode=erode)
 
+    def _texels(self) -> _Texels:
+        """The faces and the atlas's valid texels, as held in the buffers."""
+        return _Texels(self.faces, self.texel_index, self.texel_faces, self.texel_bary,
+                       self.resolution)
+
     def forward(
         self,
         images: torch.Tensor,
@@ -778,13 +684,10 @@ class TextureMapper(nn.Module):
         See :func:`extract_texture_maps`, under ``torch.autocast`` too.
         """
         with own_precision(vertices) as precision:
-            images, camera, person_mask, checked = _check_inputs(
-                images, vertices, self.faces, camera, person_mask, precision)
-            return _extract(
-                images, vertices, self.faces, camera, self.texel_index, self.texel_faces,
-                self.texel_bary, self.resolution, self.depth_tolerance,
-                self.min_cos_angle, self.erode, person_mask, checked,
-            )
+            view, checked = _check_inputs(images, vertices, self.faces, camera, person_mask,
+                                          precision)
+            options = _VisibilityOptions(self.depth_tolerance, self.min_cos_angle, self.erode)
+            return _extract(view, self._texels(), options, checked)
 
     def sample(
         self, images: torch.Tensor, vertices: torch.Tensor, camera: CameraLike
@@ -826,7 +729,5 @@ class TextureMapper(nn.Module):
             True
         """
         with own_precision(vertices) as precision:
-            images, camera, _, checked = _check_inputs(
-                images, vertices, self.faces, camera, None, precision)
-            return _sampled(images, vertices, self.faces, camera, self.texel_index,
-                            self.texel_faces, self.texel_bary, self.resolution, checked)
+            view, checked = _check_inputs(images, vertices, self.faces, camera, None, precision)
+            return _sampled(view, self._texels(), checked)
