@@ -583,11 +583,16 @@ MUTANTS: tuple[Mutant, ...] = (
         )
         for who, tests in (("module", MODULE_ONLY), ("fit", FIT_ONLY))
     ),
-    Mutant(
-        "loss_inputs_camera_scale_dropped", _R + "loss_inputs.py",
-        "                        camera_scale=camera.scale)\n",
-        "                        camera_scale=None)\n",
-        FIT, "the camera-scale term is skipped (a positive weight silently ignored)",
+    *(
+        Mutant(
+            f"loss_inputs_camera_scale_dropped_{who}", _R + "loss_inputs.py",
+            "                        camera_scale=camera.scale)\n",
+            "                        camera_scale=None)\n",
+            tests, f"the camera-scale term is skipped (a positive weight silently ignored), "
+            f"{who} tests",
+        )
+        for who, tests in (("module", ("tests/training/test_own_regressor.py", *MODULE_ONLY)),
+                           ("fit", FIT_ONLY))
     ),
     # ---- training/lightning/module.py -------------------------------------------------
     Mutant(

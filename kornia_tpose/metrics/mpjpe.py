@@ -368,6 +368,7 @@ class JointError(ExactStateMetric):
         self.joints = _joint_indices(joints)
         self.add_state("total", torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+        self._add_update_key(self.alignment, self.root, self.joints)
 
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
         """Add a batch of ``(B, J, 3)`` predictions and targets (metres).

@@ -430,6 +430,8 @@ class _SegmentationCounter(ExactStateMetric):
                            dist_reduce_fx="sum")
         for name in ("correct", "total"):
             self.add_state(name, torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+        self._add_update_key(self.num_classes, foreground, ignore_index, ignored_as_background,
+                             count_ignored_as_correct)
 
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
         """Add a batch of ``(B, H, W)`` predicted and target label images.
