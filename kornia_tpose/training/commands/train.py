@@ -70,7 +70,7 @@ from kornia_tpose.training.commands.output import option_names, write_file
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
-from kornia_tpose.training.lightning.checkpoint import _body_mismatch
+from kornia_tpose.training.lightning.checkpoint import _body_mismatch, read_checkpoint
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.lightning.protocol import make_mapper, make_real_poses, make_regressor
 
@@ -366,28 +366,10 @@ def _read_checkpoint(path: str) -> dict:
         FileNotFoundError: when ``path`` does not exist.
         ValueError: naming ``--resume``, when it is a folder, cannot be read as a
             checkpoint (a text file, a truncated one) or is not one of
-            ``kornia-tpose train`` (no :class:`TexturePoseModule` configuration).
+            ``kornia-tpose train`` (no :class:`TexturePoseModule` configuration); see
+            :func:`~kornia_tpose.training.lightning.checkpoint.read_checkpoint`.
     """
-    file = Path(path)
-    if file.is_dir():
-        raise ValueError(f"--resume: expected a checkpoint file, got {path}, which is a folder")
-    if not file.is_file():
-        raise FileNotFoundError(f"--resume: {path} does not exist")
-    try:
-        saved = torch.load(file, map_location="cpu", weights_only=True)
-    except Exception as error:  # the unpickler's KeyError, the zip reader's RuntimeError, ...
-        reason = str(error).split(". ")[0].strip()[:200] or type(error).__name__
-        raise ValueError(f"--resume: expected a checkpoint written by kornia-tpose train, got "
-                         f"{path}, which cannot be read as one (damaged, truncated or not a "
-                         f"checkpoint: {type(error).__name__}: {reason})") from None
-    hparams = saved.get("hyper_parameters") if isinstance(saved, dict) else None
-    config = hparams.get("config") if isinstance(hparams, dict) else None
-    if not (isinstance(config, dict) and isinstance(saved.get("state_dict"), dict)
-            and isinstance(saved.get("global_step"), int)):
-        raise ValueError(f"--resume: expected a checkpoint written by kornia-tpose train, got "
-                         f"{path}, which is not one (it has no TexturePoseModule configuration, "
-                         "weights and step count)")
-    return saved
+    return read_checkpoint(path, "--resume")
 
 
 def _checkpoint_updates(saved: dict) -> int:

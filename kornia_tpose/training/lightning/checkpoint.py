@@ -20,7 +20,7 @@ from pytorch_lightning.utilities import rank_zero_warn
 from kornia_tpose.body.protocol import BodyModel, body_identity
 from kornia_tpose.training.lightning.config import TexturePoseConfig
 
-__all__: list[str] = []
+__all__ = ["read_checkpoint"]
 
 _RANDOM_STATE = "kornia_tpose_random_state"  # the checkpoint's entry: one state per rank
 _BODY = "kornia_tpose_body"  # the checkpoint's entry: the identity of the body trained with
@@ -125,36 +125,93 @@ def _reopen_stopped_epoch(checkpoint: dict, batches_per_epoch: int | float | Non
     checkpoint["epoch"] = epoch
 
 
-def _peek_checkpoint(path, map_location=None, required: bool = False) -> dict | None:
-    """The checkpoint's dict (on the CPU unless ``map_location``), or ``None`` if unreadable.
+#: What the module's loading methods expect (``kornia-tpose train`` names its own runs).
+_MODULE_CHECKPOINT = ("a TexturePoseModule checkpoint (kornia-tpose train's, or a Lightning "
+                      "Trainer's)")
 
-    ``required``: raise instead of returning ``None``. A file object is read and put back
-    where it was, for Lightning to read it again.
+
+def _unreadable(name: str, path, error: Exception, expected: str) -> ValueError:
+    """The error for a file ``torch.load`` cannot read as a checkpoint, naming ``name``."""
+    reason = str(error).split(". ")[0].strip()[:200] or type(error).__name__
+    return ValueError(f"{name}: expected {expected}, got {path}, which cannot be read as one "
+                      f"(damaged, truncated or not a checkpoint: {type(error).__name__}: "
+                      f"{reason})")
+
+
+def _check_is_module_checkpoint(saved: object, path, name: str, needs_config: bool,
+                                expected: str) -> None:
+    """Refuse a readable file without a Lightning checkpoint's weights and step count.
+
+    ``needs_config``: the module's configuration (``hyper_parameters["config"]``) is
+    required too (to resume a run; loading may be given one instead).
     """
+    what = "configuration, weights and step count" if needs_config else "weights and step count"
+    if isinstance(saved, dict) and isinstance(saved.get("state_dict"), dict) \
+            and isinstance(saved.get("global_step"), int):
+        hparams = saved.get("hyper_parameters")
+        config = hparams.get("config") if isinstance(hparams, dict) else None
+        if isinstance(config, dict) or not needs_config:
+            return
+    raise ValueError(f"{name}: expected {expected}, got {path}, which is not one (it has no "
+                     f"TexturePoseModule {what})")
+
+
+def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
+                    needs_config: bool = True,
+                    expected: str = "a checkpoint written by kornia-tpose train") -> dict:
+    """A local checkpoint of the module, read (on the CPU unless ``map_location``).
+
+    ``name`` is the argument or option the path came from, ``expected`` what the errors
+    say was expected.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: naming ``name`` (the argument or option the path came from), when
+            ``path`` is a folder, cannot be read as a checkpoint (a text file, a truncated
+            one: what ``torch.load`` raises is summarised) or is not one of
+            :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` (no
+            weights and step count, or, with ``needs_config``, no configuration).
+    """
+    from pathlib import Path
+
+    file = Path(path)
+    if file.is_dir():
+        raise ValueError(f"{name}: expected a checkpoint file, got {path}, which is a folder")
+    if not file.is_file():
+        raise FileNotFoundError(f"{name}: {path} does not exist")
+    try:
+        saved = torch.load(file, map_location=map_location or "cpu", weights_only=True)
+    except Exception as error:  # the unpickler's KeyError, the zip reader's RuntimeError, ...
+        raise _unreadable(name, path, error, expected) from None
+    _check_is_module_checkpoint(saved, path, name, needs_config, expected)
+    return saved
+
+
+def _peek_checkpoint(path, map_location=None) -> dict | None:
+    """The checkpoint that Lightning is about to load, read first for the loading checks.
+
+    A local file goes through :func:`read_checkpoint` (its errors name
+    ``checkpoint_path``); a file object is read likewise and put back where it was, for
+    Lightning to read it again; another path (a URL, a remote file system) gives
+    ``None``: Lightning reads it.
+    """
+    name = "checkpoint_path"
     if hasattr(path, "read"):
         if not (hasattr(path, "seek") and hasattr(path, "tell")):
-            if required:
-                raise ValueError("checkpoint_path: expected a path or a seekable file")
-            return None
+            raise ValueError(f"{name}: expected a path or a seekable file")
         where = path.tell()
         try:
-            return torch.load(path, map_location=map_location or "cpu", weights_only=True)
-        except Exception:
-            if required:
-                raise
-            return None
+            saved = torch.load(path, map_location=map_location or "cpu", weights_only=True)
+        except Exception as error:
+            raise _unreadable(name, path, error, _MODULE_CHECKPOINT) from None
         finally:
             path.seek(where)
-    try:
-        from pathlib import Path
-
-        if required and not Path(path).is_file():
-            raise FileNotFoundError(f"checkpoint_path: {path} does not exist")
-        return torch.load(path, map_location=map_location or "cpu", weights_only=True)
-    except Exception:
-        if required:
-            raise
-        return None  # a remote path or another format: Lightning reads it
+        _check_is_module_checkpoint(saved, path, name, False, _MODULE_CHECKPOINT)
+        return saved
+    if isinstance(path, str) and "://" in path:
+        return None  # remote: Lightning's loader reads it
+    return read_checkpoint(path, name, map_location, needs_config=False,
+                           expected=_MODULE_CHECKPOINT)
 
 
 def _check_discriminator(weights: Mapping, given: bool, who: str) -> None:

@@ -489,7 +489,11 @@ class TexturePoseModule(pl.LightningModule):
                 checkpoint holds one (unless ``strict=False``).
             ValueError: ``discriminator`` is given but the checkpoint holds none (unless
                 ``strict=False``); ``config`` names unknown fields; ``body`` is not the
-                one the checkpoint was trained with.
+                one the checkpoint was trained with; a local ``checkpoint_path`` is a
+                folder, cannot be read as a checkpoint (a text file, a truncated one) or
+                holds no Lightning checkpoint (weights and step count), see
+                :func:`~kornia_tpose.training.lightning.checkpoint.read_checkpoint`.
+            FileNotFoundError: a local ``checkpoint_path`` does not exist.
         """
         missing = [name for name in ("regressor", "body") if kwargs.get(name) is None]
         if missing:
@@ -533,11 +537,15 @@ class TexturePoseModule(pl.LightningModule):
 
         Raises:
             FileNotFoundError: no such checkpoint.
-            ValueError: the file is no checkpoint of this module (no regressor weights),
+            ValueError: the file cannot be read as a checkpoint or is no checkpoint of this
+                module (no weights and step count, no regressor weights), a remote path,
                 ``body`` is not the training's, or ``regressor``'s parameters do not match
                 the saved ones.
         """
-        saved = _peek_checkpoint(checkpoint_path, map_location=map_location, required=True)
+        saved = _peek_checkpoint(checkpoint_path, map_location=map_location)
+        if saved is None:
+            raise ValueError(f"checkpoint_path: expected a local checkpoint file or a file "
+                             f"object, got {checkpoint_path}")
         weights = saved.get("state_dict") or {}
         own = {k[len("regressor."):]: v for k, v in weights.items() if k.startswith("regressor.")}
         if not own:
