@@ -17,7 +17,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
-from kornia_tpose.metrics.procrustes import _unit_scale, procrustes_align, scale_align
+from kornia_tpose.metrics.procrustes import _centroid, _unit_scale, procrustes_align, scale_align
 from kornia_tpose.metrics.state import ExactStateMetric
 
 __all__ = [
@@ -149,7 +149,7 @@ def _center(points: torch.Tensor, index: list[int] | None, root: object) -> torc
     joints = points.shape[-2]
     if any(not -joints <= r < joints for r in index):
         raise ValueError(f"root: expected joint indices in [0, {joints}), got {root!r}")
-    return points - points[..., index, :].mean(dim=-2, keepdim=True)
+    return points - _centroid(points[..., index, :])  # exact where the root joints coincide
 
 
 def _prepare(

@@ -59,6 +59,18 @@ def _unit_scale(x: torch.Tensor) -> torch.Tensor:
     return torch.where(usable, (peak * 0.5) / torch.where(usable, mantissa, 1.0), 1.0)
 
 
+def _centroid(points: torch.Tensor) -> torch.Tensor:
+    """The mean of ``(..., N, D)`` points over ``N``, ``(..., 1, D)``, exact for coinciding points.
+
+    Taken as ``p_0 + mean(p - p_0)``: where every point is ``p_0`` the differences are
+    exactly 0 and so is each point minus the centroid (a plain mean of three 0.1 is
+    0.1 + 1.4e-17, whose residue a scale or a variance would then blow up); otherwise
+    it is the mean, rounded as accurately.
+    """
+    first = points[..., :1, :]
+    return first + (points - first).mean(dim=-2, keepdim=True)
+
+
 def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
     """Per-sample similarity Procrustes: the ``s, R, t`` minimising ``sum ||s R x + t - y||^2``.
 
@@ -113,8 +125,7 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
 
 def _procrustes(source: torch.Tensor, target: torch.Tensor) -> ProcrustesResult:
     """:func:`procrustes_align` of checked float32 or float64 sets."""
-    mean_s = source.mean(dim=1, keepdim=True)
-    mean_t = target.mean(dim=1, keepdim=True)
+    mean_s, mean_t = _centroid(source), _centroid(target)  # exact for a collapsed set
     x = source - mean_s
     y = target - mean_t
     count = source.shape[1]
