@@ -45,7 +45,7 @@ def test_the_training_pages_one_device_block_trains_the_tutorials_regressor(
     training = PAGE.with_name("training.rst").read_text()
     section = training.split("One device\n----------\n", 1)[1].split("\n----", 1)[0]
     (block,) = [code for kind, code in _blocks(section) if kind == "python"]
-    for page, here in (('accelerator="gpu"', 'accelerator="cpu"'), ("10_000", "1"),
+    for page, here in (('accelerator="auto"', 'accelerator="cpu"'), ("10_000", "1"),
                        ("num_workers=4", "num_workers=0")):
         assert page in block
         block = block.replace(page, here)
