@@ -385,8 +385,12 @@ def _check_inputs(
     camera: object,
     person_mask: torch.Tensor | None,
     precision: own_precision,
+    own_faces: bool = False,
 ) -> tuple[_View, bool]:
     """The checked inputs as a :class:`_View`, and ``checked``.
+
+    ``own_faces``: ``faces`` are a :class:`TextureMapper`'s (checked when it was built),
+    so vertices too few for them are the vertices' error (another mesh), named so.
 
     Under ``torch.autocast`` (``precision.active``) the view's images and camera are
     in the vertices' dtype, the camera's values checked in its own precision
@@ -404,7 +408,16 @@ def _check_inputs(
     check_shape(vertices, ["B", "N", 3], "vertices", dims)
     # Value check: NaN vertices pass the occlusion test for almost every texel.
     check_finite(vertices, "vertices")
-    check_faces(faces, dims["N"], "faces")
+    try:
+        check_faces(faces, dims["N"], "faces")
+    except ValueError:
+        if not own_faces:
+            raise
+        needed = int(faces.amax()) + 1
+        raise ValueError(
+            f"vertices: expected the mapper's mesh, at least {needed} vertices (its faces "
+            f"index up to {needed - 1}), got shape {tuple(vertices.shape)}: vertices of "
+            "another mesh?") from None
     if person_mask is not None:
         check_tensor(person_mask, "person_mask")
         if person_mask.ndim == 3:  # (B, H, W), as PoseBatch.mask holds it
@@ -685,7 +698,7 @@ class TextureMapper(nn.Module):
         """
         with own_precision(vertices) as precision:
             view, checked = _check_inputs(images, vertices, self.faces, camera, person_mask,
-                                          precision)
+                                          precision, own_faces=True)
             options = _VisibilityOptions(self.depth_tolerance, self.min_cos_angle, self.erode)
             return _extract(view, self._texels(), options, checked)
 
@@ -729,5 +742,6 @@ class TextureMapper(nn.Module):
             True
         """
         with own_precision(vertices) as precision:
-            view, checked = _check_inputs(images, vertices, self.faces, camera, None, precision)
+            view, checked = _check_inputs(images, vertices, self.faces, camera, None, precision,
+                                          own_faces=True)
             return _sampled(view, self._texels(), checked)

@@ -169,6 +169,24 @@ def test_bad_inputs(spheres):
         extract_texture_maps(imgs, v, faces + 1000, cam, atlas)
 
 
+def test_a_mapper_given_the_vertices_of_another_mesh_names_the_vertices(spheres):
+    """The mapper's faces were checked when it was built: too few vertices are the error."""
+    verts, faces, atlas, _ = spheres
+    imgs = smooth_images(2, (40, 40), torch.float64, "cpu")
+    mapper = TextureMapper(faces, atlas)
+    needed = int(faces.max()) + 1
+    other = verts[None, : needed // 2].repeat(2, 1, 1)
+    message = (rf"^vertices: expected the mapper's mesh, at least {needed} vertices \(its "
+               rf"faces index up to {needed - 1}\), got shape \(2, {needed // 2}, 3\)")
+    with pytest.raises(ValueError, match=message):
+        mapper(imgs, other, camera(6, batch=2))
+    with pytest.raises(ValueError, match=message):
+        mapper.sample(imgs, other, camera(6, batch=2))
+    # the function is given its faces: they may be the wrong ones, named as before
+    with pytest.raises(ValueError, match=r"^faces: expected vertex indices"):
+        extract_texture_maps(imgs, other, faces, camera(6, batch=2), atlas)
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_texel_points_equal_barycentric_loop(dtype):
     rng = np.random.default_rng(0)
