@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from kornia_tpose.training.data.dataset import group_id
 from kornia_tpose.training.data.folder import load_folder, write_folder
 
 
@@ -148,7 +149,6 @@ def test_null_field(tmp_path, field):
     ("group", -0.5, "got -0.5"),
     ("group", True, "got true"),
     ("frame", False, "got false"),
-    ("group", "0", "got the string '0'"),
     ("frame", "1", "got the string '1'"),
     ("group", [0], "got a list of 1 item"),
     ("group", {"id": 0}, "got an object"),
@@ -161,8 +161,28 @@ def test_group_and_frame_must_be_integers(tmp_path, field, value, expected):
     entries[1][field] = value
     _write(tmp_path, entries)
     message = _error(tmp_path)
-    assert f"annotations.json: entry 1: field '{field}': expected an integer" in message
+    what = "an integer or a clip name" if field == "group" else "an integer"
+    assert f"annotations.json: entry 1: field '{field}': expected {what}, got" in message
     assert expected in message
+
+
+def test_a_group_may_be_a_clip_name_as_in_a_pose_sample(tmp_path):
+    """The folder's groups are batched as PoseSample's: a clip name under group_id."""
+    entries = _entries(count=3)
+    for entry, group in zip(entries, ["S1_Walking", "S1_Walking", 7], strict=True):
+        entry["group"] = group
+    _write(tmp_path, entries)
+    data = load_folder(tmp_path, image_size=16)
+    assert data.group.tolist() == [group_id("S1_Walking")] * 2 + [7]
+    entries[0]["group"] = " "
+    _write(tmp_path, entries)
+    assert "field 'group': expected an integer or a clip name, got an empty string" in \
+        _error(tmp_path)
+    # the same frame of one named clip twice is refused, as for an integer group
+    entries[0]["group"] = "S1_Walking"
+    entries[1]["frame"] = entries[0]["frame"]
+    _write(tmp_path, entries)
+    assert "expected each frame of a group once" in _error(tmp_path)
 
 
 @pytest.mark.parametrize("value, expected", [

@@ -9,7 +9,7 @@ Layout::
 ``annotations.json`` is a list with one entry per image::
 
     {"image": "images/clip0_000.png",     # path relative to the folder
-     "group": 0,                          # clip (or instant) id
+     "group": 0,                          # clip (or instant): an id or a name
      "frame": 0,                          # order inside the group
      "keypoints": [[u, v, c], ...],       # pixels, one per body joint (24, SMPL order),
                                           # c = confidence, 0 for a missing keypoint
@@ -30,8 +30,10 @@ returning anything, and every message names the file, the entry index and the fi
   size checked, for every entry, before any image is decoded
   (:mod:`kornia_tpose.training.data.image_files`: a crafted header declaring 100000 x 100000
   pixels is refused, naming the file);
-* ``group`` and ``frame`` (optional, 0 when left out) are integers (``2.0`` is taken,
-  ``0.7`` and ``true`` are refused);
+* ``group`` is an integer or a clip name (a string, as
+  :class:`~kornia_tpose.training.data.dataset.PoseSample` takes it, batched under
+  :func:`~kornia_tpose.training.data.dataset.group_id`), ``frame`` (optional, 0 when
+  left out) an integer (``2.0`` is taken, ``0.7`` and ``true`` are refused);
 * ``keypoints`` is a list of ``[u, v, c]`` rows of numbers, the same count in every
   entry (the body's joint count when ``num_joints`` is given); ``u, v`` are finite,
   ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning;
@@ -64,6 +66,7 @@ import torch
 from kornia_tpose.core.check import check_positive
 from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
+from kornia_tpose.training.data.dataset import group_id
 from kornia_tpose.training.data.image_files import check_image_file, decode_image
 
 __all__ = ["FolderData", "load_folder", "write_folder"]
@@ -81,7 +84,8 @@ class FolderData:
         images: ``(B, 3, S, S)`` RGB in ``[0, 1]``.
         keypoints: ``(B, K, 2)`` normalised image coordinates.
         confidence: ``(B, K)``.
-        group: ``(B,)`` int64.
+        group: ``(B,)`` int64 ids (:func:`~kornia_tpose.training.data.dataset.group_id` of
+            the entries' groups: an integer stays itself, a clip name is hashed).
         frame: ``(B,)`` int64.
         joints3d: ``(B, K3, 3)`` or ``None`` when no entry has it.
         names: the image paths, as listed.
@@ -131,7 +135,7 @@ def _finite32(values: np.ndarray) -> np.ndarray:
     return np.isfinite(values) & (np.abs(values) <= _FLOAT32_MAX)
 
 
-def _integer(value: object, where: str) -> int:
+def _integer(value: object, where: str, expected: str = "an integer") -> int:
     """``value`` as an int: ints and integral floats; refuses bools, fractions, strings."""
     if _is_number(value):
         number = _as_float(value) if isinstance(value, float) else value
@@ -139,7 +143,7 @@ def _integer(value: object, where: str) -> int:
             number = int(number)
             if -_INT64 <= number < _INT64:
                 return number
-    raise ValueError(f"{where}: expected an integer, got {_describe(value)}")
+    raise ValueError(f"{where}: expected {expected}, got {_describe(value)}")
 
 
 def _rows(value: object, where: str, form: str, names: str, expected: int | None,
@@ -194,7 +198,7 @@ def _read_entries(index: Path) -> list:
 @dataclass
 class _Entry:
     image: str
-    group: int
+    group: int | str
     frame: int
     keypoints: np.ndarray
     joints3d: np.ndarray | None
@@ -225,7 +229,12 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
     if not isinstance(image, str) or not image.strip():
         raise ValueError(f"{where}: field 'image': expected a path relative to the folder, "
                          f"got {_describe(image)}")
-    group = _integer(entry["group"], f"{where}: field 'group'")
+    group = entry["group"]
+    if not isinstance(group, str):
+        group = _integer(group, f"{where}: field 'group'", "an integer or a clip name")
+    elif not group.strip():
+        raise ValueError(f"{where}: field 'group': expected an integer or a clip name, got "
+                         "an empty string")
     frame = _integer(entry.get("frame", 0), f"{where}: field 'frame'")
     if num_joints is not None:
         expected, why = num_joints, f"one per joint of the body, which has {num_joints}"
@@ -391,7 +400,7 @@ def load_folder(path: str | Path, image_size: int = 64,
     if not lacking:
         joints3d = torch.from_numpy(np.stack([e.joints3d for e in entries]).astype(np.float32))
     return FolderData(torch.stack(images), torch.stack(kps), torch.stack(confs),
-                      torch.tensor([e.group for e in entries], dtype=torch.int64),
+                      torch.tensor([group_id(e.group) for e in entries], dtype=torch.int64),
                       torch.tensor([e.frame for e in entries], dtype=torch.int64),
                       joints3d, [e.image for e in entries])
 
