@@ -32,19 +32,16 @@ import torch
 
 hypothesis = pytest.importorskip("hypothesis")
 scipy_rotation = pytest.importorskip("scipy.spatial.transform")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
+from property_settings import DTYPES, EPS, property_settings  # noqa: E402
 
 from kornia_tpose.body.lbs import kinematic_chain, lbs, skinning_transforms  # noqa: E402
 from kornia_tpose.kernels import KernelCache  # noqa: E402
 
 Rotation = scipy_rotation.Rotation
-SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
-DTYPES = [torch.float64, torch.float32]
-EPS = {torch.float64: float(np.finfo(np.float64).eps),
-       torch.float32: float(np.finfo(np.float32).eps)}
+SETTINGS = property_settings(40)
 VALUES = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 
 

@@ -32,9 +32,10 @@ import torch
 
 hypothesis = pytest.importorskip("hypothesis")
 scipy_rotation = pytest.importorskip("scipy.spatial.transform")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
+from property_settings import DTYPES, EPS, property_settings  # noqa: E402
 
 from kornia_tpose.geometry import WeakPerspectiveCamera  # noqa: E402
 from kornia_tpose.losses import (  # noqa: E402
@@ -45,11 +46,7 @@ from kornia_tpose.losses import (  # noqa: E402
 )
 
 Rotation = scipy_rotation.Rotation
-SETTINGS = settings(max_examples=50, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
-DTYPES = [torch.float64, torch.float32]
-EPS = {torch.float64: float(np.finfo(np.float64).eps),
-       torch.float32: float(np.finfo(np.float32).eps)}
+SETTINGS = property_settings(50)
 PENALTIES = ["l1", "l2", "charbonnier"]
 VALUES = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
 

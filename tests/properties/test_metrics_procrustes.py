@@ -36,16 +36,13 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
+from property_settings import DTYPES, EPS, property_settings  # noqa: E402
 
 from kornia_tpose.metrics import mpjpe, n_mpjpe, pa_mpjpe  # noqa: E402
 from kornia_tpose.metrics.procrustes import procrustes_align  # noqa: E402
 
 Rotation = scipy_rotation.Rotation
-SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-DTYPES = [torch.float64, torch.float32]
-EPS = {torch.float64: float(np.finfo(np.float64).eps),
-       torch.float32: float(np.finfo(np.float32).eps)}
+SETTINGS = property_settings(40, HealthCheck.filter_too_much)
 COORD = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
 KINDS = ["generic", "generic", "coplanar", "collinear", "identical", "similar", "collapsed",
          "collapsed_target"]

@@ -25,13 +25,13 @@ import pytest
 import torch
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from property_settings import property_settings  # noqa: E402
 
 from kornia_tpose.texture import texel_occlusion, texel_occlusion_naive  # noqa: E402
 
-SETTINGS = settings(max_examples=100, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = property_settings(100)
 
 
 @st.composite

@@ -27,9 +27,10 @@ import torch
 
 hypothesis = pytest.importorskip("hypothesis")
 scipy_rotation = pytest.importorskip("scipy.spatial.transform")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
+from property_settings import DTYPES, EPS, property_settings  # noqa: E402
 
 from kornia_tpose.geometry import (  # noqa: E402
     axis_angle_to_rotmat,
@@ -40,11 +41,7 @@ from kornia_tpose.geometry import (  # noqa: E402
 )
 
 Rotation = scipy_rotation.Rotation
-SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
-DTYPES = [torch.float64, torch.float32]
-EPS = {torch.float64: float(np.finfo(np.float64).eps),
-       torch.float32: float(np.finfo(np.float32).eps)}
+SETTINGS = property_settings(60)
 PI = math.pi
 
 # angles: exactly 0, tiny, generic, just below pi, exactly pi, beyond pi (up to 2 pi)
