@@ -38,7 +38,7 @@ class ExactStateMetric(Metric):
     keeps its dtypes, moving only to the device asked for; the inputs of any floating
     dtype are accumulated in the state's precision.
 
-    Subclasses name what their ``update`` depends on with :meth:`_add_update_key`, so
+    Subclasses name what their ``update`` depends on with ``_add_update_key``, so
     that a ``torchmetrics.MetricCollection`` shares state (its "compute groups") only
     between metrics that accumulate the same thing.
     """
