@@ -25,7 +25,7 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
-from property_settings import DTYPES, EPS, property_settings  # noqa: E402
+from property_settings import DTYPES, EPS, normal_floats, property_settings  # noqa: E402
 
 from kornia_tpose.geometry import (  # noqa: E402
     WeakPerspectiveCamera,
@@ -36,7 +36,7 @@ from kornia_tpose.geometry import (  # noqa: E402
 
 Rotation = scipy_rotation.Rotation
 SETTINGS = property_settings(60)
-FLOATS = st.floats(-3.0, 3.0, allow_nan=False, allow_infinity=False)
+FLOATS = normal_floats(-3.0, 3.0)
 SIZES = st.tuples(st.integers(1, 640), st.integers(1, 640))
 
 

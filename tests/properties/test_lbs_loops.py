@@ -35,14 +35,14 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
-from property_settings import DTYPES, EPS, property_settings  # noqa: E402
+from property_settings import DTYPES, EPS, normal_floats, property_settings  # noqa: E402
 
 from kornia_tpose.body.lbs import kinematic_chain, lbs, skinning_transforms  # noqa: E402
 from kornia_tpose.kernels import KernelCache  # noqa: E402
 
 Rotation = scipy_rotation.Rotation
 SETTINGS = property_settings(40)
-VALUES = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
+VALUES = normal_floats(-1.0, 1.0)
 
 
 @st.composite

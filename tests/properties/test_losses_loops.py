@@ -35,7 +35,7 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
-from property_settings import DTYPES, EPS, property_settings  # noqa: E402
+from property_settings import DTYPES, EPS, normal_floats, property_settings  # noqa: E402
 
 from kornia_tpose.geometry import WeakPerspectiveCamera  # noqa: E402
 from kornia_tpose.losses import (  # noqa: E402
@@ -48,7 +48,7 @@ from kornia_tpose.losses import (  # noqa: E402
 Rotation = scipy_rotation.Rotation
 SETTINGS = property_settings(50)
 PENALTIES = ["l1", "l2", "charbonnier"]
-VALUES = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
+VALUES = normal_floats(-2.0, 2.0)
 
 
 def rho(x, penalty, eps):

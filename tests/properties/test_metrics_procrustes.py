@@ -36,14 +36,14 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
-from property_settings import DTYPES, EPS, property_settings  # noqa: E402
+from property_settings import DTYPES, EPS, normal_floats, property_settings  # noqa: E402
 
 from kornia_tpose.metrics import mpjpe, n_mpjpe, pa_mpjpe  # noqa: E402
 from kornia_tpose.metrics.procrustes import procrustes_align  # noqa: E402
 
 Rotation = scipy_rotation.Rotation
 SETTINGS = property_settings(40, HealthCheck.filter_too_much)
-COORD = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
+COORD = normal_floats(-2.0, 2.0)
 KINDS = ["generic", "generic", "coplanar", "collinear", "identical", "similar", "collapsed",
          "collapsed_target"]
 
@@ -156,7 +156,7 @@ def test_procrustes_align_is_umeyama(data, dtype):
         # a unique rotation: well-separated singular values, none zero
         if d[2] > 1e-2 * d[0] and min(d[0] - d[1], d[1] - d[2]) > 1e-2 * d[0]:
             np.testing.assert_allclose(r, rot, rtol=0, atol=tol * 1e2 / max(d[0], 1e-300))
-        if kind in ("generic", "similar") and x.shape[0] >= 4:
+        if unique and kind in ("generic", "similar") and x.shape[0] >= 4:
             np.testing.assert_allclose(got, kabsch_scipy(x, y), rtol=0, atol=tol * 1e2)
 
 
@@ -287,4 +287,11 @@ def test_n_mpjpe_of_a_collapsed_prediction_is_that_of_zeros(dtype, point, target
     yc = yc - yc[root].mean(0)
     ref = 1000 * np.linalg.norm(yc, axis=-1).mean()
     got = float(n_mpjpe(x, y, root=root))
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1000 * _tol(dtype, x.numpy(), y.numpy()))
+    # a coordinate below sqrt(tiny) (1e-19 in float32) has a subnormal square, rounded to
+    # within half a subnormal spacing d: a joint's norm is then off by up to sqrt(3 d)
+    # (in metres) whatever its size, besides the relative rounding of _tol
+    subnormal = float(np.finfo(np.float32 if dtype == torch.float32 else np.float64)
+                      .smallest_subnormal)
+    underflow = 1000 * np.sqrt(3 * subnormal)
+    np.testing.assert_allclose(got, ref, rtol=0,
+                               atol=1000 * _tol(dtype, x.numpy(), y.numpy()) + underflow)

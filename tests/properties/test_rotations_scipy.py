@@ -30,7 +30,7 @@ scipy_rotation = pytest.importorskip("scipy.spatial.transform")
 from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
-from property_settings import DTYPES, EPS, property_settings  # noqa: E402
+from property_settings import DTYPES, EPS, normal_floats, property_settings  # noqa: E402
 
 from kornia_tpose.geometry import (  # noqa: E402
     axis_angle_to_rotmat,
@@ -53,7 +53,7 @@ ANGLES = st.one_of(
     st.just(PI),
     st.floats(PI, 2 * PI),
 )
-UNIT_FLOATS = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
+UNIT_FLOATS = normal_floats(-1.0, 1.0)
 
 
 @st.composite
