@@ -303,7 +303,8 @@ def test_fit_frames_stops_at_the_first_non_finite_step(tiny_benchmark,
 
 
 @pytest.mark.parametrize("defect, expected", [
-    (lambda e: e[1].update(group=0.7), "entry 1: field 'group': expected an integer or a clip name, got 0.7"),
+    (lambda e: e[1].update(group=0.7),
+     "entry 1: field 'group': expected an integer or a clip name, got 0.7"),
     (lambda e: e[2]["keypoints"][4].__setitem__(0, math.nan),
      "entry 2: field 'keypoints': row 4: expected finite u, v"),
     (lambda e: e[0]["keypoints"][0].__setitem__(2, -1.0),
