@@ -147,7 +147,8 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
                        help="the network: from 2D keypoints, or from the images")
     train.add_argument("--checkpoint-every", type=_integer(1), default=500,
-                       help="regressor updates between checkpoints")
+                       help="regressor updates between checkpoints (OUT/checkpoints/"
+                       "epoch=E-updates=U.ckpt after U updates, and last.ckpt)")
     train.add_argument("--resume", help="a checkpoint to go on from (default: start afresh)")
     train.add_argument("--seed", type=_integer(0), default=0, help="random seed")
     train.add_argument("--devices", type=_integer(1), default=1,
@@ -259,7 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
         "OpenCV, scipy) on random cases drawn from a seed (0 unless --seed; each check's "
         "cases depend on the seed and its name only, so --only NAME with the same seed "
         "repeats them); one line per check as it finishes. Exit status 1 when a check "
-        "fails.",
+        "fails, or when a check named by --only is skipped (a package it needs is "
+        "missing); a skipped check of the default set (all) leaves it 0.",
     )
     check.add_argument("--seed", type=_integer(0), default=0,
                        help="seed of the random cases (a new seed gives new cases)")
@@ -280,10 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Convert an SMPL model file (.pkl) into a clean .npz (plain arrays, "
         "dense J_regressor), written through a temporary file next to DST and renamed "
         "into place: an error (exit status 2), Ctrl-C (130) or SIGTERM (143) leaves "
-        "nothing behind. An existing DST is kept unless --overwrite.",
+        "nothing behind. DST's folder must exist (none is created); an existing DST is kept "
+        "unless --overwrite.",
     )
     convert.add_argument("src", help="the .pkl model file")
-    convert.add_argument("dst", help="the .npz to write (a new file unless --overwrite)")
+    convert.add_argument("dst", help="the .npz to write, in an existing folder (a new file "
+                         "unless --overwrite)")
     convert.add_argument("--overwrite", action="store_true",
                          help="replace an existing DST (once the new file is complete)")
     return parser
@@ -362,13 +366,51 @@ def _run_check(args: argparse.Namespace) -> int:
         from kornia_tpose.training.commands.output import write_file
 
         write_file(Path(args.json), registry.results_to_json(results, args.seed).encode())
+    skipped = [r for r in results if r.verdict == "SKIP"]
+    if args.only is not None and skipped:  # asked for by name: not run is not passed
+        print(f"kornia-tpose check: --only: {len(skipped)} of the {len(names)} check(s) "
+              "named did not run: "
+              + ", ".join(f"{r.name} skipped ({r.detail.removeprefix('skipped: ')})"
+                          for r in skipped)
+              + "; install the missing packages (see --list)", file=sys.stderr)
+        return 1
     return 1 if counts["FAIL"] else 0
 
 
-def _run_convert(args: argparse.Namespace) -> int:
-    from kornia_tpose.body.io import convert_pkl_to_npz
+def _check_convert_target(dst: str) -> None:
+    """Refuse a ``convert-smpl`` DST whose folder does not exist (nothing is created).
 
-    convert_pkl_to_npz(args.src, args.dst, overwrite=bool(args.overwrite))
+    As ``check --json``: the command writes into an existing folder, it makes none
+    (:func:`~kornia_tpose.body.io.convert_pkl_to_npz` itself, for its callers, creates
+    the missing ones). An empty DST, and a file on the path, are the library's to name.
+    """
+    parent = Path(os.path.abspath(dst)).parent
+    if not dst or parent.is_dir():
+        return
+    nearest = parent
+    while not (nearest.exists() or nearest.is_symlink()):
+        nearest = nearest.parent
+    if nearest.is_dir():  # missing folders on the way, not a file
+        raise ValueError(f"dst: expected a file in an existing folder, got {dst}, but "
+                         f"{parent} does not exist")
+
+
+def _run_convert(args: argparse.Namespace) -> int:
+    from kornia_tpose.body.io import SMPLFileError, convert_pkl_to_npz
+
+    _check_convert_target(args.dst)
+    try:
+        convert_pkl_to_npz(args.src, args.dst, overwrite=bool(args.overwrite))
+    except (ValueError, OSError, pickle.UnpicklingError) as error:
+        # the library names its arguments (src, dst), and load_smpl_arrays its ``path``:
+        # SRC; so do the model's own errors (its arrays), which name no argument
+        if isinstance(error, SMPLFileError) and not str(error).startswith("path: "):
+            raise ValueError(f"src: {error}") from error
+        # imported on an error only: it imports kornia_tpose.training (seconds)
+        from kornia_tpose.training.commands.output import option_names
+
+        with option_names({"path": "src"}):
+            raise
     print(f"wrote {args.dst}")
     return 0
 
@@ -434,7 +476,8 @@ def _dispatch(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``kornia-tpose``; returns the exit status.
 
-    0: success; 1: ``check`` found a failing check; 2: an error (one line on stderr);
+    0: success; 1: ``check`` found a failing check, or a check named by ``--only`` was
+    skipped (a package it needs is missing); 2: an error (one line on stderr);
     for ``demo``, ``fit``, ``train`` and ``convert-smpl``, 130 on Ctrl-C and 143 on
     SIGTERM (one line saying what was written: nothing, unless the line says
     otherwise; ``train`` names its last checkpoint).

@@ -53,3 +53,42 @@ def test_the_json_file_is_written_whole(tmp_path, capsys):
     assert status == 0, err
     assert json.loads(target.read_text())["results"][0]["name"] == "rotations_vs_scipy"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
+
+
+@pytest.fixture
+def without_smplx(monkeypatch):
+    """``smplx`` looks missing (as the checks detect it); only two checks are registered."""
+    import importlib.util
+
+    checks = registry.registered_checks()
+    pair = {name: checks[name] for name in ("rotations_vs_scipy", "smpl_vs_smplx")}
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a, **k: None if name == "smplx" else find_spec(name, *a, **k))
+    monkeypatch.setattr(registry, "registered_checks", lambda: dict(pair))
+
+
+_SKIPPED = ("kornia-tpose check: --only: 1 of the {n} check(s) named did not run: "
+            "smpl_vs_smplx skipped (needs ['smplx']); install the missing packages (see --list)")
+
+
+@pytest.mark.parametrize("only", [["smpl_vs_smplx"], ["rotations_vs_scipy", "smpl_vs_smplx"]])
+def test_a_check_named_by_only_that_is_skipped_is_not_a_success(tmp_path, capsys,
+                                                                without_smplx, only):
+    target = tmp_path / "r.json"
+    status, out, err = _run(["check", "--only", *only, "--cases", "2", "--json", str(target)],
+                            capsys)
+    assert status == 1
+    assert out.splitlines()[-1].startswith(
+        f"{len(only) - 1} passed, 0 failed, 1 skipped in ")
+    assert err.strip().splitlines() == [_SKIPPED.format(n=len(only))]
+    results = json.loads(target.read_text())["results"]  # still written, the skip in it
+    assert [r["name"] for r in results] == only
+    assert results[-1]["detail"] == "skipped: needs ['smplx']"
+
+
+def test_a_skipped_check_of_the_default_set_keeps_status_0(capsys, without_smplx):
+    status, out, err = _run(["check", "--cases", "2"], capsys)
+    assert status == 0, err
+    assert out.splitlines()[-1].startswith("1 passed, 0 failed, 1 skipped in ")
+    assert "smpl_vs_smplx" in out and err == ""

@@ -6,6 +6,7 @@ Every model is the synthetic one (:func:`kornia_tpose.body.synthetic.write_synth
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import stat
 import subprocess
@@ -252,3 +253,51 @@ def test_the_converted_file_loads(tmp_path, src, capsys):
     assert status == 0, err
     with np.load(dst, allow_pickle=False) as data:
         assert "J_regressor" in data.files
+
+
+# ------------------------------------------------------------------ the argument errors name
+def _unpickling_error(content):
+    """``(Type: message)`` of Python's own unpickler on ``content`` (the reference)."""
+    try:
+        pickle.loads(content)
+    except Exception as error:
+        return f"({type(error).__name__}: {error})"
+    raise AssertionError("expected content that does not unpickle")
+
+
+@pytest.mark.parametrize("name, content, expected", [
+    ("afile", b"hi\n", "src: unknown SMPL model format '' for {src} (expected .pkl or .npz)"),
+    ("bad.pkl", b"hi\n", "src: {src} is not a readable pickle {reason}"),
+    ("bad.npz", b"not a zip", "src: {src} is not a readable .npz file"),
+    ("dict.pkl", b"\x80\x04}\x94.", "src: {src} is not an SMPL model: missing "),
+    ("unsafe.pkl", pickle.dumps(os.getcwd), "src: {src}: refusing to load "),
+])
+def test_errors_about_the_model_file_name_src(tmp_path, capsys, name, content, expected):
+    source = tmp_path / name
+    source.write_bytes(content)
+    dst = tmp_path / "out.npz"
+    status, out, err = _run(["convert-smpl", str(source), str(dst)], capsys)
+    assert status == 2 and out == ""
+    line = _one_line(err)
+    want = "kornia-tpose convert-smpl: error: " + expected.format(
+        src=source, reason=_unpickling_error(content) if name == "bad.pkl" else "")
+    if name in ("afile", "bad.pkl"):
+        assert line == want
+    else:  # the rest of the line is the file's own detail
+        assert line.startswith(want), line
+    assert "path:" not in line
+    assert _listing(tmp_path) == [name]
+
+
+@pytest.mark.parametrize("missing", ["nope/out.npz", "nope/sub/out.npz"])
+def test_a_destination_in_a_missing_folder_is_refused(tmp_path, src, capsys, missing,
+                                                      monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for dst, overwrite in ((tmp_path / missing, []), (Path(missing), ["--overwrite"])):
+        status, out, err = _run(["convert-smpl", str(src), str(dst), *overwrite], capsys)
+        assert status == 2 and out == ""
+        parent = (tmp_path / missing).parent
+        assert _one_line(err) == (
+            f"kornia-tpose convert-smpl: error: dst: expected a file in an existing folder, "
+            f"got {dst}, but {parent} does not exist")
+        assert _listing(tmp_path) == ["SMPL_MALE.pkl"]  # no folder made

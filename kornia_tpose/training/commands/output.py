@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import shutil
 import signal
 import tempfile
@@ -270,13 +271,14 @@ def option_names(names: Mapping[str, str]) -> Iterator[None]:
 
     Args:
         names: the library argument and the command's option for it
-            (``{"path": "--smpl-path"}``): a ``ValueError`` or ``OSError`` whose message
-            starts with ``"path: "`` is raised again as a ``ValueError`` starting with
+            (``{"path": "--smpl-path"}``): a ``ValueError``, ``OSError`` or
+            ``pickle.UnpicklingError`` (a refused pickle) whose message starts with
+            ``"path: "`` is raised again as a ``ValueError`` starting with
             ``"--smpl-path: "``.
     """
     try:
         yield
-    except (ValueError, OSError) as error:
+    except (ValueError, OSError, pickle.UnpicklingError) as error:
         message = str(error)
         for name, option in names.items():
             if message.startswith(f"{name}: "):
