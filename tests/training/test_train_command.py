@@ -33,7 +33,7 @@ def test_train_checkpoints_and_resume_to_the_same_budget(tmp_path):
     uninterrupted = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
     # resuming from the checkpoint after 2 updates goes on to 4, not 2 more than that,
     # and ends where the uninterrupted run ended (issue 14): same weights, same scores
-    middle = next(p for p in (out / "checkpoints").iterdir() if p.name.endswith("step=4.ckpt"))
+    middle = out / "checkpoints" / "epoch=0-updates=2.ckpt"
     assert main(["train", *_TINY, "--steps", "4", "--checkpoint-every", "2",
                  "--out", str(out), "--resume", str(middle)]) == 0
     resumed = _results(out)

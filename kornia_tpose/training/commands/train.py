@@ -19,7 +19,8 @@ The model is :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` 
 default) or an image :class:`~kornia_tpose.models.PoseRegressor`
 (``--regressor image``), with the loss weights of the options. Lightning's
 ``Trainer`` runs it with its progress bar, a CSV log (``OUT/lightning_logs``) and
-checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates, and
+checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates,
+``epoch=E-updates=U.ckpt`` after ``U`` updates (``--steps`` counts them too), and
 ``last.ckpt``, which at the end holds the final weights, those whose validation
 ``results.json`` reports, whether or not ``--steps`` is a multiple of
 ``--checkpoint-every``); ``--resume CKPT`` goes on from one (optimisers, step count,
@@ -53,6 +54,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import pytorch_lightning as pl
@@ -247,9 +249,8 @@ def run_train(args: argparse.Namespace) -> int:
     if saved is not None:
         _check_resume_regressor(module, saved, args)
         del saved  # Lightning reads the file again
-    checkpoints = pl.callbacks.ModelCheckpoint(
-        dirpath=out / "checkpoints", save_last=True, save_top_k=-1,
-        every_n_train_steps=module.trainer_steps(args.checkpoint_every))
+    checkpoints = _UpdateCheckpoint(out / "checkpoints", args.checkpoint_every,
+                                    steps_per_update=module.trainer_steps(1))
     final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
     interruption = _Interruption()
     trainer = pl.Trainer(
@@ -303,8 +304,15 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
     ``validation_source`` of ``results.json``.
     """
     start = time.perf_counter()
-    trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
-                ckpt_path=args.resume)
+    with warnings.catch_warnings():
+        # Lightning 2.6 warns, at the periodic checkpoints of a manually optimised module,
+        # that they hold the weights after the optimiser step (its remedy: copies from
+        # before the step kept in the module). That does not apply: the checkpoint after
+        # N updates is meant to hold the weights after them, those --resume goes on from
+        warnings.filterwarnings("ignore", category=UserWarning,
+                                message=_AFTER_OPTIMIZATION_WARNING)
+        trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
+                    ckpt_path=args.resume)
     seconds = time.perf_counter() - start
     logged = {k: float(v) for k, v in trainer.callback_metrics.items()
               if k.startswith("train/") and math.isfinite(float(v))}
@@ -326,6 +334,39 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
                    json.dumps(summary, indent=1, allow_nan=False).encode())
         print(json.dumps({"updates": summary["updates"], "validation": summary["validation"]}))
     return 0
+
+
+#: The start of the warning of Lightning's ``ModelCheckpoint(every_n_train_steps=...)``
+#: under manual optimisation (see :func:`_fit_and_report`).
+_AFTER_OPTIMIZATION_WARNING = ("Using ModelCheckpoint with manual optimization and "
+                               "every_n_train_steps")
+
+
+class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
+    """Every ``every`` regressor updates, ``epoch=E-updates=U.ckpt`` (and ``last.ckpt``).
+
+    ``U`` counts the regressor updates (``--steps``), not Lightning's ``global_step``,
+    which under manual optimisation counts every optimiser's steps: two per update
+    with the discriminator's (``steps_per_update``, see
+    :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.trainer_steps`).
+    Its state is saved under a plain ``ModelCheckpoint``'s key, so that the checkpoints
+    of earlier versions (``epoch=E-step=S.ckpt``) resume as these do.
+    """
+
+    def __init__(self, dirpath: Path, every: int, steps_per_update: int) -> None:
+        super().__init__(dirpath=dirpath, filename="{epoch}-{updates}", save_last=True,
+                         save_top_k=-1, every_n_train_steps=every * steps_per_update)
+        self.steps_per_update = steps_per_update
+
+    @property
+    def state_key(self) -> str:  # noqa: D102 (Lightning's)
+        return "ModelCheckpoint" + super().state_key.removeprefix(type(self).__qualname__)
+
+    def format_checkpoint_name(self, metrics, filename=None, ver=None, prefix=None) -> str:
+        """Lightning's name, with ``updates``: the regressor updates of ``metrics["step"]``."""
+        if "step" in metrics:
+            metrics = {**metrics, "updates": int(metrics["step"]) // self.steps_per_update}
+        return super().format_checkpoint_name(metrics, filename, ver, prefix)
 
 
 class _FinalCheckpoint(pl.callbacks.Checkpoint):

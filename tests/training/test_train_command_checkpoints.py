@@ -1,0 +1,74 @@
+"""``kornia-tpose train``: checkpoint names count regressor updates; no Lightning warning.
+
+Lightning's ``global_step`` counts every optimiser's steps (the regressor's and, with
+the adversarial prior, the discriminator's); the names count the updates of ``--steps``.
+"""
+
+import shutil
+
+import pytest
+import torch
+
+pytest.importorskip("pytorch_lightning")
+
+from kornia_tpose.cli import main  # noqa: E402
+
+#: The smallest run (a few seconds on the CPU), as test_train_command's.
+_SMALL = ["--body", "synthetic", "--subjects", "1", "--image-size", "8", "--groups-per-batch",
+          "1"]
+
+#: Lightning's warning about ``every_n_train_steps`` under manual optimisation.
+_WARNING = "Using ModelCheckpoint with manual optimization"
+
+
+def _names(out):
+    return sorted(p.name for p in (out / "checkpoints").iterdir())
+
+
+def _lightning_warnings(recwarn, capsys):
+    err = capsys.readouterr().err
+    return [str(w.message) for w in recwarn if _WARNING in str(w.message)] + (
+        [err] if _WARNING in err else [])
+
+
+@pytest.mark.parametrize("adversarial, optimisers", [("0.01", 2), ("0", 1)])
+def test_checkpoint_names_count_regressor_updates(tmp_path, recwarn, capsys, adversarial,
+                                                  optimisers):
+    out = tmp_path / "run"
+    assert main(["train", *_SMALL, "--steps", "4", "--checkpoint-every", "2",
+                 "--adversarial-weight", adversarial, "--out", str(out)]) == 0
+    assert _names(out) == ["epoch=0-updates=2.ckpt", "epoch=0-updates=4.ckpt", "last.ckpt"]
+    for updates in (2, 4):
+        saved = torch.load(out / "checkpoints" / f"epoch=0-updates={updates}.ckpt",
+                           weights_only=False)
+        # the file holds the state after that many regressor updates: one optimiser
+        # step each for the regressor, and as many for the discriminator with the prior
+        assert saved["global_step"] == optimisers * updates
+        assert any(k.startswith("discriminator.") for k in saved["state_dict"]) == (
+            optimisers == 2)
+    assert _lightning_warnings(recwarn, capsys) == []
+
+
+def test_a_checkpoint_of_the_earlier_name_resumes(tmp_path, recwarn, capsys):
+    """``epoch=E-step=S.ckpt`` (the names before): resumed, its callback state restored."""
+    first = tmp_path / "first"
+    assert main(["train", *_SMALL, "--steps", "2", "--checkpoint-every", "1",
+                 "--out", str(first)]) == 0
+    old = tmp_path / "earlier" / "checkpoints" / "epoch=0-step=2.ckpt"  # after 1 update
+    old.parent.mkdir(parents=True)
+    shutil.copyfile(first / "checkpoints" / "epoch=0-updates=1.ckpt", old)
+    assert list(torch.load(old, weights_only=False)["callbacks"]) == [
+        "ModelCheckpoint{'monitor': None, 'mode': 'min', 'every_n_train_steps': 2, "
+        "'every_n_epochs': 0, 'train_time_interval': None}"]  # Lightning's own key
+    capsys.readouterr()
+    second = tmp_path / "second"
+    assert main(["train", *_SMALL, "--steps", "2", "--checkpoint-every", "1",
+                 "--resume", str(old), "--out", str(second)]) == 0
+    assert _names(second) == ["epoch=0-updates=2.ckpt", "last.ckpt"]
+    messages = [str(w.message) for w in recwarn] + [capsys.readouterr().err]
+    assert not [m for m in messages if "Please add the following callbacks" in m]
+    assert _lightning_warnings(recwarn, capsys) == []
+    want = torch.load(first / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
+    got = torch.load(second / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
+    for name, value in want.items():
+        torch.testing.assert_close(got[name], value, rtol=0, atol=0, msg=name)
