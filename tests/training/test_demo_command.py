@@ -145,6 +145,38 @@ def test_a_data_folder_without_3d_joints_gives_strict_json(tiny_benchmark, tmp_p
     assert "nan" not in printed and printed.count("n/a (no 3D joints)") == 2
 
 
+@pytest.mark.parametrize("joints3d", [False, True])
+def test_a_data_folder_demo_says_what_runs(tiny_benchmark, tmp_path, capsys, monkeypatch,
+                                           joints3d):
+    """The runs printed are those fitted (no (c) without joints3d, one fit each) and no
+    label names the silhouette term, which a data folder (no person masks) has not."""
+    folder = _write(tiny_benchmark, tmp_path / "folder", joints3d=joints3d)
+    out = tmp_path / "out"
+    fitted = []
+    fit_frames = demo_command.fit_frames
+
+    def spy(*args, config, **kwargs):
+        fitted.append(config.weights)
+        return fit_frames(*args, config=config, **kwargs)
+
+    monkeypatch.setattr(demo_command, "fit_frames", spy)
+    status, printed, err = run_cli(["demo", *FAST, "--seeds", "3", "--data", str(folder),
+                                    "--out", str(out)], capsys)
+    assert status == 0, err
+    runs = ("a", "b", "c") if joints3d else ("a", "b")
+    assert len(fitted) == len(runs) and all(w.silhouette == 0 for w in fitted)
+    (line,) = [x for x in printed.splitlines() if x.startswith("body: ")]
+    assert f"runs {runs} on --data {folder}, one fit each" in line, line
+    assert "seed(s)" not in line
+    results = json.loads((out / "results.json").read_text())
+    assert tuple(results["runs"]) == runs
+    labels = {run: r["label"] for run, r in results["runs"].items()}
+    assert labels["b"] == "2D keypoints + GAN prior + texture (+ shape) consistency"
+    for run, label in labels.items():
+        assert f"({run}) {label}" in line and f"({run}) {label}" in printed
+    assert "silhouette" not in printed.lower()
+
+
 #: The child: ``kornia-tpose demo`` stopped in its first multi-view run (the monocular
 #: runs and their pictures done) until a signal comes; it marks the moment with a file.
 #: SIGINT is made Python's own.

@@ -84,6 +84,7 @@ __all__ = [
 #: (weight 1) keeps texture consistency from being lowered by hiding a wrong limb; it
 #: was chosen on the validation seeds (docs: the demo page, measurement 6), where (b)
 #: with it beat (a) on every seed and (a) with it alone did not move.
+#: A label that ends in ``" + silhouettes"`` loses it where the term is off (no masks).
 RUNS: dict[str, tuple[str, LossWeights]] = {
     "a": ("2D keypoints + GAN prior", LossWeights(adversarial=0.01, betas_norm=1e-3)),
     "b": ("2D keypoints + GAN prior + texture (+ shape) consistency + silhouettes",
@@ -104,6 +105,10 @@ MULTIVIEW_RUNS: dict[str, tuple[str, LossWeights]] = {
                       silhouette=0.1)),
     "c": RUNS["c"],
 }
+
+
+#: The end of the labels of the runs with the silhouette term.
+_SILHOUETTES = " + silhouettes"
 
 
 #: The multi-view fits count the texture term from this share of their steps on (the
@@ -207,6 +212,20 @@ def _evaluate(body, result, target) -> dict[str, float]:
             "pa_mpjpe": float(pa_mpjpe(joints, target))}
 
 
+def _row(config: DemoConfig, run: str, masks: bool) -> tuple[str, LossWeights]:
+    """The label and loss weights ``run`` fits with, with person masks or without.
+
+    Without masks there is no silhouette term (it compares with them), and the label
+    does not name it.
+    """
+    label, weights = config.rows[run]
+    if not masks:
+        weights = replace(weights, silhouette=0.0)
+    if weights.silhouette == 0:
+        label = label.removesuffix(_SILHOUETTES)
+    return label, weights
+
+
 def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = None,
                  progress: bool = True, device: str | torch.device = "cpu") -> dict:
     """Run the ablation of :data:`RUNS` over ``config.seeds`` seeds; returns the results.
@@ -224,8 +243,8 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     cpu_mapper = _mapper(cpu_body, layout, config.texture_resolution)
     body, mapper = on_device(body, device), on_device(cpu_mapper, device)
     face_uv = _face_uv(layout).to(device)
-    results = {run: {"label": config.rows[run][0], "mpjpe": [], "pa_mpjpe": [], "seconds": []}
-               for run in config.runs}
+    results = {run: {"label": _row(config, run, config.person_masks)[0],
+                     "mpjpe": [], "pa_mpjpe": [], "seconds": []} for run in config.runs}
     histories: dict[int, dict] = {}
     pictures = {}
     for seed in range(config.seeds):
@@ -245,10 +264,7 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
         real = real_pose_pool(body.num_betas, config.real_poses, seed, data_cfg.beta_std)
         histories[seed] = {}
         for run in config.runs:
-            weights = config.rows[run][1]
-            if masks is None:  # the silhouette term compares with the masks
-                weights = replace(weights, silhouette=0.0)
-            cfg = replace(config.fit, weights=weights)
+            cfg = replace(config.fit, weights=_row(config, run, masks is not None)[1])
             bar = tqdm(total=cfg.steps, desc=f"seed {seed} run ({run})", disable=not progress,
                        leave=False)
 
@@ -404,8 +420,15 @@ def run_demo(args) -> int:
     folder = None
     if args.data:
         folder = _load_data_folder(Path(args.data), config.data.image_size)
-    tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
-               f"{config.fit.steps} steps each")
+    if folder is None:
+        tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
+                   f"{config.fit.steps} steps each")
+    else:  # one fit per run of the folder's frames, without person masks
+        tqdm.write(f"body: {body_name}; runs {_folder_runs(config, folder)} on --data "
+                   f"{args.data}, one fit each (--seeds is the synthetic benchmark's), "
+                   f"{config.fit.steps} steps each: " + "; ".join(
+                       f"({run}) {_row(config, run, masks=False)[0]}"
+                       for run in _folder_runs(config, folder)))
     multiview, views = None, 0
     pictures = Path(tempfile.mkdtemp(prefix="kornia_tpose_demo."))  # renamed at the end
     try:
@@ -470,6 +493,11 @@ def _load_data_folder(folder: Path, image_size: int):
     return data
 
 
+def _folder_runs(config: DemoConfig, data) -> tuple[str, ...]:
+    """The runs of ``config`` on a data folder: (c) needs its 3D joints."""
+    return tuple(r for r in config.runs if r != "c" or data.joints3d is not None)
+
+
 def _ablation_on_folder(body, layout, config: DemoConfig, data,
                         device: str | torch.device = "cpu") -> dict:
     """The runs of ``config`` fitted on ``device`` to a data folder (``--data``).
@@ -484,19 +512,17 @@ def _ablation_on_folder(body, layout, config: DemoConfig, data,
     confidence, group = data.confidence.to(device), data.group.to(device)
     joints = None if data.joints3d is None else data.joints3d.to(device)
     real = real_pose_pool(body.num_betas, config.real_poses, 0, config.data.beta_std)
-    runs = [r for r in config.runs if r != "c" or joints is not None]
     results = {"runs": {}, "histories": {0: {}}}
-    for run in runs:
+    for run in _folder_runs(config, data):
+        # a data folder has no person masks: no silhouette term
+        label, weights = _row(config, run, masks=False)
         fitted = fit_frames(body, images, keypoints, confidence, group,
                             list(range(body.num_joints)),
-                            # a data folder has no person masks: no silhouette term
-                            config=replace(config.fit, weights=replace(
-                                config.rows[run][1], silhouette=0.0)),
-                            mapper=mapper,
+                            config=replace(config.fit, weights=weights), mapper=mapper,
                             real=real, target_joints=joints)
         scores = _evaluate(body, fitted, joints) if joints is not None else {
             "mpjpe": math.nan, "pa_mpjpe": math.nan}
-        results["runs"][run] = {"label": config.rows[run][0], "mpjpe": [scores["mpjpe"]],
+        results["runs"][run] = {"label": label, "mpjpe": [scores["mpjpe"]],
                                 "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
         results["histories"][0][run] = fitted.history
     return results
