@@ -778,7 +778,8 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- metrics ----------------------------------------------------------------------
     Mutant(
         "center_on_first_root_joint", _M + "mpjpe.py",
-        "    return points - points[..., index, :].mean(dim=-2, keepdim=True)\n",
+        "    return points - _centroid(points[..., index, :])  # exact where the root joints "
+        "coincide\n",
         "    return points - points[..., index[:1], :]\n",
         METRICS, "a multi-joint root centred on its first joint only (issue #17 bug 7)",
     ),
@@ -1518,6 +1519,54 @@ MUTANTS: tuple[Mutant, ...] = (
         "                trans = -scale[:, None] * centre + jitter\n",
         "                trans = -centre + jitter\n",
         SYNTHETIC, "synthetic cameras centre the pelvis without the scale",
+    ),
+    # ---- found by this session's walkthrough and property tests -----------------------
+    Mutant(
+        "metrics_update_key_without_settings", _M + "mpjpe.py",
+        "        self._add_update_key(self.alignment, self.root, self.joints)\n",
+        "        self._add_update_key()\n",
+        ("tests/metrics/test_collection_and_precision.py", *METRICS),
+        "MPJPE and PA-MPJPE share a MetricCollection compute group after an empty batch",
+    ),
+    Mutant(
+        "metrics_state_cast_by_to_dtype", _M + "state.py",
+        "    return value.to(device=moved.device)\n",
+        "    return moved\n",
+        ("tests/metrics/test_collection_and_precision.py", *METRICS),
+        "metric.to(float16) / Lightning's 16-true casts the float64 sums",
+    ),
+    Mutant(
+        "metrics_centroid_plain_mean", _M + "procrustes.py",
+        "    return first + (points - first).mean(dim=-2, keepdim=True)\n",
+        "    return points.mean(dim=-2, keepdim=True)\n",
+        ("tests/properties/test_metrics_procrustes.py", *METRICS),
+        "a collapsed prediction's centroid rounding leaves a spread: s != 0, N-MPJPE fits it",
+    ),
+    Mutant(
+        "mapper_forward_blames_faces", _T + "mapper.py",
+        "                                          precision, own_faces=True)\n",
+        "                                          precision)\n",
+        TEXTURE, "a mapper given another mesh's vertices blames the faces",
+    ),
+    Mutant(
+        "folder_group_name_refused", _DAT + "folder.py",
+        "    if not isinstance(group, str):\n",
+        "    if True:\n",
+        FOLDER, "a data folder refuses a clip name as its group",
+    ),
+    Mutant(
+        "checkpoint_reader_takes_any_pickle", _R + "lightning/checkpoint.py",
+        "    _check_is_module_checkpoint(saved, path, name, needs_config, expected)\n",
+        "    pass\n",
+        ("tests/training/test_checkpoint_unreadable.py", *TRAINING),
+        "a readable pickle that is no checkpoint is loaded on (a misleading error later)",
+    ),
+    Mutant(
+        "skinning_weight_sums_made_per_call", _K + "skinning.py",
+        "        weight_sums = lbs_weights.sum(-1) if cache is None else "
+        "cache.weight_sums(lbs_weights)\n",
+        "        weight_sums = lbs_weights.sum(-1)\n",
+        KERNELS, "the body's weight sums and offset basis remade on every forward",
     ),
 )
 
