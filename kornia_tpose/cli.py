@@ -109,7 +109,8 @@ def _add_body_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--body", choices=("auto", "anny", "synthetic", "smpl"), default="auto",
         help="body model: 'smpl' needs --smpl-path and --uv-obj; 'auto' uses Anny when "
-        "it is installed, else the synthetic SMPL-layout body",
+        "it is usable here (the anny package installed, or its converted file in the "
+        "cache), else the synthetic SMPL-layout body",
     )
     parser.add_argument("--smpl-path", help="an SMPL model file (.pkl or .npz)")
     parser.add_argument("--uv-obj", help="the UV layout (.obj with vt) of --smpl-path")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import pickle
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -144,12 +145,13 @@ def _load_smpl(smpl_path: object, uv_obj: object) -> LoadedBody:
 def _errors_naming(argument: str) -> Iterator[None]:
     """Within the block, an error about the loaders' ``path`` names ``argument``.
 
-    A ``ValueError`` or ``OSError`` whose message starts with ``"path: "`` is raised
-    again, of the same type where it can be, starting with ``"<argument>: "``.
+    A ``ValueError``, ``OSError`` or ``pickle.UnpicklingError`` (a refused pickle) whose
+    message starts with ``"path: "`` is raised again, of the same type where it can be,
+    starting with ``"<argument>: "``.
     """
     try:
         yield
-    except (ValueError, OSError) as error:
+    except (ValueError, OSError, pickle.UnpicklingError) as error:
         message = str(error)
         if not message.startswith("path: "):
             raise

@@ -77,6 +77,21 @@ def test_smpl_errors_name_the_argument_not_an_option(synthetic_paths, tmp_path, 
         assert str(wrong) in message
 
 
+def test_a_refused_pickle_names_the_argument_and_the_option(synthetic_paths, tmp_path):
+    """A pickle of something else than arrays (a function here) is refused, named."""
+    import os
+    import pickle
+
+    from kornia_tpose.training.commands.demo import body_options
+
+    unsafe = tmp_path / "unsafe.pkl"
+    unsafe.write_bytes(pickle.dumps(os.getcwd))
+    with pytest.raises(pickle.UnpicklingError, match=f"^smpl_path: {unsafe}: refusing"):
+        bodies.load_body("smpl", smpl_path=unsafe, uv_obj=synthetic_paths.obj)
+    with pytest.raises(ValueError, match=f"^--smpl-path: {unsafe}: refusing"), body_options():
+        bodies.load_body("smpl", smpl_path=unsafe, uv_obj=synthetic_paths.obj)
+
+
 @pytest.mark.parametrize("kind", ["synthetic", "auto", "anny"])
 @pytest.mark.parametrize("argument", ["smpl_path", "uv_obj"])
 def test_a_model_file_for_another_kind_is_refused(synthetic_paths, tmp_path, kind, argument):
