@@ -10,6 +10,7 @@ or an unrelated complaint about the configuration.
 from __future__ import annotations
 
 import io
+import pickle
 
 import pytest
 import torch
@@ -17,8 +18,9 @@ import torch
 from kornia_tpose.models import KeypointRegressor
 from kornia_tpose.training.lightning.module import TexturePoseModule
 
-EXPECTED = (r"^checkpoint_path: expected a TexturePoseModule checkpoint \(kornia-tpose "
-            r"train's, or a Lightning Trainer's\), got ")
+WHAT = (r"^checkpoint_path: expected a TexturePoseModule checkpoint \(kornia-tpose "
+        r"train's, or a Lightning Trainer's\)")
+EXPECTED = WHAT + ", got "
 
 
 def _like_a_checkpoint() -> dict:
@@ -80,3 +82,37 @@ def test_a_file_object_that_is_no_checkpoint_is_named_and_put_back(synthetic_bod
     with pytest.raises(ValueError, match=EXPECTED + ".*which cannot be read as one"):
         getattr(TexturePoseModule, loader)(stream, regressor=KeypointRegressor(24), body=body)
     assert stream.tell() == 2
+
+
+class _Unlisted:
+    """An object torch.load(weights_only=True) refuses (a subclass's hyperparameter)."""
+
+
+def _with_other_objects(tmp_path, body):
+    regressor = KeypointRegressor(24)
+    path = tmp_path / "other.ckpt"
+    torch.save({"state_dict": {f"regressor.{k}": v for k, v in regressor.state_dict().items()},
+                "global_step": 1, "pytorch-lightning_version": "2.6.6",
+                "hyper_parameters": {"config": {"weights": {"keypoints": 1.0}},
+                                     "extra": _Unlisted()}}, path)
+    return path
+
+
+def test_a_checkpoint_holding_other_objects_is_named_or_left_to_lightning(
+        tmp_path, synthetic_body_and_layout):
+    """load_for_inference reads weights only and says why; load_from_checkpoint defers.
+
+    Lightning's own loader decides for load_from_checkpoint, as it did before this
+    library read checkpoints first: refused by default, loaded with weights_only=False.
+    """
+    body, _ = synthetic_body_and_layout
+    path = _with_other_objects(tmp_path, body)
+    with pytest.raises(ValueError, match=WHAT + r" of tensors and plain data, got .*also "
+                       r"holds other objects \(GLOBAL .*_Unlisted\); reading it runs code"):
+        TexturePoseModule.load_for_inference(path, regressor=KeypointRegressor(24), body=body)
+    with pytest.raises(pickle.UnpicklingError, match="Weights only load failed"):
+        TexturePoseModule.load_from_checkpoint(path, regressor=KeypointRegressor(24), body=body)
+    with pytest.warns(UserWarning, match="records no identity of the body"):
+        module = TexturePoseModule.load_from_checkpoint(
+            path, regressor=KeypointRegressor(24), body=body, weights_only=False)
+    assert module.config.weights.keypoints == 1.0

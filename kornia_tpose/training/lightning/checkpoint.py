@@ -12,6 +12,7 @@ what the checkpoint holds before Lightning builds the module.
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Mapping
 
 import torch
@@ -130,8 +131,18 @@ _MODULE_CHECKPOINT = ("a TexturePoseModule checkpoint (kornia-tpose train's, or 
                       "Trainer's)")
 
 
+class _OtherObjects(ValueError):
+    """A readable pickle that holds objects ``torch.load(weights_only=True)`` refuses."""
+
+
 def _unreadable(name: str, path, error: Exception, expected: str) -> ValueError:
     """The error for a file ``torch.load`` cannot read as a checkpoint, naming ``name``."""
+    if isinstance(error, pickle.UnpicklingError) and "Unsupported global" in str(error):
+        found = str(error).split("Unsupported global: ", 1)[1].split(" ", 2)[:2]
+        return _OtherObjects(
+            f"{name}: expected {expected} of tensors and plain data, got {path}, which "
+            f"also holds other objects ({' '.join(found).rstrip('.')}); reading it runs "
+            "code from the file (weights_only=False): do that only for a file you trust")
     reason = str(error).split(". ")[0].strip()[:200] or type(error).__name__
     return ValueError(f"{name}: expected {expected}, got {path}, which cannot be read as one "
                       f"(damaged, truncated or not a checkpoint: {type(error).__name__}: "
@@ -187,14 +198,25 @@ def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
     return saved
 
 
-def _peek_checkpoint(path, map_location=None) -> dict | None:
+def _peek_checkpoint(path, map_location=None, lenient: bool = False) -> dict | None:
     """The checkpoint that Lightning is about to load, read first for the loading checks.
 
     A local file goes through :func:`read_checkpoint` (its errors name
     ``checkpoint_path``); a file object is read likewise and put back where it was, for
     Lightning to read it again; another path (a URL, a remote file system) gives
-    ``None``: Lightning reads it.
+    ``None``: Lightning reads it. ``lenient``: a checkpoint holding objects other than
+    tensors and plain data (a subclass's hyperparameters) gives ``None`` too, for
+    Lightning to load as it would without this library's checks.
     """
+    try:
+        return _peek(path, map_location)
+    except _OtherObjects:
+        if lenient:
+            return None
+        raise
+
+
+def _peek(path, map_location) -> dict | None:
     name = "checkpoint_path"
     if hasattr(path, "read"):
         if not (hasattr(path, "seek") and hasattr(path, "tell")):

@@ -502,7 +502,7 @@ class TexturePoseModule(pl.LightningModule):
                 "checkpoints do not store the body model (a licensed SMPL file must not end "
                 "up in every checkpoint) nor the regressor's architecture: pass them again, "
                 "e.g. load_from_checkpoint(path, regressor=PoseRegressor(...), body=SMPL(...))")
-        saved = _peek_checkpoint(checkpoint_path)
+        saved = _peek_checkpoint(checkpoint_path, lenient=True)
         if saved is not None:
             hparams = saved.get("hyper_parameters") or {}
             if hparams_file is not None:
