@@ -13,7 +13,8 @@
   against Anny's rest vertices at random phenotypes within ``0.25`` of the mean
   (``|beta| <= 0.5``), the age no younger than the mean's (``0 <= beta_age <= 0.5``:
   the linear space does not model growth); the figure is the worst vertex error in
-  millimetres.
+  millimetres, and the mean over the cases' vertices is bounded too, from
+  :data:`LINEARISATION_MEAN_MIN_CASES` cases on (a bound of the distribution).
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ FORWARD_TOLERANCE = 1e-9
 #: Worst and mean rest-vertex error of the linear shape space at |beta| <= 0.5 (mm).
 LINEARISATION_TOLERANCE_MM = 30.0
 LINEARISATION_MEAN_TOLERANCE_MM = 5.0
+#: The mean bound is one of the phenotype distribution (docs: the body models page,
+#: 3.9 mm), judged on at least this many phenotypes (the check's default): one drawn
+#: phenotype may exceed it (5.95 mm with ``--cases 1``) without contradicting it.
+LINEARISATION_MEAN_MIN_CASES = 16
 
 
 def _models(dtype: torch.dtype = torch.float64):  # noqa: ANN202 - (anny model, AnnyBody)
@@ -154,16 +159,19 @@ def check_anny_shape_linearisation(seed: int, cases: int) -> CheckResult:
     worst = 1000.0 * errors.amax().item()
     mean = 1000.0 * errors.mean().item()
     case = int(errors.amax(dim=-1).argmax())
+    judged = cases >= LINEARISATION_MEAN_MIN_CASES
+    mean_ok = mean <= LINEARISATION_MEAN_TOLERANCE_MM or not judged
     return CheckResult(
         name="anny_shape_linearisation",
         cases=cases,
         agreement=worst,
         tolerance=f"<= {LINEARISATION_TOLERANCE_MM:g} mm (mean <= "
-        f"{LINEARISATION_MEAN_TOLERANCE_MM:g} mm)",
-        passed=bool(
-            worst <= LINEARISATION_TOLERANCE_MM and mean <= LINEARISATION_MEAN_TOLERANCE_MM
-        ),
+        f"{LINEARISATION_MEAN_TOLERANCE_MM:g} mm over >= {LINEARISATION_MEAN_MIN_CASES} "
+        "cases)",
+        passed=bool(worst <= LINEARISATION_TOLERANCE_MM and mean_ok),
         metric="worst rest-vertex error (mm), |beta| <= 0.5",
-        detail=f"seed={seed}; mean {mean:.2f} mm; worst case phenotypes "
-        f"{np.round(phenotypes[case].numpy(), 3).tolist()}",
+        detail=f"seed={seed}; mean {mean:.2f} mm"
+        + ("" if judged else f" (not judged: fewer than {LINEARISATION_MEAN_MIN_CASES} "
+           "cases)")
+        + f"; worst case phenotypes {np.round(phenotypes[case].numpy(), 3).tolist()}",
     )

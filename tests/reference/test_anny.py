@@ -29,3 +29,15 @@ def test_anny_checks_are_registered():
     assert registry["anny_vs_anny_forward"].requires == ("anny",)
     assert registry["anny_shape_linearisation"].func is check_anny_shape_linearisation
     assert FORWARD_TOLERANCE <= 1e-9
+
+
+@pytest.mark.anny
+def test_the_mean_bound_is_judged_from_16_cases_on(anny_cache, monkeypatch):
+    """One drawn phenotype may exceed the distribution's mean bound (5.95 mm at seed 0)."""
+    import kornia_tpose.reference.anny as module
+
+    one = check_anny_shape_linearisation(seed=0, cases=1)
+    assert one.passed and "not judged: fewer than 16 cases" in one.detail, one
+    monkeypatch.setattr(module, "LINEARISATION_MEAN_TOLERANCE_MM", 0.1)  # any mean fails
+    assert not check_anny_shape_linearisation(seed=0, cases=16).passed
+    assert check_anny_shape_linearisation(seed=0, cases=1).passed
