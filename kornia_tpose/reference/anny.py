@@ -14,7 +14,7 @@
   (``|beta| <= 0.5``), the age no younger than the mean's (``0 <= beta_age <= 0.5``:
   the linear space does not model growth); the figure is the worst vertex error in
   millimetres, and the mean over the cases' vertices is bounded too, from
-  :data:`LINEARISATION_MEAN_MIN_CASES` cases on (a bound of the distribution).
+  ``LINEARISATION_MEAN_MIN_CASES`` (16) cases on (a bound of the distribution).
 """
 
 from __future__ import annotations
