@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import pickle
 from collections.abc import Mapping
+from pathlib import Path
 
 import torch
 from pytorch_lightning.utilities import rank_zero_warn
@@ -167,6 +168,16 @@ def _check_is_module_checkpoint(saved: object, path, name: str, needs_config: bo
                      f"TexturePoseModule {what})")
 
 
+def _load(source, path, name: str, map_location, needs_config: bool, expected: str) -> dict:
+    """``torch.load`` of ``source`` (a path or a file object), weights only, checked."""
+    try:
+        saved = torch.load(source, map_location=map_location or "cpu", weights_only=True)
+    except Exception as error:  # the unpickler's KeyError, the zip reader's RuntimeError, ...
+        raise _unreadable(name, path, error, expected) from None
+    _check_is_module_checkpoint(saved, path, name, needs_config, expected)
+    return saved
+
+
 def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
                     needs_config: bool = True,
                     expected: str = "a checkpoint written by kornia-tpose train") -> dict:
@@ -183,19 +194,12 @@ def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
             :class:`~kornia_tpose.training.lightning.module.TexturePoseModule` (no
             weights and step count, or, with ``needs_config``, no configuration).
     """
-    from pathlib import Path
-
     file = Path(path)
     if file.is_dir():
         raise ValueError(f"{name}: expected a checkpoint file, got {path}, which is a folder")
     if not file.is_file():
         raise FileNotFoundError(f"{name}: {path} does not exist")
-    try:
-        saved = torch.load(file, map_location=map_location or "cpu", weights_only=True)
-    except Exception as error:  # the unpickler's KeyError, the zip reader's RuntimeError, ...
-        raise _unreadable(name, path, error, expected) from None
-    _check_is_module_checkpoint(saved, path, name, needs_config, expected)
-    return saved
+    return _load(file, path, name, map_location, needs_config, expected)
 
 
 def _peek_checkpoint(path, map_location=None, lenient: bool = False) -> dict | None:
@@ -208,32 +212,24 @@ def _peek_checkpoint(path, map_location=None, lenient: bool = False) -> dict | N
     tensors and plain data (a subclass's hyperparameters) gives ``None`` too, for
     Lightning to load as it would without this library's checks.
     """
-    try:
-        return _peek(path, map_location)
-    except _OtherObjects:
-        if lenient:
-            return None
-        raise
-
-
-def _peek(path, map_location) -> dict | None:
     name = "checkpoint_path"
-    if hasattr(path, "read"):
+    if isinstance(path, str) and "://" in path:
+        return None  # remote: Lightning's loader reads it
+    try:
+        if not hasattr(path, "read"):
+            return read_checkpoint(path, name, map_location, needs_config=False,
+                                   expected=_MODULE_CHECKPOINT)
         if not (hasattr(path, "seek") and hasattr(path, "tell")):
             raise ValueError(f"{name}: expected a path or a seekable file")
         where = path.tell()
         try:
-            saved = torch.load(path, map_location=map_location or "cpu", weights_only=True)
-        except Exception as error:
-            raise _unreadable(name, path, error, _MODULE_CHECKPOINT) from None
+            return _load(path, path, name, map_location, False, _MODULE_CHECKPOINT)
         finally:
             path.seek(where)
-        _check_is_module_checkpoint(saved, path, name, False, _MODULE_CHECKPOINT)
-        return saved
-    if isinstance(path, str) and "://" in path:
-        return None  # remote: Lightning's loader reads it
-    return read_checkpoint(path, name, map_location, needs_config=False,
-                           expected=_MODULE_CHECKPOINT)
+    except _OtherObjects:
+        if lenient:
+            return None
+        raise
 
 
 def _check_discriminator(weights: Mapping, given: bool, who: str) -> None:
