@@ -8,19 +8,28 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
+    ValueCheckError,
     check_choice,
     check_finite,
     check_floating,
     check_range,
     check_same_device,
     check_shape,
+    value_checks_enabled,
 )
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera, check_camera_batch
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 
-__all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints"]
+__all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints", "NORMALIZED_KEYPOINT_BOUND"]
 
 Reduction = Literal["mean", "none"]
+
+#: The largest ``|x|`` or ``|y|`` a keypoint that counts (confidence > 0) may have, in
+#: normalised image coordinates: 4 is one and a half image sizes beyond an edge. Larger
+#: values are keypoints in pixels (``pixels_to_normalized`` converts them), which would
+#: otherwise train with a loss of thousands.
+NORMALIZED_KEYPOINT_BOUND = 4.0
 
 
 def split_keypoints(
@@ -104,7 +113,9 @@ def keypoint_loss(
         edges, see :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`), never
         in pixels: keypoints in pixels of an image ``(H, W)`` are converted with
         ``pixels_to_normalized(keypoints, (H, W))``, with a pinhole camera of that
-        size.
+        size. Keypoints that count with ``|x|`` or ``|y|`` above
+        :data:`NORMALIZED_KEYPOINT_BOUND` (4: pixels, not normalised coordinates)
+        are refused.
 
     Args:
         points: ``(B, K, 3)`` joints (with ``camera``) or ``(B, K, 2)`` projections.
@@ -128,9 +139,10 @@ def keypoint_loss(
         ValueError: on inputs (the camera included) on different devices.
         ShapeError: on inputs whose shapes do not match.
         ValueCheckError: on non-finite camera parameters (a non-positive scale or
-            focal length, a rotation that is not one), negative confidences, or
-            non-finite keypoints or points where the confidence is positive (value
-            checks, see :mod:`kornia_tpose.core.check`).
+            focal length, a rotation that is not one), negative confidences,
+            non-finite keypoints or points where the confidence is positive, or
+            keypoints that count beyond :data:`NORMALIZED_KEYPOINT_BOUND` (keypoints
+            in pixels; value checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -164,6 +176,7 @@ def keypoint_loss(
     what = "where the confidence is > 0"
     check_finite(xy, "keypoints", seen[..., None], what)
     check_finite(points, "points", seen[..., None], what)
+    _check_normalized(xy, seen)
     if camera is not None:
         points = _finite_points(points)
     projected = points if camera is None else camera.project(points)
@@ -177,6 +190,24 @@ def keypoint_loss(
                                                            torch.ones_like(total))
     total = conf.sum()
     return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def _check_normalized(xy: torch.Tensor, seen: torch.Tensor) -> None:
+    """A value check: keypoints that count lie within :data:`NORMALIZED_KEYPOINT_BOUND`."""
+    if not value_checks_enabled() or xy.is_meta or xy.numel() == 0:
+        return
+    largest = float(torch.where(seen[..., None], xy.detach().abs(), 0.0).amax())
+    if largest <= NORMALIZED_KEYPOINT_BOUND:
+        return
+    bad = seen[..., None] & (xy.detach().abs() > NORMALIZED_KEYPOINT_BOUND)
+    first = tuple(int(i) for i in bad.nonzero()[0])
+    raise ValueCheckError(
+        f"keypoints: expected normalised image coordinates (-1 and +1 the image edges, "
+        f"|x|, |y| <= {NORMALIZED_KEYPOINT_BOUND} where the confidence is > 0), got "
+        f"{int(bad.sum())} values beyond (the largest {largest:g}, the first at index "
+        f"{first}): keypoints in pixels of an image (H, W) convert with "
+        f"pixels_to_normalized(keypoints, (H, W))"
+    )
 
 
 def _check_keypoints_odd(points: object, keypoints: object, confidence: object) -> None:
@@ -224,6 +255,10 @@ class KeypointLoss(nn.Module):
         self.penalty = penalty
         self.eps = eps
         self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(penalty=self.penalty, eps=self.eps, reduction=self.reduction)
 
     def forward(
         self,

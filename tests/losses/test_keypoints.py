@@ -92,3 +92,25 @@ def test_module_and_bad_input():
         keypoint_loss(torch.randn(2, 5, 2), keypoints)
     with pytest.raises(ShapeError, match="points"):
         keypoint_loss(pred, keypoints, camera=WeakPerspectiveCamera.from_vector(torch.ones(2, 3)))
+
+
+def test_keypoints_in_pixels_are_refused_naming_the_conversion():
+    # a researcher's detections in pixels of a 224 x 224 crop, passed as they are
+    pred = torch.zeros(1, 3, 2, dtype=torch.float64)
+    pixels = torch.tensor([[[111.5, 40.0], [90.0, 180.0], [130.0, 200.0]]], dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"keypoints: expected normalised .*largest 200"
+                       r".*pixels_to_normalized"):
+        keypoint_loss(pred, pixels)
+    # converted, they are accepted, and so is a keypoint up to the bound off the image
+    assert float(keypoint_loss(pred, pixels_to_normalized(pixels, (224, 224)))) > 0
+    near = torch.tensor([[[-4.0, 0.0], [0.0, 3.9], [1.5, -2.0]]], dtype=torch.float64)
+    assert float(keypoint_loss(pred, near)) > 0
+    # a missing keypoint (confidence 0) may hold anything, pixels included
+    conf = torch.tensor([[0.0, 0.0, 0.0]], dtype=torch.float64)
+    assert float(keypoint_loss(pred, pixels, conf)) == 0.0
+    # the check is a value check: off, the documented loss of the raw values comes back
+    from kornia_tpose.core.check import value_checks
+
+    with value_checks(False):
+        expected = float(((pixels - pred) ** 2).sum(-1).mean())
+        assert float(keypoint_loss(pred, pixels)) == pytest.approx(expected)
