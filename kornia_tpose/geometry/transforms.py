@@ -10,6 +10,10 @@ Convention:
 from __future__ import annotations
 
 import torch
+from kornia.geometry.linalg import (
+    compose_transformations,
+    inverse_transformation,
+)
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
@@ -34,6 +38,20 @@ def _check_rigid(
     check_floating(translation, names[1], rotation.dtype)
     check_shape(translation, ["B", 3], names[1], dims)
     check_same_device({names[0]: rotation, names[1]: translation})
+
+
+def _matrix(rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
+    """The ``4 x 4`` matrices ``[R | t; 0 0 0 1]``, ``(B, 4, 4)`` (kornia's form)."""
+    matrix = torch.zeros(rotation.shape[0], 4, 4, dtype=rotation.dtype, device=rotation.device)
+    matrix[:, :3, :3] = rotation
+    matrix[:, :3, 3] = translation
+    matrix[:, 3, 3] = 1
+    return matrix
+
+
+def _split(matrix: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(R (B, 3, 3), t (B, 3))`` of ``4 x 4`` matrices."""
+    return matrix[:, :3, :3], matrix[:, :3, 3]
 
 
 def transform_points(
@@ -63,11 +81,7 @@ def transform_points(
     check_floating(points, "points", rotation.dtype)
     check_shape(points, ["B", "N", 3], "points", dims)
     check_same_device({"rotation": rotation, "points": points})
-    matrix = torch.zeros(rotation.shape[0], 4, 4, dtype=rotation.dtype, device=rotation.device)
-    matrix[:, :3, :3] = rotation
-    matrix[:, :3, 3] = translation
-    matrix[:, 3, 3] = 1
-    return kornia_transform_points(matrix, points)
+    return kornia_transform_points(_matrix(rotation, translation), points)
 
 
 def invert_extrinsics(
@@ -75,7 +89,8 @@ def invert_extrinsics(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Invert a rigid transform: ``(R, t) -> (R^T, -R^T t)``.
 
-    Turns world-to-camera extrinsics into camera-to-world ones (and back).
+    Turns world-to-camera extrinsics into camera-to-world ones (and back). The
+    ``(R, t)`` form of kornia's ``inverse_transformation``, which computes it.
 
     Args:
         rotation: ``R``, ``(B, 3, 3)``, orthonormal.
@@ -85,8 +100,7 @@ def invert_extrinsics(
         ``(R^T, -R^T t)``, shapes ``(B, 3, 3)`` and ``(B, 3)``.
     """
     _check_rigid(rotation, translation, ("rotation", "translation"), {})
-    rotation_inv = rotation.transpose(-1, -2)
-    return rotation_inv, -(rotation_inv @ translation[..., None])[..., 0]
+    return _split(inverse_transformation(_matrix(rotation, translation)))
 
 
 def relative_extrinsics(
@@ -100,7 +114,10 @@ def relative_extrinsics(
     Convention:
         With world-to-camera extrinsics ``X_src = R_src X_w + t_src`` and
         ``X_dst = R_dst X_w + t_dst``, the result ``(R, t)`` satisfies
-        ``X_dst = R X_src + t``: ``R = R_dst R_src^T`` and ``t = t_dst - R t_src``.
+        ``X_dst = R X_src + t``: ``R = R_dst R_src^T`` and ``t = t_dst - R t_src``,
+        the ``(R, t)`` form of kornia's
+        ``compose_transformations(E_dst, inverse_transformation(E_src))``, which
+        computes it.
 
     Args:
         rotation_src: ``R_src``, ``(B, 3, 3)``.
@@ -121,9 +138,9 @@ def relative_extrinsics(
         rotation_src.dtype,
     )
     check_same_device({"rotation_src": rotation_src, "rotation_dst": rotation_dst})
-    rotation = rotation_dst @ rotation_src.transpose(-1, -2)
-    translation = translation_dst - (rotation @ translation_src[..., None])[..., 0]
-    return rotation, translation
+    source_to_world = inverse_transformation(_matrix(rotation_src, translation_src))
+    return _split(compose_transformations(_matrix(rotation_dst, translation_dst),
+                                          source_to_world))
 
 
 def to_view(
