@@ -1,5 +1,6 @@
 """SPIN's annotation .npz, written by the test in SPIN's exact layout."""
 
+import re
 import zipfile
 
 import cv2
@@ -228,3 +229,12 @@ def test_group_may_hold_clip_names(tmp_path, dtype):
     path, _ = _write(tmp_path / "b", group=names[:3])
     with pytest.raises(ValueError, match=r"field 'group': expected shape \(4,\)"):
         read_spin_npz(path)
+
+
+@pytest.mark.parametrize("size", [(224, 224), 64.0, 4, True])
+def test_image_size_is_the_side_of_the_crops(tmp_path, size):
+    # a (H, W) pair failed comparing a tuple with an int; a float reached cv2
+    path, _ = _write(tmp_path)
+    with pytest.raises(ValueError, match=r"image_size: expected an int >= 8 \(the side of the "
+                       r"square crops\), got " + re.escape(repr(size))):
+        SpinNpzDataset(path, path.parent, image_size=size)

@@ -121,11 +121,37 @@ def test_convention_benchmark_rendering_uv_origin():
     assert (image[0, 1:] < 0.01).all()
 
 
+@pytest.mark.parametrize("field, value, expected", [
+    ("background", "sky", "background: expected one of"),
+    # an (H, W) pair crashed deep in torch (expand() got a tuple), a float likewise and
+    # a negative side overflowed an allocation
+    ("image_size", (32, 48), r"image_size: expected an int >= 8 \(the side of the square"),
+    ("image_size", 32.0, "image_size: expected an int >= 8"),
+    ("image_size", -4, "image_size: expected an int >= 8"),
+    ("views", 0, "views: expected an int >= 1"),
+    ("frames_per_clip", True, "frames_per_clip: expected an int >= 1"),
+    ("texture_resolution", 1, "texture_resolution: expected an int >= 2"),
+    ("occluders", 1.5, r"occluders: expected a number in \[0, 1\]"),
+    ("keypoint_dropout", -0.1, r"keypoint_dropout: expected a number in \[0, 1\]"),
+    ("ambient", float("nan"), "ambient: expected"),
+    ("lighting_change", 1.0, r"lighting_change: expected a number in \[0, 1\)"),
+    ("keypoint_noise", -1.0, "keypoint_noise: expected a finite number >= 0"),
+    ("beta_std", float("inf"), "beta_std: expected a finite number >= 0"),
+    ("seed", -1, "seed: expected an int >= 0"),
+])
+def test_bad_config_values_are_named(field, value, expected):
+    with pytest.raises(ValueError, match=expected):
+        SyntheticConfig(**{field: value})
+
+
 def test_bad_config(synthetic_body_and_layout):
     body, layout = synthetic_body_and_layout
-    with pytest.raises(ValueError, match="config.background"):
-        make_synthetic_benchmark(SyntheticConfig(background="sky"), body, layout,
-                                 use_cache=False)
+    with pytest.raises(ValueError, match="train_subjects, test_subjects: expected at least"):
+        SyntheticConfig(train_subjects=0, test_subjects=0)
+    with pytest.raises(TypeError, match="config: expected a SyntheticConfig, got dict"):
+        make_synthetic_benchmark({"image_size": 32}, body, layout, use_cache=False)
+    # the edge values are accepted: no test subjects, a constant light, no occluders
+    SyntheticConfig(test_subjects=0, lighting_change=0.0, occluders=0.0, ambient=1.0)
 
 
 @pytest.mark.parametrize("damage", ["truncated", "not a benchmark"])

@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 import torch
 
+from kornia_tpose.core.check import is_index
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.training.data.dataset import PoseSample
 from kornia_tpose.training.data.image_files import decode_image, read_errors
@@ -230,8 +231,9 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                  labels: str = "keypoints", required: Sequence[str] = ()) -> None:
         if labels not in ("keypoints", "3d"):
             raise ValueError(f"labels: expected 'keypoints' or '3d', got {labels!r}")
-        if image_size < 8:
-            raise ValueError(f"image_size: expected >= 8, got {image_size}")
+        if not is_index(image_size) or image_size < 8:
+            raise ValueError("image_size: expected an int >= 8 (the side of the square "
+                             f"crops), got {image_size!r}")
         self.path = Path(npz)
         self.root = Path(image_root)
         if not self.root.is_dir():

@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from kornia_tpose.core.check import check_choice
+from kornia_tpose.core.check import check_choice, check_nonnegative, is_index
 from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis_angle
@@ -77,6 +77,13 @@ class SyntheticConfig:
         turn: largest yaw change between consecutive frames (radians).
         beta_std: standard deviation of the subjects' shape coefficients.
         seed: the random seed of everything.
+
+    Raises:
+        ValueError: naming the field, on counts that are not ints (at least one
+            subject, clip, frame and view; images of 8 pixels or more), shares and
+            probabilities outside ``[0, 1]`` (``lighting_change`` in ``[0, 1)``), a
+            negative or non-finite noise, turn or shape spread, or an unknown
+            background.
     """
 
     train_subjects: int = 8
@@ -95,6 +102,30 @@ class SyntheticConfig:
     turn: float = 0.35
     beta_std: float = 0.8
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        counts = {"train_subjects": 0, "test_subjects": 0, "clips_per_subject": 1,
+                  "frames_per_clip": 1, "views": 1, "image_size": 8, "texture_resolution": 2,
+                  "seed": 0}
+        for name, low in counts.items():
+            value = getattr(self, name)
+            if not is_index(value) or value < low:
+                raise ValueError(f"{name}: expected an int >= {low}"
+                                 + (" (the side of the square images)" if name == "image_size"
+                                    else "") + f", got {value!r}")
+        if self.train_subjects + self.test_subjects < 1:
+            raise ValueError("train_subjects, test_subjects: expected at least one subject, "
+                             "got 0 and 0")
+        check_choice(self.background, ("plain", "clutter"), "background")
+        for name in ("ambient", "occluders", "keypoint_dropout"):
+            value = check_nonnegative(getattr(self, name), name, "a number in [0, 1]")
+            if value > 1:
+                raise ValueError(f"{name}: expected a number in [0, 1], got {value!r}")
+        change = check_nonnegative(self.lighting_change, "lighting_change", "a number in [0, 1)")
+        if change >= 1:  # a gain 1 - change would reach 0 (a black frame) or below
+            raise ValueError(f"lighting_change: expected a number in [0, 1), got {change!r}")
+        for name in ("keypoint_noise", "turn", "beta_std"):
+            check_nonnegative(getattr(self, name), name)
 
     @property
     def num_images(self) -> int:
@@ -310,7 +341,8 @@ def make_synthetic_benchmark(
         >>> data.images.shape, data.keypoints.shape
         (torch.Size([2, 3, 32, 32]), torch.Size([2, 24, 2]))
     """
-    check_choice(config.background, ("plain", "clutter"), "config.background")
+    if not isinstance(config, SyntheticConfig):
+        raise TypeError(f"config: expected a SyntheticConfig, got {type(config).__name__}")
     if body.num_joints != 24:
         raise ValueError(f"body: expected an SMPL-layout body (24 joints), got {body.num_joints}")
     path = None
