@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+from kornia_tpose.core.display import dataclass_repr
+
 __all__ = ["BodyOutput"]
 
 
@@ -34,6 +36,8 @@ class BodyOutput:
         pose, ``betas``) are made so when they are not, as expanded or transposed
         inputs can be.
     """
+
+    __repr__ = dataclass_repr
 
     vertices: torch.Tensor
     joints: torch.Tensor

@@ -21,6 +21,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.core.display import settings_repr
 
 __all__ = [
     "LSGANDiscriminatorLoss",
@@ -103,6 +104,10 @@ class LSGANGeneratorLoss(nn.Module):
         super().__init__()
         check_choice(reduction, ("mean", "none"), "reduction")
         self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(reduction=self.reduction)
 
     def forward(self, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_generator_loss`."""

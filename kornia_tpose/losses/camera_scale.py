@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_floating, check_positive, check_shape
+from kornia_tpose.core.display import settings_repr
 
 __all__ = ["CameraScaleLoss", "camera_scale_loss"]
 
@@ -53,6 +54,10 @@ class CameraScaleLoss(nn.Module):
         super().__init__()
         camera_scale_loss(torch.zeros(0), sharpness)  # validates sharpness
         self.sharpness = sharpness
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(sharpness=self.sharpness)
 
     def forward(self, scale: torch.Tensor) -> torch.Tensor:
         """See :func:`camera_scale_loss`."""

@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.camera_scale import CameraScaleLoss
@@ -75,6 +76,8 @@ class LossInputs:
         silhouette: the person masks' :class:`~kornia_tpose.losses.silhouette.SilhouetteTarget`.
     """
 
+    __repr__ = dataclass_repr
+
     group: torch.Tensor | None = None
     texture: torch.Tensor | None = None
     visibility: torch.Tensor | None = None
@@ -116,6 +119,8 @@ class LossOutput:
         terms: every computed term, **unweighted**, by name.
         weights: the weight applied to each computed term.
     """
+
+    __repr__ = dataclass_repr
 
     total: torch.Tensor
     terms: dict[str, torch.Tensor] = field(default_factory=dict)
@@ -444,6 +449,10 @@ class TexturePoseLoss(nn.Module):
                 if w != 0
             }
         )
+
+    def extra_repr(self) -> str:
+        """The non-zero weights shown by ``print(loss)`` (the terms' modules follow)."""
+        return settings_repr(weights={name: w for name, w in self.weights.items() if w != 0})
 
     def forward(self, inputs: LossInputs) -> LossOutput:
         """Compute the terms present in ``inputs``; see :class:`TexturePoseLoss`.

@@ -15,6 +15,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.geometry.transforms import to_view
 from kornia_tpose.losses.pairs import (
     PairMode,
@@ -180,6 +181,11 @@ class MeshConsistencyLoss(nn.Module):
         self.penalty = penalty
         self.eps = eps
         self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(center=self.center, pairs=self.pairs, penalty=self.penalty,
+                             eps=self.eps, reduction=self.reduction)
 
     def forward(
         self,

@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_floating, check_same_device, check_shape
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.losses.pairs import PairMode, check_group, check_pairs, pairwise_penalty
 from kornia_tpose.losses.penalties import Penalty, check_penalty
 
@@ -61,6 +62,10 @@ class ShapeConsistencyLoss(nn.Module):
         self.pairs = pairs
         self.penalty = penalty
         self.eps = eps
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(pairs=self.pairs, penalty=self.penalty, eps=self.eps)
 
     def forward(self, betas: torch.Tensor, group: torch.Tensor) -> torch.Tensor:
         """See :func:`shape_consistency_loss`."""

@@ -32,6 +32,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.losses.penalties import Penalty, check_penalty
 
 __all__ = [
@@ -99,6 +100,8 @@ class SilhouetteTarget:
         >>> SilhouetteTarget.from_masks(mask).boundary.shape  # a 2 x 2 square: 4 pixels
         torch.Size([1, 4, 2])
     """
+
+    __repr__ = dataclass_repr
 
     mask: torch.Tensor
     boundary: torch.Tensor
@@ -457,6 +460,11 @@ class SilhouetteLoss(nn.Module):
         check_choice(reduction, ("mean", "none"), "reduction")
         _check_margin(margin)
         self.penalty, self.eps, self.margin, self.reduction = penalty, eps, margin, reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(penalty=self.penalty, eps=self.eps, margin=self.margin,
+                             reduction=self.reduction)
 
     def forward(self, points: torch.Tensor, target: SilhouetteTarget) -> torch.Tensor:
         """See :func:`silhouette_loss`."""

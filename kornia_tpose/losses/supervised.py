@@ -20,6 +20,7 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 from kornia_tpose.metrics.mpjpe import Root, center_on_root, root_indices
 
@@ -314,6 +315,10 @@ class SMPLParameterLoss(nn.Module):
         self.penalty = penalty
         self.eps = eps
 
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(betas_weight=self.betas_weight, penalty=self.penalty, eps=self.eps)
+
     def forward(
         self,
         pred_rotmats: torch.Tensor,
@@ -349,6 +354,11 @@ class Joints3dLoss(nn.Module):
         self.eps = eps
         self.reduction = reduction
 
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(root=self.root, penalty=self.penalty, eps=self.eps,
+                             reduction=self.reduction)
+
     def forward(
         self,
         pred_joints: torch.Tensor,
@@ -377,6 +387,10 @@ class VertexLoss(nn.Module):
         check_penalty(penalty, eps)
         self.penalty = penalty
         self.eps = eps
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(penalty=self.penalty, eps=self.eps)
 
     def forward(
         self,

@@ -17,6 +17,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.kernels.pairs import pair_residual_sums
 from kornia_tpose.losses.pairs import (
     PairMode,
@@ -252,6 +253,12 @@ class TextureConsistencyLoss(nn.Module):
         self.photometric = photometric
         self.photometric_eps = photometric_eps
         self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(pairs=self.pairs, penalty=self.penalty, eps=self.eps,
+                             photometric=self.photometric, photometric_eps=self.photometric_eps,
+                             reduction=self.reduction)
 
     def forward(
         self,

@@ -17,6 +17,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
+from kornia_tpose.core.display import settings_repr
 from kornia_tpose.metrics.procrustes import _centroid, _unit_scale, procrustes_align, scale_align
 from kornia_tpose.metrics.state import ExactStateMetric
 
@@ -369,6 +370,12 @@ class JointError(ExactStateMetric):
         self.add_state("total", torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
         self._add_update_key(self.alignment, self.root, self.joints)
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(metric)`` (the alignment when it is an argument)."""
+        fixed = isinstance(self, (MPJPE, PAMPJPE, NMPJPE))
+        alignment = {} if fixed else {"alignment": self.alignment}
+        return settings_repr(**alignment, root=self.root, joints=self.joints)
 
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
         """Add a batch of ``(B, J, 3)`` predictions and targets (metres).

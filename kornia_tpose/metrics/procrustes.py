@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
+from kornia_tpose.core.display import dataclass_repr
 from kornia_tpose.core.precision import HALF_DTYPES
 
 __all__ = ["ProcrustesResult", "procrustes_align", "procrustes_align_naive", "scale_align"]
@@ -23,6 +24,8 @@ class ProcrustesResult:
         rotation: ``(B, 3, 3)`` a proper rotation (``det = +1``).
         translation: ``(B, 3)``.
     """
+
+    __repr__ = dataclass_repr
 
     aligned: torch.Tensor
     scale: torch.Tensor

@@ -9,6 +9,7 @@ from typing import Any
 import torch
 
 from kornia_tpose.core.check import check_same_device, check_shape, check_tensor, is_index
+from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.metrics.state import ExactStateMetric
 
 __all__ = [
@@ -36,6 +37,8 @@ class SegmentationCounts:
         total: int64 scalar, pixels counted for the accuracy.
     """
 
+    __repr__ = dataclass_repr
+
     tp: torch.Tensor
     fp: torch.Tensor
     fn: torch.Tensor
@@ -62,6 +65,8 @@ class SegmentationScores:
         per_class_f1: ``(C,)`` ``2 tp / (2 tp + fp + fn)`` per class, NaN for a class
             absent from both prediction and target.
     """
+
+    __repr__ = dataclass_repr
 
     accuracy: torch.Tensor
     f1: torch.Tensor
@@ -432,6 +437,15 @@ class _SegmentationCounter(ExactStateMetric):
             self.add_state(name, torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
         self._add_update_key(self.num_classes, foreground, ignore_index, ignored_as_background,
                              count_ignored_as_correct)
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(metric)`` (``num_classes`` unless ``foreground``)."""
+        classes = {} if self.foreground else {"num_classes": self.num_classes}
+        return settings_repr(
+            **classes, foreground=self.foreground, ignore_index=self.ignore_index,
+            ignored_as_background=self.ignored_as_background,
+            count_ignored_as_correct=self.count_ignored_as_correct,
+        )
 
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
         """Add a batch of ``(B, H, W)`` predicted and target label images.

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+from kornia_tpose.core.display import dataclass_repr
+
 __all__ = ["Fragments"]
 
 
@@ -32,6 +34,8 @@ class Fragments:
             :func:`~kornia_tpose.render.interpolate_face_attributes` checks the largest
             face index instead.
     """
+
+    __repr__ = dataclass_repr
 
     pix_to_face: torch.Tensor
     bary: torch.Tensor

@@ -24,6 +24,7 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
+from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.geometry.camera import check_image_size
 from kornia_tpose.geometry.camera_model import Camera, CameraLike
 from kornia_tpose.render.fragments import Fragments
@@ -66,6 +67,8 @@ class Lighting:
     The fields are checked when the lighting is built and again when it is used
     (:func:`render_mesh`), so that a field changed in between is checked too.
     """
+
+    __repr__ = dataclass_repr
 
     ambient: float = 0.35
     diffuse: float = 0.65
@@ -143,6 +146,8 @@ class RenderOutput:
             ``None`` when no vertex labels were given.
         fragments: the rasterizer's output.
     """
+
+    __repr__ = dataclass_repr
 
     image: torch.Tensor
     mask: torch.Tensor
@@ -448,6 +453,10 @@ class MeshRenderer(nn.Module):
         if lighting is not None:
             _check_lighting(lighting)
         self.lighting = lighting
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(renderer)``."""
+        return settings_repr(image_size=self.image_size, lighting=self.lighting)
 
     def forward(
         self,

@@ -31,6 +31,7 @@ from kornia_tpose.core.check import (
     check_shape,
     is_index,
 )
+from kornia_tpose.core.display import dataclass_repr
 from kornia_tpose.texture.obj import UVLayout, layout_digest, layout_source, load_uv_obj
 
 __all__ = ["UVAtlas", "uv_to_texel", "clear_atlas_cache"]
@@ -155,6 +156,8 @@ class UVAtlas:
     Convention:
         Row 0 is the top of the texture (``v`` near 1); see :func:`uv_to_texel`.
     """
+
+    __repr__ = dataclass_repr
 
     face_index: torch.Tensor
     bary: torch.Tensor

@@ -33,6 +33,7 @@ from kornia_tpose.core.check import (
     check_tensor,
     value_checks_enabled,
 )
+from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.core.precision import HALF_DTYPES, own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
@@ -74,6 +75,8 @@ class TextureMaps:
         Row 0 of the maps is the top of the texture (``v`` near 1), see
         :func:`kornia_tpose.texture.atlas.uv_to_texel`.
     """
+
+    __repr__ = dataclass_repr
 
     texture: torch.Tensor
     visibility: torch.Tensor
@@ -607,6 +610,14 @@ class TextureMapper(nn.Module):
         self.depth_tolerance = float(depth_tolerance)
         self.min_cos_angle = min_cos_angle
         self.erode = erode
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(mapper)``: maps ``R x R``, faces, valid texels."""
+        return settings_repr(
+            resolution=self.resolution, faces=tuple(self.faces.shape),
+            texels=self.texel_index.numel(), depth_tolerance=self.depth_tolerance,
+            min_cos_angle=self.min_cos_angle, erode=self.erode,
+        )
 
     @classmethod
     def from_obj(

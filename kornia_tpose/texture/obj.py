@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kornia_tpose.core.display import dataclass_repr
+
 __all__ = ["OBJFileError", "UVLayout", "layout_digest", "layout_source", "load_uv_obj"]
 
 
@@ -39,6 +41,8 @@ class UVLayout:
         vertices: ``(N, 3)`` float64 vertex positions as stored in the file (the rest
             pose, usually).
     """
+
+    __repr__ = dataclass_repr
 
     uv: np.ndarray
     uv_faces: np.ndarray
