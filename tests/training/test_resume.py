@@ -98,7 +98,8 @@ def test_loader_counts_the_batches_it_delivered_not_those_its_workers_drew():
     again.load_state_dict(state)
     assert got + [b.tolist() for b in again] == want
     with pytest.raises(ValueError, match=r"^batch_size: not an argument of ResumableDataLoader"):
-        ResumableDataLoader(list(range(12)), GroupBatchSampler(groups), batch_size=2)
+        ResumableDataLoader(list(range(12)), GroupBatchSampler(groups, frames_per_group=None),
+                            batch_size=2)
     with pytest.raises(TypeError, match=r"^batch_sampler: expected a GroupBatchSampler"):
         ResumableDataLoader(list(range(12)), [[0, 1]])
 

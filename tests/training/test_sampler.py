@@ -188,7 +188,7 @@ def test_bad_replicas():
     with pytest.raises(ValueError, match=r"^rank: expected an integer in \[0, num_replicas\)"):
         GroupBatchSampler([0, 1], rank=-1)
     with pytest.raises(ValueError, match=r"^rank: expected an integer in \[0, 1\), got 1"):
-        len(GroupBatchSampler([0, 1], rank=1))  # one process without a process group
+        len(GroupBatchSampler([0, 1], frames_per_group=None, rank=1))  # one process, no group
     few = GroupBatchSampler([0, 0, 1, 1], frames_per_group=None, num_replicas=3, rank=0)
     with pytest.raises(ValueError, match=r"num_replicas: 3 processes need at least one window "
                                          r"each, but the data has 2 windows"):
@@ -269,3 +269,26 @@ def test_integer_and_string_group_ids_never_merge():
     assert list(sampler) == [[0, 3], [1, 5], [2, 4]]
     with pytest.raises(TypeError, match=r"^groups\[1\]: expected an integer or a string"):
         GroupBatchSampler([0, 0.5])
+
+
+def test_a_sampler_that_would_yield_nothing_is_refused():
+    # clips of 7, 5 and 11 frames: windows of 12 fit none; the sampler yielded [] and a
+    # training loop over it silently trained on nothing
+    groups, frames = _clips()
+    with pytest.raises(ValueError, match=r"frames_per_group: expected at most the 11 frames "
+                       r"of the longest group .* got 12"):
+        GroupBatchSampler(groups, frames, frames_per_group=12)
+    assert len(list(GroupBatchSampler(groups, frames, frames_per_group=11))) == 1
+    with pytest.raises(ValueError, match="groups: expected the group id of at least one"):
+        GroupBatchSampler([], frames_per_group=None)
+    # drop_last with fewer windows than a batch holds: no batch left
+    sampler = GroupBatchSampler(groups, frames, frames_per_group=5, groups_per_batch=5,
+                                drop_last=True)  # 1 + 1 + 2 windows
+    with pytest.raises(ValueError, match=r"groups_per_batch: with drop_last, expected at most "
+                       r"the 4 windows of the data .* got 5"):
+        list(sampler)
+    with pytest.raises(ValueError, match="groups_per_batch: with drop_last"):
+        len(sampler)
+    full = GroupBatchSampler(groups, frames, frames_per_group=5, groups_per_batch=4,
+                             drop_last=True)
+    assert len(list(full)) == len(full) == 1

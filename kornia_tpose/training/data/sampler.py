@@ -150,6 +150,13 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         self.epoch = 0
         self._resume: tuple[int, int] | None = None  # (epoch, batches to skip)
         self._position = (0, 0)  # (epoch, batches handed out) of the last iteration
+        if self._window_count() == 0:  # a loop over it would train on nothing
+            longest = max((len(idx) for idx in self._members), default=0)
+            raise ValueError(
+                f"frames_per_group: expected at most the {longest} frames of the longest "
+                f"group (the sampler drops shorter groups, so it would yield no batch), "
+                f"got {frames_per_group}" if self._members else
+                "groups: expected the group id of at least one sample, got none")
 
     def set_epoch(self, epoch: int) -> None:
         """Choose the epoch, hence the shuffling (call it before each epoch).
@@ -260,7 +267,13 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             raise ValueError(
                 f"num_replicas: {replicas} processes need at least one window each, but the "
                 f"data has {count} windows (groups of frames_per_group={self.frames_per_group})")
-        return count // replicas
+        per = count // replicas
+        if self.drop_last and per < self.groups_per_batch:
+            raise ValueError(
+                f"groups_per_batch: with drop_last, expected at most the {per} windows of "
+                f"{'each process' if replicas > 1 else 'the data'} (no batch would be "
+                f"left), got {self.groups_per_batch}")
+        return per
 
     def __iter__(self) -> Iterator[list[int]]:
         replicas, rank = self.replicas()
