@@ -73,8 +73,19 @@ class BodyBase(nn.Module):
         The joints are in the vertices' dtype, under ``torch.autocast`` too (the
         product runs with autocast off, see :mod:`kornia_tpose.core.precision`).
 
+        Args:
+            vertices: ``(B, N, 3)`` floating-point vertices of this model's mesh.
+            regressor_name: the name of a registered regressor (one of
+                :attr:`joint_regressor_names`).
+
+        Returns:
+            ``(B, K, 3)`` joints, ``K`` the regressor's number of rows.
+
         Raises:
             KeyError: ``regressor_name`` is not one of :attr:`joint_regressor_names`.
+            TypeError: ``vertices`` is not a floating-point tensor.
+            ShapeError: ``vertices`` is not ``(B, N, 3)`` with ``N`` the model's
+                number of vertices.
         """
         if regressor_name not in self._regressor_names:
             raise KeyError(

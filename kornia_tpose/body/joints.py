@@ -162,6 +162,21 @@ def select_vertex_joints(vertices: torch.Tensor, vertex_ids: Mapping[str, int] |
                          ) -> torch.Tensor:
     """The vertices ``(..., K, 3)`` at ``vertex_ids`` (a name -> vertex mapping or indices).
 
+    Args:
+        vertices: ``(..., N, 3)`` floating-point vertices (any leading dimensions).
+        vertex_ids: the ``K`` vertex indices, in ``[0, N)``: a mapping name -> index
+            (its values, in its order, e.g. :data:`SMPL_VERTEX_IDS`), an integer
+            tensor (flattened) or a sequence of ints.
+
+    Returns:
+        ``(..., K, 3)`` the selected vertices, a new tensor (differentiable).
+
+    Raises:
+        TypeError: when ``vertices`` is not a floating-point tensor or an index is not
+            an integer (bools and floating-point tensors included).
+        ShapeError: when ``vertices`` is not ``(..., N, 3)``.
+        ValueError: when an index is out of ``[0, N)``.
+
     Example:
         >>> import torch
         >>> vertices = torch.arange(12.0).reshape(1, 4, 3)
@@ -204,6 +219,13 @@ def load_joint_regressor(
 
     Returns:
         The ``(K, N)`` float64 matrix, its rows in the file's (the layout's) order.
+
+    Raises:
+        FileNotFoundError: when ``path`` is not a file.
+        ValueError: on an unknown ``layout``; when the file is not a ``.npy`` of a
+            plain numeric 2-D array (pickled arrays are refused), has another row
+            count than ``layout``'s or another column count than ``num_vertices``, or
+            holds NaN or infinite weights.
 
     Example:
         >>> import tempfile, os
@@ -253,6 +275,18 @@ def load_joint_regressor(
 def h36m_to_lsp14(joints: torch.Tensor) -> torch.Tensor:
     """Select the 14 LSP joints ``(..., 14, 3)`` from 17 Human3.6M joints ``(..., 17, 3)``.
 
+    Args:
+        joints: ``(..., 17, 3)`` joints in the order of :data:`H36M17_JOINT_NAMES`
+            (any dtype, any leading dimensions).
+
+    Returns:
+        ``(..., 14, 3)`` the joints of :data:`LSP14_JOINT_NAMES`, in that order
+        (:data:`H36M_TO_LSP14`; a new tensor).
+
+    Raises:
+        TypeError: when ``joints`` is not a tensor.
+        ShapeError: when ``joints`` is not ``(..., 17, 3)``.
+
     Example:
         >>> import torch
         >>> h36m_to_lsp14(torch.zeros(2, 17, 3)).shape
@@ -269,6 +303,15 @@ def h36m_regressor_from_smpl(j_regressor: np.ndarray | torch.Tensor) -> np.ndarr
     each H36M joint is an SMPL joint or the mean of two (spine = spine1/spine2,
     thorax = spine3/neck, neck_nose = neck/head, head = head). Ordered as
     :data:`H36M17_JOINT_NAMES`.
+
+    Args:
+        j_regressor: SMPL's ``(24, N)`` joint regressor, an array or a tensor.
+
+    Returns:
+        The ``(17, N)`` float64 regressor.
+
+    Raises:
+        ShapeError: when ``j_regressor`` is not ``(24, N)``.
     """
     base = np.asarray(j_regressor.cpu() if torch.is_tensor(j_regressor) else j_regressor)
     check_shape(torch.as_tensor(base), [24, "N"], "j_regressor")

@@ -323,6 +323,14 @@ def relative_transforms(
 
     ``A_j x = world_R_j (x - rest_J_j) + world_J_j``: a point attached rigidly to joint
     ``j`` is moved from the rest pose into the posed frame.
+
+    Args:
+        world_rotmats: ``(B, J, 3, 3)`` the joints' rotations in the world (posed) frame.
+        world_joints: ``(B, J, 3)`` the posed joint positions.
+        rest_joints: ``(B, J, 3)`` the rest-pose joint positions.
+
+    Returns:
+        ``(B, J, 3, 4)`` the transforms ``[world_R_j | world_J_j - world_R_j rest_J_j]``.
     """
     shift = world_joints - (world_rotmats @ rest_joints.unsqueeze(-1)).squeeze(-1)
     return torch.cat([world_rotmats, shift.unsqueeze(-1)], dim=-1)

@@ -151,6 +151,18 @@ def write_official_pkl(path: str | PathLike[str], arrays: Mapping[str, object]) 
     ``scipy.sparse.csc.csc_matrix``, the rest as numpy arrays, with the ``bs_style``
     and ``bs_type`` strings of the official files. Neither chumpy nor Python 2 is
     needed to write or to read it (see :func:`~kornia_tpose.body.io.load_smpl_arrays`).
+
+    Args:
+        path: the file to write (replaced when it exists).
+        arrays: the model arrays, named as in the official files (see
+            :func:`~kornia_tpose.body.io.validate_smpl_arrays`).
+
+    Returns:
+        ``path``, as a :class:`~pathlib.Path`.
+
+    Raises:
+        SMPLFileError: when ``arrays`` are not a consistent SMPL model (checked before
+            anything is written).
     """
     path = Path(path)
     path.write_bytes(official_pkl_bytes(arrays))
@@ -158,7 +170,17 @@ def write_official_pkl(path: str | PathLike[str], arrays: Mapping[str, object]) 
 
 
 def official_pkl_bytes(arrays: Mapping[str, object]) -> bytes:
-    """The bytes :func:`write_official_pkl` writes (validated the same way)."""
+    """The bytes :func:`write_official_pkl` writes (validated the same way).
+
+    Args:
+        arrays: the model arrays, named as in the official files.
+
+    Returns:
+        The protocol-2 pickle of the official layout.
+
+    Raises:
+        SMPLFileError: when ``arrays`` are not a consistent SMPL model.
+    """
     validate_smpl_arrays(arrays)
     content: dict[str, object] = {"bs_style": "lbs", "bs_type": "lrotmin"}
     for key, value in arrays.items():

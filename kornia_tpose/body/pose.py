@@ -109,6 +109,23 @@ def identity_pose(
     ``"rotmat"`` and ``(1, 0, 0, 1, 0, 0)`` (``"interleaved"``) or
     ``(1, 0, 0, 0, 1, 0)`` (``"columns"``) for ``"rot6d"``.
 
+    Args:
+        batch: the batch size ``B``.
+        num_joints: the number of rotations ``J``.
+        pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
+        rot6d_layout: the 6D layout, ``"interleaved"`` or ``"columns"`` (used with
+            ``"rot6d"`` only).
+        dtype: the floating dtype of the result.
+        device: the device of the result; the default device when ``None``.
+
+    Returns:
+        A new ``(B, J, 3)``, ``(B, J, 3, 3)`` or ``(B, J, 6)`` tensor.
+
+    Raises:
+        ValueError: on an unknown ``pose_type``, or an unknown ``rot6d_layout`` with
+            ``"rot6d"``.
+        TypeError: with ``"rot6d"``, when ``dtype`` is not floating point.
+
     Example:
         >>> identity_pose(1, 1, "rot6d", "columns")
         tensor([[[1., 0., 0., 0., 1., 0.]]])
@@ -161,6 +178,20 @@ def smplx_pose_to_rotmat(
         num_joints: the model's number of joints ``J``.
         cast_inputs: accept any floating dtype and cast to ``reference``'s (under
             ``torch.autocast``, see :func:`prepare_body_inputs`).
+
+    Returns:
+        ``(B, J, 3, 3)`` rotation matrices, the root first; the identity for a part
+        that is ``None``.
+
+    Raises:
+        ValueError: when both ``global_orient`` and ``body_pose`` are ``None``; on an
+            unknown ``rot6d_layout`` with ``"rot6d"``; when a part is on another
+            device than ``reference``.
+        TypeError: when a part is not floating point or (without ``cast_inputs``) not
+            of ``reference``'s dtype.
+        ShapeError: when a part has the wrong shape, or the two batch sizes differ.
+        ValueCheckError: on non-finite values or invalid rotations (value checks, see
+            :func:`pose_to_rotmat`).
     """
     if global_orient is None and body_pose is None:
         raise ValueError("pose: expected pose (all joints, the root first) or smplx's "
@@ -209,6 +240,17 @@ def check_model_input(
     casts); ``reference`` is one of the model's buffers. ``any_dtype=True`` accepts
     any floating dtype (on the model's device): under ``torch.autocast`` the model
     casts its inputs to its own dtype (see :mod:`kornia_tpose.core.precision`).
+
+    Args:
+        x: the input tensor.
+        name: the argument's name, used in the message.
+        reference: a buffer of the model, whose dtype and device ``x`` must have.
+        any_dtype: accept any floating dtype.
+
+    Raises:
+        TypeError: when ``x`` is not a floating-point tensor, or (without
+            ``any_dtype``) not of ``reference``'s dtype.
+        ValueError: when ``x`` is on another device than ``reference``.
     """
     check_floating(x, name)
     if x.dtype != reference.dtype and not any_dtype:
@@ -261,6 +303,19 @@ def prepare_body_inputs(
     Returns:
         ``rotmats (B, J, 3, 3)``, ``betas (B, K)`` (``K = num_betas`` zeros when
         ``betas`` is ``None``; not padded otherwise) and ``transl``.
+
+    Raises:
+        ValueError: on an unknown ``pose_type`` or (with ``"rot6d"``) ``rot6d_layout``;
+            when ``pose`` is given with ``global_orient`` or ``body_pose``, or none of
+            them is given; when an input is on another device than the model.
+        TypeError: when an input is not floating point or (outside ``torch.autocast``)
+            not of the model's dtype.
+        ShapeError: when an input has the wrong shape (``pose`` not ``(B, J, ...)`` as
+            ``pose_type`` names it, ``betas`` not ``(B, K)`` with ``K <= num_betas``,
+            ``transl`` not ``(B, 3)``) or the batch sizes differ.
+        ValueCheckError: on non-finite values, rotation matrices that are not
+            rotations or 6D rotations whose two 3-vectors are zero or parallel (value
+            checks, see :mod:`kornia_tpose.core.check`).
     """
     check_choice(pose_type, POSE_TYPES, "pose_type")
     if pose is not None:
@@ -299,7 +354,16 @@ def prepare_body_inputs(
 
 
 def pad_betas(betas: torch.Tensor, num_betas: int) -> torch.Tensor:
-    """Zero-pad ``(B, K)`` shape coefficients to ``(B, num_betas)``."""
+    """Zero-pad ``(B, K)`` shape coefficients to ``(B, num_betas)``.
+
+    Args:
+        betas: ``(B, K)`` shape coefficients.
+        num_betas: the number of coefficients wanted.
+
+    Returns:
+        ``(B, num_betas)``: ``betas`` itself when ``K >= num_betas`` (not truncated),
+        otherwise a new tensor with zeros appended.
+    """
     missing = num_betas - betas.shape[1]
     if missing <= 0:
         return betas

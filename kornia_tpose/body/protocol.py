@@ -44,7 +44,15 @@ class BodyModel(Protocol):
         ...
 
     def regress_joints(self, vertices: torch.Tensor, regressor_name: str) -> torch.Tensor:
-        """``(B, M, 3)`` joints of the named regressor from ``(B, N, 3)`` vertices."""
+        """``(B, M, 3)`` joints of the named regressor from ``(B, N, 3)`` vertices.
+
+        Args:
+            vertices: ``(B, N, 3)`` vertices of the body's mesh.
+            regressor_name: the name of one of the body's joint regressors.
+
+        Returns:
+            ``(B, M, 3)`` joints, ``M`` the regressor's number of rows.
+        """
         ...
 
     def __call__(
@@ -66,6 +74,17 @@ _MEMBERS = ("num_joints", "num_betas", "faces", "parents", "joint_regressor_name
 
 def check_body_model(body: object, name: str = "body") -> None:
     """Raise a ``TypeError`` naming what ``body`` lacks to be a :class:`BodyModel`.
+
+    A structural check of the members' presence only (their signatures and the
+    outputs are not checked).
+
+    Args:
+        body: the object to check.
+        name: the argument's name, used in the message.
+
+    Raises:
+        TypeError: when ``body`` lacks one of the protocol's members or is not
+            callable.
 
     Example:
         >>> try:
@@ -99,6 +118,9 @@ def body_identity(body: BodyModel) -> dict:
     rounded to float32 (little-endian) and its integers as int64, so that the
     fingerprint is the same on every run and device and for float32 and float64 bodies
     of the same model file; a half-precision body gets another one.
+
+    Args:
+        body: the body model.
 
     Returns:
         The identity, a dict of JSON-serialisable values.

@@ -78,6 +78,16 @@ class SMPL(BodyBase):
             joints of smplx's SMPL). ``None`` (default): the ``J`` joints only.
         dtype: floating dtype of the buffers.
 
+    Raises:
+        TypeError: when ``dtype`` is not a floating-point dtype, ``num_betas`` not an
+            int or ``None``, or ``vertex_joints`` not a mapping.
+        ShapeError: when the arrays' shapes disagree with each other (the sizes
+            ``N``, ``J`` and ``K`` above) or ``faces`` is not ``(F, 3)``.
+        ValueError: when ``num_betas`` is not in ``1..K``, ``parents`` is not in
+            topological order (``0 <= parents[j] < j``), ``joint_names`` has not ``J``
+            names, a vertex joint has a kinematic joint's name or a vertex index out
+            of ``[0, N)``, or a face index is out of ``[0, N)``.
+
     Convention:
         Body frame: metres, y up, x towards the body's left, z to the front; the rest
         pose is the T-pose. ``pose`` holds all ``J`` joints, the global orientation
@@ -237,6 +247,15 @@ class SMPL(BodyBase):
             vertex_joints: vertex joints to append to the output joints (see
                 :class:`SMPL`).
             dtype: floating dtype of the buffers.
+
+        Raises:
+            FileNotFoundError: when ``path`` does not exist.
+            IsADirectoryError: when ``path`` is a folder (see :meth:`from_folder`).
+            SMPLFileError: on an unknown extension, an unreadable file, or missing or
+                misshapen arrays.
+            UnsafePickleError: when a ``.pkl`` references anything but model arrays.
+            ValueError: see :class:`SMPL` (also ``TypeError`` and ``ShapeError``), on
+                arguments the model refuses.
         """
         from kornia_tpose.body.io import load_smpl_arrays
 
@@ -260,6 +279,25 @@ class SMPL(BodyBase):
         with the extension ``.pkl`` or ``.npz`` (smplx's
         ``smplx.create(folder, model_type="smpl", gender=...)``). See
         :func:`kornia_tpose.body.io.find_smpl_file`.
+
+        Args:
+            folder: the models folder (holding ``smpl/``) or its ``smpl/`` sub-folder.
+            gender: ``"neutral"``, ``"male"`` or ``"female"`` (any case).
+            num_betas: keep only the first ``num_betas`` shape components (all by
+                default).
+            vertex_joints: vertex joints to append to the output joints (see
+                :class:`SMPL`).
+            dtype: floating dtype of the buffers.
+
+        Returns:
+            The model, as :meth:`from_file` loads it.
+
+        Raises:
+            ValueError: on an unknown ``gender``; as :meth:`from_file`.
+            FileNotFoundError: when ``folder`` is not a folder or holds no model file
+                of ``gender`` (the message names the paths tried and the files found).
+            SMPLFileError: as :meth:`from_file`.
+            UnsafePickleError: as :meth:`from_file`.
 
         Example:
             >>> import tempfile, shutil
@@ -320,6 +358,13 @@ class SMPL(BodyBase):
             regressor: ``(K, N)`` array, tensor or scipy sparse matrix, or the path of a
                 ``.npy`` file holding one (see
                 :func:`kornia_tpose.body.joints.load_joint_regressor`).
+
+        Raises:
+            ValueError: when ``name`` is not a Python identifier or the regressor holds
+                NaN or infinite weights; for a path, as
+                :func:`~kornia_tpose.body.joints.load_joint_regressor`.
+            FileNotFoundError: when the path given does not exist.
+            ShapeError: when the regressor is not ``(K, N)``.
         """
         if not isinstance(name, str) or not name.isidentifier():
             raise ValueError(f"name: expected a Python identifier, got {name!r}")
@@ -363,21 +408,34 @@ class SMPL(BodyBase):
             pose: all ``J`` joint rotations, the global orientation first:
                 ``(B, J, 3)`` axis-angle, ``(B, J, 3, 3)`` rotation matrices or
                 ``(B, J, 6)`` 6D, as named by ``pose_type``.
+            betas: ``(B, K)`` shape coefficients, ``K <= num_betas`` (missing ones are
+                zero); zeros when ``None``.
+            transl: ``(B, 3)`` translation added to the posed vertices and joints.
             global_orient: smplx's root rotation, instead of ``pose``: ``(B, 3)`` or
                 ``(B, 1, 3)`` axis-angle, ``(B, 1, 3, 3)`` or ``(B, 3, 3)`` matrices,
                 ``(B, 6)`` or ``(B, 1, 6)`` 6D.
             body_pose: smplx's other ``J - 1`` joints, instead of ``pose``:
                 ``(B, J - 1, D...)`` or flat, e.g. ``(B, 69)`` axis-angle or
                 ``(B, 23, 3, 3)`` matrices.
-            betas: ``(B, K)`` shape coefficients, ``K <= num_betas`` (missing ones are
-                zero); zeros when ``None``.
-            transl: ``(B, 3)`` translation added to the posed vertices and joints.
             pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
             rot6d_layout: ``"interleaved"`` or ``"columns"`` (for ``pose_type="rot6d"``).
 
         Returns:
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
+
+        Raises:
+            ValueError: on an unknown ``pose_type`` or (with ``"rot6d"``) ``rot6d_layout``;
+                when ``pose`` is given with ``global_orient`` or ``body_pose``, or none of
+                them is given; when an input is on another device than the model.
+            TypeError: when an input is not floating point or (outside ``torch.autocast``)
+                not of the model's dtype.
+            ShapeError: when an input has the wrong shape (``pose`` not ``(B, J, ...)`` as
+                ``pose_type`` names it, ``betas`` not ``(B, K)`` with ``K <= num_betas``,
+                ``transl`` not ``(B, 3)``) or the batch sizes differ.
+            ValueCheckError: on non-finite values, rotation matrices that are not
+                rotations or 6D rotations whose two 3-vectors are zero or parallel (value
+                checks, see :mod:`kornia_tpose.core.check`).
 
         Under ``torch.autocast`` the forward runs in the model's dtype with autocast
         off, its inputs (of any floating dtype, a network's float16 or bfloat16

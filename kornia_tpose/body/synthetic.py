@@ -379,6 +379,16 @@ def synthetic_uv(gender: str = "neutral", seed: int = 0) -> tuple[np.ndarray, np
     """The UV layout of the synthetic body: ``uv (T, 2)`` in ``[0, 1]`` and ``uv_faces (F, 3)``.
 
     ``uv_faces[f]`` indexes ``uv`` for the corners of face ``f`` (same order as ``f``).
+
+    Args:
+        gender: ``"neutral"``, ``"male"`` or ``"female"``.
+        seed: the seed of the synthetic body (see :func:`synthetic_smpl_arrays`).
+
+    Returns:
+        ``(uv, uv_faces)``, new arrays.
+
+    Raises:
+        ValueError: on an unknown ``gender``.
     """
     arrays = _build(gender, 10, int(seed))
     return arrays["uv"].copy(), arrays["uv_faces"].copy()
@@ -393,6 +403,18 @@ def write_synthetic_model(
     ``SYNTHETIC_SMPL_<GENDER>_J_regressor_h36m.npy`` in ``folder`` (created when missing).
     The ``.obj`` lists the template vertices in model order, so its vertex ``i`` is
     the model's vertex ``i``.
+
+    Args:
+        folder: the folder to write into.
+        gender: ``"neutral"``, ``"male"`` or ``"female"`` (lower case).
+        num_betas: the number of shape components (``>= 1``).
+        seed: the seed of the random blend shapes.
+
+    Returns:
+        The paths of the four files written.
+
+    Raises:
+        ValueError: on an unknown ``gender`` or ``num_betas`` below 1.
 
     Example:
         >>> import tempfile

@@ -126,6 +126,12 @@ def already_checked() -> Iterator[None]:
 def set_value_checks(enabled: bool) -> None:
     """Switch the value checks on (``True``, the default) or off (``False``) process-wide.
 
+    Args:
+        enabled: ``True`` to run the value checks, ``False`` to skip them.
+
+    Raises:
+        TypeError: when ``enabled`` is not a ``bool``.
+
     Example:
         >>> set_value_checks(False)
         >>> value_checks_enabled()
@@ -141,6 +147,12 @@ def set_value_checks(enabled: bool) -> None:
 @contextlib.contextmanager
 def value_checks(enabled: bool) -> Iterator[None]:
     """Run a block with the value checks on or off; the previous setting returns on exit.
+
+    Args:
+        enabled: ``True`` to run the value checks in the block, ``False`` to skip them.
+
+    Raises:
+        TypeError: when ``enabled`` is not a ``bool`` (on entering the block).
 
     Example:
         >>> import torch
@@ -172,6 +184,11 @@ def check_finite(
         where: optional bool mask broadcastable to ``x``: only the values where it is
             ``True`` must be finite (masked-out values do not matter).
         what: optional words on what ``where`` selects, for the message.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor.
+        ValueCheckError: when a value of ``x`` (where ``where`` is ``True``) is NaN or
+            infinite.
 
     Example:
         >>> import torch
@@ -214,6 +231,17 @@ def check_range(
     A value check (see the module doc): skipped when the value checks are off.
     ``None`` leaves a side open. Integer and bool tensors are checked against the
     bounds only.
+
+    Args:
+        x: the tensor.
+        name: the argument's name, used in the message.
+        low: the smallest value allowed (inclusive); ``None`` for no lower bound.
+        high: the largest value allowed (inclusive); ``None`` for no upper bound.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor.
+        ValueCheckError: when a value of ``x`` is NaN, infinite or out of
+            ``[low, high]``.
 
     Example:
         >>> import torch
@@ -259,6 +287,17 @@ def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
     eight times their machine epsilon when that is larger. The shape is not checked here.
     A value check (see the module doc): skipped when the value checks are off.
 
+    Args:
+        x: ``(..., 3, 3)`` matrices.
+        name: the argument's name, used in the message.
+        tol: the largest deviation allowed on each entry of ``R^T R - I`` and on
+            ``det R - 1``.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor.
+        ValueCheckError: when ``x`` holds NaN or infinite values or a matrix deviates
+            from a rotation by more than ``tol``.
+
     Example:
         >>> import torch
         >>> check_rotation(torch.eye(3)[None], "rotation")
@@ -294,7 +333,18 @@ def check_rotation(x: torch.Tensor, name: str, tol: float = 1e-3) -> None:
 
 
 def check_tensor(x: object, name: str) -> torch.Tensor:
-    """Raise ``TypeError`` unless ``x`` is a tensor; return it."""
+    """Raise ``TypeError`` unless ``x`` is a tensor; return it.
+
+    Args:
+        x: the object to check.
+        name: the argument's name, used in the message.
+
+    Returns:
+        ``x``, unchanged.
+
+    Raises:
+        TypeError: when ``x`` is not a :class:`torch.Tensor`.
+    """
     if not isinstance(x, torch.Tensor):
         raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
     return x
@@ -359,7 +409,15 @@ def check_shape(
 
 
 def check_same_device(tensors: dict[str, torch.Tensor | None]) -> None:
-    """Raise ``ValueError`` unless all given (non-``None``) tensors share one device."""
+    """Raise ``ValueError`` unless all given (non-``None``) tensors share one device.
+
+    Args:
+        tensors: the tensors by argument name (the names are used in the message);
+            ``None`` values are skipped. The first tensor's device is the reference.
+
+    Raises:
+        ValueError: when a tensor is on another device than the first one.
+    """
     items = [(k, v) for k, v in tensors.items() if v is not None]
     if not items:
         return
@@ -373,7 +431,16 @@ def check_same_device(tensors: dict[str, torch.Tensor | None]) -> None:
 
 
 def check_floating(x: torch.Tensor, name: str, dtype: torch.dtype | None = None) -> None:
-    """Raise ``TypeError`` unless ``x`` is floating point (and of ``dtype`` when given)."""
+    """Raise ``TypeError`` unless ``x`` is floating point (and of ``dtype`` when given).
+
+    Args:
+        x: the tensor.
+        name: the argument's name, used in the message.
+        dtype: the exact dtype required; any floating-point dtype when ``None``.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor, not floating point, or not of ``dtype``.
+    """
     check_tensor(x, name)
     if not x.is_floating_point():
         raise TypeError(f"{name}: expected a floating-point tensor, got {x.dtype}")
@@ -389,6 +456,16 @@ def check_module_input(x: torch.Tensor, module: torch.nn.Module, name: str) -> N
     Under ``torch.autocast`` for ``x``'s device a dtype different from the
     parameters' is what mixed precision does, and is accepted. A module without
     parameters accepts anything.
+
+    Args:
+        x: the tensor given to ``module``.
+        module: the module; the dtype and device of its first parameter are the
+            reference.
+        name: the argument's name, used in the message.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor, or is on another device or (outside
+            ``torch.autocast``) of another dtype than the module's parameters.
 
     Example:
         >>> net = torch.nn.Linear(2, 1)
@@ -421,6 +498,12 @@ def is_index(value: object) -> bool:
     ``True`` is an ``int`` to Python (and selects element 1, or is taken as a mask by
     torch), so every argument that takes an index or a count asks this instead of
     ``isinstance(value, int)``.
+
+    Args:
+        value: the object to test.
+
+    Returns:
+        ``True`` for an ``int`` or ``numpy.integer`` that is not a ``bool``.
 
     Example:
         >>> import numpy as np
@@ -489,6 +572,15 @@ def check_channels_first(x: torch.Tensor, name: str) -> None:
     a last size of 1 to 4 with more than 4 "channels" is refused with a message
     that says so. Call it before :func:`check_shape`.
 
+    Args:
+        x: the image tensor.
+        name: the argument's name, used in the message.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor.
+        ShapeError: when ``x`` has at least 3 dimensions, a last size of 1 to 4 and a
+            size of more than 4 in dimension ``-3``.
+
     Example:
         >>> import torch
         >>> check_channels_first(torch.zeros(2, 3, 64, 48), "images")
@@ -511,7 +603,16 @@ def check_channels_first(x: torch.Tensor, name: str) -> None:
 
 
 def check_choice(value: object, choices: Sequence[object], name: str) -> None:
-    """Raise ``ValueError`` unless ``value`` is one of ``choices``."""
+    """Raise ``ValueError`` unless ``value`` is one of ``choices``.
+
+    Args:
+        value: the value given.
+        choices: the values allowed.
+        name: the argument's name, used in the message.
+
+    Raises:
+        ValueError: when ``value`` is not in ``choices``.
+    """
     if value not in choices:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
 
@@ -536,8 +637,18 @@ def check_nonnegative(value: object, name: str, what: str = "a finite number >= 
     alike. ``what`` words the expectation in the message, e.g.
     ``"a finite number >= 0 (pixels)"``.
 
+    Args:
+        value: the value given.
+        name: the argument's name, used in the message.
+        what: the expectation, as the message words it.
+        integer: require an integer (``numbers.Integral``) instead of a real number.
+
     Returns:
         The value as a Python ``float`` (``int`` with ``integer=True``).
+
+    Raises:
+        ValueError: when ``value`` is a bool, not a real number (not an integer with
+            ``integer=True``), not finite, or negative.
 
     Example:
         >>> check_nonnegative(2, "steps", integer=True)
@@ -560,8 +671,18 @@ def check_positive(value: object, name: str, what: str = "a finite number > 0",
     As :func:`check_nonnegative`, with zero refused: with ``integer=True``, an integer
     ``>= 1``.
 
+    Args:
+        value: the value given.
+        name: the argument's name, used in the message.
+        what: the expectation, as the message words it.
+        integer: require an integer (``numbers.Integral``) instead of a real number.
+
     Returns:
         The value as a Python ``float`` (``int`` with ``integer=True``).
+
+    Raises:
+        ValueError: when ``value`` is a bool, not a real number (not an integer with
+            ``integer=True``), not finite, or not ``> 0``.
 
     Example:
         >>> check_positive(3, "scale", "an integer >= 1", integer=True)

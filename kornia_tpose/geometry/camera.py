@@ -53,6 +53,14 @@ _VECTOR_CONVENTIONS = ("paper", "spin")
 def check_image_size(image_size: Sequence[int], name: str = "image_size") -> tuple[int, int]:
     """Validate an image size ``(H, W)`` of two positive ints and return it as a tuple.
 
+    Args:
+        image_size: ``(H, W)`` in pixels, a sequence of two ints (Python or numpy
+            integers; not bools, not a tensor).
+        name: the argument's name, used in the message.
+
+    Returns:
+        ``(H, W)`` as a tuple of Python ints.
+
     Raises:
         ValueError: when ``image_size`` is not two positive integers.
 
@@ -79,6 +87,10 @@ def check_camera_values(camera: object, name: str = "camera") -> None:
     and rotation matrices; a kornia ``PinholeCamera`` finite intrinsics with positive
     focal lengths and finite extrinsics whose ``3 x 3`` block is a rotation. Skipped
     when the value checks are off.
+
+    Args:
+        camera: the camera to check.
+        name: the argument's name, used in the messages.
 
     Raises:
         ValueCheckError: naming ``name`` and the parameter.
@@ -338,7 +350,21 @@ class WeakPerspectiveCamera:
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> WeakPerspectiveCamera:
-        """Return the cameras on ``device`` and/or with floating ``dtype``."""
+        """Return the cameras on ``device`` and/or with floating ``dtype``.
+
+        Args:
+            device: the device to move the parameters to; ``None`` keeps theirs.
+            dtype: the floating-point dtype to cast the parameters to; ``None`` keeps
+                theirs.
+
+        Returns:
+            A new :class:`WeakPerspectiveCamera` (its parameters are checked again).
+
+        Raises:
+            TypeError: when ``dtype`` is not a floating-point dtype.
+            ValueCheckError: when a cast parameter fails the value checks (a scale
+                that overflows float16 to infinity).
+        """
         if dtype is not None and not dtype.is_floating_point:
             raise TypeError(f"dtype: expected a floating-point dtype, got {dtype}")
 
@@ -363,6 +389,28 @@ class WeakPerspectiveCamera:
             ``convention="spin"``: the vector of SPIN and HMR checkpoints,
             ``x = s * (Π(R X) + t')``; it converts with ``t = s * t'``.
 
+        Args:
+            cam: ``(B, 3)`` floating-point camera vectors ``[s, tx, ty]``, ``s`` finite
+                and positive, ``tx, ty`` finite (normalised image coordinates; divided
+                by ``s`` with ``convention="spin"``).
+            rotation: optional ``(B, 3, 3)`` camera rotations ``R``, of ``cam``'s
+                dtype and device; the identity when ``None``.
+            convention: ``"paper"`` or ``"spin"``, how ``[s, tx, ty]`` reads.
+
+        Returns:
+            The cameras; ``scale`` and (with ``"paper"``) ``translation`` are views
+            of ``cam`` (the gradient flows back to it).
+
+        Raises:
+            ValueError: when ``convention`` is not ``"paper"`` or ``"spin"``, or
+                ``rotation`` is on another device than ``cam``.
+            TypeError: when ``cam`` is not a floating-point tensor, or ``rotation``
+                not one of ``cam``'s dtype.
+            ShapeError: when ``cam`` is not ``(B, 3)`` or ``rotation`` not
+                ``(B, 3, 3)``.
+            ValueCheckError: on a non-finite or non-positive scale, a non-finite
+                translation or a rotation that is not one (value checks).
+
         Example:
             >>> import torch
             >>> cam = WeakPerspectiveCamera.from_vector(
@@ -386,6 +434,24 @@ class WeakPerspectiveCamera:
 
         With ``convention="spin"`` the translation is divided by the scale, which must
         then be non-zero.
+
+        Args:
+            convention: ``"paper"`` (``[s, tx, ty]`` with ``x = s * Π(R X) + t``) or
+                ``"spin"`` (``[s, tx / s, ty / s]``, SPIN's and HMR's vector).
+
+        Returns:
+            ``(B, 3)`` camera vectors in the cameras' dtype (the rotation is not
+            part of it).
+
+        Raises:
+            ValueError: when ``convention`` is not ``"paper"`` or ``"spin"``, or a scale
+                is zero with ``"spin"`` (only possible with the value checks off).
+
+        Example:
+            >>> import torch
+            >>> cam = WeakPerspectiveCamera(torch.tensor([0.5]), torch.tensor([[0.1, -0.2]]))
+            >>> cam.to_vector("spin")
+            tensor([[ 0.5000,  0.2000, -0.4000]])
         """
         check_choice(convention, _VECTOR_CONVENTIONS, "convention")
         translation = self.translation
@@ -407,6 +473,20 @@ class WeakPerspectiveCamera:
             The OpenCV frame (x right, y down, z forward); the weak-perspective camera
             has no translation along the view axis, so depths are relative to the
             plane ``(R X)_z = 0`` through the world origin.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype (any floating dtype under ``torch.autocast``) and device.
+
+        Returns:
+            ``(B, N, 3)`` camera-frame points; ``points`` itself when ``R`` is ``None``.
+
+        Raises:
+            TypeError: when ``points`` is not floating point or (outside autocast) not
+                of the cameras' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
+            ValueError: when ``points`` is on another device.
         """
         with own_precision(points) as precision:
             camera = self._in_dtype_of(precision)
@@ -418,6 +498,15 @@ class WeakPerspectiveCamera:
 
         Its projection is in normalised image coordinates, which do not depend on the
         image's resolution.
+
+        Args:
+            image_size: ``(H, W)`` in pixels.
+            name: the camera argument's name (in the signature of the
+                :class:`~kornia_tpose.geometry.camera_model.Camera` protocol); unused
+                here, the message names ``image_size``.
+
+        Raises:
+            ValueError: when ``image_size`` is not two positive ints.
         """
         check_image_size(image_size)
 
@@ -425,6 +514,9 @@ class WeakPerspectiveCamera:
         """Value checks: finite positive scales, finite translations, rotations.
 
         Skipped when the value checks are off (see :mod:`kornia_tpose.core.check`).
+
+        Args:
+            name: the camera argument's name, used in the messages.
 
         Raises:
             ValueCheckError: naming ``name`` and the parameter (``camera.scale``, ...).
@@ -459,6 +551,21 @@ class WeakPerspectiveCamera:
         In the points' dtype; under ``torch.autocast`` the cameras are cast to it
         (see :func:`weak_perspective_project`), as in :meth:`camera_frame`,
         :meth:`project_pixels` and :meth:`to_screen`.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype (any floating dtype under ``torch.autocast``) and device.
+
+        Returns:
+            ``(B, N, 2)`` normalised image coordinates ``x = s * Π(R X) + t``
+            (``-1``/``+1`` the image edges).
+
+        Raises:
+            TypeError: when ``points`` is not floating point or (outside autocast) not
+                of the cameras' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
+            ValueError: when ``points`` is on another device.
         """
         return weak_perspective_project(points, self.scale, self.translation, self.rotation)
 
@@ -496,6 +603,22 @@ class WeakPerspectiveCamera:
             ``(u, v)`` are OpenCV pixels (as :meth:`project_pixels`); depth is the
             camera-frame z of ``R X`` in the units of ``points`` (metres): larger is
             farther, the camera looks down ``+z``.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype (any floating dtype under ``torch.autocast``) and device.
+            image_size: ``(H, W)`` of the image the pixels are in.
+
+        Returns:
+            ``(B, N, 3)`` screen vertices ``(u, v, depth)`` in the points' dtype.
+
+        Raises:
+            TypeError: when ``points`` is not floating point or (outside autocast) not
+                of the cameras' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
+            ValueError: when ``points`` is on another device, or ``image_size`` is not
+                two positive ints.
         """
         with own_precision(points) as precision:
             return self._in_dtype_of(precision)._to_screen(points, image_size)
@@ -536,6 +659,14 @@ class WeakPerspectiveCamera:
 
         Returns:
             A kornia ``PinholeCamera`` with world-to-camera extrinsics ``[R | T]``.
+
+        Raises:
+            ValueError: when ``image_size`` is not two positive ints, a focal length is
+                not finite and positive, a scale is not positive, or a ``focal_length``
+                tensor is on another device than the cameras.
+            TypeError: when ``focal_length`` is neither an ``int`` or ``float`` (not a
+                bool) nor a floating-point tensor.
+            ShapeError: when a ``focal_length`` tensor is not ``(B,)``.
         """
         height, width = check_image_size(image_size)
         if isinstance(focal_length, torch.Tensor):

@@ -107,7 +107,15 @@ class Camera(Protocol):
         ...
 
     def camera_frame(self, points: torch.Tensor) -> torch.Tensor:
-        """World points ``(B, N, 3)`` in the camera frame ``(B, N, 3)``."""
+        """World points ``(B, N, 3)`` in the camera frame ``(B, N, 3)``.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+
+        Returns:
+            ``(B, N, 3)`` the points in the camera frame (OpenCV).
+        """
         ...
 
     def to_screen(self, points: torch.Tensor, image_size: Sequence[int]) -> torch.Tensor:
@@ -115,11 +123,28 @@ class Camera(Protocol):
 
         ``(u, v)`` are OpenCV pixels, the depth the camera-frame z (see
         :attr:`perspective`).
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+            image_size: ``(H, W)`` of the image the pixels are in.
+
+        Returns:
+            ``(B, N, 3)`` screen vertices ``(u, v, depth)``.
         """
         ...
 
     def project(self, points: torch.Tensor) -> torch.Tensor:
-        """Normalised image coordinates ``(B, N, 2)``, differentiable."""
+        """Normalised image coordinates ``(B, N, 2)``, differentiable.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+
+        Returns:
+            ``(B, N, 2)`` normalised image coordinates ``(x, y)`` (``-1``/``+1`` the
+            image edges).
+        """
         ...
 
     def project_pixels(
@@ -130,21 +155,57 @@ class Camera(Protocol):
         ``image_size`` ``(H, W)`` is the image the pixels are in: a camera that has its
         own (a pinhole camera) checks it against it when given, one that has none (the
         weak-perspective camera) requires it.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+            image_size: ``(H, W)`` of the image the pixels are in, or ``None``.
+
+        Returns:
+            ``(B, N, 2)`` OpenCV pixels ``(u, v)``.
         """
         ...
 
     def check_image(self, image_size: Sequence[int], name: str = "camera") -> None:
-        """Raise unless the cameras see images of size ``(H, W)``."""
+        """Raise unless the cameras see images of size ``(H, W)``.
+
+        Args:
+            image_size: ``(H, W)`` in pixels.
+            name: the camera argument's name, for the message.
+
+        Raises:
+            ValueError: when ``image_size`` is not two positive ints (the library's
+                cameras).
+            ShapeError: when a camera's own image has another size
+                (:class:`PinholeAdapter`).
+        """
         ...
 
     def check_values(self, name: str = "camera") -> None:
-        """Value checks of the parameters (finite, positive focal or scale, rotations)."""
+        """Value checks of the parameters (finite, positive focal or scale, rotations).
+
+        Skipped when the value checks are off (see :mod:`kornia_tpose.core.check`).
+
+        Args:
+            name: the camera argument's name, used in the messages.
+
+        Raises:
+            ValueCheckError: naming ``name`` and the parameter (the library's cameras).
+        """
         ...
 
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> Camera:
-        """The cameras on ``device`` and/or with floating ``dtype``."""
+        """The cameras on ``device`` and/or with floating ``dtype``.
+
+        Args:
+            device: the device to move the parameters to; ``None`` keeps theirs.
+            dtype: the floating-point dtype to cast them to; ``None`` keeps theirs.
+
+        Returns:
+            A new camera of the same kind.
+        """
         ...
 
 
@@ -234,7 +295,21 @@ class PinholeAdapter:
             )
 
     def camera_frame(self, points: torch.Tensor) -> torch.Tensor:
-        """``X_cam = R X + T`` of points ``(B, N, 3)``, the extrinsics applied."""
+        """``X_cam = R X + T`` of points ``(B, N, 3)``, the extrinsics applied.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+
+        Returns:
+            ``(B, N, 3)`` camera-frame points.
+
+        Raises:
+            TypeError: when ``points`` is not floating point.
+            ShapeError: when ``points`` is not ``(B, N, 3)``.
+            ValueError: when the number of cameras is not ``B``, or the points' device
+                or dtype is not the intrinsics'.
+        """
         self._check_points(points)
         return transform_points(self.pinhole.extrinsics, points)
 
@@ -242,6 +317,22 @@ class PinholeAdapter:
         """``(u, v, depth)``: kornia's pixel projection and the camera-frame z.
 
         ``image_size`` is checked; the pixels are those of the camera's intrinsics.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+            image_size: ``(H, W)``, checked to be two positive ints only (not compared
+                with the cameras' own sizes; :meth:`check_image` does that).
+
+        Returns:
+            ``(B, N, 3)`` screen vertices ``(u, v, depth)``.
+
+        Raises:
+            ValueError: when ``image_size`` is not two positive ints, the number of
+                cameras is not ``B``, or the points' device or dtype is not the
+                intrinsics'.
+            TypeError: when ``points`` is not floating point.
+            ShapeError: when ``points`` is not ``(B, N, 3)``.
         """
         check_image_size(image_size)
         depth = self.camera_frame(points)[..., 2:]
@@ -263,9 +354,12 @@ class PinholeAdapter:
             ``(B, N, 2)`` pixels ``(u, v)``.
 
         Raises:
-            ValueError: on an ``image_size`` that is not two positive ints.
+            ValueError: on an ``image_size`` that is not two positive ints; when the
+                number of cameras is not ``B``, or the points' device or dtype is not
+                the intrinsics'.
             ShapeError: naming ``image_size``, when a camera's height and width are
-                not ``image_size``.
+                not ``image_size``; when ``points`` is not ``(B, N, 3)``.
+            TypeError: when ``points`` is not floating point.
         """
         if image_size is not None:
             other = self._other_sizes(image_size)
@@ -284,6 +378,19 @@ class PinholeAdapter:
         See the class's ``Convention``; equal to
         :func:`~kornia_tpose.geometry.camera.pixels_to_normalized` of
         :meth:`project_pixels` with the camera's ``(height, width)``.
+
+        Args:
+            points: ``(B, N, 3)`` world points, one set per camera, of the cameras'
+                dtype and device.
+
+        Returns:
+            ``(B, N, 2)`` normalised image coordinates ``(x, y)``.
+
+        Raises:
+            TypeError: when ``points`` is not floating point.
+            ShapeError: when ``points`` is not ``(B, N, 3)``.
+            ValueError: when the number of cameras is not ``B``, or the points' device
+                or dtype is not the intrinsics'.
         """
         pixels = self.project_pixels(points)
         size = torch.stack([self.pinhole.width, self.pinhole.height], dim=-1)
@@ -293,7 +400,12 @@ class PinholeAdapter:
     def check_image(self, image_size: Sequence[int], name: str = "camera") -> None:
         """Raise unless every camera has the height and width of ``image_size``.
 
+        Args:
+            image_size: ``(H, W)`` in pixels.
+            name: the camera argument's name, used in the message.
+
         Raises:
+            ValueError: when ``image_size`` is not two positive ints.
             ShapeError: naming ``name``, the expected and the cameras' sizes.
         """
         other = self._other_sizes(image_size)
@@ -323,6 +435,9 @@ class PinholeAdapter:
         block a rotation. Skipped when the value checks are off (see
         :mod:`kornia_tpose.core.check`).
 
+        Args:
+            name: the camera argument's name, used in the messages.
+
         Raises:
             ValueCheckError: naming ``name`` and the parameter.
         """
@@ -342,7 +457,19 @@ class PinholeAdapter:
     def to(
         self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> PinholeAdapter:
-        """The cameras on ``device`` and/or with floating ``dtype`` (a new kornia camera)."""
+        """The cameras on ``device`` and/or with floating ``dtype`` (a new kornia camera).
+
+        Args:
+            device: the device to move the intrinsics, extrinsics, heights and widths
+                to; ``None`` keeps theirs.
+            dtype: the floating-point dtype to cast them to; ``None`` keeps theirs.
+
+        Returns:
+            A new :class:`PinholeAdapter`.
+
+        Raises:
+            TypeError: when ``dtype`` is not a floating-point dtype.
+        """
         if dtype is not None and not dtype.is_floating_point:
             raise TypeError(f"dtype: expected a floating-point dtype, got {dtype}")
         p = self.pinhole

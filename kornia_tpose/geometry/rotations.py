@@ -54,6 +54,17 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     (about a third of kornia's time, forward and backward, for 1536 rotations on one
     CPU thread).
 
+    Args:
+        axis_angle: ``(..., 3)`` floating-point axis-angle vectors: the unit axis times
+            the angle in radians.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices, of ``axis_angle``'s dtype and device.
+
+    Raises:
+        TypeError: when ``axis_angle`` is not a floating-point tensor.
+        ShapeError: when its last dimension is not 3.
+
     Example:
         >>> import torch
         >>> axis_angle_to_rotmat(torch.zeros(2, 3)).shape
@@ -83,10 +94,20 @@ def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
 
     Goes through kornia's quaternion conversion, which is robust near ``pi``.
 
+    Args:
+        rotmat: ``(..., 3, 3)`` floating-point rotation matrices.
+
+    Returns:
+        ``(..., 3)`` axis-angle vectors (unit axis times the angle in radians, the
+        angle in ``[0, pi]``), of ``rotmat``'s dtype and device.
+
     Raises:
-        ValueCheckError: on matrices that are not rotations (a value check, see
-            :mod:`kornia_tpose.core.check`): the conversion would give some angle for
-            them (``[0, 0, pi]`` for the zero matrix).
+        TypeError: when ``rotmat`` is not a floating-point tensor.
+        ShapeError: when it is not ``(..., 3, 3)``.
+        ValueCheckError: on matrices that are not rotations or hold NaN or infinite
+            values (a value check, see :mod:`kornia_tpose.core.check`): the
+            conversion would give some angle for them (``[0, 0, pi]`` for the zero
+            matrix).
     """
     check_floating(rotmat, "rotmat")
     check_shape(rotmat, ["*", 3, 3], "rotmat")
@@ -114,6 +135,22 @@ def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") ->
         column of the result is ``a1 / |a1|``, the second is ``a2`` made orthogonal
         to it and normalised, the third is their cross product.
 
+    Args:
+        rot6d: ``(..., 6)`` floating-point 6D rotations; the two 3-vectors need not be
+            unit length nor orthogonal (a network's raw output). A zero ``a1``, or an
+            ``a2`` parallel to ``a1``, is not refused: its matrix has zero columns and
+            is not a rotation.
+        layout: ``"interleaved"`` or ``"columns"``, the order of the six entries.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices with columns ``(b1, b2, b1 x b2)``, of
+        ``rot6d``'s dtype and device.
+
+    Raises:
+        ValueError: when ``layout`` is not ``"interleaved"`` or ``"columns"``.
+        TypeError: when ``rot6d`` is not a floating-point tensor.
+        ShapeError: when its last dimension is not 6.
+
     Example:
         >>> import torch
         >>> r = rot6d_to_rotmat(torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0, 0.0]))
@@ -140,6 +177,24 @@ def rotmat_to_rot6d(rotmat: torch.Tensor, layout: Rot6dLayout = "interleaved") -
     """Rotation matrices ``(..., 3, 3)`` to the 6D representation ``(..., 6)``.
 
     The inverse of :func:`rot6d_to_rotmat` for the same ``layout`` (see there).
+
+    Args:
+        rotmat: ``(..., 3, 3)`` floating-point rotation matrices. They are not checked
+            to be rotations: the first two columns of any matrix are returned.
+        layout: ``"interleaved"`` or ``"columns"``, the order of the six entries.
+
+    Returns:
+        ``(..., 6)`` the first two columns of ``rotmat`` in ``layout``.
+
+    Raises:
+        ValueError: when ``layout`` is not ``"interleaved"`` or ``"columns"``.
+        TypeError: when ``rotmat`` is not a floating-point tensor.
+        ShapeError: when it is not ``(..., 3, 3)``.
+
+    Example:
+        >>> import torch
+        >>> rotmat_to_rot6d(torch.eye(3), "columns")
+        tensor([1., 0., 0., 0., 1., 0.])
     """
     _check_layout(layout)
     check_floating(rotmat, "rotmat")
@@ -157,6 +212,25 @@ def convert_rot6d_layout(
 
     A pure permutation (no orthogonalisation), so that stored predictions convert
     exactly, for example 4D-Humans outputs into the SPIN layout.
+
+    Args:
+        rot6d: ``(..., 6)`` 6D rotations, of any dtype.
+        source: the layout of ``rot6d``, ``"interleaved"`` or ``"columns"``.
+        target: the layout wanted, ``"interleaved"`` or ``"columns"``.
+
+    Returns:
+        ``(..., 6)`` the same entries reordered; ``rot6d`` itself (not a copy) when
+        ``source == target``.
+
+    Raises:
+        ValueError: when ``source`` or ``target`` is not a layout.
+        TypeError: when ``rot6d`` is not a tensor.
+        ShapeError: when its last dimension is not 6.
+
+    Example:
+        >>> import torch
+        >>> convert_rot6d_layout(torch.arange(6.0), "columns", "interleaved")
+        tensor([0., 3., 1., 4., 2., 5.])
     """
     check_choice(source, _LAYOUTS, "source")
     check_choice(target, _LAYOUTS, "target")

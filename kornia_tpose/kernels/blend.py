@@ -43,6 +43,10 @@ def blend_product(
     Returns:
         ``(B, M)``.
 
+    Raises:
+        TypeError: when ``coefficients`` or ``matrix`` is not a floating-point tensor.
+        ValueError: when they are not ``(B, K)`` and ``(K, M)``.
+
     Example:
         >>> x, matrix = torch.randn(3, 4), torch.randn(4, 6)
         >>> torch.equal(blend_product(x, matrix), x @ matrix)

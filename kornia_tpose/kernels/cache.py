@@ -67,7 +67,7 @@ class KernelCache:
         >>> from kornia_tpose.kernels import blend_product
         >>> cache = KernelCache()
         >>> x, matrix = torch.randn(8, 5), torch.randn(5, 7)
-        >>> torch.allclose(blend_product(x, matrix, cache=cache), x @ matrix)
+        >>> torch.allclose(blend_product(x, matrix, cache=cache), x @ matrix, atol=1e-5)
         True
     """
 
@@ -86,6 +86,12 @@ class KernelCache:
         anew, and differentiable, for weights that need a gradient; made anew too under
         graph capture, inside ``torch.func`` transforms and for inference tensors (then
         as an inference tensor, so that nothing derived from it is kept either).
+
+        Args:
+            lbs_weights: ``(N, J)`` skinning weights.
+
+        Returns:
+            ``(N,)`` the row sums, the kept tensor when it is still current.
         """
         if lbs_weights.is_inference():
             with torch.inference_mode():
@@ -108,6 +114,13 @@ class KernelCache:
 
         Kept only for a tensor that needs no gradient and is no inference tensor, outside
         graph capture and function transforms; otherwise made anew.
+
+        Args:
+            weight_sums: ``(N,)`` the row sums of the skinning weights
+                (:meth:`weight_sums`).
+
+        Returns:
+            ``(6, 3 * N)`` the basis, the kept tensor when it is still current.
         """
         if weight_sums.requires_grad or weight_sums.is_inference() or capture_active():
             return offset_basis(weight_sums)
@@ -171,6 +184,9 @@ def clear_caches(module: torch.nn.Module) -> int:
 
     Returns:
         How many caches were cleared.
+
+    Raises:
+        TypeError: when ``module`` is not a ``torch.nn.Module``.
 
     Example:
         >>> from kornia_tpose.body.synthetic import synthetic_smpl

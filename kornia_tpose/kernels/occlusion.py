@@ -47,11 +47,23 @@ def native_occlusion(
 ) -> torch.Tensor | None:
     """Occlusion of the queried texels by the native kernel, or ``None`` where it does not run.
 
-    Arguments as :func:`kornia_tpose.texture.texel_occlusion`'s: ``texel_screen``
-    ``(B, M, 3)``, ``screen_vertices`` ``(B, N, 3)``, ``faces`` ``(F, 3)`` integer
-    indices into the ``N`` vertices, ``tolerance`` ``(B,)``, with ``query`` ``(B, M)``
-    bool the texels to look at. It runs for float32 and float64 CPU tensors (all three
+    The arguments are those of :func:`kornia_tpose.texture.texel_occlusion` (see
+    there), with ``query`` for its ``active`` and no image size: every queried texel is
+    tested, wherever it projects. It runs for float32 and float64 CPU tensors (all three
     floating ones of one dtype) outside graph capture, with the kernel available.
+
+    Args:
+        texel_screen: ``(B, M, 3)`` texel ``(u, v, depth)`` (OpenCV pixels, camera
+            depth).
+        screen_vertices: ``(B, N, 3)`` the mesh's ``(u, v, depth)``, one mesh per view.
+        faces: ``(F, 3)`` integer indices into the ``N`` vertices (any integer dtype;
+            converted to int64).
+        tolerance: ``(B,)`` depth slack: a face occludes a texel only where it is nearer
+            than the texel's depth by more than this.
+        perspective: whether the depth is a perspective camera's z (faces with a
+            corner at ``z <= 0`` are skipped) or a weak-perspective depth.
+        query: ``(B, M)`` the texels to look at (converted to bool); the others are
+            reported as not occluded.
 
     Returns:
         ``(B, M)`` bool, ``True`` where a face hides a queried texel; ``None`` where the

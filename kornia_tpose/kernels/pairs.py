@@ -84,7 +84,23 @@ def pair_residual_sums_reference(
     penalty: str = "l1", eps: float = 1e-3, gain: torch.Tensor | None = None,
     bias: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The plain PyTorch expression :func:`pair_residual_sums` equals (up to rounding)."""
+    """The plain PyTorch expression :func:`pair_residual_sums` equals (up to rounding).
+
+    Checks nothing: the inputs are those :func:`pair_residual_sums` accepts.
+
+    Args:
+        texture: ``(B, C, H, W)`` the frames' texture maps.
+        weight: ``(B, 1, H, W)`` their texel weights ``>= 0``.
+        i: ``(P,)`` integer the first frame of each pair, in ``[0, B - 1]``.
+        j: ``(P,)`` integer the second, in ``[0, B - 1]``.
+        penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"`` (width ``eps``).
+        eps: the Charbonnier width.
+        gain: optional ``(P, C)`` gain on the first frame, with ``bias``.
+        bias: optional ``(P, C)`` bias.
+
+    Returns:
+        ``(numerator (P,), denominator (P,))`` in the texture's dtype.
+    """
     mask, _, x = _residual(texture, weight, i, j, gain, bias)
     numerator = (mask * _penalty(x, penalty, eps)).sum(dim=(1, 2, 3))
     return numerator, mask.sum(dim=(1, 2, 3))

@@ -30,6 +30,9 @@ class SmallConvBackbone(nn.Module):
         depth: number of stride-2 stages.
         feature_dim: length of the output feature vector.
 
+    Raises:
+        ValueError: when a size is below 1.
+
     Example:
         >>> import torch
         >>> SmallConvBackbone(feature_dim=32)(torch.rand(2, 3, 64, 64)).shape
@@ -64,7 +67,20 @@ class SmallConvBackbone(nn.Module):
         self.feature_dim = feature_dim
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """Map ``images`` ``(B, C, H, W)`` to features ``(B, feature_dim)``."""
+        """Map ``images`` ``(B, C, H, W)`` to features ``(B, feature_dim)``.
+
+        Args:
+            images: ``(B, in_channels, H, W)`` floating-point images, of the network's
+                dtype and device.
+
+        Returns:
+            ``(B, feature_dim)`` features.
+
+        Raises:
+            TypeError: when ``images`` is not floating point, or not of the network's
+                dtype (outside ``torch.autocast``) and device.
+            ShapeError: when ``images`` is not ``(B, in_channels, H, W)``.
+        """
         check_floating(images, "images")
         check_shape(images, ["B", self.in_channels, "H", "W"], "images")
         check_module_input(images, self, "images")

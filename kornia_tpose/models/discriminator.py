@@ -36,6 +36,9 @@ class PoseShapeDiscriminator(nn.Module):
         joint_width: width of the shared per-joint layers (32 in HMR).
         pose_hidden: width of the full-pose layers (1024 in HMR).
 
+    Raises:
+        ValueError: when a size is below 1.
+
     Example:
         >>> import torch
         >>> disc = PoseShapeDiscriminator(pose_hidden=64)
@@ -86,6 +89,12 @@ class PoseShapeDiscriminator(nn.Module):
     def forward(self, rotmats: torch.Tensor, betas: torch.Tensor) -> torch.Tensor:
         """Score ``rotmats`` ``(B, num_joints, 3, 3)`` and ``betas`` ``(B, num_betas)``.
 
+        Args:
+            rotmats: ``(B, num_joints, 3, 3)`` relative rotation matrices (see the
+                convention), of the network's dtype and device. Not checked to be
+                rotations.
+            betas: ``(B, num_betas)`` shape coefficients, of the same dtype and device.
+
         Returns:
             ``(B, num_joints + 2)`` scores: ``[:, :num_joints]`` one per joint (in
             the order of ``rotmats``), ``[:, num_joints]`` the full pose,
@@ -95,6 +104,14 @@ class PoseShapeDiscriminator(nn.Module):
             ``rotmats`` are the rotations **relative to the parent** of every joint
             except the root (``BodyOutput.rotmats[:, 1:]``), acting on column vectors;
             each is flattened row-major before the shared layers.
+
+        Raises:
+            TypeError: when ``rotmats`` or ``betas`` is not floating point, or not of
+                the network's dtype (outside ``torch.autocast``) and device.
+            ShapeError: when ``rotmats`` is not ``(B, num_joints, 3, 3)`` (with its own
+                message when the root's rotation is included) or ``betas`` not
+                ``(B, num_betas)``.
+            ValueError: when ``rotmats`` and ``betas`` are on different devices.
         """
         check_floating(rotmats, "rotmats")
         check_floating(betas, "betas")

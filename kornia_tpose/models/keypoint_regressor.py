@@ -26,15 +26,40 @@ class KeypointRegressor(nn.Module):
     Missing keypoints (confidence 0) are zeroed before the embedding, so the network
     sees the confidence and never the placeholder coordinates.
 
+    The options from ``num_joints`` on are keyword-only; they are those of the
+    :class:`~kornia_tpose.models.regressor.IEFHead` that decodes the parameters.
+
     Args:
         num_keypoints: ``K``.
         embed_dim: width of the keypoint embedding (two hidden layers of this width).
         image_backbone: optional module mapping images ``(B, C, H, W)`` to
             ``(B, D)`` features (``feature_dim`` attribute), concatenated with the
             embedding; ``forward`` then needs ``images``.
-        **head: the head's options, ``num_joints``, ``num_betas``, ``iterations``,
-            ``hidden``, ``dropout``, ``mean`` and ``init_gain`` as in
-            :class:`~kornia_tpose.models.regressor.IEFHead`.
+        num_joints: ``J``, the number of rotations regressed, the global orientation
+            included (24 for SMPL).
+        num_betas: The number of shape coefficients regressed (``>= 0``).
+        iterations: the number of error-feedback refinement steps of the head, with
+            shared weights (``>= 1``; 3 in HMR and TexturePose); every step's vector
+            is kept in the output's ``iterations``.
+        hidden: the width of the head's two hidden layers (default 512 here; HMR: 1024).
+        dropout: the drop probability of the dropout after each hidden layer of the
+            head (active in training mode only; default 0.1 here; HMR: 0.5).
+        mean: the parameters the refinement starts from: ``rotmats`` ``(J, 3, 3)``,
+            ``betas`` ``(num_betas,)`` and ``camera`` ``(3,)`` ``(s, tx, ty)`` in the
+            ``"paper"`` convention (stored as float32); when ``None``,
+            ``MeanParameters.default(num_joints, num_betas)``: the rest pose upright
+            facing the camera, zero betas, camera ``(0.9, 0, 0)``.
+        init_gain: the Xavier-uniform gain of the weights of the head's three output
+            layers (pose, betas, camera), whose biases start at zero (HMR: 0.01);
+            with ``0`` the weights are zero too and the untrained head outputs exactly
+            ``mean``.
+
+    Raises:
+        ValueError: when ``num_keypoints`` or ``embed_dim`` is below 1, the
+            ``image_backbone`` has no ``feature_dim`` attribute, or ``num_joints`` or
+            ``iterations`` is below 1 or ``num_betas`` below 0.
+        ShapeError: when ``mean``'s tensors are not ``(J, 3, 3)``, ``(num_betas,)``
+            and ``(3,)``.
 
     Example:
         >>> import torch
@@ -81,7 +106,30 @@ class KeypointRegressor(nn.Module):
         self, keypoints: torch.Tensor, confidence: torch.Tensor,
         images: torch.Tensor | None = None,
     ) -> RegressorOutput:
-        """Regress parameters from normalised ``keypoints`` and their ``confidence``."""
+        """Regress parameters from normalised ``keypoints`` and their ``confidence``.
+
+        Args:
+            keypoints: ``(B, K, 2)`` floating-point keypoints in normalised image
+                coordinates (``-1``/``+1`` the image edges), of the network's dtype and
+                device. Those of confidence ``<= 0`` may hold anything (NaN included):
+                they are replaced by zero.
+            confidence: ``(B, K)`` confidences of ``keypoints``' dtype; the network
+                sees ``keypoints * confidence`` and ``confidence`` (not range-checked).
+            images: ``(B, C, H, W)`` images for the ``image_backbone``; required with
+                one, refused without.
+
+        Returns:
+            The head's :class:`~kornia_tpose.models.regressor.RegressorOutput`.
+
+        Raises:
+            TypeError: when ``keypoints`` or ``confidence`` is not floating point,
+                ``confidence`` not of ``keypoints``' dtype, or ``keypoints`` not of the
+                network's dtype and device.
+            ShapeError: when ``keypoints`` is not ``(B, K, 2)`` or ``confidence`` not
+                ``(B, K)``.
+            ValueError: when ``images`` is missing with an image backbone, or given
+                without one.
+        """
         check_floating(keypoints, "keypoints")
         dims = check_shape(keypoints, ["B", self.num_keypoints, 2], "keypoints")
         check_floating(confidence, "confidence", keypoints.dtype)

@@ -133,7 +133,17 @@ class OutputLayout:
 
     @classmethod
     def named(cls, name: str) -> OutputLayout:
-        """The layout of :data:`OUTPUT_LAYOUTS` called ``name``."""
+        """The layout of :data:`OUTPUT_LAYOUTS` called ``name``.
+
+        Args:
+            name: ``"native"``, ``"spin"`` or ``"4d-humans"``.
+
+        Returns:
+            A new layout.
+
+        Raises:
+            ValueError: when ``name`` is not one of :data:`OUTPUT_LAYOUTS`.
+        """
         check_choice(name, tuple(OUTPUT_LAYOUTS), "layout")
         return OUTPUT_LAYOUTS[name]()
 
@@ -386,6 +396,10 @@ class NamedOutputs(nn.Module):
         names: one name per returned item, e.g. SPIN's
             ``("pred_rotmat", "pred_betas", "pred_camera")``.
 
+    Raises:
+        ValueError: when ``names`` is empty, holds a repeated name or one that is not a
+            non-empty string.
+
     Example:
         >>> class Tuple(torch.nn.Module):
         ...     def forward(self, x):
@@ -404,7 +418,18 @@ class NamedOutputs(nn.Module):
         self.names = names
 
     def forward(self, *inputs: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Run the network and return ``{name: item}``."""
+        """Run the network and return ``{name: item}``.
+
+        Args:
+            inputs: the network's positional inputs, passed as they are.
+
+        Returns:
+            The returned items by name, in the order of ``names``.
+
+        Raises:
+            RegressorOutputError: when the network returns no tuple or list, or one of
+                another length than ``names``.
+        """
         items = self.network(*inputs)
         if not isinstance(items, (tuple, list)) or len(items) != len(self.names):
             got = f"{len(items)} items" if isinstance(items, (tuple, list)) else _describe(items)

@@ -58,6 +58,14 @@ class MeanParameters:
             the camera (see the conventions page); every other joint is the identity,
             the betas are zero and the camera is ``(scale, 0, 0)``.
 
+        Args:
+            num_joints: ``J``, the number of rotations (the global orientation first).
+            num_betas: ``K``, the number of shape coefficients.
+            scale: the weak-perspective scale ``s`` of the camera.
+
+        Returns:
+            New parameters in the default floating dtype (float32 unless changed).
+
         Example:
             >>> MeanParameters.default().rotmats[0]
             tensor([[ 1.,  0.,  0.],
@@ -71,6 +79,19 @@ class MeanParameters:
     def pose(self, pose_type: PoseType = "rot6d",
              rot6d_layout: Rot6dLayout = "interleaved") -> torch.Tensor:
         """The mean rotations in the representation named: ``(J, 6)``, ``(J, 3, 3)`` or ``(J, 3)``.
+
+        Args:
+            pose_type: ``"rot6d"``, ``"rotmat"`` or ``"axis_angle"``.
+            rot6d_layout: the 6D layout, ``"interleaved"`` or ``"columns"`` (used with
+                ``"rot6d"`` only).
+
+        Returns:
+            The rotations, a new tensor.
+
+        Raises:
+            ValueError: when ``pose_type`` or ``rot6d_layout`` is not one of these.
+            ValueCheckError: with ``"axis_angle"``, when ``rotmats`` are not rotations
+                (a value check).
 
         Example:
             >>> mean = MeanParameters.default()
@@ -88,7 +109,20 @@ class MeanParameters:
         return rotmat_to_axis_angle(self.rotmats)
 
     def camera_vector(self, convention: VectorConvention = "paper") -> torch.Tensor:
-        """The mean camera ``[s, tx, ty]`` in the convention named (``"paper"`` or ``"spin"``)."""
+        """The mean camera ``[s, tx, ty]`` in the convention named (``"paper"`` or ``"spin"``).
+
+        Args:
+            convention: ``"paper"`` or ``"spin"`` (see
+                :meth:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera.to_vector`).
+
+        Returns:
+            ``(3,)`` the camera vector.
+
+        Raises:
+            ValueError: when ``convention`` is not ``"paper"`` or ``"spin"``.
+            ValueCheckError: when ``camera`` has a non-finite or non-positive scale or a
+                non-finite translation (a value check).
+        """
         return WeakPerspectiveCamera.from_vector(self.camera[None]).to_vector(convention)[0]
 
     def vector(
@@ -103,6 +137,18 @@ class MeanParameters:
         ``init_shape``, ``init_cam``; the bias of a head that regresses the
         parameters directly), in the pose representation and camera convention of
         the head's output.
+
+        Args:
+            pose_type: ``"rot6d"``, ``"rotmat"`` or ``"axis_angle"``.
+            rot6d_layout: the 6D layout (used with ``"rot6d"`` only).
+            camera_convention: ``"paper"`` or ``"spin"``.
+
+        Returns:
+            ``(J * D + K + 3,)`` the vector, in ``rotmats``' dtype.
+
+        Raises:
+            ValueError: on an unknown ``pose_type``, ``rot6d_layout`` or
+                ``camera_convention``.
 
         Example:
             >>> MeanParameters.default().vector("rotmat").shape
@@ -190,6 +236,12 @@ class IEFHead(nn.Module):
         init_gain: Xavier gain of the three output layers (0.01 as in HMR); with
             ``0`` the head outputs exactly the mean parameters at initialisation.
 
+    Raises:
+        ValueError: when ``feature_dim``, ``num_joints`` or ``iterations`` is below 1
+            or ``num_betas`` below 0.
+        ShapeError: when ``mean``'s tensors are not ``(J, 3, 3)``, ``(K,)`` and
+            ``(3,)``.
+
     Convention:
         The parameter vector is ``[rot6d (J*6, interleaved), betas (K), camera (3)]``
         and the 6D layout is ``"interleaved"``, i.e. ``R[:, :2]`` flattened row-major.
@@ -240,7 +292,21 @@ class IEFHead(nn.Module):
             nn.init.zeros_(layer.bias)
 
     def forward(self, features: torch.Tensor) -> RegressorOutput:
-        """Regress parameters from ``features`` ``(B, feature_dim)``."""
+        """Regress parameters from ``features`` ``(B, feature_dim)``.
+
+        Args:
+            features: ``(B, feature_dim)`` floating-point feature vectors, of the
+                dtype and device of the head's parameters.
+
+        Returns:
+            The last iteration's parameters, decoded, and every iteration's flat
+            vector.
+
+        Raises:
+            TypeError: when ``features`` is not floating point, or not of the dtype
+                (outside ``torch.autocast``) and device of the head's parameters.
+            ShapeError: when ``features`` is not ``(B, feature_dim)``.
+        """
         check_floating(features, "features")
         check_shape(features, ["B", self.fc[0].in_features - self.param_dim], "features")
         check_module_input(features, self, "features")
@@ -263,11 +329,37 @@ class IEFHead(nn.Module):
 class PoseRegressor(nn.Module):
     """A backbone followed by an :class:`IEFHead`: images to body parameters.
 
+    The options from ``num_joints`` on are keyword-only; they are those of the
+    :class:`IEFHead`.
+
     Args:
         backbone: any module mapping images ``(B, C, H, W)`` to features ``(B, D)``.
         feature_dim: ``D``; read from ``backbone.feature_dim`` when ``None``.
-        **head: the head's options, ``num_joints``, ``num_betas``, ``iterations``, ``hidden``,
-            ``dropout``, ``mean`` and ``init_gain`` as in :class:`IEFHead`.
+        num_joints: ``J``, the number of rotations regressed, the global orientation
+            included (24 for SMPL).
+        num_betas: ``K``, the number of shape coefficients regressed (``>= 0``).
+        iterations: the number of error-feedback refinement steps of the head, with
+            shared weights (``>= 1``; 3 in HMR and TexturePose); every step's vector
+            is kept in the output's ``iterations``.
+        hidden: the width of the head's two hidden layers (HMR: 1024).
+        dropout: the drop probability of the dropout after each hidden layer of the
+            head (active in training mode only; HMR: 0.5).
+        mean: the parameters the refinement starts from: ``rotmats`` ``(J, 3, 3)``,
+            ``betas`` ``(K,)`` and ``camera`` ``(3,)`` ``(s, tx, ty)`` in the
+            ``"paper"`` convention (stored as float32); when ``None``,
+            ``MeanParameters.default(num_joints, num_betas)``: the rest pose upright
+            facing the camera, zero betas, camera ``(0.9, 0, 0)``.
+        init_gain: the Xavier-uniform gain of the weights of the head's three output
+            layers (pose, betas, camera), whose biases start at zero (HMR: 0.01);
+            with ``0`` the weights are zero too and the untrained head outputs exactly
+            ``mean``.
+
+    Raises:
+        ValueError: when ``feature_dim`` is not given and the backbone has no
+            ``feature_dim`` attribute, or ``feature_dim``, ``num_joints`` or
+            ``iterations`` is below 1 or ``num_betas`` below 0.
+        ShapeError: when ``mean``'s tensors are not ``(J, 3, 3)``, ``(K,)`` and
+            ``(3,)``.
 
     Example:
         >>> from kornia_tpose.models import SmallConvBackbone
@@ -311,7 +403,21 @@ class PoseRegressor(nn.Module):
         )
 
     def forward(self, images: torch.Tensor) -> RegressorOutput:
-        """Regress body parameters from ``images`` ``(B, C, H, W)``."""
+        """Regress body parameters from ``images`` ``(B, C, H, W)``.
+
+        Args:
+            images: ``(B, C, H, W)`` floating-point images, as the backbone takes them.
+
+        Returns:
+            The head's :class:`RegressorOutput`.
+
+        Raises:
+            TypeError: when ``images`` is not floating point; when the features are not
+                of the head's dtype and device.
+            ShapeError: when ``images`` is not 4-D.
+            ValueError: when the backbone does not return a ``(B, feature_dim)``
+                tensor.
+        """
         check_floating(images, "images")
         check_shape(images, ["B", "C", "H", "W"], "images")
         features = self.backbone(images)

@@ -75,6 +75,12 @@ _FORWARD = ("age",)
 def phenotypes_to_betas(phenotypes: torch.Tensor) -> torch.Tensor:
     """Anny phenotypes ``(..., 6)`` to shape coefficients ``2 (p - mean)``.
 
+    Args:
+        phenotypes: ``(..., 6)`` phenotypes in the order of :data:`PHENOTYPE_LABELS`.
+
+    Returns:
+        ``(..., 6)`` shape coefficients, ``mean`` being :data:`MEAN_PHENOTYPES`.
+
     Example:
         >>> phenotypes_to_betas(torch.tensor([0.5, 2 / 3, 1.0, 0.5, 0.75, 0.5]))
         tensor([0.0000, 0.0000, 1.0000, 0.0000, 0.5000, 0.0000])
@@ -84,6 +90,14 @@ def phenotypes_to_betas(phenotypes: torch.Tensor) -> torch.Tensor:
 
 def betas_to_phenotypes(betas: torch.Tensor) -> torch.Tensor:
     """Shape coefficients ``(..., 6)`` to Anny phenotypes ``mean + beta / 2``.
+
+    The inverse of :func:`phenotypes_to_betas`.
+
+    Args:
+        betas: ``(..., 6)`` shape coefficients.
+
+    Returns:
+        ``(..., 6)`` phenotypes in the order of :data:`PHENOTYPE_LABELS`.
 
     Example:
         >>> betas_to_phenotypes(torch.tensor([0.0, 0.5, 1.0, 0.0, 0.5, 0.0]))
@@ -105,7 +119,15 @@ def cache_dir() -> Path:
 
 
 def converted_path(anny_version: str, folder: str | os.PathLike[str] | None = None) -> Path:
-    """The converted file for an ``anny`` version: ``anny_<version>_f<format>.npz``."""
+    """The converted file for an ``anny`` version: ``anny_<version>_f<format>.npz``.
+
+    Args:
+        anny_version: the ``anny`` package's version.
+        folder: the folder of converted files; :func:`cache_dir` when ``None``.
+
+    Returns:
+        The path (the file need not exist).
+    """
     root = Path(folder) if folder is not None else cache_dir()
     return root / f"anny_{anny_version}_f{FORMAT_VERSION}.npz"
 
@@ -124,6 +146,12 @@ def find_converted(folder: str | os.PathLike[str] | None = None) -> Path | None:
 
     With ``anny`` installed, only the file of the installed version counts; without
     it, the newest converted file of this format in the folder.
+
+    Args:
+        folder: the folder of converted files; :func:`cache_dir` when ``None``.
+
+    Returns:
+        The converted file's path, or ``None``.
     """
     root = Path(folder) if folder is not None else cache_dir()
     version = _installed_anny_version()
@@ -286,11 +314,18 @@ def convert_anny(
 def load_converted(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """Read a converted file into a dict of arrays (checking its format version).
 
+    Args:
+        path: the converted ``.npz`` file.
+
+    Returns:
+        The arrays by name, read without pickles.
+
     Raises:
         FileNotFoundError: ``path`` does not exist.
         ValueError: the file is damaged (not a readable ``.npz``: truncated, a bad
             CRC, ...) or of another format version; the message names it and says to
-            delete it, so that the next use converts again.
+            delete it, so that the next use converts again; ``path`` is a folder.
+        PermissionError: the file cannot be read.
     """
     path = Path(path)
     if not path.is_file():

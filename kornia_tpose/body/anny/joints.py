@@ -111,7 +111,16 @@ def fit_vertex_regressor(arrays: Mapping[str, np.ndarray], seed: int = 0) -> np.
 
 
 def joint_set_regressors(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The named ``(K, N)`` regressors of the module docstring, from converted arrays."""
+    """The named ``(K, N)`` regressors of the module docstring, from converted arrays.
+
+    Args:
+        arrays: the converted arrays; ``smpl24_regressor`` ``(24, N)``,
+            ``keypoint_regressor`` ``(23, N)`` and ``v_template`` ``(N, 3)`` are read.
+
+    Returns:
+        ``{"smpl24", "coco17", "coco23", "lsp14", "h36m17"}``: the ``(K, N)``
+        regressors by name.
+    """
     smpl = np.asarray(arrays["smpl24_regressor"])
     keypoints = np.asarray(arrays["keypoint_regressor"])
     n = smpl.shape[1]

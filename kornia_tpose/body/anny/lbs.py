@@ -52,6 +52,15 @@ def align_rotation(direction: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     ``R = I + [v]_x + [v]_x^2 / (1 + c)`` with ``v = a x b``, ``c = a . b`` for the
     normalised vectors ``a``, ``b``; defined (and smooth) unless they are opposite.
 
+    Args:
+        direction: ``(..., 3)`` the vectors to rotate (any non-zero length).
+        target: ``(..., 3)`` the directions to rotate them onto, broadcast to
+            ``direction``'s shape (any non-zero length).
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices; not finite for opposite vectors (nothing is
+        checked).
+
     Example:
         >>> r = align_rotation(torch.tensor([1.0, -1.0, 0.0]), torch.tensor([1.0, 0.0, 0.0]))
         >>> (r @ torch.tensor([1.0, -1.0, 0.0])).round(decimals=4).abs()

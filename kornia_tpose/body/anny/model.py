@@ -56,6 +56,21 @@ class AnnyBody(BodyBase):
         an A-pose, which the T-pose straightens (arm segments along x). The shape
         coefficients are Anny's six phenotypes linearised about their mean,
         ``beta = 2 (phenotype - 0.5)`` (:mod:`kornia_tpose.body.anny.convert`).
+
+    Args:
+        arrays: the converted arrays, as :func:`~kornia_tpose.body.anny.convert.load_converted`
+            reads them: ``v_template`` ``(N, 3)``, ``shapedirs`` ``(K, N, 3)``,
+            ``joint_template`` ``(24, 3)``, ``joint_shapedirs`` ``(K, 24, 3)``,
+            ``lbs_weights`` ``(N, 24)``, ``faces`` and ``uv_faces`` ``(F, 3)``, ``uv``
+            ``(T, 2)``, ``smpl24_regressor`` ``(24, N)`` and ``keypoint_regressor``
+            ``(23, N)`` (an optional ``anny_version`` string is kept).
+        dtype: floating dtype of the buffers.
+
+    Raises:
+        TypeError: when ``dtype`` is not a floating-point dtype.
+        ValueError: when an array is missing, or a face or UV-face index is out of
+            range.
+        ShapeError: when the arrays' shapes disagree with each other.
     """
 
     def __init__(self, arrays: Mapping[str, np.ndarray], *, dtype: torch.dtype = torch.float32):
@@ -111,11 +126,32 @@ class AnnyBody(BodyBase):
     def from_file(
         cls, path: str | os.PathLike[str], *, dtype: torch.dtype = torch.float32
     ) -> AnnyBody:
-        """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`."""
+        """Load a converted file written by :func:`~kornia_tpose.body.anny.convert_anny`.
+
+        Args:
+            path: the converted ``.npz`` file.
+            dtype: floating dtype of the buffers.
+
+        Raises:
+            FileNotFoundError: when ``path`` does not exist.
+            ValueError: when the file is a folder, damaged or of another format
+                version (see :func:`~kornia_tpose.body.anny.convert.load_converted`).
+        """
         return cls(load_converted(path), dtype=dtype)
 
     def uv_atlas(self, resolution: int):  # noqa: ANN201 - avoid importing texture eagerly
-        """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout."""
+        """The :class:`~kornia_tpose.texture.atlas.UVAtlas` of Anny's UV layout.
+
+        Args:
+            resolution: the side of the square texture map, in texels.
+
+        Returns:
+            A new :class:`~kornia_tpose.texture.atlas.UVAtlas` built from
+            ``uv``, ``uv_faces`` and ``faces``.
+
+        Raises:
+            ValueError: when ``resolution`` is not a positive int.
+        """
         from kornia_tpose.texture.atlas import UVAtlas
 
         return UVAtlas.from_arrays(
@@ -146,20 +182,33 @@ class AnnyBody(BodyBase):
             pose: the 24 joint rotations relative to the T-pose, the global orientation
                 first: ``(B, 24, 3)`` axis-angle, ``(B, 24, 3, 3)`` rotation matrices or
                 ``(B, 24, 6)`` 6D, as named by ``pose_type``.
+            betas: ``(B, K)`` shape coefficients, ``K <= 6`` (missing ones are zero,
+                the mean phenotype); zeros when ``None``.
+            transl: ``(B, 3)`` translation added to the posed vertices and joints.
             global_orient: the root rotation, instead of ``pose``: ``(B, 3)`` or
                 ``(B, 1, 3)`` axis-angle, ``(B, 1, 3, 3)`` or ``(B, 3, 3)`` matrices,
                 ``(B, 6)`` or ``(B, 1, 6)`` 6D.
             body_pose: the other 23 joints, instead of ``pose``: ``(B, 23, D...)`` or
                 flat, e.g. ``(B, 69)`` axis-angle.
-            betas: ``(B, K)`` shape coefficients, ``K <= 6`` (missing ones are zero,
-                the mean phenotype); zeros when ``None``.
-            transl: ``(B, 3)`` translation added to the posed vertices and joints.
             pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
             rot6d_layout: ``"interleaved"`` or ``"columns"`` (for ``pose_type="rot6d"``).
 
         Returns:
             :class:`~kornia_tpose.body.output.BodyOutput`; its canonical fields have
             neither the global orientation nor the translation.
+
+        Raises:
+            ValueError: on an unknown ``pose_type`` or (with ``"rot6d"``) ``rot6d_layout``;
+                when ``pose`` is given with ``global_orient`` or ``body_pose``, or none of
+                them is given; when an input is on another device than the model.
+            TypeError: when an input is not floating point or (outside ``torch.autocast``)
+                not of the model's dtype.
+            ShapeError: when an input has the wrong shape (``pose`` not ``(B, J, ...)`` as
+                ``pose_type`` names it, ``betas`` not ``(B, K)`` with ``K <= 6``,
+                ``transl`` not ``(B, 3)``) or the batch sizes differ.
+            ValueCheckError: on non-finite values, rotation matrices that are not
+                rotations or 6D rotations whose two 3-vectors are zero or parallel (value
+                checks, see :mod:`kornia_tpose.core.check`).
 
         Under ``torch.autocast`` the forward runs in the model's dtype with autocast
         off, its inputs cast to it, as :meth:`kornia_tpose.body.SMPL.forward` does

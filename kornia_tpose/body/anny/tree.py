@@ -80,6 +80,10 @@ def bone_to_joint(bone_labels: Sequence[str], bone_parents: Sequence[int]) -> li
         ``*_hand`` joint for finger bones (thumb included), and otherwise the joint of
         its nearest ancestor in :data:`JOINT_BONES`.
 
+    Raises:
+        ValueError: when the two sequences differ in length, the first bone is not
+            ``"root"``, or a bone has no ancestor in :data:`JOINT_BONES`.
+
     Example:
         >>> bone_to_joint(["root", "spine05", "spine04", "spine03"], [-1, 0, 1, 2])
         [0, 0, 0, 3]
