@@ -134,22 +134,27 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     data.add_argument("--views", type=_integer(1), default=1,
                       help="synthetic views per frame")
     data.add_argument("--grouping", choices=("clip", "instant"), default="clip",
-                      help="groups of the consistency terms: the frames of a clip, or the "
-                      "views of an instant (multi-view)")
+                      help="groups of the synthetic benchmark's consistency terms: the "
+                      "frames of a clip, or the views of an instant (multi-view, needs "
+                      "--views >= 2); a data folder or an npz has its own groups")
     data.add_argument("--image-size", type=_integer(8, 1024), default=64,
                       help="side of the images, 8 to 1024")
     train = parser.add_argument_group("training")
-    train.add_argument("--out", default="kornia_tpose_train", help="output folder")
+    train.add_argument("--out", default="kornia_tpose_train",
+                       help="output folder: a new or empty one, or with --resume the folder "
+                       "of the run the checkpoint belongs to")
     train.add_argument("--steps", type=_integer(1), default=1500,
                        help="regressor updates")
     train.add_argument("--groups-per-batch", type=_integer(1), default=4,
                        help="consistency groups (clips or instants) per batch")
-    train.add_argument("--lr", type=_weight, default=1e-3, help="Adam learning rate")
+    train.add_argument("--lr", type=_weight, default=1e-3,
+                       help="Adam learning rate (of the regressor and the discriminator)")
     train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",
                        help="the network: from 2D keypoints, or from the images")
     train.add_argument("--checkpoint-every", type=_integer(1), default=500,
                        help="regressor updates between checkpoints (OUT/checkpoints/"
-                       "epoch=E-updates=U.ckpt after U updates, and last.ckpt)")
+                       "epoch=E-updates=U.ckpt after U updates, and last.ckpt) and between "
+                       "validations (with validation data)")
     train.add_argument("--resume", help="a checkpoint to go on from (default: start afresh)")
     train.add_argument("--seed", type=_integer(0), default=0, help="random seed")
     train.add_argument("--devices", type=_integer(1), default=1,
@@ -178,8 +183,8 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     losses.add_argument("--texture-start", type=_integer(0), default=0, metavar="STEP",
                         help="the regressor update from which the texture term counts")
     losses.add_argument("--adversarial-iterations", choices=("final", "all"), default="final",
-                        help="the regressor estimates the adversarial prior scores: the final "
-                        "one, or every refinement iteration's as HMR")
+                        help="which of the regressor's estimates the adversarial prior "
+                        "scores: the final one, or every refinement iteration's (as HMR)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,8 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
         "adversarial prior, (b) the same + texture and shape consistency + the silhouette "
         "term (multi-view: + mesh consistency), (c) 3D supervision; print MPJPE / "
         "PA-MPJPE and write results, textures, overlays and loss curves to --out, all at "
-        "once when the demo succeeds. Exit status 0 on success, 2 on an error (one line, "
-        "nothing written), 130 on Ctrl-C and 143 on SIGTERM (nothing written).",
+        "once when the demo succeeds (with --data: the frames of a data folder, without "
+        "the silhouette term, (c) only when it has 3D joints; results and loss curves). "
+        "Exit status 0 on success, 2 on an error (one line, nothing written), 130 on "
+        "Ctrl-C and 143 on SIGTERM (nothing written).",
     )
     demo.add_argument("--out", default="kornia_tpose_demo",
                       help="output folder: written only when the demo succeeds, all at once "
@@ -210,12 +217,18 @@ def build_parser() -> argparse.ArgumentParser:
                       "emptied")
     demo.add_argument("--steps", type=_integer(1), default=None,
                       help="fitting steps per run (default: 100, 5 with --quick)")
-    demo.add_argument("--seeds", type=_integer(1), default=3, help="number of seeds")
+    demo.add_argument("--seeds", type=_integer(1), default=3,
+                      help="number of seeds, the table's mean and spread are over them: each "
+                      "draws new subjects, clips and real poses; with --data the same frames "
+                      "are fitted once per seed, with its real poses and random stream (the "
+                      "discriminator's initialisation)")
     demo.add_argument("--data", default=None,
-                      help="a data folder (see docs/demo.rst) instead of the synthetic one")
+                      help="a data folder (see docs/demo.rst) instead of the synthetic "
+                      "benchmark")
     demo.add_argument("--protocol", choices=("both", "monocular", "multiview"), default="both",
                       help="the monocular clips (Table 1), the multi-view instants (Table 5) "
-                      "or both ('multiview' still runs the monocular table first)")
+                      "or both ('multiview' still runs the monocular table first); ignored "
+                      "with --data")
     demo.add_argument("--quick", action="store_true",
                       help="a tiny configuration (smoke test, about a minute)")
     _add_body_options(demo)
@@ -241,9 +254,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "succeeds and names what is left)")
     fit.add_argument("--steps", type=_integer(1), default=150, help="Adam steps, >= 1")
     fit.add_argument("--size", type=_integer(8, 4096), default=64,
-                     help="image side the images are resized to (8 to 4096)")
+                     help="side of the square the images are resized to, a non-square one "
+                     "padded first (8 to 4096)")
     fit.add_argument("--texture-weight", type=_weight, default=None,
-                     help="texture consistency weight, finite and >= 0 (default: the demo's)")
+                     help="texture consistency weight, finite and >= 0 (default: that of the "
+                     "demo's run (b), 1)")
     _add_body_options(fit)
 
     train = sub.add_parser(

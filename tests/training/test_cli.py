@@ -97,3 +97,27 @@ def test_the_table_warns_when_3d_supervision_is_not_better():
     assert "warning" not in format_results(runs(5.0))
     assert "(c) 3D supervision is not better than (a)" in format_results(runs(60.0))
     assert format_results(runs(5.0), quick=True).endswith(QUICK_WARNING)
+
+
+def _option_help(command: str, option: str) -> str:
+    """The help text of ``option`` of ``kornia-tpose command``, as ``--help`` prints it."""
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    (action,) = [a for a in sub._actions if option in a.option_strings]
+    return sub._get_formatter()._expand_help(action)
+
+
+def test_the_help_says_what_the_options_do():
+    """The help of the options whose text was wrong or silent about what they do."""
+    seeds = _option_help("demo", "--seeds")
+    assert "--data" in seeds and "once per seed" in seeds  # honoured with --data
+    assert "ignored with --data" in _option_help("demo", "--protocol")
+    # the synthetic benchmark's only; a folder or npz has its own groups
+    assert "synthetic" in _option_help("train", "--grouping")
+    assert "validations" in _option_help("train", "--checkpoint-every")  # val_check_interval
+    assert "discriminator" in _option_help("train", "--lr")  # discriminator_lr=args.lr
+    assert "--resume" in _option_help("train", "--out")  # or a new or empty folder
+    assert "which of the regressor's estimates" in _option_help(
+        "train", "--adversarial-iterations")
+    assert "padded" in _option_help("fit", "--size")  # non-square images, never stretched
+    assert "1" in _option_help("fit", "--texture-weight")  # RUNS["b"]'s texture weight

@@ -148,8 +148,9 @@ def test_a_data_folder_without_3d_joints_gives_strict_json(tiny_benchmark, tmp_p
 @pytest.mark.parametrize("joints3d", [False, True])
 def test_a_data_folder_demo_says_what_runs(tiny_benchmark, tmp_path, capsys, monkeypatch,
                                            joints3d):
-    """The runs printed are those fitted (no (c) without joints3d, one fit each) and no
-    label names the silhouette term, which a data folder (no person masks) has not."""
+    """The runs printed are those fitted (no (c) without joints3d), ``--seeds`` times each,
+    and no label names the silhouette term, which a data folder (no person masks) has
+    not."""
     folder = _write(tiny_benchmark, tmp_path / "folder", joints3d=joints3d)
     out = tmp_path / "out"
     fitted = []
@@ -160,14 +161,13 @@ def test_a_data_folder_demo_says_what_runs(tiny_benchmark, tmp_path, capsys, mon
         return fit_frames(*args, config=config, **kwargs)
 
     monkeypatch.setattr(demo_command, "fit_frames", spy)
-    status, printed, err = run_cli(["demo", *FAST, "--seeds", "3", "--data", str(folder),
+    status, printed, err = run_cli(["demo", *FAST, "--seeds", "2", "--data", str(folder),
                                     "--out", str(out)], capsys)
     assert status == 0, err
     runs = ("a", "b", "c") if joints3d else ("a", "b")
-    assert len(fitted) == len(runs) and all(w.silhouette == 0 for w in fitted)
+    assert len(fitted) == 2 * len(runs) and all(w.silhouette == 0 for w in fitted)
     (line,) = [x for x in printed.splitlines() if x.startswith("body: ")]
-    assert f"runs {runs} on --data {folder}, one fit each" in line, line
-    assert "seed(s)" not in line
+    assert f"runs {runs} on --data {folder}, 2 seed(s) each" in line, line
     results = json.loads((out / "results.json").read_text())
     assert tuple(results["runs"]) == runs
     labels = {run: r["label"] for run, r in results["runs"].items()}
@@ -175,6 +175,53 @@ def test_a_data_folder_demo_says_what_runs(tiny_benchmark, tmp_path, capsys, mon
     for run, label in labels.items():
         assert f"({run}) {label}" in line and f"({run}) {label}" in printed
     assert "silhouette" not in printed.lower()
+
+
+def test_a_data_folder_demo_fits_every_seed(tiny_benchmark, tmp_path, capsys, monkeypatch):
+    """``--seeds N --data FOLDER``: every run fitted N times to the same frames, seed ``s``
+    with the real poses of ``real_pose_pool(..., seed=s)`` and a generator seeded ``s``
+    (as the synthetic ablation's seed ``s``); the table and results.json hold N scores
+    per run, and seed 0 is the one fit of ``--seeds 1``."""
+    folder = _write(tiny_benchmark, tmp_path / "folder", joints3d=True)
+    calls, pools = [], {}
+    fit_frames, real_pose_pool = demo_command.fit_frames, demo_command.real_pose_pool
+
+    def pool(num_betas, size, seed, *args, **kwargs):
+        real = real_pose_pool(num_betas, size, seed, *args, **kwargs)
+        pools[id(real)] = seed
+        return real
+
+    def spy(*args, real, generator, **kwargs):
+        calls.append((pools[id(real)], generator.initial_seed()))
+        return fit_frames(*args, real=real, generator=generator, **kwargs)
+
+    monkeypatch.setattr(demo_command, "real_pose_pool", pool)
+    monkeypatch.setattr(demo_command, "fit_frames", spy)
+    out3 = tmp_path / "three"
+    status, printed, err = run_cli(["demo", *FAST, "--seeds", "3", "--data", str(folder),
+                                    "--out", str(out3)], capsys)
+    assert status == 0, err
+    assert calls == [(s, s) for s in range(3) for _ in "abc"]
+    three = _strict_json((out3 / "results.json").read_text())
+    assert sorted(three["histories"]) == ["0", "1", "2"]
+    for run in "abc":
+        assert len(three["runs"][run]["pa_mpjpe"]) == 3
+        assert len(three["runs"][run]["seconds"]) == 3
+        assert sorted(three["histories"]["2"]) == ["a", "b", "c"]
+    # the table shows the three scores of each run, as they are in results.json
+    for run in "abc":
+        label = three["runs"][run]["label"]
+        (row,) = [x for x in printed.splitlines() if x.startswith(f"({run}) {label}  ")]
+        scores = " ".join(f"{v:.1f}" for v in three["runs"][run]["pa_mpjpe"])
+        assert row.rstrip().endswith(scores), row
+    calls.clear()
+    out1 = tmp_path / "one"
+    status, _, err = run_cli(["demo", *FAST, "--seeds", "1", "--data", str(folder),
+                              "--out", str(out1)], capsys)
+    assert status == 0, err
+    one = _strict_json((out1 / "results.json").read_text())
+    for run in "abc":
+        assert one["runs"][run]["pa_mpjpe"] == three["runs"][run]["pa_mpjpe"][:1]
 
 
 #: The child: ``kornia-tpose demo`` stopped in its first multi-view run (the monocular

@@ -423,9 +423,10 @@ def run_demo(args) -> int:
     if folder is None:
         tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
                    f"{config.fit.steps} steps each")
-    else:  # one fit per run of the folder's frames, without person masks
+    else:  # per seed, one fit per run of the folder's frames, without person masks
         tqdm.write(f"body: {body_name}; runs {_folder_runs(config, folder)} on --data "
-                   f"{args.data}, one fit each (--seeds is the synthetic benchmark's), "
+                   f"{args.data}, {config.seeds} seed(s) each (a seed draws the prior's real "
+                   f"poses and the discriminator's initialisation; the frames stay the same), "
                    f"{config.fit.steps} steps each: " + "; ".join(
                        f"({run}) {_row(config, run, masks=False)[0]}"
                        for run in _folder_runs(config, folder)))
@@ -500,9 +501,13 @@ def _folder_runs(config: DemoConfig, data) -> tuple[str, ...]:
 
 def _ablation_on_folder(body, layout, config: DemoConfig, data,
                         device: str | torch.device = "cpu") -> dict:
-    """The runs of ``config`` fitted on ``device`` to a data folder (``--data``).
+    """The runs of ``config`` fitted on ``device`` to a data folder (``--data``), per seed.
 
-    ``data`` is the folder loaded by :func:`_load_data_folder`. Without its 3D joints,
+    ``data`` is the folder loaded by :func:`_load_data_folder`. Each of the
+    ``config.seeds`` seeds fits every run to the same frames, with that seed's pool of
+    real poses for the adversarial prior and its random stream (the discriminator's
+    initialisation, the real batches), as the synthetic ablation's seed does; the
+    spread over seeds is the fit's sensitivity to them. Without the folder's 3D joints,
     (c) is left out and the scores of (a) and (b) are NaN (``null`` in
     ``results.json``).
     """
@@ -511,18 +516,26 @@ def _ablation_on_folder(body, layout, config: DemoConfig, data,
     images, keypoints = data.images.to(device), data.keypoints.to(device)
     confidence, group = data.confidence.to(device), data.group.to(device)
     joints = None if data.joints3d is None else data.joints3d.to(device)
-    real = real_pose_pool(body.num_betas, config.real_poses, 0, config.data.beta_std)
-    results = {"runs": {}, "histories": {0: {}}}
-    for run in _folder_runs(config, data):
-        # a data folder has no person masks: no silhouette term
-        label, weights = _row(config, run, masks=False)
-        fitted = fit_frames(body, images, keypoints, confidence, group,
-                            list(range(body.num_joints)),
-                            config=replace(config.fit, weights=weights), mapper=mapper,
-                            real=real, target_joints=joints)
-        scores = _evaluate(body, fitted, joints) if joints is not None else {
-            "mpjpe": math.nan, "pa_mpjpe": math.nan}
-        results["runs"][run] = {"label": label, "mpjpe": [scores["mpjpe"]],
-                                "pa_mpjpe": [scores["pa_mpjpe"]], "seconds": []}
-        results["histories"][0][run] = fitted.history
+    runs = _folder_runs(config, data)
+    results = {"runs": {run: {"label": _row(config, run, masks=False)[0], "mpjpe": [],
+                              "pa_mpjpe": [], "seconds": []} for run in runs},
+               "histories": {}}
+    for seed in range(config.seeds):
+        real = real_pose_pool(body.num_betas, config.real_poses, seed, config.data.beta_std)
+        results["histories"][seed] = {}
+        for run in runs:
+            # a data folder has no person masks: no silhouette term
+            weights = _row(config, run, masks=False)[1]
+            start = time.perf_counter()
+            fitted = fit_frames(body, images, keypoints, confidence, group,
+                                list(range(body.num_joints)),
+                                config=replace(config.fit, weights=weights), mapper=mapper,
+                                real=real, target_joints=joints,
+                                generator=torch.Generator().manual_seed(seed))
+            scores = _evaluate(body, fitted, joints) if joints is not None else {
+                "mpjpe": math.nan, "pa_mpjpe": math.nan}
+            for key in ("mpjpe", "pa_mpjpe"):
+                results["runs"][run][key].append(scores[key])
+            results["runs"][run]["seconds"].append(time.perf_counter() - start)
+            results["histories"][seed][run] = fitted.history
     return results

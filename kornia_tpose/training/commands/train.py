@@ -45,20 +45,25 @@ kind) and load it with
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
 import json
 import logging
 import math
 import os
+import re
 import shutil
 import signal
 import sys
 import threading
 import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytorch_lightning as pl
 import torch
+from pytorch_lightning.utilities.warnings import PossibleUserWarning
 
 from kornia_tpose.core.check import ValueCheckError
 from kornia_tpose.losses.composite import LossWeights
@@ -250,7 +255,8 @@ def run_train(args: argparse.Namespace) -> int:
         _check_resume_regressor(module, saved, args)
         del saved  # Lightning reads the file again
     checkpoints = _UpdateCheckpoint(out / "checkpoints", args.checkpoint_every,
-                                    steps_per_update=module.trainer_steps(1))
+                                    steps_per_update=module.trainer_steps(1),
+                                    resuming=bool(args.resume))
     final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
     interruption = _Interruption()
     trainer = pl.Trainer(
@@ -259,6 +265,7 @@ def run_train(args: argparse.Namespace) -> int:
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
         callbacks=[checkpoints, final, interruption], num_sanity_val_steps=0,
         enable_model_summary=False,
+        log_every_n_steps=_log_interval(sampler, devices),
         use_distributed_sampler=False,  # the group sampler splits the data itself
         # validation every --checkpoint-every training batches (not epochs)
         check_val_every_n_epoch=None if val_loader is not None else 1,
@@ -304,13 +311,7 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
     ``validation_source`` of ``results.json``.
     """
     start = time.perf_counter()
-    with warnings.catch_warnings():
-        # Lightning 2.6 warns, at the periodic checkpoints of a manually optimised module,
-        # that they hold the weights after the optimiser step (its remedy: copies from
-        # before the step kept in the module). That does not apply: the checkpoint after
-        # N updates is meant to hold the weights after them, those --resume goes on from
-        warnings.filterwarnings("ignore", category=UserWarning,
-                                message=_AFTER_OPTIMIZATION_WARNING)
+    with _without_lightning_noise():
         trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
                     ckpt_path=args.resume)
     seconds = time.perf_counter() - start
@@ -318,7 +319,8 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
               if k.startswith("train/") and math.isfinite(float(v))}
     metrics = {}
     if val_loader is not None:
-        metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
+        with _without_lightning_noise():
+            metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
     summary = {"source": known["source"], "body": known["body"],
                "regressor": known["regressor"], "updates": module.regressor_updates,
                "seconds": seconds, "weights": known["weights"], "lr": args.lr,
@@ -337,9 +339,72 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
 
 
 #: The start of the warning of Lightning's ``ModelCheckpoint(every_n_train_steps=...)``
-#: under manual optimisation (see :func:`_fit_and_report`).
+#: under manual optimisation (see :func:`_without_lightning_noise`).
 _AFTER_OPTIMIZATION_WARNING = ("Using ModelCheckpoint with manual optimization and "
                                "every_n_train_steps")
+
+#: The start of torch's deprecation warning (a ``FutureWarning``) that Lightning's own
+#: ``pytorch_lightning.utilities._pytree`` triggers (it builds a ``LeafSpec`` for every
+#: data loader it combines), see :func:`_without_lightning_noise`.
+_LEAFSPEC_WARNING = "`isinstance(treespec, LeafSpec)` is deprecated"
+
+#: Lightning's warning (a ``PossibleUserWarning``) for a ``fit`` without validation data,
+#: see :func:`_without_lightning_noise`.
+_NO_VALIDATION_WARNING = "You defined a `validation_step` but have no `val_dataloader`"
+
+#: Lightning's default ``Trainer(log_every_n_steps=...)``; see :func:`_log_interval`.
+_LOG_EVERY = 50
+
+
+@contextlib.contextmanager
+def _without_lightning_noise() -> Iterator[None]:
+    """Within the block, warnings of Lightning's that the user cannot act on are not shown.
+
+    Each is matched by its category and the start of its message; every other warning
+    (Lightning's others included) comes through as before.
+
+    * ``UserWarning`` "Using ModelCheckpoint with manual optimization and
+      every_n_train_steps ...": Lightning 2.6 warns, at the periodic checkpoints of a
+      manually optimised module, that they hold the weights after the optimiser step
+      (its remedy: copies from before the step kept in the module). That does not
+      apply: the checkpoint after N updates is meant to hold the weights after them,
+      those ``--resume`` goes on from.
+    * ``FutureWarning`` "`isinstance(treespec, LeafSpec)` is deprecated ...": torch's
+      deprecation of an API that Lightning itself still uses (to combine the data
+      loaders of ``fit`` and ``validate``); nothing the command or its user passes
+      causes it or avoids it.
+    * ``PossibleUserWarning`` "You defined a `validation_step` but have no
+      `val_dataloader`. Skipping val loop.": a ``--data`` or ``--npz`` run without
+      ``--val-data`` / ``--val-npz`` does not validate, by design, and
+      ``results.json``'s ``validation_source`` says so.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=UserWarning,
+                                message=re.escape(_AFTER_OPTIMIZATION_WARNING))
+        warnings.filterwarnings("ignore", category=FutureWarning,
+                                message=re.escape(_LEAFSPEC_WARNING))
+        warnings.filterwarnings("ignore", category=PossibleUserWarning,
+                                message=re.escape(_NO_VALIDATION_WARNING))
+        yield
+
+
+def _log_interval(sampler: GroupBatchSampler, devices: int) -> int:
+    """``Trainer(log_every_n_steps=...)``: Lightning's 50, at most the batches of an epoch.
+
+    Lightning warns when an epoch has fewer training batches than the interval (the
+    CSV log would then see no row in an epoch); small data (a short data folder, a few
+    synthetic subjects) log every epoch's last batch instead. The batches are those
+    ``sampler`` gives one of the ``devices`` processes, as it splits them under DDP
+    (where the data have too few groups for the processes, 1: the sampler's own error
+    says so when training starts).
+    """
+    split = copy.copy(sampler)
+    split.num_replicas, split.rank = devices, 0
+    try:
+        batches = len(split)
+    except ValueError:
+        return 1
+    return max(1, min(_LOG_EVERY, batches))
 
 
 class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
@@ -351,12 +416,28 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
     :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.trainer_steps`).
     Its state is saved under a plain ``ModelCheckpoint``'s key, so that the checkpoints
     of earlier versions (``epoch=E-step=S.ckpt``) resume as these do.
+
+    With ``resuming``, the run goes on in a folder that may already hold the checkpoints
+    of the run it resumes (``--resume OUT/checkpoints/last.ckpt --out OUT``, the intended
+    use, which ``_check_output`` allows), and Lightning's warning that the checkpoint
+    folder "exists and is not empty" is not shown; a new run's folder is new or empty.
     """
 
-    def __init__(self, dirpath: Path, every: int, steps_per_update: int) -> None:
+    def __init__(self, dirpath: Path, every: int, steps_per_update: int,
+                 resuming: bool = False) -> None:
         super().__init__(dirpath=dirpath, filename="{epoch}-{updates}", save_last=True,
                          save_top_k=-1, every_n_train_steps=every * steps_per_update)
         self.steps_per_update = steps_per_update
+        self.resuming = resuming
+
+    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule,  # noqa: D102
+              stage: str) -> None:
+        if not self.resuming:
+            return super().setup(trainer, pl_module, stage)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=UserWarning, message=re.escape(
+                f"Checkpoint directory {self.dirpath} exists and is not empty."))
+            return super().setup(trainer, pl_module, stage)
 
     @property
     def state_key(self) -> str:  # noqa: D102 (Lightning's)
