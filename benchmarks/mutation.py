@@ -470,6 +470,13 @@ MUTANTS: tuple[Mutant, ...] = (
         TEXTURE, "pinhole visibility keeps the texels behind the camera instead of in front",
     ),
     Mutant(
+        "mapper_absent_person_mask_read", _T + "mapper.py",
+        "    return torch.where(present[:, None, None, None], person_mask,\n",
+        "    return torch.where(present[:, None, None, None] | True, person_mask,\n",
+        TEXTURE, "the mapper masks frames that have no person mask (person_mask_present "
+        "ignored: they lose every texel)",
+    ),
+    Mutant(
         "mapper_person_mask_inverted", _T + "mapper.py",
         "            visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) > 0.5\n",
         "            visible &= _nearest(person_mask[:, 0].to(images.dtype), texel_screen) < 0.5\n",
@@ -604,14 +611,14 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "module_person_mask_inverted", _R + "lightning/module.py",
-        "                mask = (batch.mask * present + (1 - present))[:, None]\n",
-        "                mask = ((1 - batch.mask) * present + (1 - present))[:, None]\n",
+        "            maps = self.mapper(images, out.vertices, camera, person_mask=batch.mask,\n",
+        "            maps = self.mapper(images, out.vertices, camera, person_mask=1 - batch.mask,\n",
         MODULE, "the module inverts the person mask (issue #17 bug 4)",
     ),
     Mutant(
         "module_missing_mask_hides_all", _R + "lightning/module.py",
-        "                mask = (batch.mask * present + (1 - present))[:, None]\n",
-        "                mask = (batch.mask * present)[:, None]\n",
+        "                               person_mask_present=batch.has_mask)\n",
+        "                               person_mask_present=None)\n",
         MODULE, "samples without a person mask get an empty one (no texel visible)",
     ),
     Mutant(
@@ -1544,8 +1551,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "mapper_forward_blames_faces", _T + "mapper.py",
-        "                                          precision, own_faces=True)\n",
-        "                                          precision)\n",
+        "                                          precision, own_faces=True,\n",
+        "                                          precision, own_faces=False,\n",
         TEXTURE, "a mapper given another mesh's vertices blames the faces",
     ),
     Mutant(

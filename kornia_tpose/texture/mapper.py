@@ -28,6 +28,7 @@ from kornia_tpose.core.check import (
     check_faces,
     check_finite,
     check_floating,
+    check_range,
     check_same_device,
     check_shape,
     check_tensor,
@@ -381,6 +382,25 @@ def _check_options(depth_tolerance: float, min_cos_angle: float | None, erode: i
         raise ValueError(f"erode: expected an int >= 0 (pixels), got {erode!r}")
 
 
+def _present_masks(person_mask: torch.Tensor, present: torch.Tensor | None,
+                   batch: int) -> torch.Tensor:
+    """The person masks checked, frames without one (``present`` False) all person."""
+    if present is not None:
+        check_tensor(present, "person_mask_present")
+        if present.dtype != torch.bool:
+            raise TypeError(f"person_mask_present: expected a bool tensor, got {present.dtype}")
+        check_shape(present, ["B"], "person_mask_present", {"B": batch})
+        check_same_device({"person_mask": person_mask, "person_mask_present": present})
+    if person_mask.dtype != torch.bool:
+        counted = person_mask if present is None else person_mask[present]
+        check_range(counted, "person_mask" if present is None else
+                    "person_mask (of the frames person_mask_present marks)", 0.0, 1.0)
+    if present is None:
+        return person_mask
+    return torch.where(present[:, None, None, None], person_mask,
+                       torch.ones((), dtype=person_mask.dtype, device=person_mask.device))
+
+
 def _check_inputs(
     images: torch.Tensor,
     vertices: torch.Tensor,
@@ -389,6 +409,7 @@ def _check_inputs(
     person_mask: torch.Tensor | None,
     precision: own_precision,
     own_faces: bool = False,
+    person_mask_present: torch.Tensor | None = None,
 ) -> tuple[_View, bool]:
     """The checked inputs as a :class:`_View`, and ``checked``.
 
@@ -428,6 +449,10 @@ def _check_inputs(
             person_mask = person_mask[:, None]
         else:
             check_shape(person_mask, ["B", 1, "H", "W"], "person_mask", dims)
+        person_mask = _present_masks(person_mask, person_mask_present, dims["B"])
+    elif person_mask_present is not None:
+        raise ValueError("person_mask_present: given without person_mask; pass the masks "
+                         "(any values where a frame has none) or neither")
     camera = as_camera(camera)
     cast_camera = precision.active and camera.dtype != images.dtype
     if cast_camera:  # checked in its own precision, not again in the new one
@@ -455,6 +480,7 @@ def extract_texture_maps(
     min_cos_angle: float | None = None,
     erode: int = 0,
     person_mask: torch.Tensor | None = None,
+    person_mask_present: torch.Tensor | None = None,
 ) -> TextureMaps:
     """Sample each image at the projections of the texels of a posed mesh.
 
@@ -481,10 +507,16 @@ def extract_texture_maps(
     * ``erode`` (optional): its nearest pixel is at least ``erode`` pixels inside the
       mesh's rasterized silhouette (mask eroded with a ``(2 erode + 1)^2`` square);
     * ``person_mask`` (optional): its nearest pixel is inside the mask (``> 0.5``), so
-      that texels hidden by other people or objects (paper §3.6) are dropped.
+      that texels hidden by other people or objects (paper §3.6) are dropped. A frame
+      that has no mask (``person_mask_present`` False there, as
+      :class:`~kornia_tpose.training.data.dataset.PoseBatch`'s ``has_mask`` says) is
+      not masked: with a mask of zeros it would lose every texel.
 
     Args:
-        images: ``(B, C, H, W)`` floating point.
+        images: ``(B, C, H, W)`` floating point: colours in ``[0, 1]`` for the
+            texture losses (their weights are set for that range, which
+            :class:`~kornia_tpose.training.data.dataset.PoseSample` checks), or any
+            other per-pixel quantity to map onto the surface (features, coordinates).
         vertices: ``(B, N, 3)`` posed vertices, same dtype.
         faces: ``(F, 3)`` int64, counter-clockwise seen from outside.
         camera: ``B`` cameras: a
@@ -497,7 +529,10 @@ def extract_texture_maps(
             the test is exact at the texel's position).
         min_cos_angle: reject texels facing the camera less than this; ``None`` keeps all.
         erode: silhouette erosion in pixels; ``0`` for none.
-        person_mask: optional ``(B, 1, H, W)`` (or ``(B, H, W)``) mask of the person.
+        person_mask: optional ``(B, 1, H, W)`` (or ``(B, H, W)``) mask of the person:
+            bool, or numbers in ``[0, 1]`` (a soft mask counts where it is ``> 0.5``).
+        person_mask_present: optional ``(B,)`` bool, which frames have a person mask
+            (the others' masks are not read); ``None``: all that ``person_mask`` holds.
 
     Returns:
         :class:`TextureMaps` with ``texture (B, C, R, R)`` and ``visibility (B, 1, R, R)``.
@@ -525,13 +560,14 @@ def extract_texture_maps(
             built with them: the same faces in the same order with the same corner
             order, :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
         TypeError: on wrong dtypes or camera types.
-        ValueCheckError: on non-finite vertices or camera parameters, a non-positive
-            weak-perspective scale, a camera rotation that is not one, or a
-            weak-perspective scale or a perspective focal length so small (or a mesh so
-            far from a perspective camera) that the dtype cannot resolve the projected
-            mesh (fewer than :data:`MIN_SPAN_SPACINGS` floating-point spacings across
-            it, or, for a perspective camera, its size spanning fewer than as many
-            spacings of its depths: with float32 and a body in the middle of the image,
+        ValueCheckError: on person masks with values outside ``[0, 1]`` (NaN, 0/255),
+            non-finite vertices or camera parameters, a non-positive weak-perspective
+            scale, a camera rotation that is not one, or a weak-perspective scale or a
+            perspective focal length so small (or a mesh so far from a perspective
+            camera) that the dtype cannot resolve the projected mesh (fewer than
+            :data:`MIN_SPAN_SPACINGS` floating-point spacings across it, or, for a
+            perspective camera, its size spanning fewer than as many spacings of its
+            depths: with float32 and a body in the middle of the image,
             scales below about 0.005; the visibility would be rounding noise) (value
             checks, see :mod:`kornia_tpose.core.check`).
 
@@ -559,7 +595,8 @@ def extract_texture_maps(
         (torch.Size([1, 3, 8, 8]), 36)
     """
     with own_precision(vertices) as precision:
-        view, checked = _check_inputs(images, vertices, faces, camera, person_mask, precision)
+        view, checked = _check_inputs(images, vertices, faces, camera, person_mask, precision,
+                                      person_mask_present=person_mask_present)
         _check_options(depth_tolerance, min_cos_angle, erode)
         if not isinstance(atlas, UVAtlas):
             raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
@@ -702,14 +739,18 @@ class TextureMapper(nn.Module):
         vertices: torch.Tensor,
         camera: CameraLike,
         person_mask: torch.Tensor | None = None,
+        *,
+        person_mask_present: torch.Tensor | None = None,
     ) -> TextureMaps:
         """Texture maps of ``images (B, C, H, W)`` for ``vertices (B, N, 3)`` seen by ``camera``.
 
-        See :func:`extract_texture_maps`, under ``torch.autocast`` too.
+        See :func:`extract_texture_maps` (``person_mask_present`` too), under
+        ``torch.autocast`` too.
         """
         with own_precision(vertices) as precision:
             view, checked = _check_inputs(images, vertices, self.faces, camera, person_mask,
-                                          precision, own_faces=True)
+                                          precision, own_faces=True,
+                                          person_mask_present=person_mask_present)
             options = _VisibilityOptions(self.depth_tolerance, self.min_cos_angle, self.erode)
             return _extract(view, self._texels(), options, checked)
 

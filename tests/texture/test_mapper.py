@@ -6,6 +6,7 @@ from texture_meshes import write_obj
 from texture_scenes import camera, smooth_images, two_spheres
 
 from kornia_tpose.core.check import ShapeError
+from kornia_tpose.geometry import WeakPerspectiveCamera
 from kornia_tpose.texture import TextureMapper, UVAtlas, extract_texture_maps, texel_points
 
 
@@ -112,6 +113,62 @@ def test_options_cosine_erosion_and_person_mask(spheres):
     for other in (half[:, 0], half[:, 0] > 0.5):
         again = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=other).visibility
         assert torch.equal(again, left)
+
+
+def test_frames_without_a_person_mask_are_not_masked(spheres):
+    # collate_samples fills a frame without a mask with zeros (has_mask False): given
+    # as it is, that frame lost every texel, silently leaving texture consistency
+    verts, faces, atlas, _ = spheres
+    size = (64, 64)
+    imgs = smooth_images(3, size, torch.float64, "cpu")
+    v = verts[None].expand(3, -1, -1)
+    cam = WeakPerspectiveCamera.from_vector(camera(4).to_vector().expand(3, -1))
+    base = extract_texture_maps(imgs, v, faces, cam, atlas).visibility
+    half = torch.ones(3, size[0], size[1], dtype=torch.float64)
+    half[..., size[1] // 2:] = 0
+    masks = half.clone()
+    masks[1] = 0  # frame 1 has no mask
+    present = torch.tensor([True, False, True])
+    got = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=masks,
+                               person_mask_present=present).visibility
+    masked = extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=half).visibility
+    assert torch.equal(got[1], base[1]) and base[1].sum() > 0
+    assert torch.equal(got[[0, 2]], masked[[0, 2]]) and masked[0].sum() < base[0].sum()
+    mapper = TextureMapper(faces, atlas)
+    assert torch.equal(mapper(imgs, v, cam, masks, person_mask_present=present).visibility, got)
+    # the masks of absent frames are not read: NaN there is fine
+    masks[1] = float("nan")
+    assert torch.equal(extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=masks,
+                                            person_mask_present=present).visibility, got)
+    with pytest.raises(TypeError, match="person_mask_present: expected a bool tensor"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=half,
+                             person_mask_present=torch.ones(3))
+    with pytest.raises(ShapeError, match="person_mask_present"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, person_mask=half,
+                             person_mask_present=present[:2])
+    with pytest.raises(ValueError, match="person_mask_present: given without person_mask"):
+        extract_texture_maps(imgs, v, faces, cam, atlas, person_mask_present=present)
+
+
+@pytest.mark.parametrize("value", [float("nan"), -1.0, 255.0])
+def test_person_mask_values_outside_zero_one_are_refused(spheres, value):
+    # NaN, negative and 0/255 masks each gave a visibility of 0 everywhere, silently
+    verts, faces, atlas, _ = spheres
+    imgs = smooth_images(1, (32, 32), torch.float64, "cpu")
+    mask = torch.ones(1, 1, 32, 32, dtype=torch.float64)
+    mask[..., :4] = value
+    with pytest.raises(ValueError, match=r"person_mask: expected (finite )?values"):
+        extract_texture_maps(imgs, verts[None], faces, camera(4), atlas, person_mask=mask)
+    # 0/255 as uint8 too; a soft mask in [0, 1] counts where it is above 0.5
+    if value == 255.0:
+        with pytest.raises(ValueError, match=r"person_mask: expected values in \[0.0, 1.0\]"):
+            extract_texture_maps(imgs, verts[None], faces, camera(4), atlas,
+                                 person_mask=(mask * 0 + 255).to(torch.uint8))
+    soft = torch.full((1, 1, 32, 32), 0.6, dtype=torch.float64)
+    assert torch.equal(
+        extract_texture_maps(imgs, verts[None], faces, camera(4), atlas,
+                             person_mask=soft).visibility,
+        extract_texture_maps(imgs, verts[None], faces, camera(4), atlas).visibility)
 
 
 def test_pinhole_camera_close_to_weak_perspective_at_long_focal(spheres):

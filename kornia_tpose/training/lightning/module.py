@@ -328,12 +328,9 @@ class TexturePoseModule(pl.LightningModule):
             keypoints=batch.keypoints, keypoint_confidence=batch.keypoint_confidence,
             keypoint_joints=cfg.keypoint_joints, silhouette=silhouette, outline=outline)
         if cfg.weights.texture > 0 and self.regressor_updates >= cfg.texture_start:
-            mask = None
-            if batch.mask is not None:
-                present = batch.has_mask[:, None, None].to(batch.mask.dtype)
-                mask = (batch.mask * present + (1 - present))[:, None]
             images = blur_images(batch.images, cfg.texture_blur)
-            maps = self.mapper(images, out.vertices, camera, person_mask=mask)
+            maps = self.mapper(images, out.vertices, camera, person_mask=batch.mask,
+                               person_mask_present=batch.has_mask)
             inputs.texture, inputs.visibility = maps.texture, maps.visibility
         fakes = None
         if self.discriminator is not None:
