@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.check import ShapeError, value_checks
 from kornia_tpose.losses.pairs import group_pairs
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 
@@ -154,3 +154,31 @@ def test_integer_like_group_ids_become_ints():
     assert _sample(torch.tensor(4)).group == 4 and type(_sample(np.int64(5)).group) is int
     with pytest.raises(TypeError, match=r"^frame: expected an integer, got 1.5"):
         _sample(0, 1.5)
+
+
+@pytest.mark.parametrize("scale, offset, hint", [
+    (255.0, 0.0, "0-255 images are divided by 255"),
+    # ImageNet's normalisation of a grey ramp: about -2.1 to 2.6
+    (1 / 0.226, -0.449 / 0.226, "images normalised by a mean and a standard deviation"),
+])
+def test_images_outside_zero_one_are_refused_naming_the_fix(scale, offset, hint):
+    # the texture losses' weights are set for colours in [0, 1]: a 0-255 image made the
+    # texture term and its gradient 255 times larger, silently
+    ramp = torch.linspace(0, 1, 3 * 8 * 8).reshape(3, 8, 8)
+    with pytest.raises(ValueError, match=r"image: expected values in \[0, 1\] \(within 0.25\), "
+                       rf"got values in .*; {hint}"):
+        PoseSample(ramp * scale + offset, group=0)
+    # a bicubic resize's overshoot is fine, and so is a black or a white image
+    PoseSample(ramp * 1.2 - 0.1, group=0)
+    PoseSample(torch.zeros(3, 8, 8), group=0)
+    PoseSample(torch.ones(3, 8, 8), group=0)
+    with value_checks(False):  # a value check: off, nothing is read
+        PoseSample(ramp * scale + offset, group=0)
+
+
+@pytest.mark.parametrize("value", [float("nan"), -1.0, 255.0])
+def test_masks_outside_zero_one_are_refused(value):
+    mask = torch.ones(8, 8)
+    mask[0, 0] = value
+    with pytest.raises(ValueError, match="mask: expected"):
+        PoseSample(torch.rand(3, 8, 8), group=0, mask=mask)

@@ -21,12 +21,24 @@ from dataclasses import dataclass, fields
 import torch
 
 from kornia_tpose.core.check import (
+    ValueCheckError,
     check_channels_first,
+    check_finite,
     check_floating,
+    check_range,
     check_shape,
+    value_checks_enabled,
 )
 
-__all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset", "group_id"]
+__all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset", "group_id",
+           "IMAGE_RANGE_SLACK"]
+
+#: How far beyond ``[0, 1]`` a sample's image values may go. Images are colours in
+#: ``[0, 1]``, the range the texture losses' weights are set for; values up to a
+#: quarter beyond (a bicubic resize's overshoot) are accepted, further ones refused:
+#: 0-255 images, or images normalised by a mean and a standard deviation, change what
+#: the weights mean by a factor of 4 to 255.
+IMAGE_RANGE_SLACK = 0.25
 
 _INT64 = 2**63
 
@@ -96,7 +108,8 @@ class PoseSample:
     """One image of a person with whatever labels it has.
 
     Attributes:
-        image: ``(C, H, W)`` float image, values in ``[0, 1]``.
+        image: ``(C, H, W)`` float image, values in ``[0, 1]`` (within
+            :data:`IMAGE_RANGE_SLACK`).
         group: id of the person-group the image belongs to: the clip for monocular
             video, the instant for multi-view; an integer or a string (a clip name
             such as ``"S1_Walking_1"``, batched under :func:`group_id`). Texture and
@@ -115,7 +128,13 @@ class PoseSample:
         vertices: ``(N, 3)`` ground-truth vertices (metres, camera frame).
         extrinsics: ``(4, 4)`` camera-from-world transform of the view, for
             multi-view mesh consistency with known calibration.
-        mask: ``(H, W)`` person mask, 1 on the person.
+        mask: ``(H, W)`` person mask, 1 on the person (values in ``[0, 1]``).
+
+    Raises:
+        ValueCheckError: on image values beyond ``[0, 1]`` by more than
+            :data:`IMAGE_RANGE_SLACK` (0-255 or normalised images) and on mask values
+            outside ``[0, 1]`` (value checks, see :mod:`kornia_tpose.core.check`).
+        ShapeError, TypeError, ValueError: on labels of the wrong shape or dtype.
 
     Convention:
         Keypoints are normalised by each image axis: ``u = (x + 1) * W / 2 - 0.5``
@@ -143,6 +162,7 @@ class PoseSample:
         check_floating(self.image, "image")
         check_channels_first(self.image, "image")  # an (H, W, 3) array would pass as C = H
         dims = check_shape(self.image, ["C", "H", "W"], "image")
+        _check_image_values(self.image)
         if (self.keypoints is None) != (self.keypoint_confidence is None):
             raise ValueError(
                 "keypoint_confidence: expected it exactly when keypoints are given, got "
@@ -170,6 +190,23 @@ class PoseSample:
             if value is not None:
                 check_floating(value, name)
                 check_shape(value, spec, name, dims)
+        if self.mask is not None:
+            check_range(self.mask, "mask", 0.0, 1.0)
+
+
+def _check_image_values(image: torch.Tensor) -> None:
+    """A value check: image values within :data:`IMAGE_RANGE_SLACK` of ``[0, 1]``."""
+    if not value_checks_enabled() or image.is_meta or image.numel() == 0:
+        return
+    low, high = (float(v) for v in torch.aminmax(image.detach()))
+    if -IMAGE_RANGE_SLACK <= low and high <= 1 + IMAGE_RANGE_SLACK:
+        return
+    check_finite(image, "image")
+    hint = ("0-255 images are divided by 255" if high > 2 and low >= 0 else
+            "images normalised by a mean and a standard deviation are given before it")
+    raise ValueCheckError(
+        f"image: expected values in [0, 1] (within {IMAGE_RANGE_SLACK}), got values in "
+        f"[{low:g}, {high:g}]; {hint}")
 
 
 @dataclass
