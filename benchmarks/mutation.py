@@ -170,15 +170,14 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "tc_mean_of_pair_means", _L + "texture_consistency.py",
-        "    total = denominator.sum()\n"
-        "    return numerator.sum() / torch.where(total > 0, total, torch.ones_like(total))\n",
-        "    return (numerator / denominator.clamp_min(1e-12)).mean()\n",
+        "    return reduce_loss(numerator, reduction, weight=denominator * texture.shape[1])\n",
+        "    return (numerator / (denominator * texture.shape[1]).clamp_min(1e-12)).mean()\n",
         LOSSES, "texture loss: mean of per-pair means instead of pooling the co-visible texels",
     ),
     Mutant(
         "tc_no_channel_normalisation", _L + "texture_consistency.py",
-        "    denominator = denominator * texture.shape[1]\n",
-        "    denominator = denominator\n",
+        "weight=denominator * texture.shape[1])\n",
+        "weight=denominator)\n",
         LOSSES, "texture loss normalised by the texels only, not texels x channels",
     ),
     Mutant(
@@ -240,7 +239,7 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "pairwise_penalty_per_pair_sum", _L + "pairs.py",
-        "    return residual.sum() / max(residual.numel(), 1)\n",
+        "    return reduce_loss(residual, reduction, weight=1.0)\n",
         "    return residual.sum() / max(residual.shape[0], 1)\n",
         LOSSES, "pairwise_penalty sums over the elements (mean over pairs only)",
     ),
@@ -272,8 +271,8 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- losses/shape_consistency.py, mesh_consistency.py -----------------------------
     Mutant(
         "shape_ignores_pairs", _L + "shape_consistency.py",
-        "    return pairwise_penalty(betas, group, pairs=pairs, penalty=penalty, eps=eps)\n",
-        '    return pairwise_penalty(betas, group, pairs="all", penalty=penalty, eps=eps)\n',
+        "    return pairwise_penalty(betas, group, pairs=pairs, penalty=penalty, eps=eps,\n",
+        '    return pairwise_penalty(betas, group, pairs="all", penalty=penalty, eps=eps,\n',
         LOSSES, "shape_consistency_loss ignores pairs='consecutive'",
     ),
     Mutant(
@@ -299,8 +298,8 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- losses/keypoints.py ----------------------------------------------------------
     Mutant(
         "keypoints_normalised_by_count", _L + "keypoints.py",
-        "    total = conf.sum()\n",
-        "    total = conf.new_tensor(float(conf.numel()))\n",
+        "    return reduce_loss(conf * per_keypoint, reduction, weight=conf)\n",
+        "    return reduce_loss(conf * per_keypoint, reduction, weight=torch.ones_like(conf))\n",
         LOSSES, "keypoint loss divided by all keypoints, not the confidence sum",
     ),
     Mutant(
@@ -349,22 +348,20 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- losses/adversarial.py --------------------------------------------------------
     Mutant(
         "lsgan_discriminator_targets_swapped", _L + "adversarial.py",
-        "    real = _mean_over_batch((real_scores - 1.0) ** 2)\n"
-        "    fake = _mean_over_batch(fake_scores**2)\n",
-        "    real = _mean_over_batch(real_scores**2)\n"
-        "    fake = _mean_over_batch((fake_scores - 1.0) ** 2)\n",
+        "    real, fake = (real_scores - 1.0) ** 2, fake_scores**2\n",
+        "    real, fake = real_scores**2, (fake_scores - 1.0) ** 2\n",
         LOSSES, "LSGAN discriminator loss: real pushed to 0 and fake to 1",
     ),
     Mutant(
         "lsgan_generator_target_zero", _L + "adversarial.py",
-        "    return _mean_over_batch((fake_scores - 1.0) ** 2).sum()\n",
-        "    return _mean_over_batch(fake_scores**2).sum()\n",
+        "    return reduce_loss((fake_scores - 1.0) ** 2, reduction)\n",
+        "    return reduce_loss(fake_scores**2, reduction)\n",
         LOSSES, "LSGAN generator loss pushes the fakes' scores to 0 (the fake target)",
     ),
     Mutant(
         "lsgan_mean_over_discriminators", _L + "adversarial.py",
-        "    return (real + fake).sum()\n",
-        "    return (real + fake).mean()\n",
+        "    return (_mean_over_batch(real) + _mean_over_batch(fake)).sum()\n",
+        "    return (_mean_over_batch(real) + _mean_over_batch(fake)).mean()\n",
         LOSSES, "LSGAN discriminator loss averaged over the D columns instead of summed",
     ),
     Mutant(
@@ -1151,8 +1148,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "ief_camera_last_three", _MOD + "regressor.py",
-        "            params[:, j6 + num_betas :])\n",
-        "            params[:, -3:])\n",
+        "params[:, j6 : j6 + num_betas], params[:, j6 + num_betas :]\n",
+        "params[:, j6 : j6 + num_betas], params[:, -3:]\n",
         MODELS + (_MOD + "regressor.py",),
         "the camera sliced as the last three parameters",
         equivalent=True,
@@ -1161,8 +1158,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "ief_rotmats_columns", _MOD + "regressor.py",
-        "    return (rot6d, rot6d_to_rotmat(rot6d), params[:, j6 : j6 + num_betas],\n",
-        '    return (rot6d, rot6d_to_rotmat(rot6d, "columns"), params[:, j6 : j6 + num_betas],\n',
+        "    rotmats = rot6d_to_rotmat(rot6d, name=",
+        '    rotmats = rot6d_to_rotmat(rot6d, "columns", name=',
         MODELS + (_MOD + "regressor.py",),
         "RegressorOutput.rotmats decoded from the 6D rotations in the wrong layout",
     ),

@@ -34,6 +34,7 @@ from kornia_tpose.losses.pairs import (
 )
 from kornia_tpose.losses.penalties import PENALTIES, Penalty, apply_penalty, charbonnier
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
+from kornia_tpose.losses.reduction import REDUCTIONS, Reduction, check_reduction, reduce_loss
 from kornia_tpose.losses.shape_consistency import ShapeConsistencyLoss, shape_consistency_loss
 from kornia_tpose.losses.shape_prior import ShapePriorLoss, shape_prior_loss
 from kornia_tpose.losses.silhouette import (
@@ -72,6 +73,8 @@ __all__ = [
     "PENALTIES",
     "PairMode",
     "Penalty",
+    "REDUCTIONS",
+    "Reduction",
     "SMPLParameterLoss",
     "ShapeConsistencyLoss",
     "ShapePriorLoss",
@@ -84,6 +87,7 @@ __all__ = [
     "apply_penalty",
     "camera_scale_loss",
     "charbonnier",
+    "check_reduction",
     "first_in_group",
     "fit_gain_bias",
     "fit_gain_bias_naive",
@@ -97,6 +101,7 @@ __all__ = [
     "mesh_consistency_loss",
     "meshes_in_first_view",
     "pairwise_penalty",
+    "reduce_loss",
     "shape_consistency_loss",
     "shape_prior_loss",
     "silhouette_loss",

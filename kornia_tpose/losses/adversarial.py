@@ -9,19 +9,17 @@ pose, the shape), one least-squares GAN term per column. The real samples come f
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
-    check_choice,
     check_finite,
     check_floating,
     check_same_device,
     check_shape,
 )
 from kornia_tpose.core.display import settings_repr
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
 __all__ = [
     "LSGANDiscriminatorLoss",
@@ -30,15 +28,14 @@ __all__ = [
     "lsgan_generator_loss",
 ]
 
-Reduction = Literal["mean", "none"]
-
-
 def _mean_over_batch(x: torch.Tensor) -> torch.Tensor:
     """Per-column mean over the batch; an empty batch gives zeros (no NaN)."""
     return x.sum(dim=0) / max(x.shape[0], 1)
 
 
-def lsgan_generator_loss(fake_scores: torch.Tensor, reduction: Reduction = "mean") -> torch.Tensor:
+def lsgan_generator_loss(
+    fake_scores: torch.Tensor, *, reduction: Reduction = "mean"
+) -> torch.Tensor:
     """Generator loss ``sum_k mean_b (D_k(fake_b) - 1)^2``.
 
     Args:
@@ -59,16 +56,16 @@ def lsgan_generator_loss(fake_scores: torch.Tensor, reduction: Reduction = "mean
         >>> lsgan_generator_loss(torch.zeros(2, 25), reduction="none")
         tensor([25., 25.])
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     check_floating(fake_scores, "fake_scores")
     check_shape(fake_scores, ["B", "D"], "fake_scores")
     check_finite(fake_scores, "fake_scores")  # a value check, see kornia_tpose.core.check
-    if reduction == "none":
-        return ((fake_scores - 1.0) ** 2).sum(-1)
-    return _mean_over_batch((fake_scores - 1.0) ** 2).sum()
+    return reduce_loss((fake_scores - 1.0) ** 2, reduction)
 
 
-def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
+def lsgan_discriminator_loss(
+    real_scores: torch.Tensor, fake_scores: torch.Tensor, *, reduction: Reduction = "mean"
+) -> torch.Tensor:
     """Discriminator loss ``sum_k [mean_b (D_k(real_b) - 1)^2 + mean_b D_k(fake_b)^2]``.
 
     Args:
@@ -76,15 +73,23 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
             :class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`).
         fake_scores: ``(B_fake, D)`` scores of **detached** predictions (the
             discriminator step must not update the regressor).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B_real + B_fake,)``,
+            one value per scored sample, the real ones first: ``sum_k (D_k(real_b) -
+            1)^2``, then ``sum_k D_k(fake_b)^2``. The ``"mean"`` value is the plain
+            mean of the first ``B_real`` values plus that of the last ``B_fake``
+            (an empty part adds ``0``).
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(B_real + B_fake,)`` with ``reduction="none"``.
 
     Example:
         >>> import torch
         >>> lsgan_discriminator_loss(torch.ones(3, 25), torch.zeros(5, 25))
         tensor(0.)
+        >>> lsgan_discriminator_loss(torch.ones(1, 25), torch.ones(2, 25), reduction="none")
+        tensor([ 0., 25., 25.])
     """
+    check_reduction(reduction)
     check_floating(real_scores, "real_scores")
     dims = check_shape(real_scores, ["B_real", "D"], "real_scores")
     check_floating(fake_scores, "fake_scores", real_scores.dtype)
@@ -92,9 +97,12 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
     check_same_device({"real_scores": real_scores, "fake_scores": fake_scores})
     check_finite(real_scores, "real_scores")  # value checks, see kornia_tpose.core.check
     check_finite(fake_scores, "fake_scores")
-    real = _mean_over_batch((real_scores - 1.0) ** 2)
-    fake = _mean_over_batch(fake_scores**2)
-    return (real + fake).sum()
+    real, fake = (real_scores - 1.0) ** 2, fake_scores**2
+    if reduction == "none":
+        return torch.cat([reduce_loss(real, "none"), reduce_loss(fake, "none")])
+    # Each part's batch mean per discriminator (as reduce_loss's mean), added per
+    # discriminator, then summed over them.
+    return (_mean_over_batch(real) + _mean_over_batch(fake)).sum()
 
 
 class LSGANGeneratorLoss(nn.Module):
@@ -102,7 +110,7 @@ class LSGANGeneratorLoss(nn.Module):
 
     def __init__(self, *, reduction: Reduction = "mean") -> None:
         super().__init__()
-        check_choice(reduction, ("mean", "none"), "reduction")
+        check_reduction(reduction)
         self.reduction = reduction
 
     def extra_repr(self) -> str:
@@ -115,8 +123,17 @@ class LSGANGeneratorLoss(nn.Module):
 
 
 class LSGANDiscriminatorLoss(nn.Module):
-    """Module form of :func:`lsgan_discriminator_loss` (no options)."""
+    """Module form of :func:`lsgan_discriminator_loss`; stores only its ``reduction``."""
+
+    def __init__(self, *, reduction: Reduction = "mean") -> None:
+        super().__init__()
+        check_reduction(reduction)
+        self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(reduction=self.reduction)
 
     def forward(self, real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_discriminator_loss`."""
-        return lsgan_discriminator_loss(real_scores, fake_scores)
+        return lsgan_discriminator_loss(real_scores, fake_scores, reduction=self.reduction)

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
     ValueCheckError,
-    check_choice,
     check_finite,
     check_floating,
     check_range,
@@ -20,10 +17,10 @@ from kornia_tpose.core.check import (
 from kornia_tpose.core.display import settings_repr
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera, check_camera_batch
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
-__all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints", "NORMALIZED_KEYPOINT_BOUND"]
-
-Reduction = Literal["mean", "none"]
+__all__ = ["KeypointLoss", "keypoint_loss", "split_keypoints", "NORMALIZED_KEYPOINT_BOUND",
+           "check_normalized_keypoints"]
 
 #: The largest ``|x|`` or ``|y|`` a keypoint that counts (confidence > 0) may have, in
 #: normalised image coordinates: 4 is one and a half image sizes beyond an edge. Larger
@@ -151,7 +148,7 @@ def keypoint_loss(
         >>> keypoint_loss(pred, gt, penalty="l1")
         tensor(0.1000)
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     _check_keypoints_odd(points, keypoints, confidence)
     xy, conf = split_keypoints(keypoints, confidence)
     check_floating(points, "points", xy.dtype)
@@ -176,7 +173,7 @@ def keypoint_loss(
     what = "where the confidence is > 0"
     check_finite(xy, "keypoints", seen[..., None], what)
     check_finite(points, "points", seen[..., None], what)
-    _check_normalized(xy, seen)
+    check_normalized_keypoints(xy, seen)
     if camera is not None:
         points = _finite_points(points)
     projected = points if camera is None else camera.project(points)
@@ -184,16 +181,26 @@ def keypoint_loss(
     # value nor the gradient.
     residual = torch.where(seen[..., None], projected - xy, 0.0)
     per_keypoint = apply_penalty(residual, penalty, eps).sum(-1)
-    if reduction == "none":
-        total = conf.sum(-1)
-        return (conf * per_keypoint).sum(-1) / torch.where(total > 0, total,
-                                                           torch.ones_like(total))
-    total = conf.sum()
-    return (conf * per_keypoint).sum() / torch.where(total > 0, total, torch.ones_like(total))
+    return reduce_loss(conf * per_keypoint, reduction, weight=conf)
 
 
-def _check_normalized(xy: torch.Tensor, seen: torch.Tensor) -> None:
-    """A value check: keypoints that count lie within :data:`NORMALIZED_KEYPOINT_BOUND`."""
+def check_normalized_keypoints(keypoints: torch.Tensor, seen: torch.Tensor,
+                               name: str = "keypoints") -> None:
+    """A value check: keypoints that count lie within :data:`NORMALIZED_KEYPOINT_BOUND`.
+
+    Args:
+        keypoints: ``(..., 2)`` keypoints in normalised image coordinates.
+        seen: ``(...)`` bool, the keypoints that count (confidence > 0); the others
+            may hold anything.
+        name: the argument's name in the message.
+
+    Raises:
+        ValueCheckError: naming ``name``, on a keypoint that counts with ``|x|`` or
+            ``|y|`` above the bound (keypoints in pixels), with the hint to convert
+            them with :func:`~kornia_tpose.geometry.camera.pixels_to_normalized`.
+            Skipped when the value checks are off (see :mod:`kornia_tpose.core.check`).
+    """
+    xy = keypoints
     if not value_checks_enabled() or xy.is_meta or xy.numel() == 0:
         return
     largest = float(torch.where(seen[..., None], xy.detach().abs(), 0.0).amax())
@@ -202,7 +209,7 @@ def _check_normalized(xy: torch.Tensor, seen: torch.Tensor) -> None:
     bad = seen[..., None] & (xy.detach().abs() > NORMALIZED_KEYPOINT_BOUND)
     first = tuple(int(i) for i in bad.nonzero()[0])
     raise ValueCheckError(
-        f"keypoints: expected normalised image coordinates (-1 and +1 the image edges, "
+        f"{name}: expected normalised image coordinates (-1 and +1 the image edges, "
         f"|x|, |y| <= {NORMALIZED_KEYPOINT_BOUND} where the confidence is > 0), got "
         f"{int(bad.sum())} values beyond (the largest {largest:g}, the first at index "
         f"{first}): keypoints in pixels of an image (H, W) convert with "
@@ -251,7 +258,7 @@ class KeypointLoss(nn.Module):
                  reduction: Reduction = "mean") -> None:
         super().__init__()
         check_penalty(penalty, eps)
-        check_choice(reduction, ("mean", "none"), "reduction")
+        check_reduction(reduction)
         self.penalty = penalty
         self.eps = eps
         self.reduction = reduction

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
-    check_choice,
     check_finite,
     check_floating,
     check_rotation,
@@ -22,14 +19,13 @@ from kornia_tpose.losses.pairs import (
     check_group,
     check_pairs,
     first_in_group,
-    group_pairs,
     pairwise_penalty,
 )
-from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
+from kornia_tpose.losses.penalties import Penalty, check_penalty
+from kornia_tpose.losses.reduction import Reduction, check_reduction
 
 __all__ = ["MeshConsistencyLoss", "mesh_consistency_loss", "meshes_in_first_view"]
 
-Reduction = Literal["mean", "none"]
 
 
 def meshes_in_first_view(
@@ -104,6 +100,18 @@ def mesh_consistency_loss(
     predictions whose translation is unknown (a weak-perspective camera gives no
     depth).
 
+    Convention:
+        Posed meshes are compared as rigid copies of one body: what the extrinsics
+        move must be where the body is in each camera. A body model's
+        ``BodyOutput.vertices`` are rotated about the root joint, which stays where
+        the model puts it (SMPL's pelvis is not at the origin), so the views of one
+        true pose differ by more than the extrinsics: the term is millimetres at the
+        ground truth and pulls a fit away from it. Pass them **about the root**,
+        ``out.vertices - out.joints[:, :1]``, with the rotations (what
+        :func:`~kornia_tpose.training.loss_inputs.body_loss_inputs` does), or set
+        ``center=True``. With translations the meshes must be in each camera's frame
+        in metres (a perspective fit's, not a weak-perspective prediction).
+
     ``L = sum_(i,j) sum_(n,d) rho(M_ind - M_jnd) / (3 N P)``: the mean over the ``P``
     pairs of :func:`~kornia_tpose.losses.pairs.group_pairs`, the ``N`` vertices and
     the 3 coordinates. No pair gives ``0`` with a zero gradient.
@@ -115,7 +123,8 @@ def mesh_consistency_loss(
     ``3 N`` elements, so their plain mean is the ``"mean"`` value (no pair: ``(0,)``).
 
     Args:
-        vertices: ``(B, N, 3)`` canonical meshes, or posed meshes with extrinsics.
+        vertices: ``(B, N, 3)`` canonical meshes, or posed meshes with extrinsics (about
+            the root joint, see the convention).
         group: ``(B,)`` integer group ids.
         rotation: optional ``(B, 3, 3)`` world-to-camera rotations of the views.
         translation: optional ``(B, 3)`` world-to-camera translations (needs
@@ -138,7 +147,7 @@ def mesh_consistency_loss(
         >>> mesh_consistency_loss(meshes, torch.tensor([0, 0, 0]), reduction="none")
         tensor([0.3000, 0.0000, 0.3000])
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     check_floating(vertices, "vertices")
     dims = check_shape(vertices, ["B", "N", 3], "vertices")
     check_group(group, dims["B"])
@@ -150,14 +159,8 @@ def mesh_consistency_loss(
         raise ValueError("translation: given without rotation; pass both extrinsics")
     if center:
         vertices = vertices - vertices.mean(dim=1, keepdim=True)
-    if reduction == "none":
-        check_pairs(pairs)
-        check_penalty(penalty, eps)
-        i, j = group_pairs(group, pairs)
-        residual = apply_penalty(vertices.index_select(0, i) - vertices.index_select(0, j),
-                                 penalty, eps)
-        return residual.sum((1, 2)) / max(3 * vertices.shape[1], 1)
-    return pairwise_penalty(vertices, group, pairs=pairs, penalty=penalty, eps=eps)
+    return pairwise_penalty(vertices, group, pairs=pairs, penalty=penalty, eps=eps,
+                            reduction=reduction)
 
 
 class MeshConsistencyLoss(nn.Module):
@@ -175,7 +178,7 @@ class MeshConsistencyLoss(nn.Module):
         super().__init__()
         check_pairs(pairs)
         check_penalty(penalty, eps)
-        check_choice(reduction, ("mean", "none"), "reduction")
+        check_reduction(reduction)
         self.center = center
         self.pairs = pairs
         self.penalty = penalty

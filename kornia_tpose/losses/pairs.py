@@ -17,6 +17,7 @@ from kornia_tpose.core.check import (
     value_checks_enabled,
 )
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
 __all__ = [
     "PairMode",
@@ -143,6 +144,7 @@ def pairwise_penalty(
     pairs: PairMode = "all",
     penalty: Penalty = "l2",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """Mean penalty between the values of paired frames: ``mean rho(x_i - x_j)``.
 
@@ -158,9 +160,13 @@ def pairwise_penalty(
         pairs: ``"all"`` or ``"consecutive"``.
         penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width.
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(P,)``, the mean
+            penalty of each pair ``(i, j)`` of :func:`group_pairs` (in its order) over
+            the elements of ``values[b]``. Every pair has as many elements, so their
+            plain mean is the ``"mean"`` value (no pair: ``(0,)``).
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(P,)`` with ``reduction="none"``.
 
     Raises:
         ShapeError: when ``group`` is not ``(B,)`` with ``B`` the rows of ``values``.
@@ -174,6 +180,7 @@ def pairwise_penalty(
         ...                  torch.tensor([0, 0, 1]))  # frame 2 is alone: never read
         tensor(4.)
     """
+    check_reduction(reduction)
     check_floating(values, "values")
     if values.ndim == 0:
         raise ShapeError(f"values: expected shape (B, ...), got {tuple(values.shape)}")
@@ -188,4 +195,4 @@ def pairwise_penalty(
         check_finite(values, "values", paired.view(-1, *[1] * (values.ndim - 1)),
                      "in frames that have a pair")
     residual = apply_penalty(values.index_select(0, i) - values.index_select(0, j), penalty, eps)
-    return residual.sum() / max(residual.numel(), 1)
+    return reduce_loss(residual, reduction, weight=1.0)

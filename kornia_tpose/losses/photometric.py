@@ -17,7 +17,7 @@ __all__ = ["fit_gain_bias", "fit_gain_bias_naive"]
 
 
 def fit_gain_bias(
-    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, eps: float = 1e-4
+    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, *, eps: float = 1e-4
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Fit ``target ~ gain * source + bias`` per item and channel by weighted least squares.
 
@@ -88,7 +88,7 @@ def fit_gain_bias(
 
 
 def fit_gain_bias_naive(
-    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, eps: float = 1e-4
+    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, *, eps: float = 1e-4
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Slow reference for :func:`fit_gain_bias`: solves the 2 x 2 normal equations per item.
 

@@ -6,11 +6,13 @@ import torch
 from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_floating, check_shape
+from kornia_tpose.core.display import settings_repr
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
 __all__ = ["ShapePriorLoss", "shape_prior_loss"]
 
 
-def shape_prior_loss(betas: torch.Tensor) -> torch.Tensor:
+def shape_prior_loss(betas: torch.Tensor, *, reduction: Reduction = "mean") -> torch.Tensor:
     """Mean over the batch of ``||beta||^2``.
 
     The betas are coefficients of a PCA basis whose components have unit variance,
@@ -19,26 +21,38 @@ def shape_prior_loss(betas: torch.Tensor) -> torch.Tensor:
 
     Args:
         betas: ``(B, K)`` shape coefficients.
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)``, each
+            sample's ``||beta_b||^2``, whose plain mean is the ``"mean"`` value.
 
     Returns:
-        A scalar; 0 for an empty batch.
+        A scalar (0 for an empty batch), or ``(B,)`` with ``reduction="none"``.
 
     Example:
         >>> import torch
         >>> shape_prior_loss(torch.tensor([[3.0, 4.0], [0.0, 0.0]]))
         tensor(12.5000)
+        >>> shape_prior_loss(torch.tensor([[3.0, 4.0], [0.0, 0.0]]), reduction="none")
+        tensor([25.,  0.])
     """
+    check_reduction(reduction)
     check_floating(betas, "betas")
     check_shape(betas, ["B", "K"], "betas")
     check_finite(betas, "betas")  # a value check, see kornia_tpose.core.check
-    if betas.shape[0] == 0:
-        return betas.sum() * 0
-    return betas.square().sum(-1).mean()
+    return reduce_loss(betas.square().sum(-1), reduction)
 
 
 class ShapePriorLoss(nn.Module):
-    """Module form of :func:`shape_prior_loss` (no options)."""
+    """Module form of :func:`shape_prior_loss`; stores only its ``reduction``."""
+
+    def __init__(self, *, reduction: Reduction = "mean") -> None:
+        super().__init__()
+        check_reduction(reduction)
+        self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(reduction=self.reduction)
 
     def forward(self, betas: torch.Tensor) -> torch.Tensor:
         """See :func:`shape_prior_loss`."""
-        return shape_prior_loss(betas)
+        return shape_prior_loss(betas, reduction=self.reduction)

@@ -18,14 +18,12 @@ recomputed with gradient; the gradient equals that of the minimum.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
     ShapeError,
-    check_choice,
     check_finite,
     check_floating,
     check_nonnegative,
@@ -34,6 +32,7 @@ from kornia_tpose.core.check import (
 )
 from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.losses.penalties import Penalty, check_penalty
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
 __all__ = [
     "SilhouetteLoss",
@@ -43,8 +42,6 @@ __all__ = [
     "silhouette_loss_naive",
     "strided_vertex_ids",
 ]
-
-Reduction = Literal["mean", "none"]
 
 #: Elements of one chunk of the nearest-neighbour search (points x boundary pixels): on
 #: the CPU a cache's worth; on other devices, where each chunk costs kernel launches,
@@ -358,7 +355,7 @@ def silhouette_loss(
         >>> float(silhouette_loss(corners * 3.0, target)) > 1.0  # outside the mask
         True
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     _check_inputs(points, target, penalty, eps, margin)
     boundary = target.boundary.to(points.dtype)
     weight = target.boundary_weight.to(points.dtype)
@@ -375,10 +372,8 @@ def silhouette_loss(
     uncovered = _penalise((boundary - nearest_point).square().sum(-1), penalty, eps) * weight
     per_image = away.mean(1) + (
         uncovered.sum(1) / weight.sum(1).clamp_min(1.0))
-    if reduction == "none":
-        return per_image
     counted = (target.present & has_boundary).to(points.dtype)
-    return (per_image * counted).sum() / counted.sum().clamp_min(1.0)
+    return reduce_loss(per_image * counted, reduction, weight=counted)
 
 
 def silhouette_loss_naive(
@@ -457,7 +452,7 @@ class SilhouetteLoss(nn.Module):
                  margin: float = 0.5**0.5, reduction: Reduction = "mean") -> None:
         super().__init__()
         check_penalty(penalty, eps)
-        check_choice(reduction, ("mean", "none"), "reduction")
+        check_reduction(reduction)
         _check_margin(margin)
         self.penalty, self.eps, self.margin, self.reduction = penalty, eps, margin, reduction
 

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import (
     ValueCheckError,
-    check_choice,
     check_finite,
     check_floating,
     check_range,
@@ -22,6 +19,7 @@ from kornia_tpose.core.check import (
 )
 from kornia_tpose.core.display import settings_repr
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 from kornia_tpose.metrics.mpjpe import Root, center_on_root, root_indices
 
 __all__ = [
@@ -32,8 +30,6 @@ __all__ = [
     "smpl_parameter_loss",
     "vertex_loss",
 ]
-
-Reduction = Literal["mean", "none"]
 
 
 def _labelled(mask: torch.Tensor | None, batch_size: int, like: torch.Tensor) -> torch.Tensor:
@@ -65,14 +61,14 @@ def _masked_mean(
     penalty: Penalty,
     eps: float,
     weight: torch.Tensor | None = None,
-    per_sample: bool = False,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """Mean penalty over the elements of the labelled samples (0 when there is none).
 
     Unlabelled samples never enter the computation: their target is replaced by the
     detached prediction (a zero residual), so that whatever stands in their target
     (zeros, NaN) has no effect on the value or the gradient. ``weight`` (broadcast to
-    the residual) weighs the elements, e.g. per-joint confidences. ``per_sample``:
+    the residual) weighs the elements, e.g. per-joint confidences. ``reduction="none"``:
     ``(B,)``, each sample's own weighted mean (0 for an unlabelled one).
     """
     shape = (-1,) + (1,) * (pred.dim() - 1)
@@ -85,12 +81,7 @@ def _masked_mean(
     weights = keep.to(pred.dtype).expand_as(residual)
     if weight is not None:
         weights = weights * torch.where(keep, weight, 0.0).expand_as(residual)
-    if per_sample:
-        total = weights.flatten(1).sum(1)
-        numerator = (weights * residual).flatten(1).sum(1)
-        return numerator / torch.where(total > 0, total, torch.ones_like(total))
-    total = weights.sum()
-    return (weights * residual).sum() / torch.where(total > 0, total, torch.ones_like(total))
+    return reduce_loss(weights * residual, reduction, weight=weights)
 
 
 def smpl_parameter_loss(
@@ -103,6 +94,7 @@ def smpl_parameter_loss(
     betas_weight: float = 1.0,
     penalty: Penalty = "l2",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """SMPL parameter loss on rotation matrices and betas, over labelled samples only.
 
@@ -110,6 +102,12 @@ def smpl_parameter_loss(
     each mean running over the elements (``J * 9`` and ``K``) of the labelled samples.
     Ground-truth poses in another representation convert with
     :func:`kornia_tpose.body.pose.pose_to_rotmat`.
+
+    With ``reduction="none"`` the result is ``(B,)``: each sample's loss alone,
+    ``L_b = mean_b rho(R_pred - R_gt) + betas_weight * mean_b rho(beta_pred - beta_gt)``
+    over its own ``J * 9`` and ``K`` elements (its value as a batch of one; ``0`` for
+    an unlabelled sample). Every labelled sample has as many elements, so the mean is
+    the plain mean of ``L_b`` over the labelled samples.
 
     Args:
         pred_rotmats: ``(B, J, 3, 3)`` predicted rotations (the root included or not,
@@ -123,9 +121,10 @@ def smpl_parameter_loss(
         betas_weight: the weight of the betas term.
         penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
         eps: the Charbonnier width.
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)`` per sample.
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
         ValueCheckError: on NaN or infinite values in a labelled sample, ground-truth
@@ -139,7 +138,11 @@ def smpl_parameter_loss(
         >>> gt_betas = torch.tensor([[1.0] * 10, [float("nan")] * 10])  # sample 1 unlabelled
         >>> smpl_parameter_loss(rot, rot, torch.zeros(2, 10), gt_betas, torch.tensor([1, 0]))
         tensor(1.)
+        >>> smpl_parameter_loss(rot, rot, torch.zeros(2, 10), gt_betas, torch.tensor([1, 0]),
+        ...                     reduction="none")
+        tensor([1., 0.])
     """
+    check_reduction(reduction)
     check_floating(pred_rotmats, "pred_rotmats")
     dims = check_shape(pred_rotmats, ["B", "J", 3, 3], "pred_rotmats")
     check_floating(gt_rotmats, "gt_rotmats", pred_rotmats.dtype)
@@ -161,8 +164,8 @@ def smpl_parameter_loss(
     if value_checks_enabled():  # a zero matrix is no rotation label
         eye = torch.eye(3, dtype=gt_rotmats.dtype, device=gt_rotmats.device)
         check_rotation(torch.where(rows, gt_rotmats.detach(), eye), "gt_rotmats")
-    pose = _masked_mean(pred_rotmats, gt_rotmats, labelled, penalty, eps)
-    betas = _masked_mean(pred_betas, gt_betas, labelled, penalty, eps)
+    pose = _masked_mean(pred_rotmats, gt_rotmats, labelled, penalty, eps, reduction=reduction)
+    betas = _masked_mean(pred_betas, gt_betas, labelled, penalty, eps, reduction=reduction)
     return pose + betas_weight * betas
 
 
@@ -217,7 +220,7 @@ def joints3d_loss(
         >>> joints3d_loss(pred, gt, root=None)
         tensor(0.0250)
     """
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     check_floating(pred_joints, "pred_joints")
     dims = check_shape(pred_joints, ["B", "J", 3], "pred_joints")
     check_floating(gt_joints, "gt_joints", pred_joints.dtype)
@@ -253,8 +256,7 @@ def joints3d_loss(
     check_finite(gt_joints, "gt_joints", used[..., None], what)
     pred = center_on_root(pred_joints, root)
     gt = center_on_root(gt_joints, root)
-    return _masked_mean(pred, gt, labelled, penalty, eps, confidence,
-                        per_sample=reduction == "none")
+    return _masked_mean(pred, gt, labelled, penalty, eps, confidence, reduction)
 
 
 def vertex_loss(
@@ -264,6 +266,7 @@ def vertex_loss(
     *,
     penalty: Penalty = "l1",
     eps: float = 1e-3,
+    reduction: Reduction = "mean",
 ) -> torch.Tensor:
     """Per-vertex loss ``mean rho(V_pred - V_gt)`` over labelled samples only.
 
@@ -271,15 +274,21 @@ def vertex_loss(
     labelled sample gives ``0`` with a zero gradient. No alignment is applied: pass
     both meshes in the same frame (e.g. canonical vertices, or both root-centred).
 
+    With ``reduction="none"`` the result is ``(B,)``: each sample's mean over its
+    ``N * 3`` elements (its value as a batch of one; ``0`` for an unlabelled sample).
+    Every labelled sample has as many elements, so the mean is the plain mean of these
+    values over the labelled samples.
+
     Args:
         pred_vertices: ``(B, N, 3)`` predicted vertices (metres).
         gt_vertices: ``(B, N, 3)`` ground-truth vertices.
         mask: ``(B,)`` bool (or 0/1) labelled samples, ``None`` for all.
         penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
         eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (the scalar above) or ``"none"``: ``(B,)`` per sample.
 
     Returns:
-        A scalar tensor.
+        A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
         ValueCheckError: on NaN or infinite vertices in a labelled sample, or a ``mask``
@@ -290,7 +299,11 @@ def vertex_loss(
         >>> labelled = torch.tensor([True, False])
         >>> vertex_loss(torch.zeros(2, 5, 3), torch.full((2, 5, 3), 0.1), labelled)
         tensor(0.1000)
+        >>> vertex_loss(torch.zeros(2, 5, 3), torch.full((2, 5, 3), 0.1), labelled,
+        ...             reduction="none")
+        tensor([0.1000, 0.0000])
     """
+    check_reduction(reduction)
     check_floating(pred_vertices, "pred_vertices")
     dims = check_shape(pred_vertices, ["B", "N", 3], "pred_vertices")
     check_floating(gt_vertices, "gt_vertices", pred_vertices.dtype)
@@ -300,24 +313,28 @@ def vertex_loss(
     what = "on the labelled samples (mask)"
     check_finite(pred_vertices, "pred_vertices", labelled[:, None, None], what)
     check_finite(gt_vertices, "gt_vertices", labelled[:, None, None], what)
-    return _masked_mean(pred_vertices, gt_vertices, labelled, penalty, eps)
+    return _masked_mean(pred_vertices, gt_vertices, labelled, penalty, eps, reduction=reduction)
 
 
 class SMPLParameterLoss(nn.Module):
     """Module form of :func:`smpl_parameter_loss`; stores only its options."""
 
     def __init__(
-        self, *, betas_weight: float = 1.0, penalty: Penalty = "l2", eps: float = 1e-3
+        self, *, betas_weight: float = 1.0, penalty: Penalty = "l2", eps: float = 1e-3,
+        reduction: Reduction = "mean",
     ) -> None:
         super().__init__()
         check_penalty(penalty, eps)
+        check_reduction(reduction)
         self.betas_weight = betas_weight
         self.penalty = penalty
         self.eps = eps
+        self.reduction = reduction
 
     def extra_repr(self) -> str:
         """The settings shown by ``print(module)``."""
-        return settings_repr(betas_weight=self.betas_weight, penalty=self.penalty, eps=self.eps)
+        return settings_repr(betas_weight=self.betas_weight, penalty=self.penalty, eps=self.eps,
+                             reduction=self.reduction)
 
     def forward(
         self,
@@ -337,6 +354,7 @@ class SMPLParameterLoss(nn.Module):
             betas_weight=self.betas_weight,
             penalty=self.penalty,
             eps=self.eps,
+            reduction=self.reduction,
         )
 
 
@@ -348,7 +366,7 @@ class Joints3dLoss(nn.Module):
         super().__init__()
         root_indices(root)  # its type now; its range when the joints arrive
         check_penalty(penalty, eps)
-        check_choice(reduction, ("mean", "none"), "reduction")
+        check_reduction(reduction)
         self.root = root
         self.penalty = penalty
         self.eps = eps
@@ -382,15 +400,18 @@ class Joints3dLoss(nn.Module):
 class VertexLoss(nn.Module):
     """Module form of :func:`vertex_loss`; stores only its options."""
 
-    def __init__(self, *, penalty: Penalty = "l1", eps: float = 1e-3) -> None:
+    def __init__(self, *, penalty: Penalty = "l1", eps: float = 1e-3,
+                 reduction: Reduction = "mean") -> None:
         super().__init__()
         check_penalty(penalty, eps)
+        check_reduction(reduction)
         self.penalty = penalty
         self.eps = eps
+        self.reduction = reduction
 
     def extra_repr(self) -> str:
         """The settings shown by ``print(module)``."""
-        return settings_repr(penalty=self.penalty, eps=self.eps)
+        return settings_repr(penalty=self.penalty, eps=self.eps, reduction=self.reduction)
 
     def forward(
         self,
@@ -400,5 +421,6 @@ class VertexLoss(nn.Module):
     ) -> torch.Tensor:
         """See :func:`vertex_loss`."""
         return vertex_loss(
-            pred_vertices, gt_vertices, mask, penalty=self.penalty, eps=self.eps
+            pred_vertices, gt_vertices, mask, penalty=self.penalty, eps=self.eps,
+            reduction=self.reduction,
         )

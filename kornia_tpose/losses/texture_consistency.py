@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from kornia_tpose.core.check import (
     check_channels_first,
-    check_choice,
     check_finite,
     check_floating,
     check_nonnegative,
@@ -28,14 +25,13 @@ from kornia_tpose.losses.pairs import (
 )
 from kornia_tpose.losses.penalties import Penalty, apply_penalty, check_penalty
 from kornia_tpose.losses.photometric import fit_gain_bias, fit_gain_bias_naive
+from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
 
 __all__ = [
     "TextureConsistencyLoss",
     "texture_consistency_loss",
     "texture_consistency_loss_naive",
 ]
-
-Reduction = Literal["mean", "none"]
 
 
 def _pair_weights(
@@ -70,7 +66,7 @@ def _check_options(pairs: object, penalty: str, eps: float, photometric: object,
                    photometric_eps: float, reduction: object) -> None:
     check_pairs(pairs)
     check_penalty(penalty, eps)
-    check_choice(reduction, ("mean", "none"), "reduction")
+    check_reduction(reduction)
     if not isinstance(photometric, bool):
         raise TypeError(f"photometric: expected a bool, got {photometric!r}")
     check_nonnegative(photometric_eps, "photometric_eps")
@@ -170,16 +166,11 @@ def texture_consistency_loss(
             seen = mask > 0
             source = torch.where(seen, texture.index_select(0, i), 0.0)
             target = torch.where(seen, texture.index_select(0, j), 0.0)
-            gain, bias = fit_gain_bias(source, target, mask, photometric_eps)
+            gain, bias = fit_gain_bias(source, target, mask, eps=photometric_eps)
     # the pairs' sums, by the native kernel on the CPU (kornia_tpose.kernels.pairs)
     numerator, denominator = pair_residual_sums(texture, weight, i, j, penalty=penalty,
                                                 eps=eps, gain=gain, bias=bias)
-    denominator = denominator * texture.shape[1]
-    if reduction == "none":
-        seen = denominator > 0
-        return torch.where(seen, numerator / torch.where(seen, denominator, 1.0), 0.0)
-    total = denominator.sum()
-    return numerator.sum() / torch.where(total > 0, total, torch.ones_like(total))
+    return reduce_loss(numerator, reduction, weight=denominator * texture.shape[1])
 
 
 def texture_consistency_loss_naive(
@@ -214,7 +205,8 @@ def texture_consistency_loss_naive(
         source = texture[i]
         if photometric:
             gain, bias = fit_gain_bias_naive(
-                texture[i][None].detach(), texture[j][None].detach(), mask[None], photometric_eps
+                texture[i][None].detach(), texture[j][None].detach(), mask[None],
+                eps=photometric_eps,
             )
             gain = gain[0, :, None, None].to(texture.dtype)
             source = gain * source + bias[0, :, None, None].to(texture.dtype)

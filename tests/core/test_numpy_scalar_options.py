@@ -16,11 +16,12 @@ from kornia_tpose.training.data.sampler import GroupBatchSampler
 def test_vertex_ids_and_camera_scale():
     assert torch.equal(strided_vertex_ids(np.int64(10), np.int32(4)), strided_vertex_ids(10, 4))
     scale = torch.tensor([0.1, 0.9])
-    assert torch.equal(camera_scale_loss(scale, np.float32(10.0)), camera_scale_loss(scale, 10.0))
+    assert torch.equal(camera_scale_loss(scale, sharpness=np.float32(10.0)),
+                       camera_scale_loss(scale, sharpness=10.0))
     with pytest.raises(ValueError, match=r"^count: expected an integer >= 0, got np.float64"):
         strided_vertex_ids(10, np.float64(4.0))
     with pytest.raises(ValueError, match=r"^sharpness: expected a finite positive number"):
-        camera_scale_loss(scale, np.bool_(True))
+        camera_scale_loss(scale, sharpness=np.bool_(True))
 
 
 def test_image_scale():

@@ -57,7 +57,7 @@ def test_pinhole_keypoint_loss_is_in_normalised_coordinates_like_opencv():
     assert float(at_truth) < 1e-20
     module = KeypointLoss(penalty="l1")
     want_l1 = float((conf.numpy() * np.abs(residual).sum(-1)).sum() / conf.numpy().sum())
-    assert abs(float(module(joints, keypoints, conf, camera)) - want_l1) <= 1e-10 * want_l1
+    assert abs(float(module(joints, keypoints, conf, camera=camera)) - want_l1) <= 1e-10 * want_l1
 
 
 def test_keypoints_of_a_weak_camera_fit_its_pinhole_equivalent():

@@ -82,3 +82,24 @@ def test_bad_input():
         mesh_consistency_loss(verts, group, translation=torch.zeros(4, 3))
     with pytest.raises(ShapeError, match="vertices"):
         mesh_consistency_loss(torch.randn(4, 5, 2), group)
+
+
+def test_convention_posed_body_meshes_are_compared_about_their_root():
+    # three views of one posed synthetic SMPL body (rotation-only extrinsics: yaw 0, 90,
+    # 180 degrees); the body rotates about its root joint, which is not at the origin
+    from kornia_tpose.body.synthetic import synthetic_smpl
+
+    body = synthetic_smpl()
+    g = torch.Generator().manual_seed(0)
+    pose = 0.3 * torch.randn(1, 24, 3, generator=g, dtype=torch.float64)
+    views = torch.tensor(Rotation.from_euler("y", [[0], [90], [180]], degrees=True).as_matrix())
+    root = torch.tensor(Rotation.from_rotvec(pose[0, 0].numpy()).as_matrix())
+    poses = pose.repeat(3, 1, 1)
+    poses[:, 0] = torch.tensor(Rotation.from_matrix((views @ root).numpy()).as_rotvec())
+    out = body.to(torch.float64)(pose=poses, betas=0.5 * torch.ones(3, 10, dtype=torch.float64))
+    group = torch.zeros(3, dtype=torch.long)
+    about_root = out.vertices - out.joints[:, :1]
+    assert float(mesh_consistency_loss(about_root, group, rotation=views)) < 1e-9
+    assert float(mesh_consistency_loss(out.vertices, group, rotation=views, center=True)) < 1e-9
+    # the vertices as the body gives them differ by more than the views' rotations
+    assert float(mesh_consistency_loss(out.vertices, group, rotation=views)) > 1e-3

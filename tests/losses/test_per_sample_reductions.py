@@ -55,7 +55,7 @@ def test_keypoint_loss_none_is_each_sample_alone_and_weights_to_the_mean(penalty
     torch.testing.assert_close((weights * per_sample).sum() / weights.sum(), mean,
                                rtol=1e-12, atol=1e-15)
     module = KeypointLoss(penalty=penalty, reduction="none")
-    torch.testing.assert_close(module(points, keypoints, confidence, camera), per_sample)
+    torch.testing.assert_close(module(points, keypoints, confidence, camera=camera), per_sample)
 
 
 def test_keypoint_loss_none_gradient_reaches_only_its_sample():

@@ -11,8 +11,8 @@ def test_fit_gain_bias_matches_normal_equations(eps):
     target = torch.rand(4, 3, 6, 6, generator=g, dtype=torch.float64)
     weight = (torch.rand(4, 1, 6, 6, generator=g) > 0.4).double()
     weight[2] = 0.0
-    gain, bias = fit_gain_bias(source, target, weight, eps)
-    gain_ref, bias_ref = fit_gain_bias_naive(source, target, weight, eps)
+    gain, bias = fit_gain_bias(source, target, weight, eps=eps)
+    gain_ref, bias_ref = fit_gain_bias_naive(source, target, weight, eps=eps)
     torch.testing.assert_close(gain, gain_ref)
     torch.testing.assert_close(bias, bias_ref)
     assert gain[2].tolist() == [1.0] * 3 and bias[2].tolist() == [0.0] * 3
@@ -34,7 +34,7 @@ def test_fit_gain_bias_recovers_an_affine_change(dtype, device):
 def test_fit_gain_bias_flat_source_is_identity_gain():
     source = torch.full((1, 1, 4), 0.3, dtype=torch.float64)
     target = torch.tensor([[[0.0, 1.0, 0.0, 1.0]]], dtype=torch.float64)
-    gain, bias = fit_gain_bias(source, target, torch.ones(1, 1, 4, dtype=torch.float64), 0.0)
+    gain, bias = fit_gain_bias(source, target, torch.ones(1, 1, 4, dtype=torch.float64), eps=0.0)
     assert float(gain) == 1.0
     torch.testing.assert_close(float(bias), 0.5 - 0.3)
 
@@ -52,5 +52,5 @@ def test_fit_gain_bias_gradcheck():
     target = torch.rand(2, 2, 5, generator=g, dtype=torch.float64, requires_grad=True)
     weight = torch.rand(2, 1, 5, generator=g, dtype=torch.float64)
     assert torch.autograd.gradcheck(
-        lambda s, t: fit_gain_bias(s, t, weight, 1e-3), (source, target)
+        lambda s, t: fit_gain_bias(s, t, weight, eps=1e-3), (source, target)
     )

@@ -202,7 +202,7 @@ def test_module_forwards_options(dtype, device):
     group = group.to(device)
     module = TextureConsistencyLoss(pairs="consecutive", penalty="charbonnier", eps=0.2)
     torch.testing.assert_close(
-        module(texture, visibility, group, weight),
+        module(texture, visibility, group, texel_weight=weight),
         texture_consistency_loss(
             texture, visibility, group, pairs="consecutive", penalty="charbonnier", eps=0.2,
             texel_weight=weight,
