@@ -8,13 +8,11 @@ import torch
 
 from kornia_tpose.core.check import (
     ShapeError,
-    ValueCheckError,
     check_choice,
     check_finite,
     check_floating,
     check_rotation,
     check_shape,
-    value_checks_enabled,
 )
 from kornia_tpose.geometry.rotations import (
     Rot6dLayout,
@@ -36,6 +34,7 @@ __all__ = [
 
 PoseType = Literal["axis_angle", "rotmat", "rot6d"]
 POSE_TYPES = ("axis_angle", "rotmat", "rot6d")
+_LAYOUTS = ("interleaved", "columns")
 _TRAILING = {"axis_angle": [3], "rotmat": [3, 3], "rot6d": [6]}
 
 
@@ -66,13 +65,18 @@ def pose_to_rotmat(
             tolerance), then cast.
 
     Raises:
+        ValueError: on an unknown ``pose_type``, or an unknown ``rot6d_layout`` with
+            ``"rot6d"`` (named ``rot6d_layout``).
         ValueCheckError: with ``pose_type="rotmat"``, on matrices that are not
             rotations (``R^T R = I`` and ``det R = 1`` within 1e-3; the message gives
             the largest deviation); with ``pose_type="rot6d"``, on 6D rotations whose two
-            3-vectors are zero or parallel; on non-finite values (value checks, see
-            :mod:`kornia_tpose.core.check`).
+            3-vectors are zero or parallel (see
+            :func:`~kornia_tpose.geometry.rotations.rot6d_to_rotmat`); on non-finite
+            values (value checks, see :mod:`kornia_tpose.core.check`).
     """
     check_choice(pose_type, POSE_TYPES, "pose_type")
+    if pose_type == "rot6d":
+        check_choice(rot6d_layout, _LAYOUTS, "rot6d_layout")
     check_floating(pose, name)
     trailing = _TRAILING[pose_type]
     width = {"axis_angle": 3, "rotmat": 9, "rot6d": 6}[pose_type]
@@ -86,9 +90,8 @@ def pose_to_rotmat(
         return axis_angle_to_rotmat(pose)
     if pose_type == "rot6d":
         check_finite(pose, f"{name} (pose_type='rot6d')")
-        rotmats = rot6d_to_rotmat(pose, layout=rot6d_layout)
-        _check_rot6d_independent(rotmats, f"{name} (pose_type='rot6d')")
-        return rotmats
+        # refuses zero or parallel 3-vectors (a value check), naming the caller's pose
+        return rot6d_to_rotmat(pose, layout=rot6d_layout, name=f"{name} (pose_type='rot6d')")
     # Value check: a zero or scaled matrix is not a rotation (skinning would shear).
     check_rotation(pose, f"{name} (pose_type='rotmat')")
     return pose if dtype is None else pose.to(dtype)
@@ -124,13 +127,17 @@ def identity_pose(
     Raises:
         ValueError: on an unknown ``pose_type``, or an unknown ``rot6d_layout`` with
             ``"rot6d"``.
-        TypeError: with ``"rot6d"``, when ``dtype`` is not floating point.
+        TypeError: when ``dtype`` is not a floating-point dtype.
 
     Example:
         >>> identity_pose(1, 1, "rot6d", "columns")
         tensor([[[1., 0., 0., 0., 1., 0.]]])
     """
     check_choice(pose_type, POSE_TYPES, "pose_type")
+    if pose_type == "rot6d":
+        check_choice(rot6d_layout, _LAYOUTS, "rot6d_layout")
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise TypeError(f"dtype: expected a floating-point torch.dtype, got {dtype!r}")
     eye = torch.eye(3, dtype=dtype, device=device).expand(batch, num_joints, 3, 3)
     if pose_type == "rotmat":
         return eye.clone()
@@ -210,25 +217,6 @@ def smplx_pose_to_rotmat(
     root = given.get("global_orient", eye.expand(batch, 1, 3, 3))
     rest = given.get("body_pose", eye.expand(batch, num_joints - 1, 3, 3))
     return torch.cat([root, rest], dim=1)
-
-
-def _check_rot6d_independent(rotmats: torch.Tensor, name: str) -> None:
-    """A value check: Gram-Schmidt of two zero or parallel 6D columns is no rotation.
-
-    The orthonormalised result has ``det = 1`` unless the two 3-vectors of the 6D
-    representation are (numerically) dependent, where it has ``det`` near 0 (a zero
-    6D vector gave the zero matrix).
-    """
-    if not value_checks_enabled() or rotmats.numel() == 0:
-        return
-    det = torch.linalg.det(rotmats.detach().to(torch.float64))
-    bad = ~(det > 0.5)
-    if bool(bad.any()):
-        first = tuple(int(i) for i in bad.nonzero()[0].tolist())
-        raise ValueCheckError(
-            f"{name}: expected two linearly independent 3-vectors per rotation, got "
-            f"{int(bad.sum())} of {bad.numel()} zero or parallel (the first at index {first})"
-        )
 
 
 def check_model_input(

@@ -501,14 +501,21 @@ class WeakPerspectiveCamera:
 
         Args:
             image_size: ``(H, W)`` in pixels.
-            name: the camera argument's name (in the signature of the
-                :class:`~kornia_tpose.geometry.camera_model.Camera` protocol); unused
-                here, the message names ``image_size``.
+            name: the camera argument's name, used in the message (which names
+                ``image_size`` for ``name``).
 
         Raises:
             ValueError: when ``image_size`` is not two positive ints.
+
+        Example:
+            >>> import torch
+            >>> cam = WeakPerspectiveCamera(torch.ones(1), torch.zeros(1, 2))
+            >>> cam.check_image((0, 4), "cam")
+            Traceback (most recent call last):
+            ...
+            ValueError: image_size (for cam): expected a pair of positive ints (H, W), got (0, 4)
         """
-        check_image_size(image_size)
+        check_image_size(image_size, f"image_size (for {name})")
 
     def check_values(self, name: str = "camera") -> None:
         """Value checks: finite positive scales, finite translations, rotations.

@@ -281,17 +281,24 @@ class PinholeAdapter:
         return self.batch_size
 
     def _check_points(self, points: torch.Tensor) -> None:
+        # The error types of WeakPerspectiveCamera's: ShapeError for the batch,
+        # TypeError for the dtype, ValueError for the device.
         check_floating(points, "points")
         check_shape(points, ["B", "N", 3], "points")
         if self.batch_size != points.shape[0]:
-            raise ValueError(
+            raise ShapeError(
                 f"camera: expected a PinholeCamera of batch {points.shape[0]} (one per set "
                 f"of points), got batch {self.batch_size}"
             )
-        if self.device != points.device or self.dtype != points.dtype:
+        if self.dtype != points.dtype:
+            raise TypeError(
+                f"camera: expected intrinsics of dtype {points.dtype} (that of the points; "
+                f"convert the camera with .to(dtype) or the points), got {self.dtype}"
+            )
+        if self.device != points.device:
             raise ValueError(
-                f"camera: expected intrinsics on {points.device} with dtype {points.dtype} "
-                f"(those of the points), got {self.device}, {self.dtype}"
+                f"camera: expected intrinsics on {points.device} (the device of the "
+                f"points), got {self.device}"
             )
 
     def camera_frame(self, points: torch.Tensor) -> torch.Tensor:
@@ -305,10 +312,11 @@ class PinholeAdapter:
             ``(B, N, 3)`` camera-frame points.
 
         Raises:
-            TypeError: when ``points`` is not floating point.
-            ShapeError: when ``points`` is not ``(B, N, 3)``.
-            ValueError: when the number of cameras is not ``B``, or the points' device
-                or dtype is not the intrinsics'.
+            TypeError: when ``points`` is not floating point, or not of the
+                intrinsics' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
+            ValueError: when ``points`` is on another device than the intrinsics.
         """
         self._check_points(points)
         return transform_points(self.pinhole.extrinsics, points)
@@ -328,11 +336,12 @@ class PinholeAdapter:
             ``(B, N, 3)`` screen vertices ``(u, v, depth)``.
 
         Raises:
-            ValueError: when ``image_size`` is not two positive ints, the number of
-                cameras is not ``B``, or the points' device or dtype is not the
-                intrinsics'.
-            TypeError: when ``points`` is not floating point.
-            ShapeError: when ``points`` is not ``(B, N, 3)``.
+            ValueError: when ``image_size`` is not two positive ints, or ``points`` is
+                on another device than the intrinsics.
+            TypeError: when ``points`` is not floating point, or not of the
+                intrinsics' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
         """
         check_image_size(image_size)
         depth = self.camera_frame(points)[..., 2:]
@@ -354,12 +363,13 @@ class PinholeAdapter:
             ``(B, N, 2)`` pixels ``(u, v)``.
 
         Raises:
-            ValueError: on an ``image_size`` that is not two positive ints; when the
-                number of cameras is not ``B``, or the points' device or dtype is not
-                the intrinsics'.
+            ValueError: on an ``image_size`` that is not two positive ints; when
+                ``points`` is on another device than the intrinsics.
             ShapeError: naming ``image_size``, when a camera's height and width are
-                not ``image_size``; when ``points`` is not ``(B, N, 3)``.
-            TypeError: when ``points`` is not floating point.
+                not ``image_size``; when ``points`` is not ``(B, N, 3)`` with ``B``
+                the number of cameras.
+            TypeError: when ``points`` is not floating point, or not of the
+                intrinsics' dtype.
         """
         if image_size is not None:
             other = self._other_sizes(image_size)
@@ -387,10 +397,11 @@ class PinholeAdapter:
             ``(B, N, 2)`` normalised image coordinates ``(x, y)``.
 
         Raises:
-            TypeError: when ``points`` is not floating point.
-            ShapeError: when ``points`` is not ``(B, N, 3)``.
-            ValueError: when the number of cameras is not ``B``, or the points' device
-                or dtype is not the intrinsics'.
+            TypeError: when ``points`` is not floating point, or not of the
+                intrinsics' dtype.
+            ShapeError: when ``points`` is not ``(B, N, 3)`` with ``B`` the number of
+                cameras.
+            ValueError: when ``points`` is on another device than the intrinsics.
         """
         pixels = self.project_pixels(points)
         size = torch.stack([self.pinhole.width, self.pinhole.height], dim=-1)
@@ -408,7 +419,7 @@ class PinholeAdapter:
             ValueError: when ``image_size`` is not two positive ints.
             ShapeError: naming ``name``, the expected and the cameras' sizes.
         """
-        other = self._other_sizes(image_size)
+        other = self._other_sizes(image_size, f"image_size (for {name})")
         if other is not None:
             height, width = image_size
             raise ShapeError(
@@ -416,13 +427,15 @@ class PinholeAdapter:
                 f"(the images'), got heights {other[0]} and widths {other[1]}"
             )
 
-    def _other_sizes(self, image_size: Sequence[int]) -> tuple[list, list] | None:
+    def _other_sizes(
+        self, image_size: Sequence[int], name: str = "image_size"
+    ) -> tuple[list, list] | None:
         """The cameras' heights and widths when one differs from ``image_size``, else ``None``.
 
         Raises:
             ValueError: on an ``image_size`` that is not two positive ints.
         """
-        height, width = check_image_size(image_size)
+        height, width = check_image_size(image_size, name)
         heights, widths = self.pinhole.height.tolist(), self.pinhole.width.tolist()
         if any(h != height for h in heights) or any(w != width for w in widths):
             return heights, widths

@@ -22,7 +22,14 @@ from typing import Literal
 import kornia.geometry.conversions as kgc
 import torch
 
-from kornia_tpose.core.check import check_choice, check_floating, check_rotation, check_shape
+from kornia_tpose.core.check import (
+    ValueCheckError,
+    check_choice,
+    check_floating,
+    check_rotation,
+    check_shape,
+    value_checks_enabled,
+)
 
 __all__ = [
     "Rot6dLayout",
@@ -126,7 +133,58 @@ def _check_layout(layout: str) -> None:
     check_choice(layout, _LAYOUTS, "layout")
 
 
-def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") -> torch.Tensor:
+def _rot6d_sine_tolerance(dtype: torch.dtype) -> float:
+    """The smallest sine between the two 3-vectors of a 6D rotation that is accepted.
+
+    Gram-Schmidt's second column is off by about ``eps / sine``: ``1000 eps`` keeps it
+    within about ``1e-3`` (:func:`~kornia_tpose.core.check.check_rotation`'s tolerance)
+    in float32 and float64; float16 and bfloat16, whose rounding alone is near
+    ``1e-3``, get ``8 eps``.
+    """
+    eps = torch.finfo(dtype).eps
+    return 1000 * eps if torch.finfo(dtype).bits >= 32 else 8 * eps
+
+
+def _check_rot6d_vectors(
+    rot6d: torch.Tensor, norm1: torch.Tensor, a2: torch.Tensor, norm_perp: torch.Tensor,
+    name: str,
+) -> None:
+    """A value check: the two 3-vectors of every 6D rotation are independent.
+
+    ``norm1``: the norms ``(...)`` of the first 3-vectors, ``a2`` ``(..., 3)`` the
+    second ones, ``norm_perp`` the norms of ``a2`` with its component along ``a1``
+    removed (``|a2| sine``), what Gram-Schmidt computes anyway: the check adds the
+    norms of ``a2``, a few comparisons and one reduction (one host synchronisation on
+    an accelerator). Skipped like every value check
+    (see :mod:`kornia_tpose.core.check`), and under ``torch.compile``, ``torch.export``
+    and ``torch.jit`` tracing, which cannot branch on a value. A 6D rotation holding
+    NaN or infinite values is left to the finiteness checks.
+    """
+    if (torch.compiler.is_compiling() or torch.jit.is_tracing()  # first: no graph break
+            or not value_checks_enabled() or rot6d.is_meta or rot6d.numel() == 0):
+        return
+    eps = torch.finfo(rot6d.dtype).eps
+    sine = _rot6d_sine_tolerance(rot6d.dtype)
+    with torch.no_grad():
+        # NaN compares False: a non-finite vector lands in `bad`, sorted out below.
+        ok = (norm1 > eps) & (norm_perp > eps) & (norm_perp > sine * a2.norm(dim=-1))
+        if bool(ok.all()):
+            return
+        bad = ~ok & torch.isfinite(rot6d).all(-1)
+        if not bool(bad.any()):
+            return
+    raise ValueCheckError(
+        f"{name}: expected two linearly independent 3-vectors per rotation, got "
+        f"{int(bad.sum())} of {bad.numel()} zero or parallel (the first at index "
+        f"{tuple(int(i) for i in bad.nonzero()[0].tolist())}); Gram-Schmidt makes no "
+        f"rotation of them (a 3-vector of norm <= {eps:.3g} counts as zero, two whose "
+        f"angle has a sine <= {sine:.3g} as parallel)"
+    )
+
+
+def rot6d_to_rotmat(
+    rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved", *, name: str = "rot6d"
+) -> torch.Tensor:
     """6D representation ``(..., 6)`` to rotation matrices ``(..., 3, 3)`` by Gram-Schmidt.
 
     Convention:
@@ -137,10 +195,12 @@ def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") ->
 
     Args:
         rot6d: ``(..., 6)`` floating-point 6D rotations; the two 3-vectors need not be
-            unit length nor orthogonal (a network's raw output). A zero ``a1``, or an
-            ``a2`` parallel to ``a1``, is not refused: its matrix has zero columns and
-            is not a rotation.
+            unit length nor orthogonal (a network's raw output), but must be
+            linearly independent: a zero ``a1`` or ``a2``, or two parallel ones, has
+            no Gram-Schmidt rotation and is refused (a value check, see Raises).
         layout: ``"interleaved"`` or ``"columns"``, the order of the six entries.
+        name: the argument's name in the messages (``"rot6d"``; a caller that
+            decodes its own argument names that).
 
     Returns:
         ``(..., 3, 3)`` rotation matrices with columns ``(b1, b2, b1 x b2)``, of
@@ -150,6 +210,16 @@ def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") ->
         ValueError: when ``layout`` is not ``"interleaved"`` or ``"columns"``.
         TypeError: when ``rot6d`` is not a floating-point tensor.
         ShapeError: when its last dimension is not 6.
+        ValueCheckError: when the two 3-vectors of a 6D rotation are zero (norm at
+            most the dtype's epsilon) or parallel (the sine of their angle at most
+            ``1000 eps``, 1.2e-4 in float32, where Gram-Schmidt's rounding reaches
+            1e-3; ``8 eps`` in float16 and bfloat16): the message gives their count
+            and the index of the first. A value check (see
+            :mod:`kornia_tpose.core.check`): skipped when the value checks are off,
+            under ``torch.func.vmap``, ``torch.compile``, ``torch.export`` and
+            ``torch.jit`` tracing; with it skipped such a rotation gives a matrix
+            with zero columns, not a rotation. NaN and infinite values are not
+            checked here (they give NaN matrices).
 
     Example:
         >>> import torch
@@ -158,17 +228,20 @@ def rot6d_to_rotmat(rot6d: torch.Tensor, layout: Rot6dLayout = "interleaved") ->
         True
     """
     _check_layout(layout)
-    check_floating(rot6d, "rot6d")
-    check_shape(rot6d, ["*", 6], "rot6d")
+    check_floating(rot6d, name)
+    check_shape(rot6d, ["*", 6], name)
     if layout == "interleaved":
         pairs = rot6d.reshape(*rot6d.shape[:-1], 3, 2)
         a1, a2 = pairs[..., 0], pairs[..., 1]
     else:
         a1, a2 = rot6d[..., :3], rot6d[..., 3:]
     eps = torch.finfo(rot6d.dtype).eps
-    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(eps)
-    a2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
-    b2 = a2 / a2.norm(dim=-1, keepdim=True).clamp_min(eps)
+    norm1 = a1.norm(dim=-1, keepdim=True)
+    b1 = a1 / norm1.clamp_min(eps)
+    perp = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    norm_perp = perp.norm(dim=-1, keepdim=True)
+    _check_rot6d_vectors(rot6d, norm1[..., 0], a2, norm_perp[..., 0], name)
+    b2 = perp / norm_perp.clamp_min(eps)
     b3 = torch.cross(b1, b2, dim=-1)
     return torch.stack([b1, b2, b3], dim=-1)
 

@@ -14,7 +14,13 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import check_floating, check_module_input, check_shape
+from kornia_tpose.core.check import (
+    ShapeError,
+    check_floating,
+    check_module_input,
+    check_range,
+    check_shape,
+)
 from kornia_tpose.models.regressor import IEFHead, MeanParameters, RegressorOutput
 
 __all__ = ["KeypointRegressor"]
@@ -98,6 +104,7 @@ class KeypointRegressor(nn.Module):
             nn.Linear(embed_dim, embed_dim), nn.ReLU(inplace=True),
         )
         self.image_backbone = image_backbone
+        self.image_dim = int(image_dim)
         self.head = IEFHead(embed_dim + int(image_dim), num_joints=num_joints,
                             num_betas=num_betas, iterations=iterations, hidden=hidden,
                             dropout=dropout, mean=mean, init_gain=init_gain)
@@ -111,40 +118,66 @@ class KeypointRegressor(nn.Module):
         Args:
             keypoints: ``(B, K, 2)`` floating-point keypoints in normalised image
                 coordinates (``-1``/``+1`` the image edges), of the network's dtype and
-                device. Those of confidence ``<= 0`` may hold anything (NaN included):
+                device. Those of confidence ``0`` may hold anything (NaN included):
                 they are replaced by zero.
-            confidence: ``(B, K)`` confidences of ``keypoints``' dtype; the network
-                sees ``keypoints * confidence`` and ``confidence`` (not range-checked).
-            images: ``(B, C, H, W)`` images for the ``image_backbone``; required with
-                one, refused without.
+            confidence: ``(B, K)`` finite confidences ``>= 0`` (``0``: missing) of
+                ``keypoints``' dtype and device; the network sees
+                ``keypoints * confidence`` and ``confidence``.
+            images: ``(B, C, H, W)`` floating-point images for the
+                ``image_backbone``, ``B`` that of ``keypoints``, of the backbone's
+                dtype and device; required with one, refused without.
 
         Returns:
             The head's :class:`~kornia_tpose.models.regressor.RegressorOutput`.
 
         Raises:
-            TypeError: when ``keypoints`` or ``confidence`` is not floating point,
-                ``confidence`` not of ``keypoints``' dtype, or ``keypoints`` not of the
-                network's dtype and device.
-            ShapeError: when ``keypoints`` is not ``(B, K, 2)`` or ``confidence`` not
-                ``(B, K)``.
+            TypeError: when ``keypoints``, ``confidence`` or ``images`` is not floating
+                point, ``confidence`` not of ``keypoints``' dtype, or ``keypoints``,
+                ``confidence`` or ``images`` not of the network's dtype (outside
+                ``torch.autocast``) and device.
+            ShapeError: when ``keypoints`` is not ``(B, K, 2)``, ``confidence`` not
+                ``(B, K)``, ``images`` not ``(B, C, H, W)``, or the image backbone
+                does not return ``(B, feature_dim)`` features.
             ValueError: when ``images`` is missing with an image backbone, or given
                 without one.
+            ValueCheckError: when ``confidence`` holds negative, NaN or infinite
+                values (a value check, see :mod:`kornia_tpose.core.check`), or the
+                head's rotations are degenerate (see
+                :func:`~kornia_tpose.models.regressor.decode_parameters`).
         """
         check_floating(keypoints, "keypoints")
         dims = check_shape(keypoints, ["B", self.num_keypoints, 2], "keypoints")
         check_floating(confidence, "confidence", keypoints.dtype)
         check_shape(confidence, ["B", self.num_keypoints], "confidence", dims)
         check_module_input(keypoints, self.embed, "keypoints")
+        check_module_input(confidence, self.embed, "confidence")
+        if self.image_backbone is not None:
+            if images is None:
+                raise ValueError("images: required by the image backbone, got None")
+            check_floating(images, "images")
+            check_shape(images, ["B", "C", "H", "W"], "images", dims)
+            check_module_input(images, self.image_backbone, "images")
+        elif images is not None:
+            raise ValueError("images: this KeypointRegressor has no image backbone; "
+                             "pass images=None")
+        # Value check: a negative confidence would count as missing below, yet reach
+        # the network as an input (as keypoint_loss, refused).
+        check_range(confidence, "confidence", 0.0, None)
         c = confidence[..., None]
         # Selected, not multiplied: a missing keypoint (confidence 0) may hold anything,
         # NaN included, and reaches nothing.
         weighted = torch.where(c > 0, keypoints * c, 0.0)
         features = self.embed(torch.cat([weighted, c], -1).flatten(1))
         if self.image_backbone is not None:
-            if images is None:
-                raise ValueError("images: required by the image backbone, got None")
-            features = torch.cat([features, self.image_backbone(images)], 1)
-        elif images is not None:
-            raise ValueError("images: this KeypointRegressor has no image backbone; "
-                             "pass images=None")
+            image_features = self.image_backbone(images)
+            if (not isinstance(image_features, torch.Tensor)
+                    or tuple(image_features.shape) != (dims["B"], self.image_dim)):
+                got = (tuple(image_features.shape) if isinstance(image_features, torch.Tensor)
+                       else type(image_features).__name__)
+                raise ShapeError(
+                    f"image_backbone: expected features of shape (B={dims['B']}, "
+                    f"{self.image_dim}) (its feature_dim) for images of shape "
+                    f"{tuple(images.shape)}, got {got}"
+                )
+            features = torch.cat([features, image_features], 1)
         return self.head(features)

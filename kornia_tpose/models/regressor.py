@@ -102,6 +102,8 @@ class MeanParameters:
             tensor([3.1416, 0.0000, 0.0000])
         """
         check_choice(pose_type, POSE_TYPES, "pose_type")
+        if pose_type == "rot6d":
+            check_choice(rot6d_layout, ("interleaved", "columns"), "rot6d_layout")
         if pose_type == "rotmat":
             return self.rotmats.clone()
         if pose_type == "rot6d":
@@ -160,7 +162,7 @@ class MeanParameters:
 
 
 def decode_parameters(
-    params: torch.Tensor, num_joints: int, num_betas: int
+    params: torch.Tensor, num_joints: int, num_betas: int, *, name: str = "params"
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Split a flat parameter vector of :class:`IEFHead` into its rotations, shape and camera.
 
@@ -171,6 +173,7 @@ def decode_parameters(
         params: ``(B, 6J + K + 3)`` flat parameter vectors.
         num_joints: ``J``, the number of rotations (24 for SMPL).
         num_betas: ``K``, the number of shape coefficients.
+        name: the argument's name in the messages.
 
     Returns:
         ``(rot6d, rotmats, betas, camera)``: ``(B, J, 6)`` 6D rotations (interleaved),
@@ -180,7 +183,12 @@ def decode_parameters(
         (the gradient flows back to it).
 
     Raises:
+        TypeError: ``params`` is not floating point.
         ShapeError: ``params`` is not ``(B, 6J + K + 3)``.
+        ValueCheckError: a 6D rotation's two 3-vectors are zero or parallel, which
+            has no Gram-Schmidt rotation (a value check, see
+            :func:`~kornia_tpose.geometry.rotations.rot6d_to_rotmat`; the index in the
+            message is ``(b, joint)``).
 
     Convention:
         ``params = [rot6d (J * 6, interleaved: R[:, :2] flattened row-major), betas (K),
@@ -192,12 +200,12 @@ def decode_parameters(
         >>> rotmats.shape, betas.shape, camera[0]
         (torch.Size([1, 24, 3, 3]), torch.Size([1, 10]), tensor([0.9000, 0.0000, 0.0000]))
     """
-    check_floating(params, "params")
+    check_floating(params, name)
     j6 = num_joints * 6
-    check_shape(params, ["B", j6 + num_betas + 3], "params")
+    check_shape(params, ["B", j6 + num_betas + 3], name)
     rot6d = params[:, :j6].reshape(-1, num_joints, 6)
-    return (rot6d, rot6d_to_rotmat(rot6d), params[:, j6 : j6 + num_betas],
-            params[:, j6 + num_betas :])
+    rotmats = rot6d_to_rotmat(rot6d, name=f"{name} (its 6D rotations, (B, J={num_joints}, 6))")
+    return rot6d, rotmats, params[:, j6 : j6 + num_betas], params[:, j6 + num_betas :]
 
 
 @dataclass
@@ -306,6 +314,8 @@ class IEFHead(nn.Module):
             TypeError: when ``features`` is not floating point, or not of the dtype
                 (outside ``torch.autocast``) and device of the head's parameters.
             ShapeError: when ``features`` is not ``(B, feature_dim)``.
+            ValueCheckError: when a regressed 6D rotation's two 3-vectors are zero or
+                parallel (no rotation; a value check, see :func:`decode_parameters`).
         """
         check_floating(features, "features")
         check_shape(features, ["B", self.fc[0].in_features - self.param_dim], "features")
@@ -319,8 +329,8 @@ class IEFHead(nn.Module):
             )
             params = params + delta
             history.append(params)
-        rot6d, rotmats, betas, camera = decode_parameters(params, self.num_joints,
-                                                          self.num_betas)
+        rot6d, rotmats, betas, camera = decode_parameters(
+            params, self.num_joints, self.num_betas, name="IEFHead output")
         return RegressorOutput(
             rot6d=rot6d, rotmats=rotmats, betas=betas, camera=camera, iterations=history
         )

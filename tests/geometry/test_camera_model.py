@@ -186,10 +186,11 @@ def test_pinhole_adapter_refuses_bad_layouts_and_points(generator):
     with pytest.raises(ShapeError, match=r"^camera.intrinsics: expected shape \(B, 4, 4\)"):
         as_camera(stacked)
     cam = as_camera(random_pinhole([(40, 60), (40, 60)], generator))
-    with pytest.raises(ValueError, match="camera: expected a PinholeCamera of batch 3"):
+    # the error types of WeakPerspectiveCamera's for the same mistakes
+    with pytest.raises(ShapeError, match="camera: expected a PinholeCamera of batch 3"):
         cam.project(random_points(3, 4, generator))
-    with pytest.raises(ValueError, match=r"camera: expected intrinsics on cpu with dtype "
-                       r"torch.float32 \(those of the points\), got cpu, torch.float64"):
+    with pytest.raises(TypeError, match=r"camera: expected intrinsics of dtype "
+                       r"torch.float32 \(that of the points; .*\), got torch.float64"):
         cam.to_screen(random_points(2, 4, generator, torch.float32), (40, 60))
     with pytest.raises(ShapeError, match="points"):
         cam.camera_frame(torch.zeros(2, 4, 2, dtype=torch.float64))

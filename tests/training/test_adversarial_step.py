@@ -1,6 +1,7 @@
 """Which way the shared discriminator update pushes the real and the fake scores."""
 
 import copy
+import math
 
 import pytest
 import torch
@@ -165,3 +166,51 @@ def test_iteration_samples_stacks_each_iteration_decoded():
         iteration_samples([vectors[0], vectors[1][:2]], 24, 10)
     with pytest.raises(ShapeError, match="params"):
         iteration_samples([vectors[0][:, 1:]], 24, 10)
+
+
+def test_a_pool_of_another_models_betas_is_named():
+    # SMPL's 10 betas in the pool, an Anny-sized discriminator of 6: the discriminator
+    # said "betas: expected shape (B=2, 6), got (2, 10)" of the user's right betas
+    disc = PoseShapeDiscriminator(23, 6, pose_hidden=8)
+    optimiser = torch.optim.SGD(disc.parameters(), lr=0.1)
+    pool = RealPoseSampler(torch.zeros(20, 72), torch.zeros(20, 10))
+    eye = torch.eye(3).expand(2, 23, 3, 3)
+    before = copy.deepcopy(disc.state_dict())
+    for shape in (None, False):
+        with pytest.raises(ShapeError, match=r"^real: expected a pool of real shapes of 6 "
+                           r"coefficients \(the discriminator's, PoseShapeDiscriminator."
+                           r"num_betas\), got 10 \(RealPoseSampler.betas of shape "
+                           r"\(20, 10\)\)"):
+            discriminator_step(disc, optimiser, pool, eye, torch.zeros(2, 6), shape=shape)
+    for key, value in disc.state_dict().items():  # refused before any step
+        assert torch.equal(value, before[key])
+    fitting = RealPoseSampler(torch.zeros(20, 72), torch.zeros(20, 6))
+    assert math.isfinite(discriminator_step(disc, optimiser, fitting, eye, torch.zeros(2, 6)))
+
+
+def test_a_pool_of_another_joint_count_is_named():
+    disc = PoseShapeDiscriminator(22, 10, pose_hidden=8)
+    optimiser = torch.optim.SGD(disc.parameters(), lr=0.1)
+    pool = RealPoseSampler(torch.zeros(20, 72), torch.zeros(20, 10))
+    with pytest.raises(ShapeError, match=r"^real: expected a pool of real poses of 22 "
+                       r"rotations each \(the discriminator's, PoseShapeDiscriminator."
+                       r"num_joints\), got 23 per drawn pose"):
+        discriminator_step(disc, optimiser, pool, torch.eye(3).expand(2, 22, 3, 3),
+                           torch.zeros(2, 10))
+
+
+def test_a_discriminator_without_sizes_is_compared_with_the_fakes():
+    class _Plain(torch.nn.Module):  # a user's discriminator: no num_joints / num_betas
+        def __init__(self):
+            super().__init__()
+            self.inner = PoseShapeDiscriminator(23, 6, pose_hidden=8)
+
+        def forward(self, rotmats, betas):
+            return self.inner(rotmats, betas)
+
+    disc = _Plain()
+    pool = RealPoseSampler(torch.zeros(20, 72), torch.zeros(20, 10))
+    with pytest.raises(ShapeError, match=r"of 6 coefficients \(the discriminator's, "
+                       r"fake_betas \(2, 6\)\), got 10"):
+        discriminator_step(disc, torch.optim.SGD(disc.parameters(), lr=0.1), pool,
+                           torch.eye(3).expand(2, 23, 3, 3), torch.zeros(2, 6))

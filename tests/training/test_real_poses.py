@@ -80,3 +80,21 @@ def test_sampler_says_whether_it_has_shapes():
     without = RealPoseSampler(pose)
     assert with_shapes.has_betas and with_shapes.sample(2).betas is not None
     assert not without.has_betas and without.sample(2).betas is None
+
+
+@pytest.mark.parametrize("pose_type, pose", [
+    ("axis_angle", torch.zeros(5, 69)),      # SMPL's body_pose
+    ("axis_angle", torch.zeros(5, 23, 3)),
+    ("rot6d", torch.zeros(5, 23, 6)),
+])
+def test_a_pool_without_the_root_gets_the_hint(pose_type, pose):
+    # a (M, 69) pool was refused with no word of has_root=False, num_joints=23
+    with pytest.raises(ShapeError, match=r"got \(5, .*\); it holds 23 rotations per pose: "
+                       r"for a pool without the global orientation \(such as SMPL's "
+                       r"body_pose\) pass has_root=False, num_joints=23$"):
+        RealPoseSampler(pose, pose_type=pose_type)
+    if pose_type == "axis_angle":  # the hint works
+        assert RealPoseSampler(pose, has_root=False, num_joints=23).num_joints == 23
+    # a pool of another size altogether gets no such hint
+    with pytest.raises(ShapeError, match=r"got \(5, 70\)$"):
+        RealPoseSampler(torch.zeros(5, 70))

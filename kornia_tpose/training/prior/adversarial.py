@@ -208,6 +208,11 @@ def discriminator_step(
     Raises:
         ValueError: ``shape=True`` with a pool that has no shapes (its score would
             learn that only the mean shape is real).
+        ShapeError: naming ``real``, when the pool's poses have another number of
+            rotations, or its shapes another number of coefficients, than the
+            discriminator takes (its ``num_joints`` and ``num_betas`` when it has
+            them, else those of ``fake_rotmats`` and ``fake_betas``): a pool of
+            another body model's shapes (SMPL's 10 betas for Anny's 6, say).
 
     Under ``torch.distributed`` with several processes the gradients are averaged
     over them before the step (:func:`average_gradients`); the returned loss is this
@@ -223,6 +228,7 @@ def discriminator_step(
     sample = real.sample(
         batch, generator=generator, device=fake_rotmats.device, dtype=fake_rotmats.dtype
     )
+    _check_pool_fits(disc, real, sample.rotmats, sample.betas, fake_rotmats, fake_betas)
     real_betas = sample.betas
     if real_betas is None:  # with shape=False only an input: its score is dropped
         real_betas = fake_betas.new_zeros(batch, fake_betas.shape[1])
@@ -235,3 +241,39 @@ def discriminator_step(
     average_gradients(disc)
     optimiser.step()
     return float(loss.detach())
+
+
+def _check_pool_fits(
+    disc: nn.Module, real: RealPoseSampler, rotmats: torch.Tensor, betas: torch.Tensor | None,
+    fake_rotmats: torch.Tensor, fake_betas: torch.Tensor,
+) -> None:
+    """Name the pool when its samples do not fit the discriminator (it would name betas)."""
+    what = type(disc).__name__
+    joints = getattr(disc, "num_joints", None)
+    source = f"{what}.num_joints"
+    if not isinstance(joints, int) or isinstance(joints, bool):
+        joints, source = fake_rotmats.shape[1], f"fake_rotmats {tuple(fake_rotmats.shape)}"
+    if rotmats.shape[1] != joints:
+        raise ShapeError(
+            f"real: expected a pool of real poses of {joints} rotations each (the "
+            f"discriminator's, {source}), got {rotmats.shape[1]} per drawn pose (drawn "
+            f"rotations of shape {tuple(rotmats.shape)}; RealPoseSampler's num_joints and "
+            f"has_root say which rotations of the pool's poses are kept)"
+        )
+    if betas is None:
+        return
+    coefficients = getattr(disc, "num_betas", None)
+    source = f"{what}.num_betas"
+    if not isinstance(coefficients, int) or isinstance(coefficients, bool):
+        coefficients, source = fake_betas.shape[1], f"fake_betas {tuple(fake_betas.shape)}"
+    if betas.dim() != 2 or betas.shape[1] != coefficients:
+        pool = getattr(real, "betas", None)
+        held = (f" (RealPoseSampler.betas of shape {tuple(pool.shape)})"
+                if isinstance(pool, torch.Tensor) else "")
+        raise ShapeError(
+            f"real: expected a pool of real shapes of {coefficients} coefficients (the "
+            f"discriminator's, {source}), got {betas.shape[-1]}{held}: the pool's betas "
+            f"must be the shapes of the body model the discriminator scores; build the "
+            f"pool with those, or without betas (the shape's score is then left out, "
+            f"shape=False)"
+        )

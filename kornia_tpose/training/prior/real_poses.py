@@ -89,10 +89,17 @@ class RealPoseSampler:
         width = {"axis_angle": (3,), "rotmat": (3, 3), "rot6d": (6,)}[pose_type]
         per_pose = tuple(pose.shape[1:])
         if per_pose not in ((num_joints, *width), (num_joints * math.prod(width),)):
+            hint = ""
+            rest = num_joints - 1
+            if has_root and rest >= 1 and per_pose in ((rest, *width),
+                                                       (rest * math.prod(width),)):
+                hint = (f"; it holds {rest} rotations per pose: for a pool without the "
+                        f"global orientation (such as SMPL's body_pose) pass "
+                        f"has_root=False, num_joints={rest}")
             raise ShapeError(
                 f"pose: expected shape (M, {num_joints}, {', '.join(map(str, width))}) or "
-                f"(M, {num_joints * math.prod(width)}) for pose_type={pose_type!r}, "
-                f"got {tuple(pose.shape)}"
+                f"(M, {num_joints * math.prod(width)}) for pose_type={pose_type!r} and "
+                f"num_joints={num_joints}, got {tuple(pose.shape)}{hint}"
             )
         if pose.shape[0] == 0:
             raise ValueError("pose: expected at least one pose in the pool, got 0")
