@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import ShapeError
+from kornia_tpose.core.check import ShapeError, already_checked
 from kornia_tpose.core.display import dataclass_repr, settings_repr
+from kornia_tpose.core.precision import HALF_DTYPES
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.camera_scale import CameraScaleLoss
@@ -44,7 +46,9 @@ class LossInputs:
         visibility: ``(B, 1, R, R)`` texel visibility (``TextureMaps.visibility``).
         texel_weight: ``(B, 1, R, R)`` optional per-texel weights.
         betas: ``(B, K)`` predicted shape coefficients (shape consistency, SMPL loss).
-        mesh_vertices: ``(B, N, 3)`` canonical vertices, or posed ones with extrinsics.
+        mesh_vertices: ``(B, N, 3)`` canonical vertices, or, with extrinsics, posed ones
+            about the root joint (``out.vertices - out.joints[:, :1]``; see
+            :func:`~kornia_tpose.losses.mesh_consistency.mesh_consistency_loss`).
         extrinsics_rotation: ``(B, 3, 3)`` world-to-camera rotations, or ``None``.
         extrinsics_translation: ``(B, 3)`` world-to-camera translations, or ``None``.
         joints: ``(B, K, 3)`` predicted joints to reproject (or ``(B, K, 2)``
@@ -277,6 +281,12 @@ class LossWeights:
             (:func:`~kornia_tpose.losses.silhouette_loss`), which keeps the texture
             term from being lowered by hiding a wrong limb.
 
+    Raises:
+        TypeError: on a weight that is not a real number (a bool included).
+        ValueError: on a weight that is negative or not finite, when constructed or
+            set later.
+        AttributeError: on setting a name that is no term.
+
     Example:
         >>> LossWeights(texture=1.0).as_dict()["texture"]
         1.0
@@ -294,9 +304,13 @@ class LossWeights:
     camera_scale: float = 0.0
     silhouette: float = 0.0
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            setattr(self, f.name, _check_weight(getattr(self, f.name), f"LossWeights.{f.name}"))
+    def __setattr__(self, name: str, value: object) -> None:
+        # every weight is checked when it is set, at construction and after; a name
+        # that is no term (a typo) is refused instead of becoming an unread attribute
+        if name not in self.__dataclass_fields__:
+            raise AttributeError(f"LossWeights.{name}: no such term; the terms are "
+                                 f"{', '.join(self.__dataclass_fields__)}")
+        super().__setattr__(name, _check_weight(value, f"LossWeights.{name}"))
 
     @classmethod
     def from_mapping(cls, weights: Mapping[str, object], argument: str = "weights") -> LossWeights:
@@ -481,14 +495,19 @@ class TexturePoseLoss(nn.Module):
         if incomplete:
             raise ValueError(_incomplete_message(inputs, incomplete, self.weights))
         _check_devices(inputs, running)
+        autocast = _autocast_device_type(inputs, running)
         terms: dict[str, torch.Tensor] = {}
         for name in running:
             term = _TERMS[name]
-            _check_dtypes(inputs, term.same_dtype)
+            given = inputs if autocast is None else _widened(inputs, term)
+            _check_dtypes(given, term.same_dtype)
             if name == "keypoints":
-                _check_keypoint_joints(inputs.joints, inputs.keypoints)
+                _check_keypoint_joints(given.joints, given.keypoints)
+            off = (contextlib.nullcontext() if autocast is None
+                   else torch.autocast(autocast, enabled=False))
             try:
-                terms[name] = term.call(self.terms[name], inputs)
+                with off:
+                    terms[name] = term.call(self.terms[name], given)
             except (TypeError, ValueError) as error:
                 _rename_arguments(error, term.renamed)
                 raise
@@ -638,6 +657,53 @@ def _rename_arguments(error: Exception, renamed: tuple[tuple[str, str], ...]) ->
         if "_" in argument:
             message = re.sub(rf"(?<![\w.]){re.escape(argument)}(?![\w])", name, message)
     error.args = (message, *error.args[1:])
+
+
+def _autocast_device_type(inputs: LossInputs, names: list[str]) -> str | None:
+    """The device type of the running terms' fields when autocast is on for it, else ``None``.
+
+    The fields of the running terms share one device (checked before).
+    """
+    for f in _fields_of(inputs, names):
+        device = _attribute(getattr(inputs, f), "device")
+        if isinstance(device, torch.device):
+            try:
+                return device.type if torch.is_autocast_enabled(device.type) else None
+            except RuntimeError:  # a device type without autocast ("meta")
+                return None
+    return None
+
+
+def _widened(inputs: LossInputs, term: _Term) -> LossInputs:
+    """``inputs`` with the term's half-precision fields in its working dtype (autocast).
+
+    The working dtype is the widest of the term's floating fields' dtypes, at least
+    float32: a network's float16 or bfloat16 outputs meet float32 labels and bodies
+    there, as torch's autocast computes its losses in float32. A camera is checked in
+    its own precision and then cast (the term checks it again in the working dtype: a
+    camera rotation given in half precision must be one within float32's tolerance;
+    the regressors' cameras have none).
+    """
+    names = [f for f in term.required + term.optional if getattr(inputs, f) is not None]
+    dtypes = [_attribute(getattr(inputs, f), "dtype") for f in names]
+    wide = [d for d in dtypes if isinstance(d, torch.dtype) and d.is_floating_point
+            and d not in HALF_DTYPES]
+    working = torch.float32
+    for dtype in wide:
+        working = torch.promote_types(working, dtype)
+    changed = {}
+    for name, dtype in zip(names, dtypes):
+        if dtype not in HALF_DTYPES:
+            continue
+        value = getattr(inputs, name)
+        if isinstance(value, torch.Tensor):
+            changed[name] = value.to(working)
+            continue
+        camera = as_camera(value)
+        camera.check_values(name)
+        with already_checked():
+            changed[name] = camera.to(dtype=working)
+    return replace(inputs, **changed) if changed else inputs
 
 
 def _any_dtype_device(inputs: LossInputs) -> tuple[torch.dtype, torch.device]:

@@ -8,7 +8,7 @@ import torch
 
 from kornia_tpose.core.check import check_floating, check_same_device, check_shape
 from kornia_tpose.core.display import dataclass_repr
-from kornia_tpose.core.precision import HALF_DTYPES
+from kornia_tpose.core.precision import HALF_DTYPES, own_precision
 
 __all__ = ["ProcrustesResult", "procrustes_align", "procrustes_align_naive", "scale_align"]
 
@@ -90,7 +90,9 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     values of ``Y^T X``. Where two of them coincide (to ``1e3`` machine epsilons,
     relative) the SVD's gradient is undefined: the rotation is then held constant
     (detached) and the gradient flows through the scale and translation only.
-    float16 and bfloat16 sets are aligned in float32 and the results cast back.
+    float16 and bfloat16 sets are aligned in float32 and the results cast back; under
+    ``torch.autocast`` the alignment runs with autocast off, in the sets' dtype (see
+    :mod:`kornia_tpose.core.precision`).
 
     Args:
         source: ``(B, N, 3)`` points to align (the prediction).
@@ -117,7 +119,8 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     # two (exact), so that the covariance and the variances of very large or very
     # small coordinates neither overflow nor underflow (an SVD of infinite values).
     unit_s, unit_t = _unit_scale(source), _unit_scale(target)
-    result = _procrustes(source / unit_s, target / unit_t)
+    with own_precision(source):  # under autocast too: products in the sets' dtype
+        result = _procrustes(source / unit_s, target / unit_t)
     return ProcrustesResult(
         result.aligned * unit_t,
         result.scale * (unit_t / unit_s)[:, 0, 0],

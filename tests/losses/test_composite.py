@@ -140,6 +140,26 @@ def test_weights_given_as_a_mapping_get_the_loss_weights_checks(bad, error, mess
             LossWeights.from_mapping(mapping)
 
 
+@pytest.mark.parametrize("bad, error, message", BAD_WEIGHTS)
+def test_weights_set_after_construction_get_the_same_checks(bad, error, message):
+    # `weights.texture = -3.0` was accepted (the constructor alone checked)
+    weights = LossWeights(texture=1.0)
+    with pytest.raises(error, match=r"^LossWeights.texture: " + message):
+        weights.texture = bad
+    assert weights.texture == 1.0
+    weights.texture = np.float32(0.5)  # a number is stored as a Python float
+    assert weights.texture == 0.5 and type(weights.texture) is float
+
+
+def test_a_misspelt_weight_is_refused_not_kept():
+    # `weights.textures = 1.0` made an attribute that no loss reads
+    weights = LossWeights()
+    with pytest.raises(AttributeError, match=r"^LossWeights.textures: no such term; the terms "
+                       r"are keypoints, texture, shape"):
+        weights.textures = 1.0
+    assert weights == LossWeights()
+
+
 def test_weights_mapping_names_and_numbers():
     with pytest.raises(ValueError, match=r"^weights: unknown loss terms \['textur'\]"):
         TexturePoseLoss({"textur": 1.0, "texture": float("nan")})  # names are checked first

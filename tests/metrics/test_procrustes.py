@@ -87,3 +87,18 @@ def test_bad_input():
         procrustes_align(torch.zeros(2, 5, 3), torch.zeros(2, 6, 3))
     with pytest.raises(TypeError, match="target"):
         procrustes_align(torch.zeros(2, 5, 3), torch.zeros(2, 5, 3, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("low", [torch.bfloat16, torch.float16])
+def test_under_autocast_the_alignment_is_that_of_the_sets_dtype(low):
+    # PA-MPJPE in a validation step under Lightning's "bf16-mixed": autocast made the
+    # rotation's product bfloat16, whose determinant torch has no kernel for (lu_cpu)
+    g = torch.Generator().manual_seed(3)
+    source, target = torch.randn(4, 17, 3, generator=g), torch.randn(4, 17, 3, generator=g)
+    expected = procrustes_align(source, target)
+    with torch.autocast("cpu", dtype=low):
+        got = procrustes_align(source, target)
+        error = pa_mpjpe(source, target)
+    for name in ("aligned", "scale", "rotation", "translation"):
+        assert torch.equal(getattr(got, name), getattr(expected, name)), name
+    assert torch.equal(error, pa_mpjpe(source, target))

@@ -268,3 +268,29 @@ def test_a_predicted_camera_with_negative_scale_is_trained_not_refused(
     bad.keypoints[0, 3] = float("nan")
     with pytest.raises(ValueError, match="batch.keypoints"):
         module.loss(bad)
+
+
+@pytest.mark.parametrize("precision", ["bf16-mixed", "16-mixed"])
+def test_training_under_mixed_precision(tiny_benchmark, synthetic_body_and_layout,
+                                        synthetic_paths, tmp_path, precision):
+    # the regressor's half-precision camera met float32 joints in TexturePoseLoss, which
+    # refused it ("camera: expected dtype torch.float32 ... got torch.bfloat16") on the
+    # first step, while docs/conventions.rst promises mixed precision
+    body, _ = synthetic_body_and_layout
+    train, val = _loaders(tiny_benchmark)
+    module = _module(body, synthetic_paths.obj)
+    before = {k: v.clone() for k, v in module.regressor.state_dict().items()}
+    trainer = pl.Trainer(
+        max_steps=4, default_root_dir=tmp_path, accelerator="cpu", logger=False,
+        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=1,
+        num_sanity_val_steps=0, precision=precision)
+    recorder = _Recorder()
+    trainer.callbacks.append(recorder)
+    trainer.fit(module, train, val)
+    assert recorder.batches == 2
+    for name in ("train/keypoints", "train/texture", "train/shape", "train/adversarial"):
+        value = recorder.logged and trainer.callback_metrics.get(name)
+        assert value is not None and torch.isfinite(value), name
+    after = module.regressor.state_dict()
+    assert all(torch.isfinite(v).all() for v in after.values() if v.is_floating_point())
+    assert any(not torch.equal(before[k], after[k]) for k in before)
