@@ -210,6 +210,22 @@ def test_initial_parameters_check_the_keypoints_that_count(synthetic_body_and_la
         initial_parameters(body, keypoints, confidence, list(range(24)))
 
 
+def test_keypoints_in_pixels_are_refused_before_fitting(tiny_benchmark,
+                                                       synthetic_body_and_layout):
+    # the fit's keypoint term runs with the value checks off (its inputs checked once at
+    # the start), so pixel keypoints were fitted as they came: a loss of thousands
+    body, _ = synthetic_body_and_layout
+    images = tiny_benchmark.images[:2]
+    pixels = (tiny_benchmark.keypoints[:2] + 1) * 32 - 0.5  # the 64-pixel images' pixels
+    confidence, group = torch.ones(2, 24), torch.zeros(2, dtype=torch.long)
+    message = r"^keypoints: expected normalised image coordinates .*pixels_to_normalized"
+    with pytest.raises(ValueError, match=message):
+        fit_frames(body, images, pixels, confidence, group, list(range(24)),
+                   config=FitConfig(steps=1))
+    with pytest.raises(ValueError, match=message):
+        initial_parameters(body, pixels, confidence, list(range(24)))
+
+
 def _view_rotations(count: int) -> torch.Tensor:
     """World-to-camera rotations of ``count`` views turning about the vertical axis."""
     yaw = torch.arange(count, dtype=torch.float32) * (math.pi / 2)

@@ -41,7 +41,7 @@ from kornia_tpose.geometry.rotations import (
 )
 from kornia_tpose.losses.adversarial import LSGANGeneratorLoss
 from kornia_tpose.losses.composite import LossInputs, LossWeights, TexturePoseLoss
-from kornia_tpose.losses.keypoints import KeypointLoss
+from kornia_tpose.losses.keypoints import KeypointLoss, check_normalized_keypoints
 from kornia_tpose.losses.mesh_consistency import MeshConsistencyLoss, meshes_in_first_view
 from kornia_tpose.losses.pairs import group_pairs
 from kornia_tpose.losses.silhouette import SilhouetteLoss, SilhouetteTarget, strided_vertex_ids
@@ -213,6 +213,7 @@ def initial_parameters(
     check_range(confidence, "confidence", 0.0, None)  # value checks, as in fit_frames
     check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
                  "where the confidence is > 0")
+    check_normalized_keypoints(keypoints, confidence > 0)  # not pixels
     if len(keypoint_joints) != dims["K"]:
         raise ValueError(
             f"keypoint_joints: expected {dims['K']} joint indices (one per keypoint), "
@@ -344,6 +345,7 @@ def fit_frames(
     check_range(confidence, "confidence", 0.0, None)
     check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
                  "where the confidence is > 0")
+    check_normalized_keypoints(keypoints, confidence > 0)  # not pixels
     # A missing keypoint (confidence 0) may hold anything: read as 0 from here on.
     keypoints = torch.where((confidence > 0)[..., None], keypoints, 0.0)
     if extrinsics is not None:
