@@ -24,7 +24,7 @@ def _matches(expected, got):
 
 def test_tutorial_code_runs_and_prints_what_the_page_says():
     blocks = list(_blocks(PAGE.read_text()))
-    assert sum(kind == "python" for kind, _ in blocks) == 4
+    assert sum(kind == "python" for kind, _ in blocks) == 5
     namespace = {}
     printed = None
     for kind, code in blocks:
