@@ -609,7 +609,8 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         "module_person_mask_inverted", _R + "lightning/module.py",
         "            maps = self.mapper(images, out.vertices, camera, person_mask=batch.mask,\n",
-        "            maps = self.mapper(images, out.vertices, camera, person_mask=1 - batch.mask,\n",
+        "            maps = self.mapper(images, out.vertices, camera, "
+        "person_mask=1 - batch.mask,\n",
         MODULE, "the module inverts the person mask (issue #17 bug 4)",
     ),
     Mutant(
