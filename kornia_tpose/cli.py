@@ -83,6 +83,20 @@ def _integer(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
     return parse
 
 
+def _threads(text: str) -> int:
+    """An argparse ``type=``: a thread count from 1 to the CPUs of this machine.
+
+    More threads than CPUs only make torch's OpenMP team wait for each other (slower,
+    never faster): such a count is a typo, not a setting.
+    """
+    cpus = os.cpu_count()
+    value = _integer(1)(text)
+    if cpus is not None and value > cpus:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer from 1 to {cpus} (the CPUs of this machine), got {text!r}")
+    return value
+
+
 def _weight(text: str) -> float:
     """An argparse ``type=``: a finite number ``>= 0``."""
     try:
@@ -116,8 +130,9 @@ def _add_body_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uv-obj", help="the UV layout (.obj with vt) of --smpl-path")
     parser.add_argument("--device", type=_device, default=None,
                         help="torch device (default: cuda when available, else cpu)")
-    parser.add_argument("--threads", type=_integer(1), default=1,
-                        help="CPU threads for torch (1 is the fastest on a shared machine)")
+    parser.add_argument("--threads", type=_threads, default=1,
+                        help="CPU threads for torch, from 1 to the CPUs of this machine "
+                        "(1 is the fastest on a shared machine)")
 
 
 def _add_train_options(parser: argparse.ArgumentParser) -> None:
@@ -283,7 +298,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seed of the random cases (a new seed gives new cases)")
     check.add_argument("--cases", type=_integer(1), default=None,
                        help="cases per check (default: each check's own, see --list)")
-    check.add_argument("--json", default=None, help="also write the results as JSON here")
+    check.add_argument("--json", default=None,
+                       help="also write the results as JSON here (a new file unless "
+                       "--overwrite)")
+    check.add_argument("--overwrite", action="store_true",
+                       help="replace an existing --json file (once the new one is complete)")
     check.add_argument("--only", nargs="+", default=None, metavar="NAME",
                        help="names of the checks to run (default: all)")
     check.add_argument("--list", action="store_true",
@@ -326,12 +345,18 @@ def _list_checks() -> int:
     return 0
 
 
-def _check_json_target(path: str) -> None:
-    """Refuse a ``check --json`` path that cannot take the file, before any check runs."""
+def _check_json_target(path: str, overwrite: bool) -> None:
+    """Refuse a ``check --json`` path that cannot take the file, before any check runs.
+
+    An existing file is replaced only with ``--overwrite``, as ``convert-smpl``'s DST.
+    """
     target = Path(path)
     if not path or target.is_dir():
         raise ValueError(f"--json: expected the path of a file to write, got {path!r}"
                          + (", which is a folder" if path else ""))
+    if (target.exists() or target.is_symlink()) and not overwrite:
+        raise ValueError(f"--json: expected a new file, got {path}, which exists; pass "
+                         "--overwrite to replace it")
     parent = Path(os.path.abspath(target)).parent
     if not parent.is_dir():
         raise ValueError(f"--json: expected a file in an existing folder, got {path!r}, "
@@ -354,7 +379,7 @@ def _run_check(args: argparse.Namespace) -> int:
             raise ValueError(f"--only: expected names of checks (see --list), got unknown "
                              f"reference checks {unknown}; known: {sorted(known)}")
     if args.json is not None:
-        _check_json_target(args.json)
+        _check_json_target(args.json, args.overwrite)
     names = args.only if args.only is not None else sorted(known)
     widths = registry.table_widths(names)
     print(registry.format_header(widths), flush=True)
@@ -381,7 +406,14 @@ def _run_check(args: argparse.Namespace) -> int:
     if args.json is not None:
         from kornia_tpose.training.commands.output import write_file
 
-        write_file(Path(args.json), registry.results_to_json(results, args.seed).encode())
+        try:  # without --overwrite, a file that appeared during the checks is kept
+            write_file(Path(args.json), registry.results_to_json(results, args.seed).encode(),
+                       overwrite=args.overwrite)
+        except FileExistsError:
+            raise FileExistsError(f"--json: expected a new file, got {args.json}, which did "
+                                  "not exist when the checks started but does now (another "
+                                  "run wrote it?); it was kept and the results were not "
+                                  "written: pass --overwrite to replace it") from None
     skipped = [r for r in results if r.verdict == "SKIP"]
     if args.only is not None and skipped:  # asked for by name: not run is not passed
         print(f"kornia-tpose check: --only: {len(skipped)} of the {len(names)} check(s) "
@@ -471,6 +503,82 @@ def _sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
+class _Stdout:
+    """Standard output that, once writing to it fails, records the error and goes on.
+
+    The commands' products are their files; what they print is a report of them. A
+    report that cannot be written (``> /dev/full``, a closed pipe) does not throw the
+    work away: the command finishes (its outputs complete, as without the failure),
+    and :func:`main` then says that writing to standard output failed, with a nonzero
+    exit status. After the failure, what is printed is dropped (and the file
+    descriptor pointed at ``/dev/null``, so that the interpreter's last flush does not
+    fail again).
+    """
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.error: OSError | None = None
+
+    def _failed(self, error: OSError) -> None:
+        self.error = error
+        if self._stream is sys.__stdout__:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+                os.close(devnull)
+
+    def write(self, text: str) -> int:
+        if self.error is None:
+            try:
+                return self._stream.write(text)
+            except OSError as error:
+                self._failed(error)
+        return len(text)
+
+    def flush(self) -> None:
+        if self.error is None:
+            try:
+                self._stream.flush()
+            except OSError as error:
+                self._failed(error)
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+def _stdout_failed(args: argparse.Namespace, error: OSError) -> str:
+    """The line saying that writing to standard output failed, and what was written."""
+    written = {"convert-smpl": f"{getattr(args, 'dst', '')} is written",
+               "fit": f"the outputs are written to {getattr(args, 'out', '')}",
+               "demo": f"the outputs are written to {getattr(args, 'out', '')}",
+               "train": f"the outputs are in {getattr(args, 'out', '')}",
+               "check": f"the results are written to {getattr(args, 'json', None)}"
+               if getattr(args, "json", None) else "the checks ran"}.get(args.command)
+    return (f"kornia-tpose {args.command}: error: writing to standard output failed "
+            f"({error.strerror or error}), so what the command printed is incomplete"
+            + (f"; otherwise it succeeded: {written}" if written else ""))
+
+
+def _check_cache_variable(command: str) -> None:
+    """Refuse a ``$KORNIA_TPOSE_CACHE`` that cannot be a folder, naming the variable.
+
+    ``demo``, ``fit`` and ``train`` keep the synthetic model (and Anny's files) there;
+    it is made where missing, so a file on its path would fail deep in the run.
+    """
+    value = os.environ.get("KORNIA_TPOSE_CACHE")
+    if command not in ("demo", "fit", "train") or not value:
+        return
+    path = Path(value)
+    nearest = path
+    while not (nearest.exists() or nearest.is_symlink()) and nearest != nearest.parent:
+        nearest = nearest.parent
+    if nearest.exists() and not nearest.is_dir():
+        where = "which is a file" if nearest == path else f"but {nearest} is a file"
+        raise ValueError(f"KORNIA_TPOSE_CACHE: expected a folder (or a path where one can be "
+                         f"made) for the cache, got {value}, {where}; point the variable "
+                         "at a folder, or unset it")
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "check":
         return _run_check(args)
@@ -493,18 +601,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``kornia-tpose``; returns the exit status.
 
     0: success; 1: ``check`` found a failing check, or a check named by ``--only`` was
-    skipped (a package it needs is missing); 2: an error (one line on stderr);
+    skipped (a package it needs is missing); 2: an error (one line on stderr), writing
+    to standard output failing included (the command runs to its end all the same and
+    the line says what it wrote: see ``_Stdout``);
     for ``demo``, ``fit``, ``train`` and ``convert-smpl``, 130 on Ctrl-C and 143 on
     SIGTERM (one line saying what was written: nothing, unless the line says
     otherwise; ``train`` names its last checkpoint).
     """
     args = build_parser().parse_args(argv)
     interruptible = args.command in _INTERRUPTIBLE
+    stdout = sys.stdout = _Stdout(sys.stdout)
     try:
+        _check_cache_variable(args.command)
         with _sigterm_raises() if interruptible else contextlib.nullcontext():
-            return _dispatch(args)
+            status = _dispatch(args)
+        stdout.flush()
+        if stdout.error is not None:
+            print(_stdout_failed(args, stdout.error), file=sys.stderr)
+            return status or 2
+        return status
     except (ValueError, OSError, ImportError, pickle.UnpicklingError) as error:
-        print(f"kornia-tpose {args.command}: error: {error}", file=sys.stderr)
+        also = "" if stdout.error is None else (
+            f" (writing to standard output failed too: "
+            f"{stdout.error.strerror or stdout.error})")
+        print(f"kornia-tpose {args.command}: error: {error}{also}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as interrupt:
         if not interruptible:
@@ -515,6 +635,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"kornia-tpose {args.command}: {'terminated' if terminated else 'interrupted'}"
               f"; {kept}", file=sys.stderr)
         return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+    finally:
+        sys.stdout = stdout._stream
 
 
 if __name__ == "__main__":

@@ -49,9 +49,43 @@ def test_the_json_file_is_written_whole(tmp_path, capsys):
     target = tmp_path / "r.json"
     target.write_text("earlier results")
     status, _, err = _run(["check", "--only", "rotations_vs_scipy", "--cases", "2", "--json",
-                           str(target)], capsys)
+                           str(target), "--overwrite"], capsys)
     assert status == 0, err
     assert json.loads(target.read_text())["results"][0]["name"] == "rotations_vs_scipy"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
+
+
+def test_an_existing_json_file_is_kept_without_overwrite(tmp_path, capsys, no_checks):
+    # the other commands need --overwrite to replace a file; so does check --json
+    target = tmp_path / "annotations.json"
+    target.write_text("a data set's annotations")
+    status, out, err = _run(["check", "--only", "rotations_vs_scipy", "--json", str(target)],
+                            capsys)
+    assert status == 2 and out == ""  # refused before the table
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0] == (f"kornia-tpose check: error: --json: expected a new file, got "
+                        f"{target}, which exists; pass --overwrite to replace it")
+    assert target.read_text() == "a data set's annotations"
+
+
+def test_a_json_file_that_appeared_during_the_checks_is_kept(tmp_path, capsys, monkeypatch):
+    target = tmp_path / "r.json"
+    run_checks = registry.run_checks
+
+    def other_run_meanwhile(*args, **kwargs):
+        results = run_checks(*args, **kwargs)
+        target.write_text("the other run's results")
+        return results
+
+    monkeypatch.setattr(registry, "run_checks", other_run_meanwhile)
+    status, _, err = _run(["check", "--only", "rotations_vs_scipy", "--cases", "2", "--json",
+                           str(target)], capsys)
+    assert status == 2
+    line = err.strip().splitlines()[-1]
+    assert line.startswith(f"kornia-tpose check: error: --json: expected a new file, got "
+                           f"{target}, which did not exist when the checks started")
+    assert target.read_text() == "the other run's results"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
 
 

@@ -299,7 +299,7 @@ def _check_payload(value: object, name: str, integer: bool) -> None:
         except (ValueError, TypeError) as err:
             raise SMPLFileError(f"{name}: expected a numeric array, got "
                                 f"{type(value).__name__} ({err})") from None
-    kinds = "biu" if integer else "f"
+    kinds = "iu" if integer else "f"  # a boolean array holds no indices
     if data.dtype.kind not in kinds:
         expected = ("an integer array" if integer
                     else "a numeric array of a floating-point dtype")
@@ -374,11 +374,13 @@ def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -
     :func:`~kornia_tpose.body.official_pkl.write_official_pkl` all run it.
 
     Checks that every key of :data:`REQUIRED_KEYS` is present and holds a
-    floating-point array (integer ``f`` and ``kintree_table``) of finite values, a
+    floating-point array (integer, not boolean, ``f`` and ``kintree_table``) of finite
+    values, a
     sparse ``J_regressor`` with a valid structure (indices in range, monotone index
     pointers), and that the shapes agree: ``v_template (N, 3)``,
-    ``shapedirs (N, 3, K)``, ``posedirs (N, 3, (J-1)*9)``,
-    ``J_regressor (J, N)``, ``weights (N, J)``, ``f (F, 3)`` with indices below ``N``,
+    ``shapedirs (N, 3, K)`` with ``K >= 1``, ``posedirs (N, 3, (J-1)*9)``,
+    ``J_regressor (J, N)``, ``weights (N, J)``, ``f (F, 3)`` with ``F >= 1`` and indices
+    below ``N``,
     ``kintree_table (2, J)``. Then the values of a usable SMPL model (checked on the
     project's synthetic files in the official layout; the official files cannot be
     downloaded here, hence the loose tolerances): ``weights`` >= 0
@@ -427,6 +429,12 @@ def validate_smpl_arrays(arrays: Mapping[str, object], source: str = "arrays") -
                 isinstance(w, int) and w != g for w, g in zip(want, got)
             ):
                 bad.append(f"{key}: expected {want} (N={n}, J={j}), got {got}")
+    if not bad and shapes["shapedirs"][2] == 0:
+        bad.append(f"shapedirs: expected (N, 3, K) with K >= 1 shape components (N={vt[0]}), "
+                   f"got {shapes['shapedirs']}: a model with no betas cannot be loaded")
+    if not bad and shapes["f"][0] == 0:
+        bad.append(f"f: expected (F, 3) with F >= 1 triangles, got {shapes['f']} (no face: "
+                   "nothing to render or texture)")
     if not bad:
         faces = np.asarray(arrays["f"])
         if faces.size and (faces.min() < 0 or faces.max() >= vt[0]):
@@ -569,6 +577,9 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str], *,
         ValueError: ``dst`` is ``src`` (the same file, by any name), a folder, not a
             ``.npz`` path, or exists and ``overwrite`` is ``False``; ``src`` is a folder.
         FileNotFoundError: ``src`` does not exist.
+        FileExistsError: ``overwrite`` is ``False`` and ``dst``, missing when the call
+            started, exists once the new file is complete (another process wrote it):
+            that file is kept, nothing is written.
     """
     given_src, given_dst = os.fspath(src), os.fspath(dst)
     src, dst = Path(src), Path(dst)
@@ -586,12 +597,19 @@ def convert_pkl_to_npz(src: str | PathLike[str], dst: str | PathLike[str], *,
     created = [f for f in Path(os.path.abspath(dst)).parents if not f.exists()]
     try:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_write(dst) as handle:  # np.savez would append ".npz" to other names
+        # np.savez would append ".npz" to other names; without overwrite, a dst that
+        # appeared since the check above (another run) is kept, not replaced
+        with atomic_write(dst, replace=overwrite) as handle:
             np.savez(handle, **clean)
     except BaseException as error:
         for folder in created:  # innermost first; only the empty ones this call made
             with contextlib.suppress(OSError):
                 folder.rmdir()
+        if isinstance(error, FileExistsError) and not overwrite:
+            raise FileExistsError(
+                f"dst: expected a new file, got {dst}, which did not exist when "
+                "the conversion started but does now (another run wrote it?); it was kept "
+                "and nothing was written: pass --overwrite to replace it") from None
         if isinstance(error, OSError):  # name dst, not the temporary file
             raise OSError(f"dst: cannot write {dst} ({error.strerror or error})") from error
         raise

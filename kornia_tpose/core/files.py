@@ -8,35 +8,77 @@ one ``os.replace``. A reader sees the old file or the new one, never a part; a f
 or an interruption (``KeyboardInterrupt`` included) leaves the old file as it was and
 no temporary file behind. The temporary name is unique per call (the process id and
 a random suffix), so processes writing the same destination at once do not write into
-each other's file: the last one to finish wins, whole.
+each other's file: the last one to finish wins, whole. With ``replace=False`` the
+destination is never replaced: the temporary file is linked to its name, which fails
+when a file of that name appeared in the meantime (another process wrote it), and
+that file is kept (:func:`place_new`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "place_new"]
+
+
+def place_new(source: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Move the file ``source`` to the new name ``target``; never replace a ``target``.
+
+    ``os.link`` then ``os.unlink``: the link fails when ``target`` exists, even if it
+    appeared a moment before (unlike a check then a rename). On a file system without
+    hard links, ``target`` is claimed with an exclusive create, then ``source`` renamed
+    onto the claimed (empty) file.
+
+    Raises:
+        FileExistsError: ``target`` exists (a file, a folder, a link); ``source`` and
+            ``target`` are as they were.
+    """
+    try:
+        os.link(source, target, follow_symlinks=False)
+    except FileExistsError:
+        raise
+    except OSError as error:
+        if error.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV,
+                               errno.EMLINK, errno.ENOSYS):
+            raise
+        os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        try:
+            os.replace(source, target)
+        except BaseException:
+            os.unlink(target)  # the empty file claimed above
+            raise
+        return
+    os.unlink(source)
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
+def atomic_write(path: str | os.PathLike, *, replace: bool = True) -> Iterator[BinaryIO]:
     """A binary file to write ``path``'s new content into; it replaces ``path`` on success.
 
     Args:
         path: the destination; its folder must exist. The temporary file is created
             with the process's umask permissions (as ``open`` makes files), exclusively
             (``"xb"``).
+        replace: whether an existing ``path`` is replaced. With ``False`` a ``path``
+            that exists when the content is complete (created since the caller checked
+            it was not there, by another process) is kept, and ``FileExistsError`` raised
+            (:func:`place_new`).
 
     Yields:
         The open temporary file (binary): write into it (``handle.write``,
         ``torch.save(obj, handle)``, ``np.savez(handle, ...)``). On leaving the block
         without an exception it is flushed, synced and renamed onto ``path``; on an
         exception it is removed and the exception goes on.
+
+    Raises:
+        FileExistsError: ``replace`` is ``False`` and ``path`` exists once the content
+            is complete; nothing was written, ``path`` is as it was.
 
     Example:
         >>> import tempfile
@@ -53,6 +95,14 @@ def atomic_write(path: str | os.PathLike) -> Iterator[BinaryIO]:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(temporary, target)
+        if replace:
+            os.replace(temporary, target)
+        else:
+            try:
+                place_new(temporary, target)
+            except FileExistsError:
+                raise FileExistsError(f"{target}: expected a new file, but it appeared while "
+                                      "it was being written (another process wrote it?); "
+                                      "it was kept") from None
     finally:
         temporary.unlink(missing_ok=True)  # gone already after the rename

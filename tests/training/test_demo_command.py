@@ -265,3 +265,12 @@ def test_an_interruption_writes_nothing(previous, tmp_path, monkeypatch, signum)
     assert _snapshot(previous) == before
     assert [p.name for p in scratch.iterdir() if p.name.startswith("kornia_tpose")] == []
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+
+
+def test_an_output_inside_the_data_folder_is_refused(data, capsys, no_run):
+    out = data / "images" / "x"
+    before = _snapshot(data)
+    message = _error(["demo", *FAST, "--data", str(data), "--out", str(out)], capsys)
+    assert message == (f"--out: expected a folder outside the --data folder, got {out}, which "
+                       f"is inside the --data folder {data}; choose an --out outside it")
+    assert _snapshot(data) == before and not out.exists()

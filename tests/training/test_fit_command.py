@@ -233,10 +233,31 @@ def test_overwrite_never_deletes_what_fit_did_not_write(data, previous, capsys, 
     assert _leftovers(previous.parent) == []
 
 
+def test_a_keypoint_far_off_its_image_is_refused_naming_the_entry(data, tmp_path, capsys):
+    # 1000 pixels off a 32-pixel image: the fit chased it (and at 1e30 it overflowed)
+    index = data / "annotations.json"
+    entries = json.loads(index.read_text())
+    entries[1]["keypoints"][3][0] = 1000.0
+    index.write_text(json.dumps(entries))
+    out = tmp_path / "out"
+    status, err = _run(["fit", str(data), "--out", str(out), *FAST], capsys)
+    assert status == 2 and not out.exists()
+    line = _one_line(err)
+    assert f"entry 1: field 'keypoints': row 3: expected a keypoint within 1.5 image sizes " \
+           f"of the image ({entries[1]['image']}" in line and "got (1000," in line
+
+
 @pytest.mark.parametrize("overwrite", [False, True])
-def test_a_fit_that_goes_non_finite_writes_nothing(data, tmp_path, capsys, overwrite):
-    # a keypoint far off the image passes the folder checks; its squared residual
-    # overflows float32 at the first step
+def test_a_fit_that_goes_non_finite_writes_nothing(data, tmp_path, capsys, overwrite,
+                                                   monkeypatch):
+    # a keypoint far off the image, past the reader's and the fit's checks (both
+    # bypassed here to reach the fit's own guard): its squared residual overflows
+    # float32 at the first step
+    from kornia_tpose.training.data import folder
+    from kornia_tpose.training.fitting import fit
+
+    monkeypatch.setattr(folder, "NORMALIZED_KEYPOINT_BOUND", math.inf)
+    monkeypatch.setattr(fit, "check_normalized_keypoints", lambda *args: None)
     index = data / "annotations.json"
     entries = json.loads(index.read_text())
     entries[1]["keypoints"][3][0] = 1e30
@@ -614,3 +635,76 @@ def test_an_interruption_writes_nothing(data, previous, tmp_path, signum, stage,
     assert _snapshot(previous) == before
     assert not (tmp_path / "new").exists()
     assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("where", ["images", "data"])
+def test_an_output_inside_the_data_folder_is_refused(data, capsys, no_fit, where):
+    out = (data / "images" / "o") if where == "images" else (data / "o")
+    before = _snapshot(data)
+    status, err = _run(["fit", str(data), "--out", str(out), *FAST], capsys)
+    assert status == 2
+    assert _one_line(err) == (f"kornia-tpose fit: error: --out: expected a folder outside the "
+                              f"data folder, got {out}, which is inside the data folder "
+                              f"{data}; choose an --out outside it")
+    assert _snapshot(data) == before and not out.exists()
+
+
+def _stub_fit(body, images, *args, **kwargs):
+    """A fit that returns at once: the identity pose, zero betas, a unit camera."""
+    from kornia_tpose.geometry.rotations import rotmat_to_rot6d
+    from kornia_tpose.training.fitting.fit import FitResult
+
+    count = images.shape[0]
+    eye = torch.eye(3).expand(count, body.num_joints, 3, 3)
+    return FitResult(rot6d=rotmat_to_rot6d(eye), betas=torch.zeros(count, body.num_betas),
+                     camera=torch.tensor([[1.0, 0.0, 0.0]]).expand(count, 3).clone(),
+                     history={"total": [1.0, 0.5]})
+
+
+@pytest.mark.parametrize("start", ["missing", "empty"])
+def test_a_run_that_wrote_the_same_out_meanwhile_keeps_its_outputs(data, tmp_path, capsys,
+                                                                   monkeypatch, start):
+    # fit ... --out X & fit ... --out X: both found X new (or empty) at the start; the
+    # other one finished first, while this one was fitting
+    out = tmp_path / "out"
+    if start == "empty":
+        out.mkdir()
+    monkeypatch.setattr(fit_command, "fit_frames", _stub_fit)
+    write_outputs = output.write_outputs
+
+    def other_run_first(folder, files, **kwargs):
+        assert write_outputs(folder, PREVIOUS, overwrite=False) is None
+        return write_outputs(folder, files, **kwargs)
+
+    monkeypatch.setattr(fit_command, "write_outputs", other_run_first)
+    status, err = _run(["fit", str(data), "--out", str(out), *FAST], capsys)
+    assert status == 2
+    line = _one_line(err)
+    assert line.startswith(f"kornia-tpose fit: error: --out: expected a new or empty folder, "
+                           f"got {out}, which was new or empty when the run started")
+    assert _snapshot(out) == PREVIOUS and _leftovers(tmp_path) == []
+
+
+def test_with_overwrite_the_other_runs_outputs_are_rechecked_and_replaced(data, previous,
+                                                                          capsys, monkeypatch):
+    monkeypatch.setattr(fit_command, "fit_frames", _stub_fit)
+
+    def user_file_meanwhile(folder, files, **kwargs):
+        raise AssertionError("refused before writing")
+
+    real_check = output.check_output
+    calls = []
+
+    def check_then_add(out, overwrite, own, command):
+        calls.append(out)
+        if len(calls) == 2:  # at write time: another command left a file there
+            (out / "notes.txt").write_text("the user's")
+        return real_check(out, overwrite, own, command)
+
+    monkeypatch.setattr(fit_command, "check_output", check_then_add)
+    monkeypatch.setattr(fit_command, "write_outputs", user_file_meanwhile)
+    status, err = _run(["fit", str(data), "--out", str(previous), "--overwrite", *FAST], capsys)
+    assert status == 2 and "also holds notes.txt" in _one_line(err)
+    assert len(calls) == 2
+    assert (previous / "notes.txt").read_text() == "the user's"
+    assert {k: v for k, v in _snapshot(previous).items() if k != "notes.txt"} == PREVIOUS

@@ -128,3 +128,67 @@ def test_ctrl_c_during_the_renames_waits_for_them(previous, tmp_path, monkeypatc
     assert caught.value.args == (f"the outputs are written to {previous}",)
     assert _contents(previous) == NEW
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+# Two runs writing the same --out without --overwrite (``fit ... --out X & fit ... --out
+# X``): both checked it new or empty at the start; the one that places its outputs
+# second must fail and keep the first one's. Interleaved deterministically: the other
+# run's write_outputs is called from inside this one's (at its first fsync, after it
+# decided where to stage its files, before the placement).
+
+OTHER = {"parameters.npz": b"other parameters", "fit.json": b'{"other": true}\n',
+         "loss_curves.png": b"other curves"}
+MINE = {"parameters.npz": b"my parameters", "fit.json": b'{"mine": true}\n',
+        "loss_curves.png": b"my curves"}
+
+
+def _interleaved(monkeypatch, out, overwrite):
+    """Run write_outputs(out, MINE) with the other run's complete write in its middle."""
+    fsync, done = os.fsync, []
+
+    def other_run_first(fd):
+        if not done:
+            done.append(True)
+            monkeypatch.setattr(output.os, "fsync", fsync)
+            assert write_outputs(out, OTHER, overwrite=False) is None
+        fsync(fd)
+
+    monkeypatch.setattr(output.os, "fsync", other_run_first)
+    return write_outputs(out, MINE, overwrite=overwrite)
+
+
+@pytest.mark.parametrize("start", ["missing", "empty"])
+def test_the_second_run_without_overwrite_keeps_the_first_ones_outputs(tmp_path, monkeypatch,
+                                                                       start):
+    out = tmp_path / "out"
+    if start == "empty":
+        out.mkdir()
+    with pytest.raises(FileExistsError) as caught:
+        _interleaved(monkeypatch, out, overwrite=False)
+    message = str(caught.value)
+    assert message.startswith(f"--out: expected a new or empty folder, got {out}")
+    assert "another run wrote there meanwhile" in message and "--overwrite" in message
+    assert _contents(out) == OTHER  # whole, and no temporary folder left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_with_overwrite_the_second_run_replaces_them(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    assert _interleaved(monkeypatch, out, overwrite=True) is None
+    assert _contents(out) == MINE
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_clash_on_a_later_file_takes_back_the_ones_placed(previous, tmp_path):
+    # results.json is free, loss_curves.png is the earlier run's: neither stays
+    with pytest.raises(FileExistsError, match="holds loss_curves.png"):
+        write_outputs(previous, NEW, overwrite=False)
+    assert _contents(previous) == PREVIOUS
+
+
+def test_without_overwrite_an_empty_folder_gets_the_outputs(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    inode = out.stat().st_ino
+    assert write_outputs(out, NEW, overwrite=False) is None
+    assert _contents(out) == NEW and out.stat().st_ino == inode

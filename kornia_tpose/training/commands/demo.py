@@ -395,7 +395,7 @@ def run_demo(args) -> int:
             missing or bad ``--smpl-path`` / ``--uv-obj`` / ``--data``; all before
             any run.
     """
-    from kornia_tpose.training.commands.fit import _check_input_files
+    from kornia_tpose.training.commands.fit import _check_input_files, check_outside_data
 
     torch.set_num_threads(args.threads)
     require_matplotlib()  # the loss curves: fail now, not after the runs
@@ -419,6 +419,7 @@ def run_demo(args) -> int:
         config.fit = replace(config.fit, steps=args.steps)
     folder = None
     if args.data:
+        check_outside_data(out, Path(args.data), "the --data folder")
         folder = _load_data_folder(Path(args.data), config.data.image_size)
     if folder is None:
         tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
@@ -467,7 +468,10 @@ def run_demo(args) -> int:
                     "platform": platform.platform(), "threads": torch.get_num_threads()},
     }
     files["results.json"] = json.dumps(_strict(payload), indent=1, allow_nan=False).encode()
-    leftover = write_outputs(out, files)
+    if args.overwrite:  # again: another command may have written there since the start
+        check_output(out, args.overwrite, DEMO_OUTPUTS, "demo")
+    # without --overwrite, outputs another run wrote there since the start are kept
+    leftover = write_outputs(out, files, overwrite=args.overwrite)
     print("monocular clips (paper Table 1)\n" + table if multiview is not None else table)
     if multiview is not None:
         print(f"\nmulti-view, {views} calibrated views (paper Table 5)\n"

@@ -12,7 +12,10 @@ folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
   deleted: :func:`~kornia_tpose.training.commands.output.check_output`), and never
   when it holds (or is) an input of the run: the data folder's files, ``--smpl-path``,
   ``--uv-obj`` or the cache folder (``$KORNIA_TPOSE_CACHE``, the Anny cache), symbolic
-  links resolved or not;
+  links resolved or not; nor one inside the data folder;
+* another run that writes the same output folder meanwhile (``fit ... --out X &
+  fit ... --out X``) keeps its outputs: without ``--overwrite`` the later run fails
+  (exit status 2, naming ``--out``) rather than replacing them;
 * a fit that goes non-finite stops with an error naming the frames (their images);
 * the outputs (``parameters.npz``, ``fit.json``, ``loss_curves.png``) are written into
   a temporary folder and moved into the output folder only once all of them are
@@ -58,7 +61,7 @@ from kornia_tpose.training.fitting.fit import FitConfig, FitResult, fit_frames
 from kornia_tpose.training.synthetic.motion import real_pose_pool
 
 # Leftover and write_outputs moved to commands.output (shared with demo and train).
-__all__ = ["parse_device", "run_fit"]
+__all__ = ["check_outside_data", "parse_device", "run_fit"]
 
 #: Resolution of the texture maps of the texture term.
 TEXTURE_RESOLUTION = 64
@@ -144,6 +147,17 @@ def _check_output_spares_inputs(out: Path, folder: Path, smpl_path: str | None,
             raise ValueError(f"--out: expected a folder that does not hold the inputs of "
                              f"the run, got {out}, which {relation} {what} {path}; choose "
                              "another --out")
+
+
+def check_outside_data(out: Path, folder: Path, what: str) -> None:
+    """Refuse an ``--out`` inside the data folder ``folder`` (``what`` names it).
+
+    The outputs would be mixed with the data (and a later run on the folder would
+    find them there). By the names as given or with the symbolic links resolved.
+    """
+    if _within(out, folder):
+        raise ValueError(f"--out: expected a folder outside {what}, got {out}, which is "
+                         f"inside {what} {folder}; choose an --out outside it")
 
 
 def _check_output_spares_data(out: Path, folder: Path, data: FolderData) -> None:
@@ -244,6 +258,7 @@ def run_fit(args) -> int:
         body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     data = load_folder(folder, args.size, num_joints=body.num_joints)
     _check_output_spares_data(out, folder, data)
+    check_outside_data(out, folder, "the data folder")  # after: "holds the data" says more
     # after the more specific checks of the inputs; before any fitting
     check_output(out, overwrite, FIT_OUTPUTS, "fit")
     weights = replace(RUNS["b"][1], silhouette=0.0)  # a data folder has no person masks
@@ -272,7 +287,11 @@ def run_fit(args) -> int:
     if data.joints3d is not None:
         summary.update(_evaluate(body.cpu(), fitted, data.joints3d,
                                  folder / "annotations.json"))
-    leftover = write_outputs(out, _outputs(fitted, data, summary))
+    files = _outputs(fitted, data, summary)
+    if overwrite:  # again: another command may have written there since the start
+        check_output(out, overwrite, FIT_OUTPUTS, "fit")
+    # without --overwrite, outputs another run wrote there since the start are kept
+    leftover = write_outputs(out, files, overwrite=overwrite)
     print(json.dumps(summary, indent=1, allow_nan=False))
     if leftover is not None:
         print(f"kornia-tpose fit: note: the outputs are written to {out}, but the previous "

@@ -13,6 +13,9 @@ Conventions, shared by the commands:
   leaves the previous outputs as they were and no temporary folder; an existing
   ``--out`` stays the same folder (its outputs are replaced inside it), so that
   ``--out .`` leaves the shell in a folder that still exists;
+* without ``--overwrite``, outputs that another run wrote to the same ``--out`` while
+  this one worked (after its checks) are kept: the final placement fails, with an error
+  naming ``--out``, rather than replacing them;
 * where the commands' errors name a library argument (``path: ...``), the command
   names its option instead (:func:`option_names`).
 """
@@ -31,7 +34,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from kornia_tpose.core.files import atomic_write
+from kornia_tpose.core.files import atomic_write, place_new
 
 __all__ = ["DEMO_OUTPUTS", "FIT_OUTPUTS", "Leftover", "check_output", "check_writable",
            "option_names", "write_file", "write_outputs"]
@@ -185,7 +188,48 @@ def _replace_in_place(out: Path, staging: Path, names: Sequence[str], aside: Pat
         raise
 
 
-def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
+def _place_new(out: Path, staging: Path, names: Sequence[str]) -> str | None:
+    """Move the staged ``names`` into ``out``, none of them replacing a file there.
+
+    All or none: when one of the names exists in ``out`` (written there since the run
+    started), the ones already placed are taken back and that name is returned.
+    """
+    placed: list[str] = []
+    try:
+        for name in names:
+            try:
+                place_new(staging / name, out / name)
+            except FileExistsError:
+                for done in reversed(placed):
+                    os.rename(out / done, staging / done)
+                return name
+            placed.append(name)
+    except BaseException:
+        for done in reversed(placed):
+            with contextlib.suppress(OSError):
+                os.rename(out / done, staging / done)
+        raise
+    return None
+
+
+def _appeared(out: Path, what: str) -> FileExistsError:
+    return FileExistsError(
+        f"--out: expected a new or empty folder, got {out}, which was new or empty when "
+        f"the run started but {what} now (another run wrote there meanwhile?); those files "
+        "were kept and nothing was written: run again with another --out, or with "
+        "--overwrite to replace them")
+
+
+def _holds(out: Path) -> str:
+    try:
+        entries = sorted(p.name for p in out.iterdir())
+    except OSError:
+        return "is not a folder" if not out.is_dir() else "is not empty"
+    return f"holds {_listing(entries)}" if entries else "is not empty"
+
+
+def write_outputs(out: Path, files: Mapping[str, bytes], *,
+                  overwrite: bool = True) -> Leftover | None:
     """Write ``files`` as the contents of the folder ``out``, all of them or none.
 
     The files are written (and synced) into a temporary folder first: next to a new
@@ -200,10 +244,21 @@ def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
     Args:
         out: the output folder.
         files: the name (a file directly in ``out``) and content of every output.
+        overwrite: whether files already in ``out`` may be replaced (``--overwrite``).
+            Without it, ``out`` was checked new or empty when the command started, and
+            outputs that another process wrote there since are kept: a new ``out`` is
+            renamed into place only if it is still missing (or an empty folder), and
+            in an existing one each file is linked to its name, which fails where that
+            name exists (then the files placed are taken back).
 
     Returns:
         ``None``, or the hidden folder in ``out`` holding the previous outputs when they
         could not be (fully) deleted: the new outputs are in place all the same.
+
+    Raises:
+        FileExistsError: naming ``--out``, without ``overwrite``, when ``out`` has
+            become a non-empty folder (or a file) since the command checked it, or one
+            of the files appeared in it: nothing is written, the files there are kept.
     """
     out = Path(os.path.abspath(out))
     names = list(files)
@@ -226,7 +281,22 @@ def write_outputs(out: Path, files: Mapping[str, bytes]) -> Leftover | None:
                 handle.flush()
                 os.fsync(handle.fileno())
         if not existing:
-            os.rename(staging, out)
+            try:
+                os.rename(staging, out)  # replaces an empty folder only, never a file
+                return None
+            except OSError:
+                if not (out.exists() or out.is_symlink()):
+                    raise
+                if not overwrite or not out.is_dir():
+                    raise _appeared(out, _holds(out)) from None
+            # --overwrite, and a folder appeared at out: replace inside it, as below
+            os.rename(staging, out / staging.name)
+            staging = out / staging.name
+        if not overwrite:
+            with _signals_deferred():
+                clash = _place_new(out, staging, names)
+            if clash is not None:
+                raise _appeared(out, f"holds {clash}")
             return None
         with _signals_deferred():
             _replace_in_place(out, staging, names, aside)
@@ -256,12 +326,14 @@ def _delete_previous(out: Path, aside: Path) -> Leftover | None:
     return None
 
 
-def write_file(path: Path, content: bytes) -> None:
+def write_file(path: Path, content: bytes, *, overwrite: bool = True) -> None:
     """Write ``content`` to ``path`` whole or not at all.
 
-    See :func:`~kornia_tpose.core.files.atomic_write`.
+    See :func:`~kornia_tpose.core.files.atomic_write`; without ``overwrite`` an
+    existing ``path`` is kept (``FileExistsError``), even one that appeared while the
+    content was being written.
     """
-    with atomic_write(path) as handle:
+    with atomic_write(path, replace=overwrite) as handle:
         handle.write(content)
 
 
