@@ -33,13 +33,16 @@ def test_train_checkpoints_and_resume_to_the_same_budget(tmp_path):
     uninterrupted = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
     # resuming from the checkpoint after 2 updates goes on to 4, not 2 more than that,
     # and ends where the uninterrupted run ended (issue 14): same weights, same scores
+    # (into a new folder: the run's own holds newer checkpoints, see
+    # test_train_resume_checks.py)
     middle = out / "checkpoints" / "epoch=0-updates=2.ckpt"
+    branch = tmp_path / "branch"
     assert main(["train", *_TINY, "--steps", "4", "--checkpoint-every", "2",
-                 "--out", str(out), "--resume", str(middle)]) == 0
-    resumed = _results(out)
+                 "--out", str(branch), "--resume", str(middle)]) == 0
+    resumed = _results(branch)
     assert resumed["updates"] == 4
     assert resumed["validation"] == first["validation"]
-    again = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    again = torch.load(branch / "checkpoints" / "last.ckpt", weights_only=True)
     assert set(again["state_dict"]) == set(uninterrupted["state_dict"])
     assert not [k for k in again["state_dict"] if k.startswith("body.")]
     for name, value in uninterrupted["state_dict"].items():
@@ -503,10 +506,12 @@ def test_an_output_path_that_is_a_file(tmp_path, capsys, no_body):
 def test_data_errors_name_the_option(tmp_path, capsys):
     root = tmp_path / "root"
     root.write_text("a file")
-    assert main(["train", *_SMALL, "--steps", "1", "--npz", str(tmp_path / "none.npz"),
+    i = _SMALL.index("--subjects")
+    small = _SMALL[:i] + _SMALL[i + 2:]  # --subjects is the synthetic benchmark's: refused
+    assert main(["train", *small, "--steps", "1", "--npz", str(tmp_path / "none.npz"),
                  "--image-root", str(tmp_path), "--out", str(tmp_path / "a")]) == 2
     assert _error_line(capsys).startswith("kornia-tpose train: error: --npz: ")
-    assert main(["train", *_SMALL, "--steps", "1", "--data", str(tmp_path / "none"),
+    assert main(["train", *small, "--steps", "1", "--data", str(tmp_path / "none"),
                  "--out", str(tmp_path / "b")]) == 2
     assert _error_line(capsys).startswith("kornia-tpose train: error: --data: ")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
@@ -568,6 +573,7 @@ def test_an_interruption_names_the_last_checkpoint(tmp_path, signum, stage):
         assert lines[0] == f"{prefix}{last} (go on with --resume {last})"
         assert Path(last).parent == out / "checkpoints"
         assert torch.load(last, weights_only=True)["global_step"] > 0
+        assert not (out / ".kornia-tpose-train.lock").exists()  # the claim ends with it
     else:
         assert lines[0] == f"kornia-tpose train: {word}; no checkpoint written"
         assert not out.exists()

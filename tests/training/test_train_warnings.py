@@ -50,7 +50,7 @@ def test_a_small_run_and_its_resume_show_only_real_warnings(tmp_path, recwarn, c
     assert main(["train", *_SMALL, "--steps", "2", "--out", str(out)]) == 0
     first = _shown(recwarn, capsys)
     recwarn.clear()
-    middle = out / "checkpoints" / "epoch=0-updates=1.ckpt"
+    middle = out / "checkpoints" / "last.ckpt"
     assert main(["train", *_SMALL, "--steps", "3", "--out", str(out),
                  "--resume", str(middle)]) == 0
     resumed = _shown(recwarn, capsys)

@@ -26,10 +26,13 @@ checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates
 ``--checkpoint-every``); ``--resume CKPT`` goes on from one (optimisers, step count,
 random state and position in the epoch), ``last.ckpt`` included: a resumed run ends
 with the weights an uninterrupted one would have. It takes the options of the run that
-wrote the checkpoint (another ``--lr``, loss weight or ``--regressor`` is refused, not
-ignored) and its body (another ``--body`` / ``--smpl-path`` model is refused, even one
-of the same sizes) and goes into that run's folder or a new one (see
-``docs/training.rst``).
+wrote the checkpoint (another ``--lr``, loss weight, ``--regressor``, data source,
+``--image-size``, ``--groups-per-batch``, ``--seed`` or synthetic ``--subjects`` /
+``--views`` / ``--grouping`` is refused, not ignored) and its body (another ``--body`` /
+``--smpl-path`` model is refused, even one of the same sizes) and goes into that run's
+folder (from its newest checkpoint there) or a new one (see ``docs/training.rst``).
+A running ``train`` claims ``--out`` with ``OUT/.kornia-tpose-train.lock``: a second
+one with the same ``--out`` is refused while it runs.
 ``OUT/results.json`` gets the configuration (data source, body, regressor, loss
 weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``image_size``,
 ``checkpoint_every``, ...), the last training terms, the validation MPJPE / PA-MPJPE
@@ -74,10 +77,22 @@ from kornia_tpose.training.bodies import load_body
 from kornia_tpose.training.commands.demo import body_options
 from kornia_tpose.training.commands.fit import _check_input_files, parse_device
 from kornia_tpose.training.commands.output import option_names, write_file
+from kornia_tpose.training.commands.run_lock import (
+    LOCK_NAME,
+    claim_output,
+    ddp_child,
+    in_use,
+    lock_holder,
+    release_output,
+)
 from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
-from kornia_tpose.training.lightning.checkpoint import _body_mismatch, read_checkpoint
+from kornia_tpose.training.lightning.checkpoint import (
+    _body_mismatch,
+    _check_finite_weights,
+    read_checkpoint,
+)
 from kornia_tpose.training.lightning.module import TexturePoseConfig, TexturePoseModule
 from kornia_tpose.training.lightning.protocol import make_mapper, make_real_poses, make_regressor
 
@@ -167,16 +182,90 @@ def _weights(args) -> LossWeights:
                        smpl=args.smpl_weight, silhouette=args.silhouette_weight)
 
 
+#: The options of the synthetic benchmark alone (a data folder or an npz has its own
+#: subjects, views and groups), and their ``args`` names.
+_SYNTHETIC_OPTIONS = {"subjects": "--subjects", "views": "--views", "grouping": "--grouping"}
+
+
+def _train_defaults() -> argparse.Namespace:
+    """The defaults of ``kornia-tpose train``'s options (its parser's)."""
+    from kornia_tpose.cli import build_parser  # imported here: cli imports this lazily
+
+    return build_parser().parse_args(["train"])
+
+
+def _check_synthetic_options(args: argparse.Namespace) -> None:
+    """Refuse ``--subjects``, ``--views`` or ``--grouping`` with ``--data`` / ``--npz``.
+
+    They shape the synthetic benchmark only; another value than the parser's default
+    (the option given) would be ignored.
+
+    Raises:
+        ValueError: naming the options given and the data option.
+    """
+    if not (args.data or args.npz):
+        return
+    defaults = _train_defaults()
+    given = [(option, getattr(args, name)) for name, option in _SYNTHETIC_OPTIONS.items()
+             if getattr(args, name, getattr(defaults, name)) != getattr(defaults, name)]
+    if not given:
+        return
+    source = f"--data {args.data}" if args.data else f"--npz {args.npz}"
+    raise ValueError(
+        f"{', '.join(o for o, _ in given)}: options of the synthetic benchmark, expected "
+        f"none with {source} (its subjects, views and groups are its own), got "
+        + " ".join(f"{o} {v}" for o, v in given) + "; leave them out")
+
+
+#: The checkpoint's entry: the data options and the seed of the run that wrote it.
+_OPTIONS = "kornia_tpose_train_options"
+
+#: The options ``_OPTIONS`` records (``args`` name: option), all compared on ``--resume``.
+_RECORDED_OPTIONS = {"image_size": "--image-size", "groups_per_batch": "--groups-per-batch",
+                     "seed": "--seed", **_SYNTHETIC_OPTIONS}
+
+
+def _data_kind(args: argparse.Namespace) -> str:
+    return "--data" if args.data else "--npz" if args.npz else "synthetic"
+
+
+def _run_options(args: argparse.Namespace) -> dict:
+    """What a checkpoint records of the run's data and seed (``_OPTIONS``).
+
+    ``data``: ``"synthetic"``, ``"--data"`` or ``"--npz"`` (the data source, not its
+    path: a moved folder resumes); the synthetic benchmark's own options only with it.
+    """
+    names = [n for n in _RECORDED_OPTIONS if n not in _SYNTHETIC_OPTIONS
+             or _data_kind(args) == "synthetic"]
+    return {"data": _data_kind(args), **{n: getattr(args, n) for n in names}}
+
+
+class _RecordOptions(pl.Callback):
+    """Records ``options`` (``_run_options``) in every checkpoint the run saves."""
+
+    def __init__(self, options: dict) -> None:
+        self.options = dict(options)
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:  # noqa: D102
+        checkpoint[_OPTIONS] = dict(self.options)
+
+
 def run_train(args: argparse.Namespace) -> int:
     """The ``train`` subcommand.
 
-    Before the body and the data are built: the ``--resume`` file is read and its run's
-    options compared with the given ones (``_check_resume_options``), and ``--out``
-    must be a new or empty folder, or the resumed run's own (``_check_output``). A
-    run that fails or is interrupted before its first checkpoint removes what it wrote.
+    Before the body and the data are built: ``--subjects`` / ``--views`` /
+    ``--grouping`` given with ``--data`` / ``--npz`` are refused
+    (``_check_synthetic_options``), the ``--resume`` file is read (its weights must be
+    finite) and its run's options compared with the given ones
+    (``_check_resume_options``), ``--out`` must be a new or empty folder, or the
+    resumed run's own with no newer checkpoint (``_check_output``), and it is claimed
+    for this run (:func:`~kornia_tpose.training.commands.run_lock.claim_output`; the
+    lock is removed at the end). A run that fails or is interrupted before its first
+    checkpoint removes what it wrote.
 
     Raises:
-        ValueError: naming the option, for the refusals above, for a ``--resume``
+        ValueError: naming the option, for the refusals above (``--out`` another running
+            ``train`` uses included), for a ``--resume``
             checkpoint trained with another body than ``--body`` gives (once the body is
             loaded, before the data are built), and when the training diverges (naming
             ``--lr``).
@@ -192,6 +281,7 @@ def run_train(args: argparse.Namespace) -> int:
     if args.val_npz and not args.npz:
         raise ValueError("--val-npz: validates an --npz run (use --val-data with --data), "
                          f"got --val-npz {args.val_npz} without --npz")
+    _check_synthetic_options(args)
     saved = None
     if args.resume:  # before the body and the data are built
         saved = _read_checkpoint(args.resume)
@@ -207,10 +297,26 @@ def run_train(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     logging.getLogger("pytorch_lightning").setLevel(logging.WARNING)
     out = Path(args.out)
-    _check_output(out, args.resume)
+    _check_output(out, args.resume, saved)
     _check_input_files(args)
     top = _new_top(out)  # what a failed run removes (nothing of a folder that held files)
-    was_empty = top is None and not any(out.iterdir())
+    was_empty = top is None and not [p for p in out.iterdir() if p.name != LOCK_NAME]
+    # a DDP process that Lightning started runs this again: its launcher holds the lock
+    lock = None if ddp_child() else claim_output(out)
+    try:
+        return _train(args, out, saved, top, was_empty, device, devices)
+    except (Exception, KeyboardInterrupt):
+        if lock is not None and _last_checkpoint(out) is None:
+            _undo_outputs(out, top, was_empty)  # what was written before the training
+        raise
+    finally:
+        if lock is not None:
+            release_output(lock)
+
+
+def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: bool,
+           device: torch.device, devices: int) -> int:
+    """``run_train`` once the options, the checkpoint and ``--out`` are checked."""
     with body_options():
         body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if saved is not None:  # before the data are built
@@ -259,11 +365,12 @@ def run_train(args: argparse.Namespace) -> int:
                                     resuming=bool(args.resume))
     final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
     interruption = _Interruption()
+    recorder = _RecordOptions(_run_options(args))
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(args.steps),
         accelerator=device.type, **_devices(device, devices),
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
-        callbacks=[checkpoints, final, interruption], num_sanity_val_steps=0,
+        callbacks=[recorder, checkpoints, final, interruption], num_sanity_val_steps=0,
         enable_model_summary=False,
         log_every_n_steps=_log_interval(sampler, devices),
         use_distributed_sampler=False,  # the group sampler splits the data itself
@@ -439,6 +546,18 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
                 f"Checkpoint directory {self.dirpath} exists and is not empty."))
             return super().setup(trainer, pl_module, stage)
 
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Lightning's, without its warning about a run resumed into a new ``--out``.
+
+        Lightning warns that the old folder's best checkpoints are not reloaded when a
+        run branches into another ``--out`` (``_check_newest``): this callback keeps no
+        best checkpoints.
+        """
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=UserWarning,
+                                    message=re.escape("The dirpath has changed from"))
+            super().load_state_dict(state_dict)
+
     @property
     def state_key(self) -> str:  # noqa: D102 (Lightning's)
         return "ModelCheckpoint" + super().state_key.removeprefix(type(self).__qualname__)
@@ -489,9 +608,13 @@ def _read_checkpoint(path: str) -> dict:
         ValueError: naming ``--resume``, when it is a folder, cannot be read as a
             checkpoint (a text file, a truncated one) or is not one of
             ``kornia-tpose train`` (no :class:`TexturePoseModule` configuration); see
-            :func:`~kornia_tpose.training.lightning.checkpoint.read_checkpoint`.
+            :func:`~kornia_tpose.training.lightning.checkpoint.read_checkpoint`; or
+            when its regressor's or discriminator's weights are not all finite (a
+            diverged run's), naming the first such parameter.
     """
-    return read_checkpoint(path, "--resume")
+    saved = read_checkpoint(path, "--resume")
+    _check_finite_weights(saved, path, "--resume")
+    return saved
 
 
 def _checkpoint_updates(saved: dict) -> int:
@@ -536,6 +659,7 @@ def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
             + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
             + ": a resumed run goes on with the checkpoint's optimiser states and losses; "
             "pass its values, or start a new run (no --resume) to change them")
+    _check_resume_data(args, saved)
     done = _checkpoint_updates(saved)
     if args.steps < done:
         raise ValueError(f"--steps: expected at least the {done} regressor updates that "
@@ -545,6 +669,49 @@ def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
         print(f"kornia-tpose train: note: --resume {args.resume} has done the {done} updates "
               f"of --steps {args.steps}: nothing left to train; validating it",
               file=sys.stderr)
+
+
+def _data_shown(kind: str) -> str:
+    return {"synthetic": "the synthetic benchmark", "--data": "a data folder (--data)",
+            "--npz": "a SPIN npz (--npz)"}.get(kind, str(kind))
+
+
+def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
+    """Refuse data options and a seed other than those the checkpoint records.
+
+    A checkpoint written before they were recorded (no ``_OPTIONS``) is not checked:
+    a warning line says so.
+
+    Raises:
+        ValueError: naming the options that differ, with the checkpoint's values.
+    """
+    recorded = saved.get(_OPTIONS)
+    if not isinstance(recorded, dict):
+        print(f"kornia-tpose train: warning: --resume {args.resume} records no data options "
+              "or seed (written by an earlier version of kornia-tpose), so "
+              + ", ".join(_RECORDED_OPTIONS.values()) + " and the data source cannot be "
+              "checked against it; make sure they are those of the run that wrote it",
+              file=sys.stderr)
+        return
+    kind = recorded.get("data")
+    if kind is not None and kind != _data_kind(args):
+        given = {"--data": f"--data {args.data}", "--npz": f"--npz {args.npz}"}.get(
+            _data_kind(args), "the synthetic benchmark (no --data or --npz)")
+        raise ValueError(f"--data, --npz: expected the data source of the run that wrote "
+                         f"--resume {args.resume} ({_data_shown(kind)}), got {given}: a "
+                         "resumed run goes on with the same data; start a new run (no "
+                         "--resume) to train on other data")
+    differ = [(option, getattr(args, name), recorded[name])
+              for name, option in _RECORDED_OPTIONS.items()
+              if name in recorded and getattr(args, name) != recorded[name]]
+    if differ:
+        raise ValueError(
+            f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
+            f"wrote --resume {args.resume} ("
+            + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
+            + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
+            + ": a resumed run goes on with the checkpoint's data, batches and random "
+            "state; pass its values, or start a new run (no --resume) to change them")
 
 
 def _check_resume_body(body, saved: dict, args) -> None:
@@ -606,25 +773,38 @@ def _run_folder(checkpoint: str) -> Path | None:
     return parent.parent if parent.name == "checkpoints" else None
 
 
-def _check_output(out: Path, resume: str | None) -> None:
+def _check_output(out: Path, resume: str | None, saved: dict | None = None) -> None:
     """Refuse an ``--out`` that is a file, or a non-empty folder not the resumed run's.
 
     ``--out`` is a new or empty folder, or, with ``--resume``, the folder of the run the
-    checkpoint belongs to (``--resume OUT/checkpoints/last.ckpt``).
+    checkpoint belongs to (``--resume OUT/checkpoints/last.ckpt``), as long as it holds
+    no checkpoint of more updates than ``saved`` (the ``--resume`` checkpoint, read):
+    going on from an older one there would mix two branches of the run. A folder that
+    another running ``train`` has claimed
+    (:func:`~kornia_tpose.training.commands.run_lock.claim_output`) is refused; the
+    lock a killed run left is not counted.
 
     Raises:
-        ValueError: naming ``--out`` (and, when it holds checkpoints, how to resume).
+        ValueError: naming ``--out`` (and, when it holds checkpoints, how to resume), or
+            ``--resume`` and ``--out`` for an older checkpoint of the run in ``--out``.
     """
     if not (out.exists() or out.is_symlink()):
         return
     if not out.is_dir():
         raise ValueError(f"--out: expected a folder, got {out}, which is "
                          f"{'a broken link' if out.is_symlink() else 'a file'}")
-    entries = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
+    if not ddp_child():
+        holder = lock_holder(out / LOCK_NAME)
+        if holder is not None:
+            raise in_use(out, holder)
+    entries = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir()
+                     if p.name != LOCK_NAME)
     if not entries:
         return
     own = _run_folder(resume) if resume else None
     if own is not None and own.resolve() == out.resolve():
+        if saved is not None:
+            _check_newest(out, resume, saved)
         return
     shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5
                                        else "")
@@ -636,6 +816,51 @@ def _check_output(out: Path, resume: str | None) -> None:
                     + (f" ({own})" if own is not None else "") + ", or a new or empty one")
     raise ValueError(f"--out: expected {expected}, got {out}, which holds {shown}; choose "
                      f"another --out{hint}")
+
+
+_CHECKPOINT_NAME = re.compile(r"^epoch=\d+-(updates|step)=(\d+)(?:-v\d+)?\.ckpt$")
+
+
+def _check_newest(out: Path, resume: str, saved: dict) -> None:
+    """Refuse ``--resume`` into its run's folder when a checkpoint there has more updates.
+
+    A checkpoint's updates come from its name (``epoch=E-updates=U``, or the earlier
+    ``epoch=E-step=S``), else (``last.ckpt``) from the file; an unreadable one is not
+    counted.
+
+    Raises:
+        ValueError: naming ``--resume``, ``--out`` and the newer checkpoints.
+    """
+    done = _checkpoint_updates(saved)
+    per_update = max(1, int(saved["global_step"]) // done) if done else 1
+    resumed = Path(resume).resolve()
+    newer = []
+    for path in sorted((out / "checkpoints").glob("*.ckpt")):
+        if not path.is_file() or path.resolve() == resumed:
+            continue
+        match = _CHECKPOINT_NAME.match(path.name)
+        if match is not None:
+            count = int(match[2]) // (per_update if match[1] == "step" else 1)
+        else:
+            try:
+                held = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+                count = _checkpoint_updates(held)
+            except Exception:  # damaged, not a checkpoint: not one to resume either
+                continue
+        if count > done:
+            newer.append((count, path.name == "last.ckpt", path))
+    if not newer:
+        return
+    newer.sort(key=lambda item: (item[0], item[1]))
+    newest = newer[-1][2]
+    shown = ", ".join(f"{p.name} ({n} updates)" for n, _, p in newer[:4]) + (
+        f" and {len(newer) - 4} more" if len(newer) > 4 else "")
+    raise ValueError(
+        f"--resume: expected the newest checkpoint of the run in --out {out}, got "
+        f"{resume} ({done} updates), and {out / 'checkpoints'} holds newer ones: {shown}; "
+        "going on there from the older one would mix two branches of the run (and "
+        f"overwrite last.ckpt with it): go on with the newest (--resume {newest}), or "
+        f"branch from {resume} into another --out (a new folder)")
 
 
 def _new_top(out: Path) -> Path | None:

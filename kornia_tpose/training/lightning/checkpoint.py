@@ -202,6 +202,45 @@ def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
     return _load(file, path, name, map_location, needs_config, expected)
 
 
+def _first_non_finite(state_dict: Mapping, prefixes: tuple[str, ...]) -> tuple[str, str] | None:
+    """``(name, what)`` of the first floating tensor under ``prefixes`` with non-finite values.
+
+    ``what`` says how many of its values are NaN and how many infinite; ``None`` when
+    every such tensor is finite.
+    """
+    for name, value in state_dict.items():
+        if not (isinstance(name, str) and name.startswith(prefixes)):
+            continue
+        if not (isinstance(value, torch.Tensor) and value.is_floating_point()):
+            continue
+        finite = torch.isfinite(value)
+        if bool(finite.all()):
+            continue
+        nan = int(torch.isnan(value).sum())
+        return name, (f"{nan} NaN and {int((~finite).sum()) - nan} infinite of its "
+                      f"{value.numel()} values")
+    return None
+
+
+def _check_finite_weights(saved: Mapping, path, name: str = "checkpoint_path",
+                         prefixes: tuple[str, ...] = ("regressor.", "discriminator.")) -> None:
+    """Refuse a checkpoint (:func:`read_checkpoint`'s) whose weights are not all finite.
+
+    The weights of ``prefixes`` (the regressor's and the discriminator's) are checked:
+    a run that diverged saves NaN weights, and going on from them fails at the first
+    step as if the new run diverged.
+
+    Raises:
+        ValueError: naming ``name``, ``path`` and the first non-finite parameter.
+    """
+    found = _first_non_finite(saved.get("state_dict") or {}, prefixes)
+    if found is not None:
+        raise ValueError(f"{name}: expected a checkpoint with finite weights, got {path}, "
+                         f"whose {found[0]} holds non-finite values ({found[1]}): it was "
+                         "saved after the training diverged; use an earlier checkpoint of "
+                         "that run, or start a new run")
+
+
 def _peek_checkpoint(path, map_location=None, lenient: bool = False) -> dict | None:
     """The checkpoint that Lightning is about to load, read first for the loading checks.
 
