@@ -162,6 +162,8 @@ def test_group_and_frame_must_be_integers(tmp_path, field, value, expected):
     _write(tmp_path, entries)
     message = _error(tmp_path)
     what = "an integer or a clip name" if field == "group" else "an integer"
+    if isinstance(value, int) and not -2**63 <= value < 2**63:
+        what = what.replace("an integer", "an integer within int64 (-2**63 to 2**63 - 1)")
     assert f"annotations.json: entry 1: field '{field}': expected {what}, got" in message
     assert expected in message
 
@@ -266,6 +268,8 @@ def test_keypoints_non_finite_or_negative(tmp_path, column, value, expected):
 ])
 def test_keypoints_beyond_float32(tmp_path, value, expected):
     entries = _entries()
+    for entry in entries:  # on the 1 x 1 images
+        entry["keypoints"] = [[0.0, 0.0, c] for _, _, c in entry["keypoints"]]
     entries[1]["keypoints"][0][0] = value
     _write(tmp_path, entries, size=(1, 1))
     message = _error(tmp_path)

@@ -39,7 +39,7 @@ WRITTEN = [
     (".tif", COLOUR.astype(np.uint16) * 257, [], 3, 16),
     (".ppm", COLOUR, [], 3, 8), (".pgm", GREY, [], 1, 8),
     (".pgm", GREY.astype(np.uint16) * 257, [], 1, 16), (".pbm", GREY, [], 1, 8),
-    (".pfm", COLOUR.astype(np.float32), [], 3, 32),
+    (".pfm", COLOUR.astype(np.float32), [], 3, 32),  # read, then refused (float)
 ]
 
 
@@ -56,6 +56,8 @@ def test_headers_give_the_size_opencv_decodes(suffix, image, params, channels, b
     decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
     assert (header.height, header.width) == decoded.shape[:2] == (37, 53)
     assert (header.channels, header.bits) == (channels, bits)
+    if bits > 16:  # floating point: see test_float_images_are_refused_by_their_header
+        return
     assert np.array_equal(decode_image(raw, "x"), decoded)
 
 
@@ -241,12 +243,18 @@ def _spin(root, names):
 
 def test_spin_crops_refuse_a_crafted_image_by_name(tmp_path, monkeypatch):
     path = _spin(tmp_path, ["seq/0.png", "seq/1.png"])
-    assert SpinNpzDataset(path, tmp_path, image_size=16)[0].image.shape == (3, 16, 16)
+    data = SpinNpzDataset(path, tmp_path, image_size=16)
+    assert data[0].image.shape == (3, 16, 16)
     (tmp_path / "seq/1.png").write_bytes(CRAFTED["png"]())
     monkeypatch.setattr(cv2, "imdecode", pytest.fail)
+    # Replaced after the dataset was made: refused when read.
     with pytest.raises(ValueError, match=rf"^{path}: image 1: cannot read {tmp_path}/seq/1.png: "
                        r"the PNG header declares 100000 x 100000 pixels"):
-        SpinNpzDataset(path, tmp_path, image_size=16)[1]
+        data[1]
+    # A new dataset refuses it when made, from the header alone.
+    with pytest.raises(ValueError, match=rf"^{path}: field 'imgname': entry 1: cannot read "
+                       rf"{tmp_path}/seq/1.png: the PNG header declares 100000 x 100000"):
+        SpinNpzDataset(path, tmp_path, image_size=16)
 
 
 @pytest.mark.parametrize("name", ["../outside.png", "/etc/passwd", "seq/../../x.png"])
@@ -270,3 +278,86 @@ def test_check_image_file_reads_past_its_prefix_where_the_header_is(tmp_path):
     (tmp_path / "short.png").write_bytes(_encode(".png", COLOUR)[:20])
     with pytest.raises(ValueError, match=r"^src: a PNG header cut short"):
         image_files.check_image_file(tmp_path / "short.png", "src")
+
+
+@pytest.mark.parametrize("suffix,kind", [
+    (".pfm", "NETPBM header declares 32-bit floating-point samples"),
+    (".tif", "TIFF header declares 32-bit floating-point \\(or 32-bit integer\\) samples"),
+])
+def test_float_images_are_refused_by_their_header(tmp_path, monkeypatch, suffix, kind):
+    """A PFM decoded as black (OpenCV casts its floats to 8 bits without scaling: mean
+    0.004 where the PNG of the same values gives 0.78); a float TIFF was refused as "not
+    an image OpenCV decodes (truncated?)". Both files are written by OpenCV."""
+    _folder(tmp_path)
+    values = (COLOUR[:20, :40].astype(np.float32) / 255)
+    assert cv2.imwrite(str(tmp_path / f"images/1{suffix}"), values)
+    entries = json.loads((tmp_path / "annotations.json").read_text())
+    entries[1]["image"] = f"images/1{suffix}"
+    (tmp_path / "annotations.json").write_text(json.dumps(entries))
+    monkeypatch.setattr(cv2, "imdecode", pytest.fail)  # refused before decoding
+    message = (rf"annotations.json: entry 1: field 'image': cannot read the image "
+               rf"'images/1{suffix}': the {kind}; expected an image of 8 or 16 bits")
+    with pytest.raises(ValueError, match=message):
+        load_folder(tmp_path, image_size=8)
+    raw = (tmp_path / f"images/1{suffix}").read_bytes()
+    with pytest.raises(ValueError, match=rf"^x: the {kind}"):
+        decode_image(raw, "x")
+
+
+def _exif_jpeg(path, orientation=6):
+    """Stored 32 wide, 16 tall: red left half, green right half, with an EXIF orientation."""
+    from PIL import Image
+
+    stored = np.zeros((16, 32, 3), np.uint8)
+    stored[:, :16, 0] = 255
+    stored[:, 16:, 1] = 255
+    image = Image.fromarray(stored)
+    exif = image.getexif()
+    exif[0x0112] = orientation
+    image.save(path, format="JPEG", exif=exif, quality=100)
+
+
+def _displayed(path):
+    """The image as a viewer shows it (PIL applies the EXIF orientation): the reference."""
+    from PIL import Image, ImageOps
+
+    return np.asarray(ImageOps.exif_transpose(Image.open(path)).convert("RGB"))
+
+
+def test_pixel_coordinates_refer_to_the_exif_oriented_image(tmp_path):
+    """Keypoints are in the frame cv2.imread shows (EXIF orientation applied), as SPIN
+    reads its images: the stored 32 x 16 JPEG with orientation 6 is a 16 x 32 image."""
+    _folder(tmp_path)
+    _exif_jpeg(tmp_path / "images/1.jpg")
+    shown = _displayed(tmp_path / "images/1.jpg")
+    assert shown.shape == (32, 16, 3) and shown[:12, :, 0].mean() > 240  # red on top
+    entries = json.loads((tmp_path / "annotations.json").read_text())
+    entries[1]["image"] = "images/1.jpg"
+    entries[1]["keypoints"] = [[4.0, 8.0, 1.0], [12.0, 30.0, 1.0]]
+    (tmp_path / "annotations.json").write_text(json.dumps(entries))
+    data = load_folder(tmp_path, image_size=32)
+    padded = np.zeros((32, 32, 3), np.uint8)
+    padded[:, 8:24] = shown  # padded to a square, centred: 8 columns each side
+    got = (data.images[1].permute(1, 2, 0).numpy() * 255).round()
+    assert np.abs(got - padded).max() <= 8  # two JPEG decoders
+    # pixel centre (u, v) of the 32 x 32 square -> (2 u + 1) / 32 - 1
+    expected = [[(2 * (4 + 8) + 1) / 32 - 1, (2 * 8 + 1) / 32 - 1],
+                [(2 * (12 + 8) + 1) / 32 - 1, (2 * 30 + 1) / 32 - 1]]
+    assert np.allclose(data.keypoints[1].numpy(), expected, atol=1e-6)
+
+
+def test_spin_boxes_are_checked_against_the_oriented_image(tmp_path):
+    """A box inside the oriented 16 x 32 image but below the stored 32 x 16 one is kept,
+    and its crop is that part of the oriented image."""
+    (tmp_path / "seq").mkdir()
+    _exif_jpeg(tmp_path / "seq/0.jpg")
+    shown = _displayed(tmp_path / "seq/0.jpg")
+    np.savez(tmp_path / "train.npz", imgname=np.array(["seq/0.jpg"]),
+             center=np.array([[3.5, 27.5]]), scale=np.array([8 / 200]),
+             part=np.ones((1, 24, 3)))
+    data = SpinNpzDataset(tmp_path / "train.npz", tmp_path, image_size=8)
+    crop = (data[0].image.permute(1, 2, 0).numpy() * 255).round()
+    # side 8 around the pixel centre (3.5, 27.5): columns 0..7, rows 24..31 (all below
+    # the stored image's 16 rows), green
+    assert np.abs(crop - shown[24:32, 0:8]).max() <= 8
+    assert crop[..., 1].mean() > 240

@@ -6,7 +6,6 @@ import zipfile
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from kornia_tpose.geometry.camera import normalized_to_pixels
 from kornia_tpose.training.data.dataset import collate_samples
@@ -84,10 +83,10 @@ def test_3d_labels_follow_the_joint_map(tmp_path):
 
 @pytest.mark.parametrize("override,message", [
     ({"part": np.zeros((4, 17, 3))}, "'part': expected shape"),
-    ({"scale": np.array([0.5, -1.0, 0.5, 0.5])}, "'scale': expected positive"),
+    ({"scale": np.array([0.5, -1.0, 0.5, 0.5])}, "'scale': entry 1: expected a positive"),
     ({"center": np.full((4, 2), np.nan)}, "'center': expected finite"),
     ({"S": np.zeros((4, 24, 3))}, "'S': expected shape"),
-    ({"group": np.array([0.0, 0.5, 1.0, 1.0])}, "'group': expected integer"),
+    ({"group": np.array([0.0, 0.5, 1.0, 1.0])}, "'group': entry 1: expected an integer id"),
 ])
 def test_malformed_fields_are_named(tmp_path, override, message):
     path, _ = _write(tmp_path, **override)
@@ -101,9 +100,11 @@ def test_missing_fields_and_images(tmp_path):
         read_spin_npz(tmp_path / "bad.npz")
     path, _ = _write(tmp_path / "ok" if (tmp_path / "ok").mkdir() is None else tmp_path)
     (path.parent / "seq_a" / "0000.png").unlink()
-    with pytest.raises(FileNotFoundError, match="image 0: cannot read"):
-        SpinNpzDataset(path, path.parent)[0]
-    assert torch.is_tensor(SpinNpzDataset(path, path.parent)[2].image)
+    # Found when the dataset is made (the header of every image is read), not when
+    # the sampler reaches the image.
+    with pytest.raises(FileNotFoundError, match=r"train.npz: field 'imgname': entry 0: "
+                       r"cannot read .*seq_a/0000.png: no such file"):
+        SpinNpzDataset(path, path.parent)
 
 
 def test_has_smpl_zero_means_no_pose_nor_betas_label(tmp_path):
@@ -238,3 +239,123 @@ def test_image_size_is_the_side_of_the_crops(tmp_path, size):
     with pytest.raises(ValueError, match=r"image_size: expected an int >= 8 \(the side of the "
                        r"square crops\), got " + re.escape(repr(size))):
         SpinNpzDataset(path, path.parent, image_size=size)
+
+
+def test_every_image_is_checked_when_the_dataset_is_made(tmp_path, monkeypatch):
+    """A missing image is found at once, not when the sampler reaches it; only the
+    headers are read (nothing is decoded)."""
+    path, fields = _write(tmp_path)
+    monkeypatch.setattr(cv2, "imdecode", pytest.fail)  # nothing decoded when made
+    assert len(SpinNpzDataset(path, tmp_path)) == 4
+    names = list(fields["imgname"][:3]) + ["seq_b/missing.png"]
+    np.savez(path, **{**fields, "imgname": np.array(names)})
+    with pytest.raises(FileNotFoundError, match=r"train.npz: field 'imgname': entry 3: cannot "
+                       r"read .*seq_b/missing.png: no such file"):
+        SpinNpzDataset(path, tmp_path)
+    (tmp_path / "seq_b/missing.png").mkdir()  # a folder where an image should be
+    with pytest.raises(OSError, match=r"field 'imgname': entry 3: cannot read"):
+        SpinNpzDataset(path, tmp_path)
+    (tmp_path / "seq_b/missing.png").rmdir()
+    (tmp_path / "seq_b/missing.png").write_bytes(b"GIF89a" + bytes(64))
+    with pytest.raises(ValueError, match=r"field 'imgname': entry 3: cannot read .*not a PNG"):
+        SpinNpzDataset(path, tmp_path)
+
+
+def test_a_box_under_a_pixel_is_refused(tmp_path):
+    """scale = 1e-300 made the crop's affine map overflow: non-finite keypoints."""
+    path, _ = _write(tmp_path, scale=np.array([0.5, 0.5, 1e-300, 0.5]))
+    with pytest.raises(ValueError, match=r"field 'scale': entry 2: expected a positive box "
+                       r"scale, with a side 200 \* scale of at least 1 pixel, got 1e-300"):
+        SpinNpzDataset(path, tmp_path)
+
+
+def test_a_box_wholly_outside_its_image_is_refused(tmp_path):
+    """A box off the image gave an all-black crop whose keypoints had confidence 1."""
+    centers = np.array([[80.0, 60.0], [1e6, 1e6], [90.0, 65.0], [75.0, 60.0]])
+    path, fields = _write(tmp_path, center=centers)
+    with pytest.raises(ValueError, match=r"field 'center': entry 1: expected a box that "
+                       r"overlaps the image .seq_a/0001.png. \(160 x 120 pixels, either way "
+                       r"round\), got center \[1000000.0, 1000000.0\]"):
+        SpinNpzDataset(path, tmp_path)
+    # A box (side 90) that reaches into the image from beyond its left edge is kept.
+    centers[1] = [-40.0, 60.0]
+    np.savez(path, **{**fields, "center": centers, "scale": np.array([0.5, 0.45, 0.55, 0.5])})
+    assert len(SpinNpzDataset(path, tmp_path)) == 4
+
+
+def test_a_person_box_listed_twice_is_refused(tmp_path):
+    path, fields = _write(tmp_path)
+    twice = {**fields, "imgname": np.array(["seq_a/0000.png", "seq_a/0001.png",
+                                            "seq_b/0002.png", "seq_a/0001.png"]),
+             "center": fields["center"][[0, 1, 2, 1]], "scale": fields["scale"][[0, 1, 2, 1]]}
+    np.savez(path, **twice)
+    with pytest.raises(ValueError, match=r"field 'imgname': entries 1 and 3: expected each "
+                       r"person box once, got the image 'seq_a/0001.png' with the same center"):
+        SpinNpzDataset(path, tmp_path)
+    # One image holding two people (two boxes), as SPIN's COCO and MPII files list it.
+    twice["center"] = fields["center"][[0, 1, 2, 0]]
+    np.savez(path, **twice)
+    assert len(SpinNpzDataset(path, tmp_path)) == 4
+
+
+def test_negative_confidences_are_refused_with_the_entry(tmp_path):
+    path, fields = _write(tmp_path)
+    s = fields["S"].copy()
+    s[2, 5, 3] = -1.0
+    np.savez(path, **{**fields, "S": s})
+    with pytest.raises(ValueError, match=r"field 'S': entry 2: joint 5 \(left_ankle\): "
+                       r"expected a confidence >= 0 .*got -1.0"):
+        read_spin_npz(path)
+    s[:, :, 3] = -1.0  # every one: used to be "got confidence 0 for it in every image"
+    np.savez(path, **{**fields, "S": s})
+    with pytest.raises(ValueError, match=r"field 'S': entry 0: joint 0 \(right_ankle\): "
+                       r"expected a confidence >= 0"):
+        read_spin_npz(path, required=("S",))
+    part = fields["part"].copy()
+    part[1, 7, 2] = -0.5
+    np.savez(path, **{**fields, "part": part})
+    with pytest.raises(ValueError, match=r"field 'part': entry 1: joint 7 \(right_elbow\): "
+                       r"expected a confidence >= 0 .*got -0.5"):
+        read_spin_npz(path)
+
+
+def test_image_names_are_utf8_bytes_or_text(tmp_path):
+    path, fields = _write(tmp_path)
+    name = "seq_a/caf\u00e9.png"
+    (tmp_path / "seq_a/0000.png").rename(tmp_path / name)
+    names = [name.encode("utf-8")] + [n.encode("ascii") for n in fields["imgname"][1:]]
+    np.savez(path, **{**fields, "imgname": np.array(names)})  # dtype S (bytes)
+    data = SpinNpzDataset(path, tmp_path, image_size=16)
+    assert data.data["imgname"][0] == name
+    assert data[0].image.shape == (3, 16, 16)
+    names[2] = b"seq_b/\xff.png"
+    np.savez(path, **{**fields, "imgname": np.array(names)})
+    with pytest.raises(ValueError, match=r"field 'imgname': entry 2: expected UTF-8 text, got "
+                       r"the bytes b'seq_b/\\xff.png' \(byte 0xff at offset 6"):
+        read_spin_npz(path)
+
+
+def test_group_ids_are_exact_int64(tmp_path):
+    big = 2**60
+    path, fields = _write(tmp_path, group=np.array([big, big + 1, 3, 3], np.int64))
+    data = SpinNpzDataset(path, tmp_path)
+    assert data.groups == [big, big + 1, 3, 3]  # float64 made the first two one group
+    assert data.frames == [0, 0, 0, 1]
+    np.savez(path, **{**fields, "group": np.array([0, 1e23, 1, 1])})
+    with pytest.raises(ValueError, match=r"field 'group': entry 1: expected an integer id "
+                       r"within int64 .*got 1e\+23"):
+        read_spin_npz(path)
+    np.savez(path, **{**fields, "group": np.array([0, 1, 2**63, 1], np.uint64)})
+    with pytest.raises(ValueError, match=r"field 'group': entry 2: expected an integer within "
+                       r"int64 .*got 9223372036854775808"):
+        read_spin_npz(path)
+
+
+def test_keypoints_beyond_float32_in_the_crop_are_refused(tmp_path):
+    path, fields = _write(tmp_path)
+    part = fields["part"].copy()
+    part[3, 0, 0] = 1e300  # finite in float64, infinite once a float32 tensor
+    np.savez(path, **{**fields, "part": part})
+    with pytest.raises(ValueError, match=r"field 'part': entry 3: expected keypoints whose "
+                       r"crop coordinates are finite in float32, got 1e\+300"):
+        SpinNpzDataset(path, tmp_path)

@@ -4,7 +4,7 @@ Layout::
 
     my_data/
       annotations.json
-      images/...            (PNG, JPEG, BMP, WebP, TIFF or Netpbm files)
+      images/...            (PNG, JPEG, BMP, WebP, TIFF or Netpbm files, 8 or 16 bits)
 
 ``annotations.json`` is a list with one entry per image::
 
@@ -12,13 +12,16 @@ Layout::
      "group": 0,                          # clip (or instant): an id or a name
      "frame": 0,                          # order inside the group
      "keypoints": [[u, v, c], ...],       # pixels, one per body joint (24, SMPL order),
-                                          # c = confidence, 0 for a missing keypoint
+                                          # c = confidence (a weight >= 0), 0 for a
+                                          # missing keypoint
      "joints3d": [[x, y, z], ...]}        # optional: metres, camera frame (evaluation)
 
 Images should be square crops around the person. They are resized to the size asked
 for, keypoints rescaled with them; a non-square image is first padded with black,
 centred, to a square (its longer side), its keypoints moved with it: never stretched.
-The keypoints (and a camera fitted to them) then refer to the padded square.
+The keypoints (and a camera fitted to them) then refer to the padded square. Pixel
+coordinates refer to the image as ``cv2.imread`` shows it, with the file's EXIF
+orientation applied (see :mod:`~kornia_tpose.training.data.image_files`).
 
 The folder is input from outside, so :func:`load_folder` checks all of it before
 returning anything, and every message names the file, the entry index and the field:
@@ -26,17 +29,23 @@ returning anything, and every message names the file, the entry index and the fi
 * the file is UTF-8 JSON (a byte order mark is accepted): a non-empty list of objects;
 * ``image`` is a path inside the folder (no absolute paths, no ``..`` or symbolic
   link leading out of it, checked on the resolved paths) to an image OpenCV decodes,
-  in a format whose header gives its size (PNG, JPEG, BMP, WebP, TIFF, Netpbm), that
+  in a format whose header gives its size (PNG, JPEG, BMP, WebP, TIFF, Netpbm; 8 or 16
+  bits per sample, floating-point images such as PFM are refused), that
   size checked, for every entry, before any image is decoded
   (:mod:`kornia_tpose.training.data.image_files`: a crafted header declaring 100000 x 100000
   pixels is refused, naming the file);
 * ``group`` is an integer or a clip name (a string, as
   :class:`~kornia_tpose.training.data.dataset.PoseSample` takes it, batched under
   :func:`~kornia_tpose.training.data.dataset.group_id`), ``frame`` (optional, 0 when
-  left out) an integer (``2.0`` is taken, ``0.7`` and ``true`` are refused);
+  left out) an integer (``2.0`` is taken, ``0.7`` and ``true`` are refused), both
+  within int64;
 * ``keypoints`` is a list of ``[u, v, c]`` rows of numbers, the same count in every
   entry (the body's joint count when ``num_joints`` is given); ``u, v`` are finite,
-  ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning;
+  ``c`` is finite and ``>= 0``; an entry whose confidences are all 0 gives a warning.
+  A confidence is a weight, not a probability: the keypoint losses weigh each
+  keypoint by it, so one of 2 counts twice as much as one of 1, and values above 1
+  are taken as given (SPIN's files hold 0 or 1, OpenPose's detections lie in
+  ``[0, 1]``);
 * ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, one per
   keypoint, given for every entry or for none;
 * no field is ``null`` (leave an optional field out instead), and there is no other
@@ -66,6 +75,7 @@ import torch
 from kornia_tpose.core.check import check_positive
 from kornia_tpose.core.files import atomic_write
 from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normalized
+from kornia_tpose.losses.keypoints import NORMALIZED_KEYPOINT_BOUND
 from kornia_tpose.training.data.dataset import group_id
 from kornia_tpose.training.data.image_files import check_image_file, decode_image
 
@@ -143,6 +153,8 @@ def _integer(value: object, where: str, expected: str = "an integer") -> int:
             number = int(number)
             if -_INT64 <= number < _INT64:
                 return number
+            expected = expected.replace("an integer", "an integer within int64 (-2**63 to "
+                                        "2**63 - 1)", 1)
     raise ValueError(f"{where}: expected {expected}, got {_describe(value)}")
 
 
@@ -394,6 +406,14 @@ def load_folder(path: str | Path, image_size: int = 64,
             raise ValueError(f"{where}: field 'keypoints': expected values within float32 "
                              f"once normalised to the {side} x {side} image, got "
                              f"{np.abs(e.keypoints).max():.3g} at most")
+        far = ((conf > 0) & (xy.abs() > NORMALIZED_KEYPOINT_BOUND).any(-1)).nonzero()
+        if len(far):  # pixels of another image, or a typo: the fit would chase them
+            j = int(far[0, 0])
+            u, v = (float(x) for x in e.keypoints[j, :2])
+            raise ValueError(
+                f"{where}: field 'keypoints': row {j}: expected a keypoint within 1.5 image "
+                f"sizes of the image ({e.image}, {width} x {height} pixels: |x|, |y| <= "
+                f"{NORMALIZED_KEYPOINT_BOUND:g} normalised), got ({u:g}, {v:g}) pixels")
         kps.append(xy)
         confs.append(conf)
     joints3d = None

@@ -16,6 +16,17 @@ skipping the segments before it, EXIF thumbnails included), BMP, WebP (lossy,
 lossless, extended), TIFF (the first image, which is the one OpenCV decodes) and
 the Netpbm family (PBM, PGM, PPM, PFM). A file in another format, or whose header is
 cut short or declares a zero size, is refused: its size cannot be checked.
+
+Images of 8 or 16 bits per sample are accepted (16-bit ones are scaled to 8 bits by
+OpenCV). Floating-point images, PFM and 32-bit TIFF, are refused from their header:
+their values have no fixed range, and OpenCV's colour decoding casts them to 8 bits
+without scaling (a PFM of values in ``[0, 1]`` decodes as black).
+
+Pixel coordinates (keypoints, boxes) refer to the image as OpenCV's ``cv2.imread``
+shows it with its default flags, as SPIN reads its images: with the file's EXIF
+orientation applied (a JPEG stored 32 wide and 16 tall with orientation 6 is a 16 x 32
+image), which :func:`decode_image` does too; the header's width and height are those
+stored in the file, before that rotation.
 """
 
 from __future__ import annotations
@@ -51,7 +62,9 @@ _JPEG_FRAMES = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 _NETPBM = {b"P1": (1, False), b"P2": (1, True), b"P3": (3, True), b"P4": (1, False),
            b"P5": (1, True), b"P6": (3, True), b"Pf": (1, False), b"PF": (3, False)}
 _NETPBM_HEADER = 4096  # bytes searched for a Netpbm header's numbers
-_PREFIX = 1 << 16  # bytes check_image_file reads first
+_PREFIX = 1 << 16  # bytes check_image_file reads before it reads the whole file
+_FIRST = 1 << 12  # bytes it reads first (most headers lie in them)
+_MAX_BITS = 16  # bits per sample accepted (8 or 16; float images are 32)
 
 
 class _Short(Exception):
@@ -64,8 +77,8 @@ class ImageHeader:
 
     Attributes:
         format: ``"png"``, ``"jpeg"``, ``"bmp"``, ``"webp"``, ``"tiff"`` or ``"netpbm"``.
-        width: pixels per row.
-        height: rows.
+        width: pixels per row, as stored (before an EXIF orientation is applied).
+        height: rows, as stored.
         channels: samples per pixel in the file (1 grey, 3 colour, 2 or 4 with alpha).
         bits: bits per sample (8 for most files; 16 for 16-bit PNG, TIFF or PGM; 32 for
             PFM or float TIFF).
@@ -257,11 +270,13 @@ def decode_image(raw: bytes, source: str, max_bytes: int | None = None) -> np.nd
         max_bytes: the largest decoded size accepted; :data:`MAX_IMAGE_BYTES` when ``None``.
 
     Returns:
-        ``(H, W, 3)`` ``uint8`` in OpenCV's BGR order (``cv2.IMREAD_COLOR``).
+        ``(H, W, 3)`` ``uint8`` in OpenCV's BGR order (``cv2.IMREAD_COLOR``), with the
+        file's EXIF orientation applied (as ``cv2.imread`` does; see the module).
 
     Raises:
         ValueError: ``"{source}: ..."`` for an empty file, a header that cannot be read,
-            an image larger than ``max_bytes`` or data OpenCV does not decode.
+            an image larger than ``max_bytes``, a floating-point image (more than 16
+            bits per sample) or data OpenCV does not decode.
     """
     _checked_header(raw, source, max_bytes)
     logging = cv2.utils.logging
@@ -292,6 +307,15 @@ def _checked_header(raw: bytes, source: str, max_bytes: int | None) -> ImageHead
             f"{header.height} pixels, {header.channels} channel(s) of {header.bits} bits: "
             f"{header.decoded_bytes} bytes decoded, more than the {limit} allowed "
             f"(kornia_tpose.training.data.image_files.MAX_IMAGE_BYTES); not decoded"
+        )
+    if header.bits > _MAX_BITS:
+        kind = ("floating-point" if header.format == "netpbm"
+                else "floating-point (or 32-bit integer)")
+        raise ValueError(
+            f"{source}: the {header.format.upper()} header declares {header.bits}-bit "
+            f"{kind} samples; expected an image of 8 or 16 bits per sample (OpenCV's "
+            "colour decoding would cast the values to 8 bits without scaling them); "
+            "convert it to an 8- or 16-bit PNG"
         )
     return header
 
@@ -326,9 +350,9 @@ def read_errors(source: str) -> Iterator[None]:
 def check_image_file(path: str | Path, source: str, max_bytes: int | None = None) -> ImageHeader:
     """Check an image file's header (format and size) without decoding it.
 
-    Reads the file's first 64 KiB, or all of it where the header lies further (a JPEG
-    after large metadata, a TIFF whose directory follows its pixels). For a reader that
-    checks every file of a data set before it decodes any.
+    Reads the file's first 4 KiB, then its first 64 KiB, then all of it, as far as the
+    header lies (a JPEG after large metadata, a TIFF whose directory follows its
+    pixels). For a reader that checks every file of a data set before it decodes any.
 
     Args:
         path: the file.
@@ -344,13 +368,18 @@ def check_image_file(path: str | Path, source: str, max_bytes: int | None = None
     """
     path = Path(path)
     with read_errors(source), path.open("rb") as handle:
-        raw = handle.read(_PREFIX)
-        try:
-            _header(raw)
-        except _Short:
-            raw += handle.read()
-        except ValueError:
-            pass  # reported below with the source
+        raw = b""
+        for size in (_FIRST, _PREFIX - _FIRST, -1):  # -1: the rest of the file
+            more = handle.read(size)
+            raw += more
+            try:
+                _header(raw)
+            except _Short:
+                if more:
+                    continue
+            except ValueError:
+                pass  # reported below with the source
+            break
     return _checked_header(raw, source, max_bytes)
 
 

@@ -3,7 +3,8 @@
 SPIN (Kolotouros et al. 2019) and the code derived from it store each dataset split
 as one ``.npz`` with, per image ``i``:
 
-* ``imgname[i]``: the image path, relative to the dataset's image root;
+* ``imgname[i]``: the image path, relative to the dataset's image root (UTF-8 text);
+  an image holding several people is listed once per person, each with its own box;
 * ``center[i]`` ``(2,)`` and ``scale[i]``: the person's box, centred at ``center``
   (pixels, ``x`` right, ``y`` down) with side ``200 * scale`` pixels;
 * ``part[i]`` ``(24, 3)``: 2D keypoints in pixels with a confidence (0: missing), in
@@ -28,6 +29,21 @@ SPIN's hips and neck are annotation conventions close to, not equal to, SMPL's
 joints. The 3D joints are mapped the same way, as ``(24, 4)`` with the confidence
 last (0 for SMPL joints SPIN lacks), and kept only where the pelvis, the root every
 loss and metric centres on, is given.
+
+Pixel coordinates (``center``, ``part``) refer to the image as ``cv2.imread`` shows it
+with its default flags, as SPIN reads it: with the file's EXIF orientation applied
+(see :mod:`~kornia_tpose.training.data.image_files`). A confidence is a weight ``>= 0``,
+not a probability: the losses weigh each keypoint or joint by it, and values above 1
+are taken as given (SPIN's files hold 0 or 1).
+
+The file comes from outside, so it is checked when the dataset is made, every message
+naming the file, the field and the entry: the fields' shapes and values (finite
+numbers, confidences ``>= 0``, boxes of at least one pixel, group ids within int64,
+``has_smpl`` 0 or 1), no person box (``imgname``, ``center``, ``scale``) listed twice,
+and every image's header (it exists, is in a format whose size is checked, 8 or 16
+bits; read, not decoded, so that a missing image is reported at once rather than
+when the sampler reaches it, hours into a run), each box overlapping its image, and
+keypoints finite in float32 once mapped into the crop.
 """
 
 from __future__ import annotations
@@ -44,7 +60,7 @@ import torch
 from kornia_tpose.core.check import is_index
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.training.data.dataset import PoseSample
-from kornia_tpose.training.data.image_files import decode_image, read_errors
+from kornia_tpose.training.data.image_files import check_image_file, decode_image, read_errors
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -62,6 +78,8 @@ SPIN_J24_TO_SMPL = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, -1, 0,
 
 _SMPL_JOINTS = 24
 _PELVIS = SPIN_J24_NAMES.index("pelvis")
+_MIN_SIDE = 1.0  # the smallest box side accepted, in pixels
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 _OPTIONAL = {"S": "the 3D joints", "pose": "the SMPL poses", "shape": "the SMPL betas",
              "group": "the group ids", "has_smpl": "which images have an SMPL fit"}
 
@@ -110,6 +128,43 @@ def _field(data, name: str, path: Path, shape: Sequence[int | None], count: int 
     return value
 
 
+def _strings(values: np.ndarray, name: str, path: Path) -> np.ndarray:
+    """A ``U`` or ``S`` array as ``str``; bytes are decoded as UTF-8, naming the entry."""
+    if values.dtype.kind == "U":
+        return values.astype(str)
+    decoded = []
+    for i, raw in enumerate(values.tolist()):
+        try:
+            decoded.append(raw.decode("utf-8"))
+        except UnicodeDecodeError as err:
+            raise ValueError(f"{path}: field {name!r}: entry {i}: expected UTF-8 text, got "
+                             f"the bytes {raw!r} (byte 0x{raw[err.start]:02x} at offset "
+                             f"{err.start}: {err.reason})") from None
+    return np.array(decoded, dtype=str)
+
+
+def _groups(data, path: Path, n: int) -> np.ndarray:
+    """The ``group`` field: clip names (strings) or integer ids, kept exact in int64."""
+    value = np.asarray(data["group"])
+    if value.dtype.kind in "US":
+        _field(data, "group", path, [], n, "s")  # the shape
+        return _strings(value, "group", path)
+    if value.dtype.kind in "iub":
+        _field(data, "group", path, [], n, "s")  # the shape, without a cast to float
+        if value.dtype.kind == "u" and value.size and value.max() >= 2**63:
+            i = int(np.argmax(value >= 2**63))
+            raise ValueError(f"{path}: field 'group': entry {i}: expected an integer within "
+                             f"int64 (-2**63 to 2**63 - 1), got {int(value[i])}")
+        return value.astype(np.int64)
+    value = _field(data, "group", path, [], n)
+    bad = (value != np.round(value)) | (np.abs(value) >= 2**63)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{path}: field 'group': entry {i}: expected an integer id within "
+                         f"int64 (-2**63 to 2**63 - 1) or a clip name, got {float(value[i])!r}")
+    return value.astype(np.int64)
+
+
 def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, np.ndarray]:
     """Read and check a SPIN annotation file; returns its fields as arrays.
 
@@ -123,7 +178,9 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
         FileNotFoundError: no such file, or a folder.
         ValueError: a file that is not an ``.npz`` (a zip archive of ``.npy`` arrays),
             truncated or damaged; a field that is missing, holds pickled objects or is
-            malformed; no image. Each message names the file, and the field.
+            malformed (a negative confidence, a box under one pixel, a group id beyond
+            int64, an ``imgname`` that is not UTF-8); no image. Each message names the
+            file, the field and, for a value, the entry.
     """
     unknown = [k for k in required if k not in _OPTIONAL]
     if unknown:
@@ -163,25 +220,36 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
         if n == 0:
             raise ValueError(f"{path}: field 'imgname': expected at least one image, got an "
                              "empty array (no image to train or validate on)")
-        out = {"imgname": names.astype(str),
+        out = {"imgname": _strings(names, "imgname", path),
                "center": _field(data, "center", path, [2], n),
                "scale": _field(data, "scale", path, [], n),
                "part": _field(data, "part", path, [24, 3], n)}
-        if (out["scale"] <= 0).any():
-            raise ValueError(f"{path}: field 'scale': expected positive box scales, got "
-                             f"{out['scale'].min()}")
-        if (out["part"][..., 2] < 0).any():
-            raise ValueError(f"{path}: field 'part': expected confidences >= 0")
-        for name, shape in (("S", [24, 4]), ("pose", [72]), ("shape", [10]), ("group", []),
-                            ("has_smpl", [])):
+        small = out["scale"] * 200 < _MIN_SIDE
+        if small.any():
+            i = int(np.flatnonzero(small)[0])
+            raise ValueError(f"{path}: field 'scale': entry {i}: expected a positive box "
+                             f"scale, with a side 200 * scale of at least {_MIN_SIDE:g} "
+                             "pixel, got "
+                             f"{float(out['scale'][i])!r} ({int(small.sum())} such entries)")
+        for name, column in (("part", 2), ("S", 3)):
+            if name not in data:
+                continue
+            if name == "S":
+                out["S"] = _field(data, "S", path, [24, 4], n)
+            conf = out[name][..., column]
+            negative = (conf < 0).any(1)
+            if negative.any():
+                i = int(np.flatnonzero(negative)[0])
+                j = int(np.flatnonzero(conf[i] < 0)[0])
+                raise ValueError(f"{path}: field {name!r}: entry {i}: joint {j} "
+                                 f"({SPIN_J24_NAMES[j]}): expected a confidence >= 0 (0 for "
+                                 f"a missing joint, a weight otherwise), got {float(conf[i, j])!r} "
+                                 f"({int(negative.sum())} entries with negative ones)")
+        for name, shape in (("pose", [72]), ("shape", [10]), ("has_smpl", [])):
             if name in data:
-                strings = name == "group" and data[name].dtype.kind in "US"  # clip names
-                out[name] = _field(data, name, path, shape, n, "s" if strings else "f")
-        if "group" in out and out["group"].dtype.kind == "S":
-            out["group"] = out["group"].astype(str)
-        if ("group" in out and out["group"].dtype.kind == "f"
-                and not np.array_equal(out["group"], np.round(out["group"]))):
-            raise ValueError(f"{path}: field 'group': expected integer ids")
+                out[name] = _field(data, name, path, shape, n)
+        if "group" in data:
+            out["group"] = _groups(data, path, n)
         if "has_smpl" in out and not np.isin(out["has_smpl"], (0.0, 1.0)).all():
             bad = np.unique(out["has_smpl"][~np.isin(out["has_smpl"], (0.0, 1.0))])
             raise ValueError(f"{path}: field 'has_smpl': expected 0 or 1 per image, got "
@@ -218,8 +286,12 @@ class SpinNpzDataset(torch.utils.data.Dataset):
             (``("S",)`` for validation, which scores the 3D joints).
 
     Raises:
-        FileNotFoundError: when the file or ``image_root`` is missing.
-        ValueError: see :func:`read_spin_npz`.
+        FileNotFoundError: when the file, ``image_root`` or an image is missing.
+        OSError: when an image cannot be read.
+        ValueError: see :func:`read_spin_npz`; also for a person box listed twice, an
+            image whose header is refused
+            (:func:`~kornia_tpose.training.data.image_files.check_image_file`), a box
+            wholly outside its image, or keypoints beyond float32 in the crop.
 
     Attributes:
         groups: the group id of every image (what
@@ -247,6 +319,7 @@ class SpinNpzDataset(torch.utils.data.Dataset):
             if relative.is_absolute() or name.startswith(("/", "\\")) or ".." in relative.parts:
                 raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
                                  f"inside image_root without '..', got {name!r}")
+        self._check_entries()
         if "group" in self.data:
             self.groups = [str(g) if isinstance(g, str) else int(g)
                            for g in self.data["group"].tolist()]
@@ -258,6 +331,54 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         for g in self.groups:
             self.frames.append(seen.get(g, 0))
             seen[g] = self.frames[-1] + 1
+
+    def _check_entries(self) -> None:
+        """Refuse, before any image is decoded, what would fail or mislead later.
+
+        Every image's header is read (format and size; nothing is decoded), so that a
+        missing or unreadable image is reported now, not when the sampler reaches it.
+        """
+        data, size = self.data, self.image_size
+        first: dict[tuple, int] = {}
+        for i, name in enumerate(data["imgname"]):
+            box = (Path(name).as_posix(), *data["center"][i].tolist(), float(data["scale"][i]))
+            j = first.setdefault(box, i)
+            if j != i:  # one image may hold several people, each with its own box
+                raise ValueError(f"{self.path}: field 'imgname': entries {j} and {i}: "
+                                 "expected each person box once, got the image "
+                                 f"{str(name)!r} with the same center "
+                                 f"{data['center'][i].tolist()} and scale "
+                                 f"{float(data['scale'][i])!r} twice")
+        side = 200.0 * data["scale"]
+        half = side / 2
+        for i, name in enumerate(data["imgname"]):
+            file = self.root / name
+            header = check_image_file(file, f"{self.path}: field 'imgname': entry {i}: "
+                                            f"cannot read {file}")
+            cx, cy = (float(c) for c in data["center"][i])
+            # The decoded image may be the stored one turned a quarter (EXIF orientation):
+            # a box is refused only when it misses both.
+            misses = [cx + half[i] <= 0 or cx - half[i] >= w or cy + half[i] <= 0
+                      or cy - half[i] >= h
+                      for w, h in ((header.width, header.height),
+                                   (header.height, header.width))]
+            if all(misses):
+                raise ValueError(f"{self.path}: field 'center': entry {i}: expected a box "
+                                 f"that overlaps the image {str(name)!r} ({header.width} x "
+                                 f"{header.height} pixels, either way round), got center "
+                                 f"[{cx!r}, {cy!r}] with side {float(side[i])!r} (200 * "
+                                 "scale), wholly outside it: the crop would be black")
+        # The keypoints as __getitem__ maps them, finite within float32 (the tensors').
+        k = size / side
+        pixels = (data["part"][..., :2] - data["center"][:, None, :]) * k[:, None, None]
+        normalised = (2 * (pixels + (size - 1) / 2) + 1) / size - 1
+        bad = ~(np.isfinite(normalised) & (np.abs(normalised) <= _FLOAT32_MAX)).all((1, 2))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{self.path}: field 'part': entry {i}: expected keypoints whose "
+                             "crop coordinates are finite in float32, got "
+                             f"{float(np.abs(data['part'][i, :, :2]).max())!r} at most "
+                             f"with a box of side {float(side[i])!r}")
 
     def __len__(self) -> int:
         return len(self.data["imgname"])
