@@ -45,3 +45,17 @@ def interrupt_when_marked(script: str, args: Sequence[str], marker: Path,
     finally:
         process.kill()
     return process.returncode, stdout, stderr
+
+
+def folder_snapshot(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder``: relative POSIX path -> bytes."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def train_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    """The one ``kornia-tpose train:`` error line of the captured stderr (no traceback)."""
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "kornia-tpose train:" in ln]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0][lines[0].index("kornia-tpose train:"):]

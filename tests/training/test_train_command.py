@@ -10,7 +10,7 @@ pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.cli import main  # noqa: E402
 from kornia_tpose.training.data.dataset import collate_samples  # noqa: E402
-from tests.cli_run import interrupt_when_marked  # noqa: E402
+from tests.cli_run import folder_snapshot, interrupt_when_marked, train_error_line  # noqa: E402
 
 _TINY = ["--body", "synthetic", "--subjects", "2", "--image-size", "32",
          "--groups-per-batch", "2"]
@@ -398,16 +398,8 @@ def finished_run(tmp_path_factory):
     return out
 
 
-def _snapshot(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _error_line(capsys):
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if "kornia-tpose train:" in ln]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0][lines[0].index("kornia-tpose train:"):]
+_snapshot = folder_snapshot
+_error_line = train_error_line
 
 
 @pytest.fixture

@@ -17,6 +17,7 @@ import torch
 pytest.importorskip("pytorch_lightning")
 
 from kornia_tpose.cli import main  # noqa: E402
+from tests.cli_run import folder_snapshot, train_error_line  # noqa: E402
 
 #: The smallest run (a few seconds on the CPU), as test_train_command's.
 _SMALL = ["--body", "synthetic", "--subjects", "1", "--image-size", "8", "--groups-per-batch",
@@ -32,16 +33,8 @@ def run4(tmp_path_factory):
     return out
 
 
-def _snapshot(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def _error_line(capsys):
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if "kornia-tpose train:" in ln]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0][lines[0].index("kornia-tpose train:"):]
+_snapshot = folder_snapshot
+_error_line = train_error_line
 
 
 class _Stop(Exception):

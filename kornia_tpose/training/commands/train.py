@@ -652,13 +652,7 @@ def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
     differ = [(option, given, was) for option, given, was in pairs
               if was is not None and given != was]
     if differ:
-        raise ValueError(
-            f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
-            f"wrote --resume {args.resume} ("
-            + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
-            + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
-            + ": a resumed run goes on with the checkpoint's optimiser states and losses; "
-            "pass its values, or start a new run (no --resume) to change them")
+        raise _resume_mismatch(args, differ, "optimiser states and losses")
     _check_resume_data(args, saved)
     done = _checkpoint_updates(saved)
     if args.steps < done:
@@ -674,6 +668,21 @@ def _check_resume_options(args: argparse.Namespace, saved: dict) -> None:
 def _data_shown(kind: str) -> str:
     return {"synthetic": "the synthetic benchmark", "--data": "a data folder (--data)",
             "--npz": "a SPIN npz (--npz)"}.get(kind, str(kind))
+
+
+def _resume_mismatch(args: argparse.Namespace, differ: list[tuple[str, object, object]],
+                     kept: str) -> ValueError:
+    """The error for options ``(option, given, recorded)`` that differ from the checkpoint's.
+
+    ``kept`` says what a resumed run takes over from the checkpoint.
+    """
+    return ValueError(
+        f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
+        f"wrote --resume {args.resume} ("
+        + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
+        + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
+        + f": a resumed run goes on with the checkpoint's {kept}; pass its values, or "
+        "start a new run (no --resume) to change them")
 
 
 def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
@@ -705,13 +714,7 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
               for name, option in _RECORDED_OPTIONS.items()
               if name in recorded and getattr(args, name) != recorded[name]]
     if differ:
-        raise ValueError(
-            f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
-            f"wrote --resume {args.resume} ("
-            + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
-            + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
-            + ": a resumed run goes on with the checkpoint's data, batches and random "
-            "state; pass its values, or start a new run (no --resume) to change them")
+        raise _resume_mismatch(args, differ, "data, batches and random state")
 
 
 def _check_resume_body(body, saved: dict, args) -> None:
