@@ -426,7 +426,7 @@ class PoseRegressor(nn.Module):
                 of the head's dtype and device.
             ShapeError: when ``images`` is not 4-D.
             ValueError: when the backbone does not return a ``(B, feature_dim)``
-                tensor.
+                tensor for a batch of ``B`` images.
         """
         check_floating(images, "images")
         check_shape(images, ["B", "C", "H", "W"], "images")
@@ -434,10 +434,11 @@ class PoseRegressor(nn.Module):
         if not isinstance(features, torch.Tensor) or features.dim() != 2:
             got = tuple(features.shape) if isinstance(features, torch.Tensor) else type(features)
             raise ValueError(f"backbone: expected features of shape (B, D), got {got}")
-        if features.shape[1] != self.feature_dim:
+        if tuple(features.shape) != (images.shape[0], self.feature_dim):
             raise ValueError(
-                f"backbone: expected features of shape (B, {self.feature_dim}), "
-                f"got {tuple(features.shape)}"
+                f"backbone: expected features of shape (B={images.shape[0]}, "
+                f"{self.feature_dim}) (its feature_dim) for images of shape "
+                f"{tuple(images.shape)}, got {tuple(features.shape)}"
             )
         return self.head(features)
 

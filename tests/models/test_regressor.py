@@ -124,8 +124,18 @@ def test_bad_input():
         model(torch.rand(3, 8, 8))
     with pytest.raises(TypeError, match="images"):
         model(torch.zeros(1, 3, 8, 8, dtype=torch.int64))
-    with pytest.raises(ValueError, match=r"backbone: expected features of shape \(B, 17\)"):
+    with pytest.raises(ValueError, match=r"backbone: expected features of shape \(B=1, 17\) "
+                       r"\(its feature_dim\) for images of shape \(1, 3, 8, 8\), got \(1, 16\)"):
         PoseRegressor(FlatBackbone(16), feature_dim=17, hidden=8)(torch.rand(1, 3, 8, 8))
+
+    class Pooled(nn.Module):  # a backbone that pools the batch away
+        def forward(self, images):
+            return images.flatten(1)[:, :16].mean(0, keepdim=True)
+
+    # a backbone giving another batch was given to the head, which named "features"
+    with pytest.raises(ValueError, match=r"backbone: expected features of shape \(B=3, 16\)"
+                       r".*got \(1, 16\)"):
+        PoseRegressor(Pooled(), feature_dim=16, hidden=8)(torch.rand(3, 3, 8, 8))
     with pytest.raises(ValueError, match="feature_dim"):
         PoseRegressor(FlatBackbone())
     with pytest.raises(ShapeError, match="features"):
