@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
 from torch import nn
 from tqdm import tqdm
 
@@ -83,8 +84,9 @@ def load_body(
     Raises:
         ValueError: on a ``kind`` that is none of :data:`BODY_KINDS` (case matters);
             naming ``smpl_path`` or ``uv_obj``: for ``kind="smpl"`` without both, with
-            either of them for another kind (it would not be read), and when a file
-            is not a model or a UV map (``OSError`` when it is missing or a folder).
+            either of them for another kind (it would not be read), when a file is not
+            a model or a UV map (``OSError`` when it is missing or a folder), and when
+            the UV map's faces are not the model's, in its order.
         ImportError: naming ``kind``, for ``kind="anny"`` when the Anny body is not
             available (errors loading it propagate).
 
@@ -138,6 +140,15 @@ def _load_smpl(smpl_path: object, uv_obj: object) -> LoadedBody:
         body = SMPL.from_file(smpl_path)
     with _errors_naming("uv_obj"):
         layout = load_uv_obj(uv_obj)
+    faces = body.faces.cpu().numpy()
+    if layout.faces.shape != faces.shape or not np.array_equal(layout.faces, faces):
+        differ = (f"{len(layout.faces)} faces for the model's {len(faces)}"
+                  if layout.faces.shape != faces.shape else
+                  "the model's number of faces, but other faces or another order")
+        raise ValueError(
+            f"uv_obj: expected the UV layout of the SMPL model {Path(smpl_path).name} (its "
+            f"faces, in its order), got {Path(uv_obj).name} with {differ}: a UV map of "
+            "another mesh, or of this one with its faces reordered")
     return LoadedBody(body, layout, f"SMPL ({Path(smpl_path).name})")
 
 

@@ -141,6 +141,30 @@ def test_body_options_map_the_arguments_to_the_options(synthetic_paths, no_anny,
         bodies.load_body("anny", cache=tmp_path)
 
 
+def test_a_uv_map_of_another_mesh_is_refused_naming_the_option(synthetic_paths, tmp_path):
+    # a UV .obj whose faces are not the model's was refused later by the mapper,
+    # naming "faces", an argument the user never passed
+    from kornia_tpose.training.commands.demo import body_options
+
+    lines = synthetic_paths.obj.read_text().splitlines()
+    faces = [i for i, line in enumerate(lines) if line.startswith("f ")]
+    fewer = tmp_path / "fewer.obj"  # one face left out
+    fewer.write_text("\n".join(ln for i, ln in enumerate(lines) if i != faces[-1]) + "\n")
+    swapped = tmp_path / "swapped.obj"  # two faces in the other order
+    order = list(lines)
+    order[faces[0]], order[faces[1]] = lines[faces[1]], lines[faces[0]]
+    swapped.write_text("\n".join(order) + "\n")
+    for obj, differ in ((fewer, f"{len(faces) - 1} faces for the model's {len(faces)}"),
+                        (swapped, "the model's number of faces, but other faces or another "
+                                  "order")):
+        with pytest.raises(ValueError) as error, body_options():
+            bodies.load_body("smpl", smpl_path=synthetic_paths.pkl, uv_obj=obj)
+        message = str(error.value)
+        assert message.startswith(f"--uv-obj: expected the UV layout of the SMPL model "
+                                  f"{synthetic_paths.pkl.name}"), message
+        assert f"got {obj.name} with {differ}" in message, message
+
+
 def _error_line(err: str, command: str) -> str:
     lines = [ln for ln in err.splitlines() if ln.startswith(f"kornia-tpose {command}: error")]
     assert len(lines) == 1 and "Traceback" not in err, err
