@@ -63,6 +63,16 @@ def test_a_file_that_is_no_checkpoint_is_named(tmp_path, synthetic_body_and_layo
 
 
 @pytest.mark.parametrize("loader", LOADERS)
+def test_an_empty_file_is_named_as_such(tmp_path, synthetic_body_and_layout, loader):
+    # torch.load's reason was "EOFError: EOFError"
+    body, _ = synthetic_body_and_layout
+    path = tmp_path / "empty.ckpt"
+    path.write_bytes(b"")
+    with pytest.raises(ValueError, match=EXPECTED + r".*empty\.ckpt, which is empty \(0 bytes"):
+        getattr(TexturePoseModule, loader)(path, regressor=KeypointRegressor(24), body=body)
+
+
+@pytest.mark.parametrize("loader", LOADERS)
 def test_a_folder_and_a_missing_file_are_named(tmp_path, synthetic_body_and_layout, loader):
     body, _ = synthetic_body_and_layout
     load = getattr(TexturePoseModule, loader)

@@ -199,6 +199,9 @@ def read_checkpoint(path, name: str = "checkpoint_path", map_location=None,
         raise ValueError(f"{name}: expected a checkpoint file, got {path}, which is a folder")
     if not file.is_file():
         raise FileNotFoundError(f"{name}: {path} does not exist")
+    if file.stat().st_size == 0:  # torch.load would say "EOFError: EOFError"
+        raise ValueError(f"{name}: expected {expected}, got {path}, which is empty (0 bytes; "
+                         "a copy or a write that did not finish?)")
     return _load(file, path, name, map_location, needs_config, expected)
 
 
