@@ -16,8 +16,8 @@ Two kinds of checks:
   :func:`check_range`) read the tensors' values: non-finite vertices, cameras,
   keypoints or texture values, matrices that are not rotations, 6D rotations whose
   two vectors are zero or parallel, visibilities, confidences or masks out of range,
-  keypoints in pixels (the conventions page lists them all). Each costs a reduction and, on an accelerator, a
-  synchronisation with the host. They are **on by default**; like kornia's
+  keypoints in pixels (the conventions page lists them all). Each costs a reduction
+  and, on an accelerator, a synchronisation with the host. They are **on by default**; like kornia's
   checks they can be switched off for speed once the inputs are known to be clean:
 
   - ``kornia_tpose.core.check.set_value_checks(False)`` (process-wide; ``True``
