@@ -10,7 +10,6 @@ pose, the shape), one least-squares GAN term per column. The real samples come f
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from kornia_tpose.core.check import (
     check_finite,
@@ -18,8 +17,7 @@ from kornia_tpose.core.check import (
     check_same_device,
     check_shape,
 )
-from kornia_tpose.core.display import settings_repr
-from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
+from kornia_tpose.losses.reduction import Reduction, ReductionLoss, check_reduction, reduce_loss
 
 __all__ = [
     "LSGANDiscriminatorLoss",
@@ -105,34 +103,16 @@ def lsgan_discriminator_loss(
     return (_mean_over_batch(real) + _mean_over_batch(fake)).sum()
 
 
-class LSGANGeneratorLoss(nn.Module):
+class LSGANGeneratorLoss(ReductionLoss):
     """Module form of :func:`lsgan_generator_loss`; stores only its ``reduction``."""
-
-    def __init__(self, *, reduction: Reduction = "mean") -> None:
-        super().__init__()
-        check_reduction(reduction)
-        self.reduction = reduction
-
-    def extra_repr(self) -> str:
-        """The settings shown by ``print(module)``."""
-        return settings_repr(reduction=self.reduction)
 
     def forward(self, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_generator_loss`."""
         return lsgan_generator_loss(fake_scores, reduction=self.reduction)
 
 
-class LSGANDiscriminatorLoss(nn.Module):
+class LSGANDiscriminatorLoss(ReductionLoss):
     """Module form of :func:`lsgan_discriminator_loss`; stores only its ``reduction``."""
-
-    def __init__(self, *, reduction: Reduction = "mean") -> None:
-        super().__init__()
-        check_reduction(reduction)
-        self.reduction = reduction
-
-    def extra_repr(self) -> str:
-        """The settings shown by ``print(module)``."""
-        return settings_repr(reduction=self.reduction)
 
     def forward(self, real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
         """See :func:`lsgan_discriminator_loss`."""

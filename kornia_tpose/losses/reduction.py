@@ -12,10 +12,12 @@ import math
 from typing import Literal
 
 import torch
+from torch import nn
 
 from kornia_tpose.core.check import check_choice
+from kornia_tpose.core.display import settings_repr
 
-__all__ = ["REDUCTIONS", "Reduction", "check_reduction", "reduce_loss"]
+__all__ = ["REDUCTIONS", "Reduction", "ReductionLoss", "check_reduction", "reduce_loss"]
 
 #: The reductions every loss accepts.
 Reduction = Literal["mean", "none"]
@@ -106,3 +108,24 @@ def reduce_loss(
         return _row_sums(numerator) / (count if count > 0 else 1)
     count = weight * numerator.numel()
     return numerator.sum() / (count if count > 0 else 1)
+
+
+class ReductionLoss(nn.Module):
+    """The base of the loss Modules whose only option is ``reduction``.
+
+    Keeps ``reduction`` (checked by :func:`check_reduction`) and shows it in
+    ``print(module)``; a subclass defines ``forward``, calling its function with
+    ``reduction=self.reduction``.
+
+    Args:
+        reduction: ``"mean"`` (default) or ``"none"``.
+    """
+
+    def __init__(self, *, reduction: Reduction = "mean") -> None:
+        super().__init__()
+        check_reduction(reduction)
+        self.reduction = reduction
+
+    def extra_repr(self) -> str:
+        """The settings shown by ``print(module)``."""
+        return settings_repr(reduction=self.reduction)

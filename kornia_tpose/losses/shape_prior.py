@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from kornia_tpose.core.check import check_finite, check_floating, check_shape
-from kornia_tpose.core.display import settings_repr
-from kornia_tpose.losses.reduction import Reduction, check_reduction, reduce_loss
+from kornia_tpose.losses.reduction import Reduction, ReductionLoss, check_reduction, reduce_loss
 
 __all__ = ["ShapePriorLoss", "shape_prior_loss"]
 
@@ -41,17 +39,8 @@ def shape_prior_loss(betas: torch.Tensor, *, reduction: Reduction = "mean") -> t
     return reduce_loss(betas.square().sum(-1), reduction)
 
 
-class ShapePriorLoss(nn.Module):
+class ShapePriorLoss(ReductionLoss):
     """Module form of :func:`shape_prior_loss`; stores only its ``reduction``."""
-
-    def __init__(self, *, reduction: Reduction = "mean") -> None:
-        super().__init__()
-        check_reduction(reduction)
-        self.reduction = reduction
-
-    def extra_repr(self) -> str:
-        """The settings shown by ``print(module)``."""
-        return settings_repr(reduction=self.reduction)
 
     def forward(self, betas: torch.Tensor) -> torch.Tensor:
         """See :func:`shape_prior_loss`."""
