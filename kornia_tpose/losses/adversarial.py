@@ -47,6 +47,13 @@ def lsgan_generator_loss(
         A scalar, the sum over the ``D`` discriminators of the batch mean, or ``(B,)``
         with ``reduction="none"``.
 
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
+        TypeError: when ``fake_scores`` is not a floating-point tensor.
+        ShapeError: when ``fake_scores`` is not ``(B, D)``.
+        ValueCheckError: when ``fake_scores`` holds NaN or infinite values (a value
+            check, see :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> lsgan_generator_loss(torch.zeros(4, 25))
@@ -80,6 +87,15 @@ def lsgan_discriminator_loss(
     Returns:
         A scalar tensor, or ``(B_real + B_fake,)`` with ``reduction="none"``.
 
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``, or the two
+            tensors are on different devices.
+        TypeError: when ``real_scores`` is not a floating-point tensor or
+            ``fake_scores`` not one of its dtype.
+        ShapeError: when either is not 2-D or their numbers of columns ``D`` differ.
+        ValueCheckError: when either holds NaN or infinite values (a value check, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> lsgan_discriminator_loss(torch.ones(3, 25), torch.zeros(5, 25))
@@ -104,16 +120,52 @@ def lsgan_discriminator_loss(
 
 
 class LSGANGeneratorLoss(ReductionLoss):
-    """Module form of :func:`lsgan_generator_loss`; stores only its ``reduction``."""
+    """Module form of :func:`lsgan_generator_loss`; stores only its ``reduction``.
+
+    Args:
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
+    """
 
     def forward(self, fake_scores: torch.Tensor) -> torch.Tensor:
-        """See :func:`lsgan_generator_loss`."""
+        """See :func:`lsgan_generator_loss`.
+
+        Args:
+            fake_scores: ``(B, D)`` discriminator scores of the predictions.
+
+        Raises:
+            TypeError: when ``fake_scores`` is not a floating-point tensor.
+            ShapeError: when ``fake_scores`` is not ``(B, D)``.
+            ValueCheckError: when ``fake_scores`` holds NaN or infinite values (a
+                value check).
+        """
         return lsgan_generator_loss(fake_scores, reduction=self.reduction)
 
 
 class LSGANDiscriminatorLoss(ReductionLoss):
-    """Module form of :func:`lsgan_discriminator_loss`; stores only its ``reduction``."""
+    """Module form of :func:`lsgan_discriminator_loss`; stores only its ``reduction``.
+
+    Args:
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
+    """
 
     def forward(self, real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
-        """See :func:`lsgan_discriminator_loss`."""
+        """See :func:`lsgan_discriminator_loss`.
+
+        Args:
+            real_scores: ``(B_real, D)`` scores of real samples.
+            fake_scores: ``(B_fake, D)`` scores of detached predictions.
+
+        Raises:
+            ValueError: when the two tensors are on different devices.
+            TypeError: when ``real_scores`` is not a floating-point tensor or
+                ``fake_scores`` not one of its dtype.
+            ShapeError: when either is not 2-D or their numbers of columns differ.
+            ValueCheckError: when either holds NaN or infinite values (a value check).
+        """
         return lsgan_discriminator_loss(real_scores, fake_scores, reduction=self.reduction)

@@ -36,6 +36,10 @@ def camera_scale_loss(
         A scalar (0 for an empty batch), or ``(B,)`` with ``reduction="none"``.
 
     Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``, or
+            ``sharpness`` is not a finite number > 0.
+        TypeError: when ``scale`` is not a floating-point tensor.
+        ShapeError: when ``scale`` is not ``(B,)``.
         ValueCheckError: on non-finite scales (a value check, see
             :mod:`kornia_tpose.core.check`).
 
@@ -55,7 +59,16 @@ def camera_scale_loss(
 
 
 class CameraScaleLoss(nn.Module):
-    """Module form of :func:`camera_scale_loss`; stores only its options."""
+    """Module form of :func:`camera_scale_loss`; stores only its options.
+
+    Args:
+        sharpness: how fast the penalty grows below ``s = 0``; SPIN's 10.
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``sharpness`` is not a finite number > 0 or ``reduction`` is
+            not ``"mean"`` or ``"none"``.
+    """
 
     def __init__(self, *, sharpness: float = 10.0, reduction: Reduction = "mean") -> None:
         super().__init__()
@@ -69,5 +82,14 @@ class CameraScaleLoss(nn.Module):
         return settings_repr(sharpness=self.sharpness, reduction=self.reduction)
 
     def forward(self, scale: torch.Tensor) -> torch.Tensor:
-        """See :func:`camera_scale_loss`."""
+        """See :func:`camera_scale_loss`.
+
+        Args:
+            scale: ``(B,)`` predicted weak-perspective scales ``s``.
+
+        Raises:
+            TypeError: when ``scale`` is not a floating-point tensor.
+            ShapeError: when ``scale`` is not ``(B,)``.
+            ValueCheckError: on non-finite scales (a value check).
+        """
         return camera_scale_loss(scale, sharpness=self.sharpness, reduction=self.reduction)

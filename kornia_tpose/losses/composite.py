@@ -131,7 +131,11 @@ class LossOutput:
     weights: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self, prefix: str = "loss") -> dict[str, float]:
-        """Detached floats for logging: ``{prefix: total, f"{prefix}/{name}": term}``."""
+        """Detached floats for logging: ``{prefix: total, f"{prefix}/{name}": term}``.
+
+        Args:
+            prefix: the key of the total and the prefix of the terms' keys.
+        """
         logs = {prefix: float(self.total.detach())}
         logs.update({f"{prefix}/{k}": float(v.detach()) for k, v in self.terms.items()})
         return logs
@@ -319,6 +323,10 @@ class LossWeights:
         Unlike the constructor's defaults (keypoints on), a mapping lists the terms it
         wants. Every value gets the constructor's checks, named ``argument[name]``.
 
+        Args:
+            weights: the mapping of term names (:data:`TERM_NAMES`) to weights.
+            argument: the argument's name in the messages.
+
         Raises:
             TypeError: on a mapping that is not one, or a weight that is not a real number.
             ValueError: on an unknown term name, or a weight that is negative or not
@@ -471,6 +479,12 @@ class TexturePoseLoss(nn.Module):
     def forward(self, inputs: LossInputs) -> LossOutput:
         """Compute the terms present in ``inputs``; see :class:`TexturePoseLoss`.
 
+        Args:
+            inputs: what the batch offers to the terms.
+
+        Returns:
+            The total, and the terms that ran with their weights.
+
         Raises:
             TypeError: on ``inputs`` that are no :class:`LossInputs`, or fields of a
                 term of different dtypes where its function wants one.
@@ -479,6 +493,9 @@ class TexturePoseLoss(nn.Module):
                 error of a term's function, named by the :class:`LossInputs` fields.
             ShapeError: on ``joints`` that are not one per keypoint, and the shape
                 errors of the terms' functions.
+            ValueCheckError: the value checks of the terms' functions (non-finite
+                inputs, out-of-range visibilities or confidences, ...), named by the
+                :class:`LossInputs` fields.
         """
         if not isinstance(inputs, LossInputs):
             raise TypeError(f"inputs: expected a LossInputs, got {type(inputs).__name__}")

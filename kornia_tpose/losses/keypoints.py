@@ -38,8 +38,20 @@ def split_keypoints(
     keypoint has confidence 1), or SPIN-style keypoints ``(B, K, 3)`` whose last
     column is the confidence (then ``confidence`` must be ``None``).
 
+    Args:
+        keypoints: ``(B, K, 2)`` keypoints, or ``(B, K, 3)`` with the confidence last.
+        confidence: ``(B, K)`` confidences of ``(B, K, 2)`` keypoints, or ``None``.
+
     Returns:
         ``(xy (B, K, 2), confidence (B, K))``.
+
+    Raises:
+        TypeError: when ``keypoints`` is not a floating-point tensor or ``confidence``
+            not one of its dtype.
+        ValueError: when ``keypoints`` is not ``(B, K, 2)`` or ``(B, K, 3)``, when
+            ``confidence`` is given with ``(B, K, 3)`` keypoints, or when it is on
+            another device.
+        ShapeError: when ``confidence`` is not ``(B, K)``.
 
     Example:
         >>> import torch
@@ -133,7 +145,11 @@ def keypoint_loss(
     Raises:
         TypeError: on a ``camera`` that is no camera, or inputs (the camera's
             parameters included) of different floating dtypes.
-        ValueError: on inputs (the camera included) on different devices.
+        ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps``
+            that is not finite and > 0 (with ``"charbonnier"``), keypoints that are
+            not ``(B, K, 2)`` or ``(B, K, 3)``, a ``confidence`` given with
+            ``(B, K, 3)`` keypoints, or inputs (the camera included) on different
+            devices.
         ShapeError: on inputs whose shapes do not match.
         ValueCheckError: on non-finite camera parameters (a non-positive scale or
             focal length, a rotation that is not one), negative confidences,
@@ -252,7 +268,17 @@ def _finite_points(points: torch.Tensor) -> torch.Tensor:
 
 
 class KeypointLoss(nn.Module):
-    """Module form of :func:`keypoint_loss`; stores only its options."""
+    """Module form of :func:`keypoint_loss`; stores only its options.
+
+    Args:
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width (normalised units).
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``penalty`` or ``reduction`` is not one of these, or ``eps``
+            is not finite and > 0 with ``"charbonnier"``.
+    """
 
     def __init__(self, *, penalty: Penalty = "l2", eps: float = 1e-3,
                  reduction: Reduction = "mean") -> None:
@@ -274,7 +300,26 @@ class KeypointLoss(nn.Module):
         confidence: torch.Tensor | None = None,
         camera: CameraLike | None = None,
     ) -> torch.Tensor:
-        """See :func:`keypoint_loss`."""
+        """See :func:`keypoint_loss`.
+
+        Args:
+            points: ``(B, K, 3)`` joints (with ``camera``) or ``(B, K, 2)`` projections.
+            keypoints: ``(B, K, 2)``, or ``(B, K, 3)`` with the confidence last.
+            confidence: ``(B, K)`` non-negative confidences, or ``None``.
+            camera: the cameras of the frames (batch ``B``), or ``None``.
+
+        Raises:
+            TypeError: on a ``camera`` that is no camera, or inputs of different
+                floating dtypes.
+            ValueError: on keypoints that are not ``(B, K, 2)`` or ``(B, K, 3)``, a
+                ``confidence`` given with ``(B, K, 3)`` keypoints, or inputs on
+                different devices.
+            ShapeError: on inputs whose shapes do not match.
+            ValueCheckError: on non-finite or invalid camera parameters, negative
+                confidences, non-finite keypoints or points where the confidence is
+                positive, or keypoints in pixels (value checks, see
+                :func:`keypoint_loss`).
+        """
         return keypoint_loss(
             points, keypoints, confidence, camera=camera, penalty=self.penalty, eps=self.eps,
             reduction=self.reduction,

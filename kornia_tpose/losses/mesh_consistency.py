@@ -54,6 +54,12 @@ def meshes_in_first_view(
         ``(B, N, 3)`` vertices in the first view's frame of each group.
 
     Raises:
+        TypeError: when ``vertices`` is not a floating-point tensor, ``rotation`` or
+            ``translation`` not one of its dtype, or ``group`` not an integer tensor.
+        ShapeError: when ``vertices`` is not ``(B, N, 3)``, or ``group``, ``rotation``
+            or ``translation`` not ``(B,)``, ``(B, 3, 3)``, ``(B, 3)``.
+        ValueError: when the tensors are on different devices or ``group`` is on the
+            meta device.
         ValueCheckError: on non-finite vertices or translations, or rotations that are
             not (value checks, see :mod:`kornia_tpose.core.check`).
     """
@@ -138,6 +144,18 @@ def mesh_consistency_loss(
     Returns:
         A scalar tensor, or ``(P,)`` with ``reduction="none"``.
 
+    Raises:
+        TypeError: when ``vertices`` is not a floating-point tensor, ``rotation`` or
+            ``translation`` not one of its dtype, or ``group`` not an integer tensor.
+        ShapeError: when ``vertices`` is not ``(B, N, 3)``, or ``group``, ``rotation``
+            or ``translation`` not ``(B,)``, ``(B, 3, 3)``, ``(B, 3)``.
+        ValueError: on a ``reduction``, ``pairs`` or ``penalty`` not listed above, an
+            ``eps`` that is not finite and > 0 with ``"charbonnier"``, a
+            ``translation`` without ``rotation``, a ``group`` on the meta device, or
+            tensors on different devices.
+        ValueCheckError: on non-finite vertices or translations, or rotations that are
+            not (value checks, see :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> meshes = torch.zeros(3, 4, 3)
@@ -164,7 +182,19 @@ def mesh_consistency_loss(
 
 
 class MeshConsistencyLoss(nn.Module):
-    """Module form of :func:`mesh_consistency_loss`; stores only its options."""
+    """Module form of :func:`mesh_consistency_loss`; stores only its options.
+
+    Args:
+        center: subtract the per-mesh centroid before comparing.
+        pairs: ``"all"`` (default) or ``"consecutive"``.
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``pairs``, ``penalty`` or ``reduction`` is not one of these,
+            or ``eps`` is not finite and > 0 with ``"charbonnier"``.
+    """
 
     def __init__(
         self,
@@ -197,7 +227,26 @@ class MeshConsistencyLoss(nn.Module):
         rotation: torch.Tensor | None = None,
         translation: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """See :func:`mesh_consistency_loss`."""
+        """See :func:`mesh_consistency_loss`.
+
+        Args:
+            vertices: ``(B, N, 3)`` canonical meshes, or posed meshes with extrinsics.
+            group: ``(B,)`` integer group ids.
+            rotation: optional ``(B, 3, 3)`` world-to-camera rotations of the views.
+            translation: optional ``(B, 3)`` world-to-camera translations (needs
+                ``rotation``).
+
+        Raises:
+            TypeError: when ``vertices`` is not a floating-point tensor, ``rotation``
+                or ``translation`` not one of its dtype, or ``group`` not an integer
+                tensor.
+            ShapeError: when ``vertices`` is not ``(B, N, 3)``, or ``group``,
+                ``rotation`` or ``translation`` not ``(B,)``, ``(B, 3, 3)``, ``(B, 3)``.
+            ValueError: on a ``translation`` without ``rotation``, a ``group`` on the
+                meta device, or tensors on different devices.
+            ValueCheckError: on non-finite vertices or translations, or rotations that
+                are not (value checks).
+        """
         return mesh_consistency_loss(
             vertices,
             group,

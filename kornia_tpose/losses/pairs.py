@@ -37,6 +37,9 @@ PAIR_MODES = ("all", "consecutive")
 def check_pairs(pairs: object) -> None:
     """Check a pair mode: ``"all"`` or ``"consecutive"`` (see :func:`group_pairs`).
 
+    Args:
+        pairs: the pair mode given.
+
     Raises:
         ValueError: naming ``pairs``, what was expected and what came.
     """
@@ -45,6 +48,11 @@ def check_pairs(pairs: object) -> None:
 
 def check_group(group: torch.Tensor, batch_size: int | None = None, name: str = "group") -> None:
     """Check that ``group`` is a 1D integer tensor (of length ``batch_size`` when given).
+
+    Args:
+        group: the group ids to check.
+        batch_size: the length ``group`` must have; any length when ``None``.
+        name: the argument's name, used in the messages.
 
     Raises:
         TypeError: when ``group`` is not an integer tensor.
@@ -84,6 +92,12 @@ def group_pairs(
     Returns:
         ``(i, j)``, two ``(P,)`` ``int64`` tensors on ``group``'s device.
 
+    Raises:
+        TypeError: when ``group`` is not an integer tensor.
+        ShapeError: when ``group`` is not 1-D.
+        ValueError: when ``group`` is on the meta device or ``mode`` is not ``"all"``
+            or ``"consecutive"``.
+
     Example:
         >>> import torch
         >>> i, j = group_pairs(torch.tensor([0, 0, 1, 0, 1]))
@@ -107,7 +121,15 @@ def group_pairs(
 def group_pairs_naive(group: torch.Tensor, mode: PairMode = "all") -> list[tuple[int, int]]:
     """Slow, obviously correct reference for :func:`group_pairs` (a Python double loop).
 
-    Returns the pairs as a list of ``(i, j)`` tuples in the same order.
+    Args:
+        group: ``(B,)`` integer group ids.
+        mode: ``"all"`` or ``"consecutive"``.
+
+    Returns:
+        The pairs as a list of ``(i, j)`` tuples in the same order.
+
+    Raises:
+        ValueError: when ``mode`` is not ``"all"`` or ``"consecutive"``.
     """
     check_choice(mode, PAIR_MODES, "mode")
     ids = [int(g) for g in group.tolist()]
@@ -126,6 +148,17 @@ def group_pairs_naive(group: torch.Tensor, mode: PairMode = "all") -> list[tuple
 
 def first_in_group(group: torch.Tensor) -> torch.Tensor:
     """For each element, the batch index of the first element of its group.
+
+    Args:
+        group: ``(B,)`` integer group ids.
+
+    Returns:
+        ``(B,)`` the index of the first element of each element's group.
+
+    Raises:
+        TypeError: when ``group`` is not an integer tensor.
+        ShapeError: when ``group`` is not 1-D.
+        ValueError: when ``group`` is on the meta device.
 
     Example:
         >>> import torch
@@ -169,8 +202,12 @@ def pairwise_penalty(
         A scalar tensor, or ``(P,)`` with ``reduction="none"``.
 
     Raises:
-        ShapeError: when ``group`` is not ``(B,)`` with ``B`` the rows of ``values``.
+        ShapeError: when ``values`` is 0-D or ``group`` is not ``(B,)`` with ``B`` the
+            rows of ``values``.
         TypeError: on a non-floating ``values`` or a non-integer ``group``.
+        ValueError: on a ``reduction``, ``pairs`` or ``penalty`` not listed above, an
+            ``eps`` that is not finite and > 0 with ``"charbonnier"``, a ``group`` on
+            the meta device, or tensors on different devices.
         ValueCheckError: on NaN or infinite values in a frame that has a pair (a value
             check, see :mod:`kornia_tpose.core.check`).
 

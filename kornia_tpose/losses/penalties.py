@@ -18,6 +18,10 @@ PENALTIES = ("l1", "l2", "charbonnier")
 def check_penalty(penalty: str, eps: float) -> None:
     """Check a penalty's name (``"l1"``, ``"l2"``, ``"charbonnier"``) and Charbonnier's width.
 
+    Args:
+        penalty: the penalty's name.
+        eps: the Charbonnier width, checked with ``"charbonnier"`` only.
+
     Raises:
         ValueError: naming ``penalty`` or ``eps``, what was expected and what came.
     """
@@ -41,6 +45,9 @@ def charbonnier(x: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
         x: any tensor of residuals.
         eps: the width of the quadratic region, finite and ``> 0``.
 
+    Raises:
+        ValueError: when ``eps`` is not a finite number > 0.
+
     Example:
         >>> import torch
         >>> charbonnier(torch.tensor([0.0, 3.0]), eps=4.0)
@@ -61,6 +68,11 @@ def apply_penalty(x: torch.Tensor, penalty: Penalty, eps: float = 1e-3) -> torch
 
     Returns:
         A tensor of the shape of ``x``.
+
+    Raises:
+        TypeError: when ``x`` is not a tensor.
+        ValueError: when ``penalty`` is not one of these, or ``eps`` is not a finite
+            number > 0 with ``"charbonnier"``.
 
     Example:
         >>> import torch

@@ -41,6 +41,16 @@ def fit_gain_bias(
     Returns:
         ``(gain, bias)``, each ``(P, C)``.
 
+    Raises:
+        TypeError: when ``source`` is not a floating-point tensor, or ``target`` or
+            ``weight`` not one of its dtype.
+        ValueError: when ``source`` has fewer than 2 dimensions, ``target`` is not of
+            its shape, ``weight`` not ``(P, 1, ...)``, the tensors are on different
+            devices, or ``eps`` is not a finite number >= 0.
+        ValueCheckError: on negative or non-finite weights, or non-finite ``source``
+            or ``target`` values where the weight is > 0 (value checks, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> a = torch.tensor([[[0.0, 1.0, 2.0]]])
@@ -94,6 +104,16 @@ def fit_gain_bias_naive(
 
     The normal equations of ``sum_t w_t (g a_t + b - b_t)^2 + eps n (g - 1)^2`` are
     ``[[S_aa + eps n, S_a], [S_a, n]] [g, b] = [S_ab + eps n, S_b]``, solved in a loop.
+    The inputs are not checked.
+
+    Args:
+        source: ``(P, C, ...)`` values to be mapped.
+        target: ``(P, C, ...)`` values to match, the same shape.
+        weight: ``(P, 1, ...)`` non-negative texel weights.
+        eps: the ridge strength, ``>= 0``.
+
+    Returns:
+        ``(gain, bias)``, each ``(P, C)``.
     """
     gains = torch.ones(source.shape[:2], dtype=source.dtype, device=source.device)
     biases = torch.zeros(source.shape[:2], dtype=source.dtype, device=source.device)

@@ -27,6 +27,9 @@ REDUCTIONS = ("mean", "none")
 def check_reduction(reduction: object) -> None:
     """Check a ``reduction`` option (``"mean"`` or ``"none"``).
 
+    Args:
+        reduction: the option given.
+
     Raises:
         ValueError: naming ``reduction``, what was expected and what came.
 
@@ -119,6 +122,9 @@ class ReductionLoss(nn.Module):
 
     Args:
         reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
     """
 
     def __init__(self, *, reduction: Reduction = "mean") -> None:

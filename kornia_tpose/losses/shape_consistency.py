@@ -48,6 +48,16 @@ def shape_consistency_loss(
     Returns:
         A scalar tensor, or ``(P,)`` with ``reduction="none"``.
 
+    Raises:
+        TypeError: when ``betas`` is not a floating-point tensor or ``group`` not an
+            integer tensor.
+        ShapeError: when ``betas`` is not ``(B, K)`` or ``group`` not ``(B,)``.
+        ValueError: on a ``reduction``, ``pairs`` or ``penalty`` not listed above, an
+            ``eps`` that is not finite and > 0 with ``"charbonnier"``, a ``group`` on
+            the meta device, or tensors on different devices.
+        ValueCheckError: on NaN or infinite betas (a value check, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> betas = torch.tensor([[0.0, 0.0], [1.0, 0.0], [5.0, 5.0]])
@@ -67,7 +77,18 @@ def shape_consistency_loss(
 
 
 class ShapeConsistencyLoss(nn.Module):
-    """Module form of :func:`shape_consistency_loss`; stores only its options."""
+    """Module form of :func:`shape_consistency_loss`; stores only its options.
+
+    Args:
+        pairs: ``"all"`` (default) or ``"consecutive"``.
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width.
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``pairs``, ``penalty`` or ``reduction`` is not one of these,
+            or ``eps`` is not finite and > 0 with ``"charbonnier"``.
+    """
 
     def __init__(self, *, pairs: PairMode = "all", penalty: Penalty = "l2", eps: float = 1e-3,
                  reduction: Reduction = "mean"):
@@ -86,7 +107,20 @@ class ShapeConsistencyLoss(nn.Module):
                              reduction=self.reduction)
 
     def forward(self, betas: torch.Tensor, group: torch.Tensor) -> torch.Tensor:
-        """See :func:`shape_consistency_loss`."""
+        """See :func:`shape_consistency_loss`.
+
+        Args:
+            betas: ``(B, K)`` predicted shape coefficients.
+            group: ``(B,)`` integer group ids.
+
+        Raises:
+            TypeError: when ``betas`` is not a floating-point tensor or ``group`` not an
+                integer tensor.
+            ShapeError: when ``betas`` is not ``(B, K)`` or ``group`` not ``(B,)``.
+            ValueError: when ``group`` is on the meta device or the tensors are on
+                different devices.
+            ValueCheckError: on NaN or infinite betas (a value check).
+        """
         return shape_consistency_loss(
             betas, group, pairs=self.pairs, penalty=self.penalty, eps=self.eps,
             reduction=self.reduction,

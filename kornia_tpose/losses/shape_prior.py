@@ -25,6 +25,13 @@ def shape_prior_loss(betas: torch.Tensor, *, reduction: Reduction = "mean") -> t
     Returns:
         A scalar (0 for an empty batch), or ``(B,)`` with ``reduction="none"``.
 
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
+        TypeError: when ``betas`` is not a floating-point tensor.
+        ShapeError: when ``betas`` is not ``(B, K)``.
+        ValueCheckError: on NaN or infinite betas (a value check, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> shape_prior_loss(torch.tensor([[3.0, 4.0], [0.0, 0.0]]))
@@ -40,8 +47,24 @@ def shape_prior_loss(betas: torch.Tensor, *, reduction: Reduction = "mean") -> t
 
 
 class ShapePriorLoss(ReductionLoss):
-    """Module form of :func:`shape_prior_loss`; stores only its ``reduction``."""
+    """Module form of :func:`shape_prior_loss`; stores only its ``reduction``.
+
+    Args:
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``reduction`` is not ``"mean"`` or ``"none"``.
+    """
 
     def forward(self, betas: torch.Tensor) -> torch.Tensor:
-        """See :func:`shape_prior_loss`."""
+        """See :func:`shape_prior_loss`.
+
+        Args:
+            betas: ``(B, K)`` shape coefficients.
+
+        Raises:
+            TypeError: when ``betas`` is not a floating-point tensor.
+            ShapeError: when ``betas`` is not ``(B, K)``.
+            ValueCheckError: on NaN or infinite betas (a value check).
+        """
         return shape_prior_loss(betas, reduction=self.reduction)

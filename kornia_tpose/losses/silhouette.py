@@ -63,7 +63,11 @@ def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
     boundary pixel (a nearer neighbour towards it would exist otherwise), which is what
     makes the boundary enough for the distances of :func:`silhouette_loss`.
 
+    Args:
+        mask: ``(B, H, W)`` masks, bool or numbers (non-zero inside).
+
     Raises:
+        TypeError: on a ``mask`` that is not a tensor.
         ShapeError: on a mask that is not ``(B, H, W)``.
     """
     check_shape(mask, ["B", "H", "W"], "mask")
@@ -120,7 +124,9 @@ class SilhouetteTarget:
         Raises:
             ShapeError: on masks that are not ``(B, 1, H, W)`` or ``(B, H, W)`` (or have
                 no pixels), or a ``present`` of another batch size.
-            TypeError: on a ``dtype`` that is not floating point.
+            TypeError: on ``masks`` that are not a tensor, or a ``dtype`` that is not
+                floating point.
+            ValueError: on a ``present`` on another device than ``masks``.
             ValueCheckError: on non-finite mask values.
         """
         if not isinstance(masks, torch.Tensor):
@@ -167,7 +173,13 @@ class SilhouetteTarget:
 
     def to(self, device: torch.device | str | None = None,
            dtype: torch.dtype | None = None) -> SilhouetteTarget:
-        """The same target on ``device``, its coordinates in ``dtype``."""
+        """The same target on ``device``, its coordinates in ``dtype``.
+
+        Args:
+            device: the device of every tensor; unchanged when ``None``.
+            dtype: the floating dtype of ``boundary`` and ``boundary_weight``;
+                unchanged when ``None``.
+        """
         return SilhouetteTarget(self.mask.to(device), self.boundary.to(device, dtype),
                                 self.boundary_weight.to(device, dtype), self.present.to(device))
 
@@ -180,6 +192,17 @@ def strided_vertex_ids(num_vertices: int, count: int,
     vertices are far denser than the pixels of a small image, so every ``k``-th one
     (``k = ceil(num_vertices / count)``) outlines it as well. All of them when ``count``
     is 0 or at least ``num_vertices``.
+
+    Args:
+        num_vertices: the number of vertices, an integer >= 0.
+        count: about how many indices to keep, an integer >= 0 (0 keeps all).
+        device: the device of the result.
+
+    Returns:
+        ``(M,)`` ``int64`` vertex indices, increasing.
+
+    Raises:
+        ValueError: when ``num_vertices`` or ``count`` is not an integer >= 0.
 
     Example:
         >>> strided_vertex_ids(10, 4)
@@ -339,8 +362,13 @@ def silhouette_loss(
         A scalar, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
-        TypeError: on a target that is not a :class:`SilhouetteTarget`.
-        ShapeError: on mismatched shapes, or no points.
+        TypeError: on a target that is not a :class:`SilhouetteTarget`, or
+            ``points`` that are not a floating-point tensor.
+        ShapeError: on ``points`` that are not ``(B, N, 2)`` with ``B`` the target's
+            images, or no points.
+        ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
+            is not finite and > 0 with ``"charbonnier"``, a ``margin`` that is not a
+            finite number >= 0, or ``points`` on another device than the target.
         ValueCheckError: on non-finite points.
 
     Example:
@@ -389,7 +417,17 @@ def silhouette_loss_naive(
     Loops over the images, the points and the mask pixels in Python on the masks
     themselves (no :class:`SilhouetteTarget`): a point's pixel is looked up directly,
     its distance is the minimum over **all** mask pixels (not only the boundary), and
-    the boundary is found pixel by pixel.
+    the boundary is found pixel by pixel. The inputs are not checked.
+
+    Args:
+        points: ``(B, N, 2)`` projected points in normalised image coordinates.
+        masks: ``(B, 1, H, W)`` or ``(B, H, W)`` masks, ``> 0.5`` inside.
+        penalty: ``"l2"``, ``"l1"`` or ``"charbonnier"``, of the distances.
+        eps: the Charbonnier width, in normalised units.
+        margin: the free distance outside the mask pixels' centres, in pixels.
+
+    Returns:
+        A scalar, the mean over the images with a non-empty mask.
     """
     masks = masks[:, 0] if masks.ndim == 4 else masks
     total, images = points.new_zeros(()), 0
@@ -441,6 +479,18 @@ def silhouette_loss_naive(
 class SilhouetteLoss(nn.Module):
     """Module form of :func:`silhouette_loss`; stores only its options.
 
+    Args:
+        penalty: ``"l2"`` (default), ``"l1"`` or ``"charbonnier"``, of the distances.
+        eps: the Charbonnier width, in normalised units.
+        margin: the distance a point may lie outside the mask pixels' centres at no
+            cost, in pixels, ``>= 0``.
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``penalty`` or ``reduction`` is not one of these, ``eps`` is
+            not finite and > 0 with ``"charbonnier"``, or ``margin`` is not a finite
+            number >= 0.
+
     Example:
         >>> import torch
         >>> target = SilhouetteTarget.from_masks(torch.ones(2, 1, 8, 8))
@@ -462,6 +512,19 @@ class SilhouetteLoss(nn.Module):
                              reduction=self.reduction)
 
     def forward(self, points: torch.Tensor, target: SilhouetteTarget) -> torch.Tensor:
-        """See :func:`silhouette_loss`."""
+        """See :func:`silhouette_loss`.
+
+        Args:
+            points: ``(B, N, 2)`` projected points in normalised image coordinates.
+            target: the images' :class:`SilhouetteTarget`.
+
+        Raises:
+            TypeError: on a target that is not a :class:`SilhouetteTarget`, or
+                ``points`` that are not a floating-point tensor.
+            ShapeError: on ``points`` that are not ``(B, N, 2)`` with ``B`` the
+                target's images, or no points.
+            ValueError: on ``points`` on another device than the target.
+            ValueCheckError: on non-finite points.
+        """
         return silhouette_loss(points, target, penalty=self.penalty, eps=self.eps,
                                margin=self.margin, reduction=self.reduction)

@@ -127,6 +127,14 @@ def smpl_parameter_loss(
         A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
+        ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
+            is not finite and > 0 with ``"charbonnier"``, or ``gt_rotmats``,
+            ``pred_betas`` or ``mask`` on another device than ``pred_rotmats``.
+        TypeError: when ``pred_rotmats`` is not a floating-point tensor, the other
+            tensors not of its dtype, or on
+            a ``mask`` that is not a tensor or is complex.
+        ShapeError: when the rotations are not ``(B, J, 3, 3)``, the betas not
+            ``(B, K)`` or ``mask`` not ``(B,)``, with the same ``B``, ``J`` and ``K``.
         ValueCheckError: on NaN or infinite values in a labelled sample, ground-truth
             matrices of a labelled sample that are not rotations (a zero matrix), or a
             ``mask`` holding values other than 0 and 1 (value checks, see
@@ -212,6 +220,23 @@ def joints3d_loss(
     Returns:
         A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
+    Raises:
+        ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
+            is not finite and > 0 with ``"charbonnier"``, a ``confidence`` given with
+            ``(B, J, 4)`` ground truth, a ``root`` that is not a joint index, a
+            non-empty sequence of them or ``None``, or out of range, or ``gt_joints``
+            or ``mask`` on another device than ``pred_joints``.
+        TypeError: when ``pred_joints`` is not a floating-point tensor, ``gt_joints``
+            or ``confidence`` not of its dtype, or on
+            a ``mask`` that is not a tensor or is complex.
+        ShapeError: when ``pred_joints`` is not ``(B, J, 3)``, ``gt_joints`` not
+            ``(B, J, 3)`` or ``(B, J, 4)``, ``confidence`` not ``(B, J)`` or ``mask``
+            not ``(B,)``.
+        ValueCheckError: on negative or non-finite confidences, NaN or infinite joints
+            that count (labelled, confidence > 0, or a root joint), or a ``mask``
+            holding values other than 0 and 1 (value checks, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> gt = torch.zeros(1, 4, 3)
@@ -291,6 +316,14 @@ def vertex_loss(
         A scalar tensor, or ``(B,)`` with ``reduction="none"``.
 
     Raises:
+        ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
+            is not finite and > 0 with ``"charbonnier"``, or tensors on different
+            devices.
+        TypeError: when ``pred_vertices`` is not a floating-point tensor,
+            ``gt_vertices`` not of its dtype, or on
+            a ``mask`` that is not a tensor or is complex.
+        ShapeError: when the vertices are not both ``(B, N, 3)`` or ``mask`` is not
+            ``(B,)``.
         ValueCheckError: on NaN or infinite vertices in a labelled sample, or a ``mask``
             holding values other than 0 and 1 (value checks).
 
@@ -317,7 +350,18 @@ def vertex_loss(
 
 
 class SMPLParameterLoss(nn.Module):
-    """Module form of :func:`smpl_parameter_loss`; stores only its options."""
+    """Module form of :func:`smpl_parameter_loss`; stores only its options.
+
+    Args:
+        betas_weight: the weight of the betas term.
+        penalty: ``"l2"`` (squared, default), ``"l1"`` or ``"charbonnier"``.
+        eps: the Charbonnier width.
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``penalty`` or ``reduction`` is not one of these, or ``eps``
+            is not finite and > 0 with ``"charbonnier"``.
+    """
 
     def __init__(
         self, *, betas_weight: float = 1.0, penalty: Penalty = "l2", eps: float = 1e-3,
@@ -344,7 +388,26 @@ class SMPLParameterLoss(nn.Module):
         gt_betas: torch.Tensor,
         mask: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """See :func:`smpl_parameter_loss`."""
+        """See :func:`smpl_parameter_loss`.
+
+        Args:
+            pred_rotmats: ``(B, J, 3, 3)`` predicted rotations.
+            gt_rotmats: ``(B, J, 3, 3)`` ground-truth rotations.
+            pred_betas: ``(B, K)`` predicted betas.
+            gt_betas: ``(B, K)`` ground-truth betas.
+            mask: ``(B,)`` bool (or 0/1) labelled samples; ``None`` means all.
+
+        Raises:
+            ValueError: on ``gt_rotmats``, ``pred_betas`` or ``mask`` on another
+                device than ``pred_rotmats``.
+            TypeError: when ``pred_rotmats`` is not a floating-point tensor, the other
+                tensors not of its dtype, or on
+                a ``mask`` that is not a tensor or is complex.
+            ShapeError: on shapes other than the above (with one ``B``, ``J``, ``K``).
+            ValueCheckError: on NaN or infinite values in a labelled sample, labelled
+                ground-truth matrices that are not rotations, or a ``mask`` holding
+                values other than 0 and 1 (value checks).
+        """
         return smpl_parameter_loss(
             pred_rotmats,
             gt_rotmats,
@@ -359,7 +422,20 @@ class SMPLParameterLoss(nn.Module):
 
 
 class Joints3dLoss(nn.Module):
-    """Module form of :func:`joints3d_loss`; stores only its options."""
+    """Module form of :func:`joints3d_loss`; stores only its options.
+
+    Args:
+        root: the root joint(s) to centre on (see :func:`joints3d_loss`).
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``root`` is not a joint index, a non-empty sequence of them
+            or ``None`` (its range is checked when the joints arrive), ``penalty`` or
+            ``reduction`` is not one of these, or ``eps`` is not finite and > 0 with
+            ``"charbonnier"``.
+    """
 
     def __init__(self, *, root: Root = SMPL_ROOT, penalty: Penalty = "l1", eps: float = 1e-3,
                  reduction: Reduction = "mean"):
@@ -384,7 +460,27 @@ class Joints3dLoss(nn.Module):
         mask: torch.Tensor | None = None,
         confidence: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """See :func:`joints3d_loss`."""
+        """See :func:`joints3d_loss`.
+
+        Args:
+            pred_joints: ``(B, J, 3)`` predicted joints (metres).
+            gt_joints: ``(B, J, 3)`` ground truth, or ``(B, J, 4)`` with the
+                confidence as the last column.
+            mask: ``(B,)`` labelled samples, ``None`` for all.
+            confidence: ``(B, J)`` per-joint confidences, or ``None``.
+
+        Raises:
+            ValueError: on a ``confidence`` given with ``(B, J, 4)`` ground truth, a
+                ``root`` out of range of the joints, or ``gt_joints`` or ``mask`` on
+                another device than ``pred_joints``.
+            TypeError: when ``pred_joints`` is not a floating-point tensor,
+                ``gt_joints`` or ``confidence`` not of its dtype, or on
+                a ``mask`` that is not a tensor or is complex.
+            ShapeError: on shapes other than the above.
+            ValueCheckError: on negative or non-finite confidences, NaN or infinite
+                joints that count, or a ``mask`` holding values other than 0 and 1
+                (value checks).
+        """
         return joints3d_loss(
             pred_joints,
             gt_joints,
@@ -398,7 +494,17 @@ class Joints3dLoss(nn.Module):
 
 
 class VertexLoss(nn.Module):
-    """Module form of :func:`vertex_loss`; stores only its options."""
+    """Module form of :func:`vertex_loss`; stores only its options.
+
+    Args:
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (metres).
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``penalty`` or ``reduction`` is not one of these, or ``eps``
+            is not finite and > 0 with ``"charbonnier"``.
+    """
 
     def __init__(self, *, penalty: Penalty = "l1", eps: float = 1e-3,
                  reduction: Reduction = "mean") -> None:
@@ -419,7 +525,23 @@ class VertexLoss(nn.Module):
         gt_vertices: torch.Tensor,
         mask: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """See :func:`vertex_loss`."""
+        """See :func:`vertex_loss`.
+
+        Args:
+            pred_vertices: ``(B, N, 3)`` predicted vertices (metres).
+            gt_vertices: ``(B, N, 3)`` ground-truth vertices.
+            mask: ``(B,)`` bool (or 0/1) labelled samples, ``None`` for all.
+
+        Raises:
+            ValueError: on tensors on different devices.
+            TypeError: when ``pred_vertices`` is not a floating-point tensor,
+                ``gt_vertices`` not of its dtype, or on a ``mask`` that is not a
+                tensor or is complex.
+            ShapeError: when the vertices are not both ``(B, N, 3)`` or ``mask`` is
+                not ``(B,)``.
+            ValueCheckError: on NaN or infinite vertices in a labelled sample, or a
+                ``mask`` holding values other than 0 and 1 (value checks).
+        """
         return vertex_loss(
             pred_vertices, gt_vertices, mask, penalty=self.penalty, eps=self.eps,
             reduction=self.reduction,

@@ -138,6 +138,13 @@ def texture_consistency_loss(
         A scalar, or ``(P,)`` with ``reduction="none"``.
 
     Raises:
+        ValueError: on a ``reduction``, ``pairs`` or ``penalty`` not listed above, an
+            ``eps`` that is not finite and > 0 with ``"charbonnier"``, a
+            ``photometric_eps`` that is not a finite number >= 0, a ``group`` on the
+            meta device, or tensors on different devices.
+        TypeError: when ``texture`` or ``texel_weight`` is not a floating-point
+            tensor, ``visibility`` not a float or bool tensor, ``group`` not an integer
+            tensor, or ``photometric`` not a bool.
         ShapeError: on mismatched shapes, or texture maps laid out channels-last.
         ValueCheckError: on a visibility outside ``[0, 1]``, a negative or
             non-finite ``texel_weight``, or non-finite texture values on texels of
@@ -192,6 +199,26 @@ def texture_consistency_loss_naive(
     :func:`~kornia_tpose.losses.photometric.fit_gain_bias_naive`. It shares no code with
     the fast path: the texel weights (visibility times ``texel_weight``, detached)
     are recomputed per pair here, so a mistake in either is seen by comparing them.
+    The tensors are not checked.
+
+    Args:
+        texture: ``(B, C, H, W)`` texture maps.
+        visibility: ``(B, 1, H, W)`` per-texel visibility.
+        group: ``(B,)`` integer group ids.
+        pairs: ``"all"`` or ``"consecutive"``.
+        penalty: ``"l1"``, ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width.
+        photometric: fit a gain and bias per pair and channel.
+        photometric_eps: ridge of the gain towards 1 in the photometric fit.
+        texel_weight: optional ``(B, 1, H, W)`` non-negative weights per image.
+
+    Returns:
+        A scalar, the ``"mean"`` value of :func:`texture_consistency_loss`.
+
+    Raises:
+        ValueError: on a ``pairs`` not listed above, or (when there is a pair) a
+            ``penalty`` not listed above or an ``eps`` that is not finite and > 0
+            with ``"charbonnier"``.
     """
     numerator = texture.new_zeros(())
     denominator = 0.0
@@ -219,6 +246,20 @@ def texture_consistency_loss_naive(
 
 class TextureConsistencyLoss(nn.Module):
     """Module form of :func:`texture_consistency_loss`; stores only its options.
+
+    Args:
+        pairs: ``"all"`` (default) or ``"consecutive"``.
+        penalty: ``"l1"`` (default), ``"l2"`` (squared) or ``"charbonnier"``.
+        eps: the Charbonnier width (texture units).
+        photometric: fit a gain and bias per pair and channel.
+        photometric_eps: ridge of the gain towards 1 in the photometric fit, ``>= 0``.
+        reduction: ``"mean"`` (default) or ``"none"``.
+
+    Raises:
+        ValueError: when ``pairs``, ``penalty`` or ``reduction`` is not one of these,
+            ``eps`` is not finite and > 0 with ``"charbonnier"``, or
+            ``photometric_eps`` is not a finite number >= 0.
+        TypeError: when ``photometric`` is not a bool.
 
     Example:
         >>> import torch
@@ -259,7 +300,25 @@ class TextureConsistencyLoss(nn.Module):
         group: torch.Tensor,
         texel_weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """See :func:`texture_consistency_loss`."""
+        """See :func:`texture_consistency_loss`.
+
+        Args:
+            texture: ``(B, C, H, W)`` texture maps.
+            visibility: ``(B, 1, H, W)`` per-texel visibility, float or bool.
+            group: ``(B,)`` integer group ids.
+            texel_weight: optional ``(B, 1, H, W)`` non-negative weights per image.
+
+        Raises:
+            ValueError: on a ``group`` on the meta device, or tensors on different
+                devices.
+            TypeError: when ``texture`` or ``texel_weight`` is not a floating-point
+                tensor, ``visibility`` not a float or bool tensor, or ``group`` not an
+                integer tensor.
+            ShapeError: on mismatched shapes, or texture maps laid out channels-last.
+            ValueCheckError: on a visibility outside ``[0, 1]``, a negative or
+                non-finite ``texel_weight``, or non-finite texture values on texels of
+                positive weight (value checks).
+        """
         return texture_consistency_loss(
             texture,
             visibility,

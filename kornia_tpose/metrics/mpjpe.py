@@ -76,6 +76,13 @@ def root_indices(root: object) -> list[int] | None:
     For the layers that take a ``root`` argument (the metrics, the 3D-joint loss): the
     indices can only be range-checked against the joints (:func:`center_on_root`).
 
+    Args:
+        root: a joint index (an ``int`` or numpy integer, not a bool), a non-empty
+            sequence of them, or ``None``.
+
+    Returns:
+        The indices as a list of ``int``, or ``None`` for ``root=None``.
+
     Raises:
         ValueError: naming ``root`` when it is not a joint index, a non-empty
             sequence of them or ``None``.
@@ -237,11 +244,15 @@ def mpjpe(
         reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
 
     Raises:
-        ShapeError: on an empty batch with ``reduction="mean"`` (``"none"`` gives
+        ShapeError: on ``pred`` that is not ``(B, J, 3)``, ``target`` not of its
+            shape, an empty batch with ``reduction="mean"`` (``"none"`` gives
             ``(0,)``) or no joint.
-        ValueError: on an empty or out-of-range ``joints`` subset, or a ``root`` of
-            another type (a bool, a float, ...) or out of range.
-        TypeError: on ``joints`` that are not integer indices.
+        ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
+            or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
+            float, ...) or out of range, or ``target`` on another device than
+            ``pred``.
+        TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
+            its dtype, or ``joints`` that are not integer indices.
         ValueCheckError: on non-finite joints (a value check, see
             :mod:`kornia_tpose.core.check`).
 
@@ -268,6 +279,25 @@ def pa_mpjpe(
     :func:`~kornia_tpose.metrics.procrustes.procrustes_align`). Root centring does
     not change it (the alignment has a translation) but is accepted for symmetry.
 
+    Args:
+        pred: ``(B, J, 3)`` predicted joints, metres.
+        target: ``(B, J, 3)`` ground-truth joints, metres.
+        root: the root joint(s) to centre on, or ``None`` (see :func:`mpjpe`).
+        joints: the joint subset to evaluate, or ``None`` for all.
+        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+
+    Raises:
+        ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
+            ``target`` not of its shape, or an empty batch with ``reduction="mean"``.
+        ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
+            or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
+            float, ...) or out of range, or ``target`` on another device than
+            ``pred``.
+        TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
+            its dtype, or ``joints`` that are not integer indices.
+        ValueCheckError: on non-finite joints (a value check, see
+            :mod:`kornia_tpose.core.check`).
+
     Example:
         >>> import torch
         >>> target = torch.randn(2, 14, 3, dtype=torch.float64)
@@ -291,6 +321,25 @@ def n_mpjpe(
     least-squares scale ``s = <pred, target> / <pred, pred>``
     (:func:`~kornia_tpose.metrics.procrustes.scale_align`); no rotation nor
     translation.
+
+    Args:
+        pred: ``(B, J, 3)`` predicted joints, metres.
+        target: ``(B, J, 3)`` ground-truth joints, metres.
+        root: the root joint(s) to centre on, or ``None`` (see :func:`mpjpe`).
+        joints: the joint subset to evaluate, or ``None`` for all.
+        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+
+    Raises:
+        ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
+            ``target`` not of its shape, or an empty batch with ``reduction="mean"``.
+        ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
+            or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
+            float, ...) or out of range, or ``target`` on another device than
+            ``pred``.
+        TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
+            its dtype, or ``joints`` that are not integer indices.
+        ValueCheckError: on non-finite joints (a value check, see
+            :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -327,9 +376,10 @@ class JointError(ExactStateMetric):
             ``sync_on_compute``, ...); an unknown keyword is an error.
 
     Raises:
-        ValueError: at construction, on a ``root`` of another type than
-            :func:`center_on_root` accepts or an empty ``joints`` subset (the indices'
-            range is checked by :meth:`update`, when the joints arrive); from
+        ValueError: at construction, on an ``alignment`` not listed above, a ``root``
+            of another type than :func:`center_on_root` accepts, an empty ``joints``
+            subset (the indices' range is checked by :meth:`update`, when the joints
+            arrive) or an unknown keyword in ``kwargs``; from
             :meth:`compute` before any sample was seen (torchmetrics' own metrics
             return 0 or NaN there; an error cannot be mistaken for a score).
         TypeError: at construction, on ``joints`` that are not integer indices.
@@ -381,6 +431,19 @@ class JointError(ExactStateMetric):
         """Add a batch of ``(B, J, 3)`` predictions and targets (metres).
 
         The inputs must be on the metric's device (``metric.to(pred.device)``).
+
+        Args:
+            pred: ``(B, J, 3)`` predicted joints, metres.
+            target: ``(B, J, 3)`` ground-truth joints, metres.
+
+        Raises:
+            ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
+                or ``target`` not of its shape.
+            ValueError: on ``root`` or ``joints`` indices out of range of the joints,
+                or inputs on another device than each other or the metric.
+            TypeError: on ``pred`` that is not a floating-point tensor, or ``target``
+                not of its dtype.
+            ValueCheckError: on non-finite joints (a value check).
         """
         errors = _joint_error(pred, target, self.alignment, self.root, self.joints, "none")
         check_same_device({_STATE: self.total, "pred": pred})
@@ -402,7 +465,18 @@ class JointError(ExactStateMetric):
 
 
 class MPJPE(JointError):
-    """Accumulating :func:`mpjpe`; see :class:`JointError`."""
+    """Accumulating :func:`mpjpe`; see :class:`JointError`.
+
+    Args:
+        root: the root joint(s), see :func:`center_on_root`.
+        joints: the joint subset, or ``None``.
+        kwargs: torchmetrics' options; an unknown keyword is an error.
+
+    Raises:
+        ValueError: on a ``root`` of another type than :func:`center_on_root`
+            accepts, an empty ``joints`` subset, or an unknown keyword in ``kwargs``.
+        TypeError: on ``joints`` that are not integer indices.
+    """
 
     def __init__(
         self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any
@@ -411,7 +485,18 @@ class MPJPE(JointError):
 
 
 class PAMPJPE(JointError):
-    """Accumulating :func:`pa_mpjpe` (reconstruction error); see :class:`JointError`."""
+    """Accumulating :func:`pa_mpjpe` (reconstruction error); see :class:`JointError`.
+
+    Args:
+        root: the root joint(s), see :func:`center_on_root`.
+        joints: the joint subset, or ``None``.
+        kwargs: torchmetrics' options; an unknown keyword is an error.
+
+    Raises:
+        ValueError: on a ``root`` of another type than :func:`center_on_root`
+            accepts, an empty ``joints`` subset, or an unknown keyword in ``kwargs``.
+        TypeError: on ``joints`` that are not integer indices.
+    """
 
     def __init__(
         self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any
@@ -420,7 +505,18 @@ class PAMPJPE(JointError):
 
 
 class NMPJPE(JointError):
-    """Accumulating :func:`n_mpjpe`; see :class:`JointError`."""
+    """Accumulating :func:`n_mpjpe`; see :class:`JointError`.
+
+    Args:
+        root: the root joint(s), see :func:`center_on_root`.
+        joints: the joint subset, or ``None``.
+        kwargs: torchmetrics' options; an unknown keyword is an error.
+
+    Raises:
+        ValueError: on a ``root`` of another type than :func:`center_on_root`
+            accepts, an empty ``joints`` subset, or an unknown keyword in ``kwargs``.
+        TypeError: on ``joints`` that are not integer indices.
+    """
 
     def __init__(
         self, *, root: Root = None, joints: Sequence[int] | None = None, **kwargs: Any

@@ -101,6 +101,12 @@ def procrustes_align(source: torch.Tensor, target: torch.Tensor) -> ProcrustesRe
     Returns:
         A :class:`ProcrustesResult`.
 
+    Raises:
+        TypeError: when ``source`` is not a floating-point tensor or ``target`` not one
+            of its dtype.
+        ShapeError: when ``source`` is not ``(B, N, 3)`` or ``target`` not of its shape.
+        ValueError: when ``target`` is on another device than ``source``.
+
     Example:
         >>> import torch
         >>> x = torch.randn(1, 6, 3, dtype=torch.float64)
@@ -170,6 +176,19 @@ def procrustes_align_naive(source: torch.Tensor, target: torch.Tensor) -> Procru
 
     Follows the textbook steps (Umeyama 1991, Eqs. 38-42) per sample with explicit
     sums over the points.
+
+    Args:
+        source: ``(B, N, 3)`` points to align.
+        target: ``(B, N, 3)`` points to align to.
+
+    Returns:
+        A :class:`ProcrustesResult`.
+
+    Raises:
+        TypeError: when ``source`` is not a floating-point tensor or ``target`` not one
+            of its dtype.
+        ShapeError: when ``source`` is not ``(B, N, 3)`` or ``target`` not of its shape.
+        ValueError: when ``target`` is on another device than ``source``.
     """
     _check_pair(source, target)
     results = []
@@ -211,6 +230,12 @@ def scale_align(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
     Returns:
         ``(B, N, 3)`` the scaled source.
+
+    Raises:
+        TypeError: when ``source`` is not a floating-point tensor or ``target`` not one
+            of its dtype.
+        ShapeError: when ``source`` is not ``(B, N, 3)`` or ``target`` not of its shape.
+        ValueError: when ``target`` is on another device than ``source``.
 
     Example:
         >>> import torch

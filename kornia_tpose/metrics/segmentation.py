@@ -197,8 +197,8 @@ def segmentation_counts(
             and bool label images are refused).
         ShapeError: when they are not both ``(B, H, W)`` of one shape.
         ValueError: when a label is out of range, ``num_classes`` is not an ``int >= 2``,
-            ``ignore_index`` not an ``int`` or ``None``, or both conventions are asked
-            for.
+            ``ignore_index`` not an ``int`` or ``None``, both conventions are asked
+            for, or ``target`` is on another device than ``pred``.
     """
     pred, target, num_classes, ignore_index = _check_labels(
         pred, target, num_classes, ignore_index
@@ -252,6 +252,12 @@ def segmentation_scores_from_counts(counts: SegmentationCounts) -> SegmentationS
       predictions, or 1), ``f1`` and ``per_class_f1`` are NaN, with a
       ``UserWarning`` saying why.
 
+    Args:
+        counts: the pixel counts, e.g. summed :func:`segmentation_counts`.
+
+    Returns:
+        The :class:`SegmentationScores`.
+
     Raises:
         ValueError: when no pixel was counted (empty input, or every target pixel
             ignored): the scores would be NaN.
@@ -299,10 +305,25 @@ def segmentation_scores(
     See :func:`segmentation_counts` for the arguments and
     :func:`segmentation_scores_from_counts` for the definitions.
 
+    Args:
+        pred: ``(B, H, W)`` predicted labels in ``[0, num_classes)``.
+        target: ``(B, H, W)`` ground-truth labels (or ``ignore_index``).
+        num_classes: ``C``, background included, an ``int >= 2``.
+        ignore_index: a target label to ignore, or ``None``.
+        ignored_as_background: see :func:`segmentation_counts`.
+        count_ignored_as_correct: see :func:`segmentation_counts`.
+
+    Returns:
+        The :class:`SegmentationScores` of the batch.
+
     Raises:
+        TypeError: when ``pred`` or ``target`` is not an integer tensor.
+        ShapeError: when they are not both ``(B, H, W)`` of one shape.
         ValueError: on empty label images (or every target pixel ignored, unless
             ``ignored_as_background`` or ``count_ignored_as_correct``: then the F1 is
-            NaN, with a warning).
+            NaN, with a warning), and as :func:`segmentation_counts` on a label out of
+            range, a bad ``num_classes`` or ``ignore_index``, both conventions, or
+            ``target`` on another device than ``pred``.
 
     Example:
         >>> import torch
@@ -370,8 +391,20 @@ def foreground_scores(
     are thresholded: float, bool or negative labels are refused, not binarised. The
     other arguments are those of :func:`segmentation_counts`.
 
+    Args:
+        pred: ``(B, H, W)`` predicted labels, ``>= 0``.
+        target: ``(B, H, W)`` ground-truth labels, ``>= 0`` (or ``ignore_index``).
+        ignore_index: a target label to ignore, or ``None``.
+        ignored_as_background: see :func:`segmentation_counts`.
+        count_ignored_as_correct: see :func:`segmentation_counts`.
+
+    Returns:
+        The :class:`SegmentationScores` of the two classes.
+
     Raises:
         TypeError: on a label image that is not an integer tensor.
+        ShapeError: when ``pred`` and ``target`` are not both ``(B, H, W)`` of one
+            shape.
         ValueError: on a negative label (other than ``ignore_index``) or an
             ``ignore_index`` that is not an ``int``; and as
             :func:`segmentation_scores`.
@@ -451,6 +484,17 @@ class _SegmentationCounter(ExactStateMetric):
         """Add a batch of ``(B, H, W)`` predicted and target label images.
 
         The images must be on the metric's device (``metric.to(pred.device)``).
+
+        Args:
+            pred: ``(B, H, W)`` predicted labels.
+            target: ``(B, H, W)`` ground-truth labels (or ``ignore_index``).
+
+        Raises:
+            TypeError: when ``pred`` or ``target`` is not an integer tensor.
+            ShapeError: when they are not both ``(B, H, W)`` of one shape.
+            ValueError: on a label out of range (``[0, num_classes)``, or ``>= 0``
+                with ``foreground``; ``ignore_index`` allowed in ``target``), or
+                images on another device than each other or the metric.
         """
         ignore_index = self.ignore_index
         if self.foreground:
@@ -514,8 +558,9 @@ class SegmentationMetric(_SegmentationCounter):
             ...); an unknown keyword is an error.
 
     Raises:
-        ValueError: at construction, when ``num_classes`` is not an ``int >= 2`` or
-            ``ignore_index`` not an ``int`` or ``None``; from ``update``, as
+        ValueError: at construction, when ``num_classes`` is not an ``int >= 2`` (or
+            not the default with ``foreground``) or ``ignore_index`` not an ``int`` or
+            ``None``; from ``update``, as
             :func:`segmentation_counts` (or :func:`foreground_scores`) on bad label
             images; from :meth:`compute` when no pixel was counted (no update, only
             empty label images, or every target pixel ``ignore_index`` without
@@ -535,7 +580,11 @@ class SegmentationMetric(_SegmentationCounter):
     """
 
     def compute(self) -> SegmentationScores:
-        """The scores over every pixel seen (every process's)."""
+        """The scores over every pixel seen (every process's).
+
+        Raises:
+            ValueError: when no pixel was counted (see the class).
+        """
         return self._scores()
 
 
@@ -543,6 +592,20 @@ class SegmentationAccuracy(_SegmentationCounter):
     """The accuracy of :class:`SegmentationMetric` as one tensor (for ``self.log``).
 
     Same arguments, state and errors as :class:`SegmentationMetric`.
+
+    Args:
+        num_classes: ``C``, an ``int >= 2``; left at its default with ``foreground``.
+        foreground: score foreground/background instead of the parts.
+        ignore_index: a target label to ignore (an ``int``), or ``None``.
+        ignored_as_background: SPIN's LSP accuracy (see :func:`segmentation_counts`).
+        count_ignored_as_correct: see :func:`segmentation_counts`.
+        kwargs: torchmetrics' options; an unknown keyword is an error.
+
+    Raises:
+        ValueError: at construction, on a ``num_classes`` that is not an ``int >= 2``
+            (or not the default with ``foreground``), an ``ignore_index`` that is not
+            an ``int`` or ``None``, both conventions for ignored pixels, or an unknown
+            keyword in ``kwargs``.
 
     Example:
         >>> import torch
@@ -553,7 +616,11 @@ class SegmentationAccuracy(_SegmentationCounter):
     """
 
     def compute(self) -> torch.Tensor:
-        """The fraction of counted pixels whose labels agree (float64 scalar)."""
+        """The fraction of counted pixels whose labels agree (float64 scalar).
+
+        Raises:
+            ValueError: when no pixel was counted (see :class:`SegmentationMetric`).
+        """
         return self._scores().accuracy
 
 
@@ -561,6 +628,20 @@ class SegmentationF1(_SegmentationCounter):
     """The mean F1 of :class:`SegmentationMetric` as one tensor (for ``self.log``).
 
     Same arguments, state and errors as :class:`SegmentationMetric`.
+
+    Args:
+        num_classes: ``C``, an ``int >= 2``; left at its default with ``foreground``.
+        foreground: score foreground/background instead of the parts.
+        ignore_index: a target label to ignore (an ``int``), or ``None``.
+        ignored_as_background: SPIN's LSP accuracy (see :func:`segmentation_counts`).
+        count_ignored_as_correct: see :func:`segmentation_counts`.
+        kwargs: torchmetrics' options; an unknown keyword is an error.
+
+    Raises:
+        ValueError: at construction, on a ``num_classes`` that is not an ``int >= 2``
+            (or not the default with ``foreground``), an ``ignore_index`` that is not
+            an ``int`` or ``None``, both conventions for ignored pixels, or an unknown
+            keyword in ``kwargs``.
 
     Example:
         >>> import torch
@@ -571,5 +652,9 @@ class SegmentationF1(_SegmentationCounter):
     """
 
     def compute(self) -> torch.Tensor:
-        """The F1 averaged over the classes present (float64 scalar)."""
+        """The F1 averaged over the classes present (float64 scalar).
+
+        Raises:
+            ValueError: when no pixel was counted (see :class:`SegmentationMetric`).
+        """
         return self._scores().f1

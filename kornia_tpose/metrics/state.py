@@ -44,7 +44,11 @@ class ExactStateMetric(Metric):
     """
 
     def set_dtype(self, dst_type: str | torch.dtype) -> ExactStateMetric:
-        """Keep the state's dtypes (see the class); returns the metric."""
+        """Keep the state's dtypes (see the class); returns the metric.
+
+        Args:
+            dst_type: the dtype asked for, ignored.
+        """
         return self
 
     def _apply(self, fn: Callable, exclude_state=()):  # noqa: ANN202

@@ -46,6 +46,21 @@ def image_to_uint8(image: torch.Tensor | np.ndarray) -> np.ndarray:
         as already converted and returned as it is (so that pictures composed with
         OpenCV go through the same functions).
 
+    Args:
+        image: a float tensor ``(C, H, W)`` or ``(H, W)`` in ``[0, 1]``, or a ``uint8``
+            numpy array ``(H, W, 3)`` (BGR) or ``(H, W)``.
+
+    Returns:
+        The ``uint8`` array ``(H, W, 3)`` (BGR) or ``(H, W)``.
+
+    Raises:
+        TypeError: when ``image`` is neither a floating-point tensor nor a ``uint8``
+            array ``(H, W, 3)`` or ``(H, W)``.
+        ShapeError: when a tensor ``image`` is not ``(C, H, W)`` or ``(H, W)``, or
+            ``image`` has no pixel (``H`` or ``W`` zero).
+        ValueError: when a tensor ``image`` has a number of channels ``C`` other than
+            1 or 3.
+
     Example:
         >>> import torch
         >>> image_to_uint8(torch.tensor([[[1.0]], [[0.5]], [[0.0]]])).tolist()
@@ -85,6 +100,16 @@ def encode_image(image: torch.Tensor | np.ndarray, suffix: str = ".png", *,
         suffix: the format (``".png"``, ``".jpg"``, ...).
         scale: an integer ``>= 1``: every pixel becomes a ``scale x scale`` block
             (nearest neighbour), so that small images stay sharp when enlarged.
+
+    Returns:
+        The encoded file's bytes.
+
+    Raises:
+        ValueError: when ``scale`` is not an integer ``>= 1``, OpenCV cannot encode
+            the format ``suffix``, or ``image`` has a channel count other than 1 or 3.
+        TypeError: when ``image`` is neither a floating-point tensor nor a ``uint8``
+            array (see :func:`image_to_uint8`).
+        ShapeError: when ``image`` is not ``(C, H, W)`` or ``(H, W)``, or has no pixel.
     """
     import cv2
 
@@ -109,8 +134,21 @@ def save_image(path: str | Path, image: torch.Tensor | np.ndarray, *, scale: int
     ``uint8`` BGR array is written as it is) and :func:`encode_image` for ``scale``.
     The format follows the suffix (``.png``); missing parent folders are created.
 
+    Args:
+        path: the file to write; its suffix (``.png``, ``.jpg``, ...) picks the format.
+        image: see :func:`image_to_uint8`.
+        scale: an integer ``>= 1``, see :func:`encode_image`.
+
     Returns:
         The path written.
+
+    Raises:
+        ValueError: when OpenCV cannot write the format of ``path``'s suffix,
+            ``scale`` is not an integer ``>= 1``, or ``image`` has a channel count
+            other than 1 or 3.
+        TypeError: when ``image`` is neither a floating-point tensor nor a ``uint8``
+            array (see :func:`image_to_uint8`).
+        ShapeError: when ``image`` is not ``(C, H, W)`` or ``(H, W)``, or has no pixel.
     """
     path = Path(path)
     try:
@@ -132,6 +170,12 @@ def colorize_parts(labels: torch.Tensor) -> torch.Tensor:
     bool nor float) holding part ids in ``[0, 6]``. An empty image (``H`` or ``W``
     zero) gives an empty ``(3, H, W)`` image. The result is float32 on the labels'
     device.
+
+    Args:
+        labels: ``(H, W)`` integer part ids in ``[0, 6]``.
+
+    Returns:
+        ``(3, H, W)`` float32 RGB colours in ``[0, 1]``.
 
     Raises:
         TypeError: when ``labels`` is not an integer tensor.
@@ -213,9 +257,13 @@ def export_textured_mesh(
         The path of the OBJ file.
 
     Raises:
-        ShapeError, TypeError, ValueError: on arguments of the wrong shape or dtype,
-            face indices out of range or a path that is not ``.obj`` (or whose name
-            has white space, which the ``mtllib`` / ``map_Kd`` records cannot hold).
+        ShapeError: when an argument does not have the shape above (``uv_faces`` not
+            one row per row of ``faces``, a texture with other than 3 channels).
+        TypeError: when ``vertices``, ``uv`` or ``texture`` is not floating point, or
+            ``faces`` or ``uv_faces`` not ``int64``.
+        ValueError: when a face index is out of range (of ``vertices`` or ``uv``), or
+            ``path`` is not a ``.obj`` file or its name has white space (which the
+            ``mtllib`` / ``map_Kd`` records cannot hold).
         FileExistsError: ``<name>.png`` exists and is not this mesh's texture (no
             ``<name>.mtl`` names it): another file is not replaced.
         ValueCheckError: on non-finite vertices, UV coordinates or texture values

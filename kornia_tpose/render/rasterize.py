@@ -25,8 +25,22 @@ def check_raster_inputs(
 ) -> tuple[int, int]:
     """Check the arguments shared by :func:`rasterize` and its naive reference.
 
+    Args:
+        screen_vertices: ``(B, N, 3)`` floating point screen vertices.
+        faces: ``(F, 3)`` ``int64`` indices into the ``N`` vertices, on the vertices'
+            device.
+        image_size: ``(H, W)``, two positive ints.
+
     Returns:
         ``(H, W)`` as Python ints.
+
+    Raises:
+        ShapeError: when ``screen_vertices`` is not ``(B, N, 3)`` or ``faces`` not
+            ``(F, 3)``.
+        TypeError: when ``screen_vertices`` is not a floating-point tensor or
+            ``faces`` not an ``int64`` tensor.
+        ValueError: when a face index is out of ``[0, N - 1]``, ``faces`` is on another
+            device than ``screen_vertices``, or ``image_size`` is not two positive ints.
     """
     check_shape(screen_vertices, ["B", "N", 3], "screen_vertices")
     check_floating(screen_vertices, "screen_vertices")
@@ -49,6 +63,12 @@ def check_mesh_camera(
     of the vertices' dtype and device, that sees images of ``image_size`` (a kornia
     ``PinholeCamera`` built for another image size would draw the mesh at the pixels
     of that size), with valid parameters (value checks).
+
+    Args:
+        vertices: ``(B, N, 3)`` floating-point vertices, one mesh per camera.
+        camera: ``B`` cameras, anything
+            :func:`~kornia_tpose.geometry.camera_model.as_camera` accepts.
+        image_size: ``(H, W)``, two positive ints.
 
     Returns:
         The camera as a :class:`~kornia_tpose.geometry.camera_model.Camera` and
@@ -323,6 +343,15 @@ def rasterize(
         background), in the dtype of ``screen_vertices`` (float16 and bfloat16 inputs
         are rasterized in float32).
 
+    Raises:
+        ShapeError: when ``screen_vertices`` is not ``(B, N, 3)`` or ``faces`` not
+            ``(F, 3)``.
+        TypeError: when ``screen_vertices`` is not a floating-point tensor or
+            ``faces`` not an ``int64`` tensor.
+        ValueError: when a face index is out of ``[0, N - 1]``, ``faces`` is on another
+            device than ``screen_vertices``, ``image_size`` is not two positive ints or
+            ``max_candidates`` not a positive int.
+
     Example:
         >>> import torch
         >>> verts = torch.tensor([[[0.0, 0.0, 1.0], [3.0, 0.0, 1.0], [0.0, 3.0, 1.0]]])
@@ -335,6 +364,7 @@ def rasterize(
                 [ 0, -1, -1, -1]])
         >>> frags.bary[0, 1, 1]
         tensor([0.3333, 0.3333, 0.3333])
+
     """
     height, width = check_raster_inputs(screen_vertices, faces, image_size)
     if not isinstance(max_candidates, int) or max_candidates < 1:
@@ -441,7 +471,13 @@ def rasterize_mesh(
 
     Raises:
         ShapeError: on a batch of vertices other than the cameras' and on a
-            ``PinholeCamera`` whose height and width are not ``image_size``.
+            ``PinholeCamera`` whose height and width are not ``image_size``; when
+            ``vertices`` is not ``(B, N, 3)`` or ``faces`` not ``(F, 3)``.
+        TypeError: when ``vertices`` is not floating point or not of the cameras'
+            dtype, ``faces`` is not ``int64``, or ``camera`` is no camera.
+        ValueError: when ``image_size`` is not two positive ints, ``vertices`` or
+            ``faces`` is on another device than the cameras, or a face index is out of
+            ``[0, N - 1]``.
         ValueCheckError: on non-finite vertices or camera parameters (value checks,
             see :mod:`kornia_tpose.core.check`; :func:`rasterize` itself skips faces
             with a non-finite screen coordinate).

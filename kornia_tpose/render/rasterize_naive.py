@@ -46,6 +46,14 @@ def rasterize_naive(
     Returns:
         :class:`~kornia_tpose.render.fragments.Fragments` on the input's device and dtype.
 
+    Raises:
+        ShapeError: when ``screen_vertices`` is not ``(B, N, 3)`` or ``faces`` not
+            ``(F, 3)``.
+        TypeError: when ``screen_vertices`` is not a floating-point tensor or
+            ``faces`` not an ``int64`` tensor.
+        ValueError: when a face index is out of ``[0, N - 1]``, ``faces`` is on another
+            device than ``screen_vertices``, or ``image_size`` is not two positive ints.
+
     Example:
         >>> import torch
         >>> verts = torch.tensor([[[0.0, 0.0, 1.0], [3.0, 0.0, 1.0], [0.0, 3.0, 1.0]]])

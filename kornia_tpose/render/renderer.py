@@ -354,7 +354,16 @@ def render_mesh(
             included), on a kornia ``PinholeCamera`` whose height and width are not
             ``image_size`` and on a texture or background laid out channels-last.
         TypeError: on a ``lighting`` that is no :class:`Lighting` (and see
-            :class:`Lighting` for its fields).
+            :class:`Lighting` for its fields), on ``vertices``, ``texture``, ``uv``,
+            colours or ``background`` that are not floating point, ``vertices`` of
+            another dtype than the cameras', ``faces`` or ``uv_faces`` that are not
+            ``int64``, floating-point ``vertex_parts`` or a ``camera`` that is no camera.
+        ValueError: when not exactly one of ``texture``, ``vertex_colors`` and
+            ``face_colors`` is given, a texture comes without ``uv`` or ``uv_faces``,
+            ``texture`` or ``background`` has a batch other than 1 or ``B``,
+            ``lighting.direction`` has a batch other than 1 or ``B``, a face or UV face
+            index is out of range, the tensors are not all on one device, or
+            ``image_size`` is not two positive ints.
         ValueCheckError: on non-finite vertices or camera parameters, a
             non-positive weak-perspective scale or a camera rotation that is not one
             (value checks, see :mod:`kornia_tpose.core.check`).
@@ -433,8 +442,14 @@ class MeshRenderer(nn.Module):
         lighting: Lambertian shading, or ``None`` for unshaded colours.
 
     Raises:
-        ValueError: on an invalid ``image_size``.
-        TypeError: on a ``lighting`` that is neither a :class:`Lighting` nor ``None``.
+        ValueError: on an invalid ``image_size`` (not two positive ints) and on the
+            ``lighting`` fields :class:`Lighting` refuses.
+        TypeError: on a ``lighting`` that is neither a :class:`Lighting` nor ``None``
+            (and see :class:`Lighting` for its fields).
+        ShapeError: on a ``lighting.direction`` tensor that is neither ``(3,)`` nor
+            ``(B, 3)``.
+        ValueCheckError: on a ``lighting.direction`` tensor with a zero or non-finite
+            row (value checks).
 
     Example:
         >>> import torch
@@ -472,7 +487,33 @@ class MeshRenderer(nn.Module):
         vertex_parts: torch.Tensor | None = None,
         background: torch.Tensor | None = None,
     ) -> RenderOutput:
-        """Render; see :func:`render_mesh` for the arguments."""
+        """Render; see :func:`render_mesh` for the arguments and their checks.
+
+        Args:
+            vertices: ``(B, N, 3)`` world vertices, one mesh per camera.
+            faces: ``(F, 3)`` ``int64``.
+            camera: ``B`` cameras (see :func:`render_mesh`).
+            texture: ``(B or 1, C, R, R')`` texture maps (needs ``uv`` and ``uv_faces``).
+            uv: ``(T, 2)`` UV coordinates.
+            uv_faces: ``(F, 3)`` ``int64`` rows of ``uv`` for each face corner.
+            vertex_colors: ``(B, N, C)`` per-vertex colours.
+            face_colors: ``(F, C)`` per-face colours.
+            vertex_parts: ``(N,)`` integer part id per vertex; gives ``part_labels``.
+            background: ``(B or 1, C, H, W)`` image behind the mesh; zeros when ``None``.
+
+        Returns:
+            :class:`RenderOutput`.
+
+        Raises:
+            ShapeError: on mismatched shapes, a camera of another image size or
+                batch, or a texture or background laid out channels-last.
+            TypeError: on tensors of the wrong dtype or a ``camera`` that is no camera.
+            ValueError: on not exactly one colour source, a texture without ``uv`` and
+                ``uv_faces``, a batch of texture, background or light directions other
+                than 1 or ``B``, indices out of range or tensors on several devices.
+            ValueCheckError: on non-finite vertices or invalid camera parameters
+                (value checks).
+        """
         return render_mesh(
             vertices, faces, camera, self.image_size, texture=texture, uv=uv,
             uv_faces=uv_faces, vertex_colors=vertex_colors, face_colors=face_colors,

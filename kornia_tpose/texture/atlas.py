@@ -107,6 +107,10 @@ def uv_to_texel(uv: torch.Tensor, resolution: int) -> torch.Tensor:
         ``(..., 2)`` continuous texel coordinates ``(x, y) = (col, row)``; integer
         values are texel centres.
 
+    Raises:
+        TypeError: when ``uv`` is not a tensor.
+        ShapeError: when the last dimension of ``uv`` is not 2.
+
     Convention:
         UV origin at the bottom-left of the texture, ``v`` up; texture maps are
         stored with row 0 at the top. Texel ``(row, col)`` has its centre at
@@ -287,6 +291,21 @@ class UVAtlas:
         """Build the atlas of an ``.obj`` file's UV layout.
 
         The file is read by :func:`~kornia_tpose.texture.obj.load_uv_obj`.
+
+        Args:
+            path: the ``.obj`` file; every face corner must have a texture coordinate.
+            resolution: the texture side ``R``, a positive int.
+            cache: look up / store the result in the in-memory cache.
+
+        Returns:
+            The :class:`UVAtlas` (shared with the cache when ``cache``; do not modify),
+            naming ``path`` in its errors.
+
+        Raises:
+            OBJFileError: (a ``ValueError``) when the file cannot be read as a UV
+                layout (see :func:`~kornia_tpose.texture.obj.load_uv_obj`).
+            OSError: when the file cannot be read.
+            ValueError: on a ``resolution`` that is no positive int.
         """
         layout = load_uv_obj(path)
         return cls.from_arrays(
@@ -321,8 +340,13 @@ class UVAtlas:
         was built with the layout's faces (``faces``), be those faces in the same
         order with the same corner order.
 
+        Args:
+            faces: ``(F, 3)`` the mesh faces the atlas is to be used with.
+
         Raises:
-            ShapeError: (:class:`~kornia_tpose.core.check.ShapeError`) on another count.
+            TypeError: when ``faces`` is not a tensor.
+            ShapeError: (:class:`~kornia_tpose.core.check.ShapeError`) when ``faces`` is
+                not ``(F, 3)`` or has another face count than the layout.
             ValueError: on other faces, naming the layout's file (``source``),
                 how many faces differ and the first one (corners rotated, winding
                 reversed, found at another index, or not in the layout).
@@ -379,6 +403,12 @@ class UVAtlas:
     @classmethod
     def load(cls, path: str | Path) -> UVAtlas:
         """Read an atlas written by :meth:`save`.
+
+        Args:
+            path: the ``.npz`` file.
+
+        Returns:
+            The :class:`UVAtlas`, naming ``path`` in its errors.
 
         Raises:
             FileNotFoundError: the file does not exist.

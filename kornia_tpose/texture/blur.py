@@ -29,6 +29,11 @@ def blur_images(images: torch.Tensor, sigma: float) -> torch.Tensor:
     Returns:
         ``(B, C, H, W)``, the same dtype and device.
 
+    Raises:
+        TypeError: when ``images`` is not a floating-point tensor.
+        ShapeError: when ``images`` is not ``(B, C, H, W)``.
+        ValueError: when ``sigma`` is not a finite number ``>= 0``.
+
     Example:
         >>> x = torch.zeros(1, 1, 9, 9)
         >>> x[..., 4, 4] = 1.0

@@ -558,8 +558,14 @@ def extract_texture_maps(
             laid out channels-last ``(B, H, W, C)``.
         ValueError: on faces that are not those of the atlas's layout (when it was
             built with them: the same faces in the same order with the same corner
-            order, :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
-        TypeError: on wrong dtypes or camera types.
+            order, :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`), face
+            indices out of range of the vertices, a ``depth_tolerance`` that is not a
+            finite number ``>= 0``, a ``min_cos_angle`` out of ``[-1, 1]``, an
+            ``erode`` that is not an int ``>= 0``, a ``person_mask_present`` without
+            ``person_mask``, or tensors on different devices.
+        TypeError: on wrong dtypes (``person_mask_present`` not bool included), camera
+            types or an ``atlas`` that is no
+            :class:`~kornia_tpose.texture.atlas.UVAtlas`.
         ValueCheckError: on person masks with values outside ``[0, 1]`` (NaN, 0/255),
             non-finite vertices or camera parameters, a non-positive weak-perspective
             scale, a camera rotation that is not one, or a weak-perspective scale or a
@@ -623,6 +629,14 @@ class TextureMapper(nn.Module):
         depth_tolerance: see :func:`extract_texture_maps`.
         min_cos_angle: see :func:`extract_texture_maps`.
         erode: see :func:`extract_texture_maps`.
+
+    Raises:
+        ShapeError: when ``faces`` is not ``(F, 3)`` or has another face count than
+            the atlas's layout.
+        ValueError: when ``faces`` are not those of the atlas's layout (when it was
+            built with them), ``depth_tolerance`` is not a finite number ``>= 0``,
+            ``min_cos_angle`` is not ``None`` or in ``[-1, 1]``, or ``erode`` is not
+            an int ``>= 0``.
     """
 
     def __init__(
@@ -666,7 +680,26 @@ class TextureMapper(nn.Module):
         min_cos_angle: float | None = None,
         erode: int = 0,
     ) -> TextureMapper:
-        """A mapper for the mesh and UV layout of an ``.obj`` file (faces from the file)."""
+        """A mapper for the mesh and UV layout of an ``.obj`` file (faces from the file).
+
+        Args:
+            path: the ``.obj`` file, read by
+                :func:`~kornia_tpose.texture.obj.load_uv_obj`.
+            resolution: the texture side ``R``, a positive int.
+            depth_tolerance: see :func:`extract_texture_maps`.
+            min_cos_angle: see :func:`extract_texture_maps`.
+            erode: see :func:`extract_texture_maps`.
+
+        Returns:
+            The :class:`TextureMapper`, on the CPU.
+
+        Raises:
+            OBJFileError: (a ``ValueError``) when the file cannot be read as a UV
+                layout (see :func:`~kornia_tpose.texture.obj.load_uv_obj`).
+            OSError: when the file cannot be read.
+            ValueError: on a ``resolution`` that is no positive int and on bad
+                options (as :meth:`from_layout`).
+        """
         return cls.from_layout(load_uv_obj(path), resolution, depth_tolerance=depth_tolerance,
                                min_cos_angle=min_cos_angle, erode=erode)
 
@@ -746,6 +779,29 @@ class TextureMapper(nn.Module):
 
         See :func:`extract_texture_maps` (``person_mask_present`` too), under
         ``torch.autocast`` too.
+
+        Args:
+            images: ``(B, C, H, W)`` floating point.
+            vertices: ``(B, N, 3)`` posed vertices of the mapper's mesh, same dtype.
+            camera: ``B`` cameras, as for :func:`extract_texture_maps`.
+            person_mask: optional ``(B, 1, H, W)`` (or ``(B, H, W)``) person mask, bool
+                or in ``[0, 1]``.
+            person_mask_present: optional ``(B,)`` bool, which frames have a person mask.
+
+        Returns:
+            :class:`TextureMaps` with ``texture (B, C, R, R)`` and
+            ``visibility (B, 1, R, R)``.
+
+        Raises:
+            ShapeError: on mismatched shapes and on images laid out channels-last.
+            TypeError: on wrong dtypes (``person_mask_present`` not bool included) or
+                camera types.
+            ValueError: on vertices too few for the mapper's faces (another mesh), a
+                ``person_mask_present`` without ``person_mask``, or tensors on
+                different devices.
+            ValueCheckError: on person masks outside ``[0, 1]``, non-finite vertices,
+                invalid camera parameters or a projected mesh too small to resolve
+                (value checks, as :func:`extract_texture_maps`).
         """
         with own_precision(vertices) as precision:
             view, checked = _check_inputs(images, vertices, self.faces, camera, person_mask,
@@ -779,7 +835,12 @@ class TextureMapper(nn.Module):
             dtype under ``torch.autocast``, as :func:`extract_texture_maps`).
 
         Raises:
-            ShapeError, TypeError, ValueCheckError: as :meth:`forward`.
+            ShapeError: on mismatched shapes and on images laid out channels-last.
+            TypeError: on wrong dtypes or camera types.
+            ValueError: on vertices too few for the mapper's faces (another mesh) or
+                tensors on different devices.
+            ValueCheckError: on non-finite vertices or invalid camera parameters
+                (value checks, as :meth:`forward`).
 
         Example:
             >>> import numpy as np

@@ -55,7 +55,16 @@ class UVLayout:
 
 
 def layout_digest(uv: np.ndarray, uv_faces: np.ndarray, faces: np.ndarray | None) -> str:
-    """SHA-1 of a UV layout's arrays (float64 / int64 bytes), used as a cache key."""
+    """SHA-1 of a UV layout's arrays (float64 / int64 bytes), used as a cache key.
+
+    Args:
+        uv: ``(T, 2)`` texture coordinates (hashed as float64).
+        uv_faces: ``(F, 3)`` indices into ``uv`` (hashed as int64).
+        faces: ``(F, 3)`` mesh faces (hashed as int64), or ``None`` to leave them out.
+
+    Returns:
+        The hexadecimal SHA-1 digest.
+    """
     h = hashlib.sha1()
     h.update(np.ascontiguousarray(uv, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(uv_faces, dtype=np.int64).tobytes())
@@ -75,6 +84,12 @@ def layout_source(digest: str) -> str | None:
     """The ``.obj`` file a layout of this digest was last read from by :func:`load_uv_obj`.
 
     ``None`` when no file of that layout was read in this process.
+
+    Args:
+        digest: a digest of :func:`layout_digest`.
+
+    Returns:
+        The file's path as a string, or ``None``.
     """
     return _SOURCES.get(digest)
 

@@ -240,6 +240,16 @@ def texel_occlusion(
         ``(B, M)`` bool, ``True`` where a face covers the texel's screen position and is
         nearer there than its depth minus ``tolerance``. Not differentiable.
 
+    Raises:
+        ShapeError: when ``texel_screen`` is not ``(B, M, 3)``, ``screen_vertices`` not
+            ``(B, N, 3)``, ``faces`` not ``(F, 3)``, ``tolerance`` not ``(B,)`` or
+            ``active`` not ``(B, M)``.
+        TypeError: when ``texel_screen`` is not floating point, ``screen_vertices`` or
+            ``tolerance`` not of its dtype, ``faces`` not ``int64`` or ``active`` not
+            bool.
+        ValueError: when a face index is out of ``[0, N - 1]``, the tensors are not all
+            on one device, or ``image_size`` is not two positive ints.
+
     Convention:
         Screen positions are OpenCV pixels (``u`` right, ``v`` down, pixel centres at
         integers) and depth grows away from the camera. A point on a face's edge or
@@ -296,6 +306,28 @@ def texel_occlusion_naive(
 
     Every queried texel is tested against every face, in float64, with barycentric
     coordinates from signed areas.
+
+    Args:
+        texel_screen: ``(B, M, 3)`` texel ``(u, v, depth)``.
+        screen_vertices: ``(B, N, 3)`` the mesh's ``(u, v, depth)``, one mesh per view.
+        faces: ``(F, 3)`` int64, the mesh's faces.
+        tolerance: ``(B,)`` depth slack (see :func:`texel_occlusion`).
+        image_size: ``(H, W)``; texels outside the image are not occluded.
+        perspective: whether the depth is a perspective camera's z.
+        active: optional ``(B, M)`` bool; texels where it is ``False`` are skipped.
+
+    Returns:
+        ``(B, M)`` bool, as :func:`texel_occlusion`.
+
+    Raises:
+        ShapeError: when ``texel_screen`` is not ``(B, M, 3)``, ``screen_vertices`` not
+            ``(B, N, 3)``, ``faces`` not ``(F, 3)``, ``tolerance`` not ``(B,)`` or
+            ``active`` not ``(B, M)``.
+        TypeError: when ``texel_screen`` is not floating point, ``screen_vertices`` or
+            ``tolerance`` not of its dtype, ``faces`` not ``int64`` or ``active`` not
+            bool.
+        ValueError: when a face index is out of ``[0, N - 1]``, the tensors are not all
+            on one device, or ``image_size`` is not two positive ints.
     """
     query = _check_inputs(texel_screen, screen_vertices, faces, tolerance, image_size, active)
     batch, count = texel_screen.shape[:2]
