@@ -108,6 +108,17 @@ def _weight(text: str) -> float:
     return value
 
 
+def _window(text: str) -> int | str:
+    """An argparse ``type=``: a window length ``>= 1``, or ``all`` (whole groups)."""
+    if text == "all":
+        return text
+    try:
+        return _integer(1)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer >= 1 or 'all' (whole groups), got {text!r}") from None
+
+
 def _device(text: str) -> str:
     """An argparse ``type=``: a torch device that exists here (kept as given)."""
     from kornia_tpose.training.commands.fit import parse_device
@@ -152,6 +163,15 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                       help="groups of the synthetic benchmark's consistency terms: the "
                       "frames of a clip, or the views of an instant (multi-view, needs "
                       "--views >= 2); a data folder or an npz has its own groups")
+    data.add_argument("--npz-groups", choices=("auto", "folder", "image"), default="auto",
+                      help="the clips of --npz: its 'group' field, else Human3.6M's and "
+                      "MPI-INF-3DHP's clips as SPIN names them and every other image alone "
+                      "(auto); one clip per image folder (folder); none (image)")
+    data.add_argument("--frames-per-group", type=_window, default=None, metavar="K",
+                      help="consecutive frames of a clip in one consistency window (default: "
+                      "5, the paper's; the synthetic benchmark's instants whole), or 'all' "
+                      "(whole groups: the views of an instant in a data folder); a group "
+                      "with fewer frames is a window of its own")
     data.add_argument("--image-size", type=_integer(8, 1024), default=64,
                       help="side of the images, 8 to 1024")
     train = parser.add_argument_group("training")
@@ -161,7 +181,7 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--steps", type=_integer(1), default=1500,
                        help="regressor updates")
     train.add_argument("--groups-per-batch", type=_integer(1), default=4,
-                       help="consistency groups (clips or instants) per batch")
+                       help="consistency windows (see --frames-per-group) per batch")
     train.add_argument("--lr", type=_weight, default=1e-3,
                        help="Adam learning rate (of the regressor and the discriminator)")
     train.add_argument("--regressor", choices=("keypoints", "image"), default="keypoints",

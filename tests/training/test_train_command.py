@@ -79,6 +79,52 @@ def test_train_on_a_spin_npz(tmp_path):
     assert report["validation"]["val/pa_mpjpe"] > 0
 
 
+@pytest.mark.parametrize(("option", "sizes"), [([], [1, 1, 5, 5]),
+                                               (["--frames-per-group", "all"], [1, 1, 12])])
+def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypatch, option,
+                                                             sizes):
+    """A Human3.6M clip of 12 frames and two COCO photos: windows of 5 frames of the
+    clip and each photo alone (by folder, the clip and the two photos of different
+    people were each one group, and every batch a whole group)."""
+    from kornia_tpose.training.commands import train as train_command
+    from kornia_tpose.training.data.sampler import GroupBatchSampler
+    from tests.training.test_spin_groups import _write_npz
+
+    seen = []
+
+    class Recording(GroupBatchSampler):
+        def __iter__(self):
+            for batch in super().__iter__():
+                seen.append(len(batch))
+                yield batch
+
+    monkeypatch.setattr(train_command, "GroupBatchSampler", Recording)
+    names = [f"images/S1_Walking.54138969_{f:06d}.jpg" for f in range(1, 61, 5)]
+    names += ["train2014/COCO_train2014_000000000036.jpg",
+              "train2014/COCO_train2014_000000000049.jpg"]
+    root = tmp_path / "spin"
+    npz = _write_npz(root, names)
+    out = tmp_path / "run"
+    steps = len(sizes)
+    assert main(["train", "--body", "synthetic", "--npz", str(npz), "--image-root", str(root),
+                 "--image-size", "16", "--steps", str(steps), "--groups-per-batch", "1",
+                 *option, "--out", str(out)]) == 0
+    assert sorted(seen[:steps]) == sizes
+    report = _results(out)
+    assert "Human3.6M clips" in report["source"] and "every other image alone" in report[
+        "source"]
+    assert report["frames_per_group"] == (None if option else 5)
+
+
+def test_npz_groups_needs_an_npz(tmp_path, capsys):
+    assert main(["train", *_TINY, "--steps", "1", "--npz-groups", "folder",
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "--npz-groups: groups the images of --npz" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--frames-per-group", "0"])
+    assert "expected an integer >= 1 or 'all'" in capsys.readouterr().err
+
+
 def test_a_val_npz_without_3d_joints_is_refused(tmp_path, capsys):
     """Validation scores 3D joints: a ``--val-npz`` without ``S`` is refused by name, as
     ``--val-data`` without joints3d is (it trained, with ``"validation": {}``)."""

@@ -63,8 +63,8 @@ def test_a_run_leaves_no_lock_and_records_its_data_options(run4):
     assert not (run4 / _LOCK).exists()
     saved = torch.load(run4 / "checkpoints" / "last.ckpt", weights_only=True)
     assert saved["kornia_tpose_train_options"] == {
-        "data": "synthetic", "image_size": 8, "groups_per_batch": 1, "seed": 0,
-        "subjects": 1, "views": 1, "grouping": "clip"}
+        "data": "synthetic", "image_size": 8, "groups_per_batch": 1, "frames_per_group": 5,
+        "npz_groups": "auto", "seed": 0, "subjects": 1, "views": 1, "grouping": "clip"}
 
 
 def test_an_older_checkpoint_into_its_own_folder_is_refused(run4, capsys, stop_at_body):
@@ -93,9 +93,13 @@ def test_an_older_checkpoint_into_its_own_folder_is_refused(run4, capsys, stop_a
     (["--groups-per-batch", "2", "--seed", "3"], "--groups-per-batch, --seed: expected the "
      "values of the run that wrote --resume {last} (--groups-per-batch 1 --seed 0), got "
      "--groups-per-batch 2 --seed 3"),
-    (["--subjects", "2", "--views", "2", "--grouping", "instant"], "--subjects, --views, "
-     "--grouping: expected the values of the run that wrote --resume {last} (--subjects 1 "
-     "--views 1 --grouping clip), got --subjects 2 --views 2 --grouping instant"),
+    (["--frames-per-group", "3"], "--frames-per-group: expected the values of the run that "
+     "wrote --resume {last} (--frames-per-group 5), got --frames-per-group 3"),
+    # instants are whole windows: the window changes with the grouping
+    (["--subjects", "2", "--views", "2", "--grouping", "instant"], "--frames-per-group, "
+     "--subjects, --views, --grouping: expected the values of the run that wrote --resume "
+     "{last} (--frames-per-group 5 --subjects 1 --views 1 --grouping clip), got "
+     "--frames-per-group all --subjects 2 --views 2 --grouping instant"),
     (["--data", "{tmp}"], "--data, --npz: expected the data source of the run that wrote "
      "--resume {last} (the synthetic benchmark), got --data {tmp}"),
 ])
@@ -124,7 +128,8 @@ def test_a_checkpoint_without_recorded_options_warns(run4, tmp_path, capsys, sto
     err = capsys.readouterr().err
     assert (f"kornia-tpose train: warning: --resume {old} records no data options or seed"
             in err), err
-    assert "--image-size, --groups-per-batch, --seed" in err
+    assert ("--image-size, --groups-per-batch, --frames-per-group, --npz-groups, --seed"
+            in err)
 
 
 @pytest.mark.parametrize("option", [["--views", "2"], ["--subjects", "3"],

@@ -7,7 +7,14 @@ Data, one of:
 * ``--data FOLDER``: a data folder (:mod:`~kornia_tpose.training.data.folder`), with
   ``--val-data FOLDER`` (another data folder, with 3D joints) for validation;
 * ``--npz FILE --image-root DIR``: SPIN's preprocessed annotations
-  (:mod:`~kornia_tpose.training.data.spin_data`), with ``--val-npz`` for validation.
+  (:mod:`~kornia_tpose.training.data.spin_data`), with ``--val-npz`` for validation;
+  its clips are the file's ``group`` field, else found from the image paths
+  (``--npz-groups``, :func:`~kornia_tpose.training.data.spin_groups.spin_groups`).
+
+The consistency terms compare the frames of a window: ``--frames-per-group`` (default
+5, the paper's) consecutive frames of a clip, or whole groups (``all``; the default
+for the synthetic benchmark's instants); a group with fewer frames, a single image
+for instance, is a window of its own. A batch holds ``--groups-per-batch`` windows.
 
 Without ``--val-data`` / ``--val-npz`` a data folder or an npz trains without
 validation (the training samples are never scored as if they were a validation set);
@@ -27,16 +34,17 @@ checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates
 random state and position in the epoch), ``last.ckpt`` included: a resumed run ends
 with the weights an uninterrupted one would have. It takes the options of the run that
 wrote the checkpoint (another ``--lr``, loss weight, ``--regressor``, data source,
-``--image-size``, ``--groups-per-batch``, ``--seed`` or synthetic ``--subjects`` /
-``--views`` / ``--grouping`` is refused, not ignored) and its body (another ``--body`` /
-``--smpl-path`` model is refused, even one of the same sizes) and goes into that run's
-folder (from its newest checkpoint there) or a new one (see ``docs/training.rst``).
-A running ``train`` claims ``--out`` with ``OUT/.kornia-tpose-train.lock``: a second
-one with the same ``--out`` is refused while it runs.
-``OUT/results.json`` gets the configuration (data source, body, regressor, loss
-weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``image_size``,
-``checkpoint_every``, ...), the last training terms, the validation MPJPE / PA-MPJPE
-and where they come from (``validation_source``), and the path of ``last.ckpt``.
+``--image-size``, ``--groups-per-batch``, ``--frames-per-group``, ``--npz-groups``,
+``--seed`` or synthetic ``--subjects`` / ``--views`` / ``--grouping`` is refused, not
+ignored) and its body (another ``--body`` / ``--smpl-path`` model is refused, even one
+of the same sizes) and goes into that run's folder (from its newest checkpoint there)
+or a new one (see ``docs/training.rst``). A running ``train`` claims ``--out`` with
+``OUT/.kornia-tpose-train.lock``: a second one with the same ``--out`` is refused while
+it runs. ``OUT/results.json`` gets the configuration (data source, body, regressor,
+loss weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``frames_per_group``,
+``image_size``, ``checkpoint_every``, ...), the last training terms, the validation
+MPJPE / PA-MPJPE and where they come from (``validation_source``), and the path of
+``last.ckpt``.
 
 To predict with the trained regressor, rebuild its architecture with
 :func:`~kornia_tpose.training.lightning.protocol.make_regressor` (the ``--regressor``
@@ -163,7 +171,7 @@ def _spin(args):
     if not args.image_root:
         raise ValueError("--npz: needs --image-root, the folder imgname is relative to")
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
-    train = _spin_dataset("--npz", args.npz, args, labels=labels)
+    train = _spin_dataset("--npz", args.npz, args, labels=labels, groups=args.npz_groups)
     val, source = [], None
     if args.val_npz:
         # validation scores 3D joints: a file without S is refused, as --val-data
@@ -173,6 +181,19 @@ def _spin(args):
         val = [val_data[i] for i in range(len(val_data))]
         source = f"SPIN npz {args.val_npz}"
     return train, val, source
+
+
+def _frames_per_group(args) -> int | None:
+    """The sampler's window: ``--frames-per-group`` (``None``: whole groups).
+
+    By default 5 (the paper's clips), and whole groups for the synthetic benchmark's
+    instants (``--grouping instant``).
+    """
+    k = args.frames_per_group
+    if k is None:
+        synthetic_instants = not (args.data or args.npz) and args.grouping == "instant"
+        return None if synthetic_instants else 5
+    return None if k == "all" else k
 
 
 def _weights(args) -> LossWeights:
@@ -222,6 +243,7 @@ _OPTIONS = "kornia_tpose_train_options"
 
 #: The options ``_OPTIONS`` records (``args`` name: option), all compared on ``--resume``.
 _RECORDED_OPTIONS = {"image_size": "--image-size", "groups_per_batch": "--groups-per-batch",
+                     "frames_per_group": "--frames-per-group", "npz_groups": "--npz-groups",
                      "seed": "--seed", **_SYNTHETIC_OPTIONS}
 
 
@@ -237,7 +259,15 @@ def _run_options(args: argparse.Namespace) -> dict:
     """
     names = [n for n in _RECORDED_OPTIONS if n not in _SYNTHETIC_OPTIONS
              or _data_kind(args) == "synthetic"]
-    return {"data": _data_kind(args), **{n: getattr(args, n) for n in names}}
+    return {"data": _data_kind(args), **{n: _recorded_value(args, n) for n in names}}
+
+
+def _recorded_value(args: argparse.Namespace, name: str):
+    """The value ``_OPTIONS`` records of option ``name`` (the window as it applies)."""
+    if name == "frames_per_group":
+        k = _frames_per_group(args)
+        return "all" if k is None else k
+    return getattr(args, name)
 
 
 class _RecordOptions(pl.Callback):
@@ -281,6 +311,9 @@ def run_train(args: argparse.Namespace) -> int:
     if args.val_npz and not args.npz:
         raise ValueError("--val-npz: validates an --npz run (use --val-data with --data), "
                          f"got --val-npz {args.val_npz} without --npz")
+    if args.npz_groups != "auto" and not args.npz:
+        raise ValueError("--npz-groups: groups the images of --npz, got --npz-groups "
+                         f"{args.npz_groups} without --npz")
     _check_synthetic_options(args)
     saved = None
     if args.resume:  # before the body and the data are built
@@ -323,7 +356,7 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
         _check_resume_body(body, saved, args)
     if args.npz:
         train, val, val_source = _spin(args)
-        source = f"SPIN npz {args.npz}"
+        source = f"SPIN npz {args.npz} (groups: {train.group_rule})"
     elif args.data:
         train, val, val_source = _folder(args)
         source = f"data folder {args.data}"
@@ -335,8 +368,10 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
             "--val-data FOLDER" if args.data else "--val-npz FILE") + " gives it); the "
             "training samples are not scored as validation")
     weights = _weights(args)
-    sampler = GroupBatchSampler(train.groups, train.frames, frames_per_group=None,
-                                groups_per_batch=args.groups_per_batch, seed=args.seed)
+    sampler = GroupBatchSampler(train.groups, train.frames,
+                                frames_per_group=_frames_per_group(args),
+                                groups_per_batch=args.groups_per_batch, seed=args.seed,
+                                keep_short_groups=True)
     loader = ResumableDataLoader(train, sampler, collate_fn=collate_samples)
     val_loader = None
     if val:
@@ -432,7 +467,8 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
                "regressor": known["regressor"], "updates": module.regressor_updates,
                "seconds": seconds, "weights": known["weights"], "lr": args.lr,
                "steps": args.steps, "seed": args.seed,
-               "groups_per_batch": args.groups_per_batch, "image_size": args.image_size,
+               "groups_per_batch": args.groups_per_batch,
+               "frames_per_group": _frames_per_group(args), "image_size": args.image_size,
                "checkpoint_every": args.checkpoint_every, "texture_blur": args.texture_blur,
                "texture_start": args.texture_start, "devices": known["devices"],
                "resumed_from": args.resume, "validation_source": known["validation_source"],
@@ -710,9 +746,9 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
                          f"--resume {args.resume} ({_data_shown(kind)}), got {given}: a "
                          "resumed run goes on with the same data; start a new run (no "
                          "--resume) to train on other data")
-    differ = [(option, getattr(args, name), recorded[name])
+    differ = [(option, _recorded_value(args, name), recorded[name])
               for name, option in _RECORDED_OPTIONS.items()
-              if name in recorded and getattr(args, name) != recorded[name]]
+              if name in recorded and _recorded_value(args, name) != recorded[name]]
     if differ:
         raise _resume_mismatch(args, differ, "data, batches and random state")
 

@@ -34,9 +34,11 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     Each group's samples are sorted by frame and cut into windows of
     ``frames_per_group`` consecutive frames (with a random offset per epoch when
     shuffling; a trailing shorter window is dropped, and so is a group shorter than
-    the window); ``frames_per_group=None`` keeps each group whole (all views of an
-    instant). A batch holds ``groups_per_batch`` windows followed by
-    ``labelled_per_batch`` indices drawn from ``labelled_indices``.
+    the window unless ``keep_short_groups``, which makes such a group one window of
+    its own: single images among clips, for instance); ``frames_per_group=None``
+    keeps each group whole (all views of an instant). A batch holds
+    ``groups_per_batch`` windows followed by ``labelled_per_batch`` indices drawn from
+    ``labelled_indices``.
 
     **Several processes** (distributed data parallel): every process shuffles the
     windows with the same generator (seeded from ``seed`` and the epoch), keeps the
@@ -73,6 +75,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             default process group's world size (1 without one).
         rank: this process's rank in ``[0, num_replicas)``, ``None`` for the default
             process group's.
+        keep_short_groups: a group with fewer than ``frames_per_group`` frames is one
+            window of its own (``True``) or dropped (``False``).
 
     Example:
         >>> sampler = GroupBatchSampler([0, 0, 0, 1, 1, 1], frames_per_group=3,
@@ -98,6 +102,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         drop_last: bool = False,
         num_replicas: int | None = None,
         rank: int | None = None,
+        *,
+        keep_short_groups: bool = False,
     ) -> None:
         groups = list(groups)
         ids = [group_id(g, f"groups[{i}]") for i, g in enumerate(groups)]
@@ -138,7 +144,10 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             sorted(members[gid], key=lambda i: frames[i])
             for gid in sorted(members, key=order.__getitem__)
         ]
+        if not isinstance(keep_short_groups, bool):
+            raise TypeError(f"keep_short_groups: expected a bool, got {keep_short_groups!r}")
         self.frames_per_group = frames_per_group
+        self.keep_short_groups = keep_short_groups
         self.groups_per_batch = groups_per_batch
         self.labelled = labelled
         self.labelled_per_batch = labelled_per_batch
@@ -242,6 +251,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
                 windows.append(idx)
                 continue
             if len(idx) < k:
+                if self.keep_short_groups:
+                    windows.append(idx)
                 continue
             spare = len(idx) % k
             offset = int(torch.randint(spare + 1, (1,), generator=generator)) if (
@@ -259,7 +270,7 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         if k is None:
             return len(self._members)
         # a random offset never costs a window: it is at most len % k
-        return sum(len(idx) // k for idx in self._members)
+        return sum(len(idx) // k or int(self.keep_short_groups) for idx in self._members)
 
     def _per_replica(self, replicas: int) -> int:
         count = self._window_count()

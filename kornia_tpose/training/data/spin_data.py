@@ -15,9 +15,11 @@ as one ``.npz`` with, per image ``i``:
   image ``i`` has a fit, 0 where its ``pose`` and ``shape`` are placeholder zeros,
   which then are no label); ``group[i]``: our addition, the clip or instant
   id for the consistency terms, integers or strings (clip names; see
-  :func:`~kornia_tpose.training.data.dataset.group_id`), otherwise the image's
-  folder (one video sequence per folder as SPIN's datasets store them, with the
-  frames in file order).
+  :func:`~kornia_tpose.training.data.dataset.group_id`), with the frames in file
+  order. Without it the clips come from the image paths
+  (:func:`~kornia_tpose.training.data.spin_groups.spin_groups`): Human3.6M's and
+  MPI-INF-3DHP's as SPIN names them, every other image alone (COCO, MPII and LSP keep
+  different people in one folder, 3DPW several people per sequence).
 
 :class:`SpinNpzDataset` crops each box (an affine warp with OpenCV), resizes it to a
 square of ``image_size`` and yields :class:`~kornia_tpose.training.data.dataset.PoseSample`
@@ -61,6 +63,7 @@ from kornia_tpose.core.check import is_index
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.training.data.dataset import PoseSample
 from kornia_tpose.training.data.image_files import check_image_file, decode_image, read_errors
+from kornia_tpose.training.data.spin_groups import GroupRule, spin_groups
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -284,6 +287,10 @@ class SpinNpzDataset(torch.utils.data.Dataset):
             betas only of the images whose ``has_smpl`` is 1).
         required: optional fields that must be in the file, see :func:`read_spin_npz`
             (``("S",)`` for validation, which scores the 3D joints).
+        groups: the file's ``group`` field where it has one, else the clips
+            :func:`~kornia_tpose.training.data.spin_groups.spin_groups` finds
+            (``"auto"``); ``"folder"``, ``"image"`` or a function of the image name
+            returning ``(group, frame)`` are used in place of the field.
 
     Raises:
         FileNotFoundError: when the file, ``image_root`` or an image is missing.
@@ -291,16 +298,20 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         ValueError: see :func:`read_spin_npz`; also for a person box listed twice, an
             image whose header is refused
             (:func:`~kornia_tpose.training.data.image_files.check_image_file`), a box
-            wholly outside its image, or keypoints beyond float32 in the crop.
+            wholly outside its image, or keypoints beyond float32 in the crop; see
+            :func:`~kornia_tpose.training.data.spin_groups.spin_groups` for ``groups``.
+        TypeError: see :func:`~kornia_tpose.training.data.spin_groups.spin_groups`.
 
     Attributes:
         groups: the group id of every image (what
             :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler` needs).
         frames: the order of every image within its group.
+        group_rule: what the groups are, in words.
     """
 
     def __init__(self, npz: str | Path, image_root: str | Path, image_size: int = 224,
-                 labels: str = "keypoints", required: Sequence[str] = ()) -> None:
+                 labels: str = "keypoints", required: Sequence[str] = (),
+                 groups: GroupRule = "auto") -> None:
         if labels not in ("keypoints", "3d"):
             raise ValueError(f"labels: expected 'keypoints' or '3d', got {labels!r}")
         if not is_index(image_size) or image_size < 8:
@@ -320,17 +331,18 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                 raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
                                  f"inside image_root without '..', got {name!r}")
         self._check_entries()
-        if "group" in self.data:
+        if "group" in self.data and isinstance(groups, str) and groups == "auto":
             self.groups = [str(g) if isinstance(g, str) else int(g)
                            for g in self.data["group"].tolist()]
+            seen: dict[int | str, int] = {}
+            self.frames = []
+            for g in self.groups:
+                self.frames.append(seen.get(g, 0))
+                seen[g] = self.frames[-1] + 1
+            self.group_rule = "the file's 'group' field"
         else:
-            folders: dict[str, int] = {}
-            self.groups = [folders.setdefault(str(Path(n).parent), len(folders)) for n in names]
-        seen: dict[int, int] = {}
-        self.frames = []
-        for g in self.groups:
-            self.frames.append(seen.get(g, 0))
-            seen[g] = self.frames[-1] + 1
+            found = spin_groups(names, groups, source=f"{self.path}: ")
+            self.groups, self.frames, self.group_rule = found.groups, found.frames, found.rule
 
     def _check_entries(self) -> None:
         """Refuse, before any image is decoded, what would fail or mislead later.
