@@ -151,6 +151,8 @@ SEGMENTATION = ("tests/metrics/test_segmentation.py", "tests/metrics",
                 "tests/reference/test_metrics.py", "kornia_tpose/metrics/segmentation.py")
 SPIN = ("tests/training/test_data_conventions.py", "tests/training/test_spin_data.py",
         "kornia_tpose/training/data")
+SPIN_GROUPS = ("tests/training/test_spin_groups.py", "tests/training/test_spin_data.py",
+               "kornia_tpose/training/data")
 FOLDER = ("tests/training/test_data_conventions.py", "tests/training/test_folder.py",
           "kornia_tpose/training/data")
 IMAGE_FILES = ("tests/training/test_data_conventions.py", "tests/training/test_image_files.py",
@@ -1072,15 +1074,6 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     # ---- geometry/rotations.py -----------------------------------------------
     Mutant(
-        "rotmat_to_axis_angle_no_hemisphere", _G + "rotations.py",
-        "    quat = torch.where(quat[..., :1] < 0, -quat, quat)\n",
-        "",
-        GEOMETRY, "rotmat_to_axis_angle without picking w >= 0",
-        equivalent=True,
-        reason="kornia's quaternion_to_axis_angle (0.9.2) already takes atan2(-sin, -cos) for "
-               "w < 0: q and -q give the same axis-angle (checked on random quaternions)",
-    ),
-    Mutant(
         "axis_angle_eps_instead_of_tiny", _G + "rotations.py",
         "    angle = (r * r).sum(0).add_(torch.finfo(r.dtype).tiny).sqrt()\n",
         "    angle = (r * r).sum(0).add_(torch.finfo(r.dtype).eps).sqrt()\n",
@@ -1340,9 +1333,15 @@ MUTANTS: tuple[Mutant, ...] = (
     # ---- metrics/segmentation.py -------------------------------------------------
     Mutant(
         "seg_confusion_transposed", _SEG,
-        "    codes = target[valid] * num_classes + pred[valid]  # int64: no wrap-around\n",
-        "    codes = pred[valid] * num_classes + target[valid]  # int64: no wrap-around\n",
+        "    codes = target * num_classes + pred  # int64: no wrap-around\n",
+        "    codes = pred * num_classes + target  # int64: no wrap-around\n",
         SEGMENTATION, "confusion matrix transposed: false positives and negatives swapped",
+    ),
+    Mutant(
+        "seg_ignored_counted_as_background", _SEG,
+        "        codes = torch.where(valid, codes, cells)\n",
+        "        codes = torch.where(valid, codes, 0)\n",
+        SEGMENTATION, "ignored pixels counted as correct background in the per-class counts",
     ),
     Mutant(
         "seg_label_range_off_by_one", _SEG,
@@ -1435,6 +1434,31 @@ MUTANTS: tuple[Mutant, ...] = (
         "                if joints[0, 3] > 0:  # the losses and metrics centre on the pelvis\n",
         "                if joints[14, 3] > 0:  # the losses and metrics centre on the pelvis\n",
         SPIN, "3D joints kept by SPIN's pelvis index applied to SMPL's order",
+    ),
+    # ---- training/data/spin_groups.py ---------------------------------------------
+    Mutant(
+        "spin_groups_h36m_without_camera", _DAT + "spin_groups.py",
+        '_H36M = re.compile(r"(?P<clip>S\\d+_.+\\.\\d+)_(?P<frame>\\d+)\\.\\w+")\n',
+        '_H36M = re.compile(r"(?P<clip>S\\d+_.+)\\.\\d+_(?P<frame>\\d+)\\.\\w+")\n',
+        SPIN_GROUPS, "Human3.6M clips merge the four cameras of an action",
+    ),
+    Mutant(
+        "spin_groups_frames_in_file_order", _DAT + "spin_groups.py",
+        "    return groups, _ranks(groups, numbers), \"; \".join(parts)\n",
+        "    return groups, _ranks(groups, range(len(names))), \"; \".join(parts)\n",
+        SPIN_GROUPS, "clip frames in the file's (glob) order, not by their numbers",
+    ),
+    Mutant(
+        "spin_groups_folder_allows_two_people", _DAT + "spin_groups.py",
+        "    if not callable(groups) and groups != \"image\":\n",
+        "    if False:\n",
+        SPIN_GROUPS, "a folder listing an image twice (two people) is one clip",
+    ),
+    Mutant(
+        "sampler_short_groups_dropped", _R + "data/sampler.py",
+        "                if self.keep_short_groups:\n",
+        "                if False:\n",
+        SAMPLER, "keep_short_groups drops the short groups anyway",
     ),
     # ---- training/data/dataset.py ------------------------------------------------
     Mutant(

@@ -58,8 +58,8 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
     ``axis_angle_to_rotation_matrix`` (0.9.2) gives the
     same values and the same finite, exact gradient at zero (both pinned by
     ``tests/geometry/test_rotations_kornia.py``); this one is used for its speed
-    (about a third of kornia's time, forward and backward, for 1536 rotations on one
-    CPU thread).
+    (for 1536 rotations on one CPU thread of an AMD EPYC, 0.37 of kornia's time
+    forward and 0.46 forward + backward).
 
     Args:
         axis_angle: ``(..., 3)`` floating-point axis-angle vectors: the unit axis times
@@ -99,7 +99,8 @@ def axis_angle_to_rotmat(axis_angle: torch.Tensor) -> torch.Tensor:
 def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
     """Rotation matrices ``(..., 3, 3)`` to axis-angle ``(..., 3)`` (angle in ``[0, pi]``).
 
-    Goes through kornia's quaternion conversion, which is robust near ``pi``.
+    This is kornia's ``rotation_matrix_to_axis_angle`` (through a quaternion, robust
+    near ``pi``) after the argument checks.
 
     Args:
         rotmat: ``(..., 3, 3)`` floating-point rotation matrices.
@@ -119,14 +120,7 @@ def rotmat_to_axis_angle(rotmat: torch.Tensor) -> torch.Tensor:
     check_floating(rotmat, "rotmat")
     check_shape(rotmat, ["*", 3, 3], "rotmat")
     check_rotation(rotmat, "rotmat")
-    lead = rotmat.shape[:-2]
-    flat = rotmat.reshape(-1, 3, 3)
-    quat = kgc.rotation_matrix_to_quaternion(flat.contiguous())
-    # A unit quaternion and its negative are the same rotation; pick w >= 0 so the
-    # angle lies in [0, pi].
-    quat = torch.where(quat[..., :1] < 0, -quat, quat)
-    aa = kgc.quaternion_to_axis_angle(quat)
-    return aa.reshape(*lead, 3)
+    return kgc.rotation_matrix_to_axis_angle(rotmat)
 
 
 def _check_layout(layout: str) -> None:

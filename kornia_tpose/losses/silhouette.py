@@ -54,9 +54,10 @@ _DEVICE_CHUNK_ELEMENTS = 1 << 26
 def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
     """``(B, H, W)`` bool: the mask pixels with a 4-neighbour outside the mask.
 
-    That is the mask less its erosion by a 3 x 3 cross with a zero border
-    (``kornia.morphology.erosion``, which gives the same, is 7 times slower at
-    64 x 224 x 224: four shifted views here).
+    That is the mask less its erosion by a 3 x 3 cross with a zero border: kornia's
+    ``morphology.erosion`` with ``border_type="constant", border_value=0`` gives the
+    same (its default geodesic border does not), 15-26 times slower at 64 x 224 x 224
+    on one CPU thread (AMD EPYC): four shifted views here.
 
     Pixels beyond the image count as outside, so mask pixels on the image's edge are
     boundary pixels. The mask pixel nearest to any pixel outside the mask is always a

@@ -204,11 +204,15 @@ def segmentation_counts(
         pred, target, num_classes, ignore_index
     )
     _check_ignored(ignored_as_background, count_ignored_as_correct)
+    cells = num_classes * num_classes
+    codes = target * num_classes + pred  # int64: no wrap-around
     valid = torch.ones_like(target, dtype=torch.bool)
     if ignore_index is not None:
         valid = target != ignore_index
-    codes = target[valid] * num_classes + pred[valid]  # int64: no wrap-around
-    confusion = torch.bincount(codes, minlength=num_classes * num_classes)
+        # ignored pixels go to one extra bin, cut off below (cheaper than selecting
+        # the valid pixels, which copies them)
+        codes = torch.where(valid, codes, cells)
+    confusion = torch.bincount(codes.flatten(), minlength=cells + 1)[:cells]
     confusion = confusion.reshape(num_classes, num_classes).to(torch.int64)
     tp = confusion.diagonal()
     correct = tp.sum()

@@ -14,6 +14,7 @@ the A-pose mesh with the per-joint rotations ``T_parent^T R_j T_j``
 from __future__ import annotations
 
 import torch
+from kornia.geometry.conversions import vector_to_skew_symmetric_matrix
 
 from kornia_tpose.body.anny.tree import ANNY_PARENTS, TPOSE_FOLLOW, TPOSE_SEGMENTS
 from kornia_tpose.body.lbs import (
@@ -36,14 +37,9 @@ __all__ = [
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:
-    zero = torch.zeros_like(v[..., 0])
-    x, y, z = v.unbind(-1)
-    rows = [
-        torch.stack([zero, -z, y], -1),
-        torch.stack([z, zero, -x], -1),
-        torch.stack([-y, x, zero], -1),
-    ]
-    return torch.stack(rows, -2)
+    """``[v]_x`` ``(..., 3, 3)`` of ``(..., 3)`` vectors (kornia's takes ``(B, 3)``)."""
+    flat = vector_to_skew_symmetric_matrix(v.reshape(-1, 3))
+    return flat.reshape(*v.shape[:-1], 3, 3)
 
 
 def align_rotation(direction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
