@@ -190,6 +190,9 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                        help="regressor updates between checkpoints (OUT/checkpoints/"
                        "epoch=E-updates=U.ckpt after U updates, and last.ckpt) and between "
                        "validations (with validation data)")
+    train.add_argument("--keep-checkpoints", type=_integer(1), default=None, metavar="N",
+                       help="keep only the N newest periodic checkpoints of this run (and "
+                       "last.ckpt); default: all of them")
     train.add_argument("--resume", help="a checkpoint to go on from (default: start afresh)")
     train.add_argument("--seed", type=_integer(0), default=0, help="random seed")
     train.add_argument("--devices", type=_integer(1), default=1,

@@ -72,3 +72,32 @@ def test_a_checkpoint_of_the_earlier_name_resumes(tmp_path, recwarn, capsys):
     got = torch.load(second / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
     for name, value in want.items():
         torch.testing.assert_close(got[name], value, rtol=0, atol=0, msg=name)
+
+
+def _kept(out):
+    """The update counts of the periodic checkpoints in ``out`` (``last.ckpt`` there)."""
+    names = _names(out)
+    assert "last.ckpt" in names
+    return sorted(int(n.split("updates=")[1].removesuffix(".ckpt")) for n in names
+                  if n != "last.ckpt")
+
+
+def test_keep_checkpoints_keeps_the_newest(tmp_path, recwarn, capsys):
+    """``--keep-checkpoints 2``: the two newest periodic checkpoints and ``last.ckpt``,
+    also after resuming into the run's folder, and another value resumes quietly."""
+    out = tmp_path / "run"
+    assert main(["train", *_SMALL, "--steps", "4", "--checkpoint-every", "1",
+                 "--keep-checkpoints", "2", "--out", str(out)]) == 0
+    assert _kept(out) == [3, 4]
+    assert main(["train", *_SMALL, "--steps", "6", "--checkpoint-every", "1",
+                 "--keep-checkpoints", "2", "--resume", str(out / "checkpoints" / "last.ckpt"),
+                 "--out", str(out)]) == 0
+    assert _kept(out) == [5, 6]
+    capsys.readouterr()
+    branch = tmp_path / "branch"  # all kept from here on; nothing removed in `out`
+    assert main(["train", *_SMALL, "--steps", "8", "--checkpoint-every", "1",
+                 "--resume", str(out / "checkpoints" / "last.ckpt"), "--out", str(branch)]) == 0
+    assert _kept(branch) == [7, 8]
+    assert _kept(out) == [5, 6]
+    messages = [str(w.message) for w in recwarn] + [capsys.readouterr().err]
+    assert not [m for m in messages if "Please add the following callbacks" in m]

@@ -27,7 +27,8 @@ default) or an image :class:`~kornia_tpose.models.PoseRegressor`
 (``--regressor image``), with the loss weights of the options. Lightning's
 ``Trainer`` runs it with its progress bar, a CSV log (``OUT/lightning_logs``) and
 checkpoints (``OUT/checkpoints``: every ``--checkpoint-every`` regressor updates,
-``epoch=E-updates=U.ckpt`` after ``U`` updates (``--steps`` counts them too), and
+``epoch=E-updates=U.ckpt`` after ``U`` updates (``--steps`` counts them too; the
+``--keep-checkpoints N`` newest only, if given), and
 ``last.ckpt``, which at the end holds the final weights, those whose validation
 ``results.json`` reports, whether or not ``--steps`` is a multiple of
 ``--checkpoint-every``); ``--resume CKPT`` goes on from one (optimisers, step count,
@@ -397,7 +398,7 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
         del saved  # Lightning reads the file again
     checkpoints = _UpdateCheckpoint(out / "checkpoints", args.checkpoint_every,
                                     steps_per_update=module.trainer_steps(1),
-                                    resuming=bool(args.resume))
+                                    resuming=bool(args.resume), keep=args.keep_checkpoints)
     final = _FinalCheckpoint(out / "checkpoints" / "last.ckpt")
     interruption = _Interruption()
     recorder = _RecordOptions(_run_options(args))
@@ -553,6 +554,9 @@ def _log_interval(sampler: GroupBatchSampler, devices: int) -> int:
 class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
     """Every ``every`` regressor updates, ``epoch=E-updates=U.ckpt`` (and ``last.ckpt``).
 
+    With ``keep``, only the ``keep`` newest of them (``--keep-checkpoints``); the older
+    ones of this run's folder are removed as new ones are written.
+
     ``U`` counts the regressor updates (``--steps``), not Lightning's ``global_step``,
     which under manual optimisation counts every optimiser's steps: two per update
     with the discriminator's (``steps_per_update``, see
@@ -567,9 +571,13 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
     """
 
     def __init__(self, dirpath: Path, every: int, steps_per_update: int,
-                 resuming: bool = False) -> None:
+                 resuming: bool = False, keep: int | None = None) -> None:
+        # keep: the newest periodic checkpoints only, by Lightning's top-k on the step
+        # (monitor=None otherwise, the key earlier versions saved this state under)
+        ranked = {} if keep is None else {"monitor": "step", "mode": "max"}
         super().__init__(dirpath=dirpath, filename="{epoch}-{updates}", save_last=True,
-                         save_top_k=-1, every_n_train_steps=every * steps_per_update)
+                         save_top_k=-1 if keep is None else keep,
+                         every_n_train_steps=every * steps_per_update, **ranked)
         self.steps_per_update = steps_per_update
         self.resuming = resuming
 
@@ -595,8 +603,17 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
             super().load_state_dict(state_dict)
 
     @property
-    def state_key(self) -> str:  # noqa: D102 (Lightning's)
-        return "ModelCheckpoint" + super().state_key.removeprefix(type(self).__qualname__)
+    def state_key(self) -> str:
+        """A plain ``ModelCheckpoint(monitor=None)``'s key, whatever ``keep`` is.
+
+        So a checkpoint resumes into a run with another ``--keep-checkpoints`` (and one
+        of earlier versions into this one) with its state restored, and Lightning
+        warns of no missing callback.
+        """
+        key = self._generate_state_key(
+            monitor=None, mode="min", every_n_train_steps=self._every_n_train_steps,
+            every_n_epochs=self._every_n_epochs, train_time_interval=self._train_time_interval)
+        return "ModelCheckpoint" + key.removeprefix(type(self).__qualname__)
 
     def format_checkpoint_name(self, metrics, filename=None, ver=None, prefix=None) -> str:
         """Lightning's name, with ``updates``: the regressor updates of ``metrics["step"]``."""
