@@ -32,13 +32,18 @@ __all__ = [
 ]
 
 
-def _labelled(mask: torch.Tensor | None, batch_size: int, like: torch.Tensor) -> torch.Tensor:
-    """The ``(B,)`` bool mask of labelled samples (all when ``mask`` is ``None``)."""
+def _labelled(
+    mask: torch.Tensor | None, batch_size: int, like: torch.Tensor, like_name: str
+) -> torch.Tensor:
+    """The ``(B,)`` bool mask of labelled samples (all when ``mask`` is ``None``).
+
+    ``mask`` must be on the device of ``like``, the argument ``like_name``.
+    """
     if mask is None:
         return torch.ones(batch_size, dtype=torch.bool, device=like.device)
     check_tensor(mask, "mask")
     check_shape(mask, ["B"], "mask", {"B": batch_size})
-    check_same_device({"mask": mask, "prediction": like})
+    check_same_device({like_name: like, "mask": mask})
     if mask.dtype == torch.bool:
         return mask
     if mask.is_complex():
@@ -129,7 +134,8 @@ def smpl_parameter_loss(
     Raises:
         ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
             is not finite and > 0 with ``"charbonnier"``, or ``gt_rotmats``,
-            ``pred_betas`` or ``mask`` on another device than ``pred_rotmats``.
+            ``pred_betas``, ``gt_betas`` or ``mask`` on another device than
+            ``pred_rotmats``.
         TypeError: when ``pred_rotmats`` is not a floating-point tensor, the other
             tensors not of its dtype, or on
             a ``mask`` that is not a tensor or is complex.
@@ -159,10 +165,9 @@ def smpl_parameter_loss(
     check_shape(pred_betas, ["B", "K"], "pred_betas", dims)
     check_floating(gt_betas, "gt_betas", pred_rotmats.dtype)
     check_shape(gt_betas, ["B", "K"], "gt_betas", dims)
-    check_same_device(
-        {"pred_rotmats": pred_rotmats, "gt_rotmats": gt_rotmats, "pred_betas": pred_betas}
-    )
-    labelled = _labelled(mask, dims["B"], pred_rotmats)
+    check_same_device({"pred_rotmats": pred_rotmats, "gt_rotmats": gt_rotmats,
+                       "pred_betas": pred_betas, "gt_betas": gt_betas})
+    labelled = _labelled(mask, dims["B"], pred_rotmats, "pred_rotmats")
     # Value checks on the labelled samples only (the others' targets may hold anything).
     what, rows = "on the labelled samples (mask)", labelled[:, None, None, None]
     for name, value in (("pred_rotmats", pred_rotmats), ("gt_rotmats", gt_rotmats)):
@@ -224,8 +229,8 @@ def joints3d_loss(
         ValueError: on a ``reduction`` or ``penalty`` not listed above, an ``eps`` that
             is not finite and > 0 with ``"charbonnier"``, a ``confidence`` given with
             ``(B, J, 4)`` ground truth, a ``root`` that is not a joint index, a
-            non-empty sequence of them or ``None``, or out of range, or ``gt_joints``
-            or ``mask`` on another device than ``pred_joints``.
+            non-empty sequence of them or ``None``, or out of range, or ``gt_joints``,
+            ``mask`` or ``confidence`` on another device than ``pred_joints``.
         TypeError: when ``pred_joints`` is not a floating-point tensor, ``gt_joints``
             or ``confidence`` not of its dtype, or on
             a ``mask`` that is not a tensor or is complex.
@@ -262,8 +267,9 @@ def joints3d_loss(
         check_floating(confidence, "confidence", pred_joints.dtype)
         check_shape(confidence, ["B", "J"], "confidence", dims)
         confidence = confidence.detach()[..., None]
-    check_same_device({"pred_joints": pred_joints, "gt_joints": gt_joints})
-    labelled = _labelled(mask, dims["B"], pred_joints)
+    check_same_device({"pred_joints": pred_joints, "gt_joints": gt_joints,
+                       "confidence": confidence})
+    labelled = _labelled(mask, dims["B"], pred_joints, "pred_joints")
     if confidence is not None:
         check_range(confidence, "confidence", 0.0, None)
     # Value checks on what enters the loss: the joints of labelled samples with a
@@ -342,7 +348,7 @@ def vertex_loss(
     check_floating(gt_vertices, "gt_vertices", pred_vertices.dtype)
     check_shape(gt_vertices, ["B", "N", 3], "gt_vertices", dims)
     check_same_device({"pred_vertices": pred_vertices, "gt_vertices": gt_vertices})
-    labelled = _labelled(mask, dims["B"], pred_vertices)
+    labelled = _labelled(mask, dims["B"], pred_vertices, "pred_vertices")
     what = "on the labelled samples (mask)"
     check_finite(pred_vertices, "pred_vertices", labelled[:, None, None], what)
     check_finite(gt_vertices, "gt_vertices", labelled[:, None, None], what)
@@ -398,8 +404,8 @@ class SMPLParameterLoss(nn.Module):
             mask: ``(B,)`` bool (or 0/1) labelled samples; ``None`` means all.
 
         Raises:
-            ValueError: on ``gt_rotmats``, ``pred_betas`` or ``mask`` on another
-                device than ``pred_rotmats``.
+            ValueError: on ``gt_rotmats``, ``pred_betas``, ``gt_betas`` or ``mask`` on
+                another device than ``pred_rotmats``.
             TypeError: when ``pred_rotmats`` is not a floating-point tensor, the other
                 tensors not of its dtype, or on
                 a ``mask`` that is not a tensor or is complex.
@@ -471,8 +477,8 @@ class Joints3dLoss(nn.Module):
 
         Raises:
             ValueError: on a ``confidence`` given with ``(B, J, 4)`` ground truth, a
-                ``root`` out of range of the joints, or ``gt_joints`` or ``mask`` on
-                another device than ``pred_joints``.
+                ``root`` out of range of the joints, or ``gt_joints``, ``mask`` or
+                ``confidence`` on another device than ``pred_joints``.
             TypeError: when ``pred_joints`` is not a floating-point tensor,
                 ``gt_joints`` or ``confidence`` not of its dtype, or on
                 a ``mask`` that is not a tensor or is complex.

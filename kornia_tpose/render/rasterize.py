@@ -11,6 +11,7 @@ from kornia_tpose.core.check import (
     check_finite,
     check_floating,
     check_shape,
+    is_index,
 )
 from kornia_tpose.core.precision import HALF_DTYPES
 from kornia_tpose.geometry.camera import check_image_size
@@ -37,8 +38,9 @@ def check_raster_inputs(
     Raises:
         ShapeError: when ``screen_vertices`` is not ``(B, N, 3)`` or ``faces`` not
             ``(F, 3)``.
-        TypeError: when ``screen_vertices`` is not a floating-point tensor or
-            ``faces`` not an ``int64`` tensor.
+        TypeError: when ``screen_vertices`` is not a floating-point tensor,
+            ``faces`` not an ``int64`` tensor, or ``perspective`` or ``cull_backfaces``
+            not a bool.
         ValueError: when a face index is out of ``[0, N - 1]``, ``faces`` is on another
             device than ``screen_vertices``, or ``image_size`` is not two positive ints.
     """
@@ -346,11 +348,13 @@ def rasterize(
     Raises:
         ShapeError: when ``screen_vertices`` is not ``(B, N, 3)`` or ``faces`` not
             ``(F, 3)``.
-        TypeError: when ``screen_vertices`` is not a floating-point tensor or
-            ``faces`` not an ``int64`` tensor.
+        TypeError: when ``screen_vertices`` is not a floating-point tensor,
+            ``faces`` not an ``int64`` tensor, or ``perspective`` or ``cull_backfaces``
+            not a bool.
         ValueError: when a face index is out of ``[0, N - 1]``, ``faces`` is on another
             device than ``screen_vertices``, ``image_size`` is not two positive ints or
-            ``max_candidates`` not a positive int.
+            ``max_candidates`` not a positive int (a bool is refused; numpy ints
+            are taken).
 
     Example:
         >>> import torch
@@ -367,12 +371,15 @@ def rasterize(
 
     """
     height, width = check_raster_inputs(screen_vertices, faces, image_size)
-    if not isinstance(max_candidates, int) or max_candidates < 1:
+    if not is_index(max_candidates) or max_candidates < 1:  # a bool is no count
         raise ValueError(f"max_candidates: expected a positive int, got {max_candidates!r}")
+    for name, flag in (("perspective", perspective), ("cull_backfaces", cull_backfaces)):
+        if not isinstance(flag, bool):  # "no" would count as True
+            raise TypeError(f"{name}: expected a bool, got {flag!r}")
     with torch.no_grad():
         return _rasterize(
             screen_vertices.detach(), faces, (height, width), perspective, cull_backfaces,
-            max_candidates,
+            int(max_candidates),
         )
 
 

@@ -79,6 +79,11 @@ class Lighting:
         _check_lighting(self)
 
 
+def _one_or(batch: int) -> str:
+    """The batch sizes a per-image tensor may have: ``"1 or B"``, ``"1"`` when ``B`` is 1."""
+    return "1" if batch == 1 else f"1 or {batch}"
+
+
 def _check_term(value: object, name: str) -> None:
     if isinstance(value, bool) or not isinstance(value, Real):
         raise TypeError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -195,8 +200,8 @@ def interpolate_face_attributes(
     dims = check_shape(face_attributes, ["A", "F", 3, "C"], "face_attributes")
     if dims["A"] not in (1, batch):
         raise ValueError(
-            f"face_attributes: expected a leading size 1 or {batch} (the fragments' batch), "
-            f"got {dims['A']}"
+            f"face_attributes: expected a leading size {_one_or(batch)} (the fragments' "
+            f"batch), got {dims['A']}"
         )
     check_same_device({"fragments.pix_to_face": fragments.pix_to_face,
                        "face_attributes": face_attributes})
@@ -232,8 +237,8 @@ def _light_directions(lighting: Lighting, batch: int, like: torch.Tensor) -> tor
     dims = check_shape(light, ["A", 3] if light.ndim == 2 else [3], "lighting.direction")
     if dims.get("A", 1) not in (1, batch):
         raise ValueError(
-            f"lighting.direction: expected (3,) or one direction per image (1 or {batch}, 3), "
-            f"got {tuple(light.shape)}"
+            f"lighting.direction: expected (3,) or one direction per image "
+            f"({_one_or(batch)}, 3), got {tuple(light.shape)}"
         )
     return F.normalize(light, dim=-1).reshape(-1, 3)
 
@@ -282,7 +287,7 @@ def _check_colours(
         check_floating(texture, "texture")
         dims = check_shape(texture, ["T", "C", "R", "S"], "texture")
         if dims["T"] not in (1, batch):
-            raise ValueError(f"texture: expected a batch of 1 or {batch}, got {dims['T']}")
+            raise ValueError(f"texture: expected a batch of {_one_or(batch)}, got {dims['T']}")
         if uv is None or uv_faces is None:
             raise ValueError("uv, uv_faces: a texture needs both UV coordinates and UV faces")
         check_floating(uv, "uv")
@@ -417,7 +422,8 @@ def render_mesh(
         check_floating(background, "background")
         bdims = check_shape(background, ["A", colour.shape[1], height, width], "background")
         if bdims["A"] not in (1, batch):
-            raise ValueError(f"background: expected a batch of 1 or {batch}, got {bdims['A']}")
+            raise ValueError(
+                f"background: expected a batch of {_one_or(batch)}, got {bdims['A']}")
     image = torch.where(covered, colour, background.to(colour.dtype))
 
     labels = None

@@ -7,7 +7,7 @@ import math
 import kornia
 import torch
 
-from kornia_tpose.core.check import check_floating, check_nonnegative, check_shape
+from kornia_tpose.core.check import ShapeError, check_floating, check_nonnegative, check_shape
 
 __all__ = ["blur_images"]
 
@@ -23,7 +23,8 @@ def blur_images(images: torch.Tensor, sigma: float) -> torch.Tensor:
     ``images`` itself.
 
     Args:
-        images: ``(B, C, H, W)`` floating images.
+        images: ``(B, C, H, W)`` floating images, ``H, W >= 1`` (no channel, ``C = 0``,
+            gives empty images).
         sigma: the standard deviation in pixels, ``>= 0``.
 
     Returns:
@@ -31,7 +32,8 @@ def blur_images(images: torch.Tensor, sigma: float) -> torch.Tensor:
 
     Raises:
         TypeError: when ``images`` is not a floating-point tensor.
-        ShapeError: when ``images`` is not ``(B, C, H, W)``.
+        ShapeError: when ``images`` is not ``(B, C, H, W)`` or has no row or column
+            (``H = 0`` or ``W = 0``).
         ValueError: when ``sigma`` is not a finite number ``>= 0``.
 
     Example:
@@ -43,8 +45,13 @@ def blur_images(images: torch.Tensor, sigma: float) -> torch.Tensor:
     """
     check_floating(images, "images")
     check_shape(images, ["B", "C", "H", "W"], "images")
+    if images.shape[-2] == 0 or images.shape[-1] == 0:
+        raise ShapeError(f"images: expected images of at least one pixel, (B, C, H >= 1, "
+                         f"W >= 1), got {tuple(images.shape)}")
     check_nonnegative(sigma, "sigma", "a finite number >= 0 (pixels)")
     if sigma == 0:
         return images
+    if images.shape[1] == 0:  # no channel to blur (the filter refuses an empty input)
+        return images.clone()
     size = 2 * math.ceil(2 * sigma) + 1
     return kornia.filters.gaussian_blur2d(images, (size, size), (float(sigma), float(sigma)))

@@ -39,7 +39,7 @@ from kornia_tpose.core.precision import HALF_DTYPES, own_precision
 from kornia_tpose.geometry.camera_model import Camera, CameraLike, as_camera
 from kornia_tpose.render.rasterize import rasterize
 from kornia_tpose.texture import _resolution
-from kornia_tpose.texture.atlas import UVAtlas
+from kornia_tpose.texture.atlas import UVAtlas, _index_tensor
 from kornia_tpose.texture.obj import UVLayout, load_uv_obj
 from kornia_tpose.texture.visibility import inside_image, texel_occlusion
 
@@ -469,6 +469,12 @@ def _check_inputs(
     return _View(images, vertices, camera, person_mask), cast_camera
 
 
+def _check_atlas(atlas: object) -> None:
+    """Raise ``TypeError`` unless ``atlas`` is a :class:`~kornia_tpose.texture.atlas.UVAtlas`."""
+    if not isinstance(atlas, UVAtlas):
+        raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
+
+
 def extract_texture_maps(
     images: torch.Tensor,
     vertices: torch.Tensor,
@@ -604,8 +610,7 @@ def extract_texture_maps(
         view, checked = _check_inputs(images, vertices, faces, camera, person_mask, precision,
                                       person_mask_present=person_mask_present)
         _check_options(depth_tolerance, min_cos_angle, erode)
-        if not isinstance(atlas, UVAtlas):
-            raise TypeError(f"atlas: expected a UVAtlas, got {type(atlas).__name__}")
+        _check_atlas(atlas)
         atlas.check_faces(faces)
         flat, texel_faces, texel_bary = atlas.texels()
         device = view.images.device
@@ -622,8 +627,8 @@ class TextureMapper(nn.Module):
     them) and the visibility options.
 
     Args:
-        faces: ``(F, 3)`` int64 faces of the mesh: those of the atlas's layout, in
-            its order and corner order (refused otherwise, see
+        faces: ``(F, 3)`` integer (held as int64) faces of the mesh: those of the
+            atlas's layout, in its order and corner order (refused otherwise, see
             :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
         atlas: the :class:`~kornia_tpose.texture.atlas.UVAtlas` of its UV layout.
         depth_tolerance: see :func:`extract_texture_maps`.
@@ -631,6 +636,8 @@ class TextureMapper(nn.Module):
         erode: see :func:`extract_texture_maps`.
 
     Raises:
+        TypeError: when ``atlas`` is no :class:`~kornia_tpose.texture.atlas.UVAtlas`
+            or ``faces`` are not integer indices (float indices are not rounded).
         ShapeError: when ``faces`` is not ``(F, 3)`` or has another face count than
             the atlas's layout.
         ValueError: when ``faces`` are not those of the atlas's layout (when it was
@@ -649,11 +656,20 @@ class TextureMapper(nn.Module):
         erode: int = 0,
     ) -> None:
         super().__init__()
-        faces = torch.as_tensor(faces)
+        _check_atlas(atlas)
+        # Indices of any integer dtype (the check of UVAtlas.from_arrays): float ones are
+        # refused, not truncated to other vertices. A tensor stays on its device.
+        if isinstance(faces, torch.Tensor):
+            if faces.is_floating_point() or faces.is_complex() or faces.dtype == torch.bool:
+                raise TypeError("faces: expected integer indices (an integer dtype), got "
+                                f"a tensor of {faces.dtype}")
+            faces = faces.to(torch.int64)
+        else:
+            faces = _index_tensor(faces, "faces")
         atlas.check_faces(faces)
         _check_options(depth_tolerance, min_cos_angle, erode)
         flat, texel_faces, texel_bary = atlas.texels()
-        self.register_buffer("faces", faces.to(torch.int64), persistent=False)
+        self.register_buffer("faces", faces, persistent=False)
         self.register_buffer("texel_index", flat, persistent=False)
         self.register_buffer("texel_faces", texel_faces, persistent=False)
         self.register_buffer("texel_bary", texel_bary, persistent=False)
@@ -735,7 +751,8 @@ class TextureMapper(nn.Module):
             The :class:`TextureMapper`, on the CPU.
 
         Raises:
-            TypeError: on a ``layout`` that is not a ``UVLayout``.
+            TypeError: on a ``layout`` that is not a ``UVLayout`` and on ``faces``
+                that are not integer indices.
             ShapeError: on ``faces`` of another number of faces than the layout.
             ValueError: on ``faces`` that are not the layout's
                 (:meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`), on a

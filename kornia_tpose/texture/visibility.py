@@ -122,6 +122,11 @@ def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tenso
     Returns:
         ``(...)`` bool, ``0 <= u <= W - 1`` and ``0 <= v <= H - 1``.
 
+    Raises:
+        TypeError: when ``screen`` is not a floating-point tensor.
+        ShapeError: when ``screen`` is not ``(..., 2+)``.
+        ValueError: when ``image_size`` is not two positive ints.
+
     Convention:
         Pixel centres are integers (OpenCV). A point in the outer half-pixel band of
         the image would be sampled partly from the zero padding of ``grid_sample``, so
@@ -131,7 +136,12 @@ def inside_image(screen: torch.Tensor, image_size: Sequence[int]) -> torch.Tenso
         >>> inside_image(torch.tensor([[0.0, 0.0], [3.2, 1.0], [-0.1, 1.0]]), (2, 4))
         tensor([ True, False, False])
     """
-    height, width = image_size
+    check_tensor(screen, "screen")
+    if screen.ndim < 1 or screen.shape[-1] < 2:
+        raise ShapeError(f"screen: expected shape (..., 2+) (pixel coordinates u, v, ...), "
+                         f"got {tuple(screen.shape)}")
+    check_floating(screen, "screen")
+    height, width = check_image_size(image_size)
     u, v = screen[..., 0], screen[..., 1]
     return (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
 

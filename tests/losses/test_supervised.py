@@ -226,3 +226,32 @@ def test_masks_are_bool_or_zero_one(mask, shown):
     expected = vertex_loss(verts, verts + 1, torch.tensor([True, False, True]))
     for same in (torch.tensor([1.0, 0.0, 1.0]), torch.tensor([1, 0, 1])):
         torch.testing.assert_close(vertex_loss(verts, verts + 1, same), expected)
+
+
+def test_every_tensor_is_checked_for_the_device_of_the_prediction():
+    # the reproducer: gt_betas (and joints3d_loss's confidence) on another device crashed
+    # inside torch ("Tensor on device meta is not on the expected device cpu!"), and a
+    # mask on another device named the prediction ("prediction: expected ... meta")
+    rot, betas = _rotations(2, 3, seed=40), _rand(2, 4, seed=41)
+    joints, verts = _rand(2, 5, 3, seed=42), _rand(2, 6, 3, seed=43)
+    meta = torch.ones(2, dtype=torch.bool, device="meta")
+    calls = {
+        ("gt_betas", "pred_rotmats"): lambda: smpl_parameter_loss(rot, rot, betas,
+                                                                  betas.to("meta")),
+        ("mask", "pred_rotmats"): lambda: smpl_parameter_loss(rot, rot, betas, betas, meta),
+        ("confidence", "pred_joints"): lambda: joints3d_loss(
+            joints, joints, None, torch.ones(2, 5, dtype=joints.dtype, device="meta")),
+        ("mask", "pred_joints"): lambda: joints3d_loss(joints, joints, meta),
+        ("mask", "pred_vertices"): lambda: vertex_loss(verts, verts, meta),
+        ("gt_vertices", "pred_vertices"): lambda: vertex_loss(verts, verts.to("meta")),
+    }
+    for (name, reference), call in calls.items():
+        with pytest.raises(ValueError, match=rf"^{name}: expected a tensor on cpu \(the device "
+                           rf"of {reference}\), got one on meta$"):
+            call()
+    # the modules pass them on alike
+    with pytest.raises(ValueError, match=r"^gt_betas: expected a tensor on cpu"):
+        SMPLParameterLoss()(rot, rot, betas, betas.to("meta"))
+    with pytest.raises(ValueError, match=r"^confidence: expected a tensor on cpu"):
+        Joints3dLoss()(joints, joints, None, torch.ones(2, 5, dtype=joints.dtype,
+                                                         device="meta"))

@@ -1,6 +1,7 @@
 import importlib
 import math
 
+import numpy as np
 import pytest
 import torch
 from kornia.geometry.camera import PinholeCamera
@@ -282,6 +283,19 @@ def test_bad_inputs_raise_clear_errors():
         rasterize(verts, faces, 4)
     with pytest.raises(ValueError, match="max_candidates"):
         rasterize(verts, faces, (4, 4), max_candidates=0)
+    # a bool is no count (True was taken as 1), as for the library's other int options
+    for flag in (True, False, np.bool_(True)):
+        with pytest.raises(ValueError, match=r"^max_candidates: expected a positive int, got "
+                           rf"{flag!r}$"):
+            rasterize(verts, faces, (4, 4), max_candidates=flag)
+    # a numpy int is a count: the same fragments as the Python int
+    numpy_count = rasterize(verts, faces, (4, 4), max_candidates=np.int64(1))
+    python_count = rasterize(verts, faces, (4, 4), max_candidates=1)
+    assert torch.equal(numpy_count.pix_to_face, python_count.pix_to_face)
+    # a string flag counted as True ("no" rasterized in perspective)
+    for option in ("perspective", "cull_backfaces"):
+        with pytest.raises(TypeError, match=rf"^{option}: expected a bool, got 'no'$"):
+            rasterize(verts, faces, (4, 4), **{option: "no"})
     with pytest.raises(TypeError, match="camera"):
         rasterize_mesh(verts, faces, "camera", (4, 4))
     pinhole = PinholeCamera(torch.eye(4)[None].repeat(2, 1, 1), torch.eye(4)[None].repeat(2, 1, 1),

@@ -258,3 +258,14 @@ def test_export_refuses_non_finite_values_before_writing(tmp_path, bad, value):
         export_textured_mesh(tmp_path / "out" / "mesh.obj", args["vertices"], FACES,
                              args["uv"], FACES, args["texture"])
     assert list(tmp_path.iterdir()) == []  # no file, no folder
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_face_attributes_of_another_batch_name_the_sizes_allowed(batch):
+    # as render_mesh's texture: a batch of 1 said "a leading size 1 or 1"
+    allowed = "1" if batch == 1 else f"1 or {batch}"
+    screen = torch.tensor([[[0.0, 0.0, 1.0], [5.0, 0.0, 1.0], [0.0, 5.0, 1.0]]]).repeat(batch, 1, 1)
+    frags = rasterize(screen, torch.tensor([[0, 1, 2]]), (6, 6))
+    with pytest.raises(ValueError, match=rf"^face_attributes: expected a leading size {allowed} "
+                       r"\(the fragments' batch\), got 2$"):
+        interpolate_face_attributes(frags, torch.zeros(2, 1, 3, 2))

@@ -80,3 +80,20 @@ def test_empty_batch_gives_empty_outputs(colour, lighting):
     assert out.image.shape == (0, 3, 5, 7) and out.mask.shape == (0, 1, 5, 7)
     assert out.depth.shape == (0, 1, 5, 7) and out.part_labels.shape == (0, 5, 7)
     assert rasterize_mesh(_quad(0), FACES, _camera(0), (5, 7)).pix_to_face.shape == (0, 5, 7)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_per_image_tensors_of_another_batch_name_the_batches_allowed(batch):
+    # the reproducer: a batch of 1 said "texture: expected a batch of 1 or 1, got 2"
+    allowed = "1" if batch == 1 else f"1 or {batch}"
+    v, cam = _quad(batch), _camera(batch)
+    texture = {"texture": torch.rand(2, 3, 8, 8), "uv": UV, "uv_faces": FACES}
+    with pytest.raises(ValueError, match=rf"^texture: expected a batch of {allowed}, got 2$"):
+        render_mesh(v, FACES, cam, (6, 6), **texture)
+    with pytest.raises(ValueError, match=rf"^background: expected a batch of {allowed}, got 2$"):
+        render_mesh(v, FACES, cam, (6, 6), face_colors=torch.ones(2, 3),
+                    background=torch.zeros(2, 3, 6, 6))
+    with pytest.raises(ValueError, match=r"^lighting.direction: expected \(3,\) or one direction "
+                       rf"per image \({allowed}, 3\), got \(2, 3\)$"):
+        render_mesh(v, FACES, cam, (6, 6), face_colors=torch.ones(2, 3),
+                    lighting=Lighting(direction=torch.tensor([[0.0, 0.0, -1.0]]).repeat(2, 1)))

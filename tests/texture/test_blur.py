@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from kornia_tpose.core.check import ShapeError
 from kornia_tpose.texture import blur_images
 
 
@@ -45,3 +46,20 @@ def test_bad_images_are_refused_by_name():
         blur_images(torch.rand(3, 8, 8), 1.0)
     with pytest.raises(TypeError, match="images"):
         blur_images(torch.zeros(1, 3, 8, 8, dtype=torch.int64), 1.0)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 0, 4), (1, 1, 4, 0), (2, 3, 0, 0)])
+@pytest.mark.parametrize("sigma", [0.0, 1.0])
+def test_images_without_a_row_or_column_are_refused_by_name(shape, sigma):
+    # the reproducer: (1, 1, 0, 4) with sigma 1 crashed in torch's padding
+    with pytest.raises(ShapeError, match=r"^images: expected images of at least one pixel, "
+                       rf"\(B, C, H >= 1, W >= 1\), got \({', '.join(map(str, shape))}\)"):
+        blur_images(torch.zeros(shape), sigma)
+
+
+def test_images_without_a_channel_or_sample_give_empty_images():
+    # no channel: nothing to blur (the filter crashed on the empty input); no sample: as before
+    for shape in ((2, 0, 5, 6), (0, 3, 5, 6)):
+        images = torch.zeros(shape, requires_grad=True)
+        out = blur_images(images, 1.5)
+        assert out.shape == shape and out.dtype == images.dtype and out.requires_grad

@@ -226,6 +226,28 @@ def test_bad_inputs(spheres):
         extract_texture_maps(imgs, v, faces + 1000, cam, atlas)
 
 
+@pytest.mark.parametrize("with_faces", [False, True])
+def test_a_mapper_refuses_float_faces_by_name(spheres, with_faces):
+    # the reproducer: float faces [[0.9, 1.9, 2.9]] were truncated to [[0, 1, 2]]
+    _, faces, _, (uv, uv_faces) = spheres
+    atlas = UVAtlas.from_arrays(uv, uv_faces, 32, faces=faces if with_faces else None)
+    for bad in (faces + 0.9, faces.double(), faces.numpy() + 0.9, faces.bool()):
+        with pytest.raises(TypeError, match=r"^faces: expected integer indices \(an integer "
+                           r"dtype\), got (a tensor of torch.|an array of )(float|bool)"):
+            TextureMapper(bad, atlas)
+    # integer indices of another integer dtype are still taken, as int64
+    mapper = TextureMapper(faces.int(), atlas)
+    assert mapper.faces.dtype == torch.int64 and torch.equal(mapper.faces, faces)
+
+
+def test_a_mapper_refuses_an_atlas_that_is_no_atlas(spheres):
+    # the reproducer: AttributeError: 'str' object has no attribute 'check_faces'
+    _, faces, _, _ = spheres
+    for bad, shown in (("atlas", "str"), (None, "NoneType")):
+        with pytest.raises(TypeError, match=rf"^atlas: expected a UVAtlas, got {shown}$"):
+            TextureMapper(faces, bad)
+
+
 def test_a_mapper_given_the_vertices_of_another_mesh_names_the_vertices(spheres):
     """The mapper's faces were checked when it was built: too few vertices are the error."""
     verts, faces, atlas, _ = spheres

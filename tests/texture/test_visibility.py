@@ -5,6 +5,7 @@ import pytest
 import torch
 from texture_scenes import camera, two_spheres
 
+from kornia_tpose.core.check import ShapeError
 from kornia_tpose.geometry import screen_vertices_for
 from kornia_tpose.texture import (
     UVAtlas,
@@ -135,6 +136,27 @@ def test_convention_front_facing_ccw_outward_faces_camera():
 def test_convention_inside_image_pixel_centres():
     pts = torch.tensor([[0.0, 0.0], [9.0, 4.0], [9.01, 4.0], [-0.01, 2.0], [4.0, 4.01]])
     assert inside_image(pts, (5, 10)).tolist() == [True, True, False, False, False]
+
+
+@pytest.mark.parametrize("size", [5, (5,), (5, 0), (5.0, 10), (True, 10), torch.tensor([5, 10])])
+def test_inside_image_refuses_an_image_size_that_is_no_pair_of_positive_ints(size):
+    # the reproducer: inside_image(screen, 5) failed with "cannot unpack non-iterable int"
+    with pytest.raises(ValueError, match=r"^image_size: expected a pair of (positive )?ints"):
+        inside_image(torch.zeros(3, 2), size)
+
+
+@pytest.mark.parametrize("screen, error, message", [
+    ([[0.0, 0.0]], TypeError, r"^screen: expected a torch.Tensor, got list$"),
+    (torch.zeros(3, 1), ShapeError, r"^screen: expected shape \(\.\.\., 2\+\) \(pixel "
+                                    r"coordinates u, v, \.\.\.\), got \(3, 1\)$"),
+    (torch.zeros(()), ShapeError, r"^screen: expected shape \(\.\.\., 2\+\)"),
+    (torch.zeros(3, 2, dtype=torch.int64), TypeError,
+     r"^screen: expected a floating-point tensor, got torch.int64$"),
+])
+def test_inside_image_refuses_a_screen_that_is_no_floating_point_coordinates(screen, error,
+                                                                            message):
+    with pytest.raises(error, match=message):
+        inside_image(screen, (5, 10))
 
 
 @pytest.mark.parametrize("seed", [0, 1])
