@@ -1458,7 +1458,8 @@ MUTANTS: tuple[Mutant, ...] = (
         "sampler_short_groups_dropped", _R + "data/sampler.py",
         "                if self.keep_short_groups:\n",
         "                if False:\n",
-        SAMPLER, "keep_short_groups drops the short groups anyway",
+        ("tests/training/test_spin_groups.py", *SAMPLER),
+        "keep_short_groups drops the short groups anyway",
     ),
     # ---- training/data/dataset.py ------------------------------------------------
     Mutant(
