@@ -528,10 +528,16 @@ def as_camera(camera: object, name: str = "camera") -> Camera:
         return PinholeAdapter(camera)
     if isinstance(camera, Camera):
         return camera
+    hint = ""
+    if isinstance(camera, torch.Tensor) and camera.ndim == 2 and camera.shape[-1] == 3:
+        # the regressors' (and RegressorOutput's) camera vector [s, tx, ty]
+        hint = (": a (B, 3) camera vector [s, tx, ty], such as RegressorOutput.camera, "
+                "becomes cameras by WeakPerspectiveCamera.from_vector(vector)")
     raise TypeError(
         f"{name}: expected a kornia_tpose.geometry.WeakPerspectiveCamera, a kornia "
         "PinholeCamera or an object implementing kornia_tpose.geometry.Camera, got "
-        f"{type(camera).__name__}"
+        f"{type(camera).__name__}{'' if not hint else f' of shape {tuple(camera.shape)}'}"
+        + hint
     )
 
 

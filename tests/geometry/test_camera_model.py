@@ -84,6 +84,14 @@ def test_as_camera_refuses_anything_else_naming_the_argument(bad):
         check_camera_values(bad)
 
 
+def test_a_camera_vector_is_refused_naming_from_vector():
+    # RegressorOutput.camera is a (B, 3) vector; LossInputs.camera takes cameras
+    with pytest.raises(TypeError, match=r"got Tensor of shape \(4, 3\): a \(B, 3\) camera "
+                       r"vector \[s, tx, ty\], such as RegressorOutput.camera, becomes "
+                       r"cameras by WeakPerspectiveCamera.from_vector\(vector\)$"):
+        as_camera(torch.ones(4, 3))
+
+
 @pytest.mark.parametrize("sizes", [[(48, 48)], [(40, 64), (72, 50)]], ids=["square", "mixed"])
 def test_pinhole_adapter_matches_opencv(generator, device, dtype, sizes):
     pinhole = random_pinhole(sizes, generator)
