@@ -40,7 +40,7 @@ GroupRule = Literal["auto", "folder", "image"] | Callable[[str], tuple[int | str
 _H36M = re.compile(r"(?P<clip>S\d+_.+\.\d+)_(?P<frame>\d+)\.\w+")
 _MPI_FRAME = re.compile(r"frame_(?P<frame>\d+)\.\w+")
 _MPI_VIDEO = re.compile(r"video_\d+")
-_NUMBER = re.compile(r"(\d+)\.\w+")  # the frame number ending a file name
+_NUMBER = re.compile(r"(\d+)\.\w+$")  # the frame number ending a file name
 
 
 @dataclass(frozen=True, repr=False)
@@ -54,20 +54,11 @@ class ImageGroups:
         rule: what the groups are, in words (for a summary or a log).
     """
 
+    __repr__ = dataclass_repr
+
     groups: list[int | str]
     frames: list[int]
     rule: str
-
-    def __repr__(self) -> str:
-        return dataclass_repr(self)
-
-    @property
-    def largest(self) -> int:
-        """The number of images of the largest group (``0`` for no images)."""
-        counts: dict[int | str, int] = {}
-        for g in self.groups:
-            counts[g] = counts.get(g, 0) + 1
-        return max(counts.values(), default=0)
 
 
 def _ranks(groups: Sequence, keys: Sequence) -> list[int]:
