@@ -454,9 +454,12 @@ class JointError(ExactStateMetric):
         """The mean error over every sample seen (every process's), in millimetres.
 
         Raises:
-            ValueError: before any sample was seen (no update, or only empty batches).
+            ValueError: before any sample was seen (no update, or only empty batches;
+                the value of an empty batch in ``metric(pred, target)`` is NaN).
         """
         if int(self.count) == 0:
+            if self._forwarding:  # the value of an empty batch (see forward)
+                return torch.full((), torch.nan, dtype=torch.float64, device=self.total.device)
             raise ValueError(
                 f"{type(self).__name__}.compute: expected at least one sample, got none "
                 "(call update with a non-empty batch first)"

@@ -527,6 +527,11 @@ class _SegmentationCounter(ExactStateMetric):
         try:
             return segmentation_scores_from_counts(self.counts)
         except ValueError:
+            if self._forwarding:  # the value of a batch without a counted pixel
+                nan = torch.full((), torch.nan, dtype=torch.float64, device=self.tp.device)
+                return SegmentationScores(accuracy=nan, f1=nan.clone(),
+                                          per_class_f1=torch.full_like(self.tp, torch.nan,
+                                                                       dtype=torch.float64))
             raise ValueError(
                 f"{type(self).__name__}.compute: expected at least one counted pixel, got none "
                 "(call update with non-empty label images, not all ignore_index, first)"

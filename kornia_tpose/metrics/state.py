@@ -43,6 +43,31 @@ class ExactStateMetric(Metric):
     between metrics that accumulate the same thing.
     """
 
+    #: True while :meth:`forward` computes the value of its batch alone.
+    _forwarding = False
+
+    def forward(self, *args, **kwargs):  # noqa: ANN201 (torchmetrics')
+        """Add the batch to the state and return the batch's own value (torchmetrics').
+
+        A batch that adds nothing (no sample, no counted pixel), which ``update``
+        accepts, has no value of its own: its value is NaN and the state is kept as
+        it was. (torchmetrics computes the batch's value on a state reset for the
+        batch; had that raised, as ``compute`` of an empty state does, the state
+        accumulated before would have been lost.)
+
+        Args:
+            args: ``update``'s arguments.
+            kwargs: ``update``'s keyword arguments.
+
+        Returns:
+            What ``compute`` returns for the batch alone, NaN for an empty one.
+        """
+        self._forwarding = True
+        try:
+            return super().forward(*args, **kwargs)
+        finally:
+            self._forwarding = False
+
     def set_dtype(self, dst_type: str | torch.dtype) -> ExactStateMetric:
         """Keep the state's dtypes (see the class); returns the metric.
 
@@ -71,7 +96,7 @@ class ExactStateMetric(Metric):
         label, ...), is kept as a state that never changes, so only metrics with the
         same key can be merged (an MPJPE with an MPJPE of the same joints, a
         segmentation F1 with the accuracy of the same counts). It is not in
-        ``state_dict``.
+        ``state_dict`` unless ``metric.persistent(True)`` puts every state there.
         """
         text = repr((type(self).update.__qualname__, settings))
         digest = hashlib.sha256(text.encode()).digest()[:16]

@@ -114,6 +114,39 @@ def test_forward_returns_the_batch_value():
                                                          torch.cat([g1, g2])))
 
 
+@pytest.mark.parametrize("cls", [MPJPE, PAMPJPE])
+def test_forward_on_an_empty_batch_keeps_the_state(cls):
+    # torchmetrics computes the batch's value on a state reset for it: the empty
+    # batch's compute raised, and the samples before were lost (158.75 for 64.40)
+    (p1, g1), (p2, g2) = _batches(4, sizes=(4, 3))
+    empty = p1[:0]
+    metric = cls()
+    metric(p1, g1)
+    assert math.isnan(float(metric(empty, empty)))
+    metric(p2, g2)
+    pred, gt = torch.cat([p1, p2]).numpy(), torch.cat([g1, g2]).numpy()
+    want = (_mpjpe_loop(pred, gt, root=None) if cls is MPJPE
+            else float(pa_mpjpe(torch.cat([p1, p2]), torch.cat([g1, g2]))))
+    assert abs(float(metric.compute()) - want) < 1e-9
+    with warnings.catch_warnings(), pytest.raises(
+            ValueError, match="compute: expected at least one sample"):
+        warnings.simplefilter("ignore")  # torchmetrics': compute before update
+        cls().compute()  # an empty state is still no score
+
+
+@pytest.mark.parametrize("cls", [SegmentationAccuracy, SegmentationMetric])
+def test_forward_on_a_batch_without_a_counted_pixel_keeps_the_state(cls):
+    generator = torch.Generator().manual_seed(5)
+    pred, target = (torch.randint(0, 3, (2, 5, 5), generator=generator) for _ in range(2))
+    metric = cls(num_classes=3, ignore_index=255)
+    metric(pred, target)
+    ignored = metric(pred, torch.full_like(target, 255))
+    value = ignored if cls is SegmentationAccuracy else ignored.accuracy
+    assert math.isnan(float(value))
+    accuracy = metric.compute() if cls is SegmentationAccuracy else metric.compute().accuracy
+    assert float(accuracy) == float((pred == target).double().mean())  # the pixel count
+
+
 def test_no_copy_to_the_host_per_batch(monkeypatch):
     def refuse(self, *args, **kwargs):
         raise AssertionError("Tensor.cpu called in update")
