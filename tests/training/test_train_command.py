@@ -113,7 +113,8 @@ def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypat
     report = _results(out)
     assert "Human3.6M clips" in report["source"] and "every other image alone" in report[
         "source"]
-    assert report["frames_per_group"] == (None if option else 5)
+    assert report["frames_per_group"] == ("all" if option else 5)  # as the checkpoints say
+    assert report["body_option"] == "synthetic"  # what --body to rebuild it with
 
 
 def test_npz_groups_needs_an_npz(tmp_path, capsys):

@@ -83,21 +83,32 @@ def _kept(out):
 
 
 def test_keep_checkpoints_keeps_the_newest(tmp_path, recwarn, capsys):
-    """``--keep-checkpoints 2``: the two newest periodic checkpoints and ``last.ckpt``,
-    also after resuming into the run's folder, and another value resumes quietly."""
+    """``--keep-checkpoints N``: the N newest periodic checkpoints of the folder and
+    ``last.ckpt``, also those of the run resumed from (another N, none, a copied
+    folder), and the options resume across values without Lightning's warnings."""
+    def run(out, steps, *options, resume=None):
+        extra = ["--resume", str(resume / "checkpoints" / "last.ckpt")] if resume else []
+        assert main(["train", *_SMALL, "--steps", str(steps), "--checkpoint-every", "1",
+                     *options, *extra, "--out", str(out)]) == 0
+
     out = tmp_path / "run"
-    assert main(["train", *_SMALL, "--steps", "4", "--checkpoint-every", "1",
-                 "--keep-checkpoints", "2", "--out", str(out)]) == 0
+    run(out, 4, "--keep-checkpoints", "2")
     assert _kept(out) == [3, 4]
-    assert main(["train", *_SMALL, "--steps", "6", "--checkpoint-every", "1",
-                 "--keep-checkpoints", "2", "--resume", str(out / "checkpoints" / "last.ckpt"),
-                 "--out", str(out)]) == 0
+    run(out, 6, "--keep-checkpoints", "2", resume=out)
     assert _kept(out) == [5, 6]
-    capsys.readouterr()
+    run(out, 7, "--keep-checkpoints", "1", resume=out)  # a lower N prunes the older ones
+    assert _kept(out) == [7]
     branch = tmp_path / "branch"  # all kept from here on; nothing removed in `out`
-    assert main(["train", *_SMALL, "--steps", "8", "--checkpoint-every", "1",
-                 "--resume", str(out / "checkpoints" / "last.ckpt"), "--out", str(branch)]) == 0
-    assert _kept(branch) == [7, 8]
-    assert _kept(out) == [5, 6]
+    run(branch, 9, resume=out)
+    assert _kept(branch) == [8, 9] and _kept(out) == [7]
+    plain = tmp_path / "plain"  # the option given on resume: the run's older ones count
+    run(plain, 3)
+    assert _kept(plain) == [1, 2, 3]
+    run(plain, 4, "--keep-checkpoints", "2", resume=plain)
+    assert _kept(plain) == [3, 4]
+    copied = tmp_path / "copied"  # a moved run folder
+    shutil.copytree(plain, copied)
+    run(copied, 5, "--keep-checkpoints", "1", resume=copied)
+    assert _kept(copied) == [5] and "last-v1.ckpt" not in _names(copied)
     messages = [str(w.message) for w in recwarn] + [capsys.readouterr().err]
     assert not [m for m in messages if "Please add the following callbacks" in m]

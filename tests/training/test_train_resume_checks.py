@@ -132,6 +132,22 @@ def test_a_checkpoint_without_recorded_options_warns(run4, tmp_path, capsys, sto
             in err)
 
 
+def test_a_checkpoint_recording_fewer_options_warns(run4, tmp_path, capsys, stop_at_body):
+    # written before --frames-per-group and --npz-groups were recorded: resumed with
+    # other windows and not a word (the record was compared key by key)
+    saved = torch.load(run4 / "checkpoints" / "last.ckpt", weights_only=True)
+    del saved["kornia_tpose_train_options"]["frames_per_group"]
+    del saved["kornia_tpose_train_options"]["npz_groups"]
+    old = tmp_path / "old.ckpt"
+    torch.save(saved, old)
+    with pytest.raises(_Stop):  # not refused: the check goes on to the body
+        main(["train", *_SMALL, "--steps", "6", "--resume", str(old),
+              "--out", str(tmp_path / "new")])
+    err = capsys.readouterr().err
+    assert (f"kornia-tpose train: warning: --resume {old} records no --frames-per-group, "
+            "--npz-groups (written by an earlier version" in err), err
+
+
 @pytest.mark.parametrize("option", [["--views", "2"], ["--subjects", "3"],
                                     ["--grouping", "instant", "--views", "2"]])
 def test_synthetic_options_are_refused_with_a_data_folder(tmp_path, capsys, stop_at_body,

@@ -41,7 +41,8 @@ ignored) and its body (another ``--body`` / ``--smpl-path`` model is refused, ev
 of the same sizes) and goes into that run's folder (from its newest checkpoint there)
 or a new one (see ``docs/training.rst``). A running ``train`` claims ``--out`` with
 ``OUT/.kornia-tpose-train.lock``: a second one with the same ``--out`` is refused while
-it runs. ``OUT/results.json`` gets the configuration (data source, body, regressor,
+it runs. ``OUT/results.json`` gets the configuration (data source, body and the
+``--body`` it came from (``body_option``), regressor,
 loss weights, ``lr``, ``steps``, ``seed``, ``groups_per_batch``, ``frames_per_group``,
 ``image_size``, ``checkpoint_every``, ...), the last training terms, the validation
 MPJPE / PA-MPJPE and where they come from (``validation_source``), and the path of
@@ -464,12 +465,13 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
     if val_loader is not None:
         with _without_lightning_noise():
             metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
-    summary = {"source": known["source"], "body": known["body"],
+    summary = {"source": known["source"], "body": known["body"], "body_option": args.body,
                "regressor": known["regressor"], "updates": module.regressor_updates,
                "seconds": seconds, "weights": known["weights"], "lr": args.lr,
                "steps": args.steps, "seed": args.seed,
                "groups_per_batch": args.groups_per_batch,
-               "frames_per_group": _frames_per_group(args), "image_size": args.image_size,
+               "frames_per_group": _recorded_value(args, "frames_per_group"),
+               "image_size": args.image_size,
                "checkpoint_every": args.checkpoint_every, "texture_blur": args.texture_blur,
                "texture_start": args.texture_start, "devices": known["devices"],
                "resumed_from": args.resume, "validation_source": known["validation_source"],
@@ -554,8 +556,9 @@ def _log_interval(sampler: GroupBatchSampler, devices: int) -> int:
 class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
     """Every ``every`` regressor updates, ``epoch=E-updates=U.ckpt`` (and ``last.ckpt``).
 
-    With ``keep``, only the ``keep`` newest of them (``--keep-checkpoints``); the older
-    ones of this run's folder are removed as new ones are written.
+    With ``keep``, only the ``keep`` newest of them in the folder (``--keep-checkpoints``):
+    after each one written, the older ones are removed, those of the run resumed from
+    included (not the checkpoint resumed from itself).
 
     ``U`` counts the regressor updates (``--steps``), not Lightning's ``global_step``,
     which under manual optimisation counts every optimiser's steps: two per update
@@ -572,14 +575,38 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
 
     def __init__(self, dirpath: Path, every: int, steps_per_update: int,
                  resuming: bool = False, keep: int | None = None) -> None:
-        # keep: the newest periodic checkpoints only, by Lightning's top-k on the step
-        # (monitor=None otherwise, the key earlier versions saved this state under)
-        ranked = {} if keep is None else {"monitor": "step", "mode": "max"}
+        # no version counter: last.ckpt of a copied run folder is overwritten, not
+        # joined by a last-v1.ckpt (the folder is this run's: _check_output)
         super().__init__(dirpath=dirpath, filename="{epoch}-{updates}", save_last=True,
-                         save_top_k=-1 if keep is None else keep,
-                         every_n_train_steps=every * steps_per_update, **ranked)
+                         save_top_k=-1, every_n_train_steps=every * steps_per_update,
+                         enable_version_counter=False)
         self.steps_per_update = steps_per_update
         self.resuming = resuming
+        self.keep = keep
+
+    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule,
+                           outputs, batch, batch_idx: int) -> None:
+        """Lightning's (the periodic checkpoint), then ``keep``'s pruning."""
+        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+        if self.keep is not None and trainer.is_global_zero:
+            self._prune(trainer)
+
+    def _prune(self, trainer: pl.Trainer) -> None:
+        """Remove all but the ``keep`` newest ``epoch=E-updates=U.ckpt`` of the folder.
+
+        From the folder's files, not from Lightning's record of what it saved, so that
+        the checkpoints of the run before a resume (another or no ``keep``, a moved
+        folder) count too; never the checkpoint resumed from.
+        """
+        periodic = []
+        for path in Path(self.dirpath).glob("epoch=*-updates=*.ckpt"):
+            match = _CHECKPOINT_NAME.match(path.name)
+            if match and match[1] == "updates":
+                periodic.append((int(match[2]), path.name, path))
+        resumed = Path(trainer.ckpt_path).resolve() if trainer.ckpt_path else None
+        for _, _, path in sorted(periodic)[:-self.keep]:
+            if path.resolve() != resumed:
+                path.unlink(missing_ok=True)
 
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule,  # noqa: D102
               stage: str) -> None:
@@ -603,17 +630,8 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
             super().load_state_dict(state_dict)
 
     @property
-    def state_key(self) -> str:
-        """A plain ``ModelCheckpoint(monitor=None)``'s key, whatever ``keep`` is.
-
-        So a checkpoint resumes into a run with another ``--keep-checkpoints`` (and one
-        of earlier versions into this one) with its state restored, and Lightning
-        warns of no missing callback.
-        """
-        key = self._generate_state_key(
-            monitor=None, mode="min", every_n_train_steps=self._every_n_train_steps,
-            every_n_epochs=self._every_n_epochs, train_time_interval=self._train_time_interval)
-        return "ModelCheckpoint" + key.removeprefix(type(self).__qualname__)
+    def state_key(self) -> str:  # noqa: D102 (Lightning's)
+        return "ModelCheckpoint" + super().state_key.removeprefix(type(self).__qualname__)
 
     def format_checkpoint_name(self, metrics, filename=None, ver=None, prefix=None) -> str:
         """Lightning's name, with ``updates``: the regressor updates of ``metrics["step"]``."""
@@ -763,6 +781,15 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
                          f"--resume {args.resume} ({_data_shown(kind)}), got {given}: a "
                          "resumed run goes on with the same data; start a new run (no "
                          "--resume) to train on other data")
+    expected = [n for n in _RECORDED_OPTIONS if n not in _SYNTHETIC_OPTIONS
+                or recorded.get("data", _data_kind(args)) == "synthetic"]
+    missing = [_RECORDED_OPTIONS[n] for n in expected if n not in recorded]
+    if missing:  # an earlier version recorded fewer (its defaults may differ from these)
+        print(f"kornia-tpose train: warning: --resume {args.resume} records no "
+              + ", ".join(missing) + " (written by an earlier version of kornia-tpose, "
+              "whose batches may have been made otherwise), so they cannot be checked "
+              "against it; make sure they are those of the run that wrote it",
+              file=sys.stderr)
     differ = [(option, _recorded_value(args, name), recorded[name])
               for name, option in _RECORDED_OPTIONS.items()
               if name in recorded and _recorded_value(args, name) != recorded[name]]
