@@ -261,8 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "are fitted once per seed, with its real poses and random stream (the "
                       "discriminator's initialisation)")
     demo.add_argument("--data", default=None,
-                      help="a data folder (see docs/demo.rst) instead of the synthetic "
-                      "benchmark")
+                      help="a data folder (layout: the kornia_tpose.training.data.folder "
+                      "module) instead of the synthetic benchmark")
     demo.add_argument("--protocol", choices=("both", "monocular", "multiview"), default="both",
                       help="the monocular clips (Table 1), the multi-view instants (Table 5) "
                       "or both ('multiview' still runs the monocular table first); ignored "
@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
         "130 on Ctrl-C and 143 on SIGTERM (nothing written, unless the line says what "
         "was).",
     )
-    fit.add_argument("data", help="data folder (see docs/demo.rst for the layout)")
+    fit.add_argument("data", help="data folder (layout: the kornia_tpose.training.data.folder "
+                     "module)")
     fit.add_argument("--out", default="kornia_tpose_fit",
                      help="output folder: written only when the fit succeeds, all at once "
                      "(a new or empty folder unless --overwrite; never one that holds the "
@@ -612,6 +613,14 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return demo.run_demo(args)
     if args.command == "train":
+        try:
+            import pytorch_lightning  # noqa: F401 (the train extra's)
+        except ImportError as error:
+            if error.name != "pytorch_lightning":
+                raise
+            raise ImportError("train: needs PyTorch Lightning, which is not installed: "
+                              "pip install 'kornia-tpose[train]' (fit, demo and check run "
+                              "without it)") from None
         from kornia_tpose.training.commands import train
 
         return train.run_train(args)

@@ -193,3 +193,17 @@ def test_check_silences_smplx_and_warp():
     for noise in ("shape coefficients", "Warp", "warp", "CUDA"):
         assert noise not in done.stdout + done.stderr
     assert [line.split()[0] for line in done.stdout.splitlines()[2:-1]] == names
+
+
+def test_train_without_lightning_names_the_extra(monkeypatch, capsys, tmp_path):
+    # "No module named 'pytorch_lightning'": the fix was not said
+    import sys
+
+    from kornia_tpose.cli import main
+
+    monkeypatch.setitem(sys.modules, "pytorch_lightning", None)  # as if not installed
+    assert main(["train", "--steps", "1", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "train: needs PyTorch Lightning, which is not installed: pip install " \
+           "'kornia-tpose[train]'" in err, err
+    assert not (tmp_path / "run").exists()
