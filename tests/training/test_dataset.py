@@ -182,3 +182,18 @@ def test_masks_outside_zero_one_are_refused(value):
     mask[0, 0] = value
     with pytest.raises(ValueError, match="mask: expected"):
         PoseSample(torch.rand(3, 8, 8), group=0, mask=mask)
+
+
+def test_pixel_keypoints_are_refused_when_the_sample_is_made():
+    # accepted here, refused only by keypoint_loss at the first training step
+    from kornia_tpose.core.check import ValueCheckError
+
+    image = torch.rand(3, 16, 24)
+    pixels = torch.tensor([[12.0, 8.0], [3.0, 2.0]])
+    with pytest.raises(ValueCheckError, match=r"^keypoints: expected normalised image "
+                       r"coordinates .* pixels_to_normalized\(keypoints, \(H, W\)\)$"):
+        PoseSample(image, group=0, keypoints=pixels, keypoint_confidence=torch.ones(2))
+    # a keypoint without a label (confidence 0) may hold anything
+    PoseSample(image, group=0, keypoints=pixels, keypoint_confidence=torch.tensor([0.0, 0.0]))
+    with value_checks(False):  # a value check
+        PoseSample(image, group=0, keypoints=pixels, keypoint_confidence=torch.ones(2))

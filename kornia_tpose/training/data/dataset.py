@@ -29,6 +29,7 @@ from kornia_tpose.core.check import (
     check_shape,
     value_checks_enabled,
 )
+from kornia_tpose.losses.keypoints import check_normalized_keypoints
 
 __all__ = ["PoseSample", "PoseBatch", "collate_samples", "SampleListDataset", "group_id",
            "IMAGE_RANGE_SLACK"]
@@ -132,8 +133,11 @@ class PoseSample:
 
     Raises:
         ValueCheckError: on image values beyond ``[0, 1]`` by more than
-            :data:`IMAGE_RANGE_SLACK` (0-255 or normalised images) and on mask values
-            outside ``[0, 1]`` (value checks, see :mod:`kornia_tpose.core.check`).
+            :data:`IMAGE_RANGE_SLACK` (0-255 or normalised images), keypoints of
+            positive confidence beyond
+            :data:`~kornia_tpose.losses.keypoints.NORMALIZED_KEYPOINT_BOUND` (keypoints
+            in pixels) and mask values outside ``[0, 1]`` (value checks, see
+            :mod:`kornia_tpose.core.check`).
         ShapeError, TypeError, ValueError: on labels of the wrong shape or dtype.
 
     Convention:
@@ -174,6 +178,8 @@ class PoseSample:
             check_floating(self.keypoints, "keypoints")
             check_shape(self.keypoints, ["K", 2], "keypoints", dims)
             check_shape(self.keypoint_confidence, ["K"], "keypoint_confidence", dims)
+            # pixels are refused here, where the sample is made, not at the first step
+            check_normalized_keypoints(self.keypoints, self.keypoint_confidence > 0)
         specs = {
             "pose": ["J", 3, 3],
             "betas": ["Kb"],
