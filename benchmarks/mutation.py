@@ -664,15 +664,22 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "module_validation_root_ignored", _R + "lightning/module.py",
-        "                errors[members] = mpjpe(joints[members], gt[members], root=root,\n",
-        "                errors[members] = mpjpe(joints[members], gt[members], root=None,\n",
+        "            errors = mpjpe(joints, gt, root=root, confidence=valid, reduction=\"none\")\n",
+        "            errors = mpjpe(joints, gt, root=None, confidence=valid, reduction=\"none\")\n",
         MODULE, "validation MPJPE (per-joint confidences) without root centring",
     ),
     Mutant(
         "module_validation_subset_any", _R + "lightning/module.py",
-        "                subset = torch.nonzero(pattern).flatten().tolist()\n",
-        "                subset = list(range(pattern.numel()))\n",
+        "            errors = mpjpe(joints, gt, root=root, confidence=valid, reduction=\"none\")\n",
+        "            errors = mpjpe(joints, gt, root=root, confidence=torch.ones_like(valid), "
+        "reduction=\"none\")\n",
         MODULE, "validation MPJPE on every joint, the missing ones (confidence 0) too",
+    ),
+    Mutant(
+        "mpjpe_confidence_ignored", _M + "mpjpe.py",
+        "    if bool(mask.all()):\n        return _aligned_errors(pred, target, alignment)\n",
+        "    if True:\n        return _aligned_errors(pred, target, alignment)\n",
+        METRICS, "joint metrics score the joints of confidence 0 too",
     ),
     Mutant(
         "module_extrinsics_transposed", _R + "lightning/module.py",

@@ -14,8 +14,10 @@ from kornia_tpose.core.check import (
     check_choice,
     check_finite,
     check_floating,
+    check_range,
     check_same_device,
     check_shape,
+    check_tensor,
 )
 from kornia_tpose.core.display import settings_repr
 from kornia_tpose.metrics.procrustes import _centroid, _unit_scale, procrustes_align, scale_align
@@ -160,14 +162,34 @@ def _center(points: torch.Tensor, index: list[int] | None, root: object) -> torc
     return points - _centroid(points[..., index, :])  # exact where the root joints coincide
 
 
+def _check_confidence(confidence: object, pred: torch.Tensor, dims: dict[str, int]) -> None:
+    """Check ``confidence`` but for its values: ``(B, J)``, real, on ``pred``'s device."""
+    check_tensor(confidence, "confidence")
+    if confidence.is_complex():
+        raise TypeError(f"confidence: expected a real tensor (floating-point, integer or "
+                        f"bool), got {confidence.dtype}")
+    check_shape(confidence, ["B", "J"], "confidence", dict(dims))
+    check_same_device({"pred": pred, "confidence": confidence})
+
+
 def _prepare(
-    pred: torch.Tensor, target: torch.Tensor, root: Root, joints: Sequence[int] | None
-) -> tuple[torch.Tensor, torch.Tensor]:
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    root: Root,
+    joints: Sequence[int] | None,
+    confidence: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """The checked, centred joints of the subset, and the ``(B, K)`` mask of the scored ones.
+
+    The mask is ``None`` without ``confidence``.
+    """
     check_floating(pred, "pred")
     dims = check_shape(pred, ["B", "J", 3], "pred")
     check_floating(target, "target", pred.dtype)
     check_shape(target, ["B", "J", 3], "target", dims)
     check_same_device({"pred": pred, "target": target})
+    if confidence is not None:
+        _check_confidence(confidence, pred, dims)
     if dims["J"] == 0:
         raise ShapeError(f"pred: expected at least one joint (J >= 1), got shape "
                          f"{tuple(pred.shape)}")
@@ -177,31 +199,38 @@ def _prepare(
         raise ValueError(f"joints: expected joint indices in [0, {dims['J']}), got "
                          f"{index_list}")
     check_finite(pred, "pred")  # value checks: see kornia_tpose.core.check
-    check_finite(target, "target")
+    if confidence is None:
+        check_finite(target, "target")
+        mask = None
+    else:
+        check_finite(confidence, "confidence")
+        check_range(confidence, "confidence", low=0.0)
+        mask = confidence > 0
+        check_finite(target, "target", where=mask[..., None],
+                     what="where the confidence is positive")
     pred = _center(pred, root_index, root)
     target = _center(target, root_index, root)
     if index_list is not None:
         index = torch.as_tensor(index_list, dtype=torch.long, device=pred.device)
         pred, target = pred[:, index], target[:, index]
-    return pred, target
+    if mask is not None:
+        subset = mask if index_list is None else mask[:, index]
+        if root_index is not None:  # a scored sample must have its root (all of them)
+            lacking = subset.any(1) & ~mask[:, root_index].all(1)
+            if bool(lacking.any()):
+                samples = torch.nonzero(lacking).flatten().tolist()
+                raise ValueError(
+                    f"confidence: samples {samples[:5]} have confidence 0 at the root "
+                    f"joint(s) {root!r}, which both sets are centred on; give such a "
+                    "sample confidence 0 at every joint (it is then not scored), or use "
+                    "root=None")
+        mask = subset
+    return pred, target, mask
 
 
-def _joint_error(
-    pred: torch.Tensor,
-    target: torch.Tensor,
-    alignment: Alignment,
-    root: Root,
-    joints: Sequence[int] | None,
-    reduction: Reduction,
-) -> torch.Tensor:
-    check_choice(reduction, ("mean", "none"), "reduction")
-    if reduction == "mean" and isinstance(pred, torch.Tensor) and pred.ndim == 3 \
-            and pred.shape[0] == 0:
-        raise ShapeError(
-            f"pred: expected at least one sample (B >= 1) for reduction='mean' (the mean "
-            f"of an empty batch is undefined), got shape {tuple(pred.shape)}"
-        )
-    pred, target = _prepare(pred, target, root, joints)
+def _aligned_errors(pred: torch.Tensor, target: torch.Tensor, alignment: Alignment
+                    ) -> torch.Tensor:
+    """The ``(B,)`` per-sample errors (mm) of prepared joints."""
     if alignment == "procrustes":
         pred = procrustes_align(pred, target).aligned
     elif alignment == "scale":
@@ -212,8 +241,78 @@ def _joint_error(
     unit = torch.maximum(_unit_scale(pred), _unit_scale(target))
     pred, target = pred / unit, target / unit
     per_sample = 1000.0 * torch.linalg.vector_norm(pred - target, dim=-1).mean(dim=-1)
-    per_sample = per_sample * unit[:, 0, 0]
-    return per_sample.mean() if reduction == "mean" else per_sample
+    return per_sample * unit[:, 0, 0]
+
+
+def _masked_errors(pred: torch.Tensor, target: torch.Tensor, alignment: Alignment,
+                   mask: torch.Tensor) -> torch.Tensor:
+    """The ``(B,)`` per-sample errors (mm) on each sample's ``(B, K)`` scored joints.
+
+    NaN for a sample without a scored joint. The samples that share a pattern of
+    scored joints are scored together, on those joints only (the alignment too);
+    where every joint is scored, the computation is the unmasked one, bit for bit.
+    """
+    if bool(mask.all()):
+        return _aligned_errors(pred, target, alignment)
+    result = torch.full(pred.shape[:1], torch.nan, dtype=pred.dtype, device=pred.device)
+    scored = mask.any(1)
+    if not bool(scored.any()):
+        return result
+    rows = torch.nonzero(scored).flatten()
+    patterns, group = torch.unique(mask[rows], dim=0, return_inverse=True)
+    orders, values = [], []
+    for number, pattern in enumerate(patterns):
+        members = rows[group == number]
+        columns = torch.nonzero(pattern).flatten()
+        values.append(_aligned_errors(pred[members][:, columns], target[members][:, columns],
+                                      alignment))
+        orders.append(members)
+    return result.index_put((torch.cat(orders),), torch.cat(values))
+
+
+def _joint_errors(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    alignment: Alignment,
+    root: Root,
+    joints: Sequence[int] | None,
+    confidence: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The ``(B,)`` per-sample errors and the ``(B,)`` mask of the scored samples (or ``None``)."""
+    pred, target, mask = _prepare(pred, target, root, joints, confidence)
+    if mask is None:
+        return _aligned_errors(pred, target, alignment), None
+    return _masked_errors(pred, target, alignment, mask), mask.any(1)
+
+
+def _joint_error(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    alignment: Alignment,
+    root: Root,
+    joints: Sequence[int] | None,
+    reduction: Reduction,
+    confidence: torch.Tensor | None = None,
+) -> torch.Tensor:
+    check_choice(reduction, ("mean", "none"), "reduction")
+    if reduction == "mean" and isinstance(pred, torch.Tensor) and pred.ndim == 3 \
+            and pred.shape[0] == 0:
+        raise ShapeError(
+            f"pred: expected at least one sample (B >= 1) for reduction='mean' (the mean "
+            f"of an empty batch is undefined), got shape {tuple(pred.shape)}"
+        )
+    per_sample, scored = _joint_errors(pred, target, alignment, root, joints, confidence)
+    if reduction == "none":
+        return per_sample
+    if scored is None:
+        return per_sample.mean()
+    if not bool(scored.any()):
+        raise ValueError(
+            "confidence: expected at least one sample with a scored joint (confidence > 0 "
+            "among the joints evaluated) for reduction='mean' (the mean of no sample is "
+            "undefined), got none; reduction='none' gives NaN for such samples"
+        )
+    return per_sample[scored].mean()
 
 
 def mpjpe(
@@ -223,6 +322,7 @@ def mpjpe(
     root: Root = None,
     joints: Sequence[int] | None = None,
     reduction: Reduction = "mean",
+    confidence: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Mean per-joint position error, in millimetres.
 
@@ -233,6 +333,14 @@ def mpjpe(
     ``pa_mpjpe(pred, gt, joints=kornia_tpose.body.joints.H36M_TO_LSP14)`` (or
     ``mpjpe(pred, gt, root=0, joints=H36M_TO_LSP14)``, centred on the H36M pelvis).
 
+    With ``confidence`` (per-joint labels, as SPIN's ``S``), each sample is scored on
+    its own joints: the mean over those of the ``joints`` subset whose confidence is
+    ``> 0``, after centring on the root as without it (the root joints must then be
+    scored: a sample with a scored joint and confidence 0 at a root joint is an error);
+    a sample with no scored joint is not scored (not counted in the mean). The
+    values of ``target`` at the joints not scored are ignored (they may be NaN).
+    ``confidence`` of ones gives the result without it, bit for bit.
+
     Args:
         pred: ``(B, J, 3)`` predicted joints, metres.
         target: ``(B, J, 3)`` ground-truth joints, metres.
@@ -241,27 +349,39 @@ def mpjpe(
             :func:`center_on_root`).
         joints: the joint subset to evaluate (a sequence of ``int`` indices, not
             bools), or ``None`` for all.
-        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+        reduction: ``"mean"`` over the batch (the scored samples with
+            ``confidence``), or ``"none"`` for ``(B,)`` (NaN for a sample that is not
+            scored).
+        confidence: optional ``(B, J)`` per-joint confidences (any real dtype, bool
+            too; finite, ``>= 0``; SPIN's last column of ``S``): a joint is scored
+            where its confidence is ``> 0``, the values are not used as weights. See
+            :ref:`joint-confidence`.
 
     Raises:
         ShapeError: on ``pred`` that is not ``(B, J, 3)``, ``target`` not of its
-            shape, an empty batch with ``reduction="mean"`` (``"none"`` gives
-            ``(0,)``) or no joint.
+            shape, ``confidence`` not ``(B, J)``, an empty batch with
+            ``reduction="mean"`` (``"none"`` gives ``(0,)``) or no joint.
         ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
             or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
-            float, ...) or out of range, or ``target`` on another device than
-            ``pred``.
+            float, ...) or out of range, ``target`` or ``confidence`` on another
+            device than ``pred``, a scored sample whose root joint(s) have
+            confidence 0, or no scored sample with ``reduction="mean"``.
         TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
-            its dtype, or ``joints`` that are not integer indices.
-        ValueCheckError: on non-finite joints (a value check, see
-            :mod:`kornia_tpose.core.check`).
+            its dtype, ``confidence`` not a real tensor, or ``joints`` that are not
+            integer indices.
+        ValueCheckError: on non-finite joints (with ``confidence``, ``target`` only
+            where it is positive) or a non-finite or negative ``confidence`` (value
+            checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
-        >>> mpjpe(torch.zeros(1, 2, 3), torch.tensor([[[0.0, 0.0, 0.01], [0.0, 0.03, 0.0]]]))
+        >>> target = torch.tensor([[[0.0, 0.0, 0.01], [0.0, 0.03, 0.0]]])
+        >>> mpjpe(torch.zeros(1, 2, 3), target)
         tensor(20.)
+        >>> mpjpe(torch.zeros(1, 2, 3), target, confidence=torch.tensor([[1.0, 0.0]]))
+        tensor(10.)
     """
-    return _joint_error(pred, target, "none", root, joints, reduction)
+    return _joint_error(pred, target, "none", root, joints, reduction, confidence)
 
 
 def pa_mpjpe(
@@ -271,32 +391,46 @@ def pa_mpjpe(
     root: Root = None,
     joints: Sequence[int] | None = None,
     reduction: Reduction = "mean",
+    confidence: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Reconstruction error (PA-MPJPE), in millimetres.
 
     :func:`mpjpe` after aligning each predicted pose to its target with the optimal
     similarity transform (scale, rotation, translation;
     :func:`~kornia_tpose.metrics.procrustes.procrustes_align`). Root centring does
-    not change it (the alignment has a translation) but is accepted for symmetry.
+    not change it (the alignment has a translation) but is accepted for symmetry
+    (with ``confidence``, a root joint of confidence 0 is still an error: leave
+    ``root=None``). With ``confidence`` (see :func:`mpjpe`), each sample's alignment
+    is fitted on its scored joints only, and its error is their mean.
 
     Args:
         pred: ``(B, J, 3)`` predicted joints, metres.
         target: ``(B, J, 3)`` ground-truth joints, metres.
         root: the root joint(s) to centre on, or ``None`` (see :func:`mpjpe`).
         joints: the joint subset to evaluate, or ``None`` for all.
-        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+        reduction: ``"mean"`` over the batch (the scored samples with
+            ``confidence``), or ``"none"`` for ``(B,)`` (NaN for a sample that is not
+            scored).
+        confidence: optional ``(B, J)`` per-joint confidences (any real dtype, bool
+            too; finite, ``>= 0``; SPIN's last column of ``S``): a joint is scored
+            where its confidence is ``> 0``, the values are not used as weights. See
+            :ref:`joint-confidence`.
 
     Raises:
         ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
-            ``target`` not of its shape, or an empty batch with ``reduction="mean"``.
-        ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
-            or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
-            float, ...) or out of range, or ``target`` on another device than
-            ``pred``.
+            ``target`` not of its shape, ``confidence`` not ``(B, J)``, or an empty
+            batch with ``reduction="mean"``.
+        ValueError: as :func:`mpjpe`: on a ``reduction`` other than ``"mean"`` and
+            ``"none"``, an empty or out-of-range ``joints`` subset, a ``root`` of
+            another type or out of range, ``target`` or ``confidence`` on another
+            device than ``pred``, a scored sample whose root joint(s) have
+            confidence 0, or no scored sample with ``reduction="mean"``.
         TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
-            its dtype, or ``joints`` that are not integer indices.
-        ValueCheckError: on non-finite joints (a value check, see
-            :mod:`kornia_tpose.core.check`).
+            its dtype, ``confidence`` not a real tensor, or ``joints`` that are not
+            integer indices.
+        ValueCheckError: on non-finite joints (with ``confidence``, ``target`` only
+            where it is positive) or a non-finite or negative ``confidence`` (value
+            checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -304,7 +438,7 @@ def pa_mpjpe(
         >>> float(pa_mpjpe(3.0 * target + 1.0, target)) < 1e-9
         True
     """
-    return _joint_error(pred, target, "procrustes", root, joints, reduction)
+    return _joint_error(pred, target, "procrustes", root, joints, reduction, confidence)
 
 
 def n_mpjpe(
@@ -314,32 +448,44 @@ def n_mpjpe(
     root: Root = None,
     joints: Sequence[int] | None = None,
     reduction: Reduction = "mean",
+    confidence: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Scale-normalised MPJPE (N-MPJPE, Rhodin et al. 2018), in millimetres.
 
     :func:`mpjpe` after scaling each (root-centred) prediction by its optimal
     least-squares scale ``s = <pred, target> / <pred, pred>``
     (:func:`~kornia_tpose.metrics.procrustes.scale_align`); no rotation nor
-    translation.
+    translation. With ``confidence`` (see :func:`mpjpe`), the scale is fitted on each
+    sample's scored joints only.
 
     Args:
         pred: ``(B, J, 3)`` predicted joints, metres.
         target: ``(B, J, 3)`` ground-truth joints, metres.
         root: the root joint(s) to centre on, or ``None`` (see :func:`mpjpe`).
         joints: the joint subset to evaluate, or ``None`` for all.
-        reduction: ``"mean"`` over the batch, or ``"none"`` for ``(B,)``.
+        reduction: ``"mean"`` over the batch (the scored samples with
+            ``confidence``), or ``"none"`` for ``(B,)`` (NaN for a sample that is not
+            scored).
+        confidence: optional ``(B, J)`` per-joint confidences (any real dtype, bool
+            too; finite, ``>= 0``; SPIN's last column of ``S``): a joint is scored
+            where its confidence is ``> 0``, the values are not used as weights. See
+            :ref:`joint-confidence`.
 
     Raises:
         ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
-            ``target`` not of its shape, or an empty batch with ``reduction="mean"``.
-        ValueError: on a ``reduction`` other than ``"mean"`` and ``"none"``, an empty
-            or out-of-range ``joints`` subset, a ``root`` of another type (a bool, a
-            float, ...) or out of range, or ``target`` on another device than
-            ``pred``.
+            ``target`` not of its shape, ``confidence`` not ``(B, J)``, or an empty
+            batch with ``reduction="mean"``.
+        ValueError: as :func:`mpjpe`: on a ``reduction`` other than ``"mean"`` and
+            ``"none"``, an empty or out-of-range ``joints`` subset, a ``root`` of
+            another type or out of range, ``target`` or ``confidence`` on another
+            device than ``pred``, a scored sample whose root joint(s) have
+            confidence 0, or no scored sample with ``reduction="mean"``.
         TypeError: on ``pred`` that is not a floating-point tensor, ``target`` not of
-            its dtype, or ``joints`` that are not integer indices.
-        ValueCheckError: on non-finite joints (a value check, see
-            :mod:`kornia_tpose.core.check`).
+            its dtype, ``confidence`` not a real tensor, or ``joints`` that are not
+            integer indices.
+        ValueCheckError: on non-finite joints (with ``confidence``, ``target`` only
+            where it is positive) or a non-finite or negative ``confidence`` (value
+            checks, see :mod:`kornia_tpose.core.check`).
 
     Example:
         >>> import torch
@@ -347,7 +493,7 @@ def n_mpjpe(
         >>> float(n_mpjpe(0.5 * target, target)) < 1e-9
         True
     """
-    return _joint_error(pred, target, "scale", root, joints, reduction)
+    return _joint_error(pred, target, "scale", root, joints, reduction, confidence)
 
 
 class JointError(ExactStateMetric):
@@ -356,7 +502,9 @@ class JointError(ExactStateMetric):
     Accumulates the per-sample errors of :func:`mpjpe` (``alignment="none"``),
     :func:`pa_mpjpe` (``"procrustes"``) or :func:`n_mpjpe` (``"scale"``) over
     batches, without gradient, and returns their mean in millimetres: the error of
-    the concatenated batches, whatever their sizes.
+    the concatenated batches, whatever their sizes. With per-joint labels,
+    ``update(pred, target, confidence)`` scores each sample on its joints of positive
+    confidence and does not count a sample without one (see :func:`mpjpe`).
 
     The state is two tensors that stay on the metric's device (``metric.to(device)``;
     no copy to the host per batch): ``total``, the float64 sum of the per-sample
@@ -427,7 +575,8 @@ class JointError(ExactStateMetric):
         alignment = {} if fixed else {"alignment": self.alignment}
         return settings_repr(**alignment, root=self.root, joints=self.joints)
 
-    def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
+    def update(self, pred: torch.Tensor, target: torch.Tensor,
+               confidence: torch.Tensor | None = None) -> None:
         """Add a batch of ``(B, J, 3)`` predictions and targets (metres).
 
         The inputs must be on the metric's device (``metric.to(pred.device)``).
@@ -435,18 +584,28 @@ class JointError(ExactStateMetric):
         Args:
             pred: ``(B, J, 3)`` predicted joints, metres.
             target: ``(B, J, 3)`` ground-truth joints, metres.
+            confidence: optional ``(B, J)`` per-joint confidences: a joint is scored
+                where it is ``> 0`` (not a weight); each sample's error is the mean
+                over its scored joints (the alignment fitted on them), and a sample
+                without one is not counted (see :func:`mpjpe`).
 
         Raises:
             ShapeError: on ``pred`` that is not ``(B, J, 3)`` with at least one joint,
-                or ``target`` not of its shape.
+                ``target`` not of its shape, or ``confidence`` not ``(B, J)``.
             ValueError: on ``root`` or ``joints`` indices out of range of the joints,
-                or inputs on another device than each other or the metric.
-            TypeError: on ``pred`` that is not a floating-point tensor, or ``target``
-                not of its dtype.
-            ValueCheckError: on non-finite joints (a value check).
+                inputs on another device than each other or the metric, or a scored
+                sample whose root joint(s) have confidence 0.
+            TypeError: on ``pred`` that is not a floating-point tensor, ``target``
+                not of its dtype, or ``confidence`` not a real tensor.
+            ValueCheckError: on non-finite joints (with ``confidence``, ``target``
+                only where it is positive) or a non-finite or negative
+                ``confidence`` (value checks).
         """
-        errors = _joint_error(pred, target, self.alignment, self.root, self.joints, "none")
+        errors, scored = _joint_errors(pred, target, self.alignment, self.root, self.joints,
+                                       confidence)
         check_same_device({_STATE: self.total, "pred": pred})
+        if scored is not None:
+            errors = errors[scored]
         self.total += errors.detach().sum(dtype=torch.float64)
         self.count += errors.shape[0]
 

@@ -417,16 +417,9 @@ class TexturePoseModule(pl.LightningModule):
             valid, gt, joints = valid[scored], gt[scored], joints[scored]
             if len(gt) == 0:
                 return
-            patterns, group = torch.unique(valid, dim=0, return_inverse=True)
-            errors = joints.new_empty(len(gt))
-            aligned = joints.new_empty(len(gt))
-            for number, pattern in enumerate(patterns):
-                members = group == number
-                subset = torch.nonzero(pattern).flatten().tolist()
-                errors[members] = mpjpe(joints[members], gt[members], root=root,
-                                        joints=subset, reduction="none")
-                aligned[members] = pa_mpjpe(joints[members], gt[members], joints=subset,
-                                            reduction="none")
+            # the metrics score each sample on its joints of positive confidence
+            errors = mpjpe(joints, gt, root=root, confidence=valid, reduction="none")
+            aligned = pa_mpjpe(joints, gt, confidence=valid, reduction="none")
         else:
             errors = mpjpe(joints, gt, root=root, reduction="none")
             aligned = pa_mpjpe(joints, gt, reduction="none")

@@ -15,10 +15,13 @@ class _ValidationErrors(ExactStateMetric):
     Its state, float64 sums of the per-sample errors and the int64 number of samples,
     is summed over the processes (``dist_reduce_fx="sum"``) by :meth:`scores`, so
     that every process gets the means over all the processes' samples (a process that
-    scored none adds zeros), whatever their numbers per process. It takes per-sample
-    errors rather than joints (as :class:`~kornia_tpose.metrics.MPJPE` and
-    :class:`~kornia_tpose.metrics.PAMPJPE` do) because each sample is scored on its own
-    joints, those of positive confidence, while those metrics score one joint subset.
+    scored none adds zeros), whatever their numbers per process. It takes the per-sample
+    errors of :func:`~kornia_tpose.metrics.mpjpe.mpjpe` and
+    :func:`~kornia_tpose.metrics.mpjpe.pa_mpjpe` (with ``confidence``: each sample on
+    its joints of positive confidence) rather than being an
+    :class:`~kornia_tpose.metrics.MPJPE` and a :class:`~kornia_tpose.metrics.PAMPJPE`,
+    so that both sums are reduced in one collective, and a validation in which no
+    process scored a sample gives ``{}`` (logs nothing) where their ``compute`` raises.
     """
 
     is_differentiable = False
