@@ -361,3 +361,20 @@ def test_keypoints_beyond_float32_in_the_crop_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"field 'part': entry 3: expected keypoints whose "
                        r"crop coordinates are finite in float32, got 1e\+300"):
         SpinNpzDataset(path, tmp_path)
+
+
+def test_labelled_keypoints_far_from_the_box_are_refused_when_made(tmp_path):
+    # accepted, then refused by PoseSample (or the loss) when the sampler reached it
+    path, fields = _write(tmp_path)
+    part = fields["part"].copy()
+    part[1, 6, :2] = [5000.0, 60.0]  # SPIN's right wrist, an SMPL joint, labelled
+    np.savez(path, **{**fields, "part": part})
+    with pytest.raises(ValueError, match=r"field 'part': entry 1: expected labelled keypoints "
+                       r"within 4 crop half-widths .* got right_wrist at pixel \[5000.0, 60.0\]"):
+        SpinNpzDataset(path, tmp_path, 16)
+    part[1, 6, 2] = 0.0  # unlabelled: anything goes
+    part[2, 13, :2] = [5000.0, 60.0]  # head_top, which SMPL has not: dropped
+    np.savez(path, **{**fields, "part": part})
+    data = SpinNpzDataset(path, tmp_path, 16)
+    assert data[1].keypoint_confidence[SPIN_J24_TO_SMPL[6]] == 0
+    data[2]  # made without a complaint

@@ -61,6 +61,7 @@ import torch
 
 from kornia_tpose.core.check import is_index
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
+from kornia_tpose.losses.keypoints import NORMALIZED_KEYPOINT_BOUND
 from kornia_tpose.training.data.dataset import PoseSample
 from kornia_tpose.training.data.image_files import check_image_file, decode_image, read_errors
 from kornia_tpose.training.data.spin_groups import GroupRule, spin_groups
@@ -391,6 +392,20 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                              "crop coordinates are finite in float32, got "
                              f"{float(np.abs(data['part'][i, :, :2]).max())!r} at most "
                              f"with a box of side {float(side[i])!r}")
+        # the keypoints kept (SMPL's joints) and labelled, as PoseSample checks them
+        kept = np.array(SPIN_J24_TO_SMPL) >= 0
+        far = (np.abs(normalised) > NORMALIZED_KEYPOINT_BOUND).any(-1)
+        far &= (data["part"][..., 2] > 0) & kept
+        if far.any():
+            i, j = (int(v) for v in np.argwhere(far)[0])
+            distance = float(np.abs(normalised[i, j]).max())
+            raise ValueError(
+                f"{self.path}: field 'part': entry {i}: expected labelled keypoints within "
+                f"{NORMALIZED_KEYPOINT_BOUND:g} crop half-widths of the box's centre, got "
+                f"{SPIN_J24_NAMES[j]} at pixel {data['part'][i, j, :2].tolist()}, "
+                f"{distance:.3g} half-widths from the centre {data['center'][i].tolist()} "
+                f"(box side {float(side[i])!r}): the box of another person, or keypoints of "
+                "another image")
 
     def __len__(self) -> int:
         return len(self.data["imgname"])
