@@ -1457,9 +1457,15 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "spin_groups_folder_allows_two_people", _DAT + "spin_groups.py",
-        "    if not callable(groups) and groups != \"image\":\n",
-        "    if False:\n",
+        "    if groups != \"image\":\n        _refuse_repeats(names, found[0], groups, source)\n",
+        "    if False:\n        _refuse_repeats(names, found[0], groups, source)\n",
         SPIN_GROUPS, "a folder listing an image twice (two people) is one clip",
+    ),
+    Mutant(
+        "spin_groups_files_share_clips", _DAT + "spin_groups.py",
+        '    return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)\n',
+        '    return ImageGroups([f"{c}" for c in clips], frames, rule)\n',
+        SPIN_GROUPS, "the clips of two SPIN files of one layout share their groups",
     ),
     Mutant(
         "sampler_short_groups_dropped", _R + "data/sampler.py",

@@ -52,9 +52,13 @@ def _write(tmp_path, n=4, with_3d=True, **override):
 def test_keypoints_land_on_their_pixel_in_the_crop(tmp_path):
     path, fields = _write(tmp_path)
     data = SpinNpzDataset(path, tmp_path, image_size=64)
-    assert data.groups == [0, 1, 2, 3] and data.frames == [0, 0, 0, 0]  # no clip layout
+    names = fields["imgname"].tolist()
+    # no clip layout: every image alone, named after the file
+    assert data.groups == [f"{path}:{n}#{i}" for i, n in enumerate(names)]
+    assert data.frames == [0, 0, 0, 0]
     by_folder = SpinNpzDataset(path, tmp_path, image_size=64, groups="folder")
-    assert by_folder.groups == [0, 0, 1, 1] and by_folder.frames == [0, 1, 0, 1]
+    assert by_folder.groups == [f"{path}:seq_a"] * 2 + [f"{path}:seq_b"] * 2
+    assert by_folder.frames == [0, 1, 0, 1]
     for i in range(len(data)):
         sample = data[i]
         wrist = SPIN_J24_TO_SMPL[6]  # SMPL right wrist

@@ -139,7 +139,29 @@ def test_the_dataset_uses_the_field_else_the_names(tmp_path):
     assert data[0].group == data.groups[0] and data[0].frame == data.frames[0]
     path = _write_npz(tmp_path, names, group=np.arange(12) % 2)
     assert SpinNpzDataset(path, tmp_path, 16).groups == [0, 1] * 6  # the field first
-    assert SpinNpzDataset(path, tmp_path, 16, groups="image").groups == list(range(12))
+    alone = SpinNpzDataset(path, tmp_path, 16, groups="image").groups
+    assert len(set(alone)) == 12
+
+
+def test_the_clips_of_two_files_never_share_a_group(tmp_path):
+    # two files of the same layout (say, two Human3.6M splits, or COCO and a copy):
+    # numbered 0, 1, ... each, their clips became one group in a ConcatDataset
+    import torch
+
+    from kornia_tpose.training.data.dataset import group_id
+
+    names, _ = _h36m()
+    names = names[:6] + ["train2014/COCO_train2014_000000000036.jpg"]
+    first = SpinNpzDataset(_write_npz(tmp_path / "a", names), tmp_path / "a", 16)
+    second = SpinNpzDataset(_write_npz(tmp_path / "b", names), tmp_path / "b", 16)
+    ids = [{group_id(g) for g in data.groups} for data in (first, second)]
+    assert ids[0] and not ids[0] & ids[1]
+    both = torch.utils.data.ConcatDataset([first, second])
+    sampler = GroupBatchSampler(first.groups + second.groups, first.frames + second.frames,
+                                frames_per_group=None, shuffle=False)
+    for batch in sampler:  # never images of both files in one window
+        assert len({i < len(first) for i in batch}) == 1
+        assert len({both[i].group for i in batch}) == 1
 
 
 def test_short_groups_are_windows_of_their_own():

@@ -291,7 +291,11 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         groups: the file's ``group`` field where it has one, else the clips
             :func:`~kornia_tpose.training.data.spin_groups.spin_groups` finds
             (``"auto"``); ``"folder"``, ``"image"`` or a function of the image name
-            returning ``(group, frame)`` are used in place of the field.
+            returning ``(group, frame)`` are used in place of the field. The clips it
+            finds are named after the file as given (``"{npz}:{clip}"``), so that the
+            datasets of several files (a ``torch.utils.data.ConcatDataset``) never
+            share a group; the ids of a ``group`` field or of a function are kept as
+            they are (make them distinct across files yourself).
 
     Raises:
         FileNotFoundError: when the file, ``image_root`` or an image is missing.
@@ -342,7 +346,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                 seen[g] = self.frames[-1] + 1
             self.group_rule = "the file's 'group' field"
         else:
-            found = spin_groups(names, groups, source=f"{self.path}: ")
+            found = spin_groups(names, groups, namespace=str(self.path),
+                                source=f"{self.path}: ")
             self.groups, self.frames, self.group_rule = found.groups, found.frames, found.rule
 
     def _check_entries(self) -> None:

@@ -73,10 +73,14 @@ def _ranks(groups: Sequence, keys: Sequence) -> list[int]:
     return frames
 
 
-def _numbered(keys: dict, names: Sequence[str]) -> list[int]:
-    """Integer group ids, in the order the keys first appear."""
-    ids: dict = {}
-    return [ids.setdefault(keys[i], len(ids)) for i in range(len(names))]
+def _alone(name: str, index: int) -> str:
+    """The clip name of an image that is a group of its own (entry ``index``)."""
+    return f"{name}#{index}"
+
+
+def _numbered(keys: dict, names: Sequence[str]) -> list[str]:
+    """The clip names of the images (``keys``: entry -> clip name)."""
+    return [keys[i] for i in range(len(names))]
 
 
 def _refuse_repeats(names: Sequence[str], groups: Sequence, rule: str, source: str) -> None:
@@ -99,18 +103,18 @@ def _auto(names: Sequence[str]) -> tuple[list[int], list[int], str]:
         h36m = _H36M.fullmatch(path.name)
         mpi = _MPI_FRAME.fullmatch(path.name)
         if h36m:
-            keys[i], number = ("h36m", folder, h36m["clip"]), int(h36m["frame"])
+            keys[i], number = f"{folder}/{h36m['clip']}", int(h36m["frame"])
             kinds.add("Human3.6M clips (subject, action, camera)")
         elif mpi and _MPI_VIDEO.fullmatch(path.parent.name) \
                 and path.parent.parent.name == "imageFrames":
-            keys[i], number = ("video", folder), int(mpi["frame"])
+            keys[i], number = folder, int(mpi["frame"])
             kinds.add("MPI-INF-3DHP videos (one folder each)")
         else:
-            keys[i], number = ("image", i), 0
+            keys[i], number = _alone(name, i), 0
         numbers.append(number)
     groups = _numbered(keys, names)
     parts = sorted(kinds)
-    if any(key[0] == "image" for key in keys.values()):
+    if any(key == _alone(names[i], i) for i, key in keys.items()):
         parts.append("every other image alone" if kinds
                      else "every image alone (no clip layout recognised)")
     return groups, _ranks(groups, numbers), "; ".join(parts)
@@ -156,7 +160,7 @@ def _own(names: Sequence[str], rule: Callable, source: str) -> tuple[list, list[
 
 
 def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
-                source: str = "") -> ImageGroups:
+                namespace: str | None = None, source: str = "") -> ImageGroups:
     """The group and frame of every image, from the image names (see the module).
 
     Args:
@@ -168,6 +172,12 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
             otherwise); ``"image"``: every image a group of its own; or a function
             ``groups(name) -> (group, frame)`` with an integer or string group and an
             integer frame.
+        namespace: ``None``: the groups are integers ``0, 1, ...`` numbering the clips
+            in the order they first appear; a string (the file's name): the groups are
+            clip names ``"{namespace}:{clip}"`` (the clip's folder and name, or
+            ``"{imgname}#{entry}"`` for an image alone), so that the datasets of
+            several files never share a group (a function's groups are kept as it
+            gives them).
         source: a prefix for the messages (the file's name).
 
     Returns:
@@ -189,6 +199,10 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
         ([0, 0, 1, 2], [1, 0, 0, 0])
         >>> spin_groups(names, "folder").groups
         [0, 0, 0, 1]
+        >>> for group in spin_groups(names[2:], namespace="mix.npz").groups:
+        ...     print(group)
+        mix.npz:images/S9_Walking_1.55011271
+        mix.npz:train2014/COCO_train2014_000000000036.jpg#1
     """
     names = [str(n) for n in names]
     if callable(groups):
@@ -198,10 +212,17 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
     elif groups == "folder":
         found = _folder(names)
     elif groups == "image":
-        found = (list(range(len(names))), [0] * len(names), "every image alone")
+        found = ([_alone(n, i) for i, n in enumerate(names)], [0] * len(names),
+                 "every image alone")
     else:
         raise ValueError(f"{source}groups: expected 'auto', 'folder', 'image' or a function "
                          f"of the image name returning (group, frame), got {groups!r}")
-    if not callable(groups) and groups != "image":
+    if callable(groups):
+        return ImageGroups(*found)
+    if groups != "image":
         _refuse_repeats(names, found[0], groups, source)
-    return ImageGroups(*found)
+    clips, frames, rule = found
+    if namespace is None:  # integers numbering the clips in order
+        ids: dict[str, int] = {}
+        return ImageGroups([ids.setdefault(c, len(ids)) for c in clips], frames, rule)
+    return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)
