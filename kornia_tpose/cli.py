@@ -166,7 +166,8 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
     data.add_argument("--npz-groups", choices=("auto", "folder", "image"), default="auto",
                       help="the clips of --npz: its 'group' field, else Human3.6M's and "
                       "MPI-INF-3DHP's clips as SPIN names them and every other image alone "
-                      "(auto); one clip per image folder (folder); none (image)")
+                      "(auto); one clip per image folder (folder: one person per folder, "
+                      "wrong for Human3.6M and photo collections); none (image)")
     data.add_argument("--frames-per-group", type=_window, default=None, metavar="K",
                       help="consecutive frames of a clip in one consistency window (default: "
                       "5, the paper's; the synthetic benchmark's instants whole), or 'all' "

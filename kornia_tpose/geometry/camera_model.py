@@ -344,11 +344,7 @@ class PinholeAdapter:
                 cameras.
         """
         check_image_size(image_size)
-        self._check_points(points)
-        extrinsics = self.pinhole.extrinsics
-        # the camera-frame z alone: one row of the extrinsics, not the whole transform
-        depth = torch.baddbmm(extrinsics[:, 2:3, 3:4], points,
-                              extrinsics[:, 2:3, :3].transpose(1, 2))
+        depth = self.camera_frame(points)[..., 2:]
         return torch.cat([self.pinhole.project(points), depth], dim=-1)
 
     def project_pixels(

@@ -300,3 +300,14 @@ def test_every_layer_takes_a_camera_of_ones_own(perspective):
     assert got[4].sum() > 200  # texels seen
     for a, b in zip(got, want):
         assert torch.equal(a, b)
+
+
+def test_pinhole_screen_depth_is_the_camera_frame_z_under_autocast(generator):
+    # a depth by one batched product was cast to bfloat16 by autocast (9.7e-3 m at 3 m)
+    # while the pixels stayed float32; the z-buffer of render_mesh reads it
+    cam = as_camera(random_pinhole([(48, 48), (48, 48)], generator, torch.float32))
+    points = random_points(2, 50, generator, torch.float32)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        screen = cam.to_screen(points, (48, 48))
+    assert screen.dtype == torch.float32
+    torch.testing.assert_close(screen[..., 2], cam.camera_frame(points)[..., 2], rtol=0, atol=0)

@@ -109,6 +109,33 @@ def test_a_function_of_the_name():
         spin_groups(names, lambda n: (n.split("/")[0], 0))
 
 
+def test_windows_separators_are_read_as_slashes():
+    # SPIN's os.path.join wrote "\\" on Windows: every image alone (auto), one group of
+    # different people (folder)
+    names, rows = _h36m()
+    found = spin_groups([n.replace("/", "\\") for n in names])
+    assert _same_partition(found.groups, [r[:3] for r in rows])
+    mpi = ["S1\\Seq1\\imageFrames\\video_0\\frame_000006.jpg",
+           "S2\\Seq1\\imageFrames\\video_0\\frame_000001.jpg"]
+    for rule in ("auto", "folder"):
+        assert spin_groups(mpi, rule).groups == [0, 1]
+
+
+def test_a_function_gets_numpy_frames_its_errors_name_the_image_and_the_file():
+    import numpy as np
+
+    found = spin_groups(["a/1.jpg", "a/2.jpg"], lambda n: ("a", np.int64(n[2])))
+    assert found.frames == [0, 1]
+    with pytest.raises(KeyError) as error:
+        spin_groups(["a/1.jpg"], lambda n: {}[n], source="x.npz: ")
+    assert "raised by x.npz: groups('a/1.jpg') (entry 0)" in error.value.__notes__
+    # one function for the files of a ConcatDataset: its ids named after the file too
+    rule = lambda n: (n.split("/")[0], int(n[3]))  # noqa: E731
+    a = spin_groups(["S1/1.jpg"], rule, namespace="h36m.npz").groups
+    b = spin_groups(["S1/1.jpg"], rule, namespace="mpi.npz").groups
+    assert a == ["h36m.npz:S1"] and b == ["mpi.npz:S1"]
+
+
 def test_an_unknown_rule_is_named():
     with pytest.raises(ValueError, match=r"groups: expected 'auto', 'folder', 'image' or a "
                        r"function .* got 'clips'"):

@@ -112,3 +112,13 @@ def test_keep_checkpoints_keeps_the_newest(tmp_path, recwarn, capsys):
     assert _kept(copied) == [5] and "last-v1.ckpt" not in _names(copied)
     messages = [str(w.message) for w in recwarn] + [capsys.readouterr().err]
     assert not [m for m in messages if "Please add the following callbacks" in m]
+
+
+def test_keep_checkpoints_never_removes_the_checkpoint_resumed_from(tmp_path):
+    out = tmp_path / "run"
+    assert main(["train", *_SMALL, "--steps", "3", "--checkpoint-every", "1",
+                 "--out", str(out)]) == 0
+    (newest,) = [p for p in (out / "checkpoints").iterdir() if "updates=3" in p.name]
+    assert main(["train", *_SMALL, "--steps", "5", "--checkpoint-every", "1",
+                 "--keep-checkpoints", "1", "--resume", str(newest), "--out", str(out)]) == 0
+    assert _kept(out) == [3, 5]  # the newest, and the one resumed from

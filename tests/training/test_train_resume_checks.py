@@ -146,6 +146,7 @@ def test_a_checkpoint_recording_fewer_options_warns(run4, tmp_path, capsys, stop
     err = capsys.readouterr().err
     assert (f"kornia-tpose train: warning: --resume {old} records no --frames-per-group, "
             "--npz-groups (written by an earlier version" in err), err
+    assert "it goes on with whole groups (--frames-per-group all), as they did" in err
 
 
 @pytest.mark.parametrize("option", [["--views", "2"], ["--subjects", "3"],

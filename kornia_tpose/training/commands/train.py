@@ -588,7 +588,9 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
                            outputs, batch, batch_idx: int) -> None:
         """Lightning's (the periodic checkpoint), then ``keep``'s pruning."""
         super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
-        if self.keep is not None and trainer.is_global_zero:
+        # after a checkpoint was written at this step (Lightning's own record of it)
+        saved = getattr(self, "_last_global_step_saved", trainer.global_step)
+        if self.keep is not None and trainer.is_global_zero and saved == trainer.global_step:
             self._prune(trainer)
 
     def _prune(self, trainer: pl.Trainer) -> None:
@@ -596,7 +598,8 @@ class _UpdateCheckpoint(pl.callbacks.ModelCheckpoint):
 
         From the folder's files, not from Lightning's record of what it saved, so that
         the checkpoints of the run before a resume (another or no ``keep``, a moved
-        folder) count too; never the checkpoint resumed from.
+        folder) count too; never the checkpoint resumed from, nor those of the names
+        before ``updates`` (``epoch=E-step=S.ckpt``, whose numbers count other steps).
         """
         periodic = []
         for path in Path(self.dirpath).glob("epoch=*-updates=*.ckpt"):
@@ -785,11 +788,15 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
                 or recorded.get("data", _data_kind(args)) == "synthetic"]
     missing = [_RECORDED_OPTIONS[n] for n in expected if n not in recorded]
     if missing:  # an earlier version recorded fewer (its defaults may differ from these)
+        kept = ""
+        if "frames_per_group" not in recorded and args.frames_per_group is None:
+            args.frames_per_group = "all"  # what the versions before the option did
+            kept = "; it goes on with whole groups (--frames-per-group all), as they did"
         print(f"kornia-tpose train: warning: --resume {args.resume} records no "
               + ", ".join(missing) + " (written by an earlier version of kornia-tpose, "
-              "whose batches may have been made otherwise), so they cannot be checked "
-              "against it; make sure they are those of the run that wrote it",
-              file=sys.stderr)
+              "whose batches may have been made otherwise, an npz's by folder), so they "
+              "cannot be checked against it; make sure they are those of the run that "
+              f"wrote it{kept}", file=sys.stderr)
     differ = [(option, _recorded_value(args, name), recorded[name])
               for name, option in _RECORDED_OPTIONS.items()
               if name in recorded and _recorded_value(args, name) != recorded[name]]

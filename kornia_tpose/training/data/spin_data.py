@@ -397,7 +397,8 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                              "crop coordinates are finite in float32, got "
                              f"{float(np.abs(data['part'][i, :, :2]).max())!r} at most "
                              f"with a box of side {float(side[i])!r}")
-        # the keypoints kept (SMPL's joints) and labelled, as PoseSample checks them
+        # the labelled keypoints kept (SMPL's joints) within the bound PoseSample's
+        # value check asks for; refused here whatever the value checks, as a data error
         kept = np.array(SPIN_J24_TO_SMPL) >= 0
         far = (np.abs(normalised) > NORMALIZED_KEYPOINT_BOUND).any(-1)
         far &= (data["part"][..., 2] > 0) & kept

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import PurePosixPath
 from typing import Literal
 
+from kornia_tpose.core.check import is_index
 from kornia_tpose.core.display import dataclass_repr
 from kornia_tpose.training.data.dataset import group_id
 
@@ -78,11 +79,6 @@ def _alone(name: str, index: int) -> str:
     return f"{name}#{index}"
 
 
-def _numbered(keys: dict, names: Sequence[str]) -> list[str]:
-    """The clip names of the images (``keys``: entry -> clip name)."""
-    return [keys[i] for i in range(len(names))]
-
-
 def _refuse_repeats(names: Sequence[str], groups: Sequence, rule: str, source: str) -> None:
     first: dict = {}
     for i, (name, g) in enumerate(zip(names, groups, strict=True)):
@@ -95,34 +91,33 @@ def _refuse_repeats(names: Sequence[str], groups: Sequence, rule: str, source: s
                 "clip) or pass groups='image'")
 
 
-def _auto(names: Sequence[str]) -> tuple[list[int], list[int], str]:
-    keys, numbers, kinds = {}, [], set()
+def _auto(names: Sequence[str]) -> tuple[list[str], list[int], str]:
+    keys, numbers, kinds = [], [], set()
     for i, name in enumerate(names):
         path = PurePosixPath(name)
         folder = path.parent.as_posix()
         h36m = _H36M.fullmatch(path.name)
         mpi = _MPI_FRAME.fullmatch(path.name)
         if h36m:
-            keys[i], number = f"{folder}/{h36m['clip']}", int(h36m["frame"])
+            key, number = f"{folder}/{h36m['clip']}", int(h36m["frame"])
             kinds.add("Human3.6M clips (subject, action, camera)")
         elif mpi and _MPI_VIDEO.fullmatch(path.parent.name) \
                 and path.parent.parent.name == "imageFrames":
-            keys[i], number = folder, int(mpi["frame"])
+            key, number = folder, int(mpi["frame"])
             kinds.add("MPI-INF-3DHP videos (one folder each)")
         else:
-            keys[i], number = _alone(name, i), 0
+            key, number = _alone(name, i), 0
+        keys.append(key)
         numbers.append(number)
-    groups = _numbered(keys, names)
     parts = sorted(kinds)
-    if any(key == _alone(names[i], i) for i, key in keys.items()):
+    if any(key == _alone(name, i) for i, (key, name) in enumerate(zip(keys, names))):
         parts.append("every other image alone" if kinds
                      else "every image alone (no clip layout recognised)")
-    return groups, _ranks(groups, numbers), "; ".join(parts)
+    return keys, _ranks(keys, numbers), "; ".join(parts)
 
 
-def _folder(names: Sequence[str]) -> tuple[list[int], list[int], str]:
-    folders = [PurePosixPath(n).parent.as_posix() for n in names]
-    groups = _numbered(dict(enumerate(folders)), names)
+def _folder(names: Sequence[str]) -> tuple[list[str], list[int], str]:
+    groups = [PurePosixPath(n).parent.as_posix() for n in names]
     matches = [_NUMBER.search(PurePosixPath(n).name) for n in names]
     numbered = set(groups)
     for g, m in zip(groups, matches, strict=True):
@@ -139,15 +134,19 @@ def _own(names: Sequence[str], rule: Callable, source: str) -> tuple[list, list[
     groups, frames = [], []
     for i, name in enumerate(names):
         where = f"{source}groups({name!r}) (entry {i})"
-        value = rule(name)
+        try:
+            value = rule(name)
+        except Exception as error:  # the user's function: say which image it failed on
+            error.add_note(f"raised by {where}")
+            raise
         if not (isinstance(value, tuple) and len(value) == 2):
             raise TypeError(f"{where}: expected a (group, frame) tuple, got {value!r}")
         group, frame = value
         group_id(group, f"{where}: the group")  # an integer or a clip name
-        if isinstance(frame, bool) or not isinstance(frame, int):
+        if not is_index(frame):  # a bool is no frame
             raise TypeError(f"{where}: the frame: expected an integer, got {frame!r}")
         groups.append(group if isinstance(group, str) else int(group))
-        frames.append(frame)
+        frames.append(int(frame))
     seen: dict = {}
     for i, key in enumerate(zip(groups, frames, strict=True)):
         j = seen.setdefault(key, i)
@@ -164,7 +163,8 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
     """The group and frame of every image, from the image names (see the module).
 
     Args:
-        names: the image paths (SPIN's ``imgname``, ``/``-separated, relative).
+        names: the image paths (SPIN's ``imgname``, relative; a backslash is read as
+            ``/``, as Windows' ``os.path.join`` wrote them).
         groups: ``"auto"``: Human3.6M's and MPI-INF-3DHP's clips where the names follow
             SPIN's layout of them, every other image a group of its own; ``"folder"``:
             every folder one clip (one person), frames ordered by the number ending
@@ -173,11 +173,11 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
             ``groups(name) -> (group, frame)`` with an integer or string group and an
             integer frame.
         namespace: ``None``: the groups are integers ``0, 1, ...`` numbering the clips
-            in the order they first appear; a string (the file's name): the groups are
-            clip names ``"{namespace}:{clip}"`` (the clip's folder and name, or
-            ``"{imgname}#{entry}"`` for an image alone), so that the datasets of
-            several files never share a group (a function's groups are kept as it
-            gives them).
+            in the order they first appear (a function's as it gives them); a string
+            (the file's name): the groups are clip names ``"{namespace}:{clip}"`` (the
+            clip's folder and name, ``"{imgname}#{entry}"`` for an image alone, or the
+            function's group), so that the datasets of several files never share a
+            group.
         source: a prefix for the messages (the file's name).
 
     Returns:
@@ -204,7 +204,8 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
         mix.npz:images/S9_Walking_1.55011271
         mix.npz:train2014/COCO_train2014_000000000036.jpg#1
     """
-    names = [str(n) for n in names]
+    # "/"-separated, as SPIN's names are on Linux; os.path.join wrote "\\" on Windows
+    names = [str(n).replace("\\", "/") for n in names]
     if callable(groups):
         found = _own(names, groups, source)
     elif groups == "auto":
@@ -217,11 +218,13 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
     else:
         raise ValueError(f"{source}groups: expected 'auto', 'folder', 'image' or a function "
                          f"of the image name returning (group, frame), got {groups!r}")
-    if callable(groups):
-        return ImageGroups(*found)
-    if groups != "image":
-        _refuse_repeats(names, found[0], groups, source)
     clips, frames, rule = found
+    if callable(groups):
+        if namespace is None:
+            return ImageGroups(clips, frames, rule)
+        return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)
+    if groups != "image":
+        _refuse_repeats(names, clips, groups, source)
     if namespace is None:  # integers numbering the clips in order
         ids: dict[str, int] = {}
         return ImageGroups([ids.setdefault(c, len(ids)) for c in clips], frames, rule)
