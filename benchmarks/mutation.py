@@ -1457,8 +1457,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "spin_groups_folder_allows_two_people", _DAT + "spin_groups.py",
-        "    if groups != \"image\":\n        _refuse_repeats(names, found[0], groups, source)\n",
-        "    if False:\n        _refuse_repeats(names, found[0], groups, source)\n",
+        "    if not callable(groups) and groups != \"image\":\n",
+        "    if False:\n",
         SPIN_GROUPS, "a folder listing an image twice (two people) is one clip",
     ),
     Mutant(

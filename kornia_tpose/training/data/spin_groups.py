@@ -219,13 +219,11 @@ def spin_groups(names: Sequence[str], groups: GroupRule = "auto", *,
         raise ValueError(f"{source}groups: expected 'auto', 'folder', 'image' or a function "
                          f"of the image name returning (group, frame), got {groups!r}")
     clips, frames, rule = found
-    if callable(groups):
-        if namespace is None:
-            return ImageGroups(clips, frames, rule)
-        return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)
-    if groups != "image":
+    if not callable(groups) and groups != "image":
         _refuse_repeats(names, clips, groups, source)
-    if namespace is None:  # integers numbering the clips in order
-        ids: dict[str, int] = {}
-        return ImageGroups([ids.setdefault(c, len(ids)) for c in clips], frames, rule)
-    return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)
+    if namespace is not None:
+        return ImageGroups([f"{namespace}:{c}" for c in clips], frames, rule)
+    if callable(groups):
+        return ImageGroups(clips, frames, rule)
+    ids: dict[str, int] = {}  # integers numbering the clips in order
+    return ImageGroups([ids.setdefault(c, len(ids)) for c in clips], frames, rule)
