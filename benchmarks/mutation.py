@@ -1451,8 +1451,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "spin_groups_frames_in_file_order", _DAT + "spin_groups.py",
-        "    return groups, _ranks(groups, numbers), \"; \".join(parts)\n",
-        "    return groups, _ranks(groups, range(len(names))), \"; \".join(parts)\n",
+        "    return keys, _ranks(keys, numbers), \"; \".join(parts)\n",
+        "    return keys, _ranks(keys, range(len(names))), \"; \".join(parts)\n",
         SPIN_GROUPS, "clip frames in the file's (glob) order, not by their numbers",
     ),
     Mutant(
