@@ -354,7 +354,7 @@ def test_spin_boxes_are_checked_against_the_oriented_image(tmp_path):
     shown = _displayed(tmp_path / "seq/0.jpg")
     np.savez(tmp_path / "train.npz", imgname=np.array(["seq/0.jpg"]),
              center=np.array([[3.5, 27.5]]), scale=np.array([8 / 200]),
-             part=np.ones((1, 24, 3)))
+             part=np.tile([3.5, 27.5, 1.0], (1, 24, 1)))  # keypoints in the box
     data = SpinNpzDataset(tmp_path / "train.npz", tmp_path, image_size=8)
     crop = (data[0].image.permute(1, 2, 0).numpy() * 255).round()
     # side 8 around the pixel centre (3.5, 27.5): columns 0..7, rows 24..31 (all below
