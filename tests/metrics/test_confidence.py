@@ -1,9 +1,9 @@
 """Joint errors with per-joint ``confidence``: each sample scored on its own joints.
 
 A joint is scored where its confidence is > 0; a sample without a scored joint is not
-scored. Checked against a NumPy loop written here (per sample: root centring, the
-scored joints of the subset, Umeyama's similarity or the least-squares scale, the
-mean distance), on random masks with all-zero samples.
+scored. Checked against a NumPy loop (per sample: root centring, the scored joints of
+the subset, Umeyama's similarity of test_metric_arguments or the least-squares scale,
+the mean distance), on random masks with all-zero samples.
 """
 
 import numpy as np
@@ -12,22 +12,11 @@ import torch
 
 from kornia_tpose.core.check import ShapeError, ValueCheckError
 from kornia_tpose.metrics import MPJPE, NMPJPE, PAMPJPE, mpjpe, n_mpjpe, pa_mpjpe
+from tests.metrics.test_metric_arguments import _umeyama_np as _umeyama
 
 FUNCTIONS = {"none": mpjpe, "procrustes": pa_mpjpe, "scale": n_mpjpe}
 CLASSES = {"none": MPJPE, "procrustes": PAMPJPE, "scale": NMPJPE}
 J = 12
-
-
-def _umeyama(x, y):
-    """``x`` aligned to ``y`` by the optimal similarity (scale, rotation, translation)."""
-    mx, my = x.mean(0), y.mean(0)
-    a, b = x - mx, y - my
-    u, d, vt = np.linalg.svd(b.T @ a)
-    s = np.eye(3)
-    s[2, 2] = np.sign(np.linalg.det(u @ vt))
-    rotation = u @ s @ vt
-    scale = np.trace(np.diag(d) @ s) / (a ** 2).sum()
-    return scale * a @ rotation.T + my
 
 
 def _reference(pred, target, confidence, alignment, root, joints):

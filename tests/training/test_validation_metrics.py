@@ -28,6 +28,7 @@ from kornia_tpose.training.lightning.module import (  # noqa: E402
     TexturePoseConfig,
     TexturePoseModule,
 )
+from tests.metrics.test_metric_arguments import _umeyama_np as _umeyama  # noqa: E402
 
 COUNT = 7
 
@@ -74,18 +75,6 @@ def _scene(body):
     pred = body(pose=rotmat_to_rot6d(guess), betas=betas, pose_type="rot6d").joints
     return module, samples, pred.detach().double().numpy(), gt.double().numpy(), \
         confidence.numpy() > 0
-
-
-def _umeyama(x, y):
-    """``x`` aligned to ``y`` by the optimal similarity (scale, rotation, translation)."""
-    mx, my = x.mean(0), y.mean(0)
-    a, b = x - mx, y - my
-    u, d, vt = np.linalg.svd(b.T @ a)
-    s = np.eye(3)
-    s[2, 2] = np.sign(np.linalg.det(u @ vt))
-    rotation = u @ s @ vt
-    scale = np.trace(np.diag(d) @ s) / (a ** 2).sum()
-    return scale * a @ rotation.T + my
 
 
 def _reference(pred, gt, valid):
