@@ -130,6 +130,7 @@ def test_a_checkpoint_without_recorded_options_warns(run4, tmp_path, capsys, sto
             in err), err
     assert ("--image-size, --groups-per-batch, --frames-per-group, --npz-groups, --seed"
             in err)
+    assert "it goes on with whole groups (--frames-per-group all), as they did" in err
 
 
 def test_a_checkpoint_recording_fewer_options_warns(run4, tmp_path, capsys, stop_at_body):

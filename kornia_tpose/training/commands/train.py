@@ -759,6 +759,18 @@ def _resume_mismatch(args: argparse.Namespace, differ: list[tuple[str, object, o
         "start a new run (no --resume) to change them")
 
 
+def _whole_groups_as_before(args: argparse.Namespace) -> str:
+    """Resume a checkpoint of a version before ``--frames-per-group`` with its windows.
+
+    Those versions kept every group whole; without ``--frames-per-group`` given, the
+    resumed run does too. Returns the sentence the warning ends with (or ``""``).
+    """
+    if args.frames_per_group is not None:
+        return ""
+    args.frames_per_group = "all"
+    return "; it goes on with whole groups (--frames-per-group all), as they did"
+
+
 def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
     """Refuse data options and a seed other than those the checkpoint records.
 
@@ -770,10 +782,11 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
     """
     recorded = saved.get(_OPTIONS)
     if not isinstance(recorded, dict):
+        kept = _whole_groups_as_before(args)
         print(f"kornia-tpose train: warning: --resume {args.resume} records no data options "
               "or seed (written by an earlier version of kornia-tpose), so "
               + ", ".join(_RECORDED_OPTIONS.values()) + " and the data source cannot be "
-              "checked against it; make sure they are those of the run that wrote it",
+              f"checked against it; make sure they are those of the run that wrote it{kept}",
               file=sys.stderr)
         return
     kind = recorded.get("data")
@@ -788,10 +801,7 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
                 or recorded.get("data", _data_kind(args)) == "synthetic"]
     missing = [_RECORDED_OPTIONS[n] for n in expected if n not in recorded]
     if missing:  # an earlier version recorded fewer (its defaults may differ from these)
-        kept = ""
-        if "frames_per_group" not in recorded and args.frames_per_group is None:
-            args.frames_per_group = "all"  # what the versions before the option did
-            kept = "; it goes on with whole groups (--frames-per-group all), as they did"
+        kept = _whole_groups_as_before(args) if "frames_per_group" not in recorded else ""
         print(f"kornia-tpose train: warning: --resume {args.resume} records no "
               + ", ".join(missing) + " (written by an earlier version of kornia-tpose, "
               "whose batches may have been made otherwise, an npz's by folder), so they "
