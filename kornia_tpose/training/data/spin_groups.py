@@ -107,11 +107,12 @@ def _auto(names: Sequence[str]) -> tuple[list[str], list[int], str]:
             kinds.add("MPI-INF-3DHP videos (one folder each)")
         else:
             key, number = _alone(name, i), 0
+            kinds.add("")  # an image alone
         keys.append(key)
         numbers.append(number)
-    parts = sorted(kinds)
-    if any(key == _alone(name, i) for i, (key, name) in enumerate(zip(keys, names))):
-        parts.append("every other image alone" if kinds
+    parts = sorted(kinds - {""})
+    if "" in kinds:
+        parts.append("every other image alone" if parts
                      else "every image alone (no clip layout recognised)")
     return keys, _ranks(keys, numbers), "; ".join(parts)
 
