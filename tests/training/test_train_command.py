@@ -80,7 +80,8 @@ def test_train_on_a_spin_npz(tmp_path):
 
 
 @pytest.mark.parametrize(("option", "sizes"), [([], [1, 1, 5, 5]),
-                                               (["--frames-per-group", "all"], [1, 1, 12])])
+                                               (["--frames-per-group", "all"], [1, 1, 12]),
+                                               (["--npz-groups", "folder"], [2, 5, 5])])
 def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypatch, option,
                                                              sizes):
     """A Human3.6M clip of 12 frames and two COCO photos: windows of 5 frames of the
@@ -111,9 +112,11 @@ def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypat
                  *option, "--out", str(out)]) == 0
     assert sorted(seen[:steps]) == sizes
     report = _results(out)
-    assert "Human3.6M clips" in report["source"] and "every other image alone" in report[
-        "source"]
-    assert report["frames_per_group"] == ("all" if option else 5)  # as the checkpoints say
+    folders = "--npz-groups" in option  # the two photos' folder is one group then
+    assert ("one clip per folder" if folders else "Human3.6M clips") in report["source"]
+    assert folders or "every other image alone" in report["source"]
+    # as the checkpoints say
+    assert report["frames_per_group"] == ("all" if "--frames-per-group" in option else 5)
     assert report["body_option"] == "synthetic"  # what --body to rebuild it with
 
 
