@@ -85,6 +85,30 @@ class ExactStateMetric(Metric):
             setattr(this, name, _keep_dtype(fn, getattr(this, name)))
         return this
 
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: object) -> None:
+        """Load a state (torch's hook), refusing one accumulated with other settings.
+
+        A state saved with ``persistent(True)`` carries the update key (see
+        :meth:`_add_update_key`): the state of a ``PAMPJPE(joints=[0, 1])`` is no state
+        of a ``PAMPJPE()``, whose :meth:`compute` would otherwise mix the two. The
+        refusal is one of torch's ``load_state_dict`` errors (a ``RuntimeError`` that
+        lists them), and nothing of this metric's state is loaded.
+        """
+        error_msgs = args[-1]
+        key = state_dict.get(prefix + "update_key")
+        own = getattr(self, "update_key", None)
+        if key is not None and own is not None and not (
+            isinstance(key, torch.Tensor) and key.shape == own.shape
+            and torch.equal(key.to(own.device), own)
+        ):
+            error_msgs.append(
+                f"{prefix}update_key: expected the state of a metric with this one's "
+                f"settings ({self!r}), got the state of a metric with other settings (its "
+                "update_key differs: another metric, alignment, joint subset, root, or "
+                "ignored label); load it into a metric built as the one that saved it")
+            return
+        super()._load_from_state_dict(state_dict, prefix, *args)
+
     def _add_update_key(self, *settings: object) -> None:
         """Tell ``MetricCollection`` which metrics accumulate the same state.
 

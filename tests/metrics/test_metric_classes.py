@@ -374,3 +374,39 @@ def test_mpjpe_of_many_samples_after_set_dtype_is_the_float64_mean():
         metric.update(pred[start:start + 3000].half(), gt[start:start + 3000].half())
     expected = 1000 * (pred.half().double() - gt.half().double()).norm(dim=-1).mean()
     torch.testing.assert_close(metric.compute().double(), expected, rtol=1e-3, atol=0)
+
+
+def test_a_persistent_state_loads_only_into_a_metric_of_the_same_settings():
+    """``persistent(True)`` puts the state in ``state_dict``: the sums of a
+    ``PAMPJPE(joints=[0, 1])`` loaded into a ``PAMPJPE()`` were taken as its own, and its
+    ``compute`` returned the two-joint error as the all-joint one."""
+    from kornia_tpose.metrics.segmentation import SegmentationAccuracy
+
+    g = torch.Generator().manual_seed(0)
+    pred, gt = torch.randn(4, 5, 3, generator=g), torch.randn(4, 5, 3, generator=g)
+    subset = PAMPJPE(joints=[0, 1])
+    subset.persistent(True)
+    subset.update(pred, gt)
+    saved = subset.state_dict()
+    every = PAMPJPE()
+    every.persistent(True)
+    with pytest.raises(RuntimeError, match=r"update_key: expected the state of a metric with "
+                       r"this one's settings \(PAMPJPE\(root=None, joints=None\)\), got "
+                       r"the state of a metric with other settings"):
+        every.load_state_dict(saved)
+    assert int(every.count) == 0  # nothing of it was loaded
+    with pytest.raises(RuntimeError, match="update_key"):
+        MPJPE(joints=[0, 1]).load_state_dict(saved)  # another metric of the same joints
+    same = PAMPJPE(joints=[0, 1])
+    same.persistent(True)
+    same.load_state_dict(saved)  # the same settings: the same result
+    assert same.compute() == subset.compute()
+    # the segmentation metrics: another ignored label is another state
+    labels = torch.randint(0, 3, (2, 4, 4), generator=g)
+    seen = SegmentationAccuracy(num_classes=3, ignore_index=2)
+    seen.persistent(True)
+    seen.update(labels, labels.flip(-1))
+    other = SegmentationAccuracy(num_classes=3)
+    other.persistent(True)
+    with pytest.raises(RuntimeError, match="update_key"):
+        other.load_state_dict(seen.state_dict())
