@@ -735,8 +735,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "sampler_frames_not_sorted", _R + "data/sampler.py",
-        "            sorted(members[gid], key=lambda i: frames[i])\n",
-        "            sorted(members[gid])\n",
+        "[sorted(members[gid], key=lambda i: frames[i]) for gid in ranked]",
+        "[sorted(members[gid]) for gid in ranked]",
         SAMPLER, "sampler windows follow dataset order, not frame numbers",
     ),
     Mutant(
@@ -1337,6 +1337,13 @@ MUTANTS: tuple[Mutant, ...] = (
         "    depth = frags.zbuf[:, None]\n",
         RENDER, "render_mesh's depth is +inf on the background instead of 0",
     ),
+    # ---- metrics/state.py --------------------------------------------------------
+    Mutant(
+        "metric_state_of_other_settings_loaded", _M + "state.py",
+        "        if key is not None and own is not None and not (\n",
+        "        if False and not (\n",
+        METRICS, "a persistent metric state loads into a metric of other settings",
+    ),
     # ---- metrics/segmentation.py -------------------------------------------------
     Mutant(
         "seg_confusion_transposed", _SEG,
@@ -1509,6 +1516,39 @@ MUTANTS: tuple[Mutant, ...] = (
         "        cv2.imwrite(str(root / name), rgb[..., ::-1])\n",
         "        cv2.imwrite(str(root / name), rgb)\n",
         FOLDER, "write_folder writes RGB where OpenCV expects BGR (channels swapped)",
+    ),
+    Mutant(
+        "folder_reflection_accepted", _DAT + "folder.py",
+        "    if error > _RIGID_TOLERANCE or determinant < 0:\n",
+        "    if error > _RIGID_TOLERANCE:\n",
+        FOLDER, "load_folder takes a reflection as a view's extrinsics",
+    ),
+    Mutant(
+        "train_instants_cut", _R + "commands/train.py",
+        "keep_short_groups=True, whole_groups=instants)",
+        "keep_short_groups=True)",
+        ("tests/training/test_train_command.py", *TRAINING),
+        "train cuts a data folder's multi-view instants into windows of 5 views",
+    ),
+    Mutant(
+        "train_folder_extrinsics_dropped", _R + "commands/train.py",
+        '            kw["extrinsics"] = data.extrinsics[i]\n',
+        "            pass\n",
+        ("tests/training/test_train_command.py", *TRAINING),
+        "train drops a data folder's extrinsics (mesh consistency without calibration)",
+    ),
+    Mutant(
+        "train_views_in_file_order", _R + "commands/train.py",
+        "frame=view if view >= 0 else int(data.frame[i]),",
+        "frame=int(data.frame[i]),",
+        ("tests/training/test_train_command.py", *TRAINING),
+        "an instant's views in the file's order, not by camera",
+    ),
+    Mutant(
+        "sampler_whole_groups_cut", _R + "data/sampler.py",
+        "            if k is None or whole:\n",
+        "            if k is None:\n",
+        SAMPLER, "GroupBatchSampler cuts the whole_groups into windows too",
     ),
     # ---- training/data/image_files.py --------------------------------------------
     Mutant(

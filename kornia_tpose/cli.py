@@ -170,9 +170,10 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                       "wrong for Human3.6M and photo collections); none (image)")
     data.add_argument("--frames-per-group", type=_window, default=None, metavar="K",
                       help="consecutive frames of a clip in one consistency window (default: "
-                      "5, the paper's; the synthetic benchmark's instants whole), or 'all' "
-                      "(whole groups: the views of an instant in a data folder); a group "
-                      "with fewer frames is a window of its own")
+                      "5, the paper's; the synthetic benchmark's --grouping instant whole), "
+                      "or 'all' (whole groups); a data folder's multi-view instant (a group "
+                      "whose entries give 'view') is always whole, and a group with fewer "
+                      "frames is a window of its own")
     data.add_argument("--image-size", type=_integer(8, 1024), default=64,
                       help="side of the images, 8 to 1024")
     train = parser.add_argument_group("training")

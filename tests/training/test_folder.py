@@ -518,8 +518,9 @@ def test_write_folder_refuses_what_load_folder_would_and_leaves_nothing(tmp_path
     g = torch.Generator().manual_seed(0)
     args = (torch.rand(2, 3, 8, 8, generator=g), torch.zeros(2, 5, 2), torch.ones(2, 5),
             torch.tensor([3, 3]), torch.tensor([1, 1]))
-    with pytest.raises(ValueError, match=r"^group, frame: expected each frame of a group "
-                       r"once, got group 3 frame 1 at images 0 and 1"):
+    with pytest.raises(ValueError, match=r"^write_folder: images 0 and 1: fields 'group', "
+                       r"'frame': expected each frame of a group once, got group 3 frame 1 "
+                       r"twice"):
         write_folder(tmp_path / "dup", *args)
     assert not (tmp_path / "dup").exists()
     # an error while writing (the disk full at the second image) removes what was
@@ -535,3 +536,150 @@ def test_write_folder_refuses_what_load_folder_would_and_leaves_nothing(tmp_path
         write_folder(tmp_path / "bad", args[0], args[1], args[2], torch.tensor([0, 1]),
                      args[4])
     assert len(calls) == 2 and not (tmp_path / "bad").exists()
+
+
+def _rotation(angle):
+    """A rotation about y by ``angle`` (scipy, an independent reference)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("y", angle).as_matrix()
+
+
+def _views(count=3, extrinsics=False, group="instant"):
+    """Entries of one instant seen by ``count`` cameras (cameras turned about y)."""
+    out = []
+    for v, entry in enumerate(_entries(count)):
+        entry.update(group=group, frame=7, view=v)
+        if extrinsics:
+            transform = np.eye(4)
+            transform[:3, :3] = _rotation(0.5 * v)
+            transform[:3, 3] = [0.0, 0.1 * v, 3.0]
+            entry["extrinsics"] = transform.tolist()
+        out.append(entry)
+    return out
+
+
+def test_the_views_of_an_instant_and_their_extrinsics(tmp_path):
+    clip = _entries(2)
+    for i, entry in enumerate(clip):
+        entry["image"] = f"images/clip{i}.png"
+    _write(tmp_path, _views(3) + clip)
+    data = load_folder(tmp_path, image_size=8)
+    assert data.view.tolist() == [0, 1, 2, -1, -1]  # -1: a clip's frame
+    assert data.instants() == [group_id("instant")]
+    assert data.extrinsics is None
+    _write(tmp_path, _views(3, extrinsics=True))
+    data = load_folder(tmp_path, image_size=8)
+    assert data.extrinsics.shape == (3, 4, 4) and data.extrinsics.dtype == torch.float32
+    np.testing.assert_allclose(data.extrinsics[2, :3, :3].numpy(), _rotation(1.0), atol=1e-6)
+    np.testing.assert_allclose(data.extrinsics[2, :3, 3].numpy(), [0.0, 0.2, 3.0], atol=1e-6)
+    _write(tmp_path, _entries(2))  # a folder of clips only: no views at all
+    assert load_folder(tmp_path, image_size=8).view is None
+    assert load_folder(tmp_path, image_size=8).instants() == []
+
+
+def _scaled(transform):
+    transform[:3, :3] *= 1.1
+    return transform
+
+
+def _reflected(transform):
+    transform[:3, 0] *= -1
+    return transform
+
+
+def _projective(transform):
+    transform[3, 2] = 0.5
+    return transform
+
+
+@pytest.mark.parametrize(("change", "expected"), [
+    (_scaled, "expected a rotation R in the first 3 rows and columns (orthonormal, "
+              "determinant +1, within 0.0001), got one where R R^T differs from the "
+              "identity by 0.21"),
+    (_reflected, "got one where its determinant is -1, a reflection"),
+    (_projective, "row 3: expected [0, 0, 0, 1] (a rigid camera-from-world transform), got "
+                  "[0.0, 0.0, 0.5, 1.0]"),
+])
+def test_extrinsics_that_are_not_rigid_are_refused(tmp_path, change, expected):
+    entries = _views(2, extrinsics=True)
+    entries[1]["extrinsics"] = change(np.array(entries[1]["extrinsics"])).tolist()
+    _write(tmp_path, entries)
+    message = _error(tmp_path)
+    assert "entry 1: field 'extrinsics'" in message and expected in message, message
+
+
+def _view_in_one_entry_only(entries):
+    for entry in entries:
+        del entry["extrinsics"]
+    del entries[2]["view"]
+
+
+def _two_frames(entries):
+    entries[1]["frame"] = 8
+
+
+def _the_same_view_twice(entries):
+    entries[2]["view"] = 0
+
+
+def _extrinsics_without_view(entries):
+    del entries[1]["view"]
+    entries[1]["group"] = "clip"
+
+
+def _extrinsics_in_some_entries(entries):
+    del entries[0]["extrinsics"]
+
+
+@pytest.mark.parametrize(("change", "expected"), [
+    (_view_in_one_entry_only, "entries 0 and 2: field 'view': expected for every entry of "
+                              "group 'instant' or for none"),
+    (_two_frames, "entries 0 and 1: field 'frame': expected one frame for the views of "
+                  "instant 'instant'"),
+    (_the_same_view_twice, "entries 0 and 2: fields 'group', 'view': expected each view of a "
+                           "group once, got group instant view 0 twice"),
+    (_extrinsics_without_view, "entry 1: field 'extrinsics': expected only with 'view'"),
+    (_extrinsics_in_some_entries, "field 'extrinsics': expected in every entry or in none, "
+                                  "got 2 entries with it and 1 without (entries 0)"),
+])
+def test_instants_that_are_not_one_moment_seen_once_per_camera(tmp_path, change, expected):
+    entries = _views(3, extrinsics=True)
+    change(entries)
+    _write(tmp_path, entries)
+    message = _error(tmp_path)
+    assert expected in message, message
+
+
+@pytest.mark.parametrize("view", [-1, 0.5, "0", True])
+def test_a_view_is_an_integer_at_least_zero(tmp_path, view):
+    entries = _views(2)
+    entries[1]["view"] = view
+    _write(tmp_path, entries)
+    assert "entry 1: field 'view': expected an integer >= 0" in _error(tmp_path)
+
+
+def test_write_folder_writes_views_and_extrinsics(tmp_path):
+    g = torch.Generator().manual_seed(0)
+    images, keypoints = torch.rand(4, 3, 8, 8, generator=g), torch.rand(4, 5, 2, generator=g)
+    transforms = torch.eye(4).repeat(4, 1, 1)
+    transforms[:, :3, :3] = torch.from_numpy(np.stack([_rotation(a) for a in
+                                                       (0.0, 1.0, 2.0, 3.0)])).float()
+    transforms[:, 2, 3] = 3.0
+    group, frame, view = torch.tensor([0, 0, 1, 1]), torch.tensor([4, 4, 0, 0]), \
+        torch.tensor([0, 1, 1, 0])
+    root = write_folder(tmp_path / "data", images, keypoints, torch.ones(4, 5), group, frame,
+                        view=view, extrinsics=transforms)
+    data = load_folder(root, image_size=8, num_joints=5)
+    assert data.view.tolist() == [0, 1, 1, 0] and data.instants() == [0, 1]
+    torch.testing.assert_close(data.extrinsics, transforms, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match=r"^extrinsics: expected only with a view >= 0 for "
+                       r"every image .*got no view"):
+        write_folder(tmp_path / "no_view", images, keypoints, torch.ones(4, 5), group, frame,
+                     extrinsics=transforms)
+    with pytest.raises(ValueError, match=r"^write_folder: images 0 and 1: fields 'group', "
+                       r"'view': expected each view of a group once, got group 0 view 0 "
+                       r"twice"):
+        write_folder(tmp_path / "twice", images, keypoints, torch.ones(4, 5), group, frame,
+                     view=torch.tensor([0, 0, 1, 0]))
+    assert not (tmp_path / "no_view").exists() and not (tmp_path / "twice").exists()

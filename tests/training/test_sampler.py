@@ -292,3 +292,36 @@ def test_a_sampler_that_would_yield_nothing_is_refused():
     full = GroupBatchSampler(groups, frames, frames_per_group=5, groups_per_batch=4,
                              drop_last=True)
     assert len(list(full)) == len(full) == 1
+
+
+def test_whole_groups_are_never_cut_into_windows():
+    """A 7-view instant among clips stays one window whatever ``frames_per_group`` is;
+    the clips are still cut (by frame, whatever the dataset's order)."""
+    groups = [0] * 12 + ["instant"] * 7 + [2] * 3
+    frames = list(range(12)) + [6, 5, 4, 3, 2, 1, 0] + [0, 1, 2]
+    sampler = GroupBatchSampler(groups, frames, frames_per_group=5, shuffle=False,
+                                whole_groups=["instant"])
+    # group 2 (3 frames) is dropped; the instant comes in frame order, views 18 to 12
+    assert list(sampler) == [list(range(5)), list(range(5, 10)), list(range(18, 11, -1))]
+    assert len(sampler) == 3
+    # the windows of a shuffled epoch: still the instant whole, once
+    shuffled = GroupBatchSampler(groups, frames, frames_per_group=5, seed=4,
+                                 whole_groups=["instant"], keep_short_groups=True)
+    windows = list(shuffled)
+    assert sorted(map(len, windows)) == [3, 5, 5, 7] and len(shuffled) == 4
+    assert sorted(range(12, 19)) in [sorted(w) for w in windows]
+    # without: the instant is cut into one window of 5 views, two views are dropped
+    cut = GroupBatchSampler(groups, frames, frames_per_group=5, shuffle=False)
+    assert [len(w) for w in cut] == [5, 5, 5]
+
+
+@pytest.mark.parametrize(("whole", "error", "expected"), [
+    ([5], ValueError, r"whole_groups: expected ids of the samples' groups, got 1 that no "
+                      r"sample has \(ids \[5\]\)"),
+    ("ab", TypeError, r"whole_groups: expected a collection of group ids, got the string "
+                      r"'ab' \(write \['ab'\]\)"),
+    ([0.5], TypeError, r"whole_groups\[0\]"),
+])
+def test_whole_groups_that_name_no_group_are_refused(whole, error, expected):
+    with pytest.raises(error, match=expected):
+        GroupBatchSampler([0, 0, 1], whole_groups=whole)

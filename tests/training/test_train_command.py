@@ -120,6 +120,65 @@ def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypat
     assert report["body_option"] == "synthetic"  # what --body to rebuild it with
 
 
+def test_train_keeps_a_data_folders_instants_whole_with_their_extrinsics(tmp_path,
+                                                                         monkeypatch):
+    """A 12-frame clip and a 7-view calibrated instant: windows of 5 frames of the clip
+    and the instant whole (before, the folder format could not say that a group is an
+    instant, and the instant was cut into one window of 5 views); the views' extrinsics
+    reach the batches, in view order."""
+    from scipy.spatial.transform import Rotation
+
+    from kornia_tpose.training.commands import train as train_command
+    from kornia_tpose.training.data.folder import write_folder
+    from kornia_tpose.training.data.sampler import GroupBatchSampler
+
+    g = torch.Generator().manual_seed(0)
+    count = 12 + 7
+    group = torch.tensor([0] * 12 + [1] * 7)
+    frame = torch.tensor(list(range(12)) + [3] * 7)
+    view = torch.tensor([-1] * 12 + [6, 5, 4, 3, 2, 1, 0])  # listed in reverse
+    transforms = torch.eye(4).repeat(count, 1, 1)
+    turns = Rotation.from_euler("y", [[0.3 * int(v)] for v in view]).as_matrix()
+    transforms[:, :3, :3] = torch.from_numpy(turns).float()
+    transforms[:, 2, 3] = 3.0
+    folder = write_folder(tmp_path / "data", torch.rand(count, 3, 16, 16, generator=g),
+                          torch.rand(count, 24, 2, generator=g) * 1.2 - 0.6,
+                          torch.ones(count, 24), group, frame,
+                          torch.randn(count, 24, 3, generator=g) * 0.3, view=view)
+    sizes, batches = [], []
+
+    class Recording(GroupBatchSampler):
+        def __iter__(self):
+            for batch in super().__iter__():
+                sizes.append(len(batch))
+                yield batch
+
+    collate = train_command.collate_samples
+
+    def recording_collate(samples):
+        batches.append(collate(samples))
+        return batches[-1]
+
+    monkeypatch.setattr(train_command, "GroupBatchSampler", Recording)
+    run = tmp_path / "run"
+    assert main(["train", "--body", "synthetic", "--data", str(folder), "--image-size", "16",
+                 "--steps", "3", "--groups-per-batch", "1", "--out", str(run)]) == 0
+    assert sorted(sizes[:3]) == [5, 5, 7]
+    # the same with calibrated views: their extrinsics reach the batches of the instant
+    calibrated = tmp_path / "calibrated"
+    data = [torch.rand(7, 3, 16, 16, generator=g), torch.rand(7, 24, 2, generator=g) - 0.5,
+            torch.ones(7, 24), group[12:], frame[12:], None]
+    write_folder(calibrated, *data, view=view[12:], extrinsics=transforms[12:])
+    monkeypatch.setattr(train_command, "collate_samples", recording_collate)
+    assert main(["train", "--body", "synthetic", "--data", str(calibrated), "--image-size",
+                 "16", "--steps", "1", "--groups-per-batch", "1", "--mesh-weight", "1",
+                 "--out", str(tmp_path / "run2")]) == 0
+    batch = batches[0]
+    assert batch.has_extrinsics.all() and len(batch.group) == 7
+    order = torch.tensor([6, 5, 4, 3, 2, 1, 0])  # the views sorted: camera 0 first
+    torch.testing.assert_close(batch.extrinsics, transforms[12:][order], rtol=0, atol=1e-6)
+
+
 def test_npz_groups_needs_an_npz(tmp_path, capsys):
     assert main(["train", *_TINY, "--steps", "1", "--npz-groups", "folder",
                  "--out", str(tmp_path / "run")]) == 2
@@ -349,7 +408,7 @@ def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
     report = _results(tmp_path / "b")
     assert report["validation_source"] == f"data folder {val}"
     module = built[-1].eval()
-    samples, _ = _folder_samples(val, 16)
+    samples, _, _ = _folder_samples(val, 16)
     batch = collate_samples(samples)
     with torch.no_grad():
         joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints
@@ -357,7 +416,7 @@ def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
     want = {"val/mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
             "val/pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
     assert report["validation"] == pytest.approx(want, rel=1e-5)
-    samples, _ = _folder_samples(train, 16)
+    samples, _, _ = _folder_samples(train, 16)
     batch = collate_samples(samples)
     with torch.no_grad():
         joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints

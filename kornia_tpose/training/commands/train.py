@@ -134,26 +134,32 @@ def _folder_samples(path, image_size):
         kw = {}
         if data.joints3d is not None:
             kw["joints3d"] = data.joints3d[i]
+        if data.extrinsics is not None:
+            kw["extrinsics"] = data.extrinsics[i]
+        # an instant's views are ordered by camera, a clip's frames by frame
+        view = -1 if data.view is None else int(data.view[i])
         samples.append(PoseSample(data.images[i], group=int(data.group[i]),
-                                  frame=int(data.frame[i]), keypoints=data.keypoints[i],
+                                  frame=view if view >= 0 else int(data.frame[i]),
+                                  keypoints=data.keypoints[i],
                                   keypoint_confidence=data.confidence[i], **kw))
-    return samples, data.joints3d is not None
+    return samples, data.joints3d is not None, data.instants()
 
 
 def _folder(args):
+    """The data folder's training set, validation samples and source, and its instants."""
     with option_names({"data": "--data"}):
-        samples, _ = _folder_samples(args.data, args.image_size)
+        samples, _, instants = _folder_samples(args.data, args.image_size)
     val, source = [], None
     val_data = args.val_data
     if val_data:
         with option_names({"data": "--val-data"}):
-            val, has_3d = _folder_samples(val_data, args.image_size)
+            val, has_3d, _ = _folder_samples(val_data, args.image_size)
         if not has_3d:
             raise ValueError(f"--val-data: {val_data} has no joints3d, which validation "
                              "(MPJPE / PA-MPJPE) needs")
         source = f"data folder {val_data}"
     # never the training samples: their error is no validation error
-    return SampleListDataset(samples), val, source
+    return SampleListDataset(samples), val, source, instants
 
 
 def _spin_dataset(option: str, path: str, args, **kwargs):
@@ -356,11 +362,12 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
         body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if saved is not None:  # before the data are built
         _check_resume_body(body, saved, args)
+    instants = []  # groups kept whole by the windows: a data folder's multi-view instants
     if args.npz:
         train, val, val_source = _spin(args)
         source = f"SPIN npz {args.npz} (groups: {train.group_rule})"
     elif args.data:
-        train, val, val_source = _folder(args)
+        train, val, val_source, instants = _folder(args)
         source = f"data folder {args.data}"
     else:
         train, val, val_source = _synthetic(args, body, layout)
@@ -373,7 +380,7 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
     sampler = GroupBatchSampler(train.groups, train.frames,
                                 frames_per_group=_frames_per_group(args),
                                 groups_per_batch=args.groups_per_batch, seed=args.seed,
-                                keep_short_groups=True)
+                                keep_short_groups=True, whole_groups=instants)
     loader = ResumableDataLoader(train, sampler, collate_fn=collate_samples)
     val_loader = None
     if val:

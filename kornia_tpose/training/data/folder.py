@@ -14,7 +14,19 @@ Layout::
      "keypoints": [[u, v, c], ...],       # pixels, one per body joint (24, SMPL order),
                                           # c = confidence (a weight >= 0), 0 for a
                                           # missing keypoint
-     "joints3d": [[x, y, z], ...]}        # optional: metres, camera frame (evaluation)
+     "joints3d": [[x, y, z], ...],        # optional: metres, camera frame (evaluation)
+     "view": 0,                           # optional: the camera of a multi-view instant
+     "extrinsics": [[r, r, r, t], ...]}   # optional, with "view": 4 x 4 camera-from-world
+
+**Clips and instants.** A group is a clip (its frames ordered by ``frame``) unless its
+entries give ``view``: then it is one instant seen by several cameras, each entry one
+view. ``kornia-tpose train`` cuts clips into windows of ``--frames-per-group`` frames
+but keeps every instant whole, whatever its number of views. ``extrinsics`` is the
+view's calibration, the rigid camera-from-world transform ``[[R, t], [0, 0, 0, 1]]``
+(``x_camera = R x_world + t``, as :class:`kornia.geometry.camera.PinholeCamera`'s
+extrinsics): with it the mesh consistency term compares the views' posed meshes
+turned into the first view's frame (paper §3.4, Eq. 6), without it their canonical
+meshes.
 
 Images should be square crops around the person. They are resized to the size asked
 for, keypoints rescaled with them; a non-square image is first padded with black,
@@ -50,8 +62,15 @@ returning anything, and every message names the file, the entry index and the fi
   keypoint, given for every entry or for none;
 * no field is ``null`` (leave an optional field out instead), and there is no other
   field (a misspelled ``"jonts3d"`` would otherwise drop the evaluation silently);
-* no two entries share a ``(group, frame)`` pair or an image file (compared once
-  the paths are resolved).
+* ``view`` (optional) is an integer ``>= 0``, given for every entry of a group or for
+  none of them; the views of an instant are one moment, so they share one ``frame``
+  (left out: 0), and each view is given once;
+* ``extrinsics`` (optional) is a list of 4 rows of 4 finite numbers, given for every
+  entry or for none, and only with ``view``: a rigid transform, whose rotation is
+  orthonormal with determinant +1 (within ``1e-4``) and whose last row is
+  ``[0, 0, 0, 1]`` (a scaled, reflected or projective matrix is refused);
+* no two entries share a ``(group, frame)`` pair (``(group, view)`` for an instant) or
+  an image file (compared once the paths are resolved).
 
 :func:`write_folder` writes this layout into a new or empty folder only: it refuses a
 folder that holds anything (an existing data set is never replaced nor merged
@@ -82,7 +101,8 @@ from kornia_tpose.training.data.image_files import check_image_file, decode_imag
 __all__ = ["FolderData", "load_folder", "write_folder"]
 
 _INT64 = 2**63
-_FIELDS = ("image", "group", "frame", "keypoints", "joints3d")
+_FIELDS = ("image", "group", "frame", "keypoints", "joints3d", "view", "extrinsics")
+_RIGID_TOLERANCE = 1e-4
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -99,6 +119,10 @@ class FolderData:
         frame: ``(B,)`` int64.
         joints3d: ``(B, K3, 3)`` or ``None`` when no entry has it.
         names: the image paths, as listed.
+        view: ``(B,)`` int64, the camera of each view of an instant and ``-1`` for the
+            frames of a clip; ``None`` when no entry has a view.
+        extrinsics: ``(B, 4, 4)`` camera-from-world transforms, or ``None`` when no
+            entry has them.
     """
 
     images: torch.Tensor
@@ -108,6 +132,14 @@ class FolderData:
     frame: torch.Tensor
     joints3d: torch.Tensor | None
     names: list[str]
+    view: torch.Tensor | None = None
+    extrinsics: torch.Tensor | None = None
+
+    def instants(self) -> list[int]:
+        """The group ids whose entries are the views of one instant (sorted)."""
+        if self.view is None:
+            return []
+        return sorted({int(g) for g in self.group[self.view >= 0]})
 
 
 def _describe(value: object) -> str:
@@ -214,6 +246,32 @@ class _Entry:
     frame: int
     keypoints: np.ndarray
     joints3d: np.ndarray | None
+    view: int | None
+    extrinsics: np.ndarray | None
+
+
+def _rigid(value: object, where: str) -> np.ndarray:
+    """``value`` as a ``(4, 4)`` rigid camera-from-world transform, or an error."""
+    rows = _rows(value, where, "a 4 x 4 transform [[r, r, r, t], ..., [0, 0, 0, 1]]",
+                 "a, b, c, d", 4, "a 4 x 4 camera-from-world transform")
+    bad = ~_finite32(rows).all(1)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{where}: row {j}: expected finite numbers (within float32), got "
+                         f"{rows[j].tolist()}")
+    if np.abs(rows[3] - (0, 0, 0, 1)).max() > _RIGID_TOLERANCE:
+        raise ValueError(f"{where}: row 3: expected [0, 0, 0, 1] (a rigid camera-from-world "
+                         f"transform), got {rows[3].tolist()}")
+    rotation = rows[:3, :3]
+    error = float(np.abs(rotation @ rotation.T - np.eye(3)).max())
+    determinant = float(np.linalg.det(rotation))
+    if error > _RIGID_TOLERANCE or determinant < 0:
+        what = (f"R R^T differs from the identity by {error:.3g}" if error > _RIGID_TOLERANCE
+                else f"its determinant is {determinant:.3g}, a reflection")
+        raise ValueError(f"{where}: expected a rotation R in the first 3 rows and columns "
+                         f"(orthonormal, determinant +1, within {_RIGID_TOLERANCE:g}), got "
+                         f"one where {what}")
+    return rows
 
 
 def _check_entry(entry: object, where: str, num_joints: int | None,
@@ -232,8 +290,7 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
         raise ValueError(f"{where}: lacks the field{'s' if len(missing) > 1 else ''} "
                          f"{', '.join(repr(k) for k in missing)} (needs 'image', 'group' "
                          "and 'keypoints')")
-    nulls = [k for k in ("image", "group", "frame", "keypoints", "joints3d")
-             if k in entry and entry[k] is None]
+    nulls = [k for k in _FIELDS if k in entry and entry[k] is None]
     if nulls:
         raise ValueError(f"{where}: field {nulls[0]!r}: expected a value, got null (leave "
                          "an optional field out instead)")
@@ -280,7 +337,19 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
             j = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{where}: field 'joints3d': row {j}: expected finite x, y, z "
                              f"(metres, within float32), got {joints3d[j].tolist()}")
-    return _Entry(image, group, frame, kp, joints3d)
+    view = None
+    if "view" in entry:
+        view = _integer(entry["view"], f"{where}: field 'view'", "an integer >= 0")
+        if view < 0:
+            raise ValueError(f"{where}: field 'view': expected an integer >= 0, got {view}")
+    extrinsics = None
+    if "extrinsics" in entry:
+        if view is None:
+            raise ValueError(f"{where}: field 'extrinsics': expected only with 'view' (the "
+                             "calibration of a view of a multi-view instant), got it "
+                             "without")
+        extrinsics = _rigid(entry["extrinsics"], f"{where}: field 'extrinsics'")
+    return _Entry(image, group, frame, kp, joints3d, view, extrinsics)
 
 
 def _image_file(root: Path, resolved_root: Path, name: str, where: str) -> Path:
@@ -314,6 +383,45 @@ def _decode(file: Path, name: str, where: str) -> np.ndarray:
     except OSError as error:
         raise OSError(f"{source}: {error.strerror or error}") from None
     return decode_image(raw, source)
+
+
+def _check_all_or_none(entries: list[_Entry], field: str, index: Path) -> None:
+    """``field`` in every entry or in none."""
+    lacking = [i for i, e in enumerate(entries) if getattr(e, field) is None]
+    if 0 < len(lacking) < len(entries):
+        shown = ", ".join(map(str, lacking[:10])) + (", ..." if len(lacking) > 10 else "")
+        raise ValueError(f"{index}: field {field!r}: expected in every entry or in none, got "
+                         f"{len(entries) - len(lacking)} entries with it and {len(lacking)} "
+                         f"without (entries {shown})")
+
+
+def _check_pairs(entries: list[_Entry], index: Path | str, items: str = "entries") -> None:
+    """Each frame of a clip once; an instant's entries all views, one frame, each view once."""
+    members: dict[int | str, list[int]] = {}
+    for i, e in enumerate(entries):
+        members.setdefault(e.group, []).append(i)
+    for group, idx in members.items():
+        views = [i for i in idx if entries[i].view is not None]
+        if views and len(views) < len(idx):
+            other = next(i for i in idx if entries[i].view is None)
+            raise ValueError(f"{index}: {items} {views[0]} and {other}: field 'view': "
+                             f"expected for every entry of group {group!r} or for none (an "
+                             f"instant's views or a clip's frames), got it in {len(views)} of "
+                             f"its {len(idx)} entries")
+        field, key = ("view", "view") if views else ("frame", "frame")
+        first: dict[int, int] = {}
+        for i in idx:
+            e = entries[i]
+            if views and e.frame != entries[idx[0]].frame:
+                raise ValueError(f"{index}: {items} {idx[0]} and {i}: field 'frame': expected "
+                                 f"one frame for the views of instant {group!r} (one moment; "
+                                 f"a clip seen by several cameras is one group per instant), "
+                                 f"got {entries[idx[0]].frame} and {e.frame}")
+            j = first.setdefault(getattr(e, key), i)
+            if j != i:
+                raise ValueError(f"{index}: {items} {j} and {i}: fields 'group', {field!r}: "
+                                 f"expected each {field} of a group once, got group {e.group} "
+                                 f"{field} {getattr(e, key)} twice")
 
 
 def load_folder(path: str | Path, image_size: int = 64,
@@ -356,19 +464,9 @@ def load_folder(path: str | Path, image_size: int = 64,
     counts: dict[str, tuple[int, int]] = {}
     entries = [_check_entry(entry, f"{index}: entry {i}", num_joints, counts, i)
                for i, entry in enumerate(raw_entries)]
-    lacking = [i for i, e in enumerate(entries) if e.joints3d is None]
-    if 0 < len(lacking) < len(entries):
-        shown = ", ".join(map(str, lacking[:10])) + (", ..." if len(lacking) > 10 else "")
-        raise ValueError(f"{index}: field 'joints3d': expected in every entry or in none, got "
-                         f"{len(entries) - len(lacking)} entries with it and {len(lacking)} "
-                         f"without (entries {shown})")
-    first: dict[tuple[int, int], int] = {}
-    for i, e in enumerate(entries):
-        j = first.setdefault((e.group, e.frame), i)
-        if j != i:
-            raise ValueError(f"{index}: entries {j} and {i}: fields 'group', 'frame': expected "
-                             f"each frame of a group once, got group {e.group} frame "
-                             f"{e.frame} twice")
+    _check_all_or_none(entries, "joints3d", index)
+    _check_all_or_none(entries, "extrinsics", index)
+    _check_pairs(entries, index)
     resolved_root = root.resolve()
     files = [_image_file(root, resolved_root, e.image, f"{index}: entry {i}")
              for i, e in enumerate(entries)]
@@ -416,13 +514,19 @@ def load_folder(path: str | Path, image_size: int = 64,
                 f"{NORMALIZED_KEYPOINT_BOUND:g} normalised), got ({u:g}, {v:g}) pixels")
         kps.append(xy)
         confs.append(conf)
-    joints3d = None
-    if not lacking:
+    joints3d = extrinsics = view = None
+    if entries[0].joints3d is not None:
         joints3d = torch.from_numpy(np.stack([e.joints3d for e in entries]).astype(np.float32))
+    if entries[0].extrinsics is not None:
+        extrinsics = torch.from_numpy(np.stack([e.extrinsics for e in entries]).astype(
+            np.float32))
+    if any(e.view is not None for e in entries):
+        view = torch.tensor([-1 if e.view is None else e.view for e in entries],
+                            dtype=torch.int64)
     return FolderData(torch.stack(images), torch.stack(kps), torch.stack(confs),
                       torch.tensor([group_id(e.group) for e in entries], dtype=torch.int64),
                       torch.tensor([e.frame for e in entries], dtype=torch.int64),
-                      joints3d, [e.image for e in entries])
+                      joints3d, [e.image for e in entries], view, extrinsics)
 
 
 def write_folder(
@@ -433,6 +537,8 @@ def write_folder(
     group: torch.Tensor,
     frame: torch.Tensor,
     joints3d: torch.Tensor | None = None,
+    view: torch.Tensor | None = None,
+    extrinsics: torch.Tensor | None = None,
 ) -> Path:
     """Write tensors in the folder layout (PNG images, pixel keypoints); returns the folder.
 
@@ -444,13 +550,17 @@ def write_folder(
         group: ``(B,)`` integer group ids.
         frame: ``(B,)`` integer frames; no two images share a ``(group, frame)``.
         joints3d: ``(B, K, 3)`` or ``None``.
+        view: ``(B,)`` integer cameras of the views of instants, ``-1`` for the frames of
+            a clip (as :class:`FolderData`'s ``view``), or ``None``.
+        extrinsics: ``(B, 4, 4)`` camera-from-world transforms (with ``view``), or ``None``.
 
     Raises:
         FileExistsError: when ``path`` holds anything already (an existing data set is
             never replaced nor merged into: write elsewhere, or remove it first), or
             is a file.
-        ValueError: when two images share a ``(group, frame)`` (:func:`load_folder`
-            would refuse the folder).
+        ValueError: when two images share a ``(group, frame)`` (``(group, view)`` for an
+            instant), or ``extrinsics`` are given without ``view`` or for a clip's frame
+            (:func:`load_folder` would refuse the folder).
 
     The images are written first and ``annotations.json`` last, through a temporary
     file renamed into place; on an error the files written so far are removed.
@@ -466,12 +576,14 @@ def write_folder(
                               f"holds {len(held)} item{'s' if len(held) != 1 else ''} "
                               f"({shown}); write_folder never replaces nor merges into a "
                               "data set: write elsewhere or remove the folder first")
-    pairs: dict[tuple[int, int], int] = {}
-    for i in range(images.shape[0]):
-        j = pairs.setdefault((int(group[i]), int(frame[i])), i)
-        if j != i:
-            raise ValueError(f"group, frame: expected each frame of a group once, got group "
-                             f"{int(group[i])} frame {int(frame[i])} at images {j} and {i}")
+    views = [None] * images.shape[0] if view is None else [
+        None if int(v) < 0 else int(v) for v in view]
+    if extrinsics is not None and None in views:
+        raise ValueError("extrinsics: expected only with a view >= 0 for every image (the "
+                         "calibrated views of instants), got "
+                         + ("no view" if view is None else "images that are clip frames"))
+    _check_pairs([_Entry("", int(group[i]), int(frame[i]), None, None, views[i], None)
+                  for i in range(images.shape[0])], "write_folder", "images")
     created = [p for p in (root, root / "images") if not p.exists()]
     (root / "images").mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -480,7 +592,7 @@ def write_folder(
         pixels = normalized_to_pixels(keypoints.double(), tuple(size))
         entries = []
         for i in range(images.shape[0]):
-            name = f"images/{int(group[i]):04d}_{int(frame[i]):03d}_{i:05d}.png"
+            name = f"images/{int(group[i]):04d}_{int(frame[i]):03d}_{i:05d}.png"  # unique
             rgb = (images[i].permute(1, 2, 0).clamp(0, 1).numpy() * 255).round().astype(np.uint8)
             written.append(root / name)
             if not (
@@ -492,6 +604,10 @@ def write_folder(
                      "keypoints": kp.tolist()}
             if joints3d is not None:
                 entry["joints3d"] = joints3d[i].tolist()
+            if views[i] is not None:
+                entry["view"] = views[i]
+            if extrinsics is not None:
+                entry["extrinsics"] = extrinsics[i].double().tolist()
             entries.append(entry)
         with atomic_write(root / "annotations.json") as out:
             out.write(json.dumps(entries).encode("utf-8"))

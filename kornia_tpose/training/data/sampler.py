@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warnings
 from collections import defaultdict
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 import torch
 import torch.distributed as dist
@@ -36,7 +36,9 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     shuffling; a trailing shorter window is dropped, and so is a group shorter than
     the window unless ``keep_short_groups``, which makes such a group one window of
     its own: single images among clips, for instance); ``frames_per_group=None``
-    keeps each group whole (all views of an instant). A batch holds
+    keeps each group whole (all views of an instant), and ``whole_groups`` names
+    groups kept whole whatever ``frames_per_group`` is (the instants among clips:
+    :meth:`~kornia_tpose.training.data.folder.FolderData.instants`). A batch holds
     ``groups_per_batch`` windows followed by ``labelled_per_batch`` indices drawn from
     ``labelled_indices``.
 
@@ -77,6 +79,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
             process group's.
         keep_short_groups: a group with fewer than ``frames_per_group`` frames is one
             window of its own (``True``) or dropped (``False``).
+        whole_groups: ids of groups that are one window each, never cut (the views of
+            an instant); each must be the id of a sample's group.
 
     Example:
         >>> sampler = GroupBatchSampler([0, 0, 0, 1, 1, 1], frames_per_group=3,
@@ -104,6 +108,7 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         rank: int | None = None,
         *,
         keep_short_groups: bool = False,
+        whole_groups: Iterable[int | str] = (),
     ) -> None:
         groups = list(groups)
         ids = [group_id(g, f"groups[{i}]") for i, g in enumerate(groups)]
@@ -140,10 +145,19 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         for index, (group, gid) in enumerate(zip(groups, ids)):
             members[gid].append(index)
             order.setdefault(gid, (1, 0, group) if isinstance(group, str) else (0, gid, ""))
-        self._members = [
-            sorted(members[gid], key=lambda i: frames[i])
-            for gid in sorted(members, key=order.__getitem__)
-        ]
+        if isinstance(whole_groups, (str, bytes)):
+            raise TypeError(f"whole_groups: expected a collection of group ids, got the "
+                            f"string {whole_groups!r} (write [{whole_groups!r}])")
+        if isinstance(whole_groups, torch.Tensor):
+            whole_groups = whole_groups.tolist()
+        whole = {group_id(g, f"whole_groups[{i}]") for i, g in enumerate(whole_groups)}
+        unknown = sorted(whole - set(members))
+        if unknown:
+            raise ValueError(f"whole_groups: expected ids of the samples' groups, got "
+                             f"{len(unknown)} that no sample has (ids {unknown[:5]})")
+        ranked = sorted(members, key=order.__getitem__)
+        self._members = [sorted(members[gid], key=lambda i: frames[i]) for gid in ranked]
+        self._whole = [gid in whole for gid in ranked]
         if not isinstance(keep_short_groups, bool):
             raise TypeError(f"keep_short_groups: expected a bool, got {keep_short_groups!r}")
         self.frames_per_group = frames_per_group
@@ -246,8 +260,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
     def _windows(self, generator: torch.Generator) -> list[list[int]]:
         k = self.frames_per_group
         windows = []
-        for idx in self._members:
-            if k is None:
+        for idx, whole in zip(self._members, self._whole):
+            if k is None or whole:
                 windows.append(idx)
                 continue
             if len(idx) < k:
@@ -270,7 +284,8 @@ class GroupBatchSampler(torch.utils.data.Sampler[list[int]]):
         if k is None:
             return len(self._members)
         # a random offset never costs a window: it is at most len % k
-        return sum(len(idx) // k or int(self.keep_short_groups) for idx in self._members)
+        return sum(1 if whole else len(idx) // k or int(self.keep_short_groups)
+                   for idx, whole in zip(self._members, self._whole))
 
     def _per_replica(self, replicas: int) -> int:
         count = self._window_count()
