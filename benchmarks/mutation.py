@@ -1545,6 +1545,13 @@ MUTANTS: tuple[Mutant, ...] = (
         "an instant's views in the file's order, not by camera",
     ),
     Mutant(
+        "train_resume_other_data", _R + "commands/train.py",
+        '    if recorded["data_fingerprint"] not in (None, given):\n',
+        "    if False:\n",
+        ("tests/training/test_train_resume_checks.py", *TRAINING),
+        "train --resume goes on over another data folder of the same options",
+    ),
+    Mutant(
         "sampler_whole_groups_cut", _R + "data/sampler.py",
         "            if k is None or whole:\n",
         "            if k is None:\n",

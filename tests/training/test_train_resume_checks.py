@@ -247,3 +247,51 @@ def test_a_claimed_folder_cannot_be_claimed_again(tmp_path):
     release_output(lock)
     assert not lock.exists()
     release_output(claim_output(out))
+
+
+def test_resume_refuses_another_data_folder_and_takes_a_moved_one(tmp_path, capsys,
+                                                                 monkeypatch):
+    """The data source and the options were compared, not the data: ``--data`` naming
+    another folder resumed, and the epoch's position and random state went on over
+    other samples. The annotations' fingerprint is recorded and compared; a moved
+    folder (paths inside are relative) is the same data."""
+    import shutil
+
+    from tests.training.test_train_command import _write_folder
+
+    data = _write_folder(tmp_path / "data", seed=1)
+    run = tmp_path / "run"
+    options = ["--body", "synthetic", "--image-size", "8", "--groups-per-batch", "1"]
+    assert main(["train", *options, "--data", str(data), "--steps", "1",
+                 "--out", str(run)]) == 0
+    last = run / "checkpoints" / "last.ckpt"
+    recorded = torch.load(last, weights_only=True)["kornia_tpose_train_options"]
+    assert len(recorded["data_fingerprint"]) == 32
+    moved = tmp_path / "moved"
+    shutil.move(data, moved)
+    assert main(["train", *options, "--data", str(moved), "--steps", "2",
+                 "--resume", str(last), "--out", str(tmp_path / "resumed")]) == 0
+    other = _write_folder(tmp_path / "other", seed=2)  # the same layout, other samples
+    assert main(["train", *options, "--data", str(other), "--steps", "3",
+                 "--resume", str(last), "--out", str(tmp_path / "refused")]) == 2
+    line = _error_line(capsys)
+    assert line.startswith(f"kornia-tpose train: error: --data: expected the data of the run "
+                           f"that wrote --resume {last}, got {other / 'annotations.json'}, "
+                           "whose contents differ from that run's"), line
+    assert "start a new run (no --resume) to train on other data" in line
+    assert not (tmp_path / "refused").exists()
+    # a checkpoint of an earlier version records no fingerprint: a warning, and it goes on
+    saved = torch.load(last, weights_only=True)
+    del saved["kornia_tpose_train_options"]["data_fingerprint"]
+    older = tmp_path / "older.ckpt"
+    torch.save(saved, older)
+    from kornia_tpose.training.commands import train as train_command
+
+    monkeypatch.setattr(train_command, "load_body", lambda *a, **k: (_ for _ in ()).throw(
+        _Stop()))
+    with pytest.raises(_Stop):
+        main(["train", *options, "--data", str(other), "--steps", "3", "--resume", str(older),
+              "--out", str(tmp_path / "from_older")])
+    assert (f"--resume {older} records no fingerprint of its data (written by an earlier "
+            "version of kornia-tpose), so --data cannot be checked against it"
+            in capsys.readouterr().err)

@@ -60,6 +60,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import hashlib
 import json
 import logging
 import math
@@ -259,15 +260,47 @@ def _data_kind(args: argparse.Namespace) -> str:
     return "--data" if args.data else "--npz" if args.npz else "synthetic"
 
 
+def _data_file(args: argparse.Namespace) -> Path | None:
+    """The file that says what the training data are: the folder's annotations, the npz."""
+    if args.data:
+        return Path(args.data) / "annotations.json"
+    return Path(args.npz) if args.npz else None
+
+
+def _data_fingerprint(args: argparse.Namespace) -> str | None:
+    """The BLAKE2b digest of :func:`_data_file`'s bytes.
+
+    ``None`` for the synthetic benchmark (its options say what it is) or a file that
+    cannot be read (the data's own reader reports it). The paths inside the file are
+    relative, so a moved folder keeps its fingerprint.
+    """
+    file = _data_file(args)
+    if file is None:
+        return None
+    digest = hashlib.blake2b(digest_size=16)
+    try:
+        with open(file, "rb") as stream:
+            for chunk in iter(lambda: stream.read(1 << 20), b""):
+                digest.update(chunk)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
 def _run_options(args: argparse.Namespace) -> dict:
     """What a checkpoint records of the run's data and seed (``_OPTIONS``).
 
     ``data``: ``"synthetic"``, ``"--data"`` or ``"--npz"`` (the data source, not its
-    path: a moved folder resumes); the synthetic benchmark's own options only with it.
+    path: a moved folder resumes); ``data_fingerprint``: the digest of the data's
+    annotations (:func:`_data_fingerprint`); the synthetic benchmark's own options only
+    with it.
     """
     names = [n for n in _RECORDED_OPTIONS if n not in _SYNTHETIC_OPTIONS
              or _data_kind(args) == "synthetic"]
-    return {"data": _data_kind(args), **{n: _recorded_value(args, n) for n in names}}
+    options = {"data": _data_kind(args), **{n: _recorded_value(args, n) for n in names}}
+    if _data_kind(args) != "synthetic":
+        options["data_fingerprint"] = _data_fingerprint(args)
+    return options
 
 
 def _recorded_value(args: argparse.Namespace, name: str):
@@ -819,6 +852,38 @@ def _check_resume_data(args: argparse.Namespace, saved: dict) -> None:
               if name in recorded and _recorded_value(args, name) != recorded[name]]
     if differ:
         raise _resume_mismatch(args, differ, "data, batches and random state")
+    _check_resume_fingerprint(args, recorded)
+
+
+def _check_resume_fingerprint(args: argparse.Namespace, recorded: dict) -> None:
+    """Refuse other data than the checkpoint's: another annotations file or npz.
+
+    The data source and the options can be those of the run while the data are not
+    (``--data`` naming another folder): the position in the epoch and the random
+    state would then go on over other samples. A checkpoint of an earlier version
+    records no fingerprint: a warning says the data cannot be checked.
+
+    Raises:
+        ValueError: naming the data option and the file whose contents differ.
+    """
+    if _data_kind(args) == "synthetic":
+        return
+    file = _data_file(args)
+    option = "--data" if args.data else "--npz"
+    if "data_fingerprint" not in recorded:
+        print(f"kornia-tpose train: warning: --resume {args.resume} records no fingerprint "
+              f"of its data (written by an earlier version of kornia-tpose), so {option} "
+              "cannot be checked against it; make sure it is the data of the run that "
+              "wrote it", file=sys.stderr)
+        return
+    given = _data_fingerprint(args)
+    if recorded["data_fingerprint"] not in (None, given):
+        raise ValueError(
+            f"{option}: expected the data of the run that wrote --resume {args.resume}, got "
+            f"{file}, whose contents differ from that run's (BLAKE2b "
+            f"{str(recorded['data_fingerprint'])[:12]}... then, {str(given)[:12]}... now): a "
+            "resumed run goes on with the same data (a moved folder is the same data); "
+            "start a new run (no --resume) to train on other data")
 
 
 def _check_resume_body(body, saved: dict, args) -> None:
