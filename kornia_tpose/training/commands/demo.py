@@ -151,7 +151,15 @@ class DemoConfig:
 
 
 def multiview_config(seeds: int = 3) -> DemoConfig:
-    """The multi-view ablation: 4 calibrated views 90 degrees apart, grouped by instant."""
+    """The multi-view ablation: 4 calibrated views 90 degrees apart, grouped by instant.
+
+    Args:
+        seeds: the number of seeds (``DemoConfig.seeds``; not checked here).
+
+    Returns:
+        The :class:`DemoConfig` of the multi-view rows (:data:`MULTIVIEW_RUNS`), the
+        texture term counted from :data:`MULTIVIEW_TEXTURE_START` of the steps on.
+    """
     data = SyntheticConfig(train_subjects=0, test_subjects=2, clips_per_subject=2,
                            frames_per_clip=5, views=4, image_size=64, texture_resolution=128)
     return DemoConfig(data=data, seeds=seeds, grouping="instant", rows=dict(MULTIVIEW_RUNS),
@@ -234,10 +242,27 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
     elsewhere) and moved to ``device``, where the fits run on a copy of ``body``:
     ``body`` itself is not moved.
 
+    Args:
+        body: the body model (a :class:`~kornia_tpose.training.bodies.LoadedBody`'s
+            ``body``, as :func:`~kornia_tpose.training.bodies.load_body` gives it).
+        layout: its UV layout.
+        config: the ablation's settings.
+        out: the folder for the overlays and texture maps of seed 0, or ``None`` for
+            no pictures.
+        progress: show progress bars and per-run scores.
+        device: where the fits run.
+
     Returns:
         A dict with ``"runs"`` (per run: its ``"label"`` and lists, one value per
         seed, of ``"mpjpe"``, ``"pa_mpjpe"`` and ``"seconds"``) and ``"histories"``
         (per seed, per run, per term: the value at every step).
+
+    Raises:
+        ValueError: naming ``grouping``, on a ``config.grouping`` other than
+            ``"clip"`` and ``"instant"`` (after the first seed's data are generated);
+            errors of :func:`~kornia_tpose.training.synthetic.benchmark.make_synthetic_benchmark`
+            and :func:`~kornia_tpose.training.fitting.fit.fit_frames` for settings
+            they refuse propagate.
     """
     cpu_body = on_device(body, "cpu")
     cpu_mapper = _mapper(cpu_body, layout, config.texture_resolution)
@@ -339,6 +364,13 @@ def format_results(results: dict, quick: bool = False) -> str:
     (a): the fits have then not converged and the comparison means nothing. It is
     printed under ``quick`` too, where it says that the smoke-test configuration is too
     small to mean anything, and :data:`QUICK_WARNING` follows every ``quick`` table.
+
+    Args:
+        results: what :func:`run_ablation` returns (its ``"runs"`` are read).
+        quick: whether the runs were ``--quick`` (the smoke test).
+
+    Returns:
+        The table, one line per run, with the gap line and the warnings under it.
     """
     rows = [("", "MPJPE", "PA-MPJPE", "per seed (PA-MPJPE)")]
     for run, r in results["runs"].items():
@@ -389,11 +421,24 @@ def _strict(value):
 def run_demo(args) -> int:
     """The ``demo`` subcommand (see ``kornia_tpose.cli.build_parser``).
 
+    Args:
+        args: the parsed ``argparse.Namespace`` of ``kornia-tpose demo``.
+
+    Returns:
+        The exit status, ``0``.
+
     Raises:
         ValueError: naming the option, for an ``--out`` that is a file or a folder it
-            may not replace (see :mod:`~kornia_tpose.training.commands.output`), a
-            missing or bad ``--smpl-path`` / ``--uv-obj`` / ``--data``; all before
-            any run.
+            may not replace (see :mod:`~kornia_tpose.training.commands.output`), that
+            cannot be written or is inside the ``--data`` folder; a missing or bad
+            ``--body`` / ``--smpl-path`` / ``--uv-obj`` / ``--data``; all before any
+            run.
+        FileNotFoundError: when the ``--data`` folder, its ``annotations.json`` or an
+            image is missing.
+        FileExistsError: naming ``--out``, without ``--overwrite``, when another
+            process wrote to ``--out`` during the runs (nothing is written).
+        ImportError: without matplotlib (checked before the runs), or for
+            ``--body anny`` without the Anny body.
     """
     from kornia_tpose.training.commands.fit import _check_input_files, check_outside_data
 

@@ -37,6 +37,10 @@ def require_matplotlib() -> None:
 
     ``kornia-tpose demo`` and ``fit`` call it before they start, rather than failing
     after the work is done.
+
+    Raises:
+        ImportError: when matplotlib is not installed (the message says how to install
+            it).
     """
     try:
         import matplotlib  # noqa: F401
@@ -109,6 +113,11 @@ def draw_loss_curves(
 ) -> np.ndarray:
     """:func:`loss_curves_figure` drawn into an image (to save with ``save_image``).
 
+    Args:
+        histories: per run, per term, the values per step (see
+            :func:`loss_curves_figure`).
+        size: ``(height, width)`` of one panel, in pixels (at 100 dpi).
+
     Returns:
         A ``uint8`` BGR image ``(H, W, 3)`` (OpenCV's layout, as
         :func:`~kornia_tpose.render.io.image_to_uint8` returns), the panels side by
@@ -121,7 +130,15 @@ def draw_loss_curves(
 
 
 def figure_to_image(figure: Figure) -> np.ndarray:
-    """A matplotlib ``Figure`` rendered (Agg) into a ``uint8`` BGR image ``(H, W, 3)``."""
+    """A matplotlib ``Figure`` rendered (Agg) into a ``uint8`` BGR image ``(H, W, 3)``.
+
+    Args:
+        figure: the figure (as :func:`loss_curves_figure` returns); it is drawn on
+            a new Agg canvas, the caller's backend is left alone.
+
+    Returns:
+        The ``uint8`` BGR image ``(H, W, 3)``, the figure's size in pixels.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     canvas = FigureCanvasAgg(figure)
@@ -149,6 +166,11 @@ def overlays_figure(
         masks: per run, one bool ``(H, W)`` silhouette per frame.
         errors: per run, the PA-MPJPE (mm) of each frame.
         tile: the size of one panel, inches.
+
+    Raises:
+        ImportError: without matplotlib (see :func:`require_matplotlib`).
+        ValueError: naming ``masks[run]`` and ``errors[run]``, when a run has not one
+            mask and one error per frame.
     """
     require_matplotlib()
     from matplotlib.figure import Figure
@@ -191,6 +213,9 @@ def texture_maps_figure(
         rows: per label (e.g. ``"(a)"``), one ``uint8`` BGR map ``(R, R, 3)`` per frame.
         truth: the true texture, ``uint8`` BGR.
         tile: the size of one map, inches.
+
+    Raises:
+        ImportError: without matplotlib (see :func:`require_matplotlib`).
     """
     require_matplotlib()
     from matplotlib.figure import Figure
@@ -220,7 +245,17 @@ def texture_maps_figure(
 def overlay_masks(
     image: np.ndarray, masks: Sequence[np.ndarray], labels: Sequence[str]
 ) -> np.ndarray:
-    """The image, then one copy per mask with the mask tinted and its outline drawn."""
+    """The image, then one copy per mask with the mask tinted and its outline drawn.
+
+    Args:
+        image: the frame, ``uint8`` BGR ``(H, W, 3)``.
+        masks: the silhouettes, each ``(H, W)`` (bool, or numbers: non-zero is inside).
+        labels: one label per mask, written in its tile's corner.
+
+    Returns:
+        The ``uint8`` BGR tiles side by side, ``(H, W * (1 + len(masks)), 3)``: the
+        image, then one per mask (paired with ``labels`` in order).
+    """
     tiles = [image]
     for i, (mask, label) in enumerate(zip(masks, labels)):
         colour = np.array(_COLOURS[i % len(_COLOURS)], np.float64)

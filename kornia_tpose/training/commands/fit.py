@@ -70,8 +70,17 @@ TEXTURE_RESOLUTION = 64
 def parse_device(name: str | None) -> torch.device:
     """The torch device ``name`` (``None``: cuda when available, else cpu).
 
+    Args:
+        name: the ``--device`` option: ``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"mps"``,
+            or ``None`` for the default.
+
+    Returns:
+        The ``torch.device``, available here.
+
     Raises:
-        ValueError: when ``name`` is not a device, or not one available here.
+        ValueError: naming ``--device``, when ``name`` is not a device, a device of
+            another type than cpu, cuda and mps, or one not available here (no CUDA or
+            MPS, or a CUDA index beyond the devices).
     """
     if name is None:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -154,6 +163,14 @@ def check_outside_data(out: Path, folder: Path, what: str) -> None:
 
     The outputs would be mixed with the data (and a later run on the folder would
     find them there). By the names as given or with the symbolic links resolved.
+
+    Args:
+        out: the ``--out`` folder.
+        folder: the data folder.
+        what: the data folder in words, for the message (``"the data folder"``).
+
+    Raises:
+        ValueError: naming ``--out``, when ``out`` is ``folder`` or inside it.
     """
     if _within(out, folder):
         raise ValueError(f"--out: expected a folder outside {what}, got {out}, which is "
@@ -245,7 +262,37 @@ def _outputs(fitted: FitResult, data: FolderData, summary: dict) -> dict[str, by
 
 
 def run_fit(args) -> int:
-    """The ``fit`` subcommand (see ``kornia_tpose.cli.build_parser``)."""
+    """The ``fit`` subcommand (see ``kornia_tpose.cli.build_parser``).
+
+    Every check of the options and inputs runs before the fit; nothing is written
+    unless the fit succeeds.
+
+    Args:
+        args: the parsed ``argparse.Namespace`` of ``kornia-tpose fit``.
+
+    Returns:
+        The exit status, ``0``.
+
+    Raises:
+        ValueError: naming the option, on a ``--device`` that is not available (see
+            :func:`parse_device`); for ``--body smpl`` without ``--smpl-path`` and
+            ``--uv-obj``, or when either is missing or a folder; on an ``--out`` that
+            holds the inputs, the data folder or its files, is inside the data
+            folder, cannot be written, or is a non-empty folder without
+            ``--overwrite`` (see
+            :func:`~kornia_tpose.training.commands.output.check_output`); on a body
+            or data folder that :func:`~kornia_tpose.training.bodies.load_body` or
+            :func:`~kornia_tpose.training.data.folder.load_folder` refuses; when the
+            fit goes non-finite (naming the frames or terms), and when the
+            ``joints3d`` of the data do not match the body's joints or give a
+            non-finite evaluation.
+        FileNotFoundError: when the data folder, its ``annotations.json`` or an
+            image is missing.
+        FileExistsError: naming ``--out``, without ``--overwrite``, when another
+            process wrote to ``--out`` during the fit (nothing is written).
+        ImportError: without matplotlib (checked before the fit), or for
+            ``--body anny`` without the Anny body.
+    """
     torch.set_num_threads(args.threads)
     device = parse_device(args.device)
     require_matplotlib()  # the loss curves: fail now, not after the fit

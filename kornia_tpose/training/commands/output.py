@@ -92,6 +92,9 @@ def check_writable(out: Path) -> None:
     A probe file is created and removed in the folder that will hold ``out`` (or,
     when that is missing, in its nearest existing ancestor, where it will be made).
 
+    Args:
+        out: the ``--out`` folder (it need not exist yet).
+
     Raises:
         ValueError: naming ``--out``, when a file is on the way or nothing can be
             created there.
@@ -256,6 +259,8 @@ def write_outputs(out: Path, files: Mapping[str, bytes], *,
         could not be (fully) deleted: the new outputs are in place all the same.
 
     Raises:
+        ValueError: naming ``files``, when a name is not that of a file directly in
+            the folder (it holds a path separator).
         FileExistsError: naming ``--out``, without ``overwrite``, when ``out`` has
             become a non-empty folder (or a file) since the command checked it, or one
             of the files appeared in it: nothing is written, the files there are kept.
@@ -332,6 +337,15 @@ def write_file(path: Path, content: bytes, *, overwrite: bool = True) -> None:
     See :func:`~kornia_tpose.core.files.atomic_write`; without ``overwrite`` an
     existing ``path`` is kept (``FileExistsError``), even one that appeared while the
     content was being written.
+
+    Args:
+        path: the file to write.
+        content: its whole content.
+        overwrite: whether an existing ``path`` may be replaced.
+
+    Raises:
+        FileExistsError: without ``overwrite``, when ``path`` exists once the content
+            is complete; nothing was written, ``path`` is as it was.
     """
     with atomic_write(path, replace=overwrite) as handle:
         handle.write(content)
@@ -347,6 +361,11 @@ def option_names(names: Mapping[str, str]) -> Iterator[None]:
             ``pickle.UnpicklingError`` (a refused pickle) whose message starts with
             ``"path: "`` is raised again as a ``ValueError`` starting with
             ``"--smpl-path: "``.
+
+    Raises:
+        ValueError: naming the option, for an error of the block whose message starts
+            with one of the library arguments of ``names`` (raised from it); other
+            errors pass through unchanged.
     """
     try:
         yield

@@ -46,6 +46,13 @@ def lock_holder(lock: Path) -> str | None:
 
     A lock whose process (on this host) no longer runs is stale: a killed run's. One of
     another host, or that cannot be read, counts as held.
+
+    Args:
+        lock: the lock file (``OUT/LOCK_NAME``).
+
+    Returns:
+        The holder in words (pid, host, start time, or why the lock counts as held),
+        or ``None``.
     """
     try:
         text = lock.read_text()
@@ -64,7 +71,15 @@ def lock_holder(lock: Path) -> str | None:
 
 
 def in_use(out: Path, holder: str) -> ValueError:
-    """The error for an ``out`` that the run ``holder`` (in words) has claimed."""
+    """The error for an ``out`` that the run ``holder`` (in words) has claimed.
+
+    Args:
+        out: the ``--out`` folder.
+        holder: the run that holds its lock, in words (:func:`lock_holder`).
+
+    Returns:
+        The ``ValueError`` naming ``--out`` (returned, not raised).
+    """
     lock = out / LOCK_NAME
     return ValueError(f"--out: expected a folder that no other run is writing to, got {out}, "
                       f"which another kornia-tpose train is using ({holder}; it holds {lock}); "
@@ -77,6 +92,12 @@ def claim_output(out: Path) -> Path:
 
     The lock records this process (pid, host, start time); a stale lock (its process
     gone) is replaced. :func:`release_output` removes it.
+
+    Args:
+        out: the ``--out`` folder.
+
+    Returns:
+        The lock file, ``out/LOCK_NAME``.
 
     Raises:
         ValueError: naming ``--out``, when another running ``train`` holds the lock.
@@ -101,7 +122,12 @@ def claim_output(out: Path) -> Path:
 
 
 def release_output(lock: Path) -> None:
-    """Remove ``lock`` when it is still this process's."""
+    """Remove ``lock`` when it is still this process's.
+
+    Args:
+        lock: the lock file that :func:`claim_output` returned; one that is missing,
+            unreadable or another process's is left alone (no error).
+    """
     with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
         if int(json.loads(lock.read_text())["pid"]) == os.getpid():
             lock.unlink()

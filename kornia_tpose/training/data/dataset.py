@@ -256,7 +256,15 @@ class PoseBatch:
         return self.images.shape[0]
 
     def to(self, device: torch.device | str) -> PoseBatch:
-        """Move every tensor to ``device``."""
+        """Move every tensor to ``device``.
+
+        Args:
+            device: the device (a ``torch.device`` or its name).
+
+        Returns:
+            A new :class:`PoseBatch` with every tensor on ``device`` (``None`` fields
+            stay ``None``).
+        """
         moved = {}
         for f in fields(self):
             value = getattr(self, f.name)
@@ -291,6 +299,21 @@ def _stack_optional(
 
 def collate_samples(samples: Sequence[PoseSample]) -> PoseBatch:
     """Stack samples into a :class:`PoseBatch` (use as a ``DataLoader``'s ``collate_fn``).
+
+    Args:
+        samples: the :class:`PoseSample` of the batch, at least one; their images of
+            one shape, each optional label of one shape among the samples that have it.
+
+    Returns:
+        The :class:`PoseBatch`, with a ``has_*`` mask for every optional label.
+
+    Raises:
+        ValueError: naming ``samples``, on an empty sequence or images of different
+            shapes; naming ``samples[i].<label>``, on a label whose shape differs from
+            the other samples' (``keypoints`` of another ``K``, ...).
+        TypeError: naming ``samples[i]``, on an item that is not a :class:`PoseSample`;
+            naming ``samples[i].group``, on a group that is neither an integer nor a
+            string.
 
     Example:
         >>> import torch
@@ -328,6 +351,10 @@ def collate_samples(samples: Sequence[PoseSample]) -> PoseBatch:
 
 class SampleListDataset(torch.utils.data.Dataset):
     """A map-style dataset over a list of :class:`PoseSample` (kept in memory).
+
+    Args:
+        samples: the samples (copied into a list; not checked here:
+            :func:`collate_samples` refuses an item that is not a :class:`PoseSample`).
 
     Attributes:
         groups: ``group`` of every sample, in order (what

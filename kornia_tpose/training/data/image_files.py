@@ -386,6 +386,13 @@ def check_image_file(path: str | Path, source: str, max_bytes: int | None = None
 def read_image(path: str | Path, max_bytes: int | None = None) -> np.ndarray:
     """Read an image file with :func:`decode_image` (messages start with the path).
 
+    Args:
+        path: the image file.
+        max_bytes: the largest decoded size accepted; :data:`MAX_IMAGE_BYTES` when ``None``.
+
+    Returns:
+        ``(H, W, 3)`` ``uint8`` in OpenCV's BGR order (see :func:`decode_image`).
+
     Raises:
         FileNotFoundError: when the file does not exist.
         OSError: when it cannot be read.

@@ -49,6 +49,12 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
             (``collate_fn``, ``num_workers``, ``pin_memory``...) but ``batch_size``,
             ``shuffle``, ``sampler`` and ``drop_last``, which belong to the sampler.
 
+    Raises:
+        TypeError: when ``batch_sampler`` is not a
+            :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler`.
+        ValueError: naming the argument, when ``batch_size``, ``shuffle``,
+            ``sampler`` or ``drop_last`` is given.
+
     Example:
         >>> sampler = GroupBatchSampler([0, 0, 1, 1, 2, 2], frames_per_group=None,
         ...                             shuffle=False)
@@ -89,7 +95,16 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
             yield batch
 
     def state_dict(self) -> dict[str, int]:
-        """``{"epoch", "batches", "num_replicas"}``: the batches delivered so far."""
+        """``{"epoch", "batches", "num_replicas"}``: the batches delivered so far.
+
+        Returns:
+            The sampler's state at that position
+            (:meth:`~kornia_tpose.training.data.sampler.GroupBatchSampler.state_at`).
+
+        Raises:
+            ValueError: naming ``rank``, when the sampler's rank is not in
+                ``[0, num_replicas)`` (its ``rank`` argument, or the process group's).
+        """
         epoch, batches = self._delivered
         if epoch != self.batch_sampler.epoch:  # set_epoch since: not started yet
             epoch, batches = self.batch_sampler.epoch, 0
@@ -99,6 +114,20 @@ class ResumableDataLoader(torch.utils.data.DataLoader):
         """Go on after the batches of ``state``.
 
         See :meth:`~kornia_tpose.training.data.sampler.GroupBatchSampler.load_state_dict`.
+
+        Args:
+            state: what :meth:`state_dict` returned (``"epoch"``, ``"batches"`` and
+                ``"num_replicas"``).
+
+        Raises:
+            ValueError: naming ``state``, when it is not a mapping with ``"epoch"`` and
+                ``"batches"``; naming ``state['epoch']`` or ``state['batches']``, when
+                one is not an integer >= 0, or ``batches`` is more than the batches of
+                an epoch; naming ``rank``, as :meth:`state_dict`.
+
+        Warns:
+            UserWarning: when the state was saved with another number of processes
+                (the epoch then starts from its first batch).
         """
         self.batch_sampler.load_state_dict(state)
         self._delivered = (self.batch_sampler.epoch, 0)

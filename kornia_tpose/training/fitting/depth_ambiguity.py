@@ -59,6 +59,20 @@ def global_rotations(rotmats: torch.Tensor, parents: Sequence[int]) -> torch.Ten
 
     ``parents[j] < j`` for every non-root joint (SMPL's order); ``rotmats[:, 0]`` is
     the global orientation.
+
+    Args:
+        rotmats: ``(B, J, 3, 3)`` rotations relative to the parents.
+        parents: the kinematic tree, ``J`` entries, ``0 <= parents[j] < j`` for
+            ``j >= 1`` (``parents[0]`` is not read).
+
+    Returns:
+        ``(B, J, 3, 3)`` the world rotations.
+
+    Raises:
+        ShapeError: when ``rotmats`` is not ``(B, len(parents), 3, 3)``.
+        TypeError: when ``rotmats`` is not a tensor.
+        ValueError: naming ``parents``, when a non-root joint's parent is not in
+            ``[0, j)``.
     """
     check_shape(rotmats, ["B", len(parents), 3, 3], "rotmats")
     world = [rotmats[:, 0]]
@@ -107,6 +121,14 @@ def flip_bone_depth(
 
     Returns:
         ``(B, J, 3, 3)`` the new relative rotations.
+
+    Raises:
+        ValueError: naming ``bone``, when ``child`` is not a joint of ``parents`` or
+            ``joint`` is not its parent; naming ``parents``, as
+            :func:`global_rotations`.
+        ShapeError: when ``rotmats`` is not ``(B, len(parents), 3, 3)`` or ``frames``
+            not ``(B,)``.
+        TypeError: when ``rotmats`` or ``frames`` is not a tensor.
     """
     joint, child = bone
     if not 0 <= child < len(parents) or int(parents[child]) != joint:
@@ -142,6 +164,11 @@ def consensus_of_others(
 
     Returns:
         ``texture_sum (B, C, R, R)`` and ``texture_weight (B, 1, R, R)``.
+
+    Raises:
+        ShapeError: when ``texture`` is not ``(B, C, R, R)`` (square maps),
+            ``visibility`` not ``(B, 1, R, R)`` or ``group`` not ``(B,)``.
+        TypeError: when one of them is not a tensor.
     """
     dims = check_shape(texture, ["B", "C", "R", "R"], "texture")
     check_shape(visibility, ["B", 1, "R", "R"], "visibility", dims)
@@ -201,6 +228,13 @@ def texture_reprojection_error(
 
     Returns:
         ``(B,)`` the errors (``0`` for a frame with no compared pixel).
+
+    Raises:
+        ShapeError: when ``images`` is not ``(B, C, H, W)``, ``masks`` not
+            ``(B, 1, H, W)``, ``face_uv`` not ``(F, 3, 2)`` for the ``F`` faces,
+            ``texture_sum`` not ``(B, C, R, R)`` or ``texture_weight`` not
+            ``(B, 1, R, R)``.
+        TypeError: when one of those is not a tensor.
     """
     dims = check_shape(images, ["B", "C", "H", "W"], "images")
     check_shape(masks, ["B", 1, "H", "W"], "masks", dims)
@@ -250,6 +284,12 @@ def resolve_depth_ambiguities(
     Returns:
         The rotations found and ``(B, len(bones))`` int64, the number of times each
         frame's bone was flipped (odd = flipped).
+
+    Raises:
+        ValueError: naming ``bone``, on a bone of ``bones`` that is not
+            ``(parents[child], child)`` (with ``rounds >= 1``); naming ``parents``, as
+            :func:`global_rotations`.
+        ShapeError: when ``rotmats`` is not ``(B, len(parents), 3, 3)``.
     """
     flips = torch.zeros(rotmats.shape[0], len(bones), dtype=torch.int64, device=rotmats.device)
     current = rotmats

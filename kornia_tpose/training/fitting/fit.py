@@ -111,6 +111,21 @@ class FitConfig:
             this many of the posed vertices
             (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`) with the person
             masks; all of them when 0.
+
+    Raises:
+        ValueError: naming ``FitConfig.<field>``, on a shared field outside what
+            :func:`~kornia_tpose.training.loss_options.check_loss_options` accepts (a
+            negative ``lr`` or ``discriminator_lr``, an unknown ``texture_penalty``, a
+            negative ``texture_blur``, ``texture_start`` or ``silhouette_points``, an
+            unknown term or a negative weight in ``weights``), on ``weights`` with
+            ``smpl`` or ``vertices`` above 0, and on a ``steps``,
+            ``visibility_every``, ``discriminator_warmup``, ``real_batch``,
+            ``depth_search_step`` or ``depth_search_rounds`` that is not an ``int``
+            >= 0 (a bool refused).
+        TypeError: naming ``FitConfig.<field>``, on ``weights`` that are neither a
+            :class:`~kornia_tpose.losses.composite.LossWeights` nor a mapping (or a
+            weight that is no number), and a ``photometric`` or ``depth_search`` that
+            is not a bool.
     """
 
     steps: int = 150
@@ -207,6 +222,32 @@ def initial_parameters(
     Convention:
         Upright means ``R_x(pi) @ R_y(yaw)`` (conventions page: the body frame's y up
         maps to the camera's y down). Keypoints are normalised image coordinates.
+
+    Args:
+        body: the :class:`~kornia_tpose.body.protocol.BodyModel` (not checked here:
+            :func:`fit_frames` checks it).
+        keypoints: ``(B, K, 2)`` normalised 2D keypoints.
+        confidence: ``(B, K)`` keypoint confidences (0 = missing; the keypoints
+            there may be NaN).
+        keypoint_joints: the body joint of each keypoint, ``K`` indices.
+        mean_rotmats: ``(J, 3, 3)`` the body pose relative to the parents (the
+            root's is replaced by each yaw), the rest pose when ``None``.
+        yaw_hypotheses: the number of evenly spaced yaws tried.
+
+    Returns:
+        ``rot6d (B, J, 6)`` (interleaved), ``betas (B, K_b)`` (zeros) and
+        ``camera (B, 3)`` ``(s, tx, ty)``, on the keypoints' device and dtype.
+
+    Raises:
+        ShapeError: when ``keypoints`` is not ``(B, K, 2)``, ``confidence`` not
+            ``(B, K)`` or ``mean_rotmats`` not ``(J, 3, 3)`` for the body's ``J``.
+        TypeError: when one of them is not a tensor.
+        ValueError: naming ``keypoint_joints``, when it has not one index per
+            keypoint.
+        ValueCheckError: on a negative or non-finite ``confidence``, non-finite
+            ``keypoints`` where the confidence is > 0, or keypoints of positive
+            confidence beyond the normalised bound (in pixels; value checks, see
+            :mod:`kornia_tpose.core.check`).
     """
     dims = check_shape(keypoints, ["B", "K", 2], "keypoints")
     check_shape(confidence, ["B", "K"], "confidence", dims)
@@ -253,6 +294,16 @@ def mean_real_pose(real: RealPoseSampler, generator: torch.Generator,
 
     is the same fit as ``fit_frames(..., generator=g)`` with a fresh ``g`` of the same
     seed (a fit that changes only what is supervised starts where the default one does).
+
+    Args:
+        real: the pool of real poses
+            (:class:`~kornia_tpose.training.prior.real_poses.RealPoseSampler`).
+        generator: the CPU generator the 512 poses are drawn with.
+        dtype: the floating dtype of the result.
+
+    Returns:
+        ``(J, 3, 3)`` relative rotations on the CPU: the identity root, then the
+        chordal mean of each of the pool's joints.
     """
     rotmats = real.sample(512, generator=generator, dtype=dtype, device="cpu").rotmats
     return torch.cat([torch.eye(3, dtype=dtype)[None], _mean_rotation(rotmats)])
@@ -315,13 +366,23 @@ def fit_frames(
         The fitted parameters and the loss history.
 
     Raises:
-        TypeError: on a ``config`` whose ``weights`` were replaced by something other
-            than a :class:`~kornia_tpose.losses.composite.LossWeights` after its
-            construction (which checks them).
-        ShapeError: on mismatched shapes, images laid out channels-last, or an empty
-            batch (``B = 0``: there is nothing to fit).
-        ValueCheckError: on negative or non-finite confidences, or non-finite
-            keypoints where the confidence is positive (value checks).
+        TypeError: on a ``body`` that lacks a member of the body-model protocol, images
+            that are not a floating-point tensor, or a ``config`` whose ``weights``
+            were replaced by something other than a
+            :class:`~kornia_tpose.losses.composite.LossWeights` after its construction
+            (which checks them).
+        ValueError: naming the argument, on a ``mapper``, ``real``, ``target_joints``
+            or ``person_mask`` missing while the weight of its term (texture,
+            adversarial, 3D joints, silhouette) is positive, a ``face_uv`` missing for
+            ``config.depth_search`` with a texture weight, and on ``config.weights``
+            changed after construction to ``smpl`` or ``vertices`` above 0.
+        ShapeError: on mismatched shapes, images laid out channels-last, ``extrinsics``
+            neither ``(B, 4, 4)`` nor ``(B, 3, 3)``, or an empty batch (``B = 0``:
+            there is nothing to fit).
+        ValueCheckError: on negative or non-finite confidences, non-finite keypoints
+            where the confidence is positive, keypoints of positive confidence in
+            pixels, or ``(B, 4, 4)`` extrinsics whose last row is not ``(0, 0, 0, 1)``
+            (value checks).
         FloatingPointError: when a step makes the parameters or the loss non-finite.
     """
     check_body_model(body)

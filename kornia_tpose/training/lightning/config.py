@@ -93,6 +93,24 @@ class TexturePoseConfig:
             person masks) compares about this many of the posed vertices with the
             masks (:func:`~kornia_tpose.losses.silhouette.strided_vertex_ids`); all
             when 0.
+
+    Raises:
+        ValueError: naming ``TexturePoseConfig.<field>``, on a shared field outside what
+            :func:`~kornia_tpose.training.loss_options.check_loss_options` accepts (a
+            negative ``lr`` or ``discriminator_lr``, an unknown ``texture_penalty``, a
+            negative ``texture_blur``, ``texture_start`` or ``silhouette_points``, an
+            unknown term or a negative weight in ``weights``), an
+            ``adversarial_iterations`` other than ``"final"`` and ``"all"``,
+            ``regressor_inputs`` empty or naming no
+            :class:`~kornia_tpose.training.data.dataset.PoseBatch` field, and an
+            ``output`` dict with unknown fields; naming ``layout``, on an ``output``
+            name that is not a shipped layout. ``pairs``, ``keypoint_joints`` and
+            ``joints_root`` are checked where they are used (the module's losses).
+        TypeError: naming ``TexturePoseConfig.<field>``, on ``weights`` that are
+            neither a :class:`~kornia_tpose.losses.composite.LossWeights` nor a mapping
+            (or a weight that is no number), a ``photometric`` that is not a bool, and
+            an ``output`` that is neither an
+            :class:`~kornia_tpose.models.OutputLayout`, a dict of its fields nor a name.
     """
 
     weights: LossWeights = field(default_factory=_default_weights)

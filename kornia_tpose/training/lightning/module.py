@@ -124,6 +124,11 @@ class TexturePoseModule(pl.LightningModule):
     """Train ``regressor`` with the TexturePose losses.
 
     Args:
+        regressor: the network trained, an ``nn.Module`` called with the batch fields
+            of ``config.regressor_inputs`` (in order), whose output ``config.output``
+            reads (pose, betas, camera).
+        body: the :class:`~kornia_tpose.body.protocol.BodyModel` the estimates are
+            posed with (not stored in checkpoints).
         mapper: a :class:`~kornia_tpose.texture.TextureMapper` for the body's faces;
             required when ``config.weights.texture > 0``.
             :func:`~kornia_tpose.training.lightning.protocol.make_mapper` builds one from
@@ -139,11 +144,17 @@ class TexturePoseModule(pl.LightningModule):
         config: loss weights and optimiser settings.
 
     Raises:
-        TypeError: ``mapper`` is not a ``TextureMapper`` (a ``UVLayout``, a path, ...),
-            ``discriminator`` or ``regressor`` is not a module, ``real_poses`` is not a
-            ``RealPoseSampler`` (a tensor pool, ...); ``config`` is of another type.
+        TypeError: ``body`` lacks a member of the body-model protocol (see
+            :func:`~kornia_tpose.body.protocol.check_body_model`); ``mapper`` is not a
+            ``TextureMapper`` (a ``UVLayout``, a path, ...), ``discriminator`` or
+            ``regressor`` is not a module, ``real_poses`` is not a ``RealPoseSampler``
+            (a tensor pool, ...); ``config`` is of another type.
         ValueError: ``mapper`` is missing with a texture weight, ``real_poses`` with a
-            discriminator; ``config`` names unknown fields.
+            discriminator; ``config`` names unknown fields, or (a dict) holds values
+            :class:`~kornia_tpose.training.lightning.config.TexturePoseConfig`
+            refuses; ``config.pairs`` is not ``"all"`` or ``"consecutive"`` (naming
+            ``pairs``), ``config.joints_root`` is not a joint index or a non-empty
+            sequence of them (naming ``root``).
 
     Checkpoints leave the body out: load one with the body (and the regressor)
     again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``
@@ -236,7 +247,14 @@ class TexturePoseModule(pl.LightningModule):
         self.save_hyperparameters({"config": asdict(cfg)})
 
     def forward(self, *inputs: torch.Tensor):
-        """Run the regressor on its inputs (``config.regressor_inputs``, in order)."""
+        """Run the regressor on its inputs (``config.regressor_inputs``, in order).
+
+        Args:
+            *inputs: the regressor's inputs, as :meth:`predict` takes them from a batch.
+
+        Returns:
+            The regressor's output, as it returns it.
+        """
         return self.regressor(*inputs)
 
     @property
@@ -249,11 +267,29 @@ class TexturePoseModule(pl.LightningModule):
 
         Under manual optimisation Lightning's ``global_step`` counts every
         optimiser's steps: with the discriminator's, two per training batch.
+
+        Args:
+            regressor_updates: the number of regressor updates (training batches).
+
+        Returns:
+            The ``max_steps`` to give the ``Trainer``.
         """
         return int(regressor_updates) * (2 if self.discriminator is not None else 1)
 
     def predict(self, batch: PoseBatch):
-        """The regressor's output on ``batch`` (its ``config.regressor_inputs`` fields)."""
+        """The regressor's output on ``batch`` (its ``config.regressor_inputs`` fields).
+
+        Args:
+            batch: a :class:`~kornia_tpose.training.data.dataset.PoseBatch`.
+
+        Returns:
+            The regressor's output, as it returns it.
+
+        Raises:
+            ValueError: naming ``batch``, when it lacks a field of
+                ``config.regressor_inputs`` (``keypoints`` for a keypoint regressor on
+                a batch without them, ...).
+        """
         inputs = [getattr(batch, name) for name in self.config.regressor_inputs]
         missing = [n for n, x in zip(self.config.regressor_inputs, inputs) if x is None]
         if missing:
@@ -262,6 +298,12 @@ class TexturePoseModule(pl.LightningModule):
 
     def body_parameters(self, pred: object) -> BodyParameters:
         """The pose, betas and camera in the regressor's output ``pred`` (``config.output``).
+
+        Args:
+            pred: the regressor's output (:meth:`predict`).
+
+        Returns:
+            The :class:`~kornia_tpose.models.BodyParameters` read from it.
 
         Raises:
             RegressorOutputError: ``pred`` does not hold what ``config.output`` says;
@@ -281,7 +323,27 @@ class TexturePoseModule(pl.LightningModule):
                 f"betas=..., camera=..., ...)) or one of {sorted(OUTPUT_LAYOUTS)}") from None
 
     def loss(self, batch: PoseBatch) -> tuple[LossOutput, object]:
-        """The composite loss of ``batch`` (every applicable term) and the body output."""
+        """The composite loss of ``batch`` (every applicable term) and the body output.
+
+        Args:
+            batch: a :class:`~kornia_tpose.training.data.dataset.PoseBatch`.
+
+        Returns:
+            The :class:`~kornia_tpose.losses.composite.LossOutput` and the body's output
+            at the estimated parameters.
+
+        Raises:
+            ValueError: naming ``batch``, when it lacks a field of
+                ``config.regressor_inputs``.
+            RegressorOutputError: the regressor's output does not hold what
+                ``config.output`` says (see :meth:`body_parameters`), or, with
+                ``config.adversarial_iterations="all"``, keeps no IEF iterations.
+            ValueCheckError: on non-finite ``batch.images``, non-finite
+                ``batch.keypoints`` where the confidence is positive, or a non-finite or
+                negative ``batch.keypoint_confidence`` (value checks, see
+                :mod:`kornia_tpose.core.check`); the losses' own checks of the
+                estimates run with the value checks off.
+        """
         result, out, _ = self._losses(batch)
         return result, out
 
@@ -350,7 +412,25 @@ class TexturePoseModule(pl.LightningModule):
         return self.criterion(inputs), out, fakes
 
     def training_step(self, batch: PoseBatch, batch_idx: int) -> torch.Tensor:
-        """One generator step (and one discriminator step when there is one)."""
+        """One generator step (and one discriminator step when there is one).
+
+        Args:
+            batch: a :class:`~kornia_tpose.training.data.dataset.PoseBatch`.
+            batch_idx: its index in the epoch (Lightning's; not used).
+
+        Returns:
+            The total loss, detached.
+
+        Raises:
+            ValueError: naming ``batch``, when no loss term applies to it (no
+                keypoints, no 3D labels and every consistency weight 0), or as
+                :meth:`loss`.
+            RegressorOutputError: as :meth:`loss`.
+            ValueCheckError: as :meth:`loss`.
+            ShapeError: naming ``real``, when the real-pose pool does not fit the
+                discriminator (see
+                :func:`~kornia_tpose.training.prior.adversarial.discriminator_step`).
+        """
         optimisers = self.optimizers()
         opt_g = optimisers[0] if isinstance(optimisers, list) else optimisers
         result, _, fakes = self._losses(batch)
@@ -389,6 +469,17 @@ class TexturePoseModule(pl.LightningModule):
         batches nor shared among processes. A sample with no joint of positive
         confidence is not scored; one whose root joint (``config.joints_root``) has
         confidence 0 is an error (MPJPE centres on it).
+
+        Args:
+            batch: a :class:`~kornia_tpose.training.data.dataset.PoseBatch`; one
+                without ``joints3d`` adds nothing.
+            batch_idx: its index in the epoch (Lightning's; not used).
+
+        Raises:
+            ValueError: naming ``batch.joints3d``, when it has another number of joints
+                than the body, or a scored sample has confidence 0 at a root joint;
+                naming ``batch``, when it lacks a field of ``config.regressor_inputs``.
+            RegressorOutputError: as :meth:`body_parameters`.
         """
         if batch.joints3d is None or not bool(batch.has_joints3d.any()):
             return
@@ -473,6 +564,21 @@ class TexturePoseModule(pl.LightningModule):
         checkpoint written before this was recorded loads with any body, with a warning
         that it cannot be checked.
 
+        Args:
+            checkpoint_path: the checkpoint (a local path, a file object or a URL, as
+                Lightning reads it).
+            map_location: where the tensors are loaded (as ``torch.load``'s).
+            hparams_file: an optional ``.yaml`` of hyperparameters that replaces the
+                saved ones (Lightning's).
+            strict: whether the weights must match the module's exactly (Lightning's);
+                ``False`` also lets a discriminator be missing or extra.
+            **kwargs: the constructor's arguments: ``regressor=`` and ``body=``
+                (required), and ``mapper``, ``discriminator``, ``real_poses`` and
+                ``config`` as the training had them.
+
+        Returns:
+            The :class:`TexturePoseModule`, its weights those of the checkpoint.
+
         Raises:
             TypeError: ``regressor`` or ``body`` is missing; ``mapper`` is missing while
                 the config has a texture weight; ``discriminator`` is missing while the
@@ -525,6 +631,15 @@ class TexturePoseModule(pl.LightningModule):
         ``body`` must be the one the checkpoint was trained with (as in
         :meth:`load_from_checkpoint`).
 
+        Args:
+            checkpoint_path: a local checkpoint file or a file object.
+            regressor: the training's architecture; its weights are loaded in place.
+            body: the body the checkpoint was trained with.
+            map_location: where the tensors are loaded (as ``torch.load``'s).
+
+        Returns:
+            The module, in eval mode, that cannot be trained.
+
         Raises:
             FileNotFoundError: no such checkpoint.
             ValueError: the file cannot be read as a checkpoint or is no checkpoint of this
@@ -556,7 +671,15 @@ class TexturePoseModule(pl.LightningModule):
         return module.eval()
 
     def setup(self, stage: str) -> None:
-        """Refuse to train a module loaded for inference."""
+        """Refuse to train a module loaded for inference.
+
+        Args:
+            stage: Lightning's stage (``"fit"``, ``"validate"``, ...).
+
+        Raises:
+            RuntimeError: with ``stage="fit"``, on a module of
+                :meth:`load_for_inference` (the message says how to load one to train).
+        """
         if stage == "fit" and self._inference_only:
             raise RuntimeError(
                 "TexturePoseModule: loaded with load_for_inference (the regressor alone, no "
@@ -576,6 +699,9 @@ class TexturePoseModule(pl.LightningModule):
         of that epoch's last trained batch, so that resuming from it trains the rest of
         the epoch as the uninterrupted run does (Lightning would count the epoch as done
         and skip its remaining batches).
+
+        Args:
+            checkpoint: Lightning's checkpoint dict, changed in place.
         """
         weights = checkpoint["state_dict"]
         for key in [k for k in weights if k.startswith("body.")]:
@@ -605,10 +731,17 @@ class TexturePoseModule(pl.LightningModule):
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         """Check the body given against the checkpoint's; take its tensors; keep the random states.
 
+        Args:
+            checkpoint: Lightning's checkpoint dict, changed in place.
+
         Raises:
             ValueError: the module's body is not the one the checkpoint was trained with
                 (a checkpoint of an earlier version, which records none, is not checked:
-                a warning says so).
+                a warning says so); naming ``discriminator``, when resuming
+                (``trainer.fit(..., ckpt_path=...)``, strict loading) a module with a
+                discriminator from a checkpoint that holds none.
+            TypeError: naming ``discriminator``, when resuming (strict loading) a
+                module without a discriminator from a checkpoint that holds one.
         """
         _check_body(checkpoint, self.body)
         weights = checkpoint["state_dict"]
@@ -650,7 +783,18 @@ class TexturePoseModule(pl.LightningModule):
         self._resume_random_state = True  # restored right before the first step
 
     def on_train_batch_start(self, batch, batch_idx: int) -> None:
-        """The first step after resuming starts from the saved random state."""
+        """The first step after resuming starts from the saved random state.
+
+        Args:
+            batch: the batch (Lightning's; not used).
+            batch_idx: its index (Lightning's; not used).
+
+        Raises:
+            ValueError: naming ``state``, when the random state the checkpoint saved
+                for this process is not a
+                :func:`~kornia_tpose.training.lightning.random_state.random_state` (a
+                damaged checkpoint).
+        """
         # after Lightning's restart work, which draws from torch's generator (it starts
         # the iterator of the validation it skips)
         if self._resume_random_state:
@@ -672,7 +816,12 @@ class TexturePoseModule(pl.LightningModule):
                 batch_sampler.set_epoch(self.current_epoch)
 
     def on_validation_end(self) -> None:
-        """Within training, give the next training step the state the last one left."""
+        """Within training, give the next training step the state the last one left.
+
+        Raises:
+            ValueError: naming ``state``, when that state (restored from a checkpoint)
+                is not a :func:`~kornia_tpose.training.lightning.random_state.random_state`.
+        """
         if self.trainer.training or self.trainer.state.fn != "fit":
             return
         if self._step_random_state is not None:

@@ -89,6 +89,13 @@ class ProtocolConfig:
         weights: the loss weights of each run; ``"b"`` gets mesh consistency only
             with ``grouping="instant"`` (its ``mesh`` weight is ignored for clips).
         runs: which of ``"a"``, ``"b"``, ``"c"`` to run.
+
+    Raises:
+        ValueError: naming the field: a ``grouping`` other than ``"clip"`` and
+            ``"instant"``, a ``regressor`` other than ``"keypoints"`` and ``"image"``,
+            ``grouping="instant"`` with fewer than 2 ``data.views``, a ``seeds``,
+            ``steps`` or ``groups_per_batch`` below 1, or ``runs`` empty or naming
+            another run than ``"a"``, ``"b"`` and ``"c"``.
     """
 
     data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
@@ -127,7 +134,20 @@ class ProtocolConfig:
 
 
 def gap_closed(a: float, b: float, c: float) -> float:
-    """The share of the (a)-(c) gap that (b) closes: ``(a - b) / (a - c)``."""
+    """The share of the (a)-(c) gap that (b) closes: ``(a - b) / (a - c)``.
+
+    Args:
+        a: the error of run (a) (keypoints and prior).
+        b: the error of run (b) (with the consistency terms).
+        c: the error of run (c) (3D supervision).
+
+    Returns:
+        The share, NaN when ``a == c`` (no gap).
+
+    Example:
+        >>> gap_closed(60.0, 50.0, 40.0)
+        0.5
+    """
     return (a - b) / (a - c) if a != c else float("nan")
 
 
@@ -137,6 +157,18 @@ def make_regressor(kind: str, body) -> tuple[torch.nn.Module, tuple[str, ...]]:
     ``"keypoints"``: a :class:`~kornia_tpose.models.KeypointRegressor` over the body's
     joints; ``"image"``: a :class:`~kornia_tpose.models.PoseRegressor` on
     :class:`~kornia_tpose.models.SmallConvBackbone`.
+
+    Args:
+        kind: ``"keypoints"`` or ``"image"`` (``kornia-tpose train --regressor``).
+        body: the body model (its ``num_joints`` and ``num_betas``).
+
+    Returns:
+        The regressor and the ``regressor_inputs`` it takes (of
+        :class:`~kornia_tpose.training.lightning.config.TexturePoseConfig`).
+
+    Raises:
+        ValueError: naming ``regressor``, on a ``kind`` other than ``"keypoints"`` and
+            ``"image"``.
     """
     check_choice(kind, ("keypoints", "image"), "regressor")
     if kind == "keypoints":
@@ -201,6 +233,21 @@ def group_loader(samples: list, groups_per_batch: int, seed: int) -> torch.utils
     Batches of ``groups_per_batch`` whole groups (every frame of each) from a
     :class:`~kornia_tpose.training.data.sampler.GroupBatchSampler` seeded with ``seed``;
     the last incomplete batch of an epoch is dropped.
+
+    Args:
+        samples: the :class:`~kornia_tpose.training.data.dataset.PoseSample` to train on.
+        groups_per_batch: whole groups per batch.
+        seed: the sampler's seed.
+
+    Returns:
+        The data loader, collating with
+        :func:`~kornia_tpose.training.data.dataset.collate_samples`.
+
+    Raises:
+        ValueError: naming the argument, on a ``groups_per_batch`` below 1, or no
+            sample (naming ``groups``), from the sampler.
+        TypeError: naming ``groups[i]``, on a sample whose group is neither an integer
+            nor a string.
     """
     frames = [s.frame for s in samples]
     sampler = GroupBatchSampler([s.group for s in samples], frames, frames_per_group=None,
@@ -215,6 +262,16 @@ def train_module(module: TexturePoseModule, loader: torch.utils.data.DataLoader,
 
     One device, no logger, checkpoints or validation loop (the protocol evaluates once,
     after training).
+
+    Args:
+        module: the module to train.
+        loader: its training loader (:func:`group_loader`).
+        steps: the regressor updates to make.
+        device: where it trains (its type picks Lightning's accelerator).
+        progress: show Lightning's progress bar.
+
+    Returns:
+        The training's wall-clock time, seconds.
     """
     trainer = pl.Trainer(
         max_epochs=-1, max_steps=module.trainer_steps(steps), logger=False,
@@ -238,6 +295,23 @@ def evaluate_module(module: TexturePoseModule, body, data, grouping: str,
 
     The joints are ``body``'s (pass the body model itself when the module's body adds
     outputs of its own).
+
+    Args:
+        module: the trained module; its regressor's output is read as a
+            :class:`~kornia_tpose.models.RegressorOutput` (``rot6d``, ``betas``), the
+            protocol's regressors' (:func:`make_regressor`).
+        body: the body model the joints are posed with.
+        data: the :class:`~kornia_tpose.training.synthetic.benchmark.SyntheticBenchmark`.
+        grouping: ``"clip"`` or ``"instant"``.
+        device: where the predictions run (the module is moved there).
+
+    Returns:
+        ``{"mpjpe", "pa_mpjpe"}`` in millimetres, MPJPE centred on joint 0.
+
+    Raises:
+        ValueError: naming ``grouping``, on one other than ``"clip"`` and
+            ``"instant"``; naming ``batch``, when the test samples lack the regressor's
+            inputs.
     """
     test = data.indices("test")
     batch = collate_samples(data.samples(test, grouping=grouping, labels="3d"))
@@ -284,12 +358,26 @@ def run_protocol(
 ) -> dict:
     """Train and evaluate the runs of ``config`` over its seeds.
 
+    Args:
+        body: the body model (left where it is: the data are made with a CPU copy, the
+            training runs on a copy on ``device``).
+        layout: its :class:`~kornia_tpose.texture.obj.UVLayout`.
+        config: the protocol; :class:`ProtocolConfig` defaults when ``None``.
+        device: where the runs train.
+        progress: show Lightning's progress bars.
+        log: called with one line per seed and run (its scores), or ``None``.
+
     Returns:
         A dict with ``"config"``; ``"runs"``, per run its ``"label"`` and, one value
         per seed, ``"mpjpe"``, ``"pa_mpjpe"`` (millimetres), ``"seconds"`` and
         ``"steps"`` (the regressor updates made); and ``"summary"``: per run the mean
         PA-MPJPE, the share of the (a)-(c) gap (b) closes and whether (b) beats (a)
         on every seed.
+
+    Raises:
+        TypeError: naming ``layout``, when it is not a ``UVLayout``.
+        ShapeError: when the body has another number of faces than ``layout`` (see
+            :func:`make_mapper`).
     """
     config = ProtocolConfig() if config is None else config
     device = torch.device(device)

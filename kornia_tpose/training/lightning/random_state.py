@@ -36,6 +36,11 @@ def random_state(generators: Mapping[str, torch.Generator] | None = None) -> dic
     Args:
         generators: other generators to capture, by name.
 
+    Returns:
+        A dict with the keys ``"torch"``, ``"cuda"`` (``None`` until CUDA is
+        initialised), ``"numpy"``, ``"python"`` and ``"generators"``, its arrays as
+        tensors (it saves with ``torch.save(..., weights_only=True)``).
+
     Example:
         >>> import torch
         >>> state = random_state()
@@ -63,6 +68,11 @@ def random_state(generators: Mapping[str, torch.Generator] | None = None) -> dic
 def set_random_state(state: Mapping[str, Any],
                      generators: Mapping[str, torch.Generator] | None = None) -> None:
     """Put back a :func:`random_state` (and the states of ``generators``, by name).
+
+    Args:
+        state: what :func:`random_state` returned.
+        generators: generators to set, by name, each from the state saved under its
+            name (``state`` may hold more).
 
     Raises:
         ValueError: ``state`` is not a :func:`random_state`, or lacks one of
@@ -96,6 +106,12 @@ def gather_random_states(state: dict[str, Any]) -> list[dict[str, Any]]:
     """Every process's ``state``, by rank (``[state]`` without a process group).
 
     A collective: every process of the default group must call it.
+
+    Args:
+        state: this process's :func:`random_state`.
+
+    Returns:
+        One state per process, by rank, their tensors on the CPU.
     """
     if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
         return [state]

@@ -90,6 +90,13 @@ def generator_term(
         betas: ``(B, K)`` shapes.
         shape: count the shape's score (the last column); ``False`` when the real
             poses have no shapes (see :func:`discriminator_scores`).
+
+    Returns:
+        The scalar term.
+
+    Raises:
+        ShapeError: naming ``disc``, with ``shape=False``, when its scores are not
+            ``(B, D)`` with ``D >= 2`` (see :func:`discriminator_scores`).
     """
     return lsgan_generator_loss(discriminator_scores(disc, rotmats, betas, shape=shape))
 

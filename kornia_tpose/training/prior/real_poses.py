@@ -64,7 +64,18 @@ class RealPoseSampler:
         pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
         num_joints: ``J``, the number of rotations per pose in ``pose`` (24 for SMPL).
         has_root: whether the first rotation is the global orientation (dropped).
-        rot6d_layout: the 6D layout when ``pose_type="rot6d"``.
+        rot6d_layout: the 6D layout when ``pose_type="rot6d"`` (checked when poses
+            are drawn, by :meth:`sample`).
+
+    Raises:
+        TypeError: when ``pose`` or ``betas`` is not a floating-point tensor.
+        ValueError: on an unknown ``pose_type``, or a ``pose`` pool without a pose.
+        ShapeError: naming ``pose``, when it is not ``(M, J, ...)`` or ``(M, J * ...)``
+            for ``pose_type`` and ``num_joints`` (the message says to pass
+            ``has_root=False`` for a pool without the global orientation); naming
+            ``betas``, when it is not ``(M, K)``.
+        ValueCheckError: on non-finite ``betas`` (value checks, see
+            :mod:`kornia_tpose.core.check`; the poses are checked when drawn).
 
     Example:
         >>> import torch
@@ -151,6 +162,14 @@ class RealPoseSampler:
 
         Returns:
             :class:`RealSamples`.
+
+        Raises:
+            ValueError: naming ``batch_size``, when it is negative; on an unknown
+                ``rot6d_layout`` of a ``"rot6d"`` pool (naming ``rot6d_layout``).
+            ValueCheckError: on drawn poses that are not rotations (``"rotmat"``), 6D
+                rotations whose two vectors are zero or parallel (``"rot6d"``), or
+                non-finite poses (value checks, see :mod:`kornia_tpose.core.check`;
+                see :func:`~kornia_tpose.body.pose.pose_to_rotmat`).
         """
         if batch_size < 0:
             raise ValueError(f"batch_size: expected a non-negative integer, got {batch_size}")
@@ -181,6 +200,25 @@ class RealPoseSampler:
 
         Each item's ``pose_key`` (and ``betas_key`` unless ``None``) is a tensor or
         array of one pose (``(J, 3)``, ``(J * 3,)``, ...) and one shape ``(K,)``.
+
+        Args:
+            dataset: the items, mappings (read once, in order).
+            pose_key: the key of each item's pose.
+            betas_key: the key of each item's shape, or ``None`` for a pool without
+                shapes.
+            pose_type: as the constructor's.
+            num_joints: as the constructor's.
+            has_root: as the constructor's.
+            rot6d_layout: as the constructor's.
+
+        Returns:
+            The :class:`RealPoseSampler` of the items' poses (and shapes), ``float32``.
+
+        Raises:
+            KeyError: naming ``dataset`` and the item, when an item lacks ``pose_key``
+                or ``betas_key``.
+            ValueError: naming ``dataset``, when it has no item; as the constructor.
+            ShapeError: as the constructor.
         """
         poses, shapes = [], []
         for k, item in enumerate(dataset):
@@ -221,6 +259,27 @@ class RealPoseSampler:
         ``pose_key`` holds ``(M, ...)`` poses and ``betas_key`` ``(M, K)`` shapes
         (``None`` to load rotations only). For SPIN's ``cmu_mosh.npz`` pass
         ``betas_key="shape"``.
+
+        Args:
+            path: the ``.npz`` or ``.pt`` file (a ``.pt`` is loaded with
+                ``weights_only=True``).
+            pose_key: the array of the poses.
+            betas_key: the array of the shapes, or ``None`` for a pool without shapes.
+            pose_type: as the constructor's.
+            num_joints: as the constructor's.
+            has_root: as the constructor's.
+            rot6d_layout: as the constructor's.
+
+        Returns:
+            The :class:`RealPoseSampler`, ``float32``.
+
+        Raises:
+            ValueError: naming ``path``, on another suffix than ``.npz`` and ``.pt``,
+                or a ``.pt`` that does not hold a dict; as the constructor.
+            KeyError: naming ``path``, when the file has no ``pose_key`` or
+                ``betas_key`` (the message lists what it holds).
+            FileNotFoundError: when ``path`` does not exist.
+            ShapeError: as the constructor.
         """
         path = Path(path)
         if path.suffix == ".npz":

@@ -182,6 +182,15 @@ class SyntheticBenchmark:
         Convention:
             ``"clip"`` groups the frames of one clip seen by one camera (monocular
             video); ``"instant"`` groups the views of one frame (multi-view).
+
+        Args:
+            grouping: ``"clip"`` or ``"instant"``.
+
+        Returns:
+            ``(N,)`` int64 group ids.
+
+        Raises:
+            ValueError: naming ``grouping``, on another value.
         """
         check_choice(grouping, ("clip", "instant"), "grouping")
         c = self.config
@@ -191,7 +200,17 @@ class SyntheticBenchmark:
         return clip_id * c.frames_per_clip + self.frame
 
     def indices(self, split: str) -> torch.Tensor:
-        """Indices of the ``"train"`` or ``"test"`` split (or ``"all"``)."""
+        """Indices of the ``"train"`` or ``"test"`` split (or ``"all"``).
+
+        Args:
+            split: ``"train"``, ``"test"`` or ``"all"``.
+
+        Returns:
+            The int64 indices of the split's images, in order.
+
+        Raises:
+            ValueError: naming ``split``, on another value.
+        """
         check_choice(split, ("train", "test", "all"), "split")
         if split == "all":
             return torch.arange(len(self))
@@ -213,6 +232,13 @@ class SyntheticBenchmark:
                 ``extrinsics`` when the data is multi-view: calibration, not a 3D label),
                 ``"3d"`` (plus pose, betas, joints and extrinsics) or ``"none"`` (images
                 only).
+
+        Returns:
+            One :class:`~kornia_tpose.training.data.dataset.PoseSample` per index, in
+            order.
+
+        Raises:
+            ValueError: naming ``labels`` or ``grouping``, on a value not listed above.
         """
         check_choice(labels, ("keypoints", "3d", "none"), "labels")
         indices = torch.arange(len(self)) if indices is None else indices
@@ -324,6 +350,13 @@ def make_synthetic_benchmark(
         layout: the body's UV layout (:func:`~kornia_tpose.texture.load_uv_obj`).
         cache_dir: where cached benchmarks live; :func:`default_cache_dir` when ``None``.
         use_cache: read and write the cache.
+
+    Returns:
+        The :class:`SyntheticBenchmark`.
+
+    Raises:
+        TypeError: naming ``config``, when it is not a :class:`SyntheticConfig`.
+        ValueError: naming ``body``, when it has another number of joints than 24.
 
     Warns:
         UserWarning: when the cache file cannot be read (it is generated again and

@@ -71,6 +71,14 @@ def clothing_texture(
     Returns:
         The texture map, zero on texels outside the atlas.
 
+    Raises:
+        ShapeError: when ``rest_vertices`` is not ``(N, 3)``, ``lbs_weights`` not
+            ``(N, 24)`` (an SMPL-layout body), or ``faces`` not ``(F, 3)`` with the
+            atlas's face count.
+        TypeError: when one of them is not a tensor.
+        ValueError: when ``faces`` are not the atlas layout's (see
+            :meth:`~kornia_tpose.texture.atlas.UVAtlas.check_faces`).
+
     Convention:
         Texture rows follow :class:`~kornia_tpose.texture.atlas.UVAtlas` (row 0 is
         the top, ``v`` near 1). "Front" means a rest-pose surface point with

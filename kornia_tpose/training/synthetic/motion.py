@@ -146,6 +146,14 @@ def generate_clip(
             starts at a random angle, so clips show the person from all sides.
         noise: standard deviation of per-joint angle jitter (radians).
 
+    Returns:
+        The :class:`MotionClip`: ``(T, 24, 3)`` axis-angle poses (body frame, and with
+        the root in the camera frame), and the motion's name.
+
+    Raises:
+        ValueError: naming ``num_frames``, when it is below 1; naming ``motion``, when
+            it is not one of ``MOTIONS``.
+
     Example:
         >>> clip = generate_clip(5, torch.Generator().manual_seed(0), motion="walk")
         >>> clip.pose.shape, clip.motion
@@ -179,6 +187,17 @@ def random_poses(count: int, generator: torch.Generator, clip_length: int = 8) -
 
     The "independent dataset of 3D poses" of the adversarial prior: frames of
     random clips, shuffled.
+
+    Args:
+        count: the number of poses, at least 1.
+        generator: the random source (deterministic by its seed).
+        clip_length: the frames of each clip the poses are drawn from.
+
+    Returns:
+        ``(count, 24, 3)`` axis-angle poses, the root in the camera frame.
+
+    Raises:
+        ValueError: naming ``count``, when it is below 1.
     """
     if count < 1:
         raise ValueError(f"count: expected >= 1, got {count}")
