@@ -1552,6 +1552,20 @@ MUTANTS: tuple[Mutant, ...] = (
         "train --resume goes on over another data folder of the same options",
     ),
     Mutant(
+        "fit_command_views_fitted_monocular", _R + "commands/fit.py",
+        "    multiview = data.view is not None and bool((data.view >= 0).all())\n",
+        "    multiview = False\n",
+        ("tests/training/test_fit_command.py", *TRAINING),
+        "kornia-tpose fit fits multi-view instants without mesh consistency",
+    ),
+    Mutant(
+        "fit_command_extrinsics_dropped", _R + "commands/fit.py",
+        "extrinsics=extrinsics, progress=lambda step, terms: bar.update(1))",
+        "progress=lambda step, terms: bar.update(1))",
+        ("tests/training/test_fit_command.py", *TRAINING),
+        "kornia-tpose fit ignores a data folder's extrinsics",
+    ),
+    Mutant(
         "sampler_whole_groups_cut", _R + "data/sampler.py",
         "            if k is None or whole:\n",
         "            if k is None:\n",

@@ -708,3 +708,49 @@ def test_with_overwrite_the_other_runs_outputs_are_rechecked_and_replaced(data, 
     assert len(calls) == 2
     assert (previous / "notes.txt").read_text() == "the user's"
     assert {k: v for k, v in _snapshot(previous).items() if k != "notes.txt"} == PREVIOUS
+
+
+@pytest.mark.parametrize("calibrated", [False, True])
+def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
+        tiny_benchmark, tmp_path, capsys, monkeypatch, calibrated):
+    """A folder whose groups are the views of instants gets mesh consistency across them
+    (the multi-view run (b)) and, where it has them, the views' extrinsics (before, every
+    folder was fitted with the monocular weights and no calibration)."""
+    from kornia_tpose.training.commands.demo import MULTIVIEW_RUNS, RUNS
+    from kornia_tpose.training.data.folder import write_folder
+
+    d = tiny_benchmark
+    idx = torch.arange(4)
+    view = torch.tensor([0, 1, 0, 1])
+    extrinsics = torch.eye(4).repeat(4, 1, 1)
+    extrinsics[1, :3, :3] = torch.tensor([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # turned
+    extrinsics[3, :3, :3] = extrinsics[1, :3, :3]
+    folder = write_folder(tmp_path / "views", d.images[idx], d.keypoints[idx],
+                          d.confidence[idx], torch.tensor([0, 0, 1, 1]), torch.zeros(4),
+                          view=view, extrinsics=extrinsics if calibrated else None)
+    seen = {}
+
+    def spy(*args, **kwargs):
+        seen.update(kwargs)
+        return fit_frames(*args, **kwargs)
+
+    monkeypatch.setattr(fit_command, "fit_frames", spy)
+    out = tmp_path / "out"
+    status, err = _run(["fit", str(folder), "--out", str(out), *FAST], capsys)
+    assert status == 0, err
+    expected = MULTIVIEW_RUNS["b"][1]
+    assert seen["config"].weights.mesh == expected.mesh > 0
+    assert seen["config"].weights.texture == expected.texture != RUNS["b"][1].texture
+    assert seen["config"].weights.silhouette == 0.0  # a data folder has no person masks
+    if calibrated:
+        torch.testing.assert_close(seen["extrinsics"], extrinsics, rtol=0, atol=1e-6)
+    else:
+        assert seen["extrinsics"] is None
+    summary = json.loads((out / "fit.json").read_text())
+    assert summary["multiview"] is True and summary["extrinsics"] is calibrated
+    # a folder of clips keeps the monocular run
+    clips = write_folder(tmp_path / "clips", d.images[idx], d.keypoints[idx],
+                         d.confidence[idx], torch.tensor([0, 0, 1, 1]), torch.arange(4))
+    status, err = _run(["fit", str(clips), "--out", str(tmp_path / "out2"), *FAST], capsys)
+    assert status == 0, err
+    assert seen["config"].weights.mesh == RUNS["b"][1].mesh and seen["extrinsics"] is None

@@ -1,7 +1,12 @@
 """``kornia-tpose fit``: fit every image of a data folder, write the parameters.
 
 The fitting is the demo's run (b) (:data:`~kornia_tpose.training.commands.demo.RUNS`) on a data
-folder (:mod:`~kornia_tpose.training.data.folder`). A failure loses nothing:
+folder (:mod:`~kornia_tpose.training.data.folder`), without its silhouette term (a data
+folder has no person masks). A folder whose every group is a multi-view instant (its
+entries give ``view``) is fitted with the multi-view run (b)
+(:data:`~kornia_tpose.training.commands.demo.MULTIVIEW_RUNS`: mesh consistency across the
+views, with the views' ``extrinsics`` where the folder has them); ``fit.json`` says which
+(``"multiview"``, ``"extrinsics"``). A failure loses nothing:
 
 * the options (``--smpl-path`` and ``--uv-obj`` existing files), the output folder
   (that a file can be created where it goes) and the whole data folder are checked
@@ -47,7 +52,7 @@ from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
 from kornia_tpose.render.io import encode_image
 from kornia_tpose.texture.mapper import TextureMapper
 from kornia_tpose.training.bodies import load_body
-from kornia_tpose.training.commands.demo import RUNS, body_options
+from kornia_tpose.training.commands.demo import MULTIVIEW_RUNS, RUNS, body_options
 from kornia_tpose.training.commands.figures import draw_loss_curves, require_matplotlib
 from kornia_tpose.training.commands.output import (
     FIT_OUTPUTS,
@@ -308,9 +313,15 @@ def run_fit(args) -> int:
     check_outside_data(out, folder, "the data folder")  # after: "holds the data" says more
     # after the more specific checks of the inputs; before any fitting
     check_output(out, overwrite, FIT_OUTPUTS, "fit")
-    weights = replace(RUNS["b"][1], silhouette=0.0)  # a data folder has no person masks
+    # the views of instants only: mesh consistency across them (a clip's frames differ)
+    multiview = data.view is not None and bool((data.view >= 0).all())
+    weights = replace((MULTIVIEW_RUNS if multiview else RUNS)["b"][1],
+                      silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:
         weights = replace(weights, texture=float(args.texture_weight))
+    extrinsics = None  # the calibrated views' (mesh consistency in the first view's frame)
+    if multiview and data.extrinsics is not None:
+        extrinsics = data.extrinsics.to(device)
     mapper = _mapper(body, layout).to(device)
     body = body.to(device)
     bar = tqdm(total=args.steps, desc="fit", disable=None, leave=False)
@@ -320,7 +331,7 @@ def run_fit(args) -> int:
                             list(range(body.num_joints)),
                             config=FitConfig(steps=args.steps, weights=weights),
                             mapper=mapper, real=real_pose_pool(body.num_betas),
-                            progress=lambda step, terms: bar.update(1))
+                            extrinsics=extrinsics, progress=lambda step, terms: bar.update(1))
     except FloatingPointError as error:
         raise _nonfinite(data, getattr(error, "step", None), getattr(error, "frames", []),
                          getattr(error, "terms", [])) from None
@@ -330,6 +341,7 @@ def run_fit(args) -> int:
                      camera=fitted.camera.cpu())
     _check_finite(fitted, data)
     summary = {"body": body_name, "images": len(data.names), "device": str(device),
+               "multiview": multiview, "extrinsics": extrinsics is not None,
                "final": {k: v[-1] for k, v in fitted.history.items()}}
     if data.joints3d is not None:
         summary.update(_evaluate(body.cpu(), fitted, data.joints3d,
