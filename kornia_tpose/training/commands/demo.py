@@ -37,7 +37,7 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -45,6 +45,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from kornia_tpose.core.check import check_choice, check_positive
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.losses.composite import LossWeights
 from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
@@ -135,6 +136,19 @@ class DemoConfig:
             its targets; without them the silhouette term is off.
         rows: the label and weights of each run (:data:`RUNS`, or
             :data:`MULTIVIEW_RUNS` for the multi-view ablation).
+
+    Raises:
+        TypeError: naming ``DemoConfig.<field>``, on a ``data`` that is not a
+            :class:`~kornia_tpose.training.synthetic.benchmark.SyntheticConfig`, a
+            ``fit`` that is not a :class:`~kornia_tpose.training.fitting.fit.FitConfig`,
+            ``rows`` that are not a mapping, ``runs`` that are not a sequence of names or
+            a ``person_masks`` that is not a bool.
+        ValueError: naming ``DemoConfig.<field>``, on a ``seeds``, ``texture_resolution``
+            or ``real_poses`` that is not an integer >= 1 (a Python or numpy integer,
+            not a bool), ``runs`` empty or naming a run that ``rows`` lacks, and a
+            ``grouping`` other than ``"clip"`` and ``"instant"``. Checked at
+            construction (and by ``dataclasses.replace``), not when a field is set
+            afterwards.
     """
 
     data: SyntheticConfig = field(default_factory=lambda: SyntheticConfig(
@@ -149,17 +163,45 @@ class DemoConfig:
     person_masks: bool = True
     rows: dict[str, tuple[str, LossWeights]] = field(default_factory=lambda: dict(RUNS))
 
+    def __post_init__(self) -> None:
+        for name, kind in (("data", SyntheticConfig), ("fit", FitConfig)):
+            value = getattr(self, name)
+            if not isinstance(value, kind):
+                raise TypeError(f"DemoConfig.{name}: expected a {kind.__name__}, got "
+                                f"{type(value).__name__}")
+        for name in ("seeds", "texture_resolution", "real_poses"):
+            check_positive(getattr(self, name), f"DemoConfig.{name}", "an integer >= 1",
+                           integer=True)
+        if not isinstance(self.rows, Mapping):
+            raise TypeError(f"DemoConfig.rows: expected a mapping of run names to (label, "
+                            f"LossWeights), got {type(self.rows).__name__}")
+        if isinstance(self.runs, str) or not isinstance(self.runs, (tuple, list)):
+            raise TypeError(f"DemoConfig.runs: expected a tuple of run names among "
+                            f"{sorted(self.rows)}, got {self.runs!r}")
+        unknown = [run for run in self.runs if run not in self.rows]
+        if not self.runs or unknown:
+            raise ValueError(f"DemoConfig.runs: expected one or more run names among "
+                             f"{sorted(self.rows)}, got {self.runs!r}")
+        check_choice(self.grouping, ("clip", "instant"), "DemoConfig.grouping")
+        if not isinstance(self.person_masks, bool):
+            raise TypeError(f"DemoConfig.person_masks: expected a bool, got "
+                            f"{self.person_masks!r}")
+
 
 def multiview_config(seeds: int = 3) -> DemoConfig:
     """The multi-view ablation: 4 calibrated views 90 degrees apart, grouped by instant.
 
     Args:
-        seeds: the number of seeds (``DemoConfig.seeds``; not checked here).
+        seeds: the number of seeds (``DemoConfig.seeds``), an integer >= 1.
 
     Returns:
         The :class:`DemoConfig` of the multi-view rows (:data:`MULTIVIEW_RUNS`), the
         texture term counted from :data:`MULTIVIEW_TEXTURE_START` of the steps on.
+
+    Raises:
+        ValueError: naming ``DemoConfig.seeds``, when ``seeds`` is not an integer >= 1.
     """
+    check_positive(seeds, "DemoConfig.seeds", "an integer >= 1", integer=True)
     data = SyntheticConfig(train_subjects=0, test_subjects=2, clips_per_subject=2,
                            frames_per_clip=5, views=4, image_size=64, texture_resolution=128)
     return DemoConfig(data=data, seeds=seeds, grouping="instant", rows=dict(MULTIVIEW_RUNS),
@@ -259,8 +301,9 @@ def run_ablation(body, layout: UVLayout, config: DemoConfig, out: Path | None = 
 
     Raises:
         ValueError: naming ``grouping``, on a ``config.grouping`` other than
-            ``"clip"`` and ``"instant"`` (after the first seed's data are generated);
-            errors of :func:`~kornia_tpose.training.synthetic.benchmark.make_synthetic_benchmark`
+            ``"clip"`` and ``"instant"`` set after the config was built (which refuses
+            it; here after the first seed's data are generated); errors of
+            :func:`~kornia_tpose.training.synthetic.benchmark.make_synthetic_benchmark`
             and :func:`~kornia_tpose.training.fitting.fit.fit_frames` for settings
             they refuse propagate.
     """

@@ -255,7 +255,24 @@ def overlay_masks(
     Returns:
         The ``uint8`` BGR tiles side by side, ``(H, W * (1 + len(masks)), 3)``: the
         image, then one per mask (paired with ``labels`` in order).
+
+    Raises:
+        ValueError: naming ``labels``, when there is not one label per mask; naming
+            ``image``, when it is not a ``uint8`` ``(H, W, 3)`` array; naming
+            ``masks[i]``, when a mask is not ``(H, W)``.
     """
+    if len(labels) != len(masks):
+        raise ValueError(f"labels: expected one label per mask ({len(masks)}), got "
+                         f"{len(labels)}")
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 \
+            or image.shape[2] != 3:
+        got = (f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray)
+               else type(image).__name__)
+        raise ValueError(f"image: expected a uint8 (H, W, 3) array, got {got}")
+    for i, mask in enumerate(masks):
+        if np.shape(mask) != image.shape[:2]:
+            raise ValueError(f"masks[{i}]: expected the image's (H, W) = {image.shape[:2]}, "
+                             f"got {np.shape(mask)}")
     tiles = [image]
     for i, (mask, label) in enumerate(zip(masks, labels)):
         colour = np.array(_COLOURS[i % len(_COLOURS)], np.float64)

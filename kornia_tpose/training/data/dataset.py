@@ -353,8 +353,11 @@ class SampleListDataset(torch.utils.data.Dataset):
     """A map-style dataset over a list of :class:`PoseSample` (kept in memory).
 
     Args:
-        samples: the samples (copied into a list; not checked here:
-            :func:`collate_samples` refuses an item that is not a :class:`PoseSample`).
+        samples: the samples (copied into a list).
+
+    Raises:
+        TypeError: naming ``samples`` and the index, on an item that is not a
+            :class:`PoseSample`.
 
     Attributes:
         groups: ``group`` of every sample, in order (what
@@ -365,6 +368,10 @@ class SampleListDataset(torch.utils.data.Dataset):
 
     def __init__(self, samples: Sequence[PoseSample]) -> None:
         self.samples = list(samples)
+        for k, sample in enumerate(self.samples):
+            if not isinstance(sample, PoseSample):
+                raise TypeError(f"samples: expected PoseSample items, got "
+                                f"{type(sample).__name__} at index {k}")
         self.groups = [s.group for s in self.samples]
         self.frames = [s.frame for s in self.samples]
 

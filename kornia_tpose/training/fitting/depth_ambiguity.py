@@ -32,7 +32,7 @@ from collections.abc import Callable, Sequence
 import torch
 import torch.nn.functional as F
 
-from kornia_tpose.core.check import check_shape
+from kornia_tpose.core.check import ShapeError, check_faces, check_shape
 from kornia_tpose.geometry.camera import WeakPerspectiveCamera
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat
 from kornia_tpose.render.rasterize import rasterize
@@ -126,17 +126,26 @@ def flip_bone_depth(
         ValueError: naming ``bone``, when ``child`` is not a joint of ``parents`` or
             ``joint`` is not its parent; naming ``parents``, as
             :func:`global_rotations`.
-        ShapeError: when ``rotmats`` is not ``(B, len(parents), 3, 3)`` or ``frames``
-            not ``(B,)``.
-        TypeError: when ``rotmats`` or ``frames`` is not a tensor.
+        ShapeError: when ``rotmats`` is not ``(B, len(parents), 3, 3)``, ``joints``
+            not ``(B, J, 3)`` with ``J >= len(parents)`` or ``frames`` not ``(B,)``.
+        TypeError: when ``rotmats``, ``joints`` or ``frames`` is not a tensor, or
+            ``frames`` is not ``bool``.
     """
     joint, child = bone
     if not 0 <= child < len(parents) or int(parents[child]) != joint:
         raise ValueError(f"bone: expected (parents[child], child), got {bone}")
     world = global_rotations(rotmats, parents)
-    flip = _mirror_rotation(joints[:, child] - joints[:, joint])
+    dims = check_shape(joints, [rotmats.shape[0], "J", 3], "joints")
+    if dims["J"] < len(parents):  # a body may return extra joints after its tree's
+        raise ShapeError(f"joints: expected (B, J, 3) with J >= {len(parents)} (the joints "
+                         f"of parents), got {tuple(joints.shape)}")
     if frames is not None:
         check_shape(frames, [rotmats.shape[0]], "frames")
+        if frames.dtype != torch.bool:
+            raise TypeError(f"frames: expected a bool tensor (the frames to flip), got "
+                            f"dtype {frames.dtype}")
+    flip = _mirror_rotation(joints[:, child] - joints[:, joint])
+    if frames is not None:
         eye = torch.eye(3, dtype=flip.dtype, device=flip.device).expand_as(flip)
         flip = torch.where(frames[:, None, None], flip, eye)
     new_world = flip @ world[:, joint]
@@ -231,13 +240,25 @@ def texture_reprojection_error(
 
     Raises:
         ShapeError: when ``images`` is not ``(B, C, H, W)``, ``masks`` not
-            ``(B, 1, H, W)``, ``face_uv`` not ``(F, 3, 2)`` for the ``F`` faces,
-            ``texture_sum`` not ``(B, C, R, R)`` or ``texture_weight`` not
-            ``(B, 1, R, R)``.
-        TypeError: when one of those is not a tensor.
+            ``(B, 1, H, W)``, ``vertices`` not ``(B, N, 3)``, ``camera`` does not hold
+            ``B`` cameras, ``faces`` not ``(F, 3)``, ``face_uv`` not ``(F, 3, 2)`` for
+            the ``F`` faces, ``texture_sum`` not ``(B, C, R, R)`` or ``texture_weight``
+            not ``(B, 1, R, R)``.
+        TypeError: when one of those is not a tensor, ``camera`` is not a
+            :class:`~kornia_tpose.geometry.camera.WeakPerspectiveCamera` or ``faces``
+            not ``int64``.
+        ValueError: naming ``faces``, on an index out of range of the ``N`` vertices.
     """
     dims = check_shape(images, ["B", "C", "H", "W"], "images")
     check_shape(masks, ["B", 1, "H", "W"], "masks", dims)
+    check_shape(vertices, ["B", "N", 3], "vertices", dims)
+    if not isinstance(camera, WeakPerspectiveCamera):
+        raise TypeError(f"camera: expected a WeakPerspectiveCamera, got "
+                        f"{type(camera).__name__}")
+    if camera.batch_size != dims["B"]:
+        raise ShapeError(f"camera: expected {dims['B']} cameras (one per frame of images), "
+                         f"got {camera.batch_size}")
+    check_faces(faces, vertices.shape[1], "faces")
     check_shape(face_uv, [faces.shape[0], 3, 2], "face_uv")
     check_shape(texture_sum, ["B", "C", "R", "R"], "texture_sum", dims)
     check_shape(texture_weight, ["B", 1, "R", "R"], "texture_weight", dims)

@@ -27,6 +27,8 @@ from kornia_tpose.core.check import (
     check_channels_first,
     check_finite,
     check_floating,
+    check_nonnegative,
+    check_positive,
     check_range,
     check_shape,
     check_tensor,
@@ -120,8 +122,8 @@ class FitConfig:
             unknown term or a negative weight in ``weights``), on ``weights`` with
             ``smpl`` or ``vertices`` above 0, and on a ``steps``,
             ``visibility_every``, ``discriminator_warmup``, ``real_batch``,
-            ``depth_search_step`` or ``depth_search_rounds`` that is not an ``int``
-            >= 0 (a bool refused).
+            ``depth_search_step`` or ``depth_search_rounds`` that is not an integer
+            >= 0 (a Python or numpy integer, kept as an ``int``; a bool refused).
         TypeError: naming ``FitConfig.<field>``, on ``weights`` that are neither a
             :class:`~kornia_tpose.losses.composite.LossWeights` nor a mapping (or a
             weight that is no number), and a ``photometric`` or ``depth_search`` that
@@ -154,9 +156,9 @@ class FitConfig:
                              f"{self.weights.smpl} and {self.weights.vertices}")
         for name in ("steps", "visibility_every", "discriminator_warmup", "real_batch",
                      "depth_search_step", "depth_search_rounds"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"FitConfig.{name}: expected an integer >= 0, got {value!r}")
+            # a Python or numpy integer (as SyntheticConfig takes them), kept as an int
+            setattr(self, name, check_nonnegative(getattr(self, name), f"FitConfig.{name}",
+                                                  "an integer >= 0", integer=True))
         if not isinstance(self.depth_search, bool):
             raise TypeError(f"FitConfig.depth_search: expected a bool, got {self.depth_search!r}")
 
@@ -243,7 +245,7 @@ def initial_parameters(
             ``(B, K)`` or ``mean_rotmats`` not ``(J, 3, 3)`` for the body's ``J``.
         TypeError: when one of them is not a tensor.
         ValueError: naming ``keypoint_joints``, when it has not one index per
-            keypoint.
+            keypoint; naming ``yaw_hypotheses``, when it is not an integer >= 1.
         ValueCheckError: on a negative or non-finite ``confidence``, non-finite
             ``keypoints`` where the confidence is > 0, or keypoints of positive
             confidence beyond the normalised bound (in pixels; value checks, see
@@ -255,6 +257,8 @@ def initial_parameters(
     check_finite(keypoints, "keypoints", (confidence > 0)[..., None],
                  "where the confidence is > 0")
     check_normalized_keypoints(keypoints, confidence > 0)  # not pixels
+    yaw_hypotheses = check_positive(yaw_hypotheses, "yaw_hypotheses", "an integer >= 1",
+                                    integer=True)
     if len(keypoint_joints) != dims["K"]:
         raise ValueError(
             f"keypoint_joints: expected {dims['K']} joint indices (one per keypoint), "

@@ -8,13 +8,18 @@ into the saved one, field by field.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import operator
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Literal
+
+import numpy as np
 
 from kornia_tpose.body.joints import SMPL_ROOT
 from kornia_tpose.core.check import check_choice
 from kornia_tpose.losses.composite import LossWeights
+from kornia_tpose.losses.pairs import PAIR_MODES
+from kornia_tpose.metrics.mpjpe import root_indices
 from kornia_tpose.models.outputs import OUTPUT_LAYOUTS, OutputLayout
 from kornia_tpose.training.data.dataset import PoseBatch
 from kornia_tpose.training.loss_options import check_loss_options, default_weights
@@ -102,11 +107,15 @@ class TexturePoseConfig:
             unknown term or a negative weight in ``weights``), an
             ``adversarial_iterations`` other than ``"final"`` and ``"all"``,
             ``regressor_inputs`` empty or naming no
-            :class:`~kornia_tpose.training.data.dataset.PoseBatch` field, and an
-            ``output`` dict with unknown fields; naming ``layout``, on an ``output``
-            name that is not a shipped layout. ``pairs``, ``keypoint_joints`` and
-            ``joints_root`` are checked where they are used (the module's losses).
-        TypeError: naming ``TexturePoseConfig.<field>``, on ``weights`` that are
+            :class:`~kornia_tpose.training.data.dataset.PoseBatch` field, a ``pairs``
+            other than ``"all"`` and ``"consecutive"``, a ``joints_root`` that is not a
+            joint index, a non-empty sequence of them or ``None``, an empty
+            ``keypoint_joints``, an ``output`` name that is not a shipped layout and
+            an ``output`` dict with unknown fields. The range of ``keypoint_joints`` and
+            ``joints_root`` depends on the joints the body returns: the module's losses
+            check it.
+        TypeError: naming ``TexturePoseConfig.<field>``, on a ``keypoint_joints`` that
+            is neither ``None`` nor a sequence of integers, on ``weights`` that are
             neither a :class:`~kornia_tpose.losses.composite.LossWeights` nor a mapping
             (or a weight that is no number), a ``photometric`` that is not a bool, and
             an ``output`` that is neither an
@@ -138,7 +147,20 @@ class TexturePoseConfig:
             raise ValueError(f"TexturePoseConfig.regressor_inputs: expected PoseBatch fields "
                              f"among {known}, got {names}")
         self.regressor_inputs = tuple(names)
+        check_choice(self.pairs, PAIR_MODES, "TexturePoseConfig.pairs")
+        try:
+            root_indices(self.joints_root)
+        except ValueError:
+            raise ValueError(
+                f"TexturePoseConfig.joints_root: expected a joint index (an int, not a "
+                f"bool), a non-empty sequence of joint indices or None, got {self.joints_root!r}"
+            ) from None
+        _check_keypoint_joints(self.keypoint_joints)
         if isinstance(self.output, str):
+            if self.output not in OUTPUT_LAYOUTS:
+                raise ValueError(f"TexturePoseConfig.output: expected an OutputLayout or the "
+                                 f"name of a shipped layout, one of {list(OUTPUT_LAYOUTS)}, "
+                                 f"got {self.output!r}")
             self.output = OutputLayout.named(self.output)
         elif isinstance(self.output, dict):  # as a checkpoint's hyperparameters hold it
             known = {f.name for f in fields(OutputLayout)}
@@ -150,6 +172,29 @@ class TexturePoseConfig:
         if not isinstance(self.output, OutputLayout):
             raise TypeError(f"TexturePoseConfig.output: expected an OutputLayout or one of "
                             f"{sorted(OUTPUT_LAYOUTS)}, got {type(self.output).__name__}")
+
+
+def _check_keypoint_joints(joints: object) -> None:
+    """``TexturePoseConfig.keypoint_joints``: ``None`` or a non-empty collection of joint indices.
+
+    Its range depends on the joints the body returns: the module's loss checks it.
+    """
+    if joints is None:
+        return
+    expected = ("TexturePoseConfig.keypoint_joints: expected None or a non-empty sequence of "
+                "joint indices (ints, not bools), one per keypoint")
+    if isinstance(joints, (str, bytes)) or not isinstance(joints, Iterable):
+        raise TypeError(f"{expected}, got {type(joints).__name__} {joints!r}")
+    items = list(joints)
+    if not items:
+        raise ValueError(f"{expected}, got an empty {type(joints).__name__}")
+    for k, joint in enumerate(items):
+        try:
+            if isinstance(joint, (bool, np.bool_)):
+                raise TypeError
+            operator.index(joint)
+        except TypeError:
+            raise TypeError(f"{expected}, got {joint!r} at position {k}") from None
 
 
 def _merge_config(saved: Mapping, override: Mapping) -> dict:

@@ -99,6 +99,17 @@ def _check_batch_values(batch: PoseBatch) -> None:
         check_range(batch.keypoint_confidence, "batch.keypoint_confidence", low=0.0)
 
 
+def _check_keypoint_range(joints, count: int) -> None:
+    """``config.keypoint_joints`` against the ``count`` joints the body returned."""
+    if joints is None:
+        return
+    bad = [int(j) for j in joints if not -count <= int(j) < count]
+    if bad:
+        raise ValueError(
+            f"TexturePoseConfig.keypoint_joints: expected joint indices in [0, {count - 1}] "
+            f"(the body returns {count} joints), got {sorted(set(bad))}")
+
+
 def _kind(value: object) -> str:
     """``value``'s type, and the value itself when it is short, for error messages."""
     shown = repr(value)
@@ -152,9 +163,7 @@ class TexturePoseModule(pl.LightningModule):
         ValueError: ``mapper`` is missing with a texture weight, ``real_poses`` with a
             discriminator; ``config`` names unknown fields, or (a dict) holds values
             :class:`~kornia_tpose.training.lightning.config.TexturePoseConfig`
-            refuses; ``config.pairs`` is not ``"all"`` or ``"consecutive"`` (naming
-            ``pairs``), ``config.joints_root`` is not a joint index or a non-empty
-            sequence of them (naming ``root``).
+            refuses (its ``pairs``, ``joints_root``, ``keypoint_joints``, ... included).
 
     Checkpoints leave the body out: load one with the body (and the regressor)
     again, ``TexturePoseModule.load_from_checkpoint(path, regressor=..., body=...)``
@@ -334,7 +343,9 @@ class TexturePoseModule(pl.LightningModule):
 
         Raises:
             ValueError: naming ``batch``, when it lacks a field of
-                ``config.regressor_inputs``.
+                ``config.regressor_inputs``; naming
+                ``TexturePoseConfig.keypoint_joints``, on an index out of range of the
+                joints the body returns.
             RegressorOutputError: the regressor's output does not hold what
                 ``config.output`` says (see :meth:`body_parameters`), or, with
                 ``config.adversarial_iterations="all"``, keeps no IEF iterations.
@@ -376,6 +387,7 @@ class TexturePoseModule(pl.LightningModule):
         cfg = self.config
         params = self.body_parameters(pred)
         out = self.body(**params.body_kwargs())
+        _check_keypoint_range(cfg.keypoint_joints, int(out.joints.shape[1]))
         camera = WeakPerspectiveCamera.from_vector(params.camera_vector)
         rotation = None
         if batch.extrinsics is not None and bool(batch.has_extrinsics.all()):

@@ -297,9 +297,10 @@ def evaluate_module(module: TexturePoseModule, body, data, grouping: str,
     outputs of its own).
 
     Args:
-        module: the trained module; its regressor's output is read as a
-            :class:`~kornia_tpose.models.RegressorOutput` (``rot6d``, ``betas``), the
-            protocol's regressors' (:func:`make_regressor`).
+        module: the trained module; its regressor's output is read by
+            :meth:`~kornia_tpose.training.lightning.module.TexturePoseModule.body_parameters`
+            (``config.output``'s layout: the protocol's regressors' native
+            :class:`~kornia_tpose.models.RegressorOutput`, or any other declared).
         body: the body model the joints are posed with.
         data: the :class:`~kornia_tpose.training.synthetic.benchmark.SyntheticBenchmark`.
         grouping: ``"clip"`` or ``"instant"``.
@@ -312,15 +313,16 @@ def evaluate_module(module: TexturePoseModule, body, data, grouping: str,
         ValueError: naming ``grouping``, on one other than ``"clip"`` and
             ``"instant"``; naming ``batch``, when the test samples lack the regressor's
             inputs.
+        RegressorOutputError: the regressor's output does not hold what
+            ``module.config.output`` says.
     """
     test = data.indices("test")
     batch = collate_samples(data.samples(test, grouping=grouping, labels="3d"))
     module = module.to(device).eval()
     with torch.no_grad():
         batch = batch.to(device)
-        pred = module.predict(batch)
-        joints = on_device(body, device)(pose=pred.rot6d, betas=pred.betas,
-                                         pose_type="rot6d").joints
+        params = module.body_parameters(module.predict(batch))  # config.output's layout
+        joints = on_device(body, device)(**params.body_kwargs()).joints
     return {"mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
             "pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
 

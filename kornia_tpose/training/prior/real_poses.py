@@ -13,6 +13,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import torch
@@ -23,6 +24,7 @@ from kornia_tpose.core.check import (
     check_choice,
     check_finite,
     check_floating,
+    check_nonnegative,
     check_shape,
 )
 from kornia_tpose.geometry.rotations import Rot6dLayout
@@ -64,12 +66,13 @@ class RealPoseSampler:
         pose_type: ``"axis_angle"``, ``"rotmat"`` or ``"rot6d"``.
         num_joints: ``J``, the number of rotations per pose in ``pose`` (24 for SMPL).
         has_root: whether the first rotation is the global orientation (dropped).
-        rot6d_layout: the 6D layout when ``pose_type="rot6d"`` (checked when poses
-            are drawn, by :meth:`sample`).
+        rot6d_layout: the 6D layout when ``pose_type="rot6d"``: ``"interleaved"`` or
+            ``"columns"``.
 
     Raises:
         TypeError: when ``pose`` or ``betas`` is not a floating-point tensor.
-        ValueError: on an unknown ``pose_type``, or a ``pose`` pool without a pose.
+        ValueError: on an unknown ``pose_type`` or ``rot6d_layout``, or a ``pose``
+            pool without a pose.
         ShapeError: naming ``pose``, when it is not ``(M, J, ...)`` or ``(M, J * ...)``
             for ``pose_type`` and ``num_joints`` (the message says to pass
             ``has_root=False`` for a pool without the global orientation); naming
@@ -97,6 +100,7 @@ class RealPoseSampler:
     ) -> None:
         check_floating(pose, "pose")
         check_choice(pose_type, POSE_TYPES, "pose_type")
+        check_choice(rot6d_layout, get_args(Rot6dLayout), "rot6d_layout")
         width = {"axis_angle": (3,), "rotmat": (3, 3), "rot6d": (6,)}[pose_type]
         per_pose = tuple(pose.shape[1:])
         if per_pose not in ((num_joints, *width), (num_joints * math.prod(width),)):
@@ -164,15 +168,15 @@ class RealPoseSampler:
             :class:`RealSamples`.
 
         Raises:
-            ValueError: naming ``batch_size``, when it is negative; on an unknown
-                ``rot6d_layout`` of a ``"rot6d"`` pool (naming ``rot6d_layout``).
+            ValueError: naming ``batch_size``, when it is not an integer >= 0 (a
+                Python or numpy integer, not a bool).
             ValueCheckError: on drawn poses that are not rotations (``"rotmat"``), 6D
                 rotations whose two vectors are zero or parallel (``"rot6d"``), or
                 non-finite poses (value checks, see :mod:`kornia_tpose.core.check`;
                 see :func:`~kornia_tpose.body.pose.pose_to_rotmat`).
         """
-        if batch_size < 0:
-            raise ValueError(f"batch_size: expected a non-negative integer, got {batch_size}")
+        batch_size = check_nonnegative(batch_size, "batch_size", "an integer >= 0",
+                                       integer=True)
         index = torch.randint(len(self), (batch_size,), generator=generator)
         pose = self.pose[index.to(self.pose.device)]
         rotmats = pose_to_rotmat(
@@ -218,17 +222,27 @@ class RealPoseSampler:
             KeyError: naming ``dataset`` and the item, when an item lacks ``pose_key``
                 or ``betas_key``.
             ValueError: naming ``dataset``, when it has no item; as the constructor.
-            ShapeError: as the constructor.
+            ShapeError: naming ``dataset``, the key and the item, when an item's pose or
+                shape has another shape than item 0's; as the constructor.
         """
         poses, shapes = [], []
+
+        def same_shape(values: list, k: int, key: str, what: str) -> None:
+            if values[-1].shape != values[0].shape:
+                raise ShapeError(
+                    f"dataset: expected every item's {key!r} ({what}) of item 0's shape "
+                    f"{tuple(values[0].shape)}, got {tuple(values[-1].shape)} in item {k}")
+
         for k, item in enumerate(dataset):
             if pose_key not in item:
                 raise KeyError(f"dataset: item {k} has no {pose_key!r} (pose_key)")
             poses.append(torch.as_tensor(np.asarray(item[pose_key]), dtype=torch.float32))
+            same_shape(poses, k, pose_key, "pose_key")
             if betas_key is not None:
                 if betas_key not in item:
                     raise KeyError(f"dataset: item {k} has no {betas_key!r} (betas_key)")
                 shapes.append(torch.as_tensor(np.asarray(item[betas_key]), dtype=torch.float32))
+                same_shape(shapes, k, betas_key, "betas_key")
         if not poses:
             raise ValueError("dataset: expected at least one item, got none")
         pose = torch.stack(poses)

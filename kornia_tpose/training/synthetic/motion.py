@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
+from kornia_tpose.core.check import check_positive
 from kornia_tpose.geometry.rotations import axis_angle_to_rotmat, rotmat_to_axis_angle
 
 __all__ = ["MOTIONS", "MotionClip", "generate_clip", "random_poses", "JOINT_LIMITS"]
@@ -151,16 +152,16 @@ def generate_clip(
         the root in the camera frame), and the motion's name.
 
     Raises:
-        ValueError: naming ``num_frames``, when it is below 1; naming ``motion``, when
-            it is not one of ``MOTIONS``.
+        ValueError: naming ``num_frames``, when it is not an integer >= 1 (a Python or
+            numpy integer, not a bool); naming ``motion``, when it is not one of
+            ``MOTIONS``.
 
     Example:
         >>> clip = generate_clip(5, torch.Generator().manual_seed(0), motion="walk")
         >>> clip.pose.shape, clip.motion
         (torch.Size([5, 24, 3]), 'walk')
     """
-    if num_frames < 1:
-        raise ValueError(f"num_frames: expected >= 1, got {num_frames}")
+    num_frames = check_positive(num_frames, "num_frames", "an integer >= 1", integer=True)
     g = generator
     if motion is None:
         motion = MOTIONS[int(torch.randint(len(MOTIONS), (1,), generator=g))]
@@ -191,16 +192,17 @@ def random_poses(count: int, generator: torch.Generator, clip_length: int = 8) -
     Args:
         count: the number of poses, at least 1.
         generator: the random source (deterministic by its seed).
-        clip_length: the frames of each clip the poses are drawn from.
+        clip_length: the frames of each clip the poses are drawn from, at least 1.
 
     Returns:
         ``(count, 24, 3)`` axis-angle poses, the root in the camera frame.
 
     Raises:
-        ValueError: naming ``count``, when it is below 1.
+        ValueError: naming ``count`` or ``clip_length``, when it is not an integer >= 1
+            (a Python or numpy integer, not a bool).
     """
-    if count < 1:
-        raise ValueError(f"count: expected >= 1, got {count}")
+    count = check_positive(count, "count", "an integer >= 1", integer=True)
+    clip_length = check_positive(clip_length, "clip_length", "an integer >= 1", integer=True)
     clips = [generate_clip(clip_length, generator).pose for _ in range(-(-count // clip_length))]
     poses = torch.cat(clips)
     order = torch.randperm(poses.shape[0], generator=generator)
