@@ -1566,6 +1566,13 @@ MUTANTS: tuple[Mutant, ...] = (
         "kornia-tpose fit ignores a data folder's extrinsics",
     ),
     Mutant(
+        "train_smpl_fits_with_any_body", _R + "commands/train.py",
+        '    if args.smpl_weight <= 0 or not {"pose", "shape"} <= set(train.data):\n',
+        "    if True:\n",
+        ("tests/training/test_train_command.py", *TRAINING),
+        "train --smpl-weight starts with a body of other parameters (fails at step 1)",
+    ),
+    Mutant(
         "sampler_whole_groups_cut", _R + "data/sampler.py",
         "            if k is None or whole:\n",
         "            if k is None:\n",

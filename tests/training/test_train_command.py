@@ -179,6 +179,37 @@ def test_train_keeps_a_data_folders_instants_whole_with_their_extrinsics(tmp_pat
     torch.testing.assert_close(batch.extrinsics, transforms[12:][order], rtol=0, atol=1e-6)
 
 
+def test_smpl_weight_needs_a_body_of_smpls_parameters(tmp_path, capsys, monkeypatch):
+    """SPIN's SMPL fits (24 rotations, 10 betas) with a body of 6 shape parameters (Anny,
+    `--body auto`'s usual choice): the run started and failed at its first step with
+    "gt_betas: expected shape (B=10, K=6)", naming neither option."""
+    from kornia_tpose.body.synthetic import synthetic_smpl
+    from kornia_tpose.training.commands import train as train_command
+    from tests.training.test_spin_data import _write
+
+    real_load_body = train_command.load_body
+
+    def six_betas(kind, *args, **kwargs):
+        body, layout, _ = real_load_body("synthetic")
+        return synthetic_smpl(num_betas=6), layout, "six-betas"
+
+    root = tmp_path / "spin"
+    root.mkdir()
+    npz, _ = _write(root)  # with pose (72) and shape (10)
+    monkeypatch.setattr(train_command, "load_body", six_betas)
+    argv = ["train", "--npz", str(npz), "--image-root", str(root), "--image-size", "16",
+            "--steps", "1", "--groups-per-batch", "1", "--smpl-weight", "1"]
+    assert main([*argv, "--out", str(tmp_path / "run")]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert (f"--smpl-weight: SPIN's SMPL fits (--npz {npz}: 24 joint rotations and 10 betas) "
+            "need a body of SMPL's parameters, got --body auto (six-betas), with 24 joints "
+            "and 6 shape parameters; use --body smpl (--smpl-path), or --smpl-weight 0"
+            in line), line
+    assert not (tmp_path / "run").exists()
+    # without the SMPL term the same data and body train
+    assert main([*argv[:-2], "--out", str(tmp_path / "keypoints")]) == 0
+
+
 def test_npz_groups_needs_an_npz(tmp_path, capsys):
     assert main(["train", *_TINY, "--steps", "1", "--npz-groups", "folder",
                  "--out", str(tmp_path / "run")]) == 2

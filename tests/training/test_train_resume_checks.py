@@ -99,7 +99,7 @@ def test_an_older_checkpoint_into_its_own_folder_is_refused(run4, capsys, stop_a
     (["--subjects", "2", "--views", "2", "--grouping", "instant"], "--frames-per-group, "
      "--subjects, --views, --grouping: expected the values of the run that wrote --resume "
      "{last} (--frames-per-group 5 --subjects 1 --views 1 --grouping clip), got "
-     "--frames-per-group all --subjects 2 --views 2 --grouping instant"),
+     "--frames-per-group all (its default) --subjects 2 --views 2 --grouping instant"),
     (["--data", "{tmp}"], "--data, --npz: expected the data source of the run that wrote "
      "--resume {last} (the synthetic benchmark), got --data {tmp}"),
 ])
@@ -295,3 +295,46 @@ def test_resume_refuses_another_data_folder_and_takes_a_moved_one(tmp_path, caps
     assert (f"--resume {older} records no fingerprint of its data (written by an earlier "
             "version of kornia-tpose), so --data cannot be checked against it"
             in capsys.readouterr().err)
+
+
+def test_resuming_with_another_checkpoint_interval_shows_no_lightning_warning(tmp_path):
+    """Lightning warned "callbacks used to create the checkpoint need to be provided" on
+    every resume with another --checkpoint-every (the checkpoint callback's settings
+    are its state key), which the user cannot act on: the run's own callback needs no
+    saved state. Any other warning still comes through."""
+    import warnings
+
+    run = tmp_path / "run"
+    assert main(["train", *_SMALL, "--steps", "2", "--out", str(run)]) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["train", *_SMALL[:-1], "2", "--steps", "3", "--out", str(run),
+                     "--resume", str(run / "checkpoints" / "last.ckpt")]) == 0
+    shown = [str(w.message) for w in caught]
+    assert not [m for m in shown if "callbacks used to create the checkpoint" in m], shown
+    from kornia_tpose.training.commands.train import _without_lightning_noise
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with _without_lightning_noise():  # a callback of another kind is still named
+            warnings.warn("Be aware that when using `ckpt_path`, callbacks used to create "
+                          "the checkpoint need to be provided during `Trainer` "
+                          "instantiation. Please add the following callbacks: "
+                          "[\"ModelCheckpoint{'every_n_train_steps': 2}\", \"Other{}\"].",
+                          UserWarning, stacklevel=1)
+    assert len(caught) == 1
+
+
+def test_an_option_left_out_on_resume_is_named_as_its_default(run4, tmp_path, capsys,
+                                                             stop_at_body):
+    """A user who types only ``--resume`` met "got --image-size 64" for an option they
+    never typed; the message now says it is the default and that left-out options take
+    their defaults, not the checkpoint's."""
+    last = run4 / "checkpoints" / "last.ckpt"
+    small = [o for o in _SMALL if o not in ("--image-size", "8")]
+    assert main(["train", *small, "--steps", "6", "--resume", str(last),
+                 "--out", str(tmp_path / "new")]) == 2
+    line = _error_line(capsys)
+    assert ("expected the values of the run that wrote --resume "
+            f"{last} (--image-size 8), got --image-size 64 (its default): " in line), line
+    assert "an option left out takes its default, not the checkpoint's" in line

@@ -192,6 +192,29 @@ def _spin(args):
     return train, val, source
 
 
+def _check_smpl_labels(args, train, body, body_name: str) -> None:
+    """Refuse ``--smpl-weight`` on SPIN's SMPL fits with a body of another parameter layout.
+
+    SPIN's ``pose`` and ``shape`` are SMPL's 24 joint rotations and 10 betas; the SMPL
+    parameter loss compares them with the body's own parameters, which must have those
+    sizes (Anny has 6 shape parameters). Without this check the run started and failed
+    at its first step, naming ``gt_betas`` only.
+
+    Raises:
+        ValueError: naming ``--smpl-weight`` and ``--body``.
+    """
+    if args.smpl_weight <= 0 or not {"pose", "shape"} <= set(train.data):
+        return
+    betas = train.data["shape"].shape[-1]
+    if (body.num_joints, body.num_betas) != (24, betas):
+        raise ValueError(
+            f"--smpl-weight: SPIN's SMPL fits (--npz {args.npz}: 24 joint rotations and "
+            f"{betas} betas) need a body of SMPL's parameters, got --body {args.body} "
+            f"({body_name}), with {body.num_joints} joints and {body.num_betas} shape "
+            "parameters; use "
+            "--body smpl (--smpl-path), or --smpl-weight 0 to train without the fits")
+
+
 def _frames_per_group(args) -> int | None:
     """The sampler's window: ``--frames-per-group`` (``None``: whole groups).
 
@@ -398,6 +421,7 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
     instants = []  # groups kept whole by the windows: a data folder's multi-view instants
     if args.npz:
         train, val, val_source = _spin(args)
+        _check_smpl_labels(args, train, body, body_name)
         source = f"SPIN npz {args.npz} (groups: {train.group_rule})"
     elif args.data:
         train, val, val_source, instants = _folder(args)
@@ -538,6 +562,14 @@ _LEAFSPEC_WARNING = "`isinstance(treespec, LeafSpec)` is deprecated"
 #: see :func:`_without_lightning_noise`.
 _NO_VALIDATION_WARNING = "You defined a `validation_step` but have no `val_dataloader`"
 
+#: Lightning's warning on resuming a checkpoint whose checkpoint callback had other
+#: settings (another ``--checkpoint-every``), see :func:`_without_lightning_noise`: the
+#: whole message, for the run's own checkpoint callback alone (another callback's warns).
+_CHECKPOINT_CALLBACK_WARNING = (
+    re.escape("Be aware that when using `ckpt_path`, callbacks used to create the checkpoint "
+              "need to be provided during `Trainer` instantiation. Please add the following "
+              "callbacks: ") + r'\["ModelCheckpoint\{[^"\]]*\}"\]\.\Z')
+
 #: Lightning's default ``Trainer(log_every_n_steps=...)``; see :func:`_log_interval`.
 _LOG_EVERY = 50
 
@@ -563,6 +595,12 @@ def _without_lightning_noise() -> Iterator[None]:
       `val_dataloader`. Skipping val loop.": a ``--data`` or ``--npz`` run without
       ``--val-data`` / ``--val-npz`` does not validate, by design, and
       ``results.json``'s ``validation_source`` says so.
+    * ``UserWarning`` "Be aware that when using `ckpt_path`, callbacks used to create
+      the checkpoint need to be provided ...", naming only a ``ModelCheckpoint``: a
+      resumed run with another ``--checkpoint-every`` has a checkpoint callback of
+      other settings, whose saved state (Lightning's best and last paths) it does not
+      need: ``--keep-checkpoints`` prunes from the folder's files, and ``last.ckpt``
+      keeps its name.
     """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=UserWarning,
@@ -571,6 +609,8 @@ def _without_lightning_noise() -> Iterator[None]:
                                 message=re.escape(_LEAFSPEC_WARNING))
         warnings.filterwarnings("ignore", category=PossibleUserWarning,
                                 message=re.escape(_NO_VALIDATION_WARNING))
+        warnings.filterwarnings("ignore", category=UserWarning,
+                                message=_CHECKPOINT_CALLBACK_WARNING)
         yield
 
 
@@ -788,15 +828,25 @@ def _resume_mismatch(args: argparse.Namespace, differ: list[tuple[str, object, o
                      kept: str) -> ValueError:
     """The error for options ``(option, given, recorded)`` that differ from the checkpoint's.
 
-    ``kept`` says what a resumed run takes over from the checkpoint.
+    ``kept`` says what a resumed run takes over from the checkpoint. A value that is
+    the option's default is marked so: an option left out takes its default, not the
+    checkpoint's value, which is what a user who typed none of them meets.
     """
+    defaults = _train_defaults()
+
+    def given(option: str, value: object) -> str:
+        name = option[2:].replace("-", "_")
+        default = hasattr(args, name) and getattr(args, name) == getattr(defaults, name, ())
+        return f"{option} {_shown(value)}" + (" (its default)" if default else "")
+
     return ValueError(
         f"{', '.join(o for o, _, _ in differ)}: expected the values of the run that "
         f"wrote --resume {args.resume} ("
         + " ".join(f"{o} {_shown(w)}" for o, _, w in differ) + "), got "
-        + " ".join(f"{o} {_shown(g)}" for o, g, _ in differ)
-        + f": a resumed run goes on with the checkpoint's {kept}; pass its values, or "
-        "start a new run (no --resume) to change them")
+        + " ".join(given(o, g) for o, g, _ in differ)
+        + f": a resumed run goes on with the checkpoint's {kept}; pass its values (an "
+        "option left out takes its default, not the checkpoint's), or start a new run "
+        "(no --resume) to change them")
 
 
 def _whole_groups_as_before(args: argparse.Namespace) -> str:
