@@ -299,7 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "padded first (8 to 4096)")
     fit.add_argument("--texture-weight", type=_weight, default=None,
                      help="texture consistency weight, finite and >= 0 (default: that of the "
-                     "demo's run (b), 1)")
+                     "demo's run (b), 1; 0.3 for a folder of multi-view instants)")
+    fit.add_argument("--adversarial-weight", type=_weight, default=None,
+                     help="weight of the pose and shape prior (the discriminator's), finite "
+                     "and >= 0 (default: the demo's, 0.01); lower it, or 0, for exact "
+                     "keypoints of poses unlike everyday ones (a T-pose)")
     _add_body_options(fit)
 
     train = sub.add_parser(

@@ -754,3 +754,29 @@ def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
     status, err = _run(["fit", str(clips), "--out", str(tmp_path / "out2"), *FAST], capsys)
     assert status == 0, err
     assert seen["config"].weights.mesh == RUNS["b"][1].mesh and seen["extrinsics"] is None
+
+
+def test_the_adversarial_weight_can_be_chosen(data, tmp_path, capsys, monkeypatch):
+    """Exact keypoints of a pose unlike everyday ones (a T-pose) were fitted badly under
+    the prior, with no option to lower it; ``fit.json`` now also lists the weights."""
+    seen = {}
+
+    def spy(*args, **kwargs):
+        seen.update(kwargs)
+        return fit_frames(*args, **kwargs)
+
+    monkeypatch.setattr(fit_command, "fit_frames", spy)
+    out = tmp_path / "out"
+    status, err = _run(["fit", str(data), "--out", str(out), *FAST, "--adversarial-weight",
+                        "0"], capsys)
+    assert status == 0, err
+    assert seen["config"].weights.adversarial == 0.0
+    summary = json.loads((out / "fit.json").read_text())
+    assert "adversarial" not in summary["weights"] and summary["weights"]["keypoints"] == 1.0
+    status, err = _run(["fit", str(data), "--out", str(tmp_path / "out2"), *FAST], capsys)
+    assert status == 0, err
+    assert json.loads((tmp_path / "out2" / "fit.json").read_text())["weights"][
+        "adversarial"] == 0.01  # the demo's run (b)
+    status, err = _run(["fit", str(data), "--out", str(tmp_path / "bad"), *FAST,
+                        "--adversarial-weight", "-1"], capsys)
+    assert status == 2 and "--adversarial-weight" in err

@@ -319,6 +319,8 @@ def run_fit(args) -> int:
                       silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:
         weights = replace(weights, texture=float(args.texture_weight))
+    if args.adversarial_weight is not None:
+        weights = replace(weights, adversarial=float(args.adversarial_weight))
     extrinsics = None  # the calibrated views' (mesh consistency in the first view's frame)
     if multiview and data.extrinsics is not None:
         extrinsics = data.extrinsics.to(device)
@@ -342,6 +344,7 @@ def run_fit(args) -> int:
     _check_finite(fitted, data)
     summary = {"body": body_name, "images": len(data.names), "device": str(device),
                "multiview": multiview, "extrinsics": extrinsics is not None,
+               "weights": {k: v for k, v in weights.as_dict().items() if v},
                "final": {k: v[-1] for k, v in fitted.history.items()}}
     if data.joints3d is not None:
         summary.update(_evaluate(body.cpu(), fitted, data.joints3d,
