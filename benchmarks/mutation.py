@@ -1449,6 +1449,12 @@ MUTANTS: tuple[Mutant, ...] = (
         "                if joints[14, 3] > 0:  # the losses and metrics centre on the pelvis\n",
         SPIN, "3D joints kept by SPIN's pelvis index applied to SMPL's order",
     ),
+    Mutant(
+        "spin_box_side_in_pixels_accepted", _DAT + "spin_data.py",
+        "            if side[i] > _MAX_SIDE_PER_IMAGE * longer:\n",
+        "            if False:\n",
+        SPIN, "a SPIN scale given in pixels (a 40000 px box: black crops) is accepted",
+    ),
     # ---- training/data/spin_groups.py ---------------------------------------------
     Mutant(
         "spin_groups_h36m_without_camera", _DAT + "spin_groups.py",
@@ -1522,6 +1528,12 @@ MUTANTS: tuple[Mutant, ...] = (
         "    if error > _RIGID_TOLERANCE or determinant < 0:\n",
         "    if error > _RIGID_TOLERANCE:\n",
         FOLDER, "load_folder takes a reflection as a view's extrinsics",
+    ),
+    Mutant(
+        "folder_normalised_keypoints_accepted", _DAT + "folder.py",
+        "    if max(-low, high) <= _NORMALISED_BOUND:\n",
+        "    if False:\n",
+        FOLDER, "load_folder takes normalised keypoints as pixels (all in the corner pixel)",
     ),
     Mutant(
         "train_instants_cut", _R + "commands/train.py",

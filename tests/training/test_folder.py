@@ -683,3 +683,46 @@ def test_write_folder_writes_views_and_extrinsics(tmp_path):
         write_folder(tmp_path / "twice", images, keypoints, torch.ones(4, 5), group, frame,
                      view=torch.tensor([0, 0, 1, 0]))
     assert not (tmp_path / "no_view").exists() and not (tmp_path / "twice").exists()
+
+
+@pytest.mark.parametrize("low", [-1.0, 0.0])
+def test_keypoints_in_normalised_coordinates_are_refused(tmp_path, low):
+    """``keypoints`` in [-1, 1] or [0, 1] (of the 40 x 20 images) instead of pixels: every
+    keypoint landed at the image's corner pixel, fitted silently."""
+    entries = _entries(count=3, joints=4)
+    for e in entries:
+        e["keypoints"] = [[low + (1 - low) * (u + 0.5) / 40, low + (1 - low) * (v + 0.5) / 20,
+                           c] for u, v, c in e["keypoints"]]
+    entries[2]["keypoints"][1] = [30.0, 15.0, 0.0]  # confidence 0: does not count
+    _write(tmp_path, entries)
+    labelled = [x for e in entries for u, v, c in e["keypoints"] if c > 0 for x in (u, v)]
+    assert max(map(abs, labelled)) <= 1.0
+    message = _error(tmp_path)
+    assert message.endswith(
+        "annotations.json: field 'keypoints': expected u, v in pixels of the image, got values "
+        f"within [-1.5, 1.5] (from {min(labelled):.3g} to {max(labelled):.3g}) for every labelled "
+        "keypoint of every entry (3 entries, images of at least 20 pixels a side): "
+        "normalised coordinates? Convert them to pixels of the image"), message
+    # the same values are pixels of images of 16 x 16 or less: not judged
+    _write(tmp_path, entries, size=(16, 16))
+    assert load_folder(tmp_path, image_size=8).keypoints.shape == (3, 4, 2)
+    # one labelled keypoint beyond 1.5 pixels: pixels (keypoints are not judged one by one)
+    entries[2]["keypoints"][1][2] = 1.0
+    _write(tmp_path, entries)
+    assert load_folder(tmp_path, image_size=8).confidence[2, 1] == 1.0
+
+
+def test_joints3d_in_millimetres_are_refused(tmp_path):
+    """``joints3d`` in millimetres scored an MPJPE of 515007 "mm"."""
+    entries = _entries(joints3d=True)
+    entries[1]["joints3d"] = [[1000 * x, 1000 * y, 1000 * z] for x, y, z in
+                              entries[1]["joints3d"]]  # x from 0 to 200 mm
+    _write(tmp_path, entries)
+    assert _error(tmp_path).endswith(
+        "annotations.json: entry 1: field 'joints3d': expected 3D joints in metres (a body "
+        "spans about 2 m), got joints spanning 200 along an axis, more than 10: millimetres?")
+    # a body far away, in metres, is no body in millimetres: the span counts
+    entries[1]["joints3d"] = [[x + 30.0, y, z + 40.0] for x, y, z in entries[0]["joints3d"]]
+    _write(tmp_path, entries)
+    torch.testing.assert_close(load_folder(tmp_path, image_size=8).joints3d[1],
+                               torch.tensor(entries[1]["joints3d"]))

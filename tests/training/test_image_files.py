@@ -236,8 +236,9 @@ def _spin(root, names):
         if not name.startswith(("/", "..")):
             cv2.imwrite(str(root / name), np.zeros((120, 160, 3), np.uint8))
     n = len(names)
+    part = np.concatenate([np.full((n, 24, 2), 60.0), np.ones((n, 24, 1))], -1)  # pixels
     np.savez(root / "train.npz", imgname=np.array(names), center=np.full((n, 2), 60.0),
-             scale=np.full(n, 0.5), part=np.ones((n, 24, 3)))
+             scale=np.full(n, 0.5), part=part)
     return root / "train.npz"
 
 
@@ -257,11 +258,14 @@ def test_spin_crops_refuse_a_crafted_image_by_name(tmp_path, monkeypatch):
         SpinNpzDataset(path, tmp_path, image_size=16)
 
 
-@pytest.mark.parametrize("name", ["../outside.png", "/etc/passwd", "seq/../../x.png"])
-def test_spin_image_names_stay_inside_the_root(tmp_path, name):
+@pytest.mark.parametrize("name,expected", [
+    ("../outside.png", r"a path inside image_root without '\.\.', got '\.\./outside.png'"),
+    ("/etc/passwd", r"a path relative to image_root, got the absolute path '/etc/passwd'"),
+    ("seq/../../x.png", r"a path inside image_root without '\.\.', got 'seq/\.\./\.\./x.png'"),
+])
+def test_spin_image_names_stay_inside_the_root(tmp_path, name, expected):
     path = _spin(tmp_path, ["seq/0.png", name])
-    with pytest.raises(ValueError, match=r"field 'imgname': entry 1: expected a path inside "
-                       r"image_root without '\.\.', got"):
+    with pytest.raises(ValueError, match=rf"field 'imgname': entry 1: expected {expected}$"):
         SpinNpzDataset(path, tmp_path)
 
 

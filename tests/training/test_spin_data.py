@@ -382,3 +382,71 @@ def test_labelled_keypoints_far_from_the_box_are_refused_when_made(tmp_path):
     data = SpinNpzDataset(path, tmp_path, 16)
     assert data[1].keypoint_confidence[SPIN_J24_TO_SMPL[6]] == 0
     data[2]  # made without a complaint
+
+
+def test_a_scale_in_pixels_is_refused(tmp_path):
+    """``scale`` as the box side in pixels (200 times SPIN's side / 200): the crops were
+    black and the keypoints collapsed onto the crop's centre, trained on silently."""
+    path, fields = _write(tmp_path)
+    pixels = 200 * fields["scale"]  # the sides, 100, 90, 110, 100 pixels
+    np.savez(path, **{**fields, "scale": pixels})
+    with pytest.raises(ValueError, match=r"field 'scale': entry 0: expected a box of side "
+                       r"200 \* scale at most 10 times the image's longer side "
+                       r"\('seq_a/0000.png', 160 x 120 pixels\), got scale 100.0, a side of "
+                       r"20000 pixels: scale is the box side / 200, not the side in pixels "
+                       r"\(a side of 100 pixels is scale 0.5\)$"):
+        SpinNpzDataset(path, tmp_path)
+    # Boxes larger than the image, up to 10 times its longer side (160), are kept.
+    for scale, kept in ((1.2, True), (8.0, True), (8.01, False)):  # sides 240, 1600, 1602
+        np.savez(path, **{**fields, "scale": np.array([0.5, 0.45, 0.55, scale])})
+        if kept:
+            assert len(SpinNpzDataset(path, tmp_path, 16)) == 4
+        else:
+            with pytest.raises(ValueError, match=r"field 'scale': entry 3: .* a side of 1602 "):
+                SpinNpzDataset(path, tmp_path, 16)
+
+
+@pytest.mark.parametrize("low", [-1.0, 0.0])
+def test_keypoints_in_normalised_coordinates_are_refused(tmp_path, low):
+    """``part`` in [-1, 1] or [0, 1] (of the 160 x 120 images) instead of pixels: every
+    keypoint was at the image's corner pixel, trained on silently."""
+    path, fields = _write(tmp_path)
+    part = fields["part"].copy()
+    part[..., :2] = low + (1 - low) * (part[..., :2] + 0.5) / np.array([160.0, 120.0])
+    assert np.abs(part[..., :2]).max() <= 1.0
+    np.savez(path, **{**fields, "part": part})
+    with pytest.raises(ValueError, match=r"field 'part': expected keypoints in pixels of the "
+                       r"image \(SPIN's layout\), got values within \[-1.5, 1.5\] .* for every "
+                       r"labelled keypoint of every entry \(4 entries, images of at least 120 "
+                       r"pixels a side\): normalised coordinates\?"):
+        SpinNpzDataset(path, tmp_path)
+    # Only labelled keypoints count: one beyond 1.5 with confidence 0 changes nothing...
+    part[0, 3, :2] = [80.0, 60.0]  # SPIN's left hip, confidence 0 in _write
+    assert fields["part"][0, 3, 2] == 0
+    np.savez(path, **{**fields, "part": part})
+    with pytest.raises(ValueError, match=r"normalised coordinates\?"):
+        SpinNpzDataset(path, tmp_path)
+    # ... but a labelled one in pixels does: pixels are not judged one by one.
+    part[0, 3, 2] = 1.0
+    np.savez(path, **{**fields, "part": part})
+    assert len(SpinNpzDataset(path, tmp_path, 16)) == 4
+
+
+def test_3d_joints_in_millimetres_are_refused(tmp_path):
+    """``S`` in millimetres scored an MPJPE of hundreds of thousands of "millimetres"."""
+    path, fields = _write(tmp_path)
+    s = fields["S"].copy()
+    s[1, :, :3] *= 1000.0
+    np.savez(path, **{**fields, "S": s})
+    span = np.ptp(s[1, :, :3], axis=0).max()  # every joint of _write is labelled
+    assert span > 10
+    with pytest.raises(ValueError, match=rf"field 'S': entry 1: expected 3D joints in metres "
+                       rf"\(a body spans about 2 m\), got labelled joints spanning {span:.4g} "
+                       r"along an axis, more than 10: millimetres\? \(1 such entries\)$"):
+        read_spin_npz(path)
+    # A joint of confidence 0 (a placeholder) does not count, nor a body far away.
+    s = fields["S"].copy()
+    s[1, 5] = [4000.0, 0.0, 0.0, 0.0]
+    s[2, :, 2] += 50.0
+    np.savez(path, **{**fields, "S": s})
+    assert np.array_equal(read_spin_npz(path)["S"], s)

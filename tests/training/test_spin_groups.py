@@ -150,8 +150,9 @@ def _write_npz(tmp_path, names, **extra):
         cv2.imwrite(str(tmp_path / name), np.full((40, 40, 3), 100, np.uint8))
     n = len(names)
     centers = np.array([[20.0 + (i % 3), 20.0] for i in range(n)])  # one box per entry
+    part = np.concatenate([np.full((n, 24, 2), 20.0), np.ones((n, 24, 1))], -1)  # pixels
     fields = {"imgname": np.array(names), "center": centers, "scale": np.full(n, 0.15),
-              "part": np.ones((n, 24, 3)), **extra}
+              "part": part, **extra}
     np.savez(tmp_path / "d.npz", **fields)
     return tmp_path / "d.npz"
 

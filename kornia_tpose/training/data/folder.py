@@ -58,8 +58,15 @@ returning anything, and every message names the file, the entry index and the fi
   keypoint by it, so one of 2 counts twice as much as one of 1, and values above 1
   are taken as given (SPIN's files hold 0 or 1, OpenPose's detections lie in
   ``[0, 1]``);
+* ``u, v`` are pixels: a folder in which every labelled keypoint (``c > 0``) of every
+  entry lies within ``[-1.5, 1.5]`` (the image's corner pixels) while the images are
+  larger than 16 pixels a side is refused (normalised coordinates, ``[-1, 1]`` or
+  ``[0, 1]``?), and so is a labelled keypoint more than 1.5 image sizes outside its
+  image (:data:`~kornia_tpose.losses.keypoints.NORMALIZED_KEYPOINT_BOUND` in normalised
+  coordinates);
 * ``joints3d`` (optional) is a list of ``[x, y, z]`` rows of finite numbers, one per
-  keypoint, given for every entry or for none;
+  keypoint, given for every entry or for none, in metres: an entry whose joints span
+  more than 10 m along an axis is refused (millimetres? A body spans about 2 m);
 * no field is ``null`` (leave an optional field out instead), and there is no other
   field (a misspelled ``"jonts3d"`` would otherwise drop the evaluation silently);
 * ``view`` (optional) is an integer ``>= 0``, given for every entry of a group or for
@@ -104,6 +111,16 @@ _INT64 = 2**63
 _FIELDS = ("image", "group", "frame", "keypoints", "joints3d", "view", "extrinsics")
 _RIGID_TOLERANCE = 1e-4
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+# Keypoints in normalised coordinates ([-1, 1] or [0, 1], a little beyond for a
+# keypoint outside the image) instead of pixels: every labelled keypoint of every
+# entry within [-1.5, 1.5], which in pixels is the image's corner 3 x 3 pixels. No real
+# data set labels every person in that corner once the images are larger than
+# _MIN_IMAGE_SIDE pixels a side; smaller images are not judged.
+_NORMALISED_BOUND = 1.5
+_MIN_IMAGE_SIDE = 16
+# The largest extent of one entry's 3D joints along an axis, in metres: a body spans
+# about 2 m; the same joints in millimetres (or centimetres) span hundreds or more.
+_MAX_JOINT_SPAN = 10.0
 
 
 @dataclass
@@ -337,6 +354,11 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
             j = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{where}: field 'joints3d': row {j}: expected finite x, y, z "
                              f"(metres, within float32), got {joints3d[j].tolist()}")
+        span = float(np.ptp(joints3d, axis=0).max())
+        if span > _MAX_JOINT_SPAN:
+            raise ValueError(f"{where}: field 'joints3d': expected 3D joints in metres (a body "
+                             f"spans about 2 m), got joints spanning {span:.4g} along an "
+                             f"axis, more than {_MAX_JOINT_SPAN:g}: millimetres?")
     view = None
     if "view" in entry:
         view = _integer(entry["view"], f"{where}: field 'view'", "an integer >= 0")
@@ -424,6 +446,23 @@ def _check_pairs(entries: list[_Entry], index: Path | str, items: str = "entries
                                  f"{field} {getattr(e, key)} twice")
 
 
+def _check_pixels(entries: list[_Entry], smallest: list[int], index: Path) -> None:
+    """Refuse keypoints that are all in the corner pixels: normalised coordinates."""
+    labelled = [(e.keypoints[e.keypoints[:, 2] > 0, :2], side)
+                for e, side in zip(entries, smallest) if (e.keypoints[:, 2] > 0).any()]
+    if not labelled or min(side for _, side in labelled) <= _MIN_IMAGE_SIDE:
+        return
+    low = min(float(xy.min()) for xy, _ in labelled)
+    high = max(float(xy.max()) for xy, _ in labelled)
+    if max(-low, high) <= _NORMALISED_BOUND:
+        raise ValueError(f"{index}: field 'keypoints': expected u, v in pixels of the image, "
+                         f"got values within [-{_NORMALISED_BOUND:g}, {_NORMALISED_BOUND:g}] "
+                         f"(from {low:.3g} to {high:.3g}) for every labelled keypoint of "
+                         f"every entry ({len(labelled)} entries, images of at least "
+                         f"{min(side for _, side in labelled)} pixels a side): normalised "
+                         "coordinates? Convert them to pixels of the image")
+
+
 def load_folder(path: str | Path, image_size: int = 64,
                 num_joints: int | None = None) -> FolderData:
     """Read a data folder (see the module docstring), resizing images to ``image_size``.
@@ -441,9 +480,12 @@ def load_folder(path: str | Path, image_size: int = 64,
 
     Raises:
         FileNotFoundError: when the folder, its ``annotations.json`` or an image is missing.
-        ValueError: on malformed entries or images, unknown fields, and entries sharing
-            a ``(group, frame)`` or an image (the message names the file, the entry
-            index and the field).
+        ValueError: on malformed entries or images, unknown fields, entries sharing
+            a ``(group, frame)`` or an image, keypoints that are all within
+            ``[-1.5, 1.5]`` in images larger than 16 pixels (normalised coordinates,
+            not pixels) and ``joints3d`` spanning more than 10 m in an entry
+            (millimetres, not metres); the message names the file, the entry index
+            (where one entry is at fault) and the field.
 
     Warns:
         UserWarning: for an entry whose keypoint confidences are all 0.
@@ -483,8 +525,10 @@ def load_folder(path: str | Path, image_size: int = 64,
                           "confidence is 0, so the entry's keypoints constrain nothing",
                           UserWarning, stacklevel=2)
     # Every image's header (format, size) before any image is decoded.
-    for i, (e, file) in enumerate(zip(entries, files)):
+    smallest = [min(header.width, header.height) for header in (
         check_image_file(file, _image_source(f"{index}: entry {i}", e.image))
+        for i, (e, file) in enumerate(zip(entries, files)))]
+    _check_pixels(entries, smallest, index)
     images, kps, confs = [], [], []
     for i, (e, file) in enumerate(zip(entries, files)):
         where = f"{index}: entry {i}"

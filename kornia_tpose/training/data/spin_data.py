@@ -39,13 +39,28 @@ not a probability: the losses weigh each keypoint or joint by it, and values abo
 are taken as given (SPIN's files hold 0 or 1).
 
 The file comes from outside, so it is checked when the dataset is made, every message
-naming the file, the field and the entry: the fields' shapes and values (finite
-numbers, confidences ``>= 0``, boxes of at least one pixel, group ids within int64,
-``has_smpl`` 0 or 1), no person box (``imgname``, ``center``, ``scale``) listed twice,
-and every image's header (it exists, is in a format whose size is checked, 8 or 16
-bits; read, not decoded, so that a missing image is reported at once rather than
-when the sampler reaches it, hours into a run), each box overlapping its image, and
-keypoints finite in float32 once mapped into the crop.
+naming the file, the field and the entry:
+
+* the fields' shapes and values: finite numbers, confidences ``>= 0``, boxes of at
+  least one pixel, group ids within int64, ``has_smpl`` 0 or 1;
+* ``S`` in metres: an entry whose labelled joints (confidence ``> 0``) span more
+  than 10 m along an axis is refused (millimetres? A body spans about 2 m);
+* ``imgname`` a path relative to the image root (no absolute path, no ``..``), and
+  no person box (``imgname``, ``center``, ``scale``) listed twice;
+* every image's header: it exists, is in a format whose size is checked, 8 or 16
+  bits (read, not decoded, so that a missing image is reported at once rather than
+  when the sampler reaches it, hours into a run);
+* each box overlapping its image, with a side ``200 * scale`` at most 10 times the
+  image's longer side (SPIN's boxes are drawn around a person, at most a little
+  larger than the image: a larger one is a ``scale`` given in pixels, the side
+  rather than the side / 200);
+* ``part`` in pixels: a file in which every labelled keypoint of every entry lies
+  within ``[-1.5, 1.5]`` (the image's corner pixels) while the images are larger than
+  16 pixels a side is refused (normalised coordinates, ``[-1, 1]`` or ``[0, 1]``?);
+* keypoints finite in float32 once mapped into the crop, and the labelled ones that
+  SMPL has within the bound of the keypoint losses
+  (:data:`~kornia_tpose.losses.keypoints.NORMALIZED_KEYPOINT_BOUND` crop half-widths of
+  the box's centre).
 """
 
 from __future__ import annotations
@@ -83,6 +98,23 @@ SPIN_J24_TO_SMPL = (8, 5, 2, 1, 4, 7, 21, 19, 17, 16, 18, 20, 12, -1, 0,
 _SMPL_JOINTS = 24
 _PELVIS = SPIN_J24_NAMES.index("pelvis")
 _MIN_SIDE = 1.0  # the smallest box side accepted, in pixels
+# The largest box side accepted, as a multiple of its image's longer side. SPIN's boxes
+# are drawn around one person (the person's extent times about 1.2), so that even a
+# person filling the image gives a box a little larger than the image, and one cut by
+# the border at most a few times it; 10 times the image is beyond any real box, and a
+# scale given in pixels (the side, not the side / 200: 200 times too large) exceeds it
+# for every person wider than a twentieth of the image.
+_MAX_SIDE_PER_IMAGE = 10.0
+# Keypoints in normalised coordinates ([-1, 1] or [0, 1], a little beyond for a
+# keypoint outside the image) instead of pixels: every labelled keypoint of every
+# entry within [-1.5, 1.5], which in pixels is the image's corner 3 x 3 pixels. No real
+# data set labels every person in that corner once the images are larger than
+# _MIN_IMAGE_SIDE pixels a side; smaller images are not judged.
+_NORMALISED_BOUND = 1.5
+_MIN_IMAGE_SIDE = 16
+# The largest extent of a person's 3D joints along an axis, in metres: a body spans
+# about 2 m; the same joints in millimetres (or centimetres) span hundreds or more.
+_MAX_JOINT_SPAN = 10.0
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 _OPTIONAL = {"S": "the 3D joints", "pose": "the SMPL poses", "shape": "the SMPL betas",
              "group": "the group ids", "has_smpl": "which images have an SMPL fit"}
@@ -183,7 +215,8 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
         ValueError: a file that is not an ``.npz`` (a zip archive of ``.npy`` arrays),
             truncated or damaged; a field that is missing, holds pickled objects or is
             malformed (a negative confidence, a box under one pixel, a group id beyond
-            int64, an ``imgname`` that is not UTF-8); no image. Each message names the
+            int64, an ``imgname`` that is not UTF-8, 3D joints ``S`` of an entry
+            spanning more than 10 m: millimetres); no image. Each message names the
             file, the field and, for a value, the entry.
     """
     unknown = [k for k in required if k not in _OPTIONAL]
@@ -240,6 +273,7 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
                 continue
             if name == "S":
                 out["S"] = _field(data, "S", path, [24, 4], n)
+                _check_metres(out["S"], path)
             conf = out[name][..., column]
             negative = (conf < 0).any(1)
             if negative.any():
@@ -263,6 +297,45 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
                          f"{_PELVIS}, the root every 3D metric centres on) in some image, got "
                          "confidence 0 for it in every image")
     return out
+
+
+def _check_metres(joints: np.ndarray, path: Path) -> None:
+    """Refuse an entry of ``S`` whose labelled joints span more than a body can (mm?)."""
+    labelled = (joints[..., 3] > 0)[..., None]
+    xyz = joints[..., :3]
+    span = (np.where(labelled, xyz, -np.inf).max(1)
+            - np.where(labelled, xyz, np.inf).min(1)).max(-1)  # -inf: no joint labelled
+    wide = span > _MAX_JOINT_SPAN
+    if wide.any():
+        i = int(np.flatnonzero(wide)[0])
+        raise ValueError(f"{path}: field 'S': entry {i}: expected 3D joints in metres (a "
+                         f"body spans about 2 m), got labelled joints spanning "
+                         f"{float(span[i]):.4g} along an axis, more than "
+                         f"{_MAX_JOINT_SPAN:g}: millimetres? ({int(wide.sum())} such "
+                         "entries)")
+
+
+def _check_pixels(part: np.ndarray, smallest: np.ndarray, path: Path) -> None:
+    """Refuse keypoints that are all in the corner pixels: normalised coordinates.
+
+    Args:
+        part: ``(N, 24, 3)`` keypoints (pixels) with their confidence.
+        smallest: ``(N,)`` each entry's image's smaller side, in pixels.
+        path: the file, for the message.
+    """
+    labelled = part[..., 2] > 0
+    if not labelled.any() or smallest[labelled.any(1)].min() <= _MIN_IMAGE_SIDE:
+        return
+    xy = part[..., :2][labelled]
+    if np.abs(xy).max() <= _NORMALISED_BOUND:
+        entries = int(labelled.any(1).sum())
+        raise ValueError(f"{path}: field 'part': expected keypoints in pixels of the image "
+                         f"(SPIN's layout), got values within [-{_NORMALISED_BOUND:g}, "
+                         f"{_NORMALISED_BOUND:g}] (from {float(xy.min()):.3g} to "
+                         f"{float(xy.max()):.3g}) for every labelled keypoint of every entry "
+                         f"({entries} entries, images of at least "
+                         f"{int(smallest[labelled.any(1)].min())} pixels a side): normalised "
+                         "coordinates? Convert them to pixels of the image")
 
 
 def _to_smpl(values: np.ndarray) -> np.ndarray:
@@ -300,11 +373,15 @@ class SpinNpzDataset(torch.utils.data.Dataset):
     Raises:
         FileNotFoundError: when the file, ``image_root`` or an image is missing.
         OSError: when an image cannot be read.
-        ValueError: see :func:`read_spin_npz`; also for a person box listed twice, an
-            image whose header is refused
+        ValueError: see :func:`read_spin_npz`; also for an ``imgname`` that is absolute
+            or holds ``..``, a person box listed twice, an image whose header is refused
             (:func:`~kornia_tpose.training.data.image_files.check_image_file`), a box
-            wholly outside its image, or keypoints beyond float32 in the crop; see
-            :func:`~kornia_tpose.training.data.spin_groups.spin_groups` for ``groups``.
+            wholly outside its image or with a side more than 10 times the image's
+            longer side (a ``scale`` in pixels), keypoints that are all within
+            ``[-1.5, 1.5]`` in images larger than 16 pixels (normalised coordinates),
+            keypoints beyond float32 in the crop, or labelled keypoints far from their
+            box; see :func:`~kornia_tpose.training.data.spin_groups.spin_groups` for
+            ``groups``.
         TypeError: see :func:`~kornia_tpose.training.data.spin_groups.spin_groups`.
 
     Attributes:
@@ -332,9 +409,12 @@ class SpinNpzDataset(torch.utils.data.Dataset):
         names = self.data["imgname"]
         for index, name in enumerate(names):  # the names come from outside
             relative = Path(name)
-            if relative.is_absolute() or name.startswith(("/", "\\")) or ".." in relative.parts:
+            if relative.is_absolute() or relative.drive or name.startswith(("/", "\\")):
                 raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
-                                 f"inside image_root without '..', got {name!r}")
+                                 f"relative to image_root, got the absolute path {str(name)!r}")
+            if ".." in relative.parts:
+                raise ValueError(f"{self.path}: field 'imgname': entry {index}: expected a path "
+                                 f"inside image_root without '..', got {str(name)!r}")
         self._check_entries()
         if "group" in self.data and isinstance(groups, str) and groups == "auto":
             self.groups = [str(g) if isinstance(g, str) else int(g)
@@ -369,10 +449,22 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                                  f"{float(data['scale'][i])!r} twice")
         side = 200.0 * data["scale"]
         half = side / 2
+        smallest = []  # each image's smaller side, either way round
         for i, name in enumerate(data["imgname"]):
             file = self.root / name
             header = check_image_file(file, f"{self.path}: field 'imgname': entry {i}: "
                                             f"cannot read {file}")
+            smallest.append(min(header.width, header.height))
+            longer = max(header.width, header.height)
+            if side[i] > _MAX_SIDE_PER_IMAGE * longer:
+                scale = float(data["scale"][i])
+                raise ValueError(f"{self.path}: field 'scale': entry {i}: expected a box of "
+                                 f"side 200 * scale at most {_MAX_SIDE_PER_IMAGE:g} times the "
+                                 f"image's longer side ({str(name)!r}, {header.width} x "
+                                 f"{header.height} pixels), got scale {scale!r}, a side of "
+                                 f"{float(side[i]):g} pixels: scale is the box side / 200, not "
+                                 f"the side in pixels (a side of {scale:g} pixels is scale "
+                                 f"{scale / 200:g})")
             cx, cy = (float(c) for c in data["center"][i])
             # The decoded image may be the stored one turned a quarter (EXIF orientation):
             # a box is refused only when it misses both.
@@ -397,6 +489,7 @@ class SpinNpzDataset(torch.utils.data.Dataset):
                              "crop coordinates are finite in float32, got "
                              f"{float(np.abs(data['part'][i, :, :2]).max())!r} at most "
                              f"with a box of side {float(side[i])!r}")
+        _check_pixels(data["part"], np.array(smallest), self.path)
         # the labelled keypoints kept (SMPL's joints) within the bound PoseSample's
         # value check asks for; refused here whatever the value checks, as a data error
         kept = np.array(SPIN_J24_TO_SMPL) >= 0
