@@ -1337,6 +1337,13 @@ MUTANTS: tuple[Mutant, ...] = (
         "    depth = frags.zbuf[:, None]\n",
         RENDER, "render_mesh's depth is +inf on the background instead of 0",
     ),
+    # ---- losses/composite.py (the texture range) ---------------------------------
+    Mutant(
+        "composite_texture_range_unchecked", _L + "composite.py",
+        '        if "texture" in running and not self._texture_range_checked:\n',
+        "        if False:\n",
+        LOSSES, "TexturePoseLoss takes maps of 0-255 images without a word",
+    ),
     # ---- metrics/state.py --------------------------------------------------------
     Mutant(
         "metric_state_of_other_settings_loaded", _M + "state.py",

@@ -6,13 +6,14 @@ import contextlib
 import math
 import numbers
 import re
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 
 import torch
 from torch import nn
 
-from kornia_tpose.core.check import ShapeError, already_checked
+from kornia_tpose.core.check import ShapeError, already_checked, value_checks_enabled
 from kornia_tpose.core.display import dataclass_repr, settings_repr
 from kornia_tpose.core.precision import HALF_DTYPES
 from kornia_tpose.geometry.camera_model import CameraLike, as_camera
@@ -368,6 +369,34 @@ def _check_names(names: Mapping[str, object], argument: str) -> None:
         raise ValueError(f"{argument}: unknown loss terms {unknown}; known: {list(_TERMS)}")
 
 
+#: How far texture values may lie outside ``[0, 1]`` before :class:`TexturePoseLoss`
+#: warns (bilinear samples of colours stay within it; the training data's check allows
+#: as much: :data:`kornia_tpose.training.data.dataset.IMAGE_RANGE_SLACK`).
+TEXTURE_RANGE_SLACK = 0.25
+
+
+def _check_texture_range(texture: torch.Tensor) -> bool:
+    """Warn when ``texture`` is not colours in ``[0, 1]``; whether the check ran.
+
+    A value check (skipped, and tried again on the next call, when value checks are
+    off): the loss weights are set for colours in ``[0, 1]``, and maps of 0-255 images
+    give a texture term ~250 times larger (it then outweighs every other term).
+    """
+    if not value_checks_enabled() or texture.numel() == 0 or texture.is_meta:
+        return False
+    low, high = (float(v) for v in torch.aminmax(texture.detach()))
+    if -TEXTURE_RANGE_SLACK <= low and high <= 1 + TEXTURE_RANGE_SLACK:
+        return True
+    hint = ("images of 0-255 values are divided by 255" if high > 2 and low >= 0 else
+            "images normalised by a mean and a standard deviation are mapped before it")
+    warnings.warn(
+        f"LossInputs.texture: expected colours in [0, 1] (the texture weight is set for "
+        f"them), got values in [{low:g}, {high:g}]: the texture term is scaled with them; "
+        f"{hint} (maps of other quantities, features: scale the texture weight). Shown "
+        "once per TexturePoseLoss", UserWarning, stacklevel=3)
+    return True
+
+
 class TexturePoseLoss(nn.Module):
     """The weighted sum of the TexturePose terms present in a batch.
 
@@ -464,6 +493,7 @@ class TexturePoseLoss(nn.Module):
                 raise TypeError(f"modules[{name!r}]: expected a torch.nn.Module, got "
                                 f"{type(module).__name__}")
         self.weights = weights.as_dict()
+        self._texture_range_checked = False  # see _check_texture_range
         self.terms = nn.ModuleDict(
             {
                 name: modules[name] if name in modules else _TERMS[name].default()
@@ -496,6 +526,12 @@ class TexturePoseLoss(nn.Module):
             ValueCheckError: the value checks of the terms' functions (non-finite
                 inputs, out-of-range visibilities or confidences, ...), named by the
                 :class:`LossInputs` fields.
+
+        Warns:
+            UserWarning: once per loss, when the texture maps of the first batch with
+                the texture term are not colours in ``[0, 1]`` (within
+                :data:`TEXTURE_RANGE_SLACK`; maps of 0-255 images, say), for which the
+                texture weight is set (a value check).
         """
         if not isinstance(inputs, LossInputs):
             raise TypeError(f"inputs: expected a LossInputs, got {type(inputs).__name__}")
@@ -512,6 +548,8 @@ class TexturePoseLoss(nn.Module):
         if incomplete:
             raise ValueError(_incomplete_message(inputs, incomplete, self.weights))
         _check_devices(inputs, running)
+        if "texture" in running and not self._texture_range_checked:
+            self._texture_range_checked = _check_texture_range(inputs.texture)
         autocast = _autocast_device_type(inputs, running)
         terms: dict[str, torch.Tensor] = {}
         for name in running:

@@ -245,3 +245,42 @@ def test_optional_inputs_reach_their_terms():
                               translation=translation))
     for name in ("texture", "mesh"):
         assert abs(float(with_options[name]) - float(without[name])) > 1e-3, name
+
+
+@pytest.mark.parametrize(("scale", "shift", "hint"), [
+    (255.0, 0.0, "images of 0-255 values are divided by 255"),
+    (4.0, -2.0, "images normalised by a mean and a standard deviation are mapped before it"),
+])
+def test_texture_maps_that_are_not_colours_warn_once(scale, shift, hint):
+    """Maps of 0-255 images made the texture term ~250 times larger, outweighing every
+    other term, without a word (the training data are checked; LossInputs were not)."""
+    import warnings
+
+    from kornia_tpose.core.check import value_checks
+
+    g = torch.Generator().manual_seed(0)
+    colours = LossInputs(texture=torch.rand(4, 3, 6, 6, generator=g),
+                         visibility=torch.ones(4, 1, 6, 6), group=torch.tensor([0, 0, 1, 1]))
+    loss = TexturePoseLoss(LossWeights(texture=1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loss(colours)  # colours in [0, 1]: no warning, and none is checked again
+    other = LossInputs(texture=colours.texture * scale + shift,
+                       visibility=colours.visibility, group=colours.group)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loss(other)  # the check ran on the first batch
+    fresh = TexturePoseLoss(LossWeights(texture=1.0))
+    with value_checks(False), warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fresh(other)  # value checks off: not checked (yet)
+    with pytest.warns(UserWarning, match=r"LossInputs.texture: expected colours in \[0, 1\] "
+                      r"\(the texture weight is set for them\), got values in \[") as caught:
+        value = fresh(other).total
+    assert hint in str(caught[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fresh(other)  # once per loss
+    # the value is the term of the maps as given: warned, not changed
+    torch.testing.assert_close(value, texture_consistency_loss(
+        other.texture, other.visibility, other.group))
