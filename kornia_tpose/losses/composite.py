@@ -529,8 +529,8 @@ class TexturePoseLoss(nn.Module):
 
         Warns:
             UserWarning: once per loss, when the texture maps of the first batch with
-                the texture term are not colours in ``[0, 1]`` (within
-                :data:`TEXTURE_RANGE_SLACK`; maps of 0-255 images, say), for which the
+                the texture term are not colours in ``[0, 1]`` (within ``0.25``,
+                ``TEXTURE_RANGE_SLACK``; maps of 0-255 images, say), for which the
                 texture weight is set (a value check).
         """
         if not isinstance(inputs, LossInputs):
