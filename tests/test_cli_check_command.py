@@ -103,7 +103,8 @@ def without_smplx(monkeypatch):
 
 
 _SKIPPED = ("kornia-tpose check: --only: 1 of the {n} check(s) named did not run: "
-            "smpl_vs_smplx skipped (needs ['smplx']); install the missing packages (see --list)")
+            "smpl_vs_smplx skipped (needs ['smplx']; pip install smplx); install the missing "
+            "packages (see --list)")
 
 
 @pytest.mark.parametrize("only", [["smpl_vs_smplx"], ["rotations_vs_scipy", "smpl_vs_smplx"]])
@@ -118,7 +119,7 @@ def test_a_check_named_by_only_that_is_skipped_is_not_a_success(tmp_path, capsys
     assert err.strip().splitlines() == [_SKIPPED.format(n=len(only))]
     results = json.loads(target.read_text())["results"]  # still written, the skip in it
     assert [r["name"] for r in results] == only
-    assert results[-1]["detail"] == "skipped: needs ['smplx']"
+    assert results[-1]["detail"] == "skipped: needs ['smplx']; pip install smplx"
 
 
 def test_a_skipped_check_of_the_default_set_keeps_status_0(capsys, without_smplx):

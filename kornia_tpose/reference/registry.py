@@ -224,7 +224,8 @@ def run_checks(
         if not check.available():
             missing = [m for m in check.requires if importlib.util.find_spec(m) is None]
             result = CheckResult(name, 0, float("nan"), "", False,
-                                 detail=f"skipped: needs {missing}")
+                                 detail=f"skipped: needs {missing}; pip install "
+                                        f"{' '.join(missing)}")
         else:
             def call(check=check) -> CheckResult:
                 try:

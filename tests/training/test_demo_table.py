@@ -33,3 +33,15 @@ def test_a_table_without_row_c_has_no_comparison_warning():
     runs = _runs(60.0)
     del runs["runs"]["c"]
     assert NOT_BETTER not in format_results(runs, quick=True)
+
+
+def test_the_share_of_the_gap_only_where_there_is_a_gap():
+    """With (c) worse than (a) the table printed "(b) closes -150.6% of the (a)-(c) gap",
+    a number without meaning; with (c) better it is (a - b) / (a - c)."""
+    worse = format_results(_runs(60.0))
+    assert "% of the (a)-(c) gap" not in worse
+    assert "(b) beats (a) on every seed: yes (no share of the (a)-(c) gap: there is none)" \
+        in worse
+    better = format_results(_runs(10.0))  # (50 - 40) / (50 - 10)
+    assert "(b) closes 25.0% of the (a)-(c) gap in PA-MPJPE; beats (a) on every seed: yes" \
+        in better

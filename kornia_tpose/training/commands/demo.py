@@ -431,9 +431,12 @@ def format_results(results: dict, quick: bool = False) -> str:
     if all(r in runs for r in "abc"):
         a, b, c = (statistics.fmean(runs[r]["pa_mpjpe"]) for r in "abc")
         every = all(x < y for x, y in zip(runs["b"]["pa_mpjpe"], runs["a"]["pa_mpjpe"]))
-        if a != c:
+        if c < a:  # a gap to close: (c) better than (a)
             lines.append(f"(b) closes {100 * (a - b) / (a - c):.1f}% of the (a)-(c) gap in "
                          f"PA-MPJPE; beats (a) on every seed: {'yes' if every else 'no'}")
+        else:  # no gap: a share of it would be a number without meaning
+            lines.append(f"(b) beats (a) on every seed: {'yes' if every else 'no'} (no share "
+                         "of the (a)-(c) gap: there is none)")
         if c >= a:
             lines.append("warning: (c) 3D supervision is not better than (a): " + (
                 "under --quick the configuration is too small for the comparison to mean "
