@@ -710,9 +710,22 @@ def test_with_overwrite_the_other_runs_outputs_are_rechecked_and_replaced(data, 
     assert {k: v for k, v in _snapshot(previous).items() if k != "notes.txt"} == PREVIOUS
 
 
+@pytest.fixture
+def fit_keywords(monkeypatch):
+    """The keyword arguments of the command's last ``fit_frames`` call (which runs)."""
+    seen = {}
+
+    def spy(*args, **kwargs):
+        seen.update(kwargs)
+        return fit_frames(*args, **kwargs)
+
+    monkeypatch.setattr(fit_command, "fit_frames", spy)
+    return seen
+
+
 @pytest.mark.parametrize("calibrated", [False, True])
 def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
-        tiny_benchmark, tmp_path, capsys, monkeypatch, calibrated):
+        tiny_benchmark, tmp_path, capsys, fit_keywords, calibrated):
     """A folder whose groups are the views of instants gets mesh consistency across them
     (the multi-view run (b)) and, where it has them, the views' extrinsics (before, every
     folder was fitted with the monocular weights and no calibration)."""
@@ -728,13 +741,7 @@ def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
     folder = write_folder(tmp_path / "views", d.images[idx], d.keypoints[idx],
                           d.confidence[idx], torch.tensor([0, 0, 1, 1]), torch.zeros(4),
                           view=view, extrinsics=extrinsics if calibrated else None)
-    seen = {}
-
-    def spy(*args, **kwargs):
-        seen.update(kwargs)
-        return fit_frames(*args, **kwargs)
-
-    monkeypatch.setattr(fit_command, "fit_frames", spy)
+    seen = fit_keywords
     out = tmp_path / "out"
     status, err = _run(["fit", str(folder), "--out", str(out), *FAST], capsys)
     assert status == 0, err
@@ -756,16 +763,10 @@ def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
     assert seen["config"].weights.mesh == RUNS["b"][1].mesh and seen["extrinsics"] is None
 
 
-def test_the_adversarial_weight_can_be_chosen(data, tmp_path, capsys, monkeypatch):
+def test_the_adversarial_weight_can_be_chosen(data, tmp_path, capsys, fit_keywords):
     """Exact keypoints of a pose unlike everyday ones (a T-pose) were fitted badly under
     the prior, with no option to lower it; ``fit.json`` now also lists the weights."""
-    seen = {}
-
-    def spy(*args, **kwargs):
-        seen.update(kwargs)
-        return fit_frames(*args, **kwargs)
-
-    monkeypatch.setattr(fit_command, "fit_frames", spy)
+    seen = fit_keywords
     out = tmp_path / "out"
     status, err = _run(["fit", str(data), "--out", str(out), *FAST, "--adversarial-weight",
                         "0"], capsys)
