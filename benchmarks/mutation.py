@@ -1572,7 +1572,7 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "fit_command_views_fitted_monocular", _R + "commands/fit.py",
-        "    multiview = data.view is not None and bool((data.view >= 0).all())\n",
+        "    multiview = data.multiview()\n",
         "    multiview = False\n",
         ("tests/training/test_fit_command.py", *TRAINING),
         "kornia-tpose fit fits multi-view instants without mesh consistency",

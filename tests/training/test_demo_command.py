@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 from kornia_tpose.training.commands import demo as demo_command
 from kornia_tpose.training.data.folder import write_folder
@@ -274,3 +275,36 @@ def test_an_output_inside_the_data_folder_is_refused(data, capsys, no_run):
     assert message == (f"--out: expected a folder outside the --data folder, got {out}, which "
                        f"is inside the --data folder {data}; choose an --out outside it")
     assert _snapshot(data) == before and not out.exists()
+
+
+def test_a_data_folder_of_multi_view_instants_gets_the_multi_view_rows(tiny_benchmark,
+                                                                        tmp_path, capsys,
+                                                                        monkeypatch):
+    """As ``kornia-tpose fit``: a folder whose groups are all instants is fitted with the
+    multi-view rows (mesh consistency across the views) and the views' extrinsics
+    (before, with the monocular rows and no calibration)."""
+    d = tiny_benchmark
+    idx = d.indices("test")[:4]
+    extrinsics = torch.eye(4).repeat(4, 1, 1)
+    extrinsics[1::2, :3, :3] = torch.tensor([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    folder = write_folder(tmp_path / "views", d.images[idx], d.keypoints[idx],
+                          d.confidence[idx], torch.tensor([0, 0, 1, 1]), torch.zeros(4),
+                          d.joints3d[idx], view=torch.tensor([0, 1, 0, 1]),
+                          extrinsics=extrinsics)
+    seen, fit_frames = [], demo_command.fit_frames
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return fit_frames(*args, **kwargs)
+
+    monkeypatch.setattr(demo_command, "fit_frames", spy)
+    status, printed, err = run_cli(["demo", *FAST, "--data", str(folder),
+                                    "--out", str(tmp_path / "out")], capsys)
+    assert status == 0, err
+    b = seen[1]["config"]
+    assert b.weights.mesh == demo_command.MULTIVIEW_RUNS["b"][1].mesh > 0
+    assert b.weights.silhouette == 0  # a data folder has no person masks
+    assert b.texture_start == round(demo_command.MULTIVIEW_TEXTURE_START * 1)
+    for kwargs in seen:
+        torch.testing.assert_close(kwargs["extrinsics"], extrinsics, rtol=0, atol=1e-6)
+    assert "mesh consistency across views" in printed

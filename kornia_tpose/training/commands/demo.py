@@ -512,6 +512,10 @@ def run_demo(args) -> int:
     if args.data:
         check_outside_data(out, Path(args.data), "the --data folder")
         folder = _load_data_folder(Path(args.data), config.data.image_size)
+        if folder.multiview():  # the views of instants: the multi-view rows (Table 5)
+            config.rows = dict(MULTIVIEW_RUNS)
+            config.fit = replace(config.fit, texture_start=round(
+                MULTIVIEW_TEXTURE_START * config.fit.steps))
     if folder is None:
         tqdm.write(f"body: {body_name}; {config.seeds} seed(s) x runs {config.runs}, "
                    f"{config.fit.steps} steps each")
@@ -604,13 +608,17 @@ def _ablation_on_folder(body, layout, config: DemoConfig, data,
     initialisation, the real batches), as the synthetic ablation's seed does; the
     spread over seeds is the fit's sensitivity to them. Without the folder's 3D joints,
     (c) is left out and the scores of (a) and (b) are NaN (``null`` in
-    ``results.json``).
+    ``results.json``). A folder of multi-view instants is fitted with their extrinsics
+    where it has them (``run_demo`` then gives ``config`` the multi-view rows).
     """
     mapper = on_device(_mapper(body, layout, config.texture_resolution), device)
     body = on_device(body, device)
     images, keypoints = data.images.to(device), data.keypoints.to(device)
     confidence, group = data.confidence.to(device), data.group.to(device)
     joints = None if data.joints3d is None else data.joints3d.to(device)
+    # the calibrated views of instants: mesh consistency in the first view's frame
+    extrinsics = data.extrinsics.to(device) if (
+        data.multiview() and data.extrinsics is not None) else None
     runs = _folder_runs(config, data)
     results = {"runs": {run: {"label": _row(config, run, masks=False)[0], "mpjpe": [],
                               "pa_mpjpe": [], "seconds": []} for run in runs},
@@ -625,7 +633,7 @@ def _ablation_on_folder(body, layout, config: DemoConfig, data,
             fitted = fit_frames(body, images, keypoints, confidence, group,
                                 list(range(body.num_joints)),
                                 config=replace(config.fit, weights=weights), mapper=mapper,
-                                real=real, target_joints=joints,
+                                real=real, target_joints=joints, extrinsics=extrinsics,
                                 generator=torch.Generator().manual_seed(seed))
             scores = _evaluate(body, fitted, joints) if joints is not None else {
                 "mpjpe": math.nan, "pa_mpjpe": math.nan}

@@ -314,7 +314,7 @@ def run_fit(args) -> int:
     # after the more specific checks of the inputs; before any fitting
     check_output(out, overwrite, FIT_OUTPUTS, "fit")
     # the views of instants only: mesh consistency across them (a clip's frames differ)
-    multiview = data.view is not None and bool((data.view >= 0).all())
+    multiview = data.multiview()
     weights = replace((MULTIVIEW_RUNS if multiview else RUNS)["b"][1],
                       silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:

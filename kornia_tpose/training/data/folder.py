@@ -158,6 +158,10 @@ class FolderData:
             return []
         return sorted({int(g) for g in self.group[self.view >= 0]})
 
+    def multiview(self) -> bool:
+        """Whether every group is a multi-view instant (and none a clip)."""
+        return self.view is not None and bool((self.view >= 0).all())
+
 
 def _describe(value: object) -> str:
     """A short description of a JSON value, for messages."""
