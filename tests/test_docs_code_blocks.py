@@ -323,7 +323,7 @@ PAGES = {
         Expect("body = anny_body()", _anny, anny=True),
     )),
     "training.rst": Page(setup=_setup_training, slow=True, blocks=(
-        Expect("trainer.fit(module, loader)", _one_device,
+        Expect("trainer.fit(module, datamodule=data)", _one_device,
                replace=(('accelerator="auto"', 'accelerator="cpu"'), _ONE_STEP,
                         ("num_workers=4", "num_workers=0"))),
         Expect('strategy="ddp"', _one_device,

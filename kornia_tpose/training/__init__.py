@@ -16,8 +16,9 @@ The subpackages, one concern each:
   UV layout (:func:`~kornia_tpose.training.bodies.load_body`).
 
 The names below are re-exported here.
-:class:`~kornia_tpose.training.lightning.module.TexturePoseModule` and its
-:class:`~kornia_tpose.training.lightning.module.TexturePoseConfig` need the ``train``
+:class:`~kornia_tpose.training.lightning.module.TexturePoseModule`, its
+:class:`~kornia_tpose.training.lightning.module.TexturePoseConfig` and the data module
+:class:`~kornia_tpose.training.data.datamodule.TexturePoseDataModule` need the ``train``
 extra (pytorch-lightning); they are imported on first access (``kornia_tpose.training.
 TexturePoseModule``), so that the rest of this package works without it.
 """
@@ -54,6 +55,7 @@ __all__ = [
     "SyntheticBenchmark",
     "SyntheticConfig",
     "TexturePoseConfig",
+    "TexturePoseDataModule",
     "TexturePoseModule",
     "collate_samples",
     "fit_frames",
@@ -71,4 +73,8 @@ def __getattr__(name: str) -> object:
         from kornia_tpose.training.lightning import module
 
         return getattr(module, name)
+    if name == "TexturePoseDataModule":
+        from kornia_tpose.training.data import datamodule
+
+        return datamodule.TexturePoseDataModule
     raise AttributeError(f"module 'kornia_tpose.training' has no attribute {name!r}")

@@ -422,7 +422,8 @@ def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
     ``--val-data`` there is no validation (results.json says so); with it, the scores are
     those of the --val-data folder."""
     from kornia_tpose.metrics.mpjpe import mpjpe, pa_mpjpe
-    from kornia_tpose.training.commands.train import _folder_samples, run_train
+    from kornia_tpose.training.commands.train import run_train
+    from kornia_tpose.training.data.datamodule import folder_samples
 
     train = _write_folder(tmp_path / "train", seed=1)
     val = _write_folder(tmp_path / "val", seed=2)
@@ -439,7 +440,7 @@ def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
     report = _results(tmp_path / "b")
     assert report["validation_source"] == f"data folder {val}"
     module = built[-1].eval()
-    samples, _, _ = _folder_samples(val, 16)
+    samples, _, _ = folder_samples(val, 16)
     batch = collate_samples(samples)
     with torch.no_grad():
         joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints
@@ -447,7 +448,7 @@ def test_a_data_folder_validates_on_val_data_only(tmp_path, monkeypatch):
     want = {"val/mpjpe": float(mpjpe(joints, batch.joints3d, root=0)),
             "val/pa_mpjpe": float(pa_mpjpe(joints, batch.joints3d))}
     assert report["validation"] == pytest.approx(want, rel=1e-5)
-    samples, _, _ = _folder_samples(train, 16)
+    samples, _, _ = folder_samples(train, 16)
     batch = collate_samples(samples)
     with torch.no_grad():
         joints = module.body(**module.body_parameters(module.predict(batch)).body_kwargs()).joints

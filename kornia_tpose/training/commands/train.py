@@ -96,8 +96,8 @@ from kornia_tpose.training.commands.run_lock import (
     lock_holder,
     release_output,
 )
-from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
-from kornia_tpose.training.data.loader import ResumableDataLoader
+from kornia_tpose.training.data.datamodule import TexturePoseDataModule
+from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.checkpoint import (
     _body_mismatch,
@@ -110,7 +110,8 @@ from kornia_tpose.training.lightning.protocol import make_mapper, make_real_pose
 __all__ = ["run_train"]
 
 
-def _synthetic(args, body, layout):
+def _synthetic(args, body, layout, batching: dict):
+    """The synthetic benchmark's data module (validated on its test subjects) and source."""
     from kornia_tpose.training.synthetic.benchmark import SyntheticConfig, make_synthetic_benchmark
 
     if args.grouping == "instant" and args.views < 2:
@@ -123,73 +124,34 @@ def _synthetic(args, body, layout):
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
     train = data.samples(data.indices("train"), grouping=args.grouping, labels=labels)
     val = data.samples(data.indices("test"), grouping=args.grouping, labels="3d")
-    return SampleListDataset(train), val, "synthetic benchmark: its held-out test subjects"
+    return (TexturePoseDataModule(SampleListDataset(train), val, **batching),
+            "synthetic benchmark: its held-out test subjects")
 
 
-def _folder_samples(path, image_size):
-    from kornia_tpose.training.data.folder import load_folder
-
-    data = load_folder(path, image_size, num_joints=24)
-    samples = []
-    for i in range(len(data.names)):
-        kw = {}
-        if data.joints3d is not None:
-            kw["joints3d"] = data.joints3d[i]
-        if data.extrinsics is not None:
-            kw["extrinsics"] = data.extrinsics[i]
-        # an instant's views are ordered by camera, a clip's frames by frame
-        view = -1 if data.view is None else int(data.view[i])
-        samples.append(PoseSample(data.images[i], group=int(data.group[i]),
-                                  frame=view if view >= 0 else int(data.frame[i]),
-                                  keypoints=data.keypoints[i],
-                                  keypoint_confidence=data.confidence[i], **kw))
-    return samples, data.joints3d is not None, data.instants()
+def _folder(args, batching: dict):
+    """The data folder's data module (validated on ``--val-data`` only) and its source."""
+    with option_names({"path": "--data", "val_path": "--val-data", **_BATCHING_OPTIONS}):
+        # never the training samples: their error is no validation error
+        data = TexturePoseDataModule.from_folder(args.data, args.image_size,
+                                                 val_path=args.val_data or None,
+                                                 num_joints=24, **batching)
+    return data, f"data folder {args.val_data}" if data.has_validation else None
 
 
-def _folder(args):
-    """The data folder's training set, validation samples and source, and its instants."""
-    with option_names({"data": "--data"}):
-        samples, _, instants = _folder_samples(args.data, args.image_size)
-    val, source = [], None
-    val_data = args.val_data
-    if val_data:
-        with option_names({"data": "--val-data"}):
-            val, has_3d, _ = _folder_samples(val_data, args.image_size)
-        if not has_3d:
-            raise ValueError(f"--val-data: {val_data} has no joints3d, which validation "
-                             "(MPJPE / PA-MPJPE) needs")
-        source = f"data folder {val_data}"
-    # never the training samples: their error is no validation error
-    return SampleListDataset(samples), val, source, instants
-
-
-def _spin_dataset(option: str, path: str, args, **kwargs):
-    """The SPIN npz dataset of ``path``, its errors naming ``option``."""
-    from kornia_tpose.training.data.spin_data import SpinNpzDataset
-
-    try:
-        with option_names({"npz": option, "image_root": "--image-root"}):
-            return SpinNpzDataset(path, args.image_root, args.image_size, **kwargs)
-    except ValueError as error:
-        if str(error).startswith("--"):
-            raise
-        raise ValueError(f"{option}: {error}") from error  # the file's own errors
-
-
-def _spin(args):
+def _spin(args, batching: dict):
+    """The SPIN npz's data module (validated on ``--val-npz`` only) and its source."""
     if not args.image_root:
         raise ValueError("--npz: needs --image-root, the folder imgname is relative to")
     labels = "3d" if args.joints3d_weight > 0 or args.smpl_weight > 0 else "keypoints"
-    train = _spin_dataset("--npz", args.npz, args, labels=labels, groups=args.npz_groups)
-    val, source = [], None
-    if args.val_npz:
-        # validation scores 3D joints: a file without S is refused, as --val-data
-        # without joints3d is
-        val_data = _spin_dataset("--val-npz", args.val_npz, args, labels="3d",
-                                 required=("S",))
-        val = [val_data[i] for i in range(len(val_data))]
-        source = f"SPIN npz {args.val_npz}"
-    return train, val, source
+    # validation scores 3D joints: a file without S is refused, as --val-data without
+    # joints3d is
+    with option_names({"npz": "--npz", "val_npz": "--val-npz", "image_root": "--image-root",
+                       "image_size": "--image-size", "groups": "--npz-groups",
+                       **_BATCHING_OPTIONS}):
+        data = TexturePoseDataModule.from_spin_npz(
+            args.npz, args.image_root, args.image_size, groups=args.npz_groups,
+            labels=labels, val_npz=args.val_npz or None, **batching)
+    return data, f"SPIN npz {args.val_npz}" if data.has_validation else None
 
 
 def _check_smpl_labels(args, train, body, body_name: str) -> None:
@@ -226,6 +188,23 @@ def _frames_per_group(args) -> int | None:
         synthetic_instants = not (args.data or args.npz) and args.grouping == "instant"
         return None if synthetic_instants else 5
     return None if k == "all" else k
+
+
+#: The data module's batching arguments and ``train``'s options for them.
+_BATCHING_OPTIONS = {"frames_per_group": "--frames-per-group",
+                     "groups_per_batch": "--groups-per-batch", "seed": "--seed"}
+
+
+def _batching(args) -> dict:
+    """The :class:`~kornia_tpose.training.data.datamodule.TexturePoseDataModule` options.
+
+    ``collate_fn`` and ``batch_sampler_class`` are this module's names, looked up when
+    the run starts.
+    """
+    return {"frames_per_group": _frames_per_group(args),
+            "groups_per_batch": args.groups_per_batch, "seed": args.seed,
+            "keep_short_groups": True, "collate_fn": collate_samples,
+            "batch_sampler_class": GroupBatchSampler}
 
 
 def _weights(args) -> LossWeights:
@@ -418,31 +397,24 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
         body, layout, body_name = load_body(args.body, args.smpl_path, args.uv_obj)
     if saved is not None:  # before the data are built
         _check_resume_body(body, saved, args)
-    instants = []  # groups kept whole by the windows: a data folder's multi-view instants
+    # one pipeline: the data module's windows (a data folder's instants kept whole),
+    # resumable loader and validation loader
+    batching = _batching(args)
     if args.npz:
-        train, val, val_source = _spin(args)
-        _check_smpl_labels(args, train, body, body_name)
-        source = f"SPIN npz {args.npz} (groups: {train.group_rule})"
+        data, val_source = _spin(args, batching)
+        _check_smpl_labels(args, data.train_set, body, body_name)
+        source = f"SPIN npz {args.npz} (groups: {data.train_set.group_rule})"
     elif args.data:
-        train, val, val_source, instants = _folder(args)
+        data, val_source = _folder(args, batching)
         source = f"data folder {args.data}"
     else:
-        train, val, val_source = _synthetic(args, body, layout)
+        data, val_source = _synthetic(args, body, layout, batching)
         source = "synthetic benchmark"
-    if not val:
+    if not data.has_validation:
         val_source = ("none: no validation data (" + (
             "--val-data FOLDER" if args.data else "--val-npz FILE") + " gives it); the "
             "training samples are not scored as validation")
     weights = _weights(args)
-    sampler = GroupBatchSampler(train.groups, train.frames,
-                                frames_per_group=_frames_per_group(args),
-                                groups_per_batch=args.groups_per_batch, seed=args.seed,
-                                keep_short_groups=True, whole_groups=instants)
-    loader = ResumableDataLoader(train, sampler, collate_fn=collate_samples)
-    val_loader = None
-    if val:
-        val_loader = torch.utils.data.DataLoader(SampleListDataset(val), batch_size=64,
-                                                 collate_fn=collate_samples)
     pl.seed_everything(args.seed, workers=False, verbose=False)
     net, inputs = make_regressor(args.regressor, body)
     mapper = None
@@ -473,17 +445,17 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
         default_root_dir=str(out), logger=pl.loggers.CSVLogger(str(out)),
         callbacks=[recorder, checkpoints, final, interruption], num_sanity_val_steps=0,
         enable_model_summary=False,
-        log_every_n_steps=_log_interval(sampler, devices),
+        log_every_n_steps=_log_interval(data.batch_sampler(), devices),
         use_distributed_sampler=False,  # the group sampler splits the data itself
         # validation every --checkpoint-every training batches (not epochs)
-        check_val_every_n_epoch=None if val_loader is not None else 1,
+        check_val_every_n_epoch=None if data.has_validation else 1,
         val_check_interval=min(args.checkpoint_every, args.steps)
-        if val_loader is not None else None,
+        if data.has_validation else None,
     )
     main_thread = threading.current_thread() is threading.main_thread()
     sigint = signal.getsignal(signal.SIGINT) if main_thread else None
     try:
-        return _fit_and_report(args, out, trainer, module, loader, val_loader, final, {
+        return _fit_and_report(args, out, trainer, module, data, final, {
             "source": source, "body": body_name, "regressor": args.regressor,
             "weights": weights.as_dict(), "devices": devices, "validation_source": val_source})
     except BaseException as error:
@@ -511,8 +483,8 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
             signal.signal(signal.SIGINT, sigint)
 
 
-def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseModule, loader,
-                    val_loader, final: _FinalCheckpoint, known: dict) -> int:
+def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseModule,
+                    data: TexturePoseDataModule, final: _FinalCheckpoint, known: dict) -> int:
     """Train, validate and write ``OUT/results.json`` (through a temporary file).
 
     ``known``: the ``source``, ``body``, ``regressor``, ``weights``, ``devices`` and
@@ -520,15 +492,14 @@ def _fit_and_report(args, out: Path, trainer: pl.Trainer, module: TexturePoseMod
     """
     start = time.perf_counter()
     with _without_lightning_noise():
-        trainer.fit(module, train_dataloaders=loader, val_dataloaders=val_loader,
-                    ckpt_path=args.resume)
+        trainer.fit(module, datamodule=data, ckpt_path=args.resume)
     seconds = time.perf_counter() - start
     logged = {k: float(v) for k, v in trainer.callback_metrics.items()
               if k.startswith("train/") and math.isfinite(float(v))}
     metrics = {}
-    if val_loader is not None:
+    if data.has_validation:
         with _without_lightning_noise():
-            metrics = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
+            metrics = trainer.validate(module, datamodule=data, verbose=False)[0]
     summary = {"source": known["source"], "body": known["body"], "body_option": args.body,
                "regressor": known["regressor"], "updates": module.regressor_updates,
                "seconds": seconds, "weights": known["weights"], "lr": args.lr,
@@ -561,6 +532,12 @@ _LEAFSPEC_WARNING = "`isinstance(treespec, LeafSpec)` is deprecated"
 #: Lightning's warning (a ``PossibleUserWarning``) for a ``fit`` without validation data,
 #: see :func:`_without_lightning_noise`.
 _NO_VALIDATION_WARNING = "You defined a `validation_step` but have no `val_dataloader`"
+
+#: Lightning's warning (a ``UserWarning``) for the empty list of validation loaders that
+#: the data module's ``val_dataloader`` returns without validation data, see
+#: :func:`_without_lightning_noise`.
+_EMPTY_VALIDATION_WARNING = ("Total length of `list` across ranks is zero. Please make sure "
+                             "this was your intention.")
 
 #: Lightning's warning on resuming a checkpoint whose checkpoint callback had other
 #: settings (another ``--checkpoint-every``), see :func:`_without_lightning_noise`: the
@@ -595,6 +572,8 @@ def _without_lightning_noise() -> Iterator[None]:
       `val_dataloader`. Skipping val loop.": a ``--data`` or ``--npz`` run without
       ``--val-data`` / ``--val-npz`` does not validate, by design, and
       ``results.json``'s ``validation_source`` says so.
+    * ``UserWarning`` "Total length of `list` across ranks is zero. ...": the same run's
+      data module returns no validation loaders (``[]``) to say so.
     * ``UserWarning`` "Be aware that when using `ckpt_path`, callbacks used to create
       the checkpoint need to be provided ...", naming only a ``ModelCheckpoint``: a
       resumed run with another ``--checkpoint-every`` has a checkpoint callback of
@@ -609,6 +588,8 @@ def _without_lightning_noise() -> Iterator[None]:
                                 message=re.escape(_LEAFSPEC_WARNING))
         warnings.filterwarnings("ignore", category=PossibleUserWarning,
                                 message=re.escape(_NO_VALIDATION_WARNING))
+        warnings.filterwarnings("ignore", category=UserWarning,
+                                message=re.escape(_EMPTY_VALIDATION_WARNING) + r"\Z")
         warnings.filterwarnings("ignore", category=UserWarning,
                                 message=_CHECKPOINT_CALLBACK_WARNING)
         yield

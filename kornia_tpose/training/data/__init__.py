@@ -8,5 +8,7 @@
   files, and the checked reading of the image files both point to;
   :mod:`~kornia_tpose.training.data.spin_groups`: the clips of a SPIN file;
 * :mod:`~kornia_tpose.training.data.sampler` and :mod:`~kornia_tpose.training.data.loader`:
-  group-aware batching and a loader whose position survives a checkpoint.
+  group-aware batching and a loader whose position survives a checkpoint;
+* :mod:`~kornia_tpose.training.data.datamodule`: all of it as a Lightning data module
+  (the ``train`` extra).
 """
