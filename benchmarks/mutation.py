@@ -1532,8 +1532,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "folder_reflection_accepted", _DAT + "folder.py",
-        "    if error > _RIGID_TOLERANCE or determinant < 0:\n",
-        "    if error > _RIGID_TOLERANCE:\n",
+        "    if error > _ROTATION_TOLERANCE or determinant < 0:\n",
+        "    if error > _ROTATION_TOLERANCE:\n",
         FOLDER, "load_folder takes a reflection as a view's extrinsics",
     ),
     Mutant(
@@ -1544,8 +1544,8 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "train_instants_cut", _DAT + "datamodule.py",
-        'whole = [*instants, *options.pop("whole_groups", ())]',
-        'whole = [*options.pop("whole_groups", ())]',
+        "whole = [*instants, *given]",
+        "whole = [*given]",
         ("tests/training/test_datamodule.py", "tests/training/test_train_command.py",
          *TRAINING),
         "train cuts a data folder's multi-view instants into windows of 5 views",
@@ -1568,7 +1568,7 @@ MUTANTS: tuple[Mutant, ...] = (
     ),
     Mutant(
         "train_resume_other_data", _R + "commands/train.py",
-        '    if recorded["data_fingerprint"] not in (None, given):\n',
+        '    if given is not None and recorded["data_fingerprint"] not in (None, given):\n',
         "    if False:\n",
         ("tests/training/test_train_resume_checks.py", *TRAINING),
         "train --resume goes on over another data folder of the same options",

@@ -393,7 +393,8 @@ def _check_texture_range(texture: torch.Tensor) -> bool:
         f"LossInputs.texture: expected colours in [0, 1] (the texture weight is set for "
         f"them), got values in [{low:g}, {high:g}]: the texture term is scaled with them; "
         f"{hint} (maps of other quantities, features: scale the texture weight). Shown "
-        "once per TexturePoseLoss", UserWarning, stacklevel=3)
+        "once per TexturePoseLoss", UserWarning,
+        stacklevel=5)  # the caller of loss(inputs): forward, torch's two call wrappers
     return True
 
 

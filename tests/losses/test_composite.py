@@ -278,6 +278,7 @@ def test_texture_maps_that_are_not_colours_warn_once(scale, shift, hint):
                       r"\(the texture weight is set for them\), got values in \[") as caught:
         value = fresh(other).total
     assert hint in str(caught[0].message)
+    assert caught[0].filename == __file__  # the caller's line, not torch's module code
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fresh(other)  # once per loss

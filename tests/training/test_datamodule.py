@@ -315,3 +315,20 @@ def test_the_package_exports_the_datamodule():
 
     assert training.TexturePoseDataModule is TexturePoseDataModule
     assert np.isin("TexturePoseDataModule", training.__all__)
+
+
+def test_a_checkpoint_of_other_whole_groups_is_refused(tmp_path):
+    """The windows change with the groups kept whole (6 windows of 1 frame or 4 with
+    group 1 whole): a state saved with other whole groups pointed into other batches."""
+    cut = TexturePoseDataModule(_samples(), frames_per_group=1)
+    whole = TexturePoseDataModule(_samples(), frames_per_group=1, whole_groups=[1])
+    assert len(cut.batch_sampler()) == 6 and len(whole.batch_sampler()) == 4
+    with pytest.raises(ValueError, match=r"^whole_groups: expected the batching of the "
+                                         r"checkpoint \(whole_groups=\[\]\), got "
+                                         r"whole_groups=\[1\]"):
+        whole.load_state_dict(cut.state_dict())
+    # a name given as a string, not its characters
+    folder = _write(tmp_path / "data")
+    with pytest.raises(TypeError, match=r"^whole_groups: expected a collection of group ids, "
+                                        r"got 'clip_a'"):
+        TexturePoseDataModule.from_folder(folder, 16, whole_groups="clip_a")

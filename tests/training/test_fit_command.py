@@ -761,6 +761,15 @@ def test_a_folder_of_multi_view_instants_is_fitted_with_the_multi_view_run(
     status, err = _run(["fit", str(clips), "--out", str(tmp_path / "out2"), *FAST], capsys)
     assert status == 0, err
     assert seen["config"].weights.mesh == RUNS["b"][1].mesh and seen["extrinsics"] is None
+    # clips and instants in one folder: the monocular run, and a note says so
+    mixed = write_folder(tmp_path / "mixed", d.images[idx], d.keypoints[idx],
+                         d.confidence[idx], torch.tensor([0, 0, 1, 1]), torch.tensor([0, 0, 0, 1]),
+                         view=torch.tensor([0, 1, -1, -1]))
+    status, err = _run(["fit", str(mixed), "--out", str(tmp_path / "out3"), *FAST], capsys)
+    assert status == 0, err
+    assert seen["config"].weights.mesh == RUNS["b"][1].mesh
+    assert (f"kornia-tpose fit: note: 1 of the groups of {mixed} are multi-view instants and "
+            "the others clips: the folder is fitted with the monocular run (b)" in err), err
 
 
 def test_the_adversarial_weight_can_be_chosen(data, tmp_path, capsys, fit_keywords):

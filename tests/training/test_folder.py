@@ -595,7 +595,7 @@ def _projective(transform):
 
 @pytest.mark.parametrize(("change", "expected"), [
     (_scaled, "expected a rotation R in the first 3 rows and columns (orthonormal, "
-              "determinant +1, within 0.0001), got one where R R^T differs from the "
+              "determinant +1, within 0.01), got one where R R^T differs from the "
               "identity by 0.21"),
     (_reflected, "got one where its determinant is -1, a reflection"),
     (_projective, "row 3: expected [0, 0, 0, 1] (a rigid camera-from-world transform), got "
@@ -726,3 +726,21 @@ def test_joints3d_in_millimetres_are_refused(tmp_path):
     _write(tmp_path, entries)
     torch.testing.assert_close(load_folder(tmp_path, image_size=8).joints3d[1],
                                torch.tensor(entries[1]["joints3d"]))
+
+
+def test_extrinsics_rounded_as_calibration_files_round_them_are_taken(tmp_path):
+    """Rotations rounded to 3 or 4 decimals (R R^T up to ~3e-3 from the identity) were
+    refused by a 1e-4 tolerance: a quarter of random rotations at 4 decimals."""
+    from scipy.spatial.transform import Rotation
+
+    turns = Rotation.random(20, random_state=0).as_matrix()
+    for decimals in (3, 4):
+        entries = _views(2, extrinsics=True)
+        for v, entry in enumerate(entries):
+            transform = np.array(entry["extrinsics"])
+            transform[:3, :3] = turns[v].round(decimals)
+            entry["extrinsics"] = transform.tolist()
+        _write(tmp_path, entries)
+        data = load_folder(tmp_path, image_size=8)
+        np.testing.assert_allclose(data.extrinsics[1, :3, :3].numpy(), turns[1].round(decimals),
+                                   atol=1e-6)

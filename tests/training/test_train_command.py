@@ -121,7 +121,7 @@ def test_train_batches_windows_of_clips_never_a_whole_folder(tmp_path, monkeypat
 
 
 def test_train_keeps_a_data_folders_instants_whole_with_their_extrinsics(tmp_path,
-                                                                         monkeypatch):
+                                                                         monkeypatch, capsys):
     """A 12-frame clip and a 7-view calibrated instant: windows of 5 frames of the clip
     and the instant whole (before, the folder format could not say that a group is an
     instant, and the instant was cut into one window of 5 views); the views' extrinsics
@@ -170,13 +170,28 @@ def test_train_keeps_a_data_folders_instants_whole_with_their_extrinsics(tmp_pat
             torch.ones(7, 24), group[12:], frame[12:], None]
     write_folder(calibrated, *data, view=view[12:], extrinsics=transforms[12:])
     monkeypatch.setattr(train_command, "collate_samples", recording_collate)
+    capsys.readouterr()
     assert main(["train", "--body", "synthetic", "--data", str(calibrated), "--image-size",
                  "16", "--steps", "1", "--groups-per-batch", "1", "--mesh-weight", "1",
                  "--out", str(tmp_path / "run2")]) == 0
+    assert "--mesh-weight" not in capsys.readouterr().err  # instants: no warning
     batch = batches[0]
     assert batch.has_extrinsics.all() and len(batch.group) == 7
     order = torch.tensor([6, 5, 4, 3, 2, 1, 0])  # the views sorted: camera 0 first
     torch.testing.assert_close(batch.extrinsics, transforms[12:][order], rtol=0, atol=1e-6)
+
+
+def test_mesh_weight_on_clips_warns(tmp_path, capsys):
+    """Mesh consistency compares a group's meshes as one moment; on a clip's frames
+    (different poses) it pulls them together, without a word before."""
+    folder = _write_folder(tmp_path / "clips", seed=1)  # 2 clips of 3 frames
+    assert main(["train", "--body", "synthetic", "--data", str(folder), "--image-size", "8",
+                 "--steps", "1", "--groups-per-batch", "1", "--mesh-weight", "1",
+                 "--out", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err
+    assert ("kornia-tpose train: warning: --mesh-weight 1: mesh consistency compares a "
+            "group's meshes as one moment (the views of an instant), but 2 groups of the "
+            "training data are clips" in err), err
 
 
 def test_smpl_weight_needs_a_body_of_smpls_parameters(tmp_path, capsys, monkeypatch):

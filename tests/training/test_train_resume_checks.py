@@ -280,6 +280,11 @@ def test_resume_refuses_another_data_folder_and_takes_a_moved_one(tmp_path, caps
                            "whose contents differ from that run's"), line
     assert "start a new run (no --resume) to train on other data" in line
     assert not (tmp_path / "refused").exists()
+    # a folder that is not there is named as such, not as other data
+    assert main(["train", *options, "--data", str(tmp_path / "typo"), "--steps", "3",
+                 "--resume", str(last), "--out", str(tmp_path / "refused")]) == 2
+    line = _error_line(capsys)
+    assert "does not exist" in line and "contents differ" not in line, line
     # a checkpoint of an earlier version records no fingerprint: a warning, and it goes on
     saved = torch.load(last, weights_only=True)
     del saved["kornia_tpose_train_options"]["data_fingerprint"]

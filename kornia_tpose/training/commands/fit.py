@@ -315,6 +315,11 @@ def run_fit(args) -> int:
     check_output(out, overwrite, FIT_OUTPUTS, "fit")
     # the views of instants only: mesh consistency across them (a clip's frames differ)
     multiview = data.multiview()
+    if data.view is not None and not multiview:
+        print(f"kornia-tpose fit: note: {len(data.instants())} of the groups of {folder} are "
+              "multi-view instants and the others clips: the folder is fitted with the "
+              "monocular run (b), without mesh consistency across the instants' views",
+              file=sys.stderr)
     weights = replace((MULTIVIEW_RUNS if multiview else RUNS)["b"][1],
                       silhouette=0.0)  # a data folder has no person masks
     if args.texture_weight is not None:

@@ -72,6 +72,7 @@ import sys
 import threading
 import time
 import warnings
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -97,7 +98,7 @@ from kornia_tpose.training.commands.run_lock import (
     release_output,
 )
 from kornia_tpose.training.data.datamodule import TexturePoseDataModule
-from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples
+from kornia_tpose.training.data.dataset import SampleListDataset, collate_samples, group_id
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 from kornia_tpose.training.lightning.checkpoint import (
     _body_mismatch,
@@ -152,6 +153,29 @@ def _spin(args, batching: dict):
             args.npz, args.image_root, args.image_size, groups=args.npz_groups,
             labels=labels, val_npz=args.val_npz or None, **batching)
     return data, f"SPIN npz {args.val_npz}" if data.has_validation else None
+
+
+def _warn_mesh_on_clips(args, data: TexturePoseDataModule) -> None:
+    """Warn when ``--mesh-weight`` would compare the meshes of a clip's frames.
+
+    Mesh consistency compares a group's meshes as one moment (the views of an instant,
+    paper §3.4); the frames of a clip hold different poses, so the term pulls them
+    together. The synthetic benchmark's ``--grouping instant`` and a data folder's
+    instants (entries with ``view``) are moments; everything else of two frames or more
+    is a clip.
+    """
+    if args.mesh_weight <= 0 or (not (args.data or args.npz) and args.grouping == "instant"):
+        return
+    whole = {group_id(g) for g in data.whole_groups}
+    sizes = Counter(group_id(g) for g in data.train_set.groups)
+    clips = sum(1 for g, n in sizes.items() if n > 1 and g not in whole)
+    if clips:
+        print(f"kornia-tpose train: warning: --mesh-weight {args.mesh_weight:g}: mesh "
+              f"consistency compares a group's meshes as one moment (the views of an "
+              f"instant), but {clips} group{'s' if clips > 1 else ''} of the training data "
+              "are clips, whose frames hold different poses: the term pulls them together "
+              "(a data folder marks instants with 'view'; the synthetic benchmark with "
+              "--grouping instant)", file=sys.stderr)
 
 
 def _check_smpl_labels(args, train, body, body_name: str) -> None:
@@ -415,6 +439,7 @@ def _train(args, out: Path, saved: dict | None, top: Path | None, was_empty: boo
             "--val-data FOLDER" if args.data else "--val-npz FILE") + " gives it); the "
             "training samples are not scored as validation")
     weights = _weights(args)
+    _warn_mesh_on_clips(args, data)
     pl.seed_everything(args.seed, workers=False, verbose=False)
     net, inputs = make_regressor(args.regressor, body)
     mapper = None
@@ -907,8 +932,8 @@ def _check_resume_fingerprint(args: argparse.Namespace, recorded: dict) -> None:
               "cannot be checked against it; make sure it is the data of the run that "
               "wrote it", file=sys.stderr)
         return
-    given = _data_fingerprint(args)
-    if recorded["data_fingerprint"] not in (None, given):
+    given = _data_fingerprint(args)  # None: unreadable, which the data's reader reports
+    if given is not None and recorded["data_fingerprint"] not in (None, given):
         raise ValueError(
             f"{option}: expected the data of the run that wrote --resume {args.resume}, got "
             f"{file}, whose contents differ from that run's (BLAKE2b "

@@ -24,14 +24,20 @@ import pytorch_lightning as pl
 import torch
 
 from kornia_tpose.core.check import check_nonnegative, check_positive
-from kornia_tpose.training.data.dataset import PoseSample, SampleListDataset, collate_samples
+from kornia_tpose.training.data.dataset import (
+    PoseSample,
+    SampleListDataset,
+    collate_samples,
+    group_id,
+)
 from kornia_tpose.training.data.loader import ResumableDataLoader
 from kornia_tpose.training.data.sampler import GroupBatchSampler
 
 __all__ = ["TexturePoseDataModule", "folder_samples"]
 
 #: The batching options :meth:`TexturePoseDataModule.state_dict` records.
-_BATCHING = ("frames_per_group", "groups_per_batch", "seed", "keep_short_groups", "samples")
+_BATCHING = ("frames_per_group", "groups_per_batch", "seed", "keep_short_groups", "samples",
+             "whole_groups")
 
 
 def folder_samples(path: str | Path, image_size: int = 64,
@@ -295,7 +301,11 @@ class TexturePoseDataModule(pl.LightningDataModule):
             if not has_3d:
                 raise ValueError(f"val_path: {val_path} has no joints3d, which validation "
                                  "(MPJPE / PA-MPJPE) needs")
-        whole = [*instants, *options.pop("whole_groups", ())]
+        given = options.pop("whole_groups", ())
+        if isinstance(given, (str, bytes)) or not isinstance(given, Iterable):
+            raise TypeError("whole_groups: expected a collection of group ids, got "
+                            f"{given!r}")
+        whole = [*instants, *given]
         return cls(SampleListDataset(samples), val, whole_groups=whole, **options)
 
     @staticmethod
@@ -352,9 +362,10 @@ class TexturePoseDataModule(pl.LightningDataModule):
         val = []
         if val_npz is not None:
             try:
-                data = SpinNpzDataset(val_npz, image_root, image_size, labels="3d",
-                                      required=("S",))
-                val = [data[i] for i in range(len(data))]
+                # read lazily as the training set (3DPW's test file: 35k crops, 21 GB
+                # of float32 at 224 px); its headers are checked by the constructor
+                val = SpinNpzDataset(val_npz, image_root, image_size, labels="3d",
+                                     required=("S",))
             except (ValueError, OSError) as error:
                 message = str(error)
                 if message.startswith("npz: "):
@@ -403,12 +414,14 @@ class TexturePoseDataModule(pl.LightningDataModule):
         """The batching options (the loader's position is in Lightning's own state).
 
         Returns:
-            ``frames_per_group``, ``groups_per_batch``, ``seed``, ``keep_short_groups``
-            and the number of training ``samples``.
+            ``frames_per_group``, ``groups_per_batch``, ``seed``, ``keep_short_groups``,
+            the number of training ``samples`` and the ``whole_groups`` (their sorted
+            :func:`~kornia_tpose.training.data.dataset.group_id`).
         """
         return {"frames_per_group": self.frames_per_group,
                 "groups_per_batch": self.groups_per_batch, "seed": self.seed,
-                "keep_short_groups": self.keep_short_groups, "samples": len(self.train_set)}
+                "keep_short_groups": self.keep_short_groups, "samples": len(self.train_set),
+                "whole_groups": sorted({group_id(g) for g in self.whole_groups})}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
         """Check that a checkpoint's batching options are this module's.

@@ -74,8 +74,9 @@ returning anything, and every message names the file, the entry index and the fi
   (left out: 0), and each view is given once;
 * ``extrinsics`` (optional) is a list of 4 rows of 4 finite numbers, given for every
   entry or for none, and only with ``view``: a rigid transform, whose rotation is
-  orthonormal with determinant +1 (within ``1e-4``) and whose last row is
-  ``[0, 0, 0, 1]`` (a scaled, reflected or projective matrix is refused);
+  orthonormal with determinant +1 (within ``1e-2``: calibration files round their
+  rotations) and whose last row is ``[0, 0, 0, 1]`` (a scaled, reflected or projective
+  matrix is refused);
 * no two entries share a ``(group, frame)`` pair (``(group, view)`` for an instant) or
   an image file (compared once the paths are resolved).
 
@@ -109,7 +110,10 @@ __all__ = ["FolderData", "load_folder", "write_folder"]
 
 _INT64 = 2**63
 _FIELDS = ("image", "group", "frame", "keypoints", "joints3d", "view", "extrinsics")
-_RIGID_TOLERANCE = 1e-4
+# How far a view's rotation may be from orthonormal: calibration files round their
+# rotations (to 4 decimals, R R^T is up to ~3e-4 from the identity; to 3, ~3e-3), while a
+# scaled matrix (1.1 R: 0.21) or a reflection (determinant -1) is far outside it.
+_ROTATION_TOLERANCE = 1e-2
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 # Keypoints in normalised coordinates ([-1, 1] or [0, 1], a little beyond for a
 # keypoint outside the image) instead of pixels: every labelled keypoint of every
@@ -280,17 +284,17 @@ def _rigid(value: object, where: str) -> np.ndarray:
         j = int(np.flatnonzero(bad)[0])
         raise ValueError(f"{where}: row {j}: expected finite numbers (within float32), got "
                          f"{rows[j].tolist()}")
-    if np.abs(rows[3] - (0, 0, 0, 1)).max() > _RIGID_TOLERANCE:
+    if np.abs(rows[3] - (0, 0, 0, 1)).max() > 1e-6:
         raise ValueError(f"{where}: row 3: expected [0, 0, 0, 1] (a rigid camera-from-world "
                          f"transform), got {rows[3].tolist()}")
     rotation = rows[:3, :3]
     error = float(np.abs(rotation @ rotation.T - np.eye(3)).max())
     determinant = float(np.linalg.det(rotation))
-    if error > _RIGID_TOLERANCE or determinant < 0:
-        what = (f"R R^T differs from the identity by {error:.3g}" if error > _RIGID_TOLERANCE
+    if error > _ROTATION_TOLERANCE or determinant < 0:
+        what = (f"R R^T differs from the identity by {error:.3g}" if error > _ROTATION_TOLERANCE
                 else f"its determinant is {determinant:.3g}, a reflection")
         raise ValueError(f"{where}: expected a rotation R in the first 3 rows and columns "
-                         f"(orthonormal, determinant +1, within {_RIGID_TOLERANCE:g}), got "
+                         f"(orthonormal, determinant +1, within {_ROTATION_TOLERANCE:g}), got "
                          f"one where {what}")
     return rows
 

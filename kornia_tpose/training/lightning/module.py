@@ -107,7 +107,8 @@ def _check_keypoint_range(joints, count: int) -> None:
     if bad:
         raise ValueError(
             f"TexturePoseConfig.keypoint_joints: expected joint indices in [0, {count - 1}] "
-            f"(the body returns {count} joints), got {sorted(set(bad))}")
+            f"(or from -{count}, counted from the end; the body returns {count} joints), got "
+            f"{sorted(set(bad))}")
 
 
 def _kind(value: object) -> str:
