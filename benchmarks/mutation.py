@@ -1595,6 +1595,20 @@ MUTANTS: tuple[Mutant, ...] = (
         "train --smpl-weight starts with a body of other parameters (fails at step 1)",
     ),
     Mutant(
+        "demo_folder_views_fitted_monocular", _R + "commands/demo.py",
+        "        if folder.multiview():  # the views of instants: the multi-view rows (Table 5)\n",
+        "        if False:\n",
+        ("tests/training/test_demo_command.py", *TRAINING),
+        "demo --data fits a folder of multi-view instants with the monocular rows",
+    ),
+    Mutant(
+        "demo_folder_extrinsics_dropped", _R + "commands/demo.py",
+        "real=real, target_joints=joints, extrinsics=extrinsics,",
+        "real=real, target_joints=joints,",
+        ("tests/training/test_demo_command.py", *TRAINING),
+        "demo --data ignores a data folder's extrinsics",
+    ),
+    Mutant(
         "sampler_whole_groups_cut", _R + "data/sampler.py",
         "            if k is None or whole:\n",
         "            if k is None:\n",
