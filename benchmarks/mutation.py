@@ -1537,10 +1537,11 @@ MUTANTS: tuple[Mutant, ...] = (
         FOLDER, "load_folder takes a reflection as a view's extrinsics",
     ),
     Mutant(
-        "folder_normalised_keypoints_accepted", _DAT + "folder.py",
-        "    if max(-low, high) <= _NORMALISED_BOUND:\n",
-        "    if False:\n",
-        FOLDER, "load_folder takes normalised keypoints as pixels (all in the corner pixel)",
+        "folder_normalised_keypoints_accepted", _DAT + "units.py",
+        "    if np.abs(xy).max() > NORMALISED_BOUND:\n",
+        "    if True:\n",
+        (*FOLDER, "tests/training/test_spin_data.py"),
+        "the readers take normalised keypoints as pixels (all in the corner pixel)",
     ),
     Mutant(
         "train_instants_cut", _DAT + "datamodule.py",

@@ -105,6 +105,12 @@ from kornia_tpose.geometry.camera import normalized_to_pixels, pixels_to_normali
 from kornia_tpose.losses.keypoints import NORMALIZED_KEYPOINT_BOUND
 from kornia_tpose.training.data.dataset import group_id
 from kornia_tpose.training.data.image_files import check_image_file, decode_image
+from kornia_tpose.training.data.units import (
+    MAX_JOINT_SPAN,
+    joint_spans,
+    millimetres_message,
+    normalised_message,
+)
 
 __all__ = ["FolderData", "load_folder", "write_folder"]
 
@@ -115,16 +121,6 @@ _FIELDS = ("image", "group", "frame", "keypoints", "joints3d", "view", "extrinsi
 # scaled matrix (1.1 R: 0.21) or a reflection (determinant -1) is far outside it.
 _ROTATION_TOLERANCE = 1e-2
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
-# Keypoints in normalised coordinates ([-1, 1] or [0, 1], a little beyond for a
-# keypoint outside the image) instead of pixels: every labelled keypoint of every
-# entry within [-1.5, 1.5], which in pixels is the image's corner 3 x 3 pixels. No real
-# data set labels every person in that corner once the images are larger than
-# _MIN_IMAGE_SIDE pixels a side; smaller images are not judged.
-_NORMALISED_BOUND = 1.5
-_MIN_IMAGE_SIDE = 16
-# The largest extent of one entry's 3D joints along an axis, in metres: a body spans
-# about 2 m; the same joints in millimetres (or centimetres) span hundreds or more.
-_MAX_JOINT_SPAN = 10.0
 
 
 @dataclass
@@ -362,11 +358,9 @@ def _check_entry(entry: object, where: str, num_joints: int | None,
             j = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{where}: field 'joints3d': row {j}: expected finite x, y, z "
                              f"(metres, within float32), got {joints3d[j].tolist()}")
-        span = float(np.ptp(joints3d, axis=0).max())
-        if span > _MAX_JOINT_SPAN:
-            raise ValueError(f"{where}: field 'joints3d': expected 3D joints in metres (a body "
-                             f"spans about 2 m), got joints spanning {span:.4g} along an "
-                             f"axis, more than {_MAX_JOINT_SPAN:g}: millimetres?")
+        span = float(joint_spans(joints3d[None])[0])
+        if span > MAX_JOINT_SPAN:
+            raise ValueError(f"{where}: field 'joints3d': {millimetres_message(span)}")
     view = None
     if "view" in entry:
         view = _integer(entry["view"], f"{where}: field 'view'", "an integer >= 0")
@@ -456,19 +450,10 @@ def _check_pairs(entries: list[_Entry], index: Path | str, items: str = "entries
 
 def _check_pixels(entries: list[_Entry], smallest: list[int], index: Path) -> None:
     """Refuse keypoints that are all in the corner pixels: normalised coordinates."""
-    labelled = [(e.keypoints[e.keypoints[:, 2] > 0, :2], side)
-                for e, side in zip(entries, smallest) if (e.keypoints[:, 2] > 0).any()]
-    if not labelled or min(side for _, side in labelled) <= _MIN_IMAGE_SIDE:
-        return
-    low = min(float(xy.min()) for xy, _ in labelled)
-    high = max(float(xy.max()) for xy, _ in labelled)
-    if max(-low, high) <= _NORMALISED_BOUND:
+    why = normalised_message(np.stack([e.keypoints for e in entries]), np.array(smallest))
+    if why is not None:
         raise ValueError(f"{index}: field 'keypoints': expected u, v in pixels of the image, "
-                         f"got values within [-{_NORMALISED_BOUND:g}, {_NORMALISED_BOUND:g}] "
-                         f"(from {low:.3g} to {high:.3g}) for every labelled keypoint of "
-                         f"every entry ({len(labelled)} entries, images of at least "
-                         f"{min(side for _, side in labelled)} pixels a side): normalised "
-                         "coordinates? Convert them to pixels of the image")
+                         f"{why}")
 
 
 def load_folder(path: str | Path, image_size: int = 64,

@@ -80,6 +80,12 @@ from kornia_tpose.losses.keypoints import NORMALIZED_KEYPOINT_BOUND
 from kornia_tpose.training.data.dataset import PoseSample
 from kornia_tpose.training.data.image_files import check_image_file, decode_image, read_errors
 from kornia_tpose.training.data.spin_groups import GroupRule, spin_groups
+from kornia_tpose.training.data.units import (
+    MAX_JOINT_SPAN,
+    joint_spans,
+    millimetres_message,
+    normalised_message,
+)
 
 __all__ = ["SPIN_J24_NAMES", "SPIN_J24_TO_SMPL", "SpinNpzDataset", "read_spin_npz"]
 
@@ -105,16 +111,6 @@ _MIN_SIDE = 1.0  # the smallest box side accepted, in pixels
 # scale given in pixels (the side, not the side / 200: 200 times too large) exceeds it
 # for every person wider than a twentieth of the image.
 _MAX_SIDE_PER_IMAGE = 10.0
-# Keypoints in normalised coordinates ([-1, 1] or [0, 1], a little beyond for a
-# keypoint outside the image) instead of pixels: every labelled keypoint of every
-# entry within [-1.5, 1.5], which in pixels is the image's corner 3 x 3 pixels. No real
-# data set labels every person in that corner once the images are larger than
-# _MIN_IMAGE_SIDE pixels a side; smaller images are not judged.
-_NORMALISED_BOUND = 1.5
-_MIN_IMAGE_SIDE = 16
-# The largest extent of a person's 3D joints along an axis, in metres: a body spans
-# about 2 m; the same joints in millimetres (or centimetres) span hundreds or more.
-_MAX_JOINT_SPAN = 10.0
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 _OPTIONAL = {"S": "the 3D joints", "pose": "the SMPL poses", "shape": "the SMPL betas",
              "group": "the group ids", "has_smpl": "which images have an SMPL fit"}
@@ -301,18 +297,13 @@ def read_spin_npz(path: str | Path, required: Sequence[str] = ()) -> dict[str, n
 
 def _check_metres(joints: np.ndarray, path: Path) -> None:
     """Refuse an entry of ``S`` whose labelled joints span more than a body can (mm?)."""
-    labelled = (joints[..., 3] > 0)[..., None]
-    xyz = joints[..., :3]
-    span = (np.where(labelled, xyz, -np.inf).max(1)
-            - np.where(labelled, xyz, np.inf).min(1)).max(-1)  # -inf: no joint labelled
-    wide = span > _MAX_JOINT_SPAN
+    span = joint_spans(joints[..., :3], joints[..., 3] > 0)  # -inf: no joint labelled
+    wide = span > MAX_JOINT_SPAN
     if wide.any():
         i = int(np.flatnonzero(wide)[0])
-        raise ValueError(f"{path}: field 'S': entry {i}: expected 3D joints in metres (a "
-                         f"body spans about 2 m), got labelled joints spanning "
-                         f"{float(span[i]):.4g} along an axis, more than "
-                         f"{_MAX_JOINT_SPAN:g}: millimetres? ({int(wide.sum())} such "
-                         "entries)")
+        raise ValueError(f"{path}: field 'S': entry {i}: "
+                         f"{millimetres_message(float(span[i]), 'labelled joints')} "
+                         f"({int(wide.sum())} such entries)")
 
 
 def _check_pixels(part: np.ndarray, smallest: np.ndarray, path: Path) -> None:
@@ -323,19 +314,10 @@ def _check_pixels(part: np.ndarray, smallest: np.ndarray, path: Path) -> None:
         smallest: ``(N,)`` each entry's image's smaller side, in pixels.
         path: the file, for the message.
     """
-    labelled = part[..., 2] > 0
-    if not labelled.any() or smallest[labelled.any(1)].min() <= _MIN_IMAGE_SIDE:
-        return
-    xy = part[..., :2][labelled]
-    if np.abs(xy).max() <= _NORMALISED_BOUND:
-        entries = int(labelled.any(1).sum())
+    why = normalised_message(part, smallest)
+    if why is not None:
         raise ValueError(f"{path}: field 'part': expected keypoints in pixels of the image "
-                         f"(SPIN's layout), got values within [-{_NORMALISED_BOUND:g}, "
-                         f"{_NORMALISED_BOUND:g}] (from {float(xy.min()):.3g} to "
-                         f"{float(xy.max()):.3g}) for every labelled keypoint of every entry "
-                         f"({entries} entries, images of at least "
-                         f"{int(smallest[labelled.any(1)].min())} pixels a side): normalised "
-                         "coordinates? Convert them to pixels of the image")
+                         f"(SPIN's layout), {why}")
 
 
 def _to_smpl(values: np.ndarray) -> np.ndarray:
